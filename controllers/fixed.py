@@ -1,0 +1,18 @@
+"""The non-optimized driveline: HE-PTU with u_HE-PTU held constant (default 1.0,
+the conventional ratio; paper §4, case 3)."""
+from __future__ import annotations
+
+from .base import Command, Measurement
+
+
+class FixedRatio:
+    uses_terrain = False
+
+    def __init__(self, u: float = 1.0):
+        self.u = u
+
+    def reset(self) -> None:
+        pass
+
+    def update(self, m: Measurement, terrain=None) -> Command:
+        return Command(u_hept=self.u)

@@ -1,0 +1,142 @@
+"""The ``hemob`` command line (interfaces.md). Exit codes: 0 success, 2 bad input
+(one line naming the field), 3 diverged simulation, 1 anything else."""
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from pathlib import Path
+
+from .driveline import DRIVELINES
+
+EXIT_OK, EXIT_ERROR, EXIT_BAD_INPUT, EXIT_DIVERGED = 0, 1, 2, 3
+
+
+class BadInput(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, no usage dump
+        raise BadInput(f"{self.prog}: {message}")
+
+
+def _ranged(name, lo, hi, kind=float, lo_open=False):
+    def conv(text):
+        try:
+            x = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{name}: not a number: {text!r}") from None
+        if kind is float and not math.isfinite(x):
+            raise argparse.ArgumentTypeError(f"{name}: must be finite, got {text}")
+        ok = (x > lo if lo_open else x >= lo) and x <= hi
+        if not ok:
+            rng = f"{'(' if lo_open else '['}{lo}, {hi}]"
+            raise argparse.ArgumentTypeError(f"{name}: {x} is outside the accepted range {rng}")
+        return x
+    return conv
+
+
+def _terrain(args, duration, speed_est):
+    from .terrain import PRESET_NAMES, Terrain, load_scenario, preset_scenario
+    from .vehicle import load_vehicle
+    vehicle = load_vehicle(args.vehicle)
+    if args.terrain in PRESET_NAMES:
+        need = 5.0 + 1.3 * speed_est * duration + 30.0
+        sc = preset_scenario(args.terrain, seed=args.seed if args.seed is not None else 0,
+                             length=max(300.0, math.ceil(need / 10) * 10))
+        name = args.terrain
+    elif args.terrain.endswith(".toml") or os.path.exists(args.terrain):
+        sc = load_scenario(args.terrain)
+        if args.seed is not None:
+            sc = sc.model_copy(update={"seed": args.seed})
+        name = sc.name
+    else:
+        raise BadInput(f"--terrain: {args.terrain!r} is neither a preset "
+                       f"({', '.join(PRESET_NAMES)}) nor a scenario .toml file")
+    return vehicle, Terrain(sc, track=vehicle.geometry.track), sc, name
+
+
+def cmd_simulate(args) -> int:
+    from .runner import run
+    from .sim import Protocol
+    if args.driveline == "optimized":
+        raise BadInput("--driveline: 'optimized' is not available yet (it comes with the study); "
+                       "use conventional or non-optimized")
+    if args.power is not None:
+        protocol = Protocol("power", speed=args.speed or 8.0, power=args.power)
+        speed_est = 25.0
+    else:
+        protocol = Protocol("speed", speed=args.speed or 8.0)
+        speed_est = protocol.speed
+    vehicle, terrain, sc, name = _terrain(args, args.duration, speed_est)
+    seed = sc.seed
+    out = Path(args.out or f"runs/{args.driveline}-{name}-{seed}")
+    res = run(vehicle, terrain, args.driveline, protocol, args.duration, out_dir=out,
+              terrain_name=name, seed=seed, progress=sys.stderr.isatty() and not args.quiet)
+    if res.diverged is not None:
+        print(f"hemob simulate: {res.diverged} (log kept: {out / 'run.mcap'})", file=sys.stderr)
+        return EXIT_DIVERGED
+    s = res.summary
+    if res.note:
+        print(f"hemob simulate: note: {res.note}", file=sys.stderr)
+    if not args.quiet:
+        print(f"{s['driveline']} on {s['terrain']} (seed {s['seed']}): {s['duration']:.1f} s, "
+              f"{s['distance']:.1f} m, mean V_x {s['mean_v_x']:.3f} m/s, mean η_vmp "
+              f"{s['mean_eta_vmp']:.4f}, min WMI {s['min_wmi']:.3f}, "
+              f"{s['steps_per_second']:.0f} steps/s → {out}")
+    return EXIT_OK
+
+
+def build_parser() -> argparse.ArgumentParser:
+    ap = _Parser(prog="hemob", description="HE-PTU 4x4 mobility simulator (MuJoCo).")
+    from . import __version__
+    ap.add_argument("--version", action="version", version=f"hemob {__version__}")
+    sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
+
+    def common(p):
+        p.add_argument("--terrain", required=True, help="soil, meadow, asphalt or a scenario .toml")
+        p.add_argument("--seed", type=_ranged("--seed", 0, 2**63 - 1, int), default=None,
+                       help="terrain seed (default 0, or the scenario file's)")
+        p.add_argument("--duration", type=_ranged("--duration", 0.0, 3600.0, float, True),
+                       default=30.0, help="simulated seconds (default 30)")
+        p.add_argument("--vehicle", default=None, help="vehicle description TOML (default hemob-4x4)")
+        p.add_argument("--quiet", action="store_true", help="no progress bar or result line")
+
+    s = sub.add_parser("simulate", help="one full-body run → run.mcap, summary.json")
+    s.add_argument("--driveline", required=True, choices=DRIVELINES)
+    common(s)
+    g = s.add_mutually_exclusive_group()
+    g.add_argument("--speed", type=_ranged("--speed", 0.0, 30.0, float, True), default=None,
+                   help="target theoretical speed V* in m/s (default 8)")
+    g.add_argument("--power", type=_ranged("--power", 0.0, 150e3, float, True), default=None,
+                   help="constant input power in W after the ramp (the power protocol)")
+    s.add_argument("--out", default=None, help="output folder (default runs/<driveline>-<terrain>-<seed>)")
+    s.set_defaults(func=cmd_simulate)
+    return ap
+
+
+def main(argv=None) -> int:
+    from .terrain import ScenarioError
+    try:
+        args = build_parser().parse_args(argv)
+        return args.func(args)
+    except (BadInput, ScenarioError) as e:
+        print(str(e).splitlines()[0], file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except ValueError as e:      # bad vehicle description values
+        print(f"hemob: {str(e).splitlines()[0]}", file=sys.stderr)
+        return EXIT_BAD_INPUT
+    except KeyboardInterrupt:
+        print("hemob: interrupted", file=sys.stderr)
+        return EXIT_ERROR
+    except Exception as e:  # noqa: BLE001 — exit 1 with one line; HEMOB_DEBUG=1 for the traceback
+        if os.environ.get("HEMOB_DEBUG"):
+            raise
+        print(f"hemob: error: {type(e).__name__}: {e}", file=sys.stderr)
+        return EXIT_ERROR
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,120 @@
+"""Driveline control hardware (physics.md §3): power unit, governor, ring brake.
+
+The mechanics (shafts, gear constraints) are in the MJCF; here are the parts that
+act on it each physics step: the power unit with its speed governor and the HE-PTU
+ring brake with its ring-speed servo. State lives in small objects; every method is
+called once per physics step with the step's measured speeds.
+"""
+from __future__ import annotations
+
+import math
+
+from .vehicle import Vehicle
+
+DRIVELINES = ("conventional", "non-optimized", "optimized")
+
+
+def topology_of(driveline: str) -> str:
+    return "conventional" if driveline == "conventional" else "heptu"
+
+
+def u_hept_from_speeds(omega0: float, omega_front_axle: float, u_fd: float) -> float:
+    """u_HE-PTU = (ω_0/ω_front_axle)/u_fd (physics.md §3.3)."""
+    return omega0 / (omega_front_axle * u_fd)
+
+
+def ring_speed_for(u: float, omega0: float, K: float, u_lock: float) -> float:
+    """Ring speed that gives ratio u: from ω_s + K·ω_r = (1+K)·ω_c and the front gearing,
+    u = u_lock·ω_0/(ω_0 + K·ω_r)  ⇒  ω_r = ω_0·(u_lock/u − 1)/K."""
+    return omega0 * (u_lock / u - 1.0) / K
+
+
+def kloss(x: float) -> float:
+    """Normalized eddy-current brake torque curve (Kloss form), x = ω/ω_c: 2x/(1+x²)."""
+    return 2.0 * x / (1.0 + x * x)
+
+
+class PowerUnit:
+    """Torque source at the transfer-case input, limited by |T| ≤ T_max and |T·ω_0| ≤ P_max.
+
+    Speed mode: a PI governor (conditional-integration anti-windup) tracks ω_0*.
+    Power mode: T = P*/max(|ω_0|, ω_min) within the limits. Torque mode: T given.
+    """
+
+    OMEGA_MIN = 2.0  # rad/s, power mode below this speed applies T = P*/OMEGA_MIN
+
+    def __init__(self, v: Vehicle):
+        self.p = v.power_unit
+        self.integral = 0.0
+        self.torque = 0.0
+
+    def limit(self, torque: float, omega0: float) -> float:
+        tmax = self.p.torque_max
+        if abs(omega0) > 1e-6:
+            tmax = min(tmax, self.p.power_max / abs(omega0))
+        return max(-tmax, min(tmax, torque))
+
+    def speed(self, omega0_cmd: float, omega0: float, dt: float) -> float:
+        e = omega0_cmd - omega0
+        raw = self.p.governor_kp * e + self.p.governor_ki * (self.integral + e * dt)
+        t = self.limit(raw, omega0)
+        if t == raw or (raw > t and e < 0) or (raw < t and e > 0):
+            self.integral += e * dt       # integrate only while unsaturated or unwinding
+        self.torque = self.limit(self.p.governor_kp * e + self.p.governor_ki * self.integral, omega0)
+        return self.torque
+
+    def power(self, power_cmd: float, omega0: float) -> float:
+        w = max(abs(omega0), self.OMEGA_MIN)
+        self.torque = self.limit(math.copysign(power_cmd / w, 1.0), omega0)
+        return self.torque
+
+    def set_torque(self, torque_cmd: float, omega0: float) -> float:
+        self.torque = self.limit(torque_cmd, omega0)
+        return self.torque
+
+
+class RingBrake:
+    """HE-PTU ring brake and its ring-speed servo.
+
+    The servo turns a commanded u_HE-PTU into a target ring speed (``ring_speed_for``)
+    and commands brake torque T_B ∈ [0, capacity] with a PI law; the brake can only
+    oppose the ring's rotation (it dissipates, P_brake = |T_B·ω_r| ≥ 0).
+
+    ``ideal``: the torque is exactly the command, with Coulomb-like holding at zero slip
+    (realized in MuJoCo as the ring joint's frictionloss, a constraint).
+    ``eddy``: T = capacity·f·kloss(|ω_r|/ω_c), field f ∈ [0, 1] with a first-order lag τ;
+    no holding torque at zero speed (realized as a velocity-dependent joint damping,
+    integrated implicitly).
+    """
+
+    def __init__(self, v: Vehicle):
+        self.d = v.driveline
+        self.model = self.d.brake_model
+        self.integral = 0.0
+        self.t_cmd = 0.0        # N·m, servo output (torque demand)
+        self.field = 0.0        # eddy field state
+        self.omega_target = 0.0
+
+    def update(self, u_cmd: float, omega0: float, omega_ring: float, dt: float) -> tuple[float, float]:
+        """One physics step of the servo. Returns (frictionloss, damping) to set on the ring joint."""
+        d = self.d
+        self.omega_target = ring_speed_for(u_cmd, omega0, d.K, d.u_lock)
+        direction = 1.0 if omega0 >= 0 else -1.0
+        # Positive error: the ring turns backwards faster than wanted → more brake.
+        e = (self.omega_target - omega_ring) * direction
+        raw = d.ring_servo_kp * e + d.ring_servo_ki * (self.integral + e * dt)
+        t = min(max(raw, 0.0), d.brake_capacity)
+        if t == raw or (raw > t and e < 0) or (raw < t and e > 0):
+            self.integral += e * dt
+        self.t_cmd = min(max(d.ring_servo_kp * e + d.ring_servo_ki * self.integral, 0.0),
+                         d.brake_capacity)
+        if self.model == "ideal":
+            return self.t_cmd, 0.0
+        # eddy: the field needed for t_cmd at the present speed, then its lag.
+        x = abs(omega_ring) / d.eddy_omega_c
+        avail = d.brake_capacity * kloss(x)
+        f_cmd = min(1.0, self.t_cmd / avail) if avail > 1e-9 else 1.0
+        self.field += (f_cmd - self.field) * min(1.0, dt / d.eddy_tau)
+        # T = b·ω with b = capacity·f·2/(ω_c·(1+x²)): the same curve as a damping coefficient.
+        b = d.brake_capacity * self.field * 2.0 / (d.eddy_omega_c * (1.0 + x * x))
+        return 0.0, b

@@ -1,0 +1,100 @@
+"""The run log: MCAP, JSON message encoding, JSON Schema per channel (interfaces.md).
+
+Topics /vehicle (hemob.VehicleState), /wheels (hemob.WheelStates) and /driveline
+(hemob.DrivelineState); log_time = publish_time = simulation time in ns.
+"""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from mcap.reader import make_reader
+from mcap.writer import CompressionType, Writer
+
+from . import __version__
+
+VEHICLE_FIELDS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_x", "omega0", "t_in", "p_in",
+                  "v_a", "v_a_star", "s_delta_a", "eta_vmp", "vmi")
+WHEEL_FIELDS = ("omega", "v_x", "slip", "f_x", "f_y", "r_z", "mu_px", "k", "f_r", "torque", "wmi")
+DRIVELINE_FIELDS = ("t", "driveline", "u_hept", "u_hept_cmd", "t_brake", "omega_ring", "p_brake", "m_h")
+
+_UNITS = {"t": "s", "x": "m", "y": "m", "z": "m", "roll": "rad", "pitch": "rad", "yaw": "rad",
+          "v_x": "m/s", "omega0": "rad/s", "t_in": "N·m", "p_in": "W", "v_a": "m/s",
+          "v_a_star": "m/s", "omega": "rad/s", "f_x": "N", "f_y": "N", "r_z": "N",
+          "torque": "N·m", "t_brake": "N·m", "omega_ring": "rad/s", "p_brake": "W"}
+
+
+def _num(name, nullable=False):
+    s = {"type": ["number", "null"] if nullable else "number"}
+    if name in _UNITS:
+        s["description"] = _UNITS[name]
+    return s
+
+
+def _arr(name, n=4):
+    s = {"type": "array", "items": {"type": "number"}, "minItems": n, "maxItems": n}
+    s["description"] = ("FL, FR, RL, RR" if n == 4 else "front, rear") + (
+        f"; {_UNITS[name]}" if name in _UNITS else "")
+    return s
+
+
+def _schema(title, props):
+    return {"title": title, "type": "object", "properties": props, "required": list(props)}
+
+
+SCHEMAS = {
+    "/vehicle": ("hemob.VehicleState", _schema("hemob.VehicleState",
+                                               {f: _num(f) for f in VEHICLE_FIELDS})),
+    "/wheels": ("hemob.WheelStates", _schema("hemob.WheelStates",
+                                             {"t": _num("t"), **{f: _arr(f) for f in WHEEL_FIELDS}})),
+    "/driveline": ("hemob.DrivelineState", _schema("hemob.DrivelineState", {
+        "t": _num("t"), "driveline": {"type": "string"},
+        "u_hept": _num("u_hept", True), "u_hept_cmd": _num("u_hept_cmd", True),
+        "t_brake": _num("t_brake"), "omega_ring": _num("omega_ring"),
+        "p_brake": _num("p_brake"), "m_h": _arr("m_h", 2)})),
+}
+
+
+class McapLog:
+    """Writes the three topics; always call close() (also on errors) so the file stays valid."""
+
+    def __init__(self, path: str | Path, metadata: dict[str, str] | None = None):
+        self.path = Path(path)
+        self._fh = open(self.path, "wb")
+        self._w = Writer(self._fh, compression=CompressionType.ZSTD)
+        self._w.start(profile="", library=f"hemob {__version__}")
+        self._ch = {}
+        for topic, (name, schema) in SCHEMAS.items():
+            sid = self._w.register_schema(name=name, encoding="jsonschema",
+                                          data=json.dumps(schema).encode())
+            self._ch[topic] = self._w.register_channel(topic=topic, message_encoding="json",
+                                                       schema_id=sid)
+        if metadata:
+            self._w.add_metadata("hemob.run", {k: str(v) for k, v in metadata.items()})
+        self._closed = False
+
+    def register(self, topic: str, schema_name: str, schema: dict, encoding: str = "jsonschema") -> int:
+        sid = self._w.register_schema(name=schema_name, encoding=encoding,
+                                      data=json.dumps(schema).encode())
+        self._ch[topic] = self._w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
+        return self._ch[topic]
+
+    def write(self, topic: str, t: float, msg: dict) -> None:
+        ns = int(round(t * 1e9))
+        self._w.add_message(channel_id=self._ch[topic], log_time=ns, publish_time=ns,
+                            data=json.dumps(msg, separators=(",", ":")).encode())
+
+    def close(self) -> None:
+        if not self._closed:
+            self._closed = True
+            self._w.finish()
+            self._fh.close()
+
+
+def read_log(path: str | Path, topics=None) -> dict[str, list[dict]]:
+    """Messages of each topic, decoded, in log order."""
+    out: dict[str, list[dict]] = {}
+    with open(path, "rb") as fh:
+        for _, ch, msg in make_reader(fh).iter_messages(topics=topics, log_time_order=True):
+            out.setdefault(ch.topic, []).append(json.loads(msg.data))
+    return out

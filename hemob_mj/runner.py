@@ -1,0 +1,151 @@
+"""One run end to end: build, step, log to MCAP, summarize (interfaces.md)."""
+from __future__ import annotations
+
+import json
+import math
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import mujoco
+
+from . import __version__
+from .log import McapLog
+from .sim import History, Protocol, Simulation, SimulationDiverged
+from .terrain import Terrain
+from .vehicle import Vehicle
+
+MEAN_FROM = 5.0          # s, means are taken after the start ramp
+IMMOBILE_WINDOW = 3.0    # s
+IMMOBILE_DISTANCE = 0.5  # m
+END_MARGIN = 6.0         # m, the run stops when the front axle comes this close to the course end
+
+
+@dataclass
+class RunResult:
+    summary: dict
+    history: History
+    diverged: SimulationDiverged | None = None
+    note: str = ""
+
+
+def write_rows(log: McapLog, r: dict, driveline: str) -> None:
+    t = r["t"]
+    log.write("/vehicle", t, {k: r[k] for k in ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_x",
+                                                "omega0", "t_in", "p_in", "v_a", "v_a_star",
+                                                "s_delta_a", "eta_vmp", "vmi")})
+    log.write("/wheels", t, {"t": t, **{k: r["w_" + k] for k in (
+        "omega", "v_x", "slip", "f_x", "f_y", "r_z", "mu_px", "k", "f_r", "torque", "wmi")}})
+    log.write("/driveline", t, {"t": t, "driveline": driveline, "u_hept": r["u_hept"],
+                                "u_hept_cmd": r["u_hept_cmd"], "t_brake": r["t_brake"],
+                                "omega_ring": r["omega_ring"], "p_brake": r["p_brake"],
+                                "m_h": r["m_h"]})
+
+
+def summarize(sim: Simulation, h: History, terrain_name: str, seed: int, wall: float) -> dict:
+    t = h["t"]
+    if len(t) == 0:
+        raise RuntimeError("no rows logged")
+    sel = t >= MEAN_FROM if t[-1] >= MEAN_FROM else np.ones_like(t, bool)
+
+    def tmean(key):
+        y = h[key][sel]
+        return float(np.mean(y))
+    x = h["x"]
+    wmi = h["w_wmi"][sel]
+    recent = t >= t[-1] - IMMOBILE_WINDOW
+    driving = bool(np.all(np.asarray(h.rows["driving"])[recent]))
+    advanced = float(x[-1] - x[recent][0])
+    immobile = bool(t[-1] >= IMMOBILE_WINDOW and driving and advanced < IMMOBILE_DISTANCE)
+    steps = sim.step_count
+    return {
+        "driveline": sim.driveline, "terrain": terrain_name, "seed": int(seed),
+        "duration": float(sim.data.time), "distance": float(x[-1] - x[0]),
+        "mean_v_x": tmean("v_x"), "mean_eta_vmp": tmean("eta_vmp"),
+        "min_wmi": float(np.min(wmi)), "min_vmi": float(np.min(h["vmi"][sel])),
+        "mean_vmi": tmean("vmi"), "energy_in": float(sim.energy_in),
+        "energy_brake": float(sim.energy_brake), "immobilized": immobile,
+        "wall_time": float(wall), "steps_per_second": float(steps / wall) if wall > 0 else 0.0,
+        "hemob_version": __version__,
+    }
+
+
+def _finite(x: float) -> float | None:
+    return x if math.isfinite(x) else None
+
+
+def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, duration: float,
+        out_dir: str | Path | None = None, terrain_name: str | None = None, seed: int = 0,
+        progress: bool = False, controller=None, sim: Simulation | None = None) -> RunResult:
+    """Simulate ``duration`` seconds; with ``out_dir`` write run.mcap and summary.json there.
+
+    A diverging simulation stops at the first non-finite state: the log so far is
+    closed properly (readable) and the result carries the exception.
+    """
+    sim = sim or Simulation(vehicle, terrain, driveline, protocol, controller=controller)
+    name = terrain_name or terrain.scenario.name
+    log = None
+    if out_dir is not None:
+        out = Path(out_dir)
+        out.mkdir(parents=True, exist_ok=True)
+        for stale in ("summary.json",):
+            (out / stale).unlink(missing_ok=True)
+        log = McapLog(out / "run.mcap", metadata={
+            "driveline": driveline, "terrain": name, "seed": seed, "protocol": protocol.kind,
+            "duration": duration, "vehicle": vehicle.name, "hemob_version": __version__})
+    h = History()
+    n_steps = int(round(duration / sim.dt))
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=round(duration, 3), unit="sim s", desc=f"{driveline}/{name}",
+                   file=sys.stderr, bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]")
+    diverged = None
+    note = ""
+    wall0 = time.perf_counter()
+    end_x = terrain.length - END_MARGIN - vehicle.geometry.wheelbase / 2
+    warn0 = sum(w.number for w in sim.data.warning)
+    try:
+        for i in range(n_steps):
+            sim.step()
+            if i % sim.log_steps == 0:
+                r = sim.row()
+                if not all(math.isfinite(r[k]) for k in ("x", "v_x", "eta_vmp", "vmi")):
+                    raise SimulationDiverged(r["t"], "non-finite vehicle state")
+                warn = sum(w.number for w in sim.data.warning)
+                if warn > warn0:
+                    bad = [mujoco.mjtWarning(j).name for j, w in enumerate(sim.data.warning) if w.number]
+                    raise SimulationDiverged(r["t"], f"MuJoCo warning {', '.join(bad)}")
+                h.add(r)
+                if log is not None:
+                    write_rows(log, r, driveline)
+                if bar is not None and i % (sim.log_steps * 10) == 0:
+                    bar.n = round(r["t"], 2)
+                    bar.refresh()
+                if r["x"] > end_x:
+                    note = f"the vehicle reached the end of the course at t = {r['t']:.2f} s"
+                    break
+    except SimulationDiverged as e:
+        diverged = e
+    finally:
+        if bar is not None:
+            bar.n = round(sim.data.time, 2)
+            bar.close()
+        if log is not None:
+            log.close()
+    wall = time.perf_counter() - wall0
+    summary = summarize(sim, h, name, seed, wall) if len(h.rows.get("t", [])) else {}
+    if summary and diverged is not None:
+        summary["diverged_at"] = diverged.t
+    if summary and note:
+        summary["note"] = note
+    if out_dir is not None and summary and diverged is None:
+        # Written only for a complete run, atomically: a diverged run leaves its log alone.
+        clean = {k: (_finite(v) if isinstance(v, float) else v) for k, v in summary.items()}
+        text = json.dumps(clean, indent=2, allow_nan=False)
+        tmp = Path(out_dir) / "summary.json.tmp"
+        tmp.write_text(text + "\n")
+        tmp.replace(Path(out_dir) / "summary.json")
+    return RunResult(summary, h, diverged, note)

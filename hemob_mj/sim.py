@@ -1,0 +1,411 @@
+"""The full-body simulation: MuJoCo model + tire forces + driveline control + indices.
+
+One physics step, in a fixed order (Chrono's synchronize-then-advance):
+  1. driver and controllers (every control period): ω_0* or P*, steering, u_HE-PTU cmd
+  2. power unit (governor) and ring-brake servo, from the step's shaft speeds
+  3. mj_step1 (kinematics, velocities, sensors of this state)
+  4. terrain queries under the wheels, tire forces (hemob_mj.tire), applied as xfrc
+  5. mj_step2 (actuation, constraint solve incl. gear constraints, integration)
+  6. read back the driveline torques of this state; mobility indices; log row
+"""
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import mujoco
+import numpy as np
+
+from . import indices as ix
+from .driveline import DRIVELINES, PowerUnit, RingBrake, topology_of, u_hept_from_speeds
+from .model import CORNERS, compile_scene
+from .terrain import Terrain
+from .tire import TireParams, normal_force, tire_step
+from .vehicle import G, Vehicle
+from hemob_mj.controllers.base import Command, Measurement
+from hemob_mj.controllers.fixed import FixedRatio
+from hemob_mj.controllers.lane_keeping import LaneKeeping
+
+
+class SimulationDiverged(RuntimeError):
+    def __init__(self, t: float, reason: str):
+        super().__init__(f"simulation diverged at t = {t:.3f} s: {reason}")
+        self.t = t
+        self.reason = reason
+
+
+@dataclass
+class Protocol:
+    """What the driver commands. ``speed``: ω_0* = V*(t)/r_a*^0 with V*(t) ramping from
+    rest to ``speed`` over the power unit's ramp time (or a given profile). ``power``:
+    the same ramp, then constant input power ``power``. ``torque``: T_in(t) given."""
+    kind: str = "speed"                     # speed | power | torque
+    speed: float = 8.0                      # m/s, V*
+    power: float = 0.0                      # W
+    profile: Callable[[float], float] | None = None   # V*(t) (speed) or T_in(t) (torque)
+
+    def __post_init__(self):
+        if self.kind not in ("speed", "power", "torque"):
+            raise ValueError(f"protocol: unknown kind {self.kind!r}")
+
+
+def quat_to_euler(q):
+    """(roll, pitch, yaw) of a unit quaternion w, x, y, z (ZYX convention)."""
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+@dataclass
+class History:
+    """Logged rows (every log period) as arrays; filled by Simulation.run."""
+    rows: dict = field(default_factory=dict)
+
+    def add(self, row: dict):
+        for k, v in row.items():
+            self.rows.setdefault(k, []).append(v)
+
+    def __getitem__(self, k) -> np.ndarray:
+        return np.asarray(self.rows[k], dtype=float)
+
+    def __contains__(self, k):
+        return k in self.rows
+
+
+class Simulation:
+    def __init__(self, vehicle: Vehicle, terrain: Terrain, driveline: str = "conventional",
+                 protocol: Protocol | None = None, controller=None, steering=None):
+        if driveline not in DRIVELINES and controller is None:
+            raise ValueError(f"driveline: unknown {driveline!r}")
+        self.v = vehicle
+        self.terrain = terrain
+        self.driveline = driveline
+        self.topology = topology_of(driveline)
+        self.protocol = protocol or Protocol()
+        self.dt = vehicle.sim.timestep
+        self.control_steps = vehicle.sim.steps(vehicle.sim.control_period, "control_period")
+        self.log_steps = vehicle.sim.steps(vehicle.sim.log_period, "log_period")
+        if self.topology == "heptu":
+            self.controller = controller or FixedRatio(1.0)
+        else:
+            self.controller = None
+        self.steering = steering or LaneKeeping(vehicle.geometry.wheelbase,
+                                                vehicle.steering.max_angle)
+        self.tire_params = TireParams.from_vehicle(vehicle)
+        self._build()
+        self.reset()
+
+    # ------------------------------------------------------------------ model
+    def _build(self):
+        v, T = self.v, self.terrain
+        elev, z0, zr = T.hfield()
+        hx = (T.x[-1] - T.x[0]) / 2
+        hy = (T.y[-1] - T.y[0]) / 2
+        self.model = m = compile_scene(
+            v, self.topology, nrow=T.ny, ncol=T.nx, size=(hx, hy, zr, 1.0),
+            center_x=(T.x[0] + T.x[-1]) / 2, z_offset=z0)
+        m.hfield_data[:] = elev.ravel()
+        self.data = mujoco.MjData(m)
+        name = lambda t, n: mujoco.mj_name2id(m, t, n)  # noqa: E731
+        J, B, S, A = (mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_BODY,
+                      mujoco.mjtObj.mjOBJ_SENSOR, mujoco.mjtObj.mjOBJ_ACTUATOR)
+        self.chassis_body = name(B, "chassis")
+        self._drag = 0.5 * v.aero.rho * v.aero.cda
+        self.wheel_body = np.array([name(B, f"{c}_wheel") for c in CORNERS])
+        self.spin_dof = np.array([m.jnt_dofadr[name(J, f"{c}_spin")] for c in CORNERS])
+
+        def sens(n):
+            i = name(S, n)
+            return np.arange(m.sensor_adr[i], m.sensor_adr[i] + m.sensor_dim[i])
+        self.s_pos = np.stack([sens(f"{c}_pos") for c in CORNERS])
+        self.s_vel = np.stack([sens(f"{c}_linvel") for c in CORNERS])
+        self.s_axis = np.stack([sens(f"{c}_axis") for c in CORNERS])
+        self.s_omega = np.concatenate([sens(f"{c}_omega") for c in CORNERS])
+        self.s_cpos, self.s_cquat = sens("chassis_pos"), sens("chassis_quat")
+        self.s_cvel, self.s_cang = sens("chassis_linvel"), sens("chassis_angvel")
+        self.a_steer = np.array([name(A, "FL_steer"), name(A, "FR_steer")])
+        self.a_pu = name(A, "power_unit")
+        self.dof_in = m.jnt_dofadr[name(J, "input")]
+        if self.topology == "heptu":
+            self.dof_ring = m.jnt_dofadr[name(J, "ring")]
+            self.dof_carrier = m.jnt_dofadr[name(J, "carrier")]
+            self.shaft_dofs = np.array([self.dof_in, self.dof_ring, self.dof_carrier])
+        else:
+            self.dof_ring = None
+            self.shaft_dofs = np.array([self.dof_in, m.jnt_dofadr[name(J, "prop_front")],
+                                        m.jnt_dofadr[name(J, "prop_rear")]])
+        self.shaft_inertia = m.dof_armature[self.shaft_dofs].copy()
+        self.neq = m.neq
+        self.r_w = v.rolling_radius
+        self.r_z_static = v.static_wheel_load
+        offs = np.asarray(v.tire.sample_offsets, float)
+        self._offs = offs[None, :]
+        self._nsamp = len(offs)
+        self._mid = int(np.argmin(np.abs(offs)))
+
+    def reset(self):
+        m, d, v = self.model, self.data, self.v
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        x0 = self.terrain.scenario.start_x
+        wxy = v.wheel_xy
+        hw = self.terrain.height_at(x0 + wxy[:, 0], wxy[:, 1])
+        # Sit the chassis so each tire carries about its static load on the local ground.
+        d.qpos[2] = float(np.mean(hw)) + v.chassis.cg_height
+        grade = (np.mean(hw[:2]) - np.mean(hw[2:])) / v.geometry.wheelbase
+        pitch = -math.atan(grade)
+        d.qpos[3:7] = [math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0]
+        mujoco.mj_forward(m, d)
+        self.slip = np.zeros(4)
+        self.tan_a = np.zeros(4)
+        self.power_unit = PowerUnit(v)
+        self.brake = RingBrake(v) if self.topology == "heptu" else None
+        if self.brake is not None:
+            m.dof_frictionloss[self.dof_ring] = 0.0
+            m.dof_damping[self.dof_ring] = 0.0
+        if self.controller is not None:
+            self.controller.reset()
+        self.steering.reset()
+        self.step_count = 0
+        self.u_cmd = 1.0 if self.topology == "heptu" else None
+        self.u_ref = self.u_cmd
+        self.steer_cmd = 0.0
+        self.omega0_cmd = 0.0
+        self.energy_in = 0.0
+        self.energy_brake = 0.0
+        self.energy_wheels = 0.0
+        self.warnings = 0
+        # Per-step results (state of the step just taken), arrays of 4 in wheel order.
+        z4 = np.zeros(4)
+        self.out = dict(f_x=z4.copy(), f_y=z4.copy(), r_x=z4.copy(), r_z=z4.copy(),
+                        v_x=z4.copy(), omega=z4.copy(), mu=z4.copy(), k=z4.copy(), f_r=z4.copy(),
+                        torque=z4.copy(), wheel_pos=np.zeros((4, 3)), t_brake=0.0, t_in=0.0,
+                        omega0=0.0, omega_ring=0.0, p_in=0.0, p_brake=0.0, p_shafts=0.0)
+        self._meas = None
+        self._qvel_prev = d.qvel.copy()
+
+    # ------------------------------------------------------------------ measurement
+    def chassis_state(self):
+        sd = self.data.sensordata
+        q = sd[self.s_cquat]
+        roll, pitch, yaw = quat_to_euler(q)
+        vel = sd[self.s_cvel]
+        c, s = math.cos(yaw), math.sin(yaw)
+        v_x = c * vel[0] + s * vel[1]
+        v_y = -s * vel[0] + c * vel[1]
+        return sd[self.s_cpos].copy(), (roll, pitch, yaw), v_x, v_y, float(sd[self.s_cang][2])
+
+    def u_hept(self):
+        """Measured u_HE-PTU = (ω_0/ω_front_axle)/u_fd; the planetary kinematics near standstill."""
+        if self.topology != "heptu":
+            return None
+        o = self.out
+        wfa = 0.5 * (o["omega"][0] + o["omega"][1])
+        if abs(wfa) > 0.5:
+            return u_hept_from_speeds(o["omega0"], wfa, self.v.driveline.u_fd)
+        w0 = o["omega0"]
+        d = self.v.driveline
+        den = w0 + d.K * o["omega_ring"]
+        return d.u_lock * w0 / den if abs(w0) > 0.5 and abs(den) > 1e-9 else self.u_ref
+
+    def measurement(self) -> Measurement:
+        pos, (roll, pitch, yaw), v_x, v_y, r = self.chassis_state()
+        o = self.out
+        return Measurement(
+            t=self.data.time, x=float(pos[0]), y=float(pos[1]), yaw=yaw, v_x=v_x, v_y=v_y,
+            yaw_rate=r, omega0=o["omega0"], t_in=o["t_in"], omega=o["omega"].copy(),
+            slip=self.slip.copy(), f_x=o["f_x"].copy(), r_z=o["r_z"].copy(),
+            wheel_x=o["wheel_pos"][:, 0].copy(), wheel_y=o["wheel_pos"][:, 1].copy(),
+            u_hept=self.u_hept(), omega_ring=o["omega_ring"], t_brake=o["t_brake"],
+            f_demand=float(np.sum(o["f_x"])))
+
+    def terrain_query(self, px, py):
+        _, _, _, mu, k, fr = self.terrain.sample(np.asarray(px, float), np.asarray(py, float))
+        return mu, k, fr
+
+    # ------------------------------------------------------------------ stepping
+    def _control(self):
+        t = self.data.time
+        meas = self.measurement()
+        self._meas = meas
+        cmd = self.steering.update(meas, None)
+        if cmd.steer is not None:
+            self.steer_cmd = cmd.steer
+        if self.controller is not None:
+            tq = self.terrain_query if getattr(self.controller, "uses_terrain", False) else None
+            c: Command = self.controller.update(meas, tq)
+            if c.u_hept is not None:
+                d = self.v.driveline
+                self.u_cmd = min(max(c.u_hept, d.u_lock), d.u_max)
+        # driver: ω_0* from the target theoretical speed V*, ω_0* = V*/r_a*^0
+        p = self.protocol
+        if p.kind in ("speed", "power"):
+            if p.profile is not None:
+                v_star = p.profile(t)
+            else:
+                v_star = p.speed * min(1.0, t / self.v.power_unit.ramp_time)
+            self.omega0_cmd = v_star / self._ra_star()
+
+    def _ra_star(self):
+        o = self.out
+        K_a = ix.axle_stiffness(o["mu"], o["r_z"], o["k"])
+        if not np.sum(K_a) > 0:
+            K_a = np.ones(2)
+        return float(ix.rolling_radius_star(K_a, ix.axle_radius(self.r_w), self.v.driveline.u_fd))
+
+    def _drive(self):
+        m, d, dt = self.model, self.data, self.dt
+        w0 = float(d.qvel[self.dof_in])
+        p = self.protocol
+        pu = self.power_unit
+        if p.kind == "speed" or (p.kind == "power" and d.time < self.v.power_unit.ramp_time):
+            T = pu.speed(self.omega0_cmd, w0, dt)
+            if p.kind == "power":
+                T = pu.limit(T, w0) if abs(T * w0) <= p.power else math.copysign(
+                    p.power / max(abs(w0), 1e-9), T)
+        elif p.kind == "power":
+            T = pu.power(p.power, w0)
+        else:
+            T = pu.set_torque(p.profile(d.time) if p.profile else 0.0, w0)
+        d.ctrl[self.a_pu] = T
+        d.ctrl[self.a_steer] = self.steer_cmd
+        if self.brake is not None:
+            # rate-limited reference into the ring-speed servo
+            du = self.v.driveline.u_rate_max * dt
+            self.u_ref += min(max(self.u_cmd - self.u_ref, -du), du)
+            fl, b = self.brake.update(self.u_ref, w0, float(d.qvel[self.dof_ring]), dt)
+            m.dof_frictionloss[self.dof_ring] = fl
+            m.dof_damping[self.dof_ring] = b
+
+    def _tire_forces(self):
+        d, v, T = self.data, self.v, self.terrain
+        sd = d.sensordata
+        pos = sd[self.s_pos]
+        vel = sd[self.s_vel]
+        axis = sd[self.s_axis]
+        omega = sd[self.s_omega]
+        # heading in the ground plane from the spin axis; samples along it
+        fx, fy = axis[:, 1], -axis[:, 0]
+        nrm = np.sqrt(fx * fx + fy * fy)
+        fx, fy = fx / nrm, fy / nrm
+        px = (pos[:, 0:1] + fx[:, None] * self._offs).ravel()
+        py = (pos[:, 1:2] + fy[:, None] * self._offs).ravel()
+        h, hx, hy, mu, k, fr = T.sample(px, py)
+        ns = self._nsamp
+        h = h.reshape(4, ns).mean(axis=1)
+        hx = hx.reshape(4, ns).mean(axis=1)
+        hy = hy.reshape(4, ns).mean(axis=1)
+        mid = self._mid
+        mu = mu.reshape(4, ns)[:, mid]
+        k = k.reshape(4, ns)[:, mid]
+        fr = fr.reshape(4, ns)[:, mid]
+        inv = 1.0 / np.sqrt(1.0 + hx * hx + hy * hy)
+        n = np.stack([-hx * inv, -hy * inv, inv], axis=1)
+        ex = np.cross(axis, n)
+        ex /= np.linalg.norm(ex, axis=1)[:, None]
+        ey = np.cross(n, ex)
+        dist = (pos[:, 2] - h) * inv
+        defl = v.wheel.tire_radius - dist
+        defl_rate = -np.einsum("ij,ij->i", vel, n)
+        r_z = normal_force(defl, defl_rate, v.wheel.tire_stiffness, v.wheel.tire_damping)
+        v_x = np.einsum("ij,ij->i", vel, ex)
+        v_y = np.einsum("ij,ij->i", vel, ey)
+        self.slip, self.tan_a, f_x, f_y, r_x = tire_step(
+            self.slip, self.tan_a, omega, self.r_w, v_x, v_y, r_z, mu, k, fr,
+            self.tire_params, self.dt)
+        f_ground = f_x[:, None] * ex + f_y[:, None] * ey
+        xfrc = np.empty((4, 6))
+        xfrc[:, :3] = f_ground + r_x[:, None] * ex + r_z[:, None] * n
+        xfrc[:, 3:] = np.cross(-self.r_w[:, None] * n, f_ground)
+        d.xfrc_applied[self.wheel_body] = xfrc
+        # aerodynamic drag D_a = ½·ρ·C_dA·|V|·V at the chassis CG, opposing its velocity
+        cv = sd[self.s_cvel]
+        d.xfrc_applied[self.chassis_body, :3] = -self._drag * math.sqrt(cv @ cv) * cv
+        o = self.out
+        o["f_x"], o["f_y"], o["r_x"], o["r_z"] = f_x, f_y, r_x, r_z
+        o["v_x"], o["omega"], o["mu"], o["k"], o["f_r"] = v_x, omega.copy(), mu, k, fr
+        o["wheel_pos"] = pos.copy()
+        return xfrc
+
+    def _readback(self):
+        """Driveline torques of the state just solved (valid after mj_step2)."""
+        m, d, o = self.model, self.data, self.out
+        neq = self.neq
+        # The gear equalities are the first efc rows (MuJoCo orders equality rows first).
+        J = d.efc_J[:neq * m.nv].reshape(neq, m.nv) if d.nefc >= neq else np.zeros((neq, m.nv))
+        lam = d.efc_force[:neq]
+        o["torque"] = J[:, self.spin_dof].T @ lam
+        w0 = o["omega0"] = float(self._qvel_step[self.dof_in])
+        o["t_in"] = float(d.actuator_force[self.a_pu])
+        o["p_in"] = o["t_in"] * w0
+        if self.brake is not None:
+            wr = o["omega_ring"] = float(self._qvel_step[self.dof_ring])
+            if self.brake.model == "ideal":
+                t_b = 0.0
+                for r in range(neq, d.nefc):
+                    if d.efc_type[r] == mujoco.mjtConstraint.mjCNSTR_FRICTION_DOF and \
+                            d.efc_id[r] == self.dof_ring:
+                        t_b = -float(d.efc_force[r])   # force on the ring; T_B opposes ω_r
+                        break
+                t_b_signed = t_b
+            else:
+                t_b_signed = float(m.dof_damping[self.dof_ring]) * wr
+            o["t_brake"] = abs(t_b_signed)
+            o["p_brake"] = abs(t_b_signed * wr)
+        # rate of the shafts' kinetic energy Σ J·ω·dω/dt (driveline inertial power)
+        w = self._qvel_step[self.shaft_dofs]
+        o["p_shafts"] = float(np.sum(self.shaft_inertia * w * d.qacc[self.shaft_dofs]))
+
+    def step(self):
+        m, d = self.model, self.data
+        if self.step_count % self.control_steps == 0:
+            self._control()
+        self._drive()
+        self._qvel_step = d.qvel.copy()
+        mujoco.mj_step1(m, d)
+        xfrc = self._tire_forces()
+        if not math.isfinite(float(xfrc.sum())):
+            raise SimulationDiverged(d.time, "non-finite tire force (wheel state)")
+        mujoco.mj_step2(m, d)
+        self._readback()
+        o = self.out
+        self.energy_in += o["p_in"] * self.dt
+        self.energy_brake += o["p_brake"] * self.dt
+        self.energy_wheels += float(np.dot(o["torque"], o["omega"])) * self.dt
+        self.step_count += 1
+        if not np.isfinite(d.qvel).all() or not np.isfinite(d.qpos).all():
+            raise SimulationDiverged(d.time, "non-finite MuJoCo state")
+
+    # ------------------------------------------------------------------ indices and rows
+    def indices(self) -> dict:
+        o = self.out
+        _, _, v_x, _, _ = self.chassis_state()
+        u = self.u_hept() if self.topology == "heptu" else 1.0
+        return ix.all_indices(o["f_x"], o["mu"], o["r_z"], o["k"], self.r_w, self.r_z_static,
+                              o["omega0"], v_x, u, self.v.driveline.u_fd)
+
+    def row(self) -> dict:
+        """The log row of the step just taken (state at its start time)."""
+        o = self.out
+        t = self.data.time - self.dt
+        pos, (roll, pitch, yaw), v_x, _, _ = self.chassis_state()
+        ind = self.indices()
+        u = self.u_hept()
+        return {
+            "t": t, "x": float(pos[0]), "y": float(pos[1]), "z": float(pos[2]),
+            "roll": roll, "pitch": pitch, "yaw": yaw, "v_x": v_x, "omega0": o["omega0"],
+            "t_in": o["t_in"], "p_in": o["p_in"], "v_a": float(ind["v_a"]),
+            "v_a_star": float(ind["v_a_star"]), "s_delta_a": float(ind["s_delta_a"]),
+            "eta_vmp": float(ind["eta_vmp"]), "vmi": float(ind["vmi"]),
+            "w_omega": o["omega"].tolist(), "w_v_x": o["v_x"].tolist(), "w_slip": self.slip.tolist(),
+            "w_f_x": o["f_x"].tolist(), "w_f_y": o["f_y"].tolist(), "w_r_z": o["r_z"].tolist(),
+            "w_mu_px": o["mu"].tolist(), "w_k": o["k"].tolist(), "w_f_r": o["f_r"].tolist(),
+            "w_torque": o["torque"].tolist(), "w_wmi": ind["wmi"].tolist(),
+            "u_hept": u, "u_hept_cmd": self.u_cmd, "t_brake": o["t_brake"],
+            "omega_ring": o["omega_ring"], "p_brake": o["p_brake"], "m_h": ind["m_h"].tolist(),
+            "omega0_cmd": self.omega0_cmd, "steer": self.steer_cmd, "p_shafts": o["p_shafts"],
+            "driving": self.omega0_cmd > 0.05 or (self.protocol.kind == "power" and self.protocol.power > 0),
+        }

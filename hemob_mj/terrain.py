@@ -1,0 +1,265 @@
+"""Terrain: a heightfield plus co-registered μ_px, k and f_r maps (physics.md §5).
+
+The terrain answers queries (height, slope, μ_px, k, f_r at points) and knows
+nothing of tires. Two tracks (left y = +track/2, right y = −track/2) carry
+independently drawn profiles along x; between and beyond them the maps blend
+smoothly to the track values. Everything is drawn from one seed.
+"""
+from __future__ import annotations
+
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Literal
+
+import numpy as np
+from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+PRESET_NAMES = ("soil", "meadow", "asphalt")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """Statistics of one terrain class (physics.md §5 table)."""
+    mu_mean: float
+    mu_sigma: float
+    mu_corr_length: float     # m
+    drops_per_100m: float
+    drop_depth: float         # added to μ_px inside a drop patch
+    drop_length: tuple[float, float]  # m, uniform range
+    k: float
+    f_r: float
+    height_rms: float         # m
+    height_corr_length: float  # m
+
+
+PRESETS: dict[str, Preset] = {
+    "soil": Preset(0.55, 0.07, 4.0, 6.0, -0.30, (0.5, 3.0), 7.5, 0.12, 0.03, 1.5),
+    "meadow": Preset(0.65, 0.05, 6.0, 3.0, -0.20, (0.5, 3.0), 10.0, 0.06, 0.02, 2.0),
+    "asphalt": Preset(0.85, 0.03, 10.0, 1.0, -0.10, (0.5, 2.0), 20.0, 0.015, 0.003, 3.0),
+}
+
+MU_CLIP = (0.05, 1.2)
+DROP_F_R_GAIN = 0.30          # drops in μ come with +30 % f_r
+F_R_MU_SENSITIVITY = 0.5      # f_r·(1 − 0.5·(μ_smooth − μ̄)/μ̄): softer where grip is lower
+TRACK_HALF_WIDTH = 0.30       # m, each track ≈ 0.6 m wide
+
+
+# ---------------------------------------------------------------- scenario file
+class Segment(BaseModel):
+    model_config = ConfigDict(extra="forbid", strict=True)
+    track: Literal["left", "right", "both"] = "both"
+    x0: float
+    x1: float
+    mu_px: float | None = Field(default=None, gt=0.0, le=2.0)
+    k: float | None = Field(default=None, gt=0.0)
+    f_r: float | None = Field(default=None, ge=0.0, le=0.5)
+
+    @model_validator(mode="after")
+    def _order(self):
+        if self.x1 <= self.x0:
+            raise ValueError(f"x1 must be greater than x0 (got x0={self.x0}, x1={self.x1})")
+        return self
+
+
+class Scenario(BaseModel):
+    """The scenario TOML of interfaces.md; also how presets are described."""
+    model_config = ConfigDict(extra="forbid", strict=True)
+    name: str = Field(min_length=1)
+    base: Literal["soil", "meadow", "asphalt"] = "soil"
+    length: float = Field(default=300.0, ge=20.0, le=20000.0)
+    width: float = Field(default=12.0, ge=4.0, le=200.0)
+    resolution: float = Field(default=0.1, ge=0.02, le=1.0)
+    grade: float = Field(default=0.0, ge=-0.6, le=0.6)
+    roughness: bool = True
+    variation: bool = True
+    start_x: float = Field(default=5.0, ge=3.0)
+    seed: int = Field(default=0, ge=0, lt=2**63)
+    segment: list[Segment] = Field(default_factory=list)
+
+    @model_validator(mode="after")
+    def _fits(self):
+        if self.start_x > self.length - 10.0:
+            raise ValueError(f"start_x must leave 10 m of course (length {self.length} m)")
+        cells = (self.length / self.resolution) * (self.width / self.resolution)
+        if cells > 4e7:
+            raise ValueError(f"length × width / resolution² = {cells:.3g} cells, limit 4e7")
+        return self
+
+
+class ScenarioError(ValueError):
+    """Bad scenario input; the message names the field (CLI: exit 2)."""
+
+
+def _first_error(e: ValidationError, prefix: str = "") -> str:
+    err = e.errors()[0]
+    loc = ""
+    for part in err["loc"]:
+        loc += f"[{part}]" if isinstance(part, int) else (f".{part}" if loc else str(part))
+    msg = err["msg"].removeprefix("Value error, ")
+    if err["type"] == "extra_forbidden":
+        msg = "unknown key"
+    return f"{prefix}{loc or 'scenario'}: {msg}"
+
+
+def scenario_from_dict(data: dict, where: str = "") -> Scenario:
+    try:
+        return Scenario.model_validate(data)
+    except ValidationError as e:
+        raise ScenarioError(_first_error(e, where)) from None
+
+
+def load_scenario(path: str | Path) -> Scenario:
+    p = Path(path)
+    try:
+        with open(p, "rb") as fh:
+            raw = tomllib.load(fh)
+    except OSError as e:
+        raise ScenarioError(f"terrain: cannot read scenario file {p}: {e.strerror}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"terrain: {p.name} is not valid TOML: {e}") from None
+    return scenario_from_dict(raw, f"{p.name}: ")
+
+
+def preset_scenario(name: str, seed: int = 0, length: float = 300.0) -> Scenario:
+    return Scenario(name=name, base=name, seed=seed, length=length)
+
+
+# ---------------------------------------------------------------- random profiles
+def ou_profile(rng: np.random.Generator, n: int, dx: float, sigma: float,
+               corr_length: float) -> np.ndarray:
+    """Stationary Ornstein–Uhlenbeck process sampled every dx (exact discretization)."""
+    a = np.exp(-dx / corr_length)
+    xi = rng.standard_normal(n)
+    xi[1:] *= np.sqrt(1.0 - a * a)
+    from scipy.signal import lfilter  # lazy: scipy.signal takes ~0.5 s to import
+
+    # x[i] = a·x[i-1] + sqrt(1 − a²)·ξ[i], x[0] = ξ[0]: a linear recurrence (IIR filter).
+    return sigma * lfilter([1.0], [1.0, -a], xi)
+
+
+def drop_mask(rng: np.random.Generator, x: np.ndarray, per_100m: float,
+              length_range: tuple[float, float]) -> np.ndarray:
+    """Poisson process of patches: 1.0 inside a patch, 0.0 elsewhere."""
+    span = x[-1] - x[0]
+    n = rng.poisson(per_100m * span / 100.0)
+    starts = rng.uniform(x[0], x[-1], n)
+    lengths = rng.uniform(*length_range, n)
+    m = np.zeros_like(x)
+    for s, ln in zip(starts, lengths):
+        m[(x >= s) & (x < s + ln)] = 1.0
+    return m
+
+
+def smoothstep(t):
+    t = np.clip(t, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+# ---------------------------------------------------------------- terrain
+class Terrain:
+    """Grid maps over x ∈ [0, length], y ∈ [−width/2, width/2].
+
+    Arrays are (ny, nx): row j is y_j, column i is x_i (the MuJoCo hfield layout).
+    """
+
+    def __init__(self, scenario: Scenario, track: float = 1.8):
+        self.scenario = sc = scenario
+        self.preset = pr = PRESETS[sc.base]
+        self.track = track
+        res = sc.resolution
+        self.nx = int(round(sc.length / res)) + 1
+        self.ny = int(round(sc.width / res)) + 1
+        self.x = np.linspace(0.0, sc.length, self.nx)
+        self.y = np.linspace(-sc.width / 2, sc.width / 2, self.ny)
+        self.dx = self.x[1] - self.x[0]
+        self.dy = self.y[1] - self.y[0]
+        # Independent streams per track and quantity, so changing one never shifts another.
+        ss = np.random.SeedSequence(sc.seed).spawn(6)
+        streams = [np.random.default_rng(s) for s in ss]
+
+        tracks = {}
+        for t, side in enumerate(("left", "right")):
+            r_mu, r_drop, r_h = streams[3 * t: 3 * t + 3]
+            if sc.variation:
+                mu_s = pr.mu_mean + ou_profile(r_mu, self.nx, self.dx, pr.mu_sigma,
+                                               pr.mu_corr_length)
+                drops = drop_mask(r_drop, self.x, pr.drops_per_100m, pr.drop_length)
+            else:
+                mu_s = np.full(self.nx, pr.mu_mean)
+                drops = np.zeros(self.nx)
+            mu = np.clip(mu_s + pr.drop_depth * drops, *MU_CLIP)
+            fr = pr.f_r * (1.0 - F_R_MU_SENSITIVITY * (np.clip(mu_s, *MU_CLIP) - pr.mu_mean)
+                           / pr.mu_mean) * (1.0 + DROP_F_R_GAIN * drops)
+            k = np.full(self.nx, pr.k)
+            h = (ou_profile(r_h, self.nx, self.dx, pr.height_rms, pr.height_corr_length)
+                 if sc.roughness else np.zeros(self.nx))
+            tracks[side] = {"mu": mu, "k": k, "fr": fr, "h": h, "drops": drops}
+
+        for seg in sc.segment:
+            sel = (self.x >= seg.x0) & (self.x < seg.x1)
+            for side in (("left", "right") if seg.track == "both" else (seg.track,)):
+                for key, val in (("mu", seg.mu_px), ("k", seg.k), ("fr", seg.f_r)):
+                    if val is not None:
+                        tracks[side][key][sel] = val
+        self.tracks = tracks
+
+        # Lateral blend: pure left track for y ≥ track/2 − half width, pure right for
+        # y ≤ −(track/2 − half width), smoothstep in between.
+        inner = track / 2 - TRACK_HALF_WIDTH
+        w_left = smoothstep((self.y + inner) / (2 * inner))[:, None]   # (ny, 1)
+
+        def blend(key):
+            return w_left * tracks["left"][key][None, :] + (1 - w_left) * tracks["right"][key][None, :]
+
+        self.mu = blend("mu")
+        self.k = blend("k")
+        self.fr = blend("fr")
+        self.height = blend("h") + sc.grade * self.x[None, :]
+        # One stacked array for a single gather per query: h, μ, k, f_r.
+        self._maps = np.stack([self.height, self.mu, self.k, self.fr]).reshape(4, -1)
+
+    # ------------------------------------------------------------ queries
+    @property
+    def length(self) -> float:
+        return self.scenario.length
+
+    def sample(self, px: np.ndarray, py: np.ndarray):
+        """Bilinear values at points: returns (h, dh/dx, dh/dy, μ_px, k, f_r), each like px.
+
+        Points outside the grid take the edge values.
+        """
+        fx = np.clip((px - self.x[0]) / self.dx, 0.0, self.nx - 1.000001)
+        fy = np.clip((py - self.y[0]) / self.dy, 0.0, self.ny - 1.000001)
+        i = fx.astype(np.intp)
+        j = fy.astype(np.intp)
+        tx = fx - i
+        ty = fy - j
+        base = j * self.nx + i
+        m = self._maps
+        v00 = m[:, base]
+        v10 = m[:, base + 1]
+        v01 = m[:, base + self.nx]
+        v11 = m[:, base + self.nx + 1]
+        a = v00 + (v10 - v00) * tx
+        b = v01 + (v11 - v01) * tx
+        val = a + (b - a) * ty
+        h = val[0]
+        dhdx = ((v10[0] - v00[0]) * (1 - ty) + (v11[0] - v01[0]) * ty) / self.dx
+        dhdy = (b[0] - a[0]) / self.dy
+        return h, dhdx, dhdy, val[1], val[2], val[3]
+
+    def height_at(self, px, py):
+        return self.sample(np.atleast_1d(np.asarray(px, float)),
+                           np.atleast_1d(np.asarray(py, float)))[0]
+
+    def track_profile(self, side: str, key: str = "mu") -> tuple[np.ndarray, np.ndarray]:
+        """(x, values) of one track's profile along x (key: mu, k, fr, h)."""
+        return self.x, self.tracks[side][key]
+
+    def hfield(self) -> tuple[np.ndarray, float, float]:
+        """(normalized elevation rows in [0, 1], z offset, z range) for a MuJoCo hfield."""
+        h = self.height
+        lo, hi = float(h.min()), float(h.max())
+        rng = max(hi - lo, 1e-3)
+        return ((h - lo) / rng).astype(np.float32), lo, rng
