@@ -150,7 +150,8 @@ def driveline_xml(v: Vehicle, topology: str) -> str:
     bodies = "\n".join(
         f'      <body name="{n}_shaft" pos="{_v(i * 0.5, 0, 0)}">\n'
         f'        <joint name="{n}" class="shaft" armature="{_f(J)}"'
-        + (f' solreffriction="{solref}"' if n == "ring" else "") + '/>\n'
+        + (f' solreffriction="{solref}" solimpfriction="{_v(*d.brake_solimp)}"'
+           if n == "ring" else "") + '/>\n'
         f'        <inertial pos="0 0 0" mass="0.01" diaginertia="1e-6 1e-6 1e-6"/>\n'
         f'      </body>' for i, (n, J) in enumerate(shafts))
     tendons = "\n".join(

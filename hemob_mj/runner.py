@@ -106,7 +106,11 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     note = ""
     wall0 = time.perf_counter()
     end_x = terrain.length - END_MARGIN - vehicle.geometry.wheelbase / 2
-    warn0 = sum(w.number for w in sim.data.warning)
+    warn0 = int(sim.data.warning.number.sum())
+    # MuJoCo's own warnings are detected from data.warning and reported with the time;
+    # silence its default print to stderr while this run steps.
+    prev_handler = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lambda msg: None)
     try:
         for i in range(n_steps):
             sim.step()
@@ -114,8 +118,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
                 r = sim.row()
                 if not all(math.isfinite(r[k]) for k in ("x", "v_x", "eta_vmp", "vmi")):
                     raise SimulationDiverged(r["t"], "non-finite vehicle state")
-                warn = sum(w.number for w in sim.data.warning)
-                if warn > warn0:
+                if sim.data.warning.number.sum() > warn0:
                     bad = [mujoco.mjtWarning(j).name for j, w in enumerate(sim.data.warning) if w.number]
                     raise SimulationDiverged(r["t"], f"MuJoCo warning {', '.join(bad)}")
                 h.add(r)
@@ -130,6 +133,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     except SimulationDiverged as e:
         diverged = e
     finally:
+        mujoco.set_mju_user_warning(prev_handler)
         if bar is not None:
             bar.n = round(sim.data.time, 2)
             bar.close()

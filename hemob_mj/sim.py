@@ -146,6 +146,7 @@ class Simulation:
         self._offs = offs[None, :]
         self._nsamp = len(offs)
         self._mid = int(np.argmin(np.abs(offs)))
+        self._xfrc = np.zeros((4, 6))
 
     def reset(self):
         m, d, v = self.model, self.data, self.v
@@ -281,53 +282,61 @@ class Simulation:
             m.dof_damping[self.dof_ring] = b
 
     def _tire_forces(self):
-        d, v, T = self.data, self.v, self.terrain
+        d, v = self.data, self.v
         sd = d.sensordata
         pos = sd[self.s_pos]
         vel = sd[self.s_vel]
         axis = sd[self.s_axis]
         omega = sd[self.s_omega]
-        # heading in the ground plane from the spin axis; samples along it
-        fx, fy = axis[:, 1], -axis[:, 0]
-        nrm = np.sqrt(fx * fx + fy * fy)
-        fx, fy = fx / nrm, fy / nrm
-        px = (pos[:, 0:1] + fx[:, None] * self._offs).ravel()
-        py = (pos[:, 1:2] + fy[:, None] * self._offs).ravel()
-        h, hx, hy, mu, k, fr = T.sample(px, py)
-        ns = self._nsamp
-        h = h.reshape(4, ns).mean(axis=1)
-        hx = hx.reshape(4, ns).mean(axis=1)
-        hy = hy.reshape(4, ns).mean(axis=1)
-        mid = self._mid
-        mu = mu.reshape(4, ns)[:, mid]
-        k = k.reshape(4, ns)[:, mid]
-        fr = fr.reshape(4, ns)[:, mid]
+        ax, ay, az = axis[:, 0], axis[:, 1], axis[:, 2]
+        # heading in the ground plane from the spin axis; height samples along it
+        nrm = 1.0 / np.sqrt(ax * ax + ay * ay)
+        px = (pos[:, 0:1] + (ay * nrm)[:, None] * self._offs).ravel()
+        py = (pos[:, 1:2] - (ax * nrm)[:, None] * self._offs).ravel()
+        sm = self.terrain.sample_stacked(px, py).reshape(6, 4, self._nsamp)
+        h, hx, hy = sm[:3].mean(axis=2)
+        mu, k, fr = sm[3:, :, self._mid]
         inv = 1.0 / np.sqrt(1.0 + hx * hx + hy * hy)
-        n = np.stack([-hx * inv, -hy * inv, inv], axis=1)
-        ex = np.cross(axis, n)
-        ex /= np.linalg.norm(ex, axis=1)[:, None]
-        ey = np.cross(n, ex)
-        dist = (pos[:, 2] - h) * inv
-        defl = v.wheel.tire_radius - dist
-        defl_rate = -np.einsum("ij,ij->i", vel, n)
+        nx_, ny_, nz_ = -hx * inv, -hy * inv, inv
+        # e_x = axis × n (normalized), e_y = n × e_x
+        ex0 = ay * nz_ - az * ny_
+        ex1 = az * nx_ - ax * nz_
+        ex2 = ax * ny_ - ay * nx_
+        inv_e = 1.0 / np.sqrt(ex0 * ex0 + ex1 * ex1 + ex2 * ex2)
+        ex0, ex1, ex2 = ex0 * inv_e, ex1 * inv_e, ex2 * inv_e
+        ey0 = ny_ * ex2 - nz_ * ex1
+        ey1 = nz_ * ex0 - nx_ * ex2
+        ey2 = nx_ * ex1 - ny_ * ex0
+        vx_, vy_, vz_ = vel[:, 0], vel[:, 1], vel[:, 2]
+        defl = v.wheel.tire_radius - (pos[:, 2] - h) * inv
+        defl_rate = -(vx_ * nx_ + vy_ * ny_ + vz_ * nz_)
         r_z = normal_force(defl, defl_rate, v.wheel.tire_stiffness, v.wheel.tire_damping)
-        v_x = np.einsum("ij,ij->i", vel, ex)
-        v_y = np.einsum("ij,ij->i", vel, ey)
+        v_x = vx_ * ex0 + vy_ * ex1 + vz_ * ex2
+        v_y = vx_ * ey0 + vy_ * ey1 + vz_ * ey2
         self.slip, self.tan_a, f_x, f_y, r_x = tire_step(
             self.slip, self.tan_a, omega, self.r_w, v_x, v_y, r_z, mu, k, fr,
             self.tire_params, self.dt)
-        f_ground = f_x[:, None] * ex + f_y[:, None] * ey
-        xfrc = np.empty((4, 6))
-        xfrc[:, :3] = f_ground + r_x[:, None] * ex + r_z[:, None] * n
-        xfrc[:, 3:] = np.cross(-self.r_w[:, None] * n, f_ground)
+        # ground force F_x·e_x + F_y·e_y at r_w^0 below the centre along −n; R_x, R_z at the centre
+        g0 = f_x * ex0 + f_y * ey0
+        g1 = f_x * ex1 + f_y * ey1
+        g2 = f_x * ex2 + f_y * ey2
+        xfrc = self._xfrc
+        fxr = r_x
+        xfrc[:, 0] = g0 + fxr * ex0 + r_z * nx_
+        xfrc[:, 1] = g1 + fxr * ex1 + r_z * ny_
+        xfrc[:, 2] = g2 + fxr * ex2 + r_z * nz_
+        rn = -self.r_w
+        xfrc[:, 3] = rn * (ny_ * g2 - nz_ * g1)
+        xfrc[:, 4] = rn * (nz_ * g0 - nx_ * g2)
+        xfrc[:, 5] = rn * (nx_ * g1 - ny_ * g0)
         d.xfrc_applied[self.wheel_body] = xfrc
         # aerodynamic drag D_a = ½·ρ·C_dA·|V|·V at the chassis CG, opposing its velocity
         cv = sd[self.s_cvel]
         d.xfrc_applied[self.chassis_body, :3] = -self._drag * math.sqrt(cv @ cv) * cv
         o = self.out
         o["f_x"], o["f_y"], o["r_x"], o["r_z"] = f_x, f_y, r_x, r_z
-        o["v_x"], o["omega"], o["mu"], o["k"], o["f_r"] = v_x, omega.copy(), mu, k, fr
-        o["wheel_pos"] = pos.copy()
+        o["v_x"], o["omega"], o["mu"], o["k"], o["f_r"] = v_x, omega, mu, k, fr
+        o["wheel_pos"] = pos
         return xfrc
 
     def _readback(self):
@@ -369,7 +378,10 @@ class Simulation:
         xfrc = self._tire_forces()
         if not math.isfinite(float(xfrc.sum())):
             raise SimulationDiverged(d.time, "non-finite tire force (wheel state)")
+        t_before = d.time
         mujoco.mj_step2(m, d)
+        if d.time < t_before:   # MuJoCo resets the data on a bad (NaN/huge) acceleration
+            raise SimulationDiverged(t_before, "MuJoCo found a NaN or huge acceleration (mjWARN_BADQACC)")
         self._readback()
         o = self.out
         self.energy_in += o["p_in"] * self.dt

@@ -229,6 +229,10 @@ class Terrain:
 
         Points outside the grid take the edge values.
         """
+        return tuple(self.sample_stacked(px, py))
+
+    def sample_stacked(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        """As :meth:`sample`, stacked in one (6, N) array (the per-step fast path)."""
         fx = np.clip((px - self.x[0]) / self.dx, 0.0, self.nx - 1.000001)
         fy = np.clip((py - self.y[0]) / self.dy, 0.0, self.ny - 1.000001)
         i = fx.astype(np.intp)
@@ -243,11 +247,12 @@ class Terrain:
         v11 = m[:, base + self.nx + 1]
         a = v00 + (v10 - v00) * tx
         b = v01 + (v11 - v01) * tx
-        val = a + (b - a) * ty
-        h = val[0]
-        dhdx = ((v10[0] - v00[0]) * (1 - ty) + (v11[0] - v01[0]) * ty) / self.dx
-        dhdy = (b[0] - a[0]) / self.dy
-        return h, dhdx, dhdy, val[1], val[2], val[3]
+        out = np.empty((6, px.shape[0]))
+        out[0] = a[0] + (b[0] - a[0]) * ty
+        out[1] = ((v10[0] - v00[0]) * (1 - ty) + (v11[0] - v01[0]) * ty) / self.dx
+        out[2] = (b[0] - a[0]) / self.dy
+        out[3:] = a[1:] + (b[1:] - a[1:]) * ty
+        return out
 
     def height_at(self, px, py):
         return self.sample(np.atleast_1d(np.asarray(px, float)),

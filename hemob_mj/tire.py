@@ -5,9 +5,11 @@ forms and replaced by a compiled twin. Arrays are in wheel order FL, FR, RL, RR.
 
 Longitudinal: the slip s (the paper's s_δ, driving-positive) is a relaxed state,
 
-    σ·ds/dt + (max(|V_t|, |V_x|) + v_ε)·s = V_t − V_x,    V_t = ω·r_w^0,
+    σ·ds/dt + V_ε·s = V_t − V_x,    V_t = ω·r_w^0,   V_ε = sqrt(max(|V_t|, |V_x|)² + v_ε²),
 
-whose steady state is s = (V_t − V_x)/max(|V_t|, |V_x|) (to v_ε/V). It is advanced
+whose steady state is s = (V_t − V_x)/max(|V_t|, |V_x|) to a relative error
+(v_ε/V)²/2 (5e-5 at 1 m/s; physics.md writes max(...) + v_ε, whose error v_ε/V
+would exceed its own 1e-3 bound at large slip near 1 m/s). It is advanced
 with an implicit Euler step, so it stays stable where the unrelaxed slip would be
 stiff (near standstill). The force is Eq. 15 made odd,
 
@@ -20,7 +22,7 @@ Dynamics, §7.2) adds such low-speed damping for the same reason. D is chosen so
 the wheel–slip mode has damping ratio ζ at standstill: D = 2ζ·sqrt(C·σ·J)/r.
 |F_x| never exceeds μ_px·R_z.
 
-Lateral: the same relaxed form for tan α, F_y = −μ_py·R_z·sign(α)(1 − exp(−k_α|α|)),
+Lateral: the same relaxed form for tan α (steady state V_y/|V_x|), F_y = −μ_py·R_z·sign(α)(1 − exp(−k_α|α|)),
 μ_py = μ_px, with damping on the corner mass; if |F| > μ_px·R_z, F_y alone is scaled.
 
 Rolling resistance R_x = f_r·R_z opposes the wheel's travel (regularized below
@@ -84,14 +86,15 @@ def tire_step(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r, p: TireParams, dt
     v_t = omega * r_w
     # --- longitudinal relaxed slip, implicit Euler
     g = dt / p.sigma
-    s_new = (s + g * (v_t - v_x)) / (1.0 + g * (np.maximum(np.abs(v_t), np.abs(v_x)) + p.v_eps))
+    v_ref = np.hypot(np.maximum(np.abs(v_t), np.abs(v_x)), p.v_eps)
+    s_new = (s + g * (v_t - v_x)) / (1.0 + g * v_ref)
     f_peak = mu * r_z
     c_x = f_peak * k * np.exp(-k * np.abs(s_new))               # ∂F_x/∂s
     d_x = 2.0 * p.zeta * np.sqrt(c_x * p.sigma * p.spin_inertia) / r_w
     f_x = traction(s_new, mu, r_z, k) + d_x * (s_new - s) / dt
     f_x = np.clip(f_x, -f_peak, f_peak)
     # --- lateral relaxed slip angle (tan α), implicit Euler
-    a_new = (tan_a + g * v_y) / (1.0 + g * (np.abs(v_x) + p.v_eps))
+    a_new = (tan_a + g * v_y) / (1.0 + g * np.hypot(v_x, p.v_eps))
     alpha = np.arctan(a_new)
     c_y = f_peak * p.k_alpha * np.exp(-p.k_alpha * np.abs(alpha))
     d_y = 2.0 * p.zeta * np.sqrt(c_y * p.sigma * p.corner_mass)

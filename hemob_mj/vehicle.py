@@ -88,6 +88,7 @@ class Driveline:
     sun_inertia: float
     gear_solref: tuple[float, float]
     gear_solimp: tuple[float, float, float, float, float]
+    brake_solimp: tuple[float, float, float, float, float]
 
     @property
     def g_f(self) -> float:

@@ -18,7 +18,7 @@
         <inertial pos="0 0 0" mass="0.01" diaginertia="1e-6 1e-6 1e-6"/>
       </body>
       <body name="ring_shaft" pos="0.5 0 0">
-        <joint name="ring" class="shaft" armature="0.02" solreffriction="0.002 1"/>
+        <joint name="ring" class="shaft" armature="0.02" solreffriction="0.002 1" solimpfriction="0.9999 0.9999 0.001 0.5 2"/>
         <inertial pos="0 0 0" mass="0.01" diaginertia="1e-6 1e-6 1e-6"/>
       </body>
       <body name="carrier_shaft" pos="1 0 0">

@@ -1,0 +1,51 @@
+"""Shared, cached simulation runs: each scenario is simulated once per test session."""
+from __future__ import annotations
+
+import functools
+import json
+
+import numpy as np
+import pytest
+
+from hemob_mj.runner import run
+from hemob_mj.sim import Protocol, Simulation
+from hemob_mj.terrain import Terrain, scenario_from_dict
+from hemob_mj.vehicle import load_vehicle, replace
+
+
+def flat(base="soil", **kw):
+    d = {"name": f"flat-{base}", "base": base, "roughness": False, "variation": False,
+         "length": 200.0}
+    d.update(kw)
+    return d
+
+
+@functools.lru_cache(maxsize=None)
+def _cached(driveline, scenario_json, duration, speed, vehicle_json, u):
+    sc = scenario_from_dict(json.loads(scenario_json))
+    v = load_vehicle()
+    changes = json.loads(vehicle_json)
+    if changes:
+        v = replace(v, **changes)
+    T = Terrain(sc, track=v.geometry.track)
+    from hemob_mj.controllers.fixed import FixedRatio
+    ctrl = FixedRatio(u) if driveline != "conventional" else None
+    sim = Simulation(v, T, driveline, Protocol("speed", speed), controller=ctrl)
+    res = run(v, T, driveline, Protocol("speed", speed), duration, sim=sim)
+    assert res.diverged is None, res.diverged
+    return sim, res
+
+
+def simulate(driveline, scenario: dict, duration=10.0, speed=8.0, vehicle=None, u=1.0):
+    return _cached(driveline, json.dumps(scenario, sort_keys=True), duration, speed,
+                   json.dumps(vehicle or {}, sort_keys=True), u)
+
+
+def window(h, t0, t1=None):
+    t = h["t"]
+    return (t >= t0) & (t <= (t1 if t1 is not None else t[-1]))
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)

@@ -1,0 +1,54 @@
+"""The MJCF: generated files are current; the menagerie model test; MuJoCo warnings."""
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+
+from hemob_mj.model import TOPOLOGIES, assets, scene_xml
+from hemob_mj.sim import Protocol, Simulation
+from hemob_mj.terrain import Terrain, preset_scenario
+from hemob_mj.vehicle import load_vehicle
+
+MODELS = Path(__file__).resolve().parents[1] / "models"
+
+
+def test_committed_mjcf_is_generated_from_the_description():
+    v = load_vehicle()
+    files = dict(assets(v))
+    for t in TOPOLOGIES:
+        files[f"scene_{t}.xml"] = scene_xml(v, t).encode()
+    for name, data in files.items():
+        assert (MODELS / name).read_bytes() == data, f"models/{name} is stale: run " \
+            "python -m hemob_mj.model --write models"
+
+
+@pytest.mark.parametrize("topology", TOPOLOGIES)
+def test_scene_steps_5s_under_random_commands_without_warnings(topology):
+    m = mujoco.MjModel.from_xml_path(str(MODELS / f"scene_{topology}.xml"))
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    rng = np.random.default_rng(0)
+    lo, hi = m.actuator_ctrlrange[:, 0], m.actuator_ctrlrange[:, 1]
+    for i in range(int(5.0 / m.opt.timestep)):
+        if i % 100 == 0:
+            d.ctrl[:] = rng.uniform(lo, hi)
+        mujoco.mj_step(m, d)
+    assert np.all(d.warning.number == 0), d.warning.number
+    assert np.isfinite(d.qpos).all()
+
+
+@pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
+def test_full_model_random_torque_and_steering(driveline):
+    """The full simulator (tire forces included) under seeded random T_in and u commands."""
+    v = load_vehicle()
+    rng = np.random.default_rng(1)
+    knots = rng.uniform(-1500, 2000, 11)
+    sim = Simulation(v, Terrain(preset_scenario("soil", seed=2)), driveline,
+                     Protocol("torque", profile=lambda t: float(np.interp(t, np.arange(11) * 0.5, knots))))
+    for i in range(5000):
+        if driveline != "conventional" and i % 200 == 0:
+            sim.u_cmd = float(rng.uniform(v.driveline.u_lock, v.driveline.u_max))
+        sim.step()
+    assert np.all(sim.data.warning.number == 0)
+    assert np.isfinite(sim.data.qvel).all()
