@@ -131,7 +131,7 @@ def main(argv=None) -> int:
     except KeyboardInterrupt:
         print("hemob: interrupted", file=sys.stderr)
         return EXIT_ERROR
-    except Exception as e:  # noqa: BLE001 — exit 1 with one line; HEMOB_DEBUG=1 for the traceback
+    except Exception as e:
         if os.environ.get("HEMOB_DEBUG"):
             raise
         print(f"hemob: error: {type(e).__name__}: {e}", file=sys.stderr)

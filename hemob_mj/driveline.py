@@ -7,8 +7,6 @@ called once per physics step with the step's measured speeds.
 """
 from __future__ import annotations
 
-import math
-
 from .vehicle import Vehicle
 
 DRIVELINES = ("conventional", "non-optimized", "optimized")
@@ -65,7 +63,14 @@ class PowerUnit:
 
     def power(self, power_cmd: float, omega0: float) -> float:
         w = max(abs(omega0), self.OMEGA_MIN)
-        self.torque = self.limit(math.copysign(power_cmd / w, 1.0), omega0)
+        self.torque = self.limit(power_cmd / w, omega0)
+        return self.torque
+
+    def speed_within_power(self, omega0_cmd: float, omega0: float, dt: float, power: float) -> float:
+        """The governor, additionally limited to |T·ω_0| ≤ power (the power protocol's ramp)."""
+        t = self.speed(omega0_cmd, omega0, dt)
+        cap = power / max(abs(omega0), self.OMEGA_MIN)
+        self.torque = max(-cap, min(cap, t))
         return self.torque
 
     def set_torque(self, torque_cmd: float, omega0: float) -> float:

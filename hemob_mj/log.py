@@ -60,7 +60,7 @@ class McapLog:
 
     def __init__(self, path: str | Path, metadata: dict[str, str] | None = None):
         self.path = Path(path)
-        self._fh = open(self.path, "wb")
+        self._fh = open(self.path, "wb")  # noqa: SIM115 — held open for the whole run, closed in close()
         self._w = Writer(self._fh, compression=CompressionType.ZSTD)
         self._w.start(profile="", library=f"hemob {__version__}")
         self._ch = {}
@@ -80,7 +80,7 @@ class McapLog:
         return self._ch[topic]
 
     def write(self, topic: str, t: float, msg: dict) -> None:
-        ns = int(round(t * 1e9))
+        ns = round(t * 1e9)
         self._w.add_message(channel_id=self._ch[topic], log_time=ns, publish_time=ns,
                             data=json.dumps(msg, separators=(",", ":")).encode())
 

@@ -16,7 +16,6 @@ import argparse
 from pathlib import Path
 
 import mujoco
-import numpy as np
 
 from .vehicle import Vehicle, load_vehicle
 
@@ -152,8 +151,8 @@ def driveline_xml(v: Vehicle, topology: str) -> str:
         f'        <joint name="{n}" class="shaft" armature="{_f(J)}"'
         + (f' solreffriction="{solref}" solimpfriction="{_v(*d.brake_solimp)}"'
            if n == "ring" else "") + '/>\n'
-        f'        <inertial pos="0 0 0" mass="0.01" diaginertia="1e-6 1e-6 1e-6"/>\n'
-        f'      </body>' for i, (n, J) in enumerate(shafts))
+        '        <inertial pos="0 0 0" mass="0.01" diaginertia="1e-6 1e-6 1e-6"/>\n'
+        '      </body>' for i, (n, J) in enumerate(shafts))
     tendons = "\n".join(
         f'    <fixed name="{g}">\n' + "\n".join(
             f'      <joint joint="{j}" coef="{_f(c)}"/>' for j, c in coefs) + "\n    </fixed>"

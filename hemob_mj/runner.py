@@ -8,8 +8,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-import numpy as np
 import mujoco
+import numpy as np
 
 from . import __version__
 from .log import McapLog
@@ -96,7 +96,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
             "driveline": driveline, "terrain": name, "seed": seed, "protocol": protocol.kind,
             "duration": duration, "vehicle": vehicle.name, "hemob_version": __version__})
     h = History()
-    n_steps = int(round(duration / sim.dt))
+    n_steps = round(duration / sim.dt)
     bar = None
     if progress:
         from tqdm import tqdm

@@ -11,22 +11,22 @@ One physics step, in a fixed order (Chrono's synchronize-then-advance):
 from __future__ import annotations
 
 import math
-import time
+from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Callable
 
 import mujoco
 import numpy as np
+
+from hemob_mj.controllers.base import Command, Measurement
+from hemob_mj.controllers.fixed import FixedRatio
+from hemob_mj.controllers.lane_keeping import LaneKeeping
 
 from . import indices as ix
 from .driveline import DRIVELINES, PowerUnit, RingBrake, topology_of, u_hept_from_speeds
 from .model import CORNERS, compile_scene
 from .terrain import Terrain
 from .tire import TireParams, normal_force, tire_step
-from .vehicle import G, Vehicle
-from hemob_mj.controllers.base import Command, Measurement
-from hemob_mj.controllers.fixed import FixedRatio
-from hemob_mj.controllers.lane_keeping import LaneKeeping
+from .vehicle import Vehicle
 
 
 class SimulationDiverged(RuntimeError):
@@ -110,7 +110,7 @@ class Simulation:
             center_x=(T.x[0] + T.x[-1]) / 2, z_offset=z0)
         m.hfield_data[:] = elev.ravel()
         self.data = mujoco.MjData(m)
-        name = lambda t, n: mujoco.mj_name2id(m, t, n)  # noqa: E731
+        name = lambda t, n: mujoco.mj_name2id(m, t, n)
         J, B, S, A = (mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_BODY,
                       mujoco.mjtObj.mjOBJ_SENSOR, mujoco.mjtObj.mjOBJ_ACTUATOR)
         self.chassis_body = name(B, "chassis")
@@ -181,10 +181,10 @@ class Simulation:
         self.warnings = 0
         # Per-step results (state of the step just taken), arrays of 4 in wheel order.
         z4 = np.zeros(4)
-        self.out = dict(f_x=z4.copy(), f_y=z4.copy(), r_x=z4.copy(), r_z=z4.copy(),
-                        v_x=z4.copy(), omega=z4.copy(), mu=z4.copy(), k=z4.copy(), f_r=z4.copy(),
-                        torque=z4.copy(), wheel_pos=np.zeros((4, 3)), t_brake=0.0, t_in=0.0,
-                        omega0=0.0, omega_ring=0.0, p_in=0.0, p_brake=0.0, p_shafts=0.0)
+        self.out = {"f_x": z4.copy(), "f_y": z4.copy(), "r_x": z4.copy(), "r_z": z4.copy(),
+                        "v_x": z4.copy(), "omega": z4.copy(), "mu": z4.copy(), "k": z4.copy(), "f_r": z4.copy(),
+                        "torque": z4.copy(), "wheel_pos": np.zeros((4, 3)), "t_brake": 0.0, "t_in": 0.0,
+                        "omega0": 0.0, "omega_ring": 0.0, "p_in": 0.0, "p_brake": 0.0, "p_shafts": 0.0}
         self._meas = None
         self._qvel_prev = d.qvel.copy()
 
@@ -213,7 +213,7 @@ class Simulation:
         return d.u_lock * w0 / den if abs(w0) > 0.5 and abs(den) > 1e-9 else self.u_ref
 
     def measurement(self) -> Measurement:
-        pos, (roll, pitch, yaw), v_x, v_y, r = self.chassis_state()
+        pos, (_roll, _pitch, yaw), v_x, v_y, r = self.chassis_state()
         o = self.out
         return Measurement(
             t=self.data.time, x=float(pos[0]), y=float(pos[1]), yaw=yaw, v_x=v_x, v_y=v_y,
@@ -262,11 +262,10 @@ class Simulation:
         w0 = float(d.qvel[self.dof_in])
         p = self.protocol
         pu = self.power_unit
-        if p.kind == "speed" or (p.kind == "power" and d.time < self.v.power_unit.ramp_time):
+        if p.kind == "speed":
             T = pu.speed(self.omega0_cmd, w0, dt)
-            if p.kind == "power":
-                T = pu.limit(T, w0) if abs(T * w0) <= p.power else math.copysign(
-                    p.power / max(abs(w0), 1e-9), T)
+        elif p.kind == "power" and d.time < self.v.power_unit.ramp_time:
+            T = pu.speed_within_power(self.omega0_cmd, w0, dt, p.power)
         elif p.kind == "power":
             T = pu.power(p.power, w0)
         else:

@@ -168,8 +168,8 @@ class Terrain:
         self.preset = pr = PRESETS[sc.base]
         self.track = track
         res = sc.resolution
-        self.nx = int(round(sc.length / res)) + 1
-        self.ny = int(round(sc.width / res)) + 1
+        self.nx = round(sc.length / res) + 1
+        self.ny = round(sc.width / res) + 1
         self.x = np.linspace(0.0, sc.length, self.nx)
         self.y = np.linspace(-sc.width / 2, sc.width / 2, self.ny)
         self.dx = self.x[1] - self.x[0]

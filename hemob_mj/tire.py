@@ -47,7 +47,7 @@ class TireParams:
     corner_mass: float      # kg, vehicle mass per wheel (lateral mode)
 
     @classmethod
-    def from_vehicle(cls, v) -> "TireParams":
+    def from_vehicle(cls, v) -> TireParams:
         return cls(v.tire.relaxation_length, v.tire.v_eps, v.tire.k_alpha,
                    v.tire.carcass_damping_ratio, v.wheel.spin_inertia, v.total_mass / 4.0)
 

@@ -177,10 +177,10 @@ def _build(cls, data: dict, where: str):
     names = {f.name for f in fields(cls)}
     unknown = set(data) - names
     if unknown:
-        raise ValueError(f"{where}.{sorted(unknown)[0]}: unknown key")
+        raise ValueError(f"{where}.{min(unknown)}: unknown key")
     missing = names - set(data)
     if missing:
-        raise ValueError(f"{where}.{sorted(missing)[0]}: missing")
+        raise ValueError(f"{where}.{min(missing)}: missing")
     out = {}
     for f in fields(cls):
         v = data[f.name]
@@ -207,7 +207,7 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
                "sim": SimSettings}
     unknown = set(raw) - set(classes) - {"name"}
     if unknown:
-        raise ValueError(f"{sorted(unknown)[0]}: unknown section in {p.name}")
+        raise ValueError(f"{min(unknown)}: unknown section in {p.name}")
     parts = {k: _build(c, raw.get(k, {}), k) for k, c in classes.items()}
     v = Vehicle(name=str(raw.get("name", p.stem)), source=str(p), **parts)
     if len(v.wheel.rolling_radius) != 4:

@@ -20,7 +20,7 @@ def flat(base="soil", **kw):
     return d
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _cached(driveline, scenario_json, duration, speed, vehicle_json, u):
     sc = scenario_from_dict(json.loads(scenario_json))
     v = load_vehicle()

@@ -95,7 +95,7 @@ def test_diverging_run_exits_3_and_keeps_a_readable_log(tmp_path, capsys):
 
 
 def test_module_entry_point_and_version():
-    r = subprocess.run([sys.executable, "-m", "hemob_mj", "--version"], capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-m", "hemob_mj", "--version"], capture_output=True, text=True, check=False)
     assert r.returncode == 0 and r.stdout.startswith("hemob ")
-    r = subprocess.run([sys.executable, "-m", "hemob_mj", "simulate"], capture_output=True, text=True)
+    r = subprocess.run([sys.executable, "-m", "hemob_mj", "simulate"], capture_output=True, text=True, check=False)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1

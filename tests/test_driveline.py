@@ -16,7 +16,7 @@ SPLIT_MU = flat("soil", grade=0.05, segment=[{"track": "left", "x0": 0.0, "x1": 
 
 @pytest.mark.parametrize("scenario", [GRADE, SPLIT_MU], ids=["uniform", "split-mu"])
 def test_open_differentials_split_equally(scenario):
-    sim, res = simulate("conventional", scenario)
+    _sim, res = simulate("conventional", scenario)
     h = res.history
     tq = h["w_torque"][window(h, 7.0)]
     assert np.all(tq > 100.0)                                    # really driving
@@ -42,13 +42,13 @@ def test_planetary_torque_ratio_and_gear_residuals():
     # held at the commanded ratio
     assert np.allclose(h["u_hept"][w], 1.0, atol=0.005)
     # gear constraints: velocity residual of each fixed tendon (Σ coef·q̇) < 1e-3 rad/s
-    m, d = sim.model, sim.data
+    _m, d = sim.model, sim.data
     assert np.all(np.abs(d.ten_velocity) < 1e-3), d.ten_velocity
 
 
 def test_wheels_without_drive_torque_roll_in_the_driven_mode():
     # ring brake released (no capacity): the front axle receives no torque
-    sim, res = simulate("non-optimized", flat("soil"), vehicle={"driveline": {"brake_capacity": 0.0}})
+    _sim, res = simulate("non-optimized", flat("soil"), vehicle={"driveline": {"brake_capacity": 0.0}})
     h = res.history
     w = window(h, 7.0)
     assert np.all(np.abs(h["w_torque"][w][:, :2]) < 1.0)
@@ -85,7 +85,7 @@ def test_steady_driving_force_balance_and_eq15(driveline):
 @pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
 def test_power_balance(driveline):
     # input power = wheel drive power + brake power + the driveline's inertial power
-    sim, res = simulate(driveline, GRADE)
+    _sim, res = simulate(driveline, GRADE)
     h = res.history
     for t0, t1 in ((0.3, 3.0), (6.0, 10.0)):               # accelerating, then steady
         w = window(h, t0, t1)

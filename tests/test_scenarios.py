@@ -30,7 +30,7 @@ def ripple(s, n=25):
 @pytest.mark.parametrize("terrain", PRESET_NAMES)
 def test_start_stop_reverse(terrain, driveline):
     v = load_vehicle()
-    prof = lambda t: float(np.interp(t, KNOTS_T, KNOTS_V))  # noqa: E731
+    prof = lambda t: float(np.interp(t, KNOTS_T, KNOTS_V))
     res = run(v, Terrain(preset_scenario(terrain, seed=0)), driveline,
               Protocol("speed", profile=prof), 15.0)
     assert res.diverged is None           # also: no MuJoCo warning (the runner stops on one)

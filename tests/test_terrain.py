@@ -2,8 +2,14 @@
 import numpy as np
 import pytest
 
-from hemob_mj.terrain import (PRESETS, ScenarioError, Terrain, load_scenario, preset_scenario,
-                              scenario_from_dict)
+from hemob_mj.terrain import (
+    PRESETS,
+    ScenarioError,
+    Terrain,
+    load_scenario,
+    preset_scenario,
+    scenario_from_dict,
+)
 
 
 @pytest.mark.parametrize("name", list(PRESETS))
@@ -57,7 +63,7 @@ def test_segments_grade_and_bilinear_height():
                              "grade": 0.1, "segment": [{"track": "right", "x0": 20.0, "x1": 30.0,
                                                         "mu_px": 0.1, "f_r": 0.2}]})
     T = Terrain(sc)
-    h, hx, hy, mu, k, fr = T.sample(np.array([25.0, 25.0, 40.05]), np.array([0.9, -0.9, -0.9]))
+    h, hx, hy, mu, _k, fr = T.sample(np.array([25.0, 25.0, 40.05]), np.array([0.9, -0.9, -0.9]))
     assert np.allclose(h, 0.1 * np.array([25.0, 25.0, 40.05]))
     assert np.allclose(hx, 0.1) and np.allclose(hy, 0.0)
     assert mu.tolist() == pytest.approx([0.85, 0.1, 0.85]) and fr[1] == pytest.approx(0.2)

@@ -2,8 +2,7 @@
 import numpy as np
 import pytest
 
-from hemob_mj.tire import (TireParams, normal_force, slip_definition, slip_from_force, tire_step,
-                           traction)
+from hemob_mj.tire import TireParams, normal_force, slip_definition, slip_from_force, tire_step, traction
 
 P = TireParams(sigma=0.3, v_eps=0.01, k_alpha=10.0, zeta=0.7, spin_inertia=4.0, corner_mass=600.0)
 R = np.full(4, 0.46)
@@ -49,14 +48,14 @@ def test_relaxed_slip_steady_state_is_the_definition(v_x, slip):
 
 
 def test_free_rolling_wheel_has_no_force():
-    s, a, fx, fy, rx = settle(8.0 / R[0], 8.0)
+    s, _a, fx, _fy, rx = settle(8.0 / R[0], 8.0)
     assert np.all(np.abs(s) < 1e-9) and np.all(np.abs(fx) < 1e-6)
     assert np.allclose(rx, -0.1 * 5900.0 * 8.0 / np.hypot(8.0, 0.1))
 
 
 def test_combined_slip_keeps_fx_and_scales_fy():
     # strong driving slip and slip angle: |F| would exceed μ·R_z, F_y alone is reduced
-    s, a, fx, fy, _ = settle(8.0 / (1 - 0.4) / R[0], 8.0, v_y=2.0)
+    s, _a, fx, fy, _ = settle(8.0 / (1 - 0.4) / R[0], 8.0, v_y=2.0)
     fmax = 0.55 * 5900.0
     assert np.allclose(fx, traction(s, 0.55, 5900.0, 7.5), rtol=1e-6)
     assert np.all(np.hypot(fx, fy) <= fmax * (1 + 1e-9))
