@@ -61,9 +61,6 @@ def _terrain(args, duration, speed_est):
 def cmd_simulate(args) -> int:
     from .runner import run
     from .sim import Protocol
-    if args.driveline == "optimized":
-        raise BadInput("--driveline: 'optimized' is not available yet (it comes with the study); "
-                       "use conventional or non-optimized")
     if args.power is not None:
         protocol = Protocol("power", speed=args.speed or 8.0, power=args.power)
         speed_est = 25.0
@@ -86,6 +83,38 @@ def cmd_simulate(args) -> int:
               f"{s['distance']:.1f} m, mean V_x {s['mean_v_x']:.3f} m/s, mean η_vmp "
               f"{s['mean_eta_vmp']:.4f}, min WMI {s['min_wmi']:.3f}, "
               f"{s['steps_per_second']:.0f} steps/s → {out}")
+    return EXIT_OK
+
+
+def cmd_compare(args) -> int:
+    from .study import DEFAULT_POWER, compare
+    from .terrain import PRESET_NAMES
+    terrains = [t.strip() for t in args.terrains.split(",") if t.strip()]
+    for t in terrains:
+        if t not in PRESET_NAMES:
+            raise BadInput(f"--terrains: {t!r} is not one of {', '.join(PRESET_NAMES)}")
+    if not terrains:
+        raise BadInput("--terrains: give at least one of soil, meadow, asphalt")
+    if args.vehicle is not None:
+        from .vehicle import load_vehicle
+        load_vehicle(args.vehicle)
+    seed = args.seed if args.seed is not None else 0
+    out = Path(args.out or f"runs/compare-{args.protocol}-{seed}")
+    _results, rows, bad = compare(terrains, args.protocol, seed, args.duration, out,
+                                 adaptive=args.adaptive, power=args.power or DEFAULT_POWER,
+                                 vehicle=args.vehicle, jobs=args.jobs,
+                                 progress=sys.stderr.isatty() and not args.quiet)
+    if not args.quiet:
+        for r in rows:
+            print(f"{r['terrain']:8s} {r['driveline']:14s} V_x {r['mean_v_x']:6.3f} m/s  η_vmp "
+                  f"{r['mean_eta_vmp']:.4f}  min WMI {r['min_wmi']:.3f}  "
+                  f"{r['energy_per_km'] / 1e6:.3f} MJ/km")
+        print(f"→ {out}/summary.csv, report.md, fig2_friction.png … fig5_wmi_vmi.png")
+    if bad:
+        for r in bad:
+            print(f"hemob compare: {r['job'].driveline} on {r['job'].terrain}: {r['diverged']}",
+                  file=sys.stderr)
+        return EXIT_DIVERGED
     return EXIT_OK
 
 
@@ -114,6 +143,21 @@ def build_parser() -> argparse.ArgumentParser:
                    help="constant input power in W after the ramp (the power protocol)")
     s.add_argument("--out", default=None, help="output folder (default runs/<driveline>-<terrain>-<seed>)")
     s.set_defaults(func=cmd_simulate)
+
+    c = sub.add_parser("compare", help="the study: drivelines × terrains, figures and report")
+    c.add_argument("--terrains", default="soil,meadow,asphalt")
+    c.add_argument("--protocol", choices=("speed", "power"), default="speed")
+    c.add_argument("--seed", type=_ranged("--seed", 0, 2**63 - 1, int), default=None)
+    c.add_argument("--duration", type=_ranged("--duration", 0.0, 3600.0, float, True), default=30.0)
+    c.add_argument("--power", type=_ranged("--power", 0.0, 150e3, float, True), default=None,
+                   help="input power of the power protocol in W (default 30 kW)")
+    c.add_argument("--adaptive", action="store_true", help="add the adaptive (no-oracle) driveline")
+    c.add_argument("--jobs", type=_ranged("--jobs", 1, 256, int), default=None,
+                   help="parallel runs (default: the CPU count)")
+    c.add_argument("--vehicle", default=None)
+    c.add_argument("--out", default=None, help="output folder (default runs/compare-<protocol>-<seed>)")
+    c.add_argument("--quiet", action="store_true")
+    c.set_defaults(func=cmd_compare)
     return ap
 
 

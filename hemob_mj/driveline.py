@@ -9,7 +9,8 @@ from __future__ import annotations
 
 from .vehicle import Vehicle
 
-DRIVELINES = ("conventional", "non-optimized", "optimized")
+DRIVELINES = ("conventional", "non-optimized", "optimized", "adaptive")
+STUDY_DRIVELINES = ("optimized", "conventional", "non-optimized")
 
 
 def topology_of(driveline: str) -> str:

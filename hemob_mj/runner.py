@@ -31,6 +31,12 @@ class RunResult:
     note: str = ""
 
 
+ADAPTIVE_SCHEMA = {"title": "hemob.AdaptiveEstimate", "type": "object", "properties": {
+    "t": {"type": "number"}, "u_choice": {"type": "number"},
+    **{k: {"type": "array", "items": {"type": "number"}, "minItems": 4, "maxItems": 4,
+           "description": "FL, FR, RL, RR"} for k in ("mu_hat", "k_hat", "mu_true", "k_true")}}}
+
+
 def write_rows(log: McapLog, r: dict, driveline: str) -> None:
     t = r["t"]
     log.write("/vehicle", t, {k: r[k] for k in ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_x",
@@ -42,6 +48,10 @@ def write_rows(log: McapLog, r: dict, driveline: str) -> None:
                                 "u_hept_cmd": r["u_hept_cmd"], "t_brake": r["t_brake"],
                                 "omega_ring": r["omega_ring"], "p_brake": r["p_brake"],
                                 "m_h": r["m_h"]})
+    if r.get("diag") is not None:
+        if "/adaptive" not in log._ch:
+            log.register("/adaptive", "hemob.AdaptiveEstimate", ADAPTIVE_SCHEMA)
+        log.write("/adaptive", t, {"t": t, **r["diag"]})
 
 
 def summarize(sim: Simulation, h: History, terrain_name: str, seed: int, wall: float) -> dict:

@@ -29,6 +29,19 @@ from .tire import TireParams, normal_force, tire_step
 from .vehicle import Vehicle
 
 
+def default_controller(driveline: str, vehicle: Vehicle, protocol: str = "speed"):
+    """The HE-PTU controller that defines each driveline of the study (physics.md §7)."""
+    if driveline == "non-optimized":
+        return FixedRatio(1.0)
+    if driveline == "optimized":
+        from hemob_mj.controllers.optimizing import OptimizingHEPTU
+        return OptimizingHEPTU(vehicle, protocol="power" if protocol == "power" else "speed")
+    if driveline == "adaptive":
+        from hemob_mj.controllers.adaptive import AdaptiveHEPTU
+        return AdaptiveHEPTU(vehicle, protocol="power" if protocol == "power" else "speed")
+    raise ValueError(f"driveline: no HE-PTU controller for {driveline!r}")
+
+
 class SimulationDiverged(RuntimeError):
     def __init__(self, t: float, reason: str):
         super().__init__(f"simulation diverged at t = {t:.3f} s: {reason}")
@@ -90,7 +103,7 @@ class Simulation:
         self.control_steps = vehicle.sim.steps(vehicle.sim.control_period, "control_period")
         self.log_steps = vehicle.sim.steps(vehicle.sim.log_period, "log_period")
         if self.topology == "heptu":
-            self.controller = controller or FixedRatio(1.0)
+            self.controller = controller or default_controller(driveline, vehicle, self.protocol.kind)
         else:
             self.controller = None
         self.steering = steering or LaneKeeping(vehicle.geometry.wheelbase,
@@ -418,5 +431,8 @@ class Simulation:
             "u_hept": u, "u_hept_cmd": self.u_cmd, "t_brake": o["t_brake"],
             "omega_ring": o["omega_ring"], "p_brake": o["p_brake"], "m_h": ind["m_h"].tolist(),
             "omega0_cmd": self.omega0_cmd, "steer": self.steer_cmd, "p_shafts": o["p_shafts"],
+            "diag": (self.controller.diagnostics() | {"mu_true": o["mu"].tolist(),
+                                                      "k_true": o["k"].tolist()})
+            if hasattr(self.controller, "diagnostics") else None,
             "driving": self.omega0_cmd > 0.05 or (self.protocol.kind == "power" and self.protocol.power > 0),
         }

@@ -55,7 +55,7 @@ def test_same_seed_same_log_bit_for_bit(tmp_path):
 
 @pytest.mark.parametrize("args,field", [
     (["--driveline", "hybrid", "--terrain", "soil"], "--driveline"),
-    (["--driveline", "optimized", "--terrain", "soil"], "--driveline"),
+    (["--driveline", "optimized", "--terrain", "soil", "--power", "2e6"], "--power"),
     (["--driveline", "conventional", "--terrain", "mud"], "--terrain"),
     (["--driveline", "conventional", "--terrain", "soil", "--duration", "-1"], "--duration"),
     (["--driveline", "conventional", "--terrain", "soil", "--speed", "99"], "--speed"),
@@ -99,3 +99,27 @@ def test_module_entry_point_and_version():
     assert r.returncode == 0 and r.stdout.startswith("hemob ")
     r = subprocess.run([sys.executable, "-m", "hemob_mj", "simulate"], capture_output=True, text=True, check=False)
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
+
+
+def test_compare_end_to_end_tiny(tmp_path, capsys):
+    out = tmp_path / "cmp"
+    rc = main(["compare", "--quiet", "--duration", "1.5", "--terrains", "soil,asphalt",
+               "--adaptive", "--jobs", "2", "--out", str(out)])
+    assert rc == 0
+    for f in ("summary.csv", "report.md", "fig2_friction.png", "fig3_eta_vmp.png",
+              "fig4_velocity.png", "fig5_wmi_vmi.png"):
+        assert (out / f).stat().st_size > 0, f
+    import csv
+    import math
+    with open(out / "summary.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    assert len(rows) == 2 * 4 and {r["protocol"] for r in rows} == {"speed"}
+    assert {r["driveline"] for r in rows} == {"optimized", "conventional", "non-optimized", "adaptive"}
+    for r in rows:
+        for k in ("mean_v_x", "mean_eta_vmp", "min_wmi", "energy_in", "distance"):
+            assert math.isfinite(float(r[k]))
+        assert (out / f"{r['driveline']}-{r['terrain']}-0" / "run.mcap").exists()
+    rep = (out / "report.md").read_text()
+    assert "| claim | verdict | measured |" in rep and "optimized V_x highest" in rep
+    rc = main(["compare", "--quiet", "--terrains", "soil,ice", "--out", str(out)])
+    assert rc == 2 and "--terrains" in capsys.readouterr().err

@@ -1,0 +1,76 @@
+"""The `optimized` HE-PTU driveline: picks u_HE-PTU from the paper's quasi-static model.
+
+Every control period it reads the wheel loads (measured) and the terrain values under
+the wheels (the terrain oracle, declared with ``uses_terrain = True``), takes the
+current circumferential-force demand (Σ F_x, low-pass filtered), evaluates a batch of
+candidate ratios in [u_lock, u_max] (always including u = 1.0, the non-optimized
+setting) and commands the best one:
+
+* protocol ``speed`` (the paper's): the largest predicted η_vmp (Eq. 23);
+* protocol ``power``: the least power lost to slip and brake per unit speed,
+  Σ F_i·(V_t,i − V_x)/V_x + P_brake/V_x (``brake_weight`` scales the brake term;
+  0 gives the pure slip loss, whose optimum on equal tires is Wong's equal slips).
+
+Infeasible candidates (a wheel beyond μ_px·R_z, or a passive brake asked to drive the
+ring) are never chosen. The command is rate-limited downstream, in the ring servo.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from hemob_mj.quasistatic import Gearing, WheelTerrain, solve
+
+from .base import Command, Measurement
+
+
+def candidates(u_lock: float, u_max: float, n: int) -> np.ndarray:
+    return np.unique(np.concatenate([np.linspace(u_lock, u_max, n), [1.0]]))
+
+
+class OptimizingHEPTU:
+    uses_terrain = True
+
+    def __init__(self, vehicle, protocol: str = "speed", n_candidates: int = 31,
+                 demand_tau: float = 0.2, brake_weight: float = 1.0):
+        d = vehicle.driveline
+        self.gear = Gearing.of(vehicle)
+        self.u = candidates(d.u_lock, d.u_max, n_candidates)
+        self.r_w = vehicle.rolling_radius
+        self.protocol = protocol
+        self.tau = demand_tau
+        self.dt = vehicle.sim.control_period
+        self.brake_weight = brake_weight
+        self.reset()
+
+    def reset(self) -> None:
+        self.demand = None
+        self.last = None
+
+    def _demand(self, m: Measurement) -> float:
+        a = min(1.0, self.dt / self.tau)
+        self.demand = m.f_demand if self.demand is None else self.demand + a * (m.f_demand - self.demand)
+        return self.demand
+
+    def choose(self, w: WheelTerrain, f_demand: float) -> tuple[float, dict]:
+        out = solve(w, "heptu", f_demand, self.u, self.gear)
+        feas = out["feasible"]
+        if self.protocol == "power":
+            cost = out["p_slip_per_vx"] + self.brake_weight * out["p_brake_per_vx"]
+            cost = np.where(feas, cost, np.inf)
+            i = int(np.argmin(cost))
+        else:
+            score = np.where(feas, out["eta_vmp"], -np.inf)
+            i = int(np.argmax(score))
+        if not np.isfinite(cost[i] if self.protocol == "power" else score[i]):
+            i = int(np.flatnonzero(self.u == 1.0)[0])      # nothing feasible: hold u = 1
+        return float(self.u[i]), out
+
+    def update(self, m: Measurement, terrain) -> Command:
+        mu, k, f_r = terrain(m.wheel_x, m.wheel_y)
+        f = self._demand(m)
+        if np.sum(m.r_z) <= 0:
+            return Command(u_hept=1.0)
+        w = WheelTerrain(np.maximum(m.r_z, 1.0), mu, k, f_r, self.r_w)
+        u, _ = self.choose(w, f)
+        self.last = u
+        return Command(u_hept=u)

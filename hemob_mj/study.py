@@ -1,0 +1,327 @@
+"""The paper's study (§4, physics.md §7): drivelines × terrains on one realization each,
+run in parallel, with summary.csv, the paper's Figs. 2–5 and a claims report."""
+from __future__ import annotations
+
+import csv
+import math
+import os
+import sys
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from .driveline import STUDY_DRIVELINES
+from .runner import MEAN_FROM, run
+from .sim import Protocol
+from .terrain import Terrain, preset_scenario
+from .vehicle import load_vehicle
+
+SERIES = ("t", "x", "v_x", "eta_vmp", "vmi", "w_wmi", "u_hept", "p_in", "p_brake", "v_a",
+          "v_a_star", "s_delta_a", "omega0")
+DEFAULT_POWER = 30e3   # W, the power protocol's input power (about the soil demand at 8 m/s)
+
+
+@dataclass(frozen=True)
+class Job:
+    driveline: str
+    terrain: str
+    seed: int
+    duration: float
+    protocol: str
+    speed: float
+    power: float
+    out: str
+    vehicle: str | None
+
+
+def terrain_length(duration: float, speed_est: float) -> float:
+    return max(300.0, math.ceil((5.0 + 1.3 * speed_est * duration + 30.0) / 10) * 10)
+
+
+def _run_job(job: Job) -> dict:
+    v = load_vehicle(job.vehicle)
+    speed_est = 25.0 if job.protocol == "power" else job.speed
+    T = Terrain(preset_scenario(job.terrain, job.seed, terrain_length(job.duration, speed_est)),
+                track=v.geometry.track)
+    prot = Protocol(job.protocol, speed=job.speed, power=job.power)
+    res = run(v, T, job.driveline, prot, job.duration, out_dir=job.out, terrain_name=job.terrain,
+              seed=job.seed)
+    h = res.history
+    series = {k: (np.asarray(h.rows[k], dtype=float) if k in h.rows else None) for k in SERIES}
+    return {"job": job, "summary": res.summary, "series": series,
+            "diverged": str(res.diverged) if res.diverged else None}
+
+
+def run_study(terrains, drivelines=STUDY_DRIVELINES, protocol="speed", seed=0, duration=30.0,
+              out="runs/compare", speed=8.0, power=DEFAULT_POWER, vehicle=None, jobs=None,
+              progress=True) -> list[dict]:
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    todo = [Job(d, t, seed, duration, protocol, speed, power, str(out / f"{d}-{t}-{seed}"), vehicle)
+            for t in terrains for d in drivelines]
+    n = jobs or min(len(todo), os.cpu_count() or 1)
+    results = []
+    bar = None
+    if progress:
+        from tqdm import tqdm
+        bar = tqdm(total=len(todo), unit="run", desc=f"compare ({protocol})", file=sys.stderr)
+    if n <= 1:
+        for j in todo:
+            results.append(_run_job(j))
+            if bar:
+                bar.update()
+    else:
+        with ProcessPoolExecutor(max_workers=n) as ex:
+            for r in ex.map(_run_job, todo):
+                results.append(r)
+                if bar:
+                    bar.update()
+    if bar:
+        bar.close()
+    return results
+
+
+# ---------------------------------------------------------------------- tables
+def after_ramp(t):
+    """The samples the means use: t ≥ 5 s, or the whole run if it is shorter."""
+    return t >= MEAN_FROM if t[-1] >= MEAN_FROM else np.ones_like(t, bool)
+
+
+def summary_rows(results, protocol) -> list[dict]:
+    rows = []
+    for r in results:
+        s = dict(r["summary"])
+        s["protocol"] = protocol
+        s["energy_per_km"] = s["energy_in"] / max(s["distance"], 1e-9) * 1000.0
+        u = r["series"]["u_hept"]
+        t = r["series"]["t"]
+        sel = after_ramp(t)
+        s["mean_u_hept"] = float(np.nanmean(u[sel])) if u is not None and np.isfinite(u[sel]).any() \
+            else None
+        wmin = r["series"]["w_wmi"][sel].min(axis=1)       # the weakest wheel at each instant
+        s["wmi_p01"] = float(np.percentile(wmin, 1))         # depth of the WMI drops
+        s["time_wmi_below_0.3"] = float(np.mean(wmin < 0.3))  # share of time with a wheel < 0.3
+        rows.append(s)
+    return rows
+
+
+def write_csv(rows, path: Path):
+    keys = ["protocol"] + [k for k in rows[0] if k != "protocol"]
+    with open(path, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
+        w.writeheader()
+        for r in rows:
+            w.writerow(r)
+
+
+def _pick(rows, terrain, driveline):
+    for r in rows:
+        if r["terrain"] == terrain and r["driveline"] == driveline:
+            return r
+    return None
+
+
+def gearing_share(results, terrain):
+    """Split ln(η_opt/η_conv) into gearing ln(V_a/V_a*) and slip ln((1−s_δa)/(1−s_δa,conv))."""
+    def means(d):
+        for r in results:
+            if r["job"].terrain == terrain and r["job"].driveline == d:
+                s = r["series"]
+                sel = after_ramp(s["t"])
+                va, vas, vx = s["v_a"][sel], s["v_a_star"][sel], s["v_x"][sel]
+                return np.mean(va) / np.mean(vas), np.mean(vx) / np.mean(va)
+        return None
+    o, c = means("optimized"), means("conventional")
+    if o is None or c is None:
+        return None
+    gear = math.log(o[0] / c[0])
+    slip = math.log(o[1] / c[1])
+    return gear, slip
+
+
+def claims(rows, results, terrains, protocol) -> list[tuple[str, bool | None, str]]:
+    """The paper's qualitative claims (physics.md §7), each with the measured numbers."""
+    out = []
+    g = {}
+    for t in terrains:
+        o, c, n = (_pick(rows, t, d) for d in ("optimized", "conventional", "non-optimized"))
+        if not (o and c and n):
+            continue
+        eta_ok = o["mean_eta_vmp"] > max(c["mean_eta_vmp"], n["mean_eta_vmp"])
+        vx_ok = o["mean_v_x"] > max(c["mean_v_x"], n["mean_v_x"])
+        g[t] = 100 * (o["mean_v_x"] / c["mean_v_x"] - 1)
+        out.append((f"{t}: optimized η_vmp highest", eta_ok,
+                    (f"η_vmp opt {o['mean_eta_vmp']:.4f}, conv {c['mean_eta_vmp']:.4f}, "
+                    f"non-opt {n['mean_eta_vmp']:.4f}")))
+        out.append((f"{t}: optimized V_x highest", vx_ok,
+                    (f"V_x opt {o['mean_v_x']:.3f}, conv {c['mean_v_x']:.3f}, non-opt "
+                    f"{n['mean_v_x']:.3f} m/s (gain vs conv {g[t]:+.2f} %)")))
+    if all(t in g for t in ("soil", "meadow", "asphalt")):
+        ok = g["soil"] > g["meadow"] > g["asphalt"] or (g["soil"] == max(g.values()) and
+                                                       g["asphalt"] == min(g.values()))
+        out.append(("gain largest on soil, small on asphalt", ok,
+                    ", ".join(f"{t} {g[t]:+.2f} %" for t in ("soil", "meadow", "asphalt"))))
+    if "soil" in terrains:
+        o, c, n = (_pick(rows, "soil", d) for d in ("optimized", "conventional", "non-optimized"))
+        if o and c and n:
+            # depth of a drop: the 1st percentile of the weakest wheel's WMI (min WMI itself
+            # is 0 for every driveline once a wheel saturates in a low-μ patch)
+            deepest = c["wmi_p01"] < min(o["wmi_p01"], n["wmi_p01"])
+            out.append(("soil: conventional shows the deepest WMI drop, below 0.3",
+                        bool(deepest and c["wmi_p01"] < 0.3),
+                        (f"1st-percentile WMI conv {c['wmi_p01']:.3f}, opt {o['wmi_p01']:.3f}, "
+                        f"non-opt {n['wmi_p01']:.3f}; time with a wheel < 0.3: conv "
+                        f"{100 * c['time_wmi_below_0.3']:.1f} %, opt {100 * o['time_wmi_below_0.3']:.1f} %, "
+                        f"non-opt {100 * n['time_wmi_below_0.3']:.1f} %; min WMI "
+                        f"{c['min_wmi']:.3f} / {o['min_wmi']:.3f} / {n['min_wmi']:.3f}")))
+            out.append(("soil: optimized never falls below the conventional's margin",
+                        o["wmi_p01"] >= c["wmi_p01"] and o["min_vmi"] >= c["min_vmi"],
+                        (f"1st-percentile WMI opt {o['wmi_p01']:.3f} vs conv {c['wmi_p01']:.3f}; "
+                        f"min VMI opt {o['min_vmi']:.3f} vs conv {c['min_vmi']:.3f}")))
+    return out
+
+
+def write_report(rows, results, terrains, protocol, path: Path, duration, seed):
+    lines = [f"# hemob compare — protocol `{protocol}`, seed {seed}, {duration:g} s per run", "",
+             ("Means are time averages after t = 5 s. Gains are relative to the conventional "
+             "driveline."), "", "## The paper's claims (physics.md §7)", "",
+             "| claim | verdict | measured |", "|---|---|---|"]
+    for text, ok, num in claims(rows, results, terrains, protocol):
+        lines.append(f"| {text} | {'holds' if ok else 'does not hold'} | {num} |")
+    lines += ["", "## Runs", "",
+              ("| terrain | driveline | mean V_x (m/s) | mean η_vmp | mean u | min WMI | min VMI | "
+              "energy (MJ/km) | brake energy (kJ) | immobilized |"), "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        u = f"{r['mean_u_hept']:.3f}" if r.get("mean_u_hept") is not None else "—"
+        lines.append(f"| {r['terrain']} | {r['driveline']} | {r['mean_v_x']:.3f} | "
+                     f"{r['mean_eta_vmp']:.4f} | {u} | {r['min_wmi']:.3f} | {r['min_vmi']:.3f} | "
+                     f"{r['energy_per_km'] / 1e6:.3f} | {r['energy_brake'] / 1e3:.1f} | "
+                     f"{r['immobilized']} |")
+    if protocol == "speed":
+        lines += ["", "## Where the `speed` gain comes from", "",
+                  ("η_vmp = (V_a/V_a*)·(1 − s_δa): at a fixed ω_0 a front path geared faster (u < 1) "
+                  "raises V_a above V_a* by gearing alone. Split of ln(η_opt/η_conv):"), "",
+                  "| terrain | gearing ln(V_a/V_a*) | slip ln((1−s_δa)/(1−s_δa,conv)) |", "|---|---|---|"]
+        for t in terrains:
+            gs = gearing_share(results, t)
+            if gs:
+                lines.append(f"| {t} | {100 * gs[0]:+.2f} % | {100 * gs[1]:+.2f} % |")
+        lines += ["", ("Whether a gain survives at equal input power is the `power` protocol's "
+                  "question: `hemob compare --protocol power`.")]
+    lines.append("")
+    path.write_text("\n".join(lines))
+
+
+# ---------------------------------------------------------------------- figures
+COLORS = {"optimized": "tab:green", "conventional": "tab:red", "non-optimized": "tab:blue",
+          "adaptive": "tab:purple"}
+
+
+def _series(results, terrain, driveline):
+    for r in results:
+        if r["job"].terrain == terrain and r["job"].driveline == driveline:
+            return r["series"]
+    return None
+
+
+def smooth(y, n=20):
+    """Centred moving mean over n log samples (0.2 s at 100 Hz)."""
+    if len(y) < n:
+        return y
+    k = np.ones(n) / n
+    pad = np.concatenate([np.full(n // 2, y[0]), y, np.full(n - n // 2 - 1, y[-1])])
+    return np.convolve(pad, k, mode="valid")
+
+
+def figures(results, terrains, drivelines, out: Path, seed: int, duration: float, vehicle=None):
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    v = load_vehicle(vehicle)
+    n = len(terrains)
+    letters = "abc"
+    # Fig. 2: μ_px profiles of the two tracks over the distance driven
+    fig, axs = plt.subplots(n, 1, figsize=(9, 2.4 * n), squeeze=False, sharex=False)
+    for i, t in enumerate(terrains):
+        reach = max((float(np.max(r["series"]["x"])) for r in results if r["job"].terrain == t),
+                    default=100.0)
+        T = Terrain(preset_scenario(t, seed, terrain_length(duration, 25.0)), track=v.geometry.track)
+        sel = (T.x >= 0) & (T.x <= reach + 5)
+        ax = axs[i, 0]
+        ax.plot(T.x[sel], T.tracks["left"]["mu"][sel], lw=0.9, label="left track")
+        ax.plot(T.x[sel], T.tracks["right"]["mu"][sel], lw=0.9, label="right track")
+        ax.set_ylabel(r"$\mu_{px}$ (–)")
+        ax.set_title(f"{letters[i % 3]}) {t}", loc="left", fontsize=10)
+        ax.grid(alpha=0.3)
+        ax.set_ylim(0, 1.1)
+    axs[-1, 0].set_xlabel("x along the course (m)")
+    axs[0, 0].legend(loc="lower right", fontsize=8)
+    fig.suptitle(f"Peak friction coefficient of the two tracks (seed {seed})")
+    fig.tight_layout()
+    fig.savefig(out / "fig2_friction.png", dpi=130)
+    plt.close(fig)
+
+    for fname, key, ylabel, title in (
+            ("fig3_eta_vmp.png", "eta_vmp", r"$\eta_{vmp}$ (–)", "Velocity-based mobility performance index"),
+            ("fig4_velocity.png", "v_x", r"$V_x$ (m/s)", "Actual velocity of the vehicle")):
+        fig, axs = plt.subplots(n, 1, figsize=(9, 2.6 * n), squeeze=False, sharex=True)
+        for i, t in enumerate(terrains):
+            ax = axs[i, 0]
+            for d in drivelines:
+                s = _series(results, t, d)
+                if s is not None:
+                    y = s[key]
+                    if key == "eta_vmp":
+                        y = np.where(s["t"] < 1.0, np.nan, y)   # undefined at rest
+                    ax.plot(s["t"], y, lw=0.9, color=COLORS.get(d), label=d)
+            ax.set_ylabel(ylabel)
+            ax.set_title(f"{letters[i % 3]}) {t}", loc="left", fontsize=10)
+            ax.grid(alpha=0.3)
+            if key == "eta_vmp":
+                ax.set_ylim(0.6, 1.1)
+        axs[-1, 0].set_xlabel("time (s)")
+        axs[0, 0].legend(loc="lower right", fontsize=8, ncol=len(drivelines))
+        fig.suptitle(title)
+        fig.tight_layout()
+        fig.savefig(out / fname, dpi=130)
+        plt.close(fig)
+
+    # Fig. 5: WMI of the four wheels and VMI, each driveline, on soil (or the first terrain)
+    t = "soil" if "soil" in terrains else terrains[0]
+    fig, axs = plt.subplots(len(drivelines), 1, figsize=(9, 2.5 * len(drivelines)), squeeze=False,
+                            sharex=True)
+    for i, d in enumerate(drivelines):
+        s = _series(results, t, d)
+        ax = axs[i, 0]
+        if s is not None:
+            for j, name in enumerate(("FL", "FR", "RL", "RR")):
+                ax.plot(s["t"], smooth(s["w_wmi"][:, j]), lw=0.8, label=f"WMI {name}")
+            ax.plot(s["t"], smooth(s["vmi"]), color="k", lw=1.4, label="VMI")
+        ax.axhline(0.3, color="grey", ls="--", lw=0.8)
+        ax.set_ylim(-0.02, 1.02)
+        ax.set_ylabel("index (–)")
+        ax.set_title(f"{'abcd'[i]}) {d}", loc="left", fontsize=10)
+        ax.grid(alpha=0.3)
+    axs[0, 0].legend(loc="lower right", fontsize=7, ncol=5)
+    axs[-1, 0].set_xlabel("time (s)")
+    fig.suptitle(f"Wheel and vehicle mobility indices on {t} (0.2 s moving means)")
+    fig.tight_layout()
+    fig.savefig(out / "fig5_wmi_vmi.png", dpi=130)
+    plt.close(fig)
+
+
+def compare(terrains, protocol="speed", seed=0, duration=30.0, out="runs/compare", adaptive=False,
+            speed=8.0, power=DEFAULT_POWER, vehicle=None, jobs=None, progress=True):
+    drivelines = STUDY_DRIVELINES + (("adaptive",) if adaptive else ())
+    out = Path(out)
+    results = run_study(terrains, drivelines, protocol, seed, duration, out, speed, power, vehicle,
+                        jobs, progress)
+    bad = [r for r in results if r["diverged"] or not r["summary"]]
+    rows = summary_rows([r for r in results if r["summary"]], protocol)
+    if rows:
+        write_csv(rows, out / "summary.csv")
+    figures(results, list(terrains), drivelines, out, seed, duration, vehicle)
+    write_report(rows, results, list(terrains), protocol, out / "report.md", duration, seed)
+    return results, rows, bad
