@@ -104,6 +104,19 @@ def cmd_compare(args) -> int:
                                  adaptive=args.adaptive, power=args.power or DEFAULT_POWER,
                                  vehicle=args.vehicle, jobs=args.jobs,
                                  progress=sys.stderr.isatty() and not args.quiet)
+    if args.video and not bad:
+        from . import render
+        from .sim import Protocol
+        from .study import STUDY_DRIVELINES, terrain_length
+        from .terrain import Terrain, preset_scenario
+        from .vehicle import load_vehicle
+        v = load_vehicle(args.vehicle)
+        t0 = terrains[0]
+        T = Terrain(preset_scenario(t0, seed, terrain_length(args.duration, 25.0)), track=v.geometry.track)
+        prot = Protocol(args.protocol, power=args.power or DEFAULT_POWER)
+        render.render_side_by_side(v, T, list(STUDY_DRIVELINES), prot, args.duration,
+                                   out / f"side_by_side_{t0}.mp4",
+                                   progress=sys.stderr.isatty() and not args.quiet)
     if not args.quiet:
         for r in rows:
             print(f"{r['terrain']:8s} {r['driveline']:14s} V_x {r['mean_v_x']:6.3f} m/s  η_vmp "
@@ -115,6 +128,62 @@ def cmd_compare(args) -> int:
             print(f"hemob compare: {r['job'].driveline} on {r['job'].terrain}: {r['diverged']}",
                   file=sys.stderr)
         return EXIT_DIVERGED
+    return EXIT_OK
+
+
+def cmd_render(args) -> int:
+    from .driveline import DRIVELINES, STUDY_DRIVELINES
+    from .sim import Protocol
+    if args.driveline == "all":
+        drivelines = list(STUDY_DRIVELINES)
+    else:
+        drivelines = [d.strip() for d in args.driveline.split(",")]
+    for d in drivelines:
+        if d not in DRIVELINES:
+            raise BadInput(f"--driveline: {d!r} is not one of {', '.join(DRIVELINES)} (or 'all', or a "
+                           "comma list for a side-by-side clip)")
+    for name in ("width", "height"):
+        if getattr(args, name) % 2:
+            raise BadInput(f"--{name}: must be even for H.264 (got {getattr(args, name)})")
+    if args.power is not None:
+        protocol, speed_est = Protocol("power", speed=args.speed or 8.0, power=args.power), 25.0
+    else:
+        protocol = Protocol("speed", speed=args.speed or 8.0)
+        speed_est = protocol.speed
+    vehicle, terrain, sc, name = _terrain(args, args.duration, speed_est)
+    out = Path(args.out or (f"runs/{'-'.join(drivelines)}-{name}-{sc.seed}.mp4"))
+    out.parent.mkdir(parents=True, exist_ok=True)
+    from . import render
+    progress = sys.stderr.isatty() and not args.quiet
+    if len(drivelines) == 1:
+        res, n = render.render_run(vehicle, terrain, drivelines[0], protocol, args.duration, out,
+                                   args.width, args.height, args.fps, args.arrows,
+                                   progress=progress, terrain_name=name, seed=sc.seed)
+        if res.diverged is not None:
+            print(f"hemob render: {res.diverged}", file=sys.stderr)
+            return EXIT_DIVERGED
+    else:
+        from .sim import SimulationDiverged
+        try:
+            n = render.render_side_by_side(vehicle, terrain, drivelines, protocol, args.duration,
+                                           out, args.width, args.height, args.fps, args.arrows,
+                                           progress=progress)
+        except SimulationDiverged as e:
+            print(f"hemob render: {e}", file=sys.stderr)
+            return EXIT_DIVERGED
+    if not args.quiet:
+        print(f"{n} frames → {out}")
+    return EXIT_OK
+
+
+def cmd_plot(args) -> int:
+    from .plot import plot_run
+    run_dir = Path(args.run_dir)
+    if not (run_dir / "run.mcap").is_file():
+        raise BadInput(f"RUN_DIR: no run.mcap in {run_dir}")
+    out = plot_run(run_dir, Path(args.out) if args.out else None)
+    if not args.quiet:
+        print(f"→ {out}")
     return EXIT_OK
 
 
@@ -157,19 +226,43 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--vehicle", default=None)
     c.add_argument("--out", default=None, help="output folder (default runs/compare-<protocol>-<seed>)")
     c.add_argument("--quiet", action="store_true")
+    c.add_argument("--video", action="store_true",
+                   help="also render a side-by-side clip of the drivelines on the first terrain")
     c.set_defaults(func=cmd_compare)
+
+    r = sub.add_parser("render", help="an off-screen rendered mp4 of a run (side by side for several)")
+    r.add_argument("--driveline", required=True,
+                   help="one driveline, 'all' (the study's three side by side) or a comma list")
+    common(r)
+    r.set_defaults(duration=10.0)
+    g = r.add_mutually_exclusive_group()
+    g.add_argument("--speed", type=_ranged("--speed", 0.0, 30.0, float, True), default=None)
+    g.add_argument("--power", type=_ranged("--power", 0.0, 150e3, float, True), default=None)
+    r.add_argument("--out", default=None, help="clip path (default runs/<driveline>-<terrain>-<seed>.mp4)")
+    r.add_argument("--width", type=_ranged("--width", 64, 1920, int), default=640)
+    r.add_argument("--height", type=_ranged("--height", 64, 1080, int), default=480)
+    r.add_argument("--fps", type=_ranged("--fps", 1, 120, int), default=30)
+    r.add_argument("--arrows", action="store_true", help="draw the tire forces")
+    r.set_defaults(func=cmd_render)
+
+    p = sub.add_parser("plot", help="quick-look figure of one run, read back from its run.mcap")
+    p.add_argument("run_dir")
+    p.add_argument("--out", default=None, help="PNG path (default RUN_DIR/quicklook.png)")
+    p.add_argument("--quiet", action="store_true")
+    p.set_defaults(func=cmd_plot)
     return ap
 
 
 def main(argv=None) -> int:
     from .terrain import ScenarioError
+    from .vehicle import VehicleError
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
     except (BadInput, ScenarioError) as e:
         print(str(e).splitlines()[0], file=sys.stderr)
         return EXIT_BAD_INPUT
-    except ValueError as e:      # bad vehicle description values
+    except VehicleError as e:    # bad vehicle description
         print(f"hemob: {str(e).splitlines()[0]}", file=sys.stderr)
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

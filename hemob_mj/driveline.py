@@ -89,8 +89,8 @@ class RingBrake:
     ``ideal``: the torque is exactly the command, with Coulomb-like holding at zero slip
     (realized in MuJoCo as the ring joint's frictionloss, a constraint).
     ``eddy``: T = capacity·f·kloss(|ω_r|/ω_c), field f ∈ [0, 1] with a first-order lag τ;
-    no holding torque at zero speed (realized as a velocity-dependent joint damping,
-    integrated implicitly).
+    no holding torque at zero speed (an applied joint torque, explicit: implicit joint
+    damping would bypass the gear constraints, which MuJoCo solves with M alone).
     """
 
     def __init__(self, v: Vehicle):
@@ -102,7 +102,8 @@ class RingBrake:
         self.omega_target = 0.0
 
     def update(self, u_cmd: float, omega0: float, omega_ring: float, dt: float) -> tuple[float, float]:
-        """One physics step of the servo. Returns (frictionloss, damping) to set on the ring joint."""
+        """One physics step of the servo. Returns (frictionloss, applied torque) for the ring
+        joint: ideal → (T_B, 0), eddy → (0, −T(ω_r)·sign(ω_r))."""
         d = self.d
         self.omega_target = ring_speed_for(u_cmd, omega0, d.K, d.u_lock)
         direction = 1.0 if omega0 >= 0 else -1.0
@@ -116,11 +117,11 @@ class RingBrake:
                          d.brake_capacity)
         if self.model == "ideal":
             return self.t_cmd, 0.0
-        # eddy: the field needed for t_cmd at the present speed, then its lag.
-        x = abs(omega_ring) / d.eddy_omega_c
-        avail = d.brake_capacity * kloss(x)
-        f_cmd = min(1.0, self.t_cmd / avail) if avail > 1e-9 else 1.0
+        # eddy: the field that gives t_cmd at the *target* ring speed (a smooth operating
+        # point: using the measured speed would close a second, unstable loop through the
+        # Kloss curve), then the field lag.
+        x_t = max(abs(self.omega_target), 0.05 * d.eddy_omega_c) / d.eddy_omega_c
+        f_cmd = min(1.0, self.t_cmd / (d.brake_capacity * kloss(x_t)))
         self.field += (f_cmd - self.field) * min(1.0, dt / d.eddy_tau)
-        # T = b·ω with b = capacity·f·2/(ω_c·(1+x²)): the same curve as a damping coefficient.
-        b = d.brake_capacity * self.field * 2.0 / (d.eddy_omega_c * (1.0 + x * x))
-        return 0.0, b
+        x = omega_ring / d.eddy_omega_c             # kloss is odd: the torque opposes ω_r
+        return 0.0, -d.brake_capacity * self.field * kloss(x)

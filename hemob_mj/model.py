@@ -194,8 +194,14 @@ def driveline_xml(v: Vehicle, topology: str) -> str:
 
 def scene_xml(v: Vehicle, topology: str, nrow: int = 2, ncol: int = 2,
               size=(150.0, 6.0, 0.001, 1.0), center_x: float = 150.0,
-              z_offset: float = 0.0, start=(5.0, 0.0, 0.0)) -> str:
-    """Scene with terrain; the hfield elevation is set after compiling (zeros here)."""
+              z_offset: float = 0.0, start=(5.0, 0.0, 0.0), vis_nrow: int = 2,
+              vis_ncol: int = 2) -> str:
+    """Scene with terrain; the hfield elevations are set after compiling (zeros here).
+
+    Two heightfields share one terrain: ``terrain`` (collision, group 3, the run's full
+    resolution) and ``terrain_vis`` (visual only, decimated, μ_px texture), so that a
+    software renderer does not draw hundreds of thousands of triangles per frame.
+    """
     x0, y0, zg = start
     zc = zg + v.chassis.cg_height
     nq_drive = 3
@@ -215,14 +221,17 @@ def scene_xml(v: Vehicle, topology: str, nrow: int = 2, ncol: int = 2,
 
   <asset>
     <texture type="skybox" builtin="gradient" rgb1="0.55 0.7 0.9" rgb2="0.95 0.97 1" width="256" height="256"/>
-    <texture name="terrain_tex" type="2d" builtin="checker" rgb1="0.45 0.38 0.28" rgb2="0.5 0.42 0.3" width="256" height="256"/>
-    <material name="terrain" texture="terrain_tex" texrepeat="60 3" reflectance="0"/>
+    <!-- the μ_px map as colour, filled in after compiling (hemob_mj.render); row 0 is +y -->
+    <texture name="terrain_mu" type="2d" builtin="flat" rgb1="0.45 0.38 0.28" width="{vis_ncol}" height="{vis_nrow}"/>
+    <material name="terrain" texture="terrain_mu" texrepeat="1 1" reflectance="0"/>
     <hfield name="terrain" nrow="{nrow}" ncol="{ncol}" size="{_v(*size)}"/>
+    <hfield name="terrain_vis" nrow="{vis_nrow}" ncol="{vis_ncol}" size="{_v(*size)}"/>
   </asset>
 
   <worldbody>
     <light name="sun" pos="0 0 50" dir="0.3 0.2 -1" directional="true" diffuse="0.7 0.7 0.7" castshadow="false"/>
-    <geom name="terrain" type="hfield" hfield="terrain" pos="{_v(center_x, 0, z_offset)}" material="terrain" contype="1" conaffinity="2" condim="3" friction="0.8" priority="0"/>
+    <geom name="terrain" type="hfield" hfield="terrain" pos="{_v(center_x, 0, z_offset)}" group="3" rgba="0.45 0.38 0.28 1" contype="1" conaffinity="2" condim="3" friction="0.8" priority="0"/>
+    <geom name="terrain_vis" type="hfield" hfield="terrain_vis" pos="{_v(center_x, 0, z_offset)}" material="terrain" group="2" contype="0" conaffinity="0"/>
   </worldbody>
 
   <keyframe>

@@ -88,11 +88,13 @@ def _finite(x: float) -> float | None:
 
 def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, duration: float,
         out_dir: str | Path | None = None, terrain_name: str | None = None, seed: int = 0,
-        progress: bool = False, controller=None, sim: Simulation | None = None) -> RunResult:
+        progress: bool = False, controller=None, sim: Simulation | None = None,
+        on_step=None) -> RunResult:
     """Simulate ``duration`` seconds; with ``out_dir`` write run.mcap and summary.json there.
 
     A diverging simulation stops at the first non-finite state: the log so far is
-    closed properly (readable) and the result carries the exception.
+    closed properly (readable) and the result carries the exception. ``on_step(sim)`` is
+    called after every physics step (e.g. a clip renderer; it must only read the state).
     """
     sim = sim or Simulation(vehicle, terrain, driveline, protocol, controller=controller)
     name = terrain_name or terrain.scenario.name
@@ -105,6 +107,12 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         log = McapLog(out / "run.mcap", metadata={
             "driveline": driveline, "terrain": name, "seed": seed, "protocol": protocol.kind,
             "duration": duration, "vehicle": vehicle.name, "hemob_version": __version__})
+    if log is not None:
+        from . import foxglove as fg
+        log.register("/tf", "foxglove.FrameTransforms", fg.FRAME_TRANSFORMS)
+        log.register("/scene", "foxglove.SceneUpdate", fg.SCENE_UPDATE)
+        reach = terrain.scenario.start_x + 1.3 * max(protocol.speed, 10.0) * duration + 20.0
+        log.write("/scene", 0.0, fg.scene(sim, x_max=reach))
     h = History()
     n_steps = round(duration / sim.dt)
     bar = None
@@ -124,6 +132,8 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     try:
         for i in range(n_steps):
             sim.step()
+            if on_step is not None:
+                on_step(sim)
             if i % sim.log_steps == 0:
                 r = sim.row()
                 if not all(math.isfinite(r[k]) for k in ("x", "v_x", "eta_vmp", "vmi")):
@@ -134,6 +144,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
                 h.add(r)
                 if log is not None:
                     write_rows(log, r, driveline)
+                    log.write("/tf", r["t"], fg.transforms(sim, r["t"]))
                 if bar is not None and i % (sim.log_steps * 10) == 0:
                     bar.n = round(r["t"], 2)
                     bar.refresh()

@@ -42,6 +42,9 @@ def default_controller(driveline: str, vehicle: Vehicle, protocol: str = "speed"
     raise ValueError(f"driveline: no HE-PTU controller for {driveline!r}")
 
 
+VIS_RESOLUTION = 0.3   # m, cell size of the visual-only heightfield
+
+
 class SimulationDiverged(RuntimeError):
     def __init__(self, t: float, reason: str):
         super().__init__(f"simulation diverged at t = {t:.3f} s: {reason}")
@@ -118,10 +121,23 @@ class Simulation:
         elev, z0, zr = T.hfield()
         hx = (T.x[-1] - T.x[0]) / 2
         hy = (T.y[-1] - T.y[0]) / 2
+        # visual decimation: a step that divides both grids, so the spans stay exact
+        f = next(k for k in range(max(1, round(VIS_RESOLUTION / T.scenario.resolution)), 0, -1)
+                 if (T.nx - 1) % k == 0 and (T.ny - 1) % k == 0)
+        vis = elev[::f, ::f]
         self.model = m = compile_scene(
             v, self.topology, nrow=T.ny, ncol=T.nx, size=(hx, hy, zr, 1.0),
-            center_x=(T.x[0] + T.x[-1]) / 2, z_offset=z0)
-        m.hfield_data[:] = elev.ravel()
+            center_x=(T.x[0] + T.x[-1]) / 2, z_offset=z0, vis_nrow=vis.shape[0],
+            vis_ncol=vis.shape[1])
+        for name, data in (("terrain", elev), ("terrain_vis", vis)):
+            i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_HFIELD, name)
+            a = m.hfield_adr[i]
+            m.hfield_data[a: a + data.size] = data.ravel()
+        # the μ_px map as the visual terrain's texture (texture row 0 is the +y edge)
+        from .foxglove import mu_color
+        tex = (mu_color(T.mu[::f, ::f][::-1]) * 255).astype(np.uint8)
+        t_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, "terrain_mu")
+        m.tex_data[m.tex_adr[t_id]: m.tex_adr[t_id] + tex.size] = tex.ravel()
         self.data = mujoco.MjData(m)
         name = lambda t, n: mujoco.mj_name2id(m, t, n)
         J, B, S, A = (mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_BODY,
@@ -179,7 +195,6 @@ class Simulation:
         self.brake = RingBrake(v) if self.topology == "heptu" else None
         if self.brake is not None:
             m.dof_frictionloss[self.dof_ring] = 0.0
-            m.dof_damping[self.dof_ring] = 0.0
         if self.controller is not None:
             self.controller.reset()
         self.steering.reset()
@@ -289,9 +304,9 @@ class Simulation:
             # rate-limited reference into the ring-speed servo
             du = self.v.driveline.u_rate_max * dt
             self.u_ref += min(max(self.u_cmd - self.u_ref, -du), du)
-            fl, b = self.brake.update(self.u_ref, w0, float(d.qvel[self.dof_ring]), dt)
+            fl, tq = self.brake.update(self.u_ref, w0, float(d.qvel[self.dof_ring]), dt)
             m.dof_frictionloss[self.dof_ring] = fl
-            m.dof_damping[self.dof_ring] = b
+            d.qfrc_applied[self.dof_ring] = tq
 
     def _tire_forces(self):
         d, v = self.data, self.v
@@ -373,7 +388,7 @@ class Simulation:
                         break
                 t_b_signed = t_b
             else:
-                t_b_signed = float(m.dof_damping[self.dof_ring]) * wr
+                t_b_signed = float(d.qfrc_applied[self.dof_ring])
             o["t_brake"] = abs(t_b_signed)
             o["p_brake"] = abs(t_b_signed * wr)
         # rate of the shafts' kinetic energy Σ J·ω·dω/dt (driveline inertial power)
@@ -396,12 +411,22 @@ class Simulation:
             raise SimulationDiverged(t_before, "MuJoCo found a NaN or huge acceleration (mjWARN_BADQACC)")
         self._readback()
         o = self.out
-        self.energy_in += o["p_in"] * self.dt
-        self.energy_brake += o["p_brake"] * self.dt
-        self.energy_wheels += float(np.dot(o["torque"], o["omega"])) * self.dt
+        # Work of the step with midpoint speeds (ω_n + ω_n+1)/2: with MuJoCo's semi-implicit
+        # Euler that is the discrete work–energy identity, so the energy balance closes exactly.
+        q0, q1 = self._qvel_step, d.qvel
+        mid = lambda i: 0.5 * (q0[i] + q1[i])
+        self.energy_in += o["t_in"] * mid(self.dof_in) * self.dt
+        if self.brake is not None:
+            self.energy_brake += abs(o["t_brake"] * mid(self.dof_ring)) * self.dt
+        self.energy_wheels += float(np.dot(o["torque"], mid(self.spin_dof))) * self.dt
         self.step_count += 1
         if not np.isfinite(d.qvel).all() or not np.isfinite(d.qpos).all():
             raise SimulationDiverged(d.time, "non-finite MuJoCo state")
+
+    def shaft_kinetic_energy(self) -> float:
+        """J, Σ ½·J·ω² of the driveline shafts (input, props or ring and carrier)."""
+        w = self.data.qvel[self.shaft_dofs]
+        return float(0.5 * np.sum(self.shaft_inertia * w * w))
 
     # ------------------------------------------------------------------ indices and rows
     def indices(self) -> dict:

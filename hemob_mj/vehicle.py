@@ -17,6 +17,10 @@ import numpy as np
 G = 9.81  # m/s², gravity (the MJCF uses the same value)
 
 
+class VehicleError(ValueError):
+    """A bad vehicle description; the message names the field (CLI: exit 2)."""
+
+
 @dataclass(frozen=True)
 class Chassis:
     mass: float
@@ -120,7 +124,7 @@ class SimSettings:
     def steps(self, period: float, what: str) -> int:
         n = round(period / self.timestep)
         if n < 1 or abs(n * self.timestep - period) > 1e-9:
-            raise ValueError(f"sim.{what}: must be an integer multiple of sim.timestep "
+            raise VehicleError(f"sim.{what}: must be an integer multiple of sim.timestep "
                              f"({self.timestep} s), got {period} s")
         return n
 
@@ -177,10 +181,10 @@ def _build(cls, data: dict, where: str):
     names = {f.name for f in fields(cls)}
     unknown = set(data) - names
     if unknown:
-        raise ValueError(f"{where}.{min(unknown)}: unknown key")
+        raise VehicleError(f"{where}.{min(unknown)}: unknown key")
     missing = names - set(data)
     if missing:
-        raise ValueError(f"{where}.{min(missing)}: missing")
+        raise VehicleError(f"{where}.{min(missing)}: missing")
     out = {}
     for f in fields(cls):
         v = data[f.name]
@@ -192,6 +196,33 @@ def _build(cls, data: dict, where: str):
     return cls(**out)
 
 
+# fields that may be zero (everything else numeric must be > 0); all must be finite
+_MAY_BE_ZERO = {"suspension.damping", "steering.damping", "wheel.tire_damping", "tire.v_eps",
+                "tire.carcass_damping_ratio", "driveline.brake_capacity", "driveline.ring_servo_ki",
+                "power_unit.governor_ki", "aero.cda", "aero.rho", "chassis.box_bottom_clearance"}
+_MAY_BE_NEGATIVE = {"tire.sample_offsets"}
+
+
+def _check_values(v: Vehicle) -> None:
+    import math
+    for sec in _SECTIONS:
+        obj = getattr(v, sec)
+        for f in fields(obj):
+            name = f"{sec}.{f.name}"
+            val = getattr(obj, f.name)
+            vals = val if isinstance(val, tuple) else (val,)
+            for x in vals:
+                if isinstance(x, bool) or not isinstance(x, (int, float)):
+                    continue
+                if not math.isfinite(x):
+                    raise VehicleError(f"{name}: must be finite, got {x}")
+                if name in _MAY_BE_NEGATIVE:
+                    continue
+                if x < 0 or (x == 0 and name not in _MAY_BE_ZERO):
+                    rng = "[0, ∞)" if name in _MAY_BE_ZERO else "(0, ∞)"
+                    raise VehicleError(f"{name}: {x} is outside the accepted range {rng}")
+
+
 def default_path() -> Path:
     return Path(str(resources.files("hemob_mj.models").joinpath("hemob-4x4.toml")))
 
@@ -199,23 +230,29 @@ def default_path() -> Path:
 def load_vehicle(path: str | Path | None = None) -> Vehicle:
     """Load a vehicle description TOML (default: the shipped hemob-4x4)."""
     p = Path(path) if path is not None else default_path()
-    with open(p, "rb") as fh:
-        raw = tomllib.load(fh)
+    try:
+        with open(p, "rb") as fh:
+            raw = tomllib.load(fh)
+    except OSError as e:
+        raise VehicleError(f"--vehicle: cannot read {p}: {e.strerror}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise VehicleError(f"--vehicle: {p.name} is not valid TOML: {e}") from None
     classes = {"chassis": Chassis, "geometry": Geometry, "wheel": Wheel,
                "suspension": Suspension, "steering": Steering, "tire": Tire,
                "driveline": Driveline, "power_unit": PowerUnit, "aero": Aero,
                "sim": SimSettings}
     unknown = set(raw) - set(classes) - {"name"}
     if unknown:
-        raise ValueError(f"{min(unknown)}: unknown section in {p.name}")
+        raise VehicleError(f"{min(unknown)}: unknown section in {p.name}")
     parts = {k: _build(c, raw.get(k, {}), k) for k, c in classes.items()}
     v = Vehicle(name=str(raw.get("name", p.stem)), source=str(p), **parts)
+    _check_values(v)
     if len(v.wheel.rolling_radius) != 4:
-        raise ValueError("wheel.rolling_radius: needs 4 values (FL, FR, RL, RR)")
+        raise VehicleError("wheel.rolling_radius: needs 4 values (FL, FR, RL, RR)")
     if v.driveline.brake_model not in ("ideal", "eddy"):
-        raise ValueError("driveline.brake_model: must be 'ideal' or 'eddy'")
+        raise VehicleError("driveline.brake_model: must be 'ideal' or 'eddy'")
     if not v.driveline.u_lock < 1.0 < v.driveline.u_max:
-        raise ValueError("driveline.u_lock/u_max: need u_lock < 1 < u_max")
+        raise VehicleError("driveline.u_lock/u_max: need u_lock < 1 < u_max")
     v.sim.steps(v.sim.control_period, "control_period")
     v.sim.steps(v.sim.log_period, "log_period")
     return v

@@ -12,14 +12,17 @@
 
   <asset>
     <texture type="skybox" builtin="gradient" rgb1="0.55 0.7 0.9" rgb2="0.95 0.97 1" width="256" height="256"/>
-    <texture name="terrain_tex" type="2d" builtin="checker" rgb1="0.45 0.38 0.28" rgb2="0.5 0.42 0.3" width="256" height="256"/>
-    <material name="terrain" texture="terrain_tex" texrepeat="60 3" reflectance="0"/>
+    <!-- the μ_px map as colour, filled in after compiling (hemob_mj.render); row 0 is +y -->
+    <texture name="terrain_mu" type="2d" builtin="flat" rgb1="0.45 0.38 0.28" width="2" height="2"/>
+    <material name="terrain" texture="terrain_mu" texrepeat="1 1" reflectance="0"/>
     <hfield name="terrain" nrow="2" ncol="2" size="150 6 0.001 1"/>
+    <hfield name="terrain_vis" nrow="2" ncol="2" size="150 6 0.001 1"/>
   </asset>
 
   <worldbody>
     <light name="sun" pos="0 0 50" dir="0.3 0.2 -1" directional="true" diffuse="0.7 0.7 0.7" castshadow="false"/>
-    <geom name="terrain" type="hfield" hfield="terrain" pos="150 0 0" material="terrain" contype="1" conaffinity="2" condim="3" friction="0.8" priority="0"/>
+    <geom name="terrain" type="hfield" hfield="terrain" pos="150 0 0" group="3" rgba="0.45 0.38 0.28 1" contype="1" conaffinity="2" condim="3" friction="0.8" priority="0"/>
+    <geom name="terrain_vis" type="hfield" hfield="terrain_vis" pos="150 0 0" material="terrain" group="2" contype="0" conaffinity="0"/>
   </worldbody>
 
   <keyframe>

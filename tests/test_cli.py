@@ -123,3 +123,31 @@ def test_compare_end_to_end_tiny(tmp_path, capsys):
     assert "| claim | verdict | measured |" in rep and "optimized V_x highest" in rep
     rc = main(["compare", "--quiet", "--terrains", "soil,ice", "--out", str(out)])
     assert rc == 2 and "--terrains" in capsys.readouterr().err
+
+
+def test_immobilized_on_a_slippery_grade(tmp_path):
+    sc = tmp_path / "ice.toml"
+    sc.write_text('name = "ice-grade"\nbase = "soil"\nlength = 100\ngrade = 0.25\nroughness = false\n'
+                  'variation = false\n[[segment]]\ntrack = "both"\nx0 = 9.0\nx1 = 100.0\nmu_px = 0.1\n')
+    rc, out = simulate(tmp_path, "ice", "--driveline", "conventional", "--terrain", str(sc),
+                       "--duration", "8")
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["immobilized"] is True and s["min_wmi"] == pytest.approx(0.0, abs=1e-6)
+    rc, out = simulate(tmp_path, "ok", "--driveline", "conventional", "--terrain", "asphalt",
+                       "--duration", "4")
+    assert json.loads((out / "summary.json").read_text())["immobilized"] is False
+
+
+@pytest.mark.parametrize("edit,field", [("stiffness = 7.0e4", "suspension.stiffness"),
+                                        ("u_fd = 5.0", "driveline.u_fd")])
+def test_bad_vehicle_description_exits_2(tmp_path, capsys, edit, field):
+    key = edit.split(" = ")[0]
+    text = "\n".join(f"{key} = -1.0" if ln.startswith(edit) else ln
+                     for ln in default_path().read_text().splitlines())
+    veh = tmp_path / "bad.toml"
+    veh.write_text(text)
+    rc, _ = simulate(tmp_path, "v", "--driveline", "conventional", "--terrain", "soil",
+                     "--vehicle", str(veh))
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and field in err and len(err.splitlines()) == 1

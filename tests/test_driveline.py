@@ -95,3 +95,23 @@ def test_power_balance(driveline):
         assert p_out == pytest.approx(p_in, rel=0.02)
     if driveline == "non-optimized":
         assert h["p_brake"][window(h, 6.0)].mean() > 100.0    # the brake really dissipates
+
+
+def test_eddy_brake_holds_the_ratio_and_closes_the_energy_balance():
+    vehicle = {"driveline": {"brake_model": "eddy"}}
+    sim, res = simulate("non-optimized", GRADE, vehicle=vehicle)
+    h = res.history
+    w = window(h, 7.0)
+    d = sim.v.driveline
+    assert np.allclose(h["u_hept"][w], 1.0, atol=0.005)
+    # torque on the Kloss curve at the field the servo settled on
+    from hemob_mj.driveline import kloss
+    wr = h["omega_ring"][-1]
+    assert h["t_brake"][-1] == pytest.approx(d.brake_capacity * sim.brake.field * kloss(abs(wr) / d.eddy_omega_c), rel=0.01)
+    K = d.K
+    front_prop = h["w_torque"][w][:, :2].sum(1) / d.g_f
+    assert np.allclose(front_prop, (1 + K) / K * h["t_brake"][w], rtol=0.01)
+    # energy, integrated every physics step over the whole run (start transient included):
+    # E_in = E_wheels + E_brake + ΔKE of the shafts (they start at rest)
+    e_out = sim.energy_wheels + sim.energy_brake + sim.shaft_kinetic_energy()
+    assert e_out == pytest.approx(sim.energy_in, rel=0.02)

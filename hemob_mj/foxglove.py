@@ -1,0 +1,137 @@
+"""Foxglove-ready topics in run.mcap: transforms and a 3D scene (well-known schema names).
+
+* ``/tf`` — ``foxglove.FrameTransforms``: world → chassis, chassis → FL/FR/RL/RR (wheel
+  frames spin with the wheels), at the log rate.
+* ``/scene`` — ``foxglove.SceneUpdate``, once at t = 0: the terrain as a triangle mesh
+  coloured by μ_px, the chassis box and the four tires, frame-locked to their frames.
+
+Open run.mcap in Foxglove, add a 3D panel (fixed frame ``world``, follow ``chassis``) and
+plot panels on ``/vehicle.v_x``, ``/wheels.slip[0]``, ``/driveline.u_hept`` and so on.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .model import CORNERS
+
+_VEC3 = {"type": "object", "properties": {k: {"type": "number"} for k in "xyz"}}
+_QUAT = {"type": "object", "properties": {k: {"type": "number"} for k in "xyzw"}}
+_TIME = {"type": "object", "properties": {"sec": {"type": "integer", "minimum": 0},
+                                          "nsec": {"type": "integer", "minimum": 0,
+                                                   "maximum": 999999999}}}
+_COLOR = {"type": "object", "properties": {k: {"type": "number"} for k in "rgba"}}
+_POSE = {"type": "object", "properties": {"position": _VEC3, "orientation": _QUAT}}
+
+FRAME_TRANSFORM = {"title": "foxglove.FrameTransform", "type": "object", "properties": {
+    "timestamp": _TIME, "parent_frame_id": {"type": "string"}, "child_frame_id": {"type": "string"},
+    "translation": _VEC3, "rotation": _QUAT}}
+FRAME_TRANSFORMS = {"title": "foxglove.FrameTransforms", "type": "object", "properties": {
+    "transforms": {"type": "array", "items": FRAME_TRANSFORM}}}
+_PRIMS = {
+    "cubes": {"pose": _POSE, "size": _VEC3, "color": _COLOR},
+    "cylinders": {"pose": _POSE, "size": _VEC3, "bottom_scale": {"type": "number"},
+                  "top_scale": {"type": "number"}, "color": _COLOR},
+    "triangles": {"pose": _POSE, "points": {"type": "array", "items": _VEC3}, "color": _COLOR,
+                  "colors": {"type": "array", "items": _COLOR},
+                  "indices": {"type": "array", "items": {"type": "integer", "minimum": 0}}},
+}
+SCENE_UPDATE = {"title": "foxglove.SceneUpdate", "type": "object", "properties": {
+    "deletions": {"type": "array", "items": {"type": "object"}},
+    "entities": {"type": "array", "items": {"type": "object", "properties": {
+        "timestamp": _TIME, "frame_id": {"type": "string"}, "id": {"type": "string"},
+        "lifetime": _TIME, "frame_locked": {"type": "boolean"},
+        **{k: {"type": "array", "items": {"type": "object", "properties": v}}
+           for k, v in _PRIMS.items()}}}}}}
+
+
+def stamp(t: float) -> dict:
+    ns = round(t * 1e9)
+    return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
+
+
+def _q(wxyz) -> dict:
+    w, x, y, z = (float(a) for a in wxyz)
+    return {"x": x, "y": y, "z": z, "w": w}
+
+
+def _v(p) -> dict:
+    return {"x": float(p[0]), "y": float(p[1]), "z": float(p[2])}
+
+
+IDENTITY = {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
+            "orientation": {"x": 0.0, "y": 0.0, "z": 0.0, "w": 1.0}}
+
+
+def transforms(sim, t: float) -> dict:
+    """world → chassis → wheel frames from the simulator state."""
+    import mujoco
+    d = sim.data
+    cb = sim.chassis_body
+    ts = stamp(t)
+    out = [{"timestamp": ts, "parent_frame_id": "world", "child_frame_id": "chassis",
+            "translation": _v(d.xpos[cb]), "rotation": _q(d.xquat[cb])}]
+    qc_inv = np.empty(4)
+    mujoco.mju_negQuat(qc_inv, d.xquat[cb])
+    R = d.xmat[cb].reshape(3, 3)
+    for name, b in zip(CORNERS, sim.wheel_body):
+        rel = R.T @ (d.xpos[b] - d.xpos[cb])
+        q = np.empty(4)
+        mujoco.mju_mulQuat(q, qc_inv, d.xquat[b])
+        out.append({"timestamp": ts, "parent_frame_id": "chassis", "child_frame_id": name,
+                    "translation": _v(rel), "rotation": _q(q)})
+    return {"transforms": out}
+
+
+def mu_color(mu, lo=0.05, hi=1.2):
+    """The μ_px colour scale shared by the video and the Foxglove scene (RGB in [0, 1])."""
+    import matplotlib
+    cmap = matplotlib.colormaps["RdYlGn"]
+    return cmap(np.clip((np.asarray(mu) - lo) / (hi - lo), 0, 1))[..., :3]
+
+
+def scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> dict:
+    """Terrain mesh (μ-coloured, decimated to dx × dy) and the vehicle's shapes."""
+    T, v = sim.terrain, sim.v
+    x1 = min(T.x[-1], x_max if x_max is not None else T.x[-1])
+    xs = np.arange(T.x[0], x1 + 1e-9, dx)
+    ys = np.arange(T.y[0], T.y[-1] + 1e-9, dy)
+    X, Y = np.meshgrid(xs, ys)
+    h, _, _, mu, _, _ = T.sample(X.ravel(), Y.ravel())
+    col = mu_color(mu)
+    nx = len(xs)
+    pts = [{"x": round(float(a), 3), "y": round(float(b), 3), "z": round(float(c), 4)}
+           for a, b, c in zip(X.ravel(), Y.ravel(), h)]
+    cols = [{"r": round(float(c[0]), 3), "g": round(float(c[1]), 3), "b": round(float(c[2]), 3),
+             "a": 1.0} for c in col]
+    idx = []
+    for j in range(len(ys) - 1):
+        for i in range(nx - 1):
+            a = j * nx + i
+            idx += [a, a + 1, a + nx, a + 1, a + nx + 1, a + nx]
+    ts = stamp(0.0)
+    ch = v.chassis
+    box_z = ch.box_bottom_clearance + ch.size[2] / 2 - ch.cg_height
+    ents = [{"timestamp": ts, "frame_id": "world", "id": "terrain", "frame_locked": False,
+             "lifetime": {"sec": 0, "nsec": 0},
+             "triangles": [{"pose": IDENTITY, "points": pts, "color": {"r": 0.5, "g": 0.5, "b": 0.5, "a": 1.0},
+                            "colors": cols, "indices": idx}], "cubes": [], "cylinders": []},
+            {"timestamp": ts, "frame_id": "chassis", "id": "chassis", "frame_locked": True,
+             "lifetime": {"sec": 0, "nsec": 0}, "triangles": [], "cylinders": [],
+             "cubes": [{"pose": {"position": {"x": 0.0, "y": 0.0, "z": box_z},
+                                 "orientation": IDENTITY["orientation"]},
+                        "size": _v(ch.size), "color": {"r": 0.42, "g": 0.45, "b": 0.32, "a": 0.9}}]}]
+    s2 = float(np.sqrt(0.5))
+    for name in CORNERS:
+        d = 2 * v.wheel.tire_radius
+        ents.append({"timestamp": ts, "frame_id": name, "id": f"tire_{name}", "frame_locked": True,
+                     "lifetime": {"sec": 0, "nsec": 0}, "triangles": [], "cubes": [{
+                         "pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
+                                  "orientation": IDENTITY["orientation"]},
+                         "size": {"x": 0.08, "y": v.wheel.tire_width + 0.02, "z": d * 0.9},
+                         "color": {"r": 0.9, "g": 0.6, "b": 0.1, "a": 1.0}}],
+                     "cylinders": [{"pose": {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
+                                             "orientation": {"x": s2, "y": 0.0, "z": 0.0, "w": s2}},
+                                    "size": {"x": d, "y": d, "z": v.wheel.tire_width},
+                                    "bottom_scale": 1.0, "top_scale": 1.0,
+                                    "color": {"r": 0.1, "g": 0.1, "b": 0.1, "a": 1.0}}]})
+    return {"deletions": [], "entities": ents}
