@@ -76,7 +76,8 @@ class Overlay:
         pad = self.size // 2
         lh = int(self.size * 1.25)
         box_h = lh * (len(lines) + 1) + pad
-        dr.rectangle([0, 0, int(self.w * 0.42), box_h], fill=(0, 0, 0, 150))
+        box_w = max(dr.textlength(t, font=self.font) for t in [title, *lines]) + 2 * pad
+        dr.rectangle([0, 0, int(min(box_w, self.w)), box_h], fill=(0, 0, 0, 150))
         dr.text((pad, pad // 2), title, font=self.font, fill=(255, 255, 255, 255))
         for i, ln in enumerate(lines):
             dr.text((pad, pad // 2 + lh * (i + 1)), ln, font=self.font, fill=(230, 230, 230, 255))
@@ -119,9 +120,13 @@ class ClipRenderer:
     def due(self) -> bool:
         return self.sim.data.time + 1e-12 >= self.next_t
 
-    def frame(self, row: dict | None = None) -> np.ndarray:
+    def frame(self, target=None) -> np.ndarray:
+        """The next frame; ``target`` = (position, yaw) overrides what the camera follows
+        (a side-by-side clip shares one camera so the faster vehicle pulls ahead)."""
         sim, d = self.sim, self.sim.data
         pos, (_, _, yaw), v_x, _, _ = sim.chassis_state()
+        if target is not None:
+            pos, yaw = target
         dt = (d.time - self.last_t) if self.last_t is not None else 0.0
         self.last_t = d.time
         self.next_t += 1.0 / self.fps
@@ -239,7 +244,8 @@ def _bar(progress, duration, fps, desc):
 
 def render_side_by_side(vehicle, terrain, drivelines, protocol, duration, path, width=1280,
                         height=480, fps=30, arrows=False, progress=False):
-    """The drivelines on the same terrain realization, stepped in lockstep, one pane each."""
+    """The drivelines on the same terrain realization, stepped in lockstep, one pane each,
+    all seen by one camera that follows their mean position: the faster one pulls ahead."""
     from .sim import Simulation
     n = len(drivelines)
     pw = (width // n) // 2 * 2
@@ -253,7 +259,10 @@ def render_side_by_side(vehicle, terrain, drivelines, protocol, duration, path, 
             for s in sims:
                 s.step()
             if clips[0].due():
-                panes = [c.frame() for c in clips]
+                states = [s.chassis_state() for s in sims]
+                centre = np.mean([st[0] for st in states], axis=0)
+                yaw = float(np.mean([st[1][2] for st in states]))
+                panes = [c.frame((centre, yaw)) for c in clips]
                 for p in panes[1:]:
                     p[:, :2] = 255               # a thin divider
                 writer.write(np.concatenate(panes, axis=1))

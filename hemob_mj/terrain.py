@@ -138,6 +138,23 @@ def ou_profile(rng: np.random.Generator, n: int, dx: float, sigma: float,
     return sigma * lfilter([1.0], [1.0, -a], xi)
 
 
+def smooth_profile(rng: np.random.Generator, n: int, dx: float, sigma: float,
+                   corr_length: float) -> np.ndarray:
+    """Second-order Gauss–Markov profile: an OU process filtered once more by the same
+    first-order stage (time constant ℓ/2 each, so the integral scale stays ℓ), scaled to σ.
+
+    Its covariance σ²·(1 + |Δx|/τ)·exp(−|Δx|/τ) is smooth at the origin (the slope has a
+    finite variance), unlike a plain OU profile whose 1/k² spectrum keeps roughness down to
+    the grid cell: at 0.03 m RMS that made the tire load swing by 55 % on a 'field'.
+    """
+    from scipy.signal import lfilter
+    a = np.exp(-dx / (corr_length / 2))
+    x1 = ou_profile(rng, n, dx, 1.0, corr_length / 2)
+    x2 = lfilter([np.sqrt(1 - a * a)], [1.0, -a], x1)
+    # exact stationary variance of the cascade: (1 − a²)·Σ_m (2m + 1)·a^2m = (1 + a²)/(1 − a²)
+    return sigma * x2 / np.sqrt((1 + a * a) / (1 - a * a))
+
+
 def drop_mask(rng: np.random.Generator, x: np.ndarray, per_100m: float,
               length_range: tuple[float, float]) -> np.ndarray:
     """Poisson process of patches: 1.0 inside a patch, 0.0 elsewhere."""
@@ -192,7 +209,7 @@ class Terrain:
             fr = pr.f_r * (1.0 - F_R_MU_SENSITIVITY * (np.clip(mu_s, *MU_CLIP) - pr.mu_mean)
                            / pr.mu_mean) * (1.0 + DROP_F_R_GAIN * drops)
             k = np.full(self.nx, pr.k)
-            h = (ou_profile(r_h, self.nx, self.dx, pr.height_rms, pr.height_corr_length)
+            h = (smooth_profile(r_h, self.nx, self.dx, pr.height_rms, pr.height_corr_length)
                  if sc.roughness else np.zeros(self.nx))
             tracks[side] = {"mu": mu, "k": k, "fr": fr, "h": h, "drops": drops}
 

@@ -15,7 +15,7 @@ from hemob_mj.terrain import (
 @pytest.mark.parametrize("name", list(PRESETS))
 def test_preset_statistics_along_1km(name):
     pr = PRESETS[name]
-    means, sigmas, drops = [], [], []
+    means, sigmas, drops, h_rms = [], [], [], []
     for seed in range(4):
         T = Terrain(preset_scenario(name, seed=seed, length=1000.0))
         for side in ("left", "right"):
@@ -25,11 +25,19 @@ def test_preset_statistics_along_1km(name):
             sigmas.append(smooth.std())
             edges = np.count_nonzero(np.diff(tr["drops"]) > 0)
             drops.append(edges / 10.0)          # per 100 m
+            h_rms.append(tr["h"].std())
     # the smooth field has the table's mean and σ; drops (depth × coverage) pull the mean down
     # a little. Tolerance 10 %: the estimate's own spread over 8 km is ≈ sqrt(ℓ/L) ≈ 3.5 %.
     assert np.mean(means) == pytest.approx(pr.mu_mean, rel=0.10)
     assert np.mean(sigmas) == pytest.approx(pr.mu_sigma, rel=0.10)
     assert np.mean(drops) == pytest.approx(pr.drops_per_100m, rel=0.35)  # Poisson, ≈ 80 events
+    assert np.mean(h_rms) == pytest.approx(pr.height_rms, rel=0.10)
+    # heights are a smooth (second-order) process: the slope variance stays finite as the
+    # grid refines: σ_slope = σ_h/τ with τ = ℓ/2 (−C″(0)); an OU profile gives σ·sqrt(2/(ℓ·dx))
+    from hemob_mj.terrain import smooth_profile
+    fine = smooth_profile(np.random.default_rng(0), 400_000, 0.02, 1.0, pr.height_corr_length)
+    slope = np.diff(fine).std() / 0.02
+    assert slope == pytest.approx(1.0 / (pr.height_corr_length / 2), rel=0.05)
     # f_r rises by 30 % in drops; μ within its clip range
     T = Terrain(preset_scenario(name, seed=1, length=1000.0))
     tr = T.tracks["left"]
