@@ -104,7 +104,7 @@ def _limits(w):
 
 
 def solve(w: WheelTerrain, driveline: str, f_total, u=1.0, gear: Gearing = Gearing(),
-          iterations: int = 48) -> dict:
+          iterations: int = 32) -> dict:
     """Steady state at total circumferential force ``f_total`` (Eq. 1), batch over ``u``.
 
     Returns arrays with a leading batch dimension: F (B, 4), s (B, 4), T_axle (B, 2),

@@ -168,6 +168,17 @@ class Simulation:
             self.shaft_dofs = np.array([self.dof_in, m.jnt_dofadr[name(J, "prop_front")],
                                         m.jnt_dofadr[name(J, "prop_rear")]])
         self.shaft_inertia = m.dof_armature[self.shaft_dofs].copy()
+        # which gear equality drives each wheel, and with which tendon coefficient
+        self._wheel_eq = np.zeros(4, dtype=int)
+        self._wheel_coef = np.zeros(4)
+        spin_jnt = [m.dof_jntid[dof] for dof in self.spin_dof]
+        for e in range(m.neq):
+            ten = m.eq_obj1id[e]
+            for w in range(m.tendon_adr[ten], m.tendon_adr[ten] + m.tendon_num[ten]):
+                if m.wrap_objid[w] in spin_jnt:
+                    i = spin_jnt.index(m.wrap_objid[w])
+                    self._wheel_eq[i], self._wheel_coef[i] = e, m.wrap_prm[w]
+        assert np.all(self._wheel_coef != 0), "each wheel must sit in a gear constraint"
         self.neq = m.neq
         self.r_w = v.rolling_radius
         self.r_z_static = v.static_wheel_load
@@ -370,23 +381,18 @@ class Simulation:
         """Driveline torques of the state just solved (valid after mj_step2)."""
         m, d, o = self.model, self.data, self.out
         neq = self.neq
-        # The gear equalities are the first efc rows (MuJoCo orders equality rows first).
-        J = d.efc_J[:neq * m.nv].reshape(neq, m.nv) if d.nefc >= neq else np.zeros((neq, m.nv))
-        lam = d.efc_force[:neq]
-        o["torque"] = J[:, self.spin_dof].T @ lam
+        # The gear equalities are the first efc rows (MuJoCo orders equality rows first); a
+        # tendon equality acts on joint j with the tendon's coefficient: τ_j = coef_j·λ.
+        o["torque"] = self._wheel_coef * d.efc_force[self._wheel_eq]
         w0 = o["omega0"] = float(self._qvel_step[self.dof_in])
         o["t_in"] = float(d.actuator_force[self.a_pu])
         o["p_in"] = o["t_in"] * w0
         if self.brake is not None:
             wr = o["omega_ring"] = float(self._qvel_step[self.dof_ring])
             if self.brake.model == "ideal":
-                t_b = 0.0
-                for r in range(neq, d.nefc):
-                    if d.efc_type[r] == mujoco.mjtConstraint.mjCNSTR_FRICTION_DOF and \
-                            d.efc_id[r] == self.dof_ring:
-                        t_b = -float(d.efc_force[r])   # force on the ring; T_B opposes ω_r
-                        break
-                t_b_signed = t_b
+                # the ring's frictionloss row (the only dof friction in the model), if active
+                rows = np.flatnonzero(d.efc_type[neq:d.nefc] == mujoco.mjtConstraint.mjCNSTR_FRICTION_DOF)
+                t_b_signed = -float(d.efc_force[neq + rows[0]]) if rows.size else 0.0
             else:
                 t_b_signed = float(d.qfrc_applied[self.dof_ring])
             o["t_brake"] = abs(t_b_signed)
