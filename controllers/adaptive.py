@@ -15,38 +15,31 @@ from __future__ import annotations
 
 import numpy as np
 
-from hemob_mj.quasistatic import Gearing, WheelTerrain, solve
+from hemob_mj.quasistatic import WheelTerrain, solve
 
 from .base import Command, Measurement
-from .optimizing import candidates
+from .optimizing import QuasiStaticHEPTU
 
 
-class AdaptiveHEPTU:
+class AdaptiveHEPTU(QuasiStaticHEPTU):
     uses_terrain = False
 
     def __init__(self, vehicle, protocol: str = "speed", margin: float = 0.3, n_candidates: int = 31, mu0: float = 0.6,
                  k0: float = 10.0, forgetting: float = 0.995, s_min: float = 0.01,
                  noise: float = 50.0, demand_tau: float = 0.2, f_r0: float = 0.05):
-        d = vehicle.driveline
-        self.gear = Gearing.of(vehicle)
-        self.u = candidates(d.u_lock, d.u_max, n_candidates)
-        self.r_w = vehicle.rolling_radius
+        super().__init__(vehicle, protocol, n_candidates, demand_tau)
         self.margin = margin
-        self.protocol = protocol
         self.theta0 = np.array([mu0, k0])
         self.lam = forgetting
         self.s_min = s_min
         self.noise2 = noise * noise
-        self.tau = demand_tau
-        self.dt = vehicle.sim.control_period
         self.f_r0 = f_r0
         self.reset()
 
     def reset(self) -> None:
+        super().reset()
         self.theta = np.tile(self.theta0, (4, 1))            # (4, 2): μ, k per wheel
         self.P = np.tile(np.diag([0.1, 25.0]), (4, 1, 1))
-        self.demand = None
-        self.last = 1.0
 
     def estimate(self, s, f, r_z):
         """One EKF/RLS step per wheel on Eq. 15 (vectorized over the 4 wheels)."""
@@ -70,8 +63,7 @@ class AdaptiveHEPTU:
 
     def update(self, m: Measurement, terrain=None) -> Command:
         self.estimate(m.slip, m.f_x, m.r_z)
-        a = min(1.0, self.dt / self.tau)
-        self.demand = m.f_demand if self.demand is None else self.demand + a * (m.f_demand - self.demand)
+        self._demand(m)
         if np.sum(m.r_z) <= 0:
             return Command(u_hept=1.0)
         w = WheelTerrain(np.maximum(m.r_z, 1.0), self.theta[:, 0], self.theta[:, 1],

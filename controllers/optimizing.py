@@ -27,11 +27,11 @@ def candidates(u_lock: float, u_max: float, n: int) -> np.ndarray:
     return np.unique(np.concatenate([np.linspace(u_lock, u_max, n), [1.0]]))
 
 
-class OptimizingHEPTU:
-    uses_terrain = True
+class QuasiStaticHEPTU:
+    """What the quasi-static HE-PTU controllers share: the candidate ratios, the gearing,
+    and the low-pass filtered circumferential-force demand (Eq. 1, measured as Σ F_x)."""
 
-    def __init__(self, vehicle, protocol: str = "speed", n_candidates: int = 31,
-                 demand_tau: float = 0.2, brake_weight: float = 1.0):
+    def __init__(self, vehicle, protocol: str, n_candidates: int, demand_tau: float):
         d = vehicle.driveline
         self.gear = Gearing.of(vehicle)
         self.u = candidates(d.u_lock, d.u_max, n_candidates)
@@ -39,17 +39,25 @@ class OptimizingHEPTU:
         self.protocol = protocol
         self.tau = demand_tau
         self.dt = vehicle.sim.control_period
-        self.brake_weight = brake_weight
-        self.reset()
 
     def reset(self) -> None:
         self.demand = None
-        self.last = None
+        self.last = 1.0
 
     def _demand(self, m: Measurement) -> float:
         a = min(1.0, self.dt / self.tau)
         self.demand = m.f_demand if self.demand is None else self.demand + a * (m.f_demand - self.demand)
         return self.demand
+
+
+class OptimizingHEPTU(QuasiStaticHEPTU):
+    uses_terrain = True
+
+    def __init__(self, vehicle, protocol: str = "speed", n_candidates: int = 31,
+                 demand_tau: float = 0.2, brake_weight: float = 1.0):
+        super().__init__(vehicle, protocol, n_candidates, demand_tau)
+        self.brake_weight = brake_weight
+        self.reset()
 
     def choose(self, w: WheelTerrain, f_demand: float) -> tuple[float, dict]:
         out = solve(w, "heptu", f_demand, self.u, self.gear)

@@ -379,7 +379,7 @@ class Simulation:
 
     def _readback(self):
         """Driveline torques of the state just solved (valid after mj_step2)."""
-        m, d, o = self.model, self.data, self.out
+        d, o = self.data, self.out
         neq = self.neq
         # The gear equalities are the first efc rows (MuJoCo orders equality rows first); a
         # tendon equality acts on joint j with the tendon's coefficient: τ_j = coef_j·λ.

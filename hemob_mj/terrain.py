@@ -7,7 +7,6 @@ smoothly to the track values. Everything is drawn from one seed.
 """
 from __future__ import annotations
 
-import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -110,14 +109,9 @@ def scenario_from_dict(data: dict, where: str = "") -> Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
+    from .vehicle import read_toml
     p = Path(path)
-    try:
-        with open(p, "rb") as fh:
-            raw = tomllib.load(fh)
-    except OSError as e:
-        raise ScenarioError(f"terrain: cannot read scenario file {p}: {e.strerror}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise ScenarioError(f"terrain: {p.name} is not valid TOML: {e}") from None
+    raw = read_toml(p, ScenarioError, "--terrain: scenario file")
     return scenario_from_dict(raw, f"{p.name}: ")
 
 

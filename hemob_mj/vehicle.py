@@ -227,16 +227,21 @@ def default_path() -> Path:
     return Path(str(resources.files("hemob_mj.models").joinpath("hemob-4x4.toml")))
 
 
+def read_toml(p: Path, error: type[Exception], field_name: str) -> dict:
+    """A TOML file as a dict; unreadable or malformed files raise ``error`` naming the field."""
+    try:
+        with open(p, "rb") as fh:
+            return tomllib.load(fh)
+    except OSError as e:
+        raise error(f"{field_name}: cannot read {p}: {e.strerror}") from None
+    except tomllib.TOMLDecodeError as e:
+        raise error(f"{field_name}: {p.name} is not valid TOML: {e}") from None
+
+
 def load_vehicle(path: str | Path | None = None) -> Vehicle:
     """Load a vehicle description TOML (default: the shipped hemob-4x4)."""
     p = Path(path) if path is not None else default_path()
-    try:
-        with open(p, "rb") as fh:
-            raw = tomllib.load(fh)
-    except OSError as e:
-        raise VehicleError(f"--vehicle: cannot read {p}: {e.strerror}") from None
-    except tomllib.TOMLDecodeError as e:
-        raise VehicleError(f"--vehicle: {p.name} is not valid TOML: {e}") from None
+    raw = read_toml(p, VehicleError, "--vehicle")
     classes = {"chassis": Chassis, "geometry": Geometry, "wheel": Wheel,
                "suspension": Suspension, "steering": Steering, "tire": Tire,
                "driveline": Driveline, "power_unit": PowerUnit, "aero": Aero,
