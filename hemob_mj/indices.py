@@ -92,3 +92,24 @@ def all_indices(f_x, mu_px, r_z, k, r_w0, r_z_static, omega0, v_x, u_hept, u_fd)
     return {"wmi": w, "vmi": vmi(w), "K_a": K_a, "r_a0": ra0, "r_a_star0": ras,
             "m_h": kinematic_discrepancy(ra0, u, r_a), "v_a": v_a, "v_a_star": v_as,
             "s_delta_a": generalized_slip(v_a, v_x), "eta_vmp": eta_vmp(v_x, v_as)}
+
+
+def indices_now(f_x, mu_px, r_z, k, r_w0, r_z_static, omega0, v_x, u_hept, u_fd) -> dict:
+    """The same as :func:`all_indices` for one state (arrays of 4, scalars otherwise), with
+    the two-axle sums in plain floats: cheap enough to run every physics step."""
+    w = wmi(f_x, mu_px, r_z, r_z_static)
+    c = (mu_px * r_z * k).tolist()
+    K1, K2 = c[0] + c[1], c[2] + c[3]
+    if not K1 + K2 > 0:
+        K1 = K2 = 1.0
+    r = r_w0.tolist()
+    r1, r2 = 0.5 * (r[0] + r[1]), 0.5 * (r[2] + r[3])
+    u1, u2 = u_hept * u_fd, u_fd
+    ra0 = (K1 * r1 / u1 + K2 * r2 / u2) / (K1 + K2)                 # Eq. 11
+    ras = (K1 * r1 + K2 * r2) / (u_fd * (K1 + K2))                   # Eq. 21
+    v_a, v_as = omega0 * ra0, omega0 * ras                           # Eqs. 4, 22
+    return {"wmi": w, "vmi": float(w.mean()), "K_a": np.array([K1, K2]), "r_a0": ra0,
+            "r_a_star0": ras, "m_h": np.array([1 - ra0 * u1 / r1, 1 - ra0 * u2 / r2]),  # Eq. 8
+            "v_a": v_a, "v_a_star": v_as,
+            "s_delta_a": (v_a - v_x) / v_a if abs(v_a) > 1e-9 else 0.0,             # Eq. 2
+            "eta_vmp": v_x / v_as if abs(v_as) > 1e-9 else 0.0}                      # Eq. 23

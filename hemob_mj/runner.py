@@ -13,11 +13,10 @@ import numpy as np
 
 from . import __version__
 from .log import McapLog
-from .sim import History, Protocol, Simulation, SimulationDiverged
+from .sim import MEAN_FROM, History, Protocol, Simulation, SimulationDiverged
 from .terrain import Terrain
 from .vehicle import Vehicle
 
-MEAN_FROM = 5.0          # s, means are taken after the start ramp
 IMMOBILE_WINDOW = 3.0    # s
 IMMOBILE_DISTANCE = 0.5  # m
 END_MARGIN = 6.0         # m, the run stops when the front axle comes this close to the course end
@@ -74,7 +73,9 @@ def summarize(sim: Simulation, h: History, terrain_name: str, seed: int, wall: f
         "driveline": sim.driveline, "terrain": terrain_name, "seed": int(seed),
         "duration": float(sim.data.time), "distance": float(x[-1] - x[0]),
         "mean_v_x": tmean("v_x"), "mean_eta_vmp": tmean("eta_vmp"),
-        "min_wmi": float(np.min(wmi)), "min_vmi": float(np.min(h["vmi"][sel])),
+        # minima over every physics step after the ramp (or the logged rows of a short run)
+        "min_wmi": float(sim.min_wmi if math.isfinite(sim.min_wmi) else np.min(wmi)),
+        "min_vmi": float(sim.min_vmi if math.isfinite(sim.min_vmi) else np.min(h["vmi"][sel])),
         "mean_vmi": tmean("vmi"), "energy_in": float(sim.energy_in),
         "energy_brake": float(sim.energy_brake), "immobilized": immobile,
         "wall_time": float(wall), "steps_per_second": float(steps / wall) if wall > 0 else 0.0,

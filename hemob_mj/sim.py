@@ -43,6 +43,7 @@ def default_controller(driveline: str, vehicle: Vehicle, protocol: str = "speed"
 
 
 VIS_RESOLUTION = 0.3   # m, cell size of the visual-only heightfield
+MEAN_FROM = 5.0        # s, means (and the minima of WMI, VMI) are taken after the start ramp
 
 
 class SimulationDiverged(RuntimeError):
@@ -218,6 +219,8 @@ class Simulation:
         self.energy_brake = 0.0
         self.energy_wheels = 0.0
         self.warnings = 0
+        self.min_wmi = math.inf     # over every physics step after MEAN_FROM
+        self.min_vmi = math.inf
         # Per-step results (state of the step just taken), arrays of 4 in wheel order.
         z4 = np.zeros(4)
         self.out = {"f_x": z4.copy(), "f_y": z4.copy(), "r_x": z4.copy(), "r_z": z4.copy(),
@@ -225,7 +228,8 @@ class Simulation:
                         "torque": z4.copy(), "wheel_pos": np.zeros((4, 3)), "t_brake": 0.0, "t_in": 0.0,
                         "omega0": 0.0, "omega_ring": 0.0, "p_in": 0.0, "p_brake": 0.0, "p_shafts": 0.0}
         self._meas = None
-        self._qvel_prev = d.qvel.copy()
+        self._ind = ix.indices_now(z4, np.ones(4), z4, np.ones(4), self.r_w, self.r_z_static,
+                                   0.0, 0.0, 1.0, v.driveline.u_fd)
 
     # ------------------------------------------------------------------ measurement
     def chassis_state(self):
@@ -416,6 +420,7 @@ class Simulation:
         if d.time < t_before:   # MuJoCo resets the data on a bad (NaN/huge) acceleration
             raise SimulationDiverged(t_before, "MuJoCo found a NaN or huge acceleration (mjWARN_BADQACC)")
         self._readback()
+        self._update_indices()
         o = self.out
         # Work of the step with midpoint speeds (ω_n + ω_n+1)/2: with MuJoCo's semi-implicit
         # Euler that is the discrete work–energy identity, so the energy balance closes exactly.
@@ -436,11 +441,18 @@ class Simulation:
 
     # ------------------------------------------------------------------ indices and rows
     def indices(self) -> dict:
+        """Mobility indices (physics.md §6) of the step just taken, from simulator state."""
+        return self._ind
+
+    def _update_indices(self):
         o = self.out
         _, _, v_x, _, _ = self.chassis_state()
         u = self.u_hept() if self.topology == "heptu" else 1.0
-        return ix.all_indices(o["f_x"], o["mu"], o["r_z"], o["k"], self.r_w, self.r_z_static,
-                              o["omega0"], v_x, u, self.v.driveline.u_fd)
+        self._ind = ind = ix.indices_now(o["f_x"], o["mu"], o["r_z"], o["k"], self.r_w,
+                                         self.r_z_static, o["omega0"], v_x, u, self.v.driveline.u_fd)
+        if self.data.time >= MEAN_FROM:
+            self.min_wmi = min(self.min_wmi, float(ind["wmi"].min()))
+            self.min_vmi = min(self.min_vmi, ind["vmi"])
 
     def row(self) -> dict:
         """The log row of the step just taken (state at its start time)."""
@@ -453,8 +465,8 @@ class Simulation:
             "t": t, "x": float(pos[0]), "y": float(pos[1]), "z": float(pos[2]),
             "roll": roll, "pitch": pitch, "yaw": yaw, "v_x": v_x, "omega0": o["omega0"],
             "t_in": o["t_in"], "p_in": o["p_in"], "v_a": float(ind["v_a"]),
-            "v_a_star": float(ind["v_a_star"]), "s_delta_a": float(ind["s_delta_a"]),
-            "eta_vmp": float(ind["eta_vmp"]), "vmi": float(ind["vmi"]),
+            "v_a_star": ind["v_a_star"], "s_delta_a": ind["s_delta_a"],
+            "eta_vmp": ind["eta_vmp"], "vmi": ind["vmi"],
             "w_omega": o["omega"].tolist(), "w_v_x": o["v_x"].tolist(), "w_slip": self.slip.tolist(),
             "w_f_x": o["f_x"].tolist(), "w_f_y": o["f_y"].tolist(), "w_r_z": o["r_z"].tolist(),
             "w_mu_px": o["mu"].tolist(), "w_k": o["k"].tolist(), "w_f_r": o["f_r"].tolist(),

@@ -1,8 +1,8 @@
 """Step cost of the full hemob model against a bare mj_step of the same MJCF.
 
 Prints µs per physics step for (a) bare mj_step of the compiled scene from, the same state, tire forces frozen, (b) the full simulator step (terrain
-queries, tire forces, governor, ring servo, read-back) and (c) the full run loop
-with mobility indices and MCAP logging, all in one process, with their ratios and
+queries, tire forces, governor, ring servo, controllers, read-back, mobility indices)
+and (c) the full run loop with log rows and MCAP logging (Foxglove topics included), all in one process, with their ratios and
 the real-time factor. Run: python scripts/benchmark.py [--seconds 5]
 """
 from __future__ import annotations
@@ -55,8 +55,8 @@ def main():
     dt = v.sim.timestep
     print(f"hemob benchmark: {a.driveline} on {a.terrain}, {n} steps of {dt * 1e3:g} ms, nv = {m.nv}")
     print(f"  bare mj_step (same MJCF)             {bare * 1e6:8.1f} µs/step")
-    print(f"  full step (tires, driveline control) {full * 1e6:8.1f} µs/step   ratio {full / bare:6.1f}")
-    print(f"  run loop (+ indices, MCAP at 100 Hz) {loop * 1e6:8.1f} µs/step   ratio {loop / bare:6.1f}")
+    print(f"  full step (tires, control, indices)  {full * 1e6:8.1f} µs/step   ratio {full / bare:6.1f}")
+    print(f"  run loop (+ log rows, MCAP 100 Hz)   {loop * 1e6:8.1f} µs/step   ratio {loop / bare:6.1f}")
     print(f"  real-time factor of the run loop     {dt / loop:8.1f} x")
 
 

@@ -45,3 +45,13 @@ def test_eta_vmp_and_generalized_slip():
                           np.full(4, 0.46), 5900.0, 100.0, 8.5, 0.95, 5.0)
     assert fast["v_a"] > fast["v_a_star"]
     assert fast["m_h"][0] > 0 > fast["m_h"][1]
+
+
+def test_per_step_fast_path_equals_the_vectorized_equations(rng):
+    for _ in range(200):
+        args = (rng.normal(0, 2000, 4), rng.uniform(0.1, 1.0, 4), rng.uniform(0, 9000, 4),
+                rng.uniform(3, 20, 4), rng.uniform(0.44, 0.48, 4), 5900.0, rng.uniform(-5, 120),
+                rng.uniform(-2, 12), rng.uniform(0.95, 1.25), 5.0)
+        a, b = ix.all_indices(*args), ix.indices_now(*args)
+        for key in a:
+            assert np.allclose(a[key], b[key], rtol=1e-12, atol=1e-12), key

@@ -50,3 +50,14 @@ def test_start_stop_reverse(terrain, driveline):
     # steady, not creeping or ringing
     assert np.all(np.ptp(s[stand], axis=0) < 0.02)
     assert np.max(np.abs(h["y"])) < 0.3                 # lane keeping
+
+
+@pytest.mark.parametrize("terrain", PRESET_NAMES)
+def test_lane_keeping_at_the_default_speed(terrain):
+    # split friction between the tracks must not steer the study: |y| < 0.3 m at 8 m/s
+    v = load_vehicle()
+    res = run(v, Terrain(preset_scenario(terrain, seed=1)), "conventional", Protocol("speed", 8.0), 15.0)
+    assert res.diverged is None
+    h = res.history
+    assert np.max(np.abs(h["y"])) < 0.3
+    assert np.mean(h["v_x"][h["t"] > 5]) > 7.0
