@@ -79,6 +79,9 @@ class McapLog:
         self._ch[topic] = self._w.register_channel(topic=topic, message_encoding="json", schema_id=sid)
         return self._ch[topic]
 
+    def has(self, topic: str) -> bool:
+        return topic in self._ch
+
     def write(self, topic: str, t: float, msg: dict) -> None:
         ns = round(t * 1e9)
         self._w.add_message(channel_id=self._ch[topic], log_time=ns, publish_time=ns,

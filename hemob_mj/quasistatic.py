@@ -25,6 +25,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from . import indices as ix
+from .tire import slip_from_force
 
 _EDGE = 1.0 - 1e-9
 
@@ -65,9 +66,9 @@ class Gearing:
 
 
 def slip_of(f, mu, r_z, k):
-    """Eq. 15 inverted, odd in F; saturated demands give a finite, very large slip."""
-    ratio = np.clip(np.abs(f) / (mu * r_z), 0.0, _EDGE)
-    return np.sign(f) * -np.log1p(-ratio) / k
+    """Eq. 15 inverted (tire.slip_from_force); a saturated demand gives a finite, very large slip."""
+    fmax = mu * r_z * _EDGE
+    return slip_from_force(np.clip(f, -fmax, fmax), mu, r_z, k)
 
 
 def omega_per_vx(s, r):
@@ -89,10 +90,10 @@ def axle_torque_limit(w: WheelTerrain, idx) -> float:
     return float(2.0 * np.min(w.mu[idx] * w.r_z[idx] * w.r_w[idx]))
 
 
-def max_total_force(w: WheelTerrain, driveline: str, u=1.0, gear: Gearing = Gearing()):
+def max_total_force(w: WheelTerrain, driveline: str):
     """Largest Σ F_x the driveline can transmit (all-open: axles equal ⇒ bounded by the
-    weaker axle; equal radii reduce it to 4·min μ·R_z)."""
-    _F, Tf, Tr = _limits(w)
+    weaker axle; equal radii reduce it to 4·min μ·R_z; HE-PTU: each axle to its own limit)."""
+    Tf, Tr = _limits(w)
     if driveline == "conventional":
         T = min(Tf, Tr)
         return T * (np.sum(1 / (2 * w.r_w[:2])) + np.sum(1 / (2 * w.r_w[2:])))
@@ -100,7 +101,7 @@ def max_total_force(w: WheelTerrain, driveline: str, u=1.0, gear: Gearing = Gear
 
 
 def _limits(w):
-    return None, axle_torque_limit(w, slice(0, 2)), axle_torque_limit(w, slice(2, 4))
+    return axle_torque_limit(w, slice(0, 2)), axle_torque_limit(w, slice(2, 4))
 
 
 def solve(w: WheelTerrain, driveline: str, f_total, u=1.0, gear: Gearing = Gearing(),
@@ -117,7 +118,7 @@ def solve(w: WheelTerrain, driveline: str, f_total, u=1.0, gear: Gearing = Geari
     f_total = np.broadcast_to(np.asarray(f_total, float), (B,))
     a_f = np.sum(1.0 / (2.0 * w.r_w[:2]))   # Σ F per unit axle torque
     a_r = np.sum(1.0 / (2.0 * w.r_w[2:]))
-    _, Tf_max, Tr_max = _limits(w)
+    Tf_max, Tr_max = _limits(w)
     front, rear = slice(0, 2), slice(2, 4)
     if driveline == "conventional":
         T = f_total / (a_f + a_r)

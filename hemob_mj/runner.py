@@ -48,7 +48,7 @@ def write_rows(log: McapLog, r: dict, driveline: str) -> None:
                                 "omega_ring": r["omega_ring"], "p_brake": r["p_brake"],
                                 "m_h": r["m_h"]})
     if r.get("diag") is not None:
-        if "/adaptive" not in log._ch:
+        if not log.has("/adaptive"):
             log.register("/adaptive", "hemob.AdaptiveEstimate", ADAPTIVE_SCHEMA)
         log.write("/adaptive", t, {"t": t, **r["diag"]})
 

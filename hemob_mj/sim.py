@@ -218,7 +218,6 @@ class Simulation:
         self.energy_in = 0.0
         self.energy_brake = 0.0
         self.energy_wheels = 0.0
-        self.warnings = 0
         self.min_wmi = math.inf     # over every physics step after MEAN_FROM
         self.min_vmi = math.inf
         # Per-step results (state of the step just taken), arrays of 4 in wheel order.
@@ -227,7 +226,6 @@ class Simulation:
                         "v_x": z4.copy(), "omega": z4.copy(), "mu": z4.copy(), "k": z4.copy(), "f_r": z4.copy(),
                         "torque": z4.copy(), "wheel_pos": np.zeros((4, 3)), "t_brake": 0.0, "t_in": 0.0,
                         "omega0": 0.0, "omega_ring": 0.0, "p_in": 0.0, "p_brake": 0.0, "p_shafts": 0.0}
-        self._meas = None
         self._ind = ix.indices_now(z4, np.ones(4), z4, np.ones(4), self.r_w, self.r_z_static,
                                    0.0, 0.0, 1.0, v.driveline.u_fd)
 
@@ -274,7 +272,6 @@ class Simulation:
     def _control(self):
         t = self.data.time
         meas = self.measurement()
-        self._meas = meas
         cmd = self.steering.update(meas, None)
         if cmd.steer is not None:
             self.steer_cmd = cmd.steer
@@ -291,14 +288,7 @@ class Simulation:
                 v_star = p.profile(t)
             else:
                 v_star = p.speed * min(1.0, t / self.v.power_unit.ramp_time)
-            self.omega0_cmd = v_star / self._ra_star()
-
-    def _ra_star(self):
-        o = self.out
-        K_a = ix.axle_stiffness(o["mu"], o["r_z"], o["k"])
-        if not np.sum(K_a) > 0:
-            K_a = np.ones(2)
-        return float(ix.rolling_radius_star(K_a, ix.axle_radius(self.r_w), self.v.driveline.u_fd))
+            self.omega0_cmd = v_star / self._ind["r_a_star0"]     # r_a*^0 of this state, Eq. 21
 
     def _drive(self):
         m, d, dt = self.model, self.data, self.dt
