@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hemob_mj.quasistatic import WheelTerrain, solve
+from hemob_mj.quasistatic import WheelTerrain
 
 from .base import Command, Measurement
 from .optimizing import QuasiStaticHEPTU
@@ -27,8 +27,7 @@ class AdaptiveHEPTU(QuasiStaticHEPTU):
     def __init__(self, vehicle, protocol: str = "speed", margin: float = 0.3, n_candidates: int = 31, mu0: float = 0.6,
                  k0: float = 10.0, forgetting: float = 0.995, s_min: float = 0.01,
                  noise: float = 50.0, demand_tau: float = 0.2, f_r0: float = 0.05):
-        super().__init__(vehicle, protocol, n_candidates, demand_tau)
-        self.margin = margin
+        super().__init__(vehicle, protocol, n_candidates, demand_tau, wmi_margin=margin)
         self.theta0 = np.array([mu0, k0])
         self.lam = forgetting
         self.s_min = s_min
@@ -68,17 +67,7 @@ class AdaptiveHEPTU(QuasiStaticHEPTU):
             return Command(u_hept=1.0)
         w = WheelTerrain(np.maximum(m.r_z, 1.0), self.theta[:, 0], self.theta[:, 1],
                          np.full(4, self.f_r0), self.r_w)
-        out = solve(w, "heptu", self.demand, self.u, self.gear)
-        min_wmi = np.where(out["feasible"], out["wmi"].min(axis=1), -np.inf)
-        ok = min_wmi >= self.margin
-        if np.any(ok):
-            if self.protocol == "power":
-                i = int(np.argmin(np.where(ok, out["p_loss_per_vx"], np.inf)))
-            else:
-                i = int(np.argmax(np.where(ok, out["eta_vmp"], -np.inf)))
-        else:
-            i = int(np.argmax(min_wmi))
-        self.last = float(self.u[i])
+        self.last, _ = self.choose(w, self.demand)
         return Command(u_hept=self.last)
 
     def diagnostics(self) -> dict:

@@ -12,7 +12,8 @@ setting) and commands the best one:
   0 gives the pure slip loss, whose optimum on equal tires is Wong's equal slips).
 
 Infeasible candidates (a wheel beyond μ_px·R_z, or a passive brake asked to drive the
-ring) are never chosen. The command is rate-limited downstream, in the ring servo.
+ring) are never chosen. ``wmi_margin`` (default 0, the paper's unconstrained optimum) keeps
+every predicted WMI above a margin. The command is rate-limited downstream, in the ring servo.
 """
 from __future__ import annotations
 
@@ -29,9 +30,16 @@ def candidates(u_lock: float, u_max: float, n: int) -> np.ndarray:
 
 class QuasiStaticHEPTU:
     """What the quasi-static HE-PTU controllers share: the candidate ratios, the gearing,
-    and the low-pass filtered circumferential-force demand (Eq. 1, measured as Σ F_x)."""
+    the low-pass filtered force demand (Eq. 1, ``Measurement.f_demand``) and the choice.
 
-    def __init__(self, vehicle, protocol: str, n_candidates: int, demand_tau: float):
+    ``choose``: among the feasible candidates whose predicted WMI are all ≥ ``wmi_margin``,
+    the largest predicted η_vmp (``speed``) or the least slip + ``brake_weight``·brake loss
+    (``power``); if none keeps the margin, the one with the largest smallest WMI; if none is
+    feasible, u = 1.
+    """
+
+    def __init__(self, vehicle, protocol: str, n_candidates: int, demand_tau: float,
+                 wmi_margin: float = 0.0, brake_weight: float = 1.0):
         d = vehicle.driveline
         self.gear = Gearing.of(vehicle)
         self.u = candidates(d.u_lock, d.u_max, n_candidates)
@@ -39,6 +47,8 @@ class QuasiStaticHEPTU:
         self.protocol = protocol
         self.tau = demand_tau
         self.dt = vehicle.sim.control_period
+        self.margin = wmi_margin
+        self.brake_weight = brake_weight
 
     def reset(self) -> None:
         self.demand = None
@@ -49,29 +59,30 @@ class QuasiStaticHEPTU:
         self.demand = m.f_demand if self.demand is None else self.demand + a * (m.f_demand - self.demand)
         return self.demand
 
+    def choose(self, w: WheelTerrain, f_demand: float) -> tuple[float, dict]:
+        out = solve(w, "heptu", f_demand, self.u, self.gear)
+        feas = out["feasible"]
+        if not np.any(feas):
+            return 1.0, out
+        min_wmi = np.where(feas, out["wmi"].min(axis=1), -np.inf)
+        ok = feas & (min_wmi >= self.margin)
+        if not np.any(ok):
+            return float(self.u[int(np.argmax(min_wmi))]), out
+        if self.protocol == "power":
+            cost = out["p_slip_per_vx"] + self.brake_weight * out["p_brake_per_vx"]
+            i = int(np.argmin(np.where(ok, cost, np.inf)))
+        else:
+            i = int(np.argmax(np.where(ok, out["eta_vmp"], -np.inf)))
+        return float(self.u[i]), out
+
 
 class OptimizingHEPTU(QuasiStaticHEPTU):
     uses_terrain = True
 
     def __init__(self, vehicle, protocol: str = "speed", n_candidates: int = 31,
-                 demand_tau: float = 0.2, brake_weight: float = 1.0):
-        super().__init__(vehicle, protocol, n_candidates, demand_tau)
-        self.brake_weight = brake_weight
+                 demand_tau: float = 0.2, brake_weight: float = 1.0, wmi_margin: float = 0.0):
+        super().__init__(vehicle, protocol, n_candidates, demand_tau, wmi_margin, brake_weight)
         self.reset()
-
-    def choose(self, w: WheelTerrain, f_demand: float) -> tuple[float, dict]:
-        out = solve(w, "heptu", f_demand, self.u, self.gear)
-        feas = out["feasible"]
-        if self.protocol == "power":
-            cost = out["p_slip_per_vx"] + self.brake_weight * out["p_brake_per_vx"]
-            cost = np.where(feas, cost, np.inf)
-            i = int(np.argmin(cost))
-        else:
-            score = np.where(feas, out["eta_vmp"], -np.inf)
-            i = int(np.argmax(score))
-        if not np.isfinite(cost[i] if self.protocol == "power" else score[i]):
-            i = int(np.flatnonzero(self.u == 1.0)[0])      # nothing feasible: hold u = 1
-        return float(self.u[i]), out
 
     def update(self, m: Measurement, terrain) -> Command:
         mu, k, f_r = terrain(m.wheel_x, m.wheel_y)

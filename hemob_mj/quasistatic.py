@@ -152,8 +152,7 @@ def solve(w: WheelTerrain, driveline: str, f_total, u=1.0, gear: Gearing = Geari
     else:
         u_eff = u
         w0 = gear.u_fd * gr                        # rear rigid to the input
-        if not np.allclose(gf * u, gr, rtol=1e-6):
-            feasible &= np.isclose(gf * u, gr, rtol=1e-6)
+        feasible &= np.isclose(gf * u, gr, rtol=1e-6)       # the bisection found the link
         # ring brake: T_B = K/(1+K)·T_carrier, T_carrier = T_f/g_f; ω_r = ω_0·(u_lock/u − 1)/K
         t_b = gear.K / (1.0 + gear.K) * Tf / gear.g_f
         w_r = w0 * (gear.u_lock / u - 1.0) / gear.K

@@ -103,8 +103,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     if out_dir is not None:
         out = Path(out_dir)
         out.mkdir(parents=True, exist_ok=True)
-        for stale in ("summary.json",):
-            (out / stale).unlink(missing_ok=True)
+        (out / "summary.json").unlink(missing_ok=True)    # never leave a stale summary
         log = McapLog(out / "run.mcap", metadata={
             "driveline": driveline, "terrain": name, "seed": seed, "protocol": protocol.kind,
             "duration": duration, "vehicle": vehicle.name, "hemob_version": __version__})

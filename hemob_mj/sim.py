@@ -226,6 +226,9 @@ class Simulation:
                         "v_x": z4.copy(), "omega": z4.copy(), "mu": z4.copy(), "k": z4.copy(), "f_r": z4.copy(),
                         "torque": z4.copy(), "wheel_pos": np.zeros((4, 3)), "t_brake": 0.0, "t_in": 0.0,
                         "omega0": 0.0, "omega_ring": 0.0, "p_in": 0.0, "p_brake": 0.0, "p_shafts": 0.0}
+        self._vx_prev = None
+        self._vstar_prev = None
+        self._u_meas = self.u_hept()
         self._ind = ix.indices_now(z4, np.ones(4), z4, np.ones(4), self.r_w, self.r_z_static,
                                    0.0, 0.0, 1.0, v.driveline.u_fd)
 
@@ -253,16 +256,25 @@ class Simulation:
         den = w0 + d.K * o["omega_ring"]
         return d.u_lock * w0 / den if abs(w0) > 0.5 and abs(den) > 1e-9 else self.u_ref
 
-    def measurement(self) -> Measurement:
+    def measurement(self, a_desired: float | None = None) -> Measurement:
+        """What the controllers see. The force demand is Eq. 1's right side: the measured
+        Σ F_x less the inertial force actually spent, m·a (from the chassis speed over the
+        last control period), plus the one the driver asks for, m·a_desired (none given:
+        the acceleration that happened). A wheel spinning on a low-μ patch thus does not
+        lower the demand the driveline must meet."""
         pos, (_roll, _pitch, yaw), v_x, v_y, r = self.chassis_state()
         o = self.out
+        a_act = (v_x - self._vx_prev) / self.v.sim.control_period if self._vx_prev is not None else 0.0
+        self._vx_prev = v_x
+        a_des = a_act if a_desired is None else a_desired
+        f_demand = float(np.sum(o["f_x"])) + self.v.total_mass * (a_des - a_act)
         return Measurement(
             t=self.data.time, x=float(pos[0]), y=float(pos[1]), yaw=yaw, v_x=v_x, v_y=v_y,
             yaw_rate=r, omega0=o["omega0"], t_in=o["t_in"], omega=o["omega"].copy(),
             slip=self.slip.copy(), f_x=o["f_x"].copy(), r_z=o["r_z"].copy(),
             wheel_x=o["wheel_pos"][:, 0].copy(), wheel_y=o["wheel_pos"][:, 1].copy(),
-            u_hept=self.u_hept(), omega_ring=o["omega_ring"], t_brake=o["t_brake"],
-            f_demand=float(np.sum(o["f_x"])))
+            u_hept=self._u_meas, omega_ring=o["omega_ring"], t_brake=o["t_brake"],
+            f_demand=f_demand)
 
     def terrain_query(self, px, py):
         _, _, _, mu, k, fr = self.terrain.sample(np.asarray(px, float), np.asarray(py, float))
@@ -271,7 +283,18 @@ class Simulation:
     # ------------------------------------------------------------------ stepping
     def _control(self):
         t = self.data.time
-        meas = self.measurement()
+        # driver: the target theoretical speed V*(t), ω_0* = V*/r_a*^0 (Eq. 21)
+        p = self.protocol
+        a_des = None
+        if p.kind in ("speed", "power"):
+            v_star = p.profile(t) if p.profile is not None else \
+                p.speed * min(1.0, t / self.v.power_unit.ramp_time)
+            self.omega0_cmd = v_star / self._ind["r_a_star0"]
+            if p.kind == "speed" or t < self.v.power_unit.ramp_time:
+                a_des = (v_star - self._vstar_prev) / self.v.sim.control_period \
+                    if self._vstar_prev is not None else 0.0
+            self._vstar_prev = v_star
+        meas = self.measurement(a_des)
         cmd = self.steering.update(meas, None)
         if cmd.steer is not None:
             self.steer_cmd = cmd.steer
@@ -281,14 +304,6 @@ class Simulation:
             if c.u_hept is not None:
                 d = self.v.driveline
                 self.u_cmd = min(max(c.u_hept, d.u_lock), d.u_max)
-        # driver: ω_0* from the target theoretical speed V*, ω_0* = V*/r_a*^0
-        p = self.protocol
-        if p.kind in ("speed", "power"):
-            if p.profile is not None:
-                v_star = p.profile(t)
-            else:
-                v_star = p.speed * min(1.0, t / self.v.power_unit.ramp_time)
-            self.omega0_cmd = v_star / self._ind["r_a_star0"]     # r_a*^0 of this state, Eq. 21
 
     def _drive(self):
         m, d, dt = self.model, self.data, self.dt
@@ -437,7 +452,8 @@ class Simulation:
     def _update_indices(self):
         o = self.out
         _, _, v_x, _, _ = self.chassis_state()
-        u = self.u_hept() if self.topology == "heptu" else 1.0
+        self._u_meas = self.u_hept()
+        u = self._u_meas if self._u_meas is not None else 1.0
         self._ind = ind = ix.indices_now(o["f_x"], o["mu"], o["r_z"], o["k"], self.r_w,
                                          self.r_z_static, o["omega0"], v_x, u, self.v.driveline.u_fd)
         if self.data.time >= MEAN_FROM:
@@ -450,7 +466,7 @@ class Simulation:
         t = self.data.time - self.dt
         pos, (roll, pitch, yaw), v_x, _, _ = self.chassis_state()
         ind = self.indices()
-        u = self.u_hept()
+        u = self._u_meas
         return {
             "t": t, "x": float(pos[0]), "y": float(pos[1]), "z": float(pos[2]),
             "roll": roll, "pitch": pitch, "yaw": yaw, "v_x": v_x, "omega0": o["omega0"],

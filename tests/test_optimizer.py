@@ -5,7 +5,7 @@ from conftest import flat
 from hemob_mj.controllers.adaptive import AdaptiveHEPTU
 from hemob_mj.controllers.optimizing import OptimizingHEPTU
 
-from hemob_mj.quasistatic import WheelTerrain, solve
+from hemob_mj.quasistatic import WheelTerrain
 from hemob_mj.runner import run
 from hemob_mj.sim import Protocol, Simulation
 from hemob_mj.terrain import Terrain, scenario_from_dict
@@ -59,24 +59,30 @@ def run_with(controller_name, scenario, protocol, duration, controller=None, pow
 
 
 def test_front_rear_friction_split_in_the_simulator():
-    # both tracks turn soft and slippery from x = 30 m: for ≈ 1.1 s the front axle is on
-    # μ = 0.3, k = 3 while the rear is still on μ = 0.55, k = 7.5. In that window the choice
-    # (least slip loss) is the quasi-static model's optimum for the logged loads and terrain.
-    sc = flat("soil", length=200.0, segment=[{"track": "both", "x0": 30.0, "x1": 200.0,
-                                              "mu_px": 0.3, "k": 3.0}])
-    ctrl = OptimizingHEPTU(V, "power", brake_weight=0.0)
-    _sim, h = run_with("optimized", sc, "speed", 14.0, controller=ctrl, speed=3.0)
+    """Both tracks turn slippery (μ = 0.12) for 4 m on a 10 % grade: for ≈ 1 s the front axle
+    is on the patch while the rear is still on μ = 0.55. The η_vmp optimizer with a WMI margin
+    of 0.3 must then move u up from u_lock (the front takes less force), to the quasi-static
+    model's constrained optimum for the logged loads, terrain and demand."""
+    sc = flat("soil", grade=0.1, length=200.0,
+              segment=[{"track": "both", "x0": 30.0, "x1": 34.0, "mu_px": 0.12}])
+    ctrl = OptimizingHEPTU(V, "speed", wmi_margin=0.3)
+    _, h = run_with("optimized", sc, "speed", 14.0, controller=ctrl, speed=3.0)
     xf = h["x"] + V.geometry.wheelbase / 2
     xr = h["x"] - V.geometry.wheelbase / 2
-    split = np.flatnonzero((xf > 31.0) & (xr < 29.0))
-    assert split.size > 30
-    grid = np.linspace(V.driveline.u_lock, V.driveline.u_max, 301)
+    split = np.flatnonzero((xf > 30.5) & (xf < 33.5) & (xr < 29.8))
+    before = (xf < 29.5) & (h["t"] > 5.0)
+    assert split.size > 40
+    assert np.all(h["u_hept_cmd"][before] == pytest.approx(V.driveline.u_lock))
+    assert np.mean(h["u_hept_cmd"][split]) > V.driveline.u_lock + 0.01
+    theory = OptimizingHEPTU(V, "speed", wmi_margin=0.3)
+    m = V.total_mass
     for i in split[5::10]:
         w = WheelTerrain(h["w_r_z"][i], h["w_mu_px"][i], h["w_k"][i], h["w_f_r"][i], V.rolling_radius)
-        out = solve(w, "heptu", h["w_f_x"][i].sum(), grid)
-        best = grid[np.argmin(np.where(out["feasible"], out["p_slip_per_vx"], np.inf))]
-        assert h["u_hept_cmd"][i + 2] == pytest.approx(best, abs=0.025)
-    # the η_vmp-optimizing driveline beats holding u = 1 on the same course
+        # the demand the controller sees: Σ F_x less the inertial force actually spent (Eq. 1)
+        a = (h["v_x"][i] - h["v_x"][i - 2]) / 0.02
+        best, _ = theory.choose(w, h["w_f_x"][i].sum() - m * a)
+        assert h["u_hept_cmd"][i + 2] == pytest.approx(best, abs=0.021)
+    # the η_vmp-optimizing driveline (unconstrained, the paper's) beats holding u = 1
     _, ho = run_with("optimized", sc, "speed", 14.0, speed=3.0)
     _, hn = run_with("non-optimized", sc, "speed", 14.0, speed=3.0)
     sel = ho["t"] > 5.0
