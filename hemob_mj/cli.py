@@ -38,10 +38,65 @@ def _ranged(name, lo, hi, kind=float, lo_open=False):
     return conv
 
 
+def safe_name(text: str) -> str:
+    """A scenario or controller name made safe for a default output folder name."""
+    import re
+    out = re.sub(r"[^A-Za-z0-9._+-]+", "_", text).strip("._") or "run"
+    return out[:80]
+
+
+def check_out_dir(path, field: str = "--out") -> Path:
+    """The output folder, refused (exit 2) when it cannot be one: an existing file, a
+    folder under a file, or a place that cannot be written."""
+    p = Path(path)
+    if "\x00" in str(path):
+        raise BadInput(f"{field}: the path contains a NUL byte")
+    if p.exists() and not p.is_dir():
+        raise BadInput(f"{field}: {p} exists and is not a directory")
+    q = p
+    while not q.exists():
+        if q.parent == q:
+            break
+        q = q.parent
+    if q.exists() and not q.is_dir():
+        raise BadInput(f"{field}: {q} is a file, so {p} cannot be a directory")
+    if q.exists() and not os.access(q, os.W_OK | os.X_OK):
+        raise BadInput(f"{field}: {q} is not writable")
+    return p
+
+
+def check_out_file(path, field: str = "--out", suffixes: tuple[str, ...] = ()) -> Path:
+    """An output file path: not a directory, its folder creatable, the suffix accepted."""
+    p = Path(path)
+    if p.is_dir() or str(path).endswith(("/", os.sep)):
+        raise BadInput(f"{field}: {p} is a directory; give a file name")
+    if suffixes and p.suffix.lower() not in suffixes:
+        raise BadInput(f"{field}: {p.name} must end in {' or '.join(suffixes)}")
+    check_out_dir(p.parent if str(p.parent) else ".", field)
+    return p
+
+
+def check_fit(vehicle, sc) -> None:
+    """The vehicle must stand on the course it is asked to drive (exit 2 naming the field)."""
+    from .runner import END_MARGIN
+    g = vehicle.geometry
+    rear = sc.start_x - g.wheelbase / 2 - vehicle.wheel.tire_radius
+    if rear < 0.5:
+        raise BadInput(f"start_x: {sc.start_x:g} m puts the rear wheels off the course start "
+                       f"(need ≥ {sc.start_x - rear + 0.5:.3g} m for wheelbase {g.wheelbase:g} m)")
+    if sc.start_x + g.wheelbase / 2 + END_MARGIN + 1.0 > sc.length:
+        raise BadInput(f"length: {sc.length:g} m leaves no room to drive from start_x = "
+                       f"{sc.start_x:g} m with wheelbase {g.wheelbase:g} m")
+    if g.track / 2 + vehicle.wheel.tire_width + 1.0 > sc.width / 2:
+        raise BadInput(f"width: {sc.width:g} m is too narrow for track {g.track:g} m")
+
+
 def _terrain(args, duration, speed_est):
     from .terrain import PRESET_NAMES, Terrain, load_scenario, preset_scenario
+    from .model import check_model
     from .vehicle import load_vehicle
     vehicle = load_vehicle(args.vehicle)
+    check_model(vehicle)
     if args.terrain in PRESET_NAMES:
         need = 5.0 + 1.3 * speed_est * duration + 30.0
         sc = preset_scenario(args.terrain, seed=args.seed if args.seed is not None else 0,
@@ -55,12 +110,51 @@ def _terrain(args, duration, speed_est):
     else:
         raise BadInput(f"--terrain: {args.terrain!r} is neither a preset "
                        f"({', '.join(PRESET_NAMES)}) nor a scenario .toml file")
+    check_fit(vehicle, sc)
+    if getattr(args, "check", False):
+        return vehicle, None, sc, name
     return vehicle, Terrain(sc, track=vehicle.geometry.track), sc, name
+
+
+def _controller(args, vehicle=None):
+    """(label, ControllerSpec or None) of simulate's --driveline / --controller pair."""
+    from .plugins import PluginError, resolve
+    specs = args.controller or []
+    if len(specs) > 1:
+        raise BadInput("--controller: simulate runs one controller; give it once")
+    if not specs:
+        if args.driveline is None:
+            raise BadInput("--driveline: required (one of " + ", ".join(DRIVELINES) +
+                           ") unless --controller is given")
+        return args.driveline, None
+    if args.driveline == "conventional":
+        raise BadInput("--driveline: a --controller drives the HE-PTU; 'conventional' has none")
+    try:
+        cs = resolve(specs[0])
+    except PluginError as e:
+        raise BadInput(str(e)) from None
+    return cs.label, cs
+
+
+def _report_stop(cmd: str, res, out: Path | None) -> int | None:
+    """The exit code and message of a run that did not finish, else None."""
+    kept = f" (log kept: {out / 'run.mcap'})" if out is not None else ""
+    if res.interrupted is not None:
+        say(f"hemob {cmd}: {res.interrupted}{kept}")
+        return res.interrupted.exit_code
+    if res.failed is not None:
+        say(f"hemob {cmd}: {res.failed}{kept}")
+        return EXIT_ERROR
+    if res.diverged is not None:
+        say(f"hemob {cmd}: {res.diverged}{kept}")
+        return EXIT_DIVERGED
+    return None
 
 
 def cmd_simulate(args) -> int:
     from .runner import run
     from .sim import Protocol
+    label, cspec = _controller(args)
     if args.power is not None:
         protocol = Protocol("power", speed=args.speed or 8.0, power=args.power)
         speed_est = 25.0
@@ -69,12 +163,25 @@ def cmd_simulate(args) -> int:
         speed_est = protocol.speed
     vehicle, terrain, sc, name = _terrain(args, args.duration, speed_est)
     seed = sc.seed
-    out = Path(args.out or f"runs/{args.driveline}-{name}-{seed}")
-    res = run(vehicle, terrain, args.driveline, protocol, args.duration, out_dir=out,
-              terrain_name=name, seed=seed, progress=sys.stderr.isatty() and not args.quiet)
-    if res.diverged is not None:
-        print(f"hemob simulate: {res.diverged} (log kept: {out / 'run.mcap'})", file=sys.stderr)
-        return EXIT_DIVERGED
+    out = check_out_dir(args.out or f"runs/{safe_name(label)}-{safe_name(name)}-{seed}")
+    ctrl = None
+    if cspec is not None:
+        from .plugins import PluginError
+        try:
+            ctrl = cspec.make(vehicle)
+        except PluginError as e:
+            raise BadInput(str(e)) from None
+    if args.check:
+        if not args.quiet:
+            print(f"ok: {label} on {name} (seed {seed}), vehicle {vehicle.name}, "
+                  f"{args.duration:g} s → {out}")
+        return EXIT_OK
+    res = run(vehicle, terrain, label, protocol, args.duration, out_dir=out,
+              terrain_name=name, seed=seed, progress=sys.stderr.isatty() and not args.quiet,
+              controller=ctrl)
+    code = _report_stop("simulate", res, out)
+    if code is not None:
+        return code
     s = res.summary
     if res.note:
         print(f"hemob simulate: note: {res.note}", file=sys.stderr)
@@ -95,15 +202,33 @@ def cmd_compare(args) -> int:
             raise BadInput(f"--terrains: {t!r} is not one of {', '.join(PRESET_NAMES)}")
     if not terrains:
         raise BadInput("--terrains: give at least one of soil, meadow, asphalt")
-    if args.vehicle is not None:
-        from .vehicle import load_vehicle
-        load_vehicle(args.vehicle)
+    from .plugins import PluginError, resolve
+    from .model import check_model
+    from .vehicle import load_vehicle
+    vehicle = load_vehicle(args.vehicle)
+    check_model(vehicle)
+    specs = []
+    for spec in args.controller or []:
+        try:
+            cs = resolve(spec)
+            cs.make(vehicle)
+        except PluginError as e:
+            raise BadInput(str(e)) from None
+        if cs.label in [c.label for c in specs]:
+            raise BadInput(f"--controller {spec}: label {cs.label!r} is given twice")
+        specs.append(cs)
     seed = args.seed if args.seed is not None else 0
-    out = Path(args.out or f"runs/compare-{args.protocol}-{seed}")
+    out = check_out_dir(args.out or f"runs/compare-{args.protocol}-{seed}")
+    if args.check:
+        if not args.quiet:
+            print(f"ok: compare on {', '.join(terrains)} ({args.protocol}), "
+                  f"{len(specs)} user controller(s) → {out}")
+        return EXIT_OK
     _results, rows, bad = compare(terrains, args.protocol, seed, args.duration, out,
                                  adaptive=args.adaptive, power=args.power or DEFAULT_POWER,
                                  vehicle=args.vehicle, jobs=args.jobs,
-                                 progress=sys.stderr.isatty() and not args.quiet)
+                                 progress=sys.stderr.isatty() and not args.quiet,
+                                 controllers=specs)
     if args.video and not bad:
         from . import render
         from .sim import Protocol
@@ -125,9 +250,8 @@ def cmd_compare(args) -> int:
         print(f"→ {out}/summary.csv, report.md, fig2_friction.png … fig5_wmi_vmi.png")
     if bad:
         for r in bad:
-            print(f"hemob compare: {r['job'].driveline} on {r['job'].terrain}: {r['diverged']}",
-                  file=sys.stderr)
-        return EXIT_DIVERGED
+            say(f"hemob compare: {r['job'].driveline} on {r['job'].terrain}: {r['diverged']}")
+        return max(r.get("exit", EXIT_DIVERGED) for r in bad)
     return EXIT_OK
 
 
@@ -151,7 +275,12 @@ def cmd_render(args) -> int:
         protocol = Protocol("speed", speed=args.speed or 8.0)
         speed_est = protocol.speed
     vehicle, terrain, sc, name = _terrain(args, args.duration, speed_est)
-    out = Path(args.out or (f"runs/{'-'.join(drivelines)}-{name}-{sc.seed}.mp4"))
+    out = check_out_file(args.out or (f"runs/{'-'.join(drivelines)}-{safe_name(name)}-{sc.seed}.mp4"),
+                         suffixes=(".mp4",))
+    if args.check:
+        if not args.quiet:
+            print(f"ok: render {', '.join(drivelines)} on {name} → {out}")
+        return EXIT_OK
     out.parent.mkdir(parents=True, exist_ok=True)
     from . import render
     progress = sys.stderr.isatty() and not args.quiet
@@ -159,9 +288,9 @@ def cmd_render(args) -> int:
         res, n = render.render_run(vehicle, terrain, drivelines[0], protocol, args.duration, out,
                                    args.width, args.height, args.fps, args.arrows,
                                    progress=progress, terrain_name=name, seed=sc.seed)
-        if res.diverged is not None:
-            print(f"hemob render: {res.diverged}", file=sys.stderr)
-            return EXIT_DIVERGED
+        code = _report_stop("render", res, None)
+        if code is not None:
+            return code
     else:
         from .sim import SimulationDiverged
         try:
@@ -178,10 +307,17 @@ def cmd_render(args) -> int:
 
 def cmd_plot(args) -> int:
     from .plot import plot_run
+    from .log import LogError
     run_dir = Path(args.run_dir)
     if not (run_dir / "run.mcap").is_file():
         raise BadInput(f"RUN_DIR: no run.mcap in {run_dir}")
-    out = plot_run(run_dir, Path(args.out) if args.out else None)
+    out = check_out_file(args.out, suffixes=(".png",)) if args.out else None
+    if out is None and not os.access(run_dir, os.W_OK):
+        raise BadInput(f"RUN_DIR: {run_dir} is not writable; give --out")
+    try:
+        out = plot_run(run_dir, out)
+    except LogError as e:
+        raise BadInput(f"RUN_DIR: {e}") from None
     if not args.quiet:
         print(f"→ {out}")
     return EXIT_OK
@@ -201,9 +337,14 @@ def build_parser() -> argparse.ArgumentParser:
                        default=30.0, help="simulated seconds (default 30)")
         p.add_argument("--vehicle", default=None, help="vehicle description TOML (default hemob-4x4)")
         p.add_argument("--quiet", action="store_true", help="no progress bar or result line")
+        p.add_argument("--check", action="store_true",
+                       help="validate every input (files, ranges, output path) and exit without running")
 
     s = sub.add_parser("simulate", help="one full-body run → run.mcap, summary.json")
-    s.add_argument("--driveline", required=True, choices=DRIVELINES)
+    s.add_argument("--driveline", default=None, choices=DRIVELINES,
+                   help="required unless --controller is given")
+    s.add_argument("--controller", action="append", default=None, metavar="FILE.py:Class",
+                   help="your own HE-PTU controller (FILE.py:Class or module:Class)")
     common(s)
     g = s.add_mutually_exclusive_group()
     g.add_argument("--speed", type=_ranged("--speed", 0.0, 30.0, float, True), default=None,
@@ -224,8 +365,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--jobs", type=_ranged("--jobs", 1, 256, int), default=None,
                    help="parallel runs (default: the CPU count)")
     c.add_argument("--vehicle", default=None)
+    c.add_argument("--controller", action="append", default=None, metavar="FILE.py:Class",
+                   help="add your own HE-PTU controller as a driveline (repeatable)")
     c.add_argument("--out", default=None, help="output folder (default runs/compare-<protocol>-<seed>)")
     c.add_argument("--quiet", action="store_true")
+    c.add_argument("--check", action="store_true", help="validate the inputs and exit without running")
     c.add_argument("--video", action="store_true",
                    help="also render a side-by-side clip of the drivelines on the first terrain")
     c.set_defaults(func=cmd_compare)
@@ -253,6 +397,17 @@ def build_parser() -> argparse.ArgumentParser:
     return ap
 
 
+def say(msg: str) -> None:
+    """One line on stderr, whatever the text holds (undecodable bytes are escaped)."""
+    line = (str(msg).splitlines() or [""])[0]
+    enc = getattr(sys.stderr, "encoding", None) or "utf-8"
+    try:
+        line.encode(enc)
+    except (UnicodeEncodeError, LookupError):
+        line = line.encode(enc, "backslashreplace").decode(enc, "replace")
+    print(line, file=sys.stderr)
+
+
 def main(argv=None) -> int:
     from .terrain import ScenarioError
     from .vehicle import VehicleError
@@ -260,18 +415,18 @@ def main(argv=None) -> int:
         args = build_parser().parse_args(argv)
         return args.func(args)
     except (BadInput, ScenarioError) as e:
-        print(str(e).splitlines()[0], file=sys.stderr)
+        say(str(e))
         return EXIT_BAD_INPUT
     except VehicleError as e:    # bad vehicle description
-        print(f"hemob: {str(e).splitlines()[0]}", file=sys.stderr)
+        say(f"hemob: {e}")
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:
-        print("hemob: interrupted", file=sys.stderr)
-        return EXIT_ERROR
+        say("hemob: interrupted (SIGINT)")
+        return 130
     except Exception as e:
         if os.environ.get("HEMOB_DEBUG"):
             raise
-        print(f"hemob: error: {type(e).__name__}: {e}", file=sys.stderr)
+        say(f"hemob: error: {type(e).__name__}: {e}")
         return EXIT_ERROR
 
 

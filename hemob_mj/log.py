@@ -8,6 +8,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import orjson
 from mcap.reader import make_reader
 from mcap.writer import CompressionType, Writer
 
@@ -55,12 +56,26 @@ SCHEMAS = {
 }
 
 
-class McapLog:
-    """Writes the three topics; always call close() (also on errors) so the file stays valid."""
+FLUSH_PERIOD = 0.5   # s of simulated time: a chunk is finished and written at least this often
 
-    def __init__(self, path: str | Path, metadata: dict[str, str] | None = None):
+
+class LogError(ValueError):
+    """A file that is not a readable hemob MCAP log (CLI: exit 2)."""
+
+
+class McapLog:
+    """Writes the three topics; always call close() (also on errors) so the file stays valid.
+
+    A chunk is finished and handed to the operating system every ``FLUSH_PERIOD`` of
+    simulated time, so a run killed without warning (SIGKILL, power loss) loses at most
+    that much: :func:`read_log` reads every complete chunk of an unfinished file."""
+
+    def __init__(self, path: str | Path, metadata: dict[str, str] | None = None,
+                 flush_period: float = FLUSH_PERIOD):
         self.path = Path(path)
         self._fh = open(self.path, "wb")  # noqa: SIM115 — held open for the whole run, closed in close()
+        self._flush_period = flush_period
+        self._next_flush = flush_period
         self._w = Writer(self._fh, compression=CompressionType.ZSTD)
         self._w.start(profile="", library=f"hemob {__version__}")
         self._ch = {}
@@ -72,6 +87,7 @@ class McapLog:
         if metadata:
             self._w.add_metadata("hemob.run", {k: str(v) for k, v in metadata.items()})
         self._closed = False
+        self._w.flush()      # header, schemas and channels on disk before the first message
 
     def register(self, topic: str, schema_name: str, schema: dict, encoding: str = "jsonschema") -> int:
         sid = self._w.register_schema(name=schema_name, encoding=encoding,
@@ -83,9 +99,18 @@ class McapLog:
         return topic in self._ch
 
     def write(self, topic: str, t: float, msg: dict) -> None:
+        """One JSON message (orjson: NaN and ±inf are written as null, as JSON has neither)."""
+        if t >= self._next_flush:
+            self.flush()
+            self._next_flush = (int(t / self._flush_period) + 1) * self._flush_period
         ns = round(t * 1e9)
         self._w.add_message(channel_id=self._ch[topic], log_time=ns, publish_time=ns,
-                            data=json.dumps(msg, separators=(",", ":")).encode())
+                            data=orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY))
+
+    def flush(self) -> None:
+        """Finish the chunk in progress and hand everything to the operating system."""
+        if not self._closed:
+            self._w.flush()
 
     def close(self) -> None:
         if not self._closed:
@@ -94,10 +119,59 @@ class McapLog:
             self._fh.close()
 
 
-def read_log(path: str | Path, topics=None) -> dict[str, list[dict]]:
-    """Messages of each topic, decoded, in log order."""
+def _decode(data: bytes):
+    return orjson.loads(data)
+
+
+def read_log(path: str | Path, topics=None, with_status: bool = False):
+    """Messages of each topic, decoded, in log order.
+
+    A finished log is read through its index. An unfinished one (a run killed without
+    warning) is read as a stream up to its last complete chunk. With ``with_status`` the
+    result is ``(messages, complete)``, ``complete`` False for an unfinished file.
+    Raises :class:`LogError` for a file that is not MCAP at all."""
+    from mcap.exceptions import McapError
+    want = set(topics) if topics is not None else None
     out: dict[str, list[dict]] = {}
+    complete = True
+    try:
+        fh = open(path, "rb")  # noqa: SIM115 — closed below
+    except OSError as e:
+        raise LogError(f"cannot read {path}: {e.strerror or e}") from None
+    try:
+        with fh:
+            for _, ch, msg in make_reader(fh).iter_messages(topics=topics, log_time_order=True):
+                out.setdefault(ch.topic, []).append(_decode(msg.data))
+    except (McapError, OSError, ValueError, EOFError, KeyError, IndexError, AssertionError):
+        out, complete = _read_stream(Path(path), want), False
+    return (out, complete) if with_status else out
+
+
+def _read_stream(path: Path, want) -> dict[str, list[dict]]:
+    """Every message of every complete record, read front to back."""
+    from mcap.records import Channel, Message
+    from mcap.stream_reader import StreamReader
+    channels: dict[int, str] = {}
+    rows: list[tuple[int, int, str, bytes]] = []
     with open(path, "rb") as fh:
-        for _, ch, msg in make_reader(fh).iter_messages(topics=topics, log_time_order=True):
-            out.setdefault(ch.topic, []).append(json.loads(msg.data))
+        head = fh.read(8)
+        if head != b"\x89MCAP0\r\n":
+            raise LogError(f"{path.name} is not an MCAP file")
+        fh.seek(0)
+        try:
+            for rec in StreamReader(fh, record_size_limit=2**30).records:
+                if isinstance(rec, Channel):
+                    channels[rec.id] = rec.topic
+                elif isinstance(rec, Message):
+                    topic = channels.get(rec.channel_id)
+                    if topic is not None and (want is None or topic in want):
+                        rows.append((rec.log_time, len(rows), topic, rec.data))
+        except Exception:  # noqa: BLE001 — the unfinished tail: keep what came before it
+            pass
+    out: dict[str, list[dict]] = {}
+    for _, _, topic, data in sorted(rows):
+        try:
+            out.setdefault(topic, []).append(_decode(data))
+        except orjson.JSONDecodeError:
+            raise LogError(f"{path.name}: a {topic} message is not JSON") from None
     return out

@@ -252,6 +252,25 @@ def compile_scene(v: Vehicle, topology: str, **scene_kw) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_string(scene_xml(v, topology, **scene_kw), assets(v))
 
 
+def check_model(v: Vehicle) -> None:
+    """Compile both scenes of ``v`` and evaluate them once: a description that MuJoCo
+    refuses, or whose state is not finite at rest, raises VehicleError (CLI: exit 2)."""
+    import numpy as np
+
+    from .vehicle import VehicleError
+    for topology in TOPOLOGIES:
+        try:
+            m = compile_scene(v, topology)
+        except ValueError as e:
+            raise VehicleError(f"--vehicle {v.name}: MuJoCo cannot compile the {topology} model: "
+                               f"{str(e).splitlines()[0]}") from None
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        mujoco.mj_forward(m, d)
+        if not (np.isfinite(d.qacc).all() and np.isfinite(d.xpos).all()):
+            raise VehicleError(f"--vehicle {v.name}: the {topology} model is not finite at rest")
+
+
 def write_models(v: Vehicle, folder: Path) -> list[Path]:
     folder.mkdir(parents=True, exist_ok=True)
     files = dict(assets(v))

@@ -3,7 +3,9 @@ from __future__ import annotations
 
 import json
 import math
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,7 +15,7 @@ import numpy as np
 
 from . import __version__
 from .log import McapLog
-from .sim import MEAN_FROM, History, Protocol, Simulation, SimulationDiverged
+from .sim import MEAN_FROM, ControllerFailed, History, Protocol, Simulation, SimulationDiverged
 from .terrain import Terrain
 from .vehicle import Vehicle
 
@@ -28,6 +30,62 @@ class RunResult:
     history: History
     diverged: SimulationDiverged | None = None
     note: str = ""
+    interrupted: Interrupted | None = None
+    failed: ControllerFailed | None = None
+
+
+class Interrupted(Exception):
+    """A run stopped by SIGINT or SIGTERM; the log is finished, no summary is written."""
+
+    def __init__(self, signum: int, t: float):
+        self.signum = signum
+        self.t = t
+        self.name = signal.Signals(signum).name
+        super().__init__(f"stopped by {self.name} at t = {t:.3f} s")
+
+    @property
+    def exit_code(self) -> int:
+        return 128 + self.signum        # 130 for SIGINT, 143 for SIGTERM
+
+
+class _StopOnSignal:
+    """SIGINT/SIGTERM set a flag that the run loop polls every log period (main thread only:
+    elsewhere Python delivers no signals, and the caller's handlers stay untouched)."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self):
+        self.signum = None
+        self._old = {}
+
+    def _handler(self, signum, frame):
+        self.signum = signum
+
+    def __enter__(self):
+        if threading.current_thread() is threading.main_thread():
+            for s in self.SIGNALS:
+                self._old[s] = signal.signal(s, self._handler)
+        return self
+
+    def __exit__(self, *exc):
+        for s, h in self._old.items():
+            signal.signal(s, h)
+        return False
+
+
+class _WarningLog:
+    """MuJoCo's warnings while a run steps: kept, and written to the run's own
+    ``MUJOCO_LOG.TXT`` (never the working directory's)."""
+
+    def __init__(self, out_dir: Path | None):
+        self.path = Path(out_dir) / "MUJOCO_LOG.TXT" if out_dir is not None else None
+        self.messages: list[str] = []
+
+    def __call__(self, msg: str) -> None:
+        self.messages.append(msg)
+        if self.path is not None:
+            with open(self.path, "a") as fh:
+                fh.write(f"WARNING {time.strftime('%Y-%m-%d %H:%M:%S')}: {msg}\n")
 
 
 ADAPTIVE_SCHEMA = {"title": "hemob.AdaptiveEstimate", "type": "object", "properties": {
@@ -126,11 +184,16 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     end_x = terrain.length - END_MARGIN - vehicle.geometry.wheelbase / 2
     warn0 = int(sim.data.warning.number.sum())
     # MuJoCo's own warnings are detected from data.warning and reported with the time;
-    # silence its default print to stderr while this run steps.
+    # their text goes to the run's MUJOCO_LOG.TXT instead of stderr and the working directory.
     prev_handler = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(lambda msg: None)
+    mujoco.set_mju_user_warning(_WarningLog(out_dir))
+    interrupted = failed = None
+    stop = _StopOnSignal()
     try:
+        stop.__enter__()
         for i in range(n_steps):
+            if stop.signum is not None:
+                raise Interrupted(stop.signum, sim.data.time)
             sim.step()
             if on_step is not None:
                 on_step(sim)
@@ -153,7 +216,12 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
                     break
     except SimulationDiverged as e:
         diverged = e
+    except Interrupted as e:
+        interrupted = e
+    except ControllerFailed as e:
+        failed = e
     finally:
+        stop.__exit__()
         mujoco.set_mju_user_warning(prev_handler)
         if bar is not None:
             bar.n = round(sim.data.time, 2)
@@ -166,11 +234,13 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         summary["diverged_at"] = diverged.t
     if summary and note:
         summary["note"] = note
-    if out_dir is not None and summary and diverged is None:
+    if summary and (interrupted or failed):
+        summary["stopped_at"] = (interrupted or failed).t
+    if out_dir is not None and summary and diverged is None and interrupted is None and failed is None:
         # Written only for a complete run, atomically: a diverged run leaves its log alone.
         clean = {k: (_finite(v) if isinstance(v, float) else v) for k, v in summary.items()}
         text = json.dumps(clean, indent=2, allow_nan=False)
         tmp = Path(out_dir) / "summary.json.tmp"
         tmp.write_text(text + "\n")
         tmp.replace(Path(out_dir) / "summary.json")
-    return RunResult(summary, h, diverged, note)
+    return RunResult(summary, h, diverged, note, interrupted, failed)

@@ -46,6 +46,28 @@ VIS_RESOLUTION = 0.3   # m, cell size of the visual-only heightfield
 MEAN_FROM = 5.0        # s, means (and the minima of WMI, VMI) are taken after the start ramp
 
 
+def _warn_to_python(msg: str) -> None:
+    import warnings
+    warnings.warn(f"MuJoCo: {msg}", RuntimeWarning, stacklevel=2)
+
+
+# MuJoCo's default warning handler appends to MUJOCO_LOG.TXT in the working directory.
+# hemob writes nothing there: outside a run (which logs into its own folder), MuJoCo's
+# warnings become Python warnings, unless the user installed a handler of their own.
+if mujoco.get_mju_user_warning() is None:
+    mujoco.set_mju_user_warning(_warn_to_python)
+
+
+class ControllerFailed(RuntimeError):
+    """An exception raised inside a controller's ``update`` (CLI: exit 1 with the label,
+    the time and the message; the log so far stays readable)."""
+
+    def __init__(self, label: str, t: float, error: BaseException):
+        self.label, self.t, self.error = label, t, error
+        super().__init__(f"controller {label!r} raised {type(error).__name__} at t = {t:.3f} s: "
+                         f"{error}")
+
+
 class SimulationDiverged(RuntimeError):
     def __init__(self, t: float, reason: str):
         super().__init__(f"simulation diverged at t = {t:.3f} s: {reason}")
@@ -211,6 +233,7 @@ class Simulation:
             self.controller.reset()
         self.steering.reset()
         self.step_count = 0
+        self._pending = None
         self.u_cmd = 1.0 if self.topology == "heptu" else None
         self.u_ref = self.u_cmd
         self.steer_cmd = 0.0
@@ -282,6 +305,23 @@ class Simulation:
 
     # ------------------------------------------------------------------ stepping
     def _control(self):
+        meas = self._pending if self._pending is not None else self._measure()
+        self._pending = None
+        self._apply_controller(meas)
+
+    def begin_control(self) -> Measurement:
+        """The Measurement of the control instant about to come (the state now), as the
+        controllers will see it on the next step; computed once, so a caller (the Gymnasium
+        environment) observes exactly what the controller is handed, and a run with it
+        stays bit for bit the run without it. Only at a control instant."""
+        if self.step_count % self.control_steps != 0:
+            raise RuntimeError("begin_control: not at a control instant")
+        if self._pending is None:
+            self._pending = self._measure()
+        return self._pending
+
+    def _measure(self) -> Measurement:
+        """Driver and steering of this control instant, and the controllers' Measurement."""
         t = self.data.time
         # driver: the target theoretical speed V*(t), ω_0* = V*/r_a*^0 (Eq. 21)
         p = self.protocol
@@ -298,12 +338,22 @@ class Simulation:
         cmd = self.steering.update(meas, None)
         if cmd.steer is not None:
             self.steer_cmd = cmd.steer
+        return meas
+
+    def _apply_controller(self, meas: Measurement):
+        t = meas.t
         if self.controller is not None:
             tq = self.terrain_query if getattr(self.controller, "uses_terrain", False) else None
-            c: Command = self.controller.update(meas, tq)
-            if c.u_hept is not None:
+            try:
+                c: Command = self.controller.update(meas, tq)
+                u = None if c is None or c.u_hept is None else float(c.u_hept)
+            except Exception as e:  # noqa: BLE001 — any fault of the controller is reported as its own
+                raise ControllerFailed(self.driveline, t, e) from e
+            if u is not None:
+                if not math.isfinite(u):
+                    raise ControllerFailed(self.driveline, t, ValueError(f"u_hept = {u} is not finite"))
                 d = self.v.driveline
-                self.u_cmd = min(max(c.u_hept, d.u_lock), d.u_max)
+                self.u_cmd = min(max(u, d.u_lock), d.u_max)
 
     def _drive(self):
         m, d, dt = self.model, self.data, self.dt

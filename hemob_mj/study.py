@@ -34,6 +34,7 @@ class Job:
     power: float
     out: str
     vehicle: str | None
+    controller: object = None      # a plugins.ControllerSpec for a user's controller
 
 
 def terrain_length(duration: float, speed_est: float) -> float:
@@ -46,20 +47,27 @@ def _run_job(job: Job) -> dict:
     T = Terrain(preset_scenario(job.terrain, job.seed, terrain_length(job.duration, speed_est)),
                 track=v.geometry.track)
     prot = Protocol(job.protocol, speed=job.speed, power=job.power)
+    ctrl = job.controller.make(v) if job.controller is not None else None
     res = run(v, T, job.driveline, prot, job.duration, out_dir=job.out, terrain_name=job.terrain,
-              seed=job.seed)
+              seed=job.seed, controller=ctrl)
     h = res.history
     series = {k: (np.asarray(h.rows[k], dtype=float) if k in h.rows else None) for k in SERIES}
+    fault = res.diverged or res.failed or res.interrupted
     return {"job": job, "summary": res.summary, "series": series,
-            "diverged": str(res.diverged) if res.diverged else None}
+            "diverged": str(fault) if fault else None,
+            "exit": res.interrupted.exit_code if res.interrupted else (1 if res.failed else 3)}
 
 
 def run_study(terrains, drivelines=STUDY_DRIVELINES, protocol="speed", seed=0, duration=30.0,
               out="runs/compare", speed=8.0, power=DEFAULT_POWER, vehicle=None, jobs=None,
-              progress=True) -> list[dict]:
+              progress=True, controllers=None) -> list[dict]:
+    """``controllers``: label → plugins.ControllerSpec for drivelines that are users' classes."""
+    from .cli import safe_name
+    controllers = controllers or {}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    todo = [Job(d, t, seed, duration, protocol, speed, power, str(out / f"{d}-{t}-{seed}"), vehicle)
+    todo = [Job(d, t, seed, duration, protocol, speed, power,
+                str(out / f"{safe_name(d)}-{t}-{seed}"), vehicle, controllers.get(d))
             for t in terrains for d in drivelines]
     n = jobs or min(len(todo), os.cpu_count() or 1)
     results = []
@@ -302,7 +310,7 @@ def figures(results, terrains, drivelines, out: Path, seed: int, duration: float
         ax.axhline(0.3, color="grey", ls="--", lw=0.8)
         ax.set_ylim(-0.02, 1.02)
         ax.set_ylabel("index (–)")
-        ax.set_title(f"{'abcd'[i]}) {d}", loc="left", fontsize=10)
+        ax.set_title(f"{chr(ord('a') + i)}) {d}", loc="left", fontsize=10)
         ax.grid(alpha=0.3)
     axs[0, 0].legend(loc="lower right", fontsize=7, ncol=5)
     axs[-1, 0].set_xlabel("time (s)")
@@ -313,11 +321,13 @@ def figures(results, terrains, drivelines, out: Path, seed: int, duration: float
 
 
 def compare(terrains, protocol="speed", seed=0, duration=30.0, out="runs/compare", adaptive=False,
-            speed=8.0, power=DEFAULT_POWER, vehicle=None, jobs=None, progress=True):
-    drivelines = STUDY_DRIVELINES + (("adaptive",) if adaptive else ())
+            speed=8.0, power=DEFAULT_POWER, vehicle=None, jobs=None, progress=True, controllers=()):
+    """The study; ``controllers`` (plugins.ControllerSpec) add users' drivelines by label."""
+    extra = {c.label: c for c in controllers}
+    drivelines = STUDY_DRIVELINES + (("adaptive",) if adaptive else ()) + tuple(extra)
     out = Path(out)
     results = run_study(terrains, drivelines, protocol, seed, duration, out, speed, power, vehicle,
-                        jobs, progress)
+                        jobs, progress, controllers=extra)
     bad = [r for r in results if r["diverged"] or not r["summary"]]
     rows = summary_rows([r for r in results if r["summary"]], protocol)
     if rows:

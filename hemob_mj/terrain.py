@@ -46,7 +46,7 @@ TRACK_HALF_WIDTH = 0.30       # m, each track ≈ 0.6 m wide
 
 # ---------------------------------------------------------------- scenario file
 class Segment(BaseModel):
-    model_config = ConfigDict(extra="forbid", strict=True)
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     track: Literal["left", "right", "both"] = "both"
     x0: float
     x1: float
@@ -63,8 +63,8 @@ class Segment(BaseModel):
 
 class Scenario(BaseModel):
     """The scenario TOML of interfaces.md; also how presets are described."""
-    model_config = ConfigDict(extra="forbid", strict=True)
-    name: str = Field(min_length=1)
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+    name: str = Field(min_length=1, max_length=200)
     base: Literal["soil", "meadow", "asphalt"] = "soil"
     length: float = Field(default=300.0, ge=20.0, le=20000.0)
     width: float = Field(default=12.0, ge=4.0, le=200.0)
@@ -78,11 +78,19 @@ class Scenario(BaseModel):
 
     @model_validator(mode="after")
     def _fits(self):
+        if not self.name.strip() or not self.name.isprintable():
+            raise ValueError("name: must be printable text, not blank")
         if self.start_x > self.length - 10.0:
-            raise ValueError(f"start_x must leave 10 m of course (length {self.length} m)")
+            raise ValueError(f"start_x: must leave 10 m of course (length {self.length:g} m)")
+        for i, seg in enumerate(self.segment):
+            if seg.x1 <= 0.0 or seg.x0 >= self.length:
+                raise ValueError(f"segment[{i}].x0/x1: [{seg.x0:g}, {seg.x1:g}) m lies outside the "
+                                 f"course [0, {self.length:g}] m")
+            if seg.mu_px is None and seg.k is None and seg.f_r is None:
+                raise ValueError(f"segment[{i}]: sets none of mu_px, k, f_r")
         cells = (self.length / self.resolution) * (self.width / self.resolution)
         if cells > 4e7:
-            raise ValueError(f"length × width / resolution² = {cells:.3g} cells, limit 4e7")
+            raise ValueError(f"resolution: length × width / resolution² = {cells:.3g} cells, limit 4e7")
         return self
 
 
@@ -102,6 +110,8 @@ def _first_error(e: ValidationError, prefix: str = "") -> str:
 
 
 def scenario_from_dict(data: dict, where: str = "") -> Scenario:
+    if not isinstance(data, dict):
+        raise ScenarioError(f"{where}scenario: must be a table, got {type(data).__name__}")
     try:
         return Scenario.model_validate(data)
     except ValidationError as e:

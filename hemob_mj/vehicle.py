@@ -125,7 +125,7 @@ class SimSettings:
         n = round(period / self.timestep)
         if n < 1 or abs(n * self.timestep - period) > 1e-9:
             raise VehicleError(f"sim.{what}: must be an integer multiple of sim.timestep "
-                             f"({self.timestep} s), got {period} s")
+                               f"({self.timestep:g} s), got {period:g} s")
         return n
 
 
@@ -175,9 +175,89 @@ class Vehicle:
 
 
 _SECTIONS = {f.name: f.type for f in fields(Vehicle) if f.name not in ("name", "source")}
+_CLASSES = {"chassis": Chassis, "geometry": Geometry, "wheel": Wheel, "suspension": Suspension,
+            "steering": Steering, "tire": Tire, "driveline": Driveline, "power_unit": PowerUnit,
+            "aero": Aero, "sim": SimSettings}
+BASES = ("hemob-4x4",)   # shipped descriptions a file may name as its ``base``
+
+# Accepted range of every number, (low, high, low_open): wide enough for any road vehicle
+# from a quad bike to a heavy truck, narrow enough that MuJoCo and the force laws stay
+# meaningful. Arrays apply the range to each element.
+_RANGES: dict[str, tuple[float, float, bool]] = {
+    "chassis.mass": (1.0, 1e5, False), "chassis.inertia": (0.0, 1e7, True),
+    "chassis.cg_height": (0.0, 5.0, True), "chassis.size": (0.0, 30.0, True),
+    "chassis.box_bottom_clearance": (0.0, 5.0, False),
+    "geometry.wheelbase": (0.3, 20.0, False), "geometry.track": (0.3, 5.0, False),
+    "wheel.unsprung_mass": (0.1, 5000.0, False), "wheel.upright_mass_fraction": (0.0, 1.0, True),
+    "wheel.spin_inertia": (0.0, 1000.0, True), "wheel.tire_radius": (0.05, 2.0, False),
+    "wheel.tire_width": (0.01, 2.0, False), "wheel.rim_radius": (0.0, 2.0, True),
+    "wheel.tire_stiffness": (1e3, 1e8, False), "wheel.tire_damping": (0.0, 1e6, False),
+    "wheel.rolling_radius": (0.05, 2.0, False),
+    "suspension.stiffness": (1e2, 1e8, False), "suspension.damping": (0.0, 1e7, False),
+    "suspension.travel": (0.005, 2.0, False),
+    "steering.max_angle": (0.0, 1.5, True), "steering.kp": (0.0, 1e8, True),
+    "steering.damping": (0.0, 1e7, False), "steering.armature": (0.0, 1e4, True),
+    "tire.relaxation_length": (0.0, 5.0, True), "tire.v_eps": (0.0, 1.0, False),
+    "tire.k_alpha": (0.0, 1e3, True), "tire.carcass_damping_ratio": (0.0, 10.0, False),
+    "tire.sample_offsets": (-1.0, 1.0, False),
+    "driveline.u_fd": (0.1, 100.0, False), "driveline.K": (0.1, 20.0, False),
+    "driveline.u_lock": (0.1, 10.0, False), "driveline.u_max": (0.1, 10.0, False),
+    "driveline.u_rate_max": (0.0, 100.0, True), "driveline.brake_capacity": (0.0, 1e6, False),
+    "driveline.eddy_omega_c": (0.0, 1e4, True), "driveline.eddy_tau": (0.0, 10.0, True),
+    "driveline.ring_servo_kp": (0.0, 1e7, False), "driveline.ring_servo_ki": (0.0, 1e9, False),
+    "driveline.input_inertia": (0.0, 1e3, True), "driveline.prop_inertia": (0.0, 1e3, True),
+    "driveline.ring_inertia": (0.0, 1e3, True), "driveline.sun_inertia": (0.0, 1e3, True),
+    "driveline.gear_solref": (0.0, 1.0, True),
+    "driveline.gear_solimp": (0.0, 10.0, True), "driveline.brake_solimp": (0.0, 10.0, True),
+    "power_unit.torque_max": (0.0, 1e6, True), "power_unit.power_max": (0.0, 1e8, True),
+    "power_unit.governor_kp": (0.0, 1e7, False), "power_unit.governor_ki": (0.0, 1e8, False),
+    "power_unit.ramp_time": (0.0, 600.0, True),
+    "aero.rho": (0.0, 10.0, False), "aero.cda": (0.0, 100.0, False),
+    "sim.timestep": (1e-5, 0.1, False), "sim.control_period": (1e-5, 10.0, False),
+    "sim.log_period": (1e-5, 10.0, False),
+}
+_LENGTHS = {"chassis.inertia": 3, "chassis.size": 3, "wheel.rolling_radius": 4,
+            "driveline.gear_solref": 2, "driveline.gear_solimp": 5, "driveline.brake_solimp": 5}
+_STRINGS = {"driveline.brake_model": ("ideal", "eddy")}
 
 
-def _build(cls, data: dict, where: str):
+def _is_number(x) -> bool:
+    return isinstance(x, (int, float)) and not isinstance(x, bool)
+
+
+def _value(name: str, x):
+    """One TOML value checked against its field: type, length, finiteness and range."""
+    import math
+    if name in _STRINGS:
+        if not isinstance(x, str) or x not in _STRINGS[name]:
+            raise VehicleError(f"{name}: must be one of {', '.join(map(repr, _STRINGS[name]))}, "
+                               f"got {x!r}")
+        return x
+    lo, hi, lo_open = _RANGES[name]
+    rng = f"{'(' if lo_open else '['}{lo:g}, {hi:g}]"
+    is_array = name in _LENGTHS or name == "tire.sample_offsets"
+    if is_array:
+        if not isinstance(x, list):
+            raise VehicleError(f"{name}: must be an array of numbers, got {type(x).__name__}")
+        n = _LENGTHS.get(name)
+        if (n is not None and len(x) != n) or len(x) == 0 or len(x) > 16:
+            raise VehicleError(f"{name}: needs {n or '1 to 16'} numbers, got {len(x)}")
+        items = x
+    else:
+        items = [x]
+    for e in items:
+        if not _is_number(e):
+            raise VehicleError(f"{name}: must be a number, got {type(e).__name__} {e!r}"[:200])
+        if not math.isfinite(e):
+            raise VehicleError(f"{name}: must be finite, got {e}")
+        if not ((e > lo if lo_open else e >= lo) and e <= hi):
+            raise VehicleError(f"{name}: {e:g} is outside the accepted range {rng}")
+    return tuple(float(e) for e in items) if is_array else float(x)
+
+
+def _build(cls, data, where: str):
+    if not isinstance(data, dict):
+        raise VehicleError(f"{where}: must be a table, got {type(data).__name__}")
     names = {f.name for f in fields(cls)}
     unknown = set(data) - names
     if unknown:
@@ -185,42 +265,53 @@ def _build(cls, data: dict, where: str):
     missing = names - set(data)
     if missing:
         raise VehicleError(f"{where}.{min(missing)}: missing")
-    out = {}
-    for f in fields(cls):
-        v = data[f.name]
-        if isinstance(v, list):
-            v = tuple(float(x) for x in v)
-        elif isinstance(v, int) and not isinstance(v, bool):
-            v = float(v)
-        out[f.name] = v
-    return cls(**out)
+    return cls(**{f.name: _value(f"{where}.{f.name}", data[f.name]) for f in fields(cls)})
 
 
-# fields that may be zero (everything else numeric must be > 0); all must be finite
-_MAY_BE_ZERO = {"suspension.damping", "steering.damping", "wheel.tire_damping", "tire.v_eps",
-                "tire.carcass_damping_ratio", "driveline.brake_capacity", "driveline.ring_servo_ki",
-                "power_unit.governor_ki", "aero.cda", "aero.rho", "chassis.box_bottom_clearance"}
-_MAY_BE_NEGATIVE = {"tire.sample_offsets"}
-
-
-def _check_values(v: Vehicle) -> None:
-    import math
-    for sec in _SECTIONS:
-        obj = getattr(v, sec)
-        for f in fields(obj):
-            name = f"{sec}.{f.name}"
-            val = getattr(obj, f.name)
-            vals = val if isinstance(val, tuple) else (val,)
-            for x in vals:
-                if isinstance(x, bool) or not isinstance(x, (int, float)):
-                    continue
-                if not math.isfinite(x):
-                    raise VehicleError(f"{name}: must be finite, got {x}")
-                if name in _MAY_BE_NEGATIVE:
-                    continue
-                if x < 0 or (x == 0 and name not in _MAY_BE_ZERO):
-                    rng = "[0, ∞)" if name in _MAY_BE_ZERO else "(0, ∞)"
-                    raise VehicleError(f"{name}: {x} is outside the accepted range {rng}")
+def _check_consistency(v: Vehicle) -> None:
+    """Relations between values that no single range expresses; each names its field."""
+    w, d = v.wheel, v.driveline
+    if not d.u_lock < 1.0 < d.u_max:
+        raise VehicleError(f"driveline.u_lock/u_max: need u_lock < 1 < u_max "
+                           f"(got {d.u_lock:g}, {d.u_max:g})")
+    if not w.rim_radius < w.tire_radius:
+        raise VehicleError(f"wheel.rim_radius: {w.rim_radius:g} must be below wheel.tire_radius "
+                           f"({w.tire_radius:g})")
+    for r in w.rolling_radius:
+        if not w.rim_radius < r <= w.tire_radius:
+            raise VehicleError(f"wheel.rolling_radius: {r:g} must lie in (rim_radius, tire_radius] "
+                               f"= ({w.rim_radius:g}, {w.tire_radius:g}]")
+    if not v.static_tire_deflection < w.tire_radius - w.rim_radius:
+        raise VehicleError(f"wheel.tire_stiffness: the static load deflects the tire by "
+                           f"{v.static_tire_deflection:.3g} m, down to the rim "
+                           f"(tire_radius − rim_radius = {w.tire_radius - w.rim_radius:.3g} m)")
+    sag = v.chassis.mass * G / 4.0 / v.suspension.stiffness
+    if not sag < 2.0:
+        raise VehicleError(f"suspension.stiffness: the static sag is {sag:.3g} m (limit 2 m)")
+    if not v.chassis.box_bottom_clearance < v.chassis.cg_height:
+        raise VehicleError("chassis.box_bottom_clearance: must be below chassis.cg_height")
+    a, b, c = v.chassis.inertia
+    if a + b < c or b + c < a or a + c < b:
+        raise VehicleError(f"chassis.inertia: {list(v.chassis.inertia)} violates the triangle "
+                           "inequality of principal moments (each ≤ the sum of the other two)")
+    if not v.geometry.track > w.tire_width:
+        raise VehicleError("geometry.track: must exceed wheel.tire_width")
+    for o in v.tire.sample_offsets:
+        if not abs(o) < w.tire_radius:
+            raise VehicleError(f"tire.sample_offsets: {o:g} lies outside the tire (|offset| < "
+                               f"tire_radius = {w.tire_radius:g})")
+    for i, name in ((0, "d0"), (1, "dwidth")):
+        for key in ("gear_solimp", "brake_solimp"):
+            x = getattr(d, key)[i]
+            if not 0.0001 <= x <= 0.9999:
+                raise VehicleError(f"driveline.{key}: {name} = {x:g} is outside [0.0001, 0.9999]")
+    for key in ("gear_solimp", "brake_solimp"):
+        if not 0.0 < getattr(d, key)[3] < 1.0:
+            raise VehicleError(f"driveline.{key}: midpoint must lie in (0, 1)")
+        if not getattr(d, key)[4] >= 1.0:
+            raise VehicleError(f"driveline.{key}: power must be ≥ 1")
+    v.sim.steps(v.sim.control_period, "control_period")
+    v.sim.steps(v.sim.log_period, "log_period")
 
 
 def default_path() -> Path:
@@ -228,38 +319,85 @@ def default_path() -> Path:
 
 
 def read_toml(p: Path, error: type[Exception], field_name: str) -> dict:
-    """A TOML file as a dict; unreadable or malformed files raise ``error`` naming the field."""
+    """A TOML file as a dict; unreadable, non-UTF-8 or malformed files raise ``error``
+    naming the field and the file, in one line."""
     try:
+        if p.is_dir():
+            raise error(f"{field_name}: {p} is a directory, not a TOML file")
         with open(p, "rb") as fh:
-            return tomllib.load(fh)
+            data = fh.read(16 * 2**20 + 1)
     except OSError as e:
-        raise error(f"{field_name}: cannot read {p}: {e.strerror}") from None
+        raise error(f"{field_name}: cannot read {p}: {e.strerror or e}") from None
+    except ValueError as e:     # e.g. an embedded NUL in the path
+        raise error(f"{field_name}: cannot read {p!r}: {e}") from None
+    if len(data) > 16 * 2**20:
+        raise error(f"{field_name}: {p.name} is larger than 16 MiB")
+    try:
+        text = data.decode("utf-8")
+    except UnicodeDecodeError as e:
+        raise error(f"{field_name}: {p.name} is not UTF-8 text (byte {e.start})") from None
+    try:
+        return tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise error(f"{field_name}: {p.name} is not valid TOML: {e}") from None
+        raise error(f"{field_name}: {p.name} is not valid TOML: {str(e).splitlines()[0]}") from None
+    except RecursionError:
+        raise error(f"{field_name}: {p.name} is nested too deeply") from None
+
+
+def _raw_with_base(p: Path, depth: int = 0) -> dict:
+    """The file's tables merged over its ``base`` (key by key), recursively."""
+    raw = read_toml(p, VehicleError, "--vehicle")
+    if "base" not in raw:
+        return raw
+    base = raw.pop("base")
+    if not isinstance(base, str) or not base:
+        raise VehicleError(f"base: must be a vehicle name ({', '.join(BASES)}) or a .toml path")
+    if depth > 8:
+        raise VehicleError(f"base: more than 8 levels of base files (a cycle?) at {p.name}")
+    if base in BASES:
+        bp = default_path().with_name(f"{base}.toml")
+    elif base.endswith(".toml"):
+        bp = (p.parent / base) if not Path(base).is_absolute() else Path(base)
+    else:
+        raise VehicleError(f"base: {base!r} is neither a shipped vehicle ({', '.join(BASES)}) "
+                           "nor a .toml path")
+    merged = _raw_with_base(bp, depth + 1)
+    for key, val in raw.items():
+        if key in _CLASSES:
+            if not isinstance(val, dict):
+                raise VehicleError(f"{key}: must be a table, got {type(val).__name__}")
+            tbl = merged.get(key)
+            merged[key] = {**(tbl if isinstance(tbl, dict) else {}), **val}
+        else:
+            merged[key] = val
+    return merged
 
 
 def load_vehicle(path: str | Path | None = None) -> Vehicle:
-    """Load a vehicle description TOML (default: the shipped hemob-4x4)."""
+    """Load a vehicle description TOML (default: the shipped hemob-4x4).
+
+    A file with ``base = "hemob-4x4"`` (or a path to another description) gives only the
+    values that change; a file without ``base`` gives every value. Every error names
+    ``table.key`` and raises :class:`VehicleError`."""
     p = Path(path) if path is not None else default_path()
-    raw = read_toml(p, VehicleError, "--vehicle")
-    classes = {"chassis": Chassis, "geometry": Geometry, "wheel": Wheel,
-               "suspension": Suspension, "steering": Steering, "tire": Tire,
-               "driveline": Driveline, "power_unit": PowerUnit, "aero": Aero,
-               "sim": SimSettings}
-    unknown = set(raw) - set(classes) - {"name"}
+    raw = _raw_with_base(p)
+    try:
+        return _from_raw(raw, p)
+    except VehicleError as e:
+        raise VehicleError(f"--vehicle {p.name}: {e}") from None
+
+
+def _from_raw(raw: dict, p: Path) -> Vehicle:
+    unknown = set(raw) - set(_CLASSES) - {"name"}
     if unknown:
-        raise VehicleError(f"{min(unknown)}: unknown section in {p.name}")
-    parts = {k: _build(c, raw.get(k, {}), k) for k, c in classes.items()}
-    v = Vehicle(name=str(raw.get("name", p.stem)), source=str(p), **parts)
-    _check_values(v)
-    if len(v.wheel.rolling_radius) != 4:
-        raise VehicleError("wheel.rolling_radius: needs 4 values (FL, FR, RL, RR)")
-    if v.driveline.brake_model not in ("ideal", "eddy"):
-        raise VehicleError("driveline.brake_model: must be 'ideal' or 'eddy'")
-    if not v.driveline.u_lock < 1.0 < v.driveline.u_max:
-        raise VehicleError("driveline.u_lock/u_max: need u_lock < 1 < u_max")
-    v.sim.steps(v.sim.control_period, "control_period")
-    v.sim.steps(v.sim.log_period, "log_period")
+        raise VehicleError(f"{min(unknown)}: unknown table or key in {p.name}")
+    name = raw.get("name")
+    if not isinstance(name, str) or not name.strip() or len(name) > 200:
+        raise VehicleError(f"name: required, a non-empty string of at most 200 characters "
+                           f"(in {p.name})")
+    parts = {k: _build(c, raw.get(k, {}), k) for k, c in _CLASSES.items()}
+    v = Vehicle(name=name, source=str(p), **parts)
+    _check_consistency(v)
     return v
 
 
