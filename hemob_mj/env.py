@@ -1,0 +1,226 @@
+"""The Gymnasium environment ``hemob/HEPTU-v0``: an agent commands u_HE-PTU.
+
+    import gymnasium, hemob_mj
+    env = gymnasium.make("hemob/HEPTU-v0", terrain="soil", duration=30.0, protocol="speed",
+                         speed=8.0, reward="eta_vmp", action_period=0.02)
+
+Everything but the HE-PTU ratio is as in ``hemob simulate``: the lane keeping steers, the
+driver runs the ``speed`` or ``power`` protocol, the ring-speed servo follows the command
+with the rate limit of the vehicle description. The agent is the HE-PTU controller of the
+run: what it sees is the :class:`~hemob_mj.controllers.base.Measurement` that a controller
+without the terrain oracle is handed, as a float vector (``OBS_FIELDS``).
+
+Observation (``float32``, shape (27,)), in this order:
+
+    v_x, v_y            m/s    chassis speed, body frame (forward, left)
+    yaw_rate            rad/s
+    y, yaw              m, rad lateral offset from the course line, heading
+    omega0              rad/s  transfer-case input shaft
+    t_in                N·m    power-unit torque
+    u_hept              –      measured u_HE-PTU
+    omega_ring          rad/s  HE-PTU ring gear
+    t_brake             N·m    ring-brake torque
+    f_demand            kN     force demand estimate, Eq. 1
+    omega[4]            rad/s  wheel spin, FL FR RL RR
+    slip[4]             –      wheel slip s_δ
+    f_x[4]              kN     circumferential force (wheel torque balance)
+    r_z[4]              kN     normal reaction
+
+Action: ``Box([u_lock], [u_max])`` (0.95, 1.25 for the default vehicle), held for one
+``action_period`` (a multiple of the 1 ms physics step; at 0.02 s, one control period).
+
+Reward (``reward=``): ``"eta_vmp"``, the mean η_vmp (Eq. 23) over the period's physics
+steps (0 where it is not finite, e.g. at standstill); ``"progress"``, the metres advanced
+along +x in the period; ``"efficiency"``, metres advanced per kJ of input energy.
+
+Episode: ``reset(seed=N)`` builds the terrain realization N (``hemob simulate --seed N``
+drives the same course); the same seed and actions give the same episode bit for bit.
+``terminated`` when the vehicle is immobilized (advanced < 0.5 m over the last 3 s while
+driving, the summary's rule), reaches the course end, or the simulation diverges
+(``info["diverged"]``); ``truncated`` at ``duration``.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+
+from .controllers.base import Command, Measurement
+
+OBS_FIELDS = (("v_x", "v_y", "yaw_rate", "y", "yaw", "omega0", "t_in", "u_hept", "omega_ring",
+               "t_brake", "f_demand")
+              + tuple(f"{q}_{w}" for q in ("omega", "slip", "f_x", "r_z") for w in ("FL", "FR", "RL", "RR")))
+REWARDS = ("eta_vmp", "progress", "efficiency")
+
+
+def observation(m: Measurement) -> np.ndarray:
+    """The documented float vector of a Measurement (forces in kN, so entries are O(1-100))."""
+    u = m.u_hept if m.u_hept is not None else 1.0
+    head = [m.v_x, m.v_y, m.yaw_rate, m.y, m.yaw, m.omega0, m.t_in, u, m.omega_ring, m.t_brake,
+            m.f_demand / 1e3]
+    return np.concatenate([np.asarray(head, float), m.omega, m.slip, m.f_x / 1e3, m.r_z / 1e3]
+                          ).astype(np.float32)
+
+
+class _Agent:
+    """The run's HE-PTU controller: hands back the agent's held action."""
+    uses_terrain = False
+    name = "agent"
+
+    def __init__(self):
+        self.u = 1.0
+
+    def reset(self):
+        pass
+
+    def update(self, m, terrain=None):
+        return Command(u_hept=self.u)
+
+
+class HeptuEnv(gym.Env):
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 25}
+
+    def __init__(self, terrain: str = "soil", duration: float = 30.0, protocol: str = "speed",
+                 speed: float = 8.0, power: float = 30e3, reward: str = "eta_vmp",
+                 action_period: float = 0.02, vehicle: str | None = None, render_mode: str | None = None,
+                 width: int = 640, height: int = 480):
+        from .terrain import PRESET_NAMES, load_scenario, preset_scenario
+        from .vehicle import load_vehicle
+        if reward not in REWARDS:
+            raise ValueError(f"reward: {reward!r} is not one of {', '.join(REWARDS)}")
+        if protocol not in ("speed", "power"):
+            raise ValueError(f"protocol: {protocol!r} is not 'speed' or 'power'")
+        if not (math.isfinite(duration) and duration > 0):
+            raise ValueError(f"duration: must be a positive number of seconds, got {duration}")
+        if not (math.isfinite(speed) and 0 < speed <= 30):
+            raise ValueError(f"speed: {speed} is outside (0, 30] m/s")
+        if protocol == "power" and not (math.isfinite(power) and 0 < power <= 150e3):
+            raise ValueError(f"power: {power} is outside (0, 150000] W")
+        if render_mode not in (None, "rgb_array"):
+            raise ValueError(f"render_mode: {render_mode!r} is not None or 'rgb_array'")
+        self.vehicle = load_vehicle(vehicle)
+        dt = self.vehicle.sim.timestep
+        n = round(action_period / dt)
+        if n < 1 or abs(n * dt - action_period) > 1e-9:
+            raise ValueError(f"action_period: must be a multiple of the physics step {dt:g} s, "
+                             f"got {action_period}")
+        self.steps_per_action = n
+        self.duration, self.reward_kind, self.render_mode = float(duration), reward, render_mode
+        self.size = (width, height)
+        self.protocol_args = (protocol, speed, power)
+        if terrain in PRESET_NAMES:
+            length = max(300.0, math.ceil((5.0 + 1.3 * (25.0 if protocol == "power" else speed)
+                                           * duration + 30.0) / 10) * 10)
+            self._scenario = preset_scenario(terrain, 0, length)
+        elif Path(terrain).suffix == ".toml" or Path(terrain).exists():
+            self._scenario = load_scenario(terrain)
+        else:
+            raise ValueError(f"terrain: {terrain!r} is neither a preset ({', '.join(PRESET_NAMES)}) "
+                             "nor a scenario .toml file")
+        d = self.vehicle.driveline
+        self.action_space = gym.spaces.Box(np.float32(d.u_lock), np.float32(d.u_max), (1,), np.float32)
+        self.observation_space = gym.spaces.Box(-np.inf, np.inf, (len(OBS_FIELDS),), np.float32)
+        self.sim = None
+        self._sim_seed = None
+        self._renderer = None
+
+    # ---------------------------------------------------------------- episode
+    def _build(self, terrain_seed: int):
+        from .sim import Protocol, Simulation
+        from .terrain import Terrain
+        kind, speed, power = self.protocol_args
+        if self.sim is None or self._sim_seed != terrain_seed:
+            sc = self._scenario.model_copy(update={"seed": terrain_seed})
+            T = Terrain(sc, track=self.vehicle.geometry.track)
+            self.agent = _Agent()
+            self.sim = Simulation(self.vehicle, T, "agent", Protocol(kind, speed=speed, power=power),
+                                  controller=self.agent)
+            self._sim_seed = terrain_seed
+            if self._renderer is not None:
+                self._renderer.close()
+                self._renderer = None
+        else:
+            self.sim.reset()
+        self.agent.u = 1.0
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        terrain_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
+        self._build(terrain_seed)
+        from .runner import END_MARGIN
+        sim = self.sim
+        self._end_x = sim.terrain.length - END_MARGIN - self.vehicle.geometry.wheelbase / 2
+        self._x_hist: list[tuple[float, float]] = []
+        self._diverged = None
+        m = sim.begin_control()
+        self._x_hist.append((m.t, m.x))
+        return observation(m), self._info(m)
+
+    def _info(self, m: Measurement) -> dict:
+        ind = self.sim.indices()
+        return {"t": m.t, "x": m.x, "v_x": m.v_x, "u_hept": m.u_hept, "eta_vmp": float(ind["eta_vmp"]),
+                "vmi": float(ind["vmi"]), "min_wmi": float(np.min(ind["wmi"])), "terrain_seed": self._sim_seed,
+                "energy_in": self.sim.energy_in}
+
+    def step(self, action):
+        from .sim import SimulationDiverged
+        if self.sim is None:
+            raise RuntimeError("step() before reset()")
+        a = float(np.asarray(action, dtype=float).reshape(-1)[0])
+        d = self.vehicle.driveline
+        self.agent.u = min(max(a, d.u_lock), d.u_max) if math.isfinite(a) else 1.0
+        sim = self.sim
+        x0 = self._x_hist[-1][1]
+        e0 = sim.energy_in
+        eta_sum = 0.0
+        try:
+            for _ in range(self.steps_per_action):
+                sim.step()
+                eta = float(sim.indices()["eta_vmp"])
+                eta_sum += eta if math.isfinite(eta) else 0.0
+            if int(sim.data.warning.number.sum()):
+                raise SimulationDiverged(sim.data.time, "MuJoCo warning")
+            m = sim.begin_control()
+        except SimulationDiverged as e:
+            self._diverged = str(e)
+            m = sim.measurement()
+            obs = np.nan_to_num(observation(m), nan=0.0, posinf=0.0, neginf=0.0)
+            info = {"t": sim.data.time, "diverged": self._diverged}
+            return obs, 0.0, True, False, info
+        self._x_hist.append((m.t, m.x))
+        dx = m.x - x0
+        if self.reward_kind == "eta_vmp":
+            reward = eta_sum / self.steps_per_action
+        elif self.reward_kind == "progress":
+            reward = dx
+        else:
+            de = sim.energy_in - e0
+            reward = dx / max(de / 1e3, 1e-3)
+        # immobilized: < 0.5 m along +x over the last 3 s while the power unit drives
+        from .runner import IMMOBILE_DISTANCE, IMMOBILE_WINDOW
+        while len(self._x_hist) > 1 and self._x_hist[1][0] <= m.t - IMMOBILE_WINDOW:
+            self._x_hist.pop(0)
+        immobile = (m.t >= IMMOBILE_WINDOW and self._x_hist[0][0] <= m.t - IMMOBILE_WINDOW + 1e-9
+                    and m.x - self._x_hist[0][1] < IMMOBILE_DISTANCE and sim.omega0_cmd > 0.05)
+        at_end = m.x > self._end_x
+        terminated = bool(immobile or at_end)
+        truncated = bool(not terminated and m.t >= self.duration - 1e-9)
+        info = self._info(m)
+        info.update(immobilized=bool(immobile), course_end=bool(at_end))
+        return observation(m), float(reward), terminated, truncated, info
+
+    # ---------------------------------------------------------------- rendering
+    def render(self):
+        if self.render_mode != "rgb_array" or self.sim is None:
+            return None
+        if self._renderer is None:
+            from .render import ClipRenderer
+            self._renderer = ClipRenderer(self.sim, *self.size, fps=self.metadata["render_fps"], label="agent")
+        return self._renderer.frame()
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
