@@ -174,12 +174,10 @@ class HeptuEnv(gym.Env):
         sim = self.sim
         x0 = self._x_hist[-1][1]
         e0 = sim.energy_in
-        eta_sum = 0.0
+        eta0 = sim.eta_sum
         try:
-            for _ in range(self.steps_per_action):
-                sim.step()
-                eta = float(sim.indices()["eta_vmp"])
-                eta_sum += eta if math.isfinite(eta) else 0.0
+            sim.run_steps(self.steps_per_action)
+            eta_sum = sim.eta_sum - eta0
             if int(sim.data.warning.number.sum()):
                 raise SimulationDiverged(sim.data.time, "MuJoCo warning")
             m = sim.begin_control()

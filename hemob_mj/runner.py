@@ -191,15 +191,19 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     stop = _StopOnSignal()
     try:
         stop.__enter__()
-        for i in range(n_steps):
+        done = 0
+        while done < n_steps:
             if stop.signum is not None:
                 raise Interrupted(stop.signum, sim.data.time)
-            sim.step()
+            # rows after steps 1, 1 + log_steps, …; between them the simulation steps in C
+            k = 1 if (on_step is not None or done == 0) else min(sim.log_steps, n_steps - done)
+            sim.run_steps(k)
+            done += k
             if on_step is not None:
                 on_step(sim)
-            if i % sim.log_steps == 0:
+            if (done - 1) % sim.log_steps == 0:
                 r = sim.row()
-                if not all(math.isfinite(r[k]) for k in ("x", "v_x", "eta_vmp", "vmi")):
+                if not all(math.isfinite(r[k_]) for k_ in ("x", "v_x", "eta_vmp", "vmi")):
                     raise SimulationDiverged(r["t"], "non-finite vehicle state")
                 if sim.data.warning.number.sum() > warn0:
                     bad = [mujoco.mjtWarning(j).name for j, w in enumerate(sim.data.warning) if w.number]
@@ -208,7 +212,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
                 if log is not None:
                     write_rows(log, r, driveline)
                     log.write("/tf", r["t"], fg.transforms(sim, r["t"]))
-                if bar is not None and i % (sim.log_steps * 10) == 0:
+                if bar is not None and (done - 1) % (sim.log_steps * 10) == 0:
                     bar.n = round(r["t"], 2)
                     bar.refresh()
                 if r["x"] > end_x:

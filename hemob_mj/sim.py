@@ -11,6 +11,7 @@ One physics step, in a fixed order (Chrono's synchronize-then-advance):
 from __future__ import annotations
 
 import math
+import os
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -117,7 +118,11 @@ class History:
 
 class Simulation:
     def __init__(self, vehicle: Vehicle, terrain: Terrain, driveline: str = "conventional",
-                 protocol: Protocol | None = None, controller=None, steering=None):
+                 protocol: Protocol | None = None, controller=None, steering=None,
+                 compiled: bool | None = None):
+        """``compiled``: step through the numba kernel (hemob_mj.kernel), the default; False
+        steps the numpy reference path (also with HEMOB_REFERENCE=1 in the environment). The
+        ``torque`` protocol, whose T_in(t) is a Python callable, always takes the reference."""
         if driveline not in DRIVELINES and controller is None:
             raise ValueError(f"driveline: unknown {driveline!r}")
         self.v = vehicle
@@ -135,6 +140,9 @@ class Simulation:
         self.steering = steering or LaneKeeping(vehicle.geometry.wheelbase,
                                                 vehicle.steering.max_angle)
         self.tire_params = TireParams.from_vehicle(vehicle)
+        if compiled is None:
+            compiled = os.environ.get("HEMOB_REFERENCE", "") in ("", "0")
+        self.compiled = bool(compiled) and self.protocol.kind in ("speed", "power")
         self._build()
         self.reset()
 
@@ -254,6 +262,9 @@ class Simulation:
         self._u_meas = self.u_hept()
         self._ind = ix.indices_now(z4, np.ones(4), z4, np.ones(4), self.r_w, self.r_z_static,
                                    0.0, 0.0, 1.0, v.driveline.u_fd)
+        self.eta_sum = 0.0          # Σ η_vmp over physics steps (finite values), e.g. for rewards
+        if self.compiled:
+            self._kernel_init()
 
     # ------------------------------------------------------------------ measurement
     def chassis_state(self):
@@ -461,9 +472,27 @@ class Simulation:
         o["p_shafts"] = float(np.sum(self.shaft_inertia * w * d.qacc[self.shaft_dofs]))
 
     def step(self):
+        """One physics step (controllers first, at a control instant)."""
+        self.run_steps(1)
+
+    def run_steps(self, n: int):
+        """``n`` physics steps, the controllers called at their instants in between; on the
+        compiled path MuJoCo and the force law step in C between those instants."""
+        while n > 0:
+            phase = self.step_count % self.control_steps
+            if phase == 0:
+                self._control()
+            k = min(n, self.control_steps - phase)
+            if self.compiled:
+                self._advance(k)
+            else:
+                for _ in range(k):
+                    self._physics_step()
+            n -= k
+
+    def _physics_step(self):
+        """The reference path: one physics step in Python and numpy."""
         m, d = self.model, self.data
-        if self.step_count % self.control_steps == 0:
-            self._control()
         self._drive()
         self._qvel_step = d.qvel.copy()
         mujoco.mj_step1(m, d)
@@ -489,6 +518,122 @@ class Simulation:
         if not np.isfinite(d.qvel).all() or not np.isfinite(d.qpos).all():
             raise SimulationDiverged(d.time, "non-finite MuJoCo state")
 
+    # ------------------------------------------------------------------ compiled path
+    def _kernel_init(self):
+        from . import kernel as K
+        m, d, v = self.model, self.data, self.v
+        dl, pu, tp = v.driveline, v.power_unit, self.tire_params
+        T = self.terrain
+        P = np.zeros(K.P_SIZE)
+        vals = {K.P_DT: self.dt, K.P_SIGMA: tp.sigma, K.P_VEPS: tp.v_eps, K.P_KALPHA: tp.k_alpha,
+                K.P_ZETA: tp.zeta, K.P_JSPIN: tp.spin_inertia, K.P_MCORNER: tp.corner_mass,
+                K.P_TIRE_R: v.wheel.tire_radius, K.P_TIRE_K: v.wheel.tire_stiffness,
+                K.P_TIRE_C: v.wheel.tire_damping, K.P_DRAG: self._drag, K.P_RZ_STATIC: self.r_z_static,
+                K.P_UFD: dl.u_fd, K.P_K: dl.K, K.P_ULOCK: dl.u_lock, K.P_UMAX: dl.u_max,
+                K.P_URATE: dl.u_rate_max, K.P_BCAP: dl.brake_capacity,
+                K.P_BMODEL: 0.0 if dl.brake_model == "ideal" else 1.0, K.P_EDDY_WC: dl.eddy_omega_c,
+                K.P_EDDY_TAU: dl.eddy_tau, K.P_SERVO_KP: dl.ring_servo_kp, K.P_SERVO_KI: dl.ring_servo_ki,
+                K.P_GOV_KP: pu.governor_kp, K.P_GOV_KI: pu.governor_ki, K.P_TMAX: pu.torque_max,
+                K.P_PMAX: pu.power_max, K.P_RAMP: pu.ramp_time,
+                K.P_PROTO: 0.0 if self.protocol.kind == "speed" else 1.0, K.P_POWER: self.protocol.power,
+                K.P_MEAN_FROM: MEAN_FROM, K.P_TX0: T.x[0], K.P_TDX: T.dx, K.P_TNX: T.nx, K.P_TY0: T.y[0],
+                K.P_TDY: T.dy, K.P_TNY: T.ny, K.P_HEPTU: 1.0 if self.topology == "heptu" else 0.0,
+                K.P_NSAMP: self._nsamp, K.P_MID: self._mid}
+        for i, x in vals.items():
+            P[i] = x
+        P[K.P_RW:K.P_RW + 4] = self.r_w
+        P[K.P_SHAFT_J:K.P_SHAFT_J + 3] = self.shaft_inertia
+        P[K.P_WCOEF:K.P_WCOEF + 4] = self._wheel_coef
+        IX = np.zeros(K.IX_SIZE, dtype=np.int64)
+        IX[K.IX_SPOS:K.IX_SPOS + 12] = self.s_pos.ravel()
+        IX[K.IX_SVEL:K.IX_SVEL + 12] = self.s_vel.ravel()
+        IX[K.IX_SAXIS:K.IX_SAXIS + 12] = self.s_axis.ravel()
+        IX[K.IX_SOMEGA:K.IX_SOMEGA + 4] = self.s_omega
+        IX[K.IX_SCVEL:K.IX_SCVEL + 3] = self.s_cvel
+        IX[K.IX_SCQUAT:K.IX_SCQUAT + 4] = self.s_cquat
+        IX[K.IX_WBODY:K.IX_WBODY + 4] = self.wheel_body
+        IX[K.IX_CBODY] = self.chassis_body
+        IX[K.IX_SPIN:K.IX_SPIN + 4] = self.spin_dof
+        IX[K.IX_DOF_IN] = self.dof_in
+        IX[K.IX_DOF_RING] = self.dof_ring if self.dof_ring is not None else 0
+        IX[K.IX_SHAFTS:K.IX_SHAFTS + 3] = self.shaft_dofs
+        IX[K.IX_WEQ:K.IX_WEQ + 4] = self._wheel_eq
+        IX[K.IX_STEER:K.IX_STEER + 2] = self.a_steer
+        IX[K.IX_PU] = self.a_pu
+        IX[K.IX_NEQ] = self.neq
+        S = np.zeros(K.S_SIZE)
+        S[K.S_UREF] = self.u_ref if self.u_ref is not None else 1.0
+        S[K.S_UCMD] = self.u_cmd if self.u_cmd is not None else 1.0
+        S[K.S_MINWMI] = S[K.S_MINVMI] = math.inf
+        S[K.S_UMEAS] = self._u_meas if self._u_meas is not None else 1.0
+        if not hasattr(self, "_koffsets"):
+            # one more forward pass at the reset state (idempotent), to find the efc pointers
+            self._koffsets = K.struct_offsets(m, d)
+        self._K = K
+        self._kP, self._kIX, self._kS, self._kO = P, IX, S, np.zeros(K.O_SIZE)
+        self._kqvel_step = np.zeros(m.nv)
+        self._ktime = np.zeros(1)
+        self._kmaps = np.ascontiguousarray(T._maps)
+        self._koffs = np.asarray(self._offs[0], dtype=float).copy()
+        self._kfn = K.mujoco_steps()
+        self._kargs = None
+
+    def _advance(self, n: int):
+        K = self._K
+        S = self._kS
+        S[K.S_W0CMD] = self.omega0_cmd
+        S[K.S_STEER] = self.steer_cmd
+        if self.u_cmd is not None:
+            S[K.S_UCMD] = self.u_cmd
+        if self._kargs is None:
+            m, d = self.model, self.data
+            f1, f2 = self._kfn
+            self._kargs = (f1, f2, m._address, d._address, *self._koffsets, self._kP, self._kIX, S,
+                           self._kO, self._kmaps, self._koffs, d.sensordata, d.qpos, d.qvel, d.qacc,
+                           d.qfrc_applied, d.actuator_force, d.ctrl, d.xfrc_applied, m.dof_frictionloss,
+                           self._kqvel_step, self._ktime)
+        status, done = K.advance(n, *self._kargs)
+        self.step_count += done
+        self._sync_from_kernel()
+        if status != K.STATUS_OK:
+            t = float(self._ktime[0])
+            reason = {K.STATUS_TIRE: "non-finite tire force (wheel state)",
+                      K.STATUS_BADQACC: "MuJoCo found a NaN or huge acceleration (mjWARN_BADQACC)",
+                      K.STATUS_STATE: "non-finite MuJoCo state"}[status]
+            raise SimulationDiverged(t, reason)
+
+    def _sync_from_kernel(self):
+        """The kernel's outputs as the reference path keeps them (out, slip, indices, energies)."""
+        K, S, O = self._K, self._kS, self._kO
+        o = self.out
+        for key, at in (("f_x", K.O_FX), ("f_y", K.O_FY), ("r_x", K.O_RX), ("r_z", K.O_RZ),
+                        ("v_x", K.O_VX), ("omega", K.O_OMEGA), ("mu", K.O_MU), ("k", K.O_K),
+                        ("f_r", K.O_FR), ("torque", K.O_TORQUE)):
+            o[key] = O[at:at + 4].copy()
+        o["wheel_pos"] = O[K.O_WPOS:K.O_WPOS + 12].reshape(4, 3).copy()
+        o["t_in"], o["omega0"], o["p_in"] = float(O[K.O_TIN]), float(O[K.O_W0]), float(O[K.O_PIN])
+        o["p_shafts"] = float(O[K.O_PSHAFT])
+        self.slip = S[K.S_SLIP:K.S_SLIP + 4].copy()
+        self.tan_a = S[K.S_TANA:K.S_TANA + 4].copy()
+        self.energy_in, self.energy_wheels = float(S[K.S_EIN]), float(S[K.S_EWHL])
+        self.min_wmi, self.min_vmi = float(S[K.S_MINWMI]), float(S[K.S_MINVMI])
+        self.eta_sum = float(S[K.S_ETASUM])
+        self.power_unit.integral, self.power_unit.torque = float(S[K.S_GOV_I]), float(S[K.S_GOV_T])
+        if self.brake is not None:
+            o["t_brake"], o["omega_ring"], o["p_brake"] = (float(O[K.O_TBRK]), float(O[K.O_WRING]),
+                                                           float(O[K.O_PBRK]))
+            self.energy_brake = float(S[K.S_EBRK])
+            b = self.brake
+            b.integral, b.t_cmd, b.field, b.omega_target = (float(S[K.S_BRK_I]), float(S[K.S_BRK_T]),
+                                                            float(S[K.S_BRK_F]), float(S[K.S_BRK_TGT]))
+            self.u_ref = float(S[K.S_UREF])
+            self._u_meas = float(S[K.S_UMEAS])
+        self._ind = {"wmi": O[K.O_WMI:K.O_WMI + 4].copy(), "vmi": float(O[K.O_VMI]),
+                     "K_a": O[K.O_KA1:K.O_KA2 + 1].copy(), "r_a0": float(O[K.O_RA0]),
+                     "r_a_star0": float(O[K.O_RAS]), "m_h": O[K.O_MH1:K.O_MH2 + 1].copy(),
+                     "v_a": float(O[K.O_VA]), "v_a_star": float(O[K.O_VAS]),
+                     "s_delta_a": float(O[K.O_SDA]), "eta_vmp": float(O[K.O_ETA])}
+
     def shaft_kinetic_energy(self) -> float:
         """J, Σ ½·J·ω² of the driveline shafts (input, props or ring and carrier)."""
         w = self.data.qvel[self.shaft_dofs]
@@ -509,6 +654,8 @@ class Simulation:
         if self.data.time >= MEAN_FROM:
             self.min_wmi = min(self.min_wmi, float(ind["wmi"].min()))
             self.min_vmi = min(self.min_vmi, ind["vmi"])
+        if math.isfinite(ind["eta_vmp"]):
+            self.eta_sum += ind["eta_vmp"]
 
     def row(self) -> dict:
         """The log row of the step just taken (state at its start time)."""

@@ -1,0 +1,528 @@
+"""The compiled step: every per-physics-step computation of :class:`hemob_mj.sim.Simulation`
+in one numba kernel that also calls MuJoCo's ``mj_step1``/``mj_step2`` (C, through
+function pointers), so that no Python runs between control and log instants.
+
+The kernel is a twin of the reference path (``Simulation._step_reference``, the numpy
+force law of :mod:`hemob_mj.tire`, :mod:`hemob_mj.driveline`, :mod:`hemob_mj.indices`),
+in the same order and with the same formulas, and tests compare the two: the force law
+on random states to 1e-12, whole runs to 0.1 %. It keeps no state of its own: everything
+lives in the arrays a Simulation owns (``P`` parameters, ``S`` state, ``O`` outputs), so
+several simulations share a process, and threads may step different ones (``nogil``).
+
+Compiled code is cached (``cache=True``, in ``__pycache__`` beside this file or under
+``NUMBA_CACHE_DIR``): only the first run after installing pays for the compilation.
+"""
+from __future__ import annotations
+
+import ctypes
+import glob
+import math
+import os
+
+import numba
+import numba.experimental.function_type  # noqa: F401 — registers typeof for function pointers
+import numpy as np
+from numba import types
+from numba.core import cgutils
+from numba.extending import intrinsic
+
+# ------------------------------------------------------------------ layout of P (parameters)
+(P_DT, P_SIGMA, P_VEPS, P_KALPHA, P_ZETA, P_JSPIN, P_MCORNER, P_TIRE_R, P_TIRE_K, P_TIRE_C, P_DRAG,
+ P_RZ_STATIC, P_UFD, P_K, P_ULOCK, P_UMAX, P_URATE, P_BCAP, P_BMODEL, P_EDDY_WC, P_EDDY_TAU,
+ P_SERVO_KP, P_SERVO_KI, P_GOV_KP, P_GOV_KI, P_TMAX, P_PMAX, P_RAMP, P_PROTO, P_POWER, P_MEAN_FROM,
+ P_TX0, P_TDX, P_TNX, P_TY0, P_TDY, P_TNY, P_HEPTU, P_NSAMP, P_MID) = range(40)
+P_RW = 40          # 4: rolling radii r_w^0
+P_SHAFT_J = 44     # 3: shaft inertias (input, ring/prop, carrier/prop)
+P_WCOEF = 47       # 4: tendon coefficient of each wheel in its gear equality
+P_SIZE = 51
+
+# ------------------------------------------------------------------ layout of S (state)
+(S_SLIP, ) = (0, )              # 4
+S_TANA = 4                      # 4
+(S_GOV_I, S_GOV_T, S_BRK_I, S_BRK_T, S_BRK_F, S_BRK_TGT, S_UREF, S_UCMD, S_W0CMD, S_STEER, S_EIN,
+ S_EBRK, S_EWHL, S_MINWMI, S_MINVMI, S_UMEAS, S_STEPS, S_ETASUM) = range(8, 26)
+S_SIZE = 26
+
+# ------------------------------------------------------------------ layout of O (outputs of the step)
+O_FX, O_FY, O_RX, O_RZ, O_VX, O_OMEGA, O_MU, O_K, O_FR, O_TORQUE, O_WMI = (4 * i for i in range(11))
+O_WPOS = 44                     # 12: wheel-centre positions (4 × 3)
+(O_TBRK, O_TIN, O_W0, O_WRING, O_PIN, O_PBRK, O_PSHAFT, O_VMI, O_KA1, O_KA2, O_RA0, O_RAS, O_MH1,
+ O_MH2, O_VA, O_VAS, O_SDA, O_ETA, O_CVX) = range(56, 75)
+O_SIZE = 75
+
+# ------------------------------------------------------------------ layout of IX (indices into MuJoCo arrays)
+IX_SPOS = 0        # 12 sensordata addresses: wheel position (4 × 3)
+IX_SVEL = 12       # 12: wheel linear velocity
+IX_SAXIS = 24      # 12: spin axis
+IX_SOMEGA = 36     # 4: spin rate
+IX_SCVEL = 40      # 3: chassis linear velocity
+IX_SCQUAT = 43     # 4: chassis orientation
+IX_WBODY = 47      # 4: wheel bodies
+IX_CBODY = 51
+IX_SPIN = 52       # 4: spin dofs
+IX_DOF_IN = 56
+IX_DOF_RING = 57
+IX_SHAFTS = 58     # 3
+IX_WEQ = 61        # 4: gear equality of each wheel
+IX_STEER = 65      # 2 actuators
+IX_PU = 67
+IX_NEQ = 68
+IX_SIZE = 69
+
+STATUS_OK, STATUS_TIRE, STATUS_BADQACC, STATUS_STATE = 0, 1, 2, 3
+FRICTION_DOF = 1   # mjCNSTR_FRICTION_DOF
+V_ROLL_REG = 0.1
+OMEGA_MIN = 2.0
+
+
+@intrinsic
+def _voidptr(typingctx, addr):
+    """An integer address as a void pointer (for numba.carray)."""
+    sig = types.voidptr(types.intp)
+
+    def codegen(context, builder, signature, args):
+        return builder.inttoptr(args[0], cgutils.voidptr_t)
+    return sig, codegen
+
+
+_STEP_SIG = types.void(types.intp, types.intp)
+
+
+class _CFunction(types.WrapperAddressProtocol):
+    """A C function of libmujoco, ``void f(const mjModel*, mjData*)``, passed to the kernel
+    as an argument (a run-time address, so the compiled kernel stays cacheable)."""
+
+    def __init__(self, lib, name):
+        self.addr = ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
+        self.name = name
+
+    def __wrapper_address__(self):
+        return self.addr
+
+    def signature(self):
+        return _STEP_SIG
+
+
+_LIB = None
+
+
+def mujoco_steps():
+    """(mj_step1, mj_step2) of the libmujoco that the ``mujoco`` package loaded."""
+    global _LIB
+    if _LIB is None:
+        import mujoco
+        here = os.path.dirname(mujoco.__file__)
+        cands = sorted(glob.glob(os.path.join(here, "libmujoco.so*")) +
+                       glob.glob(os.path.join(here, "libmujoco*.dylib")) +
+                       glob.glob(os.path.join(here, "mujoco.dll")))
+        if not cands:
+            raise RuntimeError("hemob kernel: libmujoco not found beside the mujoco package")
+        lib = ctypes.CDLL(cands[0])
+        _LIB = (_CFunction(lib, "mj_step1"), _CFunction(lib, "mj_step2"))
+    return _LIB
+
+
+def struct_offsets(model, data) -> tuple[int, int, int]:
+    """Byte offsets in mjData of ``efc_force``, ``efc_type`` (pointers into the arena, which
+    move as constraints come and go) and ``time``: found by matching addresses and a
+    sentinel value, so nothing depends on a header's layout."""
+    import mujoco
+    mujoco.mj_forward(model, data)
+    base = data._address
+    want = {"qpos": data.qpos.ctypes.data}
+    if data.nefc == 0:
+        raise RuntimeError("hemob kernel: no constraint rows to locate efc_force")
+    want["efc_force"] = data.efc_force.ctypes.data
+    want["efc_type"] = data.efc_type.ctypes.data
+    found: dict[str, int] = {}
+    page = 4096
+    off = 0
+    while len(found) < 3 and off < 64 * 2**20:
+        buf = np.frombuffer(ctypes.string_at(base + off, page), dtype=np.uint64)
+        for name, addr in want.items():
+            if name not in found:
+                hit = np.flatnonzero(buf == np.uint64(addr))
+                if hit.size:
+                    found[name] = off + 8 * int(hit[0])
+        off += page
+    if len(found) < 3:
+        raise RuntimeError("hemob kernel: cannot locate efc pointers in mjData")
+    t0 = data.time
+    sentinel = 8.765432101234567e5
+    data.time = sentinel
+    raw = np.frombuffer(ctypes.string_at(base, found["qpos"]), dtype=np.float64, count=found["qpos"] // 8)
+    hit = np.flatnonzero(raw == sentinel)
+    data.time = t0
+    if hit.size != 1:
+        raise RuntimeError("hemob kernel: cannot locate mjData.time")
+    return found["efc_force"], found["efc_type"], 8 * int(hit[0])
+
+
+# ================================================================== the force law, one wheel
+@numba.njit(cache=True, inline="always")
+def _sign(x):
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+
+
+@numba.njit(cache=True)
+def tire_wheel(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r,
+               sigma, v_eps, k_alpha, zeta, j_spin, m_corner, dt):
+    """One wheel of :func:`hemob_mj.tire.tire_step`, scalar: (s', tan_a', F_x, F_y, R_x)."""
+    v_t = omega * r_w
+    g = dt / sigma
+    v_ref = math.hypot(max(abs(v_t), abs(v_x)), v_eps)
+    s_new = (s + g * (v_t - v_x)) / (1.0 + g * v_ref)
+    f_peak = mu * r_z
+    c_x = f_peak * k * math.exp(-k * abs(s_new))
+    d_x = 2.0 * zeta * math.sqrt(c_x * sigma * j_spin) / r_w
+    f_x = mu * r_z * _sign(s_new) * (1.0 - math.exp(-k * abs(s_new))) + d_x * (s_new - s) / dt
+    f_x = min(max(f_x, -f_peak), f_peak)
+    a_new = (tan_a + g * v_y) / (1.0 + g * math.hypot(v_x, v_eps))
+    alpha = math.atan(a_new)
+    c_y = f_peak * k_alpha * math.exp(-k_alpha * abs(alpha))
+    d_y = 2.0 * zeta * math.sqrt(c_y * sigma * m_corner)
+    f_y = -(f_peak * _sign(alpha) * (1.0 - math.exp(-k_alpha * abs(alpha))) + d_y * (a_new - tan_a) / dt)
+    room = math.sqrt(max(f_peak * f_peak - f_x * f_x, 0.0))
+    f_y = min(max(f_y, -room), room)
+    r_x = -f_r * r_z * v_x / math.sqrt(v_x * v_x + V_ROLL_REG * V_ROLL_REG)
+    return s_new, a_new, f_x, f_y, r_x
+
+
+@numba.njit(cache=True)
+def tire_step_arrays(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r,
+                     sigma, v_eps, k_alpha, zeta, j_spin, m_corner, dt):
+    """The vectorized signature of :func:`hemob_mj.tire.tire_step` (for the tests)."""
+    n = s.shape[0]
+    out = np.empty((5, n))
+    for i in range(n):
+        a, b, c, d, e = tire_wheel(s[i], tan_a[i], omega[i], r_w[i], v_x[i], v_y[i], r_z[i], mu[i], k[i],
+                                   f_r[i], sigma, v_eps, k_alpha, zeta, j_spin, m_corner, dt)
+        out[0, i], out[1, i], out[2, i], out[3, i], out[4, i] = a, b, c, d, e
+    return out
+
+
+@numba.njit(cache=True)
+def normal_force(defl, rate, stiffness, damping):
+    if defl > 0.0:
+        return max(stiffness * defl + damping * rate, 0.0)
+    return 0.0
+
+
+# ================================================================== terrain
+@numba.njit(cache=True)
+def terrain_sample(maps, px, py, x0, dx, nx, y0, dy, ny, out):
+    """Bilinear (h, dh/dx, dh/dy, μ_px, k, f_r) at one point, as Terrain.sample_stacked."""
+    fx = min(max((px - x0) / dx, 0.0), nx - 1.000001)
+    fy = min(max((py - y0) / dy, 0.0), ny - 1.000001)
+    i = int(fx)
+    j = int(fy)
+    tx = fx - i
+    ty = fy - j
+    base = j * nx + i
+    for q in range(4):
+        v00 = maps[q, base]
+        v10 = maps[q, base + 1]
+        v01 = maps[q, base + nx]
+        v11 = maps[q, base + nx + 1]
+        a = v00 + (v10 - v00) * tx
+        b = v01 + (v11 - v01) * tx
+        if q == 0:
+            out[0] = a + (b - a) * ty
+            out[1] = ((v10 - v00) * (1 - ty) + (v11 - v01) * ty) / dx
+            out[2] = (b - a) / dy
+        else:
+            out[2 + q] = a + (b - a) * ty
+
+
+# ================================================================== driveline hardware
+@numba.njit(cache=True)
+def _limit(P, torque, omega0):
+    tmax = P[P_TMAX]
+    if abs(omega0) > 1e-6:
+        tmax = min(tmax, P[P_PMAX] / abs(omega0))
+    return max(-tmax, min(tmax, torque))
+
+
+@numba.njit(cache=True)
+def _governor(P, S, w_cmd, w0, dt):
+    e = w_cmd - w0
+    raw = P[P_GOV_KP] * e + P[P_GOV_KI] * (S[S_GOV_I] + e * dt)
+    t = _limit(P, raw, w0)
+    if t == raw or (raw > t and e < 0) or (raw < t and e > 0):
+        S[S_GOV_I] += e * dt
+    S[S_GOV_T] = _limit(P, P[P_GOV_KP] * e + P[P_GOV_KI] * S[S_GOV_I], w0)
+    return S[S_GOV_T]
+
+
+@numba.njit(cache=True)
+def _kloss(x):
+    return 2.0 * x / (1.0 + x * x)
+
+
+@numba.njit(cache=True)
+def _brake(P, S, u_cmd, w0, w_ring, dt):
+    """RingBrake.update: returns (frictionloss, applied ring torque)."""
+    S[S_BRK_TGT] = w0 * (P[P_ULOCK] / u_cmd - 1.0) / P[P_K]
+    direction = 1.0 if w0 >= 0 else -1.0
+    e = (S[S_BRK_TGT] - w_ring) * direction
+    raw = P[P_SERVO_KP] * e + P[P_SERVO_KI] * (S[S_BRK_I] + e * dt)
+    t = min(max(raw, 0.0), P[P_BCAP])
+    if t == raw or (raw > t and e < 0) or (raw < t and e > 0):
+        S[S_BRK_I] += e * dt
+    S[S_BRK_T] = min(max(P[P_SERVO_KP] * e + P[P_SERVO_KI] * S[S_BRK_I], 0.0), P[P_BCAP])
+    if P[P_BMODEL] == 0.0:
+        return S[S_BRK_T], 0.0
+    wc = P[P_EDDY_WC]
+    x_t = max(abs(S[S_BRK_TGT]), 0.05 * wc) / wc
+    f_cmd = min(1.0, S[S_BRK_T] / (P[P_BCAP] * _kloss(x_t)))
+    S[S_BRK_F] += (f_cmd - S[S_BRK_F]) * min(1.0, dt / P[P_EDDY_TAU])
+    return 0.0, -P[P_BCAP] * S[S_BRK_F] * _kloss(w_ring / wc)
+
+
+# ================================================================== indices
+@numba.njit(cache=True)
+def indices_into(P, O, omega0, v_x, u_hept):
+    """indices_now of hemob_mj.indices, written into O."""
+    rz_min = 0.01 * P[P_RZ_STATIC]
+    wsum = 0.0
+    for i in range(4):
+        r_z = O[O_RZ + i]
+        if r_z > rz_min:
+            w = 1.0 - abs(O[O_FX + i]) / (O[O_MU + i] * r_z)
+        else:
+            w = 0.0
+        O[O_WMI + i] = w
+        wsum += w
+    O[O_VMI] = wsum / 4.0
+    c0 = O[O_MU + 0] * O[O_RZ + 0] * O[O_K + 0]
+    c1 = O[O_MU + 1] * O[O_RZ + 1] * O[O_K + 1]
+    c2 = O[O_MU + 2] * O[O_RZ + 2] * O[O_K + 2]
+    c3 = O[O_MU + 3] * O[O_RZ + 3] * O[O_K + 3]
+    K1 = c0 + c1
+    K2 = c2 + c3
+    if not K1 + K2 > 0:
+        K1 = 1.0
+        K2 = 1.0
+    r1 = 0.5 * (P[P_RW] + P[P_RW + 1])
+    r2 = 0.5 * (P[P_RW + 2] + P[P_RW + 3])
+    u_fd = P[P_UFD]
+    u1 = u_hept * u_fd
+    u2 = u_fd
+    ra0 = (K1 * r1 / u1 + K2 * r2 / u2) / (K1 + K2)
+    ras = (K1 * r1 + K2 * r2) / (u_fd * (K1 + K2))
+    v_a = omega0 * ra0
+    v_as = omega0 * ras
+    O[O_KA1], O[O_KA2], O[O_RA0], O[O_RAS] = K1, K2, ra0, ras
+    O[O_MH1] = 1 - ra0 * u1 / r1
+    O[O_MH2] = 1 - ra0 * u2 / r2
+    O[O_VA], O[O_VAS] = v_a, v_as
+    O[O_SDA] = (v_a - v_x) / v_a if abs(v_a) > 1e-9 else 0.0
+    O[O_ETA] = v_x / v_as if abs(v_as) > 1e-9 else 0.0
+
+
+@numba.njit(cache=True)
+def _u_hept(P, S, O):
+    """Simulation.u_hept: measured ratio; the planetary kinematics near standstill."""
+    wfa = 0.5 * (O[O_OMEGA] + O[O_OMEGA + 1])
+    w0 = O[O_W0]
+    if abs(wfa) > 0.5:
+        return w0 / (wfa * P[P_UFD])
+    den = w0 + P[P_K] * O[O_WRING]
+    if abs(w0) > 0.5 and abs(den) > 1e-9:
+        return P[P_ULOCK] * w0 / den
+    return S[S_UREF]
+
+
+# ================================================================== the step loop
+@numba.njit(cache=True, nogil=True)
+def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_time,
+            P, IX, S, O, maps, offs, sensordata, qpos, qvel, qacc, qfrc_applied, actuator_force,
+            ctrl, xfrc, frictionloss, qvel_step, time):
+    """``n`` physics steps. Returns (status, steps done); ``time[0]`` is the data's time
+    before the last step on a failure (the time the caller reports)."""
+    dt = P[P_DT]
+    nsamp = int(P[P_NSAMP])
+    mid = int(P[P_MID])
+    neq = IX[IX_NEQ]
+    heptu = P[P_HEPTU] != 0.0
+    smp = np.empty(6)
+    acc = np.empty(6)
+    tptr = numba.carray(_voidptr(d_addr + off_time), (1,), np.float64)
+    nv = qvel.shape[0]
+    for it in range(n):
+        # ---- power unit and ring-brake servo, from this step's shaft speeds
+        w0 = qvel[IX[IX_DOF_IN]]
+        proto = P[P_PROTO]
+        if proto == 0.0:
+            T = _governor(P, S, S[S_W0CMD], w0, dt)
+        elif tptr[0] < P[P_RAMP]:
+            t = _governor(P, S, S[S_W0CMD], w0, dt)
+            cap = P[P_POWER] / max(abs(w0), OMEGA_MIN)
+            S[S_GOV_T] = max(-cap, min(cap, t))
+            T = S[S_GOV_T]
+        else:
+            w = max(abs(w0), OMEGA_MIN)
+            S[S_GOV_T] = _limit(P, P[P_POWER] / w, w0)
+            T = S[S_GOV_T]
+        ctrl[IX[IX_PU]] = T
+        ctrl[IX[IX_STEER]] = S[S_STEER]
+        ctrl[IX[IX_STEER + 1]] = S[S_STEER]
+        ring = IX[IX_DOF_RING]
+        if heptu:
+            du = P[P_URATE] * dt
+            S[S_UREF] += min(max(S[S_UCMD] - S[S_UREF], -du), du)
+            fl, tq = _brake(P, S, S[S_UREF], w0, qvel[ring], dt)
+            frictionloss[ring] = fl
+            qfrc_applied[ring] = tq
+        for j in range(nv):
+            qvel_step[j] = qvel[j]
+        step1(m_addr, d_addr)
+        # ---- tire forces from the sensors of this state
+        total = 0.0
+        for i in range(4):
+            a0 = sensordata[IX[IX_SAXIS + 3 * i]]
+            a1 = sensordata[IX[IX_SAXIS + 3 * i + 1]]
+            a2 = sensordata[IX[IX_SAXIS + 3 * i + 2]]
+            p0 = sensordata[IX[IX_SPOS + 3 * i]]
+            p1 = sensordata[IX[IX_SPOS + 3 * i + 1]]
+            p2 = sensordata[IX[IX_SPOS + 3 * i + 2]]
+            nrm = 1.0 / math.sqrt(a0 * a0 + a1 * a1)
+            for q in range(3):
+                acc[q] = 0.0
+            for j in range(nsamp):
+                o = offs[j]
+                px = p0 + (a1 * nrm) * o
+                py = p1 - (a0 * nrm) * o
+                terrain_sample(maps, px, py, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0], P[P_TDY],
+                               int(P[P_TNY]), smp)
+                for q in range(3):
+                    acc[q] += smp[q]
+                if j == mid:
+                    mu, kk, fr = smp[3], smp[4], smp[5]
+            h = acc[0] / nsamp
+            hx = acc[1] / nsamp
+            hy = acc[2] / nsamp
+            inv = 1.0 / math.sqrt(1.0 + hx * hx + hy * hy)
+            nx_, ny_, nz_ = -hx * inv, -hy * inv, inv
+            ex0 = a1 * nz_ - a2 * ny_
+            ex1 = a2 * nx_ - a0 * nz_
+            ex2 = a0 * ny_ - a1 * nx_
+            inv_e = 1.0 / math.sqrt(ex0 * ex0 + ex1 * ex1 + ex2 * ex2)
+            ex0, ex1, ex2 = ex0 * inv_e, ex1 * inv_e, ex2 * inv_e
+            ey0 = ny_ * ex2 - nz_ * ex1
+            ey1 = nz_ * ex0 - nx_ * ex2
+            ey2 = nx_ * ex1 - ny_ * ex0
+            vx_ = sensordata[IX[IX_SVEL + 3 * i]]
+            vy_ = sensordata[IX[IX_SVEL + 3 * i + 1]]
+            vz_ = sensordata[IX[IX_SVEL + 3 * i + 2]]
+            defl = P[P_TIRE_R] - (p2 - h) * inv
+            defl_rate = -(vx_ * nx_ + vy_ * ny_ + vz_ * nz_)
+            r_z = normal_force(defl, defl_rate, P[P_TIRE_K], P[P_TIRE_C])
+            v_x = vx_ * ex0 + vy_ * ex1 + vz_ * ex2
+            v_y = vx_ * ey0 + vy_ * ey1 + vz_ * ey2
+            omega = sensordata[IX[IX_SOMEGA + i]]
+            r_w = P[P_RW + i]
+            s_new, a_new, f_x, f_y, r_x = tire_wheel(
+                S[S_SLIP + i], S[S_TANA + i], omega, r_w, v_x, v_y, r_z, mu, kk, fr,
+                P[P_SIGMA], P[P_VEPS], P[P_KALPHA], P[P_ZETA], P[P_JSPIN], P[P_MCORNER], dt)
+            S[S_SLIP + i] = s_new
+            S[S_TANA + i] = a_new
+            g0 = f_x * ex0 + f_y * ey0
+            g1 = f_x * ex1 + f_y * ey1
+            g2 = f_x * ex2 + f_y * ey2
+            b = IX[IX_WBODY + i]
+            x0 = g0 + r_x * ex0 + r_z * nx_
+            x1 = g1 + r_x * ex1 + r_z * ny_
+            x2 = g2 + r_x * ex2 + r_z * nz_
+            rn = -r_w
+            x3 = rn * (ny_ * g2 - nz_ * g1)
+            x4 = rn * (nz_ * g0 - nx_ * g2)
+            x5 = rn * (nx_ * g1 - ny_ * g0)
+            xfrc[b, 0], xfrc[b, 1], xfrc[b, 2] = x0, x1, x2
+            xfrc[b, 3], xfrc[b, 4], xfrc[b, 5] = x3, x4, x5
+            total += x0 + x1 + x2 + x3 + x4 + x5
+            O[O_FX + i], O[O_FY + i], O[O_RX + i], O[O_RZ + i] = f_x, f_y, r_x, r_z
+            O[O_VX + i], O[O_OMEGA + i], O[O_MU + i], O[O_K + i], O[O_FR + i] = v_x, omega, mu, kk, fr
+            O[O_WPOS + 3 * i], O[O_WPOS + 3 * i + 1], O[O_WPOS + 3 * i + 2] = p0, p1, p2
+        c0 = sensordata[IX[IX_SCVEL]]
+        c1 = sensordata[IX[IX_SCVEL + 1]]
+        c2 = sensordata[IX[IX_SCVEL + 2]]
+        sp = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+        cb = IX[IX_CBODY]
+        xfrc[cb, 0] = -P[P_DRAG] * sp * c0
+        xfrc[cb, 1] = -P[P_DRAG] * sp * c1
+        xfrc[cb, 2] = -P[P_DRAG] * sp * c2
+        if not math.isfinite(total):
+            time[0] = tptr[0]
+            return STATUS_TIRE, it
+        t_before = tptr[0]
+        step2(m_addr, d_addr)
+        if tptr[0] < t_before:
+            time[0] = t_before
+            return STATUS_BADQACC, it
+        # ---- read back the driveline torques of the state just solved
+        efc_force = numba.carray(_voidptr(numba.carray(_voidptr(d_addr + off_efc_force), (1,), np.int64)[0]),
+                                 (neq + 1,), np.float64)
+        for i in range(4):
+            O[O_TORQUE + i] = P[P_WCOEF + i] * efc_force[IX[IX_WEQ + i]]
+        w0 = qvel_step[IX[IX_DOF_IN]]
+        O[O_W0] = w0
+        O[O_TIN] = actuator_force[IX[IX_PU]]
+        O[O_PIN] = O[O_TIN] * w0
+        if heptu:
+            wr = qvel_step[ring]
+            O[O_WRING] = wr
+            if P[P_BMODEL] == 0.0:
+                tb = 0.0
+                if frictionloss[ring] > 0.0:
+                    efc_type = numba.carray(
+                        _voidptr(numba.carray(_voidptr(d_addr + off_efc_type), (1,), np.int64)[0]),
+                        (neq + 1,), np.int32)
+                    if efc_type[neq] == FRICTION_DOF:
+                        tb = -efc_force[neq]
+            else:
+                tb = qfrc_applied[ring]
+            O[O_TBRK] = abs(tb)
+            O[O_PBRK] = abs(tb * wr)
+        ps = 0.0
+        for j in range(3):
+            dof = IX[IX_SHAFTS + j]
+            ps += P[P_SHAFT_J + j] * qvel_step[dof] * qacc[dof]
+        O[O_PSHAFT] = ps
+        # ---- indices of this state
+        q0, q1, q2, q3 = (sensordata[IX[IX_SCQUAT]], sensordata[IX[IX_SCQUAT + 1]],
+                          sensordata[IX[IX_SCQUAT + 2]], sensordata[IX[IX_SCQUAT + 3]])
+        yaw = math.atan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2 * q2 + q3 * q3))
+        cvx = math.cos(yaw) * c0 + math.sin(yaw) * c1
+        O[O_CVX] = cvx
+        if heptu:
+            S[S_UMEAS] = _u_hept(P, S, O)
+            u = S[S_UMEAS]
+        else:
+            u = 1.0
+        indices_into(P, O, w0, cvx, u)
+        if math.isfinite(O[O_ETA]):
+            S[S_ETASUM] += O[O_ETA]
+        if tptr[0] >= P[P_MEAN_FROM]:
+            wmin = min(min(O[O_WMI], O[O_WMI + 1]), min(O[O_WMI + 2], O[O_WMI + 3]))
+            S[S_MINWMI] = min(S[S_MINWMI], wmin)
+            S[S_MINVMI] = min(S[S_MINVMI], O[O_VMI])
+        # ---- work of the step with midpoint speeds
+        S[S_EIN] += O[O_TIN] * (0.5 * (qvel_step[IX[IX_DOF_IN]] + qvel[IX[IX_DOF_IN]])) * dt
+        if heptu:
+            S[S_EBRK] += abs(O[O_TBRK] * (0.5 * (qvel_step[ring] + qvel[ring]))) * dt
+        ew = 0.0
+        for i in range(4):
+            dof = IX[IX_SPIN + i]
+            ew += O[O_TORQUE + i] * (0.5 * (qvel_step[dof] + qvel[dof]))
+        S[S_EWHL] += ew * dt
+        S[S_STEPS] += 1.0
+        for j in range(nv):
+            if not math.isfinite(qvel[j]):
+                time[0] = tptr[0]
+                return STATUS_STATE, it + 1
+        for j in range(qpos.shape[0]):
+            if not math.isfinite(qpos[j]):
+                time[0] = tptr[0]
+                return STATUS_STATE, it + 1
+    return STATUS_OK, n
