@@ -59,12 +59,29 @@ class QuasiStaticHEPTU:
         self.demand = m.f_demand if self.demand is None else self.demand + a * (m.f_demand - self.demand)
         return self.demand
 
-    def choose(self, w: WheelTerrain, f_demand: float) -> tuple[float, dict]:
+    compiled = True      # the numba twin of quasistatic.solve (hemob_mj.kernel.qs_heptu_batch)
+
+    def predict(self, w: WheelTerrain, f_demand: float) -> dict:
+        """feasible, min_wmi, eta_vmp, p_slip_per_vx, p_brake_per_vx of every candidate."""
+        if self.compiled:
+            from hemob_mj.kernel import qs_heptu_batch
+            g = self.gear
+            feas, wmin, eta, ps, pb = qs_heptu_batch(
+                np.ascontiguousarray(w.r_z, float), np.ascontiguousarray(w.mu, float),
+                np.ascontiguousarray(w.k, float), np.ascontiguousarray(w.f_r, float),
+                np.ascontiguousarray(w.r_w, float), float(f_demand), self.u, g.u_fd, g.K, g.u_lock, 32)
+            return {"feasible": feas, "min_wmi": wmin, "eta_vmp": eta, "p_slip_per_vx": ps,
+                    "p_brake_per_vx": pb, "p_loss_per_vx": ps + pb}
         out = solve(w, "heptu", f_demand, self.u, self.gear)
+        out["min_wmi"] = out["wmi"].min(axis=1)
+        return out
+
+    def choose(self, w: WheelTerrain, f_demand: float) -> tuple[float, dict]:
+        out = self.predict(w, f_demand)
         feas = out["feasible"]
         if not np.any(feas):
             return 1.0, out
-        min_wmi = np.where(feas, out["wmi"].min(axis=1), -np.inf)
+        min_wmi = np.where(feas, out["min_wmi"], -np.inf)
         ok = feas & (min_wmi >= self.margin)
         if not np.any(ok):
             return float(self.u[int(np.argmax(min_wmi))]), out

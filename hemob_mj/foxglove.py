@@ -64,19 +64,24 @@ IDENTITY = {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
 
 def transforms(sim, t: float) -> dict:
     """world → chassis → wheel frames from the simulator state."""
-    import mujoco
     d = sim.data
-    cb = sim.chassis_body
+    b = np.concatenate([[sim.chassis_body], sim.wheel_body])
+    return transforms_of(d.xpos[b], d.xquat[b], d.xmat[b], t)
+
+
+def transforms_of(xpos, xquat, xmat, t: float) -> dict:
+    """The same from the poses of (chassis, FL, FR, RL, RR): positions, quaternions, matrices."""
+    import mujoco
     ts = stamp(t)
     out = [{"timestamp": ts, "parent_frame_id": "world", "child_frame_id": "chassis",
-            "translation": _v(d.xpos[cb]), "rotation": _q(d.xquat[cb])}]
+            "translation": _v(xpos[0]), "rotation": _q(xquat[0])}]
     qc_inv = np.empty(4)
-    mujoco.mju_negQuat(qc_inv, d.xquat[cb])
-    R = d.xmat[cb].reshape(3, 3)
-    for name, b in zip(CORNERS, sim.wheel_body):
-        rel = R.T @ (d.xpos[b] - d.xpos[cb])
+    mujoco.mju_negQuat(qc_inv, xquat[0])
+    R = xmat[0].reshape(3, 3)
+    for i, name in enumerate(CORNERS, start=1):
+        rel = R.T @ (xpos[i] - xpos[0])
         q = np.empty(4)
-        mujoco.mju_mulQuat(q, qc_inv, d.xquat[b])
+        mujoco.mju_mulQuat(q, qc_inv, xquat[i])
         out.append({"timestamp": ts, "parent_frame_id": "chassis", "child_frame_id": name,
                     "translation": _v(rel), "rotation": _q(q)})
     return {"transforms": out}

@@ -34,14 +34,21 @@ from numba.extending import intrinsic
 P_RW = 40          # 4: rolling radii r_w^0
 P_SHAFT_J = 44     # 3: shaft inertias (input, ring/prop, carrier/prop)
 P_WCOEF = 47       # 4: tendon coefficient of each wheel in its gear equality
-P_SIZE = 51
+P_GATE = 51        # 1: test rims and chassis against the terrain only near it; 0: always
+P_GATE_MARGIN = 52  # m, clearance below which a body's collisions are switched on
+P_RIM_R = 53       # m, rim (bump stop) radius
+P_BOX = 54         # 3: chassis collision box half sizes; 3 more: its centre in the chassis frame
+P_CONTYPE = 60     # the collision bodies' contype, conaffinity when switched on
+P_CONAFF = 61
+P_GATE_EVERY = 62  # steps between gate evaluations
+P_SIZE = 63
 
 # ------------------------------------------------------------------ layout of S (state)
 (S_SLIP, ) = (0, )              # 4
 S_TANA = 4                      # 4
 (S_GOV_I, S_GOV_T, S_BRK_I, S_BRK_T, S_BRK_F, S_BRK_TGT, S_UREF, S_UCMD, S_W0CMD, S_STEER, S_EIN,
- S_EBRK, S_EWHL, S_MINWMI, S_MINVMI, S_UMEAS, S_STEPS, S_ETASUM) = range(8, 26)
-S_SIZE = 26
+ S_EBRK, S_EWHL, S_MINWMI, S_MINVMI, S_UMEAS, S_STEPS, S_ETASUM, S_GATED) = range(8, 27)
+S_SIZE = 27        # S_GATED: Σ over steps of the collision bodies switched on
 
 # ------------------------------------------------------------------ layout of O (outputs of the step)
 O_FX, O_FY, O_RX, O_RZ, O_VX, O_OMEGA, O_MU, O_K, O_FR, O_TORQUE, O_WMI = (4 * i for i in range(11))
@@ -67,7 +74,10 @@ IX_WEQ = 61        # 4: gear equality of each wheel
 IX_STEER = 65      # 2 actuators
 IX_PU = 67
 IX_NEQ = 68
-IX_SIZE = 69
+IX_SCPOS = 69      # 3: chassis position sensor
+IX_RIMGEOM = 72    # 4: rim geoms
+IX_BOXGEOM = 76    # chassis collision box geom
+IX_SIZE = 77
 
 STATUS_OK, STATUS_TIRE, STATUS_BADQACC, STATUS_STATE = 0, 1, 2, 3
 FRICTION_DOF = 1   # mjCNSTR_FRICTION_DOF
@@ -333,11 +343,78 @@ def _u_hept(P, S, O):
     return S[S_UREF]
 
 
+# ================================================================== collision gating
+@numba.njit(cache=True)
+def _terrain_h(P, maps, x, y, smp):
+    terrain_sample(maps, x, y, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0], P[P_TDY], int(P[P_TNY]), smp)
+    return smp[0]
+
+
+@numba.njit(cache=True)
+def gate_collisions(P, IX, maps, sensordata, contype, conaffinity, smp, lookahead):
+    """Switch the rims' and the chassis box's collisions with the terrain on only where the
+    body comes within ``P_GATE_MARGIN`` of the ground (heights sampled over the body's
+    footprint, widened by the margin), so that MuJoCo's height-field collision runs only
+    when it can find a contact. Far from the ground no contact exists either way, so the
+    dynamics are those of the always-colliding model. Returns the number switched on."""
+    margin = P[P_GATE_MARGIN] + lookahead
+    r = P[P_RIM_R]
+    on = 0
+    for i in range(4):
+        a0 = sensordata[IX[IX_SAXIS + 3 * i]]
+        a1 = sensordata[IX[IX_SAXIS + 3 * i + 1]]
+        nrm = 1.0 / math.sqrt(a0 * a0 + a1 * a1 + 1e-300)
+        hx, hy = a1 * nrm, -a0 * nrm            # heading in the ground plane
+        p0 = sensordata[IX[IX_SPOS + 3 * i]]
+        p1 = sensordata[IX[IX_SPOS + 3 * i + 1]]
+        p2 = sensordata[IX[IX_SPOS + 3 * i + 2]]
+        reach = r + margin
+        near = False
+        for j in range(-4, 5):
+            o = reach * j / 4.0
+            for side in (-1.0, 0.0, 1.0):
+                lx, ly = -hy * side * 0.2, hx * side * 0.2     # across the rim's width
+                h = _terrain_h(P, maps, p0 + hx * o + lx, p1 + hy * o + ly, smp)
+                if p2 - r - h < margin:
+                    near = True
+        g = IX[IX_RIMGEOM + i]
+        if near:
+            contype[g], conaffinity[g] = int(P[P_CONTYPE]), int(P[P_CONAFF])
+            on += 1
+        else:
+            contype[g], conaffinity[g] = 0, 0
+    # chassis box: its bottom face (3 × 3 points, widened by the margin) against the ground
+    c0, c1, c2 = (sensordata[IX[IX_SCPOS]], sensordata[IX[IX_SCPOS + 1]], sensordata[IX[IX_SCPOS + 2]])
+    w, x, y, z = (sensordata[IX[IX_SCQUAT]], sensordata[IX[IX_SCQUAT + 1]],
+                  sensordata[IX[IX_SCQUAT + 2]], sensordata[IX[IX_SCQUAT + 3]])
+    r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
+    r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
+    r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
+    near = False
+    for u in (-1.0, 0.0, 1.0):
+        for v in (-1.0, 0.0, 1.0):
+            bx = P[P_BOX + 3] + u * (P[P_BOX] + margin)
+            by = P[P_BOX + 4] + v * (P[P_BOX + 1] + margin)
+            bz = P[P_BOX + 5] - P[P_BOX + 2]
+            wx = c0 + r00 * bx + r01 * by + r02 * bz
+            wy = c1 + r10 * bx + r11 * by + r12 * bz
+            wz = c2 + r20 * bx + r21 * by + r22 * bz
+            if wz - _terrain_h(P, maps, wx, wy, smp) < margin or r22 < 0.5:   # or tipped over
+                near = True
+    g = IX[IX_BOXGEOM]
+    if near:
+        contype[g], conaffinity[g] = int(P[P_CONTYPE]), int(P[P_CONAFF])
+        on += 1
+    else:
+        contype[g], conaffinity[g] = 0, 0
+    return on
+
+
 # ================================================================== the step loop
 @numba.njit(cache=True, nogil=True)
 def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_time,
             P, IX, S, O, maps, offs, sensordata, qpos, qvel, qacc, qfrc_applied, actuator_force,
-            ctrl, xfrc, frictionloss, qvel_step, time):
+            ctrl, xfrc, frictionloss, qvel_step, time, contype, conaffinity):
     """``n`` physics steps. Returns (status, steps done); ``time[0]`` is the data's time
     before the last step on a failure (the time the caller reports)."""
     dt = P[P_DT]
@@ -376,6 +453,13 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
             qfrc_applied[ring] = tq
         for j in range(nv):
             qvel_step[j] = qvel[j]
+        if P[P_GATE] != 0.0 and int(S[S_STEPS]) % int(P[P_GATE_EVERY]) == 0:
+            # held for P_GATE_EVERY steps: widen the margin by the distance any point of the
+            # vehicle can travel meanwhile (chassis speed plus wheel spin at the rim)
+            vmax = math.sqrt(sensordata[IX[IX_SCVEL]] ** 2 + sensordata[IX[IX_SCVEL + 1]] ** 2 +
+                             sensordata[IX[IX_SCVEL + 2]] ** 2) + 2.0
+            S[S_GATED] += gate_collisions(P, IX, maps, sensordata, contype, conaffinity, smp,
+                                          vmax * dt * P[P_GATE_EVERY])
         step1(m_addr, d_addr)
         # ---- tire forces from the sensors of this state
         total = 0.0
@@ -526,3 +610,104 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
                 time[0] = tptr[0]
                 return STATUS_STATE, it + 1
     return STATUS_OK, n
+
+
+_ENTRY = None
+
+
+def entry_point():
+    """The compiled ``advance`` called without numba's per-call type dispatch (which costs
+    ~15 µs for its 30 arguments): its single compiled signature's entry point."""
+    global _ENTRY
+    if _ENTRY is None:
+        if not advance.overloads:
+            raise RuntimeError("hemob kernel: advance is not compiled yet")
+        (_ENTRY,) = [c.entry_point for c in advance.overloads.values()]
+    return _ENTRY
+
+
+# ================================================================== the quasi-static HE-PTU solve
+QS_EDGE = 1.0 - 1e-9
+
+
+@numba.njit(cache=True, inline="always")
+def _qs_slip(f, mu, r_z, k):
+    fmax = mu * r_z * QS_EDGE
+    f = min(max(f, -fmax), fmax)
+    ratio = min(abs(f) / (mu * r_z), 1.0)
+    return _sign(f) * -math.log1p(-ratio) / k
+
+
+@numba.njit(cache=True, inline="always")
+def _qs_g(s, r):
+    if s >= 0:
+        return 1.0 / (r * (1.0 - min(s, QS_EDGE)))
+    return (1.0 + s) / r
+
+
+@numba.njit(cache=True)
+def _qs_axle_g(T, r_z, mu, k, r_w, i0):
+    s0 = _qs_slip(T / (2.0 * r_w[i0]), mu[i0], r_z[i0], k[i0])
+    s1 = _qs_slip(T / (2.0 * r_w[i0 + 1]), mu[i0 + 1], r_z[i0 + 1], k[i0 + 1])
+    return (_qs_g(s0, r_w[i0]) + _qs_g(s1, r_w[i0 + 1])) / 2.0
+
+
+@numba.njit(cache=True)
+def qs_heptu_batch(r_z, mu, k, f_r, r_w, f_total, u, u_fd, K, u_lock, iterations):
+    """hemob_mj.quasistatic.solve(w, "heptu", f_total, u) for a batch of u, reduced to what
+    the controllers choose on: (feasible, min WMI, η_vmp, slip loss / V_x, brake loss / V_x)."""
+    B = u.shape[0]
+    feas = np.zeros(B, dtype=np.bool_)
+    min_wmi = np.empty(B)
+    eta = np.empty(B)
+    p_slip = np.empty(B)
+    p_brake = np.empty(B)
+    a_f = 1.0 / (2.0 * r_w[0]) + 1.0 / (2.0 * r_w[1])
+    a_r = 1.0 / (2.0 * r_w[2]) + 1.0 / (2.0 * r_w[3])
+    Tf_max = 2.0 * min(mu[0] * r_z[0] * r_w[0], mu[1] * r_z[1] * r_w[1])
+    Tr_max = 2.0 * min(mu[2] * r_z[2] * r_w[2], mu[3] * r_z[3] * r_w[3])
+    K1 = mu[0] * r_z[0] * k[0] + mu[1] * r_z[1] * k[1]
+    K2 = mu[2] * r_z[2] * k[2] + mu[3] * r_z[3] * k[3]
+    r1 = (r_w[0] + r_w[1]) / 2.0
+    r2 = (r_w[2] + r_w[3]) / 2.0
+    ras = (K1 * r1 + K2 * r2) / (u_fd * (K1 + K2))
+    g_f = u_lock * u_fd / (1.0 + K)
+    F = np.empty(4)
+    for b in range(B):
+        ub = u[b]
+        lo = -Tf_max * QS_EDGE
+        hi = Tf_max * QS_EDGE
+        for _ in range(iterations):
+            mid = 0.5 * (lo + hi)
+            tr = min(max((f_total - mid * a_f) / a_r, -Tr_max * QS_EDGE), Tr_max * QS_EDGE)
+            h = _qs_axle_g(mid, r_z, mu, k, r_w, 0) - _qs_axle_g(tr, r_z, mu, k, r_w, 2) / ub
+            if h > 0:
+                hi = mid
+            else:
+                lo = mid
+        Tf = 0.5 * (lo + hi)
+        Tr = (f_total - Tf * a_f) / a_r
+        gf = _qs_axle_g(Tf, r_z, mu, k, r_w, 0)
+        gr = _qs_axle_g(Tr, r_z, mu, k, r_w, 2)
+        ok = abs(Tf) < Tf_max and abs(Tr) < Tr_max
+        w0 = u_fd * gr
+        ok = ok and abs(gf * ub - gr) <= 1e-8 + 1e-6 * abs(gr)
+        t_b = K / (1.0 + K) * Tf / g_f
+        w_r = w0 * (u_lock / ub - 1.0) / K
+        pb = -t_b * w_r
+        ok = ok and (ub <= u_lock + 1e-12 or Tf >= -1e-9)
+        p_brake[b] = max(pb, 0.0)
+        ps = 0.0
+        wmin = np.inf
+        for i in range(4):
+            T = Tf if i < 2 else Tr
+            F[i] = T / (2.0 * r_w[i])
+            s = _qs_slip(F[i], mu[i], r_z[i], k[i])
+            ps += F[i] * (_qs_g(s, r_w[i]) * r_w[i] - 1.0)
+            wm = 1.0 - abs(F[i]) / (mu[i] * r_z[i]) if r_z[i] > 0.01 else 0.0
+            wmin = min(wmin, wm)
+        p_slip[b] = ps
+        min_wmi[b] = wmin
+        feas[b] = ok
+        eta[b] = 1.0 / (w0 * ras) if ok else 0.0
+    return feas, min_wmi, eta, p_slip, p_brake

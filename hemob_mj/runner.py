@@ -21,6 +21,7 @@ from .vehicle import Vehicle
 
 IMMOBILE_WINDOW = 3.0    # s
 IMMOBILE_DISTANCE = 0.5  # m
+SWITCH_INTERVAL = 2e-5   # s, GIL switch interval while a writer thread runs beside the kernel
 END_MARGIN = 6.0         # m, the run stops when the front axle comes this close to the course end
 
 
@@ -46,6 +47,49 @@ class Interrupted(Exception):
     @property
     def exit_code(self) -> int:
         return 128 + self.signum        # 130 for SIGINT, 143 for SIGTERM
+
+
+class _RowSink(threading.Thread):
+    """Builds log rows, Foxglove transforms and MCAP messages from snapshots in a thread of
+    its own, off the simulation's critical path: the compiled kernel releases the GIL while
+    it steps, so on a second core the writing overlaps the stepping. Rows are handled in
+    order; the first error is kept and raised by :meth:`close`."""
+
+    def __init__(self, sim, log, driveline, history):
+        super().__init__(name="hemob-log", daemon=True)
+        import queue
+        self.sim, self.log, self.driveline, self.h = sim, log, driveline, history
+        self.q = queue.SimpleQueue()
+        self.error = None
+        self.start()
+
+    def put(self, snap):
+        self.q.put(snap)
+
+    def run(self):
+        from . import foxglove as fg
+        while True:
+            snap = self.q.get()
+            if snap is None:
+                return
+            if self.error is not None:
+                continue
+            try:
+                r = self.sim.row_of(snap)
+                self.h.add(r)
+                if self.log is not None:
+                    write_rows(self.log, r, self.driveline)
+                    self.log.write("/tf", r["t"], fg.transforms_of(snap["xpos"], snap["xquat"],
+                                                                   snap["xmat"], r["t"]))
+            except BaseException as e:  # noqa: BLE001 — handed to the main thread
+                self.error = e
+
+    def close(self):
+        if self.is_alive():
+            self.q.put(None)
+            self.join()
+        if self.error is not None:
+            raise self.error
 
 
 class _StopOnSignal:
@@ -189,6 +233,12 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     mujoco.set_mju_user_warning(_WarningLog(out_dir))
     interrupted = failed = None
     stop = _StopOnSignal()
+    sink = _RowSink(sim, log, driveline, h) if sim.compiled else None
+    # The writer thread must hand the GIL back as soon as the stepping thread returns from
+    # the (GIL-free) kernel: Python's default 5 ms switch interval would stall the stepping.
+    switch = sys.getswitchinterval()
+    if sink is not None:
+        sys.setswitchinterval(SWITCH_INTERVAL)
     try:
         stop.__enter__()
         done = 0
@@ -201,7 +251,22 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
             done += k
             if on_step is not None:
                 on_step(sim)
-            if (done - 1) % sim.log_steps == 0:
+            if (done - 1) % sim.log_steps == 0 and sink is not None:
+                snap = sim.snapshot()
+                x, finite = sim.snapshot_checks(snap)
+                if not finite:
+                    raise SimulationDiverged(snap["t"], "non-finite vehicle state")
+                if sim.data.warning.number.sum() > warn0:
+                    bad = [mujoco.mjtWarning(j).name for j, w in enumerate(sim.data.warning) if w.number]
+                    raise SimulationDiverged(snap["t"], f"MuJoCo warning {', '.join(bad)}")
+                sink.put(snap)
+                if bar is not None and (done - 1) % (sim.log_steps * 10) == 0:
+                    bar.n = round(snap["t"], 2)
+                    bar.refresh()
+                if x > end_x:
+                    note = f"the vehicle reached the end of the course at t = {snap['t']:.2f} s"
+                    break
+            elif (done - 1) % sim.log_steps == 0:
                 r = sim.row()
                 if not all(math.isfinite(r[k_]) for k_ in ("x", "v_x", "eta_vmp", "vmi")):
                     raise SimulationDiverged(r["t"], "non-finite vehicle state")
@@ -226,12 +291,17 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         failed = e
     finally:
         stop.__exit__()
+        sys.setswitchinterval(switch)
         mujoco.set_mju_user_warning(prev_handler)
-        if bar is not None:
-            bar.n = round(sim.data.time, 2)
-            bar.close()
-        if log is not None:
-            log.close()
+        try:
+            if sink is not None:
+                sink.close()        # every row taken so far is in the log before it closes
+        finally:
+            if bar is not None:
+                bar.n = round(sim.data.time, 2)
+                bar.close()
+            if log is not None:
+                log.close()
     wall = time.perf_counter() - wall0
     summary = summarize(sim, h, name, seed, wall) if len(h.rows.get("t", [])) else {}
     if summary and diverged is not None:

@@ -44,6 +44,8 @@ def default_controller(driveline: str, vehicle: Vehicle, protocol: str = "speed"
 
 
 VIS_RESOLUTION = 0.3   # m, cell size of the visual-only heightfield
+GATE_MARGIN = 0.10     # m, rims and chassis collide with the terrain only this close to it
+GATE_EVERY = 10        # physics steps between evaluations of that test
 MEAN_FROM = 5.0        # s, means (and the minima of WMI, VMI) are taken after the start ramp
 
 
@@ -116,13 +118,49 @@ class History:
         return k in self.rows
 
 
+class _Synced:
+    """An attribute that the compiled path keeps in the kernel's arrays: read, it is brought
+    up to date first (only then, so that stepping between control and log instants costs
+    no Python); the reference path sets and reads it as a plain attribute."""
+
+    def __set_name__(self, owner, name):
+        self.key = "_v_" + name
+
+    def __get__(self, obj, typ=None):
+        if obj is None:
+            return self
+        if obj.__dict__.get("_dirty"):
+            obj._sync_from_kernel()
+        return obj.__dict__[self.key]
+
+    def __set__(self, obj, value):
+        obj.__dict__[self.key] = value
+
+
 class Simulation:
+    out = _Synced()
+    slip = _Synced()
+    tan_a = _Synced()
+    _ind = _Synced()
+    _u_meas = _Synced()
+    u_ref = _Synced()
+    energy_in = _Synced()
+    energy_brake = _Synced()
+    energy_wheels = _Synced()
+    min_wmi = _Synced()
+    min_vmi = _Synced()
+    eta_sum = _Synced()
+    power_unit = _Synced()
+    brake = _Synced()
+
     def __init__(self, vehicle: Vehicle, terrain: Terrain, driveline: str = "conventional",
                  protocol: Protocol | None = None, controller=None, steering=None,
-                 compiled: bool | None = None):
+                 compiled: bool | None = None, collision_gating: bool = True):
         """``compiled``: step through the numba kernel (hemob_mj.kernel), the default; False
         steps the numpy reference path (also with HEMOB_REFERENCE=1 in the environment). The
-        ``torque`` protocol, whose T_in(t) is a Python callable, always takes the reference."""
+        ``torque`` protocol, whose T_in(t) is a Python callable, always takes the reference.
+        ``collision_gating`` (compiled path): rims and chassis are tested against the terrain
+        only within GATE_MARGIN of it (hemob_mj.kernel.gate_collisions)."""
         if driveline not in DRIVELINES and controller is None:
             raise ValueError(f"driveline: unknown {driveline!r}")
         self.v = vehicle
@@ -140,6 +178,7 @@ class Simulation:
         self.steering = steering or LaneKeeping(vehicle.geometry.wheelbase,
                                                 vehicle.steering.max_angle)
         self.tire_params = TireParams.from_vehicle(vehicle)
+        self.collision_gating = collision_gating
         if compiled is None:
             compiled = os.environ.get("HEMOB_REFERENCE", "") in ("", "0")
         self.compiled = bool(compiled) and self.protocol.kind in ("speed", "power")
@@ -176,6 +215,7 @@ class Simulation:
         self.chassis_body = name(B, "chassis")
         self._drag = 0.5 * v.aero.rho * v.aero.cda
         self.wheel_body = np.array([name(B, f"{c}_wheel") for c in CORNERS])
+        self._tf_bodies = np.concatenate([[self.chassis_body], self.wheel_body])
         self.spin_dof = np.array([m.jnt_dofadr[name(J, f"{c}_spin")] for c in CORNERS])
 
         def sens(n):
@@ -544,6 +584,18 @@ class Simulation:
         P[K.P_RW:K.P_RW + 4] = self.r_w
         P[K.P_SHAFT_J:K.P_SHAFT_J + 3] = self.shaft_inertia
         P[K.P_WCOEF:K.P_WCOEF + 4] = self._wheel_coef
+        geom = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
+        rims = [geom(f"{c}_rim") for c in CORNERS]
+        box = geom("chassis_box")
+        P[K.P_GATE] = 1.0 if self.collision_gating else 0.0
+        P[K.P_GATE_MARGIN] = GATE_MARGIN
+        P[K.P_GATE_EVERY] = GATE_EVERY
+        P[K.P_RIM_R] = float(m.geom_size[rims[0], 0])
+        P[K.P_BOX:K.P_BOX + 3] = m.geom_size[box]
+        P[K.P_BOX + 3:K.P_BOX + 6] = m.geom_pos[box]
+        if not hasattr(self, "_collide_bits"):       # as compiled (the gate may have switched them off)
+            self._collide_bits = (float(m.geom_contype[box]), float(m.geom_conaffinity[box]))
+        P[K.P_CONTYPE], P[K.P_CONAFF] = self._collide_bits
         IX = np.zeros(K.IX_SIZE, dtype=np.int64)
         IX[K.IX_SPOS:K.IX_SPOS + 12] = self.s_pos.ravel()
         IX[K.IX_SVEL:K.IX_SVEL + 12] = self.s_vel.ravel()
@@ -561,6 +613,9 @@ class Simulation:
         IX[K.IX_STEER:K.IX_STEER + 2] = self.a_steer
         IX[K.IX_PU] = self.a_pu
         IX[K.IX_NEQ] = self.neq
+        IX[K.IX_SCPOS:K.IX_SCPOS + 3] = self.s_cpos
+        IX[K.IX_RIMGEOM:K.IX_RIMGEOM + 4] = rims
+        IX[K.IX_BOXGEOM] = box
         S = np.zeros(K.S_SIZE)
         S[K.S_UREF] = self.u_ref if self.u_ref is not None else 1.0
         S[K.S_UCMD] = self.u_cmd if self.u_cmd is not None else 1.0
@@ -577,6 +632,7 @@ class Simulation:
         self._koffs = np.asarray(self._offs[0], dtype=float).copy()
         self._kfn = K.mujoco_steps()
         self._kargs = None
+        self._dirty = False
 
     def _advance(self, n: int):
         K = self._K
@@ -591,10 +647,13 @@ class Simulation:
             self._kargs = (f1, f2, m._address, d._address, *self._koffsets, self._kP, self._kIX, S,
                            self._kO, self._kmaps, self._koffs, d.sensordata, d.qpos, d.qvel, d.qacc,
                            d.qfrc_applied, d.actuator_force, d.ctrl, d.xfrc_applied, m.dof_frictionloss,
-                           self._kqvel_step, self._ktime)
-        status, done = K.advance(n, *self._kargs)
+                           self._kqvel_step, self._ktime, m.geom_contype, m.geom_conaffinity)
+            if not K.advance.overloads:
+                K.advance(0, *self._kargs)          # compile (or load from the cache) once
+        entry = K.entry_point()
+        status, done = entry(n, *self._kargs)
         self.step_count += done
-        self._sync_from_kernel()
+        self._dirty = True
         if status != K.STATUS_OK:
             t = float(self._ktime[0])
             reason = {K.STATUS_TIRE: "non-finite tire force (wheel state)",
@@ -604,35 +663,44 @@ class Simulation:
 
     def _sync_from_kernel(self):
         """The kernel's outputs as the reference path keeps them (out, slip, indices, energies)."""
-        K, S, O = self._K, self._kS, self._kO
-        o = self.out
-        for key, at in (("f_x", K.O_FX), ("f_y", K.O_FY), ("r_x", K.O_RX), ("r_z", K.O_RZ),
-                        ("v_x", K.O_VX), ("omega", K.O_OMEGA), ("mu", K.O_MU), ("k", K.O_K),
-                        ("f_r", K.O_FR), ("torque", K.O_TORQUE)):
-            o[key] = O[at:at + 4].copy()
-        o["wheel_pos"] = O[K.O_WPOS:K.O_WPOS + 12].reshape(4, 3).copy()
-        o["t_in"], o["omega0"], o["p_in"] = float(O[K.O_TIN]), float(O[K.O_W0]), float(O[K.O_PIN])
-        o["p_shafts"] = float(O[K.O_PSHAFT])
-        self.slip = S[K.S_SLIP:K.S_SLIP + 4].copy()
-        self.tan_a = S[K.S_TANA:K.S_TANA + 4].copy()
+        self._dirty = False
+        K, S = self._K, self._kS
+        u = self.unpack(self._kO, S)
+        self.out = u["out"]
+        self.slip, self.tan_a, self._ind = u["slip"], u["tan_a"], u["ind"]
         self.energy_in, self.energy_wheels = float(S[K.S_EIN]), float(S[K.S_EWHL])
         self.min_wmi, self.min_vmi = float(S[K.S_MINWMI]), float(S[K.S_MINVMI])
         self.eta_sum = float(S[K.S_ETASUM])
-        self.power_unit.integral, self.power_unit.torque = float(S[K.S_GOV_I]), float(S[K.S_GOV_T])
-        if self.brake is not None:
-            o["t_brake"], o["omega_ring"], o["p_brake"] = (float(O[K.O_TBRK]), float(O[K.O_WRING]),
-                                                           float(O[K.O_PBRK]))
+        pu = self.__dict__["_v_power_unit"]
+        pu.integral, pu.torque = float(S[K.S_GOV_I]), float(S[K.S_GOV_T])
+        b = self.__dict__["_v_brake"]
+        if b is not None:
             self.energy_brake = float(S[K.S_EBRK])
-            b = self.brake
             b.integral, b.t_cmd, b.field, b.omega_target = (float(S[K.S_BRK_I]), float(S[K.S_BRK_T]),
                                                             float(S[K.S_BRK_F]), float(S[K.S_BRK_TGT]))
             self.u_ref = float(S[K.S_UREF])
-            self._u_meas = float(S[K.S_UMEAS])
-        self._ind = {"wmi": O[K.O_WMI:K.O_WMI + 4].copy(), "vmi": float(O[K.O_VMI]),
-                     "K_a": O[K.O_KA1:K.O_KA2 + 1].copy(), "r_a0": float(O[K.O_RA0]),
-                     "r_a_star0": float(O[K.O_RAS]), "m_h": O[K.O_MH1:K.O_MH2 + 1].copy(),
-                     "v_a": float(O[K.O_VA]), "v_a_star": float(O[K.O_VAS]),
-                     "s_delta_a": float(O[K.O_SDA]), "eta_vmp": float(O[K.O_ETA])}
+            self._u_meas = u["u_meas"]
+
+    def unpack(self, O: np.ndarray, S: np.ndarray) -> dict:
+        """``out``, ``slip``, ``tan_a``, indices and measured u of the kernel arrays O, S
+        (fresh objects; no attribute of the Simulation is read or written)."""
+        K = self._K
+        o = {key: O[at:at + 4].copy() for key, at in (
+            ("f_x", K.O_FX), ("f_y", K.O_FY), ("r_x", K.O_RX), ("r_z", K.O_RZ), ("v_x", K.O_VX),
+            ("omega", K.O_OMEGA), ("mu", K.O_MU), ("k", K.O_K), ("f_r", K.O_FR), ("torque", K.O_TORQUE))}
+        o["wheel_pos"] = O[K.O_WPOS:K.O_WPOS + 12].reshape(4, 3).copy()
+        o["t_in"], o["omega0"], o["p_in"] = float(O[K.O_TIN]), float(O[K.O_W0]), float(O[K.O_PIN])
+        o["p_shafts"] = float(O[K.O_PSHAFT])
+        heptu = self.topology == "heptu"
+        o["t_brake"], o["omega_ring"], o["p_brake"] = ((float(O[K.O_TBRK]), float(O[K.O_WRING]),
+                                                        float(O[K.O_PBRK])) if heptu else (0.0, 0.0, 0.0))
+        ind = {"wmi": O[K.O_WMI:K.O_WMI + 4].copy(), "vmi": float(O[K.O_VMI]),
+               "K_a": O[K.O_KA1:K.O_KA2 + 1].copy(), "r_a0": float(O[K.O_RA0]),
+               "r_a_star0": float(O[K.O_RAS]), "m_h": O[K.O_MH1:K.O_MH2 + 1].copy(),
+               "v_a": float(O[K.O_VA]), "v_a_star": float(O[K.O_VAS]),
+               "s_delta_a": float(O[K.O_SDA]), "eta_vmp": float(O[K.O_ETA])}
+        return {"out": o, "slip": S[K.S_SLIP:K.S_SLIP + 4].copy(), "tan_a": S[K.S_TANA:K.S_TANA + 4].copy(),
+                "ind": ind, "u_meas": float(S[K.S_UMEAS]) if heptu else None}
 
     def shaft_kinetic_energy(self) -> float:
         """J, Σ ½·J·ω² of the driveline shafts (input, props or ring and carrier)."""
@@ -657,28 +725,63 @@ class Simulation:
         if math.isfinite(ind["eta_vmp"]):
             self.eta_sum += ind["eta_vmp"]
 
+    def snapshot(self) -> dict:
+        """Everything a log row and the Foxglove transforms read, copied, so that a writer
+        thread can build them while the simulation steps on (runner, compiled path)."""
+        d = self.data
+        b = self._tf_bodies
+        snap = {"t": d.time - self.dt, "sd": d.sensordata.copy(), "xpos": d.xpos[b], "xquat": d.xquat[b],
+                "xmat": d.xmat[b], "u_cmd": self.u_cmd, "omega0_cmd": self.omega0_cmd,
+                "steer": self.steer_cmd,
+                "diag": self.controller.diagnostics() if hasattr(self.controller, "diagnostics") else None}
+        if self.compiled and self.__dict__.get("_dirty"):
+            snap["kO"], snap["kS"] = self._kO.copy(), self._kS.copy()
+        else:
+            snap.update(out=dict(self.out), slip=self.slip.copy(), ind=self._ind, u=self._u_meas)
+        return snap
+
+    def snapshot_checks(self, snap) -> tuple[float, bool]:
+        """(x, finite) of a snapshot: the chassis x and whether x, V_x, η_vmp, VMI are finite."""
+        x = float(snap["sd"][self.s_cpos[0]])
+        if "kO" in snap:
+            K, O = self._K, snap["kO"]
+            vals = (x, O[K.O_CVX], O[K.O_ETA], O[K.O_VMI])
+        else:
+            vals = (x, snap["ind"]["eta_vmp"], snap["ind"]["vmi"])
+        return x, all(math.isfinite(v) for v in vals)
+
     def row(self) -> dict:
         """The log row of the step just taken (state at its start time)."""
-        o = self.out
-        t = self.data.time - self.dt
-        pos, (roll, pitch, yaw), v_x, _, _ = self.chassis_state()
-        ind = self.indices()
-        u = self._u_meas
+        return self.row_of(self.snapshot())
+
+    def row_of(self, snap: dict) -> dict:
+        """The log row of a :meth:`snapshot` (reads no mutable state of the Simulation)."""
+        if "kO" in snap:
+            u_ = self.unpack(snap["kO"], snap["kS"])
+            o, slip, ind, u = u_["out"], u_["slip"], u_["ind"], u_["u_meas"]
+        else:
+            o, slip, ind, u = snap["out"], snap["slip"], snap["ind"], snap["u"]
+        t = snap["t"]
+        sd = snap["sd"]
+        pos = sd[self.s_cpos]
+        roll, pitch, yaw = quat_to_euler(sd[self.s_cquat])
+        vel = sd[self.s_cvel]
+        v_x = math.cos(yaw) * vel[0] + math.sin(yaw) * vel[1]
+        diag = snap["diag"]
         return {
             "t": t, "x": float(pos[0]), "y": float(pos[1]), "z": float(pos[2]),
             "roll": roll, "pitch": pitch, "yaw": yaw, "v_x": v_x, "omega0": o["omega0"],
             "t_in": o["t_in"], "p_in": o["p_in"], "v_a": float(ind["v_a"]),
             "v_a_star": ind["v_a_star"], "s_delta_a": ind["s_delta_a"],
             "eta_vmp": ind["eta_vmp"], "vmi": ind["vmi"],
-            "w_omega": o["omega"].tolist(), "w_v_x": o["v_x"].tolist(), "w_slip": self.slip.tolist(),
+            "w_omega": o["omega"].tolist(), "w_v_x": o["v_x"].tolist(), "w_slip": slip.tolist(),
             "w_f_x": o["f_x"].tolist(), "w_f_y": o["f_y"].tolist(), "w_r_z": o["r_z"].tolist(),
             "w_mu_px": o["mu"].tolist(), "w_k": o["k"].tolist(), "w_f_r": o["f_r"].tolist(),
             "w_torque": o["torque"].tolist(), "w_wmi": ind["wmi"].tolist(),
-            "u_hept": u, "u_hept_cmd": self.u_cmd, "t_brake": o["t_brake"],
+            "u_hept": u, "u_hept_cmd": snap["u_cmd"], "t_brake": o["t_brake"],
             "omega_ring": o["omega_ring"], "p_brake": o["p_brake"], "m_h": ind["m_h"].tolist(),
-            "omega0_cmd": self.omega0_cmd, "steer": self.steer_cmd, "p_shafts": o["p_shafts"],
-            "diag": (self.controller.diagnostics() | {"mu_true": o["mu"].tolist(),
-                                                      "k_true": o["k"].tolist()})
-            if hasattr(self.controller, "diagnostics") else None,
-            "driving": self.omega0_cmd > 0.05 or (self.protocol.kind == "power" and self.protocol.power > 0),
+            "omega0_cmd": snap["omega0_cmd"], "steer": snap["steer"], "p_shafts": o["p_shafts"],
+            "diag": (diag | {"mu_true": o["mu"].tolist(), "k_true": o["k"].tolist()})
+            if diag is not None else None,
+            "driving": snap["omega0_cmd"] > 0.05 or (self.protocol.kind == "power" and self.protocol.power > 0),
         }

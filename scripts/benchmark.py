@@ -1,9 +1,18 @@
-"""Step cost of the full hemob model against a bare mj_step of the same MJCF.
+"""Step cost of hemob against bare MuJoCo, as ratios measured in one run.
 
-Prints µs per physics step for (a) bare mj_step of the compiled scene from, the same state, tire forces frozen, (b) the full simulator step (terrain
-queries, tire forces, governor, ring servo, controllers, read-back, mobility indices)
-and (c) the full run loop with log rows and MCAP logging (Foxglove topics included), all in one process, with their ratios and
-the real-time factor. Run: python scripts/benchmark.py [--seconds 5]
+Prints µs per physics step for
+  floor       bare ``mj_step`` of ``models/scene_<topology>.xml`` with contacts disabled
+              (vehicle dynamics and gear constraints only), stepped in C (``nstep``)
+  bare model  the simulation's own compiled model (its 300 m heightfield), driving state,
+              tire forces frozen in xfrc_applied, contacts on (and off), stepped in C
+  kernel      Simulation.run_steps: the compiled step (terrain, tires, governor, ring servo,
+              read-back, indices, energies) and the controllers at 50 Hz, no logging
+  run loop    hemob_mj.runner.run with MCAP logging at 100 Hz (all topics), as ``hemob simulate``
+  reference   the numpy reference path's run loop (one driveline, for the speed-up)
+for each driveline, with ratios to the floor and the real-time factor. Each figure is the
+minimum of ``--repeat`` interleaved measurements (the machines are shared and noisy).
+
+    python scripts/benchmark.py [--seconds 10] [--terrain soil] [--repeat 3]
 """
 from __future__ import annotations
 
@@ -14,50 +23,84 @@ from pathlib import Path
 
 import mujoco
 
+from hemob_mj.model import compile_scene
 from hemob_mj.runner import run
 from hemob_mj.sim import Protocol, Simulation
 from hemob_mj.terrain import Terrain, preset_scenario
 from hemob_mj.vehicle import load_vehicle
 
+DRIVELINES = ("conventional", "non-optimized", "optimized", "adaptive")
+
+
+def per_step(fn, n):
+    t0 = time.perf_counter()
+    fn()
+    return (time.perf_counter() - t0) / n
+
 
 def main():
     ap = argparse.ArgumentParser()
-    ap.add_argument("--seconds", type=float, default=5.0, help="simulated seconds per case")
-    ap.add_argument("--driveline", default="non-optimized")
+    ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per case")
     ap.add_argument("--terrain", default="soil")
+    ap.add_argument("--repeat", type=int, default=3)
     a = ap.parse_args()
     v = load_vehicle()
     T = Terrain(preset_scenario(a.terrain, seed=0))
-    n = int(a.seconds / v.sim.timestep)
-
-    sim = Simulation(v, T, a.driveline, Protocol("speed", 8.0))
-    t0 = time.perf_counter()
-    for _ in range(n):
-        sim.step()
-    full = (time.perf_counter() - t0) / n
-
-    # bare: the same model and driving state, with the last tire forces frozen in
-    # xfrc_applied (so the vehicle stays on its tires, no rim contacts), plain mj_step
-    m = sim.model
-    d = mujoco.MjData(m)
-    mujoco.mj_copyData(d, m, sim.data)
-    nb = min(n, 2000)
-    t0 = time.perf_counter()
-    for _ in range(nb):
-        mujoco.mj_step(m, d)
-    bare = (time.perf_counter() - t0) / nb
-
-    with tempfile.TemporaryDirectory() as tmp:
-        t0 = time.perf_counter()
-        run(v, T, a.driveline, Protocol("speed", 8.0), a.seconds, out_dir=Path(tmp))
-        loop = (time.perf_counter() - t0) / n
-
     dt = v.sim.timestep
-    print(f"hemob benchmark: {a.driveline} on {a.terrain}, {n} steps of {dt * 1e3:g} ms, nv = {m.nv}")
-    print(f"  bare mj_step (same MJCF)             {bare * 1e6:8.1f} µs/step")
-    print(f"  full step (tires, control, indices)  {full * 1e6:8.1f} µs/step   ratio {full / bare:6.1f}")
-    print(f"  run loop (+ log rows, MCAP 100 Hz)   {loop * 1e6:8.1f} µs/step   ratio {loop / bare:6.1f}")
-    print(f"  real-time factor of the run loop     {dt / loop:8.1f} x")
+    n = int(round(a.seconds / dt))
+    t_start = time.perf_counter()
+    Simulation(v, T, "optimized", Protocol("speed", 8.0)).run_steps(10)    # JIT or cache load
+    warm = time.perf_counter() - t_start
+
+    res: dict[str, list[float]] = {}
+
+    def add(key, x):
+        res.setdefault(key, []).append(x)
+
+    for _ in range(a.repeat):
+        for topo in ("conventional", "heptu"):
+            m = compile_scene(v, topo)
+            m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+            d = mujoco.MjData(m)
+            mujoco.mj_resetDataKeyframe(m, d, 0)
+            add(f"floor/{topo}", per_step(lambda: mujoco.mj_step(m, d, nstep=n), n))
+        for dl in DRIVELINES:
+            sim = Simulation(v, T, dl, Protocol("speed", 8.0))
+            add(f"kernel/{dl}", per_step(lambda: sim.run_steps(n), n))
+            if dl in ("conventional", "non-optimized"):
+                m, d = sim.model, mujoco.MjData(sim.model)
+                mujoco.mj_copyData(d, m, sim.data)
+                nb = min(n, 5000)
+                add(f"bare/{dl}", per_step(lambda: mujoco.mj_step(m, d, nstep=nb), nb))
+                m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+                add(f"bare-nocontact/{dl}", per_step(lambda: mujoco.mj_step(m, d, nstep=nb), nb))
+                m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+            with tempfile.TemporaryDirectory() as tmp:
+                add(f"loop/{dl}", per_step(lambda: run(v, T, dl, Protocol("speed", 8.0), a.seconds,
+                                                       out_dir=Path(tmp)), n))
+        nr = n // 10
+        ref = Simulation(v, T, "non-optimized", Protocol("speed", 8.0), compiled=False)
+        with tempfile.TemporaryDirectory() as tmp:
+            add("reference/non-optimized", per_step(
+                lambda: run(v, T, "non-optimized", Protocol("speed", 8.0), nr * dt, out_dir=Path(tmp), sim=ref), nr))
+
+    best = {k: min(x) * 1e6 for k, x in res.items()}
+    floor = {"conventional": best["floor/conventional"], "heptu": best["floor/heptu"]}
+    fl = lambda dl: floor["conventional" if dl == "conventional" else "heptu"]
+    print(f"hemob benchmark: {a.terrain}, {n} steps of {dt * 1e3:g} ms per case, min of {a.repeat}; "
+          f"first kernel call {warm:.2f} s (compile or cache load)")
+    print(f"  floor: bare mj_step, scene_conventional.xml, no contacts  {floor['conventional']:7.2f} µs/step")
+    print(f"  floor: bare mj_step, scene_heptu.xml, no contacts         {floor['heptu']:7.2f} µs/step")
+    for dl in ("conventional", "non-optimized"):
+        print(f"  bare model ({dl}): contacts on {best[f'bare/{dl}']:6.2f}, off "
+              f"{best[f'bare-nocontact/{dl}']:6.2f} µs/step")
+    print(f"  {'driveline':14s} {'kernel µs':>9s} {'×floor':>7s} {'loop µs':>8s} {'×floor':>7s} {'real time':>10s}")
+    for dl in DRIVELINES:
+        k, lp = best[f"kernel/{dl}"], best[f"loop/{dl}"]
+        print(f"  {dl:14s} {k:9.2f} {k / fl(dl):7.2f} {lp:8.2f} {lp / fl(dl):7.2f} {dt * 1e6 / lp:9.0f}x")
+    r = best["reference/non-optimized"]
+    print(f"  reference run loop (numpy), non-optimized: {r:.1f} µs/step; compiled loop is "
+          f"{r / best['loop/non-optimized']:.1f}x faster")
 
 
 if __name__ == "__main__":

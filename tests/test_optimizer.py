@@ -5,7 +5,7 @@ from conftest import flat
 from hemob_mj.controllers.adaptive import AdaptiveHEPTU
 from hemob_mj.controllers.optimizing import OptimizingHEPTU
 
-from hemob_mj.quasistatic import WheelTerrain
+from hemob_mj.quasistatic import WheelTerrain, solve
 from hemob_mj.runner import run
 from hemob_mj.sim import Protocol, Simulation
 from hemob_mj.terrain import Terrain, scenario_from_dict
@@ -45,8 +45,8 @@ def test_slip_optimum_is_equal_slips_and_compensates_unequal_radii():
                          np.array([r_f, r_f, r_r, r_r]))
         u, out = c.choose(w, 4000.0)
         assert u == pytest.approx(r_f / r_r, abs=0.011)
-        i = int(np.flatnonzero(c.u == u)[0])
-        assert out["s"][i, 0] == pytest.approx(out["s"][i, 2], rel=0.15)
+        s = solve(w, "heptu", 4000.0, u, c.gear)["s"][0]     # the slips at the chosen ratio
+        assert s[0] == pytest.approx(s[2], rel=0.15)
 
 
 def run_with(controller_name, scenario, protocol, duration, controller=None, power=0.0, speed=8.0):

@@ -1,0 +1,235 @@
+"""The compiled kernel against the numpy reference it replaces (hemob_mj.kernel vs tire,
+terrain, driveline, indices and Simulation's reference path)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from hemob_mj import kernel as K
+from hemob_mj.driveline import PowerUnit, RingBrake
+from hemob_mj.indices import indices_now
+from hemob_mj.runner import run
+from hemob_mj.sim import Protocol, Simulation
+from hemob_mj.terrain import PRESET_NAMES, Terrain, preset_scenario
+from hemob_mj.tire import TireParams, tire_step
+from hemob_mj.vehicle import load_vehicle, replace
+
+V = load_vehicle()
+TP = TireParams.from_vehicle(V)
+REL = 1e-12
+
+
+def close(a, b, rel=REL, scale=0.0):
+    """|a − b| ≤ rel·max(|a|, |b|, scale): relative to the value, or to the quantity's own
+    scale where the value is a near-cancelling sum (a force of 1e-11 N that is the
+    difference of two terms of μ·R_z has no 12 significant digits to agree on)."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return np.all(np.abs(a - b) <= rel * np.maximum(np.maximum(np.abs(a), np.abs(b)), scale))
+
+
+speeds = st.one_of(st.floats(-30, 30), st.sampled_from([0.0, 1e-12, -1e-12, 0.005, -0.005]))
+wheel_states = st.fixed_dictionaries({
+    "s": st.one_of(st.floats(-1, 1), st.just(0.0)),
+    "tan_a": st.floats(-2, 2),
+    "omega": st.one_of(st.floats(-80, 80), st.just(0.0)),       # rad/s: standstill, reversing
+    "v_x": speeds, "v_y": st.floats(-5, 5),
+    "r_z": st.one_of(st.floats(0, 30000), st.just(0.0)),        # wheel lift: R_z = 0
+    "mu": st.floats(0.05, 1.2), "k": st.floats(1, 40), "f_r": st.floats(0, 0.5),
+    "r_w": st.floats(0.3, 0.6)})
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(ws=st.lists(wheel_states, min_size=4, max_size=4), dt=st.sampled_from([1e-3, 5e-4, 2e-3]))
+def test_force_law_matches_the_numpy_reference(ws, dt):
+    a = {k: np.array([w[k] for w in ws]) for k in ws[0]}
+    ref = tire_step(a["s"], a["tan_a"], a["omega"], a["r_w"], a["v_x"], a["v_y"], a["r_z"], a["mu"],
+                    a["k"], a["f_r"], TP, dt)
+    got = K.tire_step_arrays(a["s"], a["tan_a"], a["omega"], a["r_w"], a["v_x"], a["v_y"], a["r_z"],
+                             a["mu"], a["k"], a["f_r"], TP.sigma, TP.v_eps, TP.k_alpha, TP.zeta,
+                             TP.spin_inertia, TP.corner_mass, dt)
+    f_peak = a["mu"] * a["r_z"]
+    # slips on their unit scale; forces on μ·R_z (F_x, F_y) and f_r·R_z (R_x)
+    for name, r, g, sc in zip(("s", "tan_a", "f_x", "f_y", "r_x"), ref, got,
+                              (1.0, 1.0, f_peak, f_peak, a["f_r"] * a["r_z"])):
+        assert close(r, g, scale=sc), (name, r, g)
+
+
+def test_force_law_edge_states_exactly():
+    # saturation: |F_x| is μ·R_z exactly; standstill: no force, no NaN; lift: nothing at all
+    z = np.zeros(4)
+    cases = [dict(s=np.full(4, 0.9), omega=np.full(4, 60.0), v_x=np.full(4, 1.0), r_z=np.full(4, 6000.0)),
+             dict(s=z, omega=z, v_x=z, r_z=np.full(4, 6000.0)),
+             dict(s=np.full(4, 0.2), omega=np.full(4, -20.0), v_x=np.full(4, -5.0), r_z=z)]
+    for c in cases:
+        mu, k, fr, r_w = np.full(4, 0.55), np.full(4, 7.5), np.full(4, 0.12), np.full(4, 0.46)
+        ref = tire_step(c["s"], z, c["omega"], r_w, c["v_x"], z, c["r_z"], mu, k, fr, TP, 1e-3)
+        got = K.tire_step_arrays(c["s"], z, c["omega"], r_w, c["v_x"], z, c["r_z"], mu, k, fr, TP.sigma,
+                                 TP.v_eps, TP.k_alpha, TP.zeta, TP.spin_inertia, TP.corner_mass, 1e-3)
+        assert np.all(np.isfinite(got))
+        for r, g in zip(ref, got):
+            assert close(r, g, scale=0.55 * c["r_z"])
+    assert np.all(np.abs(got[2:]) == 0.0)        # lifted wheel: F_x = F_y = R_x = 0
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(px=st.floats(-20, 320), py=st.floats(-10, 10), seed=st.integers(0, 3))
+def test_terrain_queries_match(px, py, seed):
+    T = _terrain(seed)
+    ref = T.sample_stacked(np.array([px]), np.array([py]))[:, 0]
+    out = np.empty(6)
+    K.terrain_sample(T._maps, px, py, T.x[0], T.dx, T.nx, T.y[0], T.dy, T.ny, out)
+    assert close(ref, out)
+
+
+_TERRAINS = {}
+
+
+def _terrain(seed):
+    if seed not in _TERRAINS:
+        _TERRAINS[seed] = Terrain(preset_scenario(PRESET_NAMES[seed % 3], seed))
+    return _TERRAINS[seed]
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(f_x=st.lists(st.floats(-8000, 8000), min_size=4, max_size=4),
+       r_z=st.lists(st.one_of(st.floats(0, 20000), st.just(0.0)), min_size=4, max_size=4),
+       mu=st.lists(st.floats(0.05, 1.2), min_size=4, max_size=4), k=st.floats(1, 40),
+       omega0=st.floats(-400, 400), v_x=st.floats(-30, 30), u=st.floats(0.95, 1.25))
+def test_indices_match(f_x, r_z, mu, k, omega0, v_x, u):
+    P = np.zeros(K.P_SIZE)
+    P[K.P_RZ_STATIC], P[K.P_UFD] = V.static_wheel_load, V.driveline.u_fd
+    P[K.P_RW:K.P_RW + 4] = V.rolling_radius
+    O = np.zeros(K.O_SIZE)
+    O[K.O_FX:K.O_FX + 4], O[K.O_RZ:K.O_RZ + 4], O[K.O_MU:K.O_MU + 4] = f_x, r_z, mu
+    O[K.O_K:K.O_K + 4] = k
+    K.indices_into(P, O, omega0, v_x, u)
+    ref = indices_now(np.array(f_x), np.array(mu), np.array(r_z), np.full(4, k), V.rolling_radius,
+                      V.static_wheel_load, omega0, v_x, u, V.driveline.u_fd)
+    assert close(ref["wmi"], O[K.O_WMI:K.O_WMI + 4]) and close(ref["vmi"], O[K.O_VMI])
+    for key, at in (("r_a0", K.O_RA0), ("r_a_star0", K.O_RAS), ("v_a", K.O_VA), ("v_a_star", K.O_VAS),
+                    ("s_delta_a", K.O_SDA), ("eta_vmp", K.O_ETA)):
+        assert close(ref[key], O[at]), key
+    assert close(ref["m_h"], O[K.O_MH1:K.O_MH2 + 1])
+
+
+@pytest.mark.parametrize("brake_model", ["ideal", "eddy"])
+def test_governor_and_ring_servo_match_over_a_random_sequence(brake_model):
+    v = replace(V, driveline={"brake_model": brake_model})
+    rng = np.random.default_rng(1)
+    pu, br = PowerUnit(v), RingBrake(v)
+    P, S = np.zeros(K.P_SIZE), np.zeros(K.S_SIZE)
+    d, p = v.driveline, v.power_unit
+    for idx, val in ((K.P_GOV_KP, p.governor_kp), (K.P_GOV_KI, p.governor_ki), (K.P_TMAX, p.torque_max),
+                     (K.P_PMAX, p.power_max), (K.P_K, d.K), (K.P_ULOCK, d.u_lock), (K.P_BCAP, d.brake_capacity),
+                     (K.P_BMODEL, 0.0 if brake_model == "ideal" else 1.0), (K.P_EDDY_WC, d.eddy_omega_c),
+                     (K.P_EDDY_TAU, d.eddy_tau), (K.P_SERVO_KP, d.ring_servo_kp), (K.P_SERVO_KI, d.ring_servo_ki)):
+        P[idx] = val
+    for _ in range(3000):
+        w_cmd, w0, wr, u = rng.uniform(0, 200), rng.uniform(-20, 250), rng.uniform(-60, 20), rng.uniform(0.95, 1.25)
+        assert close(pu.speed(w_cmd, w0, 1e-3), K._governor(P, S, w_cmd, w0, 1e-3))
+        assert close(br.update(u, w0, wr, 1e-3), K._brake(P, S, u, w0, wr, 1e-3))
+    assert close(pu.integral, S[K.S_GOV_I]) and close(br.integral, S[K.S_BRK_I])
+
+
+# ------------------------------------------------------------------ whole runs
+SUMMARY = ("distance", "mean_v_x", "mean_eta_vmp", "mean_vmi", "energy_in")
+
+
+@pytest.mark.parametrize("driveline", ["conventional", "non-optimized", "optimized", "adaptive"])
+@pytest.mark.parametrize("terrain", PRESET_NAMES)
+def test_whole_runs_agree_with_the_reference_path(terrain, driveline):
+    T = Terrain(preset_scenario(terrain, seed=2))
+    res = {}
+    for compiled in (True, False):
+        sim = Simulation(V, T, driveline, Protocol("speed", 8.0), compiled=compiled)
+        res[compiled] = run(V, T, driveline, Protocol("speed", 8.0), 10.0, sim=sim).summary
+    a, b = res[True], res[False]
+    for key in SUMMARY:
+        assert a[key] == pytest.approx(b[key], rel=1e-3), key
+    # minima are near 0 on soil: the same instant's value, to 0.1 % of the scale (1)
+    assert a["min_wmi"] == pytest.approx(b["min_wmi"], abs=1e-3)
+    assert a["min_vmi"] == pytest.approx(b["min_vmi"], abs=1e-3)
+    assert a["energy_brake"] == pytest.approx(b["energy_brake"], rel=1e-3, abs=1e-3 * a["energy_in"])
+
+
+def test_compiled_runs_rerun_bit_for_bit():
+    T = Terrain(preset_scenario("soil", seed=4))
+    h = [run(V, T, "optimized", Protocol("speed", 8.0), 3.0).history for _ in range(2)]
+    for key in ("x", "v_x", "eta_vmp", "w_slip", "w_f_x", "w_torque", "u_hept", "t_brake"):
+        assert np.array_equal(h[0][key], h[1][key]), key
+
+
+def test_two_simulations_interleaved_in_one_process_do_not_interfere():
+    T = Terrain(preset_scenario("meadow", seed=1))
+    a = Simulation(V, T, "non-optimized", Protocol("speed", 8.0))
+    b = Simulation(V, T, "conventional", Protocol("speed", 8.0))
+    alone = Simulation(V, T, "non-optimized", Protocol("speed", 8.0))
+    for _ in range(100):
+        a.run_steps(10)
+        b.run_steps(7)
+        alone.run_steps(10)
+    assert np.array_equal(a.data.qpos, alone.data.qpos) and a.energy_in == alone.energy_in
+
+
+def _step_course(height=0.25, x0=12.0):
+    from hemob_mj.terrain import scenario_from_dict
+    T = Terrain(scenario_from_dict({"name": "step", "base": "asphalt", "length": 60.0, "roughness": False,
+                                    "variation": False}), track=V.geometry.track)
+    T.height = T.height + np.where(T.x[None, :] >= x0, height, 0.0)
+    T._maps = np.stack([T.height, T.mu, T.k, T.fr]).reshape(4, -1)
+    return T
+
+
+def test_rims_meet_a_025_m_step_and_nothing_passes_through():
+    """A 0.25 m step: the rim (r = 0.30 m, its bottom 0.16 m above the ground at ride) hits
+    the step's face before the tire's height samples see the step. The frictionless bump
+    stop must hold (no penetration beyond MuJoCo's soft-contact depth), the vehicle climbs,
+    and switching collisions on only near the ground changes nothing."""
+    import mujoco
+    T = _step_course()
+    traj = {}
+    for gate in (True, False):
+        sim = Simulation(V, T, "non-optimized", Protocol("speed", 3.0), collision_gating=gate)
+        m, d = sim.model, sim.data
+        rims = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{c}_rim") for c in ("FL", "FR", "RL", "RR")}
+        hits, deepest, qpos = 0, 0.0, []
+        for _ in range(8000):
+            sim.run_steps(1)
+            for c in d.contact[:d.ncon]:
+                if c.geom1 in rims or c.geom2 in rims:
+                    hits += 1
+                    deepest = min(deepest, c.dist)
+            qpos.append(d.qpos.copy())
+        traj[gate] = np.array(qpos)
+        assert hits > 100                          # the rims did meet the step
+        assert deepest > -0.03                     # a soft contact, not a pass-through
+        z = sim.out["wheel_pos"][:, 2]
+        assert d.qpos[0] > 14.0 and np.all(z > 0.25 + 0.3)   # all four wheels on top, rims clear
+    assert np.array_equal(traj[True], traj[False])
+
+
+@settings(max_examples=150, deadline=None, derandomize=True)
+@given(r_z=st.lists(st.floats(500, 12000), min_size=4, max_size=4),
+       mu=st.lists(st.floats(0.05, 1.2), min_size=4, max_size=4),
+       k=st.lists(st.floats(2, 30), min_size=4, max_size=4),
+       r_w=st.sampled_from([(0.46,) * 4, (0.47, 0.47, 0.45, 0.45), (0.44, 0.45, 0.47, 0.46)]),
+       f=st.floats(-3000, 12000))
+def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f):
+    from hemob_mj.controllers.optimizing import OptimizingHEPTU
+    from hemob_mj.quasistatic import WheelTerrain, solve
+    w = WheelTerrain(np.array(r_z), np.array(mu), np.array(k), np.full(4, 0.1), np.array(r_w))
+    c = OptimizingHEPTU(V)
+    got = c.predict(w, f)
+    ref = solve(w, "heptu", f, c.u, c.gear)
+    same = got["feasible"] == ref["feasible"]
+    assert same.mean() >= 0.9                 # a candidate on the edge of feasibility may flip
+    for key in ("eta_vmp", "p_slip_per_vx", "p_brake_per_vx"):
+        assert close(got[key][same], ref[key][same], rel=1e-9, scale=1e-6), key
+    assert close(got["min_wmi"][same], ref["wmi"].min(axis=1)[same], rel=1e-9, scale=1e-9)
+    for protocol in ("speed", "power"):
+        a, b = OptimizingHEPTU(V, protocol), OptimizingHEPTU(V, protocol)
+        b.compiled = False
+        if same.all():
+            assert a.choose(w, f)[0] == b.choose(w, f)[0]
