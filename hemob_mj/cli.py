@@ -305,6 +305,53 @@ def cmd_render(args) -> int:
     return EXIT_OK
 
 
+def cmd_sweep(args) -> int:
+    from .plugins import PluginError, resolve
+    from .sweep import load_spec, sweep
+    specs = []
+    for spec in args.controller or []:
+        try:
+            cs = resolve(spec)
+        except PluginError as e:
+            raise BadInput(str(e)) from None
+        specs.append(cs)
+    sp = load_spec(args.spec, specs)
+    out = check_out_dir(args.out or f"runs/sweep-{safe_name(sp.name)}")
+    if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://", "ws://", "wss://")):
+        raise BadInput(f"--scheduler: {args.scheduler!r} is not a scheduler address like tcp://HOST:8786")
+    n_tasks = len(sp.cells()) * len(sp.drivelines) * len(sp.seeds)
+    if args.check:
+        if not args.quiet:
+            print(f"ok: {sp.name}: {len(sp.cells())} cells × {len(sp.drivelines)} drivelines × "
+                  f"{len(sp.seeds)} seeds = {n_tasks} runs → {out}")
+        return EXIT_OK
+    try:
+        res = sweep(sp, out, workers=args.workers, scheduler=args.scheduler, logs=args.logs,
+                    progress=sys.stderr.isatty() and not args.quiet,
+                    say=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)))
+    except OSError as e:
+        if args.scheduler:
+            raise BadInput(f"--scheduler: cannot reach {args.scheduler}: {e}") from None
+        raise
+    if not args.quiet:
+        print(f"{res['runs']} runs ({res['ran']} this time, {res['failed']} failed) in {res['wall']:.1f} s "
+              f"→ {out}/results.csv, cells.csv, map_p_go.png, map_speed.png, map_gain.png, report.md")
+    return EXIT_OK
+
+
+def cmd_map(args) -> int:
+    from .sweep import draw
+    d = Path(args.dir)
+    if not (d / "results.csv").is_file():
+        raise BadInput(f"DIR: no results.csv in {d}")
+    if not os.access(d, os.W_OK):
+        raise BadInput(f"DIR: {d} is not writable")
+    draw(d)
+    if not args.quiet:
+        print(f"→ {d}/cells.csv, map_p_go.png, map_speed.png, map_gain.png, report.md")
+    return EXIT_OK
+
+
 def cmd_plot(args) -> int:
     from .plot import plot_run
     from .log import LogError
@@ -389,6 +436,25 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--arrows", action="store_true", help="draw the tire forces")
     r.set_defaults(func=cmd_render)
 
+    w = sub.add_parser("sweep", help="mobility maps: axes × drivelines × seeds on Dask")
+    w.add_argument("spec", metavar="SPEC.toml")
+    w.add_argument("--out", default=None, help="output folder (default runs/sweep-<name>)")
+    w.add_argument("--workers", type=_ranged("--workers", 1, 1024, int), default=None,
+                   help="local worker processes (default: the number of cores)")
+    w.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786 (its workers need hemob)")
+    w.add_argument("--logs", action="store_true", help="keep each run's run.mcap under DIR/runs/")
+    w.add_argument("--controller", action="append", default=None, metavar="FILE.py:Class",
+                   help="add your own HE-PTU controller as a driveline (repeatable)")
+    w.add_argument("--check", action="store_true", help="validate the spec and exit without running")
+    w.add_argument("--quiet", action="store_true")
+    w.set_defaults(func=cmd_sweep)
+
+    mp = sub.add_parser("map", help="redraw a sweep's maps and report from its results.csv")
+    mp.add_argument("dir", metavar="DIR")
+    mp.add_argument("--quiet", action="store_true")
+    mp.set_defaults(func=cmd_map)
+
     p = sub.add_parser("plot", help="quick-look figure of one run, read back from its run.mcap")
     p.add_argument("run_dir")
     p.add_argument("--out", default=None, help="PNG path (default RUN_DIR/quicklook.png)")
@@ -409,12 +475,13 @@ def say(msg: str) -> None:
 
 
 def main(argv=None) -> int:
+    from .sweep import SweepSpecError
     from .terrain import ScenarioError
     from .vehicle import VehicleError
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
-    except (BadInput, ScenarioError) as e:
+    except (BadInput, ScenarioError, SweepSpecError) as e:
         say(str(e))
         return EXIT_BAD_INPUT
     except VehicleError as e:    # bad vehicle description

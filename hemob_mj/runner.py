@@ -33,6 +33,8 @@ class RunResult:
     note: str = ""
     interrupted: Interrupted | None = None
     failed: ControllerFailed | None = None
+    time_to_goal: float | None = None     # s, with ``goal``: when the midpoint advanced goal metres
+    stopped_immobilized: bool = False     # with ``stop_when_immobilized``: the run ended immobilized
 
 
 class Interrupted(Exception):
@@ -192,8 +194,12 @@ def _finite(x: float) -> float | None:
 def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, duration: float,
         out_dir: str | Path | None = None, terrain_name: str | None = None, seed: int = 0,
         progress: bool = False, controller=None, sim: Simulation | None = None,
-        on_step=None) -> RunResult:
+        on_step=None, goal: float | None = None, stop_when_immobilized: bool = False) -> RunResult:
     """Simulate ``duration`` seconds; with ``out_dir`` write run.mcap and summary.json there.
+
+    ``goal`` (m): the run stops when the vehicle's midpoint has advanced that far along +x
+    (``RunResult.time_to_goal``). ``stop_when_immobilized``: it stops as soon as the summary's
+    rule holds (advanced < 0.5 m over the last 3 s while driving), as mobility maps need.
 
     A diverging simulation stops at the first non-finite state: the log so far is
     closed properly (readable) and the result carries the exception. ``on_step(sim)`` is
@@ -232,6 +238,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     prev_handler = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(_WarningLog(out_dir))
     interrupted = failed = None
+    result = {}
     stop = _StopOnSignal()
     sink = _RowSink(sim, log, driveline, h) if sim.compiled else None
     # The writer thread must hand the GIL back as soon as the stepping thread returns from
@@ -242,6 +249,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     try:
         stop.__enter__()
         done = 0
+        recent: list[tuple[float, float]] = []     # (t, x) over the immobility window
         while done < n_steps:
             if stop.signum is not None:
                 raise Interrupted(stop.signum, sim.data.time)
@@ -263,6 +271,8 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
                 if bar is not None and (done - 1) % (sim.log_steps * 10) == 0:
                     bar.n = round(snap["t"], 2)
                     bar.refresh()
+                if _goal_or_stuck(snap["t"], x, sim, goal, stop_when_immobilized, recent, result):
+                    break
                 if x > end_x:
                     note = f"the vehicle reached the end of the course at t = {snap['t']:.2f} s"
                     break
@@ -280,6 +290,8 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
                 if bar is not None and (done - 1) % (sim.log_steps * 10) == 0:
                     bar.n = round(r["t"], 2)
                     bar.refresh()
+                if _goal_or_stuck(r["t"], r["x"], sim, goal, stop_when_immobilized, recent, result):
+                    break
                 if r["x"] > end_x:
                     note = f"the vehicle reached the end of the course at t = {r['t']:.2f} s"
                     break
@@ -317,4 +329,27 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         tmp = Path(out_dir) / "summary.json.tmp"
         tmp.write_text(text + "\n")
         tmp.replace(Path(out_dir) / "summary.json")
-    return RunResult(summary, h, diverged, note, interrupted, failed)
+    if summary and goal is not None:
+        summary["time_to_goal"] = result.get("time_to_goal")
+    return RunResult(summary, h, diverged, note, interrupted, failed,
+                     result.get("time_to_goal"), result.get("immobilized", False))
+
+
+def _goal_or_stuck(t, x, sim, goal, stop_when_immobilized, recent, result) -> bool:
+    """The go rule of mobility maps (interfaces.md, hemob sweep), checked every log row."""
+    if goal is not None:
+        if "x0" not in result:
+            result["x0"] = x
+        if x - result["x0"] >= goal:
+            result["time_to_goal"] = t
+            return True
+    if stop_when_immobilized:
+        recent.append((t, x))
+        while len(recent) > 1 and recent[1][0] <= t - IMMOBILE_WINDOW:
+            recent.pop(0)
+        driving = sim.omega0_cmd > 0.05 or (sim.protocol.kind == "power" and sim.protocol.power > 0)
+        if (t >= IMMOBILE_WINDOW and recent[0][0] <= t - IMMOBILE_WINDOW + 1e-9 and driving
+                and x - recent[0][1] < IMMOBILE_DISTANCE):
+            result["immobilized"] = True
+            return True
+    return False
