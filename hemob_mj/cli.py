@@ -287,7 +287,8 @@ def cmd_render(args) -> int:
     if len(drivelines) == 1:
         res, n = render.render_run(vehicle, terrain, drivelines[0], protocol, args.duration, out,
                                    args.width, args.height, args.fps, args.arrows,
-                                   progress=progress, terrain_name=name, seed=sc.seed)
+                                   progress=progress, terrain_name=name, seed=sc.seed,
+                                   camera=args.camera, wheel=args.wheel, plots=args.plots)
         code = _report_stop("render", res, None)
         if code is not None:
             return code
@@ -296,7 +297,8 @@ def cmd_render(args) -> int:
         try:
             n = render.render_side_by_side(vehicle, terrain, drivelines, protocol, args.duration,
                                            out, args.width, args.height, args.fps, args.arrows,
-                                           progress=progress)
+                                           progress=progress, camera=args.camera, wheel=args.wheel,
+                                           plots=args.plots)
         except SimulationDiverged as e:
             print(f"hemob render: {e}", file=sys.stderr)
             return EXIT_DIVERGED
@@ -434,6 +436,12 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--height", type=_ranged("--height", 64, 1080, int), default=480)
     r.add_argument("--fps", type=_ranged("--fps", 1, 120, int), default=30)
     r.add_argument("--arrows", action="store_true", help="draw the tire forces")
+    r.add_argument("--camera", choices=("chase", "side", "top", "wheel"), default="chase",
+                   help="chase (behind), side (broadside), top, wheel (close on --wheel)")
+    r.add_argument("--wheel", choices=("FL", "FR", "RL", "RR"), default="FL",
+                   help="the wheel the wheel camera looks at")
+    r.add_argument("--plots", action="store_true",
+                   help="a strip chart of η_vmp, VMI, u_HE-PTU and the weakest WMI below the view")
     r.set_defaults(func=cmd_render)
 
     w = sub.add_parser("sweep", help="mobility maps: axes × drivelines × seeds on Dask")

@@ -32,6 +32,85 @@ def _v(*xs: float) -> str:
     return " ".join(_f(x) for x in xs)
 
 
+N_TREAD = 18      # tread blocks per tire (visual: make spin and slip visible)
+N_SPOKES = 5
+
+
+def _qy(angle: float) -> str:
+    """Quaternion of a rotation about +y (the spin axis) by ``angle``."""
+    import math
+    return _v(math.cos(angle / 2), 0.0, math.sin(angle / 2), 0.0)
+
+
+def wheel_visuals(v: Vehicle, c: str) -> str:
+    """Tread blocks on the tire and spokes on both faces: visual geoms of the spinning body."""
+    import math
+    w = v.wheel
+    out = []
+    for i in range(N_TREAD):
+        a = 2 * math.pi * i / N_TREAD
+        r = w.tire_radius - 0.012
+        out.append(f'<geom name="{c}_tread{i}" class="tread" pos="{_v(r * math.sin(a), 0, r * math.cos(a))}" '
+                   f'quat="{_qy(a)}"/>')
+    for side in (-1, 1):
+        y = side * (w.tire_width / 2 + 0.008)
+        for i in range(N_SPOKES):
+            a = 2 * math.pi * i / N_SPOKES
+            r = w.rim_radius * 0.5
+            out.append(f'<geom name="{c}_spoke{i}{"io"[side > 0]}" class="spoke" '
+                       f'pos="{_v(r * math.sin(a), y, r * math.cos(a))}" quat="{_qy(a)}"/>')
+    return "\n            ".join(out)
+
+
+def body_visuals(v: Vehicle, box_z: float) -> str:
+    """A light tactical 4x4 drawn from the description's sizes: hull, hood, cab with glass,
+    cargo bed, bumpers, lights and fenders (visual only, no mass)."""
+    ch, g, w = v.chassis, v.geometry, v.wheel
+    L, W, H = ch.size
+    zb = box_z - H / 2                         # underside of the collision box
+    hull_h = 0.45 * H
+    zh = zb + 0.08 + hull_h / 2                # hull centre
+    top = zh + hull_h / 2
+    cab_l, cab_h = 0.26 * L, 0.42 * H
+    xc = -0.05 * L                             # cab centre
+    parts = [
+        ("body", "box", (L / 2, W / 2 - 0.05, hull_h / 2), (0, 0, zh), "0.42 0.45 0.32 1", None),
+        ("hood", "box", (0.21 * L, W / 2 - 0.12, 0.06), (0.27 * L, 0, top + 0.04), "0.40 0.43 0.30 1",
+         _qy(0.06)),
+        ("cabin", "box", (cab_l / 2, W / 2 - 0.10, cab_h / 2), (xc, 0, top + cab_h / 2), "0.35 0.38 0.27 1", None),
+        ("roof", "box", (cab_l / 2 + 0.05, W / 2 - 0.06, 0.025), (xc, 0, top + cab_h + 0.02), "0.33 0.36 0.25 1",
+         None),
+        ("windshield", "box", (0.015, W / 2 - 0.16, cab_h * 0.34), (xc + cab_l / 2 + 0.005, 0, top + cab_h * 0.58),
+         "0.25 0.33 0.42 1", None),
+        ("rear_window", "box", (0.015, W / 2 - 0.2, cab_h * 0.28), (xc - cab_l / 2 - 0.005, 0, top + cab_h * 0.6),
+         "0.25 0.33 0.42 1", None),
+        ("window_l", "box", (cab_l * 0.42, 0.012, cab_h * 0.3), (xc, W / 2 - 0.09, top + cab_h * 0.6),
+         "0.25 0.33 0.42 1", None),
+        ("window_r", "box", (cab_l * 0.42, 0.012, cab_h * 0.3), (xc, -(W / 2 - 0.09), top + cab_h * 0.6),
+         "0.25 0.33 0.42 1", None),
+        ("bed_l", "box", (0.16 * L, 0.03, 0.13), (-0.33 * L, W / 2 - 0.08, top + 0.13), "0.38 0.41 0.29 1", None),
+        ("bed_r", "box", (0.16 * L, 0.03, 0.13), (-0.33 * L, -(W / 2 - 0.08), top + 0.13), "0.38 0.41 0.29 1", None),
+        ("bed_gate", "box", (0.03, W / 2 - 0.08, 0.13), (-0.49 * L, 0, top + 0.13), "0.38 0.41 0.29 1", None),
+        ("bumper_f", "box", (0.06, W / 2, 0.09), (L / 2 + 0.04, 0, zh - 0.05), "0.12 0.12 0.12 1", None),
+        ("bumper_r", "box", (0.06, W / 2, 0.09), (-L / 2 - 0.04, 0, zh - 0.05), "0.12 0.12 0.12 1", None),
+        ("grille", "box", (0.02, W / 2 - 0.35, 0.12), (L / 2 + 0.005, 0, zh + 0.08), "0.08 0.08 0.08 1", None),
+    ]
+    out = []
+    for name, typ, size, pos, rgba, quat in parts:
+        q = f' quat="{quat}"' if quat else ""
+        out.append(f'<geom name="{name}" class="visual" type="{typ}" size="{_v(*size)}" pos="{_v(*pos)}"{q} '
+                   f'rgba="{rgba}"/>')
+    for side, y in (("l", W / 2 - 0.3), ("r", -(W / 2 - 0.3))):
+        out.append(f'<geom name="light_{side}" class="visual" type="cylinder" size="0.08 0.02" '
+                   f'pos="{_v(L / 2 + 0.01, y, zh + 0.08)}" quat="{_v(0.7071068, 0, 0.7071068, 0)}" '
+                   f'rgba="1 0.95 0.7 1"/>')
+    zc = v.wheel_center_height - ch.cg_height
+    for c, (x, y) in zip(CORNERS, v.wheel_xy):
+        out.append(f'<geom name="{c}_fender" class="visual" type="box" size="{_v(w.tire_radius + 0.1, w.tire_width / 2 + 0.05, 0.03)}" '
+                   f'pos="{_v(x, y, zc + w.tire_radius + v.suspension.travel + 0.04)}" rgba="0.3 0.32 0.23 1"/>')
+    return "\n      ".join(out)
+
+
 def vehicle_xml(v: Vehicle) -> str:
     ch, w, su, st = v.chassis, v.wheel, v.suspension, v.steering
     zc = v.wheel_center_height - ch.cg_height        # wheel centre below the CG
@@ -54,7 +133,7 @@ def vehicle_xml(v: Vehicle) -> str:
             <inertial pos="0 0 0" mass="{_f(m_wh)}" diaginertia="{_v(i_tr, w.spin_inertia, i_tr)}"/>
             <geom name="{c}_tire" class="tire"/>
             <geom name="{c}_hub" class="visual" type="cylinder" size="{_v(w.rim_radius, w.tire_width / 2 + 0.005)}" quat="1 1 0 0" rgba="0.55 0.55 0.58 1"/>
-            <geom name="{c}_spoke" class="visual" type="box" size="{_v(w.rim_radius * 0.95, w.tire_width / 2 + 0.01, 0.035)}" rgba="0.85 0.55 0.1 1"/>
+            {wheel_visuals(v, c)}
             <geom name="{c}_rim" class="rim"/>
           </body>
         </body>""")
@@ -77,6 +156,12 @@ def vehicle_xml(v: Vehicle) -> str:
         <geom contype="0" conaffinity="0" group="2" density="0"/>
         <default class="tire">
           <geom type="cylinder" size="{_v(w.tire_radius, w.tire_width / 2)}" quat="1 1 0 0" rgba="0.12 0.12 0.12 1"/>
+        </default>
+        <default class="tread">
+          <geom type="box" size="{_v(0.035, w.tire_width / 2 + 0.004, 0.016)}" rgba="0.06 0.06 0.06 1"/>
+        </default>
+        <default class="spoke">
+          <geom type="box" size="{_v(0.03, 0.012, w.rim_radius * 0.48)}" rgba="0.85 0.55 0.1 1"/>
         </default>
       </default>
       <default class="collision">
@@ -104,9 +189,7 @@ def vehicle_xml(v: Vehicle) -> str:
       <inertial pos="0 0 0" mass="{_f(ch.mass)}" diaginertia="{_v(*ch.inertia)}"/>
       <site name="imu" size="0.05" group="4"/>
       <geom name="chassis_box" class="collision" type="box" size="{_v(ch.size[0] / 2, ch.size[1] / 2, ch.size[2] / 2)}" pos="{_v(0, 0, box_z)}"/>
-      <geom name="body" class="visual" type="box" size="{_v(ch.size[0] / 2, ch.size[1] / 2 - 0.05, ch.size[2] / 2 * 0.7)}" pos="{_v(0, 0, box_z - 0.1)}" rgba="0.42 0.45 0.32 1"/>
-      <geom name="cabin" class="visual" type="box" size="{_v(ch.size[0] * 0.22, ch.size[1] / 2 - 0.12, ch.size[2] * 0.3)}" pos="{_v(-0.25, 0, box_z + ch.size[2] * 0.45)}" rgba="0.35 0.38 0.27 1"/>
-      <geom name="windshield" class="visual" type="box" size="{_v(0.02, ch.size[1] / 2 - 0.15, ch.size[2] * 0.22)}" pos="{_v(ch.size[0] * 0.22 - 0.23, 0, box_z + ch.size[2] * 0.47)}" rgba="0.3 0.4 0.5 1"/>{''.join(corners)}
+      {body_visuals(v, box_z)}{''.join(corners)}
     </body>
   </worldbody>
 

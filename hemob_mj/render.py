@@ -29,27 +29,140 @@ def wmi_color(w):
     return (min(1.0, 2 * (1 - w)), min(1.0, 2 * w), 0.1, 1.0)
 
 
+CAMERAS = ("chase", "side", "top", "wheel")
+NEAR, FAR = 0.05, 250.0     # m, clip planes
+
+
 class ChaseCamera:
-    def __init__(self, distance=11.0, elevation=-20.0, tau=0.6):
+    """Behind and above the vehicle, following its position and heading (first-order
+    smoothing with time constant ``tau``). The other cameras differ in where they sit."""
+    azimuth_offset = 0.0
+    lift = 0.3
+
+    def __init__(self, distance=8.0, elevation=-14.0, tau=0.6, tau_pos=None):
         self.cam = mujoco.MjvCamera()
         self.cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         self.cam.distance = distance
         self.cam.elevation = elevation
-        self.tau = tau
+        self.tau = tau                                   # heading smoothing
+        self.tau_pos = tau if tau_pos is None else tau_pos   # position smoothing
         self.state = None
 
-    def update(self, pos, yaw, dt):
-        az = math.degrees(yaw)
+    def target(self, pos, yaw, sim):
+        return np.asarray(pos, float)
+
+    def update(self, pos, yaw, dt, sim=None):
+        az = math.degrees(yaw) + self.azimuth_offset
+        p = self.target(pos, yaw, sim)
         if self.state is None:
-            self.state = [np.array(pos, float), az]
+            self.state = [np.array(p, float), az]
         else:
-            a = min(1.0, dt / self.tau)
-            self.state[0] += a * (np.asarray(pos) - self.state[0])
+            ap = min(1.0, dt / self.tau_pos) if self.tau_pos > 0 else 1.0
+            self.state[0] += ap * (p - self.state[0])
             d = (az - self.state[1] + 180) % 360 - 180
-            self.state[1] += a * d
-        self.cam.lookat[:] = self.state[0] + np.array([0, 0, 0.3])
+            self.state[1] += min(1.0, dt / self.tau) * d
+        self.cam.lookat[:] = self.state[0] + np.array([0, 0, self.lift])
         self.cam.azimuth = self.state[1]
         return self.cam
+
+
+class SideCamera(ChaseCamera):
+    """Broadside from the left: wheels, suspension travel and body pitch in view."""
+    azimuth_offset = -90.0
+    lift = -0.1
+
+    def __init__(self):
+        super().__init__(distance=8.5, elevation=-6.0, tau=0.3, tau_pos=0.0)
+
+
+class TopCamera(ChaseCamera):
+    """From above, heading up the frame: the tracks, the μ_px map, lane keeping."""
+    lift = 0.0
+
+    def __init__(self):
+        super().__init__(distance=16.0, elevation=-88.0, tau=0.3, tau_pos=0.0)
+
+
+class WheelCamera(ChaseCamera):
+    """Close on one wheel from its outboard side: tread motion shows spin and slip."""
+    lift = 0.05
+
+    def __init__(self, wheel: int):
+        super().__init__(distance=2.4, elevation=-8.0, tau=0.15, tau_pos=0.0)
+        self.wheel = wheel
+        self.azimuth_offset = -90.0 if wheel in (0, 2) else 90.0   # left wheels from the left
+
+    def target(self, pos, yaw, sim):
+        if sim is None:
+            return np.asarray(pos, float)
+        return sim.data.sensordata[sim.s_pos[self.wheel]].copy()
+
+
+def make_camera(name: str = "chase", wheel: str = "FL"):
+    if name == "chase":
+        return ChaseCamera()
+    if name == "side":
+        return SideCamera()
+    if name == "top":
+        return TopCamera()
+    if name == "wheel":
+        return WheelCamera(CORNERS.index(wheel))
+    raise ValueError(f"--camera: {name!r} is not one of {', '.join(CAMERAS)}")
+
+
+class StripChart:
+    """η_vmp, VMI, the weakest WMI and u_HE-PTU over the last ``window`` seconds, drawn with
+    Pillow below the 3D view, in step with it."""
+
+    def __init__(self, width, height, font, u_range=(0.95, 1.25), window=10.0):
+        self.w, self.h, self.font, self.window = width, height, font, window
+        self.u_lo, self.u_hi = u_range
+        self.t: list[float] = []
+        self.series = {"η_vmp": [], "VMI": [], "min WMI": [], "u_HE-PTU": []}
+        self.colors = {"η_vmp": (80, 200, 120), "VMI": (240, 240, 240), "min WMI": (250, 110, 80),
+                       "u_HE-PTU": (120, 170, 255)}
+
+    def add(self, t, eta, vmi, wmin, u):
+        self.t.append(t)
+        for k, val in zip(self.series, (eta, vmi, wmin, u)):
+            self.series[k].append(np.nan if val is None else float(val))
+        while self.t and self.t[0] < t - self.window:
+            self.t.pop(0)
+            for v in self.series.values():
+                v.pop(0)
+
+    def draw(self) -> np.ndarray:
+        from PIL import Image, ImageDraw
+        im = Image.new("RGB", (self.w, self.h), (22, 24, 28))
+        dr = ImageDraw.Draw(im)
+        pad = max(4, self.h // 14)
+        fs = self.font.size if hasattr(self.font, "size") else 11
+        x0, x1 = pad + 3 * fs, self.w - pad
+        panels = [((pad, self.h // 2 - pad // 2), ("η_vmp", "VMI", "min WMI"), (0.0, 1.1), "0", "1"),
+                  ((self.h // 2 + pad // 2, self.h - pad), ("u_HE-PTU",), (self.u_lo, self.u_hi),
+                   f"{self.u_lo:g}", f"{self.u_hi:g}")]
+        t_now = self.t[-1] if self.t else 0.0
+        for (y0, y1), keys, (lo, hi), lo_s, hi_s in panels:
+            dr.rectangle([x0, y0, x1, y1], outline=(90, 90, 90))
+            dr.text((pad, y1 - fs), lo_s, font=self.font, fill=(170, 170, 170))
+            dr.text((pad, y0), hi_s, font=self.font, fill=(170, 170, 170))
+            if len(self.t) < 2:
+                continue
+            tt = np.asarray(self.t)
+            px = x0 + (tt - (t_now - self.window)) / self.window * (x1 - x0)
+            for k in keys:
+                y = np.asarray(self.series[k])
+                py = y1 - (np.clip(y, lo, hi) - lo) / (hi - lo) * (y1 - y0)
+                pts = [(float(a), float(b)) for a, b, c in zip(px, py, y) if math.isfinite(c)]
+                if len(pts) > 1:
+                    dr.line(pts, fill=self.colors[k], width=2)
+            lx = x0 + 6
+            for k in keys:
+                dr.text((lx, y0 + 2), k, font=self.font, fill=self.colors[k])
+                lx += int(dr.textlength(k, font=self.font)) + 14
+        dr.text((x1 - 9 * fs, self.h - pad - fs + 2), f"last {self.window:g} s", font=self.font,
+                fill=(150, 150, 150))
+        return np.asarray(im)
 
 
 class Overlay:
@@ -69,10 +182,12 @@ class Overlay:
         self.mu_bar = (mu_color(np.linspace(0.05, 1.2, n)) * 255).astype(np.uint8)
         self.w, self.h = width, height
 
-    def draw(self, img, lines, title):
+    def draw(self, img, lines, title, wmi=None, u=None, u_range=(0.95, 1.25)):
         from PIL import Image, ImageDraw
         im = Image.fromarray(img)
         dr = ImageDraw.Draw(im, "RGBA")
+        if wmi is not None:
+            self._gauges(dr, wmi, u, u_range)
         pad = self.size // 2
         lh = int(self.size * 1.25)
         box_h = lh * (len(lines) + 1) + pad
@@ -94,22 +209,71 @@ class Overlay:
         return np.array(im)
 
 
+def _gauge_colour(w):
+    r, g, b, _ = wmi_color(w)
+    return (int(255 * r), int(255 * g), int(255 * b), 255)
+
+
+def _gauges_impl(self, dr, wmi, u, u_range):
+    """Per-wheel WMI bars (a 2 × 2 block laid out like the wheels) and the u_HE-PTU gauge,
+    top right."""
+    s = self.size
+    bw, bh = int(s * 4.2), int(s * 0.9)
+    x0 = self.w - 2 * bw - int(2.6 * s) - s
+    y0 = s // 2
+    dr.rectangle([x0 - s // 2, 0, self.w, y0 + 4 * bh + int(2.4 * s)], fill=(0, 0, 0, 150))
+    dr.text((x0, y0), "WMI", font=self.font, fill=(255, 255, 255, 255))
+    for i, name in enumerate(CORNERS):
+        col, row = i % 2, i // 2
+        bx = x0 + int(1.3 * s) + col * (bw + int(1.3 * s))
+        by = y0 + int(1.3 * s) + row * (bh + s // 3)
+        dr.text((bx - int(1.25 * s), by - 2), name, font=self.font, fill=(220, 220, 220, 255))
+        dr.rectangle([bx, by, bx + bw, by + bh], outline=(200, 200, 200, 255))
+        w = float(np.clip(wmi[i], 0, 1))
+        dr.rectangle([bx + 1, by + 1, bx + 1 + int((bw - 2) * w), by + bh - 1], fill=_gauge_colour(w))
+    gy = y0 + int(1.3 * s) + 2 * (bh + s // 3) + s // 3
+    lo, hi = u_range
+    gx0, gx1 = x0 + int(1.3 * s), self.w - s
+    dr.text((x0, gy - 2), "u", font=self.font, fill=(255, 255, 255, 255))
+    dr.rectangle([gx0, gy, gx1, gy + bh], outline=(200, 200, 200, 255))
+    x1 = gx0 + (1.0 - lo) / (hi - lo) * (gx1 - gx0)
+    dr.line([(x1, gy), (x1, gy + bh)], fill=(150, 150, 150, 255), width=1)
+    if u is not None and math.isfinite(u):
+        xu = gx0 + (float(np.clip(u, lo, hi)) - lo) / (hi - lo) * (gx1 - gx0)
+        dr.rectangle([xu - 2, gy - 2, xu + 2, gy + bh + 2], fill=(120, 170, 255, 255))
+
+
+Overlay._gauges = _gauges_impl
+
+
 class ClipRenderer:
     """Renders frames of one simulation at a fixed frame rate."""
 
-    def __init__(self, sim, width=640, height=480, fps=30, arrows=False, shadows=False, label=None):
+    def __init__(self, sim, width=640, height=480, fps=30, arrows=False, shadows=False, label=None,
+                 camera="chase", wheel="FL", plots=False):
         self.sim = sim
         self.w, self.h, self.fps = width, height, fps
         m = sim.model
         if width > m.vis.global_.offwidth or height > m.vis.global_.offheight:
             raise ValueError(f"--width/--height: at most {m.vis.global_.offwidth}x"
                              f"{m.vis.global_.offheight}")
-        self.renderer = mujoco.Renderer(m, height, width)
+        self.strip_h = (int(height * 0.3) // 2 * 2) if plots else 0
+        self.view_h = height - self.strip_h
+        # MuJoCo scales the clip planes by the model's extent, which a 300 m heightfield makes
+        # ~150 m: the near plane would sit metres away and cut off a close camera. Set them in
+        # metres (visual-only fields of the model: no effect on the physics).
+        ext = max(float(m.stat.extent), 1e-6)
+        m.vis.map.znear = NEAR / ext
+        m.vis.map.zfar = FAR / ext
+        self.renderer = mujoco.Renderer(m, self.view_h, width)
         self.opt = mujoco.MjvOption()
         self.opt.flags[mujoco.mjtVisFlag.mjVIS_STATIC] = 1
         self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(shadows)
-        self.camera = ChaseCamera()
-        self.overlay = Overlay(width, height)
+        self.camera = make_camera(camera, wheel)
+        self.overlay = Overlay(width, self.view_h)
+        d = sim.v.driveline
+        self.u_range = (d.u_lock, d.u_max)
+        self.strip = StripChart(width, self.strip_h, self.overlay.font, self.u_range) if plots else None
         self.arrows = arrows
         self.label = label or sim.driveline
         self.tire_geoms = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{c}_tire"): i
@@ -130,7 +294,7 @@ class ClipRenderer:
         dt = (d.time - self.last_t) if self.last_t is not None else 0.0
         self.last_t = d.time
         self.next_t += 1.0 / self.fps
-        cam = self.camera.update(pos, yaw, dt)
+        cam = self.camera.update(pos, yaw, dt, sim)
         r = self.renderer
         r.update_scene(d, cam, self.opt)
         ind = sim.indices()
@@ -147,7 +311,12 @@ class ClipRenderer:
         lines = [f"t = {d.time:6.2f} s   V_x = {v_x:5.2f} m/s",
                  f"η_vmp = {float(ind['eta_vmp']):.3f}   VMI = {float(ind['vmi']):.2f}",
                  "u_HE-PTU = " + (f"{u:.3f}" if u is not None else "— (open diffs)")]
-        return self.overlay.draw(img, lines, self.label)
+        view = self.overlay.draw(img, lines, self.label, wmi=wmi, u=u, u_range=self.u_range)
+        if self.strip is None:
+            return view
+        eta = float(ind["eta_vmp"]) if d.time >= 1.0 else None     # undefined near standstill
+        self.strip.add(d.time, eta, float(ind["vmi"]), float(np.min(wmi)), u)
+        return np.concatenate([view, self.strip.draw()], axis=0)
 
     def _force_arrows(self, scn):
         o = self.sim.out
@@ -206,12 +375,13 @@ class VideoWriter:
 
 
 def render_run(vehicle, terrain, driveline, protocol, duration, path, width=640, height=480,
-               fps=30, arrows=False, out_dir=None, progress=False, terrain_name=None, seed=0):
+               fps=30, arrows=False, out_dir=None, progress=False, terrain_name=None, seed=0,
+               camera="chase", wheel="FL", plots=False, controller=None):
     """One driveline's run, rendered (and logged to out_dir if given)."""
     from .runner import run
     from .sim import Simulation
-    sim = Simulation(vehicle, terrain, driveline, protocol)
-    clip = ClipRenderer(sim, width, height, fps, arrows)
+    sim = Simulation(vehicle, terrain, driveline, protocol, controller=controller)
+    clip = ClipRenderer(sim, width, height, fps, arrows, camera=camera, wheel=wheel, plots=plots)
     writer = VideoWriter(path, width, height, fps)
     bar = _bar(progress, duration, fps, driveline)
 
@@ -243,21 +413,27 @@ def _bar(progress, duration, fps, desc):
 
 
 def render_side_by_side(vehicle, terrain, drivelines, protocol, duration, path, width=1280,
-                        height=480, fps=30, arrows=False, progress=False):
+                        height=480, fps=30, arrows=False, progress=False, camera="chase", wheel="FL",
+                        plots=False):
     """The drivelines on the same terrain realization, stepped in lockstep, one pane each,
     all seen by one camera that follows their mean position: the faster one pulls ahead."""
     from .sim import Simulation
     n = len(drivelines)
     pw = (width // n) // 2 * 2
     sims = [Simulation(vehicle, terrain, d, protocol) for d in drivelines]
-    clips = [ClipRenderer(s, pw, height, fps, arrows) for s in sims]
+    clips = [ClipRenderer(s, pw, height, fps, arrows, camera=camera, wheel=wheel, plots=plots) for s in sims]
     writer = VideoWriter(path, pw * n, height, fps)
     bar = _bar(progress, duration, fps, "+".join(drivelines))
     ok = False
     try:
-        for _ in range(round(duration / vehicle.sim.timestep)):
+        dt = vehicle.sim.timestep
+        n_total, done = round(duration / dt), 0
+        while done < n_total:
+            # step in C up to the next frame instant, all simulations in lockstep
+            k = max(1, min(n_total - done, math.ceil((clips[0].next_t - sims[0].data.time) / dt - 1e-9)))
             for s in sims:
-                s.step()
+                s.run_steps(k)
+            done += k
             if clips[0].due():
                 states = [s.chassis_state() for s in sims]
                 centre = np.mean([st[0] for st in states], axis=0)

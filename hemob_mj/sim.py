@@ -204,8 +204,8 @@ class Simulation:
             a = m.hfield_adr[i]
             m.hfield_data[a: a + data.size] = data.ravel()
         # the μ_px map as the visual terrain's texture (texture row 0 is the +y edge)
-        from .foxglove import mu_color
-        tex = (mu_color(T.mu[::f, ::f][::-1]) * 255).astype(np.uint8)
+        from .foxglove import terrain_texture
+        tex = terrain_texture(T, f)
         t_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, "terrain_mu")
         m.tex_data[m.tex_adr[t_id]: m.tex_adr[t_id] + tex.size] = tex.ravel()
         self.data = mujoco.MjData(m)

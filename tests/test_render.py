@@ -112,3 +112,100 @@ def test_plot_reads_the_log_back(tmp_path):
     png = out / "quicklook.png"
     assert png.stat().st_size > 10_000 and png.read_bytes()[:4] == b"\x89PNG"
     assert main(["plot", str(tmp_path / "nothing")]) == 2
+
+
+# ------------------------------------------------------------------ cameras, gauges, strip chart
+CAMS = ("chase", "side", "top", "wheel")
+
+
+def vehicle_pixels(clip_renderer):
+    """Share of the view's pixels that belong to the vehicle (chassis or wheel bodies), from
+    MuJoCo's segmentation rendering with the clip camera's own pose."""
+    import mujoco
+    sim = clip_renderer.sim
+    m, d = sim.model, sim.data
+    r = mujoco.Renderer(m, clip_renderer.view_h, clip_renderer.w)
+    r.enable_segmentation_rendering()
+    r.update_scene(d, clip_renderer.camera.cam, clip_renderer.opt)
+    seg = r.render()
+    r.close()
+    geom = seg[..., 0]
+    ok = (seg[..., 1] == int(mujoco.mjtObj.mjOBJ_GEOM)) & (geom >= 0)
+    bodies = np.full(geom.shape, -1)
+    bodies[ok] = m.geom_bodyid[geom[ok]]
+    vehicle = {sim.chassis_body, *sim.wheel_body.tolist(),
+               *[m.body_parentid[b] for b in sim.wheel_body]}       # uprights too
+    return np.isin(bodies, list(vehicle)).mean()
+
+
+@pytest.mark.parametrize("camera", CAMS)
+def test_every_camera_decodes_and_has_the_vehicle_in_view(tmp_path, camera):
+    from hemob_mj.render import ClipRenderer
+    from hemob_mj.sim import Protocol, Simulation
+    from hemob_mj.terrain import Terrain, preset_scenario
+    from hemob_mj.vehicle import load_vehicle
+    clip = tmp_path / f"{camera}.mp4"
+    rc = main(["render", "--quiet", "--driveline", "optimized", "--terrain", "soil", "--duration", "1",
+               "--fps", "5", "--width", "160", "--height", "120", "--camera", camera, "--wheel", "RR",
+               "--out", str(clip)])
+    assert rc == 0
+    fr = frames(clip)
+    assert len(fr) == 6 and fr[0].shape == (120, 160, 3) and all(f.std() > 10 for f in fr)
+    v = load_vehicle()
+    sim = Simulation(v, Terrain(preset_scenario("soil", 0), track=v.geometry.track), "optimized",
+                     Protocol("speed", 8.0))
+    c = ClipRenderer(sim, 160, 120, 5, camera=camera, wheel="RR")
+    for _ in range(8):
+        sim.run_steps(200)
+        c.frame()
+        share = vehicle_pixels(c)
+        assert share > (0.3 if camera == "wheel" else 0.01), (camera, sim.data.time, share)
+    c.close()
+
+
+def test_cameras_give_different_images(tmp_path):
+    last = {}
+    for camera in CAMS:
+        clip = tmp_path / f"{camera}.mp4"
+        assert main(["render", "--quiet", "--driveline", "conventional", "--terrain", "meadow",
+                     "--duration", "0.6", "--fps", "5", "--width", "320", "--height", "240",
+                     "--camera", camera, "--out", str(clip)]) == 0
+        last[camera] = frames(clip)[-1][80:200].astype(int)      # the view below the HUD
+    for a, b in itertools.combinations(CAMS, 2):
+        assert np.abs(last[a] - last[b]).mean() > 8, (a, b)
+
+
+def test_plots_strip_changes_over_time_and_is_below_the_view(tmp_path):
+    clip = tmp_path / "p.mp4"
+    assert main(["render", "--quiet", "--driveline", "optimized", "--terrain", "soil", "--duration", "3",
+                 "--fps", "5", "--width", "320", "--height", "240", "--plots", "--out", str(clip)]) == 0
+    fr = frames(clip)
+    assert fr[0].shape == (240, 320, 3)
+    strip_h = int(240 * 0.3) // 2 * 2
+    strips = [f[-strip_h:].astype(int) for f in fr]
+    assert np.abs(strips[5] - strips[14]).mean() > 1.0          # the traces moved
+    assert strips[10].mean() < 80                               # a dark chart panel, not the 3D view
+
+
+def test_rendering_with_other_cameras_and_plots_never_changes_the_physics(tmp_path):
+    from hemob_mj.render import render_run
+    from hemob_mj.runner import run
+    from hemob_mj.sim import Protocol
+    from hemob_mj.terrain import Terrain, preset_scenario
+    from hemob_mj.vehicle import load_vehicle
+    v = load_vehicle()
+    T = Terrain(preset_scenario("meadow", seed=2))
+    run(v, T, "adaptive", Protocol(), 1.0, out_dir=tmp_path / "plain")
+    render_run(v, T, "adaptive", Protocol(), 1.0, tmp_path / "r.mp4", 96, 64, 10, camera="wheel",
+               wheel="FR", plots=True, out_dir=tmp_path / "rendered")
+    assert read_log(tmp_path / "plain" / "run.mcap") == read_log(tmp_path / "rendered" / "run.mcap")
+
+
+@pytest.mark.parametrize("args,field", [(["--camera", "drone"], "--camera"), (["--wheel", "XX"], "--wheel"),
+                                        (["--height", "121"], "--height")])
+def test_unknown_camera_wheel_or_odd_size_is_bad_input(tmp_path, capsys, args, field):
+    rc = main(["render", "--quiet", "--driveline", "optimized", "--terrain", "soil", *args,
+               "--out", str(tmp_path / "x.mp4")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and field in err and len(err.splitlines()) == 1
+    assert not (tmp_path / "x.mp4").exists()

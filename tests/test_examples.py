@@ -1,0 +1,42 @@
+"""Every example in examples/ runs (shortened) and gives sane, physical output."""
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+
+EX = Path(__file__).resolve().parents[1] / "examples"
+
+
+def load(name):
+    spec = importlib.util.spec_from_file_location(f"example_{name}", EX / f"{name}.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    return mod
+
+
+def test_api_tour(tmp_path, capsys):
+    res = load("api_tour").main(tmp_path, 2.0)
+    text = capsys.readouterr().out
+    assert res["rows"] == 200 and 2.0 < res["distance"] < 20.0 and 2.0 < res["mine"] < 20.0
+    assert "quasi-static at 4 kN" in text and (tmp_path / "adaptive-ice" / "summary.json").exists()
+
+
+def test_cem_policy_search_runs_and_evaluates_on_held_out_seeds(capsys):
+    out = load("cem_policy").main(["--iterations", "1", "--population", "2", "--duration", "1.5",
+                                   "--train-seeds", "0", "--test-seeds", "100"])
+    assert np.all(np.isfinite(out["theta"])) and out["steps_per_second"] > 0
+    ev = out["held_out"]
+    assert set(ev) == {"non-optimized", "adaptive", "cem-linear"}
+    for r in ev.values():
+        assert 0.5 < r["distance"] < 10.0 and np.isfinite(r["mean_eta_vmp"])
+
+
+def test_the_slip_equalizer_loads_as_a_plugin():
+    from hemob_mj.plugins import resolve
+    from hemob_mj.vehicle import load_vehicle
+    cs = resolve(f"{EX / 'slip_equalizer.py'}:SlipEqualizer")
+    assert cs.label == "slip-equalizer"
+    ctrl = cs.make(load_vehicle())
+    assert ctrl.uses_terrain is False
