@@ -278,7 +278,7 @@ def driveline_xml(v: Vehicle, topology: str) -> str:
 def scene_xml(v: Vehicle, topology: str, nrow: int = 2, ncol: int = 2,
               size=(150.0, 6.0, 0.001, 1.0), center_x: float = 150.0,
               z_offset: float = 0.0, start=(5.0, 0.0, 0.0), vis_nrow: int = 2,
-              vis_ncol: int = 2) -> str:
+              vis_ncol: int = 2, tex_nrow: int | None = None, tex_ncol: int | None = None) -> str:
     """Scene with terrain; the hfield elevations are set after compiling (zeros here).
 
     Two heightfields share one terrain: ``terrain`` (collision, group 3, the run's full
@@ -305,7 +305,7 @@ def scene_xml(v: Vehicle, topology: str, nrow: int = 2, ncol: int = 2,
   <asset>
     <texture type="skybox" builtin="gradient" rgb1="0.55 0.7 0.9" rgb2="0.95 0.97 1" width="256" height="256"/>
     <!-- the μ_px map as colour, filled in after compiling (hemob_mj.render); row 0 is +y -->
-    <texture name="terrain_mu" type="2d" builtin="flat" rgb1="0.45 0.38 0.28" width="{vis_ncol}" height="{vis_nrow}"/>
+    <texture name="terrain_mu" type="2d" builtin="flat" rgb1="0.45 0.38 0.28" width="{tex_ncol or vis_ncol}" height="{tex_nrow or vis_nrow}"/>
     <material name="terrain" texture="terrain_mu" texrepeat="1 1" reflectance="0"/>
     <hfield name="terrain" nrow="{nrow}" ncol="{ncol}" size="{_v(*size)}"/>
     <hfield name="terrain_vis" nrow="{vis_nrow}" ncol="{vis_ncol}" size="{_v(*size)}"/>

@@ -240,7 +240,9 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     interrupted = failed = None
     result = {}
     stop = _StopOnSignal()
-    sink = _RowSink(sim, log, driveline, h) if sim.compiled else None
+    # a writer thread only pays where there is an MCAP to write; without one (sweeps, the
+    # study's series) the rows are built inline, with no GIL traffic
+    sink = _RowSink(sim, log, driveline, h) if (sim.compiled and log is not None) else None
     # The writer thread must hand the GIL back as soon as the stepping thread returns from
     # the (GIL-free) kernel: Python's default 5 ms switch interval would stall the stepping.
     switch = sys.getswitchinterval()

@@ -43,7 +43,8 @@ def default_controller(driveline: str, vehicle: Vehicle, protocol: str = "speed"
     raise ValueError(f"driveline: no HE-PTU controller for {driveline!r}")
 
 
-VIS_RESOLUTION = 0.3   # m, cell size of the visual-only heightfield
+VIS_RESOLUTION = 0.5   # m, cell size of the visual-only heightfield (drawn geometry)
+TEX_RESOLUTION = 0.2   # m, texel size of its texture
 GATE_MARGIN = 0.10     # m, rims and chassis collide with the terrain only this close to it
 GATE_EVERY = 10        # physics steps between evaluations of that test
 MEAN_FROM = 5.0        # s, means (and the minima of WMI, VMI) are taken after the start ramp
@@ -191,21 +192,24 @@ class Simulation:
         elev, z0, zr = T.hfield()
         hx = (T.x[-1] - T.x[0]) / 2
         hy = (T.y[-1] - T.y[0]) / 2
-        # visual decimation: a step that divides both grids, so the spans stay exact
-        f = next(k for k in range(max(1, round(VIS_RESOLUTION / T.scenario.resolution)), 0, -1)
-                 if (T.nx - 1) % k == 0 and (T.ny - 1) % k == 0)
+        # visual decimation: steps that divide both grids, so the spans stay exact; the
+        # texture (μ_px, relief shading, grid) is finer than the drawn geometry
+        def step(res):
+            return next(k for k in range(max(1, round(res / T.scenario.resolution)), 0, -1)
+                        if (T.nx - 1) % k == 0 and (T.ny - 1) % k == 0)
+        f, ft = step(VIS_RESOLUTION), step(TEX_RESOLUTION)
         vis = elev[::f, ::f]
         self.model = m = compile_scene(
             v, self.topology, nrow=T.ny, ncol=T.nx, size=(hx, hy, zr, 1.0),
             center_x=(T.x[0] + T.x[-1]) / 2, z_offset=z0, vis_nrow=vis.shape[0],
-            vis_ncol=vis.shape[1])
+            vis_ncol=vis.shape[1], tex_nrow=len(T.y[::ft]), tex_ncol=len(T.x[::ft]))
         for name, data in (("terrain", elev), ("terrain_vis", vis)):
             i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_HFIELD, name)
             a = m.hfield_adr[i]
             m.hfield_data[a: a + data.size] = data.ravel()
         # the μ_px map as the visual terrain's texture (texture row 0 is the +y edge)
         from .foxglove import terrain_texture
-        tex = terrain_texture(T, f)
+        tex = terrain_texture(T, ft)
         t_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, "terrain_mu")
         m.tex_data[m.tex_adr[t_id]: m.tex_adr[t_id] + tex.size] = tex.ravel()
         self.data = mujoco.MjData(m)
