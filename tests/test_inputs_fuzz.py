@@ -54,7 +54,8 @@ def _tv(v) -> str:
     raise TypeError(v)
 
 
-def to_toml(doc: dict) -> str:
+def to_toml(doc: dict, path: tuple = ()) -> str:
+    """TOML text of nested dicts: scalars first, then sub-tables and arrays of tables."""
     lines, tables, arrays = [], [], []
     for k, v in doc.items():
         if isinstance(v, dict):
@@ -63,14 +64,13 @@ def to_toml(doc: dict) -> str:
             arrays.append((k, v))
         else:
             lines.append(f"{_tv(k)} = {_tv(v)}")
+    out = "\n".join(lines) + ("\n" if lines else "")
     for k, t in tables:
-        lines.append(f"[{_tv(k)}]")
-        lines += [f"{_tv(kk)} = {_tv(vv)}" for kk, vv in t.items()]
+        out += f"[{'.'.join(_tv(x) for x in (*path, k))}]\n" + to_toml(t, (*path, k))
     for k, arr in arrays:
         for t in arr:
-            lines.append(f"[[{_tv(k)}]]")
-            lines += [f"{_tv(kk)} = {_tv(vv)}" for kk, vv in t.items()]
-    return "\n".join(lines) + "\n"
+            out += f"[[{'.'.join(_tv(x) for x in (*path, k))}]]\n" + to_toml(t, (*path, k))
+    return out
 
 
 # ------------------------------------------------------------------ the spec, stated independently
@@ -453,3 +453,35 @@ def test_a_heavier_vehicle_runs_and_needs_more_energy(tmp_path):
     # to the kinetic energy and rolling resistance, both ∝ mass (drag is the same)
     ratio = res["heavy"]["energy_in"] / res["default"]["energy_in"]
     assert 1.25 < ratio < 1.45, ratio
+
+
+axis_values = st.one_of(st.lists(st.one_of(st.floats(-1, 1), weird_numbers), min_size=0, max_size=3),
+                        st.fixed_dictionaries({"start": plausible(-1, 1), "stop": plausible(-1, 1),
+                                               "num": st.one_of(st.integers(-2, 5), weird_values)}),
+                        weird_values)
+sweep_docs = st.fixed_dictionaries(
+    {"name": st.one_of(st.just("fz"), weird_values),
+     "drivelines": st.one_of(st.lists(st.sampled_from(["conventional", "adaptive", "nope"]), max_size=3),
+                             weird_values),
+     "axes": st.dictionaries(st.sampled_from(["grade", "speed", "segment.0.mu_px", "segment.9.k", "wind",
+                                              "resolution", "goal"]), axis_values, max_size=4)},
+    optional={"seeds": st.one_of(st.integers(-2, 4), st.lists(st.integers(-1, 3), max_size=3), weird_values),
+              "duration": plausible(0, 60), "goal": plausible(0, 100), "speed": plausible(0, 40),
+              "protocol": st.one_of(st.sampled_from(["speed", "power", "torque"]), weird_values),
+              "scenario": st.one_of(scenario_docs, st.sampled_from(["soil", "mud", "x.toml"])),
+              "extra": weird_values})
+
+
+@FUZZ
+@given(doc=sweep_docs)
+def test_sweep_specs_of_the_right_shape_never_crash(doc, capsys):
+    with tempfile.TemporaryDirectory() as d:
+        tmp = Path(d)
+        f = tmp / "sw.toml"
+        f.write_text(to_toml(doc), encoding="utf-8")
+        rc = main(["sweep", str(f), "--out", str(tmp / "out"), "--check", "--quiet"])
+        err = capsys.readouterr().err.strip()
+        assert rc in (0, 2), (doc, rc, err)
+        if rc == 2:
+            assert len(err.splitlines()) == 1 and "Traceback" not in err and "sw.toml" in err, err
+        assert not (tmp / "out" / "results.csv").exists()

@@ -155,7 +155,7 @@ def test_a_killed_sweep_resumes_and_ends_as_an_uninterrupted_one(tmp_path, refer
             if n >= 3:
                 break
         time.sleep(0.05)
-    assert p.poll() is None, "the sweep ended before it could be killed"
+    assert p.poll() is None, f"the sweep ended before it could be killed: {p.stderr.read()}"
     os.killpg(p.pid, signal.SIGKILL)                   # client and its worker processes
     p.wait(timeout=30)
     with sqlite3.connect(db) as c:
