@@ -62,6 +62,23 @@ def wheel_visuals(v: Vehicle, c: str) -> str:
     return "\n            ".join(out)
 
 
+def plain_spoke(v: Vehicle, c: str) -> str:
+    w = v.wheel
+    return (f'<geom name="{c}_spoke" class="visual" type="box" size="{_v(w.rim_radius * 0.95, w.tire_width / 2 + 0.01, 0.035)}" '
+            'rgba="0.85 0.55 0.1 1"/>')
+
+
+def plain_body(v: Vehicle, box_z: float) -> str:
+    ch = v.chassis
+    return "\n      ".join([
+        f'<geom name="body" class="visual" type="box" size="{_v(ch.size[0] / 2, ch.size[1] / 2 - 0.05, ch.size[2] / 2 * 0.7)}" '
+        f'pos="{_v(0, 0, box_z - 0.1)}" rgba="0.42 0.45 0.32 1"/>',
+        f'<geom name="cabin" class="visual" type="box" size="{_v(ch.size[0] * 0.22, ch.size[1] / 2 - 0.12, ch.size[2] * 0.3)}" '
+        f'pos="{_v(-0.25, 0, box_z + ch.size[2] * 0.45)}" rgba="0.35 0.38 0.27 1"/>',
+        f'<geom name="windshield" class="visual" type="box" size="{_v(0.02, ch.size[1] / 2 - 0.15, ch.size[2] * 0.22)}" '
+        f'pos="{_v(ch.size[0] * 0.22 - 0.23, 0, box_z + ch.size[2] * 0.47)}" rgba="0.3 0.4 0.5 1"/>'])
+
+
 def body_visuals(v: Vehicle, box_z: float) -> str:
     """A light tactical 4x4 drawn from the description's sizes: hull, hood, cab with glass,
     cargo bed, bumpers, lights and fenders (visual only, no mass)."""
@@ -111,7 +128,10 @@ def body_visuals(v: Vehicle, box_z: float) -> str:
     return "\n      ".join(out)
 
 
-def vehicle_xml(v: Vehicle) -> str:
+def vehicle_xml(v: Vehicle, decor: bool = False) -> str:
+    """The vehicle MJCF. ``decor``: the full visual dress (body shapes, tread blocks, spokes)
+    for the renderer's own model; the physics model carries a few plain visual geoms only,
+    since MuJoCo computes every geom's pose each step (112 decorative geoms cost ~1 µs)."""
     ch, w, su, st = v.chassis, v.wheel, v.suspension, v.steering
     zc = v.wheel_center_height - ch.cg_height        # wheel centre below the CG
     preload = (ch.mass / 4.0) * 9.81 / su.stiffness   # spring compression at static ride
@@ -133,7 +153,7 @@ def vehicle_xml(v: Vehicle) -> str:
             <inertial pos="0 0 0" mass="{_f(m_wh)}" diaginertia="{_v(i_tr, w.spin_inertia, i_tr)}"/>
             <geom name="{c}_tire" class="tire"/>
             <geom name="{c}_hub" class="visual" type="cylinder" size="{_v(w.rim_radius, w.tire_width / 2 + 0.005)}" quat="1 1 0 0" rgba="0.55 0.55 0.58 1"/>
-            {wheel_visuals(v, c)}
+            {wheel_visuals(v, c) if decor else plain_spoke(v, c)}
             <geom name="{c}_rim" class="rim"/>
           </body>
         </body>""")
@@ -189,7 +209,7 @@ def vehicle_xml(v: Vehicle) -> str:
       <inertial pos="0 0 0" mass="{_f(ch.mass)}" diaginertia="{_v(*ch.inertia)}"/>
       <site name="imu" size="0.05" group="4"/>
       <geom name="chassis_box" class="collision" type="box" size="{_v(ch.size[0] / 2, ch.size[1] / 2, ch.size[2] / 2)}" pos="{_v(0, 0, box_z)}"/>
-      {body_visuals(v, box_z)}{''.join(corners)}
+      {body_visuals(v, box_z) if decor else plain_body(v, box_z)}{''.join(corners)}
     </body>
   </worldbody>
 
@@ -324,15 +344,15 @@ def scene_xml(v: Vehicle, topology: str, nrow: int = 2, ncol: int = 2,
 """
 
 
-def assets(v: Vehicle) -> dict[str, bytes]:
-    out = {VEHICLE_FILE: vehicle_xml(v).encode()}
+def assets(v: Vehicle, decor: bool = False) -> dict[str, bytes]:
+    out = {VEHICLE_FILE: vehicle_xml(v, decor).encode()}
     for t in TOPOLOGIES:
         out[f"driveline_{t}.xml"] = driveline_xml(v, t).encode()
     return out
 
 
-def compile_scene(v: Vehicle, topology: str, **scene_kw) -> mujoco.MjModel:
-    return mujoco.MjModel.from_xml_string(scene_xml(v, topology, **scene_kw), assets(v))
+def compile_scene(v: Vehicle, topology: str, decor: bool = False, **scene_kw) -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_string(scene_xml(v, topology, **scene_kw), assets(v, decor))
 
 
 def check_model(v: Vehicle) -> None:

@@ -253,7 +253,12 @@ class ClipRenderer:
                  camera="chase", wheel="FL", plots=False):
         self.sim = sim
         self.w, self.h, self.fps = width, height, fps
-        m = sim.model
+        # the renderer's own model: the simulation's, dressed with the vehicle's full visual
+        # geometry (which the physics model leaves out); it takes the simulation's qpos each
+        # frame, so the simulation's model and data are only read
+        from .sim import scene_model
+        self.model = m = scene_model(sim.v, sim.terrain, sim.topology, decor=True)
+        self.data = mujoco.MjData(m)
         if width > m.vis.global_.offwidth or height > m.vis.global_.offheight:
             raise ValueError(f"--width/--height: at most {m.vis.global_.offwidth}x"
                              f"{m.vis.global_.offheight}")
@@ -295,8 +300,13 @@ class ClipRenderer:
         self.last_t = d.time
         self.next_t += 1.0 / self.fps
         cam = self.camera.update(pos, yaw, dt, sim)
+        rd = self.data
+        rd.qpos[:] = d.qpos
+        rd.time = d.time
+        mujoco.mj_kinematics(self.model, rd)
+        mujoco.mj_camlight(self.model, rd)
         r = self.renderer
-        r.update_scene(d, cam, self.opt)
+        r.update_scene(rd, cam, self.opt)
         ind = sim.indices()
         wmi = ind["wmi"]
         scn = r.scene

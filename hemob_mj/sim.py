@@ -119,6 +119,36 @@ class History:
         return k in self.rows
 
 
+def scene_model(v: Vehicle, T: Terrain, topology: str, decor: bool = False) -> mujoco.MjModel:
+    """The compiled scene of a vehicle on a terrain: the collision heightfield at the terrain's
+    resolution, the visual one decimated, its texture (μ_px, relief, grid). ``decor``: the
+    renderer's twin with the vehicle's full visual dress (same bodies, joints and state)."""
+    elev, z0, zr = T.hfield()
+    hx = (T.x[-1] - T.x[0]) / 2
+    hy = (T.y[-1] - T.y[0]) / 2
+    # visual decimation: steps that divide both grids, so the spans stay exact; the
+    # texture (μ_px, relief shading, grid) is finer than the drawn geometry
+    def step(res):
+        return next(k for k in range(max(1, round(res / T.scenario.resolution)), 0, -1)
+                    if (T.nx - 1) % k == 0 and (T.ny - 1) % k == 0)
+    f, ft = step(VIS_RESOLUTION), step(TEX_RESOLUTION)
+    vis = elev[::f, ::f]
+    m = compile_scene(
+        v, topology, decor=decor, nrow=T.ny, ncol=T.nx, size=(hx, hy, zr, 1.0),
+        center_x=(T.x[0] + T.x[-1]) / 2, z_offset=z0, vis_nrow=vis.shape[0],
+        vis_ncol=vis.shape[1], tex_nrow=len(T.y[::ft]), tex_ncol=len(T.x[::ft]))
+    for name, data in (("terrain", elev), ("terrain_vis", vis)):
+        i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_HFIELD, name)
+        a = m.hfield_adr[i]
+        m.hfield_data[a: a + data.size] = data.ravel()
+    # the μ_px map as the visual terrain's texture (texture row 0 is the +y edge)
+    from .foxglove import terrain_texture
+    tex = terrain_texture(T, ft)
+    t_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, "terrain_mu")
+    m.tex_data[m.tex_adr[t_id]: m.tex_adr[t_id] + tex.size] = tex.ravel()
+    return m
+
+
 class _Synced:
     """An attribute that the compiled path keeps in the kernel's arrays: read, it is brought
     up to date first (only then, so that stepping between control and log instants costs
@@ -189,29 +219,7 @@ class Simulation:
     # ------------------------------------------------------------------ model
     def _build(self):
         v, T = self.v, self.terrain
-        elev, z0, zr = T.hfield()
-        hx = (T.x[-1] - T.x[0]) / 2
-        hy = (T.y[-1] - T.y[0]) / 2
-        # visual decimation: steps that divide both grids, so the spans stay exact; the
-        # texture (μ_px, relief shading, grid) is finer than the drawn geometry
-        def step(res):
-            return next(k for k in range(max(1, round(res / T.scenario.resolution)), 0, -1)
-                        if (T.nx - 1) % k == 0 and (T.ny - 1) % k == 0)
-        f, ft = step(VIS_RESOLUTION), step(TEX_RESOLUTION)
-        vis = elev[::f, ::f]
-        self.model = m = compile_scene(
-            v, self.topology, nrow=T.ny, ncol=T.nx, size=(hx, hy, zr, 1.0),
-            center_x=(T.x[0] + T.x[-1]) / 2, z_offset=z0, vis_nrow=vis.shape[0],
-            vis_ncol=vis.shape[1], tex_nrow=len(T.y[::ft]), tex_ncol=len(T.x[::ft]))
-        for name, data in (("terrain", elev), ("terrain_vis", vis)):
-            i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_HFIELD, name)
-            a = m.hfield_adr[i]
-            m.hfield_data[a: a + data.size] = data.ravel()
-        # the μ_px map as the visual terrain's texture (texture row 0 is the +y edge)
-        from .foxglove import terrain_texture
-        tex = terrain_texture(T, ft)
-        t_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, "terrain_mu")
-        m.tex_data[m.tex_adr[t_id]: m.tex_adr[t_id] + tex.size] = tex.ravel()
+        self.model = m = scene_model(v, T, self.topology)
         self.data = mujoco.MjData(m)
         name = lambda t, n: mujoco.mj_name2id(m, t, n)
         J, B, S, A = (mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_BODY,

@@ -43,26 +43,9 @@
       <inertial pos="0 0 0" mass="2100" diaginertia="1078.5 2955.7 3570.2"/>
       <site name="imu" size="0.05" group="4"/>
       <geom name="chassis_box" class="collision" type="box" size="2.3 1 0.45" pos="0 0 1.11022e-16"/>
-      <geom name="body" class="visual" type="box" size="2.3 0.95 0.2025" pos="0 0 -0.1675" rgba="0.42 0.45 0.32 1"/>
-      <geom name="hood" class="visual" type="box" size="0.966 0.88 0.06" pos="1.242 0 0.075" quat="0.99955 0 0.0299955 0" rgba="0.40 0.43 0.30 1"/>
-      <geom name="cabin" class="visual" type="box" size="0.598 0.9 0.189" pos="-0.23 0 0.224" rgba="0.35 0.38 0.27 1"/>
-      <geom name="roof" class="visual" type="box" size="0.648 0.94 0.025" pos="-0.23 0 0.433" rgba="0.33 0.36 0.25 1"/>
-      <geom name="windshield" class="visual" type="box" size="0.015 0.84 0.12852" pos="0.373 0 0.25424" rgba="0.25 0.33 0.42 1"/>
-      <geom name="rear_window" class="visual" type="box" size="0.015 0.8 0.10584" pos="-0.833 0 0.2618" rgba="0.25 0.33 0.42 1"/>
-      <geom name="window_l" class="visual" type="box" size="0.50232 0.012 0.1134" pos="-0.23 0.91 0.2618" rgba="0.25 0.33 0.42 1"/>
-      <geom name="window_r" class="visual" type="box" size="0.50232 0.012 0.1134" pos="-0.23 -0.91 0.2618" rgba="0.25 0.33 0.42 1"/>
-      <geom name="bed_l" class="visual" type="box" size="0.736 0.03 0.13" pos="-1.518 0.92 0.165" rgba="0.38 0.41 0.29 1"/>
-      <geom name="bed_r" class="visual" type="box" size="0.736 0.03 0.13" pos="-1.518 -0.92 0.165" rgba="0.38 0.41 0.29 1"/>
-      <geom name="bed_gate" class="visual" type="box" size="0.03 0.92 0.13" pos="-2.254 0 0.165" rgba="0.38 0.41 0.29 1"/>
-      <geom name="bumper_f" class="visual" type="box" size="0.06 1 0.09" pos="2.34 0 -0.2175" rgba="0.12 0.12 0.12 1"/>
-      <geom name="bumper_r" class="visual" type="box" size="0.06 1 0.09" pos="-2.34 0 -0.2175" rgba="0.12 0.12 0.12 1"/>
-      <geom name="grille" class="visual" type="box" size="0.02 0.65 0.12" pos="2.305 0 -0.0875" rgba="0.08 0.08 0.08 1"/>
-      <geom name="light_l" class="visual" type="cylinder" size="0.08 0.02" pos="2.31 0.7 -0.0875" quat="0.707107 0 0.707107 0" rgba="1 0.95 0.7 1"/>
-      <geom name="light_r" class="visual" type="cylinder" size="0.08 0.02" pos="2.31 -0.7 -0.0875" quat="0.707107 0 0.707107 0" rgba="1 0.95 0.7 1"/>
-      <geom name="FL_fender" class="visual" type="box" size="0.57 0.21 0.03" pos="1.65 0.9 0.265644" rgba="0.3 0.32 0.23 1"/>
-      <geom name="FR_fender" class="visual" type="box" size="0.57 0.21 0.03" pos="1.65 -0.9 0.265644" rgba="0.3 0.32 0.23 1"/>
-      <geom name="RL_fender" class="visual" type="box" size="0.57 0.21 0.03" pos="-1.65 0.9 0.265644" rgba="0.3 0.32 0.23 1"/>
-      <geom name="RR_fender" class="visual" type="box" size="0.57 0.21 0.03" pos="-1.65 -0.9 0.265644" rgba="0.3 0.32 0.23 1"/>
+      <geom name="body" class="visual" type="box" size="2.3 0.95 0.315" pos="0 0 -0.1" rgba="0.42 0.45 0.32 1"/>
+      <geom name="cabin" class="visual" type="box" size="1.012 0.88 0.27" pos="-0.25 0 0.405" rgba="0.35 0.38 0.27 1"/>
+      <geom name="windshield" class="visual" type="box" size="0.02 0.85 0.198" pos="0.782 0 0.423" rgba="0.3 0.4 0.5 1"/>
         <body name="FL_upright" pos="1.65 0.9 -0.394356">
           <joint name="FL_susp" class="suspension"/>
           <joint name="FL_steer" class="steer"/>
@@ -74,34 +57,7 @@
             <inertial pos="0 0 0" mass="45" diaginertia="2.86912 4 2.86912"/>
             <geom name="FL_tire" class="tire"/>
             <geom name="FL_hub" class="visual" type="cylinder" size="0.3 0.165" quat="1 1 0 0" rgba="0.55 0.55 0.58 1"/>
-            <geom name="FL_tread0" class="tread" pos="0 0 0.458" quat="1 0 0 0"/>
-            <geom name="FL_tread1" class="tread" pos="0.156645 0 0.430379" quat="0.984808 0 0.173648 0"/>
-            <geom name="FL_tread2" class="tread" pos="0.294397 0 0.350848" quat="0.939693 0 0.34202 0"/>
-            <geom name="FL_tread3" class="tread" pos="0.39664 0 0.229" quat="0.866025 0 0.5 0"/>
-            <geom name="FL_tread4" class="tread" pos="0.451042 0 0.0795309" quat="0.766044 0 0.642788 0"/>
-            <geom name="FL_tread5" class="tread" pos="0.451042 0 -0.0795309" quat="0.642788 0 0.766044 0"/>
-            <geom name="FL_tread6" class="tread" pos="0.39664 0 -0.229" quat="0.5 0 0.866025 0"/>
-            <geom name="FL_tread7" class="tread" pos="0.294397 0 -0.350848" quat="0.34202 0 0.939693 0"/>
-            <geom name="FL_tread8" class="tread" pos="0.156645 0 -0.430379" quat="0.173648 0 0.984808 0"/>
-            <geom name="FL_tread9" class="tread" pos="5.60888e-17 0 -0.458" quat="6.12323e-17 0 1 0"/>
-            <geom name="FL_tread10" class="tread" pos="-0.156645 0 -0.430379" quat="-0.173648 0 0.984808 0"/>
-            <geom name="FL_tread11" class="tread" pos="-0.294397 0 -0.350848" quat="-0.34202 0 0.939693 0"/>
-            <geom name="FL_tread12" class="tread" pos="-0.39664 0 -0.229" quat="-0.5 0 0.866025 0"/>
-            <geom name="FL_tread13" class="tread" pos="-0.451042 0 -0.0795309" quat="-0.642788 0 0.766044 0"/>
-            <geom name="FL_tread14" class="tread" pos="-0.451042 0 0.0795309" quat="-0.766044 0 0.642788 0"/>
-            <geom name="FL_tread15" class="tread" pos="-0.39664 0 0.229" quat="-0.866025 0 0.5 0"/>
-            <geom name="FL_tread16" class="tread" pos="-0.294397 0 0.350848" quat="-0.939693 0 0.34202 0"/>
-            <geom name="FL_tread17" class="tread" pos="-0.156645 0 0.430379" quat="-0.984808 0 0.173648 0"/>
-            <geom name="FL_spoke0i" class="spoke" pos="0 -0.168 0.15" quat="1 0 0 0"/>
-            <geom name="FL_spoke1i" class="spoke" pos="0.142658 -0.168 0.0463525" quat="0.809017 0 0.587785 0"/>
-            <geom name="FL_spoke2i" class="spoke" pos="0.0881678 -0.168 -0.121353" quat="0.309017 0 0.951057 0"/>
-            <geom name="FL_spoke3i" class="spoke" pos="-0.0881678 -0.168 -0.121353" quat="-0.309017 0 0.951057 0"/>
-            <geom name="FL_spoke4i" class="spoke" pos="-0.142658 -0.168 0.0463525" quat="-0.809017 0 0.587785 0"/>
-            <geom name="FL_spoke0o" class="spoke" pos="0 0.168 0.15" quat="1 0 0 0"/>
-            <geom name="FL_spoke1o" class="spoke" pos="0.142658 0.168 0.0463525" quat="0.809017 0 0.587785 0"/>
-            <geom name="FL_spoke2o" class="spoke" pos="0.0881678 0.168 -0.121353" quat="0.309017 0 0.951057 0"/>
-            <geom name="FL_spoke3o" class="spoke" pos="-0.0881678 0.168 -0.121353" quat="-0.309017 0 0.951057 0"/>
-            <geom name="FL_spoke4o" class="spoke" pos="-0.142658 0.168 0.0463525" quat="-0.809017 0 0.587785 0"/>
+            <geom name="FL_spoke" class="visual" type="box" size="0.285 0.17 0.035" rgba="0.85 0.55 0.1 1"/>
             <geom name="FL_rim" class="rim"/>
           </body>
         </body>
@@ -116,34 +72,7 @@
             <inertial pos="0 0 0" mass="45" diaginertia="2.86912 4 2.86912"/>
             <geom name="FR_tire" class="tire"/>
             <geom name="FR_hub" class="visual" type="cylinder" size="0.3 0.165" quat="1 1 0 0" rgba="0.55 0.55 0.58 1"/>
-            <geom name="FR_tread0" class="tread" pos="0 0 0.458" quat="1 0 0 0"/>
-            <geom name="FR_tread1" class="tread" pos="0.156645 0 0.430379" quat="0.984808 0 0.173648 0"/>
-            <geom name="FR_tread2" class="tread" pos="0.294397 0 0.350848" quat="0.939693 0 0.34202 0"/>
-            <geom name="FR_tread3" class="tread" pos="0.39664 0 0.229" quat="0.866025 0 0.5 0"/>
-            <geom name="FR_tread4" class="tread" pos="0.451042 0 0.0795309" quat="0.766044 0 0.642788 0"/>
-            <geom name="FR_tread5" class="tread" pos="0.451042 0 -0.0795309" quat="0.642788 0 0.766044 0"/>
-            <geom name="FR_tread6" class="tread" pos="0.39664 0 -0.229" quat="0.5 0 0.866025 0"/>
-            <geom name="FR_tread7" class="tread" pos="0.294397 0 -0.350848" quat="0.34202 0 0.939693 0"/>
-            <geom name="FR_tread8" class="tread" pos="0.156645 0 -0.430379" quat="0.173648 0 0.984808 0"/>
-            <geom name="FR_tread9" class="tread" pos="5.60888e-17 0 -0.458" quat="6.12323e-17 0 1 0"/>
-            <geom name="FR_tread10" class="tread" pos="-0.156645 0 -0.430379" quat="-0.173648 0 0.984808 0"/>
-            <geom name="FR_tread11" class="tread" pos="-0.294397 0 -0.350848" quat="-0.34202 0 0.939693 0"/>
-            <geom name="FR_tread12" class="tread" pos="-0.39664 0 -0.229" quat="-0.5 0 0.866025 0"/>
-            <geom name="FR_tread13" class="tread" pos="-0.451042 0 -0.0795309" quat="-0.642788 0 0.766044 0"/>
-            <geom name="FR_tread14" class="tread" pos="-0.451042 0 0.0795309" quat="-0.766044 0 0.642788 0"/>
-            <geom name="FR_tread15" class="tread" pos="-0.39664 0 0.229" quat="-0.866025 0 0.5 0"/>
-            <geom name="FR_tread16" class="tread" pos="-0.294397 0 0.350848" quat="-0.939693 0 0.34202 0"/>
-            <geom name="FR_tread17" class="tread" pos="-0.156645 0 0.430379" quat="-0.984808 0 0.173648 0"/>
-            <geom name="FR_spoke0i" class="spoke" pos="0 -0.168 0.15" quat="1 0 0 0"/>
-            <geom name="FR_spoke1i" class="spoke" pos="0.142658 -0.168 0.0463525" quat="0.809017 0 0.587785 0"/>
-            <geom name="FR_spoke2i" class="spoke" pos="0.0881678 -0.168 -0.121353" quat="0.309017 0 0.951057 0"/>
-            <geom name="FR_spoke3i" class="spoke" pos="-0.0881678 -0.168 -0.121353" quat="-0.309017 0 0.951057 0"/>
-            <geom name="FR_spoke4i" class="spoke" pos="-0.142658 -0.168 0.0463525" quat="-0.809017 0 0.587785 0"/>
-            <geom name="FR_spoke0o" class="spoke" pos="0 0.168 0.15" quat="1 0 0 0"/>
-            <geom name="FR_spoke1o" class="spoke" pos="0.142658 0.168 0.0463525" quat="0.809017 0 0.587785 0"/>
-            <geom name="FR_spoke2o" class="spoke" pos="0.0881678 0.168 -0.121353" quat="0.309017 0 0.951057 0"/>
-            <geom name="FR_spoke3o" class="spoke" pos="-0.0881678 0.168 -0.121353" quat="-0.309017 0 0.951057 0"/>
-            <geom name="FR_spoke4o" class="spoke" pos="-0.142658 0.168 0.0463525" quat="-0.809017 0 0.587785 0"/>
+            <geom name="FR_spoke" class="visual" type="box" size="0.285 0.17 0.035" rgba="0.85 0.55 0.1 1"/>
             <geom name="FR_rim" class="rim"/>
           </body>
         </body>
@@ -157,34 +86,7 @@
             <inertial pos="0 0 0" mass="45" diaginertia="2.86912 4 2.86912"/>
             <geom name="RL_tire" class="tire"/>
             <geom name="RL_hub" class="visual" type="cylinder" size="0.3 0.165" quat="1 1 0 0" rgba="0.55 0.55 0.58 1"/>
-            <geom name="RL_tread0" class="tread" pos="0 0 0.458" quat="1 0 0 0"/>
-            <geom name="RL_tread1" class="tread" pos="0.156645 0 0.430379" quat="0.984808 0 0.173648 0"/>
-            <geom name="RL_tread2" class="tread" pos="0.294397 0 0.350848" quat="0.939693 0 0.34202 0"/>
-            <geom name="RL_tread3" class="tread" pos="0.39664 0 0.229" quat="0.866025 0 0.5 0"/>
-            <geom name="RL_tread4" class="tread" pos="0.451042 0 0.0795309" quat="0.766044 0 0.642788 0"/>
-            <geom name="RL_tread5" class="tread" pos="0.451042 0 -0.0795309" quat="0.642788 0 0.766044 0"/>
-            <geom name="RL_tread6" class="tread" pos="0.39664 0 -0.229" quat="0.5 0 0.866025 0"/>
-            <geom name="RL_tread7" class="tread" pos="0.294397 0 -0.350848" quat="0.34202 0 0.939693 0"/>
-            <geom name="RL_tread8" class="tread" pos="0.156645 0 -0.430379" quat="0.173648 0 0.984808 0"/>
-            <geom name="RL_tread9" class="tread" pos="5.60888e-17 0 -0.458" quat="6.12323e-17 0 1 0"/>
-            <geom name="RL_tread10" class="tread" pos="-0.156645 0 -0.430379" quat="-0.173648 0 0.984808 0"/>
-            <geom name="RL_tread11" class="tread" pos="-0.294397 0 -0.350848" quat="-0.34202 0 0.939693 0"/>
-            <geom name="RL_tread12" class="tread" pos="-0.39664 0 -0.229" quat="-0.5 0 0.866025 0"/>
-            <geom name="RL_tread13" class="tread" pos="-0.451042 0 -0.0795309" quat="-0.642788 0 0.766044 0"/>
-            <geom name="RL_tread14" class="tread" pos="-0.451042 0 0.0795309" quat="-0.766044 0 0.642788 0"/>
-            <geom name="RL_tread15" class="tread" pos="-0.39664 0 0.229" quat="-0.866025 0 0.5 0"/>
-            <geom name="RL_tread16" class="tread" pos="-0.294397 0 0.350848" quat="-0.939693 0 0.34202 0"/>
-            <geom name="RL_tread17" class="tread" pos="-0.156645 0 0.430379" quat="-0.984808 0 0.173648 0"/>
-            <geom name="RL_spoke0i" class="spoke" pos="0 -0.168 0.15" quat="1 0 0 0"/>
-            <geom name="RL_spoke1i" class="spoke" pos="0.142658 -0.168 0.0463525" quat="0.809017 0 0.587785 0"/>
-            <geom name="RL_spoke2i" class="spoke" pos="0.0881678 -0.168 -0.121353" quat="0.309017 0 0.951057 0"/>
-            <geom name="RL_spoke3i" class="spoke" pos="-0.0881678 -0.168 -0.121353" quat="-0.309017 0 0.951057 0"/>
-            <geom name="RL_spoke4i" class="spoke" pos="-0.142658 -0.168 0.0463525" quat="-0.809017 0 0.587785 0"/>
-            <geom name="RL_spoke0o" class="spoke" pos="0 0.168 0.15" quat="1 0 0 0"/>
-            <geom name="RL_spoke1o" class="spoke" pos="0.142658 0.168 0.0463525" quat="0.809017 0 0.587785 0"/>
-            <geom name="RL_spoke2o" class="spoke" pos="0.0881678 0.168 -0.121353" quat="0.309017 0 0.951057 0"/>
-            <geom name="RL_spoke3o" class="spoke" pos="-0.0881678 0.168 -0.121353" quat="-0.309017 0 0.951057 0"/>
-            <geom name="RL_spoke4o" class="spoke" pos="-0.142658 0.168 0.0463525" quat="-0.809017 0 0.587785 0"/>
+            <geom name="RL_spoke" class="visual" type="box" size="0.285 0.17 0.035" rgba="0.85 0.55 0.1 1"/>
             <geom name="RL_rim" class="rim"/>
           </body>
         </body>
@@ -198,34 +100,7 @@
             <inertial pos="0 0 0" mass="45" diaginertia="2.86912 4 2.86912"/>
             <geom name="RR_tire" class="tire"/>
             <geom name="RR_hub" class="visual" type="cylinder" size="0.3 0.165" quat="1 1 0 0" rgba="0.55 0.55 0.58 1"/>
-            <geom name="RR_tread0" class="tread" pos="0 0 0.458" quat="1 0 0 0"/>
-            <geom name="RR_tread1" class="tread" pos="0.156645 0 0.430379" quat="0.984808 0 0.173648 0"/>
-            <geom name="RR_tread2" class="tread" pos="0.294397 0 0.350848" quat="0.939693 0 0.34202 0"/>
-            <geom name="RR_tread3" class="tread" pos="0.39664 0 0.229" quat="0.866025 0 0.5 0"/>
-            <geom name="RR_tread4" class="tread" pos="0.451042 0 0.0795309" quat="0.766044 0 0.642788 0"/>
-            <geom name="RR_tread5" class="tread" pos="0.451042 0 -0.0795309" quat="0.642788 0 0.766044 0"/>
-            <geom name="RR_tread6" class="tread" pos="0.39664 0 -0.229" quat="0.5 0 0.866025 0"/>
-            <geom name="RR_tread7" class="tread" pos="0.294397 0 -0.350848" quat="0.34202 0 0.939693 0"/>
-            <geom name="RR_tread8" class="tread" pos="0.156645 0 -0.430379" quat="0.173648 0 0.984808 0"/>
-            <geom name="RR_tread9" class="tread" pos="5.60888e-17 0 -0.458" quat="6.12323e-17 0 1 0"/>
-            <geom name="RR_tread10" class="tread" pos="-0.156645 0 -0.430379" quat="-0.173648 0 0.984808 0"/>
-            <geom name="RR_tread11" class="tread" pos="-0.294397 0 -0.350848" quat="-0.34202 0 0.939693 0"/>
-            <geom name="RR_tread12" class="tread" pos="-0.39664 0 -0.229" quat="-0.5 0 0.866025 0"/>
-            <geom name="RR_tread13" class="tread" pos="-0.451042 0 -0.0795309" quat="-0.642788 0 0.766044 0"/>
-            <geom name="RR_tread14" class="tread" pos="-0.451042 0 0.0795309" quat="-0.766044 0 0.642788 0"/>
-            <geom name="RR_tread15" class="tread" pos="-0.39664 0 0.229" quat="-0.866025 0 0.5 0"/>
-            <geom name="RR_tread16" class="tread" pos="-0.294397 0 0.350848" quat="-0.939693 0 0.34202 0"/>
-            <geom name="RR_tread17" class="tread" pos="-0.156645 0 0.430379" quat="-0.984808 0 0.173648 0"/>
-            <geom name="RR_spoke0i" class="spoke" pos="0 -0.168 0.15" quat="1 0 0 0"/>
-            <geom name="RR_spoke1i" class="spoke" pos="0.142658 -0.168 0.0463525" quat="0.809017 0 0.587785 0"/>
-            <geom name="RR_spoke2i" class="spoke" pos="0.0881678 -0.168 -0.121353" quat="0.309017 0 0.951057 0"/>
-            <geom name="RR_spoke3i" class="spoke" pos="-0.0881678 -0.168 -0.121353" quat="-0.309017 0 0.951057 0"/>
-            <geom name="RR_spoke4i" class="spoke" pos="-0.142658 -0.168 0.0463525" quat="-0.809017 0 0.587785 0"/>
-            <geom name="RR_spoke0o" class="spoke" pos="0 0.168 0.15" quat="1 0 0 0"/>
-            <geom name="RR_spoke1o" class="spoke" pos="0.142658 0.168 0.0463525" quat="0.809017 0 0.587785 0"/>
-            <geom name="RR_spoke2o" class="spoke" pos="0.0881678 0.168 -0.121353" quat="0.309017 0 0.951057 0"/>
-            <geom name="RR_spoke3o" class="spoke" pos="-0.0881678 0.168 -0.121353" quat="-0.309017 0 0.951057 0"/>
-            <geom name="RR_spoke4o" class="spoke" pos="-0.142658 0.168 0.0463525" quat="-0.809017 0 0.587785 0"/>
+            <geom name="RR_spoke" class="visual" type="box" size="0.285 0.17 0.035" rgba="0.85 0.55 0.1 1"/>
             <geom name="RR_rim" class="rim"/>
           </body>
         </body>

@@ -25,7 +25,7 @@ import mujoco
 
 from hemob_mj.model import compile_scene
 from hemob_mj.runner import run
-from hemob_mj.sim import Protocol, Simulation
+from hemob_mj.sim import Protocol, Simulation, scene_model
 from hemob_mj.terrain import Terrain, preset_scenario
 from hemob_mj.vehicle import load_vehicle
 
@@ -68,13 +68,21 @@ def main():
             sim = Simulation(v, T, dl, Protocol("speed", 8.0))
             add(f"kernel/{dl}", per_step(lambda: sim.run_steps(n), n))
             if dl in ("conventional", "non-optimized"):
-                m, d = sim.model, mujoco.MjData(sim.model)
-                mujoco.mj_copyData(d, m, sim.data)
-                nb = min(n, 5000)
-                add(f"bare/{dl}", per_step(lambda: mujoco.mj_step(m, d, nstep=nb), nb))
-                m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
-                add(f"bare-nocontact/{dl}", per_step(lambda: mujoco.mj_step(m, d, nstep=nb), nb))
-                m.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+                # a freshly compiled twin (every collision as compiled) in the driving state,
+                # the tire forces frozen: 100 plain mj_steps from that state, 20 times (over a
+                # longer stretch the frozen forces lift the vehicle and real contacts appear)
+                for flag, key in ((0, f"bare/{dl}"), (int(mujoco.mjtDisableBit.mjDSBL_CONTACT),
+                                                      f"bare-nocontact/{dl}")):
+                    m = scene_model(v, T, sim.topology)
+                    m.opt.disableflags |= flag
+                    d = mujoco.MjData(m)
+
+                    def bare():
+                        for _ in range(20):
+                            d.qpos[:], d.qvel[:], d.ctrl[:] = sim.data.qpos, sim.data.qvel, sim.data.ctrl
+                            d.xfrc_applied[:], d.time = sim.data.xfrc_applied, sim.data.time
+                            mujoco.mj_step(m, d, nstep=100)
+                    add(key, per_step(bare, 2000))
             with tempfile.TemporaryDirectory() as tmp:
                 add(f"loop/{dl}", per_step(lambda: run(v, T, dl, Protocol("speed", 8.0), a.seconds,
                                                        out_dir=Path(tmp)), n))

@@ -123,7 +123,7 @@ def vehicle_pixels(clip_renderer):
     MuJoCo's segmentation rendering with the clip camera's own pose."""
     import mujoco
     sim = clip_renderer.sim
-    m, d = sim.model, sim.data
+    m, d = clip_renderer.model, clip_renderer.data          # the renderer's dressed twin
     r = mujoco.Renderer(m, clip_renderer.view_h, clip_renderer.w)
     r.enable_segmentation_rendering()
     r.update_scene(d, clip_renderer.camera.cam, clip_renderer.opt)
