@@ -186,12 +186,18 @@ class Overlay:
         from PIL import Image, ImageDraw
         im = Image.fromarray(img)
         dr = ImageDraw.Draw(im, "RGBA")
-        if wmi is not None:
-            self._gauges(dr, wmi, u, u_range)
         pad = self.size // 2
         lh = int(self.size * 1.25)
         box_h = lh * (len(lines) + 1) + pad
         box_w = max(dr.textlength(t, font=self.font) for t in [title, *lines]) + 2 * pad
+        top = 0
+        if wmi is not None:
+            # top right beside the caption; in a frame too narrow for both (side-by-side
+            # panes), bottom right, under the vehicle the camera keeps near the middle
+            gauge_w = int(self.size * (2 * 4.2 + 3.6))
+            gauge_h = int(self.size * 6.6)
+            top = 0 if box_w + gauge_w <= self.w else self.h - gauge_h
+            self._gauges(dr, wmi, u, u_range, top)
         dr.rectangle([0, 0, int(min(box_w, self.w)), box_h], fill=(0, 0, 0, 150))
         dr.text((pad, pad // 2), title, font=self.font, fill=(255, 255, 255, 255))
         for i, ln in enumerate(lines):
@@ -204,8 +210,10 @@ class Overlay:
         dr.text((x0, y0 - lh), "terrain μ_px", font=self.font, fill=(255, 255, 255, 255))
         dr.text((x0, y0 + bh + 2), "0.05", font=self.font, fill=(255, 255, 255, 255))
         dr.text((x0 + bw - 3 * self.size, y0 + bh + 2), "1.2", font=self.font, fill=(255, 255, 255, 255))
-        dr.text((self.w - int(self.size * 14), self.h - lh - pad), "tires: WMI 0 red → 1 green",
-                font=self.font, fill=(255, 255, 255, 255))
+        legend = "tires: WMI 0 red → 1 green"
+        if top == 0 and bw + 2 * pad + dr.textlength(legend, font=self.font) + pad <= self.w:
+            dr.text((self.w - int(dr.textlength(legend, font=self.font)) - pad, self.h - lh - pad), legend,
+                    font=self.font, fill=(255, 255, 255, 255))
         return np.array(im)
 
 
@@ -214,14 +222,14 @@ def _gauge_colour(w):
     return (int(255 * r), int(255 * g), int(255 * b), 255)
 
 
-def _gauges_impl(self, dr, wmi, u, u_range):
+def _gauges_impl(self, dr, wmi, u, u_range, top=0):
     """Per-wheel WMI bars (a 2 × 2 block laid out like the wheels) and the u_HE-PTU gauge,
-    top right."""
+    at the right edge, ``top`` pixels down."""
     s = self.size
     bw, bh = int(s * 4.2), int(s * 0.9)
-    x0 = self.w - 2 * bw - int(2.6 * s) - s
-    y0 = s // 2
-    dr.rectangle([x0 - s // 2, 0, self.w, y0 + 4 * bh + int(2.4 * s)], fill=(0, 0, 0, 150))
+    x0 = max(s // 2, self.w - 2 * bw - int(2.6 * s) - s)
+    y0 = top + s // 2
+    dr.rectangle([x0 - s // 2, top, self.w, y0 + 4 * bh + int(2.4 * s)], fill=(0, 0, 0, 150))
     dr.text((x0, y0), "WMI", font=self.font, fill=(255, 255, 255, 255))
     for i, name in enumerate(CORNERS):
         col, row = i % 2, i // 2

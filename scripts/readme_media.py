@@ -42,6 +42,23 @@ def main():
     frames[0].save(out / "clip_chase.gif", save_all=True, append_images=frames[1:], duration=100, loop=0,
                    optimize=True)
     c.close()
+    # the study's three drivelines side by side, one shared chase camera
+    import tempfile
+
+    import imageio_ffmpeg
+    import numpy as np
+
+    from hemob_mj.render import render_side_by_side
+    from hemob_mj.study import STUDY_DRIVELINES
+    with tempfile.TemporaryDirectory() as tmp:
+        clip = Path(tmp) / "s.mp4"
+        render_side_by_side(v, T, list(STUDY_DRIVELINES), Protocol("speed", 8.0), 12.0, clip, 720, 240, 5)
+        g = imageio_ffmpeg.read_frames(str(clip))
+        w, h = next(g)["size"]
+        frames = [Image.fromarray(np.frombuffer(f, np.uint8).reshape(h, w, 3)).convert(
+            "P", palette=Image.ADAPTIVE, colors=64) for i, f in enumerate(g) if i >= 20]
+    frames[0].save(out / "side_by_side_soil.gif", save_all=True, append_images=frames[1:], duration=200,
+                   loop=0, optimize=True)
 
 
 if __name__ == "__main__":
