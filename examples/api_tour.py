@@ -10,8 +10,8 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
-
 from hemob_mj.controllers.base import Command
+
 from hemob_mj.log import read_log
 from hemob_mj.quasistatic import Gearing, WheelTerrain, max_total_force, solve
 from hemob_mj.runner import run

@@ -20,9 +20,9 @@ import time
 
 import gymnasium as gym
 import numpy as np
+from hemob_mj.controllers.base import Command
 
 import hemob_mj  # noqa: F401 — registers hemob/HEPTU-v0
-from hemob_mj.controllers.base import Command
 from hemob_mj.env import OBS_FIELDS, observation
 
 I_SLIP = OBS_FIELDS.index("slip_FL")

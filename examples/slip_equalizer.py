@@ -19,7 +19,6 @@ Run it against the study's drivelines:
 from __future__ import annotations
 
 import numpy as np
-
 from hemob_mj.controllers.base import Command, Measurement
 
 

@@ -92,8 +92,8 @@ def check_fit(vehicle, sc) -> None:
 
 
 def _terrain(args, duration, speed_est):
-    from .terrain import PRESET_NAMES, Terrain, load_scenario, preset_scenario
     from .model import check_model
+    from .terrain import PRESET_NAMES, Terrain, load_scenario, preset_scenario
     from .vehicle import load_vehicle
     vehicle = load_vehicle(args.vehicle)
     check_model(vehicle)
@@ -202,8 +202,8 @@ def cmd_compare(args) -> int:
             raise BadInput(f"--terrains: {t!r} is not one of {', '.join(PRESET_NAMES)}")
     if not terrains:
         raise BadInput("--terrains: give at least one of soil, meadow, asphalt")
-    from .plugins import PluginError, resolve
     from .model import check_model
+    from .plugins import PluginError, resolve
     from .vehicle import load_vehicle
     vehicle = load_vehicle(args.vehicle)
     check_model(vehicle)
@@ -355,8 +355,8 @@ def cmd_map(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from .plot import plot_run
     from .log import LogError
+    from .plot import plot_run
     run_dir = Path(args.run_dir)
     if not (run_dir / "run.mcap").is_file():
         raise BadInput(f"RUN_DIR: no run.mcap in {run_dir}")

@@ -20,7 +20,7 @@ import math
 import os
 
 import numba
-import numba.experimental.function_type  # noqa: F401 — registers typeof for function pointers
+import numba.experimental.function_type
 import numpy as np
 from numba import types
 from numba.core import cgutils

@@ -166,7 +166,7 @@ def _read_stream(path: Path, want) -> dict[str, list[dict]]:
                     topic = channels.get(rec.channel_id)
                     if topic is not None and (want is None or topic in want):
                         rows.append((rec.log_time, len(rows), topic, rec.data))
-        except Exception:  # noqa: BLE001 — the unfinished tail: keep what came before it
+        except Exception:  # noqa: BLE001, S110 — the unfinished tail: keep what came before it
             pass
     out: dict[str, list[dict]] = {}
     for _, _, topic, data in sorted(rows):

@@ -82,7 +82,7 @@ def plain_body(v: Vehicle, box_z: float) -> str:
 def body_visuals(v: Vehicle, box_z: float) -> str:
     """A light tactical 4x4 drawn from the description's sizes: hull, hood, cab with glass,
     cargo bed, bumpers, lights and fenders (visual only, no mass)."""
-    ch, g, w = v.chassis, v.geometry, v.wheel
+    ch, w = v.chassis, v.wheel
     L, W, H = ch.size
     zb = box_z - H / 2                         # underside of the collision box
     hull_h = 0.45 * H

@@ -54,7 +54,7 @@ def _load_module(spec: str, target: str):
         sys.modules[key] = mod
         try:
             ispec.loader.exec_module(mod)
-        except BaseException as e:  # noqa: BLE001 — a user's file may raise anything, even SystemExit
+        except BaseException as e:
             sys.modules.pop(key, None)
             if isinstance(e, KeyboardInterrupt):
                 raise
@@ -63,7 +63,7 @@ def _load_module(spec: str, target: str):
         return mod
     try:
         return importlib.import_module(target)
-    except BaseException as e:  # noqa: BLE001
+    except BaseException as e:
         if isinstance(e, KeyboardInterrupt):
             raise
         raise PluginError(f"--controller {spec}: cannot import module {target!r}: "

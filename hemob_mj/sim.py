@@ -410,7 +410,7 @@ class Simulation:
             try:
                 c: Command = self.controller.update(meas, tq)
                 u = None if c is None or c.u_hept is None else float(c.u_hept)
-            except Exception as e:  # noqa: BLE001 — any fault of the controller is reported as its own
+            except Exception as e:
                 raise ControllerFailed(self.driveline, t, e) from e
             if u is not None:
                 if not math.isfinite(u):

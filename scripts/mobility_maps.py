@@ -34,9 +34,8 @@ GRADES = "{ start = 0.0, stop = 0.30, num = 7 }"
 MUS = "{ start = 0.1, stop = 0.6, num = 6 }"
 DRIVELINES = ["conventional", "non-optimized", "optimized", "adaptive"]
 
-SPECS = {
-    "band": '''
-name = "band: grade x mu_px of a full-width low-friction band on a rough course"
+SPEC = '''
+name = "{title}"
 drivelines = {drivelines}
 seeds = {seeds}
 duration = 30.0
@@ -48,35 +47,18 @@ length = 70.0
 roughness = true
 variation = false
 [[scenario.segment]]
-track = "both"
-x0 = 10.0
-x1 = 30.0
+track = "{track}"
+x0 = {x0}
+x1 = {x1}
 mu_px = 0.3
 [axes]
 grade = {grades}
 "segment.0.mu_px" = {mus}
-''',
-    "split": '''
-name = "split: grade x mu_px of a low-friction left track"
-drivelines = {drivelines}
-seeds = {seeds}
-duration = 30.0
-goal = 30.0
-speed = 4.0
-[scenario]
-base = "meadow"
-length = 70.0
-roughness = true
-variation = false
-[[scenario.segment]]
-track = "left"
-x0 = 0.0
-x1 = 70.0
-mu_px = 0.3
-[axes]
-grade = {grades}
-"segment.0.mu_px" = {mus}
-''',
+'''
+# (title, track, x0, x1) of each map's low-friction segment
+MAPS = {
+    "band": ("band: grade x mu_px of a full-width low-friction band on a rough course", "both", 10.0, 30.0),
+    "split": ("split: grade x mu_px of a low-friction left track", "left", 0.0, 70.0),
 }
 
 
@@ -128,17 +110,18 @@ def main():
     ap.add_argument("--workers", type=int, default=None)
     ap.add_argument("--out", default="runs/maps")
     ap.add_argument("--docs", default=None, help="copy the maps here (docs/)")
-    ap.add_argument("--only", default=None, choices=list(SPECS))
+    ap.add_argument("--only", default=None, choices=list(MAPS))
     a = ap.parse_args()
     v = load_vehicle()
     root = Path(a.out)
     root.mkdir(parents=True, exist_ok=True)
     summary = {}
-    for kind, text in SPECS.items():
+    for kind, (title, track, x0, x1) in MAPS.items():
         if a.only and kind != a.only:
             continue
         f = root / f"{kind}.toml"
-        f.write_text(text.format(drivelines=json.dumps(DRIVELINES), seeds=a.seeds, grades=GRADES, mus=MUS))
+        f.write_text(SPEC.format(title=title, track=track, x0=x0, x1=x1, drivelines=json.dumps(DRIVELINES),
+                                 seeds=a.seeds, grades=GRADES, mus=MUS))
         try:
             spec = load_spec(f)
         except SweepSpecError as e:

@@ -361,34 +361,35 @@ def test_features_outside_the_course_are_refused(tmp_path, capsys):
     assert_refused_cleanly(rc, err, out, names=("length",))
 
 
-def test_wrong_types_in_a_vehicle_file_name_table_and_key(tmp_path, capsys):
-    # class: a string or a short array where numbers belong raised TypeError (exit 1)
-    for text, field in (('[chassis]\nmass = "heavy"\n', "chassis.mass"),
-                        ("[chassis]\ninertia = [1.0, 2.0]\n", "chassis.inertia"),
-                        ("[wheel]\nrolling_radius = 0.46\n", "wheel.rolling_radius"),
-                        ('[driveline]\nbrake_model = "magic"\n', "driveline.brake_model"),
-                        ("chassis = 3\n", "chassis"),
-                        ("[chassis]\ncolour = 1.0\n", "chassis.colour")):
+def _refused_vehicle_edits(tmp_path, capsys, cases):
+    for text, field in cases:
         f = tmp_path / "veh.toml"
         f.write_text('name = "v"\nbase = "hemob-4x4"\n' + text)
         rc, err, out = run_cli(["simulate", "--driveline", "conventional", "--terrain", "soil",
                                 "--vehicle", str(f), "--check"], tmp_path, capsys)
         assert_refused_cleanly(rc, err, out, names=(field,))
+
+
+def test_wrong_types_in_a_vehicle_file_name_table_and_key(tmp_path, capsys):
+    # class: a string or a short array where numbers belong raised TypeError (exit 1)
+    _refused_vehicle_edits(tmp_path, capsys, (
+        ('[chassis]\nmass = "heavy"\n', "chassis.mass"),
+        ("[chassis]\ninertia = [1.0, 2.0]\n", "chassis.inertia"),
+        ("[wheel]\nrolling_radius = 0.46\n", "wheel.rolling_radius"),
+        ('[driveline]\nbrake_model = "magic"\n', "driveline.brake_model"),
+        ("chassis = 3\n", "chassis"),
+        ("[chassis]\ncolour = 1.0\n", "chassis.colour")))
 
 
 def test_physically_inconsistent_vehicles_are_refused(tmp_path, capsys):
     # class: values each in range whose combination MuJoCo or the tire law cannot use
-    for text, field in (("[wheel]\nrim_radius = 0.5\n", "wheel.rim_radius"),
-                        ("[chassis]\ninertia = [100.0, 100.0, 5000.0]\n", "chassis.inertia"),
-                        ("[wheel]\ntire_stiffness = 2.0e4\n", "wheel.tire_stiffness"),
-                        ("[driveline]\nu_lock = 1.05\n", "driveline.u_lock"),
-                        ("[sim]\ncontrol_period = 0.0155\n", "sim.control_period"),
-                        ("[tire]\nsample_offsets = [-0.6, 0.0, 0.6]\n", "tire.sample_offsets")):
-        f = tmp_path / "veh.toml"
-        f.write_text('name = "v"\nbase = "hemob-4x4"\n' + text)
-        rc, err, out = run_cli(["simulate", "--driveline", "conventional", "--terrain", "soil",
-                                "--vehicle", str(f), "--check"], tmp_path, capsys)
-        assert_refused_cleanly(rc, err, out, names=(field,))
+    _refused_vehicle_edits(tmp_path, capsys, (
+        ("[wheel]\nrim_radius = 0.5\n", "wheel.rim_radius"),
+        ("[chassis]\ninertia = [100.0, 100.0, 5000.0]\n", "chassis.inertia"),
+        ("[wheel]\ntire_stiffness = 2.0e4\n", "wheel.tire_stiffness"),
+        ("[driveline]\nu_lock = 1.05\n", "driveline.u_lock"),
+        ("[sim]\ncontrol_period = 0.0155\n", "sim.control_period"),
+        ("[tire]\nsample_offsets = [-0.6, 0.0, 0.6]\n", "tire.sample_offsets")))
 
 
 def test_undecodable_argument_bytes_give_one_line(tmp_path, capsys):

@@ -218,6 +218,7 @@ def test_rims_meet_a_025_m_step_and_nothing_passes_through():
        f=st.floats(-3000, 12000))
 def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f):
     from hemob_mj.controllers.optimizing import OptimizingHEPTU
+
     from hemob_mj.quasistatic import WheelTerrain, solve
     w = WheelTerrain(np.array(r_z), np.array(mu), np.array(k), np.full(4, 0.1), np.array(r_w))
     c = OptimizingHEPTU(V)

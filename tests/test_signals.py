@@ -61,7 +61,9 @@ def test_sigkill_leaves_every_complete_chunk_readable(tmp_path):
     p.kill()
     p.communicate(timeout=30)
     assert p.returncode == -signal.SIGKILL
-    with open(out / "run.mcap", "rb") as fh, pytest.raises(Exception):   # no footer: seeking fails
+    from mcap.exceptions import McapError
+    with open(out / "run.mcap", "rb") as fh, pytest.raises((McapError, OSError, ValueError, EOFError)):
+        # no footer: the seeking reader fails
         list(make_reader(fh).iter_messages())
     log, complete = read_log(out / "run.mcap", with_status=True)
     assert not complete
