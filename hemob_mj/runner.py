@@ -21,6 +21,7 @@ from .vehicle import Vehicle
 
 IMMOBILE_WINDOW = 3.0    # s
 IMMOBILE_DISTANCE = 0.5  # m
+WRITER_THREAD = True     # build log rows in a writer thread (compiled path, with a log)
 SWITCH_INTERVAL = 2e-5   # s, GIL switch interval while a writer thread runs beside the kernel
 END_MARGIN = 6.0         # m, the run stops when the front axle comes this close to the course end
 
@@ -242,7 +243,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     stop = _StopOnSignal()
     # a writer thread only pays where there is an MCAP to write; without one (sweeps, the
     # study's series) the rows are built inline, with no GIL traffic
-    sink = _RowSink(sim, log, driveline, h) if (sim.compiled and log is not None) else None
+    sink = _RowSink(sim, log, driveline, h) if (sim.compiled and log is not None and WRITER_THREAD) else None
     # The writer thread must hand the GIL back as soon as the stepping thread returns from
     # the (GIL-free) kernel: Python's default 5 ms switch interval would stall the stepping.
     switch = sys.getswitchinterval()

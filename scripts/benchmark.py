@@ -7,7 +7,8 @@ Prints µs per physics step for
               tire forces frozen in xfrc_applied, contacts on (and off), stepped in C
   kernel      Simulation.run_steps: the compiled step (terrain, tires, governor, ring servo,
               read-back, indices, energies) and the controllers at 50 Hz, no logging
-  run loop    hemob_mj.runner.run with MCAP logging at 100 Hz (all topics), as ``hemob simulate``
+  run loop    hemob_mj.runner.run of a prepared Simulation with MCAP logging at 100 Hz (all
+              topics, the one-off Foxglove scene included), as ``hemob simulate`` steps
   reference   the numpy reference path's run loop (one driveline, for the speed-up)
 for each driveline, with ratios to the floor and the real-time factor. Each figure is the
 minimum of ``--repeat`` interleaved measurements (the machines are shared and noisy).
@@ -83,9 +84,12 @@ def main():
                             d.xfrc_applied[:], d.time = sim.data.xfrc_applied, sim.data.time
                             mujoco.mj_step(m, d, nstep=100)
                     add(key, per_step(bare, 2000))
+            # the run loop of a prepared simulation (the model compiled, as a sweep worker or a
+            # study process has it); the one-off /scene message is counted with the logging
+            ready = Simulation(v, T, dl, Protocol("speed", 8.0))
             with tempfile.TemporaryDirectory() as tmp:
                 add(f"loop/{dl}", per_step(lambda: run(v, T, dl, Protocol("speed", 8.0), a.seconds,
-                                                       out_dir=Path(tmp)), n))
+                                                       out_dir=Path(tmp), sim=ready), n))
         nr = n // 10
         ref = Simulation(v, T, "non-optimized", Protocol("speed", 8.0), compiled=False)
         with tempfile.TemporaryDirectory() as tmp:
