@@ -70,20 +70,22 @@ def transforms(sim, t: float) -> dict:
 
 
 def transforms_of(xpos, xquat, xmat, t: float) -> dict:
-    """The same from the poses of (chassis, FL, FR, RL, RR): positions, quaternions, matrices."""
-    import mujoco
+    """The same from the poses of (chassis, FL, FR, RL, RR): positions, quaternions (w, x, y,
+    z), matrices. Wheels relative to the chassis: R_cᵀ·(p_i − p_c) and q_c* ⊗ q_i, in plain
+    floats (arrays of four cost more in numpy's call overhead than in arithmetic)."""
     ts = stamp(t)
+    P, Q, M = np.asarray(xpos).tolist(), np.asarray(xquat).tolist(), np.asarray(xmat[0]).ravel().tolist()
+    (cx, cy, cz), (w0, a0, b0, c0) = P[0], Q[0]
     out = [{"timestamp": ts, "parent_frame_id": "world", "child_frame_id": "chassis",
-            "translation": _v(xpos[0]), "rotation": _q(xquat[0])}]
-    qc_inv = np.empty(4)
-    mujoco.mju_negQuat(qc_inv, xquat[0])
-    R = xmat[0].reshape(3, 3)
-    for i, name in enumerate(CORNERS, start=1):
-        rel = R.T @ (xpos[i] - xpos[0])
-        q = np.empty(4)
-        mujoco.mju_mulQuat(q, qc_inv, xquat[i])
+            "translation": {"x": cx, "y": cy, "z": cz}, "rotation": {"x": a0, "y": b0, "z": c0, "w": w0}}]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = M
+    for name, (px, py, pz), (w, a, b, c) in zip(CORNERS, P[1:], Q[1:]):
+        dx, dy, dz = px - cx, py - cy, pz - cz
         out.append({"timestamp": ts, "parent_frame_id": "chassis", "child_frame_id": name,
-                    "translation": _v(rel), "rotation": _q(q)})
+                    "translation": {"x": r00 * dx + r10 * dy + r20 * dz, "y": r01 * dx + r11 * dy + r21 * dz,
+                                    "z": r02 * dx + r12 * dy + r22 * dz},
+                    "rotation": {"x": w0 * a - a0 * w - b0 * c + c0 * b, "y": w0 * b + a0 * c - b0 * w - c0 * a,
+                                 "z": w0 * c - a0 * b + b0 * a - c0 * w, "w": w0 * w + a0 * a + b0 * b + c0 * c}})
     return {"transforms": out}
 
 

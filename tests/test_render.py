@@ -209,3 +209,31 @@ def test_unknown_camera_wheel_or_odd_size_is_bad_input(tmp_path, capsys, args, f
     err = capsys.readouterr().err.strip()
     assert rc == 2 and field in err and len(err.splitlines()) == 1
     assert not (tmp_path / "x.mp4").exists()
+
+
+def test_wheel_frames_match_mujocos_quaternion_algebra():
+    """/tf's chassis → wheel transforms, R_cᵀ·(p_i − p_c) and q_c* ⊗ q_i, against mju_negQuat,
+    mju_mulQuat and the chassis matrix, on a rolling, steering, pitching vehicle."""
+    import mujoco
+
+    from hemob_mj.foxglove import transforms
+    from hemob_mj.sim import Protocol, Simulation
+    from hemob_mj.terrain import Terrain, preset_scenario
+    from hemob_mj.vehicle import load_vehicle
+    v = load_vehicle()
+    sim = Simulation(v, Terrain(preset_scenario("soil", 2), track=v.geometry.track), "optimized",
+                     Protocol("speed", 8.0))
+    for _ in range(5):
+        sim.run_steps(700)
+        d, cb = sim.data, sim.chassis_body
+        tf = transforms(sim, d.time)["transforms"]
+        qc = np.empty(4)
+        mujoco.mju_negQuat(qc, d.xquat[cb])
+        R = d.xmat[cb].reshape(3, 3)
+        for k, b in enumerate(sim.wheel_body, start=1):
+            q = np.empty(4)
+            mujoco.mju_mulQuat(q, qc, d.xquat[b])
+            got_p = [tf[k]["translation"][c] for c in "xyz"]
+            got_q = [tf[k]["rotation"][c] for c in "wxyz"]
+            assert np.allclose(got_p, R.T @ (d.xpos[b] - d.xpos[cb]), atol=1e-12)
+            assert np.allclose(got_q, q, atol=1e-12)
