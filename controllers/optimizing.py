@@ -68,8 +68,8 @@ class QuasiStaticHEPTU:
             g = self.gear
             feas, wmin, eta, ps, pb = qs_heptu_batch(
                 np.ascontiguousarray(w.r_z, float), np.ascontiguousarray(w.mu, float),
-                np.ascontiguousarray(w.k, float), np.ascontiguousarray(w.f_r, float),
-                np.ascontiguousarray(w.r_w, float), float(f_demand), self.u, g.u_fd, g.K, g.u_lock, 32)
+                np.ascontiguousarray(w.k, float), np.ascontiguousarray(w.r_w, float), float(f_demand),
+                self.u, g.u_fd, g.K, g.u_lock, 32)
             return {"feasible": feas, "min_wmi": wmin, "eta_vmp": eta, "p_slip_per_vx": ps,
                     "p_brake_per_vx": pb, "p_loss_per_vx": ps + pb}
         out = solve(w, "heptu", f_demand, self.u, self.gear)

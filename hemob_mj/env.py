@@ -152,10 +152,12 @@ class HeptuEnv(gym.Env):
         from .runner import END_MARGIN
         sim = self.sim
         self._end_x = sim.terrain.length - END_MARGIN - self.vehicle.geometry.wheelbase / 2
-        self._x_hist: list[tuple[float, float]] = []
+        from .runner import ImmobilityWatch
+        self._watch = ImmobilityWatch()
         self._diverged = None
         m = sim.begin_control()
-        self._x_hist.append((m.t, m.x))
+        self._x_last = m.x
+        self._watch.update(m.t, m.x, sim.driving())
         return observation(m), self._info(m)
 
     def _info(self, m: Measurement) -> dict:
@@ -172,7 +174,7 @@ class HeptuEnv(gym.Env):
         d = self.vehicle.driveline
         self.agent.u = min(max(a, d.u_lock), d.u_max) if math.isfinite(a) else 1.0
         sim = self.sim
-        x0 = self._x_hist[-1][1]
+        x0 = self._x_last
         e0 = sim.energy_in
         eta0 = sim.eta_sum
         try:
@@ -187,7 +189,7 @@ class HeptuEnv(gym.Env):
             obs = np.nan_to_num(observation(m), nan=0.0, posinf=0.0, neginf=0.0)
             info = {"t": sim.data.time, "diverged": self._diverged}
             return obs, 0.0, True, False, info
-        self._x_hist.append((m.t, m.x))
+        self._x_last = m.x
         dx = m.x - x0
         if self.reward_kind == "eta_vmp":
             reward = eta_sum / self.steps_per_action
@@ -196,12 +198,7 @@ class HeptuEnv(gym.Env):
         else:
             de = sim.energy_in - e0
             reward = dx / max(de / 1e3, 1e-3)
-        # immobilized: < 0.5 m along +x over the last 3 s while the power unit drives
-        from .runner import IMMOBILE_DISTANCE, IMMOBILE_WINDOW
-        while len(self._x_hist) > 1 and self._x_hist[1][0] <= m.t - IMMOBILE_WINDOW:
-            self._x_hist.pop(0)
-        immobile = (m.t >= IMMOBILE_WINDOW and self._x_hist[0][0] <= m.t - IMMOBILE_WINDOW + 1e-9
-                    and m.x - self._x_hist[0][1] < IMMOBILE_DISTANCE and sim.omega0_cmd > 0.05)
+        immobile = self._watch.update(m.t, m.x, sim.driving())
         at_end = m.x > self._end_x
         terminated = bool(immobile or at_end)
         truncated = bool(not terminated and m.t >= self.duration - 1e-9)

@@ -64,8 +64,7 @@ IDENTITY = {"position": {"x": 0.0, "y": 0.0, "z": 0.0},
 
 def transforms(sim, t: float) -> dict:
     """world → chassis → wheel frames from the simulator state."""
-    d = sim.data
-    b = np.concatenate([[sim.chassis_body], sim.wheel_body])
+    d, b = sim.data, sim._tf_bodies
     return transforms_of(d.xpos[b], d.xquat[b], d.xmat[b], t)
 
 

@@ -28,9 +28,9 @@ from numba.extending import intrinsic
 
 # ------------------------------------------------------------------ layout of P (parameters)
 (P_DT, P_SIGMA, P_VEPS, P_KALPHA, P_ZETA, P_JSPIN, P_MCORNER, P_TIRE_R, P_TIRE_K, P_TIRE_C, P_DRAG,
- P_RZ_STATIC, P_UFD, P_K, P_ULOCK, P_UMAX, P_URATE, P_BCAP, P_BMODEL, P_EDDY_WC, P_EDDY_TAU,
+ P_RZ_STATIC, P_UFD, P_K, P_ULOCK, P_URATE, P_BCAP, P_BMODEL, P_EDDY_WC, P_EDDY_TAU,
  P_SERVO_KP, P_SERVO_KI, P_GOV_KP, P_GOV_KI, P_TMAX, P_PMAX, P_RAMP, P_PROTO, P_POWER, P_MEAN_FROM,
- P_TX0, P_TDX, P_TNX, P_TY0, P_TDY, P_TNY, P_HEPTU, P_NSAMP, P_MID) = range(40)
+ P_TX0, P_TDX, P_TNX, P_TY0, P_TDY, P_TNY, P_HEPTU, P_NSAMP, P_MID) = range(39)
 P_RW = 40          # 4: rolling radii r_w^0
 P_SHAFT_J = 44     # 3: shaft inertias (input, ring/prop, carrier/prop)
 P_WCOEF = 47       # 4: tendon coefficient of each wheel in its gear equality
@@ -47,8 +47,8 @@ P_SIZE = 63
 (S_SLIP, ) = (0, )              # 4
 S_TANA = 4                      # 4
 (S_GOV_I, S_GOV_T, S_BRK_I, S_BRK_T, S_BRK_F, S_BRK_TGT, S_UREF, S_UCMD, S_W0CMD, S_STEER, S_EIN,
- S_EBRK, S_EWHL, S_MINWMI, S_MINVMI, S_UMEAS, S_STEPS, S_ETASUM, S_GATED) = range(8, 27)
-S_SIZE = 27        # S_GATED: Σ over steps of the collision bodies switched on
+ S_EBRK, S_EWHL, S_MINWMI, S_MINVMI, S_UMEAS, S_STEPS, S_ETASUM) = range(8, 26)
+S_SIZE = 26
 
 # ------------------------------------------------------------------ layout of O (outputs of the step)
 O_FX, O_FY, O_RX, O_RZ, O_VX, O_OMEGA, O_MU, O_K, O_FR, O_TORQUE, O_WMI = (4 * i for i in range(11))
@@ -356,10 +356,9 @@ def gate_collisions(P, IX, maps, sensordata, contype, conaffinity, smp, lookahea
     body comes within ``P_GATE_MARGIN`` of the ground (heights sampled over the body's
     footprint, widened by the margin), so that MuJoCo's height-field collision runs only
     when it can find a contact. Far from the ground no contact exists either way, so the
-    dynamics are those of the always-colliding model. Returns the number switched on."""
+    dynamics are those of the always-colliding model."""
     margin = P[P_GATE_MARGIN] + lookahead
     r = P[P_RIM_R]
-    on = 0
     for i in range(4):
         a0 = sensordata[IX[IX_SAXIS + 3 * i]]
         a1 = sensordata[IX[IX_SAXIS + 3 * i + 1]]
@@ -380,7 +379,6 @@ def gate_collisions(P, IX, maps, sensordata, contype, conaffinity, smp, lookahea
         g = IX[IX_RIMGEOM + i]
         if near:
             contype[g], conaffinity[g] = int(P[P_CONTYPE]), int(P[P_CONAFF])
-            on += 1
         else:
             contype[g], conaffinity[g] = 0, 0
     # chassis box: its bottom face (3 × 3 points, widened by the margin) against the ground
@@ -404,10 +402,8 @@ def gate_collisions(P, IX, maps, sensordata, contype, conaffinity, smp, lookahea
     g = IX[IX_BOXGEOM]
     if near:
         contype[g], conaffinity[g] = int(P[P_CONTYPE]), int(P[P_CONAFF])
-        on += 1
     else:
         contype[g], conaffinity[g] = 0, 0
-    return on
 
 
 # ================================================================== the step loop
@@ -458,8 +454,7 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
             # vehicle can travel meanwhile (chassis speed plus wheel spin at the rim)
             vmax = math.sqrt(sensordata[IX[IX_SCVEL]] ** 2 + sensordata[IX[IX_SCVEL + 1]] ** 2 +
                              sensordata[IX[IX_SCVEL + 2]] ** 2) + 2.0
-            S[S_GATED] += gate_collisions(P, IX, maps, sensordata, contype, conaffinity, smp,
-                                          vmax * dt * P[P_GATE_EVERY])
+            gate_collisions(P, IX, maps, sensordata, contype, conaffinity, smp, vmax * dt * P[P_GATE_EVERY])
         step1(m_addr, d_addr)
         # ---- tire forces from the sensors of this state
         total = 0.0
@@ -653,7 +648,7 @@ def _qs_axle_g(T, r_z, mu, k, r_w, i0):
 
 
 @numba.njit(cache=True)
-def qs_heptu_batch(r_z, mu, k, f_r, r_w, f_total, u, u_fd, K, u_lock, iterations):
+def qs_heptu_batch(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations):
     """hemob_mj.quasistatic.solve(w, "heptu", f_total, u) for a batch of u, reduced to what
     the controllers choose on: (feasible, min WMI, η_vmp, slip loss / V_x, brake loss / V_x)."""
     B = u.shape[0]

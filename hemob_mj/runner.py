@@ -52,6 +52,35 @@ class Interrupted(Exception):
         return 128 + self.signum        # 130 for SIGINT, 143 for SIGTERM
 
 
+class ImmobilityWatch:
+    """The immobility rule of ``summary.json``, online: immobilized when the vehicle advanced
+    less than IMMOBILE_DISTANCE along +x over the last IMMOBILE_WINDOW while driving. Fed one
+    (t, x) per row by the run loop (the go rule of sweeps) and per step by the environment."""
+
+    def __init__(self):
+        from collections import deque
+        self.recent = deque()
+
+    def update(self, t: float, x: float, driving: bool) -> bool:
+        r = self.recent
+        r.append((t, x))
+        while len(r) > 1 and r[1][0] <= t - IMMOBILE_WINDOW:
+            r.popleft()
+        t0, x0 = r[0]
+        return (t >= IMMOBILE_WINDOW and t0 <= t - IMMOBILE_WINDOW + 1e-9 and driving
+                and x - x0 < IMMOBILE_DISTANCE)
+
+
+def emit_row(sim, snap, history, log, driveline) -> None:
+    """A snapshot's log row into the history, and its messages into the MCAP log."""
+    from . import foxglove as fg
+    r = sim.row_of(snap)
+    history.add(r)
+    if log is not None:
+        write_rows(log, r, driveline)
+        log.write("/tf", r["t"], fg.transforms_of(snap["xpos"], snap["xquat"], snap["xmat"], r["t"]))
+
+
 class _RowSink(threading.Thread):
     """Builds log rows, Foxglove transforms and MCAP messages from snapshots in a thread of
     its own, off the simulation's critical path: the compiled kernel releases the GIL while
@@ -70,7 +99,6 @@ class _RowSink(threading.Thread):
         self.q.put(snap)
 
     def run(self):
-        from . import foxglove as fg
         while True:
             snap = self.q.get()
             if snap is None:
@@ -78,12 +106,7 @@ class _RowSink(threading.Thread):
             if self.error is not None:
                 continue
             try:
-                r = self.sim.row_of(snap)
-                self.h.add(r)
-                if self.log is not None:
-                    write_rows(self.log, r, self.driveline)
-                    self.log.write("/tf", r["t"], fg.transforms_of(snap["xpos"], snap["xquat"],
-                                                                   snap["xmat"], r["t"]))
+                emit_row(self.sim, snap, self.h, self.log, self.driveline)
             except BaseException as e:  # noqa: BLE001 — handed to the main thread
                 self.error = e
 
@@ -121,15 +144,14 @@ class _StopOnSignal:
 
 
 class _WarningLog:
-    """MuJoCo's warnings while a run steps: kept, and written to the run's own
-    ``MUJOCO_LOG.TXT`` (never the working directory's)."""
+    """MuJoCo's warnings while a run steps, written to the run's own ``MUJOCO_LOG.TXT``
+    (never the working directory's; without an output folder they are only counted, in
+    data.warning, which the run loop checks)."""
 
     def __init__(self, out_dir: Path | None):
         self.path = Path(out_dir) / "MUJOCO_LOG.TXT" if out_dir is not None else None
-        self.messages: list[str] = []
 
     def __call__(self, msg: str) -> None:
-        self.messages.append(msg)
         if self.path is not None:
             with open(self.path, "a") as fh:
                 fh.write(f"WARNING {time.strftime('%Y-%m-%d %H:%M:%S')}: {msg}\n")
@@ -239,7 +261,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     prev_handler = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(_WarningLog(out_dir))
     interrupted = failed = None
-    result = {}
+    time_to_goal, stopped_immobilized = None, False
     stop = _StopOnSignal()
     # a writer thread only pays where there is an MCAP to write; without one (sweeps, the
     # study's series) the rows are built inline, with no GIL traffic
@@ -252,7 +274,8 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     try:
         stop.__enter__()
         done = 0
-        recent: list[tuple[float, float]] = []     # (t, x) over the immobility window
+        x_start = None
+        watch = ImmobilityWatch() if stop_when_immobilized else None
         while done < n_steps:
             if stop.signum is not None:
                 raise Interrupted(stop.signum, sim.data.time)
@@ -262,42 +285,32 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
             done += k
             if on_step is not None:
                 on_step(sim)
-            if (done - 1) % sim.log_steps == 0 and sink is not None:
-                snap = sim.snapshot()
-                x, finite = sim.snapshot_checks(snap)
-                if not finite:
-                    raise SimulationDiverged(snap["t"], "non-finite vehicle state")
-                if sim.data.warning.number.sum() > warn0:
-                    bad = [mujoco.mjtWarning(j).name for j, w in enumerate(sim.data.warning) if w.number]
-                    raise SimulationDiverged(snap["t"], f"MuJoCo warning {', '.join(bad)}")
+            if (done - 1) % sim.log_steps:
+                continue
+            snap = sim.snapshot()
+            t, x, finite = sim.snapshot_checks(snap)
+            if not finite:
+                raise SimulationDiverged(t, "non-finite vehicle state")
+            if sim.data.warning.number.sum() > warn0:
+                bad = [mujoco.mjtWarning(j).name for j, w in enumerate(sim.data.warning) if w.number]
+                raise SimulationDiverged(t, f"MuJoCo warning {', '.join(bad)}")
+            if sink is not None:
                 sink.put(snap)
-                if bar is not None and (done - 1) % (sim.log_steps * 10) == 0:
-                    bar.n = round(snap["t"], 2)
-                    bar.refresh()
-                if _goal_or_stuck(snap["t"], x, sim, goal, stop_when_immobilized, recent, result):
-                    break
-                if x > end_x:
-                    note = f"the vehicle reached the end of the course at t = {snap['t']:.2f} s"
-                    break
-            elif (done - 1) % sim.log_steps == 0:
-                r = sim.row()
-                if not all(math.isfinite(r[k_]) for k_ in ("x", "v_x", "eta_vmp", "vmi")):
-                    raise SimulationDiverged(r["t"], "non-finite vehicle state")
-                if sim.data.warning.number.sum() > warn0:
-                    bad = [mujoco.mjtWarning(j).name for j, w in enumerate(sim.data.warning) if w.number]
-                    raise SimulationDiverged(r["t"], f"MuJoCo warning {', '.join(bad)}")
-                h.add(r)
-                if log is not None:
-                    write_rows(log, r, driveline)
-                    log.write("/tf", r["t"], fg.transforms(sim, r["t"]))
-                if bar is not None and (done - 1) % (sim.log_steps * 10) == 0:
-                    bar.n = round(r["t"], 2)
-                    bar.refresh()
-                if _goal_or_stuck(r["t"], r["x"], sim, goal, stop_when_immobilized, recent, result):
-                    break
-                if r["x"] > end_x:
-                    note = f"the vehicle reached the end of the course at t = {r['t']:.2f} s"
-                    break
+            else:
+                emit_row(sim, snap, h, log, driveline)
+            if bar is not None and (done - 1) % (sim.log_steps * 10) == 0:
+                bar.n = round(t, 2)
+                bar.refresh()
+            x_start = x if x_start is None else x_start
+            if goal is not None and x - x_start >= goal:          # the go rule of mobility maps
+                time_to_goal = t
+                break
+            if watch is not None and watch.update(t, x, sim.driving(snap["omega0_cmd"])):
+                stopped_immobilized = True
+                break
+            if x > end_x:
+                note = f"the vehicle reached the end of the course at t = {t:.2f} s"
+                break
     except SimulationDiverged as e:
         diverged = e
     except Interrupted as e:
@@ -333,26 +346,6 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         tmp.write_text(text + "\n")
         tmp.replace(Path(out_dir) / "summary.json")
     if summary and goal is not None:
-        summary["time_to_goal"] = result.get("time_to_goal")
-    return RunResult(summary, h, diverged, note, interrupted, failed,
-                     result.get("time_to_goal"), result.get("immobilized", False))
+        summary["time_to_goal"] = time_to_goal
+    return RunResult(summary, h, diverged, note, interrupted, failed, time_to_goal, stopped_immobilized)
 
-
-def _goal_or_stuck(t, x, sim, goal, stop_when_immobilized, recent, result) -> bool:
-    """The go rule of mobility maps (interfaces.md, hemob sweep), checked every log row."""
-    if goal is not None:
-        if "x0" not in result:
-            result["x0"] = x
-        if x - result["x0"] >= goal:
-            result["time_to_goal"] = t
-            return True
-    if stop_when_immobilized:
-        recent.append((t, x))
-        while len(recent) > 1 and recent[1][0] <= t - IMMOBILE_WINDOW:
-            recent.pop(0)
-        driving = sim.omega0_cmd > 0.05 or (sim.protocol.kind == "power" and sim.protocol.power > 0)
-        if (t >= IMMOBILE_WINDOW and recent[0][0] <= t - IMMOBILE_WINDOW + 1e-9 and driving
-                and x - recent[0][1] < IMMOBILE_DISTANCE):
-            result["immobilized"] = True
-            return True
-    return False

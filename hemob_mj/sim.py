@@ -581,7 +581,7 @@ class Simulation:
                 K.P_ZETA: tp.zeta, K.P_JSPIN: tp.spin_inertia, K.P_MCORNER: tp.corner_mass,
                 K.P_TIRE_R: v.wheel.tire_radius, K.P_TIRE_K: v.wheel.tire_stiffness,
                 K.P_TIRE_C: v.wheel.tire_damping, K.P_DRAG: self._drag, K.P_RZ_STATIC: self.r_z_static,
-                K.P_UFD: dl.u_fd, K.P_K: dl.K, K.P_ULOCK: dl.u_lock, K.P_UMAX: dl.u_max,
+                K.P_UFD: dl.u_fd, K.P_K: dl.K, K.P_ULOCK: dl.u_lock,
                 K.P_URATE: dl.u_rate_max, K.P_BCAP: dl.brake_capacity,
                 K.P_BMODEL: 0.0 if dl.brake_model == "ideal" else 1.0, K.P_EDDY_WC: dl.eddy_omega_c,
                 K.P_EDDY_TAU: dl.eddy_tau, K.P_SERVO_KP: dl.ring_servo_kp, K.P_SERVO_KI: dl.ring_servo_ki,
@@ -752,15 +752,22 @@ class Simulation:
             snap.update(out=dict(self.out), slip=self.slip.copy(), ind=self._ind, u=self._u_meas)
         return snap
 
-    def snapshot_checks(self, snap) -> tuple[float, bool]:
-        """(x, finite) of a snapshot: the chassis x and whether x, V_x, η_vmp, VMI are finite."""
-        x = float(snap["sd"][self.s_cpos[0]])
+    def snapshot_checks(self, snap) -> tuple[float, float, bool]:
+        """(t, x, finite) of a snapshot: its time, the chassis x, and whether the chassis
+        position and velocity, η_vmp and VMI are finite."""
+        sd = snap["sd"]
         if "kO" in snap:
             K, O = self._K, snap["kO"]
-            vals = (x, O[K.O_CVX], O[K.O_ETA], O[K.O_VMI])
+            eta, vmi = O[K.O_ETA], O[K.O_VMI]
         else:
-            vals = (x, snap["ind"]["eta_vmp"], snap["ind"]["vmi"])
-        return x, all(math.isfinite(v) for v in vals)
+            eta, vmi = snap["ind"]["eta_vmp"], snap["ind"]["vmi"]
+        vals = (*sd[self.s_cpos], *sd[self.s_cvel], eta, vmi)
+        return snap["t"], float(sd[self.s_cpos[0]]), all(math.isfinite(v) for v in vals)
+
+    def driving(self, omega0_cmd: float | None = None) -> bool:
+        """Whether the power unit is commanded to drive (the immobility rule's condition)."""
+        w = self.omega0_cmd if omega0_cmd is None else omega0_cmd
+        return w > 0.05 or (self.protocol.kind == "power" and self.protocol.power > 0)
 
     def row(self) -> dict:
         """The log row of the step just taken (state at its start time)."""
@@ -795,5 +802,5 @@ class Simulation:
             "omega0_cmd": snap["omega0_cmd"], "steer": snap["steer"], "p_shafts": o["p_shafts"],
             "diag": (diag | {"mu_true": o["mu"].tolist(), "k_true": o["k"].tolist()})
             if diag is not None else None,
-            "driving": snap["omega0_cmd"] > 0.05 or (self.protocol.kind == "power" and self.protocol.power > 0),
+            "driving": self.driving(snap["omega0_cmd"]),
         }

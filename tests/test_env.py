@@ -51,17 +51,19 @@ def test_same_seed_same_episode_bit_for_bit_and_other_seed_differs():
 
 def test_the_action_drives_the_measured_ratio():
     res = {}
-    for u in (0.95, 1.25):
+    for u in (0.95, 1.0, 1.25):
         obs, rew, info = rollout(make(terrain="meadow", duration=3.0), 0, [u] * 150)
         res[u] = (obs, info)
     iu = OBS_FIELDS.index("u_hept")
-    # the ring servo follows the command at the 0.5/s rate limit from 1.0: u_lock is the
-    # locked ring; 1.25 needs the brake to hold the ring back against the drive torque,
-    # which the servo does up to a few hundredths while the vehicle still accelerates
-    assert res[0.95][0][-1, iu] == pytest.approx(0.95, abs=0.01)
-    assert 1.18 < res[1.25][0][-1, iu] <= 1.26
+    u_end = {u: res[u][0][-1, iu] for u in res}
+    # u_lock is the locked ring and u = 1 the servo's kinematic match; above it the passive
+    # brake holds the ring back only as far as the front's drive torque allows, so the
+    # measured ratio rises with the command but need not reach it
+    assert u_end[0.95] == pytest.approx(0.95, abs=0.005)
+    assert u_end[1.0] == pytest.approx(1.0, abs=0.005)
+    assert 1.0 + 0.05 < u_end[1.25] <= 1.25 + 0.005
     # at a fixed ω_0 schedule the over-driven front (u < 1) moves the vehicle further
-    assert res[0.95][1]["x"] > res[1.25][1]["x"]
+    assert res[0.95][1]["x"] > res[1.0][1]["x"] > res[1.25][1]["x"]
 
 
 def test_a_constant_action_of_one_is_the_non_optimized_run():
@@ -78,7 +80,7 @@ def test_a_constant_action_of_one_is_the_non_optimized_run():
     for _ in range(1000):
         sim.step()
     assert np.array_equal(sim.data.qpos, env.unwrapped.sim.data.qpos)
-    assert info["x"] == sim.data.qpos[0] or abs(info["x"] - sim.chassis_state()[0][0]) == 0.0
+    assert info["x"] == sim.chassis_state()[0][0]
 
 
 def test_rewards_terminated_and_truncated():

@@ -224,13 +224,13 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
     c = OptimizingHEPTU(V)
     got = c.predict(w, f)
     ref = solve(w, "heptu", f, c.u, c.gear)
-    same = got["feasible"] == ref["feasible"]
-    assert same.mean() >= 0.9                 # a candidate on the edge of feasibility may flip
+    # the same operations in the same order: every feasibility decision agrees, and values to
+    # the ulps of log1p/exp carried through 32 bisection halvings (7e-12 seen over 62 000)
+    assert np.array_equal(got["feasible"], ref["feasible"])
     for key in ("eta_vmp", "p_slip_per_vx", "p_brake_per_vx"):
-        assert close(got[key][same], ref[key][same], rel=1e-9, scale=1e-6), key
-    assert close(got["min_wmi"][same], ref["wmi"].min(axis=1)[same], rel=1e-9, scale=1e-9)
+        assert close(got[key], ref[key], rel=1e-10, scale=1e-6), key
+    assert close(got["min_wmi"], ref["wmi"].min(axis=1), rel=1e-10, scale=1e-9)
     for protocol in ("speed", "power"):
         a, b = OptimizingHEPTU(V, protocol), OptimizingHEPTU(V, protocol)
         b.compiled = False
-        if same.all():
-            assert a.choose(w, f)[0] == b.choose(w, f)[0]
+        assert a.choose(w, f)[0] == b.choose(w, f)[0]
