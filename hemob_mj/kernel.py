@@ -41,14 +41,21 @@ P_BOX = 54         # 3: chassis collision box half sizes; 3 more: its centre in 
 P_CONTYPE = 60     # the collision bodies' contype, conaffinity when switched on
 P_CONAFF = 61
 P_GATE_EVERY = 62  # steps between gate evaluations
-P_SIZE = 63
+P_RIM_HW = 63      # m, rim half width
+P_DSBL_CONTACT = 64  # the mjDSBL_CONTACT bit, set while no gated body is near the ground; 0: never
+# the driver and lane keeping in the kernel (a run whose u controller is constant or absent)
+(P_KDRIVE, P_CSTEPS, P_LSTEPS, P_SPEED, P_LK_A, P_LK_MAX, P_LK_KE, P_LK_KR, P_LK_VS, P_GOAL,
+ P_END_X, P_IMMOBILE, P_ROW_BASE, P_POWER_DRIVES, P_WINDOW, P_WINDOW_DX) = range(65, 81)
+P_SIZE = 81
 
 # ------------------------------------------------------------------ layout of S (state)
 (S_SLIP, ) = (0, )              # 4
 S_TANA = 4                      # 4
 (S_GOV_I, S_GOV_T, S_BRK_I, S_BRK_T, S_BRK_F, S_BRK_TGT, S_UREF, S_UCMD, S_W0CMD, S_STEER, S_EIN,
- S_EBRK, S_EWHL, S_MINWMI, S_MINVMI, S_UMEAS, S_STEPS, S_ETASUM) = range(8, 26)
-S_SIZE = 26
+ S_EBRK, S_EWHL, S_MINWMI, S_MINVMI, S_UMEAS, S_STEPS, S_ETASUM, S_GATED, S_GATE_ON,
+ S_VXPREV, S_VSTAR, S_KSKIP, S_XSTART, S_RHEAD, S_RLEN, S_WARN0, S_NCTRL, S_STOP) = range(8, 37)
+S_SIZE = 37
+STOP_GOAL, STOP_END, STOP_IMMOBILE, STOP_NONFINITE = 1, 2, 3, 4   # S_STOP: why the rows stopped
 
 # ------------------------------------------------------------------ layout of O (outputs of the step)
 O_FX, O_FY, O_RX, O_RZ, O_VX, O_OMEGA, O_MU, O_K, O_FR, O_TORQUE, O_WMI = (4 * i for i in range(11))
@@ -77,9 +84,27 @@ IX_NEQ = 68
 IX_SCPOS = 69      # 3: chassis position sensor
 IX_RIMGEOM = 72    # 4: rim geoms
 IX_BOXGEOM = 76    # chassis collision box geom
-IX_SIZE = 77
+IX_DSBL = 77       # byte offset of opt.disableflags in mjModel
+IX_SCANG = 78      # 3: chassis angular velocity sensor
+IX_WARN = 81       # byte offset of warning[0].number in mjData (mjWarningStat: 2 ints)
+IX_NWARN = 82
+IX_SIZE = 83
 
-STATUS_OK, STATUS_TIRE, STATUS_BADQACC, STATUS_STATE = 0, 1, 2, 3
+# ------------------------------------------------------------------ layout of a log row (rows buffer)
+R_T, R_UCMD, R_W0CMD, R_STEER, R_SD = 0, 1, 2, 3, 4
+
+
+def row_layout(nsd: int, nb: int) -> dict:
+    """Column offsets of a row: time, commands, sensordata, the /tf bodies' xpos, xquat,
+    xmat, then the kernel's O and S, as :func:`advance` writes them."""
+    xpos = R_SD + nsd
+    xquat = xpos + 3 * nb
+    xmat = xquat + 4 * nb
+    o = xmat + 9 * nb
+    s = o + O_SIZE
+    return {"sd": R_SD, "xpos": xpos, "xquat": xquat, "xmat": xmat, "O": o, "S": s, "width": s + S_SIZE}
+
+STATUS_OK, STATUS_TIRE, STATUS_BADQACC, STATUS_STATE, STATUS_WARNING, STATUS_ROW = 0, 1, 2, 3, 4, 5
 FRICTION_DOF = 1   # mjCNSTR_FRICTION_DOF
 V_ROLL_REG = 0.1
 OMEGA_MIN = 2.0
@@ -168,6 +193,24 @@ def struct_offsets(model, data) -> tuple[int, int, int]:
     return found["efc_force"], found["efc_type"], 8 * int(hit[0])
 
 
+def disableflags_offset(model) -> int:
+    """Byte offset in mjModel of ``opt.disableflags``, found with a sentinel value (so that
+    nothing depends on a header's layout): the collision gate sets mjDSBL_CONTACT there
+    while no body can touch the terrain."""
+    base = model._address
+    old = model.opt.disableflags
+    hits = None
+    for sentinel in (0x2A5C3E71, 0x1B3D5F17):
+        model.opt.disableflags = sentinel
+        raw = np.frombuffer(ctypes.string_at(base, 1 << 16), dtype=np.int32)
+        now = set(np.flatnonzero(raw == sentinel).tolist())
+        hits = now if hits is None else hits & now
+    model.opt.disableflags = old
+    if hits is None or len(hits) != 1:
+        raise RuntimeError("hemob kernel: cannot locate mjModel.opt.disableflags")
+    return 4 * hits.pop()
+
+
 # ================================================================== the force law, one wheel
 @numba.njit(cache=True, inline="always")
 def _sign(x):
@@ -242,6 +285,18 @@ def terrain_sample(maps, px, py, x0, dx, nx, y0, dy, ny, out):
             out[2] = (b - a) / dy
         else:
             out[2 + q] = a + (b - a) * ty
+
+
+@numba.njit(cache=True)
+def terrain_points(maps, px, py, x0, dx, nx, y0, dy, ny):
+    """(μ_px, k, f_r) at points, as Terrain.sample: the controllers' terrain oracle."""
+    n = px.shape[0]
+    out = np.empty((3, n))
+    smp = np.empty(6)
+    for i in range(n):
+        terrain_sample(maps, px[i], py[i], x0, dx, nx, y0, dy, ny, smp)
+        out[0, i], out[1, i], out[2, i] = smp[3], smp[4], smp[5]
+    return out
 
 
 # ================================================================== driveline hardware
@@ -351,68 +406,168 @@ def _terrain_h(P, maps, x, y, smp):
 
 
 @numba.njit(cache=True)
-def gate_collisions(P, IX, maps, sensordata, contype, conaffinity, smp, lookahead):
+def max_height(P, maps, xlo, xhi, ylo, yhi):
+    """The highest terrain node over the rectangle [xlo, xhi] × [ylo, yhi] (and the nodes
+    around it). The collision heightfield has the terrain's nodes, and both its triangles and
+    the bilinear surface lie below the highest node of each cell, so this bounds the ground
+    under the rectangle exactly, with no sampling to miss a spike between samples."""
+    x0, dx, nx = P[P_TX0], P[P_TDX], int(P[P_TNX])
+    y0, dy, ny = P[P_TY0], P[P_TDY], int(P[P_TNY])
+    # the cells terrain_sample interpolates in at the corners (clamped as it clamps)
+    i0 = int(min(max((xlo - x0) / dx, 0.0), nx - 1.000001))
+    i1 = int(min(max((xhi - x0) / dx, 0.0), nx - 1.000001)) + 1
+    j0 = int(min(max((ylo - y0) / dy, 0.0), ny - 1.000001))
+    j1 = int(min(max((yhi - y0) / dy, 0.0), ny - 1.000001)) + 1
+    h = -np.inf
+    for j in range(j0, j1 + 1):
+        row = j * nx
+        for i in range(i0, i1 + 1):
+            v = maps[0, row + i]
+            if v > h:
+                h = v
+    return h
+
+
+@numba.njit(cache=True)
+def gate_collisions(P, IX, maps, sensordata, contype, conaffinity, horizon):
     """Switch the rims' and the chassis box's collisions with the terrain on only where the
-    body comes within ``P_GATE_MARGIN`` of the ground (heights sampled over the body's
-    footprint, widened by the margin), so that MuJoCo's height-field collision runs only
-    when it can find a contact. Far from the ground no contact exists either way, so the
-    dynamics are those of the always-colliding model."""
-    margin = P[P_GATE_MARGIN] + lookahead
+    body can come within ``P_GATE_MARGIN`` of the ground in the next ``horizon`` seconds, so
+    that MuJoCo's height-field collision runs only when it can find a contact. Each body's
+    lowest point (exact for the rim's cylinder and the box's corners) is compared with the
+    highest terrain node under its horizontal extent, widened by the margin and by how far
+    it can travel meanwhile; the vertical test allows for its vertical speed. Far from the
+    ground no contact exists either way, so the dynamics are those of the always-colliding
+    model. Returns the number of bodies switched on."""
+    margin = P[P_GATE_MARGIN]
     r = P[P_RIM_R]
+    hw = P[P_RIM_HW]
+    on = 0
     for i in range(4):
         a0 = sensordata[IX[IX_SAXIS + 3 * i]]
         a1 = sensordata[IX[IX_SAXIS + 3 * i + 1]]
-        nrm = 1.0 / math.sqrt(a0 * a0 + a1 * a1 + 1e-300)
-        hx, hy = a1 * nrm, -a0 * nrm            # heading in the ground plane
+        a2 = sensordata[IX[IX_SAXIS + 3 * i + 2]]
         p0 = sensordata[IX[IX_SPOS + 3 * i]]
         p1 = sensordata[IX[IX_SPOS + 3 * i + 1]]
         p2 = sensordata[IX[IX_SPOS + 3 * i + 2]]
-        reach = r + margin
-        near = False
-        for j in range(-4, 5):
-            o = reach * j / 4.0
-            for side in (-1.0, 0.0, 1.0):
-                lx, ly = -hy * side * 0.2, hx * side * 0.2     # across the rim's width
-                h = _terrain_h(P, maps, p0 + hx * o + lx, p1 + hy * o + ly, smp)
-                if p2 - r - h < margin:
-                    near = True
+        v0 = sensordata[IX[IX_SVEL + 3 * i]]
+        v1 = sensordata[IX[IX_SVEL + 3 * i + 1]]
+        v2 = sensordata[IX[IX_SVEL + 3 * i + 2]]
+        # a cylinder of radius r, half length hw about the unit axis a: its half extents
+        ex = r * math.sqrt(max(1.0 - a0 * a0, 0.0)) + hw * abs(a0)
+        ey = r * math.sqrt(max(1.0 - a1 * a1, 0.0)) + hw * abs(a1)
+        bottom = p2 - r * math.sqrt(max(1.0 - a2 * a2, 0.0)) - hw * abs(a2)
+        wide = margin + math.sqrt(v0 * v0 + v1 * v1) * horizon
+        h = max_height(P, maps, p0 - ex - wide, p0 + ex + wide, p1 - ey - wide, p1 + ey + wide)
         g = IX[IX_RIMGEOM + i]
-        if near:
+        if bottom - h < margin + abs(v2) * horizon:
             contype[g], conaffinity[g] = int(P[P_CONTYPE]), int(P[P_CONAFF])
+            on += 1
         else:
             contype[g], conaffinity[g] = 0, 0
-    # chassis box: its bottom face (3 × 3 points, widened by the margin) against the ground
+    # chassis box: its eight corners
     c0, c1, c2 = (sensordata[IX[IX_SCPOS]], sensordata[IX[IX_SCPOS + 1]], sensordata[IX[IX_SCPOS + 2]])
     w, x, y, z = (sensordata[IX[IX_SCQUAT]], sensordata[IX[IX_SCQUAT + 1]],
                   sensordata[IX[IX_SCQUAT + 2]], sensordata[IX[IX_SCQUAT + 3]])
     r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
     r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
     r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-    near = False
-    for u in (-1.0, 0.0, 1.0):
-        for v in (-1.0, 0.0, 1.0):
-            bx = P[P_BOX + 3] + u * (P[P_BOX] + margin)
-            by = P[P_BOX + 4] + v * (P[P_BOX + 1] + margin)
-            bz = P[P_BOX + 5] - P[P_BOX + 2]
-            wx = c0 + r00 * bx + r01 * by + r02 * bz
-            wy = c1 + r10 * bx + r11 * by + r12 * bz
-            wz = c2 + r20 * bx + r21 * by + r22 * bz
-            if wz - _terrain_h(P, maps, wx, wy, smp) < margin or r22 < 0.5:   # or tipped over
-                near = True
+    xlo, xhi, ylo, yhi, zlo = np.inf, -np.inf, np.inf, -np.inf, np.inf
+    for u in (-1.0, 1.0):
+        for v in (-1.0, 1.0):
+            for s in (-1.0, 1.0):
+                bx = P[P_BOX + 3] + u * P[P_BOX]
+                by = P[P_BOX + 4] + v * P[P_BOX + 1]
+                bz = P[P_BOX + 5] + s * P[P_BOX + 2]
+                wx = c0 + r00 * bx + r01 * by + r02 * bz
+                wy = c1 + r10 * bx + r11 * by + r12 * bz
+                wz = c2 + r20 * bx + r21 * by + r22 * bz
+                xlo, xhi, ylo, yhi, zlo = min(xlo, wx), max(xhi, wx), min(ylo, wy), max(yhi, wy), min(zlo, wz)
+    # any point of the box moves at most |v| + |ω|·(its distance from the centre); the
+    # spin rate is bounded by the corners' reach at 2 rad/s (beyond it the vehicle is
+    # tumbling, and r22 below catches a tipped chassis)
+    reach = math.sqrt(P[P_BOX] ** 2 + P[P_BOX + 1] ** 2 + P[P_BOX + 2] ** 2) + \
+        math.sqrt(P[P_BOX + 3] ** 2 + P[P_BOX + 4] ** 2 + P[P_BOX + 5] ** 2)
+    vel = math.sqrt(sensordata[IX[IX_SCVEL]] ** 2 + sensordata[IX[IX_SCVEL + 1]] ** 2 +
+                    sensordata[IX[IX_SCVEL + 2]] ** 2) + 2.0 * reach
+    wide = margin + vel * horizon
+    h = max_height(P, maps, xlo - wide, xhi + wide, ylo - wide, yhi + wide)
     g = IX[IX_BOXGEOM]
-    if near:
+    if zlo - h < wide or r22 < 0.5:
         contype[g], conaffinity[g] = int(P[P_CONTYPE]), int(P[P_CONAFF])
+        on += 1
     else:
         contype[g], conaffinity[g] = 0, 0
+    return on
+
+
+# ================================================================== driver and lane keeping
+@numba.njit(cache=True)
+def drive_instant(P, IX, S, O, sensordata, t):
+    """A control instant of Simulation._measure for the built-in driver and LaneKeeping,
+    with a u controller that is absent or constant: ω_0* = V*(t)/r_a*^0 (Eq. 21, the
+    indices of the step just taken) and the Stanley steering, in the same operations."""
+    v_star = P[P_SPEED] * min(1.0, t / P[P_RAMP])
+    S[S_W0CMD] = v_star / O[O_RAS]
+    S[S_VSTAR] = v_star
+    q0, q1, q2, q3 = (sensordata[IX[IX_SCQUAT]], sensordata[IX[IX_SCQUAT + 1]],
+                      sensordata[IX[IX_SCQUAT + 2]], sensordata[IX[IX_SCQUAT + 3]])
+    yaw = math.atan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2 * q2 + q3 * q3))
+    c, s = math.cos(yaw), math.sin(yaw)
+    v_x = c * sensordata[IX[IX_SCVEL]] + s * sensordata[IX[IX_SCVEL + 1]]
+    S[S_VXPREV] = v_x                     # what Simulation.measurement keeps for a_actual
+    y = sensordata[IX[IX_SCPOS + 1]]
+    r = sensordata[IX[IX_SCANG + 2]]
+    fwd = v_x >= -0.05
+    lead = P[P_LK_A] if fwd else -P[P_LK_A]
+    e = y + lead * math.sin(yaw)
+    psi = math.atan2(math.sin(yaw), math.cos(yaw))
+    d = psi + math.atan(P[P_LK_KE] * e / (abs(v_x) + P[P_LK_VS]))
+    delta = -d - P[P_LK_KR] * r if fwd else d
+    S[S_STEER] = max(-P[P_LK_MAX], min(P[P_LK_MAX], delta))
+    S[S_NCTRL] += 1.0
+
+
+@numba.njit(cache=True)
+def _row_stops(P, S, ring, t, x, w0cmd):
+    """The run loop's stops at a row (runner.run): the goal, the course end, and the
+    immobility rule of runner.ImmobilityWatch on a ring of (t, x), in its operations."""
+    if math.isnan(S[S_XSTART]):
+        S[S_XSTART] = x
+    goal = x - S[S_XSTART] >= P[P_GOAL]
+    immobile = False
+    if P[P_IMMOBILE] != 0.0 and not goal:
+        cap = ring.shape[0]
+        head, n = int(S[S_RHEAD]), int(S[S_RLEN])
+        tail = (head + n) % cap
+        ring[tail, 0], ring[tail, 1] = t, x
+        n += 1
+        while n > 1 and ring[(head + 1) % cap, 0] <= t - P[P_WINDOW]:
+            head = (head + 1) % cap
+            n -= 1
+        S[S_RHEAD], S[S_RLEN] = head, n
+        t0, x0 = ring[head, 0], ring[head, 1]
+        driving = w0cmd > 0.05 or P[P_POWER_DRIVES] != 0.0
+        immobile = (t >= P[P_WINDOW] and t0 <= t - P[P_WINDOW] + 1e-9 and driving
+                    and x - x0 < P[P_WINDOW_DX])
+    # the run loop's order: the goal, then immobility, then the course end
+    S[S_STOP] = STOP_GOAL if goal else (STOP_IMMOBILE if immobile else (STOP_END if x > P[P_END_X] else 0.0))
+    return S[S_STOP] != 0.0
 
 
 # ================================================================== the step loop
 @numba.njit(cache=True, nogil=True)
 def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_time,
             P, IX, S, O, maps, offs, sensordata, qpos, qvel, qacc, qfrc_applied, actuator_force,
-            ctrl, xfrc, frictionloss, qvel_step, time, contype, conaffinity):
-    """``n`` physics steps. Returns (status, steps done); ``time[0]`` is the data's time
-    before the last step on a failure (the time the caller reports)."""
+            ctrl, xfrc, frictionloss, qvel_step, time, contype, conaffinity,
+            rows, tfb, xpos, xquat, xmat, window):
+    """``n`` physics steps. Returns (status, steps done, rows written); ``time[0]`` is the
+    data's time before the last step on a failure (the time the caller reports).
+
+    With ``P_KDRIVE`` the driver and lane keeping run at the control instants too, so one
+    call spans many control periods. With a ``rows`` buffer (rows.shape[0] > 0) a log row
+    is written after every ``P_LSTEPS``-th step (counted from ``P_ROW_BASE``); the call
+    returns when the buffer is full, or with STATUS_ROW after a row at which the run loop
+    stops (goal, course end, immobility, a non-finite vehicle state)."""
     dt = P[P_DT]
     nsamp = int(P[P_NSAMP])
     mid = int(P[P_MID])
@@ -422,7 +577,25 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
     acc = np.empty(6)
     tptr = numba.carray(_voidptr(d_addr + off_time), (1,), np.float64)
     nv = qvel.shape[0]
+    kdrive = P[P_KDRIVE] != 0.0
+    csteps = int(P[P_CSTEPS])
+    lsteps = int(P[P_LSTEPS])
+    nrows = 0
+    nwarn = IX[IX_NWARN]
+    warn = numba.carray(_voidptr(d_addr + IX[IX_WARN]), (2 * nwarn,), np.int32)
+    nsd = sensordata.shape[0]
+    nb = tfb.shape[0]
+    c_xpos = R_SD + nsd
+    c_xquat = c_xpos + 3 * nb
+    c_xmat = c_xquat + 4 * nb
+    c_o = c_xmat + 9 * nb
+    c_s = c_o + O.shape[0]
     for it in range(n):
+        if kdrive and int(S[S_STEPS]) % csteps == 0:
+            if S[S_KSKIP] != 0.0:
+                S[S_KSKIP] = 0.0          # this instant's control was done by the caller
+            else:
+                drive_instant(P, IX, S, O, sensordata, tptr[0])
         # ---- power unit and ring-brake servo, from this step's shaft speeds
         w0 = qvel[IX[IX_DOF_IN]]
         proto = P[P_PROTO]
@@ -450,11 +623,15 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
         for j in range(nv):
             qvel_step[j] = qvel[j]
         if P[P_GATE] != 0.0 and int(S[S_STEPS]) % int(P[P_GATE_EVERY]) == 0:
-            # held for P_GATE_EVERY steps: widen the margin by the distance any point of the
-            # vehicle can travel meanwhile (chassis speed plus wheel spin at the rim)
-            vmax = math.sqrt(sensordata[IX[IX_SCVEL]] ** 2 + sensordata[IX[IX_SCVEL + 1]] ** 2 +
-                             sensordata[IX[IX_SCVEL + 2]] ** 2) + 2.0
-            gate_collisions(P, IX, maps, sensordata, contype, conaffinity, smp, vmax * dt * P[P_GATE_EVERY])
+            # held for P_GATE_EVERY steps: the test looks that far ahead
+            S[S_GATED] = gate_collisions(P, IX, maps, sensordata, contype, conaffinity, dt * P[P_GATE_EVERY])
+            bit = int(P[P_DSBL_CONTACT])
+            if bit != 0:
+                # nothing can touch the terrain: skip MuJoCo's collision pipeline altogether
+                # (its broad phase alone costs ~1.5 µs a step with every pair filtered out)
+                flags = numba.carray(_voidptr(m_addr + IX[IX_DSBL]), (1,), np.int32)
+                flags[0] = (flags[0] | bit) if S[S_GATED] == 0.0 else (flags[0] & ~bit)
+        S[S_GATE_ON] += S[S_GATED] if P[P_GATE] != 0.0 else 5.0    # body-steps colliding
         step1(m_addr, d_addr)
         # ---- tire forces from the sensors of this state
         total = 0.0
@@ -533,12 +710,12 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
         xfrc[cb, 2] = -P[P_DRAG] * sp * c2
         if not math.isfinite(total):
             time[0] = tptr[0]
-            return STATUS_TIRE, it
+            return STATUS_TIRE, it, nrows
         t_before = tptr[0]
         step2(m_addr, d_addr)
         if tptr[0] < t_before:
             time[0] = t_before
-            return STATUS_BADQACC, it
+            return STATUS_BADQACC, it, nrows
         # ---- read back the driveline torques of the state just solved
         efc_force = numba.carray(_voidptr(numba.carray(_voidptr(d_addr + off_efc_force), (1,), np.int64)[0]),
                                  (neq + 1,), np.float64)
@@ -599,12 +776,54 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
         for j in range(nv):
             if not math.isfinite(qvel[j]):
                 time[0] = tptr[0]
-                return STATUS_STATE, it + 1
+                return STATUS_STATE, it + 1, nrows
         for j in range(qpos.shape[0]):
             if not math.isfinite(qpos[j]):
                 time[0] = tptr[0]
-                return STATUS_STATE, it + 1
-    return STATUS_OK, n
+                return STATUS_STATE, it + 1, nrows
+        if nwarn > 0:
+            wsum = 0
+            for j in range(nwarn):
+                wsum += warn[2 * j]
+            if wsum > S[S_WARN0]:
+                time[0] = tptr[0] - dt
+                return STATUS_WARNING, it + 1, nrows
+        if rows.shape[0] > 0 and (int(S[S_STEPS]) - int(P[P_ROW_BASE]) - 1) % lsteps == 0:
+            # ---- a log row: the state of the step just taken, as Simulation.snapshot copies it
+            row = rows[nrows]
+            t_row = tptr[0] - dt
+            row[R_T] = t_row
+            row[R_UCMD] = S[S_UCMD]
+            row[R_W0CMD] = S[S_W0CMD]
+            row[R_STEER] = S[S_STEER]
+            for j in range(nsd):
+                row[R_SD + j] = sensordata[j]
+            for bi in range(nb):
+                b = tfb[bi]
+                for q in range(3):
+                    row[c_xpos + 3 * bi + q] = xpos[b, q]
+                for q in range(4):
+                    row[c_xquat + 4 * bi + q] = xquat[b, q]
+                for q in range(9):
+                    row[c_xmat + 9 * bi + q] = xmat[b, q]
+            for j in range(O.shape[0]):
+                row[c_o + j] = O[j]
+            for j in range(S.shape[0]):
+                row[c_s + j] = S[j]
+            nrows += 1
+            finite = math.isfinite(O[O_ETA]) and math.isfinite(O[O_VMI])
+            for q in range(3):
+                finite = finite and math.isfinite(sensordata[IX[IX_SCPOS + q]]) and \
+                    math.isfinite(sensordata[IX[IX_SCVEL + q]])
+            x_row = sensordata[IX[IX_SCPOS]]
+            if not finite:
+                S[S_STOP] = STOP_NONFINITE
+                return STATUS_ROW, it + 1, nrows
+            if _row_stops(P, S, window, t_row, x_row, S[S_W0CMD]):
+                return STATUS_ROW, it + 1, nrows
+            if nrows == rows.shape[0]:
+                return STATUS_OK, it + 1, nrows
+    return STATUS_OK, n, nrows
 
 
 _ENTRY = None

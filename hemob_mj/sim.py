@@ -112,6 +112,11 @@ class History:
         for k, v in row.items():
             self.rows.setdefault(k, []).append(v)
 
+    def extend(self, cols: dict):
+        """Rows given as columns (lists of equal length), as ``add`` of each row in turn."""
+        for k, v in cols.items():
+            self.rows.setdefault(k, []).extend(v)
+
     def __getitem__(self, k) -> np.ndarray:
         return np.asarray(self.rows[k], dtype=float)
 
@@ -273,6 +278,12 @@ class Simulation:
 
     def reset(self):
         m, d, v = self.model, self.data, self.v
+        if hasattr(self, "_user_flags"):
+            # the collision gate's changes undone: the model as compiled
+            m.opt.disableflags = self._user_flags
+            ct, ca = self._collide_bits
+            for g in self._kIX[self._K.IX_RIMGEOM:self._K.IX_BOXGEOM + 1]:
+                m.geom_contype[g], m.geom_conaffinity[g] = int(ct), int(ca)
         mujoco.mj_resetDataKeyframe(m, d, 0)
         x0 = self.terrain.scenario.start_x
         wxy = v.wheel_xy
@@ -363,7 +374,13 @@ class Simulation:
             f_demand=f_demand)
 
     def terrain_query(self, px, py):
-        _, _, _, mu, k, fr = self.terrain.sample(np.asarray(px, float), np.asarray(py, float))
+        """The terrain oracle handed to controllers: (μ_px, k, f_r) at points."""
+        px, py = np.asarray(px, float), np.asarray(py, float)
+        if self.compiled and px.ndim == 1 and px.shape == py.shape:
+            T, K = self.terrain, self._K
+            mu, k, fr = K.terrain_points(self._kmaps, px, py, T.x[0], T.dx, T.nx, T.y[0], T.dy, T.ny)
+            return mu, k, fr
+        _, _, _, mu, k, fr = self.terrain.sample(px, py)
         return mu, k, fr
 
     # ------------------------------------------------------------------ stepping
@@ -603,6 +620,12 @@ class Simulation:
         P[K.P_GATE_MARGIN] = GATE_MARGIN
         P[K.P_GATE_EVERY] = GATE_EVERY
         P[K.P_RIM_R] = float(m.geom_size[rims[0], 0])
+        P[K.P_RIM_HW] = float(m.geom_size[rims[0], 1])
+        if not hasattr(self, "_user_flags"):
+            self._user_flags = int(m.opt.disableflags)
+        m.opt.disableflags = self._user_flags      # as given (the gate may have set a bit)
+        bit = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        P[K.P_DSBL_CONTACT] = bit if (self.collision_gating and not self._user_flags & bit) else 0.0
         P[K.P_BOX:K.P_BOX + 3] = m.geom_size[box]
         P[K.P_BOX + 3:K.P_BOX + 6] = m.geom_pos[box]
         if not hasattr(self, "_collide_bits"):       # as compiled (the gate may have switched them off)
@@ -628,6 +651,19 @@ class Simulation:
         IX[K.IX_SCPOS:K.IX_SCPOS + 3] = self.s_cpos
         IX[K.IX_RIMGEOM:K.IX_RIMGEOM + 4] = rims
         IX[K.IX_BOXGEOM] = box
+        if not hasattr(self, "_kflagoff"):
+            self._kflagoff = K.disableflags_offset(m)
+        IX[K.IX_DSBL] = self._kflagoff
+        IX[K.IX_SCANG:K.IX_SCANG + 3] = self.s_cang
+        warn = d.warning.number                 # a view into mjData: int32 at a stride of 8
+        IX[K.IX_WARN] = warn.ctypes.data - d._address
+        IX[K.IX_NWARN] = len(warn) if warn.strides == (8,) else 0
+        if self.kernel_drives:
+            lk = self.steering
+            P[K.P_CSTEPS], P[K.P_LSTEPS], P[K.P_SPEED] = self.control_steps, self.log_steps, self.protocol.speed
+            P[K.P_LK_A], P[K.P_LK_MAX], P[K.P_LK_KE], P[K.P_LK_KR], P[K.P_LK_VS] = (
+                lk.a, lk.max_angle, lk.k_e, lk.k_r, lk.v_soft)
+            P[K.P_POWER_DRIVES] = 1.0 if (self.protocol.kind == "power" and self.protocol.power > 0) else 0.0
         S = np.zeros(K.S_SIZE)
         S[K.S_UREF] = self.u_ref if self.u_ref is not None else 1.0
         S[K.S_UCMD] = self.u_cmd if self.u_cmd is not None else 1.0
@@ -638,6 +674,8 @@ class Simulation:
             self._koffsets = K.struct_offsets(m, d)
         self._K = K
         self._kP, self._kIX, self._kS, self._kO = P, IX, S, np.zeros(K.O_SIZE)
+        self._kO[K.O_RAS] = self._ind["r_a_star0"]          # the driver's first ω_0* reads it
+        self._knorows, self._kring = np.zeros((0, 1)), np.zeros((1, 2))
         self._kqvel_step = np.zeros(m.nv)
         self._ktime = np.zeros(1)
         self._kmaps = np.ascontiguousarray(T._maps)
@@ -660,18 +698,144 @@ class Simulation:
                            self._kO, self._kmaps, self._koffs, d.sensordata, d.qpos, d.qvel, d.qacc,
                            d.qfrc_applied, d.actuator_force, d.ctrl, d.xfrc_applied, m.dof_frictionloss,
                            self._kqvel_step, self._ktime, m.geom_contype, m.geom_conaffinity)
+            self._ktail = (self._tf_bodies.astype(np.int64), d.xpos, d.xquat, d.xmat)
             if not K.advance.overloads:
-                K.advance(0, *self._kargs)          # compile (or load from the cache) once
+                K.advance(0, *self._kargs, self._knorows, *self._ktail, self._kring)   # compile or load once
         entry = K.entry_point()
-        status, done = entry(n, *self._kargs)
+        self._kP[K.P_KDRIVE] = 0.0
+        S[K.S_WARN0] = 2.0 ** 62               # MuJoCo's warnings are the run loop's to report
+        status, done, _ = entry(n, *self._kargs, self._knorows, *self._ktail, self._kring)
         self.step_count += done
         self._dirty = True
-        if status != K.STATUS_OK:
+        self._kernel_status(status)
+
+    def _kernel_status(self, status):
+        K = self._K
+        if status not in (K.STATUS_OK, K.STATUS_ROW):
             t = float(self._ktime[0])
+            if status == K.STATUS_WARNING:
+                bad = [mujoco.mjtWarning(j).name for j, w in enumerate(self.data.warning) if w.number]
+                raise SimulationDiverged(t, f"MuJoCo warning {', '.join(bad)}")
             reason = {K.STATUS_TIRE: "non-finite tire force (wheel state)",
                       K.STATUS_BADQACC: "MuJoCo found a NaN or huge acceleration (mjWARN_BADQACC)",
                       K.STATUS_STATE: "non-finite MuJoCo state"}[status]
             raise SimulationDiverged(t, reason)
+
+    # ------------------------------------------------------------------ rows mode
+    @property
+    def kernel_drives(self) -> bool:
+        """Whether the kernel can run the control instants itself: the compiled path, the
+        built-in driver (no V*(t) profile), the built-in LaneKeeping, and no u controller
+        or the constant one (FixedRatio), whose command never changes."""
+        return (self.compiled and self.protocol.profile is None
+                and type(self.steering) is LaneKeeping
+                and (self.controller is None or type(self.controller) is FixedRatio))
+
+    def begin_rows(self, goal: float | None, end_x: float, immobile: bool, warn0: int) -> None:
+        """Prepare :meth:`run_rows` for a run loop starting now: rows after this run's
+        steps 1, 1 + log_steps, …; its stops (goal metres from the first row's x, the
+        course end, the immobility rule) and MuJoCo's warning count so far."""
+        from .runner import IMMOBILE_DISTANCE, IMMOBILE_WINDOW
+        K, P, S = self._K, self._kP, self._kS
+        P[K.P_ROW_BASE] = self.step_count
+        P[K.P_GOAL] = math.inf if goal is None else goal
+        P[K.P_END_X] = end_x
+        P[K.P_IMMOBILE] = 1.0 if immobile else 0.0
+        P[K.P_WINDOW], P[K.P_WINDOW_DX] = IMMOBILE_WINDOW, IMMOBILE_DISTANCE
+        S[K.S_XSTART], S[K.S_RHEAD], S[K.S_RLEN] = math.nan, 0.0, 0.0
+        S[K.S_WARN0] = warn0
+        self._kring = np.zeros((int(IMMOBILE_WINDOW / self.v.sim.log_period) + 16, 2))
+        self.row_cols = K.row_layout(self.data.sensordata.shape[0], len(self._tf_bodies))
+
+    def run_rows(self, n: int, rows: np.ndarray):
+        """Up to ``n`` physics steps in one kernel call, the control instants included
+        (:attr:`kernel_drives`), the log rows written into the preallocated ``rows``.
+        Returns (rows written, stopped, divergence): it returns early when ``rows`` is full,
+        or stopped after a row at which the run loop must stop, or at a divergence (the
+        SimulationDiverged, not raised, so that the rows before it are logged first)."""
+        K, S = self._K, self._kS
+        if self._kargs is None:
+            self._advance(0)
+        if self.step_count % self.control_steps == 0 and self.step_count == 0:
+            self._control()                       # the first instant applies the u controller
+            S[K.S_KSKIP] = 1.0
+        S[K.S_W0CMD] = self.omega0_cmd
+        S[K.S_STEER] = self.steer_cmd
+        if self.u_cmd is not None:
+            S[K.S_UCMD] = self.u_cmd
+        S[K.S_VSTAR] = math.nan if self._vstar_prev is None else self._vstar_prev
+        S[K.S_VXPREV] = math.nan if self._vx_prev is None else self._vx_prev
+        n0 = S[K.S_NCTRL]
+        self._kP[K.P_KDRIVE] = 1.0
+        try:
+            status, done, nrows = K.entry_point()(n, *self._kargs, rows, *self._ktail, self._kring)
+        finally:
+            self._kP[K.P_KDRIVE] = 0.0
+            S[K.S_KSKIP] = 0.0
+        self.step_count += done
+        self._dirty = True
+        if S[K.S_NCTRL] != n0:                  # the kernel's control instants, as _measure keeps them
+            self.omega0_cmd, self.steer_cmd = float(S[K.S_W0CMD]), float(S[K.S_STEER])
+            self._vstar_prev, self._vx_prev = float(S[K.S_VSTAR]), float(S[K.S_VXPREV])
+        try:
+            self._kernel_status(status)
+        except SimulationDiverged as e:
+            return nrows, True, e
+        return nrows, status == K.STATUS_ROW, None
+
+    def rows_columns(self, buf: np.ndarray, count: int) -> dict:
+        """The log rows of the first ``count`` rows of a :meth:`run_rows` buffer, as columns:
+        for each key the list that :meth:`row_of` of each row's snapshot would give, value
+        for value (the arrays sliced, the angles in the same scalar operations)."""
+        K, c = self._K, self.row_cols
+        b = buf[:count]
+        sd, O, S = b[:, c["sd"]:c["xpos"]], b[:, c["O"]:c["S"]], b[:, c["S"]:c["width"]]
+        col = lambda a, i: a[:, i].tolist()
+        quat = sd[:, self.s_cquat].tolist()
+        vel = sd[:, self.s_cvel[:2]].tolist()
+        roll, pitch, yaw, v_x = [], [], [], []
+        for q, (v0, v1) in zip(quat, vel):
+            r_, p_, y_ = quat_to_euler(q)
+            roll.append(r_)
+            pitch.append(p_)
+            yaw.append(y_)
+            v_x.append(math.cos(y_) * v0 + math.sin(y_) * v1)
+        w0cmd = col(b, K.R_W0CMD)
+        heptu = self.topology == "heptu"
+        n = len(w0cmd)
+        cols = {
+            "t": col(b, K.R_T), "x": col(sd, self.s_cpos[0]), "y": col(sd, self.s_cpos[1]),
+            "z": col(sd, self.s_cpos[2]), "roll": roll, "pitch": pitch, "yaw": yaw, "v_x": v_x,
+            "omega0": col(O, K.O_W0), "t_in": col(O, K.O_TIN), "p_in": col(O, K.O_PIN),
+            "v_a": col(O, K.O_VA), "v_a_star": col(O, K.O_VAS), "s_delta_a": col(O, K.O_SDA),
+            "eta_vmp": col(O, K.O_ETA), "vmi": col(O, K.O_VMI)}
+        for key, at in (("w_omega", K.O_OMEGA), ("w_v_x", K.O_VX)):
+            cols[key] = O[:, at:at + 4].tolist()
+        cols["w_slip"] = S[:, K.S_SLIP:K.S_SLIP + 4].tolist()
+        for key, at in (("w_f_x", K.O_FX), ("w_f_y", K.O_FY), ("w_r_z", K.O_RZ), ("w_mu_px", K.O_MU),
+                        ("w_k", K.O_K), ("w_f_r", K.O_FR), ("w_torque", K.O_TORQUE), ("w_wmi", K.O_WMI)):
+            cols[key] = O[:, at:at + 4].tolist()
+        cols["u_hept"] = col(S, K.S_UMEAS) if heptu else [None] * n
+        cols["u_hept_cmd"] = col(b, K.R_UCMD) if self.u_cmd is not None else [None] * n
+        for key, at in (("t_brake", K.O_TBRK), ("omega_ring", K.O_WRING), ("p_brake", K.O_PBRK)):
+            cols[key] = col(O, at) if heptu else [0.0] * n
+        cols["m_h"] = O[:, K.O_MH1:K.O_MH2 + 1].tolist()
+        cols["omega0_cmd"], cols["steer"], cols["p_shafts"] = w0cmd, col(b, K.R_STEER), col(O, K.O_PSHAFT)
+        cols["diag"] = [None] * n
+        cols["driving"] = [self.driving(w) for w in w0cmd]
+        return cols
+
+    def snapshot_of_row(self, row: np.ndarray) -> dict:
+        """The :meth:`snapshot` of a row that :meth:`run_rows` wrote (views into it)."""
+        c, nb = self.row_cols, len(self._tf_bodies)
+        K = self._K
+        return {"t": float(row[K.R_T]), "sd": row[c["sd"]:c["xpos"]],
+                "xpos": row[c["xpos"]:c["xquat"]].reshape(nb, 3),
+                "xquat": row[c["xquat"]:c["xmat"]].reshape(nb, 4),
+                "xmat": row[c["xmat"]:c["O"]].reshape(nb, 9),
+                "u_cmd": None if self.u_cmd is None else float(row[K.R_UCMD]),
+                "omega0_cmd": float(row[K.R_W0CMD]), "steer": float(row[K.R_STEER]), "diag": None,
+                "kO": row[c["O"]:c["S"]], "kS": row[c["S"]:c["width"]]}
 
     def _sync_from_kernel(self):
         """The kernel's outputs as the reference path keeps them (out, slip, indices, energies)."""

@@ -83,6 +83,20 @@ def test_terrain_queries_match(px, py, seed):
     assert close(ref, out)
 
 
+def test_the_controllers_terrain_oracle_is_the_numpy_sample():
+    """Simulation.terrain_query (compiled on the compiled path) against Terrain.sample,
+    at points on the course and off its edges (clamped alike)."""
+    T = Terrain(preset_scenario("meadow", seed=2))
+    sim = Simulation(V, T, "optimized", Protocol("speed", 8.0))
+    rng = np.random.default_rng(0)
+    px = rng.uniform(T.x[0] - 5, T.x[-1] + 5, 400)
+    py = rng.uniform(T.y[0] - 2, T.y[-1] + 2, 400)
+    got = sim.terrain_query(px, py)
+    ref = T.sample(px, py)[3:]
+    for g, r in zip(got, ref):
+        assert close(g, r)
+
+
 _TERRAINS = {}
 
 
@@ -173,29 +187,39 @@ def test_two_simulations_interleaved_in_one_process_do_not_interfere():
     assert np.array_equal(a.data.qpos, alone.data.qpos) and a.energy_in == alone.energy_in
 
 
-def _step_course(height=0.25, x0=12.0):
+def _course(height=0.25, x0=12.0, spike=False):
+    """Flat asphalt with a 0.25 m step at x0, or (``spike``) one terrain node raised that
+    much under the front-left wheel's track: narrower than the tire's height samples."""
     from hemob_mj.terrain import scenario_from_dict
     T = Terrain(scenario_from_dict({"name": "step", "base": "asphalt", "length": 60.0, "roughness": False,
                                     "variation": False}), track=V.geometry.track)
-    T.height = T.height + np.where(T.x[None, :] >= x0, height, 0.0)
+    if spike:
+        j = int(np.argmin(np.abs(T.y - V.geometry.track / 2)))
+        i = int(np.argmin(np.abs(T.x - x0)))
+        T.height = T.height.copy()
+        T.height[j, i] += height
+    else:
+        T.height = T.height + np.where(T.x[None, :] >= x0, height, 0.0)
     T._maps = np.stack([T.height, T.mu, T.k, T.fr]).reshape(4, -1)
     return T
 
 
-def test_rims_meet_a_025_m_step_and_nothing_passes_through():
+@pytest.mark.parametrize("spike", [False, True], ids=["step", "one-node spike"])
+def test_rims_meet_a_025_m_step_and_nothing_passes_through(spike):
     """A 0.25 m step: the rim (r = 0.30 m, its bottom 0.16 m above the ground at ride) hits
     the step's face before the tire's height samples see the step. The frictionless bump
     stop must hold (no penetration beyond MuJoCo's soft-contact depth), the vehicle climbs,
-    and switching collisions on only near the ground changes nothing."""
+    and switching collisions on only near the ground changes nothing, bit for bit. The
+    one-node spike (0.1 m wide) is what a sampled test could miss between its samples."""
     import mujoco
-    T = _step_course()
+    T = _course(spike=spike)
     traj = {}
     for gate in (True, False):
         sim = Simulation(V, T, "non-optimized", Protocol("speed", 3.0), collision_gating=gate)
         m, d = sim.model, sim.data
         rims = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{c}_rim") for c in ("FL", "FR", "RL", "RR")}
         hits, deepest, qpos = 0, 0.0, []
-        for _ in range(8000):
+        for _ in range(8000 if not spike else 5000):
             sim.run_steps(1)
             for c in d.contact[:d.ncon]:
                 if c.geom1 in rims or c.geom2 in rims:
@@ -203,11 +227,59 @@ def test_rims_meet_a_025_m_step_and_nothing_passes_through():
                     deepest = min(deepest, c.dist)
             qpos.append(d.qpos.copy())
         traj[gate] = np.array(qpos)
-        assert hits > 100                          # the rims did meet the step
+        assert hits > (100 if not spike else 5)    # the rims did meet the obstacle
         assert deepest > -0.03                     # a soft contact, not a pass-through
-        z = sim.out["wheel_pos"][:, 2]
-        assert d.qpos[0] > 14.0 and np.all(z > 0.25 + 0.3)   # all four wheels on top, rims clear
+        if not spike:
+            z = sim.out["wheel_pos"][:, 2]
+            assert d.qpos[0] > 14.0 and np.all(z > 0.25 + 0.3)   # all four wheels on top, rims clear
+        else:
+            assert d.qpos[0] > 14.0                # over it
     assert np.array_equal(traj[True], traj[False])
+
+
+def test_the_gate_switches_the_collision_pipeline_off_in_cruise_and_gives_the_flags_back():
+    """On asphalt at 8 m/s no rim or chassis comes near the ground: the gate keeps every
+    body's collisions off (and MuJoCo's collision pipeline with them, mjDSBL_CONTACT), and
+    the state is the always-colliding run's. A reset hands the model its own flags back."""
+    import mujoco
+    T = Terrain(preset_scenario("asphalt", seed=0))
+    a = Simulation(V, T, "conventional", Protocol("speed", 8.0))
+    b = Simulation(V, T, "conventional", Protocol("speed", 8.0), collision_gating=False)
+    bit = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+    a.run_steps(1000)
+    b.run_steps(1000)
+    on0, s0 = a._kS[K.S_GATE_ON], a._kS[K.S_STEPS]
+    a.run_steps(4000)
+    b.run_steps(4000)
+    assert a.data.time > 4.9 and a.data.qvel[0] > 5.0
+    assert (a._kS[K.S_GATE_ON] - on0) / (a._kS[K.S_STEPS] - s0) == 0.0     # body-steps colliding
+    assert a.model.opt.disableflags & bit and not b.model.opt.disableflags & bit
+    assert np.array_equal(a.data.qpos, b.data.qpos) and np.array_equal(a.data.qvel, b.data.qvel)
+    a.reset()
+    assert not a.model.opt.disableflags & bit
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(x=st.floats(-2, 12), y=st.floats(-3, 3), w=st.floats(0, 3), h=st.floats(0, 2), seed=st.integers(0, 99))
+def test_gate_height_bound_is_the_highest_node_under_the_rectangle(x, y, w, h, seed):
+    """max_height bounds the bilinear surface everywhere in the rectangle (dense check) and
+    is a node of the cells it covers: exact, so no spike hides between samples."""
+    rng = np.random.default_rng(seed)
+    nx, ny, dx, dy, x0, y0 = 41, 21, 0.25, 0.2, 0.0, -2.0
+    hmap = rng.normal(0, 0.1, (ny, nx))
+    hmap[rng.integers(ny), rng.integers(nx)] += 0.5                          # a spike
+    maps = np.stack([hmap, hmap, hmap, hmap]).reshape(4, -1)
+    P = np.zeros(K.P_SIZE)
+    P[K.P_TX0], P[K.P_TDX], P[K.P_TNX], P[K.P_TY0], P[K.P_TDY], P[K.P_TNY] = x0, dx, nx, y0, dy, ny
+    got = K.max_height(P, maps, x, x + w, y, y + h)
+    px, py = np.meshgrid(np.linspace(x, x + w, 60), np.linspace(y, y + h, 60))
+    smp = np.empty(6)
+    dense = max(K._terrain_h(P, maps, a, b, smp) for a, b in zip(px.ravel(), py.ravel()))
+    assert got >= dense - 1e-12
+    cell = lambda v, lo, d, n: int(np.floor(min(max((v - lo) / d, 0.0), n - 1.000001)))
+    i0, i1 = cell(x, x0, dx, nx), cell(x + w, x0, dx, nx) + 1
+    j0, j1 = cell(y, y0, dy, ny), cell(y + h, y0, dy, ny) + 1
+    assert got == hmap[j0:j1 + 1, i0:i1 + 1].max()       # the nodes of the covered cells
 
 
 @settings(max_examples=150, deadline=None, derandomize=True)
