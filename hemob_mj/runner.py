@@ -22,6 +22,9 @@ from .vehicle import Vehicle
 IMMOBILE_WINDOW = 3.0    # s
 IMMOBILE_DISTANCE = 0.5  # m
 WRITER_THREAD = True     # build log rows in a writer thread (compiled path, with a log)
+ROWS_MODE = True         # the kernel runs the control instants and writes rows into buffers
+BLOCK_ROWS = 50          # rows per buffer (0.5 s at 100 Hz: the log's flush period)
+BUFFERS = 8              # buffers in flight: the writer may lag (the scene) by 4 s of rows
 SWITCH_INTERVAL = 2e-5   # s, GIL switch interval while a writer thread runs beside the kernel
 END_MARGIN = 6.0         # m, the run stops when the front axle comes this close to the course end
 
@@ -81,6 +84,21 @@ def emit_row(sim, snap, history, log, driveline) -> None:
         log.write("/tf", r["t"], fg.transforms_of(snap["xpos"], snap["xquat"], snap["xmat"], r["t"]))
 
 
+def write_block(sim, buf, cols, log, driveline) -> None:
+    """The MCAP messages of a block of rows (:meth:`Simulation.rows_columns` of ``buf``)."""
+    from . import foxglove as fg
+    keys = list(cols)
+    nb = len(sim._tf_bodies)
+    c = sim.row_cols
+    for j, vals in enumerate(zip(*cols.values())):
+        r = dict(zip(keys, vals))
+        write_rows(log, r, driveline)
+        row = buf[j]
+        log.write("/tf", r["t"], fg.transforms_of(row[c["xpos"]:c["xquat"]].reshape(nb, 3),
+                                                  row[c["xquat"]:c["xmat"]].reshape(nb, 4),
+                                                  row[c["xmat"]:c["O"]].reshape(nb, 9), r["t"]))
+
+
 class _RowSink(threading.Thread):
     """Builds log rows, Foxglove transforms and MCAP messages from snapshots in a thread of
     its own, off the simulation's critical path: the compiled kernel releases the GIL while
@@ -98,17 +116,30 @@ class _RowSink(threading.Thread):
     def put(self, snap):
         self.q.put(snap)
 
+    def put_block(self, buf, cols, free):
+        """A rows buffer and its columns: their messages are written, then the buffer goes
+        back to ``free`` for the kernel to fill again."""
+        self.q.put((buf, cols, free))
+
     def run(self):
         while True:
-            snap = self.q.get()
-            if snap is None:
+            item = self.q.get()
+            if item is None:
                 return
-            if self.error is not None:
-                continue
             try:
-                emit_row(self.sim, snap, self.h, self.log, self.driveline)
+                if self.error is not None:
+                    continue
+                if isinstance(item, tuple):
+                    write_block(self.sim, item[0], item[1], self.log, self.driveline)
+                elif callable(item):
+                    item()
+                else:
+                    emit_row(self.sim, item, self.h, self.log, self.driveline)
             except BaseException as e:  # noqa: BLE001 — handed to the main thread
                 self.error = e
+            finally:
+                if isinstance(item, tuple):
+                    item[2].put(item[0])
 
     def close(self):
         if self.is_alive():
@@ -238,12 +269,15 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         log = McapLog(out / "run.mcap", metadata={
             "driveline": driveline, "terrain": name, "seed": seed, "protocol": protocol.kind,
             "duration": duration, "vehicle": vehicle.name, "hemob_version": __version__})
+    scene = None
     if log is not None:
         from . import foxglove as fg
         log.register("/tf", "foxglove.FrameTransforms", fg.FRAME_TRANSFORMS)
         log.register("/scene", "foxglove.SceneUpdate", fg.SCENE_UPDATE)
         reach = terrain.scenario.start_x + 1.3 * max(protocol.speed, 10.0) * duration + 20.0
-        log.write("/scene", 0.0, fg.scene(sim, x_max=reach))
+
+        def scene():                 # the log's first message (terrain and vehicle only)
+            log.write("/scene", 0.0, fg.scene(sim, x_max=reach))
     h = History()
     n_steps = round(duration / sim.dt)
     bar = None
@@ -266,6 +300,9 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     # a writer thread only pays where there is an MCAP to write; without one (sweeps, the
     # study's series) the rows are built inline, with no GIL traffic
     sink = _RowSink(sim, log, driveline, h) if (sim.compiled and log is not None and WRITER_THREAD) else None
+    if scene is not None:
+        # ~25 ms of mesh building: in the writer thread, off the stepping, where there is one
+        sink.put(scene) if sink is not None else scene()
     # The writer thread must hand the GIL back as soon as the stepping thread returns from
     # the (GIL-free) kernel: Python's default 5 ms switch interval would stall the stepping.
     switch = sys.getswitchinterval()
@@ -276,7 +313,51 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         done = 0
         x_start = None
         watch = ImmobilityWatch() if stop_when_immobilized else None
-        while done < n_steps:
+        rows_mode = ROWS_MODE and on_step is None and sim.kernel_drives
+        if rows_mode:
+            # the kernel steps many log periods per call and writes the rows into preallocated
+            # buffers; each row then takes the same checks as below, in order
+            import queue
+            sim.begin_rows(goal, end_x, stop_when_immobilized, warn0)
+            free = queue.SimpleQueue()
+            for _ in range(BUFFERS if sink is not None else 1):
+                free.put(np.empty((BLOCK_ROWS, sim.row_cols["width"])))
+            base = sim.step_count
+            K = sim._K
+            while done < n_steps:
+                if stop.signum is not None:
+                    raise Interrupted(stop.signum, sim.data.time)
+                buf = free.get()
+                count, stopped, err = sim.run_rows(n_steps - done, buf)
+                done = sim.step_count - base
+                why = int(sim._kS[K.S_STOP]) if stopped and err is None else 0
+                if why == K.STOP_NONFINITE:
+                    count -= 1                     # the run loop logs no non-finite row
+                cols = sim.rows_columns(buf, count)
+                h.extend(cols)
+                if sink is not None and count:
+                    sink.put_block(buf, cols, free)
+                else:
+                    if log is not None and count:
+                        write_block(sim, buf, cols, log, driveline)
+                    free.put(buf)
+                if bar is not None and count:
+                    bar.n = round(cols["t"][-1], 2)
+                    bar.refresh()
+                if err is not None:
+                    raise err
+                if why == K.STOP_NONFINITE:
+                    raise SimulationDiverged(float(buf[count, K.R_T]), "non-finite vehicle state")
+                if why:
+                    t = cols["t"][-1]
+                    if why == K.STOP_GOAL:
+                        time_to_goal = t
+                    elif why == K.STOP_IMMOBILE:
+                        stopped_immobilized = True
+                    else:
+                        note = f"the vehicle reached the end of the course at t = {t:.2f} s"
+                    break
+        while not rows_mode and done < n_steps:
             if stop.signum is not None:
                 raise Interrupted(stop.signum, sim.data.time)
             # rows after steps 1, 1 + log_steps, …; between them the simulation steps in C

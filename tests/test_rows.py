@@ -1,0 +1,120 @@
+"""The run loop's rows mode (runner.ROWS_MODE): the kernel runs the control instants of the
+built-in driver and lane keeping and writes the log rows into preallocated buffers, many log
+periods per call. It must be the row-by-row loop it replaces, value for value: rows, summary,
+every MCAP message, and where a run stops."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+import hemob_mj.runner as R
+from hemob_mj.log import read_log
+from hemob_mj.sim import Protocol, Simulation, SimulationDiverged
+from hemob_mj.terrain import Terrain, preset_scenario, scenario_from_dict
+from hemob_mj.vehicle import load_vehicle
+
+V = load_vehicle()
+SOIL = Terrain(preset_scenario("soil", seed=3))
+
+
+def _run(monkeypatch, rows_mode, driveline="conventional", terrain=SOIL, protocol=None, duration=4.0,
+         out=None, writer=True, **kw):
+    monkeypatch.setattr(R, "ROWS_MODE", rows_mode)
+    monkeypatch.setattr(R, "WRITER_THREAD", writer)
+    p = protocol or Protocol("speed", 8.0)
+    sim = Simulation(V, terrain, driveline, p)
+    assert sim.kernel_drives
+    res = R.run(V, terrain, driveline, p, duration, out_dir=out, sim=sim, **kw)
+    return sim, res
+
+
+def _same_rows(a, b):
+    assert list(a.rows) == list(b.rows)
+    for key in a.rows:
+        assert a.rows[key] == b.rows[key], key          # lists: every value, bit for bit
+
+
+def _strip(summary):
+    return {k: v for k, v in summary.items() if k not in ("wall_time", "steps_per_second")}
+
+
+@pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
+def test_rows_mode_is_the_row_by_row_loop_value_for_value(monkeypatch, tmp_path, driveline):
+    got = {}
+    for mode, writer in ((False, True), (True, True), (True, False)):
+        out = tmp_path / f"{mode}-{writer}"
+        sim, res = _run(monkeypatch, mode, driveline, out=out, writer=writer)
+        got[mode, writer] = (sim, res, read_log(out / "run.mcap"))
+    ref_sim, ref, ref_log = got[False, True]
+    assert len(ref.history.rows["t"]) == 400
+    for key in ((True, True), (True, False)):
+        sim, res, log = got[key]
+        _same_rows(ref.history, res.history)
+        assert _strip(res.summary) == _strip(ref.summary)
+        assert np.array_equal(sim.data.qpos, ref_sim.data.qpos) and sim.step_count == ref_sim.step_count
+        assert sim.omega0_cmd == ref_sim.omega0_cmd and sim.steer_cmd == ref_sim.steer_cmd
+        assert list(log) == list(ref_log)
+        for topic in ref_log:
+            assert log[topic] == ref_log[topic], topic   # every message of every topic
+
+
+def test_rows_mode_stops_at_the_goal_and_at_the_course_end_as_the_row_loop(monkeypatch):
+    for kw in ({"goal": 12.5}, {}):
+        T = SOIL if kw else Terrain(scenario_from_dict({"name": "short", "base": "asphalt", "length": 40.0}),
+                                    track=V.geometry.track)
+        (_, a), (_, b) = (_run(monkeypatch, m, "non-optimized", terrain=T, duration=20.0, **kw)
+                          for m in (False, True))
+        _same_rows(a.history, b.history)
+        assert a.time_to_goal == b.time_to_goal and a.note == b.note
+        assert _strip(a.summary) == _strip(b.summary)
+        if kw:
+            assert b.time_to_goal is not None and 1.0 < b.time_to_goal < 5.0
+        else:
+            assert "end of the course" in b.note and b.history.rows["t"][-1] < 19.0
+
+
+def test_rows_mode_stops_when_immobilized_as_the_row_loop(monkeypatch):
+    """Driving with 1 W: the vehicle creeps (less than 0.5 m in 3 s), the rule fires at 3 s."""
+    p = Protocol("power", 8.0, power=1.0)
+    (_, a), (_, b) = (_run(monkeypatch, m, "conventional", protocol=p, duration=10.0,
+                           stop_when_immobilized=True) for m in (False, True))
+    assert a.stopped_immobilized and b.stopped_immobilized
+    _same_rows(a.history, b.history)
+    assert 3.0 <= b.history.rows["t"][-1] < 3.1
+    assert _strip(a.summary) == _strip(b.summary) and b.summary["immobilized"]
+
+
+def test_a_mujoco_warning_in_rows_mode_stops_the_run_with_its_time(monkeypatch):
+    """The kernel reads MuJoCo's warning counters through mjData: one raised before the
+    first step (as MuJoCo would raise it inside mj_step) stops the run at once, named."""
+    monkeypatch.setattr(R, "ROWS_MODE", True)
+    sim = Simulation(V, SOIL, "conventional", Protocol("speed", 8.0))
+    sim.run_rows(0, np.empty((1, 1)))          # prepared (kernel arguments bound)
+    sim.begin_rows(None, math.inf, False, 0)
+    sim.data.warning[3].number += 1
+    buf = np.empty((50, sim.row_cols["width"]))
+    count, stopped, err = sim.run_rows(500, buf)
+    assert stopped and count == 0 and isinstance(err, SimulationDiverged)
+    assert err.t == 0.0 and "MuJoCo warning" in str(err) and sim.step_count == 1
+
+
+def test_the_kernel_driver_is_the_python_driver(monkeypatch):
+    """Control instants in the kernel (driver V*(t)/r_a*^0, Stanley lane keeping) against
+    Simulation._measure: the same commands at every instant of a run across the course."""
+    T = Terrain(preset_scenario("meadow", seed=1), track=V.geometry.track)
+    a = Simulation(V, T, "non-optimized", Protocol("speed", 8.0))
+    b = Simulation(V, T, "non-optimized", Protocol("speed", 8.0))
+    b.begin_rows(None, math.inf, False, 0)
+    buf = np.empty((1, b.row_cols["width"]))
+    for _ in range(150):                      # 3 s: the ramp and the steering at speed
+        a.run_steps(20)
+        done = 0
+        while done < 20:
+            s0 = b.step_count
+            b.run_rows(20 - done, buf)
+            done += b.step_count - s0
+        assert (a.omega0_cmd, a.steer_cmd, a._vstar_prev, a._vx_prev) == \
+            (b.omega0_cmd, b.steer_cmd, b._vstar_prev, b._vx_prev)
+    assert a.steer_cmd != 0.0 and np.array_equal(a.data.qpos, b.data.qpos)
