@@ -313,7 +313,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         done = 0
         x_start = None
         watch = ImmobilityWatch() if stop_when_immobilized else None
-        rows_mode = ROWS_MODE and on_step is None and sim.kernel_drives
+        rows_mode = ROWS_MODE and on_step is None and sim.compiled
         if rows_mode:
             # the kernel steps many log periods per call and writes the rows into preallocated
             # buffers; each row then takes the same checks as below, in order

@@ -658,9 +658,9 @@ class Simulation:
         warn = d.warning.number                 # a view into mjData: int32 at a stride of 8
         IX[K.IX_WARN] = warn.ctypes.data - d._address
         IX[K.IX_NWARN] = len(warn) if warn.strides == (8,) else 0
+        P[K.P_CSTEPS], P[K.P_LSTEPS], P[K.P_SPEED] = self.control_steps, self.log_steps, self.protocol.speed
         if self.kernel_drives:
             lk = self.steering
-            P[K.P_CSTEPS], P[K.P_LSTEPS], P[K.P_SPEED] = self.control_steps, self.log_steps, self.protocol.speed
             P[K.P_LK_A], P[K.P_LK_MAX], P[K.P_LK_KE], P[K.P_LK_KR], P[K.P_LK_VS] = (
                 lk.a, lk.max_angle, lk.k_e, lk.k_r, lk.v_soft)
             P[K.P_POWER_DRIVES] = 1.0 if (self.protocol.kind == "power" and self.protocol.power > 0) else 0.0
@@ -756,6 +756,8 @@ class Simulation:
         K, S = self._K, self._kS
         if self._kargs is None:
             self._advance(0)
+        if not self.kernel_drives:
+            return self._run_rows_python_control(n, rows)
         if self.step_count % self.control_steps == 0 and self.step_count == 0:
             self._control()                       # the first instant applies the u controller
             S[K.S_KSKIP] = 1.0
@@ -782,6 +784,40 @@ class Simulation:
         except SimulationDiverged as e:
             return nrows, True, e
         return nrows, status == K.STATUS_ROW, None
+
+    def _run_rows_python_control(self, n: int, rows: np.ndarray):
+        """run_rows for a Python controller (or steering, or V*(t) profile): it runs at each
+        control instant as in run_steps, the kernel steps between instants into the rows."""
+        K = self._K
+        done = nrows = 0
+        diag = getattr(self.controller, "diagnostics", None)
+        self._row_diag = []                     # (first row, diagnostics) after each instant
+        while done < n and nrows < rows.shape[0]:
+            phase = self.step_count % self.control_steps
+            if phase == 0:
+                try:
+                    self._control()
+                except ControllerFailed as e:
+                    return nrows, True, e
+            if diag is not None:
+                self._row_diag.append((nrows, diag()))
+            k = min(n - done, self.control_steps - phase)
+            S = self._kS
+            S[K.S_W0CMD], S[K.S_STEER] = self.omega0_cmd, self.steer_cmd
+            if self.u_cmd is not None:
+                S[K.S_UCMD] = self.u_cmd
+            status, steps, got = K.entry_point()(k, *self._kargs, rows[nrows:], *self._ktail, self._kring)
+            self.step_count += steps
+            self._dirty = True
+            done += steps
+            nrows += got
+            try:
+                self._kernel_status(status)
+            except SimulationDiverged as e:
+                return nrows, True, e
+            if status == K.STATUS_ROW:
+                return nrows, True, None
+        return nrows, False, None
 
     def rows_columns(self, buf: np.ndarray, count: int) -> dict:
         """The log rows of the first ``count`` rows of a :meth:`run_rows` buffer, as columns:
@@ -822,6 +858,14 @@ class Simulation:
         cols["m_h"] = O[:, K.O_MH1:K.O_MH2 + 1].tolist()
         cols["omega0_cmd"], cols["steer"], cols["p_shafts"] = w0cmd, col(b, K.R_STEER), col(O, K.O_PSHAFT)
         cols["diag"] = [None] * n
+        marks = self.__dict__.get("_row_diag") if not self.kernel_drives else None
+        if marks:
+            # each row carries the controller's diagnostics of the instant before it, and the
+            # true μ_px and k under the wheels, as row_of adds them
+            bounds = [a for a, _ in marks[1:]] + [n]
+            for (a, dg), b_ in zip(marks, bounds):
+                for j in range(a, min(b_, n)):
+                    cols["diag"][j] = dg | {"mu_true": cols["w_mu_px"][j], "k_true": cols["w_k"][j]}
         cols["driving"] = [self.driving(w) for w in w0cmd]
         return cols
 

@@ -5,8 +5,11 @@ Prints µs per physics step for
               (vehicle dynamics and gear constraints only), stepped in C (``nstep``)
   bare model  the simulation's own compiled model (its 300 m heightfield), driving state,
               tire forces frozen in xfrc_applied, contacts on (and off), stepped in C
-  kernel      Simulation.run_steps: the compiled step (terrain, tires, governor, ring servo,
-              read-back, indices, energies) and the controllers at 50 Hz, no logging
+  kernel      the compiled step (terrain, tires, governor, ring servo, read-back, indices,
+              energies) and the controllers at 50 Hz, no logging: Simulation.run_rows in
+              0.5 s blocks where the kernel runs the control instants too (conventional,
+              non-optimized), Simulation.run_steps where a Python controller runs at them
+  no log      hemob_mj.runner.run of a prepared Simulation without a log (as a sweep runs)
   run loop    hemob_mj.runner.run of a prepared Simulation with MCAP logging at 100 Hz (all
               topics, the one-off Foxglove scene included), as ``hemob simulate`` steps
   reference   the numpy reference path's run loop (one driveline, for the speed-up)
@@ -23,6 +26,7 @@ import time
 from pathlib import Path
 
 import mujoco
+import numpy as np
 
 from hemob_mj.model import compile_scene
 from hemob_mj.runner import run
@@ -67,7 +71,21 @@ def main():
             add(f"floor/{topo}", per_step(lambda: mujoco.mj_step(m, d, nstep=n), n))
         for dl in DRIVELINES:
             sim = Simulation(v, T, dl, Protocol("speed", 8.0))
-            add(f"kernel/{dl}", per_step(lambda: sim.run_steps(n), n))
+            if sim.kernel_drives:
+                # as the run loop steps it: whole 0.5 s blocks, the control instants and the
+                # rows written in the kernel
+                sim.begin_rows(None, float("inf"), False, 0)
+                buf = np.empty((50, sim.row_cols["width"]))
+
+                def blocks():
+                    done = 0
+                    while done < n:
+                        s0 = sim.step_count
+                        sim.run_rows(n - done, buf)
+                        done += sim.step_count - s0
+                add(f"kernel/{dl}", per_step(blocks, n))
+            else:
+                add(f"kernel/{dl}", per_step(lambda: sim.run_steps(n), n))
             if dl in ("conventional", "non-optimized"):
                 # a freshly compiled twin (every collision as compiled) in the driving state,
                 # the tire forces frozen: 100 plain mj_steps from that state, 20 times (over a
@@ -90,6 +108,8 @@ def main():
             with tempfile.TemporaryDirectory() as tmp:
                 add(f"loop/{dl}", per_step(lambda: run(v, T, dl, Protocol("speed", 8.0), a.seconds,
                                                        out_dir=Path(tmp), sim=ready), n))
+            ready = Simulation(v, T, dl, Protocol("speed", 8.0))      # as a sweep runs it: no log
+            add(f"nolog/{dl}", per_step(lambda: run(v, T, dl, Protocol("speed", 8.0), a.seconds, sim=ready), n))
         nr = n // 10
         ref = Simulation(v, T, "non-optimized", Protocol("speed", 8.0), compiled=False)
         with tempfile.TemporaryDirectory() as tmp:
@@ -106,10 +126,12 @@ def main():
     for dl in ("conventional", "non-optimized"):
         print(f"  bare model ({dl}): contacts on {best[f'bare/{dl}']:6.2f}, off "
               f"{best[f'bare-nocontact/{dl}']:6.2f} µs/step")
-    print(f"  {'driveline':14s} {'kernel µs':>9s} {'×floor':>7s} {'loop µs':>8s} {'×floor':>7s} {'real time':>10s}")
+    print(f"  {'driveline':14s} {'kernel µs':>9s} {'×floor':>7s} {'no log µs':>9s} {'×floor':>7s} "
+          f"{'loop µs':>8s} {'×floor':>7s} {'real time':>10s}")
     for dl in DRIVELINES:
-        k, lp = best[f"kernel/{dl}"], best[f"loop/{dl}"]
-        print(f"  {dl:14s} {k:9.2f} {k / fl(dl):7.2f} {lp:8.2f} {lp / fl(dl):7.2f} {dt * 1e6 / lp:9.0f}x")
+        k, nl, lp = best[f"kernel/{dl}"], best[f"nolog/{dl}"], best[f"loop/{dl}"]
+        print(f"  {dl:14s} {k:9.2f} {k / fl(dl):7.2f} {nl:9.2f} {nl / fl(dl):7.2f} {lp:8.2f} {lp / fl(dl):7.2f} "
+              f"{dt * 1e6 / lp:9.0f}x")
     r = best["reference/non-optimized"]
     print(f"  reference run loop (numpy), non-optimized: {r:.1f} µs/step; compiled loop is "
           f"{r / best['loop/non-optimized']:.1f}x faster")

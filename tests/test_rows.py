@@ -25,7 +25,7 @@ def _run(monkeypatch, rows_mode, driveline="conventional", terrain=SOIL, protoco
     monkeypatch.setattr(R, "WRITER_THREAD", writer)
     p = protocol or Protocol("speed", 8.0)
     sim = Simulation(V, terrain, driveline, p)
-    assert sim.kernel_drives
+    assert sim.kernel_drives == (driveline in ("conventional", "non-optimized"))
     res = R.run(V, terrain, driveline, p, duration, out_dir=out, sim=sim, **kw)
     return sim, res
 
@@ -40,8 +40,11 @@ def _strip(summary):
     return {k: v for k, v in summary.items() if k not in ("wall_time", "steps_per_second")}
 
 
-@pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
+@pytest.mark.parametrize("driveline", ["conventional", "non-optimized", "optimized", "adaptive"])
 def test_rows_mode_is_the_row_by_row_loop_value_for_value(monkeypatch, tmp_path, driveline):
+    """conventional and non-optimized: the kernel runs every control instant; optimized and
+    adaptive: their Python controllers run at each instant between kernel calls into the
+    rows (the adaptive one's estimates on /adaptive, row for row)."""
     got = {}
     for mode, writer in ((False, True), (True, True), (True, False)):
         out = tmp_path / f"{mode}-{writer}"
@@ -56,6 +59,7 @@ def test_rows_mode_is_the_row_by_row_loop_value_for_value(monkeypatch, tmp_path,
         assert np.array_equal(sim.data.qpos, ref_sim.data.qpos) and sim.step_count == ref_sim.step_count
         assert sim.omega0_cmd == ref_sim.omega0_cmd and sim.steer_cmd == ref_sim.steer_cmd
         assert list(log) == list(ref_log)
+        assert ("/adaptive" in log) == (driveline == "adaptive")
         for topic in ref_log:
             assert log[topic] == ref_log[topic], topic   # every message of every topic
 
