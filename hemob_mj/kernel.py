@@ -781,7 +781,8 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
             if not math.isfinite(qpos[j]):
                 time[0] = tptr[0]
                 return STATUS_STATE, it + 1, nrows
-        if nwarn > 0:
+        if nwarn > 0 and rows.shape[0] > 0:
+            # MuJoCo's warnings are the run loop's to report (rows mode; elsewhere it polls)
             wsum = 0
             for j in range(nwarn):
                 wsum += warn[2 * j]

@@ -687,10 +687,6 @@ class Simulation:
     def _advance(self, n: int):
         K = self._K
         S = self._kS
-        S[K.S_W0CMD] = self.omega0_cmd
-        S[K.S_STEER] = self.steer_cmd
-        if self.u_cmd is not None:
-            S[K.S_UCMD] = self.u_cmd
         if self._kargs is None:
             m, d = self.model, self.data
             f1, f2 = self._kfn
@@ -701,13 +697,21 @@ class Simulation:
             self._ktail = (self._tf_bodies.astype(np.int64), d.xpos, d.xquat, d.xmat)
             if not K.advance.overloads:
                 K.advance(0, *self._kargs, self._knorows, *self._ktail, self._kring)   # compile or load once
-        entry = K.entry_point()
         self._kP[K.P_KDRIVE] = 0.0
-        S[K.S_WARN0] = 2.0 ** 62               # MuJoCo's warnings are the run loop's to report
-        status, done, _ = entry(n, *self._kargs, self._knorows, *self._ktail, self._kring)
+        status, _, _ = self._kernel_call(n, self._knorows)
+        self._kernel_status(status)
+
+    def _kernel_call(self, n: int, rows: np.ndarray):
+        """The kernel for ``n`` steps with this instant's commands: (status, steps, rows)."""
+        K, S = self._K, self._kS
+        S[K.S_W0CMD] = self.omega0_cmd
+        S[K.S_STEER] = self.steer_cmd
+        if self.u_cmd is not None:
+            S[K.S_UCMD] = self.u_cmd
+        status, done, got = K.entry_point()(n, *self._kargs, rows, *self._ktail, self._kring)
         self.step_count += done
         self._dirty = True
-        self._kernel_status(status)
+        return status, done, got
 
     def _kernel_status(self, status):
         K = self._K
@@ -756,26 +760,21 @@ class Simulation:
         K, S = self._K, self._kS
         if self._kargs is None:
             self._advance(0)
+        self._row_diag = []
         if not self.kernel_drives:
             return self._run_rows_python_control(n, rows)
-        if self.step_count % self.control_steps == 0 and self.step_count == 0:
+        if self.step_count == 0:
             self._control()                       # the first instant applies the u controller
             S[K.S_KSKIP] = 1.0
-        S[K.S_W0CMD] = self.omega0_cmd
-        S[K.S_STEER] = self.steer_cmd
-        if self.u_cmd is not None:
-            S[K.S_UCMD] = self.u_cmd
         S[K.S_VSTAR] = math.nan if self._vstar_prev is None else self._vstar_prev
         S[K.S_VXPREV] = math.nan if self._vx_prev is None else self._vx_prev
         n0 = S[K.S_NCTRL]
         self._kP[K.P_KDRIVE] = 1.0
         try:
-            status, done, nrows = K.entry_point()(n, *self._kargs, rows, *self._ktail, self._kring)
+            status, _, nrows = self._kernel_call(n, rows)
         finally:
             self._kP[K.P_KDRIVE] = 0.0
             S[K.S_KSKIP] = 0.0
-        self.step_count += done
-        self._dirty = True
         if S[K.S_NCTRL] != n0:                  # the kernel's control instants, as _measure keeps them
             self.omega0_cmd, self.steer_cmd = float(S[K.S_W0CMD]), float(S[K.S_STEER])
             self._vstar_prev, self._vx_prev = float(S[K.S_VSTAR]), float(S[K.S_VXPREV])
@@ -791,7 +790,6 @@ class Simulation:
         K = self._K
         done = nrows = 0
         diag = getattr(self.controller, "diagnostics", None)
-        self._row_diag = []                     # (first row, diagnostics) after each instant
         while done < n and nrows < rows.shape[0]:
             phase = self.step_count % self.control_steps
             if phase == 0:
@@ -800,15 +798,9 @@ class Simulation:
                 except ControllerFailed as e:
                     return nrows, True, e
             if diag is not None:
-                self._row_diag.append((nrows, diag()))
+                self._row_diag.append((nrows, diag()))     # (first row, diagnostics) of the instant
             k = min(n - done, self.control_steps - phase)
-            S = self._kS
-            S[K.S_W0CMD], S[K.S_STEER] = self.omega0_cmd, self.steer_cmd
-            if self.u_cmd is not None:
-                S[K.S_UCMD] = self.u_cmd
-            status, steps, got = K.entry_point()(k, *self._kargs, rows[nrows:], *self._ktail, self._kring)
-            self.step_count += steps
-            self._dirty = True
+            status, steps, got = self._kernel_call(k, rows[nrows:])
             done += steps
             nrows += got
             try:
@@ -858,7 +850,7 @@ class Simulation:
         cols["m_h"] = O[:, K.O_MH1:K.O_MH2 + 1].tolist()
         cols["omega0_cmd"], cols["steer"], cols["p_shafts"] = w0cmd, col(b, K.R_STEER), col(O, K.O_PSHAFT)
         cols["diag"] = [None] * n
-        marks = self.__dict__.get("_row_diag") if not self.kernel_drives else None
+        marks = self._row_diag
         if marks:
             # each row carries the controller's diagnostics of the instant before it, and the
             # true μ_px and k under the wheels, as row_of adds them
@@ -868,18 +860,6 @@ class Simulation:
                     cols["diag"][j] = dg | {"mu_true": cols["w_mu_px"][j], "k_true": cols["w_k"][j]}
         cols["driving"] = [self.driving(w) for w in w0cmd]
         return cols
-
-    def snapshot_of_row(self, row: np.ndarray) -> dict:
-        """The :meth:`snapshot` of a row that :meth:`run_rows` wrote (views into it)."""
-        c, nb = self.row_cols, len(self._tf_bodies)
-        K = self._K
-        return {"t": float(row[K.R_T]), "sd": row[c["sd"]:c["xpos"]],
-                "xpos": row[c["xpos"]:c["xquat"]].reshape(nb, 3),
-                "xquat": row[c["xquat"]:c["xmat"]].reshape(nb, 4),
-                "xmat": row[c["xmat"]:c["O"]].reshape(nb, 9),
-                "u_cmd": None if self.u_cmd is None else float(row[K.R_UCMD]),
-                "omega0_cmd": float(row[K.R_W0CMD]), "steer": float(row[K.R_STEER]), "diag": None,
-                "kO": row[c["O"]:c["S"]], "kS": row[c["S"]:c["width"]]}
 
     def _sync_from_kernel(self):
         """The kernel's outputs as the reference path keeps them (out, slip, indices, energies)."""

@@ -94,8 +94,7 @@ def test_a_mujoco_warning_in_rows_mode_stops_the_run_with_its_time(monkeypatch):
     """The kernel reads MuJoCo's warning counters through mjData: one raised before the
     first step (as MuJoCo would raise it inside mj_step) stops the run at once, named."""
     monkeypatch.setattr(R, "ROWS_MODE", True)
-    sim = Simulation(V, SOIL, "conventional", Protocol("speed", 8.0))
-    sim.run_rows(0, np.empty((1, 1)))          # prepared (kernel arguments bound)
+    sim = Simulation(V, SOIL, "conventional", Protocol("speed", 8.0))     # fresh: never stepped
     sim.begin_rows(None, math.inf, False, 0)
     sim.data.warning[3].number += 1
     buf = np.empty((50, sim.row_cols["width"]))
