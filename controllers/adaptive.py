@@ -40,8 +40,17 @@ class AdaptiveHEPTU(QuasiStaticHEPTU):
         self.theta = np.tile(self.theta0, (4, 1))            # (4, 2): μ, k per wheel
         self.P = np.tile(np.diag([0.1, 25.0]), (4, 1, 1))
 
+    compiled = True      # estimate through the numba twin (hemob_mj.kernel.ka_estimate)
+
     def estimate(self, s, f, r_z):
-        """One EKF/RLS step per wheel on Eq. 15 (vectorized over the 4 wheels)."""
+        """One EKF/RLS step per wheel on Eq. 15 (vectorized over the 4 wheels; ``compiled``:
+        the kernel's scalar twin, which the compiled run loop also runs)."""
+        if self.compiled:
+            from hemob_mj.kernel import ka_estimate_arrays
+            self.theta, self.P = self.theta.copy(), self.P.copy()
+            ka_estimate_arrays(self.theta, self.P, np.asarray(s, float), np.asarray(f, float),
+                               np.asarray(r_z, float), self.lam, self.s_min, self.noise2)
+            return
         mu, k = self.theta[:, 0], self.theta[:, 1]
         a = np.abs(s)
         e = np.exp(-k * a)

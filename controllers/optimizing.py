@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hemob_mj.quasistatic import Gearing, WheelTerrain, solve
+from hemob_mj.quasistatic import ITERATIONS, Gearing, WheelTerrain, solve
 
 from .base import Command, Measurement
 
@@ -69,7 +69,7 @@ class QuasiStaticHEPTU:
             feas, wmin, eta, ps, pb = qs_heptu_batch(
                 np.ascontiguousarray(w.r_z, float), np.ascontiguousarray(w.mu, float),
                 np.ascontiguousarray(w.k, float), np.ascontiguousarray(w.r_w, float), float(f_demand),
-                self.u, g.u_fd, g.K, g.u_lock, 32)
+                self.u, g.u_fd, g.K, g.u_lock, ITERATIONS)
             return {"feasible": feas, "min_wmi": wmin, "eta_vmp": eta, "p_slip_per_vx": ps,
                     "p_brake_per_vx": pb, "p_loss_per_vx": ps + pb}
         out = solve(w, "heptu", f_demand, self.u, self.gear)

@@ -46,15 +46,23 @@ P_DSBL_CONTACT = 64  # the mjDSBL_CONTACT bit, set while no gated body is near t
 # the driver and lane keeping in the kernel (a run whose u controller is constant or absent)
 (P_KDRIVE, P_CSTEPS, P_LSTEPS, P_SPEED, P_LK_A, P_LK_MAX, P_LK_KE, P_LK_KR, P_LK_VS, P_GOAL,
  P_END_X, P_IMMOBILE, P_ROW_BASE, P_POWER_DRIVES, P_WINDOW, P_WINDOW_DX) = range(65, 81)
-P_SIZE = 81
+# the optimized and adaptive u controllers in the kernel (P_KCTRL: KCTRL_*)
+(P_KCTRL, P_CTRL_DT, P_MASS, P_QS_POWER, P_QS_BW, P_QS_MARGIN, P_QS_TAU, P_QS_ITER, P_UMAX,
+ P_KA_LAM, P_KA_SMIN, P_KA_NOISE2, P_NCAND) = range(81, 94)
+P_SIZE = 94
+P_CAND = P_SIZE    # P_NCAND candidate ratios u from here: P has P_SIZE + P_NCAND entries
+KCTRL_NONE, KCTRL_OPTIMIZED, KCTRL_ADAPTIVE = 0, 1, 2
 
 # ------------------------------------------------------------------ layout of S (state)
 (S_SLIP, ) = (0, )              # 4
 S_TANA = 4                      # 4
 (S_GOV_I, S_GOV_T, S_BRK_I, S_BRK_T, S_BRK_F, S_BRK_TGT, S_UREF, S_UCMD, S_W0CMD, S_STEER, S_EIN,
  S_EBRK, S_EWHL, S_MINWMI, S_MINVMI, S_UMEAS, S_STEPS, S_ETASUM, S_GATED, S_GATE_ON,
- S_VXPREV, S_VSTAR, S_KSKIP, S_XSTART, S_RHEAD, S_RLEN, S_WARN0, S_NCTRL, S_STOP) = range(8, 37)
-S_SIZE = 37
+ S_VXPREV, S_VSTAR, S_KSKIP, S_XSTART, S_RHEAD, S_RLEN, S_WARN0, S_NCTRL, S_STOP,
+ S_FDEM, S_DEMAND, S_DSET, S_ULAST) = range(8, 41)
+S_THETA = 41       # 8: the adaptive estimates μ̂, k̂ of each wheel (S_THETA + 2·i + j)
+S_PCOV = 49        # 16: their covariances (S_PCOV + 4·i + 2·a + b)
+S_SIZE = 65
 STOP_GOAL, STOP_END, STOP_IMMOBILE, STOP_NONFINITE = 1, 2, 3, 4   # S_STOP: why the rows stopped
 
 # ------------------------------------------------------------------ layout of O (outputs of the step)
@@ -503,10 +511,15 @@ def gate_collisions(P, IX, maps, sensordata, contype, conaffinity, horizon):
 # ================================================================== driver and lane keeping
 @numba.njit(cache=True)
 def drive_instant(P, IX, S, O, sensordata, t):
-    """A control instant of Simulation._measure for the built-in driver and LaneKeeping,
-    with a u controller that is absent or constant: ω_0* = V*(t)/r_a*^0 (Eq. 21, the
-    indices of the step just taken) and the Stanley steering, in the same operations."""
+    """A control instant of Simulation._measure for the built-in driver and LaneKeeping:
+    ω_0* = V*(t)/r_a*^0 (Eq. 21, the indices of the step just taken), the Stanley steering,
+    and the Measurement's force demand (Eq. 1: Σ F_x + m·(a_desired − a_actual)), in the
+    same operations. S_VSTAR and S_VXPREV hold V* and V_x of the instant before (NaN: none)."""
     v_star = P[P_SPEED] * min(1.0, t / P[P_RAMP])
+    given = P[P_PROTO] == 0.0 or t < P[P_RAMP]          # the driver asks for an acceleration
+    a_des = 0.0
+    if given and not math.isnan(S[S_VSTAR]):
+        a_des = (v_star - S[S_VSTAR]) / P[P_CTRL_DT]
     S[S_W0CMD] = v_star / O[O_RAS]
     S[S_VSTAR] = v_star
     q0, q1, q2, q3 = (sensordata[IX[IX_SCQUAT]], sensordata[IX[IX_SCQUAT + 1]],
@@ -514,7 +527,14 @@ def drive_instant(P, IX, S, O, sensordata, t):
     yaw = math.atan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2 * q2 + q3 * q3))
     c, s = math.cos(yaw), math.sin(yaw)
     v_x = c * sensordata[IX[IX_SCVEL]] + s * sensordata[IX[IX_SCVEL + 1]]
+    a_act = 0.0 if math.isnan(S[S_VXPREV]) else (v_x - S[S_VXPREV]) / P[P_CTRL_DT]
     S[S_VXPREV] = v_x                     # what Simulation.measurement keeps for a_actual
+    if not given:
+        a_des = a_act
+    f_sum = 0.0
+    for i in range(4):
+        f_sum += O[O_FX + i]
+    S[S_FDEM] = f_sum + P[P_MASS] * (a_des - a_act)
     y = sensordata[IX[IX_SCPOS + 1]]
     r = sensordata[IX[IX_SCANG + 2]]
     fwd = v_x >= -0.05
@@ -525,6 +545,74 @@ def drive_instant(P, IX, S, O, sensordata, t):
     delta = -d - P[P_LK_KR] * r if fwd else d
     S[S_STEER] = max(-P[P_LK_MAX], min(P[P_LK_MAX], delta))
     S[S_NCTRL] += 1.0
+
+
+@numba.njit(cache=True)
+def ka_estimate(S, slip, f_x, r_z, lam, s_min, noise2):
+    """One EKF/RLS step per wheel on Eq. 15 (controllers.adaptive.AdaptiveHEPTU.estimate,
+    scalar, in its operations), on the estimates μ̂, k̂ and covariances kept in S."""
+    for n in range(4):
+        s = slip[n]
+        rz = r_z[n]
+        mu = S[S_THETA + 2 * n]
+        k = S[S_THETA + 2 * n + 1]
+        a = abs(s)
+        e = math.exp(-k * a)
+        sg = _sign(s) if not math.isnan(s) else s
+        pred = mu * rz * sg * (1 - e)
+        h0 = rz * sg * (1 - e)
+        h1 = mu * rz * a * e * sg
+        if not (a >= s_min and rz > 500.0):
+            continue
+        c = S_PCOV + 4 * n
+        p00, p01, p10, p11 = S[c] / lam, S[c + 1] / lam, S[c + 2] / lam, S[c + 3] / lam
+        ph0 = p00 * h0 + p01 * h1
+        ph1 = p10 * h0 + p11 * h1
+        sv = h0 * ph0 + h1 * ph1 + noise2
+        g0 = ph0 / sv
+        g1 = ph1 / sv
+        err = f_x[n] - pred
+        S[S_THETA + 2 * n] = min(max(mu + g0 * err, 0.05), 1.5)
+        S[S_THETA + 2 * n + 1] = min(max(k + g1 * err, 1.0), 60.0)
+        S[c], S[c + 1] = p00 - g0 * ph0, p01 - g0 * ph1
+        S[c + 2], S[c + 3] = p10 - g1 * ph0, p11 - g1 * ph1
+
+
+@numba.njit(cache=True)
+def ctrl_instant(P, S, O, maps, wt, smp):
+    """A control instant of the optimized (terrain oracle) or adaptive (estimates) HE-PTU
+    controller, as their ``update``: the demand filter, the quasi-static choice among the
+    candidate ratios (:func:`qs_choose`), u_cmd clipped to [u_lock, u_max]. ``wt`` (4, 3)
+    and ``smp`` (6,) are scratch."""
+    kc = P[P_KCTRL]
+    if kc == KCTRL_ADAPTIVE:
+        ka_estimate(S, S[S_SLIP:S_SLIP + 4], O[O_FX:O_FX + 4], O[O_RZ:O_RZ + 4],
+                    P[P_KA_LAM], P[P_KA_SMIN], P[P_KA_NOISE2])
+    for i in range(4):
+        if kc == KCTRL_OPTIMIZED:
+            terrain_sample(maps, O[O_WPOS + 3 * i], O[O_WPOS + 3 * i + 1], P[P_TX0], P[P_TDX],
+                           int(P[P_TNX]), P[P_TY0], P[P_TDY], int(P[P_TNY]), smp)
+            wt[i, 1], wt[i, 2] = smp[3], smp[4]
+        else:
+            wt[i, 1], wt[i, 2] = S[S_THETA + 2 * i], S[S_THETA + 2 * i + 1]
+        rz = O[O_RZ + i]
+        wt[i, 0] = rz if (rz >= 1.0 or math.isnan(rz)) else 1.0
+    f = S[S_FDEM]
+    a = min(1.0, P[P_CTRL_DT] / P[P_QS_TAU])
+    S[S_DEMAND] = f if S[S_DSET] == 0.0 else S[S_DEMAND] + a * (f - S[S_DEMAND])
+    S[S_DSET] = 1.0
+    rz_sum = 0.0
+    for i in range(4):
+        rz_sum += O[O_RZ + i]
+    if rz_sum <= 0:
+        u = 1.0
+    else:
+        n = int(P[P_NCAND])
+        u = qs_choose(wt[:, 0], wt[:, 1], wt[:, 2], P[P_RW:P_RW + 4], S[S_DEMAND],
+                      P[P_CAND:P_CAND + n], P[P_UFD], P[P_K], P[P_ULOCK], int(P[P_QS_ITER]),
+                      P[P_QS_POWER] != 0.0, P[P_QS_BW], P[P_QS_MARGIN])
+        S[S_ULAST] = u
+    S[S_UCMD] = min(max(u, P[P_ULOCK]), P[P_UMAX])
 
 
 @numba.njit(cache=True)
@@ -575,6 +663,7 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
     heptu = P[P_HEPTU] != 0.0
     smp = np.empty(6)
     acc = np.empty(6)
+    wt = np.empty((4, 3))
     tptr = numba.carray(_voidptr(d_addr + off_time), (1,), np.float64)
     nv = qvel.shape[0]
     kdrive = P[P_KDRIVE] != 0.0
@@ -596,6 +685,8 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
                 S[S_KSKIP] = 0.0          # this instant's control was done by the caller
             else:
                 drive_instant(P, IX, S, O, sensordata, tptr[0])
+                if P[P_KCTRL] != KCTRL_NONE:
+                    ctrl_instant(P, S, O, maps, wt, smp)
         # ---- power unit and ring-brake servo, from this step's shaft speeds
         w0 = qvel[IX[IX_DOF_IN]]
         proto = P[P_PROTO]
@@ -868,15 +959,9 @@ def _qs_axle_g(T, r_z, mu, k, r_w, i0):
 
 
 @numba.njit(cache=True)
-def qs_heptu_batch(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations):
-    """hemob_mj.quasistatic.solve(w, "heptu", f_total, u) for a batch of u, reduced to what
-    the controllers choose on: (feasible, min WMI, η_vmp, slip loss / V_x, brake loss / V_x)."""
-    B = u.shape[0]
-    feas = np.zeros(B, dtype=np.bool_)
-    min_wmi = np.empty(B)
-    eta = np.empty(B)
-    p_slip = np.empty(B)
-    p_brake = np.empty(B)
+def _qs_setup(r_z, mu, k, r_w, u_fd, K, u_lock):
+    """What every candidate of a solve shares: Σ F per unit axle torque (front, rear), the
+    axle torque limits, r_a*^0 and the planetary's g_f."""
     a_f = 1.0 / (2.0 * r_w[0]) + 1.0 / (2.0 * r_w[1])
     a_r = 1.0 / (2.0 * r_w[2]) + 1.0 / (2.0 * r_w[3])
     Tf_max = 2.0 * min(mu[0] * r_z[0] * r_w[0], mu[1] * r_z[1] * r_w[1])
@@ -887,42 +972,110 @@ def qs_heptu_batch(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations):
     r2 = (r_w[2] + r_w[3]) / 2.0
     ras = (K1 * r1 + K2 * r2) / (u_fd * (K1 + K2))
     g_f = u_lock * u_fd / (1.0 + K)
-    F = np.empty(4)
+    return a_f, a_r, Tf_max, Tr_max, ras, g_f
+
+
+@numba.njit(cache=True)
+def _qs_candidate(r_z, mu, k, r_w, f_total, ub, u_fd, K, u_lock, iterations,
+                  a_f, a_r, Tf_max, Tr_max, ras, g_f):
+    """One candidate u of quasistatic.solve(w, "heptu", f_total, u), in its operations:
+    (feasible, min WMI, η_vmp, slip loss / V_x, brake loss / V_x)."""
+    lo = -Tf_max * QS_EDGE
+    hi = Tf_max * QS_EDGE
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        tr = min(max((f_total - mid * a_f) / a_r, -Tr_max * QS_EDGE), Tr_max * QS_EDGE)
+        h = _qs_axle_g(mid, r_z, mu, k, r_w, 0) - _qs_axle_g(tr, r_z, mu, k, r_w, 2) / ub
+        if h > 0:
+            hi = mid
+        else:
+            lo = mid
+    Tf = 0.5 * (lo + hi)
+    Tr = (f_total - Tf * a_f) / a_r
+    gf = _qs_axle_g(Tf, r_z, mu, k, r_w, 0)
+    gr = _qs_axle_g(Tr, r_z, mu, k, r_w, 2)
+    ok = abs(Tf) < Tf_max and abs(Tr) < Tr_max
+    w0 = u_fd * gr
+    ok = ok and abs(gf * ub - gr) <= 1e-8 + 1e-6 * abs(gr)
+    t_b = K / (1.0 + K) * Tf / g_f
+    w_r = w0 * (u_lock / ub - 1.0) / K
+    pb = -t_b * w_r
+    ok = ok and (ub <= u_lock + 1e-12 or Tf >= -1e-9)
+    ps = 0.0
+    wmin = np.inf
+    for i in range(4):
+        T = Tf if i < 2 else Tr
+        F = T / (2.0 * r_w[i])
+        s = _qs_slip(F, mu[i], r_z[i], k[i])
+        ps += F * (_qs_g(s, r_w[i]) * r_w[i] - 1.0)
+        wm = 1.0 - abs(F) / (mu[i] * r_z[i]) if r_z[i] > 0.01 else 0.0
+        wmin = min(wmin, wm)
+    return ok, wmin, (1.0 / (w0 * ras) if ok else 0.0), ps, max(pb, 0.0)
+
+
+@numba.njit(cache=True)
+def qs_heptu_batch(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations):
+    """hemob_mj.quasistatic.solve(w, "heptu", f_total, u) for a batch of u, reduced to what
+    the controllers choose on: (feasible, min WMI, η_vmp, slip loss / V_x, brake loss / V_x)."""
+    B = u.shape[0]
+    feas = np.zeros(B, dtype=np.bool_)
+    min_wmi = np.empty(B)
+    eta = np.empty(B)
+    p_slip = np.empty(B)
+    p_brake = np.empty(B)
+    a_f, a_r, Tf_max, Tr_max, ras, g_f = _qs_setup(r_z, mu, k, r_w, u_fd, K, u_lock)
     for b in range(B):
-        ub = u[b]
-        lo = -Tf_max * QS_EDGE
-        hi = Tf_max * QS_EDGE
-        for _ in range(iterations):
-            mid = 0.5 * (lo + hi)
-            tr = min(max((f_total - mid * a_f) / a_r, -Tr_max * QS_EDGE), Tr_max * QS_EDGE)
-            h = _qs_axle_g(mid, r_z, mu, k, r_w, 0) - _qs_axle_g(tr, r_z, mu, k, r_w, 2) / ub
-            if h > 0:
-                hi = mid
-            else:
-                lo = mid
-        Tf = 0.5 * (lo + hi)
-        Tr = (f_total - Tf * a_f) / a_r
-        gf = _qs_axle_g(Tf, r_z, mu, k, r_w, 0)
-        gr = _qs_axle_g(Tr, r_z, mu, k, r_w, 2)
-        ok = abs(Tf) < Tf_max and abs(Tr) < Tr_max
-        w0 = u_fd * gr
-        ok = ok and abs(gf * ub - gr) <= 1e-8 + 1e-6 * abs(gr)
-        t_b = K / (1.0 + K) * Tf / g_f
-        w_r = w0 * (u_lock / ub - 1.0) / K
-        pb = -t_b * w_r
-        ok = ok and (ub <= u_lock + 1e-12 or Tf >= -1e-9)
-        p_brake[b] = max(pb, 0.0)
-        ps = 0.0
-        wmin = np.inf
-        for i in range(4):
-            T = Tf if i < 2 else Tr
-            F[i] = T / (2.0 * r_w[i])
-            s = _qs_slip(F[i], mu[i], r_z[i], k[i])
-            ps += F[i] * (_qs_g(s, r_w[i]) * r_w[i] - 1.0)
-            wm = 1.0 - abs(F[i]) / (mu[i] * r_z[i]) if r_z[i] > 0.01 else 0.0
-            wmin = min(wmin, wm)
-        p_slip[b] = ps
-        min_wmi[b] = wmin
-        feas[b] = ok
-        eta[b] = 1.0 / (w0 * ras) if ok else 0.0
+        feas[b], min_wmi[b], eta[b], p_slip[b], p_brake[b] = _qs_candidate(
+            r_z, mu, k, r_w, f_total, u[b], u_fd, K, u_lock, iterations, a_f, a_r, Tf_max, Tr_max, ras, g_f)
     return feas, min_wmi, eta, p_slip, p_brake
+
+
+@numba.njit(cache=True)
+def qs_choose(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations, power, brake_weight, margin):
+    """controllers.optimizing.QuasiStaticHEPTU.choose on :func:`qs_heptu_batch`, without its
+    arrays: among the feasible candidates whose predicted WMI are all ≥ ``margin``, the
+    largest η_vmp (``power`` False) or the least slip + brake_weight·brake loss; if none keeps
+    the margin, the one with the largest smallest WMI; if none is feasible, u = 1. Ties and
+    NaN go as numpy's argmax/argmin take them (the first)."""
+    a_f, a_r, Tf_max, Tr_max, ras, g_f = _qs_setup(r_z, mu, k, r_w, u_fd, K, u_lock)
+    any_feas = False
+    i_wmi, best_wmi = -1, 0.0          # argmax over feasible of min WMI (−inf elsewhere)
+    i_ok, best = -1, 0.0               # argmax η / argmin cost over those keeping the margin
+    for b in range(u.shape[0]):
+        ok, wmin, eta, ps, pb = _qs_candidate(r_z, mu, k, r_w, f_total, u[b], u_fd, K, u_lock,
+                                              iterations, a_f, a_r, Tf_max, Tr_max, ras, g_f)
+        if not ok:
+            continue
+        any_feas = True
+        if i_wmi < 0 or (not math.isnan(best_wmi) and (wmin > best_wmi or math.isnan(wmin))):
+            i_wmi, best_wmi = b, wmin
+        if wmin >= margin:
+            v = ps + brake_weight * pb if power else eta
+            if i_ok < 0:
+                i_ok, best = b, v
+            elif not math.isnan(best):
+                if math.isnan(v) or (v < best if power else v > best):
+                    i_ok, best = b, v
+    if not any_feas:
+        return 1.0
+    if i_ok < 0:
+        return u[i_wmi]
+    return u[i_ok]
+
+
+@numba.njit(cache=True)
+def ka_estimate_arrays(theta, cov, slip, f_x, r_z, lam, s_min, noise2):
+    """:func:`ka_estimate` on the arrays of controllers.adaptive.AdaptiveHEPTU: θ (4, 2)
+    and P (4, 2, 2), updated in place."""
+    S = np.zeros(S_SIZE)
+    for n in range(4):
+        for j in range(2):
+            S[S_THETA + 2 * n + j] = theta[n, j]
+            for b in range(2):
+                S[S_PCOV + 4 * n + 2 * j + b] = cov[n, j, b]
+    ka_estimate(S, slip, f_x, r_z, lam, s_min, noise2)
+    for n in range(4):
+        for j in range(2):
+            theta[n, j] = S[S_THETA + 2 * n + j]
+            for b in range(2):
+                cov[n, j, b] = S[S_PCOV + 4 * n + 2 * j + b]

@@ -28,6 +28,7 @@ from . import indices as ix
 from .tire import slip_from_force
 
 _EDGE = 1.0 - 1e-9
+ITERATIONS = 32        # bisection halvings of the HE-PTU torque split (the compiled twin's too)
 
 
 @dataclass(frozen=True)
@@ -105,7 +106,7 @@ def _limits(w):
 
 
 def solve(w: WheelTerrain, driveline: str, f_total, u=1.0, gear: Gearing = Gearing(),
-          iterations: int = 32) -> dict:
+          iterations: int = ITERATIONS) -> dict:
     """Steady state at total circumferential force ``f_total`` (Eq. 1), batch over ``u``.
 
     Returns arrays with a leading batch dimension: F (B, 4), s (B, 4), T_axle (B, 2),

@@ -23,6 +23,7 @@ from hemob_mj.controllers.fixed import FixedRatio
 from hemob_mj.controllers.lane_keeping import LaneKeeping
 
 from . import indices as ix
+from . import quasistatic as qs
 from .driveline import DRIVELINES, PowerUnit, RingBrake, topology_of, u_hept_from_speeds
 from .model import CORNERS, compile_scene
 from .terrain import Terrain
@@ -218,6 +219,8 @@ class Simulation:
         if compiled is None:
             compiled = os.environ.get("HEMOB_REFERENCE", "") in ("", "0")
         self.compiled = bool(compiled) and self.protocol.kind in ("speed", "power")
+        if not self.compiled and controller is None and hasattr(self.controller, "compiled"):
+            self.controller.compiled = False      # the reference path all through: numpy solve, EKF
         self._build()
         self.reset()
 
@@ -593,7 +596,11 @@ class Simulation:
         m, d, v = self.model, self.data, self.v
         dl, pu, tp = v.driveline, v.power_unit, self.tire_params
         T = self.terrain
-        P = np.zeros(K.P_SIZE)
+        kctrl = self._kernel_controller() if (self.protocol.profile is None
+                                              and type(self.steering) is LaneKeeping) else 0
+        cand = self.controller.u if kctrl else np.zeros(0)
+        self._kctrl_of = self.controller if kctrl else None
+        P = np.zeros(K.P_SIZE + len(cand))
         vals = {K.P_DT: self.dt, K.P_SIGMA: tp.sigma, K.P_VEPS: tp.v_eps, K.P_KALPHA: tp.k_alpha,
                 K.P_ZETA: tp.zeta, K.P_JSPIN: tp.spin_inertia, K.P_MCORNER: tp.corner_mass,
                 K.P_TIRE_R: v.wheel.tire_radius, K.P_TIRE_K: v.wheel.tire_stiffness,
@@ -659,11 +666,25 @@ class Simulation:
         IX[K.IX_WARN] = warn.ctypes.data - d._address
         IX[K.IX_NWARN] = len(warn) if warn.strides == (8,) else 0
         P[K.P_CSTEPS], P[K.P_LSTEPS], P[K.P_SPEED] = self.control_steps, self.log_steps, self.protocol.speed
-        if self.kernel_drives:
+        if type(self.steering) is LaneKeeping:
             lk = self.steering
             P[K.P_LK_A], P[K.P_LK_MAX], P[K.P_LK_KE], P[K.P_LK_KR], P[K.P_LK_VS] = (
                 lk.a, lk.max_angle, lk.k_e, lk.k_r, lk.v_soft)
             P[K.P_POWER_DRIVES] = 1.0 if (self.protocol.kind == "power" and self.protocol.power > 0) else 0.0
+        P[K.P_CTRL_DT], P[K.P_MASS] = v.sim.control_period, v.total_mass
+        P[K.P_KCTRL] = kctrl
+        if kctrl:
+            c = self.controller
+            P[K.P_QS_POWER] = 1.0 if c.protocol == "power" else 0.0
+            P[K.P_QS_BW], P[K.P_QS_MARGIN], P[K.P_QS_TAU] = c.brake_weight, c.margin, c.tau
+            P[K.P_QS_ITER], P[K.P_UMAX] = qs.ITERATIONS, dl.u_max
+            if c.dt != v.sim.control_period or c.gear.u_fd != dl.u_fd or c.gear.K != dl.K \
+                    or c.gear.u_lock != dl.u_lock or np.any(c.r_w != self.r_w):
+                P[K.P_KCTRL] = 0.0            # built for another vehicle: the Python path
+            if kctrl == K.KCTRL_ADAPTIVE:
+                P[K.P_KA_LAM], P[K.P_KA_SMIN], P[K.P_KA_NOISE2] = c.lam, c.s_min, c.noise2
+            P[K.P_NCAND] = len(cand)
+            P[K.P_CAND:] = cand
         S = np.zeros(K.S_SIZE)
         S[K.S_UREF] = self.u_ref if self.u_ref is not None else 1.0
         S[K.S_UCMD] = self.u_cmd if self.u_cmd is not None else 1.0
@@ -733,7 +754,42 @@ class Simulation:
         or the constant one (FixedRatio), whose command never changes."""
         return (self.compiled and self.protocol.profile is None
                 and type(self.steering) is LaneKeeping
-                and (self.controller is None or type(self.controller) is FixedRatio))
+                and (self.controller is None or type(self.controller) is FixedRatio
+                     or (self._kernel_controller() != 0 and self.controller is self._kctrl_of
+                         and self._kP[self._K.P_KCTRL] != 0)))
+
+    def _kernel_controller(self) -> int:
+        """kernel.KCTRL_OPTIMIZED or KCTRL_ADAPTIVE where the u controller is exactly one of
+        those classes (not a subclass) on its compiled path, which the kernel runs in their
+        operations (kernel.ctrl_instant); else 0."""
+        from hemob_mj.controllers.adaptive import AdaptiveHEPTU
+        from hemob_mj.controllers.optimizing import OptimizingHEPTU
+        c = self.controller
+        if type(c) is OptimizingHEPTU and c.compiled:
+            return 1
+        if type(c) is AdaptiveHEPTU and c.compiled and type(c).compiled:
+            return 2
+        return 0
+
+    def _kctrl_load(self):
+        """The u controller's state into the kernel's S (before a kernel call)."""
+        K, S, c = self._K, self._kS, self.controller
+        S[K.S_DSET] = 0.0 if c.demand is None else 1.0
+        S[K.S_DEMAND] = 0.0 if c.demand is None else c.demand
+        S[K.S_ULAST] = c.last
+        if self._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE:
+            S[K.S_THETA:K.S_THETA + 8] = c.theta.ravel()
+            S[K.S_PCOV:K.S_PCOV + 16] = c.P.ravel()
+
+    def _kctrl_store(self):
+        """The kernel's controller state back into the u controller (after a kernel call)."""
+        K, S, c = self._K, self._kS, self.controller
+        c.demand = float(S[K.S_DEMAND]) if S[K.S_DSET] != 0.0 else None
+        c.last = float(S[K.S_ULAST])
+        if self._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE:
+            c.theta = S[K.S_THETA:K.S_THETA + 8].reshape(4, 2).copy()
+            c.P = S[K.S_PCOV:K.S_PCOV + 16].reshape(4, 2, 2).copy()
+        self.u_cmd = float(S[K.S_UCMD])
 
     def begin_rows(self, goal: float | None, end_x: float, immobile: bool, warn0: int) -> None:
         """Prepare :meth:`run_rows` for a run loop starting now: rows after this run's
@@ -769,12 +825,17 @@ class Simulation:
         S[K.S_VSTAR] = math.nan if self._vstar_prev is None else self._vstar_prev
         S[K.S_VXPREV] = math.nan if self._vx_prev is None else self._vx_prev
         n0 = S[K.S_NCTRL]
+        kctrl = self._kP[K.P_KCTRL] != 0
+        if kctrl:
+            self._kctrl_load()
         self._kP[K.P_KDRIVE] = 1.0
         try:
             status, _, nrows = self._kernel_call(n, rows)
         finally:
             self._kP[K.P_KDRIVE] = 0.0
             S[K.S_KSKIP] = 0.0
+            if kctrl:
+                self._kctrl_store()
         if S[K.S_NCTRL] != n0:                  # the kernel's control instants, as _measure keeps them
             self.omega0_cmd, self.steer_cmd = float(S[K.S_W0CMD]), float(S[K.S_STEER])
             self._vstar_prev, self._vx_prev = float(S[K.S_VSTAR]), float(S[K.S_VXPREV])
@@ -851,6 +912,12 @@ class Simulation:
         cols["omega0_cmd"], cols["steer"], cols["p_shafts"] = w0cmd, col(b, K.R_STEER), col(O, K.O_PSHAFT)
         cols["diag"] = [None] * n
         marks = self._row_diag
+        if self._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE and self.kernel_drives:
+            # the kernel's adaptive controller: its estimates and choice as each row copied them
+            # (AdaptiveHEPTU.diagnostics of the instant before the row)
+            th = S[:, K.S_THETA:K.S_THETA + 8]
+            mu_hat, k_hat, last = th[:, 0::2].tolist(), th[:, 1::2].tolist(), col(S, K.S_ULAST)
+            marks = [(j, {"mu_hat": mu_hat[j], "k_hat": k_hat[j], "u_choice": last[j]}) for j in range(n)]
         if marks:
             # each row carries the controller's diagnostics of the instant before it, and the
             # true μ_px and k under the wheels, as row_of adds them

@@ -303,6 +303,43 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
         assert close(got[key], ref[key], rel=1e-10, scale=1e-6), key
     assert close(got["min_wmi"], ref["wmi"].min(axis=1), rel=1e-10, scale=1e-9)
     for protocol in ("speed", "power"):
-        a, b = OptimizingHEPTU(V, protocol), OptimizingHEPTU(V, protocol)
-        b.compiled = False
-        assert a.choose(w, f)[0] == b.choose(w, f)[0]
+        for margin in (0.0, 0.3, 0.95):          # 0.95: no candidate keeps it
+            a = OptimizingHEPTU(V, protocol, wmi_margin=margin)
+            b = OptimizingHEPTU(V, protocol, wmi_margin=margin)
+            b.compiled = False
+            u = b.choose(w, f)[0]
+            assert a.choose(w, f)[0] == u
+            # the run loop's kernel chooses without arrays (kernel.ctrl_instant), the same u
+            g = a.gear
+            assert K.qs_choose(w.r_z, w.mu, w.k, w.r_w, float(f), a.u, g.u_fd, g.K, g.u_lock, 32,
+                               protocol == "power", a.brake_weight, margin) == u
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(s=st.lists(st.one_of(st.floats(-1, 1), st.sampled_from([0.0, 0.01, -0.01, 0.0099])), min_size=4, max_size=4),
+       f=st.lists(st.floats(-9000, 9000), min_size=4, max_size=4),
+       r_z=st.lists(st.one_of(st.floats(0, 12000), st.just(500.0)), min_size=4, max_size=4),
+       mu=st.lists(st.floats(0.05, 1.5), min_size=4, max_size=4),
+       k=st.lists(st.floats(1, 60), min_size=4, max_size=4),
+       p=st.lists(st.floats(-5, 30), min_size=12, max_size=12), steps=st.integers(1, 4))
+def test_compiled_adaptive_estimate_matches_the_numpy_update(s, f, r_z, mu, k, p, steps):
+    """The EKF/RLS step on Eq. 15 (AdaptiveHEPTU.estimate): the kernel's scalar twin against
+    the numpy update, repeated, at the clips (μ̂ ∈ [0.05, 1.5], k̂ ∈ [1, 60]), below s_min and
+    at light loads (R_z ≤ 500 N: no update)."""
+    from hemob_mj.controllers.adaptive import AdaptiveHEPTU
+    a, b = AdaptiveHEPTU(V), AdaptiveHEPTU(V)
+    b.compiled = False
+    cov = np.array(p).reshape(4, 3)
+    for c in (a, b):
+        c.theta = np.stack([mu, k], axis=1).astype(float)
+        c.P = np.stack([np.diag([abs(x) + 1e-3, abs(z) + 1e-3]) + y * 0.01 * (1 - np.eye(2))
+                        for x, y, z in cov])
+    s, f, r_z = np.array(s), np.array(f), np.array(r_z)
+    for i in range(steps):
+        # P − G·PHᵀ cancels: its entries agree to 1e-12 of the covariance they came from
+        scale = np.abs(b.P).max() / b.lam
+        a.estimate(s * (1 + 0.1 * i), f, r_z)
+        b.estimate(s * (1 + 0.1 * i), f, r_z)
+        assert close(a.theta, b.theta) and close(a.P, b.P, scale=scale)
+    used = (np.abs(s * (1 + 0.1 * (steps - 1))) >= a.s_min) & (r_z > 500.0)     # at some step
+    assert np.array_equal(a.theta[~used], np.stack([mu, k], axis=1)[~used])

@@ -1,5 +1,5 @@
 """The run loop's rows mode (runner.ROWS_MODE): the kernel runs the control instants of the
-built-in driver and lane keeping and writes the log rows into preallocated buffers, many log
+built-in driver, lane keeping and u controllers and writes the log rows into preallocated buffers, many log
 periods per call. It must be the row-by-row loop it replaces, value for value: rows, summary,
 every MCAP message, and where a run stops."""
 from __future__ import annotations
@@ -20,12 +20,14 @@ SOIL = Terrain(preset_scenario("soil", seed=3))
 
 
 def _run(monkeypatch, rows_mode, driveline="conventional", terrain=SOIL, protocol=None, duration=4.0,
-         out=None, writer=True, **kw):
+         out=None, writer=True, python_controller=False, **kw):
     monkeypatch.setattr(R, "ROWS_MODE", rows_mode)
     monkeypatch.setattr(R, "WRITER_THREAD", writer)
     p = protocol or Protocol("speed", 8.0)
     sim = Simulation(V, terrain, driveline, p)
-    assert sim.kernel_drives == (driveline in ("conventional", "non-optimized"))
+    if python_controller:
+        sim.controller.compiled = False       # the numpy solve: the controller runs in Python
+    assert sim.kernel_drives != python_controller
     res = R.run(V, terrain, driveline, p, duration, out_dir=out, sim=sim, **kw)
     return sim, res
 
@@ -40,15 +42,19 @@ def _strip(summary):
     return {k: v for k, v in summary.items() if k not in ("wall_time", "steps_per_second")}
 
 
-@pytest.mark.parametrize("driveline", ["conventional", "non-optimized", "optimized", "adaptive"])
-def test_rows_mode_is_the_row_by_row_loop_value_for_value(monkeypatch, tmp_path, driveline):
-    """conventional and non-optimized: the kernel runs every control instant; optimized and
-    adaptive: their Python controllers run at each instant between kernel calls into the
-    rows (the adaptive one's estimates on /adaptive, row for row)."""
+@pytest.mark.parametrize("driveline,python_controller", [
+    ("conventional", False), ("non-optimized", False), ("optimized", False), ("adaptive", False),
+    ("optimized", True), ("adaptive", True)])
+def test_rows_mode_is_the_row_by_row_loop_value_for_value(monkeypatch, tmp_path, driveline, python_controller):
+    """The kernel runs every control instant (driver, lane keeping, and the optimized and
+    adaptive controllers in their operations, kernel.ctrl_instant), or a Python controller
+    (here the numpy solve) runs at each instant between kernel calls into the rows; the
+    adaptive one's estimates on /adaptive, row for row, either way."""
     got = {}
     for mode, writer in ((False, True), (True, True), (True, False)):
         out = tmp_path / f"{mode}-{writer}"
-        sim, res = _run(monkeypatch, mode, driveline, out=out, writer=writer)
+        sim, res = _run(monkeypatch, mode, driveline, out=out, writer=writer,
+                        python_controller=python_controller)
         got[mode, writer] = (sim, res, read_log(out / "run.mcap"))
     ref_sim, ref, ref_log = got[False, True]
     assert len(ref.history.rows["t"]) == 400
