@@ -60,19 +60,22 @@ class QuasiStaticHEPTU:
         return self.demand
 
     compiled = True      # the numba twin of quasistatic.solve (hemob_mj.kernel.qs_heptu_batch)
+    # The torque split: the compiled path solves it by safeguarded Newton to the last digits
+    # (kernel.QS_NEWTON); the numpy reference bisects until the bracket is a few ulps wide.
+    reference_iterations = 2 * ITERATIONS
 
     def predict(self, w: WheelTerrain, f_demand: float) -> dict:
         """feasible, min_wmi, eta_vmp, p_slip_per_vx, p_brake_per_vx of every candidate."""
         if self.compiled:
-            from hemob_mj.kernel import qs_heptu_batch
+            from hemob_mj.kernel import QS_NEWTON, qs_heptu_batch
             g = self.gear
             feas, wmin, eta, ps, pb = qs_heptu_batch(
                 np.ascontiguousarray(w.r_z, float), np.ascontiguousarray(w.mu, float),
                 np.ascontiguousarray(w.k, float), np.ascontiguousarray(w.r_w, float), float(f_demand),
-                self.u, g.u_fd, g.K, g.u_lock, ITERATIONS)
+                self.u, g.u_fd, g.K, g.u_lock, QS_NEWTON)
             return {"feasible": feas, "min_wmi": wmin, "eta_vmp": eta, "p_slip_per_vx": ps,
                     "p_brake_per_vx": pb, "p_loss_per_vx": ps + pb}
-        out = solve(w, "heptu", f_demand, self.u, self.gear)
+        out = solve(w, "heptu", f_demand, self.u, self.gear, iterations=self.reference_iterations)
         out["min_wmi"] = out["wmi"].min(axis=1)
         return out
 

@@ -975,22 +975,81 @@ def _qs_setup(r_z, mu, k, r_w, u_fd, K, u_lock):
     return a_f, a_r, Tf_max, Tr_max, ras, g_f
 
 
+@numba.njit(cache=True, inline="always")
+def _qs_wheel_dg(T, r_z, mu, k, r):
+    """d(ω/V_x)/dT of one wheel at axle torque T (the derivative of _qs_g∘_qs_slip; zero
+    where the force or the slip is clipped)."""
+    F = T / (2.0 * r)
+    murz = mu * r_z
+    if abs(F) >= murz * QS_EDGE:
+        return 0.0
+    s = _sign(F) * -math.log1p(-min(abs(F) / murz, 1.0)) / k
+    ds_dF = 1.0 / (k * (murz - abs(F)))
+    if s >= 0:
+        if s >= QS_EDGE:
+            return 0.0
+        return ds_dF / (2.0 * r) / (r * (1.0 - s) * (1.0 - s))
+    return ds_dF / (2.0 * r) / r
+
+
+QS_NEWTON = 0         # iterations = 0: the torque split by safeguarded Newton, to full precision
+QS_NEWTON_MAX = 80    # its iterations at most (each halves the bracket at least when Newton fails)
+
+
 @numba.njit(cache=True)
-def _qs_candidate(r_z, mu, k, r_w, f_total, ub, u_fd, K, u_lock, iterations,
-                  a_f, a_r, Tf_max, Tr_max, ras, g_f):
-    """One candidate u of quasistatic.solve(w, "heptu", f_total, u), in its operations:
-    (feasible, min WMI, η_vmp, slip loss / V_x, brake loss / V_x)."""
+def _qs_split(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0):
+    """The front axle torque T_f at which g_front(T_f) = g_rear(T_r(T_f))/u (Eqs. 16, 17, 20;
+    h = g_front − g_rear/u increases with T_f). ``iterations`` > 0: quasistatic.solve's
+    bisection, in its operations (2^-iterations of the bracket); QS_NEWTON: Newton's method
+    from ``x0`` on the same bracket, falling back to halving it whenever a step leaves it,
+    until the step is below 1e-14 of the bracket (quadratic convergence: T_f to the last
+    digits, where 32 halvings leave 2e-10 of it)."""
     lo = -Tf_max * QS_EDGE
     hi = Tf_max * QS_EDGE
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        tr = min(max((f_total - mid * a_f) / a_r, -Tr_max * QS_EDGE), Tr_max * QS_EDGE)
-        h = _qs_axle_g(mid, r_z, mu, k, r_w, 0) - _qs_axle_g(tr, r_z, mu, k, r_w, 2) / ub
+    if iterations > 0:
+        for _ in range(iterations):
+            mid = 0.5 * (lo + hi)
+            tr = min(max((f_total - mid * a_f) / a_r, -Tr_max * QS_EDGE), Tr_max * QS_EDGE)
+            h = _qs_axle_g(mid, r_z, mu, k, r_w, 0) - _qs_axle_g(tr, r_z, mu, k, r_w, 2) / ub
+            if h > 0:
+                hi = mid
+            else:
+                lo = mid
+        return 0.5 * (lo + hi)
+    tol = 1e-14 * (hi - lo)
+    x = min(max(x0, lo), hi) if math.isfinite(x0) else 0.0
+    ratio = a_f / a_r
+    for _ in range(QS_NEWTON_MAX):
+        tr_raw = (f_total - x * a_f) / a_r
+        tr = min(max(tr_raw, -Tr_max * QS_EDGE), Tr_max * QS_EDGE)
+        h = _qs_axle_g(x, r_z, mu, k, r_w, 0) - _qs_axle_g(tr, r_z, mu, k, r_w, 2) / ub
+        dh = 0.5 * (_qs_wheel_dg(x, r_z[0], mu[0], k[0], r_w[0]) + _qs_wheel_dg(x, r_z[1], mu[1], k[1], r_w[1]))
+        if tr == tr_raw:
+            dh += ratio * 0.5 * (_qs_wheel_dg(tr, r_z[2], mu[2], k[2], r_w[2])
+                                 + _qs_wheel_dg(tr, r_z[3], mu[3], k[3], r_w[3])) / ub
         if h > 0:
-            hi = mid
+            hi = x
         else:
-            lo = mid
-    Tf = 0.5 * (lo + hi)
+            lo = x
+        step = h / dh if dh > 0.0 else math.nan
+        if abs(step) <= tol:             # converged (h = 0 included)
+            return x - step
+        xn = x - step
+        if not (lo < xn < hi):
+            xn = 0.5 * (lo + hi)
+        if hi - lo <= tol:
+            return xn
+        x = xn
+    return x
+
+
+@numba.njit(cache=True)
+def _qs_candidate(r_z, mu, k, r_w, f_total, ub, u_fd, K, u_lock, iterations,
+                  a_f, a_r, Tf_max, Tr_max, ras, g_f, x0):
+    """One candidate u of quasistatic.solve(w, "heptu", f_total, u), in its operations once
+    the split is found (:func:`_qs_split`): (feasible, min WMI, η_vmp, slip loss / V_x,
+    brake loss / V_x, T_f)."""
+    Tf = _qs_split(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0)
     Tr = (f_total - Tf * a_f) / a_r
     gf = _qs_axle_g(Tf, r_z, mu, k, r_w, 0)
     gr = _qs_axle_g(Tr, r_z, mu, k, r_w, 2)
@@ -1010,7 +1069,7 @@ def _qs_candidate(r_z, mu, k, r_w, f_total, ub, u_fd, K, u_lock, iterations,
         ps += F * (_qs_g(s, r_w[i]) * r_w[i] - 1.0)
         wm = 1.0 - abs(F) / (mu[i] * r_z[i]) if r_z[i] > 0.01 else 0.0
         wmin = min(wmin, wm)
-    return ok, wmin, (1.0 / (w0 * ras) if ok else 0.0), ps, max(pb, 0.0)
+    return ok, wmin, (1.0 / (w0 * ras) if ok else 0.0), ps, max(pb, 0.0), Tf
 
 
 @numba.njit(cache=True)
@@ -1024,9 +1083,11 @@ def qs_heptu_batch(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations):
     p_slip = np.empty(B)
     p_brake = np.empty(B)
     a_f, a_r, Tf_max, Tr_max, ras, g_f = _qs_setup(r_z, mu, k, r_w, u_fd, K, u_lock)
+    x0 = f_total / (a_f + a_r)          # Newton's first guess: the equal split; then the last root
     for b in range(B):
-        feas[b], min_wmi[b], eta[b], p_slip[b], p_brake[b] = _qs_candidate(
-            r_z, mu, k, r_w, f_total, u[b], u_fd, K, u_lock, iterations, a_f, a_r, Tf_max, Tr_max, ras, g_f)
+        feas[b], min_wmi[b], eta[b], p_slip[b], p_brake[b], x0 = _qs_candidate(
+            r_z, mu, k, r_w, f_total, u[b], u_fd, K, u_lock, iterations, a_f, a_r, Tf_max, Tr_max,
+            ras, g_f, x0)
     return feas, min_wmi, eta, p_slip, p_brake
 
 
@@ -1041,9 +1102,10 @@ def qs_choose(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations, power, b
     any_feas = False
     i_wmi, best_wmi = -1, 0.0          # argmax over feasible of min WMI (−inf elsewhere)
     i_ok, best = -1, 0.0               # argmax η / argmin cost over those keeping the margin
+    x0 = f_total / (a_f + a_r)
     for b in range(u.shape[0]):
-        ok, wmin, eta, ps, pb = _qs_candidate(r_z, mu, k, r_w, f_total, u[b], u_fd, K, u_lock,
-                                              iterations, a_f, a_r, Tf_max, Tr_max, ras, g_f)
+        ok, wmin, eta, ps, pb, x0 = _qs_candidate(r_z, mu, k, r_w, f_total, u[b], u_fd, K, u_lock,
+                                                  iterations, a_f, a_r, Tf_max, Tr_max, ras, g_f, x0)
         if not ok:
             continue
         any_feas = True

@@ -23,7 +23,6 @@ from hemob_mj.controllers.fixed import FixedRatio
 from hemob_mj.controllers.lane_keeping import LaneKeeping
 
 from . import indices as ix
-from . import quasistatic as qs
 from .driveline import DRIVELINES, PowerUnit, RingBrake, topology_of, u_hept_from_speeds
 from .model import CORNERS, compile_scene
 from .terrain import Terrain
@@ -677,7 +676,7 @@ class Simulation:
             c = self.controller
             P[K.P_QS_POWER] = 1.0 if c.protocol == "power" else 0.0
             P[K.P_QS_BW], P[K.P_QS_MARGIN], P[K.P_QS_TAU] = c.brake_weight, c.margin, c.tau
-            P[K.P_QS_ITER], P[K.P_UMAX] = qs.ITERATIONS, dl.u_max
+            P[K.P_QS_ITER], P[K.P_UMAX] = K.QS_NEWTON, dl.u_max
             if c.dt != v.sim.control_period or c.gear.u_fd != dl.u_fd or c.gear.K != dl.K \
                     or c.gear.u_lock != dl.u_lock or np.any(c.r_w != self.r_w):
                 P[K.P_KCTRL] = 0.0            # built for another vehicle: the Python path

@@ -294,25 +294,63 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
     from hemob_mj.quasistatic import WheelTerrain, solve
     w = WheelTerrain(np.array(r_z), np.array(mu), np.array(k), np.full(4, 0.1), np.array(r_w))
     c = OptimizingHEPTU(V)
-    got = c.predict(w, f)
-    ref = solve(w, "heptu", f, c.u, c.gear)
-    # the same operations in the same order: every feasibility decision agrees, and values to
-    # the ulps of log1p/exp carried through 32 bisection halvings (7e-12 seen over 62 000)
+    g = c.gear
+    args = (w.r_z, w.mu, w.k, w.r_w, float(f), c.u, g.u_fd, g.K, g.u_lock)
+    # 1. the bisection twin: the same operations in the same order, so every feasibility
+    #    decision agrees, and values to the ulps of log1p/exp carried through 32 halvings
+    #    (7e-12 seen over 62 000)
+    got = dict(zip(("feasible", "min_wmi", "eta_vmp", "p_slip_per_vx", "p_brake_per_vx"),
+                   K.qs_heptu_batch(*args, 32)))
+    ref = solve(w, "heptu", f, c.u, c.gear, iterations=32)
     assert np.array_equal(got["feasible"], ref["feasible"])
     for key in ("eta_vmp", "p_slip_per_vx", "p_brake_per_vx"):
         assert close(got[key], ref[key], rel=1e-10, scale=1e-6), key
     assert close(got["min_wmi"], ref["wmi"].min(axis=1), rel=1e-10, scale=1e-9)
+    # 2. the controllers' split, Newton's: a root of h = g_front − g_rear/u to 1e-12 of the
+    #    bracket (h changes sign within ±ε of it; near a wheel's friction limit h is steep
+    #    and noisy, so the sign change is what defines the root; at the slip clip it can
+    #    vanish on a whole interval), or the bracket's end where
+    #    h keeps one sign; and the converged bisection's (64 halvings) T_f within ε of it
+    #    wherever that is a root too (its end point can sit on the jump where T_r reaches its
+    #    clip, which is none)
+    a_f, a_r, tf_max, tr_max, _, _ = K._qs_setup(w.r_z, w.mu, w.k, w.r_w, g.u_fd, g.K, g.u_lock)
+    eps = 1e-12 * tf_max
+    edge = tf_max * K.QS_EDGE
+    ref64 = solve(w, "heptu", f, c.u, c.gear, iterations=64)
+    x0 = f / (a_f + a_r)
+    for b, ub in enumerate(c.u):
+        def h(t, ub=ub):
+            tr = min(max((f - t * a_f) / a_r, -tr_max * K.QS_EDGE), tr_max * K.QS_EDGE)
+            return K._qs_axle_g(t, w.r_z, w.mu, w.k, w.r_w, 0) - K._qs_axle_g(tr, w.r_z, w.mu, w.k, w.r_w, 2) / ub
+
+        def is_root(t):
+            return ((h(max(t - eps, -edge)) <= 0 or t - eps <= -edge)
+                    and (h(min(t + eps, edge)) >= 0 or t + eps >= edge))
+        tf = K._qs_split(w.r_z, w.mu, w.k, w.r_w, float(f), ub, K.QS_NEWTON, a_f, a_r, tf_max, tr_max, x0)
+        x0 = tf
+        assert is_root(tf), (ub, tf)
+        tf_ref = ref64["T_axle"][b][0]
+        # (where every wheel is at its slip clip h vanishes on an interval: all of it solves)
+        assert abs(tf - tf_ref) <= eps or not is_root(tf_ref) or h(tf) == 0.0, (ub, tf, tf_ref)
+    # 3. the choice: the compiled controller (Newton), the numpy one (converged bisection) and
+    #    the kernel's array-free twin pick the same u, or, where a wheel works so close to
+    #    its friction limit that the candidates' values are noise, u that tie to 1e-6 in the
+    #    reference's own values
     for protocol in ("speed", "power"):
         for margin in (0.0, 0.3, 0.95):          # 0.95: no candidate keeps it
             a = OptimizingHEPTU(V, protocol, wmi_margin=margin)
             b = OptimizingHEPTU(V, protocol, wmi_margin=margin)
             b.compiled = False
-            u = b.choose(w, f)[0]
-            assert a.choose(w, f)[0] == u
-            # the run loop's kernel chooses without arrays (kernel.ctrl_instant), the same u
-            g = a.gear
-            assert K.qs_choose(w.r_z, w.mu, w.k, w.r_w, float(f), a.u, g.u_fd, g.K, g.u_lock, 32,
-                               protocol == "power", a.brake_weight, margin) == u
+            u, out = b.choose(w, f)
+            got = a.choose(w, f)[0]
+            assert K.qs_choose(*args, K.QS_NEWTON, protocol == "power", a.brake_weight, margin) == got
+            if got != u:
+                i, j = int(np.flatnonzero(a.u == got)[0]), int(np.flatnonzero(a.u == u)[0])
+                ok = out["feasible"] & (out["min_wmi"] >= margin)
+                val = (out["min_wmi"] if not ok.any() else out["p_slip_per_vx"] + out["p_brake_per_vx"]
+                       if protocol == "power" else out["eta_vmp"])
+                assert out["feasible"][i] and (ok[i] or not ok.any()), (got, u)
+                assert abs(val[i] - val[j]) <= 1e-6 * abs(val[j]), (got, u, val[i], val[j])
 
 
 @settings(max_examples=300, deadline=None, derandomize=True)
