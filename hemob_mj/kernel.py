@@ -99,7 +99,9 @@ IX_NWARN = 82
 IX_SIZE = 83
 
 # ------------------------------------------------------------------ layout of a log row (rows buffer)
-R_T, R_UCMD, R_W0CMD, R_STEER, R_SD = 0, 1, 2, 3, 4
+R_T, R_UCMD, R_W0CMD, R_STEER = 0, 1, 2, 3
+R_ROLL, R_PITCH, R_YAW, R_VX = 4, 5, 6, 7      # the chassis angles and V_x, as Simulation.row_of
+R_SD = 8
 
 
 def row_layout(nsd: int, nb: int) -> dict:
@@ -888,6 +890,14 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
             row[R_UCMD] = S[S_UCMD]
             row[R_W0CMD] = S[S_W0CMD]
             row[R_STEER] = S[S_STEER]
+            # sim.quat_to_euler of the chassis quaternion, and V_x = cos ψ·v_x + sin ψ·v_y
+            qw, qx, qy, qz = (sensordata[IX[IX_SCQUAT]], sensordata[IX[IX_SCQUAT + 1]],
+                              sensordata[IX[IX_SCQUAT + 2]], sensordata[IX[IX_SCQUAT + 3]])
+            row[R_ROLL] = math.atan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
+            row[R_PITCH] = math.asin(max(-1.0, min(1.0, 2 * (qw * qy - qz * qx))))
+            ryaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
+            row[R_YAW] = ryaw
+            row[R_VX] = math.cos(ryaw) * sensordata[IX[IX_SCVEL]] + math.sin(ryaw) * sensordata[IX[IX_SCVEL + 1]]
             for j in range(nsd):
                 row[R_SD + j] = sensordata[j]
             for bi in range(nb):

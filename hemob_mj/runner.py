@@ -90,7 +90,8 @@ def write_block(sim, buf, cols, log, driveline) -> None:
     keys = list(cols)
     nb = len(sim._tf_bodies)
     c = sim.row_cols
-    for j, vals in enumerate(zip(*cols.values())):
+    lists = [v.tolist() if isinstance(v, np.ndarray) else v for v in cols.values()]
+    for j, vals in enumerate(zip(*lists)):
         r = dict(zip(keys, vals))
         write_rows(log, r, driveline)
         row = buf[j]
@@ -116,10 +117,16 @@ class _RowSink(threading.Thread):
     def put(self, snap):
         self.q.put(snap)
 
-    def put_block(self, buf, cols, free):
-        """A rows buffer and its columns: their messages are written, then the buffer goes
+    def put_block(self, buf, count, marks, free):
+        """A rows buffer of ``count`` rows (and the Python controller's diagnostics marks):
+        its columns go into the history and its messages into the log, then the buffer goes
         back to ``free`` for the kernel to fill again."""
-        self.q.put((buf, cols, free))
+        self.q.put((buf, count, marks, free))
+
+    def _block(self, buf, count, marks):
+        cols = self.sim.rows_columns(buf, count, marks)
+        self.h.extend(cols)
+        write_block(self.sim, buf, cols, self.log, self.driveline)
 
     def run(self):
         while True:
@@ -130,7 +137,7 @@ class _RowSink(threading.Thread):
                 if self.error is not None:
                     continue
                 if isinstance(item, tuple):
-                    write_block(self.sim, item[0], item[1], self.log, self.driveline)
+                    self._block(*item[:3])
                 elif callable(item):
                     item()
                 else:
@@ -139,7 +146,7 @@ class _RowSink(threading.Thread):
                 self.error = e
             finally:
                 if isinstance(item, tuple):
-                    item[2].put(item[0])
+                    item[3].put(item[0])
 
     def close(self):
         if self.is_alive():
@@ -223,7 +230,7 @@ def summarize(sim: Simulation, h: History, terrain_name: str, seed: int, wall: f
     x = h["x"]
     wmi = h["w_wmi"][sel]
     recent = t >= t[-1] - IMMOBILE_WINDOW
-    driving = bool(np.all(np.asarray(h.rows["driving"])[recent]))
+    driving = bool(np.all(h["driving"][recent]))
     advanced = float(x[-1] - x[recent][0])
     immobile = bool(t[-1] >= IMMOBILE_WINDOW and driving and advanced < IMMOBILE_DISTANCE)
     steps = sim.step_count
@@ -333,23 +340,26 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
                 why = int(sim._kS[K.S_STOP]) if stopped and err is None else 0
                 if why == K.STOP_NONFINITE:
                     count -= 1                     # the run loop logs no non-finite row
-                cols = sim.rows_columns(buf, count)
-                h.extend(cols)
+                t_last = float(buf[count - 1, K.R_T]) if count else None
                 if sink is not None and count:
-                    sink.put_block(buf, cols, free)
+                    # the block's columns, history and messages are built in the writer thread
+                    sink.put_block(buf, count, sim._row_diag, free)
                 else:
-                    if log is not None and count:
-                        write_block(sim, buf, cols, log, driveline)
+                    if count:
+                        cols = sim.rows_columns(buf, count)
+                        h.extend(cols)
+                        if log is not None:
+                            write_block(sim, buf, cols, log, driveline)
                     free.put(buf)
                 if bar is not None and count:
-                    bar.n = round(cols["t"][-1], 2)
+                    bar.n = round(t_last, 2)
                     bar.refresh()
                 if err is not None:
                     raise err
                 if why == K.STOP_NONFINITE:
                     raise SimulationDiverged(float(buf[count, K.R_T]), "non-finite vehicle state")
                 if why:
-                    t = cols["t"][-1]
+                    t = t_last
                     if why == K.STOP_GOAL:
                         time_to_goal = t
                     elif why == K.STOP_IMMOBILE:
@@ -412,7 +422,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
             if log is not None:
                 log.close()
     wall = time.perf_counter() - wall0
-    summary = summarize(sim, h, name, seed, wall) if len(h.rows.get("t", [])) else {}
+    summary = summarize(sim, h, name, seed, wall) if len(h) else {}
     if summary and diverged is not None:
         summary["diverged_at"] = diverged.t
     if summary and note:

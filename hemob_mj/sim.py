@@ -13,7 +13,7 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -103,25 +103,52 @@ def quat_to_euler(q):
     return roll, pitch, yaw
 
 
-@dataclass
 class History:
-    """Logged rows (every log period) as arrays; filled by Simulation.run."""
-    rows: dict = field(default_factory=dict)
+    """Logged rows (every log period) as columns; filled by the run loop. ``rows``: each key's
+    list of values, row by row (as the row dicts have them); ``h[key]``: a float array.
+    Rows come one at a time (:meth:`add`) or as blocks of columns (:meth:`extend`), which are
+    kept as given (arrays) and turned into lists only when ``rows`` is read."""
+
+    def __init__(self):
+        self._cols: dict[str, list] = {}      # key → chunks: lists of values, or arrays
 
     def add(self, row: dict):
         for k, v in row.items():
-            self.rows.setdefault(k, []).append(v)
+            ch = self._cols.get(k)
+            if ch is None:
+                self._cols[k] = [[v]]
+            elif type(ch[-1]) is list:
+                ch[-1].append(v)
+            else:
+                ch.append([v])
 
     def extend(self, cols: dict):
-        """Rows given as columns (lists of equal length), as ``add`` of each row in turn."""
+        """Rows given as columns (arrays or lists of equal length), as ``add`` of each row."""
         for k, v in cols.items():
-            self.rows.setdefault(k, []).extend(v)
+            self._cols.setdefault(k, []).append(v)
+
+    @property
+    def rows(self) -> dict:
+        for k, ch in self._cols.items():
+            if len(ch) != 1 or type(ch[0]) is not list:
+                out = []
+                for c in ch:
+                    out.extend(c.tolist() if isinstance(c, np.ndarray) else c)
+                self._cols[k] = [out]
+        return {k: ch[0] for k, ch in self._cols.items()}
+
+    def __len__(self) -> int:
+        ch = self._cols.get("t", [])
+        return sum(len(c) for c in ch)
 
     def __getitem__(self, k) -> np.ndarray:
+        ch = self._cols[k]
+        if all(isinstance(c, np.ndarray) for c in ch):
+            return np.concatenate(ch).astype(float, copy=False) if len(ch) != 1 else ch[0].astype(float)
         return np.asarray(self.rows[k], dtype=float)
 
     def __contains__(self, k):
-        return k in self.rows
+        return k in self._cols
 
 
 def scene_model(v: Vehicle, T: Terrain, topology: str, decor: bool = False) -> mujoco.MjModel:
@@ -871,60 +898,60 @@ class Simulation:
                 return nrows, True, None
         return nrows, False, None
 
-    def rows_columns(self, buf: np.ndarray, count: int) -> dict:
+    def rows_columns(self, buf: np.ndarray, count: int, marks=None) -> dict:
         """The log rows of the first ``count`` rows of a :meth:`run_rows` buffer, as columns:
-        for each key the list that :meth:`row_of` of each row's snapshot would give, value
-        for value (the arrays sliced, the angles in the same scalar operations)."""
+        for each key an array (or a list, for None and the diagnostics) whose values are those
+        :meth:`row_of` of each row's snapshot would give, value for value (the arrays sliced,
+        the angles from the kernel in the same scalar operations). ``marks``: the
+        (first row, diagnostics) of a Python controller's instants (default: the last
+        run_rows call's). The arrays are copies: ``buf`` may be refilled."""
         K, c = self._K, self.row_cols
         b = buf[:count]
-        sd, O, S = b[:, c["sd"]:c["xpos"]], b[:, c["O"]:c["S"]], b[:, c["S"]:c["width"]]
-        col = lambda a, i: a[:, i].tolist()
-        quat = sd[:, self.s_cquat].tolist()
-        vel = sd[:, self.s_cvel[:2]].tolist()
-        roll, pitch, yaw, v_x = [], [], [], []
-        for q, (v0, v1) in zip(quat, vel):
-            r_, p_, y_ = quat_to_euler(q)
-            roll.append(r_)
-            pitch.append(p_)
-            yaw.append(y_)
-            v_x.append(math.cos(y_) * v0 + math.sin(y_) * v1)
+        O, S = b[:, c["O"]:c["S"]], b[:, c["S"]:c["S"] + K.S_SIZE]
+        sd = b[:, c["sd"]:c["xpos"]]
+        col = lambda a, i: a[:, i].copy()
+        blk = lambda a, i, w=4: a[:, i:i + w].copy()
         w0cmd = col(b, K.R_W0CMD)
         heptu = self.topology == "heptu"
-        n = len(w0cmd)
+        n = count
         cols = {
             "t": col(b, K.R_T), "x": col(sd, self.s_cpos[0]), "y": col(sd, self.s_cpos[1]),
-            "z": col(sd, self.s_cpos[2]), "roll": roll, "pitch": pitch, "yaw": yaw, "v_x": v_x,
+            "z": col(sd, self.s_cpos[2]), "roll": col(b, K.R_ROLL), "pitch": col(b, K.R_PITCH),
+            "yaw": col(b, K.R_YAW), "v_x": col(b, K.R_VX),
             "omega0": col(O, K.O_W0), "t_in": col(O, K.O_TIN), "p_in": col(O, K.O_PIN),
             "v_a": col(O, K.O_VA), "v_a_star": col(O, K.O_VAS), "s_delta_a": col(O, K.O_SDA),
             "eta_vmp": col(O, K.O_ETA), "vmi": col(O, K.O_VMI)}
         for key, at in (("w_omega", K.O_OMEGA), ("w_v_x", K.O_VX)):
-            cols[key] = O[:, at:at + 4].tolist()
-        cols["w_slip"] = S[:, K.S_SLIP:K.S_SLIP + 4].tolist()
+            cols[key] = blk(O, at)
+        cols["w_slip"] = blk(S, K.S_SLIP)
         for key, at in (("w_f_x", K.O_FX), ("w_f_y", K.O_FY), ("w_r_z", K.O_RZ), ("w_mu_px", K.O_MU),
                         ("w_k", K.O_K), ("w_f_r", K.O_FR), ("w_torque", K.O_TORQUE), ("w_wmi", K.O_WMI)):
-            cols[key] = O[:, at:at + 4].tolist()
+            cols[key] = blk(O, at)
         cols["u_hept"] = col(S, K.S_UMEAS) if heptu else [None] * n
         cols["u_hept_cmd"] = col(b, K.R_UCMD) if self.u_cmd is not None else [None] * n
         for key, at in (("t_brake", K.O_TBRK), ("omega_ring", K.O_WRING), ("p_brake", K.O_PBRK)):
-            cols[key] = col(O, at) if heptu else [0.0] * n
-        cols["m_h"] = O[:, K.O_MH1:K.O_MH2 + 1].tolist()
+            cols[key] = col(O, at) if heptu else np.zeros(n)
+        cols["m_h"] = blk(O, K.O_MH1, 2)
         cols["omega0_cmd"], cols["steer"], cols["p_shafts"] = w0cmd, col(b, K.R_STEER), col(O, K.O_PSHAFT)
-        cols["diag"] = [None] * n
-        marks = self._row_diag
+        diag = [None] * n
+        marks = self._row_diag if marks is None else marks
         if self._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE and self.kernel_drives:
             # the kernel's adaptive controller: its estimates and choice as each row copied them
             # (AdaptiveHEPTU.diagnostics of the instant before the row)
             th = S[:, K.S_THETA:K.S_THETA + 8]
-            mu_hat, k_hat, last = th[:, 0::2].tolist(), th[:, 1::2].tolist(), col(S, K.S_ULAST)
+            mu_hat, k_hat, last = th[:, 0::2].tolist(), th[:, 1::2].tolist(), S[:, K.S_ULAST].tolist()
             marks = [(j, {"mu_hat": mu_hat[j], "k_hat": k_hat[j], "u_choice": last[j]}) for j in range(n)]
         if marks:
             # each row carries the controller's diagnostics of the instant before it, and the
             # true μ_px and k under the wheels, as row_of adds them
+            mu, k = cols["w_mu_px"].tolist(), cols["w_k"].tolist()
             bounds = [a for a, _ in marks[1:]] + [n]
             for (a, dg), b_ in zip(marks, bounds):
                 for j in range(a, min(b_, n)):
-                    cols["diag"][j] = dg | {"mu_true": cols["w_mu_px"][j], "k_true": cols["w_k"][j]}
-        cols["driving"] = [self.driving(w) for w in w0cmd]
+                    diag[j] = dg | {"mu_true": mu[j], "k_true": k[j]}
+        cols["diag"] = diag
+        p = self.protocol
+        cols["driving"] = (w0cmd > 0.05) | (p.kind == "power" and p.power > 0)
         return cols
 
     def _sync_from_kernel(self):

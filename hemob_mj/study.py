@@ -51,7 +51,7 @@ def _run_job(job: Job) -> dict:
     res = run(v, T, job.driveline, prot, job.duration, out_dir=job.out, terrain_name=job.terrain,
               seed=job.seed, controller=ctrl)
     h = res.history
-    series = {k: (np.asarray(h.rows[k], dtype=float) if k in h.rows else None) for k in SERIES}
+    series = {k: (h[k] if k in h else None) for k in SERIES}
     fault = res.diverged or res.failed or res.interrupted
     return {"job": job, "summary": res.summary, "series": series,
             "diverged": str(fault) if fault else None,
