@@ -3,6 +3,7 @@ from __future__ import annotations
 
 import json
 import math
+import os
 import signal
 import sys
 import threading
@@ -21,7 +22,7 @@ from .vehicle import Vehicle
 
 IMMOBILE_WINDOW = 3.0    # s
 IMMOBILE_DISTANCE = 0.5  # m
-WRITER_THREAD = True     # build log rows in a writer thread (compiled path, with a log)
+WRITER_THREAD = True     # build log rows in a writer thread (compiled path, with a log, 2+ CPUs)
 ROWS_MODE = True         # the kernel runs the control instants and writes rows into buffers
 BLOCK_ROWS = 50          # rows per buffer (0.5 s at 100 Hz: the log's flush period)
 BUFFERS = 8              # buffers in flight: the writer may lag (the scene) by 4 s of rows
@@ -98,6 +99,14 @@ def write_block(sim, buf, cols, log, driveline) -> None:
         log.write("/tf", r["t"], fg.transforms_of(row[c["xpos"]:c["xquat"]].reshape(nb, 3),
                                                   row[c["xquat"]:c["xmat"]].reshape(nb, 4),
                                                   row[c["xmat"]:c["O"]].reshape(nb, 9), r["t"]))
+
+
+def _cpus() -> int:
+    """CPUs this process may run on (its affinity, e.g. under taskset or a container's cpuset)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
 
 
 class _RowSink(threading.Thread):
@@ -306,7 +315,10 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     stop = _StopOnSignal()
     # a writer thread only pays where there is an MCAP to write; without one (sweeps, the
     # study's series) the rows are built inline, with no GIL traffic
-    sink = _RowSink(sim, log, driveline, h) if (sim.compiled and log is not None and WRITER_THREAD) else None
+    # and only beside a second CPU: on one, the thread's GIL hand-offs cost more than writing
+    # inline (measured: 19 against 14 µs a step)
+    sink = _RowSink(sim, log, driveline, h) if (sim.compiled and log is not None and WRITER_THREAD
+                                                and _cpus() > 1) else None
     if scene is not None:
         # ~25 ms of mesh building: in the writer thread, off the stepping, where there is one
         sink.put(scene) if sink is not None else scene()

@@ -2,7 +2,8 @@
 
 Prints µs per physics step for
   floor       bare ``mj_step`` of ``models/scene_<topology>.xml`` with contacts disabled
-              (vehicle dynamics and gear constraints only), stepped in C (``nstep``)
+              (vehicle dynamics and gear constraints only), stepped in C (``nstep``) from its
+              keyframe; and the same from the driving state (×driving: the loop against it)
   bare model  the simulation's own compiled model (its 300 m heightfield), driving state,
               tire forces frozen in xfrc_applied, contacts on (and off), stepped in C
   kernel      the compiled step (terrain, tires, governor, ring servo, read-back, indices,
@@ -87,6 +88,20 @@ def main():
             else:
                 add(f"kernel/{dl}", per_step(lambda: sim.run_steps(n), n))
             if dl in ("conventional", "non-optimized"):
+                # the floor's own scene file in the driving state the kernel left (its tire
+                # forces frozen, contacts disabled), 100 steps at a time: MuJoCo's cost of the
+                # same model driving (the constraint solver iterates; from the keyframe, at rest
+                # in free fall, it converges in 0 iterations)
+                m = compile_scene(v, sim.topology)
+                m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+                d = mujoco.MjData(m)
+
+                def floor_driving():
+                    for _ in range(20):
+                        d.qpos[:], d.qvel[:], d.ctrl[:] = sim.data.qpos, sim.data.qvel, sim.data.ctrl
+                        d.xfrc_applied[:], d.time = sim.data.xfrc_applied, sim.data.time
+                        mujoco.mj_step(m, d, nstep=100)
+                add(f"floor-driving/{sim.topology}", per_step(floor_driving, 2000))
                 # a freshly compiled twin (every collision as compiled) in the driving state,
                 # the tire forces frozen: 100 plain mj_steps from that state, 20 times (over a
                 # longer stretch the frozen forces lift the vehicle and real contacts appear)
@@ -123,15 +138,19 @@ def main():
           f"first kernel call {warm:.2f} s (compile or cache load)")
     print(f"  floor: bare mj_step, scene_conventional.xml, no contacts  {floor['conventional']:7.2f} µs/step")
     print(f"  floor: bare mj_step, scene_heptu.xml, no contacts         {floor['heptu']:7.2f} µs/step")
+    drv = {t: best[f"floor-driving/{t}"] for t in ("conventional", "heptu")}
+    print(f"  the same, from the driving state (solver iterating): {drv['conventional']:6.2f} and "
+          f"{drv['heptu']:6.2f} µs/step")
     for dl in ("conventional", "non-optimized"):
         print(f"  bare model ({dl}): contacts on {best[f'bare/{dl}']:6.2f}, off "
               f"{best[f'bare-nocontact/{dl}']:6.2f} µs/step")
+    fd = lambda dl: drv["conventional" if dl == "conventional" else "heptu"]
     print(f"  {'driveline':14s} {'kernel µs':>9s} {'×floor':>7s} {'no log µs':>9s} {'×floor':>7s} "
-          f"{'loop µs':>8s} {'×floor':>7s} {'real time':>10s}")
+          f"{'loop µs':>8s} {'×floor':>7s} {'×driving':>8s} {'real time':>10s}")
     for dl in DRIVELINES:
         k, nl, lp = best[f"kernel/{dl}"], best[f"nolog/{dl}"], best[f"loop/{dl}"]
         print(f"  {dl:14s} {k:9.2f} {k / fl(dl):7.2f} {nl:9.2f} {nl / fl(dl):7.2f} {lp:8.2f} {lp / fl(dl):7.2f} "
-              f"{dt * 1e6 / lp:9.0f}x")
+              f"{lp / fd(dl):8.2f} {dt * 1e6 / lp:9.0f}x")
     r = best["reference/non-optimized"]
     print(f"  reference run loop (numpy), non-optimized: {r:.1f} µs/step; compiled loop is "
           f"{r / best['loop/non-optimized']:.1f}x faster")
