@@ -72,8 +72,14 @@ def transforms_of(xpos, xquat, xmat, t: float) -> dict:
     """The same from the poses of (chassis, FL, FR, RL, RR): positions, quaternions (w, x, y,
     z), matrices. Wheels relative to the chassis: R_cᵀ·(p_i − p_c) and q_c* ⊗ q_i, in plain
     floats (arrays of four cost more in numpy's call overhead than in arithmetic)."""
+    P, Q = np.asarray(xpos).tolist(), np.asarray(xquat).tolist()
+    return transforms_lists(P, Q, np.asarray(xmat[0]).ravel().tolist(), t)
+
+
+def transforms_lists(P, Q, M, t: float) -> dict:
+    """:func:`transforms_of` from lists: P the 5 positions, Q the 5 quaternions, M the
+    chassis's 9 matrix entries (a log block's rows are turned into lists once)."""
     ts = stamp(t)
-    P, Q, M = np.asarray(xpos).tolist(), np.asarray(xquat).tolist(), np.asarray(xmat[0]).ravel().tolist()
     (cx, cy, cz), (w0, a0, b0, c0) = P[0], Q[0]
     out = [{"timestamp": ts, "parent_frame_id": "world", "child_frame_id": "chassis",
             "translation": {"x": cx, "y": cy, "z": cz}, "rotation": {"x": a0, "y": b0, "z": c0, "w": w0}}]
@@ -130,15 +136,14 @@ def scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> 
     h, _, _, mu, _, _ = T.sample(X.ravel(), Y.ravel())
     col = mu_color(mu)
     nx = len(xs)
-    pts = [{"x": round(float(a), 3), "y": round(float(b), 3), "z": round(float(c), 4)}
-           for a, b, c in zip(X.ravel(), Y.ravel(), h)]
-    cols = [{"r": round(float(c[0]), 3), "g": round(float(c[1]), 3), "b": round(float(c[2]), 3),
-             "a": 1.0} for c in col]
-    idx = []
-    for j in range(len(ys) - 1):
-        for i in range(nx - 1):
-            a = j * nx + i
-            idx += [a, a + 1, a + nx, a + 1, a + nx + 1, a + nx]
+    # rounded in numpy (to mm and 0.1 mm; colours to 1e-3), dicts built from plain lists
+    pts = [{"x": a, "y": b, "z": c} for a, b, c in zip(np.round(X.ravel(), 3).tolist(),
+                                                       np.round(Y.ravel(), 3).tolist(),
+                                                       np.round(np.asarray(h, float), 4).tolist())]
+    cols = [{"r": r, "g": g, "b": b, "a": 1.0} for r, g, b in np.round(col[:, :3], 3).tolist()]
+    # two triangles a cell, (a, a+1, a+nx) and (a+1, a+nx+1, a+nx), cells row by row
+    a = (np.arange(len(ys) - 1)[:, None] * nx + np.arange(nx - 1)[None, :]).ravel()
+    idx = np.stack([a, a + 1, a + nx, a + 1, a + nx + 1, a + nx], axis=1).ravel().tolist()
     ts = stamp(0.0)
     ch = v.chassis
     box_z = ch.box_bottom_clearance + ch.size[2] / 2 - ch.cg_height

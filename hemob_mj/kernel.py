@@ -1123,11 +1123,8 @@ def qs_choose(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations, power, b
             i_wmi, best_wmi = b, wmin
         if wmin >= margin:
             v = ps + brake_weight * pb if power else eta
-            if i_ok < 0:
+            if i_ok < 0 or (not math.isnan(best) and (math.isnan(v) or (v < best if power else v > best))):
                 i_ok, best = b, v
-            elif not math.isnan(best):
-                if math.isnan(v) or (v < best if power else v > best):
-                    i_ok, best = b, v
     if not any_feas:
         return 1.0
     if i_ok < 0:

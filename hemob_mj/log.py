@@ -6,10 +6,12 @@ Topics /vehicle (hemob.VehicleState), /wheels (hemob.WheelStates) and /driveline
 from __future__ import annotations
 
 import json
+import struct
 from pathlib import Path
 
 import orjson
 from mcap.reader import make_reader
+from mcap.records import MessageIndex
 from mcap.writer import CompressionType, Writer
 
 from . import __version__
@@ -57,6 +59,18 @@ SCHEMAS = {
 
 
 FLUSH_PERIOD = 0.5   # s of simulated time: a chunk is finished and written at least this often
+CHUNK_SIZE = 1024 * 1024    # bytes: a chunk is finished when it grows past this (mcap's default)
+FAST_WRITER = True          # McapLog.write_many packs message records itself (tests: byte for byte)
+_MESSAGE = struct.Struct("<BQHIQQ")      # opcode, record length, channel, sequence, log and publish time
+
+
+def _fast_writer_fits(w) -> bool:
+    """Whether ``w`` (an mcap Writer) has the private state write_many updates, as mcap 1.x."""
+    cb = getattr(w, "_Writer__chunk_builder", None)
+    return (cb is not None and hasattr(w, "_Writer__statistics") and hasattr(w, "_Writer__maybe_finalize_chunk")
+            and all(hasattr(cb, a) for a in ("num_messages", "message_indices", "message_start_time",
+                                             "message_end_time", "record_writer"))
+            and hasattr(cb.record_writer, "_buffer"))
 
 
 class LogError(ValueError):
@@ -76,7 +90,9 @@ class McapLog:
         self._fh = open(self.path, "wb")  # noqa: SIM115 — held open for the whole run, closed in close()
         self._flush_period = flush_period
         self._next_flush = flush_period
-        self._w = Writer(self._fh, compression=CompressionType.ZSTD)
+        self._w = Writer(self._fh, compression=CompressionType.ZSTD, chunk_size=CHUNK_SIZE)
+        self._chunk_size = CHUNK_SIZE
+        self._fast = FAST_WRITER and _fast_writer_fits(self._w)
         self._w.start(profile="", library=f"hemob {__version__}")
         self._ch = {}
         for topic, (name, schema) in SCHEMAS.items():
@@ -106,6 +122,71 @@ class McapLog:
         ns = round(t * 1e9)
         self._w.add_message(channel_id=self._ch[topic], log_time=ns, publish_time=ns,
                             data=orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY))
+
+    def write_many(self, msgs) -> None:
+        """Messages (topic, t, dict) in log order, as :meth:`write` of each, byte for byte.
+        Where the installed ``mcap`` writer's chunk builder is the one this was written
+        against (:data:`FAST_WRITER`), each message record is packed here and appended to the
+        chunk in progress with its index entry and statistics, as ``Writer.add_message`` does
+        (4x cheaper: that method costs ~4 µs a message in Python); otherwise through it."""
+        if not self._fast:
+            for topic, t, msg in msgs:
+                self.write(topic, t, msg)
+            return
+        ch_of, dumps = self._ch, orjson.dumps
+        opt = orjson.OPT_SERIALIZE_NUMPY
+        seg: list = []          # (channel, ns, data) of the messages since the last commit
+        for topic, t, msg in msgs:
+            if t >= self._next_flush:
+                self._commit(seg)
+                seg = []
+                self.flush()
+                self._next_flush = (int(t / self._flush_period) + 1) * self._flush_period
+            seg.append((ch_of[topic], round(t * 1e9), dumps(msg, option=opt)))
+        self._commit(seg)
+
+    def _commit(self, seg) -> None:
+        """Message records into the chunk in progress, with their index entries and the
+        file's statistics, as ``Writer.add_message`` of each in turn leaves them (the chunk
+        finished where it would: as soon as it grows past CHUNK_SIZE)."""
+        if not seg:
+            return
+        w, pack = self._w, _MESSAGE.pack
+        st = w._Writer__statistics
+        cb = w._Writer__chunk_builder
+        counts = st.channel_message_counts
+        i = 0
+        while i < len(seg):
+            buf = cb.record_writer._buffer
+            off = buf.tell()
+            parts = []
+            first = cb.num_messages == 0
+            lo = hi = seg[i][1]
+            j = i
+            while j < len(seg):
+                ch, ns, data = seg[j]
+                index = cb.message_indices.get(ch)
+                if not index:
+                    index = cb.message_indices[ch] = MessageIndex(channel_id=ch, records=[])
+                index.records.append((ns, off))
+                parts.append(pack(0x05, 22 + len(data), ch, 0, ns, ns))
+                parts.append(data)
+                off += 31 + len(data)
+                lo, hi = min(lo, ns), max(hi, ns)
+                counts[ch] += 1
+                j += 1
+                if off > self._chunk_size:
+                    break
+            buf.write(b"".join(parts))
+            n = j - i
+            st.message_start_time = lo if st.message_count == 0 else min(lo, st.message_start_time)
+            st.message_end_time = max(hi, st.message_end_time)
+            st.message_count += n
+            cb.message_start_time = lo if first else min(cb.message_start_time, lo)
+            cb.message_end_time = max(cb.message_end_time, hi)
+            cb.num_messages += n
+            w._Writer__maybe_finalize_chunk()
+            i = j
 
     def flush(self) -> None:
         """Finish the chunk in progress and hand everything to the operating system."""

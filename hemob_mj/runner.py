@@ -1,6 +1,7 @@
 """One run end to end: build, step, log to MCAP, summarize (interfaces.md)."""
 from __future__ import annotations
 
+import gc
 import json
 import math
 import os
@@ -81,8 +82,10 @@ def emit_row(sim, snap, history, log, driveline) -> None:
     r = sim.row_of(snap)
     history.add(r)
     if log is not None:
-        write_rows(log, r, driveline)
-        log.write("/tf", r["t"], fg.transforms_of(snap["xpos"], snap["xquat"], snap["xmat"], r["t"]))
+        if r.get("diag") is not None:
+            _register_adaptive(log)
+        log.write_many([*row_messages(r, driveline),
+                        ("/tf", r["t"], fg.transforms_of(snap["xpos"], snap["xquat"], snap["xmat"], r["t"]))])
 
 
 def write_block(sim, buf, cols, log, driveline) -> None:
@@ -92,13 +95,18 @@ def write_block(sim, buf, cols, log, driveline) -> None:
     nb = len(sim._tf_bodies)
     c = sim.row_cols
     lists = [v.tolist() if isinstance(v, np.ndarray) else v for v in cols.values()]
+    if any(d is not None for d in cols["diag"]):
+        _register_adaptive(log)
+    n = len(lists[0])
+    pos = buf[:n, c["xpos"]:c["xquat"]].reshape(n, nb, 3).tolist()
+    quat = buf[:n, c["xquat"]:c["xmat"]].reshape(n, nb, 4).tolist()
+    mat = buf[:n, c["xmat"]:c["xmat"] + 9].tolist()           # the chassis's (the first body)
+    msgs = []
     for j, vals in enumerate(zip(*lists)):
         r = dict(zip(keys, vals))
-        write_rows(log, r, driveline)
-        row = buf[j]
-        log.write("/tf", r["t"], fg.transforms_of(row[c["xpos"]:c["xquat"]].reshape(nb, 3),
-                                                  row[c["xquat"]:c["xmat"]].reshape(nb, 4),
-                                                  row[c["xmat"]:c["O"]].reshape(nb, 9), r["t"]))
+        msgs += row_messages(r, driveline)
+        msgs.append(("/tf", r["t"], fg.transforms_lists(pos[j], quat[j], mat[j], r["t"])))
+    log.write_many(msgs)
 
 
 def _cpus() -> int:
@@ -210,21 +218,26 @@ ADAPTIVE_SCHEMA = {"title": "hemob.AdaptiveEstimate", "type": "object", "propert
            "description": "FL, FR, RL, RR"} for k in ("mu_hat", "k_hat", "mu_true", "k_true")}}}
 
 
-def write_rows(log: McapLog, r: dict, driveline: str) -> None:
+def row_messages(r: dict, driveline: str) -> list:
+    """The (topic, t, message) of a log row: /vehicle, /wheels, /driveline and, with the
+    controller's diagnostics, /adaptive."""
     t = r["t"]
-    log.write("/vehicle", t, {k: r[k] for k in ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_x",
-                                                "omega0", "t_in", "p_in", "v_a", "v_a_star",
-                                                "s_delta_a", "eta_vmp", "vmi")})
-    log.write("/wheels", t, {"t": t, **{k: r["w_" + k] for k in (
-        "omega", "v_x", "slip", "f_x", "f_y", "r_z", "mu_px", "k", "f_r", "torque", "wmi")}})
-    log.write("/driveline", t, {"t": t, "driveline": driveline, "u_hept": r["u_hept"],
-                                "u_hept_cmd": r["u_hept_cmd"], "t_brake": r["t_brake"],
-                                "omega_ring": r["omega_ring"], "p_brake": r["p_brake"],
-                                "m_h": r["m_h"]})
+    out = [("/vehicle", t, {k: r[k] for k in ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_x",
+                                              "omega0", "t_in", "p_in", "v_a", "v_a_star",
+                                              "s_delta_a", "eta_vmp", "vmi")}),
+           ("/wheels", t, {"t": t, **{k: r["w_" + k] for k in (
+               "omega", "v_x", "slip", "f_x", "f_y", "r_z", "mu_px", "k", "f_r", "torque", "wmi")}}),
+           ("/driveline", t, {"t": t, "driveline": driveline, "u_hept": r["u_hept"],
+                              "u_hept_cmd": r["u_hept_cmd"], "t_brake": r["t_brake"],
+                              "omega_ring": r["omega_ring"], "p_brake": r["p_brake"], "m_h": r["m_h"]})]
     if r.get("diag") is not None:
-        if not log.has("/adaptive"):
-            log.register("/adaptive", "hemob.AdaptiveEstimate", ADAPTIVE_SCHEMA)
-        log.write("/adaptive", t, {"t": t, **r["diag"]})
+        out.append(("/adaptive", t, {"t": t, **r["diag"]}))
+    return out
+
+
+def _register_adaptive(log: McapLog) -> None:
+    if not log.has("/adaptive"):
+        log.register("/adaptive", "hemob.AdaptiveEstimate", ADAPTIVE_SCHEMA)
 
 
 def summarize(sim: Simulation, h: History, terrain_name: str, seed: int, wall: float) -> dict:
@@ -304,6 +317,10 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     diverged = None
     note = ""
     wall0 = time.perf_counter()
+    # The cyclic collector's full passes would walk every object alive (numba, MuJoCo, the
+    # caller's): those go to the permanent generation for the run, so that the passes the
+    # log's short-lived messages trigger only walk what the run made (refcounting frees them).
+    gc.freeze()
     end_x = terrain.length - END_MARGIN - vehicle.geometry.wheelbase / 2
     warn0 = int(sim.data.warning.number.sum())
     # MuJoCo's own warnings are detected from data.warning and reported with the time;
@@ -421,6 +438,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     except ControllerFailed as e:
         failed = e
     finally:
+        gc.unfreeze()
         stop.__exit__()
         sys.setswitchinterval(switch)
         mujoco.set_mju_user_warning(prev_handler)

@@ -1,0 +1,56 @@
+"""The MCAP log writer: McapLog.write_many packs message records itself (the mcap package's
+per-message Python is most of a row's cost); the file must be the one Writer.add_message
+writes, byte for byte, and read back by every reader."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from mcap.reader import make_reader
+
+import hemob_mj.log as L
+
+
+def _messages(rng):
+    msgs = []
+    for j in range(400):                      # 4 s at 100 Hz: flushes every 0.5 s
+        t = j * 0.01
+        msgs.append(("/vehicle", t, {"t": t, "x": float(rng.normal()), "v_x": math.nan if j == 7 else 1.5}))
+        msgs.append(("/wheels", t, {"t": t, "omega": rng.normal(size=4).tolist()}))
+        if j == 123:                          # bigger than a chunk: finished right after it
+            msgs.append(("/driveline", t, {"t": t, "blob": rng.normal(size=200_000).tolist()}))
+        msgs.append(("/driveline", t, {"t": t, "u_hept": None, "m_h": np.arange(2.0)}))
+    return msgs
+
+
+@pytest.mark.parametrize("split", [1, 7, 10_000], ids=["one-by-one", "in-blocks", "all-at-once"])
+def test_write_many_is_add_message_byte_for_byte(tmp_path, monkeypatch, split):
+    msgs = _messages(np.random.default_rng(5))
+    files = {}
+    for fast in (False, True):
+        monkeypatch.setattr(L, "FAST_WRITER", fast)
+        path = tmp_path / f"{fast}.mcap"
+        log = L.McapLog(path, metadata={"driveline": "test"})
+        assert log._fast == fast
+        for i in range(0, len(msgs), split):
+            log.write_many(msgs[i:i + split])
+        log.close()
+        files[fast] = path.read_bytes()
+    assert files[True] == files[False]
+    with open(tmp_path / "True.mcap", "rb") as fh:
+        got = [(ch.topic, m.log_time) for _, ch, m in make_reader(fh).iter_messages()]
+    assert len(got) == len(msgs) and got[0] == ("/vehicle", 0)
+    out = L.read_log(tmp_path / "True.mcap")
+    assert [m["t"] for m in out["/wheels"]] == [j * 0.01 for j in range(400)]
+    assert out["/vehicle"][7]["v_x"] is None                # NaN written as null
+
+
+def test_the_installed_mcap_writer_takes_the_fast_path(tmp_path):
+    """write_many relies on the chunk builder of mcap 1.x; if an upgrade changes it, the log
+    falls back to Writer.add_message (correct, slower): this test says so."""
+    log = L.McapLog(tmp_path / "r.mcap")
+    try:
+        assert log._fast
+    finally:
+        log.close()
