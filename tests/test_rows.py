@@ -70,6 +70,23 @@ def test_rows_mode_is_the_row_by_row_loop_value_for_value(monkeypatch, tmp_path,
             assert log[topic] == ref_log[topic], topic   # every message of every topic
 
 
+@pytest.mark.parametrize("driveline", ["optimized", "adaptive"])
+def test_the_kernels_controllers_under_the_power_protocol_are_the_python_ones(monkeypatch, driveline):
+    """Constant input power after the ramp: the force demand then takes the acceleration that
+    happened (no a_desired), and the controllers pick by least slip + brake loss (protocol
+    ``power``); on soil, whose μ_px varies, u moves. Kernel and Python controllers, row for row."""
+    p = Protocol("power", 8.0, power=60e3)
+    T = Terrain(preset_scenario("soil", seed=5))
+    (sa, a), (sb, b) = (_run(monkeypatch, m, driveline, terrain=T, protocol=p, duration=8.0)
+                        for m in (False, True))
+    assert sb.controller.protocol == "power"
+    _same_rows(a.history, b.history)
+    assert _strip(a.summary) == _strip(b.summary)
+    u = np.asarray(b.history.rows["u_hept_cmd"])
+    assert len(np.unique(u)) > 2                      # the choice moved
+    assert sb.controller.demand == sa.controller.demand and sb.controller.last == sa.controller.last
+
+
 def test_rows_mode_stops_at_the_goal_and_at_the_course_end_as_the_row_loop(monkeypatch):
     for kw in ({"goal": 12.5}, {}):
         T = SOIL if kw else Terrain(scenario_from_dict({"name": "short", "base": "asphalt", "length": 40.0}),
