@@ -123,15 +123,26 @@ class McapLog:
         self._w.add_message(channel_id=self._ch[topic], log_time=ns, publish_time=ns,
                             data=orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY))
 
+    def _write_bytes(self, topic: str, t: float, data: bytes) -> None:
+        if t >= self._next_flush:
+            self.flush()
+            self._next_flush = (int(t / self._flush_period) + 1) * self._flush_period
+        ns = round(t * 1e9)
+        self._w.add_message(channel_id=self._ch[topic], log_time=ns, publish_time=ns, data=data)
+
     def write_many(self, msgs) -> None:
-        """Messages (topic, t, dict) in log order, as :meth:`write` of each, byte for byte.
+        """Messages (topic, t, dict or its JSON bytes) in log order, as :meth:`write` of each,
+        byte for byte.
         Where the installed ``mcap`` writer's chunk builder is the one this was written
         against (:data:`FAST_WRITER`), each message record is packed here and appended to the
         chunk in progress with its index entry and statistics, as ``Writer.add_message`` does
         (4x cheaper: that method costs ~4 µs a message in Python); otherwise through it."""
         if not self._fast:
             for topic, t, msg in msgs:
-                self.write(topic, t, msg)
+                if type(msg) is bytes:
+                    self._write_bytes(topic, t, msg)
+                else:
+                    self.write(topic, t, msg)
             return
         ch_of, dumps = self._ch, orjson.dumps
         opt = orjson.OPT_SERIALIZE_NUMPY
@@ -142,7 +153,7 @@ class McapLog:
                 seg = []
                 self.flush()
                 self._next_flush = (int(t / self._flush_period) + 1) * self._flush_period
-            seg.append((ch_of[topic], round(t * 1e9), dumps(msg, option=opt)))
+            seg.append((ch_of[topic], round(t * 1e9), msg if type(msg) is bytes else dumps(msg, option=opt)))
         self._commit(seg)
 
     def _commit(self, seg) -> None:

@@ -1,6 +1,7 @@
 """One run end to end: build, step, log to MCAP, summarize (interfaces.md)."""
 from __future__ import annotations
 
+import functools
 import gc
 import json
 import math
@@ -14,6 +15,7 @@ from pathlib import Path
 
 import mujoco
 import numpy as np
+import orjson
 
 from . import __version__
 from .log import McapLog
@@ -90,13 +92,20 @@ def emit_row(sim, snap, history, log, driveline) -> None:
 
 def write_block(sim, buf, cols, log, driveline) -> None:
     """The MCAP messages of a block of rows (:meth:`Simulation.rows_columns` of ``buf``)."""
+    if any(d is not None for d in cols["diag"]):
+        _register_adaptive(log)
+    log.write_many(block_messages(sim, buf, cols, driveline) if ENCODE_BLOCKS
+                   else block_messages_of_dicts(sim, buf, cols, driveline))
+
+
+def block_messages_of_dicts(sim, buf, cols, driveline) -> list:
+    """(topic, t, dict) of every message of a block, row by row: :func:`row_messages` and
+    the Foxglove transforms (the reference that :func:`block_messages` is tested against)."""
     from . import foxglove as fg
     keys = list(cols)
     nb = len(sim._tf_bodies)
     c = sim.row_cols
     lists = [v.tolist() if isinstance(v, np.ndarray) else v for v in cols.values()]
-    if any(d is not None for d in cols["diag"]):
-        _register_adaptive(log)
     n = len(lists[0])
     pos = buf[:n, c["xpos"]:c["xquat"]].reshape(n, nb, 3).tolist()
     quat = buf[:n, c["xquat"]:c["xmat"]].reshape(n, nb, 4).tolist()
@@ -106,7 +115,79 @@ def write_block(sim, buf, cols, log, driveline) -> None:
         r = dict(zip(keys, vals))
         msgs += row_messages(r, driveline)
         msgs.append(("/tf", r["t"], fg.transforms_lists(pos[j], quat[j], mat[j], r["t"])))
-    log.write_many(msgs)
+    return msgs
+
+
+ENCODE_BLOCKS = True     # write_block encodes a block's messages from templates (block_messages)
+_WHEEL_KEYS = ("omega", "v_x", "slip", "f_x", "f_y", "r_z", "mu_px", "k", "f_r", "torque", "wmi")
+_VEHICLE_KEYS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_x", "omega0", "t_in", "p_in", "v_a",
+                 "v_a_star", "s_delta_a", "eta_vmp", "vmi")
+
+
+@functools.lru_cache(maxsize=16)
+def _templates(driveline: str):
+    """orjson's layout of each message of a row (no spaces, keys in order), with %b where a
+    number or the time stamp goes."""
+    from .model import CORNERS
+    vec = lambda n: b"[" + b",".join([b"%b"] * n) + b"]"
+    veh = b"{" + b",".join(b'"%s":%%b' % k.encode() for k in _VEHICLE_KEYS) + b"}"
+    whl = b'{"t":%b,' + b",".join(b'"%s":' % k.encode() + vec(4) for k in _WHEEL_KEYS) + b"}"
+    drv = (b'{"t":%b,"driveline":' + orjson.dumps(driveline).replace(b"%", b"%%")
+           + b',"u_hept":%b,"u_hept_cmd":%b,"t_brake":%b,"omega_ring":%b,"p_brake":%b,"m_h":' + vec(2) + b"}")
+    pose = b'"translation":{"x":%b,"y":%b,"z":%b},"rotation":{"x":%b,"y":%b,"z":%b,"w":%b}}'
+    frame = lambda parent, child: (b'{"timestamp":%%b,"parent_frame_id":"%s",'
+                                   b'"child_frame_id":"%s",' % (parent, child) + pose)
+    tf = (b'{"transforms":[' + b",".join([frame(b"world", b"chassis")]
+                                         + [frame(b"chassis", n.encode()) for n in CORNERS]) + b"]}")
+    return veh, whl, drv, tf
+
+
+def block_messages(sim, buf, cols, driveline) -> list:
+    """(topic, t, bytes) of every message of a block, byte for byte what orjson makes of
+    :func:`block_messages_of_dicts`' messages: the block's numbers go through one
+    ``orjson.dumps`` of an array (its float layout is the one of Python floats: shortest
+    round trip, NaN as null) and into templates of each message; /tf computed on the block's
+    arrays in transforms_lists' operations, elementwise. /adaptive stays a dict."""
+    from . import foxglove as fg
+    n = len(cols["t"])
+    nb = len(sim._tf_bodies)
+    c = sim.row_cols
+    num = lambda v: np.asarray([math.nan if x is None else x for x in v], float) if isinstance(v, list) else v
+    P = buf[:n, c["xpos"]:c["xquat"]].reshape(n, nb, 3)
+    Q = buf[:n, c["xquat"]:c["xmat"]].reshape(n, nb, 4)
+    M = buf[:n, c["xmat"]:c["xmat"] + 9]
+    cx, cy, cz = P[:, 0, 0], P[:, 0, 1], P[:, 0, 2]
+    w0, a0, b0, c0 = Q[:, 0, 0], Q[:, 0, 1], Q[:, 0, 2], Q[:, 0, 3]
+    r00, r01, r02, r10, r11, r12, r20, r21, r22 = M.T
+    tf = [cx, cy, cz, a0, b0, c0, w0]
+    for i in range(1, nb):
+        dx, dy, dz = P[:, i, 0] - cx, P[:, i, 1] - cy, P[:, i, 2] - cz
+        w, a, b, cc = Q[:, i, 0], Q[:, i, 1], Q[:, i, 2], Q[:, i, 3]
+        tf += [r00 * dx + r10 * dy + r20 * dz, r01 * dx + r11 * dy + r21 * dz, r02 * dx + r12 * dy + r22 * dz,
+               w0 * a - a0 * w - b0 * cc + c0 * b, w0 * b + a0 * cc - b0 * w - c0 * a,
+               w0 * cc - a0 * b + b0 * a - c0 * w, w0 * w + a0 * a + b0 * b + c0 * cc]
+    assert nb == 5, "the /tf template has the chassis and four wheels"
+    V = np.column_stack([cols[k] for k in _VEHICLE_KEYS] + [cols["w_" + k] for k in _WHEEL_KEYS]
+                        + [num(cols[k]) for k in ("u_hept", "u_hept_cmd", "t_brake", "omega_ring", "p_brake")]
+                        + [cols["m_h"]] + tf)
+    text = orjson.dumps(np.ascontiguousarray(V), option=orjson.OPT_SERIALIZE_NUMPY)
+    veh, whl, drv, tft = _templates(driveline)
+    ts = cols["t"].tolist()
+    diag = cols["diag"]
+    msgs = []
+    for j, row in enumerate(text[2:-2].split(b"],[")):
+        k = row.split(b",")
+        t = ts[j]
+        msgs.append(("/vehicle", t, veh % tuple(k[0:16])))
+        msgs.append(("/wheels", t, whl % (k[0], *k[16:60])))
+        msgs.append(("/driveline", t, drv % (k[0], *k[60:67])))
+        if diag[j] is not None:
+            msgs.append(("/adaptive", t, {"t": t, **diag[j]}))
+        st = fg.stamp(t)
+        ts_ = b'{"sec":%d,"nsec":%d}' % (st["sec"], st["nsec"])
+        msgs.append(("/tf", t, tft % (ts_, *k[67:74], ts_, *k[74:81], ts_, *k[81:88], ts_, *k[88:95],
+                                      ts_, *k[95:102])))
+    return msgs
 
 
 def _cpus() -> int:

@@ -54,3 +54,30 @@ def test_the_installed_mcap_writer_takes_the_fast_path(tmp_path):
         assert log._fast
     finally:
         log.close()
+
+
+@pytest.mark.parametrize("driveline", ["conventional", "non-optimized", "optimized", "adaptive"])
+def test_a_blocks_templated_messages_are_orjsons_bytes_of_the_row_dicts(driveline):
+    """runner.block_messages encodes a rows block from templates and one orjson pass over an
+    array: every message must be the bytes orjson makes of the row's dicts (reference:
+    block_messages_of_dicts), NaN (null) and None included."""
+    import orjson
+
+    from hemob_mj.runner import block_messages, block_messages_of_dicts
+    from hemob_mj.sim import Protocol, Simulation
+    from hemob_mj.terrain import Terrain, preset_scenario
+    from hemob_mj.vehicle import load_vehicle
+    v = load_vehicle()
+    sim = Simulation(v, Terrain(preset_scenario("soil", seed=1)), driveline, Protocol("speed", 8.0))
+    sim.begin_rows(None, math.inf, False, 0)
+    buf = np.empty((50, sim.row_cols["width"]))
+    for _ in range(2):
+        count, _, _ = sim.run_rows(10_000, buf)
+    buf[3, sim.row_cols["O"] + sim._K.O_ETA] = math.nan        # a non-finite value: null
+    cols = sim.rows_columns(buf, count)
+    got, ref = block_messages(sim, buf, cols, driveline), block_messages_of_dicts(sim, buf, cols, driveline)
+    assert [m[:2] for m in got] == [m[:2] for m in ref]
+    assert ("/adaptive" in {m[0] for m in got}) == (driveline == "adaptive")
+    for (topic, _, a), (_, _, b) in zip(got, ref):
+        assert (a if isinstance(a, bytes) else orjson.dumps(a)) == orjson.dumps(b, option=orjson.OPT_SERIALIZE_NUMPY), topic
+    assert b'"eta_vmp":null' in got[4 * 3 + (3 if driveline == "adaptive" else 0)][2]
