@@ -298,6 +298,28 @@ def terrain_sample(maps, px, py, x0, dx, nx, y0, dy, ny, out):
 
 
 @numba.njit(cache=True)
+def terrain_height_sample(maps, px, py, x0, dx, nx, y0, dy, ny, out):
+    """The (h, dh/dx, dh/dy) of :func:`terrain_sample`, in its operations (the tire's side
+    samples, which need no μ_px, k or f_r)."""
+    fx = min(max((px - x0) / dx, 0.0), nx - 1.000001)
+    fy = min(max((py - y0) / dy, 0.0), ny - 1.000001)
+    i = int(fx)
+    j = int(fy)
+    tx = fx - i
+    ty = fy - j
+    base = j * nx + i
+    v00 = maps[0, base]
+    v10 = maps[0, base + 1]
+    v01 = maps[0, base + nx]
+    v11 = maps[0, base + nx + 1]
+    a = v00 + (v10 - v00) * tx
+    b = v01 + (v11 - v01) * tx
+    out[0] = a + (b - a) * ty
+    out[1] = ((v10 - v00) * (1 - ty) + (v11 - v01) * ty) / dx
+    out[2] = (b - a) / dy
+
+
+@numba.njit(cache=True)
 def terrain_points(maps, px, py, x0, dx, nx, y0, dy, ny):
     """(μ_px, k, f_r) at points, as Terrain.sample: the controllers' terrain oracle."""
     n = px.shape[0]
@@ -742,12 +764,15 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
                 o = offs[j]
                 px = p0 + (a1 * nrm) * o
                 py = p1 - (a0 * nrm) * o
-                terrain_sample(maps, px, py, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0], P[P_TDY],
-                               int(P[P_TNY]), smp)
+                if j == mid:
+                    terrain_sample(maps, px, py, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0], P[P_TDY],
+                                   int(P[P_TNY]), smp)
+                    mu, kk, fr = smp[3], smp[4], smp[5]
+                else:
+                    terrain_height_sample(maps, px, py, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0],
+                                          P[P_TDY], int(P[P_TNY]), smp)
                 for q in range(3):
                     acc[q] += smp[q]
-                if j == mid:
-                    mu, kk, fr = smp[3], smp[4], smp[5]
             h = acc[0] / nsamp
             hx = acc[1] / nsamp
             hy = acc[2] / nsamp
