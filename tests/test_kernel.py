@@ -81,6 +81,9 @@ def test_terrain_queries_match(px, py, seed):
     out = np.empty(6)
     K.terrain_sample(T._maps, px, py, T.x[0], T.dx, T.nx, T.y[0], T.dy, T.ny, out)
     assert close(ref, out)
+    side = np.full(6, np.nan)                  # the tire's side samples: the height only, the same
+    K.terrain_height_sample(T._maps, px, py, T.x[0], T.dx, T.nx, T.y[0], T.dy, T.ny, side)
+    assert np.array_equal(side[:3], out[:3]) and np.isnan(side[3:]).all()
 
 
 def test_the_controllers_terrain_oracle_is_the_numpy_sample():
