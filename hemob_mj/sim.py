@@ -776,8 +776,9 @@ class Simulation:
     @property
     def kernel_drives(self) -> bool:
         """Whether the kernel can run the control instants itself: the compiled path, the
-        built-in driver (no V*(t) profile), the built-in LaneKeeping, and no u controller
-        or the constant one (FixedRatio), whose command never changes."""
+        built-in driver (no V*(t) profile), the built-in LaneKeeping, and no u controller,
+        the constant one (FixedRatio), or the built-in optimized or adaptive one on its
+        compiled path, built for this vehicle (:meth:`_kernel_controller`)."""
         return (self.compiled and self.protocol.profile is None
                 and type(self.steering) is LaneKeeping
                 and (self.controller is None or type(self.controller) is FixedRatio
