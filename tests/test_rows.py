@@ -144,3 +144,22 @@ def test_the_kernel_driver_is_the_python_driver(monkeypatch):
         assert (a.omega0_cmd, a.steer_cmd, a._vstar_prev, a._vx_prev) == \
             (b.omega0_cmd, b.steer_cmd, b._vstar_prev, b._vx_prev)
     assert a.steer_cmd != 0.0 and np.array_equal(a.data.qpos, b.data.qpos)
+
+
+def test_a_builtin_controller_built_for_another_vehicle_runs_in_python(monkeypatch):
+    """The kernel runs OptimizingHEPTU only with the gearing, control period and radii of the
+    simulated vehicle (its parameters are copied into the kernel); one built for another
+    vehicle keeps its own and runs in Python, as the row loop runs it."""
+    from hemob_mj.controllers.optimizing import OptimizingHEPTU
+    from hemob_mj.vehicle import replace
+    other = replace(V, driveline={"u_fd": 4.5})
+    p = Protocol("speed", 8.0)
+    runs = []
+    for mode in (False, True):
+        monkeypatch.setattr(R, "ROWS_MODE", mode)
+        sim = Simulation(V, SOIL, "optimized", p, controller=OptimizingHEPTU(other))
+        assert not sim.kernel_drives and sim._kP[sim._K.P_KCTRL] == 0
+        runs.append(R.run(V, SOIL, "optimized", p, 2.0, sim=sim))
+    _same_rows(runs[0].history, runs[1].history)
+    native = Simulation(V, SOIL, "optimized", p, controller=OptimizingHEPTU(V))
+    assert native.kernel_drives
