@@ -46,10 +46,11 @@ class AdaptiveHEPTU(QuasiStaticHEPTU):
         """One EKF/RLS step per wheel on Eq. 15 (vectorized over the 4 wheels; ``compiled``:
         the kernel's scalar twin, which the compiled run loop also runs)."""
         if self.compiled:
-            from hemob_mj.kernel import ka_estimate_arrays
-            self.theta, self.P = self.theta.copy(), self.P.copy()
-            ka_estimate_arrays(self.theta, self.P, np.asarray(s, float), np.asarray(f, float),
-                               np.asarray(r_z, float), self.lam, self.s_min, self.noise2)
+            from hemob_mj.kernel import ka_estimate
+            self.theta = np.array(self.theta, float)          # fresh arrays, as the numpy update
+            self.P = np.array(self.P, float)
+            ka_estimate(self.theta.reshape(8), self.P.reshape(16), np.asarray(s, float),
+                        np.asarray(f, float), np.asarray(r_z, float), self.lam, self.s_min, self.noise2)
             return
         mu, k = self.theta[:, 0], self.theta[:, 1]
         a = np.abs(s)

@@ -572,14 +572,15 @@ def drive_instant(P, IX, S, O, sensordata, t):
 
 
 @numba.njit(cache=True)
-def ka_estimate(S, slip, f_x, r_z, lam, s_min, noise2):
+def ka_estimate(th, cov, slip, f_x, r_z, lam, s_min, noise2):
     """One EKF/RLS step per wheel on Eq. 15 (controllers.adaptive.AdaptiveHEPTU.estimate,
-    scalar, in its operations), on the estimates μ̂, k̂ and covariances kept in S."""
+    scalar, in its operations), in place on the estimates ``th`` (8: μ̂, k̂ of each wheel, its
+    θ raveled) and covariances ``cov`` (16: its P raveled), e.g. views of the kernel's S."""
     for n in range(4):
         s = slip[n]
         rz = r_z[n]
-        mu = S[S_THETA + 2 * n]
-        k = S[S_THETA + 2 * n + 1]
+        mu = th[2 * n]
+        k = th[2 * n + 1]
         a = abs(s)
         e = math.exp(-k * a)
         sg = _sign(s) if not math.isnan(s) else s
@@ -588,18 +589,18 @@ def ka_estimate(S, slip, f_x, r_z, lam, s_min, noise2):
         h1 = mu * rz * a * e * sg
         if not (a >= s_min and rz > 500.0):
             continue
-        c = S_PCOV + 4 * n
-        p00, p01, p10, p11 = S[c] / lam, S[c + 1] / lam, S[c + 2] / lam, S[c + 3] / lam
+        c = 4 * n
+        p00, p01, p10, p11 = cov[c] / lam, cov[c + 1] / lam, cov[c + 2] / lam, cov[c + 3] / lam
         ph0 = p00 * h0 + p01 * h1
         ph1 = p10 * h0 + p11 * h1
         sv = h0 * ph0 + h1 * ph1 + noise2
         g0 = ph0 / sv
         g1 = ph1 / sv
         err = f_x[n] - pred
-        S[S_THETA + 2 * n] = min(max(mu + g0 * err, 0.05), 1.5)
-        S[S_THETA + 2 * n + 1] = min(max(k + g1 * err, 1.0), 60.0)
-        S[c], S[c + 1] = p00 - g0 * ph0, p01 - g0 * ph1
-        S[c + 2], S[c + 3] = p10 - g1 * ph0, p11 - g1 * ph1
+        th[2 * n] = min(max(mu + g0 * err, 0.05), 1.5)
+        th[2 * n + 1] = min(max(k + g1 * err, 1.0), 60.0)
+        cov[c], cov[c + 1] = p00 - g0 * ph0, p01 - g0 * ph1
+        cov[c + 2], cov[c + 3] = p10 - g1 * ph0, p11 - g1 * ph1
 
 
 @numba.njit(cache=True)
@@ -610,8 +611,8 @@ def ctrl_instant(P, S, O, maps, wt, smp):
     and ``smp`` (6,) are scratch."""
     kc = P[P_KCTRL]
     if kc == KCTRL_ADAPTIVE:
-        ka_estimate(S, S[S_SLIP:S_SLIP + 4], O[O_FX:O_FX + 4], O[O_RZ:O_RZ + 4],
-                    P[P_KA_LAM], P[P_KA_SMIN], P[P_KA_NOISE2])
+        ka_estimate(S[S_THETA:S_THETA + 8], S[S_PCOV:S_PCOV + 16], S[S_SLIP:S_SLIP + 4],
+                    O[O_FX:O_FX + 4], O[O_RZ:O_RZ + 4], P[P_KA_LAM], P[P_KA_SMIN], P[P_KA_NOISE2])
     for i in range(4):
         if kc == KCTRL_OPTIMIZED:
             terrain_sample(maps, O[O_WPOS + 3 * i], O[O_WPOS + 3 * i + 1], P[P_TX0], P[P_TDX],
@@ -915,14 +916,12 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
             row[R_UCMD] = S[S_UCMD]
             row[R_W0CMD] = S[S_W0CMD]
             row[R_STEER] = S[S_STEER]
-            # sim.quat_to_euler of the chassis quaternion, and V_x = cos ψ·v_x + sin ψ·v_y
-            qw, qx, qy, qz = (sensordata[IX[IX_SCQUAT]], sensordata[IX[IX_SCQUAT + 1]],
-                              sensordata[IX[IX_SCQUAT + 2]], sensordata[IX[IX_SCQUAT + 3]])
-            row[R_ROLL] = math.atan2(2 * (qw * qx + qy * qz), 1 - 2 * (qx * qx + qy * qy))
-            row[R_PITCH] = math.asin(max(-1.0, min(1.0, 2 * (qw * qy - qz * qx))))
-            ryaw = math.atan2(2 * (qw * qz + qx * qy), 1 - 2 * (qy * qy + qz * qz))
-            row[R_YAW] = ryaw
-            row[R_VX] = math.cos(ryaw) * sensordata[IX[IX_SCVEL]] + math.sin(ryaw) * sensordata[IX[IX_SCVEL + 1]]
+            # sim.quat_to_euler of the chassis quaternion (q0..q3 and the yaw of the indices
+            # above), and V_x = cos ψ·v_x + sin ψ·v_y (the indices' too)
+            row[R_ROLL] = math.atan2(2 * (q0 * q1 + q2 * q3), 1 - 2 * (q1 * q1 + q2 * q2))
+            row[R_PITCH] = math.asin(max(-1.0, min(1.0, 2 * (q0 * q2 - q3 * q1))))
+            row[R_YAW] = yaw
+            row[R_VX] = cvx
             for j in range(nsd):
                 row[R_SD + j] = sensordata[j]
             for bi in range(nb):
@@ -1156,20 +1155,3 @@ def qs_choose(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations, power, b
         return u[i_wmi]
     return u[i_ok]
 
-
-@numba.njit(cache=True)
-def ka_estimate_arrays(theta, cov, slip, f_x, r_z, lam, s_min, noise2):
-    """:func:`ka_estimate` on the arrays of controllers.adaptive.AdaptiveHEPTU: θ (4, 2)
-    and P (4, 2, 2), updated in place."""
-    S = np.zeros(S_SIZE)
-    for n in range(4):
-        for j in range(2):
-            S[S_THETA + 2 * n + j] = theta[n, j]
-            for b in range(2):
-                S[S_PCOV + 4 * n + 2 * j + b] = cov[n, j, b]
-    ka_estimate(S, slip, f_x, r_z, lam, s_min, noise2)
-    for n in range(4):
-        for j in range(2):
-            theta[n, j] = S[S_THETA + 2 * n + j]
-            for b in range(2):
-                cov[n, j, b] = S[S_PCOV + 4 * n + 2 * j + b]

@@ -116,17 +116,18 @@ class McapLog:
 
     def write(self, topic: str, t: float, msg: dict) -> None:
         """One JSON message (orjson: NaN and ±inf are written as null, as JSON has neither)."""
-        if t >= self._next_flush:
-            self.flush()
-            self._next_flush = (int(t / self._flush_period) + 1) * self._flush_period
-        ns = round(t * 1e9)
-        self._w.add_message(channel_id=self._ch[topic], log_time=ns, publish_time=ns,
-                            data=orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY))
+        self._write_bytes(topic, t, orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY))
+
+    def _flush_due(self, t: float) -> bool:
+        """Whether a message at ``t`` starts a new flush period (the chunk before it is due)."""
+        if t < self._next_flush:
+            return False
+        self._next_flush = (int(t / self._flush_period) + 1) * self._flush_period
+        return True
 
     def _write_bytes(self, topic: str, t: float, data: bytes) -> None:
-        if t >= self._next_flush:
+        if self._flush_due(t):
             self.flush()
-            self._next_flush = (int(t / self._flush_period) + 1) * self._flush_period
         ns = round(t * 1e9)
         self._w.add_message(channel_id=self._ch[topic], log_time=ns, publish_time=ns, data=data)
 
@@ -137,22 +138,18 @@ class McapLog:
         against (:data:`FAST_WRITER`), each message record is packed here and appended to the
         chunk in progress with its index entry and statistics, as ``Writer.add_message`` does
         (4x cheaper: that method costs ~4 µs a message in Python); otherwise through it."""
-        if not self._fast:
-            for topic, t, msg in msgs:
-                if type(msg) is bytes:
-                    self._write_bytes(topic, t, msg)
-                else:
-                    self.write(topic, t, msg)
-            return
         ch_of, dumps = self._ch, orjson.dumps
         opt = orjson.OPT_SERIALIZE_NUMPY
+        if not self._fast:
+            for topic, t, msg in msgs:
+                self._write_bytes(topic, t, msg if type(msg) is bytes else dumps(msg, option=opt))
+            return
         seg: list = []          # (channel, ns, data) of the messages since the last commit
         for topic, t, msg in msgs:
-            if t >= self._next_flush:
+            if self._flush_due(t):
                 self._commit(seg)
                 seg = []
                 self.flush()
-                self._next_flush = (int(t / self._flush_period) + 1) * self._flush_period
             seg.append((ch_of[topic], round(t * 1e9), msg if type(msg) is bytes else dumps(msg, option=opt)))
         self._commit(seg)
 

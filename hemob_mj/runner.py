@@ -18,7 +18,7 @@ import numpy as np
 import orjson
 
 from . import __version__
-from .log import McapLog
+from .log import DRIVELINE_FIELDS, VEHICLE_FIELDS, WHEEL_FIELDS, McapLog
 from .sim import MEAN_FROM, ControllerFailed, History, Protocol, Simulation, SimulationDiverged
 from .terrain import Terrain
 from .vehicle import Vehicle
@@ -119,9 +119,6 @@ def block_messages_of_dicts(sim, buf, cols, driveline) -> list:
 
 
 ENCODE_BLOCKS = True     # write_block encodes a block's messages from templates (block_messages)
-_WHEEL_KEYS = ("omega", "v_x", "slip", "f_x", "f_y", "r_z", "mu_px", "k", "f_r", "torque", "wmi")
-_VEHICLE_KEYS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_x", "omega0", "t_in", "p_in", "v_a",
-                 "v_a_star", "s_delta_a", "eta_vmp", "vmi")
 
 
 @functools.lru_cache(maxsize=16)
@@ -130,10 +127,11 @@ def _templates(driveline: str):
     number or the time stamp goes."""
     from .model import CORNERS
     vec = lambda n: b"[" + b",".join([b"%b"] * n) + b"]"
-    veh = b"{" + b",".join(b'"%s":%%b' % k.encode() for k in _VEHICLE_KEYS) + b"}"
-    whl = b'{"t":%b,' + b",".join(b'"%s":' % k.encode() + vec(4) for k in _WHEEL_KEYS) + b"}"
-    drv = (b'{"t":%b,"driveline":' + orjson.dumps(driveline).replace(b"%", b"%%")
-           + b',"u_hept":%b,"u_hept_cmd":%b,"t_brake":%b,"omega_ring":%b,"p_brake":%b,"m_h":' + vec(2) + b"}")
+    key = lambda k: b'"%s":' % k.encode()
+    veh = b"{" + b",".join(key(k) + b"%b" for k in VEHICLE_FIELDS) + b"}"
+    whl = b'{"t":%b,' + b",".join(key(k) + vec(4) for k in WHEEL_FIELDS) + b"}"
+    drv = (b'{"t":%b,"driveline":' + orjson.dumps(driveline).replace(b"%", b"%%") + b","
+           + b",".join(key(k) + (vec(2) if k == "m_h" else b"%b") for k in _DRIVELINE_NUMBERS) + b"}")
     pose = b'"translation":{"x":%b,"y":%b,"z":%b},"rotation":{"x":%b,"y":%b,"z":%b,"w":%b}}'
     frame = lambda parent, child: (b'{"timestamp":%%b,"parent_frame_id":"%s",'
                                    b'"child_frame_id":"%s",' % (parent, child) + pose)
@@ -167,9 +165,8 @@ def block_messages(sim, buf, cols, driveline) -> list:
                w0 * a - a0 * w - b0 * cc + c0 * b, w0 * b + a0 * cc - b0 * w - c0 * a,
                w0 * cc - a0 * b + b0 * a - c0 * w, w0 * w + a0 * a + b0 * b + c0 * cc]
     assert nb == 5, "the /tf template has the chassis and four wheels"
-    V = np.column_stack([cols[k] for k in _VEHICLE_KEYS] + [cols["w_" + k] for k in _WHEEL_KEYS]
-                        + [num(cols[k]) for k in ("u_hept", "u_hept_cmd", "t_brake", "omega_ring", "p_brake")]
-                        + [cols["m_h"]] + tf)
+    V = np.column_stack([cols[k] for k in VEHICLE_FIELDS] + [cols["w_" + k] for k in WHEEL_FIELDS]
+                        + [num(cols[k]) for k in _DRIVELINE_NUMBERS] + tf)
     text = orjson.dumps(np.ascontiguousarray(V), option=orjson.OPT_SERIALIZE_NUMPY)
     veh, whl, drv, tft = _templates(driveline)
     ts = cols["t"].tolist()
@@ -299,18 +296,16 @@ ADAPTIVE_SCHEMA = {"title": "hemob.AdaptiveEstimate", "type": "object", "propert
            "description": "FL, FR, RL, RR"} for k in ("mu_hat", "k_hat", "mu_true", "k_true")}}}
 
 
+_DRIVELINE_NUMBERS = DRIVELINE_FIELDS[2:]      # after "t" and "driveline"
+
+
 def row_messages(r: dict, driveline: str) -> list:
     """The (topic, t, message) of a log row: /vehicle, /wheels, /driveline and, with the
     controller's diagnostics, /adaptive."""
     t = r["t"]
-    out = [("/vehicle", t, {k: r[k] for k in ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_x",
-                                              "omega0", "t_in", "p_in", "v_a", "v_a_star",
-                                              "s_delta_a", "eta_vmp", "vmi")}),
-           ("/wheels", t, {"t": t, **{k: r["w_" + k] for k in (
-               "omega", "v_x", "slip", "f_x", "f_y", "r_z", "mu_px", "k", "f_r", "torque", "wmi")}}),
-           ("/driveline", t, {"t": t, "driveline": driveline, "u_hept": r["u_hept"],
-                              "u_hept_cmd": r["u_hept_cmd"], "t_brake": r["t_brake"],
-                              "omega_ring": r["omega_ring"], "p_brake": r["p_brake"], "m_h": r["m_h"]})]
+    out = [("/vehicle", t, {k: r[k] for k in VEHICLE_FIELDS}),
+           ("/wheels", t, {"t": t, **{k: r["w_" + k] for k in WHEEL_FIELDS}}),
+           ("/driveline", t, {"t": t, "driveline": driveline, **{k: r[k] for k in _DRIVELINE_NUMBERS}})]
     if r.get("diag") is not None:
         out.append(("/adaptive", t, {"t": t, **r["diag"]}))
     return out

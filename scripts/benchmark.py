@@ -44,6 +44,20 @@ def per_step(fn, n):
     return (time.perf_counter() - t0) / n
 
 
+def frozen_steps(m, sim):
+    """20 × 100 plain mj_steps of model ``m`` from ``sim``'s state, its tire forces frozen in
+    xfrc_applied (over a longer stretch the frozen forces lift the vehicle and real contacts
+    appear): 2000 steps."""
+    d = mujoco.MjData(m)
+
+    def steps():
+        for _ in range(20):
+            d.qpos[:], d.qvel[:], d.ctrl[:] = sim.data.qpos, sim.data.qvel, sim.data.ctrl
+            d.xfrc_applied[:], d.time = sim.data.xfrc_applied, sim.data.time
+            mujoco.mj_step(m, d, nstep=100)
+    return steps
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per case")
@@ -94,29 +108,13 @@ def main():
                 # in free fall, it converges in 0 iterations)
                 m = compile_scene(v, sim.topology)
                 m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
-                d = mujoco.MjData(m)
-
-                def floor_driving():
-                    for _ in range(20):
-                        d.qpos[:], d.qvel[:], d.ctrl[:] = sim.data.qpos, sim.data.qvel, sim.data.ctrl
-                        d.xfrc_applied[:], d.time = sim.data.xfrc_applied, sim.data.time
-                        mujoco.mj_step(m, d, nstep=100)
-                add(f"floor-driving/{sim.topology}", per_step(floor_driving, 2000))
-                # a freshly compiled twin (every collision as compiled) in the driving state,
-                # the tire forces frozen: 100 plain mj_steps from that state, 20 times (over a
-                # longer stretch the frozen forces lift the vehicle and real contacts appear)
+                add(f"floor-driving/{sim.topology}", per_step(frozen_steps(m, sim), 2000))
+                # a freshly compiled twin (every collision as compiled) in the driving state
                 for flag, key in ((0, f"bare/{dl}"), (int(mujoco.mjtDisableBit.mjDSBL_CONTACT),
                                                       f"bare-nocontact/{dl}")):
                     m = scene_model(v, T, sim.topology)
                     m.opt.disableflags |= flag
-                    d = mujoco.MjData(m)
-
-                    def bare():
-                        for _ in range(20):
-                            d.qpos[:], d.qvel[:], d.ctrl[:] = sim.data.qpos, sim.data.qvel, sim.data.ctrl
-                            d.xfrc_applied[:], d.time = sim.data.xfrc_applied, sim.data.time
-                            mujoco.mj_step(m, d, nstep=100)
-                    add(key, per_step(bare, 2000))
+                    add(key, per_step(frozen_steps(m, sim), 2000))
             # the run loop of a prepared simulation (the model compiled, as a sweep worker or a
             # study process has it); the one-off /scene message is counted with the logging
             ready = Simulation(v, T, dl, Protocol("speed", 8.0))

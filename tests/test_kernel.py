@@ -353,6 +353,8 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
                 val = (out["min_wmi"] if not ok.any() else out["p_slip_per_vx"] + out["p_brake_per_vx"]
                        if protocol == "power" else out["eta_vmp"])
                 assert out["feasible"][i] and (ok[i] or not ok.any()), (got, u)
+                # only at the friction limit: a wheel of both picks with WMI ≈ 0
+                assert max(out["min_wmi"][i], out["min_wmi"][j]) < 1e-6, (got, u, out["min_wmi"][[i, j]])
                 assert abs(val[i] - val[j]) <= 1e-6 * abs(val[j]), (got, u, val[i], val[j])
 
 
