@@ -47,6 +47,11 @@ VIS_RESOLUTION = 0.5   # m, cell size of the visual-only heightfield (drawn geom
 TEX_RESOLUTION = 0.2   # m, texel size of its texture
 GATE_MARGIN = 0.10     # m, rims and chassis collide with the terrain only this close to it
 GATE_EVERY = 10        # physics steps between evaluations of that test
+# MuJoCo's constraint islands are off (mjDSBL_ISLAND): the vehicle is one kinematic tree and
+# the gear equalities tie every shaft to its wheels, so whatever touches the ground the whole
+# system is one island and the solve is the same, bit for bit (tests/test_kernel.py), while
+# finding the islands again each step cost 0.6-0.8 µs of an 8.7 µs step.
+ISLANDS = False
 MEAN_FROM = 5.0        # s, means (and the minima of WMI, VMI) are taken after the start ramp
 
 
@@ -254,6 +259,8 @@ class Simulation:
     def _build(self):
         v, T = self.v, self.terrain
         self.model = m = scene_model(v, T, self.topology)
+        if not ISLANDS:
+            m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
         self.data = mujoco.MjData(m)
         name = lambda t, n: mujoco.mj_name2id(m, t, n)
         J, B, S, A = (mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_BODY,

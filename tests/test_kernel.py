@@ -208,17 +208,23 @@ def _course(height=0.25, x0=12.0, spike=False):
 
 
 @pytest.mark.parametrize("spike", [False, True], ids=["step", "one-node spike"])
-def test_rims_meet_a_025_m_step_and_nothing_passes_through(spike):
+def test_rims_meet_a_025_m_step_and_nothing_passes_through(spike, monkeypatch):
     """A 0.25 m step: the rim (r = 0.30 m, its bottom 0.16 m above the ground at ride) hits
     the step's face before the tire's height samples see the step. The frictionless bump
     stop must hold (no penetration beyond MuJoCo's soft-contact depth), the vehicle climbs,
     and switching collisions on only near the ground changes nothing, bit for bit. The
-    one-node spike (0.1 m wide) is what a sampled test could miss between its samples."""
+    one-node spike (0.1 m wide) is what a sampled test could miss between its samples.
+    Nor does MuJoCo's island discovery, which the simulation switches off (sim.ISLANDS):
+    with the rims' contacts active the vehicle is still one island."""
     import mujoco
+
+    import hemob_mj.sim as hsim
     T = _course(spike=spike)
     traj = {}
-    for gate in (True, False):
+    for gate, islands in ((True, False), (False, False), (True, True)):
+        monkeypatch.setattr(hsim, "ISLANDS", islands)
         sim = Simulation(V, T, "non-optimized", Protocol("speed", 3.0), collision_gating=gate)
+        assert bool(sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND)) != islands
         m, d = sim.model, sim.data
         rims = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{c}_rim") for c in ("FL", "FR", "RL", "RR")}
         hits, deepest, qpos = 0, 0.0, []
@@ -229,7 +235,7 @@ def test_rims_meet_a_025_m_step_and_nothing_passes_through(spike):
                     hits += 1
                     deepest = min(deepest, c.dist)
             qpos.append(d.qpos.copy())
-        traj[gate] = np.array(qpos)
+        traj[gate, islands] = np.array(qpos)
         assert hits > (100 if not spike else 5)    # the rims did meet the obstacle
         assert deepest > -0.03                     # a soft contact, not a pass-through
         if not spike:
@@ -237,7 +243,8 @@ def test_rims_meet_a_025_m_step_and_nothing_passes_through(spike):
             assert d.qpos[0] > 14.0 and np.all(z > 0.25 + 0.3)   # all four wheels on top, rims clear
         else:
             assert d.qpos[0] > 14.0                # over it
-    assert np.array_equal(traj[True], traj[False])
+    assert np.array_equal(traj[True, False], traj[False, False])
+    assert np.array_equal(traj[True, False], traj[True, True])
 
 
 def test_the_gate_switches_the_collision_pipeline_off_in_cruise_and_gives_the_flags_back():
