@@ -52,6 +52,9 @@ GATE_EVERY = 10        # physics steps between evaluations of that test
 # system is one island and the solve is the same, bit for bit (tests/test_kernel.py), while
 # finding the islands again each step cost 0.6-0.8 µs of an 8.7 µs step.
 ISLANDS = False
+# The compiled step evaluates the vehicle's sensors itself (kernel.eval_sensors, the same
+# bits) with MuJoCo's sensor stages off during its calls: 0.3 µs of an 8 µs step.
+OWN_SENSORS = True
 MEAN_FROM = 5.0        # s, means (and the minima of WMI, VMI) are taken after the start ramp
 
 
@@ -694,6 +697,12 @@ class Simulation:
         if not hasattr(self, "_kflagoff"):
             self._kflagoff = K.disableflags_offset(m)
         IX[K.IX_DSBL] = self._kflagoff
+        # the kernel evaluates the vehicle's sensors itself where it can (kernel.eval_sensors)
+        table = K.sensor_table(m) if OWN_SENSORS else None
+        self._kstab = table if table is not None else np.zeros((0, 5), dtype=np.int64)
+        sbit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+        own = table is not None and not self._user_flags & sbit
+        P[K.P_OWN_SENSORS], P[K.P_DSBL_SENSOR] = (1.0, float(sbit)) if own else (0.0, 0.0)
         IX[K.IX_SCANG:K.IX_SCANG + 3] = self.s_cang
         warn = d.warning.number                 # a view into mjData: int32 at a stride of 8
         IX[K.IX_WARN] = warn.ctypes.data - d._address
@@ -748,7 +757,8 @@ class Simulation:
                            self._kO, self._kmaps, self._koffs, d.sensordata, d.qpos, d.qvel, d.qacc,
                            d.qfrc_applied, d.actuator_force, d.ctrl, d.xfrc_applied, m.dof_frictionloss,
                            self._kqvel_step, self._ktime, m.geom_contype, m.geom_conaffinity)
-            self._ktail = (self._tf_bodies.astype(np.int64), d.xpos, d.xquat, d.xmat)
+            self._ktail = (self._tf_bodies.astype(np.int64), d.xpos, d.xquat, d.xmat, self._kstab,
+                           d.site_xpos, d.site_xmat, m.site_quat, d.cvel, d.subtree_com)
             if not K.advance.overloads:
                 K.advance(0, *self._kargs, self._knorows, *self._ktail, self._kring)   # compile or load once
         self._kP[K.P_KDRIVE] = 0.0

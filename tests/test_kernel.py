@@ -247,6 +247,59 @@ def test_rims_meet_a_025_m_step_and_nothing_passes_through(spike, monkeypatch):
     assert np.array_equal(traj[True, False], traj[True, True])
 
 
+def test_the_kernels_sensors_are_mujocos_bit_for_bit(monkeypatch):
+    """The kernel evaluates the vehicle's 24 sensors itself while MuJoCo's sensor stages are
+    off (kernel.eval_sensors). On states of a rough-soil run and of the 0.25 m step (rims in
+    contact) its sensordata equals mj_forward's, bit for bit; whole runs with and without it
+    give the same rows, to the bit; and a kernel call leaves the model's flags as it found
+    them, so Python's own mj_forward still has sensors."""
+    import mujoco
+
+    import hemob_mj.sim as hsim
+    sbit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+    for T, speed in ((Terrain(preset_scenario("soil", seed=4)), 8.0), (_course(), 3.0)):
+        sim = Simulation(V, T, "optimized", Protocol("speed", speed))
+        m, d = sim.model, sim.data
+        assert sim._kP[K.P_OWN_SENSORS] == 1.0 and sim._kstab.shape == (m.nsensor, 5)
+        twin = mujoco.MjData(m)
+        checked = 0
+        for _ in range(60):
+            sim.run_steps(97)
+            assert not m.opt.disableflags & sbit
+            twin.qpos[:], twin.qvel[:], twin.time = d.qpos, d.qvel, d.time
+            mujoco.mj_forward(m, twin)
+            mine = np.full(m.nsensordata, np.nan)
+            K.eval_sensors(sim._kstab, mine, twin.site_xpos, twin.site_xmat, m.site_quat, twin.xquat,
+                           twin.cvel, twin.subtree_com, twin.qvel)
+            assert np.array_equal(mine, twin.sensordata)
+            checked += 1
+        assert checked == 60
+    T = Terrain(preset_scenario("meadow", seed=2))
+    rows = {}
+    for own in (True, False):
+        monkeypatch.setattr(hsim, "OWN_SENSORS", own)
+        sim = Simulation(V, T, "adaptive", Protocol("speed", 8.0))
+        assert sim._kP[K.P_OWN_SENSORS] == float(own)
+        rows[own] = run(V, T, "adaptive", Protocol("speed", 8.0), 3.0, sim=sim).history.rows
+    assert len(rows[True]["t"]) == 300 and rows[True] == rows[False]
+
+
+def test_an_unsupported_sensor_keeps_mujocos_sensor_stages():
+    """A sensor the kernel does not evaluate (here an accelerometer, or a frame sensor in a
+    reference frame) leaves MuJoCo's sensor stages on."""
+    import mujoco
+    xml = """<mujoco><worldbody><body><freejoint/><geom size="0.1"/><site name="s"/></body>
+             <site name="w"/></worldbody><sensor>{}</sensor></mujoco>"""
+    ok = mujoco.MjModel.from_xml_string(xml.format('<framepos objtype="site" objname="s"/>'
+                                                   '<framelinvel objtype="site" objname="s"/>'))
+    assert K.sensor_table(ok) is not None
+    for extra in ('<accelerometer site="s"/>',
+                  '<framepos objtype="site" objname="s" reftype="site" refname="w"/>',
+                  '<framepos objtype="site" objname="s" cutoff="1"/>'):
+        m = mujoco.MjModel.from_xml_string(xml.format('<framepos objtype="site" objname="s"/>' + extra))
+        assert K.sensor_table(m) is None, extra
+
+
 def test_the_gate_switches_the_collision_pipeline_off_in_cruise_and_gives_the_flags_back():
     """On asphalt at 8 m/s no rim or chassis comes near the ground: the gate keeps every
     body's collisions off (and MuJoCo's collision pipeline with them, mjDSBL_CONTACT), and
