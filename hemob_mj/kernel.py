@@ -99,7 +99,8 @@ IX_DSBL = 77       # byte offset of opt.disableflags in mjModel
 IX_SCANG = 78      # 3: chassis angular velocity sensor
 IX_WARN = 81       # byte offset of warning[0].number in mjData (mjWarningStat: 2 ints)
 IX_NWARN = 82
-IX_SIZE = 83
+IX_TIMECB = 83     # address of libmujoco's mjcb_time, cleared for a kernel call; 0: left alone
+IX_SIZE = 84
 
 # ------------------------------------------------------------------ the sensors the kernel evaluates
 # A row of sensor_table per sensor: (kind, sensordata address, object, body, root body).
@@ -252,6 +253,15 @@ def mujoco_steps():
         _LIB = (_CFunction(lib, "mj_step1"), _CFunction(lib, "mj_step2"))
     return _LIB
 
+
+def timer_callback_address() -> int:
+    """Address of libmujoco's global ``mjcb_time``, or 0 where it cannot be found. The
+    ``mujoco`` bindings install a clock there for the whole process, so that MuJoCo times
+    each stage of every step (mjData.timer): about 20 clock reads, 0.6 µs of a 7.5 µs step."""
+    try:
+        return ctypes.addressof(ctypes.c_void_p.in_dll(_libmujoco(), "mjcb_time"))
+    except (ValueError, OSError, RuntimeError):
+        return 0
 
 
 def struct_offsets(model, data) -> tuple[int, int, int]:
@@ -772,11 +782,21 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
 
     With ``P_OWN_SENSORS`` MuJoCo's sensor stages are off for the call (``P_DSBL_SENSOR``
     in the model's flags, given back on return) and :func:`eval_sensors` writes the same
-    ``sensordata`` after each ``mj_step1``: ~0.3 µs a step less."""
+    ``sensordata`` after each ``mj_step1``: ~0.3 µs a step less.
+
+    With ``IX_TIMECB`` MuJoCo's stage timers are off for the call: the process-wide
+    ``mjcb_time`` is cleared and given back on return. Where another kernel call is in
+    flight (another thread) it is found cleared and left to that call to give back, so it
+    always ends as it was; only mjData.timer's durations miss the kernel's steps."""
     bit = int(P[P_DSBL_SENSOR])
     flags = numba.carray(_voidptr(m_addr + IX[IX_DSBL]), (1,), np.int32)
     if bit != 0:
         flags[0] = flags[0] | bit
+    saved = 0
+    if IX[IX_TIMECB] != 0:
+        tcb = numba.carray(_voidptr(IX[IX_TIMECB]), (1,), np.int64)
+        saved = tcb[0]
+        tcb[0] = 0
     res = _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_time,
                    P, IX, S, O, maps, offs, sensordata, qpos, qvel, qacc, qfrc_applied, actuator_force,
                    ctrl, xfrc, frictionloss, qvel_step, time, contype, conaffinity,
@@ -784,6 +804,9 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
                    window)
     if bit != 0:
         flags[0] = flags[0] & ~bit
+    if saved != 0:
+        tcb = numba.carray(_voidptr(IX[IX_TIMECB]), (1,), np.int64)
+        tcb[0] = saved
     return res
 
 

@@ -55,6 +55,10 @@ ISLANDS = False
 # The compiled step evaluates the vehicle's sensors itself (kernel.eval_sensors, the same
 # bits) with MuJoCo's sensor stages off during its calls: 0.3 µs of an 8 µs step.
 OWN_SENSORS = True
+# MuJoCo's stage timers (the clock that the mujoco bindings install process-wide as
+# mjcb_time, read ~20 times a step for mjData.timer) are off while the kernel steps:
+# 0.6 µs of a 7.5 µs step. True keeps them (profiling MuJoCo's stages in a hemob run).
+MUJOCO_TIMERS = False
 MEAN_FROM = 5.0        # s, means (and the minima of WMI, VMI) are taken after the start ramp
 
 
@@ -703,6 +707,7 @@ class Simulation:
         sbit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
         own = table is not None and not self._user_flags & sbit
         P[K.P_OWN_SENSORS], P[K.P_DSBL_SENSOR] = (1.0, float(sbit)) if own else (0.0, 0.0)
+        IX[K.IX_TIMECB] = 0 if MUJOCO_TIMERS else K.timer_callback_address()
         IX[K.IX_SCANG:K.IX_SCANG + 3] = self.s_cang
         warn = d.warning.number                 # a view into mjData: int32 at a stride of 8
         IX[K.IX_WARN] = warn.ctypes.data - d._address

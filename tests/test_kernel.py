@@ -300,6 +300,41 @@ def test_an_unsupported_sensor_keeps_mujocos_sensor_stages():
         assert K.sensor_table(m) is None, extra
 
 
+def test_mujocos_stage_timers_are_off_for_the_kernels_steps_and_given_back(monkeypatch):
+    """The mujoco bindings' process-wide stage clock (mjcb_time) is cleared while the kernel
+    steps and is the same pointer again after every call, also when two threads step two
+    simulations at once; the steps are not timed (mjData.timer), unless MUJOCO_TIMERS."""
+    import ctypes
+    import threading
+
+    import mujoco
+
+    import hemob_mj.sim as hsim
+    addr = K.timer_callback_address()
+    assert addr != 0
+    cb = ctypes.c_void_p.from_address(addr)
+    before = cb.value
+    assert before                                   # the bindings installed one
+    T = Terrain(preset_scenario("asphalt", seed=0))
+    pos = int(mujoco.mjtTimer.mjTIMER_POS_KINEMATICS)
+    for timers in (False, True):
+        monkeypatch.setattr(hsim, "MUJOCO_TIMERS", timers)
+        sim = Simulation(V, T, "conventional", Protocol("speed", 8.0))
+        sim.run_steps(10)
+        t0 = sim.data.timer[pos].duration
+        sim.run_steps(500)
+        assert cb.value == before
+        assert (sim.data.timer[pos].duration > t0) == timers
+    monkeypatch.setattr(hsim, "MUJOCO_TIMERS", False)
+    sims = [Simulation(V, T, dl, Protocol("speed", 8.0)) for dl in ("conventional", "optimized")]
+    ts = [threading.Thread(target=lambda s=s: [s.run_steps(50) for _ in range(40)]) for s in sims]
+    for t in ts:
+        t.start()
+    for t in ts:
+        t.join()
+    assert cb.value == before and all(s.data.time > 1.9 for s in sims)
+
+
 def test_the_gate_switches_the_collision_pipeline_off_in_cruise_and_gives_the_flags_back():
     """On asphalt at 8 m/s no rim or chassis comes near the ground: the gate keeps every
     body's collisions off (and MuJoCo's collision pipeline with them, mjDSBL_CONTACT), and
