@@ -3,7 +3,11 @@
 Prints µs per physics step for
   floor       bare ``mj_step`` of ``models/scene_<topology>.xml`` with contacts disabled
               (vehicle dynamics and gear constraints only), stepped in C (``nstep``) from its
-              keyframe; and the same from the driving state (×driving: the loop against it)
+              keyframe; and the same from the driving state
+  same        the floor at the MuJoCo settings the simulation steps with: islands off
+              (mjDSBL_ISLAND) and the mujoco bindings' stage timers off (mjcb_time), from
+              the keyframe (×same) and from the driving state (×driving): the loop against
+              MuJoCo's own cheapest step of the same scene, so what hemob adds
   bare model  the simulation's own compiled model (its 300 m heightfield), driving state,
               tire forces frozen in xfrc_applied, contacts on (and off), stepped in C
   kernel      the compiled step (terrain, tires, governor, ring servo, read-back, indices,
@@ -36,6 +40,23 @@ from hemob_mj.terrain import Terrain, preset_scenario
 from hemob_mj.vehicle import load_vehicle
 
 DRIVELINES = ("conventional", "non-optimized", "optimized", "adaptive")
+
+
+class timers_off:
+    """MuJoCo's stage timers off, as the kernel has them while it steps (kernel.advance)."""
+
+    def __enter__(self):
+        import ctypes
+
+        from hemob_mj.kernel import timer_callback_address
+        self.cb = ctypes.c_void_p.from_address(timer_callback_address())
+        self.saved, self.cb.value = self.cb.value, None
+
+    def __exit__(self, *exc):
+        self.cb.value = self.saved
+
+
+SAME = int(mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_ISLAND)
 
 
 def per_step(fn, n):
@@ -84,6 +105,10 @@ def main():
             d = mujoco.MjData(m)
             mujoco.mj_resetDataKeyframe(m, d, 0)
             add(f"floor/{topo}", per_step(lambda: mujoco.mj_step(m, d, nstep=n), n))
+            m.opt.disableflags |= SAME
+            mujoco.mj_resetDataKeyframe(m, d, 0)
+            with timers_off():
+                add(f"same/{topo}", per_step(lambda: mujoco.mj_step(m, d, nstep=n), n))
         for dl in DRIVELINES:
             sim = Simulation(v, T, dl, Protocol("speed", 8.0))
             if sim.kernel_drives:
@@ -109,6 +134,9 @@ def main():
                 m = compile_scene(v, sim.topology)
                 m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
                 add(f"floor-driving/{sim.topology}", per_step(frozen_steps(m, sim), 2000))
+                m.opt.disableflags |= SAME
+                with timers_off():
+                    add(f"same-driving/{sim.topology}", per_step(frozen_steps(m, sim), 2000))
                 # a freshly compiled twin (every collision as compiled) in the driving state
                 for flag, key in ((0, f"bare/{dl}"), (int(mujoco.mjtDisableBit.mjDSBL_CONTACT),
                                                       f"bare-nocontact/{dl}")):
@@ -139,16 +167,21 @@ def main():
     drv = {t: best[f"floor-driving/{t}"] for t in ("conventional", "heptu")}
     print(f"  the same, from the driving state (solver iterating): {drv['conventional']:6.2f} and "
           f"{drv['heptu']:6.2f} µs/step")
+    same = {t: best[f"same/{t}"] for t in ("conventional", "heptu")}
+    sdrv = {t: best[f"same-driving/{t}"] for t in ("conventional", "heptu")}
+    print(f"  the floor at the simulation's MuJoCo settings (islands, stage timers off): "
+          f"{same['conventional']:.2f} and {same['heptu']:.2f} µs/step; from the driving state "
+          f"{sdrv['conventional']:.2f} and {sdrv['heptu']:.2f}")
     for dl in ("conventional", "non-optimized"):
         print(f"  bare model ({dl}): contacts on {best[f'bare/{dl}']:6.2f}, off "
               f"{best[f'bare-nocontact/{dl}']:6.2f} µs/step")
-    fd = lambda dl: drv["conventional" if dl == "conventional" else "heptu"]
+    topo = lambda dl: "conventional" if dl == "conventional" else "heptu"
     print(f"  {'driveline':14s} {'kernel µs':>9s} {'×floor':>7s} {'no log µs':>9s} {'×floor':>7s} "
-          f"{'loop µs':>8s} {'×floor':>7s} {'×driving':>8s} {'real time':>10s}")
+          f"{'loop µs':>8s} {'×floor':>7s} {'×same':>6s} {'×driving':>8s} {'real time':>10s}")
     for dl in DRIVELINES:
         k, nl, lp = best[f"kernel/{dl}"], best[f"nolog/{dl}"], best[f"loop/{dl}"]
         print(f"  {dl:14s} {k:9.2f} {k / fl(dl):7.2f} {nl:9.2f} {nl / fl(dl):7.2f} {lp:8.2f} {lp / fl(dl):7.2f} "
-              f"{lp / fd(dl):8.2f} {dt * 1e6 / lp:9.0f}x")
+              f"{lp / same[topo(dl)]:6.2f} {lp / sdrv[topo(dl)]:8.2f} {dt * 1e6 / lp:9.0f}x")
     r = best["reference/non-optimized"]
     print(f"  reference run loop (numpy), non-optimized: {r:.1f} µs/step; compiled loop is "
           f"{r / best['loop/non-optimized']:.1f}x faster")
