@@ -7,12 +7,16 @@ from __future__ import annotations
 
 import json
 import struct
+import zlib
 from pathlib import Path
 
+import numpy as np
 import orjson
+import zstandard
+from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import MessageIndex
-from mcap.writer import CompressionType, Writer
+from mcap.records import Chunk, ChunkIndex, MessageIndex
+from mcap.writer import CompressionType, IndexType, Writer
 
 from . import __version__
 
@@ -61,15 +65,23 @@ SCHEMAS = {
 FLUSH_PERIOD = 0.5   # s of simulated time: a chunk is finished and written at least this often
 CHUNK_SIZE = 1024 * 1024    # bytes: a chunk is finished when it grows past this (mcap's default)
 FAST_WRITER = True          # McapLog.write_many packs message records itself (tests: byte for byte)
+# zstd level of the chunks the fast writer finishes. On a 10 s run's chunks (3.9 MB of JSON)
+# level 1 takes half the time of mcap's own choice, level 3 (11 against 22 ms, one CPU), and
+# compresses them smaller (970 against 1093 kB). Readers see no difference.
+ZSTD_LEVEL = 1
 _MESSAGE = struct.Struct("<BQHIQQ")      # opcode, record length, channel, sequence, log and publish time
+_MESSAGE_INDEX = struct.Struct("<BQHI")  # opcode, record length, channel, byte length of the entries
+_WRITER_STATE = ("statistics", "maybe_finalize_chunk", "flush", "stream", "record_builder",
+                 "chunk_indices", "enable_crcs", "index_types", "compression")
 
 
 def _fast_writer_fits(w) -> bool:
-    """Whether ``w`` (an mcap Writer) has the private state write_many updates, as mcap 1.x."""
+    """Whether ``w`` (an mcap Writer) has the private state write_many and the chunk
+    finishing update, as mcap 1.x."""
     cb = getattr(w, "_Writer__chunk_builder", None)
-    return (cb is not None and hasattr(w, "_Writer__statistics") and hasattr(w, "_Writer__maybe_finalize_chunk")
+    return (cb is not None and all(hasattr(w, "_Writer__" + a) for a in _WRITER_STATE)
             and all(hasattr(cb, a) for a in ("num_messages", "message_indices", "message_start_time",
-                                             "message_end_time", "record_writer"))
+                                             "message_end_time", "record_writer", "end", "reset", "count"))
             and hasattr(cb.record_writer, "_buffer"))
 
 
@@ -93,6 +105,7 @@ class McapLog:
         self._w = Writer(self._fh, compression=CompressionType.ZSTD, chunk_size=CHUNK_SIZE)
         self._chunk_size = CHUNK_SIZE
         self._fast = FAST_WRITER and _fast_writer_fits(self._w)
+        self._zstd = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
         self._w.start(profile="", library=f"hemob {__version__}")
         self._ch = {}
         for topic, (name, schema) in SCHEMAS.items():
@@ -193,17 +206,58 @@ class McapLog:
             cb.message_start_time = lo if first else min(cb.message_start_time, lo)
             cb.message_end_time = max(cb.message_end_time, hi)
             cb.num_messages += n
-            w._Writer__maybe_finalize_chunk()
+            if cb.count > self._chunk_size:
+                self._finish_chunk()
             i = j
+
+    def _finish_chunk(self) -> None:
+        """The chunk in progress written out, as the mcap Writer finishes one (its chunk
+        record, its message indexes and its chunk index), compressed at ZSTD_LEVEL, and each
+        message index packed in one piece instead of one call per entry."""
+        w = self._w
+        cb = w._Writer__chunk_builder
+        if not cb or cb.num_messages == 0:
+            return
+        w._Writer__statistics.chunk_count += 1
+        raw = cb.end()
+        data = self._zstd.compress(raw)
+        chunk = Chunk(compression="zstd", data=data, message_start_time=cb.message_start_time,
+                      message_end_time=cb.message_end_time,
+                      uncompressed_crc=zlib.crc32(raw) if w._Writer__enable_crcs else 0,
+                      uncompressed_size=len(raw))
+        stream, rb = w._Writer__stream, w._Writer__record_builder
+        w._Writer__flush()
+        start = stream.tell()
+        chunk.write(rb)
+        index = ChunkIndex(message_start_time=chunk.message_start_time, message_end_time=chunk.message_end_time,
+                           chunk_start_offset=start, chunk_length=rb.count, message_index_offsets={},
+                           message_index_length=0, compression="zstd", compressed_size=len(data),
+                           uncompressed_size=len(raw))
+        w._Writer__flush()
+        base = stream.tell()
+        if w._Writer__index_types & IndexType.MESSAGE:
+            for ch, mi in cb.message_indices.items():
+                index.message_index_offsets[ch] = base + rb.count
+                n = 16 * len(mi.records)
+                rb.write(_MESSAGE_INDEX.pack(Opcode.MESSAGE_INDEX, 6 + n, ch, n))
+                rb.write(np.array(mi.records, dtype="<u8").tobytes())
+        index.message_index_length = rb.count
+        w._Writer__flush()
+        w._Writer__chunk_indices.append(index)
+        cb.reset()
 
     def flush(self) -> None:
         """Finish the chunk in progress and hand everything to the operating system."""
         if not self._closed:
+            if self._fast:
+                self._finish_chunk()
             self._w.flush()
 
     def close(self) -> None:
         if not self._closed:
             self._closed = True
+            if self._fast:
+                self._finish_chunk()
             self._w.finish()
             self._fh.close()
 

@@ -26,22 +26,42 @@ def _messages(rng):
 
 @pytest.mark.parametrize("split", [1, 7, 10_000], ids=["one-by-one", "in-blocks", "all-at-once"])
 def test_write_many_is_add_message_byte_for_byte(tmp_path, monkeypatch, split):
+    """At mcap's own zstd level (3) the fast writer's file is Writer.add_message's, byte for
+    byte: message records, chunks, message indexes, chunk indexes, statistics. At its own
+    level (ZSTD_LEVEL) only the compressed bytes differ: every record read back is the same."""
+    from mcap.records import Chunk, ChunkIndex, Footer, SummaryOffset
+    from mcap.stream_reader import StreamReader
     msgs = _messages(np.random.default_rng(5))
     files = {}
-    for fast in (False, True):
+    for fast, level in ((False, 3), (True, 3), (True, L.ZSTD_LEVEL)):
         monkeypatch.setattr(L, "FAST_WRITER", fast)
-        path = tmp_path / f"{fast}.mcap"
+        monkeypatch.setattr(L, "ZSTD_LEVEL", level)
+        path = tmp_path / f"{fast}-{level}.mcap"
         log = L.McapLog(path, metadata={"driveline": "test"})
         assert log._fast == fast
         for i in range(0, len(msgs), split):
             log.write_many(msgs[i:i + split])
         log.close()
-        files[fast] = path.read_bytes()
-    assert files[True] == files[False]
-    with open(tmp_path / "True.mcap", "rb") as fh:
+        files[fast, level] = path
+    assert files[True, 3].read_bytes() == files[False, 3].read_bytes()
+
+    def records(path):       # the records, chunks opened; offsets and sizes that move dropped
+        with open(path, "rb") as fh:
+            return [r for r in StreamReader(fh, validate_crcs=True).records
+                    if not isinstance(r, (Chunk, ChunkIndex, Footer, SummaryOffset))]
+    assert L.ZSTD_LEVEL != 3 and records(files[True, L.ZSTD_LEVEL]) == records(files[False, 3])
+    assert files[True, L.ZSTD_LEVEL].read_bytes() != files[False, 3].read_bytes()
+    with open(files[True, L.ZSTD_LEVEL], "rb") as fh, open(files[False, 3], "rb") as gh:
+        a, b = make_reader(fh).get_summary(), make_reader(gh).get_summary()
+    assert a.statistics == b.statistics and len(a.chunk_indexes) == len(b.chunk_indexes) > 8
+    for ca, cb in zip(a.chunk_indexes, b.chunk_indexes):
+        assert (ca.message_start_time, ca.message_end_time, ca.uncompressed_size, sorted(ca.message_index_offsets)) == \
+            (cb.message_start_time, cb.message_end_time, cb.uncompressed_size, sorted(cb.message_index_offsets))
+    files = {True: files[True, L.ZSTD_LEVEL]}
+    with open(files[True], "rb") as fh:
         got = [(ch.topic, m.log_time) for _, ch, m in make_reader(fh).iter_messages()]
     assert len(got) == len(msgs) and got[0] == ("/vehicle", 0)
-    out = L.read_log(tmp_path / "True.mcap")
+    out = L.read_log(files[True])
     assert [m["t"] for m in out["/wheels"]] == [j * 0.01 for j in range(400)]
     assert out["/vehicle"][7]["v_x"] is None                # NaN written as null
 
