@@ -1165,6 +1165,26 @@ def _qs_wheel_dg(T, r_z, mu, k, r):
     return ds_dF / (2.0 * r) / r
 
 
+@numba.njit(cache=True, inline="always")
+def _qs_wheel_gdg(T, r_z, mu, k, r):
+    """(_qs_g(_qs_slip(F), r), _qs_wheel_dg) of one wheel at axle torque T from one slip, in
+    their operations (the same bits: below the clip the clipped force is F itself)."""
+    F = T / (2.0 * r)
+    murz = mu * r_z
+    fmax = murz * QS_EDGE
+    f = min(max(F, -fmax), fmax)
+    s = _sign(f) * -math.log1p(-min(abs(f) / murz, 1.0)) / k
+    g = _qs_g(s, r)
+    if abs(F) >= fmax:
+        return g, 0.0
+    ds_dF = 1.0 / (k * (murz - abs(F)))
+    if s >= 0:
+        if s >= QS_EDGE:
+            return g, 0.0
+        return g, ds_dF / (2.0 * r) / (r * (1.0 - s) * (1.0 - s))
+    return g, ds_dF / (2.0 * r) / r
+
+
 QS_NEWTON = 0         # iterations = 0: the torque split by safeguarded Newton, to full precision
 QS_NEWTON_MAX = 80    # its iterations at most (each halves the bracket at least when Newton fails)
 
@@ -1195,11 +1215,15 @@ def _qs_split(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max
     for _ in range(QS_NEWTON_MAX):
         tr_raw = (f_total - x * a_f) / a_r
         tr = min(max(tr_raw, -Tr_max * QS_EDGE), Tr_max * QS_EDGE)
-        h = _qs_axle_g(x, r_z, mu, k, r_w, 0) - _qs_axle_g(tr, r_z, mu, k, r_w, 2) / ub
-        dh = 0.5 * (_qs_wheel_dg(x, r_z[0], mu[0], k[0], r_w[0]) + _qs_wheel_dg(x, r_z[1], mu[1], k[1], r_w[1]))
+        # h as _qs_axle_g's front minus rear / u, and its derivative, one slip a wheel
+        g0, d0 = _qs_wheel_gdg(x, r_z[0], mu[0], k[0], r_w[0])
+        g1, d1 = _qs_wheel_gdg(x, r_z[1], mu[1], k[1], r_w[1])
+        g2, d2 = _qs_wheel_gdg(tr, r_z[2], mu[2], k[2], r_w[2])
+        g3, d3 = _qs_wheel_gdg(tr, r_z[3], mu[3], k[3], r_w[3])
+        h = (g0 + g1) / 2.0 - (g2 + g3) / 2.0 / ub
+        dh = 0.5 * (d0 + d1)
         if tr == tr_raw:
-            dh += ratio * 0.5 * (_qs_wheel_dg(tr, r_z[2], mu[2], k[2], r_w[2])
-                                 + _qs_wheel_dg(tr, r_z[3], mu[3], k[3], r_w[3])) / ub
+            dh += ratio * 0.5 * (d2 + d3) / ub
         if h > 0:
             hi = x
         else:
@@ -1224,8 +1248,14 @@ def _qs_candidate(r_z, mu, k, r_w, f_total, ub, u_fd, K, u_lock, iterations,
     brake loss / V_x, T_f)."""
     Tf = _qs_split(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0)
     Tr = (f_total - Tf * a_f) / a_r
-    gf = _qs_axle_g(Tf, r_z, mu, k, r_w, 0)
-    gr = _qs_axle_g(Tr, r_z, mu, k, r_w, 2)
+    # each wheel's slip and ω/V_x once, for the axles' (as _qs_axle_g) and the slip loss
+    F0, F1, F2, F3 = Tf / (2.0 * r_w[0]), Tf / (2.0 * r_w[1]), Tr / (2.0 * r_w[2]), Tr / (2.0 * r_w[3])
+    q0 = _qs_g(_qs_slip(F0, mu[0], r_z[0], k[0]), r_w[0])
+    q1 = _qs_g(_qs_slip(F1, mu[1], r_z[1], k[1]), r_w[1])
+    q2 = _qs_g(_qs_slip(F2, mu[2], r_z[2], k[2]), r_w[2])
+    q3 = _qs_g(_qs_slip(F3, mu[3], r_z[3], k[3]), r_w[3])
+    gf = (q0 + q1) / 2.0
+    gr = (q2 + q3) / 2.0
     ok = abs(Tf) < Tf_max and abs(Tr) < Tr_max
     w0 = u_fd * gr
     ok = ok and abs(gf * ub - gr) <= 1e-8 + 1e-6 * abs(gr)
@@ -1236,10 +1266,8 @@ def _qs_candidate(r_z, mu, k, r_w, f_total, ub, u_fd, K, u_lock, iterations,
     ps = 0.0
     wmin = np.inf
     for i in range(4):
-        T = Tf if i < 2 else Tr
-        F = T / (2.0 * r_w[i])
-        s = _qs_slip(F, mu[i], r_z[i], k[i])
-        ps += F * (_qs_g(s, r_w[i]) * r_w[i] - 1.0)
+        F, q = (F0, q0) if i == 0 else ((F1, q1) if i == 1 else ((F2, q2) if i == 2 else (F3, q3)))
+        ps += F * (q * r_w[i] - 1.0)
         wm = 1.0 - abs(F) / (mu[i] * r_z[i]) if r_z[i] > 0.01 else 0.0
         wmin = min(wmin, wm)
     return ok, wmin, (1.0 / (w0 * ras) if ok else 0.0), ps, max(pb, 0.0), Tf

@@ -380,6 +380,20 @@ def test_gate_height_bound_is_the_highest_node_under_the_rectangle(x, y, w, h, s
     assert got == hmap[j0:j1 + 1, i0:i1 + 1].max()       # the nodes of the covered cells
 
 
+@settings(max_examples=500, deadline=None, derandomize=True)
+@given(T=st.one_of(st.floats(-30000, 30000), st.sampled_from([0.0, -0.0])), r_z=st.floats(1, 12000),
+       mu=st.floats(0.05, 1.2), k=st.floats(1, 40), r=st.floats(0.3, 0.6),
+       edge=st.sampled_from([None, 1.0, -1.0, 1.0 - 1e-9, 1.0 - 2e-9, 0.999]))
+def test_the_newton_steps_one_slip_per_wheel_is_the_two_functions_bit_for_bit(T, r_z, mu, k, r, edge):
+    """_qs_wheel_gdg (ω/V_x and its derivative from one slip) gives the bits of _qs_g∘_qs_slip
+    and _qs_wheel_dg, which compute the slip each: inside the clip, at it and beyond it."""
+    if edge is not None:                     # the force at (or a hair from) μ·R_z·QS_EDGE
+        T = edge * mu * r_z * 2.0 * r
+    g, dg = K._qs_wheel_gdg(T, r_z, mu, k, r)
+    assert np.array_equal(g, K._qs_g(K._qs_slip(T / (2.0 * r), mu, r_z, k), r))
+    assert np.array_equal(dg, K._qs_wheel_dg(T, r_z, mu, k, r))
+
+
 @settings(max_examples=150, deadline=None, derandomize=True)
 @given(r_z=st.lists(st.floats(500, 12000), min_size=4, max_size=4),
        mu=st.lists(st.floats(0.05, 1.2), min_size=4, max_size=4),
