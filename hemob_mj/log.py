@@ -5,9 +5,12 @@ Topics /vehicle (hemob.VehicleState), /wheels (hemob.WheelStates) and /driveline
 """
 from __future__ import annotations
 
+import bisect
 import json
 import struct
 import zlib
+from collections import Counter
+from itertools import accumulate
 from pathlib import Path
 
 import numpy as np
@@ -148,64 +151,70 @@ class McapLog:
         """Messages (topic, t, dict or its JSON bytes) in log order, as :meth:`write` of each,
         byte for byte.
         Where the installed ``mcap`` writer's chunk builder is the one this was written
-        against (:data:`FAST_WRITER`), each message record is packed here and appended to the
-        chunk in progress with its index entry and statistics, as ``Writer.add_message`` does
-        (4x cheaper: that method costs ~4 µs a message in Python); otherwise through it."""
+        against (:data:`FAST_WRITER`), the message records are packed here and appended to
+        the chunk in progress with their index entries and statistics, as
+        ``Writer.add_message`` does (that method costs ~4 µs a message in Python); otherwise
+        through it."""
         ch_of, dumps = self._ch, orjson.dumps
         opt = orjson.OPT_SERIALIZE_NUMPY
         if not self._fast:
             for topic, t, msg in msgs:
                 self._write_bytes(topic, t, msg if type(msg) is bytes else dumps(msg, option=opt))
             return
-        seg: list = []          # (channel, ns, data) of the messages since the last commit
+        chs, nss, datas = [], [], []      # the messages since the last commit
+        nxt = self._next_flush
         for topic, t, msg in msgs:
-            if self._flush_due(t):
-                self._commit(seg)
-                seg = []
+            if t >= nxt and self._flush_due(t):
+                self._commit(chs, nss, datas)
+                chs, nss, datas = [], [], []
                 self.flush()
-            seg.append((ch_of[topic], round(t * 1e9), msg if type(msg) is bytes else dumps(msg, option=opt)))
-        self._commit(seg)
+                nxt = self._next_flush
+            chs.append(ch_of[topic])
+            nss.append(round(t * 1e9))
+            datas.append(msg if type(msg) is bytes else dumps(msg, option=opt))
+        self._commit(chs, nss, datas)
 
-    def _commit(self, seg) -> None:
-        """Message records into the chunk in progress, with their index entries and the
-        file's statistics, as ``Writer.add_message`` of each in turn leaves them (the chunk
-        finished where it would: as soon as it grows past CHUNK_SIZE)."""
-        if not seg:
+    def _commit(self, chs, nss, datas) -> None:
+        """Message records (channels, times in ns, JSON bytes) into the chunk in progress, with
+        their index entries and the file's statistics, as ``Writer.add_message`` of each in
+        turn leaves them (the chunk finished where it would: right after the message that
+        takes it past CHUNK_SIZE)."""
+        n = len(datas)
+        if not n:
             return
         w, pack = self._w, _MESSAGE.pack
         st = w._Writer__statistics
         cb = w._Writer__chunk_builder
         counts = st.channel_message_counts
+        sizes = [31 + len(d) for d in datas]
         i = 0
-        while i < len(seg):
+        while i < n:
             buf = cb.record_writer._buffer
             off = buf.tell()
-            parts = []
+            ends = list(accumulate(sizes[i:], initial=off))      # each record's start, then the end
+            # up to the first record whose end passes CHUNK_SIZE: the chunk's last
+            j = min(n, i + bisect.bisect_right(ends, self._chunk_size, 1))
+            c_, t_ = chs[i:j], nss[i:j]
             first = cb.num_messages == 0
-            lo = hi = seg[i][1]
-            j = i
-            while j < len(seg):
-                ch, ns, data = seg[j]
-                index = cb.message_indices.get(ch)
+            mi = cb.message_indices
+            for ch, ns, o in zip(c_, t_, ends):
+                index = mi.get(ch)
                 if not index:
-                    index = cb.message_indices[ch] = MessageIndex(channel_id=ch, records=[])
-                index.records.append((ns, off))
-                parts.append(pack(0x05, 22 + len(data), ch, 0, ns, ns))
-                parts.append(data)
-                off += 31 + len(data)
-                lo, hi = min(lo, ns), max(hi, ns)
-                counts[ch] += 1
-                j += 1
-                if off > self._chunk_size:
-                    break
+                    index = mi[ch] = MessageIndex(channel_id=ch, records=[])
+                index.records.append((ns, o))
+            parts = [b""] * (2 * (j - i))
+            parts[0::2] = [pack(0x05, s - 9, ch, 0, ns, ns) for s, ch, ns in zip(sizes[i:j], c_, t_)]
+            parts[1::2] = datas[i:j]
             buf.write(b"".join(parts))
-            n = j - i
+            for ch, c in Counter(c_).items():
+                counts[ch] += c
+            lo, hi = min(t_), max(t_)
             st.message_start_time = lo if st.message_count == 0 else min(lo, st.message_start_time)
             st.message_end_time = max(hi, st.message_end_time)
-            st.message_count += n
+            st.message_count += j - i
             cb.message_start_time = lo if first else min(cb.message_start_time, lo)
             cb.message_end_time = max(cb.message_end_time, hi)
-            cb.num_messages += n
+            cb.num_messages += j - i
             if cb.count > self._chunk_size:
                 self._finish_chunk()
             i = j
