@@ -11,6 +11,7 @@ plot panels on ``/vehicle.v_x``, ``/wheels.slip[0]``, ``/driveline.u_hept`` and 
 from __future__ import annotations
 
 import numpy as np
+import orjson
 
 from .model import CORNERS
 
@@ -126,24 +127,61 @@ def terrain_texture(T, step: int, exaggeration: float = 6.0, grid: float = 5.0) 
     return (np.clip(rgb, 0, 1)[::-1] * 255).astype(np.uint8)
 
 
-def scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> dict:
-    """Terrain mesh (μ-coloured, decimated to dx × dy) and the vehicle's shapes."""
-    T, v = sim.terrain, sim.v
+def _terrain_mesh(sim, x_max, dx, dy):
+    """The terrain mesh's numbers: point coordinates (rounded to mm, heights to 0.1 mm),
+    their RGB (to 1e-3) and the triangles' indices, two a cell, (a, a+1, a+nx) and
+    (a+1, a+nx+1, a+nx), cells row by row."""
+    T = sim.terrain
     x1 = min(T.x[-1], x_max if x_max is not None else T.x[-1])
     xs = np.arange(T.x[0], x1 + 1e-9, dx)
     ys = np.arange(T.y[0], T.y[-1] + 1e-9, dy)
     X, Y = np.meshgrid(xs, ys)
     h, _, _, mu, _, _ = T.sample(X.ravel(), Y.ravel())
-    col = mu_color(mu)
+    xyz = np.column_stack([np.round(X.ravel(), 3), np.round(Y.ravel(), 3), np.round(np.asarray(h, float), 4)])
+    rgb = np.round(mu_color(mu)[:, :3], 3)
     nx = len(xs)
-    # rounded in numpy (to mm and 0.1 mm; colours to 1e-3), dicts built from plain lists
-    pts = [{"x": a, "y": b, "z": c} for a, b, c in zip(np.round(X.ravel(), 3).tolist(),
-                                                       np.round(Y.ravel(), 3).tolist(),
-                                                       np.round(np.asarray(h, float), 4).tolist())]
-    cols = [{"r": r, "g": g, "b": b, "a": 1.0} for r, g, b in np.round(col[:, :3], 3).tolist()]
-    # two triangles a cell, (a, a+1, a+nx) and (a+1, a+nx+1, a+nx), cells row by row
     a = (np.arange(len(ys) - 1)[:, None] * nx + np.arange(nx - 1)[None, :]).ravel()
-    idx = np.stack([a, a + 1, a + nx, a + 1, a + nx + 1, a + nx], axis=1).ravel().tolist()
+    idx = np.stack([a, a + 1, a + nx, a + 1, a + nx + 1, a + nx], axis=1).ravel()
+    return xyz, rgb, idx
+
+
+_MESH = "\x00mesh"      # where scene_json splices the mesh's points, colours and indices
+
+
+def scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> dict:
+    """Terrain mesh (μ-coloured, decimated to dx × dy) and the vehicle's shapes."""
+    xyz, rgb, idx = _terrain_mesh(sim, x_max, dx, dy)
+    out = _scene(sim)
+    tri = out["entities"][0]["triangles"][0]
+    tri["points"] = [{"x": a, "y": b, "z": c} for a, b, c in xyz.tolist()]
+    tri["colors"] = [{"r": r, "g": g, "b": b, "a": 1.0} for r, g, b in rgb.tolist()]
+    tri["indices"] = idx.tolist()
+    return out
+
+
+def scene_json(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> bytes:
+    """orjson's bytes of :func:`scene`, without its ~10⁴ dicts: the mesh's numbers go through
+    one orjson pass each and into a template of a point and of a colour (3× faster)."""
+    xyz, rgb, idx = _terrain_mesh(sim, x_max, dx, dy)
+    text = orjson.dumps(_scene(sim), option=orjson.OPT_SERIALIZE_NUMPY)
+    opt = orjson.OPT_SERIALIZE_NUMPY
+
+    def numbers(a):
+        b = orjson.dumps(np.ascontiguousarray(a).ravel(), option=opt)
+        return tuple(b[1:-1].split(b",")) if len(a) else ()
+    pts = b"[" + (b'{"x":%b,"y":%b,"z":%b},' * len(xyz) % numbers(xyz))[:-1] + b"]"
+    cols = b"[" + (b'{"r":%b,"g":%b,"b":%b,"a":1.0},' * len(rgb) % numbers(rgb))[:-1] + b"]"
+    marks = [orjson.dumps(_MESH + k) for k in ("points", "colors", "indices")]
+    for m, part in zip(marks, (pts, cols, orjson.dumps(idx, option=opt))):
+        head, tail = text.split(m)
+        text = head + part + tail
+    return text
+
+
+def _scene(sim) -> dict:
+    """The scene's dict, the terrain mesh's lists held by markers."""
+    v = sim.v
+    pts, cols, idx = _MESH + "points", _MESH + "colors", _MESH + "indices"
     ts = stamp(0.0)
     ch = v.chassis
     box_z = ch.box_bottom_clearance + ch.size[2] / 2 - ch.cg_height

@@ -104,6 +104,22 @@ def test_foxglove_topics_decode_against_their_schemas(tmp_path):
     assert (tf["x"], tf["y"]) == pytest.approx((v["x"], v["y"]), abs=1e-9)
 
 
+@pytest.mark.parametrize("terrain, x_max", [("soil", None), ("meadow", 83.3), ("asphalt", 150.0)])
+def test_the_scene_messages_templated_bytes_are_orjsons_of_the_scene_dict(terrain, x_max):
+    """scene_json (the run log's /scene) splices the mesh's numbers into templates: its bytes
+    are orjson's encoding of scene()'s dicts, whole course or cut at x_max."""
+    import orjson
+
+    from hemob_mj import foxglove as fg
+    from hemob_mj.sim import Protocol, Simulation
+    from hemob_mj.terrain import Terrain, preset_scenario
+    from hemob_mj.vehicle import load_vehicle
+    sim = Simulation(load_vehicle(), Terrain(preset_scenario(terrain, seed=3)), "conventional", Protocol())
+    ref = orjson.dumps(fg.scene(sim, x_max=x_max), option=orjson.OPT_SERIALIZE_NUMPY)
+    got = fg.scene_json(sim, x_max=x_max)
+    assert got == ref and len(orjson.loads(got)["entities"][0]["triangles"][0]["points"]) > 1000
+
+
 def test_plot_reads_the_log_back(tmp_path):
     out = tmp_path / "run"
     assert main(["simulate", "--quiet", "--driveline", "conventional", "--terrain", "soil",
