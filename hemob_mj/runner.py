@@ -137,7 +137,13 @@ def _templates(driveline: str):
                                    b'"child_frame_id":"%s",' % (parent, child) + pose)
     tf = (b'{"transforms":[' + b",".join([frame(b"world", b"chassis")]
                                          + [frame(b"chassis", n.encode()) for n in CORNERS]) + b"]}")
-    return veh, whl, drv, tf
+    adp = (b'{"t":%b,' + b",".join(key(k) + (b"%b" if k == "u_choice" else vec(4)) for k in _ADAPTIVE_KEYS)
+           + b"}")
+    return veh, whl, drv, tf, adp
+
+
+# /adaptive's keys after "t", as the kernel's adaptive controller's rows carry them (rows_columns)
+_ADAPTIVE_KEYS = ("mu_hat", "k_hat", "u_choice", "mu_true", "k_true")
 
 
 def block_messages(sim, buf, cols, driveline) -> list:
@@ -165,12 +171,21 @@ def block_messages(sim, buf, cols, driveline) -> list:
                w0 * a - a0 * w - b0 * cc + c0 * b, w0 * b + a0 * cc - b0 * w - c0 * a,
                w0 * cc - a0 * b + b0 * a - c0 * w, w0 * w + a0 * a + b0 * b + c0 * cc]
     assert nb == 5, "the /tf template has the chassis and four wheels"
+    diag = cols["diag"]
+    K = sim._K
+    # the kernel's adaptive controller: every row's /adaptive from the same template, its
+    # estimates and choice from the row's copy of the kernel's state (as rows_columns takes them)
+    adaptive = (sim._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE and sim.kernel_drives
+                and all(d is not None and tuple(d) == _ADAPTIVE_KEYS for d in diag))
+    if adaptive:
+        S = buf[:n, c["S"]:c["S"] + K.S_SIZE]
+        tf += [S[:, K.S_THETA:K.S_THETA + 8:2], S[:, K.S_THETA + 1:K.S_THETA + 8:2], S[:, K.S_ULAST],
+               cols["w_mu_px"], cols["w_k"]]
     V = np.column_stack([cols[k] for k in VEHICLE_FIELDS] + [cols["w_" + k] for k in WHEEL_FIELDS]
                         + [num(cols[k]) for k in _DRIVELINE_NUMBERS] + tf)
     text = orjson.dumps(np.ascontiguousarray(V), option=orjson.OPT_SERIALIZE_NUMPY)
-    veh, whl, drv, tft = _templates(driveline)
+    veh, whl, drv, tft, adp = _templates(driveline)
     ts = cols["t"].tolist()
-    diag = cols["diag"]
     msgs = []
     for j, row in enumerate(text[2:-2].split(b"],[")):
         k = row.split(b",")
@@ -178,7 +193,9 @@ def block_messages(sim, buf, cols, driveline) -> list:
         msgs.append(("/vehicle", t, veh % tuple(k[0:16])))
         msgs.append(("/wheels", t, whl % (k[0], *k[16:60])))
         msgs.append(("/driveline", t, drv % (k[0], *k[60:67])))
-        if diag[j] is not None:
+        if adaptive:
+            msgs.append(("/adaptive", t, adp % (k[0], *k[102:119])))
+        elif diag[j] is not None:
             msgs.append(("/adaptive", t, {"t": t, **diag[j]}))
         st = fg.stamp(t)
         ts_ = b'{"sec":%d,"nsec":%d}' % (st["sec"], st["nsec"])

@@ -98,6 +98,8 @@ def test_a_blocks_templated_messages_are_orjsons_bytes_of_the_row_dicts(drivelin
     got, ref = block_messages(sim, buf, cols, driveline), block_messages_of_dicts(sim, buf, cols, driveline)
     assert [m[:2] for m in got] == [m[:2] for m in ref]
     assert ("/adaptive" in {m[0] for m in got}) == (driveline == "adaptive")
+    # the kernel's adaptive controller: its /adaptive messages come from a template too
+    assert all(type(m[2]) is bytes for m in got)
     for (topic, _, a), (_, _, b) in zip(got, ref):
         assert (a if isinstance(a, bytes) else orjson.dumps(a)) == orjson.dumps(b, option=orjson.OPT_SERIALIZE_NUMPY), topic
     assert b'"eta_vmp":null' in got[4 * 3 + (3 if driveline == "adaptive" else 0)][2]
