@@ -5,11 +5,9 @@ Topics /vehicle (hemob.VehicleState), /wheels (hemob.WheelStates) and /driveline
 """
 from __future__ import annotations
 
-import bisect
 import json
 import struct
 import zlib
-from collections import Counter
 from itertools import accumulate
 from pathlib import Path
 
@@ -174,41 +172,79 @@ class McapLog:
             datas.append(msg if type(msg) is bytes else dumps(msg, option=opt))
         self._commit(chs, nss, datas)
 
+    @property
+    def takes_records(self) -> bool:
+        """Whether :meth:`write_records` packs into the file itself (the fast writer)."""
+        return self._fast
+
+    @property
+    def channels(self) -> dict:
+        """Channel id of each topic registered."""
+        return dict(self._ch)
+
+    def write_records(self, chs, ts, blob: bytes, starts) -> None:
+        """Message records already packed (hemob_mj.records: header and JSON each, record k
+        at ``blob[starts[k]:starts[k + 1]]``, on channel ``chs[k]`` at ``ts[k]`` s), in log
+        order: the file is the one :meth:`write_many` of their messages writes, byte for byte."""
+        chs = np.asarray(chs, np.int64)
+        ts = np.asarray(ts, float)
+        starts = np.asarray(starts, np.int64)
+        nss = np.rint(ts * 1e9).astype(np.int64)
+        n, i = len(ts), 0
+        while i < n:
+            # a flush period starts at the first message at or after its time (write_many's rule)
+            due = ts[i:] >= self._next_flush
+            k = i + int(np.argmax(due)) if due.any() else n
+            self._commit_records(blob, starts, chs, nss, i, k)
+            if k < n:
+                self._flush_due(float(ts[k]))
+                self.flush()
+            i = k
+
     def _commit(self, chs, nss, datas) -> None:
-        """Message records (channels, times in ns, JSON bytes) into the chunk in progress, with
-        their index entries and the file's statistics, as ``Writer.add_message`` of each in
-        turn leaves them (the chunk finished where it would: right after the message that
-        takes it past CHUNK_SIZE)."""
+        """Message records (channels, times in ns, JSON bytes) into the chunk in progress
+        (:meth:`_commit_records`)."""
         n = len(datas)
         if not n:
             return
-        w, pack = self._w, _MESSAGE.pack
+        pack = _MESSAGE.pack
+        starts = [0, *accumulate(31 + len(d) for d in datas)]
+        parts = [b""] * (2 * n)
+        parts[0::2] = [pack(0x05, 22 + len(d), ch, 0, ns, ns) for d, ch, ns in zip(datas, chs, nss)]
+        parts[1::2] = datas
+        self._commit_records(b"".join(parts), np.array(starts, np.int64), np.array(chs, np.int64),
+                             np.array(nss, np.int64), 0, n)
+
+    def _commit_records(self, blob, starts, chs, nss, i, n) -> None:
+        """Records i..n-1 of ``blob`` into the chunk in progress, with their index entries
+        and the file's statistics, as ``Writer.add_message`` of each in turn leaves them (the
+        chunk finished where it would: right after the record that takes it past CHUNK_SIZE)."""
+        if i >= n:
+            return
+        w = self._w
         st = w._Writer__statistics
         cb = w._Writer__chunk_builder
         counts = st.channel_message_counts
-        sizes = [31 + len(d) for d in datas]
-        i = 0
+        view = memoryview(blob)
         while i < n:
             buf = cb.record_writer._buffer
             off = buf.tell()
-            ends = list(accumulate(sizes[i:], initial=off))      # each record's start, then the end
             # up to the first record whose end passes CHUNK_SIZE: the chunk's last
-            j = min(n, i + bisect.bisect_right(ends, self._chunk_size, 1))
-            c_, t_ = chs[i:j], nss[i:j]
+            limit = self._chunk_size - off + int(starts[i])
+            j = min(n, i + int(np.searchsorted(starts[i + 1:n + 1], limit, side="right")) + 1)
+            buf.write(view[starts[i]:starts[j]])
             first = cb.num_messages == 0
+            c_, t_ = chs[i:j], nss[i:j]
+            offs = starts[i:j] - starts[i] + off
             mi = cb.message_indices
-            for ch, ns, o in zip(c_, t_, ends):
+            for ch in dict.fromkeys(c_.tolist()):       # in order of first appearance, as add_message
+                sel = c_ == ch
                 index = mi.get(ch)
                 if not index:
                     index = mi[ch] = MessageIndex(channel_id=ch, records=[])
-                index.records.append((ns, o))
-            parts = [b""] * (2 * (j - i))
-            parts[0::2] = [pack(0x05, s - 9, ch, 0, ns, ns) for s, ch, ns in zip(sizes[i:j], c_, t_)]
-            parts[1::2] = datas[i:j]
-            buf.write(b"".join(parts))
-            for ch, c in Counter(c_).items():
-                counts[ch] += c
-            lo, hi = min(t_), max(t_)
+                index.records.extend(zip(t_[sel].tolist(), offs[sel].tolist()))
+                counts[ch] += int(sel.sum())
+            lo, hi = int(t_.min()), int(t_.max())
             st.message_start_time = lo if st.message_count == 0 else min(lo, st.message_start_time)
             st.message_end_time = max(hi, st.message_end_time)
             st.message_count += j - i

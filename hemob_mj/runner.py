@@ -91,9 +91,18 @@ def emit_row(sim, snap, history, log, driveline) -> None:
 
 
 def write_block(sim, buf, cols, log, driveline) -> None:
-    """The MCAP messages of a block of rows (:meth:`Simulation.rows_columns` of ``buf``)."""
+    """The MCAP messages of a block of rows (:meth:`Simulation.rows_columns` of ``buf``):
+    packed in compiled code where the log takes packed records (:func:`block_records`),
+    else encoded from templates (:func:`block_messages`), else from the row dicts."""
     if any(d is not None for d in cols["diag"]):
         _register_adaptive(log)
+    if ENCODE_BLOCKS and PACK_BLOCKS and log.takes_records:
+        ch = log.channels
+        packed = block_records(sim, buf, cols, driveline,
+                               tuple(ch.get(k, -1) for k in ("/vehicle", "/wheels", "/driveline", "/adaptive", "/tf")))
+        if packed is not None:
+            log.write_records(*packed)
+            return
     log.write_many(block_messages(sim, buf, cols, driveline) if ENCODE_BLOCKS
                    else block_messages_of_dicts(sim, buf, cols, driveline))
 
@@ -119,6 +128,7 @@ def block_messages_of_dicts(sim, buf, cols, driveline) -> list:
 
 
 ENCODE_BLOCKS = True     # write_block encodes a block's messages from templates (block_messages)
+PACK_BLOCKS = True       # … and packs their records in compiled code (block_records, hemob_mj.records)
 
 
 @functools.lru_cache(maxsize=16)
@@ -146,13 +156,11 @@ def _templates(driveline: str):
 _ADAPTIVE_KEYS = ("mu_hat", "k_hat", "u_choice", "mu_true", "k_true")
 
 
-def block_messages(sim, buf, cols, driveline) -> list:
-    """(topic, t, bytes) of every message of a block, byte for byte what orjson makes of
-    :func:`block_messages_of_dicts`' messages: the block's numbers go through one
-    ``orjson.dumps`` of an array (its float layout is the one of Python floats: shortest
-    round trip, NaN as null) and into templates of each message; /tf computed on the block's
-    arrays in transforms_lists' operations, elementwise. /adaptive stays a dict."""
-    from . import foxglove as fg
+def _block_matrix(sim, buf, cols):
+    """The numbers of a block's messages, a row a row: /vehicle's, /wheels', /driveline's,
+    /tf's (computed on the block's arrays in transforms_lists' operations, elementwise) and,
+    for the kernel's adaptive controller, /adaptive's (``adaptive`` True); and orjson's text
+    of them (its float layout is the one of Python floats: shortest round trip, NaN as null)."""
     n = len(cols["t"])
     nb = len(sim._tf_bodies)
     c = sim.row_cols
@@ -183,7 +191,16 @@ def block_messages(sim, buf, cols, driveline) -> list:
                cols["w_mu_px"], cols["w_k"]]
     V = np.column_stack([cols[k] for k in VEHICLE_FIELDS] + [cols["w_" + k] for k in WHEEL_FIELDS]
                         + [num(cols[k]) for k in _DRIVELINE_NUMBERS] + tf)
-    text = orjson.dumps(np.ascontiguousarray(V), option=orjson.OPT_SERIALIZE_NUMPY)
+    return V, orjson.dumps(np.ascontiguousarray(V), option=orjson.OPT_SERIALIZE_NUMPY), adaptive
+
+
+def block_messages(sim, buf, cols, driveline) -> list:
+    """(topic, t, bytes) of every message of a block, byte for byte what orjson makes of
+    :func:`block_messages_of_dicts`' messages: the block's numbers (:func:`_block_matrix`)
+    go into templates of each message. /adaptive of a Python controller stays a dict."""
+    from . import foxglove as fg
+    _, text, adaptive = _block_matrix(sim, buf, cols)
+    diag = cols["diag"]
     veh, whl, drv, tft, adp = _templates(driveline)
     ts = cols["t"].tolist()
     msgs = []
@@ -202,6 +219,44 @@ def block_messages(sim, buf, cols, driveline) -> list:
         msgs.append(("/tf", t, tft % (ts_, *k[67:74], ts_, *k[74:81], ts_, *k[81:88], ts_, *k[88:95],
                                       ts_, *k[95:102])))
     return msgs
+
+
+def _row_program(driveline: str, channels: tuple, adaptive: bool) -> tuple:
+    """The compiled record program (hemob_mj.records) of a row's messages, in
+    block_messages' order, for the log's channel ids of (/vehicle, /wheels, /driveline,
+    /adaptive, /tf)."""
+    from .records import SLOT_STAMP, program
+    veh, whl, drv, tft, adp = _templates(driveline)
+    ch_v, ch_w, ch_d, ch_a, ch_t = channels
+    tpl = [(ch_v, veh, range(16)), (ch_w, whl, [0, *range(16, 60)]), (ch_d, drv, [0, *range(60, 67)])]
+    if adaptive:
+        tpl.append((ch_a, adp, [0, *range(102, 119)]))
+    tf_cols = []
+    for f in range(5):
+        tf_cols += [SLOT_STAMP, *range(67 + 7 * f, 74 + 7 * f)]
+    tpl.append((ch_t, tft, tf_cols))
+    return program(tuple((ch, t, tuple(c)) for ch, t, c in tpl))
+
+
+def block_records(sim, buf, cols, driveline, channels) -> tuple | None:
+    """A block's messages as packed MCAP message records (hemob_mj.records.assemble, compiled):
+    (per message: channel and time in s; the records' bytes; each one's start offset), the
+    bytes those of block_messages' messages packed by McapLog.write_many; None where a
+    message is not templated (a Python controller's /adaptive dicts)."""
+    from . import records as rec
+    if any(d is not None for d in cols["diag"]) and not (
+            sim._kP[sim._K.P_KCTRL] == sim._K.KCTRL_ADAPTIVE and sim.kernel_drives):
+        return None
+    V, text, adaptive = _block_matrix(sim, buf, cols)
+    if any(d is not None for d in cols["diag"]) and not adaptive:
+        return None
+    n = V.shape[0]
+    prog = _row_program(driveline, channels, adaptive)
+    t = cols["t"]
+    blob, starts = rec.records(text, n, V.shape[1], np.rint(t * 1e9).astype(np.int64), prog)
+    per_row = len(prog[4])
+    chs = np.tile(prog[4], n)
+    return chs, np.repeat(t, per_row), blob, starts
 
 
 def _cpus() -> int:

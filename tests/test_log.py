@@ -103,3 +103,87 @@ def test_a_blocks_templated_messages_are_orjsons_bytes_of_the_row_dicts(drivelin
     for (topic, _, a), (_, _, b) in zip(got, ref):
         assert (a if isinstance(a, bytes) else orjson.dumps(a)) == orjson.dumps(b, option=orjson.OPT_SERIALIZE_NUMPY), topic
     assert b'"eta_vmp":null' in got[4 * 3 + (3 if driveline == "adaptive" else 0)][2]
+
+
+def _block(driveline, seed=1):
+    from hemob_mj.sim import Protocol, Simulation
+    from hemob_mj.terrain import Terrain, preset_scenario
+    from hemob_mj.vehicle import load_vehicle
+    sim = Simulation(load_vehicle(), Terrain(preset_scenario("soil", seed=seed)), driveline, Protocol("speed", 8.0))
+    sim.begin_rows(None, math.inf, False, 0)
+    buf = np.empty((50, sim.row_cols["width"]))
+    count, _, _ = sim.run_rows(10_000, buf)
+    buf[5, sim.row_cols["O"] + sim._K.O_VMI] = math.nan           # a null among the numbers
+    return sim, buf, sim.rows_columns(buf, count)
+
+
+@pytest.mark.parametrize("driveline", ["conventional", "optimized", "adaptive"])
+def test_compiled_records_are_write_manys_of_the_templated_messages_byte_for_byte(tmp_path, monkeypatch, driveline):
+    """hemob_mj.records packs a block's records in compiled code: the file is the one
+    McapLog.write_many of runner.block_messages writes, byte for byte, also where a flush
+    period (0.13 s) and the chunk size (30 kB) fall inside the block."""
+    from hemob_mj.runner import _register_adaptive, block_messages, block_records
+    sim, buf, cols = _block(driveline)
+    monkeypatch.setattr(L, "CHUNK_SIZE", 30_000)
+    files = []
+    for packed in (True, False):
+        path = tmp_path / f"{packed}.mcap"
+        log = L.McapLog(path, flush_period=0.13)
+        log.register("/tf", "foxglove.FrameTransforms", {})
+        if driveline == "adaptive":
+            _register_adaptive(log)
+        assert log.takes_records
+        cc = cols
+        for _ in range(3):                   # three blocks, 0.5 s apart
+            if packed:
+                ch = log.channels
+                got = block_records(sim, buf, cc, driveline, tuple(
+                    ch.get(k, -1) for k in ("/vehicle", "/wheels", "/driveline", "/adaptive", "/tf")))
+                assert got is not None
+                log.write_records(*got)
+            else:
+                log.write_many(block_messages(sim, buf, cc, driveline))
+            cc = {**cc, "t": cc["t"] + 0.5}
+        log.close()
+        files.append(path.read_bytes())
+    assert files[0] == files[1]
+    with open(tmp_path / "True.mcap", "rb") as fh:
+        s = make_reader(fh).get_summary()
+    assert len(s.chunk_indexes) > 6 and s.statistics.message_count == 3 * 50 * (5 if driveline == "adaptive" else 4)
+
+
+def test_whole_runs_log_the_same_file_with_and_without_compiled_records(tmp_path, monkeypatch):
+    """runner.run's log, its blocks packed in compiled code or through write_many."""
+    import hemob_mj.runner as R
+    from hemob_mj.sim import Protocol
+    from hemob_mj.terrain import Terrain, preset_scenario
+    from hemob_mj.vehicle import load_vehicle
+    v, T = load_vehicle(), Terrain(preset_scenario("meadow", seed=2))
+    calls = []
+    orig = R.block_records
+    monkeypatch.setattr(R, "block_records", lambda *a: calls.append(1) or orig(*a))
+    files = []
+    for packed in (True, False):
+        monkeypatch.setattr(R, "PACK_BLOCKS", packed)
+        R.run(v, T, "adaptive", Protocol("speed", 8.0), 2.0, out_dir=tmp_path / str(packed))
+        files.append((tmp_path / str(packed) / "run.mcap").read_bytes())
+    assert files[0] == files[1] and len(calls) == 4
+
+
+def test_a_python_controllers_diagnostics_keep_the_dict_path():
+    """/adaptive from a Python controller's diagnostics is not templated: block_records
+    declines the block (write_block then goes through write_many)."""
+    from hemob_mj.runner import block_records
+    sim, buf, cols = _block("conventional")
+    cols = {**cols, "diag": [{"anything": 1.0}] + [None] * (len(cols["t"]) - 1)}
+    assert block_records(sim, buf, cols, "conventional", (0, 1, 2, 3, 4)) is None
+
+
+def test_record_templates_compile_literals_and_slots():
+    from hemob_mj.records import SLOT_STAMP, compile_template
+    runs, cols = compile_template(b'{"a":%b,"pct%%":"%%b",%b}', [3, SLOT_STAMP])
+    assert runs == [b'{"a":', b',"pct%":"%b",', b"}"] and cols == [3, SLOT_STAMP]
+    with pytest.raises(ValueError, match="directive"):
+        compile_template(b"%d", [])
+    with pytest.raises(ValueError, match="slots"):
+        compile_template(b"%b%b", [1])

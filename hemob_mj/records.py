@@ -1,0 +1,208 @@
+"""MCAP message records of a block of log rows, assembled in compiled code.
+
+:func:`hemob_mj.runner.block_messages` encodes a block's numbers in one ``orjson`` pass and
+splices them into each message's template with Python's ``%``; the log then packs each
+message's record header. Both are Python work per message (~35 µs a row of four or five
+messages, most of the logging's cost on one CPU). Here the same orjson text is cut into its
+numbers and the records are written, header and JSON, by one numba function over the whole
+block: the bytes are those of ``block_messages`` packed by ``McapLog.write_many``, which stay
+the reference (tests/test_log.py compares the files byte for byte).
+
+A template is compiled once into a program of literal byte runs and slots: a slot takes a
+number of the row (a column of the block's matrix) or the row's Foxglove time stamp.
+"""
+from __future__ import annotations
+
+import functools
+
+import numba
+import numpy as np
+
+SLOT_STAMP = -1     # a slot that takes the row's {"sec":…,"nsec":…}
+HEADER = 31         # a message record's header: opcode, length, channel, sequence, two times
+
+
+def compile_template(template: bytes, columns) -> tuple[list[bytes], list[int]]:
+    """A %-template (``%b`` a slot, ``%%`` a literal %) as its literal runs (one more than
+    slots) and the column (or SLOT_STAMP) each slot takes, in order."""
+    runs, cur, i = [], bytearray(), 0
+    while i < len(template):
+        c = template[i:i + 2]
+        if c == b"%%":
+            cur += b"%"
+            i += 2
+        elif c == b"%b":
+            runs.append(bytes(cur))
+            cur = bytearray()
+            i += 2
+        elif template[i:i + 1] == b"%":
+            raise ValueError(f"template: unsupported directive {c!r}")
+        else:
+            cur += template[i:i + 1]
+            i += 1
+    runs.append(bytes(cur))
+    columns = list(columns)
+    if len(columns) != len(runs) - 1:
+        raise ValueError(f"template: {len(runs) - 1} slots, {len(columns)} columns")
+    return runs, columns
+
+
+@functools.lru_cache(maxsize=32)
+def program(templates: tuple) -> tuple:
+    """The programs of a row's messages, ``templates`` a tuple of (channel, template,
+    columns): (lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop) as arrays; message m's
+    ops are ops[msg_op0[m]:msg_op0[m] + msg_nop[m]], each (literal run, slot) — the literal
+    first, then the slot's value (slot column, SLOT_STAMP, or -2 for none after the last run)."""
+    lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop = bytearray(), [], [], [], [], [], []
+    for ch, tpl, cols in templates:
+        runs, slots = compile_template(tpl, cols)
+        msg_ch.append(ch)
+        msg_op0.append(len(ops))
+        for r, run in enumerate(runs):
+            lit_off.append(len(lits))
+            lit_len.append(len(run))
+            lits += run
+            ops.append((len(lit_off) - 1, slots[r] if r < len(slots) else -2))
+        msg_nop.append(len(runs))
+    return (np.frombuffer(bytes(lits), dtype=np.uint8).copy(), np.array(lit_off, np.int64),
+            np.array(lit_len, np.int64), np.array(ops, np.int64).reshape(-1, 2),
+            np.array(msg_ch, np.int64), np.array(msg_op0, np.int64), np.array(msg_nop, np.int64))
+
+
+@numba.njit(cache=True)
+def _tokens(text, n, width, start, end):
+    """The start and end of each number of orjson's text of an (n, width) float array
+    ("[[a,b,…],[…]]": numbers or null, no spaces), row-major. Returns (the count found,
+    the longest)."""
+    k = 0
+    longest = 0
+    i = 0
+    m = text.shape[0]
+    cap = n * width
+    while i < m:
+        c = text[i]
+        if c == 91 or c == 93 or c == 44:          # [ ] ,
+            i += 1
+            continue
+        j = i + 1
+        while j < m and text[j] != 44 and text[j] != 93:
+            j += 1
+        if k < cap:
+            start[k] = i
+            end[k] = j
+        longest = max(longest, j - i)
+        k += 1
+        i = j
+    return k, longest
+
+
+@numba.njit(cache=True, inline="always")
+def _put_u(out, o, v, nbytes):
+    for b in range(nbytes):
+        out[o + b] = (v >> (8 * b)) & 0xFF
+
+
+@numba.njit(cache=True)
+def _put_int(out, o, v):
+    """The decimal digits of int ``v`` at ``o`` (as Python's %d); returns the new offset."""
+    if v < 0:
+        out[o] = 45
+        o += 1
+        v = -v
+    digits = 1
+    p = 10
+    while v >= p and digits < 19:
+        digits += 1
+        p *= 10
+    for d in range(digits - 1, -1, -1):
+        out[o + d] = 48 + v % 10
+        v //= 10
+    return o + digits
+
+
+_STAMP0 = tuple(b'{"sec":')
+_STAMP1 = tuple(b',"nsec":')
+
+
+@numba.njit(cache=True, nogil=True)
+def assemble(text, n, width, ns, lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop, out, rec_start):
+    """The MCAP message records of ``n`` rows into ``out``: for each row, each message of
+    the program in order, a record (opcode 0x05, length, channel, sequence 0, log and
+    publish time ``ns[row]``) whose JSON is the message's literal runs with the row's numbers
+    (tokens of ``text``) and time stamp in its slots. ``rec_start[row·messages + m]``: the
+    record's offset in ``out``. Returns the bytes written; -1 if ``text`` does not hold
+    n × width numbers; minus a size that suffices if ``out`` is too small (nothing written)."""
+    start = np.empty(n * width, np.int64)
+    end = np.empty(n * width, np.int64)
+    found, longest = _tokens(text, n, width, start, end)
+    if found != n * width:
+        return -1
+    nmsg = msg_ch.shape[0]
+    # a bound: the literals, headers and stamps, and each slot's number at its longest
+    per_row = 0
+    for m in range(nmsg):
+        per_row += HEADER
+        for q in range(msg_op0[m], msg_op0[m] + msg_nop[m]):
+            per_row += lit_len[ops[q, 0]]
+            if ops[q, 1] >= 0:
+                per_row += longest
+            elif ops[q, 1] == SLOT_STAMP:
+                per_row += len(_STAMP0) + len(_STAMP1) + 1 + 40
+    if n * per_row > out.shape[0]:
+        return -n * per_row
+    o = 0
+    for r in range(n):
+        t_ns = ns[r]
+        sec = t_ns // 1_000_000_000
+        nsec = t_ns % 1_000_000_000
+        for m in range(nmsg):
+            rec_start[r * nmsg + m] = o
+            out[o] = 0x05
+            _put_u(out, o + 9, msg_ch[m], 2)
+            _put_u(out, o + 11, 0, 4)
+            _put_u(out, o + 15, t_ns, 8)
+            _put_u(out, o + 23, t_ns, 8)
+            p = o + HEADER
+            for q in range(msg_op0[m], msg_op0[m] + msg_nop[m]):
+                li, slot = ops[q, 0], ops[q, 1]
+                a, ln = lit_off[li], lit_len[li]
+                out[p:p + ln] = lits[a:a + ln]
+                p += ln
+                if slot >= 0:
+                    k = r * width + slot
+                    ln = end[k] - start[k]
+                    out[p:p + ln] = text[start[k]:end[k]]
+                    p += ln
+                elif slot == SLOT_STAMP:
+                    for c in _STAMP0:
+                        out[p] = c
+                        p += 1
+                    p = _put_int(out, p, sec)
+                    for c in _STAMP1:
+                        out[p] = c
+                        p += 1
+                    p = _put_int(out, p, nsec)
+                    out[p] = 125                       # }
+                    p += 1
+            _put_u(out, o + 1, p - o - 9, 8)            # the record's length after opcode and length
+            o = p
+    return o
+
+
+def records(text: bytes, n: int, width: int, ns: np.ndarray, prog: tuple) -> tuple[bytes, np.ndarray]:
+    """(the records' bytes, each record's start offset in them and the end) of :func:`assemble`."""
+    lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop = prog
+    buf = np.frombuffer(text, np.uint8)
+    ns = np.asarray(ns, np.int64)
+    rec = np.empty(n * len(msg_ch) + 1, np.int64)
+    cap = 4 * len(text) + n * (int(lit_len.sum()) + HEADER * len(msg_ch) + 400)
+    for _ in range(2):
+        out = np.empty(cap, np.uint8)
+        size = assemble(buf, n, width, ns, lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop, out, rec)
+        if size >= 0:
+            rec[-1] = size
+            return out[:size].tobytes(), rec
+        if size == -1:
+            break
+        cap = -size
+    raise ValueError("records: the text does not hold the block's numbers")
