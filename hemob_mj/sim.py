@@ -961,10 +961,12 @@ class Simulation:
         if self._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE and self.kernel_drives:
             # the kernel's adaptive controller: its estimates and choice as each row copied them
             # (AdaptiveHEPTU.diagnostics of the instant before the row)
+            # and the true μ_px and k under the wheels, as row_of adds them: one dict a row
             th = S[:, K.S_THETA:K.S_THETA + 8]
-            mu_hat, k_hat, last = th[:, 0::2].tolist(), th[:, 1::2].tolist(), S[:, K.S_ULAST].tolist()
-            marks = [(j, {"mu_hat": mu_hat[j], "k_hat": k_hat[j], "u_choice": last[j]}) for j in range(n)]
-        if marks:
+            diag = [{"mu_hat": a, "k_hat": b_, "u_choice": u, "mu_true": m, "k_true": kk}
+                    for a, b_, u, m, kk in zip(th[:, 0::2].tolist(), th[:, 1::2].tolist(), S[:, K.S_ULAST].tolist(),
+                                               cols["w_mu_px"].tolist(), cols["w_k"].tolist())]
+        elif marks:
             # each row carries the controller's diagnostics of the instant before it, and the
             # true μ_px and k under the wheels, as row_of adds them
             mu, k = cols["w_mu_px"].tolist(), cols["w_k"].tolist()
