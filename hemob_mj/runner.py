@@ -19,7 +19,8 @@ import orjson
 
 from . import __version__
 from .log import DRIVELINE_FIELDS, VEHICLE_FIELDS, WHEEL_FIELDS, McapLog
-from .sim import MEAN_FROM, ControllerFailed, History, Protocol, Simulation, SimulationDiverged
+from .sim import (MEAN_FROM, ControllerFailed, DiagBlock, History, Protocol, Simulation, SimulationDiverged,
+                  has_diag)
 from .terrain import Terrain
 from .vehicle import Vehicle
 
@@ -94,7 +95,7 @@ def write_block(sim, buf, cols, log, driveline) -> None:
     """The MCAP messages of a block of rows (:meth:`Simulation.rows_columns` of ``buf``):
     packed in compiled code where the log takes packed records (:func:`block_records`),
     else encoded from templates (:func:`block_messages`), else from the row dicts."""
-    if any(d is not None for d in cols["diag"]):
+    if has_diag(cols["diag"]):
         _register_adaptive(log)
     if ENCODE_BLOCKS and PACK_BLOCKS and log.takes_records:
         ch = log.channels
@@ -114,7 +115,7 @@ def block_messages_of_dicts(sim, buf, cols, driveline) -> list:
     keys = list(cols)
     nb = len(sim._tf_bodies)
     c = sim.row_cols
-    lists = [v.tolist() if isinstance(v, np.ndarray) else v for v in cols.values()]
+    lists = [v.tolist() if isinstance(v, (np.ndarray, DiagBlock)) else v for v in cols.values()]
     n = len(lists[0])
     pos = buf[:n, c["xpos"]:c["xquat"]].reshape(n, nb, 3).tolist()
     quat = buf[:n, c["xquat"]:c["xmat"]].reshape(n, nb, 4).tolist()
@@ -153,7 +154,7 @@ def _templates(driveline: str):
 
 
 # /adaptive's keys after "t", as the kernel's adaptive controller's rows carry them (rows_columns)
-_ADAPTIVE_KEYS = ("mu_hat", "k_hat", "u_choice", "mu_true", "k_true")
+_ADAPTIVE_KEYS = DiagBlock.KEYS
 
 
 def _block_matrix(sim, buf, cols):
@@ -179,16 +180,11 @@ def _block_matrix(sim, buf, cols):
                w0 * a - a0 * w - b0 * cc + c0 * b, w0 * b + a0 * cc - b0 * w - c0 * a,
                w0 * cc - a0 * b + b0 * a - c0 * w, w0 * w + a0 * a + b0 * b + c0 * cc]
     assert nb == 5, "the /tf template has the chassis and four wheels"
-    diag = cols["diag"]
-    K = sim._K
-    # the kernel's adaptive controller: every row's /adaptive from the same template, its
-    # estimates and choice from the row's copy of the kernel's state (as rows_columns takes them)
-    adaptive = (sim._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE and sim.kernel_drives
-                and all(d is not None and tuple(d) == _ADAPTIVE_KEYS for d in diag))
+    # the kernel's adaptive controller (rows_columns' DiagBlock): every row's /adaptive from
+    # the same template, its numbers from the block's arrays
+    adaptive = isinstance(cols["diag"], DiagBlock) and cols["diag"].KEYS == _ADAPTIVE_KEYS
     if adaptive:
-        S = buf[:n, c["S"]:c["S"] + K.S_SIZE]
-        tf += [S[:, K.S_THETA:K.S_THETA + 8:2], S[:, K.S_THETA + 1:K.S_THETA + 8:2], S[:, K.S_ULAST],
-               cols["w_mu_px"], cols["w_k"]]
+        tf += list(cols["diag"].arrays)
     V = np.column_stack([cols[k] for k in VEHICLE_FIELDS] + [cols["w_" + k] for k in WHEEL_FIELDS]
                         + [num(cols[k]) for k in _DRIVELINE_NUMBERS] + tf)
     return V, orjson.dumps(np.ascontiguousarray(V), option=orjson.OPT_SERIALIZE_NUMPY), adaptive
@@ -244,12 +240,10 @@ def block_records(sim, buf, cols, driveline, channels) -> tuple | None:
     bytes those of block_messages' messages packed by McapLog.write_many; None where a
     message is not templated (a Python controller's /adaptive dicts)."""
     from . import records as rec
-    if any(d is not None for d in cols["diag"]) and not (
-            sim._kP[sim._K.P_KCTRL] == sim._K.KCTRL_ADAPTIVE and sim.kernel_drives):
+    diag = cols["diag"]
+    if not isinstance(diag, DiagBlock) and any(d is not None for d in diag):
         return None
     V, text, adaptive = _block_matrix(sim, buf, cols)
-    if any(d is not None for d in cols["diag"]) and not adaptive:
-        return None
     n = V.shape[0]
     prog = _row_program(driveline, channels, adaptive)
     t = cols["t"]

@@ -115,6 +115,36 @@ def quat_to_euler(q):
     return roll, pitch, yaw
 
 
+class DiagBlock:
+    """The kernel adaptive controller's diagnostics of a block of log rows, as arrays: each
+    row's dict (AdaptiveHEPTU.diagnostics of the instant before it, and the true μ_px and k
+    under the wheels, as row_of adds them) made only when it is read (``tolist``, iterating,
+    indexing), so that a block costs no Python per row where only the log needs them."""
+
+    KEYS = ("mu_hat", "k_hat", "u_choice", "mu_true", "k_true")
+
+    def __init__(self, mu_hat, k_hat, u_choice, mu_true, k_true):
+        self.arrays = (mu_hat, k_hat, u_choice, mu_true, k_true)
+
+    def __len__(self) -> int:
+        return len(self.arrays[2])
+
+    def tolist(self) -> list[dict]:
+        keys = self.KEYS
+        return [dict(zip(keys, vals)) for vals in zip(*(a.tolist() for a in self.arrays))]
+
+    def __iter__(self):
+        return iter(self.tolist())
+
+    def __getitem__(self, j):
+        return self.tolist()[j]
+
+
+def has_diag(diag) -> bool:
+    """Whether a block's ``diag`` column (a list, or a DiagBlock) holds any diagnostics."""
+    return isinstance(diag, DiagBlock) or any(d is not None for d in diag)
+
+
 class History:
     """Logged rows (every log period) as columns; filled by the run loop. ``rows``: each key's
     list of values, row by row (as the row dicts have them); ``h[key]``: a float array.
@@ -145,7 +175,7 @@ class History:
             if len(ch) != 1 or type(ch[0]) is not list:
                 out = []
                 for c in ch:
-                    out.extend(c.tolist() if isinstance(c, np.ndarray) else c)
+                    out.extend(c.tolist() if isinstance(c, (np.ndarray, DiagBlock)) else c)
                 self._cols[k] = [out]
         return {k: ch[0] for k, ch in self._cols.items()}
 
@@ -961,11 +991,10 @@ class Simulation:
         if self._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE and self.kernel_drives:
             # the kernel's adaptive controller: its estimates and choice as each row copied them
             # (AdaptiveHEPTU.diagnostics of the instant before the row)
-            # and the true μ_px and k under the wheels, as row_of adds them: one dict a row
+            # and the true μ_px and k under the wheels, as row_of adds them (dicts when read)
             th = S[:, K.S_THETA:K.S_THETA + 8]
-            diag = [{"mu_hat": a, "k_hat": b_, "u_choice": u, "mu_true": m, "k_true": kk}
-                    for a, b_, u, m, kk in zip(th[:, 0::2].tolist(), th[:, 1::2].tolist(), S[:, K.S_ULAST].tolist(),
-                                               cols["w_mu_px"].tolist(), cols["w_k"].tolist())]
+            diag = DiagBlock(th[:, 0::2].copy(), th[:, 1::2].copy(), col(S, K.S_ULAST), cols["w_mu_px"],
+                             cols["w_k"])
         elif marks:
             # each row carries the controller's diagnostics of the instant before it, and the
             # true μ_px and k under the wheels, as row_of adds them
