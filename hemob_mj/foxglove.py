@@ -162,15 +162,15 @@ def scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> 
 def scene_json(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> bytes:
     """orjson's bytes of :func:`scene`, without its ~10⁴ dicts: the mesh's numbers go through
     one orjson pass each and into a template of a point and of a colour (3× faster)."""
+    from .records import splice
     xyz, rgb, idx = _terrain_mesh(sim, x_max, dx, dy)
     text = orjson.dumps(_scene(sim), option=orjson.OPT_SERIALIZE_NUMPY)
     opt = orjson.OPT_SERIALIZE_NUMPY
 
-    def numbers(a):
-        b = orjson.dumps(np.ascontiguousarray(a).ravel(), option=opt)
-        return tuple(b[1:-1].split(b",")) if len(a) else ()
-    pts = b"[" + (b'{"x":%b,"y":%b,"z":%b},' * len(xyz) % numbers(xyz))[:-1] + b"]"
-    cols = b"[" + (b'{"r":%b,"g":%b,"b":%b,"a":1.0},' * len(rgb) % numbers(rgb))[:-1] + b"]"
+    def items(template, a):       # compiled: hemob_mj.records.splice
+        return b"[" + splice(template, orjson.dumps(np.ascontiguousarray(a), option=opt), len(a), 3) + b"]"
+    pts = items(b'{"x":%b,"y":%b,"z":%b}', xyz)
+    cols = items(b'{"r":%b,"g":%b,"b":%b,"a":1.0}', rgb)
     marks = [orjson.dumps(_MESH + k) for k in ("points", "colors", "indices")]
     for m, part in zip(marks, (pts, cols, orjson.dumps(idx, option=opt))):
         head, tail = text.split(m)

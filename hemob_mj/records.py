@@ -165,14 +165,14 @@ def assemble(text, n, width, ns, lits, lit_off, lit_len, ops, msg_ch, msg_op0, m
             p = o + HEADER
             for q in range(msg_op0[m], msg_op0[m] + msg_nop[m]):
                 li, slot = ops[q, 0], ops[q, 1]
-                a, ln = lit_off[li], lit_len[li]
-                out[p:p + ln] = lits[a:a + ln]
-                p += ln
+                for b in range(lit_off[li], lit_off[li] + lit_len[li]):
+                    out[p] = lits[b]
+                    p += 1
                 if slot >= 0:
                     k = r * width + slot
-                    ln = end[k] - start[k]
-                    out[p:p + ln] = text[start[k]:end[k]]
-                    p += ln
+                    for b in range(start[k], end[k]):
+                        out[p] = text[b]
+                        p += 1
                 elif slot == SLOT_STAMP:
                     for c in _STAMP0:
                         out[p] = c
@@ -206,3 +206,54 @@ def records(text: bytes, n: int, width: int, ns: np.ndarray, prog: tuple) -> tup
             break
         cap = -size
     raise ValueError("records: the text does not hold the block's numbers")
+
+
+@numba.njit(cache=True, nogil=True)
+def _splice(text, n, width, lits, lit_off, lit_len, ops, out):
+    """``n`` items of one template program, comma-separated: item r's slots take row r's
+    numbers of ``text`` (orjson's text of an (n, width) array). Returns the bytes written,
+    -1 if ``text`` does not hold n × width numbers, or minus a size that suffices."""
+    start = np.empty(n * width, np.int64)
+    end = np.empty(n * width, np.int64)
+    found, longest = _tokens(text, n, width, start, end)
+    if found != n * width:
+        return -1
+    per_item = 1
+    for q in range(ops.shape[0]):
+        per_item += lit_len[ops[q, 0]] + (longest if ops[q, 1] >= 0 else 0)
+    if n * per_item > out.shape[0]:
+        return -n * per_item
+    p = 0
+    for r in range(n):
+        if r > 0:
+            out[p] = 44                                  # ,
+            p += 1
+        for q in range(ops.shape[0]):
+            li, slot = ops[q, 0], ops[q, 1]
+            for b in range(lit_off[li], lit_off[li] + lit_len[li]):
+                out[p] = lits[b]
+                p += 1
+            if slot >= 0:
+                k = r * width + slot
+                for b in range(start[k], end[k]):
+                    out[p] = text[b]
+                    p += 1
+    return p
+
+
+def splice(template: bytes, text: bytes, n: int, width: int) -> bytes:
+    """The comma-separated items of ``template % row`` for each row of orjson's ``text`` of an
+    (n, width) array, the slots taking the row's numbers in order (Python's ``%``, byte for
+    byte, without its per-row cost)."""
+    lits, lit_off, lit_len, ops, _, _, _ = program(((0, template, tuple(range(width))),))
+    buf = np.frombuffer(text, np.uint8)
+    cap = 2 * len(text) + n * (int(lit_len.sum()) + 2) + 16
+    for _ in range(2):
+        out = np.empty(cap, np.uint8)
+        size = _splice(buf, n, width, lits, lit_off, lit_len, ops, out)
+        if size >= 0:
+            return out[:size].tobytes()
+        if size == -1:
+            break
+        cap = -size
+    raise ValueError("splice: the text does not hold the array's numbers")
