@@ -790,6 +790,7 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
     always ends as it was; only mjData.timer's durations miss the kernel's steps."""
     bit = int(P[P_DSBL_SENSOR])
     flags = numba.carray(_voidptr(m_addr + IX[IX_DSBL]), (1,), np.int32)
+    had = flags[0] & bit            # the sensor flag as the call found it, given back so
     if bit != 0:
         flags[0] = flags[0] | bit
     saved = 0
@@ -802,7 +803,7 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
                    ctrl, xfrc, frictionloss, qvel_step, time, contype, conaffinity,
                    rows, tfb, xpos, xquat, xmat, stab, site_xpos, site_xmat, site_quat, cvel, subtree_com,
                    window)
-    if bit != 0:
+    if bit != 0 and had == 0:
         flags[0] = flags[0] & ~bit
     if saved != 0:
         tcb = numba.carray(_voidptr(IX[IX_TIMECB]), (1,), np.int64)

@@ -734,9 +734,10 @@ class Simulation:
         # the kernel evaluates the vehicle's sensors itself where it can (kernel.eval_sensors)
         table = K.sensor_table(m) if OWN_SENSORS else None
         self._kstab = table if table is not None else np.zeros((0, 5), dtype=np.int64)
+        # (also where the model's own flags have MuJoCo's sensors off: the kernel needs them)
         sbit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
-        own = table is not None and not self._user_flags & sbit
-        P[K.P_OWN_SENSORS], P[K.P_DSBL_SENSOR] = (1.0, float(sbit)) if own else (0.0, 0.0)
+        P[K.P_OWN_SENSORS] = 1.0 if table is not None else 0.0
+        P[K.P_DSBL_SENSOR] = float(sbit) if table is not None else 0.0
         IX[K.IX_TIMECB] = 0 if MUJOCO_TIMERS else K.timer_callback_address()
         IX[K.IX_SCANG:K.IX_SCANG + 3] = self.s_cang
         warn = d.warning.number                 # a view into mjData: int32 at a stride of 8

@@ -284,6 +284,26 @@ def test_the_kernels_sensors_are_mujocos_bit_for_bit(monkeypatch):
     assert len(rows[True]["t"]) == 300 and rows[True] == rows[False]
 
 
+def test_the_sensor_flag_is_given_back_as_the_call_found_it():
+    """A user who switched MuJoCo's sensors off (mjDSBL_SENSOR) still gets the same steps
+    (the kernel writes the sensors it needs), and the flag stays as they set it."""
+    import mujoco
+    T = Terrain(preset_scenario("soil", seed=2))
+    sbit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
+    a = Simulation(V, T, "non-optimized", Protocol("speed", 8.0))
+    b = Simulation(V, T, "non-optimized", Protocol("speed", 8.0))
+    for k in range(6):
+        off = k % 2 == 1
+        if off:
+            b.model.opt.disableflags |= sbit
+        else:
+            b.model.opt.disableflags &= ~sbit
+        a.run_steps(333)
+        b.run_steps(333)
+        assert bool(b.model.opt.disableflags & sbit) == off and not a.model.opt.disableflags & sbit
+    assert np.array_equal(a.data.qpos, b.data.qpos) and np.array_equal(a.data.sensordata, b.data.sensordata)
+
+
 def test_an_unsupported_sensor_keeps_mujocos_sensor_stages():
     """A sensor the kernel does not evaluate (here an accelerometer, or a frame sensor in a
     reference frame) leaves MuJoCo's sensor stages on."""
