@@ -21,7 +21,11 @@ Prints µs per physics step for
 for each driveline, with ratios to the floor and the real-time factor. Each figure is the
 minimum of ``--repeat`` interleaved measurements (the machines are shared and noisy).
 
-    python scripts/benchmark.py [--seconds 10] [--terrain soil] [--repeat 3]
+    python scripts/benchmark.py [--seconds 10] [--terrain soil] [--repeat 3] [--one-cpu]
+
+``--one-cpu`` pins the process to one CPU first (as ``taskset -c N``): the log is then
+written inline, not by a writer thread beside the stepping, as a run gets it where every
+core steps a run of its own (``hemob compare``, a sweep with a worker a core).
 """
 from __future__ import annotations
 
@@ -84,7 +88,11 @@ def main():
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per case")
     ap.add_argument("--terrain", default="soil")
     ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--one-cpu", action="store_true", help="pin the process to one CPU (the last it may use)")
     a = ap.parse_args()
+    if a.one_cpu:
+        import os
+        os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
     v = load_vehicle()
     T = Terrain(preset_scenario(a.terrain, seed=0))
     dt = v.sim.timestep
@@ -160,8 +168,10 @@ def main():
     best = {k: min(x) * 1e6 for k, x in res.items()}
     floor = {"conventional": best["floor/conventional"], "heptu": best["floor/heptu"]}
     fl = lambda dl: floor["conventional" if dl == "conventional" else "heptu"]
+    import os
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     print(f"hemob benchmark: {a.terrain}, {n} steps of {dt * 1e3:g} ms per case, min of {a.repeat}; "
-          f"first kernel call {warm:.2f} s (compile or cache load)")
+          f"first kernel call {warm:.2f} s (compile or cache load); {cpus} CPU(s)")
     print(f"  floor: bare mj_step, scene_conventional.xml, no contacts  {floor['conventional']:7.2f} µs/step")
     print(f"  floor: bare mj_step, scene_heptu.xml, no contacts         {floor['heptu']:7.2f} µs/step")
     drv = {t: best[f"floor-driving/{t}"] for t in ("conventional", "heptu")}

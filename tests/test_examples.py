@@ -40,3 +40,20 @@ def test_the_slip_equalizer_loads_as_a_plugin():
     assert cs.label == "slip-equalizer"
     ctrl = cs.make(load_vehicle())
     assert ctrl.uses_terrain is False
+
+
+def test_the_benchmark_script_runs_and_prints_every_ratio(tmp_path):
+    """scripts/benchmark.py, shortened (no timing is asserted): it runs every case, pinned to
+    one CPU too, and prints the floors and each driveline's ratios and real-time factor."""
+    import subprocess
+    import sys
+    script = Path(__file__).resolve().parents[1] / "scripts" / "benchmark.py"
+    out = subprocess.run([sys.executable, str(script), "--seconds", "0.2", "--repeat", "1", "--one-cpu"],
+                         capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    text = out.stdout
+    assert "1 CPU(s)" in text and "the floor at the simulation's MuJoCo settings" in text
+    for dl in ("conventional", "non-optimized", "optimized", "adaptive"):
+        line = next(ln for ln in text.splitlines() if ln.strip().startswith(dl + " "))
+        assert line.rstrip().endswith("x") and len(line.split()) == 10, line      # name and 9 figures
+    assert list(tmp_path.iterdir()) == []               # writes nothing where it runs
