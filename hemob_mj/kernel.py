@@ -184,13 +184,17 @@ R_SD = 8
 
 def row_layout(nsd: int, nb: int) -> dict:
     """Column offsets of a row: time, commands, sensordata, the /tf bodies' xpos, xquat,
-    xmat, then the kernel's O and S, as :func:`advance` writes them."""
+    xmat, the kernel's O and S, then the /tf frames (7 each: translation, rotation x y z w;
+    the first body in the world, the others in the first's frame), as :func:`advance`
+    writes them."""
     xpos = R_SD + nsd
     xquat = xpos + 3 * nb
     xmat = xquat + 4 * nb
     o = xmat + 9 * nb
     s = o + O_SIZE
-    return {"sd": R_SD, "xpos": xpos, "xquat": xquat, "xmat": xmat, "O": o, "S": s, "width": s + S_SIZE}
+    tf = s + S_SIZE
+    return {"sd": R_SD, "xpos": xpos, "xquat": xquat, "xmat": xmat, "O": o, "S": s, "tf": tf,
+            "width": tf + 7 * nb}
 
 STATUS_OK, STATUS_TIRE, STATUS_BADQACC, STATUS_STATE, STATUS_WARNING, STATUS_ROW = 0, 1, 2, 3, 4, 5
 FRICTION_DOF = 1   # mjCNSTR_FRICTION_DOF
@@ -764,6 +768,33 @@ def _row_stops(P, S, ring, t, x, w0cmd):
     return S[S_STOP] != 0.0
 
 
+@numba.njit(cache=True, inline="always")
+def _tf_frames(tfb, xpos, xquat, xmat, row, c):
+    """The /tf frames of a row into ``row[c:]`` in foxglove.transforms_lists' operations
+    (runner.block_messages_of_dicts' reference): the first body's pose in the world, each
+    other's translation and rotation in the first's frame (R₀ᵀ·Δp, q₀*·q)."""
+    b0 = tfb[0]
+    cx, cy, cz = xpos[b0, 0], xpos[b0, 1], xpos[b0, 2]
+    w0, a0, b0q, c0 = xquat[b0, 0], xquat[b0, 1], xquat[b0, 2], xquat[b0, 3]
+    r00, r01, r02 = xmat[b0, 0], xmat[b0, 1], xmat[b0, 2]
+    r10, r11, r12 = xmat[b0, 3], xmat[b0, 4], xmat[b0, 5]
+    r20, r21, r22 = xmat[b0, 6], xmat[b0, 7], xmat[b0, 8]
+    row[c], row[c + 1], row[c + 2] = cx, cy, cz
+    row[c + 3], row[c + 4], row[c + 5], row[c + 6] = a0, b0q, c0, w0
+    for i in range(1, tfb.shape[0]):
+        b = tfb[i]
+        dx, dy, dz = xpos[b, 0] - cx, xpos[b, 1] - cy, xpos[b, 2] - cz
+        w, a, bb, cc = xquat[b, 0], xquat[b, 1], xquat[b, 2], xquat[b, 3]
+        k = c + 7 * i
+        row[k] = r00 * dx + r10 * dy + r20 * dz
+        row[k + 1] = r01 * dx + r11 * dy + r21 * dz
+        row[k + 2] = r02 * dx + r12 * dy + r22 * dz
+        row[k + 3] = w0 * a - a0 * w - b0q * cc + c0 * bb
+        row[k + 4] = w0 * bb + a0 * cc - b0q * w - c0 * a
+        row[k + 5] = w0 * cc - a0 * bb + b0q * a - c0 * w
+        row[k + 6] = w0 * w + a0 * a + b0q * bb + c0 * cc
+
+
 # ================================================================== the step loop
 @numba.njit(cache=True, nogil=True)
 def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_time,
@@ -842,6 +873,7 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
     c_xmat = c_xquat + 4 * nb
     c_o = c_xmat + 9 * nb
     c_s = c_o + O.shape[0]
+    c_tf = c_s + S.shape[0]
     for it in range(n):
         if kdrive and int(S[S_STEPS]) % csteps == 0:
             if S[S_KSKIP] != 0.0:
@@ -1076,6 +1108,7 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
                 row[c_o + j] = O[j]
             for j in range(S.shape[0]):
                 row[c_s + j] = S[j]
+            _tf_frames(tfb, xpos, xquat, xmat, row, c_tf)
             nrows += 1
             finite = math.isfinite(O[O_ETA]) and math.isfinite(O[O_VMI])
             for q in range(3):

@@ -159,27 +159,15 @@ _ADAPTIVE_KEYS = DiagBlock.KEYS
 
 def _block_matrix(sim, buf, cols):
     """The numbers of a block's messages, a row a row: /vehicle's, /wheels', /driveline's,
-    /tf's (computed on the block's arrays in transforms_lists' operations, elementwise) and,
-    for the kernel's adaptive controller, /adaptive's (``adaptive`` True); and orjson's text
-    of them (its float layout is the one of Python floats: shortest round trip, NaN as null)."""
+    /tf's (the frames the kernel wrote into each row, kernel._tf_frames) and, for the
+    kernel's adaptive controller, /adaptive's (``adaptive`` True); and orjson's text of them
+    (its float layout is the one of Python floats: shortest round trip, NaN as null)."""
     n = len(cols["t"])
     nb = len(sim._tf_bodies)
     c = sim.row_cols
     num = lambda v: np.asarray([math.nan if x is None else x for x in v], float) if isinstance(v, list) else v
-    P = buf[:n, c["xpos"]:c["xquat"]].reshape(n, nb, 3)
-    Q = buf[:n, c["xquat"]:c["xmat"]].reshape(n, nb, 4)
-    M = buf[:n, c["xmat"]:c["xmat"] + 9]
-    cx, cy, cz = P[:, 0, 0], P[:, 0, 1], P[:, 0, 2]
-    w0, a0, b0, c0 = Q[:, 0, 0], Q[:, 0, 1], Q[:, 0, 2], Q[:, 0, 3]
-    r00, r01, r02, r10, r11, r12, r20, r21, r22 = M.T
-    tf = [cx, cy, cz, a0, b0, c0, w0]
-    for i in range(1, nb):
-        dx, dy, dz = P[:, i, 0] - cx, P[:, i, 1] - cy, P[:, i, 2] - cz
-        w, a, b, cc = Q[:, i, 0], Q[:, i, 1], Q[:, i, 2], Q[:, i, 3]
-        tf += [r00 * dx + r10 * dy + r20 * dz, r01 * dx + r11 * dy + r21 * dz, r02 * dx + r12 * dy + r22 * dz,
-               w0 * a - a0 * w - b0 * cc + c0 * b, w0 * b + a0 * cc - b0 * w - c0 * a,
-               w0 * cc - a0 * b + b0 * a - c0 * w, w0 * w + a0 * a + b0 * b + c0 * cc]
     assert nb == 5, "the /tf template has the chassis and four wheels"
+    tf = [buf[:n, c["tf"]:c["tf"] + 7 * nb]]
     # the kernel's adaptive controller (rows_columns' DiagBlock): every row's /adaptive from
     # the same template, its numbers from the block's arrays
     adaptive = isinstance(cols["diag"], DiagBlock) and cols["diag"].KEYS == _ADAPTIVE_KEYS
