@@ -47,25 +47,42 @@ def compile_template(template: bytes, columns) -> tuple[list[bytes], list[int]]:
     return runs, columns
 
 
+def _spans(runs, slots):
+    """Slots of consecutive columns with only a comma between them merged into one span
+    (orjson's text has those numbers side by side, comma-separated: "a,b,c,d" is copied in
+    one piece): (literal runs, [(first column or SLOT_STAMP, count)])."""
+    out_runs, out = [runs[0]], []
+    for r, slot in enumerate(slots):
+        if out and slot >= 0 and out[-1][0] >= 0 and out_runs[-1] == b"," \
+                and slot == out[-1][0] + out[-1][1]:
+            out_runs.pop()
+            out[-1] = (out[-1][0], out[-1][1] + 1)
+        else:
+            out.append((slot, 1))
+        out_runs.append(runs[r + 1])
+    return out_runs, out
+
+
 @functools.lru_cache(maxsize=32)
 def program(templates: tuple) -> tuple:
     """The programs of a row's messages, ``templates`` a tuple of (channel, template,
     columns): (lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop) as arrays; message m's
-    ops are ops[msg_op0[m]:msg_op0[m] + msg_nop[m]], each (literal run, slot) — the literal
-    first, then the slot's value (slot column, SLOT_STAMP, or -2 for none after the last run)."""
+    ops are ops[msg_op0[m]:msg_op0[m] + msg_nop[m]], each (literal run, slot, count) — the
+    literal first, then the slot's value: ``count`` numbers from column ``slot`` on (as one
+    span of the text), the row's stamp (SLOT_STAMP), or nothing (-2, after the last run)."""
     lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop = bytearray(), [], [], [], [], [], []
     for ch, tpl, cols in templates:
-        runs, slots = compile_template(tpl, cols)
+        runs, slots = _spans(*compile_template(tpl, cols))
         msg_ch.append(ch)
         msg_op0.append(len(ops))
         for r, run in enumerate(runs):
             lit_off.append(len(lits))
             lit_len.append(len(run))
             lits += run
-            ops.append((len(lit_off) - 1, slots[r] if r < len(slots) else -2))
+            ops.append((len(lit_off) - 1, *(slots[r] if r < len(slots) else (-2, 0))))
         msg_nop.append(len(runs))
     return (np.frombuffer(bytes(lits), dtype=np.uint8).copy(), np.array(lit_off, np.int64),
-            np.array(lit_len, np.int64), np.array(ops, np.int64).reshape(-1, 2),
+            np.array(lit_len, np.int64), np.array(ops, np.int64).reshape(-1, 3),
             np.array(msg_ch, np.int64), np.array(msg_op0, np.int64), np.array(msg_nop, np.int64))
 
 
@@ -145,7 +162,7 @@ def assemble(text, n, width, ns, lits, lit_off, lit_len, ops, msg_ch, msg_op0, m
         for q in range(msg_op0[m], msg_op0[m] + msg_nop[m]):
             per_row += lit_len[ops[q, 0]]
             if ops[q, 1] >= 0:
-                per_row += longest
+                per_row += (longest + 1) * ops[q, 2]
             elif ops[q, 1] == SLOT_STAMP:
                 per_row += len(_STAMP0) + len(_STAMP1) + 1 + 40
     if n * per_row > out.shape[0]:
@@ -170,7 +187,7 @@ def assemble(text, n, width, ns, lits, lit_off, lit_len, ops, msg_ch, msg_op0, m
                     p += 1
                 if slot >= 0:
                     k = r * width + slot
-                    for b in range(start[k], end[k]):
+                    for b in range(start[k], end[k + ops[q, 2] - 1]):
                         out[p] = text[b]
                         p += 1
                 elif slot == SLOT_STAMP:
@@ -220,7 +237,7 @@ def _splice(text, n, width, lits, lit_off, lit_len, ops, out):
         return -1
     per_item = 1
     for q in range(ops.shape[0]):
-        per_item += lit_len[ops[q, 0]] + (longest if ops[q, 1] >= 0 else 0)
+        per_item += lit_len[ops[q, 0]] + ((longest + 1) * ops[q, 2] if ops[q, 1] >= 0 else 0)
     if n * per_item > out.shape[0]:
         return -n * per_item
     p = 0
@@ -235,7 +252,7 @@ def _splice(text, n, width, lits, lit_off, lit_len, ops, out):
                 p += 1
             if slot >= 0:
                 k = r * width + slot
-                for b in range(start[k], end[k]):
+                for b in range(start[k], end[k + ops[q, 2] - 1]):
                     out[p] = text[b]
                     p += 1
     return p
