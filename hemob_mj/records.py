@@ -141,6 +141,48 @@ _STAMP0 = tuple(b'{"sec":')
 _STAMP1 = tuple(b',"nsec":')
 
 
+@numba.njit(cache=True, inline="always")
+def _bound(ops, q0, q1, lit_len, longest):
+    """Bytes that ops q0..q1-1 write at most: their literals, each slot's numbers at the
+    longest (and the commas between), the stamps."""
+    size = 0
+    for q in range(q0, q1):
+        size += lit_len[ops[q, 0]]
+        if ops[q, 1] >= 0:
+            size += (longest + 1) * ops[q, 2]
+        elif ops[q, 1] == SLOT_STAMP:
+            size += len(_STAMP0) + len(_STAMP1) + 1 + 40
+    return size
+
+
+@numba.njit(cache=True, inline="always")
+def _emit(out, p, ops, q0, q1, lits, lit_off, lit_len, text, start, end, k0, sec, nsec):
+    """Ops q0..q1-1 at ``out[p:]`` for the row whose first number is token ``k0``: each op's
+    literal run, then its span of numbers or the stamp. Returns the new offset."""
+    for q in range(q0, q1):
+        li, slot = ops[q, 0], ops[q, 1]
+        for b in range(lit_off[li], lit_off[li] + lit_len[li]):
+            out[p] = lits[b]
+            p += 1
+        if slot >= 0:
+            k = k0 + slot
+            for b in range(start[k], end[k + ops[q, 2] - 1]):
+                out[p] = text[b]
+                p += 1
+        elif slot == SLOT_STAMP:
+            for c in _STAMP0:
+                out[p] = c
+                p += 1
+            p = _put_int(out, p, sec)
+            for c in _STAMP1:
+                out[p] = c
+                p += 1
+            p = _put_int(out, p, nsec)
+            out[p] = 125                               # }
+            p += 1
+    return p
+
+
 @numba.njit(cache=True, nogil=True)
 def assemble(text, n, width, ns, lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop, out, rec_start):
     """The MCAP message records of ``n`` rows into ``out``: for each row, each message of
@@ -155,23 +197,12 @@ def assemble(text, n, width, ns, lits, lit_off, lit_len, ops, msg_ch, msg_op0, m
     if found != n * width:
         return -1
     nmsg = msg_ch.shape[0]
-    # a bound: the literals, headers and stamps, and each slot's number at its longest
-    per_row = 0
-    for m in range(nmsg):
-        per_row += HEADER
-        for q in range(msg_op0[m], msg_op0[m] + msg_nop[m]):
-            per_row += lit_len[ops[q, 0]]
-            if ops[q, 1] >= 0:
-                per_row += (longest + 1) * ops[q, 2]
-            elif ops[q, 1] == SLOT_STAMP:
-                per_row += len(_STAMP0) + len(_STAMP1) + 1 + 40
+    per_row = HEADER * nmsg + _bound(ops, 0, ops.shape[0], lit_len, longest)
     if n * per_row > out.shape[0]:
         return -n * per_row
     o = 0
     for r in range(n):
         t_ns = ns[r]
-        sec = t_ns // 1_000_000_000
-        nsec = t_ns % 1_000_000_000
         for m in range(nmsg):
             rec_start[r * nmsg + m] = o
             out[o] = 0x05
@@ -179,50 +210,11 @@ def assemble(text, n, width, ns, lits, lit_off, lit_len, ops, msg_ch, msg_op0, m
             _put_u(out, o + 11, 0, 4)
             _put_u(out, o + 15, t_ns, 8)
             _put_u(out, o + 23, t_ns, 8)
-            p = o + HEADER
-            for q in range(msg_op0[m], msg_op0[m] + msg_nop[m]):
-                li, slot = ops[q, 0], ops[q, 1]
-                for b in range(lit_off[li], lit_off[li] + lit_len[li]):
-                    out[p] = lits[b]
-                    p += 1
-                if slot >= 0:
-                    k = r * width + slot
-                    for b in range(start[k], end[k + ops[q, 2] - 1]):
-                        out[p] = text[b]
-                        p += 1
-                elif slot == SLOT_STAMP:
-                    for c in _STAMP0:
-                        out[p] = c
-                        p += 1
-                    p = _put_int(out, p, sec)
-                    for c in _STAMP1:
-                        out[p] = c
-                        p += 1
-                    p = _put_int(out, p, nsec)
-                    out[p] = 125                       # }
-                    p += 1
+            p = _emit(out, o + HEADER, ops, msg_op0[m], msg_op0[m] + msg_nop[m], lits, lit_off, lit_len,
+                      text, start, end, r * width, t_ns // 1_000_000_000, t_ns % 1_000_000_000)
             _put_u(out, o + 1, p - o - 9, 8)            # the record's length after opcode and length
             o = p
     return o
-
-
-def records(text: bytes, n: int, width: int, ns: np.ndarray, prog: tuple) -> tuple[bytes, np.ndarray]:
-    """(the records' bytes, each record's start offset in them and the end) of :func:`assemble`."""
-    lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop = prog
-    buf = np.frombuffer(text, np.uint8)
-    ns = np.asarray(ns, np.int64)
-    rec = np.empty(n * len(msg_ch) + 1, np.int64)
-    cap = 4 * len(text) + n * (int(lit_len.sum()) + HEADER * len(msg_ch) + 400)
-    for _ in range(2):
-        out = np.empty(cap, np.uint8)
-        size = assemble(buf, n, width, ns, lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop, out, rec)
-        if size >= 0:
-            rec[-1] = size
-            return out[:size].tobytes(), rec
-        if size == -1:
-            break
-        cap = -size
-    raise ValueError("records: the text does not hold the block's numbers")
 
 
 @numba.njit(cache=True, nogil=True)
@@ -235,9 +227,7 @@ def _splice(text, n, width, lits, lit_off, lit_len, ops, out):
     found, longest = _tokens(text, n, width, start, end)
     if found != n * width:
         return -1
-    per_item = 1
-    for q in range(ops.shape[0]):
-        per_item += lit_len[ops[q, 0]] + ((longest + 1) * ops[q, 2] if ops[q, 1] >= 0 else 0)
+    per_item = 1 + _bound(ops, 0, ops.shape[0], lit_len, longest)
     if n * per_item > out.shape[0]:
         return -n * per_item
     p = 0
@@ -245,17 +235,35 @@ def _splice(text, n, width, lits, lit_off, lit_len, ops, out):
         if r > 0:
             out[p] = 44                                  # ,
             p += 1
-        for q in range(ops.shape[0]):
-            li, slot = ops[q, 0], ops[q, 1]
-            for b in range(lit_off[li], lit_off[li] + lit_len[li]):
-                out[p] = lits[b]
-                p += 1
-            if slot >= 0:
-                k = r * width + slot
-                for b in range(start[k], end[k + ops[q, 2] - 1]):
-                    out[p] = text[b]
-                    p += 1
+        p = _emit(out, p, ops, 0, ops.shape[0], lits, lit_off, lit_len, text, start, end, r * width, 0, 0)
     return p
+
+
+def _fill(call, cap: int, what: str) -> tuple[np.ndarray, int]:
+    """``call(out)`` into a buffer of ``cap`` bytes, once more at the size it asks for where
+    that is too small: (the buffer, the bytes written)."""
+    for _ in range(2):
+        out = np.empty(cap, np.uint8)
+        size = call(out)
+        if size >= 0:
+            return out, size
+        if size == -1:
+            break
+        cap = -size
+    raise ValueError(f"{what}: the text does not hold the array's numbers")
+
+
+def records(text: bytes, n: int, width: int, ns: np.ndarray, prog: tuple) -> tuple[bytes, np.ndarray]:
+    """(the records' bytes, each record's start offset in them and the end) of :func:`assemble`."""
+    lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop = prog
+    buf = np.frombuffer(text, np.uint8)
+    ns = np.asarray(ns, np.int64)
+    rec = np.empty(n * len(msg_ch) + 1, np.int64)
+    out, size = _fill(lambda out: assemble(buf, n, width, ns, lits, lit_off, lit_len, ops, msg_ch, msg_op0,
+                                           msg_nop, out, rec),
+                      4 * len(text) + n * (int(lit_len.sum()) + HEADER * len(msg_ch) + 400), "records")
+    rec[-1] = size
+    return out[:size].tobytes(), rec
 
 
 def splice(template: bytes, text: bytes, n: int, width: int) -> bytes:
@@ -264,13 +272,6 @@ def splice(template: bytes, text: bytes, n: int, width: int) -> bytes:
     byte, without its per-row cost)."""
     lits, lit_off, lit_len, ops, _, _, _ = program(((0, template, tuple(range(width))),))
     buf = np.frombuffer(text, np.uint8)
-    cap = 2 * len(text) + n * (int(lit_len.sum()) + 2) + 16
-    for _ in range(2):
-        out = np.empty(cap, np.uint8)
-        size = _splice(buf, n, width, lits, lit_off, lit_len, ops, out)
-        if size >= 0:
-            return out[:size].tobytes()
-        if size == -1:
-            break
-        cap = -size
-    raise ValueError("splice: the text does not hold the array's numbers")
+    out, size = _fill(lambda out: _splice(buf, n, width, lits, lit_off, lit_len, ops, out),
+                      2 * len(text) + n * (int(lit_len.sum()) + 2) + 16, "splice")
+    return out[:size].tobytes()
