@@ -373,42 +373,20 @@ def normal_force(defl, rate, stiffness, damping):
 
 
 # ================================================================== terrain
-@numba.njit(cache=True)
-def terrain_sample(maps, px, py, x0, dx, nx, y0, dy, ny, out):
-    """Bilinear (h, dh/dx, dh/dy, μ_px, k, f_r) at one point, as Terrain.sample_stacked."""
+@numba.njit(cache=True, inline="always")
+def _cell(px, py, x0, dx, nx, y0, dy, ny):
+    """The grid cell of a point (its first node's index, clamped as Terrain.sample_stacked
+    clamps) and the point's fractions (tx, ty) across it."""
     fx = min(max((px - x0) / dx, 0.0), nx - 1.000001)
     fy = min(max((py - y0) / dy, 0.0), ny - 1.000001)
     i = int(fx)
     j = int(fy)
-    tx = fx - i
-    ty = fy - j
-    base = j * nx + i
-    for q in range(4):
-        v00 = maps[q, base]
-        v10 = maps[q, base + 1]
-        v01 = maps[q, base + nx]
-        v11 = maps[q, base + nx + 1]
-        a = v00 + (v10 - v00) * tx
-        b = v01 + (v11 - v01) * tx
-        if q == 0:
-            out[0] = a + (b - a) * ty
-            out[1] = ((v10 - v00) * (1 - ty) + (v11 - v01) * ty) / dx
-            out[2] = (b - a) / dy
-        else:
-            out[2 + q] = a + (b - a) * ty
+    return j * nx + i, fx - i, fy - j
 
 
-@numba.njit(cache=True)
-def terrain_height_sample(maps, px, py, x0, dx, nx, y0, dy, ny, out):
-    """The (h, dh/dx, dh/dy) of :func:`terrain_sample`, in its operations (the tire's side
-    samples, which need no μ_px, k or f_r)."""
-    fx = min(max((px - x0) / dx, 0.0), nx - 1.000001)
-    fy = min(max((py - y0) / dy, 0.0), ny - 1.000001)
-    i = int(fx)
-    j = int(fy)
-    tx = fx - i
-    ty = fy - j
-    base = j * nx + i
+@numba.njit(cache=True, inline="always")
+def _height(maps, base, tx, ty, nx, dx, dy, out):
+    """(h, dh/dx, dh/dy) of the bilinear height surface in a cell, into out[0:3]."""
     v00 = maps[0, base]
     v10 = maps[0, base + 1]
     v01 = maps[0, base + nx]
@@ -418,6 +396,27 @@ def terrain_height_sample(maps, px, py, x0, dx, nx, y0, dy, ny, out):
     out[0] = a + (b - a) * ty
     out[1] = ((v10 - v00) * (1 - ty) + (v11 - v01) * ty) / dx
     out[2] = (b - a) / dy
+
+
+@numba.njit(cache=True)
+def terrain_sample(maps, px, py, x0, dx, nx, y0, dy, ny, out):
+    """Bilinear (h, dh/dx, dh/dy, μ_px, k, f_r) at one point, as Terrain.sample_stacked."""
+    base, tx, ty = _cell(px, py, x0, dx, nx, y0, dy, ny)
+    _height(maps, base, tx, ty, nx, dx, dy, out)
+    for q in range(1, 4):
+        v00 = maps[q, base]
+        a = v00 + (maps[q, base + 1] - v00) * tx
+        v01 = maps[q, base + nx]
+        b = v01 + (maps[q, base + nx + 1] - v01) * tx
+        out[2 + q] = a + (b - a) * ty
+
+
+@numba.njit(cache=True)
+def terrain_height_sample(maps, px, py, x0, dx, nx, y0, dy, ny, out):
+    """The (h, dh/dx, dh/dy) of :func:`terrain_sample`, in its operations (the tire's side
+    samples, which need no μ_px, k or f_r)."""
+    base, tx, ty = _cell(px, py, x0, dx, nx, y0, dy, ny)
+    _height(maps, base, tx, ty, nx, dx, dy, out)
 
 
 @numba.njit(cache=True)
