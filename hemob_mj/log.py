@@ -72,8 +72,8 @@ FAST_WRITER = True          # McapLog.write_many packs message records itself (t
 ZSTD_LEVEL = 1
 _MESSAGE = struct.Struct("<BQHIQQ")      # opcode, record length, channel, sequence, log and publish time
 _MESSAGE_INDEX = struct.Struct("<BQHI")  # opcode, record length, channel, byte length of the entries
-_WRITER_STATE = ("statistics", "maybe_finalize_chunk", "flush", "stream", "record_builder",
-                 "chunk_indices", "enable_crcs", "index_types", "compression")
+_WRITER_STATE = ("statistics", "flush", "stream", "record_builder", "chunk_indices", "enable_crcs",
+                 "index_types")
 
 
 def _fast_writer_fits(w) -> bool:
@@ -159,18 +159,18 @@ class McapLog:
             for topic, t, msg in msgs:
                 self._write_bytes(topic, t, msg if type(msg) is bytes else dumps(msg, option=opt))
             return
-        chs, nss, datas = [], [], []      # the messages since the last commit
-        nxt = self._next_flush
-        for topic, t, msg in msgs:
-            if t >= nxt and self._flush_due(t):
-                self._commit(chs, nss, datas)
-                chs, nss, datas = [], [], []
-                self.flush()
-                nxt = self._next_flush
-            chs.append(ch_of[topic])
-            nss.append(round(t * 1e9))
-            datas.append(msg if type(msg) is bytes else dumps(msg, option=opt))
-        self._commit(chs, nss, datas)
+        msgs = list(msgs)
+        ts = np.array([t for _, t, _ in msgs], float)
+        nss = np.rint(ts * 1e9).astype(np.int64)
+        chs = [ch_of[topic] for topic, _, _ in msgs]
+        datas = [msg if type(msg) is bytes else dumps(msg, option=opt) for _, _, msg in msgs]
+        pack = _MESSAGE.pack
+        parts = [b""] * (2 * len(datas))
+        parts[0::2] = [pack(0x05, _MESSAGE.size - 9 + len(d), ch, 0, ns, ns)
+                       for d, ch, ns in zip(datas, chs, nss.tolist())]
+        parts[1::2] = datas
+        starts = np.array([0, *accumulate(_MESSAGE.size + len(d) for d in datas)], np.int64)
+        self._write_packed(np.array(chs, np.int64), ts, nss, b"".join(parts), starts)
 
     @property
     def takes_records(self) -> bool:
@@ -186,13 +186,15 @@ class McapLog:
         """Message records already packed (hemob_mj.records: header and JSON each, record k
         at ``blob[starts[k]:starts[k + 1]]``, on channel ``chs[k]`` at ``ts[k]`` s), in log
         order: the file is the one :meth:`write_many` of their messages writes, byte for byte."""
-        chs = np.asarray(chs, np.int64)
         ts = np.asarray(ts, float)
-        starts = np.asarray(starts, np.int64)
-        nss = np.rint(ts * 1e9).astype(np.int64)
+        self._write_packed(np.asarray(chs, np.int64), ts, np.rint(ts * 1e9).astype(np.int64), blob,
+                           np.asarray(starts, np.int64))
+
+    def _write_packed(self, chs, ts, nss, blob, starts) -> None:
+        """Packed records into the file, a flush period starting at the first message at or
+        after its time (the check _write_bytes makes message by message)."""
         n, i = len(ts), 0
         while i < n:
-            # a flush period starts at the first message at or after its time (write_many's rule)
             due = ts[i:] >= self._next_flush
             k = i + int(np.argmax(due)) if due.any() else n
             self._commit_records(blob, starts, chs, nss, i, k)
@@ -200,20 +202,6 @@ class McapLog:
                 self._flush_due(float(ts[k]))
                 self.flush()
             i = k
-
-    def _commit(self, chs, nss, datas) -> None:
-        """Message records (channels, times in ns, JSON bytes) into the chunk in progress
-        (:meth:`_commit_records`)."""
-        n = len(datas)
-        if not n:
-            return
-        pack = _MESSAGE.pack
-        starts = [0, *accumulate(31 + len(d) for d in datas)]
-        parts = [b""] * (2 * n)
-        parts[0::2] = [pack(0x05, 22 + len(d), ch, 0, ns, ns) for d, ch, ns in zip(datas, chs, nss)]
-        parts[1::2] = datas
-        self._commit_records(b"".join(parts), np.array(starts, np.int64), np.array(chs, np.int64),
-                             np.array(nss, np.int64), 0, n)
 
     def _commit_records(self, blob, starts, chs, nss, i, n) -> None:
         """Records i..n-1 of ``blob`` into the chunk in progress, with their index entries
