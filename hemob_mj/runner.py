@@ -148,13 +148,9 @@ def _templates(driveline: str):
                                    b'"child_frame_id":"%s",' % (parent, child) + pose)
     tf = (b'{"transforms":[' + b",".join([frame(b"world", b"chassis")]
                                          + [frame(b"chassis", n.encode()) for n in CORNERS]) + b"]}")
-    adp = (b'{"t":%b,' + b",".join(key(k) + (b"%b" if k == "u_choice" else vec(4)) for k in _ADAPTIVE_KEYS)
+    adp = (b'{"t":%b,' + b",".join(key(k) + (b"%b" if k == "u_choice" else vec(4)) for k in DiagBlock.KEYS)
            + b"}")
     return veh, whl, drv, tf, adp
-
-
-# /adaptive's keys after "t", as the kernel's adaptive controller's rows carry them (rows_columns)
-_ADAPTIVE_KEYS = DiagBlock.KEYS
 
 
 def _block_matrix(sim, buf, cols):
@@ -170,7 +166,7 @@ def _block_matrix(sim, buf, cols):
     tf = [buf[:n, c["tf"]:c["tf"] + 7 * nb]]
     # the kernel's adaptive controller (rows_columns' DiagBlock): every row's /adaptive from
     # the same template, its numbers from the block's arrays
-    adaptive = isinstance(cols["diag"], DiagBlock) and cols["diag"].KEYS == _ADAPTIVE_KEYS
+    adaptive = isinstance(cols["diag"], DiagBlock)
     if adaptive:
         tf += list(cols["diag"].arrays)
     V = np.column_stack([cols[k] for k in VEHICLE_FIELDS] + [cols["w_" + k] for k in WHEEL_FIELDS]

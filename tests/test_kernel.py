@@ -262,7 +262,6 @@ def test_the_kernels_sensors_are_mujocos_bit_for_bit(monkeypatch):
         m, d = sim.model, sim.data
         assert sim._kP[K.P_OWN_SENSORS] == 1.0 and sim._kstab.shape == (m.nsensor, 5)
         twin = mujoco.MjData(m)
-        checked = 0
         for _ in range(60):
             sim.run_steps(97)
             assert not m.opt.disableflags & sbit
@@ -272,8 +271,6 @@ def test_the_kernels_sensors_are_mujocos_bit_for_bit(monkeypatch):
             K.eval_sensors(sim._kstab, mine, twin.site_xpos, twin.site_xmat, m.site_quat, twin.xquat,
                            twin.cvel, twin.subtree_com, twin.qvel)
             assert np.array_equal(mine, twin.sensordata)
-            checked += 1
-        assert checked == 60
     T = Terrain(preset_scenario("meadow", seed=2))
     rows = {}
     for own in (True, False):
