@@ -127,18 +127,22 @@ def terrain_texture(T, step: int, exaggeration: float = 6.0, grid: float = 5.0) 
     return (np.clip(rgb, 0, 1)[::-1] * 255).astype(np.uint8)
 
 
+MESH_DECIMALS = ((3, 3, 4), (3, 3, 3))    # of the mesh's points (x, y, z) and colours (r, g, b)
+
+
 def _terrain_mesh(sim, x_max, dx, dy):
     """The terrain mesh's numbers: point coordinates (rounded to mm, heights to 0.1 mm),
     their RGB (to 1e-3) and the triangles' indices, two a cell, (a, a+1, a+nx) and
-    (a+1, a+nx+1, a+nx), cells row by row."""
+    (a+1, a+nx+1, a+nx), cells row by row (MESH_DECIMALS)."""
     T = sim.terrain
     x1 = min(T.x[-1], x_max if x_max is not None else T.x[-1])
     xs = np.arange(T.x[0], x1 + 1e-9, dx)
     ys = np.arange(T.y[0], T.y[-1] + 1e-9, dy)
     X, Y = np.meshgrid(xs, ys)
-    h, _, _, mu, _, _ = T.sample(X.ravel(), Y.ravel())
-    xyz = np.column_stack([np.round(X.ravel(), 3), np.round(Y.ravel(), 3), np.round(np.asarray(h, float), 4)])
-    rgb = np.round(mu_color(mu)[:, :3], 3)
+    h, mu = T.sample_grid(xs, ys, (0, 1))       # T.sample's bits at the grid's nodes
+    (dx_, dy_, dz_), (dc, _, _) = MESH_DECIMALS
+    xyz = np.column_stack([np.round(X.ravel(), dx_), np.round(Y.ravel(), dy_), np.round(h.ravel(), dz_)])
+    rgb = np.round(mu_color(mu.ravel())[:, :3], dc)
     nx = len(xs)
     a = (np.arange(len(ys) - 1)[:, None] * nx + np.arange(nx - 1)[None, :]).ravel()
     idx = np.stack([a, a + 1, a + nx, a + 1, a + nx + 1, a + nx], axis=1).ravel()
@@ -160,22 +164,31 @@ def scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> 
 
 
 def scene_json(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> bytes:
-    """orjson's bytes of :func:`scene`, without its ~10⁴ dicts: the mesh's numbers go through
-    one orjson pass each and into a template of a point and of a colour (3× faster)."""
-    from .records import splice
+    """orjson's bytes of :func:`scene`, without its ~10⁴ dicts: the mesh's numbers, rounded
+    to fixed decimals, are written from their digits into a template of a point and of a
+    colour (hemob_mj.records.splice_fixed; where one is not, through one orjson pass and
+    records.splice), its indices by one orjson pass, and the three go into the rest of the
+    scene's text in one join."""
+    from .records import splice, splice_fixed
     xyz, rgb, idx = _terrain_mesh(sim, x_max, dx, dy)
     text = orjson.dumps(_scene(sim), option=orjson.OPT_SERIALIZE_NUMPY)
     opt = orjson.OPT_SERIALIZE_NUMPY
 
-    def items(template, a):       # compiled: hemob_mj.records.splice
-        return b"[" + splice(template, orjson.dumps(np.ascontiguousarray(a), option=opt), len(a), 3) + b"]"
-    pts = items(b'{"x":%b,"y":%b,"z":%b}', xyz)
-    cols = items(b'{"r":%b,"g":%b,"b":%b,"a":1.0}', rgb)
-    marks = [orjson.dumps(_MESH + k) for k in ("points", "colors", "indices")]
-    for m, part in zip(marks, (pts, cols, orjson.dumps(idx, option=opt))):
-        head, tail = text.split(m)
-        text = head + part + tail
-    return text
+    def items(template, a, decimals):       # compiled: hemob_mj.records
+        body = splice_fixed(template, a, decimals)
+        if body is None:
+            body = splice(template, orjson.dumps(np.ascontiguousarray(a), option=opt), len(a), 3)
+        return b"[" + body + b"]"
+    parts = {b"points": items(b'{"x":%b,"y":%b,"z":%b}', xyz, MESH_DECIMALS[0]),
+             b"colors": items(b'{"r":%b,"g":%b,"b":%b,"a":1.0}', rgb, MESH_DECIMALS[1]),
+             b"indices": orjson.dumps(idx, option=opt)}
+    cuts = sorted((text.index(orjson.dumps(_MESH + k.decode())), k) for k in parts)
+    out, at = [], 0
+    for pos, k in cuts:
+        out += [text[at:pos], parts[k]]
+        at = pos + len(orjson.dumps(_MESH + k.decode()))
+    out.append(text[at:])
+    return b"".join(out)
 
 
 def _scene(sim) -> dict:

@@ -14,6 +14,7 @@ number of the row (a column of the block's matrix) or the row's Foxglove time st
 from __future__ import annotations
 
 import functools
+import math
 
 import numba
 import numpy as np
@@ -274,4 +275,101 @@ def splice(template: bytes, text: bytes, n: int, width: int) -> bytes:
     buf = np.frombuffer(text, np.uint8)
     out, size = _fill(lambda out: _splice(buf, n, width, lits, lit_off, lit_len, ops, out),
                       2 * len(text) + n * (int(lit_len.sum()) + 2) + 16, "splice")
+    return out[:size].tobytes()
+
+
+# ------------------------------------------------------------------ fixed-decimal numbers
+FIXED_MAX = 1e11    # |x| below which the fixed-decimal text of a rounded x is orjson's
+_FIXED_LONGEST = 18  # bytes of such a number at most: sign, 11 digits, point, 4 decimals (or null)
+
+
+@numba.njit(cache=True, inline="always")
+def _put_fixed(out, p, x, scale, decimals):
+    """orjson's text of ``x``, a number numpy rounded to ``decimals`` (≤ 4) places
+    (``np.round(v, decimals)``; ``scale`` = 10**decimals): its integer part, the point and the
+    decimals without trailing zeros (one 0 at least), as the shortest round-trip digits of
+    such a number are (below FIXED_MAX); NaN and ±inf as null. Returns the new offset, or
+    -1 where ``x`` is not such a number (nothing that can be told apart is written)."""
+    if not math.isfinite(x):
+        for c in (110, 117, 108, 108):                # null
+            out[p] = c
+            p += 1
+        return p
+    if abs(x) >= FIXED_MAX:
+        return -1
+    neg = x < 0.0 or (x == 0.0 and math.copysign(1.0, x) < 0.0)
+    a = -x if neg else x
+    k = int(np.rint(a * scale))
+    if k / scale != a:                                # not rounded to ``decimals`` places
+        return -1
+    if neg:
+        out[p] = 45                                   # -
+        p += 1
+    ip = k // scale
+    fp = k - ip * scale
+    p = _put_int(out, p, ip)
+    out[p] = 46                                       # .
+    p += 1
+    if fp == 0:
+        out[p] = 48
+        return p + 1
+    d = decimals
+    while fp % 10 == 0:
+        fp //= 10
+        d -= 1
+    for b in range(d - 1, -1, -1):
+        out[p + b] = 48 + fp % 10
+        fp //= 10
+    return p + d
+
+
+@numba.njit(cache=True, nogil=True)
+def _splice_fixed(values, scale, decimals, lits, lit_off, lit_len, ops, out):
+    """:func:`_splice` of the rows of ``values`` (n, width), each column rounded to
+    ``decimals[c]`` places (``scale[c]`` = 10**decimals[c]), its numbers written by
+    :func:`_put_fixed` instead of cut from orjson's text. Returns the bytes written, -1
+    where a value is not so rounded, or minus a size that suffices."""
+    n = values.shape[0]
+    per_item = 1 + _bound(ops, 0, ops.shape[0], lit_len, _FIXED_LONGEST)
+    if n * per_item > out.shape[0]:
+        return -n * per_item
+    p = 0
+    for r in range(n):
+        if r > 0:
+            out[p] = 44                                  # ,
+            p += 1
+        for q in range(ops.shape[0]):
+            li, slot = ops[q, 0], ops[q, 1]
+            for b in range(lit_off[li], lit_off[li] + lit_len[li]):
+                out[p] = lits[b]
+                p += 1
+            if slot >= 0:
+                for c in range(slot, slot + ops[q, 2]):
+                    if c > slot:
+                        out[p] = 44
+                        p += 1
+                    p = _put_fixed(out, p, values[r, c], scale[c], decimals[c])
+                    if p < 0:
+                        return -1
+            elif slot == SLOT_STAMP:
+                return -1                                # no stamps here
+    return p
+
+
+def splice_fixed(template: bytes, values: np.ndarray, decimals) -> bytes | None:
+    """:func:`splice` of orjson's text of ``values`` (n, width), whose column c numpy rounded
+    to ``decimals[c]`` (0 to 4) places, without orjson: the same bytes, the numbers written
+    from their decimal digits. None where a value is not so rounded or too large
+    (FIXED_MAX): the caller then takes :func:`splice`."""
+    values = np.ascontiguousarray(values, float)
+    n, width = values.shape
+    dec = np.asarray(decimals, np.int64)
+    if dec.shape != (width,) or dec.min(initial=0) < 0 or dec.max(initial=0) > 4:
+        raise ValueError("splice_fixed: one number of decimals (0 to 4) a column")
+    lits, lit_off, lit_len, ops, _, _, _ = program(((0, template, tuple(range(width))),))
+    scale = 10 ** dec
+    out = np.empty(n * (1 + int(lit_len.sum()) + (_FIXED_LONGEST + 1) * width) + 16, np.uint8)
+    size = _splice_fixed(values, scale, dec, lits, lit_off, lit_len, ops, out)
+    if size < 0:
+        return None
     return out[:size].tobytes()

@@ -275,6 +275,28 @@ class Terrain:
         out[3:] = a[1:] + (b[1:] - a[1:]) * ty
         return out
 
+    def sample_grid(self, xs: np.ndarray, ys: np.ndarray, maps=(0, 1)) -> np.ndarray:
+        """Bilinear values at the nodes of the grid ``xs`` × ``ys`` (1-D): for each of
+        ``maps`` (0 h, 1 μ_px, 2 k, 3 f_r), a (len(ys), len(xs)) array, the bits
+        :meth:`sample` gives at ``np.meshgrid(xs, ys)``, in its operations, with one cell
+        lookup per column and per row instead of one per point (the Foxglove scene's mesh)."""
+        xs, ys = np.asarray(xs, float), np.asarray(ys, float)
+        fx = np.clip((xs - self.x[0]) / self.dx, 0.0, self.nx - 1.000001)
+        fy = np.clip((ys - self.y[0]) / self.dy, 0.0, self.ny - 1.000001)
+        i = fx.astype(np.intp)
+        j = fy.astype(np.intp)
+        tx = (fx - i)[None, :]
+        ty = (fy - j)[:, None]
+        out = np.empty((len(maps), len(ys), len(xs)))
+        for q, k in enumerate(maps):
+            g = self._maps[k].reshape(self.ny, self.nx)
+            r0, r1 = g[j], g[j + 1]
+            v00, v10, v01, v11 = r0[:, i], r0[:, i + 1], r1[:, i], r1[:, i + 1]
+            a = v00 + (v10 - v00) * tx
+            b = v01 + (v11 - v01) * tx
+            out[q] = a + (b - a) * ty
+        return out
+
     def height_at(self, px, py):
         return self.sample(np.atleast_1d(np.asarray(px, float)),
                            np.atleast_1d(np.asarray(py, float)))[0]

@@ -7,6 +7,8 @@ import math
 
 import numpy as np
 import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
 from mcap.reader import make_reader
 
 import hemob_mj.log as L
@@ -187,3 +189,57 @@ def test_record_templates_compile_literals_and_slots():
         compile_template(b"%d", [])
     with pytest.raises(ValueError, match="slots"):
         compile_template(b"%b%b", [1])
+
+
+def _fixed_reference(template, a):
+    import orjson
+
+    from hemob_mj.records import splice
+    return splice(template, orjson.dumps(np.ascontiguousarray(a), option=orjson.OPT_SERIALIZE_NUMPY),
+                  len(a), a.shape[1])
+
+
+@settings(max_examples=300, deadline=None, derandomize=True)
+@given(st.lists(st.floats(min_value=-9.9e10, max_value=9.9e10, allow_nan=False) | st.sampled_from(
+    [0.0, -0.0, 1e-4, -4e-5, 5e-5, 0.00049, 0.5, 1.0, 2.0005, 299.9996, math.nan, math.inf, -math.inf]),
+    min_size=3, max_size=30), st.lists(st.integers(0, 4), min_size=3, max_size=3))
+def test_fixed_decimal_numbers_are_orjsons_text(vals, decimals):
+    """splice_fixed writes numbers rounded to 0-4 places from their digits: the bytes are
+    orjson's shortest round-trip text spliced by records.splice (ties, -0.0, NaN and ±inf
+    as null, the largest magnitudes it takes included)."""
+    from hemob_mj.records import splice_fixed
+    n = len(vals) // 3
+    a = np.array(vals[:3 * n], float).reshape(n, 3)
+    a = np.column_stack([np.round(a[:, c], decimals[c]) for c in range(3)])
+    tpl = b'{"x":%b,"y":%b,"z":%b}'
+    assert splice_fixed(tpl, a, decimals) == _fixed_reference(tpl, a)
+    tpl = b'[%b,%b,%b]'                       # consecutive slots: one span of the row's numbers
+    assert splice_fixed(tpl, a, decimals) == _fixed_reference(tpl, a)
+
+
+def test_fixed_decimal_numbers_refuse_what_is_not_rounded_or_too_large():
+    """A number not rounded to its column's places (or past FIXED_MAX) cannot be written from
+    those digits: splice_fixed says so (None) and the scene takes orjson's text instead."""
+    from hemob_mj.records import FIXED_MAX, splice_fixed
+    tpl = b"[%b,%b]"
+    assert splice_fixed(tpl, np.array([[0.1234, 1.5]]), [3, 1]) is None
+    assert splice_fixed(tpl, np.array([[0.123, 2.0 * FIXED_MAX]]), [3, 1]) is None
+    assert splice_fixed(tpl, np.array([[0.123, 1.5]]), [3, 1]) == b"[0.123,1.5]"
+    with pytest.raises(ValueError, match="decimals"):
+        splice_fixed(tpl, np.array([[0.1, 1.5]]), [5, 1])
+
+
+def test_the_scene_mesh_takes_the_fixed_decimal_path(monkeypatch):
+    """The run log's /scene writes its mesh's points and colours from their digits (no
+    fallback to orjson's text): every number of the mesh is rounded to MESH_DECIMALS."""
+    import hemob_mj.records as rec
+    from hemob_mj import foxglove as fg
+    from hemob_mj.sim import Protocol, Simulation
+    from hemob_mj.terrain import Terrain, preset_scenario
+    from hemob_mj.vehicle import load_vehicle
+    calls = []
+    orig = rec.splice_fixed
+    monkeypatch.setattr(rec, "splice_fixed", lambda *a: calls.append(r := orig(*a)) or r)
+    sim = Simulation(load_vehicle(), Terrain(preset_scenario("meadow", seed=1)), "conventional", Protocol())
+    fg.scene_json(sim, x_max=60.0)
+    assert len(calls) == 2 and all(c is not None and len(c) > 10_000 for c in calls)

@@ -77,6 +77,21 @@ def test_segments_grade_and_bilinear_height():
     assert mu.tolist() == pytest.approx([0.85, 0.1, 0.85]) and fr[1] == pytest.approx(0.2)
 
 
+@pytest.mark.parametrize("name", ["soil", "meadow"])
+def test_grid_samples_are_the_pointwise_samples_bit_for_bit(name):
+    """sample_grid (the Foxglove mesh) gives sample's bits at every node of a grid, off the
+    terrain's nodes, across cells and clamped past each edge."""
+    T = Terrain(preset_scenario(name, seed=5))
+    xs = np.arange(T.x[0] - 2.0, T.x[-1] + 3.0, 0.37)
+    ys = np.arange(T.y[0] - 0.7, T.y[-1] + 0.9, 0.23)
+    X, Y = np.meshgrid(xs, ys)
+    s = T.sample(X.ravel(), Y.ravel())
+    g = T.sample_grid(xs, ys, (0, 1, 2, 3))
+    assert g.shape == (4, len(ys), len(xs))
+    for q, k in enumerate((0, 3, 4, 5)):          # h, μ_px, k, f_r
+        assert np.array_equal(g[q].ravel(), s[k])
+
+
 BAD = [
     ({"name": "x", "colour": 1}, "colour: unknown key"),
     ({"name": "x", "resolution": 0.01}, "resolution"),
