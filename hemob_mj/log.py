@@ -16,7 +16,7 @@ import orjson
 import zstandard
 from mcap.opcode import Opcode
 from mcap.reader import make_reader
-from mcap.records import Chunk, ChunkIndex, MessageIndex
+from mcap.records import Chunk, ChunkIndex
 from mcap.writer import CompressionType, IndexType, Writer
 
 from . import __version__
@@ -81,7 +81,7 @@ def _fast_writer_fits(w) -> bool:
     finishing update, as mcap 1.x."""
     cb = getattr(w, "_Writer__chunk_builder", None)
     return (cb is not None and all(hasattr(w, "_Writer__" + a) for a in _WRITER_STATE)
-            and all(hasattr(cb, a) for a in ("num_messages", "message_indices", "message_start_time",
+            and all(hasattr(cb, a) for a in ("num_messages", "message_start_time",
                                              "message_end_time", "record_writer", "end", "reset", "count"))
             and hasattr(cb.record_writer, "_buffer"))
 
@@ -107,6 +107,9 @@ class McapLog:
         self._chunk_size = CHUNK_SIZE
         self._fast = FAST_WRITER and _fast_writer_fits(self._w)
         self._zstd = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+        # the chunk in progress's message index (fast writer): channel → [(log time, offset)
+        # arrays], channels in order of their first message, as the chunk builder's
+        self._index: dict[int, list[np.ndarray]] = {}
         self._w.start(profile="", library=f"hemob {__version__}")
         self._ch = {}
         for topic, (name, schema) in SCHEMAS.items():
@@ -130,7 +133,11 @@ class McapLog:
 
     def write(self, topic: str, t: float, msg: dict) -> None:
         """One JSON message (orjson: NaN and ±inf are written as null, as JSON has neither)."""
-        self._write_bytes(topic, t, orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY))
+        data = orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY)
+        if self._fast:           # the fast writer keeps the chunk's message index itself
+            self.write_many([(topic, t, data)])
+        else:
+            self._write_bytes(topic, t, data)
 
     def _flush_due(self, t: float) -> bool:
         """Whether a message at ``t`` starts a new flush period (the chunk before it is due)."""
@@ -224,13 +231,11 @@ class McapLog:
             first = cb.num_messages == 0
             c_, t_ = chs[i:j], nss[i:j]
             offs = starts[i:j] - starts[i] + off
-            mi = cb.message_indices
+            idx = self._index
+            entries = np.column_stack((t_, offs))
             for ch in dict.fromkeys(c_.tolist()):       # in order of first appearance, as add_message
                 sel = c_ == ch
-                index = mi.get(ch)
-                if not index:
-                    index = mi[ch] = MessageIndex(channel_id=ch, records=[])
-                index.records.extend(zip(t_[sel].tolist(), offs[sel].tolist()))
+                idx.setdefault(ch, []).append(entries[sel])
                 counts[ch] += int(sel.sum())
             lo, hi = int(t_.min()), int(t_.max())
             st.message_start_time = lo if st.message_count == 0 else min(lo, st.message_start_time)
@@ -269,11 +274,13 @@ class McapLog:
         w._Writer__flush()
         base = stream.tell()
         if w._Writer__index_types & IndexType.MESSAGE:
-            for ch, mi in cb.message_indices.items():
+            for ch, parts in self._index.items():
                 index.message_index_offsets[ch] = base + rb.count
-                n = 16 * len(mi.records)
+                entries = parts[0] if len(parts) == 1 else np.concatenate(parts)
+                n = 16 * len(entries)
                 rb.write(_MESSAGE_INDEX.pack(Opcode.MESSAGE_INDEX, 6 + n, ch, n))
-                rb.write(np.array(mi.records, dtype="<u8").tobytes())
+                rb.write(entries.astype("<u8").tobytes())
+        self._index = {}
         index.message_index_length = rb.count
         w._Writer__flush()
         w._Writer__chunk_indices.append(index)

@@ -26,10 +26,11 @@ def _messages(rng):
     return msgs
 
 
-@pytest.mark.parametrize("split", [1, 7, 10_000], ids=["one-by-one", "in-blocks", "all-at-once"])
+@pytest.mark.parametrize("split", [0, 1, 7, 10_000], ids=["write", "one-by-one", "in-blocks", "all-at-once"])
 def test_write_many_is_add_message_byte_for_byte(tmp_path, monkeypatch, split):
     """At mcap's own zstd level (3) the fast writer's file is Writer.add_message's, byte for
-    byte: message records, chunks, message indexes, chunk indexes, statistics. At its own
+    byte: message records, chunks, message indexes, chunk indexes, statistics (McapLog.write
+    of each message too: split 0). At its own
     level (ZSTD_LEVEL) only the compressed bytes differ: every record read back is the same."""
     from mcap.records import Chunk, ChunkIndex, Footer, SummaryOffset
     from mcap.stream_reader import StreamReader
@@ -41,8 +42,11 @@ def test_write_many_is_add_message_byte_for_byte(tmp_path, monkeypatch, split):
         path = tmp_path / f"{fast}-{level}.mcap"
         log = L.McapLog(path, metadata={"driveline": "test"})
         assert log._fast == fast
-        for i in range(0, len(msgs), split):
-            log.write_many(msgs[i:i + split])
+        for i in range(0, len(msgs), split or 1):
+            if split:
+                log.write_many(msgs[i:i + split])
+            else:
+                log.write(*msgs[i])
         log.close()
         files[fast, level] = path
     assert files[True, 3].read_bytes() == files[False, 3].read_bytes()
