@@ -162,14 +162,15 @@ def _emit(out, p, ops, q0, q1, lits, lit_off, lit_len, text, start, end, k0, sec
     literal run, then its span of numbers or the stamp. Returns the new offset."""
     for q in range(q0, q1):
         li, slot = ops[q, 0], ops[q, 1]
-        for b in range(lit_off[li], lit_off[li] + lit_len[li]):
-            out[p] = lits[b]
-            p += 1
+        a, size = lit_off[li], lit_len[li]
+        out[p:p + size] = lits[a:a + size]
+        p += size
         if slot >= 0:
             k = k0 + slot
-            for b in range(start[k], end[k + ops[q, 2] - 1]):
-                out[p] = text[b]
-                p += 1
+            a = start[k]
+            size = end[k + ops[q, 2] - 1] - a
+            out[p:p + size] = text[a:a + size]
+            p += size
         elif slot == SLOT_STAMP:
             for c in _STAMP0:
                 out[p] = c
