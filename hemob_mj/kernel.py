@@ -1220,6 +1220,7 @@ def _qs_wheel_gdg(T, r_z, mu, k, r):
 
 QS_NEWTON = 0         # iterations = 0: the torque split by safeguarded Newton, to full precision
 QS_NEWTON_MAX = 80    # its iterations at most (each halves the bracket at least when Newton fails)
+QS_SLOPE_CHANGE = 0.01  # a step below tolerance is taken as converged where dh moved less than this since the last iterate
 
 
 @numba.njit(cache=True)
@@ -1229,7 +1230,8 @@ def _qs_split(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max
     bisection, in its operations (2^-iterations of the bracket); QS_NEWTON: Newton's method
     from ``x0`` on the same bracket, falling back to halving it whenever a step leaves it,
     until the step is below 1e-14 of the bracket (quadratic convergence: T_f to the last
-    digits, where 32 halvings leave 2e-10 of it)."""
+    digits, where 32 halvings leave 2e-10 of it) where dh held since the last iterate, and
+    where it did not (or at the first) until h changes sign just past the step."""
     lo = -Tf_max * QS_EDGE
     hi = Tf_max * QS_EDGE
     if iterations > 0:
@@ -1245,6 +1247,7 @@ def _qs_split(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max
     tol = 1e-14 * (hi - lo)
     x = min(max(x0, lo), hi) if math.isfinite(x0) else 0.0
     ratio = a_f / a_r
+    dh_last = math.nan
     for _ in range(QS_NEWTON_MAX):
         tr_raw = (f_total - x * a_f) / a_r
         tr = min(max(tr_raw, -Tr_max * QS_EDGE), Tr_max * QS_EDGE)
@@ -1262,8 +1265,26 @@ def _qs_split(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max
         else:
             lo = x
         step = h / dh if dh > 0.0 else math.nan
-        if abs(step) <= tol:             # converged (h = 0 included)
-            return x - step
+        if abs(step) <= tol:             # converged (h = 0 included) …
+            xc = x - step
+            if h == 0.0 or abs(dh - dh_last) <= QS_SLOPE_CHANGE * dh:
+                return xc
+            # … where the slope held since the last iterate. A first iterate, or one where
+            # the slope jumped (a wheel a hair from its friction or slip limit: there h
+            # climbs by orders of magnitude within a step), must show the root: h of the
+            # other sign just past xc. Where it does not, that point bounds the root and the
+            # bracket is halved.
+            xv = xc - tol if step > 0 else xc + tol
+            tv = min(max((f_total - xv * a_f) / a_r, -Tr_max * QS_EDGE), Tr_max * QS_EDGE)
+            hv = _qs_axle_g(xv, r_z, mu, k, r_w, 0) - _qs_axle_g(tv, r_z, mu, k, r_w, 2) / ub
+            if hv == 0.0 or (hv > 0) != (h > 0):
+                return xc
+            if hv > 0:
+                hi = min(hi, xv)
+            else:
+                lo = max(lo, xv)
+            step = math.nan
+        dh_last = dh
         xn = x - step
         if not (lo < xn < hi):
             xn = 0.5 * (lo + hi)
@@ -1306,6 +1327,18 @@ def _qs_candidate(r_z, mu, k, r_w, f_total, ub, u_fd, K, u_lock, iterations,
     return ok, wmin, (1.0 / (w0 * ras) if ok else 0.0), ps, max(pb, 0.0), Tf
 
 
+@numba.njit(cache=True, inline="always")
+def _qs_guess(u, b, x1, x2):
+    """Newton's first guess of candidate b's front axle torque from the roots of the two
+    candidates before it (x1 of b-1, x2 of b-2): the equal split for the first (x1 = x2 =
+    it), the last root for the second, then the line through the last two in u (the root
+    moves smoothly with u: about one Newton iteration less a candidate than the last root
+    alone; the root is the same to the solve's tolerance, 1e-14 of the bracket)."""
+    if b < 2 or u[b - 1] == u[b - 2]:
+        return x1
+    return x1 + (x1 - x2) * (u[b] - u[b - 1]) / (u[b - 1] - u[b - 2])
+
+
 @numba.njit(cache=True)
 def qs_heptu_batch(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations):
     """hemob_mj.quasistatic.solve(w, "heptu", f_total, u) for a batch of u, reduced to what
@@ -1317,11 +1350,12 @@ def qs_heptu_batch(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations):
     p_slip = np.empty(B)
     p_brake = np.empty(B)
     a_f, a_r, Tf_max, Tr_max, ras, g_f = _qs_setup(r_z, mu, k, r_w, u_fd, K, u_lock)
-    x0 = f_total / (a_f + a_r)          # Newton's first guess: the equal split; then the last root
+    x1 = x2 = f_total / (a_f + a_r)
     for b in range(B):
-        feas[b], min_wmi[b], eta[b], p_slip[b], p_brake[b], x0 = _qs_candidate(
+        feas[b], min_wmi[b], eta[b], p_slip[b], p_brake[b], x = _qs_candidate(
             r_z, mu, k, r_w, f_total, u[b], u_fd, K, u_lock, iterations, a_f, a_r, Tf_max, Tr_max,
-            ras, g_f, x0)
+            ras, g_f, _qs_guess(u, b, x1, x2))
+        x1, x2 = x, x1
     return feas, min_wmi, eta, p_slip, p_brake
 
 
@@ -1336,10 +1370,11 @@ def qs_choose(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations, power, b
     any_feas = False
     i_wmi, best_wmi = -1, 0.0          # argmax over feasible of min WMI (−inf elsewhere)
     i_ok, best = -1, 0.0               # argmax η / argmin cost over those keeping the margin
-    x0 = f_total / (a_f + a_r)
+    x1 = x2 = f_total / (a_f + a_r)
     for b in range(u.shape[0]):
-        ok, wmin, eta, ps, pb, x0 = _qs_candidate(r_z, mu, k, r_w, f_total, u[b], u_fd, K, u_lock,
-                                                  iterations, a_f, a_r, Tf_max, Tr_max, ras, g_f, x0)
+        ok, wmin, eta, ps, pb, x = _qs_candidate(r_z, mu, k, r_w, f_total, u[b], u_fd, K, u_lock, iterations,
+                                                 a_f, a_r, Tf_max, Tr_max, ras, g_f, _qs_guess(u, b, x1, x2))
+        x1, x2 = x, x1
         if not ok:
             continue
         any_feas = True

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from hypothesis import given, settings
+from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hemob_mj import kernel as K
@@ -417,6 +417,9 @@ def test_the_newton_steps_one_slip_per_wheel_is_the_two_functions_bit_for_bit(T,
        k=st.lists(st.floats(2, 30), min_size=4, max_size=4),
        r_w=st.sampled_from([(0.46,) * 4, (0.47, 0.47, 0.45, 0.45), (0.44, 0.45, 0.47, 0.46)]),
        f=st.floats(-3000, 12000))
+# front wheels a hair from their slip limit for u ≤ 0.99: there a step below tolerance was
+# once taken for the root at u = 1.0 too (T_f 460 N·m, where h > 0), 30 N·m from it
+@example(r_z=[500.0] * 4, mu=[1.0, 1.0, 1.0, 0.25], k=[2.0, 19.0, 2.0, 2.0], r_w=(0.46,) * 4, f=1363.0)
 def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f):
     from hemob_mj.controllers.optimizing import OptimizingHEPTU
 
@@ -446,7 +449,7 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
     eps = 1e-12 * tf_max
     edge = tf_max * K.QS_EDGE
     ref64 = solve(w, "heptu", f, c.u, c.gear, iterations=64)
-    x0 = f / (a_f + a_r)
+    x1 = x2 = f / (a_f + a_r)              # the kernel's first guesses (_qs_guess)
     for b, ub in enumerate(c.u):
         def h(t, ub=ub):
             tr = min(max((f - t * a_f) / a_r, -tr_max * K.QS_EDGE), tr_max * K.QS_EDGE)
@@ -455,8 +458,9 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
         def is_root(t):
             return ((h(max(t - eps, -edge)) <= 0 or t - eps <= -edge)
                     and (h(min(t + eps, edge)) >= 0 or t + eps >= edge))
-        tf = K._qs_split(w.r_z, w.mu, w.k, w.r_w, float(f), ub, K.QS_NEWTON, a_f, a_r, tf_max, tr_max, x0)
-        x0 = tf
+        tf = K._qs_split(w.r_z, w.mu, w.k, w.r_w, float(f), ub, K.QS_NEWTON, a_f, a_r, tf_max, tr_max,
+                         K._qs_guess(c.u, b, x1, x2))
+        x1, x2 = tf, x1
         assert is_root(tf), (ub, tf)
         tf_ref = ref64["T_axle"][b][0]
         # (where every wheel is at its slip clip h vanishes on an interval: all of it solves)
