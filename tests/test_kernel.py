@@ -420,6 +420,10 @@ def test_the_newton_steps_one_slip_per_wheel_is_the_two_functions_bit_for_bit(T,
 # front wheels a hair from their slip limit for u ≤ 0.99: there a step below tolerance was
 # once taken for the root at u = 1.0 too (T_f 460 N·m, where h > 0), 30 N·m from it
 @example(r_z=[500.0] * 4, mu=[1.0, 1.0, 1.0, 0.25], k=[2.0, 19.0, 2.0, 2.0], r_w=(0.46,) * 4, f=1363.0)
+# low-k wheels past their slip clip under a demand they cannot carry (found by a CI run)
+@example(r_z=[4794.0, 5544.0, 1023.0, 1151.0], mu=[1.0, 1.0, 1.125, 1.0], k=[2.0] * 4, r_w=(0.46,) * 4, f=11577.0)
+@example(r_z=[1019.0, 1151.0, 3042.0, 2694.0], mu=[1.0] * 4, k=[2.0] * 4, r_w=(0.44, 0.45, 0.47, 0.46), f=7334.0)
+@example(r_z=[1018.0, 1151.0, 3042.0, 3108.0], mu=[1.0] * 4, k=[2.0] * 4, r_w=(0.44, 0.45, 0.47, 0.46), f=8162.0)
 def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f):
     from hemob_mj.controllers.optimizing import OptimizingHEPTU
 
@@ -430,13 +434,17 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
     args = (w.r_z, w.mu, w.k, w.r_w, float(f), c.u, g.u_fd, g.K, g.u_lock)
     # 1. the bisection twin: the same operations in the same order, so every feasibility
     #    decision agrees, and values to the ulps of log1p/exp carried through 32 halvings
-    #    (7e-12 seen over 62 000)
+    #    (7e-12 seen over 62 000); a wheel at or past its slip clip (|s| → 1, where a
+    #    demand beyond μ·R_z·(1 − e^(−k)) puts a low-k wheel) carries them into
+    #    ω/V_x = 1/(r·(1 − s)) magnified by 1/(1 − s), up to 1e9
     got = dict(zip(("feasible", "min_wmi", "eta_vmp", "p_slip_per_vx", "p_brake_per_vx"),
                    K.qs_heptu_batch(*args, 32)))
     ref = solve(w, "heptu", f, c.u, c.gear, iterations=32)
     assert np.array_equal(got["feasible"], ref["feasible"])
+    clip = 1.0 - np.minimum(np.abs(ref["s"]).max(axis=1), K.QS_EDGE)
+    rel = 1e-10 + 64 * np.finfo(float).eps / clip
     for key in ("eta_vmp", "p_slip_per_vx", "p_brake_per_vx"):
-        assert close(got[key], ref[key], rel=1e-10, scale=1e-6), key
+        assert close(got[key], ref[key], rel=rel, scale=1e-6), key
     assert close(got["min_wmi"], ref["wmi"].min(axis=1), rel=1e-10, scale=1e-9)
     # 2. the controllers' split, Newton's: a root of h = g_front − g_rear/u to 1e-12 of the
     #    bracket (h changes sign within ±ε of it; near a wheel's friction limit h is steep
@@ -468,7 +476,9 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
     # 3. the choice: the compiled controller (Newton), the numpy one (converged bisection) and
     #    the kernel's array-free twin pick the same u, or, where a wheel works so close to
     #    its friction limit that the candidates' values are noise, u that tie to 1e-6 in the
-    #    reference's own values
+    #    reference's own values; where a wheel of both picks is at or past its slip clip,
+    #    every candidate's split, feasibility and values are the clip's noise (all candidates
+    #    find the same T_f there), and only that is asserted
     for protocol in ("speed", "power"):
         for margin in (0.0, 0.3, 0.95):          # 0.95: no candidate keeps it
             a = OptimizingHEPTU(V, protocol, wmi_margin=margin)
@@ -482,6 +492,9 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
                 ok = out["feasible"] & (out["min_wmi"] >= margin)
                 val = (out["min_wmi"] if not ok.any() else out["p_slip_per_vx"] + out["p_brake_per_vx"]
                        if protocol == "power" else out["eta_vmp"])
+                slip_clip = np.abs(ref64["s"][[i, j]]).max(axis=1) >= 1.0 - 1e-6
+                if slip_clip.all():
+                    continue
                 assert out["feasible"][i] and (ok[i] or not ok.any()), (got, u)
                 # only at the friction limit: a wheel of both picks with WMI ≈ 0
                 assert max(out["min_wmi"][i], out["min_wmi"][j]) < 1e-6, (got, u, out["min_wmi"][[i, j]])
