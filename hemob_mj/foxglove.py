@@ -177,16 +177,16 @@ def scene_json(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5
     def items(template, a, decimals):       # compiled: hemob_mj.records
         body = splice_fixed(template, a, decimals)
         if body is None:
-            body = splice(template, orjson.dumps(np.ascontiguousarray(a), option=opt), len(a), 3)
+            body = splice(template, orjson.dumps(np.ascontiguousarray(a), option=opt), *a.shape)
         return b"[" + body + b"]"
     parts = {b"points": items(b'{"x":%b,"y":%b,"z":%b}', xyz, MESH_DECIMALS[0]),
              b"colors": items(b'{"r":%b,"g":%b,"b":%b,"a":1.0}', rgb, MESH_DECIMALS[1]),
              b"indices": orjson.dumps(idx, option=opt)}
-    cuts = sorted((text.index(orjson.dumps(_MESH + k.decode())), k) for k in parts)
+    marks = {k: orjson.dumps(_MESH + k.decode()) for k in parts}      # the markers' JSON strings
     out, at = [], 0
-    for pos, k in cuts:
+    for pos, k in sorted((text.index(m), k) for k, m in marks.items()):
         out += [text[at:pos], parts[k]]
-        at = pos + len(orjson.dumps(_MESH + k.decode()))
+        at = pos + len(marks[k])
     out.append(text[at:])
     return b"".join(out)
 

@@ -1220,7 +1220,15 @@ def _qs_wheel_gdg(T, r_z, mu, k, r):
 
 QS_NEWTON = 0         # iterations = 0: the torque split by safeguarded Newton, to full precision
 QS_NEWTON_MAX = 80    # its iterations at most (each halves the bracket at least when Newton fails)
-QS_SLOPE_CHANGE = 0.01  # a step below tolerance is taken as converged where dh moved less than this since the last iterate
+QS_SLOPE_CHANGE = 0.01  # a step below tolerance converges where dh moved less than this since the last iterate
+
+
+@numba.njit(cache=True, inline="always")
+def _qs_h(tf, r_z, mu, k, r_w, f_total, ub, a_f, a_r, Tr_max):
+    """h = g_front(T_f) − g_rear(T_r)/u at front axle torque ``tf``, T_r the rest of the
+    demand clipped to its limit (quasistatic.solve's residual, in its operations)."""
+    tr = min(max((f_total - tf * a_f) / a_r, -Tr_max * QS_EDGE), Tr_max * QS_EDGE)
+    return _qs_axle_g(tf, r_z, mu, k, r_w, 0) - _qs_axle_g(tr, r_z, mu, k, r_w, 2) / ub
 
 
 @numba.njit(cache=True)
@@ -1237,9 +1245,7 @@ def _qs_split(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max
     if iterations > 0:
         for _ in range(iterations):
             mid = 0.5 * (lo + hi)
-            tr = min(max((f_total - mid * a_f) / a_r, -Tr_max * QS_EDGE), Tr_max * QS_EDGE)
-            h = _qs_axle_g(mid, r_z, mu, k, r_w, 0) - _qs_axle_g(tr, r_z, mu, k, r_w, 2) / ub
-            if h > 0:
+            if _qs_h(mid, r_z, mu, k, r_w, f_total, ub, a_f, a_r, Tr_max) > 0:
                 hi = mid
             else:
                 lo = mid
@@ -1275,8 +1281,7 @@ def _qs_split(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max
             # other sign just past xc. Where it does not, that point bounds the root and the
             # bracket is halved.
             xv = xc - tol if step > 0 else xc + tol
-            tv = min(max((f_total - xv * a_f) / a_r, -Tr_max * QS_EDGE), Tr_max * QS_EDGE)
-            hv = _qs_axle_g(xv, r_z, mu, k, r_w, 0) - _qs_axle_g(tv, r_z, mu, k, r_w, 2) / ub
+            hv = _qs_h(xv, r_z, mu, k, r_w, f_total, ub, a_f, a_r, Tr_max)
             if hv == 0.0 or (hv > 0) != (h > 0):
                 return xc
             if hv > 0:

@@ -290,7 +290,7 @@ def _put_fixed(out, p, x, scale, decimals):
     (``np.round(v, decimals)``; ``scale`` = 10**decimals): its integer part, the point and the
     decimals without trailing zeros (one 0 at least), as the shortest round-trip digits of
     such a number are (below FIXED_MAX); NaN and ±inf as null. Returns the new offset, or
-    -1 where ``x`` is not such a number (nothing that can be told apart is written)."""
+    -1 where ``x`` is not such a number (then nothing is written)."""
     if not math.isfinite(x):
         for c in (110, 117, 108, 108):                # null
             out[p] = c
@@ -341,9 +341,9 @@ def _splice_fixed(values, scale, decimals, lits, lit_off, lit_len, ops, out):
             p += 1
         for q in range(ops.shape[0]):
             li, slot = ops[q, 0], ops[q, 1]
-            for b in range(lit_off[li], lit_off[li] + lit_len[li]):
-                out[p] = lits[b]
-                p += 1
+            a, size = lit_off[li], lit_len[li]
+            out[p:p + size] = lits[a:a + size]
+            p += size
             if slot >= 0:
                 for c in range(slot, slot + ops[q, 2]):
                     if c > slot:

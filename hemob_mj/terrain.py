@@ -252,14 +252,18 @@ class Terrain:
         """
         return tuple(self.sample_stacked(px, py))
 
+    @staticmethod
+    def _cells(p, origin, d, n):
+        """Along one axis: each coordinate's cell (clamped to the grid, the edge values
+        beyond it) and its fraction across the cell."""
+        f = np.clip((p - origin) / d, 0.0, n - 1.000001)
+        i = f.astype(np.intp)
+        return i, f - i
+
     def sample_stacked(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
         """As :meth:`sample`, stacked in one (6, N) array (the per-step fast path)."""
-        fx = np.clip((px - self.x[0]) / self.dx, 0.0, self.nx - 1.000001)
-        fy = np.clip((py - self.y[0]) / self.dy, 0.0, self.ny - 1.000001)
-        i = fx.astype(np.intp)
-        j = fy.astype(np.intp)
-        tx = fx - i
-        ty = fy - j
+        i, tx = self._cells(px, self.x[0], self.dx, self.nx)
+        j, ty = self._cells(py, self.y[0], self.dy, self.ny)
         base = j * self.nx + i
         m = self._maps
         v00 = m[:, base]
@@ -280,13 +284,9 @@ class Terrain:
         ``maps`` (0 h, 1 μ_px, 2 k, 3 f_r), a (len(ys), len(xs)) array, the bits
         :meth:`sample` gives at ``np.meshgrid(xs, ys)``, in its operations, with one cell
         lookup per column and per row instead of one per point (the Foxglove scene's mesh)."""
-        xs, ys = np.asarray(xs, float), np.asarray(ys, float)
-        fx = np.clip((xs - self.x[0]) / self.dx, 0.0, self.nx - 1.000001)
-        fy = np.clip((ys - self.y[0]) / self.dy, 0.0, self.ny - 1.000001)
-        i = fx.astype(np.intp)
-        j = fy.astype(np.intp)
-        tx = (fx - i)[None, :]
-        ty = (fy - j)[:, None]
+        i, tx = self._cells(np.asarray(xs, float), self.x[0], self.dx, self.nx)
+        j, ty = self._cells(np.asarray(ys, float), self.y[0], self.dy, self.ny)
+        tx, ty = tx[None, :], ty[:, None]
         out = np.empty((len(maps), len(ys), len(xs)))
         for q, k in enumerate(maps):
             g = self._maps[k].reshape(self.ny, self.nx)
