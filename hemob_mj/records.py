@@ -15,12 +15,23 @@ from __future__ import annotations
 
 import functools
 import math
+import sys
 
 import numba
 import numpy as np
+from llvmlite import ir
+from numba import types
+from numba.cpython.unsafe.numbers import trailing_zeros
+from numba.extending import intrinsic
 
 SLOT_STAMP = -1     # a slot that takes the row's {"sec":…,"nsec":…}
 HEADER = 31         # a message record's header: opcode, length, channel, sequence, two times
+# Byte runs are copied eight bytes a word (:func:`_copy`): every array a copy reads from or
+# writes to has PAD bytes past what it holds or keeps, which the last word may touch.
+PAD = 8
+# The separators of orjson's text are found eight bytes a word (:func:`_separators`), whose
+# byte order is the machine's; elsewhere byte by byte (:func:`_separators_bytes`).
+LITTLE_ENDIAN = sys.byteorder == "little"
 
 
 def compile_template(template: bytes, columns) -> tuple[list[bytes], list[int]]:
@@ -70,7 +81,8 @@ def program(templates: tuple) -> tuple:
     columns): (lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop) as arrays; message m's
     ops are ops[msg_op0[m]:msg_op0[m] + msg_nop[m]], each (literal run, slot, count) — the
     literal first, then the slot's value: ``count`` numbers from column ``slot`` on (as one
-    span of the text), the row's stamp (SLOT_STAMP), or nothing (-2, after the last run)."""
+    span of the text), the row's stamp (SLOT_STAMP), or nothing (-2, after the last run).
+    ``lits`` ends in PAD zero bytes (for :func:`_copy`)."""
     lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop = bytearray(), [], [], [], [], [], []
     for ch, tpl, cols in templates:
         runs, slots = _spans(*compile_template(tpl, cols))
@@ -82,36 +94,133 @@ def program(templates: tuple) -> tuple:
             lits += run
             ops.append((len(lit_off) - 1, *(slots[r] if r < len(slots) else (-2, 0))))
         msg_nop.append(len(runs))
-    return (np.frombuffer(bytes(lits), dtype=np.uint8).copy(), np.array(lit_off, np.int64),
+    return (np.frombuffer(bytes(lits) + bytes(PAD), dtype=np.uint8).copy(), np.array(lit_off, np.int64),
             np.array(lit_len, np.int64), np.array(ops, np.int64).reshape(-1, 3),
             np.array(msg_ch, np.int64), np.array(msg_op0, np.int64), np.array(msg_nop, np.int64))
 
 
+@intrinsic
+def _load_u64(typingctx, arr, off):
+    """The eight bytes of uint8 array ``arr`` at byte ``off`` as one machine word (unaligned,
+    unchecked: the caller keeps ``off + 8`` within the array's memory)."""
+    sig = types.uint64(arr, off)
+
+    def codegen(context, builder, signature, args):
+        a = context.make_array(signature.args[0])(context, builder, args[0])
+        ptr = builder.bitcast(builder.gep(a.data, [args[1]]), ir.IntType(64).as_pointer())
+        return builder.load(ptr, align=1)
+    return sig, codegen
+
+
+@intrinsic
+def _store_u64(typingctx, arr, off, v):
+    """One machine word into uint8 array ``arr`` at byte ``off`` (unaligned, unchecked)."""
+    sig = types.void(arr, off, v)
+
+    def codegen(context, builder, signature, args):
+        a = context.make_array(signature.args[0])(context, builder, args[0])
+        ptr = builder.bitcast(builder.gep(a.data, [args[1]]), ir.IntType(64).as_pointer())
+        builder.store(args[2], ptr, align=1)
+        return context.get_dummy_value()
+    return sig, codegen
+
+
+@numba.njit(cache=True, inline="always")
+def _copy(out, p, src, a, size):
+    """``out[p:p + size] = src[a:a + size]`` a word at a time: it reads up to 7 bytes past
+    the run in ``src`` and writes up to 7 past it in ``out`` (both have PAD bytes to spare;
+    what it writes past the run is overwritten next or lies past the bytes kept). Byte runs
+    here are a few to a few hundred bytes long, where a numpy slice copy's set-up costs
+    more than the copy (records: 0.5 → 0.3 µs a physics step, with :func:`_separators`)."""
+    q = 0
+    while q < size:
+        _store_u64(out, p + q, _load_u64(src, a + q))
+        q += 8
+
+
+_LOW7 = np.uint64(0x7F7F7F7F7F7F7F7F)
+_COMMAS = np.uint64(0x2C2C2C2C2C2C2C2C)     # ","
+_CLOSES = np.uint64(0x5D5D5D5D5D5D5D5D)     # "]"
+
+
+@numba.njit(cache=True, inline="always")
+def _zero_bytes(x):
+    """0x80 in each byte of ``x`` that is zero, 0 in the others (exact: no byte's sum
+    carries into the next, unlike the test that only says whether there is one)."""
+    y = (x & _LOW7) + _LOW7
+    return ~(y | x | _LOW7)
+
+
 @numba.njit(cache=True)
-def _tokens(text, n, width, start, end):
-    """The start and end of each number of orjson's text of an (n, width) float array
-    ("[[a,b,…],[…]]": numbers or null, no spaces), row-major. Returns (the count found,
-    the longest)."""
+def _separators(text, m, pos):
+    """The offsets of every "," and "]" of ``text[:m]`` in order into ``pos`` (as many as fit);
+    returns how many there are. Eight bytes a word: a word's separators are the bits of its
+    zero-byte mask against each, taken lowest first (the lowest byte is the first on a
+    little-endian machine, LITTLE_ENDIAN). Byte for byte what :func:`_separators_bytes`
+    finds, in about half its time (a branch a byte costs more than the word's bit tricks)."""
+    cap = pos.shape[0]
+    nw = m // 8
     k = 0
-    longest = 0
-    i = 0
-    m = text.shape[0]
-    cap = n * width
-    while i < m:
+    for w in range(nw):
+        x = _load_u64(text, 8 * w)
+        f = _zero_bytes(x ^ _COMMAS) | _zero_bytes(x ^ _CLOSES)
+        while f != 0:
+            if k < cap:
+                pos[k] = 8 * w + (trailing_zeros(f) >> 3)
+            k += 1
+            f &= f - np.uint64(1)
+    for i in range(8 * nw, m):
         c = text[i]
-        if c == 91 or c == 93 or c == 44:          # [ ] ,
-            i += 1
-            continue
-        j = i + 1
-        while j < m and text[j] != 44 and text[j] != 93:
-            j += 1
-        if k < cap:
-            start[k] = i
-            end[k] = j
-        longest = max(longest, j - i)
-        k += 1
-        i = j
-    return k, longest
+        if c == 44 or c == 93:
+            if k < cap:
+                pos[k] = i
+            k += 1
+    return k
+
+
+@numba.njit(cache=True)
+def _separators_bytes(text, m, pos):
+    """:func:`_separators` a byte at a time (its reference, and the path of big-endian machines)."""
+    cap = pos.shape[0]
+    k = 0
+    for i in range(m):
+        c = text[i]
+        if c == 44 or c == 93:
+            if k < cap:
+                pos[k] = i
+            k += 1
+    return k
+
+
+@numba.njit(cache=True)
+def _tokens(text, m, n, width, start, end):
+    """The start and end of each number of orjson's text ``text[:m]`` of an (n, width) float
+    array ("[[a,b,…],[…]]": numbers or null, no spaces), row-major, from its separators: row
+    r's numbers end at its first ``width`` of ``width + 1`` (commas, then "]"), after which a
+    "," and "[" start the next row, or "]" ends the text. Returns (n·width, the longest), or
+    (-1, 0) where the text is not so laid out."""
+    if n * width == 0:
+        return 0, 0
+    per = width + 1
+    pos = np.empty(n * per, np.int64)
+    k = _separators(text, m, pos) if LITTLE_ENDIAN else _separators_bytes(text, m, pos)
+    if k != n * per or m < 4 or text[0] != 91 or pos[n * per - 1] != m - 1:
+        return -1, 0
+    longest = 0
+    for r in range(n):
+        b = r * per
+        a = 2 if r == 0 else pos[b - 1] + 2
+        if text[a - 1] != 91 or text[pos[b + width - 1]] != 93 or (text[pos[b + width]] == 93) != (r == n - 1):
+            return -1, 0
+        for w in range(width):
+            e = pos[b + w]
+            if e <= a:
+                return -1, 0
+            start[r * width + w] = a
+            end[r * width + w] = e
+            longest = max(longest, e - a)
+            a = e + 1
+    return n * width, longest
 
 
 @numba.njit(cache=True, inline="always")
@@ -163,13 +272,13 @@ def _emit(out, p, ops, q0, q1, lits, lit_off, lit_len, text, start, end, k0, sec
     for q in range(q0, q1):
         li, slot = ops[q, 0], ops[q, 1]
         a, size = lit_off[li], lit_len[li]
-        out[p:p + size] = lits[a:a + size]
+        _copy(out, p, lits, a, size)
         p += size
         if slot >= 0:
             k = k0 + slot
             a = start[k]
             size = end[k + ops[q, 2] - 1] - a
-            out[p:p + size] = text[a:a + size]
+            _copy(out, p, text, a, size)
             p += size
         elif slot == SLOT_STAMP:
             for c in _STAMP0:
@@ -186,22 +295,23 @@ def _emit(out, p, ops, q0, q1, lits, lit_off, lit_len, text, start, end, k0, sec
 
 
 @numba.njit(cache=True, nogil=True)
-def assemble(text, n, width, ns, lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop, out, rec_start):
+def assemble(text, m, n, width, ns, lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop, out, rec_start):
     """The MCAP message records of ``n`` rows into ``out``: for each row, each message of
     the program in order, a record (opcode 0x05, length, channel, sequence 0, log and
     publish time ``ns[row]``) whose JSON is the message's literal runs with the row's numbers
-    (tokens of ``text``) and time stamp in its slots. ``rec_start[row·messages + m]``: the
-    record's offset in ``out``. Returns the bytes written; -1 if ``text`` does not hold
-    n × width numbers; minus a size that suffices if ``out`` is too small (nothing written)."""
+    (tokens of ``text[:m]``, which has PAD bytes more) and time stamp in its slots.
+    ``rec_start[row·messages + m]``: the record's offset in ``out``. Returns the bytes
+    written; -1 if the text does not hold n × width numbers; minus a size that suffices if
+    ``out`` is too small (nothing written)."""
     start = np.empty(n * width, np.int64)
     end = np.empty(n * width, np.int64)
-    found, longest = _tokens(text, n, width, start, end)
-    if found != n * width:
+    found, longest = _tokens(text, m, n, width, start, end)
+    if found != n * width or text.shape[0] < m + PAD:
         return -1
     nmsg = msg_ch.shape[0]
     per_row = HEADER * nmsg + _bound(ops, 0, ops.shape[0], lit_len, longest)
-    if n * per_row > out.shape[0]:
-        return -n * per_row
+    if n * per_row + PAD > out.shape[0]:
+        return -(n * per_row + PAD)
     o = 0
     for r in range(n):
         t_ns = ns[r]
@@ -220,18 +330,19 @@ def assemble(text, n, width, ns, lits, lit_off, lit_len, ops, msg_ch, msg_op0, m
 
 
 @numba.njit(cache=True, nogil=True)
-def _splice(text, n, width, lits, lit_off, lit_len, ops, out):
+def _splice(text, m, n, width, lits, lit_off, lit_len, ops, out):
     """``n`` items of one template program, comma-separated: item r's slots take row r's
-    numbers of ``text`` (orjson's text of an (n, width) array). Returns the bytes written,
-    -1 if ``text`` does not hold n × width numbers, or minus a size that suffices."""
+    numbers of ``text[:m]`` (orjson's text of an (n, width) array, PAD bytes more). Returns
+    the bytes written, -1 if the text does not hold n × width numbers, or minus a size that
+    suffices."""
     start = np.empty(n * width, np.int64)
     end = np.empty(n * width, np.int64)
-    found, longest = _tokens(text, n, width, start, end)
-    if found != n * width:
+    found, longest = _tokens(text, m, n, width, start, end)
+    if found != n * width or text.shape[0] < m + PAD:
         return -1
     per_item = 1 + _bound(ops, 0, ops.shape[0], lit_len, longest)
-    if n * per_item > out.shape[0]:
-        return -n * per_item
+    if n * per_item + PAD > out.shape[0]:
+        return -(n * per_item + PAD)
     p = 0
     for r in range(n):
         if r > 0:
@@ -255,14 +366,21 @@ def _fill(call, cap: int, what: str) -> tuple[np.ndarray, int]:
     raise ValueError(f"{what}: the text does not hold the array's numbers")
 
 
+def _padded(text: bytes) -> np.ndarray:
+    """``text`` as uint8 with PAD bytes more (for :func:`_copy`)."""
+    buf = np.zeros(len(text) + PAD, np.uint8)
+    buf[:len(text)] = np.frombuffer(text, np.uint8)
+    return buf
+
+
 def records(text: bytes, n: int, width: int, ns: np.ndarray, prog: tuple) -> tuple[bytes, np.ndarray]:
     """(the records' bytes, each record's start offset in them and the end) of :func:`assemble`."""
     lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop = prog
-    buf = np.frombuffer(text, np.uint8)
+    buf = _padded(text)
     ns = np.asarray(ns, np.int64)
     rec = np.empty(n * len(msg_ch) + 1, np.int64)
-    out, size = _fill(lambda out: assemble(buf, n, width, ns, lits, lit_off, lit_len, ops, msg_ch, msg_op0,
-                                           msg_nop, out, rec),
+    out, size = _fill(lambda out: assemble(buf, len(text), n, width, ns, lits, lit_off, lit_len, ops, msg_ch,
+                                           msg_op0, msg_nop, out, rec),
                       4 * len(text) + n * (int(lit_len.sum()) + HEADER * len(msg_ch) + 400), "records")
     rec[-1] = size
     return out[:size].tobytes(), rec
@@ -273,8 +391,8 @@ def splice(template: bytes, text: bytes, n: int, width: int) -> bytes:
     (n, width) array, the slots taking the row's numbers in order (Python's ``%``, byte for
     byte, without its per-row cost)."""
     lits, lit_off, lit_len, ops, _, _, _ = program(((0, template, tuple(range(width))),))
-    buf = np.frombuffer(text, np.uint8)
-    out, size = _fill(lambda out: _splice(buf, n, width, lits, lit_off, lit_len, ops, out),
+    buf = _padded(text)
+    out, size = _fill(lambda out: _splice(buf, len(text), n, width, lits, lit_off, lit_len, ops, out),
                       2 * len(text) + n * (int(lit_len.sum()) + 2) + 16, "splice")
     return out[:size].tobytes()
 
@@ -332,8 +450,8 @@ def _splice_fixed(values, scale, decimals, lits, lit_off, lit_len, ops, out):
     where a value is not so rounded, or minus a size that suffices."""
     n = values.shape[0]
     per_item = 1 + _bound(ops, 0, ops.shape[0], lit_len, _FIXED_LONGEST)
-    if n * per_item > out.shape[0]:
-        return -n * per_item
+    if n * per_item + PAD > out.shape[0]:
+        return -(n * per_item + PAD)
     p = 0
     for r in range(n):
         if r > 0:
@@ -342,7 +460,7 @@ def _splice_fixed(values, scale, decimals, lits, lit_off, lit_len, ops, out):
         for q in range(ops.shape[0]):
             li, slot = ops[q, 0], ops[q, 1]
             a, size = lit_off[li], lit_len[li]
-            out[p:p + size] = lits[a:a + size]
+            _copy(out, p, lits, a, size)
             p += size
             if slot >= 0:
                 for c in range(slot, slot + ops[q, 2]):

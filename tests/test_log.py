@@ -247,3 +247,50 @@ def test_the_scene_mesh_takes_the_fixed_decimal_path(monkeypatch):
     sim = Simulation(load_vehicle(), Terrain(preset_scenario("meadow", seed=1)), "conventional", Protocol())
     fg.scene_json(sim, x_max=60.0)
     assert len(calls) == 2 and all(c is not None and len(c) > 10_000 for c in calls)
+
+
+@settings(max_examples=400, deadline=None, derandomize=True)
+@given(st.lists(st.sampled_from(b",]-[0.9en\x00\xff\x2d\x5c\x5e\x2b\xac\xdd"), max_size=90), st.integers(0, 40))
+def test_separators_a_word_at_a_time_are_the_bytewise_scans(chars, cap):
+    """records._separators finds every ',' and ']' eight bytes a word; the bytewise scan is
+    its reference: the same count and offsets, whatever the neighbours (bytes one off a
+    separator, such as '-' after ',', or its bits with the top one set), the tail, or a
+    capacity below the count."""
+    from hemob_mj.records import PAD, _separators, _separators_bytes
+    text = np.zeros(len(chars) + PAD, np.uint8)
+    text[:len(chars)] = chars
+    pos, ref = np.full(cap, -1, np.int64), np.full(cap, -1, np.int64)
+    k = _separators(text, len(chars), pos)
+    assert k == _separators_bytes(text, len(chars), ref) == sum(c in b",]" for c in chars)
+    assert (pos == ref).all()
+
+
+@settings(max_examples=200, deadline=None, derandomize=True)
+@given(st.integers(1, 6), st.integers(1, 9), st.data())
+def test_records_tokens_are_orjsons_numbers(n, width, data):
+    """records._tokens cuts orjson's text of an (n, width) array into its numbers (null for
+    NaN, exponents, signs), each the text Python's split of it gives."""
+    import orjson
+
+    from hemob_mj.records import _padded, _tokens
+    vals = data.draw(st.lists(st.floats(allow_nan=True, allow_infinity=True, width=64),
+                              min_size=n * width, max_size=n * width))
+    text = orjson.dumps(np.array(vals, float).reshape(n, width), option=orjson.OPT_SERIALIZE_NUMPY)
+    start, end = np.empty(n * width, np.int64), np.empty(n * width, np.int64)
+    found, longest = _tokens(_padded(text), len(text), n, width, start, end)
+    want = [t for row in text[2:-2].split(b"],[") for t in row.split(b",")]
+    assert found == n * width and longest == max(map(len, want))
+    assert [text[a:b] for a, b in zip(start, end)] == want
+
+
+@pytest.mark.parametrize("text", [b"[[1,2],[3,4]", b"[[1,2],[3,4],[5,6]]", b"[[1,2,3],[4,5]]", b"[[1,2][3,4]]",
+                                  b"[[1,,2],[3]]", b"[1,2],[3,4]]", b"[[1,2]],[3,4]"])
+def test_records_refuse_text_that_is_not_the_arrays_layout(text):
+    """Text with a number too many or too few, or brackets astray, is no (2, 2) array:
+    _tokens says so, and records.splice raises instead of splicing a wrong message."""
+    from hemob_mj.records import _padded, _tokens, splice
+    start, end = np.empty(4, np.int64), np.empty(4, np.int64)
+    assert _tokens(_padded(text), len(text), 2, 2, start, end)[0] == -1
+    with pytest.raises(ValueError, match="does not hold"):
+        splice(b"[%b,%b]", text, 2, 2)
+    assert splice(b"[%b,%b]", b"[[1,2],[3,4]]", 2, 2) == b"[1,2],[3,4]"
