@@ -295,18 +295,18 @@ def _emit(out, p, ops, q0, q1, lits, lit_off, lit_len, text, start, end, k0, sec
 
 
 @numba.njit(cache=True, nogil=True)
-def assemble(text, m, n, width, ns, lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop, out, rec_start):
+def assemble(text, tlen, n, width, ns, lits, lit_off, lit_len, ops, msg_ch, msg_op0, msg_nop, out, rec_start):
     """The MCAP message records of ``n`` rows into ``out``: for each row, each message of
     the program in order, a record (opcode 0x05, length, channel, sequence 0, log and
     publish time ``ns[row]``) whose JSON is the message's literal runs with the row's numbers
-    (tokens of ``text[:m]``, which has PAD bytes more) and time stamp in its slots.
+    (tokens of ``text[:tlen]``, which has PAD bytes more) and time stamp in its slots.
     ``rec_start[row·messages + m]``: the record's offset in ``out``. Returns the bytes
     written; -1 if the text does not hold n × width numbers; minus a size that suffices if
     ``out`` is too small (nothing written)."""
     start = np.empty(n * width, np.int64)
     end = np.empty(n * width, np.int64)
-    found, longest = _tokens(text, m, n, width, start, end)
-    if found != n * width or text.shape[0] < m + PAD:
+    found, longest = _tokens(text, tlen, n, width, start, end)
+    if found != n * width or text.shape[0] < tlen + PAD:
         return -1
     nmsg = msg_ch.shape[0]
     per_row = HEADER * nmsg + _bound(ops, 0, ops.shape[0], lit_len, longest)
