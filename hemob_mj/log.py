@@ -70,6 +70,12 @@ FAST_WRITER = True          # McapLog.write_many packs message records itself (t
 # level 1 takes half the time of mcap's own choice, level 3 (11 against 22 ms, one CPU), and
 # compresses them smaller (970 against 1093 kB). Readers see no difference.
 ZSTD_LEVEL = 1
+# ... with a smaller hash table (2^13 entries, L1-sized) and matches of 7 bytes at least (the
+# digits of JSON numbers rarely repeat for longer, the keys and literals do): on the chunks of
+# 10 s soil, meadow and asphalt runs 6 % faster than level 1's own (0.73 against 0.78 µs a
+# physics step, one CPU) and 1 % smaller. {} gives the level's own parameters.
+ZSTD_PARAMS = {"hash_log": 13, "min_match": 7}
+ZSTD_SOURCE = 256 * 1024     # bytes: the size the level's parameters are chosen for (a chunk's)
 _MESSAGE = struct.Struct("<BQHIQQ")      # opcode, record length, channel, sequence, log and publish time
 _MESSAGE_INDEX = struct.Struct("<BQHI")  # opcode, record length, channel, byte length of the entries
 _WRITER_STATE = ("statistics", "flush", "stream", "record_builder", "chunk_indices", "enable_crcs",
@@ -106,7 +112,9 @@ class McapLog:
         self._w = Writer(self._fh, compression=CompressionType.ZSTD, chunk_size=CHUNK_SIZE)
         self._chunk_size = CHUNK_SIZE
         self._fast = FAST_WRITER and _fast_writer_fits(self._w)
-        self._zstd = zstandard.ZstdCompressor(level=ZSTD_LEVEL)
+        self._zstd = zstandard.ZstdCompressor(compression_params=zstandard.ZstdCompressionParameters.from_level(
+            ZSTD_LEVEL, source_size=ZSTD_SOURCE, **ZSTD_PARAMS)) if ZSTD_PARAMS else \
+            zstandard.ZstdCompressor(level=ZSTD_LEVEL)
         # the chunk in progress's message index (fast writer): channel → [(log time, offset)
         # arrays], channels in order of their first message, as the chunk builder's
         self._index: dict[int, list[np.ndarray]] = {}
@@ -250,7 +258,7 @@ class McapLog:
 
     def _finish_chunk(self) -> None:
         """The chunk in progress written out, as the mcap Writer finishes one (its chunk
-        record, its message indexes and its chunk index), compressed at ZSTD_LEVEL, and each
+        record, its message indexes and its chunk index), compressed at ZSTD_LEVEL (ZSTD_PARAMS), and each
         message index packed in one piece instead of one call per entry."""
         w = self._w
         cb = w._Writer__chunk_builder

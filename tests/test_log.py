@@ -31,14 +31,17 @@ def test_write_many_is_add_message_byte_for_byte(tmp_path, monkeypatch, split):
     """At mcap's own zstd level (3) the fast writer's file is Writer.add_message's, byte for
     byte: message records, chunks, message indexes, chunk indexes, statistics (McapLog.write
     of each message too: split 0). At its own
-    level (ZSTD_LEVEL) only the compressed bytes differ: every record read back is the same."""
+    level (ZSTD_LEVEL, its ZSTD_PARAMS) only the compressed bytes differ: every record read
+    back is the same."""
     from mcap.records import Chunk, ChunkIndex, Footer, SummaryOffset
     from mcap.stream_reader import StreamReader
     msgs = _messages(np.random.default_rng(5))
     files = {}
+    params = L.ZSTD_PARAMS
     for fast, level in ((False, 3), (True, 3), (True, L.ZSTD_LEVEL)):
         monkeypatch.setattr(L, "FAST_WRITER", fast)
         monkeypatch.setattr(L, "ZSTD_LEVEL", level)
+        monkeypatch.setattr(L, "ZSTD_PARAMS", {} if level == 3 else params)   # mcap's: its level's own
         path = tmp_path / f"{fast}-{level}.mcap"
         log = L.McapLog(path, metadata={"driveline": "test"})
         assert log._fast == fast
