@@ -468,6 +468,16 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
                     and (h(min(t + eps, edge)) >= 0 or t + eps >= edge))
         tf = K._qs_split(w.r_z, w.mu, w.k, w.r_w, float(f), ub, K.QS_NEWTON, a_f, a_r, tf_max, tr_max,
                          K._qs_guess(c.u, b, x1, x2))
+        # where Newton hands the candidate its last iterate's ω/V_x, they are the ones the
+        # candidate computes at T_f, bit for bit
+        sol = K._qs_solve(w.r_z, w.mu, w.k, w.r_w, float(f), ub, K.QS_NEWTON, a_f, a_r, tf_max, tr_max,
+                          K._qs_guess(c.u, b, x1, x2))
+        assert sol[0] == tf
+        if sol[5]:
+            tr = (f - tf * a_f) / a_r
+            own = [K._qs_g(K._qs_slip(t / (2.0 * w.r_w[i]), w.mu[i], w.r_z[i], w.k[i]), w.r_w[i])
+                   for i, t in enumerate((tf, tf, tr, tr))]
+            assert list(sol[1:5]) == own, (ub, sol, own)
         x1, x2 = tf, x1
         assert is_root(tf), (ub, tf)
         tf_ref = ref64["T_axle"][b][0]
