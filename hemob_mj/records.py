@@ -169,21 +169,15 @@ def _separators(text, m, pos):
                 pos[k] = 8 * w + (trailing_zeros(f) >> 3)
             k += 1
             f &= f - np.uint64(1)
-    for i in range(8 * nw, m):
-        c = text[i]
-        if c == 44 or c == 93:
-            if k < cap:
-                pos[k] = i
-            k += 1
-    return k
+    return _separators_bytes(text, m, pos, 8 * nw, k)      # the last bytes, fewer than a word
 
 
 @numba.njit(cache=True)
-def _separators_bytes(text, m, pos):
-    """:func:`_separators` a byte at a time (its reference, and the path of big-endian machines)."""
+def _separators_bytes(text, m, pos, start=0, k=0):
+    """:func:`_separators` a byte at a time (its reference, and the path of big-endian
+    machines), from byte ``start`` on, ``k`` separators found before it."""
     cap = pos.shape[0]
-    k = 0
-    for i in range(m):
+    for i in range(start, m):
         c = text[i]
         if c == 44 or c == 93:
             if k < cap:
