@@ -418,7 +418,7 @@ def _put_fixed(out, p, x, scale, decimals):
     if neg:
         out[p] = 45                                   # -
         p += 1
-    ip = k // scale
+    ip = int(a)               # k // scale: a is k/scale rounded, its fraction ≥ 1/scale ≫ ulp
     fp = k - ip * scale
     p = _put_int(out, p, ip)
     out[p] = 46                                       # .
