@@ -21,7 +21,6 @@ import numba
 import numpy as np
 from llvmlite import ir
 from numba import types
-from numba.cpython.unsafe.numbers import trailing_zeros
 from numba.extending import intrinsic
 
 SLOT_STAMP = -1     # a slot that takes the row's {"sec":…,"nsec":…}
@@ -125,6 +124,16 @@ def _store_u64(typingctx, arr, off, v):
     return sig, codegen
 
 
+@intrinsic
+def _trailing_zeros(typingctx, x):
+    """The count of trailing zero bits of a nonzero uint64 (LLVM's cttz)."""
+    sig = types.uint64(types.uint64)
+
+    def codegen(context, builder, signature, args):
+        return builder.cttz(args[0], ir.Constant(ir.IntType(1), 1))    # 1: undefined for 0
+    return sig, codegen
+
+
 @numba.njit(cache=True, inline="always")
 def _copy(out, p, src, a, size):
     """``out[p:p + size] = src[a:a + size]`` a word at a time: it reads up to 7 bytes past
@@ -166,7 +175,7 @@ def _separators(text, m, pos):
         f = _zero_bytes(x ^ _COMMAS) | _zero_bytes(x ^ _CLOSES)
         while f != 0:
             if k < cap:
-                pos[k] = 8 * w + (trailing_zeros(f) >> 3)
+                pos[k] = 8 * w + np.int64(_trailing_zeros(f) >> np.uint64(3))
             k += 1
             f &= f - np.uint64(1)
     return _separators_bytes(text, m, pos, 8 * nw, k)      # the last bytes, fewer than a word
