@@ -201,10 +201,11 @@ def block_messages(sim, buf, cols, driveline) -> list:
     return msgs
 
 
+@functools.lru_cache(maxsize=64)
 def _row_program(driveline: str, channels: tuple, adaptive: bool) -> tuple:
     """The compiled record program (hemob_mj.records) of a row's messages, in
     block_messages' order, for the log's channel ids of (/vehicle, /wheels, /driveline,
-    /adaptive, /tf)."""
+    /adaptive, /tf); built once for each (its arrays are only read)."""
     from .records import SLOT_STAMP, program
     veh, whl, drv, tft, adp = _templates(driveline)
     ch_v, ch_w, ch_d, ch_a, ch_t = channels
