@@ -10,6 +10,11 @@ the reference (tests/test_log.py compares the files byte for byte).
 
 A template is compiled once into a program of literal byte runs and slots: a slot takes a
 number of the row (a column of the block's matrix) or the row's Foxglove time stamp.
+
+The work is done a machine word at a time: the text's separators are found eight bytes a
+word (:func:`_separators`; :func:`_separators_bytes` is its bytewise reference) and byte
+runs are copied eight bytes a load and store (:func:`_copy`), so every buffer a copy touches
+has PAD bytes to spare.
 """
 from __future__ import annotations
 
