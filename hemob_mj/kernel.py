@@ -1248,7 +1248,8 @@ def _qs_solve(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max
     """:func:`_qs_split` as (T_f, the four wheels' ω/V_x at T_f, whether they are known):
     Newton's last step below half an ulp leaves T_f at the iterate whose ω/V_x it has just
     computed, in _qs_candidate's operations (the rear torque unclipped), so the candidate need
-    not compute them again (37 % of the candidates on states of soil, meadow and asphalt runs)."""
+    not compute them again (37 % of the candidates on states of `optimized` runs on soil,
+    meadow and asphalt, 29 % on `adaptive`'s)."""
     lo = -Tf_max * QS_EDGE
     hi = Tf_max * QS_EDGE
     if iterations > 0:

@@ -145,7 +145,8 @@ def _copy(out, p, src, a, size):
     the run in ``src`` and writes up to 7 past it in ``out`` (both have PAD bytes to spare;
     what it writes past the run is overwritten next or lies past the bytes kept). Byte runs
     here are a few to a few hundred bytes long, where a numpy slice copy's set-up costs
-    more than the copy (records: 0.5 → 0.3 µs a physics step, with :func:`_separators`)."""
+    more than the copy (a block's records, one CPU: 0.53 → 0.28 µs a physics step, and 0.17
+    with :func:`_separators`)."""
     q = 0
     while q < size:
         _store_u64(out, p + q, _load_u64(src, a + q))
