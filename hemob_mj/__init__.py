@@ -29,6 +29,11 @@ def _source_tree_subpackages() -> None:
 
 _source_tree_subpackages()
 
+# numba's cache of hemob's compiled functions is keyed on all of their modules (jitcache)
+from . import jitcache as _jitcache  # noqa: E402
+
+_jitcache.install()
+
 # Off-screen rendering goes through EGL (Mesa llvmpipe on a CPU-only machine) unless the
 # user chose a backend; MuJoCo reads this when it is first imported.
 _os.environ.setdefault("MUJOCO_GL", "egl")

@@ -14,17 +14,14 @@ Compiled code is cached (``cache=True``, in ``__pycache__`` beside this file or 
 """
 from __future__ import annotations
 
-import ctypes
-import glob
 import math
-import os
 
 import numba
 import numba.experimental.function_type
 import numpy as np
-from numba import types
-from numba.core import cgutils
-from numba.extending import intrinsic
+
+from . import mjabi
+from .mjabi import FRICTION_DOF, disableflags_offset, mujoco_steps, struct_offsets, timer_callback_address  # noqa: F401
 
 # ------------------------------------------------------------------ layout of P (parameters)
 (P_DT, P_SIGMA, P_VEPS, P_KALPHA, P_ZETA, P_JSPIN, P_MCORNER, P_TIRE_R, P_TIRE_K, P_TIRE_C, P_DRAG,
@@ -197,129 +194,8 @@ def row_layout(nsd: int, nb: int) -> dict:
             "width": tf + 7 * nb}
 
 STATUS_OK, STATUS_TIRE, STATUS_BADQACC, STATUS_STATE, STATUS_WARNING, STATUS_ROW = 0, 1, 2, 3, 4, 5
-FRICTION_DOF = 1   # mjCNSTR_FRICTION_DOF
 V_ROLL_REG = 0.1
 OMEGA_MIN = 2.0
-
-
-@intrinsic
-def _voidptr(typingctx, addr):
-    """An integer address as a void pointer (for numba.carray)."""
-    sig = types.voidptr(types.intp)
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], cgutils.voidptr_t)
-    return sig, codegen
-
-
-_STEP_SIG = types.void(types.intp, types.intp)
-
-
-class _CFunction(types.WrapperAddressProtocol):
-    """A C function of libmujoco, ``void f(const mjModel*, mjData*)``, passed to the kernel
-    as an argument (a run-time address, so the compiled kernel stays cacheable)."""
-
-    def __init__(self, lib, name):
-        self.addr = ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
-        self.name = name
-
-    def __wrapper_address__(self):
-        return self.addr
-
-    def signature(self):
-        return _STEP_SIG
-
-
-_LIB = None
-_CDLL = None
-
-
-def _libmujoco():
-    """The libmujoco that the ``mujoco`` package loaded (dlopen hands back the same one)."""
-    global _CDLL
-    if _CDLL is None:
-        import mujoco
-        here = os.path.dirname(mujoco.__file__)
-        cands = sorted(glob.glob(os.path.join(here, "libmujoco.so*")) +
-                       glob.glob(os.path.join(here, "libmujoco*.dylib")) +
-                       glob.glob(os.path.join(here, "mujoco.dll")))
-        if not cands:
-            raise RuntimeError("hemob kernel: libmujoco not found beside the mujoco package")
-        _CDLL = ctypes.CDLL(cands[0])
-    return _CDLL
-
-
-def mujoco_steps():
-    """(mj_step1, mj_step2) of the libmujoco that the ``mujoco`` package loaded."""
-    global _LIB
-    if _LIB is None:
-        lib = _libmujoco()
-        _LIB = (_CFunction(lib, "mj_step1"), _CFunction(lib, "mj_step2"))
-    return _LIB
-
-
-def timer_callback_address() -> int:
-    """Address of libmujoco's global ``mjcb_time``, or 0 where it cannot be found. The
-    ``mujoco`` bindings install a clock there for the whole process, so that MuJoCo times
-    each stage of every step (mjData.timer): about 20 clock reads, 0.6 µs of a 7.5 µs step."""
-    try:
-        return ctypes.addressof(ctypes.c_void_p.in_dll(_libmujoco(), "mjcb_time"))
-    except (ValueError, OSError, RuntimeError):
-        return 0
-
-
-def struct_offsets(model, data) -> tuple[int, int, int]:
-    """Byte offsets in mjData of ``efc_force``, ``efc_type`` (pointers into the arena, which
-    move as constraints come and go) and ``time``: found by matching addresses and a
-    sentinel value, so nothing depends on a header's layout."""
-    import mujoco
-    mujoco.mj_forward(model, data)
-    base = data._address
-    want = {"qpos": data.qpos.ctypes.data}
-    if data.nefc == 0:
-        raise RuntimeError("hemob kernel: no constraint rows to locate efc_force")
-    want["efc_force"] = data.efc_force.ctypes.data
-    want["efc_type"] = data.efc_type.ctypes.data
-    found: dict[str, int] = {}
-    page = 4096
-    off = 0
-    while len(found) < 3 and off < 64 * 2**20:
-        buf = np.frombuffer(ctypes.string_at(base + off, page), dtype=np.uint64)
-        for name, addr in want.items():
-            if name not in found:
-                hit = np.flatnonzero(buf == np.uint64(addr))
-                if hit.size:
-                    found[name] = off + 8 * int(hit[0])
-        off += page
-    if len(found) < 3:
-        raise RuntimeError("hemob kernel: cannot locate efc pointers in mjData")
-    t0 = data.time
-    sentinel = 8.765432101234567e5
-    data.time = sentinel
-    raw = np.frombuffer(ctypes.string_at(base, found["qpos"]), dtype=np.float64, count=found["qpos"] // 8)
-    hit = np.flatnonzero(raw == sentinel)
-    data.time = t0
-    if hit.size != 1:
-        raise RuntimeError("hemob kernel: cannot locate mjData.time")
-    return found["efc_force"], found["efc_type"], 8 * int(hit[0])
-
-
-def disableflags_offset(model) -> int:
-    """Byte offset in mjModel of ``opt.disableflags``, found with a sentinel value (so that
-    nothing depends on a header's layout): the collision gate sets mjDSBL_CONTACT there
-    while no body can touch the terrain."""
-    base = model._address
-    old = model.opt.disableflags
-    hits = None
-    for sentinel in (0x2A5C3E71, 0x1B3D5F17):
-        model.opt.disableflags = sentinel
-        raw = np.frombuffer(ctypes.string_at(base, 1 << 16), dtype=np.int32)
-        now = set(np.flatnonzero(raw == sentinel).tolist())
-        hits = now if hits is None else hits & now
-    model.opt.disableflags = old
-    if hits is None or len(hits) != 1:
-        raise RuntimeError("hemob kernel: cannot locate mjModel.opt.disableflags")
-    return 4 * hits.pop()
 
 
 # ================================================================== the force law, one wheel
@@ -819,13 +695,13 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
     flight (another thread) it is found cleared and left to that call to give back, so it
     always ends as it was; only mjData.timer's durations miss the kernel's steps."""
     bit = int(P[P_DSBL_SENSOR])
-    flags = numba.carray(_voidptr(m_addr + IX[IX_DSBL]), (1,), np.int32)
+    flags = mjabi.int32_at(m_addr + IX[IX_DSBL], 1)
     had = flags[0] & bit            # the sensor flag as the call found it, given back so
     if bit != 0:
         flags[0] = flags[0] | bit
     saved = 0
     if IX[IX_TIMECB] != 0:
-        tcb = numba.carray(_voidptr(IX[IX_TIMECB]), (1,), np.int64)
+        tcb = mjabi.int64_at(IX[IX_TIMECB])
         saved = tcb[0]
         tcb[0] = 0
     res = _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_time,
@@ -836,7 +712,7 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
     if bit != 0 and had == 0:
         flags[0] = flags[0] & ~bit
     if saved != 0:
-        tcb = numba.carray(_voidptr(IX[IX_TIMECB]), (1,), np.int64)
+        tcb = mjabi.int64_at(IX[IX_TIMECB])
         tcb[0] = saved
     return res
 
@@ -857,14 +733,14 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
     smp = np.empty(6)
     acc = np.empty(6)
     wt = np.empty((4, 3))
-    tptr = numba.carray(_voidptr(d_addr + off_time), (1,), np.float64)
+    tptr = mjabi.float64_at(d_addr + off_time)
     nv = qvel.shape[0]
     kdrive = P[P_KDRIVE] != 0.0
     csteps = int(P[P_CSTEPS])
     lsteps = int(P[P_LSTEPS])
     nrows = 0
     nwarn = IX[IX_NWARN]
-    warn = numba.carray(_voidptr(d_addr + IX[IX_WARN]), (2 * nwarn,), np.int32)
+    warn = mjabi.int32_at(d_addr + IX[IX_WARN], 2 * nwarn)
     nsd = sensordata.shape[0]
     nb = tfb.shape[0]
     c_xpos = R_SD + nsd
@@ -914,7 +790,7 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
             if bit != 0:
                 # nothing can touch the terrain: skip MuJoCo's collision pipeline altogether
                 # (its broad phase alone costs ~1.5 µs a step with every pair filtered out)
-                flags = numba.carray(_voidptr(m_addr + IX[IX_DSBL]), (1,), np.int32)
+                flags = mjabi.int32_at(m_addr + IX[IX_DSBL], 1)
                 flags[0] = (flags[0] | bit) if S[S_GATED] == 0.0 else (flags[0] & ~bit)
         S[S_GATE_ON] += S[S_GATED] if P[P_GATE] != 0.0 else 5.0    # body-steps colliding
         step1(m_addr, d_addr)
@@ -1007,8 +883,7 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
             time[0] = t_before
             return STATUS_BADQACC, it, nrows
         # ---- read back the driveline torques of the state just solved
-        efc_force = numba.carray(_voidptr(numba.carray(_voidptr(d_addr + off_efc_force), (1,), np.int64)[0]),
-                                 (neq + 1,), np.float64)
+        efc_force = mjabi.efc_force(d_addr, off_efc_force, neq + 1)
         for i in range(4):
             O[O_TORQUE + i] = P[P_WCOEF + i] * efc_force[IX[IX_WEQ + i]]
         w0 = qvel_step[IX[IX_DOF_IN]]
@@ -1021,9 +896,7 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
             if P[P_BMODEL] == 0.0:
                 tb = 0.0
                 if frictionloss[ring] > 0.0:
-                    efc_type = numba.carray(
-                        _voidptr(numba.carray(_voidptr(d_addr + off_efc_type), (1,), np.int64)[0]),
-                        (neq + 1,), np.int32)
+                    efc_type = mjabi.efc_type(d_addr, off_efc_type, neq + 1)
                     if efc_type[neq] == FRICTION_DOF:
                         tb = -efc_force[neq]
             else:

@@ -663,6 +663,7 @@ class Simulation:
     # ------------------------------------------------------------------ compiled path
     def _kernel_init(self):
         from . import kernel as K
+        from . import mjabi
         m, d, v = self.model, self.data, self.v
         dl, pu, tp = v.driveline, v.power_unit, self.tire_params
         T = self.terrain
@@ -729,7 +730,7 @@ class Simulation:
         IX[K.IX_RIMGEOM:K.IX_RIMGEOM + 4] = rims
         IX[K.IX_BOXGEOM] = box
         if not hasattr(self, "_kflagoff"):
-            self._kflagoff = K.disableflags_offset(m)
+            self._kflagoff = mjabi.disableflags_offset(m)
         IX[K.IX_DSBL] = self._kflagoff
         # the kernel evaluates the vehicle's sensors itself where it can (kernel.eval_sensors)
         table = K.sensor_table(m) if OWN_SENSORS else None
@@ -738,11 +739,9 @@ class Simulation:
         sbit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
         P[K.P_OWN_SENSORS] = 1.0 if table is not None else 0.0
         P[K.P_DSBL_SENSOR] = float(sbit) if table is not None else 0.0
-        IX[K.IX_TIMECB] = 0 if MUJOCO_TIMERS else K.timer_callback_address()
+        IX[K.IX_TIMECB] = 0 if MUJOCO_TIMERS else mjabi.timer_callback_address()
         IX[K.IX_SCANG:K.IX_SCANG + 3] = self.s_cang
-        warn = d.warning.number                 # a view into mjData: int32 at a stride of 8
-        IX[K.IX_WARN] = warn.ctypes.data - d._address
-        IX[K.IX_NWARN] = len(warn) if warn.strides == (8,) else 0
+        IX[K.IX_WARN], IX[K.IX_NWARN] = mjabi.warning_offset(d)
         P[K.P_CSTEPS], P[K.P_LSTEPS], P[K.P_SPEED] = self.control_steps, self.log_steps, self.protocol.speed
         if type(self.steering) is LaneKeeping:
             lk = self.steering
@@ -770,7 +769,8 @@ class Simulation:
         S[K.S_UMEAS] = self._u_meas if self._u_meas is not None else 1.0
         if not hasattr(self, "_koffsets"):
             # one more forward pass at the reset state (idempotent), to find the efc pointers
-            self._koffsets = K.struct_offsets(m, d)
+            self._koffsets = mjabi.struct_offsets(m, d)
+        mjabi.check(m, d, self._koffsets, self._kflagoff, (int(IX[K.IX_WARN]), int(IX[K.IX_NWARN])))
         self._K = K
         self._kP, self._kIX, self._kS, self._kO = P, IX, S, np.zeros(K.O_SIZE)
         self._kO[K.O_RAS] = self._ind["r_a_star0"]          # the driver's first ω_0* reads it
@@ -779,7 +779,7 @@ class Simulation:
         self._ktime = np.zeros(1)
         self._kmaps = np.ascontiguousarray(T._maps)
         self._koffs = np.asarray(self._offs[0], dtype=float).copy()
-        self._kfn = K.mujoco_steps()
+        self._kfn = mjabi.mujoco_steps()
         self._kargs = None
         self._dirty = False
 
@@ -787,9 +787,10 @@ class Simulation:
         K = self._K
         S = self._kS
         if self._kargs is None:
+            from . import mjabi
             m, d = self.model, self.data
             f1, f2 = self._kfn
-            self._kargs = (f1, f2, m._address, d._address, *self._koffsets, self._kP, self._kIX, S,
+            self._kargs = (f1, f2, mjabi.address(m), mjabi.address(d), *self._koffsets, self._kP, self._kIX, S,
                            self._kO, self._kmaps, self._koffs, d.sensordata, d.qpos, d.qvel, d.qacc,
                            d.qfrc_applied, d.actuator_force, d.ctrl, d.xfrc_applied, m.dof_frictionloss,
                            self._kqvel_step, self._ktime, m.geom_contype, m.geom_conaffinity)

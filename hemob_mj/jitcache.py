@@ -1,0 +1,115 @@
+"""numba's on-disk cache of hemob's compiled functions, keyed on all of their sources.
+
+numba keys a cached function on its own file only, so a kernel cached in ``kernel.py``
+would not notice an edit of a function it calls in ``tire.py`` or ``terrain.py`` and would
+go on running the old code. hemob's functions are cached instead under a stamp of every
+hemob module that uses numba (:func:`stamp`): an edit of any of them recompiles them all,
+once (20-40 s). Installed users never edit, so for them nothing changes.
+
+It works through numba's documented locator list (``NUMBA_CACHE_LOCATOR_CLASSES``):
+:func:`install` puts :class:`HemobLocator` first in it, before numba's own locators, which
+still serve every other package. It leaves the cache's place where numba puts it
+(``NUMBA_CACHE_DIR``, else ``__pycache__`` beside the file, else the user-wide cache).
+Importing this module does not import numba.
+"""
+from __future__ import annotations
+
+import hashlib
+import os
+import sys
+from pathlib import Path
+
+_HERE = Path(__file__).resolve().parent
+ENV = "NUMBA_CACHE_LOCATOR_CLASSES"
+NAME = f"{__name__}.HemobLocator"
+NUMBA_LOCATORS = "UserProvidedCacheLocator,InTreeCacheLocator,UserWideCacheLocator,IPythonCacheLocator,ZipCacheLocator"
+
+
+def roots() -> list[Path]:
+    """The folders of hemob's modules: the package, and ``controllers/`` of a source tree
+    (installed, it is the package's subfolder)."""
+    out = [_HERE, _HERE / "controllers"]
+    if (_HERE.parent / "pyproject.toml").is_file():
+        out.append(_HERE.parent / "controllers")
+    return [p for p in out if p.is_dir()]
+
+
+def _ours(py_file: str) -> bool:
+    p = Path(py_file).resolve().parent
+    return any(p == r for r in roots())
+
+
+def compiled_sources(folders=None) -> list[Path]:
+    """The modules in ``folders`` (hemob's, by default) that use numba."""
+    files = []
+    for r in folders if folders is not None else roots():
+        for f in sorted(Path(r).glob("*.py")):
+            text = f.read_text(encoding="utf-8", errors="replace")
+            if "import numba" in text or "from numba" in text:
+                files.append(f)
+    return files
+
+
+def stamp_of(files) -> str:
+    """A digest of the names and contents of ``files``."""
+    h = hashlib.sha256()
+    for f in files:
+        h.update(Path(f).name.encode())
+        h.update(b"\0")
+        h.update(Path(f).read_bytes())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+_STAMP = None
+
+
+def stamp() -> str:
+    """The stamp of hemob's compiled sources in this process (read once)."""
+    global _STAMP
+    if _STAMP is None:
+        _STAMP = stamp_of(compiled_sources())
+    return _STAMP
+
+
+class HemobLocator:
+    """A numba cache locator for hemob's functions: the locator numba would pick (a user's
+    cache directory, the in-tree ``__pycache__``, the user-wide cache), with the source
+    stamp of all hemob's compiled modules instead of the function's file alone."""
+
+    @classmethod
+    def from_function(cls, py_func, py_file):
+        if not _ours(py_file):
+            return None
+        for keyed in _keyed_locators():
+            loc = keyed.from_function(py_func, py_file)
+            if loc is not None:
+                return loc
+        return None
+
+
+_KEYED = None
+
+
+def _keyed_locators():
+    global _KEYED
+    if _KEYED is None:
+        from numba.core import caching
+
+        def keyed(base):
+            return type(f"Hemob{base.__name__}", (base,), {"get_source_stamp": lambda self: ("hemob", stamp())})
+        _KEYED = [keyed(b) for b in (caching.UserProvidedCacheLocator, caching.InTreeCacheLocator,
+                                      caching.UserWideCacheLocator)]
+    return _KEYED
+
+
+def install() -> None:
+    """Put :class:`HemobLocator` first in numba's locator list (the environment variable,
+    which numba reads when it is imported or reloads its configuration; also in numba's
+    configuration where numba is imported already)."""
+    have = os.environ.get(ENV, "")
+    if NAME not in have.split(","):
+        os.environ[ENV] = f"{NAME},{have or NUMBA_LOCATORS}"
+    cfg = sys.modules.get("numba.core.config")
+    if cfg is not None and hasattr(cfg, "CACHE_LOCATOR_CLASSES"):
+        cfg.CACHE_LOCATOR_CLASSES = os.environ[ENV]

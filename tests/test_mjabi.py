@@ -1,0 +1,96 @@
+"""What the kernel assumes of MuJoCo's binary layout (hemob_mj.mjabi), and the numba cache
+keyed on all of hemob's compiled sources (hemob_mj.jitcache)."""
+from __future__ import annotations
+
+import ctypes
+
+import mujoco
+import numpy as np
+import pytest
+
+from hemob_mj import jitcache, mjabi
+from hemob_mj.sim import Protocol, Simulation
+from hemob_mj.terrain import Terrain, preset_scenario
+from hemob_mj.vehicle import load_vehicle
+
+V = load_vehicle()
+
+
+@pytest.fixture(scope="module")
+def sim():
+    s = Simulation(V, Terrain(preset_scenario("soil", seed=0)), "optimized", Protocol("speed", 8.0))
+    s.run_steps(50)
+    return s
+
+
+def test_the_library_is_the_bindings_instance_with_its_entry_points():
+    lib = mjabi.library()
+    assert lib.mj_version() == mujoco.mj_version()
+    f1, f2 = mjabi.mujoco_steps()
+    assert f1.addr and f2.addr and f1.addr != f2.addr
+    assert f1.addr == ctypes.cast(lib.mj_step1, ctypes.c_void_p).value
+    assert mjabi.timer_callback_address() != 0
+
+
+def test_offsets_read_what_the_bindings_show_on_another_data(sim):
+    """The offsets found on one mjData read, on another mjData of the model stepped to a
+    different state, exactly what the public bindings show there."""
+    m = sim.model
+    f, t, tm = sim._koffsets
+    d = mujoco.MjData(m)
+    d.qvel[:] = 0.01
+    for _ in range(20):
+        mujoco.mj_step(m, d)
+    base = mjabi.address(d)
+    assert d.nefc > 0
+    assert ctypes.c_uint64.from_address(base + f).value == d.efc_force.ctypes.data
+    assert ctypes.c_uint64.from_address(base + t).value == d.efc_type.ctypes.data
+    assert ctypes.c_double.from_address(base + tm).value == d.time != 0.0
+    off = mjabi.disableflags_offset(m)
+    assert ctypes.c_int32.from_address(mjabi.address(m) + off).value == m.opt.disableflags
+    woff, n = mjabi.warning_offset(d)
+    assert n == len(d.warning)
+    d.warning[3].number = 7
+    assert ctypes.c_int32.from_address(base + woff + mjabi.WARNING_STRIDE * 3).value == 7
+
+
+def test_a_layout_mismatch_is_one_line_naming_the_version(sim, monkeypatch):
+    monkeypatch.setattr(mjabi, "_CHECKED", False)
+    f, t, tm = sim._koffsets
+    good = (f, t, tm), sim._kflagoff, mjabi.warning_offset(sim.data)
+    mjabi.check(sim.model, sim.data, *good)                  # as found: passes
+    for bad in (((f + 8, t, tm), good[1], good[2]), ((f, t, tm + 8), good[1], good[2]),
+                (good[0], good[1] + 4, good[2]), (good[0], good[1], (good[2][0] + 4, good[2][1]))):
+        monkeypatch.setattr(mjabi, "_CHECKED", False)
+        with pytest.raises(mjabi.MujocoLayoutError) as e:
+            mjabi.check(sim.model, sim.data, *bad)
+        msg = str(e.value)
+        assert "\n" not in msg and f"MuJoCo {mujoco.__version__}" in msg
+
+
+def test_the_kernels_constants_are_mujocos():
+    assert int(mujoco.mjtConstraint.mjCNSTR_FRICTION_DOF) == mjabi.FRICTION_DOF
+    d = mujoco.MjData(mujoco.MjModel.from_xml_string("<mujoco/>"))
+    assert d.warning.number.strides == (mjabi.WARNING_STRIDE,)
+
+
+def test_numbas_cache_of_hemob_is_keyed_on_every_compiled_module(tmp_path):
+    """An edit of any module that uses numba changes the stamp every hemob function is
+    cached under; the locator serves hemob's files only."""
+    from hemob_mj import kernel
+    a, b = tmp_path / "a.py", tmp_path / "b.py"
+    a.write_text("import numba\n")
+    b.write_text("from numba import njit\nx = 1\n")
+    (tmp_path / "c.py").write_text("import numpy\n")
+    files = jitcache.compiled_sources([tmp_path])
+    assert [f.name for f in files] == ["a.py", "b.py"]
+    s0 = jitcache.stamp_of(files)
+    b.write_text("from numba import njit\nx = 2\n")
+    assert jitcache.stamp_of(files) != s0
+    names = {f.name for f in jitcache.compiled_sources()}
+    assert {"kernel.py", "mjabi.py"} <= names
+    loc = jitcache.HemobLocator.from_function(kernel.advance.py_func, kernel.__file__)
+    assert loc.get_source_stamp() == ("hemob", jitcache.stamp())
+    assert jitcache.HemobLocator.from_function(np.sum, np.__file__) is None
+    import numba.core.config as cfg
+    assert cfg.CACHE_LOCATOR_CLASSES.split(",")[0] == jitcache.NAME
