@@ -21,6 +21,9 @@ import numba.experimental.function_type
 import numpy as np
 
 from . import mjabi
+from .terrain import max_height_grid, sample_height_point as terrain_height_sample  # noqa: F401
+from .terrain import sample_point as terrain_sample, sample_points_mkf as terrain_points  # noqa: F401
+from .tire import sign as _sign, normal_force_one as normal_force, wheel_step as tire_wheel, wheel_steps as tire_step_arrays  # noqa: F401
 from .mjabi import FRICTION_DOF, disableflags_offset, mujoco_steps, struct_offsets, timer_callback_address  # noqa: F401
 
 # ------------------------------------------------------------------ layout of P (parameters)
@@ -194,117 +197,7 @@ def row_layout(nsd: int, nb: int) -> dict:
             "width": tf + 7 * nb}
 
 STATUS_OK, STATUS_TIRE, STATUS_BADQACC, STATUS_STATE, STATUS_WARNING, STATUS_ROW = 0, 1, 2, 3, 4, 5
-V_ROLL_REG = 0.1
 OMEGA_MIN = 2.0
-
-
-# ================================================================== the force law, one wheel
-@numba.njit(cache=True, inline="always")
-def _sign(x):
-    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
-
-
-@numba.njit(cache=True)
-def tire_wheel(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r,
-               sigma, v_eps, k_alpha, zeta, j_spin, m_corner, dt):
-    """One wheel of :func:`hemob_mj.tire.tire_step`, scalar: (s', tan_a', F_x, F_y, R_x)."""
-    v_t = omega * r_w
-    g = dt / sigma
-    v_ref = math.hypot(max(abs(v_t), abs(v_x)), v_eps)
-    s_new = (s + g * (v_t - v_x)) / (1.0 + g * v_ref)
-    f_peak = mu * r_z
-    c_x = f_peak * k * math.exp(-k * abs(s_new))
-    d_x = 2.0 * zeta * math.sqrt(c_x * sigma * j_spin) / r_w
-    f_x = mu * r_z * _sign(s_new) * (1.0 - math.exp(-k * abs(s_new))) + d_x * (s_new - s) / dt
-    f_x = min(max(f_x, -f_peak), f_peak)
-    a_new = (tan_a + g * v_y) / (1.0 + g * math.hypot(v_x, v_eps))
-    alpha = math.atan(a_new)
-    c_y = f_peak * k_alpha * math.exp(-k_alpha * abs(alpha))
-    d_y = 2.0 * zeta * math.sqrt(c_y * sigma * m_corner)
-    f_y = -(f_peak * _sign(alpha) * (1.0 - math.exp(-k_alpha * abs(alpha))) + d_y * (a_new - tan_a) / dt)
-    room = math.sqrt(max(f_peak * f_peak - f_x * f_x, 0.0))
-    f_y = min(max(f_y, -room), room)
-    r_x = -f_r * r_z * v_x / math.sqrt(v_x * v_x + V_ROLL_REG * V_ROLL_REG)
-    return s_new, a_new, f_x, f_y, r_x
-
-
-@numba.njit(cache=True)
-def tire_step_arrays(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r,
-                     sigma, v_eps, k_alpha, zeta, j_spin, m_corner, dt):
-    """The vectorized signature of :func:`hemob_mj.tire.tire_step` (for the tests)."""
-    n = s.shape[0]
-    out = np.empty((5, n))
-    for i in range(n):
-        a, b, c, d, e = tire_wheel(s[i], tan_a[i], omega[i], r_w[i], v_x[i], v_y[i], r_z[i], mu[i], k[i],
-                                   f_r[i], sigma, v_eps, k_alpha, zeta, j_spin, m_corner, dt)
-        out[0, i], out[1, i], out[2, i], out[3, i], out[4, i] = a, b, c, d, e
-    return out
-
-
-@numba.njit(cache=True)
-def normal_force(defl, rate, stiffness, damping):
-    if defl > 0.0:
-        return max(stiffness * defl + damping * rate, 0.0)
-    return 0.0
-
-
-# ================================================================== terrain
-@numba.njit(cache=True, inline="always")
-def _cell(px, py, x0, dx, nx, y0, dy, ny):
-    """The grid cell of a point (its first node's index, clamped as Terrain.sample_stacked
-    clamps) and the point's fractions (tx, ty) across it."""
-    fx = min(max((px - x0) / dx, 0.0), nx - 1.000001)
-    fy = min(max((py - y0) / dy, 0.0), ny - 1.000001)
-    i = int(fx)
-    j = int(fy)
-    return j * nx + i, fx - i, fy - j
-
-
-@numba.njit(cache=True, inline="always")
-def _height(maps, base, tx, ty, nx, dx, dy, out):
-    """(h, dh/dx, dh/dy) of the bilinear height surface in a cell, into out[0:3]."""
-    v00 = maps[0, base]
-    v10 = maps[0, base + 1]
-    v01 = maps[0, base + nx]
-    v11 = maps[0, base + nx + 1]
-    a = v00 + (v10 - v00) * tx
-    b = v01 + (v11 - v01) * tx
-    out[0] = a + (b - a) * ty
-    out[1] = ((v10 - v00) * (1 - ty) + (v11 - v01) * ty) / dx
-    out[2] = (b - a) / dy
-
-
-@numba.njit(cache=True)
-def terrain_sample(maps, px, py, x0, dx, nx, y0, dy, ny, out):
-    """Bilinear (h, dh/dx, dh/dy, μ_px, k, f_r) at one point, as Terrain.sample_stacked."""
-    base, tx, ty = _cell(px, py, x0, dx, nx, y0, dy, ny)
-    _height(maps, base, tx, ty, nx, dx, dy, out)
-    for q in range(1, 4):
-        v00 = maps[q, base]
-        a = v00 + (maps[q, base + 1] - v00) * tx
-        v01 = maps[q, base + nx]
-        b = v01 + (maps[q, base + nx + 1] - v01) * tx
-        out[2 + q] = a + (b - a) * ty
-
-
-@numba.njit(cache=True)
-def terrain_height_sample(maps, px, py, x0, dx, nx, y0, dy, ny, out):
-    """The (h, dh/dx, dh/dy) of :func:`terrain_sample`, in its operations (the tire's side
-    samples, which need no μ_px, k or f_r)."""
-    base, tx, ty = _cell(px, py, x0, dx, nx, y0, dy, ny)
-    _height(maps, base, tx, ty, nx, dx, dy, out)
-
-
-@numba.njit(cache=True)
-def terrain_points(maps, px, py, x0, dx, nx, y0, dy, ny):
-    """(μ_px, k, f_r) at points, as Terrain.sample: the controllers' terrain oracle."""
-    n = px.shape[0]
-    out = np.empty((3, n))
-    smp = np.empty(6)
-    for i in range(n):
-        terrain_sample(maps, px[i], py[i], x0, dx, nx, y0, dy, ny, smp)
-        out[0, i], out[1, i], out[2, i] = smp[3], smp[4], smp[5]
-    return out
 
 
 # ================================================================== driveline hardware
@@ -415,25 +308,9 @@ def _terrain_h(P, maps, x, y, smp):
 
 @numba.njit(cache=True)
 def max_height(P, maps, xlo, xhi, ylo, yhi):
-    """The highest terrain node over the rectangle [xlo, xhi] × [ylo, yhi] (and the nodes
-    around it). The collision heightfield has the terrain's nodes, and both its triangles and
-    the bilinear surface lie below the highest node of each cell, so this bounds the ground
-    under the rectangle exactly, with no sampling to miss a spike between samples."""
-    x0, dx, nx = P[P_TX0], P[P_TDX], int(P[P_TNX])
-    y0, dy, ny = P[P_TY0], P[P_TDY], int(P[P_TNY])
-    # the cells terrain_sample interpolates in at the corners (clamped as it clamps)
-    i0 = int(min(max((xlo - x0) / dx, 0.0), nx - 1.000001))
-    i1 = int(min(max((xhi - x0) / dx, 0.0), nx - 1.000001)) + 1
-    j0 = int(min(max((ylo - y0) / dy, 0.0), ny - 1.000001))
-    j1 = int(min(max((yhi - y0) / dy, 0.0), ny - 1.000001)) + 1
-    h = -np.inf
-    for j in range(j0, j1 + 1):
-        row = j * nx
-        for i in range(i0, i1 + 1):
-            v = maps[0, row + i]
-            if v > h:
-                h = v
-    return h
+    """:func:`hemob_mj.terrain.max_height_grid` on the kernel's terrain grid."""
+    return max_height_grid(maps, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0], P[P_TDY], int(P[P_TNY]),
+                           xlo, xhi, ylo, yhi)
 
 
 @numba.njit(cache=True)

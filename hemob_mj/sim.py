@@ -448,13 +448,9 @@ class Simulation:
 
     def terrain_query(self, px, py):
         """The terrain oracle handed to controllers: (μ_px, k, f_r) at points."""
-        px, py = np.asarray(px, float), np.asarray(py, float)
-        if self.compiled and px.ndim == 1 and px.shape == py.shape:
-            T, K = self.terrain, self._K
-            mu, k, fr = K.terrain_points(self._kmaps, px, py, T.x[0], T.dx, T.nx, T.y[0], T.dy, T.ny)
-            return mu, k, fr
-        _, _, _, mu, k, fr = self.terrain.sample(px, py)
-        return mu, k, fr
+        px, py = np.broadcast_arrays(np.asarray(px, float), np.asarray(py, float))
+        mu, k, fr = self.terrain.sample_properties(px.ravel(), py.ravel())
+        return mu.reshape(px.shape), k.reshape(px.shape), fr.reshape(px.shape)
 
     # ------------------------------------------------------------------ stepping
     def _control(self):

@@ -11,6 +11,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
 
+import numba
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
@@ -250,52 +251,31 @@ class Terrain:
 
         Points outside the grid take the edge values.
         """
-        return tuple(self.sample_stacked(px, py))
-
-    @staticmethod
-    def _cells(p, origin, d, n):
-        """Along one axis: each coordinate's cell (clamped to the grid, the edge values
-        beyond it) and its fraction across the cell."""
-        f = np.clip((p - origin) / d, 0.0, n - 1.000001)
-        i = f.astype(np.intp)
-        return i, f - i
+        px, py = np.broadcast_arrays(np.asarray(px, float), np.asarray(py, float))
+        return tuple(self.sample_stacked(px.ravel(), py.ravel()).reshape((6,) + px.shape))
 
     def sample_stacked(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
-        """As :meth:`sample`, stacked in one (6, N) array (the per-step fast path)."""
-        i, tx = self._cells(px, self.x[0], self.dx, self.nx)
-        j, ty = self._cells(py, self.y[0], self.dy, self.ny)
-        base = j * self.nx + i
-        m = self._maps
-        v00 = m[:, base]
-        v10 = m[:, base + 1]
-        v01 = m[:, base + self.nx]
-        v11 = m[:, base + self.nx + 1]
-        a = v00 + (v10 - v00) * tx
-        b = v01 + (v11 - v01) * tx
-        out = np.empty((6, px.shape[0]))
-        out[0] = a[0] + (b[0] - a[0]) * ty
-        out[1] = ((v10[0] - v00[0]) * (1 - ty) + (v11[0] - v01[0]) * ty) / self.dx
-        out[2] = (b[0] - a[0]) / self.dy
-        out[3:] = a[1:] + (b[1:] - a[1:]) * ty
-        return out
+        """As :meth:`sample`, stacked in one (6, N) array (:func:`sample_point` at each)."""
+        px = np.ascontiguousarray(px, dtype=float).ravel()
+        py = np.ascontiguousarray(py, dtype=float).ravel()
+        return sample_points(self._maps, px, py, float(self.x[0]), float(self.dx), int(self.nx),
+                             float(self.y[0]), float(self.dy), int(self.ny))
+
+    def sample_properties(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
+        """(μ_px, k, f_r) at points, (3, N): the controllers' terrain oracle."""
+        px = np.ascontiguousarray(px, dtype=float).ravel()
+        py = np.ascontiguousarray(py, dtype=float).ravel()
+        return sample_points_mkf(self._maps, px, py, float(self.x[0]), float(self.dx), int(self.nx),
+                                 float(self.y[0]), float(self.dy), int(self.ny))
 
     def sample_grid(self, xs: np.ndarray, ys: np.ndarray, maps=(0, 1)) -> np.ndarray:
         """Bilinear values at the nodes of the grid ``xs`` × ``ys`` (1-D): for each of
         ``maps`` (0 h, 1 μ_px, 2 k, 3 f_r), a (len(ys), len(xs)) array, the bits
-        :meth:`sample` gives at ``np.meshgrid(xs, ys)``, in its operations, with one cell
-        lookup per column and per row instead of one per point (the Foxglove scene's mesh)."""
-        i, tx = self._cells(np.asarray(xs, float), self.x[0], self.dx, self.nx)
-        j, ty = self._cells(np.asarray(ys, float), self.y[0], self.dy, self.ny)
-        tx, ty = tx[None, :], ty[:, None]
-        out = np.empty((len(maps), len(ys), len(xs)))
-        for q, k in enumerate(maps):
-            g = self._maps[k].reshape(self.ny, self.nx)
-            r0, r1 = g[j], g[j + 1]
-            v00, v10, v01, v11 = r0[:, i], r0[:, i + 1], r1[:, i], r1[:, i + 1]
-            a = v00 + (v10 - v00) * tx
-            b = v01 + (v11 - v01) * tx
-            out[q] = a + (b - a) * ty
-        return out
+        :meth:`sample` gives at ``np.meshgrid(xs, ys)`` (the Foxglove scene's mesh)."""
+        xs = np.ascontiguousarray(xs, dtype=float).ravel()
+        ys = np.ascontiguousarray(ys, dtype=float).ravel()
+        return sample_grid_points(self._maps, xs, ys, np.asarray(maps, dtype=np.int64), float(self.x[0]),
+                                  float(self.dx), int(self.nx), float(self.y[0]), float(self.dy), int(self.ny))
 
     def height_at(self, px, py):
         return self.sample(np.atleast_1d(np.asarray(px, float)),
@@ -311,3 +291,112 @@ class Terrain:
         lo, hi = float(h.min()), float(h.max())
         rng = max(hi - lo, 1e-3)
         return ((h - lo) / rng).astype(np.float32), lo, rng
+
+
+# ------------------------------------------------------------------ the queries, compiled
+@numba.njit(cache=True, inline="always")
+def _cell(px, py, x0, dx, nx, y0, dy, ny):
+    """The grid cell of a point (its first node's index, clamped to the grid: the edge
+    values beyond it) and the point's fractions (tx, ty) across it."""
+    fx = min(max((px - x0) / dx, 0.0), nx - 1.000001)
+    fy = min(max((py - y0) / dy, 0.0), ny - 1.000001)
+    i = int(fx)
+    j = int(fy)
+    return j * nx + i, fx - i, fy - j
+
+
+@numba.njit(cache=True, inline="always")
+def _height(maps, base, tx, ty, nx, dx, dy, out):
+    """(h, dh/dx, dh/dy) of the bilinear height surface in a cell, into out[0:3]."""
+    v00 = maps[0, base]
+    v10 = maps[0, base + 1]
+    v01 = maps[0, base + nx]
+    v11 = maps[0, base + nx + 1]
+    a = v00 + (v10 - v00) * tx
+    b = v01 + (v11 - v01) * tx
+    out[0] = a + (b - a) * ty
+    out[1] = ((v10 - v00) * (1 - ty) + (v11 - v01) * ty) / dx
+    out[2] = (b - a) / dy
+
+
+@numba.njit(cache=True)
+def sample_point(maps, px, py, x0, dx, nx, y0, dy, ny, out):
+    """Bilinear (h, dh/dx, dh/dy, μ_px, k, f_r) at one point into ``out`` (6): the maps
+    (4, ny·nx: h, μ_px, k, f_r) of a grid with nodes x0 + i·dx, y0 + j·dy."""
+    base, tx, ty = _cell(px, py, x0, dx, nx, y0, dy, ny)
+    _height(maps, base, tx, ty, nx, dx, dy, out)
+    for q in range(1, 4):
+        v00 = maps[q, base]
+        a = v00 + (maps[q, base + 1] - v00) * tx
+        v01 = maps[q, base + nx]
+        b = v01 + (maps[q, base + nx + 1] - v01) * tx
+        out[2 + q] = a + (b - a) * ty
+
+
+@numba.njit(cache=True)
+def sample_height_point(maps, px, py, x0, dx, nx, y0, dy, ny, out):
+    """The (h, dh/dx, dh/dy) of :func:`sample_point`, in its operations (the tire's side
+    samples, which need no μ_px, k or f_r)."""
+    base, tx, ty = _cell(px, py, x0, dx, nx, y0, dy, ny)
+    _height(maps, base, tx, ty, nx, dx, dy, out)
+
+
+@numba.njit(cache=True)
+def sample_points(maps, px, py, x0, dx, nx, y0, dy, ny):
+    """:func:`sample_point` at points: a (6, N) array."""
+    n = px.shape[0]
+    out = np.empty((6, n))
+    smp = np.empty(6)
+    for i in range(n):
+        sample_point(maps, px[i], py[i], x0, dx, nx, y0, dy, ny, smp)
+        for q in range(6):
+            out[q, i] = smp[q]
+    return out
+
+
+@numba.njit(cache=True)
+def sample_points_mkf(maps, px, py, x0, dx, nx, y0, dy, ny):
+    """(μ_px, k, f_r) of :func:`sample_point` at points, (3, N): the controllers' oracle."""
+    n = px.shape[0]
+    out = np.empty((3, n))
+    smp = np.empty(6)
+    for i in range(n):
+        sample_point(maps, px[i], py[i], x0, dx, nx, y0, dy, ny, smp)
+        out[0, i], out[1, i], out[2, i] = smp[3], smp[4], smp[5]
+    return out
+
+
+@numba.njit(cache=True)
+def sample_grid_points(maps, xs, ys, which, x0, dx, nx, y0, dy, ny):
+    """Maps ``which`` (0 h, 1 μ_px, 2 k, 3 f_r) of :func:`sample_point` at the nodes of the
+    grid xs × ys: a (len(which), len(ys), len(xs)) array."""
+    out = np.empty((which.shape[0], ys.shape[0], xs.shape[0]))
+    smp = np.empty(6)
+    for r in range(ys.shape[0]):
+        for c in range(xs.shape[0]):
+            sample_point(maps, xs[c], ys[r], x0, dx, nx, y0, dy, ny, smp)
+            for q in range(which.shape[0]):
+                w = which[q]
+                out[q, r, c] = smp[0] if w == 0 else smp[2 + w]
+    return out
+
+
+@numba.njit(cache=True)
+def max_height_grid(maps, x0, dx, nx, y0, dy, ny, xlo, xhi, ylo, yhi):
+    """The highest terrain node over the rectangle [xlo, xhi] × [ylo, yhi] (and the nodes
+    around it). The collision heightfield has the terrain's nodes, and both its triangles and
+    the bilinear surface lie below the highest node of each cell, so this bounds the ground
+    under the rectangle exactly, with no sampling to miss a spike between samples."""
+    # the cells sample_point interpolates in at the corners (clamped as it clamps)
+    i0 = int(min(max((xlo - x0) / dx, 0.0), nx - 1.000001))
+    i1 = int(min(max((xhi - x0) / dx, 0.0), nx - 1.000001)) + 1
+    j0 = int(min(max((ylo - y0) / dy, 0.0), ny - 1.000001))
+    j1 = int(min(max((yhi - y0) / dy, 0.0), ny - 1.000001)) + 1
+    h = -np.inf
+    for j in range(j0, j1 + 1):
+        row = j * nx
+        for i in range(i0, i1 + 1):
+            v = maps[0, row + i]
+            if v > h:
+                h = v
+    return h

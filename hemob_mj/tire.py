@@ -27,11 +27,17 @@ Lateral: the same relaxed form for tan α (steady state V_y/|V_x|), F_y = −μ_
 
 Rolling resistance R_x = f_r·R_z opposes the wheel's travel (regularized below
 V_ROLL_REG so that it is continuous through standstill).
+
+The law is written once, compiled, a wheel at a time (:func:`wheel_step`,
+:func:`normal_force_one`): the kernel calls it every step, and the vectorized functions
+below (:func:`tire_step`, :func:`normal_force`, :func:`traction`) are thin loops over it.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 V_ROLL_REG = 0.1  # m/s, rolling-resistance regularization speed
@@ -52,9 +58,97 @@ class TireParams:
                    v.tire.carcass_damping_ratio, v.wheel.spin_inertia, v.total_mass / 4.0)
 
 
-def traction(s, mu, r_z, k):
+@numba.njit(cache=True, inline="always")
+def sign(x):
+    """sign(x) as a float, 0 at 0 (and at NaN)."""
+    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
+
+
+@numba.njit(cache=True, inline="always")
+def traction_one(s, mu, r_z, k):
     """F_x of Eq. 15, odd in s: μ_px·R_z·sign(s)·(1 − exp(−k|s|))."""
-    return mu * r_z * np.sign(s) * (1.0 - np.exp(-k * np.abs(s)))
+    return mu * r_z * sign(s) * (1.0 - math.exp(-k * abs(s)))
+
+
+@numba.njit(cache=True)
+def wheel_step(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r,
+               sigma, v_eps, k_alpha, zeta, j_spin, m_corner, dt):
+    """One wheel's step of the law: (s', tan_a', F_x, F_y, R_x) (see :func:`tire_step`)."""
+    v_t = omega * r_w
+    # --- longitudinal relaxed slip, implicit Euler
+    g = dt / sigma
+    v_ref = math.hypot(max(abs(v_t), abs(v_x)), v_eps)
+    s_new = (s + g * (v_t - v_x)) / (1.0 + g * v_ref)
+    f_peak = mu * r_z
+    c_x = f_peak * k * math.exp(-k * abs(s_new))               # ∂F_x/∂s
+    d_x = 2.0 * zeta * math.sqrt(c_x * sigma * j_spin) / r_w
+    f_x = traction_one(s_new, mu, r_z, k) + d_x * (s_new - s) / dt
+    f_x = min(max(f_x, -f_peak), f_peak)
+    # --- lateral relaxed slip angle (tan α), implicit Euler
+    a_new = (tan_a + g * v_y) / (1.0 + g * math.hypot(v_x, v_eps))
+    alpha = math.atan(a_new)
+    c_y = f_peak * k_alpha * math.exp(-k_alpha * abs(alpha))
+    d_y = 2.0 * zeta * math.sqrt(c_y * sigma * m_corner)
+    f_y = -(f_peak * sign(alpha) * (1.0 - math.exp(-k_alpha * abs(alpha))) + d_y * (a_new - tan_a) / dt)
+    # --- combined: keep F_x exactly, scale F_y into the friction circle
+    room = math.sqrt(max(f_peak * f_peak - f_x * f_x, 0.0))
+    f_y = min(max(f_y, -room), room)
+    # --- rolling resistance, opposing travel
+    r_x = -f_r * r_z * v_x / math.sqrt(v_x * v_x + V_ROLL_REG * V_ROLL_REG)
+    return s_new, a_new, f_x, f_y, r_x
+
+
+@numba.njit(cache=True)
+def wheel_steps(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r,
+                sigma, v_eps, k_alpha, zeta, j_spin, m_corner, dt):
+    """:func:`wheel_step` over 1-D arrays: a (5, n) array of (s', tan_a', F_x, F_y, R_x)."""
+    n = s.shape[0]
+    out = np.empty((5, n))
+    for i in range(n):
+        a, b, c, d, e = wheel_step(s[i], tan_a[i], omega[i], r_w[i], v_x[i], v_y[i], r_z[i], mu[i], k[i],
+                                   f_r[i], sigma, v_eps, k_alpha, zeta, j_spin, m_corner, dt)
+        out[0, i], out[1, i], out[2, i], out[3, i], out[4, i] = a, b, c, d, e
+    return out
+
+
+@numba.njit(cache=True)
+def normal_force_one(defl, rate, stiffness, damping):
+    """R_z of the radial tire spring-damper; zero off the ground, never pulling."""
+    if defl > 0.0:
+        return max(stiffness * defl + damping * rate, 0.0)
+    return 0.0
+
+
+@numba.njit(cache=True)
+def _normal_forces(defl, rate, stiffness, damping):
+    out = np.empty(defl.shape[0])
+    for i in range(defl.shape[0]):
+        out[i] = normal_force_one(defl[i], rate[i], stiffness[i], damping[i])
+    return out
+
+
+@numba.njit(cache=True)
+def _tractions(s, mu, r_z, k):
+    out = np.empty(s.shape[0])
+    for i in range(s.shape[0]):
+        out[i] = traction_one(s[i], mu[i], r_z[i], k[i])
+    return out
+
+
+def _flat(*xs):
+    """The arguments broadcast together, as contiguous 1-D float arrays, and their shape."""
+    b = np.broadcast_arrays(*[np.asarray(x, dtype=float) for x in xs])
+    return [np.ascontiguousarray(x).ravel() for x in b], b[0].shape
+
+
+def _shaped(x, shape):
+    return x.reshape(shape) if shape else float(x[0])
+
+
+def traction(s, mu, r_z, k):
+    """F_x of Eq. 15, odd in s: μ_px·R_z·sign(s)·(1 − exp(−k|s|)) (broadcast)."""
+    (s, mu, r_z, k), shape = _flat(s, mu, r_z, k)
+    return _shaped(_tractions(s, mu, r_z, k), shape)
 
 
 def slip_from_force(f_x, mu, r_z, k):
@@ -71,38 +165,19 @@ def slip_definition(v_t, v_x):
 
 
 def normal_force(deflection, deflection_rate, stiffness, damping):
-    """R_z of the radial tire spring-damper; zero off the ground, never pulling."""
-    r = stiffness * deflection + damping * deflection_rate
-    return np.where(deflection > 0.0, np.maximum(r, 0.0), 0.0)
+    """R_z of the radial tire spring-damper; zero off the ground, never pulling (broadcast)."""
+    xs, shape = _flat(deflection, deflection_rate, stiffness, damping)
+    return _shaped(_normal_forces(*xs), shape)
 
 
 def tire_step(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r, p: TireParams, dt):
     """Advance the slip states by dt and return the forces on the wheel.
 
-    Inputs (arrays of 4): s, tan_a (relaxed slip states), ω (rad/s), r_w^0 (m),
-    V_x, V_y (m/s, wheel centre in the contact frame), R_z (N), μ_px, k, f_r.
-    Returns (s', tan_a', F_x, F_y, R_x): R_x is signed, acting along +e_x.
+    Inputs (arrays of 4, or any shapes that broadcast): s, tan_a (relaxed slip states),
+    ω (rad/s), r_w^0 (m), V_x, V_y (m/s, wheel centre in the contact frame), R_z (N),
+    μ_px, k, f_r. Returns (s', tan_a', F_x, F_y, R_x): R_x is signed, acting along +e_x.
     """
-    v_t = omega * r_w
-    # --- longitudinal relaxed slip, implicit Euler
-    g = dt / p.sigma
-    v_ref = np.hypot(np.maximum(np.abs(v_t), np.abs(v_x)), p.v_eps)
-    s_new = (s + g * (v_t - v_x)) / (1.0 + g * v_ref)
-    f_peak = mu * r_z
-    c_x = f_peak * k * np.exp(-k * np.abs(s_new))               # ∂F_x/∂s
-    d_x = 2.0 * p.zeta * np.sqrt(c_x * p.sigma * p.spin_inertia) / r_w
-    f_x = traction(s_new, mu, r_z, k) + d_x * (s_new - s) / dt
-    f_x = np.clip(f_x, -f_peak, f_peak)
-    # --- lateral relaxed slip angle (tan α), implicit Euler
-    a_new = (tan_a + g * v_y) / (1.0 + g * np.hypot(v_x, p.v_eps))
-    alpha = np.arctan(a_new)
-    c_y = f_peak * p.k_alpha * np.exp(-p.k_alpha * np.abs(alpha))
-    d_y = 2.0 * p.zeta * np.sqrt(c_y * p.sigma * p.corner_mass)
-    f_y = -(f_peak * np.sign(alpha) * (1.0 - np.exp(-p.k_alpha * np.abs(alpha)))
-            + d_y * (a_new - tan_a) / dt)
-    # --- combined: keep F_x exactly, scale F_y into the friction circle
-    room = np.sqrt(np.maximum(f_peak * f_peak - f_x * f_x, 0.0))
-    f_y = np.clip(f_y, -room, room)
-    # --- rolling resistance, opposing travel
-    r_x = -f_r * r_z * v_x / np.sqrt(v_x * v_x + V_ROLL_REG * V_ROLL_REG)
-    return s_new, a_new, f_x, f_y, r_x
+    xs, shape = _flat(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r)
+    out = wheel_steps(*xs, float(p.sigma), float(p.v_eps), float(p.k_alpha), float(p.zeta),
+                      float(p.spin_inertia), float(p.corner_mass), float(dt))
+    return tuple(_shaped(out[q], shape) for q in range(5))

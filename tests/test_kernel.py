@@ -13,7 +13,10 @@ from hemob_mj.indices import indices_now
 from hemob_mj.runner import run
 from hemob_mj.sim import Protocol, Simulation
 from hemob_mj.terrain import PRESET_NAMES, Terrain, preset_scenario
-from hemob_mj.tire import TireParams, tire_step
+from hemob_mj.tire import TireParams
+from hemob_mj.tire import tire_step as tire_step_compiled
+from oracle import terrain_sample as numpy_terrain_sample
+from oracle import tire_step
 from hemob_mj.vehicle import load_vehicle, replace
 
 V = load_vehicle()
@@ -49,6 +52,8 @@ def test_force_law_matches_the_numpy_reference(ws, dt):
     got = K.tire_step_arrays(a["s"], a["tan_a"], a["omega"], a["r_w"], a["v_x"], a["v_y"], a["r_z"],
                              a["mu"], a["k"], a["f_r"], TP.sigma, TP.v_eps, TP.k_alpha, TP.zeta,
                              TP.spin_inertia, TP.corner_mass, dt)
+    assert all(np.array_equal(x, y) for x, y in zip(got, tire_step_compiled(
+        a["s"], a["tan_a"], a["omega"], a["r_w"], a["v_x"], a["v_y"], a["r_z"], a["mu"], a["k"], a["f_r"], TP, dt)))
     f_peak = a["mu"] * a["r_z"]
     # slips on their unit scale; forces on μ·R_z (F_x, F_y) and f_r·R_z (R_x)
     for name, r, g, sc in zip(("s", "tan_a", "f_x", "f_y", "r_x"), ref, got,
@@ -77,10 +82,12 @@ def test_force_law_edge_states_exactly():
 @given(px=st.floats(-20, 320), py=st.floats(-10, 10), seed=st.integers(0, 3))
 def test_terrain_queries_match(px, py, seed):
     T = _terrain(seed)
-    ref = T.sample_stacked(np.array([px]), np.array([py]))[:, 0]
+    ref = numpy_terrain_sample(T, np.array([px]), np.array([py]))[:, 0]
     out = np.empty(6)
     K.terrain_sample(T._maps, px, py, T.x[0], T.dx, T.nx, T.y[0], T.dy, T.ny, out)
     assert close(ref, out)
+    # the public query is the kernel's function: the same bits
+    assert np.array_equal(T.sample_stacked(np.array([px]), np.array([py]))[:, 0], out)
     side = np.full(6, np.nan)                  # the tire's side samples: the height only, the same
     K.terrain_height_sample(T._maps, px, py, T.x[0], T.dx, T.nx, T.y[0], T.dy, T.ny, side)
     assert np.array_equal(side[:3], out[:3]) and np.isnan(side[3:]).all()
@@ -95,7 +102,7 @@ def test_the_controllers_terrain_oracle_is_the_numpy_sample():
     px = rng.uniform(T.x[0] - 5, T.x[-1] + 5, 400)
     py = rng.uniform(T.y[0] - 2, T.y[-1] + 2, 400)
     got = sim.terrain_query(px, py)
-    ref = T.sample(px, py)[3:]
+    ref = numpy_terrain_sample(T, px, py)[3:]
     for g, r in zip(got, ref):
         assert close(g, r)
 

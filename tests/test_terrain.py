@@ -131,3 +131,17 @@ def test_scenario_file_errors(tmp_path):
     p.write_text('name = "ok"\nbase = "meadow"\nlength = 100\n[[segment]]\nx0 = 1\nx1 = 2\nmu_px = 0.3\n')
     sc = load_scenario(p)
     assert sc.length == 100.0 and sc.segment[0].mu_px == 0.3
+
+
+def test_the_compiled_queries_match_the_numpy_oracle():
+    """Terrain.sample (compiled, the kernel's own function) against the numpy formulas it
+    replaced, on the course, off its edges and on nodes; shapes as the points'."""
+    import oracle
+    T = Terrain(preset_scenario("meadow", seed=4))
+    rng = np.random.default_rng(0)
+    px = np.concatenate([rng.uniform(T.x[0] - 5, T.x[-1] + 5, 2000), T.x[:50]])
+    py = np.concatenate([rng.uniform(T.y[0] - 2, T.y[-1] + 2, 2000), np.full(50, T.y[3])])
+    got, ref = np.array(T.sample(px, py)), oracle.terrain_sample(T, px, py)
+    scale = np.array([np.ptp(T.height) + 1.0, 10.0, 10.0, 1.0, np.max(T.k), 1.0])[:, None]
+    assert np.all(np.abs(got - ref) <= 1e-12 * scale)
+    assert np.array(T.sample(px.reshape(41, -1), py.reshape(41, -1))).shape == (6, 41, 50)

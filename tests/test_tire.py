@@ -72,3 +72,19 @@ def test_normal_force_never_pulls():
     rate = np.array([0.0, 1.0, 0.0, -10.0])
     rz = normal_force(d, rate, 4.1e5, 3e3)
     assert rz[0] == 0 and rz[1] == 0 and rz[2] == pytest.approx(4100.0) and rz[3] == 0.0
+
+
+def test_the_compiled_closed_forms_match_the_numpy_oracle():
+    """traction and normal_force (compiled, a wheel at a time) against the numpy formulas
+    they replaced, on random and edge values, broadcast as numpy broadcasts."""
+    import oracle
+    rng = np.random.default_rng(3)
+    s = np.concatenate([rng.uniform(-1, 1, 500), [0.0, -0.0, 1e-300, -1e-300, 1.0, -1.0]])
+    mu, rz, k = rng.uniform(0.05, 1.2, s.size), rng.uniform(0, 3e4, s.size), rng.uniform(1, 40, s.size)
+    got, ref = traction(s, mu, rz, k), oracle.traction(s, mu, rz, k)
+    assert np.all(np.abs(got - ref) <= 1e-12 * mu * rz)
+    assert traction(s[:, None], 0.6, 5000.0, np.array([7.5, 8.0])).shape == (s.size, 2)
+    d = np.concatenate([rng.uniform(-0.05, 0.05, 500), [0.0, -0.0, 1e-12]])
+    rate = rng.uniform(-3, 3, d.size)
+    got, ref = normal_force(d, rate, 4.1e5, 3e3), oracle.normal_force(d, rate, 4.1e5, 3e3)
+    assert np.all(np.abs(got - ref) <= 1e-12 * 4.1e5 * 0.05)
