@@ -4,8 +4,14 @@ The mechanics (shafts, gear constraints) are in the MJCF; here are the parts tha
 act on it each physics step: the power unit with its speed governor and the HE-PTU
 ring brake with its ring-speed servo. State lives in small objects; every method is
 called once per physics step with the step's measured speeds.
+
+Each law is written once, compiled, on plain numbers (:func:`torque_limit`,
+:func:`governor_step`, :func:`brake_step`): the kernel calls them every step, and the
+classes below keep their state and call them too.
 """
 from __future__ import annotations
+
+import numba
 
 from .vehicle import Vehicle
 
@@ -22,15 +28,80 @@ def u_hept_from_speeds(omega0: float, omega_front_axle: float, u_fd: float) -> f
     return omega0 / (omega_front_axle * u_fd)
 
 
-def ring_speed_for(u: float, omega0: float, K: float, u_lock: float) -> float:
+OMEGA_MIN = 2.0  # rad/s, power mode below this speed applies T = P*/OMEGA_MIN
+
+
+@numba.njit(cache=True)
+def ring_speed_for(u, omega0, K, u_lock):
     """Ring speed that gives ratio u: from ω_s + K·ω_r = (1+K)·ω_c and the front gearing,
     u = u_lock·ω_0/(ω_0 + K·ω_r)  ⇒  ω_r = ω_0·(u_lock/u − 1)/K."""
     return omega0 * (u_lock / u - 1.0) / K
 
 
-def kloss(x: float) -> float:
+@numba.njit(cache=True)
+def kloss(x):
     """Normalized eddy-current brake torque curve (Kloss form), x = ω/ω_c: 2x/(1+x²)."""
     return 2.0 * x / (1.0 + x * x)
+
+
+@numba.njit(cache=True)
+def torque_limit(torque, omega0, torque_max, power_max):
+    """The power unit's torque within |T| ≤ T_max and |T·ω_0| ≤ P_max."""
+    tmax = torque_max
+    if abs(omega0) > 1e-6:
+        tmax = min(tmax, power_max / abs(omega0))
+    return max(-tmax, min(tmax, torque))
+
+
+@numba.njit(cache=True)
+def power_torque(power_cmd, omega0, torque_max, power_max):
+    """Power mode: T = P*/max(|ω_0|, ω_min) within the limits."""
+    w = max(abs(omega0), OMEGA_MIN)
+    return torque_limit(power_cmd / w, omega0, torque_max, power_max)
+
+
+@numba.njit(cache=True)
+def power_capped(torque, power, omega0):
+    """A torque additionally limited to |T·ω_0| ≤ power (the power protocol's ramp)."""
+    cap = power / max(abs(omega0), OMEGA_MIN)
+    return max(-cap, min(cap, torque))
+
+
+@numba.njit(cache=True)
+def governor_step(integral, omega0_cmd, omega0, dt, kp, ki, torque_max, power_max):
+    """One step of the PI speed governor with conditional-integration anti-windup (the
+    integral grows only while unsaturated or unwinding): (integral', torque)."""
+    e = omega0_cmd - omega0
+    raw = kp * e + ki * (integral + e * dt)
+    t = torque_limit(raw, omega0, torque_max, power_max)
+    if t == raw or (raw > t and e < 0) or (raw < t and e > 0):
+        integral += e * dt
+    return integral, torque_limit(kp * e + ki * integral, omega0, torque_max, power_max)
+
+
+@numba.njit(cache=True)
+def brake_step(integral, field, u_cmd, omega0, omega_ring, dt, K, u_lock, kp, ki, capacity,
+               eddy, omega_c, tau):
+    """One step of the ring-speed servo and brake (:meth:`RingBrake.update`): (integral',
+    field', ω_r target, servo torque command, frictionloss, applied ring torque)."""
+    target = ring_speed_for(u_cmd, omega0, K, u_lock)
+    direction = 1.0 if omega0 >= 0 else -1.0
+    # Positive error: the ring turns backwards faster than wanted → more brake.
+    e = (target - omega_ring) * direction
+    raw = kp * e + ki * (integral + e * dt)
+    t = min(max(raw, 0.0), capacity)
+    if t == raw or (raw > t and e < 0) or (raw < t and e > 0):
+        integral += e * dt
+    t_cmd = min(max(kp * e + ki * integral, 0.0), capacity)
+    if not eddy:
+        return integral, field, target, t_cmd, t_cmd, 0.0
+    # eddy: the field that gives t_cmd at the *target* ring speed (a smooth operating
+    # point: using the measured speed would close a second, unstable loop through the
+    # Kloss curve), then the field lag; kloss is odd: the torque opposes ω_r.
+    x_t = max(abs(target), 0.05 * omega_c) / omega_c
+    f_cmd = min(1.0, t_cmd / (capacity * kloss(x_t)))
+    field += (f_cmd - field) * min(1.0, dt / tau)
+    return integral, field, target, t_cmd, 0.0, -capacity * field * kloss(omega_ring / omega_c)
 
 
 class PowerUnit:
@@ -40,7 +111,7 @@ class PowerUnit:
     Power mode: T = P*/max(|ω_0|, ω_min) within the limits. Torque mode: T given.
     """
 
-    OMEGA_MIN = 2.0  # rad/s, power mode below this speed applies T = P*/OMEGA_MIN
+    OMEGA_MIN = OMEGA_MIN
 
     def __init__(self, v: Vehicle):
         self.p = v.power_unit
@@ -48,30 +119,21 @@ class PowerUnit:
         self.torque = 0.0
 
     def limit(self, torque: float, omega0: float) -> float:
-        tmax = self.p.torque_max
-        if abs(omega0) > 1e-6:
-            tmax = min(tmax, self.p.power_max / abs(omega0))
-        return max(-tmax, min(tmax, torque))
+        return torque_limit(torque, omega0, self.p.torque_max, self.p.power_max)
 
     def speed(self, omega0_cmd: float, omega0: float, dt: float) -> float:
-        e = omega0_cmd - omega0
-        raw = self.p.governor_kp * e + self.p.governor_ki * (self.integral + e * dt)
-        t = self.limit(raw, omega0)
-        if t == raw or (raw > t and e < 0) or (raw < t and e > 0):
-            self.integral += e * dt       # integrate only while unsaturated or unwinding
-        self.torque = self.limit(self.p.governor_kp * e + self.p.governor_ki * self.integral, omega0)
+        p = self.p
+        self.integral, self.torque = governor_step(self.integral, omega0_cmd, omega0, dt, p.governor_kp,
+                                                   p.governor_ki, p.torque_max, p.power_max)
         return self.torque
 
     def power(self, power_cmd: float, omega0: float) -> float:
-        w = max(abs(omega0), self.OMEGA_MIN)
-        self.torque = self.limit(power_cmd / w, omega0)
+        self.torque = power_torque(power_cmd, omega0, self.p.torque_max, self.p.power_max)
         return self.torque
 
     def speed_within_power(self, omega0_cmd: float, omega0: float, dt: float, power: float) -> float:
         """The governor, additionally limited to |T·ω_0| ≤ power (the power protocol's ramp)."""
-        t = self.speed(omega0_cmd, omega0, dt)
-        cap = power / max(abs(omega0), self.OMEGA_MIN)
-        self.torque = max(-cap, min(cap, t))
+        self.torque = power_capped(self.speed(omega0_cmd, omega0, dt), power, omega0)
         return self.torque
 
     def set_torque(self, torque_cmd: float, omega0: float) -> float:
@@ -105,23 +167,7 @@ class RingBrake:
         """One physics step of the servo. Returns (frictionloss, applied torque) for the ring
         joint: ideal → (T_B, 0), eddy → (0, −T(ω_r)·sign(ω_r))."""
         d = self.d
-        self.omega_target = ring_speed_for(u_cmd, omega0, d.K, d.u_lock)
-        direction = 1.0 if omega0 >= 0 else -1.0
-        # Positive error: the ring turns backwards faster than wanted → more brake.
-        e = (self.omega_target - omega_ring) * direction
-        raw = d.ring_servo_kp * e + d.ring_servo_ki * (self.integral + e * dt)
-        t = min(max(raw, 0.0), d.brake_capacity)
-        if t == raw or (raw > t and e < 0) or (raw < t and e > 0):
-            self.integral += e * dt
-        self.t_cmd = min(max(d.ring_servo_kp * e + d.ring_servo_ki * self.integral, 0.0),
-                         d.brake_capacity)
-        if self.model == "ideal":
-            return self.t_cmd, 0.0
-        # eddy: the field that gives t_cmd at the *target* ring speed (a smooth operating
-        # point: using the measured speed would close a second, unstable loop through the
-        # Kloss curve), then the field lag.
-        x_t = max(abs(self.omega_target), 0.05 * d.eddy_omega_c) / d.eddy_omega_c
-        f_cmd = min(1.0, self.t_cmd / (d.brake_capacity * kloss(x_t)))
-        self.field += (f_cmd - self.field) * min(1.0, dt / d.eddy_tau)
-        x = omega_ring / d.eddy_omega_c             # kloss is odd: the torque opposes ω_r
-        return 0.0, -d.brake_capacity * self.field * kloss(x)
+        (self.integral, self.field, self.omega_target, self.t_cmd, frictionloss, torque) = brake_step(
+            self.integral, self.field, u_cmd, omega0, omega_ring, dt, d.K, d.u_lock, d.ring_servo_kp,
+            d.ring_servo_ki, d.brake_capacity, self.model != "ideal", d.eddy_omega_c, d.eddy_tau)
+        return frictionloss, torque

@@ -3,9 +3,13 @@
 Arrays of four are in wheel order FL, FR, RL, RR; axle i = 0 is the front
 (the paper's i = 1), i = 1 the rear. All functions are vectorized: leading
 batch dimensions are allowed (e.g. a batch of u_HE-PTU candidates).
+
+The indices of one state, every physics step, are one compiled function
+(:func:`state_indices`): the kernel calls it, and :func:`indices_now` is its wrapper.
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 
 AXLE_OF_WHEEL = np.array([0, 0, 1, 1])
@@ -94,22 +98,46 @@ def all_indices(f_x, mu_px, r_z, k, r_w0, r_z_static, omega0, v_x, u_hept, u_fd)
             "s_delta_a": generalized_slip(v_a, v_x), "eta_vmp": eta_vmp(v_x, v_as)}
 
 
-def indices_now(f_x, mu_px, r_z, k, r_w0, r_z_static, omega0, v_x, u_hept, u_fd) -> dict:
-    """The same as :func:`all_indices` for one state (arrays of 4, scalars otherwise), with
-    the two-axle sums in plain floats: cheap enough to run every physics step."""
-    w = wmi(f_x, mu_px, r_z, r_z_static)
-    c = (mu_px * r_z * k).tolist()
-    K1, K2 = c[0] + c[1], c[2] + c[3]
-    if not K1 + K2 > 0:
-        K1 = K2 = 1.0
-    r = r_w0.tolist()
-    r1, r2 = 0.5 * (r[0] + r[1]), 0.5 * (r[2] + r[3])
-    u1, u2 = u_hept * u_fd, u_fd
+@numba.njit(cache=True)
+def state_indices(f_x, mu_px, r_z, k, r_w0, r_z_static, omega0, v_x, u_hept, u_fd, wmi_out):
+    """Every index of one state (arrays of 4: F_x, μ_px, R_z, k, r_w^0): the WMI into
+    ``wmi_out`` (Eq. 18), and (VMI, K_a1, K_a2, r_a^0, r_a*^0, m_H1, m_H2, V_a, V_a*, s_δa,
+    η_vmp) (Eqs. 19, 9, 11, 21, 8, 4, 22, 2, 23), the two-axle sums in plain floats."""
+    rz_min = RZ_MIN_FRACTION * r_z_static
+    wsum = 0.0
+    for i in range(4):
+        if r_z[i] > rz_min:
+            w = 1.0 - abs(f_x[i]) / (mu_px[i] * r_z[i])
+        else:
+            w = 0.0
+        wmi_out[i] = w
+        wsum += w
+    K1 = mu_px[0] * r_z[0] * k[0] + mu_px[1] * r_z[1] * k[1]
+    K2 = mu_px[2] * r_z[2] * k[2] + mu_px[3] * r_z[3] * k[3]
+    if not K1 + K2 > 0:                  # airborne: equal weights
+        K1 = 1.0
+        K2 = 1.0
+    r1 = 0.5 * (r_w0[0] + r_w0[1])
+    r2 = 0.5 * (r_w0[2] + r_w0[3])
+    u1 = u_hept * u_fd
+    u2 = u_fd
     ra0 = (K1 * r1 / u1 + K2 * r2 / u2) / (K1 + K2)                 # Eq. 11
     ras = (K1 * r1 + K2 * r2) / (u_fd * (K1 + K2))                   # Eq. 21
-    v_a, v_as = omega0 * ra0, omega0 * ras                           # Eqs. 4, 22
-    return {"wmi": w, "vmi": float(w.mean()), "K_a": np.array([K1, K2]), "r_a0": ra0,
-            "r_a_star0": ras, "m_h": np.array([1 - ra0 * u1 / r1, 1 - ra0 * u2 / r2]),  # Eq. 8
-            "v_a": v_a, "v_a_star": v_as,
-            "s_delta_a": (v_a - v_x) / v_a if abs(v_a) > 1e-9 else 0.0,             # Eq. 2
-            "eta_vmp": v_x / v_as if abs(v_as) > 1e-9 else 0.0}                      # Eq. 23
+    v_a = omega0 * ra0                                               # Eq. 4
+    v_as = omega0 * ras                                              # Eq. 22
+    s_da = (v_a - v_x) / v_a if abs(v_a) > 1e-9 else 0.0             # Eq. 2
+    eta = v_x / v_as if abs(v_as) > 1e-9 else 0.0                    # Eq. 23
+    return (wsum / 4.0, K1, K2, ra0, ras, 1 - ra0 * u1 / r1, 1 - ra0 * u2 / r2,   # Eq. 8
+            v_a, v_as, s_da, eta)
+
+
+def indices_now(f_x, mu_px, r_z, k, r_w0, r_z_static, omega0, v_x, u_hept, u_fd) -> dict:
+    """The same as :func:`all_indices` for one state (arrays of 4, scalars otherwise):
+    :func:`state_indices`, cheap enough to run every physics step."""
+    a4 = lambda x: np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), (4,)))
+    w = np.empty(4)
+    vmi_, K1, K2, ra0, ras, mh1, mh2, v_a, v_as, s_da, eta = state_indices(
+        a4(f_x), a4(mu_px), a4(r_z), a4(k), a4(r_w0), float(r_z_static), float(omega0), float(v_x),
+        float(u_hept), float(u_fd), w)
+    return {"wmi": w, "vmi": vmi_, "K_a": np.array([K1, K2]), "r_a0": ra0, "r_a_star0": ras,
+            "m_h": np.array([mh1, mh2]), "v_a": v_a, "v_a_star": v_as, "s_delta_a": s_da, "eta_vmp": eta}

@@ -21,6 +21,8 @@ import numba.experimental.function_type
 import numpy as np
 
 from . import mjabi
+from .driveline import brake_step, governor_step, power_capped, power_torque, torque_limit
+from .indices import state_indices
 from .terrain import max_height_grid, sample_height_point as terrain_height_sample  # noqa: F401
 from .terrain import sample_point as terrain_sample, sample_points_mkf as terrain_points  # noqa: F401
 from .tire import sign as _sign, normal_force_one as normal_force, wheel_step as tire_wheel, wheel_steps as tire_step_arrays  # noqa: F401
@@ -197,93 +199,39 @@ def row_layout(nsd: int, nb: int) -> dict:
             "width": tf + 7 * nb}
 
 STATUS_OK, STATUS_TIRE, STATUS_BADQACC, STATUS_STATE, STATUS_WARNING, STATUS_ROW = 0, 1, 2, 3, 4, 5
-OMEGA_MIN = 2.0
 
 
 # ================================================================== driveline hardware
 @numba.njit(cache=True)
 def _limit(P, torque, omega0):
-    tmax = P[P_TMAX]
-    if abs(omega0) > 1e-6:
-        tmax = min(tmax, P[P_PMAX] / abs(omega0))
-    return max(-tmax, min(tmax, torque))
+    return torque_limit(torque, omega0, P[P_TMAX], P[P_PMAX])
 
 
 @numba.njit(cache=True)
 def _governor(P, S, w_cmd, w0, dt):
-    e = w_cmd - w0
-    raw = P[P_GOV_KP] * e + P[P_GOV_KI] * (S[S_GOV_I] + e * dt)
-    t = _limit(P, raw, w0)
-    if t == raw or (raw > t and e < 0) or (raw < t and e > 0):
-        S[S_GOV_I] += e * dt
-    S[S_GOV_T] = _limit(P, P[P_GOV_KP] * e + P[P_GOV_KI] * S[S_GOV_I], w0)
+    """PowerUnit.speed on the kernel's state."""
+    S[S_GOV_I], S[S_GOV_T] = governor_step(S[S_GOV_I], w_cmd, w0, dt, P[P_GOV_KP], P[P_GOV_KI],
+                                           P[P_TMAX], P[P_PMAX])
     return S[S_GOV_T]
 
 
 @numba.njit(cache=True)
-def _kloss(x):
-    return 2.0 * x / (1.0 + x * x)
-
-
-@numba.njit(cache=True)
 def _brake(P, S, u_cmd, w0, w_ring, dt):
-    """RingBrake.update: returns (frictionloss, applied ring torque)."""
-    S[S_BRK_TGT] = w0 * (P[P_ULOCK] / u_cmd - 1.0) / P[P_K]
-    direction = 1.0 if w0 >= 0 else -1.0
-    e = (S[S_BRK_TGT] - w_ring) * direction
-    raw = P[P_SERVO_KP] * e + P[P_SERVO_KI] * (S[S_BRK_I] + e * dt)
-    t = min(max(raw, 0.0), P[P_BCAP])
-    if t == raw or (raw > t and e < 0) or (raw < t and e > 0):
-        S[S_BRK_I] += e * dt
-    S[S_BRK_T] = min(max(P[P_SERVO_KP] * e + P[P_SERVO_KI] * S[S_BRK_I], 0.0), P[P_BCAP])
-    if P[P_BMODEL] == 0.0:
-        return S[S_BRK_T], 0.0
-    wc = P[P_EDDY_WC]
-    x_t = max(abs(S[S_BRK_TGT]), 0.05 * wc) / wc
-    f_cmd = min(1.0, S[S_BRK_T] / (P[P_BCAP] * _kloss(x_t)))
-    S[S_BRK_F] += (f_cmd - S[S_BRK_F]) * min(1.0, dt / P[P_EDDY_TAU])
-    return 0.0, -P[P_BCAP] * S[S_BRK_F] * _kloss(w_ring / wc)
+    """RingBrake.update on the kernel's state: returns (frictionloss, applied ring torque)."""
+    S[S_BRK_I], S[S_BRK_F], S[S_BRK_TGT], S[S_BRK_T], fl, tq = brake_step(
+        S[S_BRK_I], S[S_BRK_F], u_cmd, w0, w_ring, dt, P[P_K], P[P_ULOCK], P[P_SERVO_KP], P[P_SERVO_KI],
+        P[P_BCAP], P[P_BMODEL] != 0.0, P[P_EDDY_WC], P[P_EDDY_TAU])
+    return fl, tq
 
 
 # ================================================================== indices
 @numba.njit(cache=True)
 def indices_into(P, O, omega0, v_x, u_hept):
-    """indices_now of hemob_mj.indices, written into O."""
-    rz_min = 0.01 * P[P_RZ_STATIC]
-    wsum = 0.0
-    for i in range(4):
-        r_z = O[O_RZ + i]
-        if r_z > rz_min:
-            w = 1.0 - abs(O[O_FX + i]) / (O[O_MU + i] * r_z)
-        else:
-            w = 0.0
-        O[O_WMI + i] = w
-        wsum += w
-    O[O_VMI] = wsum / 4.0
-    c0 = O[O_MU + 0] * O[O_RZ + 0] * O[O_K + 0]
-    c1 = O[O_MU + 1] * O[O_RZ + 1] * O[O_K + 1]
-    c2 = O[O_MU + 2] * O[O_RZ + 2] * O[O_K + 2]
-    c3 = O[O_MU + 3] * O[O_RZ + 3] * O[O_K + 3]
-    K1 = c0 + c1
-    K2 = c2 + c3
-    if not K1 + K2 > 0:
-        K1 = 1.0
-        K2 = 1.0
-    r1 = 0.5 * (P[P_RW] + P[P_RW + 1])
-    r2 = 0.5 * (P[P_RW + 2] + P[P_RW + 3])
-    u_fd = P[P_UFD]
-    u1 = u_hept * u_fd
-    u2 = u_fd
-    ra0 = (K1 * r1 / u1 + K2 * r2 / u2) / (K1 + K2)
-    ras = (K1 * r1 + K2 * r2) / (u_fd * (K1 + K2))
-    v_a = omega0 * ra0
-    v_as = omega0 * ras
-    O[O_KA1], O[O_KA2], O[O_RA0], O[O_RAS] = K1, K2, ra0, ras
-    O[O_MH1] = 1 - ra0 * u1 / r1
-    O[O_MH2] = 1 - ra0 * u2 / r2
-    O[O_VA], O[O_VAS] = v_a, v_as
-    O[O_SDA] = (v_a - v_x) / v_a if abs(v_a) > 1e-9 else 0.0
-    O[O_ETA] = v_x / v_as if abs(v_as) > 1e-9 else 0.0
+    """:func:`hemob_mj.indices.state_indices` of the step's wheels, written into O."""
+    (O[O_VMI], O[O_KA1], O[O_KA2], O[O_RA0], O[O_RAS], O[O_MH1], O[O_MH2], O[O_VA], O[O_VAS], O[O_SDA],
+     O[O_ETA]) = state_indices(O[O_FX:O_FX + 4], O[O_MU:O_MU + 4], O[O_RZ:O_RZ + 4], O[O_K:O_K + 4],
+                               P[P_RW:P_RW + 4], P[P_RZ_STATIC], omega0, v_x, u_hept, P[P_UFD],
+                               O[O_WMI:O_WMI + 4])
 
 
 @numba.njit(cache=True)
@@ -640,13 +588,10 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
         if proto == 0.0:
             T = _governor(P, S, S[S_W0CMD], w0, dt)
         elif tptr[0] < P[P_RAMP]:
-            t = _governor(P, S, S[S_W0CMD], w0, dt)
-            cap = P[P_POWER] / max(abs(w0), OMEGA_MIN)
-            S[S_GOV_T] = max(-cap, min(cap, t))
+            S[S_GOV_T] = power_capped(_governor(P, S, S[S_W0CMD], w0, dt), P[P_POWER], w0)
             T = S[S_GOV_T]
         else:
-            w = max(abs(w0), OMEGA_MIN)
-            S[S_GOV_T] = _limit(P, P[P_POWER] / w, w0)
+            S[S_GOV_T] = power_torque(P[P_POWER], w0, P[P_TMAX], P[P_PMAX])
             T = S[S_GOV_T]
         ctrl[IX[IX_PU]] = T
         ctrl[IX[IX_STEER]] = S[S_STEER]

@@ -65,3 +65,88 @@ def terrain_sample(T, px, py) -> np.ndarray:
     out[2] = (b[0] - a[0]) / T.dy
     out[3:] = a[1:] + (b[1:] - a[1:]) * ty
     return out
+
+
+def indices_now(f_x, mu_px, r_z, k, r_w0, r_z_static, omega0, v_x, u_hept, u_fd) -> dict:
+    """hemob_mj.indices.indices_now in numpy and plain floats (Eqs. 18, 19, 9, 11, 21, 8, 4, 22, 2, 23)."""
+    f_x, mu_px, r_z = (np.asarray(a, float) for a in (f_x, mu_px, r_z))
+    loaded = r_z > 0.01 * np.asarray(r_z_static)
+    out = np.zeros(4)
+    np.divide(np.abs(f_x), mu_px * r_z, out=out, where=loaded)
+    w = np.where(loaded, 1.0 - out, 0.0)
+    c = (mu_px * r_z * np.asarray(k, float)).tolist()
+    K1, K2 = c[0] + c[1], c[2] + c[3]
+    if not K1 + K2 > 0:
+        K1 = K2 = 1.0
+    r = np.asarray(r_w0, float).tolist()
+    r1, r2 = 0.5 * (r[0] + r[1]), 0.5 * (r[2] + r[3])
+    u1, u2 = u_hept * u_fd, u_fd
+    ra0 = (K1 * r1 / u1 + K2 * r2 / u2) / (K1 + K2)
+    ras = (K1 * r1 + K2 * r2) / (u_fd * (K1 + K2))
+    v_a, v_as = omega0 * ra0, omega0 * ras
+    return {"wmi": w, "vmi": float(w.mean()), "K_a": np.array([K1, K2]), "r_a0": ra0,
+            "r_a_star0": ras, "m_h": np.array([1 - ra0 * u1 / r1, 1 - ra0 * u2 / r2]),
+            "v_a": v_a, "v_a_star": v_as,
+            "s_delta_a": (v_a - v_x) / v_a if abs(v_a) > 1e-9 else 0.0,
+            "eta_vmp": v_x / v_as if abs(v_as) > 1e-9 else 0.0}
+
+
+def _kloss(x):
+    return 2.0 * x / (1.0 + x * x)
+
+
+class PowerUnit:
+    """hemob_mj.driveline.PowerUnit's governor in plain Python (conditional-integration anti-windup)."""
+
+    def __init__(self, v):
+        self.p = v.power_unit
+        self.integral = 0.0
+        self.torque = 0.0
+
+    def limit(self, torque, omega0):
+        tmax = self.p.torque_max
+        if abs(omega0) > 1e-6:
+            tmax = min(tmax, self.p.power_max / abs(omega0))
+        return max(-tmax, min(tmax, torque))
+
+    def speed(self, omega0_cmd, omega0, dt):
+        e = omega0_cmd - omega0
+        raw = self.p.governor_kp * e + self.p.governor_ki * (self.integral + e * dt)
+        t = self.limit(raw, omega0)
+        if t == raw or (raw > t and e < 0) or (raw < t and e > 0):
+            self.integral += e * dt
+        self.torque = self.limit(self.p.governor_kp * e + self.p.governor_ki * self.integral, omega0)
+        return self.torque
+
+    def power(self, power_cmd, omega0):
+        self.torque = self.limit(power_cmd / max(abs(omega0), 2.0), omega0)
+        return self.torque
+
+
+class RingBrake:
+    """hemob_mj.driveline.RingBrake's servo and brake in plain Python."""
+
+    def __init__(self, v):
+        self.d = v.driveline
+        self.model = self.d.brake_model
+        self.integral = 0.0
+        self.t_cmd = 0.0
+        self.field = 0.0
+        self.omega_target = 0.0
+
+    def update(self, u_cmd, omega0, omega_ring, dt):
+        d = self.d
+        self.omega_target = omega0 * (d.u_lock / u_cmd - 1.0) / d.K
+        direction = 1.0 if omega0 >= 0 else -1.0
+        e = (self.omega_target - omega_ring) * direction
+        raw = d.ring_servo_kp * e + d.ring_servo_ki * (self.integral + e * dt)
+        t = min(max(raw, 0.0), d.brake_capacity)
+        if t == raw or (raw > t and e < 0) or (raw < t and e > 0):
+            self.integral += e * dt
+        self.t_cmd = min(max(d.ring_servo_kp * e + d.ring_servo_ki * self.integral, 0.0), d.brake_capacity)
+        if self.model == "ideal":
+            return self.t_cmd, 0.0
+        x_t = max(abs(self.omega_target), 0.05 * d.eddy_omega_c) / d.eddy_omega_c
+        f_cmd = min(1.0, self.t_cmd / (d.brake_capacity * _kloss(x_t)))
+        self.field += (f_cmd - self.field) * min(1.0, dt / d.eddy_tau)
+        return 0.0, -d.brake_capacity * self.field * _kloss(omega_ring / d.eddy_omega_c)

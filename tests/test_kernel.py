@@ -8,15 +8,14 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hemob_mj import kernel as K
-from hemob_mj.driveline import PowerUnit, RingBrake
-from hemob_mj.indices import indices_now
+from hemob_mj import driveline, indices
 from hemob_mj.runner import run
 from hemob_mj.sim import Protocol, Simulation
 from hemob_mj.terrain import PRESET_NAMES, Terrain, preset_scenario
 from hemob_mj.tire import TireParams
 from hemob_mj.tire import tire_step as tire_step_compiled
 from oracle import terrain_sample as numpy_terrain_sample
-from oracle import tire_step
+from oracle import PowerUnit, RingBrake, indices_now, tire_step
 from hemob_mj.vehicle import load_vehicle, replace
 
 V = load_vehicle()
@@ -136,6 +135,9 @@ def test_indices_match(f_x, r_z, mu, k, omega0, v_x, u):
                     ("s_delta_a", K.O_SDA), ("eta_vmp", K.O_ETA)):
         assert close(ref[key], O[at]), key
     assert close(ref["m_h"], O[K.O_MH1:K.O_MH2 + 1])
+    pub = indices.indices_now(np.array(f_x), np.array(mu), np.array(r_z), np.full(4, k), V.rolling_radius,
+                              V.static_wheel_load, omega0, v_x, u, V.driveline.u_fd)
+    assert np.array_equal(pub["wmi"], O[K.O_WMI:K.O_WMI + 4]) and pub["eta_vmp"] == O[K.O_ETA]
 
 
 @pytest.mark.parametrize("brake_model", ["ideal", "eddy"])
@@ -143,6 +145,7 @@ def test_governor_and_ring_servo_match_over_a_random_sequence(brake_model):
     v = replace(V, driveline={"brake_model": brake_model})
     rng = np.random.default_rng(1)
     pu, br = PowerUnit(v), RingBrake(v)
+    pub_pu, pub_br = driveline.PowerUnit(v), driveline.RingBrake(v)   # the public classes: the kernel's bits
     P, S = np.zeros(K.P_SIZE), np.zeros(K.S_SIZE)
     d, p = v.driveline, v.power_unit
     for idx, val in ((K.P_GOV_KP, p.governor_kp), (K.P_GOV_KI, p.governor_ki), (K.P_TMAX, p.torque_max),
@@ -153,7 +156,9 @@ def test_governor_and_ring_servo_match_over_a_random_sequence(brake_model):
     for _ in range(3000):
         w_cmd, w0, wr, u = rng.uniform(0, 200), rng.uniform(-20, 250), rng.uniform(-60, 20), rng.uniform(0.95, 1.25)
         assert close(pu.speed(w_cmd, w0, 1e-3), K._governor(P, S, w_cmd, w0, 1e-3))
-        assert close(br.update(u, w0, wr, 1e-3), K._brake(P, S, u, w0, wr, 1e-3))
+        got = K._brake(P, S, u, w0, wr, 1e-3)
+        assert close(br.update(u, w0, wr, 1e-3), got)
+        assert pub_pu.speed(w_cmd, w0, 1e-3) == S[K.S_GOV_T] and pub_br.update(u, w0, wr, 1e-3) == got
     assert close(pu.integral, S[K.S_GOV_I]) and close(br.integral, S[K.S_BRK_I])
 
 
