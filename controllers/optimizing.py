@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hemob_mj.quasistatic import ITERATIONS, Gearing, WheelTerrain, solve
+from hemob_mj.quasistatic import ITERATIONS, QS_NEWTON, Gearing, WheelTerrain, choose_among, qs_heptu_batch, solve
 
 from .base import Command, Measurement
 
@@ -59,15 +59,14 @@ class QuasiStaticHEPTU:
         self.demand = m.f_demand if self.demand is None else self.demand + a * (m.f_demand - self.demand)
         return self.demand
 
-    compiled = True      # the numba twin of quasistatic.solve (hemob_mj.kernel.qs_heptu_batch)
+    compiled = True      # the compiled solve of the candidates (hemob_mj.quasistatic.qs_heptu_batch)
     # The torque split: the compiled path solves it by safeguarded Newton to the last digits
-    # (kernel.QS_NEWTON); the numpy reference bisects until the bracket is a few ulps wide.
+    # (quasistatic.QS_NEWTON); the numpy model bisects until the bracket is a few ulps wide.
     reference_iterations = 2 * ITERATIONS
 
     def predict(self, w: WheelTerrain, f_demand: float) -> dict:
         """feasible, min_wmi, eta_vmp, p_slip_per_vx, p_brake_per_vx of every candidate."""
         if self.compiled:
-            from hemob_mj.kernel import QS_NEWTON, qs_heptu_batch
             g = self.gear
             feas, wmin, eta, ps, pb = qs_heptu_batch(
                 np.ascontiguousarray(w.r_z, float), np.ascontiguousarray(w.mu, float),
@@ -80,20 +79,14 @@ class QuasiStaticHEPTU:
         return out
 
     def choose(self, w: WheelTerrain, f_demand: float) -> tuple[float, dict]:
+        """(the chosen u, :meth:`predict`'s candidates), by quasistatic.choose_among: the
+        rule the kernel's control instants apply (quasistatic.qs_choose)."""
         out = self.predict(w, f_demand)
-        feas = out["feasible"]
-        if not np.any(feas):
-            return 1.0, out
-        min_wmi = np.where(feas, out["min_wmi"], -np.inf)
-        ok = feas & (min_wmi >= self.margin)
-        if not np.any(ok):
-            return float(self.u[int(np.argmax(min_wmi))]), out
-        if self.protocol == "power":
-            cost = out["p_slip_per_vx"] + self.brake_weight * out["p_brake_per_vx"]
-            i = int(np.argmin(np.where(ok, cost, np.inf)))
-        else:
-            i = int(np.argmax(np.where(ok, out["eta_vmp"], -np.inf)))
-        return float(self.u[i]), out
+        f = lambda k: np.ascontiguousarray(out[k], dtype=float)
+        u = choose_among(self.u, np.ascontiguousarray(out["feasible"], dtype=np.bool_), f("min_wmi"),
+                         f("eta_vmp"), f("p_slip_per_vx"), f("p_brake_per_vx"), self.protocol == "power",
+                         float(self.brake_weight), float(self.margin))
+        return float(u), out
 
 
 class OptimizingHEPTU(QuasiStaticHEPTU):

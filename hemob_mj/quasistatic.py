@@ -17,14 +17,21 @@ forces and slips that satisfy at once:
 Outputs then give V_x per ω_0, r_a^0, m_Hi, s_δa and η_vmp (Eqs. 2–23), and the power
 lost to slip and brake (the `power` protocol's objective). A wheel whose demand exceeds
 μ_px·R_z cannot be held: that candidate is marked infeasible.
+
+The controllers' per-instant solve and choice are compiled (:func:`qs_heptu_batch`,
+:func:`qs_choose`, :func:`choose_among`, below): the kernel runs them at its control
+instants and the controllers call them; :func:`solve` is the batch model with every output.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from . import indices as ix
+from .tire import sign as _sign
 from .tire import slip_from_force
 
 _EDGE = 1.0 - 1e-9
@@ -186,3 +193,298 @@ def solve_speed(w: WheelTerrain, driveline: str, omega0: float, u=1.0, gear: Gea
     out["v_x"] = v_x
     out["f_total"] = f
     return out
+
+
+# ------------------------------------------------------------------ the HE-PTU solve and the choice, compiled
+QS_EDGE = 1.0 - 1e-9
+
+
+@numba.njit(cache=True, inline="always")
+def _qs_slip(f, mu, r_z, k):
+    fmax = mu * r_z * QS_EDGE
+    f = min(max(f, -fmax), fmax)
+    ratio = min(abs(f) / (mu * r_z), 1.0)
+    return _sign(f) * -math.log1p(-ratio) / k
+
+
+@numba.njit(cache=True, inline="always")
+def _qs_g(s, r):
+    if s >= 0:
+        return 1.0 / (r * (1.0 - min(s, QS_EDGE)))
+    return (1.0 + s) / r
+
+
+@numba.njit(cache=True)
+def _qs_axle_g(T, r_z, mu, k, r_w, i0):
+    s0 = _qs_slip(T / (2.0 * r_w[i0]), mu[i0], r_z[i0], k[i0])
+    s1 = _qs_slip(T / (2.0 * r_w[i0 + 1]), mu[i0 + 1], r_z[i0 + 1], k[i0 + 1])
+    return (_qs_g(s0, r_w[i0]) + _qs_g(s1, r_w[i0 + 1])) / 2.0
+
+
+@numba.njit(cache=True)
+def _qs_setup(r_z, mu, k, r_w, u_fd, K, u_lock):
+    """What every candidate of a solve shares: Σ F per unit axle torque (front, rear), the
+    axle torque limits, r_a*^0 and the planetary's g_f."""
+    a_f = 1.0 / (2.0 * r_w[0]) + 1.0 / (2.0 * r_w[1])
+    a_r = 1.0 / (2.0 * r_w[2]) + 1.0 / (2.0 * r_w[3])
+    Tf_max = 2.0 * min(mu[0] * r_z[0] * r_w[0], mu[1] * r_z[1] * r_w[1])
+    Tr_max = 2.0 * min(mu[2] * r_z[2] * r_w[2], mu[3] * r_z[3] * r_w[3])
+    K1 = mu[0] * r_z[0] * k[0] + mu[1] * r_z[1] * k[1]
+    K2 = mu[2] * r_z[2] * k[2] + mu[3] * r_z[3] * k[3]
+    r1 = (r_w[0] + r_w[1]) / 2.0
+    r2 = (r_w[2] + r_w[3]) / 2.0
+    ras = (K1 * r1 + K2 * r2) / (u_fd * (K1 + K2))
+    g_f = u_lock * u_fd / (1.0 + K)
+    return a_f, a_r, Tf_max, Tr_max, ras, g_f
+
+
+@numba.njit(cache=True, inline="always")
+def _qs_wheel_dg(T, r_z, mu, k, r):
+    """d(ω/V_x)/dT of one wheel at axle torque T (the derivative of _qs_g∘_qs_slip; zero
+    where the force or the slip is clipped)."""
+    F = T / (2.0 * r)
+    murz = mu * r_z
+    if abs(F) >= murz * QS_EDGE:
+        return 0.0
+    s = _sign(F) * -math.log1p(-min(abs(F) / murz, 1.0)) / k
+    ds_dF = 1.0 / (k * (murz - abs(F)))
+    if s >= 0:
+        if s >= QS_EDGE:
+            return 0.0
+        return ds_dF / (2.0 * r) / (r * (1.0 - s) * (1.0 - s))
+    return ds_dF / (2.0 * r) / r
+
+
+@numba.njit(cache=True, inline="always")
+def _qs_wheel_gdg(T, r_z, mu, k, r):
+    """(_qs_g(_qs_slip(F), r), _qs_wheel_dg) of one wheel at axle torque T from one slip, in
+    their operations (the same bits: below the clip the clipped force is F itself)."""
+    F = T / (2.0 * r)
+    murz = mu * r_z
+    fmax = murz * QS_EDGE
+    f = min(max(F, -fmax), fmax)
+    s = _sign(f) * -math.log1p(-min(abs(f) / murz, 1.0)) / k
+    g = _qs_g(s, r)
+    if abs(F) >= fmax:
+        return g, 0.0
+    ds_dF = 1.0 / (k * (murz - abs(F)))
+    if s >= 0:
+        if s >= QS_EDGE:
+            return g, 0.0
+        return g, ds_dF / (2.0 * r) / (r * (1.0 - s) * (1.0 - s))
+    return g, ds_dF / (2.0 * r) / r
+
+
+QS_NEWTON = 0         # iterations = 0: the torque split by safeguarded Newton, to full precision
+QS_NEWTON_MAX = 80    # its iterations at most (each halves the bracket at least when Newton fails)
+QS_SLOPE_CHANGE = 0.01  # a step below tolerance converges where dh moved less than this since the last iterate
+
+
+@numba.njit(cache=True, inline="always")
+def _qs_h(tf, r_z, mu, k, r_w, f_total, ub, a_f, a_r, Tr_max):
+    """h = g_front(T_f) − g_rear(T_r)/u at front axle torque ``tf``, T_r the rest of the
+    demand clipped to its limit (quasistatic.solve's residual, in its operations)."""
+    tr = min(max((f_total - tf * a_f) / a_r, -Tr_max * QS_EDGE), Tr_max * QS_EDGE)
+    return _qs_axle_g(tf, r_z, mu, k, r_w, 0) - _qs_axle_g(tr, r_z, mu, k, r_w, 2) / ub
+
+
+@numba.njit(cache=True)
+def _qs_split(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0):
+    """The front axle torque T_f at which g_front(T_f) = g_rear(T_r(T_f))/u (Eqs. 16, 17, 20;
+    h = g_front − g_rear/u increases with T_f). ``iterations`` > 0: quasistatic.solve's
+    bisection, in its operations (2^-iterations of the bracket); QS_NEWTON: Newton's method
+    from ``x0`` on the same bracket, falling back to halving it whenever a step leaves it,
+    until the step is below 1e-14 of the bracket (quadratic convergence: T_f to the last
+    digits, where 32 halvings leave 2e-10 of it) where dh held since the last iterate, and
+    where it did not (or at the first) until h changes sign just past the step."""
+    return _qs_solve(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0)[0]
+
+
+@numba.njit(cache=True)
+def _qs_solve(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0):
+    """:func:`_qs_split` as (T_f, the four wheels' ω/V_x at T_f, whether they are known):
+    Newton's last step below half an ulp leaves T_f at the iterate whose ω/V_x it has just
+    computed, in _qs_candidate's operations (the rear torque unclipped), so the candidate need
+    not compute them again (37 % of the candidates on states of `optimized` runs on soil,
+    meadow and asphalt, 29 % on `adaptive`'s)."""
+    lo = -Tf_max * QS_EDGE
+    hi = Tf_max * QS_EDGE
+    if iterations > 0:
+        for _ in range(iterations):
+            mid = 0.5 * (lo + hi)
+            if _qs_h(mid, r_z, mu, k, r_w, f_total, ub, a_f, a_r, Tr_max) > 0:
+                hi = mid
+            else:
+                lo = mid
+        return 0.5 * (lo + hi), 0.0, 0.0, 0.0, 0.0, False
+    tol = 1e-14 * (hi - lo)
+    x = min(max(x0, lo), hi) if math.isfinite(x0) else 0.0
+    ratio = a_f / a_r
+    dh_last = math.nan
+    for _ in range(QS_NEWTON_MAX):
+        tr_raw = (f_total - x * a_f) / a_r
+        tr = min(max(tr_raw, -Tr_max * QS_EDGE), Tr_max * QS_EDGE)
+        # h as _qs_axle_g's front minus rear / u, and its derivative, one slip a wheel
+        g0, d0 = _qs_wheel_gdg(x, r_z[0], mu[0], k[0], r_w[0])
+        g1, d1 = _qs_wheel_gdg(x, r_z[1], mu[1], k[1], r_w[1])
+        g2, d2 = _qs_wheel_gdg(tr, r_z[2], mu[2], k[2], r_w[2])
+        g3, d3 = _qs_wheel_gdg(tr, r_z[3], mu[3], k[3], r_w[3])
+        h = (g0 + g1) / 2.0 - (g2 + g3) / 2.0 / ub
+        dh = 0.5 * (d0 + d1)
+        if tr == tr_raw:
+            dh += ratio * 0.5 * (d2 + d3) / ub
+        if h > 0:
+            hi = x
+        else:
+            lo = x
+        step = h / dh if dh > 0.0 else math.nan
+        if abs(step) <= tol:             # converged (h = 0 included) …
+            xc = x - step
+            if h == 0.0 or abs(dh - dh_last) <= QS_SLOPE_CHANGE * dh:
+                return xc, g0, g1, g2, g3, xc == x and tr == tr_raw
+            # … where the slope held since the last iterate. A first iterate, or one where
+            # the slope jumped (a wheel a hair from its friction or slip limit: there h
+            # climbs by orders of magnitude within a step), must show the root: h of the
+            # other sign just past xc. Where it does not, that point bounds the root and the
+            # bracket is halved.
+            xv = xc - tol if step > 0 else xc + tol
+            hv = _qs_h(xv, r_z, mu, k, r_w, f_total, ub, a_f, a_r, Tr_max)
+            if hv == 0.0 or (hv > 0) != (h > 0):
+                return xc, g0, g1, g2, g3, xc == x and tr == tr_raw
+            if hv > 0:
+                hi = min(hi, xv)
+            else:
+                lo = max(lo, xv)
+            step = math.nan
+        dh_last = dh
+        xn = x - step
+        if not (lo < xn < hi):
+            xn = 0.5 * (lo + hi)
+        if hi - lo <= tol:
+            return xn, 0.0, 0.0, 0.0, 0.0, False
+        x = xn
+    return x, 0.0, 0.0, 0.0, 0.0, False
+
+
+@numba.njit(cache=True)
+def _qs_candidate(r_z, mu, k, r_w, f_total, ub, u_fd, K, u_lock, iterations,
+                  a_f, a_r, Tf_max, Tr_max, ras, g_f, x0):
+    """One candidate u of quasistatic.solve(w, "heptu", f_total, u), in its operations once
+    the split is found (:func:`_qs_split`): (feasible, min WMI, η_vmp, slip loss / V_x,
+    brake loss / V_x, T_f)."""
+    Tf, q0, q1, q2, q3, known = _qs_solve(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0)
+    Tr = (f_total - Tf * a_f) / a_r
+    # each wheel's slip and ω/V_x once, for the axles' (as _qs_axle_g) and the slip loss
+    F0, F1, F2, F3 = Tf / (2.0 * r_w[0]), Tf / (2.0 * r_w[1]), Tr / (2.0 * r_w[2]), Tr / (2.0 * r_w[3])
+    if not known:
+        q0 = _qs_g(_qs_slip(F0, mu[0], r_z[0], k[0]), r_w[0])
+        q1 = _qs_g(_qs_slip(F1, mu[1], r_z[1], k[1]), r_w[1])
+        q2 = _qs_g(_qs_slip(F2, mu[2], r_z[2], k[2]), r_w[2])
+        q3 = _qs_g(_qs_slip(F3, mu[3], r_z[3], k[3]), r_w[3])
+    gf = (q0 + q1) / 2.0
+    gr = (q2 + q3) / 2.0
+    ok = abs(Tf) < Tf_max and abs(Tr) < Tr_max
+    w0 = u_fd * gr
+    ok = ok and abs(gf * ub - gr) <= 1e-8 + 1e-6 * abs(gr)
+    t_b = K / (1.0 + K) * Tf / g_f
+    w_r = w0 * (u_lock / ub - 1.0) / K
+    pb = -t_b * w_r
+    ok = ok and (ub <= u_lock + 1e-12 or Tf >= -1e-9)
+    ps = 0.0
+    wmin = np.inf
+    for i in range(4):
+        F, q = (F0, q0) if i == 0 else ((F1, q1) if i == 1 else ((F2, q2) if i == 2 else (F3, q3)))
+        ps += F * (q * r_w[i] - 1.0)
+        wm = 1.0 - abs(F) / (mu[i] * r_z[i]) if r_z[i] > 0.01 else 0.0
+        wmin = min(wmin, wm)
+    return ok, wmin, (1.0 / (w0 * ras) if ok else 0.0), ps, max(pb, 0.0), Tf
+
+
+@numba.njit(cache=True, inline="always")
+def _qs_guess(u, b, x1, x2):
+    """Newton's first guess of candidate b's front axle torque from the roots of the two
+    candidates before it (x1 of b-1, x2 of b-2): the equal split for the first (x1 = x2 =
+    it), the last root for the second, then the line through the last two in u (the root
+    moves smoothly with u: about one Newton iteration less a candidate than the last root
+    alone; the root is the same to the solve's tolerance, 1e-14 of the bracket)."""
+    if b < 2 or u[b - 1] == u[b - 2]:
+        return x1
+    return x1 + (x1 - x2) * (u[b] - u[b - 1]) / (u[b - 1] - u[b - 2])
+
+
+@numba.njit(cache=True)
+def qs_heptu_batch(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations):
+    """hemob_mj.quasistatic.solve(w, "heptu", f_total, u) for a batch of u, reduced to what
+    the controllers choose on: (feasible, min WMI, η_vmp, slip loss / V_x, brake loss / V_x)."""
+    B = u.shape[0]
+    feas = np.zeros(B, dtype=np.bool_)
+    min_wmi = np.empty(B)
+    eta = np.empty(B)
+    p_slip = np.empty(B)
+    p_brake = np.empty(B)
+    a_f, a_r, Tf_max, Tr_max, ras, g_f = _qs_setup(r_z, mu, k, r_w, u_fd, K, u_lock)
+    x1 = x2 = f_total / (a_f + a_r)
+    for b in range(B):
+        feas[b], min_wmi[b], eta[b], p_slip[b], p_brake[b], x = _qs_candidate(
+            r_z, mu, k, r_w, f_total, u[b], u_fd, K, u_lock, iterations, a_f, a_r, Tf_max, Tr_max,
+            ras, g_f, _qs_guess(u, b, x1, x2))
+        x1, x2 = x, x1
+    return feas, min_wmi, eta, p_slip, p_brake
+
+
+@numba.njit(cache=True, inline="always")
+def choice_step(b, ok, wmin, eta, ps, pb, power, brake_weight, margin, any_feas, i_wmi, best_wmi, i_ok, best):
+    """Candidate ``b`` (feasible ``ok``, smallest predicted WMI, η_vmp, slip and brake loss /
+    V_x) into the running choice (any feasible, argmax of the smallest WMI, the best keeping
+    the margin and its value), as QuasiStaticHEPTU.choose's rule: among the feasible
+    candidates whose predicted WMI are all ≥ ``margin``, the largest η_vmp (``power`` False)
+    or the least slip + brake_weight·brake loss. Ties and NaN go as numpy's argmax/argmin
+    take them (the first)."""
+    if not ok:
+        return any_feas, i_wmi, best_wmi, i_ok, best
+    any_feas = True
+    if i_wmi < 0 or (not math.isnan(best_wmi) and (wmin > best_wmi or math.isnan(wmin))):
+        i_wmi, best_wmi = b, wmin
+    if wmin >= margin:
+        v = ps + brake_weight * pb if power else eta
+        if i_ok < 0 or (not math.isnan(best) and (math.isnan(v) or (v < best if power else v > best))):
+            i_ok, best = b, v
+    return any_feas, i_wmi, best_wmi, i_ok, best
+
+
+@numba.njit(cache=True, inline="always")
+def choice_of(u, any_feas, i_wmi, i_ok):
+    """The chosen ratio of a finished choice: if none keeps the margin, the one with the
+    largest smallest WMI; if none is feasible, u = 1."""
+    if not any_feas:
+        return 1.0
+    if i_ok < 0:
+        return u[i_wmi]
+    return u[i_ok]
+
+
+@numba.njit(cache=True)
+def choose_among(u, feasible, min_wmi, eta, p_slip, p_brake, power, brake_weight, margin):
+    """The choice (:func:`choice_step`) over a batch of predicted candidates."""
+    any_feas, i_wmi, best_wmi, i_ok, best = False, -1, 0.0, -1, 0.0
+    for b in range(u.shape[0]):
+        any_feas, i_wmi, best_wmi, i_ok, best = choice_step(
+            b, feasible[b], min_wmi[b], eta[b], p_slip[b], p_brake[b], power, brake_weight, margin,
+            any_feas, i_wmi, best_wmi, i_ok, best)
+    return choice_of(u, any_feas, i_wmi, i_ok)
+
+
+@numba.njit(cache=True)
+def qs_choose(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations, power, brake_weight, margin):
+    """:func:`choose_among` on :func:`qs_heptu_batch`'s candidates as they are solved,
+    without its arrays (the kernel's control instant)."""
+    a_f, a_r, Tf_max, Tr_max, ras, g_f = _qs_setup(r_z, mu, k, r_w, u_fd, K, u_lock)
+    any_feas, i_wmi, best_wmi, i_ok, best = False, -1, 0.0, -1, 0.0
+    x1 = x2 = f_total / (a_f + a_r)
+    for b in range(u.shape[0]):
+        ok, wmin, eta, ps, pb, x = _qs_candidate(r_z, mu, k, r_w, f_total, u[b], u_fd, K, u_lock, iterations,
+                                                 a_f, a_r, Tf_max, Tr_max, ras, g_f, _qs_guess(u, b, x1, x2))
+        x1, x2 = x, x1
+        any_feas, i_wmi, best_wmi, i_ok, best = choice_step(
+            b, ok, wmin, eta, ps, pb, power, brake_weight, margin, any_feas, i_wmi, best_wmi, i_ok, best)
+    return choice_of(u, any_feas, i_wmi, i_ok)

@@ -150,3 +150,19 @@ class RingBrake:
         f_cmd = min(1.0, self.t_cmd / (d.brake_capacity * _kloss(x_t)))
         self.field += (f_cmd - self.field) * min(1.0, dt / d.eddy_tau)
         return 0.0, -d.brake_capacity * self.field * _kloss(omega_ring / d.eddy_omega_c)
+
+
+def choose(c, out) -> float:
+    """controllers.optimizing.QuasiStaticHEPTU.choose's rule in numpy, over predicted
+    candidates ``out`` of controller ``c``."""
+    feas = out["feasible"]
+    if not np.any(feas):
+        return 1.0
+    min_wmi = np.where(feas, out["min_wmi"], -np.inf)
+    ok = feas & (min_wmi >= c.margin)
+    if not np.any(ok):
+        return float(c.u[int(np.argmax(min_wmi))])
+    if c.protocol == "power":
+        cost = out["p_slip_per_vx"] + c.brake_weight * out["p_brake_per_vx"]
+        return float(c.u[int(np.argmin(np.where(ok, cost, np.inf)))])
+    return float(c.u[int(np.argmax(np.where(ok, out["eta_vmp"], -np.inf)))])

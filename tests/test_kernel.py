@@ -9,6 +9,7 @@ from hypothesis import strategies as st
 
 from hemob_mj import kernel as K
 from hemob_mj import driveline, indices
+from hemob_mj import quasistatic as Q
 from hemob_mj.runner import run
 from hemob_mj.sim import Protocol, Simulation
 from hemob_mj.terrain import PRESET_NAMES, Terrain, preset_scenario
@@ -16,6 +17,7 @@ from hemob_mj.tire import TireParams
 from hemob_mj.tire import tire_step as tire_step_compiled
 from oracle import terrain_sample as numpy_terrain_sample
 from oracle import PowerUnit, RingBrake, indices_now, tire_step
+from oracle import choose as numpy_choose
 from hemob_mj.vehicle import load_vehicle, replace
 
 V = load_vehicle()
@@ -418,9 +420,9 @@ def test_the_newton_steps_one_slip_per_wheel_is_the_two_functions_bit_for_bit(T,
     and _qs_wheel_dg, which compute the slip each: inside the clip, at it and beyond it."""
     if edge is not None:                     # the force at (or a hair from) μ·R_z·QS_EDGE
         T = edge * mu * r_z * 2.0 * r
-    g, dg = K._qs_wheel_gdg(T, r_z, mu, k, r)
-    assert np.array_equal(g, K._qs_g(K._qs_slip(T / (2.0 * r), mu, r_z, k), r))
-    assert np.array_equal(dg, K._qs_wheel_dg(T, r_z, mu, k, r))
+    g, dg = Q._qs_wheel_gdg(T, r_z, mu, k, r)
+    assert np.array_equal(g, Q._qs_g(Q._qs_slip(T / (2.0 * r), mu, r_z, k), r))
+    assert np.array_equal(dg, Q._qs_wheel_dg(T, r_z, mu, k, r))
 
 
 @settings(max_examples=150, deadline=None, derandomize=True)
@@ -450,10 +452,10 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
     #    demand beyond μ·R_z·(1 − e^(−k)) puts a low-k wheel) carries them into
     #    ω/V_x = 1/(r·(1 − s)) magnified by 1/(1 − s), up to 1e9
     got = dict(zip(("feasible", "min_wmi", "eta_vmp", "p_slip_per_vx", "p_brake_per_vx"),
-                   K.qs_heptu_batch(*args, 32)))
+                   Q.qs_heptu_batch(*args, 32)))
     ref = solve(w, "heptu", f, c.u, c.gear, iterations=32)
     assert np.array_equal(got["feasible"], ref["feasible"])
-    clip = 1.0 - np.minimum(np.abs(ref["s"]).max(axis=1), K.QS_EDGE)
+    clip = 1.0 - np.minimum(np.abs(ref["s"]).max(axis=1), Q.QS_EDGE)
     rel = 1e-10 + 64 * np.finfo(float).eps / clip
     for key in ("eta_vmp", "p_slip_per_vx", "p_brake_per_vx"):
         assert close(got[key], ref[key], rel=rel, scale=1e-6), key
@@ -465,29 +467,29 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
     #    h keeps one sign; and the converged bisection's (64 halvings) T_f within ε of it
     #    wherever that is a root too (its end point can sit on the jump where T_r reaches its
     #    clip, which is none)
-    a_f, a_r, tf_max, tr_max, _, _ = K._qs_setup(w.r_z, w.mu, w.k, w.r_w, g.u_fd, g.K, g.u_lock)
+    a_f, a_r, tf_max, tr_max, _, _ = Q._qs_setup(w.r_z, w.mu, w.k, w.r_w, g.u_fd, g.K, g.u_lock)
     eps = 1e-12 * tf_max
-    edge = tf_max * K.QS_EDGE
+    edge = tf_max * Q.QS_EDGE
     ref64 = solve(w, "heptu", f, c.u, c.gear, iterations=64)
     x1 = x2 = f / (a_f + a_r)              # the kernel's first guesses (_qs_guess)
     for b, ub in enumerate(c.u):
         def h(t, ub=ub):
-            tr = min(max((f - t * a_f) / a_r, -tr_max * K.QS_EDGE), tr_max * K.QS_EDGE)
-            return K._qs_axle_g(t, w.r_z, w.mu, w.k, w.r_w, 0) - K._qs_axle_g(tr, w.r_z, w.mu, w.k, w.r_w, 2) / ub
+            tr = min(max((f - t * a_f) / a_r, -tr_max * Q.QS_EDGE), tr_max * Q.QS_EDGE)
+            return Q._qs_axle_g(t, w.r_z, w.mu, w.k, w.r_w, 0) - Q._qs_axle_g(tr, w.r_z, w.mu, w.k, w.r_w, 2) / ub
 
         def is_root(t):
             return ((h(max(t - eps, -edge)) <= 0 or t - eps <= -edge)
                     and (h(min(t + eps, edge)) >= 0 or t + eps >= edge))
-        tf = K._qs_split(w.r_z, w.mu, w.k, w.r_w, float(f), ub, K.QS_NEWTON, a_f, a_r, tf_max, tr_max,
-                         K._qs_guess(c.u, b, x1, x2))
+        tf = Q._qs_split(w.r_z, w.mu, w.k, w.r_w, float(f), ub, Q.QS_NEWTON, a_f, a_r, tf_max, tr_max,
+                         Q._qs_guess(c.u, b, x1, x2))
         # where Newton hands the candidate its last iterate's ω/V_x, they are the ones the
         # candidate computes at T_f, bit for bit
-        sol = K._qs_solve(w.r_z, w.mu, w.k, w.r_w, float(f), ub, K.QS_NEWTON, a_f, a_r, tf_max, tr_max,
-                          K._qs_guess(c.u, b, x1, x2))
+        sol = Q._qs_solve(w.r_z, w.mu, w.k, w.r_w, float(f), ub, Q.QS_NEWTON, a_f, a_r, tf_max, tr_max,
+                          Q._qs_guess(c.u, b, x1, x2))
         assert sol[0] == tf
         if sol[5]:
             tr = (f - tf * a_f) / a_r
-            own = [K._qs_g(K._qs_slip(t / (2.0 * w.r_w[i]), w.mu[i], w.r_z[i], w.k[i]), w.r_w[i])
+            own = [Q._qs_g(Q._qs_slip(t / (2.0 * w.r_w[i]), w.mu[i], w.r_z[i], w.k[i]), w.r_w[i])
                    for i, t in enumerate((tf, tf, tr, tr))]
             assert list(sol[1:5]) == own, (ub, sol, own)
         x1, x2 = tf, x1
@@ -507,8 +509,10 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
             b = OptimizingHEPTU(V, protocol, wmi_margin=margin)
             b.compiled = False
             u, out = b.choose(w, f)
-            got = a.choose(w, f)[0]
-            assert K.qs_choose(*args, K.QS_NEWTON, protocol == "power", a.brake_weight, margin) == got
+            assert numpy_choose(b, out) == u          # the compiled rule is numpy's
+            got, out_a = a.choose(w, f)
+            assert numpy_choose(a, out_a) == got
+            assert Q.qs_choose(*args, Q.QS_NEWTON, protocol == "power", a.brake_weight, margin) == got
             if got != u:
                 i, j = int(np.flatnonzero(a.u == got)[0]), int(np.flatnonzero(a.u == u)[0])
                 ok = out["feasible"] & (out["min_wmi"] >= margin)
