@@ -13,12 +13,49 @@ samples with |s| ≥ ``s_min``.
 """
 from __future__ import annotations
 
+import math
+
+import numba
 import numpy as np
 
 from hemob_mj.quasistatic import WheelTerrain
+from hemob_mj.tire import sign as _sign
 
 from .base import Command, Measurement
 from .optimizing import QuasiStaticHEPTU
+
+
+@numba.njit(cache=True)
+def estimate_step(th, cov, slip, f_x, r_z, lam, s_min, noise2):
+    """One EKF/RLS step per wheel on Eq. 15 (:meth:`AdaptiveHEPTU.estimate`), in place on
+    the estimates ``th`` (8: μ̂, k̂ of each wheel, its θ raveled) and covariances ``cov``
+    (16: its P raveled), e.g. views of the kernel's state; the kernel runs it at its
+    control instants."""
+    for n in range(4):
+        s = slip[n]
+        rz = r_z[n]
+        mu = th[2 * n]
+        k = th[2 * n + 1]
+        a = abs(s)
+        e = math.exp(-k * a)
+        sg = _sign(s) if not math.isnan(s) else s
+        pred = mu * rz * sg * (1 - e)
+        h0 = rz * sg * (1 - e)
+        h1 = mu * rz * a * e * sg
+        if not (a >= s_min and rz > 500.0):
+            continue
+        c = 4 * n
+        p00, p01, p10, p11 = cov[c] / lam, cov[c + 1] / lam, cov[c + 2] / lam, cov[c + 3] / lam
+        ph0 = p00 * h0 + p01 * h1
+        ph1 = p10 * h0 + p11 * h1
+        sv = h0 * ph0 + h1 * ph1 + noise2
+        g0 = ph0 / sv
+        g1 = ph1 / sv
+        err = f_x[n] - pred
+        th[2 * n] = min(max(mu + g0 * err, 0.05), 1.5)
+        th[2 * n + 1] = min(max(k + g1 * err, 1.0), 60.0)
+        cov[c], cov[c + 1] = p00 - g0 * ph0, p01 - g0 * ph1
+        cov[c + 2], cov[c + 3] = p10 - g1 * ph0, p11 - g1 * ph1
 
 
 class AdaptiveHEPTU(QuasiStaticHEPTU):
@@ -40,35 +77,13 @@ class AdaptiveHEPTU(QuasiStaticHEPTU):
         self.theta = np.tile(self.theta0, (4, 1))            # (4, 2): μ, k per wheel
         self.P = np.tile(np.diag([0.1, 25.0]), (4, 1, 1))
 
-    compiled = True      # estimate through the numba twin (hemob_mj.kernel.ka_estimate)
-
     def estimate(self, s, f, r_z):
-        """One EKF/RLS step per wheel on Eq. 15 (vectorized over the 4 wheels; ``compiled``:
-        the kernel's scalar twin, which the compiled run loop also runs)."""
-        if self.compiled:
-            from hemob_mj.kernel import ka_estimate
-            self.theta = np.array(self.theta, float)          # fresh arrays, as the numpy update
-            self.P = np.array(self.P, float)
-            ka_estimate(self.theta.reshape(8), self.P.reshape(16), np.asarray(s, float),
-                        np.asarray(f, float), np.asarray(r_z, float), self.lam, self.s_min, self.noise2)
-            return
-        mu, k = self.theta[:, 0], self.theta[:, 1]
-        a = np.abs(s)
-        e = np.exp(-k * a)
-        sg = np.sign(s)
-        pred = mu * r_z * sg * (1 - e)
-        H = np.stack([r_z * sg * (1 - e), mu * r_z * a * e * sg], axis=1)   # (4, 2)
-        use = (a >= self.s_min) & (r_z > 500.0)
-        P = self.P / self.lam
-        PH = np.einsum("nij,nj->ni", P, H)
-        S = np.einsum("ni,ni->n", H, PH) + self.noise2
-        G = PH / S[:, None]
-        theta = self.theta + G * (f - pred)[:, None]
-        P_new = P - np.einsum("ni,nj->nij", G, PH)
-        theta[:, 0] = np.clip(theta[:, 0], 0.05, 1.5)
-        theta[:, 1] = np.clip(theta[:, 1], 1.0, 60.0)
-        self.theta = np.where(use[:, None], theta, self.theta)
-        self.P = np.where(use[:, None, None], P_new, self.P)
+        """One EKF/RLS step per wheel on Eq. 15 (:func:`estimate_step`, which the compiled
+        run loop also runs)."""
+        self.theta = np.array(self.theta, float)          # fresh arrays each step
+        self.P = np.array(self.P, float)
+        estimate_step(self.theta.reshape(8), self.P.reshape(16), np.asarray(s, float),
+                      np.asarray(f, float), np.asarray(r_z, float), self.lam, self.s_min, self.noise2)
 
     def update(self, m: Measurement, terrain=None) -> Command:
         self.estimate(m.slip, m.f_x, m.r_z)

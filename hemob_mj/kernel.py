@@ -22,6 +22,7 @@ import numpy as np
 
 from . import mjabi
 from .driveline import brake_step, governor_step, power_capped, power_torque, torque_limit
+from .controllers.adaptive import estimate_step as ka_estimate
 from .indices import state_indices
 from .quasistatic import QS_NEWTON, qs_choose, qs_heptu_batch  # noqa: F401
 from .terrain import max_height_grid, sample_height_point as terrain_height_sample  # noqa: F401
@@ -371,38 +372,6 @@ def drive_instant(P, IX, S, O, sensordata, t):
     delta = -d - P[P_LK_KR] * r if fwd else d
     S[S_STEER] = max(-P[P_LK_MAX], min(P[P_LK_MAX], delta))
     S[S_NCTRL] += 1.0
-
-
-@numba.njit(cache=True)
-def ka_estimate(th, cov, slip, f_x, r_z, lam, s_min, noise2):
-    """One EKF/RLS step per wheel on Eq. 15 (controllers.adaptive.AdaptiveHEPTU.estimate,
-    scalar, in its operations), in place on the estimates ``th`` (8: μ̂, k̂ of each wheel, its
-    θ raveled) and covariances ``cov`` (16: its P raveled), e.g. views of the kernel's S."""
-    for n in range(4):
-        s = slip[n]
-        rz = r_z[n]
-        mu = th[2 * n]
-        k = th[2 * n + 1]
-        a = abs(s)
-        e = math.exp(-k * a)
-        sg = _sign(s) if not math.isnan(s) else s
-        pred = mu * rz * sg * (1 - e)
-        h0 = rz * sg * (1 - e)
-        h1 = mu * rz * a * e * sg
-        if not (a >= s_min and rz > 500.0):
-            continue
-        c = 4 * n
-        p00, p01, p10, p11 = cov[c] / lam, cov[c + 1] / lam, cov[c + 2] / lam, cov[c + 3] / lam
-        ph0 = p00 * h0 + p01 * h1
-        ph1 = p10 * h0 + p11 * h1
-        sv = h0 * ph0 + h1 * ph1 + noise2
-        g0 = ph0 / sv
-        g1 = ph1 / sv
-        err = f_x[n] - pred
-        th[2 * n] = min(max(mu + g0 * err, 0.05), 1.5)
-        th[2 * n + 1] = min(max(k + g1 * err, 1.0), 60.0)
-        cov[c], cov[c + 1] = p00 - g0 * ph0, p01 - g0 * ph1
-        cov[c + 2], cov[c + 3] = p10 - g1 * ph0, p11 - g1 * ph1
 
 
 @numba.njit(cache=True)

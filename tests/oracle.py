@@ -166,3 +166,24 @@ def choose(c, out) -> float:
         cost = out["p_slip_per_vx"] + c.brake_weight * out["p_brake_per_vx"]
         return float(c.u[int(np.argmin(np.where(ok, cost, np.inf)))])
     return float(c.u[int(np.argmax(np.where(ok, out["eta_vmp"], -np.inf)))])
+
+
+def adaptive_estimate(theta, P, s, f, r_z, lam, s_min, noise2):
+    """controllers.adaptive.AdaptiveHEPTU.estimate in numpy, vectorized over the 4 wheels:
+    the new (θ (4, 2), P (4, 2, 2))."""
+    mu, k = theta[:, 0], theta[:, 1]
+    a = np.abs(s)
+    e = np.exp(-k * a)
+    sg = np.sign(s)
+    pred = mu * r_z * sg * (1 - e)
+    H = np.stack([r_z * sg * (1 - e), mu * r_z * a * e * sg], axis=1)
+    use = (a >= s_min) & (r_z > 500.0)
+    Pl = P / lam
+    PH = np.einsum("nij,nj->ni", Pl, H)
+    S = np.einsum("ni,ni->n", H, PH) + noise2
+    G = PH / S[:, None]
+    th = theta + G * (f - pred)[:, None]
+    P_new = Pl - np.einsum("ni,nj->nij", G, PH)
+    th[:, 0] = np.clip(th[:, 0], 0.05, 1.5)
+    th[:, 1] = np.clip(th[:, 1], 1.0, 60.0)
+    return np.where(use[:, None], th, theta), np.where(use[:, None, None], P_new, P)

@@ -535,23 +535,23 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
        k=st.lists(st.floats(1, 60), min_size=4, max_size=4),
        p=st.lists(st.floats(-5, 30), min_size=12, max_size=12), steps=st.integers(1, 4))
 def test_compiled_adaptive_estimate_matches_the_numpy_update(s, f, r_z, mu, k, p, steps):
-    """The EKF/RLS step on Eq. 15 (AdaptiveHEPTU.estimate): the kernel's scalar twin against
+    """The EKF/RLS step on Eq. 15 (AdaptiveHEPTU.estimate, compiled, the kernel's) against
     the numpy update, repeated, at the clips (μ̂ ∈ [0.05, 1.5], k̂ ∈ [1, 60]), below s_min and
     at light loads (R_z ≤ 500 N: no update)."""
+    from oracle import adaptive_estimate
+
     from hemob_mj.controllers.adaptive import AdaptiveHEPTU
-    a, b = AdaptiveHEPTU(V), AdaptiveHEPTU(V)
-    b.compiled = False
+    a = AdaptiveHEPTU(V)
     cov = np.array(p).reshape(4, 3)
-    for c in (a, b):
-        c.theta = np.stack([mu, k], axis=1).astype(float)
-        c.P = np.stack([np.diag([abs(x) + 1e-3, abs(z) + 1e-3]) + y * 0.01 * (1 - np.eye(2))
-                        for x, y, z in cov])
+    a.theta = np.stack([mu, k], axis=1).astype(float)
+    a.P = np.stack([np.diag([abs(x) + 1e-3, abs(z) + 1e-3]) + y * 0.01 * (1 - np.eye(2)) for x, y, z in cov])
+    theta, P = a.theta.copy(), a.P.copy()
     s, f, r_z = np.array(s), np.array(f), np.array(r_z)
     for i in range(steps):
         # P − G·PHᵀ cancels: its entries agree to 1e-12 of the covariance they came from
-        scale = np.abs(b.P).max() / b.lam
+        scale = np.abs(P).max() / a.lam
         a.estimate(s * (1 + 0.1 * i), f, r_z)
-        b.estimate(s * (1 + 0.1 * i), f, r_z)
-        assert close(a.theta, b.theta) and close(a.P, b.P, scale=scale)
+        theta, P = adaptive_estimate(theta, P, s * (1 + 0.1 * i), f, r_z, a.lam, a.s_min, a.noise2)
+        assert close(a.theta, theta) and close(a.P, P, scale=scale)
     used = (np.abs(s * (1 + 0.1 * (steps - 1))) >= a.s_min) & (r_z > 500.0)     # at some step
     assert np.array_equal(a.theta[~used], np.stack([mu, k], axis=1)[~used])
