@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import hashlib
 import os
+import re
 import sys
 from pathlib import Path
 
@@ -39,15 +40,45 @@ def _ours(py_file: str) -> bool:
     return any(p == r for r in roots())
 
 
+_IMPORT = re.compile(r"^\s*from\s+(?:\.|hemob_mj\.)([\w.]*)\s+import\s+([\w, *]+)", re.M)
+
+
+def _module_file(dotted: str, folders) -> Path | None:
+    """The file of hemob module ``a.b`` (relative to the package) among ``folders``."""
+    parts = dotted.split(".")
+    for r in folders:
+        r = Path(r)
+        for base in (r, r.parent):
+            f = base.joinpath(*parts).with_suffix(".py")
+            if f.is_file() and f.resolve().parent in {Path(x).resolve() for x in folders}:
+                return f
+    return None
+
+
 def compiled_sources(folders=None) -> list[Path]:
-    """The modules in ``folders`` (hemob's, by default) that use numba."""
-    files = []
-    for r in folders if folders is not None else roots():
+    """The modules in ``folders`` (hemob's, by default) that use numba, and the hemob
+    modules they import from (whose constants compiled code may have frozen), transitively."""
+    folders = list(folders) if folders is not None else roots()
+    files = set()
+    todo = []
+    for r in folders:
         for f in sorted(Path(r).glob("*.py")):
             text = f.read_text(encoding="utf-8", errors="replace")
             if "import numba" in text or "from numba" in text:
-                files.append(f)
-    return files
+                todo.append(f)
+    while todo:
+        f = todo.pop()
+        if f in files:
+            continue
+        files.add(f)
+        for mod, names in _IMPORT.findall(f.read_text(encoding="utf-8", errors="replace")):
+            cands = [mod] if mod else []
+            cands += [f"{mod}.{n.strip()}" if mod else n.strip() for n in names.split(",") if n.strip() != "*"]
+            for c in cands:
+                g = _module_file(c, folders)
+                if g is not None and g not in files:
+                    todo.append(g)
+    return sorted(files, key=lambda p: (p.parent.name, p.name))
 
 
 def stamp_of(files) -> str:

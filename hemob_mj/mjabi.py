@@ -146,10 +146,19 @@ def timer_callback_address() -> int:
 
 
 # ------------------------------------------------------------------ struct offsets
+def _words(base: int, n: int) -> np.ndarray:
+    return np.frombuffer(ctypes.string_at(base, n), dtype=np.uint64)
+
+
 def struct_offsets(model, data) -> tuple[int, int, int]:
     """Byte offsets in mjData of ``efc_force``, ``efc_type`` (pointers into the arena, which
     move as constraints come and go) and ``time``: found by matching addresses and a
-    sentinel value, so nothing depends on a header's layout. Runs mj_forward on ``data``."""
+    sentinel value, so nothing depends on a header's layout. Runs mj_forward on ``data``.
+
+    Where an array is empty its pointer can equal the next array's, so every struct word
+    that holds an efc array's address is a candidate, and only the one that holds it in
+    other states too (a second mjData of the model, at its default state and after a few
+    steps, with other constraint counts) is kept."""
     import mujoco
     mujoco.mj_forward(model, data)
     base = address(data)
@@ -162,7 +171,7 @@ def struct_offsets(model, data) -> tuple[int, int, int]:
     page = 4096
     off = 0
     while len(found) < 3 and off < 64 * 2**20:
-        buf = np.frombuffer(ctypes.string_at(base + off, page), dtype=np.uint64)
+        buf = _words(base + off, page)
         for name, addr in want.items():
             if name not in found:
                 hit = np.flatnonzero(buf == np.uint64(addr))
@@ -171,6 +180,27 @@ def struct_offsets(model, data) -> tuple[int, int, int]:
         off += page
     if len(found) < 3:
         _fail("cannot locate the efc pointers in mjData")
+    limit = max(found.values()) + 8                     # within the struct: its fields found so far
+    words = _words(base, limit)
+    cands = {k: set((8 * np.flatnonzero(words == np.uint64(want[k]))).tolist()) for k in ("efc_force", "efc_type")}
+    other = mujoco.MjData(model)
+    for steps in (0, 5, 20):
+        for _ in range(steps):
+            mujoco.mj_step(model, other)
+        mujoco.mj_forward(model, other)
+        if other.nefc == 0:
+            continue
+        w = _words(address(other), limit)
+        for k, arr in (("efc_force", other.efc_force), ("efc_type", other.efc_type)):
+            cands[k] = {c for c in cands[k] if w[c // 8] == np.uint64(arr.ctypes.data)}
+    if len(cands["efc_force"]) == 1 and len(cands["efc_type"]) > 1:
+        # still several: the bindings' description of mjData (mujoco.introspect) places
+        # efc_type a run of pointer fields before efc_force
+        k = _pointers_between("efc_type", "efc_force")
+        if k is not None:
+            cands["efc_type"] &= {next(iter(cands["efc_force"])) - 8 * k}
+    if any(len(c) != 1 for c in cands.values()):
+        _fail("cannot tell mjData.efc_force/efc_type from the pointers beside them")
     t0 = data.time
     sentinel = 8.765432101234567e5
     data.time = sentinel
@@ -179,7 +209,22 @@ def struct_offsets(model, data) -> tuple[int, int, int]:
     data.time = t0
     if hit.size != 1:
         _fail("cannot locate mjData.time")
-    return found["efc_force"], found["efc_type"], 8 * int(hit[0])
+    return cands["efc_force"].pop(), cands["efc_type"].pop(), 8 * int(hit[0])
+
+
+def _pointers_between(first: str, last: str) -> int | None:
+    """How many fields mjData has from ``first`` to ``last`` (the fields' count between their
+    offsets, 8 bytes each) where all of them are pointers, by mujoco.introspect; else None."""
+    try:
+        from mujoco.introspect import ast_nodes, structs
+        fields = structs.STRUCTS["mjData"].fields
+        names = [f.name for f in fields]
+        i, j = names.index(first), names.index(last)
+    except (ImportError, KeyError, ValueError, AttributeError):
+        return None
+    if i > j or not all(isinstance(f.type, ast_nodes.PointerType) for f in fields[i:j]):
+        return None
+    return j - i
 
 
 def disableflags_offset(model) -> int:

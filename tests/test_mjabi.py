@@ -78,19 +78,45 @@ def test_numbas_cache_of_hemob_is_keyed_on_every_compiled_module(tmp_path):
     """An edit of any module that uses numba changes the stamp every hemob function is
     cached under; the locator serves hemob's files only."""
     from hemob_mj import kernel
-    a, b = tmp_path / "a.py", tmp_path / "b.py"
-    a.write_text("import numba\n")
+    a, b, c = tmp_path / "a.py", tmp_path / "b.py", tmp_path / "c.py"
+    a.write_text("import numba\nfrom .c import *\n")      # c's constants are frozen into a's code
     b.write_text("from numba import njit\nx = 1\n")
-    (tmp_path / "c.py").write_text("import numpy\n")
+    c.write_text("import numpy\nX = 1\n")
+    (tmp_path / "d.py").write_text("import numpy\n")        # neither compiled nor imported by compiled code
     files = jitcache.compiled_sources([tmp_path])
-    assert [f.name for f in files] == ["a.py", "b.py"]
+    assert [f.name for f in files] == ["a.py", "b.py", "c.py"]
     s0 = jitcache.stamp_of(files)
-    b.write_text("from numba import njit\nx = 2\n")
+    c.write_text("import numpy\nX = 2\n")
     assert jitcache.stamp_of(files) != s0
     names = {f.name for f in jitcache.compiled_sources()}
-    assert {"kernel.py", "mjabi.py"} <= names
+    assert {"kernel.py", "mjabi.py", "kstate.py", "tire.py", "adaptive.py"} <= names
     loc = jitcache.HemobLocator.from_function(kernel.advance.py_func, kernel.__file__)
     assert loc.get_source_stamp() == ("hemob", jitcache.stamp())
     assert jitcache.HemobLocator.from_function(np.sum, np.__file__) is None
     import numba.core.config as cfg
     assert cfg.CACHE_LOCATOR_CLASSES.split(",")[0] == jitcache.NAME
+
+
+def test_the_efc_offsets_hold_where_contacts_come_first_in_the_arena(sim):
+    """The struct's layout, not a coincidence of one state: with contacts (allocated in the
+    arena before the constraint rows) the efc_type pointer is not the arena's start, which
+    it equals without them, and the offsets found on the simulation still read efc_type and
+    efc_force."""
+    m = mujoco.MjModel.from_xml_string(
+        '<mujoco><worldbody><geom type="plane" size="5 5 .1"/>'
+        '<body pos="0 0 .09"><freejoint/><geom type="box" size=".1 .1 .1"/></body></worldbody></mujoco>')
+    d = mujoco.MjData(m)
+    mujoco.mj_forward(m, d)
+    f, t, _ = sim._koffsets
+    base = mjabi.address(d)
+    assert d.ncon > 0 and d.nefc > 0
+    assert ctypes.c_uint64.from_address(base + t).value == d.efc_type.ctypes.data
+    assert ctypes.c_uint64.from_address(base + f).value == d.efc_force.ctypes.data
+    # what a first match alone could have taken: a pointer equal to efc_type's address in
+    # another state (the arena's start, without contacts)
+    d0 = mujoco.MjData(sim.model)
+    mujoco.mj_forward(sim.model, d0)
+    words = np.frombuffer(ctypes.string_at(mjabi.address(d0), t + 8), dtype=np.uint64)
+    others = [8 * int(i) for i in np.flatnonzero(words == np.uint64(d0.efc_type.ctypes.data)) if 8 * int(i) != t]
+    for o in others:
+        assert ctypes.c_uint64.from_address(base + o).value != d.efc_type.ctypes.data
