@@ -60,6 +60,9 @@ def estimate_step(th, cov, slip, f_x, r_z, lam, s_min, noise2):
 
 class AdaptiveHEPTU(QuasiStaticHEPTU):
     uses_terrain = False
+    # the compiled kernel runs this class's control instants in its operations
+    # (kernel.ctrl_instant); a subclass that changes what it does must not declare it
+    runs_in_kernel = "adaptive"
 
     def __init__(self, vehicle, protocol: str = "speed", margin: float = 0.3, n_candidates: int = 31, mu0: float = 0.6,
                  k0: float = 10.0, forgetting: float = 0.995, s_min: float = 0.01,

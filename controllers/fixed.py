@@ -7,6 +7,9 @@ from .base import Command, Measurement
 
 class FixedRatio:
     uses_terrain = False
+    # the compiled kernel runs this class in its operations (hemob_mj.kernel); a subclass
+    # that changes what it does must not declare it
+    runs_in_kernel = "fixed"
 
     def __init__(self, u: float = 1.0):
         self.u = u

@@ -12,6 +12,9 @@ from .base import Command, Measurement
 
 class LaneKeeping:
     uses_terrain = False
+    # the compiled kernel runs this class in its operations (hemob_mj.kernel); a subclass
+    # that changes what it does must not declare it
+    runs_in_kernel = "lane_keeping"
 
     def __init__(self, wheelbase: float, max_angle: float, k_e: float = 1.0,
                  k_r: float = 0.05, v_soft: float = 1.0):

@@ -91,6 +91,9 @@ class QuasiStaticHEPTU:
 
 class OptimizingHEPTU(QuasiStaticHEPTU):
     uses_terrain = True
+    # the compiled kernel runs this class's control instants in its operations
+    # (kernel.ctrl_instant); a subclass that changes what it does must not declare it
+    runs_in_kernel = "optimized"
 
     def __init__(self, vehicle, protocol: str = "speed", n_candidates: int = 31,
                  demand_tau: float = 0.2, brake_weight: float = 1.0, wmi_margin: float = 0.0):

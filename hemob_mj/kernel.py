@@ -30,81 +30,14 @@ from .terrain import sample_point as terrain_sample, sample_points_mkf as terrai
 from .tire import sign as _sign, normal_force_one as normal_force, wheel_step as tire_wheel, wheel_steps as tire_step_arrays  # noqa: F401
 from .mjabi import FRICTION_DOF, disableflags_offset, mujoco_steps, struct_offsets, timer_callback_address  # noqa: F401
 
-# ------------------------------------------------------------------ layout of P (parameters)
-(P_DT, P_SIGMA, P_VEPS, P_KALPHA, P_ZETA, P_JSPIN, P_MCORNER, P_TIRE_R, P_TIRE_K, P_TIRE_C, P_DRAG,
- P_RZ_STATIC, P_UFD, P_K, P_ULOCK, P_URATE, P_BCAP, P_BMODEL, P_EDDY_WC, P_EDDY_TAU,
- P_SERVO_KP, P_SERVO_KI, P_GOV_KP, P_GOV_KI, P_TMAX, P_PMAX, P_RAMP, P_PROTO, P_POWER, P_MEAN_FROM,
- P_TX0, P_TDX, P_TNX, P_TY0, P_TDY, P_TNY, P_HEPTU, P_NSAMP, P_MID) = range(39)
-P_RW = 40          # 4: rolling radii r_w^0
-P_SHAFT_J = 44     # 3: shaft inertias (input, ring/prop, carrier/prop)
-P_WCOEF = 47       # 4: tendon coefficient of each wheel in its gear equality
-P_GATE = 51        # 1: test rims and chassis against the terrain only near it; 0: always
-P_GATE_MARGIN = 52  # m, clearance below which a body's collisions are switched on
-P_RIM_R = 53       # m, rim (bump stop) radius
-P_BOX = 54         # 3: chassis collision box half sizes; 3 more: its centre in the chassis frame
-P_CONTYPE = 60     # the collision bodies' contype, conaffinity when switched on
-P_CONAFF = 61
-P_GATE_EVERY = 62  # steps between gate evaluations
-P_RIM_HW = 63      # m, rim half width
-P_DSBL_CONTACT = 64  # the mjDSBL_CONTACT bit, set while no gated body is near the ground; 0: never
-# the driver and lane keeping in the kernel (a run whose u controller is constant or absent)
-(P_KDRIVE, P_CSTEPS, P_LSTEPS, P_SPEED, P_LK_A, P_LK_MAX, P_LK_KE, P_LK_KR, P_LK_VS, P_GOAL,
- P_END_X, P_IMMOBILE, P_ROW_BASE, P_POWER_DRIVES, P_WINDOW, P_WINDOW_DX) = range(65, 81)
-# the optimized and adaptive u controllers in the kernel (P_KCTRL: KCTRL_*)
-(P_KCTRL, P_CTRL_DT, P_MASS, P_QS_POWER, P_QS_BW, P_QS_MARGIN, P_QS_TAU, P_QS_ITER, P_UMAX,
- P_KA_LAM, P_KA_SMIN, P_KA_NOISE2, P_NCAND) = range(81, 94)
-# the vehicle's sensors evaluated by the kernel (sensor_table) while MuJoCo's are off
-P_OWN_SENSORS = 94  # 1: the kernel writes sensordata after each mj_step1; 0: MuJoCo does
-P_DSBL_SENSOR = 95  # the mjDSBL_SENSOR bit, set for the duration of a kernel call; 0: never
-P_SIZE = 96
-P_CAND = P_SIZE    # P_NCAND candidate ratios u from here: P has P_SIZE + P_NCAND entries
+# ------------------------------------------------------------------ the layouts of P, S, O and IX
+# Their offsets (P_DT, P_RW, …, S_SLIP, …, O_FX, …, IX_SPOS, …, P_SIZE, S_SIZE, O_SIZE, IX_SIZE)
+# come from the field lists of hemob_mj.kstate, which also read the arrays by name from Python.
+from .kstate import *  # noqa: E402, F403
+
+P_CAND = P_SIZE    # noqa: F405  P_NCAND candidate ratios u from here: P has P_SIZE + P_NCAND entries
 KCTRL_NONE, KCTRL_OPTIMIZED, KCTRL_ADAPTIVE = 0, 1, 2
-
-# ------------------------------------------------------------------ layout of S (state)
-(S_SLIP, ) = (0, )              # 4
-S_TANA = 4                      # 4
-(S_GOV_I, S_GOV_T, S_BRK_I, S_BRK_T, S_BRK_F, S_BRK_TGT, S_UREF, S_UCMD, S_W0CMD, S_STEER, S_EIN,
- S_EBRK, S_EWHL, S_MINWMI, S_MINVMI, S_UMEAS, S_STEPS, S_ETASUM, S_GATED, S_GATE_ON,
- S_VXPREV, S_VSTAR, S_KSKIP, S_XSTART, S_RHEAD, S_RLEN, S_WARN0, S_NCTRL, S_STOP,
- S_FDEM, S_DEMAND, S_DSET, S_ULAST) = range(8, 41)
-S_THETA = 41       # 8: the adaptive estimates μ̂, k̂ of each wheel (S_THETA + 2·i + j)
-S_PCOV = 49        # 16: their covariances (S_PCOV + 4·i + 2·a + b)
-S_SIZE = 65
 STOP_GOAL, STOP_END, STOP_IMMOBILE, STOP_NONFINITE = 1, 2, 3, 4   # S_STOP: why the rows stopped
-
-# ------------------------------------------------------------------ layout of O (outputs of the step)
-O_FX, O_FY, O_RX, O_RZ, O_VX, O_OMEGA, O_MU, O_K, O_FR, O_TORQUE, O_WMI = (4 * i for i in range(11))
-O_WPOS = 44                     # 12: wheel-centre positions (4 × 3)
-(O_TBRK, O_TIN, O_W0, O_WRING, O_PIN, O_PBRK, O_PSHAFT, O_VMI, O_KA1, O_KA2, O_RA0, O_RAS, O_MH1,
- O_MH2, O_VA, O_VAS, O_SDA, O_ETA, O_CVX) = range(56, 75)
-O_SIZE = 75
-
-# ------------------------------------------------------------------ layout of IX (indices into MuJoCo arrays)
-IX_SPOS = 0        # 12 sensordata addresses: wheel position (4 × 3)
-IX_SVEL = 12       # 12: wheel linear velocity
-IX_SAXIS = 24      # 12: spin axis
-IX_SOMEGA = 36     # 4: spin rate
-IX_SCVEL = 40      # 3: chassis linear velocity
-IX_SCQUAT = 43     # 4: chassis orientation
-IX_WBODY = 47      # 4: wheel bodies
-IX_CBODY = 51
-IX_SPIN = 52       # 4: spin dofs
-IX_DOF_IN = 56
-IX_DOF_RING = 57
-IX_SHAFTS = 58     # 3
-IX_WEQ = 61        # 4: gear equality of each wheel
-IX_STEER = 65      # 2 actuators
-IX_PU = 67
-IX_NEQ = 68
-IX_SCPOS = 69      # 3: chassis position sensor
-IX_RIMGEOM = 72    # 4: rim geoms
-IX_BOXGEOM = 76    # chassis collision box geom
-IX_DSBL = 77       # byte offset of opt.disableflags in mjModel
-IX_SCANG = 78      # 3: chassis angular velocity sensor
-IX_WARN = 81       # byte offset of warning[0].number in mjData (mjWarningStat: 2 ints)
-IX_NWARN = 82
-IX_TIMECB = 83     # address of libmujoco's mjcb_time, cleared for a kernel call; 0: left alone
-IX_SIZE = 84
 
 # ------------------------------------------------------------------ the sensors the kernel evaluates
 # A row of sensor_table per sensor: (kind, sensordata address, object, body, root body).

@@ -242,6 +242,13 @@ class _Synced:
         obj.__dict__[self.key] = value
 
 
+def _in_kernel(obj) -> str | None:
+    """What the compiled kernel runs in the stead of a controller or steering: the
+    ``runs_in_kernel`` its class declares itself ("lane_keeping", "fixed", "optimized",
+    "adaptive"; not inherited, since a subclass may change what it does), or None."""
+    return None if obj is None else type(obj).__dict__.get("runs_in_kernel")
+
+
 class Simulation:
     out = _Synced()
     slip = _Synced()
@@ -660,124 +667,117 @@ class Simulation:
     def _kernel_init(self):
         from . import kernel as K
         from . import mjabi
-        m, d, v = self.model, self.data, self.v
-        dl, pu, tp = v.driveline, v.power_unit, self.tire_params
-        T = self.terrain
+        m, d = self.model, self.data
         kctrl = self._kernel_controller() if (self.protocol.profile is None
-                                              and type(self.steering) is LaneKeeping) else 0
+                                              and _in_kernel(self.steering) == "lane_keeping") else 0
         cand = self.controller.u if kctrl else np.zeros(0)
         self._kctrl_of = self.controller if kctrl else None
-        P = np.zeros(K.P_SIZE + len(cand))
-        vals = {K.P_DT: self.dt, K.P_SIGMA: tp.sigma, K.P_VEPS: tp.v_eps, K.P_KALPHA: tp.k_alpha,
-                K.P_ZETA: tp.zeta, K.P_JSPIN: tp.spin_inertia, K.P_MCORNER: tp.corner_mass,
-                K.P_TIRE_R: v.wheel.tire_radius, K.P_TIRE_K: v.wheel.tire_stiffness,
-                K.P_TIRE_C: v.wheel.tire_damping, K.P_DRAG: self._drag, K.P_RZ_STATIC: self.r_z_static,
-                K.P_UFD: dl.u_fd, K.P_K: dl.K, K.P_ULOCK: dl.u_lock,
-                K.P_URATE: dl.u_rate_max, K.P_BCAP: dl.brake_capacity,
-                K.P_BMODEL: 0.0 if dl.brake_model == "ideal" else 1.0, K.P_EDDY_WC: dl.eddy_omega_c,
-                K.P_EDDY_TAU: dl.eddy_tau, K.P_SERVO_KP: dl.ring_servo_kp, K.P_SERVO_KI: dl.ring_servo_ki,
-                K.P_GOV_KP: pu.governor_kp, K.P_GOV_KI: pu.governor_ki, K.P_TMAX: pu.torque_max,
-                K.P_PMAX: pu.power_max, K.P_RAMP: pu.ramp_time,
-                K.P_PROTO: 0.0 if self.protocol.kind == "speed" else 1.0, K.P_POWER: self.protocol.power,
-                K.P_MEAN_FROM: MEAN_FROM, K.P_TX0: T.x[0], K.P_TDX: T.dx, K.P_TNX: T.nx, K.P_TY0: T.y[0],
-                K.P_TDY: T.dy, K.P_TNY: T.ny, K.P_HEPTU: 1.0 if self.topology == "heptu" else 0.0,
-                K.P_NSAMP: self._nsamp, K.P_MID: self._mid}
-        for i, x in vals.items():
-            P[i] = x
-        P[K.P_RW:K.P_RW + 4] = self.r_w
-        P[K.P_SHAFT_J:K.P_SHAFT_J + 3] = self.shaft_inertia
-        P[K.P_WCOEF:K.P_WCOEF + 4] = self._wheel_coef
-        geom = lambda n: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, n)
-        rims = [geom(f"{c}_rim") for c in CORNERS]
-        box = geom("chassis_box")
-        P[K.P_GATE] = 1.0 if self.collision_gating else 0.0
-        P[K.P_GATE_MARGIN] = GATE_MARGIN
-        P[K.P_GATE_EVERY] = GATE_EVERY
-        P[K.P_RIM_R] = float(m.geom_size[rims[0], 0])
-        P[K.P_RIM_HW] = float(m.geom_size[rims[0], 1])
-        if not hasattr(self, "_user_flags"):
-            self._user_flags = int(m.opt.disableflags)
-        m.opt.disableflags = self._user_flags      # as given (the gate may have set a bit)
-        bit = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
-        P[K.P_DSBL_CONTACT] = bit if (self.collision_gating and not self._user_flags & bit) else 0.0
-        P[K.P_BOX:K.P_BOX + 3] = m.geom_size[box]
-        P[K.P_BOX + 3:K.P_BOX + 6] = m.geom_pos[box]
-        if not hasattr(self, "_collide_bits"):       # as compiled (the gate may have switched them off)
-            self._collide_bits = (float(m.geom_contype[box]), float(m.geom_conaffinity[box]))
-        P[K.P_CONTYPE], P[K.P_CONAFF] = self._collide_bits
-        IX = np.zeros(K.IX_SIZE, dtype=np.int64)
-        IX[K.IX_SPOS:K.IX_SPOS + 12] = self.s_pos.ravel()
-        IX[K.IX_SVEL:K.IX_SVEL + 12] = self.s_vel.ravel()
-        IX[K.IX_SAXIS:K.IX_SAXIS + 12] = self.s_axis.ravel()
-        IX[K.IX_SOMEGA:K.IX_SOMEGA + 4] = self.s_omega
-        IX[K.IX_SCVEL:K.IX_SCVEL + 3] = self.s_cvel
-        IX[K.IX_SCQUAT:K.IX_SCQUAT + 4] = self.s_cquat
-        IX[K.IX_WBODY:K.IX_WBODY + 4] = self.wheel_body
-        IX[K.IX_CBODY] = self.chassis_body
-        IX[K.IX_SPIN:K.IX_SPIN + 4] = self.spin_dof
-        IX[K.IX_DOF_IN] = self.dof_in
-        IX[K.IX_DOF_RING] = self.dof_ring if self.dof_ring is not None else 0
-        IX[K.IX_SHAFTS:K.IX_SHAFTS + 3] = self.shaft_dofs
-        IX[K.IX_WEQ:K.IX_WEQ + 4] = self._wheel_eq
-        IX[K.IX_STEER:K.IX_STEER + 2] = self.a_steer
-        IX[K.IX_PU] = self.a_pu
-        IX[K.IX_NEQ] = self.neq
-        IX[K.IX_SCPOS:K.IX_SCPOS + 3] = self.s_cpos
-        IX[K.IX_RIMGEOM:K.IX_RIMGEOM + 4] = rims
-        IX[K.IX_BOXGEOM] = box
-        if not hasattr(self, "_kflagoff"):
-            self._kflagoff = mjabi.disableflags_offset(m)
-        IX[K.IX_DSBL] = self._kflagoff
-        # the kernel evaluates the vehicle's sensors itself where it can (kernel.eval_sensors)
-        table = K.sensor_table(m) if OWN_SENSORS else None
-        self._kstab = table if table is not None else np.zeros((0, 5), dtype=np.int64)
-        # (also where the model's own flags have MuJoCo's sensors off: the kernel needs them)
-        sbit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
-        P[K.P_OWN_SENSORS] = 1.0 if table is not None else 0.0
-        P[K.P_DSBL_SENSOR] = float(sbit) if table is not None else 0.0
-        IX[K.IX_TIMECB] = 0 if MUJOCO_TIMERS else mjabi.timer_callback_address()
-        IX[K.IX_SCANG:K.IX_SCANG + 3] = self.s_cang
-        IX[K.IX_WARN], IX[K.IX_NWARN] = mjabi.warning_offset(d)
-        P[K.P_CSTEPS], P[K.P_LSTEPS], P[K.P_SPEED] = self.control_steps, self.log_steps, self.protocol.speed
-        if type(self.steering) is LaneKeeping:
-            lk = self.steering
-            P[K.P_LK_A], P[K.P_LK_MAX], P[K.P_LK_KE], P[K.P_LK_KR], P[K.P_LK_VS] = (
-                lk.a, lk.max_angle, lk.k_e, lk.k_r, lk.v_soft)
-            P[K.P_POWER_DRIVES] = 1.0 if (self.protocol.kind == "power" and self.protocol.power > 0) else 0.0
-        P[K.P_CTRL_DT], P[K.P_MASS] = v.sim.control_period, v.total_mass
-        P[K.P_KCTRL] = kctrl
-        if kctrl:
-            c = self.controller
-            P[K.P_QS_POWER] = 1.0 if c.protocol == "power" else 0.0
-            P[K.P_QS_BW], P[K.P_QS_MARGIN], P[K.P_QS_TAU] = c.brake_weight, c.margin, c.tau
-            P[K.P_QS_ITER], P[K.P_UMAX] = K.QS_NEWTON, dl.u_max
-            if c.dt != v.sim.control_period or c.gear.u_fd != dl.u_fd or c.gear.K != dl.K \
-                    or c.gear.u_lock != dl.u_lock or np.any(c.r_w != self.r_w):
-                P[K.P_KCTRL] = 0.0            # built for another vehicle: the Python path
-            if kctrl == K.KCTRL_ADAPTIVE:
-                P[K.P_KA_LAM], P[K.P_KA_SMIN], P[K.P_KA_NOISE2] = c.lam, c.s_min, c.noise2
-            P[K.P_NCAND] = len(cand)
-            P[K.P_CAND:] = cand
-        S = np.zeros(K.S_SIZE)
-        S[K.S_UREF] = self.u_ref if self.u_ref is not None else 1.0
-        S[K.S_UCMD] = self.u_cmd if self.u_cmd is not None else 1.0
-        S[K.S_MINWMI] = S[K.S_MINVMI] = math.inf
-        S[K.S_UMEAS] = self._u_meas if self._u_meas is not None else 1.0
+        P = K.PARAMS.zeros(len(cand))
+        IX = K.INDEX.zeros()
+        self._kernel_params(K, K.PARAMS.view(P), kctrl)
+        P[K.P_CAND:] = cand
+        self._kernel_index(K, K.INDEX.view(IX))
+        S = K.STATE.zeros()
+        s = K.STATE.view(S)
+        s.uref = self.u_ref if self.u_ref is not None else 1.0
+        s.ucmd = self.u_cmd if self.u_cmd is not None else 1.0
+        s.minwmi = s.minvmi = math.inf
+        s.umeas = self._u_meas if self._u_meas is not None else 1.0
         if not hasattr(self, "_koffsets"):
             # one more forward pass at the reset state (idempotent), to find the efc pointers
             self._koffsets = mjabi.struct_offsets(m, d)
         mjabi.check(m, d, self._koffsets, self._kflagoff, (int(IX[K.IX_WARN]), int(IX[K.IX_NWARN])))
         self._K = K
-        self._kP, self._kIX, self._kS, self._kO = P, IX, S, np.zeros(K.O_SIZE)
-        self._kO[K.O_RAS] = self._ind["r_a_star0"]          # the driver's first ω_0* reads it
+        self._kP, self._kIX, self._kS, self._kO = P, IX, S, K.OUTPUTS.zeros()
+        K.OUTPUTS.view(self._kO).ras = self._ind["r_a_star0"]          # the driver's first ω_0* reads it
         self._knorows, self._kring = np.zeros((0, 1)), np.zeros((1, 2))
         self._kqvel_step = np.zeros(m.nv)
         self._ktime = np.zeros(1)
-        self._kmaps = np.ascontiguousarray(T._maps)
+        self._kmaps = np.ascontiguousarray(self.terrain._maps)
         self._koffs = np.asarray(self._offs[0], dtype=float).copy()
         self._kfn = mjabi.mujoco_steps()
         self._kargs = None
         self._dirty = False
+
+    def _kernel_params(self, K, p, kctrl: int) -> None:
+        """The kernel's parameters (kstate.PARAMS) into the record ``p``."""
+        m, v = self.model, self.v
+        dl, pu, tp, T = v.driveline, v.power_unit, self.tire_params, self.terrain
+        p.dt, p.sigma, p.veps, p.kalpha, p.zeta = self.dt, tp.sigma, tp.v_eps, tp.k_alpha, tp.zeta
+        p.jspin, p.mcorner = tp.spin_inertia, tp.corner_mass
+        p.tire_r, p.tire_k, p.tire_c = v.wheel.tire_radius, v.wheel.tire_stiffness, v.wheel.tire_damping
+        p.drag, p.rz_static = self._drag, self.r_z_static
+        p.ufd, p.k, p.ulock, p.urate, p.bcap = dl.u_fd, dl.K, dl.u_lock, dl.u_rate_max, dl.brake_capacity
+        p.bmodel = 0.0 if dl.brake_model == "ideal" else 1.0
+        p.eddy_wc, p.eddy_tau, p.servo_kp, p.servo_ki = dl.eddy_omega_c, dl.eddy_tau, dl.ring_servo_kp, dl.ring_servo_ki
+        p.gov_kp, p.gov_ki, p.tmax, p.pmax, p.ramp = (pu.governor_kp, pu.governor_ki, pu.torque_max, pu.power_max,
+                                                      pu.ramp_time)
+        p.proto, p.power = (0.0 if self.protocol.kind == "speed" else 1.0), self.protocol.power
+        p.mean_from = MEAN_FROM
+        p.tx0, p.tdx, p.tnx, p.ty0, p.tdy, p.tny = T.x[0], T.dx, T.nx, T.y[0], T.dy, T.ny
+        p.heptu = 1.0 if self.topology == "heptu" else 0.0
+        p.nsamp, p.mid = self._nsamp, self._mid
+        p.rw, p.shaft_j, p.wcoef = self.r_w, self.shaft_inertia, self._wheel_coef
+        rims, box = self._gated_geoms()
+        p.gate = 1.0 if self.collision_gating else 0.0
+        p.gate_margin, p.gate_every = GATE_MARGIN, GATE_EVERY
+        p.rim_r, p.rim_hw = float(m.geom_size[rims[0], 0]), float(m.geom_size[rims[0], 1])
+        if not hasattr(self, "_user_flags"):
+            self._user_flags = int(m.opt.disableflags)
+        m.opt.disableflags = self._user_flags      # as given (the gate may have set a bit)
+        bit = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+        p.dsbl_contact = bit if (self.collision_gating and not self._user_flags & bit) else 0.0
+        p.box[:3], p.box[3:] = m.geom_size[box], m.geom_pos[box]
+        if not hasattr(self, "_collide_bits"):       # as compiled (the gate may have switched them off)
+            self._collide_bits = (float(m.geom_contype[box]), float(m.geom_conaffinity[box]))
+        p.contype, p.conaff = self._collide_bits
+        # the kernel evaluates the vehicle's sensors itself where it can (kernel.eval_sensors)
+        table = K.sensor_table(m) if OWN_SENSORS else None
+        self._kstab = table if table is not None else np.zeros((0, 5), dtype=np.int64)
+        # (also where the model's own flags have MuJoCo's sensors off: the kernel needs them)
+        p.own_sensors = 1.0 if table is not None else 0.0
+        p.dsbl_sensor = float(int(mujoco.mjtDisableBit.mjDSBL_SENSOR)) if table is not None else 0.0
+        p.csteps, p.lsteps, p.speed = self.control_steps, self.log_steps, self.protocol.speed
+        if _in_kernel(self.steering) == "lane_keeping":
+            lk = self.steering
+            p.lk_a, p.lk_max, p.lk_ke, p.lk_kr, p.lk_vs = lk.a, lk.max_angle, lk.k_e, lk.k_r, lk.v_soft
+            p.power_drives = 1.0 if (self.protocol.kind == "power" and self.protocol.power > 0) else 0.0
+        p.ctrl_dt, p.mass = v.sim.control_period, v.total_mass
+        p.kctrl = kctrl
+        if kctrl:
+            c = self.controller
+            p.qs_power = 1.0 if c.protocol == "power" else 0.0
+            p.qs_bw, p.qs_margin, p.qs_tau = c.brake_weight, c.margin, c.tau
+            p.qs_iter, p.umax = K.QS_NEWTON, dl.u_max
+            if c.dt != v.sim.control_period or c.gear.u_fd != dl.u_fd or c.gear.K != dl.K \
+                    or c.gear.u_lock != dl.u_lock or np.any(c.r_w != self.r_w):
+                p.kctrl = 0.0            # built for another vehicle: the Python path
+            if kctrl == K.KCTRL_ADAPTIVE:
+                p.ka_lam, p.ka_smin, p.ka_noise2 = c.lam, c.s_min, c.noise2
+            p.ncand = len(c.u)
+
+    def _gated_geoms(self):
+        """The rims' geoms and the chassis box's: the bodies the collision gate switches."""
+        geom = lambda n: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n)
+        return [geom(f"{c}_rim") for c in CORNERS], geom("chassis_box")
+
+    def _kernel_index(self, K, ix) -> None:
+        """The kernel's indices into MuJoCo's arrays (kstate.INDEX) into the record ``ix``."""
+        from . import mjabi
+        m, d = self.model, self.data
+        ix.spos, ix.svel, ix.saxis = self.s_pos.ravel(), self.s_vel.ravel(), self.s_axis.ravel()
+        ix.somega, ix.scvel, ix.scquat, ix.scpos, ix.scang = (self.s_omega, self.s_cvel, self.s_cquat,
+                                                              self.s_cpos, self.s_cang)
+        ix.wbody, ix.cbody, ix.spin = self.wheel_body, self.chassis_body, self.spin_dof
+        ix.dof_in = self.dof_in
+        ix.dof_ring = self.dof_ring if self.dof_ring is not None else 0
+        ix.shafts, ix.weq, ix.steer, ix.pu, ix.neq = self.shaft_dofs, self._wheel_eq, self.a_steer, self.a_pu, self.neq
+        ix.rimgeom, ix.boxgeom = self._gated_geoms()
+        if not hasattr(self, "_kflagoff"):
+            self._kflagoff = mjabi.disableflags_offset(m)
+        ix.dsbl = self._kflagoff
+        ix.timecb = 0 if MUJOCO_TIMERS else mjabi.timer_callback_address()
+        ix.warn, ix.nwarn = mjabi.warning_offset(d)
 
     def _advance(self, n: int):
         K = self._K
@@ -826,26 +826,24 @@ class Simulation:
     @property
     def kernel_drives(self) -> bool:
         """Whether the kernel can run the control instants itself: the compiled path, the
-        built-in driver (no V*(t) profile), the built-in LaneKeeping, and no u controller,
-        the constant one (FixedRatio), or the built-in optimized or adaptive one on its
-        compiled path, built for this vehicle (:meth:`_kernel_controller`)."""
+        built-in driver (no V*(t) profile), a steering that runs in the kernel (LaneKeeping),
+        and no u controller, or one that runs in the kernel (FixedRatio, the optimized or
+        adaptive one on its compiled path, built for this vehicle: :meth:`_kernel_controller`)."""
         return (self.compiled and self.protocol.profile is None
-                and type(self.steering) is LaneKeeping
-                and (self.controller is None or type(self.controller) is FixedRatio
+                and _in_kernel(self.steering) == "lane_keeping"
+                and (self.controller is None or _in_kernel(self.controller) == "fixed"
                      or (self._kernel_controller() != 0 and self.controller is self._kctrl_of
                          and self._kP[self._K.P_KCTRL] != 0)))
 
     def _kernel_controller(self) -> int:
-        """kernel.KCTRL_OPTIMIZED or KCTRL_ADAPTIVE where the u controller is exactly one of
-        those classes (not a subclass) on its compiled path, which the kernel runs in their
-        operations (kernel.ctrl_instant); else 0."""
-        from hemob_mj.controllers.adaptive import AdaptiveHEPTU
-        from hemob_mj.controllers.optimizing import OptimizingHEPTU
-        c = self.controller
-        if type(c) is OptimizingHEPTU and c.compiled:
-            return 1
-        if type(c) is AdaptiveHEPTU and c.compiled and type(c).compiled:
-            return 2
+        """kernel.KCTRL_OPTIMIZED or KCTRL_ADAPTIVE where the u controller declares that the
+        kernel runs it (``runs_in_kernel``, its class's own) and is on its compiled path; else 0."""
+        from . import kernel as K
+        kind = _in_kernel(self.controller)
+        if kind == "optimized" and self.controller.compiled:
+            return K.KCTRL_OPTIMIZED
+        if kind == "adaptive" and self.controller.compiled:
+            return K.KCTRL_ADAPTIVE
         return 0
 
     def _kctrl_load(self):

@@ -1,0 +1,176 @@
+"""The compiled kernel's parameters, state and outputs, named: one field list each.
+
+The kernel (:mod:`hemob_mj.kernel`) keeps everything in four flat arrays a Simulation owns:
+``P`` parameters (float64), ``S`` state carried from step to step (float64), ``O`` outputs
+of the last step (float64) and ``IX`` indices into MuJoCo's arrays (int64). Each is laid
+out by one field list below, (name, length, meaning), from which come
+
+- the offsets the compiled code indexes with, as module constants: ``P_<NAME>``,
+  ``S_<NAME>``, ``O_<NAME>``, ``IX_<NAME>`` (the first element of a field) and
+  ``P_SIZE``, ``S_SIZE``, ``O_SIZE``, ``IX_SIZE``;
+- a numpy structured dtype (:attr:`Layout.dtype`) with the same offsets, so that an array
+  reads by name from Python: ``PARAMS.view(P).dt``, ``STATE.view(S).slip`` (a view: field
+  assignments write into the kernel's array).
+
+The order of the fields is the layout of the arrays and of the O and S columns of a log
+row (kernel.row_layout); a field is added at the end of its list.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class Layout:
+    """A flat array's fields: (name, length, meaning) each, in order."""
+
+    def __init__(self, prefix: str, fields, dtype=np.float64):
+        self.prefix = prefix
+        self.fields = tuple(fields)
+        self.base = np.dtype(dtype)
+        self.offsets: dict[str, int] = {}
+        self.lengths: dict[str, int] = {}
+        off = 0
+        for name, n, _doc in self.fields:
+            if name in self.offsets:
+                raise ValueError(f"{prefix}: field {name} twice")
+            self.offsets[name], self.lengths[name] = off, n
+            off += n
+        self.size = off
+        it = self.base.itemsize
+        self.dtype = np.dtype({"names": list(self.offsets),
+                               "formats": [self.base if self.lengths[k] == 1 else (self.base, (self.lengths[k],))
+                                           for k in self.offsets],
+                               "offsets": [it * o for o in self.offsets.values()], "itemsize": it * self.size})
+
+    def constants(self) -> dict[str, int]:
+        """``<PREFIX><NAME>``: each field's offset, and ``<PREFIX>SIZE``."""
+        out = {f"{self.prefix}{k.upper()}": o for k, o in self.offsets.items()}
+        out[f"{self.prefix}SIZE"] = self.size
+        return out
+
+    def zeros(self, extra: int = 0) -> np.ndarray:
+        """A flat array of this layout (``extra`` more entries after it)."""
+        return np.zeros(self.size + extra, dtype=self.base)
+
+    def view(self, arr: np.ndarray):
+        """The array's fields by name (a numpy record viewing its first ``size`` entries)."""
+        if arr.dtype != self.base or arr.ndim != 1 or arr.shape[0] < self.size or not arr.flags.c_contiguous:
+            raise ValueError(f"{self.prefix}: not a flat {self.base} array of {self.size} entries")
+        return arr[:self.size].view(dtype=self.dtype, type=np.recarray)[0]
+
+    def names(self, index: int) -> str:
+        """The field (and element) at ``index``: e.g. 'rw[2]'."""
+        for k, o in self.offsets.items():
+            if o <= index < o + self.lengths[k]:
+                return k if self.lengths[k] == 1 else f"{k}[{index - o}]"
+        raise IndexError(index)
+
+
+PARAMS = Layout("P_", (
+    # the step
+    ("dt", 1, "s, physics step"),
+    ("sigma", 1, "m, tire relaxation length"), ("veps", 1, "m/s, slip regularization"),
+    ("kalpha", 1, "1/rad, lateral Eq. 15 shape"), ("zeta", 1, "carcass damping ratio"),
+    ("jspin", 1, "kg·m², wheel spin inertia"), ("mcorner", 1, "kg, vehicle mass per wheel"),
+    ("tire_r", 1, "m, tire radius"), ("tire_k", 1, "N/m, radial stiffness"), ("tire_c", 1, "N·s/m, radial damping"),
+    ("drag", 1, "½ρC_dA, N·s²/m²"), ("rz_static", 1, "N, static wheel load"),
+    # driveline and power unit
+    ("ufd", 1, "final drive ratio"), ("k", 1, "planetary K"), ("ulock", 1, "u_lock"),
+    ("urate", 1, "1/s, u_ref rate limit"), ("bcap", 1, "N·m, brake capacity"),
+    ("bmodel", 1, "0 ideal brake, 1 eddy"), ("eddy_wc", 1, "rad/s, eddy ω_c"), ("eddy_tau", 1, "s, eddy field lag"),
+    ("servo_kp", 1, "ring servo P"), ("servo_ki", 1, "ring servo I"),
+    ("gov_kp", 1, "governor P"), ("gov_ki", 1, "governor I"),
+    ("tmax", 1, "N·m, torque limit"), ("pmax", 1, "W, power limit"), ("ramp", 1, "s, the protocol's ramp"),
+    ("proto", 1, "0 speed protocol, 1 power"), ("power", 1, "W, the power protocol's P*"),
+    ("mean_from", 1, "s, the minima count from here"),
+    # terrain grid
+    ("tx0", 1, "m, first x node"), ("tdx", 1, "m, x spacing"), ("tnx", 1, "x nodes"),
+    ("ty0", 1, "m, first y node"), ("tdy", 1, "m, y spacing"), ("tny", 1, "y nodes"),
+    ("heptu", 1, "1: HE-PTU topology"), ("nsamp", 1, "height samples across a tire"),
+    ("mid", 1, "the middle sample (μ_px, k, f_r from it)"), ("unused", 1, "(free)"),
+    ("rw", 4, "m, rolling radii r_w^0"), ("shaft_j", 3, "kg·m², shaft inertias (input, ring/prop, carrier/prop)"),
+    ("wcoef", 4, "tendon coefficient of each wheel in its gear equality"),
+    # collision gate
+    ("gate", 1, "1: test rims and chassis against the terrain only near it; 0: always"),
+    ("gate_margin", 1, "m, clearance below which a body's collisions are switched on"),
+    ("rim_r", 1, "m, rim (bump stop) radius"),
+    ("box", 6, "chassis collision box: 3 half sizes, then its centre in the chassis frame"),
+    ("contype", 1, "the collision bodies' contype when switched on"), ("conaff", 1, "their conaffinity"),
+    ("gate_every", 1, "steps between gate evaluations"), ("rim_hw", 1, "m, rim half width"),
+    ("dsbl_contact", 1, "the mjDSBL_CONTACT bit, set while no gated body is near the ground; 0: never"),
+    # the driver and lane keeping in the kernel
+    ("kdrive", 1, "1: the kernel runs the control instants"), ("csteps", 1, "steps a control period"),
+    ("lsteps", 1, "steps a log period"), ("speed", 1, "m/s, V*"),
+    ("lk_a", 1, "lane keeping lead"), ("lk_max", 1, "rad, steering limit"), ("lk_ke", 1, "Stanley gain"),
+    ("lk_kr", 1, "yaw-rate gain"), ("lk_vs", 1, "m/s, softening speed"),
+    ("goal", 1, "m, the run's goal distance"), ("end_x", 1, "m, course end"),
+    ("immobile", 1, "1: the immobility rule stops"), ("row_base", 1, "the step count the rows count from"),
+    ("power_drives", 1, "1: the power protocol drives"), ("window", 1, "s, immobility window"),
+    ("window_dx", 1, "m, immobility distance"),
+    # the optimized and adaptive u controllers in the kernel
+    ("kctrl", 1, "KCTRL_*: which u controller the kernel runs"), ("ctrl_dt", 1, "s, control period"),
+    ("mass", 1, "kg, vehicle mass"), ("qs_power", 1, "1: the power objective"),
+    ("qs_bw", 1, "brake weight"), ("qs_margin", 1, "WMI margin"), ("qs_tau", 1, "s, demand filter"),
+    ("qs_iter", 1, "torque split iterations (QS_NEWTON)"), ("umax", 1, "u_max"),
+    ("ka_lam", 1, "EKF forgetting"), ("ka_smin", 1, "EKF slip threshold"), ("ka_noise2", 1, "EKF noise²"),
+    ("ncand", 1, "candidate ratios after the layout (P_CAND)"),
+    # the vehicle's sensors evaluated by the kernel
+    ("own_sensors", 1, "1: the kernel writes sensordata after each mj_step1; 0: MuJoCo does"),
+    ("dsbl_sensor", 1, "the mjDSBL_SENSOR bit, set for the duration of a kernel call; 0: never"),
+))
+
+STATE = Layout("S_", (
+    ("slip", 4, "relaxed longitudinal slips"), ("tana", 4, "relaxed tan α"),
+    ("gov_i", 1, "governor integral"), ("gov_t", 1, "N·m, power unit torque"),
+    ("brk_i", 1, "ring servo integral"), ("brk_t", 1, "N·m, servo torque command"),
+    ("brk_f", 1, "eddy field"), ("brk_tgt", 1, "rad/s, ring speed target"),
+    ("uref", 1, "rate-limited u"), ("ucmd", 1, "commanded u"), ("w0cmd", 1, "rad/s, ω_0*"),
+    ("steer", 1, "rad, steering command"), ("ein", 1, "J, input work"), ("ebrk", 1, "J, brake work"),
+    ("ewhl", 1, "J, wheel work"), ("minwmi", 1, "smallest WMI"), ("minvmi", 1, "smallest VMI"),
+    ("umeas", 1, "measured u_HE-PTU"), ("steps", 1, "steps taken"), ("etasum", 1, "Σ η_vmp"),
+    ("gated", 1, "bodies colliding now"), ("gate_on", 1, "Σ body-steps colliding"),
+    ("vxprev", 1, "V_x at the last instant (NaN: none)"), ("vstar", 1, "V* at the last instant (NaN: none)"),
+    ("kskip", 1, "1: this instant's control was done by the caller"), ("xstart", 1, "m, first row's x"),
+    ("rhead", 1, "immobility ring head"), ("rlen", 1, "its length"), ("warn0", 1, "MuJoCo's warnings before"),
+    ("nctrl", 1, "control instants run"), ("stop", 1, "STOP_*: why the rows stopped"),
+    ("fdem", 1, "N, force demand"), ("demand", 1, "N, filtered demand"), ("dset", 1, "1: demand set"),
+    ("ulast", 1, "the last chosen u"),
+    ("theta", 8, "the adaptive estimates μ̂, k̂ of each wheel (2·i + j)"),
+    ("pcov", 16, "their covariances (4·i + 2·a + b)"),
+))
+
+OUTPUTS = Layout("O_", (
+    ("fx", 4, "N"), ("fy", 4, "N"), ("rx", 4, "N"), ("rz", 4, "N"), ("vx", 4, "m/s, contact frame"),
+    ("omega", 4, "rad/s"), ("mu", 4, "μ_px"), ("k", 4, ""), ("fr", 4, "f_r"), ("torque", 4, "N·m, wheel torques"),
+    ("wmi", 4, "WMI"), ("wpos", 12, "m, wheel-centre positions (4 × 3)"),
+    ("tbrk", 1, "N·m, brake torque"), ("tin", 1, "N·m, input torque"), ("w0", 1, "rad/s, input speed"),
+    ("wring", 1, "rad/s, ring speed"), ("pin", 1, "W, input power"), ("pbrk", 1, "W, brake power"),
+    ("pshaft", 1, "W, shafts' d(kinetic energy)/dt"), ("vmi", 1, "VMI"), ("ka1", 1, "K_a front"),
+    ("ka2", 1, "K_a rear"), ("ra0", 1, "m, r_a^0"), ("ras", 1, "m, r_a*^0"), ("mh1", 1, "m_H front"),
+    ("mh2", 1, "m_H rear"), ("va", 1, "m/s, V_a"), ("vas", 1, "m/s, V_a*"), ("sda", 1, "s_δa"),
+    ("eta", 1, "η_vmp"), ("cvx", 1, "m/s, chassis V_x"),
+))
+
+INDEX = Layout("IX_", (
+    ("spos", 12, "sensordata addresses: wheel position (4 × 3)"), ("svel", 12, "wheel linear velocity"),
+    ("saxis", 12, "spin axis"), ("somega", 4, "spin rate"), ("scvel", 3, "chassis linear velocity"),
+    ("scquat", 4, "chassis orientation"), ("wbody", 4, "wheel bodies"), ("cbody", 1, "chassis body"),
+    ("spin", 4, "spin dofs"), ("dof_in", 1, "input dof"), ("dof_ring", 1, "ring dof"),
+    ("shafts", 3, "shaft dofs"), ("weq", 4, "gear equality of each wheel"), ("steer", 2, "steering actuators"),
+    ("pu", 1, "power unit actuator"), ("neq", 1, "equality rows"), ("scpos", 3, "chassis position sensor"),
+    ("rimgeom", 4, "rim geoms"), ("boxgeom", 1, "chassis collision box geom"),
+    ("dsbl", 1, "byte offset of opt.disableflags in mjModel"), ("scang", 3, "chassis angular velocity sensor"),
+    ("warn", 1, "byte offset of warning[0].number in mjData"), ("nwarn", 1, "warnings"),
+    ("timecb", 1, "address of libmujoco's mjcb_time, cleared for a kernel call; 0: left alone"),
+), dtype=np.int64)
+
+LAYOUTS = (PARAMS, STATE, OUTPUTS, INDEX)
+
+# The offsets as module constants (P_DT, P_RW, …, S_SLIP, O_FX, IX_SPOS, P_SIZE, …), for the
+# compiled code, which reads them as compile-time constants: ``from .kstate import *``.
+__all__ = ["Layout", "PARAMS", "STATE", "OUTPUTS", "INDEX", "LAYOUTS"]
+for _layout in LAYOUTS:
+    for _name, _off in _layout.constants().items():
+        globals()[_name] = _off
+        __all__.append(_name)
+del _layout, _name, _off
