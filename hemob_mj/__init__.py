@@ -34,14 +34,48 @@ _source_tree_subpackages()
 _os.environ.setdefault("MUJOCO_GL", "egl")
 
 
+ENV_ID = "hemob/HEPTU-v0"
+
+
+def register_env() -> None:
+    """Register ``hemob/HEPTU-v0`` with Gymnasium (the ``gymnasium.envs`` entry point of
+    pyproject.toml names this function). The environment's module is imported only by
+    ``gymnasium.make``."""
+    import gymnasium
+    if ENV_ID not in gymnasium.registry:
+        gymnasium.register(id=ENV_ID, entry_point="hemob_mj.env:HeptuEnv")
+
+
+class _RegisterOnGymnasiumImport:
+    """``import hemob_mj`` does not import gymnasium (about 150 ms): where gymnasium is
+    already imported the environment is registered at once, else when it is imported (this
+    finder wraps gymnasium's own loader once and steps aside). Gymnasium 1.x no longer loads
+    the ``gymnasium.envs`` entry points itself."""
+
+    def find_spec(self, name, path=None, target=None):
+        if name != "gymnasium":
+            return None
+        import sys
+        sys.meta_path.remove(self)
+        from importlib.util import find_spec
+        spec = find_spec(name)
+        if spec is None or spec.loader is None or not hasattr(spec.loader, "exec_module"):
+            return spec
+        exec_module = spec.loader.exec_module
+
+        def exec_then_register(module):
+            exec_module(module)
+            register_env()
+        spec.loader.exec_module = exec_then_register
+        return spec
+
+
 def _register_env() -> None:
-    """Register ``hemob/HEPTU-v0`` with Gymnasium (interfaces.md), when it is installed."""
-    try:
-        import gymnasium
-    except ImportError:        # pragma: no cover - gymnasium is a dependency
-        return
-    if "hemob/HEPTU-v0" not in gymnasium.registry:
-        gymnasium.register(id="hemob/HEPTU-v0", entry_point="hemob_mj.env:HeptuEnv")
+    import sys
+    if "gymnasium" in sys.modules:
+        register_env()
+    elif not any(isinstance(f, _RegisterOnGymnasiumImport) for f in sys.meta_path):
+        sys.meta_path.insert(0, _RegisterOnGymnasiumImport())
 
 
 _register_env()
