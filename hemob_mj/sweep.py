@@ -239,6 +239,9 @@ def load_spec(path: str | Path, controllers=()) -> SweepSpec:
             if int(parts[1]) >= len(sc["segment"]):
                 _err(where, f"the scenario has {len(sc['segment'])} segment(s); I counts from 0")
             vals = _axis_values(where, v)
+        elif aname in SEGMENT_FIELDS:
+            _err(where, f"unknown axis: {aname} is a segment field; give the scenario a [[scenario.segment]] "
+                 f"from x0 = 0 to x1 = its length and name the axis \"segment.0.{aname}\"")
         else:
             _err(where, "unknown axis (a scenario field, segment.I.FIELD, or speed / power / duration / goal)")
         axes.append((aname, vals))
