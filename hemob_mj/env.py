@@ -35,8 +35,8 @@ along +x in the period; ``"efficiency"``, metres advanced per kJ of input energy
 
 Episode: ``reset(seed=N)`` builds the terrain realization N (``hemob simulate --seed N``
 drives the same course); the same seed and actions give the same episode bit for bit.
-``terminated`` when the vehicle is immobilized (advanced < 0.5 m over the last 3 s while
-driving, the summary's rule), reaches the course end, or the simulation diverges
+``terminated`` when the vehicle is immobilized (advanced < 0.5 m over the last 3 s, all of
+them with the power unit commanding drive: the summary's rule, ``hemob_mj.task``), reaches the course end, or the simulation diverges
 (``info["diverged"]``); ``truncated`` at ``duration``.
 """
 from __future__ import annotations
@@ -48,6 +48,7 @@ import gymnasium as gym
 import numpy as np
 
 from .controllers.base import Command, Measurement
+from .task import ImmobilityWatch, Protocol, course_length, end_x, past_end, speed_estimate
 
 OBS_FIELDS = (("v_x", "v_y", "yaw_rate", "y", "yaw", "omega0", "t_in", "u_hept", "omega_ring",
                "t_brake", "f_demand")
@@ -111,8 +112,7 @@ class HeptuEnv(gym.Env):
         self.size = (width, height)
         self.protocol_args = (protocol, speed, power)
         if terrain in PRESET_NAMES:
-            length = max(300.0, math.ceil((5.0 + 1.3 * (25.0 if protocol == "power" else speed)
-                                           * duration + 30.0) / 10) * 10)
+            length = course_length(duration, speed_estimate(protocol, speed))
             self._scenario = preset_scenario(terrain, 0, length)
         elif Path(terrain).suffix == ".toml" or Path(terrain).exists():
             self._scenario = load_scenario(terrain)
@@ -128,7 +128,7 @@ class HeptuEnv(gym.Env):
 
     # ---------------------------------------------------------------- episode
     def _build(self, terrain_seed: int):
-        from .sim import Protocol, Simulation
+        from .sim import Simulation
         from .terrain import Terrain
         kind, speed, power = self.protocol_args
         if self.sim is None or self._sim_seed != terrain_seed:
@@ -149,10 +149,8 @@ class HeptuEnv(gym.Env):
         super().reset(seed=seed)
         terrain_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
         self._build(terrain_seed)
-        from .runner import END_MARGIN
         sim = self.sim
-        self._end_x = sim.terrain.length - END_MARGIN - self.vehicle.geometry.wheelbase / 2
-        from .runner import ImmobilityWatch
+        self._end_x = end_x(sim.terrain.length, self.vehicle.geometry.wheelbase)
         self._watch = ImmobilityWatch()
         self._diverged = None
         m = sim.begin_control()
@@ -199,7 +197,7 @@ class HeptuEnv(gym.Env):
             de = sim.energy_in - e0
             reward = dx / max(de / 1e3, 1e-3)
         immobile = self._watch.update(m.t, m.x, sim.driving())
-        at_end = m.x > self._end_x
+        at_end = past_end(m.x, self._end_x)
         terminated = bool(immobile or at_end)
         truncated = bool(not terminated and m.t >= self.duration - 1e-9)
         info = self._info(m)

@@ -743,12 +743,15 @@ def ctrl_instant(P, S, O, maps, wt, smp):
 @numba.njit(cache=True)
 def _row_stops(P, S, ring, t, x, w0cmd):
     """The run loop's stops at a row (runner.run): the goal, the course end, and the
-    immobility rule of runner.ImmobilityWatch on a ring of (t, x), in its operations."""
+    immobility rule of task.ImmobilityWatch on a ring of (t, x), in its operations."""
     if math.isnan(S[S_XSTART]):
         S[S_XSTART] = x
     goal = x - S[S_XSTART] >= P[P_GOAL]
     immobile = False
-    if P[P_IMMOBILE] != 0.0 and not goal:
+    driving = w0cmd > 0.05 or P[P_POWER_DRIVES] != 0.0
+    if P[P_IMMOBILE] != 0.0 and not goal and not driving:
+        S[S_RLEN] = 0.0               # the window holds only rows with drive (task.ImmobilityWatch)
+    elif P[P_IMMOBILE] != 0.0 and not goal:
         cap = ring.shape[0]
         head, n = int(S[S_RHEAD]), int(S[S_RLEN])
         tail = (head + n) % cap
@@ -759,8 +762,7 @@ def _row_stops(P, S, ring, t, x, w0cmd):
             n -= 1
         S[S_RHEAD], S[S_RLEN] = head, n
         t0, x0 = ring[head, 0], ring[head, 1]
-        driving = w0cmd > 0.05 or P[P_POWER_DRIVES] != 0.0
-        immobile = (t >= P[P_WINDOW] and t0 <= t - P[P_WINDOW] + 1e-9 and driving
+        immobile = (t >= P[P_WINDOW] and t0 <= t - P[P_WINDOW] + 1e-9
                     and x - x0 < P[P_WINDOW_DX])
     # the run loop's order: the goal, then immobility, then the course end
     S[S_STOP] = STOP_GOAL if goal else (STOP_IMMOBILE if immobile else (STOP_END if x > P[P_END_X] else 0.0))

@@ -19,19 +19,17 @@ import orjson
 
 from . import __version__
 from .log import DRIVELINE_FIELDS, VEHICLE_FIELDS, WHEEL_FIELDS, McapLog
-from .sim import (MEAN_FROM, ControllerFailed, DiagBlock, History, Protocol, Simulation, SimulationDiverged,
-                  has_diag)
+from .sim import ControllerFailed, DiagBlock, History, Simulation, SimulationDiverged, has_diag
+from .task import (END_MARGIN, IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM,  # noqa: F401 — re-exported
+                   ImmobilityWatch, Protocol, end_x, goal_reached, past_end, summarize)
 from .terrain import Terrain
 from .vehicle import Vehicle
 
-IMMOBILE_WINDOW = 3.0    # s
-IMMOBILE_DISTANCE = 0.5  # m
 WRITER_THREAD = True     # build log rows in a writer thread (compiled path, with a log, 2+ CPUs)
 ROWS_MODE = True         # the kernel runs the control instants and writes rows into buffers
 BLOCK_ROWS = 50          # rows per buffer (0.5 s at 100 Hz: the log's flush period)
 BUFFERS = 8              # buffers in flight: the writer may lag (the scene) by 4 s of rows
 SWITCH_INTERVAL = 2e-5   # s, GIL switch interval while a writer thread runs beside the kernel
-END_MARGIN = 6.0         # m, the run stops when the front axle comes this close to the course end
 
 
 @dataclass
@@ -58,25 +56,6 @@ class Interrupted(Exception):
     @property
     def exit_code(self) -> int:
         return 128 + self.signum        # 130 for SIGINT, 143 for SIGTERM
-
-
-class ImmobilityWatch:
-    """The immobility rule of ``summary.json``, online: immobilized when the vehicle advanced
-    less than IMMOBILE_DISTANCE along +x over the last IMMOBILE_WINDOW while driving. Fed one
-    (t, x) per row by the run loop (the go rule of sweeps) and per step by the environment."""
-
-    def __init__(self):
-        from collections import deque
-        self.recent = deque()
-
-    def update(self, t: float, x: float, driving: bool) -> bool:
-        r = self.recent
-        r.append((t, x))
-        while len(r) > 1 and r[1][0] <= t - IMMOBILE_WINDOW:
-            r.popleft()
-        t0, x0 = r[0]
-        return (t >= IMMOBILE_WINDOW and t0 <= t - IMMOBILE_WINDOW + 1e-9 and driving
-                and x - x0 < IMMOBILE_DISTANCE)
 
 
 def emit_row(sim, snap, history, log, driveline) -> None:
@@ -367,36 +346,6 @@ def _register_adaptive(log: McapLog) -> None:
         log.register("/adaptive", "hemob.AdaptiveEstimate", ADAPTIVE_SCHEMA)
 
 
-def summarize(sim: Simulation, h: History, terrain_name: str, seed: int, wall: float) -> dict:
-    t = h["t"]
-    if len(t) == 0:
-        raise RuntimeError("no rows logged")
-    sel = t >= MEAN_FROM if t[-1] >= MEAN_FROM else np.ones_like(t, bool)
-
-    def tmean(key):
-        y = h[key][sel]
-        return float(np.mean(y))
-    x = h["x"]
-    wmi = h["w_wmi"][sel]
-    recent = t >= t[-1] - IMMOBILE_WINDOW
-    driving = bool(np.all(h["driving"][recent]))
-    advanced = float(x[-1] - x[recent][0])
-    immobile = bool(t[-1] >= IMMOBILE_WINDOW and driving and advanced < IMMOBILE_DISTANCE)
-    steps = sim.step_count
-    return {
-        "driveline": sim.driveline, "terrain": terrain_name, "seed": int(seed),
-        "duration": float(sim.data.time), "distance": float(x[-1] - x[0]),
-        "mean_v_x": tmean("v_x"), "mean_eta_vmp": tmean("eta_vmp"),
-        # minima over every physics step after the ramp (or the logged rows of a short run)
-        "min_wmi": float(sim.min_wmi if math.isfinite(sim.min_wmi) else np.min(wmi)),
-        "min_vmi": float(sim.min_vmi if math.isfinite(sim.min_vmi) else np.min(h["vmi"][sel])),
-        "mean_vmi": tmean("vmi"), "energy_in": float(sim.energy_in),
-        "energy_brake": float(sim.energy_brake), "immobilized": immobile,
-        "wall_time": float(wall), "steps_per_second": float(steps / wall) if wall > 0 else 0.0,
-        "hemob_version": __version__,
-    }
-
-
 def _finite(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
@@ -448,7 +397,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     # caller's): those go to the permanent generation for the run, so that the passes the
     # log's short-lived messages trigger only walk what the run made (refcounting frees them).
     gc.freeze()
-    end_x = terrain.length - END_MARGIN - vehicle.geometry.wheelbase / 2
+    x_end = end_x(terrain.length, vehicle.geometry.wheelbase)
     warn0 = int(sim.data.warning.number.sum())
     # MuJoCo's own warnings are detected from data.warning and reported with the time;
     # their text goes to the run's MUJOCO_LOG.TXT instead of stderr and the working directory.
@@ -481,7 +430,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
             # the kernel steps many log periods per call and writes the rows into preallocated
             # buffers; each row then takes the same checks as below, in order
             import queue
-            sim.begin_rows(goal, end_x, stop_when_immobilized, warn0)
+            sim.begin_rows(goal, x_end, stop_when_immobilized, warn0)
             free = queue.SimpleQueue()
             for _ in range(BUFFERS if sink is not None else 1):
                 free.put(np.empty((BLOCK_ROWS, sim.row_cols["width"])))
@@ -549,13 +498,13 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
                 bar.n = round(t, 2)
                 bar.refresh()
             x_start = x if x_start is None else x_start
-            if goal is not None and x - x_start >= goal:          # the go rule of mobility maps
+            if goal_reached(x, x_start, goal):          # the go rule of mobility maps
                 time_to_goal = t
                 break
             if watch is not None and watch.update(t, x, sim.driving(snap["omega0_cmd"])):
                 stopped_immobilized = True
                 break
-            if x > end_x:
+            if past_end(x, x_end):
                 note = f"the vehicle reached the end of the course at t = {t:.2f} s"
                 break
     except SimulationDiverged as e:

@@ -12,8 +12,6 @@ from __future__ import annotations
 
 import math
 import os
-from collections.abc import Callable
-from dataclasses import dataclass
 
 import mujoco
 import numpy as np
@@ -25,6 +23,7 @@ from hemob_mj.controllers.lane_keeping import LaneKeeping
 from . import indices as ix
 from .driveline import DRIVELINES, PowerUnit, RingBrake, topology_of, u_hept_from_speeds
 from .model import CORNERS, compile_scene
+from .task import IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM, Protocol  # noqa: F401 — Protocol re-exported
 from .terrain import Terrain
 from .tire import TireParams, normal_force, tire_step
 from .vehicle import Vehicle
@@ -59,7 +58,6 @@ OWN_SENSORS = True
 # mjcb_time, read ~20 times a step for mjData.timer) are off while the kernel steps:
 # 0.6 µs of a 7.5 µs step. True keeps them (profiling MuJoCo's stages in a hemob run).
 MUJOCO_TIMERS = False
-MEAN_FROM = 5.0        # s, means (and the minima of WMI, VMI) are taken after the start ramp
 
 
 def _warn_to_python(msg: str) -> None:
@@ -89,21 +87,6 @@ class SimulationDiverged(RuntimeError):
         super().__init__(f"simulation diverged at t = {t:.3f} s: {reason}")
         self.t = t
         self.reason = reason
-
-
-@dataclass
-class Protocol:
-    """What the driver commands. ``speed``: ω_0* = V*(t)/r_a*^0 with V*(t) ramping from
-    rest to ``speed`` over the power unit's ramp time (or a given profile). ``power``:
-    the same ramp, then constant input power ``power``. ``torque``: T_in(t) given."""
-    kind: str = "speed"                     # speed | power | torque
-    speed: float = 8.0                      # m/s, V*
-    power: float = 0.0                      # W
-    profile: Callable[[float], float] | None = None   # V*(t) (speed) or T_in(t) (torque)
-
-    def __post_init__(self):
-        if self.kind not in ("speed", "power", "torque"):
-            raise ValueError(f"protocol: unknown kind {self.kind!r}")
 
 
 def quat_to_euler(q):
@@ -373,7 +356,7 @@ class Simulation:
         self.brake = RingBrake(v) if self.topology == "heptu" else None
         if self.brake is not None:
             m.dof_frictionloss[self.dof_ring] = 0.0
-        if self.controller is not None:
+        if callable(getattr(self.controller, "reset", None)):      # reset() is optional
             self.controller.reset()
         self.steering.reset()
         self.step_count = 0
@@ -875,7 +858,6 @@ class Simulation:
         """Prepare :meth:`run_rows` for a run loop starting now: rows after this run's
         steps 1, 1 + log_steps, …; its stops (goal metres from the first row's x, the
         course end, the immobility rule) and MuJoCo's warning count so far."""
-        from .runner import IMMOBILE_DISTANCE, IMMOBILE_WINDOW
         K, P, S = self._K, self._kP, self._kS
         P[K.P_ROW_BASE] = self.step_count
         P[K.P_GOAL] = math.inf if goal is None else goal

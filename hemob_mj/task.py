@@ -1,0 +1,207 @@
+"""The task's rules, in one place: what the driver is told (the protocols), when a run
+stops (goal, course end, immobility, divergence), how long a preset course is, and the
+summary's metrics (``summary.json``, docs/reference/summary.md).
+
+The run loop (:mod:`hemob_mj.runner`), the sweep (:mod:`hemob_mj.sweep`), the study
+(:mod:`hemob_mj.study`) and the Gymnasium environment (:mod:`hemob_mj.env`) take their
+rules from here. The compiled run loop (``kernel._row_stops``) evaluates the same stop
+rules on its rows; it takes the constants below through ``Simulation.begin_rows``.
+
+This module imports nothing of hemob's but the version string, so that every other
+module may import it (no import circles).
+"""
+from __future__ import annotations
+
+import math
+import re
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+# ------------------------------------------------------------------ the protocols
+
+
+@dataclass
+class Protocol:
+    """What the driver commands. ``speed``: ω_0* = V*(t)/r_a*^0 with V*(t) ramping from
+    rest to ``speed`` over the power unit's ramp time (or a given profile). ``power``:
+    the same ramp, then constant input power ``power``. ``torque``: T_in(t) given."""
+    kind: str = "speed"                     # speed | power | torque
+    speed: float = 8.0                      # m/s, V*
+    power: float = 0.0                      # W
+    profile: Callable[[float], float] | None = None   # V*(t) (speed) or T_in(t) (torque)
+
+    def __post_init__(self):
+        if self.kind not in ("speed", "power", "torque"):
+            raise ValueError(f"protocol: unknown kind {self.kind!r}")
+
+
+POWER_SPEED_ESTIMATE = 25.0   # m/s, what a preset course is sized for under the power protocol
+
+
+def speed_estimate(kind: str, speed: float) -> float:
+    """The speed (m/s) a preset course is sized for: V* for ``speed``, else 25 m/s."""
+    return POWER_SPEED_ESTIMATE if kind == "power" else speed
+
+
+def course_length(duration: float, speed_est: float) -> float:
+    """Length (m) of a preset course for a run of ``duration`` s at about ``speed_est`` m/s:
+    the start, 1.3x the distance at that speed, 30 m to spare, rounded up to 10 m, and at
+    least 300 m (``hemob simulate``, ``hemob compare`` and the environment alike)."""
+    return max(300.0, math.ceil((5.0 + 1.3 * speed_est * duration + 30.0) / 10) * 10)
+
+
+# ------------------------------------------------------------------ the stops
+MEAN_FROM = 5.0          # s, means (and the minima of WMI, VMI) are taken after the start ramp
+IMMOBILE_WINDOW = 3.0    # s
+IMMOBILE_DISTANCE = 0.5  # m
+DRIVE_OMEGA0 = 0.05      # rad/s, the power unit commands drive above this ω_0* (or under power)
+END_MARGIN = 6.0         # m, the run stops when the front axle comes this close to the course end
+
+
+def end_x(course_length_m: float, wheelbase: float) -> float:
+    """The midpoint's x past which a run stops at the course end."""
+    return course_length_m - END_MARGIN - wheelbase / 2
+
+
+def goal_reached(x: float, x_start: float, goal: float | None) -> bool:
+    """The go rule of mobility maps: the midpoint advanced ``goal`` metres along +x."""
+    return goal is not None and x - x_start >= goal
+
+
+def past_end(x: float, end: float) -> bool:
+    return x > end
+
+
+# Divergence: a run stops at the first logged row whose vehicle state (chassis position,
+# velocity, η_vmp, VMI) is not finite, or after a step on which MuJoCo raised a warning
+# (runner.run; exit 3). It is reported, not judged here.
+
+
+class ImmobilityWatch:
+    """The immobility rule, online. A row is immobilized when the power unit has been
+    commanding drive over the whole of the last IMMOBILE_WINDOW (the rows before drive
+    began, and any row without drive, are outside the window) and the vehicle advanced
+    less than IMMOBILE_DISTANCE along +x over it. Fed one (t, x, driving) per row by the
+    run loop and per action by the environment; :func:`immobilized` is the same rule
+    over a run's rows (the summary's ``immobilized``), ``kernel._row_stops`` its twin."""
+
+    def __init__(self):
+        self.recent = deque()
+
+    def update(self, t: float, x: float, driving: bool) -> bool:
+        r = self.recent
+        if not driving:
+            r.clear()
+            return False
+        r.append((t, x))
+        while len(r) > 1 and r[1][0] <= t - IMMOBILE_WINDOW:
+            r.popleft()
+        t0, x0 = r[0]
+        return t >= IMMOBILE_WINDOW and t0 <= t - IMMOBILE_WINDOW + 1e-9 and x - x0 < IMMOBILE_DISTANCE
+
+
+def immobilized(t: np.ndarray, x: np.ndarray, driving: np.ndarray) -> bool:
+    """:class:`ImmobilityWatch`'s verdict at the last of these rows, from the columns."""
+    if len(t) == 0 or not driving[-1]:
+        return False
+    idle = np.flatnonzero(~np.asarray(driving, bool))
+    first = idle[-1] + 1 if len(idle) else 0          # the rows since drive (last) began
+    t, x = t[first:], x[first:]
+    tl = t[-1]
+    before = np.flatnonzero(t <= tl - IMMOBILE_WINDOW)
+    j = before[-1] if len(before) else 0
+    return bool(tl >= IMMOBILE_WINDOW and t[j] <= tl - IMMOBILE_WINDOW + 1e-9
+                and x[-1] - x[j] < IMMOBILE_DISTANCE)
+
+
+# ------------------------------------------------------------------ the summary's metrics
+PER_KM_MIN_DISTANCE = 1.0    # m: energy per km is null for a run that advanced less
+U_MEASURED_MIN_SPEED = 1.0   # m/s: the reported measured u_HE-PTU is taken where V_x ≥ this
+
+
+def after_ramp(t: np.ndarray) -> np.ndarray:
+    """The samples the means use: t ≥ MEAN_FROM, or the whole run if it is shorter."""
+    return t >= MEAN_FROM if t[-1] >= MEAN_FROM else np.ones_like(t, bool)
+
+
+def energy_per_km(energy_in: float, distance: float) -> float | None:
+    """Input energy per km advanced (J/km); None where the run advanced less than
+    PER_KM_MIN_DISTANCE along +x (standing, or sliding back): a per-distance figure has
+    no meaning there."""
+    if distance is None or not math.isfinite(distance) or distance < PER_KM_MIN_DISTANCE:
+        return None
+    return energy_in / distance * 1000.0
+
+
+def per_km_text(e_per_km: float | None, unit: float = 1e6) -> str:
+    """Energy per km in MJ/km for tables and the console; '—' with the rule where undefined."""
+    return "— (advanced < 1 m)" if e_per_km is None or not math.isfinite(e_per_km) else f"{e_per_km / unit:.3f}"
+
+
+def u_measured_mask(v_x: np.ndarray) -> np.ndarray:
+    """The rows at which the measured u_HE-PTU = (ω_0/ω_front)/u_fd is reported: V_x ≥
+    U_MEASURED_MIN_SPEED. Below, it is a ratio of small speeds (at a launch the front
+    wheels spin up before the vehicle moves) and says nothing of the gearing; the
+    controllers still see every value (``Measurement.u_hept``)."""
+    return np.asarray(v_x) >= U_MEASURED_MIN_SPEED
+
+
+def summarize(sim, h, terrain_name: str, seed: int, wall: float) -> dict:
+    """``summary.json`` of a run: ``sim`` the Simulation, ``h`` its History."""
+    from . import __version__
+    t = h["t"]
+    if len(t) == 0:
+        raise RuntimeError("no rows logged")
+    sel = after_ramp(t)
+
+    def tmean(key):
+        return float(np.mean(h[key][sel]))
+    x = h["x"]
+    wmi = h["w_wmi"]
+    vmi = h["vmi"]
+    distance = float(x[-1] - x[0])
+    energy_in = float(sim.energy_in)
+    steps = sim.step_count
+    e_km = energy_per_km(energy_in, distance)
+    return {
+        "driveline": sim.driveline, "terrain": terrain_name, "seed": int(seed),
+        "duration": float(sim.data.time), "distance": distance,
+        "mean_v_x": tmean("v_x"), "mean_eta_vmp": tmean("eta_vmp"),
+        # minima over every physics step after the ramp (or the logged rows of a short run)
+        "min_wmi": float(sim.min_wmi if math.isfinite(sim.min_wmi) else np.min(wmi[sel])),
+        "min_vmi": float(sim.min_vmi if math.isfinite(sim.min_vmi) else np.min(vmi[sel])),
+        "mean_vmi": tmean("vmi"), "energy_in": energy_in,
+        "energy_brake": float(sim.energy_brake),
+        "immobilized": immobilized(t, x, h["driving"] > 0.5),
+        "wall_time": float(wall), "steps_per_second": float(steps / wall) if wall > 0 else 0.0,
+        "hemob_version": __version__,
+        # added fields: the whole run's minima (every logged row, the start ramp included)
+        # and the energy per km (None where it is undefined, with its reason)
+        "min_wmi_run": float(np.nanmin(wmi)) if np.isfinite(wmi).any() else None,
+        "min_vmi_run": float(np.nanmin(vmi)) if np.isfinite(vmi).any() else None,
+        "energy_per_km": e_km,
+        "energy_per_km_note": None if e_km is not None else
+        f"undefined: advanced {distance:.3g} m < {PER_KM_MIN_DISTANCE:g} m",
+    }
+
+
+# ------------------------------------------------------------------ run names
+def safe_name(text: str) -> str:
+    """A scenario or controller name made safe for a default output folder name."""
+    out = re.sub(r"[^A-Za-z0-9._+-]+", "_", text).strip("._") or "run"
+    return out[:80]
+
+
+def window_label(duration: float) -> str:
+    """What the means and the after-ramp minima of a run of ``duration`` s cover."""
+    return f"t ≥ {MEAN_FROM:g} s" if duration >= MEAN_FROM else "whole run"
+
+
+def minima_text(s: dict) -> str:
+    """The console's minimum WMI of a summary, labelled: after the ramp, and over the run."""
+    run = s.get("min_wmi_run")
+    whole = "" if run is None else f", {run:.3f} over the run"
+    return f"min WMI {s['min_wmi']:.3f} ({window_label(s['duration'])}){whole}"
