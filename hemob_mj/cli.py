@@ -9,6 +9,7 @@ import sys
 from pathlib import Path
 
 from .driveline import DRIVELINES
+from .task import safe_name  # noqa: F401 — re-exported (hemob_mj.cli.safe_name)
 
 EXIT_OK, EXIT_ERROR, EXIT_BAD_INPUT, EXIT_DIVERGED = 0, 1, 2, 3
 
@@ -27,22 +28,15 @@ def _ranged(name, lo, hi, kind=float, lo_open=False):
         try:
             x = kind(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{name}: not a number: {text!r}") from None
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
         if kind is float and not math.isfinite(x):
-            raise argparse.ArgumentTypeError(f"{name}: must be finite, got {text}")
+            raise argparse.ArgumentTypeError(f"must be finite, got {text}")
         ok = (x > lo if lo_open else x >= lo) and x <= hi
         if not ok:
             rng = f"{'(' if lo_open else '['}{lo}, {hi}]"
-            raise argparse.ArgumentTypeError(f"{name}: {x} is outside the accepted range {rng}")
+            raise argparse.ArgumentTypeError(f"{x} is outside the accepted range {rng}")
         return x
     return conv
-
-
-def safe_name(text: str) -> str:
-    """A scenario or controller name made safe for a default output folder name."""
-    import re
-    out = re.sub(r"[^A-Za-z0-9._+-]+", "_", text).strip("._") or "run"
-    return out[:80]
 
 
 def check_out_dir(path, field: str = "--out") -> Path:
@@ -78,7 +72,7 @@ def check_out_file(path, field: str = "--out", suffixes: tuple[str, ...] = ()) -
 
 def check_fit(vehicle, sc) -> None:
     """The vehicle must stand on the course it is asked to drive (exit 2 naming the field)."""
-    from .runner import END_MARGIN
+    from .task import END_MARGIN
     g = vehicle.geometry
     rear = sc.start_x - g.wheelbase / 2 - vehicle.wheel.tire_radius
     if rear < 0.5:
@@ -93,14 +87,14 @@ def check_fit(vehicle, sc) -> None:
 
 def _terrain(args, duration, speed_est):
     from .model import check_model
+    from .task import course_length
     from .terrain import PRESET_NAMES, Terrain, load_scenario, preset_scenario
     from .vehicle import load_vehicle
     vehicle = load_vehicle(args.vehicle)
     check_model(vehicle)
     if args.terrain in PRESET_NAMES:
-        need = 5.0 + 1.3 * speed_est * duration + 30.0
         sc = preset_scenario(args.terrain, seed=args.seed if args.seed is not None else 0,
-                             length=max(300.0, math.ceil(need / 10) * 10))
+                             length=course_length(duration, speed_est))
         name = args.terrain
     elif args.terrain.endswith(".toml") or os.path.exists(args.terrain):
         sc = load_scenario(args.terrain)
@@ -127,8 +121,9 @@ def _controller(args, vehicle=None):
             raise BadInput("--driveline: required (one of " + ", ".join(DRIVELINES) +
                            ") unless --controller is given")
         return args.driveline, None
-    if args.driveline == "conventional":
-        raise BadInput("--driveline: a --controller drives the HE-PTU; 'conventional' has none")
+    if args.driveline is not None:
+        raise BadInput(f"--driveline: {args.driveline!r} names a built-in controller, and --controller "
+                       "replaces it; give one of the two")
     try:
         cs = resolve(specs[0])
     except PluginError as e:
@@ -186,27 +181,86 @@ def cmd_simulate(args) -> int:
     if res.note:
         print(f"hemob simulate: note: {res.note}", file=sys.stderr)
     if not args.quiet:
+        from .task import minima_text, per_km_text, window_label
         print(f"{s['driveline']} on {s['terrain']} (seed {s['seed']}): {s['duration']:.1f} s, "
-              f"{s['distance']:.1f} m, mean V_x {s['mean_v_x']:.3f} m/s, mean η_vmp "
-              f"{s['mean_eta_vmp']:.4f}, min WMI {s['min_wmi']:.3f}, "
-              f"{s['steps_per_second']:.0f} steps/s → {out}")
+              f"{s['distance']:.1f} m; {window_label(s['duration'])}: mean V_x {s['mean_v_x']:.3f} m/s, "
+              f"mean η_vmp {s['mean_eta_vmp']:.4f}; {minima_text(s)}; "
+              f"{per_km_text(s.get('energy_per_km'))} MJ/km; {s['steps_per_second']:.0f} steps/s → {out}")
     return EXIT_OK
 
 
+COMPARE_DEFAULTS = {"terrains": "soil,meadow,asphalt", "duration": 30.0, "adaptive": False, "power": None,
+                    "vehicle": None, "controllers": []}
+
+
+def compare_params(args, specs) -> dict:
+    """What determines a compare's results (kept as DIR/compare.json)."""
+    return {"terrains": args.terrains, "protocol": args.protocol, "seed": args.seed,
+            "duration": args.duration, "adaptive": bool(args.adaptive), "power": args.power,
+            "vehicle": args.vehicle, "controllers": [c.spec for c in specs]}
+
+
+def compare_out(params: dict, labels) -> str:
+    """compare's default folder: ``runs/compare-<protocol>-<seed>`` for the study itself, with
+    what differs from it appended (a duration, terrains, the adaptive driveline, a power, a
+    vehicle, users' controllers), so that another compare never takes the study's folder."""
+    parts = [f"compare-{params['protocol']}-{params['seed'] if params['seed'] is not None else 0}"]
+    if params["duration"] != COMPARE_DEFAULTS["duration"]:
+        parts.append(f"{params['duration']:g}s")
+    if params["terrains"] != COMPARE_DEFAULTS["terrains"]:
+        parts.append("+".join(safe_name(Path(t.strip()).stem) for t in params["terrains"].split(",") if t.strip()))
+    if params["adaptive"]:
+        parts.append("adaptive")
+    if params["power"] is not None:
+        parts.append(f"{params['power']:g}W")
+    if params["vehicle"] is not None:
+        parts.append(safe_name(Path(params["vehicle"]).stem))
+    parts += [safe_name(label) for label in labels]
+    return "runs/" + "-".join(parts)[:150]
+
+
+def check_compare_out(out: Path, params: dict, force: bool) -> None:
+    """Refuse (exit 2) to overwrite a folder that holds another compare, unless ``force``."""
+    import json
+    mark = out / "compare.json"
+    if force or not out.exists():
+        return
+    if mark.is_file():
+        try:
+            old = json.loads(mark.read_text())
+        except (OSError, ValueError):
+            old = None
+        if old == params:
+            return
+        raise BadInput(f"--out: {out} holds another compare ({mark.name} differs); give another --out "
+                       "or --force to overwrite it")
+    if (out / "summary.csv").exists() or (out / "report.md").exists():
+        raise BadInput(f"--out: {out} holds results of another run; give another --out or --force to overwrite them")
+
+
 def cmd_compare(args) -> int:
-    from .study import DEFAULT_POWER, compare
-    from .terrain import PRESET_NAMES
+    import json
+
+    from .study import DEFAULT_POWER, compare, resolve_terrains
     terrains = [t.strip() for t in args.terrains.split(",") if t.strip()]
-    for t in terrains:
-        if t not in PRESET_NAMES:
-            raise BadInput(f"--terrains: {t!r} is not one of {', '.join(PRESET_NAMES)}")
     if not terrains:
-        raise BadInput("--terrains: give at least one of soil, meadow, asphalt")
+        raise BadInput("--terrains: give at least one of soil, meadow, asphalt or a scenario .toml file")
     from .model import check_model
     from .plugins import PluginError, resolve
+    from .terrain import PRESET_NAMES, load_scenario
     from .vehicle import load_vehicle
     vehicle = load_vehicle(args.vehicle)
     check_model(vehicle)
+    for t in terrains:
+        if t not in PRESET_NAMES and not (t.endswith(".toml") or os.path.exists(t)):
+            raise BadInput(f"--terrains: {t!r} is neither a preset ({', '.join(PRESET_NAMES)}) "
+                           "nor a scenario .toml file")
+        if t not in PRESET_NAMES:
+            check_fit(vehicle, load_scenario(t))
+    try:
+        resolve_terrains(terrains, args.seed)
+    except ValueError as e:          # a bad scenario file, or a name given twice
+        raise BadInput(str(e)) from None
     specs = []
     for spec in args.controller or []:
         try:
@@ -217,36 +271,39 @@ def cmd_compare(args) -> int:
         if cs.label in [c.label for c in specs]:
             raise BadInput(f"--controller {spec}: label {cs.label!r} is given twice")
         specs.append(cs)
-    seed = args.seed if args.seed is not None else 0
-    out = check_out_dir(args.out or f"runs/compare-{args.protocol}-{seed}")
+    params = compare_params(args, specs)
+    out = check_out_dir(args.out or compare_out(params, [c.label for c in specs]))
+    check_compare_out(out, params, args.force)
     if args.check:
         if not args.quiet:
             print(f"ok: compare on {', '.join(terrains)} ({args.protocol}), "
                   f"{len(specs)} user controller(s) → {out}")
         return EXIT_OK
-    _results, rows, bad = compare(terrains, args.protocol, seed, args.duration, out,
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "compare.json").write_text(json.dumps(params, indent=2) + "\n")
+    _results, rows, bad = compare(terrains, args.protocol, args.seed, args.duration, out,
                                  adaptive=args.adaptive, power=args.power or DEFAULT_POWER,
                                  vehicle=args.vehicle, jobs=args.jobs,
                                  progress=sys.stderr.isatty() and not args.quiet,
                                  controllers=specs)
     if args.video and not bad:
         from . import render
-        from .sim import Protocol
-        from .study import STUDY_DRIVELINES, terrain_length
-        from .terrain import Terrain, preset_scenario
-        from .vehicle import load_vehicle
+        from .study import STUDY_DRIVELINES, study_scenario
+        from .task import POWER_SPEED_ESTIMATE, Protocol
+        from .terrain import Terrain
         v = load_vehicle(args.vehicle)
-        t0 = terrains[0]
-        T = Terrain(preset_scenario(t0, seed, terrain_length(args.duration, 25.0)), track=v.geometry.track)
+        t0, path0, seed0 = resolve_terrains(terrains[:1], args.seed)[0]
+        T = Terrain(study_scenario(t0, seed0, args.duration, POWER_SPEED_ESTIMATE, path0), track=v.geometry.track)
         prot = Protocol(args.protocol, power=args.power or DEFAULT_POWER)
         render.render_side_by_side(v, T, list(STUDY_DRIVELINES), prot, args.duration,
-                                   out / f"side_by_side_{t0}.mp4",
+                                   out / f"side_by_side_{safe_name(t0)}.mp4",
                                    progress=sys.stderr.isatty() and not args.quiet)
     if not args.quiet:
+        from .task import minima_text, per_km_text
         for r in rows:
             print(f"{r['terrain']:8s} {r['driveline']:14s} V_x {r['mean_v_x']:6.3f} m/s  η_vmp "
-                  f"{r['mean_eta_vmp']:.4f}  min WMI {r['min_wmi']:.3f}  "
-                  f"{r['energy_per_km'] / 1e6:.3f} MJ/km")
+                  f"{r['mean_eta_vmp']:.4f}  {minima_text(r)}  "
+                  f"{per_km_text(r.get('energy_per_km'))} MJ/km")
         print(f"→ {out}/summary.csv, report.md, fig2_friction.png … fig5_wmi_vmi.png")
     if bad:
         for r in bad:
@@ -277,12 +334,18 @@ def cmd_render(args) -> int:
     vehicle, terrain, sc, name = _terrain(args, args.duration, speed_est)
     out = check_out_file(args.out or (f"runs/{'-'.join(drivelines)}-{safe_name(name)}-{sc.seed}.mp4"),
                          suffixes=(".mp4",))
+    from . import render
     if args.check:
+        problems = render.check_ready()
+        if problems:
+            for p in problems:
+                say(f"hemob render: cannot render: {p}")
+            return EXIT_ERROR
         if not args.quiet:
-            print(f"ok: render {', '.join(drivelines)} on {name} → {out}")
+            print(f"ok: render {', '.join(drivelines)} on {name} → {out} (encoder and "
+                  f"MUJOCO_GL={os.environ.get('MUJOCO_GL', 'egl')} renderer ready)")
         return EXIT_OK
     out.parent.mkdir(parents=True, exist_ok=True)
-    from . import render
     progress = sys.stderr.isatty() and not args.quiet
     if len(drivelines) == 1:
         res, n = render.render_run(vehicle, terrain, drivelines[0], protocol, args.duration, out,
@@ -404,7 +467,8 @@ def build_parser() -> argparse.ArgumentParser:
     s.set_defaults(func=cmd_simulate)
 
     c = sub.add_parser("compare", help="the study: drivelines × terrains, figures and report")
-    c.add_argument("--terrains", default="soil,meadow,asphalt")
+    c.add_argument("--terrains", default="soil,meadow,asphalt",
+                   help="comma list of presets (soil, meadow, asphalt) and scenario .toml files")
     c.add_argument("--protocol", choices=("speed", "power"), default="speed")
     c.add_argument("--seed", type=_ranged("--seed", 0, 2**63 - 1, int), default=None)
     c.add_argument("--duration", type=_ranged("--duration", 0.0, 3600.0, float, True), default=30.0)
@@ -416,7 +480,11 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--vehicle", default=None)
     c.add_argument("--controller", action="append", default=None, metavar="FILE.py:Class",
                    help="add your own HE-PTU controller as a driveline (repeatable)")
-    c.add_argument("--out", default=None, help="output folder (default runs/compare-<protocol>-<seed>)")
+    c.add_argument("--out", default=None,
+                   help="output folder (default runs/compare-<protocol>-<seed>, with what differs from the "
+                        "default study appended: e.g. -15s, a terrain, a controller's label)")
+    c.add_argument("--force", action="store_true",
+                   help="overwrite an output folder that holds another compare")
     c.add_argument("--quiet", action="store_true")
     c.add_argument("--check", action="store_true", help="validate the inputs and exit without running")
     c.add_argument("--video", action="store_true",

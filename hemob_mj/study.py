@@ -1,5 +1,5 @@
-"""The paper's study (§4, physics.md §7): drivelines × terrains on one realization each,
-run in parallel, with summary.csv, the paper's Figs. 2–5 and a claims report."""
+"""The paper's study (§4; docs/reference/model.md): drivelines × terrains on one realization
+each, run in parallel, with summary.csv, the paper's Figs. 2–5 and a claims report."""
 from __future__ import annotations
 
 import csv
@@ -13,9 +13,10 @@ from pathlib import Path
 import numpy as np
 
 from .driveline import STUDY_DRIVELINES
-from .runner import MEAN_FROM, run
-from .sim import Protocol
-from .terrain import Terrain, preset_scenario
+from .runner import run
+from .task import (MEAN_FROM, Protocol, after_ramp, course_length, energy_per_km,  # noqa: F401 — re-exported
+                   per_km_text, safe_name, speed_estimate)
+from .terrain import PRESET_NAMES, Terrain, load_scenario, preset_scenario
 from .vehicle import load_vehicle
 
 SERIES = ("t", "x", "v_x", "eta_vmp", "vmi", "w_wmi", "u_hept", "p_in", "p_brake", "v_a",
@@ -35,16 +36,43 @@ class Job:
     out: str
     vehicle: str | None
     controller: object = None      # a plugins.ControllerSpec for a user's controller
+    scenario: str | None = None    # a scenario file (``terrain`` is then its name)
 
 
 def terrain_length(duration: float, speed_est: float) -> float:
-    return max(300.0, math.ceil((5.0 + 1.3 * speed_est * duration + 30.0) / 10) * 10)
+    """A preset course's length (m): :func:`hemob_mj.task.course_length`."""
+    return course_length(duration, speed_est)
+
+
+def study_scenario(terrain: str, seed: int, duration: float, speed_est: float, path: str | None = None):
+    """The scenario a study run drives: a preset course sized for the run, or the scenario
+    file ``path`` (``terrain`` its name) with ``seed``."""
+    if path is not None:
+        return load_scenario(path).model_copy(update={"seed": seed})
+    return preset_scenario(terrain, seed, course_length(duration, speed_est))
+
+
+def resolve_terrains(specs, seed: int | None) -> list[tuple[str, str | None, int]]:
+    """(name, scenario file or None, seed) of each of compare's ``--terrains``: a preset,
+    or a scenario file as ``simulate --terrain`` takes (its own seed unless ``seed``)."""
+    out = []
+    for t in specs:
+        if t in PRESET_NAMES:
+            out.append((t, None, 0 if seed is None else seed))
+        else:
+            sc = load_scenario(t)            # ScenarioError names the file and field
+            out.append((sc.name, t, sc.seed if seed is None else seed))
+    names = [n for n, _, _ in out]
+    for n in names:
+        if names.count(n) > 1:
+            raise ValueError(f"--terrains: the terrain name {n!r} is given twice")
+    return out
 
 
 def _run_job(job: Job) -> dict:
     v = load_vehicle(job.vehicle)
-    speed_est = 25.0 if job.protocol == "power" else job.speed
-    T = Terrain(preset_scenario(job.terrain, job.seed, terrain_length(job.duration, speed_est)),
+    speed_est = speed_estimate(job.protocol, job.speed)
+    T = Terrain(study_scenario(job.terrain, job.seed, job.duration, speed_est, job.scenario),
                 track=v.geometry.track)
     prot = Protocol(job.protocol, speed=job.speed, power=job.power)
     ctrl = job.controller.make(v) if job.controller is not None else None
@@ -60,14 +88,17 @@ def _run_job(job: Job) -> dict:
 
 def run_study(terrains, drivelines=STUDY_DRIVELINES, protocol="speed", seed=0, duration=30.0,
               out="runs/compare", speed=8.0, power=DEFAULT_POWER, vehicle=None, jobs=None,
-              progress=True, controllers=None) -> list[dict]:
-    """``controllers``: label → plugins.ControllerSpec for drivelines that are users' classes."""
-    from .cli import safe_name
+              progress=True, controllers=None, scenarios=None, seeds=None) -> list[dict]:
+    """``controllers``: label → plugins.ControllerSpec for drivelines that are users' classes;
+    ``scenarios``: terrain name → scenario file, ``seeds``: terrain name → seed, where
+    a terrain is not a preset (:func:`resolve_terrains`)."""
     controllers = controllers or {}
+    scenarios, seeds = scenarios or {}, seeds or {}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    todo = [Job(d, t, seed, duration, protocol, speed, power,
-                str(out / f"{safe_name(d)}-{t}-{seed}"), vehicle, controllers.get(d))
+    todo = [Job(d, t, seeds.get(t, seed), duration, protocol, speed, power,
+                str(out / f"{safe_name(d)}-{safe_name(t)}-{seeds.get(t, seed)}"), vehicle, controllers.get(d),
+                scenarios.get(t))
             for t in terrains for d in drivelines]
     n = jobs or min(len(todo), os.cpu_count() or 1)
     results = []
@@ -92,17 +123,12 @@ def run_study(terrains, drivelines=STUDY_DRIVELINES, protocol="speed", seed=0, d
 
 
 # ---------------------------------------------------------------------- tables
-def after_ramp(t):
-    """The samples the means use: t ≥ 5 s, or the whole run if it is shorter."""
-    return t >= MEAN_FROM if t[-1] >= MEAN_FROM else np.ones_like(t, bool)
-
-
 def summary_rows(results, protocol) -> list[dict]:
     rows = []
     for r in results:
         s = dict(r["summary"])
         s["protocol"] = protocol
-        s["energy_per_km"] = s["energy_in"] / max(s["distance"], 1e-9) * 1000.0
+        s["energy_per_km"] = energy_per_km(s["energy_in"], s["distance"])     # None below 1 m
         u = r["series"]["u_hept"]
         t = r["series"]["t"]
         sel = after_ramp(t)
@@ -149,8 +175,24 @@ def gearing_share(results, terrain):
     return gear, slip
 
 
+def _at_least(a: float, b: float, digits: int = 3) -> bool | None:
+    """a ≥ b as evidence: True where a is above b, False where below, None where the two
+    are equal to the ``digits`` shown (a tie, e.g. both 0.000, supports nothing)."""
+    if round(a, digits) == round(b, digits):
+        return None
+    return a > b
+
+
+def _all_of(*verdicts) -> bool | None:
+    """False if any comparison fails, else None if any is a tie, else True."""
+    if any(v is False for v in verdicts):
+        return False
+    return None if any(v is None for v in verdicts) else True
+
+
 def claims(rows, results, terrains, protocol) -> list[tuple[str, bool | None, str]]:
-    """The paper's qualitative claims (physics.md §7), each with the measured numbers."""
+    """The paper's qualitative claims (docs/reference/model.md), each with the measured
+    numbers; the verdict None where the numbers tie (inconclusive)."""
     out = []
     g = {}
     for t in terrains:
@@ -182,30 +224,37 @@ def claims(rows, results, terrains, protocol) -> list[tuple[str, bool | None, st
                         (f"1st-percentile WMI conv {c['wmi_p01']:.3f}, opt {o['wmi_p01']:.3f}, "
                         f"non-opt {n['wmi_p01']:.3f}; time with a wheel < 0.3: conv "
                         f"{100 * c['time_wmi_below_0.3']:.1f} %, opt {100 * o['time_wmi_below_0.3']:.1f} %, "
-                        f"non-opt {100 * n['time_wmi_below_0.3']:.1f} %; min WMI "
+                        f"non-opt {100 * n['time_wmi_below_0.3']:.1f} %; min WMI (t ≥ 5 s) "
                         f"{c['min_wmi']:.3f} / {o['min_wmi']:.3f} / {n['min_wmi']:.3f}")))
             out.append(("soil: optimized never falls below the conventional's margin",
-                        o["wmi_p01"] >= c["wmi_p01"] and o["min_vmi"] >= c["min_vmi"],
+                        _all_of(_at_least(o["wmi_p01"], c["wmi_p01"]), _at_least(o["min_vmi"], c["min_vmi"])),
                         (f"1st-percentile WMI opt {o['wmi_p01']:.3f} vs conv {c['wmi_p01']:.3f}; "
-                        f"min VMI opt {o['min_vmi']:.3f} vs conv {c['min_vmi']:.3f}")))
+                        f"min VMI (t ≥ 5 s) opt {o['min_vmi']:.3f} vs conv {c['min_vmi']:.3f}")))
     return out
 
 
 def write_report(rows, results, terrains, protocol, path: Path, duration, seed):
     lines = [f"# hemob compare — protocol `{protocol}`, seed {seed}, {duration:g} s per run", "",
-             ("Means are time averages after t = 5 s. Gains are relative to the conventional "
-             "driveline."), "", "## The paper's claims (physics.md §7)", "",
+             ("Means, and the minima marked (t ≥ 5 s), are taken after the start ramp (t ≥ 5 s, or "
+              "the whole run if shorter); the minima marked (run) over every logged row. Gains are "
+              "relative to the conventional driveline. Energy per km is left out (—) for a run that "
+              "advanced less than 1 m. Definitions: docs/reference/summary.md and "
+              "docs/reference/model.md in hemob's repository."), "",
+             "## The paper's claims", "",
              "| claim | verdict | measured |", "|---|---|---|"]
     for text, ok, num in claims(rows, results, terrains, protocol):
-        lines.append(f"| {text} | {'holds' if ok else 'does not hold'} | {num} |")
+        verdict = "holds" if ok else ("inconclusive (the numbers tie)" if ok is None else "does not hold")
+        lines.append(f"| {text} | {verdict} | {num} |")
     lines += ["", "## Runs", "",
-              ("| terrain | driveline | mean V_x (m/s) | mean η_vmp | mean u | min WMI | min VMI | "
-              "energy (MJ/km) | brake energy (kJ) | immobilized |"), "|---|---|---|---|---|---|---|---|---|---|"]
+              ("| terrain | driveline | mean V_x (m/s) | mean η_vmp | mean u | min WMI (t ≥ 5 s) | "
+               "min WMI (run) | min VMI (t ≥ 5 s) | energy (MJ/km) | brake energy (kJ) | immobilized |"),
+              "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in rows:
         u = f"{r['mean_u_hept']:.3f}" if r.get("mean_u_hept") is not None else "—"
+        wr = f"{r['min_wmi_run']:.3f}" if r.get("min_wmi_run") is not None else "—"
         lines.append(f"| {r['terrain']} | {r['driveline']} | {r['mean_v_x']:.3f} | "
-                     f"{r['mean_eta_vmp']:.4f} | {u} | {r['min_wmi']:.3f} | {r['min_vmi']:.3f} | "
-                     f"{r['energy_per_km'] / 1e6:.3f} | {r['energy_brake'] / 1e3:.1f} | "
+                     f"{r['mean_eta_vmp']:.4f} | {u} | {r['min_wmi']:.3f} | {wr} | {r['min_vmi']:.3f} | "
+                     f"{per_km_text(r.get('energy_per_km'))} | {r['energy_brake'] / 1e3:.1f} | "
                      f"{r['immobilized']} |")
     if protocol == "speed":
         lines += ["", "## Where the `speed` gain comes from", "",
@@ -225,6 +274,18 @@ def write_report(rows, results, terrains, protocol, path: Path, duration, seed):
 # ---------------------------------------------------------------------- figures
 COLORS = {"optimized": "tab:green", "conventional": "tab:red", "non-optimized": "tab:blue",
           "adaptive": "tab:purple"}
+SPARE_COLORS = ("tab:orange", "tab:brown", "tab:pink", "tab:olive", "tab:cyan", "tab:gray", "gold", "black")
+
+
+def colors_for(drivelines) -> dict:
+    """A colour for each driveline: the study's own, then a spare one for each other label
+    (a user's controller) in order, so that no two lines share one."""
+    out = {d: COLORS[d] for d in drivelines if d in COLORS}
+    spare = iter(SPARE_COLORS)
+    for d in drivelines:
+        if d not in out:
+            out[d] = next(spare, None)
+    return out
 
 
 def _series(results, terrain, driveline):
@@ -243,7 +304,8 @@ def smooth(y, n=20):
     return np.convolve(pad, k, mode="valid")
 
 
-def figures(results, terrains, drivelines, out: Path, seed: int, duration: float, vehicle=None):
+def figures(results, terrains, drivelines, out: Path, seed: int, duration: float, vehicle=None,
+            scenarios=None, seeds=None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -255,7 +317,8 @@ def figures(results, terrains, drivelines, out: Path, seed: int, duration: float
     for i, t in enumerate(terrains):
         reach = max((float(np.max(r["series"]["x"])) for r in results if r["job"].terrain == t),
                     default=100.0)
-        T = Terrain(preset_scenario(t, seed, terrain_length(duration, 25.0)), track=v.geometry.track)
+        T = Terrain(study_scenario(t, (seeds or {}).get(t, seed), duration, 25.0, (scenarios or {}).get(t)),
+                    track=v.geometry.track)
         sel = (T.x >= 0) & (T.x <= reach + 5)
         ax = axs[i, 0]
         ax.plot(T.x[sel], T.tracks["left"]["mu"][sel], lw=0.9, label="left track")
@@ -266,11 +329,13 @@ def figures(results, terrains, drivelines, out: Path, seed: int, duration: float
         ax.set_ylim(0, 1.1)
     axs[-1, 0].set_xlabel("x along the course (m)")
     axs[0, 0].legend(loc="lower right", fontsize=8)
-    fig.suptitle(f"Peak friction coefficient of the two tracks (seed {seed})")
+    fig.suptitle("Peak friction coefficient of the two tracks "
+                 f"(seed {', '.join(sorted({str((seeds or {}).get(t, seed)) for t in terrains}))})")
     fig.tight_layout()
     fig.savefig(out / "fig2_friction.png", dpi=130)
     plt.close(fig)
 
+    colors = colors_for(drivelines)
     for fname, key, ylabel, title in (
             ("fig3_eta_vmp.png", "eta_vmp", r"$\eta_{vmp}$ (–)", "Velocity-based mobility performance index"),
             ("fig4_velocity.png", "v_x", r"$V_x$ (m/s)", "Actual velocity of the vehicle")):
@@ -283,7 +348,7 @@ def figures(results, terrains, drivelines, out: Path, seed: int, duration: float
                     y = s[key]
                     if key == "eta_vmp":
                         y = np.where(s["t"] < 1.0, np.nan, y)   # undefined at rest
-                    ax.plot(s["t"], y, lw=0.9, color=COLORS.get(d), label=d)
+                    ax.plot(s["t"], y, lw=0.9, color=colors[d], label=d)
             ax.set_ylabel(ylabel)
             ax.set_title(f"{letters[i % 3]}) {t}", loc="left", fontsize=10)
             ax.grid(alpha=0.3)
@@ -322,16 +387,23 @@ def figures(results, terrains, drivelines, out: Path, seed: int, duration: float
 
 def compare(terrains, protocol="speed", seed=0, duration=30.0, out="runs/compare", adaptive=False,
             speed=8.0, power=DEFAULT_POWER, vehicle=None, jobs=None, progress=True, controllers=()):
-    """The study; ``controllers`` (plugins.ControllerSpec) add users' drivelines by label."""
+    """The study; ``controllers`` (plugins.ControllerSpec) add users' drivelines by label.
+    ``terrains``: presets or scenario files (:func:`resolve_terrains`; ``seed`` None: 0 for
+    a preset, a file's own seed for a file)."""
     extra = {c.label: c for c in controllers}
     drivelines = STUDY_DRIVELINES + (("adaptive",) if adaptive else ()) + tuple(extra)
     out = Path(out)
-    results = run_study(terrains, drivelines, protocol, seed, duration, out, speed, power, vehicle,
-                        jobs, progress, controllers=extra)
+    resolved = resolve_terrains(terrains, seed)
+    names = [n for n, _, _ in resolved]
+    scenarios = {n: p for n, p, _ in resolved if p is not None}
+    seeds = {n: sd for n, _, sd in resolved}
+    seed = 0 if seed is None else seed
+    results = run_study(names, drivelines, protocol, seed, duration, out, speed, power, vehicle,
+                        jobs, progress, controllers=extra, scenarios=scenarios, seeds=seeds)
     bad = [r for r in results if r["diverged"] or not r["summary"]]
     rows = summary_rows([r for r in results if r["summary"]], protocol)
     if rows:
         write_csv(rows, out / "summary.csv")
-    figures(results, list(terrains), drivelines, out, seed, duration, vehicle)
-    write_report(rows, results, list(terrains), protocol, out / "report.md", duration, seed)
+    figures(results, names, drivelines, out, seed, duration, vehicle, scenarios, seeds)
+    write_report(rows, results, names, protocol, out / "report.md", duration, seed)
     return results, rows, bad

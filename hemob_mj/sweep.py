@@ -9,8 +9,9 @@ committed run). A rerun with the same spec runs only the keys that are missing; 
 different spec against the same ``--out`` is refused.
 
 A run is **go** when the vehicle's midpoint advanced ``goal`` metres along +x within
-``duration`` and it was never immobilized (advanced < 0.5 m over 3 s while driving); it
-stops at the goal, or as soon as it is immobilized. Speed made good: goal / time to goal.
+``duration`` and it was never immobilized (hemob_mj.task: advanced < 0.5 m over the last 3 s,
+all of them with drive commanded); it stops at the goal, or as soon as it is immobilized,
+and its summary's ``immobilized`` is that stop. Speed made good: goal / time to goal.
 """
 from __future__ import annotations
 
@@ -27,6 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
+from .task import energy_per_km, per_km_text
 
 RUN_FIELDS = {"speed": (0.0, 30.0, True), "power": (0.0, 150e3, True), "duration": (0.0, 3600.0, True),
               "goal": (0.0, 20000.0, True)}
@@ -274,7 +276,7 @@ def run_task(task: dict) -> dict:
     t0 = time.perf_counter()
     try:
         from .runner import run
-        from .sim import Protocol
+        from .task import Protocol
         from .terrain import Terrain, scenario_from_dict
         from .vehicle import load_vehicle
         vp = task["vehicle"]
@@ -439,7 +441,7 @@ def spec_doc(spec: SweepSpec) -> dict:
 
 SUMMARY_FIELDS = ("terrain", "duration", "distance", "mean_v_x", "mean_eta_vmp", "min_wmi", "min_vmi",
                   "mean_vmi", "energy_in", "energy_brake", "immobilized", "wall_time", "steps_per_second",
-                  "hemob_version")
+                  "hemob_version", "min_wmi_run", "min_vmi_run", "energy_per_km", "energy_per_km_note")
 
 
 def result_rows(spec: SweepSpec, tasks, results) -> list[dict]:
@@ -501,11 +503,13 @@ def cell_table(rows, axes: list[str], drivelines: list[str]) -> list[dict]:
     for (cell, d), rs in groups.items():
         go = [r["go"] in ("True", True) for r in rs]
         ok = [r for r in rs if r["status"] == "ok"]
-        e_km = [_f(r["energy_in"]) / max(_f(r["distance"]), 1e-9) * 1000 for r in ok]
+        # energy per km over the ok runs that advanced at least 1 m (task.energy_per_km);
+        # NaN (an empty cell in cells.csv) where none did
+        e_km = [e for e in (energy_per_km(_f(r["energy_in"]), _f(r["distance"])) for r in ok) if e is not None]
         out.append({**dict(zip(axes, cell)), "driveline": d, "p_go": float(np.mean(go)), "n": len(rs),
                     "n_failed": len(rs) - len(ok),
                     "speed_made_good": float(np.mean([_f(r["speed_made_good"]) for r in rs])),
-                    "energy_per_km": float(np.nanmean(e_km)) if e_km else math.nan,
+                    "energy_per_km": float(np.nanmean(e_km)) if e_km else None,
                     "min_wmi": float(np.nanmean([_f(r["min_wmi"]) for r in ok])) if ok else math.nan})
     order = {d: i for i, d in enumerate(drivelines)}
     out.sort(key=lambda c: (order.get(c["driveline"], 99), [_f(c[a]) for a in axes]))
@@ -555,7 +559,7 @@ def _maps(out, cells, axes, drivelines, doc, qs_boundary):
             ("p_go", "map_p_go.png", "P(go)", "RdYlGn", 0.0, 1.0),
             ("speed_made_good", "map_speed.png", "speed made good (m/s)", "viridis", 0.0, None)):
         fig, axs = plt.subplots(1, nd, figsize=(3.6 * nd + 1, 3.4), squeeze=False, sharey=True)
-        vm = vmax if vmax is not None else max(1e-9, np.nanmax([c[key] for c in cells]))
+        vm = vmax if vmax is not None else _scale_top([c[key] for c in cells])
         for i, d in enumerate(drivelines):
             ax = axs[0, i]
             xs, ys, Z = _grid(cells, axes, d, key, fixed)
@@ -587,10 +591,11 @@ def _maps(out, cells, axes, drivelines, doc, qs_boundary):
                 xs, ys, Z = _grid(cells, axes, d, key, fixed)
                 _, _, Z0 = _grid(cells, axes, drivelines[0], key, fixed)
                 D = Z - Z0
-                lim = max(1e-9, np.nanmax(np.abs(D))) if np.isfinite(D).any() else 1.0
+                lim = _scale_top(np.abs(D).ravel())
                 im = ax.pcolormesh(_edges(xs), _edges(ys), D, cmap="RdBu", vmin=-lim, vmax=lim, shading="flat")
                 fig.colorbar(im, ax=ax, label=label)
-                ax.set_title(f"{d} − {drivelines[0]}", fontsize=9)
+                same = np.isfinite(D).any() and np.nanmax(np.abs(D)) == 0.0
+                ax.set_title(f"{d} − {drivelines[0]}" + (" (no difference)" if same else ""), fontsize=9)
                 ax.set_xlabel(axes[0])
                 if i == 0:
                     ax.set_ylabel(axes[1])
@@ -599,6 +604,14 @@ def _maps(out, cells, axes, drivelines, doc, qs_boundary):
         plt.close(fig)
         files.append("map_gain.png")
     return files
+
+
+def _scale_top(values) -> float:
+    """The top of a colour scale: the largest finite value, or 1 where there is none above
+    zero (an all-zero map gets a readable scale, not one of 1e-9)."""
+    v = np.asarray(values, float)
+    top = np.nanmax(v) if np.isfinite(v).any() else 0.0
+    return float(top) if top > 0 else 1.0
 
 
 def _edges(v):
@@ -618,10 +631,11 @@ def _report(out, doc, rows, cells, axes, drivelines, wall, maps):
     if doc:
         lines += ["## Spec", "", "```json", json.dumps(doc, indent=2, default=str), "```", ""]
     lines += ["## Cells", "", "| " + " | ".join(axes) + " | driveline | P(go) | n | speed made good (m/s) | "
-              "energy (MJ/km) | mean min WMI |", "|" + "---|" * (len(axes) + 6)]
+              "energy (MJ/km) | mean min WMI (t ≥ 5 s, or the run if shorter) |", "|" + "---|" * (len(axes) + 6)]
     for c in cells:
         lines.append("| " + " | ".join(f"{_f(c[a]):g}" for a in axes) + f" | {c['driveline']} | {c['p_go']:.2f} | "
-                     f"{c['n']} | {c['speed_made_good']:.2f} | {c['energy_per_km'] / 1e6:.3f} | {c['min_wmi']:.3f} |")
+                     f"{c['n']} | {c['speed_made_good']:.2f} | {per_km_text(c['energy_per_km'])} | "
+                     f"{c['min_wmi']:.3f} |")
     failed = [r for r in rows if r["status"] != "ok"]
     if failed:
         lines += ["", "## Failed runs", ""] + [f"- `{r['key']}` {r['driveline']} seed {r['seed']}: {r['status']}"

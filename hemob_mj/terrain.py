@@ -86,6 +86,11 @@ class Scenario(BaseModel):
             if seg.x1 <= 0.0 or seg.x0 >= self.length:
                 raise ValueError(f"segment[{i}].x0/x1: [{seg.x0:g}, {seg.x1:g}) m lies outside the "
                                  f"course [0, {self.length:g}] m")
+            if seg.x1 > self.length:
+                raise ValueError(f"segment[{i}].x1: {seg.x1:g} m runs past the course end (length "
+                                 f"{self.length:g} m)")
+            if seg.x0 < 0.0:
+                raise ValueError(f"segment[{i}].x0: {seg.x0:g} m starts before the course (x = 0)")
             if seg.mu_px is None and seg.k is None and seg.f_r is None:
                 raise ValueError(f"segment[{i}]: sets none of mu_px, k, f_r")
         cells = (self.length / self.resolution) * (self.width / self.resolution)
