@@ -138,8 +138,9 @@ class StripChart:
         pad = max(4, self.h // 14)
         fs = self.font.size if hasattr(self.font, "size") else 11
         x0, x1 = pad + 3 * fs, self.w - pad
+        bottom = self.h - pad // 2 - fs - 2          # the time axis' label goes below the panels
         panels = [((pad, self.h // 2 - pad // 2), ("η_vmp", "VMI", "min WMI"), (0.0, 1.1), "0", "1"),
-                  ((self.h // 2 + pad // 2, self.h - pad), ("u_HE-PTU",), (self.u_lo, self.u_hi),
+                  ((self.h // 2 + pad // 2, bottom), ("u_HE-PTU",), (self.u_lo, self.u_hi),
                    f"{self.u_lo:g}", f"{self.u_hi:g}")]
         t_now = self.t[-1] if self.t else 0.0
         for (y0, y1), keys, (lo, hi), lo_s, hi_s in panels:
@@ -160,7 +161,8 @@ class StripChart:
             for k in keys:
                 dr.text((lx, y0 + 2), k, font=self.font, fill=self.colors[k])
                 lx += int(dr.textlength(k, font=self.font)) + 14
-        dr.text((x1 - 9 * fs, self.h - pad - fs + 2), f"last {self.window:g} s", font=self.font,
+        label = f"last {self.window:g} s"
+        dr.text((x1 - int(dr.textlength(label, font=self.font)), bottom + 1), label, font=self.font,
                 fill=(150, 150, 150))
         return np.asarray(im)
 
@@ -194,7 +196,7 @@ class Overlay:
         if wmi is not None:
             # top right beside the caption; in a frame too narrow for both (side-by-side
             # panes), bottom right, under the vehicle the camera keeps near the middle
-            gauge_w = int(self.size * (2 * 4.2 + 3.6))
+            gauge_w = int(self.size * (2 * 4.2 + 4.4))
             gauge_h = int(self.size * 6.6)
             top = 0 if box_w + gauge_w <= self.w else self.h - gauge_h
             self._gauges(dr, wmi, u, u_range, top)
@@ -227,15 +229,17 @@ def _gauges_impl(self, dr, wmi, u, u_range, top=0):
     at the right edge, ``top`` pixels down."""
     s = self.size
     bw, bh = int(s * 4.2), int(s * 0.9)
-    x0 = max(s // 2, self.w - 2 * bw - int(2.6 * s) - s)
+    gap = int(2.1 * s)                  # a wheel's label and the space before it
+    x0 = max(s // 2, self.w - 2 * bw - int(1.3 * s) - gap - s)
     y0 = top + s // 2
     dr.rectangle([x0 - s // 2, top, self.w, y0 + 4 * bh + int(2.4 * s)], fill=(0, 0, 0, 150))
     dr.text((x0, y0), "WMI", font=self.font, fill=(255, 255, 255, 255))
     for i, name in enumerate(CORNERS):
         col, row = i % 2, i // 2
-        bx = x0 + int(1.3 * s) + col * (bw + int(1.3 * s))
+        bx = x0 + int(1.3 * s) + col * (bw + gap)
         by = y0 + int(1.3 * s) + row * (bh + s // 3)
-        dr.text((bx - int(1.25 * s), by - 2), name, font=self.font, fill=(220, 220, 220, 255))
+        dr.text((bx - int(dr.textlength(name, font=self.font)) - s // 4, by - 2), name, font=self.font,
+                fill=(220, 220, 220, 255))
         dr.rectangle([bx, by, bx + bw, by + bh], outline=(200, 200, 200, 255))
         w = float(np.clip(wmi[i], 0, 1))
         dr.rectangle([bx + 1, by + 1, bx + 1 + int((bw - 2) * w), by + bh - 1], fill=_gauge_colour(w))
@@ -363,6 +367,31 @@ class ClipRenderer:
         self.renderer.close()
 
 
+def check_ready(width: int = 64, height: int = 64) -> list[str]:
+    """What a clip needs, checked without running: the H.264 encoder (imageio-ffmpeg and its
+    ffmpeg binary) and an off-screen OpenGL context of MUJOCO_GL's backend. Returns the
+    problems found, one line each (empty: ready)."""
+    problems = []
+    try:
+        import imageio_ffmpeg
+        exe = imageio_ffmpeg.get_ffmpeg_exe()
+        if not exe or not os.path.exists(exe):
+            problems.append("the encoder: imageio-ffmpeg finds no ffmpeg binary")
+    except ImportError:
+        problems.append("the encoder: imageio-ffmpeg is not installed (pip install imageio-ffmpeg)")
+    except Exception as e:  # noqa: BLE001 — imageio-ffmpeg's own error, reported as such
+        problems.append(f"the encoder: {type(e).__name__}: {e}")
+    backend = os.environ.get("MUJOCO_GL", "egl")
+    try:
+        ctx = mujoco.GLContext(width, height)
+        ctx.make_current()
+        ctx.free()
+    except Exception as e:  # noqa: BLE001 — no display, no EGL device, no OSMesa
+        problems.append(f"the renderer: no off-screen OpenGL context with MUJOCO_GL={backend} "
+                        f"({type(e).__name__}: {e})")
+    return problems
+
+
 class VideoWriter:
     """H.264 mp4 through imageio-ffmpeg (its own ffmpeg binary); written to a temporary
     name and renamed when complete, so a partial file is never passed off as a clip."""
@@ -371,7 +400,7 @@ class VideoWriter:
         try:
             import imageio_ffmpeg
         except ImportError as e:
-            raise RuntimeError("video output needs imageio-ffmpeg: pip install 'hemob[video]'") from e
+            raise RuntimeError("video output needs imageio-ffmpeg: pip install imageio-ffmpeg") from e
         self.path = str(path)
         self.tmp = self.path + ".part.mp4"
         self.gen = imageio_ffmpeg.write_frames(self.tmp, (width, height), fps=fps, codec="libx264",
