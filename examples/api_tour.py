@@ -16,6 +16,7 @@ from hemob_mj.log import read_log
 from hemob_mj.quasistatic import Gearing, WheelTerrain, max_total_force, solve
 from hemob_mj.runner import run
 from hemob_mj.sim import Protocol, Simulation
+from hemob_mj.task import U_MEASURED_MIN_SPEED, u_measured_mask
 from hemob_mj.terrain import Terrain, preset_scenario, scenario_from_dict
 from hemob_mj.vehicle import load_vehicle, replace
 
@@ -70,11 +71,13 @@ def main(out: Path, duration: float) -> dict:
     print(f"{FrontFirst.name}: {mine.summary['distance']:.1f} m, mean η_vmp {mine.summary['mean_eta_vmp']:.4f}")
 
     # 6. the log read back (MCAP; also an unfinished one)
-    log = read_log(out / "adaptive-ice" / "run.mcap", topics=["/wheels", "/driveline"])
+    log = read_log(out / "adaptive-ice" / "run.mcap", topics=["/vehicle", "/wheels", "/driveline"])
     slip = np.array([m["slip"] for m in log["/wheels"]])
     u = np.array([m["u_hept"] for m in log["/driveline"]])
-    print(f"log: {len(slip)} rows, peak slip per wheel {slip.max(axis=0).round(3)}, u range "
-          f"[{u.min():.3f}, {u.max():.3f}]")
+    # the measured u is a ratio of speeds: reported where V_x ≥ 1 m/s (hemob_mj.task)
+    moving = u_measured_mask(np.array([m["v_x"] for m in log["/vehicle"]]))
+    print(f"log: {len(slip)} rows, peak slip per wheel {slip.max(axis=0).round(3)}, measured u range "
+          f"(V_x ≥ {U_MEASURED_MIN_SPEED:g} m/s) [{u[moving].min():.3f}, {u[moving].max():.3f}]")
 
     # 7. the quasi-static model: the steady state at a force demand, over a batch of u
     w = WheelTerrain(np.full(4, v.static_wheel_load), np.array([0.3, 0.3, 0.8, 0.8]), np.full(4, 7.5),

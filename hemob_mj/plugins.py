@@ -115,9 +115,10 @@ def instantiate(cls, vehicle, spec: str):
     except Exception as e:  # noqa: BLE001
         raise PluginError(f"--controller {spec}: constructing {cls.__name__} raised "
                           f"{type(e).__name__}: {e}") from None
-    for attr in ("reset", "update"):
-        if not callable(getattr(obj, attr, None)):
-            raise PluginError(f"--controller {spec}: {cls.__name__} has no {attr}() method")
+    if not callable(getattr(obj, "update", None)):
+        raise PluginError(f"--controller {spec}: {cls.__name__} has no update() method")
+    if getattr(obj, "reset", None) is not None and not callable(obj.reset):
+        raise PluginError(f"--controller {spec}: {cls.__name__}.reset is not a method")
     if not isinstance(getattr(obj, "uses_terrain", False), bool):
         raise PluginError(f"--controller {spec}: {cls.__name__}.uses_terrain must be True or False")
     return obj
