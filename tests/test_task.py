@@ -1,0 +1,254 @@
+"""The task's rules (hemob_mj.task) and the rough edges of issue 24: the immobility rule
+and the stop agree, per-distance figures where the distance is too small, labelled
+minima, ties in the claims, compare's folders and colours, silent acceptance."""
+import json
+import math
+import tomllib
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from hemob_mj import runner as R
+from hemob_mj import task
+from hemob_mj.cli import main
+from hemob_mj.runner import run
+from hemob_mj.task import ImmobilityWatch, Protocol, immobilized
+from hemob_mj.terrain import Terrain, scenario_from_dict
+from hemob_mj.vehicle import load_vehicle
+
+V = load_vehicle()
+REPO = Path(__file__).resolve().parents[1]
+
+
+def _grade(mu, grade=0.3, length=80.0):
+    sc = scenario_from_dict({"name": "slippery-grade", "base": "soil", "length": length, "grade": grade,
+                             "roughness": False, "variation": False,
+                             "segment": [{"track": "both", "x0": 0.0, "x1": length, "mu_px": mu}]})
+    return Terrain(sc, track=V.geometry.track)
+
+
+# ------------------------------------------------------------------ the immobility rule
+def test_the_rule_over_the_rows_is_the_online_rule_at_the_last_row():
+    """immobilized() over a run's columns gives what ImmobilityWatch says at its last row,
+    on random creeping runs with drive switching off and on (the window holds drive only)."""
+    rng = np.random.default_rng(4)
+    for _ in range(300):
+        n = int(rng.integers(1, 700))
+        t = 0.001 + 0.01 * np.arange(n)
+        x = np.cumsum(rng.uniform(-0.002, 0.006, n))
+        driving = rng.uniform(size=n) > (0.002 if rng.uniform() < 0.5 else 0.0)
+        driving[: int(rng.integers(0, 4))] = False            # the ramp's first rows
+        w = ImmobilityWatch()
+        for i in range(n):
+            last = w.update(t[i], x[i], bool(driving[i]))
+            if i in (n - 1, n // 2):
+                assert immobilized(t[: i + 1], x[: i + 1], driving[: i + 1]) == last
+
+
+def test_the_window_leaves_out_the_rows_before_drive():
+    """A vehicle that never moves: not immobilized until it has been commanded to drive for
+    the whole window, whatever the rows before drive began."""
+    t = 0.001 + 0.01 * np.arange(400)
+    x = np.zeros_like(t)
+    driving = t > 0.015                     # the first two rows: the ramp has not begun
+    t_drive = t[driving][0]
+    for i in range(len(t)):
+        expect = t[i] >= t_drive + task.IMMOBILE_WINDOW - 1e-9
+        assert immobilized(t[: i + 1], x[: i + 1], driving[: i + 1]) == expect, t[i]
+
+
+@pytest.mark.parametrize("rows_mode", [False, True])
+def test_a_run_stopped_as_immobilized_reports_immobilized(monkeypatch, rows_mode):
+    """Issue 24: run(goal=…, stop_when_immobilized=True) on a grade it cannot climb stopped
+    immobilized, yet its summary said immobilized False (the rows before drive were in the
+    summary's window). Both run loops: the stop and the summary are one rule."""
+    monkeypatch.setattr(R, "ROWS_MODE", rows_mode)
+    res = run(V, _grade(0.2), "conventional", Protocol("speed", 8.0), 10.0, goal=25.0,
+              stop_when_immobilized=True)
+    assert res.stopped_immobilized and res.summary["immobilized"] is True
+    h = res.history
+    t, drv = h["t"], h["driving"] > 0.5
+    first = t[drv][0]
+    assert t[-1] >= first + task.IMMOBILE_WINDOW - 1e-9      # the whole window under drive
+    assert t[-1] < first + task.IMMOBILE_WINDOW + 0.02
+
+
+# ------------------------------------------------------------------ energy per km
+def test_energy_per_km_is_null_with_its_reason_where_the_vehicle_does_not_advance():
+    """Issue 24: 25,500,808,888 MJ/km for a vehicle that slid back. Below 1 m of advance
+    the figure is None, and the summary says why."""
+    res = run(V, _grade(0.1, grade=0.4), "conventional", Protocol("speed", 8.0), 4.0)
+    s = res.summary
+    assert s["distance"] < task.PER_KM_MIN_DISTANCE
+    assert s["energy_per_km"] is None and "undefined" in s["energy_per_km_note"]
+    assert task.per_km_text(s["energy_per_km"]).startswith("—")
+    ok = task.energy_per_km(2e6, 100.0)
+    assert ok == pytest.approx(2e7) and task.energy_per_km(2e6, -2.8) is None
+
+
+def test_cells_and_sweep_report_leave_out_energy_per_km_of_runs_that_did_not_advance():
+    from hemob_mj.sweep import cell_table
+    rows = [{"grade": "0.3", "driveline": "conventional", "go": "False", "status": "ok", "speed_made_good": "0",
+             "energy_in": "5e5", "distance": str(d), "min_wmi": "0.0"} for d in (-2.8, 1e-6)]
+    rows.append({**rows[0], "driveline": "adaptive", "distance": "50.0"})
+    cells = {c["driveline"]: c for c in cell_table(rows, ["grade"], ["conventional", "adaptive"])}
+    assert cells["conventional"]["energy_per_km"] is None
+    assert cells["adaptive"]["energy_per_km"] == pytest.approx(5e5 / 50.0 * 1000)
+
+
+# ------------------------------------------------------------------ minima and ties
+README_ICE = {"name": "ice-band-on-grade", "base": "asphalt", "length": 120.0, "grade": 0.10,
+              "roughness": False, "variation": False,
+              "segment": [{"track": "left", "x0": 12.0, "x1": 14.0, "mu_px": 0.08}]}
+
+
+def test_whole_run_minima_see_the_ice_band_the_after_ramp_minima_skip(capsys, tmp_path):
+    """Issue 24: the README's ice band is crossed before t = 5 s; the console printed the
+    after-ramp 'min WMI 0.850' alone. The summary adds the run's minimum, and the console
+    labels both."""
+    sc = tmp_path / "ice.toml"
+    seg = README_ICE["segment"][0]
+    sc.write_text("\n".join(f"{k} = {json.dumps(v)}" for k, v in README_ICE.items() if k != "segment")
+                  + "\n[[segment]]\n" + "\n".join(f"{k} = {json.dumps(v)}" for k, v in seg.items()) + "\n")
+    out = tmp_path / "o"
+    rc = main(["simulate", "--driveline", "conventional", "--terrain", str(sc), "--duration", "10",
+               "--out", str(out)])
+    assert rc == 0
+    s = json.loads((out / "summary.json").read_text())
+    assert s["min_wmi_run"] < 0.3 < s["min_wmi"]
+    line = capsys.readouterr().out
+    assert f"min WMI {s['min_wmi']:.3f} (t ≥ 5 s), {s['min_wmi_run']:.3f} over the run" in line
+
+
+def test_a_tie_of_zeros_is_not_a_claim_that_holds():
+    from hemob_mj.study import claims
+    base = {"mean_eta_vmp": 0.9, "mean_v_x": 5.0, "min_wmi": 0.0, "min_vmi": 0.2, "time_wmi_below_0.3": 0.1}
+    rows = [{**base, "terrain": "soil", "driveline": d, "wmi_p01": 0.0} for d in
+            ("optimized", "conventional", "non-optimized")]
+    verdicts = {text: ok for text, ok, _ in claims(rows, [], ["soil"], "speed")}
+    assert verdicts["soil: optimized never falls below the conventional's margin"] is None
+    rows[0]["wmi_p01"], rows[0]["min_vmi"] = 0.05, 0.3
+    verdicts = {text: ok for text, ok, _ in claims(rows, [], ["soil"], "speed")}
+    assert verdicts["soil: optimized never falls below the conventional's margin"] is True
+
+
+# ------------------------------------------------------------------ compare
+def test_compare_with_a_plugin_or_another_duration_keeps_off_the_studys_folder(tmp_path, capsys, monkeypatch):
+    """Issue 24: a 15 s compare with a plug-in silently replaced runs/compare-speed-0."""
+    from hemob_mj import cli
+    study = {"terrains": "soil,meadow,asphalt", "protocol": "speed", "seed": None, "duration": 30.0,
+             "adaptive": False, "power": None, "vehicle": None, "controllers": []}
+    assert cli.compare_out(study, []) == "runs/compare-speed-0"
+    other = {**study, "duration": 15.0, "controllers": ["mine.py:Mine"]}
+    assert cli.compare_out(other, ["mine"]) == "runs/compare-speed-0-15s-mine"
+    out = tmp_path / "c"
+    out.mkdir()
+    (out / "compare.json").write_text(json.dumps(study))
+    with pytest.raises(cli.BadInput, match="--out"):
+        cli.check_compare_out(out, other, force=False)
+    cli.check_compare_out(out, other, force=True)
+    cli.check_compare_out(out, study, force=False)          # the same compare again: fine
+    monkeypatch.chdir(tmp_path)
+    rc = main(["compare", "--quiet", "--check", "--duration", "15", "--out", str(out)])
+    assert rc == 2 and "--force" in capsys.readouterr().err
+    assert main(["compare", "--quiet", "--check", "--duration", "15", "--out", str(out), "--force"]) == 0
+
+
+def test_a_plugin_controller_gets_a_colour_of_its_own():
+    from hemob_mj.study import colors_for
+    c = colors_for(["optimized", "conventional", "non-optimized", "adaptive", "mine", "yours"])
+    assert len(set(c.values())) == 6 and None not in c.values()
+
+
+def test_compare_takes_scenario_files_as_simulate_does(tmp_path, capsys):
+    sc = tmp_path / "ice.toml"
+    sc.write_text('name = "ice"\nbase = "asphalt"\nlength = 300\n[[segment]]\nx0 = 20.0\nx1 = 30.0\nmu_px = 0.1\n')
+    rc = main(["compare", "--check", "--terrains", f"soil,{sc}", "--out", str(tmp_path / "c")])
+    assert rc == 0, capsys.readouterr().err
+    from hemob_mj.study import resolve_terrains
+    assert resolve_terrains(["soil", str(sc)], None) == [("soil", None, 0), ("ice", str(sc), 0)]
+
+
+# ------------------------------------------------------------------ silent acceptance
+def test_a_segment_past_the_course_end_is_refused_by_check(tmp_path, capsys):
+    sc = tmp_path / "long.toml"
+    sc.write_text('name = "past-end"\nbase = "asphalt"\nlength = 120\n[[segment]]\nx0 = 100.0\nx1 = 150.0\n'
+                  'mu_px = 0.2\n')
+    rc = main(["simulate", "--driveline", "conventional", "--terrain", str(sc), "--check"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "segment[0].x1" in err and "course end" in err
+
+
+def test_driveline_and_controller_together_are_refused(tmp_path, capsys):
+    rc = main(["simulate", "--driveline", "optimized", "--controller", "examples/slip_equalizer.py:SlipEqualizer",
+               "--terrain", "soil", "--check"])
+    err = capsys.readouterr().err
+    assert rc == 2 and "--driveline" in err and "--controller" in err
+
+
+def test_a_bad_number_names_its_flag_once(capsys):
+    rc = main(["simulate", "--driveline", "conventional", "--terrain", "soil", "--duration", "-5", "--check"])
+    err = capsys.readouterr().err
+    assert rc == 2 and err.count("--duration") == 1 and "outside the accepted range" in err
+
+
+# ------------------------------------------------------------------ clips and docs
+def test_clips_are_in_the_default_install():
+    deps = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
+    assert any(d.startswith("imageio-ffmpeg") for d in deps)
+
+
+def test_render_check_checks_the_encoder(monkeypatch, capsys):
+    import sys
+    monkeypatch.setitem(sys.modules, "imageio_ffmpeg", None)         # not installed
+    rc = main(["render", "--driveline", "conventional", "--terrain", "soil", "--check"])
+    err = capsys.readouterr().err
+    assert rc == 1 and "imageio-ffmpeg" in err
+
+
+def test_a_controller_without_reset_runs(tmp_path):
+    src = tmp_path / "noreset.py"
+    src.write_text("from hemob_mj.controllers.base import Command\n"
+                   "class NoReset:\n    name = 'no-reset'\n    uses_terrain = False\n"
+                   "    def update(self, m, terrain):\n        return Command(u_hept=1.0)\n")
+    out = tmp_path / "o"
+    assert main(["simulate", "--quiet", "--controller", f"{src}:NoReset", "--terrain", "asphalt",
+                 "--duration", "0.5", "--out", str(out)]) == 0
+    assert json.loads((out / "summary.json").read_text())["driveline"] == "no-reset"
+
+
+def test_the_measured_u_is_reported_where_the_vehicle_moves():
+    """At a launch on ice the measured u (a ratio of speeds) runs far past u_max before the
+    vehicle moves; where V_x ≥ 1 m/s it is the gearing the servo holds."""
+    sc = scenario_from_dict({"name": "ice-patch", "base": "asphalt", "length": 80.0, "grade": 0.05,
+                             "roughness": False, "variation": False,       # examples/api_tour.py's
+                             "segment": [{"track": "left", "x0": 15.0, "x1": 25.0, "mu_px": 0.1}]})
+    res = run(V, Terrain(sc, track=V.geometry.track), "adaptive", Protocol("speed", 6.0), 6.0)
+    u, vx = res.history["u_hept"], res.history["v_x"]
+    keep = task.u_measured_mask(vx)
+    d = V.driveline
+    assert u.max() > d.u_max + 0.5                       # the launch: a ratio of small speeds
+    assert keep.any() and (~keep).any()
+    assert u[keep].max() <= d.u_max and u[keep].min() >= d.u_lock - 0.01
+
+
+def test_a_map_of_zero_differences_has_a_readable_colour_scale():
+    from hemob_mj.sweep import _scale_top
+    assert _scale_top([0.0, 0.0]) == 1.0 and _scale_top([math.nan]) == 1.0 and _scale_top([0.0, 0.3]) == 0.3
+
+
+def test_the_strip_charts_time_label_is_off_the_traces():
+    """Issue 24: 'last 10 s' sat on the u trace; it goes below the panels."""
+    from PIL import ImageFont
+
+    from hemob_mj.render import StripChart
+    chart = StripChart(640, 144, ImageFont.load_default())
+    img = chart.draw()                       # no data: the panels' insides are background only
+    bg = np.array([22, 24, 28])
+    pad = max(4, 144 // 14)
+    fs = chart.font.size if hasattr(chart.font, "size") else 11
+    x0, x1 = pad + 3 * fs, 640 - pad
+    inside = img[144 // 2 + pad // 2 + 1: 144 - pad // 2 - fs - 2, x0 + 1: x1]
+    assert (inside == bg).all()
+    assert (img[:, x0 + 1: x1] != bg).any(axis=2).any()      # the label is drawn somewhere
