@@ -48,7 +48,7 @@ import gymnasium as gym
 import numpy as np
 
 from .controllers.base import Command, Measurement
-from .task import ImmobilityWatch, Protocol, course_length, end_x, past_end, speed_estimate
+from .task import STOP_END, STOP_IMMOBILE, Protocol, Stops, course_length, end_x, speed_estimate
 
 OBS_FIELDS = (("v_x", "v_y", "yaw_rate", "y", "yaw", "omega0", "t_in", "u_hept", "omega_ring",
                "t_brake", "f_demand")
@@ -150,12 +150,11 @@ class HeptuEnv(gym.Env):
         terrain_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
         self._build(terrain_seed)
         sim = self.sim
-        self._end_x = end_x(sim.terrain.length, self.vehicle.geometry.wheelbase)
-        self._watch = ImmobilityWatch()
+        self._stops = Stops(None, end_x(sim.terrain.length, self.vehicle.geometry.wheelbase), immobile=True)
         self._diverged = None
         m = sim.begin_control()
         self._x_last = m.x
-        self._watch.update(m.t, m.x, sim.driving())
+        self._stops.check(m.t, m.x, sim.driving())
         return observation(m), self._info(m)
 
     def _info(self, m: Measurement) -> dict:
@@ -196,8 +195,8 @@ class HeptuEnv(gym.Env):
         else:
             de = sim.energy_in - e0
             reward = dx / max(de / 1e3, 1e-3)
-        immobile = self._watch.update(m.t, m.x, sim.driving())
-        at_end = past_end(m.x, self._end_x)
+        why = self._stops.check(m.t, m.x, sim.driving())     # the run loop's stops (hemob_mj.task)
+        immobile, at_end = why == STOP_IMMOBILE, why == STOP_END
         terminated = bool(immobile or at_end)
         truncated = bool(not terminated and m.t >= self.duration - 1e-9)
         info = self._info(m)

@@ -21,7 +21,8 @@ from . import __version__
 from .log import DRIVELINE_FIELDS, VEHICLE_FIELDS, WHEEL_FIELDS, McapLog
 from .sim import ControllerFailed, DiagBlock, History, Simulation, SimulationDiverged, has_diag
 from .task import (END_MARGIN, IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM,  # noqa: F401 — re-exported
-                   ImmobilityWatch, Protocol, end_x, goal_reached, past_end, summarize)
+                   STOP_END, STOP_GOAL, STOP_IMMOBILE, ImmobilityWatch, Protocol, Stops, end_note, end_x,
+                   summarize)
 from .terrain import Terrain
 from .vehicle import Vehicle
 
@@ -350,6 +351,115 @@ def _finite(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
+def _rows_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args, warn0):
+    """The block loop: the kernel steps many log periods per call and writes the rows into
+    preallocated buffers, checking the stops at each (``kernel._row_stops``, the twin of
+    :class:`hemob_mj.task.Stops`). Returns (the stop's reason or None, its time)."""
+    import queue
+    sim.begin_rows(*stops_args, warn0)
+    free = queue.SimpleQueue()
+    for _ in range(BUFFERS if sink is not None else 1):
+        free.put(np.empty((BLOCK_ROWS, sim.row_cols["width"])))
+    base = sim.step_count
+    K = sim._K
+    reasons = {K.STOP_GOAL: STOP_GOAL, K.STOP_IMMOBILE: STOP_IMMOBILE, K.STOP_END: STOP_END}
+    done = 0
+    while done < n_steps:
+        if stop.signum is not None:
+            raise Interrupted(stop.signum, sim.data.time)
+        buf = free.get()
+        count, stopped, err = sim.run_rows(n_steps - done, buf)
+        done = sim.step_count - base
+        why = int(sim._kS[K.S_STOP]) if stopped and err is None else 0
+        if why == K.STOP_NONFINITE:
+            count -= 1                     # the run loop logs no non-finite row
+        t_last = float(buf[count - 1, K.R_T]) if count else None
+        if sink is not None and count:
+            # the block's columns, history and messages are built in the writer thread
+            sink.put_block(buf, count, sim._row_diag, free)
+        else:
+            if count:
+                cols = sim.rows_columns(buf, count)
+                h.extend(cols)
+                if log is not None:
+                    write_block(sim, buf, cols, log, driveline)
+            free.put(buf)
+        if bar is not None and count:
+            bar.n = round(t_last, 2)
+            bar.refresh()
+        if err is not None:
+            raise err
+        if why == K.STOP_NONFINITE:
+            raise SimulationDiverged(float(buf[count, K.R_T]), "non-finite vehicle state")
+        if why:
+            return reasons[why], t_last
+    return None, None
+
+
+def _steps_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops: Stops, warn0, on_step):
+    """The row loop (a Python controller's path, or ``on_step``): rows after steps 1,
+    1 + log_steps, …, between them the simulation steps in C; the divergence checks and
+    :class:`hemob_mj.task.Stops` at each row. Returns (the stop's reason or None, its time)."""
+    done = 0
+    while done < n_steps:
+        if stop.signum is not None:
+            raise Interrupted(stop.signum, sim.data.time)
+        k = 1 if (on_step is not None or done == 0) else min(sim.log_steps, n_steps - done)
+        sim.run_steps(k)
+        done += k
+        if on_step is not None:
+            on_step(sim)
+        if (done - 1) % sim.log_steps:
+            continue
+        snap = sim.snapshot()
+        t, x, finite = sim.snapshot_checks(snap)
+        if not finite:
+            raise SimulationDiverged(t, "non-finite vehicle state")
+        if sim.data.warning.number.sum() > warn0:
+            bad = [mujoco.mjtWarning(j).name for j, w in enumerate(sim.data.warning) if w.number]
+            raise SimulationDiverged(t, f"MuJoCo warning {', '.join(bad)}")
+        if sink is not None:
+            sink.put(snap)
+        else:
+            emit_row(sim, snap, h, log, driveline)
+        if bar is not None and (done - 1) % (sim.log_steps * 10) == 0:
+            bar.n = round(t, 2)
+            bar.refresh()
+        why = stops.check(t, x, sim.driving(snap["omega0_cmd"]))
+        if why is not None:
+            return why, t
+    return None, None
+
+
+def _write_summary(out_dir, summary: dict) -> None:
+    """summary.json, atomically (a complete run's only)."""
+    clean = {k: (_finite(v) if isinstance(v, float) else v) for k, v in summary.items()}
+    text = json.dumps(clean, indent=2, allow_nan=False)
+    tmp = Path(out_dir) / "summary.json.tmp"
+    tmp.write_text(text + "\n")
+    tmp.replace(Path(out_dir) / "summary.json")
+
+
+def _open_log(out_dir, sim, vehicle, terrain, driveline, protocol, duration, name, seed):
+    """The run's McapLog (None without ``out_dir``) and its /scene writer (or None)."""
+    if out_dir is None:
+        return None, None
+    from . import foxglove as fg
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "summary.json").unlink(missing_ok=True)    # never leave a stale summary
+    log = McapLog(out / "run.mcap", metadata={
+        "driveline": driveline, "terrain": name, "seed": seed, "protocol": protocol.kind,
+        "duration": duration, "vehicle": vehicle.name, "hemob_version": __version__})
+    log.register("/tf", "foxglove.FrameTransforms", fg.FRAME_TRANSFORMS)
+    log.register("/scene", "foxglove.SceneUpdate", fg.SCENE_UPDATE)
+    reach = terrain.scenario.start_x + 1.3 * max(protocol.speed, 10.0) * duration + 20.0
+
+    def scene():                 # the log's first message (terrain and vehicle only)
+        log.write_many([("/scene", 0.0, fg.scene_json(sim, x_max=reach))])
+    return log, scene
+
+
 def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, duration: float,
         out_dir: str | Path | None = None, terrain_name: str | None = None, seed: int = 0,
         progress: bool = False, controller=None, sim: Simulation | None = None,
@@ -358,7 +468,8 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
 
     ``goal`` (m): the run stops when the vehicle's midpoint has advanced that far along +x
     (``RunResult.time_to_goal``). ``stop_when_immobilized``: it stops as soon as the summary's
-    rule holds (advanced < 0.5 m over the last 3 s while driving), as mobility maps need.
+    rule holds (hemob_mj.task: advanced < 0.5 m over the last 3 s, all of them with drive
+    commanded), as mobility maps need; its summary then says ``immobilized``.
 
     A diverging simulation stops at the first non-finite state: the log so far is
     closed properly (readable) and the result carries the exception. ``on_step(sim)`` is
@@ -366,23 +477,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     """
     sim = sim or Simulation(vehicle, terrain, driveline, protocol, controller=controller)
     name = terrain_name or terrain.scenario.name
-    log = None
-    if out_dir is not None:
-        out = Path(out_dir)
-        out.mkdir(parents=True, exist_ok=True)
-        (out / "summary.json").unlink(missing_ok=True)    # never leave a stale summary
-        log = McapLog(out / "run.mcap", metadata={
-            "driveline": driveline, "terrain": name, "seed": seed, "protocol": protocol.kind,
-            "duration": duration, "vehicle": vehicle.name, "hemob_version": __version__})
-    scene = None
-    if log is not None:
-        from . import foxglove as fg
-        log.register("/tf", "foxglove.FrameTransforms", fg.FRAME_TRANSFORMS)
-        log.register("/scene", "foxglove.SceneUpdate", fg.SCENE_UPDATE)
-        reach = terrain.scenario.start_x + 1.3 * max(protocol.speed, 10.0) * duration + 20.0
-
-        def scene():                 # the log's first message (terrain and vehicle only)
-            log.write_many([("/scene", 0.0, fg.scene_json(sim, x_max=reach))])
+    log, scene = _open_log(out_dir, sim, vehicle, terrain, driveline, protocol, duration, name, seed)
     h = History()
     n_steps = round(duration / sim.dt)
     bar = None
@@ -390,8 +485,8 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         from tqdm import tqdm
         bar = tqdm(total=round(duration, 3), unit="sim s", desc=f"{driveline}/{name}",
                    file=sys.stderr, bar_format="{l_bar}{bar}| {n:.1f}/{total:.1f} s [{elapsed}<{remaining}]")
-    diverged = None
-    note = ""
+    diverged = interrupted = failed = None
+    why = t_stop = None
     wall0 = time.perf_counter()
     # The cyclic collector's full passes would walk every object alive (numba, MuJoCo, the
     # caller's): those go to the permanent generation for the run, so that the passes the
@@ -403,8 +498,6 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     # their text goes to the run's MUJOCO_LOG.TXT instead of stderr and the working directory.
     prev_handler = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(_WarningLog(out_dir))
-    interrupted = failed = None
-    time_to_goal, stopped_immobilized = None, False
     stop = _StopOnSignal()
     # a writer thread only pays where there is an MCAP to write; without one (sweeps, the
     # study's series) the rows are built inline, with no GIL traffic
@@ -422,91 +515,12 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         sys.setswitchinterval(SWITCH_INTERVAL)
     try:
         stop.__enter__()
-        done = 0
-        x_start = None
-        watch = ImmobilityWatch() if stop_when_immobilized else None
-        rows_mode = ROWS_MODE and on_step is None and sim.compiled
-        if rows_mode:
-            # the kernel steps many log periods per call and writes the rows into preallocated
-            # buffers; each row then takes the same checks as below, in order
-            import queue
-            sim.begin_rows(goal, x_end, stop_when_immobilized, warn0)
-            free = queue.SimpleQueue()
-            for _ in range(BUFFERS if sink is not None else 1):
-                free.put(np.empty((BLOCK_ROWS, sim.row_cols["width"])))
-            base = sim.step_count
-            K = sim._K
-            while done < n_steps:
-                if stop.signum is not None:
-                    raise Interrupted(stop.signum, sim.data.time)
-                buf = free.get()
-                count, stopped, err = sim.run_rows(n_steps - done, buf)
-                done = sim.step_count - base
-                why = int(sim._kS[K.S_STOP]) if stopped and err is None else 0
-                if why == K.STOP_NONFINITE:
-                    count -= 1                     # the run loop logs no non-finite row
-                t_last = float(buf[count - 1, K.R_T]) if count else None
-                if sink is not None and count:
-                    # the block's columns, history and messages are built in the writer thread
-                    sink.put_block(buf, count, sim._row_diag, free)
-                else:
-                    if count:
-                        cols = sim.rows_columns(buf, count)
-                        h.extend(cols)
-                        if log is not None:
-                            write_block(sim, buf, cols, log, driveline)
-                    free.put(buf)
-                if bar is not None and count:
-                    bar.n = round(t_last, 2)
-                    bar.refresh()
-                if err is not None:
-                    raise err
-                if why == K.STOP_NONFINITE:
-                    raise SimulationDiverged(float(buf[count, K.R_T]), "non-finite vehicle state")
-                if why:
-                    t = t_last
-                    if why == K.STOP_GOAL:
-                        time_to_goal = t
-                    elif why == K.STOP_IMMOBILE:
-                        stopped_immobilized = True
-                    else:
-                        note = f"the vehicle reached the end of the course at t = {t:.2f} s"
-                    break
-        while not rows_mode and done < n_steps:
-            if stop.signum is not None:
-                raise Interrupted(stop.signum, sim.data.time)
-            # rows after steps 1, 1 + log_steps, …; between them the simulation steps in C
-            k = 1 if (on_step is not None or done == 0) else min(sim.log_steps, n_steps - done)
-            sim.run_steps(k)
-            done += k
-            if on_step is not None:
-                on_step(sim)
-            if (done - 1) % sim.log_steps:
-                continue
-            snap = sim.snapshot()
-            t, x, finite = sim.snapshot_checks(snap)
-            if not finite:
-                raise SimulationDiverged(t, "non-finite vehicle state")
-            if sim.data.warning.number.sum() > warn0:
-                bad = [mujoco.mjtWarning(j).name for j, w in enumerate(sim.data.warning) if w.number]
-                raise SimulationDiverged(t, f"MuJoCo warning {', '.join(bad)}")
-            if sink is not None:
-                sink.put(snap)
-            else:
-                emit_row(sim, snap, h, log, driveline)
-            if bar is not None and (done - 1) % (sim.log_steps * 10) == 0:
-                bar.n = round(t, 2)
-                bar.refresh()
-            x_start = x if x_start is None else x_start
-            if goal_reached(x, x_start, goal):          # the go rule of mobility maps
-                time_to_goal = t
-                break
-            if watch is not None and watch.update(t, x, sim.driving(snap["omega0_cmd"])):
-                stopped_immobilized = True
-                break
-            if past_end(x, x_end):
-                note = f"the vehicle reached the end of the course at t = {t:.2f} s"
-                break
+        if ROWS_MODE and on_step is None and sim.compiled:
+            why, t_stop = _rows_loop(sim, n_steps, stop, sink, h, log, driveline, bar,
+                                     (goal, x_end, stop_when_immobilized), warn0)
+        else:
+            why, t_stop = _steps_loop(sim, n_steps, stop, sink, h, log, driveline, bar,
+                                      Stops(goal, x_end, stop_when_immobilized), warn0, on_step)
     except SimulationDiverged as e:
         diverged = e
     except Interrupted as e:
@@ -528,6 +542,8 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
             if log is not None:
                 log.close()
     wall = time.perf_counter() - wall0
+    time_to_goal = t_stop if why == STOP_GOAL else None
+    note = end_note(t_stop) if why == STOP_END else ""
     summary = summarize(sim, h, name, seed, wall) if len(h) else {}
     if summary and diverged is not None:
         summary["diverged_at"] = diverged.t
@@ -536,13 +552,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     if summary and (interrupted or failed):
         summary["stopped_at"] = (interrupted or failed).t
     if out_dir is not None and summary and diverged is None and interrupted is None and failed is None:
-        # Written only for a complete run, atomically: a diverged run leaves its log alone.
-        clean = {k: (_finite(v) if isinstance(v, float) else v) for k, v in summary.items()}
-        text = json.dumps(clean, indent=2, allow_nan=False)
-        tmp = Path(out_dir) / "summary.json.tmp"
-        tmp.write_text(text + "\n")
-        tmp.replace(Path(out_dir) / "summary.json")
+        _write_summary(out_dir, summary)  # a complete run's only: a diverged run leaves its log alone
     if summary and goal is not None:
         summary["time_to_goal"] = time_to_goal
-    return RunResult(summary, h, diverged, note, interrupted, failed, time_to_goal, stopped_immobilized)
-
+    return RunResult(summary, h, diverged, note, interrupted, failed, time_to_goal, why == STOP_IMMOBILE)

@@ -75,6 +75,33 @@ def past_end(x: float, end: float) -> bool:
     return x > end
 
 
+STOP_GOAL, STOP_IMMOBILE, STOP_END = "goal", "immobilized", "course end"
+
+
+class Stops:
+    """The stops of a run, checked at each logged row in this order: the goal (``goal`` m
+    of advance from the first row), immobility (with ``immobile``: :class:`ImmobilityWatch`),
+    the course end (x past ``end``). ``kernel._row_stops`` is the compiled twin."""
+
+    def __init__(self, goal: float | None, end: float, immobile: bool):
+        self.goal, self.end = goal, end
+        self.watch = ImmobilityWatch() if immobile else None
+        self.x_start = None
+
+    def check(self, t: float, x: float, driving: bool) -> str | None:
+        if self.x_start is None:
+            self.x_start = x
+        if goal_reached(x, self.x_start, self.goal):
+            return STOP_GOAL
+        if self.watch is not None and self.watch.update(t, x, driving):
+            return STOP_IMMOBILE
+        return STOP_END if past_end(x, self.end) else None
+
+
+def end_note(t: float) -> str:
+    return f"the vehicle reached the end of the course at t = {t:.2f} s"
+
+
 # Divergence: a run stops at the first logged row whose vehicle state (chassis position,
 # velocity, η_vmp, VMI) is not finite, or after a step on which MuJoCo raised a warning
 # (runner.run; exit 3). It is reported, not judged here.
