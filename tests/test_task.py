@@ -252,3 +252,21 @@ def test_the_strip_charts_time_label_is_off_the_traces():
     inside = img[144 // 2 + pad // 2 + 1: 144 - pad // 2 - fs - 2, x0 + 1: x1]
     assert (inside == bg).all()
     assert (img[:, x0 + 1: x1] != bg).any(axis=2).any()      # the label is drawn somewhere
+
+
+def test_a_sweep_row_stopped_as_immobilized_says_immobilized(tmp_path):
+    """Issue 24: sweep rows (grade 0.3, μ 0.2) had go False, stopped at t = 3.011 s, and
+    immobilized False."""
+    from hemob_mj.sweep import load_spec, result_rows, run_task
+    spec = tmp_path / "s.toml"
+    spec.write_text('name = "steep"\ndrivelines = ["conventional"]\nduration = 10.0\ngoal = 25.0\n'
+                    '[scenario]\nbase = "soil"\nlength = 80.0\nroughness = false\nvariation = false\n'
+                    '[[scenario.segment]]\ntrack = "both"\nx0 = 0.0\nx1 = 80.0\nmu_px = 0.2\n'
+                    '[axes]\ngrade = [0.3]\n')
+    sp = load_spec(spec)
+    tasks = sp.tasks(None, False)
+    r = run_task(tasks[0])
+    assert r["status"] == "ok" and r["go"] is False
+    row = result_rows(sp, tasks, {r["key"]: r})[0]
+    assert row["immobilized"] is True and row["duration"] < 4.0
+    assert row["energy_per_km"] is None or row["distance"] >= task.PER_KM_MIN_DISTANCE
