@@ -230,5 +230,5 @@ def window_label(duration: float) -> str:
 def minima_text(s: dict) -> str:
     """The console's minimum WMI of a summary, labelled: after the ramp, and over the run."""
     run = s.get("min_wmi_run")
-    whole = "" if run is None else f", {run:.3f} over the run"
+    whole = "" if run is None or s["duration"] < MEAN_FROM else f", {run:.3f} over the run"
     return f"min WMI {s['min_wmi']:.3f} ({window_label(s['duration'])}){whole}"

@@ -270,3 +270,16 @@ def test_a_sweep_row_stopped_as_immobilized_says_immobilized(tmp_path):
     row = result_rows(sp, tasks, {r["key"]: r})[0]
     assert row["immobilized"] is True and row["duration"] < 4.0
     assert row["energy_per_km"] is None or row["distance"] >= task.PER_KM_MIN_DISTANCE
+
+
+def test_render_check_checks_the_renderer(monkeypatch, capsys):
+    import mujoco
+
+    from hemob_mj import render
+
+    def no_gl(*a):
+        raise RuntimeError("no EGL device")
+    monkeypatch.setattr(mujoco, "GLContext", no_gl)
+    assert render.check_ready() and "MUJOCO_GL" in render.check_ready()[0]
+    rc = main(["render", "--driveline", "conventional", "--terrain", "soil", "--check"])
+    assert rc == 1 and "no EGL device" in capsys.readouterr().err
