@@ -748,7 +748,7 @@ def _row_stops(P, S, ring, t, x, w0cmd):
         S[S_XSTART] = x
     goal = x - S[S_XSTART] >= P[P_GOAL]
     immobile = False
-    driving = w0cmd > 0.05 or P[P_POWER_DRIVES] != 0.0
+    driving = w0cmd > 0.05 or P[P_POWER_DRIVES] != 0.0      # 0.05: task.DRIVE_OMEGA0
     if P[P_IMMOBILE] != 0.0 and not goal and not driving:
         S[S_RLEN] = 0.0               # the window holds only rows with drive (task.ImmobilityWatch)
     elif P[P_IMMOBILE] != 0.0 and not goal:

@@ -23,7 +23,7 @@ from hemob_mj.controllers.lane_keeping import LaneKeeping
 from . import indices as ix
 from .driveline import DRIVELINES, PowerUnit, RingBrake, topology_of, u_hept_from_speeds
 from .model import CORNERS, compile_scene
-from .task import IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM, Protocol  # noqa: F401 — Protocol re-exported
+from .task import DRIVE_OMEGA0, IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM, Protocol  # noqa: F401 — Protocol re-exported
 from .terrain import Terrain
 from .tire import TireParams, normal_force, tire_step
 from .vehicle import Vehicle
@@ -988,7 +988,7 @@ class Simulation:
                     diag[j] = dg | {"mu_true": mu[j], "k_true": k[j]}
         cols["diag"] = diag
         p = self.protocol
-        cols["driving"] = (w0cmd > 0.05) | (p.kind == "power" and p.power > 0)
+        cols["driving"] = (w0cmd > DRIVE_OMEGA0) | (p.kind == "power" and p.power > 0)
         return cols
 
     def _sync_from_kernel(self):
@@ -1085,7 +1085,7 @@ class Simulation:
     def driving(self, omega0_cmd: float | None = None) -> bool:
         """Whether the power unit is commanded to drive (the immobility rule's condition)."""
         w = self.omega0_cmd if omega0_cmd is None else omega0_cmd
-        return w > 0.05 or (self.protocol.kind == "power" and self.protocol.power > 0)
+        return w > DRIVE_OMEGA0 or (self.protocol.kind == "power" and self.protocol.power > 0)
 
     def row(self) -> dict:
         """The log row of the step just taken (state at its start time)."""

@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from . import __version__
-from .task import energy_per_km, per_km_text
+from .task import END_MARGIN, energy_per_km, per_km_text
 
 RUN_FIELDS = {"speed": (0.0, 30.0, True), "power": (0.0, 150e3, True), "duration": (0.0, 3600.0, True),
               "goal": (0.0, 20000.0, True)}
@@ -261,7 +261,7 @@ def load_spec(path: str | Path, controllers=()) -> SweepSpec:
             vals = ", ".join(f"{a} = {x}" for (a, _), x in zip(axes, cell))
             _err(f"{w}: axes.{axis}" if axis else f"{w}: scenario", f"at {vals}: {e}")
         g = veh.geometry
-        if s.start_x + g.wheelbase / 2 + spec.run_params(cell)["goal"] + 6.0 > s.length:
+        if s.start_x + g.wheelbase / 2 + spec.run_params(cell)["goal"] + END_MARGIN > s.length:
             _err(f"{w}: goal", f"{spec.run_params(cell)['goal']:g} m from start_x = {s.start_x:g} m "
                  f"does not fit on the {s.length:g} m course")
     return spec
