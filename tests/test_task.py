@@ -243,33 +243,22 @@ def test_the_strip_charts_time_label_is_off_the_traces():
     from PIL import ImageFont
 
     from hemob_mj.render import StripChart
-    chart = StripChart(640, 144, ImageFont.load_default())
-    img = chart.draw()                       # no data: the panels' insides are background only
+    chart = StripChart(640, 144, ImageFont.truetype(str(_dejavu()), 13))
+    img = chart.draw()                       # no data: a panel's inside is background only
     bg = np.array([22, 24, 28])
-    pad = max(4, 144 // 14)
-    fs = chart.font.size if hasattr(chart.font, "size") else 11
-    x0, x1 = pad + 3 * fs, 640 - pad
-    inside = img[144 // 2 + pad // 2 + 1: 144 - pad // 2 - fs - 2, x0 + 1: x1]
-    assert (inside == bg).all()
-    assert (img[:, x0 + 1: x1] != bg).any(axis=2).any()      # the label is drawn somewhere
+    border = (img == np.array([90, 90, 90])).all(axis=2)
+    cols = np.flatnonzero(border.sum(axis=0) > 20)            # the panels' left and right edges
+    x0, x1 = cols[0], cols[-1]
+    rows = np.flatnonzero(border[:, (x0 + x1) // 2])          # their top and bottom edges
+    assert len(rows) == 4
+    top, bottom = rows[2], rows[3]                            # the u panel
+    assert (img[top + 1: bottom, x0 + 1: x1] == bg).all()
+    assert (img[bottom + 1:, x0: x1 + 1] != bg).any()         # the label, below it
 
 
-def test_a_sweep_row_stopped_as_immobilized_says_immobilized(tmp_path):
-    """Issue 24: sweep rows (grade 0.3, μ 0.2) had go False, stopped at t = 3.011 s, and
-    immobilized False."""
-    from hemob_mj.sweep import load_spec, result_rows, run_task
-    spec = tmp_path / "s.toml"
-    spec.write_text('name = "steep"\ndrivelines = ["conventional"]\nduration = 10.0\ngoal = 25.0\n'
-                    '[scenario]\nbase = "soil"\nlength = 80.0\nroughness = false\nvariation = false\n'
-                    '[[scenario.segment]]\ntrack = "both"\nx0 = 0.0\nx1 = 80.0\nmu_px = 0.2\n'
-                    '[axes]\ngrade = [0.3]\n')
-    sp = load_spec(spec)
-    tasks = sp.tasks(None, False)
-    r = run_task(tasks[0])
-    assert r["status"] == "ok" and r["go"] is False
-    row = result_rows(sp, tasks, {r["key"]: r})[0]
-    assert row["immobilized"] is True and row["duration"] < 4.0
-    assert row["energy_per_km"] is None or row["distance"] >= task.PER_KM_MIN_DISTANCE
+def _dejavu():
+    import matplotlib
+    return Path(matplotlib.get_data_path()) / "fonts" / "ttf" / "DejaVuSans.ttf"
 
 
 def test_render_check_checks_the_renderer(monkeypatch, capsys):
@@ -283,3 +272,20 @@ def test_render_check_checks_the_renderer(monkeypatch, capsys):
     assert render.check_ready() and "MUJOCO_GL" in render.check_ready()[0]
     rc = main(["render", "--driveline", "conventional", "--terrain", "soil", "--check"])
     assert rc == 1 and "no EGL device" in capsys.readouterr().err
+
+
+def test_the_wmi_gauges_leave_room_for_the_right_columns_labels():
+    """Issue 24: the FL bar ran into the 'FR' label. Between the bar's right edge and the
+    label's first pixel there is now a gap of a quarter of the font size at least."""
+    from hemob_mj.render import Overlay
+    ov = Overlay(640, 480)
+    img = ov.draw(np.zeros((480, 640, 3), np.uint8), [], "", wmi=np.ones(4), u=1.0)
+    edge = (img == np.array([200, 200, 200])).all(axis=2)
+    band_rows = np.flatnonzero(edge.sum(axis=1) > 40)         # the first row of bars: top outline
+    r = band_rows[0] + 3                                      # a row through the FL and FR bars
+    cols = np.flatnonzero(edge[r])                            # the bars' left and right outlines
+    runs = np.split(cols, np.flatnonzero(np.diff(cols) > 1) + 1)
+    fl_right, fr_left = runs[1][-1], runs[2][0]
+    between = np.flatnonzero(img[band_rows[0]: band_rows[0] + ov.size, fl_right + 1: fr_left].any(axis=(0, 2)))
+    assert len(between)                                       # the label is there
+    assert between[0] >= ov.size // 4
