@@ -150,6 +150,8 @@ def test_compare_with_a_plugin_or_another_duration_keeps_off_the_studys_folder(t
     cli.check_compare_out(out, other, force=True)
     cli.check_compare_out(out, study, force=False)          # the same compare again: fine
     monkeypatch.chdir(tmp_path)
+    assert main(["compare", "--check", "--duration", "15"]) == 0
+    assert "→ runs/compare-speed-0-15s" in capsys.readouterr().out
     rc = main(["compare", "--quiet", "--check", "--duration", "15", "--out", str(out)])
     assert rc == 2 and "--force" in capsys.readouterr().err
     assert main(["compare", "--quiet", "--check", "--duration", "15", "--out", str(out), "--force"]) == 0
