@@ -138,7 +138,9 @@ class StripChart:
         pad = max(4, self.h // 14)
         fs = self.font.size if hasattr(self.font, "size") else 11
         x0, x1 = pad + 3 * fs, self.w - pad
-        bottom = self.h - pad // 2 - fs - 2          # the time axis' label goes below the panels
+        bottom = self.h - pad // 2 - fs - 2          # the time axis' label goes below the panels,
+        labelled = bottom - (self.h // 2 + pad // 2) >= fs    # where they keep room for traces
+        bottom = bottom if labelled else self.h - pad
         panels = [((pad, self.h // 2 - pad // 2), ("η_vmp", "VMI", "min WMI"), (0.0, 1.1), "0", "1"),
                   ((self.h // 2 + pad // 2, bottom), ("u_HE-PTU",), (self.u_lo, self.u_hi),
                    f"{self.u_lo:g}", f"{self.u_hi:g}")]
@@ -162,8 +164,9 @@ class StripChart:
                 dr.text((lx, y0 + 2), k, font=self.font, fill=self.colors[k])
                 lx += int(dr.textlength(k, font=self.font)) + 14
         label = f"last {self.window:g} s"
-        dr.text((x1 - int(dr.textlength(label, font=self.font)), bottom + 1), label, font=self.font,
-                fill=(150, 150, 150))
+        if labelled:
+            dr.text((x1 - int(dr.textlength(label, font=self.font)), bottom + 1), label, font=self.font,
+                    fill=(150, 150, 150))
         return np.asarray(im)
 
 
