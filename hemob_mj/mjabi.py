@@ -180,7 +180,10 @@ def struct_offsets(model, data) -> tuple[int, int, int]:
         off += page
     if len(found) < 3:
         _fail("cannot locate the efc pointers in mjData")
-    limit = max(found.values()) + 8                     # within the struct: its fields found so far
+    # the candidates: words up to the run of pointer fields from efc_type to efc_force past
+    # the first matches (by mujoco.introspect; the struct goes on beyond efc_force)
+    run = _pointers_between("efc_type", "efc_force")
+    limit = max(found.values()) + 8 * ((run or 0) + 1)
     words = _words(base, limit)
     cands = {k: set((8 * np.flatnonzero(words == np.uint64(want[k]))).tolist()) for k in ("efc_force", "efc_type")}
     other = mujoco.MjData(model)
@@ -193,12 +196,11 @@ def struct_offsets(model, data) -> tuple[int, int, int]:
         w = _words(address(other), limit)
         for k, arr in (("efc_force", other.efc_force), ("efc_type", other.efc_type)):
             cands[k] = {c for c in cands[k] if w[c // 8] == np.uint64(arr.ctypes.data)}
-    if len(cands["efc_force"]) == 1 and len(cands["efc_type"]) > 1:
+    if run is not None and any(len(c) > 1 for c in cands.values()):
         # still several: the bindings' description of mjData (mujoco.introspect) places
         # efc_type a run of pointer fields before efc_force
-        k = _pointers_between("efc_type", "efc_force")
-        if k is not None:
-            cands["efc_type"] &= {next(iter(cands["efc_force"])) - 8 * k}
+        pairs = [(t, f) for t in cands["efc_type"] for f in cands["efc_force"] if f - t == 8 * run]
+        cands = {"efc_type": {t for t, _ in pairs}, "efc_force": {f for _, f in pairs}}
     if any(len(c) != 1 for c in cands.values()):
         _fail("cannot tell mjData.efc_force/efc_type from the pointers beside them")
     t0 = data.time
@@ -277,6 +279,9 @@ def check(model, data, offsets, flags_off: int, warn: tuple[int, int]) -> None:
         _fail("the kernel reads 8-byte pointers")
     mujoco_steps()
     off_force, off_type, off_time = offsets
+    run = _pointers_between("efc_type", "efc_force")
+    if run is not None and off_force - off_type != 8 * run:
+        _fail("mjData.efc_type/efc_force are not where mujoco.introspect places them")
     other = mujoco.MjData(model)
     other.time = 0.1234567890123
     for j, w in enumerate(other.warning):

@@ -37,6 +37,9 @@ def test_offsets_read_what_the_bindings_show_on_another_data(sim):
     different state, exactly what the public bindings show there."""
     m = sim.model
     f, t, tm = sim._koffsets
+    from mujoco.introspect import structs
+    names = [x.name for x in structs.STRUCTS["mjData"].fields]
+    assert f - t == 8 * (names.index("efc_force") - names.index("efc_type"))   # the bindings' own layout
     d = mujoco.MjData(m)
     d.qvel[:] = 0.01
     for _ in range(20):
@@ -59,7 +62,7 @@ def test_a_layout_mismatch_is_one_line_naming_the_version(sim, monkeypatch):
     f, t, tm = sim._koffsets
     good = (f, t, tm), sim._kflagoff, mjabi.warning_offset(sim.data)
     mjabi.check(sim.model, sim.data, *good)                  # as found: passes
-    for bad in (((f + 8, t, tm), good[1], good[2]), ((f, t, tm + 8), good[1], good[2]),
+    for bad in (((f + 8, t, tm), good[1], good[2]), ((f, t - 8, tm), good[1], good[2]), ((f, t, tm + 8), good[1], good[2]),
                 (good[0], good[1] + 4, good[2]), (good[0], good[1], (good[2][0] + 4, good[2][1]))):
         monkeypatch.setattr(mjabi, "_CHECKED", False)
         with pytest.raises(mjabi.MujocoLayoutError) as e:
