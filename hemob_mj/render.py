@@ -19,7 +19,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco
 
-from .foxglove import mu_color
+from .texture import mu_color
 from .model import CORNERS
 
 

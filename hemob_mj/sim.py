@@ -216,7 +216,7 @@ def scene_model(v: Vehicle, T: Terrain, topology: str, decor: bool = False) -> m
         a = m.hfield_adr[i]
         m.hfield_data[a: a + data.size] = data.ravel()
     # the μ_px map as the visual terrain's texture (texture row 0 is the +y edge)
-    from .foxglove import terrain_texture
+    from .texture import terrain_texture
     tex = terrain_texture(T, ft)
     t_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, "terrain_mu")
     m.tex_data[m.tex_adr[t_id]: m.tex_adr[t_id] + tex.size] = tex.ravel()
@@ -824,6 +824,14 @@ class Simulation:
                       K.STATUS_BADQACC: "MuJoCo found a NaN or huge acceleration (mjWARN_BADQACC)",
                       K.STATUS_STATE: "non-finite MuJoCo state"}[status]
             raise SimulationDiverged(t, reason)
+
+    @property
+    def tf_bodies(self) -> np.ndarray:
+        """Body ids of the /tf frames, in their order: the chassis, then the wheels FL, FR,
+        RL, RR (a read-only view)."""
+        b = self._tf_bodies.view()
+        b.flags.writeable = False
+        return b
 
     # ------------------------------------------------------------------ rows mode
     @property
