@@ -87,155 +87,75 @@ def emit_row(sim, snap, history, log, driveline) -> None:
     if log is not None:
         if r.get("diag") is not None:
             _register_adaptive(log)
-        log.write_many([*row_messages(r, driveline),
-                        ("/tf", r["t"], fg.transforms_of(snap["xpos"], snap["xquat"], snap["xmat"], r["t"]))])
+        P, Q = np.asarray(snap["xpos"]).tolist(), np.asarray(snap["xquat"]).tolist()
+        M = np.asarray(snap["xmat"][0]).ravel().tolist()
+        log.write_many([*row_messages(r, driveline), ("/tf", r["t"], fg.frame_transforms(fg.tf_values(P, Q, M), r["t"]))])
 
 
 def write_block(sim, buf, cols, log, driveline) -> None:
-    """The MCAP messages of a block of rows (:meth:`Simulation.rows_columns` of ``buf``):
-    packed in compiled code where the log takes packed records (:func:`block_records`),
-    else encoded from templates (:func:`block_messages`), else from the row dicts."""
+    """The MCAP messages of a block of rows (:meth:`Simulation.rows_columns` of ``buf``)."""
     if has_diag(cols["diag"]):
         _register_adaptive(log)
-    if ENCODE_BLOCKS and PACK_BLOCKS and log.takes_records:
-        ch = log.channels
-        packed = block_records(sim, buf, cols, driveline,
-                               tuple(ch.get(k, -1) for k in ("/vehicle", "/wheels", "/driveline", "/adaptive", "/tf")))
-        if packed is not None:
-            log.write_records(*packed)
-            return
-    log.write_many(block_messages(sim, buf, cols, driveline) if ENCODE_BLOCKS
-                   else block_messages_of_dicts(sim, buf, cols, driveline))
-
-
-def block_messages_of_dicts(sim, buf, cols, driveline) -> list:
-    """(topic, t, dict) of every message of a block, row by row: :func:`row_messages` and
-    the Foxglove transforms (the reference that :func:`block_messages` is tested against)."""
-    from . import foxglove as fg
-    keys = list(cols)
-    nb = len(sim._tf_bodies)
-    c = sim.row_cols
-    lists = [v.tolist() if isinstance(v, (np.ndarray, DiagBlock)) else v for v in cols.values()]
-    n = len(lists[0])
-    pos = buf[:n, c["xpos"]:c["xquat"]].reshape(n, nb, 3).tolist()
-    quat = buf[:n, c["xquat"]:c["xmat"]].reshape(n, nb, 4).tolist()
-    mat = buf[:n, c["xmat"]:c["xmat"] + 9].tolist()           # the chassis's (the first body)
-    msgs = []
-    for j, vals in enumerate(zip(*lists)):
-        r = dict(zip(keys, vals))
-        msgs += row_messages(r, driveline)
-        msgs.append(("/tf", r["t"], fg.transforms_lists(pos[j], quat[j], mat[j], r["t"])))
-    return msgs
-
-
-ENCODE_BLOCKS = True     # write_block encodes a block's messages from templates (block_messages)
-PACK_BLOCKS = True       # … and packs their records in compiled code (block_records, hemob_mj.records)
+    log.write_many(block_messages(sim, buf, cols, driveline))
 
 
 @functools.lru_cache(maxsize=16)
 def _templates(driveline: str):
-    """orjson's layout of each message of a row (no spaces, keys in order), with %b where a
-    number or the time stamp goes."""
-    from .model import CORNERS
+    """orjson's layout of the JSON messages of a row (no spaces, keys in order: the bytes
+    orjson makes of :func:`row_messages`' dicts), with %b where a number goes: /vehicle,
+    /wheels, /driveline, and the kernel's adaptive controller's /adaptive."""
     vec = lambda n: b"[" + b",".join([b"%b"] * n) + b"]"
     key = lambda k: b'"%s":' % k.encode()
     veh = b"{" + b",".join(key(k) + b"%b" for k in VEHICLE_FIELDS) + b"}"
     whl = b'{"t":%b,' + b",".join(key(k) + vec(4) for k in WHEEL_FIELDS) + b"}"
     drv = (b'{"t":%b,"driveline":' + orjson.dumps(driveline).replace(b"%", b"%%") + b","
            + b",".join(key(k) + (vec(2) if k == "m_h" else b"%b") for k in _DRIVELINE_NUMBERS) + b"}")
-    pose = b'"translation":{"x":%b,"y":%b,"z":%b},"rotation":{"x":%b,"y":%b,"z":%b,"w":%b}}'
-    frame = lambda parent, child: (b'{"timestamp":%%b,"parent_frame_id":"%s",'
-                                   b'"child_frame_id":"%s",' % (parent, child) + pose)
-    tf = (b'{"transforms":[' + b",".join([frame(b"world", b"chassis")]
-                                         + [frame(b"chassis", n.encode()) for n in CORNERS]) + b"]}")
     adp = (b'{"t":%b,' + b",".join(key(k) + (b"%b" if k == "u_choice" else vec(4)) for k in DiagBlock.KEYS)
            + b"}")
-    return veh, whl, drv, tf, adp
+    return veh, whl, drv, adp
 
 
-def _block_matrix(sim, buf, cols):
-    """The numbers of a block's messages, a row a row: /vehicle's, /wheels', /driveline's,
-    /tf's (the frames the kernel wrote into each row, kernel._tf_frames) and, for the
-    kernel's adaptive controller, /adaptive's (``adaptive`` True); and orjson's text of them
-    (its float layout is the one of Python floats: shortest round trip, NaN as null)."""
-    n = len(cols["t"])
-    nb = len(sim._tf_bodies)
-    c = sim.row_cols
+def _block_text(cols) -> tuple[list, bool]:
+    """orjson's text of a block's numbers, a row's split into its numbers: /vehicle's,
+    /wheels', /driveline's and, for the kernel's adaptive controller (``adaptive`` True),
+    /adaptive's (orjson's float layout is the one of Python floats: shortest round trip,
+    NaN as null)."""
     num = lambda v: np.asarray([math.nan if x is None else x for x in v], float) if isinstance(v, list) else v
-    assert nb == 5, "the /tf template has the chassis and four wheels"
-    tf = [buf[:n, c["tf"]:c["tf"] + 7 * nb]]
-    # the kernel's adaptive controller (rows_columns' DiagBlock): every row's /adaptive from
-    # the same template, its numbers from the block's arrays
     adaptive = isinstance(cols["diag"], DiagBlock)
-    if adaptive:
-        tf += list(cols["diag"].arrays)
     V = np.column_stack([cols[k] for k in VEHICLE_FIELDS] + [cols["w_" + k] for k in WHEEL_FIELDS]
-                        + [num(cols[k]) for k in _DRIVELINE_NUMBERS] + tf)
-    return V, orjson.dumps(np.ascontiguousarray(V), option=orjson.OPT_SERIALIZE_NUMPY), adaptive
+                        + [num(cols[k]) for k in _DRIVELINE_NUMBERS]
+                        + (list(cols["diag"].arrays) if adaptive else []))
+    text = orjson.dumps(np.ascontiguousarray(V), option=orjson.OPT_SERIALIZE_NUMPY)
+    return [row.split(b",") for row in text[2:-2].split(b"],[")], adaptive
 
 
 def block_messages(sim, buf, cols, driveline) -> list:
-    """(topic, t, bytes) of every message of a block, byte for byte what orjson makes of
-    :func:`block_messages_of_dicts`' messages: the block's numbers (:func:`_block_matrix`)
-    go into templates of each message. /adaptive of a Python controller stays a dict."""
+    """(topic, t, message) of every message of a block: the JSON ones as bytes, orjson's of
+    :func:`row_messages`' dicts, filled into templates from one orjson pass over the block's
+    numbers (/adaptive of a Python controller stays a dict); /tf as Foxglove's
+    FrameTransforms from the frames the kernel wrote into each row (kernel._tf_frames)."""
     from . import foxglove as fg
-    _, text, adaptive = _block_matrix(sim, buf, cols)
+    rows, adaptive = _block_text(cols)
     diag = cols["diag"]
-    veh, whl, drv, tft, adp = _templates(driveline)
+    veh, whl, drv, adp = _templates(driveline)
+    nv, nw = len(VEHICLE_FIELDS), 4 * len(WHEEL_FIELDS)
+    w0, d0 = nv, nv + nw
+    a0 = d0 + len(_DRIVELINE_NUMBERS) + 1          # m_h is two numbers
+    c = sim.row_cols
+    tfs = buf[:len(rows), c["tf"]:c["tf"] + 7 * len(sim.tf_bodies)].tolist()
     ts = cols["t"].tolist()
     msgs = []
-    for j, row in enumerate(text[2:-2].split(b"],[")):
-        k = row.split(b",")
+    for j, k in enumerate(rows):
         t = ts[j]
-        msgs.append(("/vehicle", t, veh % tuple(k[0:16])))
-        msgs.append(("/wheels", t, whl % (k[0], *k[16:60])))
-        msgs.append(("/driveline", t, drv % (k[0], *k[60:67])))
+        msgs.append(("/vehicle", t, veh % tuple(k[:nv])))
+        msgs.append(("/wheels", t, whl % (k[0], *k[w0:d0])))
+        msgs.append(("/driveline", t, drv % (k[0], *k[d0:a0])))
         if adaptive:
-            msgs.append(("/adaptive", t, adp % (k[0], *k[102:119])))
+            msgs.append(("/adaptive", t, adp % (k[0], *k[a0:])))
         elif diag[j] is not None:
             msgs.append(("/adaptive", t, {"t": t, **diag[j]}))
-        st = fg.stamp(t)
-        ts_ = b'{"sec":%d,"nsec":%d}' % (st["sec"], st["nsec"])
-        msgs.append(("/tf", t, tft % (ts_, *k[67:74], ts_, *k[74:81], ts_, *k[81:88], ts_, *k[88:95],
-                                      ts_, *k[95:102])))
+        msgs.append(("/tf", t, fg.frame_transforms(tfs[j], t)))
     return msgs
-
-
-@functools.lru_cache(maxsize=64)
-def _row_program(driveline: str, channels: tuple, adaptive: bool) -> tuple:
-    """The compiled record program (hemob_mj.records) of a row's messages, in
-    block_messages' order, for the log's channel ids of (/vehicle, /wheels, /driveline,
-    /adaptive, /tf); built once for each (its arrays are only read)."""
-    from .records import SLOT_STAMP, program
-    veh, whl, drv, tft, adp = _templates(driveline)
-    ch_v, ch_w, ch_d, ch_a, ch_t = channels
-    tpl = [(ch_v, veh, range(16)), (ch_w, whl, [0, *range(16, 60)]), (ch_d, drv, [0, *range(60, 67)])]
-    if adaptive:
-        tpl.append((ch_a, adp, [0, *range(102, 119)]))
-    tf_cols = []
-    for f in range(5):
-        tf_cols += [SLOT_STAMP, *range(67 + 7 * f, 74 + 7 * f)]
-    tpl.append((ch_t, tft, tf_cols))
-    return program(tuple((ch, t, tuple(c)) for ch, t, c in tpl))
-
-
-def block_records(sim, buf, cols, driveline, channels) -> tuple | None:
-    """A block's messages as packed MCAP message records (hemob_mj.records.assemble, compiled):
-    (per message: channel and time in s; the records' bytes; each one's start offset), the
-    bytes those of block_messages' messages packed by McapLog.write_many; None where a
-    message is not templated (a Python controller's /adaptive dicts)."""
-    from . import records as rec
-    diag = cols["diag"]
-    if not isinstance(diag, DiagBlock) and any(d is not None for d in diag):
-        return None
-    V, text, adaptive = _block_matrix(sim, buf, cols)
-    n = V.shape[0]
-    prog = _row_program(driveline, channels, adaptive)
-    t = cols["t"]
-    blob, starts = rec.records(text, n, V.shape[1], np.rint(t * 1e9).astype(np.int64), prog)
-    per_row = len(prog[4])
-    chs = np.tile(prog[4], n)
-    return chs, np.repeat(t, per_row), blob, starts
 
 
 def _cpus() -> int:
@@ -404,7 +324,8 @@ def _finite(x: float) -> float | None:
 def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, duration: float,
         out_dir: str | Path | None = None, terrain_name: str | None = None, seed: int = 0,
         progress: bool = False, controller=None, sim: Simulation | None = None,
-        on_step=None, goal: float | None = None, stop_when_immobilized: bool = False) -> RunResult:
+        on_step=None, goal: float | None = None, stop_when_immobilized: bool = False,
+        live=None) -> RunResult:
     """Simulate ``duration`` seconds; with ``out_dir`` write run.mcap and summary.json there.
 
     ``goal`` (m): the run stops when the vehicle's midpoint has advanced that far along +x
@@ -414,6 +335,8 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     A diverging simulation stops at the first non-finite state: the log so far is
     closed properly (readable) and the result carries the exception. ``on_step(sim)`` is
     called after every physics step (e.g. a clip renderer; it must only read the state).
+    ``live`` (a :class:`hemob_mj.live.LiveView`, with ``out_dir``): the log's channels and
+    messages are served to the Foxglove app too, paced to its rate.
     """
     sim = sim or Simulation(vehicle, terrain, driveline, protocol, controller=controller)
     name = terrain_name or terrain.scenario.name
@@ -424,16 +347,16 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         (out / "summary.json").unlink(missing_ok=True)    # never leave a stale summary
         log = McapLog(out / "run.mcap", metadata={
             "driveline": driveline, "terrain": name, "seed": seed, "protocol": protocol.kind,
-            "duration": duration, "vehicle": vehicle.name, "hemob_version": __version__})
+            "duration": duration, "vehicle": vehicle.name, "hemob_version": __version__}, live=live)
     scene = None
     if log is not None:
         from . import foxglove as fg
-        log.register("/tf", "foxglove.FrameTransforms", fg.FRAME_TRANSFORMS)
-        log.register("/scene", "foxglove.SceneUpdate", fg.SCENE_UPDATE)
+        log.register_foxglove("/tf", "FrameTransforms")
+        log.register_foxglove("/scene", "SceneUpdate")
         reach = terrain.scenario.start_x + 1.3 * max(protocol.speed, 10.0) * duration + 20.0
 
         def scene():                 # the log's first message (terrain and vehicle only)
-            log.write_many([("/scene", 0.0, fg.scene_json(sim, x_max=reach))])
+            log.write("/scene", 0.0, fg.scene(sim, x_max=reach))
     h = History()
     n_steps = round(duration / sim.dt)
     bar = None
@@ -570,6 +493,8 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         sys.setswitchinterval(switch)
         mujoco.set_mju_user_warning(prev_handler)
         try:
+            if log is not None:
+                log.hurry()         # a live view's pacing ends with the stepping
             if sink is not None:
                 sink.close()        # every row taken so far is in the log before it closes
         finally:

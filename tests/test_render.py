@@ -1,4 +1,5 @@
-"""Clips, the Foxglove topics and the quick-look plot (issue: visual outputs)."""
+"""Clips, the /tf wheel frames and the quick-look plot (issue: visual outputs; the Foxglove
+topics themselves: tests/test_log.py)."""
 import itertools
 
 import numpy as np
@@ -6,10 +7,8 @@ import pytest
 
 pytest.importorskip("imageio_ffmpeg")
 import imageio_ffmpeg
-import jsonschema
 
 from hemob_mj.cli import main
-from hemob_mj.foxglove import FRAME_TRANSFORMS, SCENE_UPDATE
 from hemob_mj.log import read_log
 
 OLIVE = np.array([107, 115, 82])       # chassis body colour (0.42, 0.45, 0.32), lit
@@ -74,50 +73,6 @@ def test_rendering_never_changes_the_physics(tmp_path):
     a = read_log(tmp_path / "plain" / "run.mcap")
     b = read_log(tmp_path / "rendered" / "run.mcap")
     assert a == b
-
-
-def test_foxglove_topics_decode_against_their_schemas(tmp_path):
-    out = tmp_path / "run"
-    assert main(["simulate", "--quiet", "--driveline", "optimized", "--terrain", "asphalt",
-                 "--duration", "1", "--out", str(out)]) == 0
-    from mcap.reader import make_reader
-    with open(out / "run.mcap", "rb") as fh:
-        reader = make_reader(fh)
-        names = {ch.topic: reader.get_summary().schemas[ch.schema_id].name
-                 for ch in reader.get_summary().channels.values()}
-    assert names["/tf"] == "foxglove.FrameTransforms" and names["/scene"] == "foxglove.SceneUpdate"
-    log = read_log(out / "run.mcap")
-    for m in log["/tf"][::10]:
-        jsonschema.validate(m, FRAME_TRANSFORMS)
-        frames_ = {(t["parent_frame_id"], t["child_frame_id"]) for t in m["transforms"]}
-        assert frames_ == {("world", "chassis")} | {("chassis", w) for w in ("FL", "FR", "RL", "RR")}
-    assert len(log["/scene"]) == 1
-    sc = log["/scene"][0]
-    jsonschema.validate(sc, SCENE_UPDATE)
-    ids = {e["id"] for e in sc["entities"]}
-    assert {"terrain", "chassis", "tire_FL", "tire_RR"} <= ids
-    tri = next(e for e in sc["entities"] if e["id"] == "terrain")["triangles"][0]
-    assert len(tri["indices"]) % 3 == 0 and max(tri["indices"]) < len(tri["points"])
-    # the chassis transform follows the logged vehicle position
-    v = log["/vehicle"][-1]
-    tf = log["/tf"][-1]["transforms"][0]["translation"]
-    assert (tf["x"], tf["y"]) == pytest.approx((v["x"], v["y"]), abs=1e-9)
-
-
-@pytest.mark.parametrize("terrain, x_max", [("soil", None), ("meadow", 83.3), ("asphalt", 150.0)])
-def test_the_scene_messages_templated_bytes_are_orjsons_of_the_scene_dict(terrain, x_max):
-    """scene_json (the run log's /scene) splices the mesh's numbers into templates: its bytes
-    are orjson's encoding of scene()'s dicts, whole course or cut at x_max."""
-    import orjson
-
-    from hemob_mj import foxglove as fg
-    from hemob_mj.sim import Protocol, Simulation
-    from hemob_mj.terrain import Terrain, preset_scenario
-    from hemob_mj.vehicle import load_vehicle
-    sim = Simulation(load_vehicle(), Terrain(preset_scenario(terrain, seed=3)), "conventional", Protocol())
-    ref = orjson.dumps(fg.scene(sim, x_max=x_max), option=orjson.OPT_SERIALIZE_NUMPY)
-    got = fg.scene_json(sim, x_max=x_max)
-    assert got == ref and len(orjson.loads(got)["entities"][0]["triangles"][0]["points"]) > 1000
 
 
 def test_plot_reads_the_log_back(tmp_path):
