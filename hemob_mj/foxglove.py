@@ -122,8 +122,7 @@ def scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> 
         color=_rgba(0.5, 0.5, 0.5), colors=[_rgba(r, g, b) for r, g, b in rgb.tolist()], indices=idx.tolist())
     ents = [SceneEntity(timestamp=ts, frame_id="world", id="terrain", lifetime=forever, triangles=[terrain]),
             SceneEntity(timestamp=ts, frame_id="chassis", id="chassis", lifetime=forever, frame_locked=True,
-                        cubes=[CubePrimitive(pose=_pose(z=box_z), size=Vector3(x=float(ch.size[0]), y=float(ch.size[1]),
-                                                                                 z=float(ch.size[2])),
+                        cubes=[CubePrimitive(pose=_pose(z=box_z), size=Vector3(**dict(zip("xyz", map(float, ch.size)))),
                                              color=_rgba(0.42, 0.45, 0.32, 0.9))])]
     s2 = float(np.sqrt(0.5))
     d, w = 2 * v.wheel.tire_radius, v.wheel.tire_width

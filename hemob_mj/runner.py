@@ -115,44 +115,53 @@ def _templates(driveline: str):
     return veh, whl, drv, adp
 
 
-def _block_text(cols) -> tuple[list, bool]:
-    """orjson's text of a block's numbers, a row's split into its numbers: /vehicle's,
-    /wheels', /driveline's and, for the kernel's adaptive controller (``adaptive`` True),
-    /adaptive's (orjson's float layout is the one of Python floats: shortest round trip,
-    NaN as null)."""
+_SEP = b"\n"      # between a block's messages in its one text: JSON text holds no raw newline
+
+
+@functools.lru_cache(maxsize=64)
+def _block_template(driveline: str, adaptive: bool, n: int) -> tuple[bytes, tuple]:
+    """The text of a block of ``n`` rows' JSON messages, row by row (/vehicle, /wheels,
+    /driveline and, for the kernel's adaptive controller, /adaptive), with %b for each
+    number, and their topics."""
+    veh, whl, drv, adp = _templates(driveline)
+    row = _SEP.join([veh, whl, drv, adp] if adaptive else [veh, whl, drv])
+    topics = ("/vehicle", "/wheels", "/driveline") + (("/adaptive",) if adaptive else ())
+    return _SEP.join([row] * n), topics
+
+
+def _block_json(cols, driveline) -> tuple[list, tuple, bool]:
+    """A block's JSON messages as orjson's bytes of :func:`row_messages`' dicts: the block's
+    numbers, in the order the messages take them (each message's ``t`` repeated), go through
+    one orjson pass (its float layout is the one of Python floats: shortest round trip, NaN as
+    null) and fill :func:`_block_template` at once. Returns the messages, the topics of a row
+    and whether /adaptive is among them (the kernel's adaptive controller, a DiagBlock)."""
     num = lambda v: np.asarray([math.nan if x is None else x for x in v], float) if isinstance(v, list) else v
     adaptive = isinstance(cols["diag"], DiagBlock)
-    V = np.column_stack([cols[k] for k in VEHICLE_FIELDS] + [cols["w_" + k] for k in WHEEL_FIELDS]
-                        + [num(cols[k]) for k in _DRIVELINE_NUMBERS]
-                        + (list(cols["diag"].arrays) if adaptive else []))
-    text = orjson.dumps(np.ascontiguousarray(V), option=orjson.OPT_SERIALIZE_NUMPY)
-    return [row.split(b",") for row in text[2:-2].split(b"],[")], adaptive
+    t = cols["t"]
+    parts = ([cols[k] for k in VEHICLE_FIELDS] + [t] + [cols["w_" + k] for k in WHEEL_FIELDS]
+             + [t] + [num(cols[k]) for k in _DRIVELINE_NUMBERS])
+    if adaptive:
+        parts += [t, *cols["diag"].arrays]
+    text = orjson.dumps(np.column_stack(parts).ravel(), option=orjson.OPT_SERIALIZE_NUMPY)   # row by row
+    template, topics = _block_template(driveline, adaptive, len(t))
+    return (template % tuple(text[1:-1].split(b","))).split(_SEP), topics, adaptive
 
 
 def block_messages(sim, buf, cols, driveline) -> list:
-    """(topic, t, message) of every message of a block: the JSON ones as bytes, orjson's of
-    :func:`row_messages`' dicts, filled into templates from one orjson pass over the block's
-    numbers (/adaptive of a Python controller stays a dict); /tf as Foxglove's
+    """(topic, t, message) of every message of a block, row by row: the JSON ones as bytes
+    (:func:`_block_json`; /adaptive of a Python controller stays a dict), /tf as Foxglove's
     FrameTransforms from the frames the kernel wrote into each row (kernel._tf_frames)."""
     from . import foxglove as fg
-    rows, adaptive = _block_text(cols)
+    texts, topics, adaptive = _block_json(cols, driveline)
     diag = cols["diag"]
-    veh, whl, drv, adp = _templates(driveline)
-    nv, nw = len(VEHICLE_FIELDS), 4 * len(WHEEL_FIELDS)
-    w0, d0 = nv, nv + nw
-    a0 = d0 + len(_DRIVELINE_NUMBERS) + 1          # m_h is two numbers
     c = sim.row_cols
-    tfs = buf[:len(rows), c["tf"]:c["tf"] + 7 * len(sim.tf_bodies)].tolist()
     ts = cols["t"].tolist()
+    tfs = buf[:len(ts), c["tf"]:c["tf"] + 7 * len(sim.tf_bodies)].tolist()
+    m = len(topics)
     msgs = []
-    for j, k in enumerate(rows):
-        t = ts[j]
-        msgs.append(("/vehicle", t, veh % tuple(k[:nv])))
-        msgs.append(("/wheels", t, whl % (k[0], *k[w0:d0])))
-        msgs.append(("/driveline", t, drv % (k[0], *k[d0:a0])))
-        if adaptive:
-            msgs.append(("/adaptive", t, adp % (k[0], *k[a0:])))
-        elif diag[j] is not None:
+    for j, t in enumerate(ts):
+        msgs += zip(topics, (t,) * m, texts[j * m:(j + 1) * m])
+        if not adaptive and diag[j] is not None:
             msgs.append(("/adaptive", t, {"t": t, **diag[j]}))
         msgs.append(("/tf", t, fg.frame_transforms(tfs[j], t)))
     return msgs
@@ -493,8 +502,8 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         sys.setswitchinterval(switch)
         mujoco.set_mju_user_warning(prev_handler)
         try:
-            if log is not None:
-                log.hurry()         # a live view's pacing ends with the stepping
+            if log is not None and (interrupted or diverged or failed or sys.exc_info()[0] is not None):
+                log.hurry()         # a live view's pacing ends where the run stopped short
             if sink is not None:
                 sink.close()        # every row taken so far is in the log before it closes
         finally:
