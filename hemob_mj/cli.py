@@ -151,6 +151,26 @@ def _report_stop(cmd: str, res, out: Path | None) -> int | None:
     return None
 
 
+def _live_view(args):
+    """simulate's live view (--live, --host, --port, --rate), started: None without --live."""
+    given = [f"--{k}" for k in ("host", "port", "rate") if getattr(args, k) is not None]
+    if not args.live:
+        if given:
+            raise BadInput(f"{given[0]}: only with --live")
+        return None
+    from .live import DEFAULT_HOST, DEFAULT_PORT, LiveError, LiveView
+    view = LiveView(args.host or DEFAULT_HOST, DEFAULT_PORT if args.port is None else args.port,
+                    1.0 if args.rate is None else args.rate)
+    try:
+        view.start()
+    except LiveError as e:
+        raise BadInput(str(e)) from None
+    if not args.quiet:
+        print(f"hemob simulate: live view on ws://{view.host}:{view.port} (Foxglove: open connection)",
+              file=sys.stderr)
+    return view
+
+
 def cmd_simulate(args) -> int:
     from .runner import run
     from .sim import Protocol
@@ -176,9 +196,14 @@ def cmd_simulate(args) -> int:
             print(f"ok: {label} on {name} (seed {seed}), vehicle {vehicle.name}, "
                   f"{args.duration:g} s → {out}")
         return EXIT_OK
-    res = run(vehicle, terrain, label, protocol, args.duration, out_dir=out,
-              terrain_name=name, seed=seed, progress=sys.stderr.isatty() and not args.quiet,
-              controller=ctrl)
+    live = _live_view(args)
+    try:
+        res = run(vehicle, terrain, label, protocol, args.duration, out_dir=out,
+                  terrain_name=name, seed=seed, progress=sys.stderr.isatty() and not args.quiet,
+                  controller=ctrl, live=live)
+    finally:
+        if live is not None:
+            live.stop()
     code = _report_stop("simulate", res, out)
     if code is not None:
         return code
@@ -401,6 +426,13 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--power", type=_ranged("--power", 0.0, 150e3, float, True), default=None,
                    help="constant input power in W after the ramp (the power protocol)")
     s.add_argument("--out", default=None, help="output folder (default runs/<driveline>-<terrain>-<seed>)")
+    s.add_argument("--live", action="store_true",
+                   help="serve the run to the Foxglove app while it runs (WebSocket, ws://HOST:PORT)")
+    s.add_argument("--host", default=None, help="the live view's address (default 127.0.0.1)")
+    s.add_argument("--port", type=_ranged("--port", 0, 65535, int), default=None,
+                   help="the live view's port (default 8765; 0: any free one)")
+    s.add_argument("--rate", type=_ranged("--rate", 0.0, 1000.0, float), default=None,
+                   help="the live view's pace in simulated seconds per real second (default 1; 0: as fast as it goes)")
     s.set_defaults(func=cmd_simulate)
 
     c = sub.add_parser("compare", help="the study: drivelines × terrains, figures and report")

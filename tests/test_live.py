@@ -1,0 +1,144 @@
+"""``hemob simulate --live`` (interfaces.md "Live view"): the Foxglove SDK's WebSocket server
+advertises every channel of run.mcap and streams its messages as they are logged, paced to
+--rate; the log is still written. A WebSocket client (``websockets``) speaks the Foxglove
+WebSocket protocol to it over loopback only."""
+from __future__ import annotations
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import time
+
+import pytest
+
+from hemob_mj.cli import main
+from hemob_mj.log import read_log
+
+websockets = pytest.importorskip("websockets")
+from websockets.sync.client import connect  # noqa: E402
+
+SUBPROTOCOL = "foxglove.sdk.v1"        # the SDK's server's (foxglove/tests/test_server.py)
+TOPICS = {"/vehicle", "/wheels", "/driveline", "/adaptive", "/tf", "/scene"}
+MESSAGE_DATA = 0x01                     # binary opcode: subscription id, log time, payload
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _connect(port, proc, deadline):
+    while time.monotonic() < deadline:
+        try:
+            return connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], open_timeout=5)
+        except OSError:
+            if proc.poll() is not None:
+                raise AssertionError(f"the run ended before serving: {proc.communicate()}") from None
+            time.sleep(0.1)
+    raise AssertionError("no live view to connect to")
+
+
+def _listen(ws, deadline):
+    """Subscribe to every channel advertised; (channels by id, [(topic, log time, payload, wall)])."""
+    channels, got = {}, []
+    while time.monotonic() < deadline:
+        try:
+            frame = ws.recv(timeout=20)
+        except (TimeoutError, websockets.exceptions.ConnectionClosed):
+            break
+        if isinstance(frame, str):
+            m = json.loads(frame)
+            if m["op"] == "advertise":
+                channels.update({c["id"]: c for c in m["channels"]})
+                ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                    {"id": c["id"], "channelId": c["id"]} for c in m["channels"]]}))
+        elif frame[0] == MESSAGE_DATA:
+            sub = int.from_bytes(frame[1:5], "little")
+            got.append((channels[sub]["topic"], int.from_bytes(frame[5:13], "little"), frame[13:],
+                        time.monotonic()))
+    return channels, got
+
+
+def test_a_live_run_advertises_every_channel_and_streams_its_messages_at_its_rate(tmp_path):
+    port, out = free_port(), tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hemob_mj", "simulate", "--driveline", "adaptive", "--terrain", "asphalt",
+         "--duration", "4", "--quiet", "--live", "--port", str(port), "--rate", "2", "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
+        env=dict(os.environ, PYTHONUNBUFFERED="1"))
+    try:
+        deadline = time.monotonic() + 180
+        with _connect(port, proc, deadline) as ws:
+            assert ws.subprotocol == SUBPROTOCOL
+            channels, got = _listen(ws, deadline)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        proc.kill()
+    assert proc.returncode == 0, err
+    by_topic = {c["topic"]: c for c in channels.values()}
+    assert set(by_topic) == TOPICS
+    assert by_topic["/vehicle"]["schemaName"] == "hemob.VehicleState" and by_topic["/vehicle"]["encoding"] == "json"
+    assert by_topic["/tf"]["schemaName"] == "foxglove.FrameTransforms" and by_topic["/tf"]["encoding"] == "protobuf"
+    log = read_log(out / "run.mcap")                # the log is still written, whole
+    assert len(log["/vehicle"]) == 400 and set(log) == TOPICS
+    veh = [(ns, json.loads(p), wall) for topic, ns, p, wall in got if topic == "/vehicle"]
+    assert len(veh) > 100 and {tp for tp, *_ in got} >= TOPICS - {"/scene"}
+    # the streamed messages are the logged ones, stamped with simulation time
+    logged = {round(m["t"] * 1e9): m for m in log["/vehicle"]}
+    assert all(logged[ns] == m for ns, m, _ in veh)
+    # paced at --rate 2: simulated time advances twice as fast as the wall clock (give or take
+    # the 0.5 s block a writer thread may run ahead by)
+    sim_span = (veh[-1][0] - veh[0][0]) / 1e9
+    wall_span = veh[-1][2] - veh[0][2]
+    assert sim_span > 1.0 and 0.5 * sim_span / 2 - 0.3 <= wall_span <= sim_span / 2 + 2.0
+
+
+def test_a_port_in_use_is_bad_input_naming_port(tmp_path, capsys):
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        s.listen()
+        port = s.getsockname()[1]
+        rc = main(["simulate", "--driveline", "conventional", "--terrain", "asphalt", "--duration", "1",
+                   "--quiet", "--live", "--port", str(port), "--out", str(tmp_path / "run")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.startswith("--port") and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert not (tmp_path / "run" / "run.mcap").exists()
+
+
+def test_live_options_need_live(tmp_path, capsys):
+    rc = main(["simulate", "--driveline", "conventional", "--terrain", "asphalt", "--rate", "3",
+               "--out", str(tmp_path / "run")])
+    assert rc == 2 and "--rate" in capsys.readouterr().err
+    rc = main(["simulate", "--driveline", "conventional", "--terrain", "asphalt", "--live", "--rate", "-1",
+               "--out", str(tmp_path / "run")])
+    assert rc == 2 and "--rate" in capsys.readouterr().err
+
+
+def test_sigint_stops_a_paced_live_run_at_once_with_the_log_finished(tmp_path):
+    """A live run paced at real time is ahead of its stream by the blocks in flight: SIGINT
+    stops it as any run (130, the log finished), without streaming them at pace first."""
+    import signal
+    port, out = free_port(), tmp_path / "run"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "hemob_mj", "simulate", "--driveline", "non-optimized", "--terrain", "soil",
+         "--duration", "600", "--quiet", "--live", "--port", str(port), "--out", str(out)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    try:
+        deadline = time.monotonic() + 180
+        while time.monotonic() < deadline and proc.poll() is None:
+            if (out / "run.mcap").exists() and len(read_log(out / "run.mcap", ["/vehicle"]).get("/vehicle", [])) >= 100:
+                break
+            time.sleep(0.2)
+        proc.send_signal(signal.SIGINT)
+        t0 = time.monotonic()
+        _, err = proc.communicate(timeout=60)
+        waited = time.monotonic() - t0
+    finally:
+        proc.kill()
+    assert proc.returncode == 130, err
+    assert "stopped by SIGINT" in err and waited < 3.0
+    log, complete = read_log(out / "run.mcap", with_status=True)
+    assert complete and len(log["/vehicle"]) >= 100 and not (out / "summary.json").exists()
