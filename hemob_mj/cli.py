@@ -432,7 +432,7 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--port", type=_ranged("--port", 0, 65535, int), default=None,
                    help="the live view's port (default 8765; 0: any free one)")
     s.add_argument("--rate", type=_ranged("--rate", 0.0, 1000.0, float), default=None,
-                   help="the live view's pace in simulated seconds per real second (default 1; 0: as fast as it goes)")
+                   help="the live view's pace, simulated seconds per real second (default 1; 0: unpaced)")
     s.set_defaults(func=cmd_simulate)
 
     c = sub.add_parser("compare", help="the study: drivelines × terrains, figures and report")

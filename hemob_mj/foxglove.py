@@ -56,7 +56,8 @@ def tf_values(P, Q, M) -> list:
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = M
     for (px, py, pz), (w, a, b, c) in zip(P[1:], Q[1:]):
         dx, dy, dz = px - cx, py - cy, pz - cz
-        out += [r00 * dx + r10 * dy + r20 * dz, r01 * dx + r11 * dy + r21 * dz, r02 * dx + r12 * dy + r22 * dz,
+        out += [r00 * dx + r10 * dy + r20 * dz, r01 * dx + r11 * dy + r21 * dz,
+                r02 * dx + r12 * dy + r22 * dz,
                 w0 * a - a0 * w - b0 * c + c0 * b, w0 * b + a0 * c - b0 * w - c0 * a,
                 w0 * c - a0 * b + b0 * a - c0 * w, w0 * w + a0 * a + b0 * b + c0 * c]
     return out
@@ -67,7 +68,8 @@ def transforms_lists(P, Q, M, t: float) -> dict:
     v, ts = tf_values(P, Q, M), stamp(t)
     return {"transforms": [
         {"timestamp": ts, "parent_frame_id": parent, "child_frame_id": child,
-         "translation": dict(zip("xyz", v[7 * k:7 * k + 3])), "rotation": dict(zip("xyzw", v[7 * k + 3:7 * k + 7]))}
+         "translation": dict(zip("xyz", v[7 * k:7 * k + 3])),
+         "rotation": dict(zip("xyzw", v[7 * k + 3:7 * k + 7]))}
         for k, (parent, child) in enumerate(FRAMES)]}
 
 
@@ -81,7 +83,8 @@ def frame_transforms(v, t: float) -> FrameTransforms:
     V3, Q, F = Vector3, Quaternion, FrameTransform
     return FrameTransforms(transforms=[
         F(timestamp=ts, parent_frame_id=parent, child_frame_id=child,
-          translation=V3(x=v[k], y=v[k + 1], z=v[k + 2]), rotation=Q(x=v[k + 3], y=v[k + 4], z=v[k + 5], w=v[k + 6]))
+          translation=V3(x=v[k], y=v[k + 1], z=v[k + 2]),
+          rotation=Q(x=v[k + 3], y=v[k + 4], z=v[k + 5], w=v[k + 6]))
         for k, parent, child in _SLOTS])
 
 
@@ -120,10 +123,11 @@ def scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> 
     terrain = TriangleListPrimitive(
         pose=_pose(), points=[Point3(x=a, y=b, z=c) for a, b, c in xyz.tolist()],
         color=_rgba(0.5, 0.5, 0.5), colors=[_rgba(r, g, b) for r, g, b in rgb.tolist()], indices=idx.tolist())
+    box = CubePrimitive(pose=_pose(z=box_z), size=Vector3(**dict(zip("xyz", map(float, ch.size)))),
+                        color=_rgba(0.42, 0.45, 0.32, 0.9))
     ents = [SceneEntity(timestamp=ts, frame_id="world", id="terrain", lifetime=forever, triangles=[terrain]),
             SceneEntity(timestamp=ts, frame_id="chassis", id="chassis", lifetime=forever, frame_locked=True,
-                        cubes=[CubePrimitive(pose=_pose(z=box_z), size=Vector3(**dict(zip("xyz", map(float, ch.size)))),
-                                             color=_rgba(0.42, 0.45, 0.32, 0.9))])]
+                        cubes=[box])]
     s2 = float(np.sqrt(0.5))
     d, w = 2 * v.wheel.tire_radius, v.wheel.tire_width
     for name in CORNERS:

@@ -42,7 +42,8 @@ class LiveView:
         except RuntimeError as e:
             why = str(e).split(": ", 1)[-1]
             field = "--port" if "in use" in why.lower() else "--host"
-            raise LiveError(f"{field}: cannot serve the live view on {self.host}:{self.port}: {why}") from None
+            raise LiveError(f"{field}: cannot serve the live view on {self.host}:{self.port}: {why}") \
+                from None
         self.port = self.server.port
         return self
 

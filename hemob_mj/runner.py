@@ -89,7 +89,8 @@ def emit_row(sim, snap, history, log, driveline) -> None:
             _register_adaptive(log)
         P, Q = np.asarray(snap["xpos"]).tolist(), np.asarray(snap["xquat"]).tolist()
         M = np.asarray(snap["xmat"][0]).ravel().tolist()
-        log.write_many([*row_messages(r, driveline), ("/tf", r["t"], fg.frame_transforms(fg.tf_values(P, Q, M), r["t"]))])
+        tf = fg.frame_transforms(fg.tf_values(P, Q, M), r["t"])
+        log.write_many([*row_messages(r, driveline), ("/tf", r["t"], tf)])
 
 
 def write_block(sim, buf, cols, log, driveline) -> None:
@@ -152,6 +153,8 @@ def block_messages(sim, buf, cols, driveline) -> list:
     (:func:`_block_json`; /adaptive of a Python controller stays a dict), /tf as Foxglove's
     FrameTransforms from the frames the kernel wrote into each row (kernel._tf_frames)."""
     from . import foxglove as fg
+    if len(cols["t"]) == 0:
+        return []
     texts, topics, adaptive = _block_json(cols, driveline)
     diag = cols["diag"]
     c = sim.row_cols
