@@ -61,7 +61,7 @@ FLUSH_PERIOD = 0.5   # s of simulated time: the chunk in progress is finished an
 # is ~0.25 MB (100 rows of ~2.5 kB), so at this size FLUSH_PERIOD decides where chunks end
 # and at most FLUSH_PERIOD of messages sits in an unfinished chunk.
 CHUNK_SIZE = 1024 * 1024
-ZSTD_LEVEL = 1       # the chunks' zstd level: the fastest (a 10 s run's chunks in half the time of 3)
+ZSTD_LEVEL = 1       # the chunks' zstd level: the fastest of the standard ones (the SDK's default is 3)
 
 
 class LogError(ValueError):

@@ -80,8 +80,10 @@ def test_a_live_run_advertises_every_channel_and_streams_its_messages_at_its_rat
     assert proc.returncode == 0, err
     by_topic = {c["topic"]: c for c in channels.values()}
     assert set(by_topic) == TOPICS
-    assert by_topic["/vehicle"]["schemaName"] == "hemob.VehicleState" and by_topic["/vehicle"]["encoding"] == "json"
-    assert by_topic["/tf"]["schemaName"] == "foxglove.FrameTransforms" and by_topic["/tf"]["encoding"] == "protobuf"
+    kinds = {tp: (c["schemaName"], c["encoding"]) for tp, c in by_topic.items()}
+    assert kinds["/vehicle"] == ("hemob.VehicleState", "json")
+    assert kinds["/tf"] == ("foxglove.FrameTransforms", "protobuf")
+    assert kinds["/scene"] == ("foxglove.SceneUpdate", "protobuf")
     log = read_log(out / "run.mcap")                # the log is still written, whole
     assert len(log["/vehicle"]) == 400 and set(log) == TOPICS
     veh = [(ns, json.loads(p), wall) for topic, ns, p, wall in got if topic == "/vehicle"]
@@ -128,8 +130,9 @@ def test_sigint_stops_a_paced_live_run_at_once_with_the_log_finished(tmp_path):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     try:
         deadline = time.monotonic() + 180
+        logged = lambda: len(read_log(out / "run.mcap", ["/vehicle"]).get("/vehicle", ()))
         while time.monotonic() < deadline and proc.poll() is None:
-            if (out / "run.mcap").exists() and len(read_log(out / "run.mcap", ["/vehicle"]).get("/vehicle", [])) >= 100:
+            if (out / "run.mcap").exists() and logged() >= 100:
                 break
             time.sleep(0.2)
         proc.send_signal(signal.SIGINT)

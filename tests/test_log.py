@@ -44,7 +44,8 @@ def runs(tmp_path_factory):
     for name, driveline, terrain in (("adaptive", "adaptive", "soil"), ("again", "adaptive", "soil"),
                                      ("conventional", "conventional", "meadow")):
         d = tmp_path_factory.mktemp(name)
-        res = run(V, Terrain(preset_scenario(terrain, seed=2)), driveline, Protocol("speed", 8.0), 2.0, out_dir=d)
+        T = Terrain(preset_scenario(terrain, seed=2))
+        res = run(V, T, driveline, Protocol("speed", 8.0), 2.0, out_dir=d)
         out[name] = (d / "run.mcap", res)
     return out
 
@@ -117,7 +118,8 @@ def test_json_channels_carry_their_json_schemas_and_time_stamps(runs):
 
 
 def _descriptor_fields(fdp: descriptor_pb2.FileDescriptorProto) -> dict:
-    return {m.name: [(f.name, f.number, f.type, f.label, f.type_name) for f in m.field] for m in fdp.message_type}
+    return {m.name: [(f.name, f.number, f.type, f.label, f.type_name) for f in m.field]
+            for m in fdp.message_type}
 
 
 def test_tf_and_scene_are_foxglove_official_messages(runs):
@@ -157,7 +159,8 @@ def test_tf_is_the_vehicle_pose_and_read_log_gives_foxglove_field_names(runs):
     for tf, veh in zip(log["/tf"], log["/vehicle"]):
         ch = tf["transforms"][0]
         assert ch["timestamp"] == fg.stamp(veh["t"])
-        assert (ch["translation"]["x"], ch["translation"]["y"]) == pytest.approx((veh["x"], veh["y"]), abs=1e-9)
+        xy = (ch["translation"]["x"], ch["translation"]["y"])
+        assert xy == pytest.approx((veh["x"], veh["y"]), abs=1e-9)
         q = [ch["rotation"][k] for k in "xyzw"]
         assert math.isclose(sum(a * a for a in q), 1.0, rel_tol=1e-9)
     scene = log["/scene"][0]
@@ -229,7 +232,8 @@ def test_write_encodes_dicts_with_nan_as_null_and_takes_bytes_as_they_are(tmp_pa
     log.write("/vehicle", 0.01, {"t": 0.01, "x": math.nan, "m": np.arange(2.0)})
     log.write("/vehicle", 0.02, b'{"t":0.02}')
     log.close()
-    assert L.read_log(tmp_path / "r.mcap") == {"/vehicle": [{"t": 0.01, "x": None, "m": [0.0, 1.0]}, {"t": 0.02}]}
+    want = {"/vehicle": [{"t": 0.01, "x": None, "m": [0.0, 1.0]}, {"t": 0.02}]}
+    assert L.read_log(tmp_path / "r.mcap") == want
     with open(tmp_path / "r.mcap", "rb") as fh:
         meta = list(make_reader(fh).iter_metadata())
     assert [(m.name, m.metadata) for m in meta] == [("hemob.run", {"driveline": "test"})]
