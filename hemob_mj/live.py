@@ -1,7 +1,9 @@
 """The live view of ``hemob simulate --live`` (interfaces.md "Live view"): Foxglove's SDK
-WebSocket server (``foxglove.start_server``) on the run log's own context, so that every
-channel of run.mcap is advertised to the Foxglove app and every message is streamed as it
-is logged, paced to ``rate`` times real time."""
+WebSocket server (``foxglove.start_server``) on a context in which the run log
+(hemob_mj.log.McapLog) opens a twin of each of its channels, so that every channel of run.mcap
+is advertised to the Foxglove app and every message is streamed as it is logged, paced to
+``rate`` times real time. A message logged once (the scene) is latched: a viewer that
+subscribes later gets it too."""
 from __future__ import annotations
 
 import time
@@ -28,6 +30,7 @@ class LiveView:
         self.context = None
         self.server = None
         self._origin = None       # the real time at which simulated time 0 is due
+        self._latched = {}        # topic → (channel, message, log time) sent to late subscribers
 
     def start(self) -> LiveView:
         """Bind and serve (once). Raises :class:`LiveError` naming ``--port`` where the
@@ -35,10 +38,20 @@ class LiveView:
         if self.server is not None:
             return self
         import foxglove
+        from foxglove.websocket import ServerListener
+
+        view = self
+
+        class Listener(ServerListener):
+            def on_subscribe(self, client, channel) -> None:
+                held = view._latched.get(channel.topic)
+                if held is not None:
+                    held[0].log(held[1], log_time=held[2])
+
         self.context = foxglove.Context()
         try:
             self.server = foxglove.start_server(name=self.name, host=self.host, port=self.port,
-                                                context=self.context)
+                                                context=self.context, server_listener=Listener())
         except RuntimeError as e:
             why = str(e).split(": ", 1)[-1]
             field = "--port" if "in use" in why.lower() else "--host"
@@ -46,6 +59,11 @@ class LiveView:
                 from None
         self.port = self.server.port
         return self
+
+    def latch(self, channel, message, log_time: int) -> None:
+        """``message`` (bytes or a foxglove.messages object of ``channel``, one of
+        :attr:`context`'s) is sent again to each client that subscribes to it from now on."""
+        self._latched[channel.topic()] = (channel, message, log_time)
 
     def pace(self, t: float) -> None:
         """Wait until simulated time ``t`` is due (the first message sets the clock; a run

@@ -80,9 +80,11 @@ class McapLog:
     its MCAP writer (``foxglove.open_mcap``) and a channel per topic. Always call close()
     (also on errors) so the file is finished.
 
-    With ``live`` (a :class:`hemob_mj.live.LiveView`) the context is the live view's: its
-    WebSocket server gets every channel and message the file gets, paced to ``live.rate``
-    times real time.
+    With ``live`` (a :class:`hemob_mj.live.LiveView`) every topic gets a twin channel (same
+    topic, schema and encoding) in the live view's context, whose WebSocket server streams
+    every message the file gets, paced to ``live.rate`` times real time. (Two contexts, so
+    that a message logged once, the scene, can be sent again to a viewer that connects
+    later without writing it into the file twice.)
 
     A chunk is finished and handed to the operating system every ``flush_period`` of
     simulated time (the first message at or after each multiple of it starts a new chunk),
@@ -96,12 +98,13 @@ class McapLog:
         self._live = live
         if live is not None:
             live.start()
-        self.context = live.context if live is not None else foxglove.Context()
+        self.context = foxglove.Context()
         self._flush_period = flush_period
         self._next_flush = flush_period
         self._w = foxglove.open_mcap(self.path, allow_overwrite=True, context=self.context,
                                      writer_options=_write_options())
-        self._ch: dict[str, object] = {}
+        self._ch: dict[str, object] = {}         # the file's channel of each topic
+        self._live_ch: dict[str, object] = {}    # the live view's
         self._closed = False
         for topic, (name, schema) in SCHEMAS.items():
             self.register(topic, name, schema)
@@ -112,15 +115,21 @@ class McapLog:
     def register(self, topic: str, schema_name: str, schema: dict) -> None:
         """A JSON channel with a JSON Schema (``schema_name``, the schema's text)."""
         from foxglove import Channel, Schema
-        self._ch[topic] = Channel(topic, schema=Schema(name=schema_name, encoding="jsonschema",
-                                                       data=json.dumps(schema).encode()),
-                                  message_encoding="json", context=self.context)
+        self._channels(topic, lambda ctx: Channel(
+            topic, schema=Schema(name=schema_name, encoding="jsonschema", data=json.dumps(schema).encode()),
+            message_encoding="json", context=ctx))
 
     def register_foxglove(self, topic: str, message_type: str) -> None:
         """A channel of one of Foxglove's own messages (e.g. ``"FrameTransforms"``: schema
         ``foxglove.FrameTransforms``, protobuf), logged with ``foxglove.messages`` objects."""
         from foxglove import channels
-        self._ch[topic] = getattr(channels, message_type + "Channel")(topic, context=self.context)
+        make = getattr(channels, message_type + "Channel")
+        self._channels(topic, lambda ctx: make(topic, context=ctx))
+
+    def _channels(self, topic: str, make) -> None:
+        self._ch[topic] = make(self.context)
+        if self._live is not None:
+            self._live_ch[topic] = make(self._live.context)
 
     def has(self, topic: str) -> bool:
         return topic in self._ch
@@ -129,23 +138,29 @@ class McapLog:
     def topics(self) -> list[str]:
         return list(self._ch)
 
-    def write(self, topic: str, t: float, msg) -> None:
+    def write(self, topic: str, t: float, msg, latch: bool = False) -> None:
         """One message at simulation time ``t`` (s): a dict (JSON by orjson: NaN and ±inf are
         written as null, as JSON has neither), its JSON bytes, or a ``foxglove.messages``
-        object on a :meth:`register_foxglove` channel."""
+        object on a :meth:`register_foxglove` channel. ``latch``: a live view sends it again
+        to each viewer that subscribes to the topic later (a message logged once)."""
+        if latch and self._live is not None:
+            data = orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY) if type(msg) is dict else msg
+            self._live.latch(self._live_ch[topic], data, round(t * 1e9))
         self.write_many(((topic, t, msg),))
 
     def write_many(self, msgs) -> None:
         """Messages (topic, t, message) in log order, as :meth:`write` of each."""
         ch, dumps, opt = self._ch, orjson.dumps, orjson.OPT_SERIALIZE_NUMPY
-        live, nxt = self._live, self._next_flush
+        live, live_ch, nxt = self._live, self._live_ch, self._next_flush
         for topic, t, msg in msgs:
             if t >= nxt:
                 nxt = self._next_flush = (int(t / self._flush_period) + 1) * self._flush_period
                 self._w.flush()
+            data, ns = dumps(msg, option=opt) if type(msg) is dict else msg, round(t * 1e9)
             if live is not None:
                 live.pace(t)
-            ch[topic].log(dumps(msg, option=opt) if type(msg) is dict else msg, log_time=round(t * 1e9))
+                live_ch[topic].log(data, log_time=ns)
+            ch[topic].log(data, log_time=ns)
 
     def hurry(self) -> None:
         """No more pacing (the run is ending: what is left is written at once)."""

@@ -368,7 +368,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         reach = terrain.scenario.start_x + 1.3 * max(protocol.speed, 10.0) * duration + 20.0
 
         def scene():                 # the log's first message (terrain and vehicle only)
-            log.write("/scene", 0.0, fg.scene(sim, x_max=reach))
+            log.write("/scene", 0.0, fg.scene(sim, x_max=reach), latch=True)
     h = History()
     n_steps = round(duration / sim.dt)
     bar = None

@@ -62,7 +62,19 @@ def _listen(ws, deadline):
     return channels, got
 
 
+def _wait_for_rows(out, proc, deadline, n):
+    """Until run.mcap holds ``n`` /vehicle messages (the run is under way)."""
+    logged = lambda: len(read_log(out / "run.mcap", ["/vehicle"]).get("/vehicle", ()))
+    while time.monotonic() < deadline and proc.poll() is None:
+        if (out / "run.mcap").exists() and logged() >= n:
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"the run did not get under way: {proc.poll()}")
+
+
 def test_a_live_run_advertises_every_channel_and_streams_its_messages_at_its_rate(tmp_path):
+    """A viewer connecting while the run is under way (0.5 s of it logged) is advertised every
+    channel, gets the scene logged at t = 0 (latched) and the messages from then on."""
     port, out = free_port(), tmp_path / "run"
     proc = subprocess.Popen(
         [sys.executable, "-m", "hemob_mj", "simulate", "--driveline", "adaptive", "--terrain", "asphalt",
@@ -71,6 +83,7 @@ def test_a_live_run_advertises_every_channel_and_streams_its_messages_at_its_rat
         env=dict(os.environ, PYTHONUNBUFFERED="1"))
     try:
         deadline = time.monotonic() + 180
+        _wait_for_rows(out, proc, deadline, 50)
         with _connect(port, proc, deadline) as ws:
             assert ws.subprotocol == SUBPROTOCOL
             channels, got = _listen(ws, deadline)
@@ -87,7 +100,10 @@ def test_a_live_run_advertises_every_channel_and_streams_its_messages_at_its_rat
     log = read_log(out / "run.mcap")                # the log is still written, whole
     assert len(log["/vehicle"]) == 400 and set(log) == TOPICS
     veh = [(ns, json.loads(p), wall) for topic, ns, p, wall in got if topic == "/vehicle"]
-    assert len(veh) > 100 and {tp for tp, *_ in got} >= TOPICS - {"/scene"}
+    assert len(veh) > 100 and {tp for tp, *_ in got} == TOPICS
+    assert veh[0][0] >= 0.5e9                        # connected late ...
+    scene = [p for tp, _, p, _ in got if tp == "/scene"]
+    assert len(scene) == 1 and b"terrain" in scene[0]     # ... and still given the terrain
     # the streamed messages are the logged ones, stamped with simulation time
     logged = {round(m["t"] * 1e9): m for m in log["/vehicle"]}
     assert all(logged[ns] == m for ns, m, _ in veh)
@@ -130,11 +146,7 @@ def test_sigint_stops_a_paced_live_run_at_once_with_the_log_finished(tmp_path):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
     try:
         deadline = time.monotonic() + 180
-        logged = lambda: len(read_log(out / "run.mcap", ["/vehicle"]).get("/vehicle", ()))
-        while time.monotonic() < deadline and proc.poll() is None:
-            if (out / "run.mcap").exists() and logged() >= 100:
-                break
-            time.sleep(0.2)
+        _wait_for_rows(out, proc, time.monotonic() + 180, 100)
         proc.send_signal(signal.SIGINT)
         t0 = time.monotonic()
         _, err = proc.communicate(timeout=60)
