@@ -134,10 +134,6 @@ class McapLog:
     def has(self, topic: str) -> bool:
         return topic in self._ch
 
-    @property
-    def topics(self) -> list[str]:
-        return list(self._ch)
-
     def write(self, topic: str, t: float, msg, latch: bool = False) -> None:
         """One message at simulation time ``t`` (s): a dict (JSON by orjson: NaN and ±inf are
         written as null, as JSON has neither), its JSON bytes, or a ``foxglove.messages``
@@ -186,14 +182,19 @@ def _to_dict(m) -> dict:
         v = getattr(m, f.name)
         if f.message_type is not None:
             conv = _time if f.message_type.full_name in _TIMES else _to_dict
-            v = [conv(x) for x in v] if f.is_repeated else conv(v)
-        elif f.is_repeated:
+            v = [conv(x) for x in v] if _repeated(f) else conv(v)
+        elif _repeated(f):
             v = list(v)
         out[f.name] = v
     return out
 
 
 _TIMES = ("google.protobuf.Timestamp", "google.protobuf.Duration")
+
+
+def _repeated(f) -> bool:
+    rep = getattr(f, "is_repeated", None)       # protobuf ≥ 6 (its ``label`` is gone in 7)
+    return rep if rep is not None else f.label == f.LABEL_REPEATED
 
 
 def _time(m) -> dict:
