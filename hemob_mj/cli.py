@@ -153,10 +153,7 @@ def _report_stop(cmd: str, res, out: Path | None) -> int | None:
 
 def _live_view(args):
     """simulate's live view (--live, --host, --port, --rate), started: None without --live."""
-    given = [f"--{k}" for k in ("host", "port", "rate") if getattr(args, k) is not None]
     if not args.live:
-        if given:
-            raise BadInput(f"{given[0]}: only with --live")
         return None
     from .live import DEFAULT_HOST, DEFAULT_PORT, LiveError, LiveView
     view = LiveView(args.host or DEFAULT_HOST, DEFAULT_PORT if args.port is None else args.port,
@@ -175,6 +172,9 @@ def cmd_simulate(args) -> int:
     from .runner import run
     from .sim import Protocol
     label, cspec = _controller(args)
+    given = [f"--{k}" for k in ("host", "port", "rate") if getattr(args, k) is not None]
+    if given and not args.live:
+        raise BadInput(f"{given[0]}: only with --live")
     if args.power is not None:
         protocol = Protocol("power", speed=args.speed or 8.0, power=args.power)
         speed_est = 25.0
