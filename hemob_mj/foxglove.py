@@ -1,5 +1,6 @@
-"""Foxglove-ready topics in run.mcap, as Foxglove's own messages (the SDK's ``foxglove.messages``,
-protobuf encoding with the official ``foxglove.*`` schemas; hemob_mj.log writes them).
+"""Foxglove-ready topics in run.mcap, JSON with Foxglove's official JSON Schemas
+(``foxglove.FrameTransforms``, ``foxglove.SceneUpdate``: the ``@foxglove/schemas`` package's
+own texts, shipped in hemob_mj/schemas/foxglove/; hemob_mj.log registers them).
 
 * ``/tf`` — ``foxglove.FrameTransforms``: world → chassis, chassis → FL/FR/RL/RR (wheel
   frames spin with the wheels), at the log rate.
@@ -12,25 +13,32 @@ frame ``world``, follow ``chassis``) and plot panels on ``/vehicle.v_x``, ``/whe
 """
 from __future__ import annotations
 
+import functools
+from importlib import resources
+
 import numpy as np
-from foxglove.messages import (Color, CubePrimitive, CylinderPrimitive, Duration, FrameTransform,
-                               FrameTransforms, Point3, Pose, Quaternion, SceneEntity, SceneUpdate,
-                               Timestamp, TriangleListPrimitive, Vector3)
+import orjson
 
 from .model import CORNERS
 from .texture import mu_color
 
 FRAMES = (("world", "chassis"),) + tuple(("chassis", c) for c in CORNERS)   # /tf's, in order
 
+# topic → (schema name, the file of its official JSON Schema in hemob_mj/schemas/foxglove/)
+SCHEMAS = {"/tf": ("foxglove.FrameTransforms", "FrameTransforms.json"),
+           "/scene": ("foxglove.SceneUpdate", "SceneUpdate.json")}
+
+
+@functools.cache
+def schema_text(topic: str) -> bytes:
+    """The official JSON Schema of ``topic`` (/tf or /scene), the shipped file's bytes."""
+    return (resources.files("hemob_mj") / "schemas" / "foxglove" / SCHEMAS[topic][1]).read_bytes()
+
 
 def stamp(t: float) -> dict:
     """Simulation time ``t`` (s) as Foxglove's time: whole seconds and nanoseconds."""
     ns = round(t * 1e9)
     return {"sec": ns // 1_000_000_000, "nsec": ns % 1_000_000_000}
-
-
-def timestamp(t: float) -> Timestamp:
-    return Timestamp(**stamp(t))
 
 
 def transforms(sim, t: float) -> dict:
@@ -65,7 +73,21 @@ def tf_values(P, Q, M) -> list:
 
 def transforms_lists(P, Q, M, t: float) -> dict:
     """/tf as a dict of Foxglove's field names (what hemob_mj.log.read_log gives back)."""
-    v, ts = tf_values(P, Q, M), stamp(t)
+    return frame_transforms(tf_values(P, Q, M), t)
+
+
+_MARK = "\x00"        # a placeholder string for a number in a template (no message holds it)
+
+
+def template(msg) -> bytes:
+    """orjson's text of ``msg`` (a dict of Foxglove's field names) with %b where it holds
+    ``_MARK``: the layout that ``template % numbers`` fills with numbers' JSON text."""
+    return orjson.dumps(msg).replace(b"%", b"%%").replace(orjson.dumps(_MARK), b"%b")
+
+
+def frame_transforms(v, t: float) -> dict:
+    """/tf's message (:func:`transforms_lists`' dict) from its 35 numbers (:func:`tf_values`)."""
+    ts = stamp(t)
     return {"transforms": [
         {"timestamp": ts, "parent_frame_id": parent, "child_frame_id": child,
          "translation": dict(zip("xyz", v[7 * k:7 * k + 3])),
@@ -73,19 +95,20 @@ def transforms_lists(P, Q, M, t: float) -> dict:
         for k, (parent, child) in enumerate(FRAMES)]}
 
 
-_SLOTS = tuple((7 * k, parent, child) for k, (parent, child) in enumerate(FRAMES))
+@functools.cache
+def tf_template() -> bytes:
+    """/tf's text with %b for each value, frame by frame: its time stamp's text
+    (:func:`stamp_texts`), then its 7 numbers (:func:`tf_values`' order)."""
+    msg = frame_transforms([_MARK] * 35, 0.0)
+    for f in msg["transforms"]:
+        f["timestamp"] = _MARK
+    return template(msg)
 
 
-def frame_transforms(v, t: float) -> FrameTransforms:
-    """/tf's message from its 35 numbers (:func:`tf_values`) at time ``t``."""
-    ns = round(t * 1e9)
-    ts = Timestamp(sec=ns // 1_000_000_000, nsec=ns % 1_000_000_000)
-    V3, Q, F = Vector3, Quaternion, FrameTransform
-    return FrameTransforms(transforms=[
-        F(timestamp=ts, parent_frame_id=parent, child_frame_id=child,
-          translation=V3(x=v[k], y=v[k + 1], z=v[k + 2]),
-          rotation=Q(x=v[k + 3], y=v[k + 4], z=v[k + 5], w=v[k + 6]))
-        for k, parent, child in _SLOTS])
+def stamp_texts(t) -> list[bytes]:
+    """The JSON text of :func:`stamp` of each time of the array ``t`` (orjson's of the dict)."""
+    ns = np.round(t * 1e9).astype(np.int64).tolist()          # round(t·1e9), as the log time
+    return [b'{"sec":%d,"nsec":%d}' % divmod(x, 1_000_000_000) for x in ns]
 
 
 def _terrain_mesh(sim, x_max, dx, dy):
@@ -105,36 +128,58 @@ def _terrain_mesh(sim, x_max, dx, dy):
     return xyz, rgb, idx
 
 
-def _rgba(r, g, b, a=1.0) -> Color:
-    return Color(r=r, g=g, b=b, a=a)
+def _color(r, g, b, a=1.0) -> dict:
+    return {"r": r, "g": g, "b": b, "a": a}
 
 
-def _pose(x=0.0, y=0.0, z=0.0, q=(0.0, 0.0, 0.0, 1.0)) -> Pose:
-    return Pose(position=Vector3(x=x, y=y, z=z), orientation=Quaternion(x=q[0], y=q[1], z=q[2], w=q[3]))
+def _pose(x=0.0, y=0.0, z=0.0, q=(0.0, 0.0, 0.0, 1.0)) -> dict:
+    return {"position": {"x": x, "y": y, "z": z}, "orientation": dict(zip("xyzw", q))}
 
 
-def scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> SceneUpdate:
-    """Terrain mesh (μ-coloured, decimated to dx × dy, up to ``x_max``) and the vehicle's shapes."""
+_PRIMITIVES = ("arrows", "cubes", "spheres", "cylinders", "lines", "triangles", "texts", "models")
+
+
+def _entity(frame_id, id, frame_locked=False, **primitives) -> dict:
+    """A SceneEntity at t = 0, for ever, every field of the schema present (those it does
+    not use empty)."""
+    return {"timestamp": {"sec": 0, "nsec": 0}, "frame_id": frame_id, "id": id,
+            "lifetime": {"sec": 0, "nsec": 0}, "frame_locked": frame_locked, "metadata": [],
+            **{k: primitives.get(k, []) for k in _PRIMITIVES}}
+
+
+def _objects(keys, n) -> bytes:
+    """The text of a JSON list of ``n`` objects of the number fields ``keys``, %b for each."""
+    one = b"{" + b",".join(b'"%b":%%b' % k.encode() for k in keys) + b"}"
+    return b"[" + b",".join([one] * n) + b"]"
+
+
+def scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> bytes:
+    """/scene's message, JSON: the terrain mesh (μ-coloured, decimated to dx × dy, up to
+    ``x_max``) and the vehicle's shapes. The mesh's numbers go from its arrays into the text
+    through one orjson pass, no Python object a point."""
     xyz, rgb, idx = _terrain_mesh(sim, x_max, dx, dy)
     v = sim.v
-    ts, forever = timestamp(0.0), Duration(sec=0, nsec=0)
     ch = v.chassis
     box_z = ch.box_bottom_clearance + ch.size[2] / 2 - ch.cg_height
-    terrain = TriangleListPrimitive(
-        pose=_pose(), points=[Point3(x=a, y=b, z=c) for a, b, c in xyz.tolist()],
-        color=_rgba(0.5, 0.5, 0.5), colors=[_rgba(r, g, b) for r, g, b in rgb.tolist()], indices=idx.tolist())
-    box = CubePrimitive(pose=_pose(z=box_z), size=Vector3(**dict(zip("xyz", map(float, ch.size)))),
-                        color=_rgba(0.42, 0.45, 0.32, 0.9))
-    ents = [SceneEntity(timestamp=ts, frame_id="world", id="terrain", lifetime=forever, triangles=[terrain]),
-            SceneEntity(timestamp=ts, frame_id="chassis", id="chassis", lifetime=forever, frame_locked=True,
-                        cubes=[box])]
+    terrain = {"pose": _pose(), "points": _MARK, "color": _color(0.5, 0.5, 0.5), "colors": _MARK,
+               "indices": _MARK}
+    box = {"pose": _pose(z=box_z), "size": dict(zip("xyz", map(float, ch.size))),
+           "color": _color(0.42, 0.45, 0.32, 0.9)}
+    ents = [_entity("world", "terrain", triangles=[terrain]),
+            _entity("chassis", "chassis", True, cubes=[box])]
     s2 = float(np.sqrt(0.5))
     d, w = 2 * v.wheel.tire_radius, v.wheel.tire_width
     for name in CORNERS:
-        ents.append(SceneEntity(
-            timestamp=ts, frame_id=name, id=f"tire_{name}", lifetime=forever, frame_locked=True,
-            cubes=[CubePrimitive(pose=_pose(), size=Vector3(x=0.08, y=w + 0.02, z=d * 0.9),
-                                 color=_rgba(0.9, 0.6, 0.1))],
-            cylinders=[CylinderPrimitive(pose=_pose(q=(s2, 0.0, 0.0, s2)), size=Vector3(x=d, y=d, z=w),
-                                         bottom_scale=1.0, top_scale=1.0, color=_rgba(0.1, 0.1, 0.1))]))
-    return SceneUpdate(deletions=[], entities=ents)
+        ents.append(_entity(
+            name, f"tire_{name}", True,
+            cubes=[{"pose": _pose(), "size": {"x": 0.08, "y": w + 0.02, "z": d * 0.9},
+                    "color": _color(0.9, 0.6, 0.1)}],
+            cylinders=[{"pose": _pose(q=(s2, 0.0, 0.0, s2)), "size": {"x": d, "y": d, "z": w},
+                        "bottom_scale": 1.0, "top_scale": 1.0, "color": _color(0.1, 0.1, 0.1)}]))
+    rgba = np.column_stack([rgb, np.ones(len(rgb))])
+    # the mesh's numbers in one pass: [[points' x, y, z …], [colours' r, g, b, a …], [indices]]
+    nums = orjson.dumps([xyz.ravel(), rgba.ravel(), idx], option=orjson.OPT_SERIALIZE_NUMPY)
+    pts, cols, ind = nums[2:-2].split(b"],[")
+    mesh = (_objects("xyz", len(xyz)) % tuple(pts.split(b",")),
+            _objects("rgba", len(rgba)) % tuple(cols.split(b",")), b"[" + ind + b"]")
+    return template({"deletions": [], "entities": ents}) % mesh

@@ -61,7 +61,7 @@ class LiveView:
         return self
 
     def latch(self, channel, message, log_time: int) -> None:
-        """``message`` (bytes or a foxglove.messages object of ``channel``, one of
+        """``message`` (its bytes, on ``channel``, one of
         :attr:`context`'s) is sent again to each client that subscribes to it from now on."""
         self._latched[channel.topic()] = (channel, message, log_time)
 

@@ -2,9 +2,9 @@
 SDK (``foxglove-sdk``: ``open_mcap``, a ``Channel`` per topic) and read back with the ``mcap``
 package's public reader.
 
-Topics /vehicle (hemob.VehicleState), /wheels (hemob.WheelStates), /driveline
-(hemob.DrivelineState) and /adaptive: JSON with the JSON Schemas below. /tf and /scene:
-Foxglove's own messages (protobuf, schemas foxglove.FrameTransforms and foxglove.SceneUpdate,
+Every topic is JSON with a JSON Schema: /vehicle (hemob.VehicleState), /wheels
+(hemob.WheelStates), /driveline (hemob.DrivelineState) and /adaptive with the schemas below;
+/tf and /scene with Foxglove's official ones (foxglove.FrameTransforms, foxglove.SceneUpdate,
 hemob_mj.foxglove). log_time = publish_time = simulation time in ns.
 """
 from __future__ import annotations
@@ -113,18 +113,15 @@ class McapLog:
         self._w.flush()      # header and metadata on disk before the first message
 
     def register(self, topic: str, schema_name: str, schema: dict) -> None:
-        """A JSON channel with a JSON Schema (``schema_name``, the schema's text)."""
+        """A JSON channel with a JSON Schema (``schema_name``, the schema as a dict)."""
+        self.register_text(topic, schema_name, json.dumps(schema).encode())
+
+    def register_text(self, topic: str, schema_name: str, schema: bytes) -> None:
+        """A JSON channel with the JSON Schema ``schema`` (its text, registered verbatim)."""
         from foxglove import Channel, Schema
         self._channels(topic, lambda ctx: Channel(
-            topic, schema=Schema(name=schema_name, encoding="jsonschema", data=json.dumps(schema).encode()),
+            topic, schema=Schema(name=schema_name, encoding="jsonschema", data=schema),
             message_encoding="json", context=ctx))
-
-    def register_foxglove(self, topic: str, message_type: str) -> None:
-        """A channel of one of Foxglove's own messages (e.g. ``"FrameTransforms"``: schema
-        ``foxglove.FrameTransforms``, protobuf), logged with ``foxglove.messages`` objects."""
-        from foxglove import channels
-        make = getattr(channels, message_type + "Channel")
-        self._channels(topic, lambda ctx: make(topic, context=ctx))
 
     def _channels(self, topic: str, make) -> None:
         self._ch[topic] = make(self.context)
@@ -136,8 +133,7 @@ class McapLog:
 
     def write(self, topic: str, t: float, msg, latch: bool = False) -> None:
         """One message at simulation time ``t`` (s): a dict (JSON by orjson: NaN and ±inf are
-        written as null, as JSON has neither), its JSON bytes, or a ``foxglove.messages``
-        object on a :meth:`register_foxglove` channel. ``latch``: a live view sends it again
+        written as null, as JSON has neither) or its JSON bytes. ``latch``: a live view sends it again
         to each viewer that subscribes to the topic later (a message logged once)."""
         if latch and self._live is not None:
             data = orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY) if type(msg) is dict else msg
@@ -174,50 +170,11 @@ class McapLog:
             self._w.close()
 
 
-def _to_dict(m) -> dict:
-    """A protobuf message as a dict of its fields, every field present (defaults included),
-    times as Foxglove's ``{"sec", "nsec"}``, enums as numbers."""
-    out = {}
-    for f in m.DESCRIPTOR.fields:
-        v = getattr(m, f.name)
-        if f.message_type is not None:
-            conv = _time if f.message_type.full_name in _TIMES else _to_dict
-            v = [conv(x) for x in v] if _repeated(f) else conv(v)
-        elif _repeated(f):
-            v = list(v)
-        out[f.name] = v
-    return out
-
-
-_TIMES = ("google.protobuf.Timestamp", "google.protobuf.Duration")
-
-
-def _repeated(f) -> bool:
-    rep = getattr(f, "is_repeated", None)       # protobuf ≥ 6 (its ``label`` is gone in 7)
-    return rep if rep is not None else f.label == f.LABEL_REPEATED
-
-
-def _time(m) -> dict:
-    return {"sec": m.seconds, "nsec": m.nanos}
-
-
 def _decoder(schema, encoding: str):
-    """bytes → dict for a channel's messages: JSON, or protobuf by the schema in the file."""
-    if encoding == "json":
-        return orjson.loads
-    if encoding != "protobuf" or schema is None or schema.encoding != "protobuf":
+    """bytes → dict for a channel's messages (every channel of a hemob log is JSON)."""
+    if encoding != "json":
         raise LogError(f"messages encoded as {encoding!r} cannot be decoded")
-    from google.protobuf import descriptor_pb2, descriptor_pool, message_factory
-    pool = descriptor_pool.DescriptorPool()
-    files = list(descriptor_pb2.FileDescriptorSet.FromString(schema.data).file)
-    while files:                 # each file after the files it imports
-        done = {f.name for f in files}
-        ready = [f for f in files if not (set(f.dependency) & done)] or files[:1]
-        for f in ready:
-            pool.Add(f)
-            files.remove(f)
-    cls = message_factory.GetMessageClass(pool.FindMessageTypeByName(schema.name))
-    return lambda data: _to_dict(cls.FromString(data))
+    return orjson.loads
 
 
 class _Decoders(dict):
@@ -235,8 +192,8 @@ class _Decoders(dict):
 
 def read_log(path: str | Path, topics=None, with_status: bool = False):
     """Messages of each topic (every channel, or those of ``topics``), decoded to dicts, in
-    log order: JSON channels as their JSON, Foxglove's protobuf ones (/tf, /scene) with
-    Foxglove's field names (every field, times as ``{"sec", "nsec"}``).
+    log order, as their JSON (/tf and /scene with Foxglove's field names, times as
+    ``{"sec", "nsec"}``).
 
     A finished log is read through its index. An unfinished one (a run killed without
     warning) is read as a stream up to its last complete chunk. With ``with_status`` the

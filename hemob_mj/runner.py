@@ -69,7 +69,7 @@ def emit_row(sim, snap, history, log, driveline) -> None:
             _register_adaptive(log)
         P, Q = np.asarray(snap["xpos"]).tolist(), np.asarray(snap["xquat"]).tolist()
         M = np.asarray(snap["xmat"][0]).ravel().tolist()
-        tf = fg.frame_transforms(fg.tf_values(P, Q, M), r["t"])
+        tf = fg.transforms_lists(P, Q, M, r["t"])
         log.write_many([*row_messages(r, driveline), ("/tf", r["t"], tf)])
 
 
@@ -102,20 +102,24 @@ _SEP = b"\n"      # between a block's messages in its one text: JSON text holds 
 @functools.lru_cache(maxsize=64)
 def _block_template(driveline: str, adaptive: bool, n: int) -> tuple[bytes, tuple]:
     """The text of a block of ``n`` rows' JSON messages, row by row (/vehicle, /wheels,
-    /driveline and, for the kernel's adaptive controller, /adaptive), with %b for each
-    number, and their topics."""
+    /driveline, for the kernel's adaptive controller /adaptive, and /tf), with %b for each
+    number (and each /tf time stamp), and their topics."""
+    from . import foxglove as fg
     veh, whl, drv, adp = _templates(driveline)
-    row = _SEP.join([veh, whl, drv, adp] if adaptive else [veh, whl, drv])
-    topics = ("/vehicle", "/wheels", "/driveline") + (("/adaptive",) if adaptive else ())
+    row = _SEP.join(([veh, whl, drv, adp] if adaptive else [veh, whl, drv]) + [fg.tf_template()])
+    topics = ("/vehicle", "/wheels", "/driveline") + (("/adaptive",) if adaptive else ()) + ("/tf",)
     return _SEP.join([row] * n), topics
 
 
-def _block_json(cols, driveline) -> tuple[list, tuple, bool]:
-    """A block's JSON messages as orjson's bytes of :func:`row_messages`' dicts: the block's
-    numbers, in the order the messages take them (each message's ``t`` repeated), go through
-    one orjson pass (its float layout is the one of Python floats: shortest round trip, NaN as
-    null) and fill :func:`_block_template` at once. Returns the messages, the topics of a row
-    and whether /adaptive is among them (the kernel's adaptive controller, a DiagBlock)."""
+def _block_json(cols, driveline, tf) -> tuple[list, tuple, bool]:
+    """A block's JSON messages as orjson's bytes of :func:`row_messages`' dicts and of /tf's
+    (foxglove.frame_transforms' of ``tf``, the rows' 35 frame numbers): the block's numbers,
+    in the order the messages take them (each message's ``t`` repeated), go through one
+    orjson pass (its float layout is the one of Python floats: shortest round trip, NaN as
+    null), each /tf time stamp's text takes the place of a placeholder column, and they fill
+    :func:`_block_template` at once. Returns the messages, the topics of a row and whether
+    /adaptive is among them (the kernel's adaptive controller, a DiagBlock)."""
+    from . import foxglove as fg
     num = lambda v: np.asarray([math.nan if x is None else x for x in v], float) if isinstance(v, list) else v
     adaptive = isinstance(cols["diag"], DiagBlock)
     t = cols["t"]
@@ -123,30 +127,36 @@ def _block_json(cols, driveline) -> tuple[list, tuple, bool]:
              + [t] + [num(cols[k]) for k in _DRIVELINE_NUMBERS])
     if adaptive:
         parts += [t, *cols["diag"].arrays]
-    text = orjson.dumps(np.column_stack(parts).ravel(), option=orjson.OPT_SERIALIZE_NUMPY)   # row by row
+    for k in range(len(fg.FRAMES)):     # a frame: a column for its time stamp, its 7 numbers
+        parts += [t, tf[:, 7 * k:7 * k + 7]]
+    matrix = np.column_stack(parts)
+    numbers = orjson.dumps(matrix.ravel(), option=orjson.OPT_SERIALIZE_NUMPY)[1:-1].split(b",")
+    width, texts = matrix.shape[1], fg.stamp_texts(t)       # the numbers are row by row
+    for k in range(len(fg.FRAMES)):
+        numbers[width - 8 * (len(fg.FRAMES) - k)::width] = texts
     template, topics = _block_template(driveline, adaptive, len(t))
-    return (template % tuple(text[1:-1].split(b","))).split(_SEP), topics, adaptive
+    return (template % tuple(numbers)).split(_SEP), topics, adaptive
 
 
 def block_messages(sim, buf, cols, driveline) -> list:
-    """(topic, t, message) of every message of a block, row by row: the JSON ones as bytes
-    (:func:`_block_json`; /adaptive of a Python controller stays a dict), /tf as Foxglove's
-    FrameTransforms from the frames the kernel wrote into each row (kernel._tf_frames)."""
-    from . import foxglove as fg
+    """(topic, t, message) of every message of a block, row by row: bytes of JSON
+    (:func:`_block_json`; /adaptive of a Python controller stays a dict), /tf from the
+    frames the kernel wrote into each row (kernel._tf_frames)."""
     if len(cols["t"]) == 0:
         return []
-    texts, topics, adaptive = _block_json(cols, driveline)
+    c, n = sim.row_cols, len(cols["t"])
+    texts, topics, adaptive = _block_json(cols, driveline, buf[:n, c["tf"]:c["tf"] + 7 * len(sim.tf_bodies)])
     diag = cols["diag"]
-    c = sim.row_cols
     ts = cols["t"].tolist()
-    tfs = buf[:len(ts), c["tf"]:c["tf"] + 7 * len(sim.tf_bodies)].tolist()
     m = len(topics)
+    if adaptive or not has_diag(diag):
+        return [(topic, t, text) for j, t in enumerate(ts) for topic, text in
+                zip(topics, texts[j * m:(j + 1) * m])]
     msgs = []
     for j, t in enumerate(ts):
         msgs += zip(topics, (t,) * m, texts[j * m:(j + 1) * m])
-        if not adaptive and diag[j] is not None:
-            msgs.append(("/adaptive", t, {"t": t, **diag[j]}))
-        msgs.append(("/tf", t, fg.frame_transforms(tfs[j], t)))
+        if diag[j] is not None:
+            msgs.insert(len(msgs) - 1, ("/adaptive", t, {"t": t, **diag[j]}))   # before /tf
     return msgs
 
 
@@ -383,8 +393,8 @@ def _open_log(out_dir, sim, vehicle, terrain, driveline, protocol, duration, nam
     log = McapLog(out / "run.mcap", metadata={
         "driveline": driveline, "terrain": name, "seed": seed, "protocol": protocol.kind,
         "duration": duration, "vehicle": vehicle.name, "hemob_version": __version__}, live=live)
-    log.register_foxglove("/tf", "FrameTransforms")
-    log.register_foxglove("/scene", "SceneUpdate")
+    for topic, (schema_name, _) in fg.SCHEMAS.items():       # Foxglove's official schemas
+        log.register_text(topic, schema_name, fg.schema_text(topic))
     reach = terrain.scenario.start_x + 1.3 * max(protocol.speed, 10.0) * duration + 20.0
 
     def scene():                 # the log's first message (terrain and vehicle only)

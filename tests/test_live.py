@@ -95,8 +95,8 @@ def test_a_live_run_advertises_every_channel_and_streams_its_messages_at_its_rat
     assert set(by_topic) == TOPICS
     kinds = {tp: (c["schemaName"], c["encoding"]) for tp, c in by_topic.items()}
     assert kinds["/vehicle"] == ("hemob.VehicleState", "json")
-    assert kinds["/tf"] == ("foxglove.FrameTransforms", "protobuf")
-    assert kinds["/scene"] == ("foxglove.SceneUpdate", "protobuf")
+    assert kinds["/tf"] == ("foxglove.FrameTransforms", "json")
+    assert kinds["/scene"] == ("foxglove.SceneUpdate", "json")
     log = read_log(out / "run.mcap")                # the log is still written, whole
     assert len(log["/vehicle"]) == 400 and set(log) == TOPICS
     veh = [(ns, json.loads(p), wall) for topic, ns, p, wall in got if topic == "/vehicle"]

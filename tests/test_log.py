@@ -1,11 +1,16 @@
 """The run log (interfaces.md "Simulation log", "Signals and interrupted runs"): written by
 Foxglove's SDK, read back by the mcap package's reader. Every message must be the run's rows,
-the hemob.* channels JSON with their JSON Schemas, /tf and /scene Foxglove's official
-messages (checked with Foxglove's own generated classes, foxglove-schemas-protobuf, never the
-project's copies), every channel readable back, also from an unfinished file."""
+every channel JSON with its JSON Schema: the hemob.* ones, and for /tf and /scene Foxglove's
+official schemas (the texts of the npm package @foxglove/schemas shipped in
+hemob_mj/schemas/foxglove/, checked field by field against Foxglove's own protobuf
+definitions, foxglove-schemas-protobuf, never against the project's copies); every channel
+readable back, also from an unfinished file."""
 from __future__ import annotations
 
+import copy
+import json
 import math
+from pathlib import Path
 
 import jsonschema
 import numpy as np
@@ -13,8 +18,7 @@ import orjson
 import pytest
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
-from google.protobuf import descriptor_pb2
-from google.protobuf.unknown_fields import UnknownFieldSet
+from google.protobuf.descriptor import FieldDescriptor
 from mcap.reader import make_reader
 
 import hemob_mj.log as L
@@ -34,7 +38,9 @@ FIELDS = {
     "/driveline": ("hemob.DrivelineState", ["t", "driveline", "u_hept", "u_hept_cmd", "t_brake", "omega_ring",
                                             "p_brake", "m_h"]),
 }
+# Foxglove's own definitions of /tf's and /scene's messages (its protobuf package)
 OFFICIAL = {"/tf": FrameTransforms, "/scene": SceneUpdate}
+SHIPPED = Path(L.__file__).parent / "schemas" / "foxglove"    # the package's schema files
 
 
 @pytest.fixture(scope="module")
@@ -117,39 +123,107 @@ def test_json_channels_carry_their_json_schemas_and_time_stamps(runs):
     assert seen == {*FIELDS, "/adaptive"}
 
 
-def _descriptor_fields(fdp: descriptor_pb2.FileDescriptorProto) -> dict:
-    return {m.name: [(f.name, f.number, f.type, f.label, f.type_name) for f in m.field]
-            for m in fdp.message_type}
+_SCALARS = {FieldDescriptor.TYPE_DOUBLE: "number", FieldDescriptor.TYPE_FLOAT: "number",
+            FieldDescriptor.TYPE_STRING: "string", FieldDescriptor.TYPE_BYTES: "string",
+            FieldDescriptor.TYPE_BOOL: "boolean", **{t: "integer" for t in (
+                FieldDescriptor.TYPE_INT32, FieldDescriptor.TYPE_INT64, FieldDescriptor.TYPE_UINT32,
+                FieldDescriptor.TYPE_UINT64, FieldDescriptor.TYPE_FIXED32, FieldDescriptor.TYPE_FIXED64,
+                FieldDescriptor.TYPE_SINT32, FieldDescriptor.TYPE_SINT64)}}
+_TIMES = {"google.protobuf.Timestamp": "time", "google.protobuf.Duration": "duration"}
 
 
-def test_tf_and_scene_are_foxglove_official_messages(runs):
-    """/tf and /scene: protobuf, schemas foxglove.FrameTransforms and foxglove.SceneUpdate
-    whose every file is Foxglove's published definition (foxglove-schemas-protobuf), and every
-    message decodes with Foxglove's own classes, with no unknown field."""
+def _repeated(f) -> bool:
+    rep = getattr(f, "is_repeated", None)       # protobuf >= 6 (its label is gone in 7)
+    return rep if rep is not None else f.label == f.LABEL_REPEATED
+
+
+def _differences(schema: dict, desc, path: str) -> list[str]:
+    """Where a JSON Schema of a message departs from Foxglove's protobuf descriptor of it:
+    its title, property names, and each property's array-ness, nesting, type and enum values,
+    recursively (times as Foxglove's JSON {sec, nsec})."""
+    out = []
+    if schema.get("title") != desc.full_name or schema.get("type") != "object":
+        out.append(f"{path}: {schema.get('title')} is not the object {desc.full_name}")
+    props = schema.get("properties", {})
+    fields = {f.name: f for f in desc.fields}
+    if set(props) != set(fields):
+        return out + [f"{path}: properties {sorted(props)} != fields {sorted(fields)}"]
+    for name, f in fields.items():
+        p, where = props[name], f"{path}.{name}"
+        if _repeated(f):
+            if p.get("type") != "array":
+                out.append(f"{where}: not an array")
+                continue
+            p, where = p["items"], where + "[]"
+        elif p.get("type") == "array":
+            out.append(f"{where}: an array of a single field")
+            continue
+        if f.message_type is not None and f.message_type.full_name in _TIMES:
+            sub = p.get("properties", {})
+            if p.get("title") != _TIMES[f.message_type.full_name] or set(sub) != {"sec", "nsec"} \
+                    or any(v.get("type") != "integer" for v in sub.values()):
+                out.append(f"{where}: not Foxglove's {_TIMES[f.message_type.full_name]}")
+        elif f.message_type is not None:
+            out += _differences(p, f.message_type, where)
+        elif f.enum_type is not None:
+            got = {(c.get("title"), c.get("const")) for c in p.get("oneOf", ())}
+            if got != {(v.name, v.number) for v in f.enum_type.values}:    # (nested in protobuf:
+                out.append(f"{where}: not the enum {f.enum_type.full_name}")  # its name differs)
+        elif p.get("type") != _SCALARS[f.type]:
+            out.append(f"{where}: {p.get('type')} is not {_SCALARS[f.type]}")
+    return out
+
+
+@pytest.mark.parametrize("topic", sorted(OFFICIAL))
+def test_the_shipped_schemas_are_foxglove_s_whole_definitions(topic):
+    """The shipped JSON Schema of /tf and /scene has every message, field, nesting and
+    array-ness of Foxglove's own protobuf definition (foxglove-schemas-protobuf, an
+    independent package), so neither is a reduced copy; a schema with a field dropped fails."""
+    desc = OFFICIAL[topic].DESCRIPTOR
+    schema = json.loads((SHIPPED / f"{desc.name}.json").read_bytes())
+    assert _differences(schema, desc, desc.name) == []
+    # the comparison sees a field gone, deep down too
+    reduced = copy.deepcopy(schema)
+    item = reduced["properties"]["transforms" if topic == "/tf" else "entities"]["items"]
+    if topic == "/tf":
+        del item["properties"]["rotation"]["properties"]["w"]
+    else:
+        del item["properties"]["triangles"]["items"]["properties"]["colors"]
+    assert _differences(reduced, desc, desc.name)
+
+
+def test_tf_and_scene_are_json_valid_against_foxglove_s_official_schemas(runs):
+    """/tf and /scene: JSON under the schema names foxglove.FrameTransforms and
+    foxglove.SceneUpdate, each channel's schema the shipped official text byte for byte, and
+    every message of the run valid against it; /tf's frames in order, stamped with the log
+    time; the scene's six entities."""
     path, _ = runs["adaptive"]
     raw = [r for r in _raw(path) if r[0] in OFFICIAL]
     assert {r[0] for r in raw} == set(OFFICIAL) and sum(r[0] == "/scene" for r in raw) == 1
+    validators = {}
     for topic, sc, ch, m in raw:
-        cls = OFFICIAL[topic]
-        assert ch.message_encoding == "protobuf" and sc.encoding == "protobuf"
-        assert sc.name == cls.DESCRIPTOR.full_name
-        files = {f.name: f for f in descriptor_pb2.FileDescriptorSet.FromString(sc.data).file}
-        official = descriptor_pb2.FileDescriptorProto()
-        cls.DESCRIPTOR.file.CopyToProto(official)
-        assert _descriptor_fields(files[official.name]) == _descriptor_fields(official)
-        msg = cls.FromString(m.data)
-        assert len(UnknownFieldSet(msg)) == 0
+        name = OFFICIAL[topic].DESCRIPTOR.name
+        assert ch.message_encoding == "json" and sc.encoding == "jsonschema"
+        assert sc.name == f"foxglove.{name}" and sc.data == (SHIPPED / f"{name}.json").read_bytes()
+        if topic not in validators:
+            schema = json.loads(sc.data)
+            validators[topic] = jsonschema.validators.validator_for(schema)(schema)
+        msg = orjson.loads(m.data)
+        validators[topic].validate(msg)
+        assert orjson.dumps(msg) == m.data
         if topic == "/tf":
-            assert [(f.parent_frame_id, f.child_frame_id) for f in msg.transforms] == \
+            assert [(f["parent_frame_id"], f["child_frame_id"]) for f in msg["transforms"]] == \
                 [("world", "chassis")] + [("chassis", c) for c in ("FL", "FR", "RL", "RR")]
-            assert all(f.timestamp.ToNanoseconds() == m.log_time == m.publish_time for f in msg.transforms)
+            assert all(f["timestamp"]["sec"] * 10**9 + f["timestamp"]["nsec"] == m.log_time == m.publish_time
+                       for f in msg["transforms"])
         else:
-            ents = {e.id: e for e in msg.entities}
+            ents = {e["id"]: e for e in msg["entities"]}
             assert set(ents) == {"terrain", "chassis", "tire_FL", "tire_FR", "tire_RL", "tire_RR"}
-            tri = ents["terrain"].triangles[0]
-            assert len(tri.indices) % 3 == 0 and max(tri.indices) < len(tri.points) == len(tri.colors) > 1000
-            assert all(e.frame_locked == (e.id != "terrain") for e in msg.entities)
-            assert ents["tire_FL"].frame_id == "FL" and len(ents["tire_FL"].cylinders) == 1
+            tri = ents["terrain"]["triangles"][0]
+            assert len(tri["indices"]) % 3 == 0 and max(tri["indices"]) < len(tri["points"]) \
+                == len(tri["colors"]) > 1000
+            assert all(e["frame_locked"] == (e["id"] != "terrain") for e in msg["entities"])
+            assert ents["tire_FL"]["frame_id"] == "FL" and len(ents["tire_FL"]["cylinders"]) == 1
 
 
 def test_tf_is_the_vehicle_pose_and_read_log_gives_foxglove_field_names(runs):
@@ -181,10 +255,12 @@ def test_the_block_paths_tf_is_the_simulation_state(tmp_path):
     msgs = block_messages(sim, buf, sim.rows_columns(buf, count), "optimized")
     d, b = sim.data, sim.tf_bodies
     want = fg.tf_values(d.xpos[b].tolist(), d.xquat[b].tolist(), d.xmat[b][0].tolist())
-    tf = FrameTransforms.FromString(msgs[-1][2].encode())
-    got = [v for f in tf.transforms for v in (f.translation.x, f.translation.y, f.translation.z,
-                                              f.rotation.x, f.rotation.y, f.rotation.z, f.rotation.w)]
-    assert got == want
+    tf = orjson.loads(msgs[-1][2])["transforms"]
+    got = [f[k][c] for f in tf for k, c in (("translation", "x"), ("translation", "y"), ("translation", "z"),
+                                            ("rotation", "x"), ("rotation", "y"), ("rotation", "z"),
+                                            ("rotation", "w"))]
+    assert msgs[-1][0] == "/tf" and got == want
+    assert msgs[-1][2] == orjson.dumps(fg.frame_transforms(want, msgs[-1][1]))
     assert orjson.loads(msgs[4 * 3][2])["eta_vmp"] is None
 
 
