@@ -12,6 +12,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import numpy as np
 import orjson
 
 VEHICLE_FIELDS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_x", "omega0", "t_in", "p_in",
@@ -153,6 +154,26 @@ class McapLog:
                 live.pace(t)
                 live_ch[topic].log(data, log_time=ns)
             ch[topic].log(data, log_time=ns)
+
+    def write_rows(self, t, topics, texts) -> None:
+        """Rows at the times ``t`` (s, an array), each with a message of each of ``topics``:
+        ``texts``, their JSON bytes row by row (as :meth:`write_many` of each, in that order,
+        with the log time and the flush check made once a row)."""
+        chs, m = [self._ch[tp] for tp in topics], len(topics)
+        live = self._live
+        live_chs = [self._live_ch[tp] for tp in topics] if live is not None else None
+        ns_of = np.round(t * 1e9).astype(np.int64).tolist()        # round(t·1e9) of each
+        for j, (tj, ns) in enumerate(zip(t.tolist(), ns_of)):
+            if tj >= self._next_flush:
+                self._next_flush = (int(tj / self._flush_period) + 1) * self._flush_period
+                self._w.flush()
+            row = texts[j * m:(j + 1) * m]
+            if live is not None:
+                live.pace(tj)
+                for ch, data in zip(live_chs, row):
+                    ch.log(data, log_time=ns)
+            for ch, data in zip(chs, row):
+                ch.log(data, log_time=ns)
 
     def hurry(self) -> None:
         """No more pacing (the run is ending: what is left is written at once)."""

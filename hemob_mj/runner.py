@@ -75,9 +75,15 @@ def emit_row(sim, snap, history, log, driveline) -> None:
 
 def write_block(sim, buf, cols, log, driveline) -> None:
     """The MCAP messages of a block of rows (:meth:`Simulation.rows_columns` of ``buf``)."""
+    if len(cols["t"]) == 0:
+        return
     if has_diag(cols["diag"]):
         _register_adaptive(log)
-    log.write_many(block_messages(sim, buf, cols, driveline))
+    if isinstance(cols["diag"], DiagBlock) or not has_diag(cols["diag"]):
+        texts, topics, _ = _block_json(cols, driveline, _tf_columns(sim, buf, len(cols["t"])))
+        log.write_rows(cols["t"], topics, texts)         # the same messages, a row at a time
+    else:
+        log.write_many(block_messages(sim, buf, cols, driveline))
 
 
 @functools.lru_cache(maxsize=16)
@@ -138,14 +144,19 @@ def _block_json(cols, driveline, tf) -> tuple[list, tuple, bool]:
     return (template % tuple(numbers)).split(_SEP), topics, adaptive
 
 
+def _tf_columns(sim, buf, n):
+    """The /tf frames' numbers the kernel wrote into the first ``n`` rows of ``buf``."""
+    c = sim.row_cols["tf"]
+    return buf[:n, c:c + 7 * len(sim.tf_bodies)]
+
+
 def block_messages(sim, buf, cols, driveline) -> list:
     """(topic, t, message) of every message of a block, row by row: bytes of JSON
     (:func:`_block_json`; /adaptive of a Python controller stays a dict), /tf from the
     frames the kernel wrote into each row (kernel._tf_frames)."""
     if len(cols["t"]) == 0:
         return []
-    c, n = sim.row_cols, len(cols["t"])
-    texts, topics, adaptive = _block_json(cols, driveline, buf[:n, c["tf"]:c["tf"] + 7 * len(sim.tf_bodies)])
+    texts, topics, adaptive = _block_json(cols, driveline, _tf_columns(sim, buf, len(cols["t"])))
     diag = cols["diag"]
     ts = cols["t"].tolist()
     m = len(topics)
