@@ -55,7 +55,8 @@ def main() -> int:
         return 0
     with tempfile.TemporaryDirectory() as tmp:
         export(a.version, Path(tmp))
-        differ = [s for s in SCHEMAS if (Path(tmp) / f"{s}.json").read_bytes() != (OUT / f"{s}.json").read_bytes()]
+        differ = [s for s in SCHEMAS
+                  if (Path(tmp) / f"{s}.json").read_bytes() != (OUT / f"{s}.json").read_bytes()]
     for s in differ:
         print(f"{s}.json differs from {PACKAGE} {a.version}'s export", file=sys.stderr)
     return 1 if differ else 0
