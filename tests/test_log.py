@@ -192,12 +192,13 @@ def test_the_shipped_schemas_are_foxglove_s_whole_definitions(topic):
     assert _differences(reduced, desc, desc.name)
 
 
-def test_tf_and_scene_are_json_valid_against_foxglove_s_official_schemas(runs):
+@pytest.mark.parametrize("name", ["adaptive", "conventional"])
+def test_tf_and_scene_are_json_valid_against_foxglove_s_official_schemas(runs, name):
     """/tf and /scene: JSON under the schema names foxglove.FrameTransforms and
     foxglove.SceneUpdate, each channel's schema the shipped official text byte for byte, and
     every message of the run valid against it; /tf's frames in order, stamped with the log
     time; the scene's six entities."""
-    path, _ = runs["adaptive"]
+    path, _ = runs[name]
     raw = [r for r in _raw(path) if r[0] in OFFICIAL]
     assert {r[0] for r in raw} == set(OFFICIAL) and sum(r[0] == "/scene" for r in raw) == 1
     validators = {}
