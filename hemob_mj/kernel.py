@@ -14,93 +14,30 @@ Compiled code is cached (``cache=True``, in ``__pycache__`` beside this file or 
 """
 from __future__ import annotations
 
-import ctypes
-import glob
 import math
-import os
 
 import numba
 import numba.experimental.function_type
 import numpy as np
-from numba import types
-from numba.core import cgutils
-from numba.extending import intrinsic
 
-# ------------------------------------------------------------------ layout of P (parameters)
-(P_DT, P_SIGMA, P_VEPS, P_KALPHA, P_ZETA, P_JSPIN, P_MCORNER, P_TIRE_R, P_TIRE_K, P_TIRE_C, P_DRAG,
- P_RZ_STATIC, P_UFD, P_K, P_ULOCK, P_URATE, P_BCAP, P_BMODEL, P_EDDY_WC, P_EDDY_TAU,
- P_SERVO_KP, P_SERVO_KI, P_GOV_KP, P_GOV_KI, P_TMAX, P_PMAX, P_RAMP, P_PROTO, P_POWER, P_MEAN_FROM,
- P_TX0, P_TDX, P_TNX, P_TY0, P_TDY, P_TNY, P_HEPTU, P_NSAMP, P_MID) = range(39)
-P_RW = 40          # 4: rolling radii r_w^0
-P_SHAFT_J = 44     # 3: shaft inertias (input, ring/prop, carrier/prop)
-P_WCOEF = 47       # 4: tendon coefficient of each wheel in its gear equality
-P_GATE = 51        # 1: test rims and chassis against the terrain only near it; 0: always
-P_GATE_MARGIN = 52  # m, clearance below which a body's collisions are switched on
-P_RIM_R = 53       # m, rim (bump stop) radius
-P_BOX = 54         # 3: chassis collision box half sizes; 3 more: its centre in the chassis frame
-P_CONTYPE = 60     # the collision bodies' contype, conaffinity when switched on
-P_CONAFF = 61
-P_GATE_EVERY = 62  # steps between gate evaluations
-P_RIM_HW = 63      # m, rim half width
-P_DSBL_CONTACT = 64  # the mjDSBL_CONTACT bit, set while no gated body is near the ground; 0: never
-# the driver and lane keeping in the kernel (a run whose u controller is constant or absent)
-(P_KDRIVE, P_CSTEPS, P_LSTEPS, P_SPEED, P_LK_A, P_LK_MAX, P_LK_KE, P_LK_KR, P_LK_VS, P_GOAL,
- P_END_X, P_IMMOBILE, P_ROW_BASE, P_POWER_DRIVES, P_WINDOW, P_WINDOW_DX) = range(65, 81)
-# the optimized and adaptive u controllers in the kernel (P_KCTRL: KCTRL_*)
-(P_KCTRL, P_CTRL_DT, P_MASS, P_QS_POWER, P_QS_BW, P_QS_MARGIN, P_QS_TAU, P_QS_ITER, P_UMAX,
- P_KA_LAM, P_KA_SMIN, P_KA_NOISE2, P_NCAND) = range(81, 94)
-# the vehicle's sensors evaluated by the kernel (sensor_table) while MuJoCo's are off
-P_OWN_SENSORS = 94  # 1: the kernel writes sensordata after each mj_step1; 0: MuJoCo does
-P_DSBL_SENSOR = 95  # the mjDSBL_SENSOR bit, set for the duration of a kernel call; 0: never
-P_SIZE = 96
-P_CAND = P_SIZE    # P_NCAND candidate ratios u from here: P has P_SIZE + P_NCAND entries
+from . import mjabi
+from .driveline import brake_step, governor_step, power_capped, power_torque, torque_limit
+from .controllers.adaptive import estimate_step as ka_estimate
+from .indices import state_indices
+from .quasistatic import QS_NEWTON, qs_choose, qs_heptu_batch  # noqa: F401
+from .terrain import max_height_grid, sample_height_point as terrain_height_sample  # noqa: F401
+from .terrain import sample_point as terrain_sample, sample_points_mkf as terrain_points  # noqa: F401
+from .tire import sign as _sign, normal_force_one as normal_force, wheel_step as tire_wheel, wheel_steps as tire_step_arrays  # noqa: F401
+from .mjabi import FRICTION_DOF, disableflags_offset, mujoco_steps, struct_offsets, timer_callback_address  # noqa: F401
+
+# ------------------------------------------------------------------ the layouts of P, S, O and IX
+# Their offsets (P_DT, P_RW, …, S_SLIP, …, O_FX, …, IX_SPOS, …, P_SIZE, S_SIZE, O_SIZE, IX_SIZE)
+# come from the field lists of hemob_mj.kstate, which also read the arrays by name from Python.
+from .kstate import *  # noqa: E402, F403
+
+P_CAND = P_SIZE    # noqa: F405  P_NCAND candidate ratios u from here: P has P_SIZE + P_NCAND entries
 KCTRL_NONE, KCTRL_OPTIMIZED, KCTRL_ADAPTIVE = 0, 1, 2
-
-# ------------------------------------------------------------------ layout of S (state)
-(S_SLIP, ) = (0, )              # 4
-S_TANA = 4                      # 4
-(S_GOV_I, S_GOV_T, S_BRK_I, S_BRK_T, S_BRK_F, S_BRK_TGT, S_UREF, S_UCMD, S_W0CMD, S_STEER, S_EIN,
- S_EBRK, S_EWHL, S_MINWMI, S_MINVMI, S_UMEAS, S_STEPS, S_ETASUM, S_GATED, S_GATE_ON,
- S_VXPREV, S_VSTAR, S_KSKIP, S_XSTART, S_RHEAD, S_RLEN, S_WARN0, S_NCTRL, S_STOP,
- S_FDEM, S_DEMAND, S_DSET, S_ULAST) = range(8, 41)
-S_THETA = 41       # 8: the adaptive estimates μ̂, k̂ of each wheel (S_THETA + 2·i + j)
-S_PCOV = 49        # 16: their covariances (S_PCOV + 4·i + 2·a + b)
-S_SIZE = 65
 STOP_GOAL, STOP_END, STOP_IMMOBILE, STOP_NONFINITE = 1, 2, 3, 4   # S_STOP: why the rows stopped
-
-# ------------------------------------------------------------------ layout of O (outputs of the step)
-O_FX, O_FY, O_RX, O_RZ, O_VX, O_OMEGA, O_MU, O_K, O_FR, O_TORQUE, O_WMI = (4 * i for i in range(11))
-O_WPOS = 44                     # 12: wheel-centre positions (4 × 3)
-(O_TBRK, O_TIN, O_W0, O_WRING, O_PIN, O_PBRK, O_PSHAFT, O_VMI, O_KA1, O_KA2, O_RA0, O_RAS, O_MH1,
- O_MH2, O_VA, O_VAS, O_SDA, O_ETA, O_CVX) = range(56, 75)
-O_SIZE = 75
-
-# ------------------------------------------------------------------ layout of IX (indices into MuJoCo arrays)
-IX_SPOS = 0        # 12 sensordata addresses: wheel position (4 × 3)
-IX_SVEL = 12       # 12: wheel linear velocity
-IX_SAXIS = 24      # 12: spin axis
-IX_SOMEGA = 36     # 4: spin rate
-IX_SCVEL = 40      # 3: chassis linear velocity
-IX_SCQUAT = 43     # 4: chassis orientation
-IX_WBODY = 47      # 4: wheel bodies
-IX_CBODY = 51
-IX_SPIN = 52       # 4: spin dofs
-IX_DOF_IN = 56
-IX_DOF_RING = 57
-IX_SHAFTS = 58     # 3
-IX_WEQ = 61        # 4: gear equality of each wheel
-IX_STEER = 65      # 2 actuators
-IX_PU = 67
-IX_NEQ = 68
-IX_SCPOS = 69      # 3: chassis position sensor
-IX_RIMGEOM = 72    # 4: rim geoms
-IX_BOXGEOM = 76    # chassis collision box geom
-IX_DSBL = 77       # byte offset of opt.disableflags in mjModel
-IX_SCANG = 78      # 3: chassis angular velocity sensor
-IX_WARN = 81       # byte offset of warning[0].number in mjData (mjWarningStat: 2 ints)
-IX_NWARN = 82
-IX_TIMECB = 83     # address of libmujoco's mjcb_time, cleared for a kernel call; 0: left alone
-IX_SIZE = 84
 
 # ------------------------------------------------------------------ the sensors the kernel evaluates
 # A row of sensor_table per sensor: (kind, sensordata address, object, body, root body).
@@ -197,324 +134,39 @@ def row_layout(nsd: int, nb: int) -> dict:
             "width": tf + 7 * nb}
 
 STATUS_OK, STATUS_TIRE, STATUS_BADQACC, STATUS_STATE, STATUS_WARNING, STATUS_ROW = 0, 1, 2, 3, 4, 5
-FRICTION_DOF = 1   # mjCNSTR_FRICTION_DOF
-V_ROLL_REG = 0.1
-OMEGA_MIN = 2.0
-
-
-@intrinsic
-def _voidptr(typingctx, addr):
-    """An integer address as a void pointer (for numba.carray)."""
-    sig = types.voidptr(types.intp)
-
-    def codegen(context, builder, signature, args):
-        return builder.inttoptr(args[0], cgutils.voidptr_t)
-    return sig, codegen
-
-
-_STEP_SIG = types.void(types.intp, types.intp)
-
-
-class _CFunction(types.WrapperAddressProtocol):
-    """A C function of libmujoco, ``void f(const mjModel*, mjData*)``, passed to the kernel
-    as an argument (a run-time address, so the compiled kernel stays cacheable)."""
-
-    def __init__(self, lib, name):
-        self.addr = ctypes.cast(getattr(lib, name), ctypes.c_void_p).value
-        self.name = name
-
-    def __wrapper_address__(self):
-        return self.addr
-
-    def signature(self):
-        return _STEP_SIG
-
-
-_LIB = None
-_CDLL = None
-
-
-def _libmujoco():
-    """The libmujoco that the ``mujoco`` package loaded (dlopen hands back the same one)."""
-    global _CDLL
-    if _CDLL is None:
-        import mujoco
-        here = os.path.dirname(mujoco.__file__)
-        cands = sorted(glob.glob(os.path.join(here, "libmujoco.so*")) +
-                       glob.glob(os.path.join(here, "libmujoco*.dylib")) +
-                       glob.glob(os.path.join(here, "mujoco.dll")))
-        if not cands:
-            raise RuntimeError("hemob kernel: libmujoco not found beside the mujoco package")
-        _CDLL = ctypes.CDLL(cands[0])
-    return _CDLL
-
-
-def mujoco_steps():
-    """(mj_step1, mj_step2) of the libmujoco that the ``mujoco`` package loaded."""
-    global _LIB
-    if _LIB is None:
-        lib = _libmujoco()
-        _LIB = (_CFunction(lib, "mj_step1"), _CFunction(lib, "mj_step2"))
-    return _LIB
-
-
-def timer_callback_address() -> int:
-    """Address of libmujoco's global ``mjcb_time``, or 0 where it cannot be found. The
-    ``mujoco`` bindings install a clock there for the whole process, so that MuJoCo times
-    each stage of every step (mjData.timer): about 20 clock reads, 0.6 µs of a 7.5 µs step."""
-    try:
-        return ctypes.addressof(ctypes.c_void_p.in_dll(_libmujoco(), "mjcb_time"))
-    except (ValueError, OSError, RuntimeError):
-        return 0
-
-
-def struct_offsets(model, data) -> tuple[int, int, int]:
-    """Byte offsets in mjData of ``efc_force``, ``efc_type`` (pointers into the arena, which
-    move as constraints come and go) and ``time``: found by matching addresses and a
-    sentinel value, so nothing depends on a header's layout."""
-    import mujoco
-    mujoco.mj_forward(model, data)
-    base = data._address
-    want = {"qpos": data.qpos.ctypes.data}
-    if data.nefc == 0:
-        raise RuntimeError("hemob kernel: no constraint rows to locate efc_force")
-    want["efc_force"] = data.efc_force.ctypes.data
-    want["efc_type"] = data.efc_type.ctypes.data
-    found: dict[str, int] = {}
-    page = 4096
-    off = 0
-    while len(found) < 3 and off < 64 * 2**20:
-        buf = np.frombuffer(ctypes.string_at(base + off, page), dtype=np.uint64)
-        for name, addr in want.items():
-            if name not in found:
-                hit = np.flatnonzero(buf == np.uint64(addr))
-                if hit.size:
-                    found[name] = off + 8 * int(hit[0])
-        off += page
-    if len(found) < 3:
-        raise RuntimeError("hemob kernel: cannot locate efc pointers in mjData")
-    t0 = data.time
-    sentinel = 8.765432101234567e5
-    data.time = sentinel
-    raw = np.frombuffer(ctypes.string_at(base, found["qpos"]), dtype=np.float64, count=found["qpos"] // 8)
-    hit = np.flatnonzero(raw == sentinel)
-    data.time = t0
-    if hit.size != 1:
-        raise RuntimeError("hemob kernel: cannot locate mjData.time")
-    return found["efc_force"], found["efc_type"], 8 * int(hit[0])
-
-
-def disableflags_offset(model) -> int:
-    """Byte offset in mjModel of ``opt.disableflags``, found with a sentinel value (so that
-    nothing depends on a header's layout): the collision gate sets mjDSBL_CONTACT there
-    while no body can touch the terrain."""
-    base = model._address
-    old = model.opt.disableflags
-    hits = None
-    for sentinel in (0x2A5C3E71, 0x1B3D5F17):
-        model.opt.disableflags = sentinel
-        raw = np.frombuffer(ctypes.string_at(base, 1 << 16), dtype=np.int32)
-        now = set(np.flatnonzero(raw == sentinel).tolist())
-        hits = now if hits is None else hits & now
-    model.opt.disableflags = old
-    if hits is None or len(hits) != 1:
-        raise RuntimeError("hemob kernel: cannot locate mjModel.opt.disableflags")
-    return 4 * hits.pop()
-
-
-# ================================================================== the force law, one wheel
-@numba.njit(cache=True, inline="always")
-def _sign(x):
-    return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
-
-
-@numba.njit(cache=True)
-def tire_wheel(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r,
-               sigma, v_eps, k_alpha, zeta, j_spin, m_corner, dt):
-    """One wheel of :func:`hemob_mj.tire.tire_step`, scalar: (s', tan_a', F_x, F_y, R_x)."""
-    v_t = omega * r_w
-    g = dt / sigma
-    v_ref = math.hypot(max(abs(v_t), abs(v_x)), v_eps)
-    s_new = (s + g * (v_t - v_x)) / (1.0 + g * v_ref)
-    f_peak = mu * r_z
-    c_x = f_peak * k * math.exp(-k * abs(s_new))
-    d_x = 2.0 * zeta * math.sqrt(c_x * sigma * j_spin) / r_w
-    f_x = mu * r_z * _sign(s_new) * (1.0 - math.exp(-k * abs(s_new))) + d_x * (s_new - s) / dt
-    f_x = min(max(f_x, -f_peak), f_peak)
-    a_new = (tan_a + g * v_y) / (1.0 + g * math.hypot(v_x, v_eps))
-    alpha = math.atan(a_new)
-    c_y = f_peak * k_alpha * math.exp(-k_alpha * abs(alpha))
-    d_y = 2.0 * zeta * math.sqrt(c_y * sigma * m_corner)
-    f_y = -(f_peak * _sign(alpha) * (1.0 - math.exp(-k_alpha * abs(alpha))) + d_y * (a_new - tan_a) / dt)
-    room = math.sqrt(max(f_peak * f_peak - f_x * f_x, 0.0))
-    f_y = min(max(f_y, -room), room)
-    r_x = -f_r * r_z * v_x / math.sqrt(v_x * v_x + V_ROLL_REG * V_ROLL_REG)
-    return s_new, a_new, f_x, f_y, r_x
-
-
-@numba.njit(cache=True)
-def tire_step_arrays(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r,
-                     sigma, v_eps, k_alpha, zeta, j_spin, m_corner, dt):
-    """The vectorized signature of :func:`hemob_mj.tire.tire_step` (for the tests)."""
-    n = s.shape[0]
-    out = np.empty((5, n))
-    for i in range(n):
-        a, b, c, d, e = tire_wheel(s[i], tan_a[i], omega[i], r_w[i], v_x[i], v_y[i], r_z[i], mu[i], k[i],
-                                   f_r[i], sigma, v_eps, k_alpha, zeta, j_spin, m_corner, dt)
-        out[0, i], out[1, i], out[2, i], out[3, i], out[4, i] = a, b, c, d, e
-    return out
-
-
-@numba.njit(cache=True)
-def normal_force(defl, rate, stiffness, damping):
-    if defl > 0.0:
-        return max(stiffness * defl + damping * rate, 0.0)
-    return 0.0
-
-
-# ================================================================== terrain
-@numba.njit(cache=True, inline="always")
-def _cell(px, py, x0, dx, nx, y0, dy, ny):
-    """The grid cell of a point (its first node's index, clamped as Terrain.sample_stacked
-    clamps) and the point's fractions (tx, ty) across it."""
-    fx = min(max((px - x0) / dx, 0.0), nx - 1.000001)
-    fy = min(max((py - y0) / dy, 0.0), ny - 1.000001)
-    i = int(fx)
-    j = int(fy)
-    return j * nx + i, fx - i, fy - j
-
-
-@numba.njit(cache=True, inline="always")
-def _height(maps, base, tx, ty, nx, dx, dy, out):
-    """(h, dh/dx, dh/dy) of the bilinear height surface in a cell, into out[0:3]."""
-    v00 = maps[0, base]
-    v10 = maps[0, base + 1]
-    v01 = maps[0, base + nx]
-    v11 = maps[0, base + nx + 1]
-    a = v00 + (v10 - v00) * tx
-    b = v01 + (v11 - v01) * tx
-    out[0] = a + (b - a) * ty
-    out[1] = ((v10 - v00) * (1 - ty) + (v11 - v01) * ty) / dx
-    out[2] = (b - a) / dy
-
-
-@numba.njit(cache=True)
-def terrain_sample(maps, px, py, x0, dx, nx, y0, dy, ny, out):
-    """Bilinear (h, dh/dx, dh/dy, μ_px, k, f_r) at one point, as Terrain.sample_stacked."""
-    base, tx, ty = _cell(px, py, x0, dx, nx, y0, dy, ny)
-    _height(maps, base, tx, ty, nx, dx, dy, out)
-    for q in range(1, 4):
-        v00 = maps[q, base]
-        a = v00 + (maps[q, base + 1] - v00) * tx
-        v01 = maps[q, base + nx]
-        b = v01 + (maps[q, base + nx + 1] - v01) * tx
-        out[2 + q] = a + (b - a) * ty
-
-
-@numba.njit(cache=True)
-def terrain_height_sample(maps, px, py, x0, dx, nx, y0, dy, ny, out):
-    """The (h, dh/dx, dh/dy) of :func:`terrain_sample`, in its operations (the tire's side
-    samples, which need no μ_px, k or f_r)."""
-    base, tx, ty = _cell(px, py, x0, dx, nx, y0, dy, ny)
-    _height(maps, base, tx, ty, nx, dx, dy, out)
-
-
-@numba.njit(cache=True)
-def terrain_points(maps, px, py, x0, dx, nx, y0, dy, ny):
-    """(μ_px, k, f_r) at points, as Terrain.sample: the controllers' terrain oracle."""
-    n = px.shape[0]
-    out = np.empty((3, n))
-    smp = np.empty(6)
-    for i in range(n):
-        terrain_sample(maps, px[i], py[i], x0, dx, nx, y0, dy, ny, smp)
-        out[0, i], out[1, i], out[2, i] = smp[3], smp[4], smp[5]
-    return out
 
 
 # ================================================================== driveline hardware
 @numba.njit(cache=True)
 def _limit(P, torque, omega0):
-    tmax = P[P_TMAX]
-    if abs(omega0) > 1e-6:
-        tmax = min(tmax, P[P_PMAX] / abs(omega0))
-    return max(-tmax, min(tmax, torque))
+    return torque_limit(torque, omega0, P[P_TMAX], P[P_PMAX])
 
 
 @numba.njit(cache=True)
 def _governor(P, S, w_cmd, w0, dt):
-    e = w_cmd - w0
-    raw = P[P_GOV_KP] * e + P[P_GOV_KI] * (S[S_GOV_I] + e * dt)
-    t = _limit(P, raw, w0)
-    if t == raw or (raw > t and e < 0) or (raw < t and e > 0):
-        S[S_GOV_I] += e * dt
-    S[S_GOV_T] = _limit(P, P[P_GOV_KP] * e + P[P_GOV_KI] * S[S_GOV_I], w0)
+    """PowerUnit.speed on the kernel's state."""
+    S[S_GOV_I], S[S_GOV_T] = governor_step(S[S_GOV_I], w_cmd, w0, dt, P[P_GOV_KP], P[P_GOV_KI],
+                                           P[P_TMAX], P[P_PMAX])
     return S[S_GOV_T]
 
 
 @numba.njit(cache=True)
-def _kloss(x):
-    return 2.0 * x / (1.0 + x * x)
-
-
-@numba.njit(cache=True)
 def _brake(P, S, u_cmd, w0, w_ring, dt):
-    """RingBrake.update: returns (frictionloss, applied ring torque)."""
-    S[S_BRK_TGT] = w0 * (P[P_ULOCK] / u_cmd - 1.0) / P[P_K]
-    direction = 1.0 if w0 >= 0 else -1.0
-    e = (S[S_BRK_TGT] - w_ring) * direction
-    raw = P[P_SERVO_KP] * e + P[P_SERVO_KI] * (S[S_BRK_I] + e * dt)
-    t = min(max(raw, 0.0), P[P_BCAP])
-    if t == raw or (raw > t and e < 0) or (raw < t and e > 0):
-        S[S_BRK_I] += e * dt
-    S[S_BRK_T] = min(max(P[P_SERVO_KP] * e + P[P_SERVO_KI] * S[S_BRK_I], 0.0), P[P_BCAP])
-    if P[P_BMODEL] == 0.0:
-        return S[S_BRK_T], 0.0
-    wc = P[P_EDDY_WC]
-    x_t = max(abs(S[S_BRK_TGT]), 0.05 * wc) / wc
-    f_cmd = min(1.0, S[S_BRK_T] / (P[P_BCAP] * _kloss(x_t)))
-    S[S_BRK_F] += (f_cmd - S[S_BRK_F]) * min(1.0, dt / P[P_EDDY_TAU])
-    return 0.0, -P[P_BCAP] * S[S_BRK_F] * _kloss(w_ring / wc)
+    """RingBrake.update on the kernel's state: returns (frictionloss, applied ring torque)."""
+    S[S_BRK_I], S[S_BRK_F], S[S_BRK_TGT], S[S_BRK_T], fl, tq = brake_step(
+        S[S_BRK_I], S[S_BRK_F], u_cmd, w0, w_ring, dt, P[P_K], P[P_ULOCK], P[P_SERVO_KP], P[P_SERVO_KI],
+        P[P_BCAP], P[P_BMODEL] != 0.0, P[P_EDDY_WC], P[P_EDDY_TAU])
+    return fl, tq
 
 
 # ================================================================== indices
 @numba.njit(cache=True)
 def indices_into(P, O, omega0, v_x, u_hept):
-    """indices_now of hemob_mj.indices, written into O."""
-    rz_min = 0.01 * P[P_RZ_STATIC]
-    wsum = 0.0
-    for i in range(4):
-        r_z = O[O_RZ + i]
-        if r_z > rz_min:
-            w = 1.0 - abs(O[O_FX + i]) / (O[O_MU + i] * r_z)
-        else:
-            w = 0.0
-        O[O_WMI + i] = w
-        wsum += w
-    O[O_VMI] = wsum / 4.0
-    c0 = O[O_MU + 0] * O[O_RZ + 0] * O[O_K + 0]
-    c1 = O[O_MU + 1] * O[O_RZ + 1] * O[O_K + 1]
-    c2 = O[O_MU + 2] * O[O_RZ + 2] * O[O_K + 2]
-    c3 = O[O_MU + 3] * O[O_RZ + 3] * O[O_K + 3]
-    K1 = c0 + c1
-    K2 = c2 + c3
-    if not K1 + K2 > 0:
-        K1 = 1.0
-        K2 = 1.0
-    r1 = 0.5 * (P[P_RW] + P[P_RW + 1])
-    r2 = 0.5 * (P[P_RW + 2] + P[P_RW + 3])
-    u_fd = P[P_UFD]
-    u1 = u_hept * u_fd
-    u2 = u_fd
-    ra0 = (K1 * r1 / u1 + K2 * r2 / u2) / (K1 + K2)
-    ras = (K1 * r1 + K2 * r2) / (u_fd * (K1 + K2))
-    v_a = omega0 * ra0
-    v_as = omega0 * ras
-    O[O_KA1], O[O_KA2], O[O_RA0], O[O_RAS] = K1, K2, ra0, ras
-    O[O_MH1] = 1 - ra0 * u1 / r1
-    O[O_MH2] = 1 - ra0 * u2 / r2
-    O[O_VA], O[O_VAS] = v_a, v_as
-    O[O_SDA] = (v_a - v_x) / v_a if abs(v_a) > 1e-9 else 0.0
-    O[O_ETA] = v_x / v_as if abs(v_as) > 1e-9 else 0.0
+    """:func:`hemob_mj.indices.state_indices` of the step's wheels, written into O."""
+    (O[O_VMI], O[O_KA1], O[O_KA2], O[O_RA0], O[O_RAS], O[O_MH1], O[O_MH2], O[O_VA], O[O_VAS], O[O_SDA],
+     O[O_ETA]) = state_indices(O[O_FX:O_FX + 4], O[O_MU:O_MU + 4], O[O_RZ:O_RZ + 4], O[O_K:O_K + 4],
+                               P[P_RW:P_RW + 4], P[P_RZ_STATIC], omega0, v_x, u_hept, P[P_UFD],
+                               O[O_WMI:O_WMI + 4])
 
 
 @numba.njit(cache=True)
@@ -539,25 +191,9 @@ def _terrain_h(P, maps, x, y, smp):
 
 @numba.njit(cache=True)
 def max_height(P, maps, xlo, xhi, ylo, yhi):
-    """The highest terrain node over the rectangle [xlo, xhi] × [ylo, yhi] (and the nodes
-    around it). The collision heightfield has the terrain's nodes, and both its triangles and
-    the bilinear surface lie below the highest node of each cell, so this bounds the ground
-    under the rectangle exactly, with no sampling to miss a spike between samples."""
-    x0, dx, nx = P[P_TX0], P[P_TDX], int(P[P_TNX])
-    y0, dy, ny = P[P_TY0], P[P_TDY], int(P[P_TNY])
-    # the cells terrain_sample interpolates in at the corners (clamped as it clamps)
-    i0 = int(min(max((xlo - x0) / dx, 0.0), nx - 1.000001))
-    i1 = int(min(max((xhi - x0) / dx, 0.0), nx - 1.000001)) + 1
-    j0 = int(min(max((ylo - y0) / dy, 0.0), ny - 1.000001))
-    j1 = int(min(max((yhi - y0) / dy, 0.0), ny - 1.000001)) + 1
-    h = -np.inf
-    for j in range(j0, j1 + 1):
-        row = j * nx
-        for i in range(i0, i1 + 1):
-            v = maps[0, row + i]
-            if v > h:
-                h = v
-    return h
+    """:func:`hemob_mj.terrain.max_height_grid` on the kernel's terrain grid."""
+    return max_height_grid(maps, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0], P[P_TDY], int(P[P_TNY]),
+                           xlo, xhi, ylo, yhi)
 
 
 @numba.njit(cache=True)
@@ -669,38 +305,6 @@ def drive_instant(P, IX, S, O, sensordata, t):
     delta = -d - P[P_LK_KR] * r if fwd else d
     S[S_STEER] = max(-P[P_LK_MAX], min(P[P_LK_MAX], delta))
     S[S_NCTRL] += 1.0
-
-
-@numba.njit(cache=True)
-def ka_estimate(th, cov, slip, f_x, r_z, lam, s_min, noise2):
-    """One EKF/RLS step per wheel on Eq. 15 (controllers.adaptive.AdaptiveHEPTU.estimate,
-    scalar, in its operations), in place on the estimates ``th`` (8: μ̂, k̂ of each wheel, its
-    θ raveled) and covariances ``cov`` (16: its P raveled), e.g. views of the kernel's S."""
-    for n in range(4):
-        s = slip[n]
-        rz = r_z[n]
-        mu = th[2 * n]
-        k = th[2 * n + 1]
-        a = abs(s)
-        e = math.exp(-k * a)
-        sg = _sign(s) if not math.isnan(s) else s
-        pred = mu * rz * sg * (1 - e)
-        h0 = rz * sg * (1 - e)
-        h1 = mu * rz * a * e * sg
-        if not (a >= s_min and rz > 500.0):
-            continue
-        c = 4 * n
-        p00, p01, p10, p11 = cov[c] / lam, cov[c + 1] / lam, cov[c + 2] / lam, cov[c + 3] / lam
-        ph0 = p00 * h0 + p01 * h1
-        ph1 = p10 * h0 + p11 * h1
-        sv = h0 * ph0 + h1 * ph1 + noise2
-        g0 = ph0 / sv
-        g1 = ph1 / sv
-        err = f_x[n] - pred
-        th[2 * n] = min(max(mu + g0 * err, 0.05), 1.5)
-        th[2 * n + 1] = min(max(k + g1 * err, 1.0), 60.0)
-        cov[c], cov[c + 1] = p00 - g0 * ph0, p01 - g0 * ph1
-        cov[c + 2], cov[c + 3] = p10 - g1 * ph0, p11 - g1 * ph1
 
 
 @numba.njit(cache=True)
@@ -821,13 +425,13 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
     flight (another thread) it is found cleared and left to that call to give back, so it
     always ends as it was; only mjData.timer's durations miss the kernel's steps."""
     bit = int(P[P_DSBL_SENSOR])
-    flags = numba.carray(_voidptr(m_addr + IX[IX_DSBL]), (1,), np.int32)
+    flags = mjabi.int32_at(m_addr + IX[IX_DSBL], 1)
     had = flags[0] & bit            # the sensor flag as the call found it, given back so
     if bit != 0:
         flags[0] = flags[0] | bit
     saved = 0
     if IX[IX_TIMECB] != 0:
-        tcb = numba.carray(_voidptr(IX[IX_TIMECB]), (1,), np.int64)
+        tcb = mjabi.int64_at(IX[IX_TIMECB])
         saved = tcb[0]
         tcb[0] = 0
     res = _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_time,
@@ -838,7 +442,7 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
     if bit != 0 and had == 0:
         flags[0] = flags[0] & ~bit
     if saved != 0:
-        tcb = numba.carray(_voidptr(IX[IX_TIMECB]), (1,), np.int64)
+        tcb = mjabi.int64_at(IX[IX_TIMECB])
         tcb[0] = saved
     return res
 
@@ -859,14 +463,14 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
     smp = np.empty(6)
     acc = np.empty(6)
     wt = np.empty((4, 3))
-    tptr = numba.carray(_voidptr(d_addr + off_time), (1,), np.float64)
+    tptr = mjabi.float64_at(d_addr + off_time)
     nv = qvel.shape[0]
     kdrive = P[P_KDRIVE] != 0.0
     csteps = int(P[P_CSTEPS])
     lsteps = int(P[P_LSTEPS])
     nrows = 0
     nwarn = IX[IX_NWARN]
-    warn = numba.carray(_voidptr(d_addr + IX[IX_WARN]), (2 * nwarn,), np.int32)
+    warn = mjabi.int32_at(d_addr + IX[IX_WARN], 2 * nwarn)
     nsd = sensordata.shape[0]
     nb = tfb.shape[0]
     c_xpos = R_SD + nsd
@@ -889,13 +493,10 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
         if proto == 0.0:
             T = _governor(P, S, S[S_W0CMD], w0, dt)
         elif tptr[0] < P[P_RAMP]:
-            t = _governor(P, S, S[S_W0CMD], w0, dt)
-            cap = P[P_POWER] / max(abs(w0), OMEGA_MIN)
-            S[S_GOV_T] = max(-cap, min(cap, t))
+            S[S_GOV_T] = power_capped(_governor(P, S, S[S_W0CMD], w0, dt), P[P_POWER], w0)
             T = S[S_GOV_T]
         else:
-            w = max(abs(w0), OMEGA_MIN)
-            S[S_GOV_T] = _limit(P, P[P_POWER] / w, w0)
+            S[S_GOV_T] = power_torque(P[P_POWER], w0, P[P_TMAX], P[P_PMAX])
             T = S[S_GOV_T]
         ctrl[IX[IX_PU]] = T
         ctrl[IX[IX_STEER]] = S[S_STEER]
@@ -916,7 +517,7 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
             if bit != 0:
                 # nothing can touch the terrain: skip MuJoCo's collision pipeline altogether
                 # (its broad phase alone costs ~1.5 µs a step with every pair filtered out)
-                flags = numba.carray(_voidptr(m_addr + IX[IX_DSBL]), (1,), np.int32)
+                flags = mjabi.int32_at(m_addr + IX[IX_DSBL], 1)
                 flags[0] = (flags[0] | bit) if S[S_GATED] == 0.0 else (flags[0] & ~bit)
         S[S_GATE_ON] += S[S_GATED] if P[P_GATE] != 0.0 else 5.0    # body-steps colliding
         step1(m_addr, d_addr)
@@ -1009,8 +610,7 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
             time[0] = t_before
             return STATUS_BADQACC, it, nrows
         # ---- read back the driveline torques of the state just solved
-        efc_force = numba.carray(_voidptr(numba.carray(_voidptr(d_addr + off_efc_force), (1,), np.int64)[0]),
-                                 (neq + 1,), np.float64)
+        efc_force = mjabi.efc_force(d_addr, off_efc_force, neq + 1)
         for i in range(4):
             O[O_TORQUE + i] = P[P_WCOEF + i] * efc_force[IX[IX_WEQ + i]]
         w0 = qvel_step[IX[IX_DOF_IN]]
@@ -1023,9 +623,7 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
             if P[P_BMODEL] == 0.0:
                 tb = 0.0
                 if frictionloss[ring] > 0.0:
-                    efc_type = numba.carray(
-                        _voidptr(numba.carray(_voidptr(d_addr + off_efc_type), (1,), np.int64)[0]),
-                        (neq + 1,), np.int32)
+                    efc_type = mjabi.efc_type(d_addr, off_efc_type, neq + 1)
                     if efc_type[neq] == FRICTION_DOF:
                         tb = -efc_force[neq]
             else:
@@ -1138,273 +736,3 @@ def entry_point():
             raise RuntimeError("hemob kernel: advance is not compiled yet")
         (_ENTRY,) = [c.entry_point for c in advance.overloads.values()]
     return _ENTRY
-
-
-# ================================================================== the quasi-static HE-PTU solve
-QS_EDGE = 1.0 - 1e-9
-
-
-@numba.njit(cache=True, inline="always")
-def _qs_slip(f, mu, r_z, k):
-    fmax = mu * r_z * QS_EDGE
-    f = min(max(f, -fmax), fmax)
-    ratio = min(abs(f) / (mu * r_z), 1.0)
-    return _sign(f) * -math.log1p(-ratio) / k
-
-
-@numba.njit(cache=True, inline="always")
-def _qs_g(s, r):
-    if s >= 0:
-        return 1.0 / (r * (1.0 - min(s, QS_EDGE)))
-    return (1.0 + s) / r
-
-
-@numba.njit(cache=True)
-def _qs_axle_g(T, r_z, mu, k, r_w, i0):
-    s0 = _qs_slip(T / (2.0 * r_w[i0]), mu[i0], r_z[i0], k[i0])
-    s1 = _qs_slip(T / (2.0 * r_w[i0 + 1]), mu[i0 + 1], r_z[i0 + 1], k[i0 + 1])
-    return (_qs_g(s0, r_w[i0]) + _qs_g(s1, r_w[i0 + 1])) / 2.0
-
-
-@numba.njit(cache=True)
-def _qs_setup(r_z, mu, k, r_w, u_fd, K, u_lock):
-    """What every candidate of a solve shares: Σ F per unit axle torque (front, rear), the
-    axle torque limits, r_a*^0 and the planetary's g_f."""
-    a_f = 1.0 / (2.0 * r_w[0]) + 1.0 / (2.0 * r_w[1])
-    a_r = 1.0 / (2.0 * r_w[2]) + 1.0 / (2.0 * r_w[3])
-    Tf_max = 2.0 * min(mu[0] * r_z[0] * r_w[0], mu[1] * r_z[1] * r_w[1])
-    Tr_max = 2.0 * min(mu[2] * r_z[2] * r_w[2], mu[3] * r_z[3] * r_w[3])
-    K1 = mu[0] * r_z[0] * k[0] + mu[1] * r_z[1] * k[1]
-    K2 = mu[2] * r_z[2] * k[2] + mu[3] * r_z[3] * k[3]
-    r1 = (r_w[0] + r_w[1]) / 2.0
-    r2 = (r_w[2] + r_w[3]) / 2.0
-    ras = (K1 * r1 + K2 * r2) / (u_fd * (K1 + K2))
-    g_f = u_lock * u_fd / (1.0 + K)
-    return a_f, a_r, Tf_max, Tr_max, ras, g_f
-
-
-@numba.njit(cache=True, inline="always")
-def _qs_wheel_dg(T, r_z, mu, k, r):
-    """d(ω/V_x)/dT of one wheel at axle torque T (the derivative of _qs_g∘_qs_slip; zero
-    where the force or the slip is clipped)."""
-    F = T / (2.0 * r)
-    murz = mu * r_z
-    if abs(F) >= murz * QS_EDGE:
-        return 0.0
-    s = _sign(F) * -math.log1p(-min(abs(F) / murz, 1.0)) / k
-    ds_dF = 1.0 / (k * (murz - abs(F)))
-    if s >= 0:
-        if s >= QS_EDGE:
-            return 0.0
-        return ds_dF / (2.0 * r) / (r * (1.0 - s) * (1.0 - s))
-    return ds_dF / (2.0 * r) / r
-
-
-@numba.njit(cache=True, inline="always")
-def _qs_wheel_gdg(T, r_z, mu, k, r):
-    """(_qs_g(_qs_slip(F), r), _qs_wheel_dg) of one wheel at axle torque T from one slip, in
-    their operations (the same bits: below the clip the clipped force is F itself)."""
-    F = T / (2.0 * r)
-    murz = mu * r_z
-    fmax = murz * QS_EDGE
-    f = min(max(F, -fmax), fmax)
-    s = _sign(f) * -math.log1p(-min(abs(f) / murz, 1.0)) / k
-    g = _qs_g(s, r)
-    if abs(F) >= fmax:
-        return g, 0.0
-    ds_dF = 1.0 / (k * (murz - abs(F)))
-    if s >= 0:
-        if s >= QS_EDGE:
-            return g, 0.0
-        return g, ds_dF / (2.0 * r) / (r * (1.0 - s) * (1.0 - s))
-    return g, ds_dF / (2.0 * r) / r
-
-
-QS_NEWTON = 0         # iterations = 0: the torque split by safeguarded Newton, to full precision
-QS_NEWTON_MAX = 80    # its iterations at most (each halves the bracket at least when Newton fails)
-QS_SLOPE_CHANGE = 0.01  # a step below tolerance converges where dh moved less than this since the last iterate
-
-
-@numba.njit(cache=True, inline="always")
-def _qs_h(tf, r_z, mu, k, r_w, f_total, ub, a_f, a_r, Tr_max):
-    """h = g_front(T_f) − g_rear(T_r)/u at front axle torque ``tf``, T_r the rest of the
-    demand clipped to its limit (quasistatic.solve's residual, in its operations)."""
-    tr = min(max((f_total - tf * a_f) / a_r, -Tr_max * QS_EDGE), Tr_max * QS_EDGE)
-    return _qs_axle_g(tf, r_z, mu, k, r_w, 0) - _qs_axle_g(tr, r_z, mu, k, r_w, 2) / ub
-
-
-@numba.njit(cache=True)
-def _qs_split(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0):
-    """The front axle torque T_f at which g_front(T_f) = g_rear(T_r(T_f))/u (Eqs. 16, 17, 20;
-    h = g_front − g_rear/u increases with T_f). ``iterations`` > 0: quasistatic.solve's
-    bisection, in its operations (2^-iterations of the bracket); QS_NEWTON: Newton's method
-    from ``x0`` on the same bracket, falling back to halving it whenever a step leaves it,
-    until the step is below 1e-14 of the bracket (quadratic convergence: T_f to the last
-    digits, where 32 halvings leave 2e-10 of it) where dh held since the last iterate, and
-    where it did not (or at the first) until h changes sign just past the step."""
-    return _qs_solve(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0)[0]
-
-
-@numba.njit(cache=True)
-def _qs_solve(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0):
-    """:func:`_qs_split` as (T_f, the four wheels' ω/V_x at T_f, whether they are known):
-    Newton's last step below half an ulp leaves T_f at the iterate whose ω/V_x it has just
-    computed, in _qs_candidate's operations (the rear torque unclipped), so the candidate need
-    not compute them again (37 % of the candidates on states of `optimized` runs on soil,
-    meadow and asphalt, 29 % on `adaptive`'s)."""
-    lo = -Tf_max * QS_EDGE
-    hi = Tf_max * QS_EDGE
-    if iterations > 0:
-        for _ in range(iterations):
-            mid = 0.5 * (lo + hi)
-            if _qs_h(mid, r_z, mu, k, r_w, f_total, ub, a_f, a_r, Tr_max) > 0:
-                hi = mid
-            else:
-                lo = mid
-        return 0.5 * (lo + hi), 0.0, 0.0, 0.0, 0.0, False
-    tol = 1e-14 * (hi - lo)
-    x = min(max(x0, lo), hi) if math.isfinite(x0) else 0.0
-    ratio = a_f / a_r
-    dh_last = math.nan
-    for _ in range(QS_NEWTON_MAX):
-        tr_raw = (f_total - x * a_f) / a_r
-        tr = min(max(tr_raw, -Tr_max * QS_EDGE), Tr_max * QS_EDGE)
-        # h as _qs_axle_g's front minus rear / u, and its derivative, one slip a wheel
-        g0, d0 = _qs_wheel_gdg(x, r_z[0], mu[0], k[0], r_w[0])
-        g1, d1 = _qs_wheel_gdg(x, r_z[1], mu[1], k[1], r_w[1])
-        g2, d2 = _qs_wheel_gdg(tr, r_z[2], mu[2], k[2], r_w[2])
-        g3, d3 = _qs_wheel_gdg(tr, r_z[3], mu[3], k[3], r_w[3])
-        h = (g0 + g1) / 2.0 - (g2 + g3) / 2.0 / ub
-        dh = 0.5 * (d0 + d1)
-        if tr == tr_raw:
-            dh += ratio * 0.5 * (d2 + d3) / ub
-        if h > 0:
-            hi = x
-        else:
-            lo = x
-        step = h / dh if dh > 0.0 else math.nan
-        if abs(step) <= tol:             # converged (h = 0 included) …
-            xc = x - step
-            if h == 0.0 or abs(dh - dh_last) <= QS_SLOPE_CHANGE * dh:
-                return xc, g0, g1, g2, g3, xc == x and tr == tr_raw
-            # … where the slope held since the last iterate. A first iterate, or one where
-            # the slope jumped (a wheel a hair from its friction or slip limit: there h
-            # climbs by orders of magnitude within a step), must show the root: h of the
-            # other sign just past xc. Where it does not, that point bounds the root and the
-            # bracket is halved.
-            xv = xc - tol if step > 0 else xc + tol
-            hv = _qs_h(xv, r_z, mu, k, r_w, f_total, ub, a_f, a_r, Tr_max)
-            if hv == 0.0 or (hv > 0) != (h > 0):
-                return xc, g0, g1, g2, g3, xc == x and tr == tr_raw
-            if hv > 0:
-                hi = min(hi, xv)
-            else:
-                lo = max(lo, xv)
-            step = math.nan
-        dh_last = dh
-        xn = x - step
-        if not (lo < xn < hi):
-            xn = 0.5 * (lo + hi)
-        if hi - lo <= tol:
-            return xn, 0.0, 0.0, 0.0, 0.0, False
-        x = xn
-    return x, 0.0, 0.0, 0.0, 0.0, False
-
-
-@numba.njit(cache=True)
-def _qs_candidate(r_z, mu, k, r_w, f_total, ub, u_fd, K, u_lock, iterations,
-                  a_f, a_r, Tf_max, Tr_max, ras, g_f, x0):
-    """One candidate u of quasistatic.solve(w, "heptu", f_total, u), in its operations once
-    the split is found (:func:`_qs_split`): (feasible, min WMI, η_vmp, slip loss / V_x,
-    brake loss / V_x, T_f)."""
-    Tf, q0, q1, q2, q3, known = _qs_solve(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0)
-    Tr = (f_total - Tf * a_f) / a_r
-    # each wheel's slip and ω/V_x once, for the axles' (as _qs_axle_g) and the slip loss
-    F0, F1, F2, F3 = Tf / (2.0 * r_w[0]), Tf / (2.0 * r_w[1]), Tr / (2.0 * r_w[2]), Tr / (2.0 * r_w[3])
-    if not known:
-        q0 = _qs_g(_qs_slip(F0, mu[0], r_z[0], k[0]), r_w[0])
-        q1 = _qs_g(_qs_slip(F1, mu[1], r_z[1], k[1]), r_w[1])
-        q2 = _qs_g(_qs_slip(F2, mu[2], r_z[2], k[2]), r_w[2])
-        q3 = _qs_g(_qs_slip(F3, mu[3], r_z[3], k[3]), r_w[3])
-    gf = (q0 + q1) / 2.0
-    gr = (q2 + q3) / 2.0
-    ok = abs(Tf) < Tf_max and abs(Tr) < Tr_max
-    w0 = u_fd * gr
-    ok = ok and abs(gf * ub - gr) <= 1e-8 + 1e-6 * abs(gr)
-    t_b = K / (1.0 + K) * Tf / g_f
-    w_r = w0 * (u_lock / ub - 1.0) / K
-    pb = -t_b * w_r
-    ok = ok and (ub <= u_lock + 1e-12 or Tf >= -1e-9)
-    ps = 0.0
-    wmin = np.inf
-    for i in range(4):
-        F, q = (F0, q0) if i == 0 else ((F1, q1) if i == 1 else ((F2, q2) if i == 2 else (F3, q3)))
-        ps += F * (q * r_w[i] - 1.0)
-        wm = 1.0 - abs(F) / (mu[i] * r_z[i]) if r_z[i] > 0.01 else 0.0
-        wmin = min(wmin, wm)
-    return ok, wmin, (1.0 / (w0 * ras) if ok else 0.0), ps, max(pb, 0.0), Tf
-
-
-@numba.njit(cache=True, inline="always")
-def _qs_guess(u, b, x1, x2):
-    """Newton's first guess of candidate b's front axle torque from the roots of the two
-    candidates before it (x1 of b-1, x2 of b-2): the equal split for the first (x1 = x2 =
-    it), the last root for the second, then the line through the last two in u (the root
-    moves smoothly with u: about one Newton iteration less a candidate than the last root
-    alone; the root is the same to the solve's tolerance, 1e-14 of the bracket)."""
-    if b < 2 or u[b - 1] == u[b - 2]:
-        return x1
-    return x1 + (x1 - x2) * (u[b] - u[b - 1]) / (u[b - 1] - u[b - 2])
-
-
-@numba.njit(cache=True)
-def qs_heptu_batch(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations):
-    """hemob_mj.quasistatic.solve(w, "heptu", f_total, u) for a batch of u, reduced to what
-    the controllers choose on: (feasible, min WMI, η_vmp, slip loss / V_x, brake loss / V_x)."""
-    B = u.shape[0]
-    feas = np.zeros(B, dtype=np.bool_)
-    min_wmi = np.empty(B)
-    eta = np.empty(B)
-    p_slip = np.empty(B)
-    p_brake = np.empty(B)
-    a_f, a_r, Tf_max, Tr_max, ras, g_f = _qs_setup(r_z, mu, k, r_w, u_fd, K, u_lock)
-    x1 = x2 = f_total / (a_f + a_r)
-    for b in range(B):
-        feas[b], min_wmi[b], eta[b], p_slip[b], p_brake[b], x = _qs_candidate(
-            r_z, mu, k, r_w, f_total, u[b], u_fd, K, u_lock, iterations, a_f, a_r, Tf_max, Tr_max,
-            ras, g_f, _qs_guess(u, b, x1, x2))
-        x1, x2 = x, x1
-    return feas, min_wmi, eta, p_slip, p_brake
-
-
-@numba.njit(cache=True)
-def qs_choose(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations, power, brake_weight, margin):
-    """controllers.optimizing.QuasiStaticHEPTU.choose on :func:`qs_heptu_batch`, without its
-    arrays: among the feasible candidates whose predicted WMI are all ≥ ``margin``, the
-    largest η_vmp (``power`` False) or the least slip + brake_weight·brake loss; if none keeps
-    the margin, the one with the largest smallest WMI; if none is feasible, u = 1. Ties and
-    NaN go as numpy's argmax/argmin take them (the first)."""
-    a_f, a_r, Tf_max, Tr_max, ras, g_f = _qs_setup(r_z, mu, k, r_w, u_fd, K, u_lock)
-    any_feas = False
-    i_wmi, best_wmi = -1, 0.0          # argmax over feasible of min WMI (−inf elsewhere)
-    i_ok, best = -1, 0.0               # argmax η / argmin cost over those keeping the margin
-    x1 = x2 = f_total / (a_f + a_r)
-    for b in range(u.shape[0]):
-        ok, wmin, eta, ps, pb, x = _qs_candidate(r_z, mu, k, r_w, f_total, u[b], u_fd, K, u_lock, iterations,
-                                                 a_f, a_r, Tf_max, Tr_max, ras, g_f, _qs_guess(u, b, x1, x2))
-        x1, x2 = x, x1
-        if not ok:
-            continue
-        any_feas = True
-        if i_wmi < 0 or (not math.isnan(best_wmi) and (wmin > best_wmi or math.isnan(wmin))):
-            i_wmi, best_wmi = b, wmin
-        if wmin >= margin:
-            v = ps + brake_weight * pb if power else eta
-            if i_ok < 0 or (not math.isnan(best) and (math.isnan(v) or (v < best if power else v > best))):
-                i_ok, best = b, v
-    if not any_feas:
-        return 1.0
-    if i_ok < 0:
-        return u[i_wmi]
-    return u[i_ok]
-

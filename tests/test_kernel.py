@@ -8,12 +8,16 @@ from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
 from hemob_mj import kernel as K
-from hemob_mj.driveline import PowerUnit, RingBrake
-from hemob_mj.indices import indices_now
+from hemob_mj import driveline, indices
+from hemob_mj import quasistatic as Q
 from hemob_mj.runner import run
 from hemob_mj.sim import Protocol, Simulation
 from hemob_mj.terrain import PRESET_NAMES, Terrain, preset_scenario
-from hemob_mj.tire import TireParams, tire_step
+from hemob_mj.tire import TireParams
+from hemob_mj.tire import tire_step as tire_step_compiled
+from oracle import terrain_sample as numpy_terrain_sample
+from oracle import PowerUnit, RingBrake, indices_now, tire_step
+from oracle import choose as numpy_choose
 from hemob_mj.vehicle import load_vehicle, replace
 
 V = load_vehicle()
@@ -49,6 +53,8 @@ def test_force_law_matches_the_numpy_reference(ws, dt):
     got = K.tire_step_arrays(a["s"], a["tan_a"], a["omega"], a["r_w"], a["v_x"], a["v_y"], a["r_z"],
                              a["mu"], a["k"], a["f_r"], TP.sigma, TP.v_eps, TP.k_alpha, TP.zeta,
                              TP.spin_inertia, TP.corner_mass, dt)
+    assert all(np.array_equal(x, y) for x, y in zip(got, tire_step_compiled(
+        a["s"], a["tan_a"], a["omega"], a["r_w"], a["v_x"], a["v_y"], a["r_z"], a["mu"], a["k"], a["f_r"], TP, dt)))
     f_peak = a["mu"] * a["r_z"]
     # slips on their unit scale; forces on μ·R_z (F_x, F_y) and f_r·R_z (R_x)
     for name, r, g, sc in zip(("s", "tan_a", "f_x", "f_y", "r_x"), ref, got,
@@ -77,10 +83,12 @@ def test_force_law_edge_states_exactly():
 @given(px=st.floats(-20, 320), py=st.floats(-10, 10), seed=st.integers(0, 3))
 def test_terrain_queries_match(px, py, seed):
     T = _terrain(seed)
-    ref = T.sample_stacked(np.array([px]), np.array([py]))[:, 0]
+    ref = numpy_terrain_sample(T, np.array([px]), np.array([py]))[:, 0]
     out = np.empty(6)
     K.terrain_sample(T._maps, px, py, T.x[0], T.dx, T.nx, T.y[0], T.dy, T.ny, out)
     assert close(ref, out)
+    # the public query is the kernel's function: the same bits
+    assert np.array_equal(T.sample_stacked(np.array([px]), np.array([py]))[:, 0], out)
     side = np.full(6, np.nan)                  # the tire's side samples: the height only, the same
     K.terrain_height_sample(T._maps, px, py, T.x[0], T.dx, T.nx, T.y[0], T.dy, T.ny, side)
     assert np.array_equal(side[:3], out[:3]) and np.isnan(side[3:]).all()
@@ -95,7 +103,7 @@ def test_the_controllers_terrain_oracle_is_the_numpy_sample():
     px = rng.uniform(T.x[0] - 5, T.x[-1] + 5, 400)
     py = rng.uniform(T.y[0] - 2, T.y[-1] + 2, 400)
     got = sim.terrain_query(px, py)
-    ref = T.sample(px, py)[3:]
+    ref = numpy_terrain_sample(T, px, py)[3:]
     for g, r in zip(got, ref):
         assert close(g, r)
 
@@ -129,6 +137,9 @@ def test_indices_match(f_x, r_z, mu, k, omega0, v_x, u):
                     ("s_delta_a", K.O_SDA), ("eta_vmp", K.O_ETA)):
         assert close(ref[key], O[at]), key
     assert close(ref["m_h"], O[K.O_MH1:K.O_MH2 + 1])
+    pub = indices.indices_now(np.array(f_x), np.array(mu), np.array(r_z), np.full(4, k), V.rolling_radius,
+                              V.static_wheel_load, omega0, v_x, u, V.driveline.u_fd)
+    assert np.array_equal(pub["wmi"], O[K.O_WMI:K.O_WMI + 4]) and pub["eta_vmp"] == O[K.O_ETA]
 
 
 @pytest.mark.parametrize("brake_model", ["ideal", "eddy"])
@@ -136,6 +147,7 @@ def test_governor_and_ring_servo_match_over_a_random_sequence(brake_model):
     v = replace(V, driveline={"brake_model": brake_model})
     rng = np.random.default_rng(1)
     pu, br = PowerUnit(v), RingBrake(v)
+    pub_pu, pub_br = driveline.PowerUnit(v), driveline.RingBrake(v)   # the public classes: the kernel's bits
     P, S = np.zeros(K.P_SIZE), np.zeros(K.S_SIZE)
     d, p = v.driveline, v.power_unit
     for idx, val in ((K.P_GOV_KP, p.governor_kp), (K.P_GOV_KI, p.governor_ki), (K.P_TMAX, p.torque_max),
@@ -146,7 +158,9 @@ def test_governor_and_ring_servo_match_over_a_random_sequence(brake_model):
     for _ in range(3000):
         w_cmd, w0, wr, u = rng.uniform(0, 200), rng.uniform(-20, 250), rng.uniform(-60, 20), rng.uniform(0.95, 1.25)
         assert close(pu.speed(w_cmd, w0, 1e-3), K._governor(P, S, w_cmd, w0, 1e-3))
-        assert close(br.update(u, w0, wr, 1e-3), K._brake(P, S, u, w0, wr, 1e-3))
+        got = K._brake(P, S, u, w0, wr, 1e-3)
+        assert close(br.update(u, w0, wr, 1e-3), got)
+        assert pub_pu.speed(w_cmd, w0, 1e-3) == S[K.S_GOV_T] and pub_br.update(u, w0, wr, 1e-3) == got
     assert close(pu.integral, S[K.S_GOV_I]) and close(br.integral, S[K.S_BRK_I])
 
 
@@ -406,9 +420,9 @@ def test_the_newton_steps_one_slip_per_wheel_is_the_two_functions_bit_for_bit(T,
     and _qs_wheel_dg, which compute the slip each: inside the clip, at it and beyond it."""
     if edge is not None:                     # the force at (or a hair from) μ·R_z·QS_EDGE
         T = edge * mu * r_z * 2.0 * r
-    g, dg = K._qs_wheel_gdg(T, r_z, mu, k, r)
-    assert np.array_equal(g, K._qs_g(K._qs_slip(T / (2.0 * r), mu, r_z, k), r))
-    assert np.array_equal(dg, K._qs_wheel_dg(T, r_z, mu, k, r))
+    g, dg = Q._qs_wheel_gdg(T, r_z, mu, k, r)
+    assert np.array_equal(g, Q._qs_g(Q._qs_slip(T / (2.0 * r), mu, r_z, k), r))
+    assert np.array_equal(dg, Q._qs_wheel_dg(T, r_z, mu, k, r))
 
 
 @settings(max_examples=150, deadline=None, derandomize=True)
@@ -438,10 +452,10 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
     #    demand beyond μ·R_z·(1 − e^(−k)) puts a low-k wheel) carries them into
     #    ω/V_x = 1/(r·(1 − s)) magnified by 1/(1 − s), up to 1e9
     got = dict(zip(("feasible", "min_wmi", "eta_vmp", "p_slip_per_vx", "p_brake_per_vx"),
-                   K.qs_heptu_batch(*args, 32)))
+                   Q.qs_heptu_batch(*args, 32)))
     ref = solve(w, "heptu", f, c.u, c.gear, iterations=32)
     assert np.array_equal(got["feasible"], ref["feasible"])
-    clip = 1.0 - np.minimum(np.abs(ref["s"]).max(axis=1), K.QS_EDGE)
+    clip = 1.0 - np.minimum(np.abs(ref["s"]).max(axis=1), Q.QS_EDGE)
     rel = 1e-10 + 64 * np.finfo(float).eps / clip
     for key in ("eta_vmp", "p_slip_per_vx", "p_brake_per_vx"):
         assert close(got[key], ref[key], rel=rel, scale=1e-6), key
@@ -453,29 +467,29 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
     #    h keeps one sign; and the converged bisection's (64 halvings) T_f within ε of it
     #    wherever that is a root too (its end point can sit on the jump where T_r reaches its
     #    clip, which is none)
-    a_f, a_r, tf_max, tr_max, _, _ = K._qs_setup(w.r_z, w.mu, w.k, w.r_w, g.u_fd, g.K, g.u_lock)
+    a_f, a_r, tf_max, tr_max, _, _ = Q._qs_setup(w.r_z, w.mu, w.k, w.r_w, g.u_fd, g.K, g.u_lock)
     eps = 1e-12 * tf_max
-    edge = tf_max * K.QS_EDGE
+    edge = tf_max * Q.QS_EDGE
     ref64 = solve(w, "heptu", f, c.u, c.gear, iterations=64)
     x1 = x2 = f / (a_f + a_r)              # the kernel's first guesses (_qs_guess)
     for b, ub in enumerate(c.u):
         def h(t, ub=ub):
-            tr = min(max((f - t * a_f) / a_r, -tr_max * K.QS_EDGE), tr_max * K.QS_EDGE)
-            return K._qs_axle_g(t, w.r_z, w.mu, w.k, w.r_w, 0) - K._qs_axle_g(tr, w.r_z, w.mu, w.k, w.r_w, 2) / ub
+            tr = min(max((f - t * a_f) / a_r, -tr_max * Q.QS_EDGE), tr_max * Q.QS_EDGE)
+            return Q._qs_axle_g(t, w.r_z, w.mu, w.k, w.r_w, 0) - Q._qs_axle_g(tr, w.r_z, w.mu, w.k, w.r_w, 2) / ub
 
         def is_root(t):
             return ((h(max(t - eps, -edge)) <= 0 or t - eps <= -edge)
                     and (h(min(t + eps, edge)) >= 0 or t + eps >= edge))
-        tf = K._qs_split(w.r_z, w.mu, w.k, w.r_w, float(f), ub, K.QS_NEWTON, a_f, a_r, tf_max, tr_max,
-                         K._qs_guess(c.u, b, x1, x2))
+        tf = Q._qs_split(w.r_z, w.mu, w.k, w.r_w, float(f), ub, Q.QS_NEWTON, a_f, a_r, tf_max, tr_max,
+                         Q._qs_guess(c.u, b, x1, x2))
         # where Newton hands the candidate its last iterate's ω/V_x, they are the ones the
         # candidate computes at T_f, bit for bit
-        sol = K._qs_solve(w.r_z, w.mu, w.k, w.r_w, float(f), ub, K.QS_NEWTON, a_f, a_r, tf_max, tr_max,
-                          K._qs_guess(c.u, b, x1, x2))
+        sol = Q._qs_solve(w.r_z, w.mu, w.k, w.r_w, float(f), ub, Q.QS_NEWTON, a_f, a_r, tf_max, tr_max,
+                          Q._qs_guess(c.u, b, x1, x2))
         assert sol[0] == tf
         if sol[5]:
             tr = (f - tf * a_f) / a_r
-            own = [K._qs_g(K._qs_slip(t / (2.0 * w.r_w[i]), w.mu[i], w.r_z[i], w.k[i]), w.r_w[i])
+            own = [Q._qs_g(Q._qs_slip(t / (2.0 * w.r_w[i]), w.mu[i], w.r_z[i], w.k[i]), w.r_w[i])
                    for i, t in enumerate((tf, tf, tr, tr))]
             assert list(sol[1:5]) == own, (ub, sol, own)
         x1, x2 = tf, x1
@@ -495,8 +509,10 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
             b = OptimizingHEPTU(V, protocol, wmi_margin=margin)
             b.compiled = False
             u, out = b.choose(w, f)
-            got = a.choose(w, f)[0]
-            assert K.qs_choose(*args, K.QS_NEWTON, protocol == "power", a.brake_weight, margin) == got
+            assert numpy_choose(b, out) == u          # the compiled rule is numpy's
+            got, out_a = a.choose(w, f)
+            assert numpy_choose(a, out_a) == got
+            assert Q.qs_choose(*args, Q.QS_NEWTON, protocol == "power", a.brake_weight, margin) == got
             if got != u:
                 i, j = int(np.flatnonzero(a.u == got)[0]), int(np.flatnonzero(a.u == u)[0])
                 ok = out["feasible"] & (out["min_wmi"] >= margin)
@@ -519,23 +535,23 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
        k=st.lists(st.floats(1, 60), min_size=4, max_size=4),
        p=st.lists(st.floats(-5, 30), min_size=12, max_size=12), steps=st.integers(1, 4))
 def test_compiled_adaptive_estimate_matches_the_numpy_update(s, f, r_z, mu, k, p, steps):
-    """The EKF/RLS step on Eq. 15 (AdaptiveHEPTU.estimate): the kernel's scalar twin against
+    """The EKF/RLS step on Eq. 15 (AdaptiveHEPTU.estimate, compiled, the kernel's) against
     the numpy update, repeated, at the clips (μ̂ ∈ [0.05, 1.5], k̂ ∈ [1, 60]), below s_min and
     at light loads (R_z ≤ 500 N: no update)."""
+    from oracle import adaptive_estimate
+
     from hemob_mj.controllers.adaptive import AdaptiveHEPTU
-    a, b = AdaptiveHEPTU(V), AdaptiveHEPTU(V)
-    b.compiled = False
+    a = AdaptiveHEPTU(V)
     cov = np.array(p).reshape(4, 3)
-    for c in (a, b):
-        c.theta = np.stack([mu, k], axis=1).astype(float)
-        c.P = np.stack([np.diag([abs(x) + 1e-3, abs(z) + 1e-3]) + y * 0.01 * (1 - np.eye(2))
-                        for x, y, z in cov])
+    a.theta = np.stack([mu, k], axis=1).astype(float)
+    a.P = np.stack([np.diag([abs(x) + 1e-3, abs(z) + 1e-3]) + y * 0.01 * (1 - np.eye(2)) for x, y, z in cov])
+    theta, P = a.theta.copy(), a.P.copy()
     s, f, r_z = np.array(s), np.array(f), np.array(r_z)
     for i in range(steps):
         # P − G·PHᵀ cancels: its entries agree to 1e-12 of the covariance they came from
-        scale = np.abs(b.P).max() / b.lam
+        scale = np.abs(P).max() / a.lam
         a.estimate(s * (1 + 0.1 * i), f, r_z)
-        b.estimate(s * (1 + 0.1 * i), f, r_z)
-        assert close(a.theta, b.theta) and close(a.P, b.P, scale=scale)
+        theta, P = adaptive_estimate(theta, P, s * (1 + 0.1 * i), f, r_z, a.lam, a.s_min, a.noise2)
+        assert close(a.theta, theta) and close(a.P, P, scale=scale)
     used = (np.abs(s * (1 + 0.1 * (steps - 1))) >= a.s_min) & (r_z > 500.0)     # at some step
     assert np.array_equal(a.theta[~used], np.stack([mu, k], axis=1)[~used])
