@@ -447,30 +447,229 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
     return res
 
 
-@numba.njit(cache=True, nogil=True)
-def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_time,
-             P, IX, S, O, maps, offs, sensordata, qpos, qvel, qacc, qfrc_applied, actuator_force,
-             ctrl, xfrc, frictionloss, qvel_step, time, contype, conaffinity,
-             rows, tfb, xpos, xquat, xmat, stab, site_xpos, site_xmat, site_quat, cvel, subtree_com,
-             window):
-    """:func:`advance`'s steps."""
-    own_sensors = P[P_OWN_SENSORS] != 0.0
-    dt = P[P_DT]
+# ------------------------------------------------------------------ the stages of a step
+@numba.njit(cache=True, inline="always")
+def stage_drive(P, IX, S, qvel, ctrl, frictionloss, qfrc_applied, t, dt, heptu):
+    """The power unit (governor, or the power protocol) and the ring-brake servo, from this
+    step's shaft speeds, into MuJoCo's ctrl, frictionloss and qfrc_applied."""
+    w0 = qvel[IX[IX_DOF_IN]]
+    proto = P[P_PROTO]
+    if proto == 0.0:
+        T = _governor(P, S, S[S_W0CMD], w0, dt)
+    elif t < P[P_RAMP]:
+        S[S_GOV_T] = power_capped(_governor(P, S, S[S_W0CMD], w0, dt), P[P_POWER], w0)
+        T = S[S_GOV_T]
+    else:
+        S[S_GOV_T] = power_torque(P[P_POWER], w0, P[P_TMAX], P[P_PMAX])
+        T = S[S_GOV_T]
+    ctrl[IX[IX_PU]] = T
+    ctrl[IX[IX_STEER]] = S[S_STEER]
+    ctrl[IX[IX_STEER + 1]] = S[S_STEER]
+    if heptu:
+        ring = IX[IX_DOF_RING]
+        du = P[P_URATE] * dt
+        S[S_UREF] += min(max(S[S_UCMD] - S[S_UREF], -du), du)
+        fl, tq = _brake(P, S, S[S_UREF], w0, qvel[ring], dt)
+        frictionloss[ring] = fl
+        qfrc_applied[ring] = tq
+
+
+@numba.njit(cache=True, inline="always")
+def stage_collision_gate(P, IX, S, maps, sensordata, contype, conaffinity, m_addr, dt):
+    """Every P_GATE_EVERY steps, the bodies that can touch the terrain in that time collide
+    (:func:`gate_collisions`); with none, MuJoCo's collision pipeline is skipped."""
+    if P[P_GATE] != 0.0 and int(S[S_STEPS]) % int(P[P_GATE_EVERY]) == 0:
+        # held for P_GATE_EVERY steps: the test looks that far ahead
+        S[S_GATED] = gate_collisions(P, IX, maps, sensordata, contype, conaffinity, dt * P[P_GATE_EVERY])
+        bit = int(P[P_DSBL_CONTACT])
+        if bit != 0:
+            # nothing can touch the terrain: skip MuJoCo's collision pipeline altogether
+            # (its broad phase alone costs ~1.5 µs a step with every pair filtered out)
+            flags = mjabi.int32_at(m_addr + IX[IX_DSBL], 1)
+            flags[0] = (flags[0] | bit) if S[S_GATED] == 0.0 else (flags[0] & ~bit)
+    S[S_GATE_ON] += S[S_GATED] if P[P_GATE] != 0.0 else 5.0    # body-steps colliding
+
+
+@numba.njit(cache=True, inline="always")
+def stage_tires(P, IX, S, O, maps, offs, sensordata, xfrc, smp, acc, dt):
+    """Each wheel's contact frame from the terrain under it (P_NSAMP height samples across
+    the tire, μ_px, k, f_r from the middle one), its normal force and the tire law, the
+    forces into xfrc_applied and O; then the chassis' drag. Returns the sum of the wheel
+    forces' components (finite, or the step fails)."""
     nsamp = int(P[P_NSAMP])
     mid = int(P[P_MID])
+    total = 0.0
+    for i in range(4):
+        a0 = sensordata[IX[IX_SAXIS + 3 * i]]
+        a1 = sensordata[IX[IX_SAXIS + 3 * i + 1]]
+        a2 = sensordata[IX[IX_SAXIS + 3 * i + 2]]
+        p0 = sensordata[IX[IX_SPOS + 3 * i]]
+        p1 = sensordata[IX[IX_SPOS + 3 * i + 1]]
+        p2 = sensordata[IX[IX_SPOS + 3 * i + 2]]
+        nrm = 1.0 / math.sqrt(a0 * a0 + a1 * a1)
+        for q in range(3):
+            acc[q] = 0.0
+        for j in range(nsamp):
+            o = offs[j]
+            px = p0 + (a1 * nrm) * o
+            py = p1 - (a0 * nrm) * o
+            if j == mid:
+                terrain_sample(maps, px, py, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0], P[P_TDY],
+                               int(P[P_TNY]), smp)
+                mu, kk, fr = smp[3], smp[4], smp[5]
+            else:
+                terrain_height_sample(maps, px, py, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0],
+                                      P[P_TDY], int(P[P_TNY]), smp)
+            for q in range(3):
+                acc[q] += smp[q]
+        h = acc[0] / nsamp
+        hx = acc[1] / nsamp
+        hy = acc[2] / nsamp
+        inv = 1.0 / math.sqrt(1.0 + hx * hx + hy * hy)
+        nx_, ny_, nz_ = -hx * inv, -hy * inv, inv
+        ex0 = a1 * nz_ - a2 * ny_
+        ex1 = a2 * nx_ - a0 * nz_
+        ex2 = a0 * ny_ - a1 * nx_
+        inv_e = 1.0 / math.sqrt(ex0 * ex0 + ex1 * ex1 + ex2 * ex2)
+        ex0, ex1, ex2 = ex0 * inv_e, ex1 * inv_e, ex2 * inv_e
+        ey0 = ny_ * ex2 - nz_ * ex1
+        ey1 = nz_ * ex0 - nx_ * ex2
+        ey2 = nx_ * ex1 - ny_ * ex0
+        vx_ = sensordata[IX[IX_SVEL + 3 * i]]
+        vy_ = sensordata[IX[IX_SVEL + 3 * i + 1]]
+        vz_ = sensordata[IX[IX_SVEL + 3 * i + 2]]
+        defl = P[P_TIRE_R] - (p2 - h) * inv
+        defl_rate = -(vx_ * nx_ + vy_ * ny_ + vz_ * nz_)
+        r_z = normal_force(defl, defl_rate, P[P_TIRE_K], P[P_TIRE_C])
+        v_x = vx_ * ex0 + vy_ * ex1 + vz_ * ex2
+        v_y = vx_ * ey0 + vy_ * ey1 + vz_ * ey2
+        omega = sensordata[IX[IX_SOMEGA + i]]
+        r_w = P[P_RW + i]
+        s_new, a_new, f_x, f_y, r_x = tire_wheel(
+            S[S_SLIP + i], S[S_TANA + i], omega, r_w, v_x, v_y, r_z, mu, kk, fr,
+            P[P_SIGMA], P[P_VEPS], P[P_KALPHA], P[P_ZETA], P[P_JSPIN], P[P_MCORNER], dt)
+        S[S_SLIP + i] = s_new
+        S[S_TANA + i] = a_new
+        g0 = f_x * ex0 + f_y * ey0
+        g1 = f_x * ex1 + f_y * ey1
+        g2 = f_x * ex2 + f_y * ey2
+        b = IX[IX_WBODY + i]
+        x0 = g0 + r_x * ex0 + r_z * nx_
+        x1 = g1 + r_x * ex1 + r_z * ny_
+        x2 = g2 + r_x * ex2 + r_z * nz_
+        rn = -r_w
+        x3 = rn * (ny_ * g2 - nz_ * g1)
+        x4 = rn * (nz_ * g0 - nx_ * g2)
+        x5 = rn * (nx_ * g1 - ny_ * g0)
+        xfrc[b, 0], xfrc[b, 1], xfrc[b, 2] = x0, x1, x2
+        xfrc[b, 3], xfrc[b, 4], xfrc[b, 5] = x3, x4, x5
+        total += x0 + x1 + x2 + x3 + x4 + x5
+        O[O_FX + i], O[O_FY + i], O[O_RX + i], O[O_RZ + i] = f_x, f_y, r_x, r_z
+        O[O_VX + i], O[O_OMEGA + i], O[O_MU + i], O[O_K + i], O[O_FR + i] = v_x, omega, mu, kk, fr
+        O[O_WPOS + 3 * i], O[O_WPOS + 3 * i + 1], O[O_WPOS + 3 * i + 2] = p0, p1, p2
+    c0 = sensordata[IX[IX_SCVEL]]
+    c1 = sensordata[IX[IX_SCVEL + 1]]
+    c2 = sensordata[IX[IX_SCVEL + 2]]
+    sp = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
+    cb = IX[IX_CBODY]
+    xfrc[cb, 0] = -P[P_DRAG] * sp * c0
+    xfrc[cb, 1] = -P[P_DRAG] * sp * c1
+    xfrc[cb, 2] = -P[P_DRAG] * sp * c2
+    return total
+
+
+@numba.njit(cache=True, inline="always")
+def stage_readback(P, IX, O, d_addr, off_efc_force, off_efc_type, qvel_step, qacc, qfrc_applied,
+                   actuator_force, frictionloss, heptu):
+    """The driveline torques of the state just solved: the wheels' from their gear
+    equalities' constraint forces, the input's, the brake's (the ring's frictionloss row, or
+    the eddy brake's applied torque), and the shafts' power, into O."""
     neq = IX[IX_NEQ]
-    heptu = P[P_HEPTU] != 0.0
-    smp = np.empty(6)
-    acc = np.empty(6)
-    wt = np.empty((4, 3))
-    tptr = mjabi.float64_at(d_addr + off_time)
-    nv = qvel.shape[0]
-    kdrive = P[P_KDRIVE] != 0.0
-    csteps = int(P[P_CSTEPS])
-    lsteps = int(P[P_LSTEPS])
-    nrows = 0
-    nwarn = IX[IX_NWARN]
-    warn = mjabi.int32_at(d_addr + IX[IX_WARN], 2 * nwarn)
+    efc_force = mjabi.efc_force(d_addr, off_efc_force, neq + 1)
+    for i in range(4):
+        O[O_TORQUE + i] = P[P_WCOEF + i] * efc_force[IX[IX_WEQ + i]]
+    w0 = qvel_step[IX[IX_DOF_IN]]
+    O[O_W0] = w0
+    O[O_TIN] = actuator_force[IX[IX_PU]]
+    O[O_PIN] = O[O_TIN] * w0
+    if heptu:
+        ring = IX[IX_DOF_RING]
+        wr = qvel_step[ring]
+        O[O_WRING] = wr
+        if P[P_BMODEL] == 0.0:
+            tb = 0.0
+            if frictionloss[ring] > 0.0:
+                efc_type = mjabi.efc_type(d_addr, off_efc_type, neq + 1)
+                if efc_type[neq] == FRICTION_DOF:
+                    tb = -efc_force[neq]
+        else:
+            tb = qfrc_applied[ring]
+        O[O_TBRK] = abs(tb)
+        O[O_PBRK] = abs(tb * wr)
+    ps = 0.0
+    for j in range(3):
+        dof = IX[IX_SHAFTS + j]
+        ps += P[P_SHAFT_J + j] * qvel_step[dof] * qacc[dof]
+    O[O_PSHAFT] = ps
+
+
+@numba.njit(cache=True, inline="always")
+def _chassis_yaw(IX, sensordata):
+    """The chassis quaternion (w, x, y, z) and its yaw, as sim.quat_to_euler."""
+    q0, q1, q2, q3 = (sensordata[IX[IX_SCQUAT]], sensordata[IX[IX_SCQUAT + 1]],
+                      sensordata[IX[IX_SCQUAT + 2]], sensordata[IX[IX_SCQUAT + 3]])
+    return q0, q1, q2, q3, math.atan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2 * q2 + q3 * q3))
+
+
+@numba.njit(cache=True, inline="always")
+def stage_indices_and_integrals(P, IX, S, O, sensordata, qvel, qvel_step, t, dt, heptu):
+    """The chassis V_x, the measured u, the indices of this state (O), their running sums
+    and minima, and the work of the step with midpoint speeds (S)."""
+    _, _, _, _, yaw = _chassis_yaw(IX, sensordata)
+    cvx = math.cos(yaw) * sensordata[IX[IX_SCVEL]] + math.sin(yaw) * sensordata[IX[IX_SCVEL + 1]]
+    O[O_CVX] = cvx
+    w0 = O[O_W0]
+    if heptu:
+        S[S_UMEAS] = _u_hept(P, S, O)
+        u = S[S_UMEAS]
+    else:
+        u = 1.0
+    indices_into(P, O, w0, cvx, u)
+    if math.isfinite(O[O_ETA]):
+        S[S_ETASUM] += O[O_ETA]
+    if t >= P[P_MEAN_FROM]:
+        wmin = min(min(O[O_WMI], O[O_WMI + 1]), min(O[O_WMI + 2], O[O_WMI + 3]))
+        S[S_MINWMI] = min(S[S_MINWMI], wmin)
+        S[S_MINVMI] = min(S[S_MINVMI], O[O_VMI])
+    # ---- work of the step with midpoint speeds
+    S[S_EIN] += O[O_TIN] * (0.5 * (qvel_step[IX[IX_DOF_IN]] + qvel[IX[IX_DOF_IN]])) * dt
+    if heptu:
+        ring = IX[IX_DOF_RING]
+        S[S_EBRK] += abs(O[O_TBRK] * (0.5 * (qvel_step[ring] + qvel[ring]))) * dt
+    ew = 0.0
+    for i in range(4):
+        dof = IX[IX_SPIN + i]
+        ew += O[O_TORQUE + i] * (0.5 * (qvel_step[dof] + qvel[dof]))
+    S[S_EWHL] += ew * dt
+    S[S_STEPS] += 1.0
+
+
+@numba.njit(cache=True, inline="always")
+def stage_state_finite(qpos, qvel):
+    """Whether MuJoCo's state is finite."""
+    for j in range(qvel.shape[0]):
+        if not math.isfinite(qvel[j]):
+            return False
+    for j in range(qpos.shape[0]):
+        if not math.isfinite(qpos[j]):
+            return False
+    return True
+
+
+@numba.njit(cache=True, inline="always")
+def stage_row(P, IX, S, O, sensordata, row, t_row, tfb, xpos, xquat, xmat):
+    """A log row: the state of the step just taken, as Simulation.snapshot copies it
+    (:func:`row_layout`'s columns)."""
     nsd = sensordata.shape[0]
     nb = tfb.shape[0]
     c_xpos = R_SD + nsd
@@ -479,7 +678,69 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
     c_o = c_xmat + 9 * nb
     c_s = c_o + O.shape[0]
     c_tf = c_s + S.shape[0]
+    row[R_T] = t_row
+    row[R_UCMD] = S[S_UCMD]
+    row[R_W0CMD] = S[S_W0CMD]
+    row[R_STEER] = S[S_STEER]
+    # sim.quat_to_euler of the chassis quaternion, and V_x = cos ψ·v_x + sin ψ·v_y (the indices')
+    q0, q1, q2, q3, yaw = _chassis_yaw(IX, sensordata)
+    row[R_ROLL] = math.atan2(2 * (q0 * q1 + q2 * q3), 1 - 2 * (q1 * q1 + q2 * q2))
+    row[R_PITCH] = math.asin(max(-1.0, min(1.0, 2 * (q0 * q2 - q3 * q1))))
+    row[R_YAW] = yaw
+    row[R_VX] = O[O_CVX]
+    for j in range(nsd):
+        row[R_SD + j] = sensordata[j]
+    for bi in range(nb):
+        b = tfb[bi]
+        for q in range(3):
+            row[c_xpos + 3 * bi + q] = xpos[b, q]
+        for q in range(4):
+            row[c_xquat + 4 * bi + q] = xquat[b, q]
+        for q in range(9):
+            row[c_xmat + 9 * bi + q] = xmat[b, q]
+    for j in range(O.shape[0]):
+        row[c_o + j] = O[j]
+    for j in range(S.shape[0]):
+        row[c_s + j] = S[j]
+    _tf_frames(tfb, xpos, xquat, xmat, row, c_tf)
+
+
+@numba.njit(cache=True, inline="always")
+def stage_stops(P, IX, S, O, sensordata, window, t_row):
+    """The run loop's stops after a row: a non-finite vehicle state, the goal, immobility,
+    the course end (S_STOP says which). Returns whether the rows stop."""
+    finite = math.isfinite(O[O_ETA]) and math.isfinite(O[O_VMI])
+    for q in range(3):
+        finite = finite and math.isfinite(sensordata[IX[IX_SCPOS + q]]) and \
+            math.isfinite(sensordata[IX[IX_SCVEL + q]])
+    if not finite:
+        S[S_STOP] = STOP_NONFINITE
+        return True
+    return _row_stops(P, S, window, t_row, sensordata[IX[IX_SCPOS]], S[S_W0CMD])
+
+
+@numba.njit(cache=True, nogil=True)
+def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_time,
+             P, IX, S, O, maps, offs, sensordata, qpos, qvel, qacc, qfrc_applied, actuator_force,
+             ctrl, xfrc, frictionloss, qvel_step, time, contype, conaffinity,
+             rows, tfb, xpos, xquat, xmat, stab, site_xpos, site_xmat, site_quat, cvel, subtree_com,
+             window):
+    """:func:`advance`'s steps: the stages of a step, in their order."""
+    own_sensors = P[P_OWN_SENSORS] != 0.0
+    dt = P[P_DT]
+    heptu = P[P_HEPTU] != 0.0
+    smp = np.empty(6)
+    acc = np.empty(6)
+    wt = np.empty((4, 3))
+    tptr = mjabi.float64_at(d_addr + off_time)
+    kdrive = P[P_KDRIVE] != 0.0
+    csteps = int(P[P_CSTEPS])
+    lsteps = int(P[P_LSTEPS])
+    nrows = 0
+    nwarn = IX[IX_NWARN]
+    warn = mjabi.int32_at(d_addr + IX[IX_WARN], 2 * nwarn)
     for it in range(n):
+        # ---- control instant: the driver, lane keeping and the u controller
         if kdrive and int(S[S_STEPS]) % csteps == 0:
             if S[S_KSKIP] != 0.0:
                 S[S_KSKIP] = 0.0          # this instant's control was done by the caller
@@ -487,190 +748,30 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
                 drive_instant(P, IX, S, O, sensordata, tptr[0])
                 if P[P_KCTRL] != KCTRL_NONE:
                     ctrl_instant(P, S, O, maps, wt, smp)
-        # ---- power unit and ring-brake servo, from this step's shaft speeds
-        w0 = qvel[IX[IX_DOF_IN]]
-        proto = P[P_PROTO]
-        if proto == 0.0:
-            T = _governor(P, S, S[S_W0CMD], w0, dt)
-        elif tptr[0] < P[P_RAMP]:
-            S[S_GOV_T] = power_capped(_governor(P, S, S[S_W0CMD], w0, dt), P[P_POWER], w0)
-            T = S[S_GOV_T]
-        else:
-            S[S_GOV_T] = power_torque(P[P_POWER], w0, P[P_TMAX], P[P_PMAX])
-            T = S[S_GOV_T]
-        ctrl[IX[IX_PU]] = T
-        ctrl[IX[IX_STEER]] = S[S_STEER]
-        ctrl[IX[IX_STEER + 1]] = S[S_STEER]
-        ring = IX[IX_DOF_RING]
-        if heptu:
-            du = P[P_URATE] * dt
-            S[S_UREF] += min(max(S[S_UCMD] - S[S_UREF], -du), du)
-            fl, tq = _brake(P, S, S[S_UREF], w0, qvel[ring], dt)
-            frictionloss[ring] = fl
-            qfrc_applied[ring] = tq
-        for j in range(nv):
+        stage_drive(P, IX, S, qvel, ctrl, frictionloss, qfrc_applied, tptr[0], dt, heptu)
+        for j in range(qvel.shape[0]):
             qvel_step[j] = qvel[j]
-        if P[P_GATE] != 0.0 and int(S[S_STEPS]) % int(P[P_GATE_EVERY]) == 0:
-            # held for P_GATE_EVERY steps: the test looks that far ahead
-            S[S_GATED] = gate_collisions(P, IX, maps, sensordata, contype, conaffinity, dt * P[P_GATE_EVERY])
-            bit = int(P[P_DSBL_CONTACT])
-            if bit != 0:
-                # nothing can touch the terrain: skip MuJoCo's collision pipeline altogether
-                # (its broad phase alone costs ~1.5 µs a step with every pair filtered out)
-                flags = mjabi.int32_at(m_addr + IX[IX_DSBL], 1)
-                flags[0] = (flags[0] | bit) if S[S_GATED] == 0.0 else (flags[0] & ~bit)
-        S[S_GATE_ON] += S[S_GATED] if P[P_GATE] != 0.0 else 5.0    # body-steps colliding
+        stage_collision_gate(P, IX, S, maps, sensordata, contype, conaffinity, m_addr, dt)
+        # ---- MuJoCo's first half step: positions, velocities, sensors
         step1(m_addr, d_addr)
         if own_sensors:
             eval_sensors(stab, sensordata, site_xpos, site_xmat, site_quat, xquat, cvel, subtree_com, qvel)
-        # ---- tire forces from the sensors of this state
-        total = 0.0
-        for i in range(4):
-            a0 = sensordata[IX[IX_SAXIS + 3 * i]]
-            a1 = sensordata[IX[IX_SAXIS + 3 * i + 1]]
-            a2 = sensordata[IX[IX_SAXIS + 3 * i + 2]]
-            p0 = sensordata[IX[IX_SPOS + 3 * i]]
-            p1 = sensordata[IX[IX_SPOS + 3 * i + 1]]
-            p2 = sensordata[IX[IX_SPOS + 3 * i + 2]]
-            nrm = 1.0 / math.sqrt(a0 * a0 + a1 * a1)
-            for q in range(3):
-                acc[q] = 0.0
-            for j in range(nsamp):
-                o = offs[j]
-                px = p0 + (a1 * nrm) * o
-                py = p1 - (a0 * nrm) * o
-                if j == mid:
-                    terrain_sample(maps, px, py, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0], P[P_TDY],
-                                   int(P[P_TNY]), smp)
-                    mu, kk, fr = smp[3], smp[4], smp[5]
-                else:
-                    terrain_height_sample(maps, px, py, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0],
-                                          P[P_TDY], int(P[P_TNY]), smp)
-                for q in range(3):
-                    acc[q] += smp[q]
-            h = acc[0] / nsamp
-            hx = acc[1] / nsamp
-            hy = acc[2] / nsamp
-            inv = 1.0 / math.sqrt(1.0 + hx * hx + hy * hy)
-            nx_, ny_, nz_ = -hx * inv, -hy * inv, inv
-            ex0 = a1 * nz_ - a2 * ny_
-            ex1 = a2 * nx_ - a0 * nz_
-            ex2 = a0 * ny_ - a1 * nx_
-            inv_e = 1.0 / math.sqrt(ex0 * ex0 + ex1 * ex1 + ex2 * ex2)
-            ex0, ex1, ex2 = ex0 * inv_e, ex1 * inv_e, ex2 * inv_e
-            ey0 = ny_ * ex2 - nz_ * ex1
-            ey1 = nz_ * ex0 - nx_ * ex2
-            ey2 = nx_ * ex1 - ny_ * ex0
-            vx_ = sensordata[IX[IX_SVEL + 3 * i]]
-            vy_ = sensordata[IX[IX_SVEL + 3 * i + 1]]
-            vz_ = sensordata[IX[IX_SVEL + 3 * i + 2]]
-            defl = P[P_TIRE_R] - (p2 - h) * inv
-            defl_rate = -(vx_ * nx_ + vy_ * ny_ + vz_ * nz_)
-            r_z = normal_force(defl, defl_rate, P[P_TIRE_K], P[P_TIRE_C])
-            v_x = vx_ * ex0 + vy_ * ex1 + vz_ * ex2
-            v_y = vx_ * ey0 + vy_ * ey1 + vz_ * ey2
-            omega = sensordata[IX[IX_SOMEGA + i]]
-            r_w = P[P_RW + i]
-            s_new, a_new, f_x, f_y, r_x = tire_wheel(
-                S[S_SLIP + i], S[S_TANA + i], omega, r_w, v_x, v_y, r_z, mu, kk, fr,
-                P[P_SIGMA], P[P_VEPS], P[P_KALPHA], P[P_ZETA], P[P_JSPIN], P[P_MCORNER], dt)
-            S[S_SLIP + i] = s_new
-            S[S_TANA + i] = a_new
-            g0 = f_x * ex0 + f_y * ey0
-            g1 = f_x * ex1 + f_y * ey1
-            g2 = f_x * ex2 + f_y * ey2
-            b = IX[IX_WBODY + i]
-            x0 = g0 + r_x * ex0 + r_z * nx_
-            x1 = g1 + r_x * ex1 + r_z * ny_
-            x2 = g2 + r_x * ex2 + r_z * nz_
-            rn = -r_w
-            x3 = rn * (ny_ * g2 - nz_ * g1)
-            x4 = rn * (nz_ * g0 - nx_ * g2)
-            x5 = rn * (nx_ * g1 - ny_ * g0)
-            xfrc[b, 0], xfrc[b, 1], xfrc[b, 2] = x0, x1, x2
-            xfrc[b, 3], xfrc[b, 4], xfrc[b, 5] = x3, x4, x5
-            total += x0 + x1 + x2 + x3 + x4 + x5
-            O[O_FX + i], O[O_FY + i], O[O_RX + i], O[O_RZ + i] = f_x, f_y, r_x, r_z
-            O[O_VX + i], O[O_OMEGA + i], O[O_MU + i], O[O_K + i], O[O_FR + i] = v_x, omega, mu, kk, fr
-            O[O_WPOS + 3 * i], O[O_WPOS + 3 * i + 1], O[O_WPOS + 3 * i + 2] = p0, p1, p2
-        c0 = sensordata[IX[IX_SCVEL]]
-        c1 = sensordata[IX[IX_SCVEL + 1]]
-        c2 = sensordata[IX[IX_SCVEL + 2]]
-        sp = math.sqrt(c0 * c0 + c1 * c1 + c2 * c2)
-        cb = IX[IX_CBODY]
-        xfrc[cb, 0] = -P[P_DRAG] * sp * c0
-        xfrc[cb, 1] = -P[P_DRAG] * sp * c1
-        xfrc[cb, 2] = -P[P_DRAG] * sp * c2
+        total = stage_tires(P, IX, S, O, maps, offs, sensordata, xfrc, smp, acc, dt)
         if not math.isfinite(total):
             time[0] = tptr[0]
             return STATUS_TIRE, it, nrows
+        # ---- MuJoCo's second half step: accelerations, constraint forces, integration
         t_before = tptr[0]
         step2(m_addr, d_addr)
         if tptr[0] < t_before:
             time[0] = t_before
             return STATUS_BADQACC, it, nrows
-        # ---- read back the driveline torques of the state just solved
-        efc_force = mjabi.efc_force(d_addr, off_efc_force, neq + 1)
-        for i in range(4):
-            O[O_TORQUE + i] = P[P_WCOEF + i] * efc_force[IX[IX_WEQ + i]]
-        w0 = qvel_step[IX[IX_DOF_IN]]
-        O[O_W0] = w0
-        O[O_TIN] = actuator_force[IX[IX_PU]]
-        O[O_PIN] = O[O_TIN] * w0
-        if heptu:
-            wr = qvel_step[ring]
-            O[O_WRING] = wr
-            if P[P_BMODEL] == 0.0:
-                tb = 0.0
-                if frictionloss[ring] > 0.0:
-                    efc_type = mjabi.efc_type(d_addr, off_efc_type, neq + 1)
-                    if efc_type[neq] == FRICTION_DOF:
-                        tb = -efc_force[neq]
-            else:
-                tb = qfrc_applied[ring]
-            O[O_TBRK] = abs(tb)
-            O[O_PBRK] = abs(tb * wr)
-        ps = 0.0
-        for j in range(3):
-            dof = IX[IX_SHAFTS + j]
-            ps += P[P_SHAFT_J + j] * qvel_step[dof] * qacc[dof]
-        O[O_PSHAFT] = ps
-        # ---- indices of this state
-        q0, q1, q2, q3 = (sensordata[IX[IX_SCQUAT]], sensordata[IX[IX_SCQUAT + 1]],
-                          sensordata[IX[IX_SCQUAT + 2]], sensordata[IX[IX_SCQUAT + 3]])
-        yaw = math.atan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2 * q2 + q3 * q3))
-        cvx = math.cos(yaw) * c0 + math.sin(yaw) * c1
-        O[O_CVX] = cvx
-        if heptu:
-            S[S_UMEAS] = _u_hept(P, S, O)
-            u = S[S_UMEAS]
-        else:
-            u = 1.0
-        indices_into(P, O, w0, cvx, u)
-        if math.isfinite(O[O_ETA]):
-            S[S_ETASUM] += O[O_ETA]
-        if tptr[0] >= P[P_MEAN_FROM]:
-            wmin = min(min(O[O_WMI], O[O_WMI + 1]), min(O[O_WMI + 2], O[O_WMI + 3]))
-            S[S_MINWMI] = min(S[S_MINWMI], wmin)
-            S[S_MINVMI] = min(S[S_MINVMI], O[O_VMI])
-        # ---- work of the step with midpoint speeds
-        S[S_EIN] += O[O_TIN] * (0.5 * (qvel_step[IX[IX_DOF_IN]] + qvel[IX[IX_DOF_IN]])) * dt
-        if heptu:
-            S[S_EBRK] += abs(O[O_TBRK] * (0.5 * (qvel_step[ring] + qvel[ring]))) * dt
-        ew = 0.0
-        for i in range(4):
-            dof = IX[IX_SPIN + i]
-            ew += O[O_TORQUE + i] * (0.5 * (qvel_step[dof] + qvel[dof]))
-        S[S_EWHL] += ew * dt
-        S[S_STEPS] += 1.0
-        for j in range(nv):
-            if not math.isfinite(qvel[j]):
-                time[0] = tptr[0]
-                return STATUS_STATE, it + 1, nrows
-        for j in range(qpos.shape[0]):
-            if not math.isfinite(qpos[j]):
-                time[0] = tptr[0]
-                return STATUS_STATE, it + 1, nrows
+        stage_readback(P, IX, O, d_addr, off_efc_force, off_efc_type, qvel_step, qacc, qfrc_applied,
+                       actuator_force, frictionloss, heptu)
+        stage_indices_and_integrals(P, IX, S, O, sensordata, qvel, qvel_step, tptr[0], dt, heptu)
+        if not stage_state_finite(qpos, qvel):
+            time[0] = tptr[0]
+            return STATUS_STATE, it + 1, nrows
         if nwarn > 0 and rows.shape[0] > 0:
             # MuJoCo's warnings are the run loop's to report (rows mode; elsewhere it polls)
             wsum = 0
@@ -680,44 +781,10 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
                 time[0] = tptr[0] - dt
                 return STATUS_WARNING, it + 1, nrows
         if rows.shape[0] > 0 and (int(S[S_STEPS]) - int(P[P_ROW_BASE]) - 1) % lsteps == 0:
-            # ---- a log row: the state of the step just taken, as Simulation.snapshot copies it
-            row = rows[nrows]
             t_row = tptr[0] - dt
-            row[R_T] = t_row
-            row[R_UCMD] = S[S_UCMD]
-            row[R_W0CMD] = S[S_W0CMD]
-            row[R_STEER] = S[S_STEER]
-            # sim.quat_to_euler of the chassis quaternion (q0..q3 and the yaw of the indices
-            # above), and V_x = cos ψ·v_x + sin ψ·v_y (the indices' too)
-            row[R_ROLL] = math.atan2(2 * (q0 * q1 + q2 * q3), 1 - 2 * (q1 * q1 + q2 * q2))
-            row[R_PITCH] = math.asin(max(-1.0, min(1.0, 2 * (q0 * q2 - q3 * q1))))
-            row[R_YAW] = yaw
-            row[R_VX] = cvx
-            for j in range(nsd):
-                row[R_SD + j] = sensordata[j]
-            for bi in range(nb):
-                b = tfb[bi]
-                for q in range(3):
-                    row[c_xpos + 3 * bi + q] = xpos[b, q]
-                for q in range(4):
-                    row[c_xquat + 4 * bi + q] = xquat[b, q]
-                for q in range(9):
-                    row[c_xmat + 9 * bi + q] = xmat[b, q]
-            for j in range(O.shape[0]):
-                row[c_o + j] = O[j]
-            for j in range(S.shape[0]):
-                row[c_s + j] = S[j]
-            _tf_frames(tfb, xpos, xquat, xmat, row, c_tf)
+            stage_row(P, IX, S, O, sensordata, rows[nrows], t_row, tfb, xpos, xquat, xmat)
             nrows += 1
-            finite = math.isfinite(O[O_ETA]) and math.isfinite(O[O_VMI])
-            for q in range(3):
-                finite = finite and math.isfinite(sensordata[IX[IX_SCPOS + q]]) and \
-                    math.isfinite(sensordata[IX[IX_SCVEL + q]])
-            x_row = sensordata[IX[IX_SCPOS]]
-            if not finite:
-                S[S_STOP] = STOP_NONFINITE
-                return STATUS_ROW, it + 1, nrows
-            if _row_stops(P, S, window, t_row, x_row, S[S_W0CMD]):
+            if stage_stops(P, IX, S, O, sensordata, window, t_row):
                 return STATUS_ROW, it + 1, nrows
             if nrows == rows.shape[0]:
                 return STATUS_OK, it + 1, nrows
