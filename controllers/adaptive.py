@@ -18,8 +18,8 @@ import math
 import numba
 import numpy as np
 
-from hemob_mj.quasistatic import WheelTerrain
-from hemob_mj.tire import sign as _sign
+from hemob_mj.physics.quasistatic import WheelTerrain
+from hemob_mj.physics.tire import sign as _sign
 
 from .base import Command, Measurement
 from .optimizing import QuasiStaticHEPTU

@@ -12,7 +12,7 @@ from .base import Command, Measurement
 
 class LaneKeeping:
     uses_terrain = False
-    # the compiled kernel runs this class in its operations (hemob_mj.kernel); a subclass
+    # the compiled kernel runs this class in its operations (hemob_mj.engine.kernel); a subclass
     # that changes what it does must not declare it
     runs_in_kernel = "lane_keeping"
 

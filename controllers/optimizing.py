@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hemob_mj.quasistatic import ITERATIONS, QS_NEWTON, Gearing, WheelTerrain, choose_among, qs_heptu_batch, solve
+from hemob_mj.physics.quasistatic import ITERATIONS, QS_NEWTON, Gearing, WheelTerrain, choose_among, qs_heptu_batch, solve
 
 from .base import Command, Measurement
 
@@ -59,7 +59,7 @@ class QuasiStaticHEPTU:
         self.demand = m.f_demand if self.demand is None else self.demand + a * (m.f_demand - self.demand)
         return self.demand
 
-    compiled = True      # the compiled solve of the candidates (hemob_mj.quasistatic.qs_heptu_batch)
+    compiled = True      # the compiled solve of the candidates (hemob_mj.physics.quasistatic.qs_heptu_batch)
     # The torque split: the compiled path solves it by safeguarded Newton to the last digits
     # (quasistatic.QS_NEWTON); the numpy model bisects until the bracket is a few ulps wide.
     reference_iterations = 2 * ITERATIONS

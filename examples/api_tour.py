@@ -12,13 +12,13 @@ from pathlib import Path
 import numpy as np
 from hemob_mj.controllers.base import Command
 
-from hemob_mj.log import read_log
-from hemob_mj.quasistatic import Gearing, WheelTerrain, max_total_force, solve
-from hemob_mj.runner import run
-from hemob_mj.sim import Protocol, Simulation
-from hemob_mj.task import U_MEASURED_MIN_SPEED, u_measured_mask
-from hemob_mj.terrain import Terrain, preset_scenario, scenario_from_dict
-from hemob_mj.vehicle import load_vehicle, replace
+from hemob_mj.io.log import read_log
+from hemob_mj.physics.quasistatic import Gearing, WheelTerrain, max_total_force, solve
+from hemob_mj.engine.runner import run
+from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.engine.task import U_MEASURED_MIN_SPEED, u_measured_mask
+from hemob_mj.physics.terrain import Terrain, preset_scenario, scenario_from_dict
+from hemob_mj.inputs.vehicle import load_vehicle, replace
 
 
 class FrontFirst:
@@ -74,7 +74,7 @@ def main(out: Path, duration: float) -> dict:
     log = read_log(out / "adaptive-ice" / "run.mcap", topics=["/vehicle", "/wheels", "/driveline"])
     slip = np.array([m["slip"] for m in log["/wheels"]])
     u = np.array([m["u_hept"] for m in log["/driveline"]])
-    # the measured u is a ratio of speeds: reported where V_x ≥ 1 m/s (hemob_mj.task)
+    # the measured u is a ratio of speeds: reported where V_x ≥ 1 m/s (hemob_mj.engine.task)
     moving = u_measured_mask(np.array([m["v_x"] for m in log["/vehicle"]]))
     print(f"log: {len(slip)} rows, peak slip per wheel {slip.max(axis=0).round(3)}, measured u range "
           f"(V_x ≥ {U_MEASURED_MIN_SPEED:g} m/s) [{u[moving].min():.3f}, {u[moving].max():.3f}]")

@@ -23,7 +23,7 @@ import numpy as np
 from hemob_mj.controllers.base import Command
 
 import hemob_mj  # noqa: F401 — registers hemob/HEPTU-v0
-from hemob_mj.env import OBS_FIELDS, observation
+from hemob_mj.apps.env import OBS_FIELDS, observation
 
 I_SLIP = OBS_FIELDS.index("slip_FL")
 I_VX = OBS_FIELDS.index("v_x")
@@ -67,11 +67,11 @@ class LinearPolicy:
 
 
 def evaluate(theta, seeds, terrain, duration, power):
-    from hemob_mj.runner import run
-    from hemob_mj.sim import Protocol
-    from hemob_mj.study import terrain_length
-    from hemob_mj.terrain import Terrain, preset_scenario
-    from hemob_mj.vehicle import load_vehicle
+    from hemob_mj.engine.runner import run
+    from hemob_mj.engine.sim import Protocol
+    from hemob_mj.apps.study import terrain_length
+    from hemob_mj.physics.terrain import Terrain, preset_scenario
+    from hemob_mj.inputs.vehicle import load_vehicle
     v = load_vehicle()
     out = {}
     for label in ("non-optimized", "adaptive", LinearPolicy.name):

@@ -30,7 +30,7 @@ def _source_tree_subpackages() -> None:
 _source_tree_subpackages()
 
 # numba's cache of hemob's compiled functions is keyed on all of their modules (jitcache)
-from . import jitcache as _jitcache  # noqa: E402
+from hemob_mj import jitcache as _jitcache  # noqa: E402
 
 _jitcache.install()
 
@@ -48,7 +48,7 @@ def register_env() -> None:
     ``gymnasium.make``."""
     import gymnasium
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="hemob_mj.env:HeptuEnv")
+        gymnasium.register(id=ENV_ID, entry_point="hemob_mj.apps.env:HeptuEnv")
 
 
 class _RegisterOnGymnasiumImport:
@@ -84,3 +84,66 @@ def _register_env() -> None:
 
 
 _register_env()
+
+
+# Module paths of hemob 0.2 (``hemob_mj.sim``, ``hemob_mj.terrain``, …) that users' scripts
+# import: each resolves to the module of its layer, the same module object (not a copy).
+_MOVED = {
+    "vehicle": "inputs.vehicle",
+    "plugins": "apps.plugins",
+    "tire": "physics.tire",
+    "terrain": "physics.terrain",
+    "driveline": "physics.driveline",
+    "indices": "physics.indices",
+    "quasistatic": "physics.quasistatic",
+    "model": "build.model",
+    "texture": "build.texture",
+    "log": "io.log",
+    "foxglove": "io.foxglove",
+    "live": "io.live",
+    "mjabi": "engine.mjabi",
+    "kstate": "engine.kstate",
+    "kernel": "engine.kernel",
+    "sim": "engine.sim",
+    "task": "engine.task",
+    "runner": "engine.runner",
+    "cli": "apps.cli",
+    "study": "apps.study",
+    "sweep": "apps.sweep",
+    "render": "apps.render",
+    "env": "apps.env",
+    "plot": "apps.plot",
+}
+
+
+class _MovedModuleFinder:
+    """Resolves ``hemob_mj.<old name>`` to its module in the layer subpackages."""
+
+    @staticmethod
+    def find_spec(fullname, path=None, target=None):
+        head, _, name = fullname.rpartition(".")
+        if head != __name__ or name not in _MOVED:
+            return None
+        import importlib.util
+        return importlib.util.spec_from_loader(fullname, _MovedModuleLoader(name))
+
+
+class _MovedModuleLoader:
+    def __init__(self, name):
+        self.name = name
+
+    def create_module(self, spec):
+        import importlib
+        return importlib.import_module(f"{__name__}.{_MOVED[self.name]}")
+
+    def exec_module(self, module):
+        pass
+
+
+def _install_moved_finder() -> None:
+    import sys
+    if not any(isinstance(f, type) and f is _MovedModuleFinder for f in sys.meta_path):
+        sys.meta_path.insert(0, _MovedModuleFinder)
+
+
+_install_moved_finder()

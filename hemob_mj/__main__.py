@@ -1,5 +1,5 @@
 import sys
 
-from .cli import main
+from hemob_mj.apps.cli import main
 
 sys.exit(main())

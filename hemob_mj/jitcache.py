@@ -27,12 +27,12 @@ NUMBA_LOCATORS = "UserProvidedCacheLocator,InTreeCacheLocator,UserWideCacheLocat
 
 
 def roots() -> list[Path]:
-    """The folders of hemob's modules: the package, and ``controllers/`` of a source tree
-    (installed, it is the package's subfolder)."""
-    out = [_HERE, _HERE / "controllers"]
+    """The folders of hemob's modules: the package, its layer subpackages, and
+    ``controllers/`` of a source tree (installed, it is one of the package's subfolders)."""
+    out = [_HERE, *sorted(p.parent for p in _HERE.glob("*/__init__.py"))]
     if (_HERE.parent / "pyproject.toml").is_file():
         out.append(_HERE.parent / "controllers")
-    return [p for p in out if p.is_dir()]
+    return [p for p in dict.fromkeys(out) if p.is_dir()]
 
 
 def _ours(py_file: str) -> bool:

@@ -14,8 +14,8 @@ Prints µs per physics step for
               energies) and the controllers at 50 Hz, no logging: Simulation.run_rows in
               0.5 s blocks where the kernel runs the control instants too (conventional,
               non-optimized), Simulation.run_steps where a Python controller runs at them
-  no log      hemob_mj.runner.run of a prepared Simulation without a log (as a sweep runs)
-  run loop    hemob_mj.runner.run of a prepared Simulation with MCAP logging at 100 Hz (all
+  no log      hemob_mj.engine.runner.run of a prepared Simulation without a log (as a sweep runs)
+  run loop    hemob_mj.engine.runner.run of a prepared Simulation with MCAP logging at 100 Hz (all
               topics, the one-off Foxglove scene included), as ``hemob simulate`` steps
   reference   the numpy reference path's run loop (one driveline, for the speed-up)
 for each driveline, with ratios to the floor and the real-time factor. Each figure is the
@@ -37,11 +37,11 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from hemob_mj.model import compile_scene
-from hemob_mj.runner import run
-from hemob_mj.sim import Protocol, Simulation, scene_model
-from hemob_mj.terrain import Terrain, preset_scenario
-from hemob_mj.vehicle import load_vehicle
+from hemob_mj.build.model import compile_scene
+from hemob_mj.engine.runner import run
+from hemob_mj.engine.sim import Protocol, Simulation, scene_model
+from hemob_mj.physics.terrain import Terrain, preset_scenario
+from hemob_mj.inputs.vehicle import load_vehicle
 
 DRIVELINES = ("conventional", "non-optimized", "optimized", "adaptive")
 
@@ -52,7 +52,7 @@ class timers_off:
     def __enter__(self):
         import ctypes
 
-        from hemob_mj.kernel import timer_callback_address
+        from hemob_mj.engine.kernel import timer_callback_address
         self.cb = ctypes.c_void_p.from_address(timer_callback_address())
         self.saved, self.cb.value = self.cb.value, None
 

@@ -9,7 +9,7 @@ quasi-static go/no-go boundary drawn over the simulated map.
     ``--seeds`` terrain realizations a cell, the speed protocol at V* = 4 m/s, goal 30 m.
 
 The quasi-static boundary of a driveline: for each grade, the least μ_px of the band (or
-left track) at which the paper's quasi-static model (hemob_mj.quasistatic.solve) finds a
+left track) at which the paper's quasi-static model (hemob_mj.physics.quasistatic.solve) finds a
 feasible steady state for the force that the grade, rolling resistance and drag demand,
 with the axle loads shifted by the grade (load transfer h·sin θ / L). HE-PTU drivelines
 are feasible when some u in [u_lock, u_max] is (non-optimized: at u = 1).
@@ -25,10 +25,10 @@ from pathlib import Path
 
 import numpy as np
 
-from hemob_mj.quasistatic import Gearing, WheelTerrain, solve
-from hemob_mj.sweep import SweepSpecError, draw, load_spec, sweep
-from hemob_mj.terrain import PRESETS
-from hemob_mj.vehicle import G, load_vehicle
+from hemob_mj.physics.quasistatic import Gearing, WheelTerrain, solve
+from hemob_mj.apps.sweep import SweepSpecError, draw, load_spec, sweep
+from hemob_mj.physics.terrain import PRESETS
+from hemob_mj.inputs.vehicle import G, load_vehicle
 
 GRADES = "{ start = 0.0, stop = 0.30, num = 7 }"
 MUS = "{ start = 0.1, stop = 0.6, num = 6 }"

@@ -9,10 +9,10 @@ from pathlib import Path
 
 from PIL import Image
 
-from hemob_mj.render import CAMERAS, ClipRenderer
-from hemob_mj.sim import Protocol, Simulation
-from hemob_mj.terrain import Terrain, preset_scenario
-from hemob_mj.vehicle import load_vehicle
+from hemob_mj.apps.render import CAMERAS, ClipRenderer
+from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.physics.terrain import Terrain, preset_scenario
+from hemob_mj.inputs.vehicle import load_vehicle
 
 
 def main():
@@ -48,8 +48,8 @@ def main():
     import imageio_ffmpeg
     import numpy as np
 
-    from hemob_mj.render import render_side_by_side
-    from hemob_mj.study import STUDY_DRIVELINES
+    from hemob_mj.apps.render import render_side_by_side
+    from hemob_mj.apps.study import STUDY_DRIVELINES
     with tempfile.TemporaryDirectory() as tmp:
         clip = Path(tmp) / "s.mp4"
         render_side_by_side(v, T, list(STUDY_DRIVELINES), Protocol("speed", 8.0), 12.0, clip, 720, 240, 5)

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hemob_mj.study import claims, compare
+from hemob_mj.apps.study import claims, compare
 
 TERRAINS = ("soil", "meadow", "asphalt")
 

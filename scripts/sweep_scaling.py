@@ -11,11 +11,11 @@ import tempfile
 import time
 from pathlib import Path
 
-from hemob_mj.runner import run
-from hemob_mj.sim import Protocol
-from hemob_mj.sweep import load_spec, sweep
-from hemob_mj.terrain import Terrain, scenario_from_dict
-from hemob_mj.vehicle import load_vehicle
+from hemob_mj.engine.runner import run
+from hemob_mj.engine.sim import Protocol
+from hemob_mj.apps.sweep import load_spec, sweep
+from hemob_mj.physics.terrain import Terrain, scenario_from_dict
+from hemob_mj.inputs.vehicle import load_vehicle
 
 SPEC = '''
 name = "scaling"

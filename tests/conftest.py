@@ -7,10 +7,10 @@ import json
 import numpy as np
 import pytest
 
-from hemob_mj.runner import run
-from hemob_mj.sim import Protocol, Simulation
-from hemob_mj.terrain import Terrain, scenario_from_dict
-from hemob_mj.vehicle import load_vehicle, replace
+from hemob_mj.engine.runner import run
+from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.physics.terrain import Terrain, scenario_from_dict
+from hemob_mj.inputs.vehicle import load_vehicle, replace
 
 
 def flat(base="soil", **kw):

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import numpy as np
 
-V_ROLL_REG = 0.1  # m/s, rolling-resistance regularization speed (hemob_mj.tire)
+V_ROLL_REG = 0.1  # m/s, rolling-resistance regularization speed (hemob_mj.physics.tire)
 
 
 def traction(s, mu, r_z, k):
@@ -20,7 +20,7 @@ def normal_force(deflection, deflection_rate, stiffness, damping):
 
 
 def tire_step(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r, p, dt):
-    """hemob_mj.tire.tire_step in numpy: (s', tan_a', F_x, F_y, R_x)."""
+    """hemob_mj.physics.tire.tire_step in numpy: (s', tan_a', F_x, F_y, R_x)."""
     v_t = omega * r_w
     g = dt / p.sigma
     v_ref = np.hypot(np.maximum(np.abs(v_t), np.abs(v_x)), p.v_eps)
@@ -49,7 +49,7 @@ def _cells(p, origin, d, n):
 
 
 def terrain_sample(T, px, py) -> np.ndarray:
-    """hemob_mj.terrain.Terrain.sample_stacked in numpy: (6, N) of h, dh/dx, dh/dy, μ_px, k, f_r."""
+    """hemob_mj.physics.terrain.Terrain.sample_stacked in numpy: (6, N) of h, dh/dx, dh/dy, μ_px, k, f_r."""
     px, py = np.asarray(px, float), np.asarray(py, float)
     i, tx = _cells(px, T.x[0], T.dx, T.nx)
     j, ty = _cells(py, T.y[0], T.dy, T.ny)
@@ -68,7 +68,7 @@ def terrain_sample(T, px, py) -> np.ndarray:
 
 
 def indices_now(f_x, mu_px, r_z, k, r_w0, r_z_static, omega0, v_x, u_hept, u_fd) -> dict:
-    """hemob_mj.indices.indices_now in numpy and plain floats (Eqs. 18, 19, 9, 11, 21, 8, 4, 22, 2, 23)."""
+    """hemob_mj.physics.indices.indices_now in numpy and plain floats (Eqs. 18, 19, 9, 11, 21, 8, 4, 22, 2, 23)."""
     f_x, mu_px, r_z = (np.asarray(a, float) for a in (f_x, mu_px, r_z))
     loaded = r_z > 0.01 * np.asarray(r_z_static)
     out = np.zeros(4)
@@ -96,7 +96,7 @@ def _kloss(x):
 
 
 class PowerUnit:
-    """hemob_mj.driveline.PowerUnit's governor in plain Python (conditional-integration anti-windup)."""
+    """hemob_mj.physics.driveline.PowerUnit's governor in plain Python (conditional-integration anti-windup)."""
 
     def __init__(self, v):
         self.p = v.power_unit
@@ -124,7 +124,7 @@ class PowerUnit:
 
 
 class RingBrake:
-    """hemob_mj.driveline.RingBrake's servo and brake in plain Python."""
+    """hemob_mj.physics.driveline.RingBrake's servo and brake in plain Python."""
 
     def __init__(self, v):
         self.d = v.driveline

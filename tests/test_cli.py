@@ -5,9 +5,9 @@ import sys
 
 import pytest
 
-from hemob_mj.cli import main
-from hemob_mj.log import SCHEMAS, read_log
-from hemob_mj.vehicle import default_path
+from hemob_mj.apps.cli import main
+from hemob_mj.io.log import SCHEMAS, read_log
+from hemob_mj.inputs.vehicle import default_path
 
 SUMMARY_KEYS = {"driveline", "terrain", "seed", "duration", "distance", "mean_v_x", "mean_eta_vmp",
                 "min_wmi", "min_vmi", "mean_vmi", "energy_in", "energy_brake", "immobilized",

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 from conftest import flat, simulate, window
 
-from hemob_mj.tire import traction
-from hemob_mj.vehicle import G
+from hemob_mj.physics.tire import traction
+from hemob_mj.inputs.vehicle import G
 
 GRADE = flat("soil", grade=0.05)
 SPLIT_MU = flat("soil", grade=0.05, segment=[{"track": "left", "x0": 0.0, "x1": 200.0, "mu_px": 0.35}])
@@ -105,7 +105,7 @@ def test_eddy_brake_holds_the_ratio_and_closes_the_energy_balance():
     d = sim.v.driveline
     assert np.allclose(h["u_hept"][w], 1.0, atol=0.005)
     # torque on the Kloss curve at the field the servo settled on
-    from hemob_mj.driveline import kloss
+    from hemob_mj.physics.driveline import kloss
     wr = h["omega_ring"][-1]
     assert h["t_brake"][-1] == pytest.approx(d.brake_capacity * sim.brake.field * kloss(abs(wr) / d.eddy_omega_c), rel=0.01)
     K = d.K

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import hemob_mj  # noqa: F401 — registers the environment
-from hemob_mj.env import OBS_FIELDS
+from hemob_mj.apps.env import OBS_FIELDS
 
 
 def make(**kw):
@@ -69,9 +69,9 @@ def test_the_action_drives_the_measured_ratio():
 def test_a_constant_action_of_one_is_the_non_optimized_run():
     """The env is a run with the agent as its HE-PTU controller: held at u = 1 it must be
     the `non-optimized` driveline's run, state for state."""
-    from hemob_mj.sim import Protocol, Simulation
-    from hemob_mj.terrain import Terrain, preset_scenario
-    from hemob_mj.vehicle import load_vehicle
+    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.physics.terrain import Terrain, preset_scenario
+    from hemob_mj.inputs.vehicle import load_vehicle
     env = make(terrain="soil", duration=1.0)
     obs, _, info = rollout(env, 7, [1.0] * 50)
     v = load_vehicle()

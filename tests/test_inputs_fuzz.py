@@ -20,7 +20,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from hemob_mj.cli import main
+from hemob_mj.apps.cli import main
 
 FUZZ = settings(max_examples=int(os.environ.get("HEMOB_FUZZ_EXAMPLES", "60")), deadline=None,
                 suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
@@ -215,7 +215,7 @@ def test_scenario_documents_exit_0_only_when_the_spec_says_valid(doc, capsys):
 def _vehicle_keys():
     import tomllib
 
-    from hemob_mj.vehicle import default_path
+    from hemob_mj.inputs.vehicle import default_path
     raw = tomllib.loads(default_path().read_text())
     return [(t, k) for t, tbl in raw.items() if isinstance(tbl, dict) for k in tbl]
 
@@ -422,7 +422,7 @@ def test_a_file_that_is_not_mcap_given_to_plot(tmp_path, capsys):
 
 # ------------------------------------------------------------------ vehicle files with a base
 def test_override_equals_the_full_file_with_that_change(tmp_path):
-    from hemob_mj.vehicle import default_path, load_vehicle
+    from hemob_mj.inputs.vehicle import default_path, load_vehicle
     full = "\n".join("mass = 2300.0" if ln.startswith("mass = ") else ln
                      for ln in default_path().read_text().splitlines())
     (tmp_path / "full.toml").write_text(full.replace('name = "hemob-4x4"', 'name = "heavy"'))
@@ -434,7 +434,7 @@ def test_override_equals_the_full_file_with_that_change(tmp_path):
     (tmp_path / "heavier.toml").write_text('name = "heavier"\nbase = "over.toml"\n[driveline]\nu_lock = 0.97\n')
     c = load_vehicle(tmp_path / "heavier.toml")
     assert c.chassis.mass == 2300.0 and c.driveline.u_lock == 0.97
-    from hemob_mj.vehicle import VehicleError
+    from hemob_mj.inputs.vehicle import VehicleError
     (tmp_path / "loop.toml").write_text('name = "loop"\nbase = "loop.toml"\n')
     with pytest.raises(VehicleError, match="base"):
         load_vehicle(tmp_path / "loop.toml")

@@ -1,4 +1,4 @@
-"""The compiled kernel against the numpy reference it replaces (hemob_mj.kernel vs tire,
+"""The compiled kernel against the numpy reference it replaces (hemob_mj.engine.kernel vs tire,
 terrain, driveline, indices and Simulation's reference path)."""
 from __future__ import annotations
 
@@ -10,15 +10,15 @@ from hypothesis import strategies as st
 from hemob_mj import kernel as K
 from hemob_mj import driveline, indices
 from hemob_mj import quasistatic as Q
-from hemob_mj.runner import run
-from hemob_mj.sim import Protocol, Simulation
-from hemob_mj.terrain import PRESET_NAMES, Terrain, preset_scenario
-from hemob_mj.tire import TireParams
-from hemob_mj.tire import tire_step as tire_step_compiled
+from hemob_mj.engine.runner import run
+from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.physics.terrain import PRESET_NAMES, Terrain, preset_scenario
+from hemob_mj.physics.tire import TireParams
+from hemob_mj.physics.tire import tire_step as tire_step_compiled
 from oracle import terrain_sample as numpy_terrain_sample
 from oracle import PowerUnit, RingBrake, indices_now, tire_step
 from oracle import choose as numpy_choose
-from hemob_mj.vehicle import load_vehicle, replace
+from hemob_mj.inputs.vehicle import load_vehicle, replace
 
 V = load_vehicle()
 TP = TireParams.from_vehicle(V)
@@ -207,7 +207,7 @@ def test_two_simulations_interleaved_in_one_process_do_not_interfere():
 def _course(height=0.25, x0=12.0, spike=False):
     """Flat asphalt with a 0.25 m step at x0, or (``spike``) one terrain node raised that
     much under the front-left wheel's track: narrower than the tire's height samples."""
-    from hemob_mj.terrain import scenario_from_dict
+    from hemob_mj.physics.terrain import scenario_from_dict
     T = Terrain(scenario_from_dict({"name": "step", "base": "asphalt", "length": 60.0, "roughness": False,
                                     "variation": False}), track=V.geometry.track)
     if spike:
@@ -232,7 +232,7 @@ def test_rims_meet_a_025_m_step_and_nothing_passes_through(spike, monkeypatch):
     with the rims' contacts active the vehicle is still one island."""
     import mujoco
 
-    import hemob_mj.sim as hsim
+    import hemob_mj.engine.sim as hsim
     T = _course(spike=spike)
     traj = {}
     for gate, islands in ((True, False), (False, False), (True, True)):
@@ -269,7 +269,7 @@ def test_the_kernels_sensors_are_mujocos_bit_for_bit(monkeypatch):
     them, so Python's own mj_forward still has sensors."""
     import mujoco
 
-    import hemob_mj.sim as hsim
+    import hemob_mj.engine.sim as hsim
     sbit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
     for T, speed in ((Terrain(preset_scenario("soil", seed=4)), 8.0), (_course(), 3.0)):
         sim = Simulation(V, T, "optimized", Protocol("speed", speed))
@@ -340,7 +340,7 @@ def test_mujocos_stage_timers_are_off_for_the_kernels_steps_and_given_back(monke
 
     import mujoco
 
-    import hemob_mj.sim as hsim
+    import hemob_mj.engine.sim as hsim
     addr = K.timer_callback_address()
     assert addr != 0
     cb = ctypes.c_void_p.from_address(addr)
@@ -441,7 +441,7 @@ def test_the_newton_steps_one_slip_per_wheel_is_the_two_functions_bit_for_bit(T,
 def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f):
     from hemob_mj.controllers.optimizing import OptimizingHEPTU
 
-    from hemob_mj.quasistatic import WheelTerrain, solve
+    from hemob_mj.physics.quasistatic import WheelTerrain, solve
     w = WheelTerrain(np.array(r_z), np.array(mu), np.array(k), np.full(4, 0.1), np.array(r_w))
     c = OptimizingHEPTU(V)
     g = c.gear

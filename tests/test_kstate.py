@@ -1,4 +1,4 @@
-"""The kernel's named state (hemob_mj.kstate): one field list per array, offsets and
+"""The kernel's named state (hemob_mj.engine.kstate): one field list per array, offsets and
 structured views from it, and controllers that declare that the kernel runs them."""
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ from hemob_mj import kernel as K
 from hemob_mj import kstate
 from hemob_mj.controllers.adaptive import AdaptiveHEPTU
 from hemob_mj.controllers.optimizing import OptimizingHEPTU
-from hemob_mj.sim import Protocol, Simulation
-from hemob_mj.terrain import Terrain, preset_scenario
-from hemob_mj.vehicle import load_vehicle
+from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.physics.terrain import Terrain, preset_scenario
+from hemob_mj.inputs.vehicle import load_vehicle
 
 V = load_vehicle()
 T = Terrain(preset_scenario("soil", seed=0))

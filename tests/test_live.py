@@ -13,8 +13,8 @@ import time
 
 import pytest
 
-from hemob_mj.cli import main
-from hemob_mj.log import read_log
+from hemob_mj.apps.cli import main
+from hemob_mj.io.log import read_log
 
 websockets = pytest.importorskip("websockets")
 from websockets.sync.client import connect  # noqa: E402

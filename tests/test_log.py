@@ -21,12 +21,12 @@ from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.descriptor import FieldDescriptor
 from mcap.reader import make_reader
 
-import hemob_mj.log as L
+import hemob_mj.io.log as L
 from hemob_mj import foxglove as fg
-from hemob_mj.runner import run
-from hemob_mj.sim import Protocol, Simulation
-from hemob_mj.terrain import Terrain, preset_scenario
-from hemob_mj.vehicle import load_vehicle
+from hemob_mj.engine.runner import run
+from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.physics.terrain import Terrain, preset_scenario
+from hemob_mj.inputs.vehicle import load_vehicle
 
 V = load_vehicle()
 # interfaces.md's table, written out here (not taken from the code under test)
@@ -247,7 +247,7 @@ def test_tf_is_the_vehicle_pose_and_read_log_gives_foxglove_field_names(runs):
 def test_the_block_paths_tf_is_the_simulation_state(tmp_path):
     """The kernel's frames of a row (kernel._tf_frames) in /tf are foxglove.tf_values of the
     simulator's poses at that row, bit for bit: the last row of a block against the state."""
-    from hemob_mj.runner import block_messages
+    from hemob_mj.engine.runner import block_messages
     sim = Simulation(V, Terrain(preset_scenario("soil", seed=1)), "optimized", Protocol("speed", 8.0))
     sim.begin_rows(None, math.inf, False, 0)
     buf = np.empty((50, sim.row_cols["width"]))

@@ -1,4 +1,4 @@
-"""What the kernel assumes of MuJoCo's binary layout (hemob_mj.mjabi), and the numba cache
+"""What the kernel assumes of MuJoCo's binary layout (hemob_mj.engine.mjabi), and the numba cache
 keyed on all of hemob's compiled sources (hemob_mj.jitcache)."""
 from __future__ import annotations
 
@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 from hemob_mj import jitcache, mjabi
-from hemob_mj.sim import Protocol, Simulation
-from hemob_mj.terrain import Terrain, preset_scenario
-from hemob_mj.vehicle import load_vehicle
+from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.physics.terrain import Terrain, preset_scenario
+from hemob_mj.inputs.vehicle import load_vehicle
 
 V = load_vehicle()
 

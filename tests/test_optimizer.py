@@ -5,11 +5,11 @@ from conftest import flat
 from hemob_mj.controllers.adaptive import AdaptiveHEPTU
 from hemob_mj.controllers.optimizing import OptimizingHEPTU
 
-from hemob_mj.quasistatic import WheelTerrain, solve
-from hemob_mj.runner import run
-from hemob_mj.sim import Protocol, Simulation
-from hemob_mj.terrain import Terrain, scenario_from_dict
-from hemob_mj.vehicle import load_vehicle
+from hemob_mj.physics.quasistatic import WheelTerrain, solve
+from hemob_mj.engine.runner import run
+from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.physics.terrain import Terrain, scenario_from_dict
+from hemob_mj.inputs.vehicle import load_vehicle
 
 V = load_vehicle()
 
@@ -102,7 +102,7 @@ def test_power_protocol_slip_optimum_lands_on_equal_slips():
 
 
 def test_power_protocol_slip_optimum_compensates_unequal_radii_in_the_simulator():
-    from hemob_mj.vehicle import replace
+    from hemob_mj.inputs.vehicle import replace
     v = replace(V, wheel={"rolling_radius": (0.47, 0.47, 0.45, 0.45)})
     ctrl = OptimizingHEPTU(v, "power", brake_weight=0.0)
     T = Terrain(scenario_from_dict(flat("soil", grade=0.05, length=400.0)))

@@ -31,7 +31,7 @@ def test_the_environment_is_registered_whichever_is_imported_first():
     for first in ("import hemob_mj, gymnasium", "import gymnasium, hemob_mj",
                   "import hemob_mj; import gymnasium.spaces; import gymnasium"):
         got = _python(f"{first}; print('hemob/HEPTU-v0' in gymnasium.registry, "
-                      "'hemob_mj.env' in __import__('sys').modules)")
+                      "'hemob_mj.apps.env' in __import__('sys').modules)")
         # registered, and the environment's own module is left for gymnasium.make to import
         assert got == "True False", (first, got)
     # gymnasium's "module:id" form imports the package that registers the id

@@ -8,8 +8,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from hemob_mj.cli import main
-from hemob_mj.log import read_log
+from hemob_mj.apps.cli import main
+from hemob_mj.io.log import read_log
 
 EXAMPLE = Path(__file__).resolve().parents[1] / "examples" / "slip_equalizer.py"
 

@@ -3,8 +3,8 @@ import numpy as np
 import pytest
 from conftest import flat, simulate, window
 
-from hemob_mj.quasistatic import Gearing, WheelTerrain, max_total_force, solve, solve_speed
-from hemob_mj.tire import traction
+from hemob_mj.physics.quasistatic import Gearing, WheelTerrain, max_total_force, solve, solve_speed
+from hemob_mj.physics.tire import traction
 
 W = WheelTerrain.uniform(r_z=5886.0, mu=0.55, k=7.5, f_r=0.12, r_w=0.46)
 

@@ -80,7 +80,7 @@ def same(a: float, b: float) -> bool:
 
 # ------------------------------------------------------------------ commands
 def _subparsers():
-    from hemob_mj.cli import build_parser
+    from hemob_mj.apps.cli import build_parser
     ap = build_parser()
     sub = next(a for a in ap._actions if isinstance(a, argparse._SubParsersAction))
     return sub.choices
@@ -148,7 +148,7 @@ def _check_pydantic(model, rows):
 
 
 def test_scenario_keys_are_the_schemas():
-    from hemob_mj.terrain import Scenario, Segment
+    from hemob_mj.physics.terrain import Scenario, Segment
     _check_pydantic(Scenario, keyed(table(section("files.md", "Top-level keys"))))
     _check_pydantic(Segment, keyed(table(section("files.md", "`[[segment]]`"))))
     # the choices of the string keys
@@ -166,7 +166,7 @@ def _toml_blocks(page: str, heading: str) -> list[str]:
 
 
 def test_the_scenario_example_is_a_valid_scenario():
-    from hemob_mj.terrain import scenario_from_dict
+    from hemob_mj.physics.terrain import scenario_from_dict
     (block,) = _toml_blocks("files.md", "Scenario file")[:1]
     sc = scenario_from_dict(tomllib.loads(block))
     assert sc.segment[0].mu_px == 0.08 and sc.grade == 0.10
@@ -208,7 +208,7 @@ def test_vehicle_keys_units_ranges_and_defaults_are_the_descriptions():
 
 
 def test_vehicle_example_loads(tmp_path):
-    from hemob_mj.vehicle import load_vehicle
+    from hemob_mj.inputs.vehicle import load_vehicle
     (block,) = _toml_blocks("files.md", "Vehicle file")[:1]
     p = tmp_path / "heavy.toml"
     p.write_text(block)
@@ -231,7 +231,7 @@ def test_sweep_keys_axes_and_defaults_are_sweeps():
 
 
 def test_sweep_defaults_are_load_specs(tmp_path):
-    from hemob_mj.sweep import load_spec
+    from hemob_mj.apps.sweep import load_spec
     p = tmp_path / "s.toml"
     p.write_text('name = "d"\ndrivelines = ["conventional"]\n[axes]\ngrade = [0.0]\n')
     sp = load_spec(p)
@@ -244,7 +244,7 @@ def test_sweep_defaults_are_load_specs(tmp_path):
 
 
 def test_the_sweep_example_loads_and_a_bare_friction_axis_points_to_the_segment_form(tmp_path):
-    from hemob_mj.sweep import SweepSpecError, load_spec
+    from hemob_mj.apps.sweep import SweepSpecError, load_spec
     (block,) = _toml_blocks("files.md", "Sweep spec")[:1]
     p = tmp_path / "spec.toml"
     p.write_text(block)
@@ -261,10 +261,10 @@ def test_the_sweep_example_loads_and_a_bare_friction_axis_points_to_the_segment_
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):
     """One short adaptive run (it logs every topic), with its log, summary and history."""
-    from hemob_mj.runner import run
-    from hemob_mj.sim import Protocol
-    from hemob_mj.terrain import Terrain, preset_scenario
-    from hemob_mj.vehicle import load_vehicle
+    from hemob_mj.engine.runner import run
+    from hemob_mj.engine.sim import Protocol
+    from hemob_mj.physics.terrain import Terrain, preset_scenario
+    from hemob_mj.inputs.vehicle import load_vehicle
     out = tmp_path_factory.mktemp("ref-run")
     v = load_vehicle()
     T = Terrain(preset_scenario("asphalt", 0, 300.0), track=v.geometry.track)
@@ -312,14 +312,14 @@ def test_every_summary_field_is_documented(run_dir):
     assert set(written) <= set(rows), sorted(set(written) - set(rows))
     assert set(rows) - optional <= set(written), sorted(set(rows) - optional - set(written))
     # compare's summary.csv: the summary's fields plus the study's own columns
-    from hemob_mj.study import SERIES, summary_rows
+    from hemob_mj.apps.study import SERIES, summary_rows
     h = res.history
     (row,) = summary_rows([{"summary": res.summary, "series": {k: h[k] if k in h else None for k in SERIES}}],
                           "speed")
     extra = set(row) - set(res.summary) - {"protocol"}
     assert extra == set(keyed(table(section("summary.md", "`summary.csv` of `hemob compare`"))))
     # a sweep's results.csv carries every summary field but these
-    from hemob_mj.sweep import SUMMARY_FIELDS
+    from hemob_mj.apps.sweep import SUMMARY_FIELDS
     assert set(SUMMARY_FIELDS) == set(rows) - {"driveline", "seed"} - optional
 
 

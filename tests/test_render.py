@@ -8,8 +8,8 @@ import pytest
 pytest.importorskip("imageio_ffmpeg")
 import imageio_ffmpeg
 
-from hemob_mj.cli import main
-from hemob_mj.log import read_log
+from hemob_mj.apps.cli import main
+from hemob_mj.io.log import read_log
 
 OLIVE = np.array([107, 115, 82])       # chassis body colour (0.42, 0.45, 0.32), lit
 
@@ -60,11 +60,11 @@ def test_odd_size_is_bad_input(tmp_path, capsys):
 
 
 def test_rendering_never_changes_the_physics(tmp_path):
-    from hemob_mj.render import render_run
-    from hemob_mj.runner import run
-    from hemob_mj.sim import Protocol
-    from hemob_mj.terrain import Terrain, preset_scenario
-    from hemob_mj.vehicle import load_vehicle
+    from hemob_mj.apps.render import render_run
+    from hemob_mj.engine.runner import run
+    from hemob_mj.engine.sim import Protocol
+    from hemob_mj.physics.terrain import Terrain, preset_scenario
+    from hemob_mj.inputs.vehicle import load_vehicle
     v = load_vehicle()
     T = Terrain(preset_scenario("soil", seed=4))
     run(v, T, "optimized", Protocol(), 1.5, out_dir=tmp_path / "plain")
@@ -111,10 +111,10 @@ def vehicle_pixels(clip_renderer):
 
 @pytest.mark.parametrize("camera", CAMS)
 def test_every_camera_decodes_and_has_the_vehicle_in_view(tmp_path, camera):
-    from hemob_mj.render import ClipRenderer
-    from hemob_mj.sim import Protocol, Simulation
-    from hemob_mj.terrain import Terrain, preset_scenario
-    from hemob_mj.vehicle import load_vehicle
+    from hemob_mj.apps.render import ClipRenderer
+    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.physics.terrain import Terrain, preset_scenario
+    from hemob_mj.inputs.vehicle import load_vehicle
     clip = tmp_path / f"{camera}.mp4"
     rc = main(["render", "--quiet", "--driveline", "optimized", "--terrain", "soil", "--duration", "1",
                "--fps", "5", "--width", "160", "--height", "120", "--camera", camera, "--wheel", "RR",
@@ -159,11 +159,11 @@ def test_plots_strip_changes_over_time_and_is_below_the_view(tmp_path):
 
 
 def test_rendering_with_other_cameras_and_plots_never_changes_the_physics(tmp_path):
-    from hemob_mj.render import render_run
-    from hemob_mj.runner import run
-    from hemob_mj.sim import Protocol
-    from hemob_mj.terrain import Terrain, preset_scenario
-    from hemob_mj.vehicle import load_vehicle
+    from hemob_mj.apps.render import render_run
+    from hemob_mj.engine.runner import run
+    from hemob_mj.engine.sim import Protocol
+    from hemob_mj.physics.terrain import Terrain, preset_scenario
+    from hemob_mj.inputs.vehicle import load_vehicle
     v = load_vehicle()
     T = Terrain(preset_scenario("meadow", seed=2))
     run(v, T, "adaptive", Protocol(), 1.0, out_dir=tmp_path / "plain")
@@ -187,10 +187,10 @@ def test_wheel_frames_match_mujocos_quaternion_algebra():
     mju_mulQuat and the chassis matrix, on a rolling, steering, pitching vehicle."""
     import mujoco
 
-    from hemob_mj.foxglove import transforms
-    from hemob_mj.sim import Protocol, Simulation
-    from hemob_mj.terrain import Terrain, preset_scenario
-    from hemob_mj.vehicle import load_vehicle
+    from hemob_mj.io.foxglove import transforms
+    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.physics.terrain import Terrain, preset_scenario
+    from hemob_mj.inputs.vehicle import load_vehicle
     v = load_vehicle()
     sim = Simulation(v, Terrain(preset_scenario("soil", 2), track=v.geometry.track), "optimized",
                      Protocol("speed", 8.0))

@@ -9,11 +9,11 @@ import math
 import numpy as np
 import pytest
 
-import hemob_mj.runner as R
-from hemob_mj.log import read_log
-from hemob_mj.sim import Protocol, Simulation, SimulationDiverged
-from hemob_mj.terrain import Terrain, preset_scenario, scenario_from_dict
-from hemob_mj.vehicle import load_vehicle
+import hemob_mj.engine.runner as R
+from hemob_mj.io.log import read_log
+from hemob_mj.engine.sim import Protocol, Simulation, SimulationDiverged
+from hemob_mj.physics.terrain import Terrain, preset_scenario, scenario_from_dict
+from hemob_mj.inputs.vehicle import load_vehicle
 
 V = load_vehicle()
 SOIL = Terrain(preset_scenario("soil", seed=3))
@@ -151,7 +151,7 @@ def test_a_builtin_controller_built_for_another_vehicle_runs_in_python(monkeypat
     simulated vehicle (its parameters are copied into the kernel); one built for another
     vehicle keeps its own and runs in Python, as the row loop runs it."""
     from hemob_mj.controllers.optimizing import OptimizingHEPTU
-    from hemob_mj.vehicle import replace
+    from hemob_mj.inputs.vehicle import replace
     other = replace(V, driveline={"u_fd": 4.5})
     p = Protocol("speed", 8.0)
     runs = []

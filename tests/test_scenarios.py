@@ -2,10 +2,10 @@
 import numpy as np
 import pytest
 
-from hemob_mj.runner import run
-from hemob_mj.sim import Protocol
-from hemob_mj.terrain import PRESET_NAMES, Terrain, preset_scenario
-from hemob_mj.vehicle import load_vehicle
+from hemob_mj.engine.runner import run
+from hemob_mj.engine.sim import Protocol
+from hemob_mj.physics.terrain import PRESET_NAMES, Terrain, preset_scenario
+from hemob_mj.inputs.vehicle import load_vehicle
 
 KNOTS_T = [0, 3, 6, 9, 11, 13, 15]
 KNOTS_V = [0, 5, 5, 0, 0, -2, -2]        # m/s: start, cruise, stop, stand, reverse

@@ -12,8 +12,8 @@ from pathlib import Path
 import pytest
 from mcap.reader import make_reader
 
-from hemob_mj.cli import main
-from hemob_mj.log import FLUSH_PERIOD, McapLog, read_log
+from hemob_mj.apps.cli import main
+from hemob_mj.io.log import FLUSH_PERIOD, McapLog, read_log
 
 
 def start_run(tmp_path: Path, name: str):
@@ -94,7 +94,7 @@ def test_an_unfinished_log_loses_at_most_one_flush_period(tmp_path):
 
 
 def test_mujoco_warnings_go_to_the_run_folder_not_the_working_directory(tmp_path, monkeypatch, capsys):
-    from hemob_mj.vehicle import default_path
+    from hemob_mj.inputs.vehicle import default_path
     monkeypatch.chdir(tmp_path)
     text = default_path().read_text()
     for key, val in (("timestep", "0.1"), ("control_period", "0.1"), ("log_period", "0.1")):

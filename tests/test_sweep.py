@@ -13,8 +13,8 @@ from pathlib import Path
 
 import pytest
 
-from hemob_mj.cli import main
-from hemob_mj.sweep import TIMING
+from hemob_mj.apps.cli import main
+from hemob_mj.apps.sweep import TIMING
 
 SPEC = '''
 name = "tiny"

@@ -1,4 +1,4 @@
-"""The task's rules (hemob_mj.task) and the rough edges of issue 24: the immobility rule
+"""The task's rules (hemob_mj.engine.task) and the rough edges of issue 24: the immobility rule
 and the stop agree, per-distance figures where the distance is too small, labelled
 minima, ties in the claims, compare's folders and colours, silent acceptance."""
 import json
@@ -11,11 +11,11 @@ import pytest
 
 from hemob_mj import runner as R
 from hemob_mj import task
-from hemob_mj.cli import main
-from hemob_mj.runner import run
-from hemob_mj.task import ImmobilityWatch, Protocol, immobilized
-from hemob_mj.terrain import Terrain, scenario_from_dict
-from hemob_mj.vehicle import load_vehicle
+from hemob_mj.apps.cli import main
+from hemob_mj.engine.runner import run
+from hemob_mj.engine.task import ImmobilityWatch, Protocol, immobilized
+from hemob_mj.physics.terrain import Terrain, scenario_from_dict
+from hemob_mj.inputs.vehicle import load_vehicle
 
 V = load_vehicle()
 REPO = Path(__file__).resolve().parents[1]
@@ -88,7 +88,7 @@ def test_energy_per_km_is_null_with_its_reason_where_the_vehicle_does_not_advanc
 
 
 def test_cells_and_sweep_report_leave_out_energy_per_km_of_runs_that_did_not_advance():
-    from hemob_mj.sweep import cell_table
+    from hemob_mj.apps.sweep import cell_table
     rows = [{"grade": "0.3", "driveline": "conventional", "go": "False", "status": "ok", "speed_made_good": "0",
              "energy_in": "5e5", "distance": str(d), "min_wmi": "0.0"} for d in (-2.8, 1e-6)]
     rows.append({**rows[0], "driveline": "adaptive", "distance": "50.0"})
@@ -122,7 +122,7 @@ def test_whole_run_minima_see_the_ice_band_the_after_ramp_minima_skip(capsys, tm
 
 
 def test_a_tie_of_zeros_is_not_a_claim_that_holds():
-    from hemob_mj.study import claims
+    from hemob_mj.apps.study import claims
     base = {"mean_eta_vmp": 0.9, "mean_v_x": 5.0, "min_wmi": 0.0, "min_vmi": 0.2, "time_wmi_below_0.3": 0.1}
     rows = [{**base, "terrain": "soil", "driveline": d, "wmi_p01": 0.0} for d in
             ("optimized", "conventional", "non-optimized")]
@@ -158,7 +158,7 @@ def test_compare_with_a_plugin_or_another_duration_keeps_off_the_studys_folder(t
 
 
 def test_a_plugin_controller_gets_a_colour_of_its_own():
-    from hemob_mj.study import colors_for
+    from hemob_mj.apps.study import colors_for
     c = colors_for(["optimized", "conventional", "non-optimized", "adaptive", "mine", "yours"])
     assert len(set(c.values())) == 6 and None not in c.values()
 
@@ -168,7 +168,7 @@ def test_compare_takes_scenario_files_as_simulate_does(tmp_path, capsys):
     sc.write_text('name = "ice"\nbase = "asphalt"\nlength = 300\n[[segment]]\nx0 = 20.0\nx1 = 30.0\nmu_px = 0.1\n')
     rc = main(["compare", "--check", "--terrains", f"soil,{sc}", "--out", str(tmp_path / "c")])
     assert rc == 0, capsys.readouterr().err
-    from hemob_mj.study import resolve_terrains
+    from hemob_mj.apps.study import resolve_terrains
     assert resolve_terrains(["soil", str(sc)], None) == [("soil", None, 0), ("ice", str(sc), 0)]
 
 
@@ -236,7 +236,7 @@ def test_the_measured_u_is_reported_where_the_vehicle_moves():
 
 
 def test_a_map_of_zero_differences_has_a_readable_colour_scale():
-    from hemob_mj.sweep import _scale_top
+    from hemob_mj.apps.sweep import _scale_top
     assert _scale_top([0.0, 0.0]) == 1.0 and _scale_top([math.nan]) == 1.0 and _scale_top([0.0, 0.3]) == 0.3
 
 
@@ -244,7 +244,7 @@ def test_the_strip_charts_time_label_is_off_the_traces():
     """Issue 24: 'last 10 s' sat on the u trace; it goes below the panels."""
     from PIL import ImageFont
 
-    from hemob_mj.render import StripChart
+    from hemob_mj.apps.render import StripChart
     chart = StripChart(640, 144, ImageFont.truetype(str(_dejavu()), 13))
     img = chart.draw()                       # no data: a panel's inside is background only
     bg = np.array([22, 24, 28])
@@ -279,7 +279,7 @@ def test_render_check_checks_the_renderer(monkeypatch, capsys):
 def test_the_wmi_gauges_leave_room_for_the_right_columns_labels():
     """Issue 24: the FL bar ran into the 'FR' label. Between the bar's right edge and the
     label's first pixel there is now a gap of a quarter of the font size at least."""
-    from hemob_mj.render import Overlay
+    from hemob_mj.apps.render import Overlay
     ov = Overlay(640, 480)
     img = ov.draw(np.zeros((480, 640, 3), np.uint8), [], "", wmi=np.ones(4), u=1.0)
     edge = (img == np.array([200, 200, 200])).all(axis=2)

@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from hemob_mj.terrain import (
+from hemob_mj.physics.terrain import (
     PRESETS,
     ScenarioError,
     Terrain,
@@ -34,7 +34,7 @@ def test_preset_statistics_along_1km(name):
     assert np.mean(h_rms) == pytest.approx(pr.height_rms, rel=0.10)
     # heights are a smooth (second-order) process: the slope variance stays finite as the
     # grid refines: σ_slope = σ_h/τ with τ = ℓ/2 (−C″(0)); an OU profile gives σ·sqrt(2/(ℓ·dx))
-    from hemob_mj.terrain import smooth_profile
+    from hemob_mj.physics.terrain import smooth_profile
     fine = smooth_profile(np.random.default_rng(0), 400_000, 0.02, 1.0, pr.height_corr_length)
     slope = np.diff(fine).std() / 0.02
     assert slope == pytest.approx(1.0 / (pr.height_corr_length / 2), rel=0.05)

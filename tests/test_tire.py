@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from hemob_mj.tire import TireParams, normal_force, slip_definition, slip_from_force, tire_step, traction
+from hemob_mj.physics.tire import TireParams, normal_force, slip_definition, slip_from_force, tire_step, traction
 
 P = TireParams(sigma=0.3, v_eps=0.01, k_alpha=10.0, zeta=0.7, spin_inertia=4.0, corner_mass=600.0)
 R = np.full(4, 0.46)

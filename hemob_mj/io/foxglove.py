@@ -1,6 +1,6 @@
 """Foxglove-ready topics in run.mcap, JSON with Foxglove's official JSON Schemas
 (``foxglove.FrameTransforms``, ``foxglove.SceneUpdate``: the ``@foxglove/schemas`` package's
-own texts, shipped in hemob_mj/schemas/foxglove/; hemob_mj.log registers them).
+own texts, shipped in hemob_mj/schemas/foxglove/; hemob_mj.io.log registers them).
 
 * ``/tf`` — ``foxglove.FrameTransforms``: world → chassis, chassis → FL/FR/RL/RR (wheel
   frames spin with the wheels), at the log rate.
@@ -19,8 +19,8 @@ from importlib import resources
 import numpy as np
 import orjson
 
-from .model import CORNERS
-from .texture import mu_color
+from hemob_mj.build.model import CORNERS
+from hemob_mj.build.texture import mu_color
 
 FRAMES = (("world", "chassis"),) + tuple(("chassis", c) for c in CORNERS)   # /tf's, in order
 
@@ -72,7 +72,7 @@ def tf_values(P, Q, M) -> list:
 
 
 def transforms_lists(P, Q, M, t: float) -> dict:
-    """/tf as a dict of Foxglove's field names (what hemob_mj.log.read_log gives back)."""
+    """/tf as a dict of Foxglove's field names (what hemob_mj.io.log.read_log gives back)."""
     return frame_transforms(tf_values(P, Q, M), t)
 
 

@@ -1,6 +1,6 @@
 """What hemob depends on of MuJoCo's binary layout, in one module, checked at start-up.
 
-The compiled kernel (:mod:`hemob_mj.kernel`) calls MuJoCo's C functions and reads a few
+The compiled kernel (:mod:`hemob_mj.engine.kernel`) calls MuJoCo's C functions and reads a few
 fields of ``mjModel``/``mjData`` by address, where the Python bindings would cost a
 Python call a step. Everything it assumes about the library and its structs is here:
 

@@ -125,7 +125,7 @@ def scenario_from_dict(data: dict, where: str = "") -> Scenario:
 
 
 def load_scenario(path: str | Path) -> Scenario:
-    from .vehicle import read_toml
+    from hemob_mj.inputs.vehicle import read_toml
     p = Path(path)
     raw = read_toml(p, ScenarioError, "--terrain: scenario file")
     return scenario_from_dict(raw, f"{p.name}: ")

@@ -16,7 +16,7 @@ import sys
 from dataclasses import dataclass
 from pathlib import Path
 
-from .driveline import DRIVELINES
+from hemob_mj.physics.driveline import DRIVELINES
 
 
 class PluginError(ValueError):

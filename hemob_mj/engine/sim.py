@@ -4,7 +4,7 @@ One physics step, in a fixed order (Chrono's synchronize-then-advance):
   1. driver and controllers (every control period): ω_0* or P*, steering, u_HE-PTU cmd
   2. power unit (governor) and ring-brake servo, from the step's shaft speeds
   3. mj_step1 (kinematics, velocities, sensors of this state)
-  4. terrain queries under the wheels, tire forces (hemob_mj.tire), applied as xfrc
+  4. terrain queries under the wheels, tire forces (hemob_mj.physics.tire), applied as xfrc
   5. mj_step2 (actuation, constraint solve incl. gear constraints, integration)
   6. read back the driveline torques of this state; mobility indices; log row
 """
@@ -20,13 +20,13 @@ from hemob_mj.controllers.base import Command, Measurement
 from hemob_mj.controllers.fixed import FixedRatio
 from hemob_mj.controllers.lane_keeping import LaneKeeping
 
-from . import indices as ix
-from .driveline import DRIVELINES, PowerUnit, RingBrake, topology_of, u_hept_from_speeds
-from .model import CORNERS, compile_scene
-from .task import DRIVE_OMEGA0, IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM, Protocol  # noqa: F401 — Protocol re-exported
-from .terrain import Terrain
-from .tire import TireParams, normal_force, tire_step
-from .vehicle import Vehicle
+from hemob_mj.physics import indices as ix
+from hemob_mj.physics.driveline import DRIVELINES, PowerUnit, RingBrake, topology_of, u_hept_from_speeds
+from hemob_mj.build.model import CORNERS, compile_scene
+from hemob_mj.engine.task import DRIVE_OMEGA0, IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM, Protocol  # noqa: F401 — Protocol re-exported
+from hemob_mj.physics.terrain import Terrain
+from hemob_mj.physics.tire import TireParams, normal_force, tire_step
+from hemob_mj.inputs.vehicle import Vehicle
 
 
 def default_controller(driveline: str, vehicle: Vehicle, protocol: str = "speed"):
@@ -199,7 +199,7 @@ def scene_model(v: Vehicle, T: Terrain, topology: str, decor: bool = False) -> m
         a = m.hfield_adr[i]
         m.hfield_data[a: a + data.size] = data.ravel()
     # the μ_px map as the visual terrain's texture (texture row 0 is the +y edge)
-    from .texture import terrain_texture
+    from hemob_mj.build.texture import terrain_texture
     tex = terrain_texture(T, ft)
     t_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, "terrain_mu")
     m.tex_data[m.tex_adr[t_id]: m.tex_adr[t_id] + tex.size] = tex.ravel()
@@ -251,11 +251,11 @@ class Simulation:
     def __init__(self, vehicle: Vehicle, terrain: Terrain, driveline: str = "conventional",
                  protocol: Protocol | None = None, controller=None, steering=None,
                  compiled: bool | None = None, collision_gating: bool = True):
-        """``compiled``: step through the numba kernel (hemob_mj.kernel), the default; False
+        """``compiled``: step through the numba kernel (hemob_mj.engine.kernel), the default; False
         steps the numpy reference path (also with HEMOB_REFERENCE=1 in the environment). The
         ``torque`` protocol, whose T_in(t) is a Python callable, always takes the reference.
         ``collision_gating`` (compiled path): rims and chassis are tested against the terrain
-        only within GATE_MARGIN of it (hemob_mj.kernel.gate_collisions)."""
+        only within GATE_MARGIN of it (hemob_mj.engine.kernel.gate_collisions)."""
         if driveline not in DRIVELINES and controller is None:
             raise ValueError(f"driveline: unknown {driveline!r}")
         self.v = vehicle
@@ -648,8 +648,8 @@ class Simulation:
 
     # ------------------------------------------------------------------ compiled path
     def _kernel_init(self):
-        from . import kernel as K
-        from . import mjabi
+        from hemob_mj.engine import kernel as K
+        from hemob_mj.engine import mjabi
         m, d = self.model, self.data
         kctrl = self._kernel_controller() if (self.protocol.profile is None
                                               and _in_kernel(self.steering) == "lane_keeping") else 0
@@ -746,7 +746,7 @@ class Simulation:
 
     def _kernel_index(self, K, ix) -> None:
         """The kernel's indices into MuJoCo's arrays (kstate.INDEX) into the record ``ix``."""
-        from . import mjabi
+        from hemob_mj.engine import mjabi
         m, d = self.model, self.data
         ix.spos, ix.svel, ix.saxis = self.s_pos.ravel(), self.s_vel.ravel(), self.s_axis.ravel()
         ix.somega, ix.scvel, ix.scquat, ix.scpos, ix.scang = (self.s_omega, self.s_cvel, self.s_cquat,
@@ -766,7 +766,7 @@ class Simulation:
         K = self._K
         S = self._kS
         if self._kargs is None:
-            from . import mjabi
+            from hemob_mj.engine import mjabi
             m, d = self.model, self.data
             f1, f2 = self._kfn
             self._kargs = (f1, f2, mjabi.address(m), mjabi.address(d), *self._koffsets, self._kP, self._kIX, S,
@@ -829,7 +829,7 @@ class Simulation:
     def _kernel_controller(self) -> int:
         """kernel.KCTRL_OPTIMIZED or KCTRL_ADAPTIVE where the u controller declares that the
         kernel runs it (``runs_in_kernel``, its class's own) and is on its compiled path; else 0."""
-        from . import kernel as K
+        from hemob_mj.engine import kernel as K
         kind = _in_kernel(self.controller)
         if kind == "optimized" and self.controller.compiled:
             return K.KCTRL_OPTIMIZED

@@ -19,8 +19,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco
 
-from .texture import mu_color
-from .model import CORNERS
+from hemob_mj.build.texture import mu_color
+from hemob_mj.build.model import CORNERS
 
 
 def wmi_color(w):
@@ -271,7 +271,7 @@ class ClipRenderer:
         # the renderer's own model: the simulation's, dressed with the vehicle's full visual
         # geometry (which the physics model leaves out); it takes the simulation's qpos each
         # frame, so the simulation's model and data are only read
-        from .sim import scene_model
+        from hemob_mj.engine.sim import scene_model
         self.model = m = scene_model(sim.v, sim.terrain, sim.topology, decor=True)
         self.data = mujoco.MjData(m)
         if width > m.vis.global_.offwidth or height > m.vis.global_.offheight:
@@ -428,8 +428,8 @@ def render_run(vehicle, terrain, driveline, protocol, duration, path, width=640,
                fps=30, arrows=False, out_dir=None, progress=False, terrain_name=None, seed=0,
                camera="chase", wheel="FL", plots=False, controller=None):
     """One driveline's run, rendered (and logged to out_dir if given)."""
-    from .runner import run
-    from .sim import Simulation
+    from hemob_mj.engine.runner import run
+    from hemob_mj.engine.sim import Simulation
     sim = Simulation(vehicle, terrain, driveline, protocol, controller=controller)
     clip = ClipRenderer(sim, width, height, fps, arrows, camera=camera, wheel=wheel, plots=plots)
     writer = VideoWriter(path, width, height, fps)
@@ -467,7 +467,7 @@ def render_side_by_side(vehicle, terrain, drivelines, protocol, duration, path, 
                         plots=False):
     """The drivelines on the same terrain realization, stepped in lockstep, one pane each,
     all seen by one camera that follows their mean position: the faster one pulls ahead."""
-    from .sim import Simulation
+    from hemob_mj.engine.sim import Simulation
     n = len(drivelines)
     pw = (width // n) // 2 * 2
     sims = [Simulation(vehicle, terrain, d, protocol) for d in drivelines]

@@ -5,7 +5,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .log import read_log
+from hemob_mj.io.log import read_log
 
 WHEELS = ("FL", "FR", "RL", "RR")
 

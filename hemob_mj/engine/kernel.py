@@ -1,9 +1,9 @@
-"""The compiled step: every per-physics-step computation of :class:`hemob_mj.sim.Simulation`
+"""The compiled step: every per-physics-step computation of :class:`hemob_mj.engine.sim.Simulation`
 in one numba kernel that also calls MuJoCo's ``mj_step1``/``mj_step2`` (C, through
 function pointers), so that no Python runs between control and log instants.
 
 The kernel is a twin of the reference path (``Simulation._step_reference``, the numpy
-force law of :mod:`hemob_mj.tire`, :mod:`hemob_mj.driveline`, :mod:`hemob_mj.indices`),
+force law of :mod:`hemob_mj.physics.tire`, :mod:`hemob_mj.physics.driveline`, :mod:`hemob_mj.physics.indices`),
 in the same order and with the same formulas, and tests compare the two: the force law
 on random states to 1e-12, whole runs to 0.1 %. It keeps no state of its own: everything
 lives in the arrays a Simulation owns (``P`` parameters, ``S`` state, ``O`` outputs), so
@@ -20,20 +20,20 @@ import numba
 import numba.experimental.function_type
 import numpy as np
 
-from . import mjabi
-from .driveline import brake_step, governor_step, power_capped, power_torque, torque_limit
-from .controllers.adaptive import estimate_step as ka_estimate
-from .indices import state_indices
-from .quasistatic import QS_NEWTON, qs_choose, qs_heptu_batch  # noqa: F401
-from .terrain import max_height_grid, sample_height_point as terrain_height_sample  # noqa: F401
-from .terrain import sample_point as terrain_sample, sample_points_mkf as terrain_points  # noqa: F401
-from .tire import sign as _sign, normal_force_one as normal_force, wheel_step as tire_wheel, wheel_steps as tire_step_arrays  # noqa: F401
-from .mjabi import FRICTION_DOF, disableflags_offset, mujoco_steps, struct_offsets, timer_callback_address  # noqa: F401
+from hemob_mj.engine import mjabi
+from hemob_mj.physics.driveline import brake_step, governor_step, power_capped, power_torque, torque_limit
+from hemob_mj.controllers.adaptive import estimate_step as ka_estimate
+from hemob_mj.physics.indices import state_indices
+from hemob_mj.physics.quasistatic import QS_NEWTON, qs_choose, qs_heptu_batch  # noqa: F401
+from hemob_mj.physics.terrain import max_height_grid, sample_height_point as terrain_height_sample  # noqa: F401
+from hemob_mj.physics.terrain import sample_point as terrain_sample, sample_points_mkf as terrain_points  # noqa: F401
+from hemob_mj.physics.tire import sign as _sign, normal_force_one as normal_force, wheel_step as tire_wheel, wheel_steps as tire_step_arrays  # noqa: F401
+from hemob_mj.engine.mjabi import FRICTION_DOF, disableflags_offset, mujoco_steps, struct_offsets, timer_callback_address  # noqa: F401
 
 # ------------------------------------------------------------------ the layouts of P, S, O and IX
 # Their offsets (P_DT, P_RW, …, S_SLIP, …, O_FX, …, IX_SPOS, …, P_SIZE, S_SIZE, O_SIZE, IX_SIZE)
-# come from the field lists of hemob_mj.kstate, which also read the arrays by name from Python.
-from .kstate import *  # noqa: E402, F403
+# come from the field lists of hemob_mj.engine.kstate, which also read the arrays by name from Python.
+from hemob_mj.engine.kstate import *  # noqa: E402, F403
 
 P_CAND = P_SIZE    # noqa: F405  P_NCAND candidate ratios u from here: P has P_SIZE + P_NCAND entries
 KCTRL_NONE, KCTRL_OPTIMIZED, KCTRL_ADAPTIVE = 0, 1, 2
@@ -162,7 +162,7 @@ def _brake(P, S, u_cmd, w0, w_ring, dt):
 # ================================================================== indices
 @numba.njit(cache=True)
 def indices_into(P, O, omega0, v_x, u_hept):
-    """:func:`hemob_mj.indices.state_indices` of the step's wheels, written into O."""
+    """:func:`hemob_mj.physics.indices.state_indices` of the step's wheels, written into O."""
     (O[O_VMI], O[O_KA1], O[O_KA2], O[O_RA0], O[O_RAS], O[O_MH1], O[O_MH2], O[O_VA], O[O_VAS], O[O_SDA],
      O[O_ETA]) = state_indices(O[O_FX:O_FX + 4], O[O_MU:O_MU + 4], O[O_RZ:O_RZ + 4], O[O_K:O_K + 4],
                                P[P_RW:P_RW + 4], P[P_RZ_STATIC], omega0, v_x, u_hept, P[P_UFD],
@@ -191,7 +191,7 @@ def _terrain_h(P, maps, x, y, smp):
 
 @numba.njit(cache=True)
 def max_height(P, maps, xlo, xhi, ylo, yhi):
-    """:func:`hemob_mj.terrain.max_height_grid` on the kernel's terrain grid."""
+    """:func:`hemob_mj.physics.terrain.max_height_grid` on the kernel's terrain grid."""
     return max_height_grid(maps, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0], P[P_TDY], int(P[P_TNY]),
                            xlo, xhi, ylo, yhi)
 

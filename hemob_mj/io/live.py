@@ -1,6 +1,6 @@
 """The live view of ``hemob simulate --live`` (interfaces.md "Live view"): Foxglove's SDK
 WebSocket server (``foxglove.start_server``) on a context in which the run log
-(hemob_mj.log.McapLog) opens a twin of each of its channels, so that every channel of run.mcap
+(hemob_mj.io.log.McapLog) opens a twin of each of its channels, so that every channel of run.mcap
 is advertised to the Foxglove app and every message is streamed as it is logged, paced to
 ``rate`` times real time. A message logged once (the scene) is latched: a viewer that
 subscribes later gets it too."""
@@ -19,7 +19,7 @@ class LiveError(ValueError):
 class LiveView:
     """A WebSocket server for one run. ``rate``: simulated seconds per real second (0: as fast
     as the run goes). Use as a context manager, or call :meth:`start` and :meth:`stop`;
-    :class:`hemob_mj.log.McapLog` (``live=``) logs through :attr:`context` and calls
+    :class:`hemob_mj.io.log.McapLog` (``live=``) logs through :attr:`context` and calls
     :meth:`pace` before each message."""
 
     def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, rate: float = 1.0,

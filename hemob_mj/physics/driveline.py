@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import numba
 
-from .vehicle import Vehicle
+from hemob_mj.inputs.vehicle import Vehicle
 
 DRIVELINES = ("conventional", "non-optimized", "optimized", "adaptive")
 STUDY_DRIVELINES = ("optimized", "conventional", "non-optimized")

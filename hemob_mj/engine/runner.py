@@ -17,14 +17,14 @@ import mujoco
 import numpy as np
 import orjson
 
-from . import __version__
-from .log import DRIVELINE_FIELDS, VEHICLE_FIELDS, WHEEL_FIELDS, McapLog
-from .sim import ControllerFailed, DiagBlock, History, Simulation, SimulationDiverged, has_diag
-from .task import (END_MARGIN, IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM,  # noqa: F401 — re-exported
+from hemob_mj import __version__
+from hemob_mj.io.log import DRIVELINE_FIELDS, VEHICLE_FIELDS, WHEEL_FIELDS, McapLog
+from hemob_mj.engine.sim import ControllerFailed, DiagBlock, History, Simulation, SimulationDiverged, has_diag
+from hemob_mj.engine.task import (END_MARGIN, IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM,  # noqa: F401 — re-exported
                    STOP_END, STOP_GOAL, STOP_IMMOBILE, ImmobilityWatch, Protocol, Stops, end_note, end_x,
                    summarize)
-from .terrain import Terrain
-from .vehicle import Vehicle
+from hemob_mj.physics.terrain import Terrain
+from hemob_mj.inputs.vehicle import Vehicle
 
 WRITER_THREAD = True     # build log rows in a writer thread (compiled path, with a log, 2+ CPUs)
 ROWS_MODE = True         # the kernel runs the control instants and writes rows into buffers
@@ -61,7 +61,7 @@ class Interrupted(Exception):
 
 def emit_row(sim, snap, history, log, driveline) -> None:
     """A snapshot's log row into the history, and its messages into the MCAP log."""
-    from . import foxglove as fg
+    from hemob_mj.io import foxglove as fg
     r = sim.row_of(snap)
     history.add(r)
     if log is not None:
@@ -110,7 +110,7 @@ def _block_template(driveline: str, adaptive: bool, n: int) -> tuple[bytes, tupl
     """The text of a block of ``n`` rows' JSON messages, row by row (/vehicle, /wheels,
     /driveline, for the kernel's adaptive controller /adaptive, and /tf), with %b for each
     number (and each /tf time stamp), and their topics."""
-    from . import foxglove as fg
+    from hemob_mj.io import foxglove as fg
     veh, whl, drv, adp = _templates(driveline)
     row = _SEP.join(([veh, whl, drv, adp] if adaptive else [veh, whl, drv]) + [fg.tf_template()])
     topics = ("/vehicle", "/wheels", "/driveline") + (("/adaptive",) if adaptive else ()) + ("/tf",)
@@ -125,7 +125,7 @@ def _block_json(cols, driveline, tf) -> tuple[list, tuple, bool]:
     null), each /tf time stamp's text takes the place of a placeholder column, and they fill
     :func:`_block_template` at once. Returns the messages, the topics of a row and whether
     /adaptive is among them (the kernel's adaptive controller, a DiagBlock)."""
-    from . import foxglove as fg
+    from hemob_mj.io import foxglove as fg
     num = lambda v: np.asarray([math.nan if x is None else x for x in v], float) if isinstance(v, list) else v
     adaptive = isinstance(cols["diag"], DiagBlock)
     t = cols["t"]
@@ -307,7 +307,7 @@ def _finite(x: float) -> float | None:
 def _rows_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args, warn0):
     """The block loop: the kernel steps many log periods per call and writes the rows into
     preallocated buffers, checking the stops at each (``kernel._row_stops``, the twin of
-    :class:`hemob_mj.task.Stops`). Returns (the stop's reason or None, its time)."""
+    :class:`hemob_mj.engine.task.Stops`). Returns (the stop's reason or None, its time)."""
     import queue
     sim.begin_rows(*stops_args, warn0)
     free = queue.SimpleQueue()
@@ -352,7 +352,7 @@ def _rows_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args, war
 def _steps_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops: Stops, warn0, on_step):
     """The row loop (a Python controller's path, or ``on_step``): rows after steps 1,
     1 + log_steps, …, between them the simulation steps in C; the divergence checks and
-    :class:`hemob_mj.task.Stops` at each row. Returns (the stop's reason or None, its time)."""
+    :class:`hemob_mj.engine.task.Stops` at each row. Returns (the stop's reason or None, its time)."""
     done = 0
     while done < n_steps:
         if stop.signum is not None:
@@ -397,7 +397,7 @@ def _open_log(out_dir, sim, vehicle, terrain, driveline, protocol, duration, nam
     """The run's McapLog (None without ``out_dir``) and its /scene writer (or None)."""
     if out_dir is None:
         return None, None
-    from . import foxglove as fg
+    from hemob_mj.io import foxglove as fg
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").unlink(missing_ok=True)    # never leave a stale summary
@@ -422,13 +422,13 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
 
     ``goal`` (m): the run stops when the vehicle's midpoint has advanced that far along +x
     (``RunResult.time_to_goal``). ``stop_when_immobilized``: it stops as soon as the summary's
-    rule holds (hemob_mj.task: advanced < 0.5 m over the last 3 s, all of them with drive
+    rule holds (hemob_mj.engine.task: advanced < 0.5 m over the last 3 s, all of them with drive
     commanded), as mobility maps need; its summary then says ``immobilized``.
 
     A diverging simulation stops at the first non-finite state: the log so far is
     closed properly (readable) and the result carries the exception. ``on_step(sim)`` is
     called after every physics step (e.g. a clip renderer; it must only read the state).
-    ``live`` (a :class:`hemob_mj.live.LiveView`, with ``out_dir``): the log's channels and
+    ``live`` (a :class:`hemob_mj.io.live.LiveView`, with ``out_dir``): the log's channels and
     messages are served to the Foxglove app too, paced to its rate.
     """
     sim = sim or Simulation(vehicle, terrain, driveline, protocol, controller=controller)

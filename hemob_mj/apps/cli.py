@@ -8,8 +8,8 @@ import os
 import sys
 from pathlib import Path
 
-from .driveline import DRIVELINES
-from .task import safe_name  # noqa: F401 — re-exported (hemob_mj.cli.safe_name)
+from hemob_mj.physics.driveline import DRIVELINES
+from hemob_mj.engine.task import safe_name  # noqa: F401 — re-exported (hemob_mj.apps.cli.safe_name)
 
 EXIT_OK, EXIT_ERROR, EXIT_BAD_INPUT, EXIT_DIVERGED = 0, 1, 2, 3
 
@@ -72,7 +72,7 @@ def check_out_file(path, field: str = "--out", suffixes: tuple[str, ...] = ()) -
 
 def check_fit(vehicle, sc) -> None:
     """The vehicle must stand on the course it is asked to drive (exit 2 naming the field)."""
-    from .task import END_MARGIN
+    from hemob_mj.engine.task import END_MARGIN
     g = vehicle.geometry
     rear = sc.start_x - g.wheelbase / 2 - vehicle.wheel.tire_radius
     if rear < 0.5:
@@ -86,10 +86,10 @@ def check_fit(vehicle, sc) -> None:
 
 
 def _terrain(args, duration, speed_est):
-    from .model import check_model
-    from .task import course_length
-    from .terrain import PRESET_NAMES, Terrain, load_scenario, preset_scenario
-    from .vehicle import load_vehicle
+    from hemob_mj.build.model import check_model
+    from hemob_mj.engine.task import course_length
+    from hemob_mj.physics.terrain import PRESET_NAMES, Terrain, load_scenario, preset_scenario
+    from hemob_mj.inputs.vehicle import load_vehicle
     vehicle = load_vehicle(args.vehicle)
     check_model(vehicle)
     if args.terrain in PRESET_NAMES:
@@ -112,7 +112,7 @@ def _terrain(args, duration, speed_est):
 
 def _controller(args, vehicle=None):
     """(label, ControllerSpec or None) of simulate's --driveline / --controller pair."""
-    from .plugins import PluginError, resolve
+    from hemob_mj.apps.plugins import PluginError, resolve
     specs = args.controller or []
     if len(specs) > 1:
         raise BadInput("--controller: simulate runs one controller; give it once")
@@ -150,7 +150,7 @@ def _live_view(args):
     """simulate's live view (--live, --host, --port, --rate), started: None without --live."""
     if not args.live:
         return None
-    from .live import DEFAULT_HOST, DEFAULT_PORT, LiveError, LiveView
+    from hemob_mj.io.live import DEFAULT_HOST, DEFAULT_PORT, LiveError, LiveView
     view = LiveView(args.host or DEFAULT_HOST, DEFAULT_PORT if args.port is None else args.port,
                     1.0 if args.rate is None else args.rate)
     try:
@@ -164,8 +164,8 @@ def _live_view(args):
 
 
 def cmd_simulate(args) -> int:
-    from .runner import run
-    from .sim import Protocol
+    from hemob_mj.engine.runner import run
+    from hemob_mj.engine.sim import Protocol
     label, cspec = _controller(args)
     given = [f"--{k}" for k in ("host", "port", "rate") if getattr(args, k) is not None]
     if given and not args.live:
@@ -181,7 +181,7 @@ def cmd_simulate(args) -> int:
     out = check_out_dir(args.out or f"runs/{safe_name(label)}-{safe_name(name)}-{seed}")
     ctrl = None
     if cspec is not None:
-        from .plugins import PluginError
+        from hemob_mj.apps.plugins import PluginError
         try:
             ctrl = cspec.make(vehicle)
         except PluginError as e:
@@ -206,7 +206,7 @@ def cmd_simulate(args) -> int:
     if res.note:
         print(f"hemob simulate: note: {res.note}", file=sys.stderr)
     if not args.quiet:
-        from .task import minima_text, per_km_text, window_label
+        from hemob_mj.engine.task import minima_text, per_km_text, window_label
         print(f"{s['driveline']} on {s['terrain']} (seed {s['seed']}): {s['duration']:.1f} s, "
               f"{s['distance']:.1f} m; {window_label(s['duration'])}: mean V_x {s['mean_v_x']:.3f} m/s, "
               f"mean η_vmp {s['mean_eta_vmp']:.4f}; {minima_text(s)}; "
@@ -266,14 +266,14 @@ def check_compare_out(out: Path, params: dict, force: bool) -> None:
 def cmd_compare(args) -> int:
     import json
 
-    from .study import DEFAULT_POWER, compare, resolve_terrains
+    from hemob_mj.apps.study import DEFAULT_POWER, compare, resolve_terrains
     terrains = [t.strip() for t in args.terrains.split(",") if t.strip()]
     if not terrains:
         raise BadInput("--terrains: give at least one of soil, meadow, asphalt or a scenario .toml file")
-    from .model import check_model
-    from .plugins import PluginError, resolve
-    from .terrain import PRESET_NAMES, load_scenario
-    from .vehicle import load_vehicle
+    from hemob_mj.build.model import check_model
+    from hemob_mj.apps.plugins import PluginError, resolve
+    from hemob_mj.physics.terrain import PRESET_NAMES, load_scenario
+    from hemob_mj.inputs.vehicle import load_vehicle
     vehicle = load_vehicle(args.vehicle)
     check_model(vehicle)
     for t in terrains:
@@ -312,10 +312,10 @@ def cmd_compare(args) -> int:
                                  progress=sys.stderr.isatty() and not args.quiet,
                                  controllers=specs)
     if args.video and not bad:
-        from . import render
-        from .study import STUDY_DRIVELINES, study_scenario
-        from .task import POWER_SPEED_ESTIMATE, Protocol
-        from .terrain import Terrain
+        from hemob_mj.apps import render
+        from hemob_mj.apps.study import STUDY_DRIVELINES, study_scenario
+        from hemob_mj.engine.task import POWER_SPEED_ESTIMATE, Protocol
+        from hemob_mj.physics.terrain import Terrain
         v = load_vehicle(args.vehicle)
         t0, path0, seed0 = resolve_terrains(terrains[:1], args.seed)[0]
         T = Terrain(study_scenario(t0, seed0, args.duration, POWER_SPEED_ESTIMATE, path0), track=v.geometry.track)
@@ -324,7 +324,7 @@ def cmd_compare(args) -> int:
                                    out / f"side_by_side_{safe_name(t0)}.mp4",
                                    progress=sys.stderr.isatty() and not args.quiet)
     if not args.quiet:
-        from .task import minima_text, per_km_text
+        from hemob_mj.engine.task import minima_text, per_km_text
         for r in rows:
             print(f"{r['terrain']:8s} {r['driveline']:14s} V_x {r['mean_v_x']:6.3f} m/s  η_vmp "
                   f"{r['mean_eta_vmp']:.4f}  {minima_text(r)}  "
@@ -338,8 +338,8 @@ def cmd_compare(args) -> int:
 
 
 def cmd_render(args) -> int:
-    from .driveline import DRIVELINES, STUDY_DRIVELINES
-    from .sim import Protocol
+    from hemob_mj.physics.driveline import DRIVELINES, STUDY_DRIVELINES
+    from hemob_mj.engine.sim import Protocol
     if args.driveline == "all":
         drivelines = list(STUDY_DRIVELINES)
     else:
@@ -359,7 +359,7 @@ def cmd_render(args) -> int:
     vehicle, terrain, sc, name = _terrain(args, args.duration, speed_est)
     out = check_out_file(args.out or (f"runs/{'-'.join(drivelines)}-{safe_name(name)}-{sc.seed}.mp4"),
                          suffixes=(".mp4",))
-    from . import render
+    from hemob_mj.apps import render
     if args.check:
         problems = render.check_ready()
         if problems:
@@ -381,7 +381,7 @@ def cmd_render(args) -> int:
         if code is not None:
             return code
     else:
-        from .sim import SimulationDiverged
+        from hemob_mj.engine.sim import SimulationDiverged
         try:
             n = render.render_side_by_side(vehicle, terrain, drivelines, protocol, args.duration,
                                            out, args.width, args.height, args.fps, args.arrows,
@@ -396,8 +396,8 @@ def cmd_render(args) -> int:
 
 
 def cmd_sweep(args) -> int:
-    from .plugins import PluginError, resolve
-    from .sweep import load_spec, sweep
+    from hemob_mj.apps.plugins import PluginError, resolve
+    from hemob_mj.apps.sweep import load_spec, sweep
     specs = []
     for spec in args.controller or []:
         try:
@@ -430,7 +430,7 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_map(args) -> int:
-    from .sweep import draw
+    from hemob_mj.apps.sweep import draw
     d = Path(args.dir)
     if not (d / "results.csv").is_file():
         raise BadInput(f"DIR: no results.csv in {d}")
@@ -443,8 +443,8 @@ def cmd_map(args) -> int:
 
 
 def cmd_plot(args) -> int:
-    from .log import LogError
-    from .plot import plot_run
+    from hemob_mj.io.log import LogError
+    from hemob_mj.apps.plot import plot_run
     run_dir = Path(args.run_dir)
     if not (run_dir / "run.mcap").is_file():
         raise BadInput(f"RUN_DIR: no run.mcap in {run_dir}")
@@ -462,7 +462,7 @@ def cmd_plot(args) -> int:
 
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="hemob", description="HE-PTU 4x4 mobility simulator (MuJoCo).")
-    from . import __version__
+    from hemob_mj import __version__
     ap.add_argument("--version", action="version", version=f"hemob {__version__}")
     sub = ap.add_subparsers(dest="command", required=True, parser_class=_Parser)
 
@@ -583,9 +583,9 @@ def say(msg: str) -> None:
 
 
 def main(argv=None) -> int:
-    from .sweep import SweepSpecError
-    from .terrain import ScenarioError
-    from .vehicle import VehicleError
+    from hemob_mj.apps.sweep import SweepSpecError
+    from hemob_mj.physics.terrain import ScenarioError
+    from hemob_mj.inputs.vehicle import VehicleError
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)

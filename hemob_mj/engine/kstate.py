@@ -1,6 +1,6 @@
 """The compiled kernel's parameters, state and outputs, named: one field list each.
 
-The kernel (:mod:`hemob_mj.kernel`) keeps everything in four flat arrays a Simulation owns:
+The kernel (:mod:`hemob_mj.engine.kernel`) keeps everything in four flat arrays a Simulation owns:
 ``P`` parameters (float64), ``S`` state carried from step to step (float64), ``O`` outputs
 of the last step (float64) and ``IX`` indices into MuJoCo's arrays (int64). Each is laid
 out by one field list below, (name, length, meaning), from which come

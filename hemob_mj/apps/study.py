@@ -12,12 +12,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .driveline import STUDY_DRIVELINES
-from .runner import run
-from .task import (MEAN_FROM, Protocol, after_ramp, course_length, energy_per_km,  # noqa: F401 — re-exported
+from hemob_mj.physics.driveline import STUDY_DRIVELINES
+from hemob_mj.engine.runner import run
+from hemob_mj.engine.task import (MEAN_FROM, Protocol, after_ramp, course_length, energy_per_km,  # noqa: F401 — re-exported
                    per_km_text, safe_name, speed_estimate)
-from .terrain import PRESET_NAMES, Terrain, load_scenario, preset_scenario
-from .vehicle import load_vehicle
+from hemob_mj.physics.terrain import PRESET_NAMES, Terrain, load_scenario, preset_scenario
+from hemob_mj.inputs.vehicle import load_vehicle
 
 SERIES = ("t", "x", "v_x", "eta_vmp", "vmi", "w_wmi", "u_hept", "p_in", "p_brake", "v_a",
           "v_a_star", "s_delta_a", "omega0")
@@ -40,7 +40,7 @@ class Job:
 
 
 def terrain_length(duration: float, speed_est: float) -> float:
-    """A preset course's length (m): :func:`hemob_mj.task.course_length`."""
+    """A preset course's length (m): :func:`hemob_mj.engine.task.course_length`."""
     return course_length(duration, speed_est)
 
 

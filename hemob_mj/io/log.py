@@ -5,7 +5,7 @@ package's public reader.
 Every topic is JSON with a JSON Schema: /vehicle (hemob.VehicleState), /wheels
 (hemob.WheelStates), /driveline (hemob.DrivelineState) and /adaptive with the schemas below;
 /tf and /scene with Foxglove's official ones (foxglove.FrameTransforms, foxglove.SceneUpdate,
-hemob_mj.foxglove). log_time = publish_time = simulation time in ns.
+hemob_mj.io.foxglove). log_time = publish_time = simulation time in ns.
 """
 from __future__ import annotations
 
@@ -81,7 +81,7 @@ class McapLog:
     its MCAP writer (``foxglove.open_mcap``) and a channel per topic. Always call close()
     (also on errors) so the file is finished.
 
-    With ``live`` (a :class:`hemob_mj.live.LiveView`) every topic gets a twin channel (same
+    With ``live`` (a :class:`hemob_mj.io.live.LiveView`) every topic gets a twin channel (same
     topic, schema and encoding) in the live view's context, whose WebSocket server streams
     every message the file gets, paced to ``live.rate`` times real time. (Two contexts, so
     that a message logged once, the scene, can be sent again to a viewer that connects

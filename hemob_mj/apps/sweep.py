@@ -9,7 +9,7 @@ committed run). A rerun with the same spec runs only the keys that are missing; 
 different spec against the same ``--out`` is refused.
 
 A run is **go** when the vehicle's midpoint advanced ``goal`` metres along +x within
-``duration`` and it was never immobilized (hemob_mj.task: advanced < 0.5 m over the last 3 s,
+``duration`` and it was never immobilized (hemob_mj.engine.task: advanced < 0.5 m over the last 3 s,
 all of them with drive commanded); it stops at the goal, or as soon as it is immobilized,
 and its summary's ``immobilized`` is that stop. Speed made good: goal / time to goal.
 """
@@ -27,8 +27,8 @@ from pathlib import Path
 
 import numpy as np
 
-from . import __version__
-from .task import END_MARGIN, energy_per_km, per_km_text
+from hemob_mj import __version__
+from hemob_mj.engine.task import END_MARGIN, energy_per_km, per_km_text
 
 RUN_FIELDS = {"speed": (0.0, 30.0, True), "power": (0.0, 150e3, True), "duration": (0.0, 3600.0, True),
               "goal": (0.0, 20000.0, True)}
@@ -152,9 +152,9 @@ def _axis_values(where, v) -> list:
 def load_spec(path: str | Path, controllers=()) -> SweepSpec:
     """Read and validate a sweep spec; every error names ``FILE: field``. ``controllers``:
     plugins.ControllerSpec objects whose labels may appear in ``drivelines``."""
-    from .driveline import DRIVELINES
-    from .terrain import PRESET_NAMES, ScenarioError, load_scenario, scenario_from_dict
-    from .vehicle import read_toml
+    from hemob_mj.physics.driveline import DRIVELINES
+    from hemob_mj.physics.terrain import PRESET_NAMES, ScenarioError, load_scenario, scenario_from_dict
+    from hemob_mj.inputs.vehicle import read_toml
     p = Path(path)
     raw = read_toml(p, SweepSpecError, "SPEC")
     w = p.name
@@ -250,7 +250,7 @@ def load_spec(path: str | Path, controllers=()) -> SweepSpec:
     spec = SweepSpec(name=name, drivelines=list(dl), seeds=seeds, protocol=protocol, scenario=sc, axes=axes,
                      vehicle=vehicle, source=str(p), controllers=labels, **run)
     # every combination's scenario must pass the scenario file's validation before anything runs
-    from .vehicle import VehicleError, load_vehicle
+    from hemob_mj.inputs.vehicle import VehicleError, load_vehicle
     try:
         veh = load_vehicle(vehicle)
     except VehicleError as e:
@@ -278,10 +278,10 @@ def run_task(task: dict) -> dict:
     """One run of the sweep (executed on a Dask worker). Never raises: a failure is a status."""
     t0 = time.perf_counter()
     try:
-        from .runner import run
-        from .task import Protocol
-        from .terrain import Terrain, scenario_from_dict
-        from .vehicle import load_vehicle
+        from hemob_mj.engine.runner import run
+        from hemob_mj.engine.task import Protocol
+        from hemob_mj.physics.terrain import Terrain, scenario_from_dict
+        from hemob_mj.inputs.vehicle import load_vehicle
         vp = task["vehicle"]
         if vp not in _VEHICLES:                     # a worker reuses what it loaded and compiled
             _VEHICLES[vp] = load_vehicle(vp)

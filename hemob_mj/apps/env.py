@@ -36,7 +36,7 @@ along +x in the period; ``"efficiency"``, metres advanced per kJ of input energy
 Episode: ``reset(seed=N)`` builds the terrain realization N (``hemob simulate --seed N``
 drives the same course); the same seed and actions give the same episode bit for bit.
 ``terminated`` when the vehicle is immobilized (advanced < 0.5 m over the last 3 s, all of
-them with the power unit commanding drive: the summary's rule, ``hemob_mj.task``), reaches the course end, or the simulation diverges
+them with the power unit commanding drive: the summary's rule, ``hemob_mj.engine.task``), reaches the course end, or the simulation diverges
 (``info["diverged"]``); ``truncated`` at ``duration``.
 """
 from __future__ import annotations
@@ -47,8 +47,8 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from .controllers.base import Command, Measurement
-from .task import STOP_END, STOP_IMMOBILE, Protocol, Stops, course_length, end_x, speed_estimate
+from hemob_mj.controllers.base import Command, Measurement
+from hemob_mj.engine.task import STOP_END, STOP_IMMOBILE, Protocol, Stops, course_length, end_x, speed_estimate
 
 OBS_FIELDS = (("v_x", "v_y", "yaw_rate", "y", "yaw", "omega0", "t_in", "u_hept", "omega_ring",
                "t_brake", "f_demand")
@@ -87,8 +87,8 @@ class HeptuEnv(gym.Env):
                  speed: float = 8.0, power: float = 30e3, reward: str = "eta_vmp",
                  action_period: float = 0.02, vehicle: str | None = None, render_mode: str | None = None,
                  width: int = 640, height: int = 480):
-        from .terrain import PRESET_NAMES, load_scenario, preset_scenario
-        from .vehicle import load_vehicle
+        from hemob_mj.physics.terrain import PRESET_NAMES, load_scenario, preset_scenario
+        from hemob_mj.inputs.vehicle import load_vehicle
         if reward not in REWARDS:
             raise ValueError(f"reward: {reward!r} is not one of {', '.join(REWARDS)}")
         if protocol not in ("speed", "power"):
@@ -128,8 +128,8 @@ class HeptuEnv(gym.Env):
 
     # ---------------------------------------------------------------- episode
     def _build(self, terrain_seed: int):
-        from .sim import Simulation
-        from .terrain import Terrain
+        from hemob_mj.engine.sim import Simulation
+        from hemob_mj.physics.terrain import Terrain
         kind, speed, power = self.protocol_args
         if self.sim is None or self._sim_seed != terrain_seed:
             sc = self._scenario.model_copy(update={"seed": terrain_seed})
@@ -164,7 +164,7 @@ class HeptuEnv(gym.Env):
                 "energy_in": self.sim.energy_in}
 
     def step(self, action):
-        from .sim import SimulationDiverged
+        from hemob_mj.engine.sim import SimulationDiverged
         if self.sim is None:
             raise RuntimeError("step() before reset()")
         a = float(np.asarray(action, dtype=float).reshape(-1)[0])
@@ -195,7 +195,7 @@ class HeptuEnv(gym.Env):
         else:
             de = sim.energy_in - e0
             reward = dx / max(de / 1e3, 1e-3)
-        why = self._stops.check(m.t, m.x, sim.driving())     # the run loop's stops (hemob_mj.task)
+        why = self._stops.check(m.t, m.x, sim.driving())     # the run loop's stops (hemob_mj.engine.task)
         immobile, at_end = why == STOP_IMMOBILE, why == STOP_END
         terminated = bool(immobile or at_end)
         truncated = bool(not terminated and m.t >= self.duration - 1e-9)
@@ -208,7 +208,7 @@ class HeptuEnv(gym.Env):
         if self.render_mode != "rgb_array" or self.sim is None:
             return None
         if self._renderer is None:
-            from .render import ClipRenderer
+            from hemob_mj.apps.render import ClipRenderer
             self._renderer = ClipRenderer(self.sim, *self.size, fps=self.metadata["render_fps"], label="agent")
         return self._renderer.frame()
 

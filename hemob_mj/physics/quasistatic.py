@@ -30,9 +30,9 @@ from dataclasses import dataclass
 import numba
 import numpy as np
 
-from . import indices as ix
-from .tire import sign as _sign
-from .tire import slip_from_force
+from hemob_mj.physics import indices as ix
+from hemob_mj.physics.tire import sign as _sign
+from hemob_mj.physics.tire import slip_from_force
 
 _EDGE = 1.0 - 1e-9
 ITERATIONS = 32        # bisection halvings of the HE-PTU torque split (the compiled twin's too)
@@ -414,7 +414,7 @@ def _qs_guess(u, b, x1, x2):
 
 @numba.njit(cache=True)
 def qs_heptu_batch(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations):
-    """hemob_mj.quasistatic.solve(w, "heptu", f_total, u) for a batch of u, reduced to what
+    """hemob_mj.physics.quasistatic.solve(w, "heptu", f_total, u) for a batch of u, reduced to what
     the controllers choose on: (feasible, min WMI, η_vmp, slip loss / V_x, brake loss / V_x)."""
     B = u.shape[0]
     feas = np.zeros(B, dtype=np.bool_)

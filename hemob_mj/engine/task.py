@@ -2,8 +2,8 @@
 stops (goal, course end, immobility, divergence), how long a preset course is, and the
 summary's metrics (``summary.json``, docs/reference/summary.md).
 
-The run loop (:mod:`hemob_mj.runner`), the sweep (:mod:`hemob_mj.sweep`), the study
-(:mod:`hemob_mj.study`) and the Gymnasium environment (:mod:`hemob_mj.env`) take their
+The run loop (:mod:`hemob_mj.engine.runner`), the sweep (:mod:`hemob_mj.apps.sweep`), the study
+(:mod:`hemob_mj.apps.study`) and the Gymnasium environment (:mod:`hemob_mj.apps.env`) take their
 rules from here. The compiled run loop (``kernel._row_stops``) evaluates the same stop
 rules on its rows; it takes the constants below through ``Simulation.begin_rows``.
 
@@ -178,7 +178,7 @@ def u_measured_mask(v_x: np.ndarray) -> np.ndarray:
 
 def summarize(sim, h, terrain_name: str, seed: int, wall: float) -> dict:
     """``summary.json`` of a run: ``sim`` the Simulation, ``h`` its History."""
-    from . import __version__
+    from hemob_mj import __version__
     t = h["t"]
     if len(t) == 0:
         raise RuntimeError("no rows logged")
