@@ -16,6 +16,7 @@ import jsonschema
 import numpy as np
 import orjson
 import pytest
+import hemob_mj
 from foxglove_schemas_protobuf.FrameTransforms_pb2 import FrameTransforms
 from foxglove_schemas_protobuf.SceneUpdate_pb2 import SceneUpdate
 from google.protobuf.descriptor import FieldDescriptor
@@ -40,7 +41,7 @@ FIELDS = {
 }
 # Foxglove's own definitions of /tf's and /scene's messages (its protobuf package)
 OFFICIAL = {"/tf": FrameTransforms, "/scene": SceneUpdate}
-SHIPPED = Path(L.__file__).parent / "schemas" / "foxglove"    # the package's schema files
+SHIPPED = Path(hemob_mj.__file__).parent / "schemas" / "foxglove"    # the package's schema files
 
 
 @pytest.fixture(scope="module")
