@@ -17,7 +17,8 @@ Prints µs per physics step for
   no log      hemob_mj.engine.runner.run of a prepared Simulation without a log (as a sweep runs)
   run loop    hemob_mj.engine.runner.run of a prepared Simulation with MCAP logging at 100 Hz (all
               topics, the one-off Foxglove scene included), as ``hemob simulate`` steps
-  reference   the numpy reference path's run loop (one driveline, for the speed-up)
+  reference   the tests' numpy reference path's run loop (tests/reference_stepper.py, in a source
+              tree; one driveline, for the speed-up)
 for each driveline, with ratios to the floor and the real-time factor. Each figure is the
 minimum of ``--repeat`` interleaved measurements (the machines are shared and noisy).
 
@@ -61,6 +62,18 @@ class timers_off:
 
 
 SAME = int(mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_ISLAND)
+
+
+def _reference_simulation():
+    """The tests' numpy reference Simulation (tests/reference_stepper.py) of a source tree,
+    or None where the tests are not beside this script."""
+    import sys
+    tests = Path(__file__).resolve().parent.parent / "tests"
+    if not (tests / "reference_stepper.py").is_file():
+        return None
+    sys.path.insert(0, str(tests))
+    from reference_stepper import ReferenceSimulation
+    return ReferenceSimulation
 
 
 def per_step(fn, n):
@@ -160,10 +173,12 @@ def main():
             ready = Simulation(v, T, dl, Protocol("speed", 8.0))      # as a sweep runs it: no log
             add(f"nolog/{dl}", per_step(lambda: run(v, T, dl, Protocol("speed", 8.0), a.seconds, sim=ready), n))
         nr = n // 10
-        ref = Simulation(v, T, "non-optimized", Protocol("speed", 8.0), compiled=False)
-        with tempfile.TemporaryDirectory() as tmp:
-            add("reference/non-optimized", per_step(
-                lambda: run(v, T, "non-optimized", Protocol("speed", 8.0), nr * dt, out_dir=Path(tmp), sim=ref), nr))
+        ref_cls = _reference_simulation()
+        if ref_cls is not None:
+            ref = ref_cls(v, T, "non-optimized", Protocol("speed", 8.0))
+            with tempfile.TemporaryDirectory() as tmp:
+                add("reference/non-optimized", per_step(
+                    lambda: run(v, T, "non-optimized", Protocol("speed", 8.0), nr * dt, out_dir=Path(tmp), sim=ref), nr))
 
     best = {k: min(x) * 1e6 for k, x in res.items()}
     floor = {"conventional": best["floor/conventional"], "heptu": best["floor/heptu"]}
@@ -192,9 +207,10 @@ def main():
         k, nl, lp = best[f"kernel/{dl}"], best[f"nolog/{dl}"], best[f"loop/{dl}"]
         print(f"  {dl:14s} {k:9.2f} {k / fl(dl):7.2f} {nl:9.2f} {nl / fl(dl):7.2f} {lp:8.2f} {lp / fl(dl):7.2f} "
               f"{lp / same[topo(dl)]:6.2f} {lp / sdrv[topo(dl)]:8.2f} {dt * 1e6 / lp:9.0f}x")
-    r = best["reference/non-optimized"]
-    print(f"  reference run loop (numpy), non-optimized: {r:.1f} µs/step; compiled loop is "
-          f"{r / best['loop/non-optimized']:.1f}x faster")
+    r = best.get("reference/non-optimized")
+    if r is not None:
+        print(f"  reference run loop (numpy), non-optimized: {r:.1f} µs/step; compiled loop is "
+              f"{r / best['loop/non-optimized']:.1f}x faster")
 
 
 if __name__ == "__main__":

@@ -18,6 +18,7 @@ from hemob_mj.physics.tire import tire_step as tire_step_compiled
 from oracle import terrain_sample as numpy_terrain_sample
 from oracle import PowerUnit, RingBrake, indices_now, tire_step
 from oracle import choose as numpy_choose
+from reference_stepper import ReferenceSimulation
 from hemob_mj.inputs.vehicle import load_vehicle, replace
 
 V = load_vehicle()
@@ -174,7 +175,7 @@ def test_whole_runs_agree_with_the_reference_path(terrain, driveline):
     T = Terrain(preset_scenario(terrain, seed=2))
     res = {}
     for compiled in (True, False):
-        sim = Simulation(V, T, driveline, Protocol("speed", 8.0), compiled=compiled)
+        sim = (Simulation if compiled else ReferenceSimulation)(V, T, driveline, Protocol("speed", 8.0))
         res[compiled] = run(V, T, driveline, Protocol("speed", 8.0), 10.0, sim=sim).summary
     a, b = res[True], res[False]
     for key in SUMMARY:
@@ -555,3 +556,22 @@ def test_compiled_adaptive_estimate_matches_the_numpy_update(s, f, r_z, mu, k, p
         assert close(a.theta, theta) and close(a.P, P, scale=scale)
     used = (np.abs(s * (1 + 0.1 * (steps - 1))) >= a.s_min) & (r_z > 500.0)     # at some step
     assert np.array_equal(a.theta[~used], np.stack([mu, k], axis=1)[~used])
+
+
+@pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
+def test_the_torque_protocol_steps_in_the_kernel_as_the_reference(driveline):
+    """Protocol("torque", profile=T_in(t)): the kernel limits the profile's torque at each
+    step's time as the reference's PowerUnit.set_torque, and the runs agree (0.1 %)."""
+    T = Terrain(preset_scenario("soil", seed=2))
+    knots = np.array([0.0, 900.0, 1500.0, 400.0, 1200.0])
+    prof = lambda t: float(np.interp(t, np.arange(5) * 0.5, knots))      # noqa: E731
+    a = Simulation(V, T, driveline, Protocol("torque", profile=prof))
+    b = ReferenceSimulation(V, T, driveline, Protocol("torque", profile=prof))
+    for sim in (a, b):
+        sim.run_steps(2000)
+    assert a.compiled and not b.compiled and a.step_count == b.step_count == 2000
+    assert a.data.time == b.data.time
+    assert a.out["t_in"] == pytest.approx(b.out["t_in"], rel=1e-3)
+    assert a.power_unit.torque == pytest.approx(b.power_unit.torque, rel=1e-3)
+    assert a.chassis_state()[2] == pytest.approx(b.chassis_state()[2], rel=1e-3)
+    assert a.energy_in == pytest.approx(b.energy_in, rel=1e-3)

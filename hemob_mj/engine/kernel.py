@@ -2,7 +2,7 @@
 in one numba kernel that also calls MuJoCo's ``mj_step1``/``mj_step2`` (C, through
 function pointers), so that no Python runs between control and log instants.
 
-The kernel is a twin of the reference path (``Simulation._step_reference``, the numpy
+The kernel is a twin of the numpy reference path (tests/reference_stepper.py, the numpy
 force law of :mod:`hemob_mj.physics.tire`, :mod:`hemob_mj.physics.driveline`, :mod:`hemob_mj.physics.indices`),
 in the same order and with the same formulas, and tests compare the two: the force law
 on random states to 1e-12, whole runs to 0.1 %. It keeps no state of its own: everything
@@ -386,6 +386,9 @@ def stage_drive(P, IX, S, qvel, ctrl, frictionloss, qfrc_applied, t, dt, heptu):
     proto = P[P_PROTO]
     if proto == 0.0:
         T = _governor(P, S, S[S_W0CMD], w0, dt)
+    elif proto == 2.0:
+        S[S_GOV_T] = _limit(P, S[S_TCMD], w0)       # the torque protocol: T_in(t), limited
+        T = S[S_GOV_T]
     elif t < P[P_RAMP]:
         S[S_GOV_T] = power_capped(_governor(P, S, S[S_W0CMD], w0, dt), P[P_POWER], w0)
         T = S[S_GOV_T]

@@ -81,7 +81,7 @@ PARAMS = Layout("P_", (
     ("servo_kp", 1, "ring servo P"), ("servo_ki", 1, "ring servo I"),
     ("gov_kp", 1, "governor P"), ("gov_ki", 1, "governor I"),
     ("tmax", 1, "N·m, torque limit"), ("pmax", 1, "W, power limit"), ("ramp", 1, "s, the protocol's ramp"),
-    ("proto", 1, "0 speed protocol, 1 power"), ("power", 1, "W, the power protocol's P*"),
+    ("proto", 1, "0 speed protocol, 1 power, 2 torque (S_TCMD)"), ("power", 1, "W, the power protocol's P*"),
     ("mean_from", 1, "s, the minima count from here"),
     # terrain grid
     ("tx0", 1, "m, first x node"), ("tdx", 1, "m, x spacing"), ("tnx", 1, "x nodes"),
@@ -137,6 +137,7 @@ STATE = Layout("S_", (
     ("ulast", 1, "the last chosen u"),
     ("theta", 8, "the adaptive estimates μ̂, k̂ of each wheel (2·i + j)"),
     ("pcov", 16, "their covariances (4·i + 2·a + b)"),
+    ("tcmd", 1, "N·m, the torque protocol's T_in command of the step"),
 ))
 
 OUTPUTS = Layout("O_", (

@@ -46,7 +46,7 @@ def _version() -> str:
 
 def _fail(what: str):
     raise MujocoLayoutError(f"hemob: MuJoCo {_version()} is not supported by the compiled kernel: {what} "
-                            f"(tested: {SUPPORTED}; set compiled=False to step without it)")
+                            f"(tested: {SUPPORTED}; install one of those)")
 
 
 def address(obj) -> int:

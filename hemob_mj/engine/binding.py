@@ -1,0 +1,135 @@
+"""A Simulation's MuJoCo model and what it reads of it: the scene of a vehicle on a terrain
+(:func:`scene_model`), the ids and sensordata addresses of its bodies, joints, sensors and
+actuators (:meth:`BindingMixin._build`), and the chassis state read from them."""
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from hemob_mj.build.model import CORNERS, compile_scene
+from hemob_mj.engine.rows import quat_to_euler
+from hemob_mj.inputs.vehicle import Vehicle
+from hemob_mj.physics.terrain import Terrain
+
+VIS_RESOLUTION = 0.5   # m, cell size of the visual-only heightfield (drawn geometry)
+TEX_RESOLUTION = 0.2   # m, texel size of its texture
+
+
+def scene_model(v: Vehicle, T: Terrain, topology: str, decor: bool = False) -> mujoco.MjModel:
+    """The compiled scene of a vehicle on a terrain: the collision heightfield at the terrain's
+    resolution, the visual one decimated, its texture (μ_px, relief, grid). ``decor``: the
+    renderer's twin with the vehicle's full visual dress (same bodies, joints and state)."""
+    elev, z0, zr = T.hfield()
+    hx = (T.x[-1] - T.x[0]) / 2
+    hy = (T.y[-1] - T.y[0]) / 2
+    # visual decimation: steps that divide both grids, so the spans stay exact; the
+    # texture (μ_px, relief shading, grid) is finer than the drawn geometry
+    def step(res):
+        return next(k for k in range(max(1, round(res / T.scenario.resolution)), 0, -1)
+                    if (T.nx - 1) % k == 0 and (T.ny - 1) % k == 0)
+    f, ft = step(VIS_RESOLUTION), step(TEX_RESOLUTION)
+    vis = elev[::f, ::f]
+    m = compile_scene(
+        v, topology, decor=decor, nrow=T.ny, ncol=T.nx, size=(hx, hy, zr, 1.0),
+        center_x=(T.x[0] + T.x[-1]) / 2, z_offset=z0, vis_nrow=vis.shape[0],
+        vis_ncol=vis.shape[1], tex_nrow=len(T.y[::ft]), tex_ncol=len(T.x[::ft]))
+    for name, data in (("terrain", elev), ("terrain_vis", vis)):
+        i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_HFIELD, name)
+        a = m.hfield_adr[i]
+        m.hfield_data[a: a + data.size] = data.ravel()
+    # the μ_px map as the visual terrain's texture (texture row 0 is the +y edge)
+    from hemob_mj.build.texture import terrain_texture
+    tex = terrain_texture(T, ft)
+    t_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, "terrain_mu")
+    m.tex_data[m.tex_adr[t_id]: m.tex_adr[t_id] + tex.size] = tex.ravel()
+    return m
+
+
+class BindingMixin:
+    """The model binding of a :class:`hemob_mj.engine.sim.Simulation`: its MuJoCo model and data,
+    and the ids and addresses the reference formulas and the kernel read them by."""
+
+    def _build(self):
+        v, T = self.v, self.terrain
+        self.model = m = scene_model(v, T, self.topology)
+        if not self._setting("ISLANDS"):
+            m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+        self.data = mujoco.MjData(m)
+        name = lambda t, n: mujoco.mj_name2id(m, t, n)
+        J, B, S, A = (mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_BODY,
+                      mujoco.mjtObj.mjOBJ_SENSOR, mujoco.mjtObj.mjOBJ_ACTUATOR)
+        self.chassis_body = name(B, "chassis")
+        self._drag = 0.5 * v.aero.rho * v.aero.cda
+        self.wheel_body = np.array([name(B, f"{c}_wheel") for c in CORNERS])
+        self._tf_bodies = np.concatenate([[self.chassis_body], self.wheel_body])
+        self.spin_dof = np.array([m.jnt_dofadr[name(J, f"{c}_spin")] for c in CORNERS])
+
+        def sens(n):
+            i = name(S, n)
+            return np.arange(m.sensor_adr[i], m.sensor_adr[i] + m.sensor_dim[i])
+        self.s_pos = np.stack([sens(f"{c}_pos") for c in CORNERS])
+        self.s_vel = np.stack([sens(f"{c}_linvel") for c in CORNERS])
+        self.s_axis = np.stack([sens(f"{c}_axis") for c in CORNERS])
+        self.s_omega = np.concatenate([sens(f"{c}_omega") for c in CORNERS])
+        self.s_cpos, self.s_cquat = sens("chassis_pos"), sens("chassis_quat")
+        self.s_cvel, self.s_cang = sens("chassis_linvel"), sens("chassis_angvel")
+        self.a_steer = np.array([name(A, "FL_steer"), name(A, "FR_steer")])
+        self.a_pu = name(A, "power_unit")
+        self.dof_in = m.jnt_dofadr[name(J, "input")]
+        if self.topology == "heptu":
+            self.dof_ring = m.jnt_dofadr[name(J, "ring")]
+            self.dof_carrier = m.jnt_dofadr[name(J, "carrier")]
+            self.shaft_dofs = np.array([self.dof_in, self.dof_ring, self.dof_carrier])
+        else:
+            self.dof_ring = None
+            self.shaft_dofs = np.array([self.dof_in, m.jnt_dofadr[name(J, "prop_front")],
+                                        m.jnt_dofadr[name(J, "prop_rear")]])
+        self.shaft_inertia = m.dof_armature[self.shaft_dofs].copy()
+        # which gear equality drives each wheel, and with which tendon coefficient
+        self._wheel_eq = np.zeros(4, dtype=int)
+        self._wheel_coef = np.zeros(4)
+        spin_jnt = [m.dof_jntid[dof] for dof in self.spin_dof]
+        for e in range(m.neq):
+            ten = m.eq_obj1id[e]
+            for w in range(m.tendon_adr[ten], m.tendon_adr[ten] + m.tendon_num[ten]):
+                if m.wrap_objid[w] in spin_jnt:
+                    i = spin_jnt.index(m.wrap_objid[w])
+                    self._wheel_eq[i], self._wheel_coef[i] = e, m.wrap_prm[w]
+        assert np.all(self._wheel_coef != 0), "each wheel must sit in a gear constraint"
+        self.neq = m.neq
+        self.r_w = v.rolling_radius
+        self.r_z_static = v.static_wheel_load
+        offs = np.asarray(v.tire.sample_offsets, float)
+        self._offs = offs[None, :]
+        self._nsamp = len(offs)
+        self._mid = int(np.argmin(np.abs(offs)))
+
+    def _gated_geoms(self):
+        """The rims' geoms and the chassis box's: the bodies the collision gate switches."""
+        geom = lambda n: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n)
+        return [geom(f"{c}_rim") for c in CORNERS], geom("chassis_box")
+
+    @property
+    def tf_bodies(self) -> np.ndarray:
+        """Body ids of the /tf frames, in their order: the chassis, then the wheels FL, FR,
+        RL, RR (a read-only view)."""
+        b = self._tf_bodies.view()
+        b.flags.writeable = False
+        return b
+
+    def chassis_state(self):
+        sd = self.data.sensordata
+        q = sd[self.s_cquat]
+        roll, pitch, yaw = quat_to_euler(q)
+        vel = sd[self.s_cvel]
+        c, s = math.cos(yaw), math.sin(yaw)
+        v_x = c * vel[0] + s * vel[1]
+        v_y = -s * vel[0] + c * vel[1]
+        return sd[self.s_cpos].copy(), (roll, pitch, yaw), v_x, v_y, float(sd[self.s_cang][2])
+
+    def shaft_kinetic_energy(self) -> float:
+        """J, Σ ½·J·ω² of the driveline shafts (input, props or ring and carrier)."""
+        w = self.data.qvel[self.shaft_dofs]
+        return float(0.5 * np.sum(self.shaft_inertia * w * w))

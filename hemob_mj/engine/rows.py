@@ -1,0 +1,227 @@
+"""The log rows of a Simulation: a row of the step just taken (:meth:`RowsMixin.row_of` of a
+snapshot), a block of kernel rows as columns (:meth:`RowsMixin.rows_columns`), and the
+History the run loop fills with them."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from hemob_mj.engine.task import DRIVE_OMEGA0
+
+
+def quat_to_euler(q):
+    """(roll, pitch, yaw) of a unit quaternion w, x, y, z (ZYX convention)."""
+    w, x, y, z = q
+    roll = math.atan2(2 * (w * x + y * z), 1 - 2 * (x * x + y * y))
+    pitch = math.asin(max(-1.0, min(1.0, 2 * (w * y - z * x))))
+    yaw = math.atan2(2 * (w * z + x * y), 1 - 2 * (y * y + z * z))
+    return roll, pitch, yaw
+
+
+class DiagBlock:
+    """The kernel adaptive controller's diagnostics of a block of log rows, as arrays: each
+    row's dict (AdaptiveHEPTU.diagnostics of the instant before it, and the true μ_px and k
+    under the wheels, as row_of adds them) made only when it is read (``tolist``, iterating,
+    indexing), so that a block costs no Python per row where only the log needs them."""
+
+    KEYS = ("mu_hat", "k_hat", "u_choice", "mu_true", "k_true")
+
+    def __init__(self, mu_hat, k_hat, u_choice, mu_true, k_true):
+        self.arrays = (mu_hat, k_hat, u_choice, mu_true, k_true)
+
+    def __len__(self) -> int:
+        return len(self.arrays[2])
+
+    def tolist(self) -> list[dict]:
+        keys = self.KEYS
+        return [dict(zip(keys, vals)) for vals in zip(*(a.tolist() for a in self.arrays))]
+
+    def __iter__(self):
+        return iter(self.tolist())
+
+    def __getitem__(self, j):
+        return self.tolist()[j]
+
+
+def has_diag(diag) -> bool:
+    """Whether a block's ``diag`` column (a list, or a DiagBlock) holds any diagnostics."""
+    return isinstance(diag, DiagBlock) or any(d is not None for d in diag)
+
+
+class History:
+    """Logged rows (every log period) as columns; filled by the run loop. ``rows``: each key's
+    list of values, row by row (as the row dicts have them); ``h[key]``: a float array.
+    Rows come one at a time (:meth:`add`) or as blocks of columns (:meth:`extend`), which are
+    kept as given (arrays) and turned into lists only when ``rows`` is read."""
+
+    def __init__(self):
+        self._cols: dict[str, list] = {}      # key → chunks: lists of values, or arrays
+
+    def add(self, row: dict):
+        for k, v in row.items():
+            ch = self._cols.get(k)
+            if ch is None:
+                self._cols[k] = [[v]]
+            elif type(ch[-1]) is list:
+                ch[-1].append(v)
+            else:
+                ch.append([v])
+
+    def extend(self, cols: dict):
+        """Rows given as columns (arrays or lists of equal length), as ``add`` of each row."""
+        for k, v in cols.items():
+            self._cols.setdefault(k, []).append(v)
+
+    @property
+    def rows(self) -> dict:
+        for k, ch in self._cols.items():
+            if len(ch) != 1 or type(ch[0]) is not list:
+                out = []
+                for c in ch:
+                    out.extend(c.tolist() if isinstance(c, (np.ndarray, DiagBlock)) else c)
+                self._cols[k] = [out]
+        return {k: ch[0] for k, ch in self._cols.items()}
+
+    def __len__(self) -> int:
+        ch = self._cols.get("t", [])
+        return sum(len(c) for c in ch)
+
+    def __getitem__(self, k) -> np.ndarray:
+        ch = self._cols[k]
+        if all(isinstance(c, np.ndarray) for c in ch):
+            return np.concatenate(ch).astype(float, copy=False) if len(ch) != 1 else ch[0].astype(float)
+        return np.asarray(self.rows[k], dtype=float)
+
+    def __contains__(self, k):
+        return k in self._cols
+
+
+class RowsMixin:
+    """The log rows of a :class:`hemob_mj.engine.sim.Simulation` (its row buffer's layout is
+    ``row_cols``, set by ``begin_rows``)."""
+
+    def rows_columns(self, buf: np.ndarray, count: int, marks=None) -> dict:
+        """The log rows of the first ``count`` rows of a :meth:`run_rows` buffer, as columns:
+        for each key an array (or a list, for None and the diagnostics) whose values are those
+        :meth:`row_of` of each row's snapshot would give, value for value (the arrays sliced,
+        the angles from the kernel in the same scalar operations). ``marks``: the
+        (first row, diagnostics) of a Python controller's instants (default: the last
+        run_rows call's). The arrays are copies: ``buf`` may be refilled."""
+        K, c = self._K, self.row_cols
+        b = buf[:count]
+        O, S = b[:, c["O"]:c["S"]], b[:, c["S"]:c["S"] + K.S_SIZE]
+        sd = b[:, c["sd"]:c["xpos"]]
+        col = lambda a, i: a[:, i].copy()
+        blk = lambda a, i, w=4: a[:, i:i + w].copy()
+        w0cmd = col(b, K.R_W0CMD)
+        heptu = self.topology == "heptu"
+        n = count
+        cols = {
+            "t": col(b, K.R_T), "x": col(sd, self.s_cpos[0]), "y": col(sd, self.s_cpos[1]),
+            "z": col(sd, self.s_cpos[2]), "roll": col(b, K.R_ROLL), "pitch": col(b, K.R_PITCH),
+            "yaw": col(b, K.R_YAW), "v_x": col(b, K.R_VX),
+            "omega0": col(O, K.O_W0), "t_in": col(O, K.O_TIN), "p_in": col(O, K.O_PIN),
+            "v_a": col(O, K.O_VA), "v_a_star": col(O, K.O_VAS), "s_delta_a": col(O, K.O_SDA),
+            "eta_vmp": col(O, K.O_ETA), "vmi": col(O, K.O_VMI)}
+        for key, at in (("w_omega", K.O_OMEGA), ("w_v_x", K.O_VX)):
+            cols[key] = blk(O, at)
+        cols["w_slip"] = blk(S, K.S_SLIP)
+        for key, at in (("w_f_x", K.O_FX), ("w_f_y", K.O_FY), ("w_r_z", K.O_RZ), ("w_mu_px", K.O_MU),
+                        ("w_k", K.O_K), ("w_f_r", K.O_FR), ("w_torque", K.O_TORQUE), ("w_wmi", K.O_WMI)):
+            cols[key] = blk(O, at)
+        cols["u_hept"] = col(S, K.S_UMEAS) if heptu else [None] * n
+        cols["u_hept_cmd"] = col(b, K.R_UCMD) if self.u_cmd is not None else [None] * n
+        for key, at in (("t_brake", K.O_TBRK), ("omega_ring", K.O_WRING), ("p_brake", K.O_PBRK)):
+            cols[key] = col(O, at) if heptu else np.zeros(n)
+        cols["m_h"] = blk(O, K.O_MH1, 2)
+        cols["omega0_cmd"], cols["steer"], cols["p_shafts"] = w0cmd, col(b, K.R_STEER), col(O, K.O_PSHAFT)
+        diag = [None] * n
+        marks = self._row_diag if marks is None else marks
+        if self._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE and self.kernel_drives:
+            # the kernel's adaptive controller: its estimates and choice as each row copied them
+            # (AdaptiveHEPTU.diagnostics of the instant before the row)
+            # and the true μ_px and k under the wheels, as row_of adds them (dicts when read)
+            th = S[:, K.S_THETA:K.S_THETA + 8]
+            diag = DiagBlock(th[:, 0::2].copy(), th[:, 1::2].copy(), col(S, K.S_ULAST), cols["w_mu_px"],
+                             cols["w_k"])
+        elif marks:
+            # each row carries the controller's diagnostics of the instant before it, and the
+            # true μ_px and k under the wheels, as row_of adds them
+            mu, k = cols["w_mu_px"].tolist(), cols["w_k"].tolist()
+            bounds = [a for a, _ in marks[1:]] + [n]
+            for (a, dg), b_ in zip(marks, bounds):
+                for j in range(a, min(b_, n)):
+                    diag[j] = dg | {"mu_true": mu[j], "k_true": k[j]}
+        cols["diag"] = diag
+        p = self.protocol
+        cols["driving"] = (w0cmd > DRIVE_OMEGA0) | (p.kind == "power" and p.power > 0)
+        return cols
+
+    def snapshot(self) -> dict:
+        """Everything a log row and the Foxglove transforms read, copied, so that a writer
+        thread can build them while the simulation steps on (runner, compiled path)."""
+        d = self.data
+        b = self._tf_bodies
+        snap = {"t": d.time - self.dt, "sd": d.sensordata.copy(), "xpos": d.xpos[b], "xquat": d.xquat[b],
+                "xmat": d.xmat[b], "u_cmd": self.u_cmd, "omega0_cmd": self.omega0_cmd,
+                "steer": self.steer_cmd,
+                "diag": self.controller.diagnostics() if hasattr(self.controller, "diagnostics") else None}
+        if self.compiled and self.__dict__.get("_dirty"):
+            snap["kO"], snap["kS"] = self._kO.copy(), self._kS.copy()
+        else:
+            snap.update(out=dict(self.out), slip=self.slip.copy(), ind=self._ind, u=self._u_meas)
+        return snap
+
+    def snapshot_checks(self, snap) -> tuple[float, float, bool]:
+        """(t, x, finite) of a snapshot: its time, the chassis x, and whether the chassis
+        position and velocity, η_vmp and VMI are finite."""
+        sd = snap["sd"]
+        if "kO" in snap:
+            K, O = self._K, snap["kO"]
+            eta, vmi = O[K.O_ETA], O[K.O_VMI]
+        else:
+            eta, vmi = snap["ind"]["eta_vmp"], snap["ind"]["vmi"]
+        vals = (*sd[self.s_cpos], *sd[self.s_cvel], eta, vmi)
+        return snap["t"], float(sd[self.s_cpos[0]]), all(math.isfinite(v) for v in vals)
+
+    def driving(self, omega0_cmd: float | None = None) -> bool:
+        """Whether the power unit is commanded to drive (the immobility rule's condition)."""
+        w = self.omega0_cmd if omega0_cmd is None else omega0_cmd
+        return w > DRIVE_OMEGA0 or (self.protocol.kind == "power" and self.protocol.power > 0)
+
+    def row(self) -> dict:
+        """The log row of the step just taken (state at its start time)."""
+        return self.row_of(self.snapshot())
+
+    def row_of(self, snap: dict) -> dict:
+        """The log row of a :meth:`snapshot` (reads no mutable state of the Simulation)."""
+        if "kO" in snap:
+            u_ = self.unpack(snap["kO"], snap["kS"])
+            o, slip, ind, u = u_["out"], u_["slip"], u_["ind"], u_["u_meas"]
+        else:
+            o, slip, ind, u = snap["out"], snap["slip"], snap["ind"], snap["u"]
+        t = snap["t"]
+        sd = snap["sd"]
+        pos = sd[self.s_cpos]
+        roll, pitch, yaw = quat_to_euler(sd[self.s_cquat])
+        vel = sd[self.s_cvel]
+        v_x = math.cos(yaw) * vel[0] + math.sin(yaw) * vel[1]
+        diag = snap["diag"]
+        return {
+            "t": t, "x": float(pos[0]), "y": float(pos[1]), "z": float(pos[2]),
+            "roll": roll, "pitch": pitch, "yaw": yaw, "v_x": v_x, "omega0": o["omega0"],
+            "t_in": o["t_in"], "p_in": o["p_in"], "v_a": float(ind["v_a"]),
+            "v_a_star": ind["v_a_star"], "s_delta_a": ind["s_delta_a"],
+            "eta_vmp": ind["eta_vmp"], "vmi": ind["vmi"],
+            "w_omega": o["omega"].tolist(), "w_v_x": o["v_x"].tolist(), "w_slip": slip.tolist(),
+            "w_f_x": o["f_x"].tolist(), "w_f_y": o["f_y"].tolist(), "w_r_z": o["r_z"].tolist(),
+            "w_mu_px": o["mu"].tolist(), "w_k": o["k"].tolist(), "w_f_r": o["f_r"].tolist(),
+            "w_torque": o["torque"].tolist(), "w_wmi": ind["wmi"].tolist(),
+            "u_hept": u, "u_hept_cmd": snap["u_cmd"], "t_brake": o["t_brake"],
+            "omega_ring": o["omega_ring"], "p_brake": o["p_brake"], "m_h": ind["m_h"].tolist(),
+            "omega0_cmd": snap["omega0_cmd"], "steer": snap["steer"], "p_shafts": o["p_shafts"],
+            "diag": (diag | {"mu_true": o["mu"].tolist(), "k_true": o["k"].tolist()})
+            if diag is not None else None,
+            "driving": self.driving(snap["omega0_cmd"]),
+        }

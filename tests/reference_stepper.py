@@ -1,0 +1,184 @@
+"""The numpy stepping path the compiled kernel replaced, kept as the tests' reference: each
+physics step in Python and numpy (the driver and controllers at their instants, the power
+unit and ring servo, mj_step1, the terrain under the wheels and the tire forces, mj_step2,
+the read-back, the indices and integrals), on a Simulation's own model and data.
+
+:class:`ReferenceSimulation` is a :class:`hemob_mj.engine.sim.Simulation` whose physics
+steps are these (``compiled`` False: the kernel is never built), with the controllers on
+their numpy path; the run loop steps it row by row. tests/test_kernel.py and others compare
+the kernel with it, with the tolerances of the physics.
+"""
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from hemob_mj.engine.sim import Simulation, SimulationDiverged
+from hemob_mj.physics import indices as ix
+from hemob_mj.physics.tire import normal_force, tire_step
+from hemob_mj.engine.task import MEAN_FROM
+
+
+class ReferenceSimulation(Simulation):
+    """A Simulation stepped by the numpy reference path (every physics step in Python)."""
+
+    kernel_steps = False
+
+    def __init__(self, *args, compiled=None, **kw):
+        super().__init__(*args, compiled=False, **kw)
+
+    def reset(self):
+        self._xfrc = np.zeros((4, 6))
+        super().reset()
+
+    def _advance(self, n: int):
+        for _ in range(n):
+            self._physics_step()
+
+    def _drive(self):
+        m, d, dt = self.model, self.data, self.dt
+        w0 = float(d.qvel[self.dof_in])
+        p = self.protocol
+        pu = self.power_unit
+        if p.kind == "speed":
+            T = pu.speed(self.omega0_cmd, w0, dt)
+        elif p.kind == "power" and d.time < self.v.power_unit.ramp_time:
+            T = pu.speed_within_power(self.omega0_cmd, w0, dt, p.power)
+        elif p.kind == "power":
+            T = pu.power(p.power, w0)
+        else:
+            T = pu.set_torque(p.profile(d.time) if p.profile else 0.0, w0)
+        d.ctrl[self.a_pu] = T
+        d.ctrl[self.a_steer] = self.steer_cmd
+        if self.brake is not None:
+            # rate-limited reference into the ring-speed servo
+            du = self.v.driveline.u_rate_max * dt
+            self.u_ref += min(max(self.u_cmd - self.u_ref, -du), du)
+            fl, tq = self.brake.update(self.u_ref, w0, float(d.qvel[self.dof_ring]), dt)
+            m.dof_frictionloss[self.dof_ring] = fl
+            d.qfrc_applied[self.dof_ring] = tq
+
+    def _tire_forces(self):
+        d, v = self.data, self.v
+        sd = d.sensordata
+        pos = sd[self.s_pos]
+        vel = sd[self.s_vel]
+        axis = sd[self.s_axis]
+        omega = sd[self.s_omega]
+        ax, ay, az = axis[:, 0], axis[:, 1], axis[:, 2]
+        # heading in the ground plane from the spin axis; height samples along it
+        nrm = 1.0 / np.sqrt(ax * ax + ay * ay)
+        px = (pos[:, 0:1] + (ay * nrm)[:, None] * self._offs).ravel()
+        py = (pos[:, 1:2] - (ax * nrm)[:, None] * self._offs).ravel()
+        sm = self.terrain.sample_stacked(px, py).reshape(6, 4, self._nsamp)
+        h, hx, hy = sm[:3].mean(axis=2)
+        mu, k, fr = sm[3:, :, self._mid]
+        inv = 1.0 / np.sqrt(1.0 + hx * hx + hy * hy)
+        nx_, ny_, nz_ = -hx * inv, -hy * inv, inv
+        # e_x = axis × n (normalized), e_y = n × e_x
+        ex0 = ay * nz_ - az * ny_
+        ex1 = az * nx_ - ax * nz_
+        ex2 = ax * ny_ - ay * nx_
+        inv_e = 1.0 / np.sqrt(ex0 * ex0 + ex1 * ex1 + ex2 * ex2)
+        ex0, ex1, ex2 = ex0 * inv_e, ex1 * inv_e, ex2 * inv_e
+        ey0 = ny_ * ex2 - nz_ * ex1
+        ey1 = nz_ * ex0 - nx_ * ex2
+        ey2 = nx_ * ex1 - ny_ * ex0
+        vx_, vy_, vz_ = vel[:, 0], vel[:, 1], vel[:, 2]
+        defl = v.wheel.tire_radius - (pos[:, 2] - h) * inv
+        defl_rate = -(vx_ * nx_ + vy_ * ny_ + vz_ * nz_)
+        r_z = normal_force(defl, defl_rate, v.wheel.tire_stiffness, v.wheel.tire_damping)
+        v_x = vx_ * ex0 + vy_ * ex1 + vz_ * ex2
+        v_y = vx_ * ey0 + vy_ * ey1 + vz_ * ey2
+        self.slip, self.tan_a, f_x, f_y, r_x = tire_step(
+            self.slip, self.tan_a, omega, self.r_w, v_x, v_y, r_z, mu, k, fr,
+            self.tire_params, self.dt)
+        # ground force F_x·e_x + F_y·e_y at r_w^0 below the centre along −n; R_x, R_z at the centre
+        g0 = f_x * ex0 + f_y * ey0
+        g1 = f_x * ex1 + f_y * ey1
+        g2 = f_x * ex2 + f_y * ey2
+        xfrc = self._xfrc
+        fxr = r_x
+        xfrc[:, 0] = g0 + fxr * ex0 + r_z * nx_
+        xfrc[:, 1] = g1 + fxr * ex1 + r_z * ny_
+        xfrc[:, 2] = g2 + fxr * ex2 + r_z * nz_
+        rn = -self.r_w
+        xfrc[:, 3] = rn * (ny_ * g2 - nz_ * g1)
+        xfrc[:, 4] = rn * (nz_ * g0 - nx_ * g2)
+        xfrc[:, 5] = rn * (nx_ * g1 - ny_ * g0)
+        d.xfrc_applied[self.wheel_body] = xfrc
+        # aerodynamic drag D_a = ½·ρ·C_dA·|V|·V at the chassis CG, opposing its velocity
+        cv = sd[self.s_cvel]
+        d.xfrc_applied[self.chassis_body, :3] = -self._drag * math.sqrt(cv @ cv) * cv
+        o = self.out
+        o["f_x"], o["f_y"], o["r_x"], o["r_z"] = f_x, f_y, r_x, r_z
+        o["v_x"], o["omega"], o["mu"], o["k"], o["f_r"] = v_x, omega, mu, k, fr
+        o["wheel_pos"] = pos
+        return xfrc
+
+    def _readback(self):
+        """Driveline torques of the state just solved (valid after mj_step2)."""
+        d, o = self.data, self.out
+        neq = self.neq
+        # The gear equalities are the first efc rows (MuJoCo orders equality rows first); a
+        # tendon equality acts on joint j with the tendon's coefficient: τ_j = coef_j·λ.
+        o["torque"] = self._wheel_coef * d.efc_force[self._wheel_eq]
+        w0 = o["omega0"] = float(self._qvel_step[self.dof_in])
+        o["t_in"] = float(d.actuator_force[self.a_pu])
+        o["p_in"] = o["t_in"] * w0
+        if self.brake is not None:
+            wr = o["omega_ring"] = float(self._qvel_step[self.dof_ring])
+            if self.brake.model == "ideal":
+                # the ring's frictionloss row (the only dof friction in the model), if active
+                rows = np.flatnonzero(d.efc_type[neq:d.nefc] == mujoco.mjtConstraint.mjCNSTR_FRICTION_DOF)
+                t_b_signed = -float(d.efc_force[neq + rows[0]]) if rows.size else 0.0
+            else:
+                t_b_signed = float(d.qfrc_applied[self.dof_ring])
+            o["t_brake"] = abs(t_b_signed)
+            o["p_brake"] = abs(t_b_signed * wr)
+        # rate of the shafts' kinetic energy Σ J·ω·dω/dt (driveline inertial power)
+        w = self._qvel_step[self.shaft_dofs]
+        o["p_shafts"] = float(np.sum(self.shaft_inertia * w * d.qacc[self.shaft_dofs]))
+
+    def _physics_step(self):
+        """The reference path: one physics step in Python and numpy."""
+        m, d = self.model, self.data
+        self._drive()
+        self._qvel_step = d.qvel.copy()
+        mujoco.mj_step1(m, d)
+        xfrc = self._tire_forces()
+        if not math.isfinite(float(xfrc.sum())):
+            raise SimulationDiverged(d.time, "non-finite tire force (wheel state)")
+        t_before = d.time
+        mujoco.mj_step2(m, d)
+        if d.time < t_before:   # MuJoCo resets the data on a bad (NaN/huge) acceleration
+            raise SimulationDiverged(t_before, "MuJoCo found a NaN or huge acceleration (mjWARN_BADQACC)")
+        self._readback()
+        self._update_indices()
+        o = self.out
+        # Work of the step with midpoint speeds (ω_n + ω_n+1)/2: with MuJoCo's semi-implicit
+        # Euler that is the discrete work–energy identity, so the energy balance closes exactly.
+        q0, q1 = self._qvel_step, d.qvel
+        mid = lambda i: 0.5 * (q0[i] + q1[i])
+        self.energy_in += o["t_in"] * mid(self.dof_in) * self.dt
+        if self.brake is not None:
+            self.energy_brake += abs(o["t_brake"] * mid(self.dof_ring)) * self.dt
+        self.energy_wheels += float(np.dot(o["torque"], mid(self.spin_dof))) * self.dt
+        self.step_count += 1
+        if not np.isfinite(d.qvel).all() or not np.isfinite(d.qpos).all():
+            raise SimulationDiverged(d.time, "non-finite MuJoCo state")
+
+    def _update_indices(self):
+        o = self.out
+        _, _, v_x, _, _ = self.chassis_state()
+        self._u_meas = self.u_hept()
+        u = self._u_meas if self._u_meas is not None else 1.0
+        self._ind = ind = ix.indices_now(o["f_x"], o["mu"], o["r_z"], o["k"], self.r_w,
+                                         self.r_z_static, o["omega0"], v_x, u, self.v.driveline.u_fd)
+        if self.data.time >= MEAN_FROM:
+            self.min_wmi = min(self.min_wmi, float(ind["wmi"].min()))
+            self.min_vmi = min(self.min_vmi, ind["vmi"])
+        if math.isfinite(ind["eta_vmp"]):
+            self.eta_sum += ind["eta_vmp"]
