@@ -15,16 +15,57 @@ import math
 import mujoco
 import numpy as np
 
+from hemob_mj.engine.runner import Interrupted, emit_row
 from hemob_mj.engine.sim import Simulation, SimulationDiverged
+from hemob_mj.engine.task import Stops
 from hemob_mj.physics import indices as ix
 from hemob_mj.physics.tire import normal_force, tire_step
 from hemob_mj.engine.task import MEAN_FROM
+
+
+def row_by_row_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args, warn0, on_step=None):
+    """The row loop the block loop replaced (hemob_mj.engine.runner._rows_loop's signature),
+    kept as its reference: rows after steps 1, 1 + log_steps, …, each a snapshot of the
+    simulation's state; the divergence checks and :class:`hemob_mj.engine.task.Stops` at
+    each row. ``run(..., sim=s)`` steps with it where ``s.run_loop = row_by_row_loop`` (a
+    ReferenceSimulation has it). Returns (the stop's reason or None, its time)."""
+    stops = Stops(*stops_args)
+    done = 0
+    while done < n_steps:
+        if stop.signum is not None:
+            raise Interrupted(stop.signum, sim.data.time)
+        k = 1 if (on_step is not None or done == 0) else min(sim.log_steps, n_steps - done)
+        sim.run_steps(k)
+        done += k
+        if on_step is not None:
+            on_step(sim)
+        if (done - 1) % sim.log_steps:
+            continue
+        snap = sim.snapshot()
+        t, x, finite = sim.snapshot_checks(snap)
+        if not finite:
+            raise SimulationDiverged(t, "non-finite vehicle state")
+        if sim.data.warning.number.sum() > warn0:
+            bad = [mujoco.mjtWarning(j).name for j, w in enumerate(sim.data.warning) if w.number]
+            raise SimulationDiverged(t, f"MuJoCo warning {', '.join(bad)}")
+        if sink is not None:
+            sink.put(snap)
+        else:
+            emit_row(sim, snap, h, log, driveline)
+        if bar is not None and (done - 1) % (sim.log_steps * 10) == 0:
+            bar.n = round(t, 2)
+            bar.refresh()
+        why = stops.check(t, x, sim.driving(snap["omega0_cmd"]))
+        if why is not None:
+            return why, t
+    return None, None
 
 
 class ReferenceSimulation(Simulation):
     """A Simulation stepped by the numpy reference path (every physics step in Python)."""
 
     kernel_steps = False
+    run_loop = staticmethod(row_by_row_loop)
 
     def __init__(self, *args, compiled=None, **kw):
         super().__init__(*args, compiled=False, **kw)

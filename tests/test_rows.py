@@ -1,6 +1,7 @@
-"""The run loop's rows mode (runner.ROWS_MODE): the kernel runs the control instants of the
+"""The run loop, the block loop (runner._rows_loop): the kernel runs the control instants of the
 built-in driver, lane keeping and u controllers and writes the log rows into preallocated buffers, many log
-periods per call. It must be the row-by-row loop it replaces, value for value: rows, summary,
+periods per call. It must be the row-by-row loop it replaced (tests/reference_stepper.py's
+row_by_row_loop, here stepping the same kernel Simulation), value for value: rows, summary,
 every MCAP message, and where a run stops."""
 from __future__ import annotations
 
@@ -14,6 +15,7 @@ from hemob_mj.io.log import read_log
 from hemob_mj.engine.sim import Protocol, Simulation, SimulationDiverged
 from hemob_mj.physics.terrain import Terrain, preset_scenario, scenario_from_dict
 from hemob_mj.inputs.vehicle import load_vehicle
+from reference_stepper import row_by_row_loop
 
 V = load_vehicle()
 SOIL = Terrain(preset_scenario("soil", seed=3))
@@ -21,10 +23,11 @@ SOIL = Terrain(preset_scenario("soil", seed=3))
 
 def _run(monkeypatch, rows_mode, driveline="conventional", terrain=SOIL, protocol=None, duration=4.0,
          out=None, writer=True, python_controller=False, **kw):
-    monkeypatch.setattr(R, "ROWS_MODE", rows_mode)
     monkeypatch.setattr(R, "WRITER_THREAD", writer)
     p = protocol or Protocol("speed", 8.0)
     sim = Simulation(V, terrain, driveline, p)
+    if not rows_mode:
+        sim.run_loop = row_by_row_loop
     if python_controller:
         sim.controller.compiled = False       # the numpy solve: the controller runs in Python
     assert sim.kernel_drives != python_controller
@@ -116,7 +119,6 @@ def test_rows_mode_stops_when_immobilized_as_the_row_loop(monkeypatch):
 def test_a_mujoco_warning_in_rows_mode_stops_the_run_with_its_time(monkeypatch):
     """The kernel reads MuJoCo's warning counters through mjData: one raised before the
     first step (as MuJoCo would raise it inside mj_step) stops the run at once, named."""
-    monkeypatch.setattr(R, "ROWS_MODE", True)
     sim = Simulation(V, SOIL, "conventional", Protocol("speed", 8.0))     # fresh: never stepped
     sim.begin_rows(None, math.inf, False, 0)
     sim.data.warning[3].number += 1
@@ -156,8 +158,9 @@ def test_a_builtin_controller_built_for_another_vehicle_runs_in_python(monkeypat
     p = Protocol("speed", 8.0)
     runs = []
     for mode in (False, True):
-        monkeypatch.setattr(R, "ROWS_MODE", mode)
         sim = Simulation(V, SOIL, "optimized", p, controller=OptimizingHEPTU(other))
+        if not mode:
+            sim.run_loop = row_by_row_loop
         assert not sim.kernel_drives and sim._kP[sim._K.P_KCTRL] == 0
         runs.append(R.run(V, SOIL, "optimized", p, 2.0, sim=sim))
     _same_rows(runs[0].history, runs[1].history)

@@ -63,9 +63,14 @@ def test_a_run_stopped_as_immobilized_reports_immobilized(monkeypatch, rows_mode
     """Issue 24: run(goal=…, stop_when_immobilized=True) on a grade it cannot climb stopped
     immobilized, yet its summary said immobilized False (the rows before drive were in the
     summary's window). Both run loops: the stop and the summary are one rule."""
-    monkeypatch.setattr(R, "ROWS_MODE", rows_mode)
-    res = run(V, _grade(0.2), "conventional", Protocol("speed", 8.0), 10.0, goal=25.0,
-              stop_when_immobilized=True)
+    from hemob_mj.engine.sim import Simulation
+    from reference_stepper import row_by_row_loop
+    T = _grade(0.2)
+    sim = Simulation(V, T, "conventional", Protocol("speed", 8.0))
+    if not rows_mode:
+        sim.run_loop = row_by_row_loop          # the row loop the block loop replaced
+    res = run(V, T, "conventional", Protocol("speed", 8.0), 10.0, goal=25.0,
+              stop_when_immobilized=True, sim=sim)
     assert res.stopped_immobilized and res.summary["immobilized"] is True
     h = res.history
     t, drv = h["t"], h["driving"] > 0.5

@@ -27,7 +27,6 @@ from hemob_mj.physics.terrain import Terrain
 from hemob_mj.inputs.vehicle import Vehicle
 
 WRITER_THREAD = True     # build log rows in a writer thread (compiled path, with a log, 2+ CPUs)
-ROWS_MODE = True         # the kernel runs the control instants and writes rows into buffers
 BLOCK_ROWS = 50          # rows per buffer (0.5 s at 100 Hz: the log's flush period)
 BUFFERS = 8              # buffers in flight: the writer may lag (the scene) by 4 s of rows
 SWITCH_INTERVAL = 2e-5   # s, GIL switch interval while a writer thread runs beside the kernel
@@ -304,15 +303,17 @@ def _finite(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def _rows_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args, warn0):
-    """The block loop: the kernel steps many log periods per call and writes the rows into
-    preallocated buffers, checking the stops at each (``kernel._row_stops``, the twin of
-    :class:`hemob_mj.engine.task.Stops`). Returns (the stop's reason or None, its time)."""
+def _rows_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args, warn0, on_step=None):
+    """The block loop, the run loop: the kernel steps many log periods per call and writes the
+    rows into preallocated buffers, checking the stops at each (``kernel._row_stops``, the twin
+    of :class:`hemob_mj.engine.task.Stops`). With ``on_step`` the blocks are of one row, and
+    ``on_step(sim)`` is called after each (the state just after a log row's step) and at the
+    end. Returns (the stop's reason or None, its time)."""
     import queue
     sim.begin_rows(*stops_args, warn0)
     free = queue.SimpleQueue()
     for _ in range(BUFFERS if sink is not None else 1):
-        free.put(np.empty((BLOCK_ROWS, sim.row_cols["width"])))
+        free.put(np.empty((BLOCK_ROWS if on_step is None else 1, sim.row_cols["width"])))
     base = sim.step_count
     K = sim._K
     reasons = {K.STOP_GOAL: STOP_GOAL, K.STOP_IMMOBILE: STOP_IMMOBILE, K.STOP_END: STOP_END}
@@ -340,47 +341,14 @@ def _rows_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args, war
         if bar is not None and count:
             bar.n = round(t_last, 2)
             bar.refresh()
+        if on_step is not None and err is None and why != K.STOP_NONFINITE:
+            on_step(sim)
         if err is not None:
             raise err
         if why == K.STOP_NONFINITE:
             raise SimulationDiverged(float(buf[count, K.R_T]), "non-finite vehicle state")
         if why:
             return reasons[why], t_last
-    return None, None
-
-
-def _steps_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops: Stops, warn0, on_step):
-    """The row loop (a Python controller's path, or ``on_step``): rows after steps 1,
-    1 + log_steps, …, between them the simulation steps in C; the divergence checks and
-    :class:`hemob_mj.engine.task.Stops` at each row. Returns (the stop's reason or None, its time)."""
-    done = 0
-    while done < n_steps:
-        if stop.signum is not None:
-            raise Interrupted(stop.signum, sim.data.time)
-        k = 1 if (on_step is not None or done == 0) else min(sim.log_steps, n_steps - done)
-        sim.run_steps(k)
-        done += k
-        if on_step is not None:
-            on_step(sim)
-        if (done - 1) % sim.log_steps:
-            continue
-        snap = sim.snapshot()
-        t, x, finite = sim.snapshot_checks(snap)
-        if not finite:
-            raise SimulationDiverged(t, "non-finite vehicle state")
-        if sim.data.warning.number.sum() > warn0:
-            bad = [mujoco.mjtWarning(j).name for j, w in enumerate(sim.data.warning) if w.number]
-            raise SimulationDiverged(t, f"MuJoCo warning {', '.join(bad)}")
-        if sink is not None:
-            sink.put(snap)
-        else:
-            emit_row(sim, snap, h, log, driveline)
-        if bar is not None and (done - 1) % (sim.log_steps * 10) == 0:
-            bar.n = round(t, 2)
-            bar.refresh()
-        why = stops.check(t, x, sim.driving(snap["omega0_cmd"]))
-        if why is not None:
-            return why, t
     return None, None
 
 
@@ -427,7 +395,8 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
 
     A diverging simulation stops at the first non-finite state: the log so far is
     closed properly (readable) and the result carries the exception. ``on_step(sim)`` is
-    called after every physics step (e.g. a clip renderer; it must only read the state).
+    called after each log row's step and at the end (e.g. a clip renderer; it must only read
+    the state): the block loop then steps one log period per kernel call.
     ``live`` (a :class:`hemob_mj.io.live.LiveView`, with ``out_dir``): the log's channels and
     messages are served to the Foxglove app too, paced to its rate.
     """
@@ -471,12 +440,10 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         sys.setswitchinterval(SWITCH_INTERVAL)
     try:
         stop.__enter__()
-        if ROWS_MODE and on_step is None and sim.compiled:
-            why, t_stop = _rows_loop(sim, n_steps, stop, sink, h, log, driveline, bar,
-                                     (goal, x_end, stop_when_immobilized), warn0)
-        else:
-            why, t_stop = _steps_loop(sim, n_steps, stop, sink, h, log, driveline, bar,
-                                      Stops(goal, x_end, stop_when_immobilized), warn0, on_step)
+        # the block loop; a simulation may bring its own (the tests' numpy reference does)
+        loop = getattr(sim, "run_loop", None) or _rows_loop
+        why, t_stop = loop(sim, n_steps, stop, sink, h, log, driveline, bar,
+                           (goal, x_end, stop_when_immobilized), warn0, on_step)
     except SimulationDiverged as e:
         diverged = e
     except Interrupted as e:

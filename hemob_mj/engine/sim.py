@@ -86,6 +86,8 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
 
     # class: the compiled kernel steps; the tests' numpy reference (tests/reference_stepper.py) sets False
     kernel_steps = True
+    # the loop hemob_mj.engine.runner.run steps it with; None: the block loop (the tests' reference brings its own)
+    run_loop = None
     out = _Synced()
     slip = _Synced()
     tan_a = _Synced()
