@@ -1,6 +1,7 @@
 """One run end to end: build, step, log to MCAP, summarize (interfaces.md)."""
 from __future__ import annotations
 
+import contextlib
 import functools
 import gc
 import json
@@ -234,6 +235,32 @@ class _RowSink(threading.Thread):
             raise self.error
 
 
+@contextlib.contextmanager
+def _frozen_gc():
+    """The cyclic collector's full passes would walk every object alive (numba, MuJoCo, the
+    caller's): those go to the permanent generation for the block, so that the passes the
+    log's short-lived messages trigger only walk what the run made (refcounting frees them)."""
+    gc.freeze()
+    try:
+        yield
+    finally:
+        gc.unfreeze()
+
+
+@contextlib.contextmanager
+def _switch_interval(seconds: float | None):
+    """Python's GIL switch interval for the block (None: as it is). A writer thread must hand
+    the GIL back as soon as the stepping thread returns from the (GIL-free) kernel: the
+    default 5 ms would stall the stepping."""
+    old = sys.getswitchinterval()
+    if seconds is not None:
+        sys.setswitchinterval(seconds)
+    try:
+        yield
+    finally:
+        sys.setswitchinterval(old)
+
+
 class _StopOnSignal:
     """SIGINT/SIGTERM set a flag that the run loop polls every log period (main thread only:
     elsewhere Python delivers no signals, and the caller's handlers stay untouched)."""
@@ -262,10 +289,23 @@ class _StopOnSignal:
 class _WarningLog:
     """MuJoCo's warnings while a run steps, written to the run's own ``MUJOCO_LOG.TXT``
     (never the working directory's; without an output folder they are only counted, in
-    data.warning, which the run loop checks)."""
+    data.warning, which the run loop checks). As a context manager it is MuJoCo's warning
+    handler for the block, the previous one given back after it: MuJoCo's warnings are
+    detected from data.warning and reported with the time, their text goes to the run's
+    folder instead of stderr and the working directory."""
 
     def __init__(self, out_dir: Path | None):
         self.path = Path(out_dir) / "MUJOCO_LOG.TXT" if out_dir is not None else None
+        self._prev = None
+
+    def __enter__(self):
+        self._prev = mujoco.get_mju_user_warning()
+        mujoco.set_mju_user_warning(self)
+        return self
+
+    def __exit__(self, *exc):
+        mujoco.set_mju_user_warning(self._prev)
+        return False
 
     def __call__(self, msg: str) -> None:
         if self.path is not None:
@@ -413,37 +453,26 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     diverged = interrupted = failed = None
     why = t_stop = None
     wall0 = time.perf_counter()
-    # The cyclic collector's full passes would walk every object alive (numba, MuJoCo, the
-    # caller's): those go to the permanent generation for the run, so that the passes the
-    # log's short-lived messages trigger only walk what the run made (refcounting frees them).
-    gc.freeze()
     x_end = end_x(terrain.length, vehicle.geometry.wheelbase)
     warn0 = int(sim.data.warning.number.sum())
-    # MuJoCo's own warnings are detected from data.warning and reported with the time;
-    # their text goes to the run's MUJOCO_LOG.TXT instead of stderr and the working directory.
-    prev_handler = mujoco.get_mju_user_warning()
-    mujoco.set_mju_user_warning(_WarningLog(out_dir))
-    stop = _StopOnSignal()
     # a writer thread only pays where there is an MCAP to write; without one (sweeps, the
     # study's series) the rows are built inline, with no GIL traffic
     # and only beside a second CPU: on one, the thread's GIL hand-offs cost more than writing
     # inline (measured: 19 against 14 µs a step)
     sink = _RowSink(sim, log, driveline, h) if (sim.compiled and log is not None and WRITER_THREAD
                                                 and _cpus() > 1) else None
-    if scene is not None:
-        # ~25 ms of mesh building: in the writer thread, off the stepping, where there is one
-        sink.put(scene) if sink is not None else scene()
-    # The writer thread must hand the GIL back as soon as the stepping thread returns from
-    # the (GIL-free) kernel: Python's default 5 ms switch interval would stall the stepping.
-    switch = sys.getswitchinterval()
-    if sink is not None:
-        sys.setswitchinterval(SWITCH_INTERVAL)
     try:
-        stop.__enter__()
-        # the block loop; a simulation may bring its own (the tests' numpy reference does)
-        loop = getattr(sim, "run_loop", None) or _rows_loop
-        why, t_stop = loop(sim, n_steps, stop, sink, h, log, driveline, bar,
-                           (goal, x_end, stop_when_immobilized), warn0, on_step)
+        # for the run: the GC's permanent generation, MuJoCo's warnings into the run's folder,
+        # SIGINT/SIGTERM as a flag, and a short GIL switch interval beside a writer thread
+        with _frozen_gc(), _WarningLog(out_dir), _StopOnSignal() as stop, \
+                _switch_interval(SWITCH_INTERVAL if sink is not None else None):
+            if scene is not None:
+                # ~25 ms of mesh building: in the writer thread, off the stepping, where there is one
+                sink.put(scene) if sink is not None else scene()
+            # the block loop; a simulation may bring its own (the tests' numpy reference does)
+            loop = getattr(sim, "run_loop", None) or _rows_loop
+            why, t_stop = loop(sim, n_steps, stop, sink, h, log, driveline, bar,
+                               (goal, x_end, stop_when_immobilized), warn0, on_step)
     except SimulationDiverged as e:
         diverged = e
     except Interrupted as e:
@@ -451,10 +480,6 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     except ControllerFailed as e:
         failed = e
     finally:
-        gc.unfreeze()
-        stop.__exit__()
-        sys.setswitchinterval(switch)
-        mujoco.set_mju_user_warning(prev_handler)
         try:
             if log is not None and (interrupted or diverged or failed or sys.exc_info()[0] is not None):
                 log.hurry()         # a live view's pacing ends where the run stopped short
