@@ -23,12 +23,15 @@ from hemob_mj.physics.tire import normal_force, tire_step
 from hemob_mj.engine.task import MEAN_FROM
 
 
-def row_by_row_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args, warn0, on_step=None):
+def row_by_row_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args, warn0, on_step=None,
+                    on_rows=None):
     """The row loop the block loop replaced (hemob_mj.engine.runner._rows_loop's signature),
     kept as its reference: rows after steps 1, 1 + log_steps, …, each a snapshot of the
     simulation's state; the divergence checks and :class:`hemob_mj.engine.task.Stops` at
     each row. ``run(..., sim=s)`` steps with it where ``s.run_loop = row_by_row_loop`` (a
     ReferenceSimulation has it). Returns (the stop's reason or None, its time)."""
+    if on_rows is not None:
+        raise ValueError("on_rows: the row loop writes no row buffers")
     stops = Stops(*stops_args)
     done = 0
     while done < n_steps:

@@ -208,3 +208,29 @@ def test_wheel_frames_match_mujocos_quaternion_algebra():
             got_q = [tf[k]["rotation"][c] for c in "wxyz"]
             assert np.allclose(got_p, R.T @ (d.xpos[b] - d.xpos[cb]), atol=1e-12)
             assert np.allclose(got_q, q, atol=1e-12)
+
+
+def test_the_run_loops_rows_carry_the_state_a_frame_poses():
+    """The clip renderer draws from the block loop's rows (run(on_rows=…)): each row carries
+    the qpos and sensordata of the simulation just after its step, bit for bit those of a
+    twin stepped to the same step, so a frame from a row is the frame of that state."""
+    from hemob_mj.engine.runner import run
+    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.physics.terrain import Terrain, preset_scenario
+    from hemob_mj.inputs.vehicle import load_vehicle
+    v = load_vehicle()
+    T = Terrain(preset_scenario("meadow", 1), track=v.geometry.track)
+    a = Simulation(v, T, "non-optimized", Protocol("speed", 8.0))
+    blocks = []
+    run(v, T, "non-optimized", Protocol("speed", 8.0), 1.2, sim=a,
+        on_rows=lambda s, buf, n: blocks.append(buf[:n].copy()))
+    rows, c, nq = np.concatenate(blocks), a.row_cols, a.model.nq
+    assert len(rows) == 120
+    b = Simulation(v, T, "non-optimized", Protocol("speed", 8.0))
+    for j in range(0, 120, 7):
+        b.run_steps(1 + j * a.log_steps - b.step_count)
+        row = rows[j]
+        assert np.array_equal(row[c["qpos"]:c["qpos"] + nq], b.data.qpos), j
+        assert np.array_equal(row[c["sd"]:c["xpos"]], b.data.sensordata), j
+        assert row[0] + b.dt == pytest.approx(b.data.time, abs=1e-12)
+    assert b.data.qpos[0] > T.scenario.start_x + 1.0           # it moved: the rows are not all one state

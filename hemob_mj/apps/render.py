@@ -21,6 +21,7 @@ import mujoco
 
 from hemob_mj.build.texture import mu_color
 from hemob_mj.build.model import CORNERS
+from hemob_mj.engine.rows import quat_to_euler
 
 
 def wmi_color(w):
@@ -48,12 +49,13 @@ class ChaseCamera:
         self.tau_pos = tau if tau_pos is None else tau_pos   # position smoothing
         self.state = None
 
-    def target(self, pos, yaw, sim):
+    def target(self, pos, yaw, sim, sd=None):
         return np.asarray(pos, float)
 
-    def update(self, pos, yaw, dt, sim=None):
+    def update(self, pos, yaw, dt, sim=None, sd=None):
+        """``sd``: the sensordata the frame shows (default: the simulation's now)."""
         az = math.degrees(yaw) + self.azimuth_offset
-        p = self.target(pos, yaw, sim)
+        p = self.target(pos, yaw, sim, sd)
         if self.state is None:
             self.state = [np.array(p, float), az]
         else:
@@ -92,10 +94,11 @@ class WheelCamera(ChaseCamera):
         self.wheel = wheel
         self.azimuth_offset = -90.0 if wheel in (0, 2) else 90.0   # left wheels from the left
 
-    def target(self, pos, yaw, sim):
+    def target(self, pos, yaw, sim, sd=None):
         if sim is None:
             return np.asarray(pos, float)
-        return sim.data.sensordata[sim.s_pos[self.wheel]].copy()
+        sd = sim.data.sensordata if sd is None else sd
+        return sd[sim.s_pos[self.wheel]].copy()
 
 
 def make_camera(name: str = "chase", wheel: str = "FL"):
@@ -305,59 +308,86 @@ class ClipRenderer:
         return self.sim.data.time + 1e-12 >= self.next_t
 
     def frame(self, target=None) -> np.ndarray:
-        """The next frame; ``target`` = (position, yaw) overrides what the camera follows
-        (a side-by-side clip shares one camera so the faster vehicle pulls ahead)."""
+        """The next frame, of the simulation's state now; ``target`` = (position, yaw)
+        overrides what the camera follows (a side-by-side clip shares one camera so the
+        faster vehicle pulls ahead)."""
         sim, d = self.sim, self.sim.data
-        pos, (_, _, yaw), v_x, _, _ = sim.chassis_state()
+        ind, o = sim.indices(), sim.out
+        return self._draw(d.time, d.sensordata, d.qpos, ind["wmi"], float(ind["eta_vmp"]),
+                          float(ind["vmi"]), sim.u_hept(), o["wheel_pos"], o["f_x"], o["f_y"], target)
+
+    def frames_of_rows(self, buf: np.ndarray, count: int) -> list[np.ndarray]:
+        """The frames due within a block of the run loop's rows (``run(on_rows=…)``): each at
+        the first row whose step ends at or after its instant (within a log period of it),
+        drawn from what the row carries (sensordata, the kernel's outputs, qpos)."""
+        from hemob_mj.engine import kernel as K
+        sim, c = self.sim, self.sim.row_cols
+        nq = sim.model.nq
+        out = []
+        for j in range(count):
+            row = buf[j]
+            t = float(row[K.R_T]) + sim.dt           # the row's step ends here (sim.data.time then)
+            if t + 1e-12 < self.next_t:
+                continue
+            O, S = row[c["O"]:c["S"]], row[c["S"]:c["tf"]]
+            u = float(S[K.S_UMEAS]) if sim.topology == "heptu" else None
+            out.append(self._draw(
+                t, row[c["sd"]:c["xpos"]], row[c["qpos"]:c["qpos"] + nq], O[K.O_WMI:K.O_WMI + 4],
+                float(O[K.O_ETA]), float(O[K.O_VMI]), u, O[K.O_WPOS:K.O_WPOS + 12].reshape(4, 3),
+                O[K.O_FX:K.O_FX + 4], O[K.O_FY:K.O_FY + 4]))
+        return out
+
+    def _draw(self, t, sd, qpos, wmi, eta, vmi, u, wheel_pos, f_x, f_y, target=None) -> np.ndarray:
+        """A frame of the state given: its time, sensordata, qpos, indices and tire forces."""
+        sim = self.sim
+        roll_pitch_yaw = quat_to_euler(sd[sim.s_cquat])
+        yaw = roll_pitch_yaw[2]
+        vel = sd[sim.s_cvel]
+        v_x = math.cos(yaw) * vel[0] + math.sin(yaw) * vel[1]
+        pos = sd[sim.s_cpos].copy()
         if target is not None:
             pos, yaw = target
-        dt = (d.time - self.last_t) if self.last_t is not None else 0.0
-        self.last_t = d.time
+        dt = (t - self.last_t) if self.last_t is not None else 0.0
+        self.last_t = t
         self.next_t += 1.0 / self.fps
-        cam = self.camera.update(pos, yaw, dt, sim)
+        cam = self.camera.update(pos, yaw, dt, sim, sd)
         rd = self.data
-        rd.qpos[:] = d.qpos
-        rd.time = d.time
+        rd.qpos[:] = qpos
+        rd.time = t
         mujoco.mj_kinematics(self.model, rd)
         mujoco.mj_camlight(self.model, rd)
         r = self.renderer
         r.update_scene(rd, cam, self.opt)
-        ind = sim.indices()
-        wmi = ind["wmi"]
         scn = r.scene
         for i in range(scn.ngeom):
             g = scn.geoms[i]
             if g.objtype == mujoco.mjtObj.mjOBJ_GEOM and g.objid in self.tire_geoms:
                 g.rgba[:] = wmi_color(wmi[self.tire_geoms[g.objid]])
         if self.arrows:
-            self._force_arrows(scn)
+            self._force_arrows(scn, sd, wheel_pos, f_x, f_y)
         img = r.render()
-        u = sim.u_hept()
-        lines = [f"t = {d.time:6.2f} s   V_x = {v_x:5.2f} m/s",
-                 f"η_vmp = {float(ind['eta_vmp']):.3f}   VMI = {float(ind['vmi']):.2f}",
+        lines = [f"t = {t:6.2f} s   V_x = {v_x:5.2f} m/s",
+                 f"η_vmp = {eta:.3f}   VMI = {vmi:.2f}",
                  "u_HE-PTU = " + (f"{u:.3f}" if u is not None else "— (open diffs)")]
         view = self.overlay.draw(img, lines, self.label, wmi=wmi, u=u, u_range=self.u_range)
         if self.strip is None:
             return view
-        eta = float(ind["eta_vmp"]) if d.time >= 1.0 else None     # undefined near standstill
-        self.strip.add(d.time, eta, float(ind["vmi"]), float(np.min(wmi)), u)
+        self.strip.add(t, eta if t >= 1.0 else None, vmi, float(np.min(wmi)), u)   # η undefined near standstill
         return np.concatenate([view, self.strip.draw()], axis=0)
 
-    def _force_arrows(self, scn):
-        o = self.sim.out
-        pos = o["wheel_pos"]
+    def _force_arrows(self, scn, sd, pos, f_x, f_y):
         scale = 1.0 / 2000.0      # m per N
         side = np.array([1.0, -1.0, 1.0, -1.0])
         for i in range(4):
             if scn.ngeom >= scn.maxgeom:
                 return
-            ax = self.sim.data.sensordata[self.sim.s_axis[i]]          # spin axis (≈ +y)
+            ax = sd[self.sim.s_axis[i]]          # spin axis (≈ +y)
             fwd = np.array([ax[1], -ax[0], 0.0])
             fwd /= max(np.linalg.norm(fwd), 1e-9)
             lat = np.array([-fwd[1], fwd[0], 0.0])
             # drawn beside the wheel, at hub height, outboard so the body does not hide it
             a = pos[i] + lat * side[i] * (self.sim.v.wheel.tire_width / 2 + 0.15)
-            b = a + (o["f_x"][i] * fwd + o["f_y"][i] * lat) * scale
+            b = a + (f_x[i] * fwd + f_y[i] * lat) * scale
             if np.linalg.norm(b - a) < 0.02:
                 continue
             g = scn.geoms[scn.ngeom]
@@ -435,15 +465,20 @@ def render_run(vehicle, terrain, driveline, protocol, duration, path, width=640,
     writer = VideoWriter(path, width, height, fps)
     bar = _bar(progress, duration, fps, driveline)
 
-    def on_step(s):
-        if clip.due():
-            writer.write(clip.frame())
+    def write(frames):
+        for f in frames:
+            writer.write(f)
             if bar is not None:
                 bar.update()
+
+    def on_rows(s, buf, count):              # the run loop's rows: the frames due among them
+        write(clip.frames_of_rows(buf, count))
     ok = False
     try:
         res = run(vehicle, terrain, driveline, protocol, duration, out_dir=out_dir, sim=sim,
-                  on_step=on_step, terrain_name=terrain_name, seed=seed)
+                  on_rows=on_rows, terrain_name=terrain_name, seed=seed)
+        if clip.due():                       # the end of the run, past the last row
+            write([clip.frame()])
         ok = res.diverged is None
     finally:
         writer.close(ok)

@@ -271,7 +271,7 @@ class KernelBridge:
         S[K.S_XSTART], S[K.S_RHEAD], S[K.S_RLEN] = math.nan, 0.0, 0.0
         S[K.S_WARN0] = warn0
         self._kring = np.zeros((int(IMMOBILE_WINDOW / self.v.sim.log_period) + 16, 2))
-        self.row_cols = K.row_layout(self.data.sensordata.shape[0], len(self._tf_bodies))
+        self.row_cols = K.row_layout(self.data.sensordata.shape[0], len(self._tf_bodies), self.model.nq)
 
     def run_rows(self, n: int, rows: np.ndarray):
         """Up to ``n`` physics steps in one kernel call, the control instants included

@@ -49,19 +49,20 @@ R_ROLL, R_PITCH, R_YAW, R_VX = 4, 5, 6, 7      # the chassis angles and V_x, as 
 R_SD = 8
 
 
-def row_layout(nsd: int, nb: int) -> dict:
+def row_layout(nsd: int, nb: int, nq: int = 0) -> dict:
     """Column offsets of a row: time, commands, sensordata, the /tf bodies' xpos, xquat,
-    xmat, the kernel's O and S, then the /tf frames (7 each: translation, rotation x y z w;
-    the first body in the world, the others in the first's frame), as :func:`advance`
-    writes them."""
+    xmat, the kernel's O and S, the /tf frames (7 each: translation, rotation x y z w;
+    the first body in the world, the others in the first's frame), then the ``nq`` of qpos
+    after the row's step (what a renderer poses the model with), as :func:`advance` writes them."""
     xpos = R_SD + nsd
     xquat = xpos + 3 * nb
     xmat = xquat + 4 * nb
     o = xmat + 9 * nb
     s = o + O_SIZE
     tf = s + S_SIZE
+    qpos = tf + 7 * nb
     return {"sd": R_SD, "xpos": xpos, "xquat": xquat, "xmat": xmat, "O": o, "S": s, "tf": tf,
-            "width": tf + 7 * nb}
+            "qpos": qpos, "width": qpos + nq}
 
 STATUS_OK, STATUS_TIRE, STATUS_BADQACC, STATUS_STATE, STATUS_WARNING, STATUS_ROW = 0, 1, 2, 3, 4, 5
 
@@ -600,9 +601,9 @@ def stage_state_finite(qpos, qvel):
 
 
 @numba.njit(cache=True, inline="always")
-def stage_row(P, IX, S, O, sensordata, row, t_row, tfb, xpos, xquat, xmat):
-    """A log row: the state of the step just taken, as Simulation.snapshot copies it
-    (:func:`row_layout`'s columns)."""
+def stage_row(P, IX, S, O, sensordata, row, t_row, tfb, xpos, xquat, xmat, qpos):
+    """A log row: the state of the step just taken, as Simulation.snapshot copies it, and
+    qpos after it where the row has room (:func:`row_layout`'s columns)."""
     nsd = sensordata.shape[0]
     nb = tfb.shape[0]
     c_xpos = R_SD + nsd
@@ -636,6 +637,10 @@ def stage_row(P, IX, S, O, sensordata, row, t_row, tfb, xpos, xquat, xmat):
     for j in range(S.shape[0]):
         row[c_s + j] = S[j]
     _tf_frames(tfb, xpos, xquat, xmat, row, c_tf)
+    c_q = c_tf + 7 * nb
+    if row.shape[0] >= c_q + qpos.shape[0]:
+        for j in range(qpos.shape[0]):
+            row[c_q + j] = qpos[j]
 
 
 @numba.njit(cache=True, inline="always")
@@ -715,7 +720,7 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
                 return STATUS_WARNING, it + 1, nrows
         if rows.shape[0] > 0 and (int(S[S_STEPS]) - int(P[P_ROW_BASE]) - 1) % lsteps == 0:
             t_row = tptr[0] - dt
-            stage_row(P, IX, S, O, sensordata, rows[nrows], t_row, tfb, xpos, xquat, xmat)
+            stage_row(P, IX, S, O, sensordata, rows[nrows], t_row, tfb, xpos, xquat, xmat, qpos)
             nrows += 1
             if stage_stops(P, IX, S, O, sensordata, window, t_row):
                 return STATUS_ROW, it + 1, nrows

@@ -343,12 +343,14 @@ def _finite(x: float) -> float | None:
     return x if math.isfinite(x) else None
 
 
-def _rows_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args, warn0, on_step=None):
+def _rows_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args, warn0, on_step=None,
+               on_rows=None):
     """The block loop, the run loop: the kernel steps many log periods per call and writes the
     rows into preallocated buffers, checking the stops at each (``kernel._row_stops``, the twin
     of :class:`hemob_mj.engine.task.Stops`). With ``on_step`` the blocks are of one row, and
     ``on_step(sim)`` is called after each (the state just after a log row's step) and at the
-    end. Returns (the stop's reason or None, its time)."""
+    end. ``on_rows(sim, buf, count)`` is handed each block's buffer (read only, in the loop's
+    thread, before the buffer is filled again). Returns (the stop's reason or None, its time)."""
     import queue
     sim.begin_rows(*stops_args, warn0)
     free = queue.SimpleQueue()
@@ -368,6 +370,8 @@ def _rows_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args, war
         if why == K.STOP_NONFINITE:
             count -= 1                     # the run loop logs no non-finite row
         t_last = float(buf[count - 1, K.R_T]) if count else None
+        if on_rows is not None and count:
+            on_rows(sim, buf, count)
         if sink is not None and count:
             # the block's columns, history and messages are built in the writer thread
             sink.put_block(buf, count, sim._row_diag, free)
@@ -425,7 +429,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         out_dir: str | Path | None = None, terrain_name: str | None = None, seed: int = 0,
         progress: bool = False, controller=None, sim: Simulation | None = None,
         on_step=None, goal: float | None = None, stop_when_immobilized: bool = False,
-        live=None) -> RunResult:
+        live=None, on_rows=None) -> RunResult:
     """Simulate ``duration`` seconds; with ``out_dir`` write run.mcap and summary.json there.
 
     ``goal`` (m): the run stops when the vehicle's midpoint has advanced that far along +x
@@ -437,6 +441,9 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     closed properly (readable) and the result carries the exception. ``on_step(sim)`` is
     called after each log row's step and at the end (e.g. a clip renderer; it must only read
     the state): the block loop then steps one log period per kernel call.
+    ``on_rows(sim, buf, count)``: handed each block of log rows as the kernel wrote them
+    (``sim.row_cols`` lays them out; the qpos after each row's step included), to read only
+    (the clip renderer draws its frames from them).
     ``live`` (a :class:`hemob_mj.io.live.LiveView`, with ``out_dir``): the log's channels and
     messages are served to the Foxglove app too, paced to its rate.
     """
@@ -472,7 +479,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
             # the block loop; a simulation may bring its own (the tests' numpy reference does)
             loop = getattr(sim, "run_loop", None) or _rows_loop
             why, t_stop = loop(sim, n_steps, stop, sink, h, log, driveline, bar,
-                               (goal, x_end, stop_when_immobilized), warn0, on_step)
+                               (goal, x_end, stop_when_immobilized), warn0, on_step, on_rows)
     except SimulationDiverged as e:
         diverged = e
     except Interrupted as e:
