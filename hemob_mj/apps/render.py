@@ -320,22 +320,33 @@ class ClipRenderer:
         """The frames due within a block of the run loop's rows (``run(on_rows=…)``): each at
         the first row whose step ends at or after its instant (within a log period of it),
         drawn from what the row carries (sensordata, the kernel's outputs, qpos)."""
-        from hemob_mj.engine import kernel as K
-        sim, c = self.sim, self.sim.row_cols
-        nq = sim.model.nq
         out = []
         for j in range(count):
-            row = buf[j]
-            t = float(row[K.R_T]) + sim.dt           # the row's step ends here (sim.data.time then)
-            if t + 1e-12 < self.next_t:
-                continue
-            O, S = row[c["O"]:c["S"]], row[c["S"]:c["tf"]]
-            u = float(S[K.S_UMEAS]) if sim.topology == "heptu" else None
-            out.append(self._draw(
-                t, row[c["sd"]:c["xpos"]], row[c["qpos"]:c["qpos"] + nq], O[K.O_WMI:K.O_WMI + 4],
-                float(O[K.O_ETA]), float(O[K.O_VMI]), u, O[K.O_WPOS:K.O_WPOS + 12].reshape(4, 3),
-                O[K.O_FX:K.O_FX + 4], O[K.O_FY:K.O_FY + 4]))
+            if self.row_time(buf[j]) + 1e-12 >= self.next_t:
+                out.append(self.frame_of_row(buf[j]))
         return out
+
+    def row_time(self, row: np.ndarray) -> float:
+        """When a row's step ends (``sim.data.time`` just after it): the time its qpos has."""
+        from hemob_mj.engine import kernel as K
+        return float(row[K.R_T]) + self.sim.dt
+
+    def row_position(self, row: np.ndarray):
+        """(chassis position, yaw) of a row, what a shared camera follows."""
+        sim, c = self.sim, self.sim.row_cols
+        sd = row[c["sd"]:c["xpos"]]
+        return sd[sim.s_cpos].copy(), quat_to_euler(sd[sim.s_cquat])[2]
+
+    def frame_of_row(self, row: np.ndarray, target=None) -> np.ndarray:
+        """The next frame, of the state a run loop's row carries (see :meth:`frame`)."""
+        from hemob_mj.engine import kernel as K
+        sim, c = self.sim, self.sim.row_cols
+        O, S = row[c["O"]:c["S"]], row[c["S"]:c["tf"]]
+        u = float(S[K.S_UMEAS]) if sim.topology == "heptu" else None
+        return self._draw(
+            self.row_time(row), row[c["sd"]:c["xpos"]], row[c["qpos"]:c["qpos"] + sim.model.nq],
+            O[K.O_WMI:K.O_WMI + 4], float(O[K.O_ETA]), float(O[K.O_VMI]), u,
+            O[K.O_WPOS:K.O_WPOS + 12].reshape(4, 3), O[K.O_FX:K.O_FX + 4], O[K.O_FY:K.O_FY + 4], target)
 
     def _draw(self, t, sd, qpos, wmi, eta, vmi, u, wheel_pos, f_x, f_y, target=None) -> np.ndarray:
         """A frame of the state given: its time, sensordata, qpos, indices and tire forces."""
@@ -500,8 +511,9 @@ def _bar(progress, duration, fps, desc):
 def render_side_by_side(vehicle, terrain, drivelines, protocol, duration, path, width=1280,
                         height=480, fps=30, arrows=False, progress=False, camera="chase", wheel="FL",
                         plots=False):
-    """The drivelines on the same terrain realization, stepped in lockstep, one pane each,
-    all seen by one camera that follows their mean position: the faster one pulls ahead."""
+    """The drivelines on the same terrain realization, one pane each, all seen by one camera
+    that follows their mean position: the faster one pulls ahead. Each runs through the run
+    loop (no log); its frames come from its rows at the same instants."""
     from hemob_mj.engine.sim import Simulation
     n = len(drivelines)
     pw = (width // n) // 2 * 2
@@ -511,24 +523,42 @@ def render_side_by_side(vehicle, terrain, drivelines, protocol, duration, path, 
     bar = _bar(progress, duration, fps, "+".join(drivelines))
     ok = False
     try:
-        dt = vehicle.sim.timestep
-        n_total, done = round(duration / dt), 0
-        while done < n_total:
-            # step in C up to the next frame instant, all simulations in lockstep
-            k = max(1, min(n_total - done, math.ceil((clips[0].next_t - sims[0].data.time) / dt - 1e-9)))
-            for s in sims:
-                s.run_steps(k)
-            done += k
-            if clips[0].due():
-                states = [s.chassis_state() for s in sims]
-                centre = np.mean([st[0] for st in states], axis=0)
-                yaw = float(np.mean([st[1][2] for st in states]))
-                panes = [c.frame((centre, yaw)) for c in clips]
-                for p in panes[1:]:
-                    p[:, :2] = 255               # a thin divider
-                writer.write(np.concatenate(panes, axis=1))
-                if bar is not None:
-                    bar.update()
+        # each driveline's run through the run loop, keeping the rows due at the frame
+        # instants (the first at or after each, as frames_of_rows picks them), then the
+        # frames of all of them at each instant, the camera on their mean position
+        from hemob_mj.engine.runner import run
+        picked = []
+        for s, c in zip(sims, clips):
+            keep, nxt = [], [0.0]
+
+            def on_rows(sim, buf, count, c=c, keep=keep, nxt=nxt):
+                for j in range(count):
+                    if c.row_time(buf[j]) + 1e-12 >= nxt[0]:
+                        keep.append(buf[j].copy())
+                        nxt[0] += 1.0 / fps
+            res = run(vehicle, terrain, s.driveline, protocol, duration, sim=s, on_rows=on_rows)
+            if res.interrupted is not None:      # as a signal stopped the lockstep stepping
+                if res.interrupted.name == "SIGINT":
+                    raise KeyboardInterrupt
+                raise SystemExit(res.interrupted.exit_code)
+            err = res.diverged or res.failed
+            if err is not None:
+                raise err
+            if s.data.time + 1e-12 >= nxt[0]:
+                keep.append(None)                # the end of the run, past the last row: its live state
+            picked.append(keep)
+        for rows in zip(*picked):
+            at = [c.row_position(r) if r is not None else
+                  (lambda st: (st[0], st[1][2]))(c.sim.chassis_state()) for c, r in zip(clips, rows)]
+            centre = np.mean([a[0] for a in at], axis=0)
+            yaw = float(np.mean([a[1] for a in at]))
+            panes = [c.frame_of_row(r, (centre, yaw)) if r is not None else c.frame((centre, yaw))
+                     for c, r in zip(clips, rows)]
+            for p in panes[1:]:
+                p[:, :2] = 255               # a thin divider
+            writer.write(np.concatenate(panes, axis=1))
+            if bar is not None:
+                bar.update()
         ok = True
     finally:                     # a SimulationDiverged propagates; the partial clip is removed
         writer.close(ok)
