@@ -291,3 +291,56 @@ def test_the_wmi_gauges_leave_room_for_the_right_columns_labels():
     between = np.flatnonzero(img[band_rows[0]: band_rows[0] + ov.size, fl_right + 1: fr_left].any(axis=(0, 2)))
     assert len(between)                                       # the label is there
     assert between[0] >= ov.size // 4
+
+
+# ------------------------------------------------------------------ a new user's findings
+def test_a_run_whose_rows_end_before_the_ramp_is_over_has_one_window():
+    """A 5.0 s run logs its last row at t = 4.991 s: its means, its minima and their label
+    all take the whole run (the minima over the same rows as the means: mean ≥ min)."""
+    T = Terrain(scenario_from_dict({"name": "flat", "base": "meadow", "length": 120.0}), track=V.geometry.track)
+    res = run(V, T, "optimized", Protocol("speed", speed=8.0), 5.0)
+    s, h = res.summary, res.history
+    assert h["t"][-1] < task.MEAN_FROM <= s["duration"]
+    assert s["window_from"] == 0.0
+    assert s["min_wmi"] == float(np.min(h["w_wmi"]))
+    assert s["min_vmi"] == float(np.min(h["vmi"])) <= s["mean_vmi"]
+    assert task.window_label(s["window_from"]) == "whole run"
+    assert "(whole run)" in task.minima_text(s)
+
+
+def test_the_mean_eta_vmp_of_a_short_run_leaves_out_the_launch():
+    """η_vmp = V_x/V_a* is a ratio of small speeds at the launch (-298 at t = 0.01 s): a 3 s
+    run's mean takes the rows with V_a* ≥ 1 m/s, and is an efficiency (0 < η ≤ 1.1)."""
+    T = Terrain(scenario_from_dict({"name": "flat", "base": "soil", "length": 120.0}), track=V.geometry.track)
+    res = run(V, T, "non-optimized", Protocol("speed", speed=8.0), 3.0)
+    h = res.history
+    keep = np.abs(h["v_a_star"]) >= task.ETA_MIN_SPEED
+    assert not keep.all()                              # the launch's first rows are left out
+    assert res.summary["mean_eta_vmp"] == float(np.mean(h["eta_vmp"][keep]))
+    assert 0.0 < res.summary["mean_eta_vmp"] <= 1.1
+
+
+def test_an_output_folder_that_cannot_be_made_is_bad_input_also_under_check(capsys):
+    """/proc refuses new folders even to root, whose access bits say yes: exit 2 naming --out."""
+    if not Path("/proc/self").exists():
+        pytest.skip("no /proc")
+    for extra in (["--check"], ["--duration", "0.1"]):
+        assert main(["simulate", "--driveline", "optimized", "--terrain", "soil", "--out",
+                     "/proc/hemob-out", *extra]) == 2
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and err[0].startswith("--out: /proc/hemob-out"), err
+
+
+def test_a_directory_given_as_a_scenario_file_is_named_once(tmp_path, capsys):
+    assert main(["simulate", "--driveline", "optimized", "--terrain", str(tmp_path), "--check"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.count("--terrain") == 1 and "is a directory" in err, err
+
+
+def test_too_many_sweep_axes_say_how_many(tmp_path, capsys):
+    spec = tmp_path / "s.toml"
+    spec.write_text('name = "four"\ndrivelines = ["conventional"]\nscenario = "soil"\n[axes]\n'
+                    'grade = [0.0]\nspeed = [2.0]\nduration = [5.0]\nstart_x = [5.0]\n')
+    assert main(["sweep", str(spec), "--check", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "4 axes given" in err and "axes" in err.split(":")[1], err

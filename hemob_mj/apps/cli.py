@@ -56,7 +56,18 @@ def check_out_dir(path, field: str = "--out") -> Path:
         raise BadInput(f"{field}: {q} is a file, so {p} cannot be a directory")
     if q.exists() and not os.access(q, os.W_OK | os.X_OK):
         raise BadInput(f"{field}: {q} is not writable")
+    _probe_writable(q, p, field)
     return p
+
+
+def _probe_writable(q: Path, p: Path, field: str) -> None:
+    """Make and remove a folder in ``q`` (the deepest existing folder of ``p``): access
+    bits say nothing for root, nor of /proc or a read-only mount. Nothing is left behind."""
+    import tempfile
+    try:
+        tempfile.TemporaryDirectory(dir=q, prefix=".hemob-probe-").cleanup()
+    except OSError as e:
+        raise BadInput(f"{field}: {p} cannot be created in {q}: {e.strerror or e}") from None
 
 
 def check_out_file(path, field: str = "--out", suffixes: tuple[str, ...] = ()) -> Path:
@@ -208,9 +219,10 @@ def cmd_simulate(args) -> int:
     if not args.quiet:
         from hemob_mj.engine.task import minima_text, per_km_text, window_label
         print(f"{s['driveline']} on {s['terrain']} (seed {s['seed']}): {s['duration']:.1f} s, "
-              f"{s['distance']:.1f} m; {window_label(s['duration'])}: mean V_x {s['mean_v_x']:.3f} m/s, "
+              f"{s['distance']:.1f} m; {window_label(s.get('window_from', 5.0))}: mean V_x {s['mean_v_x']:.3f} m/s, "
               f"mean η_vmp {s['mean_eta_vmp']:.4f}; {minima_text(s)}; "
-              f"{per_km_text(s.get('energy_per_km'))} MJ/km; {s['steps_per_second']:.0f} steps/s → {out}")
+              f"energy {per_km_text(s.get('energy_per_km'), suffix=' MJ/km')}; "
+              f"{s['steps_per_second']:.0f} steps/s → {out}")
     return EXIT_OK
 
 
@@ -328,7 +340,7 @@ def cmd_compare(args) -> int:
         for r in rows:
             print(f"{r['terrain']:8s} {r['driveline']:14s} V_x {r['mean_v_x']:6.3f} m/s  η_vmp "
                   f"{r['mean_eta_vmp']:.4f}  {minima_text(r)}  "
-                  f"{per_km_text(r.get('energy_per_km'))} MJ/km")
+                  f"{per_km_text(r.get('energy_per_km'), suffix=' MJ/km')}")
         print(f"→ {out}/summary.csv, report.md, fig2_friction.png … fig5_wmi_vmi.png")
     if bad:
         for r in bad:

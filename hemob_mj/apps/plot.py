@@ -38,7 +38,9 @@ def plot_run(run_dir: Path, out: Path | None = None) -> Path:
     u = np.array([m["u_hept"] if m["u_hept"] is not None else np.nan for m in drv], float)
     uc = np.array([m["u_hept_cmd"] if m["u_hept_cmd"] is not None else np.nan for m in drv], float)
     if np.isfinite(u).any():
-        axs[4].plot(t, u, label="measured")
+        from hemob_mj.engine.task import U_MEASURED_MIN_SPEED, u_measured_mask
+        moving = u_measured_mask(col(veh, "v_x"))       # a gear ratio only where the vehicle moves
+        axs[4].plot(t, np.where(moving, u, np.nan), label=f"measured (V_x ≥ {U_MEASURED_MIN_SPEED:g} m/s)")
         axs[4].plot(t, uc, "--", label="commanded")
         axs[4].legend(fontsize=8)
     else:

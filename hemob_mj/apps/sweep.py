@@ -224,8 +224,10 @@ def load_spec(path: str | Path, controllers=()) -> SweepSpec:
     sc.pop("seed", None)
     # the axes
     axes_raw = raw.get("axes")
-    if not isinstance(axes_raw, dict) or not 1 <= len(axes_raw) <= 3:
+    if not isinstance(axes_raw, dict) or not axes_raw:
         _err(f"{w}: axes", "required, a table of 1 to 3 axes")
+    if len(axes_raw) > 3:
+        _err(f"{w}: axes", f"{len(axes_raw)} axes given; a sweep takes 1 to 3")
     axes = []
     for aname, v in axes_raw.items():
         where = f"{w}: axes.{aname}"
@@ -444,7 +446,8 @@ def spec_doc(spec: SweepSpec) -> dict:
 
 SUMMARY_FIELDS = ("terrain", "duration", "distance", "mean_v_x", "mean_eta_vmp", "min_wmi", "min_vmi",
                   "mean_vmi", "energy_in", "energy_brake", "immobilized", "wall_time", "steps_per_second",
-                  "hemob_version", "min_wmi_run", "min_vmi_run", "energy_per_km", "energy_per_km_note")
+                  "hemob_version", "min_wmi_run", "min_vmi_run", "energy_per_km", "energy_per_km_note",
+                  "window_from")
 
 
 def result_rows(spec: SweepSpec, tasks, results) -> list[dict]:

@@ -147,11 +147,19 @@ def immobilized(t: np.ndarray, x: np.ndarray, driving: np.ndarray) -> bool:
 # ------------------------------------------------------------------ the summary's metrics
 PER_KM_MIN_DISTANCE = 1.0    # m: energy per km is null for a run that advanced less
 U_MEASURED_MIN_SPEED = 1.0   # m/s: the reported measured u_HE-PTU is taken where V_x ≥ this
+ETA_MIN_SPEED = 1.0          # m/s: the mean η_vmp is taken where V_a* ≥ this
+
+
+def has_window(t: np.ndarray) -> bool:
+    """Whether a run's logged rows reach MEAN_FROM: then its means and minima are taken
+    over t ≥ MEAN_FROM, else over the whole run (one rule for the means, the minima and
+    their label, ``summary.json``'s ``window_from``)."""
+    return bool(len(t) and t[-1] >= MEAN_FROM)
 
 
 def after_ramp(t: np.ndarray) -> np.ndarray:
-    """The samples the means use: t ≥ MEAN_FROM, or the whole run if it is shorter."""
-    return t >= MEAN_FROM if t[-1] >= MEAN_FROM else np.ones_like(t, bool)
+    """The samples the means use: t ≥ MEAN_FROM, or the whole run if its rows end before."""
+    return t >= MEAN_FROM if has_window(t) else np.ones_like(t, bool)
 
 
 def energy_per_km(energy_in: float, distance: float) -> float | None:
@@ -163,9 +171,12 @@ def energy_per_km(energy_in: float, distance: float) -> float | None:
     return energy_in / distance * 1000.0
 
 
-def per_km_text(e_per_km: float | None, unit: float = 1e6) -> str:
-    """Energy per km in MJ/km for tables and the console; '—' with the rule where undefined."""
-    return "— (advanced < 1 m)" if e_per_km is None or not math.isfinite(e_per_km) else f"{e_per_km / unit:.3f}"
+def per_km_text(e_per_km: float | None, unit: float = 1e6, suffix: str = "") -> str:
+    """Energy per km (MJ/km by default) for tables and the console, with ``suffix`` (a unit)
+    after a number; '—' with the rule where undefined."""
+    if e_per_km is None or not math.isfinite(e_per_km):
+        return f"— (advanced < {PER_KM_MIN_DISTANCE:g} m)"
+    return f"{e_per_km / unit:.3f}{suffix}"
 
 
 def u_measured_mask(v_x: np.ndarray) -> np.ndarray:
@@ -182,10 +193,11 @@ def summarize(sim, h, terrain_name: str, seed: int, wall: float) -> dict:
     t = h["t"]
     if len(t) == 0:
         raise RuntimeError("no rows logged")
+    after = has_window(t)
     sel = after_ramp(t)
 
-    def tmean(key):
-        return float(np.mean(h[key][sel]))
+    def tmean(key, where=sel):
+        return float(np.mean(h[key][where])) if where.any() else math.nan
     x = h["x"]
     wmi = h["w_wmi"]
     vmi = h["vmi"]
@@ -193,13 +205,18 @@ def summarize(sim, h, terrain_name: str, seed: int, wall: float) -> dict:
     energy_in = float(sim.energy_in)
     steps = sim.step_count
     e_km = energy_per_km(energy_in, distance)
+    # η_vmp = V_x/V_a* is a ratio of small speeds while V_a* is small (the launch): its mean
+    # leaves those rows out, as a whole-run window of a short run would otherwise include them
+    eta_sel = sel & (np.abs(h["v_a_star"]) >= ETA_MIN_SPEED)
     return {
         "driveline": sim.driveline, "terrain": terrain_name, "seed": int(seed),
         "duration": float(sim.data.time), "distance": distance,
-        "mean_v_x": tmean("v_x"), "mean_eta_vmp": tmean("eta_vmp"),
-        # minima over every physics step after the ramp (or the logged rows of a short run)
-        "min_wmi": float(sim.min_wmi if math.isfinite(sim.min_wmi) else np.min(wmi[sel])),
-        "min_vmi": float(sim.min_vmi if math.isfinite(sim.min_vmi) else np.min(vmi[sel])),
+        "mean_v_x": tmean("v_x"), "mean_eta_vmp": tmean("eta_vmp", eta_sel),
+        # minima over every physics step of the window (the kernel's), or over the logged rows
+        # of a run whose rows end before MEAN_FROM: the same window as the means
+        "min_wmi": float(sim.min_wmi if after and math.isfinite(sim.min_wmi) else np.min(wmi[sel])),
+        "min_vmi": float(sim.min_vmi if after and math.isfinite(sim.min_vmi) else np.min(vmi[sel])),
+        "window_from": MEAN_FROM if after else 0.0,
         "mean_vmi": tmean("vmi"), "energy_in": energy_in,
         "energy_brake": float(sim.energy_brake),
         "immobilized": immobilized(t, x, h["driving"] > 0.5),
@@ -222,13 +239,15 @@ def safe_name(text: str) -> str:
     return out[:80]
 
 
-def window_label(duration: float) -> str:
-    """What the means and the after-ramp minima of a run of ``duration`` s cover."""
-    return f"t ≥ {MEAN_FROM:g} s" if duration >= MEAN_FROM else "whole run"
+def window_label(window_from: float) -> str:
+    """What the means and the after-ramp minima cover, from ``summary.json``'s
+    ``window_from`` (MEAN_FROM, or 0 for the whole run)."""
+    return f"t ≥ {window_from:g} s" if window_from > 0 else "whole run"
 
 
 def minima_text(s: dict) -> str:
-    """The console's minimum WMI of a summary, labelled: after the ramp, and over the run."""
+    """The console's minimum WMI of a summary, labelled: over its window, and over the run."""
     run = s.get("min_wmi_run")
-    whole = "" if run is None or s["duration"] < MEAN_FROM else f", {run:.3f} over the run"
-    return f"min WMI {s['min_wmi']:.3f} ({window_label(s['duration'])}){whole}"
+    w = s.get("window_from", MEAN_FROM)
+    whole = "" if run is None or w <= 0 else f", {run:.3f} over the run"
+    return f"min WMI {s['min_wmi']:.3f} ({window_label(w)}){whole}"

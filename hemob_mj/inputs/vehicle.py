@@ -322,8 +322,12 @@ def read_toml(p: Path, error: type[Exception], field_name: str) -> dict:
     """A TOML file as a dict; unreadable, non-UTF-8 or malformed files raise ``error``
     naming the field and the file, in one line."""
     try:
-        if p.is_dir():
-            raise error(f"{field_name}: {p} is a directory, not a TOML file")
+        is_dir = p.is_dir()
+    except (OSError, ValueError):
+        is_dir = False                    # open() below says why it cannot be read
+    if is_dir:
+        raise error(f"{field_name}: {p} is a directory, not a TOML file")
+    try:
         with open(p, "rb") as fh:
             data = fh.read(16 * 2**20 + 1)
     except OSError as e:
