@@ -149,6 +149,16 @@ def _axis_values(where, v) -> list:
     _err(where, f"must be a list or {{start, stop, num}}, got {type(v).__name__}")
 
 
+def _axes_table(raw: dict, w: str) -> dict:
+    """The spec's [axes] table: 1 to 3 axes (exit 2 naming ``axes`` otherwise)."""
+    axes = raw.get("axes")
+    if not isinstance(axes, dict) or not axes:
+        _err(f"{w}: axes", "required, a table of 1 to 3 axes")
+    if len(axes) > 3:
+        _err(f"{w}: axes", f"{len(axes)} axes given; a sweep takes 1 to 3")
+    return axes
+
+
 def load_spec(path: str | Path, controllers=()) -> SweepSpec:
     """Read and validate a sweep spec; every error names ``FILE: field``. ``controllers``:
     plugins.ControllerSpec objects whose labels may appear in ``drivelines``."""
@@ -223,11 +233,7 @@ def load_spec(path: str | Path, controllers=()) -> SweepSpec:
     sc = json.loads(base.model_dump_json())
     sc.pop("seed", None)
     # the axes
-    axes_raw = raw.get("axes")
-    if not isinstance(axes_raw, dict) or not axes_raw:
-        _err(f"{w}: axes", "required, a table of 1 to 3 axes")
-    if len(axes_raw) > 3:
-        _err(f"{w}: axes", f"{len(axes_raw)} axes given; a sweep takes 1 to 3")
+    axes_raw = _axes_table(raw, w)
     axes = []
     for aname, v in axes_raw.items():
         where = f"{w}: axes.{aname}"
