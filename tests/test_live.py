@@ -147,6 +147,7 @@ def test_sigint_stops_a_paced_live_run_at_once_with_the_log_finished(tmp_path):
     try:
         deadline = time.monotonic() + 180
         _wait_for_rows(out, proc, time.monotonic() + 180, 100)
+        t_seen = read_log(out / "run.mcap", ["/vehicle"])["/vehicle"][-1]["t"]   # streamed by now
         proc.send_signal(signal.SIGINT)
         t0 = time.monotonic()
         _, err = proc.communicate(timeout=60)
@@ -157,3 +158,9 @@ def test_sigint_stops_a_paced_live_run_at_once_with_the_log_finished(tmp_path):
     assert "stopped by SIGINT" in err and waited < 3.0
     log, complete = read_log(out / "run.mcap", with_status=True)
     assert complete and len(log["/vehicle"]) >= 100 and not (out / "summary.json").exists()
+    # the stepping runs ahead of the paced stream by the blocks in flight (runner.LIVE_BUFFERS:
+    # the one being streamed and the one being filled, 0.5 s each) and the file by a flush
+    # period more, not by the 4 s of eight buffers: the stop's time is near what was streamed
+    import re
+    t_stop = float(re.search(r"t = ([0-9.]+) s", err).group(1))
+    assert t_stop - t_seen <= 2 * 0.5 + 0.5 + 0.1, (t_stop, t_seen)

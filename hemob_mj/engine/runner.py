@@ -30,6 +30,8 @@ from hemob_mj.inputs.vehicle import Vehicle
 WRITER_THREAD = True     # build log rows in a writer thread (compiled path, with a log, 2+ CPUs)
 BLOCK_ROWS = 50          # rows per buffer (0.5 s at 100 Hz: the log's flush period)
 BUFFERS = 8              # buffers in flight: the writer may lag (the scene) by 4 s of rows
+LIVE_BUFFERS = 2         # … with a live view, whose writer is paced: the stepping runs at most
+                         # a block (0.5 s) ahead of the stream, the loss bound of a killed run
 SWITCH_INTERVAL = 2e-5   # s, GIL switch interval while a writer thread runs beside the kernel
 
 
@@ -354,7 +356,8 @@ def _rows_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args, war
     import queue
     sim.begin_rows(*stops_args, warn0)
     free = queue.SimpleQueue()
-    for _ in range(BUFFERS if sink is not None else 1):
+    live = log is not None and log.live is not None
+    for _ in range((LIVE_BUFFERS if live else BUFFERS) if sink is not None else 1):
         free.put(np.empty((BLOCK_ROWS if on_step is None else 1, sim.row_cols["width"])))
     base = sim.step_count
     K = sim._K

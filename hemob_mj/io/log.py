@@ -113,6 +113,11 @@ class McapLog:
             self._w.write_metadata("hemob.run", {k: str(v) for k, v in metadata.items()})
         self._w.flush()      # header and metadata on disk before the first message
 
+    @property
+    def live(self):
+        """The live view this log streams to (None for a file only)."""
+        return self._live
+
     def register(self, topic: str, schema_name: str, schema: dict) -> None:
         """A JSON channel with a JSON Schema (``schema_name``, the schema as a dict)."""
         self.register_text(topic, schema_name, json.dumps(schema).encode())
