@@ -26,7 +26,7 @@ from hemob_mj.controllers.adaptive import estimate_step as ka_estimate
 from hemob_mj.physics.indices import state_indices
 from hemob_mj.physics.quasistatic import QS_NEWTON, qs_choose, qs_heptu_batch  # noqa: F401
 from hemob_mj.physics.terrain import max_height_grid, sample_height_point as terrain_height_sample  # noqa: F401
-from hemob_mj.physics.terrain import sample_point as terrain_sample, sample_points_mkf as terrain_points  # noqa: F401
+from hemob_mj.physics.terrain import sample_point as terrain_sample  # noqa: F401
 from hemob_mj.physics.tire import sign as _sign, normal_force_one as normal_force, wheel_step as tire_wheel, wheel_steps as tire_step_arrays  # noqa: F401
 from hemob_mj.engine.mjabi import FRICTION_DOF, disableflags_offset, mujoco_steps, struct_offsets, timer_callback_address  # noqa: F401
 

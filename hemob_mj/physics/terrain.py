@@ -268,10 +268,7 @@ class Terrain:
 
     def sample_properties(self, px: np.ndarray, py: np.ndarray) -> np.ndarray:
         """(μ_px, k, f_r) at points, (3, N): the controllers' terrain oracle."""
-        px = np.ascontiguousarray(px, dtype=float).ravel()
-        py = np.ascontiguousarray(py, dtype=float).ravel()
-        return sample_points_mkf(self._maps, px, py, float(self.x[0]), float(self.dx), int(self.nx),
-                                 float(self.y[0]), float(self.dy), int(self.ny))
+        return self.sample_stacked(px, py)[3:6]
 
     def sample_grid(self, xs: np.ndarray, ys: np.ndarray, maps=(0, 1)) -> np.ndarray:
         """Bilinear values at the nodes of the grid ``xs`` × ``ys`` (1-D): for each of
@@ -356,18 +353,6 @@ def sample_points(maps, px, py, x0, dx, nx, y0, dy, ny):
         sample_point(maps, px[i], py[i], x0, dx, nx, y0, dy, ny, smp)
         for q in range(6):
             out[q, i] = smp[q]
-    return out
-
-
-@numba.njit(cache=True)
-def sample_points_mkf(maps, px, py, x0, dx, nx, y0, dy, ny):
-    """(μ_px, k, f_r) of :func:`sample_point` at points, (3, N): the controllers' oracle."""
-    n = px.shape[0]
-    out = np.empty((3, n))
-    smp = np.empty(6)
-    for i in range(n):
-        sample_point(maps, px[i], py[i], x0, dx, nx, y0, dy, ny, smp)
-        out[0, i], out[1, i], out[2, i] = smp[3], smp[4], smp[5]
     return out
 
 
