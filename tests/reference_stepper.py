@@ -10,17 +10,105 @@ the kernel with it, with the tolerances of the physics.
 """
 from __future__ import annotations
 
+import functools
 import math
 
 import mujoco
 import numpy as np
 
-from hemob_mj.engine.runner import Interrupted, emit_row
+from hemob_mj.engine.rows import quat_to_euler
+from hemob_mj.engine.runner import Interrupted, _register_adaptive, row_messages
 from hemob_mj.engine.sim import Simulation, SimulationDiverged
 from hemob_mj.engine.task import Stops
 from hemob_mj.physics import indices as ix
 from hemob_mj.physics.tire import normal_force, tire_step
 from hemob_mj.engine.task import MEAN_FROM
+
+
+# ------------------------------------------------------------------ a row at a time
+# The log row of the step just taken, from a snapshot of the state: what the row loop emits
+# and the kernel's row buffers are compared with (tests/test_rows.py), value for value.
+
+def snapshot(sim) -> dict:
+    """Everything a log row and the Foxglove transforms read, copied, so that a writer
+    thread can build them while the simulation steps on."""
+    d = sim.data
+    b = sim._tf_bodies
+    snap = {"t": d.time - sim.dt, "sd": d.sensordata.copy(), "xpos": d.xpos[b], "xquat": d.xquat[b],
+            "xmat": d.xmat[b], "u_cmd": sim.u_cmd, "omega0_cmd": sim.omega0_cmd,
+            "steer": sim.steer_cmd,
+            "diag": sim.controller.diagnostics() if hasattr(sim.controller, "diagnostics") else None}
+    if sim.compiled and sim.__dict__.get("_dirty"):
+        snap["kO"], snap["kS"] = sim._kO.copy(), sim._kS.copy()
+    else:
+        snap.update(out=dict(sim.out), slip=sim.slip.copy(), ind=sim._ind, u=sim._u_meas)
+    return snap
+
+
+def snapshot_checks(sim, snap) -> tuple[float, float, bool]:
+    """(t, x, finite) of a snapshot: its time, the chassis x, and whether the chassis
+    position and velocity, η_vmp and VMI are finite."""
+    sd = snap["sd"]
+    if "kO" in snap:
+        K, O = sim._K, snap["kO"]
+        eta, vmi = O[K.O_ETA], O[K.O_VMI]
+    else:
+        eta, vmi = snap["ind"]["eta_vmp"], snap["ind"]["vmi"]
+    vals = (*sd[sim.s_cpos], *sd[sim.s_cvel], eta, vmi)
+    return snap["t"], float(sd[sim.s_cpos[0]]), all(math.isfinite(v) for v in vals)
+
+
+def row(sim) -> dict:
+    """The log row of the step just taken (state at its start time)."""
+    return row_of(sim, snapshot(sim))
+
+
+def row_of(sim, snap: dict) -> dict:
+    """The log row of a :meth:`snapshot` (reads no mutable state of the Simulation)."""
+    if "kO" in snap:
+        u_ = sim.unpack(snap["kO"], snap["kS"])
+        o, slip, ind, u = u_["out"], u_["slip"], u_["ind"], u_["u_meas"]
+    else:
+        o, slip, ind, u = snap["out"], snap["slip"], snap["ind"], snap["u"]
+    t = snap["t"]
+    sd = snap["sd"]
+    pos = sd[sim.s_cpos]
+    roll, pitch, yaw = quat_to_euler(sd[sim.s_cquat])
+    vel = sd[sim.s_cvel]
+    v_x = math.cos(yaw) * vel[0] + math.sin(yaw) * vel[1]
+    diag = snap["diag"]
+    return {
+        "t": t, "x": float(pos[0]), "y": float(pos[1]), "z": float(pos[2]),
+        "roll": roll, "pitch": pitch, "yaw": yaw, "v_x": v_x, "omega0": o["omega0"],
+        "t_in": o["t_in"], "p_in": o["p_in"], "v_a": float(ind["v_a"]),
+        "v_a_star": ind["v_a_star"], "s_delta_a": ind["s_delta_a"],
+        "eta_vmp": ind["eta_vmp"], "vmi": ind["vmi"],
+        "w_omega": o["omega"].tolist(), "w_v_x": o["v_x"].tolist(), "w_slip": slip.tolist(),
+        "w_f_x": o["f_x"].tolist(), "w_f_y": o["f_y"].tolist(), "w_r_z": o["r_z"].tolist(),
+        "w_mu_px": o["mu"].tolist(), "w_k": o["k"].tolist(), "w_f_r": o["f_r"].tolist(),
+        "w_torque": o["torque"].tolist(), "w_wmi": ind["wmi"].tolist(),
+        "u_hept": u, "u_hept_cmd": snap["u_cmd"], "t_brake": o["t_brake"],
+        "omega_ring": o["omega_ring"], "p_brake": o["p_brake"], "m_h": ind["m_h"].tolist(),
+        "omega0_cmd": snap["omega0_cmd"], "steer": snap["steer"], "p_shafts": o["p_shafts"],
+        "diag": (diag | {"mu_true": o["mu"].tolist(), "k_true": o["k"].tolist()})
+        if diag is not None else None,
+        "driving": sim.driving(snap["omega0_cmd"]),
+    }
+
+
+
+def emit_row(sim, snap, history, log, driveline) -> None:
+    """A snapshot's log row into the history, and its messages into the MCAP log."""
+    from hemob_mj.io import foxglove as fg
+    r = row_of(sim, snap)
+    history.add(r)
+    if log is not None:
+        if r.get("diag") is not None:
+            _register_adaptive(log)
+        P, Q = np.asarray(snap["xpos"]).tolist(), np.asarray(snap["xquat"]).tolist()
+        M = np.asarray(snap["xmat"][0]).ravel().tolist()
+        tf = fg.transforms_lists(P, Q, M, r["t"])
+        log.write_many([*row_messages(r, driveline), ("/tf", r["t"], tf)])
 
 
 def row_by_row_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args, warn0, on_step=None,
@@ -44,15 +132,15 @@ def row_by_row_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args
             on_step(sim)
         if (done - 1) % sim.log_steps:
             continue
-        snap = sim.snapshot()
-        t, x, finite = sim.snapshot_checks(snap)
+        snap = snapshot(sim)
+        t, x, finite = snapshot_checks(sim, snap)
         if not finite:
             raise SimulationDiverged(t, "non-finite vehicle state")
         if sim.data.warning.number.sum() > warn0:
             bad = [mujoco.mjtWarning(j).name for j, w in enumerate(sim.data.warning) if w.number]
             raise SimulationDiverged(t, f"MuJoCo warning {', '.join(bad)}")
         if sink is not None:
-            sink.put(snap)
+            sink.put(functools.partial(emit_row, sim, snap, h, log, driveline))
         else:
             emit_row(sim, snap, h, log, driveline)
         if bar is not None and (done - 1) % (sim.log_steps * 10) == 0:

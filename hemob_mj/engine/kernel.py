@@ -45,7 +45,7 @@ from hemob_mj.engine.sensors import SK_ANGVEL, SK_AXIS_X, SK_AXIS_Y, SK_AXIS_Z, 
 
 # ------------------------------------------------------------------ layout of a log row (rows buffer)
 R_T, R_UCMD, R_W0CMD, R_STEER = 0, 1, 2, 3
-R_ROLL, R_PITCH, R_YAW, R_VX = 4, 5, 6, 7      # the chassis angles and V_x, as Simulation.row_of
+R_ROLL, R_PITCH, R_YAW, R_VX = 4, 5, 6, 7      # the chassis angles and V_x, as the tests' row_of
 R_SD = 8
 
 
@@ -602,7 +602,7 @@ def stage_state_finite(qpos, qvel):
 
 @numba.njit(cache=True, inline="always")
 def stage_row(P, IX, S, O, sensordata, row, t_row, tfb, xpos, xquat, xmat, qpos):
-    """A log row: the state of the step just taken, as Simulation.snapshot copies it, and
+    """A log row: the state of the step just taken, as the tests' reference snapshot copies it, and
     qpos after it where the row has room (:func:`row_layout`'s columns)."""
     nsd = sensordata.shape[0]
     nb = tfb.shape[0]

@@ -1,6 +1,6 @@
-"""The log rows of a Simulation: a row of the step just taken (:meth:`RowsMixin.row_of` of a
-snapshot), a block of kernel rows as columns (:meth:`RowsMixin.rows_columns`), and the
-History the run loop fills with them."""
+"""The log rows of a Simulation: a block of kernel rows as columns
+(:meth:`RowsMixin.rows_columns`), and the History the run loop fills with them. (A row at a
+time, from a snapshot of the state, is the tests' reference: tests/reference_stepper.py.)"""
 from __future__ import annotations
 
 import math
@@ -22,7 +22,7 @@ def quat_to_euler(q):
 class DiagBlock:
     """The kernel adaptive controller's diagnostics of a block of log rows, as arrays: each
     row's dict (AdaptiveHEPTU.diagnostics of the instant before it, and the true μ_px and k
-    under the wheels, as row_of adds them) made only when it is read (``tolist``, iterating,
+    under the wheels, as the tests' row_of adds them) made only when it is read (``tolist``, iterating,
     indexing), so that a block costs no Python per row where only the log needs them."""
 
     KEYS = ("mu_hat", "k_hat", "u_choice", "mu_true", "k_true")
@@ -104,7 +104,7 @@ class RowsMixin:
     def rows_columns(self, buf: np.ndarray, count: int, marks=None) -> dict:
         """The log rows of the first ``count`` rows of a :meth:`run_rows` buffer, as columns:
         for each key an array (or a list, for None and the diagnostics) whose values are those
-        :meth:`row_of` of each row's snapshot would give, value for value (the arrays sliced,
+        the tests' reference ``row_of`` of each row's snapshot would give, value for value (the arrays sliced,
         the angles from the kernel in the same scalar operations). ``marks``: the
         (first row, diagnostics) of a Python controller's instants (default: the last
         run_rows call's). The arrays are copies: ``buf`` may be refilled."""
@@ -158,70 +158,7 @@ class RowsMixin:
         cols["driving"] = (w0cmd > DRIVE_OMEGA0) | (p.kind == "power" and p.power > 0)
         return cols
 
-    def snapshot(self) -> dict:
-        """Everything a log row and the Foxglove transforms read, copied, so that a writer
-        thread can build them while the simulation steps on (runner, compiled path)."""
-        d = self.data
-        b = self._tf_bodies
-        snap = {"t": d.time - self.dt, "sd": d.sensordata.copy(), "xpos": d.xpos[b], "xquat": d.xquat[b],
-                "xmat": d.xmat[b], "u_cmd": self.u_cmd, "omega0_cmd": self.omega0_cmd,
-                "steer": self.steer_cmd,
-                "diag": self.controller.diagnostics() if hasattr(self.controller, "diagnostics") else None}
-        if self.compiled and self.__dict__.get("_dirty"):
-            snap["kO"], snap["kS"] = self._kO.copy(), self._kS.copy()
-        else:
-            snap.update(out=dict(self.out), slip=self.slip.copy(), ind=self._ind, u=self._u_meas)
-        return snap
-
-    def snapshot_checks(self, snap) -> tuple[float, float, bool]:
-        """(t, x, finite) of a snapshot: its time, the chassis x, and whether the chassis
-        position and velocity, η_vmp and VMI are finite."""
-        sd = snap["sd"]
-        if "kO" in snap:
-            K, O = self._K, snap["kO"]
-            eta, vmi = O[K.O_ETA], O[K.O_VMI]
-        else:
-            eta, vmi = snap["ind"]["eta_vmp"], snap["ind"]["vmi"]
-        vals = (*sd[self.s_cpos], *sd[self.s_cvel], eta, vmi)
-        return snap["t"], float(sd[self.s_cpos[0]]), all(math.isfinite(v) for v in vals)
-
     def driving(self, omega0_cmd: float | None = None) -> bool:
         """Whether the power unit is commanded to drive (the immobility rule's condition)."""
         w = self.omega0_cmd if omega0_cmd is None else omega0_cmd
         return w > DRIVE_OMEGA0 or (self.protocol.kind == "power" and self.protocol.power > 0)
-
-    def row(self) -> dict:
-        """The log row of the step just taken (state at its start time)."""
-        return self.row_of(self.snapshot())
-
-    def row_of(self, snap: dict) -> dict:
-        """The log row of a :meth:`snapshot` (reads no mutable state of the Simulation)."""
-        if "kO" in snap:
-            u_ = self.unpack(snap["kO"], snap["kS"])
-            o, slip, ind, u = u_["out"], u_["slip"], u_["ind"], u_["u_meas"]
-        else:
-            o, slip, ind, u = snap["out"], snap["slip"], snap["ind"], snap["u"]
-        t = snap["t"]
-        sd = snap["sd"]
-        pos = sd[self.s_cpos]
-        roll, pitch, yaw = quat_to_euler(sd[self.s_cquat])
-        vel = sd[self.s_cvel]
-        v_x = math.cos(yaw) * vel[0] + math.sin(yaw) * vel[1]
-        diag = snap["diag"]
-        return {
-            "t": t, "x": float(pos[0]), "y": float(pos[1]), "z": float(pos[2]),
-            "roll": roll, "pitch": pitch, "yaw": yaw, "v_x": v_x, "omega0": o["omega0"],
-            "t_in": o["t_in"], "p_in": o["p_in"], "v_a": float(ind["v_a"]),
-            "v_a_star": ind["v_a_star"], "s_delta_a": ind["s_delta_a"],
-            "eta_vmp": ind["eta_vmp"], "vmi": ind["vmi"],
-            "w_omega": o["omega"].tolist(), "w_v_x": o["v_x"].tolist(), "w_slip": slip.tolist(),
-            "w_f_x": o["f_x"].tolist(), "w_f_y": o["f_y"].tolist(), "w_r_z": o["r_z"].tolist(),
-            "w_mu_px": o["mu"].tolist(), "w_k": o["k"].tolist(), "w_f_r": o["f_r"].tolist(),
-            "w_torque": o["torque"].tolist(), "w_wmi": ind["wmi"].tolist(),
-            "u_hept": u, "u_hept_cmd": snap["u_cmd"], "t_brake": o["t_brake"],
-            "omega_ring": o["omega_ring"], "p_brake": o["p_brake"], "m_h": ind["m_h"].tolist(),
-            "omega0_cmd": snap["omega0_cmd"], "steer": snap["steer"], "p_shafts": o["p_shafts"],
-            "diag": (diag | {"mu_true": o["mu"].tolist(), "k_true": o["k"].tolist()})
-            if diag is not None else None,
-            "driving": self.driving(snap["omega0_cmd"]),
-        }

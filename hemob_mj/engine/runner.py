@@ -61,20 +61,6 @@ class Interrupted(Exception):
         return 128 + self.signum        # 130 for SIGINT, 143 for SIGTERM
 
 
-def emit_row(sim, snap, history, log, driveline) -> None:
-    """A snapshot's log row into the history, and its messages into the MCAP log."""
-    from hemob_mj.io import foxglove as fg
-    r = sim.row_of(snap)
-    history.add(r)
-    if log is not None:
-        if r.get("diag") is not None:
-            _register_adaptive(log)
-        P, Q = np.asarray(snap["xpos"]).tolist(), np.asarray(snap["xquat"]).tolist()
-        M = np.asarray(snap["xmat"][0]).ravel().tolist()
-        tf = fg.transforms_lists(P, Q, M, r["t"])
-        log.write_many([*row_messages(r, driveline), ("/tf", r["t"], tf)])
-
-
 def write_block(sim, buf, cols, log, driveline) -> None:
     """The MCAP messages of a block of rows (:meth:`Simulation.rows_columns` of ``buf``)."""
     if len(cols["t"]) == 0:
@@ -182,7 +168,7 @@ def _cpus() -> int:
 
 
 class _RowSink(threading.Thread):
-    """Builds log rows, Foxglove transforms and MCAP messages from snapshots in a thread of
+    """Builds log rows, Foxglove transforms and MCAP messages from row blocks in a thread of
     its own, off the simulation's critical path: the compiled kernel releases the GIL while
     it steps, so on a second core the writing overlaps the stepping. Rows are handled in
     order; the first error is kept and raised by :meth:`close`."""
@@ -195,8 +181,9 @@ class _RowSink(threading.Thread):
         self.error = None
         self.start()
 
-    def put(self, snap):
-        self.q.put(snap)
+    def put(self, job):
+        """A callable, run in order with the blocks (the scene message, a reference row)."""
+        self.q.put(job)
 
     def put_block(self, buf, count, marks, free):
         """A rows buffer of ``count`` rows (and the Python controller's diagnostics marks):
@@ -219,10 +206,8 @@ class _RowSink(threading.Thread):
                     continue
                 if isinstance(item, tuple):
                     self._block(*item[:3])
-                elif callable(item):
-                    item()
                 else:
-                    emit_row(self.sim, item, self.h, self.log, self.driveline)
+                    item()
             except BaseException as e:  # noqa: BLE001 — handed to the main thread
                 self.error = e
             finally:
