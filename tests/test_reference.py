@@ -151,6 +151,8 @@ def test_scenario_keys_are_the_schemas():
     from hemob_mj.physics.terrain import Scenario, Segment
     _check_pydantic(Scenario, keyed(table(section("files.md", "Top-level keys"))))
     _check_pydantic(Segment, keyed(table(section("files.md", "`[[segment]]`"))))
+    from hemob_mj.physics.terrain import SoilTable
+    _check_pydantic(SoilTable, keyed(table(section("files.md", "`[soil]`"))))
     # the choices of the string keys
     rows = keyed(table(section("files.md", "Top-level keys")))
     from typing import get_args

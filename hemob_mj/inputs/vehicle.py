@@ -47,6 +47,10 @@ class Wheel:
     tire_stiffness: float
     tire_damping: float
     rolling_radius: tuple[float, float, float, float]
+    # the tire on deformable soil (physics.md §4b): inflation and carcass pressure decide
+    # whether it acts as a rigid wheel or an elastic one; optional in a file (these defaults)
+    inflation_pressure: float = 140e3      # Pa, 20 psi: an HMMWV's cross-country setting
+    carcass_pressure: float = 30e3         # Pa, the carcass's stiffness as a pressure
 
 
 @dataclass(frozen=True)
@@ -193,6 +197,7 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "wheel.tire_width": (0.01, 2.0, False), "wheel.rim_radius": (0.0, 2.0, True),
     "wheel.tire_stiffness": (1e3, 1e8, False), "wheel.tire_damping": (0.0, 1e6, False),
     "wheel.rolling_radius": (0.05, 2.0, False),
+    "wheel.inflation_pressure": (5e3, 2e6, False), "wheel.carcass_pressure": (0.0, 1e6, False),
     "suspension.stiffness": (1e2, 1e8, False), "suspension.damping": (0.0, 1e7, False),
     "suspension.travel": (0.005, 2.0, False),
     "steering.max_angle": (0.0, 1.5, True), "steering.kp": (0.0, 1e8, True),
@@ -262,10 +267,10 @@ def _build(cls, data, where: str):
     unknown = set(data) - names
     if unknown:
         raise VehicleError(f"{where}.{min(unknown)}: unknown key")
-    missing = names - set(data)
+    missing = {f.name for f in fields(cls) if f.default is dataclasses.MISSING} - set(data)
     if missing:
         raise VehicleError(f"{where}.{min(missing)}: missing")
-    return cls(**{f.name: _value(f"{where}.{f.name}", data[f.name]) for f in fields(cls)})
+    return cls(**{f.name: _value(f"{where}.{f.name}", data[f.name]) for f in fields(cls) if f.name in data})
 
 
 def _check_consistency(v: Vehicle) -> None:

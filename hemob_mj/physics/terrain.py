@@ -62,6 +62,21 @@ class Segment(BaseModel):
         return self
 
 
+class SoilTable(BaseModel):
+    """The scenario's ``[soil]`` table (interfaces.md "Soils"): the tire–terrain law and, for
+    ``bekker-wong``, its soil, a named one (:data:`hemob_mj.physics.soils.SOILS`) or explicit
+    values (which also override a preset's)."""
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+    law: Literal["eq15", "bekker-wong"] = "eq15"
+    preset: str | None = None
+    n: float | None = Field(default=None, gt=0.0, lt=3.0)   # Bekker's rigid-wheel forms need n < 3
+    k_c: float | None = Field(default=None, ge=-1e9, le=1e9)
+    k_phi: float | None = Field(default=None, ge=-1e10, le=1e10)
+    c: float | None = Field(default=None, ge=0.0, le=1e7)
+    phi: float | None = Field(default=None, gt=0.0, lt=60.0)
+    K: float | None = Field(default=None, gt=0.0, le=1.0)
+
+
 class Scenario(BaseModel):
     """The scenario TOML of interfaces.md; also how presets are described."""
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
@@ -76,6 +91,7 @@ class Scenario(BaseModel):
     start_x: float = Field(default=5.0, ge=3.0)
     seed: int = Field(default=0, ge=0, lt=2**63)
     segment: list[Segment] = Field(default_factory=list)
+    soil: SoilTable = Field(default_factory=SoilTable)
 
     @model_validator(mode="after")
     def _fits(self):
@@ -119,9 +135,40 @@ def scenario_from_dict(data: dict, where: str = "") -> Scenario:
     if not isinstance(data, dict):
         raise ScenarioError(f"{where}scenario: must be a table, got {type(data).__name__}")
     try:
-        return Scenario.model_validate(data)
+        sc = Scenario.model_validate(data)
     except ValidationError as e:
         raise ScenarioError(_first_error(e, where)) from None
+    soil_of(sc, None, where)
+    return sc
+
+
+def soil_of(sc: Scenario, tire_width: float | None, where: str = ""):
+    """The scenario's soil (a :class:`hemob_mj.physics.soil.Soil`) for the Bekker–Wong law, or
+    None for Eq. 15; bad or missing values raise :class:`ScenarioError` naming ``soil.key``
+    (with ``tire_width`` b, also k_c/b + k_φ ≤ 0)."""
+    t = sc.soil
+    if t.law == "eq15":
+        given = [k for k in ("preset", "n", "k_c", "k_phi", "c", "phi", "K") if getattr(t, k) is not None]
+        if given:
+            raise ScenarioError(f"{where}soil.{given[0]}: needs law = \"bekker-wong\" (the law is eq15)")
+        return None
+    from hemob_mj.physics.soil import Soil
+    from hemob_mj.physics.soils import SOILS
+    if t.preset is not None and t.preset not in SOILS:
+        raise ScenarioError(f"{where}soil.preset: unknown soil {t.preset!r}; known: {', '.join(SOILS)}"[:400])
+    base = SOILS.get(t.preset)
+    vals = {}
+    for k in ("n", "k_c", "k_phi", "c", "phi", "K"):
+        v = getattr(t, k)
+        if v is None and base is None:
+            raise ScenarioError(f"{where}soil.{k}: required without a preset")
+        vals[k] = float(v if v is not None else getattr(base, k))
+    soil = Soil(**vals, source=base.source if base is not None and all(
+        getattr(t, k) is None for k in vals) else "the scenario's [soil] table")
+    if tire_width is not None and not soil.k_c / tire_width + soil.k_phi > 0.0:
+        raise ScenarioError(f"{where}soil.k_phi: k_c/b + k_phi = {soil.k_c / tire_width + soil.k_phi:g} "
+                            f"must be > 0 (tire width b = {tire_width:g} m)")
+    return soil
 
 
 def load_scenario(path: str | Path) -> Scenario:
