@@ -34,8 +34,9 @@ V = load_vehicle()
 FIELDS = {
     "/vehicle": ("hemob.VehicleState", ["t", "x", "y", "z", "roll", "pitch", "yaw", "v_x", "omega0", "t_in",
                                         "p_in", "v_a", "v_a_star", "s_delta_a", "eta_vmp", "vmi"]),
+    # and interfaces.md "Soils": sinkage and f_rc (logged on every run: 0 on Eq. 15 terrain)
     "/wheels": ("hemob.WheelStates", ["t", "omega", "v_x", "slip", "f_x", "f_y", "r_z", "mu_px", "k", "f_r",
-                                      "torque", "wmi"]),
+                                      "torque", "wmi", "sinkage", "f_rc"]),
     "/driveline": ("hemob.DrivelineState", ["t", "driveline", "u_hept", "u_hept_cmd", "t_brake", "omega_ring",
                                             "p_brake", "m_h"]),
 }

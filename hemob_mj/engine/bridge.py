@@ -124,6 +124,7 @@ class KernelBridge:
             p.lk_a, p.lk_max, p.lk_ke, p.lk_kr, p.lk_vs = lk.a, lk.max_angle, lk.k_e, lk.k_r, lk.v_soft
             p.power_drives = 1.0 if (self.protocol.kind == "power" and self.protocol.power > 0) else 0.0
         p.ctrl_dt, p.mass = v.sim.control_period, v.total_mass
+        self._soil_params(p)
         p.kctrl = kctrl
         if kctrl:
             c = self.controller
@@ -136,6 +137,18 @@ class KernelBridge:
             if kctrl == K.KCTRL_ADAPTIVE:
                 p.ka_lam, p.ka_smin, p.ka_noise2 = c.lam, c.s_min, c.noise2
             p.ncand = len(c.u)
+
+    def _soil_params(self, p) -> None:
+        """The tire–terrain law of the scenario's [soil] table (physics.md §4b) into ``p``."""
+        from hemob_mj.physics.soil import NRUT
+        from hemob_mj.physics.terrain import soil_of
+        w = self.v.wheel
+        soil = soil_of(self.terrain.scenario, w.tire_width)
+        p.soil = 0.0 if soil is None else 1.0
+        if soil is not None:
+            p.soil_par = soil.array()
+            p.tire_b, p.tire_p = w.tire_width, w.inflation_pressure + w.carcass_pressure
+            p.rut_dx = max(0.05, 2.0 * self.v.geometry.wheelbase / NRUT)   # the ring spans 2 wheelbases
 
     def _kernel_index(self, K, ix) -> None:
         """The kernel's indices into MuJoCo's arrays (kstate.INDEX) into the record ``ix``."""
@@ -364,7 +377,8 @@ class KernelBridge:
         K = self._K
         o = {key: O[at:at + 4].copy() for key, at in (
             ("f_x", K.O_FX), ("f_y", K.O_FY), ("r_x", K.O_RX), ("r_z", K.O_RZ), ("v_x", K.O_VX),
-            ("omega", K.O_OMEGA), ("mu", K.O_MU), ("k", K.O_K), ("f_r", K.O_FR), ("torque", K.O_TORQUE))}
+            ("omega", K.O_OMEGA), ("mu", K.O_MU), ("k", K.O_K), ("f_r", K.O_FR), ("torque", K.O_TORQUE),
+            ("sinkage", K.O_SINKAGE), ("f_rc", K.O_FRC))}
         o["wheel_pos"] = O[K.O_WPOS:K.O_WPOS + 12].reshape(4, 3).copy()
         o["t_in"], o["omega0"], o["p_in"] = float(O[K.O_TIN]), float(O[K.O_W0]), float(O[K.O_PIN])
         o["p_shafts"] = float(O[K.O_PSHAFT])

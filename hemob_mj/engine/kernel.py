@@ -27,6 +27,7 @@ from hemob_mj.physics.indices import state_indices
 from hemob_mj.physics.quasistatic import QS_NEWTON, qs_choose, qs_heptu_batch  # noqa: F401
 from hemob_mj.physics.terrain import max_height_grid, sample_height_point as terrain_height_sample  # noqa: F401
 from hemob_mj.physics.terrain import sample_point as terrain_sample  # noqa: F401
+from hemob_mj.physics.soil import NRUT, RUT_FIELDS, RUT_Y_HALF, rut_read, rut_write, soil_wheel
 from hemob_mj.physics.tire import sign as _sign, normal_force_one as normal_force, wheel_step as tire_wheel, wheel_steps as tire_step_arrays  # noqa: F401
 from hemob_mj.engine.mjabi import FRICTION_DOF, disableflags_offset, mujoco_steps, struct_offsets, timer_callback_address  # noqa: F401
 
@@ -249,7 +250,11 @@ def ctrl_instant(P, S, O, maps, wt, smp):
         ka_estimate(S[S_THETA:S_THETA + 8], S[S_PCOV:S_PCOV + 16], S[S_SLIP:S_SLIP + 4],
                     O[O_FX:O_FX + 4], O[O_RZ:O_RZ + 4], P[P_KA_LAM], P[P_KA_SMIN], P[P_KA_NOISE2])
     for i in range(4):
-        if kc == KCTRL_OPTIMIZED:
+        if kc == KCTRL_OPTIMIZED and P[P_SOIL] != 0.0:
+            # on soil the oracle is the law at the wheel: peak thrust over R_z and its slope
+            wt[i, 1] = O[O_MU + i] if O[O_MU + i] > 0.0 else math.tan(P[P_SOIL_PAR + 4])
+            wt[i, 2] = O[O_K + i] if O[O_K + i] > 0.0 else 1.0
+        elif kc == KCTRL_OPTIMIZED:
             terrain_sample(maps, O[O_WPOS + 3 * i], O[O_WPOS + 3 * i + 1], P[P_TX0], P[P_TDX],
                            int(P[P_TNX]), P[P_TY0], P[P_TDY], int(P[P_TNY]), smp)
             wt[i, 1], wt[i, 2] = smp[3], smp[4]
@@ -425,6 +430,25 @@ def stage_collision_gate(P, IX, S, maps, sensordata, contype, conaffinity, m_add
 
 
 @numba.njit(cache=True, inline="always")
+def soil_tire(P, S, O, i, px, py, defl, rate, omega, r_w, v_x, v_y, dt):
+    """Wheel i on Bekker–Wong soil (:func:`hemob_mj.physics.soil.soil_wheel`): a rear wheel in
+    its front wheel's rut, a front wheel leaving one; sinkage and compaction resistance into O.
+    Returns the tire law's (s', tan_a', F_x, F_y, R_x), R_z and the equivalent μ_px, k, f_r."""
+    track = i % 2                                         # FL, RL: the left track; FR, RR: the right
+    rut = S[S_RUT:S_RUT + 2 * NRUT * RUT_FIELDS]
+    z_rut = rut_read(rut, track, px, py, P[P_RUT_DX], RUT_Y_HALF * P[P_TIRE_B]) if i >= 2 else 0.0
+    s_new, a_new, f_x, f_y, r_x, r_z, z, r_c, mu, kk = soil_wheel(
+        S[S_SLIP + i], S[S_TANA + i], omega, r_w, v_x, v_y, defl, rate, z_rut, P[P_SOIL_PAR:P_SOIL_PAR + 6],
+        P[P_TIRE_B], P[P_TIRE_R], P[P_TIRE_P], P[P_TIRE_K], P[P_TIRE_C], P[P_SIGMA], P[P_VEPS], P[P_ZETA],
+        P[P_JSPIN], P[P_MCORNER], dt)
+    if i < 2 and r_z > 0.0:
+        rut_write(rut, track, px, py, z, P[P_RUT_DX])
+    O[O_SINKAGE + i] = z - z_rut
+    O[O_FRC + i] = r_c
+    return s_new, a_new, f_x, f_y, r_x, r_z, mu, kk, (r_c / r_z if r_z > 0.0 else 0.0)
+
+
+@numba.njit(cache=True, inline="always")
 def stage_tires(P, IX, S, O, maps, offs, sensordata, xfrc, smp, acc, dt):
     """Each wheel's contact frame from the terrain under it (P_NSAMP height samples across
     the tire, μ_px, k, f_r from the middle one), its normal force and the tire law, the
@@ -474,14 +498,18 @@ def stage_tires(P, IX, S, O, maps, offs, sensordata, xfrc, smp, acc, dt):
         vz_ = sensordata[IX[IX_SVEL + 3 * i + 2]]
         defl = P[P_TIRE_R] - (p2 - h) * inv
         defl_rate = -(vx_ * nx_ + vy_ * ny_ + vz_ * nz_)
-        r_z = normal_force(defl, defl_rate, P[P_TIRE_K], P[P_TIRE_C])
         v_x = vx_ * ex0 + vy_ * ex1 + vz_ * ex2
         v_y = vx_ * ey0 + vy_ * ey1 + vz_ * ey2
         omega = sensordata[IX[IX_SOMEGA + i]]
         r_w = P[P_RW + i]
-        s_new, a_new, f_x, f_y, r_x = tire_wheel(
-            S[S_SLIP + i], S[S_TANA + i], omega, r_w, v_x, v_y, r_z, mu, kk, fr,
-            P[P_SIGMA], P[P_VEPS], P[P_KALPHA], P[P_ZETA], P[P_JSPIN], P[P_MCORNER], dt)
+        if P[P_SOIL] == 0.0:
+            r_z = normal_force(defl, defl_rate, P[P_TIRE_K], P[P_TIRE_C])
+            s_new, a_new, f_x, f_y, r_x = tire_wheel(
+                S[S_SLIP + i], S[S_TANA + i], omega, r_w, v_x, v_y, r_z, mu, kk, fr,
+                P[P_SIGMA], P[P_VEPS], P[P_KALPHA], P[P_ZETA], P[P_JSPIN], P[P_MCORNER], dt)
+        else:
+            s_new, a_new, f_x, f_y, r_x, r_z, mu, kk, fr = soil_tire(P, S, O, i, p0, p1, defl, defl_rate,
+                                                                     omega, r_w, v_x, v_y, dt)
         S[S_SLIP + i] = s_new
         S[S_TANA + i] = a_new
         g0 = f_x * ex0 + f_y * ey0

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import numpy as np
 
+from hemob_mj.physics.soil import NRUT, RUT_FIELDS
+
 
 class Layout:
     """A flat array's fields: (name, length, meaning) each, in order."""
@@ -117,6 +119,11 @@ PARAMS = Layout("P_", (
     # the vehicle's sensors evaluated by the kernel
     ("own_sensors", 1, "1: the kernel writes sensordata after each mj_step1; 0: MuJoCo does"),
     ("dsbl_sensor", 1, "the mjDSBL_SENSOR bit, set for the duration of a kernel call; 0: never"),
+    # the tire–terrain law (physics.md §4b)
+    ("soil", 1, "0: Eq. 15; 1: the Bekker–Wong law (physics/soil.py)"),
+    ("soil_par", 6, "the soil: n, k_c, k_φ, c, φ (rad), K"),
+    ("tire_b", 1, "m, tire width"), ("tire_p", 1, "Pa, inflation + carcass pressure"),
+    ("rut_dx", 1, "m, a rut cell along x"),
 ))
 
 STATE = Layout("S_", (
@@ -138,6 +145,7 @@ STATE = Layout("S_", (
     ("theta", 8, "the adaptive estimates μ̂, k̂ of each wheel (2·i + j)"),
     ("pcov", 16, "their covariances (4·i + 2·a + b)"),
     ("tcmd", 1, "N·m, the torque protocol's T_in command of the step"),
+    ("rut", 2 * NRUT * RUT_FIELDS, "the front wheels' ruts along x, a ring per track (physics/soil.py)"),
 ))
 
 OUTPUTS = Layout("O_", (
@@ -150,6 +158,8 @@ OUTPUTS = Layout("O_", (
     ("ka2", 1, "K_a rear"), ("ra0", 1, "m, r_a^0"), ("ras", 1, "m, r_a*^0"), ("mh1", 1, "m_H front"),
     ("mh2", 1, "m_H rear"), ("va", 1, "m/s, V_a"), ("vas", 1, "m/s, V_a*"), ("sda", 1, "s_δa"),
     ("eta", 1, "η_vmp"), ("cvx", 1, "m/s, chassis V_x"),
+    ("sinkage", 4, "m, sinkage below the surface the wheel meets (Bekker–Wong; 0 on Eq. 15)"),
+    ("frc", 4, "N, compaction resistance (Bekker–Wong; 0 on Eq. 15)"),
 ))
 
 INDEX = Layout("IX_", (

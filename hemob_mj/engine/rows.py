@@ -128,7 +128,8 @@ class RowsMixin:
             cols[key] = blk(O, at)
         cols["w_slip"] = blk(S, K.S_SLIP)
         for key, at in (("w_f_x", K.O_FX), ("w_f_y", K.O_FY), ("w_r_z", K.O_RZ), ("w_mu_px", K.O_MU),
-                        ("w_k", K.O_K), ("w_f_r", K.O_FR), ("w_torque", K.O_TORQUE), ("w_wmi", K.O_WMI)):
+                        ("w_k", K.O_K), ("w_f_r", K.O_FR), ("w_torque", K.O_TORQUE), ("w_wmi", K.O_WMI),
+                        ("w_sinkage", K.O_SINKAGE), ("w_f_rc", K.O_FRC)):
             cols[key] = blk(O, at)
         cols["u_hept"] = col(S, K.S_UMEAS) if heptu else [None] * n
         cols["u_hept_cmd"] = col(b, K.R_UCMD) if self.u_cmd is not None else [None] * n
@@ -218,6 +219,8 @@ class RowsMixin:
             "w_f_x": o["f_x"].tolist(), "w_f_y": o["f_y"].tolist(), "w_r_z": o["r_z"].tolist(),
             "w_mu_px": o["mu"].tolist(), "w_k": o["k"].tolist(), "w_f_r": o["f_r"].tolist(),
             "w_torque": o["torque"].tolist(), "w_wmi": ind["wmi"].tolist(),
+            "w_sinkage": o["sinkage"].tolist() if "sinkage" in o else [0.0] * 4,
+            "w_f_rc": o["f_rc"].tolist() if "f_rc" in o else [0.0] * 4,
             "u_hept": u, "u_hept_cmd": snap["u_cmd"], "t_brake": o["t_brake"],
             "omega_ring": o["omega_ring"], "p_brake": o["p_brake"], "m_h": ind["m_h"].tolist(),
             "omega0_cmd": snap["omega0_cmd"], "steer": snap["steer"], "p_shafts": o["p_shafts"],

@@ -214,8 +214,8 @@ def rut_read(rut, track, x, y, dx, half_width):
 # ------------------------------------------------------------------ one wheel's step
 @numba.njit(cache=True)
 def soil_wheel(s, tan_a, omega, r_w, v_x, v_y, d0, rate, z_rut, soil, b, r, p_t, k_t, c_t,
-               sigma, v_eps, zeta, j_spin, m_corner, dt, out):
-    """One wheel's step of the Bekker–Wong law into ``out`` (10): s', tan_a', F_x, F_y, R_x
+               sigma, v_eps, zeta, j_spin, m_corner, dt):
+    """One wheel's step of the Bekker–Wong law: (s', tan_a', F_x, F_y, R_x
     (signed, along +e_x), R_z, z (total depth), R_c, μ_px (F_max/R_z) and k (l/(2K)).
     ``soil``: (n, k_c, k_φ, c, φ (rad), K); b, r the tire's width and radius; p_t its
     inflation plus carcass pressure; k_t, c_t its radial stiffness and damping."""
@@ -247,10 +247,7 @@ def soil_wheel(s, tan_a, omega, r_w, v_x, v_y, d0, rate, z_rut, soil, b, r, p_t,
     f_y = min(max(f_y, -room), room)
     # --- compaction resistance, opposing travel
     r_x = -r_c * v_x / math.sqrt(v_x * v_x + V_ROLL_REG * V_ROLL_REG)
-    out[0], out[1], out[2], out[3], out[4] = s_new, a_new, f_x, f_y, r_x
-    out[5], out[6], out[7] = w, z, r_c
-    out[8] = f_peak / w if w > 0.0 else 0.0
-    out[9] = 0.5 * lk
+    return s_new, a_new, f_x, f_y, r_x, w, z, r_c, (f_peak / w if w > 0.0 else 0.0), 0.5 * lk
 
 
 @numba.njit(cache=True)
@@ -259,10 +256,9 @@ def soil_wheels(s, tan_a, omega, r_w, v_x, v_y, d0, rate, z_rut, soil, b, r, p_t
     """:func:`soil_wheel` over 1-D arrays: a (10, N) array."""
     m = s.shape[0]
     res = np.empty((10, m))
-    one = np.empty(10)
     for i in range(m):
-        soil_wheel(s[i], tan_a[i], omega[i], r_w[i], v_x[i], v_y[i], d0[i], rate[i], z_rut[i], soil, b, r,
-                   p_t, k_t, c_t, sigma, v_eps, zeta, j_spin, m_corner, dt, one)
+        one = soil_wheel(s[i], tan_a[i], omega[i], r_w[i], v_x[i], v_y[i], d0[i], rate[i], z_rut[i], soil, b,
+                         r, p_t, k_t, c_t, sigma, v_eps, zeta, j_spin, m_corner, dt)
         for q in range(10):
             res[q, i] = one[q]
     return res

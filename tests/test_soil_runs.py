@@ -1,0 +1,136 @@
+"""The Bekker–Wong law in the full-body model (physics.md §4b): steady runs on level uniform soil
+against the closed forms (Wong, Theory of Ground Vehicles, ch. 2 and 4), multi-pass, the
+power balance with the soil's dissipation, and bad [soil] input."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from conftest import flat, simulate, window
+
+from hemob_mj.apps.cli import main
+from hemob_mj.physics.soils import SOILS
+from hemob_mj.physics.terrain import ScenarioError, scenario_from_dict
+from hemob_mj.inputs.vehicle import load_vehicle
+
+V = load_vehicle()
+B, R, D = V.wheel.tire_width, V.wheel.tire_radius, 2 * V.wheel.tire_radius
+
+
+def soil(name, **kw):
+    return flat("soil", soil={"law": "bekker-wong", "preset": name}, **kw)
+
+
+def z0_wong(w, s):
+    """Wong's rigid wheel: z_0 = [3W/((3 − n)(k_c + b·k_φ)√D)]^(2/(2n+1))."""
+    return (3 * w / ((3 - s.n) * (s.k_c + B * s.k_phi) * math.sqrt(D))) ** (2 / (2 * s.n + 1))
+
+
+def rc_wong(z, s):
+    """R_c = (k_c + b·k_φ)·z^(n+1)/(n+1)."""
+    return (s.k_c + B * s.k_phi) * z ** (s.n + 1) / (s.n + 1)
+
+
+# a rigid wheel: the tire 250 times stiffer than the default and far above the soil's pressure;
+# the front axle undriven (HE-PTU with no ring brake), so it rolls at s ≈ 0 (no slip sinkage)
+RIGID = {"wheel": {"tire_stiffness": 1e8, "inflation_pressure": 2e6}, "driveline": {"brake_capacity": 0.0}}
+
+
+def test_a_rigid_wheel_sinks_z0_and_meets_bekkers_compaction_resistance():
+    s = SOILS["sandy-loam"]
+    _sim, res = simulate("non-optimized", soil("sandy-loam"), duration=8.0, speed=3.0, vehicle=RIGID)
+    h = res.history
+    w = window(h, 6.0)
+    rz, z, frc = h["w_r_z"][w][:, :2], h["w_sinkage"][w][:, :2], h["w_f_rc"][w][:, :2]
+    assert np.all(np.abs(h["w_slip"][w][:, :2]) < 0.005)            # free rolling
+    assert np.all(np.abs(rz / rz.mean(0) - 1) < 0.03)                # steady load
+    w_mean = rz.mean(0)
+    z_ref = z0_wong(w_mean, s)
+    err_z = np.abs(z.mean(0) / z_ref - 1)
+    err_rc = np.abs(frc.mean(0) / rc_wong(z_ref, s) - 1)
+    print(f"rigid, sandy loam: W {w_mean}, z {z.mean(0)} vs z_0 {z_ref}, R_c {frc.mean(0)} vs "
+          f"{rc_wong(z_ref, s)}: errors {err_z}, {err_rc}")
+    assert np.all(err_z < 0.05) and np.all(err_rc < 0.05)
+    assert np.all(z.mean(0) > 0.02)                                  # really sinking (cm)
+    # the tire really acts rigid: its deflection is far below the sinkage
+    assert np.all(w_mean / 1e8 < 0.01 * z.mean(0))
+
+
+def test_driven_thrust_is_janosi_hanamoto_over_the_contact_and_rear_wheels_gain_from_the_ruts():
+    s = SOILS["lete-sand"]
+    sim, res = simulate("conventional", soil("lete-sand", grade=0.05), duration=8.0, speed=4.0)
+    h = res.history
+    w = window(h, 6.0)
+    fx, rz, z = h["w_f_x"][w], h["w_r_z"][w], h["w_sinkage"][w]
+    omega, vx = h["w_omega"][w], h["w_v_x"][w]
+    r_w = np.asarray(sim.v.rolling_radius)
+    slip = 1 - vx / (omega * r_w)                                   # the paper's slip, driving
+    assert np.all(slip[:, :2] > 0.02)                                # really driving
+    p_t = V.wheel.inflation_pressure + V.wheel.carcass_pressure
+    zf = z[:, :2]                                                   # the front wheels: no rut
+    l = np.maximum(R * np.arccos(1 - zf / R), rz[:, :2] / (B * p_t))
+    x = slip[:, :2] * l / s.K
+    jh = (B * l * s.c + rz[:, :2] * math.tan(math.radians(s.phi))) * (1 - (1 - np.exp(-x)) / x)
+    err = np.abs(fx[:, :2].mean(0) / jh.mean(0) - 1)
+    print(f"thrust lete-sand: F_x {fx[:, :2].mean(0)} vs Janosi–Hanamoto {jh.mean(0)}: errors {err}")
+    assert np.all(err < 0.05)
+    # multi-pass: the rear wheels in the front wheels' ruts sink less and meet less resistance
+    frc = h["w_f_rc"][w]
+    assert np.all(z[:, 2:].mean(0) < z[:, :2].mean(0))
+    assert np.all(frc[:, 2:].mean(0) < frc[:, :2].mean(0))
+    assert np.all(frc[:, :2].mean(0) > 100.0)
+    # μ_px of the indices is the peak thrust over R_z
+    assert np.allclose(h["w_mu_px"][w][:, :2], (B * l * s.c + rz[:, :2] * math.tan(math.radians(s.phi)))
+                       / rz[:, :2], rtol=1e-9)
+
+
+def test_the_power_balance_closes_with_the_soils_dissipation():
+    # steady on level soil: the wheels' drive power = compaction (Σ f_rc·|V_x|) + slip
+    # (Σ F_x·(ω·r_w − V_x)) + the air's drag; no term is left over
+    sim, res = simulate("conventional", soil("lete-sand"), duration=8.0, speed=4.0)
+    h = res.history
+    w = window(h, 6.0)
+    r_w = np.asarray(sim.v.rolling_radius)
+    p_wheels = (h["w_torque"][w] * h["w_omega"][w]).sum(1).mean()
+    p_soil = (h["w_f_rc"][w] * np.abs(h["w_v_x"][w])).sum(1).mean()
+    p_slip = (h["w_f_x"][w] * (h["w_omega"][w] * r_w - h["w_v_x"][w])).sum(1).mean()
+    v = h["v_x"][w]
+    p_drag = (0.5 * sim.v.aero.rho * sim.v.aero.cda * v ** 3).mean()
+    print(f"power: wheels {p_wheels:.1f} W = soil {p_soil:.1f} + slip {p_slip:.1f} + drag {p_drag:.1f}")
+    assert p_soil > 0.5 * p_wheels                                  # the soil takes most of it
+    assert p_soil + p_slip + p_drag == pytest.approx(p_wheels, rel=0.02)
+
+
+@pytest.mark.parametrize("table,key", [
+    ({"law": "bekker-wong", "preset": "lete-sand", "n": 0.0}, "soil.n"),
+    ({"law": "bekker-wong", "preset": "lete-sand", "n": -1.0}, "soil.n"),
+    ({"law": "bekker-wong", "preset": "lete-sand", "phi": 0.0}, "soil.phi"),
+    ({"law": "bekker-wong", "preset": "lete-sand", "phi": 60.0}, "soil.phi"),
+    ({"law": "bekker-wong", "preset": "lete-sand", "K": 0.0}, "soil.K"),
+    ({"law": "bekker-wong", "preset": "lete-sand", "c": -1.0}, "soil.c"),
+    ({"law": "bekker-wong", "preset": "mud"}, "soil.preset"),
+    ({"law": "bekker-wong", "n": 0.8}, "soil.k_c"),
+    ({"law": "sand"}, "soil.law"),
+    ({"preset": "lete-sand"}, "soil.preset"),
+    ({"law": "bekker-wong", "preset": "lete-sand", "k_c": 0.0, "k_phi": 0.0}, "soil.k_phi"),
+    ({"law": "bekker-wong", "preset": "lete-sand", "kc": 1.0}, "soil.kc"),
+])
+def test_bad_soil_exits_2_naming_the_key(tmp_path, capsys, table, key):
+    body = 'name = "bad-soil"\n[soil]\n' + "".join(
+        f"{k} = {v!r}\n".replace("'", '"') for k, v in table.items())
+    f = tmp_path / "bad.toml"
+    f.write_text(body)
+    rc = main(["simulate", "--quiet", "--out", str(tmp_path / "o"), "--driveline", "conventional",
+               "--terrain", str(f), "--duration", "1"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and key in err and len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert not (tmp_path / "o" / "summary.json").exists()
+
+
+def test_a_soil_table_with_the_default_law_is_the_eq15_scenario():
+    a = scenario_from_dict(flat("soil"))
+    b = scenario_from_dict(flat("soil", soil={"law": "eq15"}))
+    assert a == b
+    with pytest.raises(ScenarioError, match="soil.n"):
+        scenario_from_dict(flat("soil", soil={"law": "bekker-wong", "preset": "lete-sand", "n": 3.5}))
