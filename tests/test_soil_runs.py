@@ -134,3 +134,26 @@ def test_a_soil_table_with_the_default_law_is_the_eq15_scenario():
     assert a == b
     with pytest.raises(ScenarioError, match="soil.n"):
         scenario_from_dict(flat("soil", soil={"law": "bekker-wong", "preset": "lete-sand", "n": 3.5}))
+
+
+@pytest.mark.parametrize("compiled", [True, False], ids=["kernel", "python"])
+@pytest.mark.parametrize("driveline", ["optimized", "adaptive"])
+def test_the_optimizing_controllers_drive_on_soil_with_the_wheels_peak_thrust(driveline, compiled):
+    from hemob_mj.engine.runner import run
+    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.physics.terrain import Terrain
+    sc = scenario_from_dict(soil("lete-sand"))
+    T = Terrain(sc, track=V.geometry.track)
+    sim = Simulation(V, T, driveline, Protocol("speed", 6.0), compiled=compiled)
+    res = run(V, T, driveline, Protocol("speed", 6.0), 6.0, sim=sim)
+    assert res.diverged is None
+    h = res.history
+    w = window(h, 4.0)
+    assert h["v_x"][w].mean() > 5.0
+    u = np.asarray(h["u_hept_cmd"], float)[w]
+    assert np.all(np.isfinite(u)) and np.all((u >= V.driveline.u_lock - 1e-12) & (u <= V.driveline.u_max + 1e-12))
+    if driveline == "optimized":
+        # the oracle on soil: the wheels' μ_px is their peak thrust over R_z, not the base's map
+        q = sim.terrain_query(sim.out["wheel_pos"][:, 0], sim.out["wheel_pos"][:, 1])
+        assert np.array_equal(q[0], sim.out["mu"]) and np.all(q[0] != T.sample_properties(
+            sim.out["wheel_pos"][:, 0], sim.out["wheel_pos"][:, 1])[0])

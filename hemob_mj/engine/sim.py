@@ -236,7 +236,16 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
     def terrain_query(self, px, py):
         """The terrain oracle handed to controllers: (μ_px, k, f_r) at points."""
         px, py = np.broadcast_arrays(np.asarray(px, float), np.asarray(py, float))
-        mu, k, fr = self.terrain.sample_properties(px.ravel(), py.ravel())
+        if getattr(self, "_kP", None) is not None and self._kP[self._K.P_SOIL] != 0.0:
+            # on Bekker–Wong soil the oracle is the law at the wheels (physics.md §4b): the
+            # nearest wheel's peak thrust over R_z, its slope's k and f_rc/R_z
+            o = self.out
+            wp = o["wheel_pos"]
+            near = np.argmin((px.ravel()[:, None] - wp[None, :, 0]) ** 2
+                             + (py.ravel()[:, None] - wp[None, :, 1]) ** 2, axis=1)
+            mu, k, fr = o["mu"][near], o["k"][near], o["f_r"][near]
+        else:
+            mu, k, fr = self.terrain.sample_properties(px.ravel(), py.ravel())
         return mu.reshape(px.shape), k.reshape(px.shape), fr.reshape(px.shape)
 
     # ------------------------------------------------------------------ control instants
