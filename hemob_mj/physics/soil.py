@@ -12,8 +12,7 @@ p = k·z^n gives for a rigid wheel under load W the sinkage and compaction resis
 
     z_0 = [3W / ((3 − n)·b·k·√D)]^(2/(2n+1)),   R_c = b·k·z_0^(n+1)/(n+1)
 
-(Wong ch. 4, rigid wheel; physics.md writes (k_c/b + k_φ) without the b that the units need:
-k_c + b·k_φ = b·k). Its inverse W(z) = (3 − n)/3·b·k·√D·z^((2n+1)/2) is the soil's force at
+(Wong ch. 4, rigid wheel, whose denominator is (k_c + b·k_φ)·√D = b·k·√D). Its inverse W(z) = (3 − n)/3·b·k·√D·z^((2n+1)/2) is the soil's force at
 sinkage z. A pneumatic tire acts as a rigid wheel while the rigid wheel's ground pressure
 p_gcr = k·z_0^n stays below p_t; above, it flattens (Wong's elastic tire): a flat contact at
 pressure p_t, sinkage z_e = (p_t/k)^(1/n), R_c = b·k·z_e^(n+1)/(n+1), contact length
