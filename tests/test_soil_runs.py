@@ -115,10 +115,14 @@ def test_the_power_balance_closes_with_the_soils_dissipation():
     ({"preset": "lete-sand"}, "soil.preset"),
     ({"law": "bekker-wong", "preset": "lete-sand", "k_c": 0.0, "k_phi": 0.0}, "soil.k_phi"),
     ({"law": "bekker-wong", "preset": "lete-sand", "kc": 1.0}, "soil.kc"),
+    ("segment", "segment[0].soil"),
 ])
 def test_bad_soil_exits_2_naming_the_key(tmp_path, capsys, table, key):
-    body = 'name = "bad-soil"\n[soil]\n' + "".join(
-        f"{k} = {v!r}\n".replace("'", '"') for k, v in table.items())
+    if table == "segment":
+        body = 'name = "bad-soil"\n[[segment]]\nx0 = 10.0\nx1 = 20.0\nsoil = "quicksand"\n'
+    else:
+        body = 'name = "bad-soil"\n[soil]\n' + "".join(
+            f"{k} = {v!r}\n".replace("'", '"') for k, v in table.items())
     f = tmp_path / "bad.toml"
     f.write_text(body)
     rc = main(["simulate", "--quiet", "--out", str(tmp_path / "o"), "--driveline", "conventional",
@@ -157,3 +161,18 @@ def test_the_optimizing_controllers_drive_on_soil_with_the_wheels_peak_thrust(dr
         q = sim.terrain_query(sim.out["wheel_pos"][:, 0], sim.out["wheel_pos"][:, 1])
         assert np.array_equal(q[0], sim.out["mu"]) and np.all(q[0] != T.sample_properties(
             sim.out["wheel_pos"][:, 0], sim.out["wheel_pos"][:, 1])[0])
+
+
+def test_a_segment_sets_a_soil_on_its_track_of_an_eq15_course():
+    seg = [{"track": "left", "x0": 40.0, "x1": 200.0, "soil": "lete-sand"}]
+    sim, res = simulate("conventional", flat("soil", segment=seg), duration=8.0, speed=4.0)
+    h = res.history
+    x_wheel = h["x"][:, None] + np.array([1, 1, -1, -1]) * sim.v.geometry.wheelbase / 2
+    on = x_wheel >= 40.5
+    z, frc, fr = h["w_sinkage"], h["w_f_rc"], h["w_f_r"]
+    left = np.array([True, False, True, False])
+    assert np.all(z[:, ~left] == 0.0) and np.all(frc[:, ~left] == 0.0)      # the right track: Eq. 15
+    assert np.all(fr[:, ~left] == pytest.approx(0.12))
+    assert np.all(z[:, 0][~on[:, 0]] == 0.0) and np.all(z[:, 0][on[:, 0]] > 0.005)   # FL in the sand
+    assert np.all(frc[:, 0][on[:, 0]] > 100.0)
+    assert res.diverged is None and h["v_x"][-200:].mean() > 3.0

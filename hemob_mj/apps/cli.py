@@ -94,9 +94,9 @@ def check_fit(vehicle, sc) -> None:
                        f"{sc.start_x:g} m with wheelbase {g.wheelbase:g} m")
     if g.track / 2 + vehicle.wheel.tire_width + 1.0 > sc.width / 2:
         raise BadInput(f"width: {sc.width:g} m is too narrow for track {g.track:g} m")
-    from hemob_mj.physics.terrain import ScenarioError, soil_of
+    from hemob_mj.physics.terrain import ScenarioError, soils_of
     try:
-        soil_of(sc, vehicle.wheel.tire_width)
+        soils_of(sc, vehicle.wheel.tire_width)
     except ScenarioError as e:
         raise BadInput(str(e)) from None
 

@@ -139,16 +139,27 @@ class KernelBridge:
             p.ncand = len(c.u)
 
     def _soil_params(self, p) -> None:
-        """The tire–terrain law of the scenario's [soil] table (physics.md §4b) into ``p``."""
+        """The tire–terrain law of the scenario's [soil] table and its segments' soils
+        (physics.md §4b) into ``p``."""
         from hemob_mj.physics.soil import NRUT
-        from hemob_mj.physics.terrain import soil_of
+        from hemob_mj.physics.terrain import soils_of
         w = self.v.wheel
-        soil = soil_of(self.terrain.scenario, w.tire_width)
-        p.soil = 0.0 if soil is None else 1.0
-        if soil is not None:
-            p.soil_par = soil.array()
-            p.tire_b, p.tire_p = w.tire_width, w.inflation_pressure + w.carcass_pressure
-            p.rut_dx = max(0.05, 2.0 * self.v.geometry.wheelbase / NRUT)   # the ring spans 2 wheelbases
+        course, segs = soils_of(self.terrain.scenario, w.tire_width)
+        rows: list = []
+
+        def row(soil):
+            if soil not in rows:
+                rows.append(soil)
+            return rows.index(soil)
+        p.soil_course = -1.0 if course is None else row(course)
+        for j, (x0, x1, side, soil) in enumerate(segs):
+            p.soil_seg[4 * j:4 * j + 4] = x0, x1, {"both": 0.0, "left": 1.0, "right": 2.0}[side], row(soil)
+        p.soil_nseg = len(segs)
+        for j, soil in enumerate(rows):
+            p.soil_tab[6 * j:6 * j + 6] = soil.array()
+        p.soil = 1.0 if rows else 0.0
+        p.tire_b, p.tire_p = w.tire_width, w.inflation_pressure + w.carcass_pressure
+        p.rut_dx = max(0.05, 2.0 * self.v.geometry.wheelbase / NRUT)   # the ring spans 2 wheelbases
 
     def _kernel_index(self, K, ix) -> None:
         """The kernel's indices into MuJoCo's arrays (kstate.INDEX) into the record ``ix``."""

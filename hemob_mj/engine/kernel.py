@@ -252,7 +252,7 @@ def ctrl_instant(P, S, O, maps, wt, smp):
     for i in range(4):
         if kc == KCTRL_OPTIMIZED and P[P_SOIL] != 0.0:
             # on soil the oracle is the law at the wheel: peak thrust over R_z and its slope
-            wt[i, 1] = O[O_MU + i] if O[O_MU + i] > 0.0 else math.tan(P[P_SOIL_PAR + 4])
+            wt[i, 1] = O[O_MU + i] if O[O_MU + i] > 0.0 else 0.5      # (an unloaded wheel: weight 1 N)
             wt[i, 2] = O[O_K + i] if O[O_K + i] > 0.0 else 1.0
         elif kc == KCTRL_OPTIMIZED:
             terrain_sample(maps, O[O_WPOS + 3 * i], O[O_WPOS + 3 * i + 1], P[P_TX0], P[P_TDX],
@@ -429,16 +429,29 @@ def stage_collision_gate(P, IX, S, maps, sensordata, contype, conaffinity, m_add
     S[S_GATE_ON] += S[S_GATED] if P[P_GATE] != 0.0 else 5.0    # body-steps colliding
 
 
+@numba.njit(cache=True)
+def soil_row(P, x, y):
+    """The soil under a wheel centre (x, y): the row of P_SOIL_TAB, the last segment setting
+    one that covers it (x0 ≤ x < x1, its side: y ≥ 0 left), else the course's; −1: Eq. 15."""
+    row = int(P[P_SOIL_COURSE])
+    for j in range(int(P[P_SOIL_NSEG])):
+        at = P_SOIL_SEG + 4 * j
+        side = P[at + 2]
+        if P[at] <= x < P[at + 1] and (side == 0.0 or (side == 1.0) == (y >= 0.0)):
+            row = int(P[at + 3])
+    return row
+
+
 @numba.njit(cache=True, inline="always")
-def soil_tire(P, S, O, i, px, py, defl, rate, omega, r_w, v_x, v_y, dt):
-    """Wheel i on Bekker–Wong soil (:func:`hemob_mj.physics.soil.soil_wheel`): a rear wheel in
+def soil_tire(P, S, O, i, row, px, py, defl, rate, omega, r_w, v_x, v_y, dt):
+    """Wheel i on Bekker–Wong soil ``row`` (:func:`hemob_mj.physics.soil.soil_wheel`): a rear wheel in
     its front wheel's rut, a front wheel leaving one; sinkage and compaction resistance into O.
     Returns the tire law's (s', tan_a', F_x, F_y, R_x), R_z and the equivalent μ_px, k, f_r."""
     track = i % 2                                         # FL, RL: the left track; FR, RR: the right
     rut = S[S_RUT:S_RUT + 2 * NRUT * RUT_FIELDS]
     z_rut = rut_read(rut, track, px, py, P[P_RUT_DX], RUT_Y_HALF * P[P_TIRE_B]) if i >= 2 else 0.0
     s_new, a_new, f_x, f_y, r_x, r_z, z, r_c, mu, kk = soil_wheel(
-        S[S_SLIP + i], S[S_TANA + i], omega, r_w, v_x, v_y, defl, rate, z_rut, P[P_SOIL_PAR:P_SOIL_PAR + 6],
+        S[S_SLIP + i], S[S_TANA + i], omega, r_w, v_x, v_y, defl, rate, z_rut, P[P_SOIL_TAB + 6 * row:P_SOIL_TAB + 6 * row + 6],
         P[P_TIRE_B], P[P_TIRE_R], P[P_TIRE_P], P[P_TIRE_K], P[P_TIRE_C], P[P_SIGMA], P[P_VEPS], P[P_ZETA],
         P[P_JSPIN], P[P_MCORNER], dt)
     if i < 2 and r_z > 0.0:
@@ -502,13 +515,16 @@ def stage_tires(P, IX, S, O, maps, offs, sensordata, xfrc, smp, acc, dt):
         v_y = vx_ * ey0 + vy_ * ey1 + vz_ * ey2
         omega = sensordata[IX[IX_SOMEGA + i]]
         r_w = P[P_RW + i]
-        if P[P_SOIL] == 0.0:
+        row = soil_row(P, p0, p1) if P[P_SOIL] != 0.0 else -1
+        if row < 0:
             r_z = normal_force(defl, defl_rate, P[P_TIRE_K], P[P_TIRE_C])
             s_new, a_new, f_x, f_y, r_x = tire_wheel(
                 S[S_SLIP + i], S[S_TANA + i], omega, r_w, v_x, v_y, r_z, mu, kk, fr,
                 P[P_SIGMA], P[P_VEPS], P[P_KALPHA], P[P_ZETA], P[P_JSPIN], P[P_MCORNER], dt)
+            if P[P_SOIL] != 0.0:
+                O[O_SINKAGE + i], O[O_FRC + i] = 0.0, 0.0
         else:
-            s_new, a_new, f_x, f_y, r_x, r_z, mu, kk, fr = soil_tire(P, S, O, i, p0, p1, defl, defl_rate,
+            s_new, a_new, f_x, f_y, r_x, r_z, mu, kk, fr = soil_tire(P, S, O, i, row, p0, p1, defl, defl_rate,
                                                                      omega, r_w, v_x, v_y, dt)
         S[S_SLIP + i] = s_new
         S[S_TANA + i] = a_new

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hemob_mj.physics.soil import NRUT, RUT_FIELDS
+from hemob_mj.physics.soil import MAX_SOIL_SEGMENTS, MAX_SOILS, NRUT, RUT_FIELDS
 
 
 class Layout:
@@ -120,8 +120,11 @@ PARAMS = Layout("P_", (
     ("own_sensors", 1, "1: the kernel writes sensordata after each mj_step1; 0: MuJoCo does"),
     ("dsbl_sensor", 1, "the mjDSBL_SENSOR bit, set for the duration of a kernel call; 0: never"),
     # the tire–terrain law (physics.md §4b)
-    ("soil", 1, "0: Eq. 15; 1: the Bekker–Wong law (physics/soil.py)"),
-    ("soil_par", 6, "the soil: n, k_c, k_φ, c, φ (rad), K"),
+    ("soil", 1, "0: Eq. 15 everywhere; 1: the Bekker–Wong law somewhere (physics/soil.py)"),
+    ("soil_tab", 6 * MAX_SOILS, "the soils: n, k_c, k_φ, c, φ (rad), K each"),
+    ("soil_course", 1, "the course's soil (its row of soil_tab); −1: Eq. 15"),
+    ("soil_nseg", 1, "segments setting a soil"),
+    ("soil_seg", 4 * MAX_SOIL_SEGMENTS, "each: x0, x1 (m), side (0 both, 1 left y ≥ 0, 2 right), soil row"),
     ("tire_b", 1, "m, tire width"), ("tire_p", 1, "Pa, inflation + carcass pressure"),
     ("rut_dx", 1, "m, a rut cell along x"),
 ))

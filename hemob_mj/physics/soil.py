@@ -65,6 +65,8 @@ SOIL_PARAMS = ("n", "k_c", "k_phi", "c", "phi", "K")   # phi in rad inside the l
 NRUT = 64              # rut cells per track (a ring along x)
 RUT_FIELDS = 3         # each cell: depth (m), cell index along x (tag), y of the write (m)
 RUT_Y_HALF = 0.5       # a rear wheel is in the rut when within this share of b of its centre line
+MAX_SOILS = 8          # different soils in one scenario (the course's and its segments')
+MAX_SOIL_SEGMENTS = 32  # segments that set a soil
 
 
 @dataclass(frozen=True)

@@ -54,6 +54,7 @@ class Segment(BaseModel):
     mu_px: float | None = Field(default=None, gt=0.0, le=2.0)
     k: float | None = Field(default=None, gt=0.0)
     f_r: float | None = Field(default=None, ge=0.0, le=0.5)
+    soil: str | None = Field(default=None, min_length=1, max_length=100)   # a named soil (Bekker–Wong)
 
     @model_validator(mode="after")
     def _order(self):
@@ -108,8 +109,8 @@ class Scenario(BaseModel):
                                  f"{self.length:g} m)")
             if seg.x0 < 0.0:
                 raise ValueError(f"segment[{i}].x0: {seg.x0:g} m starts before the course (x = 0)")
-            if seg.mu_px is None and seg.k is None and seg.f_r is None:
-                raise ValueError(f"segment[{i}]: sets none of mu_px, k, f_r")
+            if seg.mu_px is None and seg.k is None and seg.f_r is None and seg.soil is None:
+                raise ValueError(f"segment[{i}]: sets none of mu_px, k, f_r, soil")
         cells = (self.length / self.resolution) * (self.width / self.resolution)
         if cells > 4e7:
             raise ValueError(f"resolution: length × width / resolution² = {cells:.3g} cells, limit 4e7")
@@ -138,8 +139,34 @@ def scenario_from_dict(data: dict, where: str = "") -> Scenario:
         sc = Scenario.model_validate(data)
     except ValidationError as e:
         raise ScenarioError(_first_error(e, where)) from None
-    soil_of(sc, None, where)
+    soils_of(sc, None, where)
     return sc
+
+
+def soils_of(sc: Scenario, tire_width: float | None, where: str = ""):
+    """(the course's soil or None, [(x0, x1, track, soil) of each segment that sets one]):
+    :func:`soil_of` and the segments' named soils, checked (ScenarioError naming the key)."""
+    from hemob_mj.physics.soil import MAX_SOIL_SEGMENTS, MAX_SOILS
+    from hemob_mj.physics.soils import SOILS
+    course = soil_of(sc, tire_width, where)
+    segs = []
+    distinct = [] if course is None else [course]
+    for i, seg in enumerate(sc.segment):
+        if seg.soil is None:
+            continue
+        if seg.soil not in SOILS:
+            raise ScenarioError(f"{where}segment[{i}].soil: unknown soil {seg.soil!r}; known: "
+                                f"{', '.join(SOILS)}"[:400])
+        soil = SOILS[seg.soil]
+        if tire_width is not None and not soil.k_c / tire_width + soil.k_phi > 0.0:
+            raise ScenarioError(f"{where}segment[{i}].soil: k_c/b + k_phi ≤ 0 for the tire width {tire_width:g} m")
+        if soil not in distinct:
+            distinct.append(soil)
+        if len(segs) == MAX_SOIL_SEGMENTS or len(distinct) > MAX_SOILS:
+            raise ScenarioError(f"{where}segment[{i}].soil: at most {MAX_SOIL_SEGMENTS} segments may set a "
+                                f"soil, of at most {MAX_SOILS} different soils")
+        segs.append((seg.x0, seg.x1, seg.track, soil))
+    return course, segs
 
 
 def soil_of(sc: Scenario, tire_width: float | None, where: str = ""):
