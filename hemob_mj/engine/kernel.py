@@ -27,8 +27,8 @@ from hemob_mj.physics.indices import state_indices
 from hemob_mj.physics.quasistatic import QS_NEWTON, qs_choose, qs_heptu_batch  # noqa: F401
 from hemob_mj.physics.terrain import max_height_grid, sample_height_point as terrain_height_sample  # noqa: F401
 from hemob_mj.physics.terrain import sample_point as terrain_sample  # noqa: F401
-from hemob_mj.physics.soil import NRUT, RUT_FIELDS, RUT_Y_HALF, rut_read, rut_write, soil_wheel
 from hemob_mj.physics.tire import sign as _sign, normal_force_one as normal_force, wheel_step as tire_wheel, wheel_steps as tire_step_arrays  # noqa: F401
+from hemob_mj.engine.ksoil import soil_row, soil_tire
 from hemob_mj.engine.mjabi import FRICTION_DOF, disableflags_offset, mujoco_steps, struct_offsets, timer_callback_address  # noqa: F401
 
 # ------------------------------------------------------------------ the layouts of P, S, O and IX
@@ -427,38 +427,6 @@ def stage_collision_gate(P, IX, S, maps, sensordata, contype, conaffinity, m_add
             flags = mjabi.int32_at(m_addr + IX[IX_DSBL], 1)
             flags[0] = (flags[0] | bit) if S[S_GATED] == 0.0 else (flags[0] & ~bit)
     S[S_GATE_ON] += S[S_GATED] if P[P_GATE] != 0.0 else 5.0    # body-steps colliding
-
-
-@numba.njit(cache=True)
-def soil_row(P, x, y):
-    """The soil under a wheel centre (x, y): the row of P_SOIL_TAB, the last segment setting
-    one that covers it (x0 ≤ x < x1, its side: y ≥ 0 left), else the course's; −1: Eq. 15."""
-    row = int(P[P_SOIL_COURSE])
-    for j in range(int(P[P_SOIL_NSEG])):
-        at = P_SOIL_SEG + 4 * j
-        side = P[at + 2]
-        if P[at] <= x < P[at + 1] and (side == 0.0 or (side == 1.0) == (y >= 0.0)):
-            row = int(P[at + 3])
-    return row
-
-
-@numba.njit(cache=True, inline="always")
-def soil_tire(P, S, O, i, row, px, py, defl, rate, omega, r_w, v_x, v_y, dt):
-    """Wheel i on Bekker–Wong soil ``row`` (:func:`hemob_mj.physics.soil.soil_wheel`): a rear wheel in
-    its front wheel's rut, a front wheel leaving one; sinkage and compaction resistance into O.
-    Returns the tire law's (s', tan_a', F_x, F_y, R_x), R_z and the equivalent μ_px, k, f_r."""
-    track = i % 2                                         # FL, RL: the left track; FR, RR: the right
-    rut = S[S_RUT:S_RUT + 2 * NRUT * RUT_FIELDS]
-    z_rut = rut_read(rut, track, px, py, P[P_RUT_DX], RUT_Y_HALF * P[P_TIRE_B]) if i >= 2 else 0.0
-    s_new, a_new, f_x, f_y, r_x, r_z, z, r_c, mu, kk = soil_wheel(
-        S[S_SLIP + i], S[S_TANA + i], omega, r_w, v_x, v_y, defl, rate, z_rut, P[P_SOIL_TAB + 6 * row:P_SOIL_TAB + 6 * row + 6],
-        P[P_TIRE_B], P[P_TIRE_R], P[P_TIRE_P], P[P_TIRE_K], P[P_TIRE_C], P[P_SIGMA], P[P_VEPS], P[P_ZETA],
-        P[P_JSPIN], P[P_MCORNER], dt)
-    if i < 2 and r_z > 0.0:
-        rut_write(rut, track, px, py, z, P[P_RUT_DX])
-    O[O_SINKAGE + i] = z - z_rut
-    O[O_FRC + i] = r_c
-    return s_new, a_new, f_x, f_y, r_x, r_z, mu, kk, (r_c / r_z if r_z > 0.0 else 0.0)
 
 
 @numba.njit(cache=True, inline="always")
