@@ -39,7 +39,7 @@ RIGID = {"wheel": {"tire_stiffness": 1e8, "inflation_pressure": 2e6}, "driveline
 
 def test_a_rigid_wheel_sinks_z0_and_meets_bekkers_compaction_resistance():
     s = SOILS["sandy-loam"]
-    _sim, res = simulate("non-optimized", soil("sandy-loam"), duration=8.0, speed=3.0, vehicle=RIGID)
+    sim, res = simulate("non-optimized", soil("sandy-loam"), duration=8.0, speed=3.0, vehicle=RIGID)
     h = res.history
     w = window(h, 6.0)
     rz, z, frc = h["w_r_z"][w][:, :2], h["w_sinkage"][w][:, :2], h["w_f_rc"][w][:, :2]
@@ -55,6 +55,10 @@ def test_a_rigid_wheel_sinks_z0_and_meets_bekkers_compaction_resistance():
     assert np.all(z.mean(0) > 0.02)                                  # really sinking (cm)
     # the tire really acts rigid: its deflection is far below the sinkage
     assert np.all(w_mean / 1e8 < 0.01 * z.mean(0))
+    # the ride height follows the sinkage: the wheel centres stand r − z − R_z/K_t above the
+    # original (level, z = 0) surface
+    o = sim.out
+    assert np.allclose(o["wheel_pos"][:2, 2], R - h["w_sinkage"][-1][:2] - o["r_z"][:2] / 1e8, atol=2e-4)
 
 
 def test_driven_thrust_is_janosi_hanamoto_over_the_contact_and_rear_wheels_gain_from_the_ruts():
