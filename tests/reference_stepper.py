@@ -87,6 +87,8 @@ def row_of(sim, snap: dict) -> dict:
         "w_f_x": o["f_x"].tolist(), "w_f_y": o["f_y"].tolist(), "w_r_z": o["r_z"].tolist(),
         "w_mu_px": o["mu"].tolist(), "w_k": o["k"].tolist(), "w_f_r": o["f_r"].tolist(),
         "w_torque": o["torque"].tolist(), "w_wmi": ind["wmi"].tolist(),
+        "w_sinkage": o["sinkage"].tolist() if "sinkage" in o else [0.0] * 4,
+        "w_f_rc": o["f_rc"].tolist() if "f_rc" in o else [0.0] * 4,
         "u_hept": u, "u_hept_cmd": snap["u_cmd"], "t_brake": o["t_brake"],
         "omega_ring": o["omega_ring"], "p_brake": o["p_brake"], "m_h": ind["m_h"].tolist(),
         "omega0_cmd": snap["omega0_cmd"], "steer": snap["steer"], "p_shafts": o["p_shafts"],

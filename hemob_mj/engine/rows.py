@@ -128,7 +128,8 @@ class RowsMixin:
             cols[key] = blk(O, at)
         cols["w_slip"] = blk(S, K.S_SLIP)
         for key, at in (("w_f_x", K.O_FX), ("w_f_y", K.O_FY), ("w_r_z", K.O_RZ), ("w_mu_px", K.O_MU),
-                        ("w_k", K.O_K), ("w_f_r", K.O_FR), ("w_torque", K.O_TORQUE), ("w_wmi", K.O_WMI)):
+                        ("w_k", K.O_K), ("w_f_r", K.O_FR), ("w_torque", K.O_TORQUE), ("w_wmi", K.O_WMI),
+                        ("w_sinkage", K.O_SINKAGE), ("w_f_rc", K.O_FRC)):
             cols[key] = blk(O, at)
         cols["u_hept"] = col(S, K.S_UMEAS) if heptu else [None] * n
         cols["u_hept_cmd"] = col(b, K.R_UCMD) if self.u_cmd is not None else [None] * n

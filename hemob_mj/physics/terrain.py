@@ -54,12 +54,28 @@ class Segment(BaseModel):
     mu_px: float | None = Field(default=None, gt=0.0, le=2.0)
     k: float | None = Field(default=None, gt=0.0)
     f_r: float | None = Field(default=None, ge=0.0, le=0.5)
+    soil: str | None = Field(default=None, min_length=1, max_length=100)   # a named soil (Bekker–Wong)
 
     @model_validator(mode="after")
     def _order(self):
         if self.x1 <= self.x0:
             raise ValueError(f"x1 must be greater than x0 (got x0={self.x0}, x1={self.x1})")
         return self
+
+
+class SoilTable(BaseModel):
+    """The scenario's ``[soil]`` table (interfaces.md "Soils"): the tire–terrain law and, for
+    ``bekker-wong``, its soil, a named one (:data:`hemob_mj.physics.soils.SOILS`) or explicit
+    values (which also override a preset's)."""
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+    law: Literal["eq15", "bekker-wong"] = "eq15"
+    preset: str | None = None
+    n: float | None = Field(default=None, gt=0.0, lt=3.0)   # Bekker's rigid-wheel forms need n < 3
+    k_c: float | None = Field(default=None, ge=-1e9, le=1e9)
+    k_phi: float | None = Field(default=None, ge=-1e10, le=1e10)
+    c: float | None = Field(default=None, ge=0.0, le=1e7)
+    phi: float | None = Field(default=None, gt=0.0, lt=60.0)
+    K: float | None = Field(default=None, gt=0.0, le=1.0)
 
 
 class Scenario(BaseModel):
@@ -76,6 +92,7 @@ class Scenario(BaseModel):
     start_x: float = Field(default=5.0, ge=3.0)
     seed: int = Field(default=0, ge=0, lt=2**63)
     segment: list[Segment] = Field(default_factory=list)
+    soil: SoilTable = Field(default_factory=SoilTable)
 
     @model_validator(mode="after")
     def _fits(self):
@@ -92,8 +109,8 @@ class Scenario(BaseModel):
                                  f"{self.length:g} m)")
             if seg.x0 < 0.0:
                 raise ValueError(f"segment[{i}].x0: {seg.x0:g} m starts before the course (x = 0)")
-            if seg.mu_px is None and seg.k is None and seg.f_r is None:
-                raise ValueError(f"segment[{i}]: sets none of mu_px, k, f_r")
+            if seg.mu_px is None and seg.k is None and seg.f_r is None and seg.soil is None:
+                raise ValueError(f"segment[{i}]: sets none of mu_px, k, f_r, soil")
         cells = (self.length / self.resolution) * (self.width / self.resolution)
         if cells > 4e7:
             raise ValueError(f"resolution: length × width / resolution² = {cells:.3g} cells, limit 4e7")
@@ -119,9 +136,66 @@ def scenario_from_dict(data: dict, where: str = "") -> Scenario:
     if not isinstance(data, dict):
         raise ScenarioError(f"{where}scenario: must be a table, got {type(data).__name__}")
     try:
-        return Scenario.model_validate(data)
+        sc = Scenario.model_validate(data)
     except ValidationError as e:
         raise ScenarioError(_first_error(e, where)) from None
+    soils_of(sc, None, where)
+    return sc
+
+
+def soils_of(sc: Scenario, tire_width: float | None, where: str = ""):
+    """(the course's soil or None, [(x0, x1, track, soil) of each segment that sets one]):
+    :func:`soil_of` and the segments' named soils, checked (ScenarioError naming the key)."""
+    from hemob_mj.physics.soil import MAX_SOIL_SEGMENTS, MAX_SOILS
+    from hemob_mj.physics.soils import SOILS
+    course = soil_of(sc, tire_width, where)
+    segs = []
+    distinct = [] if course is None else [course]
+    for i, seg in enumerate(sc.segment):
+        if seg.soil is None:
+            continue
+        if seg.soil not in SOILS:
+            raise ScenarioError(f"{where}segment[{i}].soil: unknown soil {seg.soil!r}; known: "
+                                f"{', '.join(SOILS)}"[:400])
+        soil = SOILS[seg.soil]
+        if tire_width is not None and not soil.k_c / tire_width + soil.k_phi > 0.0:
+            raise ScenarioError(f"{where}segment[{i}].soil: k_c/b + k_phi ≤ 0 for the tire width {tire_width:g} m")
+        if soil not in distinct:
+            distinct.append(soil)
+        if len(segs) == MAX_SOIL_SEGMENTS or len(distinct) > MAX_SOILS:
+            raise ScenarioError(f"{where}segment[{i}].soil: at most {MAX_SOIL_SEGMENTS} segments may set a "
+                                f"soil, of at most {MAX_SOILS} different soils")
+        segs.append((seg.x0, seg.x1, seg.track, soil))
+    return course, segs
+
+
+def soil_of(sc: Scenario, tire_width: float | None, where: str = ""):
+    """The scenario's soil (a :class:`hemob_mj.physics.soil.Soil`) for the Bekker–Wong law, or
+    None for Eq. 15; bad or missing values raise :class:`ScenarioError` naming ``soil.key``
+    (with ``tire_width`` b, also k_c/b + k_φ ≤ 0)."""
+    t = sc.soil
+    if t.law == "eq15":
+        given = [k for k in ("preset", "n", "k_c", "k_phi", "c", "phi", "K") if getattr(t, k) is not None]
+        if given:
+            raise ScenarioError(f"{where}soil.{given[0]}: needs law = \"bekker-wong\" (the law is eq15)")
+        return None
+    from hemob_mj.physics.soil import Soil
+    from hemob_mj.physics.soils import SOILS
+    if t.preset is not None and t.preset not in SOILS:
+        raise ScenarioError(f"{where}soil.preset: unknown soil {t.preset!r}; known: {', '.join(SOILS)}"[:400])
+    base = SOILS.get(t.preset)
+    vals = {}
+    for k in ("n", "k_c", "k_phi", "c", "phi", "K"):
+        v = getattr(t, k)
+        if v is None and base is None:
+            raise ScenarioError(f"{where}soil.{k}: required without a preset")
+        vals[k] = float(v if v is not None else getattr(base, k))
+    soil = Soil(**vals, source=base.source if base is not None and all(
+        getattr(t, k) is None for k in vals) else "the scenario's [soil] table")
+    if tire_width is not None and not soil.k_c / tire_width + soil.k_phi > 0.0:
+        raise ScenarioError(f"{where}soil.k_phi: k_c/b + k_phi = {soil.k_c / tire_width + soil.k_phi:g} "
+                            f"must be > 0 (tire width b = {tire_width:g} m)")
+    return soil
 
 
 def load_scenario(path: str | Path) -> Scenario:
