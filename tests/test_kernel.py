@@ -205,12 +205,12 @@ def test_two_simulations_interleaved_in_one_process_do_not_interfere():
     assert np.array_equal(a.data.qpos, alone.data.qpos) and a.energy_in == alone.energy_in
 
 
-def _course(height=0.25, x0=12.0, spike=False):
-    """Flat asphalt with a 0.25 m step at x0, or (``spike``) one terrain node raised that
-    much under the front-left wheel's track: narrower than the tire's height samples."""
+def _course(height=0.25, x0=12.0, spike=False, grade=0.0):
+    """Flat asphalt (or a ``grade``) with a 0.25 m step at x0, or (``spike``) one terrain node
+    raised that much under the front-left wheel's track: narrower than the tire's height samples."""
     from hemob_mj.physics.terrain import scenario_from_dict
     T = Terrain(scenario_from_dict({"name": "step", "base": "asphalt", "length": 60.0, "roughness": False,
-                                    "variation": False}), track=V.geometry.track)
+                                    "variation": False, "grade": grade}), track=V.geometry.track)
     if spike:
         j = int(np.argmin(np.abs(T.y - V.geometry.track / 2)))
         i = int(np.argmin(np.abs(T.x - x0)))
@@ -389,11 +389,40 @@ def test_the_gate_switches_the_collision_pipeline_off_in_cruise_and_gives_the_fl
     assert not a.model.opt.disableflags & bit
 
 
+def test_on_a_grade_the_gate_stays_off_and_still_meets_a_step():
+    """A 0.25 m step on a 0.2 grade (issue 20): on the smooth grade before it no rim or chassis
+    collides (the clearance is measured from the slope, not from the highest node under the
+    chassis), the rims meet the step's face, and the run is the always-colliding run's, bit
+    for bit: the gate was on at every step where that run found a contact."""
+    import mujoco
+    T = _course(grade=0.2)
+    runs, off_before = {}, None
+    for gate in (True, False):
+        sim = Simulation(V, T, "non-optimized", Protocol("speed", 3.0), collision_gating=gate)
+        m, d = sim.model, sim.data
+        rims = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{c}_rim") for c in ("FL", "FR", "RL", "RR")}
+        hits, qpos = 0, []
+        for _ in range(8000):
+            sim.run_steps(1)
+            hits += sum(c.geom1 in rims or c.geom2 in rims for c in d.contact[:d.ncon])
+            qpos.append(d.qpos.copy())
+            if gate and off_before is None and sim.out["wheel_pos"][0, 0] >= 12.0 - 2.0:
+                off_before = sim._kS[K.S_GATE_ON]     # body-steps colliding until the front wheel is 2 m from it
+        runs[gate] = (np.array(qpos), hits)
+        assert hits > 100 and d.qpos[0] > 14.0        # the rims met the step, and the vehicle climbed it
+    assert off_before == 0.0
+    assert np.array_equal(runs[True][0], runs[False][0])
+
+
 @settings(max_examples=200, deadline=None, derandomize=True)
-@given(x=st.floats(-2, 12), y=st.floats(-3, 3), w=st.floats(0, 3), h=st.floats(0, 2), seed=st.integers(0, 99))
-def test_gate_height_bound_is_the_highest_node_under_the_rectangle(x, y, w, h, seed):
-    """max_height bounds the bilinear surface everywhere in the rectangle (dense check) and
-    is a node of the cells it covers: exact, so no spike hides between samples."""
+@given(x=st.floats(-2, 12), y=st.floats(-3, 3), w=st.floats(0, 3), h=st.floats(0, 2), seed=st.integers(0, 99),
+       gx=st.sampled_from([0.0, 0.3, -0.6]), gy=st.sampled_from([0.0, -0.2, 0.5]))
+def test_gate_clearance_is_the_planes_least_height_over_the_nodes_under_the_rectangle(x, y, w, h, seed, gx, gy):
+    """The clearance of a tilted plane bounds its height over the bilinear surface everywhere
+    in the rectangle within the grid (dense check; beyond it there is no heightfield to touch,
+    and the queries' edge values are not a surface) and is that over a node of the cells it covers: exact, so
+    no spike hides between samples; level (g = 0) it is the lowest point against the highest
+    node, in those bits."""
     rng = np.random.default_rng(seed)
     nx, ny, dx, dy, x0, y0 = 41, 21, 0.25, 0.2, 0.0, -2.0
     hmap = rng.normal(0, 0.1, (ny, nx))
@@ -401,15 +430,22 @@ def test_gate_height_bound_is_the_highest_node_under_the_rectangle(x, y, w, h, s
     maps = np.stack([hmap, hmap, hmap, hmap]).reshape(4, -1)
     P = np.zeros(K.P_SIZE)
     P[K.P_TX0], P[K.P_TDX], P[K.P_TNX], P[K.P_TY0], P[K.P_TDY], P[K.P_TNY] = x0, dx, nx, y0, dy, ny
-    got = K.max_height(P, maps, x, x + w, y, y + h)
+    zc, xc, yc = 0.7, x + 0.3, y - 0.1
+    got = K.clearance(P, maps, x, x + w, y, y + h, zc, xc, yc, gx, gy)
     px, py = np.meshgrid(np.linspace(x, x + w, 60), np.linspace(y, y + h, 60))
     smp = np.empty(6)
-    dense = max(K._terrain_h(P, maps, a, b, smp) for a, b in zip(px.ravel(), py.ravel()))
-    assert got >= dense - 1e-12
+    inside = (px <= x0 + (nx - 1) * dx) & (px >= x0) & (py >= y0) & (py <= y0 + (ny - 1) * dy)
+    dense = min((zc + gx * (a - xc) + gy * (b - yc) - K._terrain_h(P, maps, a, b, smp)
+                 for a, b in zip(px[inside], py[inside])), default=np.inf)
+    assert got <= dense + 1e-12
     cell = lambda v, lo, d, n: int(np.floor(min(max((v - lo) / d, 0.0), n - 1.000001)))
     i0, i1 = cell(x, x0, dx, nx), cell(x + w, x0, dx, nx) + 1
     j0, j1 = cell(y, y0, dy, ny), cell(y + h, y0, dy, ny) + 1
-    assert got == hmap[j0:j1 + 1, i0:i1 + 1].max()       # the nodes of the covered cells
+    nodes_x, nodes_y = np.meshgrid(x0 + np.arange(i0, i1 + 1) * dx, y0 + np.arange(j0, j1 + 1) * dy)
+    plane = zc + gx * (nodes_x - xc) + gy * (nodes_y - yc)
+    assert got == pytest.approx((plane - hmap[j0:j1 + 1, i0:i1 + 1]).min(), abs=1e-12)   # the covered cells' nodes
+    if gx == 0.0 and gy == 0.0:
+        assert got == zc - hmap[j0:j1 + 1, i0:i1 + 1].max()
 
 
 @settings(max_examples=500, deadline=None, derandomize=True)

@@ -25,7 +25,7 @@ from hemob_mj.physics.driveline import brake_step, governor_step, power_capped, 
 from hemob_mj.controllers.adaptive import estimate_step as ka_estimate
 from hemob_mj.physics.indices import state_indices
 from hemob_mj.physics.quasistatic import QS_NEWTON, qs_choose, qs_heptu_batch  # noqa: F401
-from hemob_mj.physics.terrain import max_height_grid, sample_height_point as terrain_height_sample  # noqa: F401
+from hemob_mj.physics.terrain import min_clearance_grid, sample_height_point as terrain_height_sample  # noqa: F401
 from hemob_mj.physics.terrain import sample_point as terrain_sample  # noqa: F401
 from hemob_mj.physics.tire import sign as _sign, normal_force_one as normal_force, wheel_step as tire_wheel, wheel_steps as tire_step_arrays  # noqa: F401
 from hemob_mj.engine.mjabi import FRICTION_DOF, disableflags_offset, mujoco_steps, struct_offsets, timer_callback_address  # noqa: F401
@@ -121,22 +121,41 @@ def _terrain_h(P, maps, x, y, smp):
 
 
 @numba.njit(cache=True)
-def max_height(P, maps, xlo, xhi, ylo, yhi):
-    """:func:`hemob_mj.physics.terrain.max_height_grid` on the kernel's terrain grid."""
-    return max_height_grid(maps, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0], P[P_TDY], int(P[P_TNY]),
-                           xlo, xhi, ylo, yhi)
+def clearance(P, maps, xlo, xhi, ylo, yhi, zc, xc, yc, gx, gy):
+    """:func:`hemob_mj.physics.terrain.min_clearance_grid` on the kernel's terrain grid."""
+    return min_clearance_grid(maps, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0], P[P_TDY], int(P[P_TNY]),
+                              xlo, xhi, ylo, yhi, zc, xc, yc, gx, gy)
+
+
+GATE_SLOPE_SPAN = 0.25    # m, the least half span of the secant that gives a body's ground slope
 
 
 @numba.njit(cache=True)
-def gate_collisions(P, IX, maps, sensordata, contype, conaffinity, horizon):
-    """Switch the rims' and the chassis box's collisions with the terrain on only where the
-    body can come within ``P_GATE_MARGIN`` of the ground in the next ``horizon`` seconds, so
-    that MuJoCo's height-field collision runs only when it can find a contact. Each body's
-    lowest point (exact for the rim's cylinder and the box's corners) is compared with the
-    highest terrain node under its horizontal extent, widened by the margin and by how far
-    it can travel meanwhile; the vertical test allows for its vertical speed. Far from the
-    ground no contact exists either way, so the dynamics are those of the always-colliding
-    model. Returns the number of bodies switched on."""
+def ground_slope(P, maps, xc, yc, hx, hy, smp):
+    """The terrain's secant slope (dh/dx, dh/dy) across a body's footprint (half extents
+    hx, hy about its centre): the tilt of the plane its clearance is measured from. Any
+    slope gives a safe bound (:func:`gate_collisions`); this one makes it tight on a
+    smooth grade, where the body rides parallel to the ground."""
+    hx = max(hx, GATE_SLOPE_SPAN)
+    hy = max(hy, GATE_SLOPE_SPAN)
+    gx = (_terrain_h(P, maps, xc + hx, yc, smp) - _terrain_h(P, maps, xc - hx, yc, smp)) / (2.0 * hx)
+    gy = (_terrain_h(P, maps, xc, yc + hy, smp) - _terrain_h(P, maps, xc, yc - hy, smp)) / (2.0 * hy)
+    return gx, gy
+
+
+@numba.njit(cache=True)
+def _collide(P, g, contype, conaffinity, on):
+    if on:
+        contype[g], conaffinity[g] = int(P[P_CONTYPE]), int(P[P_CONAFF])
+        return 1
+    contype[g], conaffinity[g] = 0, 0
+    return 0
+
+
+@numba.njit(cache=True)
+def _gate_rims(P, IX, maps, sensordata, contype, conaffinity, horizon, smp):
+    """The rims' part of :func:`gate_collisions`: a cylinder of radius r, half length hw
+    about its unit axis a, translating at its centre's velocity."""
     margin = P[P_GATE_MARGIN]
     r = P[P_RIM_R]
     hw = P[P_RIM_HW]
@@ -151,26 +170,35 @@ def gate_collisions(P, IX, maps, sensordata, contype, conaffinity, horizon):
         v0 = sensordata[IX[IX_SVEL + 3 * i]]
         v1 = sensordata[IX[IX_SVEL + 3 * i + 1]]
         v2 = sensordata[IX[IX_SVEL + 3 * i + 2]]
-        # a cylinder of radius r, half length hw about the unit axis a: its half extents
+        # its horizontal half extents
         ex = r * math.sqrt(max(1.0 - a0 * a0, 0.0)) + hw * abs(a0)
         ey = r * math.sqrt(max(1.0 - a1 * a1, 0.0)) + hw * abs(a1)
-        bottom = p2 - r * math.sqrt(max(1.0 - a2 * a2, 0.0)) - hw * abs(a2)
+        gx, gy = ground_slope(P, maps, p0, p1, ex, ey, smp)
+        # the least of z − gx·(x − p0) − gy·(y − p1) over the cylinder: its support along
+        # d = (−gx, −gy, 1), d·p0 − r·|d ⊥ a| − hw·|d·a| (d = ẑ: its lowest point)
+        da = a2 - gx * a0 - gy * a1
+        dd = 1.0 + gx * gx + gy * gy
+        low = p2 - r * math.sqrt(max(dd - da * da, 0.0)) - hw * abs(da)
         wide = margin + math.sqrt(v0 * v0 + v1 * v1) * horizon
-        h = max_height(P, maps, p0 - ex - wide, p0 + ex + wide, p1 - ey - wide, p1 + ey + wide)
-        g = IX[IX_RIMGEOM + i]
-        if bottom - h < margin + abs(v2) * horizon:
-            contype[g], conaffinity[g] = int(P[P_CONTYPE]), int(P[P_CONAFF])
-            on += 1
-        else:
-            contype[g], conaffinity[g] = 0, 0
-    # chassis box: its eight corners
+        c = clearance(P, maps, p0 - ex - wide, p0 + ex + wide, p1 - ey - wide, p1 + ey + wide, low, p0, p1, gx, gy)
+        # within the margin (a distance: |d| times it measured along z) after moving d·v·horizon
+        on += _collide(P, IX[IX_RIMGEOM + i], contype, conaffinity,
+                       c < math.sqrt(dd) * margin + abs(v2 - gx * v0 - gy * v1) * horizon)
+    return on
+
+
+@numba.njit(cache=True)
+def _gate_box(P, IX, maps, sensordata, contype, conaffinity, horizon, smp):
+    """The chassis box's part of :func:`gate_collisions`: its eight corners."""
     c0, c1, c2 = (sensordata[IX[IX_SCPOS]], sensordata[IX[IX_SCPOS + 1]], sensordata[IX[IX_SCPOS + 2]])
     w, x, y, z = (sensordata[IX[IX_SCQUAT]], sensordata[IX[IX_SCQUAT + 1]],
                   sensordata[IX[IX_SCQUAT + 2]], sensordata[IX[IX_SCQUAT + 3]])
     r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
     r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
     r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-    xlo, xhi, ylo, yhi, zlo = np.inf, -np.inf, np.inf, -np.inf, np.inf
+    corners = np.empty((8, 3))
+    xlo, xhi, ylo, yhi = np.inf, -np.inf, np.inf, -np.inf
+    k = 0
     for u in (-1.0, 1.0):
         for v in (-1.0, 1.0):
             for s in (-1.0, 1.0):
@@ -179,8 +207,15 @@ def gate_collisions(P, IX, maps, sensordata, contype, conaffinity, horizon):
                 bz = P[P_BOX + 5] + s * P[P_BOX + 2]
                 wx = c0 + r00 * bx + r01 * by + r02 * bz
                 wy = c1 + r10 * bx + r11 * by + r12 * bz
-                wz = c2 + r20 * bx + r21 * by + r22 * bz
-                xlo, xhi, ylo, yhi, zlo = min(xlo, wx), max(xhi, wx), min(ylo, wy), max(yhi, wy), min(zlo, wz)
+                corners[k, 0], corners[k, 1], corners[k, 2] = wx, wy, c2 + r20 * bx + r21 * by + r22 * bz
+                xlo, xhi, ylo, yhi = min(xlo, wx), max(xhi, wx), min(ylo, wy), max(yhi, wy)
+                k += 1
+    xc, yc = 0.5 * (xlo + xhi), 0.5 * (ylo + yhi)
+    gx, gy = ground_slope(P, maps, xc, yc, 0.5 * (xhi - xlo), 0.5 * (yhi - ylo), smp)
+    # the least of z − gx·(x − xc) − gy·(y − yc) over the box: at a corner (d = ẑ: zlo)
+    low = np.inf
+    for k in range(8):
+        low = min(low, corners[k, 2] - gx * (corners[k, 0] - xc) - gy * (corners[k, 1] - yc))
     # any point of the box moves at most |v| + |ω|·(its distance from the centre); the
     # spin rate is bounded by the corners' reach at 2 rad/s (beyond it the vehicle is
     # tumbling, and r22 below catches a tipped chassis)
@@ -188,15 +223,34 @@ def gate_collisions(P, IX, maps, sensordata, contype, conaffinity, horizon):
         math.sqrt(P[P_BOX + 3] ** 2 + P[P_BOX + 4] ** 2 + P[P_BOX + 5] ** 2)
     vel = math.sqrt(sensordata[IX[IX_SCVEL]] ** 2 + sensordata[IX[IX_SCVEL + 1]] ** 2 +
                     sensordata[IX[IX_SCVEL + 2]] ** 2) + 2.0 * reach
-    wide = margin + vel * horizon
-    h = max_height(P, maps, xlo - wide, xhi + wide, ylo - wide, yhi + wide)
-    g = IX[IX_BOXGEOM]
-    if zlo - h < wide or r22 < 0.5:
-        contype[g], conaffinity[g] = int(P[P_CONTYPE]), int(P[P_CONAFF])
-        on += 1
-    else:
-        contype[g], conaffinity[g] = 0, 0
-    return on
+    wide = P[P_GATE_MARGIN] + vel * horizon
+    c = clearance(P, maps, xlo - wide, xhi + wide, ylo - wide, yhi + wide, low, xc, yc, gx, gy)
+    # a move by δ changes z − g·(x, y) by at most |d|·|δ|, d = (−gx, −gy, 1)
+    return _collide(P, IX[IX_BOXGEOM], contype, conaffinity,
+                    c < math.sqrt(1.0 + gx * gx + gy * gy) * wide or r22 < 0.5)
+
+
+@numba.njit(cache=True)
+def gate_collisions(P, IX, maps, sensordata, contype, conaffinity, horizon):
+    """Switch the rims' and the chassis box's collisions with the terrain on only where the
+    body can come within ``P_GATE_MARGIN`` of the ground in the next ``horizon`` seconds, so
+    that MuJoCo's height-field collision runs only when it can find a contact. Returns the
+    number of bodies switched on.
+
+    Each body's clearance is measured from a plane tilted with the ground under it (slope
+    g, :func:`ground_slope`): the least of z − g·(x, y) over the body (exact: a corner of
+    the box, the support of the rim's cylinder) puts the plane under the whole body, and
+    its least height above the terrain's nodes under the body's extent, widened by the
+    margin and by how far the body can travel meanwhile, bounds the gap exactly
+    (:func:`clearance`). A terrain point within a distance δ of the body lies there, and
+    its gap along z is below |d|·δ, d = (−g, 1); the body's motion changes the bound by at
+    most |d| times its travel (the rims: d·v exactly). So a body is off only where no
+    contact can exist, and the dynamics are those of the always-colliding model. On a
+    smooth grade the plane follows the slope and the bodies stay off (with g = 0 it is
+    the lowest point against the highest node)."""
+    smp = np.empty(6)
+    return (_gate_rims(P, IX, maps, sensordata, contype, conaffinity, horizon, smp)
+            + _gate_box(P, IX, maps, sensordata, contype, conaffinity, horizon, smp))
 
 
 # ================================================================== driver and lane keeping

@@ -372,21 +372,26 @@ def sample_grid_points(maps, xs, ys, which, x0, dx, nx, y0, dy, ny):
 
 
 @numba.njit(cache=True)
-def max_height_grid(maps, x0, dx, nx, y0, dy, ny, xlo, xhi, ylo, yhi):
-    """The highest terrain node over the rectangle [xlo, xhi] × [ylo, yhi] (and the nodes
-    around it). The collision heightfield has the terrain's nodes, and both its triangles and
-    the bilinear surface lie below the highest node of each cell, so this bounds the ground
-    under the rectangle exactly, with no sampling to miss a spike between samples."""
+def min_clearance_grid(maps, x0, dx, nx, y0, dy, ny, xlo, xhi, ylo, yhi, zc, xc, yc, gx, gy):
+    """The least height of the plane z = zc + gx·(x − xc) + gy·(y − yc) above the terrain's
+    nodes over the rectangle [xlo, xhi] × [ylo, yhi] (the nodes of the cells it touches).
+
+    The collision heightfield has the terrain's nodes; on each of its triangles (and on each
+    bilinear cell) the plane's height above the surface is linear (bilinear), so it is least
+    at a node: this bounds the plane's clearance over the ground under the rectangle
+    exactly, with no sampling to miss a spike between samples. With gx = gy = 0 it is
+    zc − (the highest node), in those bits."""
     # the cells sample_point interpolates in at the corners (clamped as it clamps)
     i0 = int(min(max((xlo - x0) / dx, 0.0), nx - 1.000001))
     i1 = int(min(max((xhi - x0) / dx, 0.0), nx - 1.000001)) + 1
     j0 = int(min(max((ylo - y0) / dy, 0.0), ny - 1.000001))
     j1 = int(min(max((yhi - y0) / dy, 0.0), ny - 1.000001)) + 1
-    h = -np.inf
+    c = np.inf
     for j in range(j0, j1 + 1):
         row = j * nx
+        zj = zc + gy * (y0 + j * dy - yc)
         for i in range(i0, i1 + 1):
-            v = maps[0, row + i]
-            if v > h:
-                h = v
-    return h
+            v = zj + gx * (x0 + i * dx - xc) - maps[0, row + i]
+            if v < c:
+                c = v
+    return c
