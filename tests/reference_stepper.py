@@ -32,7 +32,7 @@ def row_by_row_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args
     ReferenceSimulation has it). Returns (the stop's reason or None, its time)."""
     if on_rows is not None:
         raise ValueError("on_rows: the row loop writes no row buffers")
-    stops = Stops(*stops_args)
+    stops = Stops(*stops_args, launch=sim.launch)
     done = 0
     while done < n_steps:
         if stop.signum is not None:

@@ -233,3 +233,19 @@ def test_random_bytes_as_a_sweep_spec(tmp_path, capsys):
         err = capsys.readouterr().err.strip()
         assert rc == 2 and len(err.splitlines()) == 1 and "fuzz.toml" in err
     prop()
+
+
+def test_sweep_runs_start_rolling_at_their_speed_unless_the_scenario_says(tmp_path):
+    """physics.md §8, issue 20: a launch is not an immobilization. A sweep's runs start rolling
+    at their commanded speed (a speed axis included), 1 m/s under the power protocol, and a
+    scenario's own start_speed (0: from rest) is kept."""
+    from hemob_mj.apps.sweep import POWER_START_SPEED, load_spec
+    base = ('name = "s"\ndrivelines = ["conventional"]\nduration = 5.0\ngoal = 10.0\n{extra}\n'
+            '[scenario]\nbase = "meadow"\nlength = 40.0\n{sc}\n[axes]\nspeed = [1.0, 3.0]\n')
+    cases = (("", "", [1.0, 3.0]), ("", "start_speed = 0.0", [0.0, 0.0]),
+             ('protocol = "power"', "", [POWER_START_SPEED] * 2))
+    for extra, sc, want in cases:
+        p = tmp_path / "spec.toml"
+        p.write_text(base.format(extra=extra, sc=sc))
+        spec = load_spec(p)
+        assert [spec.scenario_of(c)["start_speed"] for c in spec.cells()] == want

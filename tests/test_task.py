@@ -46,6 +46,48 @@ def test_the_rule_over_the_rows_is_the_online_rule_at_the_last_row():
                 assert immobilized(t[: i + 1], x[: i + 1], driving[: i + 1]) == last
 
 
+def test_the_launch_is_outside_the_window():
+    """physics.md §8: a launch is not an immobilization. A vehicle creeping through its launch
+    (0.1 m/s, 0.3 m in 3 s) is immobilized by the rule without a launch, and not with it
+    until a whole window after the launch ends; the online rule and the rule over the rows
+    agree, and a run started rolling at its commanded speed has no launch."""
+    t = 0.001 + 0.01 * np.arange(1000)
+    x = 0.1 * t
+    driving = np.ones_like(t, bool)
+    launch = task.launch_end(3.0, 0.0, 1.0)
+    assert launch == 3.0 and task.launch_end(3.0, 1.0, 1.0) == 0.0 and task.launch_end(3.0, 0.5, 1.0) == 3.0
+    w0, w = ImmobilityWatch(), ImmobilityWatch(launch)
+    for i in range(len(t)):
+        a, b = w0.update(t[i], x[i], True), w.update(t[i], x[i], True)
+        assert a == (t[i] >= task.IMMOBILE_WINDOW - 1e-9)
+        assert b == (t[i] >= launch + task.IMMOBILE_WINDOW - 1e-9), t[i]
+        assert immobilized(t[: i + 1], x[: i + 1], driving[: i + 1], launch) == b
+    assert task.ramp_speed(0.0, 4.0, 3.0, 1.5) == 1.5 and task.ramp_speed(3.0, 4.0, 3.0, 1.5) == 4.0
+    assert task.ramp_speed(1.0, 4.0, 3.0) == 4.0 / 3.0
+
+
+def test_the_issue_20_launch_on_a_038_grade_is_no_immobilization():
+    """Issue 20: on a 0.38 grade at μ_px 0.5 (non-optimized, 1 m/s), the run from rest was
+    stopped as immobilized at t = 3.01 s having advanced 0.48 m, while it climbs. From rest
+    (it slides back in its launch) and started rolling at 1 m/s (start_speed), it is not
+    stopped and climbs at least the immobility distance in every window after the launch."""
+    for v0 in (0.0, 1.0):
+        sc = scenario_from_dict({"name": "g", "base": "soil", "length": 40.0, "grade": 0.38, "roughness": False,
+                                 "variation": False, "start_speed": v0,
+                                 "segment": [{"x0": 0.0, "x1": 40.0, "mu_px": 0.5}]})
+        res = run(V, Terrain(sc, track=V.geometry.track), "non-optimized", Protocol("speed", 1.0), 9.0,
+                  goal=25.0, stop_when_immobilized=True)
+        assert not res.stopped_immobilized and not res.summary["immobilized"]
+        h = res.history
+        if v0 > 0:
+            assert h["v_x"][0] == pytest.approx(v0, rel=0.1)        # rolling from the first row
+        launch = task.launch_end(V.power_unit.ramp_time, v0, 1.0)
+        t, x = h["t"], h["x"]
+        for t1 in np.arange(launch + task.IMMOBILE_WINDOW, t[-1], 0.5):
+            i, j = np.searchsorted(t, t1 - task.IMMOBILE_WINDOW), np.searchsorted(t, t1)
+            assert x[j] - x[i] > task.IMMOBILE_DISTANCE
+
+
 def test_the_window_leaves_out_the_rows_before_drive():
     """A vehicle that never moves: not immobilized until it has been commanded to drive for
     the whole window, whatever the rows before drive began."""
@@ -74,7 +116,8 @@ def test_a_run_stopped_as_immobilized_reports_immobilized(monkeypatch, rows_mode
     assert res.stopped_immobilized and res.summary["immobilized"] is True
     h = res.history
     t, drv = h["t"], h["driving"] > 0.5
-    first = t[drv][0]
+    first = t[drv & (t >= sim.launch)][0]                      # the window: drive, after the launch
+    assert sim.launch == V.power_unit.ramp_time                # from rest the launch is the ramp
     assert t[-1] >= first + task.IMMOBILE_WINDOW - 1e-9      # the whole window under drive
     assert t[-1] < first + task.IMMOBILE_WINDOW + 0.02
 
@@ -349,3 +392,23 @@ def test_too_many_sweep_axes_say_how_many(tmp_path, capsys):
     assert main(["sweep", str(spec), "--check", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "4 axes given" in err and "axes" in err.split(":")[1], err
+
+
+@pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
+def test_a_rolling_start_is_consistent(driveline):
+    """start_speed: the chassis moves along its heading up the grade, every wheel rolls
+    without slip and the shafts turn as the gear equalities require (their tendons' velocity
+    is zero), and the driver holds that speed from the first instant: after 2 s on a 0.1
+    grade of asphalt the vehicle is still within 5 % of it."""
+    from hemob_mj.engine.sim import Simulation
+    sc = scenario_from_dict({"name": "roll", "base": "asphalt", "length": 80.0, "grade": 0.1, "roughness": False,
+                             "variation": False, "start_speed": 4.0})
+    sim = Simulation(V, Terrain(sc, track=V.geometry.track), driveline, Protocol("speed", 4.0))
+    m, d = sim.model, sim.data
+    theta = math.atan(0.1)
+    assert d.qvel[:3] == pytest.approx([4.0 * math.cos(theta), 0.0, 4.0 * math.sin(theta)], abs=1e-12)
+    assert d.qvel[sim.spin_dof] == pytest.approx(4.0 / np.asarray(V.rolling_radius), rel=1e-12)
+    assert np.abs(d.ten_velocity[m.eq_obj1id]).max() < 1e-9
+    assert sim.launch == 0.0
+    sim.run_steps(2000)
+    assert sim.chassis_state()[2] == pytest.approx(4.0, rel=0.05)

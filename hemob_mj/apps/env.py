@@ -150,7 +150,8 @@ class HeptuEnv(gym.Env):
         terrain_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
         self._build(terrain_seed)
         sim = self.sim
-        self._stops = Stops(None, end_x(sim.terrain.length, self.vehicle.geometry.wheelbase), immobile=True)
+        self._stops = Stops(None, end_x(sim.terrain.length, self.vehicle.geometry.wheelbase), immobile=True,
+                            launch=sim.launch)
         self._diverged = None
         m = sim.begin_control()
         self._x_last = m.x

@@ -10,8 +10,10 @@ different spec against the same ``--out`` is refused.
 
 A run is **go** when the vehicle's midpoint advanced ``goal`` metres along +x within
 ``duration`` and it was never immobilized (hemob_mj.engine.task: advanced < 0.5 m over the last 3 s,
-all of them with drive commanded); it stops at the goal, or as soon as it is immobilized,
-and its summary's ``immobilized`` is that stop. Speed made good: goal / time to goal.
+all of them with drive commanded, after the launch); it stops at the goal, or as soon as it is
+immobilized, and its summary's ``immobilized`` is that stop. Speed made good: goal / time to goal.
+A launch is not an immobilization (physics.md §8): unless the scenario sets ``start_speed``,
+each run starts rolling at its commanded speed (speed protocol) or 1 m/s (power).
 """
 from __future__ import annotations
 
@@ -32,7 +34,11 @@ from hemob_mj.engine.task import END_MARGIN, energy_per_km, per_km_text
 
 RUN_FIELDS = {"speed": (0.0, 30.0, True), "power": (0.0, 150e3, True), "duration": (0.0, 3600.0, True),
               "goal": (0.0, 20000.0, True)}
-SCENARIO_AXES = ("length", "width", "resolution", "grade", "roughness", "variation", "start_x")
+SCENARIO_AXES = ("length", "width", "resolution", "grade", "roughness", "variation", "start_x", "start_speed")
+POWER_START_SPEED = 1.0   # m/s, a power-protocol run's rolling start where the scenario gives none
+# the launch (physics.md §8): runs start rolling at the commanded speed (speed protocol) or
+# POWER_START_SPEED unless the scenario sets start_speed, and immobility is judged after it
+LAUNCH_RULE = "rolling start at the commanded speed; immobility after the launch"
 SEGMENT_FIELDS = ("x0", "x1", "mu_px", "k", "f_r", "track")
 TOP_KEYS = {"name", "drivelines", "seeds", "duration", "goal", "protocol", "speed", "power", "scenario",
             "axes", "vehicle"}
@@ -72,6 +78,8 @@ class SweepSpec:
 
     def scenario_of(self, cell) -> dict:
         sc = json.loads(json.dumps(self.scenario))
+        if "start_speed" not in sc:           # not given: a rolling start (LAUNCH_RULE)
+            sc["start_speed"] = self.run_params(cell)["speed"] if self.protocol == "speed" else POWER_START_SPEED
         for (name, _), val in zip(self.axes, cell):
             if name in RUN_FIELDS:
                 continue
@@ -93,7 +101,7 @@ class SweepSpec:
         doc = {"drivelines": self.drivelines, "seeds": self.seeds, "duration": self.duration,
                "goal": self.goal, "protocol": self.protocol, "speed": self.speed, "power": self.power,
                "scenario": self.scenario, "axes": self.axes, "vehicle": vh, "controllers": ctrl,
-               "version": __version__}
+               "version": __version__, "launch": LAUNCH_RULE}
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:24]
 
     def tasks(self, out: Path | None, logs: bool) -> list[dict]:
@@ -218,7 +226,7 @@ def load_spec(path: str | Path, controllers=()) -> SweepSpec:
         else:
             sp = (p.parent / sc) if not Path(sc).is_absolute() else Path(sc)
             try:
-                sc = load_scenario(sp).model_dump(exclude_defaults=False)
+                sc = load_scenario(sp).model_dump(exclude_unset=True)
             except ScenarioError as e:
                 _err(f"{w}: scenario", str(e))
     elif isinstance(sc, dict):
@@ -232,6 +240,8 @@ def load_spec(path: str | Path, controllers=()) -> SweepSpec:
         _err(f"{w}: scenario.{str(e).split(':', 1)[0]}", str(e).split(":", 1)[-1].strip())
     sc = json.loads(base.model_dump_json())
     sc.pop("seed", None)
+    if "start_speed" not in base.model_fields_set:
+        sc.pop("start_speed")                 # SweepSpec.scenario_of gives the rolling start
     # the axes
     axes_raw = _axes_table(raw, w)
     axes = []

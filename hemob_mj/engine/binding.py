@@ -106,6 +106,32 @@ class BindingMixin:
         self._nsamp = len(offs)
         self._mid = int(np.argmin(np.abs(offs)))
 
+    def _rolling_start(self, speed: float) -> None:
+        """The state as it stands (mj_forward'ed), set rolling at ``speed`` (m/s): the chassis
+        moving along its own heading (its x axis, so up or down the ground's slope), every
+        wheel rolling without slip (ω = V/r_w^0) and the driveline's shafts at the speeds
+        their gear equalities then give (least squares over the shafts: exact where the
+        equalities fix them), so the constraints start satisfied; mj_forward'ed again."""
+        m, d = self.model, self.data
+        fwd = d.xmat[self.chassis_body].reshape(3, 3)[:, 0]
+        d.qvel[:] = 0.0
+        d.qvel[0:3] = speed * fwd
+        d.qvel[self.spin_dof] = speed / np.asarray(self.r_w, float)
+        J = np.zeros((m.neq, m.nv))      # the equalities' velocity rows (linear part)
+        for e in range(m.neq):
+            for obj, sign in ((m.eq_obj1id[e], 1.0), (m.eq_obj2id[e], -float(m.eq_data[e][1]))):
+                if obj < 0:
+                    continue
+                if m.eq_type[e] == mujoco.mjtEq.mjEQ_TENDON:
+                    for w in range(m.tendon_adr[obj], m.tendon_adr[obj] + m.tendon_num[obj]):
+                        J[e, m.jnt_dofadr[m.wrap_objid[w]]] += sign * m.wrap_prm[w]
+                elif m.eq_type[e] == mujoco.mjtEq.mjEQ_JOINT:
+                    J[e, m.jnt_dofadr[obj]] += sign
+        shafts = np.asarray(self.shaft_dofs)
+        rest = np.setdiff1d(np.arange(m.nv), shafts)
+        d.qvel[shafts] = np.linalg.lstsq(J[:, shafts], -J[:, rest] @ d.qvel[rest], rcond=None)[0]
+        mujoco.mj_forward(m, d)
+
     def _gated_geoms(self):
         """The rims' geoms and the chassis box's: the bodies the collision gate switches."""
         geom = lambda n: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n)

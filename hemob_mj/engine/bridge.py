@@ -119,6 +119,7 @@ class KernelBridge:
         p.own_sensors = 1.0 if table is not None else 0.0
         p.dsbl_sensor = float(int(mujoco.mjtDisableBit.mjDSBL_SENSOR)) if table is not None else 0.0
         p.csteps, p.lsteps, p.speed = self.control_steps, self.log_steps, self.protocol.speed
+        p.v0, p.launch = self.start_speed, self.launch
         if _in_kernel(self.steering) == "lane_keeping":
             lk = self.steering
             p.lk_a, p.lk_max, p.lk_ke, p.lk_kr, p.lk_vs = lk.a, lk.max_angle, lk.k_e, lk.k_r, lk.v_soft
@@ -268,6 +269,7 @@ class KernelBridge:
         P[K.P_END_X] = end_x
         P[K.P_IMMOBILE] = 1.0 if immobile else 0.0
         P[K.P_WINDOW], P[K.P_WINDOW_DX] = IMMOBILE_WINDOW, IMMOBILE_DISTANCE
+        P[K.P_LAUNCH] = self.launch
         S[K.S_XSTART], S[K.S_RHEAD], S[K.S_RLEN] = math.nan, 0.0, 0.0
         S[K.S_WARN0] = warn0
         self._kring = np.zeros((int(IMMOBILE_WINDOW / self.v.sim.log_period) + 16, 2))

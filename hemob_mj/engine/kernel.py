@@ -260,7 +260,7 @@ def drive_instant(P, IX, S, O, sensordata, t):
     ω_0* = V*(t)/r_a*^0 (Eq. 21, the indices of the step just taken), the Stanley steering,
     and the Measurement's force demand (Eq. 1: Σ F_x + m·(a_desired − a_actual)), in the
     same operations. S_VSTAR and S_VXPREV hold V* and V_x of the instant before (NaN: none)."""
-    v_star = P[P_SPEED] * min(1.0, t / P[P_RAMP])
+    v_star = P[P_V0] + (P[P_SPEED] - P[P_V0]) * min(1.0, t / P[P_RAMP])    # task.ramp_speed
     given = P[P_PROTO] == 0.0 or t < P[P_RAMP]          # the driver asks for an acceleration
     a_des = 0.0
     if given and not math.isnan(S[S_VSTAR]):
@@ -337,7 +337,8 @@ def _row_stops(P, S, ring, t, x, w0cmd):
         S[S_XSTART] = x
     goal = x - S[S_XSTART] >= P[P_GOAL]
     immobile = False
-    driving = w0cmd > 0.05 or P[P_POWER_DRIVES] != 0.0      # 0.05: task.DRIVE_OMEGA0
+    # 0.05: task.DRIVE_OMEGA0; rows of the launch are outside the window (task.launch_end)
+    driving = (w0cmd > 0.05 or P[P_POWER_DRIVES] != 0.0) and t >= P[P_LAUNCH]
     if P[P_IMMOBILE] != 0.0 and not goal and not driving:
         S[S_RLEN] = 0.0               # the window holds only rows with drive (task.ImmobilityWatch)
     elif P[P_IMMOBILE] != 0.0 and not goal:

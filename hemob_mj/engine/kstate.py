@@ -117,6 +117,8 @@ PARAMS = Layout("P_", (
     # the vehicle's sensors evaluated by the kernel
     ("own_sensors", 1, "1: the kernel writes sensordata after each mj_step1; 0: MuJoCo does"),
     ("dsbl_sensor", 1, "the mjDSBL_SENSOR bit, set for the duration of a kernel call; 0: never"),
+    # the launch (task.launch_end, task.ramp_speed)
+    ("launch", 1, "s, the immobility rule judges rows from here"), ("v0", 1, "m/s, V* at t = 0 (start_speed)"),
 ))
 
 STATE = Layout("S_", (

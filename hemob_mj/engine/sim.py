@@ -33,6 +33,7 @@ from hemob_mj.engine.bridge import KernelBridge, _in_kernel, _Synced  # noqa: F4
 from hemob_mj.engine.errors import ControllerFailed, SimulationDiverged  # noqa: F401 — re-exported
 from hemob_mj.engine.rows import DiagBlock, History, RowsMixin, has_diag, quat_to_euler  # noqa: F401 — re-exported
 from hemob_mj.engine.task import DRIVE_OMEGA0, IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM, Protocol  # noqa: F401 — Protocol re-exported
+from hemob_mj.engine.task import launch_end, ramp_speed
 from hemob_mj.physics.terrain import Terrain
 from hemob_mj.physics.tire import TireParams
 from hemob_mj.inputs.vehicle import Vehicle
@@ -141,6 +142,17 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         self._build()
         self.reset()
 
+    @property
+    def start_speed(self) -> float:
+        """m/s, the speed the vehicle starts rolling at (the scenario's ``start_speed``)."""
+        return float(getattr(self.terrain.scenario, "start_speed", 0.0))
+
+    @property
+    def launch(self) -> float:
+        """s, when the launch ends: immobility is judged on the rows after it
+        (hemob_mj.engine.task.launch_end)."""
+        return launch_end(self.v.power_unit.ramp_time, self.start_speed, self.protocol.speed)
+
     def _setting(self, name: str):
         """A module setting of hemob_mj.engine.sim (ISLANDS, OWN_SENSORS, MUJOCO_TIMERS,
         GATE_MARGIN, GATE_EVERY) as it is now: users and tests set them there."""
@@ -164,6 +176,8 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         pitch = -math.atan(grade)
         d.qpos[3:7] = [math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0]
         mujoco.mj_forward(m, d)
+        if self.start_speed > 0.0:
+            self._rolling_start(self.start_speed)      # the scenario's start_speed (physics.md §8)
         self.slip = np.zeros(4)
         self.tan_a = np.zeros(4)
         self.power_unit = PowerUnit(v)
@@ -264,7 +278,7 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         a_des = None
         if p.kind in ("speed", "power"):
             v_star = p.profile(t) if p.profile is not None else \
-                p.speed * min(1.0, t / self.v.power_unit.ramp_time)
+                ramp_speed(t, p.speed, self.v.power_unit.ramp_time, self.start_speed)
             self.omega0_cmd = v_star / self._ind["r_a_star0"]
             if p.kind == "speed" or t < self.v.power_unit.ramp_time:
                 a_des = (v_star - self._vstar_prev) / self.v.sim.control_period \

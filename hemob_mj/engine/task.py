@@ -38,6 +38,12 @@ class Protocol:
             raise ValueError(f"protocol: unknown kind {self.kind!r}")
 
 
+def ramp_speed(t: float, speed: float, ramp_time: float, start_speed: float = 0.0) -> float:
+    """The driver's V*(t): from the start speed (the scenario's ``start_speed``, 0 from rest)
+    to ``speed`` over ``ramp_time`` (``kernel.drive_instant`` in its operations)."""
+    return start_speed + (speed - start_speed) * min(1.0, t / ramp_time)
+
+
 POWER_SPEED_ESTIMATE = 25.0   # m/s, what a preset course is sized for under the power protocol
 
 
@@ -59,6 +65,14 @@ IMMOBILE_WINDOW = 3.0    # s
 IMMOBILE_DISTANCE = 0.5  # m
 DRIVE_OMEGA0 = 0.05      # rad/s, the power unit commands drive above this ω_0* (or under power)
 END_MARGIN = 6.0         # m, the run stops when the front axle comes this close to the course end
+
+
+def launch_end(ramp_time: float, start_speed: float, speed: float) -> float:
+    """When the launch ends (s): a vehicle started below the commanded speed is launching
+    while V* ramps (the power unit's ramp time); one started rolling at or above it has no
+    launch (0). A launch is not an immobilization (physics.md §8): the immobility rule's
+    window holds only rows at or after this time."""
+    return 0.0 if 0.0 < speed <= start_speed else ramp_time
 
 
 def end_x(course_length_m: float, wheelbase: float) -> float:
@@ -83,9 +97,9 @@ class Stops:
     of advance from the first row), immobility (with ``immobile``: :class:`ImmobilityWatch`),
     the course end (x past ``end``). ``kernel._row_stops`` is the compiled twin."""
 
-    def __init__(self, goal: float | None, end: float, immobile: bool):
+    def __init__(self, goal: float | None, end: float, immobile: bool, launch: float = 0.0):
         self.goal, self.end = goal, end
-        self.watch = ImmobilityWatch() if immobile else None
+        self.watch = ImmobilityWatch(launch) if immobile else None
         self.x_start = None
 
     def check(self, t: float, x: float, driving: bool) -> str | None:
@@ -110,17 +124,19 @@ def end_note(t: float) -> str:
 class ImmobilityWatch:
     """The immobility rule, online. A row is immobilized when the power unit has been
     commanding drive over the whole of the last IMMOBILE_WINDOW (the rows before drive
-    began, and any row without drive, are outside the window) and the vehicle advanced
-    less than IMMOBILE_DISTANCE along +x over it. Fed one (t, x, driving) per row by the
-    run loop and per action by the environment; :func:`immobilized` is the same rule
-    over a run's rows (the summary's ``immobilized``), ``kernel._row_stops`` its twin."""
+    began, any row without drive, and the rows of the launch, t < ``launch``
+    (:func:`launch_end`), are outside the window) and the vehicle advanced less than
+    IMMOBILE_DISTANCE along +x over it. Fed one (t, x, driving) per row by the run loop
+    and per action by the environment; :func:`immobilized` is the same rule over a run's
+    rows (the summary's ``immobilized``), ``kernel._row_stops`` its twin."""
 
-    def __init__(self):
+    def __init__(self, launch: float = 0.0):
         self.recent = deque()
+        self.launch = launch
 
     def update(self, t: float, x: float, driving: bool) -> bool:
         r = self.recent
-        if not driving:
+        if not driving or t < self.launch:
             r.clear()
             return False
         r.append((t, x))
@@ -130,8 +146,10 @@ class ImmobilityWatch:
         return t >= IMMOBILE_WINDOW and t0 <= t - IMMOBILE_WINDOW + 1e-9 and x - x0 < IMMOBILE_DISTANCE
 
 
-def immobilized(t: np.ndarray, x: np.ndarray, driving: np.ndarray) -> bool:
+def immobilized(t: np.ndarray, x: np.ndarray, driving: np.ndarray, launch: float = 0.0) -> bool:
     """:class:`ImmobilityWatch`'s verdict at the last of these rows, from the columns."""
+    t = np.asarray(t)
+    driving = np.asarray(driving, bool) & (t >= launch)
     if len(t) == 0 or not driving[-1]:
         return False
     idle = np.flatnonzero(~np.asarray(driving, bool))
@@ -219,7 +237,7 @@ def summarize(sim, h, terrain_name: str, seed: int, wall: float) -> dict:
         "window_from": MEAN_FROM if after else 0.0,
         "mean_vmi": tmean("vmi"), "energy_in": energy_in,
         "energy_brake": float(sim.energy_brake),
-        "immobilized": immobilized(t, x, h["driving"] > 0.5),
+        "immobilized": immobilized(t, x, h["driving"] > 0.5, getattr(sim, "launch", 0.0)),
         "wall_time": float(wall), "steps_per_second": float(steps / wall) if wall > 0 else 0.0,
         "hemob_version": __version__,
         # added fields: the whole run's minima (every logged row, the start ramp included)

@@ -76,6 +76,7 @@ class Scenario(BaseModel):
     start_x: float = Field(default=5.0, ge=3.0)
     seed: int = Field(default=0, ge=0, lt=2**63)
     segment: list[Segment] = Field(default_factory=list)
+    start_speed: float = Field(default=0.0, ge=0.0, le=40.0)   # m/s, the vehicle starts rolling at this speed
 
     @model_validator(mode="after")
     def _fits(self):
