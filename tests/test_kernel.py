@@ -414,6 +414,33 @@ def test_on_a_grade_the_gate_stays_off_and_still_meets_a_step():
     assert np.array_equal(runs[True][0], runs[False][0])
 
 
+def test_a_ditch_crossed_diagonally_is_the_always_colliding_run():
+    """A 0.3 m deep, 1.2 m wide ditch ([[patch]] polygon) across the course at 45°: the wheels
+    drop in one at a time, the rims and the chassis meet its edges, and the gated run is the
+    always-colliding run bit for bit (the gate was on wherever that run found a contact)."""
+    import mujoco
+    from hemob_mj.physics.terrain import scenario_from_dict
+    ditch = [[10.0, -6.0], [11.2, -6.0], [23.2, 6.0], [22.0, 6.0]]
+    T = Terrain(scenario_from_dict({"name": "ditch", "base": "asphalt", "length": 60.0, "roughness": False,
+                                    "variation": False, "patch": [{"shape": "polygon", "points": ditch,
+                                                                   "dz": -0.3}]}), track=V.geometry.track)
+    runs = {}
+    for gate in (True, False):
+        sim = Simulation(V, T, "non-optimized", Protocol("speed", 3.0), collision_gating=gate)
+        m, d = sim.model, sim.data
+        body = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{c}_rim") for c in ("FL", "FR", "RL", "RR")}
+        body.add(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "chassis_box"))
+        hits, qpos = 0, []
+        for _ in range(7000):
+            sim.run_steps(1)
+            hits += sum(c.geom1 in body or c.geom2 in body for c in d.contact[:d.ncon])
+            qpos.append(d.qpos.copy())
+        runs[gate] = np.array(qpos)
+        wx, wy = sim.out["wheel_pos"][:2, 0], sim.out["wheel_pos"][:2, 1]
+        assert hits > 20 and np.all(wx > 17.2 + wy + 0.5)    # the ditch was met, the front wheels crossed it
+    assert np.array_equal(runs[True], runs[False])
+
+
 @settings(max_examples=200, deadline=None, derandomize=True)
 @given(x=st.floats(-2, 12), y=st.floats(-3, 3), w=st.floats(0, 3), h=st.floats(0, 2), seed=st.integers(0, 99),
        gx=st.sampled_from([0.0, 0.3, -0.6]), gy=st.sampled_from([0.0, -0.2, 0.5]))

@@ -148,9 +148,10 @@ def _check_pydantic(model, rows):
 
 
 def test_scenario_keys_are_the_schemas():
-    from hemob_mj.physics.terrain import Scenario, Segment
+    from hemob_mj.physics.terrain import Patch, Scenario, Segment
     _check_pydantic(Scenario, keyed(table(section("files.md", "Top-level keys"))))
     _check_pydantic(Segment, keyed(table(section("files.md", "`[[segment]]`"))))
+    _check_pydantic(Patch, keyed(table(section("files.md", "`[[patch]]`"))))
     # the choices of the string keys
     rows = keyed(table(section("files.md", "Top-level keys")))
     from typing import get_args
@@ -159,6 +160,11 @@ def test_scenario_keys_are_the_schemas():
     seg = keyed(table(section("files.md", "`[[segment]]`")))
     for c in get_args(Segment.model_fields["track"].annotation):
         assert f"`{c}`" in seg["track"][3]
+    for c in get_args(Scenario.model_fields["field"].annotation):
+        assert f"`{c}`" in rows["field"][3]
+    pat = keyed(table(section("files.md", "`[[patch]]`")))
+    for c in get_args(Patch.model_fields["shape"].annotation):
+        assert f"`{c}`" in pat["shape"][3]
 
 
 def _toml_blocks(page: str, heading: str) -> list[str]:

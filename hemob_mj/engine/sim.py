@@ -175,6 +175,12 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         grade = (np.mean(hw[:2]) - np.mean(hw[2:])) / v.geometry.wheelbase
         pitch = -math.atan(grade)
         d.qpos[3:7] = [math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0]
+        sc = self.terrain.scenario
+        if sc.side_slope != 0.0 or sc.field == "2d":
+            # rolled with the ground across the track too (left wheels FL, RL at +y)
+            roll = math.atan((np.mean(hw[[0, 2]]) - np.mean(hw[[1, 3]])) / v.geometry.track)
+            cp, sp, cr, sr = math.cos(pitch / 2), math.sin(pitch / 2), math.cos(roll / 2), math.sin(roll / 2)
+            d.qpos[3:7] = [cp * cr, cp * sr, sp * cr, -sp * sr]
         mujoco.mj_forward(m, d)
         if self.start_speed > 0.0:
             self._rolling_start(self.start_speed)      # the scenario's start_speed (physics.md §8)

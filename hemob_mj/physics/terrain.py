@@ -7,6 +7,7 @@ smoothly to the track values. Everything is drawn from one seed.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -62,6 +63,79 @@ class Segment(BaseModel):
         return self
 
 
+SHAPE_KEYS = {"rectangle": ("x0", "x1", "y0", "y1"), "circle": ("x", "y", "r"), "polygon": ("points",)}
+PATCH_VALUES = ("mu_px", "k", "f_r", "dz")
+
+
+class Patch(BaseModel):
+    """A ``[[patch]]`` table: a shape over x–y and the values it sets there (interfaces.md)."""
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+    shape: Literal["rectangle", "circle", "polygon"]
+    x0: float | None = None
+    x1: float | None = None
+    y0: float | None = None
+    y1: float | None = None
+    x: float | None = None
+    y: float | None = None
+    r: float | None = Field(default=None, gt=0.0)
+    points: list[list[float]] | None = Field(default=None, min_length=3, max_length=10000)
+    mu_px: float | None = Field(default=None, gt=0.0, le=2.0)
+    k: float | None = Field(default=None, gt=0.0)
+    f_r: float | None = Field(default=None, ge=0.0, le=0.5)
+    dz: float | None = Field(default=None, ge=-10.0, le=10.0)     # m, a height offset
+
+    def extent(self) -> tuple[float, float, float, float]:
+        """(x_min, x_max, y_min, y_max) of the shape."""
+        if self.shape == "rectangle":
+            return self.x0, self.x1, self.y0, self.y1
+        if self.shape == "circle":
+            return self.x - self.r, self.x + self.r, self.y - self.r, self.y + self.r
+        pts = np.asarray(self.points, float)
+        return pts[:, 0].min(), pts[:, 0].max(), pts[:, 1].min(), pts[:, 1].max()
+
+    def check(self, i: int) -> None:
+        """The checks a field's range cannot say; raises ValueError naming ``patch[i].key``."""
+        w = f"patch[{i}]"
+        need = SHAPE_KEYS[self.shape]
+        for key in need:
+            if getattr(self, key) is None:
+                raise ValueError(f"{w}.{key}: required for a {self.shape} ({', '.join(need)})")
+        for key in sum(SHAPE_KEYS.values(), ()):
+            if key not in need and getattr(self, key) is not None:
+                raise ValueError(f"{w}.{key}: not a key of a {self.shape} (it takes {', '.join(need)})")
+        if self.shape == "rectangle":
+            for lo, hi in (("x0", "x1"), ("y0", "y1")):
+                if getattr(self, hi) <= getattr(self, lo):
+                    raise ValueError(f"{w}.{hi}: must be greater than {lo} (got {lo}={getattr(self, lo):g}, "
+                                     f"{hi}={getattr(self, hi):g})")
+        if self.shape == "polygon":
+            for j, pt in enumerate(self.points):
+                if len(pt) != 2:
+                    raise ValueError(f"{w}.points[{j}]: a point is [x, y], got {len(pt)} numbers")
+            pts = np.asarray(self.points, float)
+            area = 0.5 * abs(np.dot(pts[:, 0], np.roll(pts[:, 1], -1)) - np.dot(pts[:, 1], np.roll(pts[:, 0], -1)))
+            if area <= 0.0:
+                raise ValueError(f"{w}.points: the polygon encloses no area (fewer than 3 distinct, "
+                                 f"non-collinear points)")
+        if all(getattr(self, key) is None for key in PATCH_VALUES):
+            raise ValueError(f"{w}: sets none of {', '.join(PATCH_VALUES)}")
+
+    def inside(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
+        """Whether each point (X, Y) lies in the shape (a polygon: the even–odd rule)."""
+        if self.shape == "rectangle":
+            return (X >= self.x0) & (X <= self.x1) & (Y >= self.y0) & (Y <= self.y1)
+        if self.shape == "circle":
+            return (X - self.x) ** 2 + (Y - self.y) ** 2 <= self.r * self.r
+        pts = np.asarray(self.points, float)
+        out = np.zeros(X.shape, bool)
+        for (xa, ya), (xb, yb) in zip(pts, np.roll(pts, -1, axis=0)):
+            crosses = (ya > Y) != (yb > Y)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                xi = xa + (Y - ya) * (xb - xa) / (yb - ya)
+            out ^= crosses & (X < xi)
+        return out
+
+
 class Scenario(BaseModel):
     """The scenario TOML of interfaces.md; also how presets are described."""
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
@@ -77,6 +151,9 @@ class Scenario(BaseModel):
     seed: int = Field(default=0, ge=0, lt=2**63)
     segment: list[Segment] = Field(default_factory=list)
     start_speed: float = Field(default=0.0, ge=0.0, le=40.0)   # m/s, the vehicle starts rolling at this speed
+    side_slope: float = Field(default=0.0, ge=-0.6, le=0.6)    # rise over run along +y
+    field: Literal["tracks", "2d"] = "tracks"
+    patch: list[Patch] = Field(default_factory=list)
 
     @model_validator(mode="after")
     def _fits(self):
@@ -95,10 +172,26 @@ class Scenario(BaseModel):
                 raise ValueError(f"segment[{i}].x0: {seg.x0:g} m starts before the course (x = 0)")
             if seg.mu_px is None and seg.k is None and seg.f_r is None:
                 raise ValueError(f"segment[{i}]: sets none of mu_px, k, f_r")
+        self._patches_fit()
         cells = (self.length / self.resolution) * (self.width / self.resolution)
         if cells > 4e7:
             raise ValueError(f"resolution: length × width / resolution² = {cells:.3g} cells, limit 4e7")
         return self
+
+
+    def _patches_fit(self):
+        """Each patch's own checks; the default width grows to hold every patch (at most 200 m);
+        a patch with no part on the course is refused."""
+        for i, pt in enumerate(self.patch):
+            pt.check(i)
+        if self.patch and "width" not in self.model_fields_set:
+            reach = max(max(abs(pt.extent()[2]), abs(pt.extent()[3])) for pt in self.patch)
+            self.width = min(200.0, max(self.width, math.ceil(2.0 * reach + 1.0)))
+        for i, pt in enumerate(self.patch):
+            x_lo, x_hi, y_lo, y_hi = pt.extent()
+            if x_hi < 0.0 or x_lo > self.length or y_hi < -self.width / 2 or y_lo > self.width / 2:
+                raise ValueError(f"patch[{i}]: [{x_lo:g}, {x_hi:g}] × [{y_lo:g}, {y_hi:g}] m lies outside the "
+                                 f"course [0, {self.length:g}] × [{-self.width / 2:g}, {self.width / 2:g}] m")
 
 
 class ScenarioError(ValueError):
@@ -113,6 +206,8 @@ def _first_error(e: ValidationError, prefix: str = "") -> str:
     msg = err["msg"].removeprefix("Value error, ")
     if err["type"] == "extra_forbidden":
         msg = "unknown key"
+    if not loc and msg.startswith("patch["):
+        return f"{prefix}{msg}"              # the message names its patch's field itself
     return f"{prefix}{loc or 'scenario'}: {msg}"
 
 
@@ -179,6 +274,49 @@ def drop_mask(rng: np.random.Generator, x: np.ndarray, per_100m: float,
     return m
 
 
+def random_field_2d(rng: np.random.Generator, shape: tuple[int, int], dx: float, dy: float, sigma: float,
+                    corr_length: float, smooth: bool) -> np.ndarray:
+    """A stationary isotropic Gaussian field on a (ny, nx) grid of spacing (dy, dx), of RMS σ
+    and integral scale ℓ along any line: correlation exp(−r/ℓ) (the OU profile's, ``smooth``
+    False) or (1 + 2r/ℓ)·exp(−2r/ℓ) (:func:`smooth_profile`'s). Circulant embedding: white
+    noise filtered by the square root of the covariance's spectrum on a torus padded by 4ℓ
+    on every side (so the wrapped correlation it leaves is below e^−8 of σ²)."""
+    from scipy.fft import irfft2, next_fast_len, rfft2
+    ny, nx = shape
+    pad_x, pad_y = math.ceil(4 * corr_length / dx), math.ceil(4 * corr_length / dy)
+    Nx, Ny = next_fast_len(nx + 2 * pad_x, real=True), next_fast_len(ny + 2 * pad_y, real=True)
+    ix, iy = np.arange(Nx), np.arange(Ny)
+    rx = np.minimum(ix, Nx - ix) * dx
+    ry = np.minimum(iy, Ny - iy) * dy
+    r = np.hypot(ry[:, None], rx[None, :])
+    cov = (1.0 + 2.0 * r / corr_length) * np.exp(-2.0 * r / corr_length) if smooth else np.exp(-r / corr_length)
+    lam = np.maximum(rfft2(cov).real, 0.0)
+    w = rng.standard_normal((Ny, Nx))
+    f = irfft2(np.sqrt(lam) * rfft2(w), s=(Ny, Nx))
+    return sigma * f[:ny, :nx]
+
+
+def drop_discs(rng: np.random.Generator, x: np.ndarray, y: np.ndarray, per_100m: float,
+               length_range: tuple[float, float]) -> np.ndarray:
+    """A Poisson process of disc patches over the grid x × y: 1.0 inside one, 0.0 elsewhere,
+    (ny, nx). Diameters are uniform over ``length_range``, and the density is such that a
+    straight line meets ``per_100m`` of them per 100 m on average, as a track meets its
+    drops (a line meets a disc of diameter D when its centre lies within D/2 of it)."""
+    mean_d = 0.5 * (length_range[0] + length_range[1])
+    area = (x[-1] - x[0]) * (y[-1] - y[0])
+    n = rng.poisson(per_100m / 100.0 / mean_d * area)
+    cx = rng.uniform(x[0], x[-1], n)
+    cy = rng.uniform(y[0], y[-1], n)
+    rad = 0.5 * rng.uniform(*length_range, n)
+    m = np.zeros((len(y), len(x)))
+    for a, b, rr in zip(cx, cy, rad):
+        i0, i1 = np.searchsorted(x, a - rr), np.searchsorted(x, a + rr, side="right")
+        j0, j1 = np.searchsorted(y, b - rr), np.searchsorted(y, b + rr, side="right")
+        sub = (x[None, i0:i1] - a) ** 2 + (y[j0:j1, None] - b) ** 2 <= rr * rr
+        m[j0:j1, i0:i1][sub] = 1.0
+    return m
+
+
 def smoothstep(t):
     t = np.clip(t, 0.0, 1.0)
     return t * t * (3.0 - 2.0 * t)
@@ -202,6 +340,22 @@ class Terrain:
         self.y = np.linspace(-sc.width / 2, sc.width / 2, self.ny)
         self.dx = self.x[1] - self.x[0]
         self.dy = self.y[1] - self.y[0]
+        if sc.field == "2d":
+            self.tracks = None
+            self.mu, self.k, self.fr, h = self._field_2d()
+            self.height = h + sc.grade * self.x[None, :]
+        else:
+            self._two_tracks(track)
+        if sc.side_slope != 0.0:
+            self.height = self.height + sc.side_slope * self.y[:, None]
+        if sc.patch:
+            self._apply_patches()
+        # One stacked array for a single gather per query: h, μ, k, f_r.
+        self._maps = np.stack([self.height, self.mu, self.k, self.fr]).reshape(4, -1)
+
+    def _two_tracks(self, track: float) -> None:
+        """The course of physics.md §5: two tracks' profiles along x, blended across y."""
+        sc, pr = self.scenario, self.preset
         # Independent streams per track and quantity, so changing one never shifts another.
         ss = np.random.SeedSequence(sc.seed).spawn(6)
         streams = [np.random.default_rng(s) for s in ss]
@@ -244,8 +398,50 @@ class Terrain:
         self.k = blend("k")
         self.fr = blend("fr")
         self.height = blend("h") + sc.grade * self.x[None, :]
-        # One stacked array for a single gather per query: h, μ, k, f_r.
-        self._maps = np.stack([self.height, self.mu, self.k, self.fr]).reshape(4, -1)
+
+    def _field_2d(self):
+        """``field = "2d"``: isotropic random fields over x–y (physics.md §5b) with the preset's
+        statistics: μ_px a field of exponential correlation (the tracks' OU profile, in 2D),
+        the heights one of the smooth profile's correlation, drops a Poisson process of discs,
+        f_r varying with the same field as on the tracks; segments set their values over
+        their x range (left: y ≥ 0, right: y < 0). Returns (μ_px, k, f_r, h), each (ny, nx)."""
+        sc, pr = self.scenario, self.preset
+        r_mu, r_drop, r_h = (np.random.default_rng(s) for s in np.random.SeedSequence(sc.seed).spawn(9)[6:])
+        shape = (self.ny, self.nx)
+        if sc.variation:
+            mu_s = pr.mu_mean + random_field_2d(r_mu, shape, self.dx, self.dy, pr.mu_sigma, pr.mu_corr_length,
+                                                smooth=False)
+            drops = drop_discs(r_drop, self.x, self.y, pr.drops_per_100m, pr.drop_length)
+        else:
+            mu_s = np.full(shape, pr.mu_mean)
+            drops = np.zeros(shape)
+        mu = np.clip(mu_s + pr.drop_depth * drops, *MU_CLIP)
+        fr = pr.f_r * (1.0 - F_R_MU_SENSITIVITY * (np.clip(mu_s, *MU_CLIP) - pr.mu_mean)
+                       / pr.mu_mean) * (1.0 + DROP_F_R_GAIN * drops)
+        k = np.full(shape, pr.k)
+        h = (random_field_2d(r_h, shape, self.dx, self.dy, pr.height_rms, pr.height_corr_length, smooth=True)
+             if sc.roughness else np.zeros(shape))
+        self.drops = drops
+        for seg in sc.segment:
+            rows = {"both": slice(None), "left": self.y >= 0.0, "right": self.y < 0.0}[seg.track]
+            cols = (self.x >= seg.x0) & (self.x < seg.x1)
+            for arr, val in ((mu, seg.mu_px), (k, seg.k), (fr, seg.f_r)):
+                if val is not None:
+                    arr[np.ix_(np.arange(self.ny)[rows], np.flatnonzero(cols))] = val
+        return mu, k, fr, h
+
+    def _apply_patches(self) -> None:
+        """The ``[[patch]]`` tables in order: each sets μ_px, k, f_r at the nodes inside its
+        shape and adds dz to their heights (a ditch, a step, a mud hole)."""
+        X, Y = np.meshgrid(self.x, self.y)
+        self.mu, self.k, self.fr, self.height = (a.copy() for a in (self.mu, self.k, self.fr, self.height))
+        for pt in self.scenario.patch:
+            sel = pt.inside(X, Y)
+            for arr, val in ((self.mu, pt.mu_px), (self.k, pt.k), (self.fr, pt.f_r)):
+                if val is not None:
+                    arr[sel] = val
+            if pt.dz is not None:
+                self.height[sel] += pt.dz
 
     # ------------------------------------------------------------ queries
     @property
