@@ -114,6 +114,7 @@ def test_a_run_stopped_as_immobilized_reports_immobilized(monkeypatch, rows_mode
     res = run(V, T, "conventional", Protocol("speed", 8.0), 10.0, goal=25.0,
               stop_when_immobilized=True, sim=sim)
     assert res.stopped_immobilized and res.summary["immobilized"] is True
+    assert res.summary["no_go_cause"] == "traction"          # spinning on μ 0.2, nothing touching
     h = res.history
     t, drv = h["t"], h["driving"] > 0.5
     first = t[drv & (t >= sim.launch)][0]                      # the window: drive, after the launch
@@ -412,3 +413,22 @@ def test_a_rolling_start_is_consistent(driveline):
     assert sim.launch == 0.0
     sim.run_steps(2000)
     assert sim.chassis_state()[2] == pytest.approx(4.0, rel=0.05)
+
+
+def test_no_go_cause_names_the_first_cause_in_its_order():
+    """summary.json's no_go_cause: rollover (|roll| past atan(T/(2h)), 0.81 rad for the
+    hemob-4x4) before contact and traction (immobilized, held or not), then timeout (a goal
+    not reached), else null; and a run reaching its goal has none."""
+    stab = task.rollover_roll(V.geometry.track, V.chassis.cg_height)
+    assert stab == pytest.approx(math.atan(1.80 / (2 * 0.85)))
+    calm, tipped = np.array([0.0, 0.1, -0.2]), np.array([0.0, 0.5, -stab - 0.01])
+    assert task.no_go_cause(tipped, True, True, stab, False) == "rollover"
+    assert task.no_go_cause(calm, True, True, stab, False) == "contact"
+    assert task.no_go_cause(calm, True, False, stab, None) == "traction"
+    assert task.no_go_cause(calm, False, False, stab, False) == "timeout"
+    assert task.no_go_cause(calm, False, False, stab, True) is None
+    assert task.no_go_cause(calm, False, False, stab, None) is None
+    res = run(V, _grade(0.8, grade=0.0), "conventional", Protocol("speed", 8.0), 3.0, goal=5.0)
+    assert res.time_to_goal is not None and res.summary["no_go_cause"] is None
+    res = run(V, _grade(0.8, grade=0.0), "conventional", Protocol("speed", 8.0), 1.0, goal=30.0)
+    assert res.time_to_goal is None and res.summary["no_go_cause"] == "timeout"

@@ -132,6 +132,14 @@ class BindingMixin:
         d.qvel[shafts] = np.linalg.lstsq(J[:, shafts], -J[:, rest] @ d.qvel[rest], rcond=None)[0]
         mujoco.mj_forward(m, d)
 
+    def ground_contact(self) -> bool:
+        """Whether a rim or the chassis box touches the terrain now (MuJoCo's contacts of the
+        state just taken: the collision gate has them on wherever one can exist)."""
+        rims, box = self._gated_geoms()
+        body = set(rims) | {box}
+        d = self.data
+        return any(c.geom1 in body or c.geom2 in body for c in d.contact[:d.ncon])
+
     def _gated_geoms(self):
         """The rims' geoms and the chassis box's: the bodies the collision gate switches."""
         geom = lambda n: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n)

@@ -504,7 +504,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     wall = time.perf_counter() - wall0
     time_to_goal = t_stop if why == STOP_GOAL else None
     note = end_note(t_stop) if why == STOP_END else ""
-    summary = summarize(sim, h, name, seed, wall) if len(h) else {}
+    summary = summarize(sim, h, name, seed, wall, None if goal is None else why == STOP_GOAL) if len(h) else {}
     if summary and diverged is not None:
         summary["diverged_at"] = diverged.t
     if summary and note:

@@ -205,8 +205,34 @@ def u_measured_mask(v_x: np.ndarray) -> np.ndarray:
     return np.asarray(v_x) >= U_MEASURED_MIN_SPEED
 
 
-def summarize(sim, h, terrain_name: str, seed: int, wall: float) -> dict:
-    """``summary.json`` of a run: ``sim`` the Simulation, ``h`` its History."""
+NO_GO_CAUSES = (None, "traction", "rollover", "contact", "timeout")
+
+
+def rollover_roll(track: float, cg_height: float) -> float:
+    """rad, the roll beyond which a vehicle has tipped over: its static stability,
+    atan(T/(2h)) (the CG over the downhill wheels)."""
+    return math.atan(track / (2.0 * cg_height))
+
+
+def no_go_cause(roll: np.ndarray, immobile: bool, held_by_contact: bool, stability_roll: float,
+                goal_reached: bool | None) -> str | None:
+    """Why a run is a no-go (``summary.json``'s ``no_go_cause``), checked in this order:
+    ``rollover`` (|roll| beyond the static stability in some row), ``contact`` (immobilized
+    with a rim or the chassis touching the ground), ``traction`` (immobilized otherwise),
+    ``timeout`` (a goal not reached in the run's time); None: no cause (the goal reached,
+    or a run without a goal that was not stopped)."""
+    if len(roll) and np.nanmax(np.abs(roll)) > stability_roll:
+        return "rollover"
+    if immobile:
+        return "contact" if held_by_contact else "traction"
+    if goal_reached is False:
+        return "timeout"
+    return None
+
+
+def summarize(sim, h, terrain_name: str, seed: int, wall: float, goal_reached: bool | None = None) -> dict:
+    """``summary.json`` of a run: ``sim`` the Simulation, ``h`` its History; ``goal_reached``:
+    whether a run with a goal reached it (None: no goal)."""
     from hemob_mj import __version__
     t = h["t"]
     if len(t) == 0:
@@ -226,6 +252,10 @@ def summarize(sim, h, terrain_name: str, seed: int, wall: float) -> dict:
     # η_vmp = V_x/V_a* is a ratio of small speeds while V_a* is small (the launch): its mean
     # leaves those rows out, as a whole-run window of a short run would otherwise include them
     eta_sel = sel & (np.abs(h["v_a_star"]) >= ETA_MIN_SPEED)
+    immobile = immobilized(t, x, h["driving"] > 0.5, getattr(sim, "launch", 0.0))
+    held = bool(getattr(sim, "ground_contact", lambda: False)())
+    cause = no_go_cause(h["roll"], immobile, held,
+                        rollover_roll(sim.v.geometry.track, sim.v.chassis.cg_height), goal_reached)
     return {
         "driveline": sim.driveline, "terrain": terrain_name, "seed": int(seed),
         "duration": float(sim.data.time), "distance": distance,
@@ -237,7 +267,7 @@ def summarize(sim, h, terrain_name: str, seed: int, wall: float) -> dict:
         "window_from": MEAN_FROM if after else 0.0,
         "mean_vmi": tmean("vmi"), "energy_in": energy_in,
         "energy_brake": float(sim.energy_brake),
-        "immobilized": immobilized(t, x, h["driving"] > 0.5, getattr(sim, "launch", 0.0)),
+        "immobilized": immobile,
         "wall_time": float(wall), "steps_per_second": float(steps / wall) if wall > 0 else 0.0,
         "hemob_version": __version__,
         # added fields: the whole run's minima (every logged row, the start ramp included)
@@ -247,6 +277,7 @@ def summarize(sim, h, terrain_name: str, seed: int, wall: float) -> dict:
         "energy_per_km": e_km,
         "energy_per_km_note": None if e_km is not None else
         f"undefined: advanced {distance:.3g} m < {PER_KM_MIN_DISTANCE:g} m",
+        "no_go_cause": cause,
     }
 
 
