@@ -187,3 +187,31 @@ def test_the_example_scenario_runs(tmp_path):
                  "--out", str(out)]) == 0
     s = json.loads((out / "summary.json").read_text())
     assert 4.0 < s["distance"] < 8.5 and not s["immobilized"]
+
+
+def test_vehicle_steer_is_the_front_wheels_mean_angle(tmp_path):
+    """/vehicle gains steer: the mean front-wheel steer angle (left +), read from the wheels'
+    spin axes in the chassis frame. A steering that commands 0.1 rad: the logged angle
+    settles there (the position servo holds it within its compliance under the tires'
+    aligning loads, 0.01 rad), and the vehicle turns left (yaw grows)."""
+    from hemob_mj.controllers.base import Command
+    from hemob_mj.engine.runner import run
+    from hemob_mj.io.log import read_log
+
+    class Left:
+        uses_terrain = False
+
+        def reset(self):
+            pass
+
+        def update(self, meas, terrain):
+            return Command(steer=0.1)
+
+    T = _flat()
+    sim = Simulation(V, T, "conventional", Protocol("speed", 3.0), steering=Left())
+    run(V, T, "conventional", Protocol("speed", 3.0), 3.0, out_dir=tmp_path / "o", sim=sim)
+    veh = read_log(tmp_path / "o" / "run.mcap", topics=["/vehicle"])["/vehicle"]
+    steer, yaw = np.array([m["steer"] for m in veh]), np.array([m["yaw"] for m in veh])
+    assert abs(steer[0]) < 1e-6                               # straight at the start
+    assert steer[-100:] == pytest.approx(0.1, abs=0.01)
+    assert yaw[-1] > 0.1

@@ -19,6 +19,20 @@ def quat_to_euler(q):
     return roll, pitch, yaw
 
 
+def front_steer(a_fl, a_fr, q) -> float:
+    """rad, the mean front-wheel steer angle (left +): each front wheel's spin axis (world,
+    3) in the chassis frame of quaternion ``q`` (w, x, y, z), atan(−a_x/a_y) of it."""
+    w, x, y, z = q
+    ex = (1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y))    # chassis x axis
+    ey = (2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x))    # chassis y axis
+    total = 0.0
+    for a in (a_fl, a_fr):
+        ax = a[0] * ex[0] + a[1] * ex[1] + a[2] * ex[2]
+        ay = a[0] * ey[0] + a[1] * ey[1] + a[2] * ey[2]
+        total += math.atan2(-ax if ay >= 0 else ax, abs(ay))
+    return 0.5 * total
+
+
 class DiagBlock:
     """The kernel adaptive controller's diagnostics of a block of log rows, as arrays: each
     row's dict (AdaptiveHEPTU.diagnostics of the instant before it, and the true μ_px and k
@@ -135,7 +149,9 @@ class RowsMixin:
         for key, at in (("t_brake", K.O_TBRK), ("omega_ring", K.O_WRING), ("p_brake", K.O_PBRK)):
             cols[key] = col(O, at) if heptu else np.zeros(n)
         cols["m_h"] = blk(O, K.O_MH1, 2)
-        cols["omega0_cmd"], cols["steer"], cols["p_shafts"] = w0cmd, col(b, K.R_STEER), col(O, K.O_PSHAFT)
+        cols["omega0_cmd"], cols["steer_cmd"], cols["p_shafts"] = w0cmd, col(b, K.R_STEER), col(O, K.O_PSHAFT)
+        fl, fr, cq = self.s_axis[0], self.s_axis[1], self.s_cquat
+        cols["steer"] = np.array([front_steer(r[fl], r[fr], r[cq]) for r in sd])
         diag = [None] * n
         marks = self._row_diag if marks is None else marks
         if self._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE and self.kernel_drives:
@@ -220,7 +236,8 @@ class RowsMixin:
             "w_torque": o["torque"].tolist(), "w_wmi": ind["wmi"].tolist(),
             "u_hept": u, "u_hept_cmd": snap["u_cmd"], "t_brake": o["t_brake"],
             "omega_ring": o["omega_ring"], "p_brake": o["p_brake"], "m_h": ind["m_h"].tolist(),
-            "omega0_cmd": snap["omega0_cmd"], "steer": snap["steer"], "p_shafts": o["p_shafts"],
+            "omega0_cmd": snap["omega0_cmd"], "steer_cmd": snap["steer"], "p_shafts": o["p_shafts"],
+            "steer": front_steer(sd[self.s_axis[0]], sd[self.s_axis[1]], sd[self.s_cquat]),
             "diag": (diag | {"mu_true": o["mu"].tolist(), "k_true": o["k"].tolist()})
             if diag is not None else None,
             "driving": self.driving(snap["omega0_cmd"]),
