@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import math
 
+import numba
 import numpy as np
 
 from hemob_mj.engine.task import DRIVE_OMEGA0
@@ -19,18 +20,25 @@ def quat_to_euler(q):
     return roll, pitch, yaw
 
 
-def front_steer(a_fl, a_fr, q) -> float:
-    """rad, the mean front-wheel steer angle (left +): each front wheel's spin axis (world,
-    3) in the chassis frame of quaternion ``q`` (w, x, y, z), atan(−a_x/a_y) of it."""
-    w, x, y, z = q
-    ex = (1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y))    # chassis x axis
-    ey = (2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x))    # chassis y axis
-    total = 0.0
-    for a in (a_fl, a_fr):
-        ax = a[0] * ex[0] + a[1] * ex[1] + a[2] * ex[2]
-        ay = a[0] * ey[0] + a[1] * ey[1] + a[2] * ey[2]
-        total += math.atan2(-ax if ay >= 0 else ax, abs(ay))
-    return 0.5 * total
+@numba.njit(cache=True)
+def front_steer(sd, fl, fr, cq):
+    """rad, the mean front-wheel steer angle (left +) of each row of sensordata ``sd``
+    ((n, nsd)): each front wheel's spin axis (world; columns ``fl``, ``fr``) in the chassis
+    frame of its quaternion (columns ``cq``: w, x, y, z), atan(−a_x/a_y), averaged over the
+    two; one row has the bits it has in a block."""
+    out = np.empty(sd.shape[0])
+    for r in range(sd.shape[0]):
+        w, x, y, z = sd[r, cq[0]], sd[r, cq[1]], sd[r, cq[2]], sd[r, cq[3]]
+        ex0, ex1, ex2 = 1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)   # chassis x axis
+        ey0, ey1, ey2 = 2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)   # chassis y axis
+        total = 0.0
+        for ax_i in (fl, fr):
+            a0, a1, a2 = sd[r, ax_i[0]], sd[r, ax_i[1]], sd[r, ax_i[2]]
+            ax = a0 * ex0 + a1 * ex1 + a2 * ex2
+            ay = a0 * ey0 + a1 * ey1 + a2 * ey2
+            total += math.atan2(-ax if ay >= 0 else ax, abs(ay))
+        out[r] = 0.5 * total
+    return out
 
 
 class DiagBlock:
@@ -151,7 +159,7 @@ class RowsMixin:
         cols["m_h"] = blk(O, K.O_MH1, 2)
         cols["omega0_cmd"], cols["steer_cmd"], cols["p_shafts"] = w0cmd, col(b, K.R_STEER), col(O, K.O_PSHAFT)
         fl, fr, cq = self.s_axis[0], self.s_axis[1], self.s_cquat
-        cols["steer"] = np.array([front_steer(r[fl], r[fr], r[cq]) for r in sd])
+        cols["steer"] = front_steer(np.ascontiguousarray(sd), fl, fr, cq)
         diag = [None] * n
         marks = self._row_diag if marks is None else marks
         if self._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE and self.kernel_drives:
@@ -237,7 +245,8 @@ class RowsMixin:
             "u_hept": u, "u_hept_cmd": snap["u_cmd"], "t_brake": o["t_brake"],
             "omega_ring": o["omega_ring"], "p_brake": o["p_brake"], "m_h": ind["m_h"].tolist(),
             "omega0_cmd": snap["omega0_cmd"], "steer_cmd": snap["steer"], "p_shafts": o["p_shafts"],
-            "steer": front_steer(sd[self.s_axis[0]], sd[self.s_axis[1]], sd[self.s_cquat]),
+            "steer": float(front_steer(np.ascontiguousarray(sd)[None, :], self.s_axis[0], self.s_axis[1],
+                                       self.s_cquat)[0]),
             "diag": (diag | {"mu_true": o["mu"].tolist(), "k_true": o["k"].tolist()})
             if diag is not None else None,
             "driving": self.driving(snap["omega0_cmd"]),
