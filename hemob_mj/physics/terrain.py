@@ -136,6 +136,20 @@ class Patch(BaseModel):
         return out
 
 
+class DemTable(BaseModel):
+    """The ``[terrain]`` table: real elevation data (hemob_mj.physics.dem)."""
+    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+    dem: str = Field(min_length=1, max_length=4096)
+    dem_key: str | None = Field(default=None, min_length=1)
+    cell: float | None = Field(default=None, gt=0.0, le=10000.0)
+    z_scale: float = Field(default=1.0, gt=0.0, le=100.0)
+    origin: list[float] = Field(default_factory=lambda: [0.0, 0.0], min_length=2, max_length=2)
+
+    def read(self):
+        from hemob_mj.physics.dem import read_dem
+        return read_dem(self.dem, self.dem_key, self.cell)
+
+
 class Scenario(BaseModel):
     """The scenario TOML of interfaces.md; also how presets are described."""
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
@@ -154,6 +168,7 @@ class Scenario(BaseModel):
     side_slope: float = Field(default=0.0, ge=-0.6, le=0.6)    # rise over run along +y
     field: Literal["tracks", "2d"] = "tracks"
     patch: list[Patch] = Field(default_factory=list)
+    terrain: DemTable | None = None
 
     @model_validator(mode="after")
     def _fits(self):
@@ -173,6 +188,11 @@ class Scenario(BaseModel):
             if seg.mu_px is None and seg.k is None and seg.f_r is None:
                 raise ValueError(f"segment[{i}]: sets none of mu_px, k, f_r")
         self._patches_fit()
+        if self.terrain is not None:
+            from hemob_mj.physics.dem import course_window
+            ox, oy = self.terrain.origin
+            course_window(self.terrain.read(), ox, ox + self.length, oy - self.width / 2, oy + self.width / 2,
+                          (ox, oy))
         cells = (self.length / self.resolution) * (self.width / self.resolution)
         if cells > 4e7:
             raise ValueError(f"resolution: length × width / resolution² = {cells:.3g} cells, limit 4e7")
@@ -206,7 +226,7 @@ def _first_error(e: ValidationError, prefix: str = "") -> str:
     msg = err["msg"].removeprefix("Value error, ")
     if err["type"] == "extra_forbidden":
         msg = "unknown key"
-    if not loc and msg.startswith("patch["):
+    if not loc and msg.startswith(("patch[", "terrain.")):
         return f"{prefix}{msg}"              # the message names its patch's field itself
     return f"{prefix}{loc or 'scenario'}: {msg}"
 
@@ -224,6 +244,9 @@ def load_scenario(path: str | Path) -> Scenario:
     from hemob_mj.inputs.vehicle import read_toml
     p = Path(path)
     raw = read_toml(p, ScenarioError, "--terrain: scenario file")
+    t = raw.get("terrain") if isinstance(raw, dict) else None
+    if isinstance(t, dict) and isinstance(t.get("dem"), str) and t["dem"] and not Path(t["dem"]).is_absolute():
+        raw["terrain"] = {**t, "dem": str(p.parent / t["dem"])}     # relative to the scenario file
     return scenario_from_dict(raw, f"{p.name}: ")
 
 
@@ -348,6 +371,10 @@ class Terrain:
             self._two_tracks(track)
         if sc.side_slope != 0.0:
             self.height = self.height + sc.side_slope * self.y[:, None]
+        if sc.terrain is not None:
+            from hemob_mj.physics.dem import dem_heights
+            self.height = self.height + dem_heights(sc.terrain.read(), self.x, self.y, sc.terrain.origin,
+                                                    sc.terrain.z_scale)
         if sc.patch:
             self._apply_patches()
         # One stacked array for a single gather per query: h, μ, k, f_r.
