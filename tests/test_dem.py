@@ -143,3 +143,17 @@ def test_a_scenario_files_dem_is_found_beside_it_and_a_vehicle_drives_on_it(tmp_
                  "--out", str(out)]) == 0
     assert (out / "summary.json").exists()
 
+
+
+def test_a_sweep_specs_dem_is_found_beside_the_spec(tmp_path):
+    from hemob_mj.apps.sweep import load_spec
+    _dem(tmp_path, name="valley.npy")
+    spec = tmp_path / "spec.toml"
+    spec.write_text('name = "s"\ndrivelines = ["conventional"]\nduration = 5.0\ngoal = 10.0\n'
+                    '[scenario]\nbase = "meadow"\nlength = 40.0\n[scenario.terrain]\ndem = "valley.npy"\n'
+                    'cell = 5.0\norigin = [50.0, 150.0]\n[axes]\ngrade = [0.0, 0.1]\n')
+    s = load_spec(spec)
+    assert Path(s.scenario["terrain"]["dem"]) == tmp_path / "valley.npy"
+    fp = s.fingerprint()
+    _dem(tmp_path, z=surface(XC[None, :], YC[:, None])[::-1] + 1.0, name="valley.npy")   # new heights
+    assert load_spec(spec).fingerprint() != fp

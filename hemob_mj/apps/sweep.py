@@ -102,6 +102,9 @@ class SweepSpec:
                "goal": self.goal, "protocol": self.protocol, "speed": self.speed, "power": self.power,
                "scenario": self.scenario, "axes": self.axes, "vehicle": vh, "controllers": ctrl,
                "version": __version__, "launch": LAUNCH_RULE}
+        dem = (self.scenario.get("terrain") or {}).get("dem")
+        if dem and Path(dem).is_file():
+            doc["dem"] = hashlib.sha256(Path(dem).read_bytes()).hexdigest()      # the heights, not the name
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:24]
 
     def tasks(self, out: Path | None, logs: bool) -> list[dict]:
@@ -232,6 +235,9 @@ def load_spec(path: str | Path, controllers=()) -> SweepSpec:
     elif isinstance(sc, dict):
         sc = dict(sc)
         sc.setdefault("name", name)
+        t = sc.get("terrain")
+        if isinstance(t, dict) and isinstance(t.get("dem"), str) and t["dem"] and not Path(t["dem"]).is_absolute():
+            sc["terrain"] = {**t, "dem": str(p.parent / t["dem"])}     # [scenario.terrain] dem: beside the spec
     else:
         _err(f"{w}: scenario", "must be a table or a preset / scenario file name")
     try:
