@@ -23,6 +23,10 @@ for each driveline, with ratios to the floor and the real-time factor. Each figu
 minimum of ``--repeat`` interleaved measurements (the machines are shared and noisy).
 
     python scripts/benchmark.py [--seconds 10] [--terrain soil] [--repeat 3] [--one-cpu]
+    python scripts/benchmark.py --terrain-suite [--seconds 3] [--repeat 2]
+
+``--terrain-suite``: the run loop's cost per step on grades 0.10, 0.25, 0.50, a 0.30 side
+slope, 2D rough terrain and a DEM, for each driveline, as ratios to the flat course.
 
 ``--one-cpu`` pins the process to one CPU first (as ``taskset -c N``): the log is then
 written inline, not by a writer thread beside the stepping, as a run gets it where every
@@ -31,6 +35,7 @@ core steps a run of its own (``hemob compare``, a sweep with a worker a core).
 from __future__ import annotations
 
 import argparse
+import math
 import tempfile
 import time
 from pathlib import Path
@@ -96,16 +101,64 @@ def frozen_steps(m, sim):
     return steps
 
 
+def terrain_cases(tmp: Path) -> dict:
+    """The terrain suite (issue 20): scenario tables of each case, every one a 300 m soil
+    course with its roughness, drops and μ field; a DEM case reads a synthetic smooth relief
+    (0.5 m hills every ~120 m, 5 m cells) written into ``tmp``."""
+    xc = (np.arange(80) + 0.5) * 5.0
+    yc = (np.arange(12) + 0.5) * 5.0
+    np.save(tmp / "hills.npy", (0.5 * np.sin(xc[None, :] / 20.0) * np.cos(yc[:, None] / 15.0))[::-1])
+    base = {"name": "suite", "base": "soil", "length": 300.0}
+    return {"flat": base, "grade 0.10": {**base, "grade": 0.10}, "grade 0.25": {**base, "grade": 0.25},
+            "grade 0.50": {**base, "grade": 0.50}, "side 0.30": {**base, "side_slope": 0.30},
+            "2d rough": {**base, "field": "2d"},
+            "dem": {**base, "width": 12.0, "terrain": {"dem": str(tmp / "hills.npy"), "cell": 5.0,
+                                                        "origin": [50.0, 30.0]}}}
+
+
+def terrain_suite(seconds: float, repeat: int) -> None:
+    """µs per step of the run loop without a log (as a sweep steps it) on each terrain of
+    :func:`terrain_cases`, every driveline, as ratios to the flat course's, measured
+    interleaved in one run (the minimum of ``repeat``)."""
+    import tempfile
+
+    from hemob_mj.physics.terrain import scenario_from_dict
+    v = load_vehicle()
+    with tempfile.TemporaryDirectory() as tmp:
+        cases = {k: Terrain(scenario_from_dict(c), track=v.geometry.track)
+                 for k, c in terrain_cases(Path(tmp)).items()}
+    best: dict = {}
+    for _ in range(repeat):
+        for dl in DRIVELINES:
+            for name, T in cases.items():
+                sim = Simulation(v, T, dl, Protocol("speed", 5.0))
+                t0 = time.perf_counter()
+                run(v, T, dl, Protocol("speed", 5.0), seconds, sim=sim)
+                us = (time.perf_counter() - t0) / sim.step_count * 1e6
+                best[dl, name] = min(best.get((dl, name), math.inf), us)
+    print(f"terrain suite: run loop without a log, µs/step (×flat), {seconds:g} s at V* = 5 m/s, "
+          f"min of {repeat}")
+    print("  " + f"{'driveline':14s}" + "".join(f"{n:>18s}" for n in cases))
+    for dl in DRIVELINES:
+        flat = best[dl, "flat"]
+        print("  " + f"{dl:14s}" + "".join(f"{best[dl, n]:9.2f} ({best[dl, n] / flat:4.2f}x)" for n in cases))
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per case")
     ap.add_argument("--terrain", default="soil")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--one-cpu", action="store_true", help="pin the process to one CPU (the last it may use)")
+    ap.add_argument("--terrain-suite", action="store_true",
+                    help="only the terrain suite: grades, a side slope, 2D rough terrain, a DEM, as ×flat")
     a = ap.parse_args()
     if a.one_cpu:
         import os
         os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
+    if a.terrain_suite:
+        terrain_suite(a.seconds, a.repeat)
+        return
     v = load_vehicle()
     T = Terrain(preset_scenario(a.terrain, seed=0))
     dt = v.sim.timestep
