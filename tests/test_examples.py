@@ -57,3 +57,20 @@ def test_the_benchmark_script_runs_and_prints_every_ratio(tmp_path):
         line = next(ln for ln in text.splitlines() if ln.strip().startswith(dl + " "))
         assert line.rstrip().endswith("x") and len(line.split()) == 10, line      # name and 9 figures
     assert list(tmp_path.iterdir()) == []               # writes nothing where it runs
+
+
+def test_the_benchmarks_terrain_suite_prints_every_case_as_a_ratio(tmp_path):
+    """scripts/benchmark.py --terrain-suite, shortened (no timing is asserted): every driveline
+    on every terrain of the suite, as µs/step and ×flat, writing nothing where it runs."""
+    import subprocess
+    import sys
+    script = Path(__file__).resolve().parents[1] / "scripts" / "benchmark.py"
+    out = subprocess.run([sys.executable, str(script), "--terrain-suite", "--seconds", "0.2", "--repeat", "1"],
+                         capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.splitlines()
+    assert all(c in lines[1] for c in ("flat", "grade 0.50", "side 0.30", "2d rough", "dem"))
+    for dl in ("conventional", "non-optimized", "optimized", "adaptive"):
+        line = next(ln for ln in lines if ln.strip().startswith(dl + " "))
+        assert line.count("x)") == 7 and "(1.00x)" in line, line
+    assert list(tmp_path.iterdir()) == []
