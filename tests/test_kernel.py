@@ -186,6 +186,25 @@ def test_whole_runs_agree_with_the_reference_path(terrain, driveline):
     assert a["energy_brake"] == pytest.approx(b["energy_brake"], rel=1e-3, abs=1e-3 * a["energy_in"])
 
 
+@pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
+def test_a_rolling_start_on_2d_terrain_agrees_with_the_reference_path(driveline):
+    """The new terrain and the launch through both paths: a rolling start (the governor at
+    its holding torque) on a 2D rough field with a side slope and a mud patch."""
+    from hemob_mj.physics.terrain import scenario_from_dict
+    T = Terrain(scenario_from_dict({"name": "2d", "base": "meadow", "length": 60.0, "field": "2d",
+                                    "side_slope": 0.1, "start_speed": 5.0, "seed": 3,
+                                    "patch": [{"shape": "circle", "x": 14.0, "y": 0.9, "r": 1.5,
+                                               "mu_px": 0.2, "dz": -0.05}]}), track=V.geometry.track)
+    res = {}
+    for compiled in (True, False):
+        sim = (Simulation if compiled else ReferenceSimulation)(V, T, driveline, Protocol("speed", 6.0))
+        res[compiled] = run(V, T, driveline, Protocol("speed", 6.0), 4.0, sim=sim).summary
+    a, b = res[True], res[False]
+    assert a["distance"] > 18.0                       # rolling from the start at 5 m/s
+    for key in SUMMARY:
+        assert a[key] == pytest.approx(b[key], rel=1e-3), key
+
+
 def test_compiled_runs_rerun_bit_for_bit():
     T = Terrain(preset_scenario("soil", seed=4))
     h = [run(V, T, "optimized", Protocol("speed", 8.0), 3.0).history for _ in range(2)]

@@ -399,8 +399,11 @@ def test_too_many_sweep_axes_say_how_many(tmp_path, capsys):
 def test_a_rolling_start_is_consistent(driveline):
     """start_speed: the chassis moves along its heading up the grade, every wheel rolls
     without slip and the shafts turn as the gear equalities require (their tendons' velocity
-    is zero), and the driver holds that speed from the first instant: after 2 s on a 0.1
-    grade of asphalt the vehicle is still within 5 % of it."""
+    is zero), and the vehicle is driven from the first step (the governor starts at the
+    torque that carries the grade, the rolling resistance and the drag): over its first 2 s
+    on a 0.1 grade of asphalt it stays within 2.5 % of that speed, the tires' steady slip
+    under that force (F/(μ_px·k·W) ≈ 0.7 %) and the governor's settling; coasting until the
+    governor wound up, it lost 3.6 %."""
     from hemob_mj.engine.sim import Simulation
     sc = scenario_from_dict({"name": "roll", "base": "asphalt", "length": 80.0, "grade": 0.1, "roughness": False,
                              "variation": False, "start_speed": 4.0})
@@ -411,8 +414,11 @@ def test_a_rolling_start_is_consistent(driveline):
     assert d.qvel[sim.spin_dof] == pytest.approx(4.0 / np.asarray(V.rolling_radius), rel=1e-12)
     assert np.abs(d.ten_velocity[m.eq_obj1id]).max() < 1e-9
     assert sim.launch == 0.0
-    sim.run_steps(2000)
-    assert sim.chassis_state()[2] == pytest.approx(4.0, rel=0.05)
+    speeds = []
+    for _ in range(200):
+        sim.run_steps(10)
+        speeds.append(sim.chassis_state()[2])
+    assert min(speeds) > 4.0 * (1 - 0.025) and max(speeds) < 4.0 * (1 + 0.025)
 
 
 def test_no_go_cause_names_the_first_cause_in_its_order():

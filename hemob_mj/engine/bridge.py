@@ -63,6 +63,7 @@ class KernelBridge:
         s.uref = self.u_ref if self.u_ref is not None else 1.0
         s.ucmd = self.u_cmd if self.u_cmd is not None else 1.0
         s.minwmi = s.minvmi = math.inf
+        s.gov_i = self.power_unit.integral          # 0 from rest; a rolling start's holding torque
         s.umeas = self._u_meas if self._u_meas is not None else 1.0
         if not hasattr(self, "_koffsets"):
             # one more forward pass at the reset state (idempotent), to find the efc pointers

@@ -36,7 +36,7 @@ from hemob_mj.engine.task import DRIVE_OMEGA0, IMMOBILE_DISTANCE, IMMOBILE_WINDO
 from hemob_mj.engine.task import launch_end, ramp_speed
 from hemob_mj.physics.terrain import Terrain
 from hemob_mj.physics.tire import TireParams
-from hemob_mj.inputs.vehicle import Vehicle
+from hemob_mj.inputs.vehicle import G, Vehicle
 
 
 def default_controller(driveline: str, vehicle: Vehicle, protocol: str = "speed"):
@@ -153,6 +153,19 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         (hemob_mj.engine.task.launch_end)."""
         return launch_end(self.v.power_unit.ramp_time, self.start_speed, self.protocol.speed)
 
+    def _holding_torque(self, grade: float) -> float:
+        """N·m, the input torque that keeps a vehicle rolling at its start speed on its start
+        grade (T_in·ω_0 = F·V, F the grade's, the rolling resistance's and the drag's): where
+        the governor's integral starts a rolling start, so that the vehicle is driven from
+        the first step instead of coasting until the governor winds up."""
+        v, d, V = self.v, self.data, self.start_speed
+        wxy = v.wheel_xy
+        f_r = float(np.mean(self.terrain.sample(self.terrain.scenario.start_x + wxy[:, 0], wxy[:, 1])[5]))
+        th = math.atan(grade)
+        force = v.total_mass * G * (math.sin(th) + f_r * math.cos(th)) + self._drag * V * V
+        w0 = float(d.qvel[self.dof_in])
+        return force * V / w0 if w0 > 0.0 else 0.0
+
     def _setting(self, name: str):
         """A module setting of hemob_mj.engine.sim (ISLANDS, OWN_SENSORS, MUJOCO_TIMERS,
         GATE_MARGIN, GATE_EVERY) as it is now: users and tests set them there."""
@@ -182,11 +195,14 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
             cp, sp, cr, sr = math.cos(pitch / 2), math.sin(pitch / 2), math.cos(roll / 2), math.sin(roll / 2)
             d.qpos[3:7] = [cp * cr, cp * sr, sp * cr, -sp * sr]
         mujoco.mj_forward(m, d)
-        if self.start_speed > 0.0:
+        rolling = self.start_speed > 0.0
+        if rolling:
             self._rolling_start(self.start_speed)      # the scenario's start_speed (physics.md §8)
         self.slip = np.zeros(4)
         self.tan_a = np.zeros(4)
         self.power_unit = PowerUnit(v)
+        if rolling:
+            self.power_unit.integral = self._holding_torque(grade) / v.power_unit.governor_ki
         self.brake = RingBrake(v) if self.topology == "heptu" else None
         if self.brake is not None:
             m.dof_frictionloss[self.dof_ring] = 0.0
