@@ -170,11 +170,45 @@ def _axes_table(raw: dict, w: str) -> dict:
     return axes
 
 
+def _spec_scenario(raw: dict, p: Path, w: str, name: str) -> dict:
+    """The spec's scenario, validated, as a table of every scenario field but the seed (and
+    ``start_speed`` where it gives none: SweepSpec.scenario_of fills it in): a table of
+    scenario fields (a relative ``terrain.dem`` beside the spec), or a preset / file name."""
+    from hemob_mj.physics.terrain import PRESET_NAMES, ScenarioError, load_scenario, scenario_from_dict
+    sc = raw.get("scenario", {"name": name})
+    if isinstance(sc, str):
+        if sc in PRESET_NAMES:
+            sc = {"name": sc, "base": sc}
+        else:
+            sp = (p.parent / sc) if not Path(sc).is_absolute() else Path(sc)
+            try:
+                sc = load_scenario(sp).model_dump(exclude_unset=True)
+            except ScenarioError as e:
+                _err(f"{w}: scenario", str(e))
+    elif isinstance(sc, dict):
+        sc = dict(sc)
+        sc.setdefault("name", name)
+        t = sc.get("terrain")
+        if isinstance(t, dict) and isinstance(t.get("dem"), str) and t["dem"] and not Path(t["dem"]).is_absolute():
+            sc["terrain"] = {**t, "dem": str(p.parent / t["dem"])}     # [scenario.terrain] dem: beside the spec
+    else:
+        _err(f"{w}: scenario", "must be a table or a preset / scenario file name")
+    try:
+        base = scenario_from_dict(sc)
+    except ScenarioError as e:
+        _err(f"{w}: scenario.{str(e).split(':', 1)[0]}", str(e).split(":", 1)[-1].strip())
+    sc = json.loads(base.model_dump_json())
+    sc.pop("seed", None)
+    if "start_speed" not in base.model_fields_set:
+        sc.pop("start_speed")                 # SweepSpec.scenario_of gives the rolling start
+    return sc
+
+
 def load_spec(path: str | Path, controllers=()) -> SweepSpec:
     """Read and validate a sweep spec; every error names ``FILE: field``. ``controllers``:
     plugins.ControllerSpec objects whose labels may appear in ``drivelines``."""
     from hemob_mj.physics.driveline import DRIVELINES
-    from hemob_mj.physics.terrain import PRESET_NAMES, ScenarioError, load_scenario, scenario_from_dict
+    from hemob_mj.physics.terrain import ScenarioError, scenario_from_dict
     from hemob_mj.inputs.vehicle import read_toml
     p = Path(path)
     raw = read_toml(p, SweepSpecError, "SPEC")
@@ -221,33 +255,7 @@ def load_spec(path: str | Path, controllers=()) -> SweepSpec:
         if not isinstance(vehicle, str):
             _err(f"{w}: vehicle", "must be a path to a vehicle TOML")
         vehicle = str((p.parent / vehicle) if not Path(vehicle).is_absolute() else Path(vehicle))
-    # the scenario: a table of scenario fields, or a preset / file name
-    sc = raw.get("scenario", {"name": name})
-    if isinstance(sc, str):
-        if sc in PRESET_NAMES:
-            sc = {"name": sc, "base": sc}
-        else:
-            sp = (p.parent / sc) if not Path(sc).is_absolute() else Path(sc)
-            try:
-                sc = load_scenario(sp).model_dump(exclude_unset=True)
-            except ScenarioError as e:
-                _err(f"{w}: scenario", str(e))
-    elif isinstance(sc, dict):
-        sc = dict(sc)
-        sc.setdefault("name", name)
-        t = sc.get("terrain")
-        if isinstance(t, dict) and isinstance(t.get("dem"), str) and t["dem"] and not Path(t["dem"]).is_absolute():
-            sc["terrain"] = {**t, "dem": str(p.parent / t["dem"])}     # [scenario.terrain] dem: beside the spec
-    else:
-        _err(f"{w}: scenario", "must be a table or a preset / scenario file name")
-    try:
-        base = scenario_from_dict(sc)
-    except ScenarioError as e:
-        _err(f"{w}: scenario.{str(e).split(':', 1)[0]}", str(e).split(":", 1)[-1].strip())
-    sc = json.loads(base.model_dump_json())
-    sc.pop("seed", None)
-    if "start_speed" not in base.model_fields_set:
-        sc.pop("start_speed")                 # SweepSpec.scenario_of gives the rolling start
+    sc = _spec_scenario(raw, p, w, name)
     # the axes
     axes_raw = _axes_table(raw, w)
     axes = []
