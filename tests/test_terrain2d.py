@@ -215,3 +215,25 @@ def test_vehicle_steer_is_the_front_wheels_mean_angle(tmp_path):
     assert abs(steer[0]) < 1e-6                               # straight at the start
     assert steer[-100:] == pytest.approx(0.1, abs=0.01)
     assert yaw[-1] > 0.1
+
+
+def test_on_a_side_slope_the_load_moves_downhill_as_the_static_stability_says():
+    """At rest across slopes tan β = 0.4 and 0.6 (grip 1.2: it holds), each side's tire loads
+    are the statics of a rigid vehicle, Mg·(cos β/2 ∓ sin β·h/T) uphill/downhill (h the CG
+    height, T the track), within 4 %: the suspension's roll and the tires' deflection move
+    the CG a little. The CG height the loads imply, h_eff = (½ − R_up/ΣR)·T/tan β, is h
+    within 4 %, so the uphill wheels lift (the vehicle tips) at tan β = T/(2·h_eff), the
+    static stability factor T/(2h) = 1.06 within that (physics.md §5b)."""
+    M, h, T = V.total_mass, V.chassis.cg_height, V.geometry.track
+    for s in (0.4, 0.6):
+        Tr = _flat(side_slope=s, width=30.0, segment=[{"x0": 0.0, "x1": 60.0, "mu_px": 1.2}])
+        sim = Simulation(V, Tr, "conventional", Protocol("speed", 0.0))
+        sim.run_steps(1500)
+        rz = sim.out["r_z"]
+        b = math.atan(s)
+        up, down = rz[[0, 2]].sum(), rz[[1, 3]].sum()                     # FL, RL: the +y side, uphill
+        assert up == pytest.approx(M * G * (math.cos(b) / 2 - math.sin(b) * h / T), rel=0.04)
+        assert down == pytest.approx(M * G * (math.cos(b) / 2 + math.sin(b) * h / T), rel=0.04)
+        h_eff = (0.5 - up / (up + down)) * T / s
+        assert h_eff == pytest.approx(h, rel=0.04)
+        assert T / (2 * h_eff) == pytest.approx(T / (2 * h), rel=0.04)

@@ -191,9 +191,12 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         sc = self.terrain.scenario
         if sc.side_slope != 0.0 or sc.field == "2d":
             # rolled with the ground across the track too (left wheels FL, RL at +y)
-            roll = math.atan((np.mean(hw[[0, 2]]) - np.mean(hw[[1, 3]])) / v.geometry.track)
+            side = (np.mean(hw[[0, 2]]) - np.mean(hw[[1, 3]])) / v.geometry.track
+            roll = math.atan(side)
             cp, sp, cr, sr = math.cos(pitch / 2), math.sin(pitch / 2), math.cos(roll / 2), math.sin(roll / 2)
             d.qpos[3:7] = [cp * cr, cp * sr, sp * cr, -sp * sr]
+            # the CG at cg_height along the ground's normal: higher than that along z
+            d.qpos[2] = float(np.mean(hw)) + v.chassis.cg_height * math.sqrt(1.0 + grade * grade + side * side)
         mujoco.mj_forward(m, d)
         rolling = self.start_speed > 0.0
         if rolling:
