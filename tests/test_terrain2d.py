@@ -237,3 +237,12 @@ def test_on_a_side_slope_the_load_moves_downhill_as_the_static_stability_says():
         h_eff = (0.5 - up / (up + down)) * T / s
         assert h_eff == pytest.approx(h, rel=0.04)
         assert T / (2 * h_eff) == pytest.approx(T / (2 * h), rel=0.04)
+
+
+def test_segments_on_a_2d_field_set_their_half_of_the_width():
+    T = Terrain(scenario_from_dict({"name": "f", "base": "soil", "field": "2d", "length": 60.0,
+                                    "segment": [{"track": "left", "x0": 10.0, "x1": 20.0, "mu_px": 0.1},
+                                                {"track": "both", "x0": 30.0, "x1": 40.0, "f_r": 0.3}]}))
+    _, _, _, mu, _, fr = T.sample(np.array([15.0, 15.0, 35.0, 35.0, 25.0]), np.array([2.0, -2.0, 4.0, -4.0, 2.0]))
+    assert mu[0] == pytest.approx(0.1) and mu[1] != pytest.approx(0.1)
+    assert fr[2] == pytest.approx(0.3) and fr[3] == pytest.approx(0.3) and fr[4] != pytest.approx(0.3)
