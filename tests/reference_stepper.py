@@ -16,7 +16,7 @@ import math
 import mujoco
 import numpy as np
 
-from hemob_mj.engine.rows import quat_to_euler
+from hemob_mj.engine.rows import front_steer, quat_to_euler
 from hemob_mj.engine.runner import Interrupted, _register_adaptive, row_messages
 from hemob_mj.engine.sim import Simulation, SimulationDiverged
 from hemob_mj.engine.task import Stops
@@ -91,7 +91,9 @@ def row_of(sim, snap: dict) -> dict:
         "w_f_rc": o["f_rc"].tolist() if "f_rc" in o else [0.0] * 4,
         "u_hept": u, "u_hept_cmd": snap["u_cmd"], "t_brake": o["t_brake"],
         "omega_ring": o["omega_ring"], "p_brake": o["p_brake"], "m_h": ind["m_h"].tolist(),
-        "omega0_cmd": snap["omega0_cmd"], "steer": snap["steer"], "p_shafts": o["p_shafts"],
+        "omega0_cmd": snap["omega0_cmd"], "steer_cmd": snap["steer"], "p_shafts": o["p_shafts"],
+        "steer": float(front_steer(np.ascontiguousarray(sd)[None, :], sim.s_axis[0], sim.s_axis[1],
+                                   sim.s_cquat)[0]),
         "diag": (diag | {"mu_true": o["mu"].tolist(), "k_true": o["k"].tolist()})
         if diag is not None else None,
         "driving": sim.driving(snap["omega0_cmd"]),
@@ -122,7 +124,7 @@ def row_by_row_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args
     ReferenceSimulation has it). Returns (the stop's reason or None, its time)."""
     if on_rows is not None:
         raise ValueError("on_rows: the row loop writes no row buffers")
-    stops = Stops(*stops_args)
+    stops = Stops(*stops_args, launch=sim.launch)
     done = 0
     while done < n_steps:
         if stop.signum is not None:

@@ -148,9 +148,11 @@ def _check_pydantic(model, rows):
 
 
 def test_scenario_keys_are_the_schemas():
-    from hemob_mj.physics.terrain import Scenario, Segment
+    from hemob_mj.physics.terrain import DemTable, Patch, Scenario, Segment
     _check_pydantic(Scenario, keyed(table(section("files.md", "Top-level keys"))))
     _check_pydantic(Segment, keyed(table(section("files.md", "`[[segment]]`"))))
+    _check_pydantic(Patch, keyed(table(section("files.md", "`[[patch]]`"))))
+    _check_pydantic(DemTable, keyed(table(section("files.md", "`[terrain]`"))))
     from hemob_mj.physics.terrain import SoilTable
     _check_pydantic(SoilTable, keyed(table(section("files.md", "`[soil]`"))))
     # the choices of the string keys
@@ -161,6 +163,11 @@ def test_scenario_keys_are_the_schemas():
     seg = keyed(table(section("files.md", "`[[segment]]`")))
     for c in get_args(Segment.model_fields["track"].annotation):
         assert f"`{c}`" in seg["track"][3]
+    for c in get_args(Scenario.model_fields["field"].annotation):
+        assert f"`{c}`" in rows["field"][3]
+    pat = keyed(table(section("files.md", "`[[patch]]`")))
+    for c in get_args(Patch.model_fields["shape"].annotation):
+        assert f"`{c}`" in pat["shape"][3]
 
 
 def _toml_blocks(page: str, heading: str) -> list[str]:

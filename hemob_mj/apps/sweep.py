@@ -10,8 +10,10 @@ different spec against the same ``--out`` is refused.
 
 A run is **go** when the vehicle's midpoint advanced ``goal`` metres along +x within
 ``duration`` and it was never immobilized (hemob_mj.engine.task: advanced < 0.5 m over the last 3 s,
-all of them with drive commanded); it stops at the goal, or as soon as it is immobilized,
-and its summary's ``immobilized`` is that stop. Speed made good: goal / time to goal.
+all of them with drive commanded, after the launch); it stops at the goal, or as soon as it is
+immobilized, and its summary's ``immobilized`` is that stop. Speed made good: goal / time to goal.
+A launch is not an immobilization (physics.md §8): unless the scenario sets ``start_speed``,
+each run starts rolling at its commanded speed (speed protocol) or 1 m/s (power).
 """
 from __future__ import annotations
 
@@ -32,7 +34,11 @@ from hemob_mj.engine.task import END_MARGIN, energy_per_km, per_km_text
 
 RUN_FIELDS = {"speed": (0.0, 30.0, True), "power": (0.0, 150e3, True), "duration": (0.0, 3600.0, True),
               "goal": (0.0, 20000.0, True)}
-SCENARIO_AXES = ("length", "width", "resolution", "grade", "roughness", "variation", "start_x")
+SCENARIO_AXES = ("length", "width", "resolution", "grade", "roughness", "variation", "start_x", "start_speed")
+POWER_START_SPEED = 1.0   # m/s, a power-protocol run's rolling start where the scenario gives none
+# the launch (physics.md §8): runs start rolling at the commanded speed (speed protocol) or
+# POWER_START_SPEED unless the scenario sets start_speed, and immobility is judged after it
+LAUNCH_RULE = "rolling start at the commanded speed; immobility after the launch"
 SEGMENT_FIELDS = ("x0", "x1", "mu_px", "k", "f_r", "track")
 TOP_KEYS = {"name", "drivelines", "seeds", "duration", "goal", "protocol", "speed", "power", "scenario",
             "axes", "vehicle"}
@@ -72,6 +78,8 @@ class SweepSpec:
 
     def scenario_of(self, cell) -> dict:
         sc = json.loads(json.dumps(self.scenario))
+        if "start_speed" not in sc:           # not given: a rolling start (LAUNCH_RULE)
+            sc["start_speed"] = self.run_params(cell)["speed"] if self.protocol == "speed" else POWER_START_SPEED
         for (name, _), val in zip(self.axes, cell):
             if name in RUN_FIELDS:
                 continue
@@ -93,7 +101,10 @@ class SweepSpec:
         doc = {"drivelines": self.drivelines, "seeds": self.seeds, "duration": self.duration,
                "goal": self.goal, "protocol": self.protocol, "speed": self.speed, "power": self.power,
                "scenario": self.scenario, "axes": self.axes, "vehicle": vh, "controllers": ctrl,
-               "version": __version__}
+               "version": __version__, "launch": LAUNCH_RULE}
+        dem = (self.scenario.get("terrain") or {}).get("dem")
+        if dem and Path(dem).is_file():
+            doc["dem"] = hashlib.sha256(Path(dem).read_bytes()).hexdigest()      # the heights, not the name
         return hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:24]
 
     def tasks(self, out: Path | None, logs: bool) -> list[dict]:
@@ -159,11 +170,45 @@ def _axes_table(raw: dict, w: str) -> dict:
     return axes
 
 
+def _spec_scenario(raw: dict, p: Path, w: str, name: str) -> dict:
+    """The spec's scenario, validated, as a table of every scenario field but the seed (and
+    ``start_speed`` where it gives none: SweepSpec.scenario_of fills it in): a table of
+    scenario fields (a relative ``terrain.dem`` beside the spec), or a preset / file name."""
+    from hemob_mj.physics.terrain import PRESET_NAMES, ScenarioError, load_scenario, scenario_from_dict
+    sc = raw.get("scenario", {"name": name})
+    if isinstance(sc, str):
+        if sc in PRESET_NAMES:
+            sc = {"name": sc, "base": sc}
+        else:
+            sp = (p.parent / sc) if not Path(sc).is_absolute() else Path(sc)
+            try:
+                sc = load_scenario(sp).model_dump(exclude_unset=True)
+            except ScenarioError as e:
+                _err(f"{w}: scenario", str(e))
+    elif isinstance(sc, dict):
+        sc = dict(sc)
+        sc.setdefault("name", name)
+        t = sc.get("terrain")
+        if isinstance(t, dict) and isinstance(t.get("dem"), str) and t["dem"] and not Path(t["dem"]).is_absolute():
+            sc["terrain"] = {**t, "dem": str(p.parent / t["dem"])}     # [scenario.terrain] dem: beside the spec
+    else:
+        _err(f"{w}: scenario", "must be a table or a preset / scenario file name")
+    try:
+        base = scenario_from_dict(sc)
+    except ScenarioError as e:
+        _err(f"{w}: scenario.{str(e).split(':', 1)[0]}", str(e).split(":", 1)[-1].strip())
+    sc = json.loads(base.model_dump_json())
+    sc.pop("seed", None)
+    if "start_speed" not in base.model_fields_set:
+        sc.pop("start_speed")                 # SweepSpec.scenario_of gives the rolling start
+    return sc
+
+
 def load_spec(path: str | Path, controllers=()) -> SweepSpec:
     """Read and validate a sweep spec; every error names ``FILE: field``. ``controllers``:
     plugins.ControllerSpec objects whose labels may appear in ``drivelines``."""
     from hemob_mj.physics.driveline import DRIVELINES
-    from hemob_mj.physics.terrain import PRESET_NAMES, ScenarioError, load_scenario, scenario_from_dict
+    from hemob_mj.physics.terrain import ScenarioError, scenario_from_dict
     from hemob_mj.inputs.vehicle import read_toml
     p = Path(path)
     raw = read_toml(p, SweepSpecError, "SPEC")
@@ -210,28 +255,7 @@ def load_spec(path: str | Path, controllers=()) -> SweepSpec:
         if not isinstance(vehicle, str):
             _err(f"{w}: vehicle", "must be a path to a vehicle TOML")
         vehicle = str((p.parent / vehicle) if not Path(vehicle).is_absolute() else Path(vehicle))
-    # the scenario: a table of scenario fields, or a preset / file name
-    sc = raw.get("scenario", {"name": name})
-    if isinstance(sc, str):
-        if sc in PRESET_NAMES:
-            sc = {"name": sc, "base": sc}
-        else:
-            sp = (p.parent / sc) if not Path(sc).is_absolute() else Path(sc)
-            try:
-                sc = load_scenario(sp).model_dump(exclude_defaults=False)
-            except ScenarioError as e:
-                _err(f"{w}: scenario", str(e))
-    elif isinstance(sc, dict):
-        sc = dict(sc)
-        sc.setdefault("name", name)
-    else:
-        _err(f"{w}: scenario", "must be a table or a preset / scenario file name")
-    try:
-        base = scenario_from_dict(sc)
-    except ScenarioError as e:
-        _err(f"{w}: scenario.{str(e).split(':', 1)[0]}", str(e).split(":", 1)[-1].strip())
-    sc = json.loads(base.model_dump_json())
-    sc.pop("seed", None)
+    sc = _spec_scenario(raw, p, w, name)
     # the axes
     axes_raw = _axes_table(raw, w)
     axes = []
@@ -453,7 +477,7 @@ def spec_doc(spec: SweepSpec) -> dict:
 SUMMARY_FIELDS = ("terrain", "duration", "distance", "mean_v_x", "mean_eta_vmp", "min_wmi", "min_vmi",
                   "mean_vmi", "energy_in", "energy_brake", "immobilized", "wall_time", "steps_per_second",
                   "hemob_version", "min_wmi_run", "min_vmi_run", "energy_per_km", "energy_per_km_note",
-                  "window_from")
+                  "window_from", "no_go_cause")
 
 
 def result_rows(spec: SweepSpec, tasks, results) -> list[dict]:

@@ -25,10 +25,11 @@ from hemob_mj.physics.driveline import brake_step, governor_step, power_capped, 
 from hemob_mj.controllers.adaptive import estimate_step as ka_estimate
 from hemob_mj.physics.indices import state_indices
 from hemob_mj.physics.quasistatic import QS_NEWTON, qs_choose, qs_heptu_batch  # noqa: F401
-from hemob_mj.physics.terrain import max_height_grid, sample_height_point as terrain_height_sample  # noqa: F401
+from hemob_mj.physics.terrain import min_clearance_grid, sample_height_point as terrain_height_sample  # noqa: F401
 from hemob_mj.physics.terrain import sample_point as terrain_sample  # noqa: F401
 from hemob_mj.physics.tire import sign as _sign, normal_force_one as normal_force, wheel_step as tire_wheel, wheel_steps as tire_step_arrays  # noqa: F401
 from hemob_mj.engine.ksoil import soil_row, soil_tire
+from hemob_mj.engine.kgate import _terrain_h, clearance, gate_collisions, ground_slope  # noqa: F401
 from hemob_mj.engine.mjabi import FRICTION_DOF, disableflags_offset, mujoco_steps, struct_offsets, timer_callback_address  # noqa: F401
 
 # ------------------------------------------------------------------ the layouts of P, S, O and IX
@@ -114,90 +115,7 @@ def _u_hept(P, S, O):
     return S[S_UREF]
 
 
-# ================================================================== collision gating
-@numba.njit(cache=True)
-def _terrain_h(P, maps, x, y, smp):
-    terrain_sample(maps, x, y, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0], P[P_TDY], int(P[P_TNY]), smp)
-    return smp[0]
-
-
-@numba.njit(cache=True)
-def max_height(P, maps, xlo, xhi, ylo, yhi):
-    """:func:`hemob_mj.physics.terrain.max_height_grid` on the kernel's terrain grid."""
-    return max_height_grid(maps, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0], P[P_TDY], int(P[P_TNY]),
-                           xlo, xhi, ylo, yhi)
-
-
-@numba.njit(cache=True)
-def gate_collisions(P, IX, maps, sensordata, contype, conaffinity, horizon):
-    """Switch the rims' and the chassis box's collisions with the terrain on only where the
-    body can come within ``P_GATE_MARGIN`` of the ground in the next ``horizon`` seconds, so
-    that MuJoCo's height-field collision runs only when it can find a contact. Each body's
-    lowest point (exact for the rim's cylinder and the box's corners) is compared with the
-    highest terrain node under its horizontal extent, widened by the margin and by how far
-    it can travel meanwhile; the vertical test allows for its vertical speed. Far from the
-    ground no contact exists either way, so the dynamics are those of the always-colliding
-    model. Returns the number of bodies switched on."""
-    margin = P[P_GATE_MARGIN]
-    r = P[P_RIM_R]
-    hw = P[P_RIM_HW]
-    on = 0
-    for i in range(4):
-        a0 = sensordata[IX[IX_SAXIS + 3 * i]]
-        a1 = sensordata[IX[IX_SAXIS + 3 * i + 1]]
-        a2 = sensordata[IX[IX_SAXIS + 3 * i + 2]]
-        p0 = sensordata[IX[IX_SPOS + 3 * i]]
-        p1 = sensordata[IX[IX_SPOS + 3 * i + 1]]
-        p2 = sensordata[IX[IX_SPOS + 3 * i + 2]]
-        v0 = sensordata[IX[IX_SVEL + 3 * i]]
-        v1 = sensordata[IX[IX_SVEL + 3 * i + 1]]
-        v2 = sensordata[IX[IX_SVEL + 3 * i + 2]]
-        # a cylinder of radius r, half length hw about the unit axis a: its half extents
-        ex = r * math.sqrt(max(1.0 - a0 * a0, 0.0)) + hw * abs(a0)
-        ey = r * math.sqrt(max(1.0 - a1 * a1, 0.0)) + hw * abs(a1)
-        bottom = p2 - r * math.sqrt(max(1.0 - a2 * a2, 0.0)) - hw * abs(a2)
-        wide = margin + math.sqrt(v0 * v0 + v1 * v1) * horizon
-        h = max_height(P, maps, p0 - ex - wide, p0 + ex + wide, p1 - ey - wide, p1 + ey + wide)
-        g = IX[IX_RIMGEOM + i]
-        if bottom - h < margin + abs(v2) * horizon:
-            contype[g], conaffinity[g] = int(P[P_CONTYPE]), int(P[P_CONAFF])
-            on += 1
-        else:
-            contype[g], conaffinity[g] = 0, 0
-    # chassis box: its eight corners
-    c0, c1, c2 = (sensordata[IX[IX_SCPOS]], sensordata[IX[IX_SCPOS + 1]], sensordata[IX[IX_SCPOS + 2]])
-    w, x, y, z = (sensordata[IX[IX_SCQUAT]], sensordata[IX[IX_SCQUAT + 1]],
-                  sensordata[IX[IX_SCQUAT + 2]], sensordata[IX[IX_SCQUAT + 3]])
-    r00, r01, r02 = 1 - 2 * (y * y + z * z), 2 * (x * y - w * z), 2 * (x * z + w * y)
-    r10, r11, r12 = 2 * (x * y + w * z), 1 - 2 * (x * x + z * z), 2 * (y * z - w * x)
-    r20, r21, r22 = 2 * (x * z - w * y), 2 * (y * z + w * x), 1 - 2 * (x * x + y * y)
-    xlo, xhi, ylo, yhi, zlo = np.inf, -np.inf, np.inf, -np.inf, np.inf
-    for u in (-1.0, 1.0):
-        for v in (-1.0, 1.0):
-            for s in (-1.0, 1.0):
-                bx = P[P_BOX + 3] + u * P[P_BOX]
-                by = P[P_BOX + 4] + v * P[P_BOX + 1]
-                bz = P[P_BOX + 5] + s * P[P_BOX + 2]
-                wx = c0 + r00 * bx + r01 * by + r02 * bz
-                wy = c1 + r10 * bx + r11 * by + r12 * bz
-                wz = c2 + r20 * bx + r21 * by + r22 * bz
-                xlo, xhi, ylo, yhi, zlo = min(xlo, wx), max(xhi, wx), min(ylo, wy), max(yhi, wy), min(zlo, wz)
-    # any point of the box moves at most |v| + |ω|·(its distance from the centre); the
-    # spin rate is bounded by the corners' reach at 2 rad/s (beyond it the vehicle is
-    # tumbling, and r22 below catches a tipped chassis)
-    reach = math.sqrt(P[P_BOX] ** 2 + P[P_BOX + 1] ** 2 + P[P_BOX + 2] ** 2) + \
-        math.sqrt(P[P_BOX + 3] ** 2 + P[P_BOX + 4] ** 2 + P[P_BOX + 5] ** 2)
-    vel = math.sqrt(sensordata[IX[IX_SCVEL]] ** 2 + sensordata[IX[IX_SCVEL + 1]] ** 2 +
-                    sensordata[IX[IX_SCVEL + 2]] ** 2) + 2.0 * reach
-    wide = margin + vel * horizon
-    h = max_height(P, maps, xlo - wide, xhi + wide, ylo - wide, yhi + wide)
-    g = IX[IX_BOXGEOM]
-    if zlo - h < wide or r22 < 0.5:
-        contype[g], conaffinity[g] = int(P[P_CONTYPE]), int(P[P_CONAFF])
-        on += 1
-    else:
-        contype[g], conaffinity[g] = 0, 0
-    return on
+# ================================================================== collision gating: engine/kgate.py
 
 
 # ================================================================== driver and lane keeping
@@ -207,7 +125,7 @@ def drive_instant(P, IX, S, O, sensordata, t):
     ω_0* = V*(t)/r_a*^0 (Eq. 21, the indices of the step just taken), the Stanley steering,
     and the Measurement's force demand (Eq. 1: Σ F_x + m·(a_desired − a_actual)), in the
     same operations. S_VSTAR and S_VXPREV hold V* and V_x of the instant before (NaN: none)."""
-    v_star = P[P_SPEED] * min(1.0, t / P[P_RAMP])
+    v_star = P[P_V0] + (P[P_SPEED] - P[P_V0]) * min(1.0, t / P[P_RAMP])    # task.ramp_speed
     given = P[P_PROTO] == 0.0 or t < P[P_RAMP]          # the driver asks for an acceleration
     a_des = 0.0
     if given and not math.isnan(S[S_VSTAR]):
@@ -288,7 +206,8 @@ def _row_stops(P, S, ring, t, x, w0cmd):
         S[S_XSTART] = x
     goal = x - S[S_XSTART] >= P[P_GOAL]
     immobile = False
-    driving = w0cmd > 0.05 or P[P_POWER_DRIVES] != 0.0      # 0.05: task.DRIVE_OMEGA0
+    # 0.05: task.DRIVE_OMEGA0; rows of the launch are outside the window (task.launch_end)
+    driving = (w0cmd > 0.05 or P[P_POWER_DRIVES] != 0.0) and t >= P[P_LAUNCH]
     if P[P_IMMOBILE] != 0.0 and not goal and not driving:
         S[S_RLEN] = 0.0               # the window holds only rows with drive (task.ImmobilityWatch)
     elif P[P_IMMOBILE] != 0.0 and not goal:

@@ -127,6 +127,8 @@ PARAMS = Layout("P_", (
     ("soil_seg", 4 * MAX_SOIL_SEGMENTS, "each: x0, x1 (m), side (0 both, 1 left y ≥ 0, 2 right), soil row"),
     ("tire_b", 1, "m, tire width"), ("tire_p", 1, "Pa, inflation + carcass pressure"),
     ("rut_dx", 1, "m, a rut cell along x"),
+    # the launch (task.launch_end, task.ramp_speed)
+    ("launch", 1, "s, the immobility rule judges rows from here"), ("v0", 1, "m/s, V* at t = 0 (start_speed)"),
 ))
 
 STATE = Layout("S_", (
