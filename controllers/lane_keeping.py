@@ -2,12 +2,31 @@
 
 δ = −(ψ + atan(k_e·e/(|V| + v_s))) − k_r·r, e the front axle's lateral offset.
 Reversing, the rear axle leads and the steering acts with the opposite sign.
+
+The law is written once, compiled (:func:`stanley_steer`): :meth:`LaneKeeping.update` calls
+it, and so does the compiled kernel at its control instants (hemob_mj.engine.kernel).
 """
 from __future__ import annotations
 
 import math
 
+import numba
+
 from .base import Command, Measurement
+
+
+@numba.njit(cache=True)
+def stanley_steer(y, yaw, v_x, yaw_rate, lead_a, max_angle, k_e, k_r, v_soft):
+    """The steering angle (rad) of the Stanley law on the line y = 0: the chassis' lateral
+    position ``y``, yaw, forward speed and yaw rate; ``lead_a`` the distance from the chassis
+    point to the front axle (the rear one leads when reversing), clipped to ±max_angle."""
+    fwd = v_x >= -0.05
+    lead = lead_a if fwd else -lead_a
+    e = y + lead * math.sin(yaw)
+    psi = math.atan2(math.sin(yaw), math.cos(yaw))
+    d = psi + math.atan(k_e * e / (abs(v_x) + v_soft))
+    delta = -d - k_r * yaw_rate if fwd else d
+    return max(-max_angle, min(max_angle, delta))
 
 
 class LaneKeeping:
@@ -26,10 +45,5 @@ class LaneKeeping:
         pass
 
     def update(self, m: Measurement, terrain=None) -> Command:
-        fwd = m.v_x >= -0.05
-        lead = self.a if fwd else -self.a
-        e = m.y + lead * math.sin(m.yaw)
-        psi = math.atan2(math.sin(m.yaw), math.cos(m.yaw))
-        d = psi + math.atan(self.k_e * e / (abs(m.v_x) + self.v_soft))
-        delta = -d - self.k_r * m.yaw_rate if fwd else d
-        return Command(steer=max(-self.max_angle, min(self.max_angle, delta)))
+        return Command(steer=stanley_steer(float(m.y), float(m.yaw), float(m.v_x), float(m.yaw_rate),
+                                           self.a, self.max_angle, self.k_e, self.k_r, self.v_soft))

@@ -23,6 +23,8 @@ import numpy as np
 from hemob_mj.engine import mjabi
 from hemob_mj.physics.driveline import brake_step, governor_step, power_capped, power_torque, torque_limit
 from hemob_mj.controllers.adaptive import estimate_step as ka_estimate
+from hemob_mj.controllers.lane_keeping import stanley_steer
+from hemob_mj.physics.driver import driver_command, force_demand, target_speed
 from hemob_mj.physics.indices import state_indices
 from hemob_mj.physics.quasistatic import QS_NEWTON, qs_choose, qs_heptu_batch  # noqa: F401
 from hemob_mj.physics.terrain import max_height_grid, sample_height_point as terrain_height_sample  # noqa: F401
@@ -202,39 +204,21 @@ def gate_collisions(P, IX, maps, sensordata, contype, conaffinity, horizon):
 # ================================================================== driver and lane keeping
 @numba.njit(cache=True)
 def drive_instant(P, IX, S, O, sensordata, t):
-    """A control instant of Simulation._measure for the built-in driver and LaneKeeping:
-    ω_0* = V*(t)/r_a*^0 (Eq. 21, the indices of the step just taken), the Stanley steering,
-    and the Measurement's force demand (Eq. 1: Σ F_x + m·(a_desired − a_actual)), in the
-    same operations. S_VSTAR and S_VXPREV hold V* and V_x of the instant before (NaN: none)."""
-    v_star = P[P_SPEED] * min(1.0, t / P[P_RAMP])
-    given = P[P_PROTO] == 0.0 or t < P[P_RAMP]          # the driver asks for an acceleration
-    a_des = 0.0
-    if given and not math.isnan(S[S_VSTAR]):
-        a_des = (v_star - S[S_VSTAR]) / P[P_CTRL_DT]
-    S[S_W0CMD] = v_star / O[O_RAS]
+    """A control instant of Simulation._measure for the built-in driver and LaneKeeping, by
+    the same compiled functions: ω_0* = V*(t)/r_a*^0 (:mod:`hemob_mj.physics.driver`, Eq. 21,
+    the indices of the step just taken), the Measurement's force demand (Eq. 1) and the
+    Stanley steering (:func:`hemob_mj.controllers.lane_keeping.stanley_steer`). S_VSTAR and
+    S_VXPREV hold V* and V_x of the instant before (NaN: none)."""
+    v_star = target_speed(t, P[P_SPEED], P[P_RAMP])
+    asks = P[P_PROTO] == 0.0 or t < P[P_RAMP]          # the driver asks for an acceleration
+    S[S_W0CMD], a_des = driver_command(v_star, S[S_VSTAR], asks, O[O_RAS], P[P_CTRL_DT])
     S[S_VSTAR] = v_star
-    q0, q1, q2, q3 = (sensordata[IX[IX_SCQUAT]], sensordata[IX[IX_SCQUAT + 1]],
-                      sensordata[IX[IX_SCQUAT + 2]], sensordata[IX[IX_SCQUAT + 3]])
-    yaw = math.atan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2 * q2 + q3 * q3))
-    c, s = math.cos(yaw), math.sin(yaw)
-    v_x = c * sensordata[IX[IX_SCVEL]] + s * sensordata[IX[IX_SCVEL + 1]]
-    a_act = 0.0 if math.isnan(S[S_VXPREV]) else (v_x - S[S_VXPREV]) / P[P_CTRL_DT]
+    _, _, _, _, yaw = _chassis_yaw(IX, sensordata)
+    v_x = math.cos(yaw) * sensordata[IX[IX_SCVEL]] + math.sin(yaw) * sensordata[IX[IX_SCVEL + 1]]
+    S[S_FDEM] = force_demand(O[O_FX:O_FX + 4], P[P_MASS], a_des, v_x, S[S_VXPREV], P[P_CTRL_DT])
     S[S_VXPREV] = v_x                     # what Simulation.measurement keeps for a_actual
-    if not given:
-        a_des = a_act
-    f_sum = 0.0
-    for i in range(4):
-        f_sum += O[O_FX + i]
-    S[S_FDEM] = f_sum + P[P_MASS] * (a_des - a_act)
-    y = sensordata[IX[IX_SCPOS + 1]]
-    r = sensordata[IX[IX_SCANG + 2]]
-    fwd = v_x >= -0.05
-    lead = P[P_LK_A] if fwd else -P[P_LK_A]
-    e = y + lead * math.sin(yaw)
-    psi = math.atan2(math.sin(yaw), math.cos(yaw))
-    d = psi + math.atan(P[P_LK_KE] * e / (abs(v_x) + P[P_LK_VS]))
-    delta = -d - P[P_LK_KR] * r if fwd else d
-    S[S_STEER] = max(-P[P_LK_MAX], min(P[P_LK_MAX], delta))
+    S[S_STEER] = stanley_steer(sensordata[IX[IX_SCPOS + 1]], yaw, v_x, sensordata[IX[IX_SCANG + 2]],
+                               P[P_LK_A], P[P_LK_MAX], P[P_LK_KE], P[P_LK_KR], P[P_LK_VS])
     S[S_NCTRL] += 1.0
 
 

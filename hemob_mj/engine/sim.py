@@ -27,6 +27,7 @@ from hemob_mj.controllers.fixed import FixedRatio
 from hemob_mj.controllers.lane_keeping import LaneKeeping
 
 from hemob_mj.physics import indices as ix
+from hemob_mj.physics.driver import driver_command, force_demand, target_speed
 from hemob_mj.physics.driveline import DRIVELINES, PowerUnit, RingBrake, topology_of, u_hept_from_speeds
 from hemob_mj.engine.binding import TEX_RESOLUTION, VIS_RESOLUTION, BindingMixin, scene_model  # noqa: F401 — re-exported
 from hemob_mj.engine.bridge import KernelBridge, _in_kernel, _Synced  # noqa: F401 — re-exported
@@ -221,10 +222,10 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         lower the demand the driveline must meet."""
         pos, (_roll, _pitch, yaw), v_x, v_y, r = self.chassis_state()
         o = self.out
-        a_act = (v_x - self._vx_prev) / self.v.sim.control_period if self._vx_prev is not None else 0.0
+        nan = math.nan
+        f_demand = force_demand(o["f_x"], self.v.total_mass, nan if a_desired is None else a_desired, v_x,
+                                nan if self._vx_prev is None else self._vx_prev, self.v.sim.control_period)
         self._vx_prev = v_x
-        a_des = a_act if a_desired is None else a_desired
-        f_demand = float(np.sum(o["f_x"])) + self.v.total_mass * (a_des - a_act)
         return Measurement(
             t=self.data.time, x=float(pos[0]), y=float(pos[1]), yaw=yaw, v_x=v_x, v_y=v_y,
             yaw_rate=r, omega0=o["omega0"], t_in=o["t_in"], omega=o["omega"].copy(),
@@ -259,16 +260,16 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
     def _measure(self) -> Measurement:
         """Driver and steering of this control instant, and the controllers' Measurement."""
         t = self.data.time
-        # driver: the target theoretical speed V*(t), ω_0* = V*/r_a*^0 (Eq. 21)
+        # driver (hemob_mj.physics.driver): the target theoretical speed V*(t), ω_0* = V*/r_a*^0 (Eq. 21)
         p = self.protocol
         a_des = None
         if p.kind in ("speed", "power"):
-            v_star = p.profile(t) if p.profile is not None else \
-                p.speed * min(1.0, t / self.v.power_unit.ramp_time)
-            self.omega0_cmd = v_star / self._ind["r_a_star0"]
-            if p.kind == "speed" or t < self.v.power_unit.ramp_time:
-                a_des = (v_star - self._vstar_prev) / self.v.sim.control_period \
-                    if self._vstar_prev is not None else 0.0
+            ramp = self.v.power_unit.ramp_time
+            v_star = float(p.profile(t)) if p.profile is not None else target_speed(t, p.speed, ramp)
+            self.omega0_cmd, a = driver_command(v_star, math.nan if self._vstar_prev is None else self._vstar_prev,
+                                                p.kind == "speed" or t < ramp, self._ind["r_a_star0"],
+                                                self.v.sim.control_period)
+            a_des = None if math.isnan(a) else a
             self._vstar_prev = v_star
         meas = self.measurement(a_des)
         cmd = self.steering.update(meas, None)

@@ -1,0 +1,47 @@
+"""The built-in driver, written once and compiled: the target theoretical speed V*(t), the
+commanded input speed ω_0* = V*/r_a*^0 (Eq. 21) with the acceleration the driver asks for,
+and the controllers' force demand (Eq. 1's right side).
+
+The compiled kernel (hemob_mj.engine.kernel.drive_instant) calls these at its control
+instants, and so does the Python path (hemob_mj.engine.sim.Simulation._measure), in the same
+operations, so the two give the same bits. NaN stands for "none" (no instant before, no
+acceleration asked for), as numba has no optional floats.
+"""
+from __future__ import annotations
+
+import math
+
+import numba
+
+
+@numba.njit(cache=True)
+def target_speed(t, speed, ramp):
+    """V*(t): from rest to ``speed`` (m/s) over the power unit's ramp time ``ramp`` (s)."""
+    return speed * min(1.0, t / ramp)
+
+
+@numba.njit(cache=True)
+def driver_command(v_star, v_star_prev, asks, r_a_star0, ctrl_dt):
+    """(ω_0*, a_desired) of a control instant: ω_0* = V*/r_a*^0 (Eq. 21, r_a*^0 of the step
+    just taken); with ``asks`` the driver asks for the acceleration of V* over the last
+    control period (0 at the first instant, ``v_star_prev`` NaN), else NaN (none: the force
+    demand then takes the acceleration that happened)."""
+    a_des = math.nan
+    if asks:
+        a_des = 0.0 if math.isnan(v_star_prev) else (v_star - v_star_prev) / ctrl_dt
+    return v_star / r_a_star0, a_des
+
+
+@numba.njit(cache=True)
+def force_demand(f_x, mass, a_desired, v_x, v_x_prev, ctrl_dt):
+    """Eq. 1's circumferential force demand: the measured Σ F_x less the inertial force
+    actually spent, m·a_actual (from the chassis speed over the last control period; 0 at
+    the first instant, ``v_x_prev`` NaN), plus the one the driver asks for, m·a_desired
+    (NaN: the acceleration that happened). A wheel spinning on a low-μ patch thus does not
+    lower the demand the driveline must meet."""
+    a_act = 0.0 if math.isnan(v_x_prev) else (v_x - v_x_prev) / ctrl_dt
+    a_des = a_act if math.isnan(a_desired) else a_desired
+    f_sum = 0.0
+    for i in range(f_x.shape[0]):
+        f_sum += f_x[i]
+    return f_sum + mass * (a_des - a_act)
