@@ -187,3 +187,16 @@ def adaptive_estimate(theta, P, s, f, r_z, lam, s_min, noise2):
     th[:, 0] = np.clip(th[:, 0], 0.05, 1.5)
     th[:, 1] = np.clip(th[:, 1], 1.0, 60.0)
     return np.where(use[:, None], th, theta), np.where(use[:, None, None], P_new, P)
+
+
+def stanley_line(y, yaw, v_x, yaw_rate, a, max_angle, k_e, k_r, v_soft):
+    """The lane keeping on the line y = 0 as it was written before routes (plain Python):
+    the Stanley law with yaw-rate damping on the front axle's lateral offset."""
+    import math
+    fwd = v_x >= -0.05
+    lead = a if fwd else -a
+    e = y + lead * math.sin(yaw)
+    psi = math.atan2(math.sin(yaw), math.cos(yaw))
+    d = psi + math.atan(k_e * e / (abs(v_x) + v_soft))
+    delta = -d - k_r * yaw_rate if fwd else d
+    return max(-max_angle, min(max_angle, delta))

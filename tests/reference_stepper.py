@@ -58,7 +58,7 @@ def row_by_row_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args
         if bar is not None and (done - 1) % (sim.log_steps * 10) == 0:
             bar.n = round(t, 2)
             bar.refresh()
-        why = stops.check(t, x, sim.driving(snap["omega0_cmd"]))
+        why = stops.check(t, x, sim.driving(snap["omega0_cmd"]), *sim.route_point(snap))
         if why is not None:
             return why, t
     return None, None

@@ -57,3 +57,21 @@ def test_the_benchmark_script_runs_and_prints_every_ratio(tmp_path):
         line = next(ln for ln in text.splitlines() if ln.strip().startswith(dl + " "))
         assert line.rstrip().endswith("x") and len(line.split()) == 10, line      # name and 9 figures
     assert list(tmp_path.iterdir()) == []               # writes nothing where it runs
+
+
+def test_the_route_example_drives_to_its_end(tmp_path, capsys):
+    """examples/route_s_bend.toml (its waypoints in route_s_bend.csv beside it): the run ends
+    at the route's end, its distance the route's length, within 0.5 m of the path."""
+    import json
+
+    from hemob_mj.apps.cli import main
+    from hemob_mj.io.log import read_log
+    out = tmp_path / "s-bend"
+    rc = main(["simulate", "--quiet", "--driveline", "conventional", "--terrain", str(EX / "route_s_bend.toml"),
+               "--speed", "8", "--duration", "30", "--out", str(out)])
+    assert rc == 0, capsys.readouterr().err
+    s = json.loads((out / "summary.json").read_text())
+    assert "end of the route" in s["note"] and s["no_go_cause"] is None
+    assert 0.0 <= s["s_route"] - s["route_length"] < 0.1 and s["distance"] > 100.0
+    veh = read_log(out / "run.mcap", topics=["/vehicle"])["/vehicle"]
+    assert max(abs(m["e_y"]) for m in veh) < 0.5

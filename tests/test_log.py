@@ -33,7 +33,8 @@ V = load_vehicle()
 # interfaces.md's table, written out here (not taken from the code under test)
 FIELDS = {
     "/vehicle": ("hemob.VehicleState", ["t", "x", "y", "z", "roll", "pitch", "yaw", "v_x", "omega0", "t_in",
-                                        "p_in", "v_a", "v_a_star", "s_delta_a", "eta_vmp", "vmi"]),
+                                        "p_in", "v_a", "v_a_star", "s_delta_a", "eta_vmp", "vmi", "steer",
+                                        "s_route", "e_y"]),
     "/wheels": ("hemob.WheelStates", ["t", "omega", "v_x", "slip", "f_x", "f_y", "r_z", "mu_px", "k", "f_r",
                                       "torque", "wmi"]),
     "/driveline": ("hemob.DrivelineState", ["t", "driveline", "u_hept", "u_hept_cmd", "t_brake", "omega_ring",

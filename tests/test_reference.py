@@ -148,9 +148,11 @@ def _check_pydantic(model, rows):
 
 
 def test_scenario_keys_are_the_schemas():
+    from hemob_mj.inputs.route import RouteSpec
     from hemob_mj.physics.terrain import Scenario, Segment
     _check_pydantic(Scenario, keyed(table(section("files.md", "Top-level keys"))))
     _check_pydantic(Segment, keyed(table(section("files.md", "`[[segment]]`"))))
+    _check_pydantic(RouteSpec, keyed(table(section("files.md", "`[route]`"))))
     # the choices of the string keys
     rows = keyed(table(section("files.md", "Top-level keys")))
     from typing import get_args

@@ -49,8 +49,7 @@ class KernelBridge:
         from hemob_mj.engine import kernel as K
         from hemob_mj.engine import mjabi
         m, d = self.model, self.data
-        kctrl = self._kernel_controller() if (self.protocol.profile is None
-                                              and _in_kernel(self.steering) == "lane_keeping") else 0
+        kctrl = self._kernel_controller() if (self.protocol.profile is None and self._kernel_steers()) else 0
         cand = self.controller.u if kctrl else np.zeros(0)
         self._kctrl_of = self.controller if kctrl else None
         P = K.PARAMS.zeros(len(cand))
@@ -77,6 +76,12 @@ class KernelBridge:
         self._kmaps = np.ascontiguousarray(self.terrain._maps)
         self._koffs = np.asarray(self._offs[0], dtype=float).copy()
         self._kfn = mjabi.mujoco_steps()
+        self._kroute = self.route.table
+        if not self.route.default:
+            # the chassis point's place on the route at the start (as stage_route finds it)
+            from hemob_mj.physics.route import project
+            x, y = (float(v) for v in d.sensordata[self.s_cpos[:2]])
+            _, s.sroute, s.ey, _, _ = project(self._kroute, 0, x, y)
         self._kargs = None
         self._dirty = False
 
@@ -123,6 +128,9 @@ class KernelBridge:
             lk = self.steering
             p.lk_a, p.lk_max, p.lk_ke, p.lk_kr, p.lk_vs = lk.a, lk.max_angle, lk.k_e, lk.k_r, lk.v_soft
             p.power_drives = 1.0 if (self.protocol.kind == "power" and self.protocol.power > 0) else 0.0
+        p.route = 0.0 if self.route.default else 1.0
+        p.route_len = self.route.length if not self.route.default else math.inf
+        p.off_route = self._setting("OFF_ROUTE")
         p.ctrl_dt, p.mass = v.sim.control_period, v.total_mass
         p.kctrl = kctrl
         if kctrl:
@@ -169,7 +177,7 @@ class KernelBridge:
             self._ktail = (self._tf_bodies.astype(np.int64), d.xpos, d.xquat, d.xmat, self._kstab,
                            d.site_xpos, d.site_xmat, m.site_quat, d.cvel, d.subtree_com)
             if not K.advance.overloads:
-                K.advance(0, *self._kargs, self._knorows, *self._ktail, self._kring)   # compile or load once
+                K.advance(0, *self._kargs, self._knorows, *self._ktail, self._kring, self._kroute)   # compile or load once
         self._kP[K.P_KDRIVE] = 0.0
         status, _, _ = self._kernel_call(n, self._knorows)
         self._kernel_status(status)
@@ -184,7 +192,7 @@ class KernelBridge:
         if self.protocol.kind == "torque":
             status, done, got = self._kernel_call_torque(n, rows)
         else:
-            status, done, got = K.entry_point()(n, *self._kargs, rows, *self._ktail, self._kring)
+            status, done, got = K.entry_point()(n, *self._kargs, rows, *self._ktail, self._kring, self._kroute)
         self.step_count += done
         self._dirty = True
         return status, done, got
@@ -197,7 +205,7 @@ class KernelBridge:
         status, done, got = K.STATUS_OK, 0, 0
         while done < n:
             S[K.S_TCMD] = prof(d.time) if prof is not None else 0.0
-            status, k, g = fn(1, *self._kargs, rows[got:], *self._ktail, self._kring)
+            status, k, g = fn(1, *self._kargs, rows[got:], *self._ktail, self._kring, self._kroute)
             done, got = done + k, got + g
             if status != K.STATUS_OK or k == 0 or (rows.shape[0] > 0 and got == rows.shape[0]):
                 break
@@ -222,10 +230,17 @@ class KernelBridge:
         and no u controller, or one that runs in the kernel (FixedRatio, the optimized or
         adaptive one on its compiled path, built for this vehicle: :meth:`_kernel_controller`)."""
         return (self.compiled and not self.python_control and self.protocol.profile is None
-                and _in_kernel(self.steering) == "lane_keeping"
+                and self._kernel_steers()
                 and (self.controller is None or _in_kernel(self.controller) == "fixed"
                      or (self._kernel_controller() != 0 and self.controller is self._kctrl_of
                          and self._kP[self._K.P_KCTRL] != 0)))
+
+    def _kernel_steers(self) -> bool:
+        """Whether the kernel runs the steering: a LaneKeeping (its class's own declaration)
+        on the simulation's route, whose table the kernel follows."""
+        return (_in_kernel(self.steering) == "lane_keeping"
+                and getattr(self.steering, "route", None) is not None
+                and (self.steering.route is self.route or (self.steering.route.default and self.route.default)))
 
     def _kernel_controller(self) -> int:
         """kernel.KCTRL_OPTIMIZED or KCTRL_ADAPTIVE where the u controller declares that the
@@ -290,6 +305,7 @@ class KernelBridge:
             S[K.S_KSKIP] = 1.0
         S[K.S_VSTAR] = math.nan if self._vstar_prev is None else self._vstar_prev
         S[K.S_VXPREV] = math.nan if self._vx_prev is None else self._vx_prev
+        S[K.S_LKIDX] = self.steering.state[0]
         n0 = S[K.S_NCTRL]
         kctrl = self._kP[K.P_KCTRL] != 0
         if kctrl:
@@ -305,6 +321,7 @@ class KernelBridge:
         if S[K.S_NCTRL] != n0:                  # the kernel's control instants, as _measure keeps them
             self.omega0_cmd, self.steer_cmd = float(S[K.S_W0CMD]), float(S[K.S_STEER])
             self._vstar_prev, self._vx_prev = float(S[K.S_VSTAR]), float(S[K.S_VXPREV])
+            self.steering.state[0] = S[K.S_LKIDX]
         try:
             self._kernel_status(status)
         except SimulationDiverged as e:

@@ -23,8 +23,9 @@ import numpy as np
 from hemob_mj.engine import mjabi
 from hemob_mj.physics.driveline import brake_step, governor_step, power_capped, power_torque, torque_limit
 from hemob_mj.controllers.adaptive import estimate_step as ka_estimate
-from hemob_mj.controllers.lane_keeping import stanley_steer
+from hemob_mj.controllers.lane_keeping import path_steer
 from hemob_mj.physics.driver import driver_command, force_demand, target_speed
+from hemob_mj.physics.route import planned_speed, project
 from hemob_mj.physics.indices import state_indices
 from hemob_mj.physics.quasistatic import QS_NEWTON, qs_choose, qs_heptu_batch  # noqa: F401
 from hemob_mj.physics.terrain import max_height_grid, sample_height_point as terrain_height_sample  # noqa: F401
@@ -40,6 +41,7 @@ from hemob_mj.engine.kstate import *  # noqa: E402, F403
 P_CAND = P_SIZE    # noqa: F405  P_NCAND candidate ratios u from here: P has P_SIZE + P_NCAND entries
 KCTRL_NONE, KCTRL_OPTIMIZED, KCTRL_ADAPTIVE = 0, 1, 2
 STOP_GOAL, STOP_END, STOP_IMMOBILE, STOP_NONFINITE = 1, 2, 3, 4   # S_STOP: why the rows stopped
+STOP_ROUTE_END, STOP_OFF_ROUTE = 5, 6
 
 # the sensors the kernel evaluates itself (their table, and their evaluation)
 from hemob_mj.engine.sensors import SK_ANGVEL, SK_AXIS_X, SK_AXIS_Y, SK_AXIS_Z, SK_JOINTVEL, SK_LINVEL, SK_POS, SK_QUAT, eval_sensors, sensor_table  # noqa: E402, F401
@@ -203,13 +205,16 @@ def gate_collisions(P, IX, maps, sensordata, contype, conaffinity, horizon):
 
 # ================================================================== driver and lane keeping
 @numba.njit(cache=True)
-def drive_instant(P, IX, S, O, sensordata, t):
+def drive_instant(P, IX, S, O, sensordata, t, route):
     """A control instant of Simulation._measure for the built-in driver and LaneKeeping, by
     the same compiled functions: ω_0* = V*(t)/r_a*^0 (:mod:`hemob_mj.physics.driver`, Eq. 21,
-    the indices of the step just taken), the Measurement's force demand (Eq. 1) and the
-    Stanley steering (:func:`hemob_mj.controllers.lane_keeping.stanley_steer`). S_VSTAR and
-    S_VXPREV hold V* and V_x of the instant before (NaN: none)."""
+    the indices of the step just taken), V* on a route no more than its planned speed at the
+    front axle (:func:`planned_speed`), the Measurement's force demand (Eq. 1) and the
+    Stanley steering on the route (:func:`hemob_mj.controllers.lane_keeping.path_steer`).
+    S_VSTAR and S_VXPREV hold V* and V_x of the instant before (NaN: none)."""
     v_star = target_speed(t, P[P_SPEED], P[P_RAMP])
+    if P[P_ROUTE] != 0.0:
+        v_star = min(v_star, planned_speed(route, int(S[S_RIDX]), S[S_SROUTE] + P[P_LK_A]))
     asks = P[P_PROTO] == 0.0 or t < P[P_RAMP]          # the driver asks for an acceleration
     S[S_W0CMD], a_des = driver_command(v_star, S[S_VSTAR], asks, O[O_RAS], P[P_CTRL_DT])
     S[S_VSTAR] = v_star
@@ -217,9 +222,19 @@ def drive_instant(P, IX, S, O, sensordata, t):
     v_x = math.cos(yaw) * sensordata[IX[IX_SCVEL]] + math.sin(yaw) * sensordata[IX[IX_SCVEL + 1]]
     S[S_FDEM] = force_demand(O[O_FX:O_FX + 4], P[P_MASS], a_des, v_x, S[S_VXPREV], P[P_CTRL_DT])
     S[S_VXPREV] = v_x                     # what Simulation.measurement keeps for a_actual
-    S[S_STEER] = stanley_steer(sensordata[IX[IX_SCPOS + 1]], yaw, v_x, sensordata[IX[IX_SCANG + 2]],
-                               P[P_LK_A], P[P_LK_MAX], P[P_LK_KE], P[P_LK_KR], P[P_LK_VS])
+    S[S_STEER] = path_steer(route, S[S_LKIDX:S_LKIDX + 1], sensordata[IX[IX_SCPOS]], sensordata[IX[IX_SCPOS + 1]],
+                            yaw, v_x, sensordata[IX[IX_SCANG + 2]], P[P_LK_A], P[P_LK_MAX], P[P_LK_KE],
+                            P[P_LK_KR], P[P_LK_VS])
     S[S_NCTRL] += 1.0
+
+
+@numba.njit(cache=True, inline="always")
+def stage_route(P, IX, S, sensordata, route):
+    """On a route, the chassis point's progress along it and its cross-track error (S_SROUTE,
+    S_EY) in the state of this step (:func:`project`, walking on from its last segment)."""
+    if P[P_ROUTE] != 0.0:
+        i, s, e, _, _ = project(route, int(S[S_RIDX]), sensordata[IX[IX_SCPOS]], sensordata[IX[IX_SCPOS + 1]])
+        S[S_RIDX], S[S_SROUTE], S[S_EY] = i, s, e
 
 
 @numba.njit(cache=True)
@@ -260,9 +275,12 @@ def ctrl_instant(P, S, O, maps, wt, smp):
 
 
 @numba.njit(cache=True)
-def _row_stops(P, S, ring, t, x, w0cmd):
+def _row_stops(P, S, ring, t, x, w0cmd, x_chassis):
     """The run loop's stops at a row (runner.run): the goal, the course end, and the
-    immobility rule of task.ImmobilityWatch on a ring of (t, x), in its operations."""
+    immobility rule of task.ImmobilityWatch on a ring of (t, x), in its operations; ``x``
+    the progress (the chassis x, or on a route its arc length along it), ``x_chassis`` the
+    chassis x (the course end). On a route, after immobility: off the route (|e_y| beyond
+    P_OFF_ROUTE), then the route's end (task.Stops)."""
     if math.isnan(S[S_XSTART]):
         S[S_XSTART] = x
     goal = x - S[S_XSTART] >= P[P_GOAL]
@@ -284,6 +302,14 @@ def _row_stops(P, S, ring, t, x, w0cmd):
         immobile = (t >= P[P_WINDOW] and t0 <= t - P[P_WINDOW] + 1e-9
                     and x - x0 < P[P_WINDOW_DX])
     # the run loop's order: the goal, then immobility, then the course end
+    if P[P_ROUTE] != 0.0 and not goal and not immobile:
+        if abs(S[S_EY]) > P[P_OFF_ROUTE]:
+            S[S_STOP] = STOP_OFF_ROUTE
+        elif x >= P[P_ROUTE_LEN]:
+            S[S_STOP] = STOP_ROUTE_END
+        else:
+            S[S_STOP] = STOP_END if x_chassis > P[P_END_X] else 0.0
+        return S[S_STOP] != 0.0
     S[S_STOP] = STOP_GOAL if goal else (STOP_IMMOBILE if immobile else (STOP_END if x > P[P_END_X] else 0.0))
     return S[S_STOP] != 0.0
 
@@ -321,12 +347,14 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
             P, IX, S, O, maps, offs, sensordata, qpos, qvel, qacc, qfrc_applied, actuator_force,
             ctrl, xfrc, frictionloss, qvel_step, time, contype, conaffinity,
             rows, tfb, xpos, xquat, xmat, stab, site_xpos, site_xmat, site_quat, cvel, subtree_com,
-            window):
+            window, route):
     """``n`` physics steps. Returns (status, steps done, rows written); ``time[0]`` is the
     data's time before the last step on a failure (the time the caller reports).
 
     With ``P_KDRIVE`` the driver and lane keeping run at the control instants too, so one
-    call spans many control periods. With a ``rows`` buffer (rows.shape[0] > 0) a log row
+    call spans many control periods. ``route`` is the path's table (hemob_mj.physics.route:
+    the line y = 0, or with ``P_ROUTE`` a scenario's route, whose progress and cross-track
+    error each step follows, :func:`stage_route`). With a ``rows`` buffer (rows.shape[0] > 0) a log row
     is written after every ``P_LSTEPS``-th step (counted from ``P_ROW_BASE``); the call
     returns when the buffer is full, or with STATUS_ROW after a row at which the run loop
     stops (goal, course end, immobility, a non-finite vehicle state).
@@ -353,7 +381,7 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
                    P, IX, S, O, maps, offs, sensordata, qpos, qvel, qacc, qfrc_applied, actuator_force,
                    ctrl, xfrc, frictionloss, qvel_step, time, contype, conaffinity,
                    rows, tfb, xpos, xquat, xmat, stab, site_xpos, site_xmat, site_quat, cvel, subtree_com,
-                   window)
+                   window, route)
     if bit != 0 and had == 0:
         flags[0] = flags[0] & ~bit
     if saved != 0:
@@ -638,7 +666,8 @@ def stage_stops(P, IX, S, O, sensordata, window, t_row):
     if not finite:
         S[S_STOP] = STOP_NONFINITE
         return True
-    return _row_stops(P, S, window, t_row, sensordata[IX[IX_SCPOS]], S[S_W0CMD])
+    x = sensordata[IX[IX_SCPOS]]
+    return _row_stops(P, S, window, t_row, S[S_SROUTE] if P[P_ROUTE] != 0.0 else x, S[S_W0CMD], x)
 
 
 @numba.njit(cache=True, nogil=True)
@@ -646,7 +675,7 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
              P, IX, S, O, maps, offs, sensordata, qpos, qvel, qacc, qfrc_applied, actuator_force,
              ctrl, xfrc, frictionloss, qvel_step, time, contype, conaffinity,
              rows, tfb, xpos, xquat, xmat, stab, site_xpos, site_xmat, site_quat, cvel, subtree_com,
-             window):
+             window, route):
     """:func:`advance`'s steps: the stages of a step, in their order."""
     own_sensors = P[P_OWN_SENSORS] != 0.0
     dt = P[P_DT]
@@ -667,7 +696,7 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
             if S[S_KSKIP] != 0.0:
                 S[S_KSKIP] = 0.0          # this instant's control was done by the caller
             else:
-                drive_instant(P, IX, S, O, sensordata, tptr[0])
+                drive_instant(P, IX, S, O, sensordata, tptr[0], route)
                 if P[P_KCTRL] != KCTRL_NONE:
                     ctrl_instant(P, S, O, maps, wt, smp)
         stage_drive(P, IX, S, qvel, ctrl, frictionloss, qfrc_applied, tptr[0], dt, heptu)
@@ -691,6 +720,7 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
         stage_readback(P, IX, O, d_addr, off_efc_force, off_efc_type, qvel_step, qacc, qfrc_applied,
                        actuator_force, frictionloss, heptu)
         stage_indices_and_integrals(P, IX, S, O, sensordata, qvel, qvel_step, tptr[0], dt, heptu)
+        stage_route(P, IX, S, sensordata, route)
         if not stage_state_finite(qpos, qvel):
             time[0] = tptr[0]
             return STATUS_STATE, it + 1, nrows

@@ -117,6 +117,9 @@ PARAMS = Layout("P_", (
     # the vehicle's sensors evaluated by the kernel
     ("own_sensors", 1, "1: the kernel writes sensordata after each mj_step1; 0: MuJoCo does"),
     ("dsbl_sensor", 1, "the mjDSBL_SENSOR bit, set for the duration of a kernel call; 0: never"),
+    # a route (hemob_mj.physics.route): its progress, end and off-route stops
+    ("route", 1, "1: a route is followed (progress along it, its end and off-route stops); 0: the line y = 0"),
+    ("route_len", 1, "m, the route's length"), ("off_route", 1, "m, |e_y| beyond which the rows stop"),
 ))
 
 STATE = Layout("S_", (
@@ -138,6 +141,9 @@ STATE = Layout("S_", (
     ("theta", 8, "the adaptive estimates μ̂, k̂ of each wheel (2·i + j)"),
     ("pcov", 16, "their covariances (4·i + 2·a + b)"),
     ("tcmd", 1, "N·m, the torque protocol's T_in command of the step"),
+    ("lkidx", 1, "the lane keeping's path segment"), ("ridx", 1, "the chassis point's route segment"),
+    ("sroute", 1, "m, the chassis point's arc length along the route"),
+    ("ey", 1, "m, its cross-track error (left +)"),
 ))
 
 OUTPUTS = Layout("O_", (

@@ -136,6 +136,10 @@ class RowsMixin:
             cols[key] = col(O, at) if heptu else np.zeros(n)
         cols["m_h"] = blk(O, K.O_MH1, 2)
         cols["omega0_cmd"], cols["steer"], cols["p_shafts"] = w0cmd, col(b, K.R_STEER), col(O, K.O_PSHAFT)
+        if self.route.default:      # the line y = 0 along +x: the arc length is x, the offset y
+            cols["s_route"], cols["e_y"] = cols["x"].copy(), cols["y"].copy()
+        else:
+            cols["s_route"], cols["e_y"] = col(S, K.S_SROUTE), col(S, K.S_EY)
         diag = [None] * n
         marks = self._row_diag if marks is None else marks
         if self._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE and self.kernel_drives:
@@ -185,6 +189,18 @@ class RowsMixin:
         vals = (*sd[self.s_cpos], *sd[self.s_cvel], eta, vmi)
         return snap["t"], float(sd[self.s_cpos[0]]), all(math.isfinite(v) for v in vals)
 
+    def route_point(self, snap: dict) -> tuple[float, float]:
+        """(s_route, e_y) of a snapshot: the chassis point's arc length along the route and its
+        cross-track error (left +), as the kernel found them at that step; on the line y = 0,
+        (x, y)."""
+        sd = snap["sd"]
+        if self.route.default:
+            return float(sd[self.s_cpos[0]]), float(sd[self.s_cpos[1]])
+        if "kS" not in snap:
+            raise RuntimeError("a route's progress is the compiled kernel's (a stepped Simulation)")
+        K, S = self._K, snap["kS"]
+        return float(S[K.S_SROUTE]), float(S[K.S_EY])
+
     def driving(self, omega0_cmd: float | None = None) -> bool:
         """Whether the power unit is commanded to drive (the immobility rule's condition)."""
         w = self.omega0_cmd if omega0_cmd is None else omega0_cmd
@@ -221,6 +237,7 @@ class RowsMixin:
             "u_hept": u, "u_hept_cmd": snap["u_cmd"], "t_brake": o["t_brake"],
             "omega_ring": o["omega_ring"], "p_brake": o["p_brake"], "m_h": ind["m_h"].tolist(),
             "omega0_cmd": snap["omega0_cmd"], "steer": snap["steer"], "p_shafts": o["p_shafts"],
+            **dict(zip(("s_route", "e_y"), self.route_point(snap))),
             "diag": (diag | {"mu_true": o["mu"].tolist(), "k_true": o["k"].tolist()})
             if diag is not None else None,
             "driving": self.driving(snap["omega0_cmd"]),

@@ -22,8 +22,8 @@ from hemob_mj import __version__
 from hemob_mj.io.log import DRIVELINE_FIELDS, VEHICLE_FIELDS, WHEEL_FIELDS, McapLog
 from hemob_mj.engine.sim import ControllerFailed, DiagBlock, History, Simulation, SimulationDiverged, has_diag
 from hemob_mj.engine.task import (END_MARGIN, IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM,  # noqa: F401 — re-exported
-                   STOP_END, STOP_GOAL, STOP_IMMOBILE, ImmobilityWatch, Protocol, Stops, end_note, end_x,
-                   summarize)
+                   STOP_END, STOP_GOAL, STOP_IMMOBILE, STOP_OFF_ROUTE, STOP_ROUTE_END, ImmobilityWatch, Protocol,
+                   Stops, end_note, end_x, summarize)
 from hemob_mj.physics.terrain import Terrain
 from hemob_mj.inputs.vehicle import Vehicle
 
@@ -354,14 +354,15 @@ def _rows_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args, war
     end. ``on_rows(sim, buf, count)`` is handed each block's buffer (read only, in the loop's
     thread, before the buffer is filled again). Returns (the stop's reason or None, its time)."""
     import queue
-    sim.begin_rows(*stops_args, warn0)
+    sim.begin_rows(*stops_args[:3], warn0)
     free = queue.SimpleQueue()
     live = log is not None and log.live is not None
     for _ in range((LIVE_BUFFERS if live else BUFFERS) if sink is not None else 1):
         free.put(np.empty((BLOCK_ROWS if on_step is None else 1, sim.row_cols["width"])))
     base = sim.step_count
     K = sim._K
-    reasons = {K.STOP_GOAL: STOP_GOAL, K.STOP_IMMOBILE: STOP_IMMOBILE, K.STOP_END: STOP_END}
+    reasons = {K.STOP_GOAL: STOP_GOAL, K.STOP_IMMOBILE: STOP_IMMOBILE, K.STOP_END: STOP_END,
+               K.STOP_ROUTE_END: STOP_ROUTE_END, K.STOP_OFF_ROUTE: STOP_OFF_ROUTE}
     done = 0
     while done < n_steps:
         if stop.signum is not None:
@@ -422,6 +423,8 @@ def _open_log(out_dir, sim, vehicle, terrain, driveline, protocol, duration, nam
     for topic, (schema_name, _) in fg.SCHEMAS.items():       # Foxglove's official schemas
         log.register_text(topic, schema_name, fg.schema_text(topic))
     reach = terrain.scenario.start_x + 1.3 * max(protocol.speed, 10.0) * duration + 20.0
+    if not sim.route.default:
+        reach = None               # a route may go anywhere on its terrain: the scene shows all of it
 
     def scene():                 # the log's first message (terrain and vehicle only)
         log.write("/scene", 0.0, fg.scene(sim, x_max=reach), latch=True)
@@ -464,6 +467,10 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     why = t_stop = None
     wall0 = time.perf_counter()
     x_end = end_x(terrain.length, vehicle.geometry.wheelbase)
+    # on a route: its end and its off-route limit stop the run (the terrain covers the route)
+    route_stops = (None, math.inf) if sim.route.default else (sim.route.length, sim._setting("OFF_ROUTE"))
+    if not sim.route.default:
+        x_end = float(terrain.x[-1])
     warn0 = int(sim.data.warning.number.sum())
     # a writer thread only pays where there is an MCAP to write; without one (sweeps, the
     # study's series) the rows are built inline, with no GIL traffic
@@ -482,7 +489,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
             # the block loop; a simulation may bring its own (the tests' numpy reference does)
             loop = getattr(sim, "run_loop", None) or _rows_loop
             why, t_stop = loop(sim, n_steps, stop, sink, h, log, driveline, bar,
-                               (goal, x_end, stop_when_immobilized), warn0, on_step, on_rows)
+                               (goal, x_end, stop_when_immobilized, *route_stops), warn0, on_step, on_rows)
     except SimulationDiverged as e:
         diverged = e
     except Interrupted as e:
@@ -503,8 +510,8 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
                 log.close()
     wall = time.perf_counter() - wall0
     time_to_goal = t_stop if why == STOP_GOAL else None
-    note = end_note(t_stop) if why == STOP_END else ""
-    summary = summarize(sim, h, name, seed, wall) if len(h) else {}
+    note = end_note(t_stop, why) if why in (STOP_END, STOP_ROUTE_END, STOP_OFF_ROUTE) else ""
+    summary = summarize(sim, h, name, seed, wall, why) if len(h) else {}
     if summary and diverged is not None:
         summary["diverged_at"] = diverged.t
     if summary and note:

@@ -28,6 +28,7 @@ from hemob_mj.controllers.lane_keeping import LaneKeeping
 
 from hemob_mj.physics import indices as ix
 from hemob_mj.physics.driver import driver_command, force_demand, target_speed
+from hemob_mj.physics.route import OFF_ROUTE, Route, planned_speed  # noqa: F401 — OFF_ROUTE a module setting
 from hemob_mj.physics.driveline import DRIVELINES, PowerUnit, RingBrake, topology_of, u_hept_from_speeds
 from hemob_mj.engine.binding import TEX_RESOLUTION, VIS_RESOLUTION, BindingMixin, scene_model  # noqa: F401 — re-exported
 from hemob_mj.engine.bridge import KernelBridge, _in_kernel, _Synced  # noqa: F401 — re-exported
@@ -129,8 +130,11 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
             self.controller = controller or default_controller(driveline, vehicle, self.protocol.kind)
         else:
             self.controller = None
+        # the path the vehicle follows: the scenario's [route], or the line y = 0
+        self.route = Route.of(getattr(terrain.scenario, "route", None), vehicle.geometry.wheelbase,
+                              vehicle.steering.max_angle)
         self.steering = steering or LaneKeeping(vehicle.geometry.wheelbase,
-                                                vehicle.steering.max_angle)
+                                                vehicle.steering.max_angle, route=self.route)
         self.tire_params = TireParams.from_vehicle(vehicle)
         self.collision_gating = collision_gating
         if compiled is None:
@@ -156,14 +160,28 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
             for g in self._kIX[self._K.IX_RIMGEOM:self._K.IX_BOXGEOM + 1]:
                 m.geom_contype[g], m.geom_conaffinity[g] = int(ct), int(ca)
         mujoco.mj_resetDataKeyframe(m, d, 0)
-        x0 = self.terrain.scenario.start_x
-        wxy = v.wheel_xy
-        hw = self.terrain.height_at(x0 + wxy[:, 0], wxy[:, 1])
+        if self.route.default:
+            x0 = self.terrain.scenario.start_x
+            wxy = v.wheel_xy
+            hw = self.terrain.height_at(x0 + wxy[:, 0], wxy[:, 1])
+            d.qpos[0] = x0
+            yaw = 0.0
+        else:
+            # on the route's first waypoint, facing the second
+            x0, y0, yaw = self.route.start
+            c, sn = math.cos(yaw), math.sin(yaw)
+            wxy = v.wheel_xy
+            hw = self.terrain.height_at(x0 + c * wxy[:, 0] - sn * wxy[:, 1], y0 + sn * wxy[:, 0] + c * wxy[:, 1])
+            d.qpos[0], d.qpos[1] = x0, y0
         # Sit the chassis so each tire carries about its static load on the local ground.
         d.qpos[2] = float(np.mean(hw)) + v.chassis.cg_height
         grade = (np.mean(hw[:2]) - np.mean(hw[2:])) / v.geometry.wheelbase
         pitch = -math.atan(grade)
-        d.qpos[3:7] = [math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0]
+        if yaw == 0.0:
+            d.qpos[3:7] = [math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0]
+        else:      # yaw about z, then pitch about the chassis' y
+            cy, sy, cp, sp = math.cos(yaw / 2), math.sin(yaw / 2), math.cos(pitch / 2), math.sin(pitch / 2)
+            d.qpos[3:7] = [cy * cp, -sy * sp, cy * sp, sy * cp]
         mujoco.mj_forward(m, d)
         self.slip = np.zeros(4)
         self.tan_a = np.zeros(4)
@@ -266,6 +284,11 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         if p.kind in ("speed", "power"):
             ramp = self.v.power_unit.ramp_time
             v_star = float(p.profile(t)) if p.profile is not None else target_speed(t, p.speed, ramp)
+            if not self.route.default and self.compiled:
+                # no faster than the route's planned speed at the front axle (as the kernel's driver)
+                K, S = self._K, self._kS
+                v_star = min(v_star, planned_speed(self.route.table, int(S[K.S_RIDX]),
+                                                   S[K.S_SROUTE] + getattr(self.steering, "a", self.v.geometry.wheelbase / 2)))
             self.omega0_cmd, a = driver_command(v_star, math.nan if self._vstar_prev is None else self._vstar_prev,
                                                 p.kind == "speed" or t < ramp, self._ind["r_a_star0"],
                                                 self.v.sim.control_period)

@@ -76,30 +76,56 @@ def past_end(x: float, end: float) -> bool:
 
 
 STOP_GOAL, STOP_IMMOBILE, STOP_END = "goal", "immobilized", "course end"
+STOP_ROUTE_END, STOP_OFF_ROUTE = "route end", "off route"
 
 
 class Stops:
     """The stops of a run, checked at each logged row in this order: the goal (``goal`` m
     of advance from the first row), immobility (with ``immobile``: :class:`ImmobilityWatch`),
-    the course end (x past ``end``). ``kernel._row_stops`` is the compiled twin."""
+    the course end (x past ``end``). On a route (``route_length``, m) the advance is the arc
+    length along it, and after immobility come off the route (|e_y| > ``off_route`` m) and the
+    route's end (its arc length reached), then the course end. ``kernel._row_stops`` is the
+    compiled twin."""
 
-    def __init__(self, goal: float | None, end: float, immobile: bool):
+    def __init__(self, goal: float | None, end: float, immobile: bool, route_length: float | None = None,
+                 off_route: float = math.inf):
         self.goal, self.end = goal, end
         self.watch = ImmobilityWatch() if immobile else None
         self.x_start = None
+        self.route_length, self.off_route = route_length, off_route
 
-    def check(self, t: float, x: float, driving: bool) -> str | None:
+    def check(self, t: float, x: float, driving: bool, s_route: float | None = None,
+              e_y: float | None = None) -> str | None:
+        """``x``: the chassis x; on a route ``s_route`` and ``e_y`` of the row too."""
+        on_route = self.route_length is not None
+        p = s_route if on_route else x
         if self.x_start is None:
-            self.x_start = x
-        if goal_reached(x, self.x_start, self.goal):
+            self.x_start = p
+        if goal_reached(p, self.x_start, self.goal):
             return STOP_GOAL
-        if self.watch is not None and self.watch.update(t, x, driving):
+        if self.watch is not None and self.watch.update(t, p, driving):
             return STOP_IMMOBILE
+        if on_route and abs(e_y) > self.off_route:
+            return STOP_OFF_ROUTE
+        if on_route and s_route >= self.route_length:
+            return STOP_ROUTE_END
         return STOP_END if past_end(x, self.end) else None
 
 
-def end_note(t: float) -> str:
+def end_note(t: float, why: str = STOP_END) -> str:
+    """The console's and summary's note of a run that stopped at an end (or off its route)."""
+    if why == STOP_ROUTE_END:
+        return f"the vehicle reached the end of the route at t = {t:.2f} s"
+    if why == STOP_OFF_ROUTE:
+        return f"the vehicle left its route (cross-track error beyond the limit) at t = {t:.2f} s"
     return f"the vehicle reached the end of the course at t = {t:.2f} s"
+
+
+def no_go_cause(stop: str | None) -> str | None:
+    """``summary.json``'s ``no_go_cause`` from where the run stopped: ``off_route`` for a run
+    stopped off its route, else null. (The other causes of interfaces.md, ``traction``,
+    ``rollover``, ``contact``, ``timeout``, come with the rules that detect them.)"""
+    return "off_route" if stop == STOP_OFF_ROUTE else None
 
 
 # Divergence: a run stops at the first logged row whose vehicle state (chassis position,
@@ -187,8 +213,11 @@ def u_measured_mask(v_x: np.ndarray) -> np.ndarray:
     return np.asarray(v_x) >= U_MEASURED_MIN_SPEED
 
 
-def summarize(sim, h, terrain_name: str, seed: int, wall: float) -> dict:
-    """``summary.json`` of a run: ``sim`` the Simulation, ``h`` its History."""
+def summarize(sim, h, terrain_name: str, seed: int, wall: float, stop: str | None = None) -> dict:
+    """``summary.json`` of a run: ``sim`` the Simulation, ``h`` its History, ``stop`` where its
+    rows stopped (a STOP_* reason, or None). On a route, the distance and the immobility
+    rule are along it (``s_route``), and the route's length and the arc length reached are
+    added."""
     from hemob_mj import __version__
     t = h["t"]
     if len(t) == 0:
@@ -198,7 +227,9 @@ def summarize(sim, h, terrain_name: str, seed: int, wall: float) -> dict:
 
     def tmean(key, where=sel):
         return float(np.mean(h[key][where])) if where.any() else math.nan
-    x = h["x"]
+    route = getattr(sim, "route", None)
+    on_route = route is not None and not route.default
+    x = h["s_route"] if on_route else h["x"]
     wmi = h["w_wmi"]
     vmi = h["vmi"]
     distance = float(x[-1] - x[0])
@@ -229,7 +260,8 @@ def summarize(sim, h, terrain_name: str, seed: int, wall: float) -> dict:
         "energy_per_km": e_km,
         "energy_per_km_note": None if e_km is not None else
         f"undefined: advanced {distance:.3g} m < {PER_KM_MIN_DISTANCE:g} m",
-    }
+        "no_go_cause": no_go_cause(stop),
+    } | ({"route_length": float(route.length), "s_route": float(x[-1])} if on_route else {})
 
 
 # ------------------------------------------------------------------ run names

@@ -5,7 +5,8 @@ own texts, shipped in hemob_mj/schemas/foxglove/; hemob_mj.io.log registers them
 * ``/tf`` — ``foxglove.FrameTransforms``: world → chassis, chassis → FL/FR/RL/RR (wheel
   frames spin with the wheels), at the log rate.
 * ``/scene`` — ``foxglove.SceneUpdate``, once at t = 0: the terrain as a triangle mesh
-  coloured by μ_px, the chassis box and the four tires, frame-locked to their frames.
+  coloured by μ_px, the chassis box and the four tires, frame-locked to their frames, and
+  on a route its path as a line on the ground.
 
 Open run.mcap in Foxglove (or connect to ``hemob simulate --live``), add a 3D panel (fixed
 frame ``world``, follow ``chassis``) and plot panels on ``/vehicle.v_x``, ``/wheels.slip[0]``,
@@ -153,6 +154,23 @@ def _objects(keys, n) -> bytes:
     return b"[" + b",".join([one] * n) + b"]"
 
 
+ROUTE_LIFT = 0.05     # m, the route's line drawn this far above the ground
+
+
+def route_line(sim, step: float = 0.5) -> dict:
+    """The route as a LinePrimitive (a LINE_STRIP on the ground, every ``step`` m of its
+    path and at its ends), in the world frame."""
+    t = sim.route.table
+    s = t[:, 2]
+    n = max(2, int(np.ceil(s[-1] / step)) + 1)
+    at = np.linspace(0.0, s[-1], n)
+    x, y = np.interp(at, s, t[:, 0]), np.interp(at, s, t[:, 1])
+    z = sim.terrain.height_at(x, y) + ROUTE_LIFT
+    return {"type": 0, "pose": _pose(), "thickness": 0.15, "scale_invariant": False,
+            "points": [{"x": float(a), "y": float(b), "z": float(c)} for a, b, c in zip(x, y, z)],
+            "color": _color(0.1, 0.45, 0.95), "colors": [], "indices": []}
+
+
 def scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> bytes:
     """/scene's message, JSON: the terrain mesh (μ-coloured, decimated to dx × dy, up to
     ``x_max``) and the vehicle's shapes. The mesh's numbers go from its arrays into the text
@@ -167,6 +185,9 @@ def scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> 
            "color": _color(0.42, 0.45, 0.32, 0.9)}
     ents = [_entity("world", "terrain", triangles=[terrain]),
             _entity("chassis", "chassis", True, cubes=[box])]
+    route = getattr(sim, "route", None)
+    if route is not None and not route.default:
+        ents.append(_entity("world", "route", lines=[route_line(sim)]))
     s2 = float(np.sqrt(0.5))
     d, w = 2 * v.wheel.tire_radius, v.wheel.tire_width
     for name in CORNERS:

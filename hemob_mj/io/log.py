@@ -16,14 +16,15 @@ import numpy as np
 import orjson
 
 VEHICLE_FIELDS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_x", "omega0", "t_in", "p_in",
-                  "v_a", "v_a_star", "s_delta_a", "eta_vmp", "vmi")
+                  "v_a", "v_a_star", "s_delta_a", "eta_vmp", "vmi", "steer", "s_route", "e_y")
 WHEEL_FIELDS = ("omega", "v_x", "slip", "f_x", "f_y", "r_z", "mu_px", "k", "f_r", "torque", "wmi")
 DRIVELINE_FIELDS = ("t", "driveline", "u_hept", "u_hept_cmd", "t_brake", "omega_ring", "p_brake", "m_h")
 
 _UNITS = {"t": "s", "x": "m", "y": "m", "z": "m", "roll": "rad", "pitch": "rad", "yaw": "rad",
           "v_x": "m/s", "omega0": "rad/s", "t_in": "N·m", "p_in": "W", "v_a": "m/s",
           "v_a_star": "m/s", "omega": "rad/s", "f_x": "N", "f_y": "N", "r_z": "N",
-          "torque": "N·m", "t_brake": "N·m", "omega_ring": "rad/s", "p_brake": "W"}
+          "torque": "N·m", "t_brake": "N·m", "omega_ring": "rad/s", "p_brake": "W",
+          "steer": "rad", "s_route": "m", "e_y": "m"}
 
 
 def _num(name, nullable=False):

@@ -7,6 +7,7 @@ smoothly to the track values. Everything is drawn from one seed.
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Literal
@@ -14,6 +15,8 @@ from typing import Literal
 import numba
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+
+from hemob_mj.inputs.route import RouteSpec
 
 PRESET_NAMES = ("soil", "meadow", "asphalt")
 
@@ -76,6 +79,7 @@ class Scenario(BaseModel):
     start_x: float = Field(default=5.0, ge=3.0)
     seed: int = Field(default=0, ge=0, lt=2**63)
     segment: list[Segment] = Field(default_factory=list)
+    route: RouteSpec | None = None       # [route]: drive a path instead of the line y = 0
 
     @model_validator(mode="after")
     def _fits(self):
@@ -115,11 +119,12 @@ def _first_error(e: ValidationError, prefix: str = "") -> str:
     return f"{prefix}{loc or 'scenario'}: {msg}"
 
 
-def scenario_from_dict(data: dict, where: str = "") -> Scenario:
+def scenario_from_dict(data: dict, where: str = "", base: str | Path | None = None) -> Scenario:
+    """``base``: the folder a route file's relative path starts from (default: the working one)."""
     if not isinstance(data, dict):
         raise ScenarioError(f"{where}scenario: must be a table, got {type(data).__name__}")
     try:
-        return Scenario.model_validate(data)
+        return Scenario.model_validate(data, context={"base": base})
     except ValidationError as e:
         raise ScenarioError(_first_error(e, where)) from None
 
@@ -128,7 +133,7 @@ def load_scenario(path: str | Path) -> Scenario:
     from hemob_mj.inputs.vehicle import read_toml
     p = Path(path)
     raw = read_toml(p, ScenarioError, "--terrain: scenario file")
-    return scenario_from_dict(raw, f"{p.name}: ")
+    return scenario_from_dict(raw, f"{p.name}: ", base=p.parent)
 
 
 def preset_scenario(name: str, seed: int = 0, length: float = 300.0) -> Scenario:
@@ -195,10 +200,17 @@ class Terrain:
         self.preset = pr = PRESETS[sc.base]
         self.track = track
         res = sc.resolution
-        self.nx = round(sc.length / res) + 1
-        self.ny = round(sc.width / res) + 1
-        self.x = np.linspace(0.0, sc.length, self.nx)
-        self.y = np.linspace(-sc.width / 2, sc.width / 2, self.ny)
+        x_lo, x_hi, half_w = 0.0, sc.length, sc.width / 2
+        if sc.route is not None:
+            # the grid covers the route's bounding box and a margin (whole cells, y symmetric)
+            rx0, rx1, ry0, ry1 = sc.route.extent()
+            x_lo = min(0.0, res * math.floor(rx0 / res))
+            x_hi = x_lo + res * math.ceil((max(sc.length, rx1) - x_lo) / res)
+            half_w = res * math.ceil(max(half_w, -ry0, ry1) / res)
+        self.nx = round((x_hi - x_lo) / res) + 1
+        self.ny = round(2 * half_w / res) + 1
+        self.x = np.linspace(x_lo, x_hi, self.nx)
+        self.y = np.linspace(-half_w, half_w, self.ny)
         self.dx = self.x[1] - self.x[0]
         self.dy = self.y[1] - self.y[0]
         # Independent streams per track and quantity, so changing one never shifts another.
