@@ -204,6 +204,18 @@ def test_a_figure_8_is_followed_through_its_crossing():
     assert np.max(np.abs(h["e_y"])) < A ** 2 / (2 * R0) + RT.CORNER_TOLERANCE
 
 
+def test_without_a_route_the_vehicle_starts_at_start_x():
+    """The course's start_x is where the midpoint between the axles stands at t = 0 (on the
+    line y = 0, facing +x)."""
+    sc = scenario_from_dict({"name": "x", "base": "asphalt", "length": 60.0, "start_x": 20.0, "roughness": False,
+                             "variation": False, "resolution": 0.2})
+    T = Terrain(sc, track=V.geometry.track)
+    sim = Simulation(V, T, "conventional", Protocol("speed", 2.0))
+    res = R.run(V, T, "conventional", Protocol("speed", 2.0), 1.0, sim=sim)
+    h = res.history
+    assert abs(h["x"][0] - 20.0) < 0.01 and abs(h["y"][0]) < 1e-9 and h["s_route"][0] == h["x"][0]
+
+
 def test_a_turn_the_vehicle_cannot_make_stops_it_off_route():
     """A hairpin 1 m wide: the path's turn is far tighter than the vehicle's turning circle,
     so the chassis leaves the path by more than OFF_ROUTE: the run stops there, no_go_cause
@@ -239,6 +251,7 @@ def test_csv_and_geojson_files_give_the_inline_route(tmp_path):
 
 
 BAD = [
+    ({"waypoints": [[0.0, 0.0], [3000.0, 3000.0]]}, None, "scenario: route: the terrain covering it"),
     ({"waypoints": [[1.0, 2.0], [1.0, 2.0]]}, None, "route: waypoints: a route needs at least 2 distinct"),
     ({"waypoints": [[1.0, 2.0]]}, None, "route: waypoints: a route needs at least 2"),
     ({"waypoints": [[1.0, 2.0, 3.0], [4.0, 5.0]]}, None, "route.waypoints: waypoint 0: expected [x, y]"),

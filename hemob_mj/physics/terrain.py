@@ -101,6 +101,14 @@ class Scenario(BaseModel):
         cells = (self.length / self.resolution) * (self.width / self.resolution)
         if cells > 4e7:
             raise ValueError(f"resolution: length × width / resolution² = {cells:.3g} cells, limit 4e7")
+        if self.route is not None:
+            x0, x1, y0, y1 = self.route.extent()
+            span_x = max(self.length, x1) - min(0.0, x0)
+            span_y = 2 * max(self.width / 2, -y0, y1)
+            cells = (span_x / self.resolution) * (span_y / self.resolution)
+            if cells > 4e7:
+                raise ValueError(f"route: the terrain covering it ({span_x:.0f} m × {span_y:.0f} m) has "
+                                 f"{cells:.3g} cells at resolution {self.resolution:g} m, limit 4e7")
         return self
 
 
