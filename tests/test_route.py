@@ -248,6 +248,9 @@ def test_csv_and_geojson_files_give_the_inline_route(tmp_path):
     for name in ("r.csv", "r.geojson"):
         sc = scenario_from_dict({"name": "f", "route": {"file": name}}, base=tmp_path)
         assert np.array_equal(sc.route.points, ref)
+        # dumped (as a sweep's cells are) it names the file absolute: it loads again from anywhere
+        again = scenario_from_dict(json.loads(sc.model_dump_json()))
+        assert np.array_equal(again.route.points, ref) and again.route.file == str((tmp_path / name).resolve())
 
 
 BAD = [
@@ -294,3 +297,20 @@ def test_bad_route_file_is_exit_2_on_one_line(tmp_path, capsys):
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1
     assert "s.toml: route.file: r.csv: line 2" in err, err
+
+
+def test_a_sweep_over_a_route_scenario_loads_and_checks_its_goal_along_the_route(tmp_path, monkeypatch):
+    """A sweep spec's [scenario.route] file is found beside the spec (its cells carry it
+    absolute), and a goal longer than the route is bad input naming goal."""
+    from hemob_mj.apps.sweep import SweepSpecError, load_spec
+    (tmp_path / "r.csv").write_text("0,0\n60,0\n60,60\n")
+    spec = ('name = "rs"\ndrivelines = ["conventional"]\ngoal = GOAL\nduration = 20.0\n[scenario]\nbase = "asphalt"\n'
+            'length = 20.0\nresolution = 0.25\nroughness = false\n[scenario.route]\nfile = "r.csv"\n'
+            '[axes]\ngrade = [0.0, 0.05]\n')
+    (tmp_path / "ok.toml").write_text(spec.replace("GOAL", "50.0"))
+    (tmp_path / "far.toml").write_text(spec.replace("GOAL", "500.0"))
+    monkeypatch.chdir(tmp_path.parent)
+    s = load_spec(tmp_path / "ok.toml")
+    assert s.scenario["route"]["file"] == str((tmp_path / "r.csv").resolve())
+    with pytest.raises(SweepSpecError, match=r"far.toml: goal: 500 m is longer than the route \(120 m\)"):
+        load_spec(tmp_path / "far.toml")

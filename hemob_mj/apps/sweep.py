@@ -227,7 +227,7 @@ def load_spec(path: str | Path, controllers=()) -> SweepSpec:
     else:
         _err(f"{w}: scenario", "must be a table or a preset / scenario file name")
     try:
-        base = scenario_from_dict(sc)
+        base = scenario_from_dict(sc, base=p.parent)       # a route file beside the spec
     except ScenarioError as e:
         _err(f"{w}: scenario.{str(e).split(':', 1)[0]}", str(e).split(":", 1)[-1].strip())
     sc = json.loads(base.model_dump_json())
@@ -272,7 +272,13 @@ def load_spec(path: str | Path, controllers=()) -> SweepSpec:
             vals = ", ".join(f"{a} = {x}" for (a, _), x in zip(axes, cell))
             _err(f"{w}: axes.{axis}" if axis else f"{w}: scenario", f"at {vals}: {e}")
         g = veh.geometry
-        if s.start_x + g.wheelbase / 2 + spec.run_params(cell)["goal"] + END_MARGIN > s.length:
+        if s.route is not None:
+            # on a route the goal is along it: no longer than its polyline (its path is shorter still)
+            pts = s.route.points
+            along = float(np.sum(np.hypot(*np.diff(pts, axis=0).T)))
+            if spec.run_params(cell)["goal"] > along:
+                _err(f"{w}: goal", f"{spec.run_params(cell)['goal']:g} m is longer than the route ({along:.4g} m)")
+        elif s.start_x + g.wheelbase / 2 + spec.run_params(cell)["goal"] + END_MARGIN > s.length:
             _err(f"{w}: goal", f"{spec.run_params(cell)['goal']:g} m from start_x = {s.start_x:g} m "
                  f"does not fit on the {s.length:g} m course")
     return spec

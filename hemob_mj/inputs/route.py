@@ -13,7 +13,8 @@ import math
 from pathlib import Path
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationInfo, field_validator, model_validator
+from pydantic import (BaseModel, ConfigDict, Field, PrivateAttr, ValidationInfo, field_serializer, field_validator,
+                      model_validator)
 
 # m: two waypoints closer than this are one (a repeated point, as GPS tracks hold)
 SAME_POINT = 1e-6
@@ -157,6 +158,12 @@ class RouteSpec(BaseModel):
             except RouteFileError as e:
                 raise ValueError(f"{v}: {e}") from None
         return v
+
+    @field_serializer("file")
+    def _dump_file(self, v):
+        """A dumped scenario (a sweep's cells) names the file it was read from, absolute, so
+        that it validates again from any working folder."""
+        return str(self._path.resolve()) if v is not None and self._path is not None else v
 
     @model_validator(mode="after")
     def _one_route(self, info: ValidationInfo):
