@@ -271,17 +271,19 @@ def load_spec(path: str | Path, controllers=()) -> SweepSpec:
             axis = next((a for a, _ in axes if a.split(".")[-1] in str(e) or a in str(e)), None)
             vals = ", ".join(f"{a} = {x}" for (a, _), x in zip(axes, cell))
             _err(f"{w}: axes.{axis}" if axis else f"{w}: scenario", f"at {vals}: {e}")
-        g = veh.geometry
-        if s.route is not None:
-            # on a route the goal is along it: no longer than its polyline (its path is shorter still)
-            pts = s.route.points
-            along = float(np.sum(np.hypot(*np.diff(pts, axis=0).T)))
-            if spec.run_params(cell)["goal"] > along:
-                _err(f"{w}: goal", f"{spec.run_params(cell)['goal']:g} m is longer than the route ({along:.4g} m)")
-        elif s.start_x + g.wheelbase / 2 + spec.run_params(cell)["goal"] + END_MARGIN > s.length:
-            _err(f"{w}: goal", f"{spec.run_params(cell)['goal']:g} m from start_x = {s.start_x:g} m "
-                 f"does not fit on the {s.length:g} m course")
+        _check_goal_fits(w, s, spec.run_params(cell)["goal"], veh)
     return spec
+
+
+def _check_goal_fits(w: str, s, goal: float, veh) -> None:
+    """The goal must fit on the course from start_x, or on a route along it: no longer than
+    its polyline (its path is shorter still)."""
+    if s.route is not None:
+        along = float(np.sum(np.hypot(*np.diff(s.route.points, axis=0).T)))
+        if goal > along:
+            _err(f"{w}: goal", f"{goal:g} m is longer than the route ({along:.4g} m)")
+    elif s.start_x + veh.geometry.wheelbase / 2 + goal + END_MARGIN > s.length:
+        _err(f"{w}: goal", f"{goal:g} m from start_x = {s.start_x:g} m does not fit on the {s.length:g} m course")
 
 
 # ------------------------------------------------------------------ one run, on a worker
