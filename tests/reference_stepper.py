@@ -58,6 +58,19 @@ def snapshot_checks(sim, snap) -> tuple[float, float, bool]:
     return snap["t"], float(sd[sim.s_cpos[0]]), all(math.isfinite(v) for v in vals)
 
 
+def route_point(sim, snap: dict) -> tuple[float, float]:
+    """(s_route, e_y) of a snapshot: the chassis point's arc length along the route and its
+    cross-track error (left +), as the kernel found them at that step; on the line y = 0,
+    (x, y)."""
+    sd = snap["sd"]
+    if sim.route.default:
+        return float(sd[sim.s_cpos[0]]), float(sd[sim.s_cpos[1]])
+    if "kS" not in snap:
+        raise RuntimeError("a route's progress is the compiled kernel's (a stepped Simulation)")
+    K, S = sim._K, snap["kS"]
+    return float(S[K.S_SROUTE]), float(S[K.S_EY])
+
+
 def row(sim) -> dict:
     """The log row of the step just taken (state at its start time)."""
     return row_of(sim, snapshot(sim))
@@ -94,6 +107,7 @@ def row_of(sim, snap: dict) -> dict:
         "omega0_cmd": snap["omega0_cmd"], "steer_cmd": snap["steer"], "p_shafts": o["p_shafts"],
         "steer": float(front_steer(np.ascontiguousarray(sd)[None, :], sim.s_axis[0], sim.s_axis[1],
                                    sim.s_cquat)[0]),
+        **dict(zip(("s_route", "e_y"), route_point(sim, snap))),
         "diag": (diag | {"mu_true": o["mu"].tolist(), "k_true": o["k"].tolist()})
         if diag is not None else None,
         "driving": sim.driving(snap["omega0_cmd"]),
@@ -150,7 +164,7 @@ def row_by_row_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args
         if bar is not None and (done - 1) % (sim.log_steps * 10) == 0:
             bar.n = round(t, 2)
             bar.refresh()
-        why = stops.check(t, x, sim.driving(snap["omega0_cmd"]))
+        why = stops.check(t, x, sim.driving(snap["omega0_cmd"]), *route_point(sim, snap))
         if why is not None:
             return why, t
     return None, None

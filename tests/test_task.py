@@ -62,8 +62,9 @@ def test_the_launch_is_outside_the_window():
         assert a == (t[i] >= task.IMMOBILE_WINDOW - 1e-9)
         assert b == (t[i] >= launch + task.IMMOBILE_WINDOW - 1e-9), t[i]
         assert immobilized(t[: i + 1], x[: i + 1], driving[: i + 1], launch) == b
-    assert task.ramp_speed(0.0, 4.0, 3.0, 1.5) == 1.5 and task.ramp_speed(3.0, 4.0, 3.0, 1.5) == 4.0
-    assert task.ramp_speed(1.0, 4.0, 3.0) == 4.0 / 3.0
+    from hemob_mj.physics.driver import target_speed
+    assert target_speed(0.0, 4.0, 3.0, 1.5) == 1.5 and target_speed(3.0, 4.0, 3.0, 1.5) == 4.0
+    assert target_speed(1.0, 4.0, 3.0) == 4.0 / 3.0
 
 
 def test_the_issue_20_launch_on_a_038_grade_is_no_immobilization():

@@ -127,8 +127,11 @@ PARAMS = Layout("P_", (
     ("soil_seg", 4 * MAX_SOIL_SEGMENTS, "each: x0, x1 (m), side (0 both, 1 left y ≥ 0, 2 right), soil row"),
     ("tire_b", 1, "m, tire width"), ("tire_p", 1, "Pa, inflation + carcass pressure"),
     ("rut_dx", 1, "m, a rut cell along x"),
-    # the launch (task.launch_end, task.ramp_speed)
+    # the launch (task.launch_end, physics.driver.target_speed)
     ("launch", 1, "s, the immobility rule judges rows from here"), ("v0", 1, "m/s, V* at t = 0 (start_speed)"),
+    # a route (hemob_mj.physics.route): its progress, end and off-route stops
+    ("route", 1, "1: a route is followed (progress along it, its end and off-route stops); 0: the line y = 0"),
+    ("route_len", 1, "m, the route's length"), ("off_route", 1, "m, |e_y| beyond which the rows stop"),
 ))
 
 STATE = Layout("S_", (
@@ -151,6 +154,9 @@ STATE = Layout("S_", (
     ("pcov", 16, "their covariances (4·i + 2·a + b)"),
     ("tcmd", 1, "N·m, the torque protocol's T_in command of the step"),
     ("rut", 2 * NRUT * RUT_FIELDS, "the front wheels' ruts along x, a ring per track (physics/soil.py)"),
+    ("lkidx", 1, "the lane keeping's path segment"), ("ridx", 1, "the chassis point's route segment"),
+    ("sroute", 1, "m, the chassis point's arc length along the route"),
+    ("ey", 1, "m, its cross-track error (left +)"),
 ))
 
 OUTPUTS = Layout("O_", (

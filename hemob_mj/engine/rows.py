@@ -161,6 +161,10 @@ class RowsMixin:
         cols["omega0_cmd"], cols["steer_cmd"], cols["p_shafts"] = w0cmd, col(b, K.R_STEER), col(O, K.O_PSHAFT)
         fl, fr, cq = self.s_axis[0], self.s_axis[1], self.s_cquat
         cols["steer"] = front_steer(np.ascontiguousarray(sd), fl, fr, cq)
+        if self.route.default:      # the line y = 0 along +x: the arc length is x, the offset y
+            cols["s_route"], cols["e_y"] = cols["x"].copy(), cols["y"].copy()
+        else:
+            cols["s_route"], cols["e_y"] = col(S, K.S_SROUTE), col(S, K.S_EY)
         diag = [None] * n
         marks = self._row_diag if marks is None else marks
         if self._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE and self.kernel_drives:

@@ -27,13 +27,15 @@ from hemob_mj.controllers.fixed import FixedRatio
 from hemob_mj.controllers.lane_keeping import LaneKeeping
 
 from hemob_mj.physics import indices as ix
+from hemob_mj.physics.driver import driver_command, force_demand, target_speed
+from hemob_mj.physics.route import OFF_ROUTE, Route, planned_speed  # noqa: F401 — OFF_ROUTE a module setting
 from hemob_mj.physics.driveline import DRIVELINES, PowerUnit, RingBrake, topology_of, u_hept_from_speeds
 from hemob_mj.engine.binding import TEX_RESOLUTION, VIS_RESOLUTION, BindingMixin, scene_model  # noqa: F401 — re-exported
 from hemob_mj.engine.bridge import KernelBridge, _in_kernel, _Synced  # noqa: F401 — re-exported
 from hemob_mj.engine.errors import ControllerFailed, SimulationDiverged  # noqa: F401 — re-exported
 from hemob_mj.engine.rows import DiagBlock, History, RowsMixin, has_diag, quat_to_euler  # noqa: F401 — re-exported
 from hemob_mj.engine.task import DRIVE_OMEGA0, IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM, Protocol  # noqa: F401 — Protocol re-exported
-from hemob_mj.engine.task import launch_end, ramp_speed
+from hemob_mj.engine.task import launch_end
 from hemob_mj.physics.terrain import Terrain
 from hemob_mj.physics.tire import TireParams
 from hemob_mj.inputs.vehicle import G, Vehicle
@@ -129,8 +131,11 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
             self.controller = controller or default_controller(driveline, vehicle, self.protocol.kind)
         else:
             self.controller = None
+        # the path the vehicle follows: the scenario's [route], or the line y = 0
+        self.route = Route.of(getattr(terrain.scenario, "route", None), vehicle.geometry.wheelbase,
+                              vehicle.steering.max_angle)
         self.steering = steering or LaneKeeping(vehicle.geometry.wheelbase,
-                                                vehicle.steering.max_angle)
+                                                vehicle.steering.max_angle, route=self.route)
         self.tire_params = TireParams.from_vehicle(vehicle)
         self.collision_gating = collision_gating
         if compiled is None:
@@ -180,23 +185,39 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
             for g in self._kIX[self._K.IX_RIMGEOM:self._K.IX_BOXGEOM + 1]:
                 m.geom_contype[g], m.geom_conaffinity[g] = int(ct), int(ca)
         mujoco.mj_resetDataKeyframe(m, d, 0)
-        x0 = self.terrain.scenario.start_x
-        wxy = v.wheel_xy
-        hw = self.terrain.height_at(x0 + wxy[:, 0], wxy[:, 1])
+        if self.route.default:
+            x0 = self.terrain.scenario.start_x
+            wxy = v.wheel_xy
+            hw = self.terrain.height_at(x0 + wxy[:, 0], wxy[:, 1])
+            d.qpos[0] = x0
+            yaw = 0.0
+        else:
+            # on the route's first waypoint, facing the second
+            x0, y0, yaw = self.route.start
+            c, sn = math.cos(yaw), math.sin(yaw)
+            wxy = v.wheel_xy
+            hw = self.terrain.height_at(x0 + c * wxy[:, 0] - sn * wxy[:, 1], y0 + sn * wxy[:, 0] + c * wxy[:, 1])
+            d.qpos[0], d.qpos[1] = x0, y0
         # Sit the chassis so each tire carries about its static load on the local ground.
         d.qpos[2] = float(np.mean(hw)) + v.chassis.cg_height
         grade = (np.mean(hw[:2]) - np.mean(hw[2:])) / v.geometry.wheelbase
         pitch = -math.atan(grade)
-        d.qpos[3:7] = [math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0]
         sc = self.terrain.scenario
-        if sc.side_slope != 0.0 or sc.field == "2d":
+        roll = 0.0
+        if sc.side_slope != 0.0 or sc.field == "2d" or sc.terrain is not None:
             # rolled with the ground across the track too (left wheels FL, RL at +y)
             side = (np.mean(hw[[0, 2]]) - np.mean(hw[[1, 3]])) / v.geometry.track
             roll = math.atan(side)
-            cp, sp, cr, sr = math.cos(pitch / 2), math.sin(pitch / 2), math.cos(roll / 2), math.sin(roll / 2)
-            d.qpos[3:7] = [cp * cr, cp * sr, sp * cr, -sp * sr]
             # the CG at cg_height along the ground's normal: higher than that along z
             d.qpos[2] = float(np.mean(hw)) + v.chassis.cg_height * math.sqrt(1.0 + grade * grade + side * side)
+        if yaw == 0.0 and roll == 0.0:
+            d.qpos[3:7] = [math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0]
+        else:      # yaw about z, then pitch about the chassis' y, then roll about its x
+            q, qyx = np.zeros(4), np.zeros(4)
+            mujoco.mju_mulQuat(qyx, np.array([math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0]),
+                               np.array([math.cos(roll / 2), math.sin(roll / 2), 0.0, 0.0]))
+            mujoco.mju_mulQuat(q, np.array([math.cos(yaw / 2), 0.0, 0.0, math.sin(yaw / 2)]), qyx)
+            d.qpos[3:7] = q
         mujoco.mj_forward(m, d)
         rolling = self.start_speed > 0.0
         if rolling:
@@ -260,10 +281,10 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         lower the demand the driveline must meet."""
         pos, (_roll, _pitch, yaw), v_x, v_y, r = self.chassis_state()
         o = self.out
-        a_act = (v_x - self._vx_prev) / self.v.sim.control_period if self._vx_prev is not None else 0.0
+        nan = math.nan
+        f_demand = force_demand(o["f_x"], self.v.total_mass, nan if a_desired is None else a_desired, v_x,
+                                nan if self._vx_prev is None else self._vx_prev, self.v.sim.control_period)
         self._vx_prev = v_x
-        a_des = a_act if a_desired is None else a_desired
-        f_demand = float(np.sum(o["f_x"])) + self.v.total_mass * (a_des - a_act)
         return Measurement(
             t=self.data.time, x=float(pos[0]), y=float(pos[1]), yaw=yaw, v_x=v_x, v_y=v_y,
             yaw_rate=r, omega0=o["omega0"], t_in=o["t_in"], omega=o["omega"].copy(),
@@ -307,16 +328,21 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
     def _measure(self) -> Measurement:
         """Driver and steering of this control instant, and the controllers' Measurement."""
         t = self.data.time
-        # driver: the target theoretical speed V*(t), ω_0* = V*/r_a*^0 (Eq. 21)
+        # driver (hemob_mj.physics.driver): the target theoretical speed V*(t), ω_0* = V*/r_a*^0 (Eq. 21)
         p = self.protocol
         a_des = None
         if p.kind in ("speed", "power"):
-            v_star = p.profile(t) if p.profile is not None else \
-                ramp_speed(t, p.speed, self.v.power_unit.ramp_time, self.start_speed)
-            self.omega0_cmd = v_star / self._ind["r_a_star0"]
-            if p.kind == "speed" or t < self.v.power_unit.ramp_time:
-                a_des = (v_star - self._vstar_prev) / self.v.sim.control_period \
-                    if self._vstar_prev is not None else 0.0
+            ramp = self.v.power_unit.ramp_time
+            v_star = float(p.profile(t)) if p.profile is not None else target_speed(t, p.speed, ramp, self.start_speed)
+            if not self.route.default and self.compiled:
+                # no faster than the route's planned speed at the front axle (as the kernel's driver)
+                K, S = self._K, self._kS
+                v_star = min(v_star, planned_speed(self.route.table, int(S[K.S_RIDX]),
+                                                   S[K.S_SROUTE] + getattr(self.steering, "a", self.v.geometry.wheelbase / 2)))
+            self.omega0_cmd, a = driver_command(v_star, math.nan if self._vstar_prev is None else self._vstar_prev,
+                                                p.kind == "speed" or t < ramp, self._ind["r_a_star0"],
+                                                self.v.sim.control_period)
+            a_des = None if math.isnan(a) else a
             self._vstar_prev = v_star
         meas = self.measurement(a_des)
         cmd = self.steering.update(meas, None)

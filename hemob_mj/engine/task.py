@@ -38,12 +38,6 @@ class Protocol:
             raise ValueError(f"protocol: unknown kind {self.kind!r}")
 
 
-def ramp_speed(t: float, speed: float, ramp_time: float, start_speed: float = 0.0) -> float:
-    """The driver's V*(t): from the start speed (the scenario's ``start_speed``, 0 from rest)
-    to ``speed`` over ``ramp_time`` (``kernel.drive_instant`` in its operations)."""
-    return start_speed + (speed - start_speed) * min(1.0, t / ramp_time)
-
-
 POWER_SPEED_ESTIMATE = 25.0   # m/s, what a preset course is sized for under the power protocol
 
 
@@ -90,29 +84,48 @@ def past_end(x: float, end: float) -> bool:
 
 
 STOP_GOAL, STOP_IMMOBILE, STOP_END = "goal", "immobilized", "course end"
+STOP_ROUTE_END, STOP_OFF_ROUTE = "route end", "off route"
 
 
 class Stops:
     """The stops of a run, checked at each logged row in this order: the goal (``goal`` m
     of advance from the first row), immobility (with ``immobile``: :class:`ImmobilityWatch`),
-    the course end (x past ``end``). ``kernel._row_stops`` is the compiled twin."""
+    the course end (x past ``end``). On a route (``route_length``, m) the advance is the arc
+    length along it, and after immobility come off the route (|e_y| > ``off_route`` m) and the
+    route's end (its arc length reached), then the course end. ``kernel._row_stops`` is the
+    compiled twin."""
 
-    def __init__(self, goal: float | None, end: float, immobile: bool, launch: float = 0.0):
+    def __init__(self, goal: float | None, end: float, immobile: bool, route_length: float | None = None,
+                 off_route: float = math.inf, launch: float = 0.0):
         self.goal, self.end = goal, end
         self.watch = ImmobilityWatch(launch) if immobile else None
         self.x_start = None
+        self.route_length, self.off_route = route_length, off_route
 
-    def check(self, t: float, x: float, driving: bool) -> str | None:
+    def check(self, t: float, x: float, driving: bool, s_route: float | None = None,
+              e_y: float | None = None) -> str | None:
+        """``x``: the chassis x; on a route ``s_route`` and ``e_y`` of the row too."""
+        on_route = self.route_length is not None
+        p = s_route if on_route else x
         if self.x_start is None:
-            self.x_start = x
-        if goal_reached(x, self.x_start, self.goal):
+            self.x_start = p
+        if goal_reached(p, self.x_start, self.goal):
             return STOP_GOAL
-        if self.watch is not None and self.watch.update(t, x, driving):
+        if self.watch is not None and self.watch.update(t, p, driving):
             return STOP_IMMOBILE
+        if on_route and abs(e_y) > self.off_route:
+            return STOP_OFF_ROUTE
+        if on_route and s_route >= self.route_length:
+            return STOP_ROUTE_END
         return STOP_END if past_end(x, self.end) else None
 
 
-def end_note(t: float) -> str:
+def end_note(t: float, why: str = STOP_END) -> str:
+    """The console's and summary's note of a run that stopped at an end (or off its route)."""
+    if why == STOP_ROUTE_END:
+        return f"the vehicle reached the end of the route at t = {t:.2f} s"
+    if why == STOP_OFF_ROUTE:
+        return f"the vehicle left its route (cross-track error beyond the limit) at t = {t:.2f} s"
     return f"the vehicle reached the end of the course at t = {t:.2f} s"
 
 
@@ -205,7 +218,7 @@ def u_measured_mask(v_x: np.ndarray) -> np.ndarray:
     return np.asarray(v_x) >= U_MEASURED_MIN_SPEED
 
 
-NO_GO_CAUSES = (None, "traction", "rollover", "contact", "timeout")
+NO_GO_CAUSES = (None, "traction", "rollover", "contact", "off_route", "timeout")
 
 
 def rollover_roll(track: float, cg_height: float) -> float:
@@ -215,14 +228,17 @@ def rollover_roll(track: float, cg_height: float) -> float:
 
 
 def no_go_cause(roll: np.ndarray, immobile: bool, held_by_contact: bool, stability_roll: float,
-                goal_reached: bool | None) -> str | None:
+                goal_reached: bool | None, off_route: bool = False) -> str | None:
     """Why a run is a no-go (``summary.json``'s ``no_go_cause``), checked in this order:
-    ``rollover`` (|roll| beyond the static stability in some row), ``contact`` (immobilized
-    with a rim or the chassis touching the ground), ``traction`` (immobilized otherwise),
-    ``timeout`` (a goal not reached in the run's time); None: no cause (the goal reached,
-    or a run without a goal that was not stopped)."""
+    ``rollover`` (|roll| beyond the static stability in some row), ``off_route`` (stopped
+    off its route: |e_y| beyond the limit), ``contact`` (immobilized with a rim or the
+    chassis touching the ground), ``traction`` (immobilized otherwise), ``timeout`` (a goal
+    not reached in the run's time); None: no cause (the goal or the route's end reached, or
+    a run without a goal that was not stopped)."""
     if len(roll) and np.nanmax(np.abs(roll)) > stability_roll:
         return "rollover"
+    if off_route:
+        return "off_route"
     if immobile:
         return "contact" if held_by_contact else "traction"
     if goal_reached is False:
@@ -230,9 +246,12 @@ def no_go_cause(roll: np.ndarray, immobile: bool, held_by_contact: bool, stabili
     return None
 
 
-def summarize(sim, h, terrain_name: str, seed: int, wall: float, goal_reached: bool | None = None) -> dict:
-    """``summary.json`` of a run: ``sim`` the Simulation, ``h`` its History; ``goal_reached``:
-    whether a run with a goal reached it (None: no goal)."""
+def summarize(sim, h, terrain_name: str, seed: int, wall: float, stop: str | None = None,
+              goal_reached: bool | None = None) -> dict:
+    """``summary.json`` of a run: ``sim`` the Simulation, ``h`` its History, ``stop`` where its
+    rows stopped (a STOP_* reason, or None); ``goal_reached``: whether a run with a goal
+    reached it (None: no goal). On a route, the distance and the immobility rule are along
+    it (``s_route``), and the route's length and the arc length reached are added."""
     from hemob_mj import __version__
     t = h["t"]
     if len(t) == 0:
@@ -242,7 +261,9 @@ def summarize(sim, h, terrain_name: str, seed: int, wall: float, goal_reached: b
 
     def tmean(key, where=sel):
         return float(np.mean(h[key][where])) if where.any() else math.nan
-    x = h["x"]
+    route = getattr(sim, "route", None)
+    on_route = route is not None and not route.default
+    x = h["s_route"] if on_route else h["x"]
     wmi = h["w_wmi"]
     vmi = h["vmi"]
     distance = float(x[-1] - x[0])
@@ -255,7 +276,8 @@ def summarize(sim, h, terrain_name: str, seed: int, wall: float, goal_reached: b
     immobile = immobilized(t, x, h["driving"] > 0.5, getattr(sim, "launch", 0.0))
     held = bool(getattr(sim, "ground_contact", lambda: False)())
     cause = no_go_cause(h["roll"], immobile, held,
-                        rollover_roll(sim.v.geometry.track, sim.v.chassis.cg_height), goal_reached)
+                        rollover_roll(sim.v.geometry.track, sim.v.chassis.cg_height), goal_reached,
+                        off_route=stop == STOP_OFF_ROUTE)
     return {
         "driveline": sim.driveline, "terrain": terrain_name, "seed": int(seed),
         "duration": float(sim.data.time), "distance": distance,
@@ -278,7 +300,7 @@ def summarize(sim, h, terrain_name: str, seed: int, wall: float, goal_reached: b
         "energy_per_km_note": None if e_km is not None else
         f"undefined: advanced {distance:.3g} m < {PER_KM_MIN_DISTANCE:g} m",
         "no_go_cause": cause,
-    }
+    } | ({"route_length": float(route.length), "s_route": float(x[-1])} if on_route else {})
 
 
 # ------------------------------------------------------------------ run names

@@ -16,6 +16,8 @@ import numba
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from hemob_mj.inputs.route import RouteSpec
+
 PRESET_NAMES = ("soil", "meadow", "asphalt")
 
 
@@ -186,6 +188,7 @@ class Scenario(BaseModel):
     patch: list[Patch] = Field(default_factory=list)
     terrain: DemTable | None = None
     soil: SoilTable = Field(default_factory=SoilTable)
+    route: RouteSpec | None = None       # [route]: drive a path instead of the line y = 0
 
     @model_validator(mode="after")
     def _fits(self):
@@ -213,6 +216,14 @@ class Scenario(BaseModel):
         cells = (self.length / self.resolution) * (self.width / self.resolution)
         if cells > 4e7:
             raise ValueError(f"resolution: length × width / resolution² = {cells:.3g} cells, limit 4e7")
+        if self.route is not None:
+            x0, x1, y0, y1 = self.route.extent()
+            span_x = max(self.length, x1) - min(0.0, x0)
+            span_y = 2 * max(self.width / 2, -y0, y1)
+            cells = (span_x / self.resolution) * (span_y / self.resolution)
+            if cells > 4e7:
+                raise ValueError(f"route: the terrain covering it ({span_x:.0f} m × {span_y:.0f} m) has "
+                                 f"{cells:.3g} cells at resolution {self.resolution:g} m, limit 4e7")
         return self
 
 
@@ -248,11 +259,12 @@ def _first_error(e: ValidationError, prefix: str = "") -> str:
     return f"{prefix}{loc or 'scenario'}: {msg}"
 
 
-def scenario_from_dict(data: dict, where: str = "") -> Scenario:
+def scenario_from_dict(data: dict, where: str = "", base: str | Path | None = None) -> Scenario:
+    """``base``: the folder a route file's relative path starts from (default: the working one)."""
     if not isinstance(data, dict):
         raise ScenarioError(f"{where}scenario: must be a table, got {type(data).__name__}")
     try:
-        sc = Scenario.model_validate(data)
+        sc = Scenario.model_validate(data, context={"base": base})
     except ValidationError as e:
         raise ScenarioError(_first_error(e, where)) from None
     soils_of(sc, None, where)
@@ -321,7 +333,7 @@ def load_scenario(path: str | Path) -> Scenario:
     t = raw.get("terrain") if isinstance(raw, dict) else None
     if isinstance(t, dict) and isinstance(t.get("dem"), str) and t["dem"] and not Path(t["dem"]).is_absolute():
         raw["terrain"] = {**t, "dem": str(p.parent / t["dem"])}     # relative to the scenario file
-    return scenario_from_dict(raw, f"{p.name}: ")
+    return scenario_from_dict(raw, f"{p.name}: ", base=p.parent)
 
 
 def preset_scenario(name: str, seed: int = 0, length: float = 300.0) -> Scenario:
@@ -431,10 +443,17 @@ class Terrain:
         self.preset = pr = PRESETS[sc.base]
         self.track = track
         res = sc.resolution
-        self.nx = round(sc.length / res) + 1
-        self.ny = round(sc.width / res) + 1
-        self.x = np.linspace(0.0, sc.length, self.nx)
-        self.y = np.linspace(-sc.width / 2, sc.width / 2, self.ny)
+        x_lo, x_hi, half_w = 0.0, sc.length, sc.width / 2
+        if sc.route is not None:
+            # the grid covers the route's bounding box and a margin (whole cells, y symmetric)
+            rx0, rx1, ry0, ry1 = sc.route.extent()
+            x_lo = min(0.0, res * math.floor(rx0 / res))
+            x_hi = x_lo + res * math.ceil((max(sc.length, rx1) - x_lo) / res)
+            half_w = res * math.ceil(max(half_w, -ry0, ry1) / res)
+        self.nx = round((x_hi - x_lo) / res) + 1
+        self.ny = round(2 * half_w / res) + 1
+        self.x = np.linspace(x_lo, x_hi, self.nx)
+        self.y = np.linspace(-half_w, half_w, self.ny)
         self.dx = self.x[1] - self.x[0]
         self.dy = self.y[1] - self.y[0]
         if sc.field == "2d":
