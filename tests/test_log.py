@@ -37,7 +37,9 @@ FIELDS = {
     "/wheels": ("hemob.WheelStates", ["t", "omega", "v_x", "slip", "f_x", "f_y", "r_z", "mu_px", "k", "f_r",
                                       "torque", "wmi"]),
     "/driveline": ("hemob.DrivelineState", ["t", "driveline", "u_hept", "u_hept_cmd", "t_brake", "omega_ring",
-                                            "p_brake", "m_h"]),
+                                            "p_brake", "m_h",
+                                            # docs/reference/log.md's differentials (physics.md §3.4)
+                                            "diff_torque_delta", "diff_speed_delta", "diff_power_loss"]),
 }
 # Foxglove's own definitions of /tf's and /scene's messages (its protobuf package)
 OFFICIAL = {"/tf": FrameTransforms, "/scene": SceneUpdate}

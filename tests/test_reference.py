@@ -189,8 +189,8 @@ def test_vehicle_keys_units_ranges_and_defaults_are_the_descriptions():
             _, unit, rng, default, _ = rows[key]
             val = getattr(part, key)
             full = f"{tname}.{key}"
-            if isinstance(val, str):
-                assert f"`{val}`" in default, full
+            if val is None or isinstance(val, str):      # None: an optional choice the file may leave unnamed
+                assert (f"`{val}`" if val is not None else "unnamed") in default, full
                 for c in V._STRINGS[full]:
                     assert f"`{c}`" in rng, full
                 continue

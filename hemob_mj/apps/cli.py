@@ -128,9 +128,6 @@ def _controller(args, vehicle=None):
     if len(specs) > 1:
         raise BadInput("--controller: simulate runs one controller; give it once")
     if not specs:
-        if args.driveline is None:
-            raise BadInput("--driveline: required (one of " + ", ".join(DRIVELINES) +
-                           ") unless --controller is given")
         return args.driveline, None
     if args.driveline is not None:
         raise BadInput(f"--driveline: {args.driveline!r} names a built-in controller, and --controller "
@@ -140,6 +137,20 @@ def _controller(args, vehicle=None):
     except PluginError as e:
         raise BadInput(str(e)) from None
     return cs.label, cs
+
+
+def _driveline_label(driveline, vehicle, controller_label=None) -> str:
+    """The run's driveline label from --driveline (or a --controller's label) and the vehicle
+    file's [driveline] parts (physics.md §3.4): a file that names center, front_axle or
+    rear_axle defines the driveline, and --driveline may then be left out; where the two
+    disagree, exit 2 naming ``driveline.<part>`` (DrivelineConflict, a VehicleError)."""
+    from hemob_mj.physics.driveline import PARTS, resolve_layout
+    named = any(getattr(vehicle.driveline, p) is not None for p in PARTS)
+    if driveline is None and controller_label is None and not named:
+        raise BadInput("--driveline: required (one of " + ", ".join(DRIVELINES) +
+                       ") unless --controller is given or the --vehicle file's [driveline] names "
+                       "center, front_axle or rear_axle")
+    return resolve_layout(controller_label or driveline, vehicle.driveline, controller_label is not None)[1]
 
 
 def _report_stop(cmd: str, res, out: Path | None) -> int | None:
@@ -188,6 +199,7 @@ def cmd_simulate(args) -> int:
         protocol = Protocol("speed", speed=args.speed or 8.0)
         speed_est = protocol.speed
     vehicle, terrain, sc, name = _terrain(args, args.duration, speed_est)
+    label = _driveline_label(args.driveline, vehicle, cspec.label if cspec is not None else None)
     seed = sc.seed
     out = check_out_dir(args.out or f"runs/{safe_name(label)}-{safe_name(name)}-{seed}")
     ctrl = None
@@ -204,7 +216,8 @@ def cmd_simulate(args) -> int:
         return EXIT_OK
     live = _live_view(args)
     try:
-        res = run(vehicle, terrain, label, protocol, args.duration, out_dir=out,
+        res = run(vehicle, terrain, cspec.label if cspec is not None else args.driveline, protocol,
+                  args.duration, out_dir=out,
                   terrain_name=name, seed=seed, progress=sys.stderr.isatty() and not args.quiet,
                   controller=ctrl, live=live)
     finally:
@@ -232,9 +245,12 @@ COMPARE_DEFAULTS = {"terrains": "soil,meadow,asphalt", "duration": 30.0, "adapti
 
 def compare_params(args, specs) -> dict:
     """What determines a compare's results (kept as DIR/compare.json)."""
-    return {"terrains": args.terrains, "protocol": args.protocol, "seed": args.seed,
-            "duration": args.duration, "adaptive": bool(args.adaptive), "power": args.power,
-            "vehicle": args.vehicle, "controllers": [c.spec for c in specs]}
+    out = {"terrains": args.terrains, "protocol": args.protocol, "seed": args.seed,
+           "duration": args.duration, "adaptive": bool(args.adaptive), "power": args.power,
+           "vehicle": args.vehicle, "controllers": [c.spec for c in specs]}
+    if getattr(args, "drivelines", None) is not None:      # only where given: the study's own stays as it was
+        out["drivelines"] = args.drivelines
+    return out
 
 
 def compare_out(params: dict, labels) -> str:
@@ -252,6 +268,8 @@ def compare_out(params: dict, labels) -> str:
         parts.append(f"{params['power']:g}W")
     if params["vehicle"] is not None:
         parts.append(safe_name(Path(params["vehicle"]).stem))
+    if params.get("drivelines") is not None:
+        parts.append(safe_name(params["drivelines"].replace(",", "+")))
     parts += [safe_name(label) for label in labels]
     return "runs/" + "-".join(parts)[:150]
 
@@ -308,6 +326,15 @@ def cmd_compare(args) -> int:
         if cs.label in [c.label for c in specs]:
             raise BadInput(f"--controller {spec}: label {cs.label!r} is given twice")
         specs.append(cs)
+    drivelines = None
+    if args.drivelines is not None:
+        drivelines = [d.strip() for d in args.drivelines.split(",") if d.strip()]
+        if not drivelines or len(set(drivelines)) != len(drivelines):
+            raise BadInput("--drivelines: give a comma list of distinct drivelines (" + ", ".join(DRIVELINES) + ")")
+        for d in drivelines:
+            if d not in DRIVELINES:
+                raise BadInput(f"--drivelines: {d!r} is not one of {', '.join(DRIVELINES)}")
+            _driveline_label(d, vehicle)
     params = compare_params(args, specs)
     out = check_out_dir(args.out or compare_out(params, [c.label for c in specs]))
     check_compare_out(out, params, args.force)
@@ -322,7 +349,7 @@ def cmd_compare(args) -> int:
                                  adaptive=args.adaptive, power=args.power or DEFAULT_POWER,
                                  vehicle=args.vehicle, jobs=args.jobs,
                                  progress=sys.stderr.isatty() and not args.quiet,
-                                 controllers=specs)
+                                 controllers=specs, drivelines=drivelines)
     if args.video and not bad:
         from hemob_mj.apps import render
         from hemob_mj.apps.study import STUDY_DRIVELINES, study_scenario
@@ -369,6 +396,8 @@ def cmd_render(args) -> int:
         protocol = Protocol("speed", speed=args.speed or 8.0)
         speed_est = protocol.speed
     vehicle, terrain, sc, name = _terrain(args, args.duration, speed_est)
+    for d in drivelines:
+        _driveline_label(d, vehicle)
     out = check_out_file(args.out or (f"runs/{'-'.join(drivelines)}-{safe_name(name)}-{sc.seed}.mp4"),
                          suffixes=(".mp4",))
     from hemob_mj.apps import render
@@ -518,6 +547,8 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--duration", type=_ranged("--duration", 0.0, 3600.0, float, True), default=30.0)
     c.add_argument("--power", type=_ranged("--power", 0.0, 150e3, float, True), default=None,
                    help="input power of the power protocol in W (default 30 kW)")
+    c.add_argument("--drivelines", default=None, metavar="A,B,…",
+                   help="the drivelines to run (default: the study's optimized, conventional, non-optimized)")
     c.add_argument("--adaptive", action="store_true", help="add the adaptive (no-oracle) driveline")
     c.add_argument("--jobs", type=_ranged("--jobs", 1, 256, int), default=None,
                    help="parallel runs (default: the CPU count)")

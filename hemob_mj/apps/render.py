@@ -275,7 +275,7 @@ class ClipRenderer:
         # geometry (which the physics model leaves out); it takes the simulation's qpos each
         # frame, so the simulation's model and data are only read
         from hemob_mj.engine.sim import scene_model
-        self.model = m = scene_model(sim.v, sim.terrain, sim.topology, decor=True)
+        self.model = m = scene_model(sim.v, sim.terrain, sim.topology, decor=True, layout=getattr(sim, "layout", None))
         self.data = mujoco.MjData(m)
         if width > m.vis.global_.offwidth or height > m.vis.global_.offheight:
             raise ValueError(f"--width/--height: at most {m.vis.global_.offwidth}x"

@@ -386,12 +386,15 @@ def figures(results, terrains, drivelines, out: Path, seed: int, duration: float
 
 
 def compare(terrains, protocol="speed", seed=0, duration=30.0, out="runs/compare", adaptive=False,
-            speed=8.0, power=DEFAULT_POWER, vehicle=None, jobs=None, progress=True, controllers=()):
-    """The study; ``controllers`` (plugins.ControllerSpec) add users' drivelines by label.
+            speed=8.0, power=DEFAULT_POWER, vehicle=None, jobs=None, progress=True, controllers=(),
+            drivelines=None):
+    """The study; ``controllers`` (plugins.ControllerSpec) add users' drivelines by label;
+    ``drivelines``: the built-in ones to run (default the study's three, STUDY_DRIVELINES).
     ``terrains``: presets or scenario files (:func:`resolve_terrains`; ``seed`` None: 0 for
     a preset, a file's own seed for a file)."""
     extra = {c.label: c for c in controllers}
-    drivelines = STUDY_DRIVELINES + (("adaptive",) if adaptive else ()) + tuple(extra)
+    base = tuple(drivelines) if drivelines else STUDY_DRIVELINES
+    drivelines = base + (("adaptive",) if adaptive and "adaptive" not in base else ()) + tuple(extra)
     out = Path(out)
     resolved = resolve_terrains(terrains, seed)
     names = [n for n, _, _ in resolved]

@@ -17,7 +17,7 @@ VIS_RESOLUTION = 0.5   # m, cell size of the visual-only heightfield (drawn geom
 TEX_RESOLUTION = 0.2   # m, texel size of its texture
 
 
-def scene_model(v: Vehicle, T: Terrain, topology: str, decor: bool = False) -> mujoco.MjModel:
+def scene_model(v: Vehicle, T: Terrain, topology: str, decor: bool = False, layout=None) -> mujoco.MjModel:
     """The compiled scene of a vehicle on a terrain: the collision heightfield at the terrain's
     resolution, the visual one decimated, its texture (μ_px, relief, grid). ``decor``: the
     renderer's twin with the vehicle's full visual dress (same bodies, joints and state)."""
@@ -32,7 +32,7 @@ def scene_model(v: Vehicle, T: Terrain, topology: str, decor: bool = False) -> m
     f, ft = step(VIS_RESOLUTION), step(TEX_RESOLUTION)
     vis = elev[::f, ::f]
     m = compile_scene(
-        v, topology, decor=decor, nrow=T.ny, ncol=T.nx, size=(hx, hy, zr, 1.0),
+        v, topology, decor=decor, layout=layout, nrow=T.ny, ncol=T.nx, size=(hx, hy, zr, 1.0),
         center_x=(T.x[0] + T.x[-1]) / 2, z_offset=z0, vis_nrow=vis.shape[0],
         vis_ncol=vis.shape[1], tex_nrow=len(T.y[::ft]), tex_ncol=len(T.x[::ft]))
     for name, data in (("terrain", elev), ("terrain_vis", vis)):
@@ -53,7 +53,7 @@ class BindingMixin:
 
     def _build(self):
         v, T = self.v, self.terrain
-        self.model = m = scene_model(v, T, self.topology)
+        self.model = m = scene_model(v, T, self.topology, layout=self.layout)
         if not self._setting("ISLANDS"):
             m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
         self.data = mujoco.MjData(m)
@@ -93,6 +93,8 @@ class BindingMixin:
         spin_jnt = [m.dof_jntid[dof] for dof in self.spin_dof]
         for e in range(m.neq):
             ten = m.eq_obj1id[e]
+            if m.tendon(ten).name.endswith("_rel"):
+                continue                     # a locked differential's weld, not a gear set
             for w in range(m.tendon_adr[ten], m.tendon_adr[ten] + m.tendon_num[ten]):
                 if m.wrap_objid[w] in spin_jnt:
                     i = spin_jnt.index(m.wrap_objid[w])
@@ -105,6 +107,38 @@ class BindingMixin:
         self._offs = offs[None, :]
         self._nsamp = len(offs)
         self._mid = int(np.argmin(np.abs(offs)))
+        self._bind_diffs()
+
+    def _bind_diffs(self):
+        """Each differential's (center, front, rear) gear equality, outputs, relative tendon and
+        lock equality (hemob_mj.build.model.diff_elements), and its friction at rest."""
+        from hemob_mj.build.model import DIFF_NAMES, DIFF_OUTPUTS
+        from hemob_mj.physics.driveline import DIFF_TYPES, diff_friction
+        m = self.model
+        name = lambda t, n: mujoco.mj_name2id(m, t, n)
+        E, J, T = mujoco.mjtObj.mjOBJ_EQUALITY, mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_TENDON
+        gears = (("interaxle_diff" if self.topology == "conventional" else None), "front_diff", "rear_diff")
+        self.diff_code = np.array(self.layout.codes(), dtype=float)
+        self.diff_geq, self.diff_ten, self.diff_leq = (np.full(3, -1, dtype=np.int64) for _ in range(3))
+        self.diff_dof = np.full((3, 2), -1, dtype=np.int64)
+        self.diff_coef = np.zeros(3)
+        self.diff_friction0 = []
+        lay = self.layout
+        for k, (nm, outs, g) in enumerate(zip(DIFF_NAMES, DIFF_OUTPUTS[self.topology], gears)):
+            if outs is None:
+                continue
+            jnt = [name(J, o) for o in outs]
+            self.diff_dof[k] = [m.jnt_dofadr[j] for j in jnt]
+            e = self.diff_geq[k] = name(E, g)
+            ten = m.eq_obj1id[e]
+            for w in range(m.tendon_adr[ten], m.tendon_adr[ten] + m.tendon_num[ten]):
+                if m.wrap_objid[w] == jnt[0]:
+                    self.diff_coef[k] = m.wrap_prm[w]
+            self.diff_ten[k], self.diff_leq[k] = name(T, f"{nm}_rel"), name(E, f"{nm}_lock")
+            code = int(self.diff_code[k])
+            if self.diff_ten[k] >= 0 and DIFF_TYPES[code] in ("torsen", "clutch"):
+                self.diff_friction0.append((int(self.diff_ten[k]), float(diff_friction(
+                    code, 0.0, lay.torsen_bias, lay.clutch_preload, lay.clutch_ramp))))
 
     def _gated_geoms(self):
         """The rims' geoms and the chassis box's: the bodies the collision gate switches."""

@@ -136,6 +136,11 @@ class KernelBridge:
             if kctrl == K.KCTRL_ADAPTIVE:
                 p.ka_lam, p.ka_smin, p.ka_noise2 = c.lam, c.s_min, c.noise2
             p.ncand = len(c.u)
+        # the differentials (binding._bind_diffs)
+        p.diffs = 1.0 if np.any(self.diff_code != 0) else 0.0
+        p.diff_code, p.diff_coef = self.diff_code, self.diff_coef
+        lay = self.layout
+        p.diff_bias, p.diff_pre, p.diff_ramp = lay.torsen_bias, lay.clutch_preload, lay.clutch_ramp
 
     def _kernel_index(self, K, ix) -> None:
         """The kernel's indices into MuJoCo's arrays (kstate.INDEX) into the record ``ix``."""
@@ -154,6 +159,8 @@ class KernelBridge:
         ix.dsbl = self._kflagoff
         ix.timecb = 0 if self._setting("MUJOCO_TIMERS") else mjabi.timer_callback_address()
         ix.warn, ix.nwarn = mjabi.warning_offset(d)
+        ix.diff_geq, ix.diff_ten, ix.diff_leq = self.diff_geq, self.diff_ten, self.diff_leq
+        ix.diff_dof = self.diff_dof.ravel()
 
     def _advance(self, n: int):
         K = self._K
@@ -169,7 +176,7 @@ class KernelBridge:
             self._ktail = (self._tf_bodies.astype(np.int64), d.xpos, d.xquat, d.xmat, self._kstab,
                            d.site_xpos, d.site_xmat, m.site_quat, d.cvel, d.subtree_com)
             if not K.advance.overloads:
-                K.advance(0, *self._kargs, self._knorows, *self._ktail, self._kring)   # compile or load once
+                K.advance(0, *self._kargs, self._knorows, *self._ktail, self._kring, m.tendon_frictionloss)   # compile or load once
         self._kP[K.P_KDRIVE] = 0.0
         status, _, _ = self._kernel_call(n, self._knorows)
         self._kernel_status(status)
@@ -184,7 +191,8 @@ class KernelBridge:
         if self.protocol.kind == "torque":
             status, done, got = self._kernel_call_torque(n, rows)
         else:
-            status, done, got = K.entry_point()(n, *self._kargs, rows, *self._ktail, self._kring)
+            status, done, got = K.entry_point()(n, *self._kargs, rows, *self._ktail, self._kring,
+                                                     self.model.tendon_frictionloss)
         self.step_count += done
         self._dirty = True
         return status, done, got
@@ -197,7 +205,7 @@ class KernelBridge:
         status, done, got = K.STATUS_OK, 0, 0
         while done < n:
             S[K.S_TCMD] = prof(d.time) if prof is not None else 0.0
-            status, k, g = fn(1, *self._kargs, rows[got:], *self._ktail, self._kring)
+            status, k, g = fn(1, *self._kargs, rows[got:], *self._ktail, self._kring, self.model.tendon_frictionloss)
             done, got = done + k, got + g
             if status != K.STATUS_OK or k == 0 or (rows.shape[0] > 0 and got == rows.shape[0]):
                 break
@@ -346,6 +354,7 @@ class KernelBridge:
         self.out = u["out"]
         self.slip, self.tan_a, self._ind = u["slip"], u["tan_a"], u["ind"]
         self.energy_in, self.energy_wheels = float(S[K.S_EIN]), float(S[K.S_EWHL])
+        self.energy_diff = float(S[K.S_EDIFF])
         self.min_wmi, self.min_vmi = float(S[K.S_MINWMI]), float(S[K.S_MINVMI])
         self.eta_sum = float(S[K.S_ETASUM])
         pu = self.__dict__["_v_power_unit"]
@@ -368,6 +377,9 @@ class KernelBridge:
         o["wheel_pos"] = O[K.O_WPOS:K.O_WPOS + 12].reshape(4, 3).copy()
         o["t_in"], o["omega0"], o["p_in"] = float(O[K.O_TIN]), float(O[K.O_W0]), float(O[K.O_PIN])
         o["p_shafts"] = float(O[K.O_PSHAFT])
+        for key, at in (("diff_torque_delta", K.O_DIFF_DT), ("diff_speed_delta", K.O_DIFF_DW),
+                        ("diff_power_loss", K.O_DIFF_P)):
+            o[key] = O[at:at + 3].copy()
         heptu = self.topology == "heptu"
         o["t_brake"], o["omega_ring"], o["p_brake"] = ((float(O[K.O_TBRK]), float(O[K.O_WRING]),
                                                         float(O[K.O_PBRK])) if heptu else (0.0, 0.0, 0.0))

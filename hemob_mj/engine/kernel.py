@@ -39,6 +39,9 @@ P_CAND = P_SIZE    # noqa: F405  P_NCAND candidate ratios u from here: P has P_S
 KCTRL_NONE, KCTRL_OPTIMIZED, KCTRL_ADAPTIVE = 0, 1, 2
 STOP_GOAL, STOP_END, STOP_IMMOBILE, STOP_NONFINITE = 1, 2, 3, 4   # S_STOP: why the rows stopped
 
+# the differentials' stages (their friction, readback and work)
+from hemob_mj.engine.diffstages import stage_diff_friction, stage_diff_readback, stage_diff_work  # noqa: E402
+
 # the sensors the kernel evaluates itself (their table, and their evaluation)
 from hemob_mj.engine.sensors import SK_ANGVEL, SK_AXIS_X, SK_AXIS_Y, SK_AXIS_Z, SK_JOINTVEL, SK_LINVEL, SK_POS, SK_QUAT, eval_sensors, sensor_table  # noqa: E402, F401
 
@@ -337,7 +340,7 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
             P, IX, S, O, maps, offs, sensordata, qpos, qvel, qacc, qfrc_applied, actuator_force,
             ctrl, xfrc, frictionloss, qvel_step, time, contype, conaffinity,
             rows, tfb, xpos, xquat, xmat, stab, site_xpos, site_xmat, site_quat, cvel, subtree_com,
-            window):
+            window, ten_fl):
     """``n`` physics steps. Returns (status, steps done, rows written); ``time[0]`` is the
     data's time before the last step on a failure (the time the caller reports).
 
@@ -369,7 +372,7 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
                    P, IX, S, O, maps, offs, sensordata, qpos, qvel, qacc, qfrc_applied, actuator_force,
                    ctrl, xfrc, frictionloss, qvel_step, time, contype, conaffinity,
                    rows, tfb, xpos, xquat, xmat, stab, site_xpos, site_xmat, site_quat, cvel, subtree_com,
-                   window)
+                   window, ten_fl)
     if bit != 0 and had == 0:
         flags[0] = flags[0] & ~bit
     if saved != 0:
@@ -662,11 +665,12 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
              P, IX, S, O, maps, offs, sensordata, qpos, qvel, qacc, qfrc_applied, actuator_force,
              ctrl, xfrc, frictionloss, qvel_step, time, contype, conaffinity,
              rows, tfb, xpos, xquat, xmat, stab, site_xpos, site_xmat, site_quat, cvel, subtree_com,
-             window):
+             window, ten_fl):
     """:func:`advance`'s steps: the stages of a step, in their order."""
     own_sensors = P[P_OWN_SENSORS] != 0.0
     dt = P[P_DT]
     heptu = P[P_HEPTU] != 0.0
+    diffs = P[P_DIFFS] != 0.0
     smp = np.empty(6)
     acc = np.empty(6)
     wt = np.empty((4, 3))
@@ -687,6 +691,8 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
                 if P[P_KCTRL] != KCTRL_NONE:
                     ctrl_instant(P, S, O, maps, wt, smp)
         stage_drive(P, IX, S, qvel, ctrl, frictionloss, qfrc_applied, tptr[0], dt, heptu)
+        if diffs:
+            stage_diff_friction(P, IX, O, ten_fl)
         for j in range(qvel.shape[0]):
             qvel_step[j] = qvel[j]
         stage_collision_gate(P, IX, S, maps, sensordata, contype, conaffinity, m_addr, dt)
@@ -706,7 +712,10 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
             return STATUS_BADQACC, it, nrows
         stage_readback(P, IX, O, d_addr, off_efc_force, off_efc_type, qvel_step, qacc, qfrc_applied,
                        actuator_force, frictionloss, heptu)
+        stage_diff_readback(P, IX, O, d_addr, off_efc_force, qvel_step, frictionloss, ten_fl, heptu, diffs)
         stage_indices_and_integrals(P, IX, S, O, sensordata, qvel, qvel_step, tptr[0], dt, heptu)
+        if diffs:
+            stage_diff_work(IX, S, O, qvel, qvel_step, dt)
         if not stage_state_finite(qpos, qvel):
             time[0] = tptr[0]
             return STATUS_STATE, it + 1, nrows

@@ -117,6 +117,12 @@ PARAMS = Layout("P_", (
     # the vehicle's sensors evaluated by the kernel
     ("own_sensors", 1, "1: the kernel writes sensordata after each mj_step1; 0: MuJoCo does"),
     ("dsbl_sensor", 1, "the mjDSBL_SENSOR bit, set for the duration of a kernel call; 0: never"),
+    # the differentials center, front, rear (physics.md §3.4)
+    ("diffs", 1, "1: a locked, Torsen or clutch differential (their readback and friction)"),
+    ("diff_code", 3, "driveline.DIFF_*: open, locked, torsen, clutch"),
+    ("diff_bias", 1, "Torsen bias ratio TBR"), ("diff_pre", 1, "N·m, clutch preload"),
+    ("diff_ramp", 1, "clutch share of the input torque"),
+    ("diff_coef", 3, "the outputs' coefficient in their gear equality"),
 ))
 
 STATE = Layout("S_", (
@@ -138,6 +144,7 @@ STATE = Layout("S_", (
     ("theta", 8, "the adaptive estimates μ̂, k̂ of each wheel (2·i + j)"),
     ("pcov", 16, "their covariances (4·i + 2·a + b)"),
     ("tcmd", 1, "N·m, the torque protocol's T_in command of the step"),
+    ("ediff", 1, "J, the differentials' friction work"),
 ))
 
 OUTPUTS = Layout("O_", (
@@ -150,6 +157,10 @@ OUTPUTS = Layout("O_", (
     ("ka2", 1, "K_a rear"), ("ra0", 1, "m, r_a^0"), ("ras", 1, "m, r_a*^0"), ("mh1", 1, "m_H front"),
     ("mh2", 1, "m_H rear"), ("va", 1, "m/s, V_a"), ("vas", 1, "m/s, V_a*"), ("sda", 1, "s_δa"),
     ("eta", 1, "η_vmp"), ("cvx", 1, "m/s, chassis V_x"),
+    ("diff_dt", 3, "N·m, each differential's torque difference T_a − T_b (center, front, rear)"),
+    ("diff_dw", 3, "rad/s, its speed difference ω_a − ω_b"),
+    ("diff_p", 3, "W, the power its friction dissipates"),
+    ("diff_tin", 3, "N·m, its input torque (Σ of its outputs' gear torques)"),
 ))
 
 INDEX = Layout("IX_", (
@@ -163,6 +174,9 @@ INDEX = Layout("IX_", (
     ("dsbl", 1, "byte offset of opt.disableflags in mjModel"), ("scang", 3, "chassis angular velocity sensor"),
     ("warn", 1, "byte offset of warning[0].number in mjData"), ("nwarn", 1, "warnings"),
     ("timecb", 1, "address of libmujoco's mjcb_time, cleared for a kernel call; 0: left alone"),
+    ("diff_geq", 3, "each differential's gear equality (−1: none)"),
+    ("diff_ten", 3, "its relative tendon ½(q_a − q_b) (−1: none)"),
+    ("diff_leq", 3, "its lock equality (−1: none)"), ("diff_dof", 6, "its outputs' dofs a, b (−1: none)"),
 ), dtype=np.int64)
 
 LAYOUTS = (PARAMS, STATE, OUTPUTS, INDEX)

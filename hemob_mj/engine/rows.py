@@ -136,6 +136,9 @@ class RowsMixin:
             cols[key] = col(O, at) if heptu else np.zeros(n)
         cols["m_h"] = blk(O, K.O_MH1, 2)
         cols["omega0_cmd"], cols["steer"], cols["p_shafts"] = w0cmd, col(b, K.R_STEER), col(O, K.O_PSHAFT)
+        for key, at in (("diff_torque_delta", K.O_DIFF_DT), ("diff_speed_delta", K.O_DIFF_DW),
+                        ("diff_power_loss", K.O_DIFF_P)):
+            cols[key] = blk(O, at, 3)
         diag = [None] * n
         marks = self._row_diag if marks is None else marks
         if self._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE and self.kernel_drives:
@@ -221,6 +224,8 @@ class RowsMixin:
             "u_hept": u, "u_hept_cmd": snap["u_cmd"], "t_brake": o["t_brake"],
             "omega_ring": o["omega_ring"], "p_brake": o["p_brake"], "m_h": ind["m_h"].tolist(),
             "omega0_cmd": snap["omega0_cmd"], "steer": snap["steer"], "p_shafts": o["p_shafts"],
+            **{k: o[k].tolist() if k in o else [0.0] * 3
+               for k in ("diff_torque_delta", "diff_speed_delta", "diff_power_loss")},
             "diag": (diag | {"mu_true": o["mu"].tolist(), "k_true": o["k"].tolist()})
             if diag is not None else None,
             "driving": self.driving(snap["omega0_cmd"]),

@@ -98,7 +98,8 @@ def _templates(driveline: str):
     veh = b"{" + b",".join(key(k) + b"%b" for k in VEHICLE_FIELDS) + b"}"
     whl = b'{"t":%b,' + b",".join(key(k) + vec(4) for k in WHEEL_FIELDS) + b"}"
     drv = (b'{"t":%b,"driveline":' + orjson.dumps(driveline).replace(b"%", b"%%") + b","
-           + b",".join(key(k) + (vec(2) if k == "m_h" else b"%b") for k in _DRIVELINE_NUMBERS) + b"}")
+           + b",".join(key(k) + (vec(_WIDTHS[k]) if k in _WIDTHS else b"%b") for k in _DRIVELINE_NUMBERS)
+           + b"}")
     adp = (b'{"t":%b,' + b",".join(key(k) + (b"%b" if k == "u_choice" else vec(4)) for k in DiagBlock.KEYS)
            + b"}")
     return veh, whl, drv, adp
@@ -322,6 +323,7 @@ ADAPTIVE_SCHEMA = {"title": "hemob.AdaptiveEstimate", "type": "object", "propert
 
 
 _DRIVELINE_NUMBERS = DRIVELINE_FIELDS[2:]      # after "t" and "driveline"
+_WIDTHS = {"m_h": 2, "diff_torque_delta": 3, "diff_speed_delta": 3, "diff_power_loss": 3}   # the arrays
 
 
 def row_messages(r: dict, driveline: str) -> list:
@@ -451,6 +453,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     messages are served to the Foxglove app too, paced to its rate.
     """
     sim = sim or Simulation(vehicle, terrain, driveline, protocol, controller=controller)
+    driveline = sim.driveline        # its label: the name, or the combination of differentials
     name = terrain_name or terrain.scenario.name
     log, scene = _open_log(out_dir, sim, vehicle, terrain, driveline, protocol, duration, name, seed, live)
     h = History()

@@ -27,7 +27,7 @@ from hemob_mj.controllers.fixed import FixedRatio
 from hemob_mj.controllers.lane_keeping import LaneKeeping
 
 from hemob_mj.physics import indices as ix
-from hemob_mj.physics.driveline import DRIVELINES, PowerUnit, RingBrake, topology_of, u_hept_from_speeds
+from hemob_mj.physics.driveline import DRIVELINES, PowerUnit, RingBrake, resolve_layout, topology_of, u_hept_from_speeds  # noqa: F401
 from hemob_mj.engine.binding import TEX_RESOLUTION, VIS_RESOLUTION, BindingMixin, scene_model  # noqa: F401 — re-exported
 from hemob_mj.engine.bridge import KernelBridge, _in_kernel, _Synced  # noqa: F401 — re-exported
 from hemob_mj.engine.errors import ControllerFailed, SimulationDiverged  # noqa: F401 — re-exported
@@ -97,13 +97,14 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
     energy_in = _Synced()
     energy_brake = _Synced()
     energy_wheels = _Synced()
+    energy_diff = _Synced()
     min_wmi = _Synced()
     min_vmi = _Synced()
     eta_sum = _Synced()
     power_unit = _Synced()
     brake = _Synced()
 
-    def __init__(self, vehicle: Vehicle, terrain: Terrain, driveline: str = "conventional",
+    def __init__(self, vehicle: Vehicle, terrain: Terrain, driveline: str | None = None,
                  protocol: Protocol | None = None, controller=None, steering=None,
                  compiled: bool | None = None, collision_gating: bool = True):
         """The compiled kernel (hemob_mj.engine.kernel) steps every physics step.
@@ -114,18 +115,21 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         ``torque`` protocol's T_in(t), a Python callable, is evaluated at each step's time.
         ``collision_gating``: rims and chassis are tested against the terrain only within
         GATE_MARGIN of it (hemob_mj.engine.kernel.gate_collisions)."""
-        if driveline not in DRIVELINES and controller is None:
+        if driveline is not None and driveline not in DRIVELINES and controller is None:
             raise ValueError(f"driveline: unknown {driveline!r}")
         self.v = vehicle
         self.terrain = terrain
-        self.driveline = driveline
-        self.topology = topology_of(driveline)
+        # the differentials (physics.md §3.4): --driveline's, or the vehicle file's [driveline]
+        # parts; the label names the combination (DrivelineConflict where the two disagree)
+        self.layout, self.driveline = resolve_layout(driveline, vehicle.driveline, controller is not None)
+        self.topology = self.layout.topology
         self.protocol = protocol or Protocol()
         self.dt = vehicle.sim.timestep
         self.control_steps = vehicle.sim.steps(vehicle.sim.control_period, "control_period")
         self.log_steps = vehicle.sim.steps(vehicle.sim.log_period, "log_period")
         if self.topology == "heptu":
-            self.controller = controller or default_controller(driveline, vehicle, self.protocol.kind)
+            self.controller = controller or default_controller(driveline or "non-optimized", vehicle,
+                                                               self.protocol.kind)
         else:
             self.controller = None
         self.steering = steering or LaneKeeping(vehicle.geometry.wheelbase,
@@ -170,6 +174,8 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         self.brake = RingBrake(v) if self.topology == "heptu" else None
         if self.brake is not None:
             m.dof_frictionloss[self.dof_ring] = 0.0
+        for t, fl in self.diff_friction0:       # the torsen and clutch differentials at rest
+            m.tendon_frictionloss[t] = fl
         if callable(getattr(self.controller, "reset", None)):      # reset() is optional
             self.controller.reset()
         self.steering.reset()
@@ -182,6 +188,7 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         self.energy_in = 0.0
         self.energy_brake = 0.0
         self.energy_wheels = 0.0
+        self.energy_diff = 0.0      # J, the differentials' friction work (clutch, Torsen)
         self.min_wmi = math.inf     # over every physics step after MEAN_FROM
         self.min_vmi = math.inf
         # Per-step results (state of the step just taken), arrays of 4 in wheel order.
@@ -189,7 +196,9 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         self.out = {"f_x": z4.copy(), "f_y": z4.copy(), "r_x": z4.copy(), "r_z": z4.copy(),
                         "v_x": z4.copy(), "omega": z4.copy(), "mu": z4.copy(), "k": z4.copy(), "f_r": z4.copy(),
                         "torque": z4.copy(), "wheel_pos": np.zeros((4, 3)), "t_brake": 0.0, "t_in": 0.0,
-                        "omega0": 0.0, "omega_ring": 0.0, "p_in": 0.0, "p_brake": 0.0, "p_shafts": 0.0}
+                        "omega0": 0.0, "omega_ring": 0.0, "p_in": 0.0, "p_brake": 0.0, "p_shafts": 0.0,
+                        "diff_torque_delta": np.zeros(3), "diff_speed_delta": np.zeros(3),
+                        "diff_power_loss": np.zeros(3)}
         self._vx_prev = None
         self._vstar_prev = None
         self._u_meas = self.u_hept()

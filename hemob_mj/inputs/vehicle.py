@@ -93,6 +93,14 @@ class Driveline:
     gear_solref: tuple[float, float]
     gear_solimp: tuple[float, float, float, float, float]
     brake_solimp: tuple[float, float, float, float, float]
+    # the differentials (physics.md §3.4; interfaces.md "Driveline alternatives"): optional,
+    # None where the file does not name them (then --driveline says what they are)
+    center: str | None = None
+    front_axle: str | None = None
+    rear_axle: str | None = None
+    torsen_bias: float = 3.0            # T_high/T_low of every torsen differential
+    clutch_preload: float = 150.0       # N·m, clutch-pack limited slip: preload …
+    clutch_ramp: float = 0.3            # … plus this share of the differential's input torque
 
     @property
     def g_f(self) -> float:
@@ -209,6 +217,8 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "driveline.ring_inertia": (0.0, 1e3, True), "driveline.sun_inertia": (0.0, 1e3, True),
     "driveline.gear_solref": (0.0, 1.0, True),
     "driveline.gear_solimp": (0.0, 10.0, True), "driveline.brake_solimp": (0.0, 10.0, True),
+    "driveline.torsen_bias": (1.0, 100.0, True), "driveline.clutch_preload": (0.0, 1e5, False),
+    "driveline.clutch_ramp": (0.0, 1.0, False),
     "power_unit.torque_max": (0.0, 1e6, True), "power_unit.power_max": (0.0, 1e8, True),
     "power_unit.governor_kp": (0.0, 1e7, False), "power_unit.governor_ki": (0.0, 1e8, False),
     "power_unit.ramp_time": (0.0, 600.0, True),
@@ -218,7 +228,13 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
 }
 _LENGTHS = {"chassis.inertia": 3, "chassis.size": 3, "wheel.rolling_radius": 4,
             "driveline.gear_solref": 2, "driveline.gear_solimp": 5, "driveline.brake_solimp": 5}
-_STRINGS = {"driveline.brake_model": ("ideal", "eddy")}
+_STRINGS = {"driveline.brake_model": ("ideal", "eddy"),
+            "driveline.center": ("open", "locked", "torsen", "clutch", "heptu"),
+            "driveline.front_axle": ("open", "locked", "torsen", "clutch"),
+            "driveline.rear_axle": ("open", "locked", "torsen", "clutch")}
+# accepted by the spec, not built in this version: refused with their own message
+_NOT_BUILT = {"driveline.rear_axle": {"vectoring": "the torque-vectoring rear axle is not built in this "
+                                                   "version (open, locked, torsen or clutch)"}}
 
 
 def _is_number(x) -> bool:
@@ -229,6 +245,8 @@ def _value(name: str, x):
     """One TOML value checked against its field: type, length, finiteness and range."""
     import math
     if name in _STRINGS:
+        if isinstance(x, str) and x in _NOT_BUILT.get(name, {}):
+            raise VehicleError(f"{name}: {x!r}: {_NOT_BUILT[name][x]}")
         if not isinstance(x, str) or x not in _STRINGS[name]:
             raise VehicleError(f"{name}: must be one of {', '.join(map(repr, _STRINGS[name]))}, "
                                f"got {x!r}")
@@ -262,10 +280,11 @@ def _build(cls, data, where: str):
     unknown = set(data) - names
     if unknown:
         raise VehicleError(f"{where}.{min(unknown)}: unknown key")
-    missing = names - set(data)
+    optional = {f.name for f in fields(cls) if f.default is not dataclasses.MISSING}
+    missing = names - set(data) - optional
     if missing:
         raise VehicleError(f"{where}.{min(missing)}: missing")
-    return cls(**{f.name: _value(f"{where}.{f.name}", data[f.name]) for f in fields(cls)})
+    return cls(**{f.name: _value(f"{where}.{f.name}", data[f.name]) for f in fields(cls) if f.name in data})
 
 
 def _check_consistency(v: Vehicle) -> None:

@@ -18,12 +18,16 @@ import orjson
 VEHICLE_FIELDS = ("t", "x", "y", "z", "roll", "pitch", "yaw", "v_x", "omega0", "t_in", "p_in",
                   "v_a", "v_a_star", "s_delta_a", "eta_vmp", "vmi")
 WHEEL_FIELDS = ("omega", "v_x", "slip", "f_x", "f_y", "r_z", "mu_px", "k", "f_r", "torque", "wmi")
-DRIVELINE_FIELDS = ("t", "driveline", "u_hept", "u_hept_cmd", "t_brake", "omega_ring", "p_brake", "m_h")
+DRIVELINE_FIELDS = ("t", "driveline", "u_hept", "u_hept_cmd", "t_brake", "omega_ring", "p_brake", "m_h",
+                    "diff_torque_delta", "diff_speed_delta", "diff_power_loss")
+# the differentials' fields: arrays of 3, center, front axle, rear axle (physics.md §3.4)
+DIFF_FIELDS = ("diff_torque_delta", "diff_speed_delta", "diff_power_loss")
 
 _UNITS = {"t": "s", "x": "m", "y": "m", "z": "m", "roll": "rad", "pitch": "rad", "yaw": "rad",
           "v_x": "m/s", "omega0": "rad/s", "t_in": "N·m", "p_in": "W", "v_a": "m/s",
           "v_a_star": "m/s", "omega": "rad/s", "f_x": "N", "f_y": "N", "r_z": "N",
-          "torque": "N·m", "t_brake": "N·m", "omega_ring": "rad/s", "p_brake": "W"}
+          "torque": "N·m", "t_brake": "N·m", "omega_ring": "rad/s", "p_brake": "W",
+          "diff_torque_delta": "N·m", "diff_speed_delta": "rad/s", "diff_power_loss": "W"}
 
 
 def _num(name, nullable=False):
@@ -53,7 +57,10 @@ SCHEMAS = {
         "t": _num("t"), "driveline": {"type": "string"},
         "u_hept": _num("u_hept", True), "u_hept_cmd": _num("u_hept_cmd", True),
         "t_brake": _num("t_brake"), "omega_ring": _num("omega_ring"),
-        "p_brake": _num("p_brake"), "m_h": _arr("m_h", 2)})),
+        "p_brake": _num("p_brake"), "m_h": _arr("m_h", 2),
+        **{f: {"type": "array", "items": {"type": "number"}, "minItems": 3, "maxItems": 3,
+               "description": f"center, front axle, rear axle (0 where there is none); {_UNITS[f]}"}
+           for f in DIFF_FIELDS}})),
 }
 
 

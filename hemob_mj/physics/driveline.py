@@ -11,16 +11,135 @@ classes below keep their state and call them too.
 """
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numba
 
-from hemob_mj.inputs.vehicle import Vehicle
+from hemob_mj.inputs.vehicle import Vehicle, VehicleError
 
-DRIVELINES = ("conventional", "non-optimized", "optimized", "adaptive")
+HEPTU_DRIVELINES = ("non-optimized", "optimized", "adaptive")
+# (center, front axle, rear axle) of the built-in drivelines without an HE-PTU (physics.md §3.4)
+BUILTIN_LAYOUTS = {
+    "conventional": ("open", "open", "open"),
+    "part-time": ("locked", "open", "open"),
+    "locked": ("locked", "locked", "locked"),
+    "torsen": ("torsen", "open", "torsen"),
+    "lsd": ("clutch", "open", "clutch"),
+}
+DRIVELINES = ("conventional", "non-optimized", "optimized", "adaptive", "part-time", "locked", "torsen", "lsd")
 STUDY_DRIVELINES = ("optimized", "conventional", "non-optimized")
+PARTS = ("center", "front_axle", "rear_axle")
+DIFF_TYPES = ("open", "locked", "torsen", "clutch")      # the kernel's code of each: its index
+DIFF_OPEN, DIFF_LOCKED, DIFF_TORSEN, DIFF_CLUTCH = 0, 1, 2, 3
+
+
+class DrivelineConflict(VehicleError):
+    """--driveline and the vehicle file's [driveline] parts disagree (CLI: exit 2)."""
+
+
+@dataclass(frozen=True)
+class DiffLayout:
+    """Which differential sits where (physics.md §3.4): ``center`` is open, locked, torsen,
+    clutch or heptu (the HE-PTU's planetary in its stead); the axles open, locked, torsen or
+    clutch. ``torsen_bias`` (TBR), ``clutch_preload`` (N·m) and ``clutch_ramp`` (share of the
+    differential's input torque) apply to every torsen and clutch differential."""
+    center: str = "open"
+    front_axle: str = "open"
+    rear_axle: str = "open"
+    torsen_bias: float = 3.0
+    clutch_preload: float = 150.0
+    clutch_ramp: float = 0.3
+
+    @property
+    def topology(self) -> str:
+        return "heptu" if self.center == "heptu" else "conventional"
+
+    @property
+    def types(self) -> tuple[str, str, str]:
+        return (self.center, self.front_axle, self.rear_axle)
+
+    @property
+    def all_open(self) -> bool:
+        """Every differential open (today's conventional or HE-PTU MJCF, unchanged)."""
+        return all(t in ("open", "heptu") for t in self.types)
+
+    def codes(self) -> tuple[int, int, int]:
+        """The kernel's DIFF_* code of center, front, rear (the HE-PTU's center: open)."""
+        return tuple(DIFF_TYPES.index(t) if t in DIFF_TYPES else DIFF_OPEN for t in self.types)
+
+    def label(self, heptu_name: str = "heptu") -> str:
+        """The combination's name, e.g. ``locked-center+torsen-rear``, ``optimized+locked-rear``;
+        all open: ``conventional``."""
+        words = {"center": "center", "front_axle": "front", "rear_axle": "rear"}
+        parts = [heptu_name] if self.center == "heptu" else []
+        parts += [f"{t}-{words[p]}" for p, t in zip(PARTS, self.types) if t not in ("open", "heptu")]
+        return "+".join(parts) if parts else "conventional"
+
+
+def builtin_layout(driveline: str) -> tuple[str, str, str]:
+    """(center, front axle, rear axle) of a built-in driveline name."""
+    if driveline in HEPTU_DRIVELINES:
+        return ("heptu", "open", "open")
+    return BUILTIN_LAYOUTS[driveline]
+
+
+def resolve_layout(driveline: str | None, d, controller: bool = False) -> tuple[DiffLayout, str]:
+    """The differentials of a run and its label, from ``--driveline`` (a built-in name, or None)
+    and the vehicle's ``[driveline]`` table ``d`` (its ``center``, ``front_axle``,
+    ``rear_axle``: None where the file does not name them). A file that names parts defines
+    the driveline (unnamed parts open; an HE-PTU ``--driveline`` or ``controller`` supplies the
+    center and may take the file's axles); a ``--driveline`` given beside it must agree, else
+    :class:`DrivelineConflict` naming ``driveline.<part>``."""
+    named = {p: getattr(d, p, None) for p in PARTS}
+    tune = dict(torsen_bias=d.torsen_bias, clutch_preload=d.clutch_preload, clutch_ramp=d.clutch_ramp)
+    if controller:
+        driveline = driveline or "heptu"
+    if all(v is None for v in named.values()):
+        if driveline is None:
+            driveline = "conventional"
+        if controller or driveline in HEPTU_DRIVELINES:
+            return DiffLayout("heptu", "open", "open", **tune), driveline
+        if driveline not in BUILTIN_LAYOUTS:
+            raise ValueError(f"driveline: unknown {driveline!r}")
+        return DiffLayout(*BUILTIN_LAYOUTS[driveline], **tune), driveline
+    heptu_given = controller or driveline in HEPTU_DRIVELINES
+    if named["center"] == "heptu" and not heptu_given:
+        raise DrivelineConflict(
+            "driveline.center: 'heptu' takes its u controller from --driveline "
+            f"({', '.join(HEPTU_DRIVELINES)}) or --controller"
+            + (f", not --driveline {driveline}" if driveline else ""))
+    if heptu_given:
+        if named["center"] not in (None, "heptu"):
+            raise DrivelineConflict(f"driveline.center: the vehicle file says {named['center']!r}, "
+                                    f"--driveline {driveline} is the HE-PTU ('heptu')")
+        lay = DiffLayout("heptu", named["front_axle"] or "open", named["rear_axle"] or "open", **tune)
+        return lay, lay.label(driveline)
+    lay = DiffLayout(*(named[p] or "open" for p in PARTS), **tune)
+    if driveline is not None:
+        if driveline not in BUILTIN_LAYOUTS:
+            raise ValueError(f"driveline: unknown {driveline!r}")
+        for p, mine, theirs in zip(PARTS, lay.types, BUILTIN_LAYOUTS[driveline]):
+            if mine != theirs:
+                raise DrivelineConflict(f"driveline.{p}: the vehicle file gives {mine!r}, --driveline "
+                                        f"{driveline} has {theirs!r} (leave --driveline out, or make them agree)")
+        return lay, driveline
+    return lay, lay.label()
 
 
 def topology_of(driveline: str) -> str:
-    return "conventional" if driveline == "conventional" else "heptu"
+    return "conventional" if driveline in BUILTIN_LAYOUTS else "heptu"
+
+
+@numba.njit(cache=True)
+def diff_friction(code, t_in, bias, preload, ramp):
+    """The friction torque limit between a differential's outputs (physics.md §3.4), from its
+    input torque: Torsen (TBR−1)/(TBR+1)·|T_in|, so that T_high ≤ TBR·T_low; clutch-pack
+    T_pre + c·|T_in|; open and locked: 0 (no friction row)."""
+    if code == DIFF_TORSEN:
+        return (bias - 1.0) / (bias + 1.0) * abs(t_in)
+    if code == DIFF_CLUTCH:
+        return preload + ramp * abs(t_in)
+    return 0.0
 
 
 def u_hept_from_speeds(omega0: float, omega_front_axle: float, u_fd: float) -> float:

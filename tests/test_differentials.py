@@ -1,0 +1,182 @@
+"""Locked, Torsen and clutch-pack differentials (physics.md §3.4), simulated shaft by shaft.
+
+Split friction on the flat (left track μ_px 0.1, right 0.8): the HE-PTU with its ring
+brake released drives the rear axle alone (the front gets no torque, as in
+test_driveline.test_wheels_without_drive_torque_roll_in_the_driven_mode), under the
+torque protocol at T_in = 300 N·m, 1500 N·m at the rear wheels: more than the low-μ wheel
+can take with any of the differentials (its traction ≈ 0.1·6.1 kN·0.46 m ≈ 280 N·m), so it
+slips and each differential's law shows. The numbers asserted follow from the laws:
+open T_L = T_R; Torsen T_high = TBR·T_low; clutch |ΔT| = T_pre + c·|T_L + T_R|.
+"""
+import functools
+import json
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from hemob_mj.engine.runner import run
+from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.inputs.vehicle import load_vehicle, replace
+from hemob_mj.physics.terrain import Terrain, scenario_from_dict
+
+T_IN = 300.0          # N·m at the input shaft (the rear prop: ×u_fd at the wheels)
+MU_LOW, MU_HIGH = 0.1, 0.8
+SPLIT = {"name": "split-flat", "base": "asphalt", "roughness": False, "variation": False, "length": 200.0,
+         "segment": [{"track": "left", "x0": 0.0, "x1": 200.0, "mu_px": MU_LOW},
+                     {"track": "right", "x0": 0.0, "x1": 200.0, "mu_px": MU_HIGH}]}
+
+
+@functools.cache
+def split_run(rear: str, duration: float = 3.0, extra: str = "{}"):
+    """The rear axle alone driven on split friction, ``rear`` its differential."""
+    v = replace(load_vehicle(), driveline={"rear_axle": rear, "brake_capacity": 0.0, **json.loads(extra)})
+    T = Terrain(scenario_from_dict(SPLIT), track=v.geometry.track)
+    prot = Protocol("torque", profile=lambda t: T_IN)
+    sim = Simulation(v, T, "non-optimized", prot)
+    res = run(v, T, "non-optimized", prot, duration, sim=sim)
+    assert res.diverged is None, res.diverged
+    return sim, res
+
+
+def steady(h, t0=1.5):
+    return h["t"] >= t0
+
+
+def test_open_rear_splits_torque_equally_while_the_low_wheel_spins():
+    sim, res = split_run("open")
+    h = res.history
+    w = steady(h)
+    tq = h["w_torque"][w]
+    assert np.all(tq[:, 2] > 100.0)
+    assert np.allclose(tq[:, 2], tq[:, 3], rtol=0.01)                 # 50/50
+    assert np.all(h["w_slip"][w][:, 2] > 0.5)                        # RL (μ 0.1) spins
+    assert sim.driveline == "non-optimized"
+
+
+def test_torsen_rear_holds_the_bias_ratio_while_the_low_wheel_slips():
+    sim, res = split_run("torsen")
+    h = res.history
+    w = steady(h)
+    tq, slip = h["w_torque"][w], h["w_slip"][w]
+    tbr = sim.v.driveline.torsen_bias
+    assert tbr == 3.0
+    assert np.all(slip[:, 2] > 0.3) and np.all(slip[:, 3] < 0.1)      # the low wheel slips, the high grips
+    ratio = tq[:, 3] / tq[:, 2]
+    assert np.allclose(ratio, tbr, rtol=0.05), (ratio.min(), ratio.max())
+    assert sim.driveline == "non-optimized+torsen-rear"
+    # the log's torque difference is the wheels' (T_RL − T_RR), its speed difference theirs
+    assert np.allclose(h["diff_torque_delta"][w][:, 2], tq[:, 2] - tq[:, 3], rtol=1e-9)
+    om = h["w_omega"][w]
+    assert np.allclose(h["diff_speed_delta"][w][:, 2], om[:, 2] - om[:, 3], rtol=1e-6, atol=1e-6)
+
+
+def test_torsen_below_its_bias_turns_as_one():
+    # a torque the low wheel can carry at a third of the high one's: no slip, ratio below TBR
+    # (at equal slips Eq. 15 gives the wheels' traction in the ratio of their μ_px, 8)
+    sim, res = split_run("torsen", extra=json.dumps({"torsen_bias": 12.0}))
+    h = res.history
+    w = steady(h)
+    tq = h["w_torque"][w]
+    assert np.all(tq[:, 3] / tq[:, 2] < 12.0 * 0.95)
+    assert np.all(np.abs(h["diff_speed_delta"][w][:, 2]) < 0.05)      # locked up by friction
+
+
+def test_clutch_rear_holds_preload_plus_ramp():
+    sim, res = split_run("clutch")
+    h = res.history
+    w = steady(h)
+    tq = h["w_torque"][w]
+    d = sim.v.driveline
+    dt = tq[:, 3] - tq[:, 2]
+    law = d.clutch_preload + d.clutch_ramp * (tq[:, 2] + tq[:, 3])
+    assert np.all(h["w_slip"][w][:, 2] > 0.3)
+    assert np.allclose(dt, law, rtol=0.05), (dt.mean(), law.mean())
+    # it dissipates |ΔT·½Δω| (the friction on the relative turn ½(q_RL − q_RR))
+    p = h["diff_power_loss"][w][:, 2]
+    dw = h["diff_speed_delta"][w][:, 2]
+    assert np.allclose(p, 0.5 * np.abs(dt * dw), rtol=0.02)
+    assert p.mean() > 1e3
+
+
+def test_locked_rear_uses_the_high_wheel_and_holds_equal_speeds():
+    sim, res = split_run("locked")
+    _osim, ores = split_run("open")
+    h = res.history
+    w = steady(h)
+    fx_rear = h["w_f_x"][w][:, 2:].sum(1)
+    rz_low = h["w_r_z"][w][:, 2]
+    assert np.all(fx_rear > 2 * MU_LOW * rz_low * 1.5)                # beyond what an open axle can give
+    assert res.summary["distance"] > 1.5 * ores.summary["distance"]
+    om = h["w_omega"][w]
+    assert np.all(np.abs(om[:, 2] - om[:, 3]) < 1e-3)
+    # the weld's velocity residual (its tendon ½(ω_RL − ω_RR)) in the final state
+    import mujoco
+    t = mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_TENDON, "rear_rel")
+    assert abs(sim.data.ten_velocity[t]) < 1e-3
+
+
+@pytest.mark.parametrize("rear", ["torsen", "clutch"])
+def test_energy_balance_with_the_differentials_losses(rear):
+    # E_in = E_wheels + E_diff + E_brake + ΔKE of the shafts, integrated every physics step
+    sim, _res = split_run(rear)
+    assert sim.energy_diff > 0.1 * sim.energy_in                     # the friction really dissipates
+    e_out = sim.energy_wheels + sim.energy_diff + sim.energy_brake + sim.shaft_kinetic_energy()
+    assert e_out == pytest.approx(sim.energy_in, rel=0.01)
+
+
+def test_open_layouts_keep_todays_mjcf():
+    from hemob_mj.build.model import driveline_xml
+    from hemob_mj.physics.driveline import DiffLayout
+    v = load_vehicle()
+    for topo, center in (("conventional", "open"), ("heptu", "heptu")):
+        assert driveline_xml(v, topo, DiffLayout(center)) == driveline_xml(v, topo)
+        assert "_rel" not in driveline_xml(v, topo)
+    xml = driveline_xml(v, "conventional", DiffLayout("locked", "torsen", "clutch"))
+    assert 'name="center_lock"' in xml and 'name="front_rel" frictionloss="0"' in xml
+    assert 'name="rear_rel" frictionloss="150"' in xml
+
+
+@pytest.mark.parametrize("name, types, label", [
+    ("conventional", ("open", "open", "open"), "conventional"),
+    ("part-time", ("locked", "open", "open"), "part-time"),
+    ("locked", ("locked", "locked", "locked"), "locked"),
+    ("torsen", ("torsen", "open", "torsen"), "torsen"),
+    ("lsd", ("clutch", "open", "clutch"), "lsd"),
+    ("optimized", ("heptu", "open", "open"), "optimized")])
+def test_builtin_names(name, types, label):
+    from hemob_mj.physics.driveline import resolve_layout
+    lay, got = resolve_layout(name, load_vehicle().driveline)
+    assert lay.types == types and got == label
+
+
+def test_vehicle_file_defines_and_must_agree():
+    from hemob_mj.physics.driveline import DrivelineConflict, resolve_layout
+    d = replace(load_vehicle(), driveline={"center": "locked", "rear_axle": "torsen"}).driveline
+    lay, label = resolve_layout(None, d)
+    assert lay.types == ("locked", "open", "torsen") and label == "locked-center+torsen-rear"
+    with pytest.raises(DrivelineConflict, match=r"^driveline\.rear_axle"):
+        resolve_layout("part-time", d)
+    d2 = replace(load_vehicle(), driveline={"rear_axle": "locked"}).driveline
+    assert resolve_layout("optimized", d2)[1] == "optimized+locked-rear"
+    with pytest.raises(DrivelineConflict, match=r"^driveline\.center"):
+        resolve_layout(None, replace(load_vehicle(), driveline={"center": "heptu"}).driveline)
+
+
+@pytest.mark.parametrize("body, key", [
+    ('center = "torsen"\ntorsen_bias = 1.0', "driveline.torsen_bias"),
+    ('rear_axle = "clutch"\nclutch_preload = -5.0', "driveline.clutch_preload"),
+    ('front_axle = "spool"', "driveline.front_axle"),
+    ('front_axle = "heptu"', "driveline.front_axle"),
+    ('clutch_ramp = 1.5', "driveline.clutch_ramp"),
+    ('rear_axle = "vectoring"', "driveline.rear_axle"),
+    ('rear_axle = "locked"', "driveline.rear_axle")])      # contradicts --driveline conventional
+def test_bad_driveline_values_exit_2_naming_the_key(tmp_path, body, key):
+    f = tmp_path / "v.toml"
+    f.write_text(f'name = "v"\nbase = "hemob-4x4"\n[driveline]\n{body}\n')
+    p = subprocess.run([sys.executable, "-m", "hemob_mj", "simulate", "--driveline", "conventional",
+                        "--terrain", "asphalt", "--vehicle", str(f), "--check", "--out", str(tmp_path / "o")],
+                       capture_output=True, text=True)
+    assert p.returncode == 2, p.stderr
+    assert key in p.stderr and "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
