@@ -25,10 +25,11 @@ from pathlib import Path
 
 import numpy as np
 
-from hemob_mj.physics.quasistatic import Gearing, WheelTerrain, solve
+from hemob_mj.physics.driveline import BUILTIN_LAYOUTS, DiffLayout
+from hemob_mj.physics.quasistatic import Gearing, WheelTerrain, grade_demand_and_loads, solve, traction_limit
 from hemob_mj.apps.sweep import SweepSpecError, draw, load_spec, sweep
 from hemob_mj.physics.terrain import PRESETS
-from hemob_mj.inputs.vehicle import G, load_vehicle
+from hemob_mj.inputs.vehicle import load_vehicle
 
 GRADES = "{ start = 0.0, stop = 0.30, num = 7 }"
 MUS = "{ start = 0.1, stop = 0.6, num = 6 }"
@@ -64,15 +65,8 @@ MAPS = {
 
 def demand_and_loads(v, grade: float, speed: float, f_r: float):
     """(force demand, per-wheel loads) on a grade: W·sin θ + f_r·W·cos θ + drag, and the
-    axle loads with the load transfer of the CG height."""
-    th = math.atan(grade)
-    W = v.total_mass * G
-    L, h = v.geometry.wheelbase, v.chassis.cg_height
-    n_f = W * (math.cos(th) * L / 2 - math.sin(th) * h) / L
-    n_r = W * (math.cos(th) * L / 2 + math.sin(th) * h) / L
-    drag = 0.5 * v.aero.rho * v.aero.cda * speed ** 2
-    f = W * math.sin(th) + f_r * W * math.cos(th) + drag
-    return f, np.array([n_f / 2, n_f / 2, n_r / 2, n_r / 2])
+    axle loads with the load transfer of the CG height (quasistatic.grade_demand_and_loads)."""
+    return grade_demand_and_loads(v, grade, f_r, speed)
 
 
 def qs_feasible(v, driveline, mu4, k, f_r, grade, speed) -> bool:
@@ -81,6 +75,8 @@ def qs_feasible(v, driveline, mu4, k, f_r, grade, speed) -> bool:
     gear = Gearing.of(v)
     if driveline == "conventional":
         return bool(solve(w, "conventional", f, 1.0, gear)["feasible"][0])
+    if driveline in BUILTIN_LAYOUTS:              # locked, Torsen, clutch: their traction limit
+        return traction_limit(w, DiffLayout(*BUILTIN_LAYOUTS[driveline]), gear) > f
     u = np.array([1.0]) if driveline == "non-optimized" else np.linspace(v.driveline.u_lock, v.driveline.u_max, 61)
     return bool(solve(w, "heptu", f, u, gear)["feasible"].any())
 

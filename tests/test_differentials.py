@@ -180,3 +180,74 @@ def test_bad_driveline_values_exit_2_naming_the_key(tmp_path, body, key):
                        capture_output=True, text=True)
     assert p.returncode == 2, p.stderr
     assert key in p.stderr and "Traceback" not in p.stderr and len(p.stderr.strip().splitlines()) == 1
+
+
+# ------------------------------------------------------------------ the quasi-static twins
+def test_quasi_static_capacities_follow_each_law():
+    from hemob_mj.physics.quasistatic import diff_capacity
+    a, b = 300.0, 2400.0              # the outputs' limits (N·m): a weak and a strong wheel
+    assert diff_capacity("open", a, b) == (300.0, 300.0)
+    assert diff_capacity("locked", a, b) == (300.0, 2400.0)
+    assert diff_capacity("torsen", a, b, bias=3.0) == (300.0, 900.0)
+    assert diff_capacity("torsen", b, a, bias=20.0) == (2400.0, 300.0)          # capped by the strong wheel
+    t_lo, t_hi = diff_capacity("clutch", a, b, preload=150.0, ramp=0.3)
+    assert t_hi - t_lo == pytest.approx(150.0 + 0.3 * (t_lo + t_hi), rel=1e-12)
+    assert t_lo == a
+
+
+def test_all_open_traction_limit_is_the_open_model():
+    from hemob_mj.physics.driveline import DiffLayout
+    from hemob_mj.physics.quasistatic import WheelTerrain, max_total_force, traction_limit
+    w = WheelTerrain(np.array([5000.0, 6000, 5500, 6500]), np.array([0.6, 0.3, 0.5, 0.7]),
+                     np.full(4, 10.0), np.full(4, 0.05), np.array([0.46, 0.45, 0.47, 0.46]))
+    assert traction_limit(w, DiffLayout()) == pytest.approx(max_total_force(w, "conventional"), rel=1e-12)
+    assert traction_limit(w, DiffLayout("heptu")) == pytest.approx(max_total_force(w, "heptu"), rel=1e-12)
+    # every lock or limited slip raises it, everything locked gives every wheel its own limit
+    base = traction_limit(w, DiffLayout())
+    for lay in (DiffLayout("locked"), DiffLayout("torsen", "open", "torsen"), DiffLayout("clutch", "clutch", "clutch")):
+        assert traction_limit(w, lay) > base
+    assert traction_limit(w, DiffLayout("locked", "locked", "locked")) == pytest.approx(
+        float(np.sum(w.mu * w.r_z)), rel=1e-12)
+
+
+def test_quasi_static_grade_limits_are_physics_md_8s():
+    from hemob_mj.physics.driveline import DiffLayout
+    from hemob_mj.physics.quasistatic import grade_limit
+    v = load_vehicle()
+    h, L = v.chassis.cg_height, v.geometry.wheelbase
+    mu, fr = 0.5, 0.015
+    assert grade_limit(v, DiffLayout(), mu, fr) == pytest.approx((mu - fr) / (1 + 2 * mu * h / L), rel=1e-9)
+    for lay in (DiffLayout("locked"), DiffLayout("heptu"), DiffLayout("locked", "locked", "locked")):
+        assert grade_limit(v, lay, mu, fr) == pytest.approx(mu - fr, rel=1e-9)
+
+
+@functools.cache
+def grade_run(driveline: str, grade: float):
+    v = load_vehicle()
+    sc = {"name": "grade", "base": "asphalt", "roughness": False, "variation": False, "length": 120.0,
+          "grade": grade, "segment": [{"track": "both", "x0": 0.0, "x1": 120.0, "mu_px": 0.5}]}
+    T = Terrain(scenario_from_dict(sc), track=v.geometry.track)
+    p = Protocol("speed", 3.0)
+    res = run(v, T, driveline, p, 8.0, sim=Simulation(v, T, driveline, p))
+    assert res.diverged is None
+    h = res.history
+    last = h["t"] >= h["t"][-1] - 3.0
+    return h["x"][last][-1] - h["x"][last][0]          # m advanced over the last 3 s
+
+
+@pytest.mark.parametrize("driveline, where, climbs", [
+    ("conventional", 0.93, True),     # just below the all-open limit
+    ("conventional", "between", False),
+    ("part-time", "between", True),   # a locked center: the whole weight, μ − f_r
+    ("part-time", 1.07, False)])      # just above μ − f_r
+def test_full_body_climbs_where_the_quasi_static_limit_says(driveline, where, climbs):
+    from hemob_mj.physics.driveline import DiffLayout, builtin_layout
+    from hemob_mj.physics.quasistatic import grade_limit
+    v = load_vehicle()
+    mu, fr = 0.5, 0.015                                # the scenario's μ_px and asphalt's f_r
+    g_open, g_locked = grade_limit(v, DiffLayout(), mu, fr), grade_limit(v, DiffLayout("locked"), mu, fr)
+    assert g_open < g_locked
+    lim = grade_limit(v, DiffLayout(*builtin_layout(driveline)), mu, fr)
+    grade = 0.5 * (g_open + g_locked) if where == "between" else where * lim
+    dx = grade_run(driveline, round(grade, 4))
+    assert (dx > 1.5) == climbs, (driveline, grade, dx)

@@ -112,6 +112,91 @@ def _limits(w):
     return axle_torque_limit(w, slice(0, 2)), axle_torque_limit(w, slice(2, 4))
 
 
+# ------------------------------------------------------------------ the differentials' twins (physics.md §3.4)
+def diff_capacity(kind: str, a: float, b: float, bias: float = 3.0, preload: float = 0.0,
+                  ramp: float = 0.0) -> tuple[float, float]:
+    """The two output torques at the largest input torque a differential passes with each
+    output within its limit (``a``, ``b`` ≥ 0, in the outputs' units), its quasi-static law
+    in place of the open differential's torque equality:
+
+    * open: T_a = T_b, so both stop at the weaker output's limit, 2·min(a, b);
+    * locked: a speed equality, any split: each output to its own limit, a + b;
+    * Torsen: T_high ≤ TBR·T_low: min(a + b, (1 + TBR)·min(a, b));
+    * clutch: |T_a − T_b| ≤ T_pre + c·|T_a + T_b|: the weaker at its limit m, the other at
+      m + T_pre + c·T, so T = (2m + T_pre)/(1 − c), at most a + b.
+    """
+    lo, hi = min(a, b), max(a, b)
+    if kind == "open":
+        t_lo, t_hi = lo, lo
+    elif kind == "locked":
+        t_lo, t_hi = lo, hi
+    elif kind == "torsen":
+        t_lo, t_hi = lo, min(hi, bias * lo)
+    elif kind == "clutch":
+        total = (2.0 * lo + preload) / (1.0 - ramp) if ramp < 1.0 else math.inf
+        t_lo, t_hi = lo, min(hi, total - lo)
+    else:
+        raise ValueError(f"differential: unknown {kind!r}")
+    return (t_lo, t_hi) if a <= b else (t_hi, t_lo)
+
+
+def traction_limit(w: WheelTerrain, layout, gear: Gearing = Gearing()) -> float:
+    """The largest Σ F_x a driveline of differentials (a driveline.DiffLayout) transmits on the
+    wheels ``w``: each wheel to at most μ_px·R_z·r_w^0 of torque, each axle's differential to
+    :func:`diff_capacity` of its wheels, the center's to that of its axles (prop torques,
+    ÷u_fd); an axle held below its capacity by the center scales its wheels' torques alike.
+    The HE-PTU's center sets the split itself (its brake): each axle to its own capacity.
+    All open, this is :func:`max_total_force`'s ``conventional`` (the weaker axle's limit)."""
+    lim = w.mu * w.r_z * w.r_w
+    kw = dict(bias=layout.torsen_bias, preload=layout.clutch_preload, ramp=layout.clutch_ramp)
+    axles = []
+    for idx, kind in ((slice(0, 2), layout.front_axle), (slice(2, 4), layout.rear_axle)):
+        tl, tr = diff_capacity(kind, *lim[idx], **kw)
+        force = tl / w.r_w[idx][0] + tr / w.r_w[idx][1]
+        axles.append((tl + tr, force))
+    (tf, ff), (tr_, fr) = axles
+    if layout.center == "heptu":
+        return float(ff + fr)
+    # the center's outputs are the props: axle torque / u_fd (the clutch preload in prop units)
+    pf, pr = diff_capacity(layout.center, tf / gear.u_fd, tr_ / gear.u_fd, **kw)
+    share_f = pf * gear.u_fd / tf if tf > 0 else 0.0
+    share_r = pr * gear.u_fd / tr_ if tr_ > 0 else 0.0
+    return float(share_f * ff + share_r * fr)
+
+
+def grade_demand_and_loads(v, grade: float, f_r: float, speed: float = 0.0):
+    """(Σ F_x demand, per-wheel R_z) of steady climbing: W·sin θ + f_r·W·cos θ + drag, the axle
+    loads with the load transfer of the CG height (physics.md §8)."""
+    from hemob_mj.inputs.vehicle import G
+    th = math.atan(grade)
+    W = v.total_mass * G
+    L, h = v.geometry.wheelbase, v.chassis.cg_height
+    n_f = W * (math.cos(th) * L / 2 - math.sin(th) * h) / L
+    n_r = W * (math.cos(th) * L / 2 + math.sin(th) * h) / L
+    drag = 0.5 * v.aero.rho * v.aero.cda * speed ** 2
+    return W * math.sin(th) + f_r * W * math.cos(th) + drag, np.array([n_f / 2, n_f / 2, n_r / 2, n_r / 2])
+
+
+def grade_limit(v, layout, mu: float, f_r: float, k: float = 10.0, speed: float = 0.0) -> float:
+    """The steepest uniform grade (tan θ) a driveline climbs steadily on ground of μ_px, f_r:
+    where :func:`traction_limit` meets the demand (bisection on tan θ). All open it is
+    (μ − f_r)/(1 + 2μh/L), the unloaded front axle's limit; axles coupled kinematically by
+    the whole weight (a locked center, the HE-PTU) μ − f_r (physics.md §8)."""
+    gear = Gearing.of(v)
+
+    def margin(g):
+        f, rz = grade_demand_and_loads(v, g, f_r, speed)
+        w = WheelTerrain(rz, np.full(4, mu), np.full(4, k), np.full(4, f_r), v.rolling_radius)
+        return traction_limit(w, layout, gear) - f
+    lo, hi = 0.0, 5.0
+    if margin(lo) < 0:
+        return 0.0
+    for _ in range(60):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if margin(mid) >= 0 else (lo, mid)
+    return lo
+
+
 def solve(w: WheelTerrain, driveline: str, f_total, u=1.0, gear: Gearing = Gearing(),
           iterations: int = ITERATIONS) -> dict:
     """Steady state at total circumferential force ``f_total`` (Eq. 1), batch over ``u``.
