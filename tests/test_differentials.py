@@ -123,7 +123,7 @@ def test_energy_balance_with_the_differentials_losses(rear):
     sim, _res = split_run(rear)
     assert sim.energy_diff > 0.1 * sim.energy_in                     # the friction really dissipates
     e_out = sim.energy_wheels + sim.energy_diff + sim.energy_brake + sim.shaft_kinetic_energy()
-    assert e_out == pytest.approx(sim.energy_in, rel=0.01)
+    assert e_out == pytest.approx(sim.energy_in, rel=1e-3)           # the soft gear constraints: ~1e-6
 
 
 def test_open_layouts_keep_todays_mjcf():
