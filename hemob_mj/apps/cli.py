@@ -335,6 +335,9 @@ def cmd_compare(args) -> int:
             if d not in DRIVELINES:
                 raise BadInput(f"--drivelines: {d!r} is not one of {', '.join(DRIVELINES)}")
             _driveline_label(d, vehicle)
+    from hemob_mj.physics.driveline import STUDY_DRIVELINES
+    for d in [*(drivelines or STUDY_DRIVELINES), *(["adaptive"] if args.adaptive else [])]:
+        _driveline_label(d, vehicle)        # a vehicle file's differentials must agree with each
     params = compare_params(args, specs)
     out = check_out_dir(args.out or compare_out(params, [c.label for c in specs]))
     check_compare_out(out, params, args.force)
@@ -379,12 +382,14 @@ def cmd_compare(args) -> int:
 def cmd_render(args) -> int:
     from hemob_mj.physics.driveline import DRIVELINES, STUDY_DRIVELINES
     from hemob_mj.engine.sim import Protocol
-    if args.driveline == "all":
+    if args.driveline is None:
+        drivelines = [None]            # the --vehicle file's [driveline] must define it (below)
+    elif args.driveline == "all":
         drivelines = list(STUDY_DRIVELINES)
     else:
         drivelines = [d.strip() for d in args.driveline.split(",")]
     for d in drivelines:
-        if d not in DRIVELINES:
+        if d is not None and d not in DRIVELINES:
             raise BadInput(f"--driveline: {d!r} is not one of {', '.join(DRIVELINES)} (or 'all', or a "
                            "comma list for a side-by-side clip)")
     for name in ("width", "height"):
@@ -396,9 +401,8 @@ def cmd_render(args) -> int:
         protocol = Protocol("speed", speed=args.speed or 8.0)
         speed_est = protocol.speed
     vehicle, terrain, sc, name = _terrain(args, args.duration, speed_est)
-    for d in drivelines:
-        _driveline_label(d, vehicle)
-    out = check_out_file(args.out or (f"runs/{'-'.join(drivelines)}-{safe_name(name)}-{sc.seed}.mp4"),
+    labels = [_driveline_label(d, vehicle) for d in drivelines]
+    out = check_out_file(args.out or (f"runs/{safe_name('-'.join(labels))}-{safe_name(name)}-{sc.seed}.mp4"),
                          suffixes=(".mp4",))
     from hemob_mj.apps import render
     if args.check:
@@ -408,7 +412,7 @@ def cmd_render(args) -> int:
                 say(f"hemob render: cannot render: {p}")
             return EXIT_ERROR
         if not args.quiet:
-            print(f"ok: render {', '.join(drivelines)} on {name} → {out} (encoder and "
+            print(f"ok: render {', '.join(labels)} on {name} → {out} (encoder and "
                   f"MUJOCO_GL={os.environ.get('MUJOCO_GL', 'egl')} renderer ready)")
         return EXIT_OK
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -567,8 +571,9 @@ def build_parser() -> argparse.ArgumentParser:
     c.set_defaults(func=cmd_compare)
 
     r = sub.add_parser("render", help="an off-screen rendered mp4 of a run (side by side for several)")
-    r.add_argument("--driveline", required=True,
-                   help="one driveline, 'all' (the study's three side by side) or a comma list")
+    r.add_argument("--driveline", default=None,
+                   help="one driveline, 'all' (the study's three side by side) or a comma list; may be left "
+                        "out where the --vehicle file's [driveline] names its differentials")
     common(r)
     r.set_defaults(duration=10.0)
     g = r.add_mutually_exclusive_group()

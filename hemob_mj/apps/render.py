@@ -474,7 +474,7 @@ def render_run(vehicle, terrain, driveline, protocol, duration, path, width=640,
     sim = Simulation(vehicle, terrain, driveline, protocol, controller=controller)
     clip = ClipRenderer(sim, width, height, fps, arrows, camera=camera, wheel=wheel, plots=plots)
     writer = VideoWriter(path, width, height, fps)
-    bar = _bar(progress, duration, fps, driveline)
+    bar = _bar(progress, duration, fps, sim.driveline)
 
     def write(frames):
         for f in frames:
