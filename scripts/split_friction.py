@@ -8,8 +8,6 @@ limits on uniform ground.
 """
 from __future__ import annotations
 
-import time
-
 import numpy as np
 
 from hemob_mj.engine.runner import run
@@ -30,7 +28,7 @@ def rear_axle_table():
     print("| rear differential | T_RL (μ 0.1) N·m | T_RR (μ 0.8) N·m | T_RR/T_RL | ΔT N·m | RL slip | "
           "advanced in 3 s m | friction loss kJ |")
     print("|---|---|---|---|---|---|---|---|")
-    for rear in ("open", "torsen", "clutch", "locked"):
+    for rear in ("open", "torsen", "clutch", "locked", "vectoring"):
         v = replace(load_vehicle(), driveline={"rear_axle": rear, "brake_capacity": 0.0})
         T = Terrain(scenario_from_dict(split()), track=v.geometry.track)
         p = Protocol("torque", profile=lambda t: 300.0)
@@ -45,19 +43,21 @@ def rear_axle_table():
 
 
 def vehicle_table():
-    print("| driveline | distance in 20 s m | mean V_x m/s | min WMI | energy MJ/km | steps/s (no log) |")
-    print("|---|---|---|---|---|---|")
-    v = load_vehicle()
-    for d in ("conventional", "part-time", "locked", "torsen", "lsd", "non-optimized", "optimized"):
+    print("| driveline | distance in 20 s m | mean V_x m/s | min WMI | energy MJ/km |")
+    print("|---|---|---|---|---|")
+    base = load_vehicle()
+    runs = [(d, {}) for d in ("conventional", "part-time", "locked", "torsen", "lsd", "vectoring", "non-optimized",
+                              "optimized")]
+    runs += [(None, {"center": "locked", "rear_axle": "vectoring"}), ("optimized", {"rear_axle": "vectoring"}),
+             ("optimized", {"rear_axle": "locked"})]
+    for name, parts in runs:
+        v = replace(base, driveline=parts) if parts else base
         T = Terrain(scenario_from_dict(split(grade=0.05, length=300.0)), track=v.geometry.track)
         p = Protocol("speed", 8.0)
-        t0 = time.perf_counter()
-        res = run(v, T, d, p, 20.0)
-        s = res.summary
+        s = run(v, T, name, p, 20.0).summary
         e = s.get("energy_per_km")
-        rate = 20.0 / v.sim.timestep / (time.perf_counter() - t0)
-        print(f"| `{d}` | {s['distance']:.1f} | {s['mean_v_x']:.2f} | {s['min_wmi']:.3f} | "
-              f"{e / 1e6:.2f} | {rate:.0f} |" if e else f"| `{d}` | {s['distance']:.1f} | — | — | — | {rate:.0f} |")
+        print(f"| `{s['driveline']}` | {s['distance']:.1f} | {s['mean_v_x']:.2f} | {s['min_wmi']:.3f} | "
+              + (f"{e / 1e6:.2f} |" if e else "— |"))
 
 
 def grade_table():

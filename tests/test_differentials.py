@@ -117,7 +117,53 @@ def test_locked_rear_uses_the_high_wheel_and_holds_equal_speeds():
     assert abs(sim.data.ten_velocity[t]) < 1e-3
 
 
-@pytest.mark.parametrize("rear", ["torsen", "clutch"])
+def test_vectoring_rear_drives_the_high_wheel_from_its_clutch():
+    sim, res = split_run("vectoring")
+    _osim, ores = split_run("open")
+    h = res.history
+    w = steady(h)
+    tq = h["w_torque"][w]
+    assert sim.driveline == "non-optimized+vectoring-rear"
+    assert np.all(h["w_slip"][w][:, 2] < 0.5)                         # the slip law holds the low wheel
+    assert np.mean(tq[:, 3]) > 2.0 * np.mean(tq[:, 2])                 # the high-μ wheel gets the torque
+    assert res.summary["distance"] > 1.5 * ores.summary["distance"]
+    assert np.allclose(h["diff_torque_delta"][w][:, 2], tq[:, 2] - tq[:, 3], rtol=1e-6, atol=1e-6)
+
+
+class FixedClutches:
+    """A vectoring plug-in: the left clutch at a fixed torque, the right one open."""
+
+    def __init__(self, t_left):
+        self.t_left = t_left
+        self.calls = 0
+
+    def update(self, m, steer):
+        self.calls += 1
+        return self.t_left, 0.0
+
+
+def test_vectoring_plug_in_sets_the_clutch_torque():
+    # uniform asphalt, speed protocol: the over-driven shaft (10 %) turns faster than either
+    # wheel, so the left clutch slips and puts exactly its torque between the rear wheels
+    v = load_vehicle()
+    sc = dict(SPLIT, segment=[])
+    T = Terrain(scenario_from_dict(sc), track=v.geometry.track)
+    p = Protocol("speed", 6.0)
+    ctl = FixedClutches(400.0)
+    sim = Simulation(v, T, "vectoring", p, vectoring=ctl)
+    res = run(v, T, "vectoring", p, 6.0, sim=sim)
+    assert res.diverged is None and sim.driveline == "vectoring"
+    assert ctl.calls == pytest.approx(6.0 / v.sim.control_period, abs=2)
+    h = res.history
+    w = steady(h, 4.0)
+    dt = h["diff_torque_delta"][w][:, 2]
+    assert np.allclose(dt, 400.0, rtol=0.02), (dt.min(), dt.max())
+    tq = h["w_torque"][w]
+    assert np.allclose(tq[:, 2] - tq[:, 3], dt, rtol=1e-6)
+    assert np.all(h["diff_power_loss"][w][:, 2] > 0.0)
+
+
+@pytest.mark.parametrize("rear", ["torsen", "clutch", "vectoring"])
 def test_energy_balance_with_the_differentials_losses(rear):
     # E_in = E_wheels + E_diff + E_brake + ΔKE of the shafts, integrated every physics step
     sim, _res = split_run(rear)
@@ -144,6 +190,7 @@ def test_open_layouts_keep_todays_mjcf():
     ("locked", ("locked", "locked", "locked"), "locked"),
     ("torsen", ("torsen", "open", "torsen"), "torsen"),
     ("lsd", ("clutch", "open", "clutch"), "lsd"),
+    ("vectoring", ("open", "open", "vectoring"), "vectoring"),
     ("optimized", ("heptu", "open", "open"), "optimized")])
 def test_builtin_names(name, types, label):
     from hemob_mj.physics.driveline import resolve_layout
@@ -170,7 +217,8 @@ def test_vehicle_file_defines_and_must_agree():
     ('front_axle = "spool"', "driveline.front_axle"),
     ('front_axle = "heptu"', "driveline.front_axle"),
     ('clutch_ramp = 1.5', "driveline.clutch_ramp"),
-    ('rear_axle = "vectoring"', "driveline.rear_axle"),
+    ('front_axle = "vectoring"', "driveline.front_axle"),
+    ('vectoring_capacity = -1.0', "driveline.vectoring_capacity"),
     ('rear_axle = "locked"', "driveline.rear_axle")])      # contradicts --driveline conventional
 def test_bad_driveline_values_exit_2_naming_the_key(tmp_path, body, key):
     f = tmp_path / "v.toml"
@@ -251,3 +299,21 @@ def test_full_body_climbs_where_the_quasi_static_limit_says(driveline, where, cl
     grade = 0.5 * (g_open + g_locked) if where == "between" else where * lim
     dx = grade_run(driveline, round(grade, 4))
     assert (dx > 1.5) == climbs, (driveline, grade, dx)
+
+
+def test_the_kernels_vectoring_law_is_the_python_one():
+    # SlipYawVectoring runs in the kernel (its runs_in_kernel); compiled=False runs its update
+    # in Python at each control instant: the same clutch torques, the same run
+    v = load_vehicle()
+    T = Terrain(scenario_from_dict(SPLIT), track=v.geometry.track)
+    p = Protocol("speed", 6.0)
+    out = []
+    for compiled in (True, False):
+        sim = Simulation(v, T, "vectoring", p, compiled=compiled)
+        assert sim.kernel_drives == compiled
+        res = run(v, T, "vectoring", p, 4.0, sim=sim)
+        out.append(res.history)
+    a, b = out
+    assert np.abs(a["diff_torque_delta"][:, 2]).max() > 10.0           # the law is at work
+    for key in ("w_torque", "w_omega", "x", "diff_power_loss"):
+        assert np.array_equal(a[key], b[key]), key                      # bit for bit

@@ -251,6 +251,9 @@ def diff_elements(v: Vehicle, topology: str, layout) -> tuple[list[str], list[st
     for name, outs, kind in zip(DIFF_NAMES, DIFF_OUTPUTS[topology], layout.types):
         if outs is None or kind in ("open", "heptu"):
             continue
+        if kind == "vectoring":
+            tendons += vectoring_tendons(v, topology, layout, name, outs)
+            continue
         fric = ""
         if kind in ("torsen", "clutch"):
             fric = (f' frictionloss="{_f(layout.clutch_preload if kind == "clutch" else 0.0)}"'
@@ -261,6 +264,28 @@ def diff_elements(v: Vehicle, topology: str, layout) -> tuple[list[str], list[st
         if kind == "locked":
             eqs.append(f'    <tendon name="{name}_lock" tendon1="{name}_rel" class="gear"/>')
     return tendons, eqs
+
+
+# the prop shaft that turns the rear differential's case (its gear set's −2 joint)
+REAR_PROP = {"conventional": "prop_rear", "heptu": "input"}
+
+
+def vectoring_tendons(v: Vehicle, topology: str, layout, name: str, outs) -> list[str]:
+    """The torque-vectoring rear axle's two clutches (physics.md §3.4): the open rear
+    differential stays, and a shaft geared to its case turns (1 + overdrive) times faster;
+    a clutch from that shaft to each wheel is a fixed tendon ``<name>_tvl``/``_tvr`` =
+    (1 + overdrive)/u_fd·q_prop − q_wheel (the clutch's slip), whose frictionloss, the
+    clutch torque the controller commands, drives that wheel (the shaft turns faster, so the
+    clutch always slips towards it) and brakes the prop (the reaction, through the case)."""
+    d = v.driveline
+    coef = (1.0 + layout.vectoring_overdrive) / d.u_fd
+    out = []
+    for side, wheel in zip("lr", outs):
+        out.append(f'    <fixed name="{name}_tv{side}" frictionloss="0" solreffriction="{_v(*d.gear_solref)}" '
+                   f'solimpfriction="{_v(*d.brake_solimp)}">\n'
+                   f'      <joint joint="{REAR_PROP[topology]}" coef="{_f(coef)}"/>\n'
+                   f'      <joint joint="{wheel}" coef="-1"/>\n    </fixed>')
+    return out
 
 
 def driveline_xml(v: Vehicle, topology: str, layout=None) -> str:
@@ -415,7 +440,8 @@ def check_model(v: Vehicle) -> None:
         layout = DiffLayout(*(x or ("heptu" if (p == "center" and d.center is None) else "open")
                               for p, x in zip(PARTS, named)),
                             torsen_bias=d.torsen_bias, clutch_preload=d.clutch_preload,
-                            clutch_ramp=d.clutch_ramp)
+                            clutch_ramp=d.clutch_ramp, vectoring_overdrive=d.vectoring_overdrive,
+                            vectoring_capacity=d.vectoring_capacity)
     for topology in TOPOLOGIES:
         try:
             m = compile_scene(v, topology, layout=layout if (layout is not None and

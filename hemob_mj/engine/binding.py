@@ -123,6 +123,7 @@ class BindingMixin:
         self.diff_dof = np.full((3, 2), -1, dtype=np.int64)
         self.diff_coef = np.zeros(3)
         self.diff_friction0 = []
+        self.tv_prop, self.tv_od = -1, 0.0
         lay = self.layout
         for k, (nm, outs, g) in enumerate(zip(DIFF_NAMES, DIFF_OUTPUTS[self.topology], gears)):
             if outs is None:
@@ -136,6 +137,12 @@ class BindingMixin:
                     self.diff_coef[k] = m.wrap_prm[w]
             self.diff_ten[k], self.diff_leq[k] = name(T, f"{nm}_rel"), name(E, f"{nm}_lock")
             code = int(self.diff_code[k])
+            if DIFF_TYPES[code] == "vectoring":
+                tl, tr = name(T, f"{nm}_tvl"), name(T, f"{nm}_tvr")
+                assert tr == tl + 1, "the vectoring clutches' tendons follow each other"
+                self.diff_ten[k] = tl
+                w = m.tendon_adr[tl]                       # its first joint: the rear prop
+                self.tv_prop, self.tv_od = int(m.jnt_dofadr[m.wrap_objid[w]]), float(m.wrap_prm[w])
             if self.diff_ten[k] >= 0 and DIFF_TYPES[code] in ("torsen", "clutch"):
                 self.diff_friction0.append((int(self.diff_ten[k]), float(diff_friction(
                     code, 0.0, lay.torsen_bias, lay.clutch_preload, lay.clutch_ramp))))

@@ -141,6 +141,12 @@ class KernelBridge:
         p.diff_code, p.diff_coef = self.diff_code, self.diff_coef
         lay = self.layout
         p.diff_bias, p.diff_pre, p.diff_ramp = lay.torsen_bias, lay.clutch_preload, lay.clutch_ramp
+        p.tv_od = self.tv_od
+        tv = getattr(self, "vectoring", None)
+        if _in_kernel(tv) == "slip_yaw" and tv.capacity == lay.vectoring_capacity:
+            p.tv_kernel = 1.0
+            p.tv_kslip, p.tv_band, p.tv_kyaw, p.tv_cap, p.tv_wb = (tv.k_slip, tv.band, tv.k_yaw, tv.capacity,
+                                                                   tv.wheelbase)
 
     def _kernel_index(self, K, ix) -> None:
         """The kernel's indices into MuJoCo's arrays (kstate.INDEX) into the record ``ix``."""
@@ -161,6 +167,7 @@ class KernelBridge:
         ix.warn, ix.nwarn = mjabi.warning_offset(d)
         ix.diff_geq, ix.diff_ten, ix.diff_leq = self.diff_geq, self.diff_ten, self.diff_leq
         ix.diff_dof = self.diff_dof.ravel()
+        ix.tv_prop = self.tv_prop
 
     def _advance(self, n: int):
         K = self._K
@@ -230,6 +237,8 @@ class KernelBridge:
         and no u controller, or one that runs in the kernel (FixedRatio, the optimized or
         adaptive one on its compiled path, built for this vehicle: :meth:`_kernel_controller`)."""
         return (self.compiled and not self.python_control and self.protocol.profile is None
+                and (getattr(self, "vectoring", None) is None         # or its controller in the kernel
+                     or self._kP[self._K.P_TV_KERNEL] != 0)
                 and _in_kernel(self.steering) == "lane_keeping"
                 and (self.controller is None or _in_kernel(self.controller) == "fixed"
                      or (self._kernel_controller() != 0 and self.controller is self._kctrl_of

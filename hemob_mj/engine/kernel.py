@@ -40,7 +40,7 @@ KCTRL_NONE, KCTRL_OPTIMIZED, KCTRL_ADAPTIVE = 0, 1, 2
 STOP_GOAL, STOP_END, STOP_IMMOBILE, STOP_NONFINITE = 1, 2, 3, 4   # S_STOP: why the rows stopped
 
 # the differentials' stages (their friction, readback and work)
-from hemob_mj.engine.diffstages import stage_diff_friction, stage_diff_readback, stage_diff_work  # noqa: E402
+from hemob_mj.engine.diffstages import stage_diff_friction, stage_diff_readback, stage_diff_work, tv_instant  # noqa: E402
 
 # the sensors the kernel evaluates itself (their table, and their evaluation)
 from hemob_mj.engine.sensors import SK_ANGVEL, SK_AXIS_X, SK_AXIS_Y, SK_AXIS_Z, SK_JOINTVEL, SK_LINVEL, SK_POS, SK_QUAT, eval_sensors, sensor_table  # noqa: E402, F401
@@ -688,11 +688,13 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
                 S[S_KSKIP] = 0.0          # this instant's control was done by the caller
             else:
                 drive_instant(P, IX, S, O, sensordata, tptr[0])
+                if P[P_TV_KERNEL] != 0.0:
+                    tv_instant(P, IX, S, O, sensordata)
                 if P[P_KCTRL] != KCTRL_NONE:
                     ctrl_instant(P, S, O, maps, wt, smp)
         stage_drive(P, IX, S, qvel, ctrl, frictionloss, qfrc_applied, tptr[0], dt, heptu)
         if diffs:
-            stage_diff_friction(P, IX, O, ten_fl)
+            stage_diff_friction(P, IX, S, O, ten_fl)
         for j in range(qvel.shape[0]):
             qvel_step[j] = qvel[j]
         stage_collision_gate(P, IX, S, maps, sensordata, contype, conaffinity, m_addr, dt)
@@ -715,7 +717,7 @@ def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_t
         stage_diff_readback(P, IX, O, d_addr, off_efc_force, qvel_step, frictionloss, ten_fl, heptu, diffs)
         stage_indices_and_integrals(P, IX, S, O, sensordata, qvel, qvel_step, tptr[0], dt, heptu)
         if diffs:
-            stage_diff_work(IX, S, O, qvel, qvel_step, dt)
+            stage_diff_work(P, IX, S, O, qvel, qvel_step, dt)
         if not stage_state_finite(qpos, qvel):
             time[0] = tptr[0]
             return STATUS_STATE, it + 1, nrows

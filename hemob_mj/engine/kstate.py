@@ -123,6 +123,11 @@ PARAMS = Layout("P_", (
     ("diff_bias", 1, "Torsen bias ratio TBR"), ("diff_pre", 1, "N·m, clutch preload"),
     ("diff_ramp", 1, "clutch share of the input torque"),
     ("diff_coef", 3, "the outputs' coefficient in their gear equality"),
+    ("tv_od", 1, "torque vectoring: the clutch shaft's speed per prop speed, (1 + overdrive)/u_fd"),
+    ("tv_kernel", 1, "1: the kernel runs the vectoring law (SlipYawVectoring) at the control instants"),
+    ("tv_kslip", 1, "its N·m per rad/s of wheel speed difference"), ("tv_band", 1, "rad/s, its dead band"),
+    ("tv_kyaw", 1, "its N·m per rad/s of yaw-rate error"), ("tv_cap", 1, "N·m, each clutch's capacity"),
+    ("tv_wb", 1, "m, the wheelbase of its yaw-rate reference"),
 ))
 
 STATE = Layout("S_", (
@@ -145,6 +150,7 @@ STATE = Layout("S_", (
     ("pcov", 16, "their covariances (4·i + 2·a + b)"),
     ("tcmd", 1, "N·m, the torque protocol's T_in command of the step"),
     ("ediff", 1, "J, the differentials' friction work"),
+    ("tv_cmd", 2, "N·m, the torque-vectoring clutches' torques (left, right), from its controller"),
 ))
 
 OUTPUTS = Layout("O_", (
@@ -161,6 +167,7 @@ OUTPUTS = Layout("O_", (
     ("diff_dw", 3, "rad/s, its speed difference ω_a − ω_b"),
     ("diff_p", 3, "W, the power its friction dissipates"),
     ("diff_tin", 3, "N·m, its input torque (Σ of its outputs' gear torques)"),
+    ("tv_f", 2, "the torque-vectoring clutches' friction forces (left, right)"),
 ))
 
 INDEX = Layout("IX_", (
@@ -177,6 +184,7 @@ INDEX = Layout("IX_", (
     ("diff_geq", 3, "each differential's gear equality (−1: none)"),
     ("diff_ten", 3, "its relative tendon ½(q_a − q_b) (−1: none)"),
     ("diff_leq", 3, "its lock equality (−1: none)"), ("diff_dof", 6, "its outputs' dofs a, b (−1: none)"),
+    ("tv_prop", 1, "torque vectoring: the rear prop's dof (−1: none); its clutches' tendons diff_ten[2], +1"),
 ), dtype=np.int64)
 
 LAYOUTS = (PARAMS, STATE, OUTPUTS, INDEX)

@@ -106,7 +106,7 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
 
     def __init__(self, vehicle: Vehicle, terrain: Terrain, driveline: str | None = None,
                  protocol: Protocol | None = None, controller=None, steering=None,
-                 compiled: bool | None = None, collision_gating: bool = True):
+                 compiled: bool | None = None, collision_gating: bool = True, vectoring=None):
         """The compiled kernel (hemob_mj.engine.kernel) steps every physics step.
         ``compiled`` (default True): the driver, lane keeping and the u controller run in the
         kernel where they declare it; False (also HEMOB_REFERENCE=1 in the environment) runs
@@ -114,7 +114,9 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         their numpy path (``controller.compiled = False``), between kernel calls. The
         ``torque`` protocol's T_in(t), a Python callable, is evaluated at each step's time.
         ``collision_gating``: rims and chassis are tested against the terrain only within
-        GATE_MARGIN of it (hemob_mj.engine.kernel.gate_collisions)."""
+        GATE_MARGIN of it (hemob_mj.engine.kernel.gate_collisions). ``vectoring``: the
+        torque-vectoring rear axle's controller (hemob_mj.controllers.vectoring; default
+        SlipYawVectoring), where the driveline has one."""
         if driveline is not None and driveline not in DRIVELINES and controller is None:
             raise ValueError(f"driveline: unknown {driveline!r}")
         self.v = vehicle
@@ -123,6 +125,10 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         # parts; the label names the combination (DrivelineConflict where the two disagree)
         self.layout, self.driveline = resolve_layout(driveline, vehicle.driveline, controller is not None)
         self.topology = self.layout.topology
+        self.vectoring = None
+        if self.layout.rear_axle == "vectoring":
+            from hemob_mj.controllers.vectoring import SlipYawVectoring
+            self.vectoring = vectoring if vectoring is not None else SlipYawVectoring(vehicle)
         self.protocol = protocol or Protocol()
         self.dt = vehicle.sim.timestep
         self.control_steps = vehicle.sim.steps(vehicle.sim.control_period, "control_period")
@@ -178,6 +184,8 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
             m.tendon_frictionloss[t] = fl
         if callable(getattr(self.controller, "reset", None)):      # reset() is optional
             self.controller.reset()
+        if callable(getattr(self.vectoring, "reset", None)):
+            self.vectoring.reset()
         self.steering.reset()
         self.step_count = 0
         self._pending = None
@@ -285,7 +293,22 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
             self.steer_cmd = cmd.steer
         return meas
 
+    def _apply_vectoring(self, meas: Measurement):
+        """The torque-vectoring clutches' torques of this instant, into the kernel's state."""
+        try:
+            t_l, t_r = (float(x) for x in self.vectoring.update(meas, self.steer_cmd))
+        except Exception as e:
+            raise ControllerFailed(self.driveline, meas.t, e) from e
+        if not (math.isfinite(t_l) and math.isfinite(t_r)):
+            raise ControllerFailed(self.driveline, meas.t, ValueError(f"clutch torques {t_l}, {t_r} are not finite"))
+        cap = self.layout.vectoring_capacity
+        self.tv_cmd = (min(max(t_l, 0.0), cap), min(max(t_r, 0.0), cap))
+        K = self._K
+        self._kS[K.S_TV_CMD], self._kS[K.S_TV_CMD + 1] = self.tv_cmd
+
     def _apply_controller(self, meas: Measurement):
+        if self.vectoring is not None:
+            self._apply_vectoring(meas)
         t = meas.t
         if self.controller is not None:
             tq = self.terrain_query if getattr(self.controller, "uses_terrain", False) else None

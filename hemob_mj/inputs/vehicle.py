@@ -101,6 +101,8 @@ class Driveline:
     torsen_bias: float = 3.0            # T_high/T_low of every torsen differential
     clutch_preload: float = 150.0       # N·m, clutch-pack limited slip: preload …
     clutch_ramp: float = 0.3            # … plus this share of the differential's input torque
+    vectoring_overdrive: float = 0.1    # torque-vectoring rear: its clutch shaft turns (1 + this)× the case
+    vectoring_capacity: float = 1500.0  # N·m, each of its two clutches
 
     @property
     def g_f(self) -> float:
@@ -218,7 +220,8 @@ _RANGES: dict[str, tuple[float, float, bool]] = {
     "driveline.gear_solref": (0.0, 1.0, True),
     "driveline.gear_solimp": (0.0, 10.0, True), "driveline.brake_solimp": (0.0, 10.0, True),
     "driveline.torsen_bias": (1.0, 100.0, True), "driveline.clutch_preload": (0.0, 1e5, False),
-    "driveline.clutch_ramp": (0.0, 1.0, False),
+    "driveline.clutch_ramp": (0.0, 1.0, False), "driveline.vectoring_overdrive": (0.0, 1.0, True),
+    "driveline.vectoring_capacity": (0.0, 1e5, False),
     "power_unit.torque_max": (0.0, 1e6, True), "power_unit.power_max": (0.0, 1e8, True),
     "power_unit.governor_kp": (0.0, 1e7, False), "power_unit.governor_ki": (0.0, 1e8, False),
     "power_unit.ramp_time": (0.0, 600.0, True),
@@ -231,10 +234,9 @@ _LENGTHS = {"chassis.inertia": 3, "chassis.size": 3, "wheel.rolling_radius": 4,
 _STRINGS = {"driveline.brake_model": ("ideal", "eddy"),
             "driveline.center": ("open", "locked", "torsen", "clutch", "heptu"),
             "driveline.front_axle": ("open", "locked", "torsen", "clutch"),
-            "driveline.rear_axle": ("open", "locked", "torsen", "clutch")}
+            "driveline.rear_axle": ("open", "locked", "torsen", "clutch", "vectoring")}
 # accepted by the spec, not built in this version: refused with their own message
-_NOT_BUILT = {"driveline.rear_axle": {"vectoring": "the torque-vectoring rear axle is not built in this "
-                                                   "version (open, locked, torsen or clutch)"}}
+_NOT_BUILT: dict[str, dict[str, str]] = {}
 
 
 def _is_number(x) -> bool:

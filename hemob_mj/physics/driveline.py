@@ -25,12 +25,14 @@ BUILTIN_LAYOUTS = {
     "locked": ("locked", "locked", "locked"),
     "torsen": ("torsen", "open", "torsen"),
     "lsd": ("clutch", "open", "clutch"),
+    "vectoring": ("open", "open", "vectoring"),
 }
-DRIVELINES = ("conventional", "non-optimized", "optimized", "adaptive", "part-time", "locked", "torsen", "lsd")
+DRIVELINES = ("conventional", "non-optimized", "optimized", "adaptive", "part-time", "locked", "torsen", "lsd",
+              "vectoring")
 STUDY_DRIVELINES = ("optimized", "conventional", "non-optimized")
 PARTS = ("center", "front_axle", "rear_axle")
-DIFF_TYPES = ("open", "locked", "torsen", "clutch")      # the kernel's code of each: its index
-DIFF_OPEN, DIFF_LOCKED, DIFF_TORSEN, DIFF_CLUTCH = 0, 1, 2, 3
+DIFF_TYPES = ("open", "locked", "torsen", "clutch", "vectoring")      # the kernel's code of each: its index
+DIFF_OPEN, DIFF_LOCKED, DIFF_TORSEN, DIFF_CLUTCH, DIFF_VECTORING = 0, 1, 2, 3, 4
 
 
 class DrivelineConflict(VehicleError):
@@ -49,6 +51,8 @@ class DiffLayout:
     torsen_bias: float = 3.0
     clutch_preload: float = 150.0
     clutch_ramp: float = 0.3
+    vectoring_overdrive: float = 0.1
+    vectoring_capacity: float = 1500.0
 
     @property
     def topology(self) -> str:
@@ -91,7 +95,8 @@ def resolve_layout(driveline: str | None, d, controller: bool = False) -> tuple[
     center and may take the file's axles); a ``--driveline`` given beside it must agree, else
     :class:`DrivelineConflict` naming ``driveline.<part>``."""
     named = {p: getattr(d, p, None) for p in PARTS}
-    tune = dict(torsen_bias=d.torsen_bias, clutch_preload=d.clutch_preload, clutch_ramp=d.clutch_ramp)
+    tune = dict(torsen_bias=d.torsen_bias, clutch_preload=d.clutch_preload, clutch_ramp=d.clutch_ramp,
+                vectoring_overdrive=d.vectoring_overdrive, vectoring_capacity=d.vectoring_capacity)
     if controller:
         driveline = driveline or "heptu"
     if all(v is None for v in named.values()):

@@ -114,7 +114,7 @@ def _limits(w):
 
 # ------------------------------------------------------------------ the differentials' twins (physics.md §3.4)
 def diff_capacity(kind: str, a: float, b: float, bias: float = 3.0, preload: float = 0.0,
-                  ramp: float = 0.0) -> tuple[float, float]:
+                  ramp: float = 0.0, capacity: float = 0.0) -> tuple[float, float]:
     """The two output torques at the largest input torque a differential passes with each
     output within its limit (``a``, ``b`` ≥ 0, in the outputs' units), its quasi-static law
     in place of the open differential's torque equality:
@@ -123,7 +123,9 @@ def diff_capacity(kind: str, a: float, b: float, bias: float = 3.0, preload: flo
     * locked: a speed equality, any split: each output to its own limit, a + b;
     * Torsen: T_high ≤ TBR·T_low: min(a + b, (1 + TBR)·min(a, b));
     * clutch: |T_a − T_b| ≤ T_pre + c·|T_a + T_b|: the weaker at its limit m, the other at
-      m + T_pre + c·T, so T = (2m + T_pre)/(1 − c), at most a + b.
+      m + T_pre + c·T, so T = (2m + T_pre)/(1 − c), at most a + b;
+    * vectoring (an open differential and a clutch of ``capacity`` to either output): the
+      stronger output up to the weaker's limit plus the clutch's, |ΔT| ≤ capacity.
     """
     lo, hi = min(a, b), max(a, b)
     if kind == "open":
@@ -132,6 +134,8 @@ def diff_capacity(kind: str, a: float, b: float, bias: float = 3.0, preload: flo
         t_lo, t_hi = lo, hi
     elif kind == "torsen":
         t_lo, t_hi = lo, min(hi, bias * lo)
+    elif kind == "vectoring":
+        t_lo, t_hi = lo, min(hi, lo + capacity)
     elif kind == "clutch":
         total = (2.0 * lo + preload) / (1.0 - ramp) if ramp < 1.0 else math.inf
         t_lo, t_hi = lo, min(hi, total - lo)
@@ -148,7 +152,8 @@ def traction_limit(w: WheelTerrain, layout, gear: Gearing = Gearing()) -> float:
     The HE-PTU's center sets the split itself (its brake): each axle to its own capacity.
     All open, this is :func:`max_total_force`'s ``conventional`` (the weaker axle's limit)."""
     lim = w.mu * w.r_z * w.r_w
-    kw = dict(bias=layout.torsen_bias, preload=layout.clutch_preload, ramp=layout.clutch_ramp)
+    kw = dict(bias=layout.torsen_bias, preload=layout.clutch_preload, ramp=layout.clutch_ramp,
+              capacity=layout.vectoring_capacity)
     axles = []
     for idx, kind in ((slice(0, 2), layout.front_axle), (slice(2, 4), layout.rear_axle)):
         tl, tr = diff_capacity(kind, *lim[idx], **kw)
