@@ -72,6 +72,9 @@ class ReferenceSimulation(Simulation):
 
     def __init__(self, *args, compiled=None, **kw):
         super().__init__(*args, compiled=False, **kw)
+        if not self.layout.all_open:
+            raise NotImplementedError("the numpy reference steps open differentials (and the HE-PTU) only; "
+                                      "the locked, Torsen, clutch and vectoring ones are the kernel's")
 
     def reset(self):
         self._xfrc = np.zeros((4, 6))
