@@ -317,3 +317,28 @@ def test_the_kernels_vectoring_law_is_the_python_one():
     assert np.abs(a["diff_torque_delta"][:, 2]).max() > 10.0           # the law is at work
     for key in ("w_torque", "w_omega", "x", "diff_power_loss"):
         assert np.array_equal(a[key], b[key]), key                      # bit for bit
+
+
+@pytest.mark.parametrize("driveline", ["part-time", "torsen"])
+def test_center_differential_readback_is_the_props_torques(driveline):
+    # steady on a 10 % grade (the rear carries more): the center's ΔT is the front prop's
+    # torque less the rear's, each its axle's wheel torques over u_fd (light props, steady)
+    v = load_vehicle()
+    sc = {"name": "grade", "base": "asphalt", "roughness": False, "variation": False, "length": 200.0,
+          "grade": 0.10}
+    T = Terrain(scenario_from_dict(sc), track=v.geometry.track)
+    p = Protocol("speed", 6.0)
+    sim = Simulation(v, T, driveline, p)
+    res = run(v, T, driveline, p, 8.0, sim=sim)
+    h = res.history
+    w = steady(h, 6.0)
+    tq = h["w_torque"][w]
+    props = (tq[:, :2].sum(1) - tq[:, 2:].sum(1)) / v.driveline.u_fd
+    dt = h["diff_torque_delta"][w][:, 0]
+    assert np.all(dt < -5.0)                                        # the loaded rear takes more
+    assert np.allclose(dt, props, rtol=0.02), (dt.mean(), props.mean())
+    if driveline == "part-time":
+        assert np.all(np.abs(h["diff_speed_delta"][w][:, 0]) < 1e-3)
+    else:   # Torsen below its bias on uniform ground: locked up, ratio within TBR
+        ratio = tq[:, 2:].sum(1) / tq[:, :2].sum(1)
+        assert np.all(ratio < 3.0)

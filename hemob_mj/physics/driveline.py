@@ -43,7 +43,9 @@ class DrivelineConflict(VehicleError):
 class DiffLayout:
     """Which differential sits where (physics.md §3.4): ``center`` is open, locked, torsen,
     clutch or heptu (the HE-PTU's planetary in its stead); the axles open, locked, torsen or
-    clutch. ``torsen_bias`` (TBR), ``clutch_preload`` (N·m) and ``clutch_ramp`` (share of the
+    clutch, the rear also vectoring (an open differential with two controlled clutches from
+    a shaft ``vectoring_overdrive`` faster than its case, each up to ``vectoring_capacity``).
+    ``torsen_bias`` (TBR), ``clutch_preload`` (N·m) and ``clutch_ramp`` (share of the
     differential's input torque) apply to every torsen and clutch differential."""
     center: str = "open"
     front_axle: str = "open"
@@ -139,7 +141,7 @@ def topology_of(driveline: str) -> str:
 def diff_friction(code, t_in, bias, preload, ramp):
     """The friction torque limit between a differential's outputs (physics.md §3.4), from its
     input torque: Torsen (TBR−1)/(TBR+1)·|T_in|, so that T_high ≤ TBR·T_low; clutch-pack
-    T_pre + c·|T_in|; open and locked: 0 (no friction row)."""
+    T_pre + c·|T_in|; open, locked and vectoring (its controller sets its clutches): 0."""
     if code == DIFF_TORSEN:
         return (bias - 1.0) / (bias + 1.0) * abs(t_in)
     if code == DIFF_CLUTCH:
