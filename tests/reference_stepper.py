@@ -108,6 +108,8 @@ def row_of(sim, snap: dict) -> dict:
         "steer": float(front_steer(np.ascontiguousarray(sd)[None, :], sim.s_axis[0], sim.s_axis[1],
                                    sim.s_cquat)[0]),
         **dict(zip(("s_route", "e_y"), route_point(sim, snap))),
+        **{k: o[k].tolist() if k in o else [0.0] * 3
+           for k in ("diff_torque_delta", "diff_speed_delta", "diff_power_loss")},
         "diag": (diag | {"mu_true": o["mu"].tolist(), "k_true": o["k"].tolist()})
         if diag is not None else None,
         "driving": sim.driving(snap["omega0_cmd"]),
@@ -178,6 +180,9 @@ class ReferenceSimulation(Simulation):
 
     def __init__(self, *args, compiled=None, **kw):
         super().__init__(*args, compiled=False, **kw)
+        if not self.layout.all_open:
+            raise NotImplementedError("the numpy reference steps open differentials (and the HE-PTU) only; "
+                                      "the locked, Torsen, clutch and vectoring ones are the kernel's")
 
     def reset(self):
         self._xfrc = np.zeros((4, 6))

@@ -275,7 +275,7 @@ class ClipRenderer:
         # geometry (which the physics model leaves out); it takes the simulation's qpos each
         # frame, so the simulation's model and data are only read
         from hemob_mj.engine.sim import scene_model
-        self.model = m = scene_model(sim.v, sim.terrain, sim.topology, decor=True)
+        self.model = m = scene_model(sim.v, sim.terrain, sim.topology, decor=True, layout=getattr(sim, "layout", None))
         self.data = mujoco.MjData(m)
         if width > m.vis.global_.offwidth or height > m.vis.global_.offheight:
             raise ValueError(f"--width/--height: at most {m.vis.global_.offwidth}x"
@@ -474,7 +474,7 @@ def render_run(vehicle, terrain, driveline, protocol, duration, path, width=640,
     sim = Simulation(vehicle, terrain, driveline, protocol, controller=controller)
     clip = ClipRenderer(sim, width, height, fps, arrows, camera=camera, wheel=wheel, plots=plots)
     writer = VideoWriter(path, width, height, fps)
-    bar = _bar(progress, duration, fps, driveline)
+    bar = _bar(progress, duration, fps, sim.driveline)
 
     def write(frames):
         for f in frames:

@@ -9,6 +9,7 @@ import math
 import mujoco
 import numpy as np
 
+from hemob_mj.engine.ksoil import soil_params
 from hemob_mj.engine.task import IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM
 
 
@@ -134,7 +135,7 @@ class KernelBridge:
         p.route_len = self.route.length if not self.route.default else math.inf
         p.off_route = self._setting("OFF_ROUTE")
         p.ctrl_dt, p.mass = v.sim.control_period, v.total_mass
-        self._soil_params(p)
+        soil_params(p, self.terrain.scenario, self.v)
         p.kctrl = kctrl
         if kctrl:
             c = self.controller
@@ -147,29 +148,17 @@ class KernelBridge:
             if kctrl == K.KCTRL_ADAPTIVE:
                 p.ka_lam, p.ka_smin, p.ka_noise2 = c.lam, c.s_min, c.noise2
             p.ncand = len(c.u)
-
-    def _soil_params(self, p) -> None:
-        """The tire–terrain law of the scenario's [soil] table and its segments' soils
-        (physics.md §4b) into ``p``."""
-        from hemob_mj.physics.soil import NRUT
-        from hemob_mj.physics.terrain import soils_of
-        w = self.v.wheel
-        course, segs = soils_of(self.terrain.scenario, w.tire_width)
-        rows: list = []
-
-        def row(soil):
-            if soil not in rows:
-                rows.append(soil)
-            return rows.index(soil)
-        p.soil_course = -1.0 if course is None else row(course)
-        for j, (x0, x1, side, soil) in enumerate(segs):
-            p.soil_seg[4 * j:4 * j + 4] = x0, x1, {"both": 0.0, "left": 1.0, "right": 2.0}[side], row(soil)
-        p.soil_nseg = len(segs)
-        for j, soil in enumerate(rows):
-            p.soil_tab[6 * j:6 * j + 6] = soil.array()
-        p.soil = 1.0 if rows else 0.0
-        p.tire_b, p.tire_p = w.tire_width, w.inflation_pressure + w.carcass_pressure
-        p.rut_dx = max(0.05, 2.0 * self.v.geometry.wheelbase / NRUT)   # the ring spans 2 wheelbases
+        # the differentials (binding._bind_diffs)
+        p.diffs = 1.0 if np.any(self.diff_code != 0) else 0.0
+        p.diff_code, p.diff_coef = self.diff_code, self.diff_coef
+        lay = self.layout
+        p.diff_bias, p.diff_pre, p.diff_ramp = lay.torsen_bias, lay.clutch_preload, lay.clutch_ramp
+        p.tv_od = self.tv_od
+        tv = getattr(self, "vectoring", None)
+        if _in_kernel(tv) == "slip_yaw" and tv.capacity == lay.vectoring_capacity:
+            p.tv_kernel = 1.0
+            p.tv_kslip, p.tv_band, p.tv_kyaw, p.tv_cap, p.tv_wb = (tv.k_slip, tv.band, tv.k_yaw, tv.capacity,
+                                                                   tv.wheelbase)
 
     def _kernel_index(self, K, ix) -> None:
         """The kernel's indices into MuJoCo's arrays (kstate.INDEX) into the record ``ix``."""
@@ -188,6 +177,9 @@ class KernelBridge:
         ix.dsbl = self._kflagoff
         ix.timecb = 0 if self._setting("MUJOCO_TIMERS") else mjabi.timer_callback_address()
         ix.warn, ix.nwarn = mjabi.warning_offset(d)
+        ix.diff_geq, ix.diff_ten, ix.diff_leq = self.diff_geq, self.diff_ten, self.diff_leq
+        ix.diff_dof = self.diff_dof.ravel()
+        ix.tv_prop = self.tv_prop
 
     def _advance(self, n: int):
         K = self._K
@@ -203,7 +195,8 @@ class KernelBridge:
             self._ktail = (self._tf_bodies.astype(np.int64), d.xpos, d.xquat, d.xmat, self._kstab,
                            d.site_xpos, d.site_xmat, m.site_quat, d.cvel, d.subtree_com)
             if not K.advance.overloads:
-                K.advance(0, *self._kargs, self._knorows, *self._ktail, self._kring, self._kroute)   # compile or load once
+                K.advance(0, *self._kargs, self._knorows, *self._ktail, self._kring, self._kroute,
+                          self.model.tendon_frictionloss)   # compile or load once
         self._kP[K.P_KDRIVE] = 0.0
         status, _, _ = self._kernel_call(n, self._knorows)
         self._kernel_status(status)
@@ -218,7 +211,8 @@ class KernelBridge:
         if self.protocol.kind == "torque":
             status, done, got = self._kernel_call_torque(n, rows)
         else:
-            status, done, got = K.entry_point()(n, *self._kargs, rows, *self._ktail, self._kring, self._kroute)
+            status, done, got = K.entry_point()(n, *self._kargs, rows, *self._ktail, self._kring, self._kroute,
+                                                     self.model.tendon_frictionloss)
         self.step_count += done
         self._dirty = True
         return status, done, got
@@ -231,7 +225,8 @@ class KernelBridge:
         status, done, got = K.STATUS_OK, 0, 0
         while done < n:
             S[K.S_TCMD] = prof(d.time) if prof is not None else 0.0
-            status, k, g = fn(1, *self._kargs, rows[got:], *self._ktail, self._kring, self._kroute)
+            status, k, g = fn(1, *self._kargs, rows[got:], *self._ktail, self._kring, self._kroute,
+                                 self.model.tendon_frictionloss)
             done, got = done + k, got + g
             if status != K.STATUS_OK or k == 0 or (rows.shape[0] > 0 and got == rows.shape[0]):
                 break
@@ -256,6 +251,8 @@ class KernelBridge:
         and no u controller, or one that runs in the kernel (FixedRatio, the optimized or
         adaptive one on its compiled path, built for this vehicle: :meth:`_kernel_controller`)."""
         return (self.compiled and not self.python_control and self.protocol.profile is None
+                and (getattr(self, "vectoring", None) is None         # or its controller in the kernel
+                     or self._kP[self._K.P_TV_KERNEL] != 0)
                 and self._kernel_steers()
                 and (self.controller is None or _in_kernel(self.controller) == "fixed"
                      or (self._kernel_controller() != 0 and self.controller is self._kctrl_of
@@ -390,6 +387,7 @@ class KernelBridge:
         self.out = u["out"]
         self.slip, self.tan_a, self._ind = u["slip"], u["tan_a"], u["ind"]
         self.energy_in, self.energy_wheels = float(S[K.S_EIN]), float(S[K.S_EWHL])
+        self.energy_diff = float(S[K.S_EDIFF])
         self.min_wmi, self.min_vmi = float(S[K.S_MINWMI]), float(S[K.S_MINVMI])
         self.eta_sum = float(S[K.S_ETASUM])
         pu = self.__dict__["_v_power_unit"]
@@ -413,6 +411,9 @@ class KernelBridge:
         o["wheel_pos"] = O[K.O_WPOS:K.O_WPOS + 12].reshape(4, 3).copy()
         o["t_in"], o["omega0"], o["p_in"] = float(O[K.O_TIN]), float(O[K.O_W0]), float(O[K.O_PIN])
         o["p_shafts"] = float(O[K.O_PSHAFT])
+        for key, at in (("diff_torque_delta", K.O_DIFF_DT), ("diff_speed_delta", K.O_DIFF_DW),
+                        ("diff_power_loss", K.O_DIFF_P)):
+            o[key] = O[at:at + 3].copy()
         heptu = self.topology == "heptu"
         o["t_brake"], o["omega_ring"], o["p_brake"] = ((float(O[K.O_TBRK]), float(O[K.O_WRING]),
                                                         float(O[K.O_PBRK])) if heptu else (0.0, 0.0, 0.0))

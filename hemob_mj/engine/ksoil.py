@@ -42,3 +42,27 @@ def soil_tire(P, S, O, i, row, px, py, defl, rate, omega, r_w, v_x, v_y, dt):
     O[O_SINKAGE + i] = z - z_rut
     O[O_FRC + i] = r_c
     return s_new, a_new, f_x, f_y, r_x, r_z, mu, kk, (r_c / r_z if r_z > 0.0 else 0.0)
+
+
+def soil_params(p, scenario, vehicle) -> None:
+    """The tire–terrain law of the scenario's [soil] table and its segments' soils
+    (physics.md §4b) into the kernel's parameters ``p`` (a view of P by name)."""
+    from hemob_mj.physics.soil import NRUT
+    from hemob_mj.physics.terrain import soils_of
+    w = vehicle.wheel
+    course, segs = soils_of(scenario, w.tire_width)
+    rows: list = []
+
+    def row(soil):
+        if soil not in rows:
+            rows.append(soil)
+        return rows.index(soil)
+    p.soil_course = -1.0 if course is None else row(course)
+    for j, (x0, x1, side, soil) in enumerate(segs):
+        p.soil_seg[4 * j:4 * j + 4] = x0, x1, {"both": 0.0, "left": 1.0, "right": 2.0}[side], row(soil)
+    p.soil_nseg = len(segs)
+    for j, soil in enumerate(rows):
+        p.soil_tab[6 * j:6 * j + 6] = soil.array()
+    p.soil = 1.0 if rows else 0.0
+    p.tire_b, p.tire_p = w.tire_width, w.inflation_pressure + w.carcass_pressure
+    p.rut_dx = max(0.05, 2.0 * vehicle.geometry.wheelbase / NRUT)   # the ring spans 2 wheelbases

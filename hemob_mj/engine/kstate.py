@@ -132,6 +132,17 @@ PARAMS = Layout("P_", (
     # a route (hemob_mj.physics.route): its progress, end and off-route stops
     ("route", 1, "1: a route is followed (progress along it, its end and off-route stops); 0: the line y = 0"),
     ("route_len", 1, "m, the route's length"), ("off_route", 1, "m, |e_y| beyond which the rows stop"),
+    # the differentials center, front, rear (physics.md §3.4)
+    ("diffs", 1, "1: a locked, Torsen or clutch differential (their readback and friction)"),
+    ("diff_code", 3, "driveline.DIFF_*: open, locked, torsen, clutch"),
+    ("diff_bias", 1, "Torsen bias ratio TBR"), ("diff_pre", 1, "N·m, clutch preload"),
+    ("diff_ramp", 1, "clutch share of the input torque"),
+    ("diff_coef", 3, "the outputs' coefficient in their gear equality"),
+    ("tv_od", 1, "torque vectoring: the clutch shaft's speed per prop speed, (1 + overdrive)/u_fd"),
+    ("tv_kernel", 1, "1: the kernel runs the vectoring law (SlipYawVectoring) at the control instants"),
+    ("tv_kslip", 1, "its N·m per rad/s of wheel speed difference"), ("tv_band", 1, "rad/s, its dead band"),
+    ("tv_kyaw", 1, "its N·m per rad/s of yaw-rate error"), ("tv_cap", 1, "N·m, each clutch's capacity"),
+    ("tv_wb", 1, "m, the wheelbase of its yaw-rate reference"),
 ))
 
 STATE = Layout("S_", (
@@ -157,6 +168,8 @@ STATE = Layout("S_", (
     ("lkidx", 1, "the lane keeping's path segment"), ("ridx", 1, "the chassis point's route segment"),
     ("sroute", 1, "m, the chassis point's arc length along the route"),
     ("ey", 1, "m, its cross-track error (left +)"),
+    ("ediff", 1, "J, the differentials' friction work"),
+    ("tv_cmd", 2, "N·m, the torque-vectoring clutches' torques (left, right), from its controller"),
 ))
 
 OUTPUTS = Layout("O_", (
@@ -171,6 +184,11 @@ OUTPUTS = Layout("O_", (
     ("eta", 1, "η_vmp"), ("cvx", 1, "m/s, chassis V_x"),
     ("sinkage", 4, "m, sinkage below the surface the wheel meets (Bekker–Wong; 0 on Eq. 15)"),
     ("frc", 4, "N, compaction resistance (Bekker–Wong; 0 on Eq. 15)"),
+    ("diff_dt", 3, "N·m, each differential's torque difference T_a − T_b (center, front, rear)"),
+    ("diff_dw", 3, "rad/s, its speed difference ω_a − ω_b"),
+    ("diff_p", 3, "W, the power its friction dissipates"),
+    ("diff_tin", 3, "N·m, its input torque (Σ of its outputs' gear torques)"),
+    ("tv_f", 2, "the torque-vectoring clutches' friction forces (left, right)"),
 ))
 
 INDEX = Layout("IX_", (
@@ -184,6 +202,10 @@ INDEX = Layout("IX_", (
     ("dsbl", 1, "byte offset of opt.disableflags in mjModel"), ("scang", 3, "chassis angular velocity sensor"),
     ("warn", 1, "byte offset of warning[0].number in mjData"), ("nwarn", 1, "warnings"),
     ("timecb", 1, "address of libmujoco's mjcb_time, cleared for a kernel call; 0: left alone"),
+    ("diff_geq", 3, "each differential's gear equality (−1: none)"),
+    ("diff_ten", 3, "its relative tendon ½(q_a − q_b) (−1: none)"),
+    ("diff_leq", 3, "its lock equality (−1: none)"), ("diff_dof", 6, "its outputs' dofs a, b (−1: none)"),
+    ("tv_prop", 1, "torque vectoring: the rear prop's dof (−1: none); its clutches' tendons diff_ten[2], +1"),
 ), dtype=np.int64)
 
 LAYOUTS = (PARAMS, STATE, OUTPUTS, INDEX)

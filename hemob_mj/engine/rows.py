@@ -165,6 +165,9 @@ class RowsMixin:
             cols["s_route"], cols["e_y"] = cols["x"].copy(), cols["y"].copy()
         else:
             cols["s_route"], cols["e_y"] = col(S, K.S_SROUTE), col(S, K.S_EY)
+        for key, at in (("diff_torque_delta", K.O_DIFF_DT), ("diff_speed_delta", K.O_DIFF_DW),
+                        ("diff_power_loss", K.O_DIFF_P)):
+            cols[key] = blk(O, at, 3)
         diag = [None] * n
         marks = self._row_diag if marks is None else marks
         if self._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE and self.kernel_drives:
