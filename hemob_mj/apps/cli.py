@@ -441,6 +441,33 @@ def cmd_sweep(args) -> int:
     return EXIT_OK
 
 
+def cmd_area(args) -> int:
+    from hemob_mj.apps.area import area, cut_units, load_area_spec, surface_tasks
+    sp = load_area_spec(args.spec)
+    out = check_out_dir(args.out or f"runs/area-{safe_name(sp.name)}")
+    if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://", "ws://", "wss://")):
+        raise BadInput(f"--scheduler: {args.scheduler!r} is not a scheduler address like tcp://HOST:8786")
+    if args.check:
+        units = cut_units(sp, sp.load_dem())
+        n = len(surface_tasks(sp, units, sp.fingerprint()))
+        if not args.quiet:
+            print(f"ok: {sp.name}: {int(units.valid.sum())} units of {sp.size:g} m × {sp.headings} headings; "
+                  f"{n} runs → {out}")
+        return EXIT_OK
+    try:
+        res = area(sp, out, workers=args.workers, scheduler=args.scheduler,
+                   progress=sys.stderr.isatty() and not args.quiet,
+                   say=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)))
+    except OSError as e:
+        if args.scheduler:
+            raise BadInput(f"--scheduler: cannot reach {args.scheduler}: {e}") from None
+        raise
+    if not args.quiet:
+        print(f"{res['runs']} runs ({res['ran']} this time, {res['failed']} failed) over {res['units']} units "
+              f"in {res['wall']:.1f} s → {out}/" + ", ".join(res["written"]))
+    return EXIT_OK
+
+
 def cmd_map(args) -> int:
     from hemob_mj.apps.sweep import draw
     d = Path(args.dir)
@@ -570,6 +597,17 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--quiet", action="store_true")
     w.set_defaults(func=cmd_sweep)
 
+    ar = sub.add_parser("area", help="mobility over a real region: a DEM's terrain units × headings on Dask")
+    ar.add_argument("spec", metavar="SPEC.toml")
+    ar.add_argument("--out", default=None, help="output folder (default runs/area-<name>)")
+    ar.add_argument("--workers", type=_ranged("--workers", 1, 1024, int), default=None,
+                    help="local worker processes (default: the number of cores)")
+    ar.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786 (its workers need hemob)")
+    ar.add_argument("--check", action="store_true", help="validate the spec and the DEM, count the runs, exit")
+    ar.add_argument("--quiet", action="store_true")
+    ar.set_defaults(func=cmd_area)
+
     mp = sub.add_parser("map", help="redraw a sweep's maps and report from its results.csv")
     mp.add_argument("dir", metavar="DIR")
     mp.add_argument("--quiet", action="store_true")
@@ -595,13 +633,15 @@ def say(msg: str) -> None:
 
 
 def main(argv=None) -> int:
+    from hemob_mj.apps.area import AreaSpecError
     from hemob_mj.apps.sweep import SweepSpecError
+    from hemob_mj.inputs.dem import DemError
     from hemob_mj.physics.terrain import ScenarioError
     from hemob_mj.inputs.vehicle import VehicleError
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
-    except (BadInput, ScenarioError, SweepSpecError) as e:
+    except (BadInput, ScenarioError, SweepSpecError, AreaSpecError, DemError) as e:
         say(str(e))
         return EXIT_BAD_INPUT
     except VehicleError as e:    # bad vehicle description

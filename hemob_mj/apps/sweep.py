@@ -360,23 +360,46 @@ def sweep(spec: SweepSpec, out: Path, workers: int | None = None, scheduler: str
           logs: bool = False, progress: bool = True, say=print) -> dict:
     """Run what is missing from ``out`` on Dask, then write results.csv, cells.csv, the maps
     and report.md. Returns counts."""
-    import os
-    import sys
-    out.mkdir(parents=True, exist_ok=True)
-    store = Store(out / "results.sqlite")
-    fp = spec.fingerprint()
-    old = store.meta("fingerprint")
-    if old is not None and old != fp:
-        store.close()
-        raise SweepSpecError(f"--out: {out} holds a different sweep ({store_name(out)}); "
-                             "give another --out or remove it")
-    if old is None:
-        store.set_meta("fingerprint", fp)
-        store.set_meta("spec", json.dumps(spec_doc(spec)))
-        store.set_meta("started", time.strftime("%Y-%m-%d %H:%M:%S"))
+    store = open_store(out, spec.fingerprint(), {"spec": json.dumps(spec_doc(spec))}, SweepSpecError)
     tasks = spec.tasks(out, logs)
     have = store.done()
     todo = [t for t in tasks if t["key"] not in have]
+    wall = run_durable(store, todo, run_task, workers, scheduler, progress, say, spec.name,
+                       f"hemob sweep: {len(todo)} of {len(tasks)} runs to do")
+    results = store.results()
+    store.close()
+    rows = result_rows(spec, tasks, results)
+    write_results(rows, spec, out / "results.csv")
+    draw(out)
+    return {"runs": len(tasks), "ran": len(todo), "failed": sum(r["status"] != "ok" for r in rows),
+            "wall": wall}
+
+
+def open_store(out: Path, fingerprint: str, meta: dict, error: type[Exception], what: str = "sweep") -> Store:
+    """``out``'s results.sqlite for the work of ``fingerprint`` (made, with ``meta``, if new);
+    ``error`` if ``out`` holds other work."""
+    out.mkdir(parents=True, exist_ok=True)
+    store = Store(out / "results.sqlite")
+    old = store.meta("fingerprint")
+    if old is not None and old != fingerprint:
+        store.close()
+        raise error(f"--out: {out} holds a different {what} ({store_name(out)}); "
+                    "give another --out or remove it")
+    if old is None:
+        store.set_meta("fingerprint", fingerprint)
+        for k, v in meta.items():
+            store.set_meta(k, v)
+        store.set_meta("started", time.strftime("%Y-%m-%d %H:%M:%S"))
+    return store
+
+
+def run_durable(store: Store, todo: list[dict], fn, workers, scheduler, progress, say, label: str,
+                intro: str) -> float:
+    """``fn`` of each task on Dask (a LocalCluster of ``workers`` processes, or the cluster at
+    ``scheduler``), each result committed to ``store`` as it arrives (a worker that dies
+    under a run records an error for it). Adds the wall time to the store's; returns it."""
+    import os
+    import sys
     wall0 = time.perf_counter()
     failed = 0
     if todo:
@@ -394,14 +417,13 @@ def sweep(spec: SweepSpec, out: Path, workers: int | None = None, scheduler: str
         except Exception:  # noqa: BLE001 — no dashboard without bokeh
             link = None
         nw = len(client.scheduler_info().get("workers", {}))
-        say(f"hemob sweep: {len(todo)} of {len(tasks)} runs to do on {nw} worker(s)"
-            + (f"; dashboard {link}" if link else ""))
+        say(f"{intro} on {nw} worker(s)" + (f"; dashboard {link}" if link else ""))
         bar = None
         if progress:
             from tqdm import tqdm
-            bar = tqdm(total=len(todo), unit="run", desc=spec.name, file=sys.stderr)
+            bar = tqdm(total=len(todo), unit="run", desc=label, file=sys.stderr)
         try:
-            futs = client.map(run_task, todo, key=[f"hemob-{t['key']}" for t in todo], pure=False)
+            futs = client.map(fn, todo, key=[f"hemob-{t['key']}" for t in todo], pure=False)
             for fut in as_completed(futs):
                 try:
                     r = fut.result()
@@ -424,13 +446,7 @@ def sweep(spec: SweepSpec, out: Path, workers: int | None = None, scheduler: str
     wall = time.perf_counter() - wall0
     prev = float(store.meta("wall_time") or 0.0)
     store.set_meta("wall_time", str(prev + wall))
-    results = store.results()
-    store.close()
-    rows = result_rows(spec, tasks, results)
-    write_results(rows, spec, out / "results.csv")
-    draw(out)
-    return {"runs": len(tasks), "ran": len(todo), "failed": sum(r["status"] != "ok" for r in rows),
-            "wall": wall}
+    return wall
 
 
 def store_name(out: Path) -> str:

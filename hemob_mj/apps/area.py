@@ -1,0 +1,527 @@
+"""Mobility over a real region (NG-NRMM): ``hemob area SPEC.toml`` (interfaces.md "hemob area").
+
+The region's DEM (hemob_mj.inputs.dem) is cut into square terrain units of ``size`` m. Each
+unit gets, from a least-squares plane through the DEM's smooth surface sampled inside it,
+its slope vector; per heading (``headings`` directions of travel, 0 = east, counter-
+clockwise) the grade along the heading (uphill positive) and the side slope across it; the
+RMS of the surface about that plane (the DEM's roughness below the unit's scale); and the
+majority class of a land-cover or soil raster, if one is given.
+
+``method = "surface"``: full-body runs on a design grid over (grade along, side slope
+across) for each class, with the seeds, as ``hemob sweep`` runs them (a go reaches ``goal``
+m without being immobilized). P(go), the speed made good and the no-go causes at each
+design point are interpolated (bilinear) to every unit and heading; a unit's P(go) is the
+mean over its headings. The grid's steps (``grade_step``, ``side_step``) are finer than the
+width of the go/no-go transition where traction binds (the quasi-static limits of
+physics.md §8 move by about 0.03 in grade per 0.05 of μ_px across a preset's spread), and
+the surface's error is measured against ``direct`` runs on ``validate`` held-out units.
+
+Runs are durable and resumable as sweeps are (hemob_mj.apps.sweep's store and Dask loop).
+"""
+from __future__ import annotations
+
+import hashlib
+import json
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from hemob_mj import __version__
+from hemob_mj.apps import area_report
+from hemob_mj.apps.area_report import CAUSES
+
+TOP_KEYS = {"name", "drivelines", "dem", "dem_key", "cell", "z_scale", "base", "classes", "units", "runs",
+            "region", "vehicle"}
+UNIT_KEYS = {"size", "headings"}
+RUN_KEYS = {"method", "seeds", "speed", "goal", "duration", "grade_step", "side_step", "validate"}
+GRADE_LIMIT = 0.6              # the scenario's grade range: steeper units are clipped to it
+RUN_START_X = 5.0              # m, where a design run starts on its plane
+
+
+class AreaSpecError(ValueError):
+    """An area spec that cannot run; the message names the file and field (CLI: exit 2)."""
+
+
+def _err(where: str, msg: str):
+    raise AreaSpecError(f"{where}: {msg}")
+
+
+@dataclass
+class AreaSpec:
+    name: str
+    drivelines: list[str]
+    dem: str
+    dem_key: str | None
+    cell: object
+    z_scale: float
+    base: str
+    classes: dict | None           # {"raster": path, "map": {value: class dict}}
+    size: float
+    headings: int
+    method: str
+    seeds: list[int]
+    speed: float
+    goal: float
+    duration: float
+    grade_step: float
+    side_step: float
+    validate: int
+    region: tuple | None           # (x0, y0, x1, y1) m in the DEM's frame
+    vehicle: str | None
+    source: str = ""
+    _dem: object = field(default=None, repr=False)
+
+    def load_dem(self):
+        from hemob_mj.inputs.dem import load_dem
+        if self._dem is None:
+            self._dem = load_dem(self.dem, self.dem_key, self.cell, self.z_scale, field_name="dem")
+        return self._dem
+
+    def fingerprint(self) -> str:
+        """A hash of everything that decides the runs' results (files by their bytes)."""
+        def h(p):
+            return hashlib.sha256(Path(p).read_bytes()).hexdigest() if p else None
+        doc = {"drivelines": self.drivelines, "dem": h(self.dem), "dem_key": self.dem_key, "cell": self.cell,
+               "z_scale": self.z_scale, "base": self.base, "size": self.size, "headings": self.headings,
+               "method": self.method, "seeds": self.seeds, "speed": self.speed, "goal": self.goal,
+               "duration": self.duration, "grade_step": self.grade_step, "side_step": self.side_step,
+               "validate": self.validate, "region": self.region, "vehicle": h(self.vehicle),
+               "classes": None if self.classes is None else
+               {"raster": h(self.classes["raster"]), "map": self.classes["map"]}, "version": __version__}
+        return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:24]
+
+
+# ------------------------------------------------------------------ loading and validation
+def _number(where, x, lo, hi, lo_open=True):
+    if isinstance(x, bool) or not isinstance(x, (int, float)) or not math.isfinite(x):
+        _err(where, f"must be a number, got {x!r}")
+    if (x <= lo if lo_open else x < lo) or x > hi:
+        _err(where, f"{x!r} is outside {'(' if lo_open else '['}{lo:g}, {hi:g}]")
+    return float(x)
+
+
+def _table(raw, key, allowed, w) -> dict:
+    t = raw.get(key, {})
+    if not isinstance(t, dict):
+        _err(f"{w}: {key}", "must be a table")
+    extra = set(t) - allowed
+    if extra:
+        _err(f"{w}: {key}.{min(extra)}", "unknown key")
+    return t
+
+
+def _class_of(where, v, base) -> dict:
+    """A [classes] map entry: a preset name, or a table of mu_px, k, f_r (and base)."""
+    from hemob_mj.physics.terrain import PRESET_NAMES
+    if isinstance(v, str):
+        if v not in PRESET_NAMES:
+            _err(where, f"{v!r} is not a terrain preset ({', '.join(PRESET_NAMES)}) nor a table of values")
+        return {"base": v}
+    if not isinstance(v, dict) or not v:
+        _err(where, "must be a preset name or a table of mu_px, k, f_r")
+    extra = set(v) - {"mu_px", "k", "f_r", "base"}
+    if extra:
+        _err(f"{where}.{min(extra)}", "unknown key")
+    out = {"base": v.get("base", base)}
+    if out["base"] not in PRESET_NAMES:
+        _err(f"{where}.base", f"{out['base']!r} is not a terrain preset")
+    for k, (lo, hi) in {"mu_px": (0.0, 2.0), "k": (0.0, 1e3), "f_r": (0.0, 0.5)}.items():
+        if k in v:
+            out[k] = _number(f"{where}.{k}", v[k], lo, hi, lo_open=(k != "f_r"))
+    return out
+
+
+def _seeds(where, seeds) -> list[int]:
+    if isinstance(seeds, int) and not isinstance(seeds, bool):
+        if not 1 <= seeds <= 1000:
+            _err(where, f"count {seeds} is outside [1, 1000]")
+        return list(range(seeds))
+    if (isinstance(seeds, list) and seeds and all(isinstance(s, int) and not isinstance(s, bool) for s in seeds)
+            and len(set(seeds)) == len(seeds) and all(0 <= s < 2**63 for s in seeds)):
+        return list(seeds)
+    _err(where, "must be a count or a list of distinct non-negative integers")
+
+
+def load_area_spec(path: str | Path) -> AreaSpec:
+    """Read and validate an area spec; every error names ``FILE: field``. Paths in it are
+    relative to the spec's folder."""
+    from hemob_mj.physics.driveline import DRIVELINES
+    from hemob_mj.physics.terrain import PRESET_NAMES
+    from hemob_mj.inputs.vehicle import read_toml
+    p = Path(path)
+    raw = read_toml(p, AreaSpecError, "SPEC")
+    w = p.name
+    extra = set(raw) - TOP_KEYS
+    if extra:
+        _err(f"{w}: {min(extra)}", "unknown key")
+    name = raw.get("name")
+    if not isinstance(name, str) or not name.strip() or not name.isprintable():
+        _err(f"{w}: name", "required, a printable non-empty string")
+    dl = raw.get("drivelines", ["conventional", "non-optimized", "optimized"])
+    if not isinstance(dl, list) or not dl or not all(isinstance(x, str) for x in dl):
+        _err(f"{w}: drivelines", "must be a non-empty list of driveline names")
+    for d in dl:
+        if d not in DRIVELINES:
+            _err(f"{w}: drivelines", f"{d!r} is not one of {', '.join(DRIVELINES)}")
+    if len(set(dl)) != len(dl):
+        _err(f"{w}: drivelines", "lists a driveline twice")
+
+    def file_of(key, v):
+        if not isinstance(v, str) or not v:
+            _err(f"{w}: {key}", "must be a file name")
+        f = (p.parent / v) if not Path(v).is_absolute() else Path(v)
+        if not f.is_file():
+            _err(f"{w}: {key}", f"{v}: no such file")
+        return str(f)
+
+    if "dem" not in raw:
+        _err(f"{w}: dem", "required: a GeoTIFF, .npy or .npz of heights")
+    dem = file_of("dem", raw["dem"])
+    key = raw.get("dem_key")
+    if key is not None and not isinstance(key, str):
+        _err(f"{w}: dem_key", "must be a string")
+    z_scale = _number(f"{w}: z_scale", raw.get("z_scale", 1.0), 0.0, 100.0)
+    base = raw.get("base", "soil")
+    if base not in PRESET_NAMES:
+        _err(f"{w}: base", f"{base!r} is not one of {', '.join(PRESET_NAMES)}")
+    classes = None
+    if "classes" in raw:
+        ct = _table(raw, "classes", {"raster", "map"}, w)
+        if "raster" not in ct or "map" not in ct:
+            _err(f"{w}: classes", "needs raster and map")
+        if not isinstance(ct["map"], dict) or not ct["map"]:
+            _err(f"{w}: classes.map", "must be a table of class value = preset or values")
+        cmap = {}
+        for k, v in ct["map"].items():
+            try:
+                kv = int(k)
+            except ValueError:
+                _err(f"{w}: classes.map.{k}", "class values are integers")
+            cmap[kv] = _class_of(f"{w}: classes.map.{k}", v, base)
+        classes = {"raster": file_of("classes.raster", ct["raster"]), "map": cmap}
+    ut = _table(raw, "units", UNIT_KEYS, w)
+    size = _number(f"{w}: units.size", ut.get("size", 50.0), 5.0, 10000.0)
+    headings = ut.get("headings", 8)
+    if isinstance(headings, bool) or not isinstance(headings, int) or not 1 <= headings <= 72:
+        _err(f"{w}: units.headings", f"must be an integer in [1, 72], got {headings!r}")
+    rt = _table(raw, "runs", RUN_KEYS, w)
+    method = rt.get("method", "surface")
+    if method not in ("surface", "direct"):
+        _err(f"{w}: runs.method", f"{method!r} is not surface or direct")
+    speed = _number(f"{w}: runs.speed", rt.get("speed", 6.0), 0.0, 30.0)
+    goal = _number(f"{w}: runs.goal", rt.get("goal", 30.0), 0.0, 2000.0)
+    duration = _number(f"{w}: runs.duration", rt.get("duration", round(3.0 * goal / speed + 8.0, 1)), 0.0, 3600.0)
+    region = raw.get("region")
+    if region is not None:
+        if (not isinstance(region, list) or len(region) != 4
+                or not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in region)):
+            _err(f"{w}: region", "must be [x0, y0, x1, y1] in m of the DEM's frame")
+        if region[2] <= region[0] or region[3] <= region[1]:
+            _err(f"{w}: region", "needs x1 > x0 and y1 > y0")
+        region = tuple(float(v) for v in region)
+    vehicle = file_of("vehicle", raw["vehicle"]) if "vehicle" in raw else None
+    return AreaSpec(name=name, drivelines=list(dl), dem=dem, dem_key=key, cell=raw.get("cell"), z_scale=z_scale,
+                    base=base, classes=classes, size=size, headings=headings, method=method,
+                    seeds=_seeds(f"{w}: runs.seeds", rt.get("seeds", 3)), speed=speed, goal=goal,
+                    duration=duration,
+                    grade_step=_number(f"{w}: runs.grade_step", rt.get("grade_step", 0.05), 0.0, 0.5),
+                    side_step=_number(f"{w}: runs.side_step", rt.get("side_step", 0.1), 0.0, 0.6),
+                    validate=int(_number(f"{w}: runs.validate", rt.get("validate", 6), -1, 10000)),
+                    region=region, vehicle=vehicle, source=str(p))
+
+
+# ------------------------------------------------------------------ terrain units
+@dataclass
+class Units:
+    """The region's terrain units: a (ny, nx) grid of squares of ``size`` m whose south-west
+    corner is (x0, y0) in the DEM's frame. Per unit: ``gx``, ``gy`` the plane's slope (dz/dx,
+    dz/dy), ``rough`` the RMS about it (m), ``cls`` the class value (-1: none), ``valid``."""
+    x0: float
+    y0: float
+    size: float
+    gx: np.ndarray
+    gy: np.ndarray
+    rough: np.ndarray
+    cls: np.ndarray
+    valid: np.ndarray
+
+    @property
+    def shape(self):
+        return self.gx.shape
+
+    def centres(self):
+        ny, nx = self.shape
+        return (self.x0 + (np.arange(nx) + 0.5) * self.size, self.y0 + (np.arange(ny) + 0.5) * self.size)
+
+    def slope(self):
+        return np.hypot(self.gx, self.gy)
+
+    def along_across(self, headings: int):
+        """(grade along, |side slope| across) of each unit and heading: (H, ny, nx) each."""
+        th = 2 * np.pi * np.arange(headings) / headings
+        c, s = np.cos(th)[:, None, None], np.sin(th)[:, None, None]
+        return c * self.gx + s * self.gy, np.abs(-s * self.gx + c * self.gy)
+
+
+def cut_units(spec: AreaSpec, dem, samples: int = 9) -> Units:
+    """The units of the spec's region (the whole DEM by default), each analysed on a
+    ``samples`` × ``samples`` grid of the DEM's spline inside it."""
+    w, h = dem.extent
+    x0, y0, x1, y1 = spec.region if spec.region is not None else (0.0, 0.0, w, h)
+    if x0 < 0 or y0 < 0 or x1 > w + 1e-6 or y1 > h + 1e-6:
+        _err(f"{Path(spec.source).name}: region", f"[{x0:g}, {y0:g}, {x1:g}, {y1:g}] m reaches off the DEM (0..{w:.6g} × 0..{h:.6g} m)")
+    nx, ny = int((x1 - x0) // spec.size), int((y1 - y0) // spec.size)
+    if nx < 1 or ny < 1:
+        _err(f"{Path(spec.source).name}: units.size", f"{spec.size:g} m is larger than the region ({x1 - x0:.6g} × {y1 - y0:.6g} m)")
+    u = (np.arange(samples) + 0.5) / samples * spec.size           # sample offsets inside a unit
+    du = u - spec.size / 2
+    X, Y = np.meshgrid(du, du)
+    A = np.column_stack([np.ones(X.size), X.ravel(), Y.ravel()])
+    pinv = np.linalg.pinv(A)
+    xs = (x0 + np.arange(nx)[:, None] * spec.size + u[None, :]).ravel()
+    ys = (y0 + np.arange(ny)[:, None] * spec.size + u[None, :]).ravel()
+    Z = dem.heights(xs, ys).reshape(ny, samples, nx, samples).transpose(0, 2, 1, 3)   # (ny, nx, s, s)
+    coef = np.einsum("kp,jip->jik", pinv, Z.reshape(ny, nx, -1))
+    resid = Z.reshape(ny, nx, -1) - np.einsum("pk,jik->jip", A, coef)
+    gx, gy, rough = coef[..., 1], coef[..., 2], np.sqrt(np.mean(resid ** 2, axis=-1))
+    gxs, gys = np.meshgrid(xs, ys)
+    ok = dem.valid_at(gxs.ravel(), gys.ravel()).reshape(ny, samples, nx, samples).all(axis=(1, 3))
+    cls = classes_of(spec, dem, x0, y0, nx, ny) if spec.classes else np.full((ny, nx), -1)
+    return Units(x0, y0, spec.size, gx, gy, rough, cls, ok & np.isfinite(gx) & np.isfinite(gy))
+
+
+def classes_of(spec: AreaSpec, dem, x0, y0, nx, ny, samples: int = 5) -> np.ndarray:
+    """The majority class of the raster over each unit (sampled on a grid inside it)."""
+    from hemob_mj.inputs.dem import DemError
+    path = Path(spec.classes["raster"])
+    u = (np.arange(samples) + 0.5) / samples * spec.size
+    px = (x0 + np.arange(nx)[:, None] * spec.size + u[None, :]).ravel()
+    py = (y0 + np.arange(ny)[:, None] * spec.size + u[None, :]).ravel()
+    PX, PY = np.meshgrid(px, py)
+    if path.suffix.lower() == ".npy":                 # on the DEM's own grid, row 0 north
+        arr = np.flipud(np.load(path, allow_pickle=False))
+        if arr.shape != dem.shape:
+            _err(f"{Path(spec.source).name}: classes.raster", f"{path.name}: a .npy raster must have the DEM's shape {dem.shape}, got {arr.shape}")
+        i = np.clip(np.rint(PX / dem.dx).astype(int), 0, arr.shape[1] - 1)
+        j = np.clip(np.rint(PY / dem.dy).astype(int), 0, arr.shape[0] - 1)
+        vals = arr[j, i]
+    else:
+        try:
+            import rasterio
+            from pyproj import Transformer
+            with rasterio.open(path) as src:
+                band, tr, crs = src.read(1, masked=True), src.transform, src.crs
+        except Exception as e:  # noqa: BLE001
+            raise DemError(f"classes.raster: {path.name} cannot be read: {type(e).__name__}: {e}") from None
+        if crs is None or dem.crs is None:
+            _err(f"{Path(spec.source).name}: classes.raster", f"{path.name}: a GeoTIFF raster and the DEM both need a CRS")
+        E, N = PX + dem.origin_crs[0], PY + dem.origin_crs[1]
+        E, N = Transformer.from_crs(dem.crs, crs, always_xy=True).transform(E, N)
+        row, col = rasterio.transform.rowcol(tr, E.ravel(), N.ravel())
+        row, col = np.asarray(row).reshape(E.shape), np.asarray(col).reshape(E.shape)
+        if (col < 0).any() or (row < 0).any() or (col >= band.shape[1]).any() or (row >= band.shape[0]).any():
+            _err(f"{Path(spec.source).name}: classes.raster", f"{path.name} does not cover the region")
+        vals = np.ma.filled(band, -1)[row, col]
+    vals = vals.reshape(ny, samples, nx, samples).transpose(0, 2, 1, 3).reshape(ny, nx, -1).astype(np.int64)
+    out = np.empty((ny, nx), np.int64)
+    for j in range(ny):
+        for i in range(nx):
+            v, n = np.unique(vals[j, i], return_counts=True)
+            out[j, i] = v[np.argmax(n)]
+    missing = sorted(set(np.unique(out).tolist()) - set(spec.classes["map"]) - {-1})
+    if missing:
+        _err(f"{Path(spec.source).name}: classes.map", f"class value {missing[0]} of {path.name} has no mapping")
+    return out
+
+
+# ------------------------------------------------------------------ the design and its runs
+def design_levels(spec: AreaSpec, units: Units) -> tuple[np.ndarray, np.ndarray]:
+    """The grade and side-slope levels that cover the valid units' headings on the grid
+    steps (grades clipped to the scenario's ±0.6)."""
+    along, across = units.along_across(spec.headings)
+    ok = np.broadcast_to(units.valid, along.shape)
+    a = np.clip(along[ok], -GRADE_LIMIT, GRADE_LIMIT) if ok.any() else np.zeros(1)
+    c = np.clip(across[ok], 0.0, GRADE_LIMIT) if ok.any() else np.zeros(1)
+    g0 = math.floor(a.min() / spec.grade_step) * spec.grade_step
+    g1 = math.ceil(a.max() / spec.grade_step) * spec.grade_step
+    grades = np.clip(np.round(np.arange(g0, g1 + spec.grade_step / 2, spec.grade_step), 6), -GRADE_LIMIT, GRADE_LIMIT)
+    s1 = math.ceil(c.max() / spec.side_step) * spec.side_step
+    sides = np.clip(np.round(np.arange(0.0, s1 + spec.side_step / 2, spec.side_step), 6), 0.0, GRADE_LIMIT)
+    return np.unique(grades) + 0.0, np.unique(sides) + 0.0     # (+ 0.0: no -0.0 level)
+
+
+def class_table(spec: AreaSpec, units: Units) -> dict[int, dict]:
+    """Class value → its terrain (preset and values) for the classes present (-1: base)."""
+    present = sorted(set(np.unique(units.cls[units.valid]).tolist())) or [-1]
+    return {c: ({"base": spec.base} if c == -1 else spec.classes["map"][c]) for c in present}
+
+
+def design_scenario(spec: AreaSpec, cls: dict, grade: float, side: float) -> dict:
+    """The scenario of one design point: a plane of the class's terrain with this grade and
+    side slope, long enough for the goal."""
+    length = math.ceil(RUN_START_X + spec.goal + 25.0)
+    sc = {"name": f"area-{cls['base']}-g{grade:+.3f}-s{side:.3f}", "base": cls["base"], "grade": float(grade),
+          "length": float(length), "start_x": RUN_START_X, "side_slope": float(side),
+          "start_speed": float(spec.speed)}
+    vals = {k: cls[k] for k in ("mu_px", "k", "f_r") if k in cls}
+    if vals:
+        sc["segment"] = [{"x0": 0.0, "x1": float(length), **vals}]
+    return sc
+
+
+def surface_tasks(spec: AreaSpec, units: Units, fp: str) -> list[dict]:
+    grades, sides = design_levels(spec, units)
+    tasks = []
+    for c, cls in class_table(spec, units).items():
+        for g in grades:
+            for s in sides:
+                sc = design_scenario(spec, cls, g, s)
+                for d in spec.drivelines:
+                    for seed in spec.seeds:
+                        key = hashlib.sha256(json.dumps([fp, "surface", c, float(g), float(s), d, seed])
+                                             .encode()).hexdigest()[:16]
+                        tasks.append({"key": key, "kind": "surface", "class": c, "grade": float(g),
+                                      "side": float(s), "driveline": d, "seed": seed, "scenario": sc,
+                                      "protocol": "speed", "speed": spec.speed, "power": 0.0,
+                                      "duration": spec.duration, "goal": spec.goal, "vehicle": spec.vehicle,
+                                      "controller": None, "log_dir": None})
+    return tasks
+
+
+def cause_of(result: dict) -> str | None:
+    """A run's no-go cause (None for a go): the summary's ``no_go_cause`` where it gives one."""
+    if result.get("go"):
+        return None
+    if not str(result.get("status", "")).startswith("ok"):
+        return "error"
+    c = (result.get("summary") or {}).get("no_go_cause")
+    if c in CAUSES:
+        return c
+    return "traction" if (result.get("summary") or {}).get("immobilized") else "timeout"
+
+
+@dataclass
+class Surface:
+    """P(go), its standard error, the speed made good and the no-go causes' shares on the
+    design grid, per class and driveline: arrays (len(grades), len(sides))."""
+    grades: np.ndarray
+    sides: np.ndarray
+    p: dict = field(default_factory=dict)        # (class, driveline) → array
+    se: dict = field(default_factory=dict)
+    v: dict = field(default_factory=dict)
+    causes: dict = field(default_factory=dict)   # (class, driveline) → {cause: array}
+
+    def at(self, what: str, c: int, d: str, grade, side):
+        """Bilinear interpolation of ``what`` (p, se, v) at points (clipped to the grid)."""
+        from scipy.interpolate import RegularGridInterpolator
+        tab = getattr(self, what)[(c, d)]
+        g = np.clip(grade, self.grades[0], self.grades[-1])
+        s = np.clip(side, self.sides[0], self.sides[-1])
+        if len(self.grades) == 1 or len(self.sides) == 1:     # a line or a point of design
+            if len(self.grades) == 1 and len(self.sides) == 1:
+                return np.full(np.shape(g), tab[0, 0])
+            if len(self.sides) == 1:
+                return np.interp(g, self.grades, tab[:, 0])
+            return np.interp(s, self.sides, tab[0, :])
+        f = RegularGridInterpolator((self.grades, self.sides), tab)
+        return f(np.stack([np.ravel(g), np.ravel(s)], axis=-1)).reshape(np.shape(g))
+
+
+def build_surface(spec: AreaSpec, tasks: list[dict], results: dict) -> Surface:
+    grades = np.unique([t["grade"] for t in tasks])
+    sides = np.unique([t["side"] for t in tasks])
+    S = Surface(grades, sides)
+    gi = {g: i for i, g in enumerate(grades)}
+    si = {s: i for i, s in enumerate(sides)}
+    acc = {}
+    for t in tasks:
+        r = results.get(t["key"])
+        if r is None:
+            continue
+        k = (t["class"], t["driveline"])
+        a = acc.setdefault(k, {"n": np.zeros((len(grades), len(sides))), "go": np.zeros((len(grades), len(sides))),
+                               "v": np.zeros((len(grades), len(sides))),
+                               "c": {c: np.zeros((len(grades), len(sides))) for c in CAUSES}})
+        j = (gi[t["grade"]], si[t["side"]])
+        a["n"][j] += 1
+        a["go"][j] += bool(r.get("go"))
+        a["v"][j] += float(r.get("speed_made_good") or 0.0)
+        c = cause_of(r)
+        if c is not None:
+            a["c"][c][j] += 1
+    for k, a in acc.items():
+        n = np.maximum(a["n"], 1)
+        p = a["go"] / n
+        S.p[k], S.v[k] = p, a["v"] / n
+        # the binomial standard error of each point's P(go), with the seeds' count (Agresti–Coull
+        # adds two goes and two no-goes so that 0 of n and n of n do not read as certain)
+        pa = (a["go"] + 2) / (n + 4)
+        S.se[k] = np.sqrt(pa * (1 - pa) / (n + 4))
+        S.causes[k] = {c: v / n for c, v in a["c"].items()}
+    return S
+
+
+@dataclass
+class UnitMaps:
+    """Per driveline, the units' P(go), its standard error and the speed made good, and the
+    share of each no-go cause: (ny, nx) arrays (NaN where a unit is not valid)."""
+    p: dict
+    se: dict
+    v: dict
+    causes: dict
+
+
+def unit_maps(spec: AreaSpec, units: Units, S: Surface) -> UnitMaps:
+    along, across = units.along_across(spec.headings)
+    along = np.clip(along, -GRADE_LIMIT, GRADE_LIMIT)
+    across = np.clip(across, 0.0, GRADE_LIMIT)
+    out = UnitMaps({}, {}, {}, {})
+    for d in spec.drivelines:
+        P = np.full(units.shape, np.nan)
+        SE, V = P.copy(), P.copy()
+        C = {c: P.copy() for c in CAUSES}
+        for c in class_table(spec, units):
+            sel = units.valid & ((units.cls == c) if c != -1 else True)
+            if not sel.any() or (c, d) not in S.p:
+                continue
+            a, s = along[:, sel], across[:, sel]
+            P[sel] = S.at("p", c, d, a, s).mean(axis=0)
+            SE[sel] = S.at("se", c, d, a, s).mean(axis=0)
+            V[sel] = S.at("v", c, d, a, s).mean(axis=0)
+            gi = np.abs(S.grades[:, None] - a.ravel()[None, :]).argmin(axis=0)     # nearest point's causes
+            si = np.abs(S.sides[:, None] - s.ravel()[None, :]).argmin(axis=0)
+            for cause in CAUSES:
+                C[cause][sel] = S.causes[(c, d)][cause][gi, si].reshape(a.shape).mean(axis=0)
+        out.p[d], out.se[d], out.v[d], out.causes[d] = P, SE, V, C
+    return out
+
+
+def area(spec: AreaSpec, out: Path, workers=None, scheduler=None, progress=True, say=print) -> dict:
+    """Run what is missing from ``out`` on Dask and write units.csv, the GeoTIFFs, the maps
+    and report.md. Returns counts."""
+    from hemob_mj.apps.sweep import open_store, run_durable, run_task
+    dem = spec.load_dem()
+    units = cut_units(spec, dem)
+    fp = spec.fingerprint()
+    store = open_store(out, fp, {"spec": json.dumps({"name": spec.name, "source": spec.source})},
+                       AreaSpecError, what="area run")
+    if spec.method != "surface":
+        store.close()
+        _err(f"{Path(spec.source).name}: runs.method", "direct runs need the DEM as a scenario's terrain: not available yet")
+    tasks = surface_tasks(spec, units, fp)
+    have = store.done()
+    todo = [t for t in tasks if t["key"] not in have]
+    run_durable(store, todo, run_task, workers, scheduler, progress, say, spec.name,
+                f"hemob area: {len(todo)} of {len(tasks)} runs to do")
+    results = store.results()
+    wall = float(store.meta("wall_time") or 0.0)
+    store.close()
+    S = build_surface(spec, tasks, results)
+    maps = unit_maps(spec, units, S)
+    written = area_report.write_all(spec, dem, units, (S.grades, S.sides, len(class_table(spec, units))), maps, out,
+                                    runs=len(tasks), wall=wall)
+    failed = sum(1 for t in tasks if not str(results.get(t["key"], {}).get("status", "")).startswith("ok"))
+    return {"runs": len(tasks), "ran": len(todo), "failed": failed, "wall": wall, "units": int(units.valid.sum()),
+            "written": written}
