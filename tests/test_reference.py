@@ -257,6 +257,29 @@ def test_the_sweep_example_loads_and_a_bare_friction_axis_points_to_the_segment_
             load_spec(p)
 
 
+# ------------------------------------------------------------------ area spec
+def test_area_keys_and_defaults_are_load_area_specs(tmp_path):
+    import numpy as np
+    from hemob_mj.apps import area
+    keys = keyed(table(section("files.md", "Area keys")))
+    assert set(keys) == set(area.TOP_KEYS)
+    runs = keyed(table(section("files.md", "`[runs]`")))
+    assert set(runs) == set(area.RUN_KEYS)
+    for k in area.UNIT_KEYS:
+        assert f"`{k}`" in keys["units"][5], k
+    np.save(tmp_path / "d.npy", np.zeros((8, 8)))
+    p = tmp_path / "a.toml"
+    p.write_text('name = "a"\ndem = "d.npy"\ncell = 10.0\n')
+    sp = area.load_area_spec(p)
+    assert sp.drivelines == json.loads(keys["drivelines"][4].strip("`"))
+    assert sp.seeds == list(range(int(numbers(runs["seeds"][4])[0])))
+    for k in ("speed", "goal", "grade_step", "side_step", "validate"):
+        assert same(float(getattr(sp, k)), numbers(runs[k][4])[0]), k
+    assert same(sp.duration, 3 * sp.goal / sp.speed + 8) and "3·goal/speed + 8" in runs["duration"][4]
+    assert f"`{sp.method}`" == runs["method"][4] and f"`{sp.base}`" == keys["base"][4]
+    assert (sp.size, sp.headings) == (50.0, 8) and "default 50" in keys["units"][5] and "default 8" in keys["units"][5]
+
+
 # ------------------------------------------------------------------ a real run: log and summary
 @pytest.fixture(scope="module")
 def run_dir(tmp_path_factory):

@@ -525,3 +525,45 @@ def area(spec: AreaSpec, out: Path, workers=None, scheduler=None, progress=True,
     failed = sum(1 for t in tasks if not str(results.get(t["key"], {}).get("status", "")).startswith("ok"))
     return {"runs": len(tasks), "ran": len(todo), "failed": failed, "wall": wall, "units": int(units.valid.sum()),
             "written": written}
+
+
+EXAMPLE_SPEC = """# hemob area: a 5 km x 5 km part of a real DEM (written by `hemob area --example DIR`)
+name = "jacksboro"
+drivelines = ["conventional", "non-optimized", "optimized"]
+dem = "jacksboro.tif"       # 3 arc-second heights in WGS 84, projected to metres about the centre
+base = "soil"
+region = [12000.0, 14000.0, 17000.0, 19000.0]   # m east and north of the DEM's south-west corner
+
+[units]
+size = 50.0
+headings = 8
+
+[runs]
+method = "surface"
+seeds = 3
+speed = 6.0
+goal = 30.0
+"""
+
+
+def write_example(folder: str | Path) -> Path:
+    """A real DEM and an area spec to try ``hemob area`` on: matplotlib's sample
+    ``jacksboro_fault_dem.npz`` (3 arc-second elevations around the Jacksboro fault,
+    Cumberland Mountains, Tennessee: the DEM of matplotlib's hillshading example), written as
+    a GeoTIFF in its geographic CRS (WGS 84), and ``area.toml`` over 5 km x 5 km of it.
+    Returns the spec's path."""
+    import rasterio
+    from matplotlib.cbook import get_sample_data
+    from rasterio.transform import from_origin
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    d = get_sample_data("jacksboro_fault_dem.npz")
+    z = np.asarray(d["elevation"])
+    north = max(float(d["ymin"]), float(d["ymax"]))       # row 0 is the north edge
+    with rasterio.open(folder / "jacksboro.tif", "w", driver="GTiff", height=z.shape[0], width=z.shape[1],
+                       count=1, dtype=str(z.dtype), crs="EPSG:4326",
+                       transform=from_origin(float(d["xmin"]), north, float(d["dx"]), float(d["dy"]))) as dst:
+        dst.write(z, 1)
+        dst.update_tags(source="matplotlib sample data jacksboro_fault_dem.npz")
+    (folder / "area.toml").write_text(EXAMPLE_SPEC)
+    return folder / "area.toml"

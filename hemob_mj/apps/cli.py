@@ -442,7 +442,15 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_area(args) -> int:
-    from hemob_mj.apps.area import area, cut_units, load_area_spec, surface_tasks
+    from hemob_mj.apps.area import area, cut_units, load_area_spec, surface_tasks, write_example
+    if args.example is not None:
+        folder = check_out_dir(args.example)
+        spec = write_example(folder)
+        if not args.quiet:
+            print(f"→ {folder}/jacksboro.tif, {spec.name}: run it with  hemob area {spec}")
+        return EXIT_OK
+    if args.spec is None:
+        raise BadInput("SPEC.toml: required (or --example DIR to write a sample area)")
     sp = load_area_spec(args.spec)
     out = check_out_dir(args.out or f"runs/area-{safe_name(sp.name)}")
     if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://", "ws://", "wss://")):
@@ -598,13 +606,15 @@ def build_parser() -> argparse.ArgumentParser:
     w.set_defaults(func=cmd_sweep)
 
     ar = sub.add_parser("area", help="mobility over a real region: a DEM's terrain units × headings on Dask")
-    ar.add_argument("spec", metavar="SPEC.toml")
+    ar.add_argument("spec", metavar="SPEC.toml", nargs="?", default=None)
     ar.add_argument("--out", default=None, help="output folder (default runs/area-<name>)")
     ar.add_argument("--workers", type=_ranged("--workers", 1, 1024, int), default=None,
                     help="local worker processes (default: the number of cores)")
     ar.add_argument("--scheduler", default=None, metavar="ADDRESS",
                     help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786 (its workers need hemob)")
     ar.add_argument("--check", action="store_true", help="validate the spec and the DEM, count the runs, exit")
+    ar.add_argument("--example", default=None, metavar="DIR",
+                    help="write a sample area (a real DEM as a GeoTIFF, and its spec) into DIR and exit")
     ar.add_argument("--quiet", action="store_true")
     ar.set_defaults(func=cmd_area)
 
