@@ -507,6 +507,41 @@ def cmd_plot(args) -> int:
     return EXIT_OK
 
 
+def _add_map_commands(sub) -> None:
+    """sweep, area and map: the commands of mobility maps."""
+    w = sub.add_parser("sweep", help="mobility maps: axes × drivelines × seeds on Dask")
+    w.add_argument("spec", metavar="SPEC.toml")
+    w.add_argument("--out", default=None, help="output folder (default runs/sweep-<name>)")
+    w.add_argument("--workers", type=_ranged("--workers", 1, 1024, int), default=None,
+                   help="local worker processes (default: the number of cores)")
+    w.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786 (its workers need hemob)")
+    w.add_argument("--logs", action="store_true", help="keep each run's run.mcap under DIR/runs/")
+    w.add_argument("--controller", action="append", default=None, metavar="FILE.py:Class",
+                   help="add your own HE-PTU controller as a driveline (repeatable)")
+    w.add_argument("--check", action="store_true", help="validate the spec and exit without running")
+    w.add_argument("--quiet", action="store_true")
+    w.set_defaults(func=cmd_sweep)
+
+    ar = sub.add_parser("area", help="mobility over a real region: a DEM's terrain units × headings on Dask")
+    ar.add_argument("spec", metavar="SPEC.toml", nargs="?", default=None)
+    ar.add_argument("--out", default=None, help="output folder (default runs/area-<name>)")
+    ar.add_argument("--workers", type=_ranged("--workers", 1, 1024, int), default=None,
+                    help="local worker processes (default: the number of cores)")
+    ar.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                    help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786 (its workers need hemob)")
+    ar.add_argument("--check", action="store_true", help="validate the spec and the DEM, count the runs, exit")
+    ar.add_argument("--example", default=None, metavar="DIR",
+                    help="write a sample area (a real DEM as a GeoTIFF, and its spec) into DIR and exit")
+    ar.add_argument("--quiet", action="store_true")
+    ar.set_defaults(func=cmd_area)
+
+    mp = sub.add_parser("map", help="redraw a sweep's maps and report from its results.csv")
+    mp.add_argument("dir", metavar="DIR")
+    mp.add_argument("--quiet", action="store_true")
+    mp.set_defaults(func=cmd_map)
+
+
 def build_parser() -> argparse.ArgumentParser:
     ap = _Parser(prog="hemob", description="HE-PTU 4x4 mobility simulator (MuJoCo).")
     from hemob_mj import __version__
@@ -591,37 +626,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="a strip chart of η_vmp, VMI, u_HE-PTU and the weakest WMI below the view")
     r.set_defaults(func=cmd_render)
 
-    w = sub.add_parser("sweep", help="mobility maps: axes × drivelines × seeds on Dask")
-    w.add_argument("spec", metavar="SPEC.toml")
-    w.add_argument("--out", default=None, help="output folder (default runs/sweep-<name>)")
-    w.add_argument("--workers", type=_ranged("--workers", 1, 1024, int), default=None,
-                   help="local worker processes (default: the number of cores)")
-    w.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                   help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786 (its workers need hemob)")
-    w.add_argument("--logs", action="store_true", help="keep each run's run.mcap under DIR/runs/")
-    w.add_argument("--controller", action="append", default=None, metavar="FILE.py:Class",
-                   help="add your own HE-PTU controller as a driveline (repeatable)")
-    w.add_argument("--check", action="store_true", help="validate the spec and exit without running")
-    w.add_argument("--quiet", action="store_true")
-    w.set_defaults(func=cmd_sweep)
-
-    ar = sub.add_parser("area", help="mobility over a real region: a DEM's terrain units × headings on Dask")
-    ar.add_argument("spec", metavar="SPEC.toml", nargs="?", default=None)
-    ar.add_argument("--out", default=None, help="output folder (default runs/area-<name>)")
-    ar.add_argument("--workers", type=_ranged("--workers", 1, 1024, int), default=None,
-                    help="local worker processes (default: the number of cores)")
-    ar.add_argument("--scheduler", default=None, metavar="ADDRESS",
-                    help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786 (its workers need hemob)")
-    ar.add_argument("--check", action="store_true", help="validate the spec and the DEM, count the runs, exit")
-    ar.add_argument("--example", default=None, metavar="DIR",
-                    help="write a sample area (a real DEM as a GeoTIFF, and its spec) into DIR and exit")
-    ar.add_argument("--quiet", action="store_true")
-    ar.set_defaults(func=cmd_area)
-
-    mp = sub.add_parser("map", help="redraw a sweep's maps and report from its results.csv")
-    mp.add_argument("dir", metavar="DIR")
-    mp.add_argument("--quiet", action="store_true")
-    mp.set_defaults(func=cmd_map)
+    _add_map_commands(sub)
 
     p = sub.add_parser("plot", help="quick-look figure of one run, read back from its run.mcap")
     p.add_argument("run_dir")
