@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from hemob_mj.apps.cli import main
-from hemob_mj.inputs.dem import DemError, load_dem
+from hemob_mj.inputs.dem import DemError, read_dem
 
 rasterio = pytest.importorskip("rasterio")
 
@@ -32,19 +32,21 @@ def _spec(tmp_path, body: str, dem=None, name="spec.toml"):
 BASIC = 'name = "t"\ndem = "dem.npy"\ncell = 10.0\n[units]\nsize = 100.0\nheadings = 4\n'
 
 
-# ------------------------------------------------------------------ the DEM
-def test_an_array_dem_is_in_the_frame_x_east_y_north_and_its_spline_is_exact_on_a_plane(tmp_path):
+# ------------------------------------------------------------------ the DEM as a region's
+def test_a_dems_spline_is_exact_on_a_plane_and_its_frame_is_x_east_y_north(tmp_path):
     np.save(tmp_path / "d.npy", _plane())
-    d = load_dem(tmp_path / "d.npy", cell=10.0)
-    assert d.extent == (790.0, 590.0)
-    # a bicubic spline reproduces a plane: slope and height anywhere inside, to rounding
+    d = read_dem(tmp_path / "d.npy", cell=10.0, prefix="")
+    assert d.extent == (800.0, 600.0)
+    # a bicubic spline reproduces a plane: slope and height anywhere between the cell centres
     assert d.at([123.4], [321.0], dx=1)[0] == pytest.approx(0.12, abs=1e-10)
     assert d.at([123.4], [321.0], dy=1)[0] == pytest.approx(-0.05, abs=1e-10)
-    assert d.at([0.0], [0.0])[0] == pytest.approx(100.0 + (-0.05) * 0.0, abs=1e-9)
-    assert d.at([0.0], [590.0])[0] == pytest.approx(100.0 - 0.05 * 590.0, abs=1e-9)
+    # row 0 of the array is the north edge: the south-west cell's centre (5, 5) m holds the
+    # array's last row, the north-west one (5, 595) m its first
+    assert d.at([5.0], [5.0])[0] == pytest.approx(100.0, abs=1e-9)
+    assert d.at([5.0], [595.0])[0] == pytest.approx(100.0 - 0.05 * 590.0, abs=1e-9)
 
 
-def test_a_projected_geotiff_keeps_its_cells_origin_and_crs(tmp_path):
+def test_a_geotiffs_frame_maps_back_to_its_crs(tmp_path):
     from rasterio.transform import from_origin
     z = _plane(40, 30, 30.0)
     p = tmp_path / "utm.tif"
@@ -52,39 +54,20 @@ def test_a_projected_geotiff_keeps_its_cells_origin_and_crs(tmp_path):
     with rasterio.open(p, "w", driver="GTiff", height=30, width=40, count=1, dtype="float64", crs="EPSG:32616",
                        transform=from_origin(west, north, 30.0, 30.0)) as dst:
         dst.write(z, 1)
-    d = load_dem(p)
-    assert (d.dx, d.dy) == (30.0, 30.0)
-    assert d.origin_crs == (west + 15.0, north - 30 * 30.0 + 15.0)    # the south-west cell's centre
-    assert "UTM zone 16N" in d.crs
-    assert d.at([200.0], [300.0], dx=1)[0] == pytest.approx(0.12 * 30.0 / 30.0, abs=1e-9)
-
-
-def test_a_geographic_geotiff_is_projected_to_metres_about_its_centre(tmp_path):
-    from rasterio.transform import from_origin
-    lat0, dlon = 36.6, 1.0 / 1200            # 3 arc-seconds, as SRTM
-    nx = ny = 60
-    lon = -84.2 + dlon * (np.arange(nx) + 0.5)
-    lat = lat0 + 0.025 - dlon * (np.arange(ny) + 0.5)       # row 0 north
-    LON, LAT = np.meshgrid(lon, lat)
-    # a plane in metres: 0.1 rise per metre east (metres from lon/lat at the centre's scale)
-    m_per_deg_lon = math.pi / 180 * 6378137.0 * math.cos(math.radians(lat.mean())) / math.sqrt(
-        1 - 0.00669438 * math.sin(math.radians(lat.mean())) ** 2)
-    z = 300.0 + 0.1 * (LON - lon.mean()) * m_per_deg_lon
-    p = tmp_path / "geo.tif"
-    with rasterio.open(p, "w", driver="GTiff", height=ny, width=nx, count=1, dtype="float64", crs="EPSG:4326",
-                       transform=from_origin(-84.2, lat0 + 0.025, dlon, dlon)) as dst:
+    d = read_dem(p, prefix="")
+    assert "UTM zone 16N" in d.crs and (d.cell_x, d.cell_y) == (30.0, 30.0)
+    assert d.to_crs(0.0, 0.0) == (west, north - 30 * 30.0)       # the south-west corner
+    assert d.to_crs(15.0, 15.0) == (west + 15.0, north - 900.0 + 15.0)
+    g = tmp_path / "geo.tif"
+    with rasterio.open(g, "w", driver="GTiff", height=30, width=40, count=1, dtype="float64", crs="EPSG:4326",
+                       transform=from_origin(-84.2, 36.6, 1 / 1200, 1 / 1200)) as dst:
         dst.write(z, 1)
-    d = load_dem(p)
-    # cells of the raster's own metric size at its centre (the shorter side, east–west here)
-    assert d.dx == pytest.approx(dlon * m_per_deg_lon, rel=2e-3)
-    w, h = d.extent
-    assert w == pytest.approx((nx - 1) * dlon * m_per_deg_lon, rel=0.02)
-    # the slope east is 0.1 where the projection is true to scale (the centre)
-    assert d.at([w / 2], [h / 2], dx=1)[0] == pytest.approx(0.1, rel=2e-3)
-    assert abs(d.at([w / 2], [h / 2], dy=1)[0]) < 2e-3
+    d = read_dem(g, prefix="")
+    lon, lat = d.to_crs(*d.extent)                                   # the north-east corner
+    assert lon == pytest.approx(-84.2 + 40 / 1200, abs=1e-12) and lat == pytest.approx(36.6, abs=1e-12)
 
 
-def test_nodata_a_missing_crs_and_a_bad_file_are_errors_naming_the_file_and_field(tmp_path):
+def test_nodata_under_a_query_is_an_error_naming_the_file_and_field(tmp_path):
     from rasterio.transform import from_origin
     z = _plane(20, 20, 10.0)
     z[5, 5] = -9999.0
@@ -92,25 +75,13 @@ def test_nodata_a_missing_crs_and_a_bad_file_are_errors_naming_the_file_and_fiel
     with rasterio.open(p, "w", driver="GTiff", height=20, width=20, count=1, dtype="float64", crs="EPSG:32616",
                        transform=from_origin(0.0, 200.0, 10.0, 10.0), nodata=-9999.0) as dst:
         dst.write(z, 1)
-    d = load_dem(p)
+    d = read_dem(p, prefix="")
     assert not d.valid.all()
     with pytest.raises(DemError, match=r"route\[0\]: the DEM holes.tif holds nodata"):
-        d.check_valid([50.0], [140.0], "route[0]")            # row 5 from the north: y ≈ 140 m
+        d.check_valid([55.0], [145.0], "route[0]")            # row 5 from the north: y ≈ 145 m
     d.check_valid([150.0], [30.0], "route[0]")
     with pytest.raises(DemError, match="lies off the DEM"):
-        d.check_valid([-1.0], [30.0], "start")
-    q = tmp_path / "nocrs.tif"
-    with rasterio.open(q, "w", driver="GTiff", height=20, width=20, count=1, dtype="float64",
-                       transform=from_origin(0.0, 200.0, 10.0, 10.0)) as dst:
-        dst.write(z, 1)
-    with pytest.raises(DemError, match="terrain.dem: nocrs.tif has no CRS"):
-        load_dem(q, field_name="terrain.dem")
-    (tmp_path / "bad.tif").write_bytes(b"not a tiff")
-    with pytest.raises(DemError, match="terrain.dem: bad.tif cannot be read"):
-        load_dem(tmp_path / "bad.tif", field_name="terrain.dem")
-    np.save(tmp_path / "a.npy", z)
-    with pytest.raises(DemError, match=r"dem.cell: a.npy is a bare array"):
-        load_dem(tmp_path / "a.npy")
+        d.check_valid([1.0], [30.0], "start")
 
 
 # ------------------------------------------------------------------ units and headings
@@ -166,7 +137,7 @@ def test_the_surface_interpolates_design_points_bilinearly_and_averages_headings
     ('dem = "dem.npy"\ncell = 10.0\n', "spec.toml: name: required"),
     ('name = "t"\n', "spec.toml: dem: required"),
     ('name = "t"\ndem = "nope.npy"\n', "spec.toml: dem: nope.npy: no such file"),
-    ('name = "t"\ndem = "dem.npy"\n', "dem.cell: dem.npy is a bare array"),
+    ('name = "t"\ndem = "dem.npy"\n', "cell: required for .npy"),
     (BASIC.replace("size = 100.0", "size = -1.0"), "spec.toml: units.size"),
     (BASIC.replace("headings = 4", "headings = 0"), "spec.toml: units.headings"),
     (BASIC + '[runs]\nmethod = "guess"\n', "spec.toml: runs.method"),
@@ -174,7 +145,7 @@ def test_the_surface_interpolates_design_points_bilinearly_and_averages_headings
     ('name = "t"\ndem = "dem.npy"\ncell = 10.0\ndrivelines = ["tank"]\n',
      "spec.toml: drivelines: 'tank' is not one of"),
     ('name = "t"\ndem = "dem.npy"\ncell = 10.0\nregion = [0.0, 0.0, 9000.0, 100.0]\n',
-     "spec.toml: region: [0, 0, 9000, 100] m reaches off the DEM"),
+     "spec.toml: region: [0, 0, 9000, 100] m reaches off the DEM's cell centres"),
 ])
 def test_bad_area_specs_exit_2_naming_the_field(tmp_path, capsys, body, field):
     p = _spec(tmp_path, body, _plane())

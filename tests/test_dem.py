@@ -1,4 +1,4 @@
-"""Real elevation data under a course: ``[terrain] dem`` (hemob_mj.physics.dem)."""
+"""Real elevation data under a course: ``[terrain] dem`` (hemob_mj.inputs.dem)."""
 import math
 from pathlib import Path
 
@@ -99,7 +99,7 @@ def test_a_geotiff_in_a_projected_crs_is_the_npy_and_one_in_degrees_is_taken_to_
     pytest.importorskip("pyproj")
     from rasterio.transform import from_origin
 
-    from hemob_mj.physics.dem import read_dem
+    from hemob_mj.inputs.dem import read_dem
     z = surface(XC[None, :], YC[:, None])[::-1].astype(np.float32)
     utm = tmp_path / "utm.tif"
     with rasterio.open(utm, "w", driver="GTiff", height=NY, width=NX, count=1, dtype="float32",

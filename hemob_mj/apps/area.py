@@ -74,9 +74,9 @@ class AreaSpec:
     _dem: object = field(default=None, repr=False)
 
     def load_dem(self):
-        from hemob_mj.inputs.dem import load_dem
+        from hemob_mj.inputs.dem import read_dem
         if self._dem is None:
-            self._dem = load_dem(self.dem, self.dem_key, self.cell, self.z_scale, field_name="dem")
+            self._dem = read_dem(self.dem, self.dem_key, self.cell, prefix="")
         return self._dem
 
     def fingerprint(self) -> str:
@@ -268,10 +268,11 @@ class Units:
 def cut_units(spec: AreaSpec, dem, samples: int = 9) -> Units:
     """The units of the spec's region (the whole DEM by default), each analysed on a
     ``samples`` × ``samples`` grid of the DEM's spline inside it."""
-    w, h = dem.extent
-    x0, y0, x1, y1 = spec.region if spec.region is not None else (0.0, 0.0, w, h)
-    if x0 < 0 or y0 < 0 or x1 > w + 1e-6 or y1 > h + 1e-6:
-        _err(f"{Path(spec.source).name}: region", f"[{x0:g}, {y0:g}, {x1:g}, {y1:g}] m reaches off the DEM (0..{w:.6g} × 0..{h:.6g} m)")
+    gx, gy = dem.nodes()            # the splines interpolate between the cell centres
+    x0, y0, x1, y1 = spec.region if spec.region is not None else (gx[0], gy[0], gx[-1], gy[-1])
+    if x0 < gx[0] or y0 < gy[0] or x1 > gx[-1] + 1e-6 or y1 > gy[-1] + 1e-6:
+        _err(f"{Path(spec.source).name}: region", f"[{x0:g}, {y0:g}, {x1:g}, {y1:g}] m reaches off the DEM's "
+             f"cell centres ({gx[0]:.6g}..{gx[-1]:.6g} × {gy[0]:.6g}..{gy[-1]:.6g} m)")
     nx, ny = int((x1 - x0) // spec.size), int((y1 - y0) // spec.size)
     if nx < 1 or ny < 1:
         _err(f"{Path(spec.source).name}: units.size", f"{spec.size:g} m is larger than the region ({x1 - x0:.6g} × {y1 - y0:.6g} m)")
@@ -282,7 +283,7 @@ def cut_units(spec: AreaSpec, dem, samples: int = 9) -> Units:
     pinv = np.linalg.pinv(A)
     xs = (x0 + np.arange(nx)[:, None] * spec.size + u[None, :]).ravel()
     ys = (y0 + np.arange(ny)[:, None] * spec.size + u[None, :]).ravel()
-    Z = dem.heights(xs, ys).reshape(ny, samples, nx, samples).transpose(0, 2, 1, 3)   # (ny, nx, s, s)
+    Z = dem.heights(xs, ys, spec.z_scale).reshape(ny, samples, nx, samples).transpose(0, 2, 1, 3)   # (ny, nx, s, s)
     coef = np.einsum("kp,jip->jik", pinv, Z.reshape(ny, nx, -1))
     resid = Z.reshape(ny, nx, -1) - np.einsum("pk,jik->jip", A, coef)
     gx, gy, rough = coef[..., 1], coef[..., 2], np.sqrt(np.mean(resid ** 2, axis=-1))
@@ -302,10 +303,11 @@ def classes_of(spec: AreaSpec, dem, x0, y0, nx, ny, samples: int = 5) -> np.ndar
     PX, PY = np.meshgrid(px, py)
     if path.suffix.lower() == ".npy":                 # on the DEM's own grid, row 0 north
         arr = np.flipud(np.load(path, allow_pickle=False))
-        if arr.shape != dem.shape:
-            _err(f"{Path(spec.source).name}: classes.raster", f"{path.name}: a .npy raster must have the DEM's shape {dem.shape}, got {arr.shape}")
-        i = np.clip(np.rint(PX / dem.dx).astype(int), 0, arr.shape[1] - 1)
-        j = np.clip(np.rint(PY / dem.dy).astype(int), 0, arr.shape[0] - 1)
+        if arr.shape != dem.z.shape:
+            _err(f"{Path(spec.source).name}: classes.raster",
+                 f"{path.name}: a .npy raster must have the DEM's shape {dem.z.shape}, got {arr.shape}")
+        i = np.clip(np.floor(PX / dem.cell_x).astype(int), 0, arr.shape[1] - 1)
+        j = np.clip(np.floor(PY / dem.cell_y).astype(int), 0, arr.shape[0] - 1)
         vals = arr[j, i]
     else:
         try:
@@ -317,7 +319,7 @@ def classes_of(spec: AreaSpec, dem, x0, y0, nx, ny, samples: int = 5) -> np.ndar
             raise DemError(f"classes.raster: {path.name} cannot be read: {type(e).__name__}: {e}") from None
         if crs is None or dem.crs is None:
             _err(f"{Path(spec.source).name}: classes.raster", f"{path.name}: a GeoTIFF raster and the DEM both need a CRS")
-        E, N = PX + dem.origin_crs[0], PY + dem.origin_crs[1]
+        E, N = dem.to_crs(PX, PY)
         E, N = Transformer.from_crs(dem.crs, crs, always_xy=True).transform(E, N)
         row, col = rasterio.transform.rowcol(tr, E.ravel(), N.ravel())
         row, col = np.asarray(row).reshape(E.shape), np.asarray(col).reshape(E.shape)
@@ -530,7 +532,7 @@ def area(spec: AreaSpec, out: Path, workers=None, scheduler=None, progress=True,
 EXAMPLE_SPEC = """# hemob area: a 5 km x 5 km part of a real DEM (written by `hemob area --example DIR`)
 name = "jacksboro"
 drivelines = ["conventional", "non-optimized", "optimized"]
-dem = "jacksboro.tif"       # 3 arc-second heights in WGS 84, projected to metres about the centre
+dem = "jacksboro.tif"       # 3 arc-second heights in WGS 84, taken to metres about the centre
 base = "soil"
 region = [12000.0, 14000.0, 17000.0, 19000.0]   # m east and north of the DEM's south-west corner
 

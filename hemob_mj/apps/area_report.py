@@ -37,8 +37,8 @@ def write_units_csv(spec, dem, units, maps, path: Path) -> str:
                 for d in spec.drivelines:
                     ok = bool(units.valid[j, i])
                     f = (lambda a: f"{a[j, i]:.6g}") if ok else (lambda a: "")
-                    w.writerow([j * nx + i, i, j, f"{xc[i]:.3f}", f"{yc[j]:.3f}",
-                                f"{xc[i] + dem.origin_crs[0]:.3f}", f"{yc[j] + dem.origin_crs[1]:.3f}", d, int(ok),
+                    e, n = dem.to_crs(xc[i], yc[j])
+                    w.writerow([j * nx + i, i, j, f"{xc[i]:.3f}", f"{yc[j]:.3f}", f"{e:.10g}", f"{n:.10g}", d, int(ok),
                                 f(maps.p[d]), f(maps.se[d]), f(maps.v[d]), *[f(maps.causes[d][c]) for c in CAUSES],
                                 f"{units.slope()[j, i]:.6g}", f"{along[:, j, i].max():.6g}",
                                 f"{across[:, j, i].max():.6g}", f"{units.rough[j, i]:.6g}",
@@ -53,8 +53,9 @@ def write_geotiffs(spec, dem, units, maps, out: Path) -> list[str]:
     import rasterio
     from rasterio.transform import from_origin
     ny, nx = units.shape
-    tr = from_origin(dem.origin_crs[0] + units.x0, dem.origin_crs[1] + units.y0 + ny * units.size,
-                     units.size, units.size)
+    west, north = dem.to_crs(units.x0, units.y0 + ny * units.size)
+    _, _, sx, sy = dem.geo
+    tr = from_origin(float(west), float(north), units.size * sx, units.size * sy)
     names = []
     for d in spec.drivelines:
         for what, arr in (("p_go", maps.p[d]), ("speed", maps.v[d])):
@@ -70,13 +71,13 @@ def write_geotiffs(spec, dem, units, maps, out: Path) -> list[str]:
     return names
 
 
-def _hillshade(dem, units):
+def _hillshade(spec, dem, units):
     from matplotlib.colors import LightSource
     ny, nx = units.shape
-    step = max(min(dem.dx, units.size / 4), 1.0)
+    step = max(min(dem.cell_x, units.size / 4), 1.0)
     xs = np.arange(units.x0, units.x0 + nx * units.size + step / 2, step)
     ys = np.arange(units.y0, units.y0 + ny * units.size + step / 2, step)
-    z = dem.heights(xs, ys)
+    z = dem.heights(xs, ys, spec.z_scale)
     return LightSource(azdeg=315, altdeg=45).hillshade(z, vert_exag=2.0, dx=step, dy=step), z
 
 
@@ -86,7 +87,7 @@ def draw_maps(spec, dem, units, maps, path: Path) -> str:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    shade, _ = _hillshade(dem, units)
+    shade, _ = _hillshade(spec, dem, units)
     ny, nx = units.shape
     km = 1e-3
     ext = [units.x0 * km, (units.x0 + nx * units.size) * km, units.y0 * km, (units.y0 + ny * units.size) * km]
@@ -142,8 +143,8 @@ def write_report(spec, dem, units, design, maps, path: Path, runs: int, wall: fl
     grades, sides, n_classes = design
     nv = int(units.valid.sum())
     lines = [f"# hemob area: {spec.name}", "",
-             f"DEM `{Path(spec.dem).name}`: {dem.shape[1]} × {dem.shape[0]} nodes of {dem.dx:.4g} × {dem.dy:.4g} m"
-             + (", projected CRS" if dem.crs else ", no CRS (a bare array)") + ". "
+             f"DEM `{Path(spec.dem).name}`: {dem.z.shape[1]} × {dem.z.shape[0]} cells of {dem.cell_x:.4g} × "
+             f"{dem.cell_y:.4g} m" + (", with its CRS" if dem.crs else ", no CRS (a bare array)") + ". "
              f"Region {units.shape[1] * units.size / 1e3:.3g} × {units.shape[0] * units.size / 1e3:.3g} km: "
              f"{nv} valid units of {units.size:g} m (of {units.gx.size}), {spec.headings} headings each.", "",
              f"Method `{spec.method}`: {runs} full-body runs ({len(grades)} grades × {len(sides)} side slopes × "

@@ -1,17 +1,24 @@
-"""Real elevation data: a DEM read from a GeoTIFF (rasterio, with its CRS) or from a numpy
-array (.npy, or .npz with a key), in the terrain's frame: x east, y north, z up, metres, the
-origin at the raster's south-west corner.
+"""Real elevation data (physics.md §5b): a DEM read once into a regular grid of heights in
+metres over the terrain's frame, x east, y north, its origin at the raster's south-west
+corner (the outer corner of its south-west cell), node (j, i) at the centre of its cell.
 
-A geographic raster (degrees) is projected to metres about its centre (pyproj: an azimuthal
-equidistant projection, whose distances from the centre are true; over a few tens of km the
-scale error elsewhere is below 1e-4) and resampled to square cells of the raster's own
-metric size at its centre. Heights between the nodes come from a bicubic spline
-(:meth:`Dem.spline`, C2), so that the terrain the vehicle drives is smooth at any
-resolution. nodata and non-finite heights are kept as a mask (:attr:`Dem.valid`): a query
-that needs them names the file and field.
+- ``.npy`` (a 2D array) or ``.npz`` (the array ``dem_key``, or its only one), with the cell
+  size ``cell``; row 0 is the north edge, as in an image or a GeoTIFF.
+- A GeoTIFF through rasterio, with its transform and CRS (a north-up raster): a projected
+  CRS's cells are taken in metres; a geographic CRS (degrees) is taken to metres about the
+  raster's centre with pyproj's geodesic (the east and north lengths of one cell there: a
+  local equirectangular grid, whose scale error over ±15 km of latitude is below 0.3 %).
+  The CRS and the raster's corner are kept (:attr:`Dem.crs`, :attr:`Dem.geo`), so that
+  outputs on the DEM's grid can be written back in its CRS.
+
+Heights between the nodes come from bicubic splines (scipy's RectBivariateSpline: C2):
+over the window a course needs (:func:`dem_heights`, so that a large DEM costs the window),
+or over the whole raster (:meth:`Dem.heights`, a region's units). nodata and non-finite
+heights are refused where a course or a query needs them, naming the file and field.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -19,48 +26,40 @@ import numpy as np
 
 
 class DemError(ValueError):
-    """A DEM that cannot be used; the message names the file and field (CLI: exit 2)."""
+    """A DEM that cannot be used; the message names the field and the file (CLI: exit 2)."""
 
 
-@dataclass
+@dataclass(eq=False)
 class Dem:
-    """Heights on a regular grid in the terrain's frame.
-
-    ``z[j, i]`` is the height (m) at x = i·dx, y = j·dy (row 0 the south edge). ``crs`` is the
-    projected CRS (WKT) the frame lies in, with the frame's origin at ``origin_crs`` (its
-    easting and northing), or None for a bare array. ``valid`` marks finite data nodes."""
+    """Heights ``z`` (ny, nx) with row 0 the south edge and NaN where the raster has no data;
+    node (j, i) at x = (i + ½)·cell_x, y = (j + ½)·cell_y m from the south-west corner.
+    ``crs``: the raster's CRS (WKT; None for a bare array); ``geo`` = (west, south, sx, sy):
+    the frame's point (x, y) is (west + sx·x, south + sy·y) in that CRS."""
     z: np.ndarray
-    dx: float
-    dy: float
-    path: str
-    field_name: str = "dem"
+    cell_x: float
+    cell_y: float
+    source: str
     crs: str | None = None
-    origin_crs: tuple[float, float] = (0.0, 0.0)
-    valid: np.ndarray = field(default=None)
+    geo: tuple[float, float, float, float] = (0.0, 0.0, 1.0, 1.0)
     _spline: object = field(default=None, repr=False)
-
-    def __post_init__(self):
-        self.z = np.asarray(self.z, dtype=float)
-        if self.valid is None:
-            self.valid = np.isfinite(self.z)
-
-    @property
-    def shape(self) -> tuple[int, int]:
-        return self.z.shape
 
     @property
     def extent(self) -> tuple[float, float]:
-        """(width along x, height along y) in m, node to node."""
-        ny, nx = self.z.shape
-        return (nx - 1) * self.dx, (ny - 1) * self.dy
+        """(width east, height north) of the raster, m."""
+        return self.z.shape[1] * self.cell_x, self.z.shape[0] * self.cell_y
 
-    def name(self) -> str:
-        return Path(self.path).name
+    @property
+    def valid(self) -> np.ndarray:
+        return np.isfinite(self.z)
+
+    def nodes(self) -> tuple[np.ndarray, np.ndarray]:
+        """The cell centres' x and y (m)."""
+        return ((np.arange(self.z.shape[1]) + 0.5) * self.cell_x, (np.arange(self.z.shape[0]) + 0.5) * self.cell_y)
 
     def spline(self):
-        """The bicubic spline of the heights (scipy RectBivariateSpline over y, x); nodata
-        nodes take their nearest valid node's height, so that the spline stays finite near
-        them (queries there are refused by :meth:`check_valid`)."""
+        """The bicubic spline through every cell centre (nodata cells take their nearest
+        valid cell's height, so that it stays finite near them: :meth:`check_valid` refuses
+        queries there)."""
         if self._spline is None:
             from scipy.interpolate import RectBivariateSpline
             z = self.z
@@ -68,182 +67,184 @@ class Dem:
                 from scipy.ndimage import distance_transform_edt
                 _, (jj, ii) = distance_transform_edt(~self.valid, return_indices=True)
                 z = z[jj, ii]
-            ny, nx = z.shape
-            self._spline = RectBivariateSpline(np.arange(ny) * self.dy, np.arange(nx) * self.dx, z,
-                                               kx=3, ky=3, s=0)
+            gx, gy = self.nodes()
+            self._spline = RectBivariateSpline(gy, gx, z, kx=3, ky=3, s=0)
         return self._spline
 
-    def heights(self, xs: np.ndarray, ys: np.ndarray) -> np.ndarray:
-        """Heights on the grid ``xs`` × ``ys`` (1-D, increasing): a (len(ys), len(xs)) array."""
-        return self.spline()(np.asarray(ys, float), np.asarray(xs, float), grid=True)
+    def heights(self, xs, ys, z_scale: float = 1.0) -> np.ndarray:
+        """Heights (len(ys), len(xs)) on the grid ``xs`` × ``ys`` (1-D, increasing)."""
+        return z_scale * self.spline()(np.asarray(ys, float), np.asarray(xs, float), grid=True)
 
     def at(self, x, y, dx: int = 0, dy: int = 0) -> np.ndarray:
-        """Heights (or their derivatives of order dx in x and dy in y) at points."""
+        """Heights (or their derivatives of order dx in x, dy in y) at points."""
         return self.spline()(np.asarray(y, float), np.asarray(x, float), dx=dy, dy=dx, grid=False)
 
-    def inside(self, x, y, margin: float = 0.0) -> np.ndarray:
-        w, h = self.extent
+    def inside(self, x, y) -> np.ndarray:
+        """Whether points lie within the cell centres (where the splines interpolate)."""
+        gx, gy = self.nodes()
         x, y = np.asarray(x, float), np.asarray(y, float)
-        return (x >= margin) & (x <= w - margin) & (y >= margin) & (y <= h - margin)
+        return (x >= gx[0]) & (x <= gx[-1]) & (y >= gy[0]) & (y <= gy[-1])
 
     def valid_at(self, x, y) -> np.ndarray:
-        """Whether the data nodes around each point (the spline's 4 × 4 support) are valid."""
+        """Whether the cells around each point (a bicubic patch's 4 × 4) hold data."""
         x, y = np.atleast_1d(np.asarray(x, float)), np.atleast_1d(np.asarray(y, float))
         ny, nx = self.z.shape
         ok = self.inside(x, y)
-        i = np.clip(np.floor(x / self.dx).astype(int), 0, nx - 1)
-        j = np.clip(np.floor(y / self.dy).astype(int), 0, ny - 1)
+        i = np.clip(np.floor(x / self.cell_x - 0.5).astype(int), 0, nx - 1)
+        j = np.clip(np.floor(y / self.cell_y - 0.5).astype(int), 0, ny - 1)
+        v = self.valid
         for dj in (-1, 0, 1, 2):
             for di in (-1, 0, 1, 2):
-                ok &= self.valid[np.clip(j + dj, 0, ny - 1), np.clip(i + di, 0, nx - 1)]
+                ok &= v[np.clip(j + dj, 0, ny - 1), np.clip(i + di, 0, nx - 1)]
         return ok
 
     def check_valid(self, x, y, what: str) -> None:
-        """DemError naming the file and ``what`` where a point lies off the raster or on nodata."""
+        """DemError naming ``what`` and the file where a point lies off the raster's cell
+        centres or over nodata."""
         x, y = np.atleast_1d(np.asarray(x, float)), np.atleast_1d(np.asarray(y, float))
         off = ~self.inside(x, y)
         if off.any():
             k = int(np.argmax(off))
-            w, h = self.extent
-            raise DemError(f"{what}: ({x[k]:.6g}, {y[k]:.6g}) m lies off the DEM {self.name()} "
-                           f"(0..{w:.6g} m east, 0..{h:.6g} m north)")
+            gx, gy = self.nodes()
+            raise DemError(f"{what}: ({x[k]:.6g}, {y[k]:.6g}) m lies off the DEM {self.source} (its cell "
+                           f"centres span [{gx[0]:.6g}, {gx[-1]:.6g}] × [{gy[0]:.6g}, {gy[-1]:.6g}] m)")
         bad = ~self.valid_at(x, y)
         if bad.any():
             k = int(np.argmax(bad))
-            raise DemError(f"{what}: the DEM {self.name()} holds nodata or non-finite heights at "
+            raise DemError(f"{what}: the DEM {self.source} holds nodata or non-finite heights at "
                            f"({x[k]:.6g}, {y[k]:.6g}) m")
 
-
-def load_dem(path: str | Path, key: str | None = None, cell=None, z_scale: float = 1.0,
-             field_name: str = "dem") -> Dem:
-    """A DEM from a GeoTIFF (.tif/.tiff), .npy or .npz (``key``, default ``elevation`` or the
-    only array; ``cell`` m per cell, one number or [dx, dy], for arrays). An array's row 0 is
-    its north edge, as in a GeoTIFF or an image. ``field_name`` names the input in errors
-    (e.g. ``terrain.dem``)."""
-    p = Path(path)
-    f = field_name
-    if not p.is_file():
-        raise DemError(f"{f}: {p}: no such file")
-    if not (isinstance(z_scale, (int, float)) and np.isfinite(z_scale) and z_scale > 0):
-        raise DemError(f"{f}: z_scale must be a positive number, got {z_scale!r}")
-    suffix = p.suffix.lower()
-    if suffix in (".tif", ".tiff"):
-        if cell is not None:
-            raise DemError(f"{f}: {p.name}: cell is given by the GeoTIFF's transform; leave it out")
-        d = _read_geotiff(p, f)
-    elif suffix in (".npy", ".npz"):
-        d = _read_array(p, key, cell, f)
-    else:
-        raise DemError(f"{f}: {p.name}: not a GeoTIFF (.tif), .npy or .npz file")
-    d.z = d.z * float(z_scale)
-    if not d.valid.any():
-        raise DemError(f"{f}: {p.name} holds no finite height")
-    return d
+    def to_crs(self, x, y):
+        """The frame's points (x, y) in the DEM's CRS (its own units)."""
+        w, s, sx, sy = self.geo
+        return w + sx * np.asarray(x, float), s + sy * np.asarray(y, float)
 
 
-def _cells(cell, f: str, name: str) -> tuple[float, float]:
-    if cell is None:
-        raise DemError(f"{f}.cell: {name} is a bare array: give its cell size in m")
-    vals = [cell, cell] if isinstance(cell, (int, float)) and not isinstance(cell, bool) else cell
+def _array(path: Path, key: str | None, f: str) -> np.ndarray:
     try:
-        dx, dy = (float(v) for v in vals)
-    except (TypeError, ValueError):
-        raise DemError(f"{f}.cell: must be a number or [dx, dy] in m, got {cell!r}") from None
-    if not (np.isfinite(dx) and np.isfinite(dy) and dx > 0 and dy > 0):
-        raise DemError(f"{f}.cell: must be positive, got {cell!r}")
-    return dx, dy
-
-
-def _read_array(p: Path, key, cell, f: str) -> Dem:
-    try:
-        if p.suffix.lower() == ".npz":
-            with np.load(p, allow_pickle=False) as npz:
+        if path.suffix.lower() == ".npz":
+            with np.load(path, allow_pickle=False) as npz:
                 names = list(npz.files)
-                k = key or ("elevation" if "elevation" in names else (names[0] if len(names) == 1 else None))
-                if k is None or k not in names:
-                    raise DemError(f"{f}_key: {p.name} holds {names}; name the heights' array "
-                                   f"(dem_key)" if key is None else f"{f}_key: {p.name} has no array {key!r} ({names})")
-                z = np.array(npz[k])
+                if key is None:
+                    if len(names) != 1:
+                        raise DemError(f"{f}dem_key: {path.name} holds {len(names)} arrays "
+                                       f"({', '.join(names[:8])}); name one")
+                    key = names[0]
+                if key not in names:
+                    raise DemError(f"{f}dem_key: {path.name} has no array {key!r} "
+                                   f"(it has {', '.join(names[:8])})")
+                a = npz[key]
         else:
             if key is not None:
-                raise DemError(f"{f}_key: {p.name} is a .npy file (one array): leave dem_key out")
-            z = np.load(p, allow_pickle=False)
+                raise DemError(f"{f}dem_key: {path.name} is a .npy file (one array): leave dem_key out")
+            a = np.load(path, allow_pickle=False)
     except DemError:
         raise
-    except Exception as e:  # noqa: BLE001 — any reader failure is bad input
-        raise DemError(f"{f}: {p.name} cannot be read: {type(e).__name__}: {e}") from None
-    if z.ndim != 2 or min(z.shape) < 4 or not np.issubdtype(z.dtype, np.number):
-        raise DemError(f"{f}: {p.name}: heights must be a 2-D numeric array of at least 4 × 4, "
-                       f"got shape {z.shape} of {z.dtype}")
-    dx, dy = _cells(cell, f, p.name)
-    return Dem(np.flipud(z.astype(float)), dx, dy, str(p), f)
+    except (OSError, ValueError) as e:
+        raise DemError(f"{f}dem: {path.name}: cannot be read ({e})") from None
+    if a.ndim != 2 or min(a.shape) < 4 or not np.issubdtype(a.dtype, np.number):
+        raise DemError(f"{f}dem: {path.name}: must hold a 2D numeric array of at least 4 × 4 "
+                       f"cells, got {a.dtype} {a.shape}")
+    return a.astype(float)
 
 
-def _read_geotiff(p: Path, f: str) -> Dem:
+def _geotiff(path: Path, f: str):
     try:
         import rasterio
-    except ImportError:     # a default dependency; say what is missing if it was left out
-        raise DemError(f"{f}: reading {p.name} needs rasterio (pip install rasterio pyproj)") from None
+    except ImportError:          # a default dependency: say what is missing if it was left out
+        raise DemError(f"{f}dem: {path.name}: reading a GeoTIFF needs rasterio and pyproj "
+                       f"(pip install rasterio pyproj)") from None
     try:
-        with rasterio.open(p) as src:
-            band = src.read(1, masked=True)
-            crs, tr = src.crs, src.transform
-    except Exception as e:  # noqa: BLE001
-        raise DemError(f"{f}: {p.name} cannot be read: {type(e).__name__}: {e}") from None
+        with rasterio.open(path) as src:
+            z = src.read(1, masked=True).astype(float).filled(np.nan)
+            t, crs = src.transform, src.crs
+    except rasterio.errors.RasterioError as e:
+        raise DemError(f"{f}dem: {path.name}: cannot be read ({e})") from None
     if crs is None:
-        raise DemError(f"{f}: {p.name} has no CRS: its cells cannot be put in metres")
-    if tr.b != 0 or tr.d != 0 or tr.a <= 0 or tr.e >= 0:
-        raise DemError(f"{f}: {p.name}: only north-up rasters are read (its transform is {tuple(tr)[:6]})")
-    z = np.ma.filled(band.astype(float), np.nan)
-    if min(z.shape) < 4:
-        raise DemError(f"{f}: {p.name}: at least 4 × 4 cells are needed, got {z.shape}")
-    z = np.flipud(z)                          # row 0 south
-    west, south = tr.c, tr.f + tr.e * z.shape[0]
+        raise DemError(f"{f}dem: {path.name}: has no CRS (hemob needs one to take it to metres)")
+    if t.b != 0.0 or t.d != 0.0 or t.a <= 0.0 or t.e >= 0.0:
+        raise DemError(f"{f}dem: {path.name}: a rotated or flipped raster is not supported "
+                       f"(transform {tuple(t)[:6]})")
+    if z.ndim != 2 or min(z.shape) < 4:
+        raise DemError(f"{f}dem: {path.name}: needs at least 4 × 4 cells, got {z.shape}")
     if crs.is_geographic:
-        return _project(z, tr.a, -tr.e, west, south, crs, p, f)
-    unit = crs.linear_units_factor[1] if crs.linear_units_factor else 1.0
-    # node (0, 0) at the centre of the south-west cell
-    return Dem(z, tr.a * unit, -tr.e * unit, str(p), f, crs=crs.to_wkt(),
-               origin_crs=(west + tr.a / 2, south - tr.e / 2))
+        from pyproj import Geod
+        geod = Geod(ellps="WGS84")
+        lon = t.c + t.a * z.shape[1] / 2
+        lat = t.f + t.e * z.shape[0] / 2
+        cx = geod.inv(lon - t.a / 2, lat, lon + t.a / 2, lat)[2]
+        cy = geod.inv(lon, lat + t.e / 2, lon, lat - t.e / 2)[2]
+    else:
+        unit = crs.linear_units_factor[1] if crs.linear_units_factor else 1.0
+        cx, cy = t.a * unit, -t.e * unit
+    geo = (t.c, t.f + t.e * z.shape[0], t.a / cx, -t.e / cy)     # (west, south, CRS units per m)
+    return z, float(cx), float(cy), crs.to_wkt(), geo
 
 
-def _project(z, dlon, dlat, west, south, crs, p: Path, f: str) -> Dem:
-    """A geographic raster resampled onto square metric cells of an azimuthal equidistant
-    projection about its centre (bicubic on the degrees grid)."""
-    from pyproj import CRS, Transformer
+@functools.lru_cache(maxsize=8)
+def _read(path: str, mtime: float, key: str | None, cell: float | None, f: str) -> Dem:
+    p = Path(path)
+    crs, geo = None, None
+    if p.suffix.lower() in (".tif", ".tiff"):
+        if cell is not None:
+            raise DemError(f"{f}cell: a GeoTIFF gives its cell size itself (its transform); leave cell out")
+        z, cx, cy, crs, geo = _geotiff(p, f)
+    elif p.suffix.lower() in (".npy", ".npz"):
+        if cell is None:
+            raise DemError(f"{f}cell: required for {p.suffix} (m per DEM cell)")
+        z, cx, cy = _array(p, key, f), cell, cell
+    else:
+        raise DemError(f"{f}dem: {p.name}: not a .tif, .tiff, .npy or .npz file")
+    z = np.where(np.isfinite(z), z, np.nan)[::-1].copy()        # row 0: the south edge
+    if not np.isfinite(z).any():
+        raise DemError(f"{f}dem: {p.name}: holds no finite height")
+    z.flags.writeable = False
+    return Dem(z, cx, cy, p.name, crs, geo or (0.0, 0.0, 1.0, 1.0))
+
+
+def read_dem(path: str | Path, key: str | None = None, cell: float | None = None, prefix: str = "terrain.") -> Dem:
+    """The DEM at ``path`` (read once while the file is unchanged). ``prefix`` names the
+    table its keys are in, in errors (``terrain.`` for a scenario's, ``""`` for an area
+    spec's top level)."""
+    p = Path(path)
+    if not p.is_file():
+        raise DemError(f"{prefix}dem: {p}: no such file")
+    if cell is not None and not (isinstance(cell, (int, float)) and not isinstance(cell, bool)
+                                 and np.isfinite(cell) and cell > 0):
+        raise DemError(f"{prefix}cell: must be a positive number of m, got {cell!r}")
+    return _read(str(p.resolve()), p.stat().st_mtime, key, None if cell is None else float(cell), prefix)
+
+
+WINDOW_MARGIN = 4     # cells of data beyond the course that its splines are fitted over
+
+
+def course_window(dem: Dem, x_lo: float, x_hi: float, y_lo: float, y_hi: float, origin=(0.0, 0.0)):
+    """(cell centres' x, y, heights) of the DEM's window over [x_lo, x_hi] × [y_lo, y_hi]
+    (the DEM's frame) with WINDOW_MARGIN cells beyond; raises DemError where the course
+    reaches beyond the cell centres or over a cell without data."""
+    gx, gy = dem.nodes()
+    if x_lo < gx[0] or x_hi > gx[-1] or y_lo < gy[0] or y_hi > gy[-1]:
+        raise DemError(f"terrain.origin: the course [{x_lo:g}, {x_hi:g}] × [{y_lo:g}, {y_hi:g}] m "
+                       f"(DEM frame, from its south-west corner) reaches beyond {dem.source}'s cell "
+                       f"centres [{gx[0]:g}, {gx[-1]:g}] × [{gy[0]:g}, {gy[-1]:g}] m")
+    m = WINDOW_MARGIN
+    i0, i1 = max(int(np.searchsorted(gx, x_lo)) - m, 0), int(np.searchsorted(gx, x_hi)) + m
+    j0, j1 = max(int(np.searchsorted(gy, y_lo)) - m, 0), int(np.searchsorted(gy, y_hi)) + m
+    sub = dem.z[j0:j1, i0:i1]
+    if not np.all(np.isfinite(sub)):
+        j, i = np.argwhere(~np.isfinite(sub))[0]
+        raise DemError(f"terrain.dem: {dem.source}: nodata or a non-finite height under the course "
+                       f"(cell at x = {gx[i0 + i] - origin[0]:.1f}, y = {gy[j0 + j] - origin[1]:.1f} m)")
+    return gx[i0:i1], gy[j0:j1], sub
+
+
+def dem_heights(dem: Dem, xs: np.ndarray, ys: np.ndarray, origin=(0.0, 0.0), z_scale: float = 1.0) -> np.ndarray:
+    """Heights (len(ys), len(xs)) of the DEM at the grid xs × ys of the terrain's frame (the
+    frame's origin at the DEM point ``origin``, metres from its south-west corner), by
+    bicubic splines through the cell centres of the window the grid needs. Raises DemError
+    where the grid reaches beyond the cell centres or over nodata."""
     from scipy.interpolate import RectBivariateSpline
-    ny, nx = z.shape
-    lon = west + dlon * (np.arange(nx) + 0.5)
-    lat = south + dlat * (np.arange(ny) + 0.5)
-    lon0, lat0 = float(lon.mean()), float(lat.mean())
-    aeqd = CRS.from_proj4(f"+proj=aeqd +lat_0={lat0} +lon_0={lon0} +datum=WGS84 +units=m")
-    fwd = Transformer.from_crs(crs, aeqd, always_xy=True)
-    inv = Transformer.from_crs(aeqd, crs, always_xy=True)
-    ex, ey = fwd.transform(*np.meshgrid(lon[[0, -1]], lat[[0, -1]]))
-    x_lo, x_hi = float(np.max(ex[:, 0])), float(np.min(ex[:, 1]))   # the inscribed rectangle
-    y_lo, y_hi = float(np.max(ey[0, :])), float(np.min(ey[1, :]))
-    mx, my = fwd.transform([lon0, lon0 + dlon, lon0], [lat0, lat0, lat0 + dlat])
-    cell = float(min(np.hypot(mx[1] - mx[0], my[1] - my[0]), np.hypot(mx[2] - mx[0], my[2] - my[0])))
-    xs = np.arange(x_lo, x_hi + 1e-9, cell)
-    ys = np.arange(y_lo, y_hi + 1e-9, cell)
-    gx, gy = np.meshgrid(xs, ys)
-    glon, glat = inv.transform(gx, gy)
-    valid = np.isfinite(z)
-    filled = z
-    if not valid.all():
-        from scipy.ndimage import distance_transform_edt
-        _, (jj, ii) = distance_transform_edt(~valid, return_indices=True)
-        filled = z[jj, ii]
-    fi = (glon - lon[0]) / dlon                # fractional indices on the degrees grid
-    fj = (glat - lat[0]) / dlat
-    spl = RectBivariateSpline(np.arange(ny), np.arange(nx), filled, kx=3, ky=3, s=0)
-    zz = spl(fj.ravel(), fi.ravel(), grid=False).reshape(gx.shape)
-    near_bad = np.zeros_like(zz, dtype=bool)
-    if not valid.all():
-        j0 = np.clip(np.floor(fj).astype(int), 0, ny - 1)
-        i0 = np.clip(np.floor(fi).astype(int), 0, nx - 1)
-        for dj in (0, 1):
-            for di in (0, 1):
-                near_bad |= ~valid[np.clip(j0 + dj, 0, ny - 1), np.clip(i0 + di, 0, nx - 1)]
-    zz[near_bad] = np.nan
-    return Dem(zz, cell, cell, str(p), f, crs=aeqd.to_wkt(), origin_crs=(x_lo, y_lo))
+    px, py = np.asarray(xs, float) + origin[0], np.asarray(ys, float) + origin[1]
+    gx, gy, sub = course_window(dem, px[0], px[-1], py[0], py[-1], origin)
+    spline = RectBivariateSpline(gy, gx, sub, kx=3, ky=3, s=0)
+    return z_scale * spline(py, px)

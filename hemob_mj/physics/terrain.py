@@ -140,7 +140,7 @@ class Patch(BaseModel):
 
 
 class DemTable(BaseModel):
-    """The ``[terrain]`` table: real elevation data (hemob_mj.physics.dem)."""
+    """The ``[terrain]`` table: real elevation data (hemob_mj.inputs.dem)."""
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     dem: str = Field(min_length=1, max_length=4096)
     dem_key: str | None = Field(default=None, min_length=1)
@@ -149,7 +149,7 @@ class DemTable(BaseModel):
     origin: list[float] = Field(default_factory=lambda: [0.0, 0.0], min_length=2, max_length=2)
 
     def read(self):
-        from hemob_mj.physics.dem import read_dem
+        from hemob_mj.inputs.dem import read_dem
         return read_dem(self.dem, self.dem_key, self.cell)
 
 
@@ -209,7 +209,7 @@ class Scenario(BaseModel):
                 raise ValueError(f"segment[{i}]: sets none of mu_px, k, f_r, soil")
         self._patches_fit()
         if self.terrain is not None:
-            from hemob_mj.physics.dem import course_window
+            from hemob_mj.inputs.dem import course_window
             ox, oy = self.terrain.origin
             course_window(self.terrain.read(), ox, ox + self.length, oy - self.width / 2, oy + self.width / 2,
                           (ox, oy))
@@ -465,7 +465,7 @@ class Terrain:
         if sc.side_slope != 0.0:
             self.height = self.height + sc.side_slope * self.y[:, None]
         if sc.terrain is not None:
-            from hemob_mj.physics.dem import dem_heights
+            from hemob_mj.inputs.dem import dem_heights
             self.height = self.height + dem_heights(sc.terrain.read(), self.x, self.y, sc.terrain.origin,
                                                     sc.terrain.z_scale)
         if sc.patch:
