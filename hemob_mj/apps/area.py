@@ -210,6 +210,8 @@ def load_area_spec(path: str | Path) -> AreaSpec:
     method = rt.get("method", "surface")
     if method not in ("surface", "direct"):
         _err(f"{w}: runs.method", f"{method!r} is not surface or direct")
+    if "validate" in rt and method == "direct":
+        _err(f"{w}: runs.validate", "held-out units measure the surface method's error; direct runs every unit")
     speed = _number(f"{w}: runs.speed", rt.get("speed", 6.0), 0.0, 30.0)
     goal = _number(f"{w}: runs.goal", rt.get("goal", 30.0), 0.0, 2000.0)
     duration = _number(f"{w}: runs.duration", rt.get("duration", round(3.0 * goal / speed + 8.0, 1)), 0.0, 3600.0)
@@ -362,10 +364,11 @@ def class_table(spec: AreaSpec, units: Units) -> dict[int, dict]:
 
 def design_scenario(spec: AreaSpec, cls: dict, grade: float, side: float) -> dict:
     """The scenario of one design point: a plane of the class's terrain with this grade and
-    side slope, long enough for the goal."""
+    side slope (the preset's isotropic 2D field on it, as the direct runs have), long enough
+    for the goal."""
     length = math.ceil(RUN_START_X + spec.goal + 25.0)
     sc = {"name": f"area-{cls['base']}-g{grade:+.3f}-s{side:.3f}", "base": cls["base"], "grade": float(grade),
-          "length": float(length), "start_x": RUN_START_X, "side_slope": float(side),
+          "length": float(length), "start_x": RUN_START_X, "side_slope": float(side), "field": "2d",
           "start_speed": float(spec.speed)}
     vals = {k: cls[k] for k in ("mu_px", "k", "f_r") if k in cls}
     if vals:
@@ -382,8 +385,8 @@ def surface_tasks(spec: AreaSpec, units: Units, fp: str) -> list[dict]:
                 sc = design_scenario(spec, cls, g, s)
                 for d in spec.drivelines:
                     for seed in spec.seeds:
-                        key = hashlib.sha256(json.dumps([fp, "surface", c, float(g), float(s), d, seed])
-                                             .encode()).hexdigest()[:16]
+                        key = hashlib.sha256(json.dumps([fp, "surface", c, float(g), float(s), d, seed, sc],
+                                                        sort_keys=True).encode()).hexdigest()[:16]
                         tasks.append({"key": key, "kind": "surface", "class": c, "grade": float(g),
                                       "side": float(s), "driveline": d, "seed": seed, "scenario": sc,
                                       "protocol": "speed", "speed": spec.speed, "power": 0.0,
@@ -498,35 +501,6 @@ def unit_maps(spec: AreaSpec, units: Units, S: Surface) -> UnitMaps:
                 C[cause][sel] = S.causes[(c, d)][cause][gi, si].reshape(a.shape).mean(axis=0)
         out.p[d], out.se[d], out.v[d], out.causes[d] = P, SE, V, C
     return out
-
-
-def area(spec: AreaSpec, out: Path, workers=None, scheduler=None, progress=True, say=print) -> dict:
-    """Run what is missing from ``out`` on Dask and write units.csv, the GeoTIFFs, the maps
-    and report.md. Returns counts."""
-    from hemob_mj.apps.sweep import open_store, run_durable, run_task
-    dem = spec.load_dem()
-    units = cut_units(spec, dem)
-    fp = spec.fingerprint()
-    store = open_store(out, fp, {"spec": json.dumps({"name": spec.name, "source": spec.source})},
-                       AreaSpecError, what="area run")
-    if spec.method != "surface":
-        store.close()
-        _err(f"{Path(spec.source).name}: runs.method", "direct runs need the DEM as a scenario's terrain: not available yet")
-    tasks = surface_tasks(spec, units, fp)
-    have = store.done()
-    todo = [t for t in tasks if t["key"] not in have]
-    run_durable(store, todo, run_task, workers, scheduler, progress, say, spec.name,
-                f"hemob area: {len(todo)} of {len(tasks)} runs to do")
-    results = store.results()
-    wall = float(store.meta("wall_time") or 0.0)
-    store.close()
-    S = build_surface(spec, tasks, results)
-    maps = unit_maps(spec, units, S)
-    written = area_report.write_all(spec, dem, units, (S.grades, S.sides, len(class_table(spec, units))), maps, out,
-                                    runs=len(tasks), wall=wall)
-    failed = sum(1 for t in tasks if not str(results.get(t["key"], {}).get("status", "")).startswith("ok"))
-    return {"runs": len(tasks), "ran": len(todo), "failed": failed, "wall": wall, "units": int(units.valid.sum()),
-            "written": written}
 
 
 EXAMPLE_SPEC = """# hemob area: a 5 km x 5 km part of a real DEM (written by `hemob area --example DIR`)

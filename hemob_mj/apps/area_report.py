@@ -12,12 +12,15 @@ CAUSES = ("traction", "rollover", "contact", "off_route", "timeout", "error")   
 GO = 0.9          # the go threshold of the maps' contour and the report's shares
 
 
-def write_all(spec, dem, units, design, maps, out: Path, runs: int, wall: float) -> list[str]:
-    """``design``: (grade levels, side-slope levels, the number of classes)."""
+def write_all(spec, dem, units, design, maps, out: Path, runs: int, wall: float, validation=None,
+              held_out: int = 0) -> list[str]:
+    """``design``: (grade levels, side-slope levels, the number of classes), None for direct
+    runs; ``validation``: the surface's error on ``held_out`` units (area_direct.validation)."""
     names = [write_units_csv(spec, dem, units, maps, out / "units.csv")]
     names += write_geotiffs(spec, dem, units, maps, out)
     names.append(draw_maps(spec, dem, units, maps, out / "map_p_go.png"))
-    names.append(write_report(spec, dem, units, design, maps, out / "report.md", runs, wall))
+    names.append(write_report(spec, dem, units, design, maps, out / "report.md", runs, wall, validation or {},
+                              held_out))
     return names
 
 
@@ -82,8 +85,8 @@ def _hillshade(spec, dem, units):
 
 
 def draw_maps(spec, dem, units, maps, path: Path) -> str:
-    """One panel per driveline (P(go) over the hillshade, its 90 % contour), and the gain in
-    P(go) of each over the first."""
+    """P(go) of each driveline over the hillshade with its 90 % contour (the top row), and
+    the gain in P(go) of each over the first (below, on a scale of the largest gain)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
@@ -91,36 +94,41 @@ def draw_maps(spec, dem, units, maps, path: Path) -> str:
     ny, nx = units.shape
     km = 1e-3
     ext = [units.x0 * km, (units.x0 + nx * units.size) * km, units.y0 * km, (units.y0 + ny * units.size) * km]
-    first = spec.drivelines[0]
-    n = len(spec.drivelines)
-    cols = n + (n - 1)
-    fig, axes = plt.subplots(1, cols, figsize=(3.6 * cols, 3.8), squeeze=False, constrained_layout=True)
+    first, n = spec.drivelines[0], len(spec.drivelines)
+    rows = 2 if n > 1 else 1
+    fig, axes = plt.subplots(rows, n, figsize=(3.9 * n + 1.0, 3.9 * rows), squeeze=False, constrained_layout=True)
     xc, yc = units.centres()
+
+    def base(ax, title):
+        ax.imshow(shade, cmap="gray", origin="lower", extent=ext, vmin=0, vmax=1)
+        ax.set_title(title, fontsize=9)
+        ax.set_xlabel("x east, km")
+        ax.set_ylabel("y north, km")
     for k, d in enumerate(spec.drivelines):
         ax = axes[0, k]
-        ax.imshow(shade, cmap="gray", origin="lower", extent=ext, vmin=0, vmax=1)
+        base(ax, f"{d}: P(go), {_share(maps.p[d], units):.0%} of the units at ≥ {GO:.0%}")
         im = ax.imshow(np.ma.masked_invalid(maps.p[d]), cmap="RdYlGn", vmin=0, vmax=1, alpha=0.55,
                        origin="lower", extent=ext, interpolation="nearest")
         if np.isfinite(maps.p[d]).sum() > 3 and min(units.shape) > 1:
-            ax.contour(xc * km, yc * km, np.nan_to_num(maps.p[d], nan=0.0), levels=[GO], colors="k", linewidths=0.8)
-        share = _share(maps.p[d], units)
-        ax.set_title(f"{d}: P(go), {share:.0%} at ≥{GO:.0%}", fontsize=9)
-        ax.set_xlabel("x east, km")
-        if k == 0:
-            ax.set_ylabel("y north, km")
-    fig.colorbar(im, ax=axes[0, :n].tolist(), shrink=0.8, label="P(go)")
-    for k, d in enumerate(spec.drivelines[1:]):
-        ax = axes[0, n + k]
-        ax.imshow(shade, cmap="gray", origin="lower", extent=ext, vmin=0, vmax=1)
-        g = ax.imshow(np.ma.masked_invalid(maps.p[d] - maps.p[first]), cmap="PuOr", vmin=-1, vmax=1, alpha=0.65,
-                      origin="lower", extent=ext, interpolation="nearest")
-        ax.set_title(f"gain: {d} − {first}", fontsize=9)
-        ax.set_xlabel("x east, km")
-        fig.colorbar(g, ax=ax, shrink=0.8, label="ΔP(go)")
+            ax.contour(xc * km, yc * km, np.nan_to_num(maps.p[d], nan=0.0), levels=[GO], colors="k", linewidths=0.7)
+    fig.colorbar(im, ax=axes[0, :].tolist(), shrink=0.85, label="P(go); black: the 90 % contour")
+    if rows == 2:
+        gains = {d: maps.p[d] - maps.p[first] for d in spec.drivelines[1:]}
+        top = max([float(np.nanmax(np.abs(g))) for g in gains.values() if np.isfinite(g).any()] + [0.05])
+        top = math.ceil(top * 20) / 20
+        axes[1, 0].set_axis_off()
+        axes[1, 0].text(0.5, 0.5, f"the gains over\n{first}", ha="center", va="center", fontsize=10,
+                        transform=axes[1, 0].transAxes)
+        for k, (d, g) in enumerate(gains.items()):
+            ax = axes[1, k + 1]
+            base(ax, f"gain in P(go): {d} − {first}")
+            gi = ax.imshow(np.ma.masked_invalid(g), cmap="PuOr", vmin=-top, vmax=top, alpha=0.8,
+                           origin="lower", extent=ext, interpolation="nearest")
+        fig.colorbar(gi, ax=axes[1, :].tolist(), shrink=0.85, label="ΔP(go)")
     fig.suptitle(f"{spec.name}: {int(units.valid.sum())} units of {units.size:g} m, {spec.headings} headings",
                  fontsize=10)
     tmp = path.with_suffix(".part.png")
-    fig.savefig(tmp, dpi=130)
+    fig.savefig(tmp, dpi=110)
     plt.close(fig)
     tmp.replace(path)
     return path.name
@@ -138,21 +146,48 @@ def _slope_bins(units):
             for a, b in zip(edges[:-1], edges[1:])]
 
 
-def write_report(spec, dem, units, design, maps, path: Path, runs: int, wall: float) -> str:
-    first = spec.drivelines[0]
+def _method_text(spec, design, runs: int, wall: float) -> str:
+    if design is None:
+        return (f"Method `direct`: {runs} full-body runs, across every unit along each heading on the DEM "
+                f"itself ({len(spec.drivelines)} drivelines × {len(spec.seeds)} seeds), at {spec.speed:g} m/s "
+                f"commanded, started rolling 15 m before the unit, a go crossing it; wall time {wall:.1f} s.")
     grades, sides, n_classes = design
+    return (f"Method `surface`: {runs} full-body runs ({len(grades)} grades × {len(sides)} side slopes × "
+            f"{n_classes} class(es) × {len(spec.drivelines)} drivelines × {len(spec.seeds)} seeds on planes "
+            f"carrying the preset's 2D field, and the held-out units' direct runs) at {spec.speed:g} m/s "
+            f"commanded, started rolling, a go reaching {spec.goal:g} m; wall time {wall:.1f} s. Grades "
+            f"{grades[0]:+.2f}…{grades[-1]:+.2f} by {spec.grade_step:g}, side slopes 0…{sides[-1]:.2f} by "
+            f"{spec.side_step:g}; a unit's P(go) is the mean over its headings of the surface interpolated "
+            "(bilinear) at each heading's grade and side slope.")
+
+
+def _validation_lines(spec, validation: dict, held_out: int) -> list[str]:
+    if spec.method != "surface":
+        return []
+    out = ["", "## The surface against direct runs", ""]
+    if not validation:
+        return out + [f"No held-out unit ({held_out} drawn): set `[runs] validate` to measure the surface's error."]
+    out += [f"{held_out} held-out units, drawn at random, were also run `direct`: every heading and seed across "
+            "the unit on the DEM itself. The surface's error there (P(go) is a mean over headings and seeds, so "
+            "part of the difference is the seeds' sampling error, the standard error above):", "",
+            "| driveline | units | mean \|ΔP(go)\| | largest \|ΔP(go)\| | same side of 90 % | "
+            "mean P(go) direct / surface | mean \|Δspeed\|, m/s |", "|---|---|---|---|---|---|---|"]
+    for d, v in validation.items():
+        out.append(f"| {d} | {v['units']} | {v['p_mae']:.3f} | {v['p_max']:.3f} | {v['same_side']}/{v['units']} | "
+                   f"{v['direct_mean_p']:.3f} / {v['surface_mean_p']:.3f} | {v['v_mae']:.2f} |")
+    return out
+
+
+def write_report(spec, dem, units, design, maps, path: Path, runs: int, wall: float, validation: dict,
+                 held_out: int) -> str:
+    first = spec.drivelines[0]
     nv = int(units.valid.sum())
     lines = [f"# hemob area: {spec.name}", "",
              f"DEM `{Path(spec.dem).name}`: {dem.z.shape[1]} × {dem.z.shape[0]} cells of {dem.cell_x:.4g} × "
              f"{dem.cell_y:.4g} m" + (", with its CRS" if dem.crs else ", no CRS (a bare array)") + ". "
              f"Region {units.shape[1] * units.size / 1e3:.3g} × {units.shape[0] * units.size / 1e3:.3g} km: "
              f"{nv} valid units of {units.size:g} m (of {units.gx.size}), {spec.headings} headings each.", "",
-             f"Method `{spec.method}`: {runs} full-body runs ({len(grades)} grades × {len(sides)} side slopes × "
-             f"{n_classes} class(es) × {len(spec.drivelines)} drivelines × {len(spec.seeds)} seeds) "
-             f"at {spec.speed:g} m/s commanded, started rolling, a go reaching {spec.goal:g} m; "
-             f"wall time {wall:.1f} s. Grades {grades[0]:+.2f}…{grades[-1]:+.2f} by {spec.grade_step:g}, "
-             f"side slopes 0…{sides[-1]:.2f} by {spec.side_step:g}; a unit's P(go) is the mean over its "
-             "headings of the surface interpolated (bilinear) at each heading's grade and side slope.", "",
+             _method_text(spec, design, runs, wall), "",
              "## Where each driveline goes", "",
              f"| driveline | share of the region at P(go) ≥ {GO:.0%} | mean P(go) | mean speed made good, m/s "
              "| mean P(go) standard error |", "|---|---|---|---|---|"]
@@ -182,6 +217,7 @@ def write_report(spec, dem, units, design, maps, path: Path, runs: int, wall: fl
     for d in spec.drivelines:
         ok = units.valid & np.isfinite(maps.p[d])
         lines.append(f"| {d} | " + " | ".join(f"{np.mean(maps.causes[d][c][ok]):.1%}" for c in CAUSES) + " |")
+    lines += _validation_lines(spec, validation, held_out)
     lines += ["", "Files: `units.csv` (a row per unit and driveline), "
               + ", ".join(f"`p_go_{d}.tif`, `speed_{d}.tif`" for d in spec.drivelines)
               + " (the units' grid in the DEM's CRS), `map_p_go.png`.", ""]

@@ -480,7 +480,8 @@ def cmd_sweep(args) -> int:
 
 
 def cmd_area(args) -> int:
-    from hemob_mj.apps.area import area, cut_units, load_area_spec, surface_tasks, write_example
+    from hemob_mj.apps.area import load_area_spec, write_example
+    from hemob_mj.apps.area_run import area, plan
     if args.example is not None:
         folder = check_out_dir(args.example)
         spec = write_example(folder)
@@ -494,8 +495,8 @@ def cmd_area(args) -> int:
     if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://", "ws://", "wss://")):
         raise BadInput(f"--scheduler: {args.scheduler!r} is not a scheduler address like tcp://HOST:8786")
     if args.check:
-        units = cut_units(sp, sp.load_dem())
-        n = len(surface_tasks(sp, units, sp.fingerprint()))
+        _, units, _, design, direct, _ = plan(sp)
+        n = len(design) + len(direct)
         if not args.quiet:
             print(f"ok: {sp.name}: {int(units.valid.sum())} units of {sp.size:g} m × {sp.headings} headings; "
                   f"{n} runs → {out}")

@@ -1,0 +1,54 @@
+"""``hemob area``'s run: the units, the runs their method needs on Dask (durable and
+resumable, as sweeps are), the maps of the units and their outputs."""
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from hemob_mj.apps import area_report
+from hemob_mj.apps.area import AreaSpec, AreaSpecError, build_surface, class_table, cut_units, surface_tasks, unit_maps
+from hemob_mj.apps.area_direct import direct_maps, direct_tasks, validation, validation_cells
+
+
+def plan(spec: AreaSpec):
+    """(the DEM, its units, the spec's fingerprint, the surface's design runs (none for
+    ``direct``), the direct runs, the held-out units)."""
+    dem = spec.load_dem()
+    units = cut_units(spec, dem)
+    fp = spec.fingerprint()
+    if spec.method == "surface":
+        cells = validation_cells(spec, units, dem, fp)
+        return dem, units, fp, surface_tasks(spec, units, fp), direct_tasks(spec, units, fp, cells, "validate"), cells
+    cells = [(int(j), int(i)) for j, i in zip(*units.valid.nonzero())]
+    return dem, units, fp, [], direct_tasks(spec, units, fp, cells), cells
+
+
+def area(spec: AreaSpec, out: Path, workers=None, scheduler=None, progress=True, say=print) -> dict:
+    """Run what is missing from ``out`` on Dask and write units.csv, the GeoTIFFs, the maps
+    and report.md. Returns counts."""
+    from hemob_mj.apps.sweep import open_store, run_durable, run_task
+    dem, units, fp, design, direct, cells = plan(spec)
+    tasks = design + direct
+    store = open_store(out, fp, {"spec": json.dumps({"name": spec.name, "source": spec.source})},
+                       AreaSpecError, what="area run")
+    try:
+        have = store.done()
+        todo = [t for t in tasks if t["key"] not in have]
+        run_durable(store, todo, run_task, workers, scheduler, progress, say, spec.name,
+                    f"hemob area: {len(todo)} of {len(tasks)} runs to do")
+        results = store.results()
+        wall = float(store.meta("wall_time") or 0.0)
+    finally:
+        store.close()
+    if spec.method == "surface":
+        S = build_surface(spec, design, results)
+        maps = unit_maps(spec, units, S)
+        check = validation(spec, maps, direct_maps(spec, units, direct, results), cells)
+        grid = (S.grades, S.sides, len(class_table(spec, units)))
+    else:
+        maps, check, grid = direct_maps(spec, units, direct, results), {}, None
+    written = area_report.write_all(spec, dem, units, grid, maps, out, runs=len(tasks), wall=wall,
+                                    validation=check, held_out=len(cells) if spec.method == "surface" else 0)
+    failed = sum(1 for t in tasks if not str(results.get(t["key"], {}).get("status", "")).startswith("ok"))
+    return {"runs": len(tasks), "ran": len(todo), "failed": failed, "wall": wall, "units": int(units.valid.sum()),
+            "written": written}
