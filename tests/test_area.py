@@ -168,3 +168,33 @@ def test_a_class_value_without_a_mapping_exits_2(tmp_path, capsys):
     u = cut_units(sp, sp.load_dem())
     assert set(np.unique(u.cls)) == {1, 7}
     assert class_table(sp, u) == {1: {"base": "meadow"}, 7: {"base": "soil", "mu_px": 0.2, "f_r": 0.25}}
+
+
+# ------------------------------------------------------------------ a real area run
+def test_a_grade_beyond_the_traction_limit_is_a_no_go_uphill_and_a_go_downhill(tmp_path, capsys):
+    """A plane rising 0.5 eastwards: tan θ = 0.5 is beyond what μ_px − f_r = 0.55 − 0.12 of the
+    soil preset lets any driveline climb (physics.md §8), and downhill every run goes; with
+    headings east and west, P(go) is ½ in every unit, by the surface and by the direct runs
+    of the held-out unit alike. The outputs are on the units' grid, a rerun runs nothing,
+    and another spec against the same --out is refused."""
+    from hemob_mj.apps.area import load_area_spec
+    from hemob_mj.apps.area_run import area
+    z = _plane(nx=30, ny=24, cell=10.0, gx=0.5, gy=0.0)
+    body = ('name = "ramp"\ndem = "dem.npy"\ncell = 10.0\ndrivelines = ["non-optimized"]\n'
+            "[units]\nsize = 80.0\nheadings = 2\n[runs]\nseeds = 1\ngrade_step = 0.25\nspeed = 4.0\n"
+            "goal = 20.0\nvalidate = 1\n")
+    sp = load_area_spec(_spec(tmp_path, body, z))
+    out = tmp_path / "out"
+    res = area(sp, out, workers=1, progress=False, say=lambda m: None)
+    assert res["failed"] == 0 and res["units"] == 6
+    rows = list(__import__("csv").DictReader(open(out / "units.csv")))
+    assert len(rows) == 6 and {r["driveline"] for r in rows} == {"non-optimized"}
+    assert all(float(r["p_go"]) == 0.5 for r in rows), [r["p_go"] for r in rows]
+    assert "| non-optimized | 1 | 0.000 |" in (out / "report.md").read_text()     # direct agrees
+    with rasterio.open(out / "p_go_non-optimized.tif") as src:
+        assert (src.width, src.height) == (3, 2) and src.transform.a == 80.0
+        assert np.allclose(src.read(1), 0.5)
+    assert area(sp, out, workers=1, progress=False, say=lambda m: None)["ran"] == 0
+    p2 = _spec(tmp_path, body.replace("seeds = 1", "seeds = 2"), name="other.toml")
+    assert main(["area", str(p2), "--out", str(out), "--quiet"]) == 2
+    assert "holds a different area run" in capsys.readouterr().err

@@ -1,4 +1,4 @@
-"""Mobility over a real region (NG-NRMM): ``hemob area SPEC.toml`` (interfaces.md "hemob area").
+"""Mobility over a real region (NG-NRMM): ``hemob area SPEC.toml`` (docs/reference/commands.md).
 
 The region's DEM (hemob_mj.inputs.dem) is cut into square terrain units of ``size`` m. Each
 unit gets, from a least-squares plane through the DEM's smooth surface sampled inside it,
@@ -12,9 +12,8 @@ across) for each class, with the seeds, as ``hemob sweep`` runs them (a go reach
 m without being immobilized). P(go), the speed made good and the no-go causes at each
 design point are interpolated (bilinear) to every unit and heading; a unit's P(go) is the
 mean over its headings. The grid's steps (``grade_step``, ``side_step``) are finer than the
-width of the go/no-go transition where traction binds (the quasi-static limits of
-physics.md §8 move by about 0.03 in grade per 0.05 of μ_px across a preset's spread), and
-the surface's error is measured against ``direct`` runs on ``validate`` held-out units.
+width of the go/no-go transition where traction binds (the quasi-static limits move by
+about 0.03 in grade per 0.05 of μ_px across a preset's spread), and the surface's error is measured against ``direct`` runs on ``validate`` held-out units.
 
 Runs are durable and resumable as sweeps are (hemob_mj.apps.sweep's store and Dask loop).
 """

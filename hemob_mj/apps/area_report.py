@@ -170,8 +170,8 @@ def _validation_lines(spec, validation: dict, held_out: int) -> list[str]:
     out += [f"{held_out} held-out units, drawn at random, were also run `direct`: every heading and seed across "
             "the unit on the DEM itself. The surface's error there (P(go) is a mean over headings and seeds, so "
             "part of the difference is the seeds' sampling error, the standard error above):", "",
-            "| driveline | units | mean \|ΔP(go)\| | largest \|ΔP(go)\| | same side of 90 % | "
-            "mean P(go) direct / surface | mean \|Δspeed\|, m/s |", "|---|---|---|---|---|---|---|"]
+            r"| driveline | units | mean \|ΔP(go)\| | largest \|ΔP(go)\| | same side of 90 % | "
+            r"mean P(go) direct / surface | mean \|Δspeed\|, m/s |", "|---|---|---|---|---|---|---|"]
     for d, v in validation.items():
         out.append(f"| {d} | {v['units']} | {v['p_mae']:.3f} | {v['p_max']:.3f} | {v['same_side']}/{v['units']} | "
                    f"{v['direct_mean_p']:.3f} / {v['surface_mean_p']:.3f} | {v['v_mae']:.2f} |")

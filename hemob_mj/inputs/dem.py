@@ -1,4 +1,4 @@
-"""Real elevation data (physics.md §5b): a DEM read once into a regular grid of heights in
+"""Real elevation data (docs/terrain.md): a DEM read once into a regular grid of heights in
 metres over the terrain's frame, x east, y north, its origin at the raster's south-west
 corner (the outer corner of its south-west cell), node (j, i) at the centre of its cell.
 
