@@ -32,7 +32,7 @@ from hemob_mj.apps import area_report
 from hemob_mj.apps.area_report import CAUSES
 
 TOP_KEYS = {"name", "drivelines", "dem", "dem_key", "cell", "z_scale", "base", "classes", "units", "runs",
-            "region", "vehicle"}
+            "region", "vehicle", "route"}
 UNIT_KEYS = {"size", "headings"}
 RUN_KEYS = {"method", "seeds", "speed", "goal", "duration", "grade_step", "side_step", "validate"}
 GRADE_LIMIT = 0.6              # the scenario's grade range: steeper units are clipped to it
@@ -69,6 +69,7 @@ class AreaSpec:
     validate: int
     region: tuple | None           # (x0, y0, x1, y1) m in the DEM's frame
     vehicle: str | None
+    route: object = None           # inputs.route.RouteSpec: a route across the DEM, in its frame
     source: str = ""
     _dem: object = field(default=None, repr=False)
 
@@ -87,6 +88,7 @@ class AreaSpec:
                "method": self.method, "seeds": self.seeds, "speed": self.speed, "goal": self.goal,
                "duration": self.duration, "grade_step": self.grade_step, "side_step": self.side_step,
                "validate": self.validate, "region": self.region, "vehicle": h(self.vehicle),
+               "route": None if self.route is None else [self.route.points.tolist(), self.route.a_lat],
                "classes": None if self.classes is None else
                {"raster": h(self.classes["raster"]), "map": self.classes["map"]}, "version": __version__}
         return hashlib.sha256(json.dumps(doc, sort_keys=True, default=str).encode()).hexdigest()[:24]
@@ -223,7 +225,8 @@ def load_area_spec(path: str | Path) -> AreaSpec:
             _err(f"{w}: region", "needs x1 > x0 and y1 > y0")
         region = tuple(float(v) for v in region)
     vehicle = file_of("vehicle", raw["vehicle"]) if "vehicle" in raw else None
-    return AreaSpec(name=name, drivelines=list(dl), dem=dem, dem_key=key, cell=raw.get("cell"), z_scale=z_scale,
+    route = _route_of(raw.get("route"), p, w) if "route" in raw else None
+    return AreaSpec(route=route, name=name, drivelines=list(dl), dem=dem, dem_key=key, cell=raw.get("cell"), z_scale=z_scale,
                     base=base, classes=classes, size=size, headings=headings, method=method,
                     seeds=_seeds(f"{w}: runs.seeds", rt.get("seeds", 3)), speed=speed, goal=goal,
                     duration=duration,
@@ -231,6 +234,23 @@ def load_area_spec(path: str | Path) -> AreaSpec:
                     side_step=_number(f"{w}: runs.side_step", rt.get("side_step", 0.1), 0.0, 0.6),
                     validate=int(_number(f"{w}: runs.validate", rt.get("validate", 6), -1, 10000)),
                     region=region, vehicle=vehicle, source=str(p))
+
+
+def _route_of(t, p: Path, w: str):
+    """The spec's ``[route]`` (as a scenario's: waypoints or a file beside the spec, a_lat),
+    in the DEM's frame."""
+    from pydantic import ValidationError
+
+    from hemob_mj.inputs.route import RouteSpec
+    if not isinstance(t, dict):
+        _err(f"{w}: route", "must be a table of waypoints or file, and a_lat")
+    try:
+        return RouteSpec.model_validate(t, context={"base": p.parent})
+    except ValidationError as e:
+        err = e.errors()[0]
+        loc = ".".join(str(x) for x in err["loc"])
+        msg = "unknown key" if err["type"] == "extra_forbidden" else err["msg"].removeprefix("Value error, ")
+        _err(f"{w}: route" + (f".{loc}" if loc else ""), msg)
 
 
 # ------------------------------------------------------------------ terrain units
@@ -509,6 +529,9 @@ dem = "jacksboro.tif"       # 3 arc-second heights in WGS 84, taken to metres ab
 base = "soil"
 region = [12000.0, 14000.0, 17000.0, 19000.0]   # m east and north of the DEM's south-west corner
 
+[route]                     # a route across it, driven by each driveline and seed: where each stops
+waypoints = [[13000.0, 15000.0], [13300.0, 15250.0], [13500.0, 15600.0]]
+
 [units]
 size = 50.0
 headings = 8
@@ -525,7 +548,8 @@ def write_example(folder: str | Path) -> Path:
     """A real DEM and an area spec to try ``hemob area`` on: matplotlib's sample
     ``jacksboro_fault_dem.npz`` (3 arc-second elevations around the Jacksboro fault,
     Cumberland Mountains, Tennessee: the DEM of matplotlib's hillshading example), written as
-    a GeoTIFF in its geographic CRS (WGS 84), and ``area.toml`` over 5 km x 5 km of it.
+    a GeoTIFF in its geographic CRS (WGS 84), and ``area.toml`` over 5 km x 5 km of it, with
+    a route across it.
     Returns the spec's path."""
     import rasterio
     from matplotlib.cbook import get_sample_data

@@ -21,6 +21,7 @@ from hemob_mj.apps.area import CAUSES, AreaSpec, UnitMaps, Units, cause_of, clas
 
 DIRECT_LEAD = 15.0     # m of run-up before the unit
 DIRECT_REACH = 30.0    # m around a direct run's route that its terrain window takes from the DEM
+ROUTE_RESOLUTION = 0.2  # m, the grid of a route's terrain (its bounding box is held whole)
 
 
 def direct_scenario(spec: AreaSpec, cls: dict, centre: tuple[float, float], heading: float) -> dict:
@@ -143,3 +144,73 @@ def validation(spec: AreaSpec, surface: UnitMaps, direct: UnitMaps, cells) -> di
                   "same_side": int(np.sum(((ps >= 0.9) == (pd >= 0.9))[ok])),
                   "direct_mean_p": float(np.mean(pd[ok])), "surface_mean_p": float(np.mean(ps[ok]))}
     return out
+
+
+# ------------------------------------------------------------------ route mobility
+def route_scenario(spec: AreaSpec) -> dict:
+    """The scenario of the spec's route across the DEM: its frame's origin at the centre of
+    the route's bounding box (the terrain a run holds is that box, on a 0.2 m grid), the base
+    preset's 2D field, the vehicle started rolling on the first waypoint facing the second."""
+    pts = spec.route.points
+    o = 0.5 * (pts.min(axis=0) + pts.max(axis=0))
+    sc = {"name": "area-route", "base": spec.base, "field": "2d", "length": 20.0, "resolution": ROUTE_RESOLUTION,
+          "start_speed": float(spec.speed),
+          "terrain": {"dem": spec.dem, "origin": [float(o[0]), float(o[1])], "z_scale": spec.z_scale},
+          "route": {"waypoints": (pts - o).tolist(), "a_lat": spec.route.a_lat}}
+    if spec.dem_key is not None:
+        sc["terrain"]["dem_key"] = spec.dem_key
+    if spec.cell is not None:
+        sc["terrain"]["cell"] = float(spec.cell)
+    return sc
+
+
+def route_length(points: np.ndarray) -> float:
+    """m, the waypoints' polyline (the path rounds its corners: shorter by < 1 m a corner)."""
+    return float(np.sum(np.hypot(*np.diff(points, axis=0).T)))
+
+
+def route_tasks(spec: AreaSpec, fp: str) -> list[dict]:
+    """Every driveline and seed along the route; a go reaches its end."""
+    if spec.route is None:
+        return []
+    sc = route_scenario(spec)
+    length = route_length(spec.route.points)
+    goal = max(length - 2.0, 1.0)
+    duration = round(3.0 * length / spec.speed + 10.0, 1)
+    out = []
+    for d in spec.drivelines:
+        for seed in spec.seeds:
+            key = hashlib.sha256(json.dumps([fp, "route", d, seed, sc], sort_keys=True).encode()).hexdigest()[:16]
+            out.append({"key": key, "kind": "route", "driveline": d, "seed": seed, "scenario": sc,
+                        "protocol": "speed", "speed": spec.speed, "power": 0.0, "duration": duration, "goal": goal,
+                        "vehicle": spec.vehicle, "controller": None, "log_dir": None})
+    return out
+
+
+def point_along(points: np.ndarray, s: float) -> tuple[float, float]:
+    """The point at arc length ``s`` along the waypoints' polyline (clipped to its ends)."""
+    seg = np.hypot(*np.diff(points, axis=0).T)
+    cum = np.concatenate([[0.0], np.cumsum(seg)])
+    s = float(np.clip(s, 0.0, cum[-1]))
+    k = min(int(np.searchsorted(cum, s, side="right")) - 1, len(seg) - 1)
+    f = (s - cum[k]) / seg[k] if seg[k] > 0 else 0.0
+    p = points[k] + f * (points[k + 1] - points[k])
+    return float(p[0]), float(p[1])
+
+
+def route_results(spec: AreaSpec, tasks: list[dict], results: dict) -> list[dict]:
+    """Per run along the route: whether it reached the end, how far it came (the arc length
+    along the route), where it stopped (the DEM's frame) and why."""
+    rows = []
+    pts = spec.route.points if spec.route is not None else None
+    for t in tasks:
+        r = results.get(t["key"])
+        if r is None:
+            continue
+        s = (r.get("summary") or {})
+        reached = float(s.get("s_route", s.get("distance", 0.0)) or 0.0)
+        x, y = point_along(pts, reached)
+        rows.append({"driveline": t["driveline"], "seed": t["seed"], "status": r.get("status"),
+                     "go": bool(r.get("go")), "s_reached": reached, "route_length": route_length(pts),
+                     "stop_x": x, "stop_y": y, "time": s.get("duration"), "no_go_cause": cause_of(r)})
+    return rows

@@ -13,15 +13,119 @@ GO = 0.9          # the go threshold of the maps' contour and the report's share
 
 
 def write_all(spec, dem, units, design, maps, out: Path, runs: int, wall: float, validation=None,
-              held_out: int = 0) -> list[str]:
+              held_out: int = 0, route=None, route_scenario=None) -> list[str]:
     """``design``: (grade levels, side-slope levels, the number of classes), None for direct
-    runs; ``validation``: the surface's error on ``held_out`` units (area_direct.validation)."""
+    runs; ``validation``: the surface's error on ``held_out`` units (area_direct.validation);
+    ``route``: the route's runs (area_direct.route_results) and the scenario they ran."""
     names = [write_units_csv(spec, dem, units, maps, out / "units.csv")]
     names += write_geotiffs(spec, dem, units, maps, out)
     names.append(draw_maps(spec, dem, units, maps, out / "map_p_go.png"))
+    if route is not None:
+        names += write_route(spec, dem, route, route_scenario, out)
     names.append(write_report(spec, dem, units, design, maps, out / "report.md", runs, wall, validation or {},
-                              held_out))
+                              held_out, route))
     return names
+
+
+# ------------------------------------------------------------------ the route
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(float(v)) if isinstance(v, float) else str(v)
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+
+
+def scenario_toml(sc: dict) -> str:
+    """A scenario (keys, then its tables) as TOML text, for ``hemob simulate`` / ``render``."""
+    lines = [f"{k} = {_toml_value(v)}" for k, v in sc.items() if not isinstance(v, dict)]
+    for k, v in sc.items():
+        if isinstance(v, dict):
+            lines += ["", f"[{k}]"] + [f"{kk} = {_toml_value(vv)}" for kk, vv in v.items()]
+    return "\n".join(lines) + "\n"
+
+
+def write_route(spec, dem, rows, sc, out: Path) -> list[str]:
+    """route.csv (a row per run), route.toml (the scenario the runs drove: ``hemob render
+    --terrain route.toml --driveline …`` shows one) and route_map.png (where each stopped)."""
+    tmp = out / "route.csv.part"
+    keys = ["driveline", "seed", "status", "go", "s_reached", "route_length", "stop_x", "stop_y", "time",
+            "no_go_cause"]
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=keys)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: ("" if r[k] is None else r[k]) for k in keys})
+    tmp.replace(out / "route.csv")
+    sc = dict(sc)
+    sc["terrain"] = {**sc["terrain"], "dem": str(Path(sc["terrain"]["dem"]).resolve())}
+    (out / "route.toml").write_text(scenario_toml(sc))
+    return ["route.csv", "route.toml", draw_route(spec, dem, rows, out / "route_map.png")]
+
+
+def draw_route(spec, dem, rows, path: Path) -> str:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from matplotlib.colors import LightSource
+    pts = spec.route.points
+    pad = 150.0
+    x0, x1 = pts[:, 0].min() - pad, pts[:, 0].max() + pad
+    y0, y1 = pts[:, 1].min() - pad, pts[:, 1].max() + pad
+    gx, gy = dem.nodes()
+    x0, x1, y0, y1 = max(x0, gx[0]), min(x1, gx[-1]), max(y0, gy[0]), min(y1, gy[-1])
+    step = max((x1 - x0) / 400, (y1 - y0) / 400, 1.0)
+    xs, ys = np.arange(x0, x1, step), np.arange(y0, y1, step)
+    shade = LightSource(azdeg=315, altdeg=45).hillshade(dem.heights(xs, ys, spec.z_scale), vert_exag=2.0,
+                                                         dx=step, dy=step)
+    fig, ax = plt.subplots(figsize=(7.5, 6.5), constrained_layout=True)
+    km = 1e-3
+    ax.imshow(shade, cmap="gray", origin="lower", extent=[x0 * km, x1 * km, y0 * km, y1 * km], vmin=0, vmax=1)
+    ax.plot(pts[:, 0] * km, pts[:, 1] * km, "-", color="#1f77b4", lw=2, label="route")
+    ax.plot(pts[0, 0] * km, pts[0, 1] * km, "o", color="#1f77b4", ms=7)
+    colors = plt.rcParams["axes.prop_cycle"].by_key()["color"][1:]
+    for k, d in enumerate(spec.drivelines):
+        mine = [r for r in rows if r["driveline"] == d]
+        n_go = sum(r["go"] for r in mine)
+        stops = [r for r in mine if not r["go"]]
+        label = f"{d}: {n_go}/{len(mine)} reached the end"
+        if stops:
+            ax.plot([r["stop_x"] * km for r in stops], [r["stop_y"] * km for r in stops], "x",
+                    color=colors[k % len(colors)], ms=10, mew=2.5, label=label + " (x: stopped)")
+            for r in stops:
+                ax.annotate(r["no_go_cause"] or "?", (r["stop_x"] * km, r["stop_y"] * km), fontsize=7,
+                            xytext=(4, 4), textcoords="offset points", color=colors[k % len(colors)])
+        else:
+            ax.plot([], [], "x", color=colors[k % len(colors)], label=label)
+    ax.set_xlabel("x east, km")
+    ax.set_ylabel("y north, km")
+    ax.set_title(f"{spec.name}: the route ({rows[0]['route_length'] / 1e3:.2f} km), where each run stopped"
+                 if rows else spec.name, fontsize=10)
+    ax.legend(fontsize=8, loc="best")
+    tmp = path.with_suffix(".part.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    tmp.replace(path)
+    return path.name
+
+
+def _route_lines(spec, rows) -> list[str]:
+    if not rows:
+        return []
+    out = ["", "## The route", "",
+           f"{rows[0]['route_length']:.0f} m through {len(spec.route.points)} waypoints, driven by each driveline "
+           f"with each seed at {spec.speed:g} m/s commanded (`route.csv`, `route_map.png`; "
+           "`hemob render --terrain route.toml --driveline NAME` shows a run):", "",
+           "| driveline | reached the end | mean distance made, m | where the others stopped (m along the route: cause) |",
+           "|---|---|---|---|"]
+    for d in spec.drivelines:
+        mine = [r for r in rows if r["driveline"] == d]
+        stops = "; ".join(f"{r['s_reached']:.0f}: {r['no_go_cause']}" for r in mine if not r["go"]) or "—"
+        out.append(f"| {d} | {sum(r['go'] for r in mine)}/{len(mine)} | "
+                   f"{np.mean([r['s_reached'] for r in mine]):.0f} | {stops} |")
+    return out
 
 
 def write_units_csv(spec, dem, units, maps, path: Path) -> str:
@@ -179,7 +283,7 @@ def _validation_lines(spec, validation: dict, held_out: int) -> list[str]:
 
 
 def write_report(spec, dem, units, design, maps, path: Path, runs: int, wall: float, validation: dict,
-                 held_out: int) -> str:
+                 held_out: int, route=None) -> str:
     first = spec.drivelines[0]
     nv = int(units.valid.sum())
     lines = [f"# hemob area: {spec.name}", "",
@@ -218,9 +322,11 @@ def write_report(spec, dem, units, design, maps, path: Path, runs: int, wall: fl
         ok = units.valid & np.isfinite(maps.p[d])
         lines.append(f"| {d} | " + " | ".join(f"{np.mean(maps.causes[d][c][ok]):.1%}" for c in CAUSES) + " |")
     lines += _validation_lines(spec, validation, held_out)
+    lines += _route_lines(spec, route)
     lines += ["", "Files: `units.csv` (a row per unit and driveline), "
               + ", ".join(f"`p_go_{d}.tif`, `speed_{d}.tif`" for d in spec.drivelines)
-              + " (the units' grid in the DEM's CRS), `map_p_go.png`.", ""]
+              + " (the units' grid in the DEM's CRS), `map_p_go.png`"
+              + (", `route.csv`, `route.toml`, `route_map.png`." if route else "."), ""]
     tmp = path.with_suffix(".md.part")
     tmp.write_text("\n".join(lines))
     tmp.replace(path)

@@ -7,20 +7,24 @@ from pathlib import Path
 
 from hemob_mj.apps import area_report
 from hemob_mj.apps.area import AreaSpec, AreaSpecError, build_surface, class_table, cut_units, surface_tasks, unit_maps
-from hemob_mj.apps.area_direct import direct_maps, direct_tasks, validation, validation_cells
+from hemob_mj.apps.area_direct import (direct_maps, direct_tasks, route_results, route_scenario, route_tasks, validation,
+                                       validation_cells)
 
 
 def plan(spec: AreaSpec):
     """(the DEM, its units, the spec's fingerprint, the surface's design runs (none for
-    ``direct``), the direct runs, the held-out units)."""
+    ``direct``), the direct runs (and the route's), the held-out units)."""
     dem = spec.load_dem()
     units = cut_units(spec, dem)
     fp = spec.fingerprint()
+    if spec.route is not None:             # on the DEM's data, before any run
+        dem.check_valid(spec.route.points[:, 0], spec.route.points[:, 1], f"{Path(spec.source).name}: route")
     if spec.method == "surface":
         cells = validation_cells(spec, units, dem, fp)
-        return dem, units, fp, surface_tasks(spec, units, fp), direct_tasks(spec, units, fp, cells, "validate"), cells
+        return (dem, units, fp, surface_tasks(spec, units, fp),
+                direct_tasks(spec, units, fp, cells, "validate") + route_tasks(spec, fp), cells)
     cells = [(int(j), int(i)) for j, i in zip(*units.valid.nonzero())]
-    return dem, units, fp, [], direct_tasks(spec, units, fp, cells), cells
+    return dem, units, fp, [], direct_tasks(spec, units, fp, cells) + route_tasks(spec, fp), cells
 
 
 def area(spec: AreaSpec, out: Path, workers=None, scheduler=None, progress=True, say=print) -> dict:
@@ -40,6 +44,8 @@ def area(spec: AreaSpec, out: Path, workers=None, scheduler=None, progress=True,
         wall = float(store.meta("wall_time") or 0.0)
     finally:
         store.close()
+    route = [t for t in direct if t["kind"] == "route"]
+    direct = [t for t in direct if t["kind"] != "route"]
     if spec.method == "surface":
         S = build_surface(spec, design, results)
         maps = unit_maps(spec, units, S)
@@ -48,7 +54,9 @@ def area(spec: AreaSpec, out: Path, workers=None, scheduler=None, progress=True,
     else:
         maps, check, grid = direct_maps(spec, units, direct, results), {}, None
     written = area_report.write_all(spec, dem, units, grid, maps, out, runs=len(tasks), wall=wall,
-                                    validation=check, held_out=len(cells) if spec.method == "surface" else 0)
+                                    validation=check, held_out=len(cells) if spec.method == "surface" else 0,
+                                    route=route_results(spec, route, results) if route else None,
+                                    route_scenario=route_scenario(spec) if route else None)
     failed = sum(1 for t in tasks if not str(results.get(t["key"], {}).get("status", "")).startswith("ok"))
     return {"runs": len(tasks), "ran": len(todo), "failed": failed, "wall": wall, "units": int(units.valid.sum()),
             "written": written}
