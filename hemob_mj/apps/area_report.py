@@ -199,8 +199,10 @@ def draw_maps(spec, dem, units, maps, path: Path) -> str:
     km = 1e-3
     ext = [units.x0 * km, (units.x0 + nx * units.size) * km, units.y0 * km, (units.y0 + ny * units.size) * km]
     first, n = spec.drivelines[0], len(spec.drivelines)
-    rows = 2 if n > 1 else 1
-    fig, axes = plt.subplots(rows, n, figsize=(3.9 * n + 1.0, 3.9 * rows), squeeze=False, constrained_layout=True)
+    rows = 2 if n > 2 else 1                   # two drivelines: their gain in the same row
+    cols = n + 1 if n == 2 else n
+    fig, axes = plt.subplots(rows, cols, figsize=(3.9 * cols + 1.0, 3.9 * rows), squeeze=False,
+                             constrained_layout=True)
     xc, yc = units.centres()
 
     def base(ax, title):
@@ -215,7 +217,14 @@ def draw_maps(spec, dem, units, maps, path: Path) -> str:
                        origin="lower", extent=ext, interpolation="nearest")
         if np.isfinite(maps.p[d]).sum() > 3 and min(units.shape) > 1:
             ax.contour(xc * km, yc * km, np.nan_to_num(maps.p[d], nan=0.0), levels=[GO], colors="k", linewidths=0.7)
-    fig.colorbar(im, ax=axes[0, :].tolist(), shrink=0.85, label="P(go); black: the 90 % contour")
+    fig.colorbar(im, ax=axes[0, :n].tolist(), shrink=0.85, label="P(go); black: the 90 % contour")
+    if n == 2:
+        g = maps.p[spec.drivelines[1]] - maps.p[first]
+        top = math.ceil(max(float(np.nanmax(np.abs(g))) if np.isfinite(g).any() else 0.0, 0.05) * 20) / 20
+        base(axes[0, 2], f"gain in P(go): {spec.drivelines[1]} − {first}")
+        gi = axes[0, 2].imshow(np.ma.masked_invalid(g), cmap="PuOr", vmin=-top, vmax=top, alpha=0.8,
+                               origin="lower", extent=ext, interpolation="nearest")
+        fig.colorbar(gi, ax=axes[0, 2], shrink=0.85, label="ΔP(go)")
     if rows == 2:
         gains = {d: maps.p[d] - maps.p[first] for d in spec.drivelines[1:]}
         top = max([float(np.nanmax(np.abs(g))) for g in gains.values() if np.isfinite(g).any()] + [0.05])
@@ -279,6 +288,14 @@ def _validation_lines(spec, validation: dict, held_out: int) -> list[str]:
     for d, v in validation.items():
         out.append(f"| {d} | {v['units']} | {v['p_mae']:.3f} | {v['p_max']:.3f} | {v['same_side']}/{v['units']} | "
                    f"{v['direct_mean_p']:.3f} / {v['surface_mean_p']:.3f} | {v['v_mae']:.2f} |")
+    bias = np.mean([v["surface_mean_p"] - v["direct_mean_p"] for v in validation.values()])
+    if abs(bias) > 0.05:
+        out += ["", f"**The surface is {'optimistic' if bias > 0 else 'pessimistic'}**: its P(go) is "
+                f"{abs(bias):.2f} {'above' if bias > 0 else 'below'} the direct runs' on average. A unit's grade "
+                "and side slope are its mean plane's, while a run across the unit stops at the steepest pitch it "
+                "meets and crosses the whole unit (the design's runs go " f"{spec.goal:g} m on a plane): read the "
+                "surface's maps as an upper bound where the terrain curves within a unit, and use `direct` (or "
+                "smaller units) where that matters."]
     return out
 
 

@@ -81,8 +81,9 @@ def check_out_file(path, field: str = "--out", suffixes: tuple[str, ...] = ()) -
     return p
 
 
-def check_fit(vehicle, sc) -> None:
-    """The vehicle must stand on the course it is asked to drive (exit 2 naming the field)."""
+def check_fit(vehicle, sc, where: str = "") -> None:
+    """The vehicle must stand on the course it is asked to drive (exit 2 naming the field;
+    ``where`` names the scenario file, ``"FILE: "``)."""
     from hemob_mj.engine.task import END_MARGIN
     g = vehicle.geometry
     rear = sc.start_x - g.wheelbase / 2 - vehicle.wheel.tire_radius
@@ -96,7 +97,7 @@ def check_fit(vehicle, sc) -> None:
         raise BadInput(f"width: {sc.width:g} m is too narrow for track {g.track:g} m")
     from hemob_mj.physics.terrain import ScenarioError, soils_of
     try:
-        soils_of(sc, vehicle.wheel.tire_width)
+        soils_of(sc, vehicle.wheel.tire_width, where)
     except ScenarioError as e:
         raise BadInput(str(e)) from None
 
@@ -120,7 +121,7 @@ def _terrain(args, duration, speed_est):
     else:
         raise BadInput(f"--terrain: {args.terrain!r} is neither a preset "
                        f"({', '.join(PRESET_NAMES)}) nor a scenario .toml file")
-    check_fit(vehicle, sc)
+    check_fit(vehicle, sc, "" if args.terrain in PRESET_NAMES else f"{Path(args.terrain).name}: ")
     if getattr(args, "check", False):
         return vehicle, None, sc, name
     return vehicle, Terrain(sc, track=vehicle.geometry.track), sc, name
@@ -316,7 +317,7 @@ def cmd_compare(args) -> int:
             raise BadInput(f"--terrains: {t!r} is neither a preset ({', '.join(PRESET_NAMES)}) "
                            "nor a scenario .toml file")
         if t not in PRESET_NAMES:
-            check_fit(vehicle, load_scenario(t))
+            check_fit(vehicle, load_scenario(t), f"{Path(t).name}: ")
     try:
         resolve_terrains(terrains, args.seed)
     except ValueError as e:          # a bad scenario file, or a name given twice
@@ -495,8 +496,11 @@ def cmd_area(args) -> int:
     if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://", "ws://", "wss://")):
         raise BadInput(f"--scheduler: {args.scheduler!r} is not a scheduler address like tcp://HOST:8786")
     if args.check:
-        _, units, _, design, direct, _ = plan(sp)
+        dem, units, _, design, direct, _ = plan(sp)
         n = len(design) + len(direct)
+        if sp.size < max(dem.cell_x, dem.cell_y) and not args.quiet:
+            print(f"note: units of {sp.size:g} m are smaller than the DEM's cells ({dem.cell_x:.3g} × "
+                  f"{dem.cell_y:.3g} m): their slopes are the bicubic surface's between cell centres")
         if not args.quiet:
             print(f"ok: {sp.name}: {int(units.valid.sum())} units of {sp.size:g} m × {sp.headings} headings; "
                   f"{n} runs → {out}")

@@ -141,7 +141,8 @@ def _array(path: Path, key: str | None, f: str) -> np.ndarray:
     except DemError:
         raise
     except (OSError, ValueError) as e:
-        raise DemError(f"{f}dem: {path.name}: cannot be read ({e})") from None
+        why = "not a numpy array file" if "pickled" in str(e) or "magic" in str(e) else str(e)
+        raise DemError(f"{f}dem: {path.name}: cannot be read ({why})") from None
     if a.ndim != 2 or min(a.shape) < 4 or not np.issubdtype(a.dtype, np.number):
         raise DemError(f"{f}dem: {path.name}: must hold a 2D numeric array of at least 4 × 4 "
                        f"cells, got {a.dtype} {a.shape}")
