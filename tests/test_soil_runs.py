@@ -120,10 +120,14 @@ def test_the_power_balance_closes_with_the_soils_dissipation():
     ({"law": "bekker-wong", "preset": "lete-sand", "k_c": 0.0, "k_phi": 0.0}, "soil.k_phi"),
     ({"law": "bekker-wong", "preset": "lete-sand", "kc": 1.0}, "soil.kc"),
     ("segment", "segment[0].soil"),
+    ("patch", "patch[0].soil"),
 ])
 def test_bad_soil_exits_2_naming_the_key(tmp_path, capsys, table, key):
     if table == "segment":
         body = 'name = "bad-soil"\n[[segment]]\nx0 = 10.0\nx1 = 20.0\nsoil = "quicksand"\n'
+    elif table == "patch":
+        body = ('name = "bad-soil"\n[[patch]]\nshape = "rectangle"\nx0 = 10.0\nx1 = 20.0\ny0 = -1.0\n'
+                'y1 = 1.0\nsoil = "quicksand"\n')
     else:
         body = 'name = "bad-soil"\n[soil]\n' + "".join(
             f"{k} = {v!r}\n".replace("'", '"') for k, v in table.items())

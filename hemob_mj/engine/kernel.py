@@ -417,7 +417,7 @@ def stage_tires(P, IX, S, O, maps, offs, sensordata, xfrc, smp, acc, dt):
         v_y = vx_ * ey0 + vy_ * ey1 + vz_ * ey2
         omega = sensordata[IX[IX_SOMEGA + i]]
         r_w = P[P_RW + i]
-        row = soil_row(P, p0, p1) if P[P_SOIL] != 0.0 else -1
+        row = soil_row(P, maps, p0, p1) if P[P_SOIL] != 0.0 else -1
         if row < 0:
             r_z = normal_force(defl, defl_rate, P[P_TIRE_K], P[P_TIRE_C])
             s_new, a_new, f_x, f_y, r_x = tire_wheel(

@@ -6,16 +6,26 @@ from __future__ import annotations
 
 import numba
 
-from hemob_mj.engine.kstate import (O_FRC, O_SINKAGE, P_RUT_DX, P_SOIL_COURSE, P_SOIL_NSEG, P_SOIL_SEG,
-                                    P_SOIL_TAB, P_JSPIN, P_MCORNER, P_SIGMA, P_TIRE_B, P_TIRE_C, P_TIRE_K,
+from hemob_mj.engine.kstate import (O_FRC, O_SINKAGE, P_RUT_DX, P_SOIL_COURSE, P_SOIL_MAP, P_SOIL_NSEG,
+                                    P_SOIL_PAT, P_SOIL_SEG, P_SOIL_TAB, P_TDX, P_TDY, P_TNX, P_TNY, P_TX0,
+                                    P_TY0, P_JSPIN, P_MCORNER, P_SIGMA, P_TIRE_B, P_TIRE_C, P_TIRE_K,
                                     P_TIRE_P, P_TIRE_R, P_VEPS, P_ZETA, S_RUT, S_SLIP, S_TANA)
 from hemob_mj.physics.soil import NRUT, RUT_FIELDS, RUT_Y_HALF, rut_read, rut_write, soil_wheel
 
 
 @numba.njit(cache=True)
-def soil_row(P, x, y):
-    """The soil under a wheel centre (x, y): the row of P_SOIL_TAB, the last segment setting
-    one that covers it (x0 ≤ x < x1, its side: y ≥ 0 left), else the course's; −1: Eq. 15."""
+def soil_row(P, maps, x, y):
+    """The soil under a wheel centre (x, y): the row of P_SOIL_TAB of the patch setting one at
+    the terrain's node nearest to it (the maps' 5th row, where P_SOIL_MAP), else of the last
+    segment setting one that covers it (x0 ≤ x < x1, its side: y ≥ 0 left), else the
+    course's; −1: Eq. 15."""
+    if P[P_SOIL_MAP] != 0.0:
+        nx = int(P[P_TNX])
+        i = int(min(max((x - P[P_TX0]) / P[P_TDX] + 0.5, 0.0), nx - 1.0))
+        j = int(min(max((y - P[P_TY0]) / P[P_TDY] + 0.5, 0.0), P[P_TNY] - 1.0))
+        k = maps[4, j * nx + i]
+        if k >= 0.0:
+            return int(P[P_SOIL_PAT + int(k)])
     row = int(P[P_SOIL_COURSE])
     for j in range(int(P[P_SOIL_NSEG])):
         at = P_SOIL_SEG + 4 * j
@@ -45,12 +55,14 @@ def soil_tire(P, S, O, i, row, px, py, defl, rate, omega, r_w, v_x, v_y, dt):
 
 
 def soil_params(p, scenario, vehicle) -> None:
-    """The tire–terrain law of the scenario's [soil] table and its segments' soils
-    (physics.md §4b) into the kernel's parameters ``p`` (a view of P by name)."""
+    """The tire–terrain law of the scenario's [soil] table and its segments' and patches'
+    soils (physics.md §4b) into the kernel's parameters ``p`` (a view of P by name); the
+    patches' soils are found in the terrain's maps (:attr:`Terrain.soil_patch`)."""
     from hemob_mj.physics.soil import NRUT
-    from hemob_mj.physics.terrain import soils_of
+    from hemob_mj.physics.terrain import patch_soils_of, soils_of
     w = vehicle.wheel
     course, segs = soils_of(scenario, w.tire_width)
+    pats = patch_soils_of(scenario, w.tire_width)
     rows: list = []
 
     def row(soil):
@@ -61,6 +73,9 @@ def soil_params(p, scenario, vehicle) -> None:
     for j, (x0, x1, side, soil) in enumerate(segs):
         p.soil_seg[4 * j:4 * j + 4] = x0, x1, {"both": 0.0, "left": 1.0, "right": 2.0}[side], row(soil)
     p.soil_nseg = len(segs)
+    for j, soil in enumerate(pats):
+        p.soil_pat[j] = row(soil)
+    p.soil_map = 1.0 if pats else 0.0
     for j, soil in enumerate(rows):
         p.soil_tab[6 * j:6 * j + 6] = soil.array()
     p.soil = 1.0 if rows else 0.0

@@ -67,7 +67,7 @@ class Segment(BaseModel):
 
 
 SHAPE_KEYS = {"rectangle": ("x0", "x1", "y0", "y1"), "circle": ("x", "y", "r"), "polygon": ("points",)}
-PATCH_VALUES = ("mu_px", "k", "f_r", "dz")
+PATCH_VALUES = ("mu_px", "k", "f_r", "dz", "soil")
 
 
 class Patch(BaseModel):
@@ -86,6 +86,7 @@ class Patch(BaseModel):
     k: float | None = Field(default=None, gt=0.0)
     f_r: float | None = Field(default=None, ge=0.0, le=0.5)
     dz: float | None = Field(default=None, ge=-10.0, le=10.0)     # m, a height offset
+    soil: str | None = Field(default=None, min_length=1, max_length=100)   # a named soil (Bekker–Wong)
 
     def extent(self) -> tuple[float, float, float, float]:
         """(x_min, x_max, y_min, y_max) of the shape."""
@@ -273,28 +274,43 @@ def scenario_from_dict(data: dict, where: str = "", base: str | Path | None = No
 
 def soils_of(sc: Scenario, tire_width: float | None, where: str = ""):
     """(the course's soil or None, [(x0, x1, track, soil) of each segment that sets one]):
-    :func:`soil_of` and the segments' named soils, checked (ScenarioError naming the key)."""
+    :func:`soil_of` and the segments' named soils, checked (ScenarioError naming the key);
+    the patches' soils are checked too (:func:`patch_soils_of`)."""
+    course, segs, _ = _soils(sc, tire_width, where)
+    return course, segs
+
+
+def patch_soils_of(sc: Scenario, tire_width: float | None, where: str = ""):
+    """The soils of the patches that set one, in order: the j-th is the soil where
+    :attr:`Terrain.soil_patch` holds j (checked as :func:`soils_of`)."""
+    return _soils(sc, tire_width, where)[2]
+
+
+def _soils(sc: Scenario, tire_width: float | None, where: str):
     from hemob_mj.physics.soil import MAX_SOIL_SEGMENTS, MAX_SOILS
     from hemob_mj.physics.soils import SOILS
     course = soil_of(sc, tire_width, where)
-    segs = []
+    found = {"segment": [], "patch": []}
     distinct = [] if course is None else [course]
-    for i, seg in enumerate(sc.segment):
-        if seg.soil is None:
+    places = [("segment", i, seg) for i, seg in enumerate(sc.segment)] + [
+        ("patch", i, pt) for i, pt in enumerate(sc.patch)]
+    for kind, i, place in places:
+        if place.soil is None:
             continue
-        if seg.soil not in SOILS:
-            raise ScenarioError(f"{where}segment[{i}].soil: unknown soil {seg.soil!r}; known: "
-                                f"{', '.join(SOILS)}"[:400])
-        soil = SOILS[seg.soil]
+        key = f"{where}{kind}[{i}].soil"
+        if place.soil not in SOILS:
+            raise ScenarioError(f"{key}: unknown soil {place.soil!r}; known: {', '.join(SOILS)}"[:400])
+        soil = SOILS[place.soil]
         if tire_width is not None and not soil.k_c / tire_width + soil.k_phi > 0.0:
-            raise ScenarioError(f"{where}segment[{i}].soil: k_c/b + k_phi ≤ 0 for the tire width {tire_width:g} m")
+            raise ScenarioError(f"{key}: k_c/b + k_phi ≤ 0 for the tire width {tire_width:g} m")
         if soil not in distinct:
             distinct.append(soil)
-        if len(segs) == MAX_SOIL_SEGMENTS or len(distinct) > MAX_SOILS:
-            raise ScenarioError(f"{where}segment[{i}].soil: at most {MAX_SOIL_SEGMENTS} segments may set a "
-                                f"soil, of at most {MAX_SOILS} different soils")
-        segs.append((seg.x0, seg.x1, seg.track, soil))
-    return course, segs
+        if len(found[kind]) == MAX_SOIL_SEGMENTS or len(distinct) > MAX_SOILS:
+            many = {"segment": "segments", "patch": "patches"}[kind]
+            raise ScenarioError(f"{key}: at most {MAX_SOIL_SEGMENTS} {many} may set a soil, of at most "
+                                f"{MAX_SOILS} different soils in a scenario")
+        found[kind].append((place.x0, place.x1, place.track, soil) if kind == "segment" else soil)
+    return course, found["segment"], found["patch"]
 
 
 def soil_of(sc: Scenario, tire_width: float | None, where: str = ""):
@@ -468,10 +484,12 @@ class Terrain:
             from hemob_mj.inputs.dem import dem_heights
             self.height = self.height + dem_heights(sc.terrain.read(), self.x, self.y, sc.terrain.origin,
                                                     sc.terrain.z_scale)
+        self.soil_patch = None      # (ny, nx): the patch soil at each node (patch_soils_of), −1 none
         if sc.patch:
             self._apply_patches()
-        # One stacked array for a single gather per query: h, μ, k, f_r.
-        self._maps = np.stack([self.height, self.mu, self.k, self.fr]).reshape(4, -1)
+        # One stacked array for a single gather per query: h, μ, k, f_r (and the patches' soils).
+        maps = [self.height, self.mu, self.k, self.fr] + ([] if self.soil_patch is None else [self.soil_patch])
+        self._maps = np.stack(maps).reshape(len(maps), -1)
 
     def _two_tracks(self, track: float) -> None:
         """The course of physics.md §5: two tracks' profiles along x, blended across y."""
@@ -552,9 +570,11 @@ class Terrain:
 
     def _apply_patches(self) -> None:
         """The ``[[patch]]`` tables in order: each sets μ_px, k, f_r at the nodes inside its
-        shape and adds dz to their heights (a ditch, a step, a mud hole)."""
+        shape and adds dz to their heights (a ditch, a step, a mud hole); one setting a soil
+        writes its number among those into :attr:`soil_patch` there."""
         X, Y = np.meshgrid(self.x, self.y)
         self.mu, self.k, self.fr, self.height = (a.copy() for a in (self.mu, self.k, self.fr, self.height))
+        j = 0
         for pt in self.scenario.patch:
             sel = pt.inside(X, Y)
             for arr, val in ((self.mu, pt.mu_px), (self.k, pt.k), (self.fr, pt.f_r)):
@@ -562,6 +582,11 @@ class Terrain:
                     arr[sel] = val
             if pt.dz is not None:
                 self.height[sel] += pt.dz
+            if pt.soil is not None:            # the j-th patch setting a soil writes j
+                if self.soil_patch is None:
+                    self.soil_patch = np.full(X.shape, -1.0)
+                self.soil_patch[sel] = j
+                j += 1
 
     # ------------------------------------------------------------ queries
     @property
