@@ -2,8 +2,9 @@
 
 A chase camera follows the vehicle (first-order smoothing of position and heading); the
 terrain carries its μ_px map as colour (scale drawn in the frame); each tire is coloured
-by its WMI (green margin → red immobilization); optional arrows show the tire forces;
-a caption gives time, V_x, η_vmp, u_HE-PTU and the driveline. Rendering only reads the
+by its WMI (green margin → red immobilization); on Bekker–Wong soil the wheels sit at their
+sinkage below the drawn surface and leave ruts on it (:class:`RutTrail`); optional arrows show
+the tire forces; a caption gives time, V_x, η_vmp, u_HE-PTU and the driveline. Rendering only reads the
 simulation: the model and data are never written, so the physics is the same with or
 without a clip (a test checks the logs are identical).
 """
@@ -264,12 +265,91 @@ def _gauges_impl(self, dr, wmi, u, u_range, top=0):
 Overlay._gauges = _gauges_impl
 
 
+RUT_SPACING = 0.15     # m, between a trail's points
+RUT_BREAK = 2.0        # m, a longer step between frames breaks the trail
+RUT_REACH = 80.0       # m, trails drawn within this distance of the camera's target
+RUT_DEEP = 0.10        # m, the depth drawn darkest
+RUT_COLOUR = np.array([0.40, 0.30, 0.20])   # a shallow rut: dark soil; deeper: darker
+
+
+class RutTrail:
+    """The ruts the wheels leave on soil: a point under each wheel at each frame where its
+    sinkage is > 0 (at least RUT_SPACING apart), drawn as thin quads lying on the terrain
+    between consecutive points, the tire's width across, shaded by the rut's depth (RUT_DEEP
+    and deeper: darkest). A rear wheel's sinkage is below the front wheel's rut it runs in
+    (physics/soil.py): its depth is its own plus the front's rut nearest it, and its trail is
+    drawn over the front's where it deepens it. Reads only the frames' wheel positions and
+    sinkage, as the rest of the clip."""
+
+    def __init__(self, terrain, tire_width: float):
+        self.terrain, self.half_w = terrain, 0.5 * tire_width
+        self.trails: list[list] = [[] for _ in range(4)]     # each wheel: (x, y, h, depth) or None (a break)
+        self.quads: list[list] = [[] for _ in range(4)]      # each wheel: (x, y, size, pos, mat, rgba)
+
+    def _front_depth(self, i: int, x: float, y: float) -> float:
+        """The depth of front wheel i's rut nearest (x, y) (its last 200 points), 0 if none is
+        within reach (a tire half-width across, a spacing along)."""
+        best, depth = max(self.half_w, RUT_SPACING) ** 2, 0.0
+        for p in self.trails[i][-200:]:
+            if p is not None:
+                d2 = (p[0] - x) ** 2 + (p[1] - y) ** 2
+                if d2 <= best:
+                    best, depth = d2, p[3]
+        return depth
+
+    def add(self, wheel_pos, sinkage) -> None:
+        """The wheels' places and sinkage at a frame: their trails' next points and quads."""
+        for i in range(4):
+            x, y, z = float(wheel_pos[i][0]), float(wheel_pos[i][1]), float(sinkage[i])
+            trail = self.trails[i]
+            last = trail[-1] if trail else None
+            if not z > 0.0:
+                if last is not None:
+                    trail.append(None)
+                continue
+            step = math.hypot(x - last[0], y - last[1]) if last is not None else math.inf
+            if step < RUT_SPACING:
+                continue
+            depth = z + (self._front_depth(i - 2, x, y) if i >= 2 else 0.0)
+            trail.append((x, y, float(self.terrain.height_at(x, y)[0]), depth))
+            if step <= RUT_BREAK:
+                self.quads[i].append(self._quad(last, trail[-1], 0.004 if i < 2 else 0.006))
+
+    def _quad(self, a, b, lift):
+        """A thin box lying ``lift`` above the surface from point a to b, the tire's width
+        across, its shade the ruts' mean depth."""
+        pa = np.array([a[0], a[1], a[2] + lift])
+        pb = np.array([b[0], b[1], b[2] + lift])
+        ex = pb - pa
+        length = float(np.linalg.norm(ex))
+        ex /= length
+        ey = np.array([-ex[1], ex[0], 0.0]) / max(math.hypot(ex[0], ex[1]), 1e-9)
+        ez = np.cross(ex, ey)
+        shade = 1.0 - 0.8 * min(0.5 * (a[3] + b[3]) / RUT_DEEP, 1.0)
+        return (b[0], b[1], np.array([0.5 * length + 0.01, self.half_w, 0.002]), 0.5 * (pa + pb),
+                np.column_stack([ex, ey, ez]).ravel(), np.append(RUT_COLOUR * shade, 1.0).astype(np.float32))
+
+    def draw(self, scn, centre, spare: int = 0) -> None:
+        """The quads within RUT_REACH of ``centre`` into the scene's free geoms, the newest
+        first, leaving ``spare`` of them free; the rear wheels' over the front's."""
+        cx, cy = float(centre[0]), float(centre[1])
+        for i in (0, 1, 2, 3):
+            for x, y, size, pos, mat, rgba in reversed(self.quads[i]):
+                if scn.ngeom >= scn.maxgeom - spare:
+                    return
+                if (x - cx) ** 2 + (y - cy) ** 2 <= RUT_REACH ** 2:
+                    mujoco.mjv_initGeom(scn.geoms[scn.ngeom], mujoco.mjtGeom.mjGEOM_BOX, size, pos, mat, rgba)
+                    scn.ngeom += 1
+
+
 class ClipRenderer:
     """Renders frames of one simulation at a fixed frame rate."""
 
     def __init__(self, sim, width=640, height=480, fps=30, arrows=False, shadows=False, label=None,
-                 camera="chase", wheel="FL", plots=False):
+                 camera="chase", wheel="FL", plots=False, ruts=True):
+        """``ruts``: draw the ruts the wheels leave on soil (:class:`RutTrail`)."""
         self.sim = sim
+        self.ruts = RutTrail(sim.terrain, sim.v.wheel.tire_width) if ruts else None
         self.w, self.h, self.fps = width, height, fps
         # the renderer's own model: the simulation's, dressed with the vehicle's full visual
         # geometry (which the physics model leaves out); it takes the simulation's qpos each
@@ -314,7 +394,8 @@ class ClipRenderer:
         sim, d = self.sim, self.sim.data
         ind, o = sim.indices(), sim.out
         return self._draw(d.time, d.sensordata, d.qpos, ind["wmi"], float(ind["eta_vmp"]),
-                          float(ind["vmi"]), sim.u_hept(), o["wheel_pos"], o["f_x"], o["f_y"], target)
+                          float(ind["vmi"]), sim.u_hept(), o["wheel_pos"], o["f_x"], o["f_y"], target,
+                          o.get("sinkage"))
 
     def frames_of_rows(self, buf: np.ndarray, count: int) -> list[np.ndarray]:
         """The frames due within a block of the run loop's rows (``run(on_rows=…)``): each at
@@ -346,10 +427,12 @@ class ClipRenderer:
         return self._draw(
             self.row_time(row), row[c["sd"]:c["xpos"]], row[c["qpos"]:c["qpos"] + sim.model.nq],
             O[K.O_WMI:K.O_WMI + 4], float(O[K.O_ETA]), float(O[K.O_VMI]), u,
-            O[K.O_WPOS:K.O_WPOS + 12].reshape(4, 3), O[K.O_FX:K.O_FX + 4], O[K.O_FY:K.O_FY + 4], target)
+            O[K.O_WPOS:K.O_WPOS + 12].reshape(4, 3), O[K.O_FX:K.O_FX + 4], O[K.O_FY:K.O_FY + 4], target,
+            O[K.O_SINKAGE:K.O_SINKAGE + 4])
 
-    def _draw(self, t, sd, qpos, wmi, eta, vmi, u, wheel_pos, f_x, f_y, target=None) -> np.ndarray:
-        """A frame of the state given: its time, sensordata, qpos, indices and tire forces."""
+    def _draw(self, t, sd, qpos, wmi, eta, vmi, u, wheel_pos, f_x, f_y, target=None, sinkage=None) -> np.ndarray:
+        """A frame of the state given: its time, sensordata, qpos, indices, tire forces and
+        sinkage (the ruts; None: none)."""
         sim = self.sim
         roll_pitch_yaw = quat_to_euler(sd[sim.s_cquat])
         yaw = roll_pitch_yaw[2]
@@ -374,6 +457,9 @@ class ClipRenderer:
             g = scn.geoms[i]
             if g.objtype == mujoco.mjtObj.mjOBJ_GEOM and g.objid in self.tire_geoms:
                 g.rgba[:] = wmi_color(wmi[self.tire_geoms[g.objid]])
+        if self.ruts is not None and sinkage is not None:
+            self.ruts.add(wheel_pos, sinkage)
+            self.ruts.draw(scn, pos, spare=8 if self.arrows else 0)     # room for the force arrows
         if self.arrows:
             self._force_arrows(scn, sd, wheel_pos, f_x, f_y)
         img = r.render()
