@@ -27,40 +27,12 @@ import numpy as np
 
 from hemob_mj.physics.driveline import BUILTIN_LAYOUTS, DiffLayout
 from hemob_mj.physics.quasistatic import Gearing, WheelTerrain, grade_demand_and_loads, solve, traction_limit
+from hemob_mj.apps.maps import MAPS, STUDY_DRIVELINES, map_spec_text
 from hemob_mj.apps.sweep import SweepSpecError, draw, load_spec, sweep
 from hemob_mj.physics.terrain import PRESETS
 from hemob_mj.inputs.vehicle import load_vehicle
 
-GRADES = "{ start = 0.0, stop = 0.30, num = 7 }"
-MUS = "{ start = 0.1, stop = 0.6, num = 6 }"
-DRIVELINES = ["conventional", "non-optimized", "optimized", "adaptive"]
-
-SPEC = '''
-name = "{title}"
-drivelines = {drivelines}
-seeds = {seeds}
-duration = 30.0
-goal = 30.0
-speed = 4.0
-[scenario]
-base = "meadow"
-length = 70.0
-roughness = true
-variation = false
-[[scenario.segment]]
-track = "{track}"
-x0 = {x0}
-x1 = {x1}
-mu_px = 0.3
-[axes]
-grade = {grades}
-"segment.0.mu_px" = {mus}
-'''
-# (title, track, x0, x1) of each map's low-friction segment
-MAPS = {
-    "band": ("band: grade x mu_px of a full-width low-friction band on a rough course", "both", 10.0, 30.0),
-    "split": ("split: grade x mu_px of a low-friction left track", "left", 0.0, 70.0),
-}
+DRIVELINES = STUDY_DRIVELINES
 
 
 def demand_and_loads(v, grade: float, speed: float, f_r: float):
@@ -116,8 +88,7 @@ def main():
         if a.only and kind != a.only:
             continue
         f = root / f"{kind}.toml"
-        f.write_text(SPEC.format(title=title, track=track, x0=x0, x1=x1, drivelines=json.dumps(DRIVELINES),
-                                 seeds=a.seeds, grades=GRADES, mus=MUS))
+        f.write_text(map_spec_text(kind, DRIVELINES, a.seeds))
         try:
             spec = load_spec(f)
         except SweepSpecError as e:

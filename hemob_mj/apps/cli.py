@@ -515,6 +515,35 @@ def cmd_area(args) -> int:
     return EXIT_OK
 
 
+def cmd_bench(args) -> int:
+    from hemob_mj.apps.bench import bench, check_text, make_plan
+    from hemob_mj.apps.plugins import PluginError, resolve
+    try:
+        specs = [resolve(spec) for spec in args.controller or []]
+    except PluginError as e:
+        raise BadInput(str(e)) from None
+    plan = make_plan(args.drivelines, specs, args.seeds, args.cells, args.area)     # BenchError: exit 2
+    out = check_out_dir(args.out)
+    if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://", "ws://", "wss://")):
+        raise BadInput(f"--scheduler: {args.scheduler!r} is not a scheduler address like tcp://HOST:8786")
+    if args.check:
+        if not args.quiet:
+            print(check_text(plan, args.workers or os.cpu_count() or 1, out))
+        return EXIT_OK
+    try:
+        res = bench(plan, out, workers=args.workers, scheduler=args.scheduler,
+                    progress=sys.stderr.isatty() and not args.quiet,
+                    say=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)))
+    except OSError as e:
+        if not args.scheduler:
+            raise
+        raise BadInput(f"--scheduler: cannot reach {args.scheduler}: {e}") from None
+    if not args.quiet:
+        print(f"{res['runs']} runs ({res['ran']} this time, {res['failed']} failed) in {res['wall']:.1f} s "
+              f"→ {out}/bench.csv, bench.md and the maps")
+    return EXIT_OK
+
+
 def cmd_map(args) -> int:
     from hemob_mj.apps.sweep import draw
     d = Path(args.dir)
@@ -574,6 +603,27 @@ def _add_map_commands(sub) -> None:
                     help="write a sample area (a real DEM as a GeoTIFF, and its spec) into DIR and exit")
     ar.add_argument("--quiet", action="store_true")
     ar.set_defaults(func=cmd_area)
+
+    from hemob_mj.apps.bench import DEFAULT_SEEDS
+    b = sub.add_parser("bench", help="score every driveline and controller on the standard mobility maps")
+    b.add_argument("--drivelines", default=None, metavar="A,B,...",
+                   help="built-in names or --controller labels, each optionally NAME@VEHICLE.toml "
+                        "(default: every built-in driveline)")
+    b.add_argument("--controller", action="append", default=None, metavar="FILE.py:Class",
+                   help="add your own HE-PTU controller (repeatable)")
+    b.add_argument("--seeds", type=_ranged("--seeds", 1, 1000, int), default=DEFAULT_SEEDS,
+                   help=f"terrain realizations a cell (default {DEFAULT_SEEDS})")
+    b.add_argument("--cells", default="7x6", metavar="GxM",
+                   help="grades x frictions of each map over the standard ranges (default 7x6)")
+    b.add_argument("--area", default=None, metavar="SPEC.toml", help="also an area spec (hemob area)")
+    b.add_argument("--out", default="runs/bench", help="output folder (default runs/bench)")
+    b.add_argument("--workers", type=_ranged("--workers", 1, 1024, int), default=None,
+                   help="local worker processes (default: the number of cores)")
+    b.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786 (its workers need hemob)")
+    b.add_argument("--check", action="store_true", help="validate, print the run count and the expected time, exit")
+    b.add_argument("--quiet", action="store_true")
+    b.set_defaults(func=cmd_bench)
 
     mp = sub.add_parser("map", help="redraw a sweep's maps and report from its results.csv")
     mp.add_argument("dir", metavar="DIR")

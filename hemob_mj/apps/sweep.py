@@ -501,7 +501,7 @@ def spec_doc(spec: SweepSpec) -> dict:
 SUMMARY_FIELDS = ("terrain", "duration", "distance", "mean_v_x", "mean_eta_vmp", "min_wmi", "min_vmi",
                   "mean_vmi", "energy_in", "energy_brake", "immobilized", "wall_time", "steps_per_second",
                   "hemob_version", "min_wmi_run", "min_vmi_run", "energy_per_km", "energy_per_km_note",
-                  "window_from", "no_go_cause")
+                  "window_from", "no_go_cause", "time_wmi_below_0_3")
 
 
 def result_rows(spec: SweepSpec, tasks, results) -> list[dict]:

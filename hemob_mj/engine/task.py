@@ -246,6 +246,23 @@ def no_go_cause(roll: np.ndarray, immobile: bool, held_by_contact: bool, stabili
     return None
 
 
+WMI_LOW = 0.3                # a wheel below this WMI is near its traction limit (time_wmi_below_0_3)
+
+
+def time_wmi_below(t: np.ndarray, wmi: np.ndarray, level: float = WMI_LOW) -> float:
+    """Seconds of the run's rows in which some wheel's WMI is below ``level``: each row
+    stands for the interval to the next (t_{i+1} − t_i, a left Riemann sum over the rows;
+    the last row closes the run and adds nothing). A NaN WMI (a wheel off the ground)
+    is not below."""
+    t = np.asarray(t, float)
+    if len(t) < 2:
+        return 0.0
+    w = np.asarray(wmi, float).reshape(len(t), -1)
+    with np.errstate(invalid="ignore"):
+        low = (w < level).any(axis=1)
+    return float(np.sum(np.diff(t)[low[:-1]]))
+
+
 def summarize(sim, h, terrain_name: str, seed: int, wall: float, stop: str | None = None,
               goal_reached: bool | None = None) -> dict:
     """``summary.json`` of a run: ``sim`` the Simulation, ``h`` its History, ``stop`` where its
@@ -300,6 +317,7 @@ def summarize(sim, h, terrain_name: str, seed: int, wall: float, stop: str | Non
         "energy_per_km_note": None if e_km is not None else
         f"undefined: advanced {distance:.3g} m < {PER_KM_MIN_DISTANCE:g} m",
         "no_go_cause": cause,
+        "time_wmi_below_0_3": time_wmi_below(t, wmi),
     } | ({"route_length": float(route.length), "s_route": float(x[-1])} if on_route else {})
 
 

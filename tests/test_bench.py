@@ -1,0 +1,155 @@
+"""hemob bench (interfaces.md): drivelines and controllers scored on the standard maps."""
+from __future__ import annotations
+
+import csv
+import math
+
+import numpy as np
+import pytest
+
+from hemob_mj.apps.bench import BenchError, bench, league, make_plan, score
+from hemob_mj.apps.cli import main
+from hemob_mj.apps.maps import MAPS, map_spec_text
+from hemob_mj.apps.sweep import load_spec
+from hemob_mj.engine.task import time_wmi_below
+
+
+# ------------------------------------------------------------------ the summary field
+def test_time_below_wmi_0_3_is_the_rows_time_with_some_wheel_below():
+    """Rows every 0.01 s over 10 s; the RL wheel below 0.3 on 2 ≤ t < 3.5 s, FR on
+    3 ≤ t < 4 s (overlapping: counted once), FL NaN (off the ground) for 5 ≤ t < 6 s,
+    RR exactly at 0.3 (not below) throughout: 2.0 s of rows with some wheel below."""
+    t = np.round(np.arange(0, 1001) * 0.01, 10)
+    w = np.full((len(t), 4), 0.8)
+    w[:, 3] = 0.3
+    w[(t >= 2.0) & (t < 3.5), 2] = 0.1
+    w[(t >= 3.0) & (t < 4.0), 1] = 0.29
+    w[(t >= 5.0) & (t < 6.0), 0] = np.nan
+    assert time_wmi_below(t, w) == pytest.approx(2.0, abs=1e-9)
+    # the last row closes the run: a wheel below only there adds no time; one row alone: 0
+    w2 = np.full((len(t), 4), 0.8)
+    w2[-1, 0] = 0.0
+    assert time_wmi_below(t, w2) == 0.0
+    assert time_wmi_below(t[:1], w[:1]) == 0.0
+    # uneven rows: each row stands for the interval to the next
+    assert time_wmi_below(np.array([0.0, 0.5, 2.0, 2.1]), np.array([[0.1], [0.9], [0.2], [0.2]])) == \
+        pytest.approx(0.5 + 0.1)
+
+
+# ------------------------------------------------------------------ scores and the league
+def _run(label, cell, seed, go, speed=0.0, e=math.nan, low=0.0, status="ok"):
+    return {"label": label, "cell": cell, "seed": seed, "go": go, "status": status, "speed_made_good": speed,
+            "energy_per_km": e, "wmi_low_time": low}
+
+
+def test_scores_are_the_cells_share_at_90_percent_and_the_seeds_spread():
+    """Three cells, two seeds: cell a goes with both, b with seed 0 only, c with neither; so
+    one cell of three has P(go) ≥ 0.9, and the per-seed go shares are 2/3 and 1/3."""
+    runs = [_run("x", "a", 0, True, 4.0, 2e6, 1.0), _run("x", "a", 1, True, 3.0, 3e6, 2.0),
+            _run("x", "b", 0, True, 2.0, 4e6, 0.0), _run("x", "b", 1, False, 0.0, math.nan, 5.0),
+            _run("x", "c", 0, False, 0.0, math.nan, 4.0), _run("x", "c", 1, False, status="diverged")]
+    s = score(runs, range(2))
+    assert (s["cells"], s["runs"], s["failed"]) == (3, 6, 1)
+    assert s["go_share_90"] == pytest.approx(1 / 3)
+    assert (s["go_share_min"], s["go_share_max"]) == pytest.approx((1 / 3, 2 / 3))
+    assert s["go_share_std"] == pytest.approx(np.std([2 / 3, 1 / 3], ddof=1))
+    # speed and energy over the go runs of each seed: seed 0 (4 + 2)/2 = 3, seed 1: 3
+    assert (s["speed_mean"], s["speed_min"], s["speed_max"]) == pytest.approx((3.0, 3.0, 3.0))
+    assert (s["energy_per_km_min"], s["energy_per_km_max"]) == pytest.approx((3e6, 3e6))
+    # the time below WMI 0.3 over the ok runs: seed 0 (1 + 0 + 4)/3, seed 1 (2 + 5)/2
+    assert (s["wmi_low_time_min"], s["wmi_low_time_max"]) == pytest.approx((5 / 3, 3.5))
+    # no go at all: the speed is undefined, not zero
+    none = score([_run("y", "a", 0, False)], range(1))
+    assert none["go_share_90"] == 0.0 and math.isnan(none["speed_mean"])
+
+
+def test_the_league_is_by_go_cells_then_speed():
+    rows = [{"driveline": "a", "go_share_90": 0.5, "speed_mean": 3.0},
+            {"driveline": "b", "go_share_90": 0.75, "speed_mean": 2.0},
+            {"driveline": "c", "go_share_90": 0.5, "speed_mean": 3.5},
+            {"driveline": "d", "go_share_90": 0.0, "speed_mean": math.nan},
+            {"driveline": "e", "go_share_90": 0.5, "speed_mean": math.nan}]
+    assert [r["driveline"] for r in league(rows)] == ["b", "c", "a", "e", "d"]
+
+
+# ------------------------------------------------------------------ the maps' specs
+def test_the_standard_maps_are_the_mobility_maps_specs(tmp_path):
+    """The 7 × 6 grid of docs/mobility-maps.md over grade 0…0.3 and μ_px 0.1…0.6; a
+    reduced grid spans the same ranges."""
+    for kind in MAPS:
+        f = tmp_path / f"{kind}.toml"
+        f.write_text(map_spec_text(kind, ["conventional", "optimized"], 2))
+        sp = load_spec(f)
+        assert sp.axes[0] == ("grade", pytest.approx(list(np.linspace(0, 0.3, 7))))
+        assert sp.axes[1] == ("segment.0.mu_px", pytest.approx(list(np.linspace(0.1, 0.6, 6))))
+        assert (sp.goal, sp.speed, sp.duration, sp.seeds) == (30.0, 4.0, 30.0, [0, 1])
+        f.write_text(map_spec_text(kind, ["conventional"], 1, (4, 1)))
+        sp = load_spec(f)
+        assert sp.axes[0][1] == pytest.approx([0.0, 0.1, 0.2, 0.3]) and sp.axes[1][1] == pytest.approx([0.1])
+    assert load_spec(tmp_path / "split.toml").scenario["segment"][0]["track"] == "left"
+
+
+# ------------------------------------------------------------------ bad input
+@pytest.mark.parametrize("argv, option", [
+    (["--drivelines", "conventional,warp-drive"], "--drivelines"),
+    (["--drivelines", "conventional,,optimized"], "--drivelines"),
+    (["--drivelines", "conventional,conventional"], "--drivelines"),
+    (["--drivelines", "conventional@examples/heptu-locker.toml"], "--drivelines"),   # open rear vs locked
+    (["--drivelines", "optimized@no/such.toml"], "--drivelines"),
+    (["--seeds", "0"], "--seeds"),
+    (["--seeds", "two"], "--seeds"),
+    (["--cells", "7"], "--cells"),
+    (["--cells", "0x6"], "--cells"),
+    (["--area", "no/such/area.toml"], "--area"),
+    (["--scheduler", "localhost:8786"], "--scheduler"),
+    (["--controller", "no/such.py:Rule"], "--controller"),
+])
+def test_bad_bench_input_exits_2_naming_the_option(tmp_path, capsys, argv, option):
+    rc = main(["bench", *argv, "--out", str(tmp_path / "b"), "--check"])
+    err = capsys.readouterr().err
+    assert rc == 2 and option in err and "Traceback" not in err
+    assert not (tmp_path / "b").exists()
+
+
+def test_check_counts_the_runs(tmp_path, capsys):
+    rc = main(["bench", "--drivelines", "conventional,optimized@examples/heptu-locker.toml", "--seeds", "3",
+               "--cells", "4x5", "--out", str(tmp_path / "b"), "--check"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "optimized+locked-rear" in out and f"= {2 * 2 * 20 * 3} map runs" in out
+    # the default: every built-in driveline, 2 seeds, the standard 7 × 6 maps
+    plan = make_plan(None)
+    assert len(plan.entries) == 9 and plan.seeds == 2 and plan.n_runs() == 9 * 2 * 42 * 2
+    with pytest.raises(BenchError, match="--drivelines"):
+        make_plan("optimized,optimized@examples/api_tour.py")
+
+
+# ------------------------------------------------------------------ a tiny bench, and resuming it
+def test_a_tiny_bench_writes_its_league_and_a_rerun_runs_nothing(tmp_path, capsys):
+    """2 drivelines × 2 maps × 1 cell (grade 0, μ_px 0.1) × 1 seed: bench.csv has a row per
+    driveline and map (and both maps pooled), bench.md's league is in the order of its scores;
+    a second bench with the same --out runs nothing and writes the same scores."""
+    out = tmp_path / "bench"
+    plan = make_plan("conventional,optimized", seeds=1, cells="1x1")
+    res = bench(plan, out, workers=1, progress=False, say=lambda m: None)
+    assert (res["runs"], res["ran"], res["failed"]) == (4, 4, 0)
+    with open(out / "bench.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert {(r["driveline"], r["map"]) for r in rows} == {(d, m) for d in ("conventional", "optimized")
+                                                          for m in ("band", "split", "all")}
+    for r in rows:
+        assert int(r["cells"]) == (2 if r["map"] == "all" else 1) and int(r["failed"]) == 0
+        assert float(r["go_share_90"]) == float(r["go_share_mean"])        # one seed: P(go) is 0 or 1
+    md = (out / "bench.md").read_text()
+    for m in ("band", "split"):
+        assert (out / m / "map_p_go.png").is_file() and (out / m / "results.csv").is_file()
+    # the league of both maps, in bench.md's order, is the order its scores give
+    pooled = [r for r in rows if r["map"] == "all"]
+    want = [r["driveline"] for r in league([{**r, "go_share_90": float(r["go_share_90"]),
+                                             "speed_mean": float(r["speed_mean"] or "nan")} for r in pooled])]
+    section = md.split("## both maps")[1].split("## ")[0]
+    got = [line.split("`")[1] for line in section.splitlines() if line.startswith("| ") and "`" in line]
+    assert got == want
+    again = bench(plan, out, workers=1, progress=False, say=lambda m: None)
+    assert (again["runs"], again["ran"]) == (4, 0)
+    with open(out / "bench.csv", newline="") as fh:
+        assert list(csv.DictReader(fh)) == rows
