@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from hemob_mj.apps.bench import BenchError, bench, league, make_plan, score
+from hemob_mj.apps.bench import BenchError, bench, common_go, league, make_plan, score
 from hemob_mj.apps.cli import main
 from hemob_mj.apps.maps import MAPS, map_spec_text
 from hemob_mj.apps.sweep import load_spec
@@ -58,6 +58,15 @@ def test_scores_are_the_cells_share_at_90_percent_and_the_seeds_spread():
     assert (s["energy_per_km_min"], s["energy_per_km_max"]) == pytest.approx((3e6, 3e6))
     # the time below WMI 0.3 over the ok runs: seed 0 (1 + 0 + 4)/3, seed 1 (2 + 5)/2
     assert (s["wmi_low_time_min"], s["wmi_low_time_max"]) == pytest.approx((5 / 3, 3.5))
+    # over the crossings every entry makes: here cell a with both seeds and b with seed 0
+    y = [_run("y", "a", 0, True, 1.0), _run("y", "a", 1, True, 1.0), _run("y", "b", 0, True, 1.0),
+         _run("y", "b", 1, True, 1.0), _run("y", "c", 0, True, 1.0), _run("y", "c", 1, False)]
+    common = common_go(runs + y)
+    assert common == {("a", 0), ("a", 1), ("b", 0)}
+    s = score(runs, range(2), common)
+    assert (s["speed_common_min"], s["speed_common_max"]) == pytest.approx((3.0, 3.0))      # seed 0: (4 + 2)/2
+    assert (s["energy_common_min"], s["energy_common_max"]) == pytest.approx((3e6, 3e6))
+    assert common_go(runs + y[:-1]) == {("a", 0), ("a", 1), ("b", 0)}       # c, seed 1: y did not run it
     # no go at all: the speed is undefined, not zero
     none = score([_run("y", "a", 0, False)], range(1))
     assert none["go_share_90"] == 0.0 and math.isnan(none["speed_mean"])

@@ -14,6 +14,8 @@ deviation, minimum and maximum):
 * ``energy_per_km``: the mean energy per km over the go runs (J/km, the cost of a crossing);
 * ``wmi_low_time``: the mean time a wheel spends below WMI 0.3 per run (s, the summary's
   ``time_wmi_below_0_3``, over the ``ok`` runs).
+* ``speed_common``, ``energy_common``: speed and energy over the crossings (cell and seed) in
+  which every entry goes: the same runs for all.
 
 ``bench.csv`` has a row per entry and map (and ``all``: the maps pooled), ``bench.md`` the
 league, best first by ``go_share_90`` then speed.
@@ -36,7 +38,7 @@ from hemob_mj.apps.sweep import SweepSpecError
 DEFAULT_SEEDS = 2
 MAX_CELLS = 50                # per axis of --cells
 RUN_COST_S = 0.8              # s of one worker per map run on a loaded 2-core host: --check's estimate
-METRICS = ("go_share", "speed", "energy_per_km", "wmi_low_time")
+METRICS = ("go_share", "speed", "energy_per_km", "wmi_low_time", "speed_common", "energy_common")
 
 
 class BenchError(SweepSpecError):
@@ -251,11 +253,13 @@ def _mean(xs) -> float:
     return float(np.mean(xs)) if xs else math.nan
 
 
-def score(runs: list[dict], seeds) -> dict:
+def score(runs: list[dict], seeds, common=None) -> dict:
     """One entry's scores on one map from its runs (dicts with ``cell``, ``seed``, ``go``,
     ``status``, ``speed_made_good``, ``energy_per_km``, ``wmi_low_time``): ``go_share_90`` and,
     for each of METRICS, the per-seed values' ``_mean``, ``_std`` (sample; 0 for one seed),
-    ``_min`` and ``_max`` (NaN where no seed has a value)."""
+    ``_min`` and ``_max`` (NaN where no seed has a value). ``common``: the (cell, seed) pairs in
+    which every entry of the bench goes; ``speed_common`` and ``energy_common`` are the speed
+    and energy per km over those alone, the same crossings for every entry."""
     cells = sorted({r["cell"] for r in runs}, key=str)
     p_go = {c: np.mean([r["go"] for r in runs if r["cell"] == c]) for c in cells}
     out = {"cells": len(cells), "runs": len(runs), "failed": sum(r["status"] != "ok" for r in runs),
@@ -270,6 +274,9 @@ def score(runs: list[dict], seeds) -> dict:
         per["speed"].append(_mean([r["speed_made_good"] for r in go]))
         per["energy_per_km"].append(_mean([r["energy_per_km"] for r in go]))
         per["wmi_low_time"].append(_mean([r["wmi_low_time"] for r in rs if r["status"] == "ok"]))
+        both = [r for r in go if common is not None and (r["cell"], r["seed"]) in common]
+        per["speed_common"].append(_mean([r["speed_made_good"] for r in both]))
+        per["energy_common"].append(_mean([r["energy_per_km"] for r in both]))
     for m, vals in per.items():
         v = np.array([x for x in vals if math.isfinite(x)])
         out[f"{m}_mean"] = float(v.mean()) if len(v) else math.nan
@@ -287,23 +294,34 @@ def league(rows: list[dict]) -> list[dict]:
     return sorted(rows, key=key)
 
 
+def common_go(runs: list[dict]) -> set:
+    """The (cell, seed) pairs in which every entry that ran there goes (and every entry ran)."""
+    labels = {r["label"] for r in runs}
+    by: dict = {}
+    for r in runs:
+        by.setdefault((r["cell"], r["seed"]), []).append(r)
+    return {k for k, rs in by.items() if {r["label"] for r in rs} == labels and all(r["go"] for r in rs)}
+
+
 def score_all(plan: BenchPlan, runs: dict[str, list[dict]]) -> list[dict]:
     """bench.csv's rows: per entry, each map's scores and ``all`` (the maps pooled, area excluded:
     its cells are not the maps')."""
     seeds = range(plan.seeds)
     rows = []
-    pooled = {e.label: [] for e in plan.entries}
+    pooled = []
     for kind, rs in runs.items():
+        common = common_go(rs)
         for e in plan.entries:
             mine = [r for r in rs if r["label"] == e.label]
-            if not mine:
-                continue
-            rows.append({"driveline": e.label, "map": kind, **score(mine, seeds)})
-            if kind in MAPS:
-                pooled[e.label] += [{**r, "cell": (kind, *r["cell"])} for r in mine]
+            if mine:
+                rows.append({"driveline": e.label, "map": kind, **score(mine, seeds, common)})
+        if kind in MAPS:
+            pooled += [{**r, "cell": (kind, *r["cell"])} for r in rs]
+    common = common_go(pooled)
     for e in plan.entries:
-        if pooled[e.label]:
-            rows.append({"driveline": e.label, "map": "all", **score(pooled[e.label], seeds)})
+        mine = [r for r in pooled if r["label"] == e.label]
+        if mine:
+            rows.append({"driveline": e.label, "map": "all", **score(mine, seeds, common)})
     return rows
 
 
@@ -332,11 +350,13 @@ def _spread(r, m, fmt, scale=1.0) -> str:
 
 def league_table(rows) -> list[str]:
     lines = ["| rank | driveline | go cells at 90 % | go share per seed | speed made good (m/s) | "
-             "energy (MJ/km) | time below WMI 0.3 (s/run) | runs (failed) |", "|---|---|---|---|---|---|---|---|"]
+             "energy (MJ/km) | speed where all go (m/s) | energy where all go (MJ/km) | "
+             "time below WMI 0.3 (s/run) | runs (failed) |", "|---|---|---|---|---|---|---|---|---|---|"]
     for i, r in enumerate(league(rows), 1):
         lines.append(f"| {i} | `{r['driveline']}` | {100 * r['go_share_90']:.1f} % | "
                      f"{_spread(r, 'go_share', '.1f', 100)} % | {_spread(r, 'speed', '.2f')} | "
-                     f"{_spread(r, 'energy_per_km', '.2f', 1e-6)} | {_spread(r, 'wmi_low_time', '.2f')} | "
+                     f"{_spread(r, 'energy_per_km', '.2f', 1e-6)} | {_spread(r, 'speed_common', '.2f')} | "
+                     f"{_spread(r, 'energy_common', '.2f', 1e-6)} | {_spread(r, 'wmi_low_time', '.2f')} | "
                      f"{r['runs']} ({r['failed']}) |")
     return lines
 
@@ -350,8 +370,9 @@ def write_md(plan: BenchPlan, rows, path: Path, counts: dict) -> None:
              f"wall time this time {counts['wall']:.0f} s.", "",
              "Best first by the share of cells that go at 90 % (P(go) ≥ 0.9 over the seeds), then by the "
              "speed made good over the go runs. Each score is the mean over the seeds, with the seeds' "
-             "min–max in brackets where they differ. Energy: per km, over the go runs; the time below "
-             "WMI 0.3: a wheel near its traction limit, per run.", ""]
+             "min–max in brackets where they differ. Speed and energy per km: over each entry's go runs, "
+             "and over the crossings (cell and seed) in which every entry goes (the same runs for all); "
+             "the time below WMI 0.3 (a wheel near its traction limit): per run.", ""]
     maps = ["all"] + [k for k in dict.fromkeys(r["map"] for r in rows) if k != "all"]
     for kind in maps:
         sel = [r for r in rows if r["map"] == kind]
