@@ -152,7 +152,7 @@ def run_maps(plan: BenchPlan, out: Path, workers=None, scheduler=None, progress=
     import contextlib
     from hemob_mj.apps.sweep import Store, load_spec, read_results, sweep
     runs: dict[str, list[dict]] = {}
-    counts = {"runs": 0, "ran": 0, "failed": 0, "wall": 0.0}
+    counts = {"runs": 0, "ran": 0, "failed": 0, "wall": 0.0, "wall_total": 0.0}
     with contextlib.ExitStack() as stack:
         for folder, kind, vehicle, entries in plan.folders():
             d = out / folder
@@ -163,9 +163,10 @@ def run_maps(plan: BenchPlan, out: Path, workers=None, scheduler=None, progress=
             if scheduler is None and _missing(spec, d, Store):       # one cluster for every map, if needed
                 scheduler = stack.enter_context(_local_cluster(workers))
             res = sweep(spec, d, workers=workers, scheduler=scheduler, progress=progress, say=say)
-            for k in counts:
+            for k in ("runs", "ran", "failed", "wall"):
                 counts[k] += res[k]
-            rows, _, _ = read_results(d)
+            rows, _, wall = read_results(d)
+            counts["wall_total"] += wall
             label = {e.driveline: e.label for e in entries}
             for r in rows:
                 runs.setdefault(kind, []).append({
@@ -176,7 +177,7 @@ def run_maps(plan: BenchPlan, out: Path, workers=None, scheduler=None, progress=
         if plan.area is not None:
             area_runs, c = run_area(plan, out / "area", workers, scheduler, progress, say)
             runs["area"] = area_runs
-            for k in counts:
+            for k in ("runs", "ran", "failed", "wall"):
                 counts[k] += c[k]
     return {"by_map": runs, **counts}
 
@@ -366,8 +367,8 @@ def write_md(plan: BenchPlan, rows, path: Path, counts: dict) -> None:
     lines = ["# hemob bench", "",
              f"{len(plan.entries)} entries × {plan.seeds} seed(s) on the standard maps (band, split) at "
              f"{g} grades × {m} frictions" + (f" and the area {plan.area}" if plan.area else "") +
-             f": {counts['runs']} runs ({counts['ran']} this time, {counts['failed']} failed), "
-             f"wall time this time {counts['wall']:.0f} s.", "",
+             f": {counts['runs']} runs ({counts['ran']} this time, {counts['failed']} failed); wall time of the "
+             f"maps' sweeps {counts['wall_total']:.0f} s (all sessions), {counts['wall']:.0f} s this time.", "",
              "Best first by the share of cells that go at 90 % (P(go) ≥ 0.9 over the seeds), then by the "
              "speed made good over the go runs. Each score is the mean over the seeds, with the seeds' "
              "min–max in brackets where they differ. Speed and energy per km: over each entry's go runs, "
