@@ -162,3 +162,19 @@ def test_a_tiny_bench_writes_its_league_and_a_rerun_runs_nothing(tmp_path, capsy
     assert (again["runs"], again["ran"]) == (4, 0)
     with open(out / "bench.csv", newline="") as fh:
         assert list(csv.DictReader(fh)) == rows
+
+
+def test_a_runs_summary_carries_its_time_below_wmi_0_3():
+    """A conventional run on flat μ_px 0.15 ground at 8 m/s: its wheels spin near their limit
+    for part of the run; the summary's field is the closed form over the run's own rows, and
+    lies between 0 and the run's length."""
+    from tests.conftest import flat, simulate
+    _, res = simulate("conventional", flat("soil", segment=[{"track": "both", "x0": 0.0, "x1": 200.0,
+                                                             "mu_px": 0.15}]), duration=6.0)
+    h = res.history
+    s = res.summary["time_wmi_below_0_3"]
+    assert s == time_wmi_below(h["t"], h["w_wmi"])
+    w = np.asarray(h["w_wmi"], float)
+    t = np.asarray(h["t"], float)
+    assert s == pytest.approx(float(np.sum(np.diff(t)[(w[:-1] < 0.3).any(axis=1)])), abs=1e-12)
+    assert 0.0 < s <= t[-1] - t[0]
