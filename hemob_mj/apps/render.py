@@ -289,6 +289,7 @@ class ClipRenderer:
         m.vis.map.znear = NEAR / ext
         m.vis.map.zfar = FAR / ext
         self.renderer = mujoco.Renderer(m, self.view_h, width)
+        self._window = sim.terrain.bounds if getattr(sim.terrain, "window", None) is not None else None
         self.opt = mujoco.MjvOption()
         self.opt.flags[mujoco.mjtVisFlag.mjVIS_STATIC] = 1
         self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = int(shadows)
@@ -362,6 +363,7 @@ class ClipRenderer:
         self.last_t = t
         self.next_t += 1.0 / self.fps
         cam = self.camera.update(pos, yaw, dt, sim, sd)
+        self._follow_window(pos)
         rd = self.data
         rd.qpos[:] = qpos
         rd.time = t
@@ -385,6 +387,22 @@ class ClipRenderer:
             return view
         self.strip.add(t, eta if t >= 1.0 else None, vmi, float(np.min(wmi)), u)   # η undefined near standstill
         return np.concatenate([view, self.strip.draw()], axis=0)
+
+    def _follow_window(self, pos) -> None:
+        """On a terrain held as a moving window, the renderer's own window moved to the
+        frame's vehicle where it left it (binding.place_window; the heightfield and its
+        texture uploaded again with a new renderer's context)."""
+        b = self._window
+        if b is None or (b[0] <= pos[0] <= b[1] and b[2] <= pos[1] <= b[3]):
+            return
+        from hemob_mj.engine.binding import place_window
+        W = self.sim.terrain.window_maps(float(pos[0]), float(pos[1]))
+        place_window(self.model, W, texture=True)
+        self._window = W.bounds
+        shadow = self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW]
+        self.renderer.close()
+        self.renderer = mujoco.Renderer(self.model, self.view_h, self.w)
+        self.renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = shadow
 
     def _force_arrows(self, scn, sd, pos, f_x, f_y):
         scale = 1.0 / 2000.0      # m per N

@@ -17,6 +17,16 @@ VIS_RESOLUTION = 0.5   # m, cell size of the visual-only heightfield (drawn geom
 TEX_RESOLUTION = 0.2   # m, texel size of its texture
 
 
+def _vis_steps(T) -> tuple[int, int]:
+    """The visual heightfield's and the texture's decimation: steps that divide both grids,
+    so the spans stay exact; the texture (μ_px, relief shading, grid) is finer than the
+    drawn geometry."""
+    def step(res):
+        return next(k for k in range(max(1, round(res / T.scenario.resolution)), 0, -1)
+                    if (T.nx - 1) % k == 0 and (T.ny - 1) % k == 0)
+    return step(VIS_RESOLUTION), step(TEX_RESOLUTION)
+
+
 def scene_model(v: Vehicle, T: Terrain, topology: str, decor: bool = False, layout=None) -> mujoco.MjModel:
     """The compiled scene of a vehicle on a terrain: the collision heightfield at the terrain's
     resolution, the visual one decimated, its texture (μ_px, relief, grid). ``decor``: the
@@ -24,17 +34,15 @@ def scene_model(v: Vehicle, T: Terrain, topology: str, decor: bool = False, layo
     elev, z0, zr = T.hfield()
     hx = (T.x[-1] - T.x[0]) / 2
     hy = (T.y[-1] - T.y[0]) / 2
-    # visual decimation: steps that divide both grids, so the spans stay exact; the
-    # texture (μ_px, relief shading, grid) is finer than the drawn geometry
-    def step(res):
-        return next(k for k in range(max(1, round(res / T.scenario.resolution)), 0, -1)
-                    if (T.nx - 1) % k == 0 and (T.ny - 1) % k == 0)
-    f, ft = step(VIS_RESOLUTION), step(TEX_RESOLUTION)
+    f, ft = _vis_steps(T)
     vis = elev[::f, ::f]
     m = compile_scene(
         v, topology, decor=decor, layout=layout, nrow=T.ny, ncol=T.nx, size=(hx, hy, zr, 1.0),
         center_x=(T.x[0] + T.x[-1]) / 2, z_offset=z0, vis_nrow=vis.shape[0],
         vis_ncol=vis.shape[1], tex_nrow=len(T.y[::ft]), tex_ncol=len(T.x[::ft]))
+    if T.window is not None:
+        place_window(m, T, texture=True)           # the window's place and heights
+        return m
     for name, data in (("terrain", elev), ("terrain_vis", vis)):
         i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_HFIELD, name)
         a = m.hfield_adr[i]
@@ -45,6 +53,37 @@ def scene_model(v: Vehicle, T: Terrain, topology: str, decor: bool = False, layo
     t_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, "terrain_mu")
     m.tex_data[m.tex_adr[t_id]: m.tex_adr[t_id] + tex.size] = tex.ravel()
     return m
+
+
+def place_window(m: mujoco.MjModel, W, texture: bool = False) -> None:
+    """A terrain window ``W`` (a windowed Terrain, or :meth:`Terrain.window_maps`'s) into a
+    compiled scene in place, with no recompilation: the heightfields' data (normalized
+    over the window's height range), their geoms' position (the window's centre, z at its
+    lowest point) and height scale with the bounding volumes MuJoCo's broad phase keeps of
+    them; with ``texture``, the visual terrain's texture too (a renderer uploads the changed
+    assets: mujoco.mjr_uploadHField, mjr_uploadTexture)."""
+    h = W.height
+    lo, hi = float(h.min()), float(h.max())
+    zr = max(hi - lo, 1e-3)
+    elev = ((h - lo) / zr).astype(np.float32)
+    f, ft = _vis_steps(W)
+    cx, cy = 0.5 * (W.x[0] + W.x[-1]), 0.5 * (W.y[0] + W.y[-1])
+    for name, data in (("terrain", elev), ("terrain_vis", elev[::f, ::f])):
+        i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_HFIELD, name)
+        a = m.hfield_adr[i]
+        m.hfield_data[a: a + data.size] = data.ravel()
+        m.hfield_size[i, 2] = zr
+        g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)
+        m.geom_pos[g] = cx, cy, lo
+        sx, sy, _, base = m.hfield_size[i]
+        # as MuJoCo's compiler sets them for a heightfield: the box from −base to the top
+        m.geom_aabb[g, 2], m.geom_aabb[g, 5] = 0.5 * (zr - base), 0.5 * (zr + base)
+        m.geom_rbound[g] = math.sqrt(sx * sx + sy * sy + max(zr, base) ** 2)
+    if texture:
+        from hemob_mj.build.texture import terrain_texture
+        tex = terrain_texture(W, ft)
+        t_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, "terrain_mu")
+        m.tex_data[m.tex_adr[t_id]: m.tex_adr[t_id] + tex.size] = tex.ravel()
 
 
 class BindingMixin:

@@ -11,6 +11,7 @@ import numpy as np
 
 from hemob_mj.engine.ksoil import soil_params
 from hemob_mj.engine.task import IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM
+from hemob_mj.engine.window import WindowMixin
 
 
 from hemob_mj.engine.errors import ControllerFailed, SimulationDiverged
@@ -42,7 +43,7 @@ def _in_kernel(obj) -> str | None:
     return None if obj is None else type(obj).__dict__.get("runs_in_kernel")
 
 
-class KernelBridge:
+class KernelBridge(WindowMixin):
     """The kernel side of a :class:`hemob_mj.engine.sim.Simulation`: its parameters, state
     and outputs as arrays, the kernel's calls, and the state brought back from them."""
 
@@ -200,6 +201,8 @@ class KernelBridge:
         self._kP[K.P_KDRIVE] = 0.0
         status, _, _ = self._kernel_call(n, self._knorows)
         self._kernel_status(status)
+        if self.terrain.window is not None:
+            self._follow_window()
 
     def _kernel_call(self, n: int, rows: np.ndarray):
         """The kernel for ``n`` steps with this instant's commands: (status, steps, rows)."""
@@ -211,8 +214,7 @@ class KernelBridge:
         if self.protocol.kind == "torque":
             status, done, got = self._kernel_call_torque(n, rows)
         else:
-            status, done, got = K.entry_point()(n, *self._kargs, rows, *self._ktail, self._kring, self._kroute,
-                                                     self.model.tendon_frictionloss)
+            status, done, got = self._entry(K.entry_point(), n, rows)
         self.step_count += done
         self._dirty = True
         return status, done, got
@@ -225,8 +227,7 @@ class KernelBridge:
         status, done, got = K.STATUS_OK, 0, 0
         while done < n:
             S[K.S_TCMD] = prof(d.time) if prof is not None else 0.0
-            status, k, g = fn(1, *self._kargs, rows[got:], *self._ktail, self._kring, self._kroute,
-                                 self.model.tendon_frictionloss)
+            status, k, g = self._entry(fn, 1, rows[got:])
             done, got = done + k, got + g
             if status != K.STATUS_OK or k == 0 or (rows.shape[0] > 0 and got == rows.shape[0]):
                 break

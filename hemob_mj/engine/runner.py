@@ -458,7 +458,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     # on a route: its end and its off-route limit stop the run (the terrain covers the route)
     route_stops = (None, math.inf) if sim.route.default else (sim.route.length, sim._setting("OFF_ROUTE"))
     if not sim.route.default:
-        x_end = float(terrain.x[-1])
+        x_end = terrain.extent[1]          # the grid's end (or a moving window's range)
     warn0 = int(sim.data.warning.number.sum())
     # a writer thread only pays where there is an MCAP to write; without one (sweeps, the
     # study's series) the rows are built inline, with no GIL traffic

@@ -123,7 +123,8 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         if driveline is not None and driveline not in DRIVELINES and controller is None:
             raise ValueError(f"driveline: unknown {driveline!r}")
         self.v = vehicle
-        self.terrain = terrain
+        # a terrain held as a moving window: this simulation's own window
+        self.terrain = terrain.own_window() if getattr(terrain, "window", None) is not None else terrain
         # the differentials (physics.md §3.4): --driveline's, or the vehicle file's [driveline]
         # parts; the label names the combination (DrivelineConflict where the two disagree)
         self.layout, self.driveline = resolve_layout(driveline, vehicle.driveline, controller is not None)
@@ -195,6 +196,8 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
             for g in self._kIX[self._K.IX_RIMGEOM:self._K.IX_BOXGEOM + 1]:
                 m.geom_contype[g], m.geom_conaffinity[g] = int(ct), int(ca)
         mujoco.mj_resetDataKeyframe(m, d, 0)
+        if getattr(self.terrain, "window", None) is not None:
+            self._window_home()
         if self.route.default:
             x0 = self.terrain.scenario.start_x
             wxy = v.wheel_xy

@@ -248,3 +248,39 @@ def dem_heights(dem: Dem, xs: np.ndarray, ys: np.ndarray, origin=(0.0, 0.0), z_s
     gx, gy, sub = course_window(dem, px[0], px[-1], py[0], py[-1], origin)
     spline = RectBivariateSpline(gy, gx, sub, kx=3, ky=3, s=0)
     return z_scale * spline(py, px)
+
+
+SPLINE_MARGIN = 16    # cells of data beyond a moving window that its splines are fitted over
+
+
+def window_heights(dem: Dem, xs: np.ndarray, ys: np.ndarray, origin=(0.0, 0.0), z_scale: float = 1.0,
+                   margin: int = SPLINE_MARGIN) -> np.ndarray:
+    """Heights (len(ys), len(xs)) for a terrain window that moves with the vehicle: as
+    :func:`dem_heights`, by a bicubic spline through the cell centres under the window and
+    ``margin`` cells beyond it (an interpolating spline's dependence on data k cells away
+    falls as 0.27^k: at 16 cells, two windows' heights at a point agree to ~1e-9 of the
+    DEM's local relief). Nothing is refused here: points beyond the cell centres take the
+    edge's heights, and nodata cells their nearest valid cell's (the route and the area
+    around it are checked once, :meth:`Dem.check_valid`)."""
+    from scipy.interpolate import RectBivariateSpline
+    gx, gy = dem.nodes()
+    px = np.clip(np.asarray(xs, float) + origin[0], gx[0], gx[-1])
+    py = np.clip(np.asarray(ys, float) + origin[1], gy[0], gy[-1])
+    ny, nx = dem.z.shape
+    i0 = max(int(np.searchsorted(gx, px[0])) - margin, 0)
+    i1 = min(int(np.searchsorted(gx, px[-1])) + margin, nx)
+    j0 = max(int(np.searchsorted(gy, py[0])) - margin, 0)
+    j1 = min(int(np.searchsorted(gy, py[-1])) + margin, ny)
+    i0, j0 = min(i0, nx - 4), min(j0, ny - 4)
+    i1, j1 = max(i1, i0 + 4), max(j1, j0 + 4)
+    sub = dem.z[j0:j1, i0:i1]
+    ok = np.isfinite(sub)
+    if not ok.all():
+        if not ok.any():
+            sub = np.full(sub.shape, float(np.nanmean(dem.z)))
+        else:
+            from scipy.ndimage import distance_transform_edt
+            _, (jj, ii) = distance_transform_edt(~ok, return_indices=True)
+            sub = sub[jj, ii]
+    spline = RectBivariateSpline(gy[j0:j1], gx[i0:i1], sub, kx=3, ky=3, s=0)
+    return z_scale * spline(py, px)

@@ -17,6 +17,7 @@ import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
 from hemob_mj.inputs.route import RouteSpec
+from hemob_mj.physics.terrain_window import WINDOW, WINDOW_MARGIN, WindowMixin  # noqa: F401
 
 PRESET_NAMES = ("soil", "meadow", "asphalt")
 
@@ -46,6 +47,7 @@ MU_CLIP = (0.05, 1.2)
 DROP_F_R_GAIN = 0.30          # drops in μ come with +30 % f_r
 F_R_MU_SENSITIVITY = 0.5      # f_r·(1 − 0.5·(μ_smooth − μ̄)/μ̄): softer where grip is lower
 TRACK_HALF_WIDTH = 0.30       # m, each track ≈ 0.6 m wide
+MAX_CELLS = 4e7               # a terrain grid held whole; beyond it a route's terrain is a moving window
 
 
 # ---------------------------------------------------------------- scenario file
@@ -189,6 +191,9 @@ class Scenario(BaseModel):
     terrain: DemTable | None = None
     soil: SoilTable = Field(default_factory=SoilTable)
     route: RouteSpec | None = None       # [route]: drive a path instead of the line y = 0
+    # m, [length, width]: the heightfield is a window of this size moved with the vehicle
+    # (the default where the whole grid would exceed MAX_CELLS)
+    window: list[float] | None = Field(default=None, min_length=2, max_length=2)
 
     @model_validator(mode="after")
     def _fits(self):
@@ -214,18 +219,34 @@ class Scenario(BaseModel):
             course_window(self.terrain.read(), ox, ox + self.length, oy - self.width / 2, oy + self.width / 2,
                           (ox, oy))
         cells = (self.length / self.resolution) * (self.width / self.resolution)
-        if cells > 4e7:
+        if cells > MAX_CELLS and self.window is None:
             raise ValueError(f"resolution: length × width / resolution² = {cells:.3g} cells, limit 4e7")
         if self.route is not None:
-            x0, x1, y0, y1 = self.route.extent()
-            span_x = max(self.length, x1) - min(0.0, x0)
-            span_y = 2 * max(self.width / 2, -y0, y1)
-            cells = (span_x / self.resolution) * (span_y / self.resolution)
-            if cells > 4e7:
-                raise ValueError(f"route: the terrain covering it ({span_x:.0f} m × {span_y:.0f} m) has "
-                                 f"{cells:.3g} cells at resolution {self.resolution:g} m, limit 4e7")
+            span_x, span_y, cells = self._route_grid()
+            if cells > MAX_CELLS and self.field == "2d":
+                raise ValueError(f"field: \"2d\" needs a terrain held whole: the one covering the route "
+                                 f"({span_x:.0f} m × {span_y:.0f} m) has {cells:.3g} cells at resolution "
+                                 f"{self.resolution:g} m, limit 4e7 (a moving window holds \"tracks\" fields)")
+        if self.window is not None:
+            if not all(20.0 <= w <= 1000.0 for w in self.window):
+                raise ValueError(f"window: [length, width] must each be within [20, 1000] m, got {self.window}")
+            if self.field == "2d":
+                raise ValueError("window: a moving window holds \"tracks\" fields, not field = \"2d\"")
         return self
 
+
+    def _route_grid(self) -> tuple[float, float, float]:
+        """(x span, y span, cells) of the grid that would cover the route whole."""
+        x0, x1, y0, y1 = self.route.extent()
+        span_x = max(self.length, x1) - min(0.0, x0)
+        span_y = 2 * max(self.width / 2, -y0, y1)
+        return span_x, span_y, (span_x / self.resolution) * (span_y / self.resolution)
+
+    @property
+    def windowed(self) -> bool:
+        """Whether the terrain is held as a moving window: ``window`` given, or a route whose
+        grid would exceed MAX_CELLS."""
+        return self.window is not None or (self.route is not None and self._route_grid()[2] > MAX_CELLS)
 
     def _patches_fit(self):
         """Each patch's own checks; the default width grows to hold every patch (at most 200 m);
@@ -432,7 +453,7 @@ def smoothstep(t):
 
 
 # ---------------------------------------------------------------- terrain
-class Terrain:
+class Terrain(WindowMixin):
     """Grid maps over x ∈ [0, length], y ∈ [−width/2, width/2].
 
     Arrays are (ny, nx): row j is y_j, column i is x_i (the MuJoCo hfield layout).
@@ -452,16 +473,24 @@ class Terrain:
             half_w = res * math.ceil(max(half_w, -ry0, ry1) / res)
         self.nx = round((x_hi - x_lo) / res) + 1
         self.ny = round(2 * half_w / res) + 1
+        # what the terrain covers (the grid's, or a moving window's range)
+        self.extent = (float(x_lo), float(x_hi), float(-half_w), float(half_w))
+        self.window = None
+        if sc.windowed:
+            self._init_window(track, sc.window or WINDOW)
+            return
         self.x = np.linspace(x_lo, x_hi, self.nx)
         self.y = np.linspace(-half_w, half_w, self.ny)
         self.dx = self.x[1] - self.x[0]
         self.dy = self.y[1] - self.y[0]
+        self._tx = self.x
         if sc.field == "2d":
             self.tracks = None
             self.mu, self.k, self.fr, h = self._field_2d()
             self.height = h + sc.grade * self.x[None, :]
         else:
-            self._two_tracks(track)
+            self.tracks = self._track_profiles(track, self.x)
+            self.mu, self.k, self.fr, self.height = self._blend(slice(None), self.x, self.y)
         if sc.side_slope != 0.0:
             self.height = self.height + sc.side_slope * self.y[:, None]
         if sc.terrain is not None:
@@ -469,13 +498,15 @@ class Terrain:
             self.height = self.height + dem_heights(sc.terrain.read(), self.x, self.y, sc.terrain.origin,
                                                     sc.terrain.z_scale)
         if sc.patch:
-            self._apply_patches()
+            self.mu, self.k, self.fr, self.height = self._patched(self.x, self.y, self.mu, self.k, self.fr,
+                                                                  self.height)
         # One stacked array for a single gather per query: h, μ, k, f_r.
         self._maps = np.stack([self.height, self.mu, self.k, self.fr]).reshape(4, -1)
 
-    def _two_tracks(self, track: float) -> None:
-        """The course of physics.md §5: two tracks' profiles along x, blended across y."""
+    def _track_profiles(self, track: float, x: np.ndarray) -> dict:
+        """The course of physics.md §5: two tracks' profiles along the nodes ``x``."""
         sc, pr = self.scenario, self.preset
+        nx, dx = len(x), x[1] - x[0]
         # Independent streams per track and quantity, so changing one never shifts another.
         ss = np.random.SeedSequence(sc.seed).spawn(6)
         streams = [np.random.default_rng(s) for s in ss]
@@ -484,40 +515,38 @@ class Terrain:
         for t, side in enumerate(("left", "right")):
             r_mu, r_drop, r_h = streams[3 * t: 3 * t + 3]
             if sc.variation:
-                mu_s = pr.mu_mean + ou_profile(r_mu, self.nx, self.dx, pr.mu_sigma,
+                mu_s = pr.mu_mean + ou_profile(r_mu, nx, dx, pr.mu_sigma,
                                                pr.mu_corr_length)
-                drops = drop_mask(r_drop, self.x, pr.drops_per_100m, pr.drop_length)
+                drops = drop_mask(r_drop, x, pr.drops_per_100m, pr.drop_length)
             else:
-                mu_s = np.full(self.nx, pr.mu_mean)
-                drops = np.zeros(self.nx)
+                mu_s = np.full(nx, pr.mu_mean)
+                drops = np.zeros(nx)
             mu = np.clip(mu_s + pr.drop_depth * drops, *MU_CLIP)
             fr = pr.f_r * (1.0 - F_R_MU_SENSITIVITY * (np.clip(mu_s, *MU_CLIP) - pr.mu_mean)
                            / pr.mu_mean) * (1.0 + DROP_F_R_GAIN * drops)
-            k = np.full(self.nx, pr.k)
-            h = (smooth_profile(r_h, self.nx, self.dx, pr.height_rms, pr.height_corr_length)
-                 if sc.roughness else np.zeros(self.nx))
+            k = np.full(nx, pr.k)
+            h = (smooth_profile(r_h, nx, dx, pr.height_rms, pr.height_corr_length)
+                 if sc.roughness else np.zeros(nx))
             tracks[side] = {"mu": mu, "k": k, "fr": fr, "h": h, "drops": drops}
 
         for seg in sc.segment:
-            sel = (self.x >= seg.x0) & (self.x < seg.x1)
+            sel = (x >= seg.x0) & (x < seg.x1)
             for side in (("left", "right") if seg.track == "both" else (seg.track,)):
                 for key, val in (("mu", seg.mu_px), ("k", seg.k), ("fr", seg.f_r)):
                     if val is not None:
                         tracks[side][key][sel] = val
-        self.tracks = tracks
+        return tracks
 
-        # Lateral blend: pure left track for y ≥ track/2 − half width, pure right for
-        # y ≤ −(track/2 − half width), smoothstep in between.
-        inner = track / 2 - TRACK_HALF_WIDTH
-        w_left = smoothstep((self.y + inner) / (2 * inner))[:, None]   # (ny, 1)
+    def _blend(self, cols, x: np.ndarray, y: np.ndarray):
+        """(μ_px, k, f_r, h) over the nodes x × y (``cols`` of the tracks' profiles: x's) of
+        the tracks blended across y: pure left track for y ≥ track/2 − half width, pure
+        right for y ≤ −(track/2 − half width), smoothstep in between; h with the grade."""
+        tracks, inner = self.tracks, self.track / 2 - TRACK_HALF_WIDTH
+        w_left = smoothstep((y + inner) / (2 * inner))[:, None]   # (ny, 1)
 
         def blend(key):
-            return w_left * tracks["left"][key][None, :] + (1 - w_left) * tracks["right"][key][None, :]
-
-        self.mu = blend("mu")
-        self.k = blend("k")
-        self.fr = blend("fr")
-        self.height = blend("h") + sc.grade * self.x[None, :]
+            return w_left * tracks["left"][key][None, cols] + (1 - w_left) * tracks["right"][key][None, cols]
+        return blend("mu"), blend("k"), blend("fr"), blend("h") + self.scenario.grade * x[None, :]
 
     def _field_2d(self):
         """``field = "2d"``: isotropic random fields over x–y (physics.md §5b) with the preset's
@@ -550,18 +579,20 @@ class Terrain:
                     arr[np.ix_(np.arange(self.ny)[rows], np.flatnonzero(cols))] = val
         return mu, k, fr, h
 
-    def _apply_patches(self) -> None:
-        """The ``[[patch]]`` tables in order: each sets μ_px, k, f_r at the nodes inside its
-        shape and adds dz to their heights (a ditch, a step, a mud hole)."""
-        X, Y = np.meshgrid(self.x, self.y)
-        self.mu, self.k, self.fr, self.height = (a.copy() for a in (self.mu, self.k, self.fr, self.height))
+    def _patched(self, x, y, mu, k, fr, height):
+        """The ``[[patch]]`` tables in order over the nodes x × y: each sets μ_px, k, f_r at
+        the nodes inside its shape and adds dz to their heights (a ditch, a step, a mud
+        hole). Returns new (μ_px, k, f_r, h)."""
+        X, Y = np.meshgrid(x, y)
+        mu, k, fr, height = (a.copy() for a in (mu, k, fr, height))
         for pt in self.scenario.patch:
             sel = pt.inside(X, Y)
-            for arr, val in ((self.mu, pt.mu_px), (self.k, pt.k), (self.fr, pt.f_r)):
+            for arr, val in ((mu, pt.mu_px), (k, pt.k), (fr, pt.f_r)):
                 if val is not None:
                     arr[sel] = val
             if pt.dz is not None:
-                self.height[sel] += pt.dz
+                height[sel] += pt.dz
+        return mu, k, fr, height
 
     # ------------------------------------------------------------ queries
     @property
@@ -602,7 +633,7 @@ class Terrain:
 
     def track_profile(self, side: str, key: str = "mu") -> tuple[np.ndarray, np.ndarray]:
         """(x, values) of one track's profile along x (key: mu, k, fr, h)."""
-        return self.x, self.tracks[side][key]
+        return self._tx, self.tracks[side][key]
 
     def hfield(self) -> tuple[np.ndarray, float, float]:
         """(normalized elevation rows in [0, 1], z offset, z range) for a MuJoCo hfield."""

@@ -1,0 +1,126 @@
+"""A terrain held as a moving window around the vehicle (physics.md §5b): a block of the
+whole grid's nodes, its maps computed from fields defined at every node, moved as the
+vehicle drives, so that memory does not grow with the terrain's area. A mixin of
+:class:`hemob_mj.physics.terrain.Terrain`."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+WINDOW = (40.0, 40.0)         # m, the moving window's default length and width (a route turns any way)
+WINDOW_MARGIN = 6.0           # m, the window is moved when the chassis comes this close to its edge
+# (the vehicle's reach from its chassis point, the gate's look-ahead and a log period's travel)
+
+
+class WindowMixin:
+    """The moving window of a :class:`hemob_mj.physics.terrain.Terrain`."""
+
+    def _init_window(self, track: float, size) -> None:
+        """A terrain too large to hold whole (or a scenario's ``window``): maps over a window
+        of ``size`` (m) around the vehicle, a block of the whole grid's nodes, computed from
+        fields defined at every node (the tracks' profiles along x, the DEM's splines, the
+        planes and patches): the whole grid's values, whatever window holds them (the DEM's
+        within its splines' window error, :func:`hemob_mj.inputs.dem.window_heights`)."""
+        sc = self.scenario
+        res = sc.resolution
+        x_lo, x_hi, y_lo, y_hi = self.extent
+        # the whole grid's nodes (1-D): a window is a block of them, the whole grid's values
+        self._tx, self._ty = np.linspace(x_lo, x_hi, self.nx), np.linspace(y_lo, y_hi, self.ny)
+        self.tracks = self._track_profiles(track, self._tx)
+        nwx, nwy = min(round(size[0] / res) + 1, self.nx), min(round(size[1] / res) + 1, self.ny)
+        self.window = (nwx, nwy)
+        self.nx, self.ny = nwx, nwy
+        self.dx, self.dy = self._tx[1] - self._tx[0], self._ty[1] - self._ty[0]
+        self._maps = np.empty((4, nwy * nwx))
+        self.height, self.mu, self.k, self.fr = (self._maps[q].reshape(nwy, nwx) for q in range(4))
+        if sc.terrain is not None and sc.route is not None:
+            self._check_route_on_dem()
+        self.home, self.home_lead = (sc.start_x, 0.0), (1.0, 0.0)     # where the vehicle starts, its heading
+        if sc.route is not None:
+            p = sc.route.points
+            d = p[1] - p[0]
+            self.home, self.home_lead = (float(p[0, 0]), float(p[0, 1])), tuple(d / np.hypot(*d))
+        self.recentre(*self.home, self.home_lead)
+
+    def own_window(self):
+        """A windowed terrain's copy with a window of its own, for a simulation to move (the
+        fields are shared); a terrain held whole is itself."""
+        if self.window is None:
+            return self
+        import copy
+        t = copy.copy(self)
+        t._maps = self._maps.copy()
+        nwx, nwy = self.window
+        t.height, t.mu, t.k, t.fr = (t._maps[q].reshape(nwy, nwx) for q in range(4))
+        return t
+
+    def _check_route_on_dem(self) -> None:
+        """DemError where the route, or the ground within TERRAIN_MARGIN of it, lies off the
+        DEM or over nodata (a window's heights are not refused where it reaches beyond)."""
+        from hemob_mj.inputs.route import TERRAIN_MARGIN
+        t = self.scenario.terrain
+        dem = t.read()
+        step = 0.5 * min(dem.cell_x, dem.cell_y, TERRAIN_MARGIN)
+        pts = self.scenario.route.points
+        side = np.arange(-TERRAIN_MARGIN, TERRAIN_MARGIN + 1e-9, step)
+        xs, ys = [], []
+        for a, b in zip(pts[:-1], pts[1:]):
+            d = b - a
+            ln = float(np.hypot(*d))
+            s = np.append(np.arange(0.0, ln, step), ln)
+            nrm = np.array([-d[1], d[0]]) / ln
+            p = a[None, None, :] + (s[:, None, None] / ln) * d[None, None, :] + side[None, :, None] * nrm
+            xs.append(p[..., 0].ravel())
+            ys.append(p[..., 1].ravel())
+        field = "route.file" if self.scenario.route.file is not None else "route.waypoints"
+        dem.check_valid(np.concatenate(xs) + t.origin[0], np.concatenate(ys) + t.origin[1],
+                        f"{field} (with {TERRAIN_MARGIN:g} m around it; DEM frame)")
+
+    def window_maps(self, cx: float, cy: float, lead=(0.0, 0.0)):
+        """The window about the node nearest (cx, cy) (a block of the whole grid's nodes, held
+        within it),
+        its centre ``lead`` (a unit vector: the direction of travel) ahead, so that the
+        chassis starts near the window's trailing edge and drives across it: an object with its nodes ``x``, ``y``, ``dx``, ``dy``, maps ``height``,
+        ``mu``, ``k``, ``fr`` (ny, nx), ``bounds`` (the box the chassis may roam before the
+        window moves) and ``scenario``. The terrain itself is left as it is."""
+        from types import SimpleNamespace
+        sc = self.scenario
+        nwx, nwy = self.window
+        m = min(WINDOW_MARGIN, 0.25 * (nwx - 1) * self.dx, 0.25 * (nwy - 1) * self.dy)
+        cx += lead[0] * (0.5 * (nwx - 1) * self.dx - m - 1.0)
+        cy += lead[1] * (0.5 * (nwy - 1) * self.dy - m - 1.0)
+        i0 = min(max(round((cx - self._tx[0]) / self.dx) - (nwx - 1) // 2, 0), len(self._tx) - nwx)
+        j0 = min(max(round((cy - self._ty[0]) / self.dy) - (nwy - 1) // 2, 0), len(self._ty) - nwy)
+        x, y = self._tx[i0:i0 + nwx], self._ty[j0:j0 + nwy]
+        mu, k, fr, h = self._blend(slice(i0, i0 + nwx), x, y)
+        if sc.side_slope != 0.0:
+            h = h + sc.side_slope * y[:, None]
+        if sc.terrain is not None:
+            from hemob_mj.inputs.dem import window_heights
+            h = h + window_heights(sc.terrain.read(), x, y, sc.terrain.origin, sc.terrain.z_scale)
+        if sc.patch:
+            mu, k, fr, h = self._patched(x, y, mu, k, fr, h)
+        # at the whole grid's edge the window stays: no bound there
+        ex, ey = len(self._tx) - nwx, len(self._ty) - nwy
+        bounds = (x[0] + m if i0 > 0 else -math.inf, x[-1] - m if i0 < ex else math.inf,
+                  y[0] + m if j0 > 0 else -math.inf, y[-1] - m if j0 < ey else math.inf)
+        return SimpleNamespace(x=x, y=y, dx=self.dx, dy=self.dy, nx=nwx, ny=nwy, height=h, mu=mu, k=k, fr=fr,
+                               scenario=sc, bounds=bounds)
+
+    def recentre(self, cx: float, cy: float, lead=(0.0, 0.0)):
+        """Move the window to (cx, cy) (:meth:`window_maps`): its maps replaced in place,
+        so that arrays holding them (the kernel's) see the new ones. Returns the window."""
+        w = self.window_maps(cx, cy, lead)
+        for q, a in enumerate((w.height, w.mu, w.k, w.fr)):
+            self._maps[q] = a.ravel()
+        self.x, self.y, self.bounds = w.x, w.y, w.bounds
+        return w
+
+    def inside_window(self, x: float, y: float) -> bool:
+        """Whether the point lies where the window need not move (always, for a whole grid)."""
+        if self.window is None:
+            return True
+        b = self.bounds
+        return b[0] <= x <= b[1] and b[2] <= y <= b[3]
+

@@ -1,0 +1,178 @@
+"""The terrain as a moving window (physics.md §5b, issue 20 item 3): a block of the whole
+grid's nodes around the vehicle, moved as it drives with no recompilation, so that memory
+does not grow with the terrain's area."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+import textwrap
+
+import mujoco
+import numpy as np
+import pytest
+
+import hemob_mj.engine.runner as R
+from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.inputs.dem import DemError, dem_heights, read_dem
+from hemob_mj.inputs.vehicle import load_vehicle
+from hemob_mj.physics.terrain import Terrain, scenario_from_dict
+
+V = load_vehicle()
+
+
+def _sc(window=None, **kw):
+    d = {"name": "w", "base": "soil", "resolution": 0.2, "grade": 0.03, "side_slope": -0.02, "seed": 3,
+         "route": {"waypoints": [[0, 0], [50, 0], [70, 25]]},
+         "segment": [{"x0": 20.0, "x1": 30.0, "mu_px": 0.3, "k": 5.0}],
+         "patch": [{"shape": "circle", "x": 62.0, "y": 12.0, "r": 3.0, "dz": -0.1, "mu_px": 0.4}], **kw}
+    if window is not None:
+        d["window"] = window
+    return scenario_from_dict(d)
+
+
+def _block(T, W):
+    """The whole grid's (ny, nx) block under the window W."""
+    i0, j0 = int(np.searchsorted(T.x, W.x[0])), int(np.searchsorted(T.y, W.y[0]))
+    return (slice(j0, j0 + len(W.y)), slice(i0, i0 + len(W.x))), (i0, j0)
+
+
+def test_a_window_is_a_block_of_the_whole_grid_bit_for_bit():
+    whole = Terrain(_sc(), track=V.geometry.track)
+    Tw = Terrain(_sc(window=[20.0, 20.0]), track=V.geometry.track)
+    assert whole.window is None and Tw.window == (101, 101)
+    for cx, cy in ((0.0, 0.0), (33.3, -4.0), (62.0, 12.0), (90.0, 40.0)):
+        W = Tw.window_maps(cx, cy)
+        sl, (i0, j0) = _block(whole, W)
+        assert np.array_equal(W.x, whole.x[sl[1]]) and np.array_equal(W.y, whole.y[sl[0]])
+        for a, b in ((W.height, whole.height), (W.mu, whole.mu), (W.k, whole.k), (W.fr, whole.fr)):
+            assert np.array_equal(a, b[sl])
+    # the window's own queries read its maps: inside it, the whole grid's values (a point's
+    # fraction across its cell is measured from another first node: rounding, 1e-15 m)
+    Tw.recentre(62.0, 12.0)
+    px, py = np.random.default_rng(0).uniform(55, 69, 200), np.random.default_rng(1).uniform(5, 19, 200)
+    a, b = Tw.sample_stacked(px, py), whole.sample_stacked(px, py)
+    assert np.abs(a - b).max() < 1e-12 * (1.0 + np.abs(b).max())
+
+
+def test_a_windowed_run_is_the_whole_grids_run_bit_for_bit():
+    """The kernel's terrain reads and stops follow the window as it moves (four times here);
+    with no rim or chassis contact (the gate keeps MuJoCo's collisions off) the run is the
+    whole grid's, but for the rounding of a point's fraction across its cell (measured
+    from the window's first node): within 1e-9 of each signal's range."""
+    out = []
+    for window in (None, [20.0, 20.0]):
+        sc = _sc(window=window, base="asphalt",   # a mud patch, no ditch: nothing for a rim to touch
+                 patch=[{"shape": "circle", "x": 62.0, "y": 12.0, "r": 3.0, "mu_px": 0.4}])
+        T = Terrain(sc, track=V.geometry.track)
+        sim = Simulation(V, T, "conventional", Protocol("speed", 6.0))
+        x0 = sim.terrain.x[0]
+        res = R.run(V, T, "conventional", Protocol("speed", 6.0), 14.0, sim=sim)
+        out.append((res, sim))
+        if window is not None:
+            assert sim.terrain is not T and T.x[0] == x0           # the simulation's own window moved
+            assert sim.terrain.x[0] != x0 and sim._kmaps is sim.terrain._maps
+            K = sim._K
+            assert sim._kP[K.P_TX0] == sim.terrain.x[0] and sim._kP[K.P_TY0] == sim.terrain.y[0]
+    (a, sa), (b, sb) = out
+    assert a.summary["s_route"] > 60.0 and sb.terrain.x[0] > 30.0 and sb.terrain.y[0] > -10.0
+    assert sa._kS[sa._K.S_GATE_ON] == 0.0            # no contact: the heightfields' scaling does not matter
+    assert len(a.history["t"]) == len(b.history["t"])
+    for key in ("x", "y", "v_x", "s_route", "e_y", "w_r_z"):
+        ha, hb = np.asarray(a.history[key]), np.asarray(b.history[key])
+        assert np.abs(ha - hb).max() <= 1e-9 * (np.ptp(ha) + 1e-3), key
+    assert a.summary["distance"] == pytest.approx(b.summary["distance"], rel=1e-9)
+
+
+def _dem(tmp_path, km):
+    n = int(km * 1000 / 30)
+    yy, xx = np.mgrid[0:n, 0:n] * 30.0
+    z = 20.0 * np.sin(xx / 700.0) * np.cos(yy / 900.0) + 0.002 * xx
+    p = tmp_path / f"dem_{km:g}km.npy"
+    np.save(p, z)
+    return p
+
+
+def _dem_scenario(path, km, **kw):
+    return scenario_from_dict({"name": "dem-route", "base": "meadow", "roughness": False, "variation": False,
+                               "terrain": {"dem": str(path), "cell": 30.0, "origin": [150.0, 150.0]},
+                               "route": {"waypoints": [[0, 0], [km * 1000 - 400, km * 1000 - 400]]}, **kw})
+
+
+def test_the_tires_see_the_dems_heights_after_the_window_moved(tmp_path):
+    """A 2 km route (its whole grid 2.2e8 cells: a window): after the window moved, the
+    kernel's maps are the DEM's splines at the window's nodes (within the splines' window
+    error), the heights the tires read there are the DEM's within the bilinear
+    interpolation's error, and the MuJoCo heightfield holds the same heights where the
+    window is."""
+    path = _dem(tmp_path, 2.0)
+    sc = _dem_scenario(path, 2.0)
+    assert sc.windowed and sc.window is None
+    T = Terrain(sc, track=V.geometry.track)
+    sim = Simulation(V, T, "conventional", Protocol("speed", 12.0))
+    R.run(V, T, "conventional", Protocol("speed", 12.0), 8.0, sim=sim)
+    W, K, P = sim.terrain, sim._K, sim._kP
+    assert W.x[0] > 20.0 and W.y[0] > 20.0                # it moved along the diagonal (from -14 m)
+    dem = read_dem(path, cell=30.0)
+    exact = dem_heights(dem, W.x, W.y, (150.0, 150.0))
+    # the DEM's curvature is at most 20/700² 1/m and its relief 40 m: the splines of two
+    # windows agree to far below a micrometre
+    assert np.abs(sim._kmaps[0].reshape(W.ny, W.nx) - exact).max() < 1e-6
+    wp = sim.out["wheel_pos"]
+    smp = np.empty(6)
+    for x, y in wp[:, :2]:
+        K.terrain_sample(sim._kmaps, x, y, P[K.P_TX0], P[K.P_TDX], int(P[K.P_TNX]), P[K.P_TY0], P[K.P_TDY],
+                         int(P[K.P_TNY]), smp)
+        # bilinear error ≤ (dx² + dy²)/8 · max|h''| = 0.08/8 · 4.1e-5 m
+        assert smp[0] == pytest.approx(float(dem.at(x + 150.0, y + 150.0)), abs=1e-6)
+    m = sim.model
+    i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_HFIELD, "terrain")
+    g = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "terrain")
+    elev = m.hfield_data[m.hfield_adr[i]:m.hfield_adr[i] + W.nx * W.ny].reshape(W.ny, W.nx)
+    assert np.allclose(m.geom_pos[g, 2] + elev * m.hfield_size[i, 2], W.height, atol=1e-6 * 40.0)
+    assert m.geom_pos[g, :2] == pytest.approx([(W.x[0] + W.x[-1]) / 2, (W.y[0] + W.y[-1]) / 2], abs=1e-9)
+    assert sim.data.geom_xpos[g] == pytest.approx(m.geom_pos[g], abs=1e-9)     # MuJoCo placed it there
+
+
+def test_a_route_off_the_dem_is_named(tmp_path):
+    path = _dem(tmp_path, 2.0)
+    sc = scenario_from_dict({"name": "off", "terrain": {"dem": str(path), "cell": 30.0, "origin": [150.0, 150.0]},
+                             "route": {"waypoints": [[0, 0], [2500, 100]]}})
+    with pytest.raises(DemError, match=r"route\.waypoints .*lies off the DEM dem_2km\.npy"):
+        Terrain(sc)
+
+
+MEASURE = textwrap.dedent("""
+    import json, resource, sys
+    from hemob_mj.engine.runner import run
+    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.inputs.vehicle import load_vehicle
+    from hemob_mj.physics.terrain import Terrain, scenario_from_dict
+    km = float(sys.argv[2])
+    V = load_vehicle()
+    sc = scenario_from_dict({"name": "m", "base": "meadow", "terrain": {"dem": sys.argv[1], "cell": 30.0,
+                             "origin": [150.0, 150.0]}, "route": {"waypoints": [[0, 0], [km * 1000 - 400, km * 1000 - 400]]}})
+    T = Terrain(sc, track=V.geometry.track)
+    sim = Simulation(V, T, "conventional", Protocol("speed", 15.0))
+    res = run(V, T, "conventional", Protocol("speed", 15.0), 6.0, sim=sim)
+    print(json.dumps({"rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                      "s_route": res.summary["s_route"], "moved": float(sim.terrain.x[0])}))
+""")
+
+
+def test_memory_does_not_grow_with_the_dems_size(tmp_path):
+    """A route across a 10 km × 10 km DEM (30 m cells; its whole grid at 0.1 m would be
+    ~1e10 cells) runs in the memory of one across a 2 km × 2 km DEM, under 1 GB: each run's
+    process's peak resident memory."""
+    got = {}
+    for km in (2.0, 10.0):
+        p = _dem(tmp_path, km)
+        r = subprocess.run([sys.executable, "-c", MEASURE, str(p), str(km)], capture_output=True, text=True,
+                           timeout=600)
+        assert r.returncode == 0, r.stderr[-2000:]
+        got[km] = json.loads(r.stdout.strip().splitlines()[-1])
+        assert got[km]["s_route"] > 40.0 and got[km]["moved"] > 0.0       # it drove, and the window moved
+    small, big = got[2.0]["rss_mb"], got[10.0]["rss_mb"]
+    assert big < 1024.0
+    # the 10 km DEM itself is 2.7 MB more (333² cells, and its rows' copy): the rest is the same
+    assert big - small < 0.05 * small, got
