@@ -254,7 +254,6 @@ def test_csv_and_geojson_files_give_the_inline_route(tmp_path):
 
 
 BAD = [
-    ({"waypoints": [[0.0, 0.0], [3000.0, 3000.0]]}, None, "scenario: route: the terrain covering it"),
     ({"waypoints": [[1.0, 2.0], [1.0, 2.0]]}, None, "route: waypoints: a route needs at least 2 distinct"),
     ({"waypoints": [[1.0, 2.0]]}, None, "route: waypoints: a route needs at least 2"),
     ({"waypoints": [[1.0, 2.0, 3.0], [4.0, 5.0]]}, None, "route.waypoints: waypoint 0: expected [x, y]"),

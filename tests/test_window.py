@@ -176,3 +176,16 @@ def test_memory_does_not_grow_with_the_dems_size(tmp_path):
     assert big < 1024.0
     # the 10 km DEM itself is 2.7 MB more (333² cells, and its rows' copy): the rest is the same
     assert big - small < 0.05 * small, got
+
+
+def test_a_route_too_large_to_hold_whole_gets_a_window_unless_its_fields_are_2d():
+    """A route whose grid would exceed 4e7 cells was refused; it is held as a window now,
+    and only a 2D random field (drawn whole, by FFT) is still refused, naming the key."""
+    big = {"name": "big", "route": {"waypoints": [[0.0, 0.0], [3000.0, 3000.0]]}}
+    sc = scenario_from_dict(big)
+    assert sc.windowed and Terrain(sc).window == (401, 401)
+    from hemob_mj.physics.terrain import ScenarioError
+    with pytest.raises(ScenarioError, match=r"^s\.toml: scenario: field: \"2d\" needs a terrain held whole"):
+        scenario_from_dict({**big, "field": "2d"}, "s.toml: ")
+    with pytest.raises(ScenarioError, match=r"window: a moving window holds"):
+        scenario_from_dict({"name": "w", "field": "2d", "window": [40.0, 40.0]})
