@@ -174,8 +174,10 @@ def test_memory_does_not_grow_with_the_dems_size(tmp_path):
         assert got[km]["s_route"] > 40.0 and got[km]["moved"] > 0.0       # it drove, and the window moved
     small, big = got[2.0]["rss_mb"], got[10.0]["rss_mb"]
     assert big < 1024.0
-    # the 10 km DEM itself is 2.7 MB more (333² cells, and its rows' copy): the rest is the same
-    assert big - small < 0.05 * small, got
+    # what grows is 1-D, with the route's length (8 km more): the tracks' profiles along x
+    # (~20 arrays of 8e4 more nodes: 13 MB), the route's table (3 MB), the DEM (2 MB); a grid
+    # over the route would grow by ~6e9 cells
+    assert big - small < 25.0, got
 
 
 def test_a_route_too_large_to_hold_whole_gets_a_window_unless_its_fields_are_2d():
