@@ -16,7 +16,7 @@ import hemob_mj.engine.runner as R
 from hemob_mj.engine.sim import Protocol, Simulation
 from hemob_mj.inputs.dem import DemError, dem_heights, read_dem
 from hemob_mj.inputs.vehicle import load_vehicle
-from hemob_mj.physics.terrain import Terrain, scenario_from_dict
+from hemob_mj.physics.terrain import ScenarioError, Terrain, scenario_from_dict
 
 V = load_vehicle()
 
@@ -136,10 +136,60 @@ def test_the_tires_see_the_dems_heights_after_the_window_moved(tmp_path):
 
 def test_a_route_off_the_dem_is_named(tmp_path):
     path = _dem(tmp_path, 2.0)
-    sc = scenario_from_dict({"name": "off", "terrain": {"dem": str(path), "cell": 30.0, "origin": [150.0, 150.0]},
-                             "route": {"waypoints": [[0, 0], [2500, 100]]}})
-    with pytest.raises(DemError, match=r"route\.waypoints .*lies off the DEM dem_2km\.npy"):
-        Terrain(sc)
+    with pytest.raises(ScenarioError, match=r"^s\.toml: route\.waypoints \(the route or 12 m about it.*lies off "
+                                            r"the DEM dem_2km\.npy"):
+        scenario_from_dict({"name": "off", "terrain": {"dem": str(path), "cell": 30.0, "origin": [150.0, 150.0]},
+                            "route": {"waypoints": [[0, 0], [2500, 100]]}}, "s.toml: ")
+
+
+def _utm_tif(tmp_path, nodata_at=None):
+    """A 3 km × 3 km GeoTIFF in UTM 33N (30 m cells, its south-west corner at E 500000,
+    N 5000000), a tilted plane; ``nodata_at``: (row, col) of a nodata cell."""
+    rasterio = pytest.importorskip("rasterio")
+    from rasterio.transform import from_origin
+    n = 100
+    z = (np.add.outer(np.arange(n)[::-1], np.arange(n)) * 0.3).astype("float32")
+    if nodata_at is not None:
+        z[nodata_at] = -9999.0
+    p = tmp_path / "utm.tif"
+    with rasterio.open(p, "w", driver="GTiff", height=n, width=n, count=1, dtype="float32", crs="EPSG:32633",
+                       transform=from_origin(500000.0, 5000000.0 + 30.0 * n, 30.0, 30.0), nodata=-9999.0) as dst:
+        dst.write(z, 1)
+    return p
+
+
+def _geojson(tmp_path, coords, name="route.geojson"):
+    p = tmp_path / name
+    p.write_text(json.dumps({"type": "Feature", "geometry": {"type": "LineString", "coordinates": coords}}))
+    return p
+
+
+def test_a_geojson_route_is_in_the_dems_crs(tmp_path):
+    """GeoJSON coordinates in the DEM's CRS are taken to the terrain's frame (its origin at
+    the raster's south-west corner, less ``[terrain] origin``): the same route as the CSV
+    of those frame points; one off the DEM, or over nodata, is named."""
+    tif = _utm_tif(tmp_path)
+    utm = [[500000.0 + 600.0, 5000000.0 + 400.0], [500000.0 + 900.0, 5000000.0 + 400.0],
+           [500000.0 + 1100.0, 5000000.0 + 650.0, 123.0]]
+    gj = _geojson(tmp_path, utm)
+    (tmp_path / "route.csv").write_text("x,y\n100,50\n400,50\n600,300\n")
+    base = {"name": "crs", "roughness": False, "variation": False,
+            "terrain": {"dem": str(tif), "origin": [500.0, 350.0]}}
+    sc = scenario_from_dict({**base, "route": {"file": str(gj)}})
+    ref = scenario_from_dict({**base, "route": {"file": str(tmp_path / "route.csv")}})
+    assert np.allclose(sc.route.points, ref.route.points, rtol=0, atol=1e-9)
+    assert np.allclose(sc.route.points[0], [100.0, 50.0], atol=1e-9)
+    # the terrain under it is the DEM's there: the plane rises 0.3 m a cell east and north
+    T = Terrain(sc)
+    assert T.height_at(100.0, 50.0)[0] == pytest.approx(0.3 * (600.0 + 400.0) / 30.0 - 0.3, abs=1e-6)
+    off = _geojson(tmp_path, [[500000.0 + 600.0, 5000000.0 + 400.0], [500000.0 + 3500.0, 5000000.0 + 400.0]],
+                   "off.geojson")
+    with pytest.raises(ScenarioError, match=r"route\.file: .*off\.geojson .*lies off the DEM utm\.tif"):
+        scenario_from_dict({**base, "route": {"file": str(off)}})
+    holed = _utm_tif(tmp_path, nodata_at=(100 - 1 - 17, 33))       # the cell at E +1005, N +525 m
+    with pytest.raises(ScenarioError, match=r"route\.file: .*holds nodata"):
+        scenario_from_dict({**base, "terrain": {"dem": str(holed), "origin": [500.0, 350.0]},
+                            "route": {"file": str(gj)}})
 
 
 MEASURE = textwrap.dedent("""
@@ -147,7 +197,7 @@ MEASURE = textwrap.dedent("""
     from hemob_mj.engine.runner import run
     from hemob_mj.engine.sim import Protocol, Simulation
     from hemob_mj.inputs.vehicle import load_vehicle
-    from hemob_mj.physics.terrain import Terrain, scenario_from_dict
+    from hemob_mj.physics.terrain import ScenarioError, Terrain, scenario_from_dict
     km = float(sys.argv[2])
     V = load_vehicle()
     sc = scenario_from_dict({"name": "m", "base": "meadow", "terrain": {"dem": sys.argv[1], "cell": 30.0,
@@ -186,7 +236,6 @@ def test_a_route_too_large_to_hold_whole_gets_a_window_unless_its_fields_are_2d(
     big = {"name": "big", "route": {"waypoints": [[0.0, 0.0], [3000.0, 3000.0]]}}
     sc = scenario_from_dict(big)
     assert sc.windowed and Terrain(sc).window == (401, 401)
-    from hemob_mj.physics.terrain import ScenarioError
     with pytest.raises(ScenarioError, match=r"^s\.toml: scenario: field: \"2d\" needs a terrain held whole"):
         scenario_from_dict({**big, "field": "2d"}, "s.toml: ")
     with pytest.raises(ScenarioError, match=r"window: a moving window holds"):

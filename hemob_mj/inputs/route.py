@@ -179,6 +179,40 @@ class RouteSpec(BaseModel):
             raise ValueError(f"{what}: a route needs at least 2 distinct waypoints, got {len(self._points)}")
         return self
 
+    def in_dem_frame(self, dem, origin=(0.0, 0.0)) -> None:
+        """A GeoJSON file's coordinates are in the DEM's CRS (interfaces.md): where the
+        scenario's DEM has one (a GeoTIFF's; hemob_mj.inputs.dem.Dem.geo maps the frame to
+        it), they are taken to the terrain's frame, less ``origin``. CSV files and inline
+        waypoints are in the frame already, as is a GeoJSON over a DEM without a CRS."""
+        if self._path is None or self._path.suffix.lower() not in (".geojson", ".json") or dem.crs is None:
+            return
+        w, s, sx, sy = dem.geo
+        pts = read_route_file(self._path)
+        self._points = distinct(np.column_stack([(pts[:, 0] - w) / sx - origin[0], (pts[:, 1] - s) / sy - origin[1]]))
+        if len(self._points) < 2:
+            raise ValueError(f"route.file: {self.file}: a route needs at least 2 distinct waypoints in the DEM's "
+                             f"frame, got {len(self._points)}")
+
+    def check_on_dem(self, dem, origin=(0.0, 0.0)) -> None:
+        """hemob_mj.inputs.dem.DemError, naming the route's key and file and the DEM, where the
+        route or the ground within TERRAIN_MARGIN of it lies off the DEM's cell centres or
+        over nodata (sampled along each leg and across it at half a DEM cell)."""
+        step = 0.5 * min(dem.cell_x, dem.cell_y, TERRAIN_MARGIN)
+        pts = self._points
+        side = np.arange(-TERRAIN_MARGIN, TERRAIN_MARGIN + 1e-9, step)
+        xs, ys = [], []
+        for a, b in zip(pts[:-1], pts[1:]):
+            d = b - a
+            ln = float(np.hypot(*d))
+            s = np.append(np.arange(0.0, ln, step), ln)
+            nrm = np.array([-d[1], d[0]]) / ln
+            p = a[None, None, :] + (s[:, None, None] / ln) * d[None, None, :] + side[None, :, None] * nrm
+            xs.append(p[..., 0].ravel())
+            ys.append(p[..., 1].ravel())
+        field = f"route.file: {self.file}" if self.file is not None else "route.waypoints"
+        dem.check_valid(np.concatenate(xs) + origin[0], np.concatenate(ys) + origin[1],
+                        f"{field} (the route or {TERRAIN_MARGIN:g} m about it, in the DEM's frame)")
+
     @property
     def points(self) -> np.ndarray:
         """(N, 2) waypoints, m, the terrain's frame, consecutive repeats dropped (a copy)."""

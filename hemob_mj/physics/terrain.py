@@ -216,8 +216,11 @@ class Scenario(BaseModel):
         if self.terrain is not None:
             from hemob_mj.inputs.dem import course_window
             ox, oy = self.terrain.origin
-            course_window(self.terrain.read(), ox, ox + self.length, oy - self.width / 2, oy + self.width / 2,
-                          (ox, oy))
+            dem = self.terrain.read()
+            course_window(dem, ox, ox + self.length, oy - self.width / 2, oy + self.width / 2, (ox, oy))
+            if self.route is not None:         # a GeoJSON route in the DEM's CRS; on the DEM
+                self.route.in_dem_frame(dem, (ox, oy))
+                self.route.check_on_dem(dem, (ox, oy))
         cells = (self.length / self.resolution) * (self.width / self.resolution)
         if cells > MAX_CELLS and self.window is None:
             raise ValueError(f"resolution: length × width / resolution² = {cells:.3g} cells, limit 4e7")
@@ -275,7 +278,7 @@ def _first_error(e: ValidationError, prefix: str = "") -> str:
     msg = err["msg"].removeprefix("Value error, ")
     if err["type"] == "extra_forbidden":
         msg = "unknown key"
-    if not loc and msg.startswith(("patch[", "terrain.")):
+    if not loc and msg.startswith(("patch[", "terrain.", "route.")):
         return f"{prefix}{msg}"              # the message names its patch's field itself
     return f"{prefix}{loc or 'scenario'}: {msg}"
 

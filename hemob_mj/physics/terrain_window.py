@@ -34,8 +34,6 @@ class WindowMixin:
         self.dx, self.dy = self._tx[1] - self._tx[0], self._ty[1] - self._ty[0]
         self._maps = np.empty((4, nwy * nwx))
         self.height, self.mu, self.k, self.fr = (self._maps[q].reshape(nwy, nwx) for q in range(4))
-        if sc.terrain is not None and sc.route is not None:
-            self._check_route_on_dem()
         self.home, self.home_lead = (sc.start_x, 0.0), (1.0, 0.0)     # where the vehicle starts, its heading
         if sc.route is not None:
             p = sc.route.points
@@ -54,28 +52,6 @@ class WindowMixin:
         nwx, nwy = self.window
         t.height, t.mu, t.k, t.fr = (t._maps[q].reshape(nwy, nwx) for q in range(4))
         return t
-
-    def _check_route_on_dem(self) -> None:
-        """DemError where the route, or the ground within TERRAIN_MARGIN of it, lies off the
-        DEM or over nodata (a window's heights are not refused where it reaches beyond)."""
-        from hemob_mj.inputs.route import TERRAIN_MARGIN
-        t = self.scenario.terrain
-        dem = t.read()
-        step = 0.5 * min(dem.cell_x, dem.cell_y, TERRAIN_MARGIN)
-        pts = self.scenario.route.points
-        side = np.arange(-TERRAIN_MARGIN, TERRAIN_MARGIN + 1e-9, step)
-        xs, ys = [], []
-        for a, b in zip(pts[:-1], pts[1:]):
-            d = b - a
-            ln = float(np.hypot(*d))
-            s = np.append(np.arange(0.0, ln, step), ln)
-            nrm = np.array([-d[1], d[0]]) / ln
-            p = a[None, None, :] + (s[:, None, None] / ln) * d[None, None, :] + side[None, :, None] * nrm
-            xs.append(p[..., 0].ravel())
-            ys.append(p[..., 1].ravel())
-        field = "route.file" if self.scenario.route.file is not None else "route.waypoints"
-        dem.check_valid(np.concatenate(xs) + t.origin[0], np.concatenate(ys) + t.origin[1],
-                        f"{field} (with {TERRAIN_MARGIN:g} m around it; DEM frame)")
 
     def window_maps(self, cx: float, cy: float, lead=(0.0, 0.0)):
         """The window about the node nearest (cx, cy) (a block of the whole grid's nodes, held
