@@ -240,3 +240,36 @@ def test_a_route_too_large_to_hold_whole_gets_a_window_unless_its_fields_are_2d(
         scenario_from_dict({**big, "field": "2d"}, "s.toml: ")
     with pytest.raises(ScenarioError, match=r"window: a moving window holds"):
         scenario_from_dict({"name": "w", "field": "2d", "window": [40.0, 40.0]})
+
+
+def test_land_cover_classes_set_each_nodes_mu_k_f_r(tmp_path):
+    """[terrain.classes]: a class raster on its own grid (60 m cells) and CRS (the DEM's
+    UTM, or WGS 84) sets μ_px, k, f_r at each node to its class's (a preset's means, or the
+    values); a class value without a mapping is named."""
+    rasterio = pytest.importorskip("rasterio")
+    from rasterio.transform import from_origin
+    from hemob_mj.physics.terrain import PRESETS
+    tif = _utm_tif(tmp_path)
+    cls = np.ones((50, 50), np.int16)             # 3 km × 3 km at 60 m; class 7 east of E +1200 m
+    cls[:, 20:] = 7
+    path = tmp_path / "cover.tif"
+    with rasterio.open(path, "w", driver="GTiff", height=50, width=50, count=1, dtype="int16", crs="EPSG:32633",
+                       transform=from_origin(500000.0, 5003000.0, 60.0, 60.0)) as dst:
+        dst.write(cls, 1)
+    mapping = {"1": "asphalt", "7": {"mu_px": 0.2, "k": 4.0, "f_r": 0.25}}
+    base = {"name": "cover", "length": 40.0, "resolution": 0.5,
+            "terrain": {"dem": str(tif), "origin": [1180.0, 1500.0], "classes": {"raster": str(path), "map": mapping}}}
+    T = Terrain(scenario_from_dict(base))
+    west = T.x + 1180.0 < 1200.0 - 1e-9
+    a = PRESETS["asphalt"]
+    assert np.all(T.mu[:, west] == a.mu_mean) and np.all(T.k[:, west] == a.k) and np.all(T.fr[:, west] == a.f_r)
+    assert np.all(T.mu[:, ~west] == 0.2) and np.all(T.k[:, ~west] == 4.0) and np.all(T.fr[:, ~west] == 0.25)
+    # a windowed terrain reads the same classes
+    W = Terrain(scenario_from_dict({**base, "window": [20.0, 20.0]})).window_maps(20.0, 0.0)
+    sl, _ = _block(T, W)
+    assert np.array_equal(W.mu, T.mu[sl]) and np.array_equal(W.fr, T.fr[sl])
+    with pytest.raises(ScenarioError, match=r"terrain\.classes\.map: class value 7 of cover\.tif has no mapping"):
+        Terrain(scenario_from_dict({**base, "terrain": {**base["terrain"],
+                                                         "classes": {"raster": str(path), "map": {"1": "soil"}}}}))
+    with pytest.raises(ScenarioError, match=r"terrain\.classes\.map\.1: unknown terrain 'mud'"):
+        scenario_from_dict({**base, "terrain": {**base["terrain"], "classes": {"raster": str(path), "map": {"1": "mud"}}}})

@@ -16,6 +16,7 @@ import numba
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from hemob_mj.inputs.classes import ClassesTable
 from hemob_mj.inputs.route import RouteSpec
 from hemob_mj.physics.terrain_window import WINDOW, WINDOW_MARGIN, WindowMixin  # noqa: F401
 
@@ -149,6 +150,7 @@ class DemTable(BaseModel):
     cell: float | None = Field(default=None, gt=0.0, le=10000.0)
     z_scale: float = Field(default=1.0, gt=0.0, le=100.0)
     origin: list[float] = Field(default_factory=lambda: [0.0, 0.0], min_length=2, max_length=2)
+    classes: ClassesTable | None = None     # [terrain.classes]: a land-cover or soil raster
 
     def read(self):
         from hemob_mj.inputs.dem import read_dem
@@ -218,6 +220,8 @@ class Scenario(BaseModel):
             ox, oy = self.terrain.origin
             dem = self.terrain.read()
             course_window(dem, ox, ox + self.length, oy - self.width / 2, oy + self.width / 2, (ox, oy))
+            if self.terrain.classes is not None:
+                self.terrain.classes.table(PRESETS)
             if self.route is not None:         # a GeoJSON route in the DEM's CRS; on the DEM
                 self.route.in_dem_frame(dem, (ox, oy))
                 self.route.check_on_dem(dem, (ox, oy))
@@ -357,6 +361,9 @@ def load_scenario(path: str | Path) -> Scenario:
     t = raw.get("terrain") if isinstance(raw, dict) else None
     if isinstance(t, dict) and isinstance(t.get("dem"), str) and t["dem"] and not Path(t["dem"]).is_absolute():
         raw["terrain"] = {**t, "dem": str(p.parent / t["dem"])}     # relative to the scenario file
+    c = raw["terrain"].get("classes") if isinstance(raw.get("terrain"), dict) else None
+    if isinstance(c, dict) and isinstance(c.get("raster"), str) and c["raster"] and not Path(c["raster"]).is_absolute():
+        raw["terrain"]["classes"] = {**c, "raster": str(p.parent / c["raster"])}
     return scenario_from_dict(raw, f"{p.name}: ", base=p.parent)
 
 
@@ -461,6 +468,7 @@ class Terrain(WindowMixin):
 
     Arrays are (ny, nx): row j is y_j, column i is x_i (the MuJoCo hfield layout).
     """
+    _presets, _bad_input = PRESETS, ScenarioError      # for the window's and classes' code (terrain_window)
 
     def __init__(self, scenario: Scenario, track: float = 1.8):
         self.scenario = sc = scenario
@@ -500,6 +508,8 @@ class Terrain(WindowMixin):
             from hemob_mj.inputs.dem import dem_heights
             self.height = self.height + dem_heights(sc.terrain.read(), self.x, self.y, sc.terrain.origin,
                                                     sc.terrain.z_scale)
+            if sc.terrain.classes is not None:
+                self.mu, self.k, self.fr = self._with_classes(self.x, self.y, self.mu, self.k, self.fr)
         if sc.patch:
             self.mu, self.k, self.fr, self.height = self._patched(self.x, self.y, self.mu, self.k, self.fr,
                                                                   self.height)

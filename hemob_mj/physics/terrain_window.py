@@ -41,6 +41,16 @@ class WindowMixin:
             self.home, self.home_lead = (float(p[0, 0]), float(p[0, 1])), tuple(d / np.hypot(*d))
         self.recentre(*self.home, self.home_lead)
 
+    def _with_classes(self, x, y, mu, k, fr):
+        """(μ_px, k, f_r) over the nodes x × y with ``[terrain.classes]`` applied
+        (hemob_mj.inputs.classes.apply_classes; ScenarioError naming its key)."""
+        from hemob_mj.inputs.classes import apply_classes
+        t = self.scenario.terrain
+        try:
+            return apply_classes(t.classes, t.read(), t.origin, x, y, mu, k, fr, self._presets)
+        except ValueError as e:
+            raise self._bad_input(str(e)) from None
+
     def own_window(self):
         """A windowed terrain's copy with a window of its own, for a simulation to move (the
         fields are shared); a terrain held whole is itself."""
@@ -75,6 +85,8 @@ class WindowMixin:
         if sc.terrain is not None:
             from hemob_mj.inputs.dem import window_heights
             h = h + window_heights(sc.terrain.read(), x, y, sc.terrain.origin, sc.terrain.z_scale)
+            if sc.terrain.classes is not None:
+                mu, k, fr = self._with_classes(x, y, mu, k, fr)
         if sc.patch:
             mu, k, fr, h = self._patched(x, y, mu, k, fr, h)
         # at the whole grid's edge the window stays: no bound there
