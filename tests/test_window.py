@@ -193,27 +193,34 @@ def test_a_geojson_route_is_in_the_dems_crs(tmp_path):
 
 
 MEASURE = textwrap.dedent("""
-    import json, resource, sys
+    import json, resource, sys, tracemalloc
     from hemob_mj.engine.runner import run
     from hemob_mj.engine.sim import Protocol, Simulation
     from hemob_mj.inputs.vehicle import load_vehicle
-    from hemob_mj.physics.terrain import ScenarioError, Terrain, scenario_from_dict
+    from hemob_mj.physics.terrain import Terrain, scenario_from_dict
     km = float(sys.argv[2])
     V = load_vehicle()
+    # a warm-up (the kernel loaded, or compiled, outside what is measured)
+    warm = Terrain(scenario_from_dict({"name": "warm", "length": 30.0}), track=V.geometry.track)
+    run(V, warm, "conventional", Protocol("speed", 5.0), 0.05)
+    tracemalloc.start()
     sc = scenario_from_dict({"name": "m", "base": "meadow", "terrain": {"dem": sys.argv[1], "cell": 30.0,
                              "origin": [150.0, 150.0]}, "route": {"waypoints": [[0, 0], [km * 1000 - 400, km * 1000 - 400]]}})
     T = Terrain(sc, track=V.geometry.track)
     sim = Simulation(V, T, "conventional", Protocol("speed", 15.0))
     res = run(V, T, "conventional", Protocol("speed", 15.0), 6.0, sim=sim)
     print(json.dumps({"rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024,
+                      "traced_mb": tracemalloc.get_traced_memory()[1] / 2**20,
                       "s_route": res.summary["s_route"], "moved": float(sim.terrain.x[0])}))
 """)
 
 
+
 def test_memory_does_not_grow_with_the_dems_size(tmp_path):
     """A route across a 10 km × 10 km DEM (30 m cells; its whole grid at 0.1 m would be
-    ~1e10 cells) runs in the memory of one across a 2 km × 2 km DEM, under 1 GB: each run's
-    process's peak resident memory."""
+    ~1e10 cells) runs in the memory of one across a 2 km × 2 km DEM: each run's process's
+    peak resident memory under 1 GB, and the peak of what the scenario, terrain,
+    simulation and run allocate (tracemalloc, after a warm-up) about the same."""
     got = {}
     for km in (2.0, 10.0):
         p = _dem(tmp_path, km)
@@ -222,8 +229,8 @@ def test_memory_does_not_grow_with_the_dems_size(tmp_path):
         assert r.returncode == 0, r.stderr[-2000:]
         got[km] = json.loads(r.stdout.strip().splitlines()[-1])
         assert got[km]["s_route"] > 40.0 and got[km]["moved"] > 0.0       # it drove, and the window moved
-    small, big = got[2.0]["rss_mb"], got[10.0]["rss_mb"]
-    assert big < 1024.0
+    assert got[2.0]["rss_mb"] < 1024.0 and got[10.0]["rss_mb"] < 1024.0
+    small, big = got[2.0]["traced_mb"], got[10.0]["traced_mb"]
     # what grows is 1-D, with the route's length (8 km more): the tracks' profiles along x
     # (~20 arrays of 8e4 more nodes: 13 MB), the route's table (3 MB), the DEM (2 MB); a grid
     # over the route would grow by ~6e9 cells
