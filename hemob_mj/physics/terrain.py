@@ -16,7 +16,9 @@ import numba
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
 
+from hemob_mj.inputs.classes import ClassesTable
 from hemob_mj.inputs.route import RouteSpec
+from hemob_mj.physics.terrain_window import WINDOW, WINDOW_MARGIN, WindowMixin  # noqa: F401
 
 PRESET_NAMES = ("soil", "meadow", "asphalt")
 
@@ -46,6 +48,7 @@ MU_CLIP = (0.05, 1.2)
 DROP_F_R_GAIN = 0.30          # drops in μ come with +30 % f_r
 F_R_MU_SENSITIVITY = 0.5      # f_r·(1 − 0.5·(μ_smooth − μ̄)/μ̄): softer where grip is lower
 TRACK_HALF_WIDTH = 0.30       # m, each track ≈ 0.6 m wide
+MAX_CELLS = 4e7               # a terrain grid held whole; beyond it a route's terrain is a moving window
 
 
 # ---------------------------------------------------------------- scenario file
@@ -148,6 +151,7 @@ class DemTable(BaseModel):
     cell: float | None = Field(default=None, gt=0.0, le=10000.0)
     z_scale: float = Field(default=1.0, gt=0.0, le=100.0)
     origin: list[float] = Field(default_factory=lambda: [0.0, 0.0], min_length=2, max_length=2)
+    classes: ClassesTable | None = None     # [terrain.classes]: a land-cover or soil raster
 
     def read(self):
         from hemob_mj.inputs.dem import read_dem
@@ -190,6 +194,9 @@ class Scenario(BaseModel):
     terrain: DemTable | None = None
     soil: SoilTable = Field(default_factory=SoilTable)
     route: RouteSpec | None = None       # [route]: drive a path instead of the line y = 0
+    # m, [length, width]: the heightfield is a window of this size moved with the vehicle
+    # (the default where the whole grid would exceed MAX_CELLS)
+    window: list[float] | None = Field(default=None, min_length=2, max_length=2)
 
     @model_validator(mode="after")
     def _fits(self):
@@ -212,21 +219,42 @@ class Scenario(BaseModel):
         if self.terrain is not None:
             from hemob_mj.inputs.dem import course_window
             ox, oy = self.terrain.origin
-            course_window(self.terrain.read(), ox, ox + self.length, oy - self.width / 2, oy + self.width / 2,
-                          (ox, oy))
+            dem = self.terrain.read()
+            course_window(dem, ox, ox + self.length, oy - self.width / 2, oy + self.width / 2, (ox, oy))
+            if self.terrain.classes is not None:
+                self.terrain.classes.table(PRESETS)
+            if self.route is not None:         # a GeoJSON route in the DEM's CRS; on the DEM
+                self.route.in_dem_frame(dem, (ox, oy))
+                self.route.check_on_dem(dem, (ox, oy))
         cells = (self.length / self.resolution) * (self.width / self.resolution)
-        if cells > 4e7:
+        if cells > MAX_CELLS and self.window is None:
             raise ValueError(f"resolution: length × width / resolution² = {cells:.3g} cells, limit 4e7")
         if self.route is not None:
-            x0, x1, y0, y1 = self.route.extent()
-            span_x = max(self.length, x1) - min(0.0, x0)
-            span_y = 2 * max(self.width / 2, -y0, y1)
-            cells = (span_x / self.resolution) * (span_y / self.resolution)
-            if cells > 4e7:
-                raise ValueError(f"route: the terrain covering it ({span_x:.0f} m × {span_y:.0f} m) has "
-                                 f"{cells:.3g} cells at resolution {self.resolution:g} m, limit 4e7")
+            span_x, span_y, cells = self._route_grid()
+            if cells > MAX_CELLS and self.field == "2d":
+                raise ValueError(f"field: \"2d\" needs a terrain held whole: the one covering the route "
+                                 f"({span_x:.0f} m × {span_y:.0f} m) has {cells:.3g} cells at resolution "
+                                 f"{self.resolution:g} m, limit 4e7 (a moving window holds \"tracks\" fields)")
+        if self.window is not None:
+            if not all(20.0 <= w <= 1000.0 for w in self.window):
+                raise ValueError(f"window: [length, width] must each be within [20, 1000] m, got {self.window}")
+            if self.field == "2d":
+                raise ValueError("window: a moving window holds \"tracks\" fields, not field = \"2d\"")
         return self
 
+
+    def _route_grid(self) -> tuple[float, float, float]:
+        """(x span, y span, cells) of the grid that would cover the route whole."""
+        x0, x1, y0, y1 = self.route.extent()
+        span_x = max(self.length, x1) - min(0.0, x0)
+        span_y = 2 * max(self.width / 2, -y0, y1)
+        return span_x, span_y, (span_x / self.resolution) * (span_y / self.resolution)
+
+    @property
+    def windowed(self) -> bool:
+        """Whether the terrain is held as a moving window: ``window`` given, or a route whose
+        grid would exceed MAX_CELLS."""
+        return self.window is not None or (self.route is not None and self._route_grid()[2] > MAX_CELLS)
 
     def _patches_fit(self):
         """Each patch's own checks; the default width grows to hold every patch (at most 200 m);
@@ -255,7 +283,7 @@ def _first_error(e: ValidationError, prefix: str = "") -> str:
     msg = err["msg"].removeprefix("Value error, ")
     if err["type"] == "extra_forbidden":
         msg = "unknown key"
-    if not loc and msg.startswith(("patch[", "terrain.")):
+    if not loc and msg.startswith(("patch[", "terrain.", "route.")):
         return f"{prefix}{msg}"              # the message names its patch's field itself
     return f"{prefix}{loc or 'scenario'}: {msg}"
 
@@ -349,6 +377,9 @@ def load_scenario(path: str | Path) -> Scenario:
     t = raw.get("terrain") if isinstance(raw, dict) else None
     if isinstance(t, dict) and isinstance(t.get("dem"), str) and t["dem"] and not Path(t["dem"]).is_absolute():
         raw["terrain"] = {**t, "dem": str(p.parent / t["dem"])}     # relative to the scenario file
+    c = raw["terrain"].get("classes") if isinstance(raw.get("terrain"), dict) else None
+    if isinstance(c, dict) and isinstance(c.get("raster"), str) and c["raster"] and not Path(c["raster"]).is_absolute():
+        raw["terrain"]["classes"] = {**c, "raster": str(p.parent / c["raster"])}
     return scenario_from_dict(raw, f"{p.name}: ", base=p.parent)
 
 
@@ -448,11 +479,12 @@ def smoothstep(t):
 
 
 # ---------------------------------------------------------------- terrain
-class Terrain:
+class Terrain(WindowMixin):
     """Grid maps over x ∈ [0, length], y ∈ [−width/2, width/2].
 
     Arrays are (ny, nx): row j is y_j, column i is x_i (the MuJoCo hfield layout).
     """
+    _presets, _bad_input = PRESETS, ScenarioError      # for the window's and classes' code (terrain_window)
 
     def __init__(self, scenario: Scenario, track: float = 1.8):
         self.scenario = sc = scenario
@@ -468,32 +500,49 @@ class Terrain:
             half_w = res * math.ceil(max(half_w, -ry0, ry1) / res)
         self.nx = round((x_hi - x_lo) / res) + 1
         self.ny = round(2 * half_w / res) + 1
+        # what the terrain covers (the grid's, or a moving window's range)
+        self.extent = (float(x_lo), float(x_hi), float(-half_w), float(half_w))
+        self.window = None
+        if sc.windowed:
+            soil = [i for i, pt in enumerate(sc.patch) if pt.soil is not None]
+            if soil:
+                raise ScenarioError(f"patch[{soil[0]}].soil: a soil patch is not held by a moving window (a terrain "
+                                    "too large to hold whole, or `window`): set the soil by segment or course")
+            self._init_window(track, sc.window or WINDOW)
+            return
         self.x = np.linspace(x_lo, x_hi, self.nx)
         self.y = np.linspace(-half_w, half_w, self.ny)
         self.dx = self.x[1] - self.x[0]
         self.dy = self.y[1] - self.y[0]
+        self._tx = self.x
         if sc.field == "2d":
             self.tracks = None
             self.mu, self.k, self.fr, h = self._field_2d()
             self.height = h + sc.grade * self.x[None, :]
         else:
-            self._two_tracks(track)
+            self.tracks = self._track_profiles(track, self.x)
+            self.mu, self.k, self.fr, self.height = self._blend(slice(None), self.x, self.y)
         if sc.side_slope != 0.0:
             self.height = self.height + sc.side_slope * self.y[:, None]
         if sc.terrain is not None:
             from hemob_mj.inputs.dem import dem_heights
             self.height = self.height + dem_heights(sc.terrain.read(), self.x, self.y, sc.terrain.origin,
                                                     sc.terrain.z_scale)
+            if sc.terrain.classes is not None:
+                self.mu, self.k, self.fr = self._with_classes(self.x, self.y, self.mu, self.k, self.fr)
         self.soil_patch = None      # (ny, nx): the patch soil at each node (patch_soils_of), −1 none
         if sc.patch:
-            self._apply_patches()
+            self.mu, self.k, self.fr, self.height = self._patched(self.x, self.y, self.mu, self.k, self.fr,
+                                                                  self.height)
+            self.soil_patch = self._patch_soils(self.x, self.y)
         # One stacked array for a single gather per query: h, μ, k, f_r (and the patches' soils).
         maps = [self.height, self.mu, self.k, self.fr] + ([] if self.soil_patch is None else [self.soil_patch])
         self._maps = np.stack(maps).reshape(len(maps), -1)
 
-    def _two_tracks(self, track: float) -> None:
-        """The course of physics.md §5: two tracks' profiles along x, blended across y."""
+    def _track_profiles(self, track: float, x: np.ndarray) -> dict:
+        """The course of physics.md §5: two tracks' profiles along the nodes ``x``."""
         sc, pr = self.scenario, self.preset
+        nx, dx = len(x), x[1] - x[0]
         # Independent streams per track and quantity, so changing one never shifts another.
         ss = np.random.SeedSequence(sc.seed).spawn(6)
         streams = [np.random.default_rng(s) for s in ss]
@@ -502,40 +551,38 @@ class Terrain:
         for t, side in enumerate(("left", "right")):
             r_mu, r_drop, r_h = streams[3 * t: 3 * t + 3]
             if sc.variation:
-                mu_s = pr.mu_mean + ou_profile(r_mu, self.nx, self.dx, pr.mu_sigma,
+                mu_s = pr.mu_mean + ou_profile(r_mu, nx, dx, pr.mu_sigma,
                                                pr.mu_corr_length)
-                drops = drop_mask(r_drop, self.x, pr.drops_per_100m, pr.drop_length)
+                drops = drop_mask(r_drop, x, pr.drops_per_100m, pr.drop_length)
             else:
-                mu_s = np.full(self.nx, pr.mu_mean)
-                drops = np.zeros(self.nx)
+                mu_s = np.full(nx, pr.mu_mean)
+                drops = np.zeros(nx)
             mu = np.clip(mu_s + pr.drop_depth * drops, *MU_CLIP)
             fr = pr.f_r * (1.0 - F_R_MU_SENSITIVITY * (np.clip(mu_s, *MU_CLIP) - pr.mu_mean)
                            / pr.mu_mean) * (1.0 + DROP_F_R_GAIN * drops)
-            k = np.full(self.nx, pr.k)
-            h = (smooth_profile(r_h, self.nx, self.dx, pr.height_rms, pr.height_corr_length)
-                 if sc.roughness else np.zeros(self.nx))
+            k = np.full(nx, pr.k)
+            h = (smooth_profile(r_h, nx, dx, pr.height_rms, pr.height_corr_length)
+                 if sc.roughness else np.zeros(nx))
             tracks[side] = {"mu": mu, "k": k, "fr": fr, "h": h, "drops": drops}
 
         for seg in sc.segment:
-            sel = (self.x >= seg.x0) & (self.x < seg.x1)
+            sel = (x >= seg.x0) & (x < seg.x1)
             for side in (("left", "right") if seg.track == "both" else (seg.track,)):
                 for key, val in (("mu", seg.mu_px), ("k", seg.k), ("fr", seg.f_r)):
                     if val is not None:
                         tracks[side][key][sel] = val
-        self.tracks = tracks
+        return tracks
 
-        # Lateral blend: pure left track for y ≥ track/2 − half width, pure right for
-        # y ≤ −(track/2 − half width), smoothstep in between.
-        inner = track / 2 - TRACK_HALF_WIDTH
-        w_left = smoothstep((self.y + inner) / (2 * inner))[:, None]   # (ny, 1)
+    def _blend(self, cols, x: np.ndarray, y: np.ndarray):
+        """(μ_px, k, f_r, h) over the nodes x × y (``cols`` of the tracks' profiles: x's) of
+        the tracks blended across y: pure left track for y ≥ track/2 − half width, pure
+        right for y ≤ −(track/2 − half width), smoothstep in between; h with the grade."""
+        tracks, inner = self.tracks, self.track / 2 - TRACK_HALF_WIDTH
+        w_left = smoothstep((y + inner) / (2 * inner))[:, None]   # (ny, 1)
 
         def blend(key):
-            return w_left * tracks["left"][key][None, :] + (1 - w_left) * tracks["right"][key][None, :]
-
-        self.mu = blend("mu")
-        self.k = blend("k")
-        self.fr = blend("fr")
-        self.height = blend("h") + sc.grade * self.x[None, :]
+            return w_left * tracks["left"][key][None, cols] + (1 - w_left) * tracks["right"][key][None, cols]
+        return blend("mu"), blend("k"), blend("fr"), blend("h") + self.scenario.grade * x[None, :]
 
     def _field_2d(self):
         """``field = "2d"``: isotropic random fields over x–y (physics.md §5b) with the preset's
@@ -568,25 +615,33 @@ class Terrain:
                     arr[np.ix_(np.arange(self.ny)[rows], np.flatnonzero(cols))] = val
         return mu, k, fr, h
 
-    def _apply_patches(self) -> None:
-        """The ``[[patch]]`` tables in order: each sets μ_px, k, f_r at the nodes inside its
-        shape and adds dz to their heights (a ditch, a step, a mud hole); one setting a soil
-        writes its number among those into :attr:`soil_patch` there."""
-        X, Y = np.meshgrid(self.x, self.y)
-        self.mu, self.k, self.fr, self.height = (a.copy() for a in (self.mu, self.k, self.fr, self.height))
-        j = 0
+    def _patched(self, x, y, mu, k, fr, height):
+        """The ``[[patch]]`` tables in order over the nodes x × y: each sets μ_px, k, f_r at
+        the nodes inside its shape and adds dz to their heights (a ditch, a step, a mud
+        hole). Returns new (μ_px, k, f_r, h)."""
+        X, Y = np.meshgrid(x, y)
+        mu, k, fr, height = (a.copy() for a in (mu, k, fr, height))
         for pt in self.scenario.patch:
             sel = pt.inside(X, Y)
-            for arr, val in ((self.mu, pt.mu_px), (self.k, pt.k), (self.fr, pt.f_r)):
+            for arr, val in ((mu, pt.mu_px), (k, pt.k), (fr, pt.f_r)):
                 if val is not None:
                     arr[sel] = val
             if pt.dz is not None:
-                self.height[sel] += pt.dz
-            if pt.soil is not None:            # the j-th patch setting a soil writes j
-                if self.soil_patch is None:
-                    self.soil_patch = np.full(X.shape, -1.0)
-                self.soil_patch[sel] = j
+                height[sel] += pt.dz
+        return mu, k, fr, height
+
+    def _patch_soils(self, x, y):
+        """The soil patches over the nodes x × y: the j-th patch setting a soil writes j where
+        it covers (the last one wins), −1 elsewhere; None when no patch sets a soil."""
+        X, Y = np.meshgrid(x, y)
+        out, j = None, 0
+        for pt in self.scenario.patch:
+            if pt.soil is not None:
+                if out is None:
+                    out = np.full(X.shape, -1.0)
+                out[pt.inside(X, Y)] = j
                 j += 1
+        return out
 
     # ------------------------------------------------------------ queries
     @property
@@ -627,7 +682,7 @@ class Terrain:
 
     def track_profile(self, side: str, key: str = "mu") -> tuple[np.ndarray, np.ndarray]:
         """(x, values) of one track's profile along x (key: mu, k, fr, h)."""
-        return self.x, self.tracks[side][key]
+        return self._tx, self.tracks[side][key]
 
     def hfield(self) -> tuple[np.ndarray, float, float]:
         """(normalized elevation rows in [0, 1], z offset, z range) for a MuJoCo hfield."""
