@@ -30,8 +30,10 @@ def main():
           f"{time.perf_counter() - t0:.1f} s")
     (docs / "data").mkdir(parents=True, exist_ok=True)
     shutil.copy(out / "result" / "map_p_go.png", docs / "area_jacksboro.png")
+    shutil.copy(out / "result" / "route_map.png", docs / "area_jacksboro_route.png")
     shutil.copy(out / "result" / "report.md", docs / "data" / "area_jacksboro_report.md")
-    print(f"→ {docs / 'area_jacksboro.png'}, {docs / 'data' / 'area_jacksboro_report.md'}")
+    print(f"→ {docs / 'area_jacksboro.png'}, {docs / 'area_jacksboro_route.png'}, "
+          f"{docs / 'data' / 'area_jacksboro_report.md'}")
 
 
 if __name__ == "__main__":

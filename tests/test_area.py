@@ -190,7 +190,10 @@ def test_a_grade_beyond_the_traction_limit_is_a_no_go_uphill_and_a_go_downhill(t
     rows = list(__import__("csv").DictReader(open(out / "units.csv")))
     assert len(rows) == 6 and {r["driveline"] for r in rows} == {"non-optimized"}
     assert all(float(r["p_go"]) == 0.5 for r in rows), [r["p_go"] for r in rows]
-    assert "| non-optimized | 1 | 0.000 |" in (out / "report.md").read_text()     # direct agrees
+    report = (out / "report.md").read_text()
+    assert "| non-optimized | 1 | 0.000 |" in report                     # direct agrees
+    # the quasi-static limit (μ − f_r ≈ 0.43 coupled) puts no unit at 90 % either: they agree
+    assert "| non-optimized | 0.4" in report and "| 0 | 0 | 100.0% | 0 / 0 |" in report
     with rasterio.open(out / "p_go_non-optimized.tif") as src:
         assert (src.width, src.height) == (3, 2) and src.transform.a == 80.0
         assert np.allclose(src.read(1), 0.5)

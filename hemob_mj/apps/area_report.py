@@ -299,6 +299,39 @@ def _validation_lines(spec, validation: dict, held_out: int) -> list[str]:
     return out
 
 
+def quasi_static_lines(spec, units, maps) -> list[str]:
+    """Each driveline's quasi-static grade limit on the base preset's mean ground
+    (hemob_mj.physics.quasistatic.grade_limit), the units it puts at P(go) ≥ 90 % (every
+    heading's grade along within it: a heading downhill always goes) against the runs'."""
+    from hemob_mj.inputs.vehicle import load_vehicle
+    from hemob_mj.physics.driveline import resolve_layout
+    from hemob_mj.physics.quasistatic import grade_limit
+    from hemob_mj.physics.terrain import PRESETS
+    v = load_vehicle(spec.vehicle)
+    pr = PRESETS[spec.base]
+    along, _ = units.along_across(spec.headings)
+    out = ["", "## Against the quasi-static limits", "",
+           f"Each driveline's steepest steady climb on uniform `{spec.base}` ground (μ_px {pr.mu_mean:g}, "
+           f"f_r {pr.f_r:g}): all open, (μ − f_r)/(1 + 2μh/L), the unloaded front axle's limit; axles "
+           "coupled by the whole weight, μ − f_r. A unit goes by it where every heading's grade along is "
+           "within the limit (side slopes and roughness ignored):", "",
+           "| driveline | tan θ limit | units at ≥ 90 % by the limit | by the runs | agree | the runs go where the limit does not / fail where it goes |",
+           "|---|---|---|---|---|---|"]
+    ok = units.valid
+    for d in spec.drivelines:
+        layout, _ = resolve_layout(d, v.driveline)
+        lim = grade_limit(v, layout, pr.mu_mean, pr.f_r)
+        qs = (np.mean(along <= lim, axis=0) >= GO) & ok
+        runs = (maps.p[d] >= GO) & ok
+        out.append(f"| {d} | {lim:.3f} | {qs.sum()} | {runs.sum()} | {np.mean((qs == runs)[ok]):.1%} | "
+                   f"{(runs & ~qs).sum()} / {(qs & ~runs).sum()} |")
+    out += ["", "Where they disagree, the runs see what the limit leaves out: the preset's spread of μ_px "
+            "and its drops (a run stops on a weak patch below the mean's limit), the side slope (the "
+            "tires' grip shared between climbing and holding the vehicle sideways), and the launch onto "
+            "the slope."]
+    return out
+
+
 def write_report(spec, dem, units, design, maps, path: Path, runs: int, wall: float, validation: dict,
                  held_out: int, route=None) -> str:
     first = spec.drivelines[0]
@@ -338,6 +371,7 @@ def write_report(spec, dem, units, design, maps, path: Path, runs: int, wall: fl
     for d in spec.drivelines:
         ok = units.valid & np.isfinite(maps.p[d])
         lines.append(f"| {d} | " + " | ".join(f"{np.mean(maps.causes[d][c][ok]):.1%}" for c in CAUSES) + " |")
+    lines += quasi_static_lines(spec, units, maps)
     lines += _validation_lines(spec, validation, held_out)
     lines += _route_lines(spec, route)
     lines += ["", "Files: `units.csv` (a row per unit and driveline), "
