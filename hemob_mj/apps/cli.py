@@ -446,6 +446,24 @@ def cmd_render(args) -> int:
     return EXIT_OK
 
 
+def check_scheduler(address: str | None) -> None:
+    if address is not None and not address.startswith(("tcp://", "tls://", "ws://", "wss://")):
+        raise BadInput(f"--scheduler: {address!r} is not a scheduler address like tcp://HOST:8786")
+
+
+def on_dask(args, fn, *a, **kw):
+    """``fn(*a, **kw)`` on Dask as ``--workers``/``--scheduler`` say, with a progress bar on a
+    terminal (none with ``--quiet``); an unreachable scheduler is bad input."""
+    try:
+        return fn(*a, workers=args.workers, scheduler=args.scheduler,
+                  progress=sys.stderr.isatty() and not args.quiet,
+                  say=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)), **kw)
+    except OSError as e:
+        if args.scheduler:
+            raise BadInput(f"--scheduler: cannot reach {args.scheduler}: {e}") from None
+        raise
+
+
 def cmd_sweep(args) -> int:
     from hemob_mj.apps.plugins import PluginError, resolve
     from hemob_mj.apps.sweep import load_spec, sweep
@@ -458,22 +476,14 @@ def cmd_sweep(args) -> int:
         specs.append(cs)
     sp = load_spec(args.spec, specs)
     out = check_out_dir(args.out or f"runs/sweep-{safe_name(sp.name)}")
-    if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://", "ws://", "wss://")):
-        raise BadInput(f"--scheduler: {args.scheduler!r} is not a scheduler address like tcp://HOST:8786")
+    check_scheduler(args.scheduler)
     n_tasks = len(sp.cells()) * len(sp.drivelines) * len(sp.seeds)
     if args.check:
         if not args.quiet:
             print(f"ok: {sp.name}: {len(sp.cells())} cells × {len(sp.drivelines)} drivelines × "
                   f"{len(sp.seeds)} seeds = {n_tasks} runs → {out}")
         return EXIT_OK
-    try:
-        res = sweep(sp, out, workers=args.workers, scheduler=args.scheduler, logs=args.logs,
-                    progress=sys.stderr.isatty() and not args.quiet,
-                    say=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)))
-    except OSError as e:
-        if args.scheduler:
-            raise BadInput(f"--scheduler: cannot reach {args.scheduler}: {e}") from None
-        raise
+    res = on_dask(args, sweep, sp, out, logs=args.logs)
     if not args.quiet:
         print(f"{res['runs']} runs ({res['ran']} this time, {res['failed']} failed) in {res['wall']:.1f} s "
               f"→ {out}/results.csv, cells.csv, map_p_go.png, map_speed.png, map_gain.png, report.md")
@@ -493,8 +503,7 @@ def cmd_area(args) -> int:
         raise BadInput("SPEC.toml: required (or --example DIR to write a sample area)")
     sp = load_area_spec(args.spec)
     out = check_out_dir(args.out or f"runs/area-{safe_name(sp.name)}")
-    if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://", "ws://", "wss://")):
-        raise BadInput(f"--scheduler: {args.scheduler!r} is not a scheduler address like tcp://HOST:8786")
+    check_scheduler(args.scheduler)
     if args.check:
         dem, units, _, design, direct, _ = plan(sp)
         n = len(design) + len(direct)
@@ -505,14 +514,7 @@ def cmd_area(args) -> int:
             print(f"ok: {sp.name}: {int(units.valid.sum())} units of {sp.size:g} m × {sp.headings} headings; "
                   f"{n} runs → {out}")
         return EXIT_OK
-    try:
-        res = area(sp, out, workers=args.workers, scheduler=args.scheduler,
-                   progress=sys.stderr.isatty() and not args.quiet,
-                   say=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)))
-    except OSError as e:
-        if args.scheduler:
-            raise BadInput(f"--scheduler: cannot reach {args.scheduler}: {e}") from None
-        raise
+    res = on_dask(args, area, sp, out)
     if not args.quiet:
         print(f"{res['runs']} runs ({res['ran']} this time, {res['failed']} failed) over {res['units']} units "
               f"in {res['wall']:.1f} s → {out}/" + ", ".join(res["written"]))
@@ -528,20 +530,12 @@ def cmd_bench(args) -> int:
         raise BadInput(str(e)) from None
     plan = make_plan(args.drivelines, specs, args.seeds, args.cells, args.area)     # BenchError: exit 2
     out = check_out_dir(args.out)
-    if args.scheduler is not None and not args.scheduler.startswith(("tcp://", "tls://", "ws://", "wss://")):
-        raise BadInput(f"--scheduler: {args.scheduler!r} is not a scheduler address like tcp://HOST:8786")
+    check_scheduler(args.scheduler)
     if args.check:
         if not args.quiet:
             print(check_text(plan, args.workers or os.cpu_count() or 1, out))
         return EXIT_OK
-    try:
-        res = bench(plan, out, workers=args.workers, scheduler=args.scheduler,
-                    progress=sys.stderr.isatty() and not args.quiet,
-                    say=(lambda m: None) if args.quiet else (lambda m: print(m, file=sys.stderr)))
-    except OSError as e:
-        if not args.scheduler:
-            raise
-        raise BadInput(f"--scheduler: cannot reach {args.scheduler}: {e}") from None
+    res = on_dask(args, bench, plan, out)
     if not args.quiet:
         print(f"{res['runs']} runs ({res['ran']} this time, {res['failed']} failed) in {res['wall']:.1f} s "
               f"→ {out}/bench.csv, bench.md and the maps")
