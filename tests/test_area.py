@@ -201,3 +201,13 @@ def test_a_grade_beyond_the_traction_limit_is_a_no_go_uphill_and_a_go_downhill(t
     p2 = _spec(tmp_path, body.replace("seeds = 1", "seeds = 2"), name="other.toml")
     assert main(["area", str(p2), "--out", str(out), "--quiet"]) == 2
     assert "holds a different area run" in capsys.readouterr().err
+
+
+def test_nodata_over_the_region_exits_2_naming_the_file_and_where(tmp_path, capsys):
+    z = _plane()
+    z[30, 40] = np.nan                                   # a void in the middle of the DEM
+    p = _spec(tmp_path, BASIC, z)
+    assert main(["area", str(p), "--check", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "spec.toml: dem: dem.npy holds nodata over the region" in err[0], err
+    assert not (tmp_path / "o" / "results.sqlite").exists()

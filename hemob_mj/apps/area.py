@@ -310,6 +310,10 @@ def cut_units(spec: AreaSpec, dem, samples: int = 9) -> Units:
     gx, gy, rough = coef[..., 1], coef[..., 2], np.sqrt(np.mean(resid ** 2, axis=-1))
     gxs, gys = np.meshgrid(xs, ys)
     ok = dem.valid_at(gxs.ravel(), gys.ravel()).reshape(ny, samples, nx, samples).all(axis=(1, 3))
+    if not ok.all():            # nodata over the region: refused, naming where (choose another region)
+        j, i = np.argwhere(~ok)[0]
+        _err(f"{Path(spec.source).name}: dem", f"{Path(spec.dem).name} holds nodata over the region, in the unit at "
+             f"({x0 + (i + 0.5) * spec.size:.6g}, {y0 + (j + 0.5) * spec.size:.6g}) m: give a `region` without it")
     cls = classes_of(spec, dem, x0, y0, nx, ny) if spec.classes else np.full((ny, nx), -1)
     return Units(x0, y0, spec.size, gx, gy, rough, cls, ok & np.isfinite(gx) & np.isfinite(gy))
 
