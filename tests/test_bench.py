@@ -168,7 +168,7 @@ def test_a_runs_summary_carries_its_time_below_wmi_0_3():
     """A conventional run on flat μ_px 0.15 ground at 8 m/s: its wheels spin near their limit
     for part of the run; the summary's field is the closed form over the run's own rows, and
     lies between 0 and the run's length."""
-    from tests.conftest import flat, simulate
+    from conftest import flat, simulate
     _, res = simulate("conventional", flat("soil", segment=[{"track": "both", "x0": 0.0, "x1": 200.0,
                                                              "mu_px": 0.15}]), duration=6.0)
     h = res.history

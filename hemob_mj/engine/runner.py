@@ -413,8 +413,8 @@ def _open_log(out_dir, sim, vehicle, terrain, driveline, protocol, duration, nam
     if not sim.route.default:
         reach = None               # a route may go anywhere on its terrain: the scene shows all of it
 
-    def scene():                 # the log's first message (terrain and vehicle only)
-        log.write("/scene", 0.0, fg.scene(sim, x_max=reach), latch=True)
+    def scene():                 # the log's first message (terrain and vehicle only), and its write
+        return functools.partial(log.write, "/scene", 0.0, fg.scene(sim, x_max=reach), latch=True)
     return log, scene
 
 
@@ -472,8 +472,10 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         with _frozen_gc(), _WarningLog(out_dir), _StopOnSignal() as stop, \
                 _switch_interval(SWITCH_INTERVAL if sink is not None else None):
             if scene is not None:
-                # ~25 ms of mesh building: in the writer thread, off the stepping, where there is one
-                sink.put(scene) if sink is not None else scene()
+                # ~25 ms of mesh building here, before the kernel steps (it reads the simulation,
+                # which the kernel writes without the GIL); its writing in the writer thread
+                write = scene()
+                sink.put(write) if sink is not None else write()
             # the block loop; a simulation may bring its own (the tests' numpy reference does)
             loop = getattr(sim, "run_loop", None) or _rows_loop
             why, t_stop = loop(sim, n_steps, stop, sink, h, log, driveline, bar,
