@@ -48,13 +48,8 @@ def test_the_benchmark_script_runs_and_prints_every_ratio(tmp_path):
     import subprocess
     import sys
     script = Path(__file__).resolve().parents[1] / "scripts" / "benchmark.py"
-    import os
-    # a numba cache of its own (outside tmp_path, which must stay empty): the suite's processes
-    # (Dask workers among them) add overloads to the shared one concurrently, which numba's
-    # cache does not guard
     out = subprocess.run([sys.executable, str(script), "--seconds", "0.2", "--repeat", "1", "--one-cpu"],
-                         capture_output=True, text=True, timeout=600, cwd=tmp_path,
-                         env=dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path.parent / "numba-cache-bm")))
+                         capture_output=True, text=True, timeout=600, cwd=tmp_path)
     assert out.returncode == 0, out.stderr[-2000:]
     text = out.stdout
     assert "1 CPU(s)" in text and "the floor at the simulation's MuJoCo settings" in text

@@ -69,7 +69,8 @@ def _wait_for_rows(out, proc, deadline, n):
         if (out / "run.mcap").exists() and logged() >= n:
             return
         time.sleep(0.05)
-    raise AssertionError(f"the run did not get under way: {proc.poll()}")
+    err = proc.stderr.read() if proc.poll() is not None else ""
+    raise AssertionError(f"the run did not get under way: {proc.poll()}: {err[:3000]}")
 
 
 def test_a_live_run_advertises_every_channel_and_streams_its_messages_at_its_rate(tmp_path):
@@ -80,9 +81,7 @@ def test_a_live_run_advertises_every_channel_and_streams_its_messages_at_its_rat
         [sys.executable, "-m", "hemob_mj", "simulate", "--driveline", "adaptive", "--terrain", "asphalt",
          "--duration", "4", "--quiet", "--live", "--port", str(port), "--rate", "2", "--out", str(out)],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path,
-        # a numba cache of its own: the suite's processes (Dask workers among them) add
-        # overloads to the shared one concurrently, which numba's cache does not guard
-        env=dict(os.environ, PYTHONUNBUFFERED="1", NUMBA_CACHE_DIR=str(tmp_path / "numba-cache")))
+        env=dict(os.environ, PYTHONUNBUFFERED="1"))
     try:
         deadline = time.monotonic() + 180
         _wait_for_rows(out, proc, deadline, 50)

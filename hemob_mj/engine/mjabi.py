@@ -170,14 +170,19 @@ def struct_offsets(model, data) -> tuple[int, int, int]:
     found: dict[str, int] = {}
     page = 4096
     off = 0
+    # page by page from the struct's start, each read ending at a page boundary: the words
+    # sought lie in the struct, so every page read holds part of it and is mapped (a read of
+    # a page's length from the struct's start could run past its allocation into an
+    # unmapped page, as the process's memory layout falls)
     while len(found) < 3 and off < 64 * 2**20:
-        buf = _words(base + off, page)
+        n = page - (base + off) % page
+        buf = _words(base + off, n)
         for name, addr in want.items():
             if name not in found:
                 hit = np.flatnonzero(buf == np.uint64(addr))
                 if hit.size:
                     found[name] = off + 8 * int(hit[0])
-        off += page
+        off += n
     if len(found) < 3:
         _fail("cannot locate the efc pointers in mjData")
     # the candidates: words up to the run of pointer fields from efc_type to efc_force past
