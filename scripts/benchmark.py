@@ -16,13 +16,17 @@ Prints µs per physics step for
               non-optimized), Simulation.run_steps where a Python controller runs at them
   no log      hemob_mj.engine.runner.run of a prepared Simulation without a log (as a sweep runs)
   run loop    hemob_mj.engine.runner.run of a prepared Simulation with MCAP logging at 100 Hz (all
-              topics, the one-off Foxglove scene included), as ``hemob simulate`` steps
+              topics), as ``hemob simulate`` steps: its cost per step, from runs of ``--seconds``
+              and twice that (the difference of the two over the difference of their steps), and
+              its cost once per run (opening the log, the terrain's Foxglove scene, closing:
+              the rest of the shorter run), as a per-step figure depends on how long a run is
   reference   the tests' numpy reference path's run loop (tests/reference_stepper.py, in a source
               tree; one driveline, for the speed-up)
 for each driveline, with ratios to the floor and the real-time factor. Each figure is the
 minimum of ``--repeat`` interleaved measurements (the machines are shared and noisy).
 
     python scripts/benchmark.py [--seconds 10] [--terrain soil] [--repeat 3] [--one-cpu]
+                                [--drivelines conventional,part-time,torsen,...]
     python scripts/benchmark.py --terrain-suite [--seconds 3] [--repeat 2]
 
 ``--terrain-suite``: the run loop's cost per step on grades 0.10, 0.25, 0.50, a 0.30 side
@@ -150,9 +154,13 @@ def main():
     ap.add_argument("--terrain", default="soil")
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--one-cpu", action="store_true", help="pin the process to one CPU (the last it may use)")
+    ap.add_argument("--drivelines", default=",".join(DRIVELINES),
+                    help="comma-separated --driveline names (the composed ones too: part-time, locked, "
+                         "torsen, lsd, vectoring, optimized+locked-rear, ...)")
     ap.add_argument("--terrain-suite", action="store_true",
                     help="only the terrain suite: grades, a side slope, 2D rough terrain, a DEM, as ×flat")
     a = ap.parse_args()
+    drivelines = tuple(d.strip() for d in a.drivelines.split(",") if d.strip())
     if a.one_cpu:
         import os
         os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
@@ -166,8 +174,12 @@ def main():
     t_start = time.perf_counter()
     Simulation(v, T, "optimized", Protocol("speed", 8.0)).run_steps(10)    # JIT or cache load
     warm = time.perf_counter() - t_start
+    with tempfile.TemporaryDirectory() as tmp:     # the run loop's and the log's first-call costs
+        run(v, T, "adaptive", Protocol("speed", 8.0), 0.6, out_dir=Path(tmp))
 
     res: dict[str, list[float]] = {}
+    topo_of: dict[str, str] = {}          # each driveline's model topology (its floor's scene)
+    measured: set[str] = set()            # the topologies whose bare models were measured
 
     def add(key, x):
         res.setdefault(key, []).append(x)
@@ -183,8 +195,9 @@ def main():
             mujoco.mj_resetDataKeyframe(m, d, 0)
             with timers_off():
                 add(f"same/{topo}", per_step(lambda: mujoco.mj_step(m, d, nstep=n), n))
-        for dl in DRIVELINES:
+        for dl in drivelines:
             sim = Simulation(v, T, dl, Protocol("speed", 8.0))
+            topo_of[dl] = sim.topology
             if sim.kernel_drives:
                 # as the run loop steps it: whole 0.5 s blocks, the control instants and the
                 # rows written in the kernel
@@ -200,7 +213,8 @@ def main():
                 add(f"kernel/{dl}", per_step(blocks, n))
             else:
                 add(f"kernel/{dl}", per_step(lambda: sim.run_steps(n), n))
-            if dl in ("conventional", "non-optimized"):
+            if sim.topology not in measured:      # once a topology: conventional, heptu
+                measured.add(sim.topology)
                 # the floor's own scene file in the driving state the kernel left (its tire
                 # forces frozen, contacts disabled), 100 steps at a time: MuJoCo's cost of the
                 # same model driving (the constraint solver iterates; from the keyframe, at rest
@@ -212,17 +226,19 @@ def main():
                 with timers_off():
                     add(f"same-driving/{sim.topology}", per_step(frozen_steps(m, sim), 2000))
                 # a freshly compiled twin (every collision as compiled) in the driving state
-                for flag, key in ((0, f"bare/{dl}"), (int(mujoco.mjtDisableBit.mjDSBL_CONTACT),
-                                                      f"bare-nocontact/{dl}")):
+                for flag, key in ((0, f"bare/{sim.topology}"), (int(mujoco.mjtDisableBit.mjDSBL_CONTACT),
+                                                                f"bare-nocontact/{sim.topology}")):
                     m = scene_model(v, T, sim.topology)
                     m.opt.disableflags |= flag
                     add(key, per_step(frozen_steps(m, sim), 2000))
             # the run loop of a prepared simulation (the model compiled, as a sweep worker or a
             # study process has it); the one-off /scene message is counted with the logging
-            ready = Simulation(v, T, dl, Protocol("speed", 8.0))
-            with tempfile.TemporaryDirectory() as tmp:
-                add(f"loop/{dl}", per_step(lambda: run(v, T, dl, Protocol("speed", 8.0), a.seconds,
-                                                       out_dir=Path(tmp), sim=ready), n))
+            # (of ``seconds`` and of twice that: the per-step cost and the once-a-run cost apart)
+            for key, secs in (("loop", a.seconds), ("loop2", 2 * a.seconds)):
+                ready = Simulation(v, T, dl, Protocol("speed", 8.0))
+                with tempfile.TemporaryDirectory() as tmp:
+                    add(f"{key}/{dl}", per_step(lambda: run(v, T, dl, Protocol("speed", 8.0), secs,
+                                                            out_dir=Path(tmp), sim=ready), 1))
             ready = Simulation(v, T, dl, Protocol("speed", 8.0))      # as a sweep runs it: no log
             add(f"nolog/{dl}", per_step(lambda: run(v, T, dl, Protocol("speed", 8.0), a.seconds, sim=ready), n))
         nr = n // 10
@@ -235,35 +251,40 @@ def main():
 
     best = {k: min(x) * 1e6 for k, x in res.items()}
     floor = {"conventional": best["floor/conventional"], "heptu": best["floor/heptu"]}
-    fl = lambda dl: floor["conventional" if dl == "conventional" else "heptu"]
+    fl = lambda dl: floor[topo_of[dl]]
+    n2 = 2 * n
+    per_step_loop = {dl: (best[f"loop2/{dl}"] - best[f"loop/{dl}"]) / (n2 - n) for dl in drivelines}
+    once = {dl: (best[f"loop/{dl}"] - per_step_loop[dl] * n) / 1e3 for dl in drivelines}    # ms
     import os
     cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     print(f"hemob benchmark: {a.terrain}, {n} steps of {dt * 1e3:g} ms per case, min of {a.repeat}; "
           f"first kernel call {warm:.2f} s (compile or cache load); {cpus} CPU(s)")
     print(f"  floor: bare mj_step, scene_conventional.xml, no contacts  {floor['conventional']:7.2f} µs/step")
     print(f"  floor: bare mj_step, scene_heptu.xml, no contacts         {floor['heptu']:7.2f} µs/step")
-    drv = {t: best[f"floor-driving/{t}"] for t in ("conventional", "heptu")}
+    # (from the driving state of a driveline of each topology; nan where none was run)
+    drv = {t: best.get(f"floor-driving/{t}", math.nan) for t in ("conventional", "heptu")}
     print(f"  the same, from the driving state (solver iterating): {drv['conventional']:6.2f} and "
           f"{drv['heptu']:6.2f} µs/step")
     same = {t: best[f"same/{t}"] for t in ("conventional", "heptu")}
-    sdrv = {t: best[f"same-driving/{t}"] for t in ("conventional", "heptu")}
+    sdrv = {t: best.get(f"same-driving/{t}", math.nan) for t in ("conventional", "heptu")}
     print(f"  the floor at the simulation's MuJoCo settings (islands, stage timers off): "
           f"{same['conventional']:.2f} and {same['heptu']:.2f} µs/step; from the driving state "
           f"{sdrv['conventional']:.2f} and {sdrv['heptu']:.2f}")
-    for dl in ("conventional", "non-optimized"):
-        print(f"  bare model ({dl}): contacts on {best[f'bare/{dl}']:6.2f}, off "
-              f"{best[f'bare-nocontact/{dl}']:6.2f} µs/step")
-    topo = lambda dl: "conventional" if dl == "conventional" else "heptu"
+    for t in sorted(measured):
+        print(f"  bare model ({t}): contacts on {best[f'bare/{t}']:6.2f}, off "
+              f"{best[f'bare-nocontact/{t}']:6.2f} µs/step")
+    print(f"  run loop with MCAP: µs per step from runs of {a.seconds:g} s and {2 * a.seconds:g} s; "
+          f"'once ms': its cost once a run (log, scene, close)")
     print(f"  {'driveline':14s} {'kernel µs':>9s} {'×floor':>7s} {'no log µs':>9s} {'×floor':>7s} "
-          f"{'loop µs':>8s} {'×floor':>7s} {'×same':>6s} {'×driving':>8s} {'real time':>10s}")
-    for dl in DRIVELINES:
-        k, nl, lp = best[f"kernel/{dl}"], best[f"nolog/{dl}"], best[f"loop/{dl}"]
+          f"{'loop µs':>8s} {'×floor':>7s} {'×same':>6s} {'×driving':>8s} {'once ms':>8s} {'real time':>10s}")
+    for dl in drivelines:
+        k, nl, lp, tp = best[f"kernel/{dl}"], best[f"nolog/{dl}"], per_step_loop[dl], topo_of[dl]
         print(f"  {dl:14s} {k:9.2f} {k / fl(dl):7.2f} {nl:9.2f} {nl / fl(dl):7.2f} {lp:8.2f} {lp / fl(dl):7.2f} "
-              f"{lp / same[topo(dl)]:6.2f} {lp / sdrv[topo(dl)]:8.2f} {dt * 1e6 / lp:9.0f}x")
+              f"{lp / same[tp]:6.2f} {lp / sdrv[tp]:8.2f} {once[dl]:8.1f} {dt * 1e6 / lp:9.0f}x")
     r = best.get("reference/non-optimized")
-    if r is not None:
+    if r is not None and "non-optimized" in per_step_loop:
         print(f"  reference run loop (numpy), non-optimized: {r:.1f} µs/step; compiled loop is "
-              f"{r / best['loop/non-optimized']:.1f}x faster")
+              f"{r / per_step_loop['non-optimized']:.1f}x faster")
 
 
 if __name__ == "__main__":

@@ -55,8 +55,28 @@ def test_the_benchmark_script_runs_and_prints_every_ratio(tmp_path):
     assert "1 CPU(s)" in text and "the floor at the simulation's MuJoCo settings" in text
     for dl in ("conventional", "non-optimized", "optimized", "adaptive"):
         line = next(ln for ln in text.splitlines() if ln.strip().startswith(dl + " "))
-        assert line.rstrip().endswith("x") and len(line.split()) == 10, line      # name and 9 figures
+        assert line.rstrip().endswith("x") and len(line.split()) == 11, line      # name and 10 figures
     assert list(tmp_path.iterdir()) == []               # writes nothing where it runs
+
+
+def test_the_benchmark_takes_the_composed_drivelines(tmp_path):
+    """scripts/benchmark.py --drivelines with the new differentials (shortened, no timing
+    asserted): a row for each, and the run loop's per-step and once-a-run costs apart."""
+    import subprocess
+    import sys
+    script = Path(__file__).resolve().parents[1] / "scripts" / "benchmark.py"
+    names = ("part-time", "torsen", "vectoring")
+    out = subprocess.run([sys.executable, str(script), "--seconds", "0.2", "--repeat", "1", "--one-cpu",
+                          "--drivelines", ",".join(names)], capture_output=True, text=True, timeout=600,
+                         cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.splitlines()
+    assert any("once a run" in ln for ln in lines)
+    for dl in names:
+        line = next(ln for ln in lines if ln.strip().startswith(dl + " "))
+        assert line.rstrip().endswith("x") and len(line.split()) == 11, line
+    assert not any(ln.strip().startswith("conventional ") for ln in lines)
+    assert list(tmp_path.iterdir()) == []
 
 
 def test_the_benchmarks_terrain_suite_prints_every_case_as_a_ratio(tmp_path):
