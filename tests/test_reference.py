@@ -116,6 +116,23 @@ def test_every_command_and_option_is_documented_with_its_default_and_choices():
                 assert f"`{c}`" in rows[key][0] + meaning or c in rows[key][0], (name, key, c)
 
 
+def test_every_keyword_of_the_environment_is_documented_with_its_default():
+    import inspect
+
+    from hemob_mj.apps.env import HeptuEnv
+    rows = keyed(table(section("commands.md", "The Gymnasium environment")))
+    params = {k: p for k, p in inspect.signature(HeptuEnv.__init__).parameters.items() if k != "self"}
+    assert set(rows) == set(params), f"documented {sorted(rows)}, HeptuEnv {sorted(params)}"
+    for key, p in params.items():
+        _, default, _meaning = rows[key]
+        if p.default is None:
+            assert default.startswith("—") or "hemob-4x4" in default, (key, default)
+        elif isinstance(p.default, str):
+            assert f"`{p.default}`" in default, (key, p.default, default)
+        else:
+            assert numbers(default) and same(numbers(default)[0], float(p.default)), (key, default)
+
+
 def test_the_exit_codes_are_the_codes_the_commands_return():
     from hemob_mj import cli
     documented = {int(r[0]) for r in table(section("commands.md", "Exit codes"))}

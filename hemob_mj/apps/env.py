@@ -38,6 +38,24 @@ drives the same course); the same seed and actions give the same episode bit for
 ``terminated`` when the vehicle is immobilized (advanced < 0.5 m over the last 3 s, all of
 them with the power unit commanding drive: the summary's rule, ``hemob_mj.engine.task``), reaches the course end, or the simulation diverges
 (``info["diverged"]``); ``truncated`` at ``duration``.
+
+Drivelines (physics.md §3.4), to set an agent beside the differentials real 4x4s carry:
+
+* ``front_axle=``, ``rear_axle=`` give the agent's HE-PTU axle differentials, the values and
+  meaning of the vehicle file's ``[driveline]`` keys (``open``, ``locked``, ``torsen``,
+  ``clutch``; the rear also ``vectoring``), as if ``vehicle`` named them; ``None`` (default):
+  as the vehicle file says (open where it names none). A file that names the part otherwise:
+  ``DrivelineConflict`` (a ValueError) naming ``driveline.<part>``.
+* ``driveline=`` a built-in ``--driveline`` name (``conventional``, ``part-time``, ``locked``,
+  ``torsen``, ``lsd``, ``vectoring``, ``non-optimized``, ``optimized``, ``adaptive``): the
+  episode is that driveline's run, as ``hemob simulate --driveline NAME --vehicle FILE``
+  would drive it (its controller, the vehicle file's axles under an HE-PTU one, the same
+  ``driveline.<part>`` error where the file contradicts it), and the action is ignored: a
+  baseline scored by the same reward, stops and seeds as the agent. ``None`` (default): the
+  agent. The axle keywords compose with the agent or an HE-PTU name only.
+
+``info["driveline"]`` is the run's label, as in summaries: ``agent``, ``agent+locked-rear``,
+``torsen``, ``optimized+clutch-rear`` …
 """
 from __future__ import annotations
 
@@ -49,11 +67,14 @@ import numpy as np
 
 from hemob_mj.controllers.base import Command, Measurement
 from hemob_mj.engine.task import STOP_END, STOP_IMMOBILE, Protocol, Stops, course_length, end_x, speed_estimate
+from hemob_mj.physics.driveline import BUILTIN_LAYOUTS, DRIVELINES, DrivelineConflict, resolve_layout
 
 OBS_FIELDS = (("v_x", "v_y", "yaw_rate", "y", "yaw", "omega0", "t_in", "u_hept", "omega_ring",
                "t_brake", "f_demand")
               + tuple(f"{q}_{w}" for q in ("omega", "slip", "f_x", "r_z") for w in ("FL", "FR", "RL", "RR")))
 REWARDS = ("eta_vmp", "progress", "efficiency")
+AGENT = "agent"                 # the agent's label, as a --controller's
+AXLES = ("front_axle", "rear_axle")
 
 
 def observation(m: Measurement) -> np.ndarray:
@@ -65,10 +86,31 @@ def observation(m: Measurement) -> np.ndarray:
                           ).astype(np.float32)
 
 
+def with_axles(vehicle, driveline: str | None, **axles):
+    """``vehicle`` with the axle differentials given (``front_axle=``, ``rear_axle=``; None:
+    not given) in its ``[driveline]`` table, as a vehicle file names them; ValueError naming
+    the argument for a bad value or beside a built-in driveline without an HE-PTU, and
+    DrivelineConflict naming ``driveline.<part>`` where the vehicle file names it otherwise."""
+    from hemob_mj.inputs.vehicle import choices, replace
+    given = {p: x for p, x in axles.items() if x is not None}
+    for part, x in given.items():
+        ok = choices(f"driveline.{part}")
+        if not isinstance(x, str) or x not in ok:
+            raise ValueError(f"{part}: must be one of {', '.join(map(repr, ok))}, got {x!r}")
+        if driveline in BUILTIN_LAYOUTS:
+            raise ValueError(f"{part}: composes the HE-PTU (the agent, or driveline= non-optimized, optimized, "
+                             f"adaptive) with an axle; driveline={driveline!r} has its own")
+        mine = getattr(vehicle.driveline, part)
+        if mine is not None and mine != x:
+            raise DrivelineConflict(f"driveline.{part}: the vehicle file gives {mine!r}, {part}= has {x!r} "
+                                    f"(leave {part} out, or make them agree)")
+    return replace(vehicle, driveline=given) if given else vehicle
+
+
 class _Agent:
     """The run's HE-PTU controller: hands back the agent's held action."""
     uses_terrain = False
-    name = "agent"
+    name = AGENT
 
     def __init__(self):
         self.u = 1.0
@@ -86,7 +128,8 @@ class HeptuEnv(gym.Env):
     def __init__(self, terrain: str = "soil", duration: float = 30.0, protocol: str = "speed",
                  speed: float = 8.0, power: float = 30e3, reward: str = "eta_vmp",
                  action_period: float = 0.02, vehicle: str | None = None, render_mode: str | None = None,
-                 width: int = 640, height: int = 480):
+                 width: int = 640, height: int = 480, driveline: str | None = None,
+                 front_axle: str | None = None, rear_axle: str | None = None):
         from hemob_mj.physics.terrain import PRESET_NAMES, load_scenario, preset_scenario
         from hemob_mj.inputs.vehicle import load_vehicle
         if reward not in REWARDS:
@@ -101,7 +144,12 @@ class HeptuEnv(gym.Env):
             raise ValueError(f"power: {power} is outside (0, 150000] W")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: {render_mode!r} is not None or 'rgb_array'")
-        self.vehicle = load_vehicle(vehicle)
+        if driveline is not None and driveline not in DRIVELINES:
+            raise ValueError(f"driveline: {driveline!r} is not one of {', '.join(DRIVELINES)} (or None: the agent)")
+        self.vehicle = with_axles(load_vehicle(vehicle), driveline, front_axle=front_axle, rear_axle=rear_axle)
+        # the differentials and label, as the run will have them (DrivelineConflict: before anything runs)
+        self.driveline = driveline
+        self.label = resolve_layout(driveline or AGENT, self.vehicle.driveline, driveline is None)[1]
         dt = self.vehicle.sim.timestep
         n = round(action_period / dt)
         if n < 1 or abs(n * dt - action_period) > 1e-9:
@@ -135,8 +183,8 @@ class HeptuEnv(gym.Env):
             sc = self._scenario.model_copy(update={"seed": terrain_seed})
             T = Terrain(sc, track=self.vehicle.geometry.track)
             self.agent = _Agent()
-            self.sim = Simulation(self.vehicle, T, "agent", Protocol(kind, speed=speed, power=power),
-                                  controller=self.agent)
+            self.sim = Simulation(self.vehicle, T, self.driveline or AGENT, Protocol(kind, speed=speed, power=power),
+                                  controller=self.agent if self.driveline is None else None)
             self._sim_seed = terrain_seed
             if self._renderer is not None:
                 self._renderer.close()
@@ -160,7 +208,7 @@ class HeptuEnv(gym.Env):
 
     def _info(self, m: Measurement) -> dict:
         ind = self.sim.indices()
-        return {"t": m.t, "x": m.x, "v_x": m.v_x, "u_hept": m.u_hept, "eta_vmp": float(ind["eta_vmp"]),
+        return {"t": m.t, "x": m.x, "v_x": m.v_x, "u_hept": m.u_hept, "driveline": self.label, "eta_vmp": float(ind["eta_vmp"]),
                 "vmi": float(ind["vmi"]), "min_wmi": float(np.min(ind["wmi"])), "terrain_seed": self._sim_seed,
                 "energy_in": self.sim.energy_in}
 
@@ -185,7 +233,7 @@ class HeptuEnv(gym.Env):
             self._diverged = str(e)
             m = sim.measurement()
             obs = np.nan_to_num(observation(m), nan=0.0, posinf=0.0, neginf=0.0)
-            info = {"t": sim.data.time, "diverged": self._diverged}
+            info = {"t": sim.data.time, "diverged": self._diverged, "driveline": self.label}
             return obs, 0.0, True, False, info
         self._x_last = m.x
         dx = m.x - x0
@@ -210,7 +258,7 @@ class HeptuEnv(gym.Env):
             return None
         if self._renderer is None:
             from hemob_mj.apps.render import ClipRenderer
-            self._renderer = ClipRenderer(self.sim, *self.size, fps=self.metadata["render_fps"], label="agent")
+            self._renderer = ClipRenderer(self.sim, *self.size, fps=self.metadata["render_fps"], label=self.label)
         return self._renderer.frame()
 
     def close(self):

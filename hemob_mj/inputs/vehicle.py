@@ -244,6 +244,11 @@ _STRINGS = {"driveline.brake_model": ("ideal", "eddy"),
 _NOT_BUILT: dict[str, dict[str, str]] = {}
 
 
+def choices(name: str) -> tuple[str, ...]:
+    """The accepted values of a string field ``table.key``, e.g. ``driveline.rear_axle``."""
+    return _STRINGS[name]
+
+
 def _is_number(x) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
