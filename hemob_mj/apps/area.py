@@ -148,26 +148,10 @@ def _seeds(where, seeds) -> list[int]:
 def load_area_spec(path: str | Path) -> AreaSpec:
     """Read and validate an area spec; every error names ``FILE: field``. Paths in it are
     relative to the spec's folder."""
-    from hemob_mj.physics.driveline import DRIVELINES
+    from hemob_mj.apps.sweep import spec_header
     from hemob_mj.physics.terrain import PRESET_NAMES
-    from hemob_mj.inputs.vehicle import read_toml
     p = Path(path)
-    raw = read_toml(p, AreaSpecError, "SPEC")
-    w = p.name
-    extra = set(raw) - TOP_KEYS
-    if extra:
-        _err(f"{w}: {min(extra)}", "unknown key")
-    name = raw.get("name")
-    if not isinstance(name, str) or not name.strip() or not name.isprintable():
-        _err(f"{w}: name", "required, a printable non-empty string")
-    dl = raw.get("drivelines", ["conventional", "non-optimized", "optimized"])
-    if not isinstance(dl, list) or not dl or not all(isinstance(x, str) for x in dl):
-        _err(f"{w}: drivelines", "must be a non-empty list of driveline names")
-    for d in dl:
-        if d not in DRIVELINES:
-            _err(f"{w}: drivelines", f"{d!r} is not one of {', '.join(DRIVELINES)}")
-    if len(set(dl)) != len(dl):
-        _err(f"{w}: drivelines", "lists a driveline twice")
+    raw, w, name, dl = spec_header(p, AreaSpecError, TOP_KEYS, ["conventional", "non-optimized", "optimized"])
 
     def file_of(key, v):
         if not isinstance(v, str) or not v:

@@ -98,8 +98,8 @@ def with_axles(vehicle, driveline: str | None, **axles):
         if not isinstance(x, str) or x not in ok:
             raise ValueError(f"{part}: must be one of {', '.join(map(repr, ok))}, got {x!r}")
         if driveline in BUILTIN_LAYOUTS:
-            raise ValueError(f"{part}: composes the HE-PTU (the agent, or driveline= non-optimized, optimized, "
-                             f"adaptive) with an axle; driveline={driveline!r} has its own")
+            raise ValueError(f"{part}: composes the HE-PTU (the agent, or driveline= non-optimized, "
+                             f"optimized, adaptive) with an axle; driveline={driveline!r} has its own")
         mine = getattr(vehicle.driveline, part)
         if mine is not None and mine != x:
             raise DrivelineConflict(f"driveline.{part}: the vehicle file gives {mine!r}, {part}= has {x!r} "
@@ -145,9 +145,11 @@ class HeptuEnv(gym.Env):
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: {render_mode!r} is not None or 'rgb_array'")
         if driveline is not None and driveline not in DRIVELINES:
-            raise ValueError(f"driveline: {driveline!r} is not one of {', '.join(DRIVELINES)} (or None: the agent)")
-        self.vehicle = with_axles(load_vehicle(vehicle), driveline, front_axle=front_axle, rear_axle=rear_axle)
-        # the differentials and label, as the run will have them (DrivelineConflict: before anything runs)
+            raise ValueError(f"driveline: {driveline!r} is not one of {', '.join(DRIVELINES)} "
+                             "(or None: the agent)")
+        self.vehicle = with_axles(load_vehicle(vehicle), driveline, front_axle=front_axle,
+                                  rear_axle=rear_axle)
+        # the differentials and label as the run will have them (DrivelineConflict before anything runs)
         self.driveline = driveline
         self.label = resolve_layout(driveline or AGENT, self.vehicle.driveline, driveline is None)[1]
         dt = self.vehicle.sim.timestep
@@ -183,7 +185,8 @@ class HeptuEnv(gym.Env):
             sc = self._scenario.model_copy(update={"seed": terrain_seed})
             T = Terrain(sc, track=self.vehicle.geometry.track)
             self.agent = _Agent()
-            self.sim = Simulation(self.vehicle, T, self.driveline or AGENT, Protocol(kind, speed=speed, power=power),
+            self.sim = Simulation(self.vehicle, T, self.driveline or AGENT,
+                                  Protocol(kind, speed=speed, power=power),
                                   controller=self.agent if self.driveline is None else None)
             self._sim_seed = terrain_seed
             if self._renderer is not None:
@@ -208,7 +211,8 @@ class HeptuEnv(gym.Env):
 
     def _info(self, m: Measurement) -> dict:
         ind = self.sim.indices()
-        return {"t": m.t, "x": m.x, "v_x": m.v_x, "u_hept": m.u_hept, "driveline": self.label, "eta_vmp": float(ind["eta_vmp"]),
+        return {"t": m.t, "x": m.x, "v_x": m.v_x, "u_hept": m.u_hept, "driveline": self.label,
+                "eta_vmp": float(ind["eta_vmp"]),
                 "vmi": float(ind["vmi"]), "min_wmi": float(np.min(ind["wmi"])), "terrain_seed": self._sim_seed,
                 "energy_in": self.sim.energy_in}
 
@@ -258,7 +262,8 @@ class HeptuEnv(gym.Env):
             return None
         if self._renderer is None:
             from hemob_mj.apps.render import ClipRenderer
-            self._renderer = ClipRenderer(self.sim, *self.size, fps=self.metadata["render_fps"], label=self.label)
+            self._renderer = ClipRenderer(self.sim, *self.size, fps=self.metadata["render_fps"],
+                                          label=self.label)
         return self._renderer.frame()
 
     def close(self):

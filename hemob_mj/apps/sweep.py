@@ -130,6 +130,40 @@ def _err(where: str, msg: str):
     raise SweepSpecError(f"{where}: {msg}")
 
 
+def spec_header(p: Path, error: type[ValueError], top_keys, default_drivelines: list[str] | None = None,
+                labels=None) -> tuple[dict, str, str, list[str]]:
+    """(raw table, file name, ``name``, ``drivelines``) of a spec (a sweep's, an area's), the
+    header they share checked: the TOML read, no unknown key (``top_keys``), a ``name``, a
+    list of distinct ``drivelines`` (``default_drivelines`` where it may be left out, else
+    required; ``labels``: the --controller labels it may name, None where it takes none).
+    Every error ``error("FILE: field: …")``."""
+    from hemob_mj.physics.driveline import DRIVELINES
+    from hemob_mj.inputs.vehicle import read_toml
+
+    w = p.name
+
+    def err(where, msg):
+        raise error(f"{w}: {where}: {msg}")
+    raw = read_toml(p, error, "SPEC")
+    extra = set(raw) - top_keys
+    if extra:
+        err(min(extra), "unknown key")
+    name = raw.get("name")
+    if not isinstance(name, str) or not name.strip() or not name.isprintable():
+        err("name", "required, a printable non-empty string")
+    dl = raw.get("drivelines", default_drivelines)
+    if not isinstance(dl, list) or not dl or not all(isinstance(x, str) for x in dl):
+        err("drivelines", ("required," if default_drivelines is None else "must be")
+            + " a non-empty list of driveline names")
+    for d in dl:
+        if d not in DRIVELINES and d not in (labels or ()):
+            err("drivelines", f"{d!r} is not one of {', '.join(DRIVELINES)}"
+                + (" nor a --controller label" if labels is not None else ""))
+    if len(set(dl)) != len(dl):
+        err("drivelines", "lists a driveline twice")
+    return raw, w, name, dl
+
+
 def _number(where, x, lo, hi, lo_open=True):
     if isinstance(x, bool) or not isinstance(x, (int, float)):
         _err(where, f"must be a number, got {type(x).__name__}")
@@ -207,27 +241,10 @@ def _spec_scenario(raw: dict, p: Path, w: str, name: str) -> dict:
 def load_spec(path: str | Path, controllers=()) -> SweepSpec:
     """Read and validate a sweep spec; every error names ``FILE: field``. ``controllers``:
     plugins.ControllerSpec objects whose labels may appear in ``drivelines``."""
-    from hemob_mj.physics.driveline import DRIVELINES
     from hemob_mj.physics.terrain import ScenarioError, scenario_from_dict
-    from hemob_mj.inputs.vehicle import read_toml
     p = Path(path)
-    raw = read_toml(p, SweepSpecError, "SPEC")
-    w = p.name
-    extra = set(raw) - TOP_KEYS
-    if extra:
-        _err(f"{w}: {min(extra)}", "unknown key")
-    name = raw.get("name")
-    if not isinstance(name, str) or not name.strip() or not name.isprintable():
-        _err(f"{w}: name", "required, a printable non-empty string")
     labels = {c.label: c for c in controllers}
-    dl = raw.get("drivelines")
-    if not isinstance(dl, list) or not dl or not all(isinstance(x, str) for x in dl):
-        _err(f"{w}: drivelines", "required, a non-empty list of driveline names")
-    for d in dl:
-        if d not in DRIVELINES and d not in labels:
-            _err(f"{w}: drivelines", f"{d!r} is not one of {', '.join(DRIVELINES)} nor a --controller label")
-    if len(set(dl)) != len(dl):
-        _err(f"{w}: drivelines", "lists a driveline twice")
+    raw, w, name, dl = spec_header(p, SweepSpecError, TOP_KEYS, labels=labels)
     for label in labels:
         if label not in dl:
             dl.append(label)
