@@ -129,9 +129,26 @@ def make_plan(drivelines: str | None, controllers=(), seeds: int = DEFAULT_SEEDS
             raise BenchError(f"--drivelines: {item} and {seen[label]} are both {label!r}")
         seen[label] = item
         entries.append(Entry(label, name, vehicle, ctrl.get(name)))
-    if area is not None and not Path(area).is_file():
-        raise BenchError(f"--area: no such file {area}")
+    if area is not None:
+        check_area(area, entries)
     return BenchPlan(entries, seeds, grid, area)
+
+
+def check_area(area: str, entries: list[Entry]) -> None:
+    """``--area``'s spec checked as ``hemob area --check`` does (its DEM, region, units and
+    route), before any map runs, and that the bench has a driveline to run on it (a built-in
+    one on the default vehicle); BenchError naming ``--area`` and the spec's field."""
+    from hemob_mj.apps.area import AreaSpecError, load_area_spec
+    from hemob_mj.apps.area_run import plan as area_plan
+    from hemob_mj.inputs.dem import DemError
+    if not Path(area).is_file():
+        raise BenchError(f"--area: no such file {area}")
+    try:
+        area_plan(load_area_spec(area))
+    except (AreaSpecError, DemError) as e:
+        raise BenchError(f"--area: {e}") from None
+    if not any(e.vehicle is None and e.controller is None for e in entries):
+        raise BenchError("--area: no built-in driveline on the default vehicle to run on it")
 
 
 def check_text(plan: BenchPlan, workers: int, out) -> str:
