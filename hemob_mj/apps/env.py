@@ -51,7 +51,8 @@ Drivelines (physics.md §3.4), to set an agent beside the differentials real 4x4
   episode is that driveline's run, as ``hemob simulate --driveline NAME --vehicle FILE``
   would drive it (its controller, the vehicle file's axles under an HE-PTU one, the same
   ``driveline.<part>`` error where the file contradicts it), and the action is ignored: a
-  baseline scored by the same reward, stops and seeds as the agent. ``None`` (default): the
+  baseline scored by the same reward, stops and seeds as the agent (without an HE-PTU the
+  observation's ``u_hept`` reads 1, ``omega_ring`` and ``t_brake`` 0). ``None`` (default): the
   agent. The axle keywords compose with the agent or an HE-PTU name only.
 
 ``info["driveline"]`` is the run's label, as in summaries: ``agent``, ``agent+locked-rear``,
