@@ -1,6 +1,6 @@
 """A land-cover or soil raster and its class table (interfaces.md ``[terrain.classes]``):
 each terrain node takes its class's μ_px, k and f_r, a terrain preset's means or explicit
-values. The raster is any grid and CRS: a GeoTIFF is sampled at the nodes through the
+values, or its class's soil (a named soil or Bekker parameters: the Bekker–Wong law there). The raster is any grid and CRS: a GeoTIFF is sampled at the nodes through the
 DEM's CRS (pyproj), a ``.npy`` must lie on the DEM's own grid (row 0 north, as the DEM)."""
 from __future__ import annotations
 
@@ -8,44 +8,79 @@ import functools
 from pathlib import Path
 
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, ValidationError
+
+from hemob_mj.inputs.soilspec import SoilKeys
 
 NODATA = -1          # a node the raster gives no class: it keeps the scenario's own maps
 
 
-class ClassValues(BaseModel):
-    """A class given by its values."""
-    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
-    mu_px: float = Field(gt=0.0, le=2.0)
-    k: float = Field(gt=0.0)
-    f_r: float = Field(ge=0.0, le=0.5)
+EQ15_KEYS = ("mu_px", "k", "f_r")
+
+
+class ClassValues(SoilKeys):
+    """A class given by its values: Eq. 15's μ_px, k and f_r, or a soil (interfaces.md
+    "Soils": ``soil``, a named soil, and/or its Bekker parameters ``n``, ``k_c``, ``k_phi``,
+    ``c``, ``phi``, ``K``), the Bekker–Wong law at the class's nodes."""
+    mu_px: float | None = Field(default=None, gt=0.0, le=2.0)
+    k: float | None = Field(default=None, gt=0.0)
+    f_r: float | None = Field(default=None, ge=0.0, le=0.5)
 
 
 class ClassesTable(BaseModel):
-    """``[terrain.classes]``: ``raster`` and ``map`` (class value → a preset name or values)."""
+    """``[terrain.classes]``: ``raster`` and ``map`` (class value → a preset name, a named
+    soil or values; each row is checked by :meth:`rows`, naming its key)."""
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     raster: str = Field(min_length=1, max_length=4096)
-    map: dict[str, str | ClassValues] = Field(min_length=1, max_length=1000)
+    map: dict[str, str | dict] = Field(min_length=1, max_length=1000)
 
-    def table(self, presets: dict) -> dict[int, tuple[float, float, float]]:
-        """Class value → (μ_px, k, f_r) (a name: the preset's mean μ_px, its k and f_r, of
-        ``presets``); ValueError naming ``terrain.classes.map`` where a key is not an
-        integer or a name is not a preset."""
+    def rows(self, presets: dict, soils=None) -> dict[int, tuple[float, float, float] | ClassValues]:
+        """Class value → (μ_px, k, f_r) of an Eq. 15 class (a name: the preset's mean μ_px, its
+        k and f_r, of ``presets``) or the :class:`ClassValues` of a class that sets a soil (a
+        name of ``soils``: ``soil`` alone). ValueError naming ``terrain.classes.map.KEY[.field]``
+        where a key is not an integer, a name neither a preset nor a soil, or values are bad.
+        ``soils`` None: a name that is not a preset is a soil (the scenario was checked)."""
         out = {}
         for key, val in self.map.items():
+            w = f"terrain.classes.map.{key}"
             try:
                 c = int(key)
             except ValueError:
                 raise ValueError(f"terrain.classes.map: {key!r} is not an integer class value") from None
             if isinstance(val, str):
-                if val not in presets:
-                    raise ValueError(f"terrain.classes.map.{key}: unknown terrain {val!r}; known: "
-                                     f"{', '.join(presets)}")
-                p = presets[val]
-                out[c] = (p.mu_mean, p.k, p.f_r)
-            else:
-                out[c] = (val.mu_px, val.k, val.f_r)
+                if val in presets:
+                    p = presets[val]
+                    out[c] = (p.mu_mean, p.k, p.f_r)
+                elif soils is None or val in soils:
+                    out[c] = ClassValues(soil=val)
+                else:
+                    raise ValueError(f"{w}: unknown terrain {val!r}; known: {', '.join(presets)} (terrain "
+                                     f"presets), {', '.join(soils)} (named soils)"[:400])
+                continue
+            out[c] = row = _values(val, w)
+            if row.sets_soil():
+                if soils is not None and row.soil is not None and row.soil not in soils:
+                    raise ValueError(f"{w}.soil: unknown soil {row.soil!r}; known: {', '.join(soils)}"[:400])
+                both = [q for q in EQ15_KEYS if getattr(row, q) is not None]
+                if both:
+                    raise ValueError(f"{w}.{both[0]}: a class sets a soil or Eq. 15's mu_px, k, f_r, not both")
+                continue
+            for q in EQ15_KEYS:
+                if getattr(row, q) is None:
+                    raise ValueError(f"{w}.{q}: required (a class's values are mu_px, k and f_r, or a soil)")
+            out[c] = (row.mu_px, row.k, row.f_r)
         return out
+
+
+def _values(val: dict, where: str) -> ClassValues:
+    """A class's table of values, checked: ValueError naming ``where.field``."""
+    try:
+        return ClassValues.model_validate(val)
+    except ValidationError as e:
+        err = e.errors()[0]
+        loc = ".".join(str(q) for q in err["loc"])
+        msg = "unknown key" if err["type"] == "extra_forbidden" else err["msg"].removeprefix("Value error, ")
+        raise ValueError(f"{where}{'.' + loc if loc else ''}: {msg}") from None
 
 
 @functools.lru_cache(maxsize=4)
@@ -105,13 +140,25 @@ def apply_classes(t, dem, origin, x, y, mu, k, fr, presets: dict):
     raster under the nodes that has no mapping."""
     X, Y = np.meshgrid(np.asarray(x, float) + origin[0], np.asarray(y, float) + origin[1])
     cls = classes_at(t, dem, X, Y)
-    table = t.table(presets)
+    table = t.rows(presets)
     mu, k, fr = mu.copy(), k.copy(), fr.copy()
     for c in np.unique(cls):
         if c == NODATA:
             continue
         if int(c) not in table:
             raise ValueError(f"terrain.classes.map: class value {int(c)} of {Path(t.raster).name} has no mapping")
-        sel = cls == c
-        mu[sel], k[sel], fr[sel] = table[int(c)]
+        if isinstance(table[int(c)], tuple):      # a soil class keeps the node's own (the law is the soil's)
+            sel = cls == c
+            mu[sel], k[sel], fr[sel] = table[int(c)]
     return mu, k, fr
+
+
+def soil_classes_map(t, dem, origin, x, y, index: dict[int, int]) -> np.ndarray:
+    """Over the nodes x × y, (ny, nx): ``index[c]`` where the node's class c sets a soil, −1
+    elsewhere (the terrain's soil map, :attr:`hemob_mj.physics.terrain.Terrain.soil_patch`)."""
+    X, Y = np.meshgrid(np.asarray(x, float) + origin[0], np.asarray(y, float) + origin[1])
+    cls = classes_at(t, dem, X, Y)
+    out = np.full(cls.shape, -1.0)
+    for c, j in index.items():
+        out[cls == c] = j
+    return out

@@ -18,6 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from hemob_mj.inputs.classes import ClassesTable
 from hemob_mj.inputs.route import RouteSpec
+from hemob_mj.inputs.soilspec import BekkerValues, SoilKeys
 from hemob_mj.physics.terrain_window import WINDOW, WINDOW_MARGIN, WindowMixin  # noqa: F401
 
 PRESET_NAMES = ("soil", "meadow", "asphalt")
@@ -52,7 +53,7 @@ MAX_CELLS = 4e7               # a terrain grid held whole; beyond it a route's t
 
 
 # ---------------------------------------------------------------- scenario file
-class Segment(BaseModel):
+class Segment(SoilKeys):
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     track: Literal["left", "right", "both"] = "both"
     x0: float
@@ -60,7 +61,7 @@ class Segment(BaseModel):
     mu_px: float | None = Field(default=None, gt=0.0, le=2.0)
     k: float | None = Field(default=None, gt=0.0)
     f_r: float | None = Field(default=None, ge=0.0, le=0.5)
-    soil: str | None = Field(default=None, min_length=1, max_length=100)   # a named soil (Bekker–Wong)
+    # soil, n, k_c, k_phi, c, phi, K (SoilKeys): a soil on the segment (Bekker–Wong)
 
     @model_validator(mode="after")
     def _order(self):
@@ -73,8 +74,9 @@ SHAPE_KEYS = {"rectangle": ("x0", "x1", "y0", "y1"), "circle": ("x", "y", "r"), 
 PATCH_VALUES = ("mu_px", "k", "f_r", "dz", "soil")
 
 
-class Patch(BaseModel):
-    """A ``[[patch]]`` table: a shape over x–y and the values it sets there (interfaces.md)."""
+class Patch(SoilKeys):
+    """A ``[[patch]]`` table: a shape over x–y and the values it sets there (interfaces.md);
+    a soil by ``soil`` and/or n, k_c, k_phi, c, phi, K (:class:`SoilKeys`)."""
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     shape: Literal["rectangle", "circle", "polygon"]
     x0: float | None = None
@@ -89,7 +91,6 @@ class Patch(BaseModel):
     k: float | None = Field(default=None, gt=0.0)
     f_r: float | None = Field(default=None, ge=0.0, le=0.5)
     dz: float | None = Field(default=None, ge=-10.0, le=10.0)     # m, a height offset
-    soil: str | None = Field(default=None, min_length=1, max_length=100)   # a named soil (Bekker–Wong)
 
     def extent(self) -> tuple[float, float, float, float]:
         """(x_min, x_max, y_min, y_max) of the shape."""
@@ -124,8 +125,8 @@ class Patch(BaseModel):
             if area <= 0.0:
                 raise ValueError(f"{w}.points: the polygon encloses no area (fewer than 3 distinct, "
                                  f"non-collinear points)")
-        if all(getattr(self, key) is None for key in PATCH_VALUES):
-            raise ValueError(f"{w}: sets none of {', '.join(PATCH_VALUES)}")
+        if all(getattr(self, key) is None for key in PATCH_VALUES) and not self.sets_soil():
+            raise ValueError(f"{w}: sets none of {', '.join(PATCH_VALUES)} (or a soil's values)")
 
     def inside(self, X: np.ndarray, Y: np.ndarray) -> np.ndarray:
         """Whether each point (X, Y) lies in the shape (a polygon: the even–odd rule)."""
@@ -158,19 +159,12 @@ class DemTable(BaseModel):
         return read_dem(self.dem, self.dem_key, self.cell)
 
 
-class SoilTable(BaseModel):
+class SoilTable(BekkerValues):
     """The scenario's ``[soil]`` table (interfaces.md "Soils"): the tire–terrain law and, for
     ``bekker-wong``, its soil, a named one (:data:`hemob_mj.physics.soils.SOILS`) or explicit
-    values (which also override a preset's)."""
-    model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
+    values n, k_c, k_phi, c, phi, K (:class:`BekkerValues`, which also override a preset's)."""
     law: Literal["eq15", "bekker-wong"] = "eq15"
     preset: str | None = None
-    n: float | None = Field(default=None, gt=0.0, lt=3.0)   # Bekker's rigid-wheel forms need n < 3
-    k_c: float | None = Field(default=None, ge=-1e9, le=1e9)
-    k_phi: float | None = Field(default=None, ge=-1e10, le=1e10)
-    c: float | None = Field(default=None, ge=0.0, le=1e7)
-    phi: float | None = Field(default=None, gt=0.0, lt=60.0)
-    K: float | None = Field(default=None, gt=0.0, le=1.0)
 
 
 class Scenario(BaseModel):
@@ -213,8 +207,8 @@ class Scenario(BaseModel):
                                  f"{self.length:g} m)")
             if seg.x0 < 0.0:
                 raise ValueError(f"segment[{i}].x0: {seg.x0:g} m starts before the course (x = 0)")
-            if seg.mu_px is None and seg.k is None and seg.f_r is None and seg.soil is None:
-                raise ValueError(f"segment[{i}]: sets none of mu_px, k, f_r, soil")
+            if seg.mu_px is None and seg.k is None and seg.f_r is None and not seg.sets_soil():
+                raise ValueError(f"segment[{i}]: sets none of mu_px, k, f_r, soil (or a soil's values)")
         self._patches_fit()
         if self.terrain is not None:
             from hemob_mj.inputs.dem import course_window
@@ -222,7 +216,8 @@ class Scenario(BaseModel):
             dem = self.terrain.read()
             course_window(dem, ox, ox + self.length, oy - self.width / 2, oy + self.width / 2, (ox, oy))
             if self.terrain.classes is not None:
-                self.terrain.classes.table(PRESETS)
+                from hemob_mj.physics.soils import SOILS
+                self.terrain.classes.rows(PRESETS, SOILS)
             if self.route is not None:         # a GeoJSON route in the DEM's CRS; on the DEM
                 self.route.in_dem_frame(dem, (ox, oy))
                 self.route.check_on_dem(dem, (ox, oy))
@@ -301,73 +296,31 @@ def scenario_from_dict(data: dict, where: str = "", base: str | Path | None = No
 
 
 def soils_of(sc: Scenario, tire_width: float | None, where: str = ""):
-    """(the course's soil or None, [(x0, x1, track, soil) of each segment that sets one]):
-    :func:`soil_of` and the segments' named soils, checked (ScenarioError naming the key);
-    the patches' soils are checked too (:func:`patch_soils_of`)."""
-    course, segs, _ = _soils(sc, tire_width, where)
+    """(the course's soil or None, [(x0, x1, track, soil) of each segment that sets one]),
+    every soil of the scenario checked (:mod:`hemob_mj.physics.soil_places`; ScenarioError
+    naming the key, with ``tire_width`` b also k_c/b + k_φ ≤ 0)."""
+    course, segs, _, _ = _soil_call("soils", sc, PRESETS, tire_width, where)
     return course, segs
 
 
 def patch_soils_of(sc: Scenario, tire_width: float | None, where: str = ""):
-    """The soils of the patches that set one, in order: the j-th is the soil where
-    :attr:`Terrain.soil_patch` holds j (checked as :func:`soils_of`)."""
-    return _soils(sc, tire_width, where)[2]
-
-
-def _soils(sc: Scenario, tire_width: float | None, where: str):
-    from hemob_mj.physics.soil import MAX_SOIL_SEGMENTS, MAX_SOILS
-    from hemob_mj.physics.soils import SOILS
-    course = soil_of(sc, tire_width, where)
-    found = {"segment": [], "patch": []}
-    distinct = [] if course is None else [course]
-    places = [("segment", i, seg) for i, seg in enumerate(sc.segment)] + [
-        ("patch", i, pt) for i, pt in enumerate(sc.patch)]
-    for kind, i, place in places:
-        if place.soil is None:
-            continue
-        key = f"{where}{kind}[{i}].soil"
-        if place.soil not in SOILS:
-            raise ScenarioError(f"{key}: unknown soil {place.soil!r}; known: {', '.join(SOILS)}"[:400])
-        soil = SOILS[place.soil]
-        if tire_width is not None and not soil.k_c / tire_width + soil.k_phi > 0.0:
-            raise ScenarioError(f"{key}: k_c/b + k_phi ≤ 0 for the tire width {tire_width:g} m")
-        if soil not in distinct:
-            distinct.append(soil)
-        if len(found[kind]) == MAX_SOIL_SEGMENTS or len(distinct) > MAX_SOILS:
-            many = {"segment": "segments", "patch": "patches"}[kind]
-            raise ScenarioError(f"{key}: at most {MAX_SOIL_SEGMENTS} {many} may set a soil, of at most "
-                                f"{MAX_SOILS} different soils in a scenario")
-        found[kind].append((place.x0, place.x1, place.track, soil) if kind == "segment" else soil)
-    return course, found["segment"], found["patch"]
+    """The soils of the terrain's soil map, in order (the patches', then the classes'): the
+    j-th is the soil where :attr:`Terrain.soil_patch` holds j (checked as :func:`soils_of`)."""
+    _, _, pats, classes = _soil_call("soils", sc, PRESETS, tire_width, where)
+    return pats + [soil for _, soil in classes]
 
 
 def soil_of(sc: Scenario, tire_width: float | None, where: str = ""):
-    """The scenario's soil (a :class:`hemob_mj.physics.soil.Soil`) for the Bekker–Wong law, or
-    None for Eq. 15; bad or missing values raise :class:`ScenarioError` naming ``soil.key``
-    (with ``tire_width`` b, also k_c/b + k_φ ≤ 0)."""
-    t = sc.soil
-    if t.law == "eq15":
-        given = [k for k in ("preset", "n", "k_c", "k_phi", "c", "phi", "K") if getattr(t, k) is not None]
-        if given:
-            raise ScenarioError(f"{where}soil.{given[0]}: needs law = \"bekker-wong\" (the law is eq15)")
-        return None
-    from hemob_mj.physics.soil import Soil
-    from hemob_mj.physics.soils import SOILS
-    if t.preset is not None and t.preset not in SOILS:
-        raise ScenarioError(f"{where}soil.preset: unknown soil {t.preset!r}; known: {', '.join(SOILS)}"[:400])
-    base = SOILS.get(t.preset)
-    vals = {}
-    for k in ("n", "k_c", "k_phi", "c", "phi", "K"):
-        v = getattr(t, k)
-        if v is None and base is None:
-            raise ScenarioError(f"{where}soil.{k}: required without a preset")
-        vals[k] = float(v if v is not None else getattr(base, k))
-    soil = Soil(**vals, source=base.source if base is not None and all(
-        getattr(t, k) is None for k in vals) else "the scenario's [soil] table")
-    if tire_width is not None and not soil.k_c / tire_width + soil.k_phi > 0.0:
-        raise ScenarioError(f"{where}soil.k_phi: k_c/b + k_phi = {soil.k_c / tire_width + soil.k_phi:g} "
-                            f"must be > 0 (tire width b = {tire_width:g} m)")
-    return soil
+    """The scenario's ``[soil]`` soil for the Bekker–Wong law, or None for Eq. 15 (checked)."""
+    return _soil_call("course_soil", sc, tire_width, where)
+
+
+def _soil_call(fn: str, *args):
+    from hemob_mj.physics import soil_places
+    try:
+        return getattr(soil_places, fn)(*args)
+    except ValueError as e:
+        raise ScenarioError(str(e)) from None
 
 
 def load_scenario(path: str | Path) -> Scenario:
@@ -504,10 +457,10 @@ class Terrain(WindowMixin):
         self.extent = (float(x_lo), float(x_hi), float(-half_w), float(half_w))
         self.window = None
         if sc.windowed:
-            soil = [i for i, pt in enumerate(sc.patch) if pt.soil is not None]
+            soil = [key for kind, key, _ in _soil_call("soil_places", sc, PRESETS) if kind != "segment"]
             if soil:
-                raise ScenarioError(f"patch[{soil[0]}].soil: a soil patch is not held by a moving window (a terrain "
-                                    "too large to hold whole, or `window`): set the soil by segment or course")
+                raise ScenarioError(f"{soil[0]}soil: a soil patch or class is not held by a moving window (a "
+                                    "terrain too large to hold whole, or `window`): set the soil by segment or course")
             self._init_window(track, sc.window or WINDOW)
             return
         self.x = np.linspace(x_lo, x_hi, self.nx)
@@ -528,13 +481,18 @@ class Terrain(WindowMixin):
             from hemob_mj.inputs.dem import dem_heights
             self.height = self.height + dem_heights(sc.terrain.read(), self.x, self.y, sc.terrain.origin,
                                                     sc.terrain.z_scale)
-            if sc.terrain.classes is not None:
-                self.mu, self.k, self.fr = self._with_classes(self.x, self.y, self.mu, self.k, self.fr)
-        self.soil_patch = None      # (ny, nx): the patch soil at each node (patch_soils_of), −1 none
+        self.soil_patch = None      # (ny, nx): the soil map's index at each node (patch_soils_of), −1 none
+        if sc.terrain is not None and sc.terrain.classes is not None:
+            self.mu, self.k, self.fr = self._with_classes(self.x, self.y, self.mu, self.k, self.fr)
+            index = _soil_call("class_soils_index", sc, PRESETS)
+            if index:
+                from hemob_mj.inputs.classes import soil_classes_map
+                t = sc.terrain
+                self.soil_patch = soil_classes_map(t.classes, t.read(), t.origin, self.x, self.y, index)
         if sc.patch:
             self.mu, self.k, self.fr, self.height = self._patched(self.x, self.y, self.mu, self.k, self.fr,
                                                                   self.height)
-            self.soil_patch = self._patch_soils(self.x, self.y)
+            self.soil_patch = self._patch_soils(self.x, self.y, self.soil_patch)
         # One stacked array for a single gather per query: h, μ, k, f_r (and the patches' soils).
         maps = [self.height, self.mu, self.k, self.fr] + ([] if self.soil_patch is None else [self.soil_patch])
         self._maps = np.stack(maps).reshape(len(maps), -1)
@@ -630,13 +588,14 @@ class Terrain(WindowMixin):
                 height[sel] += pt.dz
         return mu, k, fr, height
 
-    def _patch_soils(self, x, y):
-        """The soil patches over the nodes x × y: the j-th patch setting a soil writes j where
-        it covers (the last one wins), −1 elsewhere; None when no patch sets a soil."""
+    def _patch_soils(self, x, y, out=None):
+        """The soil patches over the nodes x × y on the soil map ``out`` (the classes', or None):
+        the j-th patch setting a soil writes j where it covers (the last one wins), −1 elsewhere;
+        None when neither a patch nor a class sets a soil."""
         X, Y = np.meshgrid(x, y)
-        out, j = None, 0
+        j = 0
         for pt in self.scenario.patch:
-            if pt.soil is not None:
+            if pt.sets_soil():
                 if out is None:
                     out = np.full(X.shape, -1.0)
                 out[pt.inside(X, Y)] = j
