@@ -24,9 +24,14 @@ minimum of ``--repeat`` interleaved measurements (the machines are shared and no
 
     python scripts/benchmark.py [--seconds 10] [--terrain soil] [--repeat 3] [--one-cpu]
     python scripts/benchmark.py --terrain-suite [--seconds 3] [--repeat 2]
+    python scripts/benchmark.py --soil [--seconds 3] [--repeat 2]
 
 ``--terrain-suite``: the run loop's cost per step on grades 0.10, 0.25, 0.50, a 0.30 side
 slope, 2D rough terrain and a DEM, for each driveline, as ratios to the flat course.
+
+``--soil``: the same on the Bekker–Wong law (issue 23: it should cost ≤ 1.2x Eq. 15 per
+step): the `soil` course (Eq. 15), the same course with ``[soil]`` LETE sand, and with LETE
+sand set by a patch over the whole course (the soil map read at each wheel), as ratios to Eq. 15.
 
 ``--one-cpu`` pins the process to one CPU first (as ``taskset -c N``): the log is then
 written inline, not by a writer thread beside the stepping, as a run gets it where every
@@ -116,17 +121,27 @@ def terrain_cases(tmp: Path) -> dict:
                                                         "origin": [50.0, 30.0]}}}
 
 
-def terrain_suite(seconds: float, repeat: int) -> None:
+def soil_cases() -> dict:
+    """The soil cases (issue 23): the 300 m `soil` course on Eq. 15, on ``[soil]`` LETE sand,
+    and with LETE sand set by a patch covering it (the law read from the terrain's soil map)."""
+    base = {"name": "soil-suite", "base": "soil", "length": 300.0}
+    whole = {"shape": "rectangle", "x0": -1.0, "x1": 301.0, "y0": -7.0, "y1": 7.0, "soil": "lete-sand"}
+    return {"eq15": base, "lete-sand": {**base, "soil": {"law": "bekker-wong", "preset": "lete-sand"}},
+            "lete patch": {**base, "patch": [whole]}}
+
+
+def terrain_suite(seconds: float, repeat: int, soil: bool = False) -> None:
     """µs per step of the run loop without a log (as a sweep steps it) on each terrain of
-    :func:`terrain_cases`, every driveline, as ratios to the flat course's, measured
-    interleaved in one run (the minimum of ``repeat``)."""
+    :func:`terrain_cases` (``soil``: of :func:`soil_cases`), every driveline, as ratios to the
+    first case's, measured interleaved in one run (the minimum of ``repeat``)."""
     import tempfile
 
     from hemob_mj.physics.terrain import scenario_from_dict
     v = load_vehicle()
     with tempfile.TemporaryDirectory() as tmp:
         cases = {k: Terrain(scenario_from_dict(c), track=v.geometry.track)
-                 for k, c in terrain_cases(Path(tmp)).items()}
+                 for k, c in (soil_cases() if soil else terrain_cases(Path(tmp))).items()}
+    first = next(iter(cases))
     best: dict = {}
     for _ in range(repeat):
         for dl in DRIVELINES:
@@ -136,11 +151,11 @@ def terrain_suite(seconds: float, repeat: int) -> None:
                 run(v, T, dl, Protocol("speed", 5.0), seconds, sim=sim)
                 us = (time.perf_counter() - t0) / sim.step_count * 1e6
                 best[dl, name] = min(best.get((dl, name), math.inf), us)
-    print(f"terrain suite: run loop without a log, µs/step (×flat), {seconds:g} s at V* = 5 m/s, "
-          f"min of {repeat}")
+    print(f"{'soil' if soil else 'terrain'} suite: run loop without a log, µs/step (×{first}), {seconds:g} s "
+          f"at V* = 5 m/s, min of {repeat}")
     print("  " + f"{'driveline':14s}" + "".join(f"{n:>18s}" for n in cases))
     for dl in DRIVELINES:
-        flat = best[dl, "flat"]
+        flat = best[dl, first]
         print("  " + f"{dl:14s}" + "".join(f"{best[dl, n]:9.2f} ({best[dl, n] / flat:4.2f}x)" for n in cases))
 
 
@@ -152,12 +167,14 @@ def main():
     ap.add_argument("--one-cpu", action="store_true", help="pin the process to one CPU (the last it may use)")
     ap.add_argument("--terrain-suite", action="store_true",
                     help="only the terrain suite: grades, a side slope, 2D rough terrain, a DEM, as ×flat")
+    ap.add_argument("--soil", action="store_true",
+                    help="only the soil suite: the Bekker–Wong law (course, patch) as ×Eq. 15")
     a = ap.parse_args()
     if a.one_cpu:
         import os
         os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
-    if a.terrain_suite:
-        terrain_suite(a.seconds, a.repeat)
+    if a.terrain_suite or a.soil:
+        terrain_suite(a.seconds, a.repeat, soil=a.soil)
         return
     v = load_vehicle()
     T = Terrain(preset_scenario(a.terrain, seed=0))

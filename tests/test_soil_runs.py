@@ -184,3 +184,21 @@ def test_a_segment_sets_a_soil_on_its_track_of_an_eq15_course():
     assert np.all(z[:, 0][~on[:, 0]] == 0.0) and np.all(z[:, 0][on[:, 0]] > 0.005)   # FL in the sand
     assert np.all(frc[:, 0][on[:, 0]] > 100.0)
     assert res.diverged is None and h["v_x"][-200:].mean() > 3.0
+
+
+def test_the_benchmarks_soil_suite_prints_the_bekker_law_as_a_ratio_to_eq15(tmp_path):
+    """scripts/benchmark.py --soil, shortened (no timing is asserted): every driveline on Eq. 15,
+    on a [soil] course and a soil patch, as µs/step and ×eq15, writing nothing where it runs."""
+    import subprocess
+    import sys
+    from pathlib import Path
+    script = Path(__file__).resolve().parents[1] / "scripts" / "benchmark.py"
+    out = subprocess.run([sys.executable, str(script), "--soil", "--seconds", "0.2", "--repeat", "1"],
+                         capture_output=True, text=True, timeout=600, cwd=tmp_path)
+    assert out.returncode == 0, out.stderr[-2000:]
+    lines = out.stdout.splitlines()
+    assert lines[0].startswith("soil suite") and all(c in lines[1] for c in ("eq15", "lete-sand", "lete patch"))
+    for dl in ("conventional", "non-optimized", "optimized", "adaptive"):
+        line = next(ln for ln in lines if ln.strip().startswith(dl + " "))
+        assert line.count("x)") == 3 and "(1.00x)" in line, line
+    assert list(tmp_path.iterdir()) == []
