@@ -15,8 +15,8 @@ from hemob_mj.physics.soil import NRUT, RUT_FIELDS, RUT_Y_HALF, rut_read, rut_wr
 
 @numba.njit(cache=True)
 def soil_row(P, maps, x, y):
-    """The soil under a wheel centre (x, y): the row of P_SOIL_TAB of the patch setting one at
-    the terrain's node nearest to it (the maps' 5th row, where P_SOIL_MAP), else of the last
+    """The soil under a wheel centre (x, y): the row of P_SOIL_TAB of the patch or class setting
+    one at the terrain's node nearest to it (the maps' 5th row, where P_SOIL_MAP), else of the last
     segment setting one that covers it (x0 ≤ x < x1, its side: y ≥ 0 left), else the
     course's; −1: Eq. 15."""
     if P[P_SOIL_MAP] != 0.0:
@@ -55,9 +55,9 @@ def soil_tire(P, S, O, i, row, px, py, defl, rate, omega, r_w, v_x, v_y, dt):
 
 
 def soil_params(p, scenario, vehicle) -> None:
-    """The tire–terrain law of the scenario's [soil] table and its segments' and patches'
-    soils (physics.md §4b) into the kernel's parameters ``p`` (a view of P by name); the
-    patches' soils are found in the terrain's maps (:attr:`Terrain.soil_patch`)."""
+    """The tire–terrain law of the scenario's [soil] table and its segments', patches' and
+    classes' soils (physics.md §4b) into the kernel's parameters ``p`` (a view of P by name);
+    the patches' and classes' soils are found in the terrain's maps (:attr:`Terrain.soil_patch`)."""
     from hemob_mj.physics.soil import NRUT
     from hemob_mj.physics.terrain import patch_soils_of, soils_of
     w = vehicle.wheel

@@ -125,8 +125,9 @@ PARAMS = Layout("P_", (
     ("soil_course", 1, "the course's soil (its row of soil_tab); −1: Eq. 15"),
     ("soil_nseg", 1, "segments setting a soil"),
     ("soil_seg", 4 * MAX_SOIL_SEGMENTS, "each: x0, x1 (m), side (0 both, 1 left y ≥ 0, 2 right), soil row"),
-    ("soil_map", 1, "1: the terrain's maps carry the patches' soils (a 5th map, Terrain.soil_patch)"),
-    ("soil_pat", MAX_SOIL_SEGMENTS, "the soil row of each patch that sets a soil"),
+    ("soil_map", 1, "1: the terrain's maps carry the patches' and classes' soils (a 5th map, "
+                    "Terrain.soil_patch)"),
+    ("soil_pat", MAX_SOIL_SEGMENTS, "the soil row of each patch, then each class, that sets a soil"),
     ("tire_b", 1, "m, tire width"), ("tire_p", 1, "Pa, inflation + carcass pressure"),
     ("rut_dx", 1, "m, a rut cell along x"),
     # the launch (task.launch_end, physics.driver.target_speed)

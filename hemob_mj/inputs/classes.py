@@ -1,7 +1,8 @@
 """A land-cover or soil raster and its class table (interfaces.md ``[terrain.classes]``):
 each terrain node takes its class's μ_px, k and f_r, a terrain preset's means or explicit
-values, or its class's soil (a named soil or Bekker parameters: the Bekker–Wong law there). The raster is any grid and CRS: a GeoTIFF is sampled at the nodes through the
-DEM's CRS (pyproj), a ``.npy`` must lie on the DEM's own grid (row 0 north, as the DEM)."""
+values, or its class's soil (a named soil or Bekker parameters: the Bekker–Wong law there).
+The raster is any grid and CRS: a GeoTIFF is sampled at the nodes through the DEM's CRS
+(pyproj), a ``.npy`` must lie on the DEM's own grid (row 0 north, as the DEM)."""
 from __future__ import annotations
 
 import functools
@@ -63,7 +64,8 @@ class ClassesTable(BaseModel):
                     raise ValueError(f"{w}.soil: unknown soil {row.soil!r}; known: {', '.join(soils)}"[:400])
                 both = [q for q in EQ15_KEYS if getattr(row, q) is not None]
                 if both:
-                    raise ValueError(f"{w}.{both[0]}: a class sets a soil or Eq. 15's mu_px, k, f_r, not both")
+                    raise ValueError(f"{w}.{both[0]}: a class sets a soil or Eq. 15's mu_px, k, f_r, "
+                                     "not both")
                 continue
             for q in EQ15_KEYS:
                 if getattr(row, q) is None:

@@ -459,8 +459,9 @@ class Terrain(WindowMixin):
         if sc.windowed:
             soil = [key for kind, key, _ in _soil_call("soil_places", sc, PRESETS) if kind != "segment"]
             if soil:
-                raise ScenarioError(f"{soil[0]}soil: a soil patch or class is not held by a moving window (a "
-                                    "terrain too large to hold whole, or `window`): set the soil by segment or course")
+                raise ScenarioError(f"{soil[0]}soil: a soil patch or class is not held by a moving window "
+                                    "(a terrain too large to hold whole, or `window`): set the soil by "
+                                    "segment or course")
             self._init_window(track, sc.window or WINDOW)
             return
         self.x = np.linspace(x_lo, x_hi, self.nx)
