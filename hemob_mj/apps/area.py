@@ -114,24 +114,56 @@ def _table(raw, key, allowed, w) -> dict:
 
 
 def _class_of(where, v, base) -> dict:
-    """A [classes] map entry: a preset name, or a table of mu_px, k, f_r (and base)."""
+    """A [classes] map entry: a preset name, a named soil (Bekker–Wong, on the base preset's
+    other values), or a table of mu_px, k, f_r (and base), or of a soil: ``soil`` and/or the
+    six Bekker values (interfaces.md "Soils"), checked as a scenario's class is."""
+    from hemob_mj.inputs.soilspec import SOIL_KEYS
+    from hemob_mj.physics.soils import SOILS
     from hemob_mj.physics.terrain import PRESET_NAMES
     if isinstance(v, str):
+        if v in SOILS:
+            return {"base": base, "soil": v}
         if v not in PRESET_NAMES:
-            _err(where, f"{v!r} is not a terrain preset ({', '.join(PRESET_NAMES)}) nor a table of values")
+            _err(where, f"{v!r} is not a terrain preset ({', '.join(PRESET_NAMES)}), a named soil "
+                        f"nor a table of values")
         return {"base": v}
     if not isinstance(v, dict) or not v:
-        _err(where, "must be a preset name or a table of mu_px, k, f_r")
-    extra = set(v) - {"mu_px", "k", "f_r", "base"}
+        _err(where, "must be a preset name, a named soil or a table of mu_px, k, f_r (or of a soil)")
+    extra = set(v) - {"mu_px", "k", "f_r", "base", "soil", *SOIL_KEYS}
     if extra:
         _err(f"{where}.{min(extra)}", "unknown key")
     out = {"base": v.get("base", base)}
     if out["base"] not in PRESET_NAMES:
         _err(f"{where}.base", f"{out['base']!r} is not a terrain preset")
+    soil = {k: v[k] for k in ("soil", *SOIL_KEYS) if k in v}
+    if soil:
+        eq15 = [k for k in ("mu_px", "k", "f_r") if k in v]
+        if eq15:
+            _err(f"{where}.{eq15[0]}", "a class sets a soil (Bekker–Wong) or mu_px, k, f_r (Eq. 15), not both")
+        out.update(_soil_of(where, soil))
     for k, (lo, hi) in {"mu_px": (0.0, 2.0), "k": (0.0, 1e3), "f_r": (0.0, 0.5)}.items():
         if k in v:
             out[k] = _number(f"{where}.{k}", v[k], lo, hi, lo_open=(k != "f_r"))
     return out
+
+
+def _soil_of(where, soil: dict) -> dict:
+    """A class's soil keys, checked by the scenario's own rules (the keys' ranges, the named
+    soil, every value given without a name)."""
+    from pydantic import ValidationError
+
+    from hemob_mj.inputs.soilspec import SoilKeys
+    from hemob_mj.physics.soil_places import soil_from
+    try:
+        keys = SoilKeys.model_validate(soil)
+    except ValidationError as e:
+        err = e.errors()[0]
+        _err(f"{where}.{err['loc'][0]}" if err["loc"] else where, err["msg"])
+    try:
+        soil_from(keys.soil, keys.bekker_given(), f"{where}.", "soil", None, "an area class")
+    except ValueError as e:
+        raise AreaSpecError(str(e)) from None
+    return soil
 
 
 def _seeds(where, seeds) -> list[int]:
@@ -377,7 +409,7 @@ def design_scenario(spec: AreaSpec, cls: dict, grade: float, side: float) -> dic
     sc = {"name": f"area-{cls['base']}-g{grade:+.3f}-s{side:.3f}", "base": cls["base"], "grade": float(grade),
           "length": float(length), "start_x": RUN_START_X, "side_slope": float(side), "field": "2d",
           "start_speed": float(spec.speed)}
-    vals = {k: cls[k] for k in ("mu_px", "k", "f_r") if k in cls}
+    vals = {k: v for k, v in cls.items() if k != "base"}      # mu_px, k, f_r, or a soil
     if vals:
         sc["segment"] = [{"x0": 0.0, "x1": float(length), **vals}]
     return sc

@@ -38,7 +38,7 @@ def direct_scenario(spec: AreaSpec, cls: dict, centre: tuple[float, float], head
         sc["terrain"]["dem_key"] = spec.dem_key
     if spec.cell is not None:
         sc["terrain"]["cell"] = float(spec.cell)
-    vals = {k: cls[k] for k in ("mu_px", "k", "f_r") if k in cls}
+    vals = {k: v for k, v in cls.items() if k != "base"}      # mu_px, k, f_r, or a soil
     if vals:
         r = half + DIRECT_LEAD + 5.0
         sc["patch"] = [{"shape": "rectangle", "x0": -r, "x1": r, "y0": -r, "y1": r, **vals}]

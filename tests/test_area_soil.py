@@ -1,0 +1,81 @@
+"""hemob area's [classes] with Bekker–Wong soils (interfaces.md: a class is a terrain preset,
+a named soil or values, as [terrain.classes]): the soil reaches the design and direct runs'
+wheels, and a bad soil exits 2 naming the spec's field, before anything runs."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from hemob_mj.apps.cli import main
+
+pytest.importorskip("rasterio")
+
+BASIC = 'name = "t"\ndem = "dem.npy"\ncell = 10.0\n[units]\nsize = 100.0\nheadings = 4\n'
+
+
+def _area(tmp_path, classes: str):
+    """A 800 m × 600 m plane rising 0.1 eastwards, class 1 west of x = 400 m, class 7 east."""
+    x = np.arange(80) * 10.0
+    z = 100.0 + 0.1 * np.meshgrid(x, np.arange(60))[0]
+    np.save(tmp_path / "dem.npy", z)
+    cls = np.ones(z.shape, dtype=np.int16)
+    cls[:, 40:] = 7
+    np.save(tmp_path / "lc.npy", cls)
+    p = tmp_path / "spec.toml"
+    p.write_text(BASIC + f'[classes]\nraster = "lc.npy"\nmap = {classes}\n')
+    return p
+
+
+def test_a_class_may_name_a_soil_or_give_its_bekker_values(tmp_path):
+    from hemob_mj.apps.area import class_table, cut_units, load_area_spec
+    from hemob_mj.physics.soils import SOILS
+    s = SOILS["lete-sand"]
+    p = _area(tmp_path, '{ 1 = "meadow", 7 = "lete-sand" }')
+    sp = load_area_spec(p)
+    assert class_table(sp, cut_units(sp, sp.load_dem())) == {1: {"base": "meadow"},
+                                                              7: {"base": "soil", "soil": "lete-sand"}}
+    vals = ", ".join(f"{k} = {getattr(s, k)!r}" for k in ("n", "k_c", "k_phi", "c", "phi", "K"))
+    p = _area(tmp_path, f'{{ 1 = "meadow", 7 = {{ {vals} }} }}')
+    sp = load_area_spec(p)
+    assert class_table(sp, cut_units(sp, sp.load_dem()))[7]["k_phi"] == s.k_phi
+
+
+@pytest.mark.parametrize("entry, field, says", [
+    ('"quicksand"', "classes.map.7", "is not a terrain preset"),
+    ('{ soil = "quicksand" }', "classes.map.7.soil", "unknown soil"),
+    ('{ soil = "lete-sand", n = -0.2 }', "classes.map.7.n", "greater than 0"),
+    ('{ soil = "lete-sand", phi = 75.0 }', "classes.map.7.phi", "less than 60"),
+    ('{ n = 0.8, k_c = 100.0 }', "classes.map.7.k_phi", "required without a named soil"),
+    ('{ soil = "lete-sand", mu_px = 0.3 }', "classes.map.7.mu_px", "not both"),
+])
+def test_a_bad_class_soil_exits_2_naming_the_field(tmp_path, capsys, entry, field, says):
+    p = _area(tmp_path, f'{{ 1 = "meadow", 7 = {entry} }}')
+    out = tmp_path / "o"
+    assert main(["area", str(p), "--check", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert f"spec.toml: {field}" in err and says in err and "Traceback" not in err, err
+    assert not out.exists()
+
+
+def test_a_soil_class_sinks_the_design_runs_wheels_and_a_preset_class_does_not():
+    """The design scenario of each class, driven 2 s: on the LETE sand class the wheels sink
+    (Bekker's z > 0 under the wheel's load) and meet compaction resistance, the rear wheels in
+    the front ones' ruts no more than those (multi-pass); on the meadow class the law is
+    Eq. 15 (no sinkage, no f_rc)."""
+    from hemob_mj.apps.area import AreaSpec, design_scenario
+    from hemob_mj.engine.runner import run
+    from hemob_mj.engine.sim import Protocol
+    from hemob_mj.inputs.vehicle import load_vehicle
+    from hemob_mj.physics.terrain import Terrain, scenario_from_dict
+    v = load_vehicle()
+    spec = AreaSpec.__new__(AreaSpec)
+    spec.goal, spec.speed = 10.0, 3.0
+    out = {}
+    for name, cls in (("sand", {"base": "soil", "soil": "lete-sand"}), ("meadow", {"base": "meadow"})):
+        T = Terrain(scenario_from_dict(design_scenario(spec, cls, 0.0, 0.0)), track=v.geometry.track)
+        h = run(v, T, "non-optimized", Protocol("speed", 3.0), 2.0).history
+        out[name] = (h["w_sinkage"][-1], h["w_f_rc"][-1])
+    z, frc = out["sand"]
+    assert np.all(z[:2] > 1e-3) and np.all(frc[:2] > 10.0)
+    assert np.all(z[2:] <= z[:2]) and np.all(frc[2:] <= frc[:2])
+    assert np.all(out["meadow"][0] == 0.0) and np.all(out["meadow"][1] == 0.0)
