@@ -84,6 +84,45 @@ def test_a_windowed_run_is_the_whole_grids_run_bit_for_bit():
     assert a.summary["distance"] == pytest.approx(b.summary["distance"], rel=1e-9)
 
 
+SAND = {"shape": "rectangle", "x0": 30.0, "x1": 38.0, "y0": -3.0, "y1": 3.0, "soil": "lete-sand"}
+
+
+def test_a_window_carries_the_soil_patches_and_its_run_is_the_whole_grids():
+    """A soil patch on a windowed terrain: the window's 5th map is the whole grid's block of
+    Terrain.soil_patch wherever the window is, and a run through the sand (the window moved
+    before and after it) is the whole grid's within 1e-9 of each signal's range (the
+    rounding of a point's fraction across its cell, as above), its sinkage included."""
+    patch = [{"shape": "circle", "x": 62.0, "y": 12.0, "r": 3.0, "mu_px": 0.4}, SAND]
+    whole = Terrain(_sc(base="asphalt", patch=patch), track=V.geometry.track)
+    Tw = Terrain(_sc(window=[20.0, 20.0], base="asphalt", patch=patch), track=V.geometry.track)
+    assert Tw._maps.shape[0] == 5 and whole._maps.shape[0] == 5
+    for cx, cy in ((0.0, 0.0), (34.0, 0.0), (45.0, 2.0)):
+        W = Tw.window_maps(cx, cy)
+        sl, _ = _block(whole, W)
+        assert np.array_equal(W.soil_patch, whole.soil_patch[sl])
+    Tw.recentre(34.0, 0.0)
+    sl, _ = _block(whole, Tw)
+    assert np.array_equal(Tw.soil_patch, whole.soil_patch[sl]) and (Tw.soil_patch == 0.0).sum() > 1000
+    own = Tw.own_window()
+    assert np.shares_memory(Tw.soil_patch, Tw._maps) and np.shares_memory(own.soil_patch, own._maps)
+    assert not np.shares_memory(own._maps, Tw._maps)
+    out = []
+    for T in (whole, Terrain(_sc(window=[20.0, 20.0], base="asphalt", patch=patch), track=V.geometry.track)):
+        sim = Simulation(V, T, "conventional", Protocol("speed", 6.0))
+        x0 = sim.terrain.x[0]
+        out.append(R.run(V, T, "conventional", Protocol("speed", 6.0), 9.0, sim=sim))
+        assert T.window is None or sim.terrain.x[0] > x0 + 20.0        # moved past the sand
+    a, b = out
+    h = a.history
+    in_sand = h["w_sinkage"][:, 0] > 0.0
+    assert in_sand.sum() > 50 and np.all(h["x"][in_sand] > SAND["x0"] - 4.0)    # it drove through the sand
+    assert np.all(h["w_sinkage"][h["x"] < SAND["x0"] - 4.0] == 0.0)
+    assert len(a.history["t"]) == len(b.history["t"])
+    for key in ("x", "y", "v_x", "s_route", "w_r_z", "w_sinkage", "w_f_rc"):
+        ha, hb = np.asarray(a.history[key]), np.asarray(b.history[key])
+        assert np.abs(ha - hb).max() <= 1e-9 * (np.ptp(ha) + 1e-3), key
+
+
 def _dem(tmp_path, km):
     n = int(km * 1000 / 30)
     yy, xx = np.mgrid[0:n, 0:n] * 30.0

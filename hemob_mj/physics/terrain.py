@@ -419,10 +419,6 @@ class Terrain(WindowMixin):
         self.extent = (float(x_lo), float(x_hi), float(-half_w), float(half_w))
         self.window = None
         if sc.windowed:
-            soil = [i for i, pt in enumerate(sc.patch) if pt.soil is not None]
-            if soil:
-                raise ScenarioError(f"patch[{soil[0]}].soil: a soil patch is not held by a moving window (a terrain "
-                                    "too large to hold whole, or `window`): set the soil by segment or course")
             self._init_window(track, sc.window or WINDOW)
             return
         self.x = np.linspace(x_lo, x_hi, self.nx)

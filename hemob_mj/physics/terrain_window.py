@@ -32,14 +32,21 @@ class WindowMixin:
         self.window = (nwx, nwy)
         self.nx, self.ny = nwx, nwy
         self.dx, self.dy = self._tx[1] - self._tx[0], self._ty[1] - self._ty[0]
-        self._maps = np.empty((4, nwy * nwx))
-        self.height, self.mu, self.k, self.fr = (self._maps[q].reshape(nwy, nwx) for q in range(4))
+        # h, μ_px, k, f_r, and the patches' soils where a patch sets one (Terrain.soil_patch)
+        self._maps = np.empty((5 if any(pt.soil is not None for pt in sc.patch) else 4, nwy * nwx))
+        self._views()
         self.home, self.home_lead = (sc.start_x, 0.0), (1.0, 0.0)     # where the vehicle starts, its heading
         if sc.route is not None:
             p = sc.route.points
             d = p[1] - p[0]
             self.home, self.home_lead = (float(p[0, 0]), float(p[0, 1])), tuple(d / np.hypot(*d))
         self.recentre(*self.home, self.home_lead)
+
+    def _views(self) -> None:
+        """The window's maps as (ny, nx) views of its stacked ``_maps``."""
+        nwx, nwy = self.window
+        self.height, self.mu, self.k, self.fr = (self._maps[q].reshape(nwy, nwx) for q in range(4))
+        self.soil_patch = self._maps[4].reshape(nwy, nwx) if self._maps.shape[0] == 5 else None
 
     def _with_classes(self, x, y, mu, k, fr):
         """(μ_px, k, f_r) over the nodes x × y with ``[terrain.classes]`` applied
@@ -59,17 +66,17 @@ class WindowMixin:
         import copy
         t = copy.copy(self)
         t._maps = self._maps.copy()
-        nwx, nwy = self.window
-        t.height, t.mu, t.k, t.fr = (t._maps[q].reshape(nwy, nwx) for q in range(4))
+        t._views()
         return t
 
     def window_maps(self, cx: float, cy: float, lead=(0.0, 0.0)):
         """The window about the node nearest (cx, cy) (a block of the whole grid's nodes, held
-        within it),
-        its centre ``lead`` (a unit vector: the direction of travel) ahead, so that the
-        chassis starts near the window's trailing edge and drives across it: an object with its nodes ``x``, ``y``, ``dx``, ``dy``, maps ``height``,
-        ``mu``, ``k``, ``fr`` (ny, nx), ``bounds`` (the box the chassis may roam before the
-        window moves) and ``scenario``. The terrain itself is left as it is."""
+        within it), its centre ``lead`` (a unit vector: the direction of travel) ahead, so that
+        the chassis starts near the window's trailing edge and drives across it: an object with
+        its nodes ``x``, ``y``, ``dx``, ``dy``, maps ``height``, ``mu``, ``k``, ``fr`` (ny, nx),
+        ``soil_patch`` (the patches' soils, as a whole grid's :attr:`soil_patch`; None where no
+        patch sets one), ``bounds`` (the box the chassis may roam before the window moves) and
+        ``scenario``. The terrain itself is left as it is."""
         from types import SimpleNamespace
         sc = self.scenario
         nwx, nwy = self.window
@@ -87,20 +94,22 @@ class WindowMixin:
             h = h + window_heights(sc.terrain.read(), x, y, sc.terrain.origin, sc.terrain.z_scale)
             if sc.terrain.classes is not None:
                 mu, k, fr = self._with_classes(x, y, mu, k, fr)
+        soil = None
         if sc.patch:
             mu, k, fr, h = self._patched(x, y, mu, k, fr, h)
+            soil = self._patch_soils(x, y)
         # at the whole grid's edge the window stays: no bound there
         ex, ey = len(self._tx) - nwx, len(self._ty) - nwy
         bounds = (x[0] + m if i0 > 0 else -math.inf, x[-1] - m if i0 < ex else math.inf,
                   y[0] + m if j0 > 0 else -math.inf, y[-1] - m if j0 < ey else math.inf)
         return SimpleNamespace(x=x, y=y, dx=self.dx, dy=self.dy, nx=nwx, ny=nwy, height=h, mu=mu, k=k, fr=fr,
-                               scenario=sc, bounds=bounds)
+                               soil_patch=soil, scenario=sc, bounds=bounds)
 
     def recentre(self, cx: float, cy: float, lead=(0.0, 0.0)):
         """Move the window to (cx, cy) (:meth:`window_maps`): its maps replaced in place,
         so that arrays holding them (the kernel's) see the new ones. Returns the window."""
         w = self.window_maps(cx, cy, lead)
-        for q, a in enumerate((w.height, w.mu, w.k, w.fr)):
+        for q, a in enumerate((w.height, w.mu, w.k, w.fr, w.soil_patch)[:self._maps.shape[0]]):
             self._maps[q] = a.ravel()
         self.x, self.y, self.bounds = w.x, w.y, w.bounds
         return w
