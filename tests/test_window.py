@@ -280,16 +280,19 @@ def test_memory_does_not_grow_with_the_dems_size(tmp_path):
     assert big - small < 25.0, got
 
 
-def test_a_route_too_large_to_hold_whole_gets_a_window_unless_its_fields_are_2d():
-    """A route whose grid would exceed 4e7 cells was refused; it is held as a window now,
-    and only a 2D random field (drawn whole, by FFT) is still refused, naming the key."""
+def test_a_route_too_large_to_hold_whole_gets_a_window_whatever_its_field():
+    """A route whose grid would exceed 4e7 cells was refused; it is held as a window now, a
+    2D random field too (drawn node by node there: tests/test_terrain_window2d.py)."""
     big = {"name": "big", "route": {"waypoints": [[0.0, 0.0], [3000.0, 3000.0]]}}
     sc = scenario_from_dict(big)
     assert sc.windowed and Terrain(sc).window == (401, 401)
-    with pytest.raises(ScenarioError, match=r"^s\.toml: scenario: field: \"2d\" needs a terrain held whole"):
-        scenario_from_dict({**big, "field": "2d"}, "s.toml: ")
-    with pytest.raises(ScenarioError, match=r"window: a moving window holds"):
-        scenario_from_dict({"name": "w", "field": "2d", "window": [40.0, 40.0]})
+    T = Terrain(scenario_from_dict({**big, "field": "2d"}))
+    assert T.window == (401, 401) and T.tracks is None
+    # soil's 0.03 m RMS over a 40 m × 40 m window (700 independent areas of ∫C²dA = (9/16)·πℓ²:
+    # the RMS's standard error 3.5 %; four of them)
+    assert float(np.std(T.height)) == pytest.approx(0.03, rel=0.14)
+    W = Terrain(scenario_from_dict({"name": "w", "field": "2d", "window": [40.0, 40.0]}))
+    assert W.window == (401, 121)
 
 
 def test_land_cover_classes_set_each_nodes_mu_k_f_r(tmp_path):

@@ -235,17 +235,8 @@ class Scenario(BaseModel):
         cells = (self.length / self.resolution) * (self.width / self.resolution)
         if cells > MAX_CELLS and self.window is None:
             raise ValueError(f"resolution: length × width / resolution² = {cells:.3g} cells, limit 4e7")
-        if self.route is not None:
-            span_x, span_y, cells = self._route_grid()
-            if cells > MAX_CELLS and self.field == "2d":
-                raise ValueError(f"field: \"2d\" needs a terrain held whole: the one covering the route "
-                                 f"({span_x:.0f} m × {span_y:.0f} m) has {cells:.3g} cells at resolution "
-                                 f"{self.resolution:g} m, limit 4e7 (a moving window holds \"tracks\" fields)")
-        if self.window is not None:
-            if not all(20.0 <= w <= 1000.0 for w in self.window):
-                raise ValueError(f"window: [length, width] must each be within [20, 1000] m, got {self.window}")
-            if self.field == "2d":
-                raise ValueError("window: a moving window holds \"tracks\" fields, not field = \"2d\"")
+        if self.window is not None and not all(20.0 <= w <= 1000.0 for w in self.window):
+            raise ValueError(f"window: [length, width] must each be within [20, 1000] m, got {self.window}")
         return self
 
 
@@ -504,11 +495,11 @@ class Terrain(WindowMixin):
         return h + grade_heights(spans, sc.grade, x)[None, :] if spans else h
 
     def _field_2d(self):
-        """``field = "2d"``: isotropic random fields over x–y (physics.md §5b) with the preset's
-        statistics: μ_px a field of exponential correlation (the tracks' OU profile, in 2D),
-        the heights one of the smooth profile's correlation, drops a Poisson process of discs,
-        f_r varying with the same field as on the tracks; segments set their values over
-        their x range (left: y ≥ 0, right: y < 0). Returns (μ_px, k, f_r, h), each (ny, nx)."""
+        """``field = "2d"`` over a grid held whole: isotropic random fields over x–y (physics.md
+        §5b) with the preset's statistics, drawn by circulant embedding over the grid
+        (:func:`random_field_2d`): μ_px a field of exponential correlation (the tracks' OU
+        profile, in 2D), the heights one of the smooth profile's correlation, drops a Poisson
+        process of discs (:meth:`_maps_2d`). Returns (μ_px, k, f_r, h), each (ny, nx)."""
         sc, pr = self.scenario, self.preset
         r_mu, r_drop, r_h = (np.random.default_rng(s) for s in np.random.SeedSequence(sc.seed).spawn(9)[6:])
         shape = (self.ny, self.nx)
@@ -519,19 +510,27 @@ class Terrain(WindowMixin):
         else:
             mu_s = np.full(shape, pr.mu_mean)
             drops = np.zeros(shape)
-        mu = np.clip(mu_s + pr.drop_depth * drops, *MU_CLIP)
-        fr = pr.f_r * (1.0 - F_R_MU_SENSITIVITY * (np.clip(mu_s, *MU_CLIP) - pr.mu_mean)
-                       / pr.mu_mean) * (1.0 + DROP_F_R_GAIN * drops)
-        k = np.full(shape, pr.k)
         h = (random_field_2d(r_h, shape, self.dx, self.dy, pr.height_rms, pr.height_corr_length, smooth=True)
              if sc.roughness else np.zeros(shape))
         self.drops = drops
+        return self._maps_2d(mu_s, drops, h, self.x, self.y)
+
+    def _maps_2d(self, mu_s, drops, h, x, y):
+        """(μ_px, k, f_r, h) over the nodes x × y of a 2D field's smooth μ_px ``mu_s``, its
+        drops (1 inside one) and heights ``h``: μ_px clipped, f_r varying with the same field
+        as on the tracks; segments set their values over their x range (left: y ≥ 0, right:
+        y < 0)."""
+        sc, pr = self.scenario, self.preset
+        mu = np.clip(mu_s + pr.drop_depth * drops, *MU_CLIP)
+        fr = pr.f_r * (1.0 - F_R_MU_SENSITIVITY * (np.clip(mu_s, *MU_CLIP) - pr.mu_mean)
+                       / pr.mu_mean) * (1.0 + DROP_F_R_GAIN * drops)
+        k = np.full(mu.shape, pr.k)
         for seg in sc.segment:
-            rows = {"both": slice(None), "left": self.y >= 0.0, "right": self.y < 0.0}[seg.track]
-            cols = (self.x >= seg.x0) & (self.x < seg.x1)
+            rows = {"both": slice(None), "left": y >= 0.0, "right": y < 0.0}[seg.track]
+            cols = (x >= seg.x0) & (x < seg.x1)
             for arr, val in ((mu, seg.mu_px), (k, seg.k), (fr, seg.f_r)):
                 if val is not None:
-                    arr[np.ix_(np.arange(self.ny)[rows], np.flatnonzero(cols))] = val
+                    arr[np.ix_(np.arange(len(y))[rows], np.flatnonzero(cols))] = val
         return mu, k, fr, h
 
     def _patched(self, x, y, mu, k, fr, height):

@@ -4,6 +4,7 @@ seed, same field, bit for bit."""
 from __future__ import annotations
 
 import math
+import threading
 
 import numpy as np
 
@@ -113,3 +114,96 @@ def grade_heights(spans, grade: float, x: np.ndarray) -> np.ndarray:
         excess[(mid >= a) & (mid < b)] = g - grade
     cum = np.concatenate([[0.0], np.cumsum(excess * np.diff(knots))])
     return np.interp(x, knots, cum)
+
+
+# ---------------------------------------------------------------- 2D fields defined pointwise
+NOISE_TILE = 256              # nodes per side of a tile of the pointwise fields' white noise
+DROP_TILE = 50.0              # m, side of a tile of the pointwise drops' Poisson process
+_TILE_OFFSET = 2 ** 40        # tile indices may be negative; a SeedSequence's spawn key may not
+
+
+def _tile_rng(ss: np.random.SeedSequence, a: int, b: int) -> np.random.Generator:
+    """The generator of tile (a, b) of the stream ``ss``: its own seed, whatever else is drawn."""
+    key = tuple(ss.spawn_key) + (a + _TILE_OFFSET, b + _TILE_OFFSET)
+    return np.random.default_rng(np.random.SeedSequence(ss.entropy, spawn_key=key))
+
+
+class PointwiseField:
+    """A stationary isotropic Gaussian field over the whole plane's lattice of nodes
+    (i·dx, j·dy), of RMS σ and the correlation of :func:`random_field_2d` (exp(−r/ℓ), or
+    (1 + 2r/ℓ)·exp(−2r/ℓ) when ``smooth``), defined node by node so that any block of nodes
+    (a moving window) can be drawn on its own and overlapping blocks agree: white noise fixed
+    at each node (tiles of NOISE_TILE² nodes, each drawn from its own seed) convolved with the
+    covariance's square-root kernel (the moving-average, or kernel-convolution, construction of
+    a Gaussian field: D. Higdon, "Space and space-time modeling using process convolutions",
+    2002; the kernel is the circulant embedding's square root of the covariance, as in
+    :func:`random_field_2d` (Dietrich & Newsam 1997), on a torus of 16ℓ, cut at 4ℓ about its
+    centre and scaled so that the variance is σ² exactly; what the cut leaves out of the
+    covariance is below e^−8 of σ²).
+
+    Not the field :func:`random_field_2d` draws over a grid held whole (that one's noise lives
+    on its own torus): the same statistics, another realization."""
+
+    def __init__(self, ss: np.random.SeedSequence, dx: float, dy: float, sigma: float, corr_length: float,
+                 smooth: bool):
+        from scipy.fft import irfft2, next_fast_len, rfft2
+        self.ss, self.sigma = ss, sigma
+        self.rx, self.ry = math.ceil(4 * corr_length / dx), math.ceil(4 * corr_length / dy)
+        Nx = next_fast_len(max(4 * self.rx, math.ceil(16 * corr_length / dx)), real=True)
+        Ny = next_fast_len(max(4 * self.ry, math.ceil(16 * corr_length / dy)), real=True)
+        ix, iy = np.arange(Nx), np.arange(Ny)
+        r = np.hypot((np.minimum(iy, Ny - iy) * dy)[:, None], (np.minimum(ix, Nx - ix) * dx)[None, :])
+        cov = (1.0 + 2.0 * r / corr_length) * np.exp(-2.0 * r / corr_length) if smooth else np.exp(-r / corr_length)
+        g = irfft2(np.sqrt(np.maximum(rfft2(cov).real, 0.0)), s=(Ny, Nx))
+        g = np.roll(g, (self.ry, self.rx), axis=(0, 1))[:2 * self.ry + 1, :2 * self.rx + 1]
+        self.kernel = g / math.sqrt(float(np.sum(g * g)))
+        self._tiles: dict = {}
+        self._lock = threading.Lock()      # windows of one terrain's copies share the tiles
+
+    def _noise(self, i0: int, j0: int, nx: int, ny: int) -> np.ndarray:
+        """The white noise at the nodes i0 … i0+nx−1 × j0 … j0+ny−1, (ny, nx)."""
+        out = np.empty((ny, nx))
+        T = NOISE_TILE
+        for b in range(j0 // T, (j0 + ny - 1) // T + 1):
+            for a in range(i0 // T, (i0 + nx - 1) // T + 1):
+                with self._lock:
+                    tile = self._tiles.get((a, b))
+                    if tile is None:
+                        if len(self._tiles) >= 64:                  # bounded: 64 tiles of 0.5 MB
+                            self._tiles.pop(next(iter(self._tiles)))
+                        tile = self._tiles[(a, b)] = _tile_rng(self.ss, a, b).standard_normal((T, T))
+                xa, xb = max(i0, a * T), min(i0 + nx, (a + 1) * T)
+                ya, yb = max(j0, b * T), min(j0 + ny, (b + 1) * T)
+                out[ya - j0:yb - j0, xa - i0:xb - i0] = tile[ya - b * T:yb - b * T, xa - a * T:xb - a * T]
+        return out
+
+    def block(self, i0: int, j0: int, nx: int, ny: int) -> np.ndarray:
+        """The field at the nodes i0 … i0+nx−1 × j0 … j0+ny−1 (the plane's lattice), (ny, nx)."""
+        from scipy.signal import fftconvolve
+        w = self._noise(i0 - self.rx, j0 - self.ry, nx + 2 * self.rx, ny + 2 * self.ry)
+        return self.sigma * fftconvolve(w, self.kernel, mode="valid")
+
+
+def drop_discs_pointwise(ss: np.random.SeedSequence, x: np.ndarray, y: np.ndarray, per_100m: float,
+                         length_range: tuple[float, float]) -> np.ndarray:
+    """:func:`drop_discs`' Poisson process of discs (its density and diameters) over the whole
+    plane, drawn tile by tile (DROP_TILE square, each from its own seed), so that any grid
+    x × y (a moving window) gets the discs that reach it, the same whatever grid: 1.0 inside
+    one, 0.0 elsewhere, (len(y), len(x))."""
+    density = per_100m / 100.0 / (0.5 * (length_range[0] + length_range[1]))
+    r_max = 0.5 * length_range[1]
+    S = DROP_TILE
+    m = np.zeros((len(y), len(x)))
+    for b in range(math.floor((y[0] - r_max) / S), math.floor((y[-1] + r_max) / S) + 1):
+        for a in range(math.floor((x[0] - r_max) / S), math.floor((x[-1] + r_max) / S) + 1):
+            rng = _tile_rng(ss, a, b)
+            n = rng.poisson(density * S * S)
+            cx, cy = a * S + S * rng.random(n), b * S + S * rng.random(n)
+            rad = 0.5 * rng.uniform(*length_range, n)
+            for c, d, rr in zip(cx, cy, rad):
+                i0, i1 = np.searchsorted(x, c - rr), np.searchsorted(x, c + rr, side="right")
+                j0, j1 = np.searchsorted(y, d - rr), np.searchsorted(y, d + rr, side="right")
+                if i1 > i0 and j1 > j0:
+                    sub = (x[None, i0:i1] - c) ** 2 + (y[j0:j1, None] - d) ** 2 <= rr * rr
+                    m[j0:j1, i0:i1][sub] = 1.0
+    return m

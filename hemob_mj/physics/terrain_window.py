@@ -19,19 +19,23 @@ class WindowMixin:
     def _init_window(self, track: float, size) -> None:
         """A terrain too large to hold whole (or a scenario's ``window``): maps over a window
         of ``size`` (m) around the vehicle, a block of the whole grid's nodes, computed from
-        fields defined at every node (the tracks' profiles along x, the DEM's splines, the
-        planes and patches): the whole grid's values, whatever window holds them (the DEM's
+        fields defined at every node (the tracks' profiles along x or the pointwise 2D fields,
+        the DEM's splines, the planes and patches): the whole grid's values, whatever window holds them (the DEM's
         within its splines' window error, :func:`hemob_mj.inputs.dem.window_heights`)."""
         sc = self.scenario
         res = sc.resolution
         x_lo, x_hi, y_lo, y_hi = self.extent
         # the whole grid's nodes (1-D): a window is a block of them, the whole grid's values
         self._tx, self._ty = np.linspace(x_lo, x_hi, self.nx), np.linspace(y_lo, y_hi, self.ny)
-        self.tracks = self._track_profiles(track, self._tx)
+        self.dx, self.dy = self._tx[1] - self._tx[0], self._ty[1] - self._ty[0]
+        self.tracks, self._fields = None, None
+        if sc.field == "2d":
+            self._fields = self._pointwise_2d()
+        else:
+            self.tracks = self._track_profiles(track, self._tx)
         nwx, nwy = min(round(size[0] / res) + 1, self.nx), min(round(size[1] / res) + 1, self.ny)
         self.window = (nwx, nwy)
         self.nx, self.ny = nwx, nwy
-        self.dx, self.dy = self._tx[1] - self._tx[0], self._ty[1] - self._ty[0]
         # h, μ_px, k, f_r, and the patches' soils where a patch sets one (Terrain.soil_patch)
         self._maps = np.empty((5 if any(pt.soil is not None for pt in sc.patch) else 4, nwy * nwx))
         self._views()
@@ -41,6 +45,37 @@ class WindowMixin:
             d = p[1] - p[0]
             self.home, self.home_lead = (float(p[0, 0]), float(p[0, 1])), tuple(d / np.hypot(*d))
         self.recentre(*self.home, self.home_lead)
+
+    def _pointwise_2d(self) -> dict:
+        """``field = "2d"`` on a window: the 2D fields defined node by node over the plane's
+        lattice (hemob_mj.physics.terrain_fields.PointwiseField, drop_discs_pointwise), with
+        the preset's statistics, so that any window draws its own block and windows agree
+        where they overlap (not the FFT field a grid held whole draws: another realization)."""
+        from hemob_mj.physics.terrain_fields import PointwiseField
+        sc, pr = self.scenario, self.preset
+        ss_mu, ss_drop, ss_h = np.random.SeedSequence(sc.seed).spawn(12)[9:]
+        return {"mu": PointwiseField(ss_mu, self.dx, self.dy, pr.mu_sigma, pr.mu_corr_length, smooth=False)
+                if sc.variation else None, "drops": ss_drop,
+                "h": PointwiseField(ss_h, self.dx, self.dy, pr.height_rms, pr.height_corr_length, smooth=True)
+                if sc.roughness else None}
+
+    def _window_2d(self, i0: int, j0: int, x, y):
+        """(μ_px, k, f_r, h) of the pointwise 2D fields (:meth:`_pointwise_2d`) over the
+        window's nodes x × y, the whole grid's i0 …, j0 …, indexed on the plane's lattice
+        from the grid's first node (its x, y over the cell, rounded), so that the field does
+        not depend on how far the grid reaches."""
+        from hemob_mj.physics.terrain_fields import drop_discs_pointwise
+        sc, pr, f = self.scenario, self.preset, self._fields
+        shape = (len(y), len(x))
+        ia, ja = i0 + round(self._tx[0] / self.dx), j0 + round(self._ty[0] / self.dy)
+        if sc.variation:
+            mu_s = pr.mu_mean + f["mu"].block(ia, ja, *shape[::-1])
+            drops = drop_discs_pointwise(f["drops"], x, y, pr.drops_per_100m, pr.drop_length)
+        else:
+            mu_s, drops = np.full(shape, pr.mu_mean), np.zeros(shape)
+        h = f["h"].block(ia, ja, *shape[::-1]) if sc.roughness else np.zeros(shape)
+        mu, k, fr, h = self._maps_2d(mu_s, drops, h, x, y)
+        return mu, k, fr, self._plane(h, x)
 
     def _views(self) -> None:
         """The window's maps as (ny, nx) views of its stacked ``_maps``."""
@@ -86,7 +121,10 @@ class WindowMixin:
         i0 = min(max(round((cx - self._tx[0]) / self.dx) - (nwx - 1) // 2, 0), len(self._tx) - nwx)
         j0 = min(max(round((cy - self._ty[0]) / self.dy) - (nwy - 1) // 2, 0), len(self._ty) - nwy)
         x, y = self._tx[i0:i0 + nwx], self._ty[j0:j0 + nwy]
-        mu, k, fr, h = self._blend(slice(i0, i0 + nwx), x, y)
+        if self.tracks is None:
+            mu, k, fr, h = self._window_2d(i0, j0, x, y)
+        else:
+            mu, k, fr, h = self._blend(slice(i0, i0 + nwx), x, y)
         if sc.side_slope != 0.0:
             h = h + sc.side_slope * y[:, None]
         if sc.terrain is not None:
