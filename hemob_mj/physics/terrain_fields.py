@@ -158,6 +158,7 @@ class PointwiseField:
         g = np.roll(g, (self.ry, self.rx), axis=(0, 1))[:2 * self.ry + 1, :2 * self.rx + 1]
         self.kernel = g / math.sqrt(float(np.sum(g * g)))
         self._tiles: dict = {}
+        self._spectra: dict = {}           # the kernel's spectrum by the size of the blocks' FFTs
         self._lock = threading.Lock()      # windows of one terrain's copies share the tiles
 
     def _noise(self, i0: int, j0: int, nx: int, ny: int) -> np.ndarray:
@@ -178,10 +179,21 @@ class PointwiseField:
         return out
 
     def block(self, i0: int, j0: int, nx: int, ny: int) -> np.ndarray:
-        """The field at the nodes i0 … i0+nx−1 × j0 … j0+ny−1 (the plane's lattice), (ny, nx)."""
-        from scipy.signal import fftconvolve
+        """The field at the nodes i0 … i0+nx−1 × j0 … j0+ny−1 (the plane's lattice), (ny, nx):
+        the noise over the block and the kernel's reach about it, convolved (a circular
+        convolution of the noise's size, whose outputs past the kernel's length are the
+        linear convolution's, the kernel's spectrum kept for the next block of that size)."""
+        from scipy.fft import irfft2, next_fast_len, rfft2
         w = self._noise(i0 - self.rx, j0 - self.ry, nx + 2 * self.rx, ny + 2 * self.ry)
-        return self.sigma * fftconvolve(w, self.kernel, mode="valid")
+        M = (next_fast_len(w.shape[0], real=True), next_fast_len(w.shape[1], real=True))
+        with self._lock:
+            spec = self._spectra.get(M)
+            if spec is None:
+                if len(self._spectra) >= 4:
+                    self._spectra.pop(next(iter(self._spectra)))
+                spec = self._spectra[M] = rfft2(self.kernel, s=M)
+        y = irfft2(rfft2(w, s=M) * spec, s=M)
+        return self.sigma * y[2 * self.ry:2 * self.ry + ny, 2 * self.rx:2 * self.rx + nx]
 
 
 def drop_discs_pointwise(ss: np.random.SeedSequence, x: np.ndarray, y: np.ndarray, per_100m: float,
