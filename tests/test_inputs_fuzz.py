@@ -113,7 +113,7 @@ def scenario_valid(d: dict) -> bool:
     if not isinstance(segs, list):
         return False
     for s in segs:
-        if not isinstance(s, dict) or set(s) - {"track", "x0", "x1", "mu_px", "k", "f_r"}:
+        if not isinstance(s, dict) or set(s) - {"track", "x0", "x1", "mu_px", "k", "f_r", "grade"}:
             return False
         if s.get("track", "both") not in ("left", "right", "both"):
             return False
@@ -121,8 +121,10 @@ def scenario_valid(d: dict) -> bool:
         if not (_num(x0) and _num(x1)) or x1 <= x0 or x1 <= 0 or x0 >= val["length"]:
             return False
         given_any = False
+        if "grade" in s and s.get("track", "both") != "both":      # a grade is the whole width's
+            return False
         for k, ok in (("mu_px", lambda x: 0 < x <= 2), ("k", lambda x: x > 0),
-                      ("f_r", lambda x: 0 <= x <= 0.5)):
+                      ("f_r", lambda x: 0 <= x <= 0.5), ("grade", lambda x: -0.6 <= x <= 0.6)):
             if k in s:
                 given_any = True
                 if not _num(s[k]) or not ok(s[k]):
@@ -150,7 +152,7 @@ segment_docs = st.fixed_dictionaries(
     {"x0": plausible(-50, 400), "x1": plausible(-50, 400)},
     optional={"track": st.one_of(st.sampled_from(["left", "right", "both", "middle", ""]), weird_values),
               "mu_px": plausible(-0.5, 2.5), "k": plausible(-5, 50), "f_r": plausible(-0.1, 0.7),
-              "color": weird_values})
+              "grade": plausible(-1, 1), "color": weird_values})
 
 scenario_docs = st.fixed_dictionaries(
     {},
