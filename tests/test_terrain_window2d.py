@@ -14,7 +14,7 @@ import hemob_mj.engine.runner as R
 from hemob_mj.engine.sim import Protocol, Simulation
 from hemob_mj.inputs.vehicle import load_vehicle
 from hemob_mj.physics.terrain import PRESETS, Terrain, scenario_from_dict
-from hemob_mj.physics.terrain_fields import PointwiseField
+from hemob_mj.physics.terrain_fields import PointwiseField, drop_discs_pointwise
 
 V = load_vehicle()
 
@@ -132,3 +132,32 @@ def test_a_window_of_a_2d_field_runs_as_the_same_field_held_whole():
     held = Terrain(_sc(window=[100.0, 20.0]), track=V.geometry.track)
     assert whole.window is None and whole.height.shape == held.height.shape
     assert not np.allclose(whole.height, held.height)
+
+
+def test_the_windowed_drops_cover_what_their_poisson_process_covers():
+    """Drops on a window: discs of diameters U(0.5, 3) m at λ = 6/100/1.75 m⁻² (a line meets 6
+    per 100 m) cover 1 − exp(−λ·E[πD²/4]) of the ground (a Boolean model), 9.2 % on soil,
+    whatever the tiles the discs were drawn in. Over 200 m × 40 m (about 270 discs) the
+    covered share's relative standard error is √(E[a²]/(λ·A·E[a]²)) = 7.4 %; four of them."""
+    pr = PRESETS["soil"]
+    lo, hi = pr.drop_length
+    lam = pr.drops_per_100m / 100.0 / (0.5 * (lo + hi))
+    e_d2, e_d4 = (hi ** 3 - lo ** 3) / (3 * (hi - lo)), (hi ** 5 - lo ** 5) / (5 * (hi - lo))
+    e_a, e_a2 = math.pi / 4 * e_d2, (math.pi / 4) ** 2 * e_d4
+    want = 1.0 - math.exp(-lam * e_a)
+    se = math.sqrt(e_a2 / (lam * 200.0 * 40.0 * e_a ** 2))
+    assert want == pytest.approx(0.092, abs=0.001) and se == pytest.approx(0.074, abs=0.001)
+    T = Terrain(_sc(length=300.0, width=40.0, roughness=False, window=[200.0, 40.0]))
+    W = T.window_maps(150.0, 0.0)
+    drops = drop_discs_pointwise(T._fields["drops"], W.x, W.y, pr.drops_per_100m, pr.drop_length)
+    assert np.mean(drops) == pytest.approx(want, rel=4 * se)
+    # and they are the window's drops: inside one μ_px is the smooth field less 0.30 and f_r
+    # 30 % up on what that field gives (physics.md §5), outside both are the field's
+    inside = drops > 0.5
+
+    def fr_of(mu_s):
+        return pr.f_r * (1.0 - 0.5 * (np.clip(mu_s, 0.05, 1.2) - pr.mu_mean) / pr.mu_mean)
+    sel = inside & (W.mu > 0.05)
+    assert sel.sum() > 0.9 * inside.sum()
+    assert np.allclose(W.fr[sel], 1.3 * fr_of(W.mu[sel] - pr.drop_depth), rtol=1e-12)
+    assert np.allclose(W.fr[~inside], fr_of(W.mu[~inside]), rtol=1e-12)
