@@ -110,7 +110,7 @@ def test_explicit_values_replace_a_named_soils_and_make_a_soil_of_their_own(rast
 
 def test_a_class_soil_is_not_held_by_a_moving_window(rasters):
     sc = scenario_from_dict(_course(rasters, {"1": "meadow", "2": "lete-sand"}, window=[20.0, 20.0]))
-    with pytest.raises(ScenarioError, match=r"^terrain\.classes\.map\.2\.soil: a soil patch or class is not held"):
+    with pytest.raises(ScenarioError, match=r"^terrain\.classes\.map\.2\.soil: a soil class is not held"):
         Terrain(sc)
 
 

@@ -19,6 +19,8 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 from hemob_mj.inputs.classes import ClassesTable
 from hemob_mj.inputs.route import RouteSpec
 from hemob_mj.inputs.soilspec import BekkerValues, SoilKeys
+from hemob_mj.physics.terrain_fields import (drop_discs, drop_mask, grade_heights,  # noqa: F401
+                                            ou_profile, random_field_2d, smooth_profile, smoothstep)
 from hemob_mj.physics.terrain_window import WINDOW, WINDOW_MARGIN, WindowMixin  # noqa: F401
 
 PRESET_NAMES = ("soil", "meadow", "asphalt")
@@ -62,6 +64,7 @@ class Segment(SoilKeys):
     k: float | None = Field(default=None, gt=0.0)
     f_r: float | None = Field(default=None, ge=0.0, le=0.5)
     # soil, n, k_c, k_phi, c, phi, K (SoilKeys): a soil on the segment (Bekker–Wong)
+    grade: float | None = Field(default=None, ge=-0.6, le=0.6)   # rise over run along +x here (a ramp)
 
     @model_validator(mode="after")
     def _order(self):
@@ -207,8 +210,11 @@ class Scenario(BaseModel):
                                  f"{self.length:g} m)")
             if seg.x0 < 0.0:
                 raise ValueError(f"segment[{i}].x0: {seg.x0:g} m starts before the course (x = 0)")
-            if seg.mu_px is None and seg.k is None and seg.f_r is None and not seg.sets_soil():
-                raise ValueError(f"segment[{i}]: sets none of mu_px, k, f_r, soil (or a soil's values)")
+            if all(v is None for v in (seg.mu_px, seg.k, seg.f_r, seg.grade)) and not seg.sets_soil():
+                raise ValueError(f"segment[{i}]: sets none of mu_px, k, f_r, soil (or a soil's values), grade")
+            if seg.grade is not None and seg.track != "both":
+                raise ValueError(f"segment[{i}].grade: a grade is the whole width's (track = \"both\"), "
+                                 f"got track = \"{seg.track}\"")
         self._patches_fit()
         if self.terrain is not None:
             from hemob_mj.inputs.dem import course_window
@@ -224,17 +230,8 @@ class Scenario(BaseModel):
         cells = (self.length / self.resolution) * (self.width / self.resolution)
         if cells > MAX_CELLS and self.window is None:
             raise ValueError(f"resolution: length × width / resolution² = {cells:.3g} cells, limit 4e7")
-        if self.route is not None:
-            span_x, span_y, cells = self._route_grid()
-            if cells > MAX_CELLS and self.field == "2d":
-                raise ValueError(f"field: \"2d\" needs a terrain held whole: the one covering the route "
-                                 f"({span_x:.0f} m × {span_y:.0f} m) has {cells:.3g} cells at resolution "
-                                 f"{self.resolution:g} m, limit 4e7 (a moving window holds \"tracks\" fields)")
-        if self.window is not None:
-            if not all(20.0 <= w <= 1000.0 for w in self.window):
-                raise ValueError(f"window: [length, width] must each be within [20, 1000] m, got {self.window}")
-            if self.field == "2d":
-                raise ValueError("window: a moving window holds \"tracks\" fields, not field = \"2d\"")
+        if self.window is not None and not all(20.0 <= w <= 1000.0 for w in self.window):
+            raise ValueError(f"window: [length, width] must each be within [20, 1000] m, got {self.window}")
         return self
 
 
@@ -278,7 +275,7 @@ def _first_error(e: ValidationError, prefix: str = "") -> str:
     msg = err["msg"].removeprefix("Value error, ")
     if err["type"] == "extra_forbidden":
         msg = "unknown key"
-    if not loc and msg.startswith(("patch[", "terrain.", "route.")):
+    if not loc and msg.startswith(("patch[", "segment[", "terrain.", "route.")):
         return f"{prefix}{msg}"              # the message names its patch's field itself
     return f"{prefix}{loc or 'scenario'}: {msg}"
 
@@ -340,97 +337,6 @@ def preset_scenario(name: str, seed: int = 0, length: float = 300.0) -> Scenario
     return Scenario(name=name, base=name, seed=seed, length=length)
 
 
-# ---------------------------------------------------------------- random profiles
-def ou_profile(rng: np.random.Generator, n: int, dx: float, sigma: float,
-               corr_length: float) -> np.ndarray:
-    """Stationary Ornstein–Uhlenbeck process sampled every dx (exact discretization)."""
-    a = np.exp(-dx / corr_length)
-    xi = rng.standard_normal(n)
-    xi[1:] *= np.sqrt(1.0 - a * a)
-    from scipy.signal import lfilter  # lazy: scipy.signal takes ~0.5 s to import
-
-    # x[i] = a·x[i-1] + sqrt(1 − a²)·ξ[i], x[0] = ξ[0]: a linear recurrence (IIR filter).
-    return sigma * lfilter([1.0], [1.0, -a], xi)
-
-
-def smooth_profile(rng: np.random.Generator, n: int, dx: float, sigma: float,
-                   corr_length: float) -> np.ndarray:
-    """Second-order Gauss–Markov profile: an OU process filtered once more by the same
-    first-order stage (time constant ℓ/2 each, so the integral scale stays ℓ), scaled to σ.
-
-    Its covariance σ²·(1 + |Δx|/τ)·exp(−|Δx|/τ) is smooth at the origin (the slope has a
-    finite variance), unlike a plain OU profile whose 1/k² spectrum keeps roughness down to
-    the grid cell: at 0.03 m RMS that made the tire load swing by 55 % on a 'field'.
-    """
-    from scipy.signal import lfilter
-    a = np.exp(-dx / (corr_length / 2))
-    x1 = ou_profile(rng, n, dx, 1.0, corr_length / 2)
-    x2 = lfilter([np.sqrt(1 - a * a)], [1.0, -a], x1)
-    # exact stationary variance of the cascade: (1 − a²)·Σ_m (2m + 1)·a^2m = (1 + a²)/(1 − a²)
-    return sigma * x2 / np.sqrt((1 + a * a) / (1 - a * a))
-
-
-def drop_mask(rng: np.random.Generator, x: np.ndarray, per_100m: float,
-              length_range: tuple[float, float]) -> np.ndarray:
-    """Poisson process of patches: 1.0 inside a patch, 0.0 elsewhere."""
-    span = x[-1] - x[0]
-    n = rng.poisson(per_100m * span / 100.0)
-    starts = rng.uniform(x[0], x[-1], n)
-    lengths = rng.uniform(*length_range, n)
-    m = np.zeros_like(x)
-    for s, ln in zip(starts, lengths):
-        m[(x >= s) & (x < s + ln)] = 1.0
-    return m
-
-
-def random_field_2d(rng: np.random.Generator, shape: tuple[int, int], dx: float, dy: float, sigma: float,
-                    corr_length: float, smooth: bool) -> np.ndarray:
-    """A stationary isotropic Gaussian field on a (ny, nx) grid of spacing (dy, dx), of RMS σ
-    and integral scale ℓ along any line: correlation exp(−r/ℓ) (the OU profile's, ``smooth``
-    False) or (1 + 2r/ℓ)·exp(−2r/ℓ) (:func:`smooth_profile`'s). Circulant embedding: white
-    noise filtered by the square root of the covariance's spectrum on a torus padded by 4ℓ
-    on every side (so the wrapped correlation it leaves is below e^−8 of σ²)."""
-    from scipy.fft import irfft2, next_fast_len, rfft2
-    ny, nx = shape
-    pad_x, pad_y = math.ceil(4 * corr_length / dx), math.ceil(4 * corr_length / dy)
-    Nx, Ny = next_fast_len(nx + 2 * pad_x, real=True), next_fast_len(ny + 2 * pad_y, real=True)
-    ix, iy = np.arange(Nx), np.arange(Ny)
-    rx = np.minimum(ix, Nx - ix) * dx
-    ry = np.minimum(iy, Ny - iy) * dy
-    r = np.hypot(ry[:, None], rx[None, :])
-    cov = (1.0 + 2.0 * r / corr_length) * np.exp(-2.0 * r / corr_length) if smooth else np.exp(-r / corr_length)
-    lam = np.maximum(rfft2(cov).real, 0.0)
-    w = rng.standard_normal((Ny, Nx))
-    f = irfft2(np.sqrt(lam) * rfft2(w), s=(Ny, Nx))
-    return sigma * f[:ny, :nx]
-
-
-def drop_discs(rng: np.random.Generator, x: np.ndarray, y: np.ndarray, per_100m: float,
-               length_range: tuple[float, float]) -> np.ndarray:
-    """A Poisson process of disc patches over the grid x × y: 1.0 inside one, 0.0 elsewhere,
-    (ny, nx). Diameters are uniform over ``length_range``, and the density is such that a
-    straight line meets ``per_100m`` of them per 100 m on average, as a track meets its
-    drops (a line meets a disc of diameter D when its centre lies within D/2 of it)."""
-    mean_d = 0.5 * (length_range[0] + length_range[1])
-    area = (x[-1] - x[0]) * (y[-1] - y[0])
-    n = rng.poisson(per_100m / 100.0 / mean_d * area)
-    cx = rng.uniform(x[0], x[-1], n)
-    cy = rng.uniform(y[0], y[-1], n)
-    rad = 0.5 * rng.uniform(*length_range, n)
-    m = np.zeros((len(y), len(x)))
-    for a, b, rr in zip(cx, cy, rad):
-        i0, i1 = np.searchsorted(x, a - rr), np.searchsorted(x, a + rr, side="right")
-        j0, j1 = np.searchsorted(y, b - rr), np.searchsorted(y, b + rr, side="right")
-        sub = (x[None, i0:i1] - a) ** 2 + (y[j0:j1, None] - b) ** 2 <= rr * rr
-        m[j0:j1, i0:i1][sub] = 1.0
-    return m
-
-
-def smoothstep(t):
-    t = np.clip(t, 0.0, 1.0)
-    return t * t * (3.0 - 2.0 * t)
-
-
 # ---------------------------------------------------------------- terrain
 class Terrain(WindowMixin):
     """Grid maps over x ∈ [0, length], y ∈ [−width/2, width/2].
@@ -457,11 +363,11 @@ class Terrain(WindowMixin):
         self.extent = (float(x_lo), float(x_hi), float(-half_w), float(half_w))
         self.window = None
         if sc.windowed:
-            soil = [key for kind, key, _ in _soil_call("soil_places", sc, PRESETS) if kind != "segment"]
+            soil = [key for kind, key, _ in _soil_call("soil_places", sc, PRESETS) if kind == "class"]
             if soil:
-                raise ScenarioError(f"{soil[0]}soil: a soil patch or class is not held by a moving window "
+                raise ScenarioError(f"{soil[0]}soil: a soil class is not held by a moving window "
                                     "(a terrain too large to hold whole, or `window`): set the soil by "
-                                    "segment or course")
+                                    "patch, segment or course")
             self._init_window(track, sc.window or WINDOW)
             return
         self.x = np.linspace(x_lo, x_hi, self.nx)
@@ -472,7 +378,7 @@ class Terrain(WindowMixin):
         if sc.field == "2d":
             self.tracks = None
             self.mu, self.k, self.fr, h = self._field_2d()
-            self.height = h + sc.grade * self.x[None, :]
+            self.height = self._plane(h, self.x)
         else:
             self.tracks = self._track_profiles(track, self.x)
             self.mu, self.k, self.fr, self.height = self._blend(slice(None), self.x, self.y)
@@ -541,14 +447,22 @@ class Terrain(WindowMixin):
 
         def blend(key):
             return w_left * tracks["left"][key][None, cols] + (1 - w_left) * tracks["right"][key][None, cols]
-        return blend("mu"), blend("k"), blend("fr"), blend("h") + self.scenario.grade * x[None, :]
+        return blend("mu"), blend("k"), blend("fr"), self._plane(blend("h"), x)
+
+    def _plane(self, h, x):
+        """Heights ``h`` over the nodes x (columns) with the grade: the scenario's, and the
+        segments' own where they set one (:func:`grade_heights`)."""
+        sc = self.scenario
+        h = h + sc.grade * x[None, :]
+        spans = [(seg.x0, seg.x1, seg.grade) for seg in sc.segment if seg.grade is not None]
+        return h + grade_heights(spans, sc.grade, x)[None, :] if spans else h
 
     def _field_2d(self):
-        """``field = "2d"``: isotropic random fields over x–y (physics.md §5b) with the preset's
-        statistics: μ_px a field of exponential correlation (the tracks' OU profile, in 2D),
-        the heights one of the smooth profile's correlation, drops a Poisson process of discs,
-        f_r varying with the same field as on the tracks; segments set their values over
-        their x range (left: y ≥ 0, right: y < 0). Returns (μ_px, k, f_r, h), each (ny, nx)."""
+        """``field = "2d"`` over a grid held whole: isotropic random fields over x–y (physics.md
+        §5b) with the preset's statistics, drawn by circulant embedding over the grid
+        (:func:`random_field_2d`): μ_px a field of exponential correlation (the tracks' OU
+        profile, in 2D), the heights one of the smooth profile's correlation, drops a Poisson
+        process of discs (:meth:`_maps_2d`). Returns (μ_px, k, f_r, h), each (ny, nx)."""
         sc, pr = self.scenario, self.preset
         r_mu, r_drop, r_h = (np.random.default_rng(s) for s in np.random.SeedSequence(sc.seed).spawn(9)[6:])
         shape = (self.ny, self.nx)
@@ -559,19 +473,27 @@ class Terrain(WindowMixin):
         else:
             mu_s = np.full(shape, pr.mu_mean)
             drops = np.zeros(shape)
-        mu = np.clip(mu_s + pr.drop_depth * drops, *MU_CLIP)
-        fr = pr.f_r * (1.0 - F_R_MU_SENSITIVITY * (np.clip(mu_s, *MU_CLIP) - pr.mu_mean)
-                       / pr.mu_mean) * (1.0 + DROP_F_R_GAIN * drops)
-        k = np.full(shape, pr.k)
         h = (random_field_2d(r_h, shape, self.dx, self.dy, pr.height_rms, pr.height_corr_length, smooth=True)
              if sc.roughness else np.zeros(shape))
         self.drops = drops
+        return self._maps_2d(mu_s, drops, h, self.x, self.y)
+
+    def _maps_2d(self, mu_s, drops, h, x, y):
+        """(μ_px, k, f_r, h) over the nodes x × y of a 2D field's smooth μ_px ``mu_s``, its
+        drops (1 inside one) and heights ``h``: μ_px clipped, f_r varying with the same field
+        as on the tracks; segments set their values over their x range (left: y ≥ 0, right:
+        y < 0)."""
+        sc, pr = self.scenario, self.preset
+        mu = np.clip(mu_s + pr.drop_depth * drops, *MU_CLIP)
+        fr = pr.f_r * (1.0 - F_R_MU_SENSITIVITY * (np.clip(mu_s, *MU_CLIP) - pr.mu_mean)
+                       / pr.mu_mean) * (1.0 + DROP_F_R_GAIN * drops)
+        k = np.full(mu.shape, pr.k)
         for seg in sc.segment:
-            rows = {"both": slice(None), "left": self.y >= 0.0, "right": self.y < 0.0}[seg.track]
-            cols = (self.x >= seg.x0) & (self.x < seg.x1)
+            rows = {"both": slice(None), "left": y >= 0.0, "right": y < 0.0}[seg.track]
+            cols = (x >= seg.x0) & (x < seg.x1)
             for arr, val in ((mu, seg.mu_px), (k, seg.k), (fr, seg.f_r)):
                 if val is not None:
-                    arr[np.ix_(np.arange(self.ny)[rows], np.flatnonzero(cols))] = val
+                    arr[np.ix_(np.arange(len(y))[rows], np.flatnonzero(cols))] = val
         return mu, k, fr, h
 
     def _patched(self, x, y, mu, k, fr, height):
