@@ -11,6 +11,7 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from hemob_mj.apps.cli import main
@@ -249,3 +250,21 @@ def test_sweep_runs_start_rolling_at_their_speed_unless_the_scenario_says(tmp_pa
         p.write_text(base.format(extra=extra, sc=sc))
         spec = load_spec(p)
         assert [spec.scenario_of(c)["start_speed"] for c in spec.cells()] == want
+
+
+def test_a_segments_grade_is_a_sweep_axis(tmp_path):
+    """axes."segment.0.grade": a grade approached from the flat, swept; each task's scenario
+    carries its value, and the terrain rises at that grade on the segment only."""
+    from hemob_mj.apps.sweep import load_spec
+    from hemob_mj.physics.terrain import Terrain, scenario_from_dict
+    text = SPEC.replace('[axes]\ngrade = [0.0, 0.25]\n"segment.0.mu_px" = [0.1, 0.6]',
+                        '[axes]\n"segment.0.grade" = [0.1, 0.2]')
+    tasks = load_spec(spec(tmp_path, text=text)).tasks(None, False)
+    assert sorted({t["scenario"]["segment"][0]["grade"] for t in tasks}) == [0.1, 0.2]
+    for t in tasks:
+        T = Terrain(scenario_from_dict(t["scenario"]))
+        g = t["scenario"]["segment"][0]["grade"]
+        # flat before x0 = 8 m, the segment's grade on it (heights integrate the grade along x)
+        h = lambda x: float(np.asarray(T.height_at(x, 0.0)).ravel()[0])
+        assert h(2.0) == pytest.approx(h(6.0), abs=1e-9)
+        assert h(30.0) - h(20.0) == pytest.approx(10.0 * g, rel=1e-6)

@@ -39,7 +39,7 @@ POWER_START_SPEED = 1.0   # m/s, a power-protocol run's rolling start where the 
 # the launch (physics.md §8): runs start rolling at the commanded speed (speed protocol) or
 # POWER_START_SPEED unless the scenario sets start_speed, and immobility is judged after it
 LAUNCH_RULE = "rolling start at the commanded speed; immobility after the launch"
-SEGMENT_FIELDS = ("x0", "x1", "mu_px", "k", "f_r", "track")
+SEGMENT_FIELDS = ("x0", "x1", "mu_px", "k", "f_r", "track", "grade")
 TOP_KEYS = {"name", "drivelines", "seeds", "duration", "goal", "protocol", "speed", "power", "scenario",
             "axes", "vehicle"}
 TIMING = ("wall_time", "steps_per_second")     # the fields that differ between identical runs
