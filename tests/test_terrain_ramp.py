@@ -157,3 +157,28 @@ def test_a_grade_approached_from_the_flat(driveline, where, climbs):
     d_pitch = ((qs[2] - level) - (qs[0] - level)) / (k_eff * V.geometry.wheelbase)
     pitch = -h["pitch"][last]                                       # nose up is negative
     assert np.abs(pitch - (th + d_pitch)).max() < 0.15 * d_pitch, (pitch.mean(), th, d_pitch)
+
+
+def test_the_grade_from_flat_example_climbs_and_crests(tmp_path):
+    """examples/grade-from-flat.toml: the vehicle drives onto the 0.30 climb from the flat
+    (asphalt, below every driveline's limit) and over the crest at x = 60 m: at the top it has
+    risen 35 m × 0.30 = 10.5 m (less the chassis' change of pitch, a few cm), and on the
+    climb it pitched up by atan(0.30) within the suspension's deflection (0.02 rad)."""
+    import math
+    from pathlib import Path
+
+    from hemob_mj.apps.cli import main
+    from hemob_mj.io.log import read_log
+    ex = Path(__file__).resolve().parents[1] / "examples" / "grade-from-flat.toml"
+    out = tmp_path / "o"
+    assert main(["simulate", "--driveline", "conventional", "--terrain", str(ex), "--speed", "4",
+                 "--duration", "22", "--out", str(out)]) == 0
+    veh = read_log(out / "run.mcap", topics=["/vehicle"])["/vehicle"]
+    x = np.array([m["x"] for m in veh])
+    z = np.array([m["z"] for m in veh])
+    pitch = np.array([m["pitch"] for m in veh])
+    assert x[-1] > 65.0                                   # over the crest
+    flat, top = z[x < 15.0].mean(), z[(x > 66.0) & (x < 80.0)].mean()
+    assert top - flat == pytest.approx(0.30 * 35.0, abs=0.1)
+    on = (x > 35.0) & (x < 50.0)                          # the whole wheelbase on the climb
+    assert abs(np.median(-pitch[on]) - math.atan(0.30)) < 0.02     # nose up is negative
