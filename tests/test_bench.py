@@ -162,6 +162,13 @@ def test_a_tiny_bench_writes_its_league_and_a_rerun_runs_nothing(tmp_path, capsy
     assert (again["runs"], again["ran"]) == (4, 0)
     with open(out / "bench.csv", newline="") as fh:
         assert list(csv.DictReader(fh)) == rows
+    # --check says ok to the same bench, and refuses other entries on the same --out (as the run would)
+    capsys.readouterr()
+    argv = ["bench", "--seeds", "1", "--cells", "1x1", "--out", str(out), "--check"]
+    assert main(argv + ["--drivelines", "conventional,optimized"]) == 0
+    assert main(argv + ["--drivelines", "conventional"]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith(f"--out: {out / 'band'} holds a different sweep") and err.count("\n") == 1, err
 
 
 def test_a_runs_summary_carries_its_time_below_wmi_0_3():

@@ -67,11 +67,15 @@ def test_bench_with_an_area_scores_it_as_its_units_csv_says(tmp_path, capsys):
         assert float(a["wmi_low_time_mean"]) >= 0 and math.isfinite(float(a["energy_per_km_mean"]))
         # the pooled maps leave the area out: its cells are not the maps'
         assert int(rows[(d, "all")]["cells"]) == 2
+        # the region's share at P(go) ≥ 90 %, as the area's report: no unit here (each 0.5)
+        assert float(a["region_share_90"]) == np.mean(p >= 0.9) == 0.0
+        assert rows[(d, "band")]["region_share_90"] == ""
     md = (out / "bench.md").read_text()
     area_league = md.split("\n## area\n", 1)[1].split("\n## ", 1)[0]
     for d in DRIVELINES:
         assert f"| `{d}` | 50.0 % |" in area_league
     assert "and the area" in md and "`area/`" in md
+    assert all(f"`{d}` 0.0 %" in area_league for d in DRIVELINES)
 
 
 def test_a_bad_area_spec_exits_2_before_any_map_runs(tmp_path, capsys):

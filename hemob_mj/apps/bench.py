@@ -16,6 +16,10 @@ deviation, minimum and maximum):
   ``time_wmi_below_0_3``, over the ``ok`` runs).
 * ``speed_common``, ``energy_common``: speed and energy over the crossings (cell and seed) in
   which every entry goes: the same runs for all.
+* ``region_share_90`` (the area only): the share of the region's valid units whose P(go) is
+  ≥ 0.9, read from the area's units.csv: the figure of the area's report.md. (The area's
+  ``go_share_90`` counts its runs' cells: design points × headings for ``surface``, units ×
+  headings for ``direct``.)
 
 ``bench.csv`` has a row per entry and map (and ``all``: the maps pooled), ``bench.md`` the
 league, best first by ``go_share_90`` then speed.
@@ -151,14 +155,51 @@ def check_area(area: str, entries: list[Entry]) -> None:
         raise BenchError("--area: no built-in driveline on the default vehicle to run on it")
 
 
+def area_runs(plan: BenchPlan) -> int:
+    """How many runs ``--area``'s spec takes with the bench's built-in drivelines and seeds."""
+    from hemob_mj.apps.area import load_area_spec
+    from hemob_mj.apps.area_run import plan as area_plan
+    names = [e.driveline for e in plan.entries if e.vehicle is None and e.controller is None]
+    sp = dataclasses.replace(load_area_spec(plan.area), drivelines=names, seeds=list(range(plan.seeds)))
+    _, _, _, design, direct, _ = area_plan(sp)
+    return len(design) + len(direct)
+
+
 def check_text(plan: BenchPlan, workers: int, out) -> str:
-    """``--check``'s line: the entries, the number of map runs and the expected time."""
+    """``--check``'s line: the entries, the number of map (and area) runs and the expected time."""
     n = plan.n_runs()
+    na = area_runs(plan) if plan.area else 0
     g, m = plan.cells
+    t = (n + na) * RUN_COST_S / workers
+    when = f"{t / 60:.0f} min" if t >= 90 else f"{t:.0f} s"
     return (f"ok: {len(plan.entries)} entries ({', '.join(e.label for e in plan.entries)}) × {len(MAPS)} maps × "
-            f"{g}x{m} cells × {plan.seeds} seeds = {n} map runs" + (" and the area's" if plan.area else "")
-            + f"; about {n * RUN_COST_S / workers / 60:.0f} min on {workers} worker(s) at ~{RUN_COST_S:g} s "
-            f"a run → {out}")
+            f"{g}x{m} cells × {plan.seeds} seeds = {n} map runs" + (f" and {na} area runs" if plan.area else "")
+            + f"; about {when} on {workers} worker(s) at ~{RUN_COST_S:g} s a run → {out}")
+
+
+def check_out(plan: BenchPlan, out: Path) -> None:
+    """``--out``'s map folders that hold another sweep (a bench of other entries, seeds or
+    cells there): BenchError naming ``--out``, as the run itself would refuse them, so that
+    ``--check`` says so before anything runs."""
+    import tempfile
+
+    from hemob_mj.apps.sweep import Store, load_spec
+    with tempfile.TemporaryDirectory() as tmp:
+        for folder, kind, vehicle, entries in plan.folders():
+            d = out / folder
+            if not (d / "results.sqlite").is_file():
+                continue
+            f = Path(tmp) / f"{kind}.toml"
+            f.write_text(map_spec_text(kind, [e.driveline for e in entries], plan.seeds, plan.cells, vehicle))
+            spec = load_spec(f, [e.controller for e in entries if e.controller is not None])
+            st = Store(d / "results.sqlite")
+            try:
+                old = st.meta("fingerprint")
+            finally:
+                st.close()
+            if old is not None and old != spec.fingerprint():
+                raise BenchError(f"--out: {d} holds a different sweep ({folder}: other entries, seeds or "
+                                 "cells); give another --out or remove it")
 
 
 # ------------------------------------------------------------------ runs
@@ -179,7 +220,8 @@ def run_maps(plan: BenchPlan, out: Path, workers=None, scheduler=None, progress=
             spec = load_spec(f, [e.controller for e in entries if e.controller is not None])
             if scheduler is None and _missing(spec, d, Store):       # one cluster for every map, if needed
                 scheduler = stack.enter_context(_local_cluster(workers))
-            res = sweep(spec, d, workers=workers, scheduler=scheduler, progress=progress, say=say)
+            res = sweep(spec, d, workers=workers, scheduler=scheduler, progress=progress,
+                        say=lambda msg, f=folder: say(f"{f}: {msg}"))
             for k in ("runs", "ran", "failed", "wall"):
                 counts[k] += res[k]
             rows, _, wall = read_results(d)
@@ -239,7 +281,9 @@ def run_area(plan: BenchPlan, out: Path, workers, scheduler, progress, say):
     if not names:
         raise BenchError("--area: no built-in driveline on the default vehicle to run on it")
     sp = dataclasses.replace(sp, drivelines=names, seeds=list(range(plan.seeds)))
-    res = area(sp, out, workers=workers, scheduler=scheduler, progress=progress, say=say)
+    res = area(sp, out, workers=workers, scheduler=scheduler, progress=progress,
+               say=lambda msg: say(f"area: {msg}"))
+    region = region_shares(out / "units.csv")
     _, _, _, design, direct, _ = area_plan(sp)
     st = Store(out / "results.sqlite")
     results = st.results()
@@ -253,8 +297,19 @@ def run_area(plan: BenchPlan, out: Path, workers, scheduler, progress, say):
         cell = (t["kind"], str(t.get("unit", t.get("class"))), t.get("heading", (t.get("grade"), t.get("side"))))
         runs.append({"label": t["driveline"], "cell": json.dumps(cell, default=str), "seed": t["seed"],
                      "go": bool(r["go"]), "status": r["status"], "speed_made_good": _f(r["speed_made_good"]),
-                     "energy_per_km": _f(s.get("energy_per_km")), "wmi_low_time": _f(s.get("time_wmi_below_0_3"))})
+                     "energy_per_km": _f(s.get("energy_per_km")), "wmi_low_time": _f(s.get("time_wmi_below_0_3")),
+                     "region_share_90": region.get(t["driveline"], math.nan)})
     return runs, {k: res[k] for k in ("runs", "ran", "failed", "wall")}
+
+
+def region_shares(units_csv: Path) -> dict[str, float]:
+    """Each driveline's share of the valid units whose P(go) is ≥ 0.9 (units.csv of an area run)."""
+    by: dict[str, list[bool]] = {}
+    with open(units_csv, newline="") as fh:
+        for row in csv.DictReader(fh):
+            if row["valid"] == "1":
+                by.setdefault(row["driveline"], []).append(float(row["p_go"]) >= 0.9)
+    return {d: float(np.mean(v)) for d, v in by.items()}
 
 
 def _f(x) -> float:
@@ -281,7 +336,8 @@ def score(runs: list[dict], seeds, common=None) -> dict:
     cells = sorted({r["cell"] for r in runs}, key=str)
     p_go = {c: np.mean([r["go"] for r in runs if r["cell"] == c]) for c in cells}
     out = {"cells": len(cells), "runs": len(runs), "failed": sum(r["status"] != "ok" for r in runs),
-           "go_share_90": float(np.mean([p >= 0.9 for p in p_go.values()])) if cells else math.nan}
+           "go_share_90": float(np.mean([p >= 0.9 for p in p_go.values()])) if cells else math.nan,
+           "region_share_90": runs[0].get("region_share_90", math.nan) if runs else math.nan}
     per = {m: [] for m in METRICS}
     for s in seeds:
         rs = [r for r in runs if r["seed"] == s]
@@ -345,7 +401,7 @@ def score_all(plan: BenchPlan, runs: dict[str, list[dict]]) -> list[dict]:
 
 # ------------------------------------------------------------------ outputs
 CSV_FIELDS = ["driveline", "map", "cells", "runs", "failed", "go_share_90"] + \
-    [f"{m}_{s}" for m in METRICS for s in ("mean", "std", "min", "max")]
+    [f"{m}_{s}" for m in METRICS for s in ("mean", "std", "min", "max")] + ["region_share_90"]
 
 
 def write_csv(rows, path: Path) -> None:
@@ -397,6 +453,11 @@ def write_md(plan: BenchPlan, rows, path: Path, counts: dict) -> None:
         if not sel:
             continue
         lines += [f"## {'both maps' if kind == 'all' else kind}", ""] + league_table(sel) + [""]
+        if kind == "area":
+            lines += ["The go cells of the area are its runs' (design point or unit) × heading. The share of "
+                      "the region each entry goes at P(go) ≥ 90 % (its units, as the area's report.md): "
+                      + ", ".join(f"`{r['driveline']}` {100 * r['region_share_90']:.1f} %" for r in sel
+                                  if math.isfinite(r["region_share_90"])) + ".", ""]
     lines += ["## Maps", ""] + [f"- `{f}/`: map_p_go.png, map_speed.png, map_gain.png, report.md"
                                 for f, *_ in plan.folders()]
     if plan.area:

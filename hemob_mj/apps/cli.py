@@ -522,7 +522,7 @@ def cmd_area(args) -> int:
 
 
 def cmd_bench(args) -> int:
-    from hemob_mj.apps.bench import bench, check_text, make_plan
+    from hemob_mj.apps.bench import bench, check_out, check_text, make_plan
     from hemob_mj.apps.plugins import PluginError, resolve
     try:
         specs = [resolve(spec) for spec in args.controller or []]
@@ -532,6 +532,7 @@ def cmd_bench(args) -> int:
     out = check_out_dir(args.out)
     check_scheduler(args.scheduler)
     if args.check:
+        check_out(plan, out)
         if not args.quiet:
             print(check_text(plan, args.workers or os.cpu_count() or 1, out))
         return EXIT_OK

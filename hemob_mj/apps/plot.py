@@ -44,7 +44,7 @@ def plot_run(run_dir: Path, out: Path | None = None) -> Path:
         axs[4].plot(t, uc, "--", label="commanded")
         axs[4].legend(fontsize=8)
     else:
-        axs[4].text(0.5, 0.5, "conventional driveline: no HE-PTU", ha="center", va="center",
+        axs[4].text(0.5, 0.5, f"{name}: no HE-PTU", ha="center", va="center",
                     transform=axs[4].transAxes)
     axs[4].set_ylabel("$u_{HE-PTU}$ (–)")
     axs[4].set_xlabel("time (s)")
