@@ -342,3 +342,18 @@ def test_center_differential_readback_is_the_props_torques(driveline):
     else:   # Torsen below its bias on uniform ground: locked up, ratio within TBR
         ratio = tq[:, 2:].sum(1) / tq[:, :2].sum(1)
         assert np.all(ratio < 3.0)
+
+
+def test_a_vehicle_files_built_in_combination_is_labelled_by_its_name():
+    """A file giving a Torsen center and rear (the built-in `torsen`'s differentials) labels
+    its runs `torsen`, as --driveline torsen does; a combination no built-in has keeps its
+    parts' names."""
+    from types import SimpleNamespace
+
+    from hemob_mj.physics.driveline import resolve_layout
+    d = lambda **kw: SimpleNamespace(**{"center": None, "front_axle": None, "rear_axle": None, "torsen_bias": 3.0,
+                                         "clutch_preload": 0.0, "clutch_ramp": 0.0, "vectoring_overdrive": 0.1,
+                                         "vectoring_capacity": 1000.0, **kw})
+    assert resolve_layout(None, d(center="torsen", rear_axle="torsen"))[1] == "torsen"
+    assert resolve_layout(None, d(center="locked", front_axle="locked", rear_axle="locked"))[1] == "locked"
+    assert resolve_layout(None, d(center="locked", rear_axle="torsen"))[1] == "locked-center+torsen-rear"

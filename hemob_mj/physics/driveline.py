@@ -75,7 +75,12 @@ class DiffLayout:
 
     def label(self, heptu_name: str = "heptu") -> str:
         """The combination's name, e.g. ``locked-center+torsen-rear``, ``optimized+locked-rear``;
-        all open: ``conventional``."""
+        a built-in driveline's differentials its name (all open: ``conventional``; a Torsen
+        center and rear: ``torsen``), however they were given."""
+        if self.center != "heptu":
+            for name, types in BUILTIN_LAYOUTS.items():
+                if tuple(self.types) == types:
+                    return name
         words = {"center": "center", "front_axle": "front", "rear_axle": "rear"}
         parts = [heptu_name] if self.center == "heptu" else []
         parts += [f"{t}-{words[p]}" for p, t in zip(PARTS, self.types) if t not in ("open", "heptu")]
