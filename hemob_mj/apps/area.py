@@ -369,8 +369,10 @@ def design_levels(spec: AreaSpec, units: Units) -> tuple[np.ndarray, np.ndarray]
     steps (grades clipped to the scenario's ±0.6)."""
     along, across = units.along_across(spec.headings)
     ok = np.broadcast_to(units.valid, along.shape)
-    a = np.clip(along[ok], -GRADE_LIMIT, GRADE_LIMIT) if ok.any() else np.zeros(1)
-    c = np.clip(across[ok], 0.0, GRADE_LIMIT) if ok.any() else np.zeros(1)
+    # to 1e-9 (the DEM's spline fits a plane to about 1e-10): a unit on a level needs no
+    # neighbouring level, nor its runs
+    a = np.round(np.clip(along[ok], -GRADE_LIMIT, GRADE_LIMIT), 9) if ok.any() else np.zeros(1)
+    c = np.round(np.clip(across[ok], 0.0, GRADE_LIMIT), 9) if ok.any() else np.zeros(1)
     g0 = math.floor(a.min() / spec.grade_step) * spec.grade_step
     g1 = math.ceil(a.max() / spec.grade_step) * spec.grade_step
     grades = np.clip(np.round(np.arange(g0, g1 + spec.grade_step / 2, spec.grade_step), 6), -GRADE_LIMIT, GRADE_LIMIT)
