@@ -312,13 +312,17 @@ def _check_goal_fits(w: str, s, goal: float, veh) -> None:
 
 # ------------------------------------------------------------------ one run, on a worker
 _VEHICLES: dict = {}
+_MODELS = None        # the worker's compiled scenes (hemob_mj.engine.models.ModelCache), made at its first run
 
 
 def run_task(task: dict) -> dict:
     """One run of the sweep (executed on a Dask worker). Never raises: a failure is a status."""
+    global _MODELS
     t0 = time.perf_counter()
     try:
+        from hemob_mj.engine.models import ModelCache
         from hemob_mj.engine.runner import run
+        from hemob_mj.engine.sim import Simulation
         from hemob_mj.engine.task import Protocol
         from hemob_mj.physics.terrain import Terrain, scenario_from_dict
         from hemob_mj.inputs.vehicle import load_vehicle
@@ -330,9 +334,13 @@ def run_task(task: dict) -> dict:
         T = Terrain(sc, track=v.geometry.track)
         prot = Protocol(task["protocol"], speed=task["speed"], power=task["power"])
         ctrl = task["controller"].make(v) if task["controller"] is not None else None
+        # the map's runs share the worker's compiled scenes, only the terrain replaced: the
+        # same run, bit for bit (hemob_mj.engine.models)
+        _MODELS = _MODELS or ModelCache()
+        sim = Simulation(v, T, task["driveline"], prot, controller=ctrl, models=_MODELS)
         res = run(v, T, task["driveline"], prot, task["duration"], out_dir=task["log_dir"],
                   terrain_name=sc.name, seed=task["seed"], controller=ctrl, goal=task["goal"],
-                  stop_when_immobilized=True)
+                  stop_when_immobilized=True, sim=sim)
         s = dict(res.summary)
         if res.diverged is not None:
             status = "diverged"

@@ -27,32 +27,51 @@ def _vis_steps(T) -> tuple[int, int]:
     return step(VIS_RESOLUTION), step(TEX_RESOLUTION)
 
 
+def scene_args(T) -> dict:
+    """The MJCF's terrain of ``T`` (hemob_mj.build.model.scene_xml's keywords): the collision
+    heightfield's grid at the terrain's resolution, the visual one's and its texture's
+    decimated, the size and place (the heights' range and lowest point)."""
+    elev, z0, zr = T.hfield()
+    f, ft = _vis_steps(T)
+    vis_nrow, vis_ncol = elev[::f, ::f].shape
+    return dict(nrow=T.ny, ncol=T.nx, size=((T.x[-1] - T.x[0]) / 2, (T.y[-1] - T.y[0]) / 2, zr, 1.0),
+                center_x=(T.x[0] + T.x[-1]) / 2, z_offset=z0, vis_nrow=vis_nrow, vis_ncol=vis_ncol,
+                tex_nrow=len(T.y[::ft]), tex_ncol=len(T.x[::ft]))
+
+
 def scene_model(v: Vehicle, T: Terrain, topology: str, decor: bool = False, layout=None) -> mujoco.MjModel:
     """The compiled scene of a vehicle on a terrain: the collision heightfield at the terrain's
     resolution, the visual one decimated, its texture (μ_px, relief, grid). ``decor``: the
     renderer's twin with the vehicle's full visual dress (same bodies, joints and state)."""
-    elev, z0, zr = T.hfield()
-    hx = (T.x[-1] - T.x[0]) / 2
-    hy = (T.y[-1] - T.y[0]) / 2
-    f, ft = _vis_steps(T)
-    vis = elev[::f, ::f]
-    m = compile_scene(
-        v, topology, decor=decor, layout=layout, nrow=T.ny, ncol=T.nx, size=(hx, hy, zr, 1.0),
-        center_x=(T.x[0] + T.x[-1]) / 2, z_offset=z0, vis_nrow=vis.shape[0],
-        vis_ncol=vis.shape[1], tex_nrow=len(T.y[::ft]), tex_ncol=len(T.x[::ft]))
+    m = compile_scene(v, topology, decor=decor, layout=layout, **scene_args(T))
     if T.window is not None:
         place_window(m, T, texture=True)           # the window's place and heights
         return m
-    for name, data in (("terrain", elev), ("terrain_vis", vis)):
+    place_terrain(m, T, compiled=True)
+    return m
+
+
+def place_terrain(m: mujoco.MjModel, T: Terrain, compiled: bool = False) -> None:
+    """A whole terrain ``T`` into a scene compiled for its grid: the heightfields' data and
+    the μ_px map as the visual terrain's texture (texture row 0 is the +y edge) and, unless
+    the scene was ``compiled`` from T's own MJCF, their vertical size and their geoms' place
+    as that MJCF gives them (6 significant digits: hemob_mj.build.model._f), what follows from
+    those left to mj_setConst (hemob_mj.engine.models)."""
+    from hemob_mj.build.model import _f
+    from hemob_mj.build.texture import terrain_texture
+    elev, z0, zr = T.hfield()
+    f, ft = _vis_steps(T)
+    cx = (T.x[0] + T.x[-1]) / 2
+    for name, data in (("terrain", elev), ("terrain_vis", elev[::f, ::f])):
         i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_HFIELD, name)
         a = m.hfield_adr[i]
         m.hfield_data[a: a + data.size] = data.ravel()
-    # the μ_px map as the visual terrain's texture (texture row 0 is the +y edge)
-    from hemob_mj.build.texture import terrain_texture
+        if not compiled:
+            m.hfield_size[i, 2] = float(_f(zr))
+            m.geom_pos[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, name)] = float(_f(cx)), 0.0, float(_f(z0))
     tex = terrain_texture(T, ft)
     t_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, "terrain_mu")
     m.tex_data[m.tex_adr[t_id]: m.tex_adr[t_id] + tex.size] = tex.ravel()
-    return m
 
 
 def place_window(m: mujoco.MjModel, W, texture: bool = False) -> None:
@@ -92,7 +111,9 @@ class BindingMixin:
 
     def _build(self):
         v, T = self.v, self.terrain
-        self.model = m = scene_model(v, T, self.topology, layout=self.layout)
+        models = getattr(self, "_models", None)       # a map's runs share compiled scenes (engine.models)
+        self.model = m = (models.model(v, T, self.topology, layout=self.layout) if models is not None
+                          else scene_model(v, T, self.topology, layout=self.layout))
         if not self._setting("ISLANDS"):
             m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
         self.data = mujoco.MjData(m)

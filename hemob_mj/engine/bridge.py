@@ -67,8 +67,17 @@ class KernelBridge(WindowMixin):
         s.gov_i = self.power_unit.integral          # 0 from rest; a rolling start's holding torque
         s.umeas = self._u_meas if self._u_meas is not None else 1.0
         if not hasattr(self, "_koffsets"):
-            # one more forward pass at the reset state (idempotent), to find the efc pointers
-            self._koffsets = mjabi.struct_offsets(m, d)
+            # one more forward pass at the reset state (idempotent), to find the efc pointers;
+            # the layout is MuJoCo's, the same for every mjData: where the simulation shares a
+            # worker's compiled scenes (engine.models), found once, the forward pass kept
+            models = getattr(self, "_models", None)
+            if models is not None and models.offsets is not None:
+                mujoco.mj_forward(m, d)
+                self._koffsets = models.offsets
+            else:
+                self._koffsets = mjabi.struct_offsets(m, d)
+                if models is not None:
+                    models.offsets = self._koffsets
         mjabi.check(m, d, self._koffsets, self._kflagoff, (int(IX[K.IX_WARN]), int(IX[K.IX_NWARN])))
         self._K = K
         self._kP, self._kIX, self._kS, self._kO = P, IX, S, K.OUTPUTS.zeros()

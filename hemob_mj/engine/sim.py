@@ -109,7 +109,8 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
 
     def __init__(self, vehicle: Vehicle, terrain: Terrain, driveline: str | None = None,
                  protocol: Protocol | None = None, controller=None, steering=None,
-                 compiled: bool | None = None, collision_gating: bool = True, vectoring=None):
+                 compiled: bool | None = None, collision_gating: bool = True, vectoring=None,
+                 models=None):
         """The compiled kernel (hemob_mj.engine.kernel) steps every physics step.
         ``compiled`` (default True): the driver, lane keeping and the u controller run in the
         kernel where they declare it; False (also HEMOB_REFERENCE=1 in the environment) runs
@@ -119,10 +120,13 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         ``collision_gating``: rims and chassis are tested against the terrain only within
         GATE_MARGIN of it (hemob_mj.engine.kernel.gate_collisions). ``vectoring``: the
         torque-vectoring rear axle's controller (hemob_mj.controllers.vectoring; default
-        SlipYawVectoring), where the driveline has one."""
+        SlipYawVectoring), where the driveline has one. ``models``: a
+        hemob_mj.engine.models.ModelCache whose compiled scenes it shares (a map's runs on a
+        worker), the same simulation bit for bit."""
         if driveline is not None and driveline not in DRIVELINES and controller is None:
             raise ValueError(f"driveline: unknown {driveline!r}")
         self.v = vehicle
+        self._models = models
         # a terrain held as a moving window: this simulation's own window
         self.terrain = terrain.own_window() if getattr(terrain, "window", None) is not None else terrain
         # the differentials (physics.md §3.4): --driveline's, or the vehicle file's [driveline]

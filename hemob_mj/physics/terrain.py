@@ -7,6 +7,7 @@ smoothly to the track values. Everything is drawn from one seed.
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -441,15 +442,20 @@ def random_field_2d(rng: np.random.Generator, shape: tuple[int, int], dx: float,
     ny, nx = shape
     pad_x, pad_y = math.ceil(4 * corr_length / dx), math.ceil(4 * corr_length / dy)
     Nx, Ny = next_fast_len(nx + 2 * pad_x, real=True), next_fast_len(ny + 2 * pad_y, real=True)
-    ix, iy = np.arange(Nx), np.arange(Ny)
-    rx = np.minimum(ix, Nx - ix) * dx
-    ry = np.minimum(iy, Ny - iy) * dy
-    r = np.hypot(ry[:, None], rx[None, :])
-    cov = (1.0 + 2.0 * r / corr_length) * np.exp(-2.0 * r / corr_length) if smooth else np.exp(-r / corr_length)
-    lam = np.maximum(rfft2(cov).real, 0.0)
     w = rng.standard_normal((Ny, Nx))
-    f = irfft2(np.sqrt(lam) * rfft2(w), s=(Ny, Nx))
+    f = irfft2(_spectrum_root(Nx, Ny, dx, dy, corr_length, smooth) * rfft2(w), s=(Ny, Nx))
     return sigma * f[:ny, :nx]
+
+
+@functools.lru_cache(maxsize=4)
+def _spectrum_root(Nx: int, Ny: int, dx: float, dy: float, corr_length: float, smooth: bool) -> np.ndarray:
+    """√ of the covariance's spectrum on the torus: every realization of a grid shares it."""
+    from scipy.fft import rfft2
+    r = np.hypot(np.minimum(np.arange(Ny), Ny - np.arange(Ny))[:, None] * dy,
+                 np.minimum(np.arange(Nx), Nx - np.arange(Nx))[None, :] * dx)
+    cov = (1.0 + 2.0 * r / corr_length) * np.exp(-2.0 * r / corr_length) if smooth else np.exp(-r / corr_length)
+    (out := np.sqrt(np.maximum(rfft2(cov).real, 0.0))).flags.writeable = False     # shared: read-only
+    return out
 
 
 def drop_discs(rng: np.random.Generator, x: np.ndarray, y: np.ndarray, per_100m: float,
