@@ -118,3 +118,20 @@ def test_a_uniform_slope_gives_the_grade_friction_maps_p_go_within_one_step(tmp_
         assert line <= lim + STEP, (d, line, lim, P[d])
     lim_open = grade_limit(v, resolve_layout("conventional", v.driveline)[0], MU, F_R)
     assert lim_open < 0.35 and P["conventional"][0.35] < 0.9, (lim_open, P["conventional"])
+    # the quasi-static limits drawn and reported (on the class's ground, μ_px 0.5: 0.30 all
+    # open, 0.38 coupled): every unit of the 0.20 plane within both, and of the 0.35 plane
+    # within the coupled one's only (beyond the all-open one: half its headings)
+    from hemob_mj.apps.area import cut_units
+    from hemob_mj.apps.area_report import quasi_static
+    for folder, g in (("lo", 0.2), ("hi", 0.35)):
+        sp = load_area_spec(tmp_path / folder / "area.toml")
+        qs = quasi_static(sp, cut_units(sp, sp.load_dem()))
+        report = (tmp_path / folder / "out" / "report.md").read_text()
+        assert "hatches the units it puts below 90 %" in report and "Where they disagree:" in report
+        for d, (lims, below) in qs.items():
+            lim = lims[1]
+            assert lim == pytest.approx(grade_limit(v, resolve_layout(d, v.driveline)[0], MU, F_R), abs=1e-12)
+            beyond = lim < g
+            assert bool(below.all()) == beyond and bool(below.any()) == beyond, (folder, d, lim, below)
+            assert f"| {d} | {lim:.3f} | {0 if beyond else 6} |" in report, (d, report)
+        assert [lims[1] < g for lims, _ in qs.values()] == [g > 0.3, False], qs

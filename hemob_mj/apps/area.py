@@ -28,8 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from hemob_mj import __version__
-from hemob_mj.apps import area_report
-from hemob_mj.apps.area_report import CAUSES
+from hemob_mj.apps.area_report import CAUSES, class_table  # noqa: F401 — class_table re-exported
 
 TOP_KEYS = {"name", "drivelines", "dem", "dem_key", "cell", "z_scale", "base", "classes", "units", "runs",
             "region", "vehicle", "route"}
@@ -379,12 +378,6 @@ def design_levels(spec: AreaSpec, units: Units) -> tuple[np.ndarray, np.ndarray]
     s1 = math.ceil(c.max() / spec.side_step) * spec.side_step
     sides = np.clip(np.round(np.arange(0.0, s1 + spec.side_step / 2, spec.side_step), 6), 0.0, GRADE_LIMIT)
     return np.unique(grades) + 0.0, np.unique(sides) + 0.0     # (+ 0.0: no -0.0 level)
-
-
-def class_table(spec: AreaSpec, units: Units) -> dict[int, dict]:
-    """Class value → its terrain (preset and values) for the classes present (-1: base)."""
-    present = sorted(set(np.unique(units.cls[units.valid]).tolist())) or [-1]
-    return {c: ({"base": spec.base} if c == -1 else spec.classes["map"][c]) for c in present}
 
 
 def design_scenario(spec: AreaSpec, cls: dict, grade: float, side: float) -> dict:

@@ -194,7 +194,9 @@ def draw_maps(spec, dem, units, maps, path: Path) -> str:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.patches import Patch
     shade, _ = _hillshade(spec, dem, units)
+    limits = quasi_static(spec, units)
     ny, nx = units.shape
     km = 1e-3
     ext = [units.x0 * km, (units.x0 + nx * units.size) * km, units.y0 * km, (units.y0 + ny * units.size) * km]
@@ -217,6 +219,11 @@ def draw_maps(spec, dem, units, maps, path: Path) -> str:
                        origin="lower", extent=ext, interpolation="nearest")
         if np.isfinite(maps.p[d]).sum() > 3 and min(units.shape) > 1:
             ax.contour(xc * km, yc * km, np.nan_to_num(maps.p[d], nan=0.0), levels=[GO], colors="k", linewidths=0.7)
+        lims, below = limits[d]
+        _hatch(ax, units, below, km)
+        ax.legend(handles=[Patch(facecolor="none", edgecolor="k", hatch="///", label="beyond the quasi-static "
+                                 f"limit\ntan θ ≤ {limit_text(lims)} ({below.sum()} units)")],
+                  loc="lower right", fontsize=6, framealpha=0.7)
     fig.colorbar(im, ax=axes[0, :n].tolist(), shrink=0.85, label="P(go); black: the 90 % contour")
     if n == 2:
         g = maps.p[spec.drivelines[1]] - maps.p[first]
@@ -245,6 +252,21 @@ def draw_maps(spec, dem, units, maps, path: Path) -> str:
     plt.close(fig)
     tmp.replace(path)
     return path.name
+
+
+def _hatch(ax, units, sel, km) -> None:
+    """Hatching over the units ``sel`` (each unit's square, merged into one path)."""
+    from matplotlib.patches import PathPatch
+    from matplotlib.path import Path as MPath
+    verts, codes = [], []
+    for j, i in zip(*np.nonzero(sel)):
+        x0, y0 = (units.x0 + i * units.size) * km, (units.y0 + j * units.size) * km
+        s = units.size * km
+        verts += [(x0, y0), (x0 + s, y0), (x0 + s, y0 + s), (x0, y0 + s), (x0, y0)]
+        codes += [MPath.MOVETO, MPath.LINETO, MPath.LINETO, MPath.LINETO, MPath.CLOSEPOLY]
+    if verts:
+        ax.add_patch(PathPatch(MPath(verts, codes), facecolor="none", edgecolor="k", hatch="///", lw=0.0,
+                               alpha=0.6))
 
 
 def _share(p, units) -> float:
@@ -299,32 +321,79 @@ def _validation_lines(spec, validation: dict, held_out: int) -> list[str]:
     return out
 
 
-def quasi_static_lines(spec, units, maps) -> list[str]:
-    """Each driveline's quasi-static grade limit on the base preset's mean ground
-    (hemob_mj.physics.quasistatic.grade_limit), the units it puts at P(go) ≥ 90 % (every
-    heading's grade along within it: a heading downhill always goes) against the runs'."""
+def class_table(spec, units) -> dict[int, dict]:
+    """Class value → its terrain (preset and values) for the classes present (-1: base)."""
+    present = sorted(set(np.unique(units.cls[units.valid]).tolist())) or [-1]
+    return {c: ({"base": spec.base} if c == -1 else spec.classes["map"][c]) for c in present}
+
+
+def quasi_static(spec, units) -> dict:
+    """Per driveline (tan θ limit per class, the valid units the limit puts below P(go) =
+    90 %): the steepest steady climb on each unit's class's mean ground (its μ_px and f_r, the
+    preset's where the class gives none; hemob_mj.physics.quasistatic.grade_limit), a unit
+    going by it where at least 90 % of its headings' grades along are within it (a heading
+    downhill always goes)."""
     from hemob_mj.inputs.vehicle import load_vehicle
     from hemob_mj.physics.driveline import resolve_layout
     from hemob_mj.physics.quasistatic import grade_limit
     from hemob_mj.physics.terrain import PRESETS
     v = load_vehicle(spec.vehicle)
-    pr = PRESETS[spec.base]
     along, _ = units.along_across(spec.headings)
+    classes = class_table(spec, units)
+    out = {}
+    for d in spec.drivelines:
+        layout = resolve_layout(d, v.driveline)[0]
+        lims, below = {}, np.zeros(units.shape, bool)
+        for c, cls in classes.items():
+            pr = PRESETS[cls["base"]]
+            lims[c] = lim = grade_limit(v, layout, cls.get("mu_px", pr.mu_mean), cls.get("f_r", pr.f_r))
+            sel = units.valid & ((units.cls == c) if c != -1 else True)
+            below |= sel & ~(np.mean(along <= lim, axis=0) >= GO)
+        out[d] = (lims, below)
+    return out
+
+
+def limit_text(lims: dict) -> str:
+    """A driveline's tan θ limit over the classes: one value, or their range."""
+    lo, hi = min(lims.values()), max(lims.values())
+    return f"{lo:.3f}" if hi - lo < 5e-4 else f"{lo:.3f}–{hi:.3f}"
+
+
+def _where(units, sel) -> str:
+    """The slopes (the plane's steepest grade) of the units ``sel``: their range and mean."""
+    if not sel.any():
+        return "none"
+    s = units.slope()[sel]
+    return f"{int(sel.sum())} units of slope {s.min():.2f}–{s.max():.2f} (mean {s.mean():.2f})"
+
+
+def quasi_static_lines(spec, units, maps) -> list[str]:
+    """Each driveline's quasi-static grade limit on the base preset's mean ground
+    (hemob_mj.physics.quasistatic.grade_limit), the units it puts at P(go) ≥ 90 % (every
+    heading's grade along within it: a heading downhill always goes) against the runs'."""
+    from hemob_mj.physics.terrain import PRESETS
+    pr = PRESETS[spec.base]
+    ground = (f"uniform `{spec.base}` ground (μ_px {pr.mu_mean:g}, f_r {pr.f_r:g})" if not spec.classes else
+              f"each unit's class's mean ground (its μ_px and f_r, `{spec.base}`'s where it gives none)")
     out = ["", "## Against the quasi-static limits", "",
-           f"Each driveline's steepest steady climb on uniform `{spec.base}` ground (μ_px {pr.mu_mean:g}, "
-           f"f_r {pr.f_r:g}): all open, (μ − f_r)/(1 + 2μh/L), the unloaded front axle's limit; axles "
-           "coupled by the whole weight, μ − f_r. A unit goes by it where every heading's grade along is "
-           "within the limit (side slopes and roughness ignored):", "",
+           f"Each driveline's steepest steady climb on {ground}: all open, (μ − f_r)/(1 + 2μh/L), the unloaded "
+           "front axle's limit; axles coupled by the whole weight, μ − f_r. A unit goes by it where at least 90 % of its headings' grades "
+           "along are within the limit (side slopes and roughness ignored); `map_p_go.png` hatches the units "
+           "it puts below 90 %:", "",
            "| driveline | tan θ limit | units at ≥ 90 % by the limit | by the runs | agree | the runs go where the limit does not / fail where it goes |",
            "|---|---|---|---|---|---|"]
     ok = units.valid
-    for d in spec.drivelines:
-        layout, _ = resolve_layout(d, v.driveline)
-        lim = grade_limit(v, layout, pr.mu_mean, pr.f_r)
-        qs = (np.mean(along <= lim, axis=0) >= GO) & ok
+    where = []
+    for d, (lims, below) in quasi_static(spec, units).items():
+        qs = ok & ~below
         runs = (maps.p[d] >= GO) & ok
-        out.append(f"| {d} | {lim:.3f} | {qs.sum()} | {runs.sum()} | {np.mean((qs == runs)[ok]):.1%} | "
+        out.append(f"| {d} | {limit_text(lims)} | {qs.sum()} | {runs.sum()} | {np.mean((qs == runs)[ok]):.1%} | "
                    f"{(runs & ~qs).sum()} / {(qs & ~runs).sum()} |")
+        over, under = runs & ~qs, qs & ~runs
+        where.append(f"- **{d}**: " + ("the runs and the limit agree on every unit." if not (over | under).any() else
+                     f"the runs go where the limit does not on {_where(units, over)}; they fail where it goes "
+                     f"on {_where(units, under)}."))
+    out += ["", "Where they disagree:", ""] + where
     out += ["", "Where they disagree, the runs see what the limit leaves out: the preset's spread of μ_px "
             "and its drops (a run stops on a weak patch below the mean's limit), the side slope (the "
             "tires' grip shared between climbing and holding the vehicle sideways), and the launch onto "
