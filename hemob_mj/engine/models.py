@@ -12,8 +12,9 @@ the compiler would have it from the full MJCF: the two numbers as the MJCF write
 mj_setConst for what follows from them (the heightfield geoms' size, bounding box and
 sphere, the world body's bounding volumes). The copy equals the model compiled afresh in
 every field but ``stat.center`` and ``stat.extent``, the compiler's bounding box of the
-scene, which only the viewer's default camera reads (tests/test_area_reuse.py). A run on
-the copy is the run on a fresh model, bit for bit.
+scene, which MuJoCo's physics never reads (its engine writes them in mj_setConst and reads
+them only to draw; hemob's renderer compiles a scene of its own): tests/test_area_reuse.py.
+A run on the copy is the run on a fresh model, bit for bit.
 
 A terrain held as a moving window compiles afresh (its window is placed after compiling).
 """
