@@ -58,10 +58,12 @@ def test_a_shared_scene_with_another_terrain_equals_the_scene_compiled_for_it(dr
         fresh = scene_model(V, T, layout.topology, layout=layout)
         shared = cache.model(V, T, layout.topology, layout)
         assert _differ(shared, fresh) <= VIEW_ONLY, (driveline, _differ(shared, fresh) - VIEW_ONLY)
-        # the terrain did change what the compiler derives (the geoms' bounds): not vacuous
-        assert not np.array_equal(shared.hfield_size, cache.model(V, terrains[1], layout.topology,
-                                                                   layout).hfield_size) or T is terrains[1]
-    assert (cache.misses, cache.hits) == (2, 10)       # one scene per grid, for the 6 terrains and the 6 checks
+    assert (cache.misses, cache.hits) == (2, 4)         # one scene per grid: the planes' and the course's
+    # not vacuous: the planes' scenes differ where their terrains do (the heights' ranges,
+    # and what MuJoCo derives from them: the geoms' bounds, the world's bounding volumes)
+    a, b = (cache.model(V, T, layout.topology, layout) for T in terrains[:2])
+    assert {"hfield_size", "hfield_data", "geom_pos", "geom_size", "geom_aabb", "geom_rbound",
+            "bvh_aabb"} <= _differ(a, b)
 
 
 def _result(sim_args, models):

@@ -368,18 +368,17 @@ def _where(units, sel) -> str:
 
 
 def quasi_static_lines(spec, units, maps) -> list[str]:
-    """Each driveline's quasi-static grade limit on the base preset's mean ground
-    (hemob_mj.physics.quasistatic.grade_limit), the units it puts at P(go) ≥ 90 % (every
-    heading's grade along within it: a heading downhill always goes) against the runs'."""
+    """Each driveline's quasi-static grade limit (:func:`quasi_static`), the units it puts at
+    P(go) ≥ 90 % against the runs', and where the two disagree."""
     from hemob_mj.physics.terrain import PRESETS
     pr = PRESETS[spec.base]
     ground = (f"uniform `{spec.base}` ground (μ_px {pr.mu_mean:g}, f_r {pr.f_r:g})" if not spec.classes else
               f"each unit's class's mean ground (its μ_px and f_r, `{spec.base}`'s where it gives none)")
     out = ["", "## Against the quasi-static limits", "",
-           f"Each driveline's steepest steady climb on {ground}: all open, (μ − f_r)/(1 + 2μh/L), the unloaded "
-           "front axle's limit; axles coupled by the whole weight, μ − f_r. A unit goes by it where at least 90 % of its headings' grades "
-           "along are within the limit (side slopes and roughness ignored); `map_p_go.png` hatches the units "
-           "it puts below 90 %:", "",
+           f"Each driveline's steepest steady climb on {ground}: all open, (μ − f_r)/(1 + 2μh/L), the "
+           "unloaded front axle's limit; axles coupled by the whole weight, μ − f_r. A unit goes by it where "
+           "at least 90 % of its headings' grades along are within the limit (side slopes and roughness "
+           "ignored); `map_p_go.png` hatches the units it puts below 90 %:", "",
            "| driveline | tan θ limit | units at ≥ 90 % by the limit | by the runs | agree | the runs go where the limit does not / fail where it goes |",
            "|---|---|---|---|---|---|"]
     ok = units.valid
@@ -394,7 +393,7 @@ def quasi_static_lines(spec, units, maps) -> list[str]:
                      f"the runs go where the limit does not on {_where(units, over)}; they fail where it goes "
                      f"on {_where(units, under)}."))
     out += ["", "Where they disagree:", ""] + where
-    out += ["", "Where they disagree, the runs see what the limit leaves out: the preset's spread of μ_px "
+    out += ["", "Where they do, the runs see what the limit leaves out: the preset's spread of μ_px "
             "and its drops (a run stops on a weak patch below the mean's limit), the side slope (the "
             "tires' grip shared between climbing and holding the vehicle sideways), and the launch onto "
             "the slope."]
