@@ -120,3 +120,22 @@ def test_a_sweep_task_shares_its_workers_scenes_and_gives_the_fresh_runs_result(
         for k in TIMING:
             s.pop(k), want.pop(k)
         assert r["status"] == "ok" and s == want
+
+
+def test_direct_runs_over_a_dem_share_scenes_per_heading_and_equal_fresh_ones(tmp_path):
+    """hemob area's direct runs (the DEM under a unit, a route across it): units of the same
+    heading share a scene; the copy equals the unit's own compile."""
+    from hemob_mj.apps.area import load_area_spec
+    from hemob_mj.apps.area_direct import direct_scenario
+    x = np.arange(40) * 10.0
+    X, Y = np.meshgrid(x, x[::-1])
+    np.save(tmp_path / "dem.npy", 100.0 + 0.1 * X + 0.05 * Y + 3.0 * np.sin(X / 37.0) * np.cos(Y / 23.0))
+    (tmp_path / "a.toml").write_text('name = "d"\ndem = "dem.npy"\ncell = 10.0\n[units]\nsize = 50.0\n')
+    spec = load_area_spec(tmp_path / "a.toml")
+    cache = ModelCache()
+    for centre, heading in (((150.0, 150.0), 0.0), ((250.0, 200.0), 0.0), ((200.0, 150.0), 2.0)):
+        T = Terrain(scenario_from_dict({**direct_scenario(spec, {"base": "soil"}, centre, heading), "seed": 1}),
+                    track=V.geometry.track)
+        fresh = scene_model(V, T, "heptu")
+        assert _differ(cache.model(V, T, "heptu"), fresh) <= VIEW_ONLY
+    assert (cache.misses, cache.hits) == (2, 1)

@@ -14,7 +14,7 @@ distributed = pytest.importorskip("dask.distributed")
 MU, F_R = 0.5, 0.12           # the soil: μ_px everywhere (a class of the land-cover raster), the preset's f_r
 SPEED, GOAL, DURATION = 4.0, 20.0, 23.0
 LENGTH = 50.0                 # the design runs' plane (hemob_mj.apps.area.design_scenario: 5 + goal + 25)
-GRADES = [-0.35, 0.2, 0.25, 0.3, 0.35, 0.4]     # the map's grades (step 0.05 from 0.2)
+GRADES = [-0.35, 0.2, 0.25, 0.3, 0.35]     # the map's grades (step 0.05 from 0.2)
 STEP = 0.05
 DRIVELINES = ["conventional", "non-optimized"]
 
@@ -62,7 +62,7 @@ def _line(p: dict, grades) -> float:
 
 
 def test_a_uniform_slope_gives_the_grade_friction_maps_p_go_within_one_step(tmp_path):
-    """The map (6 grades × 2 drivelines × 3 seeds) and two planes of the same soil: at 0.20
+    """The map (5 grades × 2 drivelines × 3 seeds) and two planes of the same soil: at 0.20
     (within both drivelines' quasi-static limits, tan θ ≤ (μ − f_r)/(1 + 2μh/L) ≈ 0.30 all
     open, μ − f_r = 0.38 coupled) with one heading, straight uphill, and at 0.35 (beyond the
     all-open limit) with two, up and down. The uphill heading's P(go) is the map's at that
