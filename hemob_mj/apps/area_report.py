@@ -360,9 +360,7 @@ def limit_text(lims: dict) -> str:
 
 
 def _where(units, sel) -> str:
-    """The slopes (the plane's steepest grade) of the units ``sel``: their range and mean."""
-    if not sel.any():
-        return "none"
+    """The slopes (the plane's steepest grade) of the units ``sel`` (some): their range and mean."""
     s = units.slope()[sel]
     return f"{int(sel.sum())} units of slope {s.min():.2f}–{s.max():.2f} (mean {s.mean():.2f})"
 
@@ -389,9 +387,10 @@ def quasi_static_lines(spec, units, maps) -> list[str]:
         out.append(f"| {d} | {limit_text(lims)} | {qs.sum()} | {runs.sum()} | {np.mean((qs == runs)[ok]):.1%} | "
                    f"{(runs & ~qs).sum()} / {(qs & ~runs).sum()} |")
         over, under = runs & ~qs, qs & ~runs
-        where.append(f"- **{d}**: " + ("the runs and the limit agree on every unit." if not (over | under).any() else
-                     f"the runs go where the limit does not on {_where(units, over)}; they fail where it goes "
-                     f"on {_where(units, under)}."))
+        parts = ([f"the runs go where the limit does not on {_where(units, over)}"] if over.any() else []) + \
+                ([f"the runs fail where the limit goes on {_where(units, under)}"] if under.any() else [])
+        where.append(f"- **{d}**: " + ("; ".join(parts) if parts else "the runs and the limit agree on every unit")
+                     + ".")
     out += ["", "Where they disagree:", ""] + where
     out += ["", "Where they do, the runs see what the limit leaves out: the preset's spread of μ_px "
             "and its drops (a run stops on a weak patch below the mean's limit), the side slope (the "
