@@ -79,3 +79,23 @@ def test_a_soil_class_sinks_the_design_runs_wheels_and_a_preset_class_does_not()
     assert np.all(z[:2] > 1e-3) and np.all(frc[:2] > 10.0)
     assert np.all(z[2:] <= z[:2]) and np.all(frc[2:] <= frc[:2])
     assert np.all(out["meadow"][0] == 0.0) and np.all(out["meadow"][1] == 0.0)
+
+
+def test_the_quasi_static_comparison_leaves_a_soil_class_out(tmp_path):
+    """report.md's comparison with the quasi-static limits (Eq. 15's μ_px and f_r): a unit of
+    a Bekker–Wong soil class has no such limit, so it is neither hatched nor counted, and the
+    report says so; the preset class's units are compared as before."""
+    from types import SimpleNamespace
+
+    from hemob_mj.apps.area import cut_units, load_area_spec
+    from hemob_mj.apps.area_report import quasi_static, quasi_static_lines
+    sp = load_area_spec(_area(tmp_path, '{ 1 = "meadow", 7 = "lete-sand" }'))
+    units = cut_units(sp, sp.load_dem())
+    lims, below = quasi_static(sp, units)["conventional"]
+    assert set(lims) == {1} and not below[units.cls == 7].any()
+    maps = SimpleNamespace(p={d: np.where(units.cls == 1, 1.0, 0.0) for d in sp.drivelines})
+    text = "\n".join(quasi_static_lines(sp, units, maps))
+    n_meadow = int((units.valid & (units.cls == 1)).sum())
+    assert "Bekker–Wong soil classes are left out" in text
+    row = next(ln for ln in text.splitlines() if ln.startswith("| conventional |"))
+    assert row.split(" | ")[3] == str(n_meadow)        # the runs' go units: the meadow ones only
