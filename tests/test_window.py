@@ -326,3 +326,18 @@ def test_land_cover_classes_set_each_nodes_mu_k_f_r(tmp_path):
                                                          "classes": {"raster": str(path), "map": {"1": "soil"}}}}))
     with pytest.raises(ScenarioError, match=r"terrain\.classes\.map\.1: unknown terrain 'mud'"):
         scenario_from_dict({**base, "terrain": {**base["terrain"], "classes": {"raster": str(path), "map": {"1": "mud"}}}})
+
+
+def test_the_terrain_is_the_world_bodys_one_collision_volume():
+    """place_window moves the terrain geom and its own bounds (geom_pos, geom_aabb,
+    geom_rbound), not the world body's bounding-volume tree (bvh_aabb, which mj_setConst
+    would recompute). MuJoCo's midphase (mj_collideTree) reads a body's tree nodes only above
+    its leaves: a pair of leaves is tested on the geoms' own bounds. Every body here holds one
+    volume (a leaf), so a moved window is collided with at its new place; this fails if a
+    collidable geom is added beside the terrain or to a vehicle body that collides with it."""
+    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.inputs.vehicle import load_vehicle
+    from hemob_mj.physics.terrain import Terrain, preset_scenario
+    v = load_vehicle()
+    sim = Simulation(v, Terrain(preset_scenario("soil", seed=0)), "conventional", Protocol("speed", 8.0))
+    assert sim.model.body_bvhnum.max() == 1
