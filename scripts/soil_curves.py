@@ -3,11 +3,15 @@
 
     python scripts/soil_curves.py [--docs docs]
 
-Simulator: full-vehicle runs (hemob_mj, the Bekker–Wong law of physics/soil.py) on level or
-graded uniform soil, the front wheels' means over the steady part of each run. Closed forms:
+Simulator: full-vehicle runs (hemob_mj, the Bekker–Wong law of physics/soil.py, conventional
+driveline, 3 m/s from a rolling start) on level ground (the chassis mass varied: the load) or on
+grades of 0 to 50 % (the drawbar load), every named soil; the front wheels' means over the last
+2 s of 8 s, kept where the run is steady (speed, slip) and the tires carry the wheels' load (a
+wheel sunk past tire − rim radius rests on its rim: not a point of the law). Closed forms:
 Wong's rigid wheel z_0(W) = [3W/((3−n)(k_c + b·k_φ)√D)]^(2/(2n+1)) and the elastic tire's
 z_e = (p_t/k)^(1/n), the smaller of the two; drawbar pull (F − R_c)/W with Janosi–Hanamoto's
-F over the contact length and Bekker's R_c, at the runs' mean load, with Lyasko's slip sinkage.
+F over the contact length and Bekker's R_c, with Lyasko's slip sinkage: drawn at rest (sinkage)
+and at the runs' mean load (pull), and evaluated at each point's own load and slip in the CSV.
 Writes soils.png and data/soils_points.csv into --docs.
 """
 from __future__ import annotations
@@ -19,10 +23,11 @@ from pathlib import Path
 
 import numpy as np
 
-SINKAGE_SOILS = ("lete-sand", "dry-sand", "sandy-loam", "upland-sandy-loam", "snow-us", "heavy-clay")
-PULL_SOILS = ("lete-sand", "upland-sandy-loam", "heavy-clay", "snow-us")
 MASSES = (1200.0, 2100.0, 3200.0)              # kg, the chassis: loads from ~4 to ~9 kN a wheel
-GRADES = (0.0, 0.04, 0.08, 0.12, 0.16, 0.20)
+GRADES = tuple(round(0.05 * j, 2) for j in range(11))   # 0 to 50 %
+# the drawbar-pull panels: sands and sandy loams; clays, loams and snow
+PULL_PANELS = (("dry-sand", "lete-sand", "sandy-loam", "upland-sandy-loam", "rubicon-sandy-loam", "grenville-loam"),
+               ("clayey-soil", "north-gower-clayey-loam", "heavy-clay", "lean-clay", "snow-us", "snow-sweden"))
 
 
 def closed_sinkage(w, s, b, d, p_t):
@@ -43,6 +48,12 @@ def closed_pull(slip, w, s, b, r, p_t):
     return (f - r_c) / w
 
 
+def slip_factor(slip):
+    """Lyasko's slip sinkage (1 + i)/(1 − 0.5·i), i = min(|s|, 1) (numpy)."""
+    i = np.minimum(np.abs(slip), 1.0)
+    return (1 + i) / (1 - 0.5 * i)
+
+
 def _run(name, mass=None, grade=0.0, speed=3.0, duration=8.0):
     from hemob_mj.engine.runner import run
     from hemob_mj.engine.sim import Protocol
@@ -52,16 +63,24 @@ def _run(name, mass=None, grade=0.0, speed=3.0, duration=8.0):
     if mass is not None:
         v = replace(v, chassis={"mass": mass})
     sc = scenario_from_dict({"name": name, "base": "soil", "roughness": False, "variation": False,
-                             "length": 200.0, "grade": grade, "soil": {"law": "bekker-wong", "preset": name}})
+                             "length": 200.0, "grade": grade, "start_speed": speed,
+                             "soil": {"law": "bekker-wong", "preset": name}})
     res = run(v, Terrain(sc, track=v.geometry.track), "conventional", Protocol("speed", speed), duration)
     h = res.history
     w = h["t"] >= duration - 2.0
-    steady = res.diverged is None and np.std(h["v_x"][w]) < 0.05 and h["v_x"][w].mean() > 0.5 * speed
-    om, vx = h["w_omega"][w][:, :2], h["w_v_x"][w][:, :2]
-    slip = 1 - vx / (om * np.asarray(v.rolling_radius)[:2])
+    slip = h["w_slip"][w][:, :2]                   # the law's (relaxed) slip of the front wheels
+    # on its tires: a wheel sunk past tire − rim radius rests on its rim (the collision surface
+    # is not lowered): its tire then carries a fraction of the wheel's share of the weight
+    on_tires = h["w_r_z"][w][:, :2].mean() > 0.5 * v.total_mass * 9.81 / 4
+    steady = (res.diverged is None and np.std(h["v_x"][w]) < 0.05 and h["v_x"][w].mean() > 0.5 * speed
+              and np.std(slip) < 0.01 and slip.mean() < 0.95 and on_tires)
     return v, steady, {"r_z": h["w_r_z"][w][:, :2].mean(), "sinkage": h["w_sinkage"][w][:, :2].mean(),
                        "slip": slip.mean(), "pull": ((h["w_f_x"][w] - h["w_f_rc"][w])[:, :2]
                                                      / h["w_r_z"][w][:, :2]).mean()}
+
+
+def _tire(v):
+    return v.wheel.tire_width, v.wheel.tire_radius, v.wheel.inflation_pressure + v.wheel.carcass_pressure
 
 
 def main(argv=None):
@@ -74,53 +93,74 @@ def main(argv=None):
     from hemob_mj.physics.soils import SOILS
     out = Path(args.docs)
     (out / "data").mkdir(parents=True, exist_ok=True)
-    rows = []
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.8))
-    colour = {n: f"C{j}" for j, n in enumerate(dict.fromkeys(SINKAGE_SOILS + PULL_SOILS))}
-    for name in SINKAGE_SOILS:
-        s, col = SOILS[name], colour[name]
+    rows, dug = [], {}
+    fig, axes = plt.subplots(1, 3, figsize=(16, 5.0))
+    colour = {n: (f"C{j % 10}", "-" if j < 10 else "--") for j, n in enumerate(SOILS)}
+    a1 = axes[0]
+    for name, s in SOILS.items():
+        col, ls = colour[name]
         pts = []
         for m in MASSES:
             v, steady, p = _run(name, mass=m)
+            b, r, p_t = _tire(v)
             if steady:
+                z_cf = float(closed_sinkage(p["r_z"], s, b, 2 * r, p_t) * slip_factor(p["slip"]))
                 pts.append((p["r_z"], p["sinkage"]))
-                rows.append({"curve": "sinkage", "soil": name, "mass": m, "grade": 0.0, **p})
-        b, r = v.wheel.tire_width, v.wheel.tire_radius
-        p_t = v.wheel.inflation_pressure + v.wheel.carcass_pressure
+                rows.append({"curve": "sinkage", "soil": name, "mass": m, "grade": 0.0, **p,
+                             "closed_sinkage": z_cf, "closed_pull": float(closed_pull(p["slip"], p["r_z"], s, b, r, p_t))})
+            else:
+                dug.setdefault(name, []).append(f"mass {m:g}")
         wl = np.linspace(500.0, 10000.0, 200)
-        a1.plot(wl / 1e3, closed_sinkage(wl, s, b, 2 * r, p_t) * 100, color=col, label=name)
+        a1.plot(wl / 1e3, closed_sinkage(wl, s, b, 2 * r, p_t) * 100, color=col, ls=ls, label=name)
         if pts:
-            a1.plot([q[0] / 1e3 for q in pts], [q[1] * 100 for q in pts], "o", color=col)
-    a1.set(xlabel="wheel load W (kN)", ylabel="sinkage z (cm)",
-           title="Sinkage against load: lines Wong's closed forms, dots the simulator")
-    a1.legend(fontsize=8)
-    for name in PULL_SOILS:
-        s, col = SOILS[name], colour[name]
-        pts, loads = [], []
-        for g in GRADES:
-            v, steady, p = _run(name, grade=g)
-            if steady:
-                pts.append((p["slip"], p["pull"]))
-                loads.append(p["r_z"])
-                rows.append({"curve": "pull", "soil": name, "mass": v.chassis.mass, "grade": g, **p})
-        b, r = v.wheel.tire_width, v.wheel.tire_radius
-        p_t = v.wheel.inflation_pressure + v.wheel.carcass_pressure
-        sl = np.linspace(0.002, 0.6, 300)
-        w_mean = float(np.mean(loads)) if loads else 5800.0
-        a2.plot(sl, closed_pull(sl, w_mean, s, b, r, p_t), color=col, label=name)
-        if pts:
-            a2.plot([q[0] for q in pts], [q[1] for q in pts], "o", color=col)
-    a2.axhline(0.0, color="k", lw=0.5)
-    a2.set_ylim(-0.6, 1.1)
-    a2.set(xlabel="slip s", ylabel="drawbar pull (F − R_c)/W",
-           title="Drawbar pull against slip (front wheels, grades 0–20 %)")
-    a2.legend(fontsize=8)
+            a1.plot([q[0] / 1e3 for q in pts], [q[1] * 100 for q in pts], "o", color=col, ms=4)
+    a1.set_yscale("log")
+    a1.set_ylim(1e-6, 200)
+    a1.set(xlabel="wheel load W (kN)", ylabel="sinkage z (cm, log)",
+           title="Sinkage against load\nlines: closed forms (at rest), dots: simulator")
+    a1.legend(fontsize=7, ncol=2)
+    for ax, names in zip(axes[1:], PULL_PANELS):
+        for name in names:
+            s, (col, ls) = SOILS[name], colour[name]
+            pts, loads = [], []
+            for g in GRADES:
+                v, steady, p = _run(name, grade=g)
+                b, r, p_t = _tire(v)
+                if steady:
+                    pts.append((p["slip"], p["pull"]))
+                    loads.append(p["r_z"])
+                    rows.append({"curve": "pull", "soil": name, "mass": v.chassis.mass, "grade": g, **p,
+                                 "closed_sinkage": float(closed_sinkage(p["r_z"], s, b, 2 * r, p_t) * slip_factor(p["slip"])),
+                                 "closed_pull": float(closed_pull(p["slip"], p["r_z"], s, b, r, p_t))})
+                else:
+                    dug.setdefault(name, []).append(f"grade {g:g}")
+            sl = np.linspace(0.002, 0.8, 300)
+            w_mean = float(np.mean(loads)) if loads else 5800.0
+            ax.plot(sl, closed_pull(sl, w_mean, s, b, r, p_t), color=col, ls=ls, label=name)
+            if pts:
+                ax.plot([q[0] for q in pts], [q[1] for q in pts], "o", color=col, ms=4)
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.set_ylim(-1.0, 1.0)
+        ax.set(xlabel="slip s", ylabel="drawbar pull (F − R_c)/W",
+               title="Drawbar pull against slip (front wheels, grades 0–50 %)\nlines: closed forms, dots: simulator")
+        ax.legend(fontsize=7)
     fig.tight_layout()
-    fig.savefig(out / "soils.png", dpi=110)
+    fig.savefig(out / "soils.png", dpi=80)
+    keys = ["curve", "soil", "mass", "grade", "r_z", "sinkage", "slip", "pull", "closed_sinkage", "closed_pull"]
     with open(out / "data" / "soils_points.csv", "w", newline="") as f:
-        wr = csv.DictWriter(f, fieldnames=["curve", "soil", "mass", "grade", "r_z", "sinkage", "slip", "pull"])
+        wr = csv.DictWriter(f, fieldnames=keys)
         wr.writeheader()
         wr.writerows(rows)
+    for name in SOILS:
+        mine = [q for q in rows if q["soil"] == name]
+        if mine:
+            dz = max(abs(q["sinkage"] / q["closed_sinkage"] - 1) for q in mine if q["closed_sinkage"] > 0)
+            dp = max(abs(q["pull"] - q["closed_pull"]) for q in mine)
+            smax = max(q["slip"] for q in mine if q["curve"] == "pull") if any(q["curve"] == "pull" for q in mine) else 0
+            print(f"{name}: {len(mine)} steady points, sinkage within {dz:.2%} of the closed form, "
+                  f"pull within {dp:.4f} (of W), slips up to {smax:.3f}; not steady: {dug.get(name, [])}")
+        else:
+            print(f"{name}: no steady point ({dug.get(name, [])})")
     print(f"wrote {out / 'soils.png'} and {out / 'data' / 'soils_points.csv'} ({len(rows)} steady runs)")
 
 
