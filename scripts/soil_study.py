@@ -14,7 +14,9 @@ changes them) with, for a named soil, `[soil] law = "bekker-wong"`. Two parts:
    is set to 1 nm, so that a rear wheel never finds the cell its front wheel wrote (the front
    moves millimetres a step) and runs on virgin soil; nothing else changes.
 
-Prints the tables (means and spread over the seeds) and writes soil_study.csv into --out.
+Prints the tables (means and spread over the seeds) and writes soil_study.csv into --out;
+with --docs DIR also soil_study.png (V_x against the split, with and without multi-pass) and
+data/soil_study.csv there. ``--from CSV`` redraws the tables and the figure from a CSV.
 """
 from __future__ import annotations
 
@@ -133,6 +135,39 @@ def tables(rows, soils):
             print(f"best u per seed ({soil}, multi-pass {'on' if mp else 'off'}): {best}")
 
 
+def figure(rows, soils, path):
+    """V_x against u (mean ± sd over the seeds), a panel a soil, multi-pass on and off."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(1, len(soils), figsize=(5.2 * len(soils), 3.8), squeeze=False)
+    for ax, soil in zip(axes[0], soils):
+        for mp, style in ((True, "o-"), (False, "s--")):
+            m = [[r["v_x"] for r in rows if r["part"] == "split" and r["soil"] == soil and r["u"] == u
+                  and r["multipass"] == mp] for u in SPLITS]
+            ax.errorbar(SPLITS, [np.mean(a) for a in m], yerr=[np.std(a, ddof=1) if len(a) > 1 else 0 for a in m],
+                        fmt=style, capsize=3, label=f"multi-pass {'on' if mp else 'off'}")
+        ax.set(xlabel="u (fixed HE-PTU ratio; < 1 front-biased)", ylabel="V_x at 30 kW (m/s)", title=soil)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=80)
+
+
+def _typed(r):
+    out = dict(r)
+    for k in ("seed",):
+        out[k] = int(r[k])
+    for k in ("v_x", "eta_vmp", "mj_km", "rc_front", "rc_rear", "z_front", "z_rear", "front_share"):
+        if r.get(k) not in (None, ""):
+            out[k] = float(r[k])
+        else:
+            out.pop(k, None)
+    out["u"] = float(r["u"]) if r["u"] else None
+    for k in ("multipass", "immobilized", "diverged"):
+        out[k] = r[k] == "True"
+    return out
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
@@ -140,7 +175,16 @@ def main(argv=None):
     ap.add_argument("--soils", nargs="+", default=["lete-sand", "clayey-soil"])
     ap.add_argument("--out", default="/tmp/soil_study")
     ap.add_argument("--jobs", type=int, default=1)
+    ap.add_argument("--docs", default=None)
+    ap.add_argument("--from", dest="src", default=None)
     args = ap.parse_args(argv)
+    if args.src:
+        with open(args.src) as f:
+            rows = [_typed(r) for r in csv.DictReader(f)]
+        tables(rows, args.soils)
+        if args.docs:
+            figure(rows, args.soils, Path(args.docs) / "soil_study.png")
+        return
     todo = jobs_of(args.soils, args.seeds, args.duration)
     if args.jobs > 1:
         with ProcessPoolExecutor(args.jobs) as ex:
@@ -155,6 +199,12 @@ def main(argv=None):
         wr.writeheader()
         wr.writerows(rows)
     tables(rows, args.soils)
+    if args.docs:
+        docs = Path(args.docs)
+        (docs / "data").mkdir(parents=True, exist_ok=True)
+        import shutil
+        shutil.copy(out / "soil_study.csv", docs / "data" / "soil_study.csv")
+        figure(rows, args.soils, docs / "soil_study.png")
     print(f"\n{len(rows)} runs; wrote {out / 'soil_study.csv'}", file=sys.stderr)
 
 
