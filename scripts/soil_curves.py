@@ -12,7 +12,9 @@ Wong's rigid wheel z_0(W) = [3W/((3−n)(k_c + b·k_φ)√D)]^(2/(2n+1)) and the
 z_e = (p_t/k)^(1/n), the smaller of the two; drawbar pull (F − R_c)/W with Janosi–Hanamoto's
 F over the contact length and Bekker's R_c, with Lyasko's slip sinkage: drawn at rest (sinkage)
 and at the runs' mean load (pull), and evaluated at each point's own load and slip in the CSV.
-Writes soils.png and data/soils_points.csv into --docs.
+Rig (crosses): the simulator's wheel law (physics/soil.soil_wheel) held at the vehicle runs'
+mean load and at imposed slips of 5 to 80 % (Wong's single-wheel tester), on every soil but the
+snows (sunk past the rim). Writes soils.png and data/soils_points.csv into --docs.
 """
 from __future__ import annotations
 
@@ -79,6 +81,41 @@ def _run(name, mass=None, grade=0.0, speed=3.0, duration=8.0):
                                                      / h["w_r_z"][w][:, :2]).mean()}
 
 
+RIG_SLIPS = tuple(round(0.05 * j, 2) for j in range(1, 17))   # 5 to 80 %
+RIG_SKIP = ("snow-us", "snow-sweden")   # sunk past tire − rim radius: the rim would carry it
+
+
+def rig(s, w, slips, v, speed=3.0, dt=1e-3):
+    """A single-wheel tester: the simulator's wheel law (physics/soil.soil_wheel) held at load
+    ``w`` (the tire's penetration found by bisection) and at each imposed slip (ω set against
+    v_x = ``speed``, the relaxed slip run to its steady state): (F_x − R_c)/W for each slip."""
+    from hemob_mj.physics.soil import soil_wheel
+    from hemob_mj.physics.tire import TireParams
+    tp = TireParams.from_vehicle(v)
+    b, r, p_t = _tire(v)
+    k_t, c_t = v.wheel.tire_stiffness, v.wheel.tire_damping
+    soil = s.array()
+    out = []
+    for sl in slips:
+        omega = speed / ((1.0 - sl) * r)
+
+        def step(d0, slip):
+            return soil_wheel(slip, 0.0, omega, r, speed, 0.0, d0, 0.0, 0.0, soil, b, r, p_t, k_t, c_t,
+                              tp.sigma, tp.v_eps, tp.zeta, tp.spin_inertia, tp.corner_mass, dt)
+        lo, hi = 0.0, 1.0
+        for _ in range(80):                       # W rises with d0: bisection on the load
+            mid = 0.5 * (lo + hi)
+            lo, hi = (mid, hi) if step(mid, sl)[5] < w else (lo, mid)
+        q, slip = step(lo, sl), sl
+        for _ in range(10000):                    # the relaxed slip's steady state
+            q = step(lo, slip)
+            if abs(q[0] - slip) < 1e-13:
+                break
+            slip = q[0]
+        out.append((q[0], (q[2] - q[7]) / q[5], q[5]))
+    return out
+
+
 def _tire(v):
     return v.wheel.tire_width, v.wheel.tire_radius, v.wheel.inflation_pressure + v.wheel.carcass_pressure
 
@@ -136,13 +173,21 @@ def main(argv=None):
                     dug.setdefault(name, []).append(f"grade {g:g}")
             sl = np.linspace(0.002, 0.8, 300)
             w_mean = float(np.mean(loads)) if loads else 5800.0
+            if name not in RIG_SKIP:
+                got = rig(s, w_mean, RIG_SLIPS, v)
+                for q in got:
+                    rows.append({"curve": "rig", "soil": name, "mass": v.chassis.mass, "grade": "", "r_z": q[2],
+                                 "sinkage": "", "slip": q[0], "pull": q[1], "closed_sinkage": "",
+                                 "closed_pull": float(closed_pull(q[0], q[2], s, b, r, p_t))})
+                ax.plot([q[0] for q in got], [q[1] for q in got], "x", color=col, ms=5)
             ax.plot(sl, closed_pull(sl, w_mean, s, b, r, p_t), color=col, ls=ls, label=name)
             if pts:
                 ax.plot([q[0] for q in pts], [q[1] for q in pts], "o", color=col, ms=4)
         ax.axhline(0.0, color="k", lw=0.5)
         ax.set_ylim(-1.0, 1.0)
-        ax.set(xlabel="slip s", ylabel="drawbar pull (F − R_c)/W",
-               title="Drawbar pull against slip (front wheels, grades 0–50 %)\nlines: closed forms, dots: simulator")
+        ax.set(xlabel="slip s", ylabel="drawbar pull (F − R_c)/W")
+        ax.set_title("Drawbar pull against slip\nlines: closed forms; dots: vehicle (grades 0–50 %); ×: wheel rig",
+                     fontsize=9)
         ax.legend(fontsize=7)
     fig.tight_layout()
     fig.savefig(out / "soils.png", dpi=80)
@@ -153,15 +198,19 @@ def main(argv=None):
         wr.writerows(rows)
     for name in SOILS:
         mine = [q for q in rows if q["soil"] == name]
-        if mine:
-            dz = max(abs(q["sinkage"] / q["closed_sinkage"] - 1) for q in mine if q["closed_sinkage"] > 0)
+        if [q for q in mine if q["curve"] != "rig"]:
+            dz = max((abs(q["sinkage"] / q["closed_sinkage"] - 1) for q in mine
+                      if q["curve"] != "rig" and q["closed_sinkage"] > 0), default=math.nan)
             dp = max(abs(q["pull"] - q["closed_pull"]) for q in mine)
-            smax = max(q["slip"] for q in mine if q["curve"] == "pull") if any(q["curve"] == "pull" for q in mine) else 0
-            print(f"{name}: {len(mine)} steady points, sinkage within {dz:.2%} of the closed form, "
-                  f"pull within {dp:.4f} (of W), slips up to {smax:.3f}; not steady: {dug.get(name, [])}")
+            smax = max((q["slip"] for q in mine if q["curve"] == "pull"), default=0.0)
+            rig_d = max((abs(q["pull"] - q["closed_pull"]) for q in mine if q["curve"] == "rig"), default=math.nan)
+            nv = sum(q["curve"] != "rig" for q in mine)
+            print(f"{name}: {nv} steady vehicle points and {len(mine) - nv} rig points, sinkage within {dz:.2%} of the closed form, "
+                  f"pull within {dp:.2e} (of W), slips up to {smax:.3f}, rig within {rig_d:.2e}; "
+                  f"not steady: {dug.get(name, [])}")
         else:
             print(f"{name}: no steady point ({dug.get(name, [])})")
-    print(f"wrote {out / 'soils.png'} and {out / 'data' / 'soils_points.csv'} ({len(rows)} steady runs)")
+    print(f"wrote {out / 'soils.png'} and {out / 'data' / 'soils_points.csv'} ({len(rows)} points)")
 
 
 if __name__ == "__main__":
