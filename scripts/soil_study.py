@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-SPLITS = (0.95, 1.0, 1.05, 1.1, 1.2)
+SPLITS = (0.95, 0.975, 1.0, 1.025, 1.05, 1.1, 1.2)
 NO_RUT_DX = 1e-9          # m: a rear wheel never meets its front wheel's cell (see above)
 
 
@@ -126,7 +126,7 @@ def tables(rows, soils):
                       if rs and "rc_front" in rs[0] else "–")
                 zz = (f"{100 * np.mean([r['z_front'] for r in rs]):.2f} / {100 * np.mean([r['z_rear'] for r in rs]):.2f}"
                       if rs and "z_front" in rs[0] else "–")
-                print(f"| {soil} | {'on' if mp else 'off'} | {u:.2f} | {_ms([r['v_x'] for r in rs])} | "
+                print(f"| {soil} | {'on' if mp else 'off'} | {u:.3f} | {_ms([r['v_x'] for r in rs])} | "
                       f"{_ms([r['front_share'] for r in rs])} | {rc} | {zz} |")
             best = []
             for seed in sorted({r["seed"] for r in sel(part="split", soil=soil)}):
