@@ -66,6 +66,10 @@ def one(job):
         bridge.soil_params = original
     s, h = res.summary, res.history
     w = after_ramp(h["t"])
+    if not multipass:      # the counterfactual took: the rear wheels meet the front ones' resistance
+        frc = h["w_f_rc"][w]
+        if not frc[:, 2:].mean() > 0.5 * frc[:, :2].mean():
+            raise RuntimeError("the no-rut counterfactual did not take effect (bridge.soil_params not called?)")
     fx = h["w_f_x"][w]
     row = {"part": part, "soil": soil, "seed": seed, "driveline": driveline, "protocol": protocol,
            "u": u, "multipass": multipass, "v_x": s["mean_v_x"], "eta_vmp": s["mean_eta_vmp"],
