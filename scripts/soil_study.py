@@ -1,6 +1,6 @@
 """The paper's study redone on a sand and a clay (docs/soils.md), over seeds.
 
-    python scripts/soil_study.py [--seeds 3] [--duration 30] [--soils lete-sand clayey-soil]
+    python scripts/soil_study.py [--seeds 3] [--duration 30] [--soils lete-sand north-gower-clayey-loam]
                                  [--out /tmp/soil_study] [--jobs 1]
 
 Each course is the `soil` preset (its random heights and, for Eq. 15, its μ_px field: a seed
@@ -176,7 +176,7 @@ def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--seeds", type=int, default=3)
     ap.add_argument("--duration", type=float, default=30.0)
-    ap.add_argument("--soils", nargs="+", default=["lete-sand", "clayey-soil"])
+    ap.add_argument("--soils", nargs="+", default=["lete-sand", "north-gower-clayey-loam"])
     ap.add_argument("--out", default="/tmp/soil_study")
     ap.add_argument("--jobs", type=int, default=1)
     ap.add_argument("--docs", default=None)
