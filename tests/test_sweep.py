@@ -161,7 +161,9 @@ def test_a_killed_sweep_resumes_and_ends_as_an_uninterrupted_one(tmp_path, refer
     p.wait(timeout=30)
     with sqlite3.connect(db) as c:
         kept = c.execute("SELECT COUNT(*) FROM runs").fetchone()[0]
+        killed_wall = float(c.execute("SELECT v FROM meta WHERE k = 'wall_time'").fetchone()[0])
     assert 3 <= kept < 16                             # finished runs survived, some were missing
+    assert killed_wall > 0.0                          # and the killed session's time counts in the total
     r = subprocess.run(cmd[:-1], check=False, capture_output=True, text=True, timeout=300)
     assert r.returncode == 0, r.stderr
     assert f"{16 - kept} this time" in r.stdout

@@ -239,7 +239,7 @@ def cmd_simulate(args) -> int:
         from hemob_mj.engine.task import minima_text, per_km_text, window_label
         print(f"{s['driveline']} on {s['terrain']} (seed {s['seed']}): {s['duration']:.1f} s, "
               f"{s['distance']:.1f} m; {window_label(s.get('window_from', 5.0))}: mean V_x {s['mean_v_x']:.3f} m/s, "
-              f"mean η_vmp {s['mean_eta_vmp']:.4f}; {minima_text(s)}; "
+              f"mean η_vmp {_num_text(s['mean_eta_vmp'], '.4f')}; {minima_text(s)}; "
               f"energy {per_km_text(s.get('energy_per_km'), suffix=' MJ/km')}; "
               f"{s['steps_per_second']:.0f} steps/s → {out}")
     return EXIT_OK
@@ -736,6 +736,11 @@ def say(msg: str) -> None:
     except (UnicodeEncodeError, LookupError):
         line = line.encode(enc, "backslashreplace").decode(enc, "replace")
     print(line, file=sys.stderr)
+
+
+def _num_text(x, fmt: str) -> str:
+    """A summary number for the console: ``—`` where the summary has none (null: NaN)."""
+    return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
 
 
 def main(argv=None) -> int:

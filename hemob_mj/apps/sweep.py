@@ -42,6 +42,7 @@ LAUNCH_RULE = "rolling start at the commanded speed; immobility after the launch
 SEGMENT_FIELDS = ("x0", "x1", "mu_px", "k", "f_r", "track", "grade")
 TOP_KEYS = {"name", "drivelines", "seeds", "duration", "goal", "protocol", "speed", "power", "scenario",
             "axes", "vehicle"}
+WALL_NOTE_S = 2.0      # s: how often a running sweep adds its wall time to the store's
 TIMING = ("wall_time", "steps_per_second")     # the fields that differ between identical runs
 
 
@@ -454,10 +455,13 @@ def run_durable(store: Store, todo: list[dict], fn, workers, scheduler, progress
                 intro: str) -> float:
     """``fn`` of each task on Dask (a LocalCluster of ``workers`` processes, or the cluster at
     ``scheduler``), each result committed to ``store`` as it arrives (a worker that dies
-    under a run records an error for it). Adds the wall time to the store's; returns it."""
+    under a run records an error for it). Adds the wall time to the store's as it goes (every
+    few seconds, so that a killed session's time still counts); returns this session's."""
     import os
     import sys
     wall0 = time.perf_counter()
+    prev = float(store.meta("wall_time") or 0.0)
+    noted = wall0
     failed = 0
     if todo:
         from dask.distributed import Client, LocalCluster, as_completed
@@ -489,6 +493,9 @@ def run_durable(store: Store, todo: list[dict], fn, workers, scheduler, progress
                     r = {"key": key, "status": f"error: {type(e).__name__}: {e}"[:500], "go": False,
                          "time_to_goal": None, "speed_made_good": 0.0, "summary": {}}
                 store.add(r)
+                if (now := time.perf_counter()) - noted >= WALL_NOTE_S:
+                    store.set_meta("wall_time", str(prev + now - wall0))
+                    noted = now
                 if r["status"] != "ok":
                     failed += 1
                 if bar is not None:
@@ -501,7 +508,6 @@ def run_durable(store: Store, todo: list[dict], fn, workers, scheduler, progress
             if cluster is not None:
                 cluster.close()
     wall = time.perf_counter() - wall0
-    prev = float(store.meta("wall_time") or 0.0)
     store.set_meta("wall_time", str(prev + wall))
     return wall
 
