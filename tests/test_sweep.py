@@ -144,7 +144,7 @@ def test_a_killed_sweep_resumes_and_ends_as_an_uninterrupted_one(tmp_path, refer
     cmd = [sys.executable, "-m", "hemob_mj", "sweep", str(f), "--out", str(out), "--workers", "2", "--quiet"]
     p = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, start_new_session=True)
     db = out / "results.sqlite"
-    deadline = time.monotonic() + 120
+    deadline = time.monotonic() + 300          # a cold start on a loaded 2-core host: workers compile first
     n = 0
     while time.monotonic() < deadline and p.poll() is None:
         if db.exists():
@@ -157,6 +157,7 @@ def test_a_killed_sweep_resumes_and_ends_as_an_uninterrupted_one(tmp_path, refer
                 break
         time.sleep(0.05)
     assert p.poll() is None, f"the sweep ended before it could be killed: {p.stderr.read()}"
+    assert n >= 3, f"only {n} runs finished in 300 s: the host is too slow for this test"
     os.killpg(p.pid, signal.SIGKILL)                   # client and its worker processes
     p.wait(timeout=30)
     with sqlite3.connect(db) as c:
