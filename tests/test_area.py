@@ -201,6 +201,8 @@ def test_a_grade_beyond_the_traction_limit_is_a_no_go_uphill_and_a_go_downhill(t
     p2 = _spec(tmp_path, body.replace("seeds = 1", "seeds = 2"), name="other.toml")
     assert main(["area", str(p2), "--out", str(out), "--quiet"]) == 2
     assert "holds a different area run" in capsys.readouterr().err
+    assert main(["area", str(p2), "--out", str(out), "--check"]) == 2       # --check says so too
+    assert "holds a different area run" in capsys.readouterr().err
 
 
 def test_nodata_over_the_region_exits_2_naming_the_file_and_where(tmp_path, capsys):

@@ -28,13 +28,12 @@ from pathlib import Path
 import numpy as np
 
 from hemob_mj import __version__
-from hemob_mj.apps.area_report import CAUSES, class_table  # noqa: F401 — class_table re-exported
+from hemob_mj.apps.area_report import CAUSES, GRADE_LIMIT, class_table  # noqa: F401 — class_table re-exported
 
 TOP_KEYS = {"name", "drivelines", "dem", "dem_key", "cell", "z_scale", "base", "classes", "units", "runs",
             "region", "vehicle", "route"}
 UNIT_KEYS = {"size", "headings"}
 RUN_KEYS = {"method", "seeds", "speed", "goal", "duration", "grade_step", "side_step", "validate"}
-GRADE_LIMIT = 0.6              # the scenario's grade range: steeper units are clipped to it
 RUN_START_X = 5.0              # m, where a design run starts on its plane
 
 
@@ -399,11 +398,14 @@ def design_levels(spec: AreaSpec, units: Units) -> tuple[np.ndarray, np.ndarray]
 def design_scenario(spec: AreaSpec, cls: dict, grade: float, side: float) -> dict:
     """The scenario of one design point: a plane of the class's terrain with this grade and
     side slope (the preset's isotropic 2D field on it, as the direct runs have), long enough
-    for the goal."""
+    for the goal, driven along a straight route up its grade (as a direct run crosses its
+    unit): a vehicle that slides down the side slope leaves its line (``off_route``), a
+    no-go, instead of advancing along x while it slides."""
     length = math.ceil(RUN_START_X + spec.goal + 25.0)
     sc = {"name": f"area-{cls['base']}-g{grade:+.3f}-s{side:.3f}", "base": cls["base"], "grade": float(grade),
           "length": float(length), "start_x": RUN_START_X, "side_slope": float(side), "field": "2d",
-          "start_speed": float(spec.speed)}
+          "start_speed": float(spec.speed),
+          "route": {"waypoints": [[RUN_START_X, 0.0], [float(length), 0.0]]}}
     vals = {k: v for k, v in cls.items() if k != "base"}      # mu_px, k, f_r, or a soil
     if vals:
         sc["segment"] = [{"x0": 0.0, "x1": float(length), **vals}]

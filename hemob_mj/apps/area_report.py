@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 CAUSES = ("traction", "rollover", "contact", "off_route", "timeout", "error")   # no-go causes
+GRADE_LIMIT = 0.6              # the scenario's grade range: steeper units are clipped to it
 GO = 0.9          # the go threshold of the maps' contour and the report's shares
 
 
@@ -293,7 +294,17 @@ def _method_text(spec, design, runs: int, wall: float) -> str:
             f"commanded, started rolling, a go reaching {spec.goal:g} m; wall time {wall:.1f} s. Grades "
             f"{grades[0]:+.2f}…{grades[-1]:+.2f} by {spec.grade_step:g}, side slopes 0…{sides[-1]:.2f} by "
             f"{spec.side_step:g}; a unit's P(go) is the mean over its headings of the surface interpolated "
-            "(bilinear) at each heading's grade and side slope.")
+            "(bilinear) at each heading's grade and side slope, a design run going along a straight line up "
+            "its plane's grade (leaving it by 2 m, sliding down the side slope, is a no-go).")
+
+
+def beyond_text(spec, units, limit: float) -> str:
+    """The units with a heading's grade or side slope beyond ``limit`` (the scenario's range,
+    where the surface is clipped): their count, or nothing."""
+    along, across = units.along_across(spec.headings)
+    over = units.valid & ((np.abs(along) > limit) | (across > limit)).any(axis=0)
+    return (f" {int(over.sum())} valid units have a heading's grade or side slope beyond ±{limit:g} (the "
+            "scenario's range): the surface's edge stands for them, an optimistic bound." if over.any() else "")
 
 
 def _validation_lines(spec, validation: dict, held_out: int) -> list[str]:
@@ -420,7 +431,7 @@ def write_report(spec, dem, units, design, maps, path: Path, runs: int, wall: fl
              f"{dem.cell_y:.4g} m" + (", with its CRS" if dem.crs else ", no CRS (a bare array)") + ". "
              f"Region {units.shape[1] * units.size / 1e3:.3g} × {units.shape[0] * units.size / 1e3:.3g} km: "
              f"{nv} valid units of {units.size:g} m (of {units.gx.size}), {spec.headings} headings each.", "",
-             _method_text(spec, design, runs, wall), "",
+             _method_text(spec, design, runs, wall) + (beyond_text(spec, units, GRADE_LIMIT) if design else ""), "",
              "## Where each driveline goes", "",
              f"| driveline | share of the region at P(go) ≥ {GO:.0%} | mean P(go) | mean speed made good, m/s "
              "| mean P(go) standard error |", "|---|---|---|---|---|"]

@@ -486,8 +486,14 @@ def cmd_sweep(args) -> int:
     res = on_dask(args, sweep, sp, out, logs=args.logs)
     if not args.quiet:
         print(f"{res['runs']} runs ({res['ran']} this time, {res['failed']} failed) in {res['wall']:.1f} s "
-              f"→ {out}/results.csv, cells.csv, map_p_go.png, map_speed.png, map_gain.png, report.md")
+              f"→ {out}/results.csv, " + _written(out, ("cells.csv", "map_p_go.png", "map_speed.png",
+                                                         "map_gain.png", "report.md")))
     return EXIT_OK
+
+
+def _written(d: Path, names) -> str:
+    """Those of ``names`` that ``d`` holds (a map is drawn for 2 axes only)."""
+    return ", ".join(n for n in names if (Path(d) / n).is_file())
 
 
 def cmd_area(args) -> int:
@@ -505,7 +511,10 @@ def cmd_area(args) -> int:
     out = check_out_dir(args.out or f"runs/area-{safe_name(sp.name)}")
     check_scheduler(args.scheduler)
     if args.check:
-        dem, units, _, design, direct, _ = plan(sp)
+        from hemob_mj.apps.area import AreaSpecError
+        from hemob_mj.apps.sweep import check_store
+        dem, units, fp, design, direct, _ = plan(sp)
+        check_store(out, fp, AreaSpecError, what="area run")
         n = len(design) + len(direct)
         if sp.size < max(dem.cell_x, dem.cell_y) and not args.quiet:
             print(f"note: units of {sp.size:g} m are smaller than the DEM's cells ({dem.cell_x:.3g} × "
@@ -552,7 +561,7 @@ def cmd_map(args) -> int:
         raise BadInput(f"DIR: {d} is not writable")
     draw(d)
     if not args.quiet:
-        print(f"→ {d}/cells.csv, map_p_go.png, map_speed.png, map_gain.png, report.md")
+        print(f"→ {d}/" + _written(d, ("cells.csv", "map_p_go.png", "map_speed.png", "map_gain.png", "report.md")))
     return EXIT_OK
 
 

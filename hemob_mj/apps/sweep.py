@@ -433,16 +433,28 @@ def sweep(spec: SweepSpec, out: Path, workers: int | None = None, scheduler: str
             "wall": wall}
 
 
+def check_store(out: Path, fingerprint: str, error: type[Exception], what: str = "sweep") -> None:
+    """``error`` if ``out`` holds the store of other work than ``fingerprint``'s (``--check``
+    says so before anything runs; nothing is made)."""
+    if not (Path(out) / "results.sqlite").is_file():
+        return
+    store = Store(Path(out) / "results.sqlite")
+    try:
+        old = store.meta("fingerprint")
+    finally:
+        store.close()
+    if old is not None and old != fingerprint:
+        raise error(f"--out: {out} holds a different {what} ({store_name(out)}); "
+                    "give another --out or remove it")
+
+
 def open_store(out: Path, fingerprint: str, meta: dict, error: type[Exception], what: str = "sweep") -> Store:
     """``out``'s results.sqlite for the work of ``fingerprint`` (made, with ``meta``, if new);
     ``error`` if ``out`` holds other work."""
+    check_store(out, fingerprint, error, what)
     out.mkdir(parents=True, exist_ok=True)
     store = Store(out / "results.sqlite")
     old = store.meta("fingerprint")
-    if old is not None and old != fingerprint:
-        store.close()
-        raise error(f"--out: {out} holds a different {what} ({store_name(out)}); "
-                    "give another --out or remove it")
     if old is None:
         store.set_meta("fingerprint", fingerprint)
         for k, v in meta.items():
