@@ -99,3 +99,16 @@ def test_the_quasi_static_comparison_leaves_a_soil_class_out(tmp_path):
     assert "Bekker–Wong soil classes are left out" in text
     row = next(ln for ln in text.splitlines() if ln.startswith("| conventional |"))
     assert row.split(" | ")[3] == str(n_meadow)        # the runs' go units: the meadow ones only
+
+
+def test_example_never_overwrites_a_spec(tmp_path, capsys):
+    """hemob area --example DIR writes the sample; a second call on the same folder (whose
+    area.toml a user may have edited) exits 2 naming --example and leaves it as it was; a
+    SPEC beside --example is refused rather than ignored."""
+    d = tmp_path / "ex"
+    assert main(["area", "--example", str(d), "--quiet"]) == 0
+    (d / "area.toml").write_text((d / "area.toml").read_text() + "# edited\n")
+    assert main(["area", "--example", str(d), "--quiet"]) == 2
+    assert "--example:" in capsys.readouterr().err and (d / "area.toml").read_text().endswith("# edited\n")
+    assert main(["area", str(d / "area.toml"), "--example", str(tmp_path / "other")]) == 2
+    assert "not both" in capsys.readouterr().err and not (tmp_path / "other").exists()

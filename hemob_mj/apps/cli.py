@@ -500,7 +500,12 @@ def cmd_area(args) -> int:
     from hemob_mj.apps.area import load_area_spec, write_example
     from hemob_mj.apps.area_run import area, plan
     if args.example is not None:
+        if args.spec is not None:
+            raise BadInput("--example: writes a sample area to try; give SPEC.toml or --example DIR, not both")
         folder = check_out_dir(args.example)
+        if (Path(folder) / "area.toml").exists():
+            raise BadInput(f"--example: {folder}/area.toml exists (an area spec perhaps edited): give another "
+                           "folder or remove it")
         spec = write_example(folder)
         if not args.quiet:
             print(f"→ {folder}/jacksboro.tif, {spec.name}: run it with  hemob area {spec}")
