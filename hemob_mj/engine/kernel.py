@@ -31,7 +31,7 @@ from hemob_mj.physics.quasistatic import QS_NEWTON, qs_choose, qs_heptu_batch  #
 from hemob_mj.physics.terrain import min_clearance_grid, sample_height_point as terrain_height_sample  # noqa: F401
 from hemob_mj.physics.terrain import sample_point as terrain_sample  # noqa: F401
 from hemob_mj.physics.tire import sign as _sign, normal_force_one as normal_force, wheel_step as tire_wheel, wheel_steps as tire_step_arrays  # noqa: F401
-from hemob_mj.engine.ksoil import soil_row, soil_tire
+from hemob_mj.engine.ksoil import hard_ground, soil_row, soil_tire
 from hemob_mj.engine.kgate import _terrain_h, clearance, gate_collisions, ground_slope  # noqa: F401
 from hemob_mj.engine.mjabi import FRICTION_DOF, disableflags_offset, mujoco_steps, struct_offsets, timer_callback_address  # noqa: F401
 
@@ -419,6 +419,8 @@ def stage_tires(P, IX, S, O, maps, offs, sensordata, xfrc, smp, acc, dt):
         r_w = P[P_RW + i]
         row = soil_row(P, maps, p0, p1) if P[P_SOIL] != 0.0 else -1
         if row < 0:
+            if P[P_SOIL] != 0.0:
+                defl -= hard_ground(P, S, i, v_x, omega, r_w, dt)   # climbing out of a soil's sinkage
             r_z = normal_force(defl, defl_rate, P[P_TIRE_K], P[P_TIRE_C])
             s_new, a_new, f_x, f_y, r_x = tire_wheel(
                 S[S_SLIP + i], S[S_TANA + i], omega, r_w, v_x, v_y, r_z, mu, kk, fr,

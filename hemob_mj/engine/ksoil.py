@@ -9,8 +9,10 @@ import numba
 from hemob_mj.engine.kstate import (O_FRC, O_SINKAGE, P_RUT_DX, P_SOIL_COURSE, P_SOIL_MAP, P_SOIL_NSEG,
                                     P_SOIL_PAT, P_SOIL_SEG, P_SOIL_TAB, P_TDX, P_TDY, P_TNX, P_TNY, P_TX0,
                                     P_TY0, P_JSPIN, P_MCORNER, P_SIGMA, P_TIRE_B, P_TIRE_C, P_TIRE_K,
-                                    P_TIRE_P, P_TIRE_R, P_VEPS, P_ZETA, S_RUT, S_SLIP, S_TANA)
-from hemob_mj.physics.soil import NRUT, RUT_FIELDS, RUT_Y_HALF, rut_read, rut_write, soil_wheel
+                                    P_TIRE_P, P_TIRE_R, P_VEPS, P_ZETA, S_RUT, S_SLIP, S_TANA,
+                                    S_ZGROUND, S_ZSLOPE)
+from hemob_mj.physics.soil import (NRUT, RUT_FIELDS, RUT_Y_HALF, ground_slope, ramp, rut_read, rut_write,
+                                   soil_contact, soil_shear)
 
 
 @numba.njit(cache=True)
@@ -43,15 +45,39 @@ def soil_tire(P, S, O, i, row, px, py, defl, rate, omega, r_w, v_x, v_y, dt):
     track = i % 2                                         # FL, RL: the left track; FR, RR: the right
     rut = S[S_RUT:S_RUT + 2 * NRUT * RUT_FIELDS]
     z_rut = rut_read(rut, track, px, py, P[P_RUT_DX], RUT_Y_HALF * P[P_TIRE_B]) if i >= 2 else 0.0
-    s_new, a_new, f_x, f_y, r_x, r_z, z, r_c, mu, kk = soil_wheel(
-        S[S_SLIP + i], S[S_TANA + i], omega, r_w, v_x, v_y, defl, rate, z_rut, P[P_SOIL_TAB + 6 * row:P_SOIL_TAB + 6 * row + 6],
-        P[P_TIRE_B], P[P_TIRE_R], P[P_TIRE_P], P[P_TIRE_K], P[P_TIRE_C], P[P_SIGMA], P[P_VEPS], P[P_ZETA],
-        P[P_JSPIN], P[P_MCORNER], dt)
+    soil = P[P_SOIL_TAB + 6 * row:P_SOIL_TAB + 6 * row + 6]
+    w, z = soil_contact(S[S_SLIP + i], defl, rate, z_rut, soil, P[P_TIRE_B], P[P_TIRE_R], P[P_TIRE_P],
+                        P[P_TIRE_K], P[P_TIRE_C])
+    slope = ground_slope(w, z, P[P_TIRE_R], P[P_TIRE_B], P[P_TIRE_P])
+    dz = travel(v_x, omega, r_w, dt) * max(slope, S[S_ZSLOPE + i])
+    w, z = ramp(w, z, defl, rate, P[P_TIRE_K], P[P_TIRE_C], S[S_ZGROUND + i], dz)
+    S[S_ZGROUND + i] = z
+    if slope > 0.0:
+        S[S_ZSLOPE + i] = slope
+    s_new, a_new, f_x, f_y, r_x, r_z, z, r_c, mu, kk = soil_shear(
+        S[S_SLIP + i], S[S_TANA + i], omega, r_w, v_x, v_y, w, z, z_rut, soil, P[P_TIRE_B], P[P_TIRE_R],
+        P[P_TIRE_P], P[P_SIGMA], P[P_VEPS], P[P_ZETA], P[P_JSPIN], P[P_MCORNER], dt)
     if i < 2 and r_z > 0.0:
         rut_write(rut, track, px, py, z, P[P_RUT_DX])
-    O[O_SINKAGE + i] = z - z_rut
+    O[O_SINKAGE + i] = max(z - z_rut, 0.0)
     O[O_FRC + i] = r_c
     return s_new, a_new, f_x, f_y, r_x, r_z, mu, kk, (r_c / r_z if r_z > 0.0 else 0.0)
+
+
+@numba.njit(cache=True, inline="always")
+def travel(v_x, omega, r_w, dt):
+    """m: the tread's travel over the ground in a step, max(|v_x|, |ω·r_w|)·dt (physics/soil.ramp)."""
+    return max(abs(v_x), abs(omega * r_w)) * dt
+
+
+@numba.njit(cache=True, inline="always")
+def hard_ground(P, S, i, v_x, omega, r_w, dt):
+    """m: the depth below the original surface of the hard ground under wheel i where a scenario
+    sets a soil: the depth the wheel left the soil at, decaying along its last slope
+    (physics/soil.ramp); 0 once climbed out (and always where no soil is set)."""
+    g = max(S[S_ZGROUND + i] - travel(v_x, omega, r_w, dt) * S[S_ZSLOPE + i], 0.0)
+    S[S_ZGROUND + i] = g
+    return g
 
 
 def soil_params(p, scenario, vehicle) -> None:

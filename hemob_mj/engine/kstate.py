@@ -173,6 +173,9 @@ STATE = Layout("S_", (
     ("ey", 1, "m, its cross-track error (left +)"),
     ("ediff", 1, "J, the differentials' friction work"),
     ("tv_cmd", 2, "N·m, the torque-vectoring clutches' torques (left, right), from its controller"),
+    ("zground", 4, "m, the depth below the original surface of the ground under each wheel "
+                   "(Bekker–Wong: physics/soil.ramp; 0 on hard ground)"),
+    ("zslope", 4, "the slope z/l of each wheel's last step on soil (physics/soil.ground_slope)"),
 ))
 
 OUTPUTS = Layout("O_", (

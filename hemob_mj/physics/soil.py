@@ -38,6 +38,27 @@ from z_rut to its own depth, R_c = b·k·(z^(n+1) − z_rut^(n+1))/(n+1). The ru
 along x on each track (:func:`rut_write`, :func:`rut_read`). The sinkage reported is z − z_rut,
 the depth below the surface the wheel meets.
 
+The ground's changes along x (:func:`ramp`). The equilibrium above is a wheel's on uniform soil.
+Where the ground under a wheel changes (onto a soil from hard ground, into a rut, onto another
+soil, off the soil), the equilibrium steps, but a rolling wheel meets the new ground with the
+front of its contact and is on it wholly only after travelling its contact length l: it descends
+(or climbs) from the old depth to the new one over about l, as it does rolling onto a ramp of
+slope σ = z/l. So the total depth z of the ground under the wheel deepens per step by at most its travel
+times σ, Δz ≤ max(|v_x|, |ω·r_w|)·dt·σ (the tread's travel over the ground: a spinning wheel
+digs in), σ the larger of the new ground's z_eq/l_eq and the last soil step's; where that holds
+z, the tire's force at the depth held is the load (the part of the contact still on the
+shallower ground carries the rest: the load is never below the equilibrium's). The front
+wheel's rut is written at that depth, so the rear wheel meets a rut with an entry slope (and
+its own ramp bounds its descent into a rut that begins abruptly). Off the soil, the depth the
+wheel left it at decays along the same slope on hard ground (Eq. 15 on a surface lowered by
+it: the exit slope). A steady state is unchanged (its equilibrium moves by far less than a
+step's bound), as is a wheel's rising out of the soil on uniform soil (fresh soil ahead of it
+holds it at its equilibrium). Left out: a step to a harder soil or a shallower rut floor stays
+a step (the wheel rises to its new equilibrium at once); the load the old ground carries during
+a transition is not resolved (the tire's force at the depth held stands for it); a wheel at
+rest (v_x = ω = 0) on the soil does not sink further under a growing load (the soil under it
+carries what it carried).
+
 Shear (Janosi–Hanamoto) over the contact length l (the arc of a rigid wheel, r·acos(1 − z/r),
 or the elastic tire's flat contact W/(b·p_t), whichever is longer): with the shear
 displacement growing as s·x along the contact, the thrust is
@@ -191,6 +212,31 @@ def contact(d0, rate, k_t, c_t, z_rut, f_s, n, k, b, d, p_t):
     return max(k_t * (d0 - z) + c_t * rate, 0.0), z
 
 
+# ------------------------------------------------------------------ the ground's changes along x
+@numba.njit(cache=True)
+def ground_slope(w, z, r, b, p_t):
+    """σ = z/l: the slope over the contact length l (:func:`contact_length`) of a descent by the
+    total depth z under load W (off the ground, W = 0: the rigid arc of a rut's floor z)."""
+    l = contact_length(z, r, w, b, p_t)
+    return z / l if l > 0.0 else 0.0
+
+
+@numba.njit(cache=True)
+def ramp(w, z, d0, rate, k_t, c_t, zeta, dz):
+    """(W, z): the equilibrium (W, z) of :func:`contact` with the depth of the ground under the
+    wheel deepened by at most ``dz`` from the last step's ``zeta`` (the wheel's travel times the
+    slope σ = z/l of :func:`ground_slope`). Where that holds it, the tire's force at the depth
+    held, K_t·(d0 − z) + C_t·ḋ0, is the load: more than the equilibrium's (the part of the
+    contact still on the shallower ground carries the rest), and 0 only where the tire is above
+    that ground and off the soil."""
+    if z <= zeta + dz:
+        return w, z
+    z = zeta + dz
+    if w <= 0.0 and d0 <= z:
+        return 0.0, z
+    return max(k_t * (d0 - z) + c_t * rate, 0.0), z
+
+
 # ------------------------------------------------------------------ the ruts
 @numba.njit(cache=True)
 def rut_write(rut, track, x, y, z, dx):
@@ -202,14 +248,26 @@ def rut_write(rut, track, x, y, z, dx):
 
 
 @numba.njit(cache=True)
-def rut_read(rut, track, x, y, dx, half_width):
-    """The rut depth the front wheel of ``track`` left at (x, y): 0 where it left none (a
+def rut_cell(rut, track, cell, y, half_width):
+    """The depth of the rut ``cell`` of ``track``: 0 where the front wheel left none there (a
     cell written for another x, or a rut further than ``half_width`` across)."""
-    cell = math.floor(x / dx)
     at = (track * NRUT + int(cell % NRUT)) * RUT_FIELDS
     if rut[at + 1] == cell and abs(rut[at + 2] - y) <= half_width and rut[at] > 0.0:
         return rut[at]
     return 0.0
+
+
+@numba.njit(cache=True)
+def rut_read(rut, track, x, y, dx, half_width):
+    """The rut depth the front wheel of ``track`` left at (x, y): linear between the depths of
+    the cells' centres (a rut's floor has no steps of a cell; its entry and exit are slopes
+    of at least a cell), 0 where it left none."""
+    u = x / dx - 0.5
+    cell = math.floor(u)
+    f = u - cell
+    z0 = rut_cell(rut, track, cell, y, half_width)
+    z1 = rut_cell(rut, track, cell + 1.0, y, half_width)
+    return z0 + f * (z1 - z0)
 
 
 # ------------------------------------------------------------------ one wheel's step
@@ -220,10 +278,25 @@ def soil_wheel(s, tan_a, omega, r_w, v_x, v_y, d0, rate, z_rut, soil, b, r, p_t,
     (signed, along +e_x), R_z, z (total depth), R_c, μ_px (F_max/R_z) and k (l/(2K)).
     ``soil``: (n, k_c, k_φ, c, φ (rad), K); b, r the tire's width and radius; p_t its
     inflation plus carcass pressure; k_t, c_t its radial stiffness and damping."""
+    w, z = soil_contact(s, d0, rate, z_rut, soil, b, r, p_t, k_t, c_t)
+    return soil_shear(s, tan_a, omega, r_w, v_x, v_y, w, z, z_rut, soil, b, r, p_t,
+                      sigma, v_eps, zeta, j_spin, m_corner, dt)
+
+
+@numba.njit(cache=True)
+def soil_contact(s, d0, rate, z_rut, soil, b, r, p_t, k_t, c_t):
+    """(W, z) of :func:`contact` for slip s on ``soil`` (n, k_c, k_φ, c, φ (rad), K)."""
+    k = soil[1] / b + soil[2]
+    return contact(d0, rate, k_t, c_t, z_rut, slip_sinkage_factor(s), soil[0], k, b, 2.0 * r, p_t)
+
+
+@numba.njit(cache=True)
+def soil_shear(s, tan_a, omega, r_w, v_x, v_y, w, z, z_rut, soil, b, r, p_t,
+               sigma, v_eps, zeta, j_spin, m_corner, dt):
+    """The rest of :func:`soil_wheel`'s step at the load W and total depth z its normal direction
+    gave (:func:`soil_contact`, perhaps :func:`ramp`): the same ten values."""
     n, k_c, k_phi, c, phi, kj = soil[0], soil[1], soil[2], soil[3], soil[4], soil[5]
     k = k_c / b + k_phi
-    f_s = slip_sinkage_factor(s)
-    w, z = contact(d0, rate, k_t, c_t, z_rut, f_s, n, k, b, 2.0 * r, p_t)
     r_c = compaction(z_rut, z, n, k, b) if w > 0.0 else 0.0
     l = contact_length(z, r, w, b, p_t) if w > 0.0 else 0.0
     f_peak = b * l * c + w * math.tan(phi) if w > 0.0 else 0.0
