@@ -113,7 +113,11 @@ def test_the_rut_ring_keeps_what_the_front_left_where_it_left_it():
     rut = np.zeros(2 * S.NRUT * S.RUT_FIELDS)
     dx = 0.1
     S.rut_write(rut, 0, 12.34, 0.9, 0.05, dx)
-    assert S.rut_read(rut, 0, 12.36, 0.9, dx, 0.16) == 0.05          # same cell
+    S.rut_write(rut, 0, 12.44, 0.9, 0.05, dx)
+    assert S.rut_read(rut, 0, 12.39, 0.9, dx, 0.16) == 0.05          # between the two cells' centres
+    # linear between the cells' centres: the rut ends over a cell (no step of its depth)
+    assert S.rut_read(rut, 0, 12.50, 0.9, dx, 0.16) == pytest.approx(0.025, rel=1e-9)
+    assert S.rut_read(rut, 0, 12.56, 0.9, dx, 0.16) == 0.0
     assert S.rut_read(rut, 1, 12.36, -0.9, dx, 0.16) == 0.0           # the other track
     assert S.rut_read(rut, 0, 12.34 + S.NRUT * dx, 0.9, dx, 0.16) == 0.0   # a lap of the ring on
     assert S.rut_read(rut, 0, 12.34, 0.5, dx, 0.16) == 0.0            # beside the rut

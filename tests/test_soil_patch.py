@@ -64,7 +64,11 @@ def test_a_vehicle_driving_into_sand_patches_sinks_only_inside_them():
         # inside, the soil's law: μ_px is its peak thrust over R_z, not the base's
         assert np.all(mu[on, i] != 0.55) and np.all(z[on, i] >= 0.0) and np.all(frc[on, i] >= 0.0)
         if i < 2:      # the front wheels sink into fresh sand all the way through a patch
-            assert np.all(z[on, i] > 0.003) and np.all(frc[on, i] > 50.0)
+            # (save where the left track meets the dune overlapping the sand: the wheel rolls
+            # from LETE sand onto the looser dry sand over its contact length (physics/soil.ramp),
+            # meanwhile compacting fresh soil only to the depth its front reaches)
+            into_dune = LEFT[i] & (np.abs(x_w[:, i] - (DUNE["x"] - half[:, i])) < margin)
+            assert np.all(z[on, i] > 0.003) and np.all(frc[on & ~into_dune, i] > 50.0)
         else:          # the rear wheels run in the front wheels' ruts (multi-pass)
             assert frc[on, i].mean() < frc[inside[:, i - 2], i - 2].mean()
     # each patch's own soil: the looser dry sand sinks the right wheel deeper than LETE sand the left
