@@ -40,7 +40,9 @@ def soil_row(P, maps, x, y):
 @numba.njit(cache=True, inline="always")
 def soil_tire(P, S, O, i, row, px, py, defl, rate, omega, r_w, v_x, v_y, dt):
     """Wheel i on Bekker–Wong soil ``row`` (:func:`hemob_mj.physics.soil.soil_wheel`): a rear wheel in
-    its front wheel's rut, a front wheel leaving one; sinkage and compaction resistance into O.
+    its front wheel's rut, a front wheel leaving one, the ground's depth under the wheel changing
+    with its travel (:func:`hemob_mj.physics.soil.ramp`, state S_ZGROUND, S_ZSLOPE); sinkage and
+    compaction resistance into O.
     Returns the tire law's (s', tan_a', F_x, F_y, R_x), R_z and the equivalent μ_px, k, f_r."""
     track = i % 2                                         # FL, RL: the left track; FR, RR: the right
     rut = S[S_RUT:S_RUT + 2 * NRUT * RUT_FIELDS]
