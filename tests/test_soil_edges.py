@@ -47,14 +47,15 @@ def test_wheels_roll_onto_the_soil_into_the_rut_and_out_of_it_over_their_contact
         entry = (xw[:, i] > X0 - 0.5) & (xw[:, i] < X0 + 2.0)
         exit_ = (xw[:, i] > X1 - 0.5) & (xw[:, i] < X1 + 2.0)
         w_s, w_in = rz[before, i].mean(), rz[inside, i].mean()
-        depth = z[inside, i].mean() + (z[inside, i - 2].mean() if i >= 2 else 0.0)   # total, below the surface
+        # the total depth below the original surface (a rear wheel's is below its front's rut)
+        depth = z[inside, i].mean() + (z[inside, i - 2].mean() if i >= 2 else 0.0)
         l = max(R * math.acos(1 - depth / R), w_in / (B * P_T))
-        ramp = np.max(v_t[entry | exit_, i]) * depth / l                        # m/s, the ground's fastest change
+        ramp = np.max(v_t[entry | exit_, i]) * depth / l             # m/s, the ground's fastest change
         low = w_s * (1 - ramp ** 2 / (2 * G * w_s / KT))
         high = w_in + ramp * (math.sqrt(KT * V.wheel.unsprung_mass) + CT)
         print(f"wheel {i}: W_s {w_s:.0f} N, depth {depth * 1e3:.1f} mm, l {l:.3f} m, v_t·σ {ramp:.2f} m/s; "
-              f"entry min R_z {rz[entry, i].min():.0f} N (bound {low:.0f}), exit max {rz[exit_, i].max():.0f} N "
-              f"(bound {high:.0f})")
+              f"entry min R_z {rz[entry, i].min():.0f} N (bound {low:.0f}), "
+              f"exit max {rz[exit_, i].max():.0f} N (bound {high:.0f})")
         assert low > 0.3 * w_s                                                 # a bound that says something
         assert rz[entry, i].min() >= low and rz[exit_, i].max() <= high
         if i < 2:   # the front wheel sinks into fresh soil over about its contact length, not at once

@@ -420,7 +420,7 @@ def stage_tires(P, IX, S, O, maps, offs, sensordata, xfrc, smp, acc, dt):
         row = soil_row(P, maps, p0, p1) if P[P_SOIL] != 0.0 else -1
         if row < 0:
             if P[P_SOIL] != 0.0:
-                defl -= hard_ground(P, S, i, v_x, omega, r_w, dt)   # climbing out of a soil's sinkage
+                defl -= hard_ground(S, i, v_x, omega, r_w, dt)   # climbing out of a soil's sinkage
             r_z = normal_force(defl, defl_rate, P[P_TIRE_K], P[P_TIRE_C])
             s_new, a_new, f_x, f_y, r_x = tire_wheel(
                 S[S_SLIP + i], S[S_TANA + i], omega, r_w, v_x, v_y, r_z, mu, kk, fr,

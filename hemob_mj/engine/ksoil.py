@@ -11,7 +11,7 @@ from hemob_mj.engine.kstate import (O_FRC, O_SINKAGE, P_RUT_DX, P_SOIL_COURSE, P
                                     P_TY0, P_JSPIN, P_MCORNER, P_SIGMA, P_TIRE_B, P_TIRE_C, P_TIRE_K,
                                     P_TIRE_P, P_TIRE_R, P_VEPS, P_ZETA, S_RUT, S_SLIP, S_TANA,
                                     S_ZGROUND, S_ZSLOPE)
-from hemob_mj.physics.soil import (NRUT, RUT_FIELDS, RUT_Y_HALF, ground_slope, ramp, rut_read, rut_write,
+from hemob_mj.physics.soil import (NRUT, RUT_FIELDS, RUT_Y_HALF, descent_slope, ramp, rut_read, rut_write,
                                    soil_contact, soil_shear)
 
 
@@ -50,7 +50,7 @@ def soil_tire(P, S, O, i, row, px, py, defl, rate, omega, r_w, v_x, v_y, dt):
     soil = P[P_SOIL_TAB + 6 * row:P_SOIL_TAB + 6 * row + 6]
     w, z = soil_contact(S[S_SLIP + i], defl, rate, z_rut, soil, P[P_TIRE_B], P[P_TIRE_R], P[P_TIRE_P],
                         P[P_TIRE_K], P[P_TIRE_C])
-    slope = ground_slope(w, z, P[P_TIRE_R], P[P_TIRE_B], P[P_TIRE_P])
+    slope = descent_slope(w, z, P[P_TIRE_R], P[P_TIRE_B], P[P_TIRE_P])
     dz = travel(v_x, omega, r_w, dt) * max(slope, S[S_ZSLOPE + i])
     w, z = ramp(w, z, defl, rate, P[P_TIRE_K], P[P_TIRE_C], S[S_ZGROUND + i], dz)
     S[S_ZGROUND + i] = z
@@ -73,7 +73,7 @@ def travel(v_x, omega, r_w, dt):
 
 
 @numba.njit(cache=True, inline="always")
-def hard_ground(P, S, i, v_x, omega, r_w, dt):
+def hard_ground(S, i, v_x, omega, r_w, dt):
     """m: the depth below the original surface of the hard ground under wheel i where a scenario
     sets a soil: the depth the wheel left the soil at, decaying along its last slope
     (physics/soil.ramp); 0 once climbed out (and always where no soil is set)."""

@@ -175,7 +175,7 @@ STATE = Layout("S_", (
     ("tv_cmd", 2, "N·m, the torque-vectoring clutches' torques (left, right), from its controller"),
     ("zground", 4, "m, the depth below the original surface of the ground under each wheel "
                    "(Bekker–Wong: physics/soil.ramp; 0 on hard ground)"),
-    ("zslope", 4, "the slope z/l of each wheel's last step on soil (physics/soil.ground_slope)"),
+    ("zslope", 4, "the slope z/l of each wheel's last step on soil (physics/soil.descent_slope)"),
 ))
 
 OUTPUTS = Layout("O_", (

@@ -214,7 +214,7 @@ def contact(d0, rate, k_t, c_t, z_rut, f_s, n, k, b, d, p_t):
 
 # ------------------------------------------------------------------ the ground's changes along x
 @numba.njit(cache=True)
-def ground_slope(w, z, r, b, p_t):
+def descent_slope(w, z, r, b, p_t):
     """σ = z/l: the slope over the contact length l (:func:`contact_length`) of a descent by the
     total depth z under load W (off the ground, W = 0: the rigid arc of a rut's floor z)."""
     l = contact_length(z, r, w, b, p_t)
@@ -225,7 +225,7 @@ def ground_slope(w, z, r, b, p_t):
 def ramp(w, z, d0, rate, k_t, c_t, zeta, dz):
     """(W, z): the equilibrium (W, z) of :func:`contact` with the depth of the ground under the
     wheel deepened by at most ``dz`` from the last step's ``zeta`` (the wheel's travel times the
-    slope σ = z/l of :func:`ground_slope`). Where that holds it, the tire's force at the depth
+    slope σ = z/l of :func:`descent_slope`). Where that holds it, the tire's force at the depth
     held, K_t·(d0 − z) + C_t·ḋ0, is the load: more than the equilibrium's (the part of the
     contact still on the shallower ground carries the rest), and 0 only where the tire is above
     that ground and off the soil."""
