@@ -112,3 +112,19 @@ def test_example_never_overwrites_a_spec(tmp_path, capsys):
     assert "--example:" in capsys.readouterr().err and (d / "area.toml").read_text().endswith("# edited\n")
     assert main(["area", str(d / "area.toml"), "--example", str(tmp_path / "other")]) == 2
     assert "not both" in capsys.readouterr().err and not (tmp_path / "other").exists()
+
+
+def test_the_report_has_a_row_per_class_with_its_ground(tmp_path):
+    """report.md's "By class" table: each class of the raster with its ground in words (a
+    preset, a Bekker–Wong soil), its units and each driveline's share at P(go) ≥ 90 %."""
+    from types import SimpleNamespace
+
+    from hemob_mj.apps.area import cut_units, load_area_spec
+    from hemob_mj.apps.area_report import class_lines
+    sp = load_area_spec(_area(tmp_path, '{ 1 = "meadow", 7 = { soil = "lete-sand", phi = 30.0 } }'))
+    units = cut_units(sp, sp.load_dem())
+    maps = SimpleNamespace(p={d: np.where(units.cls == 1, 1.0, 0.25) for d in sp.drivelines})
+    text = "\n".join(class_lines(sp, units, maps))
+    n1, n7 = (int((units.valid & (units.cls == c)).sum()) for c in (1, 7))
+    assert f"| 1 | `meadow` | {n1} | 100.0% / 1.000 |" in text
+    assert f"| 7 | soil lete-sand (phi 30) | {n7} | 0.0% / 0.250 |" in text

@@ -275,6 +275,33 @@ def _share(p, units) -> float:
     return float(np.mean(p[ok] >= GO)) if ok.any() else math.nan
 
 
+def class_name(cls: dict) -> str:
+    """A class's ground in words: its preset, its values or its Bekker–Wong soil."""
+    if "soil" in cls or set(cls) - {"base", "mu_px", "k", "f_r"}:
+        given = {k: v for k, v in cls.items() if k not in ("base", "soil")}
+        return f"soil {cls.get('soil', 'of its values')}" + (f" ({', '.join(f'{k} {v:g}' for k, v in given.items())})"
+                                                              if given and "soil" in cls else "")
+    vals = {k: cls[k] for k in ("mu_px", "k", "f_r") if k in cls}
+    return f"`{cls['base']}`" + (f" ({', '.join(f'{k} {v:g}' for k, v in vals.items())})" if vals else "")
+
+
+def class_lines(spec, units, maps) -> list[str]:
+    """With a ``[classes]`` raster: each class's ground, its units and each driveline's share
+    of them at P(go) ≥ 90 % and mean P(go)."""
+    if not spec.classes:
+        return []
+    out = ["", "## By class", "", "| class | ground | units | " + " | ".join(
+        f"{d}: at ≥ 90 % / mean P(go)" for d in spec.drivelines) + " |",
+           "|---|---|---|" + "---|" * len(spec.drivelines)]
+    for c, cls in class_table(spec, units).items():
+        sel = units.valid & (units.cls == c)
+        if not sel.any():
+            continue
+        out.append(f"| {c} | {class_name(cls)} | {int(sel.sum())} | " + " | ".join(
+            f"{np.mean(maps.p[d][sel] >= GO):.1%} / {np.mean(maps.p[d][sel]):.3f}" for d in spec.drivelines) + " |")
+    return out
+
+
 def _slope_bins(units):
     s = units.slope()
     edges = [0.0, 0.1, 0.2, 0.3, 0.4, np.inf]
@@ -439,6 +466,7 @@ def write_report(spec, dem, units, design, maps, path: Path, runs: int, wall: fl
         ok = units.valid & np.isfinite(maps.p[d])
         lines.append(f"| {d} | {_share(maps.p[d], units):.1%} | {np.mean(maps.p[d][ok]):.3f} | "
                      f"{np.mean(maps.v[d][ok]):.2f} | {np.mean(maps.se[d][ok]):.3f} |")
+    lines += class_lines(spec, units, maps)
     lines += ["", f"## Where the others gain over {first}", "",
               "Share of the units of each slope class (the plane's steepest grade) at P(go) ≥ 90 %:", "",
               "| slope | units | " + " | ".join(spec.drivelines) + " |",
