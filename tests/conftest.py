@@ -49,3 +49,19 @@ def window(h, t0, t1=None):
 @pytest.fixture
 def rng():
     return np.random.default_rng(12345)
+
+
+def rollout(env, seed, actions):
+    """An episode of a Gymnasium env from ``reset(seed=seed)`` over ``actions`` (scalars),
+    stopped at termination or truncation: (observations, rewards, the last info)."""
+    obs, _ = env.reset(seed=seed)
+    out = [obs]
+    rewards = []
+    info = {}
+    for a in actions:
+        obs, r, term, trunc, info = env.step(np.array([a], np.float32))
+        out.append(obs)
+        rewards.append(r)
+        if term or trunc:
+            break
+    return np.array(out), np.array(rewards), info

@@ -7,24 +7,12 @@ import pytest
 
 import hemob_mj  # noqa: F401 — registers the environment
 from hemob_mj.apps.env import OBS_FIELDS
+from conftest import rollout
 
 
 def make(**kw):
     kw.setdefault("duration", 2.0)
     return gym.make("hemob/HEPTU-v0", **kw)
-
-
-def rollout(env, seed, actions):
-    obs, _ = env.reset(seed=seed)
-    out = [obs]
-    rewards = []
-    for a in actions:
-        obs, r, term, trunc, info = env.step(np.array([a], np.float32))
-        out.append(obs)
-        rewards.append(r)
-        if term or trunc:
-            break
-    return np.array(out), np.array(rewards), info
 
 
 def test_passes_gymnasiums_env_checker():

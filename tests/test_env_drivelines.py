@@ -16,6 +16,7 @@ import pytest
 import hemob_mj  # noqa: F401 — registers the environment
 from hemob_mj.apps.env import OBS_FIELDS
 from hemob_mj.physics.driveline import DrivelineConflict
+from conftest import rollout
 
 SPLIT = """name = "split-flat"
 base = "asphalt"
@@ -44,16 +45,8 @@ def split(tmp_path_factory):
 
 
 def episode(terrain, seed=0, actions=ACTIONS, **kw):
-    env = gym.make("hemob/HEPTU-v0", terrain=terrain, duration=3.0, reward="progress", **kw)
-    obs, info = env.reset(seed=seed)
-    out, rewards = [obs], []
-    for a in actions:
-        obs, r, term, trunc, info = env.step(np.array([a], np.float32))
-        out.append(obs)
-        rewards.append(r)
-        if term or trunc:
-            break
-    return np.array(out), np.array(rewards), info
+    return rollout(gym.make("hemob/HEPTU-v0", terrain=terrain, duration=3.0, reward="progress", **kw),
+                   seed, actions)
 
 
 def vehicle_file(tmp_path, body: str, name: str = "v") -> str:
