@@ -179,27 +179,17 @@ def check_text(plan: BenchPlan, workers: int, out) -> str:
 
 def check_out(plan: BenchPlan, out: Path) -> None:
     """``--out``'s map folders that hold another sweep (a bench of other entries, seeds or
-    cells there): BenchError naming ``--out``, as the run itself would refuse them, so that
-    ``--check`` says so before anything runs."""
+    cells there): BenchError naming ``--out``, as the run itself would refuse them
+    (hemob_mj.apps.sweep.check_store), so that ``--check`` says so before anything runs."""
     import tempfile
 
-    from hemob_mj.apps.sweep import Store, load_spec
+    from hemob_mj.apps.sweep import check_store, load_spec
     with tempfile.TemporaryDirectory() as tmp:
         for folder, kind, vehicle, entries in plan.folders():
-            d = out / folder
-            if not (d / "results.sqlite").is_file():
-                continue
             f = Path(tmp) / f"{kind}.toml"
             f.write_text(map_spec_text(kind, [e.driveline for e in entries], plan.seeds, plan.cells, vehicle))
             spec = load_spec(f, [e.controller for e in entries if e.controller is not None])
-            st = Store(d / "results.sqlite")
-            try:
-                old = st.meta("fingerprint")
-            finally:
-                st.close()
-            if old is not None and old != spec.fingerprint():
-                raise BenchError(f"--out: {d} holds a different sweep ({folder}: other entries, seeds or "
-                                 "cells); give another --out or remove it")
+            check_store(out / folder, spec.fingerprint(), BenchError)
 
 
 # ------------------------------------------------------------------ runs
