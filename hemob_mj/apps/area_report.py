@@ -275,9 +275,14 @@ def _share(p, units) -> float:
     return float(np.mean(p[ok] >= GO)) if ok.any() else math.nan
 
 
+def soil_class(cls: dict) -> bool:
+    """Whether a class (hemob_mj.apps.area._class_of's table) sets a Bekker–Wong soil."""
+    return bool(set(cls) - {"base", "mu_px", "k", "f_r"})
+
+
 def class_name(cls: dict) -> str:
     """A class's ground in words: its preset, its values or its Bekker–Wong soil."""
-    if "soil" in cls or set(cls) - {"base", "mu_px", "k", "f_r"}:
+    if soil_class(cls):
         given = {k: v for k, v in cls.items() if k not in ("base", "soil")}
         return f"soil {cls.get('soil', 'of its values')}" + (f" ({', '.join(f'{k} {v:g}' for k, v in given.items())})"
                                                               if given and "soil" in cls else "")
@@ -383,7 +388,7 @@ def quasi_static(spec, units) -> dict:
         layout = resolve_layout(d, v.driveline)[0]
         lims, below = {}, np.zeros(units.shape, bool)
         for c, cls in classes.items():
-            if set(cls) - {"base", "mu_px", "k", "f_r"}:
+            if soil_class(cls):
                 continue        # a Bekker–Wong soil class: the limit is Eq. 15's (μ_px, f_r), not a soil's
             pr = PRESETS[cls["base"]]
             lims[c] = lim = grade_limit(v, layout, cls.get("mu_px", pr.mu_mean), cls.get("f_r", pr.f_r))
