@@ -14,7 +14,7 @@ from conftest import flat, simulate
 from hemob_mj.apps.cli import main
 from hemob_mj.inputs.vehicle import load_vehicle
 from hemob_mj.physics.soils import SOILS
-from hemob_mj.physics.terrain import PRESETS, ScenarioError, Terrain, patch_soils_of, scenario_from_dict, soils_of
+from hemob_mj.physics.terrain import PRESETS, Terrain, patch_soils_of, scenario_from_dict, soils_of
 
 V = load_vehicle()
 B = V.wheel.tire_width
@@ -106,12 +106,6 @@ def test_explicit_values_replace_a_named_soils_and_make_a_soil_of_their_own(rast
     sc = scenario_from_dict(_course(rasters, {"1": {"soil": "dry-sand", "c": 0.0}, "2": "lete-sand"}))
     assert patch_soils_of(sc, B) == [dataclasses.replace(SOILS["dry-sand"], c=0.0, source=a.source),
                                      SOILS["lete-sand"]]
-
-
-def test_a_class_soil_is_not_held_by_a_moving_window(rasters):
-    sc = scenario_from_dict(_course(rasters, {"1": "meadow", "2": "lete-sand"}, window=[20.0, 20.0]))
-    with pytest.raises(ScenarioError, match=r"^terrain\.classes\.map\.2\.soil: a soil class is not held"):
-        Terrain(sc)
 
 
 RECT = 'shape = "rectangle"\nx0 = 10.0\nx1 = 20.0\ny0 = -1.0\ny1 = 1.0\n'

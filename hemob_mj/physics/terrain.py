@@ -363,12 +363,7 @@ class Terrain(WindowMixin):
         self.extent = (float(x_lo), float(x_hi), float(-half_w), float(half_w))
         self.window = None
         if sc.windowed:
-            soil = [key for kind, key, _ in _soil_call("soil_places", sc, PRESETS) if kind == "class"]
-            if soil:
-                raise ScenarioError(f"{soil[0]}soil: a soil class is not held by a moving window "
-                                    "(a terrain too large to hold whole, or `window`): set the soil by "
-                                    "patch, segment or course")
-            self._init_window(track, sc.window or WINDOW)
+            self._init_window(track, sc.window or WINDOW, self._class_soils())
             return
         self.x = np.linspace(x_lo, x_hi, self.nx)
         self.y = np.linspace(-half_w, half_w, self.ny)
@@ -388,18 +383,13 @@ class Terrain(WindowMixin):
             from hemob_mj.inputs.dem import dem_heights
             self.height = self.height + dem_heights(sc.terrain.read(), self.x, self.y, sc.terrain.origin,
                                                     sc.terrain.z_scale)
-        self.soil_patch = None      # (ny, nx): the soil map's index at each node (patch_soils_of), −1 none
         if sc.terrain is not None and sc.terrain.classes is not None:
             self.mu, self.k, self.fr = self._with_classes(self.x, self.y, self.mu, self.k, self.fr)
-            index = _soil_call("class_soils_index", sc, PRESETS)
-            if index:
-                from hemob_mj.inputs.classes import soil_classes_map
-                t = sc.terrain
-                self.soil_patch = soil_classes_map(t.classes, t.read(), t.origin, self.x, self.y, index)
         if sc.patch:
             self.mu, self.k, self.fr, self.height = self._patched(self.x, self.y, self.mu, self.k, self.fr,
                                                                   self.height)
-            self.soil_patch = self._patch_soils(self.x, self.y, self.soil_patch)
+        # (ny, nx): the soil map's index at each node (patch_soils_of), −1 none; None without one
+        self.soil_patch = self._soil_map(self.x, self.y, self._class_soils())
         # One stacked array for a single gather per query: h, μ, k, f_r (and the patches' soils).
         maps = [self.height, self.mu, self.k, self.fr] + ([] if self.soil_patch is None else [self.soil_patch])
         self._maps = np.stack(maps).reshape(len(maps), -1)
@@ -510,6 +500,24 @@ class Terrain(WindowMixin):
             if pt.dz is not None:
                 height[sel] += pt.dz
         return mu, k, fr, height
+
+    def _class_soils(self) -> dict[int, int]:
+        """Class value → its index on the soil map, for each ``[terrain.classes]`` class that
+        sets a soil (after the patches' indices; :func:`patch_soils_of`'s order)."""
+        t = self.scenario.terrain
+        return {} if t is None or t.classes is None else _soil_call("class_soils_index", self.scenario, PRESETS)
+
+    def _soil_map(self, x, y, class_soils: dict[int, int]):
+        """The soil map over the nodes x × y, (ny, nx): each node's index on it (the j-th soil of
+        :func:`patch_soils_of`), the classes' (``class_soils``, :meth:`_class_soils`) and over
+        them the patches' (:meth:`_patch_soils`), −1 where none; None where neither a class nor
+        a patch sets a soil. A grid held whole and a moving window compute it the same way."""
+        out = None
+        if class_soils:
+            from hemob_mj.inputs.classes import soil_classes_map
+            t = self.scenario.terrain
+            out = soil_classes_map(t.classes, t.read(), t.origin, x, y, class_soils)
+        return self._patch_soils(x, y, out)
 
     def _patch_soils(self, x, y, out=None):
         """The soil patches over the nodes x × y on the soil map ``out`` (the classes', or None):

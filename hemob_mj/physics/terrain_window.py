@@ -16,19 +16,21 @@ WINDOW_MARGIN = 6.0           # m, the window is moved when the chassis comes th
 class WindowMixin:
     """The moving window of a :class:`hemob_mj.physics.terrain.Terrain`."""
 
-    def _init_window(self, track: float, size) -> None:
+    def _init_window(self, track: float, size, class_soils: dict[int, int]) -> None:
         """A terrain too large to hold whole (or a scenario's ``window``): maps over a window
         of ``size`` (m) around the vehicle, a block of the whole grid's nodes, computed from
         fields defined at every node (the tracks' profiles along x or the pointwise 2D fields,
-        the DEM's splines, the planes and patches): the whole grid's values, whatever window holds them (the DEM's
-        within its splines' window error, :func:`hemob_mj.inputs.dem.window_heights`)."""
+        the DEM's splines, the planes, classes and patches): the whole grid's values, whatever
+        window holds them (the DEM's within its splines' window error,
+        :func:`hemob_mj.inputs.dem.window_heights`); ``class_soils``: the soil map's index of
+        each class that sets a soil (Terrain._class_soils)."""
         sc = self.scenario
         res = sc.resolution
         x_lo, x_hi, y_lo, y_hi = self.extent
         # the whole grid's nodes (1-D): a window is a block of them, the whole grid's values
         self._tx, self._ty = np.linspace(x_lo, x_hi, self.nx), np.linspace(y_lo, y_hi, self.ny)
         self.dx, self.dy = self._tx[1] - self._tx[0], self._ty[1] - self._ty[0]
-        self.tracks, self._fields = None, None
+        self.tracks, self._fields, self._soils = None, None, class_soils
         if sc.field == "2d":
             self._fields = self._pointwise_2d()
         else:
@@ -36,8 +38,8 @@ class WindowMixin:
         nwx, nwy = min(round(size[0] / res) + 1, self.nx), min(round(size[1] / res) + 1, self.ny)
         self.window = (nwx, nwy)
         self.nx, self.ny = nwx, nwy
-        # h, μ_px, k, f_r, and the patches' soils where a patch sets one (Terrain.soil_patch)
-        self._maps = np.empty((5 if any(pt.sets_soil() for pt in sc.patch) else 4, nwy * nwx))
+        # h, μ_px, k, f_r, and the soil map where a patch or class sets a soil (Terrain.soil_patch)
+        self._maps = np.empty((5 if class_soils or any(pt.sets_soil() for pt in sc.patch) else 4, nwy * nwx))
         self._views()
         self.home, self.home_lead = (sc.start_x, 0.0), (1.0, 0.0)     # where the vehicle starts, its heading
         if sc.route is not None:
@@ -109,8 +111,8 @@ class WindowMixin:
         within it), its centre ``lead`` (a unit vector: the direction of travel) ahead, so that
         the chassis starts near the window's trailing edge and drives across it: an object with
         its nodes ``x``, ``y``, ``dx``, ``dy``, maps ``height``, ``mu``, ``k``, ``fr`` (ny, nx),
-        ``soil_patch`` (the patches' soils, as a whole grid's :attr:`soil_patch`; None where no
-        patch sets one), ``bounds`` (the box the chassis may roam before the window moves) and
+        ``soil_patch`` (the patches' and classes' soils, as a whole grid's :attr:`soil_patch`;
+        None where neither sets one), ``bounds`` (the box the chassis may roam before the window moves) and
         ``scenario``. The terrain itself is left as it is."""
         from types import SimpleNamespace
         sc = self.scenario
@@ -132,10 +134,9 @@ class WindowMixin:
             h = h + window_heights(sc.terrain.read(), x, y, sc.terrain.origin, sc.terrain.z_scale)
             if sc.terrain.classes is not None:
                 mu, k, fr = self._with_classes(x, y, mu, k, fr)
-        soil = None
         if sc.patch:
             mu, k, fr, h = self._patched(x, y, mu, k, fr, h)
-            soil = self._patch_soils(x, y)
+        soil = self._soil_map(x, y, self._soils)
         # at the whole grid's edge the window stays: no bound there
         ex, ey = len(self._tx) - nwx, len(self._ty) - nwy
         bounds = (x[0] + m if i0 > 0 else -math.inf, x[-1] - m if i0 < ex else math.inf,
