@@ -413,3 +413,25 @@ def test_no_shipped_text_points_outside_the_repository():
                 if _OUTSIDE.search(s):
                     bad.append(f"{p.relative_to(ROOT)}:{lineno}: {s.strip()[:100]!r}")
     assert not bad, "\n".join(bad)
+
+
+def test_every_module_path_the_docs_name_imports():
+    """A dotted ``hemob_mj.…`` name in README or docs/ is an importable module or an attribute
+    of one: a module moved or a function renamed fails here, not in a reader's script."""
+    import importlib
+    bad = []
+    for p in [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]:
+        for name in sorted(set(re.findall(r"\bhemob_mj(?:\.[A-Za-z_]\w*)+", p.read_text()))):
+            parts = name.split(".")
+            for i in range(len(parts), 0, -1):
+                try:
+                    obj = importlib.import_module(".".join(parts[:i]))
+                    break
+                except ImportError:
+                    continue
+            try:
+                for attr in parts[i:]:
+                    obj = getattr(obj, attr)
+            except AttributeError:
+                bad.append(f"{p.relative_to(ROOT)}: {name}")
+    assert not bad, "\n".join(bad)
