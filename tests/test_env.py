@@ -104,3 +104,26 @@ def test_inside_an_async_vector_env():
         envs.close()
     single = rollout(make(duration=0.5), 1, [1.1] * 5)[0]
     assert np.array_equal(single[-1], obs[0])
+
+
+def test_info_has_the_documented_keys_at_reset_every_step_and_on_divergence():
+    """INFO_KEYS from reset, each step and the step a divergence ends (docs/controllers.md):
+    a policy may read info["diverged"] or info["course_end"] on any step."""
+    from hemob_mj.apps.env import INFO_KEYS
+    from hemob_mj.engine.sim import SimulationDiverged
+    env = make(terrain="asphalt", duration=0.2)
+    _, info = env.reset(seed=0)
+    assert tuple(info) == INFO_KEYS
+    assert info["diverged"] is None and info["immobilized"] is False and info["course_end"] is False
+    for _ in range(3):
+        _, _, terminated, _, info = env.step(np.array([1.0], np.float32))
+        assert tuple(info) == INFO_KEYS and not terminated and info["diverged"] is None
+        assert all(type(info[k]) is float for k in ("t", "x", "v_x", "u_hept", "eta_vmp", "energy_in"))
+    sim = env.unwrapped.sim
+
+    def diverge(n):
+        raise SimulationDiverged(sim.data.time, "qacc is not finite")
+    sim.run_steps = diverge
+    obs, reward, terminated, truncated, info = env.step(np.array([1.0], np.float32))
+    assert terminated and not truncated and reward == 0.0 and np.isfinite(obs).all()
+    assert tuple(info) == INFO_KEYS and "qacc is not finite" in info["diverged"]

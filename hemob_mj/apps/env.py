@@ -39,7 +39,7 @@ drives the same course); the same seed and actions give the same episode bit for
 them with the power unit commanding drive: the summary's rule, ``hemob_mj.engine.task``), reaches the course end, or the simulation diverges
 (``info["diverged"]``); ``truncated`` at ``duration``.
 
-Drivelines (physics.md §3.4), to set an agent beside the differentials real 4x4s carry:
+Drivelines (docs/drivelines.md), to set an agent beside the differentials real 4x4s carry:
 
 * ``front_axle=``, ``rear_axle=`` give the agent's HE-PTU axle differentials, the values and
   meaning of the vehicle file's ``[driveline]`` keys (``open``, ``locked``, ``torsen``,
@@ -55,8 +55,13 @@ Drivelines (physics.md §3.4), to set an agent beside the differentials real 4x4
   observation's ``u_hept`` reads 1, ``omega_ring`` and ``t_brake`` 0). ``None`` (default): the
   agent. The axle keywords compose with the agent or an HE-PTU name only.
 
-``info["driveline"]`` is the run's label, as in summaries: ``agent``, ``agent+locked-rear``,
-``torsen``, ``optimized+clutch-rear`` …
+``info`` (reset and every step, the same keys, :data:`INFO_KEYS`): ``t`` (s), ``x`` (m),
+``v_x`` (m/s), ``u_hept`` (the measured ratio), ``eta_vmp``, ``vmi``, ``min_wmi`` (the
+indices now), ``energy_in`` (J since reset), ``terrain_seed``, ``driveline`` (the run's
+label, as in summaries: ``agent``, ``agent+locked-rear``, ``torsen``, ``optimized+clutch-rear``
+…), ``immobilized`` and ``course_end`` (which stop ended the episode, both False until one
+does) and ``diverged`` (None, or the divergence's message when the simulation diverged: the
+step that ends so has reward 0 and the observation's non-finite values as 0).
 """
 from __future__ import annotations
 
@@ -70,6 +75,8 @@ from hemob_mj.controllers.base import Command, Measurement
 from hemob_mj.engine.task import STOP_END, STOP_IMMOBILE, Protocol, Stops, course_length, end_x, speed_estimate
 from hemob_mj.physics.driveline import BUILTIN_LAYOUTS, DRIVELINES, DrivelineConflict, resolve_layout
 
+INFO_KEYS = ("t", "x", "v_x", "u_hept", "eta_vmp", "vmi", "min_wmi", "energy_in", "terrain_seed",
+             "driveline", "immobilized", "course_end", "diverged")
 OBS_FIELDS = (("v_x", "v_y", "yaw_rate", "y", "yaw", "omega0", "t_in", "u_hept", "omega_ring",
                "t_brake", "f_demand")
               + tuple(f"{q}_{w}" for q in ("omega", "slip", "f_x", "r_z") for w in ("FL", "FR", "RL", "RR")))
@@ -210,12 +217,14 @@ class HeptuEnv(gym.Env):
         self._stops.check(m.t, m.x, sim.driving())
         return observation(m), self._info(m)
 
-    def _info(self, m: Measurement) -> dict:
+    def _info(self, m: Measurement, immobilized: bool = False, course_end: bool = False) -> dict:
+        """The info dict of reset() and step(): every key always there (INFO_KEYS)."""
         ind = self.sim.indices()
-        return {"t": m.t, "x": m.x, "v_x": m.v_x, "u_hept": m.u_hept, "driveline": self.label,
-                "eta_vmp": float(ind["eta_vmp"]),
-                "vmi": float(ind["vmi"]), "min_wmi": float(np.min(ind["wmi"])), "terrain_seed": self._sim_seed,
-                "energy_in": self.sim.energy_in}
+        return {"t": float(m.t), "x": float(m.x), "v_x": float(m.v_x), "u_hept": None if m.u_hept is None else float(m.u_hept),
+                "eta_vmp": float(ind["eta_vmp"]), "vmi": float(ind["vmi"]),
+                "min_wmi": float(np.min(ind["wmi"])), "energy_in": float(self.sim.energy_in),
+                "terrain_seed": self._sim_seed, "driveline": self.label,
+                "immobilized": bool(immobilized), "course_end": bool(course_end), "diverged": self._diverged}
 
     def step(self, action):
         from hemob_mj.engine.sim import SimulationDiverged
@@ -238,8 +247,7 @@ class HeptuEnv(gym.Env):
             self._diverged = str(e)
             m = sim.measurement()
             obs = np.nan_to_num(observation(m), nan=0.0, posinf=0.0, neginf=0.0)
-            info = {"t": sim.data.time, "diverged": self._diverged, "driveline": self.label}
-            return obs, 0.0, True, False, info
+            return obs, 0.0, True, False, self._info(m)
         self._x_last = m.x
         dx = m.x - x0
         if self.reward_kind == "eta_vmp":
@@ -253,9 +261,7 @@ class HeptuEnv(gym.Env):
         immobile, at_end = why == STOP_IMMOBILE, why == STOP_END
         terminated = bool(immobile or at_end)
         truncated = bool(not terminated and m.t >= self.duration - 1e-9)
-        info = self._info(m)
-        info.update(immobilized=bool(immobile), course_end=bool(at_end))
-        return observation(m), float(reward), terminated, truncated, info
+        return observation(m), float(reward), terminated, truncated, self._info(m, immobile, at_end)
 
     # ---------------------------------------------------------------- rendering
     def render(self):
