@@ -151,3 +151,10 @@ def test_bad_vehicle_description_exits_2(tmp_path, capsys, edit, field):
                      "--vehicle", str(veh))
     err = capsys.readouterr().err.strip()
     assert rc == 2 and field in err and len(err.splitlines()) == 1
+
+
+def test_compare_names_the_driveline_given_twice(capsys):
+    from hemob_mj.apps.cli import main
+    rc = main(["compare", "--drivelines", "optimized,conventional,optimized", "--check"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err == "--drivelines: 'optimized' is given twice"

@@ -335,8 +335,11 @@ def cmd_compare(args) -> int:
     drivelines = None
     if args.drivelines is not None:
         drivelines = [d.strip() for d in args.drivelines.split(",") if d.strip()]
-        if not drivelines or len(set(drivelines)) != len(drivelines):
+        if not drivelines:
             raise BadInput("--drivelines: give a comma list of distinct drivelines (" + ", ".join(DRIVELINES) + ")")
+        twice = [d for i, d in enumerate(drivelines) if d in drivelines[:i]]
+        if twice:
+            raise BadInput(f"--drivelines: {twice[0]!r} is given twice")
         for d in drivelines:
             if d not in DRIVELINES:
                 raise BadInput(f"--drivelines: {d!r} is not one of {', '.join(DRIVELINES)}")
