@@ -234,3 +234,27 @@ def test_the_run_loops_rows_carry_the_state_a_frame_poses():
         assert np.array_equal(row[c["sd"]:c["xpos"]], b.data.sensordata), j
         assert row[0] + b.dt == pytest.approx(b.data.time, abs=1e-12)
     assert b.data.qpos[0] > T.scenario.start_x + 1.0           # it moved: the rows are not all one state
+
+
+def test_render_runs_your_own_controller(tmp_path, capsys):
+    """render --controller: the clip is a run of the file's controller (it is called at
+    the control instants, and its label names the default clip); with --driveline too, exit 2."""
+    calls = tmp_path / "calls.txt"
+    ctl = tmp_path / "mine.py"
+    ctl.write_text("from hemob_mj.controllers.base import Command\n"
+                   "class Mine:\n    name = 'mine-rule'\n"
+                   "    def update(self, m, terrain):\n"
+                   f"        open({str(calls)!r}, 'a').write(f'{{m.t:.3f}}\\n')\n"
+                   "        return Command(u_hept=1.1)\n")
+    clip = tmp_path / "m.mp4"
+    rc = main(["render", "--quiet", "--controller", f"{ctl}:Mine", "--terrain", "soil", "--duration", "1",
+               "--fps", "5", "--width", "96", "--height", "64", "--out", str(clip)])
+    assert rc == 0 and len(frames(clip)) == 6
+    t = [float(x) for x in calls.read_text().split()]
+    assert len(t) >= 45 and t[0] == 0.0 and np.allclose(np.diff(t), 0.02, atol=1e-3)   # every 20 ms
+    rc = main(["render", "--quiet", "--controller", f"{ctl}:Mine", "--terrain", "soil", "--check"])
+    assert rc == 0
+    rc = main(["render", "--quiet", "--controller", f"{ctl}:Mine", "--driveline", "optimized",
+               "--terrain", "soil", "--out", str(tmp_path / "x.mp4")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and err.startswith("--driveline") and len(err.splitlines()) == 1

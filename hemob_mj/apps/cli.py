@@ -132,7 +132,7 @@ def _controller(args, vehicle=None):
     from hemob_mj.apps.plugins import PluginError, resolve
     specs = args.controller or []
     if len(specs) > 1:
-        raise BadInput("--controller: simulate runs one controller; give it once")
+        raise BadInput("--controller: a run takes one controller; give it once")
     if not specs:
         return args.driveline, None
     if args.driveline is not None:
@@ -143,6 +143,24 @@ def _controller(args, vehicle=None):
     except PluginError as e:
         raise BadInput(str(e)) from None
     return cs.label, cs
+
+
+def _protocol(args):
+    """simulate's and render's protocol (--speed or --power) and the speed the course's length assumes."""
+    from hemob_mj.engine.task import POWER_SPEED_ESTIMATE, Protocol
+    if args.power is not None:
+        return Protocol("power", speed=args.speed or 8.0, power=args.power), POWER_SPEED_ESTIMATE
+    protocol = Protocol("speed", speed=args.speed or 8.0)
+    return protocol, protocol.speed
+
+
+def _make(cspec, vehicle):
+    """The controller of a --controller spec for ``vehicle`` (None for none); its errors are bad input."""
+    from hemob_mj.apps.plugins import PluginError
+    try:
+        return None if cspec is None else cspec.make(vehicle)
+    except PluginError as e:
+        raise BadInput(str(e)) from None
 
 
 def _driveline_label(driveline, vehicle, controller_label=None) -> str:
@@ -193,28 +211,16 @@ def _live_view(args):
 
 def cmd_simulate(args) -> int:
     from hemob_mj.engine.runner import run
-    from hemob_mj.engine.sim import Protocol
     label, cspec = _controller(args)
     given = [f"--{k}" for k in ("host", "port", "rate") if getattr(args, k) is not None]
     if given and not args.live:
         raise BadInput(f"{given[0]}: only with --live")
-    if args.power is not None:
-        protocol = Protocol("power", speed=args.speed or 8.0, power=args.power)
-        speed_est = 25.0
-    else:
-        protocol = Protocol("speed", speed=args.speed or 8.0)
-        speed_est = protocol.speed
+    protocol, speed_est = _protocol(args)
     vehicle, terrain, sc, name = _terrain(args, args.duration, speed_est)
     label = _driveline_label(args.driveline, vehicle, cspec.label if cspec is not None else None)
     seed = sc.seed
     out = check_out_dir(args.out or f"runs/{safe_name(label)}-{safe_name(name)}-{seed}")
-    ctrl = None
-    if cspec is not None:
-        from hemob_mj.apps.plugins import PluginError
-        try:
-            ctrl = cspec.make(vehicle)
-        except PluginError as e:
-            raise BadInput(str(e)) from None
+    ctrl = _make(cspec, vehicle)
     if args.check:
         if not args.quiet:
             print(f"ok: {label} on {name} (seed {seed}), vehicle {vehicle.name}, "
@@ -326,9 +332,9 @@ def cmd_compare(args) -> int:
     for spec in args.controller or []:
         try:
             cs = resolve(spec)
-            cs.make(vehicle)
         except PluginError as e:
             raise BadInput(str(e)) from None
+        _make(cs, vehicle)
         if cs.label in [c.label for c in specs]:
             raise BadInput(f"--controller {spec}: label {cs.label!r} is given twice")
         specs.append(cs)
@@ -390,27 +396,27 @@ def cmd_compare(args) -> int:
 
 def cmd_render(args) -> int:
     from hemob_mj.physics.driveline import DRIVELINES, STUDY_DRIVELINES
-    from hemob_mj.engine.sim import Protocol
-    if args.driveline is None:
+    _, cspec = _controller(args)       # --controller: one run of it, instead of --driveline
+    if cspec is not None:
+        drivelines = [cspec.label]
+    elif args.driveline is None:
         drivelines = [None]            # the --vehicle file's [driveline] must define it (below)
     elif args.driveline == "all":
         drivelines = list(STUDY_DRIVELINES)
     else:
         drivelines = [d.strip() for d in args.driveline.split(",")]
-    for d in drivelines:
+    for d in drivelines if cspec is None else ():
         if d is not None and d not in DRIVELINES:
             raise BadInput(f"--driveline: {d!r} is not one of {', '.join(DRIVELINES)} (or 'all', or a "
                            "comma list for a side-by-side clip)")
     for name in ("width", "height"):
         if getattr(args, name) % 2:
             raise BadInput(f"--{name}: must be even for H.264 (got {getattr(args, name)})")
-    if args.power is not None:
-        protocol, speed_est = Protocol("power", speed=args.speed or 8.0, power=args.power), 25.0
-    else:
-        protocol = Protocol("speed", speed=args.speed or 8.0)
-        speed_est = protocol.speed
+    protocol, speed_est = _protocol(args)
     vehicle, terrain, sc, name = _terrain(args, args.duration, speed_est)
-    labels = [_driveline_label(d, vehicle) for d in drivelines]
+    ctrl = _make(cspec, vehicle)
+    labels = ([_driveline_label(None, vehicle, cspec.label)] if cspec is not None
+              else [_driveline_label(d, vehicle) for d in drivelines])
     out = check_out_file(args.out or (f"runs/{safe_name('-'.join(labels))}-{safe_name(name)}-{sc.seed}.mp4"),
                          suffixes=(".mp4",))
     from hemob_mj.apps import render
@@ -430,7 +436,8 @@ def cmd_render(args) -> int:
         res, n = render.render_run(vehicle, terrain, drivelines[0], protocol, args.duration, out,
                                    args.width, args.height, args.fps, args.arrows,
                                    progress=progress, terrain_name=name, seed=sc.seed,
-                                   camera=args.camera, wheel=args.wheel, plots=args.plots)
+                                   camera=args.camera, wheel=args.wheel, plots=args.plots,
+                                   controller=ctrl)
         code = _report_stop("render", res, None)
         if code is not None:
             return code
@@ -716,6 +723,9 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--driveline", default=None,
                    help="one driveline, 'all' (the study's three side by side) or a comma list; may be left "
                         "out where the --vehicle file's [driveline] names its differentials")
+    r.add_argument("--controller", action="append", default=None, metavar="FILE.py:Class",
+                   help="render a run of your own HE-PTU controller (FILE.py:Class or module:Class) "
+                        "instead of a --driveline")
     common(r)
     r.set_defaults(duration=10.0)
     g = r.add_mutually_exclusive_group()
