@@ -213,3 +213,24 @@ def test_nodata_over_the_region_exits_2_naming_the_file_and_where(tmp_path, caps
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "spec.toml: dem: dem.npy holds nodata over the region" in err[0], err
     assert not (tmp_path / "o" / "results.sqlite").exists()
+
+
+def test_a_class_npy_of_whole_floats_is_its_integers_and_other_floats_exit_2(tmp_path, capsys):
+    """A `.npy` class raster of floats holding whole numbers gives the units the classes of the
+    same integers; a fraction (no class value) exits 2 naming classes.raster."""
+    from hemob_mj.apps.area import cut_units, load_area_spec
+    z = _plane()
+    cls = np.ones(z.shape, dtype=np.int16)
+    cls[:, 40:] = 7
+    got = {}
+    for name, arr in (("int", cls), ("float", cls.astype(float))):
+        np.save(tmp_path / f"{name}.npy", arr)
+        body = BASIC + f'[classes]\nraster = "{name}.npy"\nmap = {{ 1 = "meadow", 7 = "soil" }}\n'
+        sp = load_area_spec(_spec(tmp_path, body, z))
+        got[name] = cut_units(sp, sp.load_dem()).cls
+    assert np.array_equal(got["int"], got["float"]) and set(np.unique(got["int"])) == {1, 7}
+    np.save(tmp_path / "half.npy", cls + 0.5)
+    p = _spec(tmp_path, BASIC + '[classes]\nraster = "half.npy"\nmap = { 1 = "meadow", 7 = "soil" }\n', z)
+    assert main(["area", str(p), "--check", "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "spec.toml: classes.raster: half.npy: must hold a 2D array of integers" in err[0]

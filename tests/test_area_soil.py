@@ -128,3 +128,30 @@ def test_the_report_has_a_row_per_class_with_its_ground(tmp_path):
     n1, n7 = (int((units.valid & (units.cls == c)).sum()) for c in (1, 7))
     assert f"| 1 | `meadow` | {n1} | 100.0% / 1.000 |" in text
     assert f"| 7 | soil lete-sand (phi 30) | {n7} | 0.0% / 0.250 |" in text
+
+
+@pytest.mark.parametrize("entry", [
+    '"quicksand"', '{ soil = "quicksand" }', '{ soil = "lete-sand", n = -0.2 }',
+    '{ soil = "lete-sand", mu_px = 0.3 }', '{ mu_px = 2.5 }', '{ k = 0.0 }',
+    '{ f_r = "a" }', '{ kc = 1.0 }'])
+def test_a_bad_class_is_refused_as_a_scenarios_class_is_on_the_specs_field(tmp_path, entry):
+    """hemob area checks a class entry with the scenario's [terrain.classes] checks: the
+    same message, naming the spec's `classes.map.7[.KEY]`."""
+    import tomllib
+
+    from hemob_mj.apps.area import AreaSpecError, load_area_spec
+    from hemob_mj.inputs.classes import ClassesTable
+    from hemob_mj.physics.soils import SOILS
+    from hemob_mj.physics.terrain import PRESETS
+    with pytest.raises(ValueError) as scenario:
+        ClassesTable(raster="lc.npy", map={"7": tomllib.loads(f"v = {entry}")["v"]}).rows(PRESETS, SOILS)
+    with pytest.raises(AreaSpecError) as area:
+        load_area_spec(_area(tmp_path, f'{{ 1 = "meadow", 7 = {entry} }}'))
+    assert str(area.value) == "spec.toml: " + str(scenario.value).removeprefix("terrain.")
+
+
+def test_a_class_k_is_any_positive_value_as_a_scenarios(tmp_path):
+    """k's range is a scenario class's and a segment's, > 0 (docs/reference/files.md)."""
+    from hemob_mj.apps.area import load_area_spec
+    sp = load_area_spec(_area(tmp_path, '{ 1 = "meadow", 7 = { mu_px = 0.3, k = 5000.0 } }'))
+    assert sp.classes["map"][7] == {"base": "soil", "mu_px": 0.3, "k": 5000.0}

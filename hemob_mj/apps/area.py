@@ -112,56 +112,33 @@ def _table(raw, key, allowed, w) -> dict:
 
 
 def _class_of(where, v, base) -> dict:
-    """A [classes] map entry: a preset name, a named soil (Bekker–Wong, on the base preset's
-    other values), or a table of mu_px, k, f_r (and base), or of a soil: ``soil`` and/or the
-    six Bekker values (interfaces.md "Soils"), checked as a scenario's class is."""
+    """A [classes] map entry, checked as a scenario's class is
+    (:func:`hemob_mj.inputs.classes.class_entry`): a preset name, a named soil (Bekker–Wong, on
+    the base preset's other values), or a table of a soil (``soil`` and/or the six Bekker
+    values, interfaces.md "Soils") or of any of mu_px, k, f_r (the base preset's others), and
+    ``base``: ``{"base": preset, and the values given}``."""
+    from hemob_mj.inputs.classes import EQ15_KEYS, class_entry
     from hemob_mj.inputs.soilspec import SOIL_KEYS
+    from hemob_mj.physics.soil_places import soil_from
     from hemob_mj.physics.soils import SOILS
     from hemob_mj.physics.terrain import PRESET_NAMES
-    if isinstance(v, str):
-        if v in SOILS:
-            return {"base": base, "soil": v}
-        if v not in PRESET_NAMES:
-            _err(where, f"{v!r} is not a terrain preset ({', '.join(PRESET_NAMES)}), a named soil "
-                        f"nor a table of values")
-        return {"base": v}
-    if not isinstance(v, dict) or not v:
+    if not isinstance(v, (str, dict)) or not v:
         _err(where, "must be a preset name, a named soil or a table of mu_px, k, f_r (or of a soil)")
-    extra = set(v) - {"mu_px", "k", "f_r", "base", "soil", *SOIL_KEYS}
-    if extra:
-        _err(f"{where}.{min(extra)}", "unknown key")
-    out = {"base": v.get("base", base)}
-    if out["base"] not in PRESET_NAMES:
-        _err(f"{where}.base", f"{out['base']!r} is not a terrain preset")
-    soil = {k: v[k] for k in ("soil", *SOIL_KEYS) if k in v}
-    if soil:
-        eq15 = [k for k in ("mu_px", "k", "f_r") if k in v]
-        if eq15:
-            _err(f"{where}.{eq15[0]}", "a class sets a soil (Bekker–Wong) or mu_px, k, f_r (Eq. 15), not both")
-        out.update(_soil_of(where, soil))
-    for k, (lo, hi) in {"mu_px": (0.0, 2.0), "k": (0.0, 1e3), "f_r": (0.0, 0.5)}.items():
-        if k in v:
-            out[k] = _number(f"{where}.{k}", v[k], lo, hi, lo_open=(k != "f_r"))
-    return out
-
-
-def _soil_of(where, soil: dict) -> dict:
-    """A class's soil keys, checked by the scenario's own rules (the keys' ranges, the named
-    soil, every value given without a name)."""
-    from pydantic import ValidationError
-
-    from hemob_mj.inputs.soilspec import SoilKeys
-    from hemob_mj.physics.soil_places import soil_from
+    given = {"soil": v} if isinstance(v, str) else {k: x for k, x in v.items() if k != "base"}
     try:
-        keys = SoilKeys.model_validate(soil)
-    except ValidationError as e:
-        err = e.errors()[0]
-        _err(f"{where}.{err['loc'][0]}" if err["loc"] else where, err["msg"])
-    try:
-        soil_from(keys.soil, keys.bekker_given(), f"{where}.", "soil", None, "an area class")
+        row = class_entry(v if isinstance(v, str) else given, where, PRESET_NAMES, SOILS, partial=True)
+        if isinstance(row, str):
+            return {"base": row}
+        if row.sets_soil():
+            soil_from(row.soil, row.bekker_given(), f"{where}.", "soil", None, "an area class")
     except ValueError as e:
         raise AreaSpecError(str(e)) from None
-    return soil
+    out = {"base": base if isinstance(v, str) else v.get("base", base)}
+    if out["base"] not in PRESET_NAMES:
+        _err(f"{where}.base", f"{out['base']!r} is not a terrain preset")
+    if row.sets_soil():         # the values as given (the spec's fingerprint and the runs' keys hold them)
+        return out | {k: given[k] for k in ("soil", *SOIL_KEYS) if k in given}
+    return out | {k: getattr(row, k) for k in EQ15_KEYS if getattr(row, k) is not None}
 
 
 def _seeds(where, seeds) -> list[int]:
@@ -179,6 +156,7 @@ def load_area_spec(path: str | Path) -> AreaSpec:
     """Read and validate an area spec; every error names ``FILE: field``. Paths in it are
     relative to the spec's folder."""
     from hemob_mj.apps.sweep import spec_header
+    from hemob_mj.inputs.classes import class_value
     from hemob_mj.physics.terrain import PRESET_NAMES
     p = Path(path)
     raw, w, name, dl = spec_header(p, AreaSpecError, TOP_KEYS, ["conventional", "non-optimized", "optimized"])
@@ -211,9 +189,9 @@ def load_area_spec(path: str | Path) -> AreaSpec:
         cmap = {}
         for k, v in ct["map"].items():
             try:
-                kv = int(k)
-            except ValueError:
-                _err(f"{w}: classes.map.{k}", "class values are integers")
+                kv = class_value(k, f"{w}: classes.map")
+            except ValueError as e:
+                raise AreaSpecError(str(e)) from None
             cmap[kv] = _class_of(f"{w}: classes.map.{k}", v, base)
         classes = {"raster": file_of("classes.raster", ct["raster"]), "map": cmap}
     ut = _table(raw, "units", UNIT_KEYS, w)
@@ -333,39 +311,20 @@ def cut_units(spec: AreaSpec, dem, samples: int = 9) -> Units:
 
 
 def classes_of(spec: AreaSpec, dem, x0, y0, nx, ny, samples: int = 5) -> np.ndarray:
-    """The majority class of the raster over each unit (sampled on a grid inside it)."""
-    from hemob_mj.inputs.dem import DemError
+    """The majority class of the raster over each unit (sampled on a grid inside it, as a
+    scenario's nodes are: :func:`hemob_mj.inputs.classes.classes_at`); a raster that does not
+    cover the region is refused."""
+    from hemob_mj.inputs.classes import classes_at
     path = Path(spec.classes["raster"])
     u = (np.arange(samples) + 0.5) / samples * spec.size
     px = (x0 + np.arange(nx)[:, None] * spec.size + u[None, :]).ravel()
     py = (y0 + np.arange(ny)[:, None] * spec.size + u[None, :]).ravel()
     PX, PY = np.meshgrid(px, py)
-    if path.suffix.lower() == ".npy":                 # on the DEM's own grid, row 0 north
-        arr = np.flipud(np.load(path, allow_pickle=False))
-        if arr.shape != dem.z.shape:
-            _err(f"{Path(spec.source).name}: classes.raster",
-                 f"{path.name}: a .npy raster must have the DEM's shape {dem.z.shape}, got {arr.shape}")
-        i = np.clip(np.floor(PX / dem.cell_x).astype(int), 0, arr.shape[1] - 1)
-        j = np.clip(np.floor(PY / dem.cell_y).astype(int), 0, arr.shape[0] - 1)
-        vals = arr[j, i]
-    else:
-        try:
-            import rasterio
-            from pyproj import Transformer
-            with rasterio.open(path) as src:
-                band, tr, crs = src.read(1, masked=True), src.transform, src.crs
-        except Exception as e:  # noqa: BLE001
-            raise DemError(f"classes.raster: {path.name} cannot be read: {type(e).__name__}: {e}") from None
-        if crs is None or dem.crs is None:
-            _err(f"{Path(spec.source).name}: classes.raster", f"{path.name}: a GeoTIFF raster and the DEM both need a CRS")
-        E, N = dem.to_crs(PX, PY)
-        E, N = Transformer.from_crs(dem.crs, crs, always_xy=True).transform(E, N)
-        row, col = rasterio.transform.rowcol(tr, E.ravel(), N.ravel())
-        row, col = np.asarray(row).reshape(E.shape), np.asarray(col).reshape(E.shape)
-        if (col < 0).any() or (row < 0).any() or (col >= band.shape[1]).any() or (row >= band.shape[0]).any():
-            _err(f"{Path(spec.source).name}: classes.raster", f"{path.name} does not cover the region")
-        vals = np.ma.filled(band, -1)[row, col]
-    vals = vals.reshape(ny, samples, nx, samples).transpose(0, 2, 1, 3).reshape(ny, nx, -1).astype(np.int64)
+    try:
+        vals = classes_at(path, dem, PX, PY, f"{Path(spec.source).name}: classes.raster", whole=True)
+    except ValueError as e:
+        raise AreaSpecError(str(e)) from None
+    vals = vals.reshape(ny, samples, nx, samples).transpose(0, 2, 1, 3).reshape(ny, nx, -1)
     out = np.empty((ny, nx), np.int64)
     for j in range(ny):
         for i in range(nx):

@@ -37,41 +37,54 @@ class ClassesTable(BaseModel):
 
     def rows(self, presets: dict, soils=None) -> dict[int, tuple[float, float, float] | ClassValues]:
         """Class value → (μ_px, k, f_r) of an Eq. 15 class (a name: the preset's mean μ_px, its
-        k and f_r, of ``presets``) or the :class:`ClassValues` of a class that sets a soil (a
-        name of ``soils``: ``soil`` alone). ValueError naming ``terrain.classes.map.KEY[.field]``
-        where a key is not an integer, a name neither a preset nor a soil, or values are bad.
-        ``soils`` None: a name that is not a preset is a soil (the scenario was checked)."""
+        k and f_r, of ``presets``) or the :class:`ClassValues` of a class that sets a soil
+        (each entry checked by :func:`class_entry`, naming ``terrain.classes.map.KEY[.field]``)."""
         out = {}
         for key, val in self.map.items():
-            w = f"terrain.classes.map.{key}"
-            try:
-                c = int(key)
-            except ValueError:
-                raise ValueError(f"terrain.classes.map: {key!r} is not an integer class value") from None
-            if isinstance(val, str):
-                if val in presets:
-                    p = presets[val]
-                    out[c] = (p.mu_mean, p.k, p.f_r)
-                elif soils is None or val in soils:
-                    out[c] = ClassValues(soil=val)
-                else:
-                    raise ValueError(f"{w}: unknown terrain {val!r}; known: {', '.join(presets)} (terrain "
-                                     f"presets), {', '.join(soils)} (named soils)"[:400])
-                continue
-            out[c] = row = _values(val, w)
-            if row.sets_soil():
-                if soils is not None and row.soil is not None and row.soil not in soils:
-                    raise ValueError(f"{w}.soil: unknown soil {row.soil!r}; known: {', '.join(soils)}"[:400])
-                both = [q for q in EQ15_KEYS if getattr(row, q) is not None]
-                if both:
-                    raise ValueError(f"{w}.{both[0]}: a class sets a soil or Eq. 15's mu_px, k, f_r, "
-                                     "not both")
-                continue
-            for q in EQ15_KEYS:
-                if getattr(row, q) is None:
-                    raise ValueError(f"{w}.{q}: required (a class's values are mu_px, k and f_r, or a soil)")
-            out[c] = (row.mu_px, row.k, row.f_r)
+            c = class_value(key, "terrain.classes.map")
+            row = class_entry(val, f"terrain.classes.map.{key}", presets, soils)
+            if isinstance(row, str):
+                p = presets[row]
+                row = (p.mu_mean, p.k, p.f_r)
+            elif not row.sets_soil():
+                row = (row.mu_px, row.k, row.f_r)
+            out[c] = row
         return out
+
+
+def class_value(key: str, where: str) -> int:
+    """A ``map`` key's class value: ValueError naming ``where.KEY`` where it is not an integer."""
+    try:
+        return int(key)
+    except ValueError:
+        raise ValueError(f"{where}.{key}: class values are integers") from None
+
+
+def class_entry(val, where: str, presets, soils=None, partial: bool = False) -> str | ClassValues:
+    """One ``map`` entry, checked: a name of ``presets`` (returned as it is), a named soil of
+    ``soils`` (its :class:`ClassValues`) or a table of values (its :class:`ClassValues`: Eq.
+    15's mu_px, k and f_r, or a soil, not both; ``partial``: any of mu_px, k, f_r, the others
+    a base preset's). ValueError naming ``where[.field]``. ``soils`` None: a name that is not
+    a preset is a soil (the scenario was checked)."""
+    if isinstance(val, str):
+        if val in presets:
+            return val
+        if soils is None or val in soils:
+            return ClassValues(soil=val)
+        raise ValueError(f"{where}: unknown terrain {val!r}: it is not a terrain preset "
+                         f"({', '.join(presets)}) nor a named soil ({', '.join(soils)})"[:400])
+    row = _values(val, where)
+    if row.sets_soil():
+        if soils is not None and row.soil is not None and row.soil not in soils:
+            raise ValueError(f"{where}.soil: unknown soil {row.soil!r}; known: {', '.join(soils)}"[:400])
+        both = [q for q in EQ15_KEYS if getattr(row, q) is not None]
+        if both:
+            raise ValueError(f"{where}.{both[0]}: a class sets a soil or Eq. 15's mu_px, k, f_r, not both")
+        return row
+    for q in EQ15_KEYS:
+        if getattr(row, q) is None and not partial:
+            raise ValueError(f"{where}.{q}: required (a class's values are mu_px, k and f_r, or a soil)")
+    return row
 
 
 def _values(val: dict, where: str) -> ClassValues:
@@ -86,44 +99,50 @@ def _values(val: dict, where: str) -> ClassValues:
 
 
 @functools.lru_cache(maxsize=4)
-def _raster(path: str, mtime: float):
+def _raster(path: str, mtime: float, where: str):
     p = Path(path)
     if p.suffix.lower() == ".npy":
         try:
             a = np.load(p, allow_pickle=False)
         except (OSError, ValueError) as e:
-            raise ValueError(f"terrain.classes.raster: {p.name}: cannot be read ({e})") from None
-        if a.ndim != 2 or not np.issubdtype(a.dtype, np.integer):
-            raise ValueError(f"terrain.classes.raster: {p.name}: must hold a 2D integer array, got {a.dtype} {a.shape}")
+            raise ValueError(f"{where}: {p.name}: cannot be read ({e})") from None
+        integral = np.issubdtype(a.dtype, np.integer) or (
+            np.issubdtype(a.dtype, np.floating) and bool(np.all(np.isfinite(a) & (a == np.round(a)))))
+        if a.ndim != 2 or not integral:
+            raise ValueError(f"{where}: {p.name}: must hold a 2D array of integers (of an integer type, or "
+                             f"whole floats), got {a.dtype} {a.shape}")
         return np.flipud(a).astype(np.int64), None, None
     try:
         import rasterio
         with rasterio.open(p) as src:
             band, tr, crs = src.read(1, masked=True), src.transform, src.crs
     except ImportError:
-        raise ValueError(f"terrain.classes.raster: {p.name}: a GeoTIFF needs rasterio and pyproj") from None
+        raise ValueError(f"{where}: {p.name}: a GeoTIFF needs rasterio and pyproj") from None
     except Exception as e:  # noqa: BLE001 — rasterio's errors are many
-        raise ValueError(f"terrain.classes.raster: {p.name}: cannot be read ({type(e).__name__}: {e})") from None
+        raise ValueError(f"{where}: {p.name}: cannot be read ({type(e).__name__}: {e})") from None
     if crs is None:
-        raise ValueError(f"terrain.classes.raster: {p.name}: has no CRS (hemob needs one to place it on the DEM)")
+        raise ValueError(f"{where}: {p.name}: has no CRS (hemob needs one to place it on the DEM)")
     return np.ma.filled(band.astype(np.int64), NODATA), tr, crs.to_wkt()
 
 
-def classes_at(t, dem, px: np.ndarray, py: np.ndarray) -> np.ndarray:
-    """The class value (NODATA where none) at the DEM-frame points (px, py), nearest cell."""
-    p = Path(t.raster)
+def classes_at(raster, dem, px: np.ndarray, py: np.ndarray, where: str = "terrain.classes.raster",
+               whole: bool = False) -> np.ndarray:
+    """The class value of the file ``raster`` at the DEM-frame points (px, py), nearest cell:
+    NODATA where the raster has none or off the raster (``whole``: a point off it is refused).
+    ValueError naming ``where``."""
+    p = Path(raster)
     if not p.is_file():
-        raise ValueError(f"terrain.classes.raster: {p}: no such file")
-    arr, tr, crs = _raster(str(p.resolve()), p.stat().st_mtime)
+        raise ValueError(f"{where}: {p}: no such file")
+    arr, tr, crs = _raster(str(p.resolve()), p.stat().st_mtime, where)
     if tr is None:
         if arr.shape != dem.z.shape:
-            raise ValueError(f"terrain.classes.raster: {p.name}: a .npy raster must have the DEM's shape "
+            raise ValueError(f"{where}: {p.name}: a .npy raster must have the DEM's shape "
                              f"{dem.z.shape}, got {arr.shape}")
         i = np.floor(px / dem.cell_x).astype(np.int64)
         j = np.floor(py / dem.cell_y).astype(np.int64)
     else:
         if dem.crs is None:
-            raise ValueError(f"terrain.classes.raster: {p.name}: a GeoTIFF needs a DEM with a CRS")
+            raise ValueError(f"{where}: {p.name}: a GeoTIFF needs a DEM with a CRS")
         import rasterio.transform
         from pyproj import Transformer
         E, N = dem.to_crs(px, py)
@@ -131,6 +150,8 @@ def classes_at(t, dem, px: np.ndarray, py: np.ndarray) -> np.ndarray:
         row, col = rasterio.transform.rowcol(tr, np.ravel(E), np.ravel(N))
         j, i = np.asarray(row).reshape(np.shape(px)), np.asarray(col).reshape(np.shape(px))
     ok = (i >= 0) & (j >= 0) & (i < arr.shape[1]) & (j < arr.shape[0])
+    if whole and not ok.all():
+        raise ValueError(f"{where}: {p.name} does not cover the region")
     out = np.full(np.shape(px), NODATA, np.int64)
     out[ok] = arr[j[ok], i[ok]]
     return out
@@ -141,7 +162,7 @@ def apply_classes(t, dem, origin, x, y, mu, k, fr, presets: dict):
     class keeps its own); ValueError naming ``terrain.classes.map`` for a class value of the
     raster under the nodes that has no mapping."""
     X, Y = np.meshgrid(np.asarray(x, float) + origin[0], np.asarray(y, float) + origin[1])
-    cls = classes_at(t, dem, X, Y)
+    cls = classes_at(t.raster, dem, X, Y)
     table = t.rows(presets)
     mu, k, fr = mu.copy(), k.copy(), fr.copy()
     for c in np.unique(cls):
@@ -159,7 +180,7 @@ def soil_classes_map(t, dem, origin, x, y, index: dict[int, int]) -> np.ndarray:
     """Over the nodes x × y, (ny, nx): ``index[c]`` where the node's class c sets a soil, −1
     elsewhere (the terrain's soil map, :attr:`hemob_mj.physics.terrain.Terrain.soil_patch`)."""
     X, Y = np.meshgrid(np.asarray(x, float) + origin[0], np.asarray(y, float) + origin[1])
-    cls = classes_at(t, dem, X, Y)
+    cls = classes_at(t.raster, dem, X, Y)
     out = np.full(cls.shape, -1.0)
     for c, j in index.items():
         out[cls == c] = j
