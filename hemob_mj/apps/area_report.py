@@ -134,25 +134,34 @@ def write_units_csv(spec, dem, units, maps, path: Path) -> str:
     xc, yc = units.centres()
     ny, nx = units.shape
     along, across = units.along_across(spec.headings)
+    names = {c: class_name(ground(spec, c)).replace("`", "") for c in np.unique(units.cls).tolist()}
     tmp = path.with_suffix(".csv.part")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(["unit", "col", "row", "x", "y", "easting", "northing", "driveline", "valid", "p_go", "p_go_se",
                     "speed_made_good", *[f"share_{c}" for c in CAUSES], "slope", "max_grade_along",
-                    "max_side_slope", "roughness", "class"])
+                    "max_side_slope", "roughness", "class", "class_name"])
         for j in range(ny):
             for i in range(nx):
                 for d in spec.drivelines:
                     ok = bool(units.valid[j, i])
-                    f = (lambda a: f"{a[j, i]:.6g}") if ok else (lambda a: "")
+                    f = (lambda a: _num(a[j, i])) if ok else (lambda a: "")
                     e, n = dem.to_crs(xc[i], yc[j])
                     w.writerow([j * nx + i, i, j, f"{xc[i]:.3f}", f"{yc[j]:.3f}", f"{e:.10g}", f"{n:.10g}", d, int(ok),
                                 f(maps.p[d]), f(maps.se[d]), f(maps.v[d]), *[f(maps.causes[d][c]) for c in CAUSES],
-                                f"{units.slope()[j, i]:.6g}", f"{along[:, j, i].max():.6g}",
-                                f"{across[:, j, i].max():.6g}", f"{units.rough[j, i]:.6g}",
-                                "" if units.cls[j, i] == -1 else int(units.cls[j, i])])
+                                _num(units.slope()[j, i]), _num(along[:, j, i].max()),
+                                _num(across[:, j, i].max()), _num(units.rough[j, i]),
+                                "" if units.cls[j, i] == -1 else int(units.cls[j, i]),
+                                names[int(units.cls[j, i])]])
     tmp.replace(path)
     return path.name
+
+
+def _num(x) -> str:
+    """A unit's value in units.csv: 6 significant digits; 0 below 1e-9 (a float rounding's
+    artefact, such as a P(go) of 2e-15 from an interpolation weight of 1 − 1e-15: a P(go) is
+    a share of at most 1000 seeds × 72 headings, a slope of 1e-9 is level)."""
+    return f"{x if abs(x) >= 1e-9 else 0.0:.6g}"
 
 
 def write_geotiffs(spec, dem, units, maps, out: Path) -> list[str]:
@@ -223,7 +232,8 @@ def draw_maps(spec, dem, units, maps, path: Path) -> str:
         lims, below = limits[d]
         _hatch(ax, units, below, km)
         ax.legend(handles=[Patch(facecolor="none", edgecolor="k", hatch="///", label="beyond the quasi-static "
-                                 f"limit\ntan θ ≤ {limit_text(lims)} ({below.sum()} units)")],
+                                 f"limit\ntan θ ≤ {limit_text(lims, by_class=True)} "
+                                 f"({plural(int(below.sum()), 'unit')})")],
                   loc="lower right", fontsize=6, framealpha=0.7)
     fig.colorbar(im, ax=axes[0, :n].tolist(), shrink=0.85, label="P(go); black: the 90 % contour")
     if n == 2:
@@ -246,8 +256,8 @@ def draw_maps(spec, dem, units, maps, path: Path) -> str:
             gi = ax.imshow(np.ma.masked_invalid(g), cmap="PuOr", vmin=-top, vmax=top, alpha=0.8,
                            origin="lower", extent=ext, interpolation="nearest")
         fig.colorbar(gi, ax=axes[1, :].tolist(), shrink=0.85, label="ΔP(go)")
-    fig.suptitle(f"{spec.name}: {int(units.valid.sum())} units of {units.size:g} m, {spec.headings} headings",
-                 fontsize=10)
+    fig.suptitle(f"{spec.name}: {plural(int(units.valid.sum()), 'unit')} of {units.size:g} m, "
+                 f"{plural(spec.headings, 'heading')}", fontsize=10)
     tmp = path.with_suffix(".part.png")
     fig.savefig(tmp, dpi=110)
     plt.close(fig)
@@ -268,6 +278,11 @@ def _hatch(ax, units, sel, km) -> None:
     if verts:
         ax.add_patch(PathPatch(MPath(verts, codes), facecolor="none", edgecolor="k", hatch="///", lw=0.0,
                                alpha=0.6))
+
+
+def plural(n: int, noun: str) -> str:
+    """``n noun``, the noun plural but for one: "1 heading", "8 headings"."""
+    return f"{n} {noun}" + ("" if n == 1 else "s")
 
 
 def _share(p, units) -> float:
@@ -367,7 +382,13 @@ def _validation_lines(spec, validation: dict, held_out: int) -> list[str]:
 def class_table(spec, units) -> dict[int, dict]:
     """Class value → its terrain (preset and values) for the classes present (-1: base)."""
     present = sorted(set(np.unique(units.cls[units.valid]).tolist())) or [-1]
-    return {c: ({"base": spec.base} if c == -1 else spec.classes["map"][c]) for c in present}
+    return {c: ground(spec, c) for c in present}
+
+
+def ground(spec, c: int) -> dict:
+    """The terrain of class value ``c`` (hemob_mj.apps.area._class_of's table; -1: no class,
+    the ``base`` preset)."""
+    return {"base": spec.base} if c == -1 else spec.classes["map"][c]
 
 
 def quasi_static(spec, units) -> dict:
@@ -392,19 +413,28 @@ def quasi_static(spec, units) -> dict:
                 continue        # a Bekker–Wong soil class: the limit is Eq. 15's (μ_px, f_r), not a soil's
             pr = PRESETS[cls["base"]]
             lims[c] = lim = grade_limit(v, layout, cls.get("mu_px", pr.mu_mean), cls.get("f_r", pr.f_r))
-            sel = units.valid & ((units.cls == c) if c != -1 else True)
+            sel = units.valid & (units.cls == c)          # -1: the units without a class
             below |= sel & ~(np.mean(along <= lim, axis=0) >= GO)
         out[d] = (lims, below)
     return out
 
 
-def limit_text(lims: dict) -> str:
+def limit_text(lims: dict, by_class: bool = False) -> str:
     """A driveline's tan θ limit over the classes: one value, or their range (— where every
-    class is a Bekker–Wong soil, which has no Eq. 15 limit)."""
+    class is a Bekker–Wong soil, which has no Eq. 15 limit); ``by_class``: each class's
+    (up to four; more, the range's ends' classes)."""
     if not lims:
         return "—"
     lo, hi = min(lims.values()), max(lims.values())
-    return f"{lo:.3f}" if hi - lo < 5e-4 else f"{lo:.3f}–{hi:.3f}"
+    if hi - lo < 5e-4:
+        return f"{lo:.3f}"
+    if not by_class:
+        return f"{lo:.3f}–{hi:.3f}"
+    name = {c: "no class" if c == -1 else f"class {c}" for c in lims}
+    if len(lims) <= 4:
+        return ", ".join(f"{v:.3f} on {name[c]}" for c, v in lims.items())
+    (c0, v0), (c1, v1) = min(lims.items(), key=lambda cv: cv[1]), max(lims.items(), key=lambda cv: cv[1])
+    return f"{v0:.3f} on {name[c0]} … {v1:.3f} on {name[c1]}, by class"
 
 
 def _where(units, sel) -> str:
@@ -431,7 +461,7 @@ def quasi_static_lines(spec, units, maps) -> list[str]:
     soil = False
     for d, (lims, below) in quasi_static(spec, units).items():
         # the units of a class with a limit (a Bekker–Wong soil class has none: left out)
-        ok = units.valid if -1 in lims else units.valid & np.isin(units.cls, list(lims))
+        ok = units.valid & np.isin(units.cls, list(lims))
         soil |= bool((units.valid & ~ok).any())
         qs = ok & ~below
         runs = (maps.p[d] >= GO) & ok
@@ -462,7 +492,8 @@ def write_report(spec, dem, units, design, maps, path: Path, runs: int, wall: fl
              f"DEM `{Path(spec.dem).name}`: {dem.z.shape[1]} × {dem.z.shape[0]} cells of {dem.cell_x:.4g} × "
              f"{dem.cell_y:.4g} m" + (", with its CRS" if dem.crs else ", no CRS (a bare array)") + ". "
              f"Region {units.shape[1] * units.size / 1e3:.3g} × {units.shape[0] * units.size / 1e3:.3g} km: "
-             f"{nv} valid units of {units.size:g} m (of {units.gx.size}), {spec.headings} headings each.", "",
+             f"{plural(nv, 'valid unit')} of {units.size:g} m (of {units.gx.size}), "
+             f"{plural(spec.headings, 'heading')} each.", "",
              _method_text(spec, design, runs, wall) + (beyond_text(spec, units, GRADE_LIMIT) if design else ""), "",
              "## Where each driveline goes", "",
              f"| driveline | share of the region at P(go) ≥ {GO:.0%} | mean P(go) | mean speed made good, m/s "

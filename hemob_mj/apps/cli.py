@@ -525,8 +525,9 @@ def cmd_area(args) -> int:
             print(f"note: units of {sp.size:g} m are smaller than the DEM's cells ({dem.cell_x:.3g} × "
                   f"{dem.cell_y:.3g} m): their slopes are the bicubic surface's between cell centres")
         if not args.quiet:
-            print(f"ok: {sp.name}: {int(units.valid.sum())} units of {sp.size:g} m × {sp.headings} headings; "
-                  f"{n} runs → {out}")
+            from hemob_mj.apps.area_report import plural
+            print(f"ok: {sp.name}: {plural(int(units.valid.sum()), 'unit')} of {sp.size:g} m × "
+                  f"{plural(sp.headings, 'heading')}; {n} runs → {out}")
         return EXIT_OK
     res = on_dask(args, area, sp, out)
     if not args.quiet:

@@ -1,0 +1,91 @@
+"""hemob area's outputs read as they should: units.csv without float artefacts and with each
+unit's class named, counts in the singular for one, the hatching and its legend by each
+unit's own class's quasi-static limit."""
+from __future__ import annotations
+
+import csv
+from types import SimpleNamespace
+
+import numpy as np
+import pytest
+
+pytest.importorskip("matplotlib")
+
+
+def _spec(tmp_path, classes: str, headings: int = 1, grade: float = 0.5):
+    """A 800 m × 600 m plane rising ``grade`` eastwards in units of 100 m; no class (-1) west
+    of x = 400 m, class 7 east."""
+    from hemob_mj.apps.area import cut_units, load_area_spec
+    x = np.arange(80) * 10.0
+    z = 100.0 + grade * np.meshgrid(x, np.arange(60))[0]
+    np.save(tmp_path / "dem.npy", z)
+    cls = np.full(z.shape, -1, dtype=np.int16)
+    cls[:, 40:] = 7
+    np.save(tmp_path / "lc.npy", cls)
+    p = tmp_path / "spec.toml"
+    p.write_text('name = "t"\ndem = "dem.npy"\ncell = 10.0\ndrivelines = ["conventional"]\n'
+                 f'[units]\nsize = 100.0\nheadings = {headings}\n'
+                 f'[classes]\nraster = "lc.npy"\nmap = {classes}\n')
+    sp = load_area_spec(p)
+    dem = sp.load_dem()
+    return sp, dem, cut_units(sp, dem)
+
+
+def _maps(units, p: float):
+    full = np.full(units.shape, p)
+    from hemob_mj.apps.area_report import CAUSES
+    return SimpleNamespace(p={"conventional": full}, se={"conventional": full}, v={"conventional": full},
+                           causes={"conventional": {c: np.zeros(units.shape) for c in CAUSES}})
+
+
+def test_units_csv_prints_a_rounding_artefact_as_0_and_names_each_units_class(tmp_path):
+    """A P(go) of 2e-15 (an interpolation weight of 1 − 1e-15) reads 0, a level plane's
+    slope 0; beside the class value, its ground in words (the base preset where none)."""
+    from hemob_mj.apps.area_report import write_units_csv
+    sp, dem, units = _spec(tmp_path, '{ 7 = { soil = "lete-sand", phi = 30 } }', grade=0.0)
+    write_units_csv(sp, dem, units, _maps(units, 2e-15), tmp_path / "units.csv")
+    rows = list(csv.DictReader(open(tmp_path / "units.csv", newline="")))
+    assert len(rows) == units.gx.size and {r["p_go"] for r in rows} == {"0"}
+    assert {r["slope"] for r in rows} == {"0"} and {r["max_side_slope"] for r in rows} == {"0"}
+    assert {(r["class"], r["class_name"]) for r in rows} == {("", "soil"), ("7", "soil lete-sand (phi 30)")}
+    write_units_csv(sp, dem, units, _maps(units, 0.123456789), tmp_path / "units.csv")
+    assert {r["p_go"] for r in csv.DictReader(open(tmp_path / "units.csv", newline=""))} == {"0.123457"}
+
+
+def test_the_hatching_and_its_legend_take_each_units_own_class_limit_and_one_heading_is_singular(
+        tmp_path, monkeypatch):
+    """On a 0.5 grade, uphill (one heading, east): beyond the soil preset's all-open limit (μ −
+    f_r over 1 + 2μh/L ≈ 0.34) the units without a class are hatched, within asphalt's the
+    class 7 units are not (the base's limit was every unit's); the legend gives each class's
+    limit, and the title and report.md say "1 heading"."""
+    import matplotlib.figure
+
+    from hemob_mj.apps.area_report import draw_maps, quasi_static, write_report
+    sp, dem, units = _spec(tmp_path, '{ 7 = "asphalt" }')
+    lims, below = quasi_static(sp, units)["conventional"]
+    assert lims[-1] < 0.5 < lims[7]
+    assert np.array_equal(below, units.valid & (units.cls == -1)) and below.any()
+    seen = {}
+
+    def savefig(fig, path, **kw):
+        seen["title"] = fig._suptitle.get_text()
+        seen["legend"] = [t.get_text() for ax in fig.axes if ax.get_legend()
+                          for t in ax.get_legend().get_texts()]
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)
+    monkeypatch.setattr("pathlib.Path.replace", lambda self, target: None)
+    draw_maps(sp, dem, units, _maps(units, 0.5), tmp_path / "map_p_go.png")
+    n = int(below.sum())
+    assert seen["title"].endswith(f"{int(units.valid.sum())} units of 100 m, 1 heading"), seen
+    assert seen["legend"] == [f"beyond the quasi-static limit\ntan θ ≤ {lims[-1]:.3f} on no class, "
+                              f"{lims[7]:.3f} on class 7 ({n} units)"], seen
+    monkeypatch.undo()
+    write_report(sp, dem, units, None, _maps(units, 0.5), tmp_path / "report.md", 0, 0.0, {}, 0)
+    text = (tmp_path / "report.md").read_text()
+    assert f"{int(units.valid.sum())} valid units of 100 m (of {units.gx.size}), 1 heading each." in text
+
+
+def test_a_legend_of_more_than_four_limits_names_the_classes_at_the_ends_of_their_range():
+    from hemob_mj.apps.area_report import limit_text
+    lims = {1: 0.40, 2: 0.30, 3: 0.45, 4: 0.35, 9: 0.50}
+    assert limit_text(lims, by_class=True) == "0.300 on class 2 … 0.500 on class 9, by class"
+    assert limit_text(lims) == "0.300–0.500" and limit_text({1: 0.3, 2: 0.3002}, by_class=True) == "0.300"
