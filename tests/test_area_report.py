@@ -89,3 +89,10 @@ def test_a_legend_of_more_than_four_limits_names_the_classes_at_the_ends_of_thei
     lims = {1: 0.40, 2: 0.30, 3: 0.45, 4: 0.35, 9: 0.50}
     assert limit_text(lims, by_class=True) == "0.300 on class 2 … 0.500 on class 9, by class"
     assert limit_text(lims) == "0.300–0.500" and limit_text({1: 0.3, 2: 0.3002}, by_class=True) == "0.300"
+
+
+def test_area_check_says_1_heading(tmp_path, capsys):
+    from hemob_mj.apps.cli import main
+    sp, _, units = _spec(tmp_path, '{ 7 = "asphalt" }')
+    assert main(["area", sp.source, "--check", "--out", str(tmp_path / "o")]) == 0
+    assert f"{int(units.valid.sum())} units of 100 m × 1 heading;" in capsys.readouterr().out
