@@ -1,4 +1,4 @@
-"""The torque-vectoring rear axle's controller (physics.md §3.4): the plug-in point and a
+"""The torque-vectoring rear axle's controller (docs/drivelines.md): the plug-in point and a
 simple slip-and-yaw law of its own.
 
 A vectoring controller is any object with ``update(Measurement, steer) -> (T_left, T_right)``

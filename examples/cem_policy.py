@@ -5,7 +5,7 @@ A linear policy over four features of the observation,
     u = clip(1 + θ · [1, s_front − s_rear, (s_front + s_rear)/2, V_x/10], u_lock, u_max),
 
 is trained on fixed terrain seeds under the ``power`` protocol (equal input power, where a
-longer distance is a real mobility gain, physics.md §7) with ``reward="progress"`` (metres
+longer distance is a real mobility gain, docs/controllers.md) with ``reward="progress"`` (metres
 advanced per step), then evaluated on held-out seeds against ``non-optimized`` (u = 1) and
 ``adaptive``, through the same run loop as ``hemob simulate`` (the policy is wrapped as a
 controller), so the numbers are the summaries' distance and mean η_vmp.

@@ -407,11 +407,15 @@ def test_no_shipped_text_points_outside_the_repository():
                 dest = (p.parent / target.split("#")[0]).resolve()
                 if not dest.is_relative_to(ROOT) or not dest.exists():
                     bad.append(f"{p.relative_to(ROOT)}:{i}: broken or outside link {target}")
-    for folder in ("hemob_mj", "controllers"):
+    for folder in ("hemob_mj", "controllers", "examples", "scripts"):
         for p in sorted((ROOT / folder).rglob("*.py")):
             for lineno, s in _shipped_strings(p):
                 if _OUTSIDE.search(s):
                     bad.append(f"{p.relative_to(ROOT)}:{lineno}: {s.strip()[:100]!r}")
+            # docstrings and comments too: a reader of the source has the repository, not the spec
+            for lineno, line in enumerate(p.read_text().splitlines(), 1):
+                if _OUTSIDE.search(line):
+                    bad.append(f"{p.relative_to(ROOT)}:{lineno}: {line.strip()[:100]}")
     assert not bad, "\n".join(bad)
 
 

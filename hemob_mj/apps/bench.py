@@ -1,4 +1,4 @@
-"""``hemob bench``: every driveline and controller scored on the standard maps (interfaces.md).
+"""``hemob bench``: every driveline and controller scored on the standard maps (docs/bench.md).
 
 Each entry (a built-in driveline, a ``--controller`` plug-in, or either with a vehicle
 file's axles, ``NAME@VEHICLE.toml``) runs on the two standard maps of

@@ -1,4 +1,4 @@
-"""The ``hemob`` command line (interfaces.md). Exit codes: 0 success, 2 bad input
+"""The ``hemob`` command line (docs/reference/commands.md). Exit codes: 0 success, 2 bad input
 (one line naming the field), 3 diverged simulation, 1 anything else."""
 from __future__ import annotations
 
@@ -165,7 +165,7 @@ def _make(cspec, vehicle):
 
 def _driveline_label(driveline, vehicle, controller_label=None) -> str:
     """The run's driveline label from --driveline (or a --controller's label) and the vehicle
-    file's [driveline] parts (physics.md §3.4): a file that names center, front_axle or
+    file's [driveline] parts (docs/drivelines.md): a file that names center, front_axle or
     rear_axle defines the driveline, and --driveline may then be left out; where the two
     disagree, exit 2 naming ``driveline.<part>`` (DrivelineConflict, a VehicleError)."""
     from hemob_mj.physics.driveline import PARTS, resolve_layout

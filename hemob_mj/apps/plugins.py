@@ -4,7 +4,7 @@ The class implements the interface of :mod:`hemob_mj.controllers.base` (``uses_t
 ``reset()``, ``update(Measurement, TerrainQuery | None) -> Command``). It is constructed as
 ``Class(vehicle)`` when its constructor takes an argument, else ``Class()``. Its label in
 logs, summaries, tables and figures is the class attribute ``name`` if it has one, else
-the class name (interfaces.md).
+the class name (docs/controllers.md).
 """
 from __future__ import annotations
 

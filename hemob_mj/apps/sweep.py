@@ -1,4 +1,4 @@
-"""Mobility maps: ``hemob sweep SPEC.toml`` and ``hemob map DIR`` (interfaces.md).
+"""Mobility maps: ``hemob sweep SPEC.toml`` and ``hemob map DIR`` (docs/mobility-maps.md).
 
 A sweep runs every combination of the axes' values × drivelines × seeds, each run as
 ``hemob simulate`` would, on Dask (a LocalCluster of worker processes, or an existing
@@ -12,7 +12,7 @@ A run is **go** when the vehicle's midpoint advanced ``goal`` metres along +x wi
 ``duration`` and it was never immobilized (hemob_mj.engine.task: advanced < 0.5 m over the last 3 s,
 all of them with drive commanded, after the launch); it stops at the goal, or as soon as it is
 immobilized, and its summary's ``immobilized`` is that stop. Speed made good: goal / time to goal.
-A launch is not an immobilization (physics.md §8): unless the scenario sets ``start_speed``,
+A launch is not an immobilization (docs/mobility-maps.md): unless the scenario sets ``start_speed``,
 each run starts rolling at its commanded speed (speed protocol) or 1 m/s (power).
 """
 from __future__ import annotations
@@ -36,7 +36,7 @@ RUN_FIELDS = {"speed": (0.0, 30.0, True), "power": (0.0, 150e3, True), "duration
               "goal": (0.0, 20000.0, True)}
 SCENARIO_AXES = ("length", "width", "resolution", "grade", "roughness", "variation", "start_x", "start_speed")
 POWER_START_SPEED = 1.0   # m/s, a power-protocol run's rolling start where the scenario gives none
-# the launch (physics.md §8): runs start rolling at the commanded speed (speed protocol) or
+# the launch (docs/mobility-maps.md): runs start rolling at the commanded speed (speed protocol) or
 # POWER_START_SPEED unless the scenario sets start_speed, and immobility is judged after it
 LAUNCH_RULE = "rolling start at the commanded speed; immobility after the launch"
 SEGMENT_FIELDS = ("x0", "x1", "mu_px", "k", "f_r", "track", "grade")

@@ -237,7 +237,7 @@ DIFF_NAMES = ("center", "front", "rear")
 
 
 def diff_elements(v: Vehicle, topology: str, layout) -> tuple[list[str], list[str]]:
-    """The MJCF of the differentials other than open (physics.md §3.4): each gets a fixed
+    """The MJCF of the differentials other than open (docs/drivelines.md): each gets a fixed
     tendon ``<name>_rel`` = ½(q_a − q_b), its outputs' turn relative to its case (its
     spider's DOF, massless), on which a locked differential's equality ``<name>_lock`` holds
     the outputs' speeds equal (a weld of the gear set), and a Torsen or clutch-pack
@@ -271,7 +271,7 @@ REAR_PROP = {"conventional": "prop_rear", "heptu": "input"}
 
 
 def vectoring_tendons(v: Vehicle, topology: str, layout, name: str, outs) -> list[str]:
-    """The torque-vectoring rear axle's two clutches (physics.md §3.4): the open rear
+    """The torque-vectoring rear axle's two clutches (docs/drivelines.md): the open rear
     differential stays, and a shaft geared to its case turns (1 + overdrive) times faster;
     a clutch from that shaft to each wheel is a fixed tendon ``<name>_tvl``/``_tvr`` =
     (1 + overdrive)/u_fd·q_prop − q_wheel (the clutch's slip), whose frictionloss, the

@@ -1,4 +1,4 @@
-"""The kernel's stages of the locked, Torsen and clutch-pack differentials (physics.md §3.4),
+"""The kernel's stages of the locked, Torsen and clutch-pack differentials (docs/drivelines.md),
 compiled into :func:`hemob_mj.engine.kernel.advance`'s step: their friction limits before the
 step, the torques, speeds and losses read back after it, and their work.
 

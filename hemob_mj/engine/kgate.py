@@ -1,4 +1,4 @@
-"""The kernel's collision gate (physics.md §4: MuJoCo contacts for the bodies only): the rims'
+"""The kernel's collision gate (MuJoCo contacts for the bodies only: docs/reference/model.md): the rims'
 and the chassis box's collisions with the terrain are switched on only where a body can come
 within the margin of the ground before the next gate, each body's clearance measured from
 a plane tilted with the ground under it. Called by

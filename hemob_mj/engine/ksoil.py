@@ -1,4 +1,4 @@
-"""The kernel's tire stage on Bekker–Wong soil (physics.md §4b): which soil is under a wheel,
+"""The kernel's tire stage on Bekker–Wong soil (docs/soils.md): which soil is under a wheel,
 and the wheel's step of :func:`hemob_mj.physics.soil.soil_wheel` on the kernel's arrays (its
 ruts in S, its sinkage and compaction resistance in O). Called by
 :func:`hemob_mj.engine.kernel.stage_tires` only where a scenario sets a soil."""
@@ -84,7 +84,7 @@ def hard_ground(S, i, v_x, omega, r_w, dt):
 
 def soil_params(p, scenario, vehicle) -> None:
     """The tire–terrain law of the scenario's [soil] table and its segments', patches' and
-    classes' soils (physics.md §4b) into the kernel's parameters ``p`` (a view of P by name);
+    classes' soils (docs/soils.md) into the kernel's parameters ``p`` (a view of P by name);
     the patches' and classes' soils are found in the terrain's maps (:attr:`Terrain.soil_patch`)."""
     from hemob_mj.physics.soil import NRUT
     from hemob_mj.physics.terrain import patch_soils_of, soils_of

@@ -119,7 +119,7 @@ PARAMS = Layout("P_", (
     # the vehicle's sensors evaluated by the kernel
     ("own_sensors", 1, "1: the kernel writes sensordata after each mj_step1; 0: MuJoCo does"),
     ("dsbl_sensor", 1, "the mjDSBL_SENSOR bit, set for the duration of a kernel call; 0: never"),
-    # the tire–terrain law (physics.md §4b)
+    # the tire–terrain law (docs/soils.md)
     ("soil", 1, "0: Eq. 15 everywhere; 1: the Bekker–Wong law somewhere (physics/soil.py)"),
     ("soil_tab", 6 * MAX_SOILS, "the soils: n, k_c, k_φ, c, φ (rad), K each"),
     ("soil_course", 1, "the course's soil (its row of soil_tab); −1: Eq. 15"),
@@ -135,7 +135,7 @@ PARAMS = Layout("P_", (
     # a route (hemob_mj.physics.route): its progress, end and off-route stops
     ("route", 1, "1: a route is followed (progress along it, its end and off-route stops); 0: the line y = 0"),
     ("route_len", 1, "m, the route's length"), ("off_route", 1, "m, |e_y| beyond which the rows stop"),
-    # the differentials center, front, rear (physics.md §3.4)
+    # the differentials center, front, rear (docs/drivelines.md)
     ("diffs", 1, "1: a locked, Torsen or clutch differential (their readback and friction)"),
     ("diff_code", 3, "driveline.DIFF_*: open, locked, torsen, clutch"),
     ("diff_bias", 1, "Torsen bias ratio TBR"), ("diff_pre", 1, "N·m, clutch preload"),

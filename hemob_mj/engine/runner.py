@@ -1,4 +1,4 @@
-"""One run end to end: build, step, log to MCAP, summarize (interfaces.md)."""
+"""One run end to end: build, step, log to MCAP, summarize (docs/reference/)."""
 from __future__ import annotations
 
 import contextlib

@@ -42,7 +42,7 @@ from hemob_mj.inputs.vehicle import G, Vehicle
 
 
 def default_controller(driveline: str, vehicle: Vehicle, protocol: str = "speed"):
-    """The HE-PTU controller that defines each driveline of the study (physics.md §7)."""
+    """The HE-PTU controller that defines each driveline of the study (docs/reference/model.md)."""
     if driveline == "non-optimized":
         return FixedRatio(1.0)
     if driveline == "optimized":
@@ -129,7 +129,7 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         self._models = models
         # a terrain held as a moving window: this simulation's own window
         self.terrain = terrain.own_window() if getattr(terrain, "window", None) is not None else terrain
-        # the differentials (physics.md §3.4): --driveline's, or the vehicle file's [driveline]
+        # the differentials (docs/drivelines.md): --driveline's, or the vehicle file's [driveline]
         # parts; the label names the combination (DrivelineConflict where the two disagree)
         self.layout, self.driveline = resolve_layout(driveline, vehicle.driveline, controller is not None)
         self.topology = self.layout.topology
@@ -238,7 +238,7 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         mujoco.mj_forward(m, d)
         rolling = self.start_speed > 0.0
         if rolling:
-            self._rolling_start(self.start_speed)      # the scenario's start_speed (physics.md §8)
+            self._rolling_start(self.start_speed)      # the scenario's start_speed (docs/terrain.md)
         self.slip = np.zeros(4)
         self.tan_a = np.zeros(4)
         self.power_unit = PowerUnit(v)
@@ -321,7 +321,7 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         """The terrain oracle handed to controllers: (μ_px, k, f_r) at points."""
         px, py = np.broadcast_arrays(np.asarray(px, float), np.asarray(py, float))
         if getattr(self, "_kP", None) is not None and self._kP[self._K.P_SOIL] != 0.0:
-            # on Bekker–Wong soil the oracle is the law at the wheels (physics.md §4b): the
+            # on Bekker–Wong soil the oracle is the law at the wheels (docs/soils.md): the
             # nearest wheel's peak thrust over R_z, its slope's k and f_rc/R_z
             o = self.out
             wp = o["wheel_pos"]
@@ -422,5 +422,5 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
 
     # ------------------------------------------------------------------ indices
     def indices(self) -> dict:
-        """Mobility indices (physics.md §6) of the step just taken, from simulator state."""
+        """Mobility indices (docs/reference/model.md) of the step just taken, from simulator state."""
         return self._ind

@@ -64,7 +64,7 @@ END_MARGIN = 6.0         # m, the run stops when the front axle comes this close
 def launch_end(ramp_time: float, start_speed: float, speed: float) -> float:
     """When the launch ends (s): a vehicle started below the commanded speed is launching
     while V* ramps (the power unit's ramp time); one started rolling at or above it has no
-    launch (0). A launch is not an immobilization (physics.md §8): the immobility rule's
+    launch (0). A launch is not an immobilization (docs/terrain.md): the immobility rule's
     window holds only rows at or after this time."""
     return 0.0 if 0.0 < speed <= start_speed else ramp_time
 

@@ -1,4 +1,4 @@
-"""A scenario's ``[route]`` table (interfaces.md "Terrain in two dimensions, … routes"): the
+"""A scenario's ``[route]`` table (docs/routes.md): the
 waypoints the vehicle drives through, given inline or in a file (CSV of x,y per line, or a
 GeoJSON LineString), and the lateral acceleration its speed is planned down to in curves.
 
@@ -180,7 +180,7 @@ class RouteSpec(BaseModel):
         return self
 
     def in_dem_frame(self, dem, origin=(0.0, 0.0)) -> None:
-        """A GeoJSON file's coordinates are in the DEM's CRS (interfaces.md): where the
+        """A GeoJSON file's coordinates are in the DEM's CRS (docs/routes.md): where the
         scenario's DEM has one (a GeoTIFF's; hemob_mj.inputs.dem.Dem.geo maps the frame to
         it), they are taken to the terrain's frame, less ``origin``. CSV files and inline
         waypoints are in the frame already, as is a GeoJSON over a DEM without a CRS."""

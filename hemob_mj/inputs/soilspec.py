@@ -1,4 +1,4 @@
-"""The keys that set a Bekker–Wong soil (interfaces.md "Soils") wherever one may be set: the
+"""The keys that set a Bekker–Wong soil (docs/reference/files.md, [soil]) wherever one may be set: the
 scenario's ``[soil]`` table, a ``[[segment]]``, a ``[[patch]]`` and a class of
 ``[terrain.classes]``. Their types and ranges only: a name is resolved, and the parameters
 that depend on the tire (k_c/b + k_φ > 0) are checked, by :func:`hemob_mj.physics.terrain.soil_from`

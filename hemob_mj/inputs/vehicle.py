@@ -2,7 +2,7 @@
 
 Every number of the vehicle model (MJCF, tire, driveline, controllers) comes from
 here; code holds templates, not numbers. The default file is
-``models/hemob-4x4.toml`` (physics.md §2).
+``models/hemob-4x4.toml`` (docs/reference/model.md, the multibody model).
 """
 from __future__ import annotations
 
@@ -47,7 +47,7 @@ class Wheel:
     tire_stiffness: float
     tire_damping: float
     rolling_radius: tuple[float, float, float, float]
-    # the tire on deformable soil (physics.md §4b): inflation and carcass pressure decide
+    # the tire on deformable soil (docs/soils.md): inflation and carcass pressure decide
     # whether it acts as a rigid wheel or an elastic one; optional in a file (these defaults)
     inflation_pressure: float = 140e3      # Pa, 20 psi: an HMMWV's cross-country setting
     carcass_pressure: float = 30e3         # Pa, the carcass's stiffness as a pressure
@@ -97,7 +97,7 @@ class Driveline:
     gear_solref: tuple[float, float]
     gear_solimp: tuple[float, float, float, float, float]
     brake_solimp: tuple[float, float, float, float, float]
-    # the differentials (physics.md §3.4; interfaces.md "Driveline alternatives"): optional,
+    # the differentials (docs/drivelines.md): optional,
     # None where the file does not name them (then --driveline says what they are)
     center: str | None = None
     front_axle: str | None = None
@@ -110,7 +110,7 @@ class Driveline:
 
     @property
     def g_f(self) -> float:
-        """Front axle gearing after the HE-PTU carrier: u_lock·u_fd/(1+K) (physics.md §3.3)."""
+        """Front axle gearing after the HE-PTU carrier: u_lock·u_fd/(1+K) (docs/reference/model.md, u_HE-PTU)."""
         return self.u_lock * self.u_fd / (1.0 + self.K)
 
 

@@ -1,4 +1,4 @@
-"""The live view of ``hemob simulate --live`` (interfaces.md "Live view"): Foxglove's SDK
+"""The live view of ``hemob simulate --live`` (docs/reference/commands.md, live view): Foxglove's SDK
 WebSocket server (``foxglove.start_server``) on a context in which the run log
 (hemob_mj.io.log.McapLog) opens a twin of each of its channels, so that every channel of run.mcap
 is advertised to the Foxglove app and every message is streamed as it is logged, paced to

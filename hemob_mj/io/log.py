@@ -1,4 +1,4 @@
-"""The run log ``run.mcap`` (interfaces.md "Simulation log"), written by Foxglove's Python
+"""The run log ``run.mcap`` (docs/reference/log.md), written by Foxglove's Python
 SDK (``foxglove-sdk``: ``open_mcap``, a ``Channel`` per topic) and read back with the ``mcap``
 package's public reader.
 
@@ -21,7 +21,7 @@ WHEEL_FIELDS = ("omega", "v_x", "slip", "f_x", "f_y", "r_z", "mu_px", "k", "f_r"
                 "sinkage", "f_rc")
 DRIVELINE_FIELDS = ("t", "driveline", "u_hept", "u_hept_cmd", "t_brake", "omega_ring", "p_brake", "m_h",
                     "diff_torque_delta", "diff_speed_delta", "diff_power_loss")
-# the differentials' fields: arrays of 3, center, front axle, rear axle (physics.md §3.4)
+# the differentials' fields: arrays of 3, center, front axle, rear axle (docs/drivelines.md)
 DIFF_FIELDS = ("diff_torque_delta", "diff_speed_delta", "diff_power_loss")
 
 _UNITS = {"t": "s", "x": "m", "y": "m", "z": "m", "roll": "rad", "pitch": "rad", "yaw": "rad",

@@ -1,4 +1,4 @@
-"""Driveline control hardware (physics.md §3): power unit, governor, ring brake.
+"""Driveline control hardware (docs/reference/model.md, driveline): power unit, governor, ring brake.
 
 The mechanics (shafts, gear constraints) are in the MJCF; here are the parts that
 act on it each physics step: the power unit with its speed governor and the HE-PTU
@@ -18,7 +18,7 @@ import numba
 from hemob_mj.inputs.vehicle import Vehicle, VehicleError
 
 HEPTU_DRIVELINES = ("non-optimized", "optimized", "adaptive")
-# (center, front axle, rear axle) of the built-in drivelines without an HE-PTU (physics.md §3.4)
+# (center, front axle, rear axle) of the built-in drivelines without an HE-PTU (docs/drivelines.md)
 BUILTIN_LAYOUTS = {
     "conventional": ("open", "open", "open"),
     "part-time": ("locked", "open", "open"),
@@ -41,7 +41,7 @@ class DrivelineConflict(VehicleError):
 
 @dataclass(frozen=True)
 class DiffLayout:
-    """Which differential sits where (physics.md §3.4): ``center`` is open, locked, torsen,
+    """Which differential sits where (docs/drivelines.md): ``center`` is open, locked, torsen,
     clutch or heptu (the HE-PTU's planetary in its stead); the axles open, locked, torsen or
     clutch, the rear also vectoring (an open differential with two controlled clutches from
     a shaft ``vectoring_overdrive`` faster than its case, each up to ``vectoring_capacity``).
@@ -144,7 +144,7 @@ def topology_of(driveline: str) -> str:
 
 @numba.njit(cache=True)
 def diff_friction(code, t_in, bias, preload, ramp):
-    """The friction torque limit between a differential's outputs (physics.md §3.4), from its
+    """The friction torque limit between a differential's outputs (docs/drivelines.md), from its
     input torque: Torsen (TBR−1)/(TBR+1)·|T_in|, so that T_high ≤ TBR·T_low; clutch-pack
     T_pre + c·|T_in|; open, locked and vectoring (its controller sets its clutches): 0."""
     if code == DIFF_TORSEN:
@@ -155,7 +155,7 @@ def diff_friction(code, t_in, bias, preload, ramp):
 
 
 def u_hept_from_speeds(omega0: float, omega_front_axle: float, u_fd: float) -> float:
-    """u_HE-PTU = (ω_0/ω_front_axle)/u_fd (physics.md §3.3)."""
+    """u_HE-PTU = (ω_0/ω_front_axle)/u_fd (docs/reference/model.md, u_HE-PTU)."""
     return omega0 / (omega_front_axle * u_fd)
 
 

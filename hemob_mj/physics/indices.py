@@ -1,4 +1,4 @@
-"""Mobility indices of the paper (physics.md §6), each in one place with its equation.
+"""Mobility indices of the paper (docs/reference/model.md, mobility indices), each in one place with its equation.
 
 Arrays of four are in wheel order FL, FR, RL, RR; axle i = 0 is the front
 (the paper's i = 1), i = 1 the rear. All functions are vectorized: leading

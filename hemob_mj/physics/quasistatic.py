@@ -112,7 +112,7 @@ def _limits(w):
     return axle_torque_limit(w, slice(0, 2)), axle_torque_limit(w, slice(2, 4))
 
 
-# ------------------------------------------------------------------ the differentials' twins (physics.md §3.4)
+# ------------------------------------------------------------------ the differentials' twins (docs/drivelines.md)
 def diff_capacity(kind: str, a: float, b: float, bias: float = 3.0, preload: float = 0.0,
                   ramp: float = 0.0, capacity: float = 0.0) -> tuple[float, float]:
     """The two output torques at the largest input torque a differential passes with each
@@ -171,7 +171,7 @@ def traction_limit(w: WheelTerrain, layout, gear: Gearing = Gearing()) -> float:
 
 def grade_demand_and_loads(v, grade: float, f_r: float, speed: float = 0.0):
     """(Σ F_x demand, per-wheel R_z) of steady climbing: W·sin θ + f_r·W·cos θ + drag, the axle
-    loads with the load transfer of the CG height (physics.md §8)."""
+    loads with the load transfer of the CG height (docs/mobility-maps.md)."""
     from hemob_mj.inputs.vehicle import G
     th = math.atan(grade)
     W = v.total_mass * G
@@ -186,7 +186,7 @@ def grade_limit(v, layout, mu: float, f_r: float, k: float = 10.0, speed: float 
     """The steepest uniform grade (tan θ) a driveline climbs steadily on ground of μ_px, f_r:
     where :func:`traction_limit` meets the demand (bisection on tan θ). All open it is
     (μ − f_r)/(1 + 2μh/L), the unloaded front axle's limit; axles coupled kinematically by
-    the whole weight (a locked center, the HE-PTU) μ − f_r (physics.md §8)."""
+    the whole weight (a locked center, the HE-PTU) μ − f_r (docs/mobility-maps.md)."""
     gear = Gearing.of(v)
 
     def margin(g):

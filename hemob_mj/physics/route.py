@@ -1,4 +1,4 @@
-"""The path a vehicle follows on a route (physics.md §5b): the waypoints' polyline with each
+"""The path a vehicle follows on a route (docs/terrain.md): the waypoints' polyline with each
 corner rounded by a circular arc the vehicle can drive, sampled densely with its arc length,
 heading, curvature and planned speed, and the compiled queries of it that the lane keeping,
 the driver and the run's stops share (:func:`project`, :func:`planned_speed`).

@@ -1,4 +1,4 @@
-"""Soil as soil: the Bekker–Wong tire–terrain law (physics.md §4b), a wheel at a time, compiled.
+"""Soil as soil: the Bekker–Wong tire–terrain law (docs/soils.md), a wheel at a time, compiled.
 
 The law replaces Eq. 15's given μ_px, k and f_r by what follows from the soil's Bekker and
 Mohr–Coulomb parameters (n, k_c, k_φ, c, φ, K) and the tire (width b, diameter D, inflation

@@ -1,4 +1,4 @@
-"""Where a scenario sets Bekker–Wong soils (interfaces.md "Soils"): the course's ``[soil]``
+"""Where a scenario sets Bekker–Wong soils (docs/reference/files.md, [soil]): the course's ``[soil]``
 table, its ``[[segment]]``s, ``[[patch]]``es and the classes of ``[terrain.classes]``, each by
 a named soil (:data:`hemob_mj.physics.soils.SOILS`), explicit Bekker parameters, or a named
 soil with some parameters replaced. Resolved and checked here, ValueError naming the key

@@ -1,4 +1,4 @@
-"""Terrain: a heightfield plus co-registered μ_px, k and f_r maps (physics.md §5).
+"""Terrain: a heightfield plus co-registered μ_px, k and f_r maps (docs/reference/model.md, terrain).
 
 The terrain answers queries (height, slope, μ_px, k, f_r at points) and knows
 nothing of tires. Two tracks (left y = +track/2, right y = −track/2) carry
@@ -28,7 +28,7 @@ PRESET_NAMES = ("soil", "meadow", "asphalt")
 
 @dataclass(frozen=True)
 class Preset:
-    """Statistics of one terrain class (physics.md §5 table)."""
+    """Statistics of one terrain class (docs/reference/model.md, terrain)."""
     mu_mean: float
     mu_sigma: float
     mu_corr_length: float     # m
@@ -78,7 +78,7 @@ PATCH_VALUES = ("mu_px", "k", "f_r", "dz", "soil")
 
 
 class Patch(SoilKeys):
-    """A ``[[patch]]`` table: a shape over x–y and the values it sets there (interfaces.md);
+    """A ``[[patch]]`` table: a shape over x–y and the values it sets there (docs/reference/files.md);
     a soil by ``soil`` and/or n, k_c, k_phi, c, phi, K (:class:`SoilKeys`)."""
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     shape: Literal["rectangle", "circle", "polygon"]
@@ -163,7 +163,7 @@ class DemTable(BaseModel):
 
 
 class SoilTable(BekkerValues):
-    """The scenario's ``[soil]`` table (interfaces.md "Soils"): the tire–terrain law and, for
+    """The scenario's ``[soil]`` table (docs/reference/files.md, [soil]): the tire–terrain law and, for
     ``bekker-wong``, its soil, a named one (:data:`hemob_mj.physics.soils.SOILS`) or explicit
     values n, k_c, k_phi, c, phi, K (:class:`BekkerValues`, which also override a preset's)."""
     law: Literal["eq15", "bekker-wong"] = "eq15"
@@ -171,7 +171,7 @@ class SoilTable(BekkerValues):
 
 
 class Scenario(BaseModel):
-    """The scenario TOML of interfaces.md; also how presets are described."""
+    """The scenario TOML of docs/reference/files.md; also how presets are described."""
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     name: str = Field(min_length=1, max_length=200)
     base: Literal["soil", "meadow", "asphalt"] = "soil"
@@ -395,7 +395,7 @@ class Terrain(WindowMixin):
         self._maps = np.stack(maps).reshape(len(maps), -1)
 
     def _track_profiles(self, track: float, x: np.ndarray) -> dict:
-        """The course of physics.md §5: two tracks' profiles along the nodes ``x``."""
+        """The preset course (docs/reference/model.md, terrain): two tracks' profiles along the nodes ``x``."""
         sc, pr = self.scenario, self.preset
         nx, dx = len(x), x[1] - x[0]
         # Independent streams per track and quantity, so changing one never shifts another.
@@ -448,8 +448,8 @@ class Terrain(WindowMixin):
         return h + grade_heights(spans, sc.grade, x)[None, :] if spans else h
 
     def _field_2d(self):
-        """``field = "2d"`` over a grid held whole: isotropic random fields over x–y (physics.md
-        §5b) with the preset's statistics, drawn by circulant embedding over the grid
+        """``field = "2d"`` over a grid held whole: isotropic random fields over x–y
+        (docs/terrain.md) with the preset's statistics, drawn by circulant embedding over the grid
         (:func:`random_field_2d`): μ_px a field of exponential correlation (the tracks' OU
         profile, in 2D), the heights one of the smooth profile's correlation, drops a Poisson
         process of discs (:meth:`_maps_2d`). Returns (μ_px, k, f_r, h), each (ny, nx)."""

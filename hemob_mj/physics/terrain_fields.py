@@ -1,4 +1,4 @@
-"""Random profiles and fields of the terrain (physics.md §5, §5b): the tracks' profiles along x,
+"""Random profiles and fields of the terrain (docs/terrain.md): the tracks' profiles along x,
 the drops, the isotropic 2D fields over x–y. Drawn from the generators they are given: same
 seed, same field, bit for bit."""
 from __future__ import annotations

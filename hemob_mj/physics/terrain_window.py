@@ -1,4 +1,4 @@
-"""A terrain held as a moving window around the vehicle (physics.md §5b): a block of the
+"""A terrain held as a moving window around the vehicle (docs/terrain.md): a block of the
 whole grid's nodes, its maps computed from fields defined at every node, moved as the
 vehicle drives, so that memory does not grow with the terrain's area. A mixin of
 :class:`hemob_mj.physics.terrain.Terrain`."""

@@ -1,4 +1,4 @@
-"""Tire–terrain force law (physics.md §4): pure, vectorized over the four wheels.
+"""Tire–terrain force law (docs/reference/model.md, tire forces): pure, vectorized over the four wheels.
 
 State in, forces out; no MuJoCo here, so the law can be checked against closed
 forms and replaced by a compiled twin. Arrays are in wheel order FL, FR, RL, RR.
@@ -8,7 +8,7 @@ Longitudinal: the slip s (the paper's s_δ, driving-positive) is a relaxed state
     σ·ds/dt + V_ε·s = V_t − V_x,    V_t = ω·r_w^0,   V_ε = sqrt(max(|V_t|, |V_x|)² + v_ε²),
 
 whose steady state is s = (V_t − V_x)/max(|V_t|, |V_x|) to a relative error
-(v_ε/V)²/2 (5e-5 at 1 m/s; physics.md writes max(...) + v_ε, whose error v_ε/V
+(v_ε/V)²/2 (5e-5 at 1 m/s; the simpler max(...) + v_ε has an error v_ε/V that
 would exceed its own 1e-3 bound at large slip near 1 m/s). It is advanced
 with an implicit Euler step, so it stays stable where the unrelaxed slip would be
 stiff (near standstill). The force is Eq. 15 made odd,
