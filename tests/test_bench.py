@@ -1,4 +1,4 @@
-"""hemob bench (interfaces.md): drivelines and controllers scored on the standard maps."""
+"""hemob bench (docs/bench.md): drivelines and controllers scored on the standard maps."""
 from __future__ import annotations
 
 import csv

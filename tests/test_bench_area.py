@@ -2,7 +2,7 @@
 Dask cluster (one worker), through the command line.
 
 The area is test_area's ramp (a plane rising 0.5 eastwards: beyond what any driveline climbs
-on the soil preset, μ_px − f_r = 0.55 − 0.12, physics.md §8; downhill every run goes), two
+on the soil preset, μ_px − f_r = 0.55 − 0.12, docs/mobility-maps.md; downhill every run goes), two
 units of it, headings east and west, one seed, run ``direct``: each (unit, heading) is one
 crossing, so the bench's area cells are the units × headings, and its per-seed go share and
 speed are the means of units.csv's P(go) and speed made good (a no-go counted at 0 there).

@@ -1,4 +1,4 @@
-"""Locked, Torsen and clutch-pack differentials (physics.md §3.4), simulated shaft by shaft.
+"""Locked, Torsen and clutch-pack differentials (docs/drivelines.md), simulated shaft by shaft.
 
 Split friction on the flat (left track μ_px 0.1, right 0.8): the HE-PTU with its ring
 brake released drives the rear axle alone (the front gets no torque, as in

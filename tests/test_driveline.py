@@ -1,4 +1,4 @@
-"""The simulated driveline and the tire forces in the full-body model (physics.md §3, §4).
+"""The simulated driveline and the tire forces in the full-body model (docs/reference/model.md).
 
 Steady state is taken after the start ramp, on flat uniform ground; every number
 asserted follows from the mechanics (massless gears, open differentials, Eq. 15).

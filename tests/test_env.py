@@ -1,4 +1,4 @@
-"""The Gymnasium environment hemob/HEPTU-v0 (interfaces.md)."""
+"""The Gymnasium environment hemob/HEPTU-v0 (docs/controllers.md)."""
 from __future__ import annotations
 
 import gymnasium as gym

@@ -1,4 +1,4 @@
-"""The Gymnasium environment beside the differentials real 4x4s carry (physics.md §3.4):
+"""The Gymnasium environment beside the differentials real 4x4s carry (docs/drivelines.md):
 the agent's HE-PTU with locked, Torsen or clutch axles (``front_axle=``, ``rear_axle=``), a
 built-in driveline's run as a baseline (``driveline=``), their labels, and bad input.
 

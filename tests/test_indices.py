@@ -1,4 +1,4 @@
-"""Mobility indices (physics.md §6) against their defining identities."""
+"""Mobility indices (docs/reference/model.md) against their defining identities."""
 import numpy as np
 import pytest
 

@@ -1,4 +1,4 @@
-"""Every input path fuzzed (interfaces.md, "Bad input, everywhere").
+"""Every input path fuzzed (docs/reference/commands.md, exit codes).
 
 The property, for scenario files, vehicle files and CLI arguments fed with random bytes,
 TOML documents of the right shape with random types and values, and awkward paths:
@@ -79,7 +79,7 @@ def _num(x):
 
 
 def scenario_valid(d: dict) -> bool:
-    """interfaces.md "Scenario file" and "Bad input": True iff the spec accepts ``d``
+    """docs/reference/files.md and the exit codes: True iff the spec accepts ``d``
     for the default vehicle (wheelbase 3.3 m, track 1.8 m, tire 0.47 m × 0.32 m)."""
     allowed = {"name", "base", "length", "width", "resolution", "grade", "roughness", "variation",
                "start_x", "seed", "segment"}

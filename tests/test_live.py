@@ -1,4 +1,4 @@
-"""``hemob simulate --live`` (interfaces.md "Live view"): the Foxglove SDK's WebSocket server
+"""``hemob simulate --live`` (docs/reference/commands.md, live view): the Foxglove SDK's WebSocket server
 advertises every channel of run.mcap and streams its messages as they are logged, paced to
 --rate; the log is still written. A WebSocket client (``websockets``) speaks the Foxglove
 WebSocket protocol to it over loopback only."""

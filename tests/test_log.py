@@ -1,4 +1,4 @@
-"""The run log (interfaces.md "Simulation log", "Signals and interrupted runs"): written by
+"""The run log (docs/reference/log.md; exit codes): written by
 Foxglove's SDK, read back by the mcap package's reader. Every message must be the run's rows,
 every channel JSON with its JSON Schema: the hemob.* ones, and for /tf and /scene Foxglove's
 official schemas (the texts of the npm package @foxglove/schemas shipped in
@@ -30,17 +30,17 @@ from hemob_mj.physics.terrain import Terrain, preset_scenario
 from hemob_mj.inputs.vehicle import load_vehicle
 
 V = load_vehicle()
-# interfaces.md's table, written out here (not taken from the code under test)
+# docs/reference/log.md's table, written out here (not taken from the code under test)
 FIELDS = {
     "/vehicle": ("hemob.VehicleState", ["t", "x", "y", "z", "roll", "pitch", "yaw", "v_x", "omega0", "t_in",
                                         "p_in", "v_a", "v_a_star", "s_delta_a", "eta_vmp", "vmi", "steer",
                                         "s_route", "e_y"]),
-    # and interfaces.md "Soils": sinkage and f_rc (logged on every run: 0 on Eq. 15 terrain)
+    # and docs/soils.md: sinkage and f_rc (logged on every run: 0 on Eq. 15 terrain)
     "/wheels": ("hemob.WheelStates", ["t", "omega", "v_x", "slip", "f_x", "f_y", "r_z", "mu_px", "k", "f_r",
                                       "torque", "wmi", "sinkage", "f_rc"]),
     "/driveline": ("hemob.DrivelineState", ["t", "driveline", "u_hept", "u_hept_cmd", "t_brake", "omega_ring",
                                             "p_brake", "m_h",
-                                            # docs/reference/log.md's differentials (physics.md §3.4)
+                                            # docs/reference/log.md's differentials (docs/drivelines.md)
                                             "diff_torque_delta", "diff_speed_delta", "diff_power_loss"]),
 }
 # Foxglove's own definitions of /tf's and /scene's messages (its protobuf package)
@@ -82,7 +82,7 @@ def _same(a, b):
 @pytest.mark.parametrize("name", ["adaptive", "conventional"])
 def test_the_json_messages_are_the_rows(runs, name):
     """/vehicle, /wheels, /driveline and /adaptive, row for row, are the run's history: every
-    field of interfaces.md, every value bit for bit (NaN as null)."""
+    field of docs/reference/log.md, every value bit for bit (NaN as null)."""
     path, res = runs[name]
     rows = res.history.rows
     log = L.read_log(path)

@@ -1,4 +1,4 @@
-"""The optimizing and adaptive HE-PTU controllers (physics.md §7)."""
+"""The optimizing and adaptive HE-PTU controllers (docs/reference/model.md, drivelines and controllers)."""
 import numpy as np
 import pytest
 from conftest import flat

@@ -1,4 +1,4 @@
-"""Routes (interfaces.md "Terrain in two dimensions, … routes", physics.md §5b): the path made
+"""Routes (docs/routes.md): the path made
 of the waypoints, the lane keeping and the driver on it, the run's end and its stops, the
 log's fields, and bad input. The vehicle checks are physics with tolerances derived from the
 tire law; each run is a few seconds of wall time."""

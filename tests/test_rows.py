@@ -107,7 +107,7 @@ def test_rows_mode_stops_at_the_goal_and_at_the_course_end_as_the_row_loop(monke
 
 def test_rows_mode_stops_when_immobilized_as_the_row_loop(monkeypatch):
     """Driving with 1 W: the vehicle creeps (less than 0.5 m in 3 s), the rule fires 3 s
-    after the launch (the 3 s ramp of a run from rest: physics.md §8), at 6 s."""
+    after the launch (the 3 s ramp of a run from rest: docs/terrain.md), at 6 s."""
     p = Protocol("power", 8.0, power=1.0)
     (_, a), (_, b) = (_run(monkeypatch, m, "conventional", protocol=p, duration=10.0,
                            stop_when_immobilized=True) for m in (False, True))

@@ -1,4 +1,4 @@
-"""Interrupted runs (interfaces.md, "Signals and interrupted runs")."""
+"""Interrupted runs (docs/reference/commands.md, exit codes)."""
 from __future__ import annotations
 
 import os

@@ -1,4 +1,4 @@
-"""The Bekker–Wong law (hemob_mj.physics.soil, physics.md §4b): the compiled law against the
+"""The Bekker–Wong law (hemob_mj.physics.soil, docs/soils.md): the compiled law against the
 numpy oracle (tests/soil_oracle.py) on random and edge states, and its closed forms."""
 from __future__ import annotations
 

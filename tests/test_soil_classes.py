@@ -1,5 +1,5 @@
 """Soils set by a soil raster (``[terrain.classes]``, a class naming a Bekker soil or giving its
-parameters) and explicit Bekker parameters on patches and segments (interfaces.md "Soils"):
+parameters) and explicit Bekker parameters on patches and segments (docs/reference/files.md, [soil]):
 each wheel meets the law of the class under it, the same soil set by a class, a patch or a
 segment gives the same wheels where the geometry is the same, and bad values exit 2 naming
 the key."""

@@ -1,4 +1,4 @@
-"""The ground's changes along x on Bekker–Wong soil (physics/soil.ramp, physics.md §4b): a wheel
+"""The ground's changes along x on Bekker–Wong soil (physics/soil.ramp, docs/soils.md): a wheel
 rolling onto a soil, into its front wheel's rut and off the soil changes its depth over its
 contact length l, not in one step.
 

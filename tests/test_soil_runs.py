@@ -1,4 +1,4 @@
-"""The Bekker–Wong law in the full-body model (physics.md §4b): steady runs on level uniform soil
+"""The Bekker–Wong law in the full-body model (docs/soils.md): steady runs on level uniform soil
 against the closed forms (Wong, Theory of Ground Vehicles, ch. 2 and 4), multi-pass, the
 power balance with the soil's dissipation, and bad [soil] input."""
 from __future__ import annotations

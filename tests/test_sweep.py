@@ -1,4 +1,4 @@
-"""Mobility maps on Dask (interfaces.md, hemob sweep / hemob map)."""
+"""Mobility maps on Dask (docs/mobility-maps.md, hemob sweep / hemob map)."""
 from __future__ import annotations
 
 import csv
@@ -240,7 +240,7 @@ def test_random_bytes_as_a_sweep_spec(tmp_path, capsys):
 
 
 def test_sweep_runs_start_rolling_at_their_speed_unless_the_scenario_says(tmp_path):
-    """physics.md §8, issue 20: a launch is not an immobilization. A sweep's runs start rolling
+    """docs/mobility-maps.md, issue 20: a launch is not an immobilization. A sweep's runs start rolling
     at their commanded speed (a speed axis included), 1 m/s under the power protocol, and a
     scenario's own start_speed (0: from rest) is kept."""
     from hemob_mj.apps.sweep import POWER_START_SPEED, load_spec

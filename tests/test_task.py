@@ -47,7 +47,7 @@ def test_the_rule_over_the_rows_is_the_online_rule_at_the_last_row():
 
 
 def test_the_launch_is_outside_the_window():
-    """physics.md §8: a launch is not an immobilization. A vehicle creeping through its launch
+    """docs/terrain.md: a launch is not an immobilization. A vehicle creeping through its launch
     (0.1 m/s, 0.3 m in 3 s) is immobilized by the rule without a launch, and not with it
     until a whole window after the launch ends; the online rule and the rule over the rows
     agree, and a run started rolling at its commanded speed has no launch."""

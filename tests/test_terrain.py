@@ -1,4 +1,4 @@
-"""Terrain presets, reproducibility and scenario validation (physics.md §5, interfaces.md)."""
+"""Terrain presets, reproducibility and scenario validation (docs/reference/model.md, docs/reference/files.md)."""
 import numpy as np
 import pytest
 

@@ -1,4 +1,4 @@
-"""Terrain in two dimensions (physics.md §5b, interfaces.md): side slopes, isotropic 2D random
+"""Terrain in two dimensions (docs/terrain.md): side slopes, isotropic 2D random
 fields, patches; what the tire queries and the MuJoCo heightfield read of them, and the
 limits a vehicle meets on a side slope."""
 import math
@@ -71,7 +71,7 @@ def test_a_2d_field_is_its_seeds_bit_for_bit_and_has_drops_with_their_f_r():
     assert 0.0 < a.drops.mean() < 0.5                      # discs of 0.5–3 m, 6 per 100 m of line
     assert a.mu.min() >= 0.05 and a.mu.max() <= 1.2
     inside, outside = a.drops > 0.5, a.drops < 0.5
-    # drops in μ come with +30 % f_r (physics.md §5): the same field sets both
+    # drops in μ come with +30 % f_r (docs/reference/model.md, terrain): the same field sets both
     assert a.fr[inside].mean() > 1.2 * a.fr[outside].mean()
     assert a.fr[outside].mean() == pytest.approx(pr.f_r, rel=0.1)
 
@@ -223,7 +223,7 @@ def test_on_a_side_slope_the_load_moves_downhill_as_the_static_stability_says():
     height, T the track), within 4 %: the suspension's roll and the tires' deflection move
     the CG a little. The CG height the loads imply, h_eff = (½ − R_up/ΣR)·T/tan β, is h
     within 4 %, so the uphill wheels lift (the vehicle tips) at tan β = T/(2·h_eff), the
-    static stability factor T/(2h) = 1.06 within that (physics.md §5b)."""
+    static stability factor T/(2h) = 1.06 within that (docs/terrain.md)."""
     M, h, T = V.total_mass, V.chassis.cg_height, V.geometry.track
     for s in (0.4, 0.6):
         Tr = _flat(side_slope=s, width=30.0, segment=[{"x0": 0.0, "x1": 60.0, "mu_px": 1.2}])

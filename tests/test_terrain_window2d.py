@@ -1,4 +1,4 @@
-"""``field = "2d"`` on a moving window (physics.md §5b, issue 20): the 2D random fields defined
+"""``field = "2d"`` on a moving window (docs/terrain.md, issue 20): the 2D random fields defined
 node by node over the plane's lattice (terrain_fields.PointwiseField: white noise fixed at each
 node, convolved with the covariance's square-root kernel; drops a Poisson process drawn tile by
 tile), so that any window draws its own block: the preset's statistics, the same values where
@@ -152,7 +152,7 @@ def test_the_windowed_drops_cover_what_their_poisson_process_covers():
     drops = drop_discs_pointwise(T._fields["drops"], W.x, W.y, pr.drops_per_100m, pr.drop_length)
     assert np.mean(drops) == pytest.approx(want, rel=4 * se)
     # and they are the window's drops: inside one μ_px is the smooth field less 0.30 and f_r
-    # 30 % up on what that field gives (physics.md §5), outside both are the field's
+    # 30 % up on what that field gives (docs/reference/model.md, terrain), outside both are the field's
     inside = drops > 0.5
 
     def fr_of(mu_s):

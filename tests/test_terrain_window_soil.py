@@ -1,5 +1,5 @@
 """Soil classes (``[terrain.classes]`` classes that set a soil) on a terrain held as a moving
-window (physics.md §5b): the window's soil map is the whole grid's at the same nodes,
+window (docs/terrain.md): the window's soil map is the whole grid's at the same nodes,
 with the same soils in the same order (the patches', then the classes'), so that a
 windowed run's wheels meet the same soil at the same place as the whole grid's run."""
 from __future__ import annotations
@@ -117,7 +117,7 @@ def test_a_windowed_run_meets_the_soil_class_where_the_whole_grids_run_does(tmp_
     """The CLI runs a windowed scenario with a soil class (it exited 2 before) through its
     window moving onto the lete-sand class: the front wheels sink there (Bekker–Wong), no
     wheel sinks on the meadow class (Eq. 15), and the log's wheels are the run's over the
-    whole grid within 1e-9 of each signal's range (physics.md §5b: a point's fraction
+    whole grid within 1e-9 of each signal's range (docs/terrain.md: a point's fraction
     across its cell is measured from the window's first node)."""
     logs = []
     for name, window in (("whole", None), ("window", [20.0, 20.0])):

@@ -1,4 +1,4 @@
-"""The tire law against closed forms (physics.md §4, Eq. 15)."""
+"""The tire law against closed forms (docs/reference/model.md, tire forces, Eq. 15)."""
 import numpy as np
 import pytest
 
@@ -42,7 +42,7 @@ def test_relaxed_slip_steady_state_is_the_definition(v_x, slip):
     s, _, fx, _, _ = settle(v_t / R[0], v_x)
     exact = slip_definition(np.full(4, v_t), np.full(4, v_x))
     assert exact[0] == pytest.approx(slip, rel=1e-12)
-    assert np.all(np.abs(s - exact) < 1e-3)             # physics.md: |error| < 1e-3 above 1 m/s
+    assert np.all(np.abs(s - exact) < 1e-3)             # the model's bound: |error| < 1e-3 above 1 m/s
     # in steady state the carcass damping vanishes: F_x is Eq. 15 of the state
     assert np.allclose(fx, traction(s, 0.55, 5900.0, 7.5), rtol=1e-6)
 

@@ -1,4 +1,4 @@
-"""The terrain as a moving window (physics.md §5b, issue 20 item 3): a block of the whole
+"""The terrain as a moving window (docs/terrain.md, issue 20 item 3): a block of the whole
 grid's nodes around the vehicle, moved as it drives with no recompilation, so that memory
 does not grow with the terrain's area."""
 from __future__ import annotations
