@@ -200,3 +200,21 @@ def stanley_line(y, yaw, v_x, yaw_rate, a, max_angle, k_e, k_r, v_soft):
     d = psi + math.atan(k_e * e / (abs(v_x) + v_soft))
     delta = -d - k_r * yaw_rate if fwd else d
     return max(-max_angle, min(max_angle, delta))
+
+
+def immobile_rows(t, x, driving, launch=0.0, window=3.0, distance=0.5) -> list[bool]:
+    """The immobility rule at each row, as plain Python (the rule of docs/reference/summary.md):
+    immobilized when every row of the last ``window`` s drove (after the launch) and the
+    vehicle advanced less than ``distance`` over it, the window starting at the last row at
+    or before t − window among the rows since drive last began."""
+    out, since = [], []
+    for tj, xj, dj in zip(t, x, driving):
+        if not dj or tj < launch:
+            since = []
+            out.append(False)
+            continue
+        since.append((tj, xj))
+        before = [r for r in since if r[0] <= tj - window]
+        t0, x0 = before[-1] if before else since[0]
+        out.append(tj >= window and t0 <= tj - window + 1e-9 and xj - x0 < distance)
+    return out

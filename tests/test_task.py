@@ -29,21 +29,31 @@ def _grade(mu, grade=0.3, length=80.0):
 
 
 # ------------------------------------------------------------------ the immobility rule
-def test_the_rule_over_the_rows_is_the_online_rule_at_the_last_row():
-    """immobilized() over a run's columns gives what ImmobilityWatch says at its last row,
-    on random creeping runs with drive switching off and on (the window holds drive only)."""
+def test_the_rule_online_and_over_the_rows_is_the_oracles():
+    """The immobility rule (task.immobile_row, the kernel's too) against the plain Python
+    oracle, row by row: ImmobilityWatch online and immobilized() over a run's columns, on
+    random creeping runs with drive switching off and on (the window holds drive only), a
+    launch, and rows 10 ms apart (the log's), 1 ms (more than the ring's first room) and 20 ms
+    (the environment's actions)."""
+    import oracle
     rng = np.random.default_rng(4)
-    for _ in range(300):
+    for trial in range(300):
         n = int(rng.integers(1, 700))
-        t = 0.001 + 0.01 * np.arange(n)
-        x = np.cumsum(rng.uniform(-0.002, 0.006, n))
+        dt = (0.01, 0.001, 0.02)[trial % 3]
+        if dt == 0.001:
+            n = 4 * n + 3000
+        t = 0.001 + dt * np.arange(n)
+        x = np.cumsum(rng.uniform(-0.002, 0.006, n) * dt / 0.01)
         driving = rng.uniform(size=n) > (0.002 if rng.uniform() < 0.5 else 0.0)
         driving[: int(rng.integers(0, 4))] = False            # the ramp's first rows
-        w = ImmobilityWatch()
-        for i in range(n):
-            last = w.update(t[i], x[i], bool(driving[i]))
-            if i in (n - 1, n // 2):
-                assert immobilized(t[: i + 1], x[: i + 1], driving[: i + 1]) == last
+        launch = float(rng.choice([0.0, 1.5]))
+        want = oracle.immobile_rows(t, x, driving, launch)
+        w = ImmobilityWatch(launch)
+        got = [w.update(t[i], x[i], bool(driving[i])) for i in range(n)]
+        assert got == want
+        for i in (n - 1, n // 2):
+            assert immobilized(t[: i + 1], x[: i + 1], driving[: i + 1], launch) == want[i]
+    assert any(want) and not all(want)
 
 
 def test_the_launch_is_outside_the_window():

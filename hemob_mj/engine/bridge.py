@@ -10,7 +10,7 @@ import mujoco
 import numpy as np
 
 from hemob_mj.engine.ksoil import soil_params
-from hemob_mj.engine.task import IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM
+from hemob_mj.engine.task import IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM, ring_rows
 from hemob_mj.engine.window import WindowMixin
 
 
@@ -319,7 +319,7 @@ class KernelBridge(WindowMixin):
         P[K.P_LAUNCH] = self.launch
         S[K.S_XSTART], S[K.S_RHEAD], S[K.S_RLEN] = math.nan, 0.0, 0.0
         S[K.S_WARN0] = warn0
-        self._kring = np.zeros((int(IMMOBILE_WINDOW / self.v.sim.log_period) + 16, 2))
+        self._kring = np.zeros((ring_rows(self.v.sim.log_period), 2))
         self.row_cols = K.row_layout(self.data.sensordata.shape[0], len(self._tf_bodies), self.model.nq)
 
     def run_rows(self, n: int, rows: np.ndarray):

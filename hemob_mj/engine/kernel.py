@@ -33,6 +33,7 @@ from hemob_mj.physics.terrain import sample_point as terrain_sample  # noqa: F40
 from hemob_mj.physics.tire import sign as _sign, normal_force_one as normal_force, wheel_step as tire_wheel, wheel_steps as tire_step_arrays  # noqa: F401
 from hemob_mj.engine.ksoil import hard_ground, soil_row, soil_tire
 from hemob_mj.engine.kgate import _terrain_h, clearance, gate_collisions, ground_slope  # noqa: F401
+from hemob_mj.engine.task import immobile_row
 from hemob_mj.engine.mjabi import FRICTION_DOF, disableflags_offset, mujoco_steps, struct_offsets, timer_callback_address  # noqa: F401
 
 # ------------------------------------------------------------------ the layouts of P, S, O and IX
@@ -44,6 +45,8 @@ P_CAND = P_SIZE    # noqa: F405  P_NCAND candidate ratios u from here: P has P_S
 KCTRL_NONE, KCTRL_OPTIMIZED, KCTRL_ADAPTIVE = 0, 1, 2
 STOP_GOAL, STOP_END, STOP_IMMOBILE, STOP_NONFINITE = 1, 2, 3, 4   # S_STOP: why the rows stopped
 STOP_ROUTE_END, STOP_OFF_ROUTE = 5, 6
+
+assert S_RLEN == S_RHEAD + 1, "the immobility ring's head and length are one slice of S"  # noqa: F405
 
 # the differentials' stages (their friction, readback and work)
 from hemob_mj.engine.diffstages import stage_diff_friction, stage_diff_readback, stage_diff_work, tv_instant  # noqa: E402
@@ -203,7 +206,7 @@ def ctrl_instant(P, S, O, maps, wt, smp):
 @numba.njit(cache=True)
 def _row_stops(P, S, ring, t, x, w0cmd, x_chassis):
     """The run loop's stops at a row (runner.run): the goal, the course end, and the
-    immobility rule of task.ImmobilityWatch on a ring of (t, x), in its operations; ``x``
+    immobility rule (task.immobile_row) on a ring of (t, x); ``x``
     the progress (the chassis x, or on a route its arc length along it), ``x_chassis`` the
     chassis x (the course end). On a route, after immobility: off the route (|e_y| beyond
     P_OFF_ROUTE), then the route's end (task.Stops)."""
@@ -213,21 +216,8 @@ def _row_stops(P, S, ring, t, x, w0cmd, x_chassis):
     immobile = False
     # 0.05: task.DRIVE_OMEGA0; rows of the launch are outside the window (task.launch_end)
     driving = (w0cmd > 0.05 or P[P_POWER_DRIVES] != 0.0) and t >= P[P_LAUNCH]
-    if P[P_IMMOBILE] != 0.0 and not goal and not driving:
-        S[S_RLEN] = 0.0               # the window holds only rows with drive (task.ImmobilityWatch)
-    elif P[P_IMMOBILE] != 0.0 and not goal:
-        cap = ring.shape[0]
-        head, n = int(S[S_RHEAD]), int(S[S_RLEN])
-        tail = (head + n) % cap
-        ring[tail, 0], ring[tail, 1] = t, x
-        n += 1
-        while n > 1 and ring[(head + 1) % cap, 0] <= t - P[P_WINDOW]:
-            head = (head + 1) % cap
-            n -= 1
-        S[S_RHEAD], S[S_RLEN] = head, n
-        t0, x0 = ring[head, 0], ring[head, 1]
-        immobile = (t >= P[P_WINDOW] and t0 <= t - P[P_WINDOW] + 1e-9
-                    and x - x0 < P[P_WINDOW_DX])
+    if P[P_IMMOBILE] != 0.0 and not goal:      # the ring's head and length: S_RHEAD, S_RLEN
+        immobile = immobile_row(ring, S[S_RHEAD:S_RHEAD + 2], t, x, driving, P[P_WINDOW], P[P_WINDOW_DX])
     # the run loop's order: the goal, then immobility, then the course end
     if P[P_ROUTE] != 0.0 and not goal and not immobile:
         if abs(S[S_EY]) > P[P_OFF_ROUTE]:

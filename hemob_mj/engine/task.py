@@ -5,7 +5,8 @@ summary's metrics (``summary.json``, docs/reference/summary.md).
 The run loop (:mod:`hemob_mj.engine.runner`), the sweep (:mod:`hemob_mj.apps.sweep`), the study
 (:mod:`hemob_mj.apps.study`) and the Gymnasium environment (:mod:`hemob_mj.apps.env`) take their
 rules from here. The compiled run loop (``kernel._row_stops``) evaluates the same stop
-rules on its rows; it takes the constants below through ``Simulation.begin_rows``.
+rules on its rows, its immobility by :func:`immobile_row`; it takes the constants below
+through ``Simulation.begin_rows``.
 
 This module imports nothing of hemob's but the version string, so that every other
 module may import it (no import circles).
@@ -14,10 +15,10 @@ from __future__ import annotations
 
 import math
 import re
-from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 # ------------------------------------------------------------------ the protocols
@@ -134,45 +135,72 @@ def end_note(t: float, why: str = STOP_END) -> str:
 # (runner.run; exit 3). It is reported, not judged here.
 
 
+@numba.njit(cache=True)
+def immobile_row(ring, rs, t, x, driving, window, distance):
+    """The immobility rule at one row (t, x, ``driving``: the power unit commands drive and
+    the launch is over), written once: the run loop's kernel (``kernel._row_stops``), the
+    environment (:class:`ImmobilityWatch`) and the summary (:func:`immobilized`) call it.
+    A row is immobilized when every row of the last ``window`` s drove and the vehicle
+    advanced less than ``distance`` over it. ``ring`` (capacity, 2) holds the window's rows
+    (t, x) from ``rs[0]`` (its head), ``rs[1]`` of them; a row without drive empties it. The
+    ring keeps the last row at or before t − window as its head, the window's start."""
+    if not driving:
+        rs[1] = 0.0
+        return False
+    cap = ring.shape[0]
+    head, n = int(rs[0]), int(rs[1])
+    tail = (head + n) % cap
+    ring[tail, 0], ring[tail, 1] = t, x
+    n += 1
+    while n > 1 and ring[(head + 1) % cap, 0] <= t - window:
+        head = (head + 1) % cap
+        n -= 1
+    rs[0], rs[1] = head, n
+    t0, x0 = ring[head, 0], ring[head, 1]
+    return t >= window and t0 <= t - window + 1e-9 and x - x0 < distance
+
+
+def ring_rows(period: float) -> int:
+    """The rows an immobility ring holds for rows every ``period`` s (the window and a margin)."""
+    return int(IMMOBILE_WINDOW / period) + 16
+
+
 class ImmobilityWatch:
-    """The immobility rule, online. A row is immobilized when the power unit has been
-    commanding drive over the whole of the last IMMOBILE_WINDOW (the rows before drive
-    began, any row without drive, and the rows of the launch, t < ``launch``
-    (:func:`launch_end`), are outside the window) and the vehicle advanced less than
-    IMMOBILE_DISTANCE along +x over it. Fed one (t, x, driving) per row by the run loop
-    and per action by the environment; :func:`immobilized` is the same rule over a run's
-    rows (the summary's ``immobilized``), ``kernel._row_stops`` its twin."""
+    """The immobility rule, online (:func:`immobile_row`): a row is immobilized when the
+    power unit has been commanding drive over the whole of the last IMMOBILE_WINDOW (the
+    rows before drive began, any row without drive, and the rows of the launch,
+    t < ``launch`` (:func:`launch_end`), are outside the window) and the vehicle advanced
+    less than IMMOBILE_DISTANCE along +x over it. Fed one (t, x, driving) per row by the
+    tests' reference run loop and per action by the environment."""
 
     def __init__(self, launch: float = 0.0):
-        self.recent = deque()
+        self.ring, self.rs = np.zeros((ring_rows(0.01), 2)), np.zeros(2)
         self.launch = launch
 
     def update(self, t: float, x: float, driving: bool) -> bool:
-        r = self.recent
-        if not driving or t < self.launch:
-            r.clear()
-            return False
-        r.append((t, x))
-        while len(r) > 1 and r[1][0] <= t - IMMOBILE_WINDOW:
-            r.popleft()
-        t0, x0 = r[0]
-        return t >= IMMOBILE_WINDOW and t0 <= t - IMMOBILE_WINDOW + 1e-9 and x - x0 < IMMOBILE_DISTANCE
+        if self.rs[1] >= len(self.ring):        # full (rows closer than 10 ms): twice the room, in order
+            self.ring = np.concatenate([np.roll(self.ring, -int(self.rs[0]), axis=0), np.zeros_like(self.ring)])
+            self.rs[0] = 0.0
+        return bool(immobile_row(self.ring, self.rs, float(t), float(x), bool(driving) and t >= self.launch,
+                                 IMMOBILE_WINDOW, IMMOBILE_DISTANCE))
+
+
+@numba.njit(cache=True)
+def _immobilized_rows(t, x, driving, window, distance):
+    ring, rs = np.zeros((len(t), 2)), np.zeros(2)
+    out = False
+    for j in range(len(t)):
+        out = immobile_row(ring, rs, t[j], x[j], driving[j], window, distance)
+    return out
 
 
 def immobilized(t: np.ndarray, x: np.ndarray, driving: np.ndarray, launch: float = 0.0) -> bool:
-    """:class:`ImmobilityWatch`'s verdict at the last of these rows, from the columns."""
-    t = np.asarray(t)
-    driving = np.asarray(driving, bool) & (t >= launch)
-    if len(t) == 0 or not driving[-1]:
-        return False
-    idle = np.flatnonzero(~np.asarray(driving, bool))
-    first = idle[-1] + 1 if len(idle) else 0          # the rows since drive (last) began
-    t, x = t[first:], x[first:]
-    tl = t[-1]
-    before = np.flatnonzero(t <= tl - IMMOBILE_WINDOW)
-    j = before[-1] if len(before) else 0
-    return bool(tl >= IMMOBILE_WINDOW and t[j] <= tl - IMMOBILE_WINDOW + 1e-9
-                and x[-1] - x[j] < IMMOBILE_DISTANCE)
+    """The immobility rule's verdict at the last of these rows (the summary's
+    ``immobilized``): :func:`immobile_row` over the run's columns."""
+    t = np.ascontiguousarray(t, dtype=float)
+    drive = np.asarray(driving, bool) & (t >= launch)
+    return bool(_immobilized_rows(t, np.ascontiguousarray(x, dtype=float), drive, IMMOBILE_WINDOW,
+                                  IMMOBILE_DISTANCE))
 
 
 # ------------------------------------------------------------------ the summary's metrics
