@@ -1,4 +1,4 @@
-"""hemob area's [classes] with Bekker–Wong soils (interfaces.md: a class is a terrain preset,
+"""hemob area's [classes] with Bekker–Wong soils (docs/area-maps.md: a class is a terrain preset,
 a named soil or values, as [terrain.classes]): the soil reaches the design and direct runs'
 wheels, and a bad soil exits 2 naming the spec's field, before anything runs."""
 from __future__ import annotations

@@ -115,7 +115,7 @@ def _class_of(where, v, base) -> dict:
     """A [classes] map entry, checked as a scenario's class is
     (:func:`hemob_mj.inputs.classes.class_entry`): a preset name, a named soil (Bekker–Wong, on
     the base preset's other values), or a table of a soil (``soil`` and/or the six Bekker
-    values, interfaces.md "Soils") or of any of mu_px, k, f_r (the base preset's others), and
+    values, docs/reference/files.md, [soil]) or of any of mu_px, k, f_r (the base preset's others), and
     ``base``: ``{"base": preset, and the values given}``."""
     from hemob_mj.inputs.classes import EQ15_KEYS, class_entry
     from hemob_mj.inputs.soilspec import SOIL_KEYS

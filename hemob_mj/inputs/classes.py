@@ -1,4 +1,4 @@
-"""A land-cover or soil raster and its class table (interfaces.md ``[terrain.classes]``):
+"""A land-cover or soil raster and its class table (docs/reference/files.md, ``[terrain.classes]``):
 each terrain node takes its class's μ_px, k and f_r, a terrain preset's means or explicit
 values, or its class's soil (a named soil or Bekker parameters: the Bekker–Wong law there).
 The raster is any grid and CRS: a GeoTIFF is sampled at the nodes through the DEM's CRS
@@ -20,8 +20,8 @@ EQ15_KEYS = ("mu_px", "k", "f_r")
 
 
 class ClassValues(SoilKeys):
-    """A class given by its values: Eq. 15's μ_px, k and f_r, or a soil (interfaces.md
-    "Soils": ``soil``, a named soil, and/or its Bekker parameters ``n``, ``k_c``, ``k_phi``,
+    """A class given by its values: Eq. 15's μ_px, k and f_r, or a soil (docs/reference/files.md,
+    ``[soil]``: ``soil``, a named soil, and/or its Bekker parameters ``n``, ``k_c``, ``k_phi``,
     ``c``, ``phi``, ``K``), the Bekker–Wong law at the class's nodes."""
     mu_px: float | None = Field(default=None, gt=0.0, le=2.0)
     k: float | None = Field(default=None, gt=0.0)
