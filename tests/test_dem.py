@@ -157,3 +157,36 @@ def test_a_sweep_specs_dem_is_found_beside_the_spec(tmp_path):
     fp = s.fingerprint()
     _dem(tmp_path, z=surface(XC[None, :], YC[:, None])[::-1] + 1.0, name="valley.npy")   # new heights
     assert load_spec(spec).fingerprint() != fp
+
+
+@pytest.mark.parametrize("c", [0.005, -0.008])
+def test_on_twisted_ground_the_start_carries_the_static_warp_loads(tmp_path, c):
+    """A saddle z = c·(x − x_cg)(y − y_cg) under the start: no plane holds the four contacts
+    (each corner ±c·L·T/4 off the flat one), so the static loads are W_s ± k_eff·c·L·T/4 on
+    the diagonals, k_eff the tire and suspension in series. The start shares the twist so
+    (each to within 5 % of k_eff·twist); putting it all in the tires would leave a diagonal
+    at W_s − k_t·c·L·T/4 (48 % of W_s at c = 0.005) and the loads swinging by as much. At rest
+    the loads then stay within 0.5 % of W_s of their start over 0.3 s."""
+    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.inputs.vehicle import load_vehicle
+    v = load_vehicle()
+    cell, x0, y0 = 1.0, 20.0, 30.0
+    xc, yc = (np.arange(120) + 0.5) * cell, (np.arange(60) + 0.5) * cell
+    start = 5.0
+    z = c * (xc[None, :] - x0 - start) * (yc[:, None] - y0)
+    np.save(tmp_path / "saddle.npy", z[::-1])
+    sc = _scenario({"dem": str(tmp_path / "saddle.npy"), "cell": cell, "origin": [x0, y0]}, length=60.0)
+    assert sc.start_x == start
+    sim = Simulation(v, Terrain(sc, track=v.geometry.track), "conventional", Protocol("speed", speed=0.0))
+    wxy = v.wheel_xy                                     # FL, FR, RL, RR about the CG
+    twist = c * (wxy[0, 0] * wxy[0, 1] - wxy[1, 0] * wxy[1, 1] - wxy[2, 0] * wxy[2, 1] + wxy[3, 0] * wxy[3, 1]) / 4
+    k_t, k_s = v.wheel.tire_stiffness, v.suspension.stiffness
+    warp = k_t * k_s / (k_t + k_s) * twist * np.array([1.0, -1.0, -1.0, 1.0])
+    rz = []
+    for _ in range(300):
+        sim.step()
+        rz.append(sim.out["r_z"].copy())
+    rz = np.array(rz)
+    W = v.static_wheel_load
+    assert np.all(np.abs(rz[0] - W - warp) < 0.05 * abs(warp).max()), (rz[0], W + warp)
+    assert np.all(np.abs(rz - rz[0]).max(axis=0) < 0.005 * W)

@@ -125,6 +125,7 @@ class BindingMixin:
         self.wheel_body = np.array([name(B, f"{c}_wheel") for c in CORNERS])
         self._tf_bodies = np.concatenate([[self.chassis_body], self.wheel_body])
         self.spin_dof = np.array([m.jnt_dofadr[name(J, f"{c}_spin")] for c in CORNERS])
+        self.susp_qpos = np.array([m.jnt_qposadr[name(J, f"{c}_susp")] for c in CORNERS])
 
         def sens(n):
             i = name(S, n)

@@ -227,6 +227,16 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
             roll = math.atan(side)
             # the CG at cg_height along the ground's normal: higher than that along z
             d.qpos[2] = float(np.mean(hw)) + v.chassis.cg_height * math.sqrt(1.0 + grade * grade + side * side)
+            # the ground's twist, which no plane through the four contacts takes up (each
+            # corner's height off the plane above: ±(FL − FR − RL + RR)/4), is shared by each
+            # corner's suspension and tire as their stiffnesses split it: the static loads on
+            # twisted ground (±k_eff·twist, k_eff their series stiffness), not all of it in one
+            # tire, which would leave a wheel light. A plane's sampled heights carry only
+            # rounding (< 1 nm): its start is left as placed.
+            twist = float(hw[0] - hw[1] - hw[2] + hw[3]) / 4.0
+            if abs(twist) > 1e-9:
+                k_t, k_s = v.wheel.tire_stiffness, v.suspension.stiffness
+                d.qpos[self.susp_qpos] = k_t / (k_t + k_s) * twist * np.array([1.0, -1.0, -1.0, 1.0])
         if yaw == 0.0 and roll == 0.0:
             d.qpos[3:7] = [math.cos(pitch / 2), 0.0, math.sin(pitch / 2), 0.0]
         else:      # yaw about z, then pitch about the chassis' y, then roll about its x
