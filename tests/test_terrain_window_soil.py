@@ -81,9 +81,9 @@ def test_a_windows_soil_map_is_the_whole_grids_wherever_the_window_is(rasters):
     assert np.shares_memory(own.soil_patch, own._maps) and not np.shares_memory(own._maps, Tw._maps)
 
 
-def _simulate(tmp_path, rasters, name, window=None):
+def _simulate(tmp_path, rasters, name, window=None, run=True):
     """``hemob simulate`` (6 s at V* = 4 m/s from 4 m/s) on :func:`_course` written as a
-    scenario file: (exit status, output folder)."""
+    scenario file: (exit status, output folder); ``run`` False: the file only."""
     f = tmp_path / f"{name}.toml"
     f.write_text(f"""name = "flat-meadow"
 base = "meadow"
@@ -107,6 +107,8 @@ raster = "{rasters / "cls.npy"}"
 """)
     kw = {} if window is None else {"window": window}
     assert load_scenario(f) == scenario_from_dict(_course(rasters, start_speed=4.0, **kw))
+    if not run:
+        return None, None
     out = tmp_path / name
     rc = main(["simulate", "--quiet", "--out", str(out), "--driveline", "conventional",
                "--terrain", str(f), "--duration", "6", "--speed", "4"])
@@ -142,3 +144,33 @@ def test_a_windowed_run_meets_the_soil_class_where_the_whole_grids_run_does(tmp_
         for k in keys:
             a, b = (np.array([m[k] for m in log[topic]]) for log in (whole, win))
             assert np.abs(a - b).max() <= 1e-9 * (np.ptp(a) + 1e-3), (topic, k)
+
+
+def test_an_unmapped_class_ahead_of_the_window_is_refused_before_the_run(tmp_path, rasters, capsys):
+    """A class value without a mapping east of the first window (x ≥ 45 m) is bad input at
+    the start, by --check and by the run (exit 2 naming the file and terrain.classes.map,
+    no log written), windowed as held whole; it passed --check before, and a windowed run
+    met it only when its window got there. A class value off the course (north of it) needs
+    no mapping."""
+    cls = np.load(rasters / "cls.npy")
+    late = cls.copy()
+    late[:, round((EAST + ORIGIN[0]) / CELL):] = 9
+    np.save(rasters / "late.npy", late)
+    off = cls.copy()
+    off[0, :] = 9                                  # the DEM's north row: y ≥ 20 m, off the 30 m wide course
+    np.save(rasters / "off.npy", off)
+    for raster, bad in (("late.npy", True), ("off.npy", False)):
+        for window in (None, [20.0, 20.0]):
+            f = tmp_path / "s.toml"
+            _simulate(tmp_path, rasters, "s", window, run=False)
+            f.write_text(f.read_text().replace(str(rasters / "cls.npy"), str(rasters / raster)))
+            for check in (["--check"], []):
+                out = tmp_path / f"out-{raster}-{window is None}-{bool(check)}"
+                rc = main(["simulate", "--quiet", *check, "--out", str(out), "--driveline", "conventional",
+                           "--terrain", str(f), "--duration", "6", "--speed", "4"])
+                err = capsys.readouterr().err.strip()
+                if bad:
+                    assert rc == 2 and err == f"s.toml: terrain.classes.map: class value 9 of {raster} has no mapping"
+                    assert not (out / "run.mcap").exists()
+                else:
+                    assert rc == 0 and err == "", err

@@ -105,26 +105,26 @@ def check_fit(vehicle, sc, where: str = "") -> None:
 def _terrain(args, duration, speed_est):
     from hemob_mj.build.model import check_model
     from hemob_mj.engine.task import course_length
-    from hemob_mj.physics.terrain import PRESET_NAMES, Terrain, load_scenario, preset_scenario
+    from hemob_mj.physics.terrain import PRESET_NAMES, ScenarioError, Terrain, load_scenario, preset_scenario
     from hemob_mj.inputs.vehicle import load_vehicle
     vehicle = load_vehicle(args.vehicle)
     check_model(vehicle)
     if args.terrain in PRESET_NAMES:
         sc = preset_scenario(args.terrain, seed=args.seed if args.seed is not None else 0,
                              length=course_length(duration, speed_est))
-        name = args.terrain
     elif args.terrain.endswith(".toml") or os.path.exists(args.terrain):
         sc = load_scenario(args.terrain)
         if args.seed is not None:
             sc = sc.model_copy(update={"seed": args.seed})
-        name = sc.name
     else:
         raise BadInput(f"--terrain: {args.terrain!r} is neither a preset "
                        f"({', '.join(PRESET_NAMES)}) nor a scenario .toml file")
-    check_fit(vehicle, sc, "" if args.terrain in PRESET_NAMES else f"{Path(args.terrain).name}: ")
-    if getattr(args, "check", False):
-        return vehicle, None, sc, name
-    return vehicle, Terrain(sc, track=vehicle.geometry.track), sc, name
+    where = "" if args.terrain in PRESET_NAMES else f"{Path(args.terrain).name}: "
+    check_fit(vehicle, sc, where)
+    try:        # built for --check too: what the scenario's rasters hold is checked there
+        return vehicle, Terrain(sc, track=vehicle.geometry.track), sc, sc.name    # a preset's: its name
+    except ScenarioError as e:
+        raise BadInput(f"{where}{e}") from None
 
 
 def _controller(args, vehicle=None):

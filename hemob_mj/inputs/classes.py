@@ -109,8 +109,10 @@ def _raster(path: str, mtime: float, where: str):
         integral = np.issubdtype(a.dtype, np.integer) or (
             np.issubdtype(a.dtype, np.floating) and bool(np.all(np.isfinite(a) & (a == np.round(a)))))
         if a.ndim != 2 or not integral:
+            got = (f"a {a.ndim}D array" if a.ndim != 2 else "floats with fractions, NaN or inf"
+                   if np.issubdtype(a.dtype, np.floating) else f"{a.dtype} values")
             raise ValueError(f"{where}: {p.name}: must hold a 2D array of integers (of an integer type, or "
-                             f"whole floats), got {a.dtype} {a.shape}")
+                             f"whole floats), got {got}")
         return np.flipud(a).astype(np.int64), None, None
     try:
         import rasterio
@@ -155,6 +157,52 @@ def classes_at(raster, dem, px: np.ndarray, py: np.ndarray, where: str = "terrai
     out = np.full(np.shape(px), NODATA, np.int64)
     out[ok] = arr[j[ok], i[ok]]
     return out
+
+
+def classes_over(raster, dem, box, where: str = "terrain.classes.raster") -> np.ndarray:
+    """The class values of the file ``raster`` over the DEM-frame box (x0, x1, y0, y1), each
+    once (NODATA left out): every cell of a ``.npy`` raster (on the DEM's grid) that the box
+    touches; of a GeoTIFF, every cell of the box's bounding box in the raster's CRS (its edges
+    traced 64 points a side). ValueError naming ``where``."""
+    p = Path(raster)
+    if not p.is_file():
+        raise ValueError(f"{where}: {p}: no such file")
+    arr, tr, crs = _raster(str(p.resolve()), p.stat().st_mtime, where)
+    x0, x1, y0, y1 = box
+    if tr is None:
+        if arr.shape != dem.z.shape:
+            raise ValueError(f"{where}: {p.name}: a .npy raster must have the DEM's shape "
+                             f"{dem.z.shape}, got {arr.shape}")
+        c = [int(np.floor(v / dem.cell_x)) for v in (x0, x1)]
+        r = [int(np.floor(v / dem.cell_y)) for v in (y0, y1)]
+    else:
+        if dem.crs is None:
+            raise ValueError(f"{where}: {p.name}: a GeoTIFF needs a DEM with a CRS")
+        import rasterio.transform
+        from pyproj import Transformer
+        u = np.linspace(0.0, 1.0, 64)
+        px = np.concatenate([x0 + (x1 - x0) * u, np.full(64, x1), x1 - (x1 - x0) * u, np.full(64, x0)])
+        py = np.concatenate([np.full(64, y0), y0 + (y1 - y0) * u, np.full(64, y1), y1 - (y1 - y0) * u])
+        E, N = dem.to_crs(px, py)
+        E, N = Transformer.from_crs(dem.crs, crs, always_xy=True).transform(E, N)
+        rows, cols = rasterio.transform.rowcol(tr, np.ravel(E), np.ravel(N))
+        r, c = [int(np.min(rows)), int(np.max(rows))], [int(np.min(cols)), int(np.max(cols))]
+    r0, r1 = max(min(r), 0), min(max(r), arr.shape[0] - 1)
+    c0, c1 = max(min(c), 0), min(max(c), arr.shape[1] - 1)
+    if r0 > r1 or c0 > c1:
+        return np.empty(0, np.int64)
+    vals = np.unique(arr[r0:r1 + 1, c0:c1 + 1])
+    return vals[vals != NODATA]
+
+
+def check_classes_over(t, dem, box, presets: dict, soils=None) -> None:
+    """Every class value of the raster under the DEM-frame ``box`` has a mapping: ValueError
+    naming ``terrain.classes.map`` for the first that has none (checked before a run, so that
+    a moving window does not meet it on the way)."""
+    table = t.rows(presets, soils)
+    missing = [int(c) for c in classes_over(t.raster, dem, box) if int(c) not in table]
+    if missing:
+        raise ValueError(f"terrain.classes.map: class value {missing[0]} of {Path(t.raster).name} has no mapping")
 
 
 def apply_classes(t, dem, origin, x, y, mu, k, fr, presets: dict):

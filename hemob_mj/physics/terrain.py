@@ -362,6 +362,8 @@ class Terrain(WindowMixin):
         # what the terrain covers (the grid's, or a moving window's range)
         self.extent = (float(x_lo), float(x_hi), float(-half_w), float(half_w))
         self.window = None
+        if sc.terrain is not None and sc.terrain.classes is not None:
+            self._check_classes()
         if sc.windowed:
             self._init_window(track, sc.window or WINDOW, self._class_soils())
             return
@@ -500,6 +502,19 @@ class Terrain(WindowMixin):
             if pt.dz is not None:
                 height[sel] += pt.dz
         return mu, k, fr, height
+
+    def _check_classes(self) -> None:
+        """Every class of the raster under the terrain's extent mapped, before the grid or the
+        window is made (a moving window would otherwise meet an unmapped class on its way)."""
+        from hemob_mj.inputs.classes import check_classes_over
+        from hemob_mj.physics.soils import SOILS
+        t = self.scenario.terrain
+        x0, x1, y0, y1 = self.extent
+        box = (x0 + t.origin[0], x1 + t.origin[0], y0 + t.origin[1], y1 + t.origin[1])
+        try:
+            check_classes_over(t.classes, t.read(), box, PRESETS, SOILS)
+        except ValueError as e:
+            raise ScenarioError(str(e)) from None
 
     def _class_soils(self) -> dict[int, int]:
         """Class value → its index on the soil map, for each ``[terrain.classes]`` class that
