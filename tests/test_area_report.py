@@ -47,7 +47,7 @@ def test_units_csv_prints_a_rounding_artefact_as_0_and_names_each_units_class(tm
     rows = list(csv.DictReader(open(tmp_path / "units.csv", newline="")))
     assert len(rows) == units.gx.size and {r["p_go"] for r in rows} == {"0"}
     assert {r["slope"] for r in rows} == {"0"} and {r["max_side_slope"] for r in rows} == {"0"}
-    assert {(r["class"], r["class_name"]) for r in rows} == {("", "soil"), ("7", "soil lete-sand (phi 30)")}
+    assert {(r["class"], r["class_name"]) for r in rows} == {("", "soil"), ("7", "Bekker–Wong lete-sand (phi 30)")}
     write_units_csv(sp, dem, units, _maps(units, 0.123456789), tmp_path / "units.csv")
     assert {r["p_go"] for r in csv.DictReader(open(tmp_path / "units.csv", newline=""))} == {"0.123457"}
 
@@ -96,3 +96,19 @@ def test_area_check_says_1_heading(tmp_path, capsys):
     sp, _, units = _spec(tmp_path, '{ 7 = "asphalt" }')
     assert main(["area", sp.source, "--check", "--out", str(tmp_path / "o")]) == 0
     assert f"{int(units.valid.sum())} units of 100 m × 1 heading;" in capsys.readouterr().out
+
+
+def test_the_method_line_counts_in_words_and_names_direct_runs_only_when_there_are_some():
+    from types import SimpleNamespace
+
+    from hemob_mj.apps.area_report import _method_text, plural
+    assert (plural(1, "class"), plural(2, "class"), plural(1, "seed"), plural(3, "seed")) == \
+        ("1 class", "2 classes", "1 seed", "3 seeds")
+    spec = SimpleNamespace(drivelines=["conventional"], seeds=[0], speed=6.0, goal=30.0, grade_step=0.1,
+                           side_step=0.2, validate=0)
+    text = _method_text(spec, (np.linspace(-0.6, 0.6, 13), np.array([0.0, 0.2]), 2), 52, 10.0)
+    assert "13 grades × 2 side slopes × 2 classes × 1 driveline × 1 seed on planes" in text
+    assert "held-out" not in text
+    assert "held-out units' direct runs" in _method_text(SimpleNamespace(**{**vars(spec), "validate": 4}),
+                                                        (np.linspace(-0.6, 0.6, 13), np.array([0.0]), 1), 30, 1.0)
+    assert "(1 driveline × 1 seed)" in _method_text(spec, None, 4, 1.0)

@@ -127,7 +127,7 @@ def test_the_report_has_a_row_per_class_with_its_ground(tmp_path):
     text = "\n".join(class_lines(sp, units, maps))
     n1, n7 = (int((units.valid & (units.cls == c)).sum()) for c in (1, 7))
     assert f"| 1 | `meadow` | {n1} | 100.0% / 1.000 |" in text
-    assert f"| 7 | soil lete-sand (phi 30) | {n7} | 0.0% / 0.250 |" in text
+    assert f"| 7 | Bekker–Wong lete-sand (phi 30) | {n7} | 0.0% / 0.250 |" in text
 
 
 @pytest.mark.parametrize("entry", [

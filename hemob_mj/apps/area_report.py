@@ -281,8 +281,8 @@ def _hatch(ax, units, sel, km) -> None:
 
 
 def plural(n: int, noun: str) -> str:
-    """``n noun``, the noun plural but for one: "1 heading", "8 headings"."""
-    return f"{n} {noun}" + ("" if n == 1 else "s")
+    """``n noun``, the noun plural but for one: "1 heading", "8 headings", "2 classes"."""
+    return f"{n} {noun}" + ("" if n == 1 else "es" if noun.endswith("s") else "s")
 
 
 def _share(p, units) -> float:
@@ -299,7 +299,7 @@ def class_name(cls: dict) -> str:
     """A class's ground in words: its preset, its values or its Bekker–Wong soil."""
     if soil_class(cls):
         given = {k: v for k, v in cls.items() if k not in ("base", "soil")}
-        return f"soil {cls.get('soil', 'of its values')}" + (f" ({', '.join(f'{k} {v:g}' for k, v in given.items())})"
+        return f"Bekker–Wong {cls.get('soil', 'soil of its values')}" + (f" ({', '.join(f'{k} {v:g}' for k, v in given.items())})"
                                                               if given and "soil" in cls else "")
     vals = {k: cls[k] for k in ("mu_px", "k", "f_r") if k in cls}
     return f"`{cls['base']}`" + (f" ({', '.join(f'{k} {v:g}' for k, v in vals.items())})" if vals else "")
@@ -332,12 +332,14 @@ def _slope_bins(units):
 def _method_text(spec, design, runs: int, wall: float) -> str:
     if design is None:
         return (f"Method `direct`: {runs} full-body runs, across every unit along each heading on the DEM "
-                f"itself ({len(spec.drivelines)} drivelines × {len(spec.seeds)} seeds), at {spec.speed:g} m/s "
+                f"itself ({plural(len(spec.drivelines), 'driveline')} × {plural(len(spec.seeds), 'seed')}), at {spec.speed:g} m/s "
                 f"commanded, started rolling 15 m before the unit, a go crossing it; wall time {wall:.1f} s.")
     grades, sides, n_classes = design
-    return (f"Method `surface`: {runs} full-body runs ({len(grades)} grades × {len(sides)} side slopes × "
-            f"{n_classes} class(es) × {len(spec.drivelines)} drivelines × {len(spec.seeds)} seeds on planes "
-            f"carrying the preset's 2D field, and the held-out units' direct runs) at {spec.speed:g} m/s "
+    held = ", and the held-out units' direct runs" if spec.validate else ""
+    return (f"Method `surface`: {runs} full-body runs ({plural(len(grades), 'grade')} × "
+            f"{plural(len(sides), 'side slope')} × {plural(n_classes, 'class')} × "
+            f"{plural(len(spec.drivelines), 'driveline')} × {plural(len(spec.seeds), 'seed')} on planes "
+            f"carrying the preset's 2D field{held}) at {spec.speed:g} m/s "
             f"commanded, started rolling, a go reaching {spec.goal:g} m; wall time {wall:.1f} s. Grades "
             f"{grades[0]:+.2f}…{grades[-1]:+.2f} by {spec.grade_step:g}, side slopes 0…{sides[-1]:.2f} by "
             f"{spec.side_step:g}; a unit's P(go) is the mean over its headings of the surface interpolated "
@@ -440,6 +442,8 @@ def limit_text(lims: dict, by_class: bool = False) -> str:
 def _where(units, sel) -> str:
     """The slopes (the plane's steepest grade) of the units ``sel`` (some): their range and mean."""
     s = units.slope()[sel]
+    if len(s) == 1:
+        return f"1 unit of slope {s[0]:.2f}"
     return f"{int(sel.sum())} units of slope {s.min():.2f}–{s.max():.2f} (mean {s.mean():.2f})"
 
 
