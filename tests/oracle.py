@@ -218,3 +218,28 @@ def immobile_rows(t, x, driving, launch=0.0, window=3.0, distance=0.5) -> list[b
         t0, x0 = before[-1] if before else since[0]
         out.append(tj >= window and t0 <= tj - window + 1e-9 and xj - x0 < distance)
     return out
+
+
+def stop_rows(t, x, driving, goal, end, immobile, launch=0.0, s_route=None, e_y=None, route_length=None,
+              off_route=float("inf")) -> list[str | None]:
+    """The stops at each row, in their order, as plain Python (docs/reference/commands.md and
+    summary.md): the goal (``goal`` m of advance of the progress, x or on a route s_route,
+    from the first row), immobility (:func:`immobile_rows` of the progress), off the route,
+    the route's end, the course end (the chassis x past ``end``); None for none. Only rows
+    up to the first stop mean anything (a run ends there)."""
+    on_route = route_length is not None
+    p = s_route if on_route else x
+    imm = immobile_rows(t, p, driving, launch) if immobile else [False] * len(t)
+    out = []
+    for j in range(len(t)):
+        if goal is not None and p[j] - p[0] >= goal:
+            out.append("goal")
+        elif imm[j]:
+            out.append("immobilized")
+        elif on_route and abs(e_y[j]) > off_route:
+            out.append("off route")
+        elif on_route and s_route[j] >= route_length:
+            out.append("route end")
+        else:
+            out.append("course end" if x[j] > end else None)
+    return out

@@ -13,7 +13,7 @@ from hemob_mj import runner as R
 from hemob_mj import task
 from hemob_mj.apps.cli import main
 from hemob_mj.engine.runner import run
-from hemob_mj.engine.task import ImmobilityWatch, Protocol, immobilized
+from hemob_mj.engine.task import ImmobilityWatch, Protocol, Stops, immobilized
 from hemob_mj.physics.terrain import Terrain, scenario_from_dict
 from hemob_mj.inputs.vehicle import load_vehicle
 
@@ -54,6 +54,44 @@ def test_the_rule_online_and_over_the_rows_is_the_oracles():
         for i in (n - 1, n // 2):
             assert immobilized(t[: i + 1], x[: i + 1], driving[: i + 1], launch) == want[i]
     assert any(want) and not all(want)
+
+
+def test_the_stops_in_their_order_are_the_oracles():
+    """task.Stops (task.stop_row, the kernel's too) against the plain Python oracle up to the
+    first stop, on random runs with a goal or none, immobility or none, on a route (leaving
+    it, reaching its end) or along x (the course end)."""
+    import oracle
+    rng = np.random.default_rng(11)
+    seen = set()
+    for trial in range(400):
+        n = int(rng.integers(2, 900))
+        t = 0.001 + 0.01 * np.arange(n)
+        x = np.cumsum(rng.uniform(-0.002, 0.012 if trial % 5 else 0.003, n))      # some creep
+        driving = rng.uniform(size=n) > 0.001
+        goal = None if trial % 3 == 0 else float(rng.uniform(0.5, 6.0))
+        end, immobile, launch = float(rng.uniform(1.0, 8.0)), bool(trial % 2), float(rng.choice([0.0, 1.0]))
+        route = {}
+        if trial % 4 == 1:
+            route = {"s_route": x * 0.9, "e_y": np.cumsum(rng.normal(0.0, 0.02, n)),
+                     "route_length": float(rng.uniform(1.0, 6.0)), "off_route": float(rng.uniform(0.2, 2.0))}
+        want = oracle.stop_rows(t, x, driving, goal, end, immobile, launch, **route)
+        stops = Stops(goal, end, immobile, route.get("route_length"), route.get("off_route", math.inf), launch)
+        for j in range(n):
+            got = stops.check(t[j], x[j], bool(driving[j]), *((route["s_route"][j], route["e_y"][j]) if route else ()))
+            assert got == want[j], (trial, j)
+            if got is not None:
+                seen.add(got)
+                break
+    assert seen == {"goal", "immobilized", "off route", "route end", "course end"}
+    # where two stops fall on one row, the earlier in the order: goal, then off the route,
+    # then its end, then the course end
+    for goal, e_y, want in ((1.0, 3.0, "goal"), (None, 3.0, "off route"), (None, 0.0, "route end")):
+        stops = Stops(goal, 1.5, True, route_length=2.0, off_route=1.0)
+        assert stops.check(0.001, 0.0, True, 0.0, 0.0) is None
+        assert stops.check(0.011, 2.5, True, 2.5, e_y) == want
+        assert oracle.stop_rows([0.001, 0.011], np.array([0.0, 2.5]), [True, True], goal, 1.5, True,
+                                s_route=np.array([0.0, 2.5]), e_y=np.array([0.0, e_y]), route_length=2.0,
+                                off_route=1.0)[1] == want
 
 
 def test_the_launch_is_outside_the_window():
