@@ -121,11 +121,16 @@ def test_a_windowed_run_meets_the_soil_class_where_the_whole_grids_run_does(tmp_
     wheel sinks on the meadow class (Eq. 15), and the log's wheels are the run's over the
     whole grid within 1e-9 of each signal's range (docs/terrain.md: a point's fraction
     across its cell is measured from the window's first node)."""
-    logs = []
+    import json
+    logs, moves = [], []
     for name, window in (("whole", None), ("window", [20.0, 20.0])):
         rc, out = _simulate(tmp_path, rasters, name, window)
         assert rc == 0 and (out / "summary.json").exists()
         logs.append(read_log(out / "run.mcap"))
+        moves.append(json.loads((out / "summary.json").read_text()).get("window_moves"))
+    # the summary says when the window moved (a grid held whole has no window_moves)
+    assert moves[0] is None and len(moves[1]) >= 1 and moves[1] == sorted(moves[1])
+    assert 0.0 < moves[1][0] < 6.0
     whole, win = logs
     veh = {k: np.array([m[k] for m in win["/vehicle"]]) for k in ("x", "pitch")}
     z = np.array([m["sinkage"] for m in win["/wheels"]])

@@ -366,7 +366,8 @@ def summarize(sim, h, terrain_name: str, seed: int, wall: float, stop: str | Non
         f"undefined: advanced {distance:.3g} m < {PER_KM_MIN_DISTANCE:g} m",
         "no_go_cause": cause,
         "time_wmi_below_0_3": time_wmi_below(t, wmi),
-    } | ({"route_length": float(route.length), "s_route": float(x[-1])} if on_route else {})
+    } | ({"route_length": float(route.length), "s_route": float(x[-1])} if on_route else {}) | (
+        {"window_moves": list(sim.window_moves)} if getattr(sim, "window_moves", None) is not None else {})
 
 
 # ------------------------------------------------------------------ run names

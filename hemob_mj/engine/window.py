@@ -32,11 +32,14 @@ class WindowMixin:
         if hasattr(self, "_kP"):
             K, P = self._K, self._kP
             P[K.P_TX0], P[K.P_TY0] = T.x[0], T.y[0]
+        self.window_moves.append(float(self.data.time))
         return True
 
     def _window_home(self) -> None:
-        """A windowed terrain's window back at the start (a reset)."""
+        """A windowed terrain's window back at the start (a reset); ``window_moves``, the
+        simulation times (s) it has moved at since, emptied."""
         from hemob_mj.engine.binding import place_window
+        self.window_moves = []
         self.terrain.recentre(*self.terrain.home, self.terrain.home_lead)
         place_window(self.model, self.terrain)
 
