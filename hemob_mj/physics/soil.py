@@ -336,10 +336,3 @@ def soil_wheels(s, tan_a, omega, r_w, v_x, v_y, d0, rate, z_rut, soil, b, r, p_t
         for q in range(10):
             res[q, i] = one[q]
     return res
-
-
-def janosi_hanamoto(s, l, w, b, c, phi_deg, K):
-    """The closed form F = (b·l·c + W·tan φ)·[1 − K/(s·l)·(1 − e^(−s·l/K))], s > 0 (numpy)."""
-    s, l, w = (np.asarray(a, float) for a in (s, l, w))
-    x = s * l / K
-    return (b * l * c + w * np.tan(np.radians(phi_deg))) * (1.0 - (1.0 - np.exp(-x)) / x)

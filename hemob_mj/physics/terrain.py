@@ -307,11 +307,6 @@ def patch_soils_of(sc: Scenario, tire_width: float | None, where: str = ""):
     return pats + [soil for _, soil in classes]
 
 
-def soil_of(sc: Scenario, tire_width: float | None, where: str = ""):
-    """The scenario's ``[soil]`` soil for the Bekker–Wong law, or None for Eq. 15 (checked)."""
-    return _soil_call("course_soil", sc, tire_width, where)
-
-
 def _soil_call(fn: str, *args):
     from hemob_mj.physics import soil_places
     try:
