@@ -3,9 +3,15 @@ from __future__ import annotations
 
 import functools
 import json
+import os
 
 import numpy as np
 import pytest
+
+# every subprocess the tests start (commands, scripts, Dask workers) prints Python's
+# traceback of each thread if it dies of a signal (SIGSEGV, SIGABRT), so that a crash in
+# CI says where it happened; pytest does so for its own process
+os.environ.setdefault("PYTHONFAULTHANDLER", "1")
 
 from hemob_mj.engine.runner import run
 from hemob_mj.engine.sim import Protocol, Simulation
