@@ -4,6 +4,7 @@ from __future__ import annotations
 import functools
 import json
 import os
+import re
 
 import numpy as np
 import pytest
@@ -17,6 +18,12 @@ from hemob_mj.engine.runner import run
 from hemob_mj.engine.sim import Protocol, Simulation
 from hemob_mj.physics.terrain import Terrain, scenario_from_dict
 from hemob_mj.inputs.vehicle import load_vehicle, replace
+
+
+def stderr_tail(text: str, n: int = 3000) -> str:
+    """The end of a subprocess's stderr for an assertion's message, without faulthandler's
+    list of extension modules (so that a crash's traceback is what shows)."""
+    return re.sub(r"\n\s*Extension modules:.*", "", text)[-n:]
 
 
 def flat(base="soil", **kw):

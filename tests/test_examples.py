@@ -5,6 +5,7 @@ import importlib.util
 from pathlib import Path
 
 import numpy as np
+from conftest import stderr_tail
 
 EX = Path(__file__).resolve().parents[1] / "examples"
 
@@ -50,7 +51,7 @@ def test_the_benchmark_script_runs_and_prints_every_ratio(tmp_path):
     script = Path(__file__).resolve().parents[1] / "scripts" / "benchmark.py"
     out = subprocess.run([sys.executable, str(script), "--seconds", "0.2", "--repeat", "1", "--one-cpu"],
                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
-    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.returncode == 0, stderr_tail(out.stderr)
     text = out.stdout
     assert "1 CPU(s)" in text and "the floor at the simulation's MuJoCo settings" in text
     for dl in ("conventional", "non-optimized", "optimized", "adaptive"):
@@ -69,7 +70,7 @@ def test_the_benchmark_takes_the_composed_drivelines(tmp_path):
     out = subprocess.run([sys.executable, str(script), "--seconds", "0.2", "--repeat", "1", "--one-cpu",
                           "--drivelines", ",".join(names)], capture_output=True, text=True, timeout=600,
                          cwd=tmp_path)
-    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.returncode == 0, stderr_tail(out.stderr)
     lines = out.stdout.splitlines()
     assert any("once a run" in ln for ln in lines)
     for dl in names:
@@ -87,7 +88,7 @@ def test_the_benchmarks_terrain_suite_prints_every_case_as_a_ratio(tmp_path):
     script = Path(__file__).resolve().parents[1] / "scripts" / "benchmark.py"
     out = subprocess.run([sys.executable, str(script), "--terrain-suite", "--seconds", "0.2", "--repeat", "1"],
                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
-    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.returncode == 0, stderr_tail(out.stderr)
     lines = out.stdout.splitlines()
     assert all(c in lines[1] for c in ("flat", "grade 0.50", "side 0.30", "2d rough", "dem"))
     for dl in ("conventional", "non-optimized", "optimized", "adaptive"):

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 import pytest
-from conftest import flat, simulate, window
+from conftest import flat, simulate, window, stderr_tail
 
 from hemob_mj.apps.cli import main
 from hemob_mj.physics.soils import SOILS
@@ -195,7 +195,7 @@ def test_the_benchmarks_soil_suite_prints_the_bekker_law_as_a_ratio_to_eq15(tmp_
     script = Path(__file__).resolve().parents[1] / "scripts" / "benchmark.py"
     out = subprocess.run([sys.executable, str(script), "--soil", "--seconds", "0.2", "--repeat", "1"],
                          capture_output=True, text=True, timeout=600, cwd=tmp_path)
-    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.returncode == 0, stderr_tail(out.stderr)
     lines = out.stdout.splitlines()
     assert lines[0].startswith("soil suite") and all(c in lines[1] for c in ("eq15", "lete-sand", "lete patch"))
     for dl in ("conventional", "non-optimized", "optimized", "adaptive"):

@@ -17,6 +17,7 @@ from hemob_mj.engine.sim import Protocol, Simulation
 from hemob_mj.inputs.dem import DemError, dem_heights, read_dem
 from hemob_mj.inputs.vehicle import load_vehicle
 from hemob_mj.physics.terrain import ScenarioError, Terrain, scenario_from_dict
+from conftest import stderr_tail
 
 V = load_vehicle()
 
@@ -266,7 +267,7 @@ def test_memory_does_not_grow_with_the_dems_size(tmp_path):
         p = _dem(tmp_path, km)
         r = subprocess.run([sys.executable, "-c", MEASURE, str(p), str(km)], capture_output=True, text=True,
                            timeout=600)
-        assert r.returncode == 0, r.stderr[-2000:]
+        assert r.returncode == 0, stderr_tail(r.stderr)
         got[km] = json.loads(r.stdout.strip().splitlines()[-1])
         assert got[km]["s_route"] > 40.0 and got[km]["moved"] > 0.0       # it drove, and the window moved
     # under 1 GB resident, unless the process's peak is its warm-up's (a kernel compiled there
