@@ -14,6 +14,7 @@ from hemob_mj.physics.terrain import Terrain, preset_scenario
 from hemob_mj.inputs.vehicle import load_vehicle
 
 V = load_vehicle()
+PAGE = 4096          # bytes, a memory page
 
 
 @pytest.fixture(scope="module")
@@ -123,3 +124,28 @@ def test_the_efc_offsets_hold_where_contacts_come_first_in_the_arena(sim):
     others = [8 * int(i) for i in np.flatnonzero(words == np.uint64(d0.efc_type.ctypes.data)) if 8 * int(i) != t]
     for o in others:
         assert ctypes.c_uint64.from_address(base + o).value != d.efc_type.ctypes.data
+
+
+def test_the_layout_search_never_reads_past_the_page_of_what_it_finds(sim, monkeypatch):
+    """mjModel's opt.disableflags and mjData's pointers are found by reading the structs from
+    their start; a read never goes past the end of the memory page that holds the field
+    found (that page is mapped, as the struct spans it; the next need not be). A 64 kB read
+    from mjModel's start once ran into an unmapped page: a SIGSEGV in one run in a few."""
+    reads = []
+    real = ctypes.string_at
+
+    def string_at(addr, n=-1):
+        reads.append((int(addr), int(n)))
+        return real(addr, n)
+    monkeypatch.setattr(mjabi.ctypes, "string_at", string_at)
+    m, d = sim.model, mujoco.MjData(sim.model)
+    off = mjabi.disableflags_offset(m)
+    base = mjabi.address(m)
+    assert ctypes.c_int32.from_address(base + off).value == m.opt.disableflags
+    page_end = (base + off) // PAGE * PAGE + PAGE
+    assert reads and all(a >= base and a + n <= page_end for a, n in reads), (reads, page_end - base)
+    reads.clear()
+    mjabi.struct_offsets(m, d)
+    base = mjabi.address(d)
+    first = [(a, n) for a, n in reads if a >= base and n < PAGE + 1]     # the page-by-page search
+    assert first and all((a + n) % PAGE == 0 for a, n in first[:-1])

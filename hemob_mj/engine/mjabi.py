@@ -150,6 +150,11 @@ def _words(base: int, n: int) -> np.ndarray:
     return np.frombuffer(ctypes.string_at(base, n), dtype=np.uint64)
 
 
+PAGE = 4096     # bytes: memory is mapped a page at a time (a read of a fixed length from a
+                # struct's start can run past its allocation into an unmapped page, as the
+                # process's memory layout falls: a SIGSEGV now and then)
+
+
 def struct_offsets(model, data) -> tuple[int, int, int]:
     """Byte offsets in mjData of ``efc_force``, ``efc_type`` (pointers into the arena, which
     move as constraints come and go) and ``time``: found by matching addresses and a
@@ -168,14 +173,13 @@ def struct_offsets(model, data) -> tuple[int, int, int]:
     want["efc_force"] = data.efc_force.ctypes.data
     want["efc_type"] = data.efc_type.ctypes.data
     found: dict[str, int] = {}
-    page = 4096
     off = 0
     # page by page from the struct's start, each read ending at a page boundary: the words
     # sought lie in the struct, so every page read holds part of it and is mapped (a read of
     # a page's length from the struct's start could run past its allocation into an
     # unmapped page, as the process's memory layout falls)
     while len(found) < 3 and off < 64 * 2**20:
-        n = page - (base + off) % page
+        n = PAGE - (base + off) % PAGE
         buf = _words(base + off, n)
         for name, addr in want.items():
             if name not in found:
@@ -243,8 +247,14 @@ def disableflags_offset(model) -> int:
     hits = None
     for sentinel in (0x2A5C3E71, 0x1B3D5F17):
         model.opt.disableflags = sentinel
-        raw = np.frombuffer(ctypes.string_at(base, 1 << 16), dtype=np.int32)
-        now = set(np.flatnonzero(raw == sentinel).tolist())
+        # page by page from the struct's start, up to the first page that holds the sentinel
+        # (the field lies in the struct, so every page read holds part of it and is mapped)
+        now, off = set(), 0
+        while not now and off < 1 << 16:
+            n = PAGE - (base + off) % PAGE
+            raw = np.frombuffer(ctypes.string_at(base + off, n), dtype=np.int32)
+            now = {off // 4 + int(i) for i in np.flatnonzero(raw == sentinel)}
+            off += n
         hits = now if hits is None else hits & now
     model.opt.disableflags = old
     if hits is None or len(hits) != 1:
