@@ -33,7 +33,8 @@ from hemob_mj.physics.terrain import sample_point as terrain_sample  # noqa: F40
 from hemob_mj.physics.tire import sign as _sign, normal_force_one as normal_force, wheel_step as tire_wheel, wheel_steps as tire_step_arrays  # noqa: F401
 from hemob_mj.engine.ksoil import hard_ground, soil_row, soil_tire
 from hemob_mj.engine.kgate import _terrain_h, clearance, gate_collisions, ground_slope  # noqa: F401
-from hemob_mj.engine.task import immobile_row
+from hemob_mj.engine.task import (CODE_END, CODE_GOAL, CODE_IMMOBILE, CODE_NONFINITE, CODE_OFF_ROUTE,
+                                  CODE_ROUTE_END, stop_row)
 from hemob_mj.engine.mjabi import FRICTION_DOF, disableflags_offset, mujoco_steps, struct_offsets, timer_callback_address  # noqa: F401
 
 # ------------------------------------------------------------------ the layouts of P, S, O and IX
@@ -43,8 +44,9 @@ from hemob_mj.engine.kstate import *  # noqa: E402, F403
 
 P_CAND = P_SIZE    # noqa: F405  P_NCAND candidate ratios u from here: P has P_SIZE + P_NCAND entries
 KCTRL_NONE, KCTRL_OPTIMIZED, KCTRL_ADAPTIVE = 0, 1, 2
-STOP_GOAL, STOP_END, STOP_IMMOBILE, STOP_NONFINITE = 1, 2, 3, 4   # S_STOP: why the rows stopped
-STOP_ROUTE_END, STOP_OFF_ROUTE = 5, 6
+# S_STOP: why the rows stopped (task's codes)
+STOP_GOAL, STOP_END, STOP_IMMOBILE, STOP_NONFINITE = CODE_GOAL, CODE_END, CODE_IMMOBILE, CODE_NONFINITE
+STOP_ROUTE_END, STOP_OFF_ROUTE = CODE_ROUTE_END, CODE_OFF_ROUTE
 
 assert S_RLEN == S_RHEAD + 1, "the immobility ring's head and length are one slice of S"  # noqa: F405
 
@@ -205,29 +207,15 @@ def ctrl_instant(P, S, O, maps, wt, smp):
 
 @numba.njit(cache=True)
 def _row_stops(P, S, ring, t, x, w0cmd, x_chassis):
-    """The run loop's stops at a row (runner.run): the goal, the course end, and the
-    immobility rule (task.immobile_row) on a ring of (t, x); ``x``
-    the progress (the chassis x, or on a route its arc length along it), ``x_chassis`` the
-    chassis x (the course end). On a route, after immobility: off the route (|e_y| beyond
-    P_OFF_ROUTE), then the route's end (task.Stops)."""
-    if math.isnan(S[S_XSTART]):
-        S[S_XSTART] = x
-    goal = x - S[S_XSTART] >= P[P_GOAL]
-    immobile = False
+    """The run loop's stops at a row (runner.run): task.stop_row with the run's parameters
+    (P) and state (S: the first row's progress, the immobility ring's head and length);
+    ``x`` the progress (the chassis x, or on a route its arc length along it), ``x_chassis``
+    the chassis x (the course end)."""
     # 0.05: task.DRIVE_OMEGA0; rows of the launch are outside the window (task.launch_end)
     driving = (w0cmd > 0.05 or P[P_POWER_DRIVES] != 0.0) and t >= P[P_LAUNCH]
-    if P[P_IMMOBILE] != 0.0 and not goal:      # the ring's head and length: S_RHEAD, S_RLEN
-        immobile = immobile_row(ring, S[S_RHEAD:S_RHEAD + 2], t, x, driving, P[P_WINDOW], P[P_WINDOW_DX])
-    # the run loop's order: the goal, then immobility, then the course end
-    if P[P_ROUTE] != 0.0 and not goal and not immobile:
-        if abs(S[S_EY]) > P[P_OFF_ROUTE]:
-            S[S_STOP] = STOP_OFF_ROUTE
-        elif x >= P[P_ROUTE_LEN]:
-            S[S_STOP] = STOP_ROUTE_END
-        else:
-            S[S_STOP] = STOP_END if x_chassis > P[P_END_X] else 0.0
-        return S[S_STOP] != 0.0
-    S[S_STOP] = STOP_GOAL if goal else (STOP_IMMOBILE if immobile else (STOP_END if x > P[P_END_X] else 0.0))
+    S[S_STOP] = stop_row(ring, S[S_RHEAD:S_RHEAD + 2], S[S_XSTART:S_XSTART + 1], t, x, x_chassis, S[S_EY],
+                         driving, P[P_GOAL], P[P_END_X], P[P_IMMOBILE] != 0.0, P[P_WINDOW], P[P_WINDOW_DX],
+                         P[P_ROUTE_LEN] if P[P_ROUTE] != 0.0 else -1.0, P[P_OFF_ROUTE])
     return S[S_STOP] != 0.0
 
 

@@ -75,50 +75,43 @@ def end_x(course_length_m: float, wheelbase: float) -> float:
     return course_length_m - END_MARGIN - wheelbase / 2
 
 
-def goal_reached(x: float, x_start: float, goal: float | None) -> bool:
-    """The go rule of mobility maps: the midpoint advanced ``goal`` metres along +x."""
-    return goal is not None and x - x_start >= goal
-
-
-def past_end(x: float, end: float) -> bool:
-    return x > end
-
-
 STOP_GOAL, STOP_IMMOBILE, STOP_END = "goal", "immobilized", "course end"
 STOP_ROUTE_END, STOP_OFF_ROUTE = "route end", "off route"
+# the stops' codes (stop_row's, the kernel's S_STOP); 4: a non-finite state (the kernel's own)
+CODE_GOAL, CODE_END, CODE_IMMOBILE, CODE_NONFINITE, CODE_ROUTE_END, CODE_OFF_ROUTE = 1, 2, 3, 4, 5, 6
+STOP_OF_CODE = {CODE_GOAL: STOP_GOAL, CODE_IMMOBILE: STOP_IMMOBILE, CODE_END: STOP_END,
+                CODE_ROUTE_END: STOP_ROUTE_END, CODE_OFF_ROUTE: STOP_OFF_ROUTE}
 
 
 class Stops:
-    """The stops of a run, checked at each logged row in this order: the goal (``goal`` m
-    of advance from the first row), immobility (with ``immobile``: :class:`ImmobilityWatch`),
-    the course end (x past ``end``). On a route (``route_length``, m) the advance is the arc
-    length along it, and after immobility come off the route (|e_y| > ``off_route`` m) and the
-    route's end (its arc length reached), then the course end. ``kernel._row_stops`` is the
-    compiled twin."""
+    """The stops of a run, checked at each logged row in this order (:func:`stop_row`): the
+    goal (``goal`` m of advance from the first row), immobility (with ``immobile``:
+    :class:`ImmobilityWatch`), the course end (x past ``end``). On a route (``route_length``,
+    m) the advance is the arc length along it, and after immobility come off the route
+    (|e_y| > ``off_route`` m) and the route's end (its arc length reached), then the course
+    end. The environment and the tests' reference run loop check them so; the kernel
+    (``kernel._row_stops``) calls the same :func:`stop_row`."""
 
     def __init__(self, goal: float | None, end: float, immobile: bool, route_length: float | None = None,
                  off_route: float = math.inf, launch: float = 0.0):
         self.goal, self.end = goal, end
-        self.watch = ImmobilityWatch(launch) if immobile else None
-        self.x_start = None
+        self.watch = ImmobilityWatch(launch)      # its ring, used with ``immobile``
+        self.immobile = immobile
+        self.x_start = np.array([math.nan])
         self.route_length, self.off_route = route_length, off_route
 
     def check(self, t: float, x: float, driving: bool, s_route: float | None = None,
               e_y: float | None = None) -> str | None:
         """``x``: the chassis x; on a route ``s_route`` and ``e_y`` of the row too."""
         on_route = self.route_length is not None
-        p = s_route if on_route else x
-        if self.x_start is None:
-            self.x_start = p
-        if goal_reached(p, self.x_start, self.goal):
-            return STOP_GOAL
-        if self.watch is not None and self.watch.update(t, p, driving):
-            return STOP_IMMOBILE
-        if on_route and abs(e_y) > self.off_route:
-            return STOP_OFF_ROUTE
-        if on_route and s_route >= self.route_length:
-            return STOP_ROUTE_END
-        return STOP_END if past_end(x, self.end) else None
+        w = self.watch
+        w.make_room()
+        code = stop_row(w.ring, w.rs, self.x_start, float(t), float(s_route if on_route else x), float(x),
+                        float(e_y) if on_route else 0.0, bool(driving) and t >= w.launch,
+                        math.inf if self.goal is None else float(self.goal), float(self.end), self.immobile,
+                        IMMOBILE_WINDOW, IMMOBILE_DISTANCE, float(self.route_length) if on_route else -1.0,
+                        float(self.off_route))
+        return STOP_OF_CODE.get(code)
 
 
 def end_note(t: float, why: str = STOP_END) -> str:
@@ -160,6 +153,29 @@ def immobile_row(ring, rs, t, x, driving, window, distance):
     return t >= window and t0 <= t - window + 1e-9 and x - x0 < distance
 
 
+@numba.njit(cache=True)
+def stop_row(ring, rs, x_start, t, p, x, e_y, driving, goal, end, immobile, window, distance,
+             route_length, off_route):
+    """The stops at a logged row, in their order, written once (:class:`Stops` and the
+    kernel's ``_row_stops`` call it): the goal (``p``, the progress, ``goal`` m past the first
+    row's, ``x_start[0]``, NaN until that row), immobility (with ``immobile``:
+    :func:`immobile_row` on ``ring``, ``rs``), then on a route (``route_length`` ≥ 0) off it
+    (|``e_y``| > ``off_route``) and its end (``p`` ≥ ``route_length``), then the course end
+    (the chassis ``x`` past ``end``). Returns the stop's code (CODE_*), 0 for none."""
+    if math.isnan(x_start[0]):
+        x_start[0] = p
+    if p - x_start[0] >= goal:
+        return CODE_GOAL
+    if immobile and immobile_row(ring, rs, t, p, driving, window, distance):
+        return CODE_IMMOBILE
+    if route_length >= 0.0:
+        if abs(e_y) > off_route:
+            return CODE_OFF_ROUTE
+        if p >= route_length:
+            return CODE_ROUTE_END
+    return CODE_END if x > end else 0
+
+
 def ring_rows(period: float) -> int:
     """The rows an immobility ring holds for rows every ``period`` s (the window and a margin)."""
     return int(IMMOBILE_WINDOW / period) + 16
@@ -177,10 +193,14 @@ class ImmobilityWatch:
         self.ring, self.rs = np.zeros((ring_rows(0.01), 2)), np.zeros(2)
         self.launch = launch
 
-    def update(self, t: float, x: float, driving: bool) -> bool:
-        if self.rs[1] >= len(self.ring):        # full (rows closer than 10 ms): twice the room, in order
+    def make_room(self) -> None:
+        """Twice the ring's room, its rows in order, where it is full (rows closer than 10 ms)."""
+        if self.rs[1] >= len(self.ring):
             self.ring = np.concatenate([np.roll(self.ring, -int(self.rs[0]), axis=0), np.zeros_like(self.ring)])
             self.rs[0] = 0.0
+
+    def update(self, t: float, x: float, driving: bool) -> bool:
+        self.make_room()
         return bool(immobile_row(self.ring, self.rs, float(t), float(x), bool(driving) and t >= self.launch,
                                  IMMOBILE_WINDOW, IMMOBILE_DISTANCE))
 
