@@ -207,16 +207,17 @@ def immobile_rows(t, x, driving, launch=0.0, window=3.0, distance=0.5) -> list[b
     immobilized when every row of the last ``window`` s drove (after the launch) and the
     vehicle advanced less than ``distance`` over it, the window starting at the last row at
     or before t − window among the rows since drive last began."""
-    out, since = [], []
+    import bisect
+    out, ts, xs = [], [], []          # the rows since drive last began
     for tj, xj, dj in zip(t, x, driving):
         if not dj or tj < launch:
-            since = []
+            ts, xs = [], []
             out.append(False)
             continue
-        since.append((tj, xj))
-        before = [r for r in since if r[0] <= tj - window]
-        t0, x0 = before[-1] if before else since[0]
-        out.append(tj >= window and t0 <= tj - window + 1e-9 and xj - x0 < distance)
+        ts.append(tj)
+        xs.append(xj)
+        k = max(bisect.bisect_right(ts, tj - window) - 1, 0)      # the window's first row
+        out.append(tj >= window and ts[k] <= tj - window + 1e-9 and xj - xs[k] < distance)
     return out
 
 

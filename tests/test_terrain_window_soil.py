@@ -169,7 +169,7 @@ def test_an_unmapped_class_ahead_of_the_window_is_refused_before_the_run(tmp_pat
             f = tmp_path / "s.toml"
             _simulate(tmp_path, rasters, "s", window, run=False)
             f.write_text(f.read_text().replace(str(rasters / "cls.npy"), str(rasters / raster)))
-            for check in (["--check"], []):
+            for check in (["--check"], []) if bad else (["--check"],):     # (the runs of the good one: above)
                 out = tmp_path / f"out-{raster}-{window is None}-{bool(check)}"
                 rc = main(["simulate", "--quiet", *check, "--out", str(out), "--driveline", "conventional",
                            "--terrain", str(f), "--duration", "6", "--speed", "4"])
