@@ -127,11 +127,11 @@ def _raster(path: str, mtime: float, where: str):
     return np.ma.filled(band.astype(np.int64), NODATA), tr, crs.to_wkt()
 
 
-def classes_at(raster, dem, px: np.ndarray, py: np.ndarray, where: str = "terrain.classes.raster",
-               whole: bool = False) -> np.ndarray:
-    """The class value of the file ``raster`` at the DEM-frame points (px, py), nearest cell:
-    NODATA where the raster has none or off the raster (``whole``: a point off it is refused).
-    ValueError naming ``where``."""
+def _cells(raster, dem, px, py, where: str):
+    """The raster of the file ``raster`` (checked: it exists, a ``.npy`` has the DEM's shape,
+    a GeoTIFF has a DEM with a CRS to place it) and the (row, column) of its cell at each
+    DEM-frame point (px, py), nearest cell (off the raster where out of range): (array,
+    rows, columns, file name). ValueError naming ``where``."""
     p = Path(raster)
     if not p.is_file():
         raise ValueError(f"{where}: {p}: no such file")
@@ -140,20 +140,27 @@ def classes_at(raster, dem, px: np.ndarray, py: np.ndarray, where: str = "terrai
         if arr.shape != dem.z.shape:
             raise ValueError(f"{where}: {p.name}: a .npy raster must have the DEM's shape "
                              f"{dem.z.shape}, got {arr.shape}")
-        i = np.floor(px / dem.cell_x).astype(np.int64)
-        j = np.floor(py / dem.cell_y).astype(np.int64)
-    else:
-        if dem.crs is None:
-            raise ValueError(f"{where}: {p.name}: a GeoTIFF needs a DEM with a CRS")
-        import rasterio.transform
-        from pyproj import Transformer
-        E, N = dem.to_crs(px, py)
-        E, N = Transformer.from_crs(dem.crs, crs, always_xy=True).transform(E, N)
-        row, col = rasterio.transform.rowcol(tr, np.ravel(E), np.ravel(N))
-        j, i = np.asarray(row).reshape(np.shape(px)), np.asarray(col).reshape(np.shape(px))
+        return (arr, np.floor(py / dem.cell_y).astype(np.int64), np.floor(px / dem.cell_x).astype(np.int64),
+                p.name)
+    if dem.crs is None:
+        raise ValueError(f"{where}: {p.name}: a GeoTIFF needs a DEM with a CRS")
+    import rasterio.transform
+    from pyproj import Transformer
+    E, N = dem.to_crs(px, py)
+    E, N = Transformer.from_crs(dem.crs, crs, always_xy=True).transform(E, N)
+    row, col = rasterio.transform.rowcol(tr, np.ravel(E), np.ravel(N))
+    return arr, np.asarray(row).reshape(np.shape(px)), np.asarray(col).reshape(np.shape(px)), p.name
+
+
+def classes_at(raster, dem, px: np.ndarray, py: np.ndarray, where: str = "terrain.classes.raster",
+               whole: bool = False) -> np.ndarray:
+    """The class value of the file ``raster`` at the DEM-frame points (px, py), nearest cell:
+    NODATA where the raster has none or off the raster (``whole``: a point off it is refused).
+    ValueError naming ``where``."""
+    arr, j, i, name = _cells(raster, dem, np.asarray(px, float), np.asarray(py, float), where)
     ok = (i >= 0) & (j >= 0) & (i < arr.shape[1]) & (j < arr.shape[0])
     if whole and not ok.all():
-        raise ValueError(f"{where}: {p.name} does not cover the region")
+        raise ValueError(f"{where}: {name} does not cover the region")
     out = np.full(np.shape(px), NODATA, np.int64)
     out[ok] = arr[j[ok], i[ok]]
     return out
@@ -161,34 +168,16 @@ def classes_at(raster, dem, px: np.ndarray, py: np.ndarray, where: str = "terrai
 
 def classes_over(raster, dem, box, where: str = "terrain.classes.raster") -> np.ndarray:
     """The class values of the file ``raster`` over the DEM-frame box (x0, x1, y0, y1), each
-    once (NODATA left out): every cell of a ``.npy`` raster (on the DEM's grid) that the box
-    touches; of a GeoTIFF, every cell of the box's bounding box in the raster's CRS (its edges
-    traced 64 points a side). ValueError naming ``where``."""
-    p = Path(raster)
-    if not p.is_file():
-        raise ValueError(f"{where}: {p}: no such file")
-    arr, tr, crs = _raster(str(p.resolve()), p.stat().st_mtime, where)
+    once (NODATA left out): every cell in the bounding box of the raster's cells under the
+    box's edges (traced 64 points a side; for a ``.npy``, on the DEM's grid, exactly the cells
+    the box touches). ValueError naming ``where``."""
     x0, x1, y0, y1 = box
-    if tr is None:
-        if arr.shape != dem.z.shape:
-            raise ValueError(f"{where}: {p.name}: a .npy raster must have the DEM's shape "
-                             f"{dem.z.shape}, got {arr.shape}")
-        c = [int(np.floor(v / dem.cell_x)) for v in (x0, x1)]
-        r = [int(np.floor(v / dem.cell_y)) for v in (y0, y1)]
-    else:
-        if dem.crs is None:
-            raise ValueError(f"{where}: {p.name}: a GeoTIFF needs a DEM with a CRS")
-        import rasterio.transform
-        from pyproj import Transformer
-        u = np.linspace(0.0, 1.0, 64)
-        px = np.concatenate([x0 + (x1 - x0) * u, np.full(64, x1), x1 - (x1 - x0) * u, np.full(64, x0)])
-        py = np.concatenate([np.full(64, y0), y0 + (y1 - y0) * u, np.full(64, y1), y1 - (y1 - y0) * u])
-        E, N = dem.to_crs(px, py)
-        E, N = Transformer.from_crs(dem.crs, crs, always_xy=True).transform(E, N)
-        rows, cols = rasterio.transform.rowcol(tr, np.ravel(E), np.ravel(N))
-        r, c = [int(np.min(rows)), int(np.max(rows))], [int(np.min(cols)), int(np.max(cols))]
-    r0, r1 = max(min(r), 0), min(max(r), arr.shape[0] - 1)
-    c0, c1 = max(min(c), 0), min(max(c), arr.shape[1] - 1)
+    u = np.linspace(0.0, 1.0, 64)
+    px = np.concatenate([x0 + (x1 - x0) * u, np.full(64, x1), x1 - (x1 - x0) * u, np.full(64, x0)])
+    py = np.concatenate([np.full(64, y0), y0 + (y1 - y0) * u, np.full(64, y1), y1 - (y1 - y0) * u])
+    arr, r, c, _ = _cells(raster, dem, px, py, where)
+    r0, r1 = max(int(r.min()), 0), min(int(r.max()), arr.shape[0] - 1)
+    c0, c1 = max(int(c.min()), 0), min(int(c.max()), arr.shape[1] - 1)
     if r0 > r1 or c0 > c1:
         return np.empty(0, np.int64)
     vals = np.unique(arr[r0:r1 + 1, c0:c1 + 1])
