@@ -65,7 +65,10 @@ def test_npz_dem_key_and_z_scale(tmp_path):
 @pytest.mark.parametrize("terrain, field", [
     ({"dem": "missing.npy", "cell": 5.0}, "terrain.dem"),
     ({"dem": "DEM"}, "terrain.cell"),
-    ({"dem": "DEM", "cell": 5.0}, "terrain.origin"),                 # y < 0 lies south of the DEM
+    ({"dem": "DEM", "cell": 5.0, "origin": [0.0, 0.0]}, "terrain.origin"),   # y < 0 lies south of the DEM
+    ({"dem": "DEM", "cell": 5.0, "origin": [50.0, 150.0], "origin_lonlat": [10.0, 45.0]}, "terrain.origin_lonlat"),
+    ({"dem": "DEM", "cell": 5.0, "origin_lonlat": [10.0, 45.0]}, "terrain.origin_lonlat"),   # no CRS
+    ({"dem": "DEM", "cell": 5.0, "rows": "east-first"}, "terrain.rows"),
     ({"dem": "DEM", "cell": 5.0, "origin": [500.0, 150.0]}, "terrain.origin"),
     ({"dem": "DEM", "cell": 0.0}, "terrain.cell"),
     ({"dem": "DEM", "cell": 5.0, "origin": [50.0]}, "terrain.origin"),

@@ -221,6 +221,10 @@ def cmd_simulate(args) -> int:
     seed = sc.seed
     out = check_out_dir(args.out or f"runs/{safe_name(label)}-{safe_name(name)}-{seed}")
     ctrl = _make(cspec, vehicle)
+    if not args.quiet:
+        from hemob_mj.physics.terrain import dem_notes
+        for line in dem_notes(terrain):
+            print(f"hemob simulate: {line}", file=sys.stderr)
     if args.check:
         if not args.quiet:
             print(f"ok: {label} on {name} (seed {seed}), vehicle {vehicle.name}, "

@@ -502,6 +502,9 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     time_to_goal = t_stop if why == STOP_GOAL else None
     note = end_note(t_stop, why) if why in (STOP_END, STOP_ROUTE_END, STOP_OFF_ROUTE) else ""
     summary = summarize(sim, h, name, seed, wall, why, None if goal is None else why == STOP_GOAL) if len(h) else {}
+    if summary:
+        from hemob_mj.physics.terrain import dem_summary
+        summary.update(dem_summary(terrain))
     if summary and diverged is not None:
         summary["diverged_at"] = diverged.t
     if summary and note:

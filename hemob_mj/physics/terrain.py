@@ -14,7 +14,7 @@ from typing import Literal
 
 import numba
 import numpy as np
-from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_validator
+from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
 
 from hemob_mj.inputs.classes import ClassesTable
 from hemob_mj.inputs.route import RouteSpec
@@ -52,6 +52,7 @@ DROP_F_R_GAIN = 0.30          # drops in μ come with +30 % f_r
 F_R_MU_SENSITIVITY = 0.5      # f_r·(1 − 0.5·(μ_smooth − μ̄)/μ̄): softer where grip is lower
 TRACK_HALF_WIDTH = 0.30       # m, each track ≈ 0.6 m wide
 MAX_CELLS = 4e7               # a terrain grid held whole; beyond it a route's terrain is a moving window
+COURSE_CELLS = 2e6            # a straight course's grid held whole; beyond it a moving window (bounded memory)
 
 
 # ---------------------------------------------------------------- scenario file
@@ -148,19 +149,47 @@ class Patch(SoilKeys):
 
 
 class DemTable(BaseModel):
-    """The ``[terrain]`` table: real elevation data (hemob_mj.inputs.dem)."""
+    """The ``[terrain]`` table: real elevation data (hemob_mj.inputs.dem). ``origin`` is the
+    course's (0, 0) in the DEM's frame (m from its south-west corner); after the scenario is
+    read it holds the place chosen (from ``origin_lonlat``, or the default:
+    :func:`hemob_mj.inputs.dem.default_origin`), and ``origin_from`` says how it was chosen."""
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     dem: str = Field(min_length=1, max_length=4096)
     dem_key: str | None = Field(default=None, min_length=1)
     cell: float | None = Field(default=None, gt=0.0, le=10000.0)
     z_scale: float = Field(default=1.0, gt=0.0, le=100.0)
-    origin: list[float] = Field(default_factory=lambda: [0.0, 0.0], min_length=2, max_length=2)
+    origin: list[float] | None = Field(default=None, min_length=2, max_length=2)
+    origin_lonlat: list[float] | None = Field(default=None, min_length=2, max_length=2)
+    rows: Literal["north-first", "south-first"] | None = None
     classes: ClassesTable | None = None     # [terrain.classes]: a land-cover or soil raster
+    _origin_from: str = PrivateAttr(default="origin")
 
     def read(self):
         from hemob_mj.inputs.dem import read_dem
-        return read_dem(self.dem, self.dem_key, self.cell)
+        return read_dem(self.dem, self.dem_key, self.cell, rows=self.rows)
 
+    @property
+    def origin_from(self) -> str:
+        """How ``origin`` was chosen: ``origin``, ``origin_lonlat = [lon, lat]``, ``the DEM's
+        centre``, ``the course's middle at the DEM's centre`` or ``the route's start``."""
+        return self._origin_from
+
+    def place(self, route, length: float):
+        """``origin`` resolved on the DEM (``origin_lonlat`` taken to the frame, or the
+        default where neither is given); ``origin_lonlat`` then None, so that the table
+        dumped reads back to the same place. ValueError naming the key."""
+        from hemob_mj.inputs.dem import default_origin
+        if self.origin is not None and self.origin_lonlat is not None:
+            raise ValueError("terrain.origin_lonlat: give either origin (m) or origin_lonlat (degrees), not both")
+        dem = self.read()
+        if self.origin_lonlat is not None:
+            lon, lat = self.origin_lonlat
+            self._origin_from = f"origin_lonlat = [{lon:g}, {lat:g}]"
+            self.origin = list(dem.lonlat_to_frame(lon, lat))
+            self.origin_lonlat = None
+        elif self.origin is None:
+            self.origin, self._origin_from = default_origin(dem, route, length)
+        return dem
 
 class SoilTable(BekkerValues):
     """The scenario's ``[soil]`` table (docs/reference/files.md, [soil]): the tire–terrain law and, for
@@ -218,9 +247,10 @@ class Scenario(BaseModel):
         self._patches_fit()
         if self.terrain is not None:
             from hemob_mj.inputs.dem import course_window
+            dem = self.terrain.place(self.route, self.length)
             ox, oy = self.terrain.origin
-            dem = self.terrain.read()
-            course_window(dem, ox, ox + self.length, oy - self.width / 2, oy + self.width / 2, (ox, oy))
+            if self.route is None:             # the straight course: its box on the DEM
+                course_window(dem, ox, ox + self.length, oy - self.width / 2, oy + self.width / 2, (ox, oy))
             if self.terrain.classes is not None:
                 from hemob_mj.physics.soils import SOILS
                 self.terrain.classes.rows(PRESETS, SOILS)
@@ -228,7 +258,7 @@ class Scenario(BaseModel):
                 self.route.in_dem_frame(dem, (ox, oy))
                 self.route.check_on_dem(dem, (ox, oy))
         cells = (self.length / self.resolution) * (self.width / self.resolution)
-        if cells > MAX_CELLS and self.window is None:
+        if cells > MAX_CELLS and not self.windowed:
             raise ValueError(f"resolution: length × width / resolution² = {cells:.3g} cells, limit 4e7")
         if self.window is not None and not all(20.0 <= w <= 1000.0 for w in self.window):
             raise ValueError(f"window: [length, width] must each be within [20, 1000] m, got {self.window}")
@@ -244,9 +274,15 @@ class Scenario(BaseModel):
 
     @property
     def windowed(self) -> bool:
-        """Whether the terrain is held as a moving window: ``window`` given, or a route whose
-        grid would exceed MAX_CELLS."""
-        return self.window is not None or (self.route is not None and self._route_grid()[2] > MAX_CELLS)
+        """Whether the terrain is held as a moving window: ``window`` given, a route whose
+        grid would exceed MAX_CELLS, or a straight course whose grid would exceed
+        COURSE_CELLS (a course of any length then holds a window's maps, as a long route
+        does, not maps that grow with its length)."""
+        if self.window is not None:
+            return True
+        if self.route is not None:
+            return self._route_grid()[2] > MAX_CELLS
+        return (self.length / self.resolution + 1) * (self.width / self.resolution + 1) > COURSE_CELLS
 
     def _patches_fit(self):
         """Each patch's own checks; the default width grows to hold every patch (at most 200 m);
@@ -330,6 +366,46 @@ def load_scenario(path: str | Path) -> Scenario:
 
 def preset_scenario(name: str, seed: int = 0, length: float = 300.0) -> Scenario:
     return Scenario(name=name, base=name, seed=seed, length=length)
+
+
+ROWS_WHY = {"default": "the default for an array without coordinate vectors: row 0 is its north edge; "
+                        "[terrain] rows = \"south-first\" if it is the south edge",
+            "rows": "as [terrain] rows says", "coordinates": "from its coordinate vectors",
+            "transform": "from its GeoTIFF transform"}
+
+
+def dem_notes(terrain) -> list[str]:
+    """What a run's console says of its DEM (a :class:`Terrain` over a ``[terrain] dem``;
+    none without one): how its rows were read, where the course's origin is and how it was
+    chosen, and, where the heights under the terrain go below sea level, that they are taken
+    as ground."""
+    t = terrain.scenario.terrain
+    if t is None:
+        return []
+    dem = t.read()
+    ox, oy = t.origin
+    where = f"({ox:.1f}, {oy:.1f}) m from its south-west corner"
+    if dem.crs is not None:
+        X, Y = dem.to_crs(ox, oy)
+        where += f", lon {X:.6f}, lat {Y:.6f}" if dem.geographic else f", ({X:.1f}, {Y:.1f}) in its CRS"
+    out = [f"DEM {dem.source}: rows {dem.rows} ({ROWS_WHY[dem.rows_from]}); the course's origin {where} "
+           f"({t.origin_from})"]
+    x0, x1, y0, y1 = terrain.extent
+    low = dem.lowest(x0 + ox, x1 + ox, y0 + oy, y1 + oy)
+    if low < 0.0:
+        out.append(f"note: the DEM's heights under the terrain go below sea level (down to {low:.1f} m): they are "
+                   f"taken as ground like any other (a sea floor is driven as dry land; no water is modelled)")
+    return out
+
+
+def dem_summary(terrain) -> dict:
+    """``summary.json``'s DEM fields (none without a ``[terrain] dem``): ``dem_rows`` (how
+    its rows ran: ``north-first`` or ``south-first``) and ``dem_origin`` (the course's (0, 0),
+    m from its south-west corner)."""
+    t = terrain.scenario.terrain
+    if t is None:
+        return {}
+    return {"dem_rows": t.read().rows, "dem_origin": [float(v) for v in t.origin]}
 
 
 # ---------------------------------------------------------------- terrain
