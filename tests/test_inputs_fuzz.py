@@ -107,8 +107,7 @@ def scenario_valid(d: dict) -> bool:
     seed = d.get("seed", 0)
     if isinstance(seed, bool) or not isinstance(seed, int) or not 0 <= seed < 2**63:
         return False
-    if (val["length"] / val["resolution"]) * (val["width"] / val["resolution"]) > 4e7:
-        return False
+    # a course of any size is valid: one beyond COURSE_CELLS is held as a moving window
     segs = d.get("segment", [])
     if not isinstance(segs, list):
         return False

@@ -30,7 +30,7 @@ import numpy as np
 from hemob_mj import __version__
 from hemob_mj.apps.area_report import CAUSES, GRADE_LIMIT, class_table  # noqa: F401 — class_table re-exported
 
-TOP_KEYS = {"name", "drivelines", "dem", "dem_key", "cell", "z_scale", "base", "classes", "units", "runs",
+TOP_KEYS = {"name", "drivelines", "dem", "dem_key", "rows", "cell", "z_scale", "base", "classes", "units", "runs",
             "region", "vehicle", "route"}
 UNIT_KEYS = {"size", "headings"}
 RUN_KEYS = {"method", "seeds", "speed", "goal", "duration", "grade_step", "side_step", "validate"}
@@ -68,13 +68,14 @@ class AreaSpec:
     region: tuple | None           # (x0, y0, x1, y1) m in the DEM's frame
     vehicle: str | None
     route: object = None           # inputs.route.RouteSpec: a route across the DEM, in its frame
+    rows: str | None = None        # a bare array's rows: "north-first" (None: the default) or "south-first"
     source: str = ""
     _dem: object = field(default=None, repr=False)
 
     def load_dem(self):
         from hemob_mj.inputs.dem import read_dem
         if self._dem is None:
-            self._dem = read_dem(self.dem, self.dem_key, self.cell, prefix="")
+            self._dem = read_dem(self.dem, self.dem_key, self.cell, prefix="", rows=self.rows)
         return self._dem
 
     def fingerprint(self) -> str:
@@ -82,6 +83,7 @@ class AreaSpec:
         def h(p):
             return hashlib.sha256(Path(p).read_bytes()).hexdigest() if p else None
         doc = {"drivelines": self.drivelines, "dem": h(self.dem), "dem_key": self.dem_key, "cell": self.cell,
+               **({"rows": self.rows} if self.rows is not None else {}),
                "z_scale": self.z_scale, "base": self.base, "size": self.size, "headings": self.headings,
                "method": self.method, "seeds": self.seeds, "speed": self.speed, "goal": self.goal,
                "duration": self.duration, "grade_step": self.grade_step, "side_step": self.side_step,
@@ -175,6 +177,9 @@ def load_area_spec(path: str | Path) -> AreaSpec:
     key = raw.get("dem_key")
     if key is not None and not isinstance(key, str):
         _err(f"{w}: dem_key", "must be a string")
+    rows = raw.get("rows")
+    if rows is not None and rows not in ("north-first", "south-first"):
+        _err(f"{w}: rows", f"must be \"north-first\" or \"south-first\", got {rows!r}")
     z_scale = _number(f"{w}: z_scale", raw.get("z_scale", 1.0), 0.0, 100.0)
     base = raw.get("base", "soil")
     if base not in PRESET_NAMES:
@@ -218,7 +223,7 @@ def load_area_spec(path: str | Path) -> AreaSpec:
         region = tuple(float(v) for v in region)
     vehicle = file_of("vehicle", raw["vehicle"]) if "vehicle" in raw else None
     route = _route_of(raw.get("route"), p, w) if "route" in raw else None
-    return AreaSpec(route=route, name=name, drivelines=list(dl), dem=dem, dem_key=key, cell=raw.get("cell"), z_scale=z_scale,
+    return AreaSpec(route=route, rows=rows, name=name, drivelines=list(dl), dem=dem, dem_key=key, cell=raw.get("cell"), z_scale=z_scale,
                     base=base, classes=classes, size=size, headings=headings, method=method,
                     seeds=_seeds(f"{w}: runs.seeds", rt.get("seeds", 3)), speed=speed, goal=goal,
                     duration=duration,

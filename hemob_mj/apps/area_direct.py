@@ -38,6 +38,8 @@ def direct_scenario(spec: AreaSpec, cls: dict, centre: tuple[float, float], head
         sc["terrain"]["dem_key"] = spec.dem_key
     if spec.cell is not None:
         sc["terrain"]["cell"] = float(spec.cell)
+    if spec.rows is not None:
+        sc["terrain"]["rows"] = spec.rows
     vals = {k: v for k, v in cls.items() if k != "base"}      # mu_px, k, f_r, or a soil
     if vals:
         r = half + DIRECT_LEAD + 5.0
@@ -161,6 +163,8 @@ def route_scenario(spec: AreaSpec) -> dict:
         sc["terrain"]["dem_key"] = spec.dem_key
     if spec.cell is not None:
         sc["terrain"]["cell"] = float(spec.cell)
+    if spec.rows is not None:
+        sc["terrain"]["rows"] = spec.rows
     return sc
 
 
