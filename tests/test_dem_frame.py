@@ -215,3 +215,27 @@ def test_a_long_straight_course_holds_a_windows_maps_the_whole_grids_values(monk
     j0 = int(round((W.y[0] - whole.y[0]) / whole.dy))
     for a, b in ((W.height, whole.height), (W.mu, whole.mu), (W.fr, whole.fr)):
         assert np.array_equal(a, b[j0:j0 + W.ny, i0:i0 + W.nx])
+
+
+def test_uneven_latitudes_a_mercator_grid_are_taken_to_an_even_grid(tmp_path):
+    """matplotlib's topobathy.npz has float32 longitudes in 0–360 and latitudes evenly spaced
+    in Mercator's y (steps ∝ cos φ: 4 % apart over 2°), which an even-spacing rule refuses.
+    The rows are taken to an even grid by a cubic spline along the latitudes (C2): a course
+    placed by longitude and latitude starts on the ground there, within the splines' error
+    (h⁴/384·max|f⁗| ≈ 1e-4 m for waves of 35 km on 1.1 km cells; taking the uneven rows as
+    even misplaces these points' heights by 1.1 to 1.2 m)."""
+    def ground2(lon, lat):
+        return 500.0 + 4000.0 * (lat - 45.0) + 20.0 * np.sin(lon * 30.0) * np.cos(lat * 20.0)
+    d = 0.01
+    y = np.log(np.tan(np.pi / 4 + np.radians(45.0) / 2))
+    ys = y + np.radians(d) * np.arange(NLAT)                          # even in Mercator's y
+    lat = np.degrees(2 * np.arctan(np.exp(ys)) - np.pi / 2).astype(np.float32)
+    lon = (350.0 + d * np.arange(NLON)).astype(np.float32)
+    even = np.linspace(lat[0], lat[-1], NLAT)
+    assert np.abs(lat - even).max() > 1e-3 * d + 4 * np.finfo(np.float32).eps * 90   # beyond the rule
+    z = ground2(lon.astype(float)[None, :], lat.astype(float)[:, None])
+    np.savez(tmp_path / "merc.npz", topo=z, longitude=lon, latitude=lat)
+    for lo, la in ((-9.5, 45.1), (-9.3, 45.3)):
+        T = Terrain(_scenario({"dem": str(tmp_path / "merc.npz"), "origin_lonlat": [lo, la]}))
+        j0 = int(np.argmin(np.abs(T.y)))
+        assert T.height[j0, 0] == pytest.approx(ground2(lo + 360.0, la), abs=0.05)

@@ -11,7 +11,8 @@ corner (the outer corner of its south-west cell), node (j, i) at the centre of i
   the units of its ``crs`` string where it holds one): the vectors are the cell centres, and
   they give the raster's orientation (ascending latitudes: row 0 is the south edge), its cell
   size and its geographic frame, as a GeoTIFF's transform does (the same raster as a
-  north-up GeoTIFF is the same :class:`Dem`).
+  north-up GeoTIFF is the same :class:`Dem`). Uneven vectors (a Mercator grid's latitudes) are taken to
+  as many even cells by a cubic spline along them (:func:`_even`).
 - A GeoTIFF through rasterio, with its transform and CRS (a north-up raster): a projected
   CRS's cells are taken in metres; a geographic CRS (degrees) is taken to metres about the
   raster's centre with pyproj's geodesic (the east and north lengths of one cell there: a
@@ -221,13 +222,43 @@ def _vector(npz, name: str, n: int, path: Path, f: str) -> tuple[float, float]:
     if v.ndim != 1 or len(v) != n or not np.issubdtype(v.dtype, np.number) or not np.all(np.isfinite(v)):
         raise DemError(f"{f}dem: {path.name}: its coordinate vector {name!r} must be {n} finite numbers (one "
                        f"per cell of the heights along it), got {v.dtype} {v.shape}")
+    eps = np.finfo(v.dtype).eps if np.issubdtype(v.dtype, np.floating) else 0.0
     v = v.astype(float)
-    d = np.diff(v)
     step = (v[-1] - v[0]) / (n - 1)
-    if step == 0.0 or np.max(np.abs(d - step)) > SPACING_TOL * abs(step):
-        raise DemError(f"{f}dem: {path.name}: its coordinate vector {name!r} is not evenly spaced (steps "
-                       f"{d.min():.6g} to {d.max():.6g})")
-    return float(v[0]), float(step)
+    # each centre within SPACING_TOL of a cell of the even grid, beyond the rounding of the
+    # file's floats (a float32 longitude of 234° is rounded to 1.5e-5°)
+    dev = np.abs(v - (v[0] + step * np.arange(n)))
+    d = np.diff(v)
+    if step == 0.0 or not (np.all(d > 0) or np.all(d < 0)):
+        raise DemError(f"{f}dem: {path.name}: its coordinate vector {name!r} is not strictly increasing or "
+                       f"decreasing")
+    if dev.max() > SPACING_TOL * abs(step) + 4.0 * eps * np.abs(v).max():
+        return float(v[0]), float(step), v         # uneven (a Mercator grid's latitudes): resampled
+    return float(v[0]), float(step), None
+
+
+def _even(z: np.ndarray, v: np.ndarray, axis: int) -> np.ndarray:
+    """``z`` along ``axis`` taken from the uneven centres ``v`` to as many even ones from
+    v[0] to v[-1], by a cubic spline along that axis (C2, as the DEM's splines are); a node
+    holds nodata where its nearest source node does."""
+    from scipy.interpolate import CubicSpline
+    ok = np.isfinite(z)
+    filled = _fill_nearest(z, ok)
+    sgn = 1.0 if v[-1] > v[0] else -1.0
+    u = np.linspace(v[0], v[-1], len(v))
+    out = CubicSpline(sgn * v, filled, axis=axis)(sgn * u)
+    nearest = np.clip(np.searchsorted(sgn * v, sgn * u), 1, len(v) - 1)
+    nearest = np.where(np.abs(u - v[nearest - 1]) < np.abs(u - v[nearest]), nearest - 1, nearest)
+    bad = ~np.take(ok, nearest, axis=axis)
+    return np.where(bad, np.nan, out)
+
+
+def _fill_nearest(z: np.ndarray, ok: np.ndarray) -> np.ndarray:
+    if ok.all() or not ok.any():
+        return np.where(ok, z, 0.0)
+    from scipy.ndimage import distance_transform_edt
+    _, (jj, ii) = distance_transform_edt(~ok, return_indices=True)
+    return z[jj, ii]
 
 
 def _array(path: Path, key: str | None, f: str):
@@ -243,9 +274,14 @@ def _array(path: Path, key: str | None, f: str):
                 skip = (pair or ()) + (("crs",) if pair and "crs" in names else ())
                 key = _pick_key(names, key, path, f, skip)
                 a = npz[key]
-                if pair is not None and a.ndim == 2:
-                    ex, dx = _vector(npz, pair[0], a.shape[1], path, f)
-                    ey, dy = _vector(npz, pair[1], a.shape[0], path, f)
+                if pair is not None and a.ndim == 2 and min(a.shape) >= 4:
+                    a = a.astype(float)
+                    ex, dx, ux = _vector(npz, pair[0], a.shape[1], path, f)
+                    ey, dy, uy = _vector(npz, pair[1], a.shape[0], path, f)
+                    if ux is not None:
+                        a = _even(a, ux, 1)
+                    if uy is not None:
+                        a = _even(a, uy, 0)
                     geographic = pair in LONLAT_NAMES
                     crs = None
                     if geographic:
