@@ -1,0 +1,100 @@
+"""hemob's MuJoCo engine plugin, ``hemob.vehicle``: the vehicle's per-step physics in C, so
+that ``mj_step`` alone drives it (in hemob, in MuJoCo's viewer, in ``mujoco.rollout`` and in
+``mujoco.Batch``).
+
+The library (``libhemob_plugin.so`` beside this file) is built by the package's build
+(setup.py) against the headers of the exact MuJoCo release that runs it, and registered
+with MuJoCo by :func:`register`: ``import mujoco`` calls it through the ``mujoco.plugins``
+entry point, and hemob calls it before it compiles a scene, so scripts, subprocesses and
+Dask workers that load a hemob scene have it either way.
+
+:func:`layout` gives the plugin's parameter, state and output fields by name, as the C
+code declares them (src/hemob.h): the parameters are the model's ``hemob_params`` numeric,
+the state is ``plugin_state``, the outputs are the plugin sensor ``hemob``.
+
+This module imports nothing heavy: ``import mujoco`` runs it.
+"""
+from __future__ import annotations
+
+import ctypes
+import sys
+from importlib import metadata
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+LIBRARY = HERE / ("libhemob_plugin" + {"darwin": ".dylib", "win32": ".dll"}.get(sys.platform, ".so"))
+PLUGIN = "hemob.vehicle"
+REBUILD = 'pip install --force-reinstall --no-deps "hemob"  (or, in a source checkout, pip install -e .)'
+
+_registered = False
+_lib = None
+
+
+class PluginError(RuntimeError):
+    """The plugin library is missing, or was built against another MuJoCo release."""
+
+
+def built_against() -> str | None:
+    """The MuJoCo release the library was built against (recorded by the build), or None."""
+    try:
+        from hemob_mj.plugin._built_against import MUJOCO_VERSION
+    except ImportError:
+        return None
+    return MUJOCO_VERSION
+
+
+def mismatch() -> str | None:
+    """One line saying why the plugin cannot run under the installed MuJoCo, or None."""
+    built = built_against()
+    if built is None or not LIBRARY.is_file():
+        return f"hemob: its MuJoCo plugin is not built ({LIBRARY.name} missing); rebuild: {REBUILD}"
+    try:
+        running = metadata.version("mujoco")
+    except metadata.PackageNotFoundError:
+        running = None
+    if running is not None and running != built:
+        return (f"hemob: its MuJoCo plugin was built against MuJoCo {built}, and MuJoCo {running} "
+                f"is installed (their structs differ); rebuild: {REBUILD}")
+    return None
+
+
+def register() -> None:
+    """Load the plugin library into MuJoCo (once per process; later calls do nothing)."""
+    global _registered
+    if _registered:
+        return
+    why = mismatch()
+    if why is not None:
+        raise PluginError(why)
+    import mujoco
+    mujoco.mj_loadPluginLibrary(str(LIBRARY))
+    _registered = True
+
+
+def library() -> ctypes.CDLL:
+    """The plugin library through ctypes: its laws (``hm_*``) and its layout, for tests and
+    for :func:`layout`. Registers the plugin first (loading it registers it)."""
+    global _lib
+    if _lib is None:
+        register()
+        lib = ctypes.CDLL(str(LIBRARY))
+        lib.hm_layout.restype = ctypes.c_char_p
+        lib.hm_layout.argtypes = [ctypes.c_int]
+        lib.hm_layout_version.restype = ctypes.c_int
+        _lib = lib
+    return _lib
+
+
+def layout(which: str) -> dict[str, tuple[int, int]]:
+    """``params``, ``state`` or ``outputs``: {field: (offset, length)} as the C code lays them out."""
+    code = {"params": 0, "state": 1, "outputs": 2}[which]
+    out, off = {}, 0
+    for item in library().hm_layout(code).decode().strip(",").split(","):
+        name, n = item.split(":")
+        out[name] = (off, int(n))
+        off += int(n)
+    return out
+
+
+def layout_version() -> int:
+    return int(library().hm_layout_version())

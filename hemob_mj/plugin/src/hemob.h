@@ -1,0 +1,141 @@
+// hemob's MuJoCo engine plugin: shared declarations.
+//
+// One plugin, "hemob.vehicle" (ACTUATOR | PASSIVE | SENSOR), carries the vehicle's per-step
+// physics so that mj_step alone drives it. The code is split by concern:
+//   tire.c       the tire's radial model and the slip traction law (Eq. 15)
+//   terrain.c    bilinear queries of the float64 terrain maps (height, slope, mu_px, k, f_r)
+//   driveline.c  the power unit (limits, power mode, governor) and the HE-PTU ring brake
+//   vehicle.c    the plugin: registration, state, and the stages of a step
+// Every law is a plain function of numbers, written op for op as the Python reference
+// (hemob_mj/physics/*.py) so that the two agree to rounding (built with -ffp-contract=off).
+#ifndef HEMOB_PLUGIN_H
+#define HEMOB_PLUGIN_H
+
+#include <mujoco/mujoco.h>
+
+#if defined(_WIN32)
+#define HM_API __declspec(dllexport)
+#else
+#define HM_API __attribute__((visibility("default")))
+#endif
+
+// ---------------------------------------------------------------- parameters
+// A run's parameters: the model's <custom><numeric name="hemob_params">, read on every call
+// (a sweep changes them between runs without recompiling). X(name, length, meaning).
+#define HM_PARAMS(X)                                                                       \
+  X(version, 1, "layout version of this list (HM_LAYOUT_VERSION)")                         \
+  X(tire_r, 1, "m, unloaded tire radius")                                                  \
+  X(tire_k, 1, "N/m, radial stiffness")                                                    \
+  X(tire_c, 1, "N*s/m, radial damping")                                                    \
+  X(r_w, 4, "m, rolling radius r_w^0 of FL FR RL RR")                                      \
+  X(sigma, 1, "m, relaxation length")                                                      \
+  X(v_eps, 1, "m/s, slip regularization speed")                                            \
+  X(k_alpha, 1, "1/rad, lateral law's exponent")                                           \
+  X(zeta, 1, "damping ratio of the slip modes at standstill")                              \
+  X(j_spin, 1, "kg*m^2, spin inertia of a wheel")                                          \
+  X(m_corner, 1, "kg, vehicle mass per wheel")                                             \
+  X(drag, 1, "kg/m, 0.5*rho*CdA of the chassis")                                           \
+  X(torque_max, 1, "N*m, power unit's torque limit")                                       \
+  X(power_max, 1, "W, power unit's power limit")                                           \
+  X(K, 1, "planetary ratio (ring/sun teeth)")                                              \
+  X(u_lock, 1, "u_HE-PTU with the ring held")                                              \
+  X(u_rate, 1, "1/s, slew rate of the u_HE-PTU command")                                   \
+  X(servo_kp, 1, "N*m*s/rad, ring servo's proportional gain")                              \
+  X(servo_ki, 1, "N*m/rad, ring servo's integral gain")                                    \
+  X(brake_capacity, 1, "N*m, ring brake's capacity")                                       \
+  X(brake_eddy, 1, "0: ideal brake (friction row), 1: eddy-current brake")                 \
+  X(eddy_omega_c, 1, "rad/s, eddy brake's critical speed")                                 \
+  X(eddy_tau, 1, "s, eddy brake's field lag")                                              \
+  X(map_x0, 1, "m, terrain grid's first node x")                                           \
+  X(map_dx, 1, "m, terrain grid's spacing in x")                                           \
+  X(map_nx, 1, "terrain grid's nodes in x")                                                \
+  X(map_y0, 1, "m, terrain grid's first node y")                                           \
+  X(map_dy, 1, "m, terrain grid's spacing in y")                                           \
+  X(map_ny, 1, "terrain grid's nodes in y")                                                \
+  X(nsamp, 1, "height samples across the tread")                                           \
+  X(mid, 1, "the sample (0-based) that reads mu_px, k and f_r")                            \
+  X(offsets, 8, "m, the samples' lateral offsets from the wheel centre")
+
+// ---------------------------------------------------------------- state
+// Everything that evolves: plugin_state, changed only in `advance` (mj_forward is
+// side-effect free). X(name, length, meaning).
+#define HM_STATE(X)                                                                        \
+  X(slip, 4, "relaxed longitudinal slip s of FL FR RL RR")                                 \
+  X(tan_a, 4, "relaxed tan(alpha)")                                                        \
+  X(u_ref, 1, "slewed u_HE-PTU command")                                                   \
+  X(brake_i, 1, "ring servo's integral")                                                   \
+  X(brake_field, 1, "eddy brake's field")                                                  \
+  X(e_in, 1, "J, work of the power unit")                                                  \
+  X(e_brake, 1, "J, work dissipated by the ring brake")                                    \
+  X(e_wheels, 1, "J, work of the driveline on the wheels")                                 \
+  X(steps, 1, "physics steps taken")
+
+// ---------------------------------------------------------------- outputs (the sensor)
+// The plugin sensor "hemob" (sensordata, evaluated at the acceleration stage).
+#define HM_OUT(X)                                                                          \
+  X(f_x, 4, "N, traction force F_x of each wheel")                                         \
+  X(f_y, 4, "N, lateral force F_y")                                                        \
+  X(r_x, 4, "N, rolling resistance R_x (signed, along e_x)")                               \
+  X(r_z, 4, "N, normal force R_z")                                                         \
+  X(v_x, 4, "m/s, wheel centre's speed along its heading")                                 \
+  X(omega, 4, "rad/s, wheel spin")                                                         \
+  X(mu, 4, "mu_px under the wheel")                                                        \
+  X(k, 4, "k under the wheel")                                                             \
+  X(f_r, 4, "f_r under the wheel")                                                         \
+  X(slip, 4, "relaxed slip after this step")                                               \
+  X(torque, 4, "N*m, driveline torque on each wheel (gear equality's force)")              \
+  X(t_in, 1, "N*m, power unit torque")                                                     \
+  X(omega0, 1, "rad/s, input shaft speed")                                                 \
+  X(t_brake, 1, "N*m, ring brake torque (magnitude)")                                      \
+  X(omega_ring, 1, "rad/s, ring speed")                                                    \
+  X(u_ref, 1, "slewed u_HE-PTU command")
+
+#define HM_LAYOUT_VERSION 1
+
+#define HM_FIELD(name, n, doc) double name[n];
+typedef struct { HM_PARAMS(HM_FIELD) } hm_params;
+typedef struct { HM_STATE(HM_FIELD) } hm_state;
+typedef struct { HM_OUT(HM_FIELD) } hm_out;
+#undef HM_FIELD
+
+#define HM_NSTATE ((int)(sizeof(hm_state) / sizeof(double)))
+#define HM_NPARAMS ((int)(sizeof(hm_params) / sizeof(double)))
+#define HM_NOUT ((int)(sizeof(hm_out) / sizeof(double)))
+#define HM_MAXSAMP 8
+
+// ---------------------------------------------------------------- laws (exported for tests)
+typedef struct { double s, tan_a, f_x, f_y, r_x; } hm_wheel;
+HM_API double hm_sign(double x);
+HM_API double hm_traction(double s, double mu, double r_z, double k);
+HM_API double hm_normal_force(double defl, double rate, double stiffness, double damping);
+HM_API void hm_wheel_step(double s, double tan_a, double omega, double r_w, double v_x, double v_y,
+                          double r_z, double mu, double k, double f_r, double sigma, double v_eps,
+                          double k_alpha, double zeta, double j_spin, double m_corner, double dt,
+                          hm_wheel* out);
+
+// terrain: maps are 4 planes of ny*nx nodes (h, mu_px, k, f_r), row-major in y
+typedef struct { double x0, dx, y0, dy; int nx, ny; const double* maps; } hm_grid;
+HM_API void hm_sample_point(const double* maps, double px, double py, double x0, double dx, int nx,
+                            double y0, double dy, int ny, double out[6]);
+HM_API void hm_sample_height_point(const double* maps, double px, double py, double x0, double dx,
+                                   int nx, double y0, double dy, int ny, double out[3]);
+
+// driveline
+#define HM_OMEGA_MIN 2.0
+typedef struct { double integral, field, target, t_cmd, frictionloss, torque; } hm_brake;
+HM_API double hm_torque_limit(double torque, double omega0, double torque_max, double power_max);
+HM_API double hm_power_torque(double power_cmd, double omega0, double torque_max, double power_max);
+HM_API double hm_power_capped(double torque, double power, double omega0);
+HM_API void hm_governor_step(double integral, double omega0_cmd, double omega0, double dt, double kp,
+                             double ki, double torque_max, double power_max, double out[2]);
+HM_API double hm_ring_speed_for(double u, double omega0, double K, double u_lock);
+HM_API double hm_kloss(double x);
+HM_API void hm_brake_step(double integral, double field, double u_cmd, double omega0, double omega_ring,
+                          double dt, double K, double u_lock, double kp, double ki, double capacity,
+                          int eddy, double omega_c, double tau, hm_brake* out);
+
+// layout, for Python: "name:length,name:length,..." of each list
+HM_API const char* hm_layout(int which);   // 0 params, 1 state, 2 outputs
+HM_API int hm_layout_version(void);
+
+#endif

@@ -1,0 +1,318 @@
+// The plugin "hemob.vehicle": registration, state, and the stages of a physics step.
+//
+// MJCF (written by hemob_mj.plugin.scene):
+//   <extension><plugin plugin="hemob.vehicle"><instance name="vehicle"/></plugin></extension>
+//   <custom><numeric name="hemob_params" .../><numeric name="hemob_maps" .../></custom>
+//   <actuator><plugin name="throttle" joint="input" instance="vehicle" .../>
+//             <plugin name="u_hept" joint="ring" instance="vehicle" .../></actuator>   (HE-PTU)
+//   <sensor><plugin name="hemob" instance="vehicle"/></sensor>
+//
+// A step (mj_step), in MuJoCo's order:
+//   PASSIVE   (mj_fwdVelocity)   stage_tires: each wheel's contact frame on the terrain maps,
+//                                R_z, the tire law, forces into qfrc_passive; the chassis' drag
+//   ACTUATOR  (mj_fwdActuation)  stage_drive: throttle -> power unit torque; u_hept -> ring
+//                                servo -> the brake (the ring's friction row, or an eddy torque)
+//   SENSOR    (mj_sensorAcc)     stage_outputs: the step's forces and driveline torques
+//   advance   (after integration) the next state is committed, the work integrals grow
+// compute writes only plugin_data's scratch and MuJoCo's force arrays, never plugin_state:
+// mj_forward may run any number of times (viewers, finite differences) without changing it.
+#include <math.h>
+#include <stdio.h>
+#include <stdlib.h>
+#include <string.h>
+
+#include "hemob.h"
+#include "laws.h"
+
+static const char* kCorners[4] = {"FL", "FR", "RL", "RR"};
+
+// ids resolved once per mjData (init), and the scratch a step's compute writes
+typedef struct {
+  int par_adr, map_adr, map_size;
+  int site[4], body[4], dof_spin[4], eq_wheel[4];
+  double wheel_coef[4];
+  int body_chassis, site_imu;
+  int act_throttle, act_uhept, dof_in, dof_ring;
+  // scratch: the state this step ends in (committed by advance) and its outputs
+  hm_state next;
+  hm_out out;
+  double qvel_in, qvel_ring, qvel_spin[4];  // speeds at the step's start (midpoint work)
+} hm_instance;
+
+static const hm_params* params(const mjModel* m, const hm_instance* p) {
+  return (const hm_params*)(m->numeric_data + p->par_adr);
+}
+
+static int id(const mjModel* m, int type, const char* fmt, const char* corner) {
+  char name[64];
+  snprintf(name, sizeof(name), fmt, corner);
+  return mj_name2id(m, type, name);
+}
+
+// ---------------------------------------------------------------- stages
+static void stage_drive(const mjModel* m, mjData* d, hm_instance* p, const hm_state* st) {
+  const hm_params* P = params(m, p);
+  const double dt = m->opt.timestep;
+  const double w0 = d->qvel[p->dof_in];
+  p->qvel_in = w0;
+  const double throttle = hm_clip(d->ctrl[p->act_throttle], 0.0, 1.0);
+  const double torque = hm_power_torque(throttle * P->power_max[0], w0, P->torque_max[0], P->power_max[0]);
+  d->actuator_force[p->act_throttle] = torque;
+  p->out.t_in[0] = torque;
+  p->out.omega0[0] = w0;
+  p->next.u_ref[0] = st->u_ref[0];
+  p->next.brake_i[0] = st->brake_i[0];
+  p->next.brake_field[0] = st->brake_field[0];
+  if (p->act_uhept < 0) return;
+  const int ring = p->dof_ring;
+  p->qvel_ring = d->qvel[ring];
+  const double du = P->u_rate[0] * dt;
+  const double u_ref = st->u_ref[0] + hm_min(hm_max(d->ctrl[p->act_uhept] - st->u_ref[0], -du), du);
+  hm_brake b;
+  hm_brake_step(st->brake_i[0], st->brake_field[0], u_ref, w0, d->qvel[ring], dt, P->K[0], P->u_lock[0],
+                P->servo_kp[0], P->servo_ki[0], P->brake_capacity[0], P->brake_eddy[0] != 0.0,
+                P->eddy_omega_c[0], P->eddy_tau[0], &b);
+  p->next.u_ref[0] = u_ref;
+  p->next.brake_i[0] = b.integral;
+  p->next.brake_field[0] = b.field;
+  p->out.u_ref[0] = u_ref;
+  p->out.omega_ring[0] = d->qvel[ring];
+  d->actuator_force[p->act_uhept] = b.torque;   // the eddy brake's torque (0 for the ideal one)
+  // the ideal brake holds like dry friction: the ring's friction row, its bound set here
+  // (the model's frictionloss only makes the row exist; islands keep a copy of the bound)
+  for (int c = d->ne; c < d->ne + d->nf; c++) {
+    if (d->efc_type[c] == mjCNSTR_FRICTION_DOF && d->efc_id[c] == ring) {
+      d->efc_frictionloss[c] = b.frictionloss;
+      if (d->nisland > 0 && d->map_efc2iefc[c] >= 0) d->iefc_frictionloss[d->map_efc2iefc[c]] = b.frictionloss;
+    }
+  }
+  p->out.t_brake[0] = P->brake_eddy[0] != 0.0 ? fabs(b.torque) : b.frictionloss;
+}
+
+static void stage_tires(const mjModel* m, mjData* d, hm_instance* p, const hm_state* st) {
+  const hm_params* P = params(m, p);
+  const double dt = m->opt.timestep;
+  const double* maps = m->numeric_data + p->map_adr;
+  const int nx = (int)P->map_nx[0], ny = (int)P->map_ny[0];
+  const int nsamp = (int)P->nsamp[0], mid = (int)P->mid[0];
+  const mjtNum zero3[3] = {0, 0, 0};
+  for (int i = 0; i < 4; i++) {
+    const mjtNum* xm = d->site_xmat + 9 * p->site[i];
+    const double a0 = xm[1], a1 = xm[4], a2 = xm[7];   // the axle: the site's y axis
+    const mjtNum* pos = d->site_xpos + 3 * p->site[i];
+    const double p0 = pos[0], p1 = pos[1], p2 = pos[2];
+    const double nrm = 1.0 / sqrt(a0 * a0 + a1 * a1);
+    double acc[3] = {0, 0, 0}, smp[6], mu = 0, kk = 0, fr = 0;
+    for (int j = 0; j < nsamp; j++) {
+      const double o = P->offsets[j];
+      const double px = p0 + (a1 * nrm) * o;
+      const double py = p1 - (a0 * nrm) * o;
+      if (j == mid) {
+        hm_sample_point(maps, px, py, P->map_x0[0], P->map_dx[0], nx, P->map_y0[0], P->map_dy[0], ny, smp);
+        mu = smp[3]; kk = smp[4]; fr = smp[5];
+      } else {
+        hm_sample_height_point(maps, px, py, P->map_x0[0], P->map_dx[0], nx, P->map_y0[0], P->map_dy[0], ny, smp);
+      }
+      for (int q = 0; q < 3; q++) acc[q] += smp[q];
+    }
+    const double h = acc[0] / nsamp, hx = acc[1] / nsamp, hy = acc[2] / nsamp;
+    const double inv = 1.0 / sqrt(1.0 + hx * hx + hy * hy);
+    const double nx_ = -hx * inv, ny_ = -hy * inv, nz_ = inv;
+    double ex0 = a1 * nz_ - a2 * ny_, ex1 = a2 * nx_ - a0 * nz_, ex2 = a0 * ny_ - a1 * nx_;
+    const double inv_e = 1.0 / sqrt(ex0 * ex0 + ex1 * ex1 + ex2 * ex2);
+    ex0 = ex0 * inv_e; ex1 = ex1 * inv_e; ex2 = ex2 * inv_e;
+    const double ey0 = ny_ * ex2 - nz_ * ex1, ey1 = nz_ * ex0 - nx_ * ex2, ey2 = nx_ * ex1 - ny_ * ex0;
+    mjtNum vel[6];
+    mj_objectVelocity(m, d, mjOBJ_SITE, p->site[i], vel, 0);   // as the framelinvel sensor
+    const double vx_ = vel[3], vy_ = vel[4], vz_ = vel[5];
+    const double defl = P->tire_r[0] - (p2 - h) * inv;
+    const double defl_rate = -(vx_ * nx_ + vy_ * ny_ + vz_ * nz_);
+    const double v_x = vx_ * ex0 + vy_ * ex1 + vz_ * ex2;
+    const double v_y = vx_ * ey0 + vy_ * ey1 + vz_ * ey2;
+    const double omega = d->qvel[p->dof_spin[i]];
+    p->qvel_spin[i] = omega;
+    const double r_w = P->r_w[i];
+    const double r_z = hm_normal_force(defl, defl_rate, P->tire_k[0], P->tire_c[0]);
+    hm_wheel w;
+    hm_wheel_step(st->slip[i], st->tan_a[i], omega, r_w, v_x, v_y, r_z, mu, kk, fr, P->sigma[0], P->v_eps[0],
+                  P->k_alpha[0], P->zeta[0], P->j_spin[0], P->m_corner[0], dt, &w);
+    p->next.slip[i] = w.s;
+    p->next.tan_a[i] = w.tan_a;
+    const double g0 = w.f_x * ex0 + w.f_y * ey0, g1 = w.f_x * ex1 + w.f_y * ey1, g2 = w.f_x * ex2 + w.f_y * ey2;
+    // the force at the wheel's centre of mass (its centre), and the traction's moment about
+    // it from the contact point r_w below the centre along the ground's normal
+    const mjtNum f[3] = {g0 + w.r_x * ex0 + r_z * nx_, g1 + w.r_x * ex1 + r_z * ny_, g2 + w.r_x * ex2 + r_z * nz_};
+    const double rn = -r_w;
+    const mjtNum t[3] = {rn * (ny_ * g2 - nz_ * g1), rn * (nz_ * g0 - nx_ * g2), rn * (nx_ * g1 - ny_ * g0)};
+    const int b = p->body[i];
+    mj_applyFT(m, d, f, t, d->xipos + 3 * b, b, d->qfrc_passive);
+    p->out.f_x[i] = w.f_x; p->out.f_y[i] = w.f_y; p->out.r_x[i] = w.r_x; p->out.r_z[i] = r_z;
+    p->out.v_x[i] = v_x; p->out.omega[i] = omega; p->out.mu[i] = mu; p->out.k[i] = kk; p->out.f_r[i] = fr;
+    p->out.slip[i] = w.s;
+  }
+  // the chassis' aerodynamic drag, at its centre of mass
+  mjtNum cv[6];
+  mj_objectVelocity(m, d, mjOBJ_SITE, p->site_imu, cv, 0);
+  const double c0 = cv[3], c1 = cv[4], c2 = cv[5];
+  const double sp = sqrt(c0 * c0 + c1 * c1 + c2 * c2);
+  const mjtNum fd[3] = {-P->drag[0] * sp * c0, -P->drag[0] * sp * c1, -P->drag[0] * sp * c2};
+  const int cb = p->body_chassis;
+  mj_applyFT(m, d, fd, zero3, d->xipos + 3 * cb, cb, d->qfrc_passive);
+}
+
+// the driveline torque on each wheel: its gear equality's constraint force (this step's,
+// intact until the next mj_forward)
+static void wheel_torques(const mjData* d, hm_instance* p) {
+  for (int i = 0; i < 4; i++) {
+    double f = 0;
+    for (int c = 0; c < d->ne; c++)
+      if (d->efc_type[c] == mjCNSTR_EQUALITY && d->efc_id[c] == p->eq_wheel[i]) { f = d->efc_force[c]; break; }
+    p->out.torque[i] = p->wheel_coef[i] * f;
+  }
+}
+
+static void stage_outputs(const mjModel* m, mjData* d, hm_instance* p, int instance) {
+  wheel_torques(d, p);
+  for (int s = 0; s < m->nsensor; s++) {
+    if (m->sensor_type[s] != mjSENS_PLUGIN || m->sensor_plugin[s] != instance) continue;
+    memcpy(d->sensordata + m->sensor_adr[s], &p->out, sizeof(hm_out));
+  }
+}
+
+// ---------------------------------------------------------------- plugin callbacks
+static int nstate(const mjModel* m, int instance) { return HM_NSTATE; }
+static int nsensordata(const mjModel* m, int instance, int sensor_id) { return HM_NOUT; }
+
+static int fail(hm_instance* p, const char* msg, const char* what) {
+  mju_warning("hemob.vehicle: %s%s", msg, what ? what : "");
+  free(p);
+  return -1;
+}
+
+static int init(const mjModel* m, mjData* d, int instance) {
+  hm_instance* p = (hm_instance*)calloc(1, sizeof(hm_instance));
+  if (!p) return -1;
+  const int np = mj_name2id(m, mjOBJ_NUMERIC, "hemob_params");
+  const int nm = mj_name2id(m, mjOBJ_NUMERIC, "hemob_maps");
+  if (np < 0 || m->numeric_size[np] != HM_NPARAMS) return fail(p, "needs <numeric name=\"hemob_params\"> of the plugin's layout", 0);
+  if (nm < 0) return fail(p, "needs <numeric name=\"hemob_maps\">", 0);
+  p->par_adr = m->numeric_adr[np];
+  p->map_adr = m->numeric_adr[nm];
+  p->map_size = m->numeric_size[nm];
+  const hm_params* P = params(m, p);
+  if ((int)P->version[0] != HM_LAYOUT_VERSION) return fail(p, "hemob_params: another layout version", 0);
+  if (P->map_nx[0] < 2 || P->map_ny[0] < 2 || 4.0 * P->map_nx[0] * P->map_ny[0] != (double)p->map_size)
+    return fail(p, "hemob_maps: not 4 maps of map_nx*map_ny nodes", 0);
+  if (P->nsamp[0] < 1 || P->nsamp[0] > HM_MAXSAMP || P->mid[0] < 0 || P->mid[0] >= P->nsamp[0])
+    return fail(p, "hemob_params: nsamp or mid out of range", 0);
+  for (int i = 0; i < 4; i++) {
+    p->site[i] = id(m, mjOBJ_SITE, "%s_center", kCorners[i]);
+    p->body[i] = id(m, mjOBJ_BODY, "%s_wheel", kCorners[i]);
+    const int j = id(m, mjOBJ_JOINT, "%s_spin", kCorners[i]);
+    if (p->site[i] < 0 || p->body[i] < 0 || j < 0) return fail(p, "no wheel site, body or spin joint for ", kCorners[i]);
+    p->dof_spin[i] = m->jnt_dofadr[j];
+    p->eq_wheel[i] = -1;
+    for (int e = 0; e < m->neq && p->eq_wheel[i] < 0; e++) {
+      if (m->eq_type[e] != mjEQ_TENDON) continue;
+      const int ten = m->eq_obj1id[e];
+      const char* tn = mj_id2name(m, mjOBJ_TENDON, ten);
+      const size_t len = tn ? strlen(tn) : 0;
+      if (len >= 4 && strcmp(tn + len - 4, "_rel") == 0) continue;   // a locked differential's weld
+      for (int w = m->tendon_adr[ten]; w < m->tendon_adr[ten] + m->tendon_num[ten]; w++)
+        if (m->wrap_type[w] == mjWRAP_JOINT && m->wrap_objid[w] == j) { p->eq_wheel[i] = e; p->wheel_coef[i] = m->wrap_prm[w]; }
+    }
+    if (p->eq_wheel[i] < 0) return fail(p, "no gear equality drives the wheel ", kCorners[i]);
+  }
+  p->body_chassis = mj_name2id(m, mjOBJ_BODY, "chassis");
+  p->site_imu = mj_name2id(m, mjOBJ_SITE, "imu");
+  const int jin = mj_name2id(m, mjOBJ_JOINT, "input"), jring = mj_name2id(m, mjOBJ_JOINT, "ring");
+  if (p->body_chassis < 0 || p->site_imu < 0 || jin < 0) return fail(p, "no chassis, imu site or input shaft", 0);
+  p->dof_in = m->jnt_dofadr[jin];
+  p->dof_ring = jring >= 0 ? m->jnt_dofadr[jring] : -1;
+  p->act_throttle = p->act_uhept = -1;
+  for (int a = 0; a < m->nu; a++) {
+    if (m->actuator_plugin[a] != instance) continue;
+    const char* an = mj_id2name(m, mjOBJ_ACTUATOR, a);
+    if (an && strcmp(an, "throttle") == 0) p->act_throttle = a;
+    else if (an && strcmp(an, "u_hept") == 0) p->act_uhept = a;
+    else return fail(p, "its actuators are named throttle and u_hept, not ", an ? an : "(unnamed)");
+  }
+  if (p->act_throttle < 0) return fail(p, "needs its actuator \"throttle\"", 0);
+  if (p->act_uhept >= 0 && (p->dof_ring < 0 || m->actuator_trnid[2 * p->act_uhept] != jring))
+    return fail(p, "u_hept acts on the HE-PTU's ring joint", 0);
+  if (p->act_uhept >= 0 && P->brake_eddy[0] == 0.0 && !(m->dof_frictionloss[p->dof_ring] > 0))
+    return fail(p, "the ideal ring brake needs the ring joint's frictionloss > 0 (its friction row)", 0);
+  d->plugin_data[instance] = (uintptr_t)p;
+  return 0;
+}
+
+static void destroy(mjData* d, int instance) {
+  free((void*)d->plugin_data[instance]);
+  d->plugin_data[instance] = 0;
+}
+
+static void copy(mjData* dest, const mjModel* m, const mjData* src, int instance) {
+  hm_instance* p = (hm_instance*)malloc(sizeof(hm_instance));
+  memcpy(p, (const void*)src->plugin_data[instance], sizeof(hm_instance));
+  dest->plugin_data[instance] = (uintptr_t)p;
+}
+
+static void reset(const mjModel* m, mjtNum* plugin_state, void* plugin_data, int instance) {
+  memset(plugin_state, 0, sizeof(hm_state));
+  const int np = mj_name2id(m, mjOBJ_NUMERIC, "hemob_params");
+  hm_state* st = (hm_state*)plugin_state;
+  if (np >= 0 && m->numeric_size[np] == HM_NPARAMS)
+    st->u_ref[0] = ((const hm_params*)(m->numeric_data + m->numeric_adr[np]))->u_lock[0];
+}
+
+static void compute(const mjModel* m, mjData* d, int instance, int capability_bit) {
+  hm_instance* p = (hm_instance*)d->plugin_data[instance];
+  const hm_state* st = (const hm_state*)(d->plugin_state + m->plugin_stateadr[instance]);
+  if (capability_bit & mjPLUGIN_PASSIVE) stage_tires(m, d, p, st);
+  if (capability_bit & mjPLUGIN_ACTUATOR) stage_drive(m, d, p, st);
+  if (capability_bit & mjPLUGIN_SENSOR) stage_outputs(m, d, p, instance);
+}
+
+static void advance(const mjModel* m, mjData* d, int instance) {
+  hm_instance* p = (hm_instance*)d->plugin_data[instance];
+  hm_state* st = (hm_state*)(d->plugin_state + m->plugin_stateadr[instance]);
+  const double dt = m->opt.timestep;
+  hm_state n = p->next;
+  wheel_torques(d, p);      // also where sensors are disabled
+  // the work of the step, with midpoint speeds
+  n.e_in[0] = st->e_in[0] + p->out.t_in[0] * (0.5 * (d->qvel[p->dof_in] + p->qvel_in)) * dt;
+  n.e_brake[0] = st->e_brake[0];
+  if (p->act_uhept >= 0)
+    n.e_brake[0] += fabs(p->out.t_brake[0] * (0.5 * (d->qvel[p->dof_ring] + p->qvel_ring))) * dt;
+  double ew = 0;
+  for (int i = 0; i < 4; i++) ew += p->out.torque[i] * (0.5 * (d->qvel[p->dof_spin[i]] + p->qvel_spin[i]));
+  n.e_wheels[0] = st->e_wheels[0] + ew * dt;
+  n.steps[0] = st->steps[0] + 1.0;
+  *st = n;
+}
+
+// ---------------------------------------------------------------- layout, for Python
+#define HM_NAME(name, n, doc) #name ":" #n ","
+static const char* kLayouts[3] = {HM_PARAMS(HM_NAME), HM_STATE(HM_NAME), HM_OUT(HM_NAME)};
+#undef HM_NAME
+const char* hm_layout(int which) { return which >= 0 && which < 3 ? kLayouts[which] : ""; }
+int hm_layout_version(void) { return HM_LAYOUT_VERSION; }
+
+mjPLUGIN_LIB_INIT(hemob_vehicle) {
+  mjpPlugin plugin;
+  mjp_defaultPlugin(&plugin);
+  plugin.name = "hemob.vehicle";
+  plugin.capabilityflags = mjPLUGIN_ACTUATOR | mjPLUGIN_PASSIVE | mjPLUGIN_SENSOR;
+  plugin.nattribute = 0;
+  plugin.attributes = NULL;
+  plugin.nstate = nstate;
+  plugin.nsensordata = nsensordata;
+  plugin.needstage = mjSTAGE_ACC;
+  plugin.init = init;
+  plugin.destroy = destroy;
+  plugin.copy = copy;
+  plugin.reset = reset;
+  plugin.compute = compute;
+  plugin.advance = advance;
+  mjp_registerPlugin(&plugin);
+}

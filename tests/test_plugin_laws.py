@@ -1,0 +1,131 @@
+"""The engine plugin's laws (C, hemob_mj/plugin/src) against today's compiled Python laws
+(hemob_mj.physics.tire, .terrain, .driveline), on random inputs: the port is op for op
+(-ffp-contract=off), so they agree to rounding, 1e-12 relative (most are bit for bit)."""
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+import pytest
+
+from hemob_mj import plugin
+from hemob_mj.physics import driveline as dl
+from hemob_mj.physics import terrain as tr
+from hemob_mj.physics import tire
+
+D = ctypes.c_double
+RTOL = 1e-12
+
+
+class Wheel(ctypes.Structure):
+    _fields_ = [(n, D) for n in ("s", "tan_a", "f_x", "f_y", "r_x")]
+
+
+class Brake(ctypes.Structure):
+    _fields_ = [(n, D) for n in ("integral", "field", "target", "t_cmd", "frictionloss", "torque")]
+
+
+@pytest.fixture(scope="module")
+def lib():
+    L = plugin.library()
+    for f in ("hm_traction", "hm_normal_force", "hm_torque_limit", "hm_power_torque", "hm_power_capped",
+              "hm_ring_speed_for", "hm_kloss", "hm_sign"):
+        getattr(L, f).restype = D
+    L.hm_wheel_step.argtypes = [D] * 17 + [ctypes.POINTER(Wheel)]
+    L.hm_brake_step.argtypes = [D] * 11 + [ctypes.c_int, D, D, ctypes.POINTER(Brake)]
+    L.hm_governor_step.argtypes = [D] * 8 + [ctypes.POINTER(D)]
+    pp = ctypes.POINTER(D)
+    L.hm_sample_point.argtypes = [pp, D, D, D, D, ctypes.c_int, D, D, ctypes.c_int, pp]
+    L.hm_sample_height_point.argtypes = L.hm_sample_point.argtypes
+    return L
+
+
+def close(a, b):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    assert np.all(np.abs(a - b) <= RTOL * np.maximum(np.abs(b), 1.0)), (a, b)
+
+
+def test_the_libraries_layout_is_the_one_python_reads():
+    params = plugin.layout("params")
+    assert params["version"] == (0, 1) and plugin.layout_version() == 1
+    for name in ("tire_r", "r_w", "sigma", "map_nx", "offsets", "brake_capacity"):
+        assert name in params
+    assert plugin.layout("state")["slip"] == (0, 4)
+    assert plugin.layout("outputs")["f_x"] == (0, 4)
+
+
+def test_wheel_step_matches_the_python_law_on_random_states(lib):
+    rng = np.random.default_rng(1)
+    n = 4000
+    out = Wheel()
+    for _ in range(n):
+        s, ta = rng.uniform(-1.2, 1.2, 2)
+        omega = rng.uniform(-40, 40)
+        v_x, v_y = rng.uniform(-15, 15), rng.uniform(-3, 3)
+        if rng.random() < 0.1:
+            omega, v_x = 0.0, 0.0                          # standstill
+        r_z = rng.uniform(0, 2e4)
+        mu, k, f_r = rng.uniform(0.05, 1.2), rng.uniform(2, 30), rng.uniform(0, 0.1)
+        args = (s, ta, omega, 0.45, v_x, v_y, r_z, mu, k, f_r, 0.3, 0.5, 8.0, 0.7, 2.5, 550.0, 0.002)
+        ref = tire.wheel_step(*args)
+        lib.hm_wheel_step(*args, ctypes.byref(out))
+        close([out.s, out.tan_a, out.f_x, out.f_y, out.r_x], ref)
+        # the friction circle, in C too: |F_x|, |F_y| <= mu*R_z
+        assert abs(out.f_x) <= mu * r_z * (1 + 1e-15) and abs(out.f_y) <= mu * r_z * (1 + 1e-15)
+
+
+def test_traction_and_normal_force_match(lib):
+    rng = np.random.default_rng(2)
+    for _ in range(2000):
+        s, mu, rz, k = rng.uniform(-2, 2), rng.uniform(0, 1.2), rng.uniform(0, 2e4), rng.uniform(1, 30)
+        close(lib.hm_traction(D(s), D(mu), D(rz), D(k)), tire.traction(s, mu, rz, k))
+        defl, rate = rng.uniform(-0.05, 0.08), rng.uniform(-2, 2)
+        close(lib.hm_normal_force(D(defl), D(rate), D(3e5), D(4e3)), tire.normal_force(defl, rate, 3e5, 4e3))
+    assert lib.hm_traction(D(0.0), D(0.8), D(5e3), D(10.0)) == 0.0      # odd: zero at zero slip
+    assert lib.hm_normal_force(D(-0.01), D(-50.0), D(3e5), D(4e3)) == 0.0   # never pulls off the ground
+
+
+def test_terrain_queries_match_in_and_beyond_the_grid(lib):
+    rng = np.random.default_rng(3)
+    nx, ny, x0, dx, y0, dy = 37, 11, -3.0, 0.25, -1.5, 0.3
+    maps = np.ascontiguousarray(rng.normal(size=(4, ny * nx)))
+    pm = maps.ctypes.data_as(ctypes.POINTER(D))
+    out = (D * 6)()
+    ref = np.empty(6)
+    for _ in range(3000):
+        px, py = rng.uniform(x0 - 2, x0 + dx * nx + 2), rng.uniform(y0 - 2, y0 + dy * ny + 2)
+        tr.sample_point(maps, px, py, x0, dx, nx, y0, dy, ny, ref)
+        lib.hm_sample_point(pm, px, py, x0, dx, nx, y0, dy, ny, out)
+        close(list(out), ref)
+        lib.hm_sample_height_point(pm, px, py, x0, dx, nx, y0, dy, ny, out)
+        close(list(out)[:3], ref[:3])
+
+
+def test_power_unit_and_governor_match(lib):
+    rng = np.random.default_rng(4)
+    g = (D * 2)()
+    for _ in range(3000):
+        T, w = rng.uniform(-3000, 3000), rng.uniform(-300, 300)
+        if rng.random() < 0.05:
+            w = 0.0
+        close(lib.hm_torque_limit(D(T), D(w), D(1500.0), D(1.2e5)), dl.torque_limit(T, w, 1500.0, 1.2e5))
+        P = rng.uniform(-2e5, 2e5)
+        close(lib.hm_power_torque(D(P), D(w), D(1500.0), D(1.2e5)), dl.power_torque(P, w, 1500.0, 1.2e5))
+        close(lib.hm_power_capped(D(T), D(abs(P)), D(w)), dl.power_capped(T, abs(P), w))
+        integ, wc = rng.uniform(-50, 50), rng.uniform(-100, 300)
+        lib.hm_governor_step(integ, wc, w, 0.002, 40.0, 200.0, 1500.0, 1.2e5, g)
+        close(list(g), dl.governor_step(integ, wc, w, 0.002, 40.0, 200.0, 1500.0, 1.2e5))
+
+
+@pytest.mark.parametrize("eddy", [False, True])
+def test_ring_brake_servo_matches(lib, eddy):
+    rng = np.random.default_rng(5 + eddy)
+    out = Brake()
+    for _ in range(3000):
+        integ, field = rng.uniform(-5, 5), rng.uniform(0, 1)
+        u, w0, wr = rng.uniform(0.85, 1.3), rng.uniform(-200, 200), rng.uniform(-150, 150)
+        args = (integ, field, u, w0, wr, 0.002, 1.6, 0.9, 30.0, 400.0, 2500.0)
+        ref = dl.brake_step(*args, eddy, 40.0, 0.05)
+        lib.hm_brake_step(*args, int(eddy), 40.0, 0.05, ctypes.byref(out))
+        close([out.integral, out.field, out.target, out.t_cmd, out.frictionloss, out.torque], ref)
+        assert 0.0 <= out.t_cmd <= 2500.0                       # the brake only brakes
