@@ -305,6 +305,29 @@ def check_compare_out(out: Path, params: dict, force: bool) -> None:
         raise BadInput(f"--out: {out} holds results of another run; give another --out or --force to overwrite them")
 
 
+def cmd_model(args) -> int:
+    """hemob model: the scene as a MuJoCo model that MuJoCo alone drives (the engine plugin)."""
+    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.plugin.scene import write_scene
+    vehicle, terrain, sc, name = _terrain(args, args.duration, 8.0)
+    driveline = args.driveline or "conventional"
+    out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise BadInput(f"--out: {out} exists and is not a folder")
+    from hemob_mj.controllers.fixed import FixedRatio
+    ctrl = FixedRatio(1.0) if driveline in ("non-optimized", "optimized", "adaptive") else None
+    sim = Simulation(vehicle, terrain, driveline, Protocol("power", power=0.0), controller=ctrl)
+    try:
+        path = write_scene(sim, out)
+    except ValueError as e:
+        raise BadInput(str(e)) from None
+    if not args.quiet:
+        acts = "throttle, u_hept, FL_steer, FR_steer" if sim.topology == "heptu" else "throttle, FL_steer, FR_steer"
+        print(f"{path}: {vehicle.name} with the {sim.driveline} driveline on {name} (seed {sc.seed}); "
+              f"actuators {acts}. View it: python -m mujoco.viewer --mjcf {path}")
+    return EXIT_OK
+
+
 def cmd_compare(args) -> int:
     import json
 
@@ -692,6 +715,12 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--rate", type=_ranged("--rate", 0.0, 1000.0, float), default=None,
                    help="the live view's pace, simulated seconds per real second (default 1; 0: unpaced)")
     s.set_defaults(func=cmd_simulate)
+
+    mo = sub.add_parser("model", help="the scene as a MuJoCo model that mj_step alone drives (scene.xml)")
+    mo.add_argument("--driveline", default=None, choices=DRIVELINES, help="default conventional")
+    common(mo)
+    mo.add_argument("--out", required=True, help="folder for scene.xml, its includes and heightfields")
+    mo.set_defaults(func=cmd_model)
 
     c = sub.add_parser("compare", help="the study: drivelines × terrains, figures and report")
     c.add_argument("--terrains", default="soil,meadow,asphalt",

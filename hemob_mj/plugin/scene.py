@@ -1,0 +1,158 @@
+"""The scene of a vehicle that MuJoCo alone drives: the MJCF of a :class:`Simulation`'s vehicle,
+driveline and terrain with the engine plugin ``hemob.vehicle`` in it, its parameters and
+float64 terrain maps as the model's numeric data, and the heightfields as files.
+
+:func:`plugin_scene` gives the MJCF and its assets (compile them with
+``mujoco.MjModel.from_xml_string(xml, assets)``); :func:`write_scene` writes them into a
+folder as a self-contained ``scene.xml`` (``hemob model --out DIR``), which
+``python -m mujoco.viewer --mjcf DIR/scene.xml`` drives from its sliders. The controls:
+
+- ``throttle``: 0-1 of the power unit's power P_max (its power mode, T = P/max(|omega_0|, omega_min));
+- ``u_hept``: the HE-PTU ratio command (only with an HE-PTU), slewed and held by the ring
+  servo and brake;
+- ``FL_steer``, ``FR_steer``: the front wheels' steer angles (rad).
+"""
+from __future__ import annotations
+
+import re
+import struct
+from pathlib import Path
+
+import numpy as np
+
+from hemob_mj.plugin import layout, layout_version, register
+
+
+def _num(x) -> str:
+    return repr(float(x))          # the shortest text that reads back as the same float64
+
+
+def plugin_params(sim) -> np.ndarray:
+    """The plugin's ``hemob_params`` of a Simulation: its vehicle, driveline and terrain grid,
+    as the C code lays them out (src/hemob.h, HM_PARAMS)."""
+    v, T = sim.v, sim.terrain
+    dl, pu, tp = v.driveline, v.power_unit, sim.tire_params
+    lay = layout("params")
+    out = np.zeros(sum(n for _, n in lay.values()))
+    offs = np.asarray(v.tire.sample_offsets, float)
+    values = dict(
+        version=layout_version(), tire_r=v.wheel.tire_radius, tire_k=v.wheel.tire_stiffness,
+        tire_c=v.wheel.tire_damping, r_w=np.asarray(sim.r_w, float), sigma=tp.sigma, v_eps=tp.v_eps,
+        k_alpha=tp.k_alpha, zeta=tp.zeta, j_spin=tp.spin_inertia, m_corner=tp.corner_mass,
+        drag=0.5 * v.aero.rho * v.aero.cda, torque_max=pu.torque_max, power_max=pu.power_max, K=dl.K,
+        u_lock=dl.u_lock, u_rate=dl.u_rate_max, servo_kp=dl.ring_servo_kp, servo_ki=dl.ring_servo_ki,
+        brake_capacity=dl.brake_capacity, brake_eddy=0.0 if dl.brake_model == "ideal" else 1.0,
+        eddy_omega_c=dl.eddy_omega_c, eddy_tau=dl.eddy_tau, map_x0=T.x[0], map_dx=T.dx, map_nx=T.nx,
+        map_y0=T.y[0], map_dy=T.dy, map_ny=T.ny, nsamp=len(offs), mid=int(np.argmin(np.abs(offs))),
+        offsets=offs)
+    if len(offs) > lay["offsets"][1]:
+        raise ValueError(f"tire.sample_offsets: at most {lay['offsets'][1]} samples in the plugin")
+    for name, (o, n) in lay.items():
+        val = np.atleast_1d(np.asarray(values[name], float))
+        out[o:o + len(val)] = val
+    return out
+
+
+def _hfield_file(elev: np.ndarray) -> bytes:
+    """MuJoCo's custom heightfield file: int32 rows, int32 columns, float32 heights."""
+    e = np.ascontiguousarray(elev, dtype="<f4")
+    return struct.pack("<ii", *e.shape) + e.tobytes()
+
+
+def plugin_scene(sim, maps: bool = True) -> tuple[str, dict[str, bytes]]:
+    """The MJCF of ``sim``'s scene driven by the plugin, and its assets (the vehicle and
+    driveline includes, the heightfield files). ``maps=False`` leaves the terrain maps'
+    values out of the XML (``size`` only; fill ``numeric_data`` after compiling with
+    :func:`fill_maps`): a long course's maps are tens of MB of text."""
+    from hemob_mj.build.model import assets, scene_xml
+    from hemob_mj.engine.binding import _vis_steps, scene_args
+    register()
+    v, T, topo = sim.v, sim.terrain, sim.topology
+    if getattr(T, "window", None) is not None:
+        raise ValueError("terrain: a moving-window terrain (a long DEM route) has no plugin scene yet")
+    if not sim.layout.all_open:
+        raise ValueError(f"driveline: the plugin drives open differentials and the HE-PTU so far, "
+                         f"not {sim.driveline}")
+    if getattr(T, "soil", None) is not None and getattr(T.soil, "active", True):
+        pass
+    files = assets(v, False, sim.layout)
+    # the driveline: the plugin's actuators in place of the power unit's motor
+    key = f"driveline_{topo}.xml"
+    dxml = files[key].decode()
+    acts = '<plugin name="throttle" joint="input" instance="vehicle" ctrllimited="true" ctrlrange="0 1"/>'
+    if topo == "heptu":
+        d = v.driveline
+        acts += (f'\n    <plugin name="u_hept" joint="ring" instance="vehicle" ctrllimited="true" '
+                 f'ctrlrange="{_num(d.u_lock)} {_num(d.u_max)}"/>')
+        if d.brake_model == "ideal":
+            # the ideal brake's friction row exists where the ring has frictionloss; the plugin
+            # sets its bound every step (the model's value is only the row's existence)
+            dxml = dxml.replace('<joint name="ring" class="shaft"',
+                                f'<joint name="ring" class="shaft" frictionloss="{_num(d.brake_capacity)}"', 1)
+    dxml, n = re.subn(r'<motor name="power_unit"[^>]*/>', acts, dxml)
+    assert n == 1, "the driveline MJCF has one power_unit motor"
+    files[key] = dxml.encode()
+    # the terrain: heightfields from files, the maps and parameters as numeric data
+    elev, _, _ = T.hfield()
+    f, _ = _vis_steps(T)
+    files["terrain.bin"] = _hfield_file(elev)
+    files["terrain_vis.bin"] = _hfield_file(elev[::f, ::f])
+    xml = scene_xml(v, topo, **scene_args(T))
+    for name in ("terrain", "terrain_vis"):
+        xml, n = re.subn(rf'<hfield name="{name}" nrow="\d+" ncol="\d+"',
+                         f'<hfield name="{name}" file="{name}.bin"', xml)
+        assert n == 1
+    P = plugin_params(sim)
+    grid = np.ascontiguousarray(T._maps, dtype=float).ravel()
+    data = (f'data="{" ".join(map(_num, grid))}"' if maps else f'size="{grid.size}"')
+    plug = f"""
+  <extension>
+    <plugin plugin="hemob.vehicle">
+      <instance name="vehicle"/>
+    </plugin>
+  </extension>
+
+  <custom>
+    <!-- the plugin's parameters (hemob_mj.plugin.layout("params")) -->
+    <numeric name="hemob_params" data="{' '.join(map(_num, P))}"/>
+    <!-- the terrain maps: h, mu_px, k, f_r over {T.ny} x {T.nx} nodes (float64) -->
+    <numeric name="hemob_maps" {data}/>
+  </custom>
+
+  <sensor>
+    <plugin name="hemob" instance="vehicle"/>
+  </sensor>
+"""
+    xml = xml.replace("\n  <keyframe>", plug + "\n  <keyframe>", 1)
+    return xml, files
+
+
+def fill_maps(model, sim) -> None:
+    """The terrain maps of ``sim`` into a model compiled with ``plugin_scene(sim, maps=False)``."""
+    import mujoco
+    i = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_NUMERIC, "hemob_maps")
+    a, n = model.numeric_adr[i], model.numeric_size[i]
+    model.numeric_data[a:a + n] = np.ascontiguousarray(sim.terrain._maps, dtype=float).ravel()
+
+
+def compile_plugin_scene(sim, maps: bool = False):
+    """``sim``'s plugin scene, compiled (its maps filled in)."""
+    import mujoco
+    xml, files = plugin_scene(sim, maps=maps)
+    m = mujoco.MjModel.from_xml_string(xml, files)
+    if not maps:
+        fill_maps(m, sim)
+    return m
+
+
+def write_scene(sim, folder: Path) -> Path:
+    """A self-contained scene of ``sim`` in ``folder``: scene.xml, its includes and heightfield
+    files. Returns scene.xml's path."""
+    xml, files = plugin_scene(sim, maps=True)
+    folder = Path(folder)
+    folder.mkdir(parents=True, exist_ok=True)
+    for name, data in files.items():
+        (folder / name).write_bytes(data)
+    out = folder / "scene.xml"
+    out.write_text(xml)
+    return out

@@ -1,0 +1,171 @@
+"""The vehicle as a MuJoCo model: the engine plugin's scene, stepped by mj_step alone, against
+today's compiled kernel step by step, through mujoco.rollout and mujoco.Batch, from a written
+scene.xml in an interpreter that imports only mujoco, and with mj_forward free of side effects."""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import mujoco
+import numpy as np
+import pytest
+
+from hemob_mj.controllers.fixed import FixedRatio
+from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.inputs.vehicle import load_vehicle, replace
+from hemob_mj.physics.terrain import Terrain, scenario_from_dict
+from hemob_mj.plugin import layout
+from hemob_mj.plugin.scene import compile_plugin_scene, write_scene
+
+FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
+
+
+def _sim(driveline, brake="ideal", length=60.0, power_share=0.5):
+    v = load_vehicle()
+    # the power protocol from the first steps (a ramp this short ends at 10 ms), as the plugin's throttle
+    v = replace(v, power_unit={"ramp_time": 0.01}, driveline={"brake_model": brake})
+    sc = scenario_from_dict({"name": "soil", "base": "soil", "length": length})
+    T = Terrain(sc, track=v.geometry.track)
+    ctrl = FixedRatio(1.1) if driveline != "conventional" else None
+    return Simulation(v, T, driveline, Protocol("power", power=power_share * v.power_unit.power_max),
+                      controller=ctrl), power_share
+
+
+def _actuators(m):
+    return {m.actuator(i).name: i for i in range(m.nu)}
+
+
+@pytest.mark.parametrize("driveline,brake", [("conventional", "ideal"), ("non-optimized", "ideal"),
+                                             ("non-optimized", "eddy")])
+def test_single_steps_match_the_kernel_on_rough_soil(driveline, brake):
+    """From the kernel's state at each of 300 steps (rough, varying soil, a spinning wheel
+    among them), one plugin step lands where the kernel's step lands: the same tire law, maps,
+    power unit, servo and brake, the same constraint rows. Rounding only: 1e-12."""
+    sim, share = _sim(driveline, brake)
+    sim.run_steps(400)
+    m = compile_plugin_scene(sim)
+    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
+    K, S = sim._K, sim._kS
+    worst = 0.0
+    for _ in range(300):
+        d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
+        ps = d.plugin_state
+        ps[st["slip"][0]:st["slip"][0] + 4] = sim.slip
+        ps[st["tan_a"][0]:st["tan_a"][0] + 4] = sim.tan_a
+        ps[st["u_ref"][0]], ps[st["brake_i"][0]], ps[st["brake_field"][0]] = S[K.S_UREF], S[K.S_BRK_I], S[K.S_BRK_F]
+        sim.step()
+        # the commands the kernel's step used (its driver and controller run inside it)
+        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
+        d.ctrl[a["throttle"]] = share
+        if "u_hept" in a:
+            d.ctrl[a["u_hept"]] = S[K.S_UCMD]
+        mujoco.mj_step(m, d)
+        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
+            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
+        assert np.allclose(d.plugin_state[st["slip"][0]:st["slip"][0] + 4], sim.slip, rtol=1e-12, atol=1e-12)
+    assert worst < 1e-12, worst
+    assert sd.qvel[0] > 1.0, "the run is under way"
+
+
+def _rolled(m, steps=1500, throttle=0.6, u=1.0):
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    a = _actuators(m)
+    d.ctrl[a["throttle"]] = throttle
+    if "u_hept" in a:
+        d.ctrl[a["u_hept"]] = u
+    for _ in range(steps):
+        mujoco.mj_step(m, d)
+    return d
+
+
+def test_mj_forward_changes_no_state():
+    """compute writes scratch and MuJoCo's force arrays only: mj_forward repeated on a moving
+    vehicle gives the same accelerations and leaves plugin_state as it was."""
+    sim, _ = _sim("non-optimized")
+    m = compile_plugin_scene(sim)
+    d = _rolled(m, 800)
+    ps0 = d.plugin_state.copy()
+    mujoco.mj_forward(m, d)
+    qacc, sens = d.qacc.copy(), d.sensordata.copy()
+    for _ in range(3):
+        mujoco.mj_forward(m, d)
+    assert np.array_equal(d.plugin_state, ps0) and np.array_equal(d.qacc, qacc)
+    assert np.array_equal(d.sensordata, sens)
+    assert np.any(ps0 != 0.0), "the state moved"
+
+
+def test_rollout_and_batch_on_two_threads_reproduce_a_plain_loop_bit_for_bit():
+    sim, _ = _sim("non-optimized")
+    m = compile_plugin_scene(sim)
+    nstate, nb, nstep = mujoco.mj_stateSize(m, FULL), 4, 300
+    rng = np.random.default_rng(0)
+    d = mujoco.MjData(m)
+    x0 = np.empty((nb, nstate))
+    for i in range(nb):
+        dd = _rolled(m, 200 + 100 * i, throttle=rng.uniform(0.2, 1.0))
+        mujoco.mj_getState(m, dd, x0[i], FULL)
+    a = _actuators(m)
+    ctrl = np.zeros((nb, nstep, m.nu))
+    ctrl[:, :, a["throttle"]] = rng.uniform(0, 1, (nb, 1))
+    ctrl[:, :, a["u_hept"]] = rng.uniform(0.95, 1.2, (nb, 1))
+    ctrl[:, :, a["FL_steer"]] = ctrl[:, :, a["FR_steer"]] = rng.uniform(-0.1, 0.1, (nb, 1))
+    ref = np.empty((nb, nstep, nstate))
+    for i in range(nb):
+        mujoco.mj_resetData(m, d)
+        mujoco.mj_setState(m, d, x0[i], FULL)
+        for t in range(nstep):
+            d.ctrl[:] = ctrl[i, t]
+            mujoco.mj_step(m, d)
+            mujoco.mj_getState(m, d, ref[i, t], FULL)
+    assert np.ptp(ref[:, -1, :], axis=0).max() > 0.0
+    from mujoco import rollout
+    with rollout.Rollout(nthread=2) as ro:
+        got, _ = ro.rollout(m, [mujoco.MjData(m) for _ in range(2)], x0, ctrl)
+    assert np.array_equal(got, ref)
+    from mujoco import batch
+    b = batch.Batch(m, nsim=nb, nthread=2)
+    qpos, qvel, pst, tt = b.bind("qpos"), b.bind("qvel"), b.bind("plugin_state"), b.bind("time")
+    for i in range(nb):
+        mujoco.mj_setState(m, d, x0[i], FULL)
+        qpos[i], qvel[i], pst[i], tt[i] = d.qpos, d.qvel, d.plugin_state, d.time
+    rec = b.rollout(nstep, ctrl, record=["qpos", "plugin_state"])
+    qp = rec["qpos"] if isinstance(rec, dict) else rec[0]
+    assert np.array_equal(qp, ref[:, :, 1:1 + m.nq])
+
+
+FRESH = r"""
+import json, sys
+import mujoco                                    # hemob's plugin comes with it (entry point)
+m = mujoco.MjModel.from_xml_path(sys.argv[1])
+d = mujoco.MjData(m)
+mujoco.mj_resetDataKeyframe(m, d, 0)
+a = {m.actuator(i).name: i for i in range(m.nu)}
+d.ctrl[a["throttle"]] = 0.6
+d.ctrl[a["u_hept"]] = 1.0
+z0 = float(d.qpos[2])
+for _ in range(1500):
+    mujoco.mj_step(m, d)
+mods = sorted(k for k in sys.modules if k.split(".")[0] in ("hemob_mj", "numba", "scipy"))
+print(json.dumps({"qpos": list(d.qpos), "z0": z0, "modules": mods}))
+"""
+
+
+def test_a_written_scene_drives_in_an_interpreter_that_imports_only_mujoco(tmp_path):
+    sim, _ = _sim("non-optimized", length=40.0)
+    path = write_scene(sim, tmp_path / "model")
+    res = subprocess.run([sys.executable, "-c", FRESH, str(path)], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    got = json.loads(res.stdout.strip().splitlines()[-1])
+    # MuJoCo alone: it drives off (1.5 s at 60 % power) on its tires, not its rims
+    qpos = np.array(got["qpos"])
+    assert qpos[0] - 5.0 > 2.0, qpos[0]
+    assert abs(qpos[2] - got["z0"]) < 0.05, (qpos[2], got["z0"])
+    # nothing of hemob's Python beyond the plugin's registration ran
+    assert not [k for k in got["modules"] if k.split(".")[0] in ("numba", "scipy")], got["modules"]
+    # and the same as hemob's own compiled plugin scene under the same commands
+    ref = _rolled(compile_plugin_scene(sim), 1500, throttle=0.6, u=1.0)
+    assert np.allclose(qpos, ref.qpos, rtol=1e-9, atol=1e-9), np.abs(qpos - ref.qpos).max()
