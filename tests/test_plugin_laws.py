@@ -129,3 +129,15 @@ def test_ring_brake_servo_matches(lib, eddy):
         lib.hm_brake_step(*args, int(eddy), 40.0, 0.05, ctypes.byref(out))
         close([out.integral, out.field, out.target, out.t_cmd, out.frictionloss, out.torque], ref)
         assert 0.0 <= out.t_cmd <= 2500.0                       # the brake only brakes
+
+
+def test_the_docs_tables_are_the_c_layout():
+    """docs/plugin.md lists the parameters, state and outputs field by field, as the C code
+    lays them out (names, lengths, order)."""
+    import re
+    from pathlib import Path
+    text = (Path(__file__).resolve().parents[1] / "docs" / "plugin.md").read_text()
+    for which, title in (("params", "parameters"), ("state", "state"), ("outputs", "outputs")):
+        sec = text.split(f"| {title} field |")[1].split("\n\n")[0]
+        rows = re.findall(r"^\| `(\w+)` \| (\d+) \|", sec, re.M)
+        assert [(n, int(k)) for n, k in rows] == [(n, ln) for n, (_, ln) in plugin.layout(which).items()], which

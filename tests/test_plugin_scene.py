@@ -44,7 +44,7 @@ def test_single_steps_match_the_kernel_on_rough_soil(driveline, brake):
     power unit, servo and brake, the same constraint rows. Rounding only: 1e-12."""
     sim, share = _sim(driveline, brake)
     sim.run_steps(400)
-    m = compile_plugin_scene(sim)
+    m = compile_plugin_scene(sim, steer="wheels")          # the kernel's two steer servos
     if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
     d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
@@ -112,7 +112,7 @@ def test_rollout_and_batch_on_two_threads_reproduce_a_plain_loop_bit_for_bit():
     ctrl = np.zeros((nb, nstep, m.nu))
     ctrl[:, :, a["throttle"]] = rng.uniform(0, 1, (nb, 1))
     ctrl[:, :, a["u_hept"]] = rng.uniform(0.95, 1.2, (nb, 1))
-    ctrl[:, :, a["FL_steer"]] = ctrl[:, :, a["FR_steer"]] = rng.uniform(-0.1, 0.1, (nb, 1))
+    ctrl[:, :, a["steer"]] = rng.uniform(-0.1, 0.1, (nb, 1))
     ref = np.empty((nb, nstep, nstate))
     for i in range(nb):
         mujoco.mj_resetData(m, d)
@@ -169,3 +169,29 @@ def test_a_written_scene_drives_in_an_interpreter_that_imports_only_mujoco(tmp_p
     # and the same as hemob's own compiled plugin scene under the same commands
     ref = _rolled(compile_plugin_scene(sim), 1500, throttle=0.6, u=1.0)
     assert np.allclose(qpos, ref.qpos, rtol=1e-9, atol=1e-9), np.abs(qpos - ref.qpos).max()
+
+
+def test_steer_is_ackermann_to_the_two_front_wheels():
+    """At rest the steer servos settle at the Ackermann angles of the command:
+    tan(delta_L,R) = L*tan(delta)/(L -+ t/2*tan(delta)), the inner wheel steered more."""
+    sim, _ = _sim("conventional")
+    m = compile_plugin_scene(sim)
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    a = _actuators(m)
+    assert set(a) == {"throttle", "steer"}
+    v = sim.v
+    L, h = v.geometry.wheelbase, v.geometry.track / 2
+    for delta in (0.3, -0.15):
+        d.ctrl[a["steer"]] = delta
+        for _ in range(3000):
+            mujoco.mj_step(m, d)
+        got = [d.qpos[m.joint(f"{c}_steer").qposadr[0]] for c in ("FL", "FR")]
+        tn = np.tan(delta)
+        want = [np.arctan(L * tn / (L - h * tn)), np.arctan(L * tn / (L + h * tn))]
+        o, n = layout("outputs")["steer"]
+        adr = m.sensor("hemob").adr[0] + o
+        assert np.allclose(d.sensordata[adr:adr + n], want, rtol=1e-14, atol=0)
+        # the servos hold them within their compliance: 1 N*m of residual torque / kp
+        assert np.allclose(got, want, atol=1.0 / v.steering.kp), (got, want)
+        assert abs(got[0 if delta > 0 else 1]) > abs(got[1 if delta > 0 else 0])     # the inner wheel

@@ -14,71 +14,8 @@ from hemob_mj.engine.task import safe_name  # noqa: F401 — re-exported (hemob_
 EXIT_OK, EXIT_ERROR, EXIT_BAD_INPUT, EXIT_DIVERGED = 0, 1, 2, 3
 
 
-class BadInput(Exception):
-    pass
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, no usage dump
-        raise BadInput(f"{self.prog}: {message}")
-
-
-def _ranged(name, lo, hi, kind=float, lo_open=False):
-    def conv(text):
-        try:
-            x = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-        if kind is float and not math.isfinite(x):
-            raise argparse.ArgumentTypeError(f"must be finite, got {text}")
-        ok = (x > lo if lo_open else x >= lo) and x <= hi
-        if not ok:
-            rng = f"{'(' if lo_open else '['}{lo}, {hi}]"
-            raise argparse.ArgumentTypeError(f"{x} is outside the accepted range {rng}")
-        return x
-    return conv
-
-
-def check_out_dir(path, field: str = "--out") -> Path:
-    """The output folder, refused (exit 2) when it cannot be one: an existing file, a
-    folder under a file, or a place that cannot be written."""
-    p = Path(path)
-    if "\x00" in str(path):
-        raise BadInput(f"{field}: the path contains a NUL byte")
-    if p.exists() and not p.is_dir():
-        raise BadInput(f"{field}: {p} exists and is not a directory")
-    q = p
-    while not q.exists():
-        if q.parent == q:
-            break
-        q = q.parent
-    if q.exists() and not q.is_dir():
-        raise BadInput(f"{field}: {q} is a file, so {p} cannot be a directory")
-    if q.exists() and not os.access(q, os.W_OK | os.X_OK):
-        raise BadInput(f"{field}: {q} is not writable")
-    _probe_writable(q, p, field)
-    return p
-
-
-def _probe_writable(q: Path, p: Path, field: str) -> None:
-    """Make and remove a folder in ``q`` (the deepest existing folder of ``p``): access
-    bits say nothing for root, nor of /proc or a read-only mount. Nothing is left behind."""
-    import tempfile
-    try:
-        tempfile.TemporaryDirectory(dir=q, prefix=".hemob-probe-").cleanup()
-    except OSError as e:
-        raise BadInput(f"{field}: {p} cannot be created in {q}: {e.strerror or e}") from None
-
-
-def check_out_file(path, field: str = "--out", suffixes: tuple[str, ...] = ()) -> Path:
-    """An output file path: not a directory, its folder creatable, the suffix accepted."""
-    p = Path(path)
-    if p.is_dir() or str(path).endswith(("/", os.sep)):
-        raise BadInput(f"{field}: {p} is a directory; give a file name")
-    if suffixes and p.suffix.lower() not in suffixes:
-        raise BadInput(f"{field}: {p.name} must end in {' or '.join(suffixes)}")
-    check_out_dir(p.parent if str(p.parent) else ".", field)
-    return p
+from hemob_mj.apps.cliargs import (BadInput, _Parser, _probe_writable, _ranged, check_out_dir,  # noqa: F401
+                                    check_out_file)
 
 
 def check_fit(vehicle, sc, where: str = "") -> None:
@@ -306,26 +243,8 @@ def check_compare_out(out: Path, params: dict, force: bool) -> None:
 
 
 def cmd_model(args) -> int:
-    """hemob model: the scene as a MuJoCo model that MuJoCo alone drives (the engine plugin)."""
-    from hemob_mj.engine.sim import Protocol, Simulation
-    from hemob_mj.plugin.scene import write_scene
-    vehicle, terrain, sc, name = _terrain(args, args.duration, 8.0)
-    driveline = args.driveline or "conventional"
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise BadInput(f"--out: {out} exists and is not a folder")
-    from hemob_mj.controllers.fixed import FixedRatio
-    ctrl = FixedRatio(1.0) if driveline in ("non-optimized", "optimized", "adaptive") else None
-    sim = Simulation(vehicle, terrain, driveline, Protocol("power", power=0.0), controller=ctrl)
-    try:
-        path = write_scene(sim, out)
-    except ValueError as e:
-        raise BadInput(str(e)) from None
-    if not args.quiet:
-        acts = "throttle, u_hept, FL_steer, FR_steer" if sim.topology == "heptu" else "throttle, FL_steer, FR_steer"
-        print(f"{path}: {vehicle.name} with the {sim.driveline} driveline on {name} (seed {sc.seed}); "
-              f"actuators {acts}. View it: python -m mujoco.viewer --mjcf {path}")
-    return EXIT_OK
+    from hemob_mj.apps.scene_export import export
+    return export(args, *_terrain(args, args.duration, 8.0))
 
 
 def cmd_compare(args) -> int:
@@ -716,11 +635,8 @@ def build_parser() -> argparse.ArgumentParser:
                    help="the live view's pace, simulated seconds per real second (default 1; 0: unpaced)")
     s.set_defaults(func=cmd_simulate)
 
-    mo = sub.add_parser("model", help="the scene as a MuJoCo model that mj_step alone drives (scene.xml)")
-    mo.add_argument("--driveline", default=None, choices=DRIVELINES, help="default conventional")
-    common(mo)
-    mo.add_argument("--out", required=True, help="folder for scene.xml, its includes and heightfields")
-    mo.set_defaults(func=cmd_model)
+    from hemob_mj.apps.scene_export import add_parser as _model_parser
+    _model_parser(sub, common, cmd_model)
 
     c = sub.add_parser("compare", help="the study: drivelines × terrains, figures and report")
     c.add_argument("--terrains", default="soil,meadow,asphalt",

@@ -10,7 +10,8 @@ folder as a self-contained ``scene.xml`` (``hemob model --out DIR``), which
 - ``throttle``: 0-1 of the power unit's power P_max (its power mode, T = P/max(|omega_0|, omega_min));
 - ``u_hept``: the HE-PTU ratio command (only with an HE-PTU), slewed and held by the ring
   servo and brake;
-- ``FL_steer``, ``FR_steer``: the front wheels' steer angles (rad).
+- ``steer``: the mean front steer angle (rad, the bicycle model's front wheel; positive to
+  the left), Ackermann to the two front wheels, each held by the vehicle's steer servo.
 """
 from __future__ import annotations
 
@@ -44,7 +45,8 @@ def plugin_params(sim) -> np.ndarray:
         brake_capacity=dl.brake_capacity, brake_eddy=0.0 if dl.brake_model == "ideal" else 1.0,
         eddy_omega_c=dl.eddy_omega_c, eddy_tau=dl.eddy_tau, map_x0=T.x[0], map_dx=T.dx, map_nx=T.nx,
         map_y0=T.y[0], map_dy=T.dy, map_ny=T.ny, nsamp=len(offs), mid=int(np.argmin(np.abs(offs))),
-        offsets=offs)
+        offsets=offs, steer_kp=v.steering.kp, steer_max=v.steering.max_angle, wheelbase=v.geometry.wheelbase,
+        track=v.geometry.track)
     if len(offs) > lay["offsets"][1]:
         raise ValueError(f"tire.sample_offsets: at most {lay['offsets'][1]} samples in the plugin")
     for name, (o, n) in lay.items():
@@ -59,11 +61,14 @@ def _hfield_file(elev: np.ndarray) -> bytes:
     return struct.pack("<ii", *e.shape) + e.tobytes()
 
 
-def plugin_scene(sim, maps: bool = True) -> tuple[str, dict[str, bytes]]:
+def plugin_scene(sim, maps: bool = True, steer: str = "ackermann") -> tuple[str, dict[str, bytes]]:
     """The MJCF of ``sim``'s scene driven by the plugin, and its assets (the vehicle and
     driveline includes, the heightfield files). ``maps=False`` leaves the terrain maps'
     values out of the XML (``size`` only; fill ``numeric_data`` after compiling with
-    :func:`fill_maps`): a long course's maps are tens of MB of text."""
+    :func:`fill_maps`): a long course's maps are tens of MB of text. ``steer``: ``ackermann``
+    (the plugin actuator ``steer``, the mean front steer angle, Ackermann to the wheels) or
+    ``wheels`` (the vehicle's own position servos ``FL_steer`` and ``FR_steer``, one angle each,
+    as hemob's runs steer them)."""
     from hemob_mj.build.model import assets, scene_xml
     from hemob_mj.engine.binding import _vis_steps, scene_args
     register()
@@ -73,13 +78,25 @@ def plugin_scene(sim, maps: bool = True) -> tuple[str, dict[str, bytes]]:
     if not sim.layout.all_open:
         raise ValueError(f"driveline: the plugin drives open differentials and the HE-PTU so far, "
                          f"not {sim.driveline}")
-    if getattr(T, "soil", None) is not None and getattr(T.soil, "active", True):
-        pass
+    kp = getattr(sim, "_kP", None)
+    if kp is not None and sim._K.PARAMS.view(kp).soil != 0.0:
+        raise ValueError("terrain: its Bekker-Wong soil has no plugin law yet (Eq. 15 terrains only)")
     files = assets(v, False, sim.layout)
     # the driveline: the plugin's actuators in place of the power unit's motor
     key = f"driveline_{topo}.xml"
     dxml = files[key].decode()
     acts = '<plugin name="throttle" joint="input" instance="vehicle" ctrllimited="true" ctrlrange="0 1"/>'
+    if steer == "ackermann":
+        # the plugin's steer (its servo torques are passive forces: no transmission of its own)
+        vkey = next(k for k in files if k not in (f"driveline_{t}.xml" for t in ("conventional", "heptu")))
+        vxml, n = re.subn(r'\s*<position name="F[LR]_steer"[^>]*/>', "", files[vkey].decode())
+        assert n == 2, "the vehicle MJCF has the two steer servos"
+        files[vkey] = vxml.encode()
+        lim = _num(v.steering.max_angle)
+        acts += (f'\n    <plugin name="steer" joint="FL_steer" gear="0" instance="vehicle" ctrllimited="true" '
+                 f'ctrlrange="-{lim} {lim}"/>')
+    elif steer != "wheels":
+        raise ValueError(f"steer: 'ackermann' or 'wheels', not {steer!r}")
     if topo == "heptu":
         d = v.driveline
         acts += (f'\n    <plugin name="u_hept" joint="ring" instance="vehicle" ctrllimited="true" '
@@ -135,10 +152,10 @@ def fill_maps(model, sim) -> None:
     model.numeric_data[a:a + n] = np.ascontiguousarray(sim.terrain._maps, dtype=float).ravel()
 
 
-def compile_plugin_scene(sim, maps: bool = False):
+def compile_plugin_scene(sim, maps: bool = False, steer: str = "ackermann"):
     """``sim``'s plugin scene, compiled (its maps filled in)."""
     import mujoco
-    xml, files = plugin_scene(sim, maps=maps)
+    xml, files = plugin_scene(sim, maps=maps, steer=steer)
     m = mujoco.MjModel.from_xml_string(xml, files)
     if not maps:
         fill_maps(m, sim)

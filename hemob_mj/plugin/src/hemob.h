@@ -54,7 +54,11 @@
   X(map_ny, 1, "terrain grid's nodes in y")                                                \
   X(nsamp, 1, "height samples across the tread")                                           \
   X(mid, 1, "the sample (0-based) that reads mu_px, k and f_r")                            \
-  X(offsets, 8, "m, the samples' lateral offsets from the wheel centre")
+  X(offsets, 8, "m, the samples' lateral offsets from the wheel centre")                   \
+  X(steer_kp, 1, "N*m/rad, the steer servo's stiffness (actuator steer)")                  \
+  X(steer_max, 1, "rad, the front wheels' steer limit")                                    \
+  X(wheelbase, 1, "m, for Ackermann steering")                                             \
+  X(track, 1, "m, for Ackermann steering")
 
 // ---------------------------------------------------------------- state
 // Everything that evolves: plugin_state, changed only in `advance` (mj_forward is
@@ -88,7 +92,8 @@
   X(omega0, 1, "rad/s, input shaft speed")                                                 \
   X(t_brake, 1, "N*m, ring brake torque (magnitude)")                                      \
   X(omega_ring, 1, "rad/s, ring speed")                                                    \
-  X(u_ref, 1, "slewed u_HE-PTU command")
+  X(u_ref, 1, "slewed u_HE-PTU command")                                                  \
+  X(steer, 2, "rad, the Ackermann steer targets of FL and FR (actuator steer)")
 
 #define HM_LAYOUT_VERSION 1
 

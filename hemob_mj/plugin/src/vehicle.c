@@ -9,7 +9,8 @@
 //
 // A step (mj_step), in MuJoCo's order:
 //   PASSIVE   (mj_fwdVelocity)   stage_tires: each wheel's contact frame on the terrain maps,
-//                                R_z, the tire law, forces into qfrc_passive; the chassis' drag
+//                                R_z, the tire law, forces into qfrc_passive; the chassis' drag;
+//                                stage_steer: the steer command, Ackermann, the wheels' servos
 //   ACTUATOR  (mj_fwdActuation)  stage_drive: throttle -> power unit torque; u_hept -> ring
 //                                servo -> the brake (the ring's friction row, or an eddy torque)
 //   SENSOR    (mj_sensorAcc)     stage_outputs: the step's forces and driveline torques
@@ -32,7 +33,8 @@ typedef struct {
   int site[4], body[4], dof_spin[4], eq_wheel[4];
   double wheel_coef[4];
   int body_chassis, site_imu;
-  int act_throttle, act_uhept, dof_in, dof_ring;
+  int act_throttle, act_uhept, act_steer, dof_in, dof_ring;
+  int dof_steer[2], qpos_steer[2];
   // scratch: the state this step ends in (committed by advance) and its outputs
   hm_state next;
   hm_out out;
@@ -160,6 +162,23 @@ static void stage_tires(const mjModel* m, mjData* d, hm_instance* p, const hm_st
   mj_applyFT(m, d, fd, zero3, d->xipos + 3 * cb, cb, d->qfrc_passive);
 }
 
+// the steer actuator: the mean front steer angle delta (the bicycle model's front wheel),
+// Ackermann to the two wheels, tan(delta_L,R) = L*tan(delta)/(L -+ t/2*tan(delta)), each held by a
+// servo of stiffness steer_kp (the torques enter as the plugin's passive forces)
+static void stage_steer(const mjModel* m, mjData* d, hm_instance* p) {
+  if (p->act_steer < 0) return;
+  const hm_params* P = params(m, p);
+  const double lim = P->steer_max[0];
+  const double delta = hm_clip(d->ctrl[p->act_steer], -lim, lim);
+  const double tn = tan(delta), L = P->wheelbase[0], h = 0.5 * P->track[0];
+  const double side[2] = {L * tn / (L - h * tn), L * tn / (L + h * tn)};   // FL, FR
+  for (int i = 0; i < 2; i++) {
+    const double target = hm_clip(atan(side[i]), -lim, lim);
+    p->out.steer[i] = target;
+    d->qfrc_passive[p->dof_steer[i]] += P->steer_kp[0] * (target - d->qpos[p->qpos_steer[i]]);
+  }
+}
+
 // the driveline torque on each wheel: its gear equality's constraint force (this step's,
 // intact until the next mj_forward)
 static void wheel_torques(const mjData* d, hm_instance* p) {
@@ -229,19 +248,30 @@ static int init(const mjModel* m, mjData* d, int instance) {
   if (p->body_chassis < 0 || p->site_imu < 0 || jin < 0) return fail(p, "no chassis, imu site or input shaft", 0);
   p->dof_in = m->jnt_dofadr[jin];
   p->dof_ring = jring >= 0 ? m->jnt_dofadr[jring] : -1;
-  p->act_throttle = p->act_uhept = -1;
+  p->act_throttle = p->act_uhept = p->act_steer = -1;
   for (int a = 0; a < m->nu; a++) {
     if (m->actuator_plugin[a] != instance) continue;
     const char* an = mj_id2name(m, mjOBJ_ACTUATOR, a);
     if (an && strcmp(an, "throttle") == 0) p->act_throttle = a;
     else if (an && strcmp(an, "u_hept") == 0) p->act_uhept = a;
-    else return fail(p, "its actuators are named throttle and u_hept, not ", an ? an : "(unnamed)");
+    else if (an && strcmp(an, "steer") == 0) p->act_steer = a;
+    else return fail(p, "its actuators are named throttle, u_hept and steer, not ", an ? an : "(unnamed)");
   }
   if (p->act_throttle < 0) return fail(p, "needs its actuator \"throttle\"", 0);
   if (p->act_uhept >= 0 && (p->dof_ring < 0 || m->actuator_trnid[2 * p->act_uhept] != jring))
     return fail(p, "u_hept acts on the HE-PTU's ring joint", 0);
   if (p->act_uhept >= 0 && P->brake_eddy[0] == 0.0 && !(m->dof_frictionloss[p->dof_ring] > 0))
     return fail(p, "the ideal ring brake needs the ring joint's frictionloss > 0 (its friction row)", 0);
+  if (p->act_steer >= 0) {
+    for (int i = 0; i < 2; i++) {
+      const int j = id(m, mjOBJ_JOINT, "%s_steer", kCorners[i]);
+      if (j < 0) return fail(p, "steer needs the steer joint of ", kCorners[i]);
+      p->dof_steer[i] = m->jnt_dofadr[j];
+      p->qpos_steer[i] = m->jnt_qposadr[j];
+    }
+    if (!(P->wheelbase[0] > P->track[0] * tan(P->steer_max[0]) * 0.5))
+      return fail(p, "hemob_params: steer_max too large for Ackermann on this wheelbase and track", 0);
+  }
   d->plugin_data[instance] = (uintptr_t)p;
   return 0;
 }
@@ -268,8 +298,14 @@ static void reset(const mjModel* m, mjtNum* plugin_state, void* plugin_data, int
 static void compute(const mjModel* m, mjData* d, int instance, int capability_bit) {
   hm_instance* p = (hm_instance*)d->plugin_data[instance];
   const hm_state* st = (const hm_state*)(d->plugin_state + m->plugin_stateadr[instance]);
-  if (capability_bit & mjPLUGIN_PASSIVE) stage_tires(m, d, p, st);
-  if (capability_bit & mjPLUGIN_ACTUATOR) stage_drive(m, d, p, st);
+  if (capability_bit & mjPLUGIN_PASSIVE) {
+    stage_tires(m, d, p, st);
+    stage_steer(m, d, p);
+  }
+  if (capability_bit & mjPLUGIN_ACTUATOR) {
+    stage_drive(m, d, p, st);
+    if (p->act_steer >= 0) d->actuator_force[p->act_steer] = 0.0;   // its torques are passive forces
+  }
   if (capability_bit & mjPLUGIN_SENSOR) stage_outputs(m, d, p, instance);
 }
 

@@ -1,0 +1,43 @@
+"""``hemob model``: a run's scene written as a MuJoCo model that ``mj_step`` alone drives
+(hemob's engine plugin, :mod:`hemob_mj.plugin.scene`)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+from hemob_mj.apps.cliargs import BadInput, check_out_dir
+from hemob_mj.physics.driveline import HEPTU_DRIVELINES
+
+# the drivelines the plugin carries so far (open differentials, the HE-PTU)
+MODEL_DRIVELINES = ("conventional",) + HEPTU_DRIVELINES
+
+
+def add_parser(sub, common, func) -> None:
+    mo = sub.add_parser("model", help="the scene as a MuJoCo model that mj_step alone drives (scene.xml)")
+    mo.add_argument("--driveline", default=None, choices=MODEL_DRIVELINES, help="default conventional")
+    common(mo)
+    mo.add_argument("--out", required=True, help="folder for scene.xml, its includes and heightfields")
+    mo.set_defaults(func=func)
+
+
+def export(args, vehicle, terrain, sc, name) -> int:
+    from hemob_mj.controllers.fixed import FixedRatio
+    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.plugin.scene import plugin_scene, write_scene
+    out = check_out_dir(args.out)
+    driveline = args.driveline or "conventional"
+    ctrl = FixedRatio(1.0) if driveline in HEPTU_DRIVELINES else None
+    sim = Simulation(vehicle, terrain, driveline, Protocol("power", power=0.0), controller=ctrl)
+    try:
+        if args.check:
+            plugin_scene(sim, maps=False)
+            if not args.quiet:
+                print(f"ok: {sim.driveline} on {name} (seed {sc.seed}), vehicle {vehicle.name} → {out}/scene.xml")
+            return 0
+        path = write_scene(sim, Path(out))
+    except ValueError as e:
+        raise BadInput(str(e)) from None
+    if not args.quiet:
+        acts = "throttle, u_hept, steer" if sim.topology == "heptu" else "throttle, steer"
+        print(f"{path}: {vehicle.name} with the {sim.driveline} driveline on {name} (seed {sc.seed}); "
+              f"actuators {acts}. View it: python -m mujoco.viewer --mjcf {path}")
+    return 0
