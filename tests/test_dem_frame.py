@@ -110,7 +110,7 @@ def test_the_default_origin_is_one_that_fits(tmp_path, pair):
     """Without origin: a straight course's middle at the DEM's centre, inline waypoints' (0, 0)
     at the centre, a GeoJSON route in the DEM's CRS from its start (it was [0, 0], where the
     course's y < 0 always left the DEM: exit 2)."""
-    npz, tif = pair
+    _, tif = pair
     dem = read_dem(tif)
     cx, cy = dem.centre
     sc = _scenario({"dem": str(tif)})
@@ -211,8 +211,8 @@ def test_a_long_straight_course_holds_a_windows_maps_the_whole_grids_values(monk
     whole = Terrain(scenario_from_dict({"name": "long", "base": "soil", "length": 2500.0}))
     assert W.window is not None and whole.window is None
     W.recentre(1200.0, 0.0, (1.0, 0.0))
-    i0 = int(round((W.x[0] - whole.x[0]) / whole.dx))
-    j0 = int(round((W.y[0] - whole.y[0]) / whole.dy))
+    i0 = round((W.x[0] - whole.x[0]) / whole.dx)
+    j0 = round((W.y[0] - whole.y[0]) / whole.dy)
     for a, b in ((W.height, whole.height), (W.mu, whole.mu), (W.fr, whole.fr)):
         assert np.array_equal(a, b[j0:j0 + W.ny, i0:i0 + W.nx])
 
@@ -239,3 +239,19 @@ def test_uneven_latitudes_a_mercator_grid_are_taken_to_an_even_grid(tmp_path):
         T = Terrain(_scenario({"dem": str(tmp_path / "merc.npz"), "origin_lonlat": [lo, la]}))
         j0 = int(np.argmin(np.abs(T.y)))
         assert T.height[j0, 0] == pytest.approx(ground2(lo + 360.0, la), abs=0.05)
+
+
+def test_x_y_vectors_with_a_crs_are_the_projected_geotiff(tmp_path):
+    """``x``/``y`` vectors (descending y: row 0 north) and a ``crs`` string: the UTM GeoTIFF of
+    the same cells, its frame and its CRS (a place by longitude and latitude through pyproj)."""
+    rasterio = pytest.importorskip("rasterio")
+    from rasterio.transform import from_origin
+    z = np.add.outer(np.arange(40.0) * 3.0, np.arange(50.0) * 0.5)       # row 0: north
+    xs, ys = 500000.0 + 5.0 + 10.0 * np.arange(50), 4.0e6 + 395.0 - 10.0 * np.arange(40)
+    np.savez(tmp_path / "utm.npz", h=z, x=xs, y=ys, crs=np.array("EPSG:32633"))
+    with rasterio.open(tmp_path / "utm.tif", "w", driver="GTiff", height=40, width=50, count=1, dtype="float64",
+                       crs="EPSG:32633", transform=from_origin(500000.0, 4.0e6 + 400.0, 10.0, 10.0)) as dst:
+        dst.write(z, 1)
+    a, b = read_dem(tmp_path / "utm.npz"), read_dem(tmp_path / "utm.tif")
+    assert a.rows == "north-first" and np.array_equal(a.z, b.z) and a.geo == b.geo
+    assert a.lonlat_to_frame(15.001, 36.14) == pytest.approx(b.lonlat_to_frame(15.001, 36.14), abs=1e-6)

@@ -372,10 +372,12 @@ def _coords_frame(z: np.ndarray, coords, path: Path, f: str):
     if crs_text is not None:
         try:
             from pyproj import CRS
-            crs = CRS.from_user_input(crs_text)
+            from pyproj.exceptions import CRSError
         except ImportError:
             raise DemError(f"{f}dem: {path.name}: its coordinates need pyproj (pip install pyproj)") from None
-        except Exception as err:      # pyproj.exceptions.CRSError
+        try:
+            crs = CRS.from_user_input(crs_text)
+        except CRSError as err:
             raise DemError(f"{f}dem: {path.name}: its crs {crs_text!r} is not a CRS ({err})") from None
         wkt = crs.to_wkt()
     if geographic and not (-90.0 <= north + e * z.shape[0] and north <= 90.0 + 1e-9):

@@ -368,8 +368,8 @@ def preset_scenario(name: str, seed: int = 0, length: float = 300.0) -> Scenario
     return Scenario(name=name, base=name, seed=seed, length=length)
 
 
-ROWS_WHY = {"default": "the default for an array without coordinate vectors: row 0 is its north edge; "
-                        "[terrain] rows = \"south-first\" if it is the south edge",
+ROWS_WHY = {"default": ("the default for an array without coordinate vectors: row 0 is its north edge; "
+                        "[terrain] rows = \"south-first\" if it is the south edge"),
             "rows": "as [terrain] rows says", "coordinates": "from its coordinate vectors",
             "transform": "from its GeoTIFF transform"}
 
