@@ -11,7 +11,17 @@ import numpy as np
 import pytest
 
 from hemob_mj.inputs.dem import DemError, read_dem
-from hemob_mj.physics.terrain import ScenarioError, Terrain, dem_notes, dem_summary, scenario_from_dict
+from hemob_mj.physics.terrain import ScenarioError, Terrain, scenario_from_dict
+
+
+def dem_notes(T):
+    from hemob_mj.physics.terrain import dem_notes
+    return dem_notes(T)
+
+
+def dem_summary(T):
+    from hemob_mj.physics.terrain import dem_summary
+    return dem_summary(T)
 
 # a ground of 0.001° cells around lon −9.95°, lat 45.03°: a tilt north (so a mirror is seen)
 # and waves; 60 × 90 cells (about 7 × 6.7 km)
@@ -137,18 +147,20 @@ def test_the_default_origin_is_one_that_fits(tmp_path, pair):
 
 
 def test_nodata_is_refused_where_the_splines_read_it_and_not_elsewhere(tmp_path):
-    """A nodata cell 3 km from a diagonal route, inside its bounding box (refused before:
-    the whole box was checked), does not stop it; one within the 4 × 4 cells about the
+    """A nodata cell 350 m from a diagonal route, inside its bounding box (refused before:
+    the whole box's grid was checked), does not stop it; one within the 4 × 4 cells about the
     straight course does, and the message says what was checked. A nodata cell 3 cells
     beyond the course's patch cells (inside the old 4-cell margin) is no longer refused."""
-    cell = 50.0
-    z = np.full((100, 100), 100.0) + np.arange(100)[None, :] * 0.5       # 5 × 5 km, rows north-first
+    z = np.full((100, 100), 100.0) + np.arange(100)[None, :] * 0.5       # 1 × 1 km of 10 m cells
     far = z.copy()
-    far[100 - 1 - 80, 15] = np.nan                   # x = 775 m, y = 4025 m: far from the route below
+    far[100 - 1 - 14, 64] = np.nan                   # x = 645 m, y = 145 m: (545, -255) from the origin
     np.save(tmp_path / "far.npy", far)
-    sc = _scenario({"dem": str(tmp_path / "far.npy"), "cell": cell, "origin": [500.0, 500.0]},
-                   route={"waypoints": [[0.0, 0.0], [3500.0, 3500.0]]}, resolution=1.0, field="2d")
-    assert sc.route is not None
+    # the route's grid, [-12, 612] × [-312, 312] m, lies on the DEM; its path 354 m from the cell
+    T = Terrain(_scenario({"dem": str(tmp_path / "far.npy"), "cell": 10.0, "origin": [100.0, 400.0]},
+                          route={"waypoints": [[0.0, -300.0], [600.0, 300.0]]}, resolution=1.0))
+    assert T.window is None and np.all(np.isfinite(T.height))
+    cell = 50.0
+    z = np.full((100, 100), 100.0) + np.arange(100)[None, :] * 0.5       # 5 × 5 km of 50 m cells
     # the straight course [1000, 1200] × [994, 1006] m reads cells 18–25 east, 18–21 north
     near = z.copy()
     near[100 - 1 - 20, 22] = np.nan
