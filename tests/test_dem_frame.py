@@ -267,3 +267,27 @@ def test_x_y_vectors_with_a_crs_are_the_projected_geotiff(tmp_path):
     a, b = read_dem(tmp_path / "utm.npz"), read_dem(tmp_path / "utm.tif")
     assert a.rows == "north-first" and np.array_equal(a.z, b.z) and a.geo == b.geo
     assert a.lonlat_to_frame(15.001, 36.14) == pytest.approx(b.lonlat_to_frame(15.001, 36.14), abs=1e-6)
+
+
+def test_an_area_spec_takes_rows_and_says_how_the_rows_were_read(tmp_path, capsys):
+    """An area spec's ``rows`` is a scenario's: the same ground written south-first with
+    ``rows = "south-first"`` is the north-first DEM; ``--check`` states the rows (the
+    default said as such) and a region below sea level; a bad value exits 2 naming it."""
+    from hemob_mj.apps.area import load_area_spec
+    from hemob_mj.apps.cli import main
+    x = (np.arange(80) + 0.5) * 10.0
+    z = np.add.outer((np.arange(60) + 0.5) * 0.5, 0.1 * x) - 50.0       # row 0 south, rising north
+    np.save(tmp_path / "s.npy", z)
+    np.save(tmp_path / "n.npy", z[::-1])
+    body = 'name = "t"\ncell = 10.0\n[units]\nsize = 100.0\nheadings = 4\n'
+    (tmp_path / "s.toml").write_text('dem = "s.npy"\nrows = "south-first"\n' + body)
+    (tmp_path / "n.toml").write_text('dem = "n.npy"\n' + body)
+    s, n = load_area_spec(tmp_path / "s.toml"), load_area_spec(tmp_path / "n.toml")
+    assert np.array_equal(s.load_dem().z, n.load_dem().z)
+    assert main(["area", str(tmp_path / "n.toml"), "--check", "--out", str(tmp_path / "o")]) == 0
+    err = capsys.readouterr().err
+    assert "hemob area: DEM n.npy: rows north-first (the default for an array without coordinate vectors" in err
+    assert f"below sea level (down to {z.min():.1f} m)" in err
+    (tmp_path / "b.toml").write_text('dem = "n.npy"\nrows = "up"\n' + body)
+    assert main(["area", str(tmp_path / "b.toml"), "--check", "--out", str(tmp_path / "o2")]) == 2
+    assert "b.toml: rows: must be" in capsys.readouterr().err

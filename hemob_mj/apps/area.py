@@ -525,6 +525,27 @@ goal = 30.0
 """
 
 
+def area_dem_notes(spec: AreaSpec) -> list[str]:
+    """What ``hemob area``'s console says of the spec's DEM: how its rows were read and,
+    where the region's heights go below sea level, that they are taken as ground (as a
+    scenario's, hemob_mj.physics.terrain.dem_notes)."""
+    from hemob_mj.inputs.dem import DemError
+    from hemob_mj.physics.terrain import ROWS_WHY
+    try:
+        dem = spec.load_dem()
+    except DemError:
+        return []              # the run's own checks say what is wrong with it
+    why = ROWS_WHY[dem.rows_from].replace("[terrain] rows", "rows")
+    out = [f"DEM {dem.source}: rows {dem.rows} ({why})"]
+    w, h = dem.extent
+    x0, y0, x1, y1 = spec.region or (0.0, 0.0, w, h)
+    low = dem.lowest(x0, x1, y0, y1)
+    if low < 0.0:
+        out.append(f"note: the DEM's heights over the region go below sea level (down to {low:.1f} m): they are "
+                   f"taken as ground like any other (a sea floor is driven as dry land; no water is modelled)")
+    return out
+
+
 def write_example(folder: str | Path) -> Path:
     """A real DEM and an area spec to try ``hemob area`` on: matplotlib's sample
     ``jacksboro_fault_dem.npz`` (3 arc-second elevations around the Jacksboro fault,
