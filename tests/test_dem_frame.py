@@ -203,9 +203,10 @@ def test_heights_below_sea_level_are_said_to_be_taken_as_ground(tmp_path):
 
 def test_a_long_straight_course_holds_a_windows_maps_the_whole_grids_values(monkeypatch):
     """A 9 km soil course was held whole (1.1e7 nodes, 1.5 GB): it is a moving window now,
-    its build allocating a few MB whatever the length; a 2.5 km course's window holds the
+    its build allocating tens of MB at most whatever the length; a 2.5 km course's window holds the
     values of its grid held whole at the same nodes."""
     from hemob_mj.physics import terrain as tm
+    Terrain(scenario_from_dict({"name": "warm", "base": "soil", "length": 2500.0}))    # imports aside
     peaks = []
     for length in (9000.0, 18000.0):
         sc = scenario_from_dict({"name": "long", "base": "soil", "length": length})
@@ -215,7 +216,8 @@ def test_a_long_straight_course_holds_a_windows_maps_the_whole_grids_values(monk
         peaks.append(tracemalloc.get_traced_memory()[1])
         tracemalloc.stop()
         assert T.window is not None and T._maps.nbytes < 4e6
-    # the tracks' profiles (1-D, 10 arrays of 8 B a node) are what grows: 0.8 kB a metre
+    # what grows is the tracks' 1-D profiles and their draws, about 1.1 kB a metre (12 MB at
+    # 9 km, 20 MB at 18 km, against 705 MB for 9 km held whole): 40 MB holds 20 km, the limit
     assert peaks[0] < 40e6 and peaks[1] < 40e6, peaks
     sc = scenario_from_dict({"name": "long", "base": "soil", "length": 2500.0})
     W = Terrain(sc)

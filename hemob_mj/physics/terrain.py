@@ -191,6 +191,7 @@ class DemTable(BaseModel):
             self.origin, self._origin_from = default_origin(dem, route, length)
         return dem
 
+
 class SoilTable(BekkerValues):
     """The scenario's ``[soil]`` table (docs/reference/files.md, [soil]): the tire–terrain law and, for
     ``bekker-wong``, its soil, a named one (:data:`hemob_mj.physics.soils.SOILS`) or explicit
@@ -257,9 +258,6 @@ class Scenario(BaseModel):
             if self.route is not None:         # a GeoJSON route in the DEM's CRS; on the DEM
                 self.route.in_dem_frame(dem, (ox, oy))
                 self.route.check_on_dem(dem, (ox, oy))
-        cells = (self.length / self.resolution) * (self.width / self.resolution)
-        if cells > MAX_CELLS and not self.windowed:
-            raise ValueError(f"resolution: length × width / resolution² = {cells:.3g} cells, limit 4e7")
         if self.window is not None and not all(20.0 <= w <= 1000.0 for w in self.window):
             raise ValueError(f"window: [length, width] must each be within [20, 1000] m, got {self.window}")
         return self
