@@ -34,6 +34,19 @@ from hemob_mj import jitcache as _jitcache  # noqa: E402
 
 _jitcache.install()
 
+
+def _plugin_release_check() -> None:
+    """One line where hemob's engine plugin was built against another MuJoCo release than
+    the one installed (their structs differ), with the command that rebuilds it."""
+    import warnings
+    from hemob_mj.plugin import built_against, mismatch
+    why = mismatch()
+    if why is not None and built_against() is not None:
+        warnings.warn(why, RuntimeWarning, stacklevel=3)
+
+
+_plugin_release_check()
+
 # Off-screen rendering goes through EGL (Mesa llvmpipe on a CPU-only machine) unless the
 # user chose a backend; MuJoCo reads this when it is first imported.
 _os.environ.setdefault("MUJOCO_GL", "egl")

@@ -37,6 +37,13 @@ slope, 2D rough terrain and a DEM, for each driveline, as ratios to the flat cou
 step): the `soil` course (Eq. 15), the same course with ``[soil]`` LETE sand, and with LETE
 sand set by a patch over the whole course (the soil map read at each wheel), as ratios to Eq. 15.
 
+``--plugin``: the engine plugin's scene (hemob_mj.plugin.scene) stepped by plain ``mj_step`` in C
+(``nstep``), from the kernel's driving state, beside the kernel's own blocks and the floor:
+µs per step and the ratio plugin/kernel, with contacts on (as written) and off (the kernel's
+collision gate keeps them off where nothing can touch). The kernel does more per step today
+(indices, driver, controller, rows); the plugin carries the tire, terrain, power unit, ring
+servo and brake, steer and drag.
+
 ``--one-cpu`` pins the process to one CPU first (as ``taskset -c N``): the log is then
 written inline, not by a writer thread beside the stepping, as a run gets it where every
 core steps a run of its own (``hemob compare``, a sweep with a worker a core).
@@ -163,6 +170,53 @@ def terrain_suite(seconds: float, repeat: int, soil: bool = False) -> None:
         print("  " + f"{dl:14s}" + "".join(f"{best[dl, n]:9.2f} ({best[dl, n] / flat:4.2f}x)" for n in cases))
 
 
+def plugin_suite(seconds: float, repeat: int, drivelines) -> None:
+    """µs per step: the plugin scene under mj_step, the kernel, the floor (``--plugin``)."""
+    from hemob_mj.plugin.scene import compile_plugin_scene
+    v = load_vehicle()
+    T = Terrain(preset_scenario("soil", seed=0))
+    dt = v.sim.timestep
+    n = int(round(seconds / dt))
+    res: dict[str, list[float]] = {}
+    for _ in range(repeat):
+        for dl in drivelines:
+            sim = Simulation(v, T, dl, Protocol("power", power=0.5 * v.power_unit.power_max))
+            sim.run_steps(int(round(4.0 / dt)))                         # under way, past the ramp
+            qpos, qvel, slip, tan_a = sim.data.qpos.copy(), sim.data.qvel.copy(), sim.slip, sim.tan_a
+            add = lambda k, x: res.setdefault(k, []).append(x)
+            sim.begin_rows(None, float("inf"), False, 0)
+            buf = np.empty((50, sim.row_cols["width"]))
+
+            def blocks():
+                done = 0
+                while done < n:
+                    s0 = sim.step_count
+                    sim.run_rows(n - done, buf)
+                    done += sim.step_count - s0
+            add(f"kernel/{dl}", per_step(blocks, n))
+            for flag, key in ((0, "plugin"), (int(mujoco.mjtDisableBit.mjDSBL_CONTACT), "plugin-nocontact")):
+                m = compile_plugin_scene(sim, steer="wheels")
+                m.opt.disableflags |= flag | int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+                d = mujoco.MjData(m)
+                d.qpos[:], d.qvel[:] = qpos, qvel
+                d.plugin_state[0:4], d.plugin_state[4:8] = slip, tan_a
+                d.ctrl[m.actuator("throttle").id] = 0.5
+                if sim.topology == "heptu":
+                    d.ctrl[m.actuator("u_hept").id] = 1.0
+                with timers_off():
+                    add(f"{key}/{dl}", per_step(lambda: mujoco.mj_step(m, d, nstep=n), n))
+            m = compile_scene(v, sim.topology)
+            m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | SAME
+            add(f"floor/{dl}", per_step(frozen_steps(m, sim), 2000))
+    best = {k: min(x) * 1e6 for k, x in res.items()}
+    print(f"hemob plugin benchmark: soil, {n} steps of {dt * 1e3:g} ms per case, min of {repeat}")
+    print(f"  {'driveline':14s} {'floor µs':>8s} {'kernel µs':>9s} {'plugin µs':>9s} {'×kernel':>8s} "
+          f"{'no-contact µs':>13s} {'×kernel':>8s} {'×floor':>7s}")
+    for dl in drivelines:
+        f, k, p, q = (best[f"{x}/{dl}"] for x in ("floor", "kernel", "plugin", "plugin-nocontact"))
+        print(f"  {dl:14s} {f:8.2f} {k:9.2f} {p:9.2f} {p / k:8.2f} {q:13.2f} {q / k:8.2f} {q / f:7.2f}")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per case")
@@ -176,8 +230,13 @@ def main():
                     help="only the terrain suite: grades, a side slope, 2D rough terrain, a DEM, as ×flat")
     ap.add_argument("--soil", action="store_true",
                     help="only the soil suite: the Bekker–Wong law (course, patch) as ×Eq. 15")
+    ap.add_argument("--plugin", action="store_true",
+                    help="only the engine plugin's mj_step against the kernel (conventional, non-optimized)")
     a = ap.parse_args()
     drivelines = tuple(d.strip() for d in a.drivelines.split(",") if d.strip())
+    if a.plugin:
+        plugin_suite(a.seconds, a.repeat, ("conventional", "non-optimized"))
+        return
     if a.one_cpu:
         import os
         os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})

@@ -141,3 +141,15 @@ def test_the_docs_tables_are_the_c_layout():
         sec = text.split(f"| {title} field |")[1].split("\n\n")[0]
         rows = re.findall(r"^\| `(\w+)` \| (\d+) \|", sec, re.M)
         assert [(n, int(k)) for n, k in rows] == [(n, ln) for n, (_, ln) in plugin.layout(which).items()], which
+
+
+def test_another_mujoco_release_is_refused_in_one_line_with_the_rebuild_command(monkeypatch):
+    assert plugin.mismatch() is None and plugin.built_against() == __import__("mujoco").__version__
+    assert plugin.installed_mujoco() == __import__("mujoco").__version__
+    monkeypatch.setattr(plugin, "installed_mujoco", lambda: "4.0.1")
+    why = plugin.mismatch()
+    assert why is not None and "\n" not in why
+    assert f"built against MuJoCo {plugin.built_against()}" in why and "4.0.1" in why and "pip install" in why
+    monkeypatch.setattr(plugin, "_registered", False)
+    with pytest.raises(plugin.PluginError, match="rebuild"):
+        plugin.register()

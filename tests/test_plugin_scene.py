@@ -32,6 +32,16 @@ def _sim(driveline, brake="ideal", length=60.0, power_share=0.5):
                       controller=ctrl), power_share
 
 
+# the plugin's outputs and the kernel's O fields of the same quantity
+KERNEL_OUT = {"f_x": "O_FX", "f_y": "O_FY", "r_x": "O_RX", "r_z": "O_RZ", "v_x": "O_VX", "omega": "O_OMEGA",
+              "mu": "O_MU", "k": "O_K", "f_r": "O_FR", "torque": "O_TORQUE", "t_in": "O_TIN", "wmi": "O_WMI",
+              "vmi": "O_VMI", "eta_vmp": "O_ETA", "s_delta_a": "O_SDA", "r_a0": "O_RA0", "r_a_star0": "O_RAS",
+              "v_a": "O_VA", "v_a_star": "O_VAS", "m_h": "O_MH1", "k_a": "O_KA1", "v_x_chassis": "O_CVX",
+              "omega0": "O_W0"}
+WORK = {"e_in": "S_EIN", "e_brake": "S_EBRK", "e_wheels": "S_EWHL"}
+KERNEL_OUT_HEPTU = {"t_brake": "O_TBRK", "omega_ring": "O_WRING"}
+
+
 def _actuators(m):
     return {m.actuator(i).name: i for i in range(m.nu)}
 
@@ -49,13 +59,18 @@ def test_single_steps_match_the_kernel_on_rough_soil(driveline, brake):
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
     d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
     K, S = sim._K, sim._kS
-    worst = 0.0
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    worst, worst_out = 0.0, {}
+    kernel_out = KERNEL_OUT | (KERNEL_OUT_HEPTU if driveline != "conventional" else {})
     for _ in range(300):
         d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
         ps = d.plugin_state
         ps[st["slip"][0]:st["slip"][0] + 4] = sim.slip
         ps[st["tan_a"][0]:st["tan_a"][0] + 4] = sim.tan_a
         ps[st["u_ref"][0]], ps[st["brake_i"][0]], ps[st["brake_field"][0]] = S[K.S_UREF], S[K.S_BRK_I], S[K.S_BRK_F]
+        work0 = [S[getattr(K, k)] for k in WORK.values()]
+        for name, w in zip(WORK, work0):
+            ps[st[name][0]] = w
         sim.step()
         # the commands the kernel's step used (its driver and controller run inside it)
         d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
@@ -65,8 +80,21 @@ def test_single_steps_match_the_kernel_on_rough_soil(driveline, brake):
         mujoco.mj_step(m, d)
         for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
             worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
+        # the step's outputs: forces, driveline torques, the indices
+        for name, (o, n) in out.items():
+            if name in kernel_out:
+                ko = getattr(K, kernel_out[name])
+                x, y = d.sensordata[hem + o:hem + o + n], sim._kO[ko:ko + n]
+                worst_out[name] = max(worst_out.get(name, 0.0),
+                                      float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
         assert np.allclose(d.plugin_state[st["slip"][0]:st["slip"][0] + 4], sim.slip, rtol=1e-12, atol=1e-12)
+        # the step's work, with midpoint speeds: power unit, ring brake, driveline on the wheels
+        for name, k, w in zip(WORK, WORK.values(), work0):
+            assert np.isclose(d.plugin_state[st[name][0]] - w, S[getattr(K, k)] - w, rtol=1e-12, atol=1e-9), name
+        o = out["u_meas"][0]
+        assert np.isclose(d.sensordata[hem + o], S[K.S_UMEAS] if "u_hept" in a else 1.0, rtol=1e-12, atol=0)
     assert worst < 1e-12, worst
+    assert set(worst_out) == set(kernel_out) and max(worst_out.values()) < 1e-12, worst_out
     assert sd.qvel[0] > 1.0, "the run is under way"
 
 

@@ -16,16 +16,29 @@ This module imports nothing heavy: ``import mujoco`` runs it.
 """
 from __future__ import annotations
 
-import ctypes
 import sys
-from importlib import metadata
 from pathlib import Path
 
 HERE = Path(__file__).resolve().parent
-LIBRARY = HERE / ("libhemob_plugin" + {"darwin": ".dylib", "win32": ".dll"}.get(sys.platform, ".so"))
+NAME = "libhemob_plugin" + {"darwin": ".dylib", "win32": ".dll"}.get(sys.platform, ".so")
 PLUGIN = "hemob.vehicle"
 REBUILD = 'pip install --force-reinstall --no-deps "hemob"  (or, in a source checkout, pip install -e .)'
 
+
+def _find_library() -> Path:
+    """The library beside this file; in a source checkout that was installed without ``-e``
+    (``python -m hemob_mj`` run in it imports the checkout), the installed package's."""
+    here = HERE / NAME
+    if here.is_file():
+        return here
+    for entry in sys.path:
+        found = Path(entry or ".").resolve() / "hemob_mj" / "plugin" / NAME
+        if found.is_file():
+            return found
+    return here
+
+
+LIBRARY = _find_library()
 _registered = False
 _lib = None
 
@@ -35,12 +48,29 @@ class PluginError(RuntimeError):
 
 
 def built_against() -> str | None:
-    """The MuJoCo release the library was built against (recorded by the build), or None."""
-    try:
-        from hemob_mj.plugin._built_against import MUJOCO_VERSION
-    except ImportError:
+    """The MuJoCo release the library was built against (recorded by the build beside it), or None."""
+    import re
+    rec = LIBRARY.parent / "_built_against.py"
+    m = re.search(r"MUJOCO_VERSION = '([^']+)'", rec.read_text()) if rec.is_file() else None
+    return m.group(1) if m else None
+
+
+def installed_mujoco() -> str | None:
+    """The installed ``mujoco`` release, read from its package metadata's folder name beside
+    it (no import of mujoco, nor of importlib.metadata: ``import hemob_mj`` stays light)."""
+    import importlib.util
+    spec = importlib.util.find_spec("mujoco")
+    if spec is None or not spec.submodule_search_locations:
         return None
-    return MUJOCO_VERSION
+    site = Path(list(spec.submodule_search_locations)[0]).parent
+    found = sorted(site.glob("mujoco-[0-9]*.dist-info"))
+    if len(found) == 1:
+        return found[0].name[len("mujoco-"):-len(".dist-info")]
+    from importlib import metadata
+    try:
+        return metadata.version("mujoco")
+    except metadata.PackageNotFoundError:
+        return None
 
 
 def mismatch() -> str | None:
@@ -48,10 +78,7 @@ def mismatch() -> str | None:
     built = built_against()
     if built is None or not LIBRARY.is_file():
         return f"hemob: its MuJoCo plugin is not built ({LIBRARY.name} missing); rebuild: {REBUILD}"
-    try:
-        running = metadata.version("mujoco")
-    except metadata.PackageNotFoundError:
-        running = None
+    running = installed_mujoco()
     if running is not None and running != built:
         return (f"hemob: its MuJoCo plugin was built against MuJoCo {built}, and MuJoCo {running} "
                 f"is installed (their structs differ); rebuild: {REBUILD}")
@@ -71,11 +98,12 @@ def register() -> None:
     _registered = True
 
 
-def library() -> ctypes.CDLL:
+def library():
     """The plugin library through ctypes: its laws (``hm_*``) and its layout, for tests and
     for :func:`layout`. Registers the plugin first (loading it registers it)."""
     global _lib
     if _lib is None:
+        import ctypes
         register()
         lib = ctypes.CDLL(str(LIBRARY))
         lib.hm_layout.restype = ctypes.c_char_p

@@ -46,7 +46,7 @@ def plugin_params(sim) -> np.ndarray:
         eddy_omega_c=dl.eddy_omega_c, eddy_tau=dl.eddy_tau, map_x0=T.x[0], map_dx=T.dx, map_nx=T.nx,
         map_y0=T.y[0], map_dy=T.dy, map_ny=T.ny, nsamp=len(offs), mid=int(np.argmin(np.abs(offs))),
         offsets=offs, steer_kp=v.steering.kp, steer_max=v.steering.max_angle, wheelbase=v.geometry.wheelbase,
-        track=v.geometry.track)
+        track=v.geometry.track, r_z_static=sim.r_z_static, u_fd=dl.u_fd)
     if len(offs) > lay["offsets"][1]:
         raise ValueError(f"tire.sample_offsets: at most {lay['offsets'][1]} samples in the plugin")
     for name, (o, n) in lay.items():

@@ -5,6 +5,7 @@
 //   tire.c       the tire's radial model and the slip traction law (Eq. 15)
 //   terrain.c    bilinear queries of the float64 terrain maps (height, slope, mu_px, k, f_r)
 //   driveline.c  the power unit (limits, power mode, governor) and the HE-PTU ring brake
+//   indices.c    the mobility indices of a state (WMI, VMI, eta_vmp, ...)
 //   vehicle.c    the plugin: registration, state, and the stages of a step
 // Every law is a plain function of numbers, written op for op as the Python reference
 // (hemob_mj/physics/*.py) so that the two agree to rounding (built with -ffp-contract=off).
@@ -58,7 +59,9 @@
   X(steer_kp, 1, "N*m/rad, the steer servo's stiffness (actuator steer)")                  \
   X(steer_max, 1, "rad, the front wheels' steer limit")                                    \
   X(wheelbase, 1, "m, for Ackermann steering")                                             \
-  X(track, 1, "m, for Ackermann steering")
+  X(track, 1, "m, for Ackermann steering")                                                 \
+  X(r_z_static, 1, "N, static wheel load (the WMI's unloaded threshold)")                  \
+  X(u_fd, 1, "final drive ratio")
 
 // ---------------------------------------------------------------- state
 // Everything that evolves: plugin_state, changed only in `advance` (mj_forward is
@@ -93,7 +96,19 @@
   X(t_brake, 1, "N*m, ring brake torque (magnitude)")                                      \
   X(omega_ring, 1, "rad/s, ring speed")                                                    \
   X(u_ref, 1, "slewed u_HE-PTU command")                                                  \
-  X(steer, 2, "rad, the Ackermann steer targets of FL and FR (actuator steer)")
+  X(steer, 2, "rad, the Ackermann steer targets of FL and FR (actuator steer)")           \
+  X(wmi, 4, "WMI of each wheel, Eq. 18")                                                   \
+  X(vmi, 1, "VMI, Eq. 19")                                                                 \
+  X(eta_vmp, 1, "eta_vmp, Eq. 23")                                                         \
+  X(s_delta_a, 1, "generalized slip s_delta_a, Eq. 2")                                     \
+  X(r_a0, 1, "m, generalized rolling radius r_a^0, Eq. 11")                                \
+  X(r_a_star0, 1, "m, r_a*^0, Eq. 21")                                                     \
+  X(v_a, 1, "m/s, theoretical velocity V_a, Eq. 4")                                        \
+  X(v_a_star, 1, "m/s, V_a*, Eq. 22")                                                      \
+  X(m_h, 2, "kinematic discrepancy m_H of the front and rear axle, Eq. 8")                 \
+  X(k_a, 2, "N, axle stiffness K_a front and rear, Eqs. 9, 15")                            \
+  X(u_meas, 1, "measured u_HE-PTU (1 without an HE-PTU)")                                  \
+  X(v_x_chassis, 1, "m/s, chassis speed along its heading")
 
 #define HM_LAYOUT_VERSION 1
 
@@ -138,6 +153,16 @@ HM_API double hm_kloss(double x);
 HM_API void hm_brake_step(double integral, double field, double u_cmd, double omega0, double omega_ring,
                           double dt, double K, double u_lock, double kp, double ki, double capacity,
                           int eddy, double omega_c, double tau, hm_brake* out);
+
+// indices
+typedef struct {
+  double wmi[4], vmi, k_a[2], r_a0, r_a_star0, m_h[2], v_a, v_a_star, s_delta_a, eta_vmp;
+} hm_indices;
+HM_API void hm_state_indices(const double f_x[4], const double mu_px[4], const double r_z[4],
+                             const double k[4], const double r_w0[4], double r_z_static, double omega0,
+                             double v_x, double u_hept, double u_fd, hm_indices* out);
+HM_API double hm_u_measured(double omega0, double omega_fl, double omega_fr, double omega_ring,
+                            double u_fd, double K, double u_lock, double u_ref);
 
 // layout, for Python: "name:length,name:length,..." of each list
 HM_API const char* hm_layout(int which);   // 0 params, 1 state, 2 outputs

@@ -88,7 +88,6 @@ static void stage_drive(const mjModel* m, mjData* d, hm_instance* p, const hm_st
       if (d->nisland > 0 && d->map_efc2iefc[c] >= 0) d->iefc_frictionloss[d->map_efc2iefc[c]] = b.frictionloss;
     }
   }
-  p->out.t_brake[0] = P->brake_eddy[0] != 0.0 ? fabs(b.torque) : b.frictionloss;
 }
 
 static void stage_tires(const mjModel* m, mjData* d, hm_instance* p, const hm_state* st) {
@@ -190,8 +189,50 @@ static void wheel_torques(const mjData* d, hm_instance* p) {
   }
 }
 
+// the mobility indices of the step's state: its tire forces, the shafts' and the chassis'
+// speeds at the step's start, the measured u_HE-PTU
+static void stage_indices(const mjModel* m, const mjData* d, hm_instance* p) {
+  const hm_params* P = params(m, p);
+  hm_out* o = &p->out;
+  mjtNum q[4], cv[6];
+  mju_mulQuat(q, d->xquat + 4 * m->site_bodyid[p->site_imu], m->site_quat + 4 * p->site_imu);   // framequat
+  const double yaw = atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] * q[2] + q[3] * q[3]));
+  mj_objectVelocity(m, d, mjOBJ_SITE, p->site_imu, cv, 0);                                  // framelinvel
+  o->v_x_chassis[0] = cos(yaw) * cv[3] + sin(yaw) * cv[4];
+  const double w0 = d->qvel[p->dof_in];
+  o->u_meas[0] = p->act_uhept < 0 ? 1.0 : hm_u_measured(w0, o->omega[0], o->omega[1], d->qvel[p->dof_ring],
+                                                       P->u_fd[0], P->K[0], P->u_lock[0], p->next.u_ref[0]);
+  hm_indices ix;
+  hm_state_indices(o->f_x, o->mu, o->r_z, o->k, P->r_w, P->r_z_static[0], w0, o->v_x_chassis[0],
+                   o->u_meas[0], P->u_fd[0], &ix);
+  for (int i = 0; i < 4; i++) o->wmi[i] = ix.wmi[i];
+  o->vmi[0] = ix.vmi;
+  o->eta_vmp[0] = ix.eta_vmp;
+  o->s_delta_a[0] = ix.s_delta_a;
+  o->r_a0[0] = ix.r_a0;
+  o->r_a_star0[0] = ix.r_a_star0;
+  o->v_a[0] = ix.v_a;
+  o->v_a_star[0] = ix.v_a_star;
+  o->m_h[0] = ix.m_h[0];
+  o->m_h[1] = ix.m_h[1];
+  o->k_a[0] = ix.k_a[0];
+  o->k_a[1] = ix.k_a[1];
+}
+
+// the ring brake's torque this step (magnitude): the ideal brake's friction-row force, or
+// the eddy brake's actuator torque
+static void brake_torque(const mjData* d, hm_instance* p) {
+  if (p->act_uhept < 0) return;
+  double tb = d->actuator_force[p->act_uhept];
+  for (int c = d->ne; c < d->ne + d->nf; c++)
+    if (d->efc_type[c] == mjCNSTR_FRICTION_DOF && d->efc_id[c] == p->dof_ring) tb = -d->efc_force[c];
+  p->out.t_brake[0] = fabs(tb);
+}
+
 static void stage_outputs(const mjModel* m, mjData* d, hm_instance* p, int instance) {
   wheel_torques(d, p);
+  brake_torque(d, p);
+  stage_indices(m, d, p);
   for (int s = 0; s < m->nsensor; s++) {
     if (m->sensor_type[s] != mjSENS_PLUGIN || m->sensor_plugin[s] != instance) continue;
     memcpy(d->sensordata + m->sensor_adr[s], &p->out, sizeof(hm_out));
@@ -315,6 +356,7 @@ static void advance(const mjModel* m, mjData* d, int instance) {
   const double dt = m->opt.timestep;
   hm_state n = p->next;
   wheel_torques(d, p);      // also where sensors are disabled
+  brake_torque(d, p);
   // the work of the step, with midpoint speeds
   n.e_in[0] = st->e_in[0] + p->out.t_in[0] * (0.5 * (d->qvel[p->dof_in] + p->qvel_in)) * dt;
   n.e_brake[0] = st->e_brake[0];
