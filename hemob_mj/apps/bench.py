@@ -36,10 +36,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hemob_mj.apps.maps import MAPS, STANDARD_CELLS, map_spec_text
+from hemob_mj.apps.maps import DEFAULT_SEEDS, MAPS, STANDARD_CELLS, map_spec_text  # noqa: F401 — DEFAULT_SEEDS re-exported
 from hemob_mj.apps.sweep import SweepSpecError
 
-DEFAULT_SEEDS = 2
 MAX_CELLS = 50                # per axis of --cells
 RUN_COST_S = 0.8              # s of one worker per map run on a loaded 2-core host: --check's estimate
 METRICS = ("go_share", "speed", "energy_per_km", "wmi_low_time", "speed_common", "energy_common")

@@ -8,14 +8,19 @@ import os
 import sys
 from pathlib import Path
 
-from hemob_mj.physics.driveline import DRIVELINES
-from hemob_mj.engine.task import safe_name  # noqa: F401 — re-exported (hemob_mj.apps.cli.safe_name)
+# Only what every command needs is imported here (docs/performance.md, start-up): each command
+# imports its own modules, so that `hemob --help` needs neither numba nor MuJoCo.
+from hemob_mj.apps.outpaths import BadInput, check_out_dir, check_out_file  # noqa: F401 — re-exported
+from hemob_mj.physics.driveline_names import DRIVELINES
 
 EXIT_OK, EXIT_ERROR, EXIT_BAD_INPUT, EXIT_DIVERGED = 0, 1, 2, 3
 
 
-class BadInput(Exception):
-    pass
+def safe_name(text: str) -> str:
+    """:func:`hemob_mj.engine.task.safe_name` (re-exported as ``hemob_mj.apps.cli.safe_name``;
+    the task module, and numba with it, imported only when a command names a folder)."""
+    from hemob_mj.engine.task import safe_name as name
+    return name(text)
 
 
 class _Parser(argparse.ArgumentParser):
@@ -37,48 +42,6 @@ def _ranged(name, lo, hi, kind=float, lo_open=False):
             raise argparse.ArgumentTypeError(f"{x} is outside the accepted range {rng}")
         return x
     return conv
-
-
-def check_out_dir(path, field: str = "--out") -> Path:
-    """The output folder, refused (exit 2) when it cannot be one: an existing file, a
-    folder under a file, or a place that cannot be written."""
-    p = Path(path)
-    if "\x00" in str(path):
-        raise BadInput(f"{field}: the path contains a NUL byte")
-    if p.exists() and not p.is_dir():
-        raise BadInput(f"{field}: {p} exists and is not a directory")
-    q = p
-    while not q.exists():
-        if q.parent == q:
-            break
-        q = q.parent
-    if q.exists() and not q.is_dir():
-        raise BadInput(f"{field}: {q} is a file, so {p} cannot be a directory")
-    if q.exists() and not os.access(q, os.W_OK | os.X_OK):
-        raise BadInput(f"{field}: {q} is not writable")
-    _probe_writable(q, p, field)
-    return p
-
-
-def _probe_writable(q: Path, p: Path, field: str) -> None:
-    """Make and remove a folder in ``q`` (the deepest existing folder of ``p``): access
-    bits say nothing for root, nor of /proc or a read-only mount. Nothing is left behind."""
-    import tempfile
-    try:
-        tempfile.TemporaryDirectory(dir=q, prefix=".hemob-probe-").cleanup()
-    except OSError as e:
-        raise BadInput(f"{field}: {p} cannot be created in {q}: {e.strerror or e}") from None
-
-
-def check_out_file(path, field: str = "--out", suffixes: tuple[str, ...] = ()) -> Path:
-    """An output file path: not a directory, its folder creatable, the suffix accepted."""
-    p = Path(path)
-    if p.is_dir() or str(path).endswith(("/", os.sep)):
-        raise BadInput(f"{field}: {p} is a directory; give a file name")
-    if suffixes and p.suffix.lower() not in suffixes:
-        raise BadInput(f"{field}: {p.name} must end in {' or '.join(suffixes)}")
-    check_out_dir(p.parent if str(p.parent) else ".", field)
-    return p
 
 
 def check_fit(vehicle, sc, where: str = "") -> None:
@@ -628,7 +591,7 @@ def _add_map_commands(sub) -> None:
     ar.add_argument("--quiet", action="store_true")
     ar.set_defaults(func=cmd_area)
 
-    from hemob_mj.apps.bench import DEFAULT_SEEDS
+    from hemob_mj.apps.maps import DEFAULT_SEEDS
     b = sub.add_parser("bench", help="score every driveline and controller on the standard mobility maps")
     b.add_argument("--drivelines", default=None, metavar="A,B,...",
                    help="built-in names or --controller labels, each optionally NAME@VEHICLE.toml "
@@ -771,19 +734,26 @@ def _num_text(x, fmt: str) -> str:
     return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
 
 
+# The errors that are bad input (exit 2), by module: a module is imported by the command that
+# raises its error, never here for the sake of an ``except``.
+_BAD_INPUT_ERRORS = (("hemob_mj.physics.terrain", "ScenarioError"), ("hemob_mj.apps.sweep", "SweepSpecError"),
+                     ("hemob_mj.apps.area", "AreaSpecError"), ("hemob_mj.inputs.dem", "DemError"))
+
+
+def _loaded_errors(names) -> tuple[type, ...]:
+    """The exception classes of ``names`` whose modules are imported (an error of a module
+    not imported cannot have been raised)."""
+    return tuple(getattr(sys.modules[m], c) for m, c in names if m in sys.modules)
+
+
 def main(argv=None) -> int:
-    from hemob_mj.apps.area import AreaSpecError
-    from hemob_mj.apps.sweep import SweepSpecError
-    from hemob_mj.inputs.dem import DemError
-    from hemob_mj.physics.terrain import ScenarioError
-    from hemob_mj.inputs.vehicle import VehicleError
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
-    except (BadInput, ScenarioError, SweepSpecError, AreaSpecError, DemError) as e:
+    except (BadInput, *_loaded_errors(_BAD_INPUT_ERRORS)) as e:
         say(str(e))
         return EXIT_BAD_INPUT
-    except VehicleError as e:    # bad vehicle description
+    except _loaded_errors([("hemob_mj.inputs.vehicle", "VehicleError")]) as e:    # bad vehicle description
         say(f"hemob: {e}")
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

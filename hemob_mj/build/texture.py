@@ -2,14 +2,43 @@
 rendered clips and the Foxglove scene."""
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
 
+# ColorBrewer's RdYlGn (11 classes; the table of matplotlib's "RdYlGn"), red → yellow → green
+RDYLGN = ((0.6470588235294118, 0.0, 0.14901960784313725), (0.8431372549019608, 0.18823529411764706, 0.15294117647058825),
+          (0.9568627450980393, 0.42745098039215684, 0.2627450980392157), (0.9921568627450981, 0.6823529411764706, 0.3803921568627451),
+          (0.996078431372549, 0.8784313725490196, 0.5450980392156862), (1.0, 1.0, 0.7490196078431373),
+          (0.8509803921568627, 0.9372549019607843, 0.5450980392156862), (0.6509803921568628, 0.8509803921568627, 0.41568627450980394),
+          (0.4, 0.7411764705882353, 0.38823529411764707), (0.10196078431372549, 0.596078431372549, 0.3137254901960784),
+          (0.0, 0.40784313725490196, 0.21568627450980393))
+LUT_SIZE = 256
+
+
+@functools.cache
+def _lut() -> np.ndarray:
+    """The colour scale's table, (LUT_SIZE, 3): RDYLGN linearly interpolated at LUT_SIZE points
+    of [0, 1], as matplotlib's ``LinearSegmentedColormap.from_list("RdYlGn", RDYLGN, 256)``
+    computes it (the same values; matplotlib itself takes 0.3 s to import)."""
+    c = np.array(RDYLGN)
+    x = np.linspace(0, 1, len(RDYLGN)) * (LUT_SIZE - 1)
+    xi = (LUT_SIZE - 1) * np.linspace(0, 1, LUT_SIZE)
+    ind = np.searchsorted(x, xi)[1:-1]
+    dist = ((xi[1:-1] - x[ind - 1]) / (x[ind] - x[ind - 1]))[:, None]
+    lut = np.concatenate([c[:1], dist * (c[ind] - c[ind - 1]) + c[ind - 1], c[-1:]])
+    lut = np.clip(lut, 0.0, 1.0)
+    lut.flags.writeable = False
+    return lut
+
+
 def mu_color(mu, lo=0.05, hi=1.2):
-    """The μ_px colour scale shared by the video and the Foxglove scene (RGB in [0, 1])."""
-    import matplotlib
-    cmap = matplotlib.colormaps["RdYlGn"]
-    return cmap(np.clip((np.asarray(mu) - lo) / (hi - lo), 0, 1))[..., :3]
+    """The μ_px colour scale shared by the video and the Foxglove scene (RGB in [0, 1]):
+    μ_px in [lo, hi] along RdYlGn, a table of LUT_SIZE colours (μ_px outside: the end's)."""
+    u = np.clip((np.asarray(mu, dtype=float) - lo) / (hi - lo), 0, 1) * LUT_SIZE
+    u[u == LUT_SIZE] = LUT_SIZE - 1          # u = 1 is the last colour, not past it
+    return _lut()[u.astype(int)]
 
 
 def terrain_texture(T, step: int, exaggeration: float = 6.0, grid: float = 5.0) -> np.ndarray:

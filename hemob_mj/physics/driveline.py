@@ -16,23 +16,10 @@ from dataclasses import dataclass
 import numba
 
 from hemob_mj.inputs.vehicle import Vehicle, VehicleError
-
-HEPTU_DRIVELINES = ("non-optimized", "optimized", "adaptive")
-# (center, front axle, rear axle) of the built-in drivelines without an HE-PTU (docs/drivelines.md)
-BUILTIN_LAYOUTS = {
-    "conventional": ("open", "open", "open"),
-    "part-time": ("locked", "open", "open"),
-    "locked": ("locked", "locked", "locked"),
-    "torsen": ("torsen", "open", "torsen"),
-    "lsd": ("clutch", "open", "clutch"),
-    "vectoring": ("open", "open", "vectoring"),
-}
-DRIVELINES = ("conventional", "non-optimized", "optimized", "adaptive", "part-time", "locked", "torsen", "lsd",
-              "vectoring")
-STUDY_DRIVELINES = ("optimized", "conventional", "non-optimized")
-PARTS = ("center", "front_axle", "rear_axle")
-DIFF_TYPES = ("open", "locked", "torsen", "clutch", "vectoring")      # the kernel's code of each: its index
-DIFF_OPEN, DIFF_LOCKED, DIFF_TORSEN, DIFF_CLUTCH, DIFF_VECTORING = 0, 1, 2, 3, 4
+# the names, one place (a line each: jitcache's stamp follows single-line imports)
+from hemob_mj.physics.driveline_names import BUILTIN_LAYOUTS, DIFF_TYPES, DRIVELINES  # noqa: F401
+from hemob_mj.physics.driveline_names import DIFF_CLUTCH, DIFF_LOCKED, DIFF_OPEN, DIFF_TORSEN  # noqa: F401
+from hemob_mj.physics.driveline_names import DIFF_VECTORING, HEPTU_DRIVELINES, PARTS, STUDY_DRIVELINES  # noqa: F401
 
 
 class DrivelineConflict(VehicleError):

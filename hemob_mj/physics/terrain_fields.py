@@ -10,16 +10,26 @@ import threading
 import numpy as np
 
 
+def first_order_filter(b: float, a: float, x) -> np.ndarray:
+    """y[i] = b·x[i] + a·y[i−1], y[−1] = 0: the first-order IIR filter that
+    ``scipy.signal.lfilter([b], [1, −a], x)`` is, with the same floating-point operations in
+    the same order (the same bits), without importing scipy.signal (about 1 s of start-up)."""
+    bx = (b * np.asarray(x, dtype=float)).tolist()
+    y = 0.0
+    for i, v in enumerate(bx):
+        y = v + a * y
+        bx[i] = y
+    return np.array(bx, dtype=float)
+
+
 def ou_profile(rng: np.random.Generator, n: int, dx: float, sigma: float,
                corr_length: float) -> np.ndarray:
     """Stationary Ornstein–Uhlenbeck process sampled every dx (exact discretization)."""
     a = np.exp(-dx / corr_length)
     xi = rng.standard_normal(n)
     xi[1:] *= np.sqrt(1.0 - a * a)
-    from scipy.signal import lfilter  # lazy: scipy.signal takes ~0.5 s to import
-
     # x[i] = a·x[i-1] + sqrt(1 − a²)·ξ[i], x[0] = ξ[0]: a linear recurrence (IIR filter).
-    return sigma * lfilter([1.0], [1.0, -a], xi)
+    return sigma * first_order_filter(1.0, float(a), xi)
 
 
 def smooth_profile(rng: np.random.Generator, n: int, dx: float, sigma: float,
@@ -31,10 +41,9 @@ def smooth_profile(rng: np.random.Generator, n: int, dx: float, sigma: float,
     finite variance), unlike a plain OU profile whose 1/k² spectrum keeps roughness down to
     the grid cell: at 0.03 m RMS that made the tire load swing by 55 % on a 'field'.
     """
-    from scipy.signal import lfilter
     a = np.exp(-dx / (corr_length / 2))
     x1 = ou_profile(rng, n, dx, 1.0, corr_length / 2)
-    x2 = lfilter([np.sqrt(1 - a * a)], [1.0, -a], x1)
+    x2 = first_order_filter(float(np.sqrt(1 - a * a)), float(a), x1)
     # exact stationary variance of the cascade: (1 − a²)·Σ_m (2m + 1)·a^2m = (1 + a²)/(1 − a²)
     return sigma * x2 / np.sqrt((1 + a * a) / (1 - a * a))
 

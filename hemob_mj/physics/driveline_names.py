@@ -1,0 +1,21 @@
+"""The drivelines' and differentials' names (docs/drivelines.md), apart from their laws in
+:mod:`hemob_mj.physics.driveline` (which re-exports them): the command line's choices need
+them, and importing the laws compiles-or-loads numba (about 0.4 s)."""
+from __future__ import annotations
+
+HEPTU_DRIVELINES = ("non-optimized", "optimized", "adaptive")
+# (center, front axle, rear axle) of the built-in drivelines without an HE-PTU (docs/drivelines.md)
+BUILTIN_LAYOUTS = {
+    "conventional": ("open", "open", "open"),
+    "part-time": ("locked", "open", "open"),
+    "locked": ("locked", "locked", "locked"),
+    "torsen": ("torsen", "open", "torsen"),
+    "lsd": ("clutch", "open", "clutch"),
+    "vectoring": ("open", "open", "vectoring"),
+}
+DRIVELINES = ("conventional", "non-optimized", "optimized", "adaptive", "part-time", "locked", "torsen", "lsd",
+              "vectoring")
+STUDY_DRIVELINES = ("optimized", "conventional", "non-optimized")
+PARTS = ("center", "front_axle", "rear_axle")
+DIFF_TYPES = ("open", "locked", "torsen", "clutch", "vectoring")      # the kernel's code of each: its index
+DIFF_OPEN, DIFF_LOCKED, DIFF_TORSEN, DIFF_CLUTCH, DIFF_VECTORING = 0, 1, 2, 3, 4
