@@ -171,6 +171,7 @@ def test_a_class_value_without_a_mapping_exits_2(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------ a real area run
+@pytest.mark.slow
 def test_a_grade_beyond_the_traction_limit_is_a_no_go_uphill_and_a_go_downhill(tmp_path, capsys):
     """A plane rising 0.5 eastwards: tan θ = 0.5 is beyond what μ_px − f_r = 0.55 − 0.12 of the
     soil preset lets any driveline climb (docs/mobility-maps.md), and downhill every run goes; with

@@ -76,6 +76,7 @@ def _result(sim_args, models):
     return res, sim
 
 
+@pytest.mark.slow
 def test_runs_on_shared_scenes_are_the_runs_on_fresh_ones_bit_for_bit_in_any_order():
     """Four runs (two drivelines, grades, side slopes, seeds, one beyond the traction limit
     that stops immobilized) on fresh scenes, then on one shared cache in two orders: every

@@ -8,6 +8,8 @@ import csv
 import numpy as np
 import pytest
 
+pytestmark = pytest.mark.slow      # a Dask LocalCluster of two worker processes
+
 pytest.importorskip("rasterio")
 distributed = pytest.importorskip("dask.distributed")
 

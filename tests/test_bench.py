@@ -133,6 +133,7 @@ def test_check_counts_the_runs(tmp_path, capsys):
 
 
 # ------------------------------------------------------------------ a tiny bench, and resuming it
+@pytest.mark.slow
 def test_a_tiny_bench_writes_its_league_and_a_rerun_runs_nothing(tmp_path, capsys):
     """2 drivelines × 2 maps × 1 cell (grade 0, μ_px 0.1) × 1 seed: bench.csv has a row per
     driveline and map (and both maps pooled), bench.md's league is in the order of its scores;

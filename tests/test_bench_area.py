@@ -35,6 +35,7 @@ goal = 20.0
 """
 
 
+@pytest.mark.slow
 def test_bench_with_an_area_scores_it_as_its_units_csv_says(tmp_path, capsys):
     x = np.arange(30) * 10.0
     np.save(tmp_path / "dem.npy", np.tile(100.0 + 0.5 * x, (24, 1)))     # rows: north to south

@@ -101,6 +101,7 @@ def test_module_entry_point_and_version():
     assert r.returncode == 2 and len(r.stderr.strip().splitlines()) == 1
 
 
+@pytest.mark.slow
 def test_compare_end_to_end_tiny(tmp_path, capsys):
     out = tmp_path / "cmp"
     rc = main(["compare", "--quiet", "--duration", "1.5", "--terrains", "soil,asphalt",

@@ -211,6 +211,7 @@ def test_vehicle_file_defines_and_must_agree():
         resolve_layout(None, replace(load_vehicle(), driveline={"center": "heptu"}).driveline)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("body, key", [
     ('center = "torsen"\ntorsen_bias = 1.0', "driveline.torsen_bias"),
     ('rear_axle = "clutch"\nclutch_preload = -5.0', "driveline.clutch_preload"),

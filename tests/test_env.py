@@ -15,6 +15,7 @@ def make(**kw):
     return gym.make("hemob/HEPTU-v0", **kw)
 
 
+@pytest.mark.slow
 def test_passes_gymnasiums_env_checker():
     from gymnasium.utils.env_checker import check_env
     env = make(terrain="asphalt", duration=1.0)
@@ -92,6 +93,7 @@ def test_terminated_when_immobilized(tmp_path):
     assert info["immobilized"] and info["t"] < 19.0
 
 
+@pytest.mark.slow
 def test_inside_an_async_vector_env():
     envs = gym.vector.AsyncVectorEnv([lambda: make(duration=0.5) for _ in range(2)])
     try:

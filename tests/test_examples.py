@@ -5,7 +5,10 @@ import importlib.util
 from pathlib import Path
 
 import numpy as np
+import pytest
 from conftest import stderr_tail
+
+pytestmark = pytest.mark.slow      # the examples and scripts end to end, most in subprocesses
 
 EX = Path(__file__).resolve().parents[1] / "examples"
 

@@ -169,6 +169,7 @@ def test_governor_and_ring_servo_match_over_a_random_sequence(brake_model):
 SUMMARY = ("distance", "mean_v_x", "mean_eta_vmp", "mean_vmi", "energy_in")
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("driveline", ["conventional", "non-optimized", "optimized", "adaptive"])
 @pytest.mark.parametrize("terrain", PRESET_NAMES)
 def test_whole_runs_agree_with_the_reference_path(terrain, driveline):
@@ -186,6 +187,7 @@ def test_whole_runs_agree_with_the_reference_path(terrain, driveline):
     assert a["energy_brake"] == pytest.approx(b["energy_brake"], rel=1e-3, abs=1e-3 * a["energy_in"])
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
 def test_a_rolling_start_on_2d_terrain_agrees_with_the_reference_path(driveline):
     """The new terrain and the launch through both paths: a rolling start (the governor at
@@ -241,6 +243,7 @@ def _course(height=0.25, x0=12.0, spike=False, grade=0.0):
     return T
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("spike", [False, True], ids=["step", "one-node spike"])
 def test_rims_meet_a_025_m_step_and_nothing_passes_through(spike, monkeypatch):
     """A 0.25 m step: the rim (r = 0.30 m, its bottom 0.16 m above the ground at ride) hits
@@ -281,6 +284,7 @@ def test_rims_meet_a_025_m_step_and_nothing_passes_through(spike, monkeypatch):
     assert np.array_equal(traj[True, False], traj[True, True])
 
 
+@pytest.mark.slow
 def test_the_kernels_sensors_are_mujocos_bit_for_bit(monkeypatch):
     """The kernel evaluates the vehicle's 24 sensors itself while MuJoCo's sensor stages are
     off (kernel.eval_sensors). On states of a rough-soil run and of the 0.25 m step (rims in
@@ -408,6 +412,7 @@ def test_the_gate_switches_the_collision_pipeline_off_in_cruise_and_gives_the_fl
     assert not a.model.opt.disableflags & bit
 
 
+@pytest.mark.slow
 def test_on_a_grade_the_gate_stays_off_and_still_meets_a_step():
     """A 0.25 m step on a 0.2 grade (issue 20): on the smooth grade before it no rim or chassis
     collides (the clearance is measured from the slope, not from the highest node under the
@@ -433,6 +438,7 @@ def test_on_a_grade_the_gate_stays_off_and_still_meets_a_step():
     assert np.array_equal(runs[True][0], runs[False][0])
 
 
+@pytest.mark.slow
 def test_a_ditch_crossed_diagonally_is_the_always_colliding_run():
     """A 0.3 m deep, 1.2 m wide ditch ([[patch]] polygon) across the course at 45°: the wheels
     drop in one at a time, the rims and the chassis meet its edges, and the gated run is the

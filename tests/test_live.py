@@ -73,6 +73,7 @@ def _wait_for_rows(out, proc, deadline, n):
     raise AssertionError(f"the run did not get under way: {proc.poll()}: {err[:3000]}")
 
 
+@pytest.mark.slow
 def test_a_live_run_advertises_every_channel_and_streams_its_messages_at_its_rate(tmp_path):
     """A viewer connecting while the run is under way (0.5 s of it logged) is advertised every
     channel, gets the scene logged at t = 0 (latched) and the messages from then on."""
@@ -136,6 +137,7 @@ def test_live_options_need_live(tmp_path, capsys):
     assert rc == 2 and "--rate" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_sigint_stops_a_paced_live_run_at_once_with_the_log_finished(tmp_path):
     """A live run paced at real time is ahead of its stream by the blocks in flight: SIGINT
     stops it as any run (130, the log finished), without streaming them at pace first."""

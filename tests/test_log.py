@@ -108,6 +108,7 @@ def test_the_json_messages_are_the_rows(runs, name):
         assert "/adaptive" not in log
 
 
+@pytest.mark.slow
 def test_json_channels_carry_their_json_schemas_and_time_stamps(runs):
     """Each hemob.* channel: JSON, its JSON Schema by name, every message valid against it;
     log_time = publish_time = the message's t in ns; JSON payloads are orjson's canonical text."""

@@ -9,6 +9,8 @@ import sys
 import tomllib
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((ROOT / "pyproject.toml").read_text())
 
@@ -27,6 +29,7 @@ def test_import_hemob_mj_leaves_the_heavy_packages_out():
     assert got == "[]", f"import hemob_mj imported {got}"
 
 
+@pytest.mark.slow
 def test_the_environment_is_registered_whichever_is_imported_first():
     for first in ("import hemob_mj, gymnasium", "import gymnasium, hemob_mj",
                   "import hemob_mj; import gymnasium.spaces; import gymnasium"):

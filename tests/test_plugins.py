@@ -132,6 +132,7 @@ def test_an_exception_inside_update_exits_1_with_label_time_and_message(tmp_path
     assert not (out / "summary.json").exists()
 
 
+@pytest.mark.slow
 def test_module_spec_and_compare_with_a_controller(tmp_path, capsys, monkeypatch, plugin):
     monkeypatch.syspath_prepend(str(tmp_path))
     out = tmp_path / "cmp"

@@ -21,6 +21,7 @@ def frames(path):
     return [np.frombuffer(f, np.uint8).reshape(h, w, 3) for f in g]
 
 
+@pytest.mark.slow
 def test_render_clip_decodes_moves_and_keeps_the_vehicle_in_view(tmp_path):
     clip = tmp_path / "c.mp4"
     rc = main(["render", "--quiet", "--driveline", "non-optimized", "--terrain", "meadow",
@@ -41,6 +42,7 @@ def test_render_clip_decodes_moves_and_keeps_the_vehicle_in_view(tmp_path):
         assert olive.mean() > 0.03
 
 
+@pytest.mark.slow
 def test_side_by_side_clip(tmp_path):
     clip = tmp_path / "s.mp4"
     rc = main(["render", "--quiet", "--driveline", "all", "--terrain", "soil", "--duration", "1",
@@ -59,6 +61,7 @@ def test_odd_size_is_bad_input(tmp_path, capsys):
     assert rc == 2 and "--width" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_rendering_never_changes_the_physics(tmp_path):
     from hemob_mj.apps.render import render_run
     from hemob_mj.engine.runner import run
@@ -75,6 +78,7 @@ def test_rendering_never_changes_the_physics(tmp_path):
     assert a == b
 
 
+@pytest.mark.slow
 def test_plot_reads_the_log_back(tmp_path):
     out = tmp_path / "run"
     assert main(["simulate", "--quiet", "--driveline", "conventional", "--terrain", "soil",
@@ -109,6 +113,7 @@ def vehicle_pixels(clip_renderer):
     return np.isin(bodies, list(vehicle)).mean()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("camera", CAMS)
 def test_every_camera_decodes_and_has_the_vehicle_in_view(tmp_path, camera):
     from hemob_mj.apps.render import ClipRenderer
@@ -134,6 +139,7 @@ def test_every_camera_decodes_and_has_the_vehicle_in_view(tmp_path, camera):
     c.close()
 
 
+@pytest.mark.slow
 def test_cameras_give_different_images(tmp_path):
     last = {}
     for camera in CAMS:
@@ -146,6 +152,7 @@ def test_cameras_give_different_images(tmp_path):
         assert np.abs(last[a] - last[b]).mean() > 8, (a, b)
 
 
+@pytest.mark.slow
 def test_plots_strip_changes_over_time_and_is_below_the_view(tmp_path):
     clip = tmp_path / "p.mp4"
     assert main(["render", "--quiet", "--driveline", "optimized", "--terrain", "soil", "--duration", "3",
@@ -158,6 +165,7 @@ def test_plots_strip_changes_over_time_and_is_below_the_view(tmp_path):
     assert strips[10].mean() < 80                               # a dark chart panel, not the 3D view
 
 
+@pytest.mark.slow
 def test_rendering_with_other_cameras_and_plots_never_changes_the_physics(tmp_path):
     from hemob_mj.apps.render import render_run
     from hemob_mj.engine.runner import run
@@ -210,6 +218,7 @@ def test_wheel_frames_match_mujocos_quaternion_algebra():
             assert np.allclose(got_q, q, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_the_run_loops_rows_carry_the_state_a_frame_poses():
     """The clip renderer draws from the block loop's rows (run(on_rows=…)): each row carries
     the qpos and sensordata of the simulation just after its step, bit for bit those of a
@@ -236,6 +245,7 @@ def test_the_run_loops_rows_carry_the_state_a_frame_poses():
     assert b.data.qpos[0] > T.scenario.start_x + 1.0           # it moved: the rows are not all one state
 
 
+@pytest.mark.slow
 def test_render_runs_your_own_controller(tmp_path, capsys):
     """render --controller: the clip is a run of the file's controller (it is called at
     the control instants, and its label names the default clip); with --driveline too, exit 2."""

@@ -13,6 +13,8 @@ from hemob_mj.engine.sim import Protocol, Simulation
 from hemob_mj.inputs.vehicle import load_vehicle
 from hemob_mj.physics.terrain import Terrain, scenario_from_dict
 
+pytestmark = pytest.mark.slow      # every test renders frames off-screen
+
 V = load_vehicle()
 SAND = {"shape": "rectangle", "x0": 7.0, "x1": 60.0, "y0": -3.0, "y1": 3.0, "soil": "lete-sand"}
 

@@ -145,6 +145,7 @@ def test_the_speed_is_planned_down_to_a_lat_in_a_curve():
     assert "end of the route" in res.note
 
 
+@pytest.mark.slow
 def test_a_route_run_ends_at_the_routes_end_keeping_to_it(tmp_path):
     """An L route: the run stops at the row where the chassis point reaches the route's end
     (s_route ≥ its length, by less than a log period's travel), summary distance along the

@@ -45,6 +45,7 @@ def _strip(summary):
     return {k: v for k, v in summary.items() if k not in ("wall_time", "steps_per_second")}
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("driveline,python_controller", [
     ("conventional", False), ("non-optimized", False), ("optimized", False), ("adaptive", False),
     ("optimized", True), ("adaptive", True)])

@@ -15,6 +15,8 @@ from mcap.reader import make_reader
 from hemob_mj.apps.cli import main
 from hemob_mj.io.log import FLUSH_PERIOD, McapLog, read_log
 
+pytestmark = pytest.mark.slow      # runs in subprocesses, stopped by signals
+
 
 def start_run(tmp_path: Path, name: str):
     out = tmp_path / name

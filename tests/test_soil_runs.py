@@ -148,6 +148,7 @@ def test_a_soil_table_with_the_default_law_is_the_eq15_scenario():
         scenario_from_dict(flat("soil", soil={"law": "bekker-wong", "preset": "lete-sand", "n": 3.5}))
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("compiled", [True, False], ids=["kernel", "python"])
 @pytest.mark.parametrize("driveline", ["optimized", "adaptive"])
 def test_the_optimizing_controllers_drive_on_soil_with_the_wheels_peak_thrust(driveline, compiled):
@@ -186,6 +187,7 @@ def test_a_segment_sets_a_soil_on_its_track_of_an_eq15_course():
     assert res.diverged is None and h["v_x"][-200:].mean() > 3.0
 
 
+@pytest.mark.slow
 def test_the_benchmarks_soil_suite_prints_the_bekker_law_as_a_ratio_to_eq15(tmp_path):
     """scripts/benchmark.py --soil, shortened (no timing is asserted): every driveline on Eq. 15,
     on a [soil] course and a soil patch, as µs/step and ×eq15, writing nothing where it runs."""

@@ -50,6 +50,7 @@ def test_simulate_check_builds_the_terrain_without_scipy_signal(tmp_path):
     assert _loaded(mods, HEAVY) == []
 
 
+@pytest.mark.slow
 def test_a_simulate_run_loads_no_heavy_package(tmp_path):
     """A whole run (MJCF scene and its texture, kernel, MCAP log with its Foxglove scene)."""
     mods = _modules_after("from hemob_mj.apps.cli import main\n"
@@ -62,14 +63,18 @@ def test_a_simulate_run_loads_no_heavy_package(tmp_path):
 
 def test_bad_input_is_still_exit_2_with_the_errors_imported_late(tmp_path):
     """main() catches the bad-input errors of the modules a command imported (a scenario's,
-    a vehicle file's), without importing them up front."""
+    then a vehicle file's), without importing them up front: in a fresh interpreter."""
     (tmp_path / "bad.toml").write_text('name = "x"\nbase = "soil"\nlength = -5.0\n')
     (tmp_path / "v.toml").write_text("[wheel]\n")         # no name
-    for args, field in ((["--terrain", "bad.toml"], "length"), (["--terrain", "soil", "--vehicle", "v.toml"], "name:")):
-        p = subprocess.run([sys.executable, "-m", "hemob_mj", "simulate", "--driveline", "optimized", *args,
-                            "--check"], capture_output=True, text=True, cwd=tmp_path, timeout=600)
-        assert p.returncode == 2, p.stderr[-2000:]
-        assert len(p.stderr.strip().splitlines()) == 1 and field in p.stderr and "Traceback" not in p.stderr
+    code = ("import contextlib, io, json\nfrom hemob_mj.apps.cli import main\nout = []\n"
+            "for extra in (['--terrain', 'bad.toml'], ['--terrain', 'soil', '--vehicle', 'v.toml']):\n"
+            "    err = io.StringIO()\n    with contextlib.redirect_stderr(err):\n"
+            "        rc = main(['simulate', '--driveline', 'optimized', *extra, '--check'])\n"
+            "    out.append([rc, err.getvalue()])\nprint(json.dumps(out))\n")
+    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=600)
+    assert p.returncode == 0, p.stderr[-3000:]
+    for (rc, err), field in zip(json.loads(p.stdout.splitlines()[-1]), ("length", "name:")):
+        assert rc == 2 and len(err.strip().splitlines()) == 1 and field in err and "Traceback" not in err, err
 
 
 # what start-up no longer imports is replaced by the same numbers

@@ -76,6 +76,7 @@ def reference(tmp_path_factory):
     return out
 
 
+@pytest.mark.slow
 def test_a_sweep_on_a_local_cluster_writes_results_cells_maps(reference):
     rows = rows_of(reference, drop=())
     assert len(rows) == 4 * 2 * 2 and {r["status"] for r in rows} == {"ok"}
@@ -109,6 +110,7 @@ def _free_port():
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_the_same_sweep_on_a_separate_scheduler_and_workers(tmp_path, reference):
     dask = str(Path(sys.executable).parent / "dask")
     port = _free_port()
@@ -138,6 +140,7 @@ def test_the_same_sweep_on_a_separate_scheduler_and_workers(tmp_path, reference)
     assert rows_of(out) == rows_of(reference)
 
 
+@pytest.mark.slow
 def test_a_killed_sweep_resumes_and_ends_as_an_uninterrupted_one(tmp_path, reference):
     out = tmp_path / "killed"
     f = spec(tmp_path, seeds=2)
@@ -171,6 +174,7 @@ def test_a_killed_sweep_resumes_and_ends_as_an_uninterrupted_one(tmp_path, refer
     assert rows_of(out) == rows_of(reference)
 
 
+@pytest.mark.slow
 def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path):
     (tmp_path / "boom.py").write_text(BOOM)
     out = tmp_path / "fail"
@@ -186,6 +190,7 @@ def test_a_failing_run_is_recorded_and_the_sweep_goes_on(tmp_path):
     assert "4 failed" in (out / "report.md").read_text()
 
 
+@pytest.mark.slow
 def test_a_different_spec_against_an_existing_out_exits_2(tmp_path, capsys, reference):
     other = SPEC.replace("goal = 10.0", "goal = 12.0")
     rc = main(["sweep", str(spec(tmp_path, text=other)), "--out", str(reference), "--quiet"])

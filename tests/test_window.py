@@ -204,6 +204,7 @@ def _geojson(tmp_path, coords, name="route.geojson"):
     return p
 
 
+@pytest.mark.slow
 def test_a_geojson_route_is_in_the_dems_crs(tmp_path):
     """GeoJSON coordinates in the DEM's CRS are taken to the terrain's frame (its origin at
     the raster's south-west corner, less ``[terrain] origin``): the same route as the CSV
@@ -257,6 +258,7 @@ MEASURE = textwrap.dedent("""
 
 
 
+@pytest.mark.slow
 def test_memory_does_not_grow_with_the_dems_size(tmp_path):
     """A route across a 10 km × 10 km DEM (30 m cells; its whole grid at 0.1 m would be
     ~1e10 cells) runs in the memory of one across a 2 km × 2 km DEM: each run's process's
