@@ -90,14 +90,14 @@ _register_env()
 # import: each resolves to the module of its layer, the same module object (not a copy).
 _MOVED = {
     "vehicle": "inputs.vehicle",
-    "plugins": "apps.plugins",
+    "plugins": "apps.controller_plugins",
     "tire": "physics.tire",
     "terrain": "physics.terrain",
     "driveline": "physics.driveline",
     "indices": "physics.indices",
     "quasistatic": "physics.quasistatic",
-    "model": "build.model",
-    "texture": "build.texture",
+    "model": "mjcf.model",
+    "texture": "mjcf.texture",
     "log": "io.log",
     "foxglove": "io.foxglove",
     "live": "io.live",

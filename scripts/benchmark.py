@@ -52,7 +52,7 @@ from pathlib import Path
 import mujoco
 import numpy as np
 
-from hemob_mj.build.model import compile_scene
+from hemob_mj.mjcf.model import compile_scene
 from hemob_mj.engine.runner import run
 from hemob_mj.engine.sim import Protocol, Simulation, scene_model
 from hemob_mj.physics.terrain import Terrain, preset_scenario

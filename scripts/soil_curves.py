@@ -3,7 +3,7 @@
 
     python scripts/soil_curves.py [--docs docs]
 
-Simulator: full-vehicle runs (hemob_mj, the Bekker–Wong law of physics/soil.py, conventional
+Simulator: full-vehicle runs (hemob_mj, the Bekker–Wong law of physics/soil_law.py, conventional
 driveline, 3 m/s from a rolling start) on level ground (the chassis mass varied: the load) or on
 grades of 0 to 50 % (the drawbar load), every named soil; the front wheels' means over the last
 2 s of 8 s, kept where the run is steady (speed, slip) and the tires carry the wheels' load (a
@@ -89,7 +89,7 @@ def rig(s, w, slips, v, speed=3.0, dt=1e-3):
     """A single-wheel tester: the simulator's wheel law (physics/soil.soil_wheel) held at load
     ``w`` (the tire's penetration found by bisection) and at each imposed slip (ω set against
     v_x = ``speed``, the relaxed slip run to its steady state): (F_x − R_c)/W for each slip."""
-    from hemob_mj.physics.soil import soil_wheel
+    from hemob_mj.physics.soil_law import soil_wheel
     from hemob_mj.physics.tire import TireParams
     tp = TireParams.from_vehicle(v)
     b, r, p_t = _tire(v)
@@ -127,7 +127,7 @@ def main(argv=None):
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from hemob_mj.physics.soils import SOILS
+    from hemob_mj.physics.soil_catalog import SOILS
     out = Path(args.docs)
     (out / "data").mkdir(parents=True, exist_ok=True)
     rows, dug = [], {}

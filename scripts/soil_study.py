@@ -10,7 +10,7 @@ changes them) with, for a named soil, `[soil] law = "bekker-wong"`. Two parts:
    power protocol (30 kW), on the Eq. 15 `soil` preset and on each soil;
 2. the front/rear split: the HE-PTU held at a fixed ratio u (``FixedRatio(u)``) under the power
    protocol, on each soil with the multi-pass effect as the law has it and without it. "Without"
-   is a counterfactual of this script only: the rut ring's cell (``rut_dx``, physics/soil.py)
+   is a counterfactual of this script only: the rut ring's cell (``rut_dx``, physics/soil_law.py)
    is set to 1 nm, so that a rear wheel never finds the cell its front wheel wrote (the front
    moves millimetres a step) and runs on virgin soil; nothing else changes.
 

@@ -1,5 +1,5 @@
 """The Bekker–Wong law in plain numpy, written from the closed forms (Wong, Theory of Ground
-Vehicles, ch. 2 and 4; Lyasko 2010) independently of hemob_mj.physics.soil: the tests compare
+Vehicles, ch. 2 and 4; Lyasko 2010) independently of hemob_mj.physics.soil_law: the tests compare
 the compiled law with it on random and edge states. The load–sinkage root is found by
 bisection on the sinkage formula z_0(W) (the compiled law runs Newton on its inverse)."""
 from __future__ import annotations
@@ -58,7 +58,7 @@ def contact(d0, rate, k_t, c_t, z_rut, f_s, n, k, b, d, p_t):
 
 def soil_step(s, tan_a, omega, r_w, v_x, v_y, d0, rate, z_rut, soil, b, r, p_t, k_t, c_t,
               sigma, v_eps, zeta, j_spin, m_corner, dt):
-    """(s', tan_a', F_x, F_y, R_x, R_z, z, R_c, μ_px, k), as hemob_mj.physics.soil.soil_wheels."""
+    """(s', tan_a', F_x, F_y, R_x, R_z, z, R_c, μ_px, k), as hemob_mj.physics.soil_law.soil_wheels."""
     n, k_c, k_phi, c, phi, kj = soil
     k = k_c / b + k_phi
     i = np.minimum(np.abs(s), 1.0)

@@ -28,7 +28,7 @@ def _area(tmp_path, classes: str):
 
 def test_a_class_may_name_a_soil_or_give_its_bekker_values(tmp_path):
     from hemob_mj.apps.area import class_table, cut_units, load_area_spec
-    from hemob_mj.physics.soils import SOILS
+    from hemob_mj.physics.soil_catalog import SOILS
     s = SOILS["lete-sand"]
     p = _area(tmp_path, '{ 1 = "meadow", 7 = "lete-sand" }')
     sp = load_area_spec(p)
@@ -141,7 +141,7 @@ def test_a_bad_class_is_refused_as_a_scenarios_class_is_on_the_specs_field(tmp_p
 
     from hemob_mj.apps.area import AreaSpecError, load_area_spec
     from hemob_mj.inputs.classes import ClassesTable
-    from hemob_mj.physics.soils import SOILS
+    from hemob_mj.physics.soil_catalog import SOILS
     from hemob_mj.physics.terrain import PRESETS
     with pytest.raises(ValueError) as scenario:
         ClassesTable(raster="lc.npy", map={"7": tomllib.loads(f"v = {entry}")["v"]}).rows(PRESETS, SOILS)

@@ -173,7 +173,7 @@ def test_energy_balance_with_the_differentials_losses(rear):
 
 
 def test_open_layouts_keep_todays_mjcf():
-    from hemob_mj.build.model import driveline_xml
+    from hemob_mj.mjcf.model import driveline_xml
     from hemob_mj.physics.driveline import DiffLayout
     v = load_vehicle()
     for topo, center in (("conventional", "open"), ("heptu", "heptu")):

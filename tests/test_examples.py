@@ -38,7 +38,7 @@ def test_cem_policy_search_runs_and_evaluates_on_held_out_seeds(capsys):
 
 
 def test_the_slip_equalizer_loads_as_a_plugin():
-    from hemob_mj.apps.plugins import resolve
+    from hemob_mj.apps.controller_plugins import resolve
     from hemob_mj.inputs.vehicle import load_vehicle
     cs = resolve(f"{EX / 'slip_equalizer.py'}:SlipEqualizer")
     assert cs.label == "slip-equalizer"

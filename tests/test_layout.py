@@ -9,7 +9,7 @@ import pytest
 PKG = Path(__file__).resolve().parent.parent / "hemob_mj"
 CONTROLLERS = Path(__file__).resolve().parent.parent / "controllers"
 # lowest first: a module may import its own layer and those before it
-LAYERS = ("inputs", "physics", "build", "io", "engine", "apps")
+LAYERS = ("inputs", "physics", "mjcf", "io", "engine", "apps")
 
 
 def _modules():

@@ -5,7 +5,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from hemob_mj.build.model import TOPOLOGIES, assets, scene_xml
+from hemob_mj.mjcf.model import TOPOLOGIES, assets, scene_xml
 from hemob_mj.engine.sim import Protocol, Simulation
 from hemob_mj.physics.terrain import Terrain, preset_scenario
 from hemob_mj.inputs.vehicle import load_vehicle
@@ -20,7 +20,7 @@ def test_committed_mjcf_is_generated_from_the_description():
         files[f"scene_{t}.xml"] = scene_xml(v, t).encode()
     for name, data in files.items():
         assert (MODELS / name).read_bytes() == data, f"models/{name} is stale: run " \
-            "python -m hemob_mj.build.model --write models"
+            "python -m hemob_mj.mjcf.model --write models"
 
 
 @pytest.mark.parametrize("topology", TOPOLOGIES)

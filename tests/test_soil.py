@@ -1,4 +1,4 @@
-"""The Bekker–Wong law (hemob_mj.physics.soil, docs/soils.md): the compiled law against the
+"""The Bekker–Wong law (hemob_mj.physics.soil_law, docs/soils.md): the compiled law against the
 numpy oracle (tests/soil_oracle.py) on random and edge states, and its closed forms."""
 from __future__ import annotations
 
@@ -10,8 +10,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 
 import soil_oracle as O
-from hemob_mj.physics import soil as S
-from hemob_mj.physics.soils import SOILS
+from hemob_mj.physics import soil_law as S
+from hemob_mj.physics.soil_catalog import SOILS
 
 REL = 1e-12
 B, R, PT, KT, CT = 0.32, 0.47, 180e3, 4.1e5, 3.0e3

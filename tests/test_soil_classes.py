@@ -13,7 +13,7 @@ from conftest import flat, simulate
 
 from hemob_mj.apps.cli import main
 from hemob_mj.inputs.vehicle import load_vehicle
-from hemob_mj.physics.soils import SOILS
+from hemob_mj.physics.soil_catalog import SOILS
 from hemob_mj.physics.terrain import PRESETS, Terrain, patch_soils_of, scenario_from_dict, soils_of
 
 V = load_vehicle()

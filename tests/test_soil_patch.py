@@ -10,7 +10,7 @@ import pytest
 from conftest import flat, simulate
 
 from hemob_mj.inputs.vehicle import load_vehicle
-from hemob_mj.physics.soils import SOILS
+from hemob_mj.physics.soil_catalog import SOILS
 from hemob_mj.physics.terrain import ScenarioError, Terrain, patch_soils_of, scenario_from_dict, soils_of
 
 V = load_vehicle()
@@ -97,7 +97,7 @@ def test_bad_patch_soils_are_refused_naming_the_key():
 
 
 def test_too_many_soil_patches_are_refused_naming_the_patch():
-    from hemob_mj.physics.soil import MAX_SOIL_SEGMENTS
+    from hemob_mj.physics.soil_law import MAX_SOIL_SEGMENTS
     many = [{**SAND, "x0": 1.0 + i, "x1": 1.5 + i} for i in range(MAX_SOIL_SEGMENTS + 1)]
     with pytest.raises(ScenarioError, match=rf"patch\[{MAX_SOIL_SEGMENTS}\]\.soil: at most"):
         scenario_from_dict(flat("soil", patch=many))

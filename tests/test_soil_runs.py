@@ -10,7 +10,7 @@ import pytest
 from conftest import flat, simulate, window, stderr_tail
 
 from hemob_mj.apps.cli import main
-from hemob_mj.physics.soils import SOILS
+from hemob_mj.physics.soil_catalog import SOILS
 from hemob_mj.physics.terrain import ScenarioError, scenario_from_dict
 from hemob_mj.inputs.vehicle import load_vehicle
 

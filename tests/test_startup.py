@@ -103,7 +103,7 @@ def test_the_mu_colour_scale_is_matplotlibs_rdylgn():
     import numpy as np
     import matplotlib
 
-    from hemob_mj.build.texture import mu_color
+    from hemob_mj.mjcf.texture import mu_color
     cmap = matplotlib.colormaps["RdYlGn"]
     rng = np.random.default_rng(3)
     for mu, lo, hi in ((rng.uniform(-1.0, 3.0, (40, 60)), 0.05, 1.2), (np.linspace(0.05, 1.2, 256 * 40 + 1), 0.05, 1.2),

@@ -13,7 +13,7 @@ from conftest import flat
 from hemob_mj.apps.cli import main
 from hemob_mj.inputs.vehicle import load_vehicle
 from hemob_mj.io.log import read_log
-from hemob_mj.physics.soils import SOILS
+from hemob_mj.physics.soil_catalog import SOILS
 from hemob_mj.physics.terrain import Terrain, load_scenario, patch_soils_of, scenario_from_dict
 
 V = load_vehicle()

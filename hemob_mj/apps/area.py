@@ -118,9 +118,9 @@ def _class_of(where, v, base) -> dict:
     values, docs/reference/files.md, [soil]) or of any of mu_px, k, f_r (the base preset's others), and
     ``base``: ``{"base": preset, and the values given}``."""
     from hemob_mj.inputs.classes import EQ15_KEYS, class_entry
-    from hemob_mj.inputs.soilspec import SOIL_KEYS
-    from hemob_mj.physics.soil_places import soil_from
-    from hemob_mj.physics.soils import SOILS
+    from hemob_mj.inputs.soil_keys import SOIL_KEYS
+    from hemob_mj.physics.soil_scenario import soil_from
+    from hemob_mj.physics.soil_catalog import SOILS
     from hemob_mj.physics.terrain import PRESET_NAMES
     if not isinstance(v, (str, dict)) or not v:
         _err(where, "must be a preset name, a named soil or a table of mu_px, k, f_r (or of a soil)")

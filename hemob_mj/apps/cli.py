@@ -66,7 +66,7 @@ def check_fit(vehicle, sc, where: str = "") -> None:
 
 
 def _terrain(args, duration, speed_est):
-    from hemob_mj.build.model import check_model
+    from hemob_mj.mjcf.model import check_model
     from hemob_mj.engine.task import course_length
     from hemob_mj.physics.terrain import PRESET_NAMES, ScenarioError, Terrain, load_scenario, preset_scenario
     from hemob_mj.inputs.vehicle import load_vehicle
@@ -92,7 +92,7 @@ def _terrain(args, duration, speed_est):
 
 def _controller(args, vehicle=None):
     """(label, ControllerSpec or None) of simulate's --driveline / --controller pair."""
-    from hemob_mj.apps.plugins import PluginError, resolve
+    from hemob_mj.apps.controller_plugins import PluginError, resolve
     specs = args.controller or []
     if len(specs) > 1:
         raise BadInput("--controller: a run takes one controller; give it once")
@@ -119,7 +119,7 @@ def _protocol(args):
 
 def _make(cspec, vehicle):
     """The controller of a --controller spec for ``vehicle`` (None for none); its errors are bad input."""
-    from hemob_mj.apps.plugins import PluginError
+    from hemob_mj.apps.controller_plugins import PluginError
     try:
         return None if cspec is None else cspec.make(vehicle)
     except PluginError as e:
@@ -275,8 +275,8 @@ def cmd_compare(args) -> int:
     terrains = [t.strip() for t in args.terrains.split(",") if t.strip()]
     if not terrains:
         raise BadInput("--terrains: give at least one of soil, meadow, asphalt or a scenario .toml file")
-    from hemob_mj.build.model import check_model
-    from hemob_mj.apps.plugins import PluginError, resolve
+    from hemob_mj.mjcf.model import check_model
+    from hemob_mj.apps.controller_plugins import PluginError, resolve
     from hemob_mj.physics.terrain import PRESET_NAMES, load_scenario
     from hemob_mj.inputs.vehicle import load_vehicle
     vehicle = load_vehicle(args.vehicle)
@@ -438,7 +438,7 @@ def on_dask(args, fn, *a, **kw):
 
 
 def cmd_sweep(args) -> int:
-    from hemob_mj.apps.plugins import PluginError, resolve
+    from hemob_mj.apps.controller_plugins import PluginError, resolve
     from hemob_mj.apps.sweep import load_spec, sweep
     specs = []
     for spec in args.controller or []:
@@ -511,7 +511,7 @@ def cmd_area(args) -> int:
 
 def cmd_bench(args) -> int:
     from hemob_mj.apps.bench import bench, check_out, check_text, make_plan
-    from hemob_mj.apps.plugins import PluginError, resolve
+    from hemob_mj.apps.controller_plugins import PluginError, resolve
     try:
         specs = [resolve(spec) for spec in args.controller or []]
     except PluginError as e:

@@ -20,8 +20,8 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 
 import mujoco
 
-from hemob_mj.build.texture import mu_color
-from hemob_mj.build.model import CORNERS
+from hemob_mj.mjcf.texture import mu_color
+from hemob_mj.mjcf.model import CORNERS
 from hemob_mj.engine.rows import quat_to_euler
 
 
@@ -277,7 +277,7 @@ class RutTrail:
     sinkage is > 0 (at least RUT_SPACING apart), drawn as thin quads lying on the terrain
     between consecutive points, the tire's width across, shaded by the rut's depth (RUT_DEEP
     and deeper: darkest). A rear wheel's sinkage is below the front wheel's rut it runs in
-    (physics/soil.py): its depth is its own plus the front's rut nearest it, and its trail is
+    (physics/soil_law.py): its depth is its own plus the front's rut nearest it, and its trail is
     drawn over the front's where it deepens it. Reads only the frames' wheel positions and
     sinkage, as the rest of the clip."""
 

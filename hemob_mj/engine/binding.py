@@ -8,7 +8,7 @@ import math
 import mujoco
 import numpy as np
 
-from hemob_mj.build.model import CORNERS, compile_scene
+from hemob_mj.mjcf.model import CORNERS, compile_scene
 from hemob_mj.engine.rows import quat_to_euler
 from hemob_mj.inputs.vehicle import Vehicle
 from hemob_mj.physics.terrain import Terrain
@@ -28,7 +28,7 @@ def _vis_steps(T) -> tuple[int, int]:
 
 
 def scene_args(T) -> dict:
-    """The MJCF's terrain of ``T`` (hemob_mj.build.model.scene_xml's keywords): the collision
+    """The MJCF's terrain of ``T`` (hemob_mj.mjcf.model.scene_xml's keywords): the collision
     heightfield's grid at the terrain's resolution, the visual one's and its texture's
     decimated, the size and place (the heights' range and lowest point)."""
     elev, z0, zr = T.hfield()
@@ -55,10 +55,10 @@ def place_terrain(m: mujoco.MjModel, T: Terrain, compiled: bool = False) -> None
     """A whole terrain ``T`` into a scene compiled for its grid: the heightfields' data and
     the μ_px map as the visual terrain's texture (texture row 0 is the +y edge) and, unless
     the scene was ``compiled`` from T's own MJCF, their vertical size and their geoms' place
-    as that MJCF gives them (6 significant digits: hemob_mj.build.model._f), what follows from
+    as that MJCF gives them (6 significant digits: hemob_mj.mjcf.model._f), what follows from
     those left to mj_setConst (hemob_mj.engine.models)."""
-    from hemob_mj.build.model import _f
-    from hemob_mj.build.texture import terrain_texture
+    from hemob_mj.mjcf.model import _f
+    from hemob_mj.mjcf.texture import terrain_texture
     elev, z0, zr = T.hfield()
     f, ft = _vis_steps(T)
     cx = (T.x[0] + T.x[-1]) / 2
@@ -99,7 +99,7 @@ def place_window(m: mujoco.MjModel, W, texture: bool = False) -> None:
         m.geom_aabb[g, 2], m.geom_aabb[g, 5] = 0.5 * (zr - base), 0.5 * (zr + base)
         m.geom_rbound[g] = math.sqrt(sx * sx + sy * sy + max(zr, base) ** 2)
     if texture:
-        from hemob_mj.build.texture import terrain_texture
+        from hemob_mj.mjcf.texture import terrain_texture
         tex = terrain_texture(W, ft)
         t_id = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TEXTURE, "terrain_mu")
         m.tex_data[m.tex_adr[t_id]: m.tex_adr[t_id] + tex.size] = tex.ravel()
@@ -172,8 +172,8 @@ class BindingMixin:
 
     def _bind_diffs(self):
         """Each differential's (center, front, rear) gear equality, outputs, relative tendon and
-        lock equality (hemob_mj.build.model.diff_elements), and its friction at rest."""
-        from hemob_mj.build.model import DIFF_NAMES, DIFF_OUTPUTS
+        lock equality (hemob_mj.mjcf.model.diff_elements), and its friction at rest."""
+        from hemob_mj.mjcf.model import DIFF_NAMES, DIFF_OUTPUTS
         from hemob_mj.physics.driveline import DIFF_TYPES, diff_friction
         m = self.model
         name = lambda t, n: mujoco.mj_name2id(m, t, n)

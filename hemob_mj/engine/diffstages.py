@@ -2,7 +2,7 @@
 compiled into :func:`hemob_mj.engine.kernel.advance`'s step: their friction limits before the
 step, the torques, speeds and losses read back after it, and their work.
 
-Each differential (center, front, rear) has outputs a, b; the MJCF (hemob_mj.build.model.diff_elements)
+Each differential (center, front, rear) has outputs a, b; the MJCF (hemob_mj.mjcf.model.diff_elements)
 gives a locked one an equality on its relative tendon ½(q_a − q_b), a Torsen or clutch one a
 friction on that tendon, whose force F is the torque difference between the outputs, ΔT = F.
 A torque-vectoring rear axle keeps its open differential and has two clutch tendons

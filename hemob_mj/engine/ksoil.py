@@ -1,5 +1,5 @@
 """The kernel's tire stage on Bekker–Wong soil (docs/soils.md): which soil is under a wheel,
-and the wheel's step of :func:`hemob_mj.physics.soil.soil_wheel` on the kernel's arrays (its
+and the wheel's step of :func:`hemob_mj.physics.soil_law.soil_wheel` on the kernel's arrays (its
 ruts in S, its sinkage and compaction resistance in O). Called by
 :func:`hemob_mj.engine.kernel.stage_tires` only where a scenario sets a soil."""
 from __future__ import annotations
@@ -11,7 +11,7 @@ from hemob_mj.engine.kstate import (O_FRC, O_SINKAGE, P_RUT_DX, P_SOIL_COURSE, P
                                     P_TY0, P_JSPIN, P_MCORNER, P_SIGMA, P_TIRE_B, P_TIRE_C, P_TIRE_K,
                                     P_TIRE_P, P_TIRE_R, P_VEPS, P_ZETA, S_RUT, S_SLIP, S_TANA,
                                     S_ZGROUND, S_ZSLOPE)
-from hemob_mj.physics.soil import (NRUT, RUT_FIELDS, RUT_Y_HALF, descent_slope, ramp, rut_read, rut_write,
+from hemob_mj.physics.soil_law import (NRUT, RUT_FIELDS, RUT_Y_HALF, descent_slope, ramp, rut_read, rut_write,
                                    soil_contact, soil_shear)
 
 
@@ -39,9 +39,9 @@ def soil_row(P, maps, x, y):
 
 @numba.njit(cache=True, inline="always")
 def soil_tire(P, S, O, i, row, px, py, defl, rate, omega, r_w, v_x, v_y, dt):
-    """Wheel i on Bekker–Wong soil ``row`` (:func:`hemob_mj.physics.soil.soil_wheel`): a rear wheel in
+    """Wheel i on Bekker–Wong soil ``row`` (:func:`hemob_mj.physics.soil_law.soil_wheel`): a rear wheel in
     its front wheel's rut, a front wheel leaving one, the ground's depth under the wheel changing
-    with its travel (:func:`hemob_mj.physics.soil.ramp`, state S_ZGROUND, S_ZSLOPE); sinkage and
+    with its travel (:func:`hemob_mj.physics.soil_law.ramp`, state S_ZGROUND, S_ZSLOPE); sinkage and
     compaction resistance into O.
     Returns the tire law's (s', tan_a', F_x, F_y, R_x), R_z and the equivalent μ_px, k, f_r."""
     track = i % 2                                         # FL, RL: the left track; FR, RR: the right
@@ -86,7 +86,7 @@ def soil_params(p, scenario, vehicle) -> None:
     """The tire–terrain law of the scenario's [soil] table and its segments', patches' and
     classes' soils (docs/soils.md) into the kernel's parameters ``p`` (a view of P by name);
     the patches' and classes' soils are found in the terrain's maps (:attr:`Terrain.soil_patch`)."""
-    from hemob_mj.physics.soil import NRUT
+    from hemob_mj.physics.soil_law import NRUT
     from hemob_mj.physics.terrain import patch_soils_of, soils_of
     w = vehicle.wheel
     course, segs = soils_of(scenario, w.tire_width)

@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hemob_mj.physics.soil import MAX_SOIL_SEGMENTS, MAX_SOILS, NRUT, RUT_FIELDS
+from hemob_mj.physics.soil_law import MAX_SOIL_SEGMENTS, MAX_SOILS, NRUT, RUT_FIELDS
 
 
 class Layout:
@@ -120,7 +120,7 @@ PARAMS = Layout("P_", (
     ("own_sensors", 1, "1: the kernel writes sensordata after each mj_step1; 0: MuJoCo does"),
     ("dsbl_sensor", 1, "the mjDSBL_SENSOR bit, set for the duration of a kernel call; 0: never"),
     # the tire–terrain law (docs/soils.md)
-    ("soil", 1, "0: Eq. 15 everywhere; 1: the Bekker–Wong law somewhere (physics/soil.py)"),
+    ("soil", 1, "0: Eq. 15 everywhere; 1: the Bekker–Wong law somewhere (physics/soil_law.py)"),
     ("soil_tab", 6 * MAX_SOILS, "the soils: n, k_c, k_φ, c, φ (rad), K each"),
     ("soil_course", 1, "the course's soil (its row of soil_tab); −1: Eq. 15"),
     ("soil_nseg", 1, "segments setting a soil"),
@@ -167,7 +167,7 @@ STATE = Layout("S_", (
     ("theta", 8, "the adaptive estimates μ̂, k̂ of each wheel (2·i + j)"),
     ("pcov", 16, "their covariances (4·i + 2·a + b)"),
     ("tcmd", 1, "N·m, the torque protocol's T_in command of the step"),
-    ("rut", 2 * NRUT * RUT_FIELDS, "the front wheels' ruts along x, a ring per track (physics/soil.py)"),
+    ("rut", 2 * NRUT * RUT_FIELDS, "the front wheels' ruts along x, a ring per track (physics/soil_law.py)"),
     ("lkidx", 1, "the lane keeping's path segment"), ("ridx", 1, "the chassis point's route segment"),
     ("sroute", 1, "m, the chassis point's arc length along the route"),
     ("ey", 1, "m, its cross-track error (left +)"),

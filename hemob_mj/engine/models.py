@@ -2,7 +2,7 @@
 vehicle, driveline and terrain grid, only the terrain replaced in it, and what the kernel
 found of MuJoCo's layout.
 
-A scene's MJCF (hemob_mj.build.model.scene_xml) depends on the terrain only through its
+A scene's MJCF (hemob_mj.mjcf.model.scene_xml) depends on the terrain only through its
 grid (rows, columns, extent, the visual decimation and texture sizes) and two numbers, the
 heights' range and lowest point, which set the heightfields' vertical size and their geoms'
 height. :class:`ModelCache` compiles the scene once per (MJCF with those two numbers left
@@ -46,7 +46,7 @@ class ModelCache:
         from hemob_mj.engine.binding import place_terrain, scene_args, scene_model
         if T.window is not None:
             return scene_model(v, T, topology, layout=layout)
-        from hemob_mj.build.model import assets, scene_xml
+        from hemob_mj.mjcf.model import assets, scene_xml
         kw = scene_args(T)
         kw["size"] = (*kw["size"][:2], _Z_RANGE, kw["size"][3])
         kw["z_offset"] = _Z_OFFSET

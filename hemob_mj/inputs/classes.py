@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, ValidationError
 
-from hemob_mj.inputs.soilspec import SoilKeys
+from hemob_mj.inputs.soil_keys import SoilKeys
 
 NODATA = -1          # a node the raster gives no class: it keeps the scenario's own maps
 

@@ -20,8 +20,8 @@ from importlib import resources
 import numpy as np
 import orjson
 
-from hemob_mj.build.model import CORNERS
-from hemob_mj.build.texture import mu_color
+from hemob_mj.mjcf.model import CORNERS
+from hemob_mj.mjcf.texture import mu_color
 
 FRAMES = (("world", "chassis"),) + tuple(("chassis", c) for c in CORNERS)   # /tf's, in order
 

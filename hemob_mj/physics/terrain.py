@@ -18,7 +18,7 @@ from pydantic import BaseModel, ConfigDict, Field, ValidationError, model_valida
 
 from hemob_mj.inputs.classes import ClassesTable
 from hemob_mj.inputs.route import RouteSpec
-from hemob_mj.inputs.soilspec import BekkerValues, SoilKeys
+from hemob_mj.inputs.soil_keys import BekkerValues, SoilKeys
 from hemob_mj.physics.terrain_fields import (drop_discs, drop_mask, grade_heights,  # noqa: F401
                                             ou_profile, random_field_2d, smooth_profile, smoothstep)
 from hemob_mj.physics.terrain_window import WINDOW, WINDOW_MARGIN, WindowMixin  # noqa: F401
@@ -164,7 +164,7 @@ class DemTable(BaseModel):
 
 class SoilTable(BekkerValues):
     """The scenario's ``[soil]`` table (docs/reference/files.md, [soil]): the tire–terrain law and, for
-    ``bekker-wong``, its soil, a named one (:data:`hemob_mj.physics.soils.SOILS`) or explicit
+    ``bekker-wong``, its soil, a named one (:data:`hemob_mj.physics.soil_catalog.SOILS`) or explicit
     values n, k_c, k_phi, c, phi, K (:class:`BekkerValues`, which also override a preset's)."""
     law: Literal["eq15", "bekker-wong"] = "eq15"
     preset: str | None = None
@@ -222,7 +222,7 @@ class Scenario(BaseModel):
             dem = self.terrain.read()
             course_window(dem, ox, ox + self.length, oy - self.width / 2, oy + self.width / 2, (ox, oy))
             if self.terrain.classes is not None:
-                from hemob_mj.physics.soils import SOILS
+                from hemob_mj.physics.soil_catalog import SOILS
                 self.terrain.classes.rows(PRESETS, SOILS)
             if self.route is not None:         # a GeoJSON route in the DEM's CRS; on the DEM
                 self.route.in_dem_frame(dem, (ox, oy))
@@ -294,7 +294,7 @@ def scenario_from_dict(data: dict, where: str = "", base: str | Path | None = No
 
 def soils_of(sc: Scenario, tire_width: float | None, where: str = ""):
     """(the course's soil or None, [(x0, x1, track, soil) of each segment that sets one]),
-    every soil of the scenario checked (:mod:`hemob_mj.physics.soil_places`; ScenarioError
+    every soil of the scenario checked (:mod:`hemob_mj.physics.soil_scenario`; ScenarioError
     naming the key, with ``tire_width`` b also k_c/b + k_φ ≤ 0)."""
     course, segs, _, _ = _soil_call("soils", sc, PRESETS, tire_width, where)
     return course, segs
@@ -308,9 +308,9 @@ def patch_soils_of(sc: Scenario, tire_width: float | None, where: str = ""):
 
 
 def _soil_call(fn: str, *args):
-    from hemob_mj.physics import soil_places
+    from hemob_mj.physics import soil_scenario
     try:
-        return getattr(soil_places, fn)(*args)
+        return getattr(soil_scenario, fn)(*args)
     except ValueError as e:
         raise ScenarioError(str(e)) from None
 
@@ -502,7 +502,7 @@ class Terrain(WindowMixin):
         """Every class of the raster under the terrain's extent mapped, before the grid or the
         window is made (a moving window would otherwise meet an unmapped class on its way)."""
         from hemob_mj.inputs.classes import check_classes_over
-        from hemob_mj.physics.soils import SOILS
+        from hemob_mj.physics.soil_catalog import SOILS
         t = self.scenario.terrain
         x0, x1, y0, y1 = self.extent
         box = (x0 + t.origin[0], x1 + t.origin[0], y0 + t.origin[1], y1 + t.origin[1])

@@ -1,0 +1,338 @@
+"""Soil as soil: the Bekker–Wong tire–terrain law (docs/soils.md), a wheel at a time, compiled.
+
+The law replaces Eq. 15's given μ_px, k and f_r by what follows from the soil's Bekker and
+Mohr–Coulomb parameters (n, k_c, k_φ, c, φ, K) and the tire (width b, diameter D, inflation
+plus carcass pressure p_t). References: J. Y. Wong, *Theory of Ground Vehicles*, 4th ed.
+(Wiley 2008), ch. 2 (pressure–sinkage, shear) and ch. 4 (rigid wheels and pneumatic tires on
+deformable terrain); M. Lyasko, "Slip sinkage effect in soil–vehicle mechanics",
+J. Terramechanics 47 (2010) 21–31.
+
+Normal direction (series of tire and soil). With k = k_c/b + k_φ, Bekker's pressure–sinkage
+p = k·z^n gives for a rigid wheel under load W the sinkage and compaction resistance
+
+    z_0 = [3W / ((3 − n)·b·k·√D)]^(2/(2n+1)),   R_c = b·k·z_0^(n+1)/(n+1)
+
+(Wong ch. 4, rigid wheel, whose denominator is (k_c + b·k_φ)·√D = b·k·√D). Its inverse W(z) = (3 − n)/3·b·k·√D·z^((2n+1)/2) is the soil's force at
+sinkage z. A pneumatic tire acts as a rigid wheel while the rigid wheel's ground pressure
+p_gcr = k·z_0^n stays below p_t; above, it flattens (Wong's elastic tire): a flat contact at
+pressure p_t, sinkage z_e = (p_t/k)^(1/n), R_c = b·k·z_e^(n+1)/(n+1), contact length
+l = W/(b·p_t). p_gcr ≤ p_t is z_0 ≤ z_e, so the soil's sinkage is min(z_0(W), z_e).
+
+The simulator's tire is a radial spring-damper (stiffness K_t, damping C_t) whose penetration
+into the original surface is d_0 (and its rate); it acts against the surface lowered by the
+sinkage, so the load W and the sinkage z solve
+
+    W = K_t·(d_0 − z) + C_t·ḋ_0 = W_soil(z / f_s),   z ∈ [z_rut, f_s·z_e] (:func:`contact`)
+
+a root of a decreasing function (unique); its end points are the rut's floor (compacted soil
+holds what compacted it) and the elastic tire's cap. The vehicle's ride height thus follows the
+sinkage through the tire's vertical force.
+
+Slip sinkage (Lyasko 2010): the sinkage grows with the slip i = min(|s|, 1) by the factor
+f_s = (1 + i)/(1 − 0.5·i) over the static sinkage (1 at rest, 4 at i = 1).
+
+Multi-pass: a rear wheel runs in its front wheel's rut of depth z_rut (below the original
+surface), on soil compacted to that depth (Bekker's approximation, no rebound): it sinks only
+where its load needs more than z_rut, and its compaction resistance is the work of compacting
+from z_rut to its own depth, R_c = b·k·(z^(n+1) − z_rut^(n+1))/(n+1). The ruts are carried
+along x on each track (:func:`rut_write`, :func:`rut_read`). The sinkage reported is z − z_rut,
+the depth below the surface the wheel meets.
+
+The ground's changes along x (:func:`ramp`). The equilibrium above is a wheel's on uniform soil.
+Where the ground under a wheel changes (onto a soil from hard ground, into a rut, onto another
+soil, off the soil), the equilibrium steps, but a rolling wheel meets the new ground with the
+front of its contact and is on it wholly only after travelling its contact length l: it descends
+(or climbs) from the old depth to the new one over about l, as it does rolling onto a ramp of
+slope σ = z/l. So the total depth z of the ground under the wheel deepens per step by at most its travel
+times σ, Δz ≤ max(|v_x|, |ω·r_w|)·dt·σ (the tread's travel over the ground: a spinning wheel
+digs in), σ the larger of the new ground's z_eq/l_eq and the last soil step's; where that holds
+z, the tire's force at the depth held is the load (the part of the contact still on the
+shallower ground carries the rest: the load is never below the equilibrium's). The front
+wheel's rut is written at that depth, so the rear wheel meets a rut with an entry slope (and
+its own ramp bounds its descent into a rut that begins abruptly). Off the soil, the depth the
+wheel left it at decays along the same slope on hard ground (Eq. 15 on a surface lowered by
+it: the exit slope). A steady state is unchanged (its equilibrium moves by far less than a
+step's bound), as is a wheel's rising out of the soil on uniform soil (fresh soil ahead of it
+holds it at its equilibrium). Left out: a step to a harder soil or a shallower rut floor stays
+a step (the wheel rises to its new equilibrium at once); the load the old ground carries during
+a transition is not resolved (the tire's force at the depth held stands for it); a wheel at
+rest (v_x = ω = 0) on the soil does not sink further under a growing load (the soil under it
+carries what it carried).
+
+Shear (Janosi–Hanamoto) over the contact length l (the arc of a rigid wheel, r·acos(1 − z/r),
+or the elastic tire's flat contact W/(b·p_t), whichever is longer): with the shear
+displacement growing as s·x along the contact, the thrust is
+
+    F = F_max·[1 − K/(s·l)·(1 − e^(−s·l/K))],   F_max = b·l·c + W·tan φ,
+
+made odd in s for braking. Lateral force from the same shear strength: the lateral shear
+displacement grows as x·tan α along the contact, F_y = −F_max·sign(α)·[1 − K/(|tan α|·l)·
+(1 − e^(−|tan α|·l/K))], scaled into the friction circle |F| ≤ F_max with F_x kept (as Eq. 15's
+combined slip in :mod:`hemob_mj.physics.tire`). μ_px for the indices is F(s→∞)/R_z = F_max/R_z,
+and k the slope's equivalent, dF/ds(0)/F_max = l/(2K); f_r = R_c/R_z. The relaxed slip states,
+the carcass damping and the rolling-resistance regularization are those of the Eq. 15 law.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numba
+import numpy as np
+
+from hemob_mj.physics.tire import V_ROLL_REG, sign
+
+SOIL_PARAMS = ("n", "k_c", "k_phi", "c", "phi", "K")   # phi in rad inside the law
+NRUT = 64              # rut cells per track (a ring along x)
+RUT_FIELDS = 3         # each cell: depth (m), cell index along x (tag), y of the write (m)
+RUT_Y_HALF = 0.5       # a rear wheel is in the rut when within this share of b of its centre line
+MAX_SOILS = 8          # different soils in one scenario (the course's and its segments')
+MAX_SOIL_SEGMENTS = 32  # segments that set a soil
+
+
+@dataclass(frozen=True)
+class Soil:
+    """A soil's Bekker and Mohr–Coulomb parameters: n, k_c (N/m^(n+1)), k_φ (N/m^(n+2)),
+    c (Pa), φ (deg), K (m)."""
+    n: float
+    k_c: float
+    k_phi: float
+    c: float
+    phi: float
+    K: float
+    source: str = ""
+
+    def array(self) -> np.ndarray:
+        """(n, k_c, k_φ, c, φ in rad, K), as the compiled law takes them."""
+        return np.array([self.n, self.k_c, self.k_phi, self.c, math.radians(self.phi), self.K])
+
+
+# ------------------------------------------------------------------ closed forms
+@numba.njit(cache=True)
+def rigid_sinkage(w, n, k, b, d):
+    """z_0 of a rigid wheel (diameter d, width b) under load w: [3W/((3−n)·b·k·√D)]^(2/(2n+1))."""
+    if w <= 0.0:
+        return 0.0
+    return (3.0 * w / ((3.0 - n) * b * k * math.sqrt(d))) ** (2.0 / (2.0 * n + 1.0))
+
+
+@numba.njit(cache=True)
+def rigid_load(z, n, k, b, d):
+    """The load under which a rigid wheel sinks z (the inverse of :func:`rigid_sinkage`)."""
+    if z <= 0.0:
+        return 0.0
+    return (3.0 - n) / 3.0 * b * k * math.sqrt(d) * z ** ((2.0 * n + 1.0) / 2.0)
+
+
+@numba.njit(cache=True)
+def compaction(z_from, z_to, n, k, b):
+    """R_c of compacting a strip of width b from depth z_from to z_to: b·k·(z_to^(n+1) − z_from^(n+1))/(n+1)."""
+    if z_to <= z_from:
+        return 0.0
+    return b * k * (z_to ** (n + 1.0) - z_from ** (n + 1.0)) / (n + 1.0)
+
+
+@numba.njit(cache=True)
+def elastic_sinkage(p_t, n, k):
+    """z_e = (p_t/k)^(1/n): the depth where the soil's pressure reaches the tire's."""
+    return (p_t / k) ** (1.0 / n)
+
+
+@numba.njit(cache=True)
+def slip_sinkage_factor(s):
+    """Lyasko's (1 + i)/(1 − 0.5·i), i = min(|s|, 1)."""
+    i = min(abs(s), 1.0)
+    return (1.0 + i) / (1.0 - 0.5 * i)
+
+
+@numba.njit(cache=True)
+def jh_shape(x):
+    """1 − (1 − e^(−x))/x for x ≥ 0 (Janosi–Hanamoto over a contact: x = s·l/K), and its
+    derivative in x; below x = 0.5, where the closed forms cancel, their Taylor series
+    Σ_j (−1)^(j+1)·x^j/(j+1)! (24 terms: the remainder is below 1e-30)."""
+    if x < 0.5:
+        t, u = 0.5 * x, 0.5
+        h, dh = t, u
+        for j in range(1, 24):
+            t *= -x / (j + 2)
+            u *= -x * (j + 1) / (j * (j + 2))
+            h += t
+            dh += u
+        return h, dh
+    e = math.exp(-x)
+    return 1.0 + math.expm1(-x) / x, (1.0 - e * (1.0 + x)) / (x * x)
+
+
+@numba.njit(cache=True)
+def contact_length(z, r, w, b, p_t):
+    """l = max(r·acos(1 − z/r), W/(b·p_t)): the rigid arc or the elastic tire's flat contact."""
+    arc = r * math.acos(max(1.0 - z / r, -1.0)) if z > 0.0 else 0.0
+    flat = w / (b * p_t) if w > 0.0 else 0.0
+    return max(arc, flat)
+
+
+# ------------------------------------------------------------------ the normal direction
+@numba.njit(cache=True)
+def contact(d0, rate, k_t, c_t, z_rut, f_s, n, k, b, d, p_t):
+    """(W, z): the tire's load and the total depth below the original surface of the tire
+    (penetration d0 into the original surface, rate ḋ0, stiffness k_t, damping c_t) on soil
+    with a rut of depth z_rut, slip-sinkage factor f_s: the root in z of
+    K_t·(d0 − z) + C_t·ḋ0 = W_soil(z/f_s) on [z_rut, max(z_rut, f_s·z_e)]."""
+    lo = z_rut
+    if d0 <= lo:
+        return 0.0, lo                    # off the ground (or above the rut's floor)
+    f_lo = k_t * (d0 - lo) + c_t * rate
+    if f_lo <= 0.0:
+        return 0.0, lo                    # the tire is leaving the ground: it does not pull
+    if f_lo <= rigid_load(lo / f_s, n, k, b, d):
+        return f_lo, lo                   # the compacted floor holds it
+    hi = max(lo, f_s * elastic_sinkage(p_t, n, k))
+    f_hi = k_t * (d0 - hi) + c_t * rate
+    if f_hi >= rigid_load(hi / f_s, n, k, b, d):
+        return max(f_hi, 0.0), hi         # elastic tire: flat contact at p_t
+    # the root of g(z) = tire(z) − soil(z), decreasing: safeguarded Newton in a bracket
+    hi = min(hi, d0 + c_t * rate / k_t)   # the tire's force is zero there, the soil's not
+    e = 0.5 * (n + 0.5)                   # W_soil ∝ z^e
+    z = 0.5 * (lo + hi)
+    for _ in range(100):
+        ws = rigid_load(z / f_s, n, k, b, d)
+        g = k_t * (d0 - z) + c_t * rate - ws
+        if g > 0.0:
+            lo = z
+        else:
+            hi = z
+        dg = -k_t - (e * ws / z if z > 0.0 else 0.0)
+        zn = z - g / dg
+        if not (lo < zn < hi):
+            zn = 0.5 * (lo + hi)
+        done = abs(zn - z) <= 1e-15 * z or hi - lo <= 1e-15 * hi
+        z = zn
+        if done:
+            break
+    return max(k_t * (d0 - z) + c_t * rate, 0.0), z
+
+
+# ------------------------------------------------------------------ the ground's changes along x
+@numba.njit(cache=True)
+def descent_slope(w, z, r, b, p_t):
+    """σ = z/l: the slope over the contact length l (:func:`contact_length`) of a descent by the
+    total depth z under load W (off the ground, W = 0: the rigid arc of a rut's floor z)."""
+    l = contact_length(z, r, w, b, p_t)
+    return z / l if l > 0.0 else 0.0
+
+
+@numba.njit(cache=True)
+def ramp(w, z, d0, rate, k_t, c_t, zeta, dz):
+    """(W, z): the equilibrium (W, z) of :func:`contact` with the depth of the ground under the
+    wheel deepened by at most ``dz`` from the last step's ``zeta`` (the wheel's travel times the
+    slope σ = z/l of :func:`descent_slope`). Where that holds it, the tire's force at the depth
+    held, K_t·(d0 − z) + C_t·ḋ0, is the load: more than the equilibrium's (the part of the
+    contact still on the shallower ground carries the rest), and 0 only where the tire is above
+    that ground and off the soil."""
+    if z <= zeta + dz:
+        return w, z
+    z = zeta + dz
+    if w <= 0.0 and d0 <= z:
+        return 0.0, z
+    return max(k_t * (d0 - z) + c_t * rate, 0.0), z
+
+
+# ------------------------------------------------------------------ the ruts
+@numba.njit(cache=True)
+def rut_write(rut, track, x, y, z, dx):
+    """The front wheel of ``track`` (0 left, 1 right) leaves a rut of depth z at (x, y):
+    into the ring ``rut`` (2·NRUT·RUT_FIELDS) at x's cell."""
+    cell = math.floor(x / dx)
+    at = (track * NRUT + int(cell % NRUT)) * RUT_FIELDS
+    rut[at], rut[at + 1], rut[at + 2] = z, cell, y
+
+
+@numba.njit(cache=True)
+def rut_cell(rut, track, cell, y, half_width):
+    """The depth of the rut ``cell`` of ``track``: 0 where the front wheel left none there (a
+    cell written for another x, or a rut further than ``half_width`` across)."""
+    at = (track * NRUT + int(cell % NRUT)) * RUT_FIELDS
+    if rut[at + 1] == cell and abs(rut[at + 2] - y) <= half_width and rut[at] > 0.0:
+        return rut[at]
+    return 0.0
+
+
+@numba.njit(cache=True)
+def rut_read(rut, track, x, y, dx, half_width):
+    """The rut depth the front wheel of ``track`` left at (x, y): linear between the depths of
+    the cells' centres (a rut's floor has no steps of a cell; its entry and exit are slopes
+    of at least a cell), 0 where it left none."""
+    u = x / dx - 0.5
+    cell = math.floor(u)
+    f = u - cell
+    z0 = rut_cell(rut, track, cell, y, half_width)
+    z1 = rut_cell(rut, track, cell + 1.0, y, half_width)
+    return z0 + f * (z1 - z0)
+
+
+# ------------------------------------------------------------------ one wheel's step
+@numba.njit(cache=True)
+def soil_wheel(s, tan_a, omega, r_w, v_x, v_y, d0, rate, z_rut, soil, b, r, p_t, k_t, c_t,
+               sigma, v_eps, zeta, j_spin, m_corner, dt):
+    """One wheel's step of the Bekker–Wong law: (s', tan_a', F_x, F_y, R_x
+    (signed, along +e_x), R_z, z (total depth), R_c, μ_px (F_max/R_z) and k (l/(2K)).
+    ``soil``: (n, k_c, k_φ, c, φ (rad), K); b, r the tire's width and radius; p_t its
+    inflation plus carcass pressure; k_t, c_t its radial stiffness and damping."""
+    w, z = soil_contact(s, d0, rate, z_rut, soil, b, r, p_t, k_t, c_t)
+    return soil_shear(s, tan_a, omega, r_w, v_x, v_y, w, z, z_rut, soil, b, r, p_t,
+                      sigma, v_eps, zeta, j_spin, m_corner, dt)
+
+
+@numba.njit(cache=True)
+def soil_contact(s, d0, rate, z_rut, soil, b, r, p_t, k_t, c_t):
+    """(W, z) of :func:`contact` for slip s on ``soil`` (n, k_c, k_φ, c, φ (rad), K)."""
+    k = soil[1] / b + soil[2]
+    return contact(d0, rate, k_t, c_t, z_rut, slip_sinkage_factor(s), soil[0], k, b, 2.0 * r, p_t)
+
+
+@numba.njit(cache=True)
+def soil_shear(s, tan_a, omega, r_w, v_x, v_y, w, z, z_rut, soil, b, r, p_t,
+               sigma, v_eps, zeta, j_spin, m_corner, dt):
+    """The rest of :func:`soil_wheel`'s step at the load W and total depth z its normal direction
+    gave (:func:`soil_contact`, perhaps :func:`ramp`): the same ten values."""
+    n, k_c, k_phi, c, phi, kj = soil[0], soil[1], soil[2], soil[3], soil[4], soil[5]
+    k = k_c / b + k_phi
+    r_c = compaction(z_rut, z, n, k, b) if w > 0.0 else 0.0
+    l = contact_length(z, r, w, b, p_t) if w > 0.0 else 0.0
+    f_peak = b * l * c + w * math.tan(phi) if w > 0.0 else 0.0
+    # --- longitudinal relaxed slip, implicit Euler (tire.wheel_step's)
+    v_t = omega * r_w
+    g = dt / sigma
+    v_ref = math.hypot(max(abs(v_t), abs(v_x)), v_eps)
+    s_new = (s + g * (v_t - v_x)) / (1.0 + g * v_ref)
+    lk = l / kj
+    shape, slope = jh_shape(abs(s_new) * lk)
+    c_x = f_peak * lk * slope                                   # ∂F_x/∂s
+    d_x = 2.0 * zeta * math.sqrt(c_x * sigma * j_spin) / r_w
+    f_x = f_peak * sign(s_new) * shape + d_x * (s_new - s) / dt
+    f_x = min(max(f_x, -f_peak), f_peak)
+    # --- lateral relaxed tan α, implicit Euler; Janosi–Hanamoto in the lateral shear
+    a_new = (tan_a + g * v_y) / (1.0 + g * math.hypot(v_x, v_eps))
+    shape_y, slope_y = jh_shape(abs(a_new) * lk)
+    c_y = f_peak * lk * slope_y
+    d_y = 2.0 * zeta * math.sqrt(c_y * sigma * m_corner)
+    f_y = -(f_peak * sign(a_new) * shape_y + d_y * (a_new - tan_a) / dt)
+    room = math.sqrt(max(f_peak * f_peak - f_x * f_x, 0.0))
+    f_y = min(max(f_y, -room), room)
+    # --- compaction resistance, opposing travel
+    r_x = -r_c * v_x / math.sqrt(v_x * v_x + V_ROLL_REG * V_ROLL_REG)
+    return s_new, a_new, f_x, f_y, r_x, w, z, r_c, (f_peak / w if w > 0.0 else 0.0), 0.5 * lk
+
+
+@numba.njit(cache=True)
+def soil_wheels(s, tan_a, omega, r_w, v_x, v_y, d0, rate, z_rut, soil, b, r, p_t, k_t, c_t,
+                sigma, v_eps, zeta, j_spin, m_corner, dt):
+    """:func:`soil_wheel` over 1-D arrays: a (10, N) array."""
+    m = s.shape[0]
+    res = np.empty((10, m))
+    for i in range(m):
+        one = soil_wheel(s[i], tan_a[i], omega[i], r_w[i], v_x[i], v_y[i], d0[i], rate[i], z_rut[i], soil, b,
+                         r, p_t, k_t, c_t, sigma, v_eps, zeta, j_spin, m_corner, dt)
+        for q in range(10):
+            res[q, i] = one[q]
+    return res
