@@ -10,7 +10,8 @@ from pathlib import Path
 
 # Only what every command needs is imported here (docs/performance.md, start-up): each command
 # imports its own modules, so that `hemob --help` needs neither numba nor MuJoCo.
-from hemob_mj.apps.outpaths import BadInput, check_out_dir, check_out_file  # noqa: F401 — re-exported
+from hemob_mj.apps.cliargs import (BadInput, _Parser, _probe_writable, _ranged, check_out_dir,  # noqa: F401
+                                    check_out_file)
 from hemob_mj.physics.driveline_names import DRIVELINES
 
 EXIT_OK, EXIT_ERROR, EXIT_BAD_INPUT, EXIT_DIVERGED = 0, 1, 2, 3
@@ -21,27 +22,6 @@ def safe_name(text: str) -> str:
     the task module, and numba with it, imported only when a command names a folder)."""
     from hemob_mj.engine.task import safe_name as name
     return name(text)
-
-
-class _Parser(argparse.ArgumentParser):
-    def error(self, message):  # one line, no usage dump
-        raise BadInput(f"{self.prog}: {message}")
-
-
-def _ranged(name, lo, hi, kind=float, lo_open=False):
-    def conv(text):
-        try:
-            x = kind(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
-        if kind is float and not math.isfinite(x):
-            raise argparse.ArgumentTypeError(f"must be finite, got {text}")
-        ok = (x > lo if lo_open else x >= lo) and x <= hi
-        if not ok:
-            rng = f"{'(' if lo_open else '['}{lo}, {hi}]"
-            raise argparse.ArgumentTypeError(f"{x} is outside the accepted range {rng}")
-        return x
-    return conv
 
 
 def check_fit(vehicle, sc, where: str = "") -> None:
@@ -266,6 +246,11 @@ def check_compare_out(out: Path, params: dict, force: bool) -> None:
                        "or --force to overwrite it")
     if (out / "summary.csv").exists() or (out / "report.md").exists():
         raise BadInput(f"--out: {out} holds results of another run; give another --out or --force to overwrite them")
+
+
+def cmd_model(args) -> int:
+    from hemob_mj.apps.scene_export import export
+    return export(args, *_terrain(args, args.duration, 8.0))
 
 
 def cmd_compare(args) -> int:
@@ -655,6 +640,9 @@ def build_parser() -> argparse.ArgumentParser:
     s.add_argument("--rate", type=_ranged("--rate", 0.0, 1000.0, float), default=None,
                    help="the live view's pace, simulated seconds per real second (default 1; 0: unpaced)")
     s.set_defaults(func=cmd_simulate)
+
+    from hemob_mj.apps.scene_export import add_parser as _model_parser
+    _model_parser(sub, common, cmd_model)
 
     c = sub.add_parser("compare", help="the study: drivelines × terrains, figures and report")
     c.add_argument("--terrains", default="soil,meadow,asphalt",

@@ -1,13 +1,37 @@
-"""The command line's bad input and its output paths, checked before anything runs (exit 2,
-one line naming the option): :mod:`hemob_mj.apps.cli` re-exports them."""
+"""The command line's argument checks: the one-line error every bad input exits 2 with
+(:class:`BadInput`), the parser that raises it instead of printing usage, numeric options
+with their ranges, and output paths checked before anything runs."""
 from __future__ import annotations
 
+import argparse
+import math
 import os
 from pathlib import Path
 
 
 class BadInput(Exception):
-    """Bad input: the command says it in one line and exits 2."""
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, no usage dump
+        raise BadInput(f"{self.prog}: {message}")
+
+
+def _ranged(name, lo, hi, kind=float, lo_open=False):
+    def conv(text):
+        try:
+            x = kind(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"not a number: {text!r}") from None
+        if kind is float and not math.isfinite(x):
+            raise argparse.ArgumentTypeError(f"must be finite, got {text}")
+        ok = (x > lo if lo_open else x >= lo) and x <= hi
+        if not ok:
+            rng = f"{'(' if lo_open else '['}{lo}, {hi}]"
+            raise argparse.ArgumentTypeError(f"{x} is outside the accepted range {rng}")
+        return x
+    return conv
 
 
 def check_out_dir(path, field: str = "--out") -> Path:
