@@ -173,7 +173,7 @@ def test_energy_balance_with_the_differentials_losses(rear):
 
 
 def test_open_layouts_keep_todays_mjcf():
-    from hemob_mj.build.model import driveline_xml
+    from hemob_mj.mjcf.model import driveline_xml
     from hemob_mj.physics.driveline import DiffLayout
     v = load_vehicle()
     for topo, center in (("conventional", "open"), ("heptu", "heptu")):
@@ -211,6 +211,7 @@ def test_vehicle_file_defines_and_must_agree():
         resolve_layout(None, replace(load_vehicle(), driveline={"center": "heptu"}).driveline)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("body, key", [
     ('center = "torsen"\ntorsen_bias = 1.0', "driveline.torsen_bias"),
     ('rear_axle = "clutch"\nclutch_preload = -5.0', "driveline.clutch_preload"),

@@ -5,7 +5,10 @@ import importlib.util
 from pathlib import Path
 
 import numpy as np
+import pytest
 from conftest import stderr_tail
+
+pytestmark = pytest.mark.slow      # the examples and scripts end to end, most in subprocesses
 
 EX = Path(__file__).resolve().parents[1] / "examples"
 
@@ -35,7 +38,7 @@ def test_cem_policy_search_runs_and_evaluates_on_held_out_seeds(capsys):
 
 
 def test_the_slip_equalizer_loads_as_a_plugin():
-    from hemob_mj.apps.plugins import resolve
+    from hemob_mj.apps.controller_plugins import resolve
     from hemob_mj.inputs.vehicle import load_vehicle
     cs = resolve(f"{EX / 'slip_equalizer.py'}:SlipEqualizer")
     assert cs.label == "slip-equalizer"

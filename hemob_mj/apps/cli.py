@@ -8,14 +8,20 @@ import os
 import sys
 from pathlib import Path
 
-from hemob_mj.physics.driveline import DRIVELINES
-from hemob_mj.engine.task import safe_name  # noqa: F401 — re-exported (hemob_mj.apps.cli.safe_name)
+# Only what every command needs is imported here (docs/performance.md, start-up): each command
+# imports its own modules, so that `hemob --help` needs neither numba nor MuJoCo.
+from hemob_mj.apps.cliargs import (BadInput, _Parser, _probe_writable, _ranged, check_out_dir,  # noqa: F401
+                                    check_out_file)
+from hemob_mj.physics.driveline_names import DRIVELINES
 
 EXIT_OK, EXIT_ERROR, EXIT_BAD_INPUT, EXIT_DIVERGED = 0, 1, 2, 3
 
 
-from hemob_mj.apps.cliargs import (BadInput, _Parser, _probe_writable, _ranged, check_out_dir,  # noqa: F401
-                                    check_out_file)
+def safe_name(text: str) -> str:
+    """:func:`hemob_mj.engine.task.safe_name` (re-exported as ``hemob_mj.apps.cli.safe_name``;
+    the task module, and numba with it, imported only when a command names a folder)."""
+    from hemob_mj.engine.task import safe_name as name
+    return name(text)
 
 
 def check_fit(vehicle, sc, where: str = "") -> None:
@@ -40,7 +46,7 @@ def check_fit(vehicle, sc, where: str = "") -> None:
 
 
 def _terrain(args, duration, speed_est):
-    from hemob_mj.build.model import check_model
+    from hemob_mj.mjcf.model import check_model
     from hemob_mj.engine.task import course_length
     from hemob_mj.physics.terrain import PRESET_NAMES, ScenarioError, Terrain, load_scenario, preset_scenario
     from hemob_mj.inputs.vehicle import load_vehicle
@@ -66,7 +72,7 @@ def _terrain(args, duration, speed_est):
 
 def _controller(args, vehicle=None):
     """(label, ControllerSpec or None) of simulate's --driveline / --controller pair."""
-    from hemob_mj.apps.plugins import PluginError, resolve
+    from hemob_mj.apps.controller_plugins import PluginError, resolve
     specs = args.controller or []
     if len(specs) > 1:
         raise BadInput("--controller: a run takes one controller; give it once")
@@ -93,7 +99,7 @@ def _protocol(args):
 
 def _make(cspec, vehicle):
     """The controller of a --controller spec for ``vehicle`` (None for none); its errors are bad input."""
-    from hemob_mj.apps.plugins import PluginError
+    from hemob_mj.apps.controller_plugins import PluginError
     try:
         return None if cspec is None else cspec.make(vehicle)
     except PluginError as e:
@@ -258,8 +264,8 @@ def cmd_compare(args) -> int:
     terrains = [t.strip() for t in args.terrains.split(",") if t.strip()]
     if not terrains:
         raise BadInput("--terrains: give at least one of soil, meadow, asphalt or a scenario .toml file")
-    from hemob_mj.build.model import check_model
-    from hemob_mj.apps.plugins import PluginError, resolve
+    from hemob_mj.mjcf.model import check_model
+    from hemob_mj.apps.controller_plugins import PluginError, resolve
     from hemob_mj.physics.terrain import PRESET_NAMES, load_scenario
     from hemob_mj.inputs.vehicle import load_vehicle
     vehicle = load_vehicle(args.vehicle)
@@ -421,7 +427,7 @@ def on_dask(args, fn, *a, **kw):
 
 
 def cmd_sweep(args) -> int:
-    from hemob_mj.apps.plugins import PluginError, resolve
+    from hemob_mj.apps.controller_plugins import PluginError, resolve
     from hemob_mj.apps.sweep import load_spec, sweep
     specs = []
     for spec in args.controller or []:
@@ -500,7 +506,7 @@ def cmd_area(args) -> int:
 
 def cmd_bench(args) -> int:
     from hemob_mj.apps.bench import bench, check_out, check_text, make_plan
-    from hemob_mj.apps.plugins import PluginError, resolve
+    from hemob_mj.apps.controller_plugins import PluginError, resolve
     try:
         specs = [resolve(spec) for spec in args.controller or []]
     except PluginError as e:
@@ -580,7 +586,7 @@ def _add_map_commands(sub) -> None:
     ar.add_argument("--quiet", action="store_true")
     ar.set_defaults(func=cmd_area)
 
-    from hemob_mj.apps.bench import DEFAULT_SEEDS
+    from hemob_mj.apps.maps import DEFAULT_SEEDS
     b = sub.add_parser("bench", help="score every driveline and controller on the standard mobility maps")
     b.add_argument("--drivelines", default=None, metavar="A,B,...",
                    help="built-in names or --controller labels, each optionally NAME@VEHICLE.toml "
@@ -726,19 +732,26 @@ def _num_text(x, fmt: str) -> str:
     return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
 
 
+# The errors that are bad input (exit 2), by module: a module is imported by the command that
+# raises its error, never here for the sake of an ``except``.
+_BAD_INPUT_ERRORS = (("hemob_mj.physics.terrain", "ScenarioError"), ("hemob_mj.apps.sweep", "SweepSpecError"),
+                     ("hemob_mj.apps.area", "AreaSpecError"), ("hemob_mj.inputs.dem", "DemError"))
+
+
+def _loaded_errors(names) -> tuple[type, ...]:
+    """The exception classes of ``names`` whose modules are imported (an error of a module
+    not imported cannot have been raised)."""
+    return tuple(getattr(sys.modules[m], c) for m, c in names if m in sys.modules)
+
+
 def main(argv=None) -> int:
-    from hemob_mj.apps.area import AreaSpecError
-    from hemob_mj.apps.sweep import SweepSpecError
-    from hemob_mj.inputs.dem import DemError
-    from hemob_mj.physics.terrain import ScenarioError
-    from hemob_mj.inputs.vehicle import VehicleError
     try:
         args = build_parser().parse_args(argv)
         return args.func(args)
-    except (BadInput, ScenarioError, SweepSpecError, AreaSpecError, DemError) as e:
+    except (BadInput, *_loaded_errors(_BAD_INPUT_ERRORS)) as e:
         say(str(e))
         return EXIT_BAD_INPUT
-    except VehicleError as e:    # bad vehicle description
+    except _loaded_errors([("hemob_mj.inputs.vehicle", "VehicleError")]) as e:    # bad vehicle description
         say(f"hemob: {e}")
         return EXIT_BAD_INPUT
     except KeyboardInterrupt:

@@ -5,7 +5,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from hemob_mj.apps.cliargs import BadInput, check_out_dir
-from hemob_mj.physics.driveline import HEPTU_DRIVELINES
+from hemob_mj.physics.driveline_names import HEPTU_DRIVELINES
 
 # the drivelines the plugin carries so far (open differentials, the HE-PTU)
 MODEL_DRIVELINES = ("conventional",) + HEPTU_DRIVELINES

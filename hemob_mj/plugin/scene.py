@@ -69,7 +69,7 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann") -> tuple[str,
     (the plugin actuator ``steer``, the mean front steer angle, Ackermann to the wheels) or
     ``wheels`` (the vehicle's own position servos ``FL_steer`` and ``FR_steer``, one angle each,
     as hemob's runs steer them)."""
-    from hemob_mj.build.model import assets, scene_xml
+    from hemob_mj.mjcf.model import assets, scene_xml
     from hemob_mj.engine.binding import _vis_steps, scene_args
     register()
     v, T, topo = sim.v, sim.terrain, sim.topology
