@@ -193,24 +193,29 @@ def _report_stop(cmd: str, res, out: Path | None) -> int | None:
 
 
 def _live_view(args):
-    """simulate's live view (--live, --host, --port, --rate), started: None without --live."""
+    """simulate's live view (--live, --host, --port, --rate), its address checked: None without
+    --live. The run starts its server once the log's channels exist (hemob_mj.io.live), and
+    the address is printed then."""
     if not args.live:
         return None
     from hemob_mj.io.live import DEFAULT_HOST, DEFAULT_PORT, LiveError, LiveView
+
+    def announce(view):
+        if not args.quiet:
+            print(f"hemob simulate: live view on ws://{view.host}:{view.port} (Foxglove: open connection)",
+                  file=sys.stderr)
     view = LiveView(args.host or DEFAULT_HOST, DEFAULT_PORT if args.port is None else args.port,
-                    1.0 if args.rate is None else args.rate)
+                    1.0 if args.rate is None else args.rate, on_start=announce)
     try:
-        view.start()
+        view.check()
     except LiveError as e:
         raise BadInput(str(e)) from None
-    if not args.quiet:
-        print(f"hemob simulate: live view on ws://{view.host}:{view.port} (Foxglove: open connection)",
-              file=sys.stderr)
     return view
 
 
 def cmd_simulate(args) -> int:
     from hemob_mj.engine.runner import run
+    from hemob_mj.io.live import LiveError
     label, cspec = _controller(args)
     given = [f"--{k}" for k in ("host", "port", "rate") if getattr(args, k) is not None]
     if given and not args.live:
@@ -232,6 +237,8 @@ def cmd_simulate(args) -> int:
                   args.duration, out_dir=out,
                   terrain_name=name, seed=seed, progress=sys.stderr.isatty() and not args.quiet,
                   controller=ctrl, live=live)
+    except LiveError as e:      # the port taken since it was checked: exit 2, before run.mcap
+        raise BadInput(str(e)) from None
     finally:
         if live is not None:
             live.stop()

@@ -404,11 +404,15 @@ def _open_log(out_dir, sim, vehicle, terrain, driveline, protocol, duration, nam
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").unlink(missing_ok=True)    # never leave a stale summary
+    # every topic of the run from the start (a live view advertises them as a viewer connects):
+    # Foxglove's official schemas, and /adaptive where the controller reports its estimates
+    channels = [(topic, schema_name, fg.schema_text(topic)) for topic, (schema_name, _) in fg.SCHEMAS.items()]
+    if callable(getattr(sim.controller, "diagnostics", None)):
+        channels.append(("/adaptive", "hemob.AdaptiveEstimate", json.dumps(ADAPTIVE_SCHEMA).encode()))
     log = McapLog(out / "run.mcap", metadata={
         "driveline": driveline, "terrain": name, "seed": seed, "protocol": protocol.kind,
-        "duration": duration, "vehicle": vehicle.name, "hemob_version": __version__}, live=live)
-    for topic, (schema_name, _) in fg.SCHEMAS.items():       # Foxglove's official schemas
-        log.register_text(topic, schema_name, fg.schema_text(topic))
+        "duration": duration, "vehicle": vehicle.name, "hemob_version": __version__}, live=live,
+        channels=channels)
     reach = terrain.scenario.start_x + 1.3 * max(protocol.speed, 10.0) * duration + 20.0
     if not sim.route.default:
         reach = None               # a route may go anywhere on its terrain: the scene shows all of it

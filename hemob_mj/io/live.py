@@ -3,9 +3,18 @@ WebSocket server (``foxglove.start_server``) on a context in which the run log
 (hemob_mj.io.log.McapLog) opens a twin of each of its channels, so that every channel of run.mcap
 is advertised to the Foxglove app and every message is streamed as it is logged, paced to
 ``rate`` times real time. A message logged once (the scene) is latched: a viewer that
-subscribes later gets it too."""
+subscribes later gets it too.
+
+The server starts once every channel of the run is in its context (McapLog makes them all,
+then calls :meth:`LiveView.start`), so that a viewer is advertised every channel as it
+connects. A channel made while a viewer is connected is advertised to it at once, and the
+SDK's server can then take that viewer's subscription to it before it has recorded the channel
+as advertised to it (seen with foxglove-sdk 0.30, in about one early viewer in five): the
+server answers "Unknown channel ID" and the channel never streams to that viewer."""
 from __future__ import annotations
 
+import errno
+import socket
 import time
 
 DEFAULT_HOST = "127.0.0.1"
@@ -23,18 +32,57 @@ class LiveView:
     :meth:`pace` before each message."""
 
     def __init__(self, host: str = DEFAULT_HOST, port: int = DEFAULT_PORT, rate: float = 1.0,
-                 name: str = "hemob"):
+                 name: str = "hemob", on_start=None):
         if not rate >= 0.0:
             raise LiveError(f"--rate: {rate} is outside the accepted range [0, inf)")
         self.host, self.port, self.rate, self.name = host, int(port), float(rate), name
+        self.on_start = on_start  # called with the view once it serves (its port known)
         self.context = None
         self.server = None
+        self._channels = {}       # topic → the channel of this view's context
         self._origin = None       # the real time at which simulated time 0 is due
-        self._latched = {}        # topic → (channel, message, log time) sent to late subscribers
+        self._latched = {}        # topic → (channel, messages, log time) sent to late subscribers
+
+    def _context(self):
+        if self.context is None:
+            import foxglove
+            self.context = foxglove.Context()
+        return self.context
+
+    def channel(self, topic: str, schema_name: str, schema: bytes):
+        """The view's JSON channel of ``topic`` (made on first call) with the JSON Schema
+        ``schema`` (its text). Make every channel before :meth:`start` (see the module's
+        note); one made later is advertised to the viewers connected then."""
+        ch = self._channels.get(topic)
+        if ch is None:
+            from foxglove import Channel, Schema
+            ch = self._channels[topic] = Channel(
+                topic, schema=Schema(name=schema_name, encoding="jsonschema", data=schema),
+                message_encoding="json", context=self._context())
+        return ch
+
+    def check(self) -> None:
+        """Whether the address can be served, before anything else runs (the server starts
+        later, once the run's channels exist): raises :class:`LiveError` naming ``--port``
+        where it is in use, ``--host`` where it cannot be bound. (The server binds as this
+        probe does, with SO_REUSEADDR; :meth:`start` raises the same should the port have
+        been taken meanwhile.)"""
+        if self.server is not None:
+            return
+        try:
+            family, kind, proto, _, addr = socket.getaddrinfo(self.host, self.port,
+                                                              type=socket.SOCK_STREAM)[0]
+            with socket.socket(family, kind, proto) as s:
+                s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+                s.bind(addr)
+        except OSError as e:
+            field = "--port" if e.errno == errno.EADDRINUSE else "--host"
+            raise LiveError(f"{field}: cannot serve the live view on {self.host}:{self.port}: "
+                            f"{e.strerror or e}") from None
 
     def start(self) -> LiveView:
-        """Bind and serve (once). Raises :class:`LiveError` naming ``--port`` where the
-        address is in use, ``--host`` where it cannot be bound at all."""
+        """Bind and serve (once) the channels made so far. Raises :class:`LiveError` naming
+        ``--port`` where the address is in use, ``--host`` where it cannot be bound at all."""
         if self.server is not None:
             return self
         import foxglove
@@ -46,24 +94,29 @@ class LiveView:
             def on_subscribe(self, client, channel) -> None:
                 held = view._latched.get(channel.topic)
                 if held is not None:
-                    held[0].log(held[1], log_time=held[2])
+                    for msg in held[1]:
+                        held[0].log(msg, log_time=held[2])
 
-        self.context = foxglove.Context()
         try:
             self.server = foxglove.start_server(name=self.name, host=self.host, port=self.port,
-                                                context=self.context, server_listener=Listener())
+                                                context=self._context(), server_listener=Listener())
         except RuntimeError as e:
             why = str(e).split(": ", 1)[-1]
             field = "--port" if "in use" in why.lower() else "--host"
             raise LiveError(f"{field}: cannot serve the live view on {self.host}:{self.port}: {why}") \
                 from None
         self.port = self.server.port
+        if self.on_start is not None:
+            self.on_start(self)
         return self
 
     def latch(self, channel, message, log_time: int) -> None:
-        """``message`` (its bytes, on ``channel``, one of
-        :attr:`context`'s) is sent again to each client that subscribes to it from now on."""
-        self._latched[channel.topic()] = (channel, message, log_time)
+        """``message`` (its bytes, or a list of messages' bytes, on ``channel``, one of
+        :attr:`context`'s) is sent again to each client that subscribes to it from now on
+        (to every client subscribed to it: the SDK logs to one client only by a sink id, which
+        its Python clients do not carry)."""
+        msgs = [message] if isinstance(message, (bytes, bytearray, str)) else list(message)
+        self._latched[channel.topic()] = (channel, msgs, log_time)
 
     def pace(self, t: float) -> None:
         """Wait until simulated time ``t`` is due (the first message sets the clock; a run

@@ -94,7 +94,10 @@ class McapLog:
     topic, schema and encoding) in the live view's context, whose WebSocket server streams
     every message the file gets, paced to ``live.rate`` times real time. (Two contexts, so
     that a message logged once, the scene, can be sent again to a viewer that connects
-    later without writing it into the file twice.)
+    later without writing it into the file twice.) The view's server starts here, before the
+    file is opened, once the twins of the hemob topics and of ``channels`` (more topics, as
+    (topic, schema name, JSON Schema text)) exist: give every topic of the run there, so that
+    each viewer is advertised all of them as it connects (hemob_mj.io.live says why).
 
     A chunk is finished and handed to the operating system every ``flush_period`` of
     simulated time (the first message at or after each multiple of it starts a new chunk),
@@ -102,11 +105,15 @@ class McapLog:
     :func:`read_log` reads every complete chunk of an unfinished file."""
 
     def __init__(self, path: str | Path, metadata: dict[str, str] | None = None,
-                 flush_period: float = FLUSH_PERIOD, live=None):
+                 flush_period: float = FLUSH_PERIOD, live=None, channels=()):
         import foxglove
         self.path = Path(path)
         self._live = live
+        topics = [(topic, name, json.dumps(schema).encode()) for topic, (name, schema) in SCHEMAS.items()]
+        topics += list(channels)
         if live is not None:
+            for topic, name, schema in topics:
+                live.channel(topic, name, schema)
             live.start()
         self.context = foxglove.Context()
         self._flush_period = flush_period
@@ -116,8 +123,8 @@ class McapLog:
         self._ch: dict[str, object] = {}         # the file's channel of each topic
         self._live_ch: dict[str, object] = {}    # the live view's
         self._closed = False
-        for topic, (name, schema) in SCHEMAS.items():
-            self.register(topic, name, schema)
+        for topic, name, schema in topics:
+            self.register_text(topic, name, schema)
         if metadata:
             self._w.write_metadata("hemob.run", {k: str(v) for k, v in metadata.items()})
         self._w.flush()      # header and metadata on disk before the first message
@@ -132,16 +139,14 @@ class McapLog:
         self.register_text(topic, schema_name, json.dumps(schema).encode())
 
     def register_text(self, topic: str, schema_name: str, schema: bytes) -> None:
-        """A JSON channel with the JSON Schema ``schema`` (its text, registered verbatim)."""
+        """A JSON channel with the JSON Schema ``schema`` (its text, registered verbatim).
+        With a live view, one given at construction is already advertised; another is
+        advertised to the viewers connected now (see the class's note)."""
         from foxglove import Channel, Schema
-        self._channels(topic, lambda ctx: Channel(
-            topic, schema=Schema(name=schema_name, encoding="jsonschema", data=schema),
-            message_encoding="json", context=ctx))
-
-    def _channels(self, topic: str, make) -> None:
-        self._ch[topic] = make(self.context)
+        self._ch[topic] = Channel(topic, schema=Schema(name=schema_name, encoding="jsonschema", data=schema),
+                                  message_encoding="json", context=self.context)
         if self._live is not None:
-            self._live_ch[topic] = make(self._live.context)
+            self._live_ch[topic] = self._live.channel(topic, schema_name, schema)
 
     def has(self, topic: str) -> bool:
         return topic in self._ch
