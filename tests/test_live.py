@@ -103,8 +103,13 @@ def test_a_live_run_advertises_every_channel_and_streams_its_messages_at_its_rat
     veh = [(ns, json.loads(p), wall) for topic, ns, p, wall in got if topic == "/vehicle"]
     assert len(veh) > 100 and {tp for tp, *_ in got} == TOPICS
     assert veh[0][0] >= 0.5e9                        # connected late ...
-    scene = [p for tp, _, p, _ in got if tp == "/scene"]
-    assert len(scene) == 1 and b"terrain" in scene[0]     # ... and still given the terrain
+    # ... and still given the scene, in messages under 1 MiB (the terrain in tiles,
+    # test_live_viewers.py: together run.mcap's)
+    scene = [json.loads(p) for tp, _, p, _ in got if tp == "/scene"]
+    ids = {e["id"] for m in scene for e in m["entities"]}
+    assert {"chassis", "tire_FL", "tire_FR", "tire_RL", "tire_RR"} <= ids
+    assert any(i.split("/")[0] == "terrain" for i in ids)
+    assert max(len(p) for tp, _, p, _ in got if tp == "/scene") < 2**20
     # the streamed messages are the logged ones, stamped with simulation time
     logged = {round(m["t"] * 1e9): m for m in log["/vehicle"]}
     assert all(logged[ns] == m for ns, m, _ in veh)

@@ -17,7 +17,12 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+import orjson
 import pytest
+
+from hemob_mj.io import foxglove as fg
+from hemob_mj.io.log import read_log
 
 from conftest import stderr_tail
 
@@ -96,3 +101,124 @@ def test_twenty_viewers_subscribing_at_once_to_what_is_advertised_each_get_vehic
     for v in viewers:
         assert set(v["advertised"]) == TOPICS and set(v["first"]) == TOPICS, v
         assert v["status"] == [] and v["ms"] <= WAIT_S * 1000, v
+
+
+def test_every_live_message_is_under_1_mib_and_the_scene_s_parts_are_run_mcap_s_scene(live_run):
+    """The websockets client with its default max_size (1 MiB) subscribes to everything: the
+    connection stays open (no close 1009, message too big), every message is under 1 MiB, and
+    the /scene messages hold run.mcap's /scene (4.5 MB): the same entities, the terrain's
+    tiles and the route's pieces together the same triangles and points."""
+    port, proc, out = live_run
+    deadline = time.monotonic() + 120
+    while True:
+        try:
+            ws = connect(f"ws://127.0.0.1:{port}", subprotocols=[SUBPROTOCOL], open_timeout=5)
+            break
+        except OSError:
+            assert proc.poll() is None and time.monotonic() < deadline, stderr_tail(proc.stderr.read())
+            time.sleep(0.05)
+    channels, sizes, scene, n_vehicle = {}, [], [], 0
+    with ws:
+        t_end = time.monotonic() + 30
+        while time.monotonic() < t_end and n_vehicle < 100:
+            frame = ws.recv(timeout=10)        # ConnectionClosed (1009) fails the test
+            if isinstance(frame, str):
+                m = json.loads(frame)
+                if m["op"] == "advertise":
+                    channels.update({c["id"]: c["topic"] for c in m["channels"]})
+                    ws.send(json.dumps({"op": "subscribe", "subscriptions": [
+                        {"id": c["id"], "channelId": c["id"]} for c in m["channels"]]}))
+                continue
+            sizes.append(len(frame))
+            if frame[0] == MESSAGE_DATA:
+                topic = channels[int.from_bytes(frame[1:5], "little")]
+                n_vehicle += topic == "/vehicle"
+                if topic == "/scene":
+                    scene.append(orjson.loads(frame[13:]))
+    assert n_vehicle == 100 and max(sizes) < MIB
+    (file_scene,) = read_log(out / "run.mcap", ["/scene"])["/scene"]      # its first chunk, written
+    assert len(orjson.dumps(file_scene)) > 4 * MIB                          # as before: whole
+    assert_same_scene([e for m in scene for e in m["entities"]], file_scene["entities"])
+
+
+def _triangles(prims):
+    """The triangles of triangle lists (rows of their 3 points' x, y, z), sorted."""
+    rows = []
+    for p in prims:
+        pts = np.array([[q["x"], q["y"], q["z"]] for q in p["points"]])
+        rows.append(pts[np.asarray(p["indices"], dtype=int)].reshape(-1, 9))
+    t = np.concatenate(rows)
+    return t[np.lexsort(t.T[::-1])]
+
+
+def _segments(prims):
+    """A line strip's segments (rows of their 2 points' x, y, z), sorted."""
+    rows = []
+    for p in prims:
+        pts = np.array([[q["x"], q["y"], q["z"]] for q in p["points"]])
+        rows.append(np.hstack([pts[:-1], pts[1:]]))
+    s = np.concatenate(rows)
+    return s[np.lexsort(s.T[::-1])]
+
+
+def assert_same_scene(live, whole):
+    """The live scene's entities (tiles ``terrain/k`` and pieces ``route/k`` where cut) are
+    ``whole``'s: the others equal, the tiles' triangles (with their colours, node by node) and
+    the pieces' segments those of the whole terrain and route."""
+    by_id = {}
+    for e in live:
+        by_id.setdefault(e["id"], e)          # a latched scene may come twice
+    base = lambda i: i.split("/")[0]
+    assert {base(i) for i in by_id} == {e["id"] for e in whole}
+    for e in whole:
+        parts = [p for i, p in by_id.items() if base(i) == e["id"]]
+        if e["id"] not in ("terrain", "route"):
+            assert parts == [e]
+            continue
+        for p in parts:
+            assert {k: v for k, v in p.items() if k not in ("id", "triangles", "lines")} == \
+                {k: v for k, v in e.items() if k not in ("id", "triangles", "lines")}
+        if e["id"] == "terrain":
+            tri = [t for p in parts for t in p["triangles"]]
+            assert np.array_equal(_triangles(tri), _triangles(e["triangles"]))
+            colored = lambda ts: [dict(t, points=[dict(q, **c) for q, c in zip(t["points"], t["colors"])])
+                                  for t in ts]
+            rgb = lambda ts: {(q["x"], q["y"], q["r"], q["g"], q["b"], q["a"]) for t in colored(ts)
+                              for q in t["points"]}
+            assert rgb(tri) == rgb(e["triangles"])
+        else:
+            lines = [ln for p in parts for ln in p["lines"]]
+            assert np.array_equal(_segments(lines), _segments(e["lines"]))
+            assert all({k: v for k, v in ln.items() if k != "points"} ==
+                       {k: v for k, v in e["lines"][0].items() if k != "points"} for ln in lines)
+
+
+@pytest.fixture(scope="module")
+def route_sim():
+    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.inputs.vehicle import load_vehicle
+    from hemob_mj.physics.terrain import Terrain, load_scenario
+    v = load_vehicle()
+    return Simulation(v, Terrain(load_scenario(ROUTE), track=v.geometry.track), "conventional",
+                      Protocol("speed", 8.0))
+
+
+@pytest.mark.parametrize("max_bytes", [None, 8 * 1024])
+def test_the_live_scene_is_the_scene_in_messages_under_the_bound(route_sim, max_bytes):
+    """fg.live_scene of the route example: every message under 1 MiB by default, at most
+    ``max_bytes`` where given (a small bound cuts the tiles again and the route too), valid against Foxglove's SceneUpdate schema
+    (those with the vehicle and route, and a terrain tile's), together :func:`fg.scene`'s
+    entities."""
+    import jsonschema
+    whole = fg.scene(route_sim)
+    parts = fg.live_scene(route_sim) if max_bytes is None else fg.live_scene(route_sim, max_bytes=max_bytes)
+    assert len(whole) > 4 * MIB and max(map(len, parts)) <= (max_bytes or MIB - 1)
+    msgs = [orjson.loads(p) for p in parts]
+    schema = json.loads(fg.schema_text("/scene"))
+    check = jsonschema.validators.validator_for(schema)(schema)
+    for m in [m for m in msgs if any(not e["id"].startswith("terrain") for e in m["entities"])] + msgs[:1]:
+        check.validate(m)
+    ents = [e for m in msgs for e in m["entities"]]
+    if max_bytes is not None:
+        assert sum(e["id"].startswith("route/") for e in ents) > 1     # the route cut too
+    assert_same_scene(ents, orjson.loads(whole)["entities"])

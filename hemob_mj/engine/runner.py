@@ -418,7 +418,10 @@ def _open_log(out_dir, sim, vehicle, terrain, driveline, protocol, duration, nam
         reach = None               # a route may go anywhere on its terrain: the scene shows all of it
 
     def scene():                 # the log's first message (terrain and vehicle only), and its write
-        return functools.partial(log.write, "/scene", 0.0, fg.scene(sim, x_max=reach), latch=True)
+        # a live view gets the same scene in messages its viewers take (each under 1 MiB)
+        parts = fg.live_scene(sim, x_max=reach) if live is not None else None
+        return functools.partial(log.write, "/scene", 0.0, fg.scene(sim, x_max=reach), latch=True,
+                                 live_parts=parts)
     return log, scene
 
 

@@ -112,21 +112,33 @@ def stamp_texts(t) -> list[bytes]:
     return [b'{"sec":%d,"nsec":%d}' % divmod(x, 1_000_000_000) for x in ns]
 
 
-def _terrain_mesh(sim, x_max, dx, dy):
-    """The terrain mesh's numbers: point coordinates, their RGB and the triangles' indices,
-    two a cell, (a, a+1, a+nx) and (a+1, a+nx+1, a+nx), cells row by row."""
+def _terrain_grid(sim, x_max, dx, dy):
+    """The terrain mesh's nodes, a (ny, nx) grid row by row: their coordinates (ny, nx, 3) and
+    RGB (ny, nx, 3)."""
     T = sim.terrain
     x1 = min(T.x[-1], x_max if x_max is not None else T.x[-1])
     xs = np.arange(T.x[0], x1 + 1e-9, dx)
     ys = np.arange(T.y[0], T.y[-1] + 1e-9, dy)
     X, Y = np.meshgrid(xs, ys)
     h, mu = T.sample_grid(xs, ys, (0, 1))       # T.sample's bits at the grid's nodes
-    xyz = np.column_stack([X.ravel(), Y.ravel(), h.ravel()])
-    rgb = mu_color(mu.ravel())[:, :3]
-    nx = len(xs)
-    a = (np.arange(len(ys) - 1)[:, None] * nx + np.arange(nx - 1)[None, :]).ravel()
-    idx = np.stack([a, a + 1, a + nx, a + 1, a + nx + 1, a + nx], axis=1).ravel()
-    return xyz, rgb, idx
+    xyz = np.stack([X, Y, h], axis=-1)
+    rgb = mu_color(mu.ravel())[:, :3].reshape(len(ys), len(xs), 3)
+    return xyz, rgb
+
+
+def _cells(ny, nx):
+    """The triangles' indices of a (ny, nx) grid of nodes, two a cell, (a, a+1, a+nx) and
+    (a+1, a+nx+1, a+nx), cells row by row."""
+    a = (np.arange(ny - 1)[:, None] * nx + np.arange(nx - 1)[None, :]).ravel()
+    return np.stack([a, a + 1, a + nx, a + 1, a + nx + 1, a + nx], axis=1).ravel()
+
+
+def _terrain_mesh(sim, x_max, dx, dy):
+    """The terrain mesh's numbers: point coordinates, their RGB and the triangles' indices
+    (:func:`_cells`)."""
+    xyz, rgb = _terrain_grid(sim, x_max, dx, dy)
+    ny, nx = xyz.shape[:2]
+    return xyz.reshape(-1, 3), rgb.reshape(-1, 3), _cells(ny, nx)
 
 
 def _color(r, g, b, a=1.0) -> dict:
@@ -171,36 +183,137 @@ def route_line(sim, step: float = 0.5) -> dict:
             "color": _color(0.1, 0.45, 0.95), "colors": [], "indices": []}
 
 
-def scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> bytes:
-    """/scene's message, JSON: the terrain mesh (μ-coloured, decimated to dx × dy, up to
-    ``x_max``) and the vehicle's shapes. The mesh's numbers go from its arrays into the text
-    through one orjson pass, no Python object a point."""
-    xyz, rgb, idx = _terrain_mesh(sim, x_max, dx, dy)
+def _vehicle_entities(sim) -> tuple[list, list]:
+    """The chassis's entity and the tires' (frame-locked to their frames)."""
     v = sim.v
     ch = v.chassis
     box_z = ch.box_bottom_clearance + ch.size[2] / 2 - ch.cg_height
-    terrain = {"pose": _pose(), "points": _MARK, "color": _color(0.5, 0.5, 0.5), "colors": _MARK,
-               "indices": _MARK}
     box = {"pose": _pose(z=box_z), "size": dict(zip("xyz", map(float, ch.size))),
            "color": _color(0.42, 0.45, 0.32, 0.9)}
-    ents = [_entity("world", "terrain", triangles=[terrain]),
-            _entity("chassis", "chassis", True, cubes=[box])]
-    route = getattr(sim, "route", None)
-    if route is not None and not route.default:
-        ents.append(_entity("world", "route", lines=[route_line(sim)]))
     s2 = float(np.sqrt(0.5))
     d, w = 2 * v.wheel.tire_radius, v.wheel.tire_width
-    for name in CORNERS:
-        ents.append(_entity(
-            name, f"tire_{name}", True,
-            cubes=[{"pose": _pose(), "size": {"x": 0.08, "y": w + 0.02, "z": d * 0.9},
-                    "color": _color(0.9, 0.6, 0.1)}],
-            cylinders=[{"pose": _pose(q=(s2, 0.0, 0.0, s2)), "size": {"x": d, "y": d, "z": w},
-                        "bottom_scale": 1.0, "top_scale": 1.0, "color": _color(0.1, 0.1, 0.1)}]))
+    tires = [_entity(
+        name, f"tire_{name}", True,
+        cubes=[{"pose": _pose(), "size": {"x": 0.08, "y": w + 0.02, "z": d * 0.9},
+                "color": _color(0.9, 0.6, 0.1)}],
+        cylinders=[{"pose": _pose(q=(s2, 0.0, 0.0, s2)), "size": {"x": d, "y": d, "z": w},
+                    "bottom_scale": 1.0, "top_scale": 1.0, "color": _color(0.1, 0.1, 0.1)}])
+        for name in CORNERS]
+    return [_entity("chassis", "chassis", True, cubes=[box])], tires
+
+
+def _has_route(sim) -> bool:
+    route = getattr(sim, "route", None)
+    return route is not None and not route.default
+
+
+# the terrain's triangle list, its numbers' texts in place of _MARK (the template's %b)
+_TERRAIN = {"pose": _pose(), "points": _MARK, "color": _color(0.5, 0.5, 0.5), "colors": _MARK,
+            "indices": _MARK}
+
+
+def scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> bytes:
+    """/scene's message, JSON: the terrain mesh (μ-coloured, decimated to dx × dy, up to
+    ``x_max``) and the vehicle's shapes, in one message (run.mcap's; a live view streams
+    :func:`live_scene`). The mesh's numbers go from its arrays into the text through one
+    orjson pass, no Python object a point."""
+    xyz, rgb, idx = _terrain_mesh(sim, x_max, dx, dy)
+    chassis, tires = _vehicle_entities(sim)
+    ents = [_entity("world", "terrain", triangles=[_TERRAIN]), *chassis]
+    if _has_route(sim):
+        ents.append(_entity("world", "route", lines=[route_line(sim)]))
+    ents += tires
+    return template({"deletions": [], "entities": ents}) % _mesh_texts(xyz, rgb, idx)
+
+
+# a live view's message is at most this many bytes (a /scene's, the only large one, is cut into
+# several): half the 1 MiB that WebSocket clients take by default (Python's websockets)
+LIVE_MESSAGE_BYTES = 512 * 1024
+# a first guess at a terrain node's share of a tile's text, on the high side (its point, its
+# colour and two cells' indices: about 140 bytes); a tile found too large is halved
+_NODE_BYTES = 256
+
+
+def live_scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5,
+               max_bytes: int = LIVE_MESSAGE_BYTES) -> list[bytes]:
+    """/scene for the live view: :func:`scene`'s entities, the same terrain mesh and route,
+    in SceneUpdate messages of at most ``max_bytes`` each. The mesh is cut into tiles
+    (``terrain/0``, ``terrain/1`` …: blocks of its cells, neighbours sharing their edge nodes)
+    and a long route's line into pieces (``route/0`` …, sharing their end points), each
+    small enough; the entities are then packed, in :func:`scene`'s order, into as few
+    messages as hold them. A terrain or route that fits whole keeps its id."""
+    xyz, rgb = _terrain_grid(sim, x_max, dx, dy)
+    tiles = []
+    ny, nx = xyz.shape[:2]
+    nodes = max(4, (max_bytes - 1024) // _NODE_BYTES)      # a tile's nodes, first guess
+    tr = max(1, min(ny - 1, int(np.sqrt(nodes)) - 1))           # its cells, rows × columns
+    tc = max(1, min(nx - 1, nodes // (tr + 1) - 1))
+    for r0 in range(0, max(ny - 1, 1), tr):
+        for c0 in range(0, max(nx - 1, 1), tc):
+            _tiles(xyz, rgb, r0, min(r0 + tr, ny - 1), c0, min(c0 + tc, nx - 1), max_bytes, tiles)
+    chassis, tires = _vehicle_entities(sim)
+    ents = [t % orjson.dumps("terrain" if len(tiles) == 1 else f"terrain/{k}")
+            for k, t in enumerate(tiles)]
+    ents += [orjson.dumps(e) for e in chassis]
+    if _has_route(sim):
+        line = route_line(sim)
+        pieces = []
+        _route_pieces(line, 0, len(line["points"]) - 1, max_bytes, pieces)
+        ents += [orjson.dumps(_entity("world", "route" if len(pieces) == 1 else f"route/{k}",
+                                      lines=[p])) for k, p in enumerate(pieces)]
+    ents += [orjson.dumps(e) for e in tires]
+    head, tail = b'{"deletions":[],"entities":[', b"]}"
+    out, group, size = [], [], len(head) + len(tail)
+    for e in ents:
+        if group and size + len(e) + 1 > max_bytes:
+            out.append(head + b",".join(group) + tail)
+            group, size = [], len(head) + len(tail)
+        group.append(e)
+        size += len(e) + 1
+    out.append(head + b",".join(group) + tail)
+    return out
+
+
+def _tiles(xyz, rgb, r0, r1, c0, c1, max_bytes, out) -> None:
+    """The text of the terrain entity of the cells rows r0..r1 × columns c0..c1 (nodes
+    r0..r1 × c0..c1, inclusive) into ``out``, %b where its id goes (its only %: the rest is
+    numbers and fixed names), halved along its longer side until it fits in a message of
+    ``max_bytes``."""
+    p, c = xyz[r0:r1 + 1, c0:c1 + 1], rgb[r0:r1 + 1, c0:c1 + 1]
+    ny, nx = p.shape[:2]
+    ent = template(_entity("world", _MARK, triangles=[_TERRAIN]))
+    text = ent % ((b"%b",) + _mesh_texts(p.reshape(-1, 3), c.reshape(-1, 3), _cells(ny, nx)))
+    if len(text) + 64 <= max_bytes or (r1 - r0 <= 1 and c1 - c0 <= 1):
+        out.append(text)
+        return
+    if r1 - r0 >= c1 - c0:
+        m = (r0 + r1) // 2
+        _tiles(xyz, rgb, r0, m, c0, c1, max_bytes, out)
+        _tiles(xyz, rgb, m, r1, c0, c1, max_bytes, out)
+    else:
+        m = (c0 + c1) // 2
+        _tiles(xyz, rgb, r0, r1, c0, m, max_bytes, out)
+        _tiles(xyz, rgb, r0, r1, m, c1, max_bytes, out)
+
+
+def _route_pieces(line, a, b, max_bytes, out) -> None:
+    """``line`` (a LinePrimitive) from its point a to b (inclusive) into ``out``, halved
+    until its entity fits in a message of ``max_bytes``."""
+    piece = dict(line, points=line["points"][a:b + 1])
+    if len(orjson.dumps(_entity("world", "route/0000", lines=[piece]))) + 64 <= max_bytes or b - a <= 1:
+        out.append(piece)
+        return
+    m = (a + b) // 2
+    _route_pieces(line, a, m, max_bytes, out)
+    _route_pieces(line, m, b, max_bytes, out)
+
+
+def _mesh_texts(xyz, rgb, idx) -> tuple[bytes, bytes, bytes]:
+    """The JSON texts of a triangle list's points, colours and indices (``xyz`` and ``rgb``
+    (n, 3), opaque), the numbers of all three in one orjson pass, no Python object a point."""
     rgba = np.column_stack([rgb, np.ones(len(rgb))])
     # the mesh's numbers in one pass: [[points' x, y, z …], [colours' r, g, b, a …], [indices]]
     nums = orjson.dumps([xyz.ravel(), rgba.ravel(), idx], option=orjson.OPT_SERIALIZE_NUMPY)
     pts, cols, ind = nums[2:-2].split(b"],[")
-    mesh = (_objects("xyz", len(xyz)) % tuple(pts.split(b",")),
+    return (_objects("xyz", len(xyz)) % tuple(pts.split(b",")),
             _objects("rgba", len(rgba)) % tuple(cols.split(b",")), b"[" + ind + b"]")
-    return template({"deletions": [], "entities": ents}) % mesh

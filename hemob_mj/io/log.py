@@ -151,14 +151,27 @@ class McapLog:
     def has(self, topic: str) -> bool:
         return topic in self._ch
 
-    def write(self, topic: str, t: float, msg, latch: bool = False) -> None:
+    def write(self, topic: str, t: float, msg, latch: bool = False, live_parts=None) -> None:
         """One message at simulation time ``t`` (s): a dict (JSON by orjson: NaN and ±inf are
         written as null, as JSON has neither) or its JSON bytes. ``latch``: a live view sends it again
-        to each viewer that subscribes to the topic later (a message logged once)."""
-        if latch and self._live is not None:
-            data = orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY) if type(msg) is dict else msg
-            self._live.latch(self._live_ch[topic], data, round(t * 1e9))
-        self.write_many(((topic, t, msg),))
+        to each viewer that subscribes to the topic later (a message logged once).
+        ``live_parts``: what a live view streams instead (the messages' bytes, in order, at the
+        same time: a large message cut into several that viewers take, see
+        hemob_mj.io.foxglove.live_scene); the file gets ``msg``."""
+        live = self._live
+        if live is None or (not latch and live_parts is None):
+            return self.write_many(((topic, t, msg),))
+        data = orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY) if type(msg) is dict else msg
+        parts, ns = [data] if live_parts is None else list(live_parts), round(t * 1e9)
+        if latch:
+            live.latch(self._live_ch[topic], parts, ns)
+        if t >= self._next_flush:
+            self._next_flush = (int(t / self._flush_period) + 1) * self._flush_period
+            self._w.flush()
+        live.pace(t)
+        for part in parts:
+            self._live_ch[topic].log(part, log_time=ns)
+        self._ch[topic].log(data, log_time=ns)
 
     def write_many(self, msgs) -> None:
         """Messages (topic, t, message) in log order, as :meth:`write` of each."""
