@@ -7,7 +7,7 @@
 // waits for a message on /vehicle, at most WAIT_MS after subscribing to it (or TOTAL_MS if
 // /vehicle is never advertised). It prints one JSON line a connection: whether /vehicle came,
 // how long after the subscription (ms), the topics advertised (all, and in the connection's
-// first advertisement) and received, the server's status messages (errors such as "Unknown
+// first advertisement), the messages received on each topic, the server's status messages (errors such as "Unknown
 // channel ID") and the largest message's size (bytes).
 "use strict";
 const { FoxgloveClient } = require("@foxglove/ws-protocol");
@@ -25,7 +25,7 @@ function once() {
     const client = new FoxgloveClient({ ws });
     const topics = new Map();     // channel id -> topic
     const subs = new Map();       // subscription id -> topic
-    const got = new Set();
+    const got = {};               // topic -> messages received
     const status = [];
     let first = null;
     let largest = 0, tSub = null, done = false, timer = null;
@@ -35,7 +35,7 @@ function once() {
       clearTimeout(timer);
       clearTimeout(overall);
       try { client.close(); } catch (e) { /* closed already */ }
-      resolve({ advertised: [...topics.values()].sort(), first, received: [...got].sort(), status,
+      resolve({ advertised: [...topics.values()].sort(), first, received: got, status,
                 largest, ...rec });
     };
     const overall = setTimeout(() => finish({ ok: false, why: "no /vehicle advertised" }),
@@ -56,7 +56,7 @@ function once() {
     });
     client.on("message", ({ subscriptionId, data }) => {
       const topic = subs.get(subscriptionId);
-      got.add(topic);
+      got[topic] = (got[topic] || 0) + 1;
       largest = Math.max(largest, data.byteLength);
       if (topic === "/vehicle") finish({ ok: true, ms: Date.now() - tSub });
     });

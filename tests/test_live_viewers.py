@@ -222,3 +222,38 @@ def test_the_live_scene_is_the_scene_in_messages_under_the_bound(route_sim, max_
     if max_bytes is not None:
         assert sum(e["id"].startswith("route/") for e in ents) > 1     # the route cut too
     assert_same_scene(ents, orjson.loads(whole)["entities"])
+
+
+def test_a_burst_of_subscribers_gets_the_latched_scene_once_each_not_once_a_subscriber():
+    """The latched messages go to every subscriber of their topic (the SDK logs to one client
+    only by a sink id, which its Python clients do not carry): ten viewers subscribing
+    together get them once or twice each (one sending for the burst), not up to ten times
+    each as with one sending a subscription."""
+    import contextlib
+    from hemob_mj.io.live import LATCH_WAIT, LiveView
+    view = LiveView(port=0, rate=0.0)
+    ch = view.channel("/scene", "foxglove.SceneUpdate", fg.schema_text("/scene"))
+    view.start()
+    with contextlib.ExitStack() as stack:
+        stack.callback(view.stop)
+        view.latch(ch, [b'{"deletions":[],"entities":[]}', b'{"deletions":[],"entities":[ ]}'], 0)
+        clients = [stack.enter_context(connect(f"ws://127.0.0.1:{view.port}", subprotocols=[SUBPROTOCOL],
+                                               open_timeout=5)) for _ in range(10)]
+        ids = []
+        for ws in clients:
+            while (m := json.loads(ws.recv(timeout=5)))["op"] != "advertise":
+                pass
+            ids.append(m["channels"][0]["id"])
+        for ws, cid in zip(clients, ids):
+            ws.send(json.dumps({"op": "subscribe", "subscriptions": [{"id": 1, "channelId": cid}]}))
+        time.sleep(10 * LATCH_WAIT + 0.5)           # all sent by now
+        got = []
+        for ws in clients:
+            n = 0
+            with contextlib.suppress(TimeoutError):
+                while True:
+                    frame = ws.recv(timeout=0.05)
+                    n += isinstance(frame, bytes) and frame[0] == MESSAGE_DATA
+            got.append(n)
+    assert all(n in (2, 4) for n in got), got          # both messages, once or twice
+    assert sum(n == 2 for n in got) >= len(got) // 2, got

@@ -3,7 +3,7 @@ WebSocket server (``foxglove.start_server``) on a context in which the run log
 (hemob_mj.io.log.McapLog) opens a twin of each of its channels, so that every channel of run.mcap
 is advertised to the Foxglove app and every message is streamed as it is logged, paced to
 ``rate`` times real time. A message logged once (the scene) is latched: a viewer that
-subscribes later gets it too.
+subscribes later gets it too, LATCH_WAIT after it subscribes.
 
 The server starts once every channel of the run is in its context (McapLog makes them all,
 then calls :meth:`LiveView.start`), so that a viewer is advertised every channel as it
@@ -15,10 +15,12 @@ from __future__ import annotations
 
 import errno
 import socket
+import threading
 import time
 
 DEFAULT_HOST = "127.0.0.1"
 DEFAULT_PORT = 8765
+LATCH_WAIT = 0.05     # s, from a subscription to the sending again of the latched messages
 
 
 class LiveError(ValueError):
@@ -42,6 +44,8 @@ class LiveView:
         self._channels = {}       # topic → the channel of this view's context
         self._origin = None       # the real time at which simulated time 0 is due
         self._latched = {}        # topic → (channel, messages, log time) sent to late subscribers
+        self._due = {}            # topic → the timer of its latched messages' next sending
+        self._lock = threading.Lock()
 
     def _context(self):
         if self.context is None:
@@ -92,10 +96,7 @@ class LiveView:
 
         class Listener(ServerListener):
             def on_subscribe(self, client, channel) -> None:
-                held = view._latched.get(channel.topic)
-                if held is not None:
-                    for msg in held[1]:
-                        held[0].log(msg, log_time=held[2])
+                view._subscribed(channel.topic)
 
         try:
             self.server = foxglove.start_server(name=self.name, host=self.host, port=self.port,
@@ -112,11 +113,31 @@ class LiveView:
 
     def latch(self, channel, message, log_time: int) -> None:
         """``message`` (its bytes, or a list of messages' bytes, on ``channel``, one of
-        :attr:`context`'s) is sent again to each client that subscribes to it from now on
-        (to every client subscribed to it: the SDK logs to one client only by a sink id, which
-        its Python clients do not carry)."""
+        :attr:`context`'s) is sent again to each client that subscribes to it from now on,
+        :data:`LATCH_WAIT` later, once for all that subscribe meanwhile. It goes to every
+        client subscribed to it then: the SDK logs to one client only by a sink id, which the
+        clients its Python listener is given do not carry."""
         msgs = [message] if isinstance(message, (bytes, bytearray, str)) else list(message)
         self._latched[channel.topic()] = (channel, msgs, log_time)
+
+    def _subscribed(self, topic: str) -> None:
+        """A client subscribed to ``topic`` (the server's thread): its latched messages go
+        again to every subscriber, LATCH_WAIT later, once for all that subscribe meanwhile (a
+        burst of viewers, each subscribing to everything, would each trigger a copy to all)."""
+        with self._lock:
+            if topic not in self._latched or topic in self._due:
+                return
+            timer = self._due[topic] = threading.Timer(LATCH_WAIT, self._resend, (topic,))
+        timer.daemon = True
+        timer.start()
+
+    def _resend(self, topic: str) -> None:
+        with self._lock:
+            self._due.pop(topic, None)        # one subscribing from now on is sent it again
+            channel, msgs, log_time = self._latched[topic]
+        if self.server is not None:
+            for msg in msgs:
+                channel.log(msg, log_time=log_time)
 
     def pace(self, t: float) -> None:
         """Wait until simulated time ``t`` is due (the first message sets the clock; a run
@@ -133,6 +154,10 @@ class LiveView:
             self._origin = now - t / self.rate
 
     def stop(self) -> None:
+        with self._lock:
+            for timer in self._due.values():
+                timer.cancel()
+            self._due.clear()
         if self.server is not None:
             self.server.stop()
             self.server = None
