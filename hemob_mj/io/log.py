@@ -94,7 +94,10 @@ class McapLog:
     topic, schema and encoding) in the live view's context, whose WebSocket server streams
     every message the file gets, paced to ``live.rate`` times real time. (Two contexts, so
     that a message logged once, the scene, can be sent again to a viewer that connects
-    later without writing it into the file twice.)
+    later without writing it into the file twice.) The view's server starts here, before the
+    file is opened, once the twins of the hemob topics and of ``channels`` (more topics, as
+    (topic, schema name, JSON Schema text)) exist: give every topic of the run there, so that
+    each viewer is advertised all of them as it connects (hemob_mj.io.live says why).
 
     A chunk is finished and handed to the operating system every ``flush_period`` of
     simulated time (the first message at or after each multiple of it starts a new chunk),
@@ -102,11 +105,15 @@ class McapLog:
     :func:`read_log` reads every complete chunk of an unfinished file."""
 
     def __init__(self, path: str | Path, metadata: dict[str, str] | None = None,
-                 flush_period: float = FLUSH_PERIOD, live=None):
+                 flush_period: float = FLUSH_PERIOD, live=None, channels=()):
         import foxglove
         self.path = Path(path)
         self._live = live
+        topics = [(topic, name, json.dumps(schema).encode()) for topic, (name, schema) in SCHEMAS.items()]
+        topics += list(channels)
         if live is not None:
+            for topic, name, schema in topics:
+                live.channel(topic, name, schema)
             live.start()
         self.context = foxglove.Context()
         self._flush_period = flush_period
@@ -116,8 +123,8 @@ class McapLog:
         self._ch: dict[str, object] = {}         # the file's channel of each topic
         self._live_ch: dict[str, object] = {}    # the live view's
         self._closed = False
-        for topic, (name, schema) in SCHEMAS.items():
-            self.register(topic, name, schema)
+        for topic, name, schema in topics:
+            self.register_text(topic, name, schema)
         if metadata:
             self._w.write_metadata("hemob.run", {k: str(v) for k, v in metadata.items()})
         self._w.flush()      # header and metadata on disk before the first message
@@ -132,28 +139,39 @@ class McapLog:
         self.register_text(topic, schema_name, json.dumps(schema).encode())
 
     def register_text(self, topic: str, schema_name: str, schema: bytes) -> None:
-        """A JSON channel with the JSON Schema ``schema`` (its text, registered verbatim)."""
+        """A JSON channel with the JSON Schema ``schema`` (its text, registered verbatim).
+        With a live view, one given at construction is already advertised; another is
+        advertised to the viewers connected now (see the class's note)."""
         from foxglove import Channel, Schema
-        self._channels(topic, lambda ctx: Channel(
-            topic, schema=Schema(name=schema_name, encoding="jsonschema", data=schema),
-            message_encoding="json", context=ctx))
-
-    def _channels(self, topic: str, make) -> None:
-        self._ch[topic] = make(self.context)
+        self._ch[topic] = Channel(topic, schema=Schema(name=schema_name, encoding="jsonschema", data=schema),
+                                  message_encoding="json", context=self.context)
         if self._live is not None:
-            self._live_ch[topic] = make(self._live.context)
+            self._live_ch[topic] = self._live.channel(topic, schema_name, schema)
 
     def has(self, topic: str) -> bool:
         return topic in self._ch
 
-    def write(self, topic: str, t: float, msg, latch: bool = False) -> None:
+    def write(self, topic: str, t: float, msg, latch: bool = False, live_parts=None) -> None:
         """One message at simulation time ``t`` (s): a dict (JSON by orjson: NaN and ±inf are
         written as null, as JSON has neither) or its JSON bytes. ``latch``: a live view sends it again
-        to each viewer that subscribes to the topic later (a message logged once)."""
-        if latch and self._live is not None:
-            data = orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY) if type(msg) is dict else msg
-            self._live.latch(self._live_ch[topic], data, round(t * 1e9))
-        self.write_many(((topic, t, msg),))
+        to each viewer that subscribes to the topic later (a message logged once).
+        ``live_parts``: what a live view streams instead (the messages' bytes, in order, at the
+        same time: a large message cut into several that viewers take, see
+        hemob_mj.io.foxglove.live_scene); the file gets ``msg``."""
+        live = self._live
+        if live is None or (not latch and live_parts is None):
+            return self.write_many(((topic, t, msg),))
+        data = orjson.dumps(msg, option=orjson.OPT_SERIALIZE_NUMPY) if type(msg) is dict else msg
+        parts, ns = [data] if live_parts is None else list(live_parts), round(t * 1e9)
+        if latch:
+            live.latch(self._live_ch[topic], parts, ns)
+        if t >= self._next_flush:
+            self._next_flush = (int(t / self._flush_period) + 1) * self._flush_period
+            self._w.flush()
+        live.pace(t)
+        for part in parts:
+            self._live_ch[topic].log(part, log_time=ns)
+        self._ch[topic].log(data, log_time=ns)
 
     def write_many(self, msgs) -> None:
         """Messages (topic, t, message) in log order, as :meth:`write` of each."""
