@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import csv
 import math
+import os
 from pathlib import Path
 
 import numpy as np
@@ -61,7 +62,15 @@ def write_route(spec, dem, rows, sc, out: Path) -> list[str]:
             w.writerow({k: ("" if r[k] is None else r[k]) for k in keys})
     tmp.replace(out / "route.csv")
     sc = dict(sc)
-    sc["terrain"] = {**sc["terrain"], "dem": str(Path(sc["terrain"]["dem"]).resolve())}
+    # the DEM relative to route.toml (a scenario file's relative path starts from its folder),
+    # so the folder can be moved or shared with the DEM beside it; absolute only where no
+    # relative path exists (another drive)
+    dem_path = Path(sc["terrain"]["dem"]).resolve()
+    try:
+        rel = os.path.relpath(dem_path, out.resolve())
+    except ValueError:
+        rel = str(dem_path)
+    sc["terrain"] = {**sc["terrain"], "dem": Path(rel).as_posix()}
     (out / "route.toml").write_text(scenario_toml(sc))
     return ["route.csv", "route.toml", draw_route(spec, dem, rows, out / "route_map.png")]
 
@@ -71,6 +80,7 @@ def draw_route(spec, dem, rows, path: Path) -> str:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.colors import LightSource
+    from matplotlib.transforms import ScaledTranslation
     pts = spec.route.points
     pad = 150.0
     x0, x1 = pts[:, 0].min() - pad, pts[:, 0].max() + pad
@@ -85,20 +95,33 @@ def draw_route(spec, dem, rows, path: Path) -> str:
     km = 1e-3
     ax.imshow(shade, cmap="gray", origin="lower", extent=[x0 * km, x1 * km, y0 * km, y1 * km], vmin=0, vmax=1)
     ax.plot(pts[:, 0] * km, pts[:, 1] * km, "-", color="#1f77b4", lw=2, label="route")
-    ax.plot(pts[0, 0] * km, pts[0, 1] * km, "o", color="#1f77b4", ms=7)
+    ax.plot(pts[0, 0] * km, pts[0, 1] * km, "o", color="#1f77b4", ms=7, mec="white", label="start")
+    ax.plot(pts[-1, 0] * km, pts[-1, 1] * km, "s", mfc="none", mec="#1f77b4", ms=9, mew=1.5, label="end")
     colors = plt.rcParams["axes.prop_cycle"].by_key()["color"][1:]
     for k, d in enumerate(spec.drivelines):
         mine = [r for r in rows if r["driveline"] == d]
         n_go = sum(r["go"] for r in mine)
         stops = [r for r in mine if not r["go"]]
+        goes = [r for r in mine if r["go"]]
         label = f"{d}: {n_go}/{len(mine)} reached the end"
         if stops:
             ax.plot([r["stop_x"] * km for r in stops], [r["stop_y"] * km for r in stops], "x",
-                    color=colors[k % len(colors)], ms=10, mew=2.5, label=label + " (x: stopped)")
+                    color=colors[k % len(colors)], ms=10, mew=2.5,
+                    label=label + (" (★ at the end, x: stopped)" if goes else " (x: stopped)"))
             for r in stops:
                 ax.annotate(r["no_go_cause"] or "?", (r["stop_x"] * km, r["stop_y"] * km), fontsize=7,
                             xytext=(4, 4), textcoords="offset points", color=colors[k % len(colors)])
-        else:
+        if goes:
+            # the runs that reached the end: a filled marker at the route's end, one per
+            # driveline side by side (each ringed in white so that it reads over the relief)
+            ox, oy = _end_offset(pts, k, len(spec.drivelines))
+            shift = ax.transData + ScaledTranslation(ox / 72, oy / 72, fig.dpi_scale_trans)
+            ex, ey = pts[-1, 0] * km, pts[-1, 1] * km
+            ax.plot(ex, ey, "*", color=colors[k % len(colors)], ms=15, mec="white", mew=1.2, zorder=5,
+                    transform=shift, label=label + " (★ at the end)" if not stops else None)
+            ax.annotate(f"{len(goes)}/{len(mine)}", (ex, ey), fontsize=7, xytext=(ox + 8, oy - 3),
+                        textcoords="offset points", color=colors[k % len(colors)], weight="bold", zorder=5)
+        if not stops and not goes:
             ax.plot([], [], "x", color=colors[k % len(colors)], label=label)
     ax.set_xlabel("x east, km")
     ax.set_ylabel("y north, km")
@@ -110,6 +133,19 @@ def draw_route(spec, dem, rows, path: Path) -> str:
     plt.close(fig)
     tmp.replace(path)
     return path.name
+
+
+END_MARK_GAP = 16.0     # pt, between the drivelines' "reached the end" markers
+
+
+def _end_offset(pts, k: int, n: int) -> tuple[float, float]:
+    """Where driveline ``k`` of ``n`` marks its runs that reached the end, in points from the
+    route's end: the drivelines side by side across its last leg, END_MARK_GAP apart (no
+    marker hides another, at any scale of the map)."""
+    d = pts[-1, :2] - pts[-2, :2]
+    d = d / max(float(np.hypot(*d)), 1e-9)
+    o = END_MARK_GAP * (k - (n - 1) / 2) * np.array([-d[1], d[0]])
+    return float(o[0]), float(o[1])
 
 
 def _route_lines(spec, rows) -> list[str]:
@@ -198,50 +234,87 @@ def _hillshade(spec, dem, units):
     return LightSource(azdeg=315, altdeg=45).hillshade(z, vert_exag=2.0, dx=step, dy=step), z
 
 
+def nice_step(span: float, n: int = 8) -> float:
+    """A round interval (1, 2 or 5 × 10^k) giving about ``n`` steps over ``span``."""
+    if not span > 0:
+        return 1.0
+    raw = span / n
+    e = 10.0 ** math.floor(math.log10(raw))
+    return next(m * e for m in (1.0, 2.0, 5.0, 10.0) if m * e >= raw)
+
+
+BORDER_MIN_PX = 5.0      # a unit this many pixels across or more gets its border drawn
+
+
 def draw_maps(spec, dem, units, maps, path: Path) -> str:
-    """P(go) of each driveline over the hillshade with its 90 % contour (the top row), and
-    the gain in P(go) of each over the first (below, on a scale of the largest gain)."""
+    """P(go) of each driveline with its 90 % line (the top row), and the gain in P(go) of
+    each over the first (below, on a scale of the largest gain). The values are opaque:
+    the relief shows as the hillshade around the valid units and as grey elevation lines,
+    never as a tint of the colour that encodes a value. The units' borders are drawn (the
+    figure's resolution raised until a unit is BORDER_MIN_PX pixels across, up to 300 dpi),
+    and the 90 % line follows the units' edges."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     from matplotlib.patches import Patch
-    shade, _ = _hillshade(spec, dem, units)
+    from hemob_mj.apps.mapdraw import draw_cell_borders, draw_go_boundary
+    shade, z = _hillshade(spec, dem, units)
     limits = quasi_static(spec, units)
     ny, nx = units.shape
     km = 1e-3
     ext = [units.x0 * km, (units.x0 + nx * units.size) * km, units.y0 * km, (units.y0 + ny * units.size) * km]
+    xe = (units.x0 + np.arange(nx + 1) * units.size) * km
+    ye = (units.y0 + np.arange(ny + 1) * units.size) * km
     first, n = spec.drivelines[0], len(spec.drivelines)
     rows = 2 if n > 2 else 1                   # two drivelines: their gain in the same row
     cols = n + 1 if n == 2 else n
     fig, axes = plt.subplots(rows, cols, figsize=(3.9 * cols + 1.0, 3.9 * rows), squeeze=False,
                              constrained_layout=True)
-    xc, yc = units.centres()
+    panel_in = 2.9                                # about a panel's width, inches
+    dpi = float(np.clip(BORDER_MIN_PX * max(nx, ny) / panel_in, 110, 300))
+    borders = panel_in * dpi / max(nx, ny) >= BORDER_MIN_PX
+    zs = z[np.isfinite(z)]
+    step = nice_step(float(zs.max() - zs.min())) if zs.size else 1.0
+    zx = np.linspace(ext[0], ext[1], z.shape[1])
+    zy = np.linspace(ext[2], ext[3], z.shape[0])
+    levels = np.arange(math.floor(zs.min() / step) * step, zs.max() + step, step) if zs.size else []
 
     def base(ax, title):
-        ax.imshow(shade, cmap="gray", origin="lower", extent=ext, vmin=0, vmax=1)
+        ax.imshow(shade, cmap="gray", origin="lower", extent=ext, vmin=0, vmax=1, zorder=0)
         ax.set_title(title, fontsize=9)
         ax.set_xlabel("x east, km")
         ax.set_ylabel("y north, km")
+
+    def over(ax):
+        """What goes over the values: the elevation lines and the units' borders."""
+        if len(levels) > 1:
+            ax.contour(zx, zy, z, levels=levels, colors="0.15", linewidths=0.35, alpha=0.6, zorder=2)
+        if borders:
+            draw_cell_borders(ax, xe, ye, units.valid, color="0.45", lw=0.2)
+        ax.set_xlim(ext[0], ext[1])
+        ax.set_ylim(ext[2], ext[3])
+
     for k, d in enumerate(spec.drivelines):
         ax = axes[0, k]
         base(ax, f"{d}: P(go), {_share(maps.p[d], units):.0%} of the units at ≥ {GO:.0%}")
-        im = ax.imshow(np.ma.masked_invalid(maps.p[d]), cmap="RdYlGn", vmin=0, vmax=1, alpha=0.55,
-                       origin="lower", extent=ext, interpolation="nearest")
-        if np.isfinite(maps.p[d]).sum() > 3 and min(units.shape) > 1:
-            ax.contour(xc * km, yc * km, np.nan_to_num(maps.p[d], nan=0.0), levels=[GO], colors="k", linewidths=0.7)
+        im = ax.imshow(np.ma.masked_invalid(maps.p[d]), cmap="RdYlGn", vmin=0, vmax=1, origin="lower",
+                       extent=ext, interpolation="nearest", zorder=1)
+        over(ax)
+        draw_go_boundary(ax, xe, ye, np.where(units.valid, maps.p[d], np.nan), GO, lw=1.0)
         lims, below = limits[d]
         _hatch(ax, units, below, km)
         ax.legend(handles=[Patch(facecolor="none", edgecolor="k", hatch="///", label="beyond the quasi-static "
                                  f"limit\ntan θ ≤ {limit_text(lims, by_class=True)} "
                                  f"({plural(int(below.sum()), 'unit')})")],
-                  loc="lower right", fontsize=6, framealpha=0.7)
-    fig.colorbar(im, ax=axes[0, :n].tolist(), shrink=0.85, label="P(go); black: the 90 % contour")
+                  loc="upper center", bbox_to_anchor=(0.5, -0.16), fontsize=6, frameon=False)
+    fig.colorbar(im, ax=axes[0, :n].tolist(), shrink=0.85, label="P(go); black line: 90 %")
     if n == 2:
         g = maps.p[spec.drivelines[1]] - maps.p[first]
         top = math.ceil(max(float(np.nanmax(np.abs(g))) if np.isfinite(g).any() else 0.0, 0.05) * 20) / 20
         base(axes[0, 2], f"gain in P(go): {spec.drivelines[1]} − {first}")
-        gi = axes[0, 2].imshow(np.ma.masked_invalid(g), cmap="PuOr", vmin=-top, vmax=top, alpha=0.8,
-                               origin="lower", extent=ext, interpolation="nearest")
+        gi = axes[0, 2].imshow(np.ma.masked_invalid(g), cmap="PuOr", vmin=-top, vmax=top,
+                               origin="lower", extent=ext, interpolation="nearest", zorder=1)
+        over(axes[0, 2])
         fig.colorbar(gi, ax=axes[0, 2], shrink=0.85, label="ΔP(go)")
     if rows == 2:
         gains = {d: maps.p[d] - maps.p[first] for d in spec.drivelines[1:]}
@@ -253,13 +326,19 @@ def draw_maps(spec, dem, units, maps, path: Path) -> str:
         for k, (d, g) in enumerate(gains.items()):
             ax = axes[1, k + 1]
             base(ax, f"gain in P(go): {d} − {first}")
-            gi = ax.imshow(np.ma.masked_invalid(g), cmap="PuOr", vmin=-top, vmax=top, alpha=0.8,
-                           origin="lower", extent=ext, interpolation="nearest")
+            gi = ax.imshow(np.ma.masked_invalid(g), cmap="PuOr", vmin=-top, vmax=top,
+                           origin="lower", extent=ext, interpolation="nearest", zorder=1)
+            over(ax)
         fig.colorbar(gi, ax=axes[1, :].tolist(), shrink=0.85, label="ΔP(go)")
+    outline = ("grey outlines: the units" if borders else
+               f"units under {BORDER_MIN_PX:g} px at this scale, not outlined")
     fig.suptitle(f"{spec.name}: {plural(int(units.valid.sum()), 'unit')} of {units.size:g} m, "
-                 f"{plural(spec.headings, 'heading')}", fontsize=10)
+                 f"{plural(spec.headings, 'heading')}\n"
+                 f"black: the 90 % line along the units' edges; grey lines: elevation every {step:g} m; {outline}; "
+                 "hillshade outside the valid units",
+                 fontsize=9)
     tmp = path.with_suffix(".part.png")
-    fig.savefig(tmp, dpi=110)
+    fig.savefig(tmp, dpi=dpi)
     plt.close(fig)
     tmp.replace(path)
     return path.name

@@ -30,6 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from hemob_mj import __version__
+from hemob_mj.apps.mapdraw import GO, axis_label, draw_go_boundary
 from hemob_mj.engine.task import END_MARGIN, energy_per_km, per_km_text
 
 RUN_FIELDS = {"speed": (0.0, 30.0, True), "power": (0.0, 150e3, True), "duration": (0.0, 3600.0, True),
@@ -667,20 +668,20 @@ def _maps(out, cells, axes, drivelines, doc, qs_boundary):
             ax = axs[0, i]
             xs, ys, Z = _grid(cells, axes, d, key, fixed)
             im = ax.pcolormesh(_edges(xs), _edges(ys), Z, cmap=cmap, vmin=vmin, vmax=vm, shading="flat")
-            if key == "p_go" and len(xs) > 1 and len(ys) > 1 and np.nanmin(Z) < 0.9 <= np.nanmax(Z):
-                ax.contour(xs, ys, Z, levels=[0.9], colors="k", linewidths=1.6)
+            if key == "p_go":       # the go line along the cells' edges, not across them
+                draw_go_boundary(ax, _edges(xs), _edges(ys), Z, GO)
             if qs_boundary and d in qs_boundary:
                 bx, by = qs_boundary[d]
                 ax.plot(bx, by, "w--", lw=1.4, label="quasi-static limit")
                 ax.legend(loc="lower right", fontsize=7)
             ax.set_title(d, fontsize=10)
-            ax.set_xlabel(axes[0])
+            ax.set_xlabel(axis_label(axes[0], doc))
             if i == 0:
-                ax.set_ylabel(axes[1])
+                ax.set_ylabel(axis_label(axes[1], doc))
         fig.colorbar(im, ax=axs[0, :].tolist(), label=label, shrink=0.9)
         title = f"{doc['name'] if doc else out.name}: {label}"
         if key == "p_go":
-            title += " (black: 0.9 contour, the go/no-go line of 90 % reliability)"
+            title += " (black: the go/no-go line of 90 % reliability, along the cells' edges)"
         fig.suptitle(title, fontsize=10)
         fig.savefig(out / fname, dpi=110, bbox_inches="tight")
         plt.close(fig)
@@ -699,9 +700,9 @@ def _maps(out, cells, axes, drivelines, doc, qs_boundary):
                 fig.colorbar(im, ax=ax, label=label)
                 same = np.isfinite(D).any() and np.nanmax(np.abs(D)) == 0.0
                 ax.set_title(f"{d} − {drivelines[0]}" + (" (no difference)" if same else ""), fontsize=9)
-                ax.set_xlabel(axes[0])
+                ax.set_xlabel(axis_label(axes[0], doc))
                 if i == 0:
-                    ax.set_ylabel(axes[1])
+                    ax.set_ylabel(axis_label(axes[1], doc))
         fig.tight_layout()
         fig.savefig(out / "map_gain.png", dpi=110)
         plt.close(fig)
