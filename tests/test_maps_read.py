@@ -157,8 +157,8 @@ def test_the_sweeps_go_line_follows_the_cells_edges_and_its_axes_are_words_and_u
             continue
         for a in figures[fname].axes:
             assert "segment.0" not in a.get_xlabel() + a.get_ylabel()
-    assert ax.get_xlabel() == "grade, rise over run along x (–)"
-    assert ax.get_ylabel() == "peak friction μ_px of segment 0 (both tracks, x 10–30 m) (–)"
+    assert ax.get_xlabel().replace("\n", " ") == "grade, rise over run along x (–)"
+    assert ax.get_ylabel().replace("\n", " ") == "peak friction μ_px of segment 0 (both tracks, x 10–30 m) (–)"
 
 
 def test_go_boundary_bounds_only_measured_neighbours():
@@ -242,3 +242,32 @@ def test_route_toml_names_the_dem_relative_to_itself(tmp_path, monkeypatch):
     monkeypatch.chdir(tmp_path)
     sc = load_scenario(moved / "out" / "area-hills" / "route.toml")
     assert np.array_equal(sc.terrain.read().z, dem.z)
+
+
+def test_hemob_plot_draws_a_route_runs_path_and_lateral_error(tmp_path, figures):
+    """A run on the s-bend example: the quick-look has the route (the /scene's line) and the
+    chassis path in x–y, and e_y against time, each the log's own numbers."""
+    from pathlib import Path
+
+    from hemob_mj.apps.cli import main
+    from hemob_mj.apps.plot import plot_run
+    from hemob_mj.io.log import read_log
+    root = Path(__file__).resolve().parents[1]
+    out = tmp_path / "run"
+    assert main(["simulate", "--quiet", "--driveline", "conventional", "--terrain",
+                 str(root / "examples" / "route_s_bend.toml"), "--duration", "3", "--out", str(out)]) == 0
+    plot_run(out)
+    log = read_log(out / "run.mcap", topics=["/vehicle", "/scene"])
+    ent = [e for m in log["/scene"] for e in m["entities"] if e["id"] == "route"][0]
+    route = np.array([[p["x"], p["y"]] for p in ent["lines"][0]["points"]])
+    assert np.ptp(route[:, 1]) > 15.0        # the bend's 20 m offset
+    veh = log["/vehicle"]
+    fig = figures["quicklook.png"]
+    top = fig.axes[0]
+    xy = [(ln.get_xdata(), ln.get_ydata()) for ln in top.get_lines()]
+    assert any(np.array_equal(x, route[:, 0]) and np.array_equal(y, route[:, 1]) for x, y in xy)
+    assert any(np.array_equal(x, [m["x"] for m in veh]) and np.array_equal(y, [m["y"] for m in veh])
+               for x, y in xy)
+    ey = [a for a in fig.axes if "e_y" in a.get_ylabel()]
+    assert len(ey) == 1
+    assert any(np.array_equal(ln.get_ydata(), [m["e_y"] for m in veh]) for ln in ey[0].get_lines())

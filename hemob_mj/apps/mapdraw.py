@@ -34,10 +34,19 @@ SEGMENT_WORDS = {
 TRACK_WORDS = {"both": "both tracks", "left": "left track", "right": "right track"}
 
 
-def axis_label(name: str, doc: dict | None = None) -> str:
+def axis_label(name: str, doc: dict | None = None, wrap: int | None = None) -> str:
     """A sweep axis in words and its unit: ``grade`` → "grade, rise over run along x (–)",
     ``segment.0.mu_px`` → "peak friction μ_px of segment 0 (both tracks, x 10–30 m) (–)",
-    where the sweep's spec ``doc`` gives the segment; an unknown name as it is."""
+    where the sweep's spec ``doc`` gives the segment; an unknown name as it is. ``wrap``:
+    lines of at most that many characters."""
+    text = _axis_label(name, doc)
+    if wrap:
+        import textwrap
+        return "\n".join(textwrap.wrap(text, wrap, break_long_words=False))
+    return text
+
+
+def _axis_label(name: str, doc: dict | None) -> str:
     if name.startswith("segment."):
         _, i, fld = name.split(".", 2)
         words, unit = SEGMENT_WORDS.get(fld, (fld, ""))

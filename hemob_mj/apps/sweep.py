@@ -621,7 +621,7 @@ def cell_table(rows, axes: list[str], drivelines: list[str]) -> list[dict]:
 
 
 def draw(out: Path, qs_boundary=None) -> None:
-    """cells.csv, map_p_go.png (0.9 contour), map_speed.png, map_gain.png, report.md from results.csv."""
+    """cells.csv, map_p_go.png (the 90 % line along the cells' edges), map_speed.png, map_gain.png, report.md from results.csv."""
     rows, doc, wall = read_results(out)
     if not rows:
         raise SweepSpecError(f"DIR: {out}/results.csv has no runs")
@@ -662,7 +662,8 @@ def _maps(out, cells, axes, drivelines, doc, qs_boundary):
     for key, fname, label, cmap, vmin, vmax in (
             ("p_go", "map_p_go.png", "P(go)", "RdYlGn", 0.0, 1.0),
             ("speed_made_good", "map_speed.png", "speed made good (m/s)", "viridis", 0.0, None)):
-        fig, axs = plt.subplots(1, nd, figsize=(3.6 * nd + 1, 3.4), squeeze=False, sharey=True)
+        fig, axs = plt.subplots(1, nd, figsize=(3.6 * nd + 1, 3.8), squeeze=False, sharey=True,
+                                constrained_layout=True)
         vm = vmax if vmax is not None else _scale_top([c[key] for c in cells])
         for i, d in enumerate(drivelines):
             ax = axs[0, i]
@@ -675,13 +676,13 @@ def _maps(out, cells, axes, drivelines, doc, qs_boundary):
                 ax.plot(bx, by, "w--", lw=1.4, label="quasi-static limit")
                 ax.legend(loc="lower right", fontsize=7)
             ax.set_title(d, fontsize=10)
-            ax.set_xlabel(axis_label(axes[0], doc))
+            ax.set_xlabel(axis_label(axes[0], doc, wrap=36))
             if i == 0:
-                ax.set_ylabel(axis_label(axes[1], doc))
+                ax.set_ylabel(axis_label(axes[1], doc, wrap=36))
         fig.colorbar(im, ax=axs[0, :].tolist(), label=label, shrink=0.9)
         title = f"{doc['name'] if doc else out.name}: {label}"
         if key == "p_go":
-            title += " (black: the go/no-go line of 90 % reliability, along the cells' edges)"
+            title += "\n(black: the go/no-go line of 90 % reliability, along the cells' edges)"
         fig.suptitle(title, fontsize=10)
         fig.savefig(out / fname, dpi=110, bbox_inches="tight")
         plt.close(fig)
@@ -700,9 +701,9 @@ def _maps(out, cells, axes, drivelines, doc, qs_boundary):
                 fig.colorbar(im, ax=ax, label=label)
                 same = np.isfinite(D).any() and np.nanmax(np.abs(D)) == 0.0
                 ax.set_title(f"{d} − {drivelines[0]}" + (" (no difference)" if same else ""), fontsize=9)
-                ax.set_xlabel(axis_label(axes[0], doc))
+                ax.set_xlabel(axis_label(axes[0], doc, wrap=36))
                 if i == 0:
-                    ax.set_ylabel(axis_label(axes[1], doc))
+                    ax.set_ylabel(axis_label(axes[1], doc, wrap=36))
         fig.tight_layout()
         fig.savefig(out / "map_gain.png", dpi=110)
         plt.close(fig)
