@@ -248,6 +248,9 @@ def cmd_simulate(args) -> int:
               f"mean η_vmp {_num_text(s['mean_eta_vmp'], '.4f')}; {minima_text(s)}; "
               f"energy {per_km_text(s.get('energy_per_km'), suffix=' MJ/km')}; "
               f"{s['steps_per_second']:.0f} steps/s → {out}")
+        from hemob_mj.apps.readings import notes
+        for n in notes(s, res.history):
+            print(f"  note: {n}")
     return EXIT_OK
 
 
@@ -386,6 +389,9 @@ def cmd_compare(args) -> int:
             print(f"{r['terrain']:8s} {r['driveline']:14s} V_x {r['mean_v_x']:6.3f} m/s  η_vmp "
                   f"{r['mean_eta_vmp']:.4f}  {minima_text(r)}  "
                   f"{per_km_text(r.get('energy_per_km'), suffix=' MJ/km')}")
+        for r in rows:
+            for n in r.get("notes", ()):
+                print(f"  note: {r['driveline']} on {r['terrain']}: {n}")
         print(f"→ {out}/summary.csv, report.md, fig2_friction.png … fig5_wmi_vmi.png")
     if bad:
         for r in bad:

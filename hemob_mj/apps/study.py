@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hemob_mj.apps.readings import notes
 from hemob_mj.physics.driveline import STUDY_DRIVELINES
 from hemob_mj.engine.runner import run
 from hemob_mj.engine.task import (MEAN_FROM, Protocol, after_ramp, course_length, energy_per_km,  # noqa: F401 — re-exported
@@ -20,7 +21,8 @@ from hemob_mj.physics.terrain import PRESET_NAMES, Terrain, load_scenario, prese
 from hemob_mj.inputs.vehicle import load_vehicle
 
 SERIES = ("t", "x", "v_x", "eta_vmp", "vmi", "w_wmi", "u_hept", "p_in", "p_brake", "v_a",
-          "v_a_star", "s_delta_a", "omega0")
+          "v_a_star", "s_delta_a", "omega0",
+          "w_slip", "w_r_z", "w_f_x", "w_mu_px")      # the last four: the report's readings (apps.readings)
 DEFAULT_POWER = 30e3   # W, the power protocol's input power (about the soil demand at 8 m/s)
 
 
@@ -137,12 +139,13 @@ def summary_rows(results, protocol) -> list[dict]:
         wmin = r["series"]["w_wmi"][sel].min(axis=1)       # the weakest wheel at each instant
         s["wmi_p01"] = float(np.percentile(wmin, 1))         # depth of the WMI drops
         s["time_wmi_below_0.3"] = float(np.mean(wmin < 0.3))  # share of time with a wheel < 0.3
+        s["notes"] = notes(s, r["series"])                   # the console's and report.md's, not the csv's
         rows.append(s)
     return rows
 
 
 def write_csv(rows, path: Path):
-    keys = ["protocol"] + [k for k in rows[0] if k != "protocol"]
+    keys = ["protocol"] + [k for k in rows[0] if k not in ("protocol", "notes")]
     with open(path, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys, extrasaction="ignore")
         w.writeheader()
@@ -267,6 +270,13 @@ def write_report(rows, results, terrains, protocol, path: Path, duration, seed):
                 lines.append(f"| {t} | {100 * gs[0]:+.2f} % | {100 * gs[1]:+.2f} % |")
         lines += ["", ("Whether a gain survives at equal input power is the `power` protocol's "
                   "question: `hemob compare --protocol power`.")]
+    noted = [r for r in rows if r.get("notes")]
+    if noted:
+        lines += ["", "## Reading the numbers", "",
+                  "What the numbers above that stop a reader mean, run by run (which wheel, when, why):", ""]
+        for r in noted:
+            lines += [f"- **{r['driveline']} on {r['terrain']}**: " + " ".join(
+                n[0].upper() + n[1:] for n in r["notes"])]
     lines.append("")
     path.write_text("\n".join(lines))
 
