@@ -4,6 +4,7 @@ unit's own class's quasi-static limit."""
 from __future__ import annotations
 
 import csv
+import re
 from types import SimpleNamespace
 
 import numpy as np
@@ -112,3 +113,37 @@ def test_the_method_line_counts_in_words_and_names_direct_runs_only_when_there_a
     assert "held-out units' direct runs" in _method_text(SimpleNamespace(**{**vars(spec), "validate": 4}),
                                                         (np.linspace(-0.6, 0.6, 13), np.array([0.0]), 1), 30, 1.0)
     assert "(1 driveline × 1 seed)" in _method_text(spec, None, 4, 1.0)
+
+
+def test_the_report_says_what_a_units_roughness_is_and_how_far_its_grade_departs(tmp_path):
+    """A DEM flat west of x = 400 m and curved one way east of it, z = a·(x − 400)²: inside
+    a unit of size L on the curve its plane leaves out a parabola, whose RMS is a·L²/√180
+    and whose grade at the unit's edges departs from the plane's by ±a·L (0.15 here). The
+    units measure that RMS (within the 9 × 9 sampling's few %), and report.md says what the
+    column is and counts the units on the curve as departing by more than ±0.1."""
+    from hemob_mj.apps.area import cut_units, load_area_spec
+    from hemob_mj.apps.area_report import RELIEF_GRADE, relief_text, write_report
+    a = 1.5e-3                                   # 1/m: the grade changes by 0.15 over 100 m
+    x = np.arange(80) * 10.0
+    z = 100.0 + a * np.maximum(np.meshgrid(x, np.arange(60))[0] - 400.0, 0.0) ** 2
+    np.save(tmp_path / "dem.npy", z)
+    p = tmp_path / "spec.toml"
+    p.write_text('name = "t"\ndem = "dem.npy"\ncell = 10.0\ndrivelines = ["conventional"]\n'
+                 '[units]\nsize = 100.0\nheadings = 1\n')
+    sp = load_area_spec(p)
+    dem = sp.load_dem()
+    units = cut_units(sp, dem)
+    L = units.size
+    west = units.x0 + np.arange(units.shape[1]) * L
+    curved = units.valid & (west >= 400.0 - 1e-9)[None, :]
+    flat = units.valid & (west + L <= 400.0 + 1e-9)[None, :]
+    assert curved.any() and flat.any()
+    assert np.allclose(units.rough[curved], a * L ** 2 / np.sqrt(180.0), rtol=0.05)
+    assert np.all(units.rough[flat] * np.sqrt(180.0) / L < 0.01)
+    assert a * L > RELIEF_GRADE
+    write_report(sp, dem, units, None, _maps(units, 0.5), tmp_path / "report.md", 0, 0.0, {}, 0)
+    text = (tmp_path / "report.md").read_text()
+    assert relief_text(sp, units) in text and "not the ground's roughness under the tires" in text
+    # the units across the bend (part flat, part curved) may depart or not: the count lies between
+    n = int(re.search(r"; (\d+) units? depart by more than", text).group(1))
+    assert int(curved.sum()) <= n <= int((units.valid & ~flat).sum())

@@ -567,6 +567,37 @@ def quasi_static_lines(spec, units, maps) -> list[str]:
     return out
 
 
+RELIEF_GRADE = 0.1      # a unit whose grade departs from its plane's by more than this at its edges
+
+
+def relief_text(spec, units, short: bool = False) -> str:
+    """What units.csv's ``roughness`` is, with this region's numbers: the RMS of the DEM's
+    surface about each unit's plane, the relief inside a unit that its plane leaves out (a
+    ridge or a valley smaller than the unit), not the ground's roughness under the tires.
+    A unit curved one way (a parabola across it) with an RMS r about its plane has a grade
+    at its edges ±√180·r/L ≈ ±13·r/L from the plane's (L the unit's size)."""
+    from hemob_mj.physics.terrain import PRESETS
+    r = units.rough[units.valid & np.isfinite(units.rough)]
+    if not r.size:
+        return ""
+    k = math.sqrt(180.0) / units.size
+    over = int(np.sum(r * k > RELIEF_GRADE))
+    big = float(r.max())
+    if short:
+        return (f"units.csv's `roughness` (median {np.median(r):.2g} m, up to {big:.3g} m) is the relief inside a "
+                f"unit that its plane leaves out, not the ground under the tires (the `{spec.base}` preset's, RMS "
+                f"{PRESETS[spec.base].height_rms * 100:.1f} cm); {plural(over, 'unit')} curve so that their grade "
+                f"departs from their plane's by more than ±{RELIEF_GRADE:g} (report.md)")
+    return (f"units.csv's `roughness` is the relief inside each unit that its plane leaves out (the RMS of the "
+            f"DEM's surface about the plane; here median {np.median(r):.2g} m, up to {big:.3g} m): ridges and "
+            f"valleys smaller than a unit of {units.size:g} m, not the ground's roughness under the tires, which "
+            f"is the `{spec.base}` preset's random heights (RMS {PRESETS[spec.base].height_rms * 100:.1f} cm) "
+            "that the runs drive on. A unit curved one way with an RMS r has grades at its edges about "
+            f"±13·r/L from its plane's (so {big:.3g} m is ±{big * k:.2g}: a ridge or a valley across the unit); "
+            f"{plural(over, 'unit')} depart by more than ±{RELIEF_GRADE:g}, where a unit's single grade and side "
+            "slope stand poorly for its ground (smaller units, or `direct`).")
+
+
 def write_report(spec, dem, units, design, maps, path: Path, runs: int, wall: float, validation: dict,
                  held_out: int, route=None) -> str:
     first = spec.drivelines[0]
@@ -578,6 +609,7 @@ def write_report(spec, dem, units, design, maps, path: Path, runs: int, wall: fl
              f"{plural(nv, 'valid unit')} of {units.size:g} m (of {units.gx.size}), "
              f"{plural(spec.headings, 'heading')} each.", "",
              _method_text(spec, design, runs, wall) + (beyond_text(spec, units, GRADE_LIMIT) if design else ""), "",
+             relief_text(spec, units), "",
              "## Where each driveline goes", "",
              f"| driveline | share of the region at P(go) ≥ {GO:.0%} | mean P(go) | mean speed made good, m/s "
              "| mean P(go) standard error |", "|---|---|---|---|---|"]

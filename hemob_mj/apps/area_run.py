@@ -59,4 +59,4 @@ def area(spec: AreaSpec, out: Path, workers=None, scheduler=None, progress=True,
                                     route_scenario=route_scenario(spec) if route else None)
     failed = sum(1 for t in tasks if not str(results.get(t["key"], {}).get("status", "")).startswith("ok"))
     return {"runs": len(tasks), "ran": len(todo), "failed": failed, "wall": wall, "units": int(units.valid.sum()),
-            "written": written}
+            "written": written, "relief": area_report.relief_text(spec, units, short=True)}

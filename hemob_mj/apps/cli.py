@@ -541,14 +541,18 @@ def cmd_area(args) -> int:
             print(f"note: units of {sp.size:g} m are smaller than the DEM's cells ({dem.cell_x:.3g} × "
                   f"{dem.cell_y:.3g} m): their slopes are the bicubic surface's between cell centres")
         if not args.quiet:
-            from hemob_mj.apps.area_report import plural
+            from hemob_mj.apps.area_report import plural, relief_text
             print(f"ok: {sp.name}: {plural(int(units.valid.sum()), 'unit')} of {sp.size:g} m × "
                   f"{plural(sp.headings, 'heading')}; {n} runs → {out}")
+            if relief_text(sp, units):
+                print(f"note: {relief_text(sp, units, short=True)}")
         return EXIT_OK
     res = on_dask(args, area, sp, out)
     if not args.quiet:
         print(f"{res['runs']} runs ({res['ran']} this time, {res['failed']} failed) over {res['units']} units "
               f"in {res['wall']:.1f} s → {out}/" + ", ".join(res["written"]))
+        if res.get("relief"):
+            print(f"note: {res['relief']}")
     return EXIT_OK
 
 
