@@ -113,3 +113,45 @@ def test_the_route_example_drives_to_its_end(tmp_path, capsys):
     assert 0.0 <= s["s_route"] - s["route_length"] < 0.1 and s["distance"] > 100.0
     veh = read_log(out / "run.mcap", topics=["/vehicle"])["/vehicle"]
     assert max(abs(m["e_y"]) for m in veh) < 0.5
+
+
+def _doc_commands():
+    """Every `hemob simulate` / `hemob render` command that the docs, the README and the
+    examples' own comments give on a scenario of examples/ (continued lines joined)."""
+    import re
+    root = EX.parent
+    files = [root / "README.md", *sorted((root / "docs").rglob("*.md")), *sorted(EX.glob("*.toml"))]
+    for f in files:
+        text = re.sub(r"\\\n\s*(#\s*)?", " ", f.read_text())
+        for line in text.splitlines():
+            m = re.search(r"hemob (simulate|render) .*--terrain (examples/[\w.-]+\.toml)", line)
+            if m:
+                yield f.relative_to(root), line.strip().lstrip("#").strip(), root / m.group(2)
+
+
+def test_the_docs_examples_ask_for_no_more_time_than_their_course_holds():
+    """A straight course's example runs at most as long as the course lasts at the commanded
+    speed (V*, an upper bound of V_x: a run started below it, or climbing, covers less):
+    start_x + V*·duration within the course end (END_MARGIN before the end, for the front
+    axle). A route's example ends at the route's end, as its page says, and is left out."""
+    import re
+
+    from hemob_mj.engine.task import Protocol, end_x
+    from hemob_mj.inputs.vehicle import load_vehicle
+    from hemob_mj.physics.terrain import load_scenario
+    wheelbase = load_vehicle(None).geometry.wheelbase
+    seen = 0
+    for where, cmd, path in _doc_commands():
+        sc = load_scenario(path)
+        if sc.route is not None:
+            continue
+        dur = re.search(r"--duration ([\d.]+)", cmd)
+        speed = re.search(r"--speed ([\d.]+)", cmd)
+        duration = float(dur.group(1)) if dur else 30.0               # the command's default
+        v = float(speed.group(1)) if speed else Protocol().speed
+        reach = sc.start_x + v * duration
+        assert reach <= end_x(sc.length, wheelbase), (
+            f"{where}: `{cmd}` runs {duration:g} s at {v:g} m/s to x = {reach:.0f} m, past the course end "
+            f"x = {end_x(sc.length, wheelbase):.0f} m of {path.name}")
+        seen += 1
+    assert seen >= 2
