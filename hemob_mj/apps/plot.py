@@ -57,6 +57,11 @@ def plot_run(run_dir: Path, out: Path | None = None) -> Path:
     eta = col(veh, "eta_vmp")
     axs[1].plot(t, np.where(t < 1.0, np.nan, eta), color="tab:green")
     axs[1].set_ylabel(r"$\eta_{vmp}$ (–)")
+    if np.nanmax(np.where(t < 1.0, np.nan, eta), initial=0.0) > 1.0:
+        axs[1].axhline(1.0, color="0.4", lw=0.8, ls=":")
+        axs[1].text(0.01, 0.04, "above 1: V_x/V_a* is a ratio of speeds, not an efficiency (u < 1 gears the front faster)",
+                    transform=axs[1].transAxes, fontsize=7, color="0.3",
+                    bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1})
     s = col(whl, "slip")
     w = col(whl, "wmi")
     for j, n in enumerate(WHEELS):
@@ -64,6 +69,11 @@ def plot_run(run_dir: Path, out: Path | None = None) -> Path:
         axs[3].plot(t, w[:, j], lw=0.8, label=n)
     axs[3].plot(t, col(veh, "vmi"), color="k", lw=1.2, label="VMI")
     axs[2].set_ylabel("slip $s_\\delta$ (–)")
+    axs[2].axhline(0.0, color="0.4", lw=0.8, ls=":")
+    if (s < 0).any():
+        axs[2].text(0.01, 0.04, "below 0: the wheel brakes (turns slower than the ground passes)",
+                    transform=axs[2].transAxes, fontsize=7, color="0.3",
+                    bbox={"facecolor": "white", "edgecolor": "none", "alpha": 0.8, "pad": 1})
     axs[3].set_ylabel("WMI, VMI (–)")
     axs[3].set_ylim(-0.02, 1.02)
     axs[4].plot(t, col(veh, "e_y"), color="tab:purple")
