@@ -202,6 +202,9 @@ def cmd_simulate(args) -> int:
               f"mean η_vmp {_num_text(s['mean_eta_vmp'], '.4f')}; {minima_text(s)}; "
               f"energy {per_km_text(s.get('energy_per_km'), suffix=' MJ/km')}; "
               f"{s['steps_per_second']:.0f} steps/s → {out}")
+        from hemob_mj.apps.readings import notes
+        for n in notes(s, res.history):
+            print(f"  note: {n}")
     return EXIT_OK
 
 
@@ -345,6 +348,9 @@ def cmd_compare(args) -> int:
             print(f"{r['terrain']:8s} {r['driveline']:14s} V_x {r['mean_v_x']:6.3f} m/s  η_vmp "
                   f"{r['mean_eta_vmp']:.4f}  {minima_text(r)}  "
                   f"{per_km_text(r.get('energy_per_km'), suffix=' MJ/km')}")
+        for r in rows:
+            for n in r.get("notes", ()):
+                print(f"  note: {r['driveline']} on {r['terrain']}: {n}")
         print(f"→ {out}/summary.csv, report.md, fig2_friction.png … fig5_wmi_vmi.png")
     if bad:
         for r in bad:
@@ -495,11 +501,13 @@ def cmd_area(args) -> int:
                   f"{dem.cell_y:.3g} m): their slopes are the bicubic surface's between cell centres")
         if not args.quiet:
             from hemob_mj.apps.area import area_dem_notes
-            from hemob_mj.apps.area_report import plural
+            from hemob_mj.apps.area_report import plural, relief_text
             for line in area_dem_notes(sp):
                 print(f"hemob area: {line}", file=sys.stderr)
             print(f"ok: {sp.name}: {plural(int(units.valid.sum()), 'unit')} of {sp.size:g} m × "
                   f"{plural(sp.headings, 'heading')}; {n} runs → {out}")
+            if relief_text(sp, units):
+                print(f"note: {relief_text(sp, units, short=True)}")
         return EXIT_OK
     res = on_dask(args, area, sp, out)
     if not args.quiet:
@@ -508,6 +516,8 @@ def cmd_area(args) -> int:
             print(f"hemob area: {line}", file=sys.stderr)
         print(f"{res['runs']} runs ({res['ran']} this time, {res['failed']} failed) over {res['units']} units "
               f"in {res['wall']:.1f} s → {out}/" + ", ".join(res["written"]))
+        if res.get("relief"):
+            print(f"note: {res['relief']}")
     return EXIT_OK
 
 
