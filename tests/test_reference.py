@@ -367,7 +367,8 @@ def test_every_summary_field_is_documented(run_dir):
     h = res.history
     (row,) = summary_rows([{"summary": res.summary, "series": {k: h[k] if k in h else None for k in SERIES}}],
                           "speed")
-    extra = set(row) - set(res.summary) - {"protocol"}
+    extra = set(row) - set(res.summary) - {"protocol", "notes"}    # notes: console and report.md only
+    assert "notes" in row
     assert extra == set(keyed(table(section("summary.md", "`summary.csv` of `hemob compare`"))))
     # a sweep's results.csv carries every summary field but these
     from hemob_mj.apps.sweep import SUMMARY_FIELDS
