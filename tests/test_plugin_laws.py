@@ -47,8 +47,8 @@ def close(a, b):
 
 def test_the_libraries_layout_is_the_one_python_reads():
     params = plugin.layout("params")
-    assert params["version"] == (0, 1) and plugin.layout_version() == 1
-    for name in ("tire_r", "r_w", "sigma", "map_nx", "offsets", "brake_capacity"):
+    assert params["version"] == (0, 1) and plugin.layout_version() == 2
+    for name in ("tire_r", "r_w", "sigma", "map_nx", "offsets", "brake_capacity", "diff_code", "diff_bias"):
         assert name in params
     assert plugin.layout("state")["slip"] == (0, 4)
     assert plugin.layout("outputs")["f_x"] == (0, 4)
@@ -153,3 +153,16 @@ def test_another_mujoco_release_is_refused_in_one_line_with_the_rebuild_command(
     monkeypatch.setattr(plugin, "_registered", False)
     with pytest.raises(plugin.PluginError, match="rebuild"):
         plugin.register()
+
+
+def test_differential_friction_limits_match(lib):
+    """The Torsen and clutch-pack limits from a differential's input torque; open and locked
+    differentials have none."""
+    lib.hm_diff_friction.restype = D
+    lib.hm_diff_friction.argtypes = [ctypes.c_int, D, D, D, D]
+    rng = np.random.default_rng(7)
+    for _ in range(2000):
+        code = int(rng.integers(0, 4))
+        t_in, bias, pre, ramp = rng.uniform(-4000, 4000), rng.uniform(1.0, 6.0), rng.uniform(0, 400), rng.uniform(0, 1)
+        close(lib.hm_diff_friction(code, t_in, bias, pre, ramp), dl.diff_friction(code, t_in, bias, pre, ramp))
+    assert lib.hm_diff_friction(dl.DIFF_TORSEN, -1000.0, 3.0, 0.0, 0.0) == 500.0     # (3-1)/(3+1)·|T_in|

@@ -15,6 +15,7 @@ from hemob_mj.controllers.fixed import FixedRatio
 from hemob_mj.engine.sim import Protocol, Simulation
 from hemob_mj.inputs.vehicle import load_vehicle, replace
 from hemob_mj.physics.terrain import Terrain, scenario_from_dict
+from hemob_mj.physics.driveline_names import HEPTU_DRIVELINES
 from hemob_mj.plugin import layout
 from hemob_mj.plugin.scene import compile_plugin_scene, write_scene
 
@@ -27,7 +28,7 @@ def _sim(driveline, brake="ideal", length=60.0, power_share=0.5):
     v = replace(v, power_unit={"ramp_time": 0.01}, driveline={"brake_model": brake})
     sc = scenario_from_dict({"name": "soil", "base": "soil", "length": length})
     T = Terrain(sc, track=v.geometry.track)
-    ctrl = FixedRatio(1.1) if driveline != "conventional" else None
+    ctrl = FixedRatio(1.1) if driveline.split("+")[0] in HEPTU_DRIVELINES else None
     return Simulation(v, T, driveline, Protocol("power", power=power_share * v.power_unit.power_max),
                       controller=ctrl), power_share
 
@@ -38,7 +39,8 @@ KERNEL_OUT = {"f_x": "O_FX", "f_y": "O_FY", "r_x": "O_RX", "r_z": "O_RZ", "v_x":
               "vmi": "O_VMI", "eta_vmp": "O_ETA", "s_delta_a": "O_SDA", "r_a0": "O_RA0", "r_a_star0": "O_RAS",
               "v_a": "O_VA", "v_a_star": "O_VAS", "m_h": "O_MH1", "k_a": "O_KA1", "v_x_chassis": "O_CVX",
               "omega0": "O_W0"}
-WORK = {"e_in": "S_EIN", "e_brake": "S_EBRK", "e_wheels": "S_EWHL"}
+WORK = {"e_in": "S_EIN", "e_brake": "S_EBRK", "e_wheels": "S_EWHL", "e_diff": "S_EDIFF"}
+KERNEL_OUT_DIFFS = {"diff_dt": "O_DIFF_DT", "diff_dw": "O_DIFF_DW", "diff_p": "O_DIFF_P", "diff_tin": "O_DIFF_TIN"}
 KERNEL_OUT_HEPTU = {"t_brake": "O_TBRK", "omega_ring": "O_WRING"}
 
 
@@ -47,11 +49,15 @@ def _actuators(m):
 
 
 @pytest.mark.parametrize("driveline,brake", [("conventional", "ideal"), ("non-optimized", "ideal"),
-                                             ("non-optimized", "eddy")])
+                                             ("non-optimized", "eddy"), ("part-time", "ideal"),
+                                             ("locked", "ideal"), ("torsen", "ideal"), ("lsd", "ideal"),
+                                             ("non-optimized+torsen-rear", "ideal")])
 def test_single_steps_match_the_kernel_on_rough_soil(driveline, brake):
     """From the kernel's state at each of 300 steps (rough, varying soil, a spinning wheel
     among them), one plugin step lands where the kernel's step lands: the same tire law, maps,
-    power unit, servo and brake, the same constraint rows. Rounding only: 1e-12."""
+    power unit, servo and brake, the differentials' locks and friction (the friction rows'
+    bounds set by the plugin where the kernel writes the model's frictionloss), the same
+    constraint rows. Rounding only: 1e-12."""
     sim, share = _sim(driveline, brake)
     sim.run_steps(400)
     m = compile_plugin_scene(sim, steer="wheels")          # the kernel's two steer servos
@@ -61,13 +67,15 @@ def test_single_steps_match_the_kernel_on_rough_soil(driveline, brake):
     K, S = sim._K, sim._kS
     out, hem = layout("outputs"), m.sensor("hemob").adr[0]
     worst, worst_out = 0.0, {}
-    kernel_out = KERNEL_OUT | (KERNEL_OUT_HEPTU if driveline != "conventional" else {})
+    heptu = sim.topology == "heptu"
+    kernel_out = KERNEL_OUT | KERNEL_OUT_DIFFS | (KERNEL_OUT_HEPTU if heptu else {})
     for _ in range(300):
         d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
         ps = d.plugin_state
         ps[st["slip"][0]:st["slip"][0] + 4] = sim.slip
         ps[st["tan_a"][0]:st["tan_a"][0] + 4] = sim.tan_a
         ps[st["u_ref"][0]], ps[st["brake_i"][0]], ps[st["brake_field"][0]] = S[K.S_UREF], S[K.S_BRK_I], S[K.S_BRK_F]
+        ps[st["diff_tin"][0]:st["diff_tin"][0] + 3] = sim._kO[K.O_DIFF_TIN:K.O_DIFF_TIN + 3]
         work0 = [S[getattr(K, k)] for k in WORK.values()]
         for name, w in zip(WORK, work0):
             ps[st[name][0]] = w
@@ -81,12 +89,16 @@ def test_single_steps_match_the_kernel_on_rough_soil(driveline, brake):
         for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
             worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
         # the step's outputs: forces, driveline torques, the indices
+        # a differential's torque difference is a small difference of the solve's large torques:
+        # its rounding scales with the differential's input torque, its power with T_in*dw/2
+        t_in = np.abs(sim._kO[K.O_DIFF_TIN:K.O_DIFF_TIN + 3])
+        scale = {"diff_dt": t_in, "diff_p": 0.5 * t_in * np.abs(sim._kO[K.O_DIFF_DW:K.O_DIFF_DW + 3])}
         for name, (o, n) in out.items():
             if name in kernel_out:
                 ko = getattr(K, kernel_out[name])
                 x, y = d.sensordata[hem + o:hem + o + n], sim._kO[ko:ko + n]
-                worst_out[name] = max(worst_out.get(name, 0.0),
-                                      float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
+                ref = np.maximum(np.maximum(np.abs(y), scale.get(name, 0.0)), 1.0)
+                worst_out[name] = max(worst_out.get(name, 0.0), float(np.max(np.abs(x - y) / ref)))
         assert np.allclose(d.plugin_state[st["slip"][0]:st["slip"][0] + 4], sim.slip, rtol=1e-12, atol=1e-12)
         # the step's work, with midpoint speeds: power unit, ring brake, driveline on the wheels
         for name, k, w in zip(WORK, WORK.values(), work0):
@@ -94,8 +106,10 @@ def test_single_steps_match_the_kernel_on_rough_soil(driveline, brake):
         o = out["u_meas"][0]
         assert np.isclose(d.sensordata[hem + o], S[K.S_UMEAS] if "u_hept" in a else 1.0, rtol=1e-12, atol=0)
     assert worst < 1e-12, worst
-    assert set(worst_out) == set(kernel_out) and max(worst_out.values()) < 1e-12, worst_out
+    assert set(worst_out) == set(kernel_out) and max(worst_out.values()) < 1e-12, {k: v for k, v in worst_out.items() if v > 1e-13}
     assert sd.qvel[0] > 1.0, "the run is under way"
+    if not sim.layout.all_open:
+        assert d.plugin_state[st["e_diff"][0]] > 0.0 or "locked" in sim.layout.types, "the differentials slip"
 
 
 def _rolled(m, steps=1500, throttle=0.6, u=1.0):
@@ -223,3 +237,37 @@ def test_steer_is_ackermann_to_the_two_front_wheels():
         # the servos hold them within their compliance: 1 N*m of residual torque / kp
         assert np.allclose(got, want, atol=1.0 / v.steering.kp), (got, want)
         assert abs(got[0 if delta > 0 else 1]) > abs(got[1 if delta > 0 else 0])     # the inner wheel
+
+
+def test_hemob_model_writes_a_limited_slip_driveline_whose_clutches_hold_their_bound(tmp_path, capsys):
+    """`hemob model --driveline lsd`: MuJoCo alone steps the clutch-pack center and rear
+    differentials, and every step each one's torque difference stays within its bound
+    T_pre + c*|T_in| of the step before's input torque (the friction row's), reaching it while
+    the outputs slip; the written model holds the rows' existence only (frictionloss 1)."""
+    from hemob_mj.apps.cli import main
+    assert main(["model", "--driveline", "lsd", "--terrain", "soil", "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    xml = (tmp_path / "driveline_conventional.xml").read_text()
+    assert xml.count('frictionloss="1"') == 2 and "center_rel" in xml and "rear_rel" in xml
+    m = mujoco.MjModel.from_xml_path(str(tmp_path / "scene.xml"))
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    d.ctrl[m.actuator("throttle").id] = 1.0
+    out, st, hem = layout("outputs"), layout("state"), m.sensor("hemob").adr[0]
+    par = layout("params")
+    pa = m.numeric_adr[m.numeric("hemob_params").id]
+    pre, ramp = (m.numeric_data[pa + par[k][0]] for k in ("diff_pre", "diff_ramp"))
+    sat = 0
+    for _ in range(1500):
+        tin_prev = d.plugin_state[st["diff_tin"][0]:st["diff_tin"][0] + 3].copy()
+        mujoco.mj_step(m, d)
+        dt = d.sensordata[hem + out["diff_dt"][0]:][:3]
+        dw = d.sensordata[hem + out["diff_dw"][0]:][:3]
+        bound = pre + ramp * np.abs(tin_prev)
+        for k in (0, 2):                                   # center and rear; the front is open
+            assert abs(dt[k]) <= bound[k] * (1 + 1e-9), (k, dt[k], bound[k])
+            sat += abs(dw[k]) > 1e-3 and abs(dt[k]) > bound[k] * (1 - 1e-6)
+        assert dt[1] == 0.0
+    assert d.qpos[0] > 5.0 + 2.0, "it drives off"
+    assert d.plugin_state[st["e_diff"][0]] >= 0.0
+    assert sat > 0, "a clutch slipped at its bound"

@@ -8,7 +8,7 @@ from hemob_mj.apps.cliargs import BadInput, check_out_dir
 from hemob_mj.physics.driveline_names import HEPTU_DRIVELINES
 
 # the drivelines the plugin carries so far (open differentials, the HE-PTU)
-MODEL_DRIVELINES = ("conventional",) + HEPTU_DRIVELINES
+MODEL_DRIVELINES = ("conventional", "part-time", "locked", "torsen", "lsd") + HEPTU_DRIVELINES
 
 
 def add_parser(sub, common, func) -> None:

@@ -46,7 +46,9 @@ def plugin_params(sim) -> np.ndarray:
         eddy_omega_c=dl.eddy_omega_c, eddy_tau=dl.eddy_tau, map_x0=T.x[0], map_dx=T.dx, map_nx=T.nx,
         map_y0=T.y[0], map_dy=T.dy, map_ny=T.ny, nsamp=len(offs), mid=int(np.argmin(np.abs(offs))),
         offsets=offs, steer_kp=v.steering.kp, steer_max=v.steering.max_angle, wheelbase=v.geometry.wheelbase,
-        track=v.geometry.track, r_z_static=sim.r_z_static, u_fd=dl.u_fd)
+        track=v.geometry.track, r_z_static=sim.r_z_static, u_fd=dl.u_fd,
+        diff_code=sim.layout.codes(), diff_bias=sim.layout.torsen_bias, diff_pre=sim.layout.clutch_preload,
+        diff_ramp=sim.layout.clutch_ramp)
     if len(offs) > lay["offsets"][1]:
         raise ValueError(f"tire.sample_offsets: at most {lay['offsets'][1]} samples in the plugin")
     for name, (o, n) in lay.items():
@@ -75,9 +77,9 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann") -> tuple[str,
     v, T, topo = sim.v, sim.terrain, sim.topology
     if getattr(T, "window", None) is not None:
         raise ValueError("terrain: a moving-window terrain (a long DEM route) has no plugin scene yet")
-    if not sim.layout.all_open:
-        raise ValueError(f"driveline: the plugin drives open differentials and the HE-PTU so far, "
-                         f"not {sim.driveline}")
+    if "vectoring" in sim.layout.types:
+        raise ValueError(f"driveline: the plugin drives open, locked, Torsen and clutch-pack differentials "
+                         f"and the HE-PTU so far, not torque vectoring ({sim.driveline})")
     kp = getattr(sim, "_kP", None)
     if kp is not None and sim._K.PARAMS.view(kp).soil != 0.0:
         raise ValueError("terrain: its Bekker-Wong soil has no plugin law yet (Eq. 15 terrains only)")
@@ -106,6 +108,9 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann") -> tuple[str,
             # sets its bound every step (the model's value is only the row's existence)
             dxml = dxml.replace('<joint name="ring" class="shaft"',
                                 f'<joint name="ring" class="shaft" frictionloss="{_num(d.brake_capacity)}"', 1)
+    # the Torsen and clutch differentials' friction rows exist where their relative tendons
+    # have frictionloss; the plugin sets their bounds every step (as the ring brake's)
+    dxml = re.sub(r'(<fixed name="(?:center|front|rear)_rel") frictionloss="[^"]*"', r'\1 frictionloss="1"', dxml)
     dxml, n = re.subn(r'<motor name="power_unit"[^>]*/>', acts, dxml)
     assert n == 1, "the driveline MJCF has one power_unit motor"
     files[key] = dxml.encode()

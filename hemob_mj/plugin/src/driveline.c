@@ -75,3 +75,12 @@ void hm_brake_step(double integral, double field, double u_cmd, double omega0, d
   out->frictionloss = 0.0;
   out->torque = -capacity * field * hm_kloss(omega_ring / omega_c);
 }
+
+// the friction torque limit between a differential's outputs from its input torque:
+// Torsen (TBR-1)/(TBR+1)*|T_in| (so that T_high <= TBR*T_low), clutch-pack T_pre + c*|T_in|;
+// open and locked: 0
+double hm_diff_friction(int code, double t_in, double bias, double preload, double ramp) {
+  if (code == HM_DIFF_TORSEN) return (bias - 1.0) / (bias + 1.0) * fabs(t_in);
+  if (code == HM_DIFF_CLUTCH) return preload + ramp * fabs(t_in);
+  return 0.0;
+}

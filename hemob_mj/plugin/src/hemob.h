@@ -4,7 +4,8 @@
 // physics so that mj_step alone drives it. The code is split by concern:
 //   tire.c       the tire's radial model and the slip traction law (Eq. 15)
 //   terrain.c    bilinear queries of the float64 terrain maps (height, slope, mu_px, k, f_r)
-//   driveline.c  the power unit (limits, power mode, governor) and the HE-PTU ring brake
+//   driveline.c  the power unit (limits, power mode, governor), the HE-PTU ring brake and
+//                the Torsen and clutch-pack differentials' friction limits
 //   indices.c    the mobility indices of a state (WMI, VMI, eta_vmp, ...)
 //   vehicle.c    the plugin: registration, state, and the stages of a step
 // Every law is a plain function of numbers, written op for op as the Python reference
@@ -61,7 +62,11 @@
   X(wheelbase, 1, "m, for Ackermann steering")                                             \
   X(track, 1, "m, for Ackermann steering")                                                 \
   X(r_z_static, 1, "N, static wheel load (the WMI's unloaded threshold)")                  \
-  X(u_fd, 1, "final drive ratio")
+  X(u_fd, 1, "final drive ratio")                                                         \
+  X(diff_code, 3, "center, front, rear: 0 open, 1 locked, 2 Torsen, 3 clutch-pack")         \
+  X(diff_bias, 1, "Torsen bias ratio TBR")                                                 \
+  X(diff_pre, 1, "N*m, clutch-pack preload")                                               \
+  X(diff_ramp, 1, "clutch-pack share of the input torque")
 
 // ---------------------------------------------------------------- state
 // Everything that evolves: plugin_state, changed only in `advance` (mj_forward is
@@ -75,7 +80,9 @@
   X(e_in, 1, "J, work of the power unit")                                                  \
   X(e_brake, 1, "J, work dissipated by the ring brake")                                    \
   X(e_wheels, 1, "J, work of the driveline on the wheels")                                 \
-  X(steps, 1, "physics steps taken")
+  X(steps, 1, "physics steps taken")                                                       \
+  X(diff_tin, 3, "N*m, each differential's input torque of the step before (its friction)") \
+  X(e_diff, 1, "J, work dissipated by the differentials' friction")
 
 // ---------------------------------------------------------------- outputs (the sensor)
 // The plugin sensor "hemob" (sensordata, evaluated at the acceleration stage).
@@ -90,7 +97,7 @@
   X(k, 4, "k under the wheel")                                                             \
   X(f_r, 4, "f_r under the wheel")                                                         \
   X(slip, 4, "relaxed slip after this step")                                               \
-  X(torque, 4, "N*m, driveline torque on each wheel (gear equality's force)")              \
+  X(torque, 4, "N*m, driveline torque on each wheel (gear equality's, +-half its axle lock's or friction's)")              \
   X(t_in, 1, "N*m, power unit torque")                                                     \
   X(omega0, 1, "rad/s, input shaft speed")                                                 \
   X(t_brake, 1, "N*m, ring brake torque (magnitude)")                                      \
@@ -108,9 +115,13 @@
   X(m_h, 2, "kinematic discrepancy m_H of the front and rear axle, Eq. 8")                 \
   X(k_a, 2, "N, axle stiffness K_a front and rear, Eqs. 9, 15")                            \
   X(u_meas, 1, "measured u_HE-PTU (1 without an HE-PTU)")                                  \
-  X(v_x_chassis, 1, "m/s, chassis speed along its heading")
+  X(v_x_chassis, 1, "m/s, chassis speed along its heading")                                \
+  X(diff_dt, 3, "N*m, each differential's torque difference T_a - T_b (center, front, rear)") \
+  X(diff_dw, 3, "rad/s, its outputs' speed difference omega_a - omega_b")                  \
+  X(diff_p, 3, "W, the power its friction dissipates")                                     \
+  X(diff_tin, 3, "N*m, its input torque (its gear equality's force on the outputs)")
 
-#define HM_LAYOUT_VERSION 1
+#define HM_LAYOUT_VERSION 2
 
 #define HM_FIELD(name, n, doc) double name[n];
 typedef struct { HM_PARAMS(HM_FIELD) } hm_params;
@@ -150,6 +161,11 @@ HM_API void hm_governor_step(double integral, double omega0_cmd, double omega0, 
                              double ki, double torque_max, double power_max, double out[2]);
 HM_API double hm_ring_speed_for(double u, double omega0, double K, double u_lock);
 HM_API double hm_kloss(double x);
+#define HM_DIFF_OPEN 0
+#define HM_DIFF_LOCKED 1
+#define HM_DIFF_TORSEN 2
+#define HM_DIFF_CLUTCH 3
+HM_API double hm_diff_friction(int code, double t_in, double bias, double preload, double ramp);
 HM_API void hm_brake_step(double integral, double field, double u_cmd, double omega0, double omega_ring,
                           double dt, double K, double u_lock, double kp, double ki, double capacity,
                           int eddy, double omega_c, double tau, hm_brake* out);

@@ -12,7 +12,8 @@
 //                                R_z, the tire law, forces into qfrc_passive; the chassis' drag;
 //                                stage_steer: the steer command, Ackermann, the wheels' servos
 //   ACTUATOR  (mj_fwdActuation)  stage_drive: throttle -> power unit torque; u_hept -> ring
-//                                servo -> the brake (the ring's friction row, or an eddy torque)
+//                                servo -> the brake (the ring's friction row, or an eddy torque);
+//                                stage_diffs: the Torsen and clutch differentials' friction rows
 //   SENSOR    (mj_sensorAcc)     stage_outputs: the step's forces and driveline torques
 //   advance   (after integration) the next state is committed, the work integrals grow
 // compute writes only plugin_data's scratch and MuJoCo's force arrays, never plugin_state:
@@ -35,10 +36,15 @@ typedef struct {
   int body_chassis, site_imu;
   int act_throttle, act_uhept, act_steer, dof_in, dof_ring;
   int dof_steer[2], qpos_steer[2];
+  // the differentials center, front, rear: outputs' dofs (-1: none), gear equality, relative
+  // tendon <name>_rel (Torsen, clutch), lock equality <name>_lock (locked), the outputs' coefficient
+  int diff_dof[3][2], diff_geq[3], diff_ten[3], diff_leq[3];
+  double diff_coef[3];
   // scratch: the state this step ends in (committed by advance) and its outputs
   hm_state next;
   hm_out out;
   double qvel_in, qvel_ring, qvel_spin[4];  // speeds at the step's start (midpoint work)
+  double qvel_diff[3][2];
 } hm_instance;
 
 static const hm_params* params(const mjModel* m, const hm_instance* p) {
@@ -52,6 +58,22 @@ static int id(const mjModel* m, int type, const char* fmt, const char* corner) {
 }
 
 // ---------------------------------------------------------------- stages
+// the constraint row of an object (an equality, a friction dof or tendon), -1 if none
+static int efc_row(const mjData* d, int type, int obj) {
+  const int lo = type == mjCNSTR_EQUALITY ? 0 : d->ne, hi = type == mjCNSTR_EQUALITY ? d->ne : d->ne + d->nf;
+  for (int c = lo; c < hi; c++)
+    if (d->efc_type[c] == type && d->efc_id[c] == obj) return c;
+  return -1;
+}
+
+// a friction row's bound for this step (the model's frictionloss only makes the row exist;
+// islands keep a copy of the bound)
+static void set_friction(mjData* d, int c, double bound) {
+  if (c < 0) return;
+  d->efc_frictionloss[c] = bound;
+  if (d->nisland > 0 && d->map_efc2iefc[c] >= 0) d->iefc_frictionloss[d->map_efc2iefc[c]] = bound;
+}
+
 static void stage_drive(const mjModel* m, mjData* d, hm_instance* p, const hm_state* st) {
   const hm_params* P = params(m, p);
   const double dt = m->opt.timestep;
@@ -81,12 +103,23 @@ static void stage_drive(const mjModel* m, mjData* d, hm_instance* p, const hm_st
   p->out.omega_ring[0] = d->qvel[ring];
   d->actuator_force[p->act_uhept] = b.torque;   // the eddy brake's torque (0 for the ideal one)
   // the ideal brake holds like dry friction: the ring's friction row, its bound set here
-  // (the model's frictionloss only makes the row exist; islands keep a copy of the bound)
-  for (int c = d->ne; c < d->ne + d->nf; c++) {
-    if (d->efc_type[c] == mjCNSTR_FRICTION_DOF && d->efc_id[c] == ring) {
-      d->efc_frictionloss[c] = b.frictionloss;
-      if (d->nisland > 0 && d->map_efc2iefc[c] >= 0) d->iefc_frictionloss[d->map_efc2iefc[c]] = b.frictionloss;
-    }
+  set_friction(d, efc_row(d, mjCNSTR_FRICTION_DOF, ring), b.frictionloss);
+}
+
+// the Torsen and clutch-pack differentials: the friction on each one's relative tendon
+// 1/2*(q_a - q_b), whose force is the torque difference between its outputs, bounded by the
+// limit of its input torque of the step before (hm_diff_friction); locked ones are MuJoCo's
+// equality on that tendon, open ones nothing
+static void stage_diffs(const mjModel* m, mjData* d, hm_instance* p, const hm_state* st) {
+  const hm_params* P = params(m, p);
+  for (int k = 0; k < 3; k++) {
+    if (p->diff_dof[k][0] < 0) continue;
+    p->qvel_diff[k][0] = d->qvel[p->diff_dof[k][0]];
+    p->qvel_diff[k][1] = d->qvel[p->diff_dof[k][1]];
+    const int code = (int)P->diff_code[k];
+    if (code == HM_DIFF_TORSEN || code == HM_DIFF_CLUTCH)
+      set_friction(d, efc_row(d, mjCNSTR_FRICTION_TENDON, p->diff_ten[k]),
+                   hm_diff_friction(code, st->diff_tin[k], P->diff_bias[0], P->diff_pre[0], P->diff_ramp[0]));
   }
 }
 
@@ -182,10 +215,36 @@ static void stage_steer(const mjModel* m, mjData* d, hm_instance* p) {
 // intact until the next mj_forward)
 static void wheel_torques(const mjData* d, hm_instance* p) {
   for (int i = 0; i < 4; i++) {
-    double f = 0;
-    for (int c = 0; c < d->ne; c++)
-      if (d->efc_type[c] == mjCNSTR_EQUALITY && d->efc_id[c] == p->eq_wheel[i]) { f = d->efc_force[c]; break; }
-    p->out.torque[i] = p->wheel_coef[i] * f;
+    const int c = efc_row(d, mjCNSTR_EQUALITY, p->eq_wheel[i]);
+    p->out.torque[i] = p->wheel_coef[i] * (c >= 0 ? d->efc_force[c] : 0.0);
+  }
+}
+
+// each differential's input torque (its gear equality's force on its outputs), the torque
+// difference between its outputs (the force of its lock equality or friction row on the
+// relative tendon: dT = F, shared by an axle's wheels as +-F/2), its outputs' speed
+// difference at the step's start and the power its friction dissipates, |F*dw/2|
+static void diff_readback(const mjModel* m, const mjData* d, hm_instance* p) {
+  const hm_params* P = params(m, p);
+  hm_out* o = &p->out;
+  for (int k = 0; k < 3; k++) {
+    o->diff_dt[k] = o->diff_dw[k] = o->diff_p[k] = o->diff_tin[k] = 0.0;
+    if (p->diff_dof[k][0] < 0) continue;
+    const int code = (int)P->diff_code[k];
+    int c = -1;
+    if (code == HM_DIFF_LOCKED) c = efc_row(d, mjCNSTR_EQUALITY, p->diff_leq[k]);
+    else if (code == HM_DIFF_TORSEN || code == HM_DIFF_CLUTCH) c = efc_row(d, mjCNSTR_FRICTION_TENDON, p->diff_ten[k]);
+    const double f = c >= 0 ? d->efc_force[c] : 0.0;
+    if (k > 0 && f != 0.0) {
+      o->torque[2 * k - 2] += 0.5 * f;
+      o->torque[2 * k - 1] -= 0.5 * f;
+    }
+    const int g = efc_row(d, mjCNSTR_EQUALITY, p->diff_geq[k]);
+    const double dw = p->qvel_diff[k][0] - p->qvel_diff[k][1];
+    o->diff_tin[k] = 2.0 * p->diff_coef[k] * (g >= 0 ? d->efc_force[g] : 0.0);
+    o->diff_dt[k] = f;
+    o->diff_dw[k] = dw;
+    o->diff_p[k] = fabs(0.5 * f * dw);
   }
 }
 
@@ -223,14 +282,13 @@ static void stage_indices(const mjModel* m, const mjData* d, hm_instance* p) {
 // the eddy brake's actuator torque
 static void brake_torque(const mjData* d, hm_instance* p) {
   if (p->act_uhept < 0) return;
-  double tb = d->actuator_force[p->act_uhept];
-  for (int c = d->ne; c < d->ne + d->nf; c++)
-    if (d->efc_type[c] == mjCNSTR_FRICTION_DOF && d->efc_id[c] == p->dof_ring) tb = -d->efc_force[c];
-  p->out.t_brake[0] = fabs(tb);
+  const int c = efc_row(d, mjCNSTR_FRICTION_DOF, p->dof_ring);
+  p->out.t_brake[0] = fabs(c >= 0 ? -d->efc_force[c] : d->actuator_force[p->act_uhept]);
 }
 
 static void stage_outputs(const mjModel* m, mjData* d, hm_instance* p, int instance) {
   wheel_torques(d, p);
+  diff_readback(m, d, p);
   brake_torque(d, p);
   stage_indices(m, d, p);
   for (int s = 0; s < m->nsensor; s++) {
@@ -283,6 +341,35 @@ static int init(const mjModel* m, mjData* d, int instance) {
     }
     if (p->eq_wheel[i] < 0) return fail(p, "no gear equality drives the wheel ", kCorners[i]);
   }
+  static const char* kDiff[3] = {"center", "front", "rear"};
+  static const char* kGear[3] = {"interaxle_diff", "front_diff", "rear_diff"};
+  static const char* kOut[3][2] = {{"prop_front", "prop_rear"}, {"FL_spin", "FR_spin"}, {"RL_spin", "RR_spin"}};
+  for (int k = 0; k < 3; k++) {
+    char name[64];
+    p->diff_dof[k][0] = p->diff_dof[k][1] = -1;
+    p->diff_geq[k] = mj_name2id(m, mjOBJ_EQUALITY, kGear[k]);
+    snprintf(name, sizeof(name), "%s_rel", kDiff[k]);
+    p->diff_ten[k] = mj_name2id(m, mjOBJ_TENDON, name);
+    snprintf(name, sizeof(name), "%s_lock", kDiff[k]);
+    p->diff_leq[k] = mj_name2id(m, mjOBJ_EQUALITY, name);
+    const int ja = mj_name2id(m, mjOBJ_JOINT, kOut[k][0]), jb = mj_name2id(m, mjOBJ_JOINT, kOut[k][1]);
+    if (p->diff_geq[k] < 0 || ja < 0 || jb < 0) continue;   // no such differential (the HE-PTU's center)
+    p->diff_dof[k][0] = m->jnt_dofadr[ja];
+    p->diff_dof[k][1] = m->jnt_dofadr[jb];
+    const int ten = m->eq_obj1id[p->diff_geq[k]];
+    for (int w = m->tendon_adr[ten]; w < m->tendon_adr[ten] + m->tendon_num[ten]; w++)
+      if (m->wrap_type[w] == mjWRAP_JOINT && m->wrap_objid[w] == ja) p->diff_coef[k] = m->wrap_prm[w];
+    const int code = (int)P->diff_code[k];
+    if (code == HM_DIFF_LOCKED && p->diff_leq[k] < 0)
+      return fail(p, "a locked differential needs its equality <name>_lock: ", kDiff[k]);
+    if ((code == HM_DIFF_TORSEN || code == HM_DIFF_CLUTCH) &&
+        !(p->diff_ten[k] >= 0 && m->tendon_frictionloss[p->diff_ten[k]] > 0))
+      return fail(p, "a Torsen or clutch differential needs its tendon <name>_rel with frictionloss > 0 "
+                     "(its friction row): ", kDiff[k]);
+  }
+  for (int k = 0; k < 3; k++)
+    if ((int)P->diff_code[k] != HM_DIFF_OPEN && p->diff_dof[k][0] < 0)
+      return fail(p, "hemob_params: diff_code names a differential the driveline lacks: ", kDiff[k]);
   p->body_chassis = mj_name2id(m, mjOBJ_BODY, "chassis");
   p->site_imu = mj_name2id(m, mjOBJ_SITE, "imu");
   const int jin = mj_name2id(m, mjOBJ_JOINT, "input"), jring = mj_name2id(m, mjOBJ_JOINT, "ring");
@@ -345,6 +432,7 @@ static void compute(const mjModel* m, mjData* d, int instance, int capability_bi
   }
   if (capability_bit & mjPLUGIN_ACTUATOR) {
     stage_drive(m, d, p, st);
+    stage_diffs(m, d, p, st);
     if (p->act_steer >= 0) d->actuator_force[p->act_steer] = 0.0;   // its torques are passive forces
   }
   if (capability_bit & mjPLUGIN_SENSOR) stage_outputs(m, d, p, instance);
@@ -356,6 +444,7 @@ static void advance(const mjModel* m, mjData* d, int instance) {
   const double dt = m->opt.timestep;
   hm_state n = p->next;
   wheel_torques(d, p);      // also where sensors are disabled
+  diff_readback(m, d, p);
   brake_torque(d, p);
   // the work of the step, with midpoint speeds
   n.e_in[0] = st->e_in[0] + p->out.t_in[0] * (0.5 * (d->qvel[p->dof_in] + p->qvel_in)) * dt;
@@ -365,6 +454,15 @@ static void advance(const mjModel* m, mjData* d, int instance) {
   double ew = 0;
   for (int i = 0; i < 4; i++) ew += p->out.torque[i] * (0.5 * (d->qvel[p->dof_spin[i]] + p->qvel_spin[i]));
   n.e_wheels[0] = st->e_wheels[0] + ew * dt;
+  double ed = 0;
+  for (int k = 0; k < 3; k++) {
+    n.diff_tin[k] = p->out.diff_tin[k];     // the next step's friction limits
+    if (p->diff_dof[k][0] < 0) continue;
+    const int a = p->diff_dof[k][0], b = p->diff_dof[k][1];
+    const double dw = 0.5 * (d->qvel[a] + p->qvel_diff[k][0]) - 0.5 * (d->qvel[b] + p->qvel_diff[k][1]);
+    ed += fabs(0.5 * p->out.diff_dt[k] * dw) * dt;
+  }
+  n.e_diff[0] = st->e_diff[0] + ed;
   n.steps[0] = st->steps[0] + 1.0;
   *st = n;
 }
