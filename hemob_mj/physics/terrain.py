@@ -163,10 +163,16 @@ class DemTable(BaseModel):
     rows: Literal["north-first", "south-first"] | None = None
     classes: ClassesTable | None = None     # [terrain.classes]: a land-cover or soil raster
     _origin_from: str = PrivateAttr(default="origin")
+    _read: tuple | None = PrivateAttr(default=None)
 
     def read(self):
+        """The DEM, read once per table (the course is built, placed and summarized from the
+        same reading: a run does not go back to the file, which may be gone by its end)."""
         from hemob_mj.inputs.dem import read_dem
-        return read_dem(self.dem, self.dem_key, self.cell, rows=self.rows)
+        key = (str(self.dem), self.dem_key, self.cell, self.rows)
+        if self._read is None or self._read[0] != key:
+            self._read = (key, read_dem(self.dem, self.dem_key, self.cell, rows=self.rows))
+        return self._read[1]
 
     @property
     def origin_from(self) -> str:
