@@ -271,3 +271,24 @@ def test_hemob_model_writes_a_limited_slip_driveline_whose_clutches_hold_their_b
     assert d.qpos[0] > 5.0 + 2.0, "it drives off"
     assert d.plugin_state[st["e_diff"][0]] >= 0.0
     assert sat > 0, "a clutch slipped at its bound"
+
+
+def test_the_keyframe_resets_plugin_state_to_the_static_start():
+    """Keyframes hold no plugin_state: the plugin's reset sets it (slips, servo, works, steps
+    zero; u_ref at u_lock, the ring held), so mj_resetDataKeyframe after a run starts over,
+    and the run from there repeats the first bit for bit."""
+    sim, _ = _sim("non-optimized")
+    m = compile_plugin_scene(sim)
+    st = layout("state")
+    first = _rolled(m, 300)
+    d = _rolled(m, 500)
+    assert np.any(d.plugin_state != 0.0)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    want = np.zeros(d.plugin_state.size)
+    want[st["u_ref"][0]] = sim.v.driveline.u_lock
+    assert np.array_equal(d.plugin_state, want)
+    a = _actuators(m)
+    d.ctrl[a["throttle"]], d.ctrl[a["u_hept"]] = 0.6, 1.0
+    for _ in range(300):
+        mujoco.mj_step(m, d)
+    assert np.array_equal(d.qpos, first.qpos) and np.array_equal(d.plugin_state, first.plugin_state)
