@@ -170,6 +170,9 @@ def terrain_suite(seconds: float, repeat: int, soil: bool = False) -> None:
         print("  " + f"{dl:14s}" + "".join(f"{best[dl, n]:9.2f} ({best[dl, n] / flat:4.2f}x)" for n in cases))
 
 
+PLUGIN_DRIVELINES = ("conventional", "non-optimized", "part-time", "locked", "torsen", "lsd")
+
+
 def plugin_suite(seconds: float, repeat: int, drivelines) -> None:
     """µs per step: the plugin scene under mj_step, the kernel, the floor (``--plugin``)."""
     from hemob_mj.plugin.scene import compile_plugin_scene
@@ -205,7 +208,7 @@ def plugin_suite(seconds: float, repeat: int, drivelines) -> None:
                     d.ctrl[m.actuator("u_hept").id] = 1.0
                 with timers_off():
                     add(f"{key}/{dl}", per_step(lambda: mujoco.mj_step(m, d, nstep=n), n))
-            m = compile_scene(v, sim.topology)
+            m = compile_scene(v, sim.topology, layout=sim.layout)
             m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | SAME
             add(f"floor/{dl}", per_step(frozen_steps(m, sim), 2000))
     best = {k: min(x) * 1e6 for k, x in res.items()}
@@ -235,7 +238,8 @@ def main():
     a = ap.parse_args()
     drivelines = tuple(d.strip() for d in a.drivelines.split(",") if d.strip())
     if a.plugin:
-        plugin_suite(a.seconds, a.repeat, ("conventional", "non-optimized"))
+        # the drivelines the plugin drives (an HE-PTU at a fixed ratio: its controllers are the kernel's)
+        plugin_suite(a.seconds, a.repeat, [d for d in a.drivelines.split(",") if d in PLUGIN_DRIVELINES])
         return
     if a.one_cpu:
         import os
