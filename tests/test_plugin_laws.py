@@ -1,5 +1,5 @@
 """The engine plugin's laws (C, hemob_mj/plugin/src) against today's compiled Python laws
-(hemob_mj.physics.tire, .terrain, .driveline), on random inputs: the port is op for op
+(hemob_mj.physics.tire, .terrain, .driveline, .soil_law), on random inputs: the port is op for op
 (-ffp-contract=off), so they agree to rounding, 1e-12 relative (most are bit for bit)."""
 from __future__ import annotations
 
@@ -9,9 +9,12 @@ import numpy as np
 import pytest
 
 from hemob_mj import plugin
+from hemob_mj.engine import ksoil
 from hemob_mj.physics import driveline as dl
 from hemob_mj.physics import terrain as tr
+from hemob_mj.physics import soil_law as sl
 from hemob_mj.physics import tire
+from hemob_mj.physics.soil_catalog import SOILS
 
 D = ctypes.c_double
 RTOL = 1e-12
@@ -47,7 +50,7 @@ def close(a, b):
 
 def test_the_libraries_layout_is_the_one_python_reads():
     params = plugin.layout("params")
-    assert params["version"] == (0, 1) and plugin.layout_version() == 2
+    assert params["version"] == (0, 1) and plugin.layout_version() == 3
     for name in ("tire_r", "r_w", "sigma", "map_nx", "offsets", "brake_capacity", "diff_code", "diff_bias"):
         assert name in params
     assert plugin.layout("state")["slip"] == (0, 4)
@@ -166,3 +169,163 @@ def test_differential_friction_limits_match(lib):
         t_in, bias, pre, ramp = rng.uniform(-4000, 4000), rng.uniform(1.0, 6.0), rng.uniform(0, 400), rng.uniform(0, 1)
         close(lib.hm_diff_friction(code, t_in, bias, pre, ramp), dl.diff_friction(code, t_in, bias, pre, ramp))
     assert lib.hm_diff_friction(dl.DIFF_TORSEN, -1000.0, 3.0, 0.0, 0.0) == 500.0     # (3-1)/(3+1)·|T_in|
+
+
+# ---------------------------------------------------------------- the Bekker-Wong soil law
+pp = ctypes.POINTER(D)
+
+
+def _ptr(a):
+    return a.ctypes.data_as(pp)
+
+
+@pytest.fixture(scope="module")
+def soil_lib(lib):
+    for f in ("hm_rigid_load", "hm_compaction", "hm_elastic_sinkage", "hm_slip_sinkage_factor", "hm_contact_length",
+              "hm_descent_slope", "hm_rut_cell", "hm_rut_read", "hm_travel"):
+        getattr(lib, f).restype = D
+    lib.hm_rigid_load.argtypes = [D] * 5
+    lib.hm_compaction.argtypes = [D] * 5
+    lib.hm_elastic_sinkage.argtypes = [D] * 3
+    lib.hm_slip_sinkage_factor.argtypes = [D]
+    lib.hm_jh_shape.argtypes = [D, pp]
+    lib.hm_contact_length.argtypes = [D] * 5
+    lib.hm_contact.argtypes = [D] * 11 + [pp]
+    lib.hm_soil_contact.argtypes = [D] * 4 + [pp] + [D] * 5 + [pp]
+    lib.hm_descent_slope.argtypes = [D] * 5
+    lib.hm_ramp.argtypes = [D] * 8 + [pp]
+    lib.hm_rut_write.argtypes = [pp, ctypes.c_int, D, D, D, D]
+    lib.hm_rut_cell.argtypes = [pp, ctypes.c_int, D, D, D]
+    lib.hm_rut_read.argtypes = [pp, ctypes.c_int, D, D, D, D]
+    lib.hm_soil_shear.argtypes = [D] * 9 + [pp] + [D] * 9 + [pp]
+    lib.hm_travel.argtypes = [D] * 4
+    return lib
+
+
+def _soil(rng):
+    """A named soil (n, k_c, k_phi, c, phi (rad), K) of the catalogue, its parameters varied."""
+    s = list(SOILS.values())[int(rng.integers(len(SOILS)))].array()
+    return np.ascontiguousarray(s * rng.uniform(0.7, 1.3, 6))
+
+
+TIRE = dict(b=0.3, r=0.45, p_t=2.6e5, k_t=3e5, c_t=4e3)
+
+
+def test_the_soil_laws_sizes_are_the_python_laws(soil_lib):
+    par, st = plugin.layout("params"), plugin.layout("state")
+    assert par["soil_tab"][1] == 6 * sl.MAX_SOILS and par["soil_seg"][1] == 4 * sl.MAX_SOIL_SEGMENTS
+    assert par["soil_pat"][1] == sl.MAX_SOIL_SEGMENTS and st["rut"][1] == 2 * sl.NRUT * sl.RUT_FIELDS
+    from hemob_mj.engine import kstate
+    for name in ("soil_tab", "soil_seg", "soil_pat"):
+        assert par[name][1] == kstate.PARAMS.lengths[name], name
+    assert st["rut"][1] == kstate.STATE.lengths["rut"]
+
+
+def test_the_soil_closed_forms_match(soil_lib):
+    L = soil_lib
+    rng = np.random.default_rng(11)
+    out = (D * 2)()
+    for _ in range(3000):
+        soil = _soil(rng)
+        n, k = soil[0], soil[1] / TIRE["b"] + soil[2]
+        z, z2 = rng.uniform(-0.01, 0.3, 2)
+        w = rng.uniform(-100, 2e4)
+        close(L.hm_rigid_load(z, n, k, 0.3, 0.9), sl.rigid_load(z, n, k, 0.3, 0.9))
+        z_from, z_to = max(z, 0.0), max(z2, 0.0)                     # depths (the rut's floor) are >= 0
+        close(L.hm_compaction(z_from, z_to, n, k, 0.3), sl.compaction(z_from, z_to, n, k, 0.3))
+        p_t = rng.uniform(1e4, 5e5)
+        close(L.hm_elastic_sinkage(p_t, n, k), sl.elastic_sinkage(p_t, n, k))
+        s = rng.uniform(-2, 2)
+        close(L.hm_slip_sinkage_factor(s), sl.slip_sinkage_factor(s))
+        x = rng.choice([rng.uniform(0, 0.5), rng.uniform(0.5, 60), rng.uniform(0.45, 0.55), 0.0])
+        L.hm_jh_shape(x, out)
+        close(list(out), sl.jh_shape(x))
+        close(L.hm_contact_length(z, 0.45, w, 0.3, p_t), sl.contact_length(z, 0.45, w, 0.3, p_t))
+        close(L.hm_descent_slope(w, z, 0.45, 0.3, p_t), sl.descent_slope(w, z, 0.45, 0.3, p_t))
+        v_x, omega = rng.uniform(-15, 15), rng.uniform(-40, 40)
+        close(L.hm_travel(v_x, omega, 0.45, 0.002), ksoil.travel(v_x, omega, 0.45, 0.002))
+
+
+def test_the_soil_contact_and_ramp_match(soil_lib):
+    """The tire and the soil in series: the rut's floor, the elastic cap and the Newton root,
+    then the descent ramp, as the Python law; the load never pulls."""
+    L = soil_lib
+    rng = np.random.default_rng(12)
+    out = (D * 2)()
+    branches = set()
+    for _ in range(4000):
+        soil = _soil(rng)
+        s, d0, rate = rng.uniform(-1.5, 1.5), rng.uniform(-0.02, 0.25), rng.uniform(-1.5, 1.5)
+        z_rut = rng.choice([0.0, rng.uniform(0, 0.15)])
+        k_t, p_t = rng.choice([3e5, 1e8]), rng.choice([2.6e5, 2e6])
+        args = (s, d0, rate, z_rut)
+        tail = (TIRE["b"], TIRE["r"], p_t, k_t, TIRE["c_t"])
+        ref = sl.soil_contact(*args, soil, *tail)
+        L.hm_soil_contact(*args, _ptr(soil), *tail, out)
+        close(list(out), ref)
+        assert out[0] >= 0.0 and out[1] >= z_rut
+        branches.add("root" if z_rut < ref[1] < sl.slip_sinkage_factor(s) * sl.elastic_sinkage(
+            p_t, soil[0], soil[1] / TIRE["b"] + soil[2]) else ("floor" if ref[1] == z_rut else "cap"))
+        # the plain contact, its f_s given
+        f_s = rng.uniform(1, 4)
+        n, k = soil[0], soil[1] / TIRE["b"] + soil[2]
+        cargs = (d0, rate, k_t, TIRE["c_t"], z_rut, f_s, n, k, TIRE["b"], 2 * TIRE["r"], p_t)
+        L.hm_contact(*cargs, out)
+        close(list(out), sl.contact(*cargs))
+        # the ramp from the last step's depth
+        w, z = ref
+        zeta, dz = rng.uniform(0, 0.2), rng.choice([0.0, rng.uniform(0, 0.01)])
+        rargs = (w, z, d0, rate, k_t, TIRE["c_t"], zeta, dz)
+        L.hm_ramp(*rargs, out)
+        close(list(out), sl.ramp(*rargs))
+    assert branches == {"root", "floor", "cap"}, branches
+
+
+def test_the_ruts_match(soil_lib):
+    """Front wheels write their ruts into the ring, rear wheels read them back (linear between
+    cell centres, nothing from another x or another line): the same ring, the same depths."""
+    L = soil_lib
+    rng = np.random.default_rng(13)
+    ring_c = np.zeros(2 * sl.NRUT * sl.RUT_FIELDS)
+    ring_p = np.zeros_like(ring_c)
+    dx, hw = 0.1, 0.15
+    x = rng.uniform(-20, 5)
+    hits = 0
+    for _ in range(4000):
+        track = int(rng.integers(2))
+        x += rng.uniform(-0.02, 0.12)
+        y = rng.uniform(-0.2, 0.2) + (0.8 if track == 0 else -0.8)
+        if rng.random() < 0.5:
+            z = rng.uniform(0, 0.1)
+            sl.rut_write(ring_p, track, x, y, z, dx)
+            L.hm_rut_write(_ptr(ring_c), track, x, y, z, dx)
+            assert np.array_equal(ring_c, ring_p)
+        xr = x - rng.uniform(0, 0.5)
+        got, ref = L.hm_rut_read(_ptr(ring_c), track, xr, y, dx, hw), sl.rut_read(ring_p, track, xr, y, dx, hw)
+        close(got, ref)
+        hits += ref > 0.0
+        cell = float(np.floor(xr / dx))
+        close(L.hm_rut_cell(_ptr(ring_c), track, cell, y, hw), sl.rut_cell(ring_p, track, cell, y, hw))
+    assert hits > 100
+
+
+def test_the_soil_shear_matches(soil_lib):
+    """Janosi-Hanamoto over the contact, the relaxed slips, the friction circle and the
+    compaction resistance: the ten values of the Python law."""
+    L = soil_lib
+    rng = np.random.default_rng(14)
+    out = (D * 10)()
+    for _ in range(4000):
+        soil = _soil(rng)
+        s, ta = rng.uniform(-1.2, 1.2, 2)
+        omega, v_x, v_y = rng.uniform(-40, 40), rng.uniform(-15, 15), rng.uniform(-3, 3)
+        if rng.random() < 0.1:
+            omega, v_x, s = 0.0, 0.0, 0.0                  # standstill
+        z_rut = rng.choice([0.0, rng.uniform(0, 0.1)])
+        w, z = rng.choice([0.0, rng.uniform(0, 2e4)]), z_rut + rng.uniform(0, 0.15)
+        args = (s, ta, omega, 0.45, v_x, v_y, w, z, z_rut)
+        tail = (TIRE["b"], TIRE["r"], TIRE["p_t"], 0.3, 0.5, 0.7, 2.5, 550.0, 0.002)
+        ref = sl.soil_shear(*args, soil, *tail)
+        L.hm_soil_shear(*args, _ptr(soil), *tail, out)
+        close(list(out), ref)
+        assert abs(out[2]) <= out[8] * w * (1 + 1e-15) + 1e-9     # |F_x| <= F_max

@@ -51,10 +51,39 @@ def plugin_params(sim) -> np.ndarray:
         diff_ramp=sim.layout.clutch_ramp)
     if len(offs) > lay["offsets"][1]:
         raise ValueError(f"tire.sample_offsets: at most {lay['offsets'][1]} samples in the plugin")
-    for name, (o, n) in lay.items():
+    values["map_planes"] = len(T._maps)
+    for name in set(lay) - set(values) - SOIL_FIELDS:
+        raise KeyError(f"plugin_params: no value for the plugin's parameter {name}")
+    for name in values:
+        o, n = lay[name]
         val = np.atleast_1d(np.asarray(values[name], float))
         out[o:o + len(val)] = val
+    # the Bekker-Wong law's soils, segments and patches, as the kernel's parameters lay them out
+    from hemob_mj.engine.ksoil import soil_params
+    soil_params(_Fields(out, lay, SOIL_FIELDS), sim.terrain.scenario, v)
     return out
+
+
+# the parameters of the Bekker-Wong law, filled by the kernel's own soil_params
+SOIL_FIELDS = {"soil", "soil_tab", "soil_course", "soil_nseg", "soil_seg", "soil_map", "soil_pat", "tire_b",
+               "tire_p", "rut_dx"}
+
+
+class _Fields:
+    """Some fields of a flat parameter array by name, as the kernel's parameter record has them
+    (a field of length 1 a number, a longer one a view into the array)."""
+
+    def __init__(self, arr, lay, names):
+        object.__setattr__(self, "_at", {k: lay[k] for k in names})
+        object.__setattr__(self, "_arr", arr)
+
+    def __getattr__(self, name):
+        o, n = self._at[name]
+        return self._arr[o] if n == 1 else self._arr[o:o + n]
+
+    def __setattr__(self, name, value):
+        o, n = self._at[name]
+        self._arr[o:o + n] = value
 
 
 def _hfield_file(elev: np.ndarray) -> bytes:
@@ -80,9 +109,6 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann") -> tuple[str,
     if "vectoring" in sim.layout.types:
         raise ValueError(f"driveline: the plugin drives open, locked, Torsen and clutch-pack differentials "
                          f"and the HE-PTU so far, not torque vectoring ({sim.driveline})")
-    kp = getattr(sim, "_kP", None)
-    if kp is not None and sim._K.PARAMS.view(kp).soil != 0.0:
-        raise ValueError("terrain: its Bekker-Wong soil has no plugin law yet (Eq. 15 terrains only)")
     files = assets(v, False, sim.layout)
     # the driveline: the plugin's actuators in place of the power unit's motor
     key = f"driveline_{topo}.xml"
@@ -126,6 +152,7 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann") -> tuple[str,
         assert n == 1
     P = plugin_params(sim)
     grid = np.ascontiguousarray(T._maps, dtype=float).ravel()
+    soil_plane = ", the soil patches' and classes' index" if len(T._maps) == 5 else ""
     data = (f'data="{" ".join(map(_num, grid))}"' if maps else f'size="{grid.size}"')
     plug = f"""
   <extension>
@@ -137,7 +164,7 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann") -> tuple[str,
   <custom>
     <!-- the plugin's parameters (hemob_mj.plugin.layout("params")) -->
     <numeric name="hemob_params" data="{' '.join(map(_num, P))}"/>
-    <!-- the terrain maps: h, mu_px, k, f_r over {T.ny} x {T.nx} nodes (float64) -->
+    <!-- the terrain maps: h, mu_px, k, f_r{soil_plane} over {T.ny} x {T.nx} nodes (float64) -->
     <numeric name="hemob_maps" {data}/>
   </custom>
 

@@ -7,6 +7,7 @@
 //   driveline.c  the power unit (limits, power mode, governor), the HE-PTU ring brake and
 //                the Torsen and clutch-pack differentials' friction limits
 //   indices.c    the mobility indices of a state (WMI, VMI, eta_vmp, ...)
+//   soil.c       the Bekker–Wong soil law (sinkage, ruts, shear) where a scenario sets a soil
 //   vehicle.c    the plugin: registration, state, and the stages of a step
 // Every law is a plain function of numbers, written op for op as the Python reference
 // (hemob_mj/physics/*.py) so that the two agree to rounding (built with -ffp-contract=off).
@@ -66,7 +67,18 @@
   X(diff_code, 3, "center, front, rear: 0 open, 1 locked, 2 Torsen, 3 clutch-pack")         \
   X(diff_bias, 1, "Torsen bias ratio TBR")                                                 \
   X(diff_pre, 1, "N*m, clutch-pack preload")                                               \
-  X(diff_ramp, 1, "clutch-pack share of the input torque")
+  X(diff_ramp, 1, "clutch-pack share of the input torque")                                \
+  X(map_planes, 1, "terrain maps' planes: 4, or 5 with the patches' and classes' soil rows") \
+  X(soil, 1, "0: Eq. 15 everywhere; 1: the Bekker-Wong law somewhere (soil.c)")             \
+  X(soil_tab, 48, "the soils (HM_MAX_SOILS): n, k_c, k_phi, c, phi (rad), K each")          \
+  X(soil_course, 1, "the course's soil (its row of soil_tab); -1: Eq. 15")                  \
+  X(soil_nseg, 1, "segments setting a soil")                                               \
+  X(soil_seg, 128, "each (HM_MAX_SOIL_SEGMENTS): x0, x1 (m), side (0 both, 1 left y >= 0, 2 right), soil row") \
+  X(soil_map, 1, "1: the maps' 5th plane holds each node's patch or class setting a soil (-1: none)") \
+  X(soil_pat, 32, "the soil row of each patch, then each class, that sets a soil")          \
+  X(tire_b, 1, "m, tire width")                                                            \
+  X(tire_p, 1, "Pa, inflation + carcass pressure")                                         \
+  X(rut_dx, 1, "m, a rut cell along x")
 
 // ---------------------------------------------------------------- state
 // Everything that evolves: plugin_state, changed only in `advance` (mj_forward is
@@ -82,7 +94,10 @@
   X(e_wheels, 1, "J, work of the driveline on the wheels")                                 \
   X(steps, 1, "physics steps taken")                                                       \
   X(diff_tin, 3, "N*m, each differential's input torque of the step before (its friction)") \
-  X(e_diff, 1, "J, work dissipated by the differentials' friction")
+  X(e_diff, 1, "J, work dissipated by the differentials' friction")                       \
+  X(rut, 384, "the front wheels' ruts along x, a ring of HM_NRUT cells (depth, cell, y) per track") \
+  X(zground, 4, "m, depth below the original surface of the ground under each wheel (0 on hard ground)") \
+  X(zslope, 4, "the slope z/l of each wheel's last step on soil (its ramp)")
 
 // ---------------------------------------------------------------- outputs (the sensor)
 // The plugin sensor "hemob" (sensordata, evaluated at the acceleration stage).
@@ -119,9 +134,11 @@
   X(diff_dt, 3, "N*m, each differential's torque difference T_a - T_b (center, front, rear)") \
   X(diff_dw, 3, "rad/s, its outputs' speed difference omega_a - omega_b")                  \
   X(diff_p, 3, "W, the power its friction dissipates")                                     \
-  X(diff_tin, 3, "N*m, its input torque (its gear equality's force on the outputs)")
+  X(diff_tin, 3, "N*m, its input torque (its gear equality's force on the outputs)")       \
+  X(sinkage, 4, "m, sinkage below the surface the wheel meets (Bekker-Wong; 0 on Eq. 15)")  \
+  X(r_c, 4, "N, compaction resistance (Bekker-Wong; 0 on Eq. 15)")
 
-#define HM_LAYOUT_VERSION 2
+#define HM_LAYOUT_VERSION 3
 
 #define HM_FIELD(name, n, doc) double name[n];
 typedef struct { HM_PARAMS(HM_FIELD) } hm_params;
@@ -133,6 +150,13 @@ typedef struct { HM_OUT(HM_FIELD) } hm_out;
 #define HM_NPARAMS ((int)(sizeof(hm_params) / sizeof(double)))
 #define HM_NOUT ((int)(sizeof(hm_out) / sizeof(double)))
 #define HM_MAXSAMP 8
+// the Bekker–Wong law's sizes (hemob_mj/physics/soil_law.py: MAX_SOILS, MAX_SOIL_SEGMENTS, NRUT,
+// RUT_FIELDS, RUT_Y_HALF); the lists above spell their products out (soil.c checks them)
+#define HM_MAX_SOILS 8
+#define HM_MAX_SOIL_SEGMENTS 32
+#define HM_NRUT 64
+#define HM_RUT_FIELDS 3
+#define HM_RUT_Y_HALF 0.5
 
 // ---------------------------------------------------------------- laws (exported for tests)
 typedef struct { double s, tan_a, f_x, f_y, r_x; } hm_wheel;
@@ -144,7 +168,8 @@ HM_API void hm_wheel_step(double s, double tan_a, double omega, double r_w, doub
                           double k_alpha, double zeta, double j_spin, double m_corner, double dt,
                           hm_wheel* out);
 
-// terrain: maps are 4 planes of ny*nx nodes (h, mu_px, k, f_r), row-major in y
+// terrain: maps are 4 planes of ny*nx nodes (h, mu_px, k, f_r), row-major in y (a 5th: the soil
+// patches' and classes' index, read by hm_soil_row)
 typedef struct { double x0, dx, y0, dy; int nx, ny; const double* maps; } hm_grid;
 HM_API void hm_sample_point(const double* maps, double px, double py, double x0, double dx, int nx,
                             double y0, double dy, int ny, double out[6]);
@@ -179,6 +204,39 @@ HM_API void hm_state_indices(const double f_x[4], const double mu_px[4], const d
                              double v_x, double u_hept, double u_fd, hm_indices* out);
 HM_API double hm_u_measured(double omega0, double omega_fl, double omega_fr, double omega_ring,
                             double u_fd, double K, double u_lock, double u_ref);
+
+// soil: the Bekker–Wong law (soil = n, k_c, k_phi, c, phi (rad), K); ruts: 2*HM_NRUT*HM_RUT_FIELDS
+HM_API double hm_rigid_load(double z, double n, double k, double b, double d);
+HM_API double hm_compaction(double z_from, double z_to, double n, double k, double b);
+HM_API double hm_elastic_sinkage(double p_t, double n, double k);
+HM_API double hm_slip_sinkage_factor(double s);
+HM_API void hm_jh_shape(double x, double out[2]);
+HM_API double hm_contact_length(double z, double r, double w, double b, double p_t);
+HM_API void hm_contact(double d0, double rate, double k_t, double c_t, double z_rut, double f_s, double n,
+                       double k, double b, double d, double p_t, double out[2]);
+HM_API void hm_soil_contact(double s, double d0, double rate, double z_rut, const double soil[6], double b,
+                            double r, double p_t, double k_t, double c_t, double out[2]);
+HM_API double hm_descent_slope(double w, double z, double r, double b, double p_t);
+HM_API void hm_ramp(double w, double z, double d0, double rate, double k_t, double c_t, double zeta, double dz,
+                    double out[2]);
+HM_API void hm_rut_write(double* rut, int track, double x, double y, double z, double dx);
+HM_API double hm_rut_cell(const double* rut, int track, double cell, double y, double half_width);
+HM_API double hm_rut_read(const double* rut, int track, double x, double y, double dx, double half_width);
+HM_API void hm_soil_shear(double s, double tan_a, double omega, double r_w, double v_x, double v_y, double w,
+                          double z, double z_rut, const double soil[6], double b, double r, double p_t,
+                          double sigma, double v_eps, double zeta, double j_spin, double m_corner, double dt,
+                          double out[10]);
+// the vehicle's soil stage (the kernel's ksoil.py): the soil row under a wheel centre (-1: Eq. 15),
+// the tread's travel in a step, the hard ground's depth under a wheel off the soil (into next),
+// and a wheel's step on soil (its ruts and ground depth into next)
+typedef struct { double s, tan_a, f_x, f_y, r_x, r_z, mu, k, f_r, sinkage, r_c; } hm_soil_wheel;
+HM_API int hm_soil_row(const hm_params* P, const double* maps, double x, double y);
+HM_API double hm_travel(double v_x, double omega, double r_w, double dt);
+HM_API double hm_hard_ground(const hm_state* st, hm_state* next, int i, double v_x, double omega, double r_w,
+                             double dt);
+HM_API void hm_soil_tire(const hm_params* P, const hm_state* st, hm_state* next, int i, int row, double px,
+                         double py, double defl, double rate, double omega, double r_w, double v_x, double v_y,
+                         double dt, hm_soil_wheel* out);
 
 // layout, for Python: "name:length,name:length,..." of each list
 HM_API const char* hm_layout(int which);   // 0 params, 1 state, 2 outputs

@@ -9,7 +9,9 @@
 //
 // A step (mj_step), in MuJoCo's order:
 //   PASSIVE   (mj_fwdVelocity)   stage_tires: each wheel's contact frame on the terrain maps,
-//                                R_z, the tire law, forces into qfrc_passive; the chassis' drag;
+//                                R_z, the tire law (Eq. 15, or the Bekker-Wong law where a soil
+//                                is under the wheel: its ruts and ground depths into next),
+//                                forces into qfrc_passive; the chassis' drag;
 //                                stage_steer: the steer command, Ackermann, the wheels' servos
 //   ACTUATOR  (mj_fwdActuation)  stage_drive: throttle -> power unit torque; u_hept -> ring
 //                                servo -> the brake (the ring's friction row, or an eddy torque);
@@ -130,6 +132,12 @@ static void stage_tires(const mjModel* m, mjData* d, hm_instance* p, const hm_st
   const int nx = (int)P->map_nx[0], ny = (int)P->map_ny[0];
   const int nsamp = (int)P->nsamp[0], mid = (int)P->mid[0];
   const mjtNum zero3[3] = {0, 0, 0};
+  const int soil = P->soil[0] != 0.0;
+  // the ruts and ground depths this step ends in: the front wheels write the ruts the rear
+  // wheels read in the same step (the kernel's order)
+  memcpy(p->next.rut, st->rut, sizeof(st->rut));
+  memcpy(p->next.zground, st->zground, sizeof(st->zground));
+  memcpy(p->next.zslope, st->zslope, sizeof(st->zslope));
   for (int i = 0; i < 4; i++) {
     const mjtNum* xm = d->site_xmat + 9 * p->site[i];
     const double a0 = xm[1], a1 = xm[4], a2 = xm[7];   // the axle: the site's y axis
@@ -166,10 +174,25 @@ static void stage_tires(const mjModel* m, mjData* d, hm_instance* p, const hm_st
     const double omega = d->qvel[p->dof_spin[i]];
     p->qvel_spin[i] = omega;
     const double r_w = P->r_w[i];
-    const double r_z = hm_normal_force(defl, defl_rate, P->tire_k[0], P->tire_c[0]);
+    // the soil under the wheel centre (the Bekker-Wong law), or Eq. 15 (row -1)
+    const int row = soil ? hm_soil_row(P, maps, p0, p1) : -1;
+    double r_z;
     hm_wheel w;
-    hm_wheel_step(st->slip[i], st->tan_a[i], omega, r_w, v_x, v_y, r_z, mu, kk, fr, P->sigma[0], P->v_eps[0],
-                  P->k_alpha[0], P->zeta[0], P->j_spin[0], P->m_corner[0], dt, &w);
+    p->out.sinkage[i] = p->out.r_c[i] = 0.0;
+    if (row < 0) {
+      double dfl = defl;
+      if (soil) dfl -= hm_hard_ground(st, &p->next, i, v_x, omega, r_w, dt);   // climbing out of a sinkage
+      r_z = hm_normal_force(dfl, defl_rate, P->tire_k[0], P->tire_c[0]);
+      hm_wheel_step(st->slip[i], st->tan_a[i], omega, r_w, v_x, v_y, r_z, mu, kk, fr, P->sigma[0], P->v_eps[0],
+                    P->k_alpha[0], P->zeta[0], P->j_spin[0], P->m_corner[0], dt, &w);
+    } else {
+      hm_soil_wheel sw;
+      hm_soil_tire(P, st, &p->next, i, row, p0, p1, defl, defl_rate, omega, r_w, v_x, v_y, dt, &sw);
+      w.s = sw.s; w.tan_a = sw.tan_a; w.f_x = sw.f_x; w.f_y = sw.f_y; w.r_x = sw.r_x;
+      r_z = sw.r_z; mu = sw.mu; kk = sw.k; fr = sw.f_r;
+      p->out.sinkage[i] = sw.sinkage;
+      p->out.r_c[i] = sw.r_c;
+    }
     p->next.slip[i] = w.s;
     p->next.tan_a[i] = w.tan_a;
     const double g0 = w.f_x * ex0 + w.f_y * ey0, g1 = w.f_x * ex1 + w.f_y * ey1, g2 = w.f_x * ex2 + w.f_y * ey2;
@@ -319,8 +342,26 @@ static int init(const mjModel* m, mjData* d, int instance) {
   p->map_size = m->numeric_size[nm];
   const hm_params* P = params(m, p);
   if ((int)P->version[0] != HM_LAYOUT_VERSION) return fail(p, "hemob_params: another layout version", 0);
-  if (P->map_nx[0] < 2 || P->map_ny[0] < 2 || 4.0 * P->map_nx[0] * P->map_ny[0] != (double)p->map_size)
-    return fail(p, "hemob_maps: not 4 maps of map_nx*map_ny nodes", 0);
+  if (!(P->map_planes[0] == 4.0 || P->map_planes[0] == 5.0))
+    return fail(p, "hemob_params: map_planes is 4 or 5", 0);
+  if (P->map_nx[0] < 2 || P->map_ny[0] < 2 || P->map_planes[0] * P->map_nx[0] * P->map_ny[0] != (double)p->map_size)
+    return fail(p, "hemob_maps: not map_planes maps of map_nx*map_ny nodes", 0);
+  if (P->soil[0] != 0.0) {
+    if (P->soil_map[0] != 0.0 && P->map_planes[0] != 5.0)
+      return fail(p, "hemob_params: soil_map needs the maps' 5th plane (map_planes 5)", 0);
+    if (P->soil_nseg[0] < 0 || P->soil_nseg[0] > HM_MAX_SOIL_SEGMENTS || P->soil_course[0] >= HM_MAX_SOILS ||
+        !(P->tire_b[0] > 0 && P->tire_p[0] > 0 && P->rut_dx[0] > 0))
+      return fail(p, "hemob_params: the soil's segments, course, tire width, pressure or rut cell out of range", 0);
+    // every soil row and patch index the stage may read lies within its table
+    int bad = 0;
+    for (int j = 0; j < (int)P->soil_nseg[0]; j++) bad |= !(P->soil_seg[4 * j + 3] < HM_MAX_SOILS);
+    for (int j = 0; j < HM_MAX_SOIL_SEGMENTS; j++) bad |= !(P->soil_pat[j] < HM_MAX_SOILS);
+    if (P->soil_map[0] != 0.0) {
+      const double* pat = m->numeric_data + p->map_adr + 4 * (long)P->map_nx[0] * (long)P->map_ny[0];
+      for (long q = 0; q < (long)P->map_nx[0] * (long)P->map_ny[0]; q++) bad |= !(pat[q] < HM_MAX_SOIL_SEGMENTS);
+    }
+    if (bad) return fail(p, "hemob_params or hemob_maps: a soil row or patch index beyond its table", 0);
+  }
   if (P->nsamp[0] < 1 || P->nsamp[0] > HM_MAXSAMP || P->mid[0] < 0 || P->mid[0] >= P->nsamp[0])
     return fail(p, "hemob_params: nsamp or mid out of range", 0);
   for (int i = 0; i < 4; i++) {
