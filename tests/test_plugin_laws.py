@@ -329,3 +329,114 @@ def test_the_soil_shear_matches(soil_lib):
         L.hm_soil_shear(*args, _ptr(soil), *tail, out)
         close(list(out), ref)
         assert abs(out[2]) <= out[8] * w * (1 + 1e-15) + 1e-9     # |F_x| <= F_max
+
+
+# the kernel's soil stage (engine/ksoil.py) on the kernel's arrays, the plugin's on its structs
+# (the same numbers under the plugin's and the kernel's field names)
+SHARED = {"map_x0": "tx0", "map_dx": "tdx", "map_nx": "tnx", "map_y0": "ty0", "map_dy": "tdy", "map_ny": "tny",
+          "sigma": "sigma", "v_eps": "veps", "zeta": "zeta", "j_spin": "jspin", "m_corner": "mcorner",
+          "tire_r": "tire_r", "tire_k": "tire_k", "tire_c": "tire_c", "soil": "soil", "soil_tab": "soil_tab",
+          "soil_course": "soil_course", "soil_nseg": "soil_nseg", "soil_seg": "soil_seg", "soil_map": "soil_map",
+          "soil_pat": "soil_pat", "tire_b": "tire_b", "tire_p": "tire_p", "rut_dx": "rut_dx"}
+
+
+def _both_params(rng, nx=23, ny=9):
+    """A random soil setup as the kernel's P and the plugin's hemob_params, and 5 maps whose 5th
+    plane holds patch indices (-1 none)."""
+    from hemob_mj.engine import kstate
+    P = kstate.PARAMS.zeros()
+    p = kstate.PARAMS.view(P)
+    p.tx0, p.tdx, p.tnx, p.ty0, p.tdy, p.tny = -2.0, 0.5, nx, -2.0, 0.5, ny
+    p.sigma, p.veps, p.zeta, p.jspin, p.mcorner = 0.3, 0.5, 0.7, 2.5, 550.0
+    p.tire_r, p.tire_k, p.tire_c, p.tire_b, p.tire_p, p.rut_dx = 0.45, 3e5, 4e3, 0.3, 2.6e5, 0.094
+    p.soil, p.soil_map = 1.0, float(rng.integers(2))
+    p.soil_course = float(rng.integers(-1, sl.MAX_SOILS))
+    p.soil_nseg = float(rng.integers(0, 6))
+    for j in range(int(p.soil_nseg)):
+        x0 = rng.uniform(-3, 9)
+        p.soil_seg[4 * j:4 * j + 4] = x0, x0 + rng.uniform(0.2, 4), float(rng.integers(3)), float(rng.integers(sl.MAX_SOILS))
+    p.soil_pat[:] = rng.integers(0, sl.MAX_SOILS, sl.MAX_SOIL_SEGMENTS)
+    for j in range(sl.MAX_SOILS):
+        p.soil_tab[6 * j:6 * j + 6] = _soil(rng)
+    maps = np.ascontiguousarray(rng.normal(size=(5, ny * nx)))
+    maps[4] = rng.integers(-1, 5, ny * nx)
+    lay = plugin.layout("params")
+    C = np.zeros(sum(n for _, n in lay.values()))
+    for mine, theirs in SHARED.items():
+        o, n = lay[mine]
+        C[o:o + n] = getattr(p, theirs)
+    C[lay["map_planes"][0]] = 5.0
+    return P, C, maps
+
+
+def test_the_soil_under_a_wheel_matches(soil_lib):
+    """The patch or class at the nearest node (the maps' 5th plane), else the last segment
+    covering the wheel on its side, else the course's soil: the kernel's row."""
+    from hemob_mj.engine import ksoil
+    L = soil_lib
+    L.hm_soil_row.restype = ctypes.c_int
+    L.hm_soil_row.argtypes = [pp, pp, D, D]
+    rng = np.random.default_rng(15)
+    rows = set()
+    for _ in range(40):
+        P, C, maps = _both_params(rng)
+        for _ in range(100):
+            x, y = rng.uniform(-4, 12), rng.uniform(-4, 4)
+            ref = ksoil.soil_row(P, maps, x, y)
+            assert L.hm_soil_row(_ptr(C), _ptr(maps), x, y) == ref
+            rows.add(ref)
+    assert -1 in rows and len(rows) == sl.MAX_SOILS + 1
+
+
+class SoilWheel(ctypes.Structure):
+    _fields_ = [(n, D) for n in ("s", "tan_a", "f_x", "f_y", "r_x", "r_z", "mu", "k", "f_r", "sinkage", "r_c")]
+
+
+def test_a_wheels_step_on_soil_matches_the_kernels(soil_lib):
+    """soil_tire and hard_ground, a step of the four wheels in the kernel's order (the front
+    wheels writing the ruts the rear wheels read): the tire law's values, R_z, the
+    equivalent mu_px, k, f_r, sinkage and compaction resistance, and the state the step ends in
+    (the ruts, the ground's depths and slopes) as the kernel's."""
+    from hemob_mj.engine import ksoil, kstate
+    L = soil_lib
+    L.hm_soil_tire.argtypes = [pp, pp, pp, ctypes.c_int, ctypes.c_int] + [D] * 9 + [ctypes.POINTER(SoilWheel)]
+    L.hm_hard_ground.restype = D
+    L.hm_hard_ground.argtypes = [pp, pp, ctypes.c_int, D, D, D, D]
+    rng = np.random.default_rng(16)
+    st = plugin.layout("state")
+    out = SoilWheel()
+    rut_reads = 0
+    for _ in range(300):
+        P, C, _ = _both_params(rng)
+        S, O = kstate.STATE.zeros(), kstate.OUTPUTS.zeros()
+        s = kstate.STATE.view(S)
+        s.slip[:], s.tana[:] = rng.uniform(-1, 1, 4), rng.uniform(-0.3, 0.3, 4)
+        s.zground[:], s.zslope[:] = rng.uniform(0, 0.1, 4) * (rng.random(4) < 0.7), rng.uniform(0, 0.3, 4)
+        cur = np.zeros(sum(n for _, n in st.values()))
+        for mine, theirs in (("slip", "slip"), ("tan_a", "tana"), ("zground", "zground"), ("zslope", "zslope"),
+                             ("rut", "rut")):
+            o, n = st[mine]
+            cur[o:o + n] = S[kstate.STATE.offsets[theirs]:][:n]
+        nxt = cur.copy()
+        x0 = rng.uniform(-1, 6)
+        for i in range(4):
+            px = x0 + (0.0 if i < 2 else -rng.uniform(0.0, 0.3))      # a rear wheel where its front one was
+            py = (0.8 if i % 2 == 0 else -0.8) + rng.uniform(-0.1, 0.1)
+            defl, rate = rng.uniform(-0.02, 0.2), rng.uniform(-1, 1)
+            omega, v_x, v_y = rng.uniform(-20, 20), rng.uniform(-8, 8), rng.uniform(-2, 2)
+            dt = 0.001
+            if rng.random() < 0.2:
+                ref = ksoil.hard_ground(S, i, v_x, omega, 0.44, dt)
+                close(L.hm_hard_ground(_ptr(cur), _ptr(nxt), i, v_x, omega, 0.44, dt), ref)
+                continue
+            row = int(rng.integers(sl.MAX_SOILS))
+            ref = ksoil.soil_tire(P, S, O, i, row, px, py, defl, rate, omega, 0.44, v_x, v_y, dt)
+            L.hm_soil_tire(_ptr(C), _ptr(cur), _ptr(nxt), i, row, px, py, defl, rate, omega, 0.44, v_x, v_y, dt,
+                           ctypes.byref(out))
+            close([getattr(out, f) for f, _ in SoilWheel._fields_[:9]], ref)
+            close([out.sinkage, out.r_c], [O[kstate.OUTPUTS.offsets["sinkage"] + i], O[kstate.OUTPUTS.offsets["frc"] + i]])
+            rut_reads += i >= 2 and S[kstate.STATE.offsets["zground"] + i] - out.sinkage > 1e-6
+        for mine, theirs in (("zground", "zground"), ("zslope", "zslope"), ("rut", "rut")):
+            o, n = st[mine]
+            close(nxt[o:o + n], S[kstate.STATE.offsets[theirs]:][:n])
+    assert rut_reads > 20, rut_reads
