@@ -22,11 +22,11 @@ from hemob_mj.plugin.scene import compile_plugin_scene, write_scene
 FULL = mujoco.mjtState.mjSTATE_FULLPHYSICS
 
 
-def _sim(driveline, brake="ideal", length=60.0, power_share=0.5):
+def _sim(driveline, brake="ideal", length=60.0, power_share=0.5, **scenario):
     v = load_vehicle()
     # the power protocol from the first steps (a ramp this short ends at 10 ms), as the plugin's throttle
     v = replace(v, power_unit={"ramp_time": 0.01}, driveline={"brake_model": brake})
-    sc = scenario_from_dict({"name": "soil", "base": "soil", "length": length})
+    sc = scenario_from_dict({"name": "soil", "base": "soil", "length": length, **scenario})
     T = Terrain(sc, track=v.geometry.track)
     ctrl = FixedRatio(1.1) if driveline.split("+")[0] in HEPTU_DRIVELINES else None
     return Simulation(v, T, driveline, Protocol("power", power=power_share * v.power_unit.power_max),
@@ -38,7 +38,7 @@ KERNEL_OUT = {"f_x": "O_FX", "f_y": "O_FY", "r_x": "O_RX", "r_z": "O_RZ", "v_x":
               "mu": "O_MU", "k": "O_K", "f_r": "O_FR", "torque": "O_TORQUE", "t_in": "O_TIN", "wmi": "O_WMI",
               "vmi": "O_VMI", "eta_vmp": "O_ETA", "s_delta_a": "O_SDA", "r_a0": "O_RA0", "r_a_star0": "O_RAS",
               "v_a": "O_VA", "v_a_star": "O_VAS", "m_h": "O_MH1", "k_a": "O_KA1", "v_x_chassis": "O_CVX",
-              "omega0": "O_W0"}
+              "omega0": "O_W0", "sinkage": "O_SINKAGE", "r_c": "O_FRC"}
 WORK = {"e_in": "S_EIN", "e_brake": "S_EBRK", "e_wheels": "S_EWHL", "e_diff": "S_EDIFF"}
 KERNEL_OUT_DIFFS = {"diff_dt": "O_DIFF_DT", "diff_dw": "O_DIFF_DW", "diff_p": "O_DIFF_P", "diff_tin": "O_DIFF_TIN"}
 KERNEL_OUT_HEPTU = {"t_brake": "O_TBRK", "omega_ring": "O_WRING"}
@@ -60,22 +60,37 @@ def test_single_steps_match_the_kernel_on_rough_soil(driveline, brake):
     constraint rows. Rounding only: 1e-12."""
     sim, share = _sim(driveline, brake)
     sim.run_steps(400)
+    _steps_match(sim, share)
+
+
+# the Bekker-Wong law's state, the kernel's S fields of the plugin's plugin_state fields
+SOIL_STATE = {"rut": "S_RUT", "zground": "S_ZGROUND", "zslope": "S_ZSLOPE"}
+
+
+def _steps_match(sim, share, steps=300, speed=1.0):
+    """From the kernel's state at each of ``steps`` steps, one plugin mj_step against one
+    kernel step: qpos, qvel, the plugin's state after it and every output the kernel also
+    computes, to rounding (1e-12). Returns the kernel's outputs and soil state of each step."""
     m = compile_plugin_scene(sim, steer="wheels")          # the kernel's two steer servos
     if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
     d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
     K, S = sim._K, sim._kS
     out, hem = layout("outputs"), m.sensor("hemob").adr[0]
-    worst, worst_out = 0.0, {}
+    worst, worst_out, worst_soil = 0.0, {}, 0.0
     heptu = sim.topology == "heptu"
     kernel_out = KERNEL_OUT | KERNEL_OUT_DIFFS | (KERNEL_OUT_HEPTU if heptu else {})
-    for _ in range(300):
+    seen = []
+    for _ in range(steps):
         d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
         ps = d.plugin_state
         ps[st["slip"][0]:st["slip"][0] + 4] = sim.slip
         ps[st["tan_a"][0]:st["tan_a"][0] + 4] = sim.tan_a
         ps[st["u_ref"][0]], ps[st["brake_i"][0]], ps[st["brake_field"][0]] = S[K.S_UREF], S[K.S_BRK_I], S[K.S_BRK_F]
         ps[st["diff_tin"][0]:st["diff_tin"][0] + 3] = sim._kO[K.O_DIFF_TIN:K.O_DIFF_TIN + 3]
+        for name, k in SOIL_STATE.items():
+            o, n = st[name]
+            ps[o:o + n] = S[getattr(K, k):getattr(K, k) + n]
         work0 = [S[getattr(K, k)] for k in WORK.values()]
         for name, w in zip(WORK, work0):
             ps[st[name][0]] = w
@@ -100,16 +115,59 @@ def test_single_steps_match_the_kernel_on_rough_soil(driveline, brake):
                 ref = np.maximum(np.maximum(np.abs(y), scale.get(name, 0.0)), 1.0)
                 worst_out[name] = max(worst_out.get(name, 0.0), float(np.max(np.abs(x - y) / ref)))
         assert np.allclose(d.plugin_state[st["slip"][0]:st["slip"][0] + 4], sim.slip, rtol=1e-12, atol=1e-12)
+        # the soil's state the step ends in: the ruts (depths, cells, lines), the ground's depths and slopes
+        for name, k in SOIL_STATE.items():
+            o, n = st[name]
+            x, y = d.plugin_state[o:o + n], S[getattr(K, k):getattr(K, k) + n]
+            worst_soil = max(worst_soil, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
         # the step's work, with midpoint speeds: power unit, ring brake, driveline on the wheels
         for name, k, w in zip(WORK, WORK.values(), work0):
             assert np.isclose(d.plugin_state[st[name][0]] - w, S[getattr(K, k)] - w, rtol=1e-12, atol=1e-9), name
         o = out["u_meas"][0]
         assert np.isclose(d.sensordata[hem + o], S[K.S_UMEAS] if "u_hept" in a else 1.0, rtol=1e-12, atol=0)
+        seen.append((sim._kO.copy(), S.copy()))
     assert worst < 1e-12, worst
+    assert worst_soil < 1e-12, worst_soil
     assert set(worst_out) == set(kernel_out) and max(worst_out.values()) < 1e-12, {k: v for k, v in worst_out.items() if v > 1e-13}
-    assert sd.qvel[0] > 1.0, "the run is under way"
+    assert sd.qvel[0] > speed, "the run is under way"
     if not sim.layout.all_open:
         assert d.plugin_state[st["e_diff"][0]] > 0.0 or "locked" in sim.layout.types, "the differentials slip"
+    print(f"worst: qpos/qvel {worst:.2e}, soil state {worst_soil:.2e}, outputs {max(worst_out.values()):.2e}")
+    return seen
+
+
+LETE = {"law": "bekker-wong", "preset": "lete-sand"}
+# Eq. 15 ground striped with soils: a left-track segment of LETE sand and a right-track patch
+# of sandy loam (the maps' 5th plane) every metre, half a metre long each
+STRIPES = {"segment": [{"x0": float(x), "x1": x + 0.5, "track": "left", "soil": "lete-sand"} for x in range(24)],
+           "patch": [{"shape": "rectangle", "x0": x + 0.25, "x1": x + 0.75, "y0": -3.0, "y1": 0.0, "soil": "sandy-loam"}
+                     for x in range(24)]}
+
+
+@pytest.mark.parametrize("driveline,case", [("conventional", "course"), ("non-optimized", "course"),
+                                            ("conventional", "stripes"), ("lsd", "stripes")])
+def test_single_steps_match_the_kernel_on_bekker_wong_soil(driveline, case):
+    """The Bekker-Wong law (docs/soils.md) as the plugin's tire law: from the kernel's state at
+    each of 300 steps, one plugin step lands where the kernel's lands, to rounding. ``course``:
+    the whole rough course LETE sand, far enough in that the rear wheels run in the front
+    wheels' ruts; ``stripes``: Eq. 15 ground with soil segments on the left track and soil
+    patches (the maps' 5th plane) on the right, the wheels driving onto the soils, off them
+    onto hard ground (the depth they leave decaying along its slope) and from one to the next."""
+    scenario = {"soil": LETE} if case == "course" else STRIPES
+    sim, share = _sim(driveline, power_share=0.8, **scenario)
+    sim.run_steps(6000 if case == "course" else 2000)      # course: more than a wheelbase on the soil
+    K = sim._K
+    seen = _steps_match(sim, share, speed=0.3)
+    sink = np.array([o[K.O_SINKAGE:K.O_SINKAGE + 4] for o, _ in seen])
+    zg = np.array([s_[K.S_ZGROUND:K.S_ZGROUND + 4] for _, s_ in seen])
+    assert sink.max() > 0.01, "the wheels sink"
+    if case == "course":
+        # the rear wheels' ruts: the ground under them deeper than their sinkage below it
+        assert np.all(zg[:, 2:] - sink[:, 2:] > 1e-3), "the rear wheels run in the front wheels' ruts"
+    else:
+        # every wheel on soil and off it within the window (hard ground below the surface: climbing out)
+        assert np.all((sink > 0).any(axis=0)) and np.all((sink == 0).any(axis=0)), sink
+        assert np.any((sink == 0) & (zg > 0)), "a wheel climbs out of its sinkage on hard ground"
 
 
 def _rolled(m, steps=1500, throttle=0.6, u=1.0):
