@@ -182,10 +182,12 @@ def _rolled(m, steps=1500, throttle=0.6, u=1.0):
     return d
 
 
-def test_mj_forward_changes_no_state():
+@pytest.mark.parametrize("scenario", [{}, {"soil": LETE}], ids=["eq15", "bekker-wong"])
+def test_mj_forward_changes_no_state(scenario):
     """compute writes scratch and MuJoCo's force arrays only: mj_forward repeated on a moving
-    vehicle gives the same accelerations and leaves plugin_state as it was."""
-    sim, _ = _sim("non-optimized")
+    vehicle gives the same accelerations and leaves plugin_state as it was (on soil, its ruts
+    and ground depths too)."""
+    sim, _ = _sim("non-optimized", **scenario)
     m = compile_plugin_scene(sim)
     d = _rolled(m, 800)
     ps0 = d.plugin_state.copy()
@@ -196,6 +198,9 @@ def test_mj_forward_changes_no_state():
     assert np.array_equal(d.plugin_state, ps0) and np.array_equal(d.qacc, qacc)
     assert np.array_equal(d.sensordata, sens)
     assert np.any(ps0 != 0.0), "the state moved"
+    if scenario:
+        o, n = layout("state")["rut"]
+        assert np.any(ps0[o:o + n] != 0.0), "the front wheels left ruts"
 
 
 def test_rollout_and_batch_on_two_threads_reproduce_a_plain_loop_bit_for_bit():
@@ -269,6 +274,23 @@ def test_a_written_scene_drives_in_an_interpreter_that_imports_only_mujoco(tmp_p
     # and the same as hemob's own compiled plugin scene under the same commands
     ref = _rolled(compile_plugin_scene(sim), 1500, throttle=0.6, u=1.0)
     assert np.allclose(qpos, ref.qpos, rtol=1e-9, atol=1e-9), np.abs(qpos - ref.qpos).max()
+
+
+def test_a_written_scene_on_soil_patches_drives_as_hemobs_own(tmp_path):
+    """A written scene carries the soils: the parameters, and the maps' 5th plane as numeric
+    data; MuJoCo alone drives it onto and off the soil stripes, as hemob's compiled scene."""
+    sim, _ = _sim("non-optimized", length=40.0, **STRIPES)
+    path = write_scene(sim, tmp_path / "model")
+    res = subprocess.run([sys.executable, "-c", FRESH, str(path)], capture_output=True, text=True, timeout=300)
+    assert res.returncode == 0, res.stderr[-2000:]
+    qpos = np.array(json.loads(res.stdout.strip().splitlines()[-1])["qpos"])
+    assert qpos[0] - 5.0 > 0.5, qpos[0]                 # from rest, 1.5 s: across several stripes
+    ref = _rolled(compile_plugin_scene(sim), 1500, throttle=0.6, u=1.0)
+    assert np.allclose(qpos, ref.qpos, rtol=1e-9, atol=1e-9), np.abs(qpos - ref.qpos).max()
+    o, n = layout("state")["rut"]
+    assert np.any(ref.plugin_state[o:o + n] != 0.0), "the front wheels left ruts in the soil"
+    m = mujoco.MjModel.from_xml_path(str(path))
+    assert m.numeric("hemob_maps").size[0] == 5 * sim.terrain.nx * sim.terrain.ny
 
 
 def test_steer_is_ackermann_to_the_two_front_wheels():
