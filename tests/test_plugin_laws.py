@@ -4,12 +4,16 @@
 from __future__ import annotations
 
 import ctypes
+import math
 
 import numpy as np
 import pytest
 
 from hemob_mj import plugin
+from hemob_mj.controllers.lane_keeping import path_steer
 from hemob_mj.physics import driveline as dl
+from hemob_mj.physics import driver as drv
+from hemob_mj.physics import route as rt
 from hemob_mj.physics import terrain as tr
 from hemob_mj.physics import tire
 
@@ -47,7 +51,7 @@ def close(a, b):
 
 def test_the_libraries_layout_is_the_one_python_reads():
     params = plugin.layout("params")
-    assert params["version"] == (0, 1) and plugin.layout_version() == 2
+    assert params["version"] == (0, 1) and plugin.layout_version() == 3
     for name in ("tire_r", "r_w", "sigma", "map_nx", "offsets", "brake_capacity", "diff_code", "diff_bias"):
         assert name in params
     assert plugin.layout("state")["slip"] == (0, 4)
@@ -166,3 +170,80 @@ def test_differential_friction_limits_match(lib):
         t_in, bias, pre, ramp = rng.uniform(-4000, 4000), rng.uniform(1.0, 6.0), rng.uniform(0, 400), rng.uniform(0, 1)
         close(lib.hm_diff_friction(code, t_in, bias, pre, ramp), dl.diff_friction(code, t_in, bias, pre, ramp))
     assert lib.hm_diff_friction(dl.DIFF_TORSEN, -1000.0, 3.0, 0.0, 0.0) == 500.0     # (3-1)/(3+1)·|T_in|
+
+
+def test_the_drivers_laws_match(lib):
+    """V*(t) with its ramp and start speed, the driver's command omega_0* = V*/r_a*^0 and the
+    acceleration it asks for (NaN: none, or no instant before), and Eq. 1's force demand."""
+    pp = ctypes.POINTER(D)
+    lib.hm_target_speed.restype = D
+    lib.hm_target_speed.argtypes = [D] * 4
+    lib.hm_driver_command.argtypes = [D, D, ctypes.c_int, D, D, pp]
+    lib.hm_force_demand.restype = D
+    lib.hm_force_demand.argtypes = [pp, D, D, D, D, D]
+    rng = np.random.default_rng(8)
+    out = (D * 2)()
+    nan_seen = 0
+    for _ in range(3000):
+        t, speed, ramp, v0 = rng.uniform(0, 20), rng.uniform(-2, 25), rng.uniform(0.01, 10), rng.uniform(0, 10)
+        close(lib.hm_target_speed(t, speed, ramp, v0), drv.target_speed(t, speed, ramp, v0))
+        vs, vs_prev = rng.uniform(0, 25), (math.nan if rng.random() < 0.2 else rng.uniform(0, 25))
+        asks, ras, cdt = bool(rng.random() < 0.7), rng.uniform(0.02, 0.2), rng.choice([0.01, 0.02, 0.05])
+        lib.hm_driver_command(vs, vs_prev, int(asks), ras, cdt, out)
+        w, a = drv.driver_command(vs, vs_prev, asks, ras, cdt)
+        close(out[0], w)
+        assert math.isnan(out[1]) == math.isnan(a)
+        nan_seen += math.isnan(a)
+        if not math.isnan(a):
+            close(out[1], a)
+        fx = np.ascontiguousarray(rng.uniform(-8e3, 8e3, 4))
+        a_des = math.nan if rng.random() < 0.3 else rng.uniform(-3, 3)
+        vx, vxp = rng.uniform(-2, 25), (math.nan if rng.random() < 0.2 else rng.uniform(-2, 25))
+        close(lib.hm_force_demand(fx.ctypes.data_as(pp), 3200.0, a_des, vx, vxp, cdt),
+              drv.force_demand(fx, 3200.0, a_des, vx, vxp, cdt))
+    assert nan_seen > 0
+    assert lib.hm_target_speed(0.0, 10.0, 4.0, 0.0) == 0.0 and lib.hm_target_speed(8.0, 10.0, 4.0, 2.0) == 10.0
+
+
+def _routes(rng):
+    """The line y = 0 and random routes of rounded corners (hemob_mj.physics.route)."""
+    yield rt.Route.line().table
+    for _ in range(6):
+        pts = np.cumsum(np.c_[rng.uniform(5, 40, 6), rng.uniform(-25, 25, 6)], axis=0)
+        yield rt.Route.from_points(pts, rng.uniform(1.0, 4.0), rng.uniform(3, 12)).table
+
+
+def test_the_route_queries_and_the_stanley_steer_match(lib):
+    """project (walking on from a segment), planned_speed and lane keeping's path_steer, on
+    the line y = 0 and on random routes, from points along, beside, before and past them."""
+    pp = ctypes.POINTER(D)
+    lib.hm_project.argtypes = [pp, ctypes.c_int, ctypes.c_int, D, D, pp]
+    lib.hm_planned_speed.restype = D
+    lib.hm_planned_speed.argtypes = [pp, ctypes.c_int, ctypes.c_int, D]
+    lib.hm_path_steer.restype = D
+    lib.hm_path_steer.argtypes = [pp, ctypes.c_int, pp] + [D] * 10
+    rng = np.random.default_rng(9)
+    out = (D * 5)()
+    st = (D * 1)()
+    for path in _routes(rng):
+        path = np.ascontiguousarray(path)
+        n, ptr = path.shape[0], path.ctypes.data_as(pp)
+        span = path[-1, 2] - path[0, 2]
+        for _ in range(400):
+            j = int(rng.integers(0, n))
+            px, py = path[j, 0] + rng.normal(0, 3), path[j, 1] + rng.normal(0, 3)
+            if rng.random() < 0.1:
+                px = path[0, 0] - rng.uniform(0, 10) if rng.random() < 0.5 else path[-1, 0] + rng.uniform(0, 10)
+            i0 = int(np.clip(j + rng.integers(-3, 4), -2, n + 2))
+            lib.hm_project(ptr, n, i0, px, py, out)
+            close(list(out), rt.project(path, i0, px, py))
+            s = rng.uniform(path[0, 2] - 5, path[-1, 2] + 5) if span > 0 else rng.uniform(-5, 5)
+            close(lib.hm_planned_speed(ptr, n, i0, s), rt.planned_speed(path, i0, s))
+            yaw, vx, r = rng.uniform(-4, 4), rng.uniform(-3, 20), rng.uniform(-1, 1)
+            if rng.random() < 0.1:
+                vx = -0.05 + rng.choice([-1e-3, 0.0, 1e-3])     # the reversing threshold
+            args = (px, py, yaw, vx, r, 1.6, 0.6, 1.0, 0.05, 1.0)
+            ref_state = np.array([float(max(i0, 0))])
+            st[0] = ref_state[0]
+            close(lib.hm_path_steer(ptr, n, st, *args), path_steer(path, ref_state, *args))
+            assert st[0] == ref_state[0]

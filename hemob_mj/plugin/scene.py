@@ -7,7 +7,12 @@ float64 terrain maps as the model's numeric data, and the heightfields as files.
 folder as a self-contained ``scene.xml`` (``hemob model --out DIR``), which
 ``python -m mujoco.viewer --mjcf DIR/scene.xml`` drives from its sliders. The controls:
 
-- ``throttle``: 0-1 of the power unit's power P_max (its power mode, T = P/max(|omega_0|, omega_min));
+- ``throttle`` (``drive="throttle"``, the default): 0-1 of the power unit's power P_max (its
+  power mode, T = P/max(|omega_0|, omega_min));
+- ``speed`` (``drive="speed"``, in the stead of ``throttle``): m/s, the speed V the built-in
+  driver holds, as hemob's speed protocol: every control period V*(t) (ramped from rest over
+  the power unit's ramp time), omega_0* = V*/r_a*^0, the speed governor's torque on the input
+  shaft every step, and lane keeping's steer on the line y = 0 (or the scenario's route);
 - ``u_hept``: the HE-PTU ratio command (only with an HE-PTU), slewed and held by the ring
   servo and brake;
 - ``steer``: the mean front steer angle (rad, the bicycle model's front wheel; positive to
@@ -24,13 +29,24 @@ import numpy as np
 from hemob_mj.plugin import layout, layout_version, register
 
 
+SPEED_MAX = 30.0       # m/s, the speed actuator's slider range
+
+
 def _num(x) -> str:
     return repr(float(x))          # the shortest text that reads back as the same float64
 
 
-def plugin_params(sim) -> np.ndarray:
+DRIVES = ("throttle", "speed")
+
+
+def plugin_params(sim, drive: str = "throttle", lane_keeping: bool = True) -> np.ndarray:
     """The plugin's ``hemob_params`` of a Simulation: its vehicle, driveline and terrain grid,
-    as the C code lays them out (src/hemob.h, HM_PARAMS)."""
+    as the C code lays them out (src/hemob.h, HM_PARAMS). ``drive``: ``throttle`` or ``speed``
+    (the built-in driver, with the Simulation's governor gains, control period, ramp, lane
+    keeping and route); ``lane_keeping``: whether the driver's lane keeping steers the front
+    wheels (the Ackermann stage)."""
+    if drive not in DRIVES:
+        raise ValueError(f"drive: 'throttle' or 'speed', not {drive!r}")
     v, T = sim.v, sim.terrain
     dl, pu, tp = v.driveline, v.power_unit, sim.tire_params
     lay = layout("params")
@@ -48,7 +64,11 @@ def plugin_params(sim) -> np.ndarray:
         offsets=offs, steer_kp=v.steering.kp, steer_max=v.steering.max_angle, wheelbase=v.geometry.wheelbase,
         track=v.geometry.track, r_z_static=sim.r_z_static, u_fd=dl.u_fd,
         diff_code=sim.layout.codes(), diff_bias=sim.layout.torsen_bias, diff_pre=sim.layout.clutch_preload,
-        diff_ramp=sim.layout.clutch_ramp)
+        diff_ramp=sim.layout.clutch_ramp, drive=DRIVES.index(drive), ctrl_steps=sim.control_steps,
+        ctrl_dt=v.sim.control_period, gov_kp=pu.governor_kp, gov_ki=pu.governor_ki, gov_i0=0.0,
+        ramp=pu.ramp_time, v0=sim.start_speed, mass=v.total_mass,
+        lk_steer=1.0 if (drive == "speed" and lane_keeping) else 0.0, route=0.0 if sim.route.default else 1.0,
+        **_lane_keeping(sim))
     if len(offs) > lay["offsets"][1]:
         raise ValueError(f"tire.sample_offsets: at most {lay['offsets'][1]} samples in the plugin")
     for name, (o, n) in lay.items():
@@ -57,20 +77,34 @@ def plugin_params(sim) -> np.ndarray:
     return out
 
 
+def _lane_keeping(sim) -> dict:
+    """The lane keeping's gains (hemob_mj.controllers.lane_keeping.LaneKeeping, as the kernel
+    takes them), or the vehicle's defaults where the Simulation steers otherwise."""
+    from hemob_mj.controllers.lane_keeping import LaneKeeping
+    lk = sim.steering if isinstance(sim.steering, LaneKeeping) else LaneKeeping(
+        sim.v.geometry.wheelbase, sim.v.steering.max_angle)
+    return dict(lk_a=lk.a, lk_max=lk.max_angle, lk_ke=lk.k_e, lk_kr=lk.k_r, lk_vs=lk.v_soft)
+
+
 def _hfield_file(elev: np.ndarray) -> bytes:
     """MuJoCo's custom heightfield file: int32 rows, int32 columns, float32 heights."""
     e = np.ascontiguousarray(elev, dtype="<f4")
     return struct.pack("<ii", *e.shape) + e.tobytes()
 
 
-def plugin_scene(sim, maps: bool = True, steer: str = "ackermann") -> tuple[str, dict[str, bytes]]:
+def plugin_scene(sim, maps: bool = True, steer: str = "ackermann",
+                 drive: str = "throttle") -> tuple[str, dict[str, bytes]]:
     """The MJCF of ``sim``'s scene driven by the plugin, and its assets (the vehicle and
     driveline includes, the heightfield files). ``maps=False`` leaves the terrain maps'
     values out of the XML (``size`` only; fill ``numeric_data`` after compiling with
     :func:`fill_maps`): a long course's maps are tens of MB of text. ``steer``: ``ackermann``
     (the plugin actuator ``steer``, the mean front steer angle, Ackermann to the wheels) or
     ``wheels`` (the vehicle's own position servos ``FL_steer`` and ``FR_steer``, one angle each,
-    as hemob's runs steer them)."""
+    as hemob's runs steer them). ``drive``: ``throttle`` (the actuator ``throttle``, 0-1 of P_max)
+    or ``speed`` (the actuator ``speed``, m/s: the built-in driver, its governor and, with
+    ``steer="ackermann"``, its lane keeping, which then steers in the stead of a ``steer``
+    actuator; with ``steer="wheels"`` the wheels' servos are the caller's and lane keeping's
+    angle is the output ``steer_cmd`` only)."""
     from hemob_mj.mjcf.model import assets, scene_xml
     from hemob_mj.engine.binding import _vis_steps, scene_args
     register()
@@ -83,11 +117,20 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann") -> tuple[str,
     kp = getattr(sim, "_kP", None)
     if kp is not None and sim._K.PARAMS.view(kp).soil != 0.0:
         raise ValueError("terrain: its Bekker-Wong soil has no plugin law yet (Eq. 15 terrains only)")
+    if drive not in DRIVES:
+        raise ValueError(f"drive: 'throttle' or 'speed', not {drive!r}")
+    if drive == "speed" and sim.start_speed > 0.0:
+        raise ValueError(f"terrain: a rolling start (start_speed {sim.start_speed} m/s) has no plugin scene "
+                         f"yet (its keyframe is at rest)")
     files = assets(v, False, sim.layout)
     # the driveline: the plugin's actuators in place of the power unit's motor
     key = f"driveline_{topo}.xml"
     dxml = files[key].decode()
-    acts = '<plugin name="throttle" joint="input" instance="vehicle" ctrllimited="true" ctrlrange="0 1"/>'
+    if drive == "throttle":
+        acts = '<plugin name="throttle" joint="input" instance="vehicle" ctrllimited="true" ctrlrange="0 1"/>'
+    else:
+        acts = (f'<plugin name="speed" joint="input" instance="vehicle" ctrllimited="true" '
+                f'ctrlrange="0 {_num(SPEED_MAX)}"/>')
     if steer == "ackermann":
         # the plugin's steer (its servo torques are passive forces: no transmission of its own)
         vkey = next(k for k in files if k not in (f"driveline_{t}.xml" for t in ("conventional", "heptu")))
@@ -95,8 +138,9 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann") -> tuple[str,
         assert n == 2, "the vehicle MJCF has the two steer servos"
         files[vkey] = vxml.encode()
         lim = _num(v.steering.max_angle)
-        acts += (f'\n    <plugin name="steer" joint="FL_steer" gear="0" instance="vehicle" ctrllimited="true" '
-                 f'ctrlrange="-{lim} {lim}"/>')
+        if drive == "throttle":       # with the speed drive, lane keeping steers
+            acts += (f'\n    <plugin name="steer" joint="FL_steer" gear="0" instance="vehicle" ctrllimited="true" '
+                     f'ctrlrange="-{lim} {lim}"/>')
     elif steer != "wheels":
         raise ValueError(f"steer: 'ackermann' or 'wheels', not {steer!r}")
     if topo == "heptu":
@@ -124,9 +168,14 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann") -> tuple[str,
         xml, n = re.subn(rf'<hfield name="{name}" nrow="\d+" ncol="\d+"',
                          f'<hfield name="{name}" file="{name}.bin"', xml)
         assert n == 1
-    P = plugin_params(sim)
+    P = plugin_params(sim, drive, lane_keeping=steer == "ackermann")
     grid = np.ascontiguousarray(T._maps, dtype=float).ravel()
     data = (f'data="{" ".join(map(_num, grid))}"' if maps else f'size="{grid.size}"')
+    route = ""
+    if not sim.route.default:
+        tab = np.ascontiguousarray(sim.route.table, dtype=float).ravel()
+        route = (f'\n    <!-- the route: x, y, s, heading, curvature, planned speed of each sample -->'
+                 f'\n    <numeric name="hemob_route" data="{" ".join(map(_num, tab))}"/>')
     plug = f"""
   <extension>
     <plugin plugin="hemob.vehicle">
@@ -138,7 +187,7 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann") -> tuple[str,
     <!-- the plugin's parameters (hemob_mj.plugin.layout("params")) -->
     <numeric name="hemob_params" data="{' '.join(map(_num, P))}"/>
     <!-- the terrain maps: h, mu_px, k, f_r over {T.ny} x {T.nx} nodes (float64) -->
-    <numeric name="hemob_maps" {data}/>
+    <numeric name="hemob_maps" {data}/>{route}
   </custom>
 
   <sensor>
@@ -157,20 +206,20 @@ def fill_maps(model, sim) -> None:
     model.numeric_data[a:a + n] = np.ascontiguousarray(sim.terrain._maps, dtype=float).ravel()
 
 
-def compile_plugin_scene(sim, maps: bool = False, steer: str = "ackermann"):
+def compile_plugin_scene(sim, maps: bool = False, steer: str = "ackermann", drive: str = "throttle"):
     """``sim``'s plugin scene, compiled (its maps filled in)."""
     import mujoco
-    xml, files = plugin_scene(sim, maps=maps, steer=steer)
+    xml, files = plugin_scene(sim, maps=maps, steer=steer, drive=drive)
     m = mujoco.MjModel.from_xml_string(xml, files)
     if not maps:
         fill_maps(m, sim)
     return m
 
 
-def write_scene(sim, folder: Path) -> Path:
+def write_scene(sim, folder: Path, drive: str = "throttle") -> Path:
     """A self-contained scene of ``sim`` in ``folder``: scene.xml, its includes and heightfield
     files. Returns scene.xml's path."""
-    xml, files = plugin_scene(sim, maps=True)
+    xml, files = plugin_scene(sim, maps=True, drive=drive)
     folder = Path(folder)
     folder.mkdir(parents=True, exist_ok=True)
     for name, data in files.items():

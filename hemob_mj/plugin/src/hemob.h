@@ -7,6 +7,8 @@
 //   driveline.c  the power unit (limits, power mode, governor), the HE-PTU ring brake and
 //                the Torsen and clutch-pack differentials' friction limits
 //   indices.c    the mobility indices of a state (WMI, VMI, eta_vmp, ...)
+//   driver.c     the built-in driver: V*(t), omega_0* = V*/r_a*^0, the force demand, the
+//                lane keeping's Stanley steer and the route queries
 //   vehicle.c    the plugin: registration, state, and the stages of a step
 // Every law is a plain function of numbers, written op for op as the Python reference
 // (hemob_mj/physics/*.py) so that the two agree to rounding (built with -ffp-contract=off).
@@ -66,7 +68,24 @@
   X(diff_code, 3, "center, front, rear: 0 open, 1 locked, 2 Torsen, 3 clutch-pack")         \
   X(diff_bias, 1, "Torsen bias ratio TBR")                                                 \
   X(diff_pre, 1, "N*m, clutch-pack preload")                                               \
-  X(diff_ramp, 1, "clutch-pack share of the input torque")
+  X(diff_ramp, 1, "clutch-pack share of the input torque")                                \
+  /* the built-in driver (driver.c): the speed actuator, the governor, lane keeping */     \
+  X(drive, 1, "0: the throttle actuator drives (power mode); 1: the speed actuator (the driver)") \
+  X(ctrl_steps, 1, "physics steps a control period (the driver's instants)")               \
+  X(ctrl_dt, 1, "s, the control period")                                                   \
+  X(gov_kp, 1, "N*m*s/rad, the speed governor's proportional gain")                        \
+  X(gov_ki, 1, "N*m/rad, its integral gain")                                               \
+  X(gov_i0, 1, "its integral at reset (a rolling start's holding torque / gov_ki)")        \
+  X(ramp, 1, "s, V* ramps from v0 to the speed command over this time from t = 0")         \
+  X(v0, 1, "m/s, V* at t = 0 (the scenario's start_speed)")                                \
+  X(mass, 1, "kg, the vehicle's mass (the force demand)")                                  \
+  X(lk_steer, 1, "1: lane keeping steers the front wheels (the Ackermann stage); 0: not")  \
+  X(lk_a, 1, "m, lane keeping's lead, chassis point to front axle")                        \
+  X(lk_max, 1, "rad, its steer limit")                                                     \
+  X(lk_ke, 1, "its Stanley gain k_e")                                                      \
+  X(lk_kr, 1, "s, its yaw-rate gain k_r")                                                  \
+  X(lk_vs, 1, "m/s, its softening speed")                                                  \
+  X(route, 1, "1: the path is <numeric name=\"hemob_route\"> (a route table, 6 per row); 0: y = 0")
 
 // ---------------------------------------------------------------- state
 // Everything that evolves: plugin_state, changed only in `advance` (mj_forward is
@@ -82,7 +101,26 @@
   X(e_wheels, 1, "J, work of the driveline on the wheels")                                 \
   X(steps, 1, "physics steps taken")                                                       \
   X(diff_tin, 3, "N*m, each differential's input torque of the step before (its friction)") \
-  X(e_diff, 1, "J, work dissipated by the differentials' friction")
+  X(e_diff, 1, "J, work dissipated by the differentials' friction")                       \
+  /* the built-in driver (driver.c) */                                                     \
+  X(gov_i, 1, "the speed governor's integral")                                             \
+  X(w0_cmd, 1, "rad/s, the driver's omega_0* (held between instants)")                     \
+  X(steer_cmd, 1, "rad, lane keeping's steer (held between instants)")                     \
+  X(instants, 1, "the driver's control instants run (0: none, no V* or V_x before)")       \
+  X(v_star, 1, "m/s, V* at the last instant")                                              \
+  X(vx_prev, 1, "m/s, chassis V_x at the last instant")                                    \
+  X(f_demand, 1, "N, the force demand of the last instant (Eq. 1)")                        \
+  X(lk_idx, 1, "lane keeping's path segment")                                              \
+  X(route_idx, 1, "the chassis point's route segment")                                     \
+  X(s_route, 1, "m, its arc length along the route")                                       \
+  X(e_y, 1, "m, its cross-track error (left +)")                                           \
+  X(m_set, 1, "1: the m_ fields are the step before's (0: an instant measures the state)") \
+  X(m_xy, 2, "m, the chassis point x, y of the step before (the driver's measurements)")   \
+  X(m_yaw, 1, "rad, its yaw")                                                              \
+  X(m_vx, 1, "m/s, its V_x")                                                               \
+  X(m_yaw_rate, 1, "rad/s, its yaw rate")                                                  \
+  X(m_ras, 1, "m, its r_a*^0")                                                             \
+  X(m_fx, 4, "N, its traction forces F_x")
 
 // ---------------------------------------------------------------- outputs (the sensor)
 // The plugin sensor "hemob" (sensordata, evaluated at the acceleration stage).
@@ -119,9 +157,16 @@
   X(diff_dt, 3, "N*m, each differential's torque difference T_a - T_b (center, front, rear)") \
   X(diff_dw, 3, "rad/s, its outputs' speed difference omega_a - omega_b")                  \
   X(diff_p, 3, "W, the power its friction dissipates")                                     \
-  X(diff_tin, 3, "N*m, its input torque (its gear equality's force on the outputs)")
+  X(diff_tin, 3, "N*m, its input torque (its gear equality's force on the outputs)")      \
+  /* the built-in driver (driver.c) */                                                     \
+  X(omega0_cmd, 1, "rad/s, the driver's omega_0* this step")                               \
+  X(v_star, 1, "m/s, V* of the last instant")                                              \
+  X(steer_cmd, 1, "rad, lane keeping's steer this step")                                   \
+  X(f_demand, 1, "N, the force demand of the last instant")                                \
+  X(s_route, 1, "m, the chassis point's arc length along the route")                       \
+  X(e_y, 1, "m, its cross-track error (left +)")
 
-#define HM_LAYOUT_VERSION 2
+#define HM_LAYOUT_VERSION 3
 
 #define HM_FIELD(name, n, doc) double name[n];
 typedef struct { HM_PARAMS(HM_FIELD) } hm_params;
@@ -179,6 +224,18 @@ HM_API void hm_state_indices(const double f_x[4], const double mu_px[4], const d
                              double v_x, double u_hept, double u_fd, hm_indices* out);
 HM_API double hm_u_measured(double omega0, double omega_fl, double omega_fr, double omega_ring,
                             double u_fd, double K, double u_lock, double u_ref);
+
+// the driver (a path: n rows of x, y, s, heading, curvature, planned speed)
+HM_API double hm_target_speed(double t, double speed, double ramp, double v0);
+HM_API void hm_driver_command(double v_star, double v_star_prev, int asks, double r_a_star0, double ctrl_dt,
+                              double out[2]);
+HM_API double hm_force_demand(const double f_x[4], double mass, double a_desired, double v_x, double v_x_prev,
+                              double ctrl_dt);
+HM_API void hm_project(const double* path, int n, int i0, double px, double py, double out[5]);
+HM_API double hm_planned_speed(const double* path, int n, int i0, double s);
+HM_API double hm_path_steer(const double* path, int n, double* state, double x, double y, double yaw,
+                            double v_x, double yaw_rate, double lead_a, double max_angle, double k_e,
+                            double k_r, double v_soft);
 
 // layout, for Python: "name:length,name:length,..." of each list
 HM_API const char* hm_layout(int which);   // 0 params, 1 state, 2 outputs

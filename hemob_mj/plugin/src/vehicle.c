@@ -34,7 +34,9 @@ typedef struct {
   int site[4], body[4], dof_spin[4], eq_wheel[4];
   double wheel_coef[4];
   int body_chassis, site_imu;
-  int act_throttle, act_uhept, act_steer, dof_in, dof_ring;
+  int act_throttle, act_uhept, act_steer, act_speed, dof_in, dof_ring;
+  int steer_dofs;                  // the steer dofs resolved (actuator steer, or lane keeping steers)
+  int path_n, route_adr;           // the driver's path: the route table (-1: the line y = 0)
   int dof_steer[2], qpos_steer[2];
   // the differentials center, front, rear: outputs' dofs (-1: none), gear equality, relative
   // tendon <name>_rel (Torsen, clutch), lock equality <name>_lock (locked), the outputs' coefficient
@@ -46,6 +48,13 @@ typedef struct {
   double qvel_in, qvel_ring, qvel_spin[4];  // speeds at the step's start (midpoint work)
   double qvel_diff[3][2];
 } hm_instance;
+
+// the default path: the line y = 0 along +x (hemob_mj.physics.route.Route.line)
+static const double kLine[12] = {0.0, 0.0, 0.0, 0.0, 0.0, 1.0e3, 1.0, 0.0, 1.0, 0.0, 0.0, 1.0e3};
+
+static const double* path_of(const mjModel* m, const hm_instance* p) {
+  return p->route_adr >= 0 ? m->numeric_data + p->route_adr : kLine;
+}
 
 static const hm_params* params(const mjModel* m, const hm_instance* p) {
   return (const hm_params*)(m->numeric_data + p->par_adr);
@@ -79,9 +88,21 @@ static void stage_drive(const mjModel* m, mjData* d, hm_instance* p, const hm_st
   const double dt = m->opt.timestep;
   const double w0 = d->qvel[p->dof_in];
   p->qvel_in = w0;
-  const double throttle = hm_clip(d->ctrl[p->act_throttle], 0.0, 1.0);
-  const double torque = hm_power_torque(throttle * P->power_max[0], w0, P->torque_max[0], P->power_max[0]);
-  d->actuator_force[p->act_throttle] = torque;
+  double torque;
+  if (p->act_speed >= 0) {
+    // the speed governor on the driver's omega_0* (this step's: an instant's is fresh)
+    double g[2];
+    hm_governor_step(st->gov_i[0], p->next.w0_cmd[0], w0, dt, P->gov_kp[0], P->gov_ki[0], P->torque_max[0],
+                     P->power_max[0], g);
+    p->next.gov_i[0] = g[0];
+    torque = g[1];
+    d->actuator_force[p->act_speed] = torque;
+  } else {
+    const double throttle = hm_clip(d->ctrl[p->act_throttle], 0.0, 1.0);
+    torque = hm_power_torque(throttle * P->power_max[0], w0, P->torque_max[0], P->power_max[0]);
+    d->actuator_force[p->act_throttle] = torque;
+    p->next.gov_i[0] = st->gov_i[0];
+  }
   p->out.t_in[0] = torque;
   p->out.omega0[0] = w0;
   p->next.u_ref[0] = st->u_ref[0];
@@ -198,10 +219,12 @@ static void stage_tires(const mjModel* m, mjData* d, hm_instance* p, const hm_st
 // Ackermann to the two wheels, tan(delta_L,R) = L*tan(delta)/(L -+ t/2*tan(delta)), each held by a
 // servo of stiffness steer_kp (the torques enter as the plugin's passive forces)
 static void stage_steer(const mjModel* m, mjData* d, hm_instance* p) {
-  if (p->act_steer < 0) return;
+  if (!p->steer_dofs) return;
   const hm_params* P = params(m, p);
   const double lim = P->steer_max[0];
-  const double delta = hm_clip(d->ctrl[p->act_steer], -lim, lim);
+  // the steer actuator's command, or lane keeping's (the driver's instants)
+  const double cmd = p->act_steer >= 0 ? d->ctrl[p->act_steer] : p->next.steer_cmd[0];
+  const double delta = hm_clip(cmd, -lim, lim);
   const double tn = tan(delta), L = P->wheelbase[0], h = 0.5 * P->track[0];
   const double side[2] = {L * tn / (L - h * tn), L * tn / (L + h * tn)};   // FL, FR
   for (int i = 0; i < 2; i++) {
@@ -248,16 +271,29 @@ static void diff_readback(const mjModel* m, const mjData* d, hm_instance* p) {
   }
 }
 
-// the mobility indices of the step's state: its tire forces, the shafts' and the chassis'
-// speeds at the step's start, the measured u_HE-PTU
-static void stage_indices(const mjModel* m, const mjData* d, hm_instance* p) {
-  const hm_params* P = params(m, p);
-  hm_out* o = &p->out;
+// the chassis as hemob's sensors give it (the imu site's framepos, framequat, framelinvel,
+// frameangvel): c = (x, y, yaw, V_x = cos(yaw)*v_x + sin(yaw)*v_y, yaw rate)
+static void chassis_measure(const mjModel* m, const mjData* d, const hm_instance* p, double c[5]) {
   mjtNum q[4], cv[6];
   mju_mulQuat(q, d->xquat + 4 * m->site_bodyid[p->site_imu], m->site_quat + 4 * p->site_imu);   // framequat
   const double yaw = atan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] * q[2] + q[3] * q[3]));
   mj_objectVelocity(m, d, mjOBJ_SITE, p->site_imu, cv, 0);                                  // framelinvel
-  o->v_x_chassis[0] = cos(yaw) * cv[3] + sin(yaw) * cv[4];
+  c[0] = d->site_xpos[3 * p->site_imu];
+  c[1] = d->site_xpos[3 * p->site_imu + 1];
+  c[2] = yaw;
+  c[3] = cos(yaw) * cv[3] + sin(yaw) * cv[4];
+  c[4] = cv[2];
+}
+
+// the mobility indices of the step's state: its tire forces, the shafts' and the chassis'
+// speeds at the step's start, the measured u_HE-PTU; and what the driver's next instant
+// measures of it (the chassis, r_a*^0, F_x) and, on a route, the chassis point's place on it
+static void stage_indices(const mjModel* m, const mjData* d, hm_instance* p) {
+  const hm_params* P = params(m, p);
+  hm_out* o = &p->out;
+  double c[5];
+  chassis_measure(m, d, p, c);
+  o->v_x_chassis[0] = c[3];
   const double w0 = d->qvel[p->dof_in];
   o->u_meas[0] = p->act_uhept < 0 ? 1.0 : hm_u_measured(w0, o->omega[0], o->omega[1], d->qvel[p->dof_ring],
                                                        P->u_fd[0], P->K[0], P->u_lock[0], p->next.u_ref[0]);
@@ -276,6 +312,97 @@ static void stage_indices(const mjModel* m, const mjData* d, hm_instance* p) {
   o->m_h[1] = ix.m_h[1];
   o->k_a[0] = ix.k_a[0];
   o->k_a[1] = ix.k_a[1];
+  hm_state* n = &p->next;
+  n->m_set[0] = 1.0;
+  n->m_xy[0] = c[0];
+  n->m_xy[1] = c[1];
+  n->m_yaw[0] = c[2];
+  n->m_vx[0] = c[3];
+  n->m_yaw_rate[0] = c[4];
+  n->m_ras[0] = ix.r_a_star0;
+  for (int i = 0; i < 4; i++) n->m_fx[i] = o->f_x[i];
+  if (P->route[0] != 0.0) {        // kernel.stage_route
+    double pr[5];
+    hm_project(path_of(m, p), p->path_n, (int)n->route_idx[0], c[0], c[1], pr);
+    n->route_idx[0] = pr[0];
+    n->s_route[0] = pr[1];
+    n->e_y[0] = pr[2];
+  }
+  o->omega0_cmd[0] = n->w0_cmd[0];
+  o->v_star[0] = n->v_star[0];
+  o->steer_cmd[0] = n->steer_cmd[0];
+  o->f_demand[0] = n->f_demand[0];
+  o->s_route[0] = n->s_route[0];
+  o->e_y[0] = n->e_y[0];
+}
+
+// a control instant of the built-in driver (kernel.drive_instant) when the step count is a
+// multiple of the control period, from the measurements of the step before (the state's m_
+// fields; none yet: the state now, as hemob's first instant measures the reset state, its
+// forces zero): V*(t), no faster than the route's planned speed at the front axle,
+// omega_0* = V*/r_a*^0, the force demand, lane keeping's steer. Into the scratch next state
+// (the ACTUATOR stage's governor reads omega_0*, stage_steer the steer).
+static void stage_instant(const mjModel* m, const mjData* d, hm_instance* p, const hm_state* st) {
+  const hm_params* P = params(m, p);
+  hm_state* n = &p->next;
+  n->w0_cmd[0] = st->w0_cmd[0];
+  n->steer_cmd[0] = st->steer_cmd[0];
+  n->instants[0] = st->instants[0];
+  n->v_star[0] = st->v_star[0];
+  n->vx_prev[0] = st->vx_prev[0];
+  n->f_demand[0] = st->f_demand[0];
+  n->lk_idx[0] = st->lk_idx[0];
+  n->route_idx[0] = st->route_idx[0];
+  n->s_route[0] = st->s_route[0];
+  n->e_y[0] = st->e_y[0];
+  n->m_set[0] = 0.0;          // until the sensor stage measures this step
+  n->m_xy[0] = st->m_xy[0];
+  n->m_xy[1] = st->m_xy[1];
+  n->m_yaw[0] = st->m_yaw[0];
+  n->m_vx[0] = st->m_vx[0];
+  n->m_yaw_rate[0] = st->m_yaw_rate[0];
+  n->m_ras[0] = st->m_ras[0];
+  for (int i = 0; i < 4; i++) n->m_fx[i] = st->m_fx[i];
+  if (p->act_speed < 0) return;
+  const long csteps = (long)P->ctrl_steps[0];
+  if (csteps < 1 || ((long)st->steps[0]) % csteps != 0) return;
+  double c[5], ras = st->m_ras[0], fx[4], s_route = st->s_route[0];
+  int ridx = (int)st->route_idx[0];
+  if (st->m_set[0] != 0.0) {
+    c[0] = st->m_xy[0]; c[1] = st->m_xy[1]; c[2] = st->m_yaw[0]; c[3] = st->m_vx[0]; c[4] = st->m_yaw_rate[0];
+    for (int i = 0; i < 4; i++) fx[i] = st->m_fx[i];
+  } else {
+    chassis_measure(m, d, p, c);
+    static const double zero4[4] = {0, 0, 0, 0}, one4[4] = {1, 1, 1, 1};
+    hm_indices ix;
+    hm_state_indices(zero4, one4, zero4, one4, P->r_w, P->r_z_static[0], 0.0, 0.0, 1.0, P->u_fd[0], &ix);
+    ras = ix.r_a_star0;
+    for (int i = 0; i < 4; i++) fx[i] = 0.0;
+    if (P->route[0] != 0.0) {
+      double pr[5];
+      hm_project(path_of(m, p), p->path_n, 0, c[0], c[1], pr);
+      ridx = 0;             // as the kernel's start: the projection from segment 0, its index not kept
+      s_route = pr[1];
+    }
+  }
+  const double t = d->time;
+  double v_star = hm_target_speed(t, d->ctrl[p->act_speed], P->ramp[0], P->v0[0]);
+  if (P->route[0] != 0.0) v_star = hm_min(v_star, hm_planned_speed(path_of(m, p), p->path_n, ridx, s_route + P->lk_a[0]));
+  // none before the first instant: NaN, as the kernel's S_VSTAR and S_VXPREV (the state keeps no NaN)
+  const int first = st->instants[0] == 0.0;
+  const double vs_prev = first ? NAN : st->v_star[0], vx_prev = first ? NAN : st->vx_prev[0];
+  double dc[2];
+  hm_driver_command(v_star, vs_prev, 1, ras, P->ctrl_dt[0], dc);     // the speed protocol asks
+  n->w0_cmd[0] = dc[0];
+  n->v_star[0] = v_star;
+  const double v_x = c[3];
+  n->f_demand[0] = hm_force_demand(fx, P->mass[0], dc[1], v_x, vx_prev, P->ctrl_dt[0]);
+  n->vx_prev[0] = v_x;
+  n->instants[0] = st->instants[0] + 1.0;
+  double lk = st->lk_idx[0];
+  n->steer_cmd[0] = hm_path_steer(path_of(m, p), p->path_n, &lk, c[0], c[1], c[2], v_x, c[4], P->lk_a[0],
+                                  P->lk_max[0], P->lk_ke[0], P->lk_kr[0], P->lk_vs[0]);
+  n->lk_idx[0] = lk;
 }
 
 // the ring brake's torque this step (magnitude): the ideal brake's friction-row force, or
@@ -376,21 +503,40 @@ static int init(const mjModel* m, mjData* d, int instance) {
   if (p->body_chassis < 0 || p->site_imu < 0 || jin < 0) return fail(p, "no chassis, imu site or input shaft", 0);
   p->dof_in = m->jnt_dofadr[jin];
   p->dof_ring = jring >= 0 ? m->jnt_dofadr[jring] : -1;
-  p->act_throttle = p->act_uhept = p->act_steer = -1;
+  p->act_throttle = p->act_uhept = p->act_steer = p->act_speed = -1;
   for (int a = 0; a < m->nu; a++) {
     if (m->actuator_plugin[a] != instance) continue;
     const char* an = mj_id2name(m, mjOBJ_ACTUATOR, a);
     if (an && strcmp(an, "throttle") == 0) p->act_throttle = a;
     else if (an && strcmp(an, "u_hept") == 0) p->act_uhept = a;
     else if (an && strcmp(an, "steer") == 0) p->act_steer = a;
-    else return fail(p, "its actuators are named throttle, u_hept and steer, not ", an ? an : "(unnamed)");
+    else if (an && strcmp(an, "speed") == 0) p->act_speed = a;
+    else return fail(p, "its actuators are named throttle, speed, u_hept and steer, not ", an ? an : "(unnamed)");
   }
-  if (p->act_throttle < 0) return fail(p, "needs its actuator \"throttle\"", 0);
+  // the scene carries one drive: throttle (drive 0) or speed (drive 1, the driver)
+  if (P->drive[0] == 0.0 && (p->act_throttle < 0 || p->act_speed >= 0))
+    return fail(p, "hemob_params drive 0 needs the actuator \"throttle\" and no \"speed\"", 0);
+  if (P->drive[0] == 1.0 && (p->act_speed < 0 || p->act_throttle >= 0))
+    return fail(p, "hemob_params drive 1 needs the actuator \"speed\" and no \"throttle\"", 0);
+  if (P->drive[0] != 0.0 && P->drive[0] != 1.0) return fail(p, "hemob_params: drive is 0 or 1", 0);
+  if (P->drive[0] == 1.0 && !(P->ctrl_steps[0] >= 1)) return fail(p, "hemob_params: ctrl_steps < 1", 0);
+  const int lk = P->drive[0] == 1.0 && P->lk_steer[0] != 0.0;
+  if (lk && p->act_steer >= 0) return fail(p, "lane keeping steers (lk_steer 1): no actuator \"steer\"", 0);
+  p->route_adr = -1;
+  p->path_n = 2;
+  if (P->route[0] != 0.0) {
+    const int nr = mj_name2id(m, mjOBJ_NUMERIC, "hemob_route");
+    if (nr < 0 || m->numeric_size[nr] < 12 || m->numeric_size[nr] % 6 != 0)
+      return fail(p, "hemob_params route 1 needs <numeric name=\"hemob_route\"> of 2 or more rows of 6", 0);
+    p->route_adr = m->numeric_adr[nr];
+    p->path_n = m->numeric_size[nr] / 6;
+  }
   if (p->act_uhept >= 0 && (p->dof_ring < 0 || m->actuator_trnid[2 * p->act_uhept] != jring))
     return fail(p, "u_hept acts on the HE-PTU's ring joint", 0);
   if (p->act_uhept >= 0 && P->brake_eddy[0] == 0.0 && !(m->dof_frictionloss[p->dof_ring] > 0))
     return fail(p, "the ideal ring brake needs the ring joint's frictionloss > 0 (its friction row)", 0);
-  if (p->act_steer >= 0) {
+  p->steer_dofs = p->act_steer >= 0 || lk;
+  if (p->steer_dofs) {
     for (int i = 0; i < 2; i++) {
       const int j = id(m, mjOBJ_JOINT, "%s_steer", kCorners[i]);
       if (j < 0) return fail(p, "steer needs the steer joint of ", kCorners[i]);
@@ -419,14 +565,18 @@ static void reset(const mjModel* m, mjtNum* plugin_state, void* plugin_data, int
   memset(plugin_state, 0, sizeof(hm_state));
   const int np = mj_name2id(m, mjOBJ_NUMERIC, "hemob_params");
   hm_state* st = (hm_state*)plugin_state;
-  if (np >= 0 && m->numeric_size[np] == HM_NPARAMS)
-    st->u_ref[0] = ((const hm_params*)(m->numeric_data + m->numeric_adr[np]))->u_lock[0];
+  if (np >= 0 && m->numeric_size[np] == HM_NPARAMS) {
+    const hm_params* P = (const hm_params*)(m->numeric_data + m->numeric_adr[np]);
+    st->u_ref[0] = P->u_lock[0];
+    st->gov_i[0] = P->gov_i0[0];
+  }
 }
 
 static void compute(const mjModel* m, mjData* d, int instance, int capability_bit) {
   hm_instance* p = (hm_instance*)d->plugin_data[instance];
   const hm_state* st = (const hm_state*)(d->plugin_state + m->plugin_stateadr[instance]);
   if (capability_bit & mjPLUGIN_PASSIVE) {
+    stage_instant(m, d, p, st);
     stage_tires(m, d, p, st);
     stage_steer(m, d, p);
   }
