@@ -271,3 +271,105 @@ def test_hemob_model_writes_a_limited_slip_driveline_whose_clutches_hold_their_b
     assert d.qpos[0] > 5.0 + 2.0, "it drives off"
     assert d.plugin_state[st["e_diff"][0]] >= 0.0
     assert sat > 0, "a clutch slipped at its bound"
+
+
+def _speed_sim(driveline, speed=6.0, length=60.0, base="soil"):
+    """hemob's speed protocol: the built-in driver (V*(t) ramped over the power unit's ramp
+    time, omega_0* = V*/r_a*^0, the governor) and lane keeping on the line y = 0."""
+    v = load_vehicle()
+    sc = scenario_from_dict({"name": base, "base": base, "length": length})
+    T = Terrain(sc, track=v.geometry.track)
+    ctrl = FixedRatio(1.1) if driveline.split("+")[0] in HEPTU_DRIVELINES else None
+    return Simulation(v, T, driveline, Protocol("speed", speed=speed), controller=ctrl)
+
+
+NO_ROWS = np.zeros((0, 1))
+# the driver's state in the plugin and the kernel's S fields of the same quantity
+DRIVER_STATE = {"gov_i": "S_GOV_I", "w0_cmd": "S_W0CMD", "steer_cmd": "S_STEER", "v_star": "S_VSTAR",
+                "vx_prev": "S_VXPREV", "f_demand": "S_FDEM", "lk_idx": "S_LKIDX", "route_idx": "S_RIDX",
+                "s_route": "S_SROUTE", "e_y": "S_EY", "instants": "S_NCTRL", "steps": "S_STEPS"}
+# the plugin's driver outputs and the kernel's S fields after its step
+DRIVER_OUT = {"omega0_cmd": "S_W0CMD", "v_star": "S_VSTAR", "steer_cmd": "S_STEER", "f_demand": "S_FDEM"}
+
+
+def _yaw(q):
+    return float(np.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] * q[2] + q[3] * q[3])))
+
+
+@pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
+def test_single_steps_match_the_kernel_driving_the_speed_protocol(driveline):
+    """Protocol("speed"), the kernel running its driver and lane keeping at its control
+    instants (kernel.drive_instant): from the kernel's state at each of 300 steps (15 control
+    instants and the steps between them, V* still ramping), the plugin's driver state copied
+    from the kernel's (governor integral, omega_0*, the steer, V* and V_x of the instant
+    before, the step count, and what the step before measured), one plugin step at the
+    speed actuator's V lands where the kernel's step lands: the instants' omega_0*, force
+    demand and Stanley steer, the governor's torque, qpos and qvel. Rounding only: 1e-12."""
+    V = 6.0
+    sim = _speed_sim(driveline, V)
+    assert sim.kernel_drives
+    sim.run_rows(400, NO_ROWS)
+    m = compile_plugin_scene(sim, steer="wheels", drive="speed")   # the kernel's two steer servos
+    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
+    assert "speed" in a and "throttle" not in a
+    K, S, O = sim._K, sim._kS, sim._kO
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    heptu = sim.topology == "heptu"
+    kernel_out = KERNEL_OUT | KERNEL_OUT_DIFFS | (KERNEL_OUT_HEPTU if heptu else {})
+    worst, worst_out, instants = 0.0, {}, 0
+    for _ in range(300):
+        d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
+        ps = d.plugin_state
+        ps[st["slip"][0]:st["slip"][0] + 4] = sim.slip
+        ps[st["tan_a"][0]:st["tan_a"][0] + 4] = sim.tan_a
+        ps[st["u_ref"][0]], ps[st["brake_i"][0]], ps[st["brake_field"][0]] = S[K.S_UREF], S[K.S_BRK_I], S[K.S_BRK_F]
+        ps[st["diff_tin"][0]:st["diff_tin"][0] + 3] = O[K.O_DIFF_TIN:K.O_DIFF_TIN + 3]
+        for name, k in DRIVER_STATE.items():
+            ps[st[name][0]] = S[getattr(K, k)]
+        # what the step before measured (the kernel's sensordata and outputs of it)
+        ps[st["m_set"][0]] = 1.0
+        ps[st["m_xy"][0]:st["m_xy"][0] + 2] = sd.sensordata[sim.s_cpos[:2]]
+        ps[st["m_yaw"][0]] = _yaw(sd.sensordata[sim.s_cquat])
+        ps[st["m_vx"][0]] = O[K.O_CVX]
+        ps[st["m_yaw_rate"][0]] = sd.sensordata[sim.s_cang[2]]
+        ps[st["m_ras"][0]] = O[K.O_RAS]
+        ps[st["m_fx"][0]:st["m_fx"][0] + 4] = O[K.O_FX:K.O_FX + 4]
+        work0 = [S[getattr(K, k)] for k in WORK.values()]
+        for name, w in zip(WORK, work0):
+            ps[st[name][0]] = w
+        n0 = S[K.S_NCTRL]
+        sim.run_rows(1, NO_ROWS)                     # the kernel's step, its driver inside it
+        instants += S[K.S_NCTRL] != n0
+        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
+        d.ctrl[a["speed"]] = V
+        if heptu:
+            d.ctrl[a["u_hept"]] = S[K.S_UCMD]
+        mujoco.mj_step(m, d)
+        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
+            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
+        t_in = np.abs(O[K.O_DIFF_TIN:K.O_DIFF_TIN + 3])
+        scale = {"diff_dt": t_in, "diff_p": 0.5 * t_in * np.abs(O[K.O_DIFF_DW:K.O_DIFF_DW + 3])}
+        for name, (o, n) in out.items():
+            if name in kernel_out:
+                ko = getattr(K, kernel_out[name])
+                x, y = d.sensordata[hem + o:hem + o + n], O[ko:ko + n]
+            elif name in DRIVER_OUT:
+                x, y = d.sensordata[hem + o:hem + o + n], S[getattr(K, DRIVER_OUT[name])]
+            else:
+                continue
+            ref = np.maximum(np.maximum(np.abs(y), scale.get(name, 0.0)), 1.0)
+            worst_out[name] = max(worst_out.get(name, 0.0), float(np.max(np.abs(x - y) / ref)))
+        for name in ("gov_i", "w0_cmd", "steer_cmd", "v_star", "vx_prev", "f_demand", "lk_idx", "instants"):
+            x, y = d.plugin_state[st[name][0]], S[getattr(K, DRIVER_STATE[name])]
+            worst_out["state " + name] = max(worst_out.get("state " + name, 0.0), abs(x - y) / max(abs(y), 1.0))
+        for name, k, w in zip(WORK, WORK.values(), work0):
+            assert np.isclose(d.plugin_state[st[name][0]] - w, S[getattr(K, k)] - w, rtol=1e-12, atol=1e-9), name
+    assert instants == 15
+    assert worst < 1e-12, worst
+    assert set(DRIVER_OUT) <= set(worst_out) and set(kernel_out) <= set(worst_out)
+    assert max(worst_out.values()) < 1e-12, {k: v for k, v in worst_out.items() if v > 1e-13}
+    # the driver at work: V* ramping, the governor driving, lane keeping steering
+    assert 0.0 < S[K.S_VSTAR] < V and S[K.S_GOV_T] > 0.0 and S[K.S_STEER] != 0.0
+    assert sd.qvel[0] > 0.5, "the run is under way"
