@@ -373,3 +373,44 @@ def test_single_steps_match_the_kernel_driving_the_speed_protocol(driveline):
     # the driver at work: V* ramping, the governor driving, lane keeping steering
     assert 0.0 < S[K.S_VSTAR] < V and S[K.S_GOV_T] > 0.0 and S[K.S_STEER] != 0.0
     assert sd.qvel[0] > 0.5, "the run is under way"
+
+
+@pytest.mark.parametrize("base", ["asphalt", "soil"])
+def test_the_speed_actuator_holds_its_speed_as_hemobs_own_run(base):
+    """MuJoCo alone, from rest at the speed actuator's V = 8 m/s: the driver ramps V* over the
+    power unit's ramp time (3 s), the governor's integral then holds the theoretical speed
+    V_a* = omega_0*r_a*^0 at V (its mean over the last 4 s within 0.1 %, its excursions on the
+    road's roughness within 0.1 % on asphalt, 1 % on rough soil), the chassis runs slower
+    by the tires' slip (V_x <= V_a*, the slip under 0.5 % on asphalt), lane keeping holds
+    the line y = 0, and the speed held is hemob's own run's (the kernel's, Protocol("speed"))
+    within 0.2 % (the plugin steers by Ackermann, the kernel both wheels alike)."""
+    V, n, every = 8.0, 100, 100
+    sim = _speed_sim("conventional", V, length=150.0, base=base)
+    m = compile_plugin_scene(sim, drive="speed")
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    a = _actuators(m)
+    assert set(a) == {"speed"}                                    # lane keeping steers
+    d.ctrl[a["speed"]] = V
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    rec = []
+    for _ in range(n):
+        mujoco.mj_step(m, d, nstep=every)
+        rec.append([d.time] + [d.sensordata[hem + out[k][0]] for k in ("v_x_chassis", "v_a_star", "v_star")]
+                   + [d.qpos[1]])
+    t, vx, vas, vstar, y = np.array(rec).T
+    late = t > 6.0
+    assert np.all(vstar[late] == V) and vstar[t < 2.9].max() < V
+    assert abs(vas[late].mean() - V) < 1e-3 * V, vas[late].mean()
+    assert np.abs(vas[late] - V).max() < (1e-3 if base == "asphalt" else 1e-2) * V, np.abs(vas[late] - V).max()
+    assert np.all(vx[late] <= vas[late])
+    if base == "asphalt":
+        assert vx[late].mean() > 0.995 * V, vx[late].mean()
+    assert np.abs(y).max() < 0.05, np.abs(y).max()
+    # hemob's own run of the same scene and protocol
+    K, kvx = sim._K, []
+    for _ in range(n):
+        sim.run_rows(every, NO_ROWS)
+        kvx.append(sim._kO[K.O_CVX])
+    kvx = np.array(kvx)
+    assert abs(vx[late].mean() - kvx[late].mean()) < 2e-3 * V, (vx[late].mean(), kvx[late].mean())
