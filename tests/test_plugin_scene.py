@@ -112,11 +112,11 @@ def test_single_steps_match_the_kernel_on_rough_soil(driveline, brake):
         assert d.plugin_state[st["e_diff"][0]] > 0.0 or "locked" in sim.layout.types, "the differentials slip"
 
 
-def _rolled(m, steps=1500, throttle=0.6, u=1.0):
+def _rolled(m, steps=1500, throttle=0.6, u=1.0, speed=6.0):
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 0)
     a = _actuators(m)
-    d.ctrl[a["throttle"]] = throttle
+    d.ctrl[a["throttle" if "throttle" in a else "speed"]] = throttle if "throttle" in a else speed
     if "u_hept" in a:
         d.ctrl[a["u_hept"]] = u
     for _ in range(steps):
@@ -124,12 +124,18 @@ def _rolled(m, steps=1500, throttle=0.6, u=1.0):
     return d
 
 
-def test_mj_forward_changes_no_state():
+@pytest.mark.parametrize("drive", ["throttle", "speed"])
+def test_mj_forward_changes_no_state(drive):
     """compute writes scratch and MuJoCo's force arrays only: mj_forward repeated on a moving
-    vehicle gives the same accelerations and leaves plugin_state as it was."""
+    vehicle gives the same accelerations and leaves plugin_state as it was; with the speed
+    drive at a control instant too (800 steps: a multiple of the control period), whose
+    driver and lane keeping run in each mj_forward and are committed by the step alone."""
     sim, _ = _sim("non-optimized")
-    m = compile_plugin_scene(sim)
+    m = compile_plugin_scene(sim, drive=drive)
     d = _rolled(m, 800)
+    st = layout("state")
+    if drive == "speed":
+        assert d.plugin_state[st["steps"][0]] % sim.control_steps == 0 and d.plugin_state[st["instants"][0]] == 40
     ps0 = d.plugin_state.copy()
     mujoco.mj_forward(m, d)
     qacc, sens = d.qacc.copy(), d.sensordata.copy()
@@ -138,6 +144,10 @@ def test_mj_forward_changes_no_state():
     assert np.array_equal(d.plugin_state, ps0) and np.array_equal(d.qacc, qacc)
     assert np.array_equal(d.sensordata, sens)
     assert np.any(ps0 != 0.0), "the state moved"
+    if drive == "speed":        # the instant's results are the step's: mj_step commits them
+        f0 = d.plugin_state[st["f_demand"][0]]
+        mujoco.mj_step(m, d)
+        assert d.plugin_state[st["instants"][0]] == 41 and d.plugin_state[st["f_demand"][0]] != f0
 
 
 def test_rollout_and_batch_on_two_threads_reproduce_a_plain_loop_bit_for_bit():
@@ -273,11 +283,21 @@ def test_hemob_model_writes_a_limited_slip_driveline_whose_clutches_hold_their_b
     assert sat > 0, "a clutch slipped at its bound"
 
 
-def _speed_sim(driveline, speed=6.0, length=60.0, base="soil"):
+def _bend():
+    """A route: 10 m straight along +x, then a left bend of radius 20 m through 90 degrees
+    (its planned speed sqrt(a_lat*R) = 6.3 m/s at a_lat 2, lowered ahead of it)."""
+    a = np.linspace(0.0, np.pi / 2, 17)
+    arc = np.column_stack([10.0 + 20.0 * np.sin(a), 20.0 * (1 - np.cos(a))])
+    return {"waypoints": [[0.0, 0.0]] + arc.tolist(), "a_lat": 2.0}
+
+
+def _speed_sim(driveline, speed=6.0, length=60.0, base="soil", route=None):
     """hemob's speed protocol: the built-in driver (V*(t) ramped over the power unit's ramp
-    time, omega_0* = V*/r_a*^0, the governor) and lane keeping on the line y = 0."""
+    time, omega_0* = V*/r_a*^0, the governor) and lane keeping on the line y = 0 (or on
+    ``route``, a scenario's [route])."""
     v = load_vehicle()
-    sc = scenario_from_dict({"name": base, "base": base, "length": length})
+    sc = scenario_from_dict({"name": base, "base": base, "length": length}
+                            | ({"route": route, "width": 60.0} if route else {}))
     T = Terrain(sc, track=v.geometry.track)
     ctrl = FixedRatio(1.1) if driveline.split("+")[0] in HEPTU_DRIVELINES else None
     return Simulation(v, T, driveline, Protocol("speed", speed=speed), controller=ctrl)
@@ -296,19 +316,22 @@ def _yaw(q):
     return float(np.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] * q[2] + q[3] * q[3])))
 
 
-@pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
-def test_single_steps_match_the_kernel_driving_the_speed_protocol(driveline):
+@pytest.mark.parametrize("driveline,route", [("conventional", False), ("non-optimized", False),
+                                            ("conventional", True)])
+def test_single_steps_match_the_kernel_driving_the_speed_protocol(driveline, route):
     """Protocol("speed"), the kernel running its driver and lane keeping at its control
     instants (kernel.drive_instant): from the kernel's state at each of 300 steps (15 control
     instants and the steps between them, V* still ramping), the plugin's driver state copied
     from the kernel's (governor integral, omega_0*, the steer, V* and V_x of the instant
     before, the step count, and what the step before measured), one plugin step at the
     speed actuator's V lands where the kernel's step lands: the instants' omega_0*, force
-    demand and Stanley steer, the governor's torque, qpos and qvel. Rounding only: 1e-12."""
-    V = 6.0
-    sim = _speed_sim(driveline, V)
-    assert sim.kernel_drives
-    sim.run_rows(400, NO_ROWS)
+    demand and Stanley steer, the governor's torque, qpos and qvel. Rounding only: 1e-12.
+    On a route (a bend), lane keeping follows its curve, V* is capped by its planned speed,
+    and each step tracks the chassis point's arc length and cross-track error along it."""
+    V = 8.0 if route else 6.0
+    sim = _speed_sim(driveline, V, route=_bend() if route else None)
+    assert sim.kernel_drives and sim.route.default != route
+    sim.run_rows(4500 if route else 400, NO_ROWS)
     m = compile_plugin_scene(sim, steer="wheels", drive="speed")   # the kernel's two steer servos
     if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
@@ -318,7 +341,7 @@ def test_single_steps_match_the_kernel_driving_the_speed_protocol(driveline):
     out, hem = layout("outputs"), m.sensor("hemob").adr[0]
     heptu = sim.topology == "heptu"
     kernel_out = KERNEL_OUT | KERNEL_OUT_DIFFS | (KERNEL_OUT_HEPTU if heptu else {})
-    worst, worst_out, instants = 0.0, {}, 0
+    worst, worst_out, instants, capped = 0.0, {}, 0, 0
     for _ in range(300):
         d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
         ps = d.plugin_state
@@ -342,6 +365,7 @@ def test_single_steps_match_the_kernel_driving_the_speed_protocol(driveline):
         n0 = S[K.S_NCTRL]
         sim.run_rows(1, NO_ROWS)                     # the kernel's step, its driver inside it
         instants += S[K.S_NCTRL] != n0
+        capped += S[K.S_NCTRL] != n0 and S[K.S_VSTAR] < V
         d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
         d.ctrl[a["speed"]] = V
         if heptu:
@@ -361,7 +385,8 @@ def test_single_steps_match_the_kernel_driving_the_speed_protocol(driveline):
                 continue
             ref = np.maximum(np.maximum(np.abs(y), scale.get(name, 0.0)), 1.0)
             worst_out[name] = max(worst_out.get(name, 0.0), float(np.max(np.abs(x - y) / ref)))
-        for name in ("gov_i", "w0_cmd", "steer_cmd", "v_star", "vx_prev", "f_demand", "lk_idx", "instants"):
+        for name in ("gov_i", "w0_cmd", "steer_cmd", "v_star", "vx_prev", "f_demand", "lk_idx", "instants",
+                     "route_idx", "s_route", "e_y"):
             x, y = d.plugin_state[st[name][0]], S[getattr(K, DRIVER_STATE[name])]
             worst_out["state " + name] = max(worst_out.get("state " + name, 0.0), abs(x - y) / max(abs(y), 1.0))
         for name, k, w in zip(WORK, WORK.values(), work0):
@@ -370,9 +395,12 @@ def test_single_steps_match_the_kernel_driving_the_speed_protocol(driveline):
     assert worst < 1e-12, worst
     assert set(DRIVER_OUT) <= set(worst_out) and set(kernel_out) <= set(worst_out)
     assert max(worst_out.values()) < 1e-12, {k: v for k, v in worst_out.items() if v > 1e-13}
-    # the driver at work: V* ramping, the governor driving, lane keeping steering
-    assert 0.0 < S[K.S_VSTAR] < V and S[K.S_GOV_T] > 0.0 and S[K.S_STEER] != 0.0
+    # the driver at work: V* ramping (on the route: capped ahead of the bend), the governor
+    # driving, lane keeping steering (on the route: into the bend, the arc length growing)
+    assert 0.0 < S[K.S_VSTAR] < V and capped == instants and S[K.S_GOV_T] > 0.0 and S[K.S_STEER] != 0.0
     assert sd.qvel[0] > 0.5, "the run is under way"
+    if route:
+        assert S[K.S_SROUTE] > 10.0 and S[K.S_RIDX] > 0 and S[K.S_STEER] > 0.05, (S[K.S_SROUTE], S[K.S_STEER])
 
 
 @pytest.mark.parametrize("base", ["asphalt", "soil"])
@@ -414,3 +442,35 @@ def test_the_speed_actuator_holds_its_speed_as_hemobs_own_run(base):
         kvx.append(sim._kO[K.O_CVX])
     kvx = np.array(kvx)
     assert abs(vx[late].mean() - kvx[late].mean()) < 2e-3 * V, (vx[late].mean(), kvx[late].mean())
+
+
+def test_the_speed_actuator_follows_a_route_at_its_planned_speed():
+    """A scenario's [route] in the scene (hemob_route): MuJoCo alone, from the keyframe on the
+    route's straight at rest, the speed actuator's V = 8 m/s: lane keeping takes the bend
+    of radius 20 m through 90 degrees within 0.15 m of it (the Stanley law's cross-track
+    error, e_y), and V* no faster than its planned speed sqrt(a_lat*R) = 6.3 m/s, which the
+    chassis holds within 1 % in the bend."""
+    V, R, a_lat = 8.0, 20.0, 2.0
+    sim = _speed_sim("conventional", V, base="asphalt", route=_bend())
+    m = compile_plugin_scene(sim, drive="speed")
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    assert abs(d.qpos[1]) < 1e-12 and 0.0 < d.qpos[0] < 10.0          # on the route's straight
+    d.ctrl[_actuators(m)["speed"]] = V
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    rec = []
+    for _ in range(140):
+        mujoco.mj_step(m, d, nstep=50)
+        rec.append([d.sensordata[hem + out[k][0]] for k in ("s_route", "e_y", "v_star", "v_x_chassis")])
+    s, e_y, v_star, v_x = np.array(rec).T
+    assert s[-1] > sim.route.length - 3.0, s[-1]                       # through the bend
+    assert np.abs(e_y).max() < 0.15, np.abs(e_y).max()
+    v_plan = np.sqrt(a_lat * R)
+    bend = (s > 14.0) & (s < sim.route.length - 3.0)
+    assert v_star[bend].max() <= v_plan * (1 + 1e-9) and v_star.max() < V    # (out of it: ROUTE_ACCEL)
+    assert np.all(np.abs(v_star[bend] - v_plan) < 0.01 * v_plan)
+    # once the governor has it (the driver has no brake: entering the bend the chassis coasts
+    # down from the straight's speed), the chassis at V* less the cornering tires' slip
+    held = bend & (s > 20.0)
+    assert held.sum() > 10
+    assert np.all(np.abs(v_x[held] - v_star[held]) < 0.01 * v_star[held]), np.abs(v_x[held] - v_star[held]).max()
