@@ -14,6 +14,9 @@ MODEL_DRIVELINES = ("conventional", "part-time", "locked", "torsen", "lsd") + HE
 def add_parser(sub, common, func) -> None:
     mo = sub.add_parser("model", help="the scene as a MuJoCo model that mj_step alone drives (scene.xml)")
     mo.add_argument("--driveline", default=None, choices=MODEL_DRIVELINES, help="default conventional")
+    mo.add_argument("--drive", default="throttle", choices=("throttle", "speed"),
+                    help="the drive actuator: throttle (0-1 of P_max, the default) or speed (m/s: hemob's "
+                         "built-in driver, its speed governor and lane keeping)")
     common(mo)
     mo.add_argument("--out", required=True, help="folder for scene.xml, its includes and heightfields")
     mo.set_defaults(func=func)
@@ -26,18 +29,21 @@ def export(args, vehicle, terrain, sc, name) -> int:
     out = check_out_dir(args.out)
     driveline = args.driveline or "conventional"
     ctrl = FixedRatio(1.0) if driveline in HEPTU_DRIVELINES else None
-    sim = Simulation(vehicle, terrain, driveline, Protocol("power", power=0.0), controller=ctrl)
+    drive = getattr(args, "drive", "throttle")
+    protocol = Protocol("speed") if drive == "speed" else Protocol("power", power=0.0)
+    sim = Simulation(vehicle, terrain, driveline, protocol, controller=ctrl)
     try:
         if args.check:
-            plugin_scene(sim, maps=False)
+            plugin_scene(sim, maps=False, drive=drive)
             if not args.quiet:
                 print(f"ok: {sim.driveline} on {name} (seed {sc.seed}), vehicle {vehicle.name} → {out}/scene.xml")
             return 0
-        path = write_scene(sim, Path(out))
+        path = write_scene(sim, Path(out), drive=drive)
     except ValueError as e:
         raise BadInput(str(e)) from None
     if not args.quiet:
-        acts = "throttle, u_hept, steer" if sim.topology == "heptu" else "throttle, steer"
+        acts = ("throttle, " if drive == "throttle" else "speed, ") + ("u_hept, " if sim.topology == "heptu" else "")
+        acts = acts + "steer" if drive == "throttle" else acts.rstrip(", ") + " (lane keeping steers)"
         print(f"{path}: {vehicle.name} with the {sim.driveline} driveline on {name} (seed {sc.seed}); "
               f"actuators {acts}. View it: python -m mujoco.viewer --mjcf {path}")
     return 0

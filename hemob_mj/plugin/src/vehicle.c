@@ -3,18 +3,25 @@
 // MJCF (written by hemob_mj.plugin.scene):
 //   <extension><plugin plugin="hemob.vehicle"><instance name="vehicle"/></plugin></extension>
 //   <custom><numeric name="hemob_params" .../><numeric name="hemob_maps" .../></custom>
-//   <actuator><plugin name="throttle" joint="input" instance="vehicle" .../>
+//   <actuator><plugin name="throttle" joint="input" instance="vehicle" .../>   (drive 0)
+//             or <plugin name="speed" joint="input" instance="vehicle" .../>   (drive 1: the driver)
 //             <plugin name="u_hept" joint="ring" instance="vehicle" .../></actuator>   (HE-PTU)
+//   <custom><numeric name="hemob_route" .../></custom>   (route 1: the driver's path)
 //   <sensor><plugin name="hemob" instance="vehicle"/></sensor>
 //
 // A step (mj_step), in MuJoCo's order:
-//   PASSIVE   (mj_fwdVelocity)   stage_tires: each wheel's contact frame on the terrain maps,
+//   PASSIVE   (mj_fwdVelocity)   stage_instant: at a control instant of the speed drive (the
+//                                step count a multiple of ctrl_steps) the driver and lane
+//                                keeping (driver.c) from the step before's measurements;
+//                                stage_tires: each wheel's contact frame on the terrain maps,
 //                                R_z, the tire law, forces into qfrc_passive; the chassis' drag;
 //                                stage_steer: the steer command, Ackermann, the wheels' servos
-//   ACTUATOR  (mj_fwdActuation)  stage_drive: throttle -> power unit torque; u_hept -> ring
+//   ACTUATOR  (mj_fwdActuation)  stage_drive: throttle -> power unit torque, or speed -> the
+//                                governor's torque on the driver's omega_0*; u_hept -> ring
 //                                servo -> the brake (the ring's friction row, or an eddy torque);
 //                                stage_diffs: the Torsen and clutch differentials' friction rows
-//   SENSOR    (mj_sensorAcc)     stage_outputs: the step's forces and driveline torques
+//   SENSOR    (mj_sensorAcc)     stage_outputs: the step's forces and driveline torques, the
+//                                indices, what the next instant measures, the route's progress
 //   advance   (after integration) the next state is committed, the work integrals grow
 // compute writes only plugin_data's scratch and MuJoCo's force arrays, never plugin_state:
 // mj_forward may run any number of times (viewers, finite differences) without changing it.
