@@ -474,3 +474,42 @@ def test_the_speed_actuator_follows_a_route_at_its_planned_speed():
     held = bend & (s > 20.0)
     assert held.sum() > 10
     assert np.all(np.abs(v_x[held] - v_star[held]) < 0.01 * v_star[held]), np.abs(v_x[held] - v_star[held]).max()
+
+
+@pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
+def test_a_free_run_from_rest_is_the_kernels_speed_protocol_run(driveline):
+    """From the kernel's reset state (at rest), the plugin's state fresh (no measurement yet:
+    its first instant measures the state, its forces zero, as hemob's first instant does),
+    MuJoCo alone steps 200 steps (10 control instants) on its own measurements, nothing
+    copied but the kernel's steer servo commands (steer="wheels") and u_HE-PTU: it follows
+    the kernel's run, qpos/qvel and the driver's commands within the rounding that 200
+    steps grow (1e-12; measured 6e-15)."""
+    V = 6.0
+    sim = _speed_sim(driveline, V)
+    m = compile_plugin_scene(sim, steer="wheels", drive="speed")
+    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
+    K, S = sim._K, sim._kS
+    d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
+    assert d.plugin_state[st["m_set"][0]] == 0.0 and d.plugin_state[st["instants"][0]] == 0.0
+    if "u_hept" in a:
+        d.plugin_state[st["u_ref"][0]] = S[K.S_UREF]      # hemob starts its ratio at 1, the plugin at u_lock
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    worst, worst_cmd = 0.0, 0.0
+    for _ in range(200):
+        sim.run_rows(1, NO_ROWS)
+        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
+        d.ctrl[a["speed"]] = V
+        if "u_hept" in a:
+            d.ctrl[a["u_hept"]] = S[K.S_UCMD]
+        mujoco.mj_step(m, d)
+        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
+            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
+        for name, k in DRIVER_OUT.items():
+            x, y = d.sensordata[hem + out[name][0]], S[getattr(K, k)]
+            worst_cmd = max(worst_cmd, abs(x - y) / max(abs(y), 1.0))
+    # (hemob's first instant is its Python side's, S_KSKIP; the kernel runs the other 9)
+    assert d.plugin_state[st["instants"][0]] == S[K.S_NCTRL] + 1 == 10
+    assert worst < 1e-12 and worst_cmd < 1e-12, (worst, worst_cmd)
+    assert sd.qvel[0] > 0.1 and S[K.S_FDEM] > 0.0, "driven off"
