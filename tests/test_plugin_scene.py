@@ -513,3 +513,56 @@ def test_a_free_run_from_rest_is_the_kernels_speed_protocol_run(driveline):
     assert d.plugin_state[st["instants"][0]] == S[K.S_NCTRL] + 1 == 10
     assert worst < 1e-12 and worst_cmd < 1e-12, (worst, worst_cmd)
     assert sd.qvel[0] > 0.1 and S[K.S_FDEM] > 0.0, "driven off"
+
+
+def test_hemob_model_writes_a_speed_driven_scene(tmp_path, capsys):
+    """`hemob model --drive speed`: the scene's actuators are speed (and u_hept), no throttle
+    nor steer (lane keeping steers); loaded from its folder, MuJoCo alone holds the speed
+    set on it; a rolling start has no such scene (exit 2 naming terrain)."""
+    from hemob_mj.apps.cli import main
+    assert main(["model", "--drive", "speed", "--driveline", "non-optimized", "--terrain", "asphalt",
+                 "--duration", "8", "--out", str(tmp_path)]) == 0
+    assert "actuators speed, u_hept (lane keeping steers)" in capsys.readouterr().out
+    m = mujoco.MjModel.from_xml_path(str(tmp_path / "scene.xml"))
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    assert set(_actuators(m)) == {"speed", "u_hept"}
+    d.ctrl[m.actuator("speed").id], d.ctrl[m.actuator("u_hept").id] = 5.0, 1.0
+    mujoco.mj_step(m, d, nstep=6000)
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    assert abs(d.sensordata[hem + out["v_a_star"][0]] - 5.0) < 0.01 and abs(d.qpos[1]) < 0.05
+    toml = tmp_path / "rolling.toml"
+    toml.write_text('name = "rolling"\nbase = "asphalt"\nlength = 60.0\nstart_speed = 4.0\n')
+    assert main(["model", "--drive", "speed", "--terrain", str(toml), "--out", str(tmp_path / "r")]) == 2
+    assert "terrain" in capsys.readouterr().err
+
+
+def test_rollout_of_the_speed_drive_reproduces_a_plain_loop_bit_for_bit():
+    """The driver's whole state (its held commands, the measurements its instants read) is
+    in plugin_state: mujoco.rollout on two threads from mid-run states, across instants,
+    gives a plain mj_step loop's states bit for bit."""
+    sim, _ = _sim("non-optimized")
+    m = compile_plugin_scene(sim, drive="speed")
+    nstate, nb, nstep = mujoco.mj_stateSize(m, FULL), 3, 250
+    x0 = np.empty((nb, nstate))
+    for i in range(nb):
+        dd = _rolled(m, 310 + 170 * i, speed=4.0 + i)       # between instants, not at one
+        mujoco.mj_getState(m, dd, x0[i], FULL)
+    a = _actuators(m)
+    ctrl = np.zeros((nb, nstep, m.nu))
+    ctrl[:, :, a["speed"]] = np.array([7.0, 5.0, 9.0])[:, None]
+    ctrl[:, :, a["u_hept"]] = 1.05
+    d = mujoco.MjData(m)
+    ref = np.empty((nb, nstep, nstate))
+    for i in range(nb):
+        mujoco.mj_resetData(m, d)
+        mujoco.mj_setState(m, d, x0[i], FULL)
+        for t in range(nstep):
+            d.ctrl[:] = ctrl[i, t]
+            mujoco.mj_step(m, d)
+            mujoco.mj_getState(m, d, ref[i, t], FULL)
+    from mujoco import rollout
+    with rollout.Rollout(nthread=2) as ro:
+        got, _ = ro.rollout(m, [mujoco.MjData(m) for _ in range(2)], x0, ctrl)
+    assert np.array_equal(got, ref)
+    assert np.ptp(ref[:, -1, :], axis=0).max() > 0.0
