@@ -291,7 +291,7 @@ def _bend():
     return {"waypoints": [[0.0, 0.0]] + arc.tolist(), "a_lat": 2.0}
 
 
-def _speed_sim(driveline, speed=6.0, length=60.0, base="soil", route=None):
+def _speed_sim(driveline, speed=6.0, length=60.0, base="soil", route=None, power=None):
     """hemob's speed protocol: the built-in driver (V*(t) ramped over the power unit's ramp
     time, omega_0* = V*/r_a*^0, the governor) and lane keeping on the line y = 0 (or on
     ``route``, a scenario's [route])."""
@@ -300,7 +300,8 @@ def _speed_sim(driveline, speed=6.0, length=60.0, base="soil", route=None):
                             | ({"route": route, "width": 60.0} if route else {}))
     T = Terrain(sc, track=v.geometry.track)
     ctrl = FixedRatio(1.1) if driveline.split("+")[0] in HEPTU_DRIVELINES else None
-    return Simulation(v, T, driveline, Protocol("speed", speed=speed), controller=ctrl)
+    protocol = Protocol("speed", speed=speed) if power is None else Protocol("power", speed=speed, power=power)
+    return Simulation(v, T, driveline, protocol, controller=ctrl)
 
 
 NO_ROWS = np.zeros((0, 1))
@@ -316,9 +317,10 @@ def _yaw(q):
     return float(np.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] * q[2] + q[3] * q[3])))
 
 
-@pytest.mark.parametrize("driveline,route", [("conventional", False), ("non-optimized", False),
-                                            ("conventional", True)])
-def test_single_steps_match_the_kernel_driving_the_speed_protocol(driveline, route):
+@pytest.mark.parametrize("driveline,route,proto,warm", [
+    ("conventional", False, "speed", 400), ("non-optimized", False, "speed", 400), ("conventional", True, "speed", 4500),
+    ("conventional", False, "power", 400), ("non-optimized", False, "power", 2900)])
+def test_single_steps_match_the_kernel_driving_the_speed_protocol(driveline, route, proto, warm):
     """Protocol("speed"), the kernel running its driver and lane keeping at its control
     instants (kernel.drive_instant): from the kernel's state at each of 300 steps (15 control
     instants and the steps between them, V* still ramping), the plugin's driver state copied
@@ -327,21 +329,27 @@ def test_single_steps_match_the_kernel_driving_the_speed_protocol(driveline, rou
     speed actuator's V lands where the kernel's step lands: the instants' omega_0*, force
     demand and Stanley steer, the governor's torque, qpos and qvel. Rounding only: 1e-12.
     On a route (a bend), lane keeping follows its curve, V* is capped by its planned speed,
-    and each step tracks the chassis point's arc length and cross-track error along it."""
+    and each step tracks the chassis point's arc length and cross-track error along it.
+    The power protocol (the power actuator at P*): the same driver launching toward
+    V = 6 m/s, the governor's torque capped at P* (0.05*P_max: the cap binds), and across
+    the ramp's end (3 s, at step 3000) the power mode's torque at P* (0.5*P_max)."""
     V = 8.0 if route else 6.0
     sim = _speed_sim(driveline, V, route=_bend() if route else None)
+    p_cmd = (0.05 if warm < 2000 else 0.5) * sim.v.power_unit.power_max     # the launch's cap binding
+    if proto == "power":
+        sim = _speed_sim(driveline, V, power=p_cmd)
     assert sim.kernel_drives and sim.route.default != route
-    sim.run_rows(4500 if route else 400, NO_ROWS)
-    m = compile_plugin_scene(sim, steer="wheels", drive="speed")   # the kernel's two steer servos
+    sim.run_rows(warm, NO_ROWS)
+    m = compile_plugin_scene(sim, steer="wheels", drive=proto)    # the kernel's two steer servos
     if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
     d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
-    assert "speed" in a and "throttle" not in a
+    assert proto in a and "throttle" not in a
     K, S, O = sim._K, sim._kS, sim._kO
     out, hem = layout("outputs"), m.sensor("hemob").adr[0]
     heptu = sim.topology == "heptu"
     kernel_out = KERNEL_OUT | KERNEL_OUT_DIFFS | (KERNEL_OUT_HEPTU if heptu else {})
-    worst, worst_out, instants, capped = 0.0, {}, 0, 0
+    worst, worst_out, instants, capped, ramp_steps = 0.0, {}, 0, 0, 0
     for _ in range(300):
         d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
         ps = d.plugin_state
@@ -367,10 +375,12 @@ def test_single_steps_match_the_kernel_driving_the_speed_protocol(driveline, rou
         instants += S[K.S_NCTRL] != n0
         capped += S[K.S_NCTRL] != n0 and S[K.S_VSTAR] < V
         d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
-        d.ctrl[a["speed"]] = V
+        d.ctrl[a[proto]] = V if proto == "speed" else p_cmd
         if heptu:
             d.ctrl[a["u_hept"]] = S[K.S_UCMD]
+        launching = sd.time < sim.v.power_unit.ramp_time
         mujoco.mj_step(m, d)
+        ramp_steps += launching
         for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
             worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
         t_in = np.abs(O[K.O_DIFF_TIN:K.O_DIFF_TIN + 3])
@@ -396,8 +406,15 @@ def test_single_steps_match_the_kernel_driving_the_speed_protocol(driveline, rou
     assert set(DRIVER_OUT) <= set(worst_out) and set(kernel_out) <= set(worst_out)
     assert max(worst_out.values()) < 1e-12, {k: v for k, v in worst_out.items() if v > 1e-13}
     # the driver at work: V* ramping (on the route: capped ahead of the bend), the governor
-    # driving, lane keeping steering (on the route: into the bend, the arc length growing)
-    assert 0.0 < S[K.S_VSTAR] < V and capped == instants and S[K.S_GOV_T] > 0.0 and S[K.S_STEER] != 0.0
+    # driving, lane keeping steering (on the route: into the bend, the arc length growing);
+    # the power protocol's launch within P*, then P* (its steps on both sides of the ramp's end)
+    if proto == "power" and warm > 2000:
+        assert S[K.S_VSTAR] == V and 0 < ramp_steps < 300 and np.isclose(O[K.O_TIN] * O[K.O_W0], p_cmd, rtol=1e-9)
+    else:
+        assert 0.0 < S[K.S_VSTAR] < V and capped == instants
+        if proto == "power":           # the governor's torque held at P*
+            assert ramp_steps == 300 and np.isclose(O[K.O_TIN] * O[K.O_W0], p_cmd, rtol=1e-9)
+    assert S[K.S_GOV_T] > 0.0 and S[K.S_STEER] != 0.0
     assert sd.qvel[0] > 0.5, "the run is under way"
     if route:
         assert S[K.S_SROUTE] > 10.0 and S[K.S_RIDX] > 0 and S[K.S_STEER] > 0.05, (S[K.S_SROUTE], S[K.S_STEER])
@@ -566,3 +583,28 @@ def test_rollout_of_the_speed_drive_reproduces_a_plain_loop_bit_for_bit():
         got, _ = ro.rollout(m, [mujoco.MjData(m) for _ in range(2)], x0, ctrl)
     assert np.array_equal(got, ref)
     assert np.ptp(ref[:, -1, :], axis=0).max() > 0.0
+
+
+def test_the_power_actuator_launches_then_holds_its_power():
+    """MuJoCo alone, the power actuator at P* = 30 % of P_max from rest: during the launch
+    (the ramp time, 3 s) the governor drives toward the launch's V* within P*, then the
+    power unit delivers P* itself (T_in*omega_0 = P*) and the vehicle speeds up past the
+    launch speed, lane keeping on the line y = 0."""
+    sim = _speed_sim("conventional", 8.0, length=200.0, base="asphalt", power=1.0)
+    m = compile_plugin_scene(sim, drive="power")
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    p_cmd = 0.3 * sim.v.power_unit.power_max
+    d.ctrl[m.actuator("power").id] = p_cmd
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    g = lambda k: d.sensordata[hem + out[k][0]]
+    rec = []
+    for _ in range(80):
+        mujoco.mj_step(m, d, nstep=100)
+        rec.append((d.time - m.opt.timestep, g("t_in") * g("omega0"), g("v_x_chassis"), g("v_star"), d.qpos[1]))
+    t, p_in, v_x, v_star, y = np.array(rec).T
+    ramp = sim.v.power_unit.ramp_time
+    assert np.all(np.abs(p_in[t < ramp]) <= p_cmd * (1 + 1e-12))
+    assert np.allclose(p_in[t > ramp], p_cmd, rtol=1e-12)
+    assert np.all(v_star[t > ramp] == 8.0) and v_x[-1] > 8.5 and np.all(np.diff(v_x[t > ramp]) > 0)
+    assert np.abs(y).max() < 0.05

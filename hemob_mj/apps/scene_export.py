@@ -14,9 +14,10 @@ MODEL_DRIVELINES = ("conventional", "part-time", "locked", "torsen", "lsd") + HE
 def add_parser(sub, common, func) -> None:
     mo = sub.add_parser("model", help="the scene as a MuJoCo model that mj_step alone drives (scene.xml)")
     mo.add_argument("--driveline", default=None, choices=MODEL_DRIVELINES, help="default conventional")
-    mo.add_argument("--drive", default="throttle", choices=("throttle", "speed"),
-                    help="the drive actuator: throttle (0-1 of P_max, the default) or speed (m/s: hemob's "
-                         "built-in driver, its speed governor and lane keeping)")
+    mo.add_argument("--drive", default="throttle", choices=("throttle", "speed", "power"),
+                    help="the drive actuator: throttle (0-1 of P_max, the default), speed (m/s: hemob's "
+                         "built-in driver, its speed governor and lane keeping) or power (W: hemob's power "
+                         "protocol, the driver's launch to 8 m/s within that power, then that power)")
     common(mo)
     mo.add_argument("--out", required=True, help="folder for scene.xml, its includes and heightfields")
     mo.set_defaults(func=func)
@@ -30,7 +31,7 @@ def export(args, vehicle, terrain, sc, name) -> int:
     driveline = args.driveline or "conventional"
     ctrl = FixedRatio(1.0) if driveline in HEPTU_DRIVELINES else None
     drive = getattr(args, "drive", "throttle")
-    protocol = Protocol("speed") if drive == "speed" else Protocol("power", power=0.0)
+    protocol = Protocol("speed") if drive == "speed" else Protocol("power", power=0.0)   # launch: 8 m/s
     sim = Simulation(vehicle, terrain, driveline, protocol, controller=ctrl)
     try:
         if args.check:
@@ -42,7 +43,7 @@ def export(args, vehicle, terrain, sc, name) -> int:
     except ValueError as e:
         raise BadInput(str(e)) from None
     if not args.quiet:
-        acts = ("throttle, " if drive == "throttle" else "speed, ") + ("u_hept, " if sim.topology == "heptu" else "")
+        acts = f"{drive}, " + ("u_hept, " if sim.topology == "heptu" else "")
         acts = acts + "steer" if drive == "throttle" else acts.rstrip(", ") + " (lane keeping steers)"
         print(f"{path}: {vehicle.name} with the {sim.driveline} driveline on {name} (seed {sc.seed}); "
               f"actuators {acts}. View it: python -m mujoco.viewer --mjcf {path}")

@@ -13,6 +13,10 @@ folder as a self-contained ``scene.xml`` (``hemob model --out DIR``), which
   driver holds, as hemob's speed protocol: every control period V*(t) (ramped from rest over
   the power unit's ramp time), omega_0* = V*/r_a*^0, the speed governor's torque on the input
   shaft every step, and lane keeping's steer on the line y = 0 (or the scenario's route);
+- ``power`` (``drive="power"``, in the stead of ``throttle``): W, hemob's power protocol: the
+  same driver launches toward the Simulation's protocol speed, its governor's torque within
+  the power command until the ramp time, then the power command (power mode); lane keeping
+  as with ``speed``;
 - ``u_hept``: the HE-PTU ratio command (only with an HE-PTU), slewed and held by the ring
   servo and brake;
 - ``steer``: the mean front steer angle (rad, the bicycle model's front wheel; positive to
@@ -36,17 +40,18 @@ def _num(x) -> str:
     return repr(float(x))          # the shortest text that reads back as the same float64
 
 
-DRIVES = ("throttle", "speed")
+DRIVES = ("throttle", "speed", "power")      # hemob_params drive 0, 1, 2
 
 
 def plugin_params(sim, drive: str = "throttle", lane_keeping: bool = True) -> np.ndarray:
     """The plugin's ``hemob_params`` of a Simulation: its vehicle, driveline and terrain grid,
-    as the C code lays them out (src/hemob.h, HM_PARAMS). ``drive``: ``throttle`` or ``speed``
+    as the C code lays them out (src/hemob.h, HM_PARAMS). ``drive``: ``throttle``, ``speed``
     (the built-in driver, with the Simulation's governor gains, control period, ramp, lane
-    keeping and route); ``lane_keeping``: whether the driver's lane keeping steers the front
+    keeping and route) or ``power`` (the same driver's launch toward the Simulation's
+    protocol speed, then the power command); ``lane_keeping``: whether the driver's lane keeping steers the front
     wheels (the Ackermann stage)."""
     if drive not in DRIVES:
-        raise ValueError(f"drive: 'throttle' or 'speed', not {drive!r}")
+        raise ValueError(f"drive: 'throttle', 'speed' or 'power', not {drive!r}")
     v, T = sim.v, sim.terrain
     dl, pu, tp = v.driveline, v.power_unit, sim.tire_params
     lay = layout("params")
@@ -67,7 +72,7 @@ def plugin_params(sim, drive: str = "throttle", lane_keeping: bool = True) -> np
         diff_ramp=sim.layout.clutch_ramp, drive=DRIVES.index(drive), ctrl_steps=sim.control_steps,
         ctrl_dt=v.sim.control_period, gov_kp=pu.governor_kp, gov_ki=pu.governor_ki, gov_i0=0.0,
         ramp=pu.ramp_time, v0=sim.start_speed, mass=v.total_mass,
-        lk_steer=1.0 if (drive == "speed" and lane_keeping) else 0.0, route=0.0 if sim.route.default else 1.0,
+        lk_steer=1.0 if (drive != "throttle" and lane_keeping) else 0.0, launch_speed=sim.protocol.speed, route=0.0 if sim.route.default else 1.0,
         **_lane_keeping(sim))
     if len(offs) > lay["offsets"][1]:
         raise ValueError(f"tire.sample_offsets: at most {lay['offsets'][1]} samples in the plugin")
@@ -100,10 +105,12 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann",
     :func:`fill_maps`): a long course's maps are tens of MB of text. ``steer``: ``ackermann``
     (the plugin actuator ``steer``, the mean front steer angle, Ackermann to the wheels) or
     ``wheels`` (the vehicle's own position servos ``FL_steer`` and ``FR_steer``, one angle each,
-    as hemob's runs steer them). ``drive``: ``throttle`` (the actuator ``throttle``, 0-1 of P_max)
-    or ``speed`` (the actuator ``speed``, m/s: the built-in driver, its governor and, with
+    as hemob's runs steer them). ``drive``: ``throttle`` (the actuator ``throttle``, 0-1 of
+    P_max), ``speed`` (the actuator ``speed``, m/s: the built-in driver, its governor and, with
     ``steer="ackermann"``, its lane keeping, which then steers in the stead of a ``steer``
-    actuator; with ``steer="wheels"`` the wheels' servos are the caller's and lane keeping's
+    actuator) or ``power`` (the actuator ``power``, W: hemob's power protocol, the driver's
+    launch toward the protocol's speed under the governor within that power until the ramp
+    time, then that power; lane keeping as with ``speed``; with ``steer="wheels"`` the wheels' servos are the caller's and lane keeping's
     angle is the output ``steer_cmd`` only)."""
     from hemob_mj.mjcf.model import assets, scene_xml
     from hemob_mj.engine.binding import _vis_steps, scene_args
@@ -118,8 +125,8 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann",
     if kp is not None and sim._K.PARAMS.view(kp).soil != 0.0:
         raise ValueError("terrain: its Bekker-Wong soil has no plugin law yet (Eq. 15 terrains only)")
     if drive not in DRIVES:
-        raise ValueError(f"drive: 'throttle' or 'speed', not {drive!r}")
-    if drive == "speed" and sim.start_speed > 0.0:
+        raise ValueError(f"drive: 'throttle', 'speed' or 'power', not {drive!r}")
+    if drive != "throttle" and sim.start_speed > 0.0:
         raise ValueError(f"terrain: a rolling start (start_speed {sim.start_speed} m/s) has no plugin scene "
                          f"yet (its keyframe is at rest)")
     files = assets(v, False, sim.layout)
@@ -128,9 +135,12 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann",
     dxml = files[key].decode()
     if drive == "throttle":
         acts = '<plugin name="throttle" joint="input" instance="vehicle" ctrllimited="true" ctrlrange="0 1"/>'
-    else:
+    elif drive == "speed":
         acts = (f'<plugin name="speed" joint="input" instance="vehicle" ctrllimited="true" '
                 f'ctrlrange="0 {_num(SPEED_MAX)}"/>')
+    else:
+        acts = (f'<plugin name="power" joint="input" instance="vehicle" ctrllimited="true" '
+                f'ctrlrange="0 {_num(v.power_unit.power_max)}"/>')
     if steer == "ackermann":
         # the plugin's steer (its servo torques are passive forces: no transmission of its own)
         vkey = next(k for k in files if k not in (f"driveline_{t}.xml" for t in ("conventional", "heptu")))
@@ -138,7 +148,7 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann",
         assert n == 2, "the vehicle MJCF has the two steer servos"
         files[vkey] = vxml.encode()
         lim = _num(v.steering.max_angle)
-        if drive == "throttle":       # with the speed drive, lane keeping steers
+        if drive == "throttle":       # with the speed and power drives, lane keeping steers
             acts += (f'\n    <plugin name="steer" joint="FL_steer" gear="0" instance="vehicle" ctrllimited="true" '
                      f'ctrlrange="-{lim} {lim}"/>')
     elif steer != "wheels":

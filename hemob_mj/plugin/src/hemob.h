@@ -70,7 +70,7 @@
   X(diff_pre, 1, "N*m, clutch-pack preload")                                               \
   X(diff_ramp, 1, "clutch-pack share of the input torque")                                \
   /* the built-in driver (driver.c): the speed actuator, the governor, lane keeping */     \
-  X(drive, 1, "0: the throttle actuator drives (power mode); 1: the speed actuator (the driver)") \
+  X(drive, 1, "the drive actuator: 0 throttle (power mode), 1 speed (the driver), 2 power (its launch)") \
   X(ctrl_steps, 1, "physics steps a control period (the driver's instants)")               \
   X(ctrl_dt, 1, "s, the control period")                                                   \
   X(gov_kp, 1, "N*m*s/rad, the speed governor's proportional gain")                        \
@@ -85,7 +85,8 @@
   X(lk_ke, 1, "its Stanley gain k_e")                                                      \
   X(lk_kr, 1, "s, its yaw-rate gain k_r")                                                  \
   X(lk_vs, 1, "m/s, its softening speed")                                                  \
-  X(route, 1, "1: the path is <numeric name=\"hemob_route\"> (a route table, 6 per row); 0: y = 0")
+  X(route, 1, "1: the path is <numeric name=\"hemob_route\"> (a route table, 6 per row); 0: y = 0") \
+  X(launch_speed, 1, "m/s, the power drive's launch: V* ramps to it over ramp (drive 2)")
 
 // ---------------------------------------------------------------- state
 // Everything that evolves: plugin_state, changed only in `advance` (mj_forward is

@@ -41,7 +41,8 @@ typedef struct {
   int site[4], body[4], dof_spin[4], eq_wheel[4];
   double wheel_coef[4];
   int body_chassis, site_imu;
-  int act_throttle, act_uhept, act_steer, act_speed, dof_in, dof_ring;
+  int act_throttle, act_uhept, act_steer, act_speed, act_power, dof_in, dof_ring;
+  int drive;                       // hemob_params drive: 0 throttle, 1 speed, 2 power
   int steer_dofs;                  // the steer dofs resolved (actuator steer, or lane keeping steers)
   int path_n, route_adr;           // the driver's path: the route table (-1: the line y = 0)
   int dof_steer[2], qpos_steer[2];
@@ -96,14 +97,20 @@ static void stage_drive(const mjModel* m, mjData* d, hm_instance* p, const hm_st
   const double w0 = d->qvel[p->dof_in];
   p->qvel_in = w0;
   double torque;
-  if (p->act_speed >= 0) {
-    // the speed governor on the driver's omega_0* (this step's: an instant's is fresh)
+  if (p->drive == 1 || (p->drive == 2 && d->time < P->ramp[0])) {
+    // the speed governor on the driver's omega_0* (this step's: an instant's is fresh); the
+    // power protocol's launch: the governor's torque within the power command (kernel.stage_drive)
     double g[2];
     hm_governor_step(st->gov_i[0], p->next.w0_cmd[0], w0, dt, P->gov_kp[0], P->gov_ki[0], P->torque_max[0],
                      P->power_max[0], g);
     p->next.gov_i[0] = g[0];
-    torque = g[1];
-    d->actuator_force[p->act_speed] = torque;
+    torque = p->drive == 1 ? g[1] : hm_power_capped(g[1], d->ctrl[p->act_power], w0);
+    d->actuator_force[p->drive == 1 ? p->act_speed : p->act_power] = torque;
+  } else if (p->drive == 2) {
+    // after the launch: the power command, T = P/max(|omega_0|, omega_min) within the limits
+    torque = hm_power_torque(d->ctrl[p->act_power], w0, P->torque_max[0], P->power_max[0]);
+    d->actuator_force[p->act_power] = torque;
+    p->next.gov_i[0] = st->gov_i[0];
   } else {
     const double throttle = hm_clip(d->ctrl[p->act_throttle], 0.0, 1.0);
     torque = hm_power_torque(throttle * P->power_max[0], w0, P->torque_max[0], P->power_max[0]);
@@ -370,7 +377,7 @@ static void stage_instant(const mjModel* m, const mjData* d, hm_instance* p, con
   n->m_yaw_rate[0] = st->m_yaw_rate[0];
   n->m_ras[0] = st->m_ras[0];
   for (int i = 0; i < 4; i++) n->m_fx[i] = st->m_fx[i];
-  if (p->act_speed < 0) return;
+  if (p->drive == 0) return;
   const long csteps = (long)P->ctrl_steps[0];
   if (csteps < 1 || ((long)st->steps[0]) % csteps != 0) return;
   double c[5], ras = st->m_ras[0], fx[4], s_route = st->s_route[0];
@@ -393,13 +400,16 @@ static void stage_instant(const mjModel* m, const mjData* d, hm_instance* p, con
     }
   }
   const double t = d->time;
-  double v_star = hm_target_speed(t, d->ctrl[p->act_speed], P->ramp[0], P->v0[0]);
+  // V*: the speed command's, or the power protocol's launch toward launch_speed
+  const double target = p->drive == 1 ? d->ctrl[p->act_speed] : P->launch_speed[0];
+  double v_star = hm_target_speed(t, target, P->ramp[0], P->v0[0]);
   if (P->route[0] != 0.0) v_star = hm_min(v_star, hm_planned_speed(path_of(m, p), p->path_n, ridx, s_route + P->lk_a[0]));
   // none before the first instant: NaN, as the kernel's S_VSTAR and S_VXPREV (the state keeps no NaN)
   const int first = st->instants[0] == 0.0;
   const double vs_prev = first ? NAN : st->v_star[0], vx_prev = first ? NAN : st->vx_prev[0];
   double dc[2];
-  hm_driver_command(v_star, vs_prev, 1, ras, P->ctrl_dt[0], dc);     // the speed protocol asks
+  // the driver asks for V*'s acceleration under the speed protocol, and during the power one's launch
+  hm_driver_command(v_star, vs_prev, p->drive == 1 || t < P->ramp[0], ras, P->ctrl_dt[0], dc);
   n->w0_cmd[0] = dc[0];
   n->v_star[0] = v_star;
   const double v_x = c[3];
@@ -510,7 +520,7 @@ static int init(const mjModel* m, mjData* d, int instance) {
   if (p->body_chassis < 0 || p->site_imu < 0 || jin < 0) return fail(p, "no chassis, imu site or input shaft", 0);
   p->dof_in = m->jnt_dofadr[jin];
   p->dof_ring = jring >= 0 ? m->jnt_dofadr[jring] : -1;
-  p->act_throttle = p->act_uhept = p->act_steer = p->act_speed = -1;
+  p->act_throttle = p->act_uhept = p->act_steer = p->act_speed = p->act_power = -1;
   for (int a = 0; a < m->nu; a++) {
     if (m->actuator_plugin[a] != instance) continue;
     const char* an = mj_id2name(m, mjOBJ_ACTUATOR, a);
@@ -518,16 +528,20 @@ static int init(const mjModel* m, mjData* d, int instance) {
     else if (an && strcmp(an, "u_hept") == 0) p->act_uhept = a;
     else if (an && strcmp(an, "steer") == 0) p->act_steer = a;
     else if (an && strcmp(an, "speed") == 0) p->act_speed = a;
-    else return fail(p, "its actuators are named throttle, speed, u_hept and steer, not ", an ? an : "(unnamed)");
+    else if (an && strcmp(an, "power") == 0) p->act_power = a;
+    else return fail(p, "its actuators are named throttle, speed, power, u_hept and steer, not ", an ? an : "(unnamed)");
   }
-  // the scene carries one drive: throttle (drive 0) or speed (drive 1, the driver)
-  if (P->drive[0] == 0.0 && (p->act_throttle < 0 || p->act_speed >= 0))
-    return fail(p, "hemob_params drive 0 needs the actuator \"throttle\" and no \"speed\"", 0);
-  if (P->drive[0] == 1.0 && (p->act_speed < 0 || p->act_throttle >= 0))
-    return fail(p, "hemob_params drive 1 needs the actuator \"speed\" and no \"throttle\"", 0);
-  if (P->drive[0] != 0.0 && P->drive[0] != 1.0) return fail(p, "hemob_params: drive is 0 or 1", 0);
-  if (P->drive[0] == 1.0 && !(P->ctrl_steps[0] >= 1)) return fail(p, "hemob_params: ctrl_steps < 1", 0);
-  const int lk = P->drive[0] == 1.0 && P->lk_steer[0] != 0.0;
+  // the scene carries one drive: throttle (drive 0), speed (1: the driver) or power (2: the
+  // driver's launch, then the power command)
+  if (P->drive[0] != 0.0 && P->drive[0] != 1.0 && P->drive[0] != 2.0) return fail(p, "hemob_params: drive is 0, 1 or 2", 0);
+  p->drive = (int)P->drive[0];
+  static const char* kDrive[3] = {"drive 0 needs the actuator throttle alone (no speed, no power)",
+                                  "drive 1 needs the actuator speed alone (no throttle, no power)",
+                                  "drive 2 needs the actuator power alone (no throttle, no speed)"};
+  const int have[3] = {p->act_throttle >= 0, p->act_speed >= 0, p->act_power >= 0};
+  if (!have[p->drive] || have[0] + have[1] + have[2] != 1) return fail(p, "hemob_params ", kDrive[p->drive]);
+  if (p->drive != 0 && !(P->ctrl_steps[0] >= 1)) return fail(p, "hemob_params: ctrl_steps < 1", 0);
+  const int lk = p->drive != 0 && P->lk_steer[0] != 0.0;
   if (lk && p->act_steer >= 0) return fail(p, "lane keeping steers (lk_steer 1): no actuator \"steer\"", 0);
   p->route_adr = -1;
   p->path_n = 2;
