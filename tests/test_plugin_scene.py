@@ -4,6 +4,7 @@ scene.xml in an interpreter that imports only mujoco, and with mj_forward free o
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 
@@ -608,3 +609,65 @@ def test_the_power_actuator_launches_then_holds_its_power():
     assert np.allclose(p_in[t > ramp], p_cmd, rtol=1e-12)
     assert np.all(v_star[t > ramp] == 8.0) and v_x[-1] > 8.5 and np.all(np.diff(v_x[t > ramp]) > 0)
     assert np.abs(y).max() < 0.05
+
+
+@pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
+def test_single_steps_match_the_kernel_under_the_torque_protocol(driveline):
+    """Protocol("torque") with T_in(t) given: the kernel limits it every step, lane keeping
+    steers at the instants (hemob's Python side's, in the same compiled law); from the
+    kernel's state at each of 300 steps (15 instants), the torque actuator at T_in(t): the
+    plugin's limited torque, its lane keeping's steer, qpos and qvel to 1e-12."""
+    v = load_vehicle()
+    sc = scenario_from_dict({"name": "soil", "base": "soil", "length": 60.0})
+    T = Terrain(sc, track=v.geometry.track)
+    ctrl = FixedRatio(1.1) if driveline in HEPTU_DRIVELINES else None
+
+    tmax = v.power_unit.torque_max
+
+    def t_in(t):            # within and beyond T_max
+        return tmax * min(1.0, t / 0.3) * (0.85 + 0.3 * math.sin(25.0 * t))
+
+    sim = Simulation(v, T, driveline, Protocol("torque", profile=t_in), controller=ctrl)
+    assert not sim.kernel_drives
+    sim.run_steps(400)
+    m = compile_plugin_scene(sim, steer="wheels", drive="torque")
+    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
+    assert "torque" in a and "throttle" not in a
+    K, S, O = sim._K, sim._kS, sim._kO
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    worst, worst_out, limited, instants = 0.0, {}, 0, 0
+    for _ in range(300):
+        d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
+        ps = d.plugin_state
+        ps[st["slip"][0]:st["slip"][0] + 4] = sim.slip
+        ps[st["tan_a"][0]:st["tan_a"][0] + 4] = sim.tan_a
+        ps[st["u_ref"][0]], ps[st["brake_i"][0]], ps[st["brake_field"][0]] = S[K.S_UREF], S[K.S_BRK_I], S[K.S_BRK_F]
+        ps[st["steer_cmd"][0]], ps[st["lk_idx"][0]] = sim.steer_cmd, sim.steering.state[0]
+        ps[st["vx_prev"][0]], ps[st["instants"][0]], ps[st["steps"][0]] = sim._vx_prev, 1.0, sim.step_count
+        ps[st["m_set"][0]] = 1.0
+        ps[st["m_xy"][0]:st["m_xy"][0] + 2] = sd.sensordata[sim.s_cpos[:2]]
+        ps[st["m_yaw"][0]] = _yaw(sd.sensordata[sim.s_cquat])
+        ps[st["m_vx"][0]] = O[K.O_CVX]
+        ps[st["m_yaw_rate"][0]] = sd.sensordata[sim.s_cang[2]]
+        ps[st["m_ras"][0]] = O[K.O_RAS]
+        ps[st["m_fx"][0]:st["m_fx"][0] + 4] = O[K.O_FX:K.O_FX + 4]
+        cmd = t_in(sd.time)
+        sim.step()
+        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
+        d.ctrl[a["torque"]] = cmd
+        if "u_hept" in a:
+            d.ctrl[a["u_hept"]] = S[K.S_UCMD]
+        mujoco.mj_step(m, d)
+        limited += O[K.O_TIN] != cmd
+        instants += d.plugin_state[st["instants"][0]] == 2.0
+        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
+            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
+        for name, y in (("t_in", O[K.O_TIN]), ("steer_cmd", sim.steer_cmd), ("omega0", O[K.O_W0])):
+            x = d.sensordata[hem + out[name][0]]
+            worst_out[name] = max(worst_out.get(name, 0.0), abs(x - y) / max(abs(y), 1.0))
+    assert worst < 1e-12 and max(worst_out.values()) < 1e-12, (worst, worst_out)
+    assert 0 < limited < 300, "T_in(t) within and beyond the power unit's limits"
+    assert instants == 15
+    assert d.plugin_state[st["w0_cmd"][0]] == 0.0 and sim.steer_cmd != 0.0

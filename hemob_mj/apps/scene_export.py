@@ -14,10 +14,11 @@ MODEL_DRIVELINES = ("conventional", "part-time", "locked", "torsen", "lsd") + HE
 def add_parser(sub, common, func) -> None:
     mo = sub.add_parser("model", help="the scene as a MuJoCo model that mj_step alone drives (scene.xml)")
     mo.add_argument("--driveline", default=None, choices=MODEL_DRIVELINES, help="default conventional")
-    mo.add_argument("--drive", default="throttle", choices=("throttle", "speed", "power"),
+    mo.add_argument("--drive", default="throttle", choices=("throttle", "speed", "power", "torque"),
                     help="the drive actuator: throttle (0-1 of P_max, the default), speed (m/s: hemob's "
                          "built-in driver, its speed governor and lane keeping) or power (W: hemob's power "
-                         "protocol, the driver's launch to 8 m/s within that power, then that power)")
+                         "protocol, the driver's launch to 8 m/s within that power, then that power) or torque (N*m: "
+                         "T_in within the power unit's limits, lane keeping steering)")
     common(mo)
     mo.add_argument("--out", required=True, help="folder for scene.xml, its includes and heightfields")
     mo.set_defaults(func=func)
@@ -32,6 +33,8 @@ def export(args, vehicle, terrain, sc, name) -> int:
     ctrl = FixedRatio(1.0) if driveline in HEPTU_DRIVELINES else None
     drive = getattr(args, "drive", "throttle")
     protocol = Protocol("speed") if drive == "speed" else Protocol("power", power=0.0)   # launch: 8 m/s
+    if drive == "torque":
+        protocol = Protocol("torque")
     sim = Simulation(vehicle, terrain, driveline, protocol, controller=ctrl)
     try:
         if args.check:

@@ -17,6 +17,8 @@ folder as a self-contained ``scene.xml`` (``hemob model --out DIR``), which
   same driver launches toward the Simulation's protocol speed, its governor's torque within
   the power command until the ramp time, then the power command (power mode); lane keeping
   as with ``speed``;
+- ``torque`` (``drive="torque"``): N*m, hemob's torque protocol: T_in within the power unit's
+  limits (T_max, P_max); lane keeping as with ``speed``;
 - ``u_hept``: the HE-PTU ratio command (only with an HE-PTU), slewed and held by the ring
   servo and brake;
 - ``steer``: the mean front steer angle (rad, the bicycle model's front wheel; positive to
@@ -40,18 +42,19 @@ def _num(x) -> str:
     return repr(float(x))          # the shortest text that reads back as the same float64
 
 
-DRIVES = ("throttle", "speed", "power")      # hemob_params drive 0, 1, 2
+DRIVES = ("throttle", "speed", "power", "torque")      # hemob_params drive 0, 1, 2, 3
 
 
 def plugin_params(sim, drive: str = "throttle", lane_keeping: bool = True) -> np.ndarray:
     """The plugin's ``hemob_params`` of a Simulation: its vehicle, driveline and terrain grid,
     as the C code lays them out (src/hemob.h, HM_PARAMS). ``drive``: ``throttle``, ``speed``
     (the built-in driver, with the Simulation's governor gains, control period, ramp, lane
-    keeping and route) or ``power`` (the same driver's launch toward the Simulation's
-    protocol speed, then the power command); ``lane_keeping``: whether the driver's lane keeping steers the front
+    keeping and route), ``power`` (the same driver's launch toward the Simulation's
+    protocol speed, then the power command) or ``torque`` (T_in commanded, lane keeping at
+    the instants); ``lane_keeping``: whether the driver's lane keeping steers the front
     wheels (the Ackermann stage)."""
     if drive not in DRIVES:
-        raise ValueError(f"drive: 'throttle', 'speed' or 'power', not {drive!r}")
+        raise ValueError(f"drive: one of {', '.join(DRIVES)}, not {drive!r}")
     v, T = sim.v, sim.terrain
     dl, pu, tp = v.driveline, v.power_unit, sim.tire_params
     lay = layout("params")
@@ -110,7 +113,9 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann",
     ``steer="ackermann"``, its lane keeping, which then steers in the stead of a ``steer``
     actuator) or ``power`` (the actuator ``power``, W: hemob's power protocol, the driver's
     launch toward the protocol's speed under the governor within that power until the ramp
-    time, then that power; lane keeping as with ``speed``; with ``steer="wheels"`` the wheels' servos are the caller's and lane keeping's
+    time, then that power; lane keeping as with ``speed``) or ``torque`` (the actuator
+    ``torque``, N*m: hemob's torque protocol, T_in within the power unit's limits; lane
+    keeping as with ``speed``; with ``steer="wheels"`` the wheels' servos are the caller's and lane keeping's
     angle is the output ``steer_cmd`` only)."""
     from hemob_mj.mjcf.model import assets, scene_xml
     from hemob_mj.engine.binding import _vis_steps, scene_args
@@ -125,7 +130,7 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann",
     if kp is not None and sim._K.PARAMS.view(kp).soil != 0.0:
         raise ValueError("terrain: its Bekker-Wong soil has no plugin law yet (Eq. 15 terrains only)")
     if drive not in DRIVES:
-        raise ValueError(f"drive: 'throttle', 'speed' or 'power', not {drive!r}")
+        raise ValueError(f"drive: one of {', '.join(DRIVES)}, not {drive!r}")
     if drive != "throttle" and sim.start_speed > 0.0:
         raise ValueError(f"terrain: a rolling start (start_speed {sim.start_speed} m/s) has no plugin scene "
                          f"yet (its keyframe is at rest)")
@@ -138,9 +143,12 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann",
     elif drive == "speed":
         acts = (f'<plugin name="speed" joint="input" instance="vehicle" ctrllimited="true" '
                 f'ctrlrange="0 {_num(SPEED_MAX)}"/>')
-    else:
+    elif drive == "power":
         acts = (f'<plugin name="power" joint="input" instance="vehicle" ctrllimited="true" '
                 f'ctrlrange="0 {_num(v.power_unit.power_max)}"/>')
+    else:
+        tm = _num(v.power_unit.torque_max)
+        acts = f'<plugin name="torque" joint="input" instance="vehicle" ctrllimited="true" ctrlrange="-{tm} {tm}"/>'
     if steer == "ackermann":
         # the plugin's steer (its servo torques are passive forces: no transmission of its own)
         vkey = next(k for k in files if k not in (f"driveline_{t}.xml" for t in ("conventional", "heptu")))
@@ -148,7 +156,7 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann",
         assert n == 2, "the vehicle MJCF has the two steer servos"
         files[vkey] = vxml.encode()
         lim = _num(v.steering.max_angle)
-        if drive == "throttle":       # with the speed and power drives, lane keeping steers
+        if drive == "throttle":       # with the other drives, lane keeping steers
             acts += (f'\n    <plugin name="steer" joint="FL_steer" gear="0" instance="vehicle" ctrllimited="true" '
                      f'ctrlrange="-{lim} {lim}"/>')
     elif steer != "wheels":

@@ -70,7 +70,7 @@
   X(diff_pre, 1, "N*m, clutch-pack preload")                                               \
   X(diff_ramp, 1, "clutch-pack share of the input torque")                                \
   /* the built-in driver (driver.c): the speed actuator, the governor, lane keeping */     \
-  X(drive, 1, "the drive actuator: 0 throttle (power mode), 1 speed (the driver), 2 power (its launch)") \
+  X(drive, 1, "the drive actuator: 0 throttle (power mode), 1 speed (the driver), 2 power, 3 torque") \
   X(ctrl_steps, 1, "physics steps a control period (the driver's instants)")               \
   X(ctrl_dt, 1, "s, the control period")                                                   \
   X(gov_kp, 1, "N*m*s/rad, the speed governor's proportional gain")                        \

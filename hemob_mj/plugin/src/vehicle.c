@@ -5,6 +5,7 @@
 //   <custom><numeric name="hemob_params" .../><numeric name="hemob_maps" .../></custom>
 //   <actuator><plugin name="throttle" joint="input" instance="vehicle" .../>   (drive 0)
 //             or <plugin name="speed" joint="input" instance="vehicle" .../>   (drive 1: the driver)
+//             or power (drive 2: the power protocol), or torque (drive 3: the torque protocol)
 //             <plugin name="u_hept" joint="ring" instance="vehicle" .../></actuator>   (HE-PTU)
 //   <custom><numeric name="hemob_route" .../></custom>   (route 1: the driver's path)
 //   <sensor><plugin name="hemob" instance="vehicle"/></sensor>
@@ -41,8 +42,8 @@ typedef struct {
   int site[4], body[4], dof_spin[4], eq_wheel[4];
   double wheel_coef[4];
   int body_chassis, site_imu;
-  int act_throttle, act_uhept, act_steer, act_speed, act_power, dof_in, dof_ring;
-  int drive;                       // hemob_params drive: 0 throttle, 1 speed, 2 power
+  int act_throttle, act_uhept, act_steer, act_speed, act_power, act_torque, dof_in, dof_ring;
+  int drive;                       // hemob_params drive: 0 throttle, 1 speed, 2 power, 3 torque
   int steer_dofs;                  // the steer dofs resolved (actuator steer, or lane keeping steers)
   int path_n, route_adr;           // the driver's path: the route table (-1: the line y = 0)
   int dof_steer[2], qpos_steer[2];
@@ -110,6 +111,11 @@ static void stage_drive(const mjModel* m, mjData* d, hm_instance* p, const hm_st
     // after the launch: the power command, T = P/max(|omega_0|, omega_min) within the limits
     torque = hm_power_torque(d->ctrl[p->act_power], w0, P->torque_max[0], P->power_max[0]);
     d->actuator_force[p->act_power] = torque;
+    p->next.gov_i[0] = st->gov_i[0];
+  } else if (p->drive == 3) {
+    // the torque protocol: the commanded T_in within the power unit's limits
+    torque = hm_torque_limit(d->ctrl[p->act_torque], w0, P->torque_max[0], P->power_max[0]);
+    d->actuator_force[p->act_torque] = torque;
     p->next.gov_i[0] = st->gov_i[0];
   } else {
     const double throttle = hm_clip(d->ctrl[p->act_throttle], 0.0, 1.0);
@@ -400,20 +406,24 @@ static void stage_instant(const mjModel* m, const mjData* d, hm_instance* p, con
     }
   }
   const double t = d->time;
-  // V*: the speed command's, or the power protocol's launch toward launch_speed
-  const double target = p->drive == 1 ? d->ctrl[p->act_speed] : P->launch_speed[0];
-  double v_star = hm_target_speed(t, target, P->ramp[0], P->v0[0]);
-  if (P->route[0] != 0.0) v_star = hm_min(v_star, hm_planned_speed(path_of(m, p), p->path_n, ridx, s_route + P->lk_a[0]));
   // none before the first instant: NaN, as the kernel's S_VSTAR and S_VXPREV (the state keeps no NaN)
   const int first = st->instants[0] == 0.0;
   const double vs_prev = first ? NAN : st->v_star[0], vx_prev = first ? NAN : st->vx_prev[0];
-  double dc[2];
-  // the driver asks for V*'s acceleration under the speed protocol, and during the power one's launch
-  hm_driver_command(v_star, vs_prev, p->drive == 1 || t < P->ramp[0], ras, P->ctrl_dt[0], dc);
-  n->w0_cmd[0] = dc[0];
-  n->v_star[0] = v_star;
   const double v_x = c[3];
-  n->f_demand[0] = hm_force_demand(fx, P->mass[0], dc[1], v_x, vx_prev, P->ctrl_dt[0]);
+  double a_des = NAN;       // the torque protocol has no driver: its instants are lane keeping's
+  if (p->drive != 3) {
+    // V*: the speed command's, or the power protocol's launch toward launch_speed
+    const double target = p->drive == 1 ? d->ctrl[p->act_speed] : P->launch_speed[0];
+    double v_star = hm_target_speed(t, target, P->ramp[0], P->v0[0]);
+    if (P->route[0] != 0.0) v_star = hm_min(v_star, hm_planned_speed(path_of(m, p), p->path_n, ridx, s_route + P->lk_a[0]));
+    // the driver asks for V*'s acceleration under the speed protocol, and during the power one's launch
+    double dc[2];
+    hm_driver_command(v_star, vs_prev, p->drive == 1 || t < P->ramp[0], ras, P->ctrl_dt[0], dc);
+    n->w0_cmd[0] = dc[0];
+    n->v_star[0] = v_star;
+    a_des = dc[1];
+  }
+  n->f_demand[0] = hm_force_demand(fx, P->mass[0], a_des, v_x, vx_prev, P->ctrl_dt[0]);
   n->vx_prev[0] = v_x;
   n->instants[0] = st->instants[0] + 1.0;
   double lk = st->lk_idx[0];
@@ -520,7 +530,7 @@ static int init(const mjModel* m, mjData* d, int instance) {
   if (p->body_chassis < 0 || p->site_imu < 0 || jin < 0) return fail(p, "no chassis, imu site or input shaft", 0);
   p->dof_in = m->jnt_dofadr[jin];
   p->dof_ring = jring >= 0 ? m->jnt_dofadr[jring] : -1;
-  p->act_throttle = p->act_uhept = p->act_steer = p->act_speed = p->act_power = -1;
+  p->act_throttle = p->act_uhept = p->act_steer = p->act_speed = p->act_power = p->act_torque = -1;
   for (int a = 0; a < m->nu; a++) {
     if (m->actuator_plugin[a] != instance) continue;
     const char* an = mj_id2name(m, mjOBJ_ACTUATOR, a);
@@ -529,17 +539,22 @@ static int init(const mjModel* m, mjData* d, int instance) {
     else if (an && strcmp(an, "steer") == 0) p->act_steer = a;
     else if (an && strcmp(an, "speed") == 0) p->act_speed = a;
     else if (an && strcmp(an, "power") == 0) p->act_power = a;
-    else return fail(p, "its actuators are named throttle, speed, power, u_hept and steer, not ", an ? an : "(unnamed)");
+    else if (an && strcmp(an, "torque") == 0) p->act_torque = a;
+    else return fail(p, "its actuators are named throttle, speed, power, torque, u_hept and steer, not ",
+                     an ? an : "(unnamed)");
   }
-  // the scene carries one drive: throttle (drive 0), speed (1: the driver) or power (2: the
-  // driver's launch, then the power command)
-  if (P->drive[0] != 0.0 && P->drive[0] != 1.0 && P->drive[0] != 2.0) return fail(p, "hemob_params: drive is 0, 1 or 2", 0);
-  p->drive = (int)P->drive[0];
-  static const char* kDrive[3] = {"drive 0 needs the actuator throttle alone (no speed, no power)",
-                                  "drive 1 needs the actuator speed alone (no throttle, no power)",
-                                  "drive 2 needs the actuator power alone (no throttle, no speed)"};
-  const int have[3] = {p->act_throttle >= 0, p->act_speed >= 0, p->act_power >= 0};
-  if (!have[p->drive] || have[0] + have[1] + have[2] != 1) return fail(p, "hemob_params ", kDrive[p->drive]);
+  // the scene carries one drive: throttle (drive 0), speed (1: the driver), power (2: the
+  // driver's launch, then the power command) or torque (3: T_in, lane keeping's instants)
+  const double dv = P->drive[0];
+  if (dv != 0.0 && dv != 1.0 && dv != 2.0 && dv != 3.0) return fail(p, "hemob_params: drive is 0, 1, 2 or 3", 0);
+  p->drive = (int)dv;
+  static const char* kDrive[4] = {"drive 0 needs the drive actuator throttle alone",
+                                  "drive 1 needs the drive actuator speed alone",
+                                  "drive 2 needs the drive actuator power alone",
+                                  "drive 3 needs the drive actuator torque alone"};
+  const int have[4] = {p->act_throttle >= 0, p->act_speed >= 0, p->act_power >= 0, p->act_torque >= 0};
+  if (!have[p->drive] || have[0] + have[1] + have[2] + have[3] != 1)
+    return fail(p, "hemob_params ", kDrive[p->drive]);
   if (p->drive != 0 && !(P->ctrl_steps[0] >= 1)) return fail(p, "hemob_params: ctrl_steps < 1", 0);
   const int lk = p->drive != 0 && P->lk_steer[0] != 0.0;
   if (lk && p->act_steer >= 0) return fail(p, "lane keeping steers (lk_steer 1): no actuator \"steer\"", 0);
