@@ -11,14 +11,17 @@
 //   <sensor><plugin name="hemob" instance="vehicle"/></sensor>
 //
 // A step (mj_step), in MuJoCo's order:
-//   PASSIVE   (mj_fwdVelocity)   stage_instant: at a control instant of the speed drive (the
-//                                step count a multiple of ctrl_steps) the driver and lane
-//                                keeping (driver.c) from the step before's measurements;
+//   PASSIVE   (mj_fwdVelocity)   stage_instant: at a control instant of the speed, power or
+//                                torque drive (the step count a multiple of ctrl_steps) the
+//                                driver and lane keeping (driver.c) from the step before's
+//                                measurements;
 //                                stage_tires: each wheel's contact frame on the terrain maps,
 //                                R_z, the tire law, forces into qfrc_passive; the chassis' drag;
 //                                stage_steer: the steer command, Ackermann, the wheels' servos
 //   ACTUATOR  (mj_fwdActuation)  stage_drive: throttle -> power unit torque, or speed -> the
-//                                governor's torque on the driver's omega_0*; u_hept -> ring
+//                                governor's torque on the driver's omega_0*, or power -> its
+//                                launch under the governor, then power mode, or torque -> the
+//                                limited T_in; u_hept -> ring
 //                                servo -> the brake (the ring's friction row, or an eddy torque);
 //                                stage_diffs: the Torsen and clutch differentials' friction rows
 //   SENSOR    (mj_sensorAcc)     stage_outputs: the step's forces and driveline torques, the
@@ -356,8 +359,8 @@ static void stage_indices(const mjModel* m, const mjData* d, hm_instance* p) {
   o->e_y[0] = n->e_y[0];
 }
 
-// a control instant of the built-in driver (kernel.drive_instant) when the step count is a
-// multiple of the control period, from the measurements of the step before (the state's m_
+// a control instant of the built-in driver (kernel.drive_instant; under the torque drive lane
+// keeping's alone, as hemob's) when the step count is a multiple of the control period, from the measurements of the step before (the state's m_
 // fields; none yet: the state now, as hemob's first instant measures the reset state, its
 // forces zero): V*(t), no faster than the route's planned speed at the front axle,
 // omega_0* = V*/r_a*^0, the force demand, lane keeping's steer. Into the scratch next state
