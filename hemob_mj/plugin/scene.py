@@ -75,8 +75,8 @@ def plugin_params(sim, drive: str = "throttle", lane_keeping: bool = True) -> np
         diff_ramp=sim.layout.clutch_ramp, drive=DRIVES.index(drive), ctrl_steps=sim.control_steps,
         ctrl_dt=v.sim.control_period, gov_kp=pu.governor_kp, gov_ki=pu.governor_ki, gov_i0=0.0,
         ramp=pu.ramp_time, v0=sim.start_speed, mass=v.total_mass,
-        lk_steer=1.0 if (drive != "throttle" and lane_keeping) else 0.0, launch_speed=sim.protocol.speed, route=0.0 if sim.route.default else 1.0,
-        **_lane_keeping(sim))
+        lk_steer=1.0 if (drive != "throttle" and lane_keeping) else 0.0,
+        route=0.0 if sim.route.default else 1.0, launch_speed=sim.protocol.speed, **_lane_keeping(sim))
     if len(offs) > lay["offsets"][1]:
         raise ValueError(f"tire.sample_offsets: at most {lay['offsets'][1]} samples in the plugin")
     for name, (o, n) in lay.items():
@@ -108,15 +108,14 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann",
     :func:`fill_maps`): a long course's maps are tens of MB of text. ``steer``: ``ackermann``
     (the plugin actuator ``steer``, the mean front steer angle, Ackermann to the wheels) or
     ``wheels`` (the vehicle's own position servos ``FL_steer`` and ``FR_steer``, one angle each,
-    as hemob's runs steer them). ``drive``: ``throttle`` (the actuator ``throttle``, 0-1 of
-    P_max), ``speed`` (the actuator ``speed``, m/s: the built-in driver, its governor and, with
-    ``steer="ackermann"``, its lane keeping, which then steers in the stead of a ``steer``
-    actuator) or ``power`` (the actuator ``power``, W: hemob's power protocol, the driver's
-    launch toward the protocol's speed under the governor within that power until the ramp
-    time, then that power; lane keeping as with ``speed``) or ``torque`` (the actuator
-    ``torque``, N*m: hemob's torque protocol, T_in within the power unit's limits; lane
-    keeping as with ``speed``; with ``steer="wheels"`` the wheels' servos are the caller's and lane keeping's
-    angle is the output ``steer_cmd`` only)."""
+    as hemob's runs steer them). ``drive``: the drive actuator, ``throttle`` (0-1 of P_max),
+    ``speed`` (m/s: the built-in driver and its governor), ``power`` (W: hemob's power
+    protocol, the driver's launch toward the protocol's speed under the governor within that
+    power until the ramp time, then that power) or ``torque`` (N*m: hemob's torque protocol,
+    T_in within the power unit's limits). With the last three the driver's lane keeping
+    steers: with ``steer="ackermann"`` in the stead of a ``steer`` actuator; with
+    ``steer="wheels"`` the wheels' servos are the caller's and lane keeping's angle is the
+    output ``steer_cmd`` only."""
     from hemob_mj.mjcf.model import assets, scene_xml
     from hemob_mj.engine.binding import _vis_steps, scene_args
     register()
