@@ -4,6 +4,7 @@ scene.xml in an interpreter that imports only mujoco, and with mj_forward free o
 from __future__ import annotations
 
 import json
+import math
 import subprocess
 import sys
 
@@ -170,11 +171,11 @@ def test_single_steps_match_the_kernel_on_bekker_wong_soil(driveline, case):
         assert np.any((sink == 0) & (zg > 0)), "a wheel climbs out of its sinkage on hard ground"
 
 
-def _rolled(m, steps=1500, throttle=0.6, u=1.0):
+def _rolled(m, steps=1500, throttle=0.6, u=1.0, speed=6.0):
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 0)
     a = _actuators(m)
-    d.ctrl[a["throttle"]] = throttle
+    d.ctrl[a["throttle" if "throttle" in a else "speed"]] = throttle if "throttle" in a else speed
     if "u_hept" in a:
         d.ctrl[a["u_hept"]] = u
     for _ in range(steps):
@@ -182,14 +183,20 @@ def _rolled(m, steps=1500, throttle=0.6, u=1.0):
     return d
 
 
-@pytest.mark.parametrize("scenario", [{}, {"soil": LETE}], ids=["eq15", "bekker-wong"])
-def test_mj_forward_changes_no_state(scenario):
+@pytest.mark.parametrize("drive,scenario", [("throttle", {}), ("throttle", {"soil": LETE}), ("speed", {})],
+                         ids=["eq15", "bekker-wong", "speed"])
+def test_mj_forward_changes_no_state(drive, scenario):
     """compute writes scratch and MuJoCo's force arrays only: mj_forward repeated on a moving
     vehicle gives the same accelerations and leaves plugin_state as it was (on soil, its ruts
-    and ground depths too)."""
+    and ground depths too); with the speed drive at a control instant too (800 steps: a
+    multiple of the control period), whose driver and lane keeping run in each mj_forward and
+    are committed by the step alone."""
     sim, _ = _sim("non-optimized", **scenario)
-    m = compile_plugin_scene(sim)
+    m = compile_plugin_scene(sim, drive=drive)
     d = _rolled(m, 800)
+    st = layout("state")
+    if drive == "speed":
+        assert d.plugin_state[st["steps"][0]] % sim.control_steps == 0 and d.plugin_state[st["instants"][0]] == 40
     ps0 = d.plugin_state.copy()
     mujoco.mj_forward(m, d)
     qacc, sens = d.qacc.copy(), d.sensordata.copy()
@@ -201,6 +208,10 @@ def test_mj_forward_changes_no_state(scenario):
     if scenario:
         o, n = layout("state")["rut"]
         assert np.any(ps0[o:o + n] != 0.0), "the front wheels left ruts"
+    if drive == "speed":        # the instant's results are the step's: mj_step commits them
+        f0 = d.plugin_state[st["f_demand"][0]]
+        mujoco.mj_step(m, d)
+        assert d.plugin_state[st["instants"][0]] == 41 and d.plugin_state[st["f_demand"][0]] != f0
 
 
 def test_rollout_and_batch_on_two_threads_reproduce_a_plain_loop_bit_for_bit():
@@ -411,3 +422,392 @@ def test_whole_runs_of_the_plugin_and_the_kernel_agree(driveline, scenario):
     for name, k in WORK.items():
         assert np.isclose(ps[st[name][0]], S[getattr(K, k)], rtol=1e-9, atol=1e-6), name
     assert sd.qpos[0] - x0 > 10.0, "it drove"
+
+
+def _bend():
+    """A route: 10 m straight along +x, then a left bend of radius 20 m through 90 degrees
+    (its planned speed sqrt(a_lat*R) = 6.3 m/s at a_lat 2, lowered ahead of it)."""
+    a = np.linspace(0.0, np.pi / 2, 17)
+    arc = np.column_stack([10.0 + 20.0 * np.sin(a), 20.0 * (1 - np.cos(a))])
+    return {"waypoints": [[0.0, 0.0]] + arc.tolist(), "a_lat": 2.0}
+
+
+def _speed_sim(driveline, speed=6.0, length=60.0, base="soil", route=None, power=None):
+    """hemob's speed protocol: the built-in driver (V*(t) ramped over the power unit's ramp
+    time, omega_0* = V*/r_a*^0, the governor) and lane keeping on the line y = 0 (or on
+    ``route``, a scenario's [route])."""
+    v = load_vehicle()
+    sc = scenario_from_dict({"name": base, "base": base, "length": length}
+                            | ({"route": route, "width": 60.0} if route else {}))
+    T = Terrain(sc, track=v.geometry.track)
+    ctrl = FixedRatio(1.1) if driveline.split("+")[0] in HEPTU_DRIVELINES else None
+    protocol = Protocol("speed", speed=speed) if power is None else Protocol("power", speed=speed, power=power)
+    return Simulation(v, T, driveline, protocol, controller=ctrl)
+
+
+NO_ROWS = np.zeros((0, 1))
+# the driver's state in the plugin and the kernel's S fields of the same quantity
+DRIVER_STATE = {"gov_i": "S_GOV_I", "w0_cmd": "S_W0CMD", "steer_cmd": "S_STEER", "v_star": "S_VSTAR",
+                "vx_prev": "S_VXPREV", "f_demand": "S_FDEM", "lk_idx": "S_LKIDX", "route_idx": "S_RIDX",
+                "s_route": "S_SROUTE", "e_y": "S_EY", "instants": "S_NCTRL", "steps": "S_STEPS"}
+# the plugin's driver outputs and the kernel's S fields after its step
+DRIVER_OUT = {"omega0_cmd": "S_W0CMD", "v_star": "S_VSTAR", "steer_cmd": "S_STEER", "f_demand": "S_FDEM"}
+
+
+def _yaw(q):
+    return float(np.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] * q[2] + q[3] * q[3])))
+
+
+@pytest.mark.parametrize("driveline,route,proto,warm", [
+    ("conventional", False, "speed", 400), ("non-optimized", False, "speed", 400), ("conventional", True, "speed", 4500),
+    ("conventional", False, "power", 400), ("non-optimized", False, "power", 2900)])
+def test_single_steps_match_the_kernel_driving_the_speed_protocol(driveline, route, proto, warm):
+    """Protocol("speed"), the kernel running its driver and lane keeping at its control
+    instants (kernel.drive_instant): from the kernel's state at each of 300 steps (15 control
+    instants and the steps between them, V* still ramping), the plugin's driver state copied
+    from the kernel's (governor integral, omega_0*, the steer, V* and V_x of the instant
+    before, the step count, and what the step before measured), one plugin step at the
+    speed actuator's V lands where the kernel's step lands: the instants' omega_0*, force
+    demand and Stanley steer, the governor's torque, qpos and qvel. Rounding only: 1e-12.
+    On a route (a bend), lane keeping follows its curve, V* is capped by its planned speed,
+    and each step tracks the chassis point's arc length and cross-track error along it.
+    The power protocol (the power actuator at P*): the same driver launching toward
+    V = 6 m/s, the governor's torque capped at P* (0.05*P_max: the cap binds), and across
+    the ramp's end (3 s, at step 3000) the power mode's torque at P* (0.5*P_max)."""
+    V = 8.0 if route else 6.0
+    sim = _speed_sim(driveline, V, route=_bend() if route else None)
+    p_cmd = (0.05 if warm < 2000 else 0.5) * sim.v.power_unit.power_max     # the launch's cap binding
+    if proto == "power":
+        sim = _speed_sim(driveline, V, power=p_cmd)
+    assert sim.kernel_drives and sim.route.default != route
+    sim.run_rows(warm, NO_ROWS)
+    m = compile_plugin_scene(sim, steer="wheels", drive=proto)    # the kernel's two steer servos
+    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
+    assert proto in a and "throttle" not in a
+    K, S, O = sim._K, sim._kS, sim._kO
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    heptu = sim.topology == "heptu"
+    kernel_out = KERNEL_OUT | KERNEL_OUT_DIFFS | (KERNEL_OUT_HEPTU if heptu else {})
+    worst, worst_out, instants, capped, ramp_steps = 0.0, {}, 0, 0, 0
+    for _ in range(300):
+        d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
+        ps = d.plugin_state
+        ps[st["slip"][0]:st["slip"][0] + 4] = sim.slip
+        ps[st["tan_a"][0]:st["tan_a"][0] + 4] = sim.tan_a
+        ps[st["u_ref"][0]], ps[st["brake_i"][0]], ps[st["brake_field"][0]] = S[K.S_UREF], S[K.S_BRK_I], S[K.S_BRK_F]
+        ps[st["diff_tin"][0]:st["diff_tin"][0] + 3] = O[K.O_DIFF_TIN:K.O_DIFF_TIN + 3]
+        for name, k in DRIVER_STATE.items():
+            ps[st[name][0]] = S[getattr(K, k)]
+        # what the step before measured (the kernel's sensordata and outputs of it)
+        ps[st["m_set"][0]] = 1.0
+        ps[st["m_xy"][0]:st["m_xy"][0] + 2] = sd.sensordata[sim.s_cpos[:2]]
+        ps[st["m_yaw"][0]] = _yaw(sd.sensordata[sim.s_cquat])
+        ps[st["m_vx"][0]] = O[K.O_CVX]
+        ps[st["m_yaw_rate"][0]] = sd.sensordata[sim.s_cang[2]]
+        ps[st["m_ras"][0]] = O[K.O_RAS]
+        ps[st["m_fx"][0]:st["m_fx"][0] + 4] = O[K.O_FX:K.O_FX + 4]
+        work0 = [S[getattr(K, k)] for k in WORK.values()]
+        for name, w in zip(WORK, work0):
+            ps[st[name][0]] = w
+        n0 = S[K.S_NCTRL]
+        sim.run_rows(1, NO_ROWS)                     # the kernel's step, its driver inside it
+        instants += S[K.S_NCTRL] != n0
+        capped += S[K.S_NCTRL] != n0 and S[K.S_VSTAR] < V
+        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
+        d.ctrl[a[proto]] = V if proto == "speed" else p_cmd
+        if heptu:
+            d.ctrl[a["u_hept"]] = S[K.S_UCMD]
+        launching = sd.time < sim.v.power_unit.ramp_time
+        mujoco.mj_step(m, d)
+        ramp_steps += launching
+        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
+            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
+        t_in = np.abs(O[K.O_DIFF_TIN:K.O_DIFF_TIN + 3])
+        scale = {"diff_dt": t_in, "diff_p": 0.5 * t_in * np.abs(O[K.O_DIFF_DW:K.O_DIFF_DW + 3])}
+        for name, (o, n) in out.items():
+            if name in kernel_out:
+                ko = getattr(K, kernel_out[name])
+                x, y = d.sensordata[hem + o:hem + o + n], O[ko:ko + n]
+            elif name in DRIVER_OUT:
+                x, y = d.sensordata[hem + o:hem + o + n], S[getattr(K, DRIVER_OUT[name])]
+            else:
+                continue
+            ref = np.maximum(np.maximum(np.abs(y), scale.get(name, 0.0)), 1.0)
+            worst_out[name] = max(worst_out.get(name, 0.0), float(np.max(np.abs(x - y) / ref)))
+        for name in ("gov_i", "w0_cmd", "steer_cmd", "v_star", "vx_prev", "f_demand", "lk_idx", "instants",
+                     "route_idx", "s_route", "e_y"):
+            x, y = d.plugin_state[st[name][0]], S[getattr(K, DRIVER_STATE[name])]
+            worst_out["state " + name] = max(worst_out.get("state " + name, 0.0), abs(x - y) / max(abs(y), 1.0))
+        for name, k, w in zip(WORK, WORK.values(), work0):
+            assert np.isclose(d.plugin_state[st[name][0]] - w, S[getattr(K, k)] - w, rtol=1e-12, atol=1e-9), name
+    assert instants == 15
+    assert worst < 1e-12, worst
+    assert set(DRIVER_OUT) <= set(worst_out) and set(kernel_out) <= set(worst_out)
+    assert max(worst_out.values()) < 1e-12, {k: v for k, v in worst_out.items() if v > 1e-13}
+    # the driver at work: V* ramping (on the route: capped ahead of the bend), the governor
+    # driving, lane keeping steering (on the route: into the bend, the arc length growing);
+    # the power protocol's launch within P*, then P* (its steps on both sides of the ramp's end)
+    if proto == "power" and warm > 2000:
+        assert S[K.S_VSTAR] == V and 0 < ramp_steps < 300 and np.isclose(O[K.O_TIN] * O[K.O_W0], p_cmd, rtol=1e-9)
+    else:
+        assert 0.0 < S[K.S_VSTAR] < V and capped == instants
+        if proto == "power":           # the governor's torque held at P*
+            assert ramp_steps == 300 and np.isclose(O[K.O_TIN] * O[K.O_W0], p_cmd, rtol=1e-9)
+    assert S[K.S_GOV_T] > 0.0 and S[K.S_STEER] != 0.0
+    assert sd.qvel[0] > 0.5, "the run is under way"
+    if route:
+        assert S[K.S_SROUTE] > 10.0 and S[K.S_RIDX] > 0 and S[K.S_STEER] > 0.05, (S[K.S_SROUTE], S[K.S_STEER])
+
+
+@pytest.mark.parametrize("base", ["asphalt", "soil"])
+def test_the_speed_actuator_holds_its_speed_as_hemobs_own_run(base):
+    """MuJoCo alone, from rest at the speed actuator's V = 8 m/s: the driver ramps V* over the
+    power unit's ramp time (3 s), the governor's integral then holds the theoretical speed
+    V_a* = omega_0*r_a*^0 at V (its mean over the last 4 s within 0.1 %, its excursions on the
+    road's roughness within 0.1 % on asphalt, 1 % on rough soil), the chassis runs slower
+    by the tires' slip (V_x <= V_a*, the slip under 0.5 % on asphalt), lane keeping holds
+    the line y = 0, and the speed held is hemob's own run's (the kernel's, Protocol("speed"))
+    within 0.2 % (the plugin steers by Ackermann, the kernel both wheels alike)."""
+    V, n, every = 8.0, 100, 100
+    sim = _speed_sim("conventional", V, length=150.0, base=base)
+    m = compile_plugin_scene(sim, drive="speed")
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    a = _actuators(m)
+    assert set(a) == {"speed"}                                    # lane keeping steers
+    d.ctrl[a["speed"]] = V
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    rec = []
+    for _ in range(n):
+        mujoco.mj_step(m, d, nstep=every)
+        rec.append([d.time] + [d.sensordata[hem + out[k][0]] for k in ("v_x_chassis", "v_a_star", "v_star")]
+                   + [d.qpos[1]])
+    t, vx, vas, vstar, y = np.array(rec).T
+    late = t > 6.0
+    assert np.all(vstar[late] == V) and vstar[t < 2.9].max() < V
+    assert abs(vas[late].mean() - V) < 1e-3 * V, vas[late].mean()
+    assert np.abs(vas[late] - V).max() < (1e-3 if base == "asphalt" else 1e-2) * V, np.abs(vas[late] - V).max()
+    assert np.all(vx[late] <= vas[late])
+    if base == "asphalt":
+        assert vx[late].mean() > 0.995 * V, vx[late].mean()
+    assert np.abs(y).max() < 0.05, np.abs(y).max()
+    # hemob's own run of the same scene and protocol
+    K, kvx = sim._K, []
+    for _ in range(n):
+        sim.run_rows(every, NO_ROWS)
+        kvx.append(sim._kO[K.O_CVX])
+    kvx = np.array(kvx)
+    assert abs(vx[late].mean() - kvx[late].mean()) < 2e-3 * V, (vx[late].mean(), kvx[late].mean())
+
+
+def test_the_speed_actuator_follows_a_route_at_its_planned_speed():
+    """A scenario's [route] in the scene (hemob_route): MuJoCo alone, from the keyframe on the
+    route's straight at rest, the speed actuator's V = 8 m/s: lane keeping takes the bend
+    of radius 20 m through 90 degrees within 0.15 m of it (the Stanley law's cross-track
+    error, e_y), and V* no faster than its planned speed sqrt(a_lat*R) = 6.3 m/s, which the
+    chassis holds within 1 % in the bend."""
+    V, R, a_lat = 8.0, 20.0, 2.0
+    sim = _speed_sim("conventional", V, base="asphalt", route=_bend())
+    m = compile_plugin_scene(sim, drive="speed")
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    assert abs(d.qpos[1]) < 1e-12 and 0.0 < d.qpos[0] < 10.0          # on the route's straight
+    d.ctrl[_actuators(m)["speed"]] = V
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    rec = []
+    for _ in range(140):
+        mujoco.mj_step(m, d, nstep=50)
+        rec.append([d.sensordata[hem + out[k][0]] for k in ("s_route", "e_y", "v_star", "v_x_chassis")])
+    s, e_y, v_star, v_x = np.array(rec).T
+    assert s[-1] > sim.route.length - 3.0, s[-1]                       # through the bend
+    assert np.abs(e_y).max() < 0.15, np.abs(e_y).max()
+    v_plan = np.sqrt(a_lat * R)
+    bend = (s > 14.0) & (s < sim.route.length - 3.0)
+    assert v_star[bend].max() <= v_plan * (1 + 1e-9) and v_star.max() < V    # (out of it: ROUTE_ACCEL)
+    assert np.all(np.abs(v_star[bend] - v_plan) < 0.01 * v_plan)
+    # once the governor has it (the driver has no brake: entering the bend the chassis coasts
+    # down from the straight's speed), the chassis at V* less the cornering tires' slip
+    held = bend & (s > 20.0)
+    assert held.sum() > 10
+    assert np.all(np.abs(v_x[held] - v_star[held]) < 0.01 * v_star[held]), np.abs(v_x[held] - v_star[held]).max()
+
+
+@pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
+def test_a_free_run_from_rest_is_the_kernels_speed_protocol_run(driveline):
+    """From the kernel's reset state (at rest), the plugin's state fresh (no measurement yet:
+    its first instant measures the state, its forces zero, as hemob's first instant does),
+    MuJoCo alone steps 200 steps (10 control instants) on its own measurements, nothing
+    copied but the kernel's steer servo commands (steer="wheels") and u_HE-PTU: it follows
+    the kernel's run, qpos/qvel and the driver's commands within the rounding that 200
+    steps grow (1e-12; measured 6e-15)."""
+    V = 6.0
+    sim = _speed_sim(driveline, V)
+    m = compile_plugin_scene(sim, steer="wheels", drive="speed")
+    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
+    K, S = sim._K, sim._kS
+    d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
+    assert d.plugin_state[st["m_set"][0]] == 0.0 and d.plugin_state[st["instants"][0]] == 0.0
+    if "u_hept" in a:
+        d.plugin_state[st["u_ref"][0]] = S[K.S_UREF]      # hemob starts its ratio at 1, the plugin at u_lock
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    worst, worst_cmd = 0.0, 0.0
+    for _ in range(200):
+        sim.run_rows(1, NO_ROWS)
+        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
+        d.ctrl[a["speed"]] = V
+        if "u_hept" in a:
+            d.ctrl[a["u_hept"]] = S[K.S_UCMD]
+        mujoco.mj_step(m, d)
+        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
+            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
+        for name, k in DRIVER_OUT.items():
+            x, y = d.sensordata[hem + out[name][0]], S[getattr(K, k)]
+            worst_cmd = max(worst_cmd, abs(x - y) / max(abs(y), 1.0))
+    # (hemob's first instant is its Python side's, S_KSKIP; the kernel runs the other 9)
+    assert d.plugin_state[st["instants"][0]] == S[K.S_NCTRL] + 1 == 10
+    assert worst < 1e-12 and worst_cmd < 1e-12, (worst, worst_cmd)
+    assert sd.qvel[0] > 0.1 and S[K.S_FDEM] > 0.0, "driven off"
+
+
+def test_hemob_model_writes_a_speed_driven_scene(tmp_path, capsys):
+    """`hemob model --drive speed`: the scene's actuators are speed (and u_hept), no throttle
+    nor steer (lane keeping steers); loaded from its folder, MuJoCo alone holds the speed
+    set on it; a rolling start has no such scene (exit 2 naming terrain)."""
+    from hemob_mj.apps.cli import main
+    assert main(["model", "--drive", "speed", "--driveline", "non-optimized", "--terrain", "asphalt",
+                 "--duration", "8", "--out", str(tmp_path)]) == 0
+    assert "actuators speed, u_hept (lane keeping steers)" in capsys.readouterr().out
+    m = mujoco.MjModel.from_xml_path(str(tmp_path / "scene.xml"))
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    assert set(_actuators(m)) == {"speed", "u_hept"}
+    d.ctrl[m.actuator("speed").id], d.ctrl[m.actuator("u_hept").id] = 5.0, 1.0
+    mujoco.mj_step(m, d, nstep=6000)
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    assert abs(d.sensordata[hem + out["v_a_star"][0]] - 5.0) < 0.01 and abs(d.qpos[1]) < 0.05
+    toml = tmp_path / "rolling.toml"
+    toml.write_text('name = "rolling"\nbase = "asphalt"\nlength = 60.0\nstart_speed = 4.0\n')
+    assert main(["model", "--drive", "speed", "--terrain", str(toml), "--out", str(tmp_path / "r")]) == 2
+    assert "terrain" in capsys.readouterr().err
+
+
+def test_rollout_of_the_speed_drive_reproduces_a_plain_loop_bit_for_bit():
+    """The driver's whole state (its held commands, the measurements its instants read) is
+    in plugin_state: mujoco.rollout on two threads from mid-run states, across instants,
+    gives a plain mj_step loop's states bit for bit."""
+    sim, _ = _sim("non-optimized")
+    m = compile_plugin_scene(sim, drive="speed")
+    nstate, nb, nstep = mujoco.mj_stateSize(m, FULL), 3, 250
+    x0 = np.empty((nb, nstate))
+    for i in range(nb):
+        dd = _rolled(m, 310 + 170 * i, speed=4.0 + i)       # between instants, not at one
+        mujoco.mj_getState(m, dd, x0[i], FULL)
+    a = _actuators(m)
+    ctrl = np.zeros((nb, nstep, m.nu))
+    ctrl[:, :, a["speed"]] = np.array([7.0, 5.0, 9.0])[:, None]
+    ctrl[:, :, a["u_hept"]] = 1.05
+    d = mujoco.MjData(m)
+    ref = np.empty((nb, nstep, nstate))
+    for i in range(nb):
+        mujoco.mj_resetData(m, d)
+        mujoco.mj_setState(m, d, x0[i], FULL)
+        for t in range(nstep):
+            d.ctrl[:] = ctrl[i, t]
+            mujoco.mj_step(m, d)
+            mujoco.mj_getState(m, d, ref[i, t], FULL)
+    from mujoco import rollout
+    with rollout.Rollout(nthread=2) as ro:
+        got, _ = ro.rollout(m, [mujoco.MjData(m) for _ in range(2)], x0, ctrl)
+    assert np.array_equal(got, ref)
+    assert np.ptp(ref[:, -1, :], axis=0).max() > 0.0
+
+
+def test_the_power_actuator_launches_then_holds_its_power():
+    """MuJoCo alone, the power actuator at P* = 30 % of P_max from rest: during the launch
+    (the ramp time, 3 s) the governor drives toward the launch's V* within P*, then the
+    power unit delivers P* itself (T_in*omega_0 = P*) and the vehicle speeds up past the
+    launch speed, lane keeping on the line y = 0."""
+    sim = _speed_sim("conventional", 8.0, length=200.0, base="asphalt", power=1.0)
+    m = compile_plugin_scene(sim, drive="power")
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    p_cmd = 0.3 * sim.v.power_unit.power_max
+    d.ctrl[m.actuator("power").id] = p_cmd
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    g = lambda k: d.sensordata[hem + out[k][0]]
+    rec = []
+    for _ in range(80):
+        mujoco.mj_step(m, d, nstep=100)
+        rec.append((d.time - m.opt.timestep, g("t_in") * g("omega0"), g("v_x_chassis"), g("v_star"), d.qpos[1]))
+    t, p_in, v_x, v_star, y = np.array(rec).T
+    ramp = sim.v.power_unit.ramp_time
+    assert np.all(np.abs(p_in[t < ramp]) <= p_cmd * (1 + 1e-12))
+    assert np.allclose(p_in[t > ramp], p_cmd, rtol=1e-12)
+    assert np.all(v_star[t > ramp] == 8.0) and v_x[-1] > 8.5 and np.all(np.diff(v_x[t > ramp]) > 0)
+    assert np.abs(y).max() < 0.05
+
+
+@pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
+def test_single_steps_match_the_kernel_under_the_torque_protocol(driveline):
+    """Protocol("torque") with T_in(t) given: the kernel limits it every step, lane keeping
+    steers at the instants (hemob's Python side's, in the same compiled law); from the
+    kernel's state at each of 300 steps (15 instants), the torque actuator at T_in(t): the
+    plugin's limited torque, its lane keeping's steer, qpos and qvel to 1e-12."""
+    v = load_vehicle()
+    sc = scenario_from_dict({"name": "soil", "base": "soil", "length": 60.0})
+    T = Terrain(sc, track=v.geometry.track)
+    ctrl = FixedRatio(1.1) if driveline in HEPTU_DRIVELINES else None
+
+    tmax = v.power_unit.torque_max
+
+    def t_in(t):            # within and beyond T_max
+        return tmax * min(1.0, t / 0.3) * (0.85 + 0.3 * math.sin(25.0 * t))
+
+    sim = Simulation(v, T, driveline, Protocol("torque", profile=t_in), controller=ctrl)
+    assert not sim.kernel_drives
+    sim.run_steps(400)
+    m = compile_plugin_scene(sim, steer="wheels", drive="torque")
+    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
+    assert "torque" in a and "throttle" not in a
+    K, S, O = sim._K, sim._kS, sim._kO
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    worst, worst_out, limited, instants = 0.0, {}, 0, 0
+    for _ in range(300):
+        d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
+        ps = d.plugin_state
+        ps[st["slip"][0]:st["slip"][0] + 4] = sim.slip
+        ps[st["tan_a"][0]:st["tan_a"][0] + 4] = sim.tan_a
+        ps[st["u_ref"][0]], ps[st["brake_i"][0]], ps[st["brake_field"][0]] = S[K.S_UREF], S[K.S_BRK_I], S[K.S_BRK_F]
+        ps[st["steer_cmd"][0]], ps[st["lk_idx"][0]] = sim.steer_cmd, sim.steering.state[0]
+        ps[st["vx_prev"][0]], ps[st["instants"][0]], ps[st["steps"][0]] = sim._vx_prev, 1.0, sim.step_count
+        ps[st["m_set"][0]] = 1.0
+        ps[st["m_xy"][0]:st["m_xy"][0] + 2] = sd.sensordata[sim.s_cpos[:2]]
+        ps[st["m_yaw"][0]] = _yaw(sd.sensordata[sim.s_cquat])
+        ps[st["m_vx"][0]] = O[K.O_CVX]
+        ps[st["m_yaw_rate"][0]] = sd.sensordata[sim.s_cang[2]]
+        ps[st["m_ras"][0]] = O[K.O_RAS]
+        ps[st["m_fx"][0]:st["m_fx"][0] + 4] = O[K.O_FX:K.O_FX + 4]
+        cmd = t_in(sd.time)
+        sim.step()
+        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
+        d.ctrl[a["torque"]] = cmd
+        if "u_hept" in a:
+            d.ctrl[a["u_hept"]] = S[K.S_UCMD]
+        mujoco.mj_step(m, d)
+        limited += O[K.O_TIN] != cmd
+        instants += d.plugin_state[st["instants"][0]] == 2.0
+        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
+            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
+        for name, y in (("t_in", O[K.O_TIN]), ("steer_cmd", sim.steer_cmd), ("omega0", O[K.O_W0])):
+            x = d.sensordata[hem + out[name][0]]
+            worst_out[name] = max(worst_out.get(name, 0.0), abs(x - y) / max(abs(y), 1.0))
+    assert worst < 1e-12 and max(worst_out.values()) < 1e-12, (worst, worst_out)
+    assert 0 < limited < 300, "T_in(t) within and beyond the power unit's limits"
+    assert instants == 15
+    assert d.plugin_state[st["w0_cmd"][0]] == 0.0 and sim.steer_cmd != 0.0
