@@ -86,6 +86,11 @@ def test_a_live_run_advertises_every_channel_and_streams_its_messages_at_its_rat
     try:
         deadline = time.monotonic() + 180
         _wait_for_rows(out, proc, deadline, 50)
+        # the older subprotocol (@foxglove/ws-protocol 0.8's SUPPORTED_SUBPROTOCOL) is refused,
+        # as docs/reference/commands.md says: a client must offer foxglove.sdk.v1
+        from websockets.exceptions import InvalidStatus
+        with pytest.raises(InvalidStatus):
+            connect(f"ws://127.0.0.1:{port}", subprotocols=["foxglove.websocket.v1"], open_timeout=5)
         with _connect(port, proc, deadline) as ws:
             assert ws.subprotocol == SUBPROTOCOL
             channels, got = _listen(ws, deadline)
