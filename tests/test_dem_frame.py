@@ -293,3 +293,21 @@ def test_an_area_spec_takes_rows_and_says_how_the_rows_were_read(tmp_path, capsy
     (tmp_path / "b.toml").write_text('dem = "n.npy"\nrows = "up"\n' + body)
     assert main(["area", str(tmp_path / "b.toml"), "--check", "--out", str(tmp_path / "o2")]) == 2
     assert "b.toml: rows: must be" in capsys.readouterr().err
+
+
+def test_an_origin_lonlat_off_the_dem_is_named_with_the_dems_longitudes_and_latitudes(pair):
+    """A point off the DEM (the docs' example once was, for topobathy.npz) is refused naming
+    origin_lonlat, the key the user set, with the DEM's span in degrees (both longitude
+    ranges for one in 0-360); a course that starts on it and runs off names it too."""
+    npz, tif = pair
+    for f in (npz, tif):
+        with pytest.raises(ValueError) as e:
+            _scenario({"dem": str(f), "origin_lonlat": [-120.5, 38.2]})
+        msg = str(e.value)
+        assert "terrain.origin_lonlat: [-120.5, 38.2] lies off the DEM" in msg
+        assert f"latitude {LAT[0]:.6g} to {LAT[-1]:.6g}" in msg
+        assert f"{LON[0]:.6g} to {LON[-1]:.6g}" in msg          # in -180-180 (the npz's too, beside 0-360)
+    # on the DEM, 50 m from its east edge: the 200 m course leaves it
+    east = float(LON[-1]) - 50.0 / (111320.0 * np.cos(np.radians(45.03)))
+    with pytest.raises(ValueError, match=r"terrain\.origin_lonlat: the course .* reaches beyond .*longitude"):
+        _scenario({"dem": str(npz), "origin_lonlat": [east, 45.03]})

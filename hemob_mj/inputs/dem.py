@@ -161,6 +161,26 @@ class Dem:
             X, Y = tr.transform(lon, lat)
         return float((X - w) / sx), float((Y - s) / sy)
 
+    def lonlat_span(self) -> str | None:
+        """The cell centres' longitudes and latitudes in words (WGS 84; the raster's own
+        longitude range and, for one in 0-360, the same in -180-180), None without a CRS."""
+        if self.crs is None:
+            return None
+        gx, gy = self.nodes()
+        if self.geographic:
+            (x0, x1), (y0, y1) = self.to_crs(np.array([gx[0], gx[-1]]), np.array([gy[0], gy[-1]]))
+            lon = f"longitude {x0:.6g} to {x1:.6g}"
+            if x1 > 180.0:
+                lon += f" ({(x0 + 180.0) % 360.0 - 180.0:.6g} to {(x1 + 180.0) % 360.0 - 180.0:.6g})"
+        else:
+            from pyproj import CRS, Transformer
+            X, Y = self.to_crs(np.array([gx[0], gx[-1], gx[0], gx[-1]]), np.array([gy[0], gy[0], gy[-1], gy[-1]]))
+            tr = Transformer.from_crs(CRS.from_wkt(self.crs), CRS.from_epsg(4326), always_xy=True)
+            lo, la = tr.transform(X, Y)
+            x0, x1, y0, y1 = min(lo), max(lo), min(la), max(la)
+            lon = f"longitude {x0:.6g} to {x1:.6g}"
+        return f"{lon}, latitude {y0:.6g} to {y1:.6g}"
+
     def footprint_check(self, x_lo: float, x_hi: float, y_lo: float, y_hi: float, what: str,
                         origin=(0.0, 0.0)) -> None:
         """DemError naming ``what`` and the file where a cell that the bicubic splines read for
@@ -463,7 +483,8 @@ def default_origin(dem: Dem, route=None, length: float = 0.0) -> tuple[list[floa
 WINDOW_MARGIN = 4     # cells of data beyond the course that its splines are fitted over
 
 
-def course_window(dem: Dem, x_lo: float, x_hi: float, y_lo: float, y_hi: float, origin=(0.0, 0.0)):
+def course_window(dem: Dem, x_lo: float, x_hi: float, y_lo: float, y_hi: float, origin=(0.0, 0.0),
+                  what: str = "terrain.origin"):
     """(cell centres' x, y, heights) of the DEM's window over [x_lo, x_hi] × [y_lo, y_hi]
     (the DEM's frame) with WINDOW_MARGIN cells beyond; raises DemError where the course
     reaches beyond the cell centres or where a cell the splines read for it (the 4 × 4 cells
@@ -471,9 +492,11 @@ def course_window(dem: Dem, x_lo: float, x_hi: float, y_lo: float, y_hi: float, 
     of the window take their nearest valid cell's height."""
     gx, gy = dem.nodes()
     if x_lo < gx[0] or x_hi > gx[-1] or y_lo < gy[0] or y_hi > gy[-1]:
-        raise DemError(f"terrain.origin: the course [{x_lo:g}, {x_hi:g}] × [{y_lo:g}, {y_hi:g}] m "
+        span = dem.lonlat_span()
+        raise DemError(f"{what}: the course [{x_lo:g}, {x_hi:g}] × [{y_lo:g}, {y_hi:g}] m "
                        f"(DEM frame, from its south-west corner) reaches beyond {dem.source}'s cell "
-                       f"centres [{gx[0]:g}, {gx[-1]:g}] × [{gy[0]:g}, {gy[-1]:g}] m")
+                       f"centres [{gx[0]:g}, {gx[-1]:g}] × [{gy[0]:g}, {gy[-1]:g}] m"
+                       + (f" ({span})" if span else ""))
     dem.footprint_check(x_lo, x_hi, y_lo, y_hi, "terrain.dem", origin)
     m = WINDOW_MARGIN
     i0, i1 = max(int(np.searchsorted(gx, x_lo)) - m, 0), int(np.searchsorted(gx, x_hi)) + m

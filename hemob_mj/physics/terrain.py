@@ -192,6 +192,9 @@ class DemTable(BaseModel):
             lon, lat = self.origin_lonlat
             self._origin_from = f"origin_lonlat = [{lon:g}, {lat:g}]"
             self.origin = list(dem.lonlat_to_frame(lon, lat))
+            if not dem.inside(*self.origin):
+                raise ValueError(f"terrain.origin_lonlat: [{lon:g}, {lat:g}] lies off the DEM {dem.source}, "
+                                 f"whose cell centres span {dem.lonlat_span()}")
             self.origin_lonlat = None
         elif self.origin is None:
             self.origin, self._origin_from = default_origin(dem, route, length)
@@ -257,7 +260,9 @@ class Scenario(BaseModel):
             dem = self.terrain.place(self.route, self.length)
             ox, oy = self.terrain.origin
             if self.route is None:             # the straight course: its box on the DEM
-                course_window(dem, ox, ox + self.length, oy - self.width / 2, oy + self.width / 2, (ox, oy))
+                course_window(dem, ox, ox + self.length, oy - self.width / 2, oy + self.width / 2, (ox, oy),
+                              "terrain.origin_lonlat" if self.terrain.origin_from.startswith("origin_lonlat")
+                              else "terrain.origin")
             if self.terrain.classes is not None:
                 from hemob_mj.physics.soil_catalog import SOILS
                 self.terrain.classes.rows(PRESETS, SOILS)
