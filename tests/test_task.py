@@ -253,6 +253,15 @@ def test_compare_with_a_plugin_or_another_duration_keeps_off_the_studys_folder(t
     rc = main(["compare", "--quiet", "--check", "--duration", "15", "--out", str(out)])
     assert rc == 2 and "--force" in capsys.readouterr().err
     assert main(["compare", "--quiet", "--check", "--duration", "15", "--out", str(out), "--force"]) == 0
+    # results without a compare.json: its runs' folders count, not only summary.csv (a new
+    # user's run folder was overwritten without --force)
+    bare = tmp_path / "bare"
+    (bare / "optimized-asphalt-0").mkdir(parents=True)
+    (bare / "optimized-asphalt-0" / "summary.json").write_text("{}")
+    with pytest.raises(cli.BadInput, match="holds results of another run"):
+        cli.check_compare_out(bare, study, force=False)
+    cli.check_compare_out(bare, study, force=True)
+    cli.check_compare_out(tmp_path / "empty", study, force=False)
 
 
 def test_a_plugin_controller_gets_a_colour_of_its_own():

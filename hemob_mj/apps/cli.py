@@ -258,7 +258,8 @@ def check_compare_out(out: Path, params: dict, force: bool) -> None:
             return
         raise BadInput(f"--out: {out} holds another compare ({mark.name} differs); give another --out "
                        "or --force to overwrite it")
-    if (out / "summary.csv").exists() or (out / "report.md").exists():
+    if ((out / "summary.csv").exists() or (out / "report.md").exists()
+            or any(out.glob("*/summary.json")) or any(out.glob("*/run.mcap"))):      # its runs' folders
         raise BadInput(f"--out: {out} holds results of another run; give another --out or --force to overwrite them")
 
 
