@@ -55,6 +55,7 @@ def test_a_built_wheel_installs_into_a_fresh_venv_and_runs(tmp_path):
     (whl,) = wheels.glob("hemob-*.whl")
     names = zipfile.ZipFile(whl).namelist()
     assert "hemob_mj/plugin/libhemob_plugin.so" in names and "hemob_mj/plugin/_built_against.py" in names
+    assert {"hemob_mj/plugin/src/hemob.h", "hemob_mj/plugin/src/vehicle.c"} <= set(names)      # its sources
     assert not [n for n in names if "libmujoco" in n], "no second MuJoCo library in the wheel"
     assert "-linux_" in whl.name or "-macosx_" in whl.name, whl.name     # a platform wheel, not py3-none-any
     # a fresh venv with only hemob's wheel; its dependencies read from this environment's
