@@ -69,7 +69,8 @@ def test_the_hatching_and_its_legend_take_each_units_own_class_limit_and_one_hea
     seen = {}
 
     def savefig(fig, path, **kw):
-        seen["title"] = fig._suptitle.get_text().splitlines()[0]      # the second line: the key
+        (title,) = fig.texts                                            # the title above the panels
+        seen["title"] = title.get_text().splitlines()[0]                 # then the key
         seen["legend"] = [t.get_text() for ax in fig.axes if ax.get_legend()
                           for t in ax.get_legend().get_texts()]
     monkeypatch.setattr(matplotlib.figure.Figure, "savefig", savefig)

@@ -332,13 +332,19 @@ def draw_maps(spec, dem, units, maps, path: Path) -> str:
         fig.colorbar(gi, ax=axes[1, :].tolist(), shrink=0.85, label="ΔP(go)")
     outline = ("grey outlines: the units" if borders else
                f"units under {BORDER_MIN_PX:g} px at this scale, not outlined")
-    fig.suptitle(f"{spec.name}: {plural(int(units.valid.sum()), 'unit')} of {units.size:g} m, "
-                 f"{plural(spec.headings, 'heading')}\n"
-                 f"black: the 90 % line along the units' edges; grey lines: elevation every {step:g} m; {outline}; "
-                 "hillshade outside the valid units",
-                 fontsize=9)
+    import textwrap
+    width = int(fig.get_figwidth() * 13)          # characters of 9 pt text across the figure
+    head = f"{spec.name}: {plural(int(units.valid.sum()), 'unit')} of {units.size:g} m, " \
+           f"{plural(spec.headings, 'heading')}"
+    key = (f"black: the 90 % line along the units' edges; grey lines: elevation every {step:g} m; {outline}; "
+           "hillshade outside the valid units")
+    # the title and key above the panels, outside the constrained layout's box (which made
+    # too little room for a second line: it ran into the panels' titles); the saved image is
+    # the whole drawing, these and the legends below the panels included
+    fig.text(0.5, 1.015, "\n".join(textwrap.wrap(head, width) + textwrap.wrap(key, width)), ha="center",
+             va="bottom", fontsize=9)
     tmp = path.with_suffix(".part.png")
-    fig.savefig(tmp, dpi=dpi)
+    fig.savefig(tmp, dpi=dpi, bbox_inches="tight", pad_inches=0.1)
     plt.close(fig)
     tmp.replace(path)
     return path.name
