@@ -8,6 +8,8 @@
 //                the Torsen and clutch-pack differentials' friction limits
 //   indices.c    the mobility indices of a state (WMI, VMI, eta_vmp, ...)
 //   soil.c       the Bekker–Wong soil law (sinkage, ruts, shear) where a scenario sets a soil
+//   controllers.c the built-in HE-PTU controllers' laws (quasi-static choice of u, the adaptive
+//                estimator, the control instant): in C and tested, not yet called by the stages
 //   vehicle.c    the plugin: registration, state, and the stages of a step
 // Every law is a plain function of numbers, written op for op as the Python reference
 // (hemob_mj/physics/*.py) so that the two agree to rounding (built with -ffp-contract=off).
@@ -237,6 +239,75 @@ HM_API double hm_hard_ground(const hm_state* st, hm_state* next, int i, double v
 HM_API void hm_soil_tire(const hm_params* P, const hm_state* st, hm_state* next, int i, int row, double px,
                          double py, double defl, double rate, double omega, double r_w, double v_x, double v_y,
                          double dt, hm_soil_wheel* out);
+
+// controllers (controllers.c): the optimized HE-PTU controller's quasi-static choice of u among
+// its candidate ratios (hemob_mj/physics/quasistatic.py), the adaptive one's estimator
+// (controllers/adaptive.py) and the kernel's control instant (engine/kernel.py ctrl_instant).
+// In C and tested, not yet called by the plugin's stages.
+#define HM_MAX_CAND 64          // candidate ratios at most (the kernel's P_CAND has P_NCAND)
+#define HM_KCTRL_NONE 0
+#define HM_KCTRL_OPTIMIZED 1
+#define HM_KCTRL_ADAPTIVE 2
+typedef struct { double a_f, a_r, Tf_max, Tr_max, ras, g_f; } hm_qs_shared;
+typedef struct { double x, g[4]; int known; } hm_qs_root;
+typedef struct { int ok; double wmin, eta, p_slip, p_brake, Tf; } hm_qs_cand;
+typedef struct { int any_feas, i_wmi, i_ok; double best_wmi, best; } hm_choice;
+HM_API double hm_qs_slip(double f, double mu, double r_z, double k);
+HM_API double hm_qs_g(double s, double r);
+HM_API double hm_qs_axle_g(double T, const double r_z[4], const double mu[4], const double k[4],
+                           const double r_w[4], int i0);
+HM_API void hm_qs_setup(const double r_z[4], const double mu[4], const double k[4], const double r_w[4],
+                        double u_fd, double K, double u_lock, hm_qs_shared* out);
+HM_API double hm_qs_wheel_dg(double T, double r_z, double mu, double k, double r);
+HM_API void hm_qs_wheel_gdg(double T, double r_z, double mu, double k, double r, double out[2]);
+HM_API double hm_qs_h(double tf, const double r_z[4], const double mu[4], const double k[4], const double r_w[4],
+                      double f_total, double ub, double a_f, double a_r, double Tr_max);
+HM_API void hm_qs_solve(const double r_z[4], const double mu[4], const double k[4], const double r_w[4],
+                        double f_total, double ub, int iterations, double a_f, double a_r, double Tf_max,
+                        double Tr_max, double x0, hm_qs_root* out);
+HM_API double hm_qs_split(const double r_z[4], const double mu[4], const double k[4], const double r_w[4],
+                          double f_total, double ub, int iterations, double a_f, double a_r, double Tf_max,
+                          double Tr_max, double x0);
+HM_API void hm_qs_candidate(const double r_z[4], const double mu[4], const double k[4], const double r_w[4],
+                            double f_total, double ub, double u_fd, double K, double u_lock, int iterations,
+                            const hm_qs_shared* sh, double x0, hm_qs_cand* out);
+HM_API double hm_qs_guess(const double* u, int b, double x1, double x2);
+HM_API void hm_qs_heptu_batch(const double r_z[4], const double mu[4], const double k[4], const double r_w[4],
+                              double f_total, int n, const double* u, double u_fd, double K, double u_lock,
+                              int iterations, int* feasible, double* min_wmi, double* eta, double* p_slip,
+                              double* p_brake);
+HM_API void hm_choice_init(hm_choice* c);
+HM_API void hm_choice_step(int b, int ok, double wmin, double eta, double ps, double pb, int power,
+                           double brake_weight, double margin, hm_choice* c);
+HM_API double hm_choice_of(const double* u, const hm_choice* c);
+HM_API double hm_choose_among(int n, const double* u, const int* feasible, const double* min_wmi,
+                              const double* eta, const double* p_slip, const double* p_brake, int power,
+                              double brake_weight, double margin);
+HM_API double hm_qs_choose(const double r_z[4], const double mu[4], const double k[4], const double r_w[4],
+                           double f_total, int n, const double* u, double u_fd, double K, double u_lock,
+                           int iterations, int power, double brake_weight, double margin);
+HM_API void hm_ka_estimate(double th[8], double cov[16], const double slip[4], const double f_x[4],
+                           const double r_z[4], double lam, double s_min, double noise2);
+// the control instant's numbers, named as the kernel's P, S and O fields they come from
+typedef struct {
+  double kind;                          // HM_KCTRL_OPTIMIZED or HM_KCTRL_ADAPTIVE (P_KCTRL)
+  double soil;                          // 1: the oracle is the law at the wheel (P_SOIL)
+  double ctrl_dt, qs_tau;               // s, control period and demand filter
+  double r_w[4], u_fd, K, u_lock, u_max;
+  double qs_iter, qs_power, qs_bw, qs_margin;   // split iterations (0 Newton), 1 power objective, brake weight, WMI margin
+  double ka_lam, ka_smin, ka_noise2;    // the estimator's forgetting, slip threshold, noise^2
+  double n_cand, u[HM_MAX_CAND];        // the candidate ratios
+} hm_ctrl_params;
+typedef struct {
+  double theta[8], cov[16];             // S_THETA, S_PCOV: the adaptive estimates and covariances
+  double demand, demand_set, u_last, u_cmd;   // S_DEMAND, S_DSET, S_ULAST, S_UCMD
+} hm_ctrl_state;
+typedef struct {
+  double slip[4], f_x[4], r_z[4], mu[4], k[4], wpos[12];   // S_SLIP, O_FX, O_RZ, O_MU, O_K, O_WPOS
+  double f_demand;                      // N, the force demand of the instant (S_FDEM)
+} hm_ctrl_input;
+HM_API double hm_ctrl_instant(const hm_ctrl_params* p, const hm_grid* grid, const hm_ctrl_input* in,
+                              const hm_ctrl_state* st, hm_ctrl_state* next);
 
 // layout, for Python: "name:length,name:length,..." of each list
 HM_API const char* hm_layout(int which);   // 0 params, 1 state, 2 outputs
