@@ -84,6 +84,8 @@ def test_the_hatching_and_its_legend_take_each_units_own_class_limit_and_one_hea
     write_report(sp, dem, units, None, _maps(units, 0.5), tmp_path / "report.md", 0, 0.0, {}, 0)
     text = (tmp_path / "report.md").read_text()
     assert f"{int(units.valid.sum())} valid units of 100 m (of {units.gx.size}), 1 heading each." in text
+    # one driveline: no "others" to gain over it
+    assert "## By slope" in text and "Where the others gain" not in text
 
 
 def test_a_legend_of_more_than_four_limits_names_the_classes_at_the_ends_of_their_range():

@@ -624,7 +624,8 @@ def write_report(spec, dem, units, design, maps, path: Path, runs: int, wall: fl
         lines.append(f"| {d} | {_share(maps.p[d], units):.1%} | {np.mean(maps.p[d][ok]):.3f} | "
                      f"{np.mean(maps.v[d][ok]):.2f} | {np.mean(maps.se[d][ok]):.3f} |")
     lines += class_lines(spec, units, maps)
-    lines += ["", f"## Where the others gain over {first}", "",
+    heading = f"Where the others gain over {first}" if len(spec.drivelines) > 1 else "By slope"
+    lines += ["", f"## {heading}", "",
               "Share of the units of each slope class (the plane's steepest grade) at P(go) ≥ 90 %:", "",
               "| slope | units | " + " | ".join(spec.drivelines) + " |",
               "|---|---|" + "---|" * len(spec.drivelines)]
