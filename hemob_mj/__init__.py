@@ -61,7 +61,8 @@ def register_env() -> None:
     ``gymnasium.make``."""
     import gymnasium
     if ENV_ID not in gymnasium.registry:
-        gymnasium.register(id=ENV_ID, entry_point="hemob_mj.apps.env:HeptuEnv")
+        gymnasium.register(id=ENV_ID, entry_point="hemob_mj.apps.env:HeptuEnv",
+                           vector_entry_point="hemob_mj.apps.vec_env:HeptuVectorEnv")
 
 
 class _RegisterOnGymnasiumImport:

@@ -81,6 +81,7 @@ OBS_FIELDS = (("v_x", "v_y", "yaw_rate", "y", "yaw", "omega0", "t_in", "u_hept",
                "t_brake", "f_demand")
               + tuple(f"{q}_{w}" for q in ("omega", "slip", "f_x", "r_z") for w in ("FL", "FR", "RL", "RR")))
 REWARDS = ("eta_vmp", "progress", "efficiency")
+ENGINES = ("kernel", "plugin")  # the physics: hemob's numba kernel, or the MuJoCo engine plugin (hemob_mj.plugin)
 AGENT = "agent"                 # the agent's label, as a --controller's
 AXLES = ("front_axle", "rear_axle")
 
@@ -137,7 +138,7 @@ class HeptuEnv(gym.Env):
                  speed: float = 8.0, power: float = 30e3, reward: str = "eta_vmp",
                  action_period: float = 0.02, vehicle: str | None = None, render_mode: str | None = None,
                  width: int = 640, height: int = 480, driveline: str | None = None,
-                 front_axle: str | None = None, rear_axle: str | None = None):
+                 front_axle: str | None = None, rear_axle: str | None = None, engine: str = "kernel"):
         from hemob_mj.physics.terrain import PRESET_NAMES, load_scenario, preset_scenario
         from hemob_mj.inputs.vehicle import load_vehicle
         if reward not in REWARDS:
@@ -152,6 +153,14 @@ class HeptuEnv(gym.Env):
             raise ValueError(f"power: {power} is outside (0, 150000] W")
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"render_mode: {render_mode!r} is not None or 'rgb_array'")
+        if engine not in ENGINES:
+            raise ValueError(f"engine: {engine!r} is not one of {', '.join(map(repr, ENGINES))}")
+        if engine == "plugin":
+            from hemob_mj.apps.plugin_env import refuse_drivelines
+            refuse_drivelines(driveline, "engine='plugin'")
+            if render_mode is not None:
+                raise ValueError("render_mode: engine='plugin' does not render yet (use engine='kernel')")
+        self.engine = engine
         if driveline is not None and driveline not in DRIVELINES:
             raise ValueError(f"driveline: {driveline!r} is not one of {', '.join(DRIVELINES)} "
                              "(or None: the agent)")
@@ -183,19 +192,34 @@ class HeptuEnv(gym.Env):
         self.sim = None
         self._sim_seed = None
         self._renderer = None
+        self._world = None          # engine="plugin": the world (apps.plugin_env) and its MjData
+        if engine == "plugin":
+            self._build(0)          # the scene's refusals (a rolling start, a moving window) now
 
     # ---------------------------------------------------------------- episode
-    def _build(self, terrain_seed: int):
+    def _new_sim(self, terrain_seed: int):
+        """The kernel Simulation of terrain realization ``terrain_seed`` (its controller the
+        agent, ``self.agent``, or the built-in driveline's)."""
         from hemob_mj.engine.sim import Simulation
         from hemob_mj.physics.terrain import Terrain
         kind, speed, power = self.protocol_args
+        sc = self._scenario.model_copy(update={"seed": terrain_seed})
+        T = Terrain(sc, track=self.vehicle.geometry.track)
+        self.agent = _Agent()
+        return Simulation(self.vehicle, T, self.driveline or AGENT, Protocol(kind, speed=speed, power=power),
+                          controller=self.agent if self.driveline is None else None)
+
+    def _build(self, terrain_seed: int):
+        if self.engine == "plugin":
+            if self._world is None or self._world[0].scene.terrain_seed != terrain_seed:
+                from hemob_mj.apps.plugin_env import PluginScene, PluginWorld
+                scene = PluginScene(self, terrain_seed)
+                world = PluginWorld(self)
+                world.scene = scene
+                self._world = (world, mujoco_data(scene.model), np.zeros(scene.model.nu))
+            return
         if self.sim is None or self._sim_seed != terrain_seed:
-            sc = self._scenario.model_copy(update={"seed": terrain_seed})
-            T = Terrain(sc, track=self.vehicle.geometry.track)
-            self.agent = _Agent()
-            self.sim = Simulation(self.vehicle, T, self.driveline or AGENT,
-                                  Protocol(kind, speed=speed, power=power),
-                                  controller=self.agent if self.driveline is None else None)
+            self.sim = self._new_sim(terrain_seed)
             self._sim_seed = terrain_seed
             if self._renderer is not None:
                 self._renderer.close()
@@ -208,6 +232,8 @@ class HeptuEnv(gym.Env):
         super().reset(seed=seed)
         terrain_seed = int(seed) if seed is not None else int(self.np_random.integers(0, 2**31 - 1))
         self._build(terrain_seed)
+        if self.engine == "plugin":
+            return self._plugin_reset()
         sim = self.sim
         self._stops = Stops(None, end_x(sim.terrain.length, self.vehicle.geometry.wheelbase), immobile=True,
                             launch=sim.launch)
@@ -228,6 +254,8 @@ class HeptuEnv(gym.Env):
 
     def step(self, action):
         from hemob_mj.engine.sim import SimulationDiverged
+        if self.engine == "plugin":
+            return self._plugin_step(action)
         if self.sim is None:
             raise RuntimeError("step() before reset()")
         a = float(np.asarray(action, dtype=float).reshape(-1)[0])
@@ -263,6 +291,43 @@ class HeptuEnv(gym.Env):
         truncated = bool(not terminated and m.t >= self.duration - 1e-9)
         return observation(m), float(reward), terminated, truncated, self._info(m, immobile, at_end)
 
+    # ---------------------------------------------------------------- engine="plugin"
+    def _plugin_reset(self):
+        """The world's start state into its MjData; the first observation and info."""
+        import mujoco
+        from hemob_mj.apps.plugin_env import INTEGRATION
+        world, d, _ = self._world
+        scene = world.scene
+        mujoco.mj_resetData(scene.model, d)
+        mujoco.mj_setState(scene.model, d, scene.x0, INTEGRATION)
+        self._plugin_started = True
+        return world.reset(scene)
+
+    def _plugin_step(self, action):
+        """One action period: MuJoCo alone steps the plugin scene (mj_step), as
+        mujoco.batch.Batch steps a world of the vector environment (apps.vec_env)."""
+        import mujoco
+        from hemob_mj.apps.plugin_env import diverged_message, warning_count
+        if not getattr(self, "_plugin_started", False):
+            raise RuntimeError("step() before reset()")
+        world, d, ctrl = self._world
+        m = world.scene.model
+        world.controls(action, ctrl)
+        d.ctrl[:] = ctrl
+        n = self.steps_per_action
+        etas = np.empty(n)
+        eta_at = world.lay.eta
+        w0 = warning_count(d.warning)
+        diverged = None
+        for k in range(n):
+            mujoco.mj_step(m, d)
+            etas[k] = d.sensordata[eta_at]
+            if warning_count(d.warning) > w0:       # as mujoco.batch's rollout: it stops stepping
+                diverged = diverged_message(d.time, d.warning)
+                etas = ()                             # (reward 0: the episode ends)
+                break
+        return world.finish(d.time, d.sensordata, d.plugin_state, etas, diverged)
+
     # ---------------------------------------------------------------- rendering
     def render(self):
         if self.render_mode != "rgb_array" or self.sim is None:
@@ -277,3 +342,8 @@ class HeptuEnv(gym.Env):
         if self._renderer is not None:
             self._renderer.close()
             self._renderer = None
+
+
+def mujoco_data(model):
+    import mujoco
+    return mujoco.MjData(model)

@@ -256,16 +256,22 @@ class BindingMixin:
         return b
 
     def chassis_state(self):
-        sd = self.data.sensordata
-        q = sd[self.s_cquat]
-        roll, pitch, yaw = quat_to_euler(q)
-        vel = sd[self.s_cvel]
-        c, s = math.cos(yaw), math.sin(yaw)
-        v_x = c * vel[0] + s * vel[1]
-        v_y = -s * vel[0] + c * vel[1]
-        return sd[self.s_cpos].copy(), (roll, pitch, yaw), v_x, v_y, float(sd[self.s_cang][2])
+        return chassis_state(self.data.sensordata, self.s_cpos, self.s_cquat, self.s_cvel, self.s_cang)
 
     def shaft_kinetic_energy(self) -> float:
         """J, Σ ½·J·ω² of the driveline shafts (input, props or ring and carrier)."""
         w = self.data.qvel[self.shaft_dofs]
         return float(0.5 * np.sum(self.shaft_inertia * w * w))
+
+
+def chassis_state(sd, s_cpos, s_cquat, s_cvel, s_cang):
+    """The chassis from its sensors (``sd`` a sensordata vector, the others the sensors'
+    indices into it): position, (roll, pitch, yaw), V_x and V_y in the heading's frame and
+    the yaw rate; the kernel's Simulation and the plugin's environment read it so."""
+    q = sd[s_cquat]
+    roll, pitch, yaw = quat_to_euler(q)
+    vel = sd[s_cvel]
+    c, s = math.cos(yaw), math.sin(yaw)
+    v_x = c * vel[0] + s * vel[1]
+    v_y = -s * vel[0] + c * vel[1]
+    return sd[s_cpos].copy(), (roll, pitch, yaw), v_x, v_y, float(sd[s_cang][2])

@@ -1,0 +1,271 @@
+"""``hemob/HEPTU-v0`` on the engine plugin: one world's episode as MuJoCo alone steps it.
+
+The physics of a world is the plugin scene of its terrain realization
+(:func:`hemob_mj.plugin.scene.compile_plugin_scene`, ``drive="speed"`` or ``"power"``,
+``steer="wheels"``): ``mj_step`` alone runs the tires, soil, driveline, power unit, the
+driver's governor and its omega_0* at the control instants, the ring servo and brake; the
+agent's action is the scene's ``u_hept`` actuator. What Python does at each control instant
+is what :class:`~hemob_mj.engine.sim.Simulation` does in Python for a Python controller (the
+agent): it measures the state the step left (:class:`~hemob_mj.controllers.base.Measurement`,
+the plugin's outputs and MuJoCo's sensors), runs the driver's laws for the force demand and
+the immobility rule's "driving", and lane keeping (its Python law) for the steer servos'
+command of the period, which the kernel sets on both front wheels alike (the plugin's
+Ackermann steer would differ from the kernel's run by the Ackermann correction).
+
+:class:`PluginScene` is one terrain realization's compiled scene and start state;
+:class:`PluginWorld` one world's episode on it (reset, the period's controls, the period's
+results). ``HeptuEnv(engine="plugin")`` steps one world with an ``MjData`` loop,
+:class:`hemob_mj.apps.vec_env.HeptuVectorEnv` many on ``mujoco.batch.Batch``: the same code
+here gives both their observations, rewards and infos, so that they agree bit for bit.
+
+Quantities the plugin does not output and this module computes from MuJoCo's state and the
+plugin's outputs with hemob's own laws: the force demand of the coming instant (Eq. 1,
+``physics.driver.force_demand`` with the driver's ``driver_command``), the lane keeping
+steer (``controllers.lane_keeping``), the reward's sum of eta_vmp over the period's steps
+(the ``eta_vmp`` output of each step), the wheel positions (the ``<corner>_pos`` sensors).
+"""
+from __future__ import annotations
+
+import copy
+import math
+
+import mujoco
+import numpy as np
+
+from hemob_mj.controllers.base import Measurement
+from hemob_mj.engine.binding import chassis_state
+from hemob_mj.engine.errors import SimulationDiverged
+from hemob_mj.engine.task import DRIVE_OMEGA0, STOP_END, STOP_IMMOBILE, Stops, end_x
+from hemob_mj.physics.driver import driver_command, force_demand, target_speed
+from hemob_mj.physics.route import planned_speed
+
+INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
+CORNERS = ("FL", "FR", "RL", "RR")
+
+
+def refuse_drivelines(driveline, what: str) -> None:
+    """The plugin engine runs the agent (its HE-PTU's u commanded) only, for now."""
+    if driveline is not None:
+        raise ValueError(f"driveline: {what} runs the agent (the HE-PTU's u commanded) on the engine plugin; "
+                         f"driveline={driveline!r} is not in the plugin yet (the built-in optimized and "
+                         "adaptive controllers and torque vectoring are being added to it): use engine='kernel' "
+                         "(gymnasium.make) for the built-in drivelines")
+
+
+class SceneLayout:
+    """Where a plugin scene keeps what the environment reads and writes: sensor indices,
+    the plugin's outputs and state fields, the actuators (the same for every terrain
+    realization of one environment: their scenes differ in numbers only)."""
+
+    def __init__(self, m: mujoco.MjModel):
+        from hemob_mj.plugin import layout
+
+        def sens(n):
+            i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SENSOR, n)
+            return np.arange(m.sensor_adr[i], m.sensor_adr[i] + m.sensor_dim[i])
+        self.s_cpos, self.s_cquat = sens("chassis_pos"), sens("chassis_quat")
+        self.s_cvel, self.s_cang = sens("chassis_linvel"), sens("chassis_angvel")
+        self.s_pos = np.stack([sens(f"{c}_pos") for c in CORNERS])
+        hem = int(m.sensor("hemob").adr[0])
+        self.out = {k: (hem + o, n) for k, (o, n) in layout("outputs").items()}
+        self.eta = self.out["eta_vmp"][0]
+        self.st = layout("state")
+        act = {m.actuator(i).name: i for i in range(m.nu)}
+        self.a_drive = act["speed"] if "speed" in act else act["power"]
+        self.a_u, self.a_steer = act["u_hept"], (act["FL_steer"], act["FR_steer"])
+        self.nu = m.nu
+        self.nstate = mujoco.mj_stateSize(m, INTEGRATION)
+
+    def o(self, sd, name):
+        a, n = self.out[name]
+        return float(sd[a]) if n == 1 else sd[a:a + n].copy()
+
+    def s(self, ps, name):
+        a, n = self.st[name]
+        return float(ps[a]) if n == 1 else ps[a:a + n].copy()
+
+
+class PluginScene:
+    """One terrain realization of an environment as the plugin drives it: the compiled
+    scene, its start state (``mjSTATE_INTEGRATION``: the kernel Simulation's reset state,
+    the plugin's state fresh but for the ratio, which hemob starts at 1), and the first
+    control instant as the kernel Simulation's Python side takes it (its Measurement and the
+    driver's and lane keeping's state after it). The kernel Simulation that builds it is
+    not kept (its scene and maps would double a world's memory)."""
+
+    def __init__(self, env, terrain_seed: int):
+        from hemob_mj.plugin.scene import compile_plugin_scene
+        sim = env._new_sim(terrain_seed)
+        self.terrain_seed = terrain_seed
+        m = compile_plugin_scene(sim, steer="wheels", drive=env.protocol_args[0])
+        if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
+            m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+        self.model = m
+        self.layout = lay = SceneLayout(m)
+        d, sd = mujoco.MjData(m), sim.data
+        d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
+        d.plugin_state[lay.st["u_ref"][0]] = sim.u_ref
+        self.x0 = np.empty(lay.nstate)
+        mujoco.mj_getState(m, d, self.x0, INTEGRATION)
+        # the first instant, Python's side of it (the kernel env's reset observes the same)
+        self.meas0 = sim.begin_control()
+        self.ind0 = {k: float(v) if np.ndim(v) == 0 else np.array(v) for k, v in sim.indices().items()}
+        self.energy0 = float(sim.energy_in)
+        self.driver0 = (sim.omega0_cmd, sim.steer_cmd, sim._vx_prev, sim._vstar_prev)
+        self.steering = copy.deepcopy(sim.steering)          # its state after the first instant
+        self.route = sim.route
+        self.end = end_x(sim.terrain.length, env.vehicle.geometry.wheelbase)
+        self.launch = sim.launch
+        self.start_speed = sim.start_speed
+
+
+class PluginWorld:
+    """One world's episode on a :class:`PluginScene`: ``reset`` gives the first observation
+    and info and the state to start from, ``controls`` the period's MuJoCo controls for an
+    action, ``finish`` the period's observation, reward, termination and info from the
+    state the period's steps left (``sd``, ``ps``: its sensordata and plugin_state, ``t``
+    its time) and the eta_vmp output of each of its steps."""
+
+    def __init__(self, env):
+        self.env = env
+        self.scene = None
+
+    # ------------------------------------------------------------------ episode
+    def reset(self, scene: PluginScene):
+        env = self.env
+        self.scene = scene
+        self.lay = scene.layout
+        self.steering = copy.deepcopy(scene.steering)
+        self.omega0_cmd, self.steer_cmd, self.vx_prev, self.vstar_prev = scene.driver0
+        self.stops = Stops(None, scene.end, immobile=True, launch=scene.launch)
+        self.diverged = None
+        self.eta_sum = 0.0
+        self.energy_in = scene.energy0
+        self.u = 1.0
+        m = scene.meas0
+        self.x_last = m.x
+        self.stops.check(m.t, m.x, self.driving())
+        ind = scene.ind0
+        return env_observation(m), self._info(m, ind["eta_vmp"], ind["vmi"], float(np.min(ind["wmi"])))
+
+    def driving(self) -> bool:
+        """Whether the power unit is commanded to drive (Simulation.driving's rule)."""
+        kind, _, power = self.env.protocol_args
+        return self.omega0_cmd > DRIVE_OMEGA0 or (kind == "power" and power > 0)
+
+    def controls(self, action, ctrl: np.ndarray) -> None:
+        """The period's controls into ``ctrl`` (the model's nu): the protocol's drive
+        command, the agent's ratio (clipped to [u_lock, u_max]; 1 where not finite, as the
+        kernel environment) and lane keeping's steer on both front wheels."""
+        env = self.env
+        a = float(np.asarray(action, dtype=float).reshape(-1)[0])
+        d = env.vehicle.driveline
+        self.u = min(max(a, d.u_lock), d.u_max) if math.isfinite(a) else 1.0
+        kind, speed, power = env.protocol_args
+        lay = self.lay
+        ctrl[lay.a_drive] = speed if kind == "speed" else power
+        ctrl[lay.a_u] = self.u
+        ctrl[lay.a_steer[0]] = ctrl[lay.a_steer[1]] = self.steer_cmd
+
+    def finish(self, t: float, sd: np.ndarray, ps: np.ndarray, etas: np.ndarray, diverged: str | None):
+        """(observation, reward, terminated, truncated, info) of the period just stepped."""
+        env, lay = self.env, self.lay
+        x0, e0, eta0 = self.x_last, self.energy_in, self.eta_sum
+        for e in etas:                       # as the kernel sums them: the finite values, in order
+            if math.isfinite(e):
+                self.eta_sum += float(e)
+        self.energy_in = lay.s(ps, "e_in")
+        if diverged is None and not (np.all(np.isfinite(sd)) and np.all(np.isfinite(ps))):
+            diverged = str(SimulationDiverged(t, "non-finite MuJoCo or plugin state"))
+        if diverged is not None:
+            self.diverged = diverged
+            m = self._measurement(t, sd, ps, None)
+            obs = np.nan_to_num(env_observation(m), nan=0.0, posinf=0.0, neginf=0.0)
+            return obs, 0.0, True, False, self._info_of(m, sd)
+        m = self._instant(t, sd, ps)
+        self.x_last = m.x
+        dx = m.x - x0
+        if env.reward_kind == "eta_vmp":
+            reward = (self.eta_sum - eta0) / env.steps_per_action
+        elif env.reward_kind == "progress":
+            reward = dx
+        else:
+            reward = dx / max((self.energy_in - e0) / 1e3, 1e-3)
+        why = self.stops.check(m.t, m.x, self.driving())
+        immobile, at_end = why == STOP_IMMOBILE, why == STOP_END
+        terminated = bool(immobile or at_end)
+        truncated = bool(not terminated and m.t >= env.duration - 1e-9)
+        return env_observation(m), float(reward), terminated, truncated, self._info_of(m, sd, immobile, at_end)
+
+    # ------------------------------------------------------------------ the control instant
+    def _instant(self, t, sd, ps) -> Measurement:
+        """Python's side of the control instant about to come, as Simulation._measure takes
+        it: the driver's omega_0* and acceleration (the immobility rule's "driving", the
+        force demand), the Measurement, lane keeping's steer of the period."""
+        env, lay, scene = self.env, self.lay, self.scene
+        kind, speed, _ = env.protocol_args
+        a_des = None
+        if kind in ("speed", "power"):
+            ramp = env.vehicle.power_unit.ramp_time
+            v_star = target_speed(t, speed, ramp, scene.start_speed)
+            if not scene.route.default:
+                v_star = min(v_star, planned_speed(scene.route.table, int(lay.s(ps, "route_idx")),
+                                                   lay.s(ps, "s_route") + self.steering.a))
+            self.omega0_cmd, a = driver_command(v_star, math.nan if self.vstar_prev is None else self.vstar_prev,
+                                                kind == "speed" or t < ramp, lay.o(sd, "r_a_star0"),
+                                                env.vehicle.sim.control_period)
+            a_des = None if math.isnan(a) else a
+            self.vstar_prev = v_star
+        m = self._measurement(t, sd, ps, a_des)
+        cmd = self.steering.update(m, None)
+        if cmd.steer is not None:
+            self.steer_cmd = cmd.steer
+        return m
+
+    def _measurement(self, t, sd, ps, a_des) -> Measurement:
+        """Simulation.measurement of the plugin's state: what the agent is handed."""
+        env, lay = self.env, self.lay
+        pos, (_roll, _pitch, yaw), v_x, v_y, r = chassis_state(sd, lay.s_cpos, lay.s_cquat, lay.s_cvel, lay.s_cang)
+        f_x = lay.o(sd, "f_x")
+        nan = math.nan
+        f_demand = force_demand(f_x, env.vehicle.total_mass, nan if a_des is None else a_des, v_x,
+                                nan if self.vx_prev is None else self.vx_prev, env.vehicle.sim.control_period)
+        self.vx_prev = v_x
+        wp = sd[lay.s_pos]
+        return Measurement(
+            t=float(t), x=float(pos[0]), y=float(pos[1]), yaw=yaw, v_x=v_x, v_y=v_y, yaw_rate=r,
+            omega0=lay.o(sd, "omega0"), t_in=lay.o(sd, "t_in"), omega=lay.o(sd, "omega"), slip=lay.s(ps, "slip"),
+            f_x=f_x, r_z=lay.o(sd, "r_z"), wheel_x=wp[:, 0].copy(), wheel_y=wp[:, 1].copy(),
+            u_hept=lay.o(sd, "u_meas"), omega_ring=lay.o(sd, "omega_ring"), t_brake=lay.o(sd, "t_brake"),
+            f_demand=f_demand)
+
+    # ------------------------------------------------------------------ info
+    def _info_of(self, m, sd, immobilized=False, course_end=False):
+        lay = self.lay
+        return self._info(m, lay.o(sd, "eta_vmp"), lay.o(sd, "vmi"), float(np.min(lay.o(sd, "wmi"))),
+                          immobilized, course_end)
+
+    def _info(self, m, eta, vmi, min_wmi, immobilized=False, course_end=False) -> dict:
+        """HeptuEnv's info dict (INFO_KEYS), of the plugin's state."""
+        return {"t": float(m.t), "x": float(m.x), "v_x": float(m.v_x),
+                "u_hept": None if m.u_hept is None else float(m.u_hept),
+                "eta_vmp": float(eta), "vmi": float(vmi), "min_wmi": float(min_wmi),
+                "energy_in": float(self.energy_in), "terrain_seed": self.scene.terrain_seed,
+                "driveline": self.env.label, "immobilized": bool(immobilized), "course_end": bool(course_end),
+                "diverged": self.diverged}
+
+
+def env_observation(m: Measurement) -> np.ndarray:
+    from hemob_mj.apps.env import observation
+    return observation(m)
+
+
+def warning_count(warning) -> int:
+    """The sum of MuJoCo's warning counters (an MjData's ``warning`` or one batch row)."""
+    if isinstance(warning, np.ndarray):
+        return int(np.asarray(warning)[..., 0].sum())
+    return int(sum(w.number for w in warning))
+
+
+def diverged_message(t: float, warning) -> str:
+    return str(SimulationDiverged(t, "MuJoCo warning"))
