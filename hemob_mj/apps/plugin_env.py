@@ -263,8 +263,8 @@ def env_observation(m: Measurement) -> np.ndarray:
 def warning_count(warning) -> int:
     """The sum of MuJoCo's warning counters (an MjData's ``warning`` or one batch row)."""
     if isinstance(warning, np.ndarray):
-        return int(np.asarray(warning)[..., 0].sum())
-    return int(sum(w.number for w in warning))
+        return int(warning[..., 0].sum())
+    return int(warning.number.sum())
 
 
 def diverged_message(t: float, warning) -> str:

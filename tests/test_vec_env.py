@@ -1,0 +1,133 @@
+"""Many worlds at once: hemob/HEPTU-v0 on the engine plugin, one world (HeptuEnv(engine=
+"plugin"), an MjData loop) and many (make_vec's vector_entry_point, mujoco.Batch), against
+each other bit for bit and against the kernel's single environment (docs/environment.md)."""
+from __future__ import annotations
+
+import os
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import hemob_mj  # noqa: F401 — registers the environment
+from hemob_mj.apps.env import INFO_KEYS, OBS_FIELDS, HeptuEnv
+
+
+def _vec(n, **kw):
+    return gym.make_vec("hemob/HEPTU-v0", num_envs=n, vectorization_mode="vector_entry_point", **kw)
+
+
+def test_the_vector_env_is_n_single_plugin_envs_bit_for_bit():
+    """Three worlds on two threads, each its own terrain realization, through two autoresets
+    (duration 0.4 s: 20 action periods; the next episodes draw their seeds from each world's
+    generator): observations, rewards, terminations, truncations and every info array equal
+    gymnasium's SyncVectorEnv of HeptuEnv(engine="plugin") with the same seeds, bit for bit."""
+    kw = dict(terrain="soil", duration=0.4)
+    n = 3
+    vec = _vec(n, nthread=2, **kw)
+    ref = gym.make_vec("hemob/HEPTU-v0", num_envs=n, vectorization_mode="sync", engine="plugin", **kw)
+    assert vec.unwrapped.batch.nthread == 2
+    assert vec.single_observation_space == ref.single_observation_space
+    assert vec.single_action_space == ref.single_action_space
+    (oa, ia), (ob, ib) = vec.reset(seed=11), ref.reset(seed=11)
+    assert np.array_equal(oa, ob) and oa.shape == (n, len(OBS_FIELDS)) and oa.dtype == np.float32
+    assert set(INFO_KEYS) <= set(ia) and ia.keys() == ib.keys()
+    assert all(np.array_equal(ia[k], ib[k]) for k in ia)
+    assert list(ia["terrain_seed"]) == [11, 12, 13]
+    # each world its own terrain: its own model's maps
+    models = vec.unwrapped.batch.models
+    assert len({id(m) for m in models}) == n
+    assert not np.array_equal(models[0].numeric("hemob_maps").data, models[1].numeric("hemob_maps").data)
+    rng = np.random.default_rng(1)
+    ends, seen = 0, []
+    for t in range(45):
+        act = rng.uniform(0.9, 1.3, (n, 1)).astype(np.float32)      # beyond the box too: clipped alike
+        ra, rb = vec.step(act), ref.step(act)
+        for x, y in zip(ra[:4], rb[:4]):
+            assert np.array_equal(x, y), t
+        assert ra[4].keys() == rb[4].keys()
+        for k in ra[4]:
+            assert np.array_equal(ra[4][k], rb[4][k]), (t, k)
+        ends += int(ra[3].all())
+        seen.append(ra[0])
+    assert ends == 2, "both episodes truncated at duration, then reset"
+    seen = np.array(seen)
+    assert np.isfinite(seen).all() and not np.array_equal(seen[:, 0], seen[:, 1])
+    iv = OBS_FIELDS.index("v_x")
+    assert seen[18, :, iv].min() > 0.2, "the worlds drive off (the driver ramps V* over 3 s)"
+    vec.close()
+    ref.close()
+
+
+IT_IN, IT_BRAKE = OBS_FIELDS.index("t_in"), OBS_FIELDS.index("t_brake")
+
+
+def _obs_excess(a, b):
+    """How far two float32 observations differ beyond one float32 step of each value (the
+    float64 values a rounding apart can round to neighbouring float32s), relative to
+    max(|value|, 1); the ring brake's torque relative to the power unit's torque too: it is
+    a friction row's force out of the constraint solve, whose rounding scales with the
+    driveline's torques, not with its own small value (the plugin's tests scale the
+    differentials' torques so)."""
+    a64, b64 = a.astype(np.float64), b.astype(np.float64)
+    step = np.spacing(np.maximum(np.abs(a), np.abs(b))).astype(np.float64)
+    scale = np.maximum(np.abs(a64), 1.0)
+    scale[IT_BRAKE] = max(scale[IT_BRAKE], abs(a64[IT_IN]))
+    return float(np.max(np.maximum(np.abs(a64 - b64) - step, 0.0) / scale))
+
+
+@pytest.mark.parametrize("terrain,protocol,axle", [("soil", "speed", None), ("meadow", "power", "torsen")])
+def test_the_plugin_env_is_the_kernel_env_to_rounding(terrain, protocol, axle):
+    """300 action periods (6000 physics steps) of HeptuEnv(engine="plugin") against the
+    kernel's env under the same seed and actions. The plugin's step is the kernel's to
+    1e-12 (tests/test_plugin_scene.py: from the same state, one step each); over 6000 steps
+    that rounding grows chaotically only where the dynamics amplifies it, and here measures
+    1e-13 in the rewards and x: so the float64 rewards and infos within 1e-9 (relative,
+    of values above 1), and the float32 observation the same beyond one float32 step of
+    each value (values a rounding apart round to neighbouring float32s; the float32 step
+    of a value near 0 is far below 1e-9). Reset, terminations and truncations equal."""
+    kw = dict(terrain=terrain, duration=10.0, protocol=protocol, rear_axle=axle)
+    ek, ep = HeptuEnv(**kw), HeptuEnv(engine="plugin", **kw)
+    (ok, ik), (op, ip) = ek.reset(seed=3), ep.reset(seed=3)       # the first instant: the same code
+    assert np.array_equal(ok, op) and ik == ip
+    assert ip["driveline"] == ("agent" if axle is None else "agent+torsen-rear")
+    rng = np.random.default_rng(0)
+    worst_obs, worst = 0.0, {}
+    for _ in range(300):
+        a = np.array([rng.uniform(0.95, 1.25)], np.float32)
+        rk, rp = ek.step(a), ep.step(a)
+        worst_obs = max(worst_obs, _obs_excess(rk[0], rp[0]))
+        assert rk[2:4] == rp[2:4]
+        pairs = [("reward", rk[1], rp[1])] + [(k, rk[4][k], rp[4][k]) for k in ("t", "x", "v_x", "u_hept", "eta_vmp",
+                                                                               "vmi", "min_wmi", "energy_in")]
+        for k, x, y in pairs:
+            worst[k] = max(worst.get(k, 0.0), abs(x - y) / max(abs(x), 1.0))
+        assert {k: rk[4][k] for k in ("terrain_seed", "driveline", "immobilized", "course_end", "diverged")} == \
+            {k: rp[4][k] for k in ("terrain_seed", "driveline", "immobilized", "course_end", "diverged")}
+    assert worst_obs < 1e-9 and max(worst.values()) < 1e-9, (worst_obs, worst)
+    assert rp[4]["x"] > 30.0, "the run is under way"
+    print(f"worst: observation {worst_obs:.1e} beyond a float32 step, reward/infos {max(worst.values()):.1e}", worst)
+
+
+def test_the_default_threads_are_the_cpus_the_process_may_use():
+    vec = _vec(4, terrain="asphalt", duration=0.1)
+    cpus = len(os.sched_getaffinity(0))
+    assert vec.unwrapped.nthread == cpus
+    assert vec.unwrapped.batch.nthread == min(cpus, 4)        # (the batch runs no more threads than worlds)
+    vec.close()
+
+
+def test_what_the_plugin_engine_refuses():
+    """The built-in drivelines (optimized, adaptive, the baselines) and torque vectoring are
+    not in the plugin yet: ValueError naming the keyword, from the vector env and from
+    engine="plugin"; an unknown engine names engine."""
+    for make in (lambda **kw: _vec(2, **kw), lambda **kw: HeptuEnv(engine="plugin", **kw)):
+        for name in ("optimized", "adaptive", "locked"):
+            with pytest.raises(ValueError, match="driveline"):
+                make(terrain="asphalt", driveline=name)
+        with pytest.raises(ValueError, match="vectoring"):
+            make(terrain="asphalt", rear_axle="vectoring")
+    with pytest.raises(ValueError, match="engine"):
+        HeptuEnv(engine="numpy")
+    with pytest.raises(ValueError, match="num_envs"):
+        _vec(0, terrain="asphalt")
