@@ -171,9 +171,9 @@ class PluginWorld:
         """(observation, reward, terminated, truncated, info) of the period just stepped."""
         env, lay = self.env, self.lay
         x0, e0, eta0 = self.x_last, self.energy_in, self.eta_sum
-        for e in etas:                       # as the kernel sums them: the finite values, in order
+        for e in np.asarray(etas, float).tolist():    # as the kernel sums them: the finite values, in order
             if math.isfinite(e):
-                self.eta_sum += float(e)
+                self.eta_sum += e
         self.energy_in = lay.s(ps, "e_in")
         if diverged is None and not (np.all(np.isfinite(sd)) and np.all(np.isfinite(ps))):
             diverged = str(SimulationDiverged(t, "non-finite MuJoCo or plugin state"))

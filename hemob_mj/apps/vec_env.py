@@ -135,10 +135,11 @@ class HeptuVectorEnv(gym.vector.VectorEnv):
                                  "with a True value")
         if not self._started and not mask.all():
             raise RuntimeError("reset: the first reset resets every world (no reset_mask)")
-        infos = {}
+        rows = []
         for i in np.flatnonzero(mask):
             self._obs[i], info = self._reset_world(int(i), seeds[i], options)
-            infos = self._add_info(infos, info, int(i))
+            rows.append((int(i), info))
+        infos = self._infos(rows)
         self._autoreset[mask] = False
         self._models_changed()
         self._started = True
@@ -154,12 +155,12 @@ class HeptuVectorEnv(gym.vector.VectorEnv):
         rewards = np.zeros(self.num_envs)
         terms = np.zeros(self.num_envs, bool)
         truncs = np.zeros(self.num_envs, bool)
-        infos = {}
+        rows = []
         # the worlds that ended on the step before start their next episode (the action ignored)
         again = np.flatnonzero(self._autoreset)
         for i in again:
             self._obs[i], info = self._reset_world(int(i), None)
-            infos = self._add_info(infos, info, int(i))
+            rows.append((int(i), info))
         if len(again):
             self._models_changed()
         run = np.flatnonzero(~self._autoreset).astype(np.int32)
@@ -182,10 +183,35 @@ class HeptuVectorEnv(gym.vector.VectorEnv):
                 obs, rewards[i], terms[i], truncs[i], info = w.finish(float(t_now[i]), sd_now[i], ps_now[i],
                                                                          etas, diverged)
                 self._obs[i] = obs
-                infos = self._add_info(infos, info, int(i))
+                rows.append((int(i), info))
+        infos = self._infos(rows)
         self._autoreset = np.zeros(self.num_envs, bool)
         self._autoreset[run] = terms[run] | truncs[run]
         return self._obs.copy(), rewards, terms, truncs, infos
+
+    def _infos(self, rows) -> dict:
+        """The worlds' info dicts ((world, info) pairs, each of HeptuEnv's INFO_KEYS) as one
+        vector info dict: what gymnasium's VectorEnv._add_info gives world by world (each
+        key an array of the type of its first value, an object array for None and str, and
+        its mask ``_key``), built a key at a time."""
+        out = {}
+        if not rows:
+            return out
+        idx = np.array([i for i, _ in rows])
+        for key in rows[0][1]:
+            vals = [info[key] for _, info in rows]
+            first = vals[0]
+            if type(first) in (int, float, bool) or issubclass(type(first), np.number):
+                arr = np.zeros(self.num_envs, dtype=type(first))
+                arr[idx] = vals
+            else:
+                arr = np.full(self.num_envs, None, dtype=object)
+                for i, v in zip(idx, vals):
+                    arr[i] = v
+            mask = np.zeros(self.num_envs, dtype=np.bool_)
+            mask[idx] = True
+            out[key], out[f"_{key}"] = arr, mask
+        return out
 
     def close_extras(self, **kwargs):
         self._scenes.clear()
