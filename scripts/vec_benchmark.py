@@ -7,7 +7,8 @@ the ratios docs/performance.md gives.
 
 An env step is one world's action period (0.02 s, 20 physics steps). Each world runs its
 own terrain realization (seeds 0..N-1). Each configuration times ``--steps`` steps of
-every world after ``--warm`` (from t = 2 s to 4 s by default: driving, not launching);
+every world after ``--warm`` (from t = 2 s by default: driving, not launching), the
+fastest of ``--repeat`` blocks;
 the load average before and after is printed (on a shared machine, say it with the numbers).
 """
 from __future__ import annotations
@@ -28,13 +29,18 @@ def rss_mb() -> float:
     return float("nan")
 
 
-def timed(step, steps: int, warm: int) -> float:
+def timed(step, steps: int, warm: int, repeat: int) -> float:
+    """Seconds of ``steps`` calls: the fastest of ``repeat`` blocks, one after the other
+    (on a shared machine the slower blocks are the other users' load)."""
     for _ in range(warm):                   # past the launch: the timed steps drive at speed
         step()
-    t0 = time.perf_counter()
-    for _ in range(steps):
-        step()
-    return time.perf_counter() - t0
+    best = float("inf")
+    for _ in range(repeat):
+        t0 = time.perf_counter()
+        for _ in range(steps):
+            step()
+        best = min(best, time.perf_counter() - t0)
+    return best
 
 
 MEMORY = r"""
@@ -68,8 +74,9 @@ def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--n", type=int, nargs="+", default=[1, 16, 64])
     ap.add_argument("--threads", type=int, nargs="+", default=[1, 2])
-    ap.add_argument("--steps", type=int, default=100, help="env steps of each world timed per configuration")
+    ap.add_argument("--steps", type=int, default=40, help="env steps of each world in a timed block")
     ap.add_argument("--warm", type=int, default=100, help="env steps before (2 s: past the launch)")
+    ap.add_argument("--repeat", type=int, default=3, help="timed blocks of --steps; the fastest counts")
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--terrain", default="soil")
     a = ap.parse_args(argv)
@@ -84,7 +91,7 @@ def main(argv=None) -> int:
     for engine in ("kernel", "plugin"):
         env = HeptuEnv(engine=engine, **kw)
         env.reset(seed=0)
-        dt = timed(lambda: env.step(act1), a.steps, a.warm)
+        dt = timed(lambda: env.step(act1), a.steps, a.warm, a.repeat)
         single[engine] = a.steps / dt
         print(f"single env, engine={engine}: {single[engine]:8.1f} env steps/s")
         env.close()
@@ -95,22 +102,31 @@ def main(argv=None) -> int:
     for n in a.n:
         for th in a.threads:
             gc.collect()
-            base_mb = rss_mb()
             vec = gym.make_vec("hemob/HEPTU-v0", num_envs=n, vectorization_mode="vector_entry_point",
                                nthread=th, **kw)
             t0 = time.perf_counter()
             vec.reset(seed=0)
             build = time.perf_counter() - t0
-            mem = rss_mb() - base_mb
             act = np.full((n, 1), 1.05, np.float32)
-            steps = a.steps
-            dt = timed(lambda: vec.step(act), steps, a.warm)
-            rates[n, th] = n * steps / dt
+            b = vec.unwrapped.batch
+            rollout, physics = b.rollout, [0.0, 0]
+
+            def timed_rollout(*args, **kwargs):      # the batch's share: MuJoCo's threads
+                t1 = time.perf_counter()
+                out = rollout(*args, **kwargs)
+                physics[0] += time.perf_counter() - t1
+                physics[1] += 1
+                return out
+            for _ in range(a.warm):
+                vec.step(act)
+            b.rollout = timed_rollout
+            dt = timed(lambda: vec.step(act), a.steps, 0, a.repeat)
+            rates[n, th] = n * a.steps / dt
             print(f"vector env N = {n:3d}, T = {th}: {rates[n, th]:8.1f} env steps/s "
-                  f"({dt / steps * 1e3:7.1f} ms a step of all worlds); reset (building {n} scenes) "
-                  f"{build:.1f} s; memory {mem:.0f} MB above the process before ({mem / n:.1f} MB a world)")
+                  f"({dt / a.steps * 1e3:6.1f} ms a step of all worlds; Batch.rollout's mean "
+                  f"{physics[0] / physics[1] * 1e3:6.1f} ms of it); reset (building {n} scenes) {build:.1f} s")
             vec.close()
-            del vec
+            del vec, b
     n = max(a.n)
     add, whole = memory(n, a.terrain, a.duration)
     print(f"memory, N = {n} (a fresh process): {add:.0f} MB for the vector env ({add / n:.1f} MB a world), "

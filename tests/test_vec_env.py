@@ -127,6 +127,8 @@ def test_what_the_plugin_engine_refuses():
                 make(terrain="asphalt", driveline=name)
         with pytest.raises(ValueError, match="vectoring"):
             make(terrain="asphalt", rear_axle="vectoring")
+        with pytest.raises(ValueError, match="action_period"):
+            make(terrain="asphalt", action_period=0.04)
     with pytest.raises(ValueError, match="engine"):
         HeptuEnv(engine="numpy")
     with pytest.raises(ValueError, match="num_envs"):

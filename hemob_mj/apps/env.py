@@ -55,6 +55,14 @@ Drivelines (docs/drivelines.md), to set an agent beside the differentials real 4
   observation's ``u_hept`` reads 1, ``omega_ring`` and ``t_brake`` 0). ``None`` (default): the
   agent. The axle keywords compose with the agent or an HE-PTU name only.
 
+Physics (``engine=``): ``"kernel"`` (default), hemob's numba kernel around MuJoCo's step;
+``"plugin"``, the MuJoCo engine plugin's scene, which ``mj_step`` alone drives
+(hemob_mj.apps.plugin_env): the same episode to rounding (rewards and infos within 1e-9 over
+hundreds of periods, a test), the agent only (``driveline=`` and torque vectoring raise
+ValueError), no rendering. Many worlds at once on ``mujoco.Batch``:
+``gymnasium.make_vec("hemob/HEPTU-v0", num_envs=N, vectorization_mode="vector_entry_point",
+nthread=T)`` (hemob_mj.apps.vec_env), world i bit for bit ``engine="plugin"`` with its seed.
+
 ``info`` (reset and every step, the same keys, :data:`INFO_KEYS`): ``t`` (s), ``x`` (m),
 ``v_x`` (m/s), ``u_hept`` (the measured ratio), ``eta_vmp``, ``vmi``, ``min_wmi`` (the
 indices now), ``energy_in`` (J since reset), ``terrain_seed``, ``driveline`` (the run's
@@ -175,6 +183,10 @@ class HeptuEnv(gym.Env):
             raise ValueError(f"action_period: must be a multiple of the physics step {dt:g} s, "
                              f"got {action_period}")
         self.steps_per_action = n
+        if engine == "plugin" and n != self.vehicle.sim.steps(self.vehicle.sim.control_period, "control_period"):
+            # (the instants inside a longer period would need Python's side between them)
+            raise ValueError(f"action_period: engine='plugin' holds an action for one control period "
+                             f"({self.vehicle.sim.control_period:g} s) so far, got {action_period}")
         self.duration, self.reward_kind, self.render_mode = float(duration), reward, render_mode
         self.size = (width, height)
         self.protocol_args = (protocol, speed, power)
