@@ -133,3 +133,30 @@ def test_what_the_plugin_engine_refuses():
         HeptuEnv(engine="numpy")
     with pytest.raises(ValueError, match="num_envs"):
         _vec(0, terrain="asphalt")
+
+
+def test_a_diverging_world_ends_alone_as_its_single_env_does():
+    """A world whose state goes non-finite (a NaN written into its velocity): MuJoCo warns,
+    the batch stops stepping it, and its step ends the episode (terminated, reward 0,
+    info["diverged"] the message) as HeptuEnv(engine="plugin")'s does, bit for bit; the
+    other world drives on, and the step after resets the diverged one."""
+    kw = dict(terrain="asphalt", duration=1.0)
+    vec = _vec(2, nthread=2, **kw)
+    ref = gym.make_vec("hemob/HEPTU-v0", num_envs=2, vectorization_mode="sync", engine="plugin", **kw)
+    vec.reset(seed=0)
+    ref.reset(seed=0)
+    act = np.ones((2, 1), np.float32)
+    for _ in range(3):
+        vec.step(act)
+        ref.step(act)
+    vec.unwrapped.batch.bind("qvel")[1, 0] = np.nan
+    ref.envs[1].unwrapped._world[1].qvel[0] = np.nan
+    with pytest.warns(RuntimeWarning, match="QVEL"):
+        ra, rb = vec.step(act), ref.step(act)
+    assert list(ra[2]) == [False, True] and ra[1][1] == 0.0 and ra[1][0] > 0.0
+    assert ra[4]["diverged"][0] is None and "MuJoCo warning" in ra[4]["diverged"][1]
+    for x, y in zip(ra[:4], rb[:4]):
+        assert np.array_equal(x, y)
+    assert all(np.array_equal(ra[4][k], rb[4][k]) for k in ra[4]) and ra[4].keys() == rb[4].keys()
+    ra, rb = vec.step(act), ref.step(act)
+    assert np.array_equal(ra[0], rb[0]) and not ra[2].any() and ra[4]["t"][1] == 0.0   # reset

@@ -261,9 +261,9 @@ def env_observation(m: Measurement) -> np.ndarray:
 
 
 def warning_count(warning) -> int:
-    """The sum of MuJoCo's warning counters (an MjData's ``warning`` or one batch row)."""
-    if isinstance(warning, np.ndarray):
-        return int(warning[..., 0].sum())
+    """The sum of MuJoCo's warning counters (an MjData's ``warning``, or a batch's rows)."""
+    if isinstance(warning, np.ndarray):          # a batch's rows: (lastinfo, number) of each warning
+        return int(warning[..., 1].sum())
     return int(warning.number.sum())
 
 

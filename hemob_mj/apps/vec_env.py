@@ -170,9 +170,9 @@ class HeptuVectorEnv(gym.vector.VectorEnv):
                 ctrl[:] = self._ctrl[i]
                 self._worlds[i].controls(actions[i], ctrl)
                 self._ctrl[i] = ctrl
-            w0 = self.batch.warning[run, :, 0].sum(axis=1)
+            w0 = self.batch.warning[run, :, 1].sum(axis=1)        # (lastinfo, number) of each warning
             rec = self.batch.rollout(n, None, record=["sensordata"], ids=run)["sensordata"]
-            warned = self.batch.warning[run, :, 0].sum(axis=1) > w0
+            warned = self.batch.warning[run, :, 1].sum(axis=1) > w0
             sd_now, ps_now, t_now = self._sd, self._ps, self._time
             for j, i in enumerate(run):
                 w = self._worlds[i]
