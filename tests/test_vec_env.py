@@ -160,3 +160,25 @@ def test_a_diverging_world_ends_alone_as_its_single_env_does():
     assert all(np.array_equal(ra[4][k], rb[4][k]) for k in ra[4]) and ra[4].keys() == rb[4].keys()
     ra, rb = vec.step(act), ref.step(act)
     assert np.array_equal(ra[0], rb[0]) and not ra[2].any() and ra[4]["t"][1] == 0.0   # reset
+
+
+def test_reset_mask_resets_only_the_worlds_it_names_and_the_plugin_env_passes_the_checker():
+    """options={"reset_mask": ...} resets the worlds it names (gymnasium's vector API), as
+    SyncVectorEnv of plugin envs does; HeptuEnv(engine="plugin") passes gymnasium's checker."""
+    from gymnasium.utils.env_checker import check_env
+    kw = dict(terrain="asphalt", duration=1.0)
+    vec = _vec(2, nthread=1, **kw)
+    ref = gym.make_vec("hemob/HEPTU-v0", num_envs=2, vectorization_mode="sync", engine="plugin", **kw)
+    vec.reset(seed=[4, 9])
+    ref.reset(seed=[4, 9])
+    act = np.full((2, 1), 1.1, np.float32)
+    for _ in range(5):
+        ra, rb = vec.step(act), ref.step(act)
+    mask = np.array([False, True])
+    (oa, ia), (ob, ib) = (e.reset(seed=[None, 7], options={"reset_mask": mask}) for e in (vec, ref))
+    assert np.array_equal(oa, ob) and np.array_equal(oa[0], ra[0][0]) and not np.array_equal(oa[1], ra[0][1])
+    assert list(ia["_terrain_seed"]) == [False, True] and ia["terrain_seed"][1] == 7
+    assert all(np.array_equal(ia[k], ib[k]) for k in ia)
+    ra, rb = vec.step(act), ref.step(act)
+    assert np.array_equal(ra[0], rb[0]) and np.array_equal(ra[1], rb[1])
+    check_env(HeptuEnv(engine="plugin", **kw), skip_render_check=True)
