@@ -98,23 +98,42 @@ class HeptuVectorEnv(gym.vector.VectorEnv):
             s = self._scenes[terrain_seed] = PluginScene(self.env, terrain_seed)
         return s
 
-    def _reset_world(self, i: int, seed: int | None, options=None):
-        """World i as HeptuEnv.reset(seed=seed) on it: its generator, its terrain seed."""
+    def _terrain_seed(self, i: int, seed: int | None) -> int:
+        """World i's terrain seed as HeptuEnv.reset(seed=seed) takes it: its generator
+        seeded by ``seed``, or (None) the next draw of its generator."""
         if seed is not None:
             self._rngs[i], _ = seeding.np_random(int(seed))
         elif self._rngs[i] is None:
             self._rngs[i], _ = seeding.np_random()
-        terrain_seed = int(seed) if seed is not None else int(self._rngs[i].integers(0, 2**31 - 1))
-        scene = self._scene(terrain_seed)
-        self._state[i] = scene.x0
-        return self._worlds[i].reset(scene)
+        return int(seed) if seed is not None else int(self._rngs[i].integers(0, 2**31 - 1))
 
-    def _models_changed(self):
-        """The batch's models, one per world; scenes no world runs dropped (their maps with them)."""
-        used = {w.scene.terrain_seed for w in self._worlds}
-        for k in [k for k in self._scenes if k not in used]:
-            del self._scenes[k]
-        self.batch.set_models([w.scene.model for w in self._worlds])
+    def _reset_worlds(self, ids, seeds) -> list:
+        """Worlds ``ids`` reset (their seeds ``seeds``, None: drawn); their (world, info)
+        pairs, their observations into self._obs. The scenes no world will run are dropped
+        before the new ones are built (a reset of every world to new seeds holds one set of
+        maps, not two), and the batch runs each world's model."""
+        ids = [int(i) for i in ids]
+        terrain = [self._terrain_seed(i, s) for i, s in zip(ids, seeds)]
+        going = set(ids)
+        keep = set(terrain) | {w.scene.terrain_seed for j, w in enumerate(self._worlds)
+                               if j not in going and w.scene is not None}
+        if any(k not in keep for k in self._scenes):
+            self.batch.set_models(None)             # (it holds the models it runs)
+            for j in going:
+                self._worlds[j].scene = None
+            for k in [k for k in self._scenes if k not in keep]:
+                del self._scenes[k]
+        rows = []
+        for i, ts in zip(ids, terrain):
+            scene = self._scenes.get(ts)
+            if scene is None:
+                scene = self._scenes[ts] = PluginScene(self.env, ts)
+            self._state[i] = scene.x0
+            self._obs[i], info = self._worlds[i].reset(scene)
+            rows.append((i, info))
+        if all(w.scene is not None for w in self._worlds):
+            self.batch.set_models([w.scene.model for w in self._worlds])
+        return rows
 
     # ---------------------------------------------------------------- the vector env's API
     def reset(self, *, seed: int | list | None = None, options: dict | None = None):
@@ -135,13 +154,9 @@ class HeptuVectorEnv(gym.vector.VectorEnv):
                                  "with a True value")
         if not self._started and not mask.all():
             raise RuntimeError("reset: the first reset resets every world (no reset_mask)")
-        rows = []
-        for i in np.flatnonzero(mask):
-            self._obs[i], info = self._reset_world(int(i), seeds[i], options)
-            rows.append((int(i), info))
-        infos = self._infos(rows)
+        ids = np.flatnonzero(mask)
+        infos = self._infos(self._reset_worlds(ids, [seeds[i] for i in ids]))
         self._autoreset[mask] = False
-        self._models_changed()
         self._started = True
         return self._obs.copy(), infos
 
@@ -155,14 +170,9 @@ class HeptuVectorEnv(gym.vector.VectorEnv):
         rewards = np.zeros(self.num_envs)
         terms = np.zeros(self.num_envs, bool)
         truncs = np.zeros(self.num_envs, bool)
-        rows = []
         # the worlds that ended on the step before start their next episode (the action ignored)
         again = np.flatnonzero(self._autoreset)
-        for i in again:
-            self._obs[i], info = self._reset_world(int(i), None)
-            rows.append((int(i), info))
-        if len(again):
-            self._models_changed()
+        rows = self._reset_worlds(again, [None] * len(again)) if len(again) else []
         run = np.flatnonzero(~self._autoreset).astype(np.int32)
         if len(run):
             ctrl = np.zeros(self.batch.model.nu)
