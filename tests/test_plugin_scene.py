@@ -811,3 +811,205 @@ def test_single_steps_match_the_kernel_under_the_torque_protocol(driveline):
     assert 0 < limited < 300, "T_in(t) within and beyond the power unit's limits"
     assert instants == 15
     assert d.plugin_state[st["w0_cmd"][0]] == 0.0 and sim.steer_cmd != 0.0
+
+
+# ---------------------------------------------------------------- the built-in HE-PTU controllers
+# the u controller's state in the plugin and the kernel's S fields of the same quantity
+CTRL_STATE = {"theta": "S_THETA", "pcov": "S_PCOV", "demand": "S_DEMAND", "dset": "S_DSET", "ulast": "S_ULAST",
+              "ucmd": "S_UCMD"}
+# the plugin's controller outputs and the kernel's S fields after its step (mu_hat, k_hat: theta's
+# even and odd entries)
+CTRL_OUT = {"u_cmd": "S_UCMD", "u_choice": "S_ULAST"}
+CTRL_TERRAIN = {"rough": {}, "lete-sand": {"soil": LETE}}
+
+
+def _ctrl_sim(driveline, terrain, speed=8.0, length=120.0):
+    """hemob's speed protocol with the built-in HE-PTU controller of the driveline (optimized:
+    the terrain oracle, from the maps or on soil the law at the wheel; adaptive: the
+    estimator), run by the kernel at its control instants."""
+    v = load_vehicle()
+    sc = scenario_from_dict({"name": "soil", "base": "soil", "length": length, **CTRL_TERRAIN[terrain]})
+    sim = Simulation(v, Terrain(sc, track=v.geometry.track), driveline, Protocol("speed", speed=speed))
+    K = sim._K
+    assert sim.kernel_drives and sim._kP[K.P_KCTRL] == (K.KCTRL_OPTIMIZED if driveline == "optimized"
+                                                        else K.KCTRL_ADAPTIVE)
+    assert (sim._kP[K.P_SOIL] != 0.0) == (terrain == "lete-sand")
+    return sim
+
+
+def _ctrl_worst(d, m, sim, worst_out):
+    """The plugin's controller outputs and state against the kernel's after the same step."""
+    K, S = sim._K, sim._kS
+    out, st, hem = layout("outputs"), layout("state"), m.sensor("hemob").adr[0]
+    th = S[K.S_THETA:K.S_THETA + 8]
+    adaptive = sim._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE
+    pairs = [(name, d.sensordata[hem + out[name][0]], S[getattr(K, k)]) for name, k in CTRL_OUT.items()]
+    pairs += [("mu_hat", d.sensordata[hem + out["mu_hat"][0]:][:4], th[0::2] if adaptive else np.zeros(4)),
+              ("k_hat", d.sensordata[hem + out["k_hat"][0]:][:4], th[1::2] if adaptive else np.zeros(4))]
+    for name, k in CTRL_STATE.items():
+        o, n = st[name]
+        pairs.append(("state " + name, d.plugin_state[o:o + n], S[getattr(K, k):getattr(K, k) + n]))
+    for name, x, y in pairs:
+        x, y = np.atleast_1d(x), np.atleast_1d(y)
+        worst_out[name] = max(worst_out.get(name, 0.0), float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
+
+
+@pytest.mark.parametrize("terrain", list(CTRL_TERRAIN))
+@pytest.mark.parametrize("driveline", ["optimized", "adaptive"])
+def test_single_steps_match_the_kernel_with_the_built_in_heptu_controller(driveline, terrain):
+    """The optimized (terrain oracle: the maps' mu_px and k at the wheels, on Bekker-Wong soil
+    the law at the wheel) and adaptive (the EKF/RLS estimates) HE-PTU controllers in the plugin
+    (hm_ctrl_instant after the driver at each control instant, its u command on the ring
+    servo, the u_hept actuator's control ignored): from the kernel's state at each of 300
+    steps (15 instants), the driver's and the controller's state copied from the kernel's
+    (estimates, covariances, filtered demand, last choice, command) and what the step before
+    measured (slips, F_x, R_z, mu_px, k, the wheel centres), one plugin step lands where the
+    kernel's lands: qpos, qvel, every shared output, the command, the estimates and the
+    choice. Rounding only: 1e-12."""
+    sim = _ctrl_sim(driveline, terrain)
+    sim.run_rows(2000, NO_ROWS)                     # 2 s in: V* ramping, the controller choosing
+    m = compile_plugin_scene(sim, steer="wheels", drive="speed")
+    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
+    assert set(a) == {"speed", "u_hept", "FL_steer", "FR_steer"}
+    K, S, O = sim._K, sim._kS, sim._kO
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    kernel_out = KERNEL_OUT | KERNEL_OUT_DIFFS | KERNEL_OUT_HEPTU
+    worst, worst_out, instants, cmds = 0.0, {}, 0, set()
+    for _ in range(300):
+        d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
+        ps = d.plugin_state
+        ps[st["slip"][0]:st["slip"][0] + 4] = sim.slip
+        ps[st["tan_a"][0]:st["tan_a"][0] + 4] = sim.tan_a
+        ps[st["u_ref"][0]], ps[st["brake_i"][0]], ps[st["brake_field"][0]] = S[K.S_UREF], S[K.S_BRK_I], S[K.S_BRK_F]
+        ps[st["diff_tin"][0]:st["diff_tin"][0] + 3] = O[K.O_DIFF_TIN:K.O_DIFF_TIN + 3]
+        for name, k in SOIL_STATE.items():
+            o, n = st[name]
+            ps[o:o + n] = S[getattr(K, k):getattr(K, k) + n]
+        for name, k in DRIVER_STATE.items():
+            ps[st[name][0]] = S[getattr(K, k)]
+        for name, k in CTRL_STATE.items():
+            o, n = st[name]
+            ps[o:o + n] = S[getattr(K, k):getattr(K, k) + n]
+        # what the step before measured (the kernel's sensordata and outputs of it)
+        ps[st["m_set"][0]] = 1.0
+        ps[st["m_xy"][0]:st["m_xy"][0] + 2] = sd.sensordata[sim.s_cpos[:2]]
+        ps[st["m_yaw"][0]] = _yaw(sd.sensordata[sim.s_cquat])
+        ps[st["m_vx"][0]] = O[K.O_CVX]
+        ps[st["m_yaw_rate"][0]] = sd.sensordata[sim.s_cang[2]]
+        ps[st["m_ras"][0]] = O[K.O_RAS]
+        for name, k in (("m_fx", "O_FX"), ("m_rz", "O_RZ"), ("m_mu", "O_MU"), ("m_k", "O_K")):
+            ps[st[name][0]:st[name][0] + 4] = O[getattr(K, k):getattr(K, k) + 4]
+        wp = O[K.O_WPOS:K.O_WPOS + 12].reshape(4, 3)
+        ps[st["m_wpos"][0]:st["m_wpos"][0] + 8] = wp[:, :2].ravel()
+        work0 = [S[getattr(K, k)] for k in WORK.values()]
+        for name, w in zip(WORK, work0):
+            ps[st[name][0]] = w
+        n0 = S[K.S_NCTRL]
+        sim.run_rows(1, NO_ROWS)                     # the kernel's step, its driver and controller inside it
+        instants += S[K.S_NCTRL] != n0
+        cmds.add(float(S[K.S_UCMD]))
+        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
+        d.ctrl[a["speed"]] = sim.protocol.speed
+        d.ctrl[a["u_hept"]] = 0.5 * (sim.v.driveline.u_lock + sim.v.driveline.u_max) + 0.3   # ignored
+        mujoco.mj_step(m, d)
+        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
+            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
+        t_in = np.abs(O[K.O_DIFF_TIN:K.O_DIFF_TIN + 3])
+        scale = {"diff_dt": t_in, "diff_p": 0.5 * t_in * np.abs(O[K.O_DIFF_DW:K.O_DIFF_DW + 3])}
+        for name, (o, n) in out.items():
+            if name in kernel_out:
+                x, y = d.sensordata[hem + o:hem + o + n], O[getattr(K, kernel_out[name]):][:n]
+            elif name in DRIVER_OUT:
+                x, y = d.sensordata[hem + o:hem + o + n], S[getattr(K, DRIVER_OUT[name])]
+            else:
+                continue
+            ref = np.maximum(np.maximum(np.abs(y), scale.get(name, 0.0)), 1.0)
+            worst_out[name] = max(worst_out.get(name, 0.0), float(np.max(np.abs(x - y) / ref)))
+        _ctrl_worst(d, m, sim, worst_out)
+        for name, k, w in zip(WORK, WORK.values(), work0):
+            assert np.isclose(d.plugin_state[st[name][0]] - w, S[getattr(K, k)] - w, rtol=1e-12, atol=1e-9), name
+    assert instants == 15
+    assert worst < 1e-12, worst
+    assert set(kernel_out) | set(DRIVER_OUT) | set(CTRL_OUT) <= set(worst_out)
+    assert max(worst_out.values()) < 1e-12, {k: v for k, v in worst_out.items() if v > 1e-13}
+    print(f"{driveline} {terrain}: worst qpos/qvel {worst:.2e}, outputs {max(worst_out.values()):.2e}; "
+          f"commands {sorted(cmds)}")
+    # the controller at work: its commands within [u_lock, u_max], a choice other than u = 1
+    dl = sim.v.driveline
+    assert all(dl.u_lock <= u <= dl.u_max for u in cmds) and any(u != 1.0 for u in cmds), cmds
+    if driveline == "adaptive":            # the estimator moved from its reset values
+        assert np.any(S[K.S_THETA:K.S_THETA + 8] != np.tile([0.6, 10.0], 4))
+    assert sd.qvel[0] > 1.0, "the run is under way"
+
+
+@pytest.mark.parametrize("driveline,terrain", [("optimized", "rough"), ("adaptive", "rough"),
+                                               ("optimized", "lete-sand")])
+def test_a_free_run_with_the_built_in_heptu_controller_is_the_kernels_run(driveline, terrain):
+    """From the kernel's reset state (at rest), the plugin's state fresh (its controller at its
+    reset: the estimates' start values, no demand yet), MuJoCo alone steps 400 steps (20
+    control instants) on its own measurements, its controller choosing u on them, nothing
+    copied but the kernel's steer servo commands: it follows the kernel's run, qpos/qvel,
+    the commands and the estimates within the rounding 400 steps grow (1e-12)."""
+    sim = _ctrl_sim(driveline, terrain)
+    m = compile_plugin_scene(sim, steer="wheels", drive="speed")
+    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
+    K, S = sim._K, sim._kS
+    d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
+    assert d.plugin_state[st["m_set"][0]] == 0.0 and d.plugin_state[st["dset"][0]] == 0.0
+    d.plugin_state[st["u_ref"][0]] = S[K.S_UREF]      # hemob starts its ratio at 1, the plugin at u_lock
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    worst, worst_out, cmds = 0.0, {}, set()
+    for _ in range(400):
+        sim.run_rows(1, NO_ROWS)
+        cmds.add(float(S[K.S_UCMD]))
+        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
+        d.ctrl[a["speed"]] = sim.protocol.speed
+        mujoco.mj_step(m, d)
+        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
+            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
+        for name, k in DRIVER_OUT.items():
+            x, y = d.sensordata[hem + out[name][0]], S[getattr(K, k)]
+            worst_out[name] = max(worst_out.get(name, 0.0), abs(x - y) / max(abs(y), 1.0))
+        _ctrl_worst(d, m, sim, worst_out)
+    # (hemob's first instant is its Python side's, S_KSKIP; the kernel runs the other 19)
+    assert d.plugin_state[st["instants"][0]] == S[K.S_NCTRL] + 1 == 20
+    print(f"{driveline} {terrain}: worst qpos/qvel {worst:.2e}, outputs {max(worst_out.values()):.2e}; "
+          f"commands {sorted(cmds)}")
+    assert worst < 1e-12 and max(worst_out.values()) < 1e-12, (worst, {k: v for k, v in worst_out.items() if v > 1e-13})
+    assert len(cmds) > 1 and sd.qvel[0] > 0.1 and S[K.S_FDEM] > 0.0, "driven off, the controller choosing"
+
+
+def test_hemob_model_writes_a_scene_that_runs_the_adaptive_controller(tmp_path, capsys):
+    """`hemob model --driveline adaptive --drive speed`: the written scene carries the adaptive
+    controller (its parameters in hemob_params); loaded from its folder, MuJoCo alone holds the
+    speed while the controller estimates mu_px and k and commands u within [u_lock, u_max], the
+    u_hept actuator's control ignored (two runs with it at its two ends agree bit for bit);
+    a throttle drive has no control instants for it (exit 2 naming drive)."""
+    from hemob_mj.apps.cli import main
+    assert main(["model", "--drive", "speed", "--driveline", "adaptive", "--terrain", "soil",
+                 "--duration", "8", "--out", str(tmp_path)]) == 0
+    assert "u_hept ignored: the adaptive controller drives u" in capsys.readouterr().out
+    m = mujoco.MjModel.from_xml_path(str(tmp_path / "scene.xml"))
+    lo, hi = m.actuator("u_hept").ctrlrange
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    runs = []
+    for u in (lo, hi):
+        d = mujoco.MjData(m)
+        mujoco.mj_resetDataKeyframe(m, d, 0)
+        d.ctrl[m.actuator("speed").id], d.ctrl[m.actuator("u_hept").id] = 5.0, u
+        cmds = set()
+        for _ in range(60):
+            mujoco.mj_step(m, d, nstep=100)
+            cmds.add(float(d.sensordata[hem + out["u_cmd"][0]]))
+        runs.append((d.qpos.copy(), d.plugin_state.copy()))
+    assert np.array_equal(runs[0][0], runs[1][0]) and np.array_equal(runs[0][1], runs[1][1])
+    assert len(cmds) > 1 and all(lo <= c <= hi for c in cmds), cmds
+    mu_hat = d.sensordata[hem + out["mu_hat"][0]:][:4]
+    assert np.any(mu_hat != 0.6) and np.all((mu_hat >= 0.05) & (mu_hat <= 1.5)), mu_hat
+    assert abs(d.sensordata[hem + out["v_a_star"][0]] - 5.0) < 0.05 and abs(d.qpos[1]) < 0.05
+    assert main(["model", "--driveline", "optimized", "--terrain", "soil", "--out", str(tmp_path / "t")]) == 2
+    assert "drive" in capsys.readouterr().err

@@ -30,8 +30,10 @@ def export(args, vehicle, terrain, sc, name) -> int:
     from hemob_mj.plugin.scene import plugin_scene, write_scene
     out = check_out_dir(args.out)
     driveline = args.driveline or "conventional"
-    ctrl = FixedRatio(1.0) if driveline in HEPTU_DRIVELINES else None
     drive = getattr(args, "drive", "throttle")
+    # the non-optimized HE-PTU: u_hept is the caller's; optimized and adaptive: the plugin runs
+    # the driveline's own controller at the driver's instants (its u drives the ring servo)
+    ctrl = FixedRatio(1.0) if driveline == "non-optimized" else None
     protocol = Protocol("speed") if drive == "speed" else Protocol("power", power=0.0)   # launch: 8 m/s
     if drive == "torque":
         protocol = Protocol("torque")
@@ -46,7 +48,11 @@ def export(args, vehicle, terrain, sc, name) -> int:
     except ValueError as e:
         raise BadInput(str(e)) from None
     if not args.quiet:
-        acts = f"{drive}, " + ("u_hept, " if sim.topology == "heptu" else "")
+        from hemob_mj.plugin.scene import plugin_controller
+        own = plugin_controller(sim) != 0
+        acts = f"{drive}, " + ("u_hept, " if sim.topology == "heptu" and not own else "")
+        if own:
+            acts += f"u_hept ignored: the {driveline} controller drives u, "
         acts = acts + "steer" if drive == "throttle" else acts.rstrip(", ") + " (lane keeping steers)"
         print(f"{path}: {vehicle.name} with the {sim.driveline} driveline on {name} (seed {sc.seed}); "
               f"actuators {acts}. View it: python -m mujoco.viewer --mjcf {path}")

@@ -152,8 +152,7 @@ class KernelBridge(WindowMixin):
             p.qs_power = 1.0 if c.protocol == "power" else 0.0
             p.qs_bw, p.qs_margin, p.qs_tau = c.brake_weight, c.margin, c.tau
             p.qs_iter, p.umax = K.QS_NEWTON, dl.u_max
-            if c.dt != v.sim.control_period or c.gear.u_fd != dl.u_fd or c.gear.K != dl.K \
-                    or c.gear.u_lock != dl.u_lock or np.any(c.r_w != self.r_w):
+            if not self._controller_fits():
                 p.kctrl = 0.0            # built for another vehicle: the Python path
             if kctrl == K.KCTRL_ADAPTIVE:
                 p.ka_lam, p.ka_smin, p.ka_noise2 = c.lam, c.s_min, c.noise2
@@ -285,6 +284,14 @@ class KernelBridge(WindowMixin):
         if kind == "adaptive" and self.controller.compiled:
             return K.KCTRL_ADAPTIVE
         return 0
+
+    def _controller_fits(self) -> bool:
+        """Whether the optimized or adaptive u controller was built for this vehicle (its
+        control period, gearing and rolling radii): what the compiled control instant (the
+        kernel's, the plugin's) takes of the vehicle in its stead."""
+        c, v, dl = self.controller, self.v, self.v.driveline
+        return not (c.dt != v.sim.control_period or c.gear.u_fd != dl.u_fd or c.gear.K != dl.K
+                    or c.gear.u_lock != dl.u_lock or np.any(c.r_w != self.r_w))
 
     def _kctrl_load(self):
         """The u controller's state into the kernel's S (before a kernel call)."""

@@ -20,7 +20,11 @@ folder as a self-contained ``scene.xml`` (``hemob model --out DIR``), which
 - ``torque`` (``drive="torque"``): N*m, hemob's torque protocol: T_in within the power unit's
   limits (T_max, P_max); lane keeping as with ``speed``;
 - ``u_hept``: the HE-PTU ratio command (only with an HE-PTU), slewed and held by the ring
-  servo and brake;
+  servo and brake; where the Simulation's controller is the built-in ``optimized`` or
+  ``adaptive`` one (:func:`plugin_controller`), the plugin runs it at the driver's control
+  instants (its u command drives the ring servo) and the actuator's control is ignored (it
+  stays as the ring brake's actuator: the eddy brake's torque); the output ``u_cmd`` is the
+  command followed, ``mu_hat``, ``k_hat`` and ``u_choice`` the adaptive controller's;
 - ``steer``: the mean front steer angle (rad, the bicycle model's front wheel; positive to
   the left), Ackermann to the two front wheels, each held by the vehicle's steer servo.
 """
@@ -76,7 +80,8 @@ def plugin_params(sim, drive: str = "throttle", lane_keeping: bool = True) -> np
         ctrl_dt=v.sim.control_period, gov_kp=pu.governor_kp, gov_ki=pu.governor_ki, gov_i0=0.0,
         ramp=pu.ramp_time, v0=sim.start_speed, mass=v.total_mass,
         lk_steer=1.0 if (drive != "throttle" and lane_keeping) else 0.0,
-        route=0.0 if sim.route.default else 1.0, launch_speed=sim.protocol.speed, **_lane_keeping(sim))
+        route=0.0 if sim.route.default else 1.0, launch_speed=sim.protocol.speed, **_lane_keeping(sim),
+        **_controller(sim, lay))
     if len(offs) > lay["offsets"][1]:
         raise ValueError(f"tire.sample_offsets: at most {lay['offsets'][1]} samples in the plugin")
     values["map_planes"] = len(T._maps)
@@ -114,6 +119,45 @@ class _Fields:
         self._arr[o:o + n] = value
 
 
+CONTROLLER_FIELDS = ("kctrl", "qs_tau", "qs_iter", "qs_power", "qs_bw", "qs_margin", "u_max", "ka_lam", "ka_smin",
+                     "ka_noise2", "ka_theta0", "ka_pcov0", "n_cand", "cand")
+
+
+def plugin_controller(sim) -> int:
+    """The built-in HE-PTU controller the plugin runs for ``sim`` (HM_KCTRL_*: 1 optimized, 2
+    adaptive), as the kernel would: its ``controller`` declares that the compiled control
+    instant runs it (``runs_in_kernel``), it is on its compiled path and was built for this
+    vehicle; else 0 (no controller, or another one: the ``u_hept`` actuator is the caller's)."""
+    if sim.topology != "heptu" or sim.controller is None:
+        return 0
+    kctrl = sim._kernel_controller()
+    return kctrl if (kctrl and sim._controller_fits()) else 0
+
+
+def _controller(sim, lay) -> dict:
+    """The built-in HE-PTU controller's parameters (as the kernel's P_KCTRL ... P_CAND take
+    them, bridge._kernel_params), zeros without one."""
+    kctrl = plugin_controller(sim)
+    out = {k: 0.0 for k in CONTROLLER_FIELDS}
+    if not kctrl:
+        return out
+    import copy
+    from hemob_mj.engine import kernel as K
+    c = sim.controller
+    n = len(c.u)
+    if n > lay["cand"][1]:
+        raise ValueError(f"controller: at most {lay['cand'][1]} candidate ratios in the plugin, not {n}")
+    fresh = copy.deepcopy(c)        # the estimates and covariances the controller resets to
+    fresh.reset()
+    out.update(kctrl=kctrl, qs_tau=c.tau, qs_iter=K.QS_NEWTON, qs_power=1.0 if c.protocol == "power" else 0.0,
+               qs_bw=c.brake_weight, qs_margin=c.margin, u_max=sim.v.driveline.u_max, n_cand=n,
+               cand=np.asarray(c.u, float))
+    if kctrl == K.KCTRL_ADAPTIVE:
+        out.update(ka_lam=c.lam, ka_smin=c.s_min, ka_noise2=c.noise2,
+                   ka_theta0=np.asarray(fresh.theta, float).ravel(), ka_pcov0=np.asarray(fresh.P, float).ravel())
+    return out
+
+
 def _lane_keeping(sim) -> dict:
     """The lane keeping's gains (hemob_mj.controllers.lane_keeping.LaneKeeping, as the kernel
     takes them), or the vehicle's defaults where the Simulation steers otherwise."""
@@ -144,7 +188,9 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann",
     T_in within the power unit's limits). With the last three the driver's lane keeping
     steers: with ``steer="ackermann"`` in the stead of a ``steer`` actuator; with
     ``steer="wheels"`` the wheels' servos are the caller's and lane keeping's angle is the
-    output ``steer_cmd`` only."""
+    output ``steer_cmd`` only. With the built-in ``optimized`` or ``adaptive`` HE-PTU
+    controller (:func:`plugin_controller`) the plugin runs it at the driver's instants: a
+    ``throttle`` drive has none (ValueError naming ``drive``)."""
     from hemob_mj.mjcf.model import assets, scene_xml
     from hemob_mj.engine.binding import _vis_steps, scene_args
     register()
@@ -156,6 +202,9 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann",
                          f"and the HE-PTU so far, not torque vectoring ({sim.driveline})")
     if drive not in DRIVES:
         raise ValueError(f"drive: one of {', '.join(DRIVES)}, not {drive!r}")
+    if drive == "throttle" and plugin_controller(sim):
+        raise ValueError(f"drive: the {sim.driveline} HE-PTU controller runs at the built-in driver's control "
+                         f"instants (its force demand): drive speed, power or torque, not throttle")
     if drive != "throttle" and sim.start_speed > 0.0:
         raise ValueError(f"terrain: a rolling start (start_speed {sim.start_speed} m/s) has no plugin scene "
                          f"yet (its keyframe is at rest)")

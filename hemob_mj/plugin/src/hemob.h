@@ -11,7 +11,7 @@
 //   driver.c     the built-in driver: V*(t), omega_0* = V*/r_a*^0, the force demand, the
 //                lane keeping's Stanley steer and the route queries
 //   controllers.c the built-in HE-PTU controllers' laws (quasi-static choice of u, the adaptive
-//                estimator, the control instant): in C and tested, not yet called by the stages
+//                estimator, the control instant), called at the driver's instants (kctrl)
 //   vehicle.c    the plugin: registration, state, and the stages of a step
 // Every law is a plain function of numbers, written op for op as the Python reference
 // (hemob_mj/physics/*.py) so that the two agree to rounding (built with -ffp-contract=off).
@@ -100,7 +100,22 @@
   X(lk_kr, 1, "s, its yaw-rate gain k_r")                                                  \
   X(lk_vs, 1, "m/s, its softening speed")                                                  \
   X(route, 1, "1: the path is <numeric name=\"hemob_route\"> (a route table, 6 per row); 0: y = 0") \
-  X(launch_speed, 1, "m/s, the power drive's launch: V* ramps to it over ramp (drive 2)")
+  X(launch_speed, 1, "m/s, the power drive's launch: V* ramps to it over ramp (drive 2)")     \
+  /* the built-in HE-PTU controllers (controllers.c) at the driver's instants */             \
+  X(kctrl, 1, "u controller: 0 none (the u_hept actuator), 1 optimized, 2 adaptive (HM_KCTRL_*)") \
+  X(qs_tau, 1, "s, the force demand's low-pass filter")                                     \
+  X(qs_iter, 1, "torque split iterations (0: safeguarded Newton)")                          \
+  X(qs_power, 1, "1: the power objective (least slip + brake loss); 0: the largest eta_vmp") \
+  X(qs_bw, 1, "the brake loss's weight (power objective)")                                  \
+  X(qs_margin, 1, "the WMI margin the chosen candidate keeps")                              \
+  X(u_max, 1, "the command's upper clip (its lower: u_lock)")                               \
+  X(ka_lam, 1, "the adaptive estimator's forgetting factor")                                \
+  X(ka_smin, 1, "its slip threshold")                                                       \
+  X(ka_noise2, 1, "N^2, its measurement noise squared")                                     \
+  X(ka_theta0, 8, "its estimates at reset: mu_px, k of FL FR RL RR")                        \
+  X(ka_pcov0, 16, "their 2x2 covariances at reset (raveled, per wheel)")                   \
+  X(n_cand, 1, "candidate ratios (at most HM_MAX_CAND)")                                    \
+  X(cand, 64, "the candidate ratios u (HM_MAX_CAND)")
 
 // ---------------------------------------------------------------- state
 // Everything that evolves: plugin_state, changed only in `advance` (mj_forward is
@@ -138,7 +153,18 @@
   X(m_vx, 1, "m/s, its V_x")                                                               \
   X(m_yaw_rate, 1, "rad/s, its yaw rate")                                                  \
   X(m_ras, 1, "m, its r_a*^0")                                                             \
-  X(m_fx, 4, "N, its traction forces F_x")
+  X(m_fx, 4, "N, its traction forces F_x")                                                 \
+  /* the built-in HE-PTU controllers (controllers.c) */                                    \
+  X(theta, 8, "the adaptive estimates mu_px, k of FL FR RL RR")                             \
+  X(pcov, 16, "their 2x2 covariances (raveled, per wheel)")                                 \
+  X(demand, 1, "N, the filtered force demand")                                              \
+  X(dset, 1, "1: demand holds a value (0: the next instant sets it)")                       \
+  X(ulast, 1, "the candidate last chosen (u_choice)")                                       \
+  X(ucmd, 1, "the u command of the last instant (held between instants)")                   \
+  X(m_rz, 4, "N, the step before's normal forces R_z (the controller's measurements)")      \
+  X(m_mu, 4, "its mu_px under each wheel")                                                  \
+  X(m_k, 4, "its k under each wheel")                                                       \
+  X(m_wpos, 8, "m, its wheel centres' x, y (the oracle's query points)")
 
 // ---------------------------------------------------------------- outputs (the sensor)
 // The plugin sensor "hemob" (sensordata, evaluated at the acceleration stage).
@@ -184,9 +210,14 @@
   X(steer_cmd, 1, "rad, lane keeping's steer this step")                                   \
   X(f_demand, 1, "N, the force demand of the last instant")                                \
   X(s_route, 1, "m, the chassis point's arc length along the route")                       \
-  X(e_y, 1, "m, its cross-track error (left +)")
+  X(e_y, 1, "m, its cross-track error (left +)")                                          \
+  /* the built-in HE-PTU controllers (controllers.c) */                                    \
+  X(u_cmd, 1, "the u command the ring servo follows (the controller's, or the u_hept actuator's)") \
+  X(mu_hat, 4, "the adaptive estimates of mu_px (0 with the optimized controller)")        \
+  X(k_hat, 4, "the adaptive estimates of k")                                                \
+  X(u_choice, 1, "the candidate last chosen (before the clip to [u_lock, u_max])")
 
-#define HM_LAYOUT_VERSION 4
+#define HM_LAYOUT_VERSION 5
 
 #define HM_FIELD(name, n, doc) double name[n];
 typedef struct { HM_PARAMS(HM_FIELD) } hm_params;
@@ -300,7 +331,7 @@ HM_API double hm_path_steer(const double* path, int n, double* state, double x, 
 // controllers (controllers.c): the optimized HE-PTU controller's quasi-static choice of u among
 // its candidate ratios (hemob_mj/physics/quasistatic.py), the adaptive one's estimator
 // (controllers/adaptive.py) and the kernel's control instant (engine/kernel.py ctrl_instant).
-// In C and tested, not yet called by the plugin's stages.
+// vehicle.c's stage_instant calls hm_ctrl_instant after the driver (kctrl 1 or 2).
 #define HM_MAX_CAND 64          // candidate ratios at most (the kernel's P_CAND has P_NCAND)
 #define HM_KCTRL_NONE 0
 #define HM_KCTRL_OPTIMIZED 1

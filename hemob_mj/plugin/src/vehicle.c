@@ -6,7 +6,9 @@
 //   <actuator><plugin name="throttle" joint="input" instance="vehicle" .../>   (drive 0)
 //             or <plugin name="speed" joint="input" instance="vehicle" .../>   (drive 1: the driver)
 //             or power (drive 2: the power protocol), or torque (drive 3: the torque protocol)
-//             <plugin name="u_hept" joint="ring" instance="vehicle" .../></actuator>   (HE-PTU)
+//             <plugin name="u_hept" joint="ring" instance="vehicle" .../></actuator>   (HE-PTU;
+//             with a built-in u controller, kctrl 1 or 2, its control is ignored: the
+//             controller's command drives the ring servo, the actuator carries the brake's torque)
 //   <custom><numeric name="hemob_route" .../></custom>   (route 1: the driver's path)
 //   <sensor><plugin name="hemob" instance="vehicle"/></sensor>
 //
@@ -14,7 +16,9 @@
 //   PASSIVE   (mj_fwdVelocity)   stage_instant: at a control instant of the speed, power or
 //                                torque drive (the step count a multiple of ctrl_steps) the
 //                                driver and lane keeping (driver.c) from the step before's
-//                                measurements;
+//                                measurements, then the built-in HE-PTU controller (kctrl:
+//                                the optimized or adaptive one, controllers.c) on the same
+//                                measurements and the driver's fresh force demand;
 //                                stage_tires: each wheel's contact frame on the terrain maps,
 //                                R_z, the tire law (Eq. 15, or the Bekker-Wong law where a soil
 //                                is under the wheel: its ruts and ground depths into next),
@@ -23,7 +27,7 @@
 //   ACTUATOR  (mj_fwdActuation)  stage_drive: throttle -> power unit torque, or speed -> the
 //                                governor's torque on the driver's omega_0*, or power -> its
 //                                launch under the governor, then power mode, or torque -> the
-//                                limited T_in; u_hept -> ring
+//                                limited T_in; u_hept (or the controller's u_cmd) -> ring
 //                                servo -> the brake (the ring's friction row, or an eddy torque);
 //                                stage_diffs: the Torsen and clutch differentials' friction rows
 //   SENSOR    (mj_sensorAcc)     stage_outputs: the step's forces and driveline torques, the
@@ -49,6 +53,7 @@ typedef struct {
   int body_chassis, site_imu;
   int act_throttle, act_uhept, act_steer, act_speed, act_power, act_torque, dof_in, dof_ring;
   int drive;                       // hemob_params drive: 0 throttle, 1 speed, 2 power, 3 torque
+  int kctrl;                       // hemob_params kctrl: the u controller (HM_KCTRL_*)
   int steer_dofs;                  // the steer dofs resolved (actuator steer, or lane keeping steers)
   int path_n, route_adr;           // the driver's path: the route table (-1: the line y = 0)
   int dof_steer[2], qpos_steer[2];
@@ -61,6 +66,7 @@ typedef struct {
   hm_out out;
   double qvel_in, qvel_ring, qvel_spin[4];  // speeds at the step's start (midpoint work)
   double qvel_diff[3][2];
+  double wpos[8];                  // the wheel centres' x, y this step (the controller's next query)
 } hm_instance;
 
 // the default path: the line y = 0 along +x (hemob_mj.physics.route.Route.line)
@@ -137,7 +143,11 @@ static void stage_drive(const mjModel* m, mjData* d, hm_instance* p, const hm_st
   const int ring = p->dof_ring;
   p->qvel_ring = d->qvel[ring];
   const double du = P->u_rate[0] * dt;
-  const double u_ref = st->u_ref[0] + hm_min(hm_max(d->ctrl[p->act_uhept] - st->u_ref[0], -du), du);
+  // the u command: the built-in controller's of the last instant (the u_hept actuator's
+  // control ignored), or the u_hept actuator's
+  const double u_cmd = p->kctrl != HM_KCTRL_NONE ? p->next.ucmd[0] : d->ctrl[p->act_uhept];
+  p->out.u_cmd[0] = u_cmd;
+  const double u_ref = st->u_ref[0] + hm_min(hm_max(u_cmd - st->u_ref[0], -du), du);
   hm_brake b;
   hm_brake_step(st->brake_i[0], st->brake_field[0], u_ref, w0, d->qvel[ring], dt, P->K[0], P->u_lock[0],
                 P->servo_kp[0], P->servo_ki[0], P->brake_capacity[0], P->brake_eddy[0] != 0.0,
@@ -187,6 +197,8 @@ static void stage_tires(const mjModel* m, mjData* d, hm_instance* p, const hm_st
     const double a0 = xm[1], a1 = xm[4], a2 = xm[7];   // the axle: the site's y axis
     const mjtNum* pos = d->site_xpos + 3 * p->site[i];
     const double p0 = pos[0], p1 = pos[1], p2 = pos[2];
+    p->wpos[2 * i] = p0;
+    p->wpos[2 * i + 1] = p1;
     const double nrm = 1.0 / sqrt(a0 * a0 + a1 * a1);
     double acc[3] = {0, 0, 0}, smp[6], mu = 0, kk = 0, fr = 0;
     for (int j = 0; j < nsamp; j++) {
@@ -366,7 +378,20 @@ static void stage_indices(const mjModel* m, const mjData* d, hm_instance* p) {
   n->m_vx[0] = c[3];
   n->m_yaw_rate[0] = c[4];
   n->m_ras[0] = ix.r_a_star0;
-  for (int i = 0; i < 4; i++) n->m_fx[i] = o->f_x[i];
+  for (int i = 0; i < 4; i++) {
+    n->m_fx[i] = o->f_x[i];
+    n->m_rz[i] = o->r_z[i];
+    n->m_mu[i] = o->mu[i];
+    n->m_k[i] = o->k[i];
+  }
+  for (int q = 0; q < 8; q++) n->m_wpos[q] = p->wpos[q];
+  // the built-in controller's estimates and choice (hemob's diagnostics of the adaptive one)
+  const int est = p->kctrl == HM_KCTRL_ADAPTIVE;
+  for (int i = 0; i < 4; i++) {
+    o->mu_hat[i] = est ? n->theta[2 * i] : 0.0;
+    o->k_hat[i] = est ? n->theta[2 * i + 1] : 0.0;
+  }
+  o->u_choice[0] = p->kctrl != HM_KCTRL_NONE ? n->ulast[0] : 0.0;
   if (P->route[0] != 0.0) {        // kernel.stage_route
     double pr[5];
     hm_project(path_of(m, p), p->path_n, (int)n->route_idx[0], c[0], c[1], pr);
@@ -380,6 +405,62 @@ static void stage_indices(const mjModel* m, const mjData* d, hm_instance* p) {
   o->f_demand[0] = n->f_demand[0];
   o->s_route[0] = n->s_route[0];
   o->e_y[0] = n->e_y[0];
+}
+
+// the built-in HE-PTU controller at a control instant, after the driver (kernel.ctrl_instant,
+// hm_ctrl_instant): the step before's slips, forces, loads, mu_px, k and wheel centres (none
+// measured yet: zeros, as hemob's first instant sees the reset state), the driver's fresh force
+// demand; its estimates, filtered demand, choice and command into next
+static void ctrl_instant(const mjModel* m, const hm_instance* p, const hm_state* st, hm_state* n) {
+  const hm_params* P = params(m, p);
+  hm_ctrl_params cp;
+  cp.kind = P->kctrl[0];
+  cp.soil = P->soil[0];
+  cp.ctrl_dt = P->ctrl_dt[0];
+  cp.qs_tau = P->qs_tau[0];
+  for (int i = 0; i < 4; i++) cp.r_w[i] = P->r_w[i];
+  cp.u_fd = P->u_fd[0];
+  cp.K = P->K[0];
+  cp.u_lock = P->u_lock[0];
+  cp.u_max = P->u_max[0];
+  cp.qs_iter = P->qs_iter[0];
+  cp.qs_power = P->qs_power[0];
+  cp.qs_bw = P->qs_bw[0];
+  cp.qs_margin = P->qs_margin[0];
+  cp.ka_lam = P->ka_lam[0];
+  cp.ka_smin = P->ka_smin[0];
+  cp.ka_noise2 = P->ka_noise2[0];
+  cp.n_cand = P->n_cand[0];
+  memcpy(cp.u, P->cand, sizeof(cp.u));
+  const hm_grid g = {P->map_x0[0], P->map_dx[0], P->map_y0[0], P->map_dy[0], (int)P->map_nx[0], (int)P->map_ny[0],
+                     m->numeric_data + p->map_adr};
+  hm_ctrl_input in;
+  const int meas = st->m_set[0] != 0.0;
+  for (int i = 0; i < 4; i++) {
+    in.slip[i] = st->slip[i];
+    in.f_x[i] = meas ? st->m_fx[i] : 0.0;
+    in.r_z[i] = meas ? st->m_rz[i] : 0.0;
+    in.mu[i] = meas ? st->m_mu[i] : 0.0;
+    in.k[i] = meas ? st->m_k[i] : 0.0;
+    in.wpos[3 * i] = meas ? st->m_wpos[2 * i] : 0.0;
+    in.wpos[3 * i + 1] = meas ? st->m_wpos[2 * i + 1] : 0.0;
+    in.wpos[3 * i + 2] = 0.0;
+  }
+  in.f_demand = n->f_demand[0];
+  hm_ctrl_state cs, cn;
+  memcpy(cs.theta, st->theta, sizeof(cs.theta));
+  memcpy(cs.cov, st->pcov, sizeof(cs.cov));
+  cs.demand = st->demand[0];
+  cs.demand_set = st->dset[0];
+  cs.u_last = st->ulast[0];
+  cs.u_cmd = st->ucmd[0];
+  hm_ctrl_instant(&cp, &g, &in, &cs, &cn);
+  memcpy(n->theta, cn.theta, sizeof(cn.theta));
+  memcpy(n->pcov, cn.cov, sizeof(cn.cov));
+  n->demand[0] = cn.demand;
+  n->dset[0] = cn.demand_set;
+  n->ulast[0] = cn.u_last;
+  n->ucmd[0] = cn.u_cmd;
 }
 
 // a control instant of the built-in driver (kernel.drive_instant; under the torque drive lane
@@ -408,7 +489,19 @@ static void stage_instant(const mjModel* m, const mjData* d, hm_instance* p, con
   n->m_vx[0] = st->m_vx[0];
   n->m_yaw_rate[0] = st->m_yaw_rate[0];
   n->m_ras[0] = st->m_ras[0];
-  for (int i = 0; i < 4; i++) n->m_fx[i] = st->m_fx[i];
+  for (int i = 0; i < 4; i++) {
+    n->m_fx[i] = st->m_fx[i];
+    n->m_rz[i] = st->m_rz[i];
+    n->m_mu[i] = st->m_mu[i];
+    n->m_k[i] = st->m_k[i];
+  }
+  memcpy(n->m_wpos, st->m_wpos, sizeof(st->m_wpos));
+  memcpy(n->theta, st->theta, sizeof(st->theta));
+  memcpy(n->pcov, st->pcov, sizeof(st->pcov));
+  n->demand[0] = st->demand[0];
+  n->dset[0] = st->dset[0];
+  n->ulast[0] = st->ulast[0];
+  n->ucmd[0] = st->ucmd[0];
   if (p->drive == 0) return;
   const long csteps = (long)P->ctrl_steps[0];
   if (csteps < 1 || ((long)st->steps[0]) % csteps != 0) return;
@@ -456,6 +549,7 @@ static void stage_instant(const mjModel* m, const mjData* d, hm_instance* p, con
   n->steer_cmd[0] = hm_path_steer(path_of(m, p), p->path_n, &lk, c[0], c[1], c[2], v_x, c[4], P->lk_a[0],
                                   P->lk_max[0], P->lk_ke[0], P->lk_kr[0], P->lk_vs[0]);
   n->lk_idx[0] = lk;
+  if (p->kctrl != HM_KCTRL_NONE) ctrl_instant(m, p, st, n);
 }
 
 // the ring brake's torque this step (magnitude): the ideal brake's friction-row force, or
@@ -611,6 +705,17 @@ static int init(const mjModel* m, mjData* d, int instance) {
     p->route_adr = m->numeric_adr[nr];
     p->path_n = m->numeric_size[nr] / 6;
   }
+  const double kc = P->kctrl[0];
+  if (kc != HM_KCTRL_NONE && kc != HM_KCTRL_OPTIMIZED && kc != HM_KCTRL_ADAPTIVE)
+    return fail(p, "hemob_params: kctrl is 0, 1 or 2", 0);
+  p->kctrl = (int)kc;
+  if (p->kctrl != HM_KCTRL_NONE) {
+    if (p->drive == 0) return fail(p, "hemob_params: a u controller (kctrl) runs at the driver's instants: drive 1, 2 or 3", 0);
+    if (p->act_uhept < 0) return fail(p, "a u controller (kctrl) drives the ring servo of the HE-PTU's actuator u_hept", 0);
+    if (!(P->n_cand[0] >= 1 && P->n_cand[0] <= HM_MAX_CAND && P->n_cand[0] == (int)P->n_cand[0]))
+      return fail(p, "hemob_params: n_cand is 1 to HM_MAX_CAND (64)", 0);
+    if (!(P->qs_tau[0] > 0 && P->u_max[0] >= P->u_lock[0])) return fail(p, "hemob_params: qs_tau <= 0 or u_max < u_lock", 0);
+  }
   if (p->act_uhept >= 0 && (p->dof_ring < 0 || m->actuator_trnid[2 * p->act_uhept] != jring))
     return fail(p, "u_hept acts on the HE-PTU's ring joint", 0);
   if (p->act_uhept >= 0 && P->brake_eddy[0] == 0.0 && !(m->dof_frictionloss[p->dof_ring] > 0))
@@ -649,6 +754,14 @@ static void reset(const mjModel* m, mjtNum* plugin_state, void* plugin_data, int
     const hm_params* P = (const hm_params*)(m->numeric_data + m->numeric_adr[np]);
     st->u_ref[0] = P->u_lock[0];
     st->gov_i[0] = P->gov_i0[0];
+    // the u controller's start: its estimates' and covariances' reset values, the last
+    // choice 1 (hemob's controllers' reset), the command u_lock as the servo's u_ref
+    if (P->kctrl[0] != HM_KCTRL_NONE) {
+      memcpy(st->theta, P->ka_theta0, sizeof(st->theta));
+      memcpy(st->pcov, P->ka_pcov0, sizeof(st->pcov));
+      st->ulast[0] = 1.0;
+      st->ucmd[0] = P->u_lock[0];
+    }
   }
 }
 
