@@ -522,3 +522,36 @@ def test_the_route_queries_and_the_stanley_steer_match(lib):
             st[0] = ref_state[0]
             close(lib.hm_path_steer(ptr, n, st, *args), path_steer(path, ref_state, *args))
             assert st[0] == ref_state[0]
+
+
+def test_the_torque_vectoring_law_matches_the_kernels(lib):
+    """hm_tv_law against the kernel's tv_instant (SlipYawVectoring's law at a control instant,
+    the clip of Simulation._apply_vectoring) on random rear wheel spins, speeds, steers and yaw
+    rates: either clutch driving on slip beyond the band, on too little or too much yaw, both,
+    neither (|V_x| <= 1 m/s: no yaw term), the capacity binding. Bit for bit."""
+    from hemob_mj.engine import kstate
+    from hemob_mj.engine.diffstages import tv_instant
+    K = kstate
+    lib.hm_tv_law.restype = None
+    lib.hm_tv_law.argtypes = [D] * 10 + [ctypes.POINTER(D)]
+    rng = np.random.default_rng(7)
+    P, IX, S, O = K.PARAMS.zeros(), K.INDEX.zeros(), K.STATE.zeros(), K.OUTPUTS.zeros()
+    IX[K.IX_SCANG + 2] = 0                     # the yaw rate's place in sensordata
+    sd = np.zeros(1)
+    seen = set()
+    out = (D * 2)()
+    for _ in range(3000):
+        P[K.P_TV_KSLIP], P[K.P_TV_BAND], P[K.P_TV_KYAW] = rng.uniform(50, 500), rng.uniform(0, 1), rng.uniform(500, 5000)
+        P[K.P_TV_CAP], P[K.P_TV_WB] = rng.choice([200.0, 800.0, 5000.0]), rng.uniform(2.0, 3.5)
+        O[K.O_OMEGA + 2], O[K.O_OMEGA + 3] = rng.uniform(-5, 40, 2) if rng.random() < 0.9 else (10.0, 10.0)
+        S[K.S_VXPREV] = rng.uniform(-3, 15) if rng.random() < 0.8 else rng.uniform(-1, 1)
+        S[K.S_STEER] = rng.uniform(-0.5, 0.5)
+        sd[0] = rng.uniform(-1, 1)
+        tv_instant(P, IX, S, O, sd)
+        lib.hm_tv_law(O[K.O_OMEGA + 2], O[K.O_OMEGA + 3], S[K.S_VXPREV], S[K.S_STEER], sd[0], P[K.P_TV_KSLIP],
+                      P[K.P_TV_BAND], P[K.P_TV_KYAW], P[K.P_TV_CAP], P[K.P_TV_WB], out)
+        assert list(out) == list(S[K.S_TV_CMD:K.S_TV_CMD + 2]), (list(out), S[K.S_TV_CMD:K.S_TV_CMD + 2])
+        t = S[K.S_TV_CMD:K.S_TV_CMD + 2]
+        seen.add(("both" if np.all(t > 0) else "one" if np.any(t > 0) else "neither")
+                 + (", capped" if np.any(t == P[K.P_TV_CAP]) else "") + (", no yaw" if abs(S[K.S_VXPREV]) <= 1 else ""))
+    assert {"both", "one", "one, capped", "neither, no yaw", "one, no yaw"} <= seen, seen

@@ -1013,3 +1013,173 @@ def test_hemob_model_writes_a_scene_that_runs_the_adaptive_controller(tmp_path, 
     assert abs(d.sensordata[hem + out["v_a_star"][0]] - 5.0) < 0.05 and abs(d.qpos[1]) < 0.05
     assert main(["model", "--driveline", "optimized", "--terrain", "soil", "--out", str(tmp_path / "t")]) == 2
     assert "drive" in capsys.readouterr().err
+
+
+# ---------------------------------------------------------------- the torque-vectoring rear axle
+def _tv_sim(route=False, speed=8.0):
+    """hemob's speed protocol on the vectoring driveline (an open rear differential and two
+    clutches from an over-driven shaft, SlipYawVectoring commanding their torques at the
+    control instants: the kernel's tv_instant), on rough soil, or on a route's bend."""
+    v = load_vehicle()
+    sc = scenario_from_dict({"name": "soil", "base": "soil", "length": 120.0}
+                            | ({"route": _bend(), "width": 60.0} if route else {}))
+    sim = Simulation(v, Terrain(sc, track=v.geometry.track), "vectoring", Protocol("speed", speed=speed))
+    assert sim.kernel_drives and sim._kP[sim._K.P_TV_KERNEL] == 1.0
+    return sim
+
+
+def _tv_worst(d, m, sim, worst_out, forces=True):
+    """The plugin's clutch commands (and with ``forces`` their friction forces) against the
+    kernel's after the same step. A command is the law's small difference of gained terms,
+    k_yaw*(V_x*tan(delta)/L - r) and k_slip*(omega_RL - omega_RR): its rounding scales with
+    those terms' magnitudes (3000 N*m per rad/s of yaw rate), not with the command."""
+    K, S, O, P = sim._K, sim._kS, sim._kO, sim._kP
+    out, st, hem = layout("outputs"), layout("state"), m.sensor("hemob").adr[0]
+    r = sim.data.sensordata[sim.s_cang[2]]
+    terms = (P[K.P_TV_KYAW] * (abs(S[K.S_VXPREV] * math.tan(S[K.S_STEER]) / P[K.P_TV_WB]) + abs(r))
+             + P[K.P_TV_KSLIP] * (abs(O[K.O_OMEGA + 2]) + abs(O[K.O_OMEGA + 3])))
+    pairs = [("tv_cmd", d.sensordata[hem + out["tv_cmd"][0]:][:2], S[K.S_TV_CMD:K.S_TV_CMD + 2], terms),
+             ("state tv_cmd", d.plugin_state[st["tv_cmd"][0]:][:2], S[K.S_TV_CMD:K.S_TV_CMD + 2], terms)]
+    if forces:
+        pairs.append(("tv_f", d.sensordata[hem + out["tv_f"][0]:][:2], O[K.O_TV_F:K.O_TV_F + 2], 0.0))
+    for name, x, y, scale in pairs:
+        ref = np.maximum(np.maximum(np.abs(y), scale), 1.0)
+        worst_out[name] = max(worst_out.get(name, 0.0), float(np.max(np.abs(x - y) / ref)))
+
+
+@pytest.mark.parametrize("route", [False, True], ids=["rough", "bend"])
+def test_single_steps_match_the_kernel_with_torque_vectoring(route):
+    """The torque-vectoring rear axle in the plugin: its two clutch tendons as friction rows
+    bounded every step by the torques SlipYawVectoring's law (hm_tv_law, at the driver's
+    instants after it, as the kernel's tv_instant after drive_instant) commands from the
+    step before's rear wheel spins, the yaw rate, V_x and lane keeping's steer. From the
+    kernel's state at each of 300 steps (15 instants), the driver's state and the clutch
+    commands copied from the kernel's, one plugin step lands where the kernel's lands:
+    qpos, qvel, the clutches' commands and forces, the wheels' torques, the rear axle's torque
+    and speed differences and clutch power, the clutches' work. Rounding only: 1e-12."""
+    sim = _tv_sim(route)
+    sim.run_rows(4500 if route else 2000, NO_ROWS)          # on the bend, or 2 s into the rough course
+    m = compile_plugin_scene(sim, steer="wheels", drive="speed")
+    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
+    K, S, O = sim._K, sim._kS, sim._kO
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    kernel_out = KERNEL_OUT | KERNEL_OUT_DIFFS
+    worst, worst_out, instants, engaged = 0.0, {}, 0, 0
+    for _ in range(300):
+        d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
+        ps = d.plugin_state
+        ps[st["slip"][0]:st["slip"][0] + 4] = sim.slip
+        ps[st["tan_a"][0]:st["tan_a"][0] + 4] = sim.tan_a
+        ps[st["diff_tin"][0]:st["diff_tin"][0] + 3] = O[K.O_DIFF_TIN:K.O_DIFF_TIN + 3]
+        for name, k in DRIVER_STATE.items():
+            ps[st[name][0]] = S[getattr(K, k)]
+        ps[st["tv_cmd"][0]:st["tv_cmd"][0] + 2] = S[K.S_TV_CMD:K.S_TV_CMD + 2]
+        ps[st["m_set"][0]] = 1.0
+        ps[st["m_xy"][0]:st["m_xy"][0] + 2] = sd.sensordata[sim.s_cpos[:2]]
+        ps[st["m_yaw"][0]] = _yaw(sd.sensordata[sim.s_cquat])
+        ps[st["m_vx"][0]] = O[K.O_CVX]
+        ps[st["m_yaw_rate"][0]] = sd.sensordata[sim.s_cang[2]]
+        ps[st["m_ras"][0]] = O[K.O_RAS]
+        ps[st["m_fx"][0]:st["m_fx"][0] + 4] = O[K.O_FX:K.O_FX + 4]
+        ps[st["m_omega"][0]:st["m_omega"][0] + 4] = O[K.O_OMEGA:K.O_OMEGA + 4]
+        work0 = [S[getattr(K, k)] for k in WORK.values()]
+        for name, w in zip(WORK, work0):
+            ps[st[name][0]] = w
+        n0 = S[K.S_NCTRL]
+        sim.run_rows(1, NO_ROWS)                     # the kernel's step, its driver and vectoring law inside it
+        instants += S[K.S_NCTRL] != n0
+        engaged += bool(np.any(O[K.O_TV_F:K.O_TV_F + 2] != 0.0))
+        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
+        d.ctrl[a["speed"]] = sim.protocol.speed
+        mujoco.mj_step(m, d)
+        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
+            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
+        t_in = np.abs(O[K.O_DIFF_TIN:K.O_DIFF_TIN + 3])
+        scale = {"diff_dt": t_in, "diff_p": 0.5 * t_in * np.abs(O[K.O_DIFF_DW:K.O_DIFF_DW + 3])}
+        for name, (o, n) in out.items():
+            if name in kernel_out:
+                x, y = d.sensordata[hem + o:hem + o + n], O[getattr(K, kernel_out[name]):][:n]
+            elif name in DRIVER_OUT:
+                x, y = d.sensordata[hem + o:hem + o + n], S[getattr(K, DRIVER_OUT[name])]
+            else:
+                continue
+            ref = np.maximum(np.maximum(np.abs(y), scale.get(name, 0.0)), 1.0)
+            worst_out[name] = max(worst_out.get(name, 0.0), float(np.max(np.abs(x - y) / ref)))
+        _tv_worst(d, m, sim, worst_out)
+        for name, k, w in zip(WORK, WORK.values(), work0):
+            assert np.isclose(d.plugin_state[st[name][0]] - w, S[getattr(K, k)] - w, rtol=1e-12, atol=1e-9), name
+    assert instants == 15
+    assert worst < 1e-12, worst
+    assert set(kernel_out) | set(DRIVER_OUT) | {"tv_f", "tv_cmd"} <= set(worst_out)
+    assert max(worst_out.values()) < 1e-12, {k: v for k, v in worst_out.items() if v > 1e-13}
+    print(f"vectoring {'bend' if route else 'rough'}: worst qpos/qvel {worst:.2e}, outputs "
+          f"{max(worst_out.values()):.2e} ({max(worst_out, key=worst_out.get)}); clutches engaged {engaged} of 300 steps")
+    assert engaged > 100, "the clutches drive the rear wheels"
+    assert d.plugin_state[st["e_diff"][0]] > 0.0 and sd.qvel[0] > 1.0
+
+
+def test_a_free_run_with_torque_vectoring_is_the_kernels_run():
+    """From the kernel's reset state, the plugin alone for 2400 steps (120 instants: the slip-yaw
+    law on its own measurements from rest, the clutches engaging once V_x passes 1 m/s, their
+    rows bounded by its commands) follows the kernel's run: qpos, qvel and the clutch commands
+    within the rounding 2400 steps grow (1e-12). (Not the clutches' forces: one within its
+    bound sticks, and its force is the row's reaction to the slip speed, stiff as its
+    solreffriction, 2/timeconst times the inertia it holds, ~1e3 N*m per rad/s: the run's 1e-13
+    in qvel moves it by 1e-8 N*m. The single-step test holds the forces to 1e-12.)"""
+    sim = _tv_sim()
+    m = compile_plugin_scene(sim, steer="wheels", drive="speed")
+    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
+        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
+    K, S = sim._K, sim._kS
+    d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
+    worst, worst_out, cmds = 0.0, {}, 0
+    for _ in range(2400):
+        sim.run_rows(1, NO_ROWS)
+        cmds += bool(np.any(S[K.S_TV_CMD:K.S_TV_CMD + 2] != 0.0))
+        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
+        d.ctrl[a["speed"]] = sim.protocol.speed
+        mujoco.mj_step(m, d)
+        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
+            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
+        _tv_worst(d, m, sim, worst_out, forces=False)
+    assert d.plugin_state[st["instants"][0]] == S[K.S_NCTRL] + 1 == 120
+    print(f"vectoring free run: worst qpos/qvel {worst:.2e}, outputs {max(worst_out.values()):.2e}; "
+          f"clutches commanded {cmds} of 2400 steps")
+    assert worst < 1e-12 and max(worst_out.values()) < 1e-12, (worst, worst_out)
+    assert cmds > 500 and sd.qvel[0] > 1.0
+
+
+def test_hemob_model_writes_a_torque_vectoring_scene_whose_clutches_hold_their_bounds(tmp_path, capsys):
+    """`hemob model --driveline vectoring --drive speed`: MuJoCo alone steps the written scene,
+    lane keeping and the slip-yaw law at the driver's instants; every step each clutch's
+    friction force stays within the torque commanded (its row's bound), the clutch slipping
+    at its bound drives its wheel (-F > 0, the over-driven shaft faster than the wheel), and the
+    speed is held; the written model holds the clutch rows' existence only (frictionloss 1).
+    A throttle drive has no instants for the law (exit 2 naming drive)."""
+    from hemob_mj.apps.cli import main
+    assert main(["model", "--driveline", "vectoring", "--drive", "speed", "--terrain", "soil", "--duration", "8",
+                 "--out", str(tmp_path)]) == 0
+    capsys.readouterr()
+    xml = (tmp_path / "driveline_conventional.xml").read_text()
+    assert 'name="rear_tvl" frictionloss="1"' in xml and 'name="rear_tvr" frictionloss="1"' in xml
+    m = mujoco.MjModel.from_xml_path(str(tmp_path / "scene.xml"))
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    d.ctrl[m.actuator("speed").id] = 6.0
+    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
+    sat = 0
+    for _ in range(5000):
+        mujoco.mj_step(m, d)
+        f, cmd = d.sensordata[hem + out["tv_f"][0]:][:2], d.sensordata[hem + out["tv_cmd"][0]:][:2]
+        assert np.all(np.abs(f) <= cmd * (1 + 1e-9) + 1e-9), (f, cmd)
+        at = (cmd > 1.0) & (np.abs(f) > cmd * (1 - 1e-6))
+        assert np.all(f[at] < 0.0), (f, cmd)
+        sat += int(at.sum())
+    assert sat > 100, "the clutches slip at their bounds, driving the wheels"
+    assert abs(d.sensordata[hem + out["v_a_star"][0]] - 6.0) < 0.06 and abs(d.qpos[1]) < 0.05
+    assert d.plugin_state[layout("state")["e_diff"][0]] > 0.0
+    assert main(["model", "--driveline", "vectoring", "--terrain", "soil", "--out", str(tmp_path / "t")]) == 2
+    assert "drive" in capsys.readouterr().err

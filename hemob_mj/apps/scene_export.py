@@ -7,8 +7,9 @@ from pathlib import Path
 from hemob_mj.apps.cliargs import BadInput, check_out_dir
 from hemob_mj.physics.driveline_names import HEPTU_DRIVELINES
 
-# the drivelines the plugin carries so far (open differentials, the HE-PTU)
-MODEL_DRIVELINES = ("conventional", "part-time", "locked", "torsen", "lsd") + HEPTU_DRIVELINES
+# the drivelines the plugin carries so far (open, locked, Torsen and clutch-pack differentials,
+# the torque-vectoring rear axle, the HE-PTU)
+MODEL_DRIVELINES = ("conventional", "part-time", "locked", "torsen", "lsd", "vectoring") + HEPTU_DRIVELINES
 
 
 def add_parser(sub, common, func) -> None:

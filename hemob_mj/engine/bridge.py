@@ -164,7 +164,7 @@ class KernelBridge(WindowMixin):
         p.diff_bias, p.diff_pre, p.diff_ramp = lay.torsen_bias, lay.clutch_preload, lay.clutch_ramp
         p.tv_od = self.tv_od
         tv = getattr(self, "vectoring", None)
-        if _in_kernel(tv) == "slip_yaw" and tv.capacity == lay.vectoring_capacity:
+        if self._vectoring_compiled():
             p.tv_kernel = 1.0
             p.tv_kslip, p.tv_band, p.tv_kyaw, p.tv_cap, p.tv_wb = (tv.k_slip, tv.band, tv.k_yaw, tv.capacity,
                                                                    tv.wheelbase)
@@ -284,6 +284,12 @@ class KernelBridge(WindowMixin):
         if kind == "adaptive" and self.controller.compiled:
             return K.KCTRL_ADAPTIVE
         return 0
+
+    def _vectoring_compiled(self) -> bool:
+        """Whether the torque-vectoring rear axle's controller is the law the compiled control
+        instant runs (SlipYawVectoring's own declaration, at the driveline's clutch capacity)."""
+        tv = getattr(self, "vectoring", None)
+        return _in_kernel(tv) == "slip_yaw" and tv.capacity == self.layout.vectoring_capacity
 
     def _controller_fits(self) -> bool:
         """Whether the optimized or adaptive u controller was built for this vehicle (its

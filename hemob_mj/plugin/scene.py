@@ -81,7 +81,7 @@ def plugin_params(sim, drive: str = "throttle", lane_keeping: bool = True) -> np
         ramp=pu.ramp_time, v0=sim.start_speed, mass=v.total_mass,
         lk_steer=1.0 if (drive != "throttle" and lane_keeping) else 0.0,
         route=0.0 if sim.route.default else 1.0, launch_speed=sim.protocol.speed, **_lane_keeping(sim),
-        **_controller(sim, lay))
+        **_controller(sim, lay), **_vectoring(sim))
     if len(offs) > lay["offsets"][1]:
         raise ValueError(f"tire.sample_offsets: at most {lay['offsets'][1]} samples in the plugin")
     values["map_planes"] = len(T._maps)
@@ -158,6 +158,15 @@ def _controller(sim, lay) -> dict:
     return out
 
 
+def _vectoring(sim) -> dict:
+    """The torque-vectoring rear axle's controller gains (SlipYawVectoring's, as the kernel's
+    P_TV_* take them), zeros without one."""
+    tv = sim.vectoring if "vectoring" in sim.layout.types else None
+    if tv is None or not sim._vectoring_compiled():
+        return dict(tv_kslip=0.0, tv_band=0.0, tv_kyaw=0.0, tv_cap=0.0, tv_wb=0.0)
+    return dict(tv_kslip=tv.k_slip, tv_band=tv.band, tv_kyaw=tv.k_yaw, tv_cap=tv.capacity, tv_wb=tv.wheelbase)
+
+
 def _lane_keeping(sim) -> dict:
     """The lane keeping's gains (hemob_mj.controllers.lane_keeping.LaneKeeping, as the kernel
     takes them), or the vehicle's defaults where the Simulation steers otherwise."""
@@ -188,7 +197,9 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann",
     T_in within the power unit's limits). With the last three the driver's lane keeping
     steers: with ``steer="ackermann"`` in the stead of a ``steer`` actuator; with
     ``steer="wheels"`` the wheels' servos are the caller's and lane keeping's angle is the
-    output ``steer_cmd`` only. With the built-in ``optimized`` or ``adaptive`` HE-PTU
+    output ``steer_cmd`` only. The torque-vectoring rear axle's slip-yaw law runs at the
+    driver's instants too (its clutch torques the bounds of their friction rows): a ``throttle``
+    drive has none (ValueError naming ``drive``). With the built-in ``optimized`` or ``adaptive`` HE-PTU
     controller (:func:`plugin_controller`) the plugin runs it at the driver's instants: a
     ``throttle`` drive has none (ValueError naming ``drive``)."""
     from hemob_mj.mjcf.model import assets, scene_xml
@@ -198,8 +209,12 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann",
     if getattr(T, "window", None) is not None:
         raise ValueError("terrain: a moving-window terrain (a long DEM route) has no plugin scene yet")
     if "vectoring" in sim.layout.types:
-        raise ValueError(f"driveline: the plugin drives open, locked, Torsen and clutch-pack differentials "
-                         f"and the HE-PTU so far, not torque vectoring ({sim.driveline})")
+        if not sim._vectoring_compiled():
+            raise ValueError(f"vectoring: the plugin runs the torque-vectoring rear axle's slip-yaw law "
+                             f"(SlipYawVectoring at the driveline's clutch capacity), not {sim.vectoring!r}")
+        if drive == "throttle":
+            raise ValueError("drive: the torque-vectoring rear axle's law runs at the built-in driver's control "
+                             "instants: drive speed, power or torque, not throttle")
     if drive not in DRIVES:
         raise ValueError(f"drive: one of {', '.join(DRIVES)}, not {drive!r}")
     if drive == "throttle" and plugin_controller(sim):
@@ -246,7 +261,8 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann",
                                 f'<joint name="ring" class="shaft" frictionloss="{_num(d.brake_capacity)}"', 1)
     # the Torsen and clutch differentials' friction rows exist where their relative tendons
     # have frictionloss; the plugin sets their bounds every step (as the ring brake's)
-    dxml = re.sub(r'(<fixed name="(?:center|front|rear)_rel") frictionloss="[^"]*"', r'\1 frictionloss="1"', dxml)
+    dxml = re.sub(r'(<fixed name="(?:center|front|rear)_(?:rel|tvl|tvr)") frictionloss="[^"]*"', r'\1 frictionloss="1"',
+                  dxml)
     dxml, n = re.subn(r'<motor name="power_unit"[^>]*/>', acts, dxml)
     assert n == 1, "the driveline MJCF has one power_unit motor"
     files[key] = dxml.encode()

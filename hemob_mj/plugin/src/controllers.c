@@ -4,12 +4,13 @@
 // candidate's feasibility, smallest WMI, eta_vmp, slip and brake loss, and the rule among
 // them), the `adaptive` controller's EKF/RLS estimator of mu_px and k on Eq. 15, and the
 // kernel's control instant that uses them (the demand filter, the oracle's or the estimates'
-// mu_px and k per wheel, the choice, the clip to [u_lock, u_max]).
+// mu_px and k per wheel, the choice, the clip to [u_lock, u_max]); and the torque-vectoring
+// rear axle's SlipYawVectoring law (engine/diffstages.py tv_instant).
 //
 // Op for op as hemob_mj/physics/quasistatic.py (_qs_slip ... qs_choose), controllers/adaptive.py
 // (estimate_step) and hemob_mj/engine/kernel.py (ctrl_instant), built with -ffp-contract=off:
-// they agree to rounding (the choice to the same candidate). Plain functions of numbers;
-// not yet called by the plugin's stages (vehicle.c).
+// they agree to rounding (the choice to the same candidate). Plain functions of numbers,
+// called by vehicle.c's stage_instant at the driver's control instants.
 #include <math.h>
 #include <string.h>
 
@@ -322,6 +323,24 @@ void hm_ka_estimate(double th[8], double cov[16], const double slip[4], const do
     cov[c] = p00 - g0 * ph0, cov[c + 1] = p01 - g0 * ph1;
     cov[c + 2] = p10 - g1 * ph0, cov[c + 3] = p11 - g1 * ph1;
   }
+}
+
+// ---------------------------------------------------------------- the torque-vectoring rear axle
+// SlipYawVectoring's law as diffstages.tv_instant computes it, the clip of Simulation._apply_vectoring
+void hm_tv_law(double omega_rl, double omega_rr, double v_x, double steer, double yaw_rate, double k_slip,
+               double band, double k_yaw, double cap, double wheelbase, double out[2]) {
+  const double dw = omega_rl - omega_rr;
+  double t_l = k_slip * hm_max(0.0, -dw - band);
+  double t_r = k_slip * hm_max(0.0, dw - band);
+  if (fabs(v_x) > 1.0) {
+    const double e = v_x * tan(steer) / wheelbase - yaw_rate;
+    if (e > 0)
+      t_r += k_yaw * e;
+    else
+      t_l -= k_yaw * e;
+  }
+  out[0] = hm_min(hm_max(hm_min(t_l, cap), 0.0), cap);
+  out[1] = hm_min(hm_max(hm_min(t_r, cap), 0.0), cap);
 }
 
 // ---------------------------------------------------------------- the control instant

@@ -11,7 +11,8 @@
 //   driver.c     the built-in driver: V*(t), omega_0* = V*/r_a*^0, the force demand, the
 //                lane keeping's Stanley steer and the route queries
 //   controllers.c the built-in HE-PTU controllers' laws (quasi-static choice of u, the adaptive
-//                estimator, the control instant), called at the driver's instants (kctrl)
+//                estimator, the control instant) and the torque-vectoring law, called at
+//                the driver's instants (kctrl; diff_code[2] 4)
 //   vehicle.c    the plugin: registration, state, and the stages of a step
 // Every law is a plain function of numbers, written op for op as the Python reference
 // (hemob_mj/physics/*.py) so that the two agree to rounding (built with -ffp-contract=off).
@@ -115,7 +116,13 @@
   X(ka_theta0, 8, "its estimates at reset: mu_px, k of FL FR RL RR")                        \
   X(ka_pcov0, 16, "their 2x2 covariances at reset (raveled, per wheel)")                   \
   X(n_cand, 1, "candidate ratios (at most HM_MAX_CAND)")                                    \
-  X(cand, 64, "the candidate ratios u (HM_MAX_CAND)")
+  X(cand, 64, "the candidate ratios u (HM_MAX_CAND)")                                       \
+  /* the torque-vectoring rear axle's controller (SlipYawVectoring) at the driver's instants */ \
+  X(tv_kslip, 1, "N*m per rad/s of the rear wheels' speed difference beyond the band")     \
+  X(tv_band, 1, "rad/s, its dead band")                                                     \
+  X(tv_kyaw, 1, "N*m per rad/s of yaw-rate error")                                          \
+  X(tv_cap, 1, "N*m, each clutch's capacity")                                               \
+  X(tv_wb, 1, "m, the wheelbase of its yaw-rate reference")
 
 // ---------------------------------------------------------------- state
 // Everything that evolves: plugin_state, changed only in `advance` (mj_forward is
@@ -164,7 +171,10 @@
   X(m_rz, 4, "N, the step before's normal forces R_z (the controller's measurements)")      \
   X(m_mu, 4, "its mu_px under each wheel")                                                  \
   X(m_k, 4, "its k under each wheel")                                                       \
-  X(m_wpos, 8, "m, its wheel centres' x, y (the oracle's query points)")
+  X(m_wpos, 8, "m, its wheel centres' x, y (the oracle's query points)")                   \
+  /* the torque-vectoring rear axle's controller */                                        \
+  X(tv_cmd, 2, "N*m, its clutch torques left, right (held between instants)")               \
+  X(m_omega, 4, "rad/s, the step before's wheel spins (its measurements)")
 
 // ---------------------------------------------------------------- outputs (the sensor)
 // The plugin sensor "hemob" (sensordata, evaluated at the acceleration stage).
@@ -215,7 +225,10 @@
   X(u_cmd, 1, "the u command the ring servo follows (the controller's, or the u_hept actuator's)") \
   X(mu_hat, 4, "the adaptive estimates of mu_px (0 with the optimized controller)")        \
   X(k_hat, 4, "the adaptive estimates of k")                                                \
-  X(u_choice, 1, "the candidate last chosen (before the clip to [u_lock, u_max])")
+  X(u_choice, 1, "the candidate last chosen (before the clip to [u_lock, u_max])")          \
+  /* the torque-vectoring rear axle */                                                     \
+  X(tv_cmd, 2, "N*m, its clutches' commanded torques left, right (their friction rows' bounds)") \
+  X(tv_f, 2, "N*m, its clutches' friction forces left, right (each wheel driven by -F)")
 
 #define HM_LAYOUT_VERSION 5
 
@@ -269,6 +282,7 @@ HM_API double hm_kloss(double x);
 #define HM_DIFF_LOCKED 1
 #define HM_DIFF_TORSEN 2
 #define HM_DIFF_CLUTCH 3
+#define HM_DIFF_VECTORING 4   // the rear axle: an open differential and two clutches from an over-driven shaft
 HM_API double hm_diff_friction(int code, double t_in, double bias, double preload, double ramp);
 HM_API void hm_brake_step(double integral, double field, double u_cmd, double omega0, double omega_ring,
                           double dt, double K, double u_lock, double kp, double ki, double capacity,
@@ -394,6 +408,10 @@ typedef struct {
   double slip[4], f_x[4], r_z[4], mu[4], k[4], wpos[12];   // S_SLIP, O_FX, O_RZ, O_MU, O_K, O_WPOS
   double f_demand;                      // N, the force demand of the instant (S_FDEM)
 } hm_ctrl_input;
+// the torque-vectoring rear axle's SlipYawVectoring law (engine/diffstages.py tv_instant): the
+// clutch torques (left, right) from the rear wheels' spins, V_x, the steer and the yaw rate
+HM_API void hm_tv_law(double omega_rl, double omega_rr, double v_x, double steer, double yaw_rate, double k_slip,
+                      double band, double k_yaw, double cap, double wheelbase, double out[2]);
 HM_API double hm_ctrl_instant(const hm_ctrl_params* p, const hm_grid* grid, const hm_ctrl_input* in,
                               const hm_ctrl_state* st, hm_ctrl_state* next);
 

@@ -17,7 +17,8 @@
 //                                torque drive (the step count a multiple of ctrl_steps) the
 //                                driver and lane keeping (driver.c) from the step before's
 //                                measurements, then the built-in HE-PTU controller (kctrl:
-//                                the optimized or adaptive one, controllers.c) on the same
+//                                the optimized or adaptive one, controllers.c) and the torque-
+//                                vectoring clutches' law (hm_tv_law) on the same
 //                                measurements and the driver's fresh force demand;
 //                                stage_tires: each wheel's contact frame on the terrain maps,
 //                                R_z, the tire law (Eq. 15, or the Bekker-Wong law where a soil
@@ -29,7 +30,8 @@
 //                                launch under the governor, then power mode, or torque -> the
 //                                limited T_in; u_hept (or the controller's u_cmd) -> ring
 //                                servo -> the brake (the ring's friction row, or an eddy torque);
-//                                stage_diffs: the Torsen and clutch differentials' friction rows
+//                                stage_diffs: the Torsen and clutch differentials' friction rows,
+//                                the torque-vectoring clutches' rows at their commanded torques
 //   SENSOR    (mj_sensorAcc)     stage_outputs: the step's forces and driveline torques, the
 //                                indices, what the next instant measures, the route's progress
 //   advance   (after integration) the next state is committed, the work integrals grow
@@ -61,11 +63,16 @@ typedef struct {
   // tendon <name>_rel (Torsen, clutch), lock equality <name>_lock (locked), the outputs' coefficient
   int diff_dof[3][2], diff_geq[3], diff_ten[3], diff_leq[3];
   double diff_coef[3];
+  // the torque-vectoring rear axle (diff_code[2] 4): its clutches' tendons <rear>_tvl, _tvr
+  // (c*q_prop - q_wheel), the prop's dof, c (the clutch shaft's speed per prop speed)
+  int tv_ten[2], tv_prop;
+  double tv_od;
   // scratch: the state this step ends in (committed by advance) and its outputs
   hm_state next;
   hm_out out;
   double qvel_in, qvel_ring, qvel_spin[4];  // speeds at the step's start (midpoint work)
   double qvel_diff[3][2];
+  double qvel_tvprop;              // the vectoring clutches' prop speed at the step's start
   double wpos[8];                  // the wheel centres' x, y this step (the controller's next query)
 } hm_instance;
 
@@ -176,6 +183,14 @@ static void stage_diffs(const mjModel* m, mjData* d, hm_instance* p, const hm_st
     if (code == HM_DIFF_TORSEN || code == HM_DIFF_CLUTCH)
       set_friction(d, efc_row(d, mjCNSTR_FRICTION_TENDON, p->diff_ten[k]),
                    hm_diff_friction(code, st->diff_tin[k], P->diff_bias[0], P->diff_pre[0], P->diff_ramp[0]));
+    if (code == HM_DIFF_VECTORING) {
+      // the clutches' torques its controller commands (this step's: an instant's is fresh)
+      p->qvel_tvprop = d->qvel[p->tv_prop];
+      for (int j = 0; j < 2; j++) {
+        set_friction(d, efc_row(d, mjCNSTR_FRICTION_TENDON, p->tv_ten[j]), p->next.tv_cmd[j]);
+        p->out.tv_cmd[j] = p->next.tv_cmd[j];
+      }
+    }
   }
 }
 
@@ -301,6 +316,27 @@ static void wheel_torques(const mjData* d, hm_instance* p) {
   }
 }
 
+// the torque-vectoring axle k's clutches (diffstages._vectoring_readback): their friction forces
+// F (rows with the bound of the commanded torque), each wheel's torque less its clutch's F, the
+// torque and speed differences, and the power the clutches dissipate, sum |F*(c*w_prop - w_wheel)|
+static void vectoring_readback(const mjData* d, hm_instance* p, int k) {
+  hm_out* o = &p->out;
+  const double w_od = p->tv_od * p->qvel_tvprop;
+  double pw = 0.0;
+  for (int j = 0; j < 2; j++) {
+    const int c = efc_row(d, mjCNSTR_FRICTION_TENDON, p->tv_ten[j]);
+    const double f = c >= 0 ? d->efc_force[c] : 0.0;
+    o->tv_f[j] = f;
+    o->torque[2 * k - 2 + j] -= f;
+    pw += fabs(f * (w_od - p->qvel_diff[k][j]));
+  }
+  const int g = efc_row(d, mjCNSTR_EQUALITY, p->diff_geq[k]);
+  o->diff_tin[k] = 2.0 * p->diff_coef[k] * (g >= 0 ? d->efc_force[g] : 0.0);
+  o->diff_dt[k] = o->tv_f[1] - o->tv_f[0];
+  o->diff_dw[k] = p->qvel_diff[k][0] - p->qvel_diff[k][1];
+  o->diff_p[k] = pw;
+}
+
 // each differential's input torque (its gear equality's force on its outputs), the torque
 // difference between its outputs (the force of its lock equality or friction row on the
 // relative tendon: dT = F, shared by an axle's wheels as +-F/2), its outputs' speed
@@ -312,6 +348,10 @@ static void diff_readback(const mjModel* m, const mjData* d, hm_instance* p) {
     o->diff_dt[k] = o->diff_dw[k] = o->diff_p[k] = o->diff_tin[k] = 0.0;
     if (p->diff_dof[k][0] < 0) continue;
     const int code = (int)P->diff_code[k];
+    if (code == HM_DIFF_VECTORING) {
+      vectoring_readback(d, p, k);
+      continue;
+    }
     int c = -1;
     if (code == HM_DIFF_LOCKED) c = efc_row(d, mjCNSTR_EQUALITY, p->diff_leq[k]);
     else if (code == HM_DIFF_TORSEN || code == HM_DIFF_CLUTCH) c = efc_row(d, mjCNSTR_FRICTION_TENDON, p->diff_ten[k]);
@@ -383,6 +423,7 @@ static void stage_indices(const mjModel* m, const mjData* d, hm_instance* p) {
     n->m_rz[i] = o->r_z[i];
     n->m_mu[i] = o->mu[i];
     n->m_k[i] = o->k[i];
+    n->m_omega[i] = o->omega[i];
   }
   for (int q = 0; q < 8; q++) n->m_wpos[q] = p->wpos[q];
   // the built-in controller's estimates and choice (hemob's diagnostics of the adaptive one)
@@ -496,6 +537,9 @@ static void stage_instant(const mjModel* m, const mjData* d, hm_instance* p, con
     n->m_k[i] = st->m_k[i];
   }
   memcpy(n->m_wpos, st->m_wpos, sizeof(st->m_wpos));
+  memcpy(n->m_omega, st->m_omega, sizeof(st->m_omega));
+  n->tv_cmd[0] = st->tv_cmd[0];
+  n->tv_cmd[1] = st->tv_cmd[1];
   memcpy(n->theta, st->theta, sizeof(st->theta));
   memcpy(n->pcov, st->pcov, sizeof(st->pcov));
   n->demand[0] = st->demand[0];
@@ -549,6 +593,12 @@ static void stage_instant(const mjModel* m, const mjData* d, hm_instance* p, con
   n->steer_cmd[0] = hm_path_steer(path_of(m, p), p->path_n, &lk, c[0], c[1], c[2], v_x, c[4], P->lk_a[0],
                                   P->lk_max[0], P->lk_ke[0], P->lk_kr[0], P->lk_vs[0]);
   n->lk_idx[0] = lk;
+  // the torque-vectoring clutches' law (kernel: tv_instant after drive_instant), on the rear
+  // wheels' spins and the yaw rate of the step before, the instant's V_x and lane keeping's steer
+  if ((int)P->diff_code[2] == HM_DIFF_VECTORING)
+    hm_tv_law(st->m_set[0] != 0.0 ? st->m_omega[2] : 0.0, st->m_set[0] != 0.0 ? st->m_omega[3] : 0.0, v_x,
+              n->steer_cmd[0], c[4], P->tv_kslip[0], P->tv_band[0], P->tv_kyaw[0], P->tv_cap[0], P->tv_wb[0],
+              n->tv_cmd);
   if (p->kctrl != HM_KCTRL_NONE) ctrl_instant(m, p, st, n);
 }
 
@@ -652,6 +702,20 @@ static int init(const mjModel* m, mjData* d, int instance) {
     for (int w = m->tendon_adr[ten]; w < m->tendon_adr[ten] + m->tendon_num[ten]; w++)
       if (m->wrap_type[w] == mjWRAP_JOINT && m->wrap_objid[w] == ja) p->diff_coef[k] = m->wrap_prm[w];
     const int code = (int)P->diff_code[k];
+    if (code == HM_DIFF_VECTORING) {
+      snprintf(name, sizeof(name), "%s_tvl", kDiff[k]);
+      p->tv_ten[0] = mj_name2id(m, mjOBJ_TENDON, name);
+      snprintf(name, sizeof(name), "%s_tvr", kDiff[k]);
+      p->tv_ten[1] = mj_name2id(m, mjOBJ_TENDON, name);
+      if (k != 2 || p->tv_ten[0] < 0 || p->tv_ten[1] < 0 || m->tendon_frictionloss[p->tv_ten[0]] <= 0 ||
+          m->tendon_frictionloss[p->tv_ten[1]] <= 0)
+        return fail(p, "torque vectoring (the rear axle only) needs its clutches' tendons <name>_tvl, _tvr with "
+                       "frictionloss > 0 (their friction rows): ", kDiff[k]);
+      const int w = m->tendon_adr[p->tv_ten[0]];      // its first joint: the prop turning the case
+      if (m->wrap_type[w] != mjWRAP_JOINT) return fail(p, "a vectoring clutch's first joint is the prop: ", kDiff[k]);
+      p->tv_prop = m->jnt_dofadr[m->wrap_objid[w]];
+      p->tv_od = m->wrap_prm[w];
+    }
     if (code == HM_DIFF_LOCKED && p->diff_leq[k] < 0)
       return fail(p, "a locked differential needs its equality <name>_lock: ", kDiff[k]);
     if ((code == HM_DIFF_TORSEN || code == HM_DIFF_CLUTCH) &&
@@ -659,6 +723,9 @@ static int init(const mjModel* m, mjData* d, int instance) {
       return fail(p, "a Torsen or clutch differential needs its tendon <name>_rel with frictionloss > 0 "
                      "(its friction row): ", kDiff[k]);
   }
+  for (int k = 0; k < 3; k++)
+    if (!(P->diff_code[k] >= HM_DIFF_OPEN && P->diff_code[k] <= (k == 2 ? HM_DIFF_VECTORING : HM_DIFF_CLUTCH)))
+      return fail(p, "hemob_params: diff_code is 0 to 3 (the rear 0 to 4): ", kDiff[k]);
   for (int k = 0; k < 3; k++)
     if ((int)P->diff_code[k] != HM_DIFF_OPEN && p->diff_dof[k][0] < 0)
       return fail(p, "hemob_params: diff_code names a differential the driveline lacks: ", kDiff[k]);
@@ -709,6 +776,8 @@ static int init(const mjModel* m, mjData* d, int instance) {
   if (kc != HM_KCTRL_NONE && kc != HM_KCTRL_OPTIMIZED && kc != HM_KCTRL_ADAPTIVE)
     return fail(p, "hemob_params: kctrl is 0, 1 or 2", 0);
   p->kctrl = (int)kc;
+  if ((int)P->diff_code[2] == HM_DIFF_VECTORING && p->drive == 0)
+    return fail(p, "hemob_params: torque vectoring's law runs at the driver's instants: drive 1, 2 or 3", 0);
   if (p->kctrl != HM_KCTRL_NONE) {
     if (p->drive == 0) return fail(p, "hemob_params: a u controller (kctrl) runs at the driver's instants: drive 1, 2 or 3", 0);
     if (p->act_uhept < 0) return fail(p, "a u controller (kctrl) drives the ring servo of the HE-PTU's actuator u_hept", 0);
@@ -785,6 +854,7 @@ static void advance(const mjModel* m, mjData* d, int instance) {
   hm_instance* p = (hm_instance*)d->plugin_data[instance];
   hm_state* st = (hm_state*)(d->plugin_state + m->plugin_stateadr[instance]);
   const double dt = m->opt.timestep;
+  const hm_params* P = params(m, p);
   hm_state n = p->next;
   wheel_torques(d, p);      // also where sensors are disabled
   diff_readback(m, d, p);
@@ -802,6 +872,12 @@ static void advance(const mjModel* m, mjData* d, int instance) {
     n.diff_tin[k] = p->out.diff_tin[k];     // the next step's friction limits
     if (p->diff_dof[k][0] < 0) continue;
     const int a = p->diff_dof[k][0], b = p->diff_dof[k][1];
+    if ((int)P->diff_code[k] == HM_DIFF_VECTORING) {   // the clutches' slip work (diffstages.stage_diff_work)
+      const double w_od = p->tv_od * 0.5 * (d->qvel[p->tv_prop] + p->qvel_tvprop);
+      const double wa = 0.5 * (d->qvel[a] + p->qvel_diff[k][0]), wb = 0.5 * (d->qvel[b] + p->qvel_diff[k][1]);
+      ed += (fabs(p->out.tv_f[0] * (w_od - wa)) + fabs(p->out.tv_f[1] * (w_od - wb))) * dt;
+      continue;
+    }
     const double dw = 0.5 * (d->qvel[a] + p->qvel_diff[k][0]) - 0.5 * (d->qvel[b] + p->qvel_diff[k][1]);
     ed += fabs(0.5 * p->out.diff_dt[k] * dw) * dt;
   }
