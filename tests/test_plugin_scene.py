@@ -1183,3 +1183,56 @@ def test_hemob_model_writes_a_torque_vectoring_scene_whose_clutches_hold_their_b
     assert d.plugin_state[layout("state")["e_diff"][0]] > 0.0
     assert main(["model", "--driveline", "vectoring", "--terrain", "soil", "--out", str(tmp_path / "t")]) == 2
     assert "drive" in capsys.readouterr().err
+
+
+def _instant_sim(driveline):
+    v = load_vehicle()
+    sc = scenario_from_dict({"name": "soil", "base": "soil", "length": 60.0})
+    return Simulation(v, Terrain(sc, track=v.geometry.track), driveline, Protocol("speed", speed=6.0))
+
+
+@pytest.mark.parametrize("driveline", ["adaptive", "vectoring"])
+def test_the_instants_laws_change_no_state_in_mj_forward_and_roll_out_bit_for_bit(driveline):
+    """The adaptive controller's and the vectoring law's state is all in plugin_state, written
+    by the step alone: at a control instant (1200 steps in, the law running: the estimates
+    moving, or the clutches commanded) repeated mj_forward leaves plugin_state, the
+    accelerations and the outputs as they were and mj_step commits the instant; and
+    mujoco.rollout on two threads from mid-run states, across instants, gives a plain
+    mj_step loop's states bit for bit."""
+    sim = _instant_sim(driveline)
+    m = compile_plugin_scene(sim, drive="speed")
+    st = layout("state")
+    d = _rolled(m, 1200, speed=6.0)
+    assert d.plugin_state[st["steps"][0]] % sim.control_steps == 0
+    ps0 = d.plugin_state.copy()
+    mujoco.mj_forward(m, d)
+    qacc, sens = d.qacc.copy(), d.sensordata.copy()
+    for _ in range(3):
+        mujoco.mj_forward(m, d)
+    assert np.array_equal(d.plugin_state, ps0) and np.array_equal(d.qacc, qacc) and np.array_equal(d.sensordata, sens)
+    field = "theta" if driveline == "adaptive" else "tv_cmd"
+    o, n = st[field]
+    mujoco.mj_step(m, d)
+    assert not np.array_equal(d.plugin_state[o:o + n], ps0[o:o + n]), f"the instant's {field} committed"
+    nstate, nb, nstep = mujoco.mj_stateSize(m, FULL), 3, 250
+    x0 = np.empty((nb, nstate))
+    for i in range(nb):
+        mujoco.mj_getState(m, _rolled(m, 1010 + 170 * i, speed=5.0 + i), x0[i], FULL)
+    a = _actuators(m)
+    ctrl = np.zeros((nb, nstep, m.nu))
+    ctrl[:, :, a["speed"]] = np.array([7.0, 5.0, 9.0])[:, None]
+    if "u_hept" in a:
+        ctrl[:, :, a["u_hept"]] = 1.05
+    ref = np.empty((nb, nstep, nstate))
+    for i in range(nb):
+        mujoco.mj_resetData(m, d)
+        mujoco.mj_setState(m, d, x0[i], FULL)
+        for t in range(nstep):
+            d.ctrl[:] = ctrl[i, t]
+            mujoco.mj_step(m, d)
+            mujoco.mj_getState(m, d, ref[i, t], FULL)
+    from mujoco import rollout
+    with rollout.Rollout(nthread=2) as ro:
+        got, _ = ro.rollout(m, [mujoco.MjData(m) for _ in range(2)], x0, ctrl)
+    assert np.array_equal(got, ref)
+    assert np.ptp(ref[:, -1, :], axis=0).max() > 0.0
