@@ -1236,3 +1236,27 @@ def test_the_instants_laws_change_no_state_in_mj_forward_and_roll_out_bit_for_bi
         got, _ = ro.rollout(m, [mujoco.MjData(m) for _ in range(2)], x0, ctrl)
     assert np.array_equal(got, ref)
     assert np.ptp(ref[:, -1, :], axis=0).max() > 0.0
+
+
+def test_only_the_built_in_controllers_for_this_vehicle_run_in_the_plugin():
+    """plugin_params carries the optimized or adaptive controller (kctrl) as the kernel takes it:
+    one built for another vehicle (another final drive) or on its numpy path is not the
+    compiled law, so the scene leaves u to its u_hept actuator (kctrl 0, a throttle scene
+    allowed); more candidates than the plugin holds are refused naming the controller."""
+    from hemob_mj.controllers.optimizing import OptimizingHEPTU
+    from hemob_mj.plugin.scene import plugin_params, plugin_scene
+    v = load_vehicle()
+    T = Terrain(scenario_from_dict({"name": "soil", "base": "soil", "length": 60.0}), track=v.geometry.track)
+    par = layout("params")
+    kctrl = lambda sim: plugin_params(sim, "speed")[par["kctrl"][0]]
+    p = Protocol("speed", speed=6.0)
+    assert kctrl(Simulation(v, T, "optimized", p, controller=OptimizingHEPTU(v))) == 1
+    other = Simulation(v, T, "optimized", p, controller=OptimizingHEPTU(replace(v, driveline={"u_fd": 4.5})))
+    numpy_path = OptimizingHEPTU(v)
+    numpy_path.compiled = False
+    for sim in (other, Simulation(v, T, "optimized", p, controller=numpy_path)):
+        assert kctrl(sim) == 0
+        plugin_scene(sim, maps=False)                                        # the throttle drive: u_hept's
+    many = Simulation(v, T, "optimized", p, controller=OptimizingHEPTU(v, n_candidates=par["cand"][1] + 1))
+    with pytest.raises(ValueError, match="controller"):
+        plugin_params(many, "speed")
