@@ -7,8 +7,9 @@ from pathlib import Path
 from hemob_mj.apps.cliargs import BadInput, check_out_dir
 from hemob_mj.physics.driveline_names import HEPTU_DRIVELINES
 
-# the drivelines the plugin carries so far (open differentials, the HE-PTU)
-MODEL_DRIVELINES = ("conventional", "part-time", "locked", "torsen", "lsd") + HEPTU_DRIVELINES
+# the drivelines the plugin carries so far (open, locked, Torsen and clutch-pack differentials,
+# the torque-vectoring rear axle, the HE-PTU)
+MODEL_DRIVELINES = ("conventional", "part-time", "locked", "torsen", "lsd", "vectoring") + HEPTU_DRIVELINES
 
 
 def add_parser(sub, common, func) -> None:
@@ -30,8 +31,10 @@ def export(args, vehicle, terrain, sc, name) -> int:
     from hemob_mj.plugin.scene import plugin_scene, write_scene
     out = check_out_dir(args.out)
     driveline = args.driveline or "conventional"
-    ctrl = FixedRatio(1.0) if driveline in HEPTU_DRIVELINES else None
     drive = getattr(args, "drive", "throttle")
+    # the non-optimized HE-PTU: u_hept is the caller's; optimized and adaptive: the plugin runs
+    # the driveline's own controller at the driver's instants (its u drives the ring servo)
+    ctrl = FixedRatio(1.0) if driveline == "non-optimized" else None
     protocol = Protocol("speed") if drive == "speed" else Protocol("power", power=0.0)   # launch: 8 m/s
     if drive == "torque":
         protocol = Protocol("torque")
@@ -46,7 +49,11 @@ def export(args, vehicle, terrain, sc, name) -> int:
     except ValueError as e:
         raise BadInput(str(e)) from None
     if not args.quiet:
-        acts = f"{drive}, " + ("u_hept, " if sim.topology == "heptu" else "")
+        from hemob_mj.plugin.scene import plugin_controller
+        own = plugin_controller(sim) != 0
+        acts = f"{drive}, " + ("u_hept, " if sim.topology == "heptu" and not own else "")
+        if own:
+            acts += f"u_hept ignored: the {driveline} controller drives u, "
         acts = acts + "steer" if drive == "throttle" else acts.rstrip(", ") + " (lane keeping steers)"
         print(f"{path}: {vehicle.name} with the {sim.driveline} driveline on {name} (seed {sc.seed}); "
               f"actuators {acts}. View it: python -m mujoco.viewer --mjcf {path}")

@@ -152,8 +152,7 @@ class KernelBridge(WindowMixin):
             p.qs_power = 1.0 if c.protocol == "power" else 0.0
             p.qs_bw, p.qs_margin, p.qs_tau = c.brake_weight, c.margin, c.tau
             p.qs_iter, p.umax = K.QS_NEWTON, dl.u_max
-            if c.dt != v.sim.control_period or c.gear.u_fd != dl.u_fd or c.gear.K != dl.K \
-                    or c.gear.u_lock != dl.u_lock or np.any(c.r_w != self.r_w):
+            if not self._controller_fits():
                 p.kctrl = 0.0            # built for another vehicle: the Python path
             if kctrl == K.KCTRL_ADAPTIVE:
                 p.ka_lam, p.ka_smin, p.ka_noise2 = c.lam, c.s_min, c.noise2
@@ -165,7 +164,7 @@ class KernelBridge(WindowMixin):
         p.diff_bias, p.diff_pre, p.diff_ramp = lay.torsen_bias, lay.clutch_preload, lay.clutch_ramp
         p.tv_od = self.tv_od
         tv = getattr(self, "vectoring", None)
-        if _in_kernel(tv) == "slip_yaw" and tv.capacity == lay.vectoring_capacity:
+        if self._vectoring_compiled():
             p.tv_kernel = 1.0
             p.tv_kslip, p.tv_band, p.tv_kyaw, p.tv_cap, p.tv_wb = (tv.k_slip, tv.band, tv.k_yaw, tv.capacity,
                                                                    tv.wheelbase)
@@ -285,6 +284,20 @@ class KernelBridge(WindowMixin):
         if kind == "adaptive" and self.controller.compiled:
             return K.KCTRL_ADAPTIVE
         return 0
+
+    def _vectoring_compiled(self) -> bool:
+        """Whether the torque-vectoring rear axle's controller is the law the compiled control
+        instant runs (SlipYawVectoring's own declaration, at the driveline's clutch capacity)."""
+        tv = getattr(self, "vectoring", None)
+        return _in_kernel(tv) == "slip_yaw" and tv.capacity == self.layout.vectoring_capacity
+
+    def _controller_fits(self) -> bool:
+        """Whether the optimized or adaptive u controller was built for this vehicle (its
+        control period, gearing and rolling radii): what the compiled control instant (the
+        kernel's, the plugin's) takes of the vehicle in its stead."""
+        c, v, dl = self.controller, self.v, self.v.driveline
+        return not (c.dt != v.sim.control_period or c.gear.u_fd != dl.u_fd or c.gear.K != dl.K
+                    or c.gear.u_lock != dl.u_lock or np.any(c.r_w != self.r_w))
 
     def _kctrl_load(self):
         """The u controller's state into the kernel's S (before a kernel call)."""
