@@ -165,7 +165,7 @@ class HeptuEnv(gym.Env):
             raise ValueError(f"engine: {engine!r} is not one of {', '.join(map(repr, ENGINES))}")
         if engine == "plugin":
             from hemob_mj.apps.plugin_env import refuse_drivelines
-            refuse_drivelines(driveline, "engine='plugin'")
+            refuse_drivelines(driveline, "engine='plugin'", rear_axle)
             if render_mode is not None:
                 raise ValueError("render_mode: engine='plugin' does not render yet (use engine='kernel')")
         self.engine = engine

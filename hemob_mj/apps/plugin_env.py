@@ -43,8 +43,13 @@ INTEGRATION = mujoco.mjtState.mjSTATE_INTEGRATION
 CORNERS = ("FL", "FR", "RL", "RR")
 
 
-def refuse_drivelines(driveline, what: str) -> None:
-    """The plugin engine runs the agent (its HE-PTU's u commanded) only, for now."""
+def refuse_drivelines(driveline, what: str, rear_axle=None) -> None:
+    """The plugin engine runs the agent (its HE-PTU's u commanded) only, for now, and not
+    over a torque-vectoring rear axle (the plugin has its law, but the environment's Python
+    instants do not run it beside the agent: untested, refused)."""
+    if rear_axle == "vectoring":
+        raise ValueError(f"rear_axle: {what} does not run a torque-vectoring rear axle on the engine plugin yet: "
+                         "use engine='kernel' (gymnasium.make)")
     if driveline is not None:
         raise ValueError(f"driveline: {what} runs the agent (the HE-PTU's u commanded) on the engine plugin; "
                          f"driveline={driveline!r} is not in the plugin yet (the built-in optimized and "

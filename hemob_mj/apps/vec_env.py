@@ -54,7 +54,7 @@ class HeptuVectorEnv(gym.vector.VectorEnv):
     def __init__(self, num_envs: int = 1, nthread: int | None = None, driveline: str | None = None,
                  render_mode: str | None = None, max_episode_steps: int | None = None, **kwargs):
         from mujoco import batch
-        refuse_drivelines(driveline, "the vector environment")
+        refuse_drivelines(driveline, "the vector environment", kwargs.get("rear_axle"))
         if render_mode is not None:
             raise ValueError("render_mode: the vector environment does not render (render one world with "
                              "HeptuEnv(engine='kernel'))")
