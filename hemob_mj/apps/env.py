@@ -79,28 +79,17 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
+from hemob_mj.apps.env_obs import OBS_FIELDS, observation  # noqa: F401 (their home: env_obs)
 from hemob_mj.controllers.base import Command, Measurement
 from hemob_mj.engine.task import STOP_END, STOP_IMMOBILE, Protocol, Stops, course_length, end_x, speed_estimate
 from hemob_mj.physics.driveline import BUILTIN_LAYOUTS, DRIVELINES, DrivelineConflict, resolve_layout
 
 INFO_KEYS = ("t", "x", "v_x", "u_hept", "eta_vmp", "vmi", "min_wmi", "energy_in", "terrain_seed",
              "driveline", "immobilized", "course_end", "diverged")
-OBS_FIELDS = (("v_x", "v_y", "yaw_rate", "y", "yaw", "omega0", "t_in", "u_hept", "omega_ring",
-               "t_brake", "f_demand")
-              + tuple(f"{q}_{w}" for q in ("omega", "slip", "f_x", "r_z") for w in ("FL", "FR", "RL", "RR")))
 REWARDS = ("eta_vmp", "progress", "efficiency")
 ENGINES = ("kernel", "plugin")  # the physics: hemob's numba kernel, or the MuJoCo engine plugin (hemob_mj.plugin)
 AGENT = "agent"                 # the agent's label, as a --controller's
 AXLES = ("front_axle", "rear_axle")
-
-
-def observation(m: Measurement) -> np.ndarray:
-    """The documented float vector of a Measurement (forces in kN, so entries are O(1-100))."""
-    u = m.u_hept if m.u_hept is not None else 1.0
-    head = [m.v_x, m.v_y, m.yaw_rate, m.y, m.yaw, m.omega0, m.t_in, u, m.omega_ring, m.t_brake,
-            m.f_demand / 1e3]
-    return np.concatenate([np.asarray(head, float), m.omega, m.slip, m.f_x / 1e3, m.r_z / 1e3]
-                          ).astype(np.float32)
 
 
 def with_axles(vehicle, driveline: str | None, **axles):

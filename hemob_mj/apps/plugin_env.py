@@ -261,7 +261,7 @@ class PluginWorld:
 
 
 def env_observation(m: Measurement) -> np.ndarray:
-    from hemob_mj.apps.env import observation
+    from hemob_mj.apps.env_obs import observation
     return observation(m)
 
 

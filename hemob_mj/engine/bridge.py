@@ -152,7 +152,7 @@ class KernelBridge(WindowMixin):
             p.qs_power = 1.0 if c.protocol == "power" else 0.0
             p.qs_bw, p.qs_margin, p.qs_tau = c.brake_weight, c.margin, c.tau
             p.qs_iter, p.umax = K.QS_NEWTON, dl.u_max
-            if not self._controller_fits():
+            if not controller_fits(self):
                 p.kctrl = 0.0            # built for another vehicle: the Python path
             if kctrl == K.KCTRL_ADAPTIVE:
                 p.ka_lam, p.ka_smin, p.ka_noise2 = c.lam, c.s_min, c.noise2
@@ -290,14 +290,6 @@ class KernelBridge(WindowMixin):
         instant runs (SlipYawVectoring's own declaration, at the driveline's clutch capacity)."""
         tv = getattr(self, "vectoring", None)
         return _in_kernel(tv) == "slip_yaw" and tv.capacity == self.layout.vectoring_capacity
-
-    def _controller_fits(self) -> bool:
-        """Whether the optimized or adaptive u controller was built for this vehicle (its
-        control period, gearing and rolling radii): what the compiled control instant (the
-        kernel's, the plugin's) takes of the vehicle in its stead."""
-        c, v, dl = self.controller, self.v, self.v.driveline
-        return not (c.dt != v.sim.control_period or c.gear.u_fd != dl.u_fd or c.gear.K != dl.K
-                    or c.gear.u_lock != dl.u_lock or np.any(c.r_w != self.r_w))
 
     def _kctrl_load(self):
         """The u controller's state into the kernel's S (before a kernel call)."""
@@ -447,3 +439,12 @@ class KernelBridge(WindowMixin):
                "s_delta_a": float(O[K.O_SDA]), "eta_vmp": float(O[K.O_ETA])}
         return {"out": o, "slip": S[K.S_SLIP:K.S_SLIP + 4].copy(), "tan_a": S[K.S_TANA:K.S_TANA + 4].copy(),
                 "ind": ind, "u_meas": float(S[K.S_UMEAS]) if heptu else None}
+
+
+def controller_fits(sim) -> bool:
+    """Whether ``sim``'s optimized or adaptive u controller was built for its vehicle (its
+    control period, gearing and rolling radii): what the compiled control instant (the
+    kernel's, the plugin's) takes of the vehicle in its stead."""
+    c, v, dl = sim.controller, sim.v, sim.v.driveline
+    return not (c.dt != v.sim.control_period or c.gear.u_fd != dl.u_fd or c.gear.K != dl.K
+                or c.gear.u_lock != dl.u_lock or np.any(c.r_w != sim.r_w))

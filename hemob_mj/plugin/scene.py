@@ -131,7 +131,8 @@ def plugin_controller(sim) -> int:
     if sim.topology != "heptu" or sim.controller is None:
         return 0
     kctrl = sim._kernel_controller()
-    return kctrl if (kctrl and sim._controller_fits()) else 0
+    from hemob_mj.engine.bridge import controller_fits
+    return kctrl if (kctrl and controller_fits(sim)) else 0
 
 
 def _controller(sim, lay) -> dict:
@@ -182,6 +183,28 @@ def _hfield_file(elev: np.ndarray) -> bytes:
     return struct.pack("<ii", *e.shape) + e.tobytes()
 
 
+def check_scene(sim, drive: str) -> None:
+    """What the plugin cannot drive yet, or not under ``drive``: ValueError naming the field."""
+    T = sim.terrain
+    if getattr(T, "window", None) is not None:
+        raise ValueError("terrain: a moving-window terrain (a long DEM route) has no plugin scene yet")
+    if "vectoring" in sim.layout.types:
+        if not sim._vectoring_compiled():
+            raise ValueError(f"vectoring: the plugin runs the torque-vectoring rear axle's slip-yaw law "
+                             f"(SlipYawVectoring at the driveline's clutch capacity), not {sim.vectoring!r}")
+        if drive == "throttle":
+            raise ValueError("drive: the torque-vectoring rear axle's law runs at the built-in driver's control "
+                             "instants: drive speed, power or torque, not throttle")
+    if drive not in DRIVES:
+        raise ValueError(f"drive: one of {', '.join(DRIVES)}, not {drive!r}")
+    if drive == "throttle" and plugin_controller(sim):
+        raise ValueError(f"drive: the {sim.driveline} HE-PTU controller runs at the built-in driver's control "
+                         f"instants (its force demand): drive speed, power or torque, not throttle")
+    if drive != "throttle" and sim.start_speed > 0.0:
+        raise ValueError(f"terrain: a rolling start (start_speed {sim.start_speed} m/s) has no plugin scene "
+                         f"yet (its keyframe is at rest)")
+
+
 def plugin_scene(sim, maps: bool = True, steer: str = "ackermann",
                  drive: str = "throttle") -> tuple[str, dict[str, bytes]]:
     """The MJCF of ``sim``'s scene driven by the plugin, and its assets (the vehicle and
@@ -206,23 +229,7 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann",
     from hemob_mj.engine.binding import _vis_steps, scene_args
     register()
     v, T, topo = sim.v, sim.terrain, sim.topology
-    if getattr(T, "window", None) is not None:
-        raise ValueError("terrain: a moving-window terrain (a long DEM route) has no plugin scene yet")
-    if "vectoring" in sim.layout.types:
-        if not sim._vectoring_compiled():
-            raise ValueError(f"vectoring: the plugin runs the torque-vectoring rear axle's slip-yaw law "
-                             f"(SlipYawVectoring at the driveline's clutch capacity), not {sim.vectoring!r}")
-        if drive == "throttle":
-            raise ValueError("drive: the torque-vectoring rear axle's law runs at the built-in driver's control "
-                             "instants: drive speed, power or torque, not throttle")
-    if drive not in DRIVES:
-        raise ValueError(f"drive: one of {', '.join(DRIVES)}, not {drive!r}")
-    if drive == "throttle" and plugin_controller(sim):
-        raise ValueError(f"drive: the {sim.driveline} HE-PTU controller runs at the built-in driver's control "
-                         f"instants (its force demand): drive speed, power or torque, not throttle")
-    if drive != "throttle" and sim.start_speed > 0.0:
-        raise ValueError(f"terrain: a rolling start (start_speed {sim.start_speed} m/s) has no plugin scene "
-                         f"yet (its keyframe is at rest)")
+    check_scene(sim, drive)
     files = assets(v, False, sim.layout)
     # the driveline: the plugin's actuators in place of the power unit's motor
     key = f"driveline_{topo}.xml"
