@@ -156,6 +156,21 @@ def _live_view(args):
     return view
 
 
+def _engine_simulation(args, vehicle, terrain, driveline, protocol, ctrl):
+    """simulate's Simulation for ``--engine plugin`` (None for the kernel's, which run builds):
+    what the plugin cannot run yet is bad input, one line naming --engine."""
+    if args.engine == "kernel":
+        return None
+    from hemob_mj.plugin.runs import EngineUnsupported, PluginSimulation
+    from hemob_mj.plugin import PluginError
+    try:
+        return PluginSimulation(vehicle, terrain, driveline, protocol, controller=ctrl)
+    except EngineUnsupported as e:
+        raise BadInput(str(e)) from None
+    except PluginError as e:
+        raise BadInput(f"--engine plugin: {e}") from None
+
+
 def cmd_simulate(args) -> int:
     from hemob_mj.engine.runner import run
     from hemob_mj.io.live import LiveError
@@ -173,6 +188,8 @@ def cmd_simulate(args) -> int:
         from hemob_mj.physics.terrain import dem_notes
         for line in dem_notes(terrain):
             print(f"hemob simulate: {line}", file=sys.stderr)
+    sim = _engine_simulation(args, vehicle, terrain, cspec.label if cspec is not None else args.driveline,
+                             protocol, ctrl)
     if args.check:
         if not args.quiet:
             print(f"ok: {label} on {name} (seed {seed}), vehicle {vehicle.name}, "
@@ -183,7 +200,7 @@ def cmd_simulate(args) -> int:
         res = run(vehicle, terrain, cspec.label if cspec is not None else args.driveline, protocol,
                   args.duration, out_dir=out,
                   terrain_name=name, seed=seed, progress=sys.stderr.isatty() and not args.quiet,
-                  controller=ctrl, live=live)
+                  controller=ctrl, live=live, sim=sim)
     except LiveError as e:      # the port taken since it was checked: exit 2, before run.mcap
         raise BadInput(str(e)) from None
     finally:
@@ -660,6 +677,9 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--power", type=_ranged("--power", 0.0, 150e3, float, True), default=None,
                    help="constant input power in W after the ramp (the power protocol)")
     s.add_argument("--out", default=None, help="output folder (default runs/<driveline>-<terrain>-<seed>)")
+    s.add_argument("--engine", choices=("kernel", "plugin"), default="kernel",
+                   help="what steps the physics: kernel (the compiled kernel, default) or plugin "
+                        "(MuJoCo's mj_step alone, with hemob's engine plugin)")
     s.add_argument("--live", action="store_true",
                    help="serve the run to the Foxglove app while it runs (WebSocket, ws://HOST:PORT)")
     s.add_argument("--host", default=None, help="the live view's address (default 127.0.0.1)")

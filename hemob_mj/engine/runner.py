@@ -33,6 +33,7 @@ BUFFERS = 8              # buffers in flight: the writer may lag (the scene) by 
 LIVE_BUFFERS = 2         # … with a live view, whose writer is paced: the stepping runs at most
                          # a block (0.5 s) ahead of the stream, the loss bound of a killed run
 SWITCH_INTERVAL = 2e-5   # s, GIL switch interval while a writer thread runs beside the kernel
+ENGINES = ("kernel", "plugin")   # run(engine=...): the compiled kernel, or MuJoCo with the engine plugin
 
 
 @dataclass
@@ -429,7 +430,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         out_dir: str | Path | None = None, terrain_name: str | None = None, seed: int = 0,
         progress: bool = False, controller=None, sim: Simulation | None = None,
         on_step=None, goal: float | None = None, stop_when_immobilized: bool = False,
-        live=None, on_rows=None) -> RunResult:
+        live=None, on_rows=None, engine: str = "kernel") -> RunResult:
     """Simulate ``duration`` seconds; with ``out_dir`` write run.mcap and summary.json there.
 
     ``goal`` (m): the run stops when the vehicle's midpoint has advanced that far along +x
@@ -446,7 +447,15 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     (the clip renderer draws its frames from them).
     ``live`` (a :class:`hemob_mj.io.live.LiveView`, with ``out_dir``): the log's channels and
     messages are served to the Foxglove app too, paced to its rate.
+    ``engine``: what steps the physics (without ``sim``): ``kernel``, the compiled kernel
+    (hemob_mj.engine.kernel), or ``plugin``, MuJoCo's mj_step alone on the engine plugin's
+    scene (:class:`hemob_mj.plugin.runs.PluginSimulation`; the same rows, log and summary).
     """
+    if engine not in ENGINES:
+        raise ValueError(f"engine: one of {', '.join(ENGINES)}, not {engine!r}")
+    if sim is None and engine == "plugin":
+        from hemob_mj.plugin.runs import PluginSimulation
+        sim = PluginSimulation(vehicle, terrain, driveline, protocol, controller=controller)
     sim = sim or Simulation(vehicle, terrain, driveline, protocol, controller=controller)
     driveline = sim.driveline        # its label: the name, or the combination of differentials
     name = terrain_name or terrain.scenario.name

@@ -1,0 +1,349 @@
+"""hemob's own runs stepped by the engine plugin (``hemob simulate --engine plugin``): MuJoCo's
+``mj_step`` alone carries the physics, in the plugin scene of a :class:`Simulation`
+(:func:`hemob_mj.plugin.scene.compile_plugin_scene`, the speed or power drive: hemob's own
+driver, governor and lane keeping at the control instants), and Python orchestrates: the
+HE-PTU's u command once a control period from the Simulation's controller (as the kernel's
+Python path calls it), the lane keeping's steer onto the vehicle's two steer servos, and the
+log rows.
+
+:class:`PluginSimulation` is a :class:`Simulation` whose :meth:`run_rows` steps the plugin
+scene instead of the kernel, and fills the SAME log rows the kernel does (``kernel.stage_row``,
+its stops ``kernel.stage_stops``) from the plugin's outputs, its ``plugin_state`` and MuJoCo's
+own arrays (sensordata, xpos, xquat, xmat, qpos), written into the kernel's O and S arrays of
+the Simulation; so the run loop, its writer thread, the History, the log and the summary of
+:mod:`hemob_mj.engine.runner` are used unchanged.
+
+What the plugin does not output is computed here from the same quantities, in the kernel's
+operations: the input power ``t_in*omega0``, the brake's power ``|t_brake*omega_ring|``, the
+shafts' ``sum J*omega*alpha`` (the step's qvel before it, its qacc), the wheel centres (their
+position sensors), the running minima of the WMI and VMI over every physics step from
+``MEAN_FROM`` and the sum of eta_vmp (each step's outputs). Not computed (no row, summary or
+controller reads them): the ring servo's torque command and speed target (S_BRK_T,
+S_BRK_TGT: NaN), the governor's torque S_GOV_T is the power unit's torque t_in.
+"""
+from __future__ import annotations
+
+import math
+
+import mujoco
+import numpy as np
+
+from hemob_mj.controllers.base import Measurement
+from hemob_mj.engine.errors import ControllerFailed, SimulationDiverged
+from hemob_mj.engine.rows import quat_to_euler
+from hemob_mj.engine.sim import Simulation
+from hemob_mj.engine.task import MEAN_FROM
+
+# the plugin's outputs (layout("outputs")) and the kernel's O fields of the same quantity
+_OUT_TO_O = {"f_x": "O_FX", "f_y": "O_FY", "r_x": "O_RX", "r_z": "O_RZ", "v_x": "O_VX", "omega": "O_OMEGA",
+             "mu": "O_MU", "k": "O_K", "f_r": "O_FR", "torque": "O_TORQUE", "wmi": "O_WMI", "t_in": "O_TIN",
+             "omega0": "O_W0", "vmi": "O_VMI", "k_a": "O_KA1", "r_a0": "O_RA0", "r_a_star0": "O_RAS",
+             "m_h": "O_MH1", "v_a": "O_VA", "v_a_star": "O_VAS", "s_delta_a": "O_SDA", "eta_vmp": "O_ETA",
+             "v_x_chassis": "O_CVX", "sinkage": "O_SINKAGE", "r_c": "O_FRC", "diff_dt": "O_DIFF_DT",
+             "diff_dw": "O_DIFF_DW", "diff_p": "O_DIFF_P", "diff_tin": "O_DIFF_TIN"}
+_OUT_TO_O_HEPTU = {"t_brake": "O_TBRK", "omega_ring": "O_WRING"}
+# the plugin's plugin_state (layout("state")) and the kernel's S fields of the same quantity
+_STATE_TO_S = {"slip": "S_SLIP", "tan_a": "S_TANA", "gov_i": "S_GOV_I", "brake_i": "S_BRK_I",
+               "brake_field": "S_BRK_F", "u_ref": "S_UREF", "w0_cmd": "S_W0CMD", "steer_cmd": "S_STEER",
+               "e_in": "S_EIN", "e_brake": "S_EBRK", "e_wheels": "S_EWHL", "steps": "S_STEPS",
+               "vx_prev": "S_VXPREV", "v_star": "S_VSTAR", "instants": "S_NCTRL", "f_demand": "S_FDEM",
+               "rut": "S_RUT", "lk_idx": "S_LKIDX", "route_idx": "S_RIDX", "s_route": "S_SROUTE",
+               "e_y": "S_EY", "e_diff": "S_EDIFF", "zground": "S_ZGROUND", "zslope": "S_ZSLOPE"}
+
+
+class EngineUnsupported(ValueError):
+    """What ``--engine plugin`` cannot run yet (a bad-input error: one line naming --engine)."""
+
+
+def check_supported(sim: Simulation) -> None:
+    """Refuse (EngineUnsupported, naming --engine) what the plugin engine cannot run yet."""
+    from hemob_mj.engine.bridge import _in_kernel
+    why = None
+    kind = _in_kernel(sim.controller)
+    if kind in ("optimized", "adaptive"):
+        why = f"the built-in {kind} HE-PTU controller runs on the kernel only so far"
+    elif sim.vectoring is not None or "vectoring" in sim.layout.types:
+        why = "torque vectoring runs on the kernel only so far"
+    elif sim.protocol.kind not in ("speed", "power"):
+        why = f"the {sim.protocol.kind} protocol runs on the kernel only so far"
+    elif sim.protocol.profile is not None:
+        why = "a V*(t) profile runs on the kernel only so far"
+    elif not sim._kernel_steers():
+        why = "a steering other than the built-in lane keeping runs on the kernel only so far"
+    elif getattr(sim.terrain, "window", None) is not None:
+        why = "a moving-window terrain (a long DEM route) runs on the kernel only so far"
+    elif sim.start_speed > 0.0:
+        why = f"a rolling start (start_speed {sim.start_speed:g} m/s) runs on the kernel only so far"
+    elif not sim.compiled or sim.python_control:
+        why = "the reference path (HEMOB_REFERENCE=1) runs on the kernel only"
+    if why is not None:
+        raise EngineUnsupported(f"--engine plugin: {why} ({sim.driveline}); use --engine kernel")
+
+
+class PluginSimulation(Simulation):
+    """A :class:`Simulation` stepped by the engine plugin: MuJoCo's ``mj_step`` on the plugin
+    scene, the kernel's log rows filled from its outputs (module docstring). ``model`` and
+    ``data`` are the plugin scene's (the kernel's scene, which set the start, is
+    ``kernel_model``/``kernel_data``); the kernel never steps."""
+
+    engine = "plugin"
+
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        check_supported(self)
+        self._plugin_init()
+
+    def reset(self):
+        if getattr(self, "kernel_model", None) is not None:
+            # the kernel's scene sets the start (its reset places the vehicle on the terrain)
+            self.model, self.data = self.kernel_model, self.kernel_data
+            super().reset()
+            self._plugin_start()
+        else:
+            super().reset()
+
+    # ------------------------------------------------------------------ the plugin scene
+    def _plugin_init(self):
+        from hemob_mj.plugin import layout
+        from hemob_mj.plugin.scene import compile_plugin_scene
+        km, kd = self.model, self.data
+        drive = self.protocol.kind            # speed or power (check_supported)
+        pm = compile_plugin_scene(self, steer="wheels", drive=drive)   # the vehicle's two steer servos
+        pm.opt.disableflags |= km.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
+        nsd = km.nsensordata
+        same = (pm.nbody == km.nbody and pm.njnt == km.njnt and pm.ngeom == km.ngeom and pm.nq == km.nq
+                and pm.nv == km.nv and all(pm.sensor(i).name == km.sensor(i).name for i in range(km.nsensor))
+                and int(pm.sensor("hemob").adr[0]) == nsd)
+        assert same, "the plugin scene has the kernel scene's bodies, joints, geoms and sensors"
+        self.kernel_model, self.kernel_data = km, kd
+        self.plugin_model = pm
+        self._nsd = nsd
+        self._hem = nsd
+        self._out, self._st = layout("outputs"), layout("state")
+        act = {pm.actuator(i).name: i for i in range(pm.nu)}
+        self._a_drive = act[drive]
+        self._a_steer = (act["FL_steer"], act["FR_steer"])
+        self._a_u = act.get("u_hept")
+        K = self._K
+        self._o_pairs = [(self._hem + self._out[k][0], getattr(K, f), self._out[k][1])
+                         for k, f in (_OUT_TO_O | (_OUT_TO_O_HEPTU if self.topology == "heptu" else {})).items()]
+        self._s_pairs = [(self._st[k][0], getattr(K, f), self._st[k][1]) for k, f in _STATE_TO_S.items()]
+        self._o_umeas = self._hem + self._out["u_meas"][0]
+        self._o_w0cmd = self._hem + self._out["omega0_cmd"][0]
+        self._o_steer = self._hem + self._out["steer_cmd"][0]
+        self._o_fdem = self._hem + self._out["f_demand"][0]
+        o, n = self._out["wmi"]
+        # the per-step minima and sums read the wmi (4), vmi, eta_vmp outputs: one slice
+        assert self._out["vmi"][0] == o + n and self._out["eta_vmp"][0] == o + n + 1
+        self._o_wve = self._hem + o
+        self._plugin_start()
+
+    def _plugin_start(self):
+        """The plugin's data at the kernel's start: its reset (plugin_state fresh: no
+        measurement yet, the first instant measures the state, as hemob's does), the kernel
+        scene's state at reset (qpos, qvel, warmstart, time), the HE-PTU's ratio at hemob's
+        start (u_ref 1, where the plugin's reset holds the ring at u_lock)."""
+        km, kd, pm = self.kernel_model, self.kernel_data, self.plugin_model
+        pd = mujoco.MjData(pm)
+        pd.qpos[:], pd.qvel[:], pd.qacc_warmstart[:], pd.time = kd.qpos, kd.qvel, kd.qacc_warmstart, kd.time
+        if self._a_u is not None:
+            pd.plugin_state[self._st["u_ref"][0]] = self._kS[self._K.S_UREF]
+        mujoco.mj_forward(pm, pd)        # its sensors at the start (side-effect free: a test)
+        self.model, self.data = pm, pd
+        self._ctrl_set = False
+
+    # ------------------------------------------------------------------ the kernel's arrays
+    def _fill_kernel(self, qvel_step=None):
+        """The plugin's outputs and state of the step just taken into the kernel's O and S
+        (the fields the log rows, the stops, the summary and the Measurement read)."""
+        K, O, S, d = self._K, self._kO, self._kS, self.data
+        sd, ps = d.sensordata, d.plugin_state
+        for a, b, n in self._o_pairs:
+            O[b:b + n] = sd[a:a + n]
+        for a, b, n in self._s_pairs:
+            S[b:b + n] = ps[a:a + n]
+        O[K.O_WPOS:K.O_WPOS + 12] = sd[self.s_pos.ravel()]
+        O[K.O_PIN] = O[K.O_TIN] * O[K.O_W0]
+        if self.topology == "heptu":
+            O[K.O_PBRK] = abs(O[K.O_TBRK] * O[K.O_WRING])
+            S[K.S_UMEAS] = sd[self._o_umeas]
+        if qvel_step is not None:
+            ps_ = 0.0
+            for j in range(3):
+                dof = self.shaft_dofs[j]
+                ps_ += self.shaft_inertia[j] * qvel_step[dof] * d.qacc[dof]
+            O[K.O_PSHAFT] = ps_
+        S[K.S_GOV_T] = O[K.O_TIN]
+        S[K.S_BRK_T] = S[K.S_BRK_TGT] = math.nan
+        S[K.S_UCMD] = self.u_cmd if self.u_cmd is not None else 1.0
+        self._dirty = True
+
+    def _minima(self, rec: np.ndarray, t_after: np.ndarray):
+        """The running minima of the WMI and VMI (from MEAN_FROM) and the sum of eta_vmp of
+        steps' outputs ``rec`` (wmi 4, vmi, eta_vmp each), in the kernel's operations."""
+        K, S = self._K, self._kS
+        eta = rec[:, 5]
+        fin = eta[np.isfinite(eta)]
+        if fin.size:
+            S[K.S_ETASUM] = np.cumsum(np.concatenate(([S[K.S_ETASUM]], fin)))[-1]   # in order
+        late = t_after >= MEAN_FROM
+        if late.any():
+            w = rec[late]
+            # min(min(a, b), min(c, d)) as numba's (and Python's) min: b if b < a else a
+            ab = np.where(w[:, 1] < w[:, 0], w[:, 1], w[:, 0])
+            cd = np.where(w[:, 3] < w[:, 2], w[:, 3], w[:, 2])
+            wmin = np.where(cd < ab, cd, ab)
+            for key, vals in ((K.S_MINWMI, wmin), (K.S_MINVMI, w[:, 4])):
+                ok = vals[~np.isnan(vals)]
+                if ok.size and ok.min() < S[key]:
+                    S[key] = ok.min()
+
+    # ------------------------------------------------------------------ control instants
+    def _instant(self):
+        """A control instant: the plugin's driver and lane keeping of this instant (mj_forward
+        runs them without committing: side-effect free), its steer onto the two servos (as the
+        kernel's stage_drive), the Simulation's u controller on the Measurement of the state
+        now (the sensors and outputs of the step before, as the kernel's Python path has it,
+        and the plugin's force demand of this instant), its u command onto the u_hept actuator."""
+        m, d = self.model, self.data
+        if not self._ctrl_set:       # the drive's command (the driver's V, or the power P*)
+            p = self.protocol
+            d.ctrl[self._a_drive] = p.speed if p.kind == "speed" else p.power
+            self._ctrl_set = True
+        meas = None
+        if self.controller is not None:
+            if self.step_count > 0:        # at the start the kernel's outputs as reset (zero)
+                self._fill_kernel()
+            meas = self._measurement_now()
+        mujoco.mj_forward(m, d)
+        sd = d.sensordata
+        steer = float(sd[self._o_steer])
+        d.ctrl[self._a_steer[0]] = d.ctrl[self._a_steer[1]] = steer
+        if meas is not None:
+            meas.f_demand = float(sd[self._o_fdem])
+            self._apply_controller(meas)
+            diag = getattr(self.controller, "diagnostics", None)
+            if diag is not None:
+                self._row_diag.append((self._nrows, diag()))
+        if self._a_u is not None:
+            d.ctrl[self._a_u] = self.u_cmd
+        self.omega0_cmd, self.steer_cmd = float(sd[self._o_w0cmd]), steer
+
+    def _measurement_now(self) -> Measurement:
+        """What the controllers see at this instant (Simulation.measurement's fields), from the
+        plugin's sensors and the kernel's O and S as filled from the step before; its force
+        demand is this instant's, set by the caller."""
+        K, O, S, sd = self._K, self._kO, self._kS, self.data.sensordata
+        pos = sd[self.s_cpos]
+        _, _, yaw = quat_to_euler(sd[self.s_cquat])
+        vel = sd[self.s_cvel]
+        c, s = math.cos(yaw), math.sin(yaw)
+        wpos = O[K.O_WPOS:K.O_WPOS + 12].reshape(4, 3)
+        heptu = self.topology == "heptu"
+        return Measurement(
+            t=self.data.time, x=float(pos[0]), y=float(pos[1]), yaw=yaw, v_x=c * vel[0] + s * vel[1],
+            v_y=-s * vel[0] + c * vel[1], yaw_rate=float(sd[self.s_cang][2]), omega0=float(O[K.O_W0]),
+            t_in=float(O[K.O_TIN]), omega=O[K.O_OMEGA:K.O_OMEGA + 4].copy(), slip=S[K.S_SLIP:K.S_SLIP + 4].copy(),
+            f_x=O[K.O_FX:K.O_FX + 4].copy(), r_z=O[K.O_RZ:K.O_RZ + 4].copy(), wheel_x=wpos[:, 0].copy(),
+            wheel_y=wpos[:, 1].copy(), u_hept=float(S[K.S_UMEAS]) if heptu else None,
+            omega_ring=float(O[K.O_WRING]) if heptu else 0.0, t_brake=float(O[K.O_TBRK]) if heptu else 0.0,
+            f_demand=math.nan)
+
+    def _diverged(self, t_after: np.ndarray, warn0, dt: float):
+        """SimulationDiverged where the steps of ``t_after`` (their times after each) went
+        wrong, else None: MuJoCo's warnings beyond ``warn0`` (where MuJoCo found a bad
+        acceleration it reset the data: the time fell back; reported at the step's time, as
+        the kernel's STATUS_WARNING and STATUS_BADQACC), a non-finite state (STATUS_STATE)."""
+        d = self.data
+        fell = np.flatnonzero(np.diff(t_after) < 0.0)
+        t_bad = float(t_after[fell[0]]) if fell.size else d.time - dt
+        if warn0 is not None and int(d.warning.number.sum()) > warn0:
+            names = [mujoco.mjtWarning(w).name for w in range(len(d.warning)) if d.warning[w].number]
+            return SimulationDiverged(t_bad, f"MuJoCo warning {', '.join(names)}")
+        if fell.size:
+            return SimulationDiverged(t_bad, "MuJoCo found a NaN or huge acceleration (mjWARN_BADQACC)")
+        if not math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum())):
+            if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
+                return SimulationDiverged(d.time, "non-finite MuJoCo state")
+        return None
+
+    # ------------------------------------------------------------------ stepping
+    def _advance(self, n: int):
+        self.run_rows(n, self._knorows)
+
+    def run_steps(self, n: int):
+        """``n`` physics steps of the plugin scene, the control instants among them."""
+        self.run_rows(n, self._knorows)
+
+    def begin_rows(self, goal, end_x, immobile, warn0) -> None:
+        super().begin_rows(goal, end_x, immobile, warn0)
+        # the rows hold the kernel scene's sensors (the plugin scene's first nsensordata)
+        self.row_cols = self._K.row_layout(self._nsd, len(self._tf_bodies), self.model.nq)
+
+    @property
+    def kernel_drives(self) -> bool:
+        return False        # the plugin drives (the kernel never steps)
+
+    def run_rows(self, n: int, rows: np.ndarray):
+        """Up to ``n`` physics steps of the plugin scene, the control instants included, the
+        kernel's log rows written into ``rows`` (as :meth:`KernelBridge.run_rows`: returns
+        (rows written, stopped, divergence); it returns when ``rows`` is full, after a row at
+        which the run loop must stop, or at a divergence, not raised). MuJoCo's warnings and
+        a non-finite state are checked after every step (the kernel's STATUS_WARNING and
+        STATUS_STATE), in rows mode the warnings as the kernel counts them (from S_WARN0)."""
+        K, P, S = self._K, self._kP, self._kS
+        m, d = self.model, self.data
+        self._row_diag = []
+        self._nrows = 0
+        csteps, lsteps = self.control_steps, self.log_steps
+        base = int(P[K.P_ROW_BASE])
+        want_rows = rows.shape[0] > 0
+        nsd = self._nsd
+        wve = slice(self._o_wve, self._o_wve + 6)
+        rec, t_after = np.empty((max(n, 0), 6)), np.empty(max(n, 0))
+        tfb = self._tf_bodies.astype(np.int64)
+        warn0 = int(S[K.S_WARN0]) if want_rows else None
+        ring, ix, O = self._kring, self._kIX, self._kO
+        dt = m.opt.timestep
+        j = j0 = 0           # steps taken, and the first whose minima are not yet taken
+        err, stopped = None, False
+        sd, ctrl_every = d.sensordata, csteps
+        try:
+            while j < n:
+                if self.step_count % ctrl_every == 0:
+                    try:
+                        self._instant()
+                    except ControllerFailed as e:
+                        err = e
+                        break
+                row_step = want_rows and (self.step_count - base) % lsteps == 0
+                qvel_step = d.qvel.copy() if row_step else None
+                mujoco.mj_step(m, d)
+                self.step_count += 1
+                rec[j] = sd[wve]
+                t_after[j] = d.time
+                j += 1
+                if row_step or self.step_count % lsteps == 0 or j == n:
+                    # MuJoCo's warnings (as the kernel counts them, rows mode) and a
+                    # non-finite state, checked every log period and at the end
+                    err = self._diverged(t_after[j0:j], warn0, dt)
+                    if err is not None:
+                        break
+                if row_step:
+                    self._fill_kernel(qvel_step)
+                    self._minima(rec[j0:j], t_after[j0:j])
+                    j0 = j
+                    t_row = d.time - dt
+                    K.stage_row(P, ix, S, O, sd[:nsd], rows[self._nrows], t_row, tfb,
+                                d.xpos, d.xquat, d.xmat, d.qpos)
+                    self._nrows += 1
+                    if K.stage_stops(P, ix, S, O, sd, ring, t_row):
+                        stopped = True
+                        break
+                    if self._nrows == rows.shape[0]:
+                        break
+        finally:
+            if j > j0 and err is None:
+                self._fill_kernel()
+            self._minima(rec[j0:j], t_after[j0:j])
+        return self._nrows, stopped or err is not None, err

@@ -1,0 +1,141 @@
+"""hemob's own runs driven by the engine plugin (`hemob simulate --engine plugin`): MuJoCo's
+mj_step alone carries the physics, Python orchestrates (the u controller once a control
+period, the lane keeping's steer onto the servos, the log rows), and the run's summary.json
+and run.mcap are the kernel's run's (`--engine kernel`) to the rounding that the two steps'
+1e-14 differences grow into over the run."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from hemob_mj.apps.cli import main
+from hemob_mj.io.log import read_log
+
+# the summary's fields that time the run, not the physics: the two engines differ there
+TIMING = {"wall_time", "steps_per_second"}
+TOL = 1e-9
+
+
+def _simulate(tmp_path, engine, driveline, terrain, duration, *extra):
+    out = tmp_path / engine
+    code = main(["simulate", "--driveline", driveline, "--terrain", str(terrain), "--duration", str(duration),
+                 "--out", str(out), "--quiet", "--engine", engine, *extra])
+    assert code == 0
+    return json.loads((out / "summary.json").read_text()), read_log(out / "run.mcap")
+
+
+def _numbers(x):
+    return np.asarray([math.nan if v is None else v for v in np.ravel(np.asarray(x, dtype=object))], float)
+
+
+def _output_torques(wheels: dict) -> np.ndarray:
+    """N*m, |T_a| + |T_b| of each differential's outputs (center, front, rear) in a /wheels
+    message: the axles' torques (through the final drive) and each axle's wheels'."""
+    from hemob_mj.inputs.vehicle import load_vehicle
+    t = np.asarray(wheels["torque"], float)
+    u_fd = load_vehicle().driveline.u_fd
+    return np.array([(abs(t[0] + t[1]) + abs(t[2] + t[3])) / u_fd, abs(t[0]) + abs(t[1]), abs(t[2]) + abs(t[3])])
+
+
+def _worst(a: list, b: list, wheels: list | None = None) -> dict:
+    """Each numeric field's largest |a - b| / max(|a|, 1) over the messages (NaN where both
+    are: None in JSON); a differential's torque difference T_a - T_b of max(|T_a| + |T_b|, 1)
+    (``wheels``, the /wheels messages): a small difference of the solve's large torques,
+    whose rounding scales with them (as tests/test_plugin_scene.py measures it, of the
+    differential's input torque)."""
+    worst = {}
+    for j, (ma, mb) in enumerate(zip(a, b, strict=True)):
+        assert ma.keys() == mb.keys()
+        for k, x in ma.items():
+            if isinstance(x, str):
+                assert mb[k] == x, k
+                continue
+            x, y = _numbers(x), _numbers(mb[k])
+            assert np.array_equal(np.isnan(x), np.isnan(y)), k
+            ref = np.maximum(np.abs(x), 1.0)
+            if k == "diff_torque_delta":
+                ref = np.maximum(ref, _output_torques(wheels[j]))
+            d = np.where(np.isnan(x), 0.0, np.abs(x - y) / ref)
+            worst[k] = max(worst.get(k, 0.0), float(d.max(initial=0.0)))
+    return worst
+
+
+def _compare(tmp_path, driveline, terrain, duration, *extra):
+    """The kernel's run and the plugin's of the same command: every shared numeric field of
+    summary.json within 1e-9 relative, run.mcap's channels and message counts the same, every
+    /vehicle, /wheels and /driveline value within 1e-9 (of its magnitude, at least 1: the
+    scene tests' measure; a differential's torque difference and friction power of its input
+    torque and of T_in*dw/2, the rounding of the solve's large torques they are differences
+    of), /tf's frames within 1e-9."""
+    sk, lk = _simulate(tmp_path, "kernel", driveline, terrain, duration, *extra)
+    sp, lp = _simulate(tmp_path, "plugin", driveline, terrain, duration, *extra)
+    assert sk.keys() == sp.keys()
+    for k, x in sk.items():
+        y = sp[k]
+        if k in TIMING:
+            continue
+        if isinstance(x, (int, float)) and not isinstance(x, bool):
+            assert isinstance(y, (int, float)) and abs(x - y) <= TOL * abs(x), (k, x, y)
+        else:
+            assert x == y, (k, x, y)
+    assert {t: len(m) for t, m in lk.items()} == {t: len(m) for t, m in lp.items()}
+    worst = {}
+    for topic in ("/vehicle", "/wheels", "/driveline"):
+        for k, v in _worst(lk[topic], lp[topic], lk["/wheels"]).items():
+            worst[f"{topic} {k}"] = v
+    frames = [[f["translation"][q] for f in m["transforms"] for q in ("x", "y", "z")]
+              + [f["rotation"][q] for f in m["transforms"] for q in ("x", "y", "z", "w")] for m in lk["/tf"]]
+    frames_p = [[f["translation"][q] for f in m["transforms"] for q in ("x", "y", "z")]
+                + [f["rotation"][q] for f in m["transforms"] for q in ("x", "y", "z", "w")] for m in lp["/tf"]]
+    fk, fp = np.array(frames), np.array(frames_p)
+    worst["/tf"] = float(np.max(np.abs(fk - fp) / np.maximum(np.abs(fk), 1.0)))
+    bad = {k: v for k, v in worst.items() if v > TOL}
+    print(driveline, {k: f"{v:.1e}" for k, v in sorted(worst.items(), key=lambda kv: -kv[1])[:6]})
+    assert not bad, bad
+    return sk, lk
+
+
+@pytest.mark.parametrize("driveline", ["conventional", "non-optimized", "lsd"])
+def test_a_plugin_run_is_the_kernels_run_on_soil(tmp_path, driveline):
+    """The soil preset, the speed protocol, 3 s from rest (the driver's ramp, the governor,
+    lane keeping; the HE-PTU at its fixed ratio; the clutch-pack differentials slipping)."""
+    s, log = _compare(tmp_path, driveline, "soil", 3.0)
+    assert s["distance"] > 5.0
+
+
+def test_a_plugin_run_is_the_kernels_run_on_bekker_wong_soil(tmp_path):
+    """A course of LETE sand (the Bekker-Wong law, its ruts): the same runs."""
+    toml = tmp_path / "lete.toml"
+    toml.write_text('name = "lete"\nbase = "soil"\nlength = 60.0\n[soil]\nlaw = "bekker-wong"\n'
+                    'preset = "lete-sand"\n')
+    s, log = _compare(tmp_path, "conventional", toml, 3.0)
+    assert max(max(m["sinkage"]) for m in log["/wheels"]) > 0.01, "the wheels sink"
+
+
+def test_the_course_end_stops_both_at_the_same_row(tmp_path):
+    """A course too short for the run: the course end's stop rule ends both runs at the same
+    log row (the summary's note and duration, the logs' message counts)."""
+    toml = tmp_path / "short.toml"
+    toml.write_text('name = "short"\nbase = "soil"\nlength = 24.0\n')
+    s, log = _compare(tmp_path, "conventional", toml, 10.0)
+    assert s["duration"] < 9.0 and len(log["/vehicle"]) < 900, s["duration"]
+
+
+@pytest.mark.parametrize("args,word", [
+    (["--driveline", "conventional", "--engine", "gpu"], "--engine"),
+    (["--driveline", "optimized", "--engine", "plugin"], "--engine"),
+    (["--driveline", "adaptive", "--engine", "plugin"], "--engine"),
+    (["--driveline", "vectoring", "--engine", "plugin"], "--engine")])
+def test_what_the_plugin_engine_cannot_run_is_bad_input(tmp_path, capsys, args, word):
+    """A bad --engine, and the drivelines the plugin does not drive yet (the built-in optimized
+    and adaptive controllers, torque vectoring): exit 2, one line naming --engine."""
+    from hemob_mj.physics.driveline_names import DRIVELINES
+    if args[1] not in DRIVELINES:
+        pytest.skip(f"no {args[1]} driveline")
+    code = main(["simulate", *args, "--terrain", "soil", "--duration", "1", "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and word in err, err
+    assert not (tmp_path / "r" / "run.mcap").exists()
