@@ -21,7 +21,8 @@ TOL = 1e-9
 
 def _simulate(tmp_path, engine, driveline, terrain, duration, *extra):
     out = tmp_path / engine
-    code = main(["simulate", "--driveline", driveline, "--terrain", str(terrain), "--duration", str(duration),
+    dl = ["--driveline", driveline] if driveline is not None else []
+    code = main(["simulate", *dl, "--terrain", str(terrain), "--duration", str(duration),
                  "--out", str(out), "--quiet", "--engine", engine, *extra])
     assert code == 0
     return json.loads((out / "summary.json").read_text()), read_log(out / "run.mcap")
@@ -45,7 +46,8 @@ def _worst(a: list, b: list, wheels: list | None = None) -> dict:
     are: None in JSON); a differential's torque difference T_a - T_b of max(|T_a| + |T_b|, 1)
     (``wheels``, the /wheels messages): a small difference of the solve's large torques,
     whose rounding scales with them (as tests/test_plugin_scene.py measures it, of the
-    differential's input torque)."""
+    differential's input torque); its friction power T*dw of |T|*max(|dw|, 1 rad/s): dw is a
+    small difference of shaft speeds (~70 rad/s), its rounding theirs, measured as dw itself."""
     worst = {}
     for j, (ma, mb) in enumerate(zip(a, b, strict=True)):
         assert ma.keys() == mb.keys()
@@ -58,6 +60,9 @@ def _worst(a: list, b: list, wheels: list | None = None) -> dict:
             ref = np.maximum(np.abs(x), 1.0)
             if k == "diff_torque_delta":
                 ref = np.maximum(ref, _output_torques(wheels[j]))
+            elif k == "diff_power_loss":        # T*dw: dw's rounding as dw's own measure has it
+                ref = np.maximum(ref, np.abs(_numbers(ma["diff_torque_delta"]))
+                                 * np.maximum(np.abs(_numbers(ma["diff_speed_delta"])), 1.0))
             d = np.where(np.isnan(x), 0.0, np.abs(x - y) / ref)
             worst[k] = max(worst.get(k, 0.0), float(d.max(initial=0.0)))
     return worst
@@ -98,12 +103,31 @@ def _compare(tmp_path, driveline, terrain, duration, *extra):
     return sk, lk
 
 
-@pytest.mark.parametrize("driveline", ["conventional", "non-optimized", "lsd"])
+@pytest.mark.parametrize("driveline", ["conventional", "non-optimized", "lsd", "part-time", "locked", "torsen"])
 def test_a_plugin_run_is_the_kernels_run_on_soil(tmp_path, driveline):
     """The soil preset, the speed protocol, 3 s from rest (the driver's ramp, the governor,
     lane keeping; the HE-PTU at its fixed ratio; the clutch-pack differentials slipping)."""
     s, log = _compare(tmp_path, driveline, "soil", 3.0)
     assert s["distance"] > 5.0
+
+
+def test_a_plugin_run_of_the_power_protocol_is_the_kernels(tmp_path):
+    """The power protocol past its launch (6 s: the governor within P* until the ramp time,
+    then P* itself) and past the summary's window start (5 s: its minima over every physics
+    step from there, the plugin's each step's outputs)."""
+    s, log = _compare(tmp_path, "non-optimized", "soil", 6.0, "--power", "30000")
+    assert s["window_from"] == 5.0
+
+
+def test_a_python_controller_on_the_plugin_is_the_kernels_run(tmp_path):
+    """A user's HE-PTU controller (--controller FILE.py:Class) once a control period, on the
+    Measurement built from the plugin's sensors, outputs and the instant's force demand: its
+    u commands and the run are the kernel's Python path's (6 s: past the window start)."""
+    from pathlib import Path
+    spec = str(Path(__file__).resolve().parents[1] / "examples" / "slip_equalizer.py") + ":SlipEqualizer"
+    s, log = _compare(tmp_path, None, "soil", 6.0, "--controller", spec)
+    cmds = {m["u_hept_cmd"] for m in log["/driveline"]}
+    assert len(cmds) > 10, "the controller moves u"
 
 
 def test_a_plugin_run_is_the_kernels_run_on_bekker_wong_soil(tmp_path):
@@ -139,3 +163,35 @@ def test_what_the_plugin_engine_cannot_run_is_bad_input(tmp_path, capsys, args, 
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and word in err, err
     assert not (tmp_path / "r" / "run.mcap").exists()
+
+
+def test_sigterm_finishes_a_plugin_runs_log(tmp_path):
+    """SIGTERM stops a plugin run as a kernel run: exit 143, one line with the time, run.mcap
+    finished (its index) and logged up to the stop, no summary.json."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    out = tmp_path / "run"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    p = subprocess.Popen([sys.executable, "-m", "hemob_mj", "simulate", "--driveline", "non-optimized",
+                          "--terrain", "soil", "--duration", "40", "--quiet", "--engine", "plugin",
+                          "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         cwd=tmp_path, env=env)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and p.poll() is None:
+        if (out / "run.mcap").exists():
+            msgs, _ = read_log(out / "run.mcap", topics=["/vehicle"], with_status=True)
+            if len(msgs.get("/vehicle", [])) >= 150:
+                break
+        time.sleep(0.2)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 143, err
+    line = err.strip().splitlines()
+    assert len(line) == 1 and "stopped by SIGTERM at t = " in line[0], err
+    t_stop = float(line[0].split("t = ")[1].split(" s")[0])
+    log, complete = read_log(out / "run.mcap", with_status=True)
+    assert complete and abs(log["/vehicle"][-1]["t"] - t_stop) <= 0.011
+    assert not (out / "summary.json").exists()
