@@ -44,6 +44,12 @@ collision gate keeps them off where nothing can touch). The kernel does more per
 (indices, driver, controller, rows); the plugin carries the tire, terrain, power unit, ring
 servo and brake, steer and drag.
 
+``--engine``: ``hemob simulate``'s run loop with MCAP under ``--engine kernel`` and ``--engine
+plugin`` (hemob_mj.plugin.runs.PluginSimulation: MuJoCo's mj_step alone on the plugin scene,
+Python between the steps), one run of ``--seconds`` each from a prepared simulation (its
+once-a-run costs included), the speed protocol on ``--terrain``: µs per step and the ratio
+plugin/kernel, min of ``--repeat``.
+
 ``--one-cpu`` pins the process to one CPU first (as ``taskset -c N``): the log is then
 written inline, not by a writer thread beside the stepping, as a run gets it where every
 core steps a run of its own (``hemob compare``, a sweep with a worker a core).
@@ -220,6 +226,33 @@ def plugin_suite(seconds: float, repeat: int, drivelines) -> None:
         print(f"  {dl:14s} {f:8.2f} {k:9.2f} {p:9.2f} {p / k:8.2f} {q:13.2f} {q / k:8.2f} {q / f:7.2f}")
 
 
+def engine_suite(seconds: float, terrain: str, repeat: int, drivelines) -> None:
+    """µs per step of the run loop with MCAP, --engine kernel against --engine plugin (``--engine``)."""
+    from hemob_mj.plugin.runs import PluginSimulation
+    v = load_vehicle()
+    T = Terrain(preset_scenario(terrain, seed=0))
+    p = Protocol("speed", 8.0)
+    n = int(round(seconds / v.sim.timestep))
+    with tempfile.TemporaryDirectory() as tmp:      # first-call costs (the JIT cache, the log)
+        for cls in (Simulation, PluginSimulation):
+            run(v, T, "non-optimized", p, 0.3, out_dir=Path(tmp), sim=cls(v, T, "non-optimized", p))
+    res: dict[str, list[float]] = {}
+    for _ in range(repeat):
+        for dl in drivelines:
+            for key, cls in (("kernel", Simulation), ("plugin", PluginSimulation)):
+                ready = cls(v, T, dl, p)
+                with tempfile.TemporaryDirectory() as tmp:
+                    res.setdefault(f"{key}/{dl}", []).append(
+                        per_step(lambda: run(v, T, dl, p, seconds, out_dir=Path(tmp), sim=ready), n))
+    best = {k: min(x) * 1e6 for k, x in res.items()}
+    print(f"hemob engine benchmark: simulate's run loop with MCAP, {terrain}, speed protocol, one run of "
+          f"{n} steps each, min of {repeat}")
+    print(f"  {'driveline':14s} {'kernel µs':>9s} {'plugin µs':>9s} {'×kernel':>8s} {'plugin real time':>16s}")
+    for dl in drivelines:
+        k, q = best[f"kernel/{dl}"], best[f"plugin/{dl}"]
+        print(f"  {dl:14s} {k:9.2f} {q:9.2f} {q / k:8.2f} {v.sim.timestep * 1e6 / q:15.0f}x")
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--seconds", type=float, default=10.0, help="simulated seconds per case")
@@ -235,8 +268,13 @@ def main():
                     help="only the soil suite: the Bekker–Wong law (course, patch) as ×Eq. 15")
     ap.add_argument("--plugin", action="store_true",
                     help="only the engine plugin's mj_step against the kernel (conventional, non-optimized)")
+    ap.add_argument("--engine", action="store_true",
+                    help="only the run loop with MCAP: --engine kernel against --engine plugin")
     a = ap.parse_args()
     drivelines = tuple(d.strip() for d in a.drivelines.split(",") if d.strip())
+    if a.engine:
+        engine_suite(a.seconds, a.terrain, a.repeat, [d for d in drivelines if d in PLUGIN_DRIVELINES])
+        return
     if a.plugin:
         # the drivelines the plugin drives (an HE-PTU at a fixed ratio: its controllers are the kernel's)
         plugin_suite(a.seconds, a.repeat, [d for d in a.drivelines.split(",") if d in PLUGIN_DRIVELINES])

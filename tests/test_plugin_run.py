@@ -78,12 +78,14 @@ def _compare(tmp_path, driveline, terrain, duration, *extra):
     sk, lk = _simulate(tmp_path, "kernel", driveline, terrain, duration, *extra)
     sp, lp = _simulate(tmp_path, "plugin", driveline, terrain, duration, *extra)
     assert sk.keys() == sp.keys()
+    s_worst = 0.0
     for k, x in sk.items():
         y = sp[k]
         if k in TIMING:
             continue
         if isinstance(x, (int, float)) and not isinstance(x, bool):
             assert isinstance(y, (int, float)) and abs(x - y) <= TOL * abs(x), (k, x, y)
+            s_worst = max(s_worst, abs(x - y) / abs(x) if x != y else 0.0)
         else:
             assert x == y, (k, x, y)
     assert {t: len(m) for t, m in lk.items()} == {t: len(m) for t, m in lp.items()}
@@ -98,7 +100,7 @@ def _compare(tmp_path, driveline, terrain, duration, *extra):
     fk, fp = np.array(frames), np.array(frames_p)
     worst["/tf"] = float(np.max(np.abs(fk - fp) / np.maximum(np.abs(fk), 1.0)))
     bad = {k: v for k, v in worst.items() if v > TOL}
-    print(driveline, {k: f"{v:.1e}" for k, v in sorted(worst.items(), key=lambda kv: -kv[1])[:6]})
+    print(driveline, f"summary {s_worst:.1e}", {k: f"{v:.1e}" for k, v in sorted(worst.items(), key=lambda kv: -kv[1])[:6]})
     assert not bad, bad
     return sk, lk
 
