@@ -197,3 +197,24 @@ def test_sigterm_finishes_a_plugin_runs_log(tmp_path):
     log, complete = read_log(out / "run.mcap", with_status=True)
     assert complete and abs(log["/vehicle"][-1]["t"] - t_stop) <= 0.011
     assert not (out / "summary.json").exists()
+
+
+def test_a_diverging_plugin_run_stops_as_the_kernels(tmp_path):
+    """A state gone bad (a NaN velocity: MuJoCo warns and resets its data) stops the plugin's
+    run as the kernel's: the result carries SimulationDiverged naming MuJoCo's warning, the
+    log is finished and readable, no summary.json is written."""
+    from hemob_mj.engine.runner import run
+    from hemob_mj.engine.sim import Protocol
+    from hemob_mj.inputs.vehicle import load_vehicle
+    from hemob_mj.physics.terrain import Terrain, preset_scenario
+    from hemob_mj.plugin.runs import PluginSimulation
+    v = load_vehicle()
+    T = Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track)
+    p = Protocol("speed", speed=8.0)
+    sim = PluginSimulation(v, T, "non-optimized", p)
+    sim.run_steps(505)
+    sim.data.qvel[0] = math.nan
+    res = run(v, T, "non-optimized", p, 2.0, out_dir=tmp_path, sim=sim)
+    assert res.diverged is not None and "MuJoCo warning" in str(res.diverged), res.diverged
+    log, complete = read_log(tmp_path / "run.mcap", with_status=True)
+    assert complete and not (tmp_path / "summary.json").exists()
