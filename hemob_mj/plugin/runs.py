@@ -128,6 +128,12 @@ class PluginSimulation(Simulation):
         self._o_pairs = [(self._hem + self._out[k][0], getattr(K, f), self._out[k][1])
                          for k, f in (_OUT_TO_O | (_OUT_TO_O_HEPTU if self.topology == "heptu" else {})).items()]
         self._s_pairs = [(self._st[k][0], getattr(K, f), self._st[k][1]) for k, f in _STATE_TO_S.items()]
+        # the same as index arrays (one gather a row): sensordata -> O, plugin_state -> S
+        span = lambda pairs, side: np.concatenate([np.arange(p[side], p[side] + p[2]) for p in pairs])
+        self._o_from, self._o_to = span(self._o_pairs, 0), span(self._o_pairs, 1)
+        self._o_from = np.concatenate([self._o_from, self.s_pos.ravel()])
+        self._o_to = np.concatenate([self._o_to, np.arange(K.O_WPOS, K.O_WPOS + 12)])
+        self._s_from, self._s_to = span(self._s_pairs, 0), span(self._s_pairs, 1)
         self._o_umeas = self._hem + self._out["u_meas"][0]
         self._o_w0cmd = self._hem + self._out["omega0_cmd"][0]
         self._o_steer = self._hem + self._out["steer_cmd"][0]
@@ -150,6 +156,7 @@ class PluginSimulation(Simulation):
             pd.plugin_state[self._st["u_ref"][0]] = self._kS[self._K.S_UREF]
         mujoco.mj_forward(pm, pd)        # its sensors at the start (side-effect free: a test)
         self.model, self.data = pm, pd
+        self._warnings = pd.warning.number          # a view: MuJoCo's warning counts
         self._ctrl_set = False
 
     # ------------------------------------------------------------------ the kernel's arrays
@@ -158,11 +165,8 @@ class PluginSimulation(Simulation):
         (the fields the log rows, the stops, the summary and the Measurement read)."""
         K, O, S, d = self._K, self._kO, self._kS, self.data
         sd, ps = d.sensordata, d.plugin_state
-        for a, b, n in self._o_pairs:
-            O[b:b + n] = sd[a:a + n]
-        for a, b, n in self._s_pairs:
-            S[b:b + n] = ps[a:a + n]
-        O[K.O_WPOS:K.O_WPOS + 12] = sd[self.s_pos.ravel()]
+        O[self._o_to] = sd[self._o_from]          # the outputs and the wheel centres
+        S[self._s_to] = ps[self._s_from]
         O[K.O_PIN] = O[K.O_TIN] * O[K.O_W0]
         if self.topology == "heptu":
             O[K.O_PBRK] = abs(O[K.O_TBRK] * O[K.O_WRING])
@@ -251,17 +255,16 @@ class PluginSimulation(Simulation):
 
     def _diverged(self, t_after: np.ndarray, warn0, dt: float):
         """SimulationDiverged where the steps of ``t_after`` (their times after each) went
-        wrong, else None: MuJoCo's warnings beyond ``warn0`` (where MuJoCo found a bad
-        acceleration it reset the data: the time fell back; reported at the step's time, as
-        the kernel's STATUS_WARNING and STATUS_BADQACC), a non-finite state (STATUS_STATE)."""
+        wrong, else None: MuJoCo's warnings beyond ``warn0`` (rows mode, as the kernel counts
+        them; where MuJoCo found a bad state or acceleration it reset the data, the time fell
+        back: reported at the step's time, as the kernel's STATUS_WARNING), a non-finite
+        state (STATUS_STATE)."""
         d = self.data
-        fell = np.flatnonzero(np.diff(t_after) < 0.0)
-        t_bad = float(t_after[fell[0]]) if fell.size else d.time - dt
-        if warn0 is not None and int(d.warning.number.sum()) > warn0:
+        if warn0 is not None and int(self._warnings.sum()) > warn0:
+            fell = np.flatnonzero(np.diff(t_after) < 0.0)
+            t_bad = float(t_after[fell[0]]) if fell.size else d.time - dt
             names = [mujoco.mjtWarning(w).name for w in range(len(d.warning)) if d.warning[w].number]
             return SimulationDiverged(t_bad, f"MuJoCo warning {', '.join(names)}")
-        if fell.size:
-            return SimulationDiverged(t_bad, "MuJoCo found a NaN or huge acceleration (mjWARN_BADQACC)")
         if not math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum())):
             if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
                 return SimulationDiverged(d.time, "non-finite MuJoCo state")
@@ -305,7 +308,7 @@ class PluginSimulation(Simulation):
         warn0 = int(S[K.S_WARN0]) if want_rows else None
         ring, ix, O = self._kring, self._kIX, self._kO
         dt = m.opt.timestep
-        j = j0 = 0           # steps taken, and the first whose minima are not yet taken
+        j = j0 = 0           # steps taken, and taken when the kernel arrays were last filled
         err, stopped = None, False
         sd, ctrl_every = d.sensordata, csteps
         try:
@@ -323,15 +326,14 @@ class PluginSimulation(Simulation):
                 rec[j] = sd[wve]
                 t_after[j] = d.time
                 j += 1
-                if row_step or self.step_count % lsteps == 0 or j == n:
+                if row_step or j == n or (not want_rows and self.step_count % lsteps == 0):
                     # MuJoCo's warnings (as the kernel counts them, rows mode) and a
                     # non-finite state, checked every log period and at the end
-                    err = self._diverged(t_after[j0:j], warn0, dt)
+                    err = self._diverged(t_after[max(j - lsteps, 0):j], warn0, dt)
                     if err is not None:
                         break
                 if row_step:
                     self._fill_kernel(qvel_step)
-                    self._minima(rec[j0:j], t_after[j0:j])
                     j0 = j
                     t_row = d.time - dt
                     K.stage_row(P, ix, S, O, sd[:nsd], rows[self._nrows], t_row, tfb,
@@ -345,5 +347,5 @@ class PluginSimulation(Simulation):
         finally:
             if j > j0 and err is None:
                 self._fill_kernel()
-            self._minima(rec[j0:j], t_after[j0:j])
+            self._minima(rec[:j], t_after[:j])       # every step of the call (no row reads them)
         return self._nrows, stopped or err is not None, err
