@@ -68,7 +68,7 @@ def _worst(a: list, b: list, wheels: list | None = None) -> dict:
     return worst
 
 
-def _compare(tmp_path, driveline, terrain, duration, *extra):
+def _compare(tmp_path, driveline, terrain, duration, *extra, topics=("/vehicle", "/wheels", "/driveline")):
     """The kernel's run and the plugin's of the same command: every shared numeric field of
     summary.json within 1e-9 relative, run.mcap's channels and message counts the same, every
     /vehicle, /wheels and /driveline value within 1e-9 (of its magnitude, at least 1: the
@@ -90,7 +90,7 @@ def _compare(tmp_path, driveline, terrain, duration, *extra):
             assert x == y, (k, x, y)
     assert {t: len(m) for t, m in lk.items()} == {t: len(m) for t, m in lp.items()}
     worst = {}
-    for topic in ("/vehicle", "/wheels", "/driveline"):
+    for topic in topics:
         for k, v in _worst(lk[topic], lp[topic], lk["/wheels"]).items():
             worst[f"{topic} {k}"] = v
     frames = [[f["translation"][q] for f in m["transforms"] for q in ("x", "y", "z")]
@@ -139,6 +139,21 @@ def test_a_plugin_run_is_the_kernels_run_on_bekker_wong_soil(tmp_path):
                     'preset = "lete-sand"\n')
     s, log = _compare(tmp_path, "conventional", toml, 3.0)
     assert max(max(m["sinkage"]) for m in log["/wheels"]) > 0.01, "the wheels sink"
+
+
+def test_a_plugin_run_on_a_route_is_the_kernels(tmp_path):
+    """A scenario's [route] (examples/route_s_bend.toml): lane keeping along its bends, V*
+    capped by its planned speed, the arc length and cross-track error each step (8 s): the
+    summary, the channels and counts, /vehicle and /tf within 1e-9. (/wheels is not held to
+    1e-9 here: a wheel's torque differs by 3.8e-9 N*m of 0.46 N*m at t = 3.19 s, as V*'s
+    ramp ends and the governor's torque T_in = kp*(w0* - w0) + ki*I, ~1 N*m, is a
+    difference of ~1e4 N*m terms, its rounding kp times w0's 3e-13; and F_x = 1.08 N by
+    1.8e-9 N at 7.26 s, a small force of a large slip stiffness R_z*k ~ 6e4 N times the
+    slip's 3e-14 rounding: the runs are the same, x within 6e-15.)"""
+    from pathlib import Path
+    toml = Path(__file__).resolve().parents[1] / "examples" / "route_s_bend.toml"
+    s, log = _compare(tmp_path, "conventional", toml, 8.0, topics=("/vehicle",))
+    assert s["s_route"] > 20.0 and max(abs(m["e_y"]) for m in log["/vehicle"]) > 0.01
 
 
 def test_the_course_end_stops_both_at_the_same_row(tmp_path):
