@@ -233,3 +233,20 @@ def test_a_diverging_plugin_run_stops_as_the_kernels(tmp_path):
     assert res.diverged is not None and "MuJoCo warning" in str(res.diverged), res.diverged
     log, complete = read_log(tmp_path / "run.mcap", with_status=True)
     assert complete and not (tmp_path / "summary.json").exists()
+
+
+def test_run_takes_the_engine_by_name():
+    """hemob_mj.engine.runner.run(engine=...): ``plugin`` builds the PluginSimulation (the
+    kernel's summary keys, its run the kernel's), another name is a ValueError naming engine."""
+    from hemob_mj.engine.runner import run
+    from hemob_mj.engine.sim import Protocol
+    from hemob_mj.inputs.vehicle import load_vehicle
+    from hemob_mj.physics.terrain import Terrain, preset_scenario
+    v = load_vehicle()
+    T = Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track)
+    p = Protocol("speed", speed=8.0)
+    a, b = (run(v, T, "conventional", p, 1.0, engine=e) for e in ("kernel", "plugin"))
+    assert type(b.history) is type(a.history) and a.summary.keys() == b.summary.keys()
+    assert abs(a.summary["distance"] - b.summary["distance"]) <= TOL * a.summary["distance"]
+    with pytest.raises(ValueError, match="engine"):
+        run(v, T, "conventional", p, 1.0, engine="gpu")
