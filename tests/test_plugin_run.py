@@ -1,0 +1,252 @@
+"""hemob's own runs driven by the engine plugin (`hemob simulate --engine plugin`): MuJoCo's
+mj_step alone carries the physics, Python orchestrates (the u controller once a control
+period, the lane keeping's steer onto the servos, the log rows), and the run's summary.json
+and run.mcap are the kernel's run's (`--engine kernel`) to the rounding that the two steps'
+1e-14 differences grow into over the run."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from hemob_mj.apps.cli import main
+from hemob_mj.io.log import read_log
+
+# the summary's fields that time the run, not the physics: the two engines differ there
+TIMING = {"wall_time", "steps_per_second"}
+TOL = 1e-9
+
+
+def _simulate(tmp_path, engine, driveline, terrain, duration, *extra):
+    out = tmp_path / engine
+    dl = ["--driveline", driveline] if driveline is not None else []
+    code = main(["simulate", *dl, "--terrain", str(terrain), "--duration", str(duration),
+                 "--out", str(out), "--quiet", "--engine", engine, *extra])
+    assert code == 0
+    return json.loads((out / "summary.json").read_text()), read_log(out / "run.mcap")
+
+
+def _numbers(x):
+    return np.asarray([math.nan if v is None else v for v in np.ravel(np.asarray(x, dtype=object))], float)
+
+
+def _output_torques(wheels: dict) -> np.ndarray:
+    """N*m, |T_a| + |T_b| of each differential's outputs (center, front, rear) in a /wheels
+    message: the axles' torques (through the final drive) and each axle's wheels'."""
+    from hemob_mj.inputs.vehicle import load_vehicle
+    t = np.asarray(wheels["torque"], float)
+    u_fd = load_vehicle().driveline.u_fd
+    return np.array([(abs(t[0] + t[1]) + abs(t[2] + t[3])) / u_fd, abs(t[0]) + abs(t[1]), abs(t[2]) + abs(t[3])])
+
+
+def _worst(a: list, b: list, wheels: list | None = None) -> dict:
+    """Each numeric field's largest |a - b| / max(|a|, 1) over the messages (NaN where both
+    are: None in JSON); a differential's torque difference T_a - T_b of max(|T_a| + |T_b|, 1)
+    (``wheels``, the /wheels messages): a small difference of the solve's large torques,
+    whose rounding scales with them (as tests/test_plugin_scene.py measures it, of the
+    differential's input torque); its friction power T*dw of |T|*max(|dw|, 1 rad/s): dw is a
+    small difference of shaft speeds (~70 rad/s), its rounding theirs, measured as dw itself."""
+    worst = {}
+    for j, (ma, mb) in enumerate(zip(a, b, strict=True)):
+        assert ma.keys() == mb.keys()
+        for k, x in ma.items():
+            if isinstance(x, str):
+                assert mb[k] == x, k
+                continue
+            x, y = _numbers(x), _numbers(mb[k])
+            assert np.array_equal(np.isnan(x), np.isnan(y)), k
+            ref = np.maximum(np.abs(x), 1.0)
+            if k == "diff_torque_delta":
+                ref = np.maximum(ref, _output_torques(wheels[j]))
+            elif k == "diff_power_loss":        # T*dw: dw's rounding as dw's own measure has it
+                ref = np.maximum(ref, np.abs(_numbers(ma["diff_torque_delta"]))
+                                 * np.maximum(np.abs(_numbers(ma["diff_speed_delta"])), 1.0))
+            d = np.where(np.isnan(x), 0.0, np.abs(x - y) / ref)
+            worst[k] = max(worst.get(k, 0.0), float(d.max(initial=0.0)))
+    return worst
+
+
+def _compare(tmp_path, driveline, terrain, duration, *extra, topics=("/vehicle", "/wheels", "/driveline")):
+    """The kernel's run and the plugin's of the same command: every shared numeric field of
+    summary.json within 1e-9 relative, run.mcap's channels and message counts the same, every
+    /vehicle, /wheels and /driveline value within 1e-9 (of its magnitude, at least 1: the
+    scene tests' measure; a differential's torque difference and friction power of its input
+    torque and of T_in*dw/2, the rounding of the solve's large torques they are differences
+    of), /tf's frames within 1e-9."""
+    sk, lk = _simulate(tmp_path, "kernel", driveline, terrain, duration, *extra)
+    sp, lp = _simulate(tmp_path, "plugin", driveline, terrain, duration, *extra)
+    assert sk.keys() == sp.keys()
+    s_worst = 0.0
+    for k, x in sk.items():
+        y = sp[k]
+        if k in TIMING:
+            continue
+        if isinstance(x, (int, float)) and not isinstance(x, bool):
+            assert isinstance(y, (int, float)) and abs(x - y) <= TOL * abs(x), (k, x, y)
+            s_worst = max(s_worst, abs(x - y) / abs(x) if x != y else 0.0)
+        else:
+            assert x == y, (k, x, y)
+    assert {t: len(m) for t, m in lk.items()} == {t: len(m) for t, m in lp.items()}
+    worst = {}
+    for topic in topics:
+        for k, v in _worst(lk[topic], lp[topic], lk["/wheels"]).items():
+            worst[f"{topic} {k}"] = v
+    frames = [[f["translation"][q] for f in m["transforms"] for q in ("x", "y", "z")]
+              + [f["rotation"][q] for f in m["transforms"] for q in ("x", "y", "z", "w")] for m in lk["/tf"]]
+    frames_p = [[f["translation"][q] for f in m["transforms"] for q in ("x", "y", "z")]
+                + [f["rotation"][q] for f in m["transforms"] for q in ("x", "y", "z", "w")] for m in lp["/tf"]]
+    fk, fp = np.array(frames), np.array(frames_p)
+    worst["/tf"] = float(np.max(np.abs(fk - fp) / np.maximum(np.abs(fk), 1.0)))
+    bad = {k: v for k, v in worst.items() if v > TOL}
+    print(driveline, f"summary {s_worst:.1e}", {k: f"{v:.1e}" for k, v in sorted(worst.items(), key=lambda kv: -kv[1])[:6]})
+    assert not bad, bad
+    return sk, lk
+
+
+@pytest.mark.parametrize("driveline", ["conventional", "non-optimized", "lsd", "part-time", "locked", "torsen"])
+def test_a_plugin_run_is_the_kernels_run_on_soil(tmp_path, driveline):
+    """The soil preset, the speed protocol, 3 s from rest (the driver's ramp, the governor,
+    lane keeping; the HE-PTU at its fixed ratio; the clutch-pack differentials slipping)."""
+    s, log = _compare(tmp_path, driveline, "soil", 3.0)
+    assert s["distance"] > 5.0
+
+
+def test_a_plugin_run_of_the_power_protocol_is_the_kernels(tmp_path):
+    """The power protocol past its launch (6 s: the governor within P* until the ramp time,
+    then P* itself) and past the summary's window start (5 s: its minima over every physics
+    step from there, the plugin's each step's outputs)."""
+    s, log = _compare(tmp_path, "non-optimized", "soil", 6.0, "--power", "30000")
+    assert s["window_from"] == 5.0
+
+
+def test_a_python_controller_on_the_plugin_is_the_kernels_run(tmp_path):
+    """A user's HE-PTU controller (--controller FILE.py:Class) once a control period, on the
+    Measurement built from the plugin's sensors, outputs and the instant's force demand: its
+    u commands and the run are the kernel's Python path's (6 s: past the window start)."""
+    from pathlib import Path
+    spec = str(Path(__file__).resolve().parents[1] / "examples" / "slip_equalizer.py") + ":SlipEqualizer"
+    s, log = _compare(tmp_path, None, "soil", 6.0, "--controller", spec)
+    cmds = {m["u_hept_cmd"] for m in log["/driveline"]}
+    assert len(cmds) > 10, "the controller moves u"
+
+
+def test_a_plugin_run_is_the_kernels_run_on_bekker_wong_soil(tmp_path):
+    """A course of LETE sand (the Bekker-Wong law, its ruts): the same runs."""
+    toml = tmp_path / "lete.toml"
+    toml.write_text('name = "lete"\nbase = "soil"\nlength = 60.0\n[soil]\nlaw = "bekker-wong"\n'
+                    'preset = "lete-sand"\n')
+    s, log = _compare(tmp_path, "conventional", toml, 3.0)
+    assert max(max(m["sinkage"]) for m in log["/wheels"]) > 0.01, "the wheels sink"
+
+
+def test_a_plugin_run_on_a_route_is_the_kernels(tmp_path):
+    """A scenario's [route] (examples/route_s_bend.toml): lane keeping along its bends, V*
+    capped by its planned speed, the arc length and cross-track error each step (8 s): the
+    summary, the channels and counts, /vehicle and /tf within 1e-9. (/wheels is not held to
+    1e-9 here: a wheel's torque differs by 3.8e-9 N*m of 0.46 N*m at t = 3.19 s, as V*'s
+    ramp ends and the governor's torque T_in = kp*(w0* - w0) + ki*I, ~1 N*m, is a
+    difference of ~1e4 N*m terms, its rounding kp times w0's 3e-13; and F_x = 1.08 N by
+    1.8e-9 N at 7.26 s, a small force of a large slip stiffness R_z*k ~ 6e4 N times the
+    slip's 3e-14 rounding: the runs are the same, x within 6e-15.)"""
+    from pathlib import Path
+    toml = Path(__file__).resolve().parents[1] / "examples" / "route_s_bend.toml"
+    s, log = _compare(tmp_path, "conventional", toml, 8.0, topics=("/vehicle",))
+    assert s["s_route"] > 20.0 and max(abs(m["e_y"]) for m in log["/vehicle"]) > 0.01
+
+
+def test_the_course_end_stops_both_at_the_same_row(tmp_path):
+    """A course too short for the run: the course end's stop rule ends both runs at the same
+    log row (the summary's note and duration, the logs' message counts)."""
+    toml = tmp_path / "short.toml"
+    toml.write_text('name = "short"\nbase = "soil"\nlength = 24.0\n')
+    s, log = _compare(tmp_path, "conventional", toml, 10.0)
+    assert s["duration"] < 9.0 and len(log["/vehicle"]) < 900, s["duration"]
+
+
+@pytest.mark.parametrize("args,word", [
+    (["--driveline", "conventional", "--engine", "gpu"], "--engine"),
+    (["--driveline", "optimized", "--engine", "plugin"], "--engine"),
+    (["--driveline", "adaptive", "--engine", "plugin"], "--engine"),
+    (["--driveline", "vectoring", "--engine", "plugin"], "--engine")])
+def test_what_the_plugin_engine_cannot_run_is_bad_input(tmp_path, capsys, args, word):
+    """A bad --engine, and the drivelines the plugin does not drive yet (the built-in optimized
+    and adaptive controllers, torque vectoring): exit 2, one line naming --engine."""
+    from hemob_mj.physics.driveline_names import DRIVELINES
+    if args[1] not in DRIVELINES:
+        pytest.skip(f"no {args[1]} driveline")
+    code = main(["simulate", *args, "--terrain", "soil", "--duration", "1", "--out", str(tmp_path / "r")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and word in err, err
+    assert not (tmp_path / "r" / "run.mcap").exists()
+
+
+def test_sigterm_finishes_a_plugin_runs_log(tmp_path):
+    """SIGTERM stops a plugin run as a kernel run: exit 143, one line with the time, run.mcap
+    finished (its index) and logged up to the stop, no summary.json."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    out = tmp_path / "run"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    p = subprocess.Popen([sys.executable, "-m", "hemob_mj", "simulate", "--driveline", "non-optimized",
+                          "--terrain", "soil", "--duration", "40", "--quiet", "--engine", "plugin",
+                          "--out", str(out)], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                         cwd=tmp_path, env=env)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and p.poll() is None:
+        if (out / "run.mcap").exists():
+            msgs, _ = read_log(out / "run.mcap", topics=["/vehicle"], with_status=True)
+            if len(msgs.get("/vehicle", [])) >= 150:
+                break
+        time.sleep(0.2)
+    p.send_signal(signal.SIGTERM)
+    _, err = p.communicate(timeout=60)
+    assert p.returncode == 143, err
+    line = err.strip().splitlines()
+    assert len(line) == 1 and "stopped by SIGTERM at t = " in line[0], err
+    t_stop = float(line[0].split("t = ")[1].split(" s")[0])
+    log, complete = read_log(out / "run.mcap", with_status=True)
+    assert complete and abs(log["/vehicle"][-1]["t"] - t_stop) <= 0.011
+    assert not (out / "summary.json").exists()
+
+
+def test_a_diverging_plugin_run_stops_as_the_kernels(tmp_path):
+    """A state gone bad (a NaN velocity: MuJoCo warns and resets its data) stops the plugin's
+    run as the kernel's: the result carries SimulationDiverged naming MuJoCo's warning, the
+    log is finished and readable, no summary.json is written."""
+    from hemob_mj.engine.runner import run
+    from hemob_mj.engine.sim import Protocol
+    from hemob_mj.inputs.vehicle import load_vehicle
+    from hemob_mj.physics.terrain import Terrain, preset_scenario
+    from hemob_mj.plugin.runs import PluginSimulation
+    v = load_vehicle()
+    T = Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track)
+    p = Protocol("speed", speed=8.0)
+    sim = PluginSimulation(v, T, "non-optimized", p)
+    sim.run_steps(505)
+    sim.data.qvel[0] = math.nan
+    res = run(v, T, "non-optimized", p, 2.0, out_dir=tmp_path, sim=sim)
+    assert res.diverged is not None and "MuJoCo warning" in str(res.diverged), res.diverged
+    log, complete = read_log(tmp_path / "run.mcap", with_status=True)
+    assert complete and not (tmp_path / "summary.json").exists()
+
+
+def test_run_takes_the_engine_by_name():
+    """hemob_mj.engine.runner.run(engine=...): ``plugin`` builds the PluginSimulation (the
+    kernel's summary keys, its run the kernel's), another name is a ValueError naming engine."""
+    from hemob_mj.engine.runner import run
+    from hemob_mj.engine.sim import Protocol
+    from hemob_mj.inputs.vehicle import load_vehicle
+    from hemob_mj.physics.terrain import Terrain, preset_scenario
+    v = load_vehicle()
+    T = Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track)
+    p = Protocol("speed", speed=8.0)
+    a, b = (run(v, T, "conventional", p, 1.0, engine=e) for e in ("kernel", "plugin"))
+    assert type(b.history) is type(a.history) and a.summary.keys() == b.summary.keys()
+    assert abs(a.summary["distance"] - b.summary["distance"]) <= TOL * a.summary["distance"]
+    with pytest.raises(ValueError, match="engine"):
+        run(v, T, "conventional", p, 1.0, engine="gpu")
