@@ -10,8 +10,8 @@ from pathlib import Path
 
 # Only what every command needs is imported here (docs/performance.md, start-up): each command
 # imports its own modules, so that `hemob --help` needs neither numba nor MuJoCo.
-from hemob_mj.apps.cliargs import (BadInput, _Parser, _probe_writable, _ranged, check_out_dir,  # noqa: F401
-                                    check_out_file)
+from hemob_mj.apps.cliargs import (BadInput, _Parser, _probe_writable, _ranged, check_compare_out,  # noqa: F401
+                                    check_out_dir, check_out_file)
 from hemob_mj.physics.driveline_names import DRIVELINES
 
 EXIT_OK, EXIT_ERROR, EXIT_BAD_INPUT, EXIT_DIVERGED = 0, 1, 2, 3
@@ -258,26 +258,6 @@ def compare_out(params: dict, labels) -> str:
         parts.append(safe_name(params["drivelines"].replace(",", "+")))
     parts += [safe_name(label) for label in labels]
     return "runs/" + "-".join(parts)[:150]
-
-
-def check_compare_out(out: Path, params: dict, force: bool) -> None:
-    """Refuse (exit 2) to overwrite a folder that holds another compare, unless ``force``."""
-    import json
-    mark = out / "compare.json"
-    if force or not out.exists():
-        return
-    if mark.is_file():
-        try:
-            old = json.loads(mark.read_text())
-        except (OSError, ValueError):
-            old = None
-        if old == params:
-            return
-        raise BadInput(f"--out: {out} holds another compare ({mark.name} differs); give another --out "
-                       "or --force to overwrite it")
-    if ((out / "summary.csv").exists() or (out / "report.md").exists()
-            or any(out.glob("*/summary.json")) or any(out.glob("*/run.mcap"))):      # its runs' folders
-        raise BadInput(f"--out: {out} holds results of another run; give another --out or --force to overwrite them")
 
 
 def cmd_model(args) -> int:

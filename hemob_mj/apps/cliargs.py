@@ -74,3 +74,23 @@ def check_out_file(path, field: str = "--out", suffixes: tuple[str, ...] = ()) -
         raise BadInput(f"{field}: {p.name} must end in {' or '.join(suffixes)}")
     check_out_dir(p.parent if str(p.parent) else ".", field)
     return p
+
+
+def check_compare_out(out: Path, params: dict, force: bool) -> None:
+    """Refuse (exit 2) to overwrite a folder that holds another compare, unless ``force``."""
+    import json
+    mark = out / "compare.json"
+    if force or not out.exists():
+        return
+    if mark.is_file():
+        try:
+            old = json.loads(mark.read_text())
+        except (OSError, ValueError):
+            old = None
+        if old == params:
+            return
+        raise BadInput(f"--out: {out} holds another compare ({mark.name} differs); give another --out "
+                       "or --force to overwrite it")
+    if ((out / "summary.csv").exists() or (out / "report.md").exists()
+            or any(out.glob("*/summary.json")) or any(out.glob("*/run.mcap"))):      # its runs' folders
+        raise BadInput(f"--out: {out} holds results of another run; give another --out or --force to overwrite them")
