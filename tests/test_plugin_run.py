@@ -132,13 +132,23 @@ def test_a_python_controller_on_the_plugin_is_the_kernels_run(tmp_path):
     assert len(cmds) > 10, "the controller moves u"
 
 
-def test_a_plugin_run_is_the_kernels_run_on_bekker_wong_soil(tmp_path):
-    """A course of LETE sand (the Bekker-Wong law, its ruts): the same runs."""
+@pytest.mark.parametrize("driveline,duration", [("conventional", 3.0), ("optimized", 1.4)])
+def test_a_plugin_run_is_the_kernels_run_on_bekker_wong_soil(tmp_path, driveline, duration):
+    """A course of LETE sand (the Bekker-Wong law, its ruts): the same runs (the optimized
+    controller's oracle: the law's mu_px and k at each wheel, the plugin's). The optimized run
+    is held for 1.4 s: at t = 1.46 s the driver's demand (10.53 kN) reaches what the sand can
+    give, every candidate ratio's predicted solve sits at the traction limit (eta_vmp ~2e-9,
+    the smallest WMI 0.0501569793 to 1e-11 for all), and whether u = 0.95 or 0.96 is feasible
+    there turns on the inputs' 1e-15 rounding (the kernel: 0.95 not, 0.96 yes; the plugin
+    the reverse), so the two choose different ratios and the runs part by 3e-4 m at 3 s: a
+    tie of the choice, not a difference of the laws."""
     toml = tmp_path / "lete.toml"
     toml.write_text('name = "lete"\nbase = "soil"\nlength = 60.0\n[soil]\nlaw = "bekker-wong"\n'
                     'preset = "lete-sand"\n')
-    s, log = _compare(tmp_path, "conventional", toml, 3.0)
+    s, log = _compare(tmp_path, driveline, toml, duration)
     assert max(max(m["sinkage"]) for m in log["/wheels"]) > 0.01, "the wheels sink"
+    if driveline == "optimized":
+        assert len({m["u_hept_cmd"] for m in log["/driveline"]}) > 1, "the controller moves u"
 
 
 def test_a_plugin_run_on_a_route_is_the_kernels(tmp_path):
@@ -165,17 +175,32 @@ def test_the_course_end_stops_both_at_the_same_row(tmp_path):
     assert s["duration"] < 9.0 and len(log["/vehicle"]) < 900, s["duration"]
 
 
-@pytest.mark.parametrize("args,word", [
-    (["--driveline", "conventional", "--engine", "gpu"], "--engine"),
-    (["--driveline", "optimized", "--engine", "plugin"], "--engine"),
-    (["--driveline", "adaptive", "--engine", "plugin"], "--engine"),
-    (["--driveline", "vectoring", "--engine", "plugin"], "--engine")])
-def test_what_the_plugin_engine_cannot_run_is_bad_input(tmp_path, capsys, args, word):
-    """A bad --engine, and the drivelines the plugin does not drive yet (the built-in optimized
-    and adaptive controllers, torque vectoring): exit 2, one line naming --engine."""
-    from hemob_mj.physics.driveline_names import DRIVELINES
-    if args[1] not in DRIVELINES:
-        pytest.skip(f"no {args[1]} driveline")
+@pytest.mark.parametrize("driveline", ["optimized", "adaptive", "vectoring"])
+def test_the_plugins_own_controllers_run_as_the_kernels(tmp_path, driveline):
+    """The built-in optimized and adaptive HE-PTU controllers and the torque-vectoring rear
+    axle's slip-yaw law run inside the plugin (at the driver's instants; the Python ones not
+    called): 3 s on soil, the summary and every channel of run.mcap (/adaptive's estimates
+    and choice included) the kernel's within 1e-9; the controllers move u, the clutches
+    engage."""
+    topics = ("/vehicle", "/wheels", "/driveline") + (("/adaptive",) if driveline == "adaptive" else ())
+    s, log = _compare(tmp_path, driveline, "soil", 3.0, topics=topics)
+    if driveline == "vectoring":
+        assert max(abs(m["diff_torque_delta"][2]) for m in log["/driveline"]) > 1.0, "the clutches engage"
+    else:
+        assert len({m["u_hept_cmd"] for m in log["/driveline"]}) > 1, "the controller moves u"
+    if driveline == "adaptive":
+        assert len(log["/adaptive"]) == len(log["/vehicle"])
+
+
+@pytest.mark.parametrize("args,env", [
+    (["--driveline", "conventional", "--engine", "gpu"], None),
+    (["--driveline", "optimized", "--engine", "plugin"], "1")])
+def test_what_the_plugin_engine_cannot_run_is_bad_input(tmp_path, capsys, monkeypatch, args, env):
+    """A bad --engine, and what the plugin does not drive (the reference path,
+    HEMOB_REFERENCE=1): exit 2, one line naming --engine."""
+    word = "--engine"
+    if env is not None:
+        monkeypatch.setenv("HEMOB_REFERENCE", env)
     code = main(["simulate", *args, "--terrain", "soil", "--duration", "1", "--out", str(tmp_path / "r")])
     err = capsys.readouterr().err.strip()
     assert code == 2 and len(err.splitlines()) == 1 and word in err, err

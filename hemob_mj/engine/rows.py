@@ -170,8 +170,8 @@ class RowsMixin:
             cols[key] = blk(O, at, 3)
         diag = [None] * n
         marks = self._row_diag if marks is None else marks
-        if self._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE and self.kernel_drives:
-            # the kernel's adaptive controller: its estimates and choice as each row copied them
+        if self.estimates_in_state:
+            # the compiled adaptive controller: its estimates and choice as each row copied them
             # (AdaptiveHEPTU.diagnostics of the instant before the row)
             # and the true μ_px and k under the wheels, as row_of adds them (dicts when read)
             th = S[:, K.S_THETA:K.S_THETA + 8]

@@ -400,6 +400,10 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
     def _apply_controller(self, meas: Measurement):
         if self.vectoring is not None:
             self._apply_vectoring(meas)
+        self._apply_u_controller(meas)
+
+    def _apply_u_controller(self, meas: Measurement):
+        """The HE-PTU's u command of this instant from the u controller (the Simulation's u_cmd)."""
         t = meas.t
         if self.controller is not None:
             tq = self.terrain_query if getattr(self.controller, "uses_terrain", False) else None

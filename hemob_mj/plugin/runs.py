@@ -1,10 +1,13 @@
 """hemob's own runs stepped by the engine plugin (``hemob simulate --engine plugin``): MuJoCo's
 ``mj_step`` alone carries the physics, in the plugin scene of a :class:`Simulation`
 (:func:`hemob_mj.plugin.scene.compile_plugin_scene`, the speed or power drive: hemob's own
-driver, governor and lane keeping at the control instants), and Python orchestrates: the
-HE-PTU's u command once a control period from the Simulation's controller (as the kernel's
-Python path calls it), the lane keeping's steer onto the vehicle's two steer servos, and the
-log rows.
+driver, governor and lane keeping at the control instants; the built-in optimized and adaptive
+HE-PTU controllers and the torque-vectoring rear axle's slip-yaw law too, at the same instants:
+their Python objects are not called, their commands, estimates and state are the plugin's,
+mapped into the kernel's S for the rows, the /adaptive channel and the controller object),
+and Python orchestrates: the HE-PTU's u command once a control period from any other
+controller of the Simulation (as the kernel's Python path calls it), the lane keeping's steer
+onto the vehicle's two steer servos, and the log rows.
 
 :class:`PluginSimulation` is a :class:`Simulation` whose :meth:`run_rows` steps the plugin
 scene instead of the kernel, and fills the SAME log rows the kernel does (``kernel.stage_row``,
@@ -49,6 +52,9 @@ _STATE_TO_S = {"slip": "S_SLIP", "tan_a": "S_TANA", "gov_i": "S_GOV_I", "brake_i
                "vx_prev": "S_VXPREV", "v_star": "S_VSTAR", "instants": "S_NCTRL", "f_demand": "S_FDEM",
                "rut": "S_RUT", "lk_idx": "S_LKIDX", "route_idx": "S_RIDX", "s_route": "S_SROUTE",
                "e_y": "S_EY", "e_diff": "S_EDIFF", "zground": "S_ZGROUND", "zslope": "S_ZSLOPE"}
+# the built-in HE-PTU controller's state (where the plugin runs it) and the kernel's S fields
+_CTRL_TO_S = {"theta": "S_THETA", "pcov": "S_PCOV", "demand": "S_DEMAND", "dset": "S_DSET", "ulast": "S_ULAST",
+              "ucmd": "S_UCMD"}
 
 
 class EngineUnsupported(ValueError):
@@ -57,13 +63,9 @@ class EngineUnsupported(ValueError):
 
 def check_supported(sim: Simulation) -> None:
     """Refuse (EngineUnsupported, naming --engine) what the plugin engine cannot run yet."""
-    from hemob_mj.engine.bridge import _in_kernel
     why = None
-    kind = _in_kernel(sim.controller)
-    if kind in ("optimized", "adaptive"):
-        why = f"the built-in {kind} HE-PTU controller runs on the kernel only so far"
-    elif sim.vectoring is not None or "vectoring" in sim.layout.types:
-        why = "torque vectoring runs on the kernel only so far"
+    if (sim.vectoring is not None or "vectoring" in sim.layout.types) and not sim._vectoring_compiled():
+        why = f"a torque-vectoring controller other than the built-in slip-yaw law runs on the kernel only so far"
     elif sim.protocol.kind not in ("speed", "power"):
         why = f"the {sim.protocol.kind} protocol runs on the kernel only so far"
     elif sim.protocol.profile is not None:
@@ -105,7 +107,7 @@ class PluginSimulation(Simulation):
     # ------------------------------------------------------------------ the plugin scene
     def _plugin_init(self):
         from hemob_mj.plugin import layout
-        from hemob_mj.plugin.scene import compile_plugin_scene
+        from hemob_mj.plugin.scene import compile_plugin_scene, plugin_controller
         km, kd = self.model, self.data
         drive = self.protocol.kind            # speed or power (check_supported)
         pm = compile_plugin_scene(self, steer="wheels", drive=drive)   # the vehicle's two steer servos
@@ -127,7 +129,13 @@ class PluginSimulation(Simulation):
         K = self._K
         self._o_pairs = [(self._hem + self._out[k][0], getattr(K, f), self._out[k][1])
                          for k, f in (_OUT_TO_O | (_OUT_TO_O_HEPTU if self.topology == "heptu" else {})).items()]
-        self._s_pairs = [(self._st[k][0], getattr(K, f), self._st[k][1]) for k, f in _STATE_TO_S.items()]
+        # the built-in controller and the vectoring law where the plugin runs them (the Python
+        # ones then not called: their commands and state are the plugin's)
+        self._kctrl = plugin_controller(self)
+        self._tv_in = self.vectoring is not None          # its slip-yaw law (check_supported)
+        st_map = (_STATE_TO_S | (_CTRL_TO_S if self._kctrl else {})
+                  | ({"tv_cmd": "S_TV_CMD"} if self._tv_in else {}))
+        self._s_pairs = [(self._st[k][0], getattr(K, f), self._st[k][1]) for k, f in st_map.items()]
         # the same as index arrays (one gather a row): sensordata -> O, plugin_state -> S
         span = lambda pairs, side: np.concatenate([np.arange(p[side], p[side] + p[2]) for p in pairs])
         self._o_from, self._o_to = span(self._o_pairs, 0), span(self._o_pairs, 1)
@@ -138,6 +146,7 @@ class PluginSimulation(Simulation):
         self._o_w0cmd = self._hem + self._out["omega0_cmd"][0]
         self._o_steer = self._hem + self._out["steer_cmd"][0]
         self._o_fdem = self._hem + self._out["f_demand"][0]
+        self._o_ucmd = self._hem + self._out["u_cmd"][0]
         o, n = self._out["wmi"]
         # the per-step minima and sums read the wmi (4), vmi, eta_vmp outputs: one slice
         assert self._out["vmi"][0] == o + n and self._out["eta_vmp"][0] == o + n + 1
@@ -179,7 +188,12 @@ class PluginSimulation(Simulation):
             O[K.O_PSHAFT] = ps_
         S[K.S_GOV_T] = O[K.O_TIN]
         S[K.S_BRK_T] = S[K.S_BRK_TGT] = math.nan
-        S[K.S_UCMD] = self.u_cmd if self.u_cmd is not None else 1.0
+        if self._kctrl:      # its u command and state (S_UCMD among them) into the controller
+            self._kctrl_store()
+        else:
+            S[K.S_UCMD] = self.u_cmd if self.u_cmd is not None else 1.0
+        if self._tv_in:
+            self.tv_cmd = (float(S[K.S_TV_CMD]), float(S[K.S_TV_CMD + 1]))
         self._dirty = True
 
     def _minima(self, rec: np.ndarray, t_after: np.ndarray):
@@ -215,7 +229,7 @@ class PluginSimulation(Simulation):
             d.ctrl[self._a_drive] = p.speed if p.kind == "speed" else p.power
             self._ctrl_set = True
         meas = None
-        if self.controller is not None:
+        if self.controller is not None and not self._kctrl:
             if self.step_count > 0:        # at the start the kernel's outputs as reset (zero)
                 self._fill_kernel()
             meas = self._measurement_now()
@@ -225,11 +239,13 @@ class PluginSimulation(Simulation):
         d.ctrl[self._a_steer[0]] = d.ctrl[self._a_steer[1]] = steer
         if meas is not None:
             meas.f_demand = float(sd[self._o_fdem])
-            self._apply_controller(meas)
+            self._apply_u_controller(meas)        # (the vectoring law is the plugin's)
             diag = getattr(self.controller, "diagnostics", None)
             if diag is not None:
                 self._row_diag.append((self._nrows, diag()))
-        if self._a_u is not None:
+        if self._kctrl:       # the plugin's controller's command of this instant
+            self.u_cmd = float(sd[self._o_ucmd])
+        elif self._a_u is not None:
             d.ctrl[self._a_u] = self.u_cmd
         self.omega0_cmd, self.steer_cmd = float(sd[self._o_w0cmd]), steer
 
@@ -286,6 +302,11 @@ class PluginSimulation(Simulation):
     @property
     def kernel_drives(self) -> bool:
         return False        # the plugin drives (the kernel never steps)
+
+    @property
+    def estimates_in_state(self) -> bool:
+        from hemob_mj.engine import kernel as K
+        return self._kctrl == K.KCTRL_ADAPTIVE       # the plugin's, in S as _fill_kernel maps them
 
     def run_rows(self, n: int, rows: np.ndarray):
         """Up to ``n`` physics steps of the plugin scene, the control instants included, the
