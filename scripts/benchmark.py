@@ -47,8 +47,10 @@ servo and brake, steer and drag.
 ``--engine``: ``hemob simulate``'s run loop with MCAP under ``--engine kernel`` and ``--engine
 plugin`` (hemob_mj.plugin.runs.PluginSimulation: MuJoCo's mj_step alone on the plugin scene,
 Python between the steps), one run of ``--seconds`` each from a prepared simulation (its
-once-a-run costs included), the speed protocol on ``--terrain``: µs per step and the ratio
-plugin/kernel, min of ``--repeat``.
+once-a-run costs included), the speed protocol on ``--terrain``, each of ``--drivelines`` the
+plugin runs (ENGINE_DRIVELINES: the built-in optimized and adaptive controllers and the
+vectoring law included, run inside the plugin): µs per step and the ratio plugin/kernel, min
+of ``--repeat``.
 
 ``--one-cpu`` pins the process to one CPU first (as ``taskset -c N``): the log is then
 written inline, not by a writer thread beside the stepping, as a run gets it where every
@@ -177,6 +179,8 @@ def terrain_suite(seconds: float, repeat: int, soil: bool = False) -> None:
 
 
 PLUGIN_DRIVELINES = ("conventional", "non-optimized", "part-time", "locked", "torsen", "lsd")
+# simulate --engine plugin runs these too: the built-in controllers and the vectoring law in the plugin
+ENGINE_DRIVELINES = PLUGIN_DRIVELINES + ("optimized", "adaptive", "vectoring")
 
 
 def plugin_suite(seconds: float, repeat: int, drivelines) -> None:
@@ -273,7 +277,7 @@ def main():
     a = ap.parse_args()
     drivelines = tuple(d.strip() for d in a.drivelines.split(",") if d.strip())
     if a.engine:
-        engine_suite(a.seconds, a.terrain, a.repeat, [d for d in drivelines if d in PLUGIN_DRIVELINES])
+        engine_suite(a.seconds, a.terrain, a.repeat, [d for d in drivelines if d in ENGINE_DRIVELINES])
         return
     if a.plugin:
         # the drivelines the plugin drives (an HE-PTU at a fixed ratio: its controllers are the kernel's)

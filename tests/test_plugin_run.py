@@ -275,3 +275,57 @@ def test_run_takes_the_engine_by_name():
     assert abs(a.summary["distance"] - b.summary["distance"]) <= TOL * a.summary["distance"]
     with pytest.raises(ValueError, match="engine"):
         run(v, T, "conventional", p, 1.0, engine="gpu")
+
+
+def test_a_compare_on_the_plugin_is_the_kernels_compare(tmp_path):
+    """``hemob compare --engine plugin``: the study's runs (the optimized, conventional and
+    non-optimized drivelines, the adaptive one and torque vectoring beside them) each on the
+    plugin; summary.csv has the kernel's rows and columns, every numeric column within 1e-9
+    (of its magnitude; the wall time and step rate time the run, not the physics), the text
+    columns the same; compare.json records the engine, the default folder names it."""
+    import csv
+
+    from hemob_mj.apps.cli import compare_out
+    csvs = {}
+    for engine in ("kernel", "plugin"):
+        out = tmp_path / engine
+        code = main(["compare", "--terrains", "soil", "--duration", "3", "--adaptive", "--jobs", "1",
+                     "--drivelines", "optimized,conventional,non-optimized,vectoring", "--quiet",
+                     "--out", str(out), "--engine", engine])
+        assert code == 0
+        with open(out / "summary.csv", newline="") as fh:
+            csvs[engine] = list(csv.DictReader(fh))
+        params = json.loads((out / "compare.json").read_text())
+        assert params.get("engine") == (None if engine == "kernel" else "plugin")
+        assert compare_out(params, []).endswith("-plugin") == (engine == "plugin")
+    a, b = csvs["kernel"], csvs["plugin"]
+    assert len(a) == 5 and [r["driveline"] for r in a] == [r["driveline"] for r in b]
+    assert a[0].keys() == b[0].keys()
+    worst = 0.0
+    for ra, rb in zip(a, b):
+        for k, x in ra.items():
+            y = rb[k]
+            if k in TIMING:
+                continue
+            try:
+                fx, fy = float(x), float(y)
+            except ValueError:
+                assert x == y, (ra["driveline"], k, x, y)
+                continue
+            assert math.isnan(fx) == math.isnan(fy), (ra["driveline"], k, x, y)
+            if not math.isnan(fx):
+                d = abs(fx - fy) / max(abs(fx), 1e-300) if fx != fy else 0.0
+                assert d <= TOL, (ra["driveline"], k, x, y)
+                worst = max(worst, d)
+    print(f"compare summary.csv: worst {worst:.1e}")
+
+
+def test_a_compare_the_plugin_cannot_run_is_bad_input(tmp_path, capsys, monkeypatch):
+    """``compare --engine plugin`` of what the plugin does not drive (the reference path,
+    HEMOB_REFERENCE=1): exit 2, one line naming --engine, no summary.csv."""
+    monkeypatch.setenv("HEMOB_REFERENCE", "1")
+    code = main(["compare", "--terrains", "soil", "--duration", "1", "--jobs", "1", "--quiet",
+                 "--drivelines", "conventional", "--out", str(tmp_path / "c"), "--engine", "plugin"])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1 and "--engine" in err, err
+    assert not (tmp_path / "c" / "summary.csv").exists()

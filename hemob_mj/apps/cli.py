@@ -10,7 +10,7 @@ from pathlib import Path
 
 # Only what every command needs is imported here (docs/performance.md, start-up): each command
 # imports its own modules, so that `hemob --help` needs neither numba nor MuJoCo.
-from hemob_mj.apps.cliargs import (BadInput, _Parser, _probe_writable, _ranged, check_compare_out,  # noqa: F401
+from hemob_mj.apps.cliargs import (BadInput, _Parser, _probe_writable, _ranged, add_engine, check_compare_out,  # noqa: F401
                                     check_out_dir, check_out_file)
 from hemob_mj.physics.driveline_names import DRIVELINES
 
@@ -236,6 +236,8 @@ def compare_params(args, specs) -> dict:
            "vehicle": args.vehicle, "controllers": [c.spec for c in specs]}
     if getattr(args, "drivelines", None) is not None:      # only where given: the study's own stays as it was
         out["drivelines"] = args.drivelines
+    if getattr(args, "engine", "kernel") != "kernel":       # as drivelines: only where not the kernel
+        out["engine"] = args.engine
     return out
 
 
@@ -256,6 +258,8 @@ def compare_out(params: dict, labels) -> str:
         parts.append(safe_name(Path(params["vehicle"]).stem))
     if params.get("drivelines") is not None:
         parts.append(safe_name(params["drivelines"].replace(",", "+")))
+    if params.get("engine") is not None:
+        parts.append(params["engine"])
     parts += [safe_name(label) for label in labels]
     return "runs/" + "-".join(parts)[:150]
 
@@ -323,11 +327,15 @@ def cmd_compare(args) -> int:
         return EXIT_OK
     out.mkdir(parents=True, exist_ok=True)
     (out / "compare.json").write_text(json.dumps(params, indent=2) + "\n")
-    _results, rows, bad = compare(terrains, args.protocol, args.seed, args.duration, out,
-                                 adaptive=args.adaptive, power=args.power or DEFAULT_POWER,
-                                 vehicle=args.vehicle, jobs=args.jobs,
-                                 progress=sys.stderr.isatty() and not args.quiet,
-                                 controllers=specs, drivelines=drivelines)
+    from hemob_mj.plugin.runs import EngineUnsupported
+    try:
+        _results, rows, bad = compare(terrains, args.protocol, args.seed, args.duration, out,
+                                     adaptive=args.adaptive, power=args.power or DEFAULT_POWER,
+                                     vehicle=args.vehicle, jobs=args.jobs,
+                                     progress=sys.stderr.isatty() and not args.quiet,
+                                     controllers=specs, drivelines=drivelines, engine=args.engine)
+    except EngineUnsupported as e:       # a run the plugin cannot drive (a job's own check)
+        raise BadInput(str(e)) from None
     if args.video and not bad:
         from hemob_mj.apps import render
         from hemob_mj.apps.study import STUDY_DRIVELINES, study_scenario
@@ -657,9 +665,7 @@ def build_parser() -> argparse.ArgumentParser:
     g.add_argument("--power", type=_ranged("--power", 0.0, 150e3, float, True), default=None,
                    help="constant input power in W after the ramp (the power protocol)")
     s.add_argument("--out", default=None, help="output folder (default runs/<driveline>-<terrain>-<seed>)")
-    s.add_argument("--engine", choices=("kernel", "plugin"), default="kernel",
-                   help="what steps the physics: kernel (the compiled kernel, default) or plugin "
-                        "(MuJoCo's mj_step alone, with hemob's engine plugin)")
+    add_engine(s)
     s.add_argument("--live", action="store_true",
                    help="serve the run to the Foxglove app while it runs (WebSocket, ws://HOST:PORT)")
     s.add_argument("--host", default=None, help="the live view's address (default 127.0.0.1)")
@@ -688,6 +694,7 @@ def build_parser() -> argparse.ArgumentParser:
     c.add_argument("--vehicle", default=None)
     c.add_argument("--controller", action="append", default=None, metavar="FILE.py:Class",
                    help="add your own HE-PTU controller as a driveline (repeatable)")
+    add_engine(c)
     c.add_argument("--out", default=None,
                    help="output folder (default runs/compare-<protocol>-<seed>, with what differs from the "
                         "default study appended: e.g. -15s, a terrain, a controller's label)")

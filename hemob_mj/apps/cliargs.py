@@ -76,6 +76,13 @@ def check_out_file(path, field: str = "--out", suffixes: tuple[str, ...] = ()) -
     return p
 
 
+def add_engine(p) -> None:
+    """--engine (simulate, compare): what steps the physics of the runs."""
+    p.add_argument("--engine", choices=("kernel", "plugin"), default="kernel",
+                   help="what steps the physics: kernel (the compiled kernel, default) or plugin "
+                        "(MuJoCo's mj_step alone, with hemob's engine plugin)")
+
+
 def check_compare_out(out: Path, params: dict, force: bool) -> None:
     """Refuse (exit 2) to overwrite a folder that holds another compare, unless ``force``."""
     import json

@@ -14,7 +14,7 @@ import numpy as np
 
 from hemob_mj.apps.readings import notes
 from hemob_mj.physics.driveline import STUDY_DRIVELINES
-from hemob_mj.engine.runner import run
+from hemob_mj.engine.runner import ENGINES, run
 from hemob_mj.engine.task import (MEAN_FROM, Protocol, after_ramp, course_length, energy_per_km,  # noqa: F401 — re-exported
                    per_km_text, safe_name, speed_estimate)
 from hemob_mj.physics.terrain import PRESET_NAMES, Terrain, load_scenario, preset_scenario
@@ -39,6 +39,7 @@ class Job:
     vehicle: str | None
     controller: object = None      # a plugins.ControllerSpec for a user's controller
     scenario: str | None = None    # a scenario file (``terrain`` is then its name)
+    engine: str = "kernel"         # what steps the physics (runner.run's engine)
 
 
 def terrain_length(duration: float, speed_est: float) -> float:
@@ -79,7 +80,7 @@ def _run_job(job: Job) -> dict:
     prot = Protocol(job.protocol, speed=job.speed, power=job.power)
     ctrl = job.controller.make(v) if job.controller is not None else None
     res = run(v, T, job.driveline, prot, job.duration, out_dir=job.out, terrain_name=job.terrain,
-              seed=job.seed, controller=ctrl)
+              seed=job.seed, controller=ctrl, engine=job.engine)
     h = res.history
     series = {k: (h[k] if k in h else None) for k in SERIES}
     fault = res.diverged or res.failed or res.interrupted
@@ -90,17 +91,18 @@ def _run_job(job: Job) -> dict:
 
 def run_study(terrains, drivelines=STUDY_DRIVELINES, protocol="speed", seed=0, duration=30.0,
               out="runs/compare", speed=8.0, power=DEFAULT_POWER, vehicle=None, jobs=None,
-              progress=True, controllers=None, scenarios=None, seeds=None) -> list[dict]:
+              progress=True, controllers=None, scenarios=None, seeds=None, engine="kernel") -> list[dict]:
     """``controllers``: label → plugins.ControllerSpec for drivelines that are users' classes;
     ``scenarios``: terrain name → scenario file, ``seeds``: terrain name → seed, where
-    a terrain is not a preset (:func:`resolve_terrains`)."""
+    a terrain is not a preset (:func:`resolve_terrains`); ``engine``: what steps every run
+    (``kernel`` or ``plugin``: runner.run's)."""
     controllers = controllers or {}
     scenarios, seeds = scenarios or {}, seeds or {}
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     todo = [Job(d, t, seeds.get(t, seed), duration, protocol, speed, power,
                 str(out / f"{safe_name(d)}-{safe_name(t)}-{seeds.get(t, seed)}"), vehicle, controllers.get(d),
-                scenarios.get(t))
+                scenarios.get(t), engine)
             for t in terrains for d in drivelines]
     n = jobs or min(len(todo), os.cpu_count() or 1)
     results = []
@@ -397,11 +399,14 @@ def figures(results, terrains, drivelines, out: Path, seed: int, duration: float
 
 def compare(terrains, protocol="speed", seed=0, duration=30.0, out="runs/compare", adaptive=False,
             speed=8.0, power=DEFAULT_POWER, vehicle=None, jobs=None, progress=True, controllers=(),
-            drivelines=None):
+            drivelines=None, engine="kernel"):
     """The study; ``controllers`` (plugins.ControllerSpec) add users' drivelines by label;
     ``drivelines``: the built-in ones to run (default the study's three, STUDY_DRIVELINES).
     ``terrains``: presets or scenario files (:func:`resolve_terrains`; ``seed`` None: 0 for
-    a preset, a file's own seed for a file)."""
+    a preset, a file's own seed for a file). ``engine``: what steps every run, ``kernel`` (the
+    compiled kernel) or ``plugin`` (MuJoCo's mj_step on the engine plugin's scene)."""
+    if engine not in ENGINES:
+        raise ValueError(f"engine: one of {', '.join(ENGINES)}, not {engine!r}")
     extra = {c.label: c for c in controllers}
     base = tuple(drivelines) if drivelines else STUDY_DRIVELINES
     drivelines = base + (("adaptive",) if adaptive and "adaptive" not in base else ()) + tuple(extra)
@@ -412,7 +417,7 @@ def compare(terrains, protocol="speed", seed=0, duration=30.0, out="runs/compare
     seeds = {n: sd for n, _, sd in resolved}
     seed = 0 if seed is None else seed
     results = run_study(names, drivelines, protocol, seed, duration, out, speed, power, vehicle,
-                        jobs, progress, controllers=extra, scenarios=scenarios, seeds=seeds)
+                        jobs, progress, controllers=extra, scenarios=scenarios, seeds=seeds, engine=engine)
     bad = [r for r in results if r["diverged"] or not r["summary"]]
     rows = summary_rows([r for r in results if r["summary"]], protocol)
     if rows:

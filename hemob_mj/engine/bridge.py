@@ -267,12 +267,6 @@ class KernelBridge(WindowMixin):
                      or (self._kernel_controller() != 0 and self.controller is self._kctrl_of
                          and self._kP[self._K.P_KCTRL] != 0)))
 
-    @property
-    def estimates_in_state(self) -> bool:
-        """Whether each log row's S holds the adaptive controller's estimates and choice (the
-        compiled one stepping them: the kernel's here), not its diagnostics of each instant."""
-        return self._kP[self._K.P_KCTRL] == self._K.KCTRL_ADAPTIVE and self.kernel_drives
-
     def _kernel_steers(self) -> bool:
         """Whether the kernel runs the steering: a LaneKeeping (its class's own declaration)
         on the simulation's route, whose table the kernel follows."""

@@ -123,6 +123,12 @@ class RowsMixin:
     """The log rows of a :class:`hemob_mj.engine.sim.Simulation` (its row buffer's layout is
     ``row_cols``, set by ``begin_rows``)."""
 
+    @property
+    def estimates_in_state(self) -> bool:
+        """Whether each log row's S holds the adaptive controller's estimates and choice (the
+        compiled one stepping them: the kernel's here), not its diagnostics of each instant."""
+        return self._kP[self._K.P_KCTRL] == self._K.KCTRL_ADAPTIVE and self.kernel_drives
+
     def rows_columns(self, buf: np.ndarray, count: int, marks=None) -> dict:
         """The log rows of the first ``count`` rows of a :meth:`run_rows` buffer, as columns:
         for each key an array (or a list, for None and the diagnostics) whose values are those
