@@ -47,7 +47,12 @@ def _worst(a: list, b: list, wheels: list | None = None) -> dict:
     (``wheels``, the /wheels messages): a small difference of the solve's large torques,
     whose rounding scales with them (as tests/test_plugin_scene.py measures it, of the
     differential's input torque); its friction power T*dw of |T|*max(|dw|, 1 rad/s): dw is a
-    small difference of shaft speeds (~70 rad/s), its rounding theirs, measured as dw itself."""
+    small difference of shaft speeds (~70 rad/s), its rounding theirs, measured as dw itself;
+    the brake's power |T_brake*omega_ring| likewise of |T_brake|*max(|omega_ring|, 1 rad/s):
+    a nearly held ring (omega_ring ~0.02 rad/s under ~660 N*m, the optimized controller's
+    power-protocol run from t = 3.64 s) is a small difference of shaft speeds, off by 2e-11
+    rad/s (within 1e-9 as omega_ring's own measure has it), which the brake's torque carries
+    into its power as 1.3e-8 W of 12 W."""
     worst = {}
     for j, (ma, mb) in enumerate(zip(a, b, strict=True)):
         assert ma.keys() == mb.keys()
@@ -63,6 +68,8 @@ def _worst(a: list, b: list, wheels: list | None = None) -> dict:
             elif k == "diff_power_loss":        # T*dw: dw's rounding as dw's own measure has it
                 ref = np.maximum(ref, np.abs(_numbers(ma["diff_torque_delta"]))
                                  * np.maximum(np.abs(_numbers(ma["diff_speed_delta"])), 1.0))
+            elif k == "p_brake":        # |T_brake*omega_ring|: omega_ring's rounding as its own measure has it
+                ref = np.maximum(ref, np.abs(_numbers(ma["t_brake"])) * np.maximum(np.abs(_numbers(ma["omega_ring"])), 1.0))
             d = np.where(np.isnan(x), 0.0, np.abs(x - y) / ref)
             worst[k] = max(worst.get(k, 0.0), float(d.max(initial=0.0)))
     return worst
@@ -190,6 +197,15 @@ def test_the_plugins_own_controllers_run_as_the_kernels(tmp_path, driveline):
         assert len({m["u_hept_cmd"] for m in log["/driveline"]}) > 1, "the controller moves u"
     if driveline == "adaptive":
         assert len(log["/adaptive"]) == len(log["/vehicle"])
+
+
+@pytest.mark.parametrize("driveline", ["optimized", "adaptive", "vectoring"])
+def test_the_plugins_own_controllers_under_the_power_protocol(tmp_path, driveline):
+    """The same under the power protocol (the controllers' power rule: the least slip and
+    brake loss; 6 s, past the summary's window start): the kernel's runs within 1e-9."""
+    topics = ("/vehicle", "/wheels", "/driveline") + (("/adaptive",) if driveline == "adaptive" else ())
+    s, log = _compare(tmp_path, driveline, "soil", 6.0, "--power", "30000", topics=topics)
+    assert s["window_from"] == 5.0
 
 
 @pytest.mark.parametrize("args,env", [
