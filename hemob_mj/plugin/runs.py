@@ -222,7 +222,9 @@ class PluginSimulation(Simulation):
         runs them without committing: side-effect free), its steer onto the two servos (as the
         kernel's stage_drive), the Simulation's u controller on the Measurement of the state
         now (the sensors and outputs of the step before, as the kernel's Python path has it,
-        and the plugin's force demand of this instant), its u command onto the u_hept actuator."""
+        and the plugin's force demand of this instant), its u command onto the u_hept actuator;
+        where the plugin runs the built-in controller (``_kctrl``) and the vectoring law, it
+        ran them in the same mj_forward: its u_cmd output is the Simulation's u command."""
         m, d = self.model, self.data
         if not self._ctrl_set:       # the drive's command (the driver's V, or the power P*)
             p = self.protocol
