@@ -49,7 +49,9 @@ def test_a_built_wheel_installs_into_a_fresh_venv_and_runs(tmp_path):
             (src / f).parent.mkdir(parents=True, exist_ok=True)
             shutil.copy2(ROOT / f, src / f)
     wheels = tmp_path / "wheels"
-    res = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+    # pyproject's own build requirements in an isolated build environment, as `pip install .`
+    # builds it (this environment's setuptools may be older than the build needs)
+    res = subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "-q",
                           "-w", str(wheels), str(src)], capture_output=True, text=True, timeout=600)
     assert res.returncode == 0, res.stderr[-3000:]
     (whl,) = wheels.glob("hemob-*.whl")
