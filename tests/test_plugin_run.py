@@ -14,6 +14,8 @@ import pytest
 from hemob_mj.apps.cli import main
 from hemob_mj.io.log import read_log
 
+pytestmark = pytest.mark.slow       # whole runs through the command line and the log, against the kernel's
+
 # the summary's fields that time the run, not the physics: the two engines differ there
 TIMING = {"wall_time", "steps_per_second"}
 TOL = 1e-9

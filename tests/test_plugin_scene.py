@@ -270,6 +270,7 @@ print(json.dumps({"qpos": list(d.qpos), "z0": z0, "modules": mods}))
 """
 
 
+@pytest.mark.slow
 def test_a_written_scene_drives_in_an_interpreter_that_imports_only_mujoco(tmp_path):
     sim, _ = _sim("non-optimized", length=40.0)
     path = write_scene(sim, tmp_path / "model")
@@ -287,6 +288,7 @@ def test_a_written_scene_drives_in_an_interpreter_that_imports_only_mujoco(tmp_p
     assert np.allclose(qpos, ref.qpos, rtol=1e-9, atol=1e-9), np.abs(qpos - ref.qpos).max()
 
 
+@pytest.mark.slow
 def test_a_written_scene_on_soil_patches_drives_as_hemobs_own(tmp_path):
     """A written scene carries the soils: the parameters, and the maps' 5th plane as numeric
     data; MuJoCo alone drives it onto and off the soil stripes, as hemob's compiled scene."""
@@ -330,6 +332,7 @@ def test_steer_is_ackermann_to_the_two_front_wheels():
         assert abs(got[0 if delta > 0 else 1]) > abs(got[1 if delta > 0 else 0])     # the inner wheel
 
 
+@pytest.mark.slow
 def test_hemob_model_writes_a_limited_slip_driveline_whose_clutches_hold_their_bound(tmp_path, capsys):
     """`hemob model --driveline lsd`: MuJoCo alone steps the clutch-pack center and rear
     differentials, and every step each one's torque difference stays within its bound
@@ -673,6 +676,7 @@ def test_a_free_run_from_rest_is_the_kernels_speed_protocol_run(driveline):
     assert sd.qvel[0] > 0.1 and S[K.S_FDEM] > 0.0, "driven off"
 
 
+@pytest.mark.slow
 def test_hemob_model_writes_a_speed_driven_scene(tmp_path, capsys):
     """`hemob model --drive speed`: the scene's actuators are speed (and u_hept), no throttle
     nor steer (lane keeping steers); loaded from its folder, MuJoCo alone holds the speed
@@ -983,6 +987,7 @@ def test_a_free_run_with_the_built_in_heptu_controller_is_the_kernels_run(drivel
     assert len(cmds) > 1 and sd.qvel[0] > 0.1 and S[K.S_FDEM] > 0.0, "driven off, the controller choosing"
 
 
+@pytest.mark.slow
 def test_hemob_model_writes_a_scene_that_runs_the_adaptive_controller(tmp_path, capsys):
     """`hemob model --driveline adaptive --drive speed`: the written scene carries the adaptive
     controller (its parameters in hemob_params); loaded from its folder, MuJoCo alone holds the
@@ -1152,6 +1157,7 @@ def test_a_free_run_with_torque_vectoring_is_the_kernels_run():
     assert cmds > 500 and sd.qvel[0] > 1.0
 
 
+@pytest.mark.slow
 def test_hemob_model_writes_a_torque_vectoring_scene_whose_clutches_hold_their_bounds(tmp_path, capsys):
     """`hemob model --driveline vectoring --drive speed`: MuJoCo alone steps the written scene,
     lane keeping and the slip-yaw law at the driver's instants; every step each clutch's

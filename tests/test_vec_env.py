@@ -12,6 +12,8 @@ import pytest
 import hemob_mj  # noqa: F401 — registers the environment
 from hemob_mj.apps.env import INFO_KEYS, OBS_FIELDS, HeptuEnv
 
+pytestmark = pytest.mark.slow       # whole episodes of the environments
+
 
 def _vec(n, **kw):
     return gym.make_vec("hemob/HEPTU-v0", num_envs=n, vectorization_mode="vector_entry_point", **kw)
