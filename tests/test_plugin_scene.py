@@ -68,6 +68,62 @@ def test_single_steps_match_the_kernel_on_rough_soil(driveline, brake):
 SOIL_STATE = {"rut": "S_RUT", "zground": "S_ZGROUND", "zslope": "S_ZSLOPE"}
 
 
+# what a plugin step starts from, copied from the kernel's state: MuJoCo's, the tires', the
+# ring servo's and brake's, the differentials' input torques, the soil's, the controllers' and
+# the vectoring clutches', the work integrals; with ``driver`` the built-in driver's state and
+# what the step before measured (the kernel's sensordata and outputs of it), which the
+# plugin's instants read
+CTRL_STATE = {"theta": "S_THETA", "pcov": "S_PCOV", "demand": "S_DEMAND", "dset": "S_DSET", "ulast": "S_ULAST",
+              "ucmd": "S_UCMD"}
+DRIVER_STATE = {"gov_i": "S_GOV_I", "w0_cmd": "S_W0CMD", "steer_cmd": "S_STEER", "v_star": "S_VSTAR",
+                "vx_prev": "S_VXPREV", "f_demand": "S_FDEM", "lk_idx": "S_LKIDX", "route_idx": "S_RIDX",
+                "s_route": "S_SROUTE", "e_y": "S_EY", "instants": "S_NCTRL", "steps": "S_STEPS"}
+
+
+def _kernel_state_into(d, sim, driver=False):
+    """The kernel's state into the plugin's ``d`` (above); returns the work integrals copied."""
+    K, S, O, sd, st = sim._K, sim._kS, sim._kO, sim.data, layout("state")
+    d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
+    ps = d.plugin_state
+
+    def put(name, value):
+        o, n = st[name]
+        ps[o:o + n] = value
+    put("slip", sim.slip)
+    put("tan_a", sim.tan_a)
+    put("u_ref", S[K.S_UREF])
+    put("brake_i", S[K.S_BRK_I])
+    put("brake_field", S[K.S_BRK_F])
+    put("diff_tin", O[K.O_DIFF_TIN:K.O_DIFF_TIN + 3])
+    put("tv_cmd", S[K.S_TV_CMD:K.S_TV_CMD + 2])
+    for name, k in {**SOIL_STATE, **CTRL_STATE, **WORK}.items():
+        put(name, S[getattr(K, k):getattr(K, k) + st[name][1]])
+    if driver:
+        for name, k in DRIVER_STATE.items():
+            put(name, S[getattr(K, k)])
+        _measured_into(d, sim)
+    return [S[getattr(K, k)] for k in WORK.values()]
+
+
+def _measured_into(d, sim):
+    """What the kernel's step before measured, as the plugin's sensor stage keeps it (m_*)."""
+    K, O, sd, st, ps = sim._K, sim._kO, sim.data, layout("state"), d.plugin_state
+
+    def put(name, value):
+        o, n = st[name]
+        ps[o:o + n] = value
+    q = sd.sensordata[sim.s_cquat]
+    put("m_set", 1.0)
+    put("m_xy", sd.sensordata[sim.s_cpos[:2]])
+    put("m_yaw", _yaw(q))
+    put("m_vx", O[K.O_CVX])
+    put("m_yaw_rate", sd.sensordata[sim.s_cang[2]])
+    put("m_ras", O[K.O_RAS])
+    for name, k in (("m_fx", "O_FX"), ("m_rz", "O_RZ"), ("m_mu", "O_MU"), ("m_k", "O_K"), ("m_omega", "O_OMEGA")):
+        put(name, O[getattr(K, k):getattr(K, k) + 4])
+    put("m_wpos", O[K.O_WPOS:K.O_WPOS + 12].reshape(4, 3)[:, :2].ravel())
+
+
 def _steps_match(sim, share, steps=300, speed=1.0):
     """From the kernel's state at each of ``steps`` steps, one plugin mj_step against one
     kernel step: qpos, qvel, the plugin's state after it and every output the kernel also
@@ -83,18 +139,7 @@ def _steps_match(sim, share, steps=300, speed=1.0):
     kernel_out = KERNEL_OUT | KERNEL_OUT_DIFFS | (KERNEL_OUT_HEPTU if heptu else {})
     seen = []
     for _ in range(steps):
-        d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
-        ps = d.plugin_state
-        ps[st["slip"][0]:st["slip"][0] + 4] = sim.slip
-        ps[st["tan_a"][0]:st["tan_a"][0] + 4] = sim.tan_a
-        ps[st["u_ref"][0]], ps[st["brake_i"][0]], ps[st["brake_field"][0]] = S[K.S_UREF], S[K.S_BRK_I], S[K.S_BRK_F]
-        ps[st["diff_tin"][0]:st["diff_tin"][0] + 3] = sim._kO[K.O_DIFF_TIN:K.O_DIFF_TIN + 3]
-        for name, k in SOIL_STATE.items():
-            o, n = st[name]
-            ps[o:o + n] = S[getattr(K, k):getattr(K, k) + n]
-        work0 = [S[getattr(K, k)] for k in WORK.values()]
-        for name, w in zip(WORK, work0):
-            ps[st[name][0]] = w
+        work0 = _kernel_state_into(d, sim)
         sim.step()
         # the commands the kernel's step used (its driver and controller run inside it)
         d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
@@ -404,14 +449,8 @@ def test_whole_runs_of_the_plugin_and_the_kernel_agree(driveline, scenario):
         m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
     d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
     K, S = sim._K, sim._kS
-    d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
+    _kernel_state_into(d, sim)
     ps = d.plugin_state
-    ps[st["slip"][0]:st["slip"][0] + 4], ps[st["tan_a"][0]:st["tan_a"][0] + 4] = sim.slip, sim.tan_a
-    ps[st["u_ref"][0]], ps[st["brake_i"][0]], ps[st["brake_field"][0]] = S[K.S_UREF], S[K.S_BRK_I], S[K.S_BRK_F]
-    ps[st["diff_tin"][0]:st["diff_tin"][0] + 3] = sim._kO[K.O_DIFF_TIN:K.O_DIFF_TIN + 3]
-    for name, k in {**SOIL_STATE, **WORK}.items():
-        o, n = st[name]
-        ps[o:o + n] = S[getattr(K, k):getattr(K, k) + n]
     x0, worst = sd.qpos[0], 0.0
     for _ in range(5000):
         sim.step()
@@ -450,9 +489,6 @@ def _speed_sim(driveline, speed=6.0, length=60.0, base="soil", route=None, power
 
 NO_ROWS = np.zeros((0, 1))
 # the driver's state in the plugin and the kernel's S fields of the same quantity
-DRIVER_STATE = {"gov_i": "S_GOV_I", "w0_cmd": "S_W0CMD", "steer_cmd": "S_STEER", "v_star": "S_VSTAR",
-                "vx_prev": "S_VXPREV", "f_demand": "S_FDEM", "lk_idx": "S_LKIDX", "route_idx": "S_RIDX",
-                "s_route": "S_SROUTE", "e_y": "S_EY", "instants": "S_NCTRL", "steps": "S_STEPS"}
 # the plugin's driver outputs and the kernel's S fields after its step
 DRIVER_OUT = {"omega0_cmd": "S_W0CMD", "v_star": "S_VSTAR", "steer_cmd": "S_STEER", "f_demand": "S_FDEM"}
 
@@ -495,25 +531,7 @@ def test_single_steps_match_the_kernel_driving_the_speed_protocol(driveline, rou
     kernel_out = KERNEL_OUT | KERNEL_OUT_DIFFS | (KERNEL_OUT_HEPTU if heptu else {})
     worst, worst_out, instants, capped, ramp_steps = 0.0, {}, 0, 0, 0
     for _ in range(300):
-        d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
-        ps = d.plugin_state
-        ps[st["slip"][0]:st["slip"][0] + 4] = sim.slip
-        ps[st["tan_a"][0]:st["tan_a"][0] + 4] = sim.tan_a
-        ps[st["u_ref"][0]], ps[st["brake_i"][0]], ps[st["brake_field"][0]] = S[K.S_UREF], S[K.S_BRK_I], S[K.S_BRK_F]
-        ps[st["diff_tin"][0]:st["diff_tin"][0] + 3] = O[K.O_DIFF_TIN:K.O_DIFF_TIN + 3]
-        for name, k in DRIVER_STATE.items():
-            ps[st[name][0]] = S[getattr(K, k)]
-        # what the step before measured (the kernel's sensordata and outputs of it)
-        ps[st["m_set"][0]] = 1.0
-        ps[st["m_xy"][0]:st["m_xy"][0] + 2] = sd.sensordata[sim.s_cpos[:2]]
-        ps[st["m_yaw"][0]] = _yaw(sd.sensordata[sim.s_cquat])
-        ps[st["m_vx"][0]] = O[K.O_CVX]
-        ps[st["m_yaw_rate"][0]] = sd.sensordata[sim.s_cang[2]]
-        ps[st["m_ras"][0]] = O[K.O_RAS]
-        ps[st["m_fx"][0]:st["m_fx"][0] + 4] = O[K.O_FX:K.O_FX + 4]
-        work0 = [S[getattr(K, k)] for k in WORK.values()]
-        for name, w in zip(WORK, work0):
-            ps[st[name][0]] = w
+        work0 = _kernel_state_into(d, sim, driver=True)
         n0 = S[K.S_NCTRL]
         sim.run_rows(1, NO_ROWS)                     # the kernel's step, its driver inside it
         instants += S[K.S_NCTRL] != n0
@@ -783,20 +801,12 @@ def test_single_steps_match_the_kernel_under_the_torque_protocol(driveline):
     out, hem = layout("outputs"), m.sensor("hemob").adr[0]
     worst, worst_out, limited, instants = 0.0, {}, 0, 0
     for _ in range(300):
-        d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
+        _kernel_state_into(d, sim)
         ps = d.plugin_state
-        ps[st["slip"][0]:st["slip"][0] + 4] = sim.slip
-        ps[st["tan_a"][0]:st["tan_a"][0] + 4] = sim.tan_a
-        ps[st["u_ref"][0]], ps[st["brake_i"][0]], ps[st["brake_field"][0]] = S[K.S_UREF], S[K.S_BRK_I], S[K.S_BRK_F]
+        # the torque protocol's instants are hemob's Python side's: its lane keeping
         ps[st["steer_cmd"][0]], ps[st["lk_idx"][0]] = sim.steer_cmd, sim.steering.state[0]
         ps[st["vx_prev"][0]], ps[st["instants"][0]], ps[st["steps"][0]] = sim._vx_prev, 1.0, sim.step_count
-        ps[st["m_set"][0]] = 1.0
-        ps[st["m_xy"][0]:st["m_xy"][0] + 2] = sd.sensordata[sim.s_cpos[:2]]
-        ps[st["m_yaw"][0]] = _yaw(sd.sensordata[sim.s_cquat])
-        ps[st["m_vx"][0]] = O[K.O_CVX]
-        ps[st["m_yaw_rate"][0]] = sd.sensordata[sim.s_cang[2]]
-        ps[st["m_ras"][0]] = O[K.O_RAS]
-        ps[st["m_fx"][0]:st["m_fx"][0] + 4] = O[K.O_FX:K.O_FX + 4]
+        _measured_into(d, sim)
         cmd = t_in(sd.time)
         sim.step()
         d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
@@ -819,8 +829,6 @@ def test_single_steps_match_the_kernel_under_the_torque_protocol(driveline):
 
 # ---------------------------------------------------------------- the built-in HE-PTU controllers
 # the u controller's state in the plugin and the kernel's S fields of the same quantity
-CTRL_STATE = {"theta": "S_THETA", "pcov": "S_PCOV", "demand": "S_DEMAND", "dset": "S_DSET", "ulast": "S_ULAST",
-              "ucmd": "S_UCMD"}
 # the plugin's controller outputs and the kernel's S fields after its step (mu_hat, k_hat: theta's
 # even and odd entries)
 CTRL_OUT = {"u_cmd": "S_UCMD", "u_choice": "S_ULAST"}
@@ -882,34 +890,7 @@ def test_single_steps_match_the_kernel_with_the_built_in_heptu_controller(drivel
     kernel_out = KERNEL_OUT | KERNEL_OUT_DIFFS | KERNEL_OUT_HEPTU
     worst, worst_out, instants, cmds = 0.0, {}, 0, set()
     for _ in range(300):
-        d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
-        ps = d.plugin_state
-        ps[st["slip"][0]:st["slip"][0] + 4] = sim.slip
-        ps[st["tan_a"][0]:st["tan_a"][0] + 4] = sim.tan_a
-        ps[st["u_ref"][0]], ps[st["brake_i"][0]], ps[st["brake_field"][0]] = S[K.S_UREF], S[K.S_BRK_I], S[K.S_BRK_F]
-        ps[st["diff_tin"][0]:st["diff_tin"][0] + 3] = O[K.O_DIFF_TIN:K.O_DIFF_TIN + 3]
-        for name, k in SOIL_STATE.items():
-            o, n = st[name]
-            ps[o:o + n] = S[getattr(K, k):getattr(K, k) + n]
-        for name, k in DRIVER_STATE.items():
-            ps[st[name][0]] = S[getattr(K, k)]
-        for name, k in CTRL_STATE.items():
-            o, n = st[name]
-            ps[o:o + n] = S[getattr(K, k):getattr(K, k) + n]
-        # what the step before measured (the kernel's sensordata and outputs of it)
-        ps[st["m_set"][0]] = 1.0
-        ps[st["m_xy"][0]:st["m_xy"][0] + 2] = sd.sensordata[sim.s_cpos[:2]]
-        ps[st["m_yaw"][0]] = _yaw(sd.sensordata[sim.s_cquat])
-        ps[st["m_vx"][0]] = O[K.O_CVX]
-        ps[st["m_yaw_rate"][0]] = sd.sensordata[sim.s_cang[2]]
-        ps[st["m_ras"][0]] = O[K.O_RAS]
-        for name, k in (("m_fx", "O_FX"), ("m_rz", "O_RZ"), ("m_mu", "O_MU"), ("m_k", "O_K")):
-            ps[st[name][0]:st[name][0] + 4] = O[getattr(K, k):getattr(K, k) + 4]
-        wp = O[K.O_WPOS:K.O_WPOS + 12].reshape(4, 3)
-        ps[st["m_wpos"][0]:st["m_wpos"][0] + 8] = wp[:, :2].ravel()
-        work0 = [S[getattr(K, k)] for k in WORK.values()]
-        for name, w in zip(WORK, work0):
-            ps[st[name][0]] = w
+        work0 = _kernel_state_into(d, sim, driver=True)
         n0 = S[K.S_NCTRL]
         sim.run_rows(1, NO_ROWS)                     # the kernel's step, its driver and controller inside it
         instants += S[K.S_NCTRL] != n0
@@ -1073,25 +1054,7 @@ def test_single_steps_match_the_kernel_with_torque_vectoring(route):
     kernel_out = KERNEL_OUT | KERNEL_OUT_DIFFS
     worst, worst_out, instants, engaged = 0.0, {}, 0, 0
     for _ in range(300):
-        d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
-        ps = d.plugin_state
-        ps[st["slip"][0]:st["slip"][0] + 4] = sim.slip
-        ps[st["tan_a"][0]:st["tan_a"][0] + 4] = sim.tan_a
-        ps[st["diff_tin"][0]:st["diff_tin"][0] + 3] = O[K.O_DIFF_TIN:K.O_DIFF_TIN + 3]
-        for name, k in DRIVER_STATE.items():
-            ps[st[name][0]] = S[getattr(K, k)]
-        ps[st["tv_cmd"][0]:st["tv_cmd"][0] + 2] = S[K.S_TV_CMD:K.S_TV_CMD + 2]
-        ps[st["m_set"][0]] = 1.0
-        ps[st["m_xy"][0]:st["m_xy"][0] + 2] = sd.sensordata[sim.s_cpos[:2]]
-        ps[st["m_yaw"][0]] = _yaw(sd.sensordata[sim.s_cquat])
-        ps[st["m_vx"][0]] = O[K.O_CVX]
-        ps[st["m_yaw_rate"][0]] = sd.sensordata[sim.s_cang[2]]
-        ps[st["m_ras"][0]] = O[K.O_RAS]
-        ps[st["m_fx"][0]:st["m_fx"][0] + 4] = O[K.O_FX:K.O_FX + 4]
-        ps[st["m_omega"][0]:st["m_omega"][0] + 4] = O[K.O_OMEGA:K.O_OMEGA + 4]
-        work0 = [S[getattr(K, k)] for k in WORK.values()]
-        for name, w in zip(WORK, work0):
-            ps[st[name][0]] = w
+        work0 = _kernel_state_into(d, sim, driver=True)
         n0 = S[K.S_NCTRL]
         sim.run_rows(1, NO_ROWS)                     # the kernel's step, its driver and vectoring law inside it
         instants += S[K.S_NCTRL] != n0
