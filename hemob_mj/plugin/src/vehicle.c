@@ -129,23 +129,17 @@ static void stage_drive(const mjModel* m, mjData* d, hm_instance* p, const hm_st
     // after the launch: the power command, T = P/max(|omega_0|, omega_min) within the limits
     torque = hm_power_torque(d->ctrl[p->act_power], w0, P->torque_max[0], P->power_max[0]);
     d->actuator_force[p->act_power] = torque;
-    p->next.gov_i[0] = st->gov_i[0];
   } else if (p->drive == 3) {
     // the torque protocol: the commanded T_in within the power unit's limits
     torque = hm_torque_limit(d->ctrl[p->act_torque], w0, P->torque_max[0], P->power_max[0]);
     d->actuator_force[p->act_torque] = torque;
-    p->next.gov_i[0] = st->gov_i[0];
   } else {
     const double throttle = hm_clip(d->ctrl[p->act_throttle], 0.0, 1.0);
     torque = hm_power_torque(throttle * P->power_max[0], w0, P->torque_max[0], P->power_max[0]);
     d->actuator_force[p->act_throttle] = torque;
-    p->next.gov_i[0] = st->gov_i[0];
   }
   p->out.t_in[0] = torque;
   p->out.omega0[0] = w0;
-  p->next.u_ref[0] = st->u_ref[0];
-  p->next.brake_i[0] = st->brake_i[0];
-  p->next.brake_field[0] = st->brake_field[0];
   if (p->act_uhept < 0) return;
   const int ring = p->dof_ring;
   p->qvel_ring = d->qvel[ring];
@@ -202,11 +196,8 @@ static void stage_tires(const mjModel* m, mjData* d, hm_instance* p, const hm_st
   const int nsamp = (int)P->nsamp[0], mid = (int)P->mid[0];
   const mjtNum zero3[3] = {0, 0, 0};
   const int soil = P->soil[0] != 0.0;
-  // the ruts and ground depths this step ends in: the front wheels write the ruts the rear
-  // wheels read in the same step (the kernel's order)
-  memcpy(p->next.rut, st->rut, sizeof(st->rut));
-  memcpy(p->next.zground, st->zground, sizeof(st->zground));
-  memcpy(p->next.zslope, st->zslope, sizeof(st->zslope));
+  // the ruts and ground depths this step ends in, in next: the front wheels write the ruts
+  // the rear wheels read in the same step (the kernel's order)
   for (int i = 0; i < 4; i++) {
     const mjtNum* xm = d->site_xmat + 9 * p->site[i];
     const double a0 = xm[1], a1 = xm[4], a2 = xm[7];   // the axle: the site's y axis
@@ -512,40 +503,8 @@ static void ctrl_instant(const mjModel* m, const hm_instance* p, const hm_state*
 // (the ACTUATOR stage's governor reads omega_0*, stage_steer the steer).
 static void stage_instant(const mjModel* m, const mjData* d, hm_instance* p, const hm_state* st) {
   const hm_params* P = params(m, p);
-  hm_state* n = &p->next;
-  n->w0_cmd[0] = st->w0_cmd[0];
-  n->steer_cmd[0] = st->steer_cmd[0];
-  n->instants[0] = st->instants[0];
-  n->v_star[0] = st->v_star[0];
-  n->vx_prev[0] = st->vx_prev[0];
-  n->f_demand[0] = st->f_demand[0];
-  n->lk_idx[0] = st->lk_idx[0];
-  n->route_idx[0] = st->route_idx[0];
-  n->s_route[0] = st->s_route[0];
-  n->e_y[0] = st->e_y[0];
+  hm_state* n = &p->next;      // the state so far: this step's copy of plugin_state (compute)
   n->m_set[0] = 0.0;          // until the sensor stage measures this step
-  n->m_xy[0] = st->m_xy[0];
-  n->m_xy[1] = st->m_xy[1];
-  n->m_yaw[0] = st->m_yaw[0];
-  n->m_vx[0] = st->m_vx[0];
-  n->m_yaw_rate[0] = st->m_yaw_rate[0];
-  n->m_ras[0] = st->m_ras[0];
-  for (int i = 0; i < 4; i++) {
-    n->m_fx[i] = st->m_fx[i];
-    n->m_rz[i] = st->m_rz[i];
-    n->m_mu[i] = st->m_mu[i];
-    n->m_k[i] = st->m_k[i];
-  }
-  memcpy(n->m_wpos, st->m_wpos, sizeof(st->m_wpos));
-  memcpy(n->m_omega, st->m_omega, sizeof(st->m_omega));
-  n->tv_cmd[0] = st->tv_cmd[0];
-  n->tv_cmd[1] = st->tv_cmd[1];
-  memcpy(n->theta, st->theta, sizeof(st->theta));
-  memcpy(n->pcov, st->pcov, sizeof(st->pcov));
-  n->demand[0] = st->demand[0];
-  n->dset[0] = st->dset[0];
-  n->ulast[0] = st->ulast[0];
-  n->ucmd[0] = st->ucmd[0];
   if (p->drive == 0) return;
   const long csteps = (long)P->ctrl_steps[0];
   if (csteps < 1 || ((long)st->steps[0]) % csteps != 0) return;
@@ -838,6 +797,9 @@ static void compute(const mjModel* m, mjData* d, int instance, int capability_bi
   hm_instance* p = (hm_instance*)d->plugin_data[instance];
   const hm_state* st = (const hm_state*)(d->plugin_state + m->plugin_stateadr[instance]);
   if (capability_bit & mjPLUGIN_PASSIVE) {
+    // the first of a step's stages (MuJoCo calls PASSIVE before ACTUATOR and SENSOR): the
+    // scratch state starts as plugin_state, and each stage changes only what it computes
+    p->next = *st;
     stage_instant(m, d, p, st);
     stage_tires(m, d, p, st);
     stage_steer(m, d, p);
