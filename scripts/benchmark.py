@@ -111,6 +111,21 @@ def per_step(fn, n):
     return (time.perf_counter() - t0) / n
 
 
+def kernel_blocks(sim, n: int):
+    """``n`` steps of ``sim`` as the run loop steps it: whole 0.5 s blocks, the control
+    instants and the rows written in the kernel (a callable for :func:`per_step`)."""
+    sim.begin_rows(None, float("inf"), False, 0)
+    buf = np.empty((50, sim.row_cols["width"]))
+
+    def blocks():
+        done = 0
+        while done < n:
+            s0 = sim.step_count
+            sim.run_rows(n - done, buf)
+            done += sim.step_count - s0
+    return blocks
+
+
 def frozen_steps(m, sim):
     """20 × 100 plain mj_steps of model ``m`` from ``sim``'s state, its tire forces frozen in
     xfrc_applied (over a longer stretch the frozen forces lift the vehicle and real contacts
@@ -197,16 +212,7 @@ def plugin_suite(seconds: float, repeat: int, drivelines) -> None:
             sim.run_steps(int(round(4.0 / dt)))                         # under way, past the ramp
             qpos, qvel, slip, tan_a = sim.data.qpos.copy(), sim.data.qvel.copy(), sim.slip, sim.tan_a
             add = lambda k, x: res.setdefault(k, []).append(x)
-            sim.begin_rows(None, float("inf"), False, 0)
-            buf = np.empty((50, sim.row_cols["width"]))
-
-            def blocks():
-                done = 0
-                while done < n:
-                    s0 = sim.step_count
-                    sim.run_rows(n - done, buf)
-                    done += sim.step_count - s0
-            add(f"kernel/{dl}", per_step(blocks, n))
+            add(f"kernel/{dl}", per_step(kernel_blocks(sim, n), n))
             for flag, key in ((0, "plugin"), (int(mujoco.mjtDisableBit.mjDSBL_CONTACT), "plugin-nocontact")):
                 m = compile_plugin_scene(sim, steer="wheels")
                 m.opt.disableflags |= flag | int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
@@ -323,16 +329,7 @@ def main():
             if sim.kernel_drives:
                 # as the run loop steps it: whole 0.5 s blocks, the control instants and the
                 # rows written in the kernel
-                sim.begin_rows(None, float("inf"), False, 0)
-                buf = np.empty((50, sim.row_cols["width"]))
-
-                def blocks():
-                    done = 0
-                    while done < n:
-                        s0 = sim.step_count
-                        sim.run_rows(n - done, buf)
-                        done += sim.step_count - s0
-                add(f"kernel/{dl}", per_step(blocks, n))
+                add(f"kernel/{dl}", per_step(kernel_blocks(sim, n), n))
             else:
                 add(f"kernel/{dl}", per_step(lambda: sim.run_steps(n), n))
             if sim.topology not in measured:      # once a topology: conventional, heptu

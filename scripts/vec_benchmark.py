@@ -98,7 +98,6 @@ def main(argv=None) -> int:
         del env
     gc.collect()
     rates = {}
-    base_mb = rss_mb()
     for n in a.n:
         for th in a.threads:
             gc.collect()

@@ -137,7 +137,6 @@ class PluginWorld:
 
     # ------------------------------------------------------------------ episode
     def reset(self, scene: PluginScene):
-        env = self.env
         self.scene = scene
         self.lay = scene.layout
         self.steering = copy.deepcopy(scene.steering)

@@ -34,7 +34,7 @@ import numpy as np
 from gymnasium.utils import seeding
 
 from hemob_mj.apps.env import OBS_FIELDS, HeptuEnv
-from hemob_mj.apps.plugin_env import INTEGRATION, PluginScene, PluginWorld, diverged_message, refuse_drivelines
+from hemob_mj.apps.plugin_env import PluginScene, PluginWorld, diverged_message, refuse_drivelines
 
 
 def default_threads() -> int:

@@ -65,7 +65,7 @@ def check_supported(sim: Simulation) -> None:
     """Refuse (EngineUnsupported, naming --engine) what the plugin engine cannot run yet."""
     why = None
     if (sim.vectoring is not None or "vectoring" in sim.layout.types) and not sim._vectoring_compiled():
-        why = f"a torque-vectoring controller other than the built-in slip-yaw law runs on the kernel only so far"
+        why = "a torque-vectoring controller other than the built-in slip-yaw law runs on the kernel only so far"
     elif sim.protocol.kind not in ("speed", "power"):
         why = f"the {sim.protocol.kind} protocol runs on the kernel only so far"
     elif sim.protocol.profile is not None:
@@ -158,7 +158,7 @@ class PluginSimulation(Simulation):
         measurement yet, the first instant measures the state, as hemob's does), the kernel
         scene's state at reset (qpos, qvel, warmstart, time), the HE-PTU's ratio at hemob's
         start (u_ref 1, where the plugin's reset holds the ring at u_lock)."""
-        km, kd, pm = self.kernel_model, self.kernel_data, self.plugin_model
+        kd, pm = self.kernel_data, self.plugin_model
         pd = mujoco.MjData(pm)
         pd.qpos[:], pd.qvel[:], pd.qacc_warmstart[:], pd.time = kd.qpos, kd.qvel, kd.qacc_warmstart, kd.time
         if self._a_u is not None:
