@@ -11,6 +11,11 @@ It works through numba's documented locator list (``NUMBA_CACHE_LOCATOR_CLASSES`
 still serve every other package. It leaves the cache's place where numba puts it
 (``NUMBA_CACHE_DIR``, else ``__pycache__`` beside the file, else the user-wide cache).
 Importing this module does not import numba.
+
+numba is an optional extra (``pip install "hemob[kernel]"``): only ``--engine kernel`` (hemob's
+numba kernel around MuJoCo's step, kept as the engine plugin's reference) needs it. Where it is
+not installed, :func:`njit` leaves each function as it is, plain Python, which is what the
+engine plugin's run path and the Python-side callers run anyway (:func:`plain`).
 """
 from __future__ import annotations
 
@@ -65,7 +70,7 @@ def compiled_sources(folders=None) -> list[Path]:
     for r in folders:
         for f in sorted(Path(r).glob("*.py")):
             text = f.read_text(encoding="utf-8", errors="replace")
-            if "import numba" in text or "from numba" in text:
+            if "import numba" in text or "from numba" in text or "jitcache import njit" in text:
                 todo.append(f)
     while todo:
         f = todo.pop()
@@ -94,6 +99,41 @@ def stamp_of(files) -> str:
 
 
 _STAMP = None
+_NUMBA = False      # not looked for yet
+
+
+def numba_module():
+    """numba, or None where it is not installed (it is the optional ``kernel`` extra)."""
+    global _NUMBA
+    if _NUMBA is False:
+        try:
+            import numba
+        except ImportError:
+            numba = None
+        _NUMBA = numba
+    return _NUMBA
+
+
+KERNEL_EXTRA = "pip install 'hemob[kernel]'"
+
+
+def kernel_missing(what: str = "--engine kernel") -> str | None:
+    """Why ``what`` (a run on hemob's numba kernel) cannot run here: numba is not installed;
+    None where it is."""
+    if numba_module() is not None:
+        return None
+    return f"{what}: hemob's numba kernel needs numba, an optional extra ({KERNEL_EXTRA})"
+
+
+def njit(*args, **kwargs):
+    """``numba.njit(*args, **kwargs)`` where numba is installed; else the function itself (as a
+    bare decorator or called with numba's options), run as Python."""
+    nb = numba_module()
+    if nb is not None:
+        return nb.njit(*args, **kwargs)
+    if len(args) == 1 and callable(args[0]) and not kwargs:
+        return args[0]
+    return lambda fn: fn
 
 
 def stamp() -> str:

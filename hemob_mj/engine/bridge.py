@@ -43,13 +43,35 @@ def _in_kernel(obj) -> str | None:
     return None if obj is None else type(obj).__dict__.get("runs_in_kernel")
 
 
+def _struct_reader(sim):
+    """hemob_mj.engine.mjabi where ``sim``'s kernel reads MuJoCo's structs by address, else
+    None (whether it does kept as ``sim._kreads``): the kernel's own Simulation does, where
+    numba (the optional kernel extra) is installed; without it the kernel never steps
+    (_require_kernel), and a Simulation that only builds a scene (hemob model's) reads nothing."""
+    from hemob_mj.jitcache import numba_module
+    sim._kreads = sim.reaches_mujoco_structs and numba_module() is not None
+    if not sim._kreads:
+        return None
+    from hemob_mj.engine import mjabi
+    return mjabi
+
+
+def _require_kernel() -> None:
+    """Refuse the kernel's steps where numba, the optional kernel extra, is not installed
+    (a ValueError in one line: what to install, or the engine plugin to use)."""
+    from hemob_mj.jitcache import kernel_missing
+    why = kernel_missing("the kernel's steps")
+    if why is not None:
+        raise ValueError(f"{why}; or step it on the engine plugin: make_simulation('auto', ...)")
+
+
 class KernelBridge(WindowMixin):
     """The kernel side of a :class:`hemob_mj.engine.sim.Simulation`: its parameters, state
     and outputs as arrays, the kernel's calls, and the state brought back from them."""
 
     def _kernel_init(self):
         from hemob_mj.engine import kernel as K
-        from hemob_mj.engine import mjabi
+        mjabi = _struct_reader(self)
         m, d = self.model, self.data
         kctrl = self._kernel_controller() if (self.protocol.profile is None and self._kernel_steers()) else 0
         cand = self.controller.u if kctrl else np.zeros(0)
@@ -66,7 +88,7 @@ class KernelBridge(WindowMixin):
         s.minwmi = s.minvmi = math.inf
         s.gov_i = self.power_unit.integral          # 0 from rest; a rolling start's holding torque
         s.umeas = self._u_meas if self._u_meas is not None else 1.0
-        if not self.reaches_mujoco_structs:      # the plugin's run: nothing is read by address
+        if not self._kreads:      # the plugin's run (or no numba): nothing is read by address
             self._koffsets = None
         elif not hasattr(self, "_koffsets"):
             # one more forward pass at the reset state (idempotent), to find the efc pointers;
@@ -80,7 +102,7 @@ class KernelBridge(WindowMixin):
                 self._koffsets = mjabi.struct_offsets(m, d)
                 if models is not None:
                     models.offsets = self._koffsets
-        if self.reaches_mujoco_structs:
+        if self._kreads:
             mjabi.check(m, d, self._koffsets, self._kflagoff, (int(IX[K.IX_WARN]), int(IX[K.IX_NWARN])))
         self._K = K
         self._kP, self._kIX, self._kS, self._kO = P, IX, S, K.OUTPUTS.zeros()
@@ -90,7 +112,7 @@ class KernelBridge(WindowMixin):
         self._ktime = np.zeros(1)
         self._kmaps = np.ascontiguousarray(self.terrain._maps)
         self._koffs = np.asarray(self._offs[0], dtype=float).copy()
-        self._kfn = mjabi.mujoco_steps() if self.reaches_mujoco_structs else None
+        self._kfn = mjabi.mujoco_steps() if self._kreads else None
         self._kroute = self.route.table
         if not self.route.default:
             # the chassis point's place on the route at the start (as stage_route finds it)
@@ -175,7 +197,6 @@ class KernelBridge(WindowMixin):
 
     def _kernel_index(self, K, ix) -> None:
         """The kernel's indices into MuJoCo's arrays (kstate.INDEX) into the record ``ix``."""
-        from hemob_mj.engine import mjabi
         m, d = self.model, self.data
         ix.spos, ix.svel, ix.saxis = self.s_pos.ravel(), self.s_vel.ravel(), self.s_axis.ravel()
         ix.somega, ix.scvel, ix.scquat, ix.scpos, ix.scang = (self.s_omega, self.s_cvel, self.s_cquat,
@@ -185,7 +206,8 @@ class KernelBridge(WindowMixin):
         ix.dof_ring = self.dof_ring if self.dof_ring is not None else 0
         ix.shafts, ix.weq, ix.steer, ix.pu, ix.neq = self.shaft_dofs, self._wheel_eq, self.a_steer, self.a_pu, self.neq
         ix.rimgeom, ix.boxgeom = self._gated_geoms()
-        if self.reaches_mujoco_structs:       # the kernel's: MuJoCo's structs by address
+        if self._kreads:       # the kernel's: MuJoCo's structs by address
+            from hemob_mj.engine import mjabi
             ix.dsbl = self._kflagoff = getattr(self, "_kflagoff", None) or mjabi.disableflags_offset(m)
             ix.timecb = 0 if self._setting("MUJOCO_TIMERS") else mjabi.timer_callback_address()
             ix.warn, ix.nwarn = mjabi.warning_offset(d)
@@ -197,6 +219,7 @@ class KernelBridge(WindowMixin):
         K = self._K
         S = self._kS
         if self._kargs is None:
+            _require_kernel()
             from hemob_mj.engine import mjabi
             m, d = self.model, self.data
             f1, f2 = self._kfn

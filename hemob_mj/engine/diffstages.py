@@ -13,9 +13,11 @@ from __future__ import annotations
 
 import math
 
-import numba
+from hemob_mj.jitcache import njit
 
-from hemob_mj.engine import mjabi
+from hemob_mj.jitcache import numba_module
+if numba_module() is not None:        # MuJoCo's structs by address (compiled: the kernel extra)
+    from hemob_mj.engine import mjabi
 from hemob_mj.engine.kstate import (IX_SCANG, P_TV_BAND, P_TV_CAP, P_TV_KSLIP, P_TV_KYAW, P_TV_WB, S_STEER,
                                     S_VXPREV, O_OMEGA)
 from hemob_mj.engine.kstate import (IX_DIFF_DOF, IX_DIFF_GEQ, IX_DIFF_LEQ, IX_DIFF_TEN, IX_DOF_RING, IX_NEQ,
@@ -25,7 +27,7 @@ from hemob_mj.engine.kstate import (IX_DIFF_DOF, IX_DIFF_GEQ, IX_DIFF_LEQ, IX_DI
 from hemob_mj.physics.driveline import DIFF_CLUTCH, DIFF_LOCKED, DIFF_TORSEN, DIFF_VECTORING, diff_friction
 
 
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def stage_diff_friction(P, IX, S, O, ten_fl):
     """The Torsen and clutch differentials' friction limits (driveline.diff_friction) from
     their input torques of the step before, into their relative tendons' frictionloss; the
@@ -40,7 +42,7 @@ def stage_diff_friction(P, IX, S, O, ten_fl):
                                                         P[P_DIFF_PRE], P[P_DIFF_RAMP])
 
 
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def stage_diff_readback(P, IX, O, d_addr, off_efc_force, qvel_step, frictionloss, ten_fl, heptu, diffs):
     """Each differential's input torque (its gear equality's force on its two outputs), the
     torque difference between its outputs (the force of its lock equality or friction row on
@@ -79,7 +81,7 @@ def stage_diff_readback(P, IX, O, d_addr, off_efc_force, qvel_step, frictionloss
         O[O_DIFF_P + k] = abs(0.5 * f * dw)
 
 
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def _vectoring_readback(P, IX, O, efc_force, qvel_step, ten_fl, row, k):
     """The torque-vectoring axle k's clutches: their forces (rows while engaged), the wheels'
     torques (−F each), ΔT, Δω and Σ|F·slip|, into O. Returns the next friction row."""
@@ -102,7 +104,7 @@ def _vectoring_readback(P, IX, O, efc_force, qvel_step, ten_fl, row, k):
     return row
 
 
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def stage_diff_work(P, IX, S, O, qvel, qvel_step, dt):
     """The differentials' friction work of the step, with midpoint speeds (as the other works)."""
     for k in range(3):
@@ -117,7 +119,7 @@ def stage_diff_work(P, IX, S, O, qvel, qvel_step, dt):
             S[S_EDIFF] += abs(0.5 * O[O_DIFF_DT + k] * dw) * dt
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def tv_instant(P, IX, S, O, sensordata):
     """A control instant of controllers.vectoring.SlipYawVectoring in its operations (after the
     driver's, whose V_x and steering it reads), the clutch torques into S_TV_CMD as

@@ -16,11 +16,14 @@ from __future__ import annotations
 
 import math
 
-import numba
-import numba.experimental.function_type
 import numpy as np
 
-from hemob_mj.engine import mjabi
+from hemob_mj.jitcache import njit, numba_module
+if numba_module() is not None:
+    import numba.experimental.function_type  # noqa: F401 (the step halves' function type)
+
+if numba_module() is not None:        # MuJoCo's structs by address (compiled: the kernel extra)
+    from hemob_mj.engine import mjabi
 from hemob_mj.physics.driveline import brake_step, governor_step, power_capped, power_torque, torque_limit
 from hemob_mj.controllers.adaptive import estimate_step as ka_estimate
 from hemob_mj.controllers.lane_keeping import path_steer
@@ -35,7 +38,8 @@ from hemob_mj.engine.ksoil import hard_ground, soil_row, soil_tire
 from hemob_mj.engine.kgate import _terrain_h, clearance, gate_collisions, ground_slope  # noqa: F401
 from hemob_mj.engine.task import (CODE_END, CODE_GOAL, CODE_IMMOBILE, CODE_NONFINITE, CODE_OFF_ROUTE,
                                   CODE_ROUTE_END, stop_row)
-from hemob_mj.engine.mjabi import FRICTION_DOF, disableflags_offset, mujoco_steps, struct_offsets, timer_callback_address  # noqa: F401
+if numba_module() is not None:
+    from hemob_mj.engine.mjabi import FRICTION_DOF, disableflags_offset, mujoco_steps, struct_offsets, timer_callback_address  # noqa: F401
 
 # ------------------------------------------------------------------ the layouts of P, S, O and IX
 # Their offsets (P_DT, P_RW, …, S_SLIP, …, O_FX, …, IX_SPOS, …, P_SIZE, S_SIZE, O_SIZE, IX_SIZE)
@@ -82,12 +86,12 @@ STATUS_OK, STATUS_TIRE, STATUS_BADQACC, STATUS_STATE, STATUS_WARNING, STATUS_ROW
 
 
 # ================================================================== driveline hardware
-@numba.njit(cache=True)
+@njit(cache=True)
 def _limit(P, torque, omega0):
     return torque_limit(torque, omega0, P[P_TMAX], P[P_PMAX])
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _governor(P, S, w_cmd, w0, dt):
     """PowerUnit.speed on the kernel's state."""
     S[S_GOV_I], S[S_GOV_T] = governor_step(S[S_GOV_I], w_cmd, w0, dt, P[P_GOV_KP], P[P_GOV_KI],
@@ -95,7 +99,7 @@ def _governor(P, S, w_cmd, w0, dt):
     return S[S_GOV_T]
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _brake(P, S, u_cmd, w0, w_ring, dt):
     """RingBrake.update on the kernel's state: returns (frictionloss, applied ring torque)."""
     S[S_BRK_I], S[S_BRK_F], S[S_BRK_TGT], S[S_BRK_T], fl, tq = brake_step(
@@ -105,7 +109,7 @@ def _brake(P, S, u_cmd, w0, w_ring, dt):
 
 
 # ================================================================== indices
-@numba.njit(cache=True)
+@njit(cache=True)
 def indices_into(P, O, omega0, v_x, u_hept):
     """:func:`hemob_mj.physics.indices.state_indices` of the step's wheels, written into O."""
     (O[O_VMI], O[O_KA1], O[O_KA2], O[O_RA0], O[O_RAS], O[O_MH1], O[O_MH2], O[O_VA], O[O_VAS], O[O_SDA],
@@ -114,7 +118,7 @@ def indices_into(P, O, omega0, v_x, u_hept):
                                O[O_WMI:O_WMI + 4])
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _u_hept(P, S, O):
     """Simulation.u_hept: measured ratio; the planetary kinematics near standstill."""
     wfa = 0.5 * (O[O_OMEGA] + O[O_OMEGA + 1])
@@ -131,7 +135,7 @@ def _u_hept(P, S, O):
 
 
 # ================================================================== driver and lane keeping
-@numba.njit(cache=True)
+@njit(cache=True)
 def drive_instant(P, IX, S, O, sensordata, t, route):
     """A control instant of Simulation._measure for the built-in driver and LaneKeeping, by
     the same compiled functions: ω_0* = V*(t)/r_a*^0 (:mod:`hemob_mj.physics.driver`, Eq. 21,
@@ -155,7 +159,7 @@ def drive_instant(P, IX, S, O, sensordata, t, route):
     S[S_NCTRL] += 1.0
 
 
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def stage_route(P, IX, S, sensordata, route):
     """On a route, the chassis point's progress along it and its cross-track error (S_SROUTE,
     S_EY) in the state of this step (:func:`project`, walking on from its last segment)."""
@@ -164,7 +168,7 @@ def stage_route(P, IX, S, sensordata, route):
         S[S_RIDX], S[S_SROUTE], S[S_EY] = i, s, e
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def ctrl_instant(P, S, O, maps, wt, smp):
     """A control instant of the optimized (terrain oracle) or adaptive (estimates) HE-PTU
     controller, as their ``update``: the demand filter, the quasi-static choice among the
@@ -205,7 +209,7 @@ def ctrl_instant(P, S, O, maps, wt, smp):
     S[S_UCMD] = min(max(u, P[P_ULOCK]), P[P_UMAX])
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _row_stops(P, S, ring, t, x, w0cmd, x_chassis):
     """The run loop's stops at a row (runner.run): task.stop_row with the run's parameters
     (P) and state (S: the first row's progress, the immobility ring's head and length);
@@ -219,7 +223,7 @@ def _row_stops(P, S, ring, t, x, w0cmd, x_chassis):
     return S[S_STOP] != 0.0
 
 
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def _tf_frames(tfb, xpos, xquat, xmat, row, c):
     """The /tf frames of a row into ``row[c:]`` in foxglove.transforms_lists' operations
     (runner.block_messages_of_dicts' reference): the first body's pose in the world, each
@@ -247,7 +251,7 @@ def _tf_frames(tfb, xpos, xquat, xmat, row, c):
 
 
 # ================================================================== the step loop
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_time,
             P, IX, S, O, maps, offs, sensordata, qpos, qvel, qacc, qfrc_applied, actuator_force,
             ctrl, xfrc, frictionloss, qvel_step, time, contype, conaffinity,
@@ -296,7 +300,7 @@ def advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_ti
 
 
 # ------------------------------------------------------------------ the stages of a step
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def stage_drive(P, IX, S, qvel, ctrl, frictionloss, qfrc_applied, t, dt, heptu):
     """The power unit (governor, or the power protocol) and the ring-brake servo, from this
     step's shaft speeds, into MuJoCo's ctrl, frictionloss and qfrc_applied."""
@@ -325,7 +329,7 @@ def stage_drive(P, IX, S, qvel, ctrl, frictionloss, qfrc_applied, t, dt, heptu):
         qfrc_applied[ring] = tq
 
 
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def stage_collision_gate(P, IX, S, maps, sensordata, contype, conaffinity, m_addr, dt):
     """Every P_GATE_EVERY steps, the bodies that can touch the terrain in that time collide
     (:func:`gate_collisions`); with none, MuJoCo's collision pipeline is skipped."""
@@ -341,7 +345,7 @@ def stage_collision_gate(P, IX, S, maps, sensordata, contype, conaffinity, m_add
     S[S_GATE_ON] += S[S_GATED] if P[P_GATE] != 0.0 else 5.0    # body-steps colliding
 
 
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def stage_tires(P, IX, S, O, maps, offs, sensordata, xfrc, smp, acc, dt):
     """Each wheel's contact frame from the terrain under it (P_NSAMP height samples across
     the tire, μ_px, k, f_r from the middle one), its normal force and the tire law, the
@@ -438,7 +442,7 @@ def stage_tires(P, IX, S, O, maps, offs, sensordata, xfrc, smp, acc, dt):
     return total
 
 
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def stage_readback(P, IX, O, d_addr, off_efc_force, off_efc_type, qvel_step, qacc, qfrc_applied,
                    actuator_force, frictionloss, heptu):
     """The driveline torques of the state just solved: the wheels' from their gear
@@ -473,7 +477,7 @@ def stage_readback(P, IX, O, d_addr, off_efc_force, off_efc_type, qvel_step, qac
     O[O_PSHAFT] = ps
 
 
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def _chassis_yaw(IX, sensordata):
     """The chassis quaternion (w, x, y, z) and its yaw, as sim.quat_to_euler."""
     q0, q1, q2, q3 = (sensordata[IX[IX_SCQUAT]], sensordata[IX[IX_SCQUAT + 1]],
@@ -481,7 +485,7 @@ def _chassis_yaw(IX, sensordata):
     return q0, q1, q2, q3, math.atan2(2 * (q0 * q3 + q1 * q2), 1 - 2 * (q2 * q2 + q3 * q3))
 
 
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def stage_indices_and_integrals(P, IX, S, O, sensordata, qvel, qvel_step, t, dt, heptu):
     """The chassis V_x, the measured u, the indices of this state (O), their running sums
     and minima, and the work of the step with midpoint speeds (S)."""
@@ -514,7 +518,7 @@ def stage_indices_and_integrals(P, IX, S, O, sensordata, qvel, qvel_step, t, dt,
     S[S_STEPS] += 1.0
 
 
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def stage_state_finite(qpos, qvel):
     """Whether MuJoCo's state is finite."""
     for j in range(qvel.shape[0]):
@@ -526,7 +530,7 @@ def stage_state_finite(qpos, qvel):
     return True
 
 
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def stage_row(P, IX, S, O, sensordata, row, t_row, tfb, xpos, xquat, xmat, qpos):
     """A log row: the state of the step just taken, as the tests' reference snapshot copies it, and
     qpos after it where the row has room (:func:`row_layout`'s columns)."""
@@ -564,7 +568,7 @@ def stage_row(P, IX, S, O, sensordata, row, t_row, tfb, xpos, xquat, xmat, qpos)
         row[c_q:c_q + qpos.shape[0]] = qpos
 
 
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def stage_stops(P, IX, S, O, sensordata, window, t_row):
     """The run loop's stops after a row: a non-finite vehicle state, the goal, immobility,
     the course end (S_STOP says which). Returns whether the rows stop."""
@@ -579,7 +583,7 @@ def stage_stops(P, IX, S, O, sensordata, window, t_row):
     return _row_stops(P, S, window, t_row, S[S_SROUTE] if P[P_ROUTE] != 0.0 else x, S[S_W0CMD], x)
 
 
-@numba.njit(cache=True, nogil=True)
+@njit(cache=True, nogil=True)
 def _advance(n, step1, step2, m_addr, d_addr, off_efc_force, off_efc_type, off_time,
              P, IX, S, O, maps, offs, sensordata, qpos, qvel, qacc, qfrc_applied, actuator_force,
              ctrl, xfrc, frictionloss, qvel_step, time, contype, conaffinity,

@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import math
 
-import numba
+from hemob_mj.jitcache import njit
 import numpy as np
 
 from hemob_mj.mjcf.model import BELLY_TILES
@@ -16,13 +16,13 @@ from hemob_mj.physics.terrain import min_clearance_grid
 from hemob_mj.physics.terrain import sample_point as terrain_sample
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _terrain_h(P, maps, x, y, smp):
     terrain_sample(maps, x, y, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0], P[P_TDY], int(P[P_TNY]), smp)
     return smp[0]
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def clearance(P, maps, xlo, xhi, ylo, yhi, zc, xc, yc, gx, gy):
     """:func:`hemob_mj.physics.terrain.min_clearance_grid` on the kernel's terrain grid."""
     return min_clearance_grid(maps, P[P_TX0], P[P_TDX], int(P[P_TNX]), P[P_TY0], P[P_TDY], int(P[P_TNY]),
@@ -32,7 +32,7 @@ def clearance(P, maps, xlo, xhi, ylo, yhi, zc, xc, yc, gx, gy):
 GATE_SLOPE_SPAN = 0.25    # m, the least half span of the secant that gives a body's ground slope
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def ground_slope(P, maps, xc, yc, hx, hy, smp):
     """The terrain's secant slope (dh/dx, dh/dy) across a body's footprint (half extents
     hx, hy about its centre): the tilt of the plane its clearance is measured from. Any
@@ -45,7 +45,7 @@ def ground_slope(P, maps, xc, yc, hx, hy, smp):
     return gx, gy
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _collide(P, g, contype, conaffinity, on):
     if on:
         contype[g], conaffinity[g] = int(P[P_CONTYPE]), int(P[P_CONAFF])
@@ -54,7 +54,7 @@ def _collide(P, g, contype, conaffinity, on):
     return 0
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _gate_rims(P, IX, maps, sensordata, contype, conaffinity, horizon, smp):
     """The rims' part of :func:`gate_collisions`: a cylinder of radius r, half length hw
     about its unit axis a, translating at its centre's velocity."""
@@ -89,7 +89,7 @@ def _gate_rims(P, IX, maps, sensordata, contype, conaffinity, horizon, smp):
     return on
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def _gate_box(P, IX, maps, sensordata, contype, conaffinity, horizon, smp):
     """The chassis box's part of :func:`gate_collisions`: its eight corners (the box whose
     tiles the model collides with: P_BOX, their union)."""
@@ -135,7 +135,7 @@ def _gate_box(P, IX, maps, sensordata, contype, conaffinity, horizon, smp):
     return 1 if on else 0
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def gate_collisions(P, IX, maps, sensordata, contype, conaffinity, horizon):
     """Switch the rims' and the chassis box's collisions with the terrain on only where the
     body can come within ``P_GATE_MARGIN`` of the ground in the next ``horizon`` seconds, so

@@ -4,7 +4,7 @@ ruts in S, its sinkage and compaction resistance in O). Called by
 :func:`hemob_mj.engine.kernel.stage_tires` only where a scenario sets a soil."""
 from __future__ import annotations
 
-import numba
+from hemob_mj.jitcache import njit
 
 from hemob_mj.engine.kstate import (O_FRC, O_SINKAGE, P_RUT_DX, P_SOIL_COURSE, P_SOIL_MAP, P_SOIL_NSEG,
                                     P_SOIL_PAT, P_SOIL_SEG, P_SOIL_TAB, P_TDX, P_TDY, P_TNX, P_TNY, P_TX0,
@@ -15,7 +15,7 @@ from hemob_mj.physics.soil_law import (NRUT, RUT_FIELDS, RUT_Y_HALF, descent_slo
                                    soil_contact, soil_shear)
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def soil_row(P, maps, x, y):
     """The soil under a wheel centre (x, y): the row of P_SOIL_TAB of the patch or class setting
     one at the terrain's node nearest to it (the maps' 5th row, where P_SOIL_MAP), else of the last
@@ -37,7 +37,7 @@ def soil_row(P, maps, x, y):
     return row
 
 
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def soil_tire(P, S, O, i, row, px, py, defl, rate, omega, r_w, v_x, v_y, dt):
     """Wheel i on Bekker–Wong soil ``row`` (:func:`hemob_mj.physics.soil_law.soil_wheel`): a rear wheel in
     its front wheel's rut, a front wheel leaving one, the ground's depth under the wheel changing
@@ -66,13 +66,13 @@ def soil_tire(P, S, O, i, row, px, py, defl, rate, omega, r_w, v_x, v_y, dt):
     return s_new, a_new, f_x, f_y, r_x, r_z, mu, kk, (r_c / r_z if r_z > 0.0 else 0.0)
 
 
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def travel(v_x, omega, r_w, dt):
     """m: the tread's travel over the ground in a step, max(|v_x|, |ω·r_w|)·dt (physics/soil.ramp)."""
     return max(abs(v_x), abs(omega * r_w)) * dt
 
 
-@numba.njit(cache=True, inline="always")
+@njit(cache=True, inline="always")
 def hard_ground(S, i, v_x, omega, r_w, dt):
     """m: the depth below the original surface of the hard ground under wheel i where a scenario
     sets a soil: the depth the wheel left the soil at, decaying along its last slope

@@ -60,6 +60,13 @@ def make_simulation(engine: str, vehicle, terrain, driveline, protocol, controll
         if engine == "auto":
             raise EngineUnsupported(f"--engine auto: {why}, which cannot run this ({note})", why)
         raise EngineUnsupported(f"--engine kernel: {why}; use --engine plugin or auto", why)
+    from hemob_mj.jitcache import KERNEL_EXTRA, numba_module
+    if numba_module() is None:          # numba: the optional kernel extra
+        from hemob_mj.plugin.runs import EngineUnsupported
+        why = f"hemob's numba kernel needs numba, an optional extra ({KERNEL_EXTRA})"
+        if engine == "auto":
+            raise EngineUnsupported(f"--engine auto: {note}; {why}", f"{note}; {why}")
+        raise EngineUnsupported(f"--engine kernel: {why}; or use --engine plugin or auto", why)
     sim = Simulation(vehicle, terrain, driveline, protocol, controller=controller, **kw)
     if engine == "auto":
         sim.engine_note = f"the kernel steps this run: {note}"

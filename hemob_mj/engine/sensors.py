@@ -3,7 +3,7 @@ off during a kernel call): :func:`sensor_table` lays out a model's sensors, :fun
 writes ``sensordata`` from them in MuJoCo's own operations, bit for bit (tests/test_kernel.py)."""
 from __future__ import annotations
 
-import numba
+from hemob_mj.jitcache import njit
 import numpy as np
 
 # ------------------------------------------------------------------ the sensors the kernel evaluates
@@ -38,7 +38,7 @@ def sensor_table(model) -> np.ndarray | None:
     return np.array(rows, dtype=np.int64).reshape(-1, 5)
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def eval_sensors(table, sensordata, site_xpos, site_xmat, site_quat, xquat, cvel, subtree_com, qvel):
     """``sensordata`` as MuJoCo's mj_sensorPos and mj_sensorVel write it after mj_step1, in
     their operations (bit for bit, tests/test_kernel.py): a site's position and axes are

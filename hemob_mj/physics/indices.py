@@ -9,7 +9,7 @@ The indices of one state, every physics step, are one compiled function
 """
 from __future__ import annotations
 
-import numba
+from hemob_mj.jitcache import njit
 import numpy as np
 
 from hemob_mj.jitcache import plain
@@ -100,7 +100,7 @@ def all_indices(f_x, mu_px, r_z, k, r_w0, r_z_static, omega0, v_x, u_hept, u_fd)
             "s_delta_a": generalized_slip(v_a, v_x), "eta_vmp": eta_vmp(v_x, v_as)}
 
 
-@numba.njit(cache=True)
+@njit(cache=True)
 def state_indices(f_x, mu_px, r_z, k, r_w0, r_z_static, omega0, v_x, u_hept, u_fd, wmi_out):
     """Every index of one state (arrays of 4: F_x, μ_px, R_z, k, r_w^0): the WMI into
     ``wmi_out`` (Eq. 18), and (VMI, K_a1, K_a2, r_a^0, r_a*^0, m_H1, m_H2, V_a, V_a*, s_δa,
