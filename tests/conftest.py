@@ -28,7 +28,7 @@ def pytest_collection_modifyitems(config, items):
         return
     skip = pytest.mark.skip(reason="steps the numba kernel: numba (the 'kernel' extra) is not installed")
     for item in items:
-        if "kernel" in item.keywords:
+        if item.get_closest_marker("kernel") is not None:
             item.add_marker(skip)
 
 
