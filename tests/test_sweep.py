@@ -276,3 +276,32 @@ def test_a_segments_grade_is_a_sweep_axis(tmp_path):
         h = lambda x: float(np.asarray(T.height_at(x, 0.0)).ravel()[0])
         assert h(2.0) == pytest.approx(h(6.0), abs=1e-9)
         assert h(30.0) - h(20.0) == pytest.approx(10.0 * g, rel=1e-6)
+
+
+def test_results_csv_gains_the_present_only_fields_where_a_run_has_them(tmp_path):
+    """A scalar summary field "present only" in some runs (a cone-index run's vci_1, vci_50,
+    nrmm_go; a route's s_route) is a results.csv column where any run has it, empty in the
+    others; one no run has is not a column; the lists (bn) are left to results.sqlite."""
+    from types import SimpleNamespace
+    from hemob_mj.apps.sweep import SUMMARY_FIELDS, result_rows, write_results
+    spec = SimpleNamespace(axes=[("grade", [0.0, 0.1])])
+    tasks = [{"key": f"k{i}", "cell": (g,), "driveline": "conventional", "seed": 0}
+             for i, g in enumerate((0.0, 0.1))]
+    base = {k: 1.0 for k in SUMMARY_FIELDS}
+    cone = {**base, "vci_1": 126.7, "vci_50": 258.6, "nrmm_go": True, "bn": [30.0, 30.0, 31.0, 31.0]}
+    results = {"k0": {"go": True, "time_to_goal": 5.0, "speed_made_good": 2.0, "summary": cone, "status": "ok"},
+               "k1": {"go": False, "time_to_goal": None, "speed_made_good": 0.1, "summary": base, "status": "ok"}}
+    write_results(result_rows(spec, tasks, results), spec, tmp_path / "results.csv")
+    with open(tmp_path / "results.csv", newline="") as fh:
+        got = list(csv.DictReader(fh))
+    cols = list(got[0])
+    assert cols[-4:] == ["status", "vci_1", "vci_50", "nrmm_go"], cols
+    assert "bn" not in cols and "s_route" not in cols and "note" not in cols
+    assert (got[0]["vci_1"], got[0]["vci_50"], got[0]["nrmm_go"]) == ("126.7", "258.6", "True")
+    assert (got[1]["vci_1"], got[1]["vci_50"], got[1]["nrmm_go"]) == ("", "", "")
+    # a results.csv read back without its results.sqlite: the present-only columns are no axes
+    from hemob_mj.apps.sweep import draw
+    draw(tmp_path)
+    with open(tmp_path / "cells.csv", newline="") as fh:
+        cells = list(csv.DictReader(fh))
+    assert [c["grade"] for c in cells] == ["0.0", "0.1"] and "vci_1" not in cells[0], cells

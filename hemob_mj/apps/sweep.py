@@ -556,6 +556,9 @@ SUMMARY_FIELDS = ("terrain", "duration", "distance", "mean_v_x", "mean_eta_vmp",
                   "mean_vmi", "energy_in", "energy_brake", "immobilized", "wall_time", "steps_per_second",
                   "hemob_version", "min_wmi_run", "min_vmi_run", "energy_per_km", "energy_per_km_note",
                   "window_from", "no_go_cause", "time_wmi_below_0_3", "engine")
+# the scalar summary fields "present only" in some runs (docs/reference/summary.md): columns of
+# results.csv where any run has one, empty in the others (each whole summary: results.sqlite)
+PRESENT_ONLY = ("note", "route_length", "s_route", "vci_1", "vci_50", "nrmm_go")
 
 
 def result_rows(spec: SweepSpec, tasks, results) -> list[dict]:
@@ -572,6 +575,7 @@ def result_rows(spec: SweepSpec, tasks, results) -> list[dict]:
         s = r.get("summary") or {}
         for k in SUMMARY_FIELDS:
             row[k] = s.get(k)
+        row.update((k, s[k]) for k in PRESENT_ONLY if s.get(k) is not None)
         row["status"] = r["status"]
         rows.append(row)
     return rows
@@ -579,7 +583,8 @@ def result_rows(spec: SweepSpec, tasks, results) -> list[dict]:
 
 def write_results(rows, spec: SweepSpec, path: Path):
     keys = (["key"] + [a for a, _ in spec.axes] + ["driveline", "seed", "go", "time_to_goal",
-            "speed_made_good"] + list(SUMMARY_FIELDS) + ["status"])
+            "speed_made_good"] + list(SUMMARY_FIELDS) + ["status"]
+            + [k for k in PRESENT_ONLY if any(k in r for r in rows)])
     tmp = path.with_suffix(".csv.tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.DictWriter(fh, fieldnames=keys)
@@ -636,7 +641,8 @@ def draw(out: Path, qs_boundary=None) -> None:
     if not rows:
         raise SweepSpecError(f"DIR: {out}/results.csv has no runs")
     axes = [a for a, _ in doc["axes"]] if doc else [k for k in rows[0] if k not in (
-        "key", "driveline", "seed", "go", "time_to_goal", "speed_made_good", "status", *SUMMARY_FIELDS)]
+        "key", "driveline", "seed", "go", "time_to_goal", "speed_made_good", "status", *SUMMARY_FIELDS,
+        *PRESENT_ONLY)]
     drivelines = doc["drivelines"] if doc else sorted({r["driveline"] for r in rows})
     cells = cell_table(rows, axes, drivelines)
     with open(out / "cells.csv", "w", newline="") as fh:
