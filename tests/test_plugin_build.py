@@ -56,6 +56,10 @@ def test_a_built_wheel_installs_into_a_fresh_venv_and_runs(tmp_path):
     assert res.returncode == 0, res.stderr[-3000:]
     (whl,) = wheels.glob("hemob-*.whl")
     names = zipfile.ZipFile(whl).namelist()
+    (meta,) = [n for n in names if n.endswith(".dist-info/METADATA")]
+    needs = [ln for ln in zipfile.ZipFile(whl).read(meta).decode().splitlines() if ln.startswith("Requires-Dist:")]
+    numba = [ln for ln in needs if ln.split(":", 1)[1].strip().startswith("numba")]
+    assert numba and all("extra ==" in ln for ln in numba), numba     # only the optional extras name numba
     assert "hemob_mj/plugin/libhemob_plugin.so" in names and "hemob_mj/plugin/_built_against.py" in names
     assert {"hemob_mj/plugin/src/hemob.h", "hemob_mj/plugin/src/vehicle.c"} <= set(names)      # its sources
     assert not [n for n in names if "libmujoco" in n], "no second MuJoCo library in the wheel"
@@ -72,6 +76,9 @@ def test_a_built_wheel_installs_into_a_fresh_venv_and_runs(tmp_path):
     site_new = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                               capture_output=True, text=True, check=True).stdout.strip()
     Path(site_new, "deps.pth").write_text(str(Path(mujoco.__file__).parents[1]) + "\n")
+    # and without numba, which the wheel does not require (the optional extra 'kernel'): the
+    # venv is an install without it, though this environment's site-packages has it
+    Path(site_new, "no_numba.pth").write_text("import sys; sys.modules['numba'] = None\n")
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     where = subprocess.run([str(py), "-c", "import mujoco, hemob_mj, hemob_mj.plugin as p; "
                             "print(hemob_mj.__file__); print(p.LIBRARY); print(p.built_against())"],
@@ -89,3 +96,7 @@ def test_a_built_wheel_installs_into_a_fresh_venv_and_runs(tmp_path):
                          capture_output=True, text=True, env=env, timeout=600, cwd=tmp_path)
     assert run.returncode == 0, run.stderr[-2000:]
     assert (tmp_path / "run" / "summary.json").is_file() and (tmp_path / "run" / "run.mcap").is_file()
+    run = subprocess.run([str(hemob), "simulate", "--terrain", "soil", "--driveline", "optimized", "--duration", "0.5",
+                          "--engine", "kernel", "--out", str(tmp_path / "run-kernel")],
+                         capture_output=True, text=True, env=env, timeout=600, cwd=tmp_path)
+    assert run.returncode == 2 and "pip install 'hemob[kernel]'" in run.stderr, run.stderr[-2000:]
