@@ -159,8 +159,9 @@ def test_a_class_k_is_any_positive_value_as_a_scenarios(tmp_path):
 
 def test_a_class_may_give_a_cone_index_and_its_design_run_takes_the_cone_index_law(tmp_path, capsys):
     """A class of { ci = … } (docs/cone-index.md) reaches the design scenario as a cone-index
-    segment (the plugin's law there: each wheel's Bn in the summary); Bekker keys beside it
-    exit 2 naming the field."""
+    segment (the plugin's law there: each wheel's Bn in the summary); Bekker keys beside it make
+    a class of both laws, whose Bekker–Wong soil must be whole: a lone n exits 2 naming the
+    first value missing."""
     from hemob_mj.apps.area import AreaSpec, class_table, cut_units, design_scenario, load_area_spec
     from hemob_mj.apps.area_report import class_name
     from hemob_mj.engine.runner import run
@@ -179,4 +180,5 @@ def test_a_class_may_give_a_cone_index_and_its_design_run_takes_the_cone_index_l
     p = _area(tmp_path, '{ 1 = "meadow", 7 = { ci = 400.0, n = 0.5 } }')
     assert main(["area", str(p), "--check", "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
-    assert "spec.toml: classes.map.7.n" in err and "Traceback" not in err, err
+    assert "spec.toml: classes.map.7.k_c: required without a named soil" in err and "under each law" in err, err
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1

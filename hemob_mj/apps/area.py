@@ -28,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from hemob_mj import __version__
-from hemob_mj.apps.area_report import CAUSES, GRADE_LIMIT, class_table  # noqa: F401 — class_table re-exported
+from hemob_mj.apps.area_report import CAUSES, GRADE_LIMIT, LAWS, MAIN_LAW, class_laws, class_runs, class_table  # noqa: F401 — re-exported
 
 TOP_KEYS = {"name", "drivelines", "dem", "dem_key", "rows", "cell", "z_scale", "base", "classes", "units", "runs",
             "region", "vehicle", "route", "ci_raster", "ci_step"}
@@ -121,8 +121,10 @@ def _class_of(where, v, base) -> dict:
     """A [classes] map entry, checked as a scenario's class is
     (:func:`hemob_mj.inputs.classes.class_entry`): a preset name, a named soil (Bekker–Wong, on
     the base preset's other values), or a table of a soil (``soil`` and/or the six Bekker
-    values, docs/reference/files.md, [soil]) or of any of mu_px, k, f_r (the base preset's others), and
-    ``base``: ``{"base": preset, and the values given}``."""
+    values, docs/reference/files.md, [soil]; or the cone-index law's ci/rci and soil_type; or
+    both, a class whose units run under each law: each checked as a class of that soil alone) or
+    of any of mu_px, k, f_r (the base preset's others), and ``base``: ``{"base": preset, and the
+    values given}``."""
     from hemob_mj.inputs.classes import EQ15_KEYS, class_entry
     from hemob_mj.inputs.soil_keys import CONE_KEYS, SOIL_KEYS
     from hemob_mj.physics.soil_scenario import place_soil
@@ -135,8 +137,12 @@ def _class_of(where, v, base) -> dict:
         row = class_entry(v if isinstance(v, str) else given, where, PRESET_NAMES, SOILS, partial=True)
         if isinstance(row, str):
             return {"base": row}
-        if row.sets_soil():
-            place_soil(row, f"{where}.", None, "an area class")
+        halves = _law_halves(row)
+        for half in halves:
+            try:
+                place_soil(half, f"{where}.", None, "an area class")
+            except ValueError as e:
+                raise ValueError(f"{e} ({DUAL_NOTE})" if len(halves) == 2 else str(e)) from None
     except ValueError as e:
         raise AreaSpecError(str(e)) from None
     out = {"base": base if isinstance(v, str) else v.get("base", base)}
@@ -145,6 +151,26 @@ def _class_of(where, v, base) -> dict:
     if row.sets_soil():         # the values as given (the spec's fingerprint and the runs' keys hold them)
         return out | {k: given[k] for k in ("soil", *SOIL_KEYS, *CONE_KEYS) if k in given}
     return out | {k: getattr(row, k) for k in EQ15_KEYS if getattr(row, k) is not None}
+
+
+DUAL_NOTE = "a class with ci/rci beside a Bekker–Wong soil runs under each law, so each must be whole"
+
+
+def _law_halves(row) -> list:
+    """The soils a class's values set, each to be checked as a class of that soil alone: none
+    (Eq. 15), its one soil, or, where it gives both a Bekker–Wong soil and a cone index (an area
+    class only: its units run under each law, docs/area-maps.md), the two, each as its own class
+    (ValueError of a half naming its key, with DUAL_NOTE)."""
+    from hemob_mj.inputs.classes import ClassValues
+    from hemob_mj.inputs.soil_keys import CONE_KEYS, SOIL_KEYS
+    if not row.sets_soil():
+        return []
+    cone = row.cone_given()
+    bekker = {k: getattr(row, k) for k in ("soil", *SOIL_KEYS) if getattr(row, k) is not None}
+    if not (cone and bekker):
+        return [row]
+    return [ClassValues.model_validate({k: v for k, v in cone.items() if k in CONE_KEYS}),
+            ClassValues.model_validate(bekker)]
 
 
 def _seeds(where, seeds) -> list[int]:
@@ -435,18 +461,19 @@ def surface_tasks(spec: AreaSpec, units: Units, fp: str) -> list[dict]:
     grades, sides = design_levels(spec, units)
     tasks = []
     for c, cls in class_table(spec, units).items():
-        for g in grades:
-            for s in sides:
-                sc = design_scenario(spec, cls, g, s)
-                for d in spec.drivelines:
-                    for seed in spec.seeds:
-                        key = hashlib.sha256(json.dumps([fp, "surface", c, float(g), float(s), d, seed, sc],
-                                                        sort_keys=True).encode()).hexdigest()[:16]
-                        tasks.append({"key": key, "kind": "surface", "class": c, "grade": float(g),
-                                      "side": float(s), "driveline": d, "seed": seed, "scenario": sc,
-                                      "protocol": "speed", "speed": spec.speed, "power": 0.0,
-                                      "duration": spec.duration, "goal": spec.goal, "vehicle": spec.vehicle,
-                                      "controller": None, "log_dir": None})
+        for law, ground in class_runs(cls):           # a class of both laws: each law's runs (its own keys)
+            for g in grades:
+                for s in sides:
+                    sc = design_scenario(spec, ground, g, s)
+                    for d in spec.drivelines:
+                        for seed in spec.seeds:
+                            doc = [fp, "surface", c, float(g), float(s), d, seed, sc] + ([law] if law else [])
+                            key = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
+                            tasks.append({"key": key, "kind": "surface", "class": c, "law": law, "grade": float(g),
+                                          "side": float(s), "driveline": d, "seed": seed, "scenario": sc,
+                                          "protocol": "speed", "speed": spec.speed, "power": 0.0,
+                                          "duration": spec.duration, "goal": spec.goal, "vehicle": spec.vehicle,
+                                          "controller": None, "log_dir": None})
     return tasks
 
 
@@ -489,7 +516,8 @@ class Surface:
         return f(np.stack([np.ravel(g), np.ravel(s)], axis=-1)).reshape(np.shape(g))
 
 
-def build_surface(spec: AreaSpec, tasks: list[dict], results: dict) -> Surface:
+def build_surface(spec: AreaSpec, tasks: list[dict], results: dict, law: str = MAIN_LAW) -> Surface:
+    """The design runs' surface; a class of both laws by its runs under ``law``."""
     grades = np.unique([t["grade"] for t in tasks])
     sides = np.unique([t["side"] for t in tasks])
     S = Surface(grades, sides)
@@ -497,6 +525,8 @@ def build_surface(spec: AreaSpec, tasks: list[dict], results: dict) -> Surface:
     si = {s: i for i, s in enumerate(sides)}
     acc = {}
     for t in tasks:
+        if t.get("law") not in (None, law):
+            continue
         r = results.get(t["key"])
         if r is None:
             continue
@@ -526,11 +556,34 @@ def build_surface(spec: AreaSpec, tasks: list[dict], results: dict) -> Surface:
 @dataclass
 class UnitMaps:
     """Per driveline, the units' P(go), its standard error and the speed made good, and the
-    share of each no-go cause: (ny, nx) arrays (NaN where a unit is not valid)."""
+    share of each no-go cause: (ny, nx) arrays (NaN where a unit is not valid). ``laws``: per
+    soil law, these maps under it with P(go) only on the units whose class's ground has that
+    law (NaN elsewhere; :func:`law_maps`), units.csv's per-law columns."""
     p: dict
     se: dict
     v: dict
     causes: dict
+    laws: dict = field(default_factory=dict)
+
+
+def dual_classes(spec: AreaSpec, units: Units) -> list[int]:
+    """The classes present whose units run under both laws."""
+    return [c for c, cls in class_table(spec, units).items() if len(class_laws(cls)) == 2]
+
+
+def law_maps(spec: AreaSpec, units: Units, by_law: dict) -> dict:
+    """Per law of LAWS, ``by_law[law]`` (the units' maps with a class of both laws by its runs
+    under ``law``) with P(go) kept only on the units whose class's ground has that law: a class
+    of one law there is its own P(go), a class of both its runs' under that law."""
+    out = {}
+    for law in LAWS:
+        has = np.zeros(units.shape, bool)
+        for c, cls in class_table(spec, units).items():
+            if law in class_laws(cls):
+                has |= units.cls == c
+        m = by_law[law]
+        out[law] = UnitMaps({d: np.where(has, m.p[d], np.nan) for d in spec.drivelines}, m.se, m.v, m.causes)
+    return out
 
 
 def unit_maps(spec: AreaSpec, units: Units, S: Surface) -> UnitMaps:

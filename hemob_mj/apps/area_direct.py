@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from hemob_mj.apps.area import CAUSES, AreaSpec, UnitMaps, Units, cause_of, class_table
+from hemob_mj.apps.area import CAUSES, MAIN_LAW, AreaSpec, UnitMaps, Units, cause_of, class_runs, class_table
 
 DIRECT_LEAD = 15.0     # m of run-up before the unit
 DIRECT_REACH = 30.0    # m around a direct run's route that its terrain window takes from the DEM
@@ -53,34 +53,40 @@ def direct_goal(spec: AreaSpec) -> float:
 
 
 def direct_tasks(spec: AreaSpec, units: Units, fp: str, cells, kind: str = "direct") -> list[dict]:
-    """The runs of every heading, driveline and seed across each unit of ``cells`` ((j, i))."""
+    """The runs of every heading, driveline and seed across each unit of ``cells`` ((j, i)); a
+    unit of a class of both laws runs under each (``validate``: under MAIN_LAW only, the law of
+    the surface's P(go) that the held-out units check)."""
     xc, yc = units.centres()
     classes = class_table(spec, units)
     duration = round(3.0 * (spec.size + DIRECT_LEAD) / spec.speed + 8.0, 1)
     tasks = []
     for j, i in cells:
         c = int(units.cls[j, i])
-        cls = classes.get(c, {"base": spec.base})
-        for k in range(spec.headings):
-            sc = direct_scenario(spec, cls, (xc[i], yc[j]), 2 * math.pi * k / spec.headings)
-            for d in spec.drivelines:
-                for seed in spec.seeds:
-                    key = hashlib.sha256(json.dumps([fp, kind, int(j), int(i), k, d, seed, sc],
-                                                    sort_keys=True).encode()).hexdigest()[:16]
-                    tasks.append({"key": key, "kind": kind, "unit": [int(j), int(i)], "heading": k,
-                                  "driveline": d, "seed": seed, "scenario": sc, "protocol": "speed",
-                                  "speed": spec.speed, "power": 0.0, "duration": duration, "goal": direct_goal(spec),
-                                  "vehicle": spec.vehicle, "controller": None, "log_dir": None})
+        runs = class_runs(classes.get(c, {"base": spec.base}))
+        for law, cls in (runs[:1] if kind == "validate" else runs):
+            for k in range(spec.headings):
+                sc = direct_scenario(spec, cls, (xc[i], yc[j]), 2 * math.pi * k / spec.headings)
+                for d in spec.drivelines:
+                    for seed in spec.seeds:
+                        doc = [fp, kind, int(j), int(i), k, d, seed, sc] + ([law] if law else [])
+                        key = hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
+                        tasks.append({"key": key, "kind": kind, "unit": [int(j), int(i)], "class": c, "law": law,
+                                      "heading": k, "driveline": d, "seed": seed, "scenario": sc, "protocol": "speed",
+                                      "speed": spec.speed, "power": 0.0, "duration": duration,
+                                      "goal": direct_goal(spec), "vehicle": spec.vehicle, "controller": None,
+                                      "log_dir": None})
     return tasks
 
 
-def direct_maps(spec: AreaSpec, units: Units, tasks: list[dict], results: dict) -> UnitMaps:
+def direct_maps(spec: AreaSpec, units: Units, tasks: list[dict], results: dict, law: str = MAIN_LAW) -> UnitMaps:
     """Per driveline, each run unit's P(go) over its headings and seeds, its standard error
     (binomial, Agresti–Coull as the surface's), the speed made good (0 for a no-go) and the
-    causes' shares; NaN where a unit was not run."""
+    causes' shares; NaN where a unit was not run. A class of both laws by its runs under ``law``."""
     out = UnitMaps({}, {}, {}, {})
     acc = {}
     for t in tasks:
+        if t.get("law") not in (None, law):
+            continue
         r = results.get(t["key"])
         if r is None:
             continue

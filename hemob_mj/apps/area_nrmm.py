@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from hemob_mj.apps.area_report import CAUSES, GO, class_table
+from hemob_mj.apps.area_report import CAUSES, GO, LAWS, class_laws, class_table, law_ground
 
 MAX_LISTED = 12          # report.md lists at most this many groups of the units where the two differ
 SLOPE_NOTED = 0.05       # a grade along of this or more is named as a reason where the two differ
@@ -104,12 +104,47 @@ def unit_rows(spec, units, maps, nu: NrmmUnits) -> list[dict]:
         for j, i in np.ndindex(units.shape):
             if not units.valid[j, i]:
                 continue
-            shares = {c: float(maps.causes[d][c][j, i]) for c in CAUSES}
-            cause = max(shares, key=shares.get)
+            laws = getattr(maps, "laws", None) or {}
             rows.append({"unit": j * nx + i, "driveline": d, "p_go": float(maps.p[d][j, i]), "nrmm_go": nu.go[j, i],
                          "rci": float(nu.rci[j, i]), "margin": float(nu.margin[j, i]),
-                         "max_grade": float(along[:, j, i].max()), "cause": cause if shares[cause] > 0 else None})
+                         "max_grade": float(along[:, j, i].max()), "cause": _cause(maps, d, j, i),
+                         "class": int(units.cls[j, i]), "p_law": {law: float(m.p[d][j, i]) for law, m in laws.items()},
+                         "cause_law": {law: _cause(m, d, j, i) for law, m in laws.items()}})
     return rows
+
+
+def _cause(maps, d: str, j: int, i: int) -> str | None:
+    """The main no-go cause of a unit's runs (None where none stopped)."""
+    shares = {c: float(maps.causes[d][c][j, i]) for c in CAUSES}
+    cause = max(shares, key=shares.get)
+    return cause if shares[cause] > 0 else None
+
+
+def class_bn(tasks, results) -> dict[int, float]:
+    """Per class, Brixius's mobility number Bn of its runs on a cone-index soil: each run's
+    summary ``bn`` (per wheel, load-weighted) averaged over its wheels, then over the runs."""
+    acc: dict = {}
+    for t in tasks:
+        r = results.get(t["key"]) or {}
+        bn = [b for b in ((r.get("summary") or {}).get("bn") or []) if b is not None and math.isfinite(b)]
+        if "class" in t and bn:
+            acc.setdefault(t["class"], []).append(sum(bn) / len(bn))
+    return {c: float(np.mean(v)) for c, v in acc.items()}
+
+
+def static_sinkage(cls: dict, vehicle) -> float | None:
+    """m, a rigid wheel's static sinkage z_0 on a class's Bekker–Wong soil under the vehicle's
+    static wheel load (Bekker's closed form, hemob_mj.physics.soil_law.rigid_sinkage, with the
+    tire's width and unloaded diameter; the elastic tire of the runs sinks less where it
+    flattens); None without such a soil."""
+    from hemob_mj.inputs.soil_keys import SOIL_KEYS
+    from hemob_mj.physics.soil_law import rigid_sinkage
+    from hemob_mj.physics.soil_scenario import soil_from
+    if "bekker-wong" not in class_laws(cls):
+        return None
+    b, d = vehicle.wheel.tire_width, 2.0 * vehicle.wheel.tire_radius
+    soil = soil_from(cls.get("soil"), {k: cls[k] for k in SOIL_KEYS if k in cls}, "", "soil", b, "an area class")
+    return float(rigid_sinkage(vehicle.static_wheel_load, soil.n, soil.k_c / b + soil.k_phi, b, d))
 
 
 def why(r: dict) -> str:
@@ -124,11 +159,17 @@ def why(r: dict) -> str:
         f" (on a grade of {r['max_grade']:.2f} along)" if grade else ""))
 
 
-def report_lines(spec, units, maps, nu: NrmmUnits) -> list[str]:
-    """report.md's section: the vehicle's VCI, the agreement per driveline, the units that differ."""
+def report_lines(spec, units, maps, nu: NrmmUnits, bn=None) -> list[str]:
+    """report.md's section: the vehicle's VCI, the agreement per driveline, the units that differ;
+    with classes of both soil laws, the agreement under each law and where the two laws differ
+    (:func:`law_lines`; ``bn``: :func:`class_bn`)."""
     if not nu.any():
         return []
     rows = unit_rows(spec, units, maps, nu)
+    return _verdict_lines(spec, units, nu, rows) + law_lines(spec, units, maps, rows, bn or {})
+
+
+def _verdict_lines(spec, units, nu: NrmmUnits, rows) -> list[str]:
     ag = agreement(rows)
     src = "`ci_raster` (its median over each unit)" if units.rci is not None else "each class's `rci` (or `ci`)"
     if units.rci is not None and (not spec.classes or spec.classes.get("from_ci")):
@@ -169,6 +210,76 @@ def report_lines(spec, units, maps, nu: NrmmUnits) -> list[str]:
             out.append(f"| {ids} | {r['driveline']} | {r['rci']:.0f} | {r['margin']:+.0f} | "
                        f"{r['max_grade']:.2f} | {r['p_go']:.2f} | {k[4]} |")
     return out
+
+
+LAW_WORDS = {"cone-index": "cone-index (Brixius)", "bekker-wong": "Bekker–Wong"}
+
+
+def law_lines(spec, units, maps, rows, bn: dict) -> list[str]:
+    """With classes of both soil laws (each unit run under each): NRMM's agreement with each law's
+    P(go) (units.csv's ``p_go_cone_index``, ``p_go_bekker_wong``; each over the units whose class
+    has that law), and the units where the two laws put a driveline on different sides of the go
+    threshold, with why (each law's main no-go cause, the cone-index runs' Bn, the Bekker–Wong
+    soil's static sinkage)."""
+    classes = class_table(spec, units)
+    dual = [c for c, cls in classes.items() if len(class_laws(cls)) == 2]
+    if not dual or not getattr(maps, "laws", None):
+        return []
+    names = ", ".join(str(c) for c in dual)
+    out = ["", "### Under each soil law", "",
+           f"{'Class' if len(dual) == 1 else 'Classes'} {names} give{'s' if len(dual) == 1 else ''} both a "
+           "Bekker–Wong soil and a cone index: each unit of them ran under each law, with the same design grid, "
+           "seeds and drivelines (`p_go` above is the cone-index law's, the law NRMM's cone index belongs to; "
+           "units.csv's `p_go_cone_index` and `p_go_bekker_wong` give each). NRMM's verdict against each law's "
+           "P(go), over the units whose class has that law:", "",
+           "| law | driveline | units compared | agree | both go | both no-go | NRMM go, simulation no-go | "
+           "NRMM no-go, simulation go |", "|---|---|---|---|---|---|---|---|"]
+    for law in LAWS:
+        ag = agreement([dict(r, p_go=r["p_law"].get(law, math.nan)) for r in rows])
+        for d in spec.drivelines:
+            a = ag.get(d)
+            if a is not None:
+                out.append(f"| {LAW_WORDS[law]} | {d} | {a['n']} | {a['share']:.0%} | {a['both_go']} | "
+                           f"{a['both_no_go']} | {a['nrmm_only']} | {a['sim_only']} |")
+    mine = [r for r in rows if r["class"] in dual and all(math.isfinite(r["p_law"].get(law, math.nan)) for law in LAWS)]
+    differ = [r for r in mine if (r["p_law"]["cone-index"] >= GO) != (r["p_law"]["bekker-wong"] >= GO)]
+    n_units = len({r["unit"] for r in mine})
+    if not differ:
+        return out + ["", f"The two laws put every driveline on the same side of P(go) = {GO:g} on all "
+                      f"{n_units} units of {'that class' if len(dual) == 1 else 'those classes'}."]
+    from hemob_mj.inputs.vehicle import load_vehicle
+    v = load_vehicle(spec.vehicle)
+    z0 = {c: static_sinkage(law_ground(classes[c], "bekker-wong"), v) for c in dual}
+    groups: dict = {}
+    for r in differ:
+        k = (r["driveline"], r["class"], round(r["p_law"]["cone-index"], 2), round(r["p_law"]["bekker-wong"], 2),
+             round(r["max_grade"], 2), law_why(r, bn.get(r["class"]), z0[r["class"]]))
+        groups.setdefault(k, []).append(r)
+    keys = sorted(groups, key=lambda k: (spec.drivelines.index(k[0]), k[1:]))
+    out += ["", f"Where the two laws differ ({len({r['unit'] for r in differ})} of {n_units} units, a driveline on "
+            f"different sides of {GO:g}; units alike grouped"
+            + (f", {len(keys) - MAX_LISTED} more groups in units.csv" if len(keys) > MAX_LISTED else "") + "):", "",
+            "| units | driveline | class | P(go) cone-index | P(go) Bekker–Wong | steepest grade along | why |",
+            "|---|---|---|---|---|---|---|"]
+    for k in keys[:MAX_LISTED]:
+        rs = groups[k]
+        ids = ", ".join(str(q["unit"]) for q in rs[:6]) + (f" … ({len(rs)})" if len(rs) > 6 else "")
+        out.append(f"| {ids} | {k[0]} | {k[1]} | {k[2]:.2f} | {k[3]:.2f} | {k[4]:.2f} | {k[5]} |")
+    return out
+
+
+def law_why(r: dict, bn: float | None, z0: float | None) -> str:
+    """Why the two laws differ on a unit, in words: the law whose runs stop and their main cause,
+    and each law's measure of the soil (Brixius's Bn of the cone-index runs, Bekker's static
+    sinkage of a rigid wheel on the Bekker–Wong soil)."""
+    cone_goes = r["p_law"]["cone-index"] >= GO
+    stops = "bekker-wong" if cone_goes else "cone-index"
+    cause = r["cause_law"].get(stops)
+    soil = ([f"Bn {bn:.1f} on the cone-index soil (its runs' mean)"] if bn is not None else []) + (
+        [f"a rigid wheel's static sinkage {100 * z0:.1f} cm on the Bekker–Wong soil"] if z0 is not None else [])
+    return (f"the {LAW_WORDS[stops]} runs stop" + (f" ({cause})" if cause else "") +
+            f", the {LAW_WORDS['cone-index' if stops == 'bekker-wong' else 'bekker-wong']} ones go"
+            + (f"; {', '.join(soil)}" if soil else ""))
 
 
 # the categories of map_nrmm.png: (code, label, colour)

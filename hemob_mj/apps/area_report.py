@@ -167,8 +167,9 @@ def _route_lines(spec, rows) -> list[str]:
 
 
 def write_units_csv(spec, dem, units, maps, path: Path, nrmm=None) -> str:
-    """One row per unit and driveline: where it is, its slopes and soil, P(go) and speed, and
-    NRMM's verdict (``nrmm``: area_nrmm.NrmmUnits; empty cells where it has none)."""
+    """One row per unit and driveline: where it is, its slopes and soil, P(go) and speed, NRMM's
+    verdict (``nrmm``: area_nrmm.NrmmUnits; empty cells where it has none) and P(go) under each
+    soil law its class's ground has (``maps.laws``; empty under a law it has not)."""
     xc, yc = units.centres()
     ny, nx = units.shape
     along, across = units.along_across(spec.headings)
@@ -178,7 +179,9 @@ def write_units_csv(spec, dem, units, maps, path: Path, nrmm=None) -> str:
         w = csv.writer(fh)
         w.writerow(["unit", "col", "row", "x", "y", "easting", "northing", "driveline", "valid", "p_go", "p_go_se",
                     "speed_made_good", *[f"share_{c}" for c in CAUSES], "slope", "max_grade_along",
-                    "max_side_slope", "roughness", "class", "class_name", "rci", "rci_margin", "nrmm_go"])
+                    "max_side_slope", "roughness", "class", "class_name", "rci", "rci_margin", "nrmm_go",
+                    *[f"p_go_{law.replace('-', '_')}" for law in LAWS]])
+        laws = getattr(maps, "laws", None) or {}
         for j in range(ny):
             for i in range(nx):
                 for d in spec.drivelines:
@@ -190,7 +193,8 @@ def write_units_csv(spec, dem, units, maps, path: Path, nrmm=None) -> str:
                                 _num(units.slope()[j, i]), _num(along[:, j, i].max()),
                                 _num(across[:, j, i].max()), _num(units.rough[j, i]),
                                 "" if units.cls[j, i] == -1 else int(units.cls[j, i]),
-                                names[int(units.cls[j, i])], *_nrmm_cells(nrmm, j, i)])
+                                names[int(units.cls[j, i])], *_nrmm_cells(nrmm, j, i),
+                                *[_cell(laws[law].p[d], j, i) if law in laws and ok else "" for law in LAWS]])
     tmp.replace(path)
     return path.name
 
@@ -201,6 +205,11 @@ def _nrmm_cells(nrmm, j: int, i: int) -> list[str]:
         return ["", "", ""]
     g = nrmm.go[j, i]
     return [_num(nrmm.rci[j, i]), _num(nrmm.margin[j, i]), "" if g is None else ("true" if g else "false")]
+
+
+def _cell(a, j: int, i: int) -> str:
+    """A unit's value of ``a``, empty where it is NaN (a per-law P(go) where its class has no such law)."""
+    return _num(a[j, i]) if math.isfinite(a[j, i]) else ""
 
 
 def _num(x) -> str:
@@ -388,12 +397,42 @@ def _share(p, units) -> float:
 
 
 def soil_class(cls: dict) -> bool:
-    """Whether a class (hemob_mj.apps.area._class_of's table) sets a Bekker–Wong soil."""
+    """Whether a class (hemob_mj.apps.area._class_of's table) sets a soil (Bekker–Wong, cone-index or both)."""
     return bool(set(cls) - {"base", "mu_px", "k", "f_r"})
 
 
+LAWS = ("cone-index", "bekker-wong")     # the soil laws a class may set, by their [soil] law names
+MAIN_LAW = "cone-index"                  # a class under both: the law of units.csv's p_go (docs/area-maps.md)
+_LAW_KEYS = {"cone-index": ("ci", "rci", "soil_type"), "bekker-wong": ("soil", "n", "k_c", "k_phi", "c", "phi", "K")}
+
+
+def class_laws(cls: dict) -> tuple[str, ...]:
+    """The soil laws of a class's ground, in LAWS' order: none (Eq. 15), one, or both (a class
+    that gives a Bekker–Wong soil and a cone index: its units run under each law)."""
+    return tuple(law for law in LAWS if any(k in cls for k in _LAW_KEYS[law]))
+
+
+def law_ground(cls: dict, law: str | None) -> dict:
+    """A class's ground under ``law``: for a class of both laws, its ``base`` and that law's keys
+    only (the same table as a class of that soil alone); any other class as it is."""
+    if law is None or len(class_laws(cls)) < 2:
+        return cls
+    return {k: v for k, v in cls.items() if k == "base" or k in _LAW_KEYS[law]}
+
+
+def class_runs(cls: dict) -> list[tuple[str | None, dict]]:
+    """(law, ground) of each set of runs a class needs: [(None, cls)], or a class of both laws'
+    two, MAIN_LAW's first."""
+    if len(class_laws(cls)) < 2:
+        return [(None, cls)]
+    return [(law, law_ground(cls, law)) for law in LAWS]
+
+
 def class_name(cls: dict) -> str:
-    """A class's ground in words: its preset, its values, its Bekker–Wong or its cone-index soil."""
+    """A class's ground in words: its preset, its values, its Bekker–Wong or its cone-index soil
+    (a class of both: the two, each law's runs beside the other's)."""
+    if len(class_laws(cls)) == 2:
+        return " / ".join(class_name(law_ground(cls, law)) for law in reversed(LAWS)) + ", under each law"
     cone = [k for k in ("ci", "rci") if k in cls]
     if cone:
         return f"cone-index {cone[0].upper()} {cls[cone[0]]:g} kPa ({cls.get('soil_type', 'fine')}-grained)"
@@ -429,7 +468,8 @@ def _slope_bins(units):
             for a, b in zip(edges[:-1], edges[1:])]
 
 
-def _method_text(spec, design, runs: int, wall: float) -> str:
+def _method_text(spec, design, runs: int, wall: float, dual: bool = False) -> str:
+    """``dual``: some class runs under both soil laws (the design's classes count it once per law)."""
     if design is None:
         return (f"Method `direct`: {runs} full-body runs, across every unit along each heading on the DEM "
                 f"itself ({plural(len(spec.drivelines), 'driveline')} × {plural(len(spec.seeds), 'seed')}), at {spec.speed:g} m/s "
@@ -437,7 +477,8 @@ def _method_text(spec, design, runs: int, wall: float) -> str:
     grades, sides, n_classes = design
     held = ", and the held-out units' direct runs" if spec.validate else ""
     return (f"Method `surface`: {runs} full-body runs ({plural(len(grades), 'grade')} × "
-            f"{plural(len(sides), 'side slope')} × {plural(n_classes, 'class')} × "
+            f"{plural(len(sides), 'side slope')} × {plural(n_classes, 'class')}"
+            f"{' (a class of both soil laws once per law)' if dual else ''} × "
             f"{plural(len(spec.drivelines), 'driveline')} × {plural(len(spec.seeds), 'seed')} on planes "
             f"carrying the preset's 2D field{held}) at {spec.speed:g} m/s "
             f"commanded, started rolling, a go reaching {spec.goal:g} m; wall time {wall:.1f} s. Grades "
@@ -633,7 +674,8 @@ def write_report(spec, dem, units, design, maps, path: Path, runs: int, wall: fl
              f"Region {units.shape[1] * units.size / 1e3:.3g} × {units.shape[0] * units.size / 1e3:.3g} km: "
              f"{plural(nv, 'valid unit')} of {units.size:g} m (of {units.gx.size}), "
              f"{plural(spec.headings, 'heading')} each.", "",
-             _method_text(spec, design, runs, wall) + (beyond_text(spec, units, GRADE_LIMIT) if design else ""), "",
+             _method_text(spec, design, runs, wall, any(len(class_laws(c)) == 2
+                                                        for c in class_table(spec, units).values())) + (beyond_text(spec, units, GRADE_LIMIT) if design else ""), "",
              relief_text(spec, units), "",
              "## Where each driveline goes", "",
              f"| driveline | share of the region at P(go) ≥ {GO:.0%} | mean P(go) | mean speed made good, m/s "

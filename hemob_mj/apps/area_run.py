@@ -6,7 +6,8 @@ import json
 from pathlib import Path
 
 from hemob_mj.apps import area_report
-from hemob_mj.apps.area import AreaSpec, AreaSpecError, build_surface, class_table, cut_units, surface_tasks, unit_maps
+from hemob_mj.apps.area import (LAWS, MAIN_LAW, AreaSpec, AreaSpecError, build_surface, class_runs, class_table,
+                                cut_units, dual_classes, law_maps, surface_tasks, unit_maps)
 from hemob_mj.apps.area_direct import (direct_maps, direct_tasks, route_results, route_scenario, route_tasks, validation,
                                        validation_cells)
 
@@ -46,17 +47,24 @@ def area(spec: AreaSpec, out: Path, workers=None, scheduler=None, progress=True,
         store.close()
     route = [t for t in direct if t["kind"] == "route"]
     direct = [t for t in direct if t["kind"] != "route"]
+    # a class of both soil laws runs under each: the maps under each law (p_go: MAIN_LAW's)
+    laws = LAWS if dual_classes(spec, units) else (MAIN_LAW,)
     if spec.method == "surface":
-        S = build_surface(spec, design, results)
-        maps = unit_maps(spec, units, S)
+        surfaces = {law: build_surface(spec, design, results, law) for law in laws}
+        by_law = {law: unit_maps(spec, units, S) for law, S in surfaces.items()}
+        maps = by_law[MAIN_LAW]
         check = validation(spec, maps, direct_maps(spec, units, direct, results), cells)
-        grid = (S.grades, S.sides, len(class_table(spec, units)))
+        S = surfaces[MAIN_LAW]
+        grid = (S.grades, S.sides, sum(len(class_runs(c)) for c in class_table(spec, units).values()))
     else:
-        maps, check, grid = direct_maps(spec, units, direct, results), {}, None
-    from hemob_mj.apps.area_nrmm import nrmm_units, report_lines
+        by_law = {law: direct_maps(spec, units, direct, results, law) for law in laws}
+        maps, check, grid = by_law[MAIN_LAW], {}, None
+    maps.laws = law_maps(spec, units, {law: by_law.get(law, maps) for law in LAWS})
+    from hemob_mj.apps.area_nrmm import class_bn, nrmm_units, report_lines
     nu = nrmm_units(spec, units)
+    bn = class_bn(design + direct, results)
     written = area_report.write_all(spec, dem, units, grid, maps, out, runs=len(tasks), wall=wall,
-                                    nrmm=nu, nrmm_lines=report_lines(spec, units, maps, nu),
+                                    nrmm=nu, nrmm_lines=report_lines(spec, units, maps, nu, bn),
                                     validation=check, held_out=len(cells) if spec.method == "surface" else 0,
                                     route=route_results(spec, route, results) if route else None,
                                     route_scenario=route_scenario(spec) if route else None)

@@ -285,6 +285,7 @@ def run_area(plan: BenchPlan, out: Path, workers, scheduler, progress, say):
             continue
         s = r.get("summary") or {}
         cell = (t["kind"], str(t.get("unit", t.get("class"))), t.get("heading", (t.get("grade"), t.get("side"))))
+        cell += (t["law"],) if t.get("law") else ()       # a class of both soil laws: each law's runs a cell
         runs.append({"label": t["driveline"], "cell": json.dumps(cell, default=str), "seed": t["seed"],
                      "go": bool(r["go"]), "status": r["status"], "speed_made_good": _f(r["speed_made_good"]),
                      "energy_per_km": _f(s.get("energy_per_km")), "wmi_low_time": _f(s.get("time_wmi_below_0_3")),
