@@ -228,7 +228,8 @@ def law_lines(spec, units, maps, rows, bn: dict) -> list[str]:
     names = ", ".join(str(c) for c in dual)
     out = ["", "### Under each soil law", "",
            f"{'Class' if len(dual) == 1 else 'Classes'} {names} give{'s' if len(dual) == 1 else ''} both a "
-           "Bekker–Wong soil and a cone index: each unit of them ran under each law, with the same design grid, "
+           f"Bekker–Wong soil and a cone index: each of {'its' if len(dual) == 1 else 'their'} units ran under "
+           "each law, with the same design grid, "
            "seeds and drivelines (`p_go` above is the cone-index law's, the law NRMM's cone index belongs to; "
            "units.csv's `p_go_cone_index` and `p_go_bekker_wong` give each). NRMM's verdict against each law's "
            "P(go), over the units whose class has that law:", "",

@@ -28,6 +28,27 @@ def plan(spec: AreaSpec):
     return dem, units, fp, [], direct_tasks(spec, units, fp, cells) + route_tasks(spec, fp), cells
 
 
+def area_maps(spec: AreaSpec, units, design: list[dict], direct: list[dict], results: dict, cells):
+    """(the units' maps, the surface's error on the held-out units (``{}`` for direct runs), the
+    design grid for report.md (None for direct runs)) from the runs' ``results``. A class of both
+    soil laws runs under each: ``maps`` is MAIN_LAW's there, and ``maps.laws`` each law's
+    (hemob_mj.apps.area.law_maps)."""
+    # a class of both soil laws runs under each: the maps under each law (p_go: MAIN_LAW's)
+    laws = LAWS if dual_classes(spec, units) else (MAIN_LAW,)
+    if spec.method == "surface":
+        surfaces = {law: build_surface(spec, design, results, law) for law in laws}
+        by_law = {law: unit_maps(spec, units, S) for law, S in surfaces.items()}
+        maps = by_law[MAIN_LAW]
+        check = validation(spec, maps, direct_maps(spec, units, direct, results), cells)
+        S = surfaces[MAIN_LAW]
+        grid = (S.grades, S.sides, sum(len(class_runs(c)) for c in class_table(spec, units).values()))
+    else:
+        by_law = {law: direct_maps(spec, units, direct, results, law) for law in laws}
+        maps, check, grid = by_law[MAIN_LAW], {}, None
+    maps.laws = law_maps(spec, units, {law: by_law.get(law, maps) for law in LAWS})
+    return maps, check, grid
+
+
 def area(spec: AreaSpec, out: Path, workers=None, scheduler=None, progress=True, say=print) -> dict:
     """Run what is missing from ``out`` on Dask and write units.csv, the GeoTIFFs, the maps
     and report.md. Returns counts."""
@@ -47,19 +68,7 @@ def area(spec: AreaSpec, out: Path, workers=None, scheduler=None, progress=True,
         store.close()
     route = [t for t in direct if t["kind"] == "route"]
     direct = [t for t in direct if t["kind"] != "route"]
-    # a class of both soil laws runs under each: the maps under each law (p_go: MAIN_LAW's)
-    laws = LAWS if dual_classes(spec, units) else (MAIN_LAW,)
-    if spec.method == "surface":
-        surfaces = {law: build_surface(spec, design, results, law) for law in laws}
-        by_law = {law: unit_maps(spec, units, S) for law, S in surfaces.items()}
-        maps = by_law[MAIN_LAW]
-        check = validation(spec, maps, direct_maps(spec, units, direct, results), cells)
-        S = surfaces[MAIN_LAW]
-        grid = (S.grades, S.sides, sum(len(class_runs(c)) for c in class_table(spec, units).values()))
-    else:
-        by_law = {law: direct_maps(spec, units, direct, results, law) for law in laws}
-        maps, check, grid = by_law[MAIN_LAW], {}, None
-    maps.laws = law_maps(spec, units, {law: by_law.get(law, maps) for law in LAWS})
+    maps, check, grid = area_maps(spec, units, design, direct, results, cells)
     from hemob_mj.apps.area_nrmm import class_bn, nrmm_units, report_lines
     nu = nrmm_units(spec, units)
     bn = class_bn(design + direct, results)
