@@ -237,18 +237,26 @@ def test_the_report_gives_nrmms_agreement_under_each_law_and_where_the_laws_diff
     assert n_by == {d: sum(1 for dd, _ in differ if dd == d) for d in dual.drivelines}
 
 
-def test_static_sinkage_is_bekkers_rigid_wheel_closed_form():
-    """z_0 = [3W/((3−n)·b·k·√d)]^(2/(2n+1)), k = k_c/b + k_φ, at the vehicle's static wheel load
-    (Bekker, Introduction to Terrain-Vehicle Systems, 1969), recomputed here from the soil's values."""
+def test_static_sinkage_is_the_rigid_wheels_or_the_elastic_tires_the_lesser():
+    """z_0 = [3W/((3−n)·b·k·√d)]^(2/(2n+1)) and z_e = (p_t/k)^(1/n), k = k_c/b + k_φ (J. Y. Wong,
+    Theory of Ground Vehicles, 4th ed., 2008, ch. 2 and 4), at the vehicle's static wheel load,
+    recomputed here from the soil's values: on dry sand the rigid wheel's (its ground pressure
+    below p_t), on LETE sand the flattened tire's."""
     from hemob_mj.apps.area_nrmm import static_sinkage
     from hemob_mj.inputs.vehicle import load_vehicle
     from hemob_mj.physics.soil_catalog import SOILS
     v = load_vehicle()
-    s = SOILS["lete-sand"]
     b, d, w = v.wheel.tire_width, 2 * v.wheel.tire_radius, v.static_wheel_load
-    k = s.k_c / b + s.k_phi
-    z = (3 * w / ((3 - s.n) * b * k * np.sqrt(d))) ** (2 / (2 * s.n + 1))
-    assert static_sinkage({"base": "soil", "soil": "lete-sand"}, v) == pytest.approx(z, rel=1e-12)
+    p_t = v.wheel.inflation_pressure + v.wheel.carcass_pressure
+    which = {}
+    for name in ("dry-sand", "lete-sand", "heavy-clay"):
+        s = SOILS[name]
+        k = s.k_c / b + s.k_phi
+        z0 = (3 * w / ((3 - s.n) * b * k * np.sqrt(d))) ** (2 / (2 * s.n + 1))
+        ze = (p_t / k) ** (1 / s.n)
+        assert static_sinkage({"base": "soil", "soil": name}, v) == pytest.approx(min(z0, ze), rel=1e-12)
+        which[name] = "rigid" if z0 <= ze else "elastic"
+    assert (which["dry-sand"], which["lete-sand"]) == ("rigid", "elastic")
     assert static_sinkage({"base": "soil", "ci": 300.0}, v) is None
 
 

@@ -191,3 +191,27 @@ def test_the_area_cone_example_is_its_script_s_output_and_a_valley_nrmm_splits(t
     go = nrmm_units(sp, units).go.astype(bool)
     assert 0 < go.sum() < go.size
     assert above_floor[~go].max() < above_floor[units.rci >= 400.0].min()
+
+
+def test_the_area_dual_example_is_its_script_s_output_and_each_class_runs_under_both_laws(tmp_path):
+    """examples/area-dual (docs/area-maps.md, "A class under both laws"): make_area.py writes dem.npy
+    and lc.npy bit for bit as committed; area.toml's two classes each give a Bekker–Wong soil and a
+    cone index, so each has a design under each law, keyed apart."""
+    import importlib.util
+
+    from hemob_mj.apps.area import class_laws, class_table, cut_units, load_area_spec, surface_tasks
+    folder = EX / "area-dual"
+    spec = importlib.util.spec_from_file_location("example_area_dual", folder / "make_area.py")
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    mod.main(tmp_path)
+    for name in ("dem.npy", "lc.npy"):
+        assert np.array_equal(np.load(tmp_path / name), np.load(folder / name)), name
+    sp = load_area_spec(folder / "area.toml")
+    units = cut_units(sp, sp.load_dem())
+    assert units.shape == (5, 7) and units.valid.all() and set(np.unique(units.cls)) == {1, 7}
+    classes = class_table(sp, units)
+    assert all(class_laws(c) == ("cone-index", "bekker-wong") for c in classes.values())
+    tasks = surface_tasks(sp, units, sp.fingerprint())
+    assert len(tasks) == 432 and len({t["key"] for t in tasks}) == 432       # the report's 432 design runs
+    assert {(t["class"], t["law"]) for t in tasks} == {(c, law) for c in (1, 7) for law in ("cone-index", "bekker-wong")}

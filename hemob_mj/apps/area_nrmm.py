@@ -133,18 +133,23 @@ def class_bn(tasks, results) -> dict[int, float]:
 
 
 def static_sinkage(cls: dict, vehicle) -> float | None:
-    """m, a rigid wheel's static sinkage z_0 on a class's Bekker–Wong soil under the vehicle's
-    static wheel load (Bekker's closed form, hemob_mj.physics.soil_law.rigid_sinkage, with the
-    tire's width and unloaded diameter; the elastic tire of the runs sinks less where it
-    flattens); None without such a soil."""
+    """m, the static sinkage of a wheel of the vehicle on a class's Bekker–Wong soil under its
+    static wheel load W, as the law's tire meets it before slip (docs/soils.md, "The law"): the
+    rigid wheel's z_0 = [3W/((3 − n)·b·k·√d)]^(2/(2n+1)), or the elastic tire's z_e = (p_t/k)^(1/n)
+    where that is less (the tire flattens at its inflation plus carcass pressure p_t); k = k_c/b +
+    k_φ, b the tire's width, d its diameter (the closed forms of hemob_mj.physics.soil_law). None
+    without such a soil."""
     from hemob_mj.inputs.soil_keys import SOIL_KEYS
-    from hemob_mj.physics.soil_law import rigid_sinkage
+    from hemob_mj.physics.soil_law import elastic_sinkage, rigid_sinkage
     from hemob_mj.physics.soil_scenario import soil_from
     if "bekker-wong" not in class_laws(cls):
         return None
-    b, d = vehicle.wheel.tire_width, 2.0 * vehicle.wheel.tire_radius
+    w = vehicle.wheel
+    b, d = w.tire_width, 2.0 * w.tire_radius
     soil = soil_from(cls.get("soil"), {k: cls[k] for k in SOIL_KEYS if k in cls}, "", "soil", b, "an area class")
-    return float(rigid_sinkage(vehicle.static_wheel_load, soil.n, soil.k_c / b + soil.k_phi, b, d))
+    k = soil.k_c / b + soil.k_phi
+    return float(min(rigid_sinkage(vehicle.static_wheel_load, soil.n, k, b, d),
+                     elastic_sinkage(w.inflation_pressure + w.carcass_pressure, soil.n, k)))
 
 
 def why(r: dict) -> str:
@@ -271,13 +276,13 @@ def law_lines(spec, units, maps, rows, bn: dict) -> list[str]:
 
 def law_why(r: dict, bn: float | None, z0: float | None) -> str:
     """Why the two laws differ on a unit, in words: the law whose runs stop and their main cause,
-    and each law's measure of the soil (Brixius's Bn of the cone-index runs, Bekker's static
-    sinkage of a rigid wheel on the Bekker–Wong soil)."""
+    and each law's measure of the soil (Brixius's Bn of the cone-index runs, the static sinkage on
+    the Bekker–Wong soil: :func:`static_sinkage`)."""
     cone_goes = r["p_law"]["cone-index"] >= GO
     stops = "bekker-wong" if cone_goes else "cone-index"
     cause = r["cause_law"].get(stops)
     soil = ([f"Bn {bn:.1f} on the cone-index soil (its runs' mean)"] if bn is not None else []) + (
-        [f"a rigid wheel's static sinkage {100 * z0:.1f} cm on the Bekker–Wong soil"] if z0 is not None else [])
+        [f"static sinkage {100 * z0:.1f} cm on the Bekker–Wong soil"] if z0 is not None else [])
     return (f"the {LAW_WORDS[stops]} runs stop" + (f" ({cause})" if cause else "") +
             f", the {LAW_WORDS['cone-index' if stops == 'bekker-wong' else 'bekker-wong']} ones go"
             + (f"; {', '.join(soil)}" if soil else ""))
