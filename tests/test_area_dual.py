@@ -116,6 +116,12 @@ def test_the_design_of_a_class_of_both_laws_is_each_single_laws_design_with_keys
     assert _same_runs(by["cone-index"]) == _same_runs([t for t in tc if t["class"] == 7])
     assert _same_runs([t for t in td if t["class"] == 1]) == _same_runs([t for t in tb if t["class"] == 1])
     assert all(t["law"] is None for t in td if t["class"] == 1)
+    # a class of one law keeps the keys it had before classes of both laws (an earlier run's store
+    # resumes): its key is the hash of (fingerprint, kind, class, grade, side, driveline, seed, scenario)
+    for t in tb + [t for t in td if t["class"] == 1]:
+        sp = bw if t in tb else dual
+        doc = [sp.fingerprint(), "surface", t["class"], t["grade"], t["side"], t["driveline"], t["seed"], t["scenario"]]
+        assert t["key"] == hashlib.sha256(json.dumps(doc, sort_keys=True).encode()).hexdigest()[:16]
     # every run its own key: the two laws' runs of a design point are not one run to the store
     assert len({t["key"] for t in td}) == len(td) == len(tb) + len(by["cone-index"])
     segs = {json.dumps(t["scenario"]["segment"], sort_keys=True) for t in td if t["class"] == 7}
