@@ -48,7 +48,8 @@ def test_a_class_may_give_a_bekker_soil_and_a_cone_index_and_each_half_is_the_si
     cls = class_table(dual, cut_units(dual, dual.load_dem()))[7]
     assert cls == {"base": "soil", "soil": "lete-sand", "ci": 300.0}
     assert class_laws(cls) == ("cone-index", "bekker-wong")
-    assert class_laws(bw.classes["map"][7]) == ("bekker-wong",) and class_laws(cone.classes["map"][7]) == ("cone-index",)
+    assert class_laws(bw.classes["map"][7]) == ("bekker-wong",)
+    assert class_laws(cone.classes["map"][7]) == ("cone-index",)
     assert class_laws({"base": "meadow"}) == () and class_runs({"base": "meadow"}) == [(None, {"base": "meadow"})]
     # each law's ground is the class of that soil alone, the cone-index law's first
     assert class_runs(cls) == [("cone-index", cone.classes["map"][7]), ("bekker-wong", bw.classes["map"][7])]

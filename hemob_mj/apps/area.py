@@ -28,7 +28,8 @@ from pathlib import Path
 import numpy as np
 
 from hemob_mj import __version__
-from hemob_mj.apps.area_report import CAUSES, GRADE_LIMIT, LAWS, MAIN_LAW, class_laws, class_runs, class_table  # noqa: F401 — re-exported
+from hemob_mj.apps.area_report import (  # noqa: F401 — class_table, MAIN_LAW and class_runs re-exported
+    CAUSES, GRADE_LIMIT, LAWS, MAIN_LAW, class_laws, class_runs, class_table)
 
 TOP_KEYS = {"name", "drivelines", "dem", "dem_key", "rows", "cell", "z_scale", "base", "classes", "units", "runs",
             "region", "vehicle", "route", "ci_raster", "ci_step"}
@@ -162,15 +163,14 @@ def _law_halves(row) -> list:
     class only: its units run under each law, docs/area-maps.md), the two, each as its own class
     (ValueError of a half naming its key, with DUAL_NOTE)."""
     from hemob_mj.inputs.classes import ClassValues
-    from hemob_mj.inputs.soil_keys import CONE_KEYS, SOIL_KEYS
+    from hemob_mj.inputs.soil_keys import SOIL_KEYS
     if not row.sets_soil():
         return []
     cone = row.cone_given()
     bekker = {k: getattr(row, k) for k in ("soil", *SOIL_KEYS) if getattr(row, k) is not None}
     if not (cone and bekker):
         return [row]
-    return [ClassValues.model_validate({k: v for k, v in cone.items() if k in CONE_KEYS}),
-            ClassValues.model_validate(bekker)]
+    return [ClassValues.model_validate(cone), ClassValues.model_validate(bekker)]
 
 
 def _seeds(where, seeds) -> list[int]:

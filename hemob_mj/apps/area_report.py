@@ -668,14 +668,15 @@ def write_report(spec, dem, units, design, maps, path: Path, runs: int, wall: fl
                  held_out: int, route=None, nrmm_lines=()) -> str:
     first = spec.drivelines[0]
     nv = int(units.valid.sum())
+    dual = any(len(class_laws(c)) == 2 for c in class_table(spec, units).values())
     lines = [f"# hemob area: {spec.name}", "",
              f"DEM `{Path(spec.dem).name}`: {dem.z.shape[1]} × {dem.z.shape[0]} cells of {dem.cell_x:.4g} × "
              f"{dem.cell_y:.4g} m" + (", with its CRS" if dem.crs else ", no CRS (a bare array)") + ". "
              f"Region {units.shape[1] * units.size / 1e3:.3g} × {units.shape[0] * units.size / 1e3:.3g} km: "
              f"{plural(nv, 'valid unit')} of {units.size:g} m (of {units.gx.size}), "
              f"{plural(spec.headings, 'heading')} each.", "",
-             _method_text(spec, design, runs, wall, any(len(class_laws(c)) == 2
-                                                        for c in class_table(spec, units).values())) + (beyond_text(spec, units, GRADE_LIMIT) if design else ""), "",
+             _method_text(spec, design, runs, wall, dual)
+             + (beyond_text(spec, units, GRADE_LIMIT) if design else ""), "",
              relief_text(spec, units), "",
              "## Where each driveline goes", "",
              f"| driveline | share of the region at P(go) ≥ {GO:.0%} | mean P(go) | mean speed made good, m/s "
