@@ -12,7 +12,8 @@ import pytest
 
 import hemob_mj.engine.runner as R
 from hemob_mj.controllers.lane_keeping import path_steer
-from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.engine.runner import make_simulation
+from hemob_mj.engine.sim import Protocol
 from hemob_mj.inputs.vehicle import load_vehicle
 from hemob_mj.physics import route as RT
 from hemob_mj.physics.terrain import Terrain, ScenarioError, scenario_from_dict
@@ -28,9 +29,10 @@ def _scenario(route, **kw):
                                "variation": False, "resolution": 0.2, "route": route, **kw})
 
 
-def _run(route, speed, duration, tmp_path=None, driveline="conventional", **kw):
+def _run(route, speed, duration, tmp_path=None, driveline="conventional", engine="auto", **kw):
+    """The run on ``engine``: the product's default (the engine plugin), or the kernel."""
     T = Terrain(_scenario(route), track=V.geometry.track)
-    sim = Simulation(V, T, driveline, Protocol("speed", speed), **kw)
+    sim = make_simulation(engine, V, T, driveline, Protocol("speed", speed), **kw)
     res = R.run(V, T, driveline, Protocol("speed", speed), duration, sim=sim,
                 out_dir=None if tmp_path is None else tmp_path / "run")
     return sim, res
@@ -211,8 +213,7 @@ def test_without_a_route_the_vehicle_starts_at_start_x():
     sc = scenario_from_dict({"name": "x", "base": "asphalt", "length": 60.0, "start_x": 20.0, "roughness": False,
                              "variation": False, "resolution": 0.2})
     T = Terrain(sc, track=V.geometry.track)
-    sim = Simulation(V, T, "conventional", Protocol("speed", 2.0))
-    res = R.run(V, T, "conventional", Protocol("speed", 2.0), 1.0, sim=sim)
+    res = R.run(V, T, "conventional", Protocol("speed", 2.0), 1.0)
     h = res.history
     assert abs(h["x"][0] - 20.0) < 0.01 and abs(h["y"][0]) < 1e-9 and h["s_route"][0] == h["x"][0]
 
@@ -227,12 +228,13 @@ def test_a_turn_the_vehicle_cannot_make_stops_it_off_route():
     assert abs(h["e_y"][-1]) > RT.OFF_ROUTE and np.all(np.abs(h["e_y"][:-1]) <= RT.OFF_ROUTE)
 
 
+@pytest.mark.kernel
 def test_the_kernels_route_driving_is_the_python_one():
     """The kernel's control instants on a route (driver with the planned speed, path_steer)
     against the Python path (compiled=False: Simulation._measure and LaneKeeping.update
     between kernel calls): the same rows, bit for bit."""
     route = {"waypoints": [[0.0, 0.0], [20.0, 0.0], [30.0, 12.0]], "a_lat": 1.5}
-    (a, ra), (b, rb) = (_run(route, 6.0, 12.0, compiled=c) for c in (True, False))
+    (a, ra), (b, rb) = (_run(route, 6.0, 12.0, engine="kernel", compiled=c) for c in (True, False))
     assert a.kernel_drives and not b.kernel_drives
     for key in ("x", "y", "steer", "omega0_cmd", "s_route", "e_y"):
         assert ra.history.rows[key] == rb.history.rows[key], key
