@@ -6,7 +6,8 @@ import math
 import numpy as np
 import pytest
 
-from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.engine.runner import make_simulation
+from hemob_mj.engine.sim import Protocol
 from hemob_mj.inputs.vehicle import load_vehicle
 from hemob_mj.physics.terrain import PRESETS, ScenarioError, Terrain, random_field_2d, scenario_from_dict
 
@@ -91,7 +92,7 @@ def test_patches_are_what_the_tires_and_the_heightfield_read():
     assert mu == pytest.approx([0.2, 0.08, 0.08, pr.mu_mean, pr.mu_mean, pr.mu_mean])
     assert fr == pytest.approx([pr.f_r, 0.02, 0.02, pr.f_r, pr.f_r, pr.f_r])
     assert h == pytest.approx([-0.3, -0.3, 0.0, 0.2, 0.0, 0.0], abs=1e-12)
-    sim = Simulation(V, T, "conventional", Protocol("speed", 1.0))
+    sim = make_simulation("auto", V, T, "conventional", Protocol("speed", 1.0))
     m = sim.model
     import mujoco
     i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_HFIELD, "terrain")
@@ -147,7 +148,7 @@ def test_at_rest_on_a_side_slope_the_lateral_tire_forces_balance_the_weight():
     1 cm/s and its roll is the slope's plus the suspension's (a few hundredths of a rad).
     The residual is m·a_y of the creep and the small steer of lane keeping: 0.5 %."""
     T = _flat(side_slope=0.2)
-    sim = Simulation(V, T, "conventional", Protocol("speed", 0.0))
+    sim = make_simulation("auto", V, T, "conventional", Protocol("speed", 0.0))
     fy, rz = [], []
     for k in range(250):
         sim.run_steps(10)
@@ -167,7 +168,7 @@ def test_on_a_side_slope_steeper_than_the_grip_it_slides():
     vehicle slides down the slope, accelerating (at about g·(sin β − μ·cos β) ≈ 1.8 m/s² for
     a fully sliding tire): over 1 m/s down-slope within 2 s."""
     T = _flat(side_slope=0.5, width=30.0, segment=[{"x0": 0.0, "x1": 60.0, "mu_px": 0.3}])
-    sim = Simulation(V, T, "conventional", Protocol("speed", 0.0))
+    sim = make_simulation("auto", V, T, "conventional", Protocol("speed", 0.0))
     sim.run_steps(2000)
     pos, _, _, v_y, _ = sim.chassis_state()
     assert v_y < -1.0 and pos[1] < -0.5
@@ -208,7 +209,7 @@ def test_vehicle_steer_is_the_front_wheels_mean_angle(tmp_path):
             return Command(steer=0.1)
 
     T = _flat()
-    sim = Simulation(V, T, "conventional", Protocol("speed", 3.0), steering=Left())
+    sim = make_simulation("auto", V, T, "conventional", Protocol("speed", 3.0), steering=Left())
     run(V, T, "conventional", Protocol("speed", 3.0), 3.0, out_dir=tmp_path / "o", sim=sim)
     veh = read_log(tmp_path / "o" / "run.mcap", topics=["/vehicle"])["/vehicle"]
     steer, yaw = np.array([m["steer"] for m in veh]), np.array([m["yaw"] for m in veh])
@@ -227,7 +228,7 @@ def test_on_a_side_slope_the_load_moves_downhill_as_the_static_stability_says():
     M, h, T = V.total_mass, V.chassis.cg_height, V.geometry.track
     for s in (0.4, 0.6):
         Tr = _flat(side_slope=s, width=30.0, segment=[{"x0": 0.0, "x1": 60.0, "mu_px": 1.2}])
-        sim = Simulation(V, Tr, "conventional", Protocol("speed", 0.0))
+        sim = make_simulation("auto", V, Tr, "conventional", Protocol("speed", 0.0))
         sim.run_steps(1500)
         rz = sim.out["r_z"]
         b = math.atan(s)

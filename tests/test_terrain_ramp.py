@@ -13,8 +13,8 @@ import mujoco
 import numpy as np
 import pytest
 
-from hemob_mj.engine.runner import run
-from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.engine.runner import make_simulation, run
+from hemob_mj.engine.sim import Protocol
 from hemob_mj.inputs.vehicle import load_vehicle
 from hemob_mj.physics.driveline import DiffLayout, builtin_layout
 from hemob_mj.physics.quasistatic import grade_demand_and_loads, grade_limit
@@ -46,7 +46,7 @@ def test_a_grade_segment_is_a_continuous_grade_break_in_the_heightfield_and_the_
     assert np.allclose(dhdx[px < X0 - T.dx], 0.0) and np.allclose(dhdx[px > X0 + T.dx], 0.3)
     assert np.all(dhdy == 0.0) and np.all(mu == MU)
     # the MuJoCo heightfield holds the same heights (float32 elevations)
-    sim = Simulation(V, T, "conventional", Protocol("speed", 1.0))
+    sim = make_simulation("auto", V, T, "conventional", Protocol("speed", 1.0))
     m = sim.model
     i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_HFIELD, "terrain")
     a, n = m.hfield_adr[i], m.hfield_nrow[i] * m.hfield_ncol[i]
@@ -91,7 +91,7 @@ def test_a_grade_segment_covers_the_whole_width():
 def ramp_run(driveline: str, grade: float):
     T = Terrain(scenario_from_dict(_ramp(grade)), track=V.geometry.track)
     p = Protocol("speed", SPEED)
-    res = run(V, T, driveline, p, 20.0, sim=Simulation(V, T, driveline, p))
+    res = run(V, T, driveline, p, 20.0)          # the default engine (the plugin)
     assert res.diverged is None
     return res.history
 
