@@ -13,7 +13,9 @@ import numpy as np
 import pytest
 
 import hemob_mj.engine.runner as R
-from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.engine.sim import Protocol
+from hemob_mj.physics.terrain import sample_point
+from hemob_mj.plugin import layout
 from hemob_mj.inputs.dem import DemError, dem_heights, read_dem
 from hemob_mj.inputs.vehicle import load_vehicle
 from hemob_mj.physics.terrain import ScenarioError, Terrain, scenario_from_dict
@@ -38,6 +40,19 @@ def _block(T, W):
     return (slice(j0, j0 + len(W.y)), slice(i0, i0 + len(W.x))), (i0, j0)
 
 
+def _plugin_grid(sim):
+    """The terrain grid the engine plugin reads, as its model holds it
+    (hemob_mj.plugin.scene.place_window_maps): the maps, shaped as Terrain._maps, and the
+    grid's first node, spacing and node counts (map_x0, map_dx, map_nx, map_y0, map_dy, map_ny)."""
+    m = sim.model
+    num = lambda name: mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, name)
+    i, a = num("hemob_maps"), m.numeric_adr[num("hemob_params")]
+    maps = m.numeric_data[m.numeric_adr[i]:m.numeric_adr[i] + m.numeric_size[i]]
+    lay = layout("params")
+    grid = tuple(float(m.numeric_data[a + lay[k][0]]) for k in ("map_x0", "map_dx", "map_nx", "map_y0", "map_dy", "map_ny"))
+    return maps.reshape(sim.terrain._maps.shape), grid
+
+
 def test_a_window_is_a_block_of_the_whole_grid_bit_for_bit():
     whole = Terrain(_sc(), track=V.geometry.track)
     Tw = Terrain(_sc(window=[20.0, 20.0]), track=V.geometry.track)
@@ -56,28 +71,43 @@ def test_a_window_is_a_block_of_the_whole_grid_bit_for_bit():
     assert np.abs(a - b).max() < 1e-12 * (1.0 + np.abs(b).max())
 
 
-def test_a_windowed_run_is_the_whole_grids_run_bit_for_bit():
-    """The kernel's terrain reads and stops follow the window as it moves (four times here);
-    with no rim or chassis contact (the gate keeps MuJoCo's collisions off) the run is the
-    whole grid's, but for the rounding of a point's fraction across its cell (measured
-    from the window's first node): within 1e-9 of each signal's range."""
-    out = []
+@pytest.mark.parametrize("engine", ["auto", pytest.param("kernel", marks=pytest.mark.kernel)])
+def test_a_windowed_run_is_the_whole_grids_run_bit_for_bit(engine):
+    """The terrain reads and stops follow the window as it moves (four times here): the
+    default engine's (the plugin's maps and grid origin in its model) and the kernel's;
+    with no rim or chassis contact the run is the whole grid's, but for the rounding of a
+    point's fraction across its cell (measured from the window's first node): within 1e-9
+    of each signal's range. No contact: the kernel's collision gate never let MuJoCo test,
+    and on the plugin (no gate: MuJoCo tests every step) no contact at any log row."""
+    out, contacts = [], []
     for window in (None, [20.0, 20.0]):
         sc = _sc(window=window, base="asphalt",   # a mud patch, no ditch: nothing for a rim to touch
                  patch=[{"shape": "circle", "x": 62.0, "y": 12.0, "r": 3.0, "mu_px": 0.4}])
         T = Terrain(sc, track=V.geometry.track)
-        sim = Simulation(V, T, "conventional", Protocol("speed", 6.0))
+        sim = R.make_simulation(engine, V, T, "conventional", Protocol("speed", 6.0))
         x0 = sim.terrain.x[0]
-        res = R.run(V, T, "conventional", Protocol("speed", 6.0), 14.0, sim=sim)
+        res = R.run(V, T, "conventional", Protocol("speed", 6.0), 14.0, sim=sim,
+                    on_step=None if engine == "kernel" else (lambda s: contacts.append(s.data.ncon)))
         out.append((res, sim))
         if window is not None:
             assert sim.terrain is not T and T.x[0] == x0           # the simulation's own window moved
-            assert sim.terrain.x[0] != x0 and sim._kmaps is sim.terrain._maps
-            K = sim._K
-            assert sim._kP[K.P_TX0] == sim.terrain.x[0] and sim._kP[K.P_TY0] == sim.terrain.y[0]
+            assert sim.terrain.x[0] != x0
+            if engine == "kernel":
+                K = sim._K
+                assert sim._kmaps is sim.terrain._maps
+                assert sim._kP[K.P_TX0] == sim.terrain.x[0] and sim._kP[K.P_TY0] == sim.terrain.y[0]
+            else:
+                maps, (tx0, _, _, ty0, _, _) = _plugin_grid(sim)
+                assert np.array_equal(maps, sim.terrain._maps)
+                assert tx0 == sim.terrain.x[0] and ty0 == sim.terrain.y[0]
     (a, sa), (b, sb) = out
     assert a.summary["s_route"] > 60.0 and sb.terrain.x[0] > 30.0 and sb.terrain.y[0] > -10.0
-    assert sa._kS[sa._K.S_GATE_ON] == 0.0            # no contact: the heightfields' scaling does not matter
+    # no contact: the heightfields' scaling does not matter
+    if engine == "kernel":
+        assert sa._kS[sa._K.S_GATE_ON] == 0.0
+    else:
+        # on_step: after each log row's step and once at the end of each run
+        assert len(contacts) == len(a.history["t"]) + len(b.history["t"]) + 2 and max(contacts) == 0
     assert len(a.history["t"]) == len(b.history["t"])
     for key in ("x", "y", "v_x", "s_route", "e_y", "w_r_z"):
         ha, hb = np.asarray(a.history[key]), np.asarray(b.history[key])
@@ -109,7 +139,7 @@ def test_a_window_carries_the_soil_patches_and_its_run_is_the_whole_grids():
     assert not np.shares_memory(own._maps, Tw._maps)
     out = []
     for T in (whole, Terrain(_sc(window=[20.0, 20.0], base="asphalt", patch=patch), track=V.geometry.track)):
-        sim = Simulation(V, T, "conventional", Protocol("speed", 6.0))
+        sim = R.make_simulation("auto", V, T, "conventional", Protocol("speed", 6.0))
         x0 = sim.terrain.x[0]
         out.append(R.run(V, T, "conventional", Protocol("speed", 6.0), 9.0, sim=sim))
         assert T.window is None or sim.terrain.x[0] > x0 + 20.0        # moved past the sand
@@ -139,30 +169,40 @@ def _dem_scenario(path, km, **kw):
                                "route": {"waypoints": [[0, 0], [km * 1000 - 400, km * 1000 - 400]]}, **kw})
 
 
-def test_the_tires_see_the_dems_heights_after_the_window_moved(tmp_path):
+@pytest.mark.parametrize("engine", ["auto", pytest.param("kernel", marks=pytest.mark.kernel)])
+def test_the_tires_see_the_dems_heights_after_the_window_moved(tmp_path, engine):
     """A 2 km route (its whole grid 2.2e8 cells: a window): after the window moved, the
-    kernel's maps are the DEM's splines at the window's nodes (within the splines' window
-    error), the heights the tires read there are the DEM's within the bilinear
+    maps the tires read (the plugin's, in its model, on the default engine; the kernel's)
+    are the DEM's splines at the window's nodes (within the splines' window error), the
+    heights the tires read there (the bilinear sample of those maps about that grid's first
+    node, hemob_mj.physics.terrain.sample_point) are the DEM's within the bilinear
     interpolation's error, and the MuJoCo heightfield holds the same heights where the
     window is."""
     path = _dem(tmp_path, 2.0)
     sc = _dem_scenario(path, 2.0)
     assert sc.windowed and sc.window is None
     T = Terrain(sc, track=V.geometry.track)
-    sim = Simulation(V, T, "conventional", Protocol("speed", 12.0))
+    sim = R.make_simulation(engine, V, T, "conventional", Protocol("speed", 12.0))
     R.run(V, T, "conventional", Protocol("speed", 12.0), 8.0, sim=sim)
-    W, K, P = sim.terrain, sim._K, sim._kP
+    W = sim.terrain
+    if engine == "kernel":
+        K, P = sim._K, sim._kP
+        maps = sim._kmaps
+        grid = (P[K.P_TX0], P[K.P_TDX], int(P[K.P_TNX]), P[K.P_TY0], P[K.P_TDY], int(P[K.P_TNY]))
+    else:
+        maps, (x0, dx, nx, y0, dy, ny) = _plugin_grid(sim)
+        grid = (x0, dx, int(nx), y0, dy, int(ny))
     assert W.x[0] > 20.0 and W.y[0] > 20.0                # it moved along the diagonal (from -14 m)
+    assert grid[0] == W.x[0] and grid[3] == W.y[0] and grid[2] == W.nx and grid[5] == W.ny
     dem = read_dem(path, cell=30.0)
     exact = dem_heights(dem, W.x, W.y, (150.0, 150.0))
     # the DEM's curvature is at most 20/700² 1/m and its relief 40 m: the splines of two
     # windows agree to far below a micrometre
-    assert np.abs(sim._kmaps[0].reshape(W.ny, W.nx) - exact).max() < 1e-6
+    assert np.abs(maps[0].reshape(W.ny, W.nx) - exact).max() < 1e-6
     wp = sim.out["wheel_pos"]
     smp = np.empty(6)
     for x, y in wp[:, :2]:
-        K.terrain_sample(sim._kmaps, x, y, P[K.P_TX0], P[K.P_TDX], int(P[K.P_TNX]), P[K.P_TY0], P[K.P_TDY],
-                         int(P[K.P_TNY]), smp)
+        sample_point(maps, x, y, *grid, smp)
         # bilinear error ≤ (dx² + dy²)/8 · max|h''| = 0.08/8 · 4.1e-5 m
         assert smp[0] == pytest.approx(float(dem.at(x + 150.0, y + 150.0)), abs=1e-6)
     m = sim.model
@@ -340,12 +380,10 @@ def test_the_terrain_is_the_world_bodys_one_collision_volume():
     volume (a leaf) but the chassis, whose collision tiles are fixed in its own frame, so a
     moved window is collided with at its new place; this fails if a collidable geom is added
     beside the terrain."""
-    from hemob_mj.engine.sim import Protocol, Simulation
-    from hemob_mj.inputs.vehicle import load_vehicle
-    from hemob_mj.physics.terrain import Terrain, preset_scenario
-    v = load_vehicle()
-    sim = Simulation(v, Terrain(preset_scenario("soil", seed=0)), "conventional", Protocol("speed", 8.0))
-    m = sim.model
+    from hemob_mj.physics.terrain import preset_scenario
+    sim = R.make_simulation("auto", V, Terrain(preset_scenario("soil", seed=0)), "conventional",
+                            Protocol("speed", 8.0))
+    m = sim.model              # the default engine's (the plugin's scene)
     terrain = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "terrain")
     world = m.geom_bodyid[terrain]
     assert world == 0 and m.body_bvhnum[world] == 1
@@ -353,6 +391,6 @@ def test_the_terrain_is_the_world_bodys_one_collision_volume():
     # built in its own frame from geoms fixed in it, so it stays right as the chassis moves;
     # every other body holds one volume
     from hemob_mj.mjcf.model import BELLY_TILES
-    chassis = m.geom_bodyid[sim._gated_geoms()[1][0]]
+    chassis = m.geom_bodyid[mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "chassis_box")]
     assert m.body_bvhnum[chassis] == 2 * BELLY_TILES - 1
     assert all(m.body_bvhnum[b] <= 1 for b in range(m.nbody) if b != chassis)
