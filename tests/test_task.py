@@ -154,10 +154,10 @@ def test_a_run_stopped_as_immobilized_reports_immobilized(monkeypatch, rows_mode
     """Issue 24: run(goal=…, stop_when_immobilized=True) on a grade it cannot climb stopped
     immobilized, yet its summary said immobilized False (the rows before drive were in the
     summary's window). Both run loops: the stop and the summary are one rule."""
-    from hemob_mj.engine.sim import Simulation
+    from hemob_mj.engine.runner import make_simulation
     from reference_stepper import row_by_row_loop
     T = _grade(0.2)
-    sim = Simulation(V, T, "conventional", Protocol("speed", 8.0))
+    sim = make_simulation("auto", V, T, "conventional", Protocol("speed", 8.0))     # the default engine
     if not rows_mode:
         sim.run_loop = row_by_row_loop          # the row loop the block loop replaced
     res = run(V, T, "conventional", Protocol("speed", 8.0), 10.0, goal=25.0,
@@ -462,10 +462,10 @@ def test_a_rolling_start_is_consistent(driveline):
     on a 0.1 grade of asphalt it stays within 2.5 % of that speed, the tires' steady slip
     under that force (F/(μ_px·k·W) ≈ 0.7 %) and the governor's settling; coasting until the
     governor wound up, it lost 3.6 %."""
-    from hemob_mj.engine.sim import Simulation
+    from hemob_mj.engine.runner import make_simulation
     sc = scenario_from_dict({"name": "roll", "base": "asphalt", "length": 80.0, "grade": 0.1, "roughness": False,
                              "variation": False, "start_speed": 4.0})
-    sim = Simulation(V, Terrain(sc, track=V.geometry.track), driveline, Protocol("speed", 4.0))
+    sim = make_simulation("auto", V, Terrain(sc, track=V.geometry.track), driveline, Protocol("speed", 4.0))
     m, d = sim.model, sim.data
     theta = math.atan(0.1)
     assert d.qvel[:3] == pytest.approx([4.0 * math.cos(theta), 0.0, 4.0 * math.sin(theta)], abs=1e-12)
