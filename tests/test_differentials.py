@@ -16,7 +16,7 @@ import sys
 import numpy as np
 import pytest
 
-from hemob_mj.engine.runner import run
+from hemob_mj.engine.runner import make_simulation, run
 from hemob_mj.engine.sim import Protocol, Simulation
 from hemob_mj.inputs.vehicle import load_vehicle, replace
 from hemob_mj.physics.terrain import Terrain, scenario_from_dict
@@ -34,7 +34,8 @@ def split_run(rear: str, duration: float = 3.0, extra: str = "{}"):
     v = replace(load_vehicle(), driveline={"rear_axle": rear, "brake_capacity": 0.0, **json.loads(extra)})
     T = Terrain(scenario_from_dict(SPLIT), track=v.geometry.track)
     prot = Protocol("torque", profile=lambda t: T_IN)
-    sim = Simulation(v, T, "non-optimized", prot)
+    sim = make_simulation("auto", v, T, "non-optimized", prot)
+    assert sim.engine == "plugin", sim.engine_note
     res = run(v, T, "non-optimized", prot, duration, sim=sim)
     assert res.diverged is None, res.diverged
     return sim, res
@@ -150,7 +151,8 @@ def test_vectoring_plug_in_sets_the_clutch_torque():
     T = Terrain(scenario_from_dict(sc), track=v.geometry.track)
     p = Protocol("speed", 6.0)
     ctl = FixedClutches(400.0)
-    sim = Simulation(v, T, "vectoring", p, vectoring=ctl)
+    sim = make_simulation("auto", v, T, "vectoring", p, vectoring=ctl)
+    assert sim.engine == "plugin", sim.engine_note
     res = run(v, T, "vectoring", p, 6.0, sim=sim)
     assert res.diverged is None and sim.driveline == "vectoring"
     assert ctl.calls == pytest.approx(6.0 / v.sim.control_period, abs=2)
@@ -277,7 +279,9 @@ def grade_run(driveline: str, grade: float):
           "grade": grade, "segment": [{"track": "both", "x0": 0.0, "x1": 120.0, "mu_px": 0.5}]}
     T = Terrain(scenario_from_dict(sc), track=v.geometry.track)
     p = Protocol("speed", 3.0)
-    res = run(v, T, driveline, p, 8.0, sim=Simulation(v, T, driveline, p))
+    sim = make_simulation("auto", v, T, driveline, p)
+    assert sim.engine == "plugin", sim.engine_note
+    res = run(v, T, driveline, p, 8.0, sim=sim)
     assert res.diverged is None
     h = res.history
     last = h["t"] >= h["t"][-1] - 3.0
@@ -302,6 +306,7 @@ def test_full_body_climbs_where_the_quasi_static_limit_says(driveline, where, cl
     assert (dx > 1.5) == climbs, (driveline, grade, dx)
 
 
+@pytest.mark.kernel     # the kernel's compiled slip-yaw law held to its Python path
 def test_the_kernels_vectoring_law_is_the_python_one():
     # SlipYawVectoring runs in the kernel (its runs_in_kernel); compiled=False runs its update
     # in Python at each control instant: the same clutch torques, the same run
@@ -329,7 +334,8 @@ def test_center_differential_readback_is_the_props_torques(driveline):
           "grade": 0.10}
     T = Terrain(scenario_from_dict(sc), track=v.geometry.track)
     p = Protocol("speed", 6.0)
-    sim = Simulation(v, T, driveline, p)
+    sim = make_simulation("auto", v, T, driveline, p)
+    assert sim.engine == "plugin", sim.engine_note
     res = run(v, T, driveline, p, 8.0, sim=sim)
     h = res.history
     w = steady(h, 6.0)

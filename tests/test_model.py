@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from hemob_mj.mjcf.model import TOPOLOGIES, assets, scene_xml
+from hemob_mj.engine.runner import make_simulation
 from hemob_mj.engine.sim import Protocol, Simulation
 from hemob_mj.physics.terrain import Terrain, preset_scenario
 from hemob_mj.inputs.vehicle import load_vehicle
@@ -44,8 +45,9 @@ def test_full_model_random_torque_and_steering(driveline):
     v = load_vehicle()
     rng = np.random.default_rng(1)
     knots = rng.uniform(-1500, 2000, 11)
-    sim = Simulation(v, Terrain(preset_scenario("soil", seed=2)), driveline,
-                     Protocol("torque", profile=lambda t: float(np.interp(t, np.arange(11) * 0.5, knots))))
+    sim = make_simulation("auto", v, Terrain(preset_scenario("soil", seed=2)), driveline,
+                          Protocol("torque", profile=lambda t: float(np.interp(t, np.arange(11) * 0.5, knots))))
+    assert sim.engine == "plugin", sim.engine_note
     for i in range(5000):
         if driveline != "conventional" and i % 200 == 0:
             sim.u_cmd = float(rng.uniform(v.driveline.u_lock, v.driveline.u_max))
@@ -54,21 +56,43 @@ def test_full_model_random_torque_and_steering(driveline):
     assert np.isfinite(sim.data.qvel).all()
 
 
+def _belly_tiles(sim):
+    """The chassis box's BELLY_TILES geoms (mjcf.model.belly) in ``sim``'s scene."""
+    from hemob_mj.mjcf.model import BELLY_TILES
+    geom = lambda n: mujoco.mj_name2id(sim.model, mujoco.mjtObj.mjOBJ_GEOM, n)
+    return [geom("chassis_box" if i == 0 else f"chassis_box_{i}") for i in range(BELLY_TILES)]
+
+
 def test_the_chassis_collision_box_is_tiles_whose_union_is_the_box():
     """mjcf.model.belly: BELLY_TILES boxes along x, edge to edge, of the chassis' width and
-    height, spanning its length about the same centre; the collision gate's box (the
-    kernel's P_BOX) is their union."""
+    height, spanning its length about the same centre, in the scene the default engine (the
+    plugin) steps."""
     from hemob_mj.mjcf.model import BELLY_TILES
     v = load_vehicle()
-    sim = Simulation(v, Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track),
-                     "conventional", Protocol())
+    sim = make_simulation("auto", v, Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track),
+                          "conventional", Protocol())
+    assert sim.engine == "plugin", sim.engine_note
     m = sim.model
-    _, tiles = sim._gated_geoms()
+    tiles = _belly_tiles(sim)
     assert len(tiles) == BELLY_TILES and len(set(tiles)) == BELLY_TILES and min(tiles) >= 0
     L, W, H = v.chassis.size
     size, pos = m.geom_size[tiles], m.geom_pos[tiles]
     assert np.allclose(size[:, 1:], [W / 2, H / 2]) and np.allclose(pos[:, 1:], pos[0, 1:])
     lo, hi = pos[:, 0] - size[:, 0], pos[:, 0] + size[:, 0]
     assert np.allclose(lo[1:], hi[:-1], atol=1e-12) and np.isclose(lo[0], -L / 2) and np.isclose(hi[-1], L / 2)
+
+
+@pytest.mark.kernel     # the kernel's collision gate (its P_BOX), which the plugin does not have
+def test_the_kernels_collision_gate_box_is_the_tiles_union():
+    """The kernel's collision gate switches the chassis tiles (Simulation._gated_geoms) and
+    tests the box they make up (its P_BOX: half sizes, then the centre)."""
+    v = load_vehicle()
+    sim = Simulation(v, Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track),
+                     "conventional", Protocol())
+    m = sim.model
+    _, tiles = sim._gated_geoms()
+    assert tiles == _belly_tiles(sim)
+    L, W, H = v.chassis.size
+    pos = m.geom_pos[tiles]
     K = sim._K
     assert np.allclose(sim._kP[K.P_BOX:K.P_BOX + 6], [L / 2, W / 2, H / 2, 0.0, pos[0, 1], pos[0, 2]], atol=1e-12)

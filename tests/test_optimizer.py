@@ -6,8 +6,8 @@ from hemob_mj.controllers.adaptive import AdaptiveHEPTU
 from hemob_mj.controllers.optimizing import OptimizingHEPTU
 
 from hemob_mj.physics.quasistatic import WheelTerrain, solve
-from hemob_mj.engine.runner import run
-from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.engine.runner import make_simulation, run
+from hemob_mj.engine.sim import Protocol
 from hemob_mj.physics.terrain import Terrain, scenario_from_dict
 from hemob_mj.inputs.vehicle import load_vehicle
 
@@ -52,7 +52,8 @@ def test_slip_optimum_is_equal_slips_and_compensates_unequal_radii():
 def run_with(controller_name, scenario, protocol, duration, controller=None, power=0.0, speed=8.0):
     T = Terrain(scenario_from_dict(scenario))
     prot = Protocol(protocol, speed=speed, power=power)
-    sim = Simulation(V, T, controller_name, prot, controller=controller)
+    sim = make_simulation("auto", V, T, controller_name, prot, controller=controller)
+    assert sim.engine == "plugin", sim.engine_note
     res = run(V, T, controller_name, prot, duration, sim=sim)
     assert res.diverged is None
     return sim, res.history
@@ -107,7 +108,9 @@ def test_power_protocol_slip_optimum_compensates_unequal_radii_in_the_simulator(
     ctrl = OptimizingHEPTU(v, "power", brake_weight=0.0)
     T = Terrain(scenario_from_dict(flat("soil", grade=0.05, length=400.0)))
     prot = Protocol("power", power=30e3)
-    res = run(v, T, "optimized", prot, 14.0, sim=Simulation(v, T, "optimized", prot, controller=ctrl))
+    sim = make_simulation("auto", v, T, "optimized", prot, controller=ctrl)
+    assert sim.engine == "plugin", sim.engine_note
+    res = run(v, T, "optimized", prot, 14.0, sim=sim)
     h = res.history
     sel = h["t"] > 8.0
     assert np.mean(h["u_hept"][sel]) == pytest.approx(0.47 / 0.45, abs=0.012)

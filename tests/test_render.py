@@ -117,7 +117,8 @@ def vehicle_pixels(clip_renderer):
 @pytest.mark.parametrize("camera", CAMS)
 def test_every_camera_decodes_and_has_the_vehicle_in_view(tmp_path, camera):
     from hemob_mj.apps.render import ClipRenderer
-    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.engine.runner import make_simulation
+    from hemob_mj.engine.sim import Protocol
     from hemob_mj.physics.terrain import Terrain, preset_scenario
     from hemob_mj.inputs.vehicle import load_vehicle
     clip = tmp_path / f"{camera}.mp4"
@@ -128,8 +129,9 @@ def test_every_camera_decodes_and_has_the_vehicle_in_view(tmp_path, camera):
     fr = frames(clip)
     assert len(fr) == 6 and fr[0].shape == (120, 160, 3) and all(f.std() > 10 for f in fr)
     v = load_vehicle()
-    sim = Simulation(v, Terrain(preset_scenario("soil", 0), track=v.geometry.track), "optimized",
-                     Protocol("speed", 8.0))
+    sim = make_simulation("auto", v, Terrain(preset_scenario("soil", 0), track=v.geometry.track), "optimized",
+                          Protocol("speed", 8.0))
+    assert sim.engine == "plugin", sim.engine_note
     c = ClipRenderer(sim, 160, 120, 5, camera=camera, wheel="RR")
     for _ in range(8):
         sim.run_steps(200)
@@ -196,12 +198,14 @@ def test_wheel_frames_match_mujocos_quaternion_algebra():
     import mujoco
 
     from hemob_mj.io.foxglove import transforms
-    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.engine.runner import make_simulation
+    from hemob_mj.engine.sim import Protocol
     from hemob_mj.physics.terrain import Terrain, preset_scenario
     from hemob_mj.inputs.vehicle import load_vehicle
     v = load_vehicle()
-    sim = Simulation(v, Terrain(preset_scenario("soil", 2), track=v.geometry.track), "optimized",
-                     Protocol("speed", 8.0))
+    sim = make_simulation("auto", v, Terrain(preset_scenario("soil", 2), track=v.geometry.track), "optimized",
+                          Protocol("speed", 8.0))
+    assert sim.engine == "plugin", sim.engine_note
     for _ in range(5):
         sim.run_steps(700)
         d, cb = sim.data, sim.chassis_body
@@ -223,24 +227,28 @@ def test_the_run_loops_rows_carry_the_state_a_frame_poses():
     """The clip renderer draws from the block loop's rows (run(on_rows=…)): each row carries
     the qpos and sensordata of the simulation just after its step, bit for bit those of a
     twin stepped to the same step, so a frame from a row is the frame of that state."""
-    from hemob_mj.engine.runner import run
-    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.engine.runner import make_simulation, run
+    from hemob_mj.engine.sim import Protocol
     from hemob_mj.physics.terrain import Terrain, preset_scenario
     from hemob_mj.inputs.vehicle import load_vehicle
     v = load_vehicle()
     T = Terrain(preset_scenario("meadow", 1), track=v.geometry.track)
-    a = Simulation(v, T, "non-optimized", Protocol("speed", 8.0))
+    a = make_simulation("auto", v, T, "non-optimized", Protocol("speed", 8.0))
+    assert a.engine == "plugin", a.engine_note
     blocks = []
     run(v, T, "non-optimized", Protocol("speed", 8.0), 1.2, sim=a,
         on_rows=lambda s, buf, n: blocks.append(buf[:n].copy()))
     rows, c, nq = np.concatenate(blocks), a.row_cols, a.model.nq
     assert len(rows) == 120
-    b = Simulation(v, T, "non-optimized", Protocol("speed", 8.0))
+    b = make_simulation("auto", v, T, "non-optimized", Protocol("speed", 8.0))
+    # the rows hold the scene's own sensors: the plugin's sensordata has its outputs after them
+    nsd = b.kernel_model.nsensordata
+    assert c["xpos"] - c["sd"] == nsd
     for j in range(0, 120, 7):
         b.run_steps(1 + j * a.log_steps - b.step_count)
         row = rows[j]
         assert np.array_equal(row[c["qpos"]:c["qpos"] + nq], b.data.qpos), j
-        assert np.array_equal(row[c["sd"]:c["xpos"]], b.data.sensordata), j
+        assert np.array_equal(row[c["sd"]:c["xpos"]], b.data.sensordata[:nsd]), j
         assert row[0] + b.dt == pytest.approx(b.data.time, abs=1e-12)
     assert b.data.qpos[0] > T.scenario.start_x + 1.0           # it moved: the rows are not all one state
 
