@@ -170,7 +170,8 @@ def test_on_twisted_ground_the_start_carries_the_static_warp_loads(tmp_path, c):
     (each to within 5 % of k_eff·twist); putting it all in the tires would leave a diagonal
     at W_s − k_t·c·L·T/4 (48 % of W_s at c = 0.005) and the loads swinging by as much. At rest
     the loads then stay within 0.5 % of W_s of their start over 0.3 s."""
-    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.engine.runner import make_simulation
+    from hemob_mj.engine.sim import Protocol
     from hemob_mj.inputs.vehicle import load_vehicle
     v = load_vehicle()
     cell, x0, y0 = 1.0, 20.0, 30.0
@@ -180,7 +181,8 @@ def test_on_twisted_ground_the_start_carries_the_static_warp_loads(tmp_path, c):
     np.save(tmp_path / "saddle.npy", z[::-1])
     sc = _scenario({"dem": str(tmp_path / "saddle.npy"), "cell": cell, "origin": [x0, y0]}, length=60.0)
     assert sc.start_x == start
-    sim = Simulation(v, Terrain(sc, track=v.geometry.track), "conventional", Protocol("speed", speed=0.0))
+    sim = make_simulation("auto", v, Terrain(sc, track=v.geometry.track), "conventional", Protocol("speed", speed=0.0))
+    assert sim.engine == "plugin", sim.engine_note
     wxy = v.wheel_xy                                     # FL, FR, RL, RR about the CG
     twist = c * (wxy[0, 0] * wxy[0, 1] - wxy[1, 0] * wxy[1, 1] - wxy[2, 0] * wxy[2, 1] + wxy[3, 0] * wxy[3, 1]) / 4
     k_t, k_s = v.wheel.tire_stiffness, v.suspension.stiffness

@@ -55,7 +55,7 @@ def test_the_action_drives_the_measured_ratio():
     assert res[0.95][1]["x"] > res[1.0][1]["x"] > res[1.25][1]["x"]
 
 
-@pytest.mark.parametrize("engine", ["auto", "kernel"])
+@pytest.mark.parametrize("engine", ["auto", pytest.param("kernel", marks=pytest.mark.kernel)])   # the kernel: its own env
 def test_a_constant_action_of_one_is_the_non_optimized_run(engine):
     """The env is a run with the agent as its HE-PTU controller: held at u = 1 it must be
     the `non-optimized` driveline's run on the same engine, state for state (the default,

@@ -24,8 +24,8 @@ from mcap.reader import make_reader
 
 import hemob_mj.io.log as L
 from hemob_mj import foxglove as fg
-from hemob_mj.engine.runner import run
-from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.engine.runner import make_simulation, run
+from hemob_mj.engine.sim import Protocol
 from hemob_mj.physics.terrain import Terrain, preset_scenario
 from hemob_mj.inputs.vehicle import load_vehicle
 
@@ -251,10 +251,12 @@ def test_tf_is_the_vehicle_pose_and_read_log_gives_foxglove_field_names(runs):
 
 
 def test_the_block_paths_tf_is_the_simulation_state(tmp_path):
-    """The kernel's frames of a row (kernel._tf_frames) in /tf are foxglove.tf_values of the
-    simulator's poses at that row, bit for bit: the last row of a block against the state."""
+    """The frames of a row (the rows' kernel._tf_frames, which the default engine, the plugin,
+    fills too) in /tf are foxglove.tf_values of the simulator's poses at that row, bit for bit:
+    the last row of a block against the state."""
     from hemob_mj.engine.runner import block_messages
-    sim = Simulation(V, Terrain(preset_scenario("soil", seed=1)), "optimized", Protocol("speed", 8.0))
+    sim = make_simulation("auto", V, Terrain(preset_scenario("soil", seed=1)), "optimized", Protocol("speed", 8.0))
+    assert sim.engine == "plugin", sim.engine_note
     sim.begin_rows(None, math.inf, False, 0)
     buf = np.empty((50, sim.row_cols["width"]))
     count, _, _ = sim.run_rows(10_000, buf)

@@ -8,8 +8,8 @@ from conftest import flat
 pytest.importorskip("imageio_ffmpeg")
 
 from hemob_mj.apps.render import RUT_DEEP, RUT_SPACING, ClipRenderer, RutTrail
-from hemob_mj.engine.runner import run
-from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.engine.runner import make_simulation, run
+from hemob_mj.engine.sim import Protocol
 from hemob_mj.inputs.vehicle import load_vehicle
 from hemob_mj.physics.terrain import Terrain, scenario_from_dict
 
@@ -69,7 +69,8 @@ def ground_pixels(clip):
 
 def test_ruts_are_drawn_along_the_wheels_path_on_soil_and_nowhere_else():
     T = Terrain(scenario_from_dict(flat("meadow", patch=[SAND])), track=V.geometry.track)
-    sim = Simulation(V, T, "conventional", Protocol("speed", 4.0))
+    sim = make_simulation("auto", V, T, "conventional", Protocol("speed", 4.0))
+    assert sim.engine == "plugin", sim.engine_note
     ruts = ClipRenderer(sim, 320, 240, 5, camera="chase")
     plain = ClipRenderer(sim, 320, 240, 5, camera="chase", ruts=False)
     frames = []
@@ -110,7 +111,8 @@ def test_ruts_are_drawn_along_the_wheels_path_on_soil_and_nowhere_else():
 def test_the_wheels_are_drawn_at_their_sinkage_below_the_surface():
     T = Terrain(scenario_from_dict(flat("meadow", soil={"law": "bekker-wong", "preset": "lete-sand"})),
                 track=V.geometry.track)
-    sim = Simulation(V, T, "conventional", Protocol("speed", 3.0))
+    sim = make_simulation("auto", V, T, "conventional", Protocol("speed", 3.0))
+    assert sim.engine == "plugin", sim.engine_note
     clip = ClipRenderer(sim, 96, 64, 5, camera="side")
     sim.run_steps(3000)
     clip.frame()
@@ -121,7 +123,7 @@ def test_the_wheels_are_drawn_at_their_sinkage_below_the_surface():
         g = mujoco.mj_name2id(clip.model, mujoco.mjtObj.mjOBJ_GEOM, f"{c}_tire")
         centre = clip.data.geom_xpos[g]
         # drawn where the simulation has it: the renderer poses the state after the step, the
-        # kernel's outputs are of its start, a step's travel V·dt behind
+        # engine's outputs are of its start, a step's travel V·dt behind
         assert np.allclose(centre[:2], sim.out["wheel_pos"][i, :2], atol=1.5 * 3.0 * sim.dt)
         if i < 2:
             # a front wheel's drawn centre stands r − z − R_z/K_t above the (level, z = 0)
