@@ -21,6 +21,9 @@ from oracle import choose as numpy_choose
 from reference_stepper import ReferenceSimulation
 from hemob_mj.inputs.vehicle import load_vehicle, replace
 
+# the kernel's own tests: its compiled laws and runs against the numpy reference
+pytestmark = pytest.mark.kernel
+
 V = load_vehicle()
 TP = TireParams.from_vehicle(V)
 REL = 1e-12

@@ -13,6 +13,9 @@ from hemob_mj.engine.sim import Protocol, Simulation
 from hemob_mj.physics.terrain import Terrain, preset_scenario
 from hemob_mj.inputs.vehicle import load_vehicle
 
+# the kernel's own state layout and the arrays it steps
+pytestmark = pytest.mark.kernel
+
 V = load_vehicle()
 T = Terrain(preset_scenario("soil", seed=0))
 

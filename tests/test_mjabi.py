@@ -8,10 +8,17 @@ import mujoco
 import numpy as np
 import pytest
 
-from hemob_mj import jitcache, mjabi
+from hemob_mj import jitcache
+from hemob_mj.jitcache import numba_module
 from hemob_mj.engine.sim import Protocol, Simulation
 from hemob_mj.physics.terrain import Terrain, preset_scenario
 from hemob_mj.inputs.vehicle import load_vehicle
+
+# the kernel's own: what it assumes of MuJoCo, and numba's cache of it. mjabi is numba code: where
+# numba is not installed it cannot be imported, and the marker skips the file's tests
+pytestmark = pytest.mark.kernel
+if numba_module() is not None:
+    from hemob_mj import mjabi
 
 V = load_vehicle()
 PAGE = 4096          # bytes, a memory page
