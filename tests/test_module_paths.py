@@ -1,19 +1,33 @@
 """hemob 0.2's module paths (users' scripts import them) resolve to the layered modules."""
 from __future__ import annotations
 
+import ast
 import importlib
 import pickle
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
 import hemob_mj
 
 OLD = sorted(hemob_mj._MOVED)
+PKG = Path(hemob_mj.__file__).parent
 
 
-@pytest.mark.parametrize("old", OLD)
+def _imports_numba(new: str) -> bool:
+    """Whether the module (a path under the package) imports numba at its top level: the
+    kernel's numba code (engine.mjabi), which imports only where numba, the optional extra
+    ``kernel``, is installed."""
+    tree = ast.parse((PKG / (new.replace(".", "/") + ".py")).read_text())
+    return any((isinstance(n, ast.Import) and any(a.name.split(".")[0] == "numba" for a in n.names))
+               or (isinstance(n, ast.ImportFrom) and n.level == 0 and (n.module or "").split(".")[0] == "numba")
+               for n in tree.body)
+
+
+@pytest.mark.parametrize("old", [pytest.param(o, marks=pytest.mark.kernel) if _imports_numba(hemob_mj._MOVED[o])
+                                 else o for o in OLD])
 def test_old_path_is_the_same_module(old):
     a = importlib.import_module(f"hemob_mj.{old}")
     b = importlib.import_module(f"hemob_mj.{hemob_mj._MOVED[old]}")
@@ -28,10 +42,8 @@ V02 = {"cli", "driveline", "env", "foxglove", "indices", "kernel", "log", "model
 
 def test_every_module_of_0_2_has_its_old_path():
     assert V02 <= set(hemob_mj._MOVED)
-    from pathlib import Path
-    pkg = Path(hemob_mj.__file__).parent
     for old, new in hemob_mj._MOVED.items():
-        assert (pkg / (new.replace(".", "/") + ".py")).is_file(), (old, new)
+        assert (PKG / (new.replace(".", "/") + ".py")).is_file(), (old, new)
 
 
 def test_old_names_import_the_classes_and_pickle_by_their_new_path():

@@ -23,9 +23,10 @@ def _python(code: str) -> str:
 
 
 def test_import_hemob_mj_leaves_the_heavy_packages_out():
+    # a module counts where it was loaded: sys.modules[m] is None is an import blocked, not made
     got = _python("import sys, hemob_mj; "
                   "print(sorted(m for m in ('gymnasium', 'dask', 'distributed', 'matplotlib', 'mujoco', "
-                  "'numba') if m in sys.modules))")
+                  "'numba') if sys.modules.get(m) is not None))")
     assert got == "[]", f"import hemob_mj imported {got}"
 
 
