@@ -287,6 +287,7 @@ def test_the_kernel_refuses_a_cone_index_soil_in_one_line(tmp_path, capsys, monk
     assert rc == 2 and "cone-index" in err and len(err.splitlines()) == 1, err
 
 
+@pytest.mark.kernel       # the kernel's own refusal at its first step
 def test_the_kernels_own_simulation_and_environment_refuse_a_cone_index_soil():
     """From Python, the kernel's Simulation and HeptuEnv(engine="kernel") refuse the law they do
     not carry with a ValueError naming soil.law (a new user's run died of a ZeroDivisionError in

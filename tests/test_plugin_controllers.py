@@ -113,11 +113,13 @@ class Lines:
     ``with``: each branch of the law is reached where every line of it has run."""
 
     def __init__(self, fn):
-        self.fn, self.code, self.hit = fn, fn.py_func.__code__, set()
+        # numba's dispatcher keeps it as py_func; where numba is not installed, the law is its source
+        self.fn, self.py = fn, getattr(fn, "py_func", fn)
+        self.code, self.hit = self.py.__code__, set()
 
     def __call__(self, *args):
         with self:
-            return self.fn.py_func(*args)
+            return self.py(*args)
 
     def __enter__(self):
         def trace(frame, event, arg):
@@ -516,6 +518,7 @@ def _both_instants(lib, K, P, S, O, maps, cover=None):
     return Sk
 
 
+@pytest.mark.kernel       # the C instant held to the kernel's ctrl_instant
 def test_the_control_instant_matches_on_random_states(lib):
     """ctrl_instant's own arithmetic on random states: the oracle's mu_px, k from the maps
     (optimized), from the law at the wheel on soil (an unloaded wheel's 0 replaced), the
@@ -599,6 +602,7 @@ REAL = {"rough": {"name": "rough", "base": "soil", "length": 400.0},
 
 @pytest.mark.parametrize("terrain", list(REAL))
 @pytest.mark.parametrize("driveline", ["optimized", "adaptive"])
+@pytest.mark.kernel       # the kernel's runs, their states fed to both instants
 def test_the_control_instant_matches_the_kernels_on_real_runs(lib, driveline, terrain):
     """A kernel run of the driveline (the kernel runs its control instants itself) 2 s in, then
     at 40 control instants: the kernel's P, S, O and maps before the instant (with the force

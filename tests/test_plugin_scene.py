@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from hemob_mj.controllers.fixed import FixedRatio
+from hemob_mj.engine.runner import make_simulation
 from hemob_mj.engine.sim import Protocol, Simulation
 from hemob_mj.inputs.vehicle import load_vehicle, replace
 from hemob_mj.physics.terrain import Terrain, scenario_from_dict
@@ -55,6 +56,7 @@ def _actuators(m):
                                              ("locked", "ideal"), ("torsen", "ideal"), ("lsd", "ideal"),
                                              ("non-optimized+torsen-rear", "ideal")])
 @pytest.mark.slow
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_single_steps_match_the_kernel_on_rough_soil(driveline, brake):
     """From the kernel's state at each of 300 steps (rough, varying soil, a spinning wheel
     among them), one plugin step lands where the kernel's step lands: the same tire law, maps,
@@ -195,6 +197,7 @@ STRIPES = {"segment": [{"x0": float(x), "x1": x + 0.5, "track": "left", "soil": 
 @pytest.mark.parametrize("driveline,case", [("conventional", "course"), ("non-optimized", "course"),
                                             ("conventional", "stripes"), ("lsd", "stripes")])
 @pytest.mark.slow
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_single_steps_match_the_kernel_on_bekker_wong_soil(driveline, case):
     """The Bekker-Wong law (docs/soils.md) as the plugin's tire law: from the kernel's state at
     each of 300 steps, one plugin step lands where the kernel's lands, to rounding. ``course``:
@@ -314,7 +317,7 @@ d.ctrl[a["u_hept"]] = 1.0
 z0 = float(d.qpos[2])
 for _ in range(1500):
     mujoco.mj_step(m, d)
-mods = sorted(k for k in sys.modules if k.split(".")[0] in ("hemob_mj", "numba", "scipy"))
+mods = sorted(k for k, v in sys.modules.items() if v is not None and k.split(".")[0] in ("hemob_mj", "numba", "scipy"))
 print(json.dumps({"qpos": list(d.qpos), "z0": z0, "modules": mods}))
 """
 
@@ -442,6 +445,7 @@ def test_the_keyframe_resets_plugin_state_to_the_static_start():
                                                 ("conventional", {"soil": LETE})],
                          ids=["conventional", "non-optimized", "lsd", "conventional-lete-sand"])
 @pytest.mark.slow
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_whole_runs_of_the_plugin_and_the_kernel_agree(driveline, scenario):
     """The plugin scene and the kernel each stepping their own state, 5 s on rough soil from the
     same state after the power protocol's ramp; only the commands are shared (the kernel's lane
@@ -507,6 +511,7 @@ def _yaw(q):
     ("conventional", False, "speed", 400), ("non-optimized", False, "speed", 400), ("conventional", True, "speed", 4500),
     ("conventional", False, "power", 400), ("non-optimized", False, "power", 2900)])
 @pytest.mark.slow
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_single_steps_match_the_kernel_driving_the_speed_protocol(driveline, route, proto, warm):
     """Protocol("speed"), the kernel running its driver and lane keeping at its control
     instants (kernel.drive_instant): from the kernel's state at each of 300 steps (15 control
@@ -596,8 +601,8 @@ def test_the_speed_actuator_holds_its_speed_as_hemobs_own_run(base):
     V_a* = omega_0*r_a*^0 at V (its mean over the last 4 s within 0.1 %, its excursions on the
     road's roughness within 0.1 % on asphalt, 1 % on rough soil), the chassis runs slower
     by the tires' slip (V_x <= V_a*, the slip under 0.5 % on asphalt), lane keeping holds
-    the line y = 0, and the speed held is hemob's own run's (the kernel's, Protocol("speed"))
-    within 0.2 % (the plugin steers by Ackermann, the kernel both wheels alike)."""
+    the line y = 0, and the speed held is hemob's own run's (Protocol("speed") on the default
+    engine) within 0.2 % (the scene steers by Ackermann, hemob's run both wheels alike)."""
     V, n, every = 8.0, 100, 100
     sim = _speed_sim("conventional", V, length=150.0, base=base)
     m = compile_plugin_scene(sim, drive="speed")
@@ -621,11 +626,11 @@ def test_the_speed_actuator_holds_its_speed_as_hemobs_own_run(base):
     if base == "asphalt":
         assert vx[late].mean() > 0.995 * V, vx[late].mean()
     assert np.abs(y).max() < 0.05, np.abs(y).max()
-    # hemob's own run of the same scene and protocol
-    K, kvx = sim._K, []
+    # hemob's own run of the same scene and protocol: the chassis' V_x in its heading's frame
+    own, kvx = make_simulation("auto", sim.v, sim.terrain, sim.driveline, sim.protocol, controller=sim.controller), []
     for _ in range(n):
-        sim.run_rows(every, NO_ROWS)
-        kvx.append(sim._kO[K.O_CVX])
+        own.run_steps(every)
+        kvx.append(own.chassis_state()[2])
     kvx = np.array(kvx)
     assert abs(vx[late].mean() - kvx[late].mean()) < 2e-3 * V, (vx[late].mean(), kvx[late].mean())
 
@@ -663,6 +668,7 @@ def test_the_speed_actuator_follows_a_route_at_its_planned_speed():
 
 
 @pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_free_run_from_rest_is_the_kernels_speed_protocol_run(driveline):
     """From the kernel's reset state (at rest), the plugin's state fresh (no measurement yet:
     its first instant measures the state, its forces zero, as hemob's first instant does),
@@ -823,6 +829,7 @@ def test_the_power_actuator_launches_then_holds_its_power():
 
 
 @pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_single_steps_match_the_kernel_under_the_torque_protocol(driveline):
     """Protocol("torque") with T_in(t) given: the kernel limits it every step, lane keeping
     steers at the instants (hemob's Python side's, in the same compiled law); from the
@@ -918,6 +925,7 @@ def _ctrl_worst(d, m, sim, worst_out):
 @pytest.mark.parametrize("terrain", list(CTRL_TERRAIN))
 @pytest.mark.parametrize("driveline", ["optimized", "adaptive"])
 @pytest.mark.slow
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_single_steps_match_the_kernel_with_the_built_in_heptu_controller(driveline, terrain):
     """The optimized (terrain oracle: the maps' mu_px and k at the wheels, on Bekker-Wong soil
     the law at the wheel) and adaptive (the EKF/RLS estimates) HE-PTU controllers in the plugin
@@ -982,6 +990,7 @@ def test_single_steps_match_the_kernel_with_the_built_in_heptu_controller(drivel
 @pytest.mark.parametrize("driveline,terrain", [("optimized", "rough"), ("adaptive", "rough"),
                                                ("optimized", "lete-sand")])
 @pytest.mark.slow
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_free_run_with_the_built_in_heptu_controller_is_the_kernels_run(driveline, terrain):
     """From the kernel's reset state (at rest), the plugin's state fresh (its controller at its
     reset: the estimates' start values, no demand yet), MuJoCo alone steps 400 steps (20
@@ -1086,6 +1095,7 @@ def _tv_worst(d, m, sim, worst_out, forces=True):
 
 @pytest.mark.parametrize("route", [False, True], ids=["rough", "bend"])
 @pytest.mark.slow
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_single_steps_match_the_kernel_with_torque_vectoring(route):
     """The torque-vectoring rear axle in the plugin: its two clutch tendons as friction rows
     bounded every step by the torques SlipYawVectoring's law (hm_tv_law, at the driver's
@@ -1141,6 +1151,7 @@ def test_single_steps_match_the_kernel_with_torque_vectoring(route):
 
 
 @pytest.mark.slow
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_free_run_with_torque_vectoring_is_the_kernels_run():
     """From the kernel's reset state, the plugin alone for 2400 steps (120 instants: the slip-yaw
     law on its own measurements from rest, the clutches engaging once V_x passes 1 m/s, their
