@@ -156,6 +156,7 @@ def _held(driveline, sk, lk, sp, lp, topics, scaled=()):
 
 
 @pytest.mark.parametrize("driveline", ["conventional", "non-optimized", "lsd", "part-time", "locked", "torsen"])
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_plugin_run_is_the_kernels_run_on_soil(tmp_path, driveline):
     """The soil preset, the speed protocol, 3 s from rest (the driver's ramp, the governor,
     lane keeping; the HE-PTU at its fixed ratio; the clutch-pack differentials slipping)."""
@@ -163,6 +164,7 @@ def test_a_plugin_run_is_the_kernels_run_on_soil(tmp_path, driveline):
     assert s["distance"] > 5.0
 
 
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_plugin_run_of_the_power_protocol_is_the_kernels(tmp_path):
     """The power protocol past its launch (6 s: the governor within P* until the ramp time,
     then P* itself) and past the summary's window start (5 s: its minima over every physics
@@ -171,6 +173,7 @@ def test_a_plugin_run_of_the_power_protocol_is_the_kernels(tmp_path):
     assert s["window_from"] == 5.0
 
 
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_python_controller_on_the_plugin_is_the_kernels_run(tmp_path):
     """A user's HE-PTU controller (--controller FILE.py:Class) once a control period, on the
     Measurement built from the plugin's sensors, outputs and the instant's force demand: its
@@ -183,6 +186,7 @@ def test_a_python_controller_on_the_plugin_is_the_kernels_run(tmp_path):
 
 
 @pytest.mark.parametrize("driveline,duration", [("conventional", 3.0), ("optimized", 1.4)])
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_plugin_run_is_the_kernels_run_on_bekker_wong_soil(tmp_path, driveline, duration):
     """A course of LETE sand (the Bekker-Wong law, its ruts): the same runs (the optimized
     controller's oracle: the law's mu_px and k at each wheel, the plugin's). The optimized run
@@ -201,6 +205,7 @@ def test_a_plugin_run_is_the_kernels_run_on_bekker_wong_soil(tmp_path, driveline
         assert len({m["u_hept_cmd"] for m in log["/driveline"]}) > 1, "the controller moves u"
 
 
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_plugin_run_on_a_route_is_the_kernels(tmp_path):
     """A scenario's [route] (examples/route_s_bend.toml): lane keeping along its bends, V*
     capped by its planned speed, the arc length and cross-track error each step (8 s): the
@@ -216,6 +221,7 @@ def test_a_plugin_run_on_a_route_is_the_kernels(tmp_path):
     assert s["s_route"] > 20.0 and max(abs(m["e_y"]) for m in log["/vehicle"]) > 0.01
 
 
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_the_course_end_stops_both_at_the_same_row(tmp_path):
     """A course too short for the run: the course end's stop rule ends both runs at the same
     log row (the summary's note and duration, the logs' message counts)."""
@@ -226,6 +232,7 @@ def test_the_course_end_stops_both_at_the_same_row(tmp_path):
 
 
 @pytest.mark.parametrize("driveline", ["optimized", "adaptive", "vectoring"])
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_the_plugins_own_controllers_run_as_the_kernels(tmp_path, driveline):
     """The built-in optimized and adaptive HE-PTU controllers and the torque-vectoring rear
     axle's slip-yaw law run inside the plugin (at the driver's instants; the Python ones not
@@ -243,6 +250,7 @@ def test_the_plugins_own_controllers_run_as_the_kernels(tmp_path, driveline):
 
 
 @pytest.mark.parametrize("driveline", ["optimized", "adaptive", "vectoring"])
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_the_plugins_own_controllers_under_the_power_protocol(tmp_path, driveline):
     """The same under the power protocol (the controllers' power rule: the least slip and
     brake loss; 6 s, past the summary's window start): the kernel's runs within 1e-9."""
@@ -259,6 +267,7 @@ def _rolling(tmp_path, v0: float):
 
 @pytest.mark.parametrize("driveline,extra", [("non-optimized", ()), ("lsd", ()), ("optimized", ()),
                                              ("vectoring", ()), ("non-optimized", ("--power", "30000"))])
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_rolling_start_on_the_plugin_is_the_kernels(tmp_path, driveline, extra):
     """A scenario's start_speed (4 m/s): the kernel scene's rolling state (the chassis and the
     wheels' speeds, the shafts' of the gear equalities), the governor's integral at the
@@ -274,6 +283,7 @@ def test_a_rolling_start_on_the_plugin_is_the_kernels(tmp_path, driveline, extra
 
 
 @pytest.mark.parametrize("driveline", ["non-optimized", "lsd", "optimized"])
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_rolling_start_at_the_command_speed_on_the_plugin_is_the_kernels(tmp_path, driveline):
     """A sweep's and an area map's start: rolling at the command speed (8 m/s, V* constant
     from t = 0), 3 s: the summary, /vehicle, /driveline and /tf within 1e-9 of the kernel's
@@ -300,6 +310,7 @@ def _windowed(tmp_path, base="soil", extra="", route=False):
 
 @pytest.mark.parametrize("driveline,duration,extra", [("conventional", 8.0, ()), ("optimized", 5.0, ()),
                                                       ("non-optimized", 8.0, ("--power", "30000"))])
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_windowed_course_on_the_plugin_is_the_kernels(tmp_path, driveline, duration, extra):
     """A course on soil held as a moving window (20 m x 20 m): the plugin's steps cut where
     the kernel's calls are (WindowMixin._entry, _window_steps) and the window moved between
@@ -314,6 +325,7 @@ def test_a_windowed_course_on_the_plugin_is_the_kernels(tmp_path, driveline, dur
     assert len(s["window_moves"]) >= (2 if duration > 6.0 else 1) and s["distance"] > 20.0, s["window_moves"]
 
 
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_windowed_route_on_the_plugin_is_the_kernels(tmp_path):
     """A route on a windowed terrain (the window moved along x and y, six times in 12 s): the
     same moves at the same times, the summary, the channels and counts, /vehicle, /driveline
@@ -329,19 +341,26 @@ def test_a_windowed_route_on_the_plugin_is_the_kernels(tmp_path):
     assert max(m["y"] for m in log["/vehicle"]) > 5.0, "the route turns: the window moves along y"
 
 
+_SAND = ('[[patch]]\nshape = "rectangle"\nx0 = 30.0\nx1 = 38.0\ny0 = -3.0\ny1 = 3.0\n'
+         'soil = "lete-sand"\n')
+
+
 def test_a_windowed_course_carries_its_sand_patch_on_the_plugin(tmp_path):
     """A Bekker-Wong sand patch on a windowed terrain (the window's 5th map, the soil patches'
-    index, moved with it; the ruts in world coordinates, as the kernel keeps them): the
-    wheels sink in the sand, the window moves before and after it, and the run is the
-    kernel's within 1e-9, every channel (9 s; the course's soil ground Eq. 15 elsewhere)."""
-    sand = ('[[patch]]\nshape = "rectangle"\nx0 = 30.0\nx1 = 38.0\ny0 = -3.0\ny1 = 3.0\n'
-            'soil = "lete-sand"\n')
-    s, log = _compare(tmp_path, "conventional", _windowed(tmp_path, "soil", sand), 9.0)
+    index, moved with it; the ruts in world coordinates): the wheels sink in the sand, and
+    the window moves before and after it (9 s; the course's soil ground Eq. 15 elsewhere)."""
+    s, log = _simulate(tmp_path, "plugin", "conventional", _windowed(tmp_path, "soil", _SAND), 9.0)
     sink = [max(m["sinkage"]) for m in log["/wheels"]]
     assert max(sink) > 0.01, "the wheels sink in the sand"
     t_sand = [m["t"] for m, z in zip(log["/vehicle"], sink) if z > 0.0]
     moves = s["window_moves"]
     assert any(t < t_sand[0] for t in moves) and any(t > t_sand[-1] for t in moves), (moves, t_sand[0])
+
+
+@pytest.mark.kernel       # the plugin held to the kernel
+def test_a_windowed_course_with_a_sand_patch_on_the_plugin_is_the_kernels(tmp_path):
+    """The run above is the kernel's within 1e-9, every channel."""
+    _compare(tmp_path, "conventional", _windowed(tmp_path, "soil", _SAND), 9.0)
 
 
 def _soil_sim(cls, driveline, protocol, length=120.0):
@@ -363,6 +382,7 @@ def _v_star(t: float) -> float:
 
 
 @pytest.mark.parametrize("driveline", ["conventional", "non-optimized", "optimized", "vectoring"])
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_the_torque_protocol_on_the_plugin_is_the_kernels(tmp_path, driveline):
     """Protocol("torque", profile=T_in(t)): T_in(t) at each physics step's time onto the
     plugin's torque actuator (the kernel's S_TCMD, one step a call), limited by the power
@@ -381,6 +401,7 @@ def test_the_torque_protocol_on_the_plugin_is_the_kernels(tmp_path, driveline):
 @pytest.mark.parametrize("driveline,kind", [("conventional", "speed"), ("lsd", "speed"),
                                             ("optimized", "speed"), ("adaptive", "speed"), ("vectoring", "speed"),
                                             ("non-optimized", "power"), ("optimized", "power")])
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_v_star_profile_on_the_plugin_is_the_kernels(tmp_path, driveline, kind):
     """Protocol(kind, profile=V*(t)): V*(t) at each control instant onto the plugin's v_star
     actuator, which the driver takes in the stead of its ramp (omega_0* = V*/r_a*^0, its
@@ -410,6 +431,7 @@ def _windowed_sim(cls, driveline, protocol, route=False):
 
 @pytest.mark.parametrize("driveline,kind", [("conventional", "torque"), ("non-optimized", "speed"),
                                             ("optimized", "speed"), ("lsd", "speed")])
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_windowed_course_under_python_instants_on_the_plugin(tmp_path, driveline, kind):
     """A windowed course where the kernel's calls are cut otherwise: the torque protocol
     (T_in(t), a call a step: the window looked at every step) and a V*(t) profile (its Python
@@ -431,6 +453,7 @@ def _v_star_ramp(t: float) -> float:
     return 2.0 + 1.2 * t
 
 
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_python_controller_on_a_windowed_course_is_the_kernels(tmp_path):
     """A user's HE-PTU controller (examples/slip_equalizer.py) on a windowed course: the
     kernel's calls a control period each (its Python path), the window looked at at each;
@@ -442,6 +465,7 @@ def test_a_python_controller_on_a_windowed_course_is_the_kernels(tmp_path):
     assert len(s["window_moves"]) >= 2 and len({m["u_hept_cmd"] for m in log["/driveline"]}) > 10
 
 
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_dem_route_on_the_plugin_is_the_kernels(tmp_path):
     """A route across a DEM (2 km x 2 km, 30 m cells: tests/test_window.py's, its whole grid
     2.2e8 cells, held as a 40 m x 40 m window; the splines' heights at the window's nodes):
@@ -461,6 +485,7 @@ def test_a_dem_route_on_the_plugin_is_the_kernels(tmp_path):
     assert len(s["window_moves"]) >= 2 and s["s_route"] > 60.0, s["window_moves"]
 
 
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_run_steps_on_a_windowed_course_moves_the_window_as_the_kernel(tmp_path):
     """run_steps (the Gymnasium environment's stepping) on a windowed course: the kernel's
     calls a control period each, the window looked at after each (Simulation.run_steps,
@@ -542,6 +567,7 @@ def _user_sim(cls, driveline, protocol, **kw):
 
 
 @pytest.mark.parametrize("driveline", ["conventional", "optimized", "adaptive", "vectoring"])
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_steering_of_the_users_on_the_plugin_is_the_kernels(tmp_path, driveline):
     """A Simulation given a steering of the user's (``steering=``): at each control instant
     its angle from the Measurement the kernel's Python path hands it (after the driver, before
@@ -565,6 +591,7 @@ def test_a_steering_of_the_users_on_the_plugin_is_the_kernels(tmp_path, drivelin
         assert max(abs(m["diff_torque_delta"][2]) for m in log["/driveline"]) > 1.0, "the clutches engage"
 
 
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_steering_of_the_users_on_a_route_is_the_kernels(tmp_path):
     """A steering of the user's on a scenario's [route] (examples/route_s_bend.toml): a
     LaneKeeping of other gains (a subclass: the kernel calls it in Python) along the bends,
@@ -607,6 +634,7 @@ class _SlowerSlipYaw(SlipYawVectoring):
 
 @pytest.mark.parametrize("ctl,kind", [("slip-yaw", "speed"), ("clutches", "speed"), ("clutches", "power"),
                                       ("clutches", "torque")])
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_vectoring_controller_of_the_users_on_the_plugin_is_the_kernels(tmp_path, ctl, kind):
     """A torque-vectoring controller of the user's (``vectoring=``): at each control instant
     its two clutch torques, from the Measurement and steer angle the kernel's Python path
@@ -640,21 +668,37 @@ class _FailsLate(Clutches):
         return (math.nan, t_r) if meas.t >= 1.2 else (t_l, t_r)
 
 
-def test_a_failing_vectoring_controller_stops_the_plugins_run_as_the_kernels(tmp_path):
-    """A vectoring controller of the user's whose torques turn non-finite: both runs stop at
-    the same instant with ControllerFailed (Simulation._apply_vectoring's), the same rows
-    logged, no summary.json."""
+def _failing_run(tmp_path, engine):
+    """A run of ``engine`` (kernel or plugin) whose vectoring controller of the user's turns
+    non-finite at t = 1.2 s: it stops with ControllerFailed (Simulation._apply_vectoring's),
+    no summary.json. Returns (the failure's time, the /vehicle rows logged)."""
     from hemob_mj.engine.runner import run
     from hemob_mj.engine.sim import Protocol, Simulation
     from hemob_mj.plugin.runs import PluginSimulation
     p = Protocol("speed", speed=8.0)
-    got = {}
-    for engine, cls in (("kernel", Simulation), ("plugin", PluginSimulation)):
-        sim = _user_sim(cls, "vectoring", p, vectoring=_FailsLate)
-        res = run(sim.v, sim.terrain, sim.driveline, p, 3.0, out_dir=tmp_path / engine, sim=sim)
-        assert res.failed is not None and "not finite" in str(res.failed), res.failed
-        assert not (tmp_path / engine / "summary.json").exists()
-        got[engine] = (res.failed.t, len(read_log(tmp_path / engine / "run.mcap")["/vehicle"]))
+    sim = _user_sim({"kernel": Simulation, "plugin": PluginSimulation}[engine], "vectoring", p, vectoring=_FailsLate)
+    res = run(sim.v, sim.terrain, sim.driveline, p, 3.0, out_dir=tmp_path / engine, sim=sim)
+    assert res.failed is not None and "not finite" in str(res.failed), res.failed
+    assert not (tmp_path / engine / "summary.json").exists()
+    return res.failed.t, len(read_log(tmp_path / engine / "run.mcap")["/vehicle"])
+
+
+def test_a_failing_vectoring_controller_stops_the_plugins_run(tmp_path):
+    """A vectoring controller of the user's whose torques turn non-finite: the plugin's run
+    stops at the control instant it does (t = 1.2 s, within a control period), no
+    summary.json, the rows before it logged: the last within a control period of it."""
+    from hemob_mj.inputs.vehicle import load_vehicle
+    t, rows = _failing_run(tmp_path, "plugin")
+    ts = [m["t"] for m in read_log(tmp_path / "plugin" / "run.mcap")["/vehicle"]]
+    period = load_vehicle().sim.control_period
+    print("failed at", t, rows, ts[-1], period)
+    assert abs(t - 1.2) < 0.05 and len(ts) == rows and ts[-1] <= t and t - ts[-1] <= period, (t, ts[-1])
+
+
+@pytest.mark.kernel       # the plugin held to the kernel
+def test_a_failing_vectoring_controller_stops_the_plugins_run_as_the_kernels(tmp_path):
+    """Both runs stop at the same instant with ControllerFailed, the same rows logged."""
+    got = {engine: _failing_run(tmp_path, engine) for engine in ("kernel", "plugin")}
     print("failed at", got)
     assert got["kernel"] == got["plugin"] and abs(got["plugin"][0] - 1.2) < 0.05, got
 
@@ -759,23 +803,36 @@ def test_a_diverging_plugin_run_stops_as_the_kernels(tmp_path):
     assert complete and not (tmp_path / "summary.json").exists()
 
 
-def test_run_takes_the_engine_by_name():
-    """hemob_mj.engine.runner.run(engine=...): ``plugin`` builds the PluginSimulation (the
-    kernel's summary keys, its run the kernel's), another name is a ValueError naming engine."""
-    from hemob_mj.engine.runner import run
+def _engine_inputs():
     from hemob_mj.engine.sim import Protocol
     from hemob_mj.inputs.vehicle import load_vehicle
     from hemob_mj.physics.terrain import Terrain, preset_scenario
     v = load_vehicle()
-    T = Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track)
-    p = Protocol("speed", speed=8.0)
-    a, b = (run(v, T, "conventional", p, 1.0, engine=e) for e in ("kernel", "plugin"))
-    assert type(b.history) is type(a.history) and a.summary.keys() == b.summary.keys()
-    assert abs(a.summary["distance"] - b.summary["distance"]) <= TOL * a.summary["distance"]
+    return v, Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track), Protocol("speed", speed=8.0)
+
+
+def test_run_takes_the_engine_by_name():
+    """hemob_mj.engine.runner.run(engine=...): ``plugin`` builds the PluginSimulation, another
+    name is a ValueError naming engine."""
+    from hemob_mj.engine.runner import run
+    v, T, p = _engine_inputs()
+    b = run(v, T, "conventional", p, 1.0, engine="plugin")
+    assert b.summary["engine"] == "plugin" and b.diverged is None and b.summary["distance"] > 0.0
     with pytest.raises(ValueError, match="engine"):
         run(v, T, "conventional", p, 1.0, engine="gpu")
 
 
+@pytest.mark.kernel       # the plugin held to the kernel
+def test_run_by_engine_name_gives_the_kernels_run_on_the_plugin():
+    """``plugin``'s run has the kernel's summary keys and history type, its run the kernel's."""
+    from hemob_mj.engine.runner import run
+    v, T, p = _engine_inputs()
+    a, b = (run(v, T, "conventional", p, 1.0, engine=e) for e in ("kernel", "plugin"))
+    assert type(b.history) is type(a.history) and a.summary.keys() == b.summary.keys()
+    assert abs(a.summary["distance"] - b.summary["distance"]) <= TOL * a.summary["distance"]
+
+
+@pytest.mark.kernel       # the plugin held to the kernel
 def test_a_compare_on_the_plugin_is_the_kernels_compare(tmp_path):
     """``hemob compare --engine plugin``: the study's runs (the optimized, conventional and
     non-optimized drivelines, the adaptive one and torque vectoring beside them) each on the
@@ -921,36 +978,59 @@ def test_the_plugins_running_minima_and_eta_sum_are_the_kernels_operations_on_ea
     assert late > 500 and math.isfinite(wmin) and math.isfinite(vmin)
 
 
-@pytest.mark.filterwarnings("ignore:MuJoCo:RuntimeWarning")
-def test_a_bad_step_inside_a_stretch_is_reported_at_its_time_as_the_kernels(tmp_path):
-    """A 0.1 s timestep diverges (MuJoCo resets its data after the step from t = 1.1 s: its
-    time falls back); with control and log periods of 0.4 s that step lies inside a stretch
-    of mj_step(nstep) (steps 9 to 11, its third): the plugin's run finds it there (stepping
-    the stretch again one step at a time) and reports the kernel's time, as with one mj_step
-    a step, the same rows before it and none from a state after the reset."""
-    from hemob_mj.engine.runner import run
+def _unstable_inputs(tmp_path):
+    """A 0.1 s timestep with control and log periods of 0.4 s, on the soil preset."""
     from hemob_mj.engine.sim import Protocol
     from hemob_mj.inputs.vehicle import default_path, load_vehicle
     from hemob_mj.physics.terrain import Terrain, preset_scenario
-    from hemob_mj.plugin.runs import PluginSimulation
     text = default_path().read_text()
     for key, val in (("timestep", "0.1"), ("control_period", "0.4"), ("log_period", "0.4")):
         text = "\n".join(f"{key} = {val}" if ln.startswith(f"{key} =") else ln for ln in text.splitlines())
     (tmp_path / "unstable.toml").write_text(text)
     v = load_vehicle(tmp_path / "unstable.toml")
-    T = Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track)
-    p = Protocol("speed", speed=8.0)
-    k = run(v, T, "conventional", p, 5.0, engine="kernel")
+    return v, Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track), Protocol("speed", speed=8.0)
+
+
+def _unstable_plugin_runs(tmp_path):
+    """The plugin's runs of _unstable_inputs, one mj_step a step (stretch_max 1) and in
+    stretches of mj_step(nstep)."""
+    from hemob_mj.engine.runner import run
+    from hemob_mj.plugin.runs import PluginSimulation
+    v, T, p = _unstable_inputs(tmp_path)
     res = []
     for cut in (1, None):
         sim = PluginSimulation(v, T, "conventional", p)
         sim.stretch_max = cut
         res.append(run(v, T, "conventional", p, 5.0, sim=sim))
-    assert k.diverged is not None, k
-    bad = round(k.diverged.t / 0.1)               # the step MuJoCo reset after
+    return res
+
+
+@pytest.mark.filterwarnings("ignore:MuJoCo:RuntimeWarning")
+def test_a_bad_step_inside_a_stretch_is_reported_at_its_time(tmp_path):
+    """A 0.1 s timestep diverges (MuJoCo resets its data after the step from t = 1.1 s: its
+    time falls back); with control and log periods of 0.4 s that step lies inside a stretch
+    of mj_step(nstep) (steps 9 to 11, its third): the plugin's run finds it there (stepping
+    the stretch again one step at a time) and reports the time it reports with one mj_step a
+    step, the same rows before it and none from a state after the reset."""
+    one, cut = _unstable_plugin_runs(tmp_path)
+    assert one.diverged is not None, one
+    bad = round(one.diverged.t / 0.1)             # the step MuJoCo reset after
     assert bad % 4 not in (0, 1), "inside a stretch, not its first step"
-    for r in res:
+    for r in (one, cut):
         assert r.diverged is not None and "mjWARN_BADQACC" in str(r.diverged), r.diverged
-        assert r.diverged.t == k.diverged.t
-        assert len(r.history) == len(k.history) == 3 and r.history["t"][-1] < r.diverged.t
-    assert _history_equal(res[0].history, res[1].history) == []
+        assert r.diverged.t == one.diverged.t
+        assert len(r.history) == 3 and r.history["t"][-1] < r.diverged.t
+    assert _history_equal(one.history, cut.history) == []
+
+
+@pytest.mark.kernel       # the plugin held to the kernel
+@pytest.mark.filterwarnings("ignore:MuJoCo:RuntimeWarning")
+def test_a_bad_step_inside_a_stretch_is_reported_at_its_time_as_the_kernels(tmp_path):
+    """The kernel's run of the same inputs diverges at the same time, after as many rows."""
+    from hemob_mj.engine.runner import run
+    v, T, p = _unstable_inputs(tmp_path)
+    k = run(v, T, "conventional", p, 5.0, engine="kernel")
+    assert k.diverged is not None, k
+    for r in _unstable_plugin_runs(tmp_path):
+        assert r.diverged is not None and r.diverged.t == k.diverged.t
+        assert len(r.history) == len(k.history) == 3
