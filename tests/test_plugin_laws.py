@@ -374,6 +374,7 @@ def _both_params(rng, nx=23, ny=9):
     return P, C, maps
 
 
+@pytest.mark.kernel       # the C soil stage held to the kernel's (engine/ksoil)
 def test_the_soil_under_a_wheel_matches(soil_lib):
     """The patch or class at the nearest node (the maps' 5th plane), else the last segment
     covering the wheel on its side, else the course's soil: the kernel's row."""
@@ -397,6 +398,7 @@ class SoilWheel(ctypes.Structure):
     _fields_ = [(n, D) for n in ("s", "tan_a", "f_x", "f_y", "r_x", "r_z", "mu", "k", "f_r", "sinkage", "r_c")]
 
 
+@pytest.mark.kernel       # the C soil stage held to the kernel's (engine/ksoil)
 def test_a_wheels_step_on_soil_matches_the_kernels(soil_lib):
     """soil_tire and hard_ground, a step of the four wheels in the kernel's order (the front
     wheels writing the ruts the rear wheels read): the tire law's values, R_z, the
@@ -524,6 +526,7 @@ def test_the_route_queries_and_the_stanley_steer_match(lib):
             assert st[0] == ref_state[0]
 
 
+@pytest.mark.kernel       # the C law held to the kernel's tv_instant
 def test_the_torque_vectoring_law_matches_the_kernels(lib):
     """hm_tv_law against the kernel's tv_instant (SlipYawVectoring's law at a control instant,
     the clip of Simulation._apply_vectoring) on random rear wheel spins, speeds, steers and yaw
