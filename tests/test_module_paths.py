@@ -21,13 +21,14 @@ def _imports_numba(new: str) -> bool:
     kernel's numba code (engine.mjabi), which imports only where numba, the optional extra
     ``kernel``, is installed."""
     tree = ast.parse((PKG / (new.replace(".", "/") + ".py")).read_text())
-    return any((isinstance(n, ast.Import) and any(a.name.split(".")[0] == "numba" for a in n.names))
-               or (isinstance(n, ast.ImportFrom) and n.level == 0 and (n.module or "").split(".")[0] == "numba")
-               for n in tree.body)
+    def numba(name):
+        return (name or "").split(".")[0] == "numba"
+    return any((isinstance(n, ast.Import) and any(numba(a.name) for a in n.names))
+               or (isinstance(n, ast.ImportFrom) and n.level == 0 and numba(n.module)) for n in tree.body)
 
 
-@pytest.mark.parametrize("old", [pytest.param(o, marks=pytest.mark.kernel) if _imports_numba(hemob_mj._MOVED[o])
-                                 else o for o in OLD])
+@pytest.mark.parametrize("old", [pytest.param(o, marks=pytest.mark.kernel)
+                                 if _imports_numba(hemob_mj._MOVED[o]) else o for o in OLD])
 def test_old_path_is_the_same_module(old):
     a = importlib.import_module(f"hemob_mj.{old}")
     b = importlib.import_module(f"hemob_mj.{hemob_mj._MOVED[old]}")

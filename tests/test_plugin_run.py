@@ -676,7 +676,8 @@ def _failing_run(tmp_path, engine):
     from hemob_mj.engine.sim import Protocol, Simulation
     from hemob_mj.plugin.runs import PluginSimulation
     p = Protocol("speed", speed=8.0)
-    sim = _user_sim({"kernel": Simulation, "plugin": PluginSimulation}[engine], "vectoring", p, vectoring=_FailsLate)
+    cls = {"kernel": Simulation, "plugin": PluginSimulation}[engine]
+    sim = _user_sim(cls, "vectoring", p, vectoring=_FailsLate)
     res = run(sim.v, sim.terrain, sim.driveline, p, 3.0, out_dir=tmp_path / engine, sim=sim)
     assert res.failed is not None and "not finite" in str(res.failed), res.failed
     assert not (tmp_path / engine / "summary.json").exists()
@@ -808,7 +809,8 @@ def _engine_inputs():
     from hemob_mj.inputs.vehicle import load_vehicle
     from hemob_mj.physics.terrain import Terrain, preset_scenario
     v = load_vehicle()
-    return v, Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track), Protocol("speed", speed=8.0)
+    T = Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track)
+    return v, T, Protocol("speed", speed=8.0)
 
 
 def test_run_takes_the_engine_by_name():
@@ -988,7 +990,8 @@ def _unstable_inputs(tmp_path):
         text = "\n".join(f"{key} = {val}" if ln.startswith(f"{key} =") else ln for ln in text.splitlines())
     (tmp_path / "unstable.toml").write_text(text)
     v = load_vehicle(tmp_path / "unstable.toml")
-    return v, Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track), Protocol("speed", speed=8.0)
+    T = Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track)
+    return v, T, Protocol("speed", speed=8.0)
 
 
 def _unstable_plugin_runs(tmp_path):

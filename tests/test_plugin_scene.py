@@ -317,7 +317,8 @@ d.ctrl[a["u_hept"]] = 1.0
 z0 = float(d.qpos[2])
 for _ in range(1500):
     mujoco.mj_step(m, d)
-mods = sorted(k for k, v in sys.modules.items() if v is not None and k.split(".")[0] in ("hemob_mj", "numba", "scipy"))
+mods = sorted(k for k, v in sys.modules.items()
+              if v is not None and k.split(".")[0] in ("hemob_mj", "numba", "scipy"))   # loaded, not blocked
 print(json.dumps({"qpos": list(d.qpos), "z0": z0, "modules": mods}))
 """
 
@@ -627,7 +628,8 @@ def test_the_speed_actuator_holds_its_speed_as_hemobs_own_run(base):
         assert vx[late].mean() > 0.995 * V, vx[late].mean()
     assert np.abs(y).max() < 0.05, np.abs(y).max()
     # hemob's own run of the same scene and protocol: the chassis' V_x in its heading's frame
-    own, kvx = make_simulation("auto", sim.v, sim.terrain, sim.driveline, sim.protocol, controller=sim.controller), []
+    own = make_simulation("auto", sim.v, sim.terrain, sim.driveline, sim.protocol, controller=sim.controller)
+    kvx = []
     for _ in range(n):
         own.run_steps(every)
         kvx.append(own.chassis_state()[2])

@@ -15,8 +15,8 @@ HEAVY = ("scipy.signal", "dask", "distributed", "rasterio", "matplotlib", "gymna
 def _modules_after(code: str, tmp_path) -> set[str]:
     """The modules loaded in a fresh interpreter after ``code`` (run in ``tmp_path``): the entries
     of sys.modules that hold a module (one set to None is an import blocked, not a module loaded)."""
-    script = code + ("\nimport json, sys\nprint('MODULES=' + json.dumps(sorted(k for k, v in sys.modules.items() "
-                     "if v is not None)))\n")
+    script = code + ("\nimport json, sys\nprint('MODULES=' + json.dumps(sorted("
+                     "k for k, v in sys.modules.items() if v is not None)))\n")
     p = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, cwd=tmp_path,
                        timeout=600)
     assert p.returncode == 0, p.stderr[-3000:]
