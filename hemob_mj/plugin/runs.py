@@ -46,9 +46,9 @@ from hemob_mj.engine.rows import quat_to_euler
 from hemob_mj.engine.sim import Simulation
 from hemob_mj.jitcache import plain
 
-# the kernel's row and its stops, the same functions, run as Python (the kernel never steps
-# here: nothing is compiled for a plugin run)
-_stage_row, _stage_stops = plain(kernel.stage_row), plain(kernel.stage_stops)
+# the kernel's stops at a row and its /tf frames, the same functions, run as Python (the kernel
+# never steps here: nothing is compiled for a plugin run)
+_stage_stops, _tf_frames = plain(kernel.stage_stops), plain(kernel._tf_frames)
 
 # the plugin's outputs (layout("outputs")) and the kernel's O fields of the same quantity
 _OUT_TO_O = {"f_x": "O_FX", "f_y": "O_FY", "r_x": "O_RX", "r_z": "O_RZ", "v_x": "O_VX", "omega": "O_OMEGA",
@@ -103,6 +103,63 @@ def _stretch(s: int, most: int, csteps: int, lsteps: int, base: int | None) -> t
         return min(k, lsteps - s % lsteps), False
     r = (base - s) % lsteps            # steps before the next row's
     return (1, True) if r == 0 else (min(k, r), False)
+
+
+def _columns(rows: np.ndarray, a: int, b: int, *shape) -> np.ndarray:
+    """The columns a:b of every row of ``rows`` as an array of ``shape`` a row (a view)."""
+    v = rows[:, a:b].view()
+    v.shape = (rows.shape[0], *shape)       # raises where it could not be a view
+    return v
+
+
+class _RowStage:
+    """The log rows of a :meth:`PluginSimulation.run_rows` call, the kernel's ``stage_row``'s
+    columns (``kernel.row_layout``) in two passes. At a row (:meth:`put`), what changes with
+    the state is copied: time, commands, V_x, sensordata, the /tf bodies' xpos, xquat and
+    xmat, O, S and (where the rows have room) qpos. At the call's end (:meth:`finish`), what
+    the copies give, for all of its rows at once: the chassis angles (rows.quat_to_euler of
+    each row's chassis quaternion: the kernel's formulas) and the /tf frames (the kernel's
+    ``_tf_frames`` run over the rows' own xpos, xquat and xmat columns, one numpy operation
+    for each of its scalar ones, which are each row's, so the same numbers)."""
+
+    def __init__(self, sim, rows: np.ndarray):
+        K, lay = sim._K, sim.row_cols
+        nsd, nb = sim._nsd, len(sim._tf_bodies)
+        self.rows, self.K, self.nb = rows, K, nb
+        self.tfb = sim._tf_bodies.astype(np.int64)
+        self.cq = [K.R_SD + int(c) for c in sim.s_cquat]      # the chassis quaternion's columns
+        self.tf = lay["tf"]
+        self.sd = _columns(rows, K.R_SD, K.R_SD + nsd, nsd)
+        self.xpos = _columns(rows, lay["xpos"], lay["xquat"], nb, 3)
+        self.xquat = _columns(rows, lay["xquat"], lay["xmat"], nb, 4)
+        self.xmat = _columns(rows, lay["xmat"], lay["O"], nb, 9)
+        self.O = _columns(rows, lay["O"], lay["S"], K.O_SIZE)
+        self.S = _columns(rows, lay["S"], lay["S"] + K.S_SIZE, K.S_SIZE)
+        nq = sim.model.nq
+        room = rows.shape[1] >= lay["qpos"] + nq
+        self.qpos = _columns(rows, lay["qpos"], lay["qpos"] + nq, nq) if room else None
+
+    def put(self, i: int, t_row: float, S, O, d, nsd: int) -> None:
+        """Row ``i``: the state of the step just taken (data ``d``; O and S filled from it)."""
+        K, r, tfb = self.K, self.rows[i], self.tfb
+        r[K.R_T] = t_row
+        r[K.R_UCMD], r[K.R_W0CMD], r[K.R_STEER] = S[K.S_UCMD], S[K.S_W0CMD], S[K.S_STEER]
+        r[K.R_VX] = O[K.O_CVX]
+        self.sd[i] = d.sensordata[:nsd]
+        self.xpos[i], self.xquat[i], self.xmat[i] = d.xpos[tfb], d.xquat[tfb], d.xmat[tfb]
+        self.O[i], self.S[i] = O, S
+        if self.qpos is not None:
+            self.qpos[i] = d.qpos
+
+    def finish(self, a: int, b: int) -> None:
+        """Rows a:b's chassis angles and /tf frames, from their copies."""
+        if b <= a:
+            return
+        K, block = self.K, self.rows[a:b]
+        assert (K.R_ROLL, K.R_PITCH, K.R_YAW) == (4, 5, 6)
+        block[:, K.R_ROLL:K.R_YAW + 1] = [quat_to_euler(q) for q in block[:, self.cq].tolist()]
+        ax = lambda x: x[a:b].transpose(1, 2, 0)        # (bodies, numbers, rows)
+        _tf_frames(np.arange(self.nb), ax(self.xpos), ax(self.xquat), ax(self.xmat), block.T, self.tf)
 
 
 class PluginSimulation(Simulation):
@@ -167,6 +224,10 @@ class PluginSimulation(Simulation):
         self._a_u = act.get("u_hept")
         self._a_vstar = act.get("v_star")
         self._t_in = p.profile if drive == "torque" else None       # T_in(t), at each step
+        self._heptu = self.topology == "heptu"
+        # the shafts' (armature, dof), in their order (the shafts' power sum J*omega*alpha)
+        self._shafts = [(float(j), int(dof)) for j, dof in zip(self.shaft_inertia, self.shaft_dofs)]
+        self._own_steer = self._python_steers()
         K = self._K
         self._o_pairs = [(self._hem + self._out[k][0], getattr(K, f), self._out[k][1])
                          for k, f in (_OUT_TO_O | (_OUT_TO_O_HEPTU if self.topology == "heptu" else {})).items()]
@@ -225,29 +286,32 @@ class PluginSimulation(Simulation):
         self._ctrl_set = False
 
     # ------------------------------------------------------------------ the kernel's arrays
-    def _fill_kernel(self, qvel_step=None):
+    def _fill_kernel(self, qvel_step=None, store=True):
         """The plugin's outputs and state of the step just taken into the kernel's O and S
-        (the fields the log rows, the stops, the summary and the Measurement read)."""
+        (the fields the log rows, the stops, the summary and the Measurement read); with
+        ``store`` the built-in controller's state into its object too (run_rows leaves that to
+        its end: only Python outside it reads the object)."""
         K, O, S, d = self._K, self._kO, self._kS, self.data
-        sd, ps = d.sensordata, d.plugin_state
+        sd = d.sensordata
         O[self._o_to] = sd[self._o_from]          # the outputs and the wheel centres
-        S[self._s_to] = ps[self._s_from]
+        S[self._s_to] = d.plugin_state[self._s_from]
         O[K.O_PIN] = O[K.O_TIN] * O[K.O_W0]
-        if self.topology == "heptu":
+        if self._heptu:
             O[K.O_PBRK] = abs(O[K.O_TBRK] * O[K.O_WRING])
             S[K.S_UMEAS] = sd[self._o_umeas]
-        if qvel_step is not None:
+        if qvel_step is not None:      # sum J*omega*alpha over the shafts, in their order
+            qacc = d.qacc
             ps_ = 0.0
-            for j in range(3):
-                dof = self.shaft_dofs[j]
-                ps_ += self.shaft_inertia[j] * qvel_step[dof] * d.qacc[dof]
+            for inertia, dof in self._shafts:
+                ps_ += inertia * qvel_step[dof] * qacc[dof]
             O[K.O_PSHAFT] = ps_
         S[K.S_GOV_T] = O[K.O_TIN]
-        if self._python_steers():       # the user's steering's angle (the kernel's S_STEER)
+        if self._own_steer:       # the user's steering's angle (the kernel's S_STEER)
             S[K.S_STEER] = self.steer_cmd
         S[K.S_BRK_T] = S[K.S_BRK_TGT] = math.nan
         if self._kctrl:      # its u command and state (S_UCMD among them) into the controller
-            self._kctrl_store()
+            if store:
+                self._kctrl_store()
         else:
             S[K.S_UCMD] = self.u_cmd if self.u_cmd is not None else 1.0
         if self._tv_in:
@@ -276,7 +340,7 @@ class PluginSimulation(Simulation):
             self._ctrl_set = True
         if self._a_vstar is not None:      # V*(t) of this instant (Simulation._measure's)
             d.ctrl[self._a_vstar] = float(p.profile(d.time))
-        own_steer = self._python_steers()
+        own_steer = self._own_steer = self._python_steers()
         a_tv = self._tv_actuators()
         py_ctrl = self.controller is not None and not self._kctrl
         meas = None
@@ -404,17 +468,18 @@ class PluginSimulation(Simulation):
         m, d = self.model, self.data
         self._row_diag = []
         self._nrows = 0
+        self._own_steer = self._python_steers()
         csteps, lsteps = self.control_steps, self.log_steps
         base = int(P[K.P_ROW_BASE])
         want_rows = rows.shape[0] > 0
+        stage = _RowStage(self, rows) if want_rows else None
         nsd = self._nsd
-        tfb = self._tf_bodies.astype(np.int64)
         warn0 = int(S[K.S_WARN0]) if want_rows else None
         ring, ix, O = self._kring, self._kIX, self._kO
         dt = m.opt.timestep
         j = j0 = 0           # steps taken, and taken when the kernel arrays were last filled
         err, stopped = None, False
-        sd = d.sensordata
+        sd, qvel = d.sensordata, d.qvel
         t_in = self._t_in
         windowed = self.terrain.window is not None
         look_every_step = t_in is not None
@@ -427,6 +492,9 @@ class PluginSimulation(Simulation):
             if getattr(self, "_saved_of", None) is not m:
                 self._saved, self._saved_of = np.empty(mujoco.mj_stateSize(m, spec)), m
             saved = self._saved
+            if getattr(self, "_qvel_step_of", None) is not m:
+                self._qvel_step, self._qvel_step_of = np.empty(m.nv), m
+            qvel_step = self._qvel_step
         try:
             while j < n:
                 s = self.step_count
@@ -445,7 +513,8 @@ class PluginSimulation(Simulation):
                 if t_in is not None:     # the torque protocol: T_in(t) at each step's time (S_TCMD)
                     k = 1
                     d.ctrl[self._a_drive] = t_in(d.time)
-                qvel_step = d.qvel.copy() if row_step else None
+                if row_step:
+                    qvel_step[:] = qvel
                 t0 = d.time
                 if want_rows:
                     mujoco.mj_getState(m, d, saved, spec)
@@ -464,11 +533,10 @@ class PluginSimulation(Simulation):
                     if err is not None:
                         break
                 if row_step:
-                    self._fill_kernel(qvel_step)
+                    self._fill_kernel(qvel_step, store=False)
                     j0 = j
                     t_row = d.time - dt
-                    _stage_row(P, ix, S, O, sd[:nsd], rows[self._nrows], t_row, tfb,
-                                d.xpos, d.xquat, d.xmat, d.qpos)
+                    stage.put(self._nrows, t_row, S, O, d, nsd)
                     self._nrows += 1
                     if _stage_stops(P, ix, S, O, sd, ring, t_row):
                         stopped = True
@@ -480,6 +548,10 @@ class PluginSimulation(Simulation):
                 self._fill_kernel()
             elif isinstance(err, ControllerFailed):
                 self._fill_summary()         # every step taken (the state is sound)
+            if self._kctrl and self._nrows:
+                self._kctrl_store()          # the rows' fills left it to here
+        if want_rows:
+            stage.finish(0, self._nrows)
         if windowed and not want_rows and err is None and not stopped:
             self._plugin_follow_window()             # as the kernel's _advance ends
         return self._nrows, stopped or err is not None, err
