@@ -138,18 +138,23 @@ class _RowStage:
         nq = sim.model.nq
         room = rows.shape[1] >= lay["qpos"] + nq
         self.qpos = _columns(rows, lay["qpos"], lay["qpos"] + nq, nq) if room else None
+        # what a row copies: the kernel's O and S, and views of the plugin's data
+        d = sim.data
+        self.kO, self.kS = sim._kO, sim._kS
+        self.d_sd, self.d_qpos = d.sensordata[:nsd], d.qpos
+        self.d_xpos, self.d_xquat, self.d_xmat = d.xpos, d.xquat, d.xmat
 
-    def put(self, i: int, t_row: float, S, O, d, nsd: int) -> None:
-        """Row ``i``: the state of the step just taken (data ``d``; O and S filled from it)."""
-        K, r, tfb = self.K, self.rows[i], self.tfb
+    def put(self, i: int, t_row: float) -> None:
+        """Row ``i``: the state of the step just taken (O and S filled from it)."""
+        K, r, tfb, O, S = self.K, self.rows[i], self.tfb, self.kO, self.kS
         r[K.R_T] = t_row
         r[K.R_UCMD], r[K.R_W0CMD], r[K.R_STEER] = S[K.S_UCMD], S[K.S_W0CMD], S[K.S_STEER]
         r[K.R_VX] = O[K.O_CVX]
-        self.sd[i] = d.sensordata[:nsd]
-        self.xpos[i], self.xquat[i], self.xmat[i] = d.xpos[tfb], d.xquat[tfb], d.xmat[tfb]
+        self.sd[i] = self.d_sd
+        self.xpos[i], self.xquat[i], self.xmat[i] = self.d_xpos[tfb], self.d_xquat[tfb], self.d_xmat[tfb]
         self.O[i], self.S[i] = O, S
         if self.qpos is not None:
-            self.qpos[i] = d.qpos
+            self.qpos[i] = self.d_qpos
 
     def finish(self, a: int, b: int) -> None:
         """Rows a:b's chassis angles and /tf frames, from their copies."""
@@ -283,6 +288,7 @@ class PluginSimulation(Simulation):
         mujoco.mj_forward(pm, pd)        # its sensors at the start (side-effect free: a test)
         self.model, self.data = pm, pd
         self._warnings = pd.warning.number          # a view: MuJoCo's warning counts
+        self._qpos, self._qvel = pd.qpos, pd.qvel     # views (the finite state's check)
         self._ctrl_set = False
 
     # ------------------------------------------------------------------ the kernel's arrays
@@ -536,7 +542,7 @@ class PluginSimulation(Simulation):
                     self._fill_kernel(qvel_step, store=False)
                     j0 = j
                     t_row = d.time - dt
-                    stage.put(self._nrows, t_row, S, O, d, nsd)
+                    stage.put(self._nrows, t_row)
                     self._nrows += 1
                     if _stage_stops(P, ix, S, O, sd, ring, t_row):
                         stopped = True
@@ -569,16 +575,19 @@ class PluginSimulation(Simulation):
             place_window_maps(self.model, self)
 
 
+_sum = np.add.reduce        # a sum of a few numbers (ndarray.sum's Python wrapper costs as much)
+
+
 def _diverged(sim: PluginSimulation, warn0, dt: float):
     """SimulationDiverged where the steps went wrong, else None: MuJoCo's warnings beyond
     ``warn0`` (rows mode, as the kernel counts them; a reset of its data after a bad step is
     found after its stretch, :func:`_reset_in_stretch`), reported at the step's time as
     the kernel's STATUS_WARNING, a non-finite state (STATUS_STATE)."""
     d = sim.data
-    if warn0 is not None and int(sim._warnings.sum()) > warn0:
+    if warn0 is not None and int(_sum(sim._warnings)) > warn0:
         names = [mujoco.mjtWarning(w).name for w in range(len(d.warning)) if d.warning[w].number]
         return SimulationDiverged(d.time - dt, f"MuJoCo warning {', '.join(names)}")
-    if not math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum())):
+    if not math.isfinite(float(_sum(sim._qpos)) + float(_sum(sim._qvel))):
         if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
             return SimulationDiverged(d.time, "non-finite MuJoCo state")
     return None
