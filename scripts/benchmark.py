@@ -54,10 +54,11 @@ Python between the steps), one run of ``--seconds`` each from a prepared simulat
 once-a-run costs included), the speed protocol on ``--terrain``, each of ``--drivelines`` the
 plugin runs (ENGINE_DRIVELINES: the built-in optimized and adaptive controllers and the
 vectoring law included, run inside the plugin): µs per step and the ratio plugin/kernel, min
-of ``--repeat``.
+of ``--repeat``, and the plugin scene's own ``mj_step(nstep)`` from the run's end (what the run
+loop cannot cost less than: the rest is its Python, at the control instants and the log rows).
 
-``--one-cpu`` pins the process to one CPU first (as ``taskset -c N``): the log is then
-written inline, not by a writer thread beside the stepping, as a run gets it where every
+``--one-cpu`` pins the process to one CPU first (as ``taskset -c N``; every suite): the log is
+then written inline, not by a writer thread beside the stepping, as a run gets it where every
 core steps a run of its own (``hemob compare``, a sweep with a worker a core).
 """
 from __future__ import annotations
@@ -299,14 +300,21 @@ def engine_suite(seconds: float, terrain: str, repeat: int, drivelines) -> None:
                     m = compile_scene(v, ready.topology, layout=ready.layout)
                     m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | SAME
                     res.setdefault(f"floor/{dl}", []).append(per_step(frozen_steps(m, ready), 2000))
+                else:      # the plugin scene's own mj_step(nstep) from the run's end: the loop's least
+                    with timers_off():
+                        res.setdefault(f"mj/{dl}", []).append(
+                            per_step(lambda: mujoco.mj_step(ready.plugin_model, ready.data, nstep=n), n))
     best = {k: min(x) * 1e6 for k, x in res.items()}
+    import os
+    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     print(f"hemob engine benchmark: simulate's run loop with MCAP, {terrain}, speed protocol, one run of "
-          f"{n} steps each, min of {repeat}; the floor: bare mj_step of the scene, no contacts")
+          f"{n} steps each, min of {repeat}, {cpus} CPU(s); the floor: bare mj_step of the scene, no contacts; "
+          f"'mj_step': the plugin scene's own, nstep from the run's end")
     print(f"  {'driveline':14s} {'floor µs':>8s} {'kernel µs':>9s} {'×floor':>7s} {'plugin µs':>9s} {'×floor':>7s} "
-          f"{'×kernel':>8s} {'plugin real time':>16s}")
+          f"{'×kernel':>8s} {'mj_step µs':>10s} {'×floor':>7s} {'plugin real time':>16s}")
     for dl in drivelines:
-        f, k, q = best[f"floor/{dl}"], best[f"kernel/{dl}"], best[f"plugin/{dl}"]
-        print(f"  {dl:14s} {f:8.2f} {k:9.2f} {k / f:7.2f} {q:9.2f} {q / f:7.2f} {q / k:8.2f} "
+        f, k, q, mj = best[f"floor/{dl}"], best[f"kernel/{dl}"], best[f"plugin/{dl}"], best[f"mj/{dl}"]
+        print(f"  {dl:14s} {f:8.2f} {k:9.2f} {k / f:7.2f} {q:9.2f} {q / f:7.2f} {q / k:8.2f} {mj:10.2f} {mj / f:7.2f} "
               f"{v.sim.timestep * 1e6 / q:15.0f}x")
 
 
@@ -331,6 +339,9 @@ def main():
                     help="only the run loop with MCAP: --engine kernel against --engine plugin")
     a = ap.parse_args()
     drivelines = tuple(d.strip() for d in a.drivelines.split(",") if d.strip())
+    if a.one_cpu:
+        import os
+        os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
     if a.cone:
         cone_suite(a.seconds, a.repeat, [d for d in drivelines if d in ENGINE_DRIVELINES])
         return
@@ -341,9 +352,6 @@ def main():
         # the drivelines the plugin drives (an HE-PTU at a fixed ratio: its controllers are the kernel's)
         plugin_suite(a.seconds, a.repeat, [d for d in a.drivelines.split(",") if d in PLUGIN_DRIVELINES])
         return
-    if a.one_cpu:
-        import os
-        os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
     if a.terrain_suite or a.soil:
         terrain_suite(a.seconds, a.repeat, soil=a.soil)
         return
