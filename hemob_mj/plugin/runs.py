@@ -575,19 +575,17 @@ class PluginSimulation(Simulation):
             place_window_maps(self.model, self)
 
 
-_sum = np.add.reduce        # a sum of a few numbers (ndarray.sum's Python wrapper costs as much)
-
-
 def _diverged(sim: PluginSimulation, warn0, dt: float):
     """SimulationDiverged where the steps went wrong, else None: MuJoCo's warnings beyond
     ``warn0`` (rows mode, as the kernel counts them; a reset of its data after a bad step is
     found after its stretch, :func:`_reset_in_stretch`), reported at the step's time as
     the kernel's STATUS_WARNING, a non-finite state (STATUS_STATE)."""
     d = sim.data
-    if warn0 is not None and int(_sum(sim._warnings)) > warn0:
+    if warn0 is not None and sum(sim._warnings.tolist()) > warn0:
         names = [mujoco.mjtWarning(w).name for w in range(len(d.warning)) if d.warning[w].number]
         return SimulationDiverged(d.time - dt, f"MuJoCo warning {', '.join(names)}")
-    if not math.isfinite(float(_sum(sim._qpos)) + float(_sum(sim._qvel))):
+    # a quick look (a sum of Python floats: no ufunc's call), then each number where it is not finite
+    if not math.isfinite(sum(sim._qpos.tolist()) + sum(sim._qvel.tolist())):
         if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
             return SimulationDiverged(d.time, "non-finite MuJoCo state")
     return None
