@@ -9,7 +9,8 @@ their Python objects are not called, their commands, estimates and state are the
 mapped into the kernel's S for the rows, the /adaptive channel and the controller object;
 not with a profile, where the kernel too calls them in Python),
 and Python orchestrates: the HE-PTU's u command once a control period from any other
-controller of the Simulation (as the kernel's Python path calls it), the lane keeping's steer
+controller of the Simulation (as the kernel's Python path calls it; a FixedRatio at the run's
+first instant only, as the kernel's compiled path: its u is the same at each), the lane keeping's steer
 onto the vehicle's two steer servos, or a steering's of the user's (called at each instant as
 the kernel's Python path calls it; the built-in controllers and the vectoring law then called
 in Python too, as the kernel does), a vectoring controller's of the user's two clutch torques
@@ -41,6 +42,7 @@ import numpy as np
 
 from hemob_mj.controllers.base import Measurement
 from hemob_mj.engine import kernel
+from hemob_mj.engine.bridge import _in_kernel
 from hemob_mj.engine.errors import ControllerFailed, SimulationDiverged
 from hemob_mj.engine.rows import quat_to_euler
 from hemob_mj.engine.sim import Simulation
@@ -348,7 +350,11 @@ class PluginSimulation(Simulation):
             d.ctrl[self._a_vstar] = float(p.profile(d.time))
         own_steer = self._own_steer = self._python_steers()
         a_tv = self._tv_actuators()
-        py_ctrl = self.controller is not None and not self._kctrl
+        # a u controller Python calls; a FixedRatio (whose class declares that the kernel runs
+        # it: the same u at every instant) at the run's first instant only, as the kernel's
+        # compiled path calls it (KernelBridge.run_rows), its u held after
+        py_ctrl = (self.controller is not None and not self._kctrl
+                   and (self.step_count == 0 or _in_kernel(self.controller) != "fixed"))
         meas = None
         if py_ctrl or own_steer or a_tv is not None:
             if self.step_count > 0:        # at the start the kernel's outputs as reset (zero)
