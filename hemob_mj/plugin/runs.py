@@ -487,7 +487,10 @@ class PluginSimulation(Simulation):
         stage = _RowStage(self, rows) if want_rows else None
         nsd = self._nsd
         warn0 = int(S[K.S_WARN0]) if want_rows else None
-        ring, ix, O = self._kring, self._kIX, self._kO
+        ring, O = self._kring, self._kO
+        # the kernel's parameters and indices, which the stops only read, as Python lists (an
+        # item of a list costs a third of an array's; the same numbers)
+        P_, ix = P.tolist(), self._kIX.tolist()
         dt = m.opt.timestep
         j = j0 = 0           # steps taken, and taken when the kernel arrays were last filled
         err, stopped = None, False
@@ -550,7 +553,7 @@ class PluginSimulation(Simulation):
                     t_row = d.time - dt
                     stage.put(self._nrows, t_row)
                     self._nrows += 1
-                    if _stage_stops(P, ix, S, O, sd, ring, t_row):
+                    if _stage_stops(P_, ix, S, O, sd, ring, t_row):
                         stopped = True
                         break
                     if self._nrows == rows.shape[0]:
