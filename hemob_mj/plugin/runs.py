@@ -17,11 +17,14 @@ in Python too, as the kernel does), a vectoring controller's of the user's two c
 onto the plugin's ``tv_left`` and ``tv_right`` actuators, and the log rows.
 
 :class:`PluginSimulation` is a :class:`Simulation` whose :meth:`run_rows` steps the plugin
-scene instead of the kernel, and fills the SAME log rows the kernel does (``kernel.stage_row``,
-its stops ``kernel.stage_stops``) from the plugin's outputs, its ``plugin_state`` and MuJoCo's
-own arrays (sensordata, xpos, xquat, xmat, qpos), written into the kernel's O and S arrays of
-the Simulation; so the run loop, its writer thread, the History, the log and the summary of
-:mod:`hemob_mj.engine.runner` are used unchanged.
+scene instead of the kernel, and fills the SAME log rows the kernel does (the columns of
+``kernel.row_layout``, which the kernel's ``stage_row`` writes a row at a time; here
+:class:`_RowStage` copies a row's state at its step and derives its chassis angles and /tf
+frames for a call's rows at once, by the same functions: ``rows.quat_to_euler`` and the kernel's
+``_tf_frames``; its stops ``kernel.stage_stops``) from the plugin's outputs, its
+``plugin_state`` and MuJoCo's own arrays (sensordata, xpos, xquat, xmat, qpos), written into
+the kernel's O and S arrays of the Simulation; so the run loop, its writer thread, the
+History, the log and the summary of :mod:`hemob_mj.engine.runner` are used unchanged.
 
 What the plugin does not output is computed here from the same quantities, in the kernel's
 operations: the input power ``t_in*omega0``, the brake's power ``|t_brake*omega_ring|``, the
