@@ -34,9 +34,6 @@ LIVE_BUFFERS = 2         # … with a live view, whose writer is paced: the step
                          # a block (0.5 s) ahead of the stream, the loss bound of a killed run
 SWITCH_INTERVAL = 2e-5   # s, GIL switch interval while a writer thread runs beside the kernel
 ENGINES = ("auto", "plugin", "kernel")   # run(engine=...): see make_simulation
-JSON_ROWS = 10           # rows whose JSON one pass of orjson, split and % makes: each of those C
-                         # calls holds the GIL throughout, which the stepping thread then waits
-                         # for as it returns from mj_step (a block's 50 rows at once: up to 0.4 ms)
 
 
 def make_simulation(engine: str, vehicle, terrain, driveline, protocol, controller=None, **kw) -> Simulation:
@@ -153,9 +150,8 @@ def _block_json(cols, driveline, tf) -> tuple[list, tuple, bool]:
     in the order the messages take them (each message's ``t`` repeated), go through one
     orjson pass (its float layout is the one of Python floats: shortest round trip, NaN as
     null), each /tf time stamp's text takes the place of a placeholder column, and they fill
-    :func:`_block_template` at once; ``JSON_ROWS`` rows at a time (the same bytes). Returns
-    the messages, the topics of a row and whether /adaptive is among them (the kernel's
-    adaptive controller, a DiagBlock)."""
+    :func:`_block_template` at once. Returns the messages, the topics of a row and whether
+    /adaptive is among them (the kernel's adaptive controller, a DiagBlock)."""
     from hemob_mj.io import foxglove as fg
     num = lambda v: np.asarray([math.nan if x is None else x for x in v], float) if isinstance(v, list) else v
     adaptive = isinstance(cols["diag"], DiagBlock)
@@ -167,16 +163,12 @@ def _block_json(cols, driveline, tf) -> tuple[list, tuple, bool]:
     for k in range(len(fg.FRAMES)):     # a frame: a column for its time stamp, its 7 numbers
         parts += [t, tf[:, 7 * k:7 * k + 7]]
     matrix = np.column_stack(parts)
-    width, stamps = matrix.shape[1], fg.stamp_texts(t)       # the numbers are row by row
-    texts, topics = [], _block_template(driveline, adaptive, 0)[1]
-    for a in range(0, len(t), JSON_ROWS):
-        part = matrix[a:a + JSON_ROWS]
-        numbers = orjson.dumps(part.ravel(), option=orjson.OPT_SERIALIZE_NUMPY)[1:-1].split(b",")
-        for k in range(len(fg.FRAMES)):
-            numbers[width - 8 * (len(fg.FRAMES) - k)::width] = stamps[a:a + JSON_ROWS]
-        template, topics = _block_template(driveline, adaptive, len(part))
-        texts += (template % tuple(numbers)).split(_SEP)
-    return texts, topics, adaptive
+    numbers = orjson.dumps(matrix.ravel(), option=orjson.OPT_SERIALIZE_NUMPY)[1:-1].split(b",")
+    width, texts = matrix.shape[1], fg.stamp_texts(t)       # the numbers are row by row
+    for k in range(len(fg.FRAMES)):
+        numbers[width - 8 * (len(fg.FRAMES) - k)::width] = texts
+    template, topics = _block_template(driveline, adaptive, len(t))
+    return (template % tuple(numbers)).split(_SEP), topics, adaptive
 
 
 def _tf_columns(sim, buf, n):
