@@ -238,6 +238,7 @@ class PluginSimulation(Simulation):
         # the shafts' (armature, dof), in their order (the shafts' power sum J*omega*alpha)
         self._shafts = [(float(j), int(dof)) for j, dof in zip(self.shaft_inertia, self.shaft_dofs)]
         self._own_steer = self._python_steers()
+        self._u_called = None               # the u controller _instant called last
         K = self._K
         self._o_pairs = [(self._hem + self._out[k][0], getattr(K, f), self._out[k][1])
                          for k, f in (_OUT_TO_O | (_OUT_TO_O_HEPTU if self.topology == "heptu" else {})).items()]
@@ -355,9 +356,11 @@ class PluginSimulation(Simulation):
         a_tv = self._tv_actuators()
         # a u controller Python calls; a FixedRatio (whose class declares that the kernel runs
         # it: the same u at every instant) at the run's first instant only, as the kernel's
-        # compiled path calls it (KernelBridge.run_rows), its u held after
+        # compiled path calls it (KernelBridge.run_rows), its u held after (called again
+        # where the Simulation was handed another one)
         py_ctrl = (self.controller is not None and not self._kctrl
-                   and (self.step_count == 0 or _in_kernel(self.controller) != "fixed"))
+                   and (self.step_count == 0 or self._u_called is not self.controller
+                        or _in_kernel(self.controller) != "fixed"))
         meas = None
         if py_ctrl or own_steer or a_tv is not None:
             if self.step_count > 0:        # at the start the kernel's outputs as reset (zero)
@@ -379,6 +382,7 @@ class PluginSimulation(Simulation):
             d.ctrl[a_tv[0]], d.ctrl[a_tv[1]] = self.tv_cmd
         if py_ctrl:
             self._apply_u_controller(meas)        # (the vectoring law, where built in, the plugin's)
+            self._u_called = self.controller
             diag = getattr(self.controller, "diagnostics", None)
             if diag is not None:
                 self._row_diag.append((self._nrows, diag()))
