@@ -148,6 +148,14 @@ class _RowStage:
         self.kO, self.kS = sim._kO, sim._kS
         self.d_sd, self.d_qpos = d.sensordata[:nsd], d.qpos
         self.d_xpos, self.d_xquat, self.d_xmat = d.xpos, d.xquat, d.xmat
+        self.qvel_step = np.empty(sim.model.nv)      # qvel before a row's step (the shafts' power)
+        # the stops' inputs: the kernel's parameters and indices, which they only read, as
+        # Python lists (an item of a list costs a third of an array's; the same numbers)
+        self.stop_args = (sim._kP.tolist(), sim._kIX.tolist(), sim._kS, sim._kO, d.sensordata, sim._kring)
+
+    def stops(self, t_row: float) -> bool:
+        """The kernel's stops at the row just put (``kernel.stage_stops``): whether the rows stop."""
+        return _stage_stops(*self.stop_args, t_row)
 
     def put(self, i: int, t_row: float) -> None:
         """Row ``i``: the state of the step just taken (O and S filled from it)."""
@@ -234,11 +242,9 @@ class PluginSimulation(Simulation):
         self._a_u = act.get("u_hept")
         self._a_vstar = act.get("v_star")
         self._t_in = p.profile if drive == "torque" else None       # T_in(t), at each step
-        self._heptu = self.topology == "heptu"
         # the shafts' (armature, dof), in their order (the shafts' power sum J*omega*alpha)
         self._shafts = [(float(j), int(dof)) for j, dof in zip(self.shaft_inertia, self.shaft_dofs)]
-        self._own_steer = self._python_steers()
-        self._u_called = None               # the u controller _instant called last
+        self._own_steer, self._u_called = self._python_steers(), None    # (_u_due's last call's)
         K = self._K
         self._o_pairs = [(self._hem + self._out[k][0], getattr(K, f), self._out[k][1])
                          for k, f in (_OUT_TO_O | (_OUT_TO_O_HEPTU if self.topology == "heptu" else {})).items()]
@@ -300,20 +306,18 @@ class PluginSimulation(Simulation):
     # ------------------------------------------------------------------ the kernel's arrays
     def _fill_kernel(self, qvel_step=None, store=True):
         """The plugin's outputs and state of the step just taken into the kernel's O and S
-        (the fields the log rows, the stops, the summary and the Measurement read); with
-        ``store`` the built-in controller's state into its object too (run_rows leaves that to
-        its end: only Python outside it reads the object)."""
+        (the fields the log rows, the stops, the summary and the Measurement read); ``store``:
+        the built-in controller's into its object too (run_rows' rows leave it to its end)."""
         K, O, S, d = self._K, self._kO, self._kS, self.data
         sd = d.sensordata
         O[self._o_to] = sd[self._o_from]          # the outputs and the wheel centres
         S[self._s_to] = d.plugin_state[self._s_from]
         O[K.O_PIN] = O[K.O_TIN] * O[K.O_W0]
-        if self._heptu:
+        if self.topology == "heptu":
             O[K.O_PBRK] = abs(O[K.O_TBRK] * O[K.O_WRING])
             S[K.S_UMEAS] = sd[self._o_umeas]
         if qvel_step is not None:      # sum J*omega*alpha over the shafts, in their order
-            qacc = d.qacc
-            ps_ = 0.0
+            ps_, qacc = 0.0, d.qacc
             for inertia, dof in self._shafts:
                 ps_ += inertia * qvel_step[dof] * qacc[dof]
             O[K.O_PSHAFT] = ps_
@@ -321,11 +325,10 @@ class PluginSimulation(Simulation):
         if self._own_steer:       # the user's steering's angle (the kernel's S_STEER)
             S[K.S_STEER] = self.steer_cmd
         S[K.S_BRK_T] = S[K.S_BRK_TGT] = math.nan
-        if self._kctrl:      # its u command and state (S_UCMD among them) into the controller
-            if store:
-                self._kctrl_store()
-        else:
+        if not self._kctrl:
             S[K.S_UCMD] = self.u_cmd if self.u_cmd is not None else 1.0
+        elif store:      # its u command and state (S_UCMD among them) into the controller
+            self._kctrl_store()
         if self._tv_in:
             self.tv_cmd = (float(S[K.S_TV_CMD]), float(S[K.S_TV_CMD + 1]))
         self._dirty = True
@@ -354,13 +357,7 @@ class PluginSimulation(Simulation):
             d.ctrl[self._a_vstar] = float(p.profile(d.time))
         own_steer = self._own_steer = self._python_steers()
         a_tv = self._tv_actuators()
-        # a u controller Python calls; a FixedRatio (whose class declares that the kernel runs
-        # it: the same u at every instant) at the run's first instant only, as the kernel's
-        # compiled path calls it (KernelBridge.run_rows), its u held after (called again
-        # where the Simulation was handed another one)
-        py_ctrl = (self.controller is not None and not self._kctrl
-                   and (self.step_count == 0 or self._u_called is not self.controller
-                        or _in_kernel(self.controller) != "fixed"))
+        py_ctrl = _u_due(self)
         meas = None
         if py_ctrl or own_steer or a_tv is not None:
             if self.step_count > 0:        # at the start the kernel's outputs as reset (zero)
@@ -492,16 +489,10 @@ class PluginSimulation(Simulation):
         base = int(P[K.P_ROW_BASE])
         want_rows = rows.shape[0] > 0
         stage = _RowStage(self, rows) if want_rows else None
-        nsd = self._nsd
         warn0 = int(S[K.S_WARN0]) if want_rows else None
-        ring, O = self._kring, self._kO
-        # the kernel's parameters and indices, which the stops only read, as Python lists (an
-        # item of a list costs a third of an array's; the same numbers)
-        P_, ix = P.tolist(), self._kIX.tolist()
         dt = m.opt.timestep
         j = j0 = 0           # steps taken, and taken when the kernel arrays were last filled
         err, stopped = None, False
-        sd, qvel = d.sensordata, d.qvel
         t_in = self._t_in
         windowed = self.terrain.window is not None
         look_every_step = t_in is not None
@@ -514,9 +505,6 @@ class PluginSimulation(Simulation):
             if getattr(self, "_saved_of", None) is not m:
                 self._saved, self._saved_of = np.empty(mujoco.mj_stateSize(m, spec)), m
             saved = self._saved
-            if getattr(self, "_qvel_step_of", None) is not m:
-                self._qvel_step, self._qvel_step_of = np.empty(m.nv), m
-            qvel_step = self._qvel_step
         try:
             while j < n:
                 s = self.step_count
@@ -536,7 +524,7 @@ class PluginSimulation(Simulation):
                     k = 1
                     d.ctrl[self._a_drive] = t_in(d.time)
                 if row_step:
-                    qvel_step[:] = qvel
+                    stage.qvel_step[:] = d.qvel
                 t0 = d.time
                 if want_rows:
                     mujoco.mj_getState(m, d, saved, spec)
@@ -555,12 +543,12 @@ class PluginSimulation(Simulation):
                     if err is not None:
                         break
                 if row_step:
-                    self._fill_kernel(qvel_step, store=False)
+                    self._fill_kernel(stage.qvel_step, store=False)
                     j0 = j
                     t_row = d.time - dt
                     stage.put(self._nrows, t_row)
                     self._nrows += 1
-                    if _stage_stops(P_, ix, S, O, sd, ring, t_row):
+                    if stage.stops(t_row):
                         stopped = True
                         break
                     if self._nrows == rows.shape[0]:
@@ -589,6 +577,17 @@ class PluginSimulation(Simulation):
         if self._follow_window():
             from hemob_mj.plugin.scene import place_window_maps
             place_window_maps(self.model, self)
+
+
+def _u_due(sim: PluginSimulation) -> bool:
+    """Whether Python calls the Simulation's u controller at this instant: one not run by the
+    plugin; a FixedRatio (whose class declares that the kernel runs it: the same u at every
+    instant) at the run's first instant only, as the kernel's compiled path calls it
+    (KernelBridge.run_rows), its u held after (and again where the Simulation was handed
+    another one)."""
+    c = sim.controller
+    return (c is not None and not sim._kctrl
+            and (sim.step_count == 0 or sim._u_called is not c or _in_kernel(c) != "fixed"))
 
 
 def _diverged(sim: PluginSimulation, warn0, dt: float):
