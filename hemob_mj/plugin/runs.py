@@ -9,18 +9,22 @@ their Python objects are not called, their commands, estimates and state are the
 mapped into the kernel's S for the rows, the /adaptive channel and the controller object;
 not with a profile, where the kernel too calls them in Python),
 and Python orchestrates: the HE-PTU's u command once a control period from any other
-controller of the Simulation (as the kernel's Python path calls it), the lane keeping's steer
+controller of the Simulation (as the kernel's Python path calls it; a FixedRatio at the run's
+first instant only, as the kernel's compiled path: its u is the same at each), the lane keeping's steer
 onto the vehicle's two steer servos, or a steering's of the user's (called at each instant as
 the kernel's Python path calls it; the built-in controllers and the vectoring law then called
 in Python too, as the kernel does), a vectoring controller's of the user's two clutch torques
 onto the plugin's ``tv_left`` and ``tv_right`` actuators, and the log rows.
 
 :class:`PluginSimulation` is a :class:`Simulation` whose :meth:`run_rows` steps the plugin
-scene instead of the kernel, and fills the SAME log rows the kernel does (``kernel.stage_row``,
-its stops ``kernel.stage_stops``) from the plugin's outputs, its ``plugin_state`` and MuJoCo's
-own arrays (sensordata, xpos, xquat, xmat, qpos), written into the kernel's O and S arrays of
-the Simulation; so the run loop, its writer thread, the History, the log and the summary of
-:mod:`hemob_mj.engine.runner` are used unchanged.
+scene instead of the kernel, and fills the SAME log rows the kernel does (the columns of
+``kernel.row_layout``, which the kernel's ``stage_row`` writes a row at a time; here
+:class:`_RowStage` copies a row's state at its step and derives its chassis angles and /tf
+frames for a call's rows at once, by the same functions: ``rows.quat_to_euler`` and the kernel's
+``_tf_frames``; its stops ``kernel.stage_stops``) from the plugin's outputs, its
+``plugin_state`` and MuJoCo's own arrays (sensordata, xpos, xquat, xmat, qpos), written into
+the kernel's O and S arrays of the Simulation; so the run loop, its writer thread, the
+History, the log and the summary of :mod:`hemob_mj.engine.runner` are used unchanged.
 
 What the plugin does not output is computed here from the same quantities, in the kernel's
 operations: the input power ``t_in*omega0``, the brake's power ``|t_brake*omega_ring|``, the
@@ -41,14 +45,15 @@ import numpy as np
 
 from hemob_mj.controllers.base import Measurement
 from hemob_mj.engine import kernel
+from hemob_mj.engine.bridge import _in_kernel
 from hemob_mj.engine.errors import ControllerFailed, SimulationDiverged
 from hemob_mj.engine.rows import quat_to_euler
 from hemob_mj.engine.sim import Simulation
 from hemob_mj.jitcache import plain
 
-# the kernel's row and its stops, the same functions, run as Python (the kernel never steps
-# here: nothing is compiled for a plugin run)
-_stage_row, _stage_stops = plain(kernel.stage_row), plain(kernel.stage_stops)
+# the kernel's stops at a row and its /tf frames, the same functions, run as Python (the kernel
+# never steps here: nothing is compiled for a plugin run)
+_stage_stops, _tf_frames = plain(kernel.stage_stops), plain(kernel._tf_frames)
 
 # the plugin's outputs (layout("outputs")) and the kernel's O fields of the same quantity
 _OUT_TO_O = {"f_x": "O_FX", "f_y": "O_FY", "r_x": "O_RX", "r_z": "O_RZ", "v_x": "O_VX", "omega": "O_OMEGA",
@@ -103,6 +108,76 @@ def _stretch(s: int, most: int, csteps: int, lsteps: int, base: int | None) -> t
         return min(k, lsteps - s % lsteps), False
     r = (base - s) % lsteps            # steps before the next row's
     return (1, True) if r == 0 else (min(k, r), False)
+
+
+def _columns(rows: np.ndarray, a: int, b: int, *shape) -> np.ndarray:
+    """The columns a:b of every row of ``rows`` as an array of ``shape`` a row (a view)."""
+    v = rows[:, a:b].view()
+    v.shape = (rows.shape[0], *shape)       # raises where it could not be a view
+    return v
+
+
+class _RowStage:
+    """The log rows of a :meth:`PluginSimulation.run_rows` call, the kernel's ``stage_row``'s
+    columns (``kernel.row_layout``) in two passes. At a row (:meth:`put`), what changes with
+    the state is copied: time, commands, V_x, sensordata, the /tf bodies' xpos, xquat and
+    xmat, O, S and (where the rows have room) qpos. At the call's end (:meth:`finish`), what
+    the copies give, for all of its rows at once: the chassis angles (rows.quat_to_euler of
+    each row's chassis quaternion: the kernel's formulas) and the /tf frames (the kernel's
+    ``_tf_frames`` run over the rows' own xpos, xquat and xmat columns, one numpy operation
+    for each of its scalar ones, which are each row's, so the same numbers)."""
+
+    def __init__(self, sim, rows: np.ndarray):
+        K, lay = sim._K, sim.row_cols
+        nsd, nb = sim._nsd, len(sim._tf_bodies)
+        self.rows, self.K, self.nb = rows, K, nb
+        self.tfb = sim._tf_bodies.astype(np.int64)
+        self.cq = [K.R_SD + int(c) for c in sim.s_cquat]      # the chassis quaternion's columns
+        self.tf = lay["tf"]
+        self.sd = _columns(rows, K.R_SD, K.R_SD + nsd, nsd)
+        self.xpos = _columns(rows, lay["xpos"], lay["xquat"], nb, 3)
+        self.xquat = _columns(rows, lay["xquat"], lay["xmat"], nb, 4)
+        self.xmat = _columns(rows, lay["xmat"], lay["O"], nb, 9)
+        self.O = _columns(rows, lay["O"], lay["S"], K.O_SIZE)
+        self.S = _columns(rows, lay["S"], lay["S"] + K.S_SIZE, K.S_SIZE)
+        nq = sim.model.nq
+        room = rows.shape[1] >= lay["qpos"] + nq
+        self.qpos = _columns(rows, lay["qpos"], lay["qpos"] + nq, nq) if room else None
+        # what a row copies: the kernel's O and S, and views of the plugin's data
+        d = sim.data
+        self.kO, self.kS = sim._kO, sim._kS
+        self.d_sd, self.d_qpos = d.sensordata[:nsd], d.qpos
+        self.d_xpos, self.d_xquat, self.d_xmat = d.xpos, d.xquat, d.xmat
+        self.qvel_step = np.empty(sim.model.nv)      # qvel before a row's step (the shafts' power)
+        # the stops' inputs: the kernel's parameters and indices, which they only read, as
+        # Python lists (an item of a list costs a third of an array's; the same numbers)
+        self.stop_args = (sim._kP.tolist(), sim._kIX.tolist(), sim._kS, sim._kO, d.sensordata, sim._kring)
+
+    def stops(self, t_row: float) -> bool:
+        """The kernel's stops at the row just put (``kernel.stage_stops``): whether the rows stop."""
+        return _stage_stops(*self.stop_args, t_row)
+
+    def put(self, i: int, t_row: float) -> None:
+        """Row ``i``: the state of the step just taken (O and S filled from it)."""
+        K, r, tfb, O, S = self.K, self.rows[i], self.tfb, self.kO, self.kS
+        r[K.R_T] = t_row
+        r[K.R_UCMD], r[K.R_W0CMD], r[K.R_STEER] = S[K.S_UCMD], S[K.S_W0CMD], S[K.S_STEER]
+        r[K.R_VX] = O[K.O_CVX]
+        self.sd[i] = self.d_sd
+        self.xpos[i], self.xquat[i], self.xmat[i] = self.d_xpos[tfb], self.d_xquat[tfb], self.d_xmat[tfb]
+        self.O[i], self.S[i] = O, S
+        if self.qpos is not None:
+            self.qpos[i] = self.d_qpos
+
+    def finish(self, a: int, b: int) -> None:
+        """Rows a:b's chassis angles and /tf frames, from their copies."""
+        if b <= a:
+            return
+        K, block = self.K, self.rows[a:b]
+        assert (K.R_ROLL, K.R_PITCH, K.R_YAW) == (4, 5, 6)
+        block[:, K.R_ROLL:K.R_YAW + 1] = [quat_to_euler(q) for q in block[:, self.cq].tolist()]
+        ax = lambda x: x[a:b].transpose(1, 2, 0)        # (bodies, numbers, rows)
+        _tf_frames(np.arange(self.nb), ax(self.xpos), ax(self.xquat), ax(self.xmat), block.T, self.tf)
 
 
 class PluginSimulation(Simulation):
@@ -167,6 +242,9 @@ class PluginSimulation(Simulation):
         self._a_u = act.get("u_hept")
         self._a_vstar = act.get("v_star")
         self._t_in = p.profile if drive == "torque" else None       # T_in(t), at each step
+        # the shafts' (armature, dof), in their order (the shafts' power sum J*omega*alpha)
+        self._shafts = [(float(j), int(dof)) for j, dof in zip(self.shaft_inertia, self.shaft_dofs)]
+        self._own_steer, self._u_called = self._python_steers(), None    # (_u_due's last call's)
         K = self._K
         self._o_pairs = [(self._hem + self._out[k][0], getattr(K, f), self._out[k][1])
                          for k, f in (_OUT_TO_O | (_OUT_TO_O_HEPTU if self.topology == "heptu" else {})).items()]
@@ -222,34 +300,35 @@ class PluginSimulation(Simulation):
         mujoco.mj_forward(pm, pd)        # its sensors at the start (side-effect free: a test)
         self.model, self.data = pm, pd
         self._warnings = pd.warning.number          # a view: MuJoCo's warning counts
+        self._qpos, self._qvel = pd.qpos, pd.qvel     # views (the finite state's check)
         self._ctrl_set = False
 
     # ------------------------------------------------------------------ the kernel's arrays
-    def _fill_kernel(self, qvel_step=None):
+    def _fill_kernel(self, qvel_step=None, store=True):
         """The plugin's outputs and state of the step just taken into the kernel's O and S
-        (the fields the log rows, the stops, the summary and the Measurement read)."""
+        (the fields the log rows, the stops, the summary and the Measurement read); ``store``:
+        the built-in controller's into its object too (run_rows' rows leave it to its end)."""
         K, O, S, d = self._K, self._kO, self._kS, self.data
-        sd, ps = d.sensordata, d.plugin_state
+        sd = d.sensordata
         O[self._o_to] = sd[self._o_from]          # the outputs and the wheel centres
-        S[self._s_to] = ps[self._s_from]
+        S[self._s_to] = d.plugin_state[self._s_from]
         O[K.O_PIN] = O[K.O_TIN] * O[K.O_W0]
         if self.topology == "heptu":
             O[K.O_PBRK] = abs(O[K.O_TBRK] * O[K.O_WRING])
             S[K.S_UMEAS] = sd[self._o_umeas]
-        if qvel_step is not None:
-            ps_ = 0.0
-            for j in range(3):
-                dof = self.shaft_dofs[j]
-                ps_ += self.shaft_inertia[j] * qvel_step[dof] * d.qacc[dof]
+        if qvel_step is not None:      # sum J*omega*alpha over the shafts, in their order
+            ps_, qacc = 0.0, d.qacc
+            for inertia, dof in self._shafts:
+                ps_ += inertia * qvel_step[dof] * qacc[dof]
             O[K.O_PSHAFT] = ps_
         S[K.S_GOV_T] = O[K.O_TIN]
-        if self._python_steers():       # the user's steering's angle (the kernel's S_STEER)
+        if self._own_steer:       # the user's steering's angle (the kernel's S_STEER)
             S[K.S_STEER] = self.steer_cmd
         S[K.S_BRK_T] = S[K.S_BRK_TGT] = math.nan
-        if self._kctrl:      # its u command and state (S_UCMD among them) into the controller
-            self._kctrl_store()
-        else:
+        if not self._kctrl:
             S[K.S_UCMD] = self.u_cmd if self.u_cmd is not None else 1.0
+        elif store:      # its u command and state (S_UCMD among them) into the controller
+            self._kctrl_store()
         if self._tv_in:
             self.tv_cmd = (float(S[K.S_TV_CMD]), float(S[K.S_TV_CMD + 1]))
         self._dirty = True
@@ -276,9 +355,9 @@ class PluginSimulation(Simulation):
             self._ctrl_set = True
         if self._a_vstar is not None:      # V*(t) of this instant (Simulation._measure's)
             d.ctrl[self._a_vstar] = float(p.profile(d.time))
-        own_steer = self._python_steers()
+        own_steer = self._own_steer = self._python_steers()
         a_tv = self._tv_actuators()
-        py_ctrl = self.controller is not None and not self._kctrl
+        py_ctrl = _u_due(self)
         meas = None
         if py_ctrl or own_steer or a_tv is not None:
             if self.step_count > 0:        # at the start the kernel's outputs as reset (zero)
@@ -300,6 +379,7 @@ class PluginSimulation(Simulation):
             d.ctrl[a_tv[0]], d.ctrl[a_tv[1]] = self.tv_cmd
         if py_ctrl:
             self._apply_u_controller(meas)        # (the vectoring law, where built in, the plugin's)
+            self._u_called = self.controller
             diag = getattr(self.controller, "diagnostics", None)
             if diag is not None:
                 self._row_diag.append((self._nrows, diag()))
@@ -404,17 +484,15 @@ class PluginSimulation(Simulation):
         m, d = self.model, self.data
         self._row_diag = []
         self._nrows = 0
+        self._own_steer = self._python_steers()
         csteps, lsteps = self.control_steps, self.log_steps
         base = int(P[K.P_ROW_BASE])
         want_rows = rows.shape[0] > 0
-        nsd = self._nsd
-        tfb = self._tf_bodies.astype(np.int64)
+        stage = _RowStage(self, rows) if want_rows else None
         warn0 = int(S[K.S_WARN0]) if want_rows else None
-        ring, ix, O = self._kring, self._kIX, self._kO
         dt = m.opt.timestep
         j = j0 = 0           # steps taken, and taken when the kernel arrays were last filled
         err, stopped = None, False
-        sd = d.sensordata
         t_in = self._t_in
         windowed = self.terrain.window is not None
         look_every_step = t_in is not None
@@ -445,7 +523,8 @@ class PluginSimulation(Simulation):
                 if t_in is not None:     # the torque protocol: T_in(t) at each step's time (S_TCMD)
                     k = 1
                     d.ctrl[self._a_drive] = t_in(d.time)
-                qvel_step = d.qvel.copy() if row_step else None
+                if row_step:
+                    stage.qvel_step[:] = d.qvel
                 t0 = d.time
                 if want_rows:
                     mujoco.mj_getState(m, d, saved, spec)
@@ -464,13 +543,12 @@ class PluginSimulation(Simulation):
                     if err is not None:
                         break
                 if row_step:
-                    self._fill_kernel(qvel_step)
+                    self._fill_kernel(stage.qvel_step, store=False)
                     j0 = j
                     t_row = d.time - dt
-                    _stage_row(P, ix, S, O, sd[:nsd], rows[self._nrows], t_row, tfb,
-                                d.xpos, d.xquat, d.xmat, d.qpos)
+                    stage.put(self._nrows, t_row)
                     self._nrows += 1
-                    if _stage_stops(P, ix, S, O, sd, ring, t_row):
+                    if stage.stops(t_row):
                         stopped = True
                         break
                     if self._nrows == rows.shape[0]:
@@ -480,6 +558,10 @@ class PluginSimulation(Simulation):
                 self._fill_kernel()
             elif isinstance(err, ControllerFailed):
                 self._fill_summary()         # every step taken (the state is sound)
+            if self._kctrl and self._nrows:
+                self._kctrl_store()          # the rows' fills left it to here
+        if want_rows:
+            stage.finish(0, self._nrows)
         if windowed and not want_rows and err is None and not stopped:
             self._plugin_follow_window()             # as the kernel's _advance ends
         return self._nrows, stopped or err is not None, err
@@ -497,16 +579,28 @@ class PluginSimulation(Simulation):
             place_window_maps(self.model, self)
 
 
+def _u_due(sim: PluginSimulation) -> bool:
+    """Whether Python calls the Simulation's u controller at this instant: one not run by the
+    plugin; a FixedRatio (whose class declares that the kernel runs it: the same u at every
+    instant) at the run's first instant only, as the kernel's compiled path calls it
+    (KernelBridge.run_rows), its u held after (and again where the Simulation was handed
+    another one)."""
+    c = sim.controller
+    return (c is not None and not sim._kctrl
+            and (sim.step_count == 0 or sim._u_called is not c or _in_kernel(c) != "fixed"))
+
+
 def _diverged(sim: PluginSimulation, warn0, dt: float):
     """SimulationDiverged where the steps went wrong, else None: MuJoCo's warnings beyond
     ``warn0`` (rows mode, as the kernel counts them; a reset of its data after a bad step is
     found after its stretch, :func:`_reset_in_stretch`), reported at the step's time as
     the kernel's STATUS_WARNING, a non-finite state (STATUS_STATE)."""
     d = sim.data
-    if warn0 is not None and int(sim._warnings.sum()) > warn0:
+    if warn0 is not None and sum(sim._warnings.tolist()) > warn0:
         names = [mujoco.mjtWarning(w).name for w in range(len(d.warning)) if d.warning[w].number]
         return SimulationDiverged(d.time - dt, f"MuJoCo warning {', '.join(names)}")
-    if not math.isfinite(float(d.qpos.sum()) + float(d.qvel.sum())):
+    # a quick look (a sum of Python floats: no ufunc's call), then each number where it is not finite
+    if not math.isfinite(sum(sim._qpos.tolist()) + sum(sim._qvel.tolist())):
         if not (np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()):
             return SimulationDiverged(d.time, "non-finite MuJoCo state")
     return None
