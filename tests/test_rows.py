@@ -25,11 +25,9 @@ V = load_vehicle()
 SOIL = Terrain(preset_scenario("soil", seed=3))
 # the default engine (the plugin), and the kernel where numba is installed
 ENGINES = ["auto", pytest.param("kernel", marks=pytest.mark.kernel)]
-# the comparisons of the row loop with the block loop: the kernel's for now. On the plugin the
-# row loop's steps (PluginSimulation.run_steps) leave out["p_shafts"] (the kernel's O_PSHAFT)
-# at 0, where its block loop's rows have the shafts' power: every other column, the summary
-# and the stops agree. Back to ENGINES once run_steps fills it.
-ROW_LOOP_ENGINES = [pytest.param("kernel", marks=pytest.mark.kernel)]
+# the comparisons of the row loop with the block loop, on both (the plugin's run_steps fills
+# out["p_shafts"] from its last step's qvel, as its block loop's rows do)
+ROW_LOOP_ENGINES = ENGINES
 
 
 def _plugin_param(sim, name: str) -> float:

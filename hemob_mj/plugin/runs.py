@@ -98,14 +98,16 @@ def check_supported(sim: Simulation) -> None:
         raise EngineUnsupported(f"--engine plugin: {why} ({sim.driveline}); use --engine kernel or auto", why)
 
 
-def _stretch(s: int, most: int, csteps: int, lsteps: int, base: int | None) -> tuple[int, bool]:
+def _stretch(s: int, most: int, csteps: int, lsteps: int, base: int | None, last: int = 0) -> tuple[int, bool]:
     """(steps, whether its step is a log row's) of the stretch from step ``s``, at most
     ``most``: up to the next control instant, and the next log row's step (a stretch of its
     own: its qvel before the step is the row's; ``base`` the rows' first step), or without
-    rows (``base`` None) the next check, every ``lsteps``."""
+    rows (``base`` None) the next check, every ``lsteps``, and the call's last step (``last``
+    steps left) a stretch of its own: its qvel before it gives the shafts' power of ``out``."""
     k = min(most, csteps - s % csteps)
     if base is None:
-        return min(k, lsteps - s % lsteps), False
+        k = min(k, lsteps - s % lsteps)
+        return (k - 1 if k == last > 1 else k), False
     r = (base - s) % lsteps            # steps before the next row's
     return (1, True) if r == 0 else (min(k, r), False)
 
@@ -492,7 +494,7 @@ class PluginSimulation(Simulation):
         warn0 = int(S[K.S_WARN0]) if want_rows else None
         dt = m.opt.timestep
         j = j0 = 0           # steps taken, and taken when the kernel arrays were last filled
-        err, stopped = None, False
+        err, stopped, qv_last = None, False, None
         t_in = self._t_in
         windowed = self.terrain.window is not None
         look_every_step = t_in is not None
@@ -519,12 +521,14 @@ class PluginSimulation(Simulation):
                         err = e
                         break
                 k, row_step = _stretch(s, min(n - j, cut, max(win_left, 1) if windowed else n), csteps,
-                                       lsteps, base if want_rows else None)
+                                       lsteps, base if want_rows else None, n - j)
                 if t_in is not None:     # the torque protocol: T_in(t) at each step's time (S_TCMD)
                     k = 1
                     d.ctrl[self._a_drive] = t_in(d.time)
                 if row_step:
                     stage.qvel_step[:] = d.qvel
+                elif k == n - j and not want_rows:      # the call's last step (its own stretch)
+                    qv_last = d.qvel.copy()
                 t0 = d.time
                 if want_rows:
                     mujoco.mj_getState(m, d, saved, spec)
@@ -555,7 +559,7 @@ class PluginSimulation(Simulation):
                         break
         finally:
             if j > j0 and err is None:
-                self._fill_kernel()
+                self._fill_kernel(qv_last if j == n else None)
             elif isinstance(err, ControllerFailed):
                 self._fill_summary()         # every step taken (the state is sound)
             if self._kctrl and self._nrows:
