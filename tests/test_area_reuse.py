@@ -66,7 +66,7 @@ def test_a_shared_scene_with_another_terrain_equals_the_scene_compiled_for_it(dr
             "bvh_aabb"} <= _differ(a, b)
 
 
-def _result(sim_args, models, engine="kernel"):
+def _result(sim_args, models, engine="auto"):
     sc, d, dur = sim_args
     T = Terrain(scenario_from_dict(sc), track=V.geometry.track)
     prot = Protocol("speed", 4.0)
@@ -113,7 +113,7 @@ def test_a_sweep_task_shares_its_workers_scenes_and_gives_the_fresh_runs_result(
             "vehicle": None, "controller": None, "log_dir": None}
     first, again = sweep.run_task(task), sweep.run_task(task)
     assert sweep._MODELS.hits >= 1
-    res, _ = _result((sc, "non-optimized", 4.0), None, engine="auto")      # as a sweep's runs
+    res, _ = _result((sc, "non-optimized", 4.0), None)      # as a sweep's runs (auto: the plugin)
     assert first["summary"]["engine"] == "plugin"
     for r in (first, again):
         s = dict(r["summary"])

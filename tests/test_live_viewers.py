@@ -197,12 +197,13 @@ def assert_same_scene(live, whole):
 
 @pytest.fixture(scope="module")
 def route_sim():
-    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.engine.runner import make_simulation
+    from hemob_mj.engine.sim import Protocol
     from hemob_mj.inputs.vehicle import load_vehicle
     from hemob_mj.physics.terrain import Terrain, load_scenario
     v = load_vehicle()
-    return Simulation(v, Terrain(load_scenario(ROUTE), track=v.geometry.track), "conventional",
-                      Protocol("speed", 8.0))
+    return make_simulation("auto", v, Terrain(load_scenario(ROUTE), track=v.geometry.track), "conventional",
+                           Protocol("speed", 8.0))
 
 
 @pytest.mark.parametrize("max_bytes", [None, 8 * 1024])

@@ -1,5 +1,5 @@
 """Soils set by ``[[patch]]`` (docs/reference/files.md, [soil]): the patch's soil written into the terrain's
-maps at its nodes, the kernel's soil stage finding it under a wheel, Eq. 15 ground untouched
+maps at its nodes, the engine's soil stage finding it under a wheel, Eq. 15 ground untouched
 around it, and a bad soil name refused naming ``patch[i].soil``."""
 from __future__ import annotations
 

@@ -79,9 +79,12 @@ def _obs_excess(a, b):
 
 
 @pytest.mark.parametrize("terrain,protocol,axle", [("soil", "speed", None), ("meadow", "power", "torsen")])
-def test_the_plugin_env_is_the_kernel_env_to_rounding(terrain, protocol, axle):
+# the reference env: the kernel's, and the default engine's (a PluginSimulation stepped from Python)
+@pytest.mark.parametrize("ref", [pytest.param("kernel", marks=pytest.mark.kernel), "auto"])
+def test_the_plugin_env_is_the_kernel_env_to_rounding(terrain, protocol, axle, ref):
     """300 action periods (6000 physics steps) of HeptuEnv(engine="plugin") against the
-    kernel's env under the same seed and actions. The plugin's step is the kernel's to
+    kernel's env (and the default engine's, a PluginSimulation stepped from Python, held the
+    same) under the same seed and actions. The plugin's step is the kernel's to
     1e-12 (tests/test_plugin_scene.py: from the same state, one step each); over 6000 steps
     that rounding grows chaotically only where the dynamics amplifies it, and here measures
     1e-13 in the rewards and x: so the float64 rewards and infos within 1e-9 (relative,
@@ -89,7 +92,7 @@ def test_the_plugin_env_is_the_kernel_env_to_rounding(terrain, protocol, axle):
     each value (values a rounding apart round to neighbouring float32s; the float32 step
     of a value near 0 is far below 1e-9). Reset, terminations and truncations equal."""
     kw = dict(terrain=terrain, duration=10.0, protocol=protocol, rear_axle=axle)
-    ek, ep = HeptuEnv(**kw), HeptuEnv(engine="plugin", **kw)
+    ek, ep = HeptuEnv(engine=ref, **kw), HeptuEnv(engine="plugin", **kw)
     (ok, ik), (op, ip) = ek.reset(seed=3), ep.reset(seed=3)       # the first instant: the same code
     assert np.array_equal(ok, op) and ik == ip
     assert ip["driveline"] == ("agent" if axle is None else "agent+torsen-rear")
@@ -139,6 +142,7 @@ def test_what_the_plugin_engine_refuses():
 
 @pytest.mark.parametrize("driveline", ["conventional", "non-optimized", "optimized", "adaptive", "lsd",
                                        "vectoring", "part-time"])
+@pytest.mark.kernel         # the plugin env held to the kernel's
 def test_a_built_in_driveline_on_the_plugin_env_is_the_kernel_envs_run(driveline):
     """driveline= a built-in name: the plugin scene runs that driveline (its differentials,
     vectoring law, built-in controller; the non-optimized HE-PTU at its fixed ratio) and the
