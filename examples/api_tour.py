@@ -14,8 +14,8 @@ from hemob_mj.controllers.base import Command
 
 from hemob_mj.io.log import read_log
 from hemob_mj.physics.quasistatic import Gearing, WheelTerrain, max_total_force, solve
-from hemob_mj.engine.runner import run
-from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.engine.runner import make_simulation, run
+from hemob_mj.engine.sim import Protocol
 from hemob_mj.engine.task import U_MEASURED_MIN_SPEED, u_measured_mask
 from hemob_mj.physics.terrain import Terrain, preset_scenario, scenario_from_dict
 from hemob_mj.inputs.vehicle import load_vehicle, replace
@@ -53,8 +53,10 @@ def main(out: Path, duration: float) -> dict:
     h, dhdx, dhdy, mu, k, f_r = ice.sample(np.array([10.0, 20.0]), np.array([0.9, 0.9]))
     print(f"terrain queries at x = 10, 20 m on the left track: μ_px = {mu}, height = {h.round(3)}")
 
-    # 3. a simulation stepped by hand: physics every 1 ms, controllers every 20 ms
-    sim = Simulation(v, soil, "optimized", Protocol("speed", 6.0))
+    # 3. a simulation stepped by hand: physics every 1 ms, controllers every 20 ms (on the
+    # default engine, MuJoCo's mj_step with hemob's engine plugin; Simulation(...) is the older
+    # numba kernel's, the optional extra "kernel")
+    sim = make_simulation("auto", v, soil, "optimized", Protocol("speed", 6.0))
     sim.run_steps(2000)
     ind = sim.indices()
     print(f"after {sim.data.time:.2f} s: V_x {sim.chassis_state()[2]:.2f} m/s, η_vmp {ind['eta_vmp']:.3f}, "

@@ -20,8 +20,6 @@ def load(name):
     return mod
 
 
-# examples/api_tour.py builds the kernel's Simulation itself (sim.run_steps): the kernel's steps
-@pytest.mark.kernel
 def test_api_tour(tmp_path, capsys):
     res = load("api_tour").main(tmp_path, 2.0)
     text = capsys.readouterr().out
