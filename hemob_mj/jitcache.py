@@ -114,7 +114,7 @@ def numba_module():
     return _NUMBA
 
 
-KERNEL_EXTRA = "pip install 'hemob[kernel]'"
+KERNEL_EXTRA = 'pip install "hemob[kernel]"'   # beside an installed hemob (from a checkout: ".[kernel]")
 
 
 def kernel_missing(what: str = "--engine kernel") -> str | None:

@@ -99,4 +99,4 @@ def test_a_built_wheel_installs_into_a_fresh_venv_and_runs(tmp_path):
     run = subprocess.run([str(hemob), "simulate", "--terrain", "soil", "--driveline", "optimized", "--duration", "0.5",
                           "--engine", "kernel", "--out", str(tmp_path / "run-kernel")],
                          capture_output=True, text=True, env=env, timeout=600, cwd=tmp_path)
-    assert run.returncode == 2 and "pip install 'hemob[kernel]'" in run.stderr, run.stderr[-2000:]
+    assert run.returncode == 2 and 'pip install "hemob[kernel]"' in run.stderr, run.stderr[-2000:]

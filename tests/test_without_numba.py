@@ -1,4 +1,4 @@
-"""hemob without numba: numba is the optional ``kernel`` extra (``pip install 'hemob[kernel]'``),
+"""hemob without numba: numba is the optional ``kernel`` extra (``pip install "hemob[kernel]"``),
 which only ``--engine kernel`` (hemob's numba kernel around MuJoCo's step, the engine plugin's
 reference) needs. In an interpreter where ``import numba`` fails, every default command runs, on
 the engine plugin, with the same results bit for bit; what needs the kernel says so in one line,
@@ -92,19 +92,22 @@ def test_a_default_run_without_numba_is_the_same_run(tmp_path):
 
 @pytest.mark.slow
 def test_what_needs_the_kernel_says_so_without_numba(tmp_path):
-    """--engine kernel, and auto where only the kernel runs the run (the tests' reference path),
-    are exit 2 in one line naming the kernel extra, with nothing written; the environment's
+    """--engine kernel (simulate, compare), and auto where only the kernel runs the run (the
+    tests' reference path), are exit 2 in one line naming the kernel extra, with nothing
+    written (a refused compare left its compare.json, which a later compare took for another's); the environment's
     engine='kernel' and a kernel Simulation's first step are a ValueError naming it too; the
     kernel's module itself imports (hemob model builds its scene from a kernel Simulation)."""
     env = _no_numba_env(tmp_path)
-    for extra_env, args, first in (({}, ["--engine", "kernel"], "--engine kernel:"),
-                                   ({"HEMOB_REFERENCE": "1"}, [], "--engine auto: the reference path")):
+    sim = ["simulate", "--terrain", "soil", "--driveline", "optimized", "--duration", "1"]
+    for extra_env, args, first in (({}, [*sim, "--engine", "kernel"], "hemob simulate: argument --engine: kernel:"),
+                                   ({}, ["compare", "--duration", "1", "--engine", "kernel"],
+                                    "hemob compare: argument --engine: kernel:"),
+                                   ({"HEMOB_REFERENCE": "1"}, sim, "--engine auto: the reference path")):
         out = tmp_path / "run"
-        p = _hemob(["simulate", "--terrain", "soil", "--driveline", "optimized", "--duration", "1",
-                    "--out", str(out), *args], {**env, **extra_env}, tmp_path)
+        p = _hemob([*args, "--out", str(out)], {**env, **extra_env}, tmp_path)
         err = p.stderr.strip()
         assert p.returncode == 2 and len(err.splitlines()) == 1 and "Traceback" not in err, p.stderr
-        assert err.startswith(first) and "pip install 'hemob[kernel]'" in err, err
+        assert err.startswith(first) and jitcache.KERNEL_EXTRA in err, err
         assert not out.exists()
     code = ("import gymnasium as gym, hemob_mj\n"
             "from hemob_mj.engine import kernel\n"
@@ -123,4 +126,4 @@ def test_what_needs_the_kernel_says_so_without_numba(tmp_path):
     assert p.returncode == 0, p.stderr[-3000:]
     errs = eval(p.stdout.strip().splitlines()[-1])
     assert len(errs) == 2 and errs[0].startswith("engine='kernel':"), errs
-    assert all("pip install 'hemob[kernel]'" in e for e in errs), errs
+    assert all(jitcache.KERNEL_EXTRA in e for e in errs), errs

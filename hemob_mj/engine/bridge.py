@@ -62,7 +62,8 @@ def _require_kernel() -> None:
     from hemob_mj.jitcache import kernel_missing
     why = kernel_missing("the kernel's steps")
     if why is not None:
-        raise ValueError(f"{why}; or step it on the engine plugin: make_simulation('auto', ...)")
+        raise ValueError(f"{why}; or step it on the engine plugin: "
+                         "hemob_mj.engine.runner.make_simulation('auto', ...)")
 
 
 class KernelBridge(WindowMixin):
