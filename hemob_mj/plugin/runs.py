@@ -95,7 +95,10 @@ def check_supported(sim: Simulation) -> None:
     elif not sim.compiled or sim.python_control:
         why = "the reference path (HEMOB_REFERENCE=1) runs on the kernel only"
     if why is not None:
-        raise EngineUnsupported(f"--engine plugin: {why} ({sim.driveline}); use --engine kernel or auto", why)
+        from hemob_mj.jitcache import KERNEL_EXTRA, numba_module
+        use = ("use --engine kernel or auto" if numba_module() is not None
+               else f"that needs hemob's numba kernel, an optional extra ({KERNEL_EXTRA})")
+        raise EngineUnsupported(f"--engine plugin: {why} ({sim.driveline}); {use}", why)
 
 
 def _stretch(s: int, most: int, csteps: int, lsteps: int, base: int | None, last: int = 0) -> tuple[int, bool]:
