@@ -170,15 +170,10 @@ def test_the_area_cone_example_is_its_script_s_output_and_a_valley_nrmm_splits(t
     valley's falling floor over 0.9, where the raster upside down gives 0.81: its rows are the
     DEM's), NRMM's verdict splits them, and every unit NRMM calls no-go lies below every firm
     ridge unit (RCI ≥ 400 kPa)."""
-    import importlib.util
-
     from hemob_mj.apps.area import cut_units, load_area_spec
     from hemob_mj.apps.area_nrmm import nrmm_units
     folder = EX / "area-cone"
-    spec = importlib.util.spec_from_file_location("example_area_cone", folder / "make_area.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    mod.main(tmp_path)
+    load("area-cone/make_area").main(tmp_path)
     for name in ("dem.npy", "ci.npy"):
         assert np.array_equal(np.load(tmp_path / name), np.load(folder / name)), name
     sp = load_area_spec(folder / "area.toml")
@@ -200,14 +195,9 @@ def test_the_area_dual_example_is_its_script_s_output_and_each_class_runs_under_
     """examples/area-dual (docs/area-maps.md, "A class under both laws"): make_area.py writes dem.npy
     and lc.npy bit for bit as committed; area.toml's two classes each give a Bekker–Wong soil and a
     cone index, so each has a design under each law, keyed apart."""
-    import importlib.util
-
     from hemob_mj.apps.area import class_laws, class_table, cut_units, load_area_spec, surface_tasks
     folder = EX / "area-dual"
-    spec = importlib.util.spec_from_file_location("example_area_dual", folder / "make_area.py")
-    mod = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(mod)
-    mod.main(tmp_path)
+    load("area-dual/make_area").main(tmp_path)
     for name in ("dem.npy", "lc.npy"):
         assert np.array_equal(np.load(tmp_path / name), np.load(folder / name)), name
     sp = load_area_spec(folder / "area.toml")
