@@ -11,7 +11,8 @@ from pathlib import Path
 from PIL import Image
 
 from hemob_mj.apps.render import CAMERAS, ClipRenderer
-from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.engine.runner import make_simulation
+from hemob_mj.engine.sim import Protocol
 from hemob_mj.physics.terrain import Terrain, preset_scenario
 from hemob_mj.inputs.vehicle import load_vehicle
 
@@ -62,7 +63,7 @@ def main():
     v = load_vehicle()
     T = Terrain(preset_scenario("soil", 1), track=v.geometry.track)
     for cam in CAMERAS:
-        sim = Simulation(v, T, "optimized", Protocol("speed", 6.0))
+        sim = make_simulation("auto", v, T, "optimized", Protocol("speed", 6.0))
         c = ClipRenderer(sim, 640, 480, 30, camera=cam, wheel="FL", plots=(cam == "chase"))
         while sim.data.time < 6.0:
             sim.run_steps(33)
@@ -70,7 +71,7 @@ def main():
         Image.fromarray(img).save(out / f"still_{cam}.png", optimize=True)
         c.close()
     # a 5 s GIF of the chase view with the strip chart, 10 frames/s
-    sim = Simulation(v, T, "optimized", Protocol("speed", 6.0))
+    sim = make_simulation("auto", v, T, "optimized", Protocol("speed", 6.0))
     c = ClipRenderer(sim, 480, 360, 10, camera="chase", plots=True)
     frames = []
     while sim.data.time < 9.0:

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from hemob_mj.engine.runner import run
-from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.engine.runner import make_simulation, run
+from hemob_mj.engine.sim import Protocol
 from hemob_mj.inputs.vehicle import load_vehicle, replace
 from hemob_mj.physics.driveline import BUILTIN_LAYOUTS, DiffLayout, builtin_layout
 from hemob_mj.physics.quasistatic import grade_limit
@@ -32,7 +32,7 @@ def rear_axle_table():
         v = replace(load_vehicle(), driveline={"rear_axle": rear, "brake_capacity": 0.0})
         T = Terrain(scenario_from_dict(split()), track=v.geometry.track)
         p = Protocol("torque", profile=lambda t: 300.0)
-        sim = Simulation(v, T, "non-optimized", p)
+        sim = make_simulation("auto", v, T, "non-optimized", p)
         res = run(v, T, "non-optimized", p, 3.0, sim=sim)
         h = res.history
         w = h["t"] >= 1.5
