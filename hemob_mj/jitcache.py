@@ -115,6 +115,7 @@ def numba_module():
 
 
 KERNEL_EXTRA = 'pip install "hemob[kernel]"'   # beside an installed hemob (from a checkout: ".[kernel]")
+KERNEL_NEEDS = f"hemob's numba kernel needs numba, an optional extra ({KERNEL_EXTRA})"
 
 
 def kernel_missing(what: str = "--engine kernel") -> str | None:
@@ -122,7 +123,7 @@ def kernel_missing(what: str = "--engine kernel") -> str | None:
     None where it is."""
     if numba_module() is not None:
         return None
-    return f"{what}: hemob's numba kernel needs numba, an optional extra ({KERNEL_EXTRA})"
+    return f"{what}: {KERNEL_NEEDS}"
 
 
 def njit(*args, **kwargs):

@@ -158,8 +158,9 @@ class HeptuEnv(gym.Env):
             raise ValueError(f"engine: {engine!r} is not one of {', '.join(map(repr, ENGINES))}")
         if engine == "kernel":
             from hemob_mj.jitcache import kernel_missing
-            if kernel_missing() is not None:
-                raise ValueError(kernel_missing("engine='kernel'") + "; or use engine='auto' or 'plugin'")
+            why = kernel_missing("engine='kernel'")
+            if why is not None:
+                raise ValueError(f"{why}; or use engine='auto' or 'plugin'")
         if engine == "plugin":
             from hemob_mj.apps.plugin_env import refuse_drivelines
             refuse_drivelines(driveline, "engine='plugin'", rear_axle)

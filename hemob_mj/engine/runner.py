@@ -60,10 +60,10 @@ def make_simulation(engine: str, vehicle, terrain, driveline, protocol, controll
         if engine == "auto":
             raise EngineUnsupported(f"--engine auto: {why}, which cannot run this ({note})", why)
         raise EngineUnsupported(f"--engine kernel: {why}; use --engine plugin or auto", why)
-    from hemob_mj.jitcache import KERNEL_EXTRA, numba_module
+    from hemob_mj.jitcache import KERNEL_NEEDS, numba_module
     if numba_module() is None:          # numba: the optional kernel extra
         from hemob_mj.plugin.runs import EngineUnsupported
-        why = f"hemob's numba kernel needs numba, an optional extra ({KERNEL_EXTRA})"
+        why = KERNEL_NEEDS
         if engine == "auto":
             raise EngineUnsupported(f"--engine auto: {note}; {why}", f"{note}; {why}")
         raise EngineUnsupported(f"--engine kernel: {why}; or use --engine plugin or auto", why)

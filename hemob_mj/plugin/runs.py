@@ -95,9 +95,8 @@ def check_supported(sim: Simulation) -> None:
     elif not sim.compiled or sim.python_control:
         why = "the reference path (HEMOB_REFERENCE=1) runs on the kernel only"
     if why is not None:
-        from hemob_mj.jitcache import KERNEL_EXTRA, numba_module
-        use = ("use --engine kernel or auto" if numba_module() is not None
-               else f"that needs hemob's numba kernel, an optional extra ({KERNEL_EXTRA})")
+        from hemob_mj.jitcache import KERNEL_NEEDS, numba_module
+        use = "use --engine kernel or auto" if numba_module() is not None else KERNEL_NEEDS
         raise EngineUnsupported(f"--engine plugin: {why} ({sim.driveline}); {use}", why)
 
 
@@ -179,7 +178,7 @@ class _RowStage:
         if b <= a:
             return
         K, block = self.K, self.rows[a:b]
-        assert (K.R_ROLL, K.R_PITCH, K.R_YAW) == (4, 5, 6)
+        assert (K.R_PITCH, K.R_YAW) == (K.R_ROLL + 1, K.R_ROLL + 2)     # three adjacent columns
         block[:, K.R_ROLL:K.R_YAW + 1] = [quat_to_euler(q) for q in block[:, self.cq].tolist()]
         ax = lambda x: x[a:b].transpose(1, 2, 0)        # (bodies, numbers, rows)
         _tf_frames(np.arange(self.nb), ax(self.xpos), ax(self.xquat), ax(self.xmat), block.T, self.tf)
