@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import math
 
-from hemob_mj.jitcache import njit
 import numpy as np
 
 from hemob_mj.physics.quasistatic import WheelTerrain
@@ -25,7 +24,6 @@ from .base import Command, Measurement
 from .optimizing import QuasiStaticHEPTU
 
 
-@njit(cache=True)
 def estimate_step(th, cov, slip, f_x, r_z, lam, s_min, noise2):
     """One EKF/RLS step per wheel on Eq. 15 (:meth:`AdaptiveHEPTU.estimate`), in place on
     the estimates ``th`` (8: μ̂, k̂ of each wheel, its θ raveled) and covariances ``cov``

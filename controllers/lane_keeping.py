@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import math
 
-from hemob_mj.jitcache import njit
 import numpy as np
 
 from hemob_mj.physics.route import Route, project
@@ -24,7 +23,6 @@ from hemob_mj.physics.route import Route, project
 from .base import Command, Measurement
 
 
-@njit(cache=True)
 def path_steer(path, state, x, y, yaw, v_x, yaw_rate, lead_a, max_angle, k_e, k_r, v_soft):
     """The steering angle (rad) of the Stanley law on ``path`` (a route table): the chassis
     point (x, y), yaw, forward speed and yaw rate; ``lead_a`` the distance from the chassis

@@ -29,12 +29,6 @@ def _source_tree_subpackages() -> None:
 
 _source_tree_subpackages()
 
-# numba's cache of hemob's compiled functions is keyed on all of their modules (jitcache)
-from hemob_mj import jitcache as _jitcache  # noqa: E402
-
-_jitcache.install()
-
-
 def _plugin_release_check() -> None:
     """One line where hemob's engine plugin was built against another MuJoCo release than
     the one installed (their structs differ), with the command that rebuilds it."""
@@ -115,9 +109,7 @@ _MOVED = {
     "log": "io.log",
     "foxglove": "io.foxglove",
     "live": "io.live",
-    "mjabi": "engine.mjabi",
     "kstate": "engine.kstate",
-    "kernel": "engine.kernel",
     "sim": "engine.sim",
     "task": "engine.task",
     "runner": "engine.runner",

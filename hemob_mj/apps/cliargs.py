@@ -77,22 +77,19 @@ def check_out_file(path, field: str = "--out", suffixes: tuple[str, ...] = ()) -
 
 
 def _engine(value: str) -> str:
-    """--engine's value; ``kernel`` refused where numba (its optional extra) is not installed,
-    before anything is written."""
+    """--engine's value; ``kernel`` (the numba kernel, removed) refused before anything is written."""
     if value == "kernel":
-        from hemob_mj.jitcache import kernel_missing
-        why = kernel_missing("kernel")
-        if why is not None:
-            raise argparse.ArgumentTypeError(f"{why}; or use --engine plugin or auto")
+        from hemob_mj.engine.runner import KERNEL_GONE
+        raise argparse.ArgumentTypeError(f"kernel: {KERNEL_GONE}; use --engine plugin or auto")
     return value
 
 
 def add_engine(p) -> None:
     """--engine (simulate, compare): what steps the physics of the runs."""
     p.add_argument("--engine", choices=("auto", "plugin", "kernel"), default="auto", type=_engine,
-                   help="what steps the physics: plugin (MuJoCo's mj_step alone, with hemob's engine "
-                        "plugin), kernel (hemob's compiled numba kernel around MuJoCo's step), or auto "
-                        "(default: the plugin, the kernel for what only it runs so far, with a note)")
+                   help="what steps the physics: plugin or auto (the default, the same: MuJoCo's mj_step "
+                        "alone, with hemob's engine plugin); kernel, the numba kernel that stepped runs "
+                        "before, was removed and is refused")
 
 
 def check_compare_out(out: Path, params: dict, force: bool) -> None:

@@ -58,7 +58,7 @@ Drivelines (docs/drivelines.md), to set an agent beside the differentials real 4
 
 Physics (``engine=``): ``"auto"`` (default), the environment's Simulation on the MuJoCo
 engine plugin (a PluginSimulation, hemob_mj.engine.runner.make_simulation: every keyword,
-rendering included, nothing compiled); ``"kernel"``, hemob's numba kernel around MuJoCo's step;
+rendering included, nothing compiled); ``"kernel"``, the numba kernel, is removed (ValueError);
 ``"plugin"``, the plugin's own world (the vector environment's), which ``mj_step`` alone drives
 (hemob_mj.apps.plugin_env): the same episode to rounding (rewards and infos within 1e-9 over
 hundreds of periods, a test), the agent or a built-in ``driveline=`` (the agent over a
@@ -91,7 +91,7 @@ INFO_KEYS = ("t", "x", "v_x", "u_hept", "eta_vmp", "vmi", "min_wmi", "energy_in"
              "driveline", "immobilized", "course_end", "diverged")
 REWARDS = ("eta_vmp", "progress", "efficiency")
 ENGINES = ("auto", "kernel", "plugin")  # the physics: auto, the Simulation on the engine plugin (its
-# PluginSimulation, runner.make_simulation); kernel, hemob's numba kernel; plugin, the plugin's own world
+# PluginSimulation, runner.make_simulation); kernel: refused (removed); plugin, the plugin's own world
 AGENT = "agent"                 # the agent's label, as a --controller's
 AXLES = ("front_axle", "rear_axle")
 
@@ -157,15 +157,13 @@ class HeptuEnv(gym.Env):
         if engine not in ENGINES:
             raise ValueError(f"engine: {engine!r} is not one of {', '.join(map(repr, ENGINES))}")
         if engine == "kernel":
-            from hemob_mj.jitcache import kernel_missing
-            why = kernel_missing("engine='kernel'")
-            if why is not None:
-                raise ValueError(f"{why}; or use engine='auto' or 'plugin'")
+            from hemob_mj.engine.runner import KERNEL_GONE
+            raise ValueError(f"engine: 'kernel' is refused: {KERNEL_GONE}; use engine='auto' or 'plugin'")
         if engine == "plugin":
             from hemob_mj.apps.plugin_env import refuse_drivelines
             refuse_drivelines(driveline, "engine='plugin'", rear_axle)
             if render_mode is not None:
-                raise ValueError("render_mode: engine='plugin' does not render yet (use engine='kernel')")
+                raise ValueError("render_mode: engine='plugin' does not render yet (use engine='auto')")
         self.engine = engine
         if driveline is not None and driveline not in DRIVELINES:
             raise ValueError(f"driveline: {driveline!r} is not one of {', '.join(DRIVELINES)} "
@@ -208,17 +206,13 @@ class HeptuEnv(gym.Env):
 
     # ---------------------------------------------------------------- episode
     def _new_sim(self, terrain_seed: int):
-        """The kernel Simulation of terrain realization ``terrain_seed`` (its controller the
-        agent, ``self.agent``, or the built-in driveline's)."""
-        from hemob_mj.engine.sim import Simulation
+        """The Simulation of terrain realization ``terrain_seed`` (its controller the agent,
+        ``self.agent``, or the built-in driveline's)."""
         from hemob_mj.physics.terrain import Terrain
         kind, speed, power = self.protocol_args
         sc = self._scenario.model_copy(update={"seed": terrain_seed})
         T = Terrain(sc, track=self.vehicle.geometry.track)
         self.agent = _Agent()
-        if self.engine == "kernel":
-            return Simulation(self.vehicle, T, self.driveline or AGENT, Protocol(kind, speed=speed, power=power),
-                              controller=self.agent if self.driveline is None else None)
         from hemob_mj.engine.runner import make_simulation         # auto: a PluginSimulation
         return make_simulation("auto", self.vehicle, T, self.driveline or AGENT,
                                Protocol(kind, speed=speed, power=power),

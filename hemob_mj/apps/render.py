@@ -410,7 +410,7 @@ class ClipRenderer:
 
     def row_time(self, row: np.ndarray) -> float:
         """When a row's step ends (``sim.data.time`` just after it): the time its qpos has."""
-        from hemob_mj.engine import kernel as K
+        from hemob_mj.engine import kstate as K
         return float(row[K.R_T]) + self.sim.dt
 
     def row_position(self, row: np.ndarray):
@@ -421,7 +421,7 @@ class ClipRenderer:
 
     def frame_of_row(self, row: np.ndarray, target=None) -> np.ndarray:
         """The next frame, of the state a run loop's row carries (see :meth:`frame`)."""
-        from hemob_mj.engine import kernel as K
+        from hemob_mj.engine import kstate as K
         sim, c = self.sim, self.sim.row_cols
         O, S = row[c["O"]:c["S"]], row[c["S"]:c["tf"]]
         u = float(S[K.S_UMEAS]) if sim.topology == "heptu" else None

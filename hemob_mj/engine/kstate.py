@@ -1,6 +1,9 @@
-"""The compiled kernel's parameters, state and outputs, named: one field list each.
+"""A run's parameters, state and outputs, named: one field list each; the columns of its log
+rows; its stops at a row.
 
-The kernel (:mod:`hemob_mj.engine.kernel`) keeps everything in four flat arrays a Simulation owns:
+A run (:class:`hemob_mj.plugin.runs.PluginSimulation`) keeps what its rows, stops, summary and
+controllers read in four flat arrays the Simulation owns, filled from the engine plugin's
+outputs and ``plugin_state`` at each row:
 ``P`` parameters (float64), ``S`` state carried from step to step (float64), ``O`` outputs
 of the last step (float64) and ``IX`` indices into MuJoCo's arrays (int64). Each is laid
 out by one field list below, (name, length, meaning), from which come
@@ -13,7 +16,7 @@ out by one field list below, (name, length, meaning), from which come
   assignments write into the kernel's array).
 
 The order of the fields is the layout of the arrays and of the O and S columns of a log
-row (kernel.row_layout); a field is added at the end of its list.
+row (:func:`row_layout`); a field is added at the end of its list.
 """
 from __future__ import annotations
 
@@ -21,6 +24,9 @@ import numpy as np
 
 from hemob_mj.mjcf.model import BELLY_TILES
 from hemob_mj.physics.soil_law import MAX_SOIL_SEGMENTS, MAX_SOILS, NRUT, RUT_FIELDS
+from hemob_mj.engine.task import (CODE_END, CODE_GOAL, CODE_IMMOBILE, CODE_NONFINITE, CODE_OFF_ROUTE,
+                                  CODE_ROUTE_END, stop_row)
+import math
 
 
 class Layout:
@@ -217,11 +223,93 @@ INDEX = Layout("IX_", (
 
 LAYOUTS = (PARAMS, STATE, OUTPUTS, INDEX)
 
-# The offsets as module constants (P_DT, P_RW, …, S_SLIP, O_FX, IX_SPOS, P_SIZE, …), for the
-# compiled code, which reads them as compile-time constants: ``from .kstate import *``.
+# The offsets as module constants (P_DT, P_RW, …, S_SLIP, O_FX, IX_SPOS, P_SIZE, …).
 __all__ = ["Layout", "PARAMS", "STATE", "OUTPUTS", "INDEX", "LAYOUTS"]
 for _layout in LAYOUTS:
     for _name, _off in _layout.constants().items():
         globals()[_name] = _off
         __all__.append(_name)
 del _layout, _name, _off
+
+
+P_CAND = P_SIZE    # noqa: F821  the candidate ratios u of the built-in optimizing controller from here
+KCTRL_NONE, KCTRL_OPTIMIZED, KCTRL_ADAPTIVE = 0, 1, 2      # P_KCTRL: which built-in u controller runs
+# S_STOP: why the rows stopped (task's codes)
+STOP_GOAL, STOP_END, STOP_IMMOBILE, STOP_NONFINITE = CODE_GOAL, CODE_END, CODE_IMMOBILE, CODE_NONFINITE
+STOP_ROUTE_END, STOP_OFF_ROUTE = CODE_ROUTE_END, CODE_OFF_ROUTE
+__all__ += ["P_CAND", "KCTRL_NONE", "KCTRL_OPTIMIZED", "KCTRL_ADAPTIVE"]
+
+
+# ------------------------------------------------------------------ layout of a log row (rows buffer)
+R_T, R_UCMD, R_W0CMD, R_STEER = 0, 1, 2, 3
+R_ROLL, R_PITCH, R_YAW, R_VX = 4, 5, 6, 7      # the chassis angles and V_x, as the tests' row_of
+R_SD = 8
+
+
+def row_layout(nsd: int, nb: int, nq: int = 0) -> dict:
+    """Column offsets of a row: time, commands, sensordata, the /tf bodies' xpos, xquat,
+    xmat, the run's O and S, the /tf frames (7 each: translation, rotation x y z w;
+    the first body in the world, the others in the first's frame), then the ``nq`` of qpos
+    after the row's step (what a renderer poses the model with), as :class:`hemob_mj.plugin.runs._RowStage` writes them."""
+    xpos = R_SD + nsd
+    xquat = xpos + 3 * nb
+    xmat = xquat + 4 * nb
+    o = xmat + 9 * nb
+    s = o + O_SIZE
+    tf = s + S_SIZE
+    qpos = tf + 7 * nb
+    return {"sd": R_SD, "xpos": xpos, "xquat": xquat, "xmat": xmat, "O": o, "S": s, "tf": tf,
+            "qpos": qpos, "width": qpos + nq}
+
+
+def row_stops(P, S, ring, t, x, w0cmd, x_chassis):
+    """The run loop's stops at a row (runner.run): task.stop_row with the run's parameters
+    (P) and state (S: the first row's progress, the immobility ring's head and length);
+    ``x`` the progress (the chassis x, or on a route its arc length along it), ``x_chassis``
+    the chassis x (the course end)."""
+    # 0.05: task.DRIVE_OMEGA0; rows of the launch are outside the window (task.launch_end)
+    driving = (w0cmd > 0.05 or P[P_POWER_DRIVES] != 0.0) and t >= P[P_LAUNCH]
+    S[S_STOP] = stop_row(ring, S[S_RHEAD:S_RHEAD + 2], S[S_XSTART:S_XSTART + 1], t, x, x_chassis, S[S_EY],
+                         driving, P[P_GOAL], P[P_END_X], P[P_IMMOBILE] != 0.0, P[P_WINDOW], P[P_WINDOW_DX],
+                         P[P_ROUTE_LEN] if P[P_ROUTE] != 0.0 else -1.0, P[P_OFF_ROUTE])
+    return S[S_STOP] != 0.0
+
+
+def tf_frames(tfb, xpos, xquat, xmat, row, c):
+    """The /tf frames of a row into ``row[c:]`` in foxglove.transforms_lists' operations
+    (runner.block_messages_of_dicts' reference): the first body's pose in the world, each
+    other's translation and rotation in the first's frame (R₀ᵀ·Δp, q₀*·q)."""
+    b0 = tfb[0]
+    cx, cy, cz = xpos[b0, 0], xpos[b0, 1], xpos[b0, 2]
+    w0, a0, b0q, c0 = xquat[b0, 0], xquat[b0, 1], xquat[b0, 2], xquat[b0, 3]
+    r00, r01, r02 = xmat[b0, 0], xmat[b0, 1], xmat[b0, 2]
+    r10, r11, r12 = xmat[b0, 3], xmat[b0, 4], xmat[b0, 5]
+    r20, r21, r22 = xmat[b0, 6], xmat[b0, 7], xmat[b0, 8]
+    row[c], row[c + 1], row[c + 2] = cx, cy, cz
+    row[c + 3], row[c + 4], row[c + 5], row[c + 6] = a0, b0q, c0, w0
+    for i in range(1, tfb.shape[0]):
+        b = tfb[i]
+        dx, dy, dz = xpos[b, 0] - cx, xpos[b, 1] - cy, xpos[b, 2] - cz
+        w, a, bb, cc = xquat[b, 0], xquat[b, 1], xquat[b, 2], xquat[b, 3]
+        k = c + 7 * i
+        row[k] = r00 * dx + r10 * dy + r20 * dz
+        row[k + 1] = r01 * dx + r11 * dy + r21 * dz
+        row[k + 2] = r02 * dx + r12 * dy + r22 * dz
+        row[k + 3] = w0 * a - a0 * w - b0q * cc + c0 * bb
+        row[k + 4] = w0 * bb + a0 * cc - b0q * w - c0 * a
+        row[k + 5] = w0 * cc - a0 * bb + b0q * a - c0 * w
+        row[k + 6] = w0 * w + a0 * a + b0q * bb + c0 * cc
+
+
+def stage_stops(P, IX, S, O, sensordata, window, t_row):
+    """The run loop's stops after a row: a non-finite vehicle state, the goal, immobility,
+    the course end (S_STOP says which). Returns whether the rows stop."""
+    finite = math.isfinite(O[O_ETA]) and math.isfinite(O[O_VMI])
+    for q in range(3):
+        finite = finite and math.isfinite(sensordata[IX[IX_SCPOS + q]]) and \
+            math.isfinite(sensordata[IX[IX_SCVEL + q]])
+    if not finite:
+        S[S_STOP] = STOP_NONFINITE
+        return True
+    x = sensordata[IX[IX_SCPOS]]
+    return row_stops(P, S, window, t_row, S[S_SROUTE] if P[P_ROUTE] != 0.0 else x, S[S_W0CMD], x)

@@ -122,7 +122,7 @@ class RowsMixin:
     def estimates_in_state(self) -> bool:
         """Whether each log row's S holds the adaptive controller's estimates and choice (the
         compiled one stepping them: the kernel's here), not its diagnostics of each instant."""
-        return self._kP[self._K.P_KCTRL] == self._K.KCTRL_ADAPTIVE and self.kernel_drives
+        return self._kP[self._K.P_KCTRL] == self._K.KCTRL_ADAPTIVE and self.instants_compiled
 
     def rows_columns(self, buf: np.ndarray, count: int, marks=None) -> dict:
         """The log rows of the first ``count`` rows of a :meth:`run_rows` buffer, as columns:

@@ -33,44 +33,22 @@ BUFFERS = 8              # buffers in flight: the writer may lag (the scene) by 
 LIVE_BUFFERS = 2         # … with a live view, whose writer is paced: the stepping runs at most
                          # a block (0.5 s) ahead of the stream, the loss bound of a killed run
 SWITCH_INTERVAL = 2e-5   # s, GIL switch interval while a writer thread runs beside the kernel
-ENGINES = ("auto", "plugin", "kernel")   # run(engine=...): see make_simulation
+ENGINES = ("auto", "plugin", "kernel")   # run(engine=...): see make_simulation (kernel: refused)
+KERNEL_GONE = ("the numba kernel was removed: the engine plugin, which reproduced it, "
+               "steps every run")
 
 
 def make_simulation(engine: str, vehicle, terrain, driveline, protocol, controller=None, **kw) -> Simulation:
-    """The Simulation that steps a run. ``plugin``: MuJoCo's ``mj_step`` alone, on the engine
-    plugin's scene (:class:`hemob_mj.plugin.runs.PluginSimulation`); what it cannot run yet is
-    refused (``EngineUnsupported``). ``kernel``: hemob's compiled numba kernel around MuJoCo's
-    step. ``auto`` (the default): the plugin, and the kernel for what only the kernel runs (the
-    tests' reference path, ``HEMOB_REFERENCE=1``); its ``engine_note`` then says why. The same rows, log and summary either way; the
-    summary's ``engine`` names the one that stepped the run."""
+    """The Simulation that steps a run: MuJoCo's ``mj_step`` alone, on the engine plugin's scene
+    (:class:`hemob_mj.plugin.runs.PluginSimulation`). ``engine``: ``auto`` (the default) or
+    ``plugin``, the same; ``kernel``, the numba kernel that stepped runs before the plugin, is
+    refused (``EngineUnsupported``: it was removed once the plugin matched it)."""
     if engine not in ENGINES:
         raise ValueError(f"engine: one of {', '.join(ENGINES)}, not {engine!r}")
-    if engine != "kernel":
-        from hemob_mj.plugin.runs import EngineUnsupported, PluginSimulation
-        try:
-            return PluginSimulation(vehicle, terrain, driveline, protocol, controller=controller, **kw)
-        except EngineUnsupported as e:
-            if engine == "plugin":
-                raise
-            note = e.why
-    from hemob_mj.engine.ksoil import has_cone_index
-    if has_cone_index(getattr(terrain, "scenario", None)):
-        from hemob_mj.plugin.runs import EngineUnsupported
-        why = "the cone-index soil law runs on the engine plugin only"
-        if engine == "auto":
-            raise EngineUnsupported(f"--engine auto: {why}, which cannot run this ({note})", why)
-        raise EngineUnsupported(f"--engine kernel: {why}; use --engine plugin or auto", why)
-    from hemob_mj.jitcache import KERNEL_NEEDS, numba_module
-    if numba_module() is None:          # numba: the optional kernel extra
-        from hemob_mj.plugin.runs import EngineUnsupported
-        why = KERNEL_NEEDS
-        if engine == "auto":
-            raise EngineUnsupported(f"--engine auto: {note}; {why}", f"{note}; {why}")
-        raise EngineUnsupported(f"--engine kernel: {why}; or use --engine plugin or auto", why)
-    sim = Simulation(vehicle, terrain, driveline, protocol, controller=controller, **kw)
-    if engine == "auto":
-        sim.engine_note = f"the kernel steps this run: {note}"
-    return sim
+    from hemob_mj.plugin.runs import EngineUnsupported, PluginSimulation
+    if engine == "kernel":
+        raise EngineUnsupported(f"--engine kernel: {KERNEL_GONE}; use --engine plugin or auto", KERNEL_GONE)
+    return PluginSimulation(vehicle, terrain, driveline, protocol, controller=controller, **kw)
 
 
 @dataclass
@@ -554,7 +532,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     if summary:
         from hemob_mj.physics.terrain import dem_summary
         summary.update(dem_summary(terrain))
-        from hemob_mj.engine.ksoil import has_cone_index
+        from hemob_mj.engine.soil_params import has_cone_index
         from hemob_mj.physics.nrmm import run_fields
         cone = has_cone_index(getattr(terrain, "scenario", None))
         summary.update(run_fields(sim.v, terrain.scenario.soil, cone))     # a cone-index soil's NRMM verdict

@@ -1,7 +1,7 @@
 """The full-body simulation: MuJoCo model + tire forces + driveline control + indices.
 
-One physics step, in a fixed order (Chrono's synchronize-then-advance; the stages of
-hemob_mj.engine.kernel, which steps every physics step of the product):
+One physics step, in a fixed order (Chrono's synchronize-then-advance; the stages of the
+engine plugin, hemob_mj/plugin/src, which MuJoCo's mj_step runs at every physics step):
   1. driver and controllers (every control period): ω_0* or P*, steering, u_HE-PTU cmd
   2. power unit (governor) and ring-brake servo, from the step's shaft speeds
   3. mj_step1 (kinematics, velocities, sensors of this state)
@@ -9,10 +9,12 @@ hemob_mj.engine.kernel, which steps every physics step of the product):
   5. mj_step2 (actuation, constraint solve incl. gear constraints, integration)
   6. read back the driveline torques of this state; mobility indices; log row
 
-:class:`Simulation` is the public API: its jobs live in their modules, the model binding
-(hemob_mj.engine.binding), the kernel bridge (hemob_mj.engine.bridge) and the log rows
-(hemob_mj.engine.rows); the numpy formulas of a step are the tests' reference
-(tests/reference_stepper.py), not a path of the product.
+:class:`SimulationBase` is what a run shares with the tests' numpy reference
+(tests/reference_stepper.py): the vehicle, its scene, start, controllers and measurement; its
+jobs live in their modules, the model binding (hemob_mj.engine.binding), the run's named
+arrays (hemob_mj.engine.arrays) and the log rows (hemob_mj.engine.rows). The public
+``Simulation`` is :class:`hemob_mj.plugin.runs.PluginSimulation`, the one MuJoCo's step drives
+through the engine plugin (``hemob_mj.engine.sim.Simulation`` names it too).
 """
 from __future__ import annotations
 
@@ -31,7 +33,7 @@ from hemob_mj.physics.driver import driver_command, force_demand, target_speed
 from hemob_mj.physics.route import OFF_ROUTE, Route, planned_speed  # noqa: F401 — OFF_ROUTE a module setting
 from hemob_mj.physics.driveline import DRIVELINES, PowerUnit, RingBrake, resolve_layout, topology_of, u_hept_from_speeds  # noqa: F401
 from hemob_mj.engine.binding import TEX_RESOLUTION, VIS_RESOLUTION, BindingMixin, scene_model  # noqa: F401 — re-exported
-from hemob_mj.engine.bridge import KernelBridge, _in_kernel, _Synced  # noqa: F401 — re-exported
+from hemob_mj.engine.arrays import RunArrays, _in_kernel, _Synced  # noqa: F401 — re-exported
 from hemob_mj.engine.errors import ControllerFailed, SimulationDiverged  # noqa: F401 — re-exported
 from hemob_mj.engine.rows import DiagBlock, History, RowsMixin, has_diag, quat_to_euler  # noqa: F401 — re-exported
 from hemob_mj.engine.task import DRIVE_OMEGA0, IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM, Protocol  # noqa: F401 — Protocol re-exported
@@ -54,20 +56,11 @@ def default_controller(driveline: str, vehicle: Vehicle, protocol: str = "speed"
     raise ValueError(f"driveline: no HE-PTU controller for {driveline!r}")
 
 
-GATE_MARGIN = 0.10     # m, rims and chassis collide with the terrain only this close to it
-GATE_EVERY = 10        # physics steps between evaluations of that test
 # MuJoCo's constraint islands are off (mjDSBL_ISLAND): the vehicle is one kinematic tree and
 # the gear equalities tie every shaft to its wheels, so whatever touches the ground the whole
-# system is one island and the solve is the same, bit for bit (tests/test_kernel.py), while
-# finding the islands again each step cost 0.6-0.8 µs of an 8.7 µs step.
+# system is one island and the solve is the same, bit for bit, while finding the islands again
+# each step cost 0.6-0.8 µs of an 8.7 µs step.
 ISLANDS = False
-# The compiled step evaluates the vehicle's sensors itself (kernel.eval_sensors, the same
-# bits) with MuJoCo's sensor stages off during its calls: 0.3 µs of an 8 µs step.
-OWN_SENSORS = True
-# MuJoCo's stage timers (the clock that the mujoco bindings install process-wide as
-# mjcb_time, read ~20 times a step for mjData.timer) are off while the kernel steps:
-# 0.6 µs of a 7.5 µs step. True keeps them (profiling MuJoCo's stages in a hemob run).
-MUJOCO_TIMERS = False
 
 
 def _warn_to_python(msg: str) -> None:
@@ -82,20 +75,17 @@ if mujoco.get_mju_user_warning() is None:
     mujoco.set_mju_user_warning(_warn_to_python)
 
 
-class Simulation(BindingMixin, KernelBridge, RowsMixin):
-    """A vehicle on a terrain with its driveline, protocol, controllers and steering, stepped
-    by the compiled kernel; the controllers run at their control instants (in the kernel
-    where they declare it, else in Python between kernel calls)."""
+class SimulationBase(BindingMixin, RunArrays, RowsMixin):
+    """A vehicle on a terrain with its driveline, protocol, controllers and steering: its scene,
+    start, measurement and control instants; what steps it is the subclass's
+    (:class:`hemob_mj.plugin.runs.PluginSimulation`, the tests' numpy reference)."""
 
-    # class: the compiled kernel steps; the tests' numpy reference (tests/reference_stepper.py) sets False
+    # class: a run's arrays are built (the plugin's run); the tests' numpy reference sets False
     kernel_steps = True
     # the loop hemob_mj.engine.runner.run steps it with; None: the block loop (the tests' reference brings its own)
     run_loop = None
-    # the kernel reads MuJoCo's structs by address (engine.mjabi: offsets found at the start,
-    # libmujoco's step halves through ctypes); the plugin's subclass steps MuJoCo itself
-    reaches_mujoco_structs = True
-    engine = "kernel"        # what steps it (the summary's ``engine``; the plugin's subclass: "plugin")
-    engine_note = None       # why the kernel steps it where the engine was left to choose (runner.make_simulation)
+    engine = "plugin"        # what steps it (the summary's ``engine``)
+    engine_note = None       # a note on the engine (runner.make_simulation)
     out = _Synced()
     slip = _Synced()
     tan_a = _Synced()
@@ -114,16 +104,13 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
 
     def __init__(self, vehicle: Vehicle, terrain: Terrain, driveline: str | None = None,
                  protocol: Protocol | None = None, controller=None, steering=None,
-                 compiled: bool | None = None, collision_gating: bool = True, vectoring=None,
-                 models=None):
-        """The compiled kernel (hemob_mj.engine.kernel) steps every physics step.
-        ``compiled`` (default True): the driver, lane keeping and the u controller run in the
-        kernel where they declare it; False (also HEMOB_REFERENCE=1 in the environment) runs
-        them in Python at the control instants, the optimized and adaptive controllers on
-        their numpy path (``controller.compiled = False``), between kernel calls. The
-        ``torque`` protocol's T_in(t), a Python callable, is evaluated at each step's time.
-        ``collision_gating``: rims and chassis are tested against the terrain only within
-        GATE_MARGIN of it (hemob_mj.engine.kernel.gate_collisions). ``vectoring``: the
+                 compiled: bool | None = None, vectoring=None, models=None):
+        """``compiled`` (default True): the driver, lane keeping and the u controller run in
+        the engine plugin where they declare it; False (the tests' numpy reference; also
+        HEMOB_REFERENCE=1 in the environment) runs them in Python at the control instants,
+        the optimized and adaptive controllers on their numpy path (``controller.compiled =
+        False``), which the plugin's run refuses. The ``torque`` protocol's T_in(t), a Python
+        callable, is evaluated at each step's time. ``vectoring``: the
         torque-vectoring rear axle's controller (hemob_mj.controllers.vectoring; default
         SlipYawVectoring), where the driveline has one. ``models``: a
         hemob_mj.engine.models.ModelCache whose compiled scenes it shares (a map's runs on a
@@ -157,7 +144,6 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         self.steering = steering or LaneKeeping(vehicle.geometry.wheelbase,
                                                 vehicle.steering.max_angle, route=self.route)
         self.tire_params = TireParams.from_vehicle(vehicle)
-        self.collision_gating = collision_gating
         if compiled is None:
             compiled = os.environ.get("HEMOB_REFERENCE", "") in ("", "0")
         self.python_control = not compiled
@@ -192,19 +178,12 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         return force * V / w0 if w0 > 0.0 else 0.0
 
     def _setting(self, name: str):
-        """A module setting of hemob_mj.engine.sim (ISLANDS, OWN_SENSORS, MUJOCO_TIMERS,
-        GATE_MARGIN, GATE_EVERY) as it is now: users and tests set them there."""
+        """A module setting of hemob_mj.engine.sim (ISLANDS, OFF_ROUTE) as it is now: users
+        and tests set them there."""
         return globals()[name]
 
     def reset(self):
         m, d, v = self.model, self.data, self.v
-        if hasattr(self, "_user_flags"):
-            # the collision gate's changes undone: the model as compiled
-            m.opt.disableflags = self._user_flags
-            ct, ca = self._collide_bits
-            K = self._K
-            for g in self._kIX[K.IX_RIMGEOM:K.IX_BOXGEOM + len(self._gated_geoms()[1])]:
-                m.geom_contype[g], m.geom_conaffinity[g] = int(ct), int(ca)
         mujoco.mj_resetDataKeyframe(m, d, 0)
         if getattr(self.terrain, "window", None) is not None:
             self._window_home()
@@ -375,7 +354,7 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
             ramp = self.v.power_unit.ramp_time
             v_star = float(p.profile(t)) if p.profile is not None else target_speed(t, p.speed, ramp, self.start_speed)
             if not self.route.default and self.compiled:
-                # no faster than the route's planned speed at the front axle (as the kernel's driver)
+                # no faster than the route's planned speed at the front axle (as the plugin's driver)
                 K, S = self._K, self._kS
                 v_star = min(v_star, planned_speed(self.route.table, int(S[K.S_RIDX]),
                                                    S[K.S_SROUTE] + getattr(self.steering, "a", self.v.geometry.wheelbase / 2)))
@@ -396,7 +375,7 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
             self.steer_cmd = cmd.steer
 
     def _apply_vectoring(self, meas: Measurement):
-        """The torque-vectoring clutches' torques of this instant, into the kernel's state."""
+        """The torque-vectoring clutches' torques of this instant, into the run's state."""
         try:
             t_l, t_r = (float(x) for x in self.vectoring.update(meas, self.steer_cmd))
         except Exception as e:
@@ -435,8 +414,8 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
         self.run_steps(1)
 
     def run_steps(self, n: int):
-        """``n`` physics steps, the controllers called at their instants in between; MuJoCo
-        and the force law step in the compiled kernel between those instants."""
+        """``n`` physics steps, the controllers called at their instants in between
+        (:meth:`_advance`, the subclass's, steps between those instants)."""
         while n > 0:
             phase = self.step_count % self.control_steps
             if phase == 0:
@@ -449,3 +428,12 @@ class Simulation(BindingMixin, KernelBridge, RowsMixin):
     def indices(self) -> dict:
         """Mobility indices (docs/reference/model.md) of the step just taken, from simulator state."""
         return self._ind
+
+
+def __getattr__(name: str):
+    """``Simulation``: the public simulation class, :class:`hemob_mj.plugin.runs.PluginSimulation`
+    (imported when first named: it imports this module)."""
+    if name == "Simulation":
+        from hemob_mj.plugin.runs import PluginSimulation
+        return PluginSimulation
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

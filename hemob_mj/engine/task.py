@@ -18,10 +18,8 @@ import re
 from collections.abc import Callable
 from dataclasses import dataclass
 
-from hemob_mj.jitcache import njit
 import numpy as np
 
-from hemob_mj.jitcache import plain
 
 # ------------------------------------------------------------------ the protocols
 
@@ -130,7 +128,6 @@ def end_note(t: float, why: str = STOP_END) -> str:
 # (runner.run; exit 3). It is reported, not judged here.
 
 
-@njit(cache=True)
 def immobile_row(ring, rs, t, x, driving, window, distance):
     """The immobility rule at one row (t, x, ``driving``: the power unit commands drive and
     the launch is over), written once: the run loop's kernel (``kernel._row_stops``), the
@@ -155,7 +152,6 @@ def immobile_row(ring, rs, t, x, driving, window, distance):
     return t >= window and t0 <= t - window + 1e-9 and x - x0 < distance
 
 
-@njit(cache=True)
 def stop_row(ring, rs, x_start, t, p, x, e_y, driving, goal, end, immobile, window, distance,
              route_length, off_route):
     """The stops at a logged row, in their order, written once (:class:`Stops` and the
@@ -207,7 +203,6 @@ class ImmobilityWatch:
                                  IMMOBILE_WINDOW, IMMOBILE_DISTANCE))
 
 
-@njit(cache=True)
 def _immobilized_rows(t, x, driving, window, distance):
     ring, rs = np.zeros((len(t), 2)), np.zeros(2)
     out = False
@@ -395,4 +390,4 @@ def minima_text(s: dict) -> str:
 
 # the rules as Python for Python's callers (the environment, the summary, the plugin's run
 # loop): the same functions the kernel compiles, run without compiling (jitcache.plain)
-_py_stop_row, _py_immobile_row, _py_immobilized_rows = (plain(f) for f in (stop_row, immobile_row, _immobilized_rows))
+_py_stop_row, _py_immobile_row, _py_immobilized_rows = (f for f in (stop_row, immobile_row, _immobilized_rows))

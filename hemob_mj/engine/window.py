@@ -1,8 +1,8 @@
 """A terrain held as a moving window (hemob_mj.physics.terrain.Terrain.window) under a
-simulation: the kernel's calls cut so that the chassis never leaves its window's margin
+simulation: the stretches of steps cut so that the chassis never leaves its window's margin
 within one, and the window moved between them (its maps in place, the MuJoCo heightfield's
-data and place, the kernel's grid origin; no recompilation). A mixin of
-:class:`hemob_mj.engine.bridge.KernelBridge`."""
+data and place, the run's grid origin; no recompilation). A mixin of
+:class:`hemob_mj.engine.arrays.RunArrays`."""
 from __future__ import annotations
 
 import math
@@ -13,13 +13,13 @@ from hemob_mj.physics.terrain import WINDOW_MARGIN
 
 
 class WindowMixin:
-    """The moving window's part of the kernel bridge."""
+    """The moving window's part of a run's arrays."""
 
     def _follow_window(self) -> bool:
         """On a windowed terrain, the window moved to the chassis where it has left the box
-        it may roam in (Terrain.recentre): the kernel's maps in place, the MuJoCo
+        it may roam in (Terrain.recentre): the maps in place, the MuJoCo
         heightfield's data and place (binding.place_window, no recompilation) and the
-        kernel's grid origin. Returns whether it moved."""
+        run's grid origin (P). Returns whether it moved."""
         T = self.terrain
         x, y = (float(v) for v in self.data.sensordata[self.s_cpos[:2]])
         if T.inside_window(x, y):
@@ -42,30 +42,6 @@ class WindowMixin:
         self.window_moves = []
         self.terrain.recentre(*self.terrain.home, self.terrain.home_lead)
         place_window(self.model, self.terrain)
-
-    def _entry(self, fn, n: int, rows: np.ndarray):
-        """``fn`` (the kernel's entry point) for ``n`` steps into ``rows``: (status, steps,
-        rows). On a windowed terrain, in calls no longer than the chassis takes to come
-        near the window's edge, the window moved between them where it must
-        (:meth:`_follow_window`): the compiled step never leaves its maps."""
-        if getattr(self, "_cone", None) is None:     # the kernel does not carry the cone-index law
-            from hemob_mj.engine.ksoil import has_cone_index
-            self._cone = has_cone_index(getattr(self.terrain, "scenario", None))
-        if self._cone:       # (a scene built from this Simulation, hemob model's, steps on the plugin)
-            raise ValueError("soil.law: the cone-index law runs on the engine plugin only, not in the kernel's "
-                             "steps: make_simulation('auto', ...), engine='auto' or 'plugin'")
-        K = self._K
-        tail = (*self._ktail, self._kring, self._kroute, self.model.tendon_frictionloss)
-        if self.terrain.window is None:
-            return fn(n, *self._kargs, rows, *tail)
-        done = got = 0
-        while True:
-            self._follow_window()
-            k = min(n - done, self._window_steps())
-            status, d, g = fn(k, *self._kargs, rows[got:], *tail)
-            done, got = done + d, got + g
-            if status != K.STATUS_OK or done >= n or (rows.shape[0] > 0 and got == rows.shape[0]):
-                return status, done, got
 
     def _window_steps(self) -> int:
         """Steps the chassis cannot leave its window's margin in: its distance to the roaming

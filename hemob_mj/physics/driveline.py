@@ -13,7 +13,6 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-from hemob_mj.jitcache import njit
 
 from hemob_mj.inputs.vehicle import Vehicle, VehicleError
 # the names, one place (a line each: jitcache's stamp follows single-line imports)
@@ -129,7 +128,6 @@ def topology_of(driveline: str) -> str:
     return "conventional" if driveline in BUILTIN_LAYOUTS else "heptu"
 
 
-@njit(cache=True)
 def diff_friction(code, t_in, bias, preload, ramp):
     """The friction torque limit between a differential's outputs (docs/drivelines.md), from its
     input torque: Torsen (TBR−1)/(TBR+1)·|T_in|, so that T_high ≤ TBR·T_low; clutch-pack
@@ -149,20 +147,17 @@ def u_hept_from_speeds(omega0: float, omega_front_axle: float, u_fd: float) -> f
 OMEGA_MIN = 2.0  # rad/s, power mode below this speed applies T = P*/OMEGA_MIN
 
 
-@njit(cache=True)
 def ring_speed_for(u, omega0, K, u_lock):
     """Ring speed that gives ratio u: from ω_s + K·ω_r = (1+K)·ω_c and the front gearing,
     u = u_lock·ω_0/(ω_0 + K·ω_r)  ⇒  ω_r = ω_0·(u_lock/u − 1)/K."""
     return omega0 * (u_lock / u - 1.0) / K
 
 
-@njit(cache=True)
 def kloss(x):
     """Normalized eddy-current brake torque curve (Kloss form), x = ω/ω_c: 2x/(1+x²)."""
     return 2.0 * x / (1.0 + x * x)
 
 
-@njit(cache=True)
 def torque_limit(torque, omega0, torque_max, power_max):
     """The power unit's torque within |T| ≤ T_max and |T·ω_0| ≤ P_max."""
     tmax = torque_max
@@ -171,21 +166,18 @@ def torque_limit(torque, omega0, torque_max, power_max):
     return max(-tmax, min(tmax, torque))
 
 
-@njit(cache=True)
 def power_torque(power_cmd, omega0, torque_max, power_max):
     """Power mode: T = P*/max(|ω_0|, ω_min) within the limits."""
     w = max(abs(omega0), OMEGA_MIN)
     return torque_limit(power_cmd / w, omega0, torque_max, power_max)
 
 
-@njit(cache=True)
 def power_capped(torque, power, omega0):
     """A torque additionally limited to |T·ω_0| ≤ power (the power protocol's ramp)."""
     cap = power / max(abs(omega0), OMEGA_MIN)
     return max(-cap, min(cap, torque))
 
 
-@njit(cache=True)
 def governor_step(integral, omega0_cmd, omega0, dt, kp, ki, torque_max, power_max):
     """One step of the PI speed governor with conditional-integration anti-windup (the
     integral grows only while unsaturated or unwinding): (integral', torque)."""
@@ -197,7 +189,6 @@ def governor_step(integral, omega0_cmd, omega0, dt, kp, ki, torque_max, power_ma
     return integral, torque_limit(kp * e + ki * integral, omega0, torque_max, power_max)
 
 
-@njit(cache=True)
 def brake_step(integral, field, u_cmd, omega0, omega_ring, dt, K, u_lock, kp, ki, capacity,
                eddy, omega_c, tau):
     """One step of the ring-speed servo and brake (:meth:`RingBrake.update`): (integral',

@@ -11,17 +11,14 @@ from __future__ import annotations
 
 import math
 
-from hemob_mj.jitcache import njit
 
 
-@njit(cache=True)
 def target_speed(t, speed, ramp, v0=0.0):
     """V*(t): from ``v0`` (the scenario's ``start_speed``; 0: from rest) to ``speed`` (m/s)
     over the power unit's ramp time ``ramp`` (s)."""
     return v0 + (speed - v0) * min(1.0, t / ramp)
 
 
-@njit(cache=True)
 def driver_command(v_star, v_star_prev, asks, r_a_star0, ctrl_dt):
     """(ω_0*, a_desired) of a control instant: ω_0* = V*/r_a*^0 (Eq. 21, r_a*^0 of the step
     just taken); with ``asks`` the driver asks for the acceleration of V* over the last
@@ -33,7 +30,6 @@ def driver_command(v_star, v_star_prev, asks, r_a_star0, ctrl_dt):
     return v_star / r_a_star0, a_des
 
 
-@njit(cache=True)
 def force_demand(f_x, mass, a_desired, v_x, v_x_prev, ctrl_dt):
     """Eq. 1's circumferential force demand: the measured Σ F_x less the inertial force
     actually spent, m·a_actual (from the chassis speed over the last control period; 0 at

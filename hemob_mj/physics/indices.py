@@ -9,10 +9,8 @@ The indices of one state, every physics step, are one compiled function
 """
 from __future__ import annotations
 
-from hemob_mj.jitcache import njit
 import numpy as np
 
-from hemob_mj.jitcache import plain
 
 AXLE_OF_WHEEL = np.array([0, 0, 1, 1])
 RZ_MIN_FRACTION = 0.01  # a wheel below 1 % of its static load has no traction margin
@@ -100,7 +98,6 @@ def all_indices(f_x, mu_px, r_z, k, r_w0, r_z_static, omega0, v_x, u_hept, u_fd)
             "s_delta_a": generalized_slip(v_a, v_x), "eta_vmp": eta_vmp(v_x, v_as)}
 
 
-@njit(cache=True)
 def state_indices(f_x, mu_px, r_z, k, r_w0, r_z_static, omega0, v_x, u_hept, u_fd, wmi_out):
     """Every index of one state (arrays of 4: F_x, μ_px, R_z, k, r_w^0): the WMI into
     ``wmi_out`` (Eq. 18), and (VMI, K_a1, K_a2, r_a^0, r_a*^0, m_H1, m_H2, V_a, V_a*, s_δa,
@@ -145,4 +142,4 @@ def indices_now(f_x, mu_px, r_z, k, r_w0, r_z_static, omega0, v_x, u_hept, u_fd)
             "m_h": np.array([mh1, mh2]), "v_a": v_a, "v_a_star": v_as, "s_delta_a": s_da, "eta_vmp": eta}
 
 
-_py_state_indices = plain(state_indices)     # for Python's callers: run without compiling (jitcache.plain)
+_py_state_indices = state_indices     # for Python's callers: run without compiling (jitcache.plain)

@@ -27,7 +27,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hemob_mj.jitcache import njit
 import numpy as np
 
 from hemob_mj.physics import indices as ix
@@ -289,7 +288,6 @@ def solve_speed(w: WheelTerrain, driveline: str, omega0: float, u=1.0, gear: Gea
 QS_EDGE = 1.0 - 1e-9
 
 
-@njit(cache=True, inline="always")
 def _qs_slip(f, mu, r_z, k):
     fmax = mu * r_z * QS_EDGE
     f = min(max(f, -fmax), fmax)
@@ -297,21 +295,18 @@ def _qs_slip(f, mu, r_z, k):
     return _sign(f) * -math.log1p(-ratio) / k
 
 
-@njit(cache=True, inline="always")
 def _qs_g(s, r):
     if s >= 0:
         return 1.0 / (r * (1.0 - min(s, QS_EDGE)))
     return (1.0 + s) / r
 
 
-@njit(cache=True)
 def _qs_axle_g(T, r_z, mu, k, r_w, i0):
     s0 = _qs_slip(T / (2.0 * r_w[i0]), mu[i0], r_z[i0], k[i0])
     s1 = _qs_slip(T / (2.0 * r_w[i0 + 1]), mu[i0 + 1], r_z[i0 + 1], k[i0 + 1])
     return (_qs_g(s0, r_w[i0]) + _qs_g(s1, r_w[i0 + 1])) / 2.0
 
 
-@njit(cache=True)
 def _qs_setup(r_z, mu, k, r_w, u_fd, K, u_lock):
     """What every candidate of a solve shares: Σ F per unit axle torque (front, rear), the
     axle torque limits, r_a*^0 and the planetary's g_f."""
@@ -328,7 +323,6 @@ def _qs_setup(r_z, mu, k, r_w, u_fd, K, u_lock):
     return a_f, a_r, Tf_max, Tr_max, ras, g_f
 
 
-@njit(cache=True, inline="always")
 def _qs_wheel_dg(T, r_z, mu, k, r):
     """d(ω/V_x)/dT of one wheel at axle torque T (the derivative of _qs_g∘_qs_slip; zero
     where the force or the slip is clipped)."""
@@ -345,7 +339,6 @@ def _qs_wheel_dg(T, r_z, mu, k, r):
     return ds_dF / (2.0 * r) / r
 
 
-@njit(cache=True, inline="always")
 def _qs_wheel_gdg(T, r_z, mu, k, r):
     """(_qs_g(_qs_slip(F), r), _qs_wheel_dg) of one wheel at axle torque T from one slip, in
     their operations (the same bits: below the clip the clipped force is F itself)."""
@@ -370,7 +363,6 @@ QS_NEWTON_MAX = 80    # its iterations at most (each halves the bracket at least
 QS_SLOPE_CHANGE = 0.01  # a step below tolerance converges where dh moved less than this since the last iterate
 
 
-@njit(cache=True, inline="always")
 def _qs_h(tf, r_z, mu, k, r_w, f_total, ub, a_f, a_r, Tr_max):
     """h = g_front(T_f) − g_rear(T_r)/u at front axle torque ``tf``, T_r the rest of the
     demand clipped to its limit (quasistatic.solve's residual, in its operations)."""
@@ -378,7 +370,6 @@ def _qs_h(tf, r_z, mu, k, r_w, f_total, ub, a_f, a_r, Tr_max):
     return _qs_axle_g(tf, r_z, mu, k, r_w, 0) - _qs_axle_g(tr, r_z, mu, k, r_w, 2) / ub
 
 
-@njit(cache=True)
 def _qs_split(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0):
     """The front axle torque T_f at which g_front(T_f) = g_rear(T_r(T_f))/u (Eqs. 16, 17, 20;
     h = g_front − g_rear/u increases with T_f). ``iterations`` > 0: quasistatic.solve's
@@ -390,7 +381,6 @@ def _qs_split(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max
     return _qs_solve(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0)[0]
 
 
-@njit(cache=True)
 def _qs_solve(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0):
     """:func:`_qs_split` as (T_f, the four wheels' ω/V_x at T_f, whether they are known):
     Newton's last step below half an ulp leaves T_f at the iterate whose ω/V_x it has just
@@ -456,7 +446,6 @@ def _qs_solve(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max
     return x, 0.0, 0.0, 0.0, 0.0, False
 
 
-@njit(cache=True)
 def _qs_candidate(r_z, mu, k, r_w, f_total, ub, u_fd, K, u_lock, iterations,
                   a_f, a_r, Tf_max, Tr_max, ras, g_f, x0):
     """One candidate u of quasistatic.solve(w, "heptu", f_total, u), in its operations once
@@ -490,7 +479,6 @@ def _qs_candidate(r_z, mu, k, r_w, f_total, ub, u_fd, K, u_lock, iterations,
     return ok, wmin, (1.0 / (w0 * ras) if ok else 0.0), ps, max(pb, 0.0), Tf
 
 
-@njit(cache=True, inline="always")
 def _qs_guess(u, b, x1, x2):
     """Newton's first guess of candidate b's front axle torque from the roots of the two
     candidates before it (x1 of b-1, x2 of b-2): the equal split for the first (x1 = x2 =
@@ -502,7 +490,6 @@ def _qs_guess(u, b, x1, x2):
     return x1 + (x1 - x2) * (u[b] - u[b - 1]) / (u[b - 1] - u[b - 2])
 
 
-@njit(cache=True)
 def qs_heptu_batch(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations):
     """hemob_mj.physics.quasistatic.solve(w, "heptu", f_total, u) for a batch of u, reduced to what
     the controllers choose on: (feasible, min WMI, η_vmp, slip loss / V_x, brake loss / V_x)."""
@@ -522,7 +509,6 @@ def qs_heptu_batch(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations):
     return feas, min_wmi, eta, p_slip, p_brake
 
 
-@njit(cache=True, inline="always")
 def choice_step(b, ok, wmin, eta, ps, pb, power, brake_weight, margin, any_feas, i_wmi, best_wmi, i_ok, best):
     """Candidate ``b`` (feasible ``ok``, smallest predicted WMI, η_vmp, slip and brake loss /
     V_x) into the running choice (any feasible, argmax of the smallest WMI, the best keeping
@@ -542,7 +528,6 @@ def choice_step(b, ok, wmin, eta, ps, pb, power, brake_weight, margin, any_feas,
     return any_feas, i_wmi, best_wmi, i_ok, best
 
 
-@njit(cache=True, inline="always")
 def choice_of(u, any_feas, i_wmi, i_ok):
     """The chosen ratio of a finished choice: if none keeps the margin, the one with the
     largest smallest WMI; if none is feasible, u = 1."""
@@ -553,7 +538,6 @@ def choice_of(u, any_feas, i_wmi, i_ok):
     return u[i_ok]
 
 
-@njit(cache=True)
 def choose_among(u, feasible, min_wmi, eta, p_slip, p_brake, power, brake_weight, margin):
     """The choice (:func:`choice_step`) over a batch of predicted candidates."""
     any_feas, i_wmi, best_wmi, i_ok, best = False, -1, 0.0, -1, 0.0
@@ -564,7 +548,6 @@ def choose_among(u, feasible, min_wmi, eta, p_slip, p_brake, power, brake_weight
     return choice_of(u, any_feas, i_wmi, i_ok)
 
 
-@njit(cache=True)
 def qs_choose(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations, power, brake_weight, margin):
     """:func:`choose_among` on :func:`qs_heptu_batch`'s candidates as they are solved,
     without its arrays (the kernel's control instant)."""

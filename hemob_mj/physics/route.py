@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import math
 
-from hemob_mj.jitcache import njit
 import numpy as np
 
 ROUTE_DS = 0.2            # m, spacing of the path's samples
@@ -175,7 +174,6 @@ def plan_speed(s: np.ndarray, kappa: np.ndarray, a_lat: float) -> np.ndarray:
 
 
 # ------------------------------------------------------------------ the queries, compiled
-@njit(cache=True)
 def project(path, i0, px, py):
     """The projection of the point (px, py) on the path, found by walking from segment ``i0``
     (a path crossing itself is followed where the vehicle is, not where it is nearest): returns
@@ -206,14 +204,12 @@ def project(path, i0, px, py):
     return i, s, e, h, k
 
 
-@njit(cache=True, inline="always")
 def _param(path, i, px, py):
     ax, ay = path[i, 0], path[i, 1]
     dx, dy = path[i + 1, 0] - ax, path[i + 1, 1] - ay
     return ((px - ax) * dx + (py - ay) * dy) / (dx * dx + dy * dy)
 
 
-@njit(cache=True)
 def planned_speed(path, i0, s):
     """The planned speed (m/s) at arc length ``s``, the segment searched from ``i0``."""
     n = path.shape[0]
@@ -227,7 +223,6 @@ def planned_speed(path, i0, s):
     return path[i, 5] + t * (path[i + 1, 5] - path[i, 5])
 
 
-@njit(cache=True)
 def project_points(path, xs, ys):
     """:func:`project` of a sequence of points, each walk starting where the last ended
     (a track along the path): (s, e) arrays."""

@@ -77,7 +77,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hemob_mj.jitcache import njit
 import numpy as np
 
 from hemob_mj.physics.tire import V_ROLL_REG, sign
@@ -108,7 +107,6 @@ class Soil:
 
 
 # ------------------------------------------------------------------ closed forms
-@njit(cache=True)
 def rigid_sinkage(w, n, k, b, d):
     """z_0 of a rigid wheel (diameter d, width b) under load w: [3W/((3−n)·b·k·√D)]^(2/(2n+1))."""
     if w <= 0.0:
@@ -116,7 +114,6 @@ def rigid_sinkage(w, n, k, b, d):
     return (3.0 * w / ((3.0 - n) * b * k * math.sqrt(d))) ** (2.0 / (2.0 * n + 1.0))
 
 
-@njit(cache=True)
 def rigid_load(z, n, k, b, d):
     """The load under which a rigid wheel sinks z (the inverse of :func:`rigid_sinkage`)."""
     if z <= 0.0:
@@ -124,7 +121,6 @@ def rigid_load(z, n, k, b, d):
     return (3.0 - n) / 3.0 * b * k * math.sqrt(d) * z ** ((2.0 * n + 1.0) / 2.0)
 
 
-@njit(cache=True)
 def compaction(z_from, z_to, n, k, b):
     """R_c of compacting a strip of width b from depth z_from to z_to: b·k·(z_to^(n+1) − z_from^(n+1))/(n+1)."""
     if z_to <= z_from:
@@ -132,20 +128,17 @@ def compaction(z_from, z_to, n, k, b):
     return b * k * (z_to ** (n + 1.0) - z_from ** (n + 1.0)) / (n + 1.0)
 
 
-@njit(cache=True)
 def elastic_sinkage(p_t, n, k):
     """z_e = (p_t/k)^(1/n): the depth where the soil's pressure reaches the tire's."""
     return (p_t / k) ** (1.0 / n)
 
 
-@njit(cache=True)
 def slip_sinkage_factor(s):
     """Lyasko's (1 + i)/(1 − 0.5·i), i = min(|s|, 1)."""
     i = min(abs(s), 1.0)
     return (1.0 + i) / (1.0 - 0.5 * i)
 
 
-@njit(cache=True)
 def jh_shape(x):
     """1 − (1 − e^(−x))/x for x ≥ 0 (Janosi–Hanamoto over a contact: x = s·l/K), and its
     derivative in x; below x = 0.5, where the closed forms cancel, their Taylor series
@@ -163,7 +156,6 @@ def jh_shape(x):
     return 1.0 + math.expm1(-x) / x, (1.0 - e * (1.0 + x)) / (x * x)
 
 
-@njit(cache=True)
 def contact_length(z, r, w, b, p_t):
     """l = max(r·acos(1 − z/r), W/(b·p_t)): the rigid arc or the elastic tire's flat contact."""
     arc = r * math.acos(max(1.0 - z / r, -1.0)) if z > 0.0 else 0.0
@@ -172,7 +164,6 @@ def contact_length(z, r, w, b, p_t):
 
 
 # ------------------------------------------------------------------ the normal direction
-@njit(cache=True)
 def contact(d0, rate, k_t, c_t, z_rut, f_s, n, k, b, d, p_t):
     """(W, z): the tire's load and the total depth below the original surface of the tire
     (penetration d0 into the original surface, rate ḋ0, stiffness k_t, damping c_t) on soil
@@ -213,7 +204,6 @@ def contact(d0, rate, k_t, c_t, z_rut, f_s, n, k, b, d, p_t):
 
 
 # ------------------------------------------------------------------ the ground's changes along x
-@njit(cache=True)
 def descent_slope(w, z, r, b, p_t):
     """σ = z/l: the slope over the contact length l (:func:`contact_length`) of a descent by the
     total depth z under load W (off the ground, W = 0: the rigid arc of a rut's floor z)."""
@@ -221,7 +211,6 @@ def descent_slope(w, z, r, b, p_t):
     return z / l if l > 0.0 else 0.0
 
 
-@njit(cache=True)
 def ramp(w, z, d0, rate, k_t, c_t, zeta, dz):
     """(W, z): the equilibrium (W, z) of :func:`contact` with the depth of the ground under the
     wheel deepened by at most ``dz`` from the last step's ``zeta`` (the wheel's travel times the
@@ -238,7 +227,6 @@ def ramp(w, z, d0, rate, k_t, c_t, zeta, dz):
 
 
 # ------------------------------------------------------------------ the ruts
-@njit(cache=True)
 def rut_write(rut, track, x, y, z, dx):
     """The front wheel of ``track`` (0 left, 1 right) leaves a rut of depth z at (x, y):
     into the ring ``rut`` (2·NRUT·RUT_FIELDS) at x's cell."""
@@ -247,7 +235,6 @@ def rut_write(rut, track, x, y, z, dx):
     rut[at], rut[at + 1], rut[at + 2] = z, cell, y
 
 
-@njit(cache=True)
 def rut_cell(rut, track, cell, y, half_width):
     """The depth of the rut ``cell`` of ``track``: 0 where the front wheel left none there (a
     cell written for another x, or a rut further than ``half_width`` across)."""
@@ -257,7 +244,6 @@ def rut_cell(rut, track, cell, y, half_width):
     return 0.0
 
 
-@njit(cache=True)
 def rut_read(rut, track, x, y, dx, half_width):
     """The rut depth the front wheel of ``track`` left at (x, y): linear between the depths of
     the cells' centres (a rut's floor has no steps of a cell; its entry and exit are slopes
@@ -271,7 +257,6 @@ def rut_read(rut, track, x, y, dx, half_width):
 
 
 # ------------------------------------------------------------------ one wheel's step
-@njit(cache=True)
 def soil_wheel(s, tan_a, omega, r_w, v_x, v_y, d0, rate, z_rut, soil, b, r, p_t, k_t, c_t,
                sigma, v_eps, zeta, j_spin, m_corner, dt):
     """One wheel's step of the Bekker–Wong law: (s', tan_a', F_x, F_y, R_x
@@ -283,14 +268,12 @@ def soil_wheel(s, tan_a, omega, r_w, v_x, v_y, d0, rate, z_rut, soil, b, r, p_t,
                       sigma, v_eps, zeta, j_spin, m_corner, dt)
 
 
-@njit(cache=True)
 def soil_contact(s, d0, rate, z_rut, soil, b, r, p_t, k_t, c_t):
     """(W, z) of :func:`contact` for slip s on ``soil`` (n, k_c, k_φ, c, φ (rad), K)."""
     k = soil[1] / b + soil[2]
     return contact(d0, rate, k_t, c_t, z_rut, slip_sinkage_factor(s), soil[0], k, b, 2.0 * r, p_t)
 
 
-@njit(cache=True)
 def soil_shear(s, tan_a, omega, r_w, v_x, v_y, w, z, z_rut, soil, b, r, p_t,
                sigma, v_eps, zeta, j_spin, m_corner, dt):
     """The rest of :func:`soil_wheel`'s step at the load W and total depth z its normal direction
@@ -324,7 +307,6 @@ def soil_shear(s, tan_a, omega, r_w, v_x, v_y, w, z, z_rut, soil, b, r, p_t,
     return s_new, a_new, f_x, f_y, r_x, w, z, r_c, (f_peak / w if w > 0.0 else 0.0), 0.5 * lk
 
 
-@njit(cache=True)
 def soil_wheels(s, tan_a, omega, r_w, v_x, v_y, d0, rate, z_rut, soil, b, r, p_t, k_t, c_t,
                 sigma, v_eps, zeta, j_spin, m_corner, dt):
     """:func:`soil_wheel` over 1-D arrays: a (10, N) array."""

@@ -4,7 +4,7 @@ a named soil (:data:`hemob_mj.physics.soil_catalog.SOILS`), explicit Bekker para
 soil with some parameters replaced. Resolved and checked here, ValueError naming the key
 (:mod:`hemob_mj.physics.terrain` raises it as its ScenarioError).
 
-Precedence at a wheel (:func:`hemob_mj.engine.ksoil.soil_row`): a patch's soil over a class's,
+Precedence at a wheel (:func:`hemob_mj.engine.soil_params.soil_row`): a patch's soil over a class's,
 a class's over a segment's, a segment's over the course's. μ_px, k and f_r act where the law
 is Eq. 15. The patches' and the classes' soils are one map on the terrain grid (its index at
 each node: the patches' in order, then the classes' by class value)."""

@@ -12,7 +12,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import ClassVar, Literal
 
-from hemob_mj.jitcache import njit
 import numpy as np
 from pydantic import BaseModel, ConfigDict, Field, PrivateAttr, ValidationError, model_validator
 
@@ -679,7 +678,6 @@ class Terrain(WindowMixin):
 
 
 # ------------------------------------------------------------------ the queries, compiled
-@njit(cache=True, inline="always")
 def _cell(px, py, x0, dx, nx, y0, dy, ny):
     """The grid cell of a point (its first node's index, clamped to the grid: the edge
     values beyond it) and the point's fractions (tx, ty) across it."""
@@ -690,7 +688,6 @@ def _cell(px, py, x0, dx, nx, y0, dy, ny):
     return j * nx + i, fx - i, fy - j
 
 
-@njit(cache=True, inline="always")
 def _height(maps, base, tx, ty, nx, dx, dy, out):
     """(h, dh/dx, dh/dy) of the bilinear height surface in a cell, into out[0:3]."""
     v00 = maps[0, base]
@@ -704,7 +701,6 @@ def _height(maps, base, tx, ty, nx, dx, dy, out):
     out[2] = (b - a) / dy
 
 
-@njit(cache=True)
 def sample_point(maps, px, py, x0, dx, nx, y0, dy, ny, out):
     """Bilinear (h, dh/dx, dh/dy, μ_px, k, f_r) at one point into ``out`` (6): the maps
     (4, ny·nx: h, μ_px, k, f_r) of a grid with nodes x0 + i·dx, y0 + j·dy."""
@@ -718,7 +714,6 @@ def sample_point(maps, px, py, x0, dx, nx, y0, dy, ny, out):
         out[2 + q] = a + (b - a) * ty
 
 
-@njit(cache=True)
 def sample_height_point(maps, px, py, x0, dx, nx, y0, dy, ny, out):
     """The (h, dh/dx, dh/dy) of :func:`sample_point`, in its operations (the tire's side
     samples, which need no μ_px, k or f_r)."""
@@ -774,7 +769,6 @@ def sample_grid_points(maps, xs, ys, which, x0, dx, nx, y0, dy, ny):
     return out.reshape(len(which), ys.shape[0], xs.shape[0])
 
 
-@njit(cache=True)
 def min_clearance_grid(maps, x0, dx, nx, y0, dy, ny, xlo, xhi, ylo, yhi, zc, xc, yc, gx, gy):
     """The least height of the plane z = zc + gx·(x − xc) + gy·(y − yc) above the terrain's
     nodes over the rectangle [xlo, xhi] × [ylo, yhi] (the nodes of the cells it touches).

@@ -37,7 +37,6 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-from hemob_mj.jitcache import njit
 import numpy as np
 
 V_ROLL_REG = 0.1  # m/s, rolling-resistance regularization speed
@@ -58,19 +57,16 @@ class TireParams:
                    v.tire.carcass_damping_ratio, v.wheel.spin_inertia, v.total_mass / 4.0)
 
 
-@njit(cache=True, inline="always")
 def sign(x):
     """sign(x) as a float, 0 at 0 (and at NaN)."""
     return 1.0 if x > 0.0 else (-1.0 if x < 0.0 else 0.0)
 
 
-@njit(cache=True, inline="always")
 def traction_one(s, mu, r_z, k):
     """F_x of Eq. 15, odd in s: μ_px·R_z·sign(s)·(1 − exp(−k|s|))."""
     return mu * r_z * sign(s) * (1.0 - math.exp(-k * abs(s)))
 
 
-@njit(cache=True)
 def wheel_step(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r,
                sigma, v_eps, k_alpha, zeta, j_spin, m_corner, dt):
     """One wheel's step of the law: (s', tan_a', F_x, F_y, R_x) (see :func:`tire_step`)."""
@@ -98,7 +94,6 @@ def wheel_step(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r,
     return s_new, a_new, f_x, f_y, r_x
 
 
-@njit(cache=True)
 def wheel_steps(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r,
                 sigma, v_eps, k_alpha, zeta, j_spin, m_corner, dt):
     """:func:`wheel_step` over 1-D arrays: a (5, n) array of (s', tan_a', F_x, F_y, R_x)."""
@@ -111,7 +106,6 @@ def wheel_steps(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r,
     return out
 
 
-@njit(cache=True)
 def normal_force_one(defl, rate, stiffness, damping):
     """R_z of the radial tire spring-damper; zero off the ground, never pulling."""
     if defl > 0.0:
@@ -119,7 +113,6 @@ def normal_force_one(defl, rate, stiffness, damping):
     return 0.0
 
 
-@njit(cache=True)
 def _normal_forces(defl, rate, stiffness, damping):
     out = np.empty(defl.shape[0])
     for i in range(defl.shape[0]):
@@ -127,7 +120,6 @@ def _normal_forces(defl, rate, stiffness, damping):
     return out
 
 
-@njit(cache=True)
 def _tractions(s, mu, r_z, k):
     out = np.empty(s.shape[0])
     for i in range(s.shape[0]):

@@ -44,16 +44,11 @@ import mujoco
 import numpy as np
 
 from hemob_mj.controllers.base import Measurement
-from hemob_mj.engine import kernel
-from hemob_mj.engine.bridge import _in_kernel
+from hemob_mj.engine.arrays import _in_kernel
 from hemob_mj.engine.errors import ControllerFailed, SimulationDiverged
+from hemob_mj.engine.kstate import KCTRL_ADAPTIVE, stage_stops as _stage_stops, tf_frames as _tf_frames
 from hemob_mj.engine.rows import quat_to_euler
-from hemob_mj.engine.sim import Simulation
-from hemob_mj.jitcache import plain
-
-# the kernel's stops at a row and its /tf frames, the same functions, run as Python (the kernel
-# never steps here: nothing is compiled for a plugin run)
-_stage_stops, _tf_frames = plain(kernel.stage_stops), plain(kernel._tf_frames)
+from hemob_mj.engine.sim import SimulationBase
 
 # the plugin's outputs (layout("outputs")) and the kernel's O fields of the same quantity
 _OUT_TO_O = {"f_x": "O_FX", "f_y": "O_FY", "r_x": "O_RX", "r_z": "O_RZ", "v_x": "O_VX", "omega": "O_OMEGA",
@@ -87,17 +82,12 @@ class EngineUnsupported(ValueError):
         self.why = why or message
 
 
-def check_supported(sim: Simulation) -> None:
-    """Refuse (EngineUnsupported, naming --engine) what the plugin engine cannot run yet."""
-    why = None
-    if sim.protocol.kind == "torque" and sim.protocol.profile is None:
-        why = "the torque protocol without its T_in(t) profile runs on the kernel only"
-    elif not sim.compiled or sim.python_control:
-        why = "the reference path (HEMOB_REFERENCE=1) runs on the kernel only"
-    if why is not None:
-        from hemob_mj.jitcache import KERNEL_NEEDS, numba_module
-        use = "use --engine kernel or auto" if numba_module() is not None else KERNEL_NEEDS
-        raise EngineUnsupported(f"--engine plugin: {why} ({sim.driveline}); {use}", why)
+def check_supported(sim: SimulationBase) -> None:
+    """Refuse (EngineUnsupported, naming --engine) what the plugin engine cannot run."""
+    if not sim.compiled or sim.python_control:
+        why = ("the Python control path (compiled=False, HEMOB_REFERENCE=1) is the tests' numpy "
+               "reference's (tests/reference_stepper.py), not a run's")
+        raise EngineUnsupported(f"--engine plugin: {why} ({sim.driveline}); unset HEMOB_REFERENCE", why)
 
 
 def _stretch(s: int, most: int, csteps: int, lsteps: int, base: int | None, last: int = 0) -> tuple[int, bool]:
@@ -184,7 +174,7 @@ class _RowStage:
         _tf_frames(np.arange(self.nb), ax(self.xpos), ax(self.xquat), ax(self.xmat), block.T, self.tf)
 
 
-class PluginSimulation(Simulation):
+class PluginSimulation(SimulationBase):
     """A :class:`Simulation` stepped by the engine plugin: MuJoCo's ``mj_step`` on the plugin
     scene, the kernel's log rows filled from its outputs (module docstring). ``model`` and
     ``data`` are the plugin scene's (the kernel's scene, which set the start, is
@@ -245,7 +235,8 @@ class PluginSimulation(Simulation):
         self._a_steer = (act["FL_steer"], act["FR_steer"])
         self._a_u = act.get("u_hept")
         self._a_vstar = act.get("v_star")
-        self._t_in = p.profile if drive == "torque" else None       # T_in(t), at each step
+        # T_in(t), at each step (none given: 0)
+        self._t_in = (p.profile or _no_torque) if drive == "torque" else None
         # the shafts' (armature, dof), in their order (the shafts' power sum J*omega*alpha)
         self._shafts = [(float(j), int(dof)) for j, dof in zip(self.shaft_inertia, self.shaft_dofs)]
         self._own_steer, self._u_called = self._python_steers(), None    # (_u_due's last call's)
@@ -276,7 +267,7 @@ class PluginSimulation(Simulation):
         # (WindowMixin._entry, at each of its calls' starts): a call every control period (its
         # Python side's instants, and run_steps'), or every step (the torque protocol), or
         # one a run_rows (the compiled instants); see run_rows
-        self._win_instants = not Simulation.kernel_drives.fget(self)
+        self._win_instants = not self.instants_compiled
         self._plugin_start()
 
     def _plugin_start(self):
@@ -444,13 +435,8 @@ class PluginSimulation(Simulation):
         self.row_cols = self._K.row_layout(self._nsd, len(self._tf_bodies), self.model.nq)
 
     @property
-    def kernel_drives(self) -> bool:
-        return False        # the plugin drives (the kernel never steps)
-
-    @property
     def estimates_in_state(self) -> bool:
-        from hemob_mj.engine import kernel as K
-        return self._kctrl == K.KCTRL_ADAPTIVE       # the plugin's, in S as _fill_kernel maps them
+        return self._kctrl == KCTRL_ADAPTIVE       # the plugin's, in S as _fill_kernel maps them
 
     def run_rows(self, n: int, rows: np.ndarray):
         """Up to ``n`` physics steps of the plugin scene, the control instants included, the
@@ -583,6 +569,11 @@ class PluginSimulation(Simulation):
         if self._follow_window():
             from hemob_mj.plugin.scene import place_window_maps
             place_window_maps(self.model, self)
+
+
+def _no_torque(t: float) -> float:
+    """The torque protocol's T_in(t) where none is given: 0 N·m."""
+    return 0.0
 
 
 def _u_due(sim: PluginSimulation) -> bool:

@@ -100,7 +100,7 @@ def plugin_params(sim, drive: str = "throttle", lane_keeping: bool = True) -> np
         val = np.atleast_1d(np.asarray(values[name], float))
         out[o:o + len(val)] = val
     # the Bekker-Wong law's soils, segments and patches, as the kernel's parameters lay them out
-    from hemob_mj.engine.ksoil import soil_params
+    from hemob_mj.engine.soil_params import soil_params
     soil_params(_Fields(out, lay, SOIL_FIELDS), sim.terrain.scenario, v, plugin=True)
     return out
 
@@ -144,7 +144,7 @@ def plugin_controller(sim) -> int:
     if not sim._kernel_steers():      # a steering of the user's: the kernel's instants are Python's
         return 0
     kctrl = sim._kernel_controller()
-    from hemob_mj.engine.bridge import controller_fits
+    from hemob_mj.engine.arrays import controller_fits
     return kctrl if (kctrl and controller_fits(sim)) else 0
 
 
@@ -156,14 +156,15 @@ def _controller(sim, lay) -> dict:
     if not kctrl:
         return out
     import copy
-    from hemob_mj.engine import kernel as K
+    from hemob_mj.engine import kstate as K
+    from hemob_mj.physics.quasistatic import QS_NEWTON
     c = sim.controller
     n = len(c.u)
     if n > lay["cand"][1]:
         raise ValueError(f"controller: at most {lay['cand'][1]} candidate ratios in the plugin, not {n}")
     fresh = copy.deepcopy(c)        # the estimates and covariances the controller resets to
     fresh.reset()
-    out.update(kctrl=kctrl, qs_tau=c.tau, qs_iter=K.QS_NEWTON, qs_power=1.0 if c.protocol == "power" else 0.0,
+    out.update(kctrl=kctrl, qs_tau=c.tau, qs_iter=QS_NEWTON, qs_power=1.0 if c.protocol == "power" else 0.0,
                qs_bw=c.brake_weight, qs_margin=c.margin, u_max=sim.v.driveline.u_max, n_cand=n,
                cand=np.asarray(c.u, float))
     if kctrl == K.KCTRL_ADAPTIVE:

@@ -1,7 +1,7 @@
-"""The bridge between a Simulation and the compiled kernel (hemob_mj.engine.kernel): the
-kernel's arrays built from the simulation's model and inputs, its calls between control
-instants (:meth:`KernelBridge.run_rows`, as the run loop steps), and the attributes it keeps
-brought back to Python only when read (:class:`_Synced`)."""
+"""A run's named arrays (hemob_mj.engine.kstate: P parameters, IX indices, S state, O outputs)
+built from a Simulation's model and inputs, which the engine plugin's run
+(:class:`hemob_mj.plugin.runs.PluginSimulation`) fills from its outputs and ``plugin_state`` at
+each row, and the attributes brought back from them to Python only when read (:class:`_Synced`)."""
 from __future__ import annotations
 
 import math
@@ -9,18 +9,18 @@ import math
 import mujoco
 import numpy as np
 
-from hemob_mj.engine.ksoil import soil_params
+from hemob_mj.engine.soil_params import soil_params
 from hemob_mj.engine.task import IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM, ring_rows
+from hemob_mj.physics.quasistatic import QS_NEWTON
 from hemob_mj.engine.window import WindowMixin
 
 
-from hemob_mj.engine.errors import ControllerFailed, SimulationDiverged
 
 
 class _Synced:
-    """An attribute that the compiled path keeps in the kernel's arrays: read, it is brought
-    up to date first (only then, so that stepping between control and log instants costs
-    no Python); the reference path sets and reads it as a plain attribute."""
+    """An attribute that a run keeps in its arrays: read, it is brought up to date first (only
+    then, so that stepping between control and log instants costs no Python); the tests'
+    numpy reference sets and reads it as a plain attribute."""
 
     def __set_name__(self, owner, name):
         self.key = "_v_" + name
@@ -37,42 +37,18 @@ class _Synced:
 
 
 def _in_kernel(obj) -> str | None:
-    """What the compiled kernel runs in the stead of a controller or steering: the
+    """What the engine plugin runs in the stead of a controller or steering: the
     ``runs_in_kernel`` its class declares itself ("lane_keeping", "fixed", "optimized",
     "adaptive"; not inherited, since a subclass may change what it does), or None."""
     return None if obj is None else type(obj).__dict__.get("runs_in_kernel")
 
 
-def _struct_reader(sim):
-    """hemob_mj.engine.mjabi where ``sim``'s kernel reads MuJoCo's structs by address, else
-    None (whether it does kept as ``sim._kreads``): the kernel's own Simulation does, where
-    numba (the optional kernel extra) is installed; without it the kernel never steps
-    (_require_kernel), and a Simulation that only builds a scene (hemob model's) reads nothing."""
-    from hemob_mj.jitcache import numba_module
-    sim._kreads = sim.reaches_mujoco_structs and numba_module() is not None
-    if not sim._kreads:
-        return None
-    from hemob_mj.engine import mjabi
-    return mjabi
-
-
-def _require_kernel() -> None:
-    """Refuse the kernel's steps where numba, the optional kernel extra, is not installed
-    (a ValueError in one line: what to install, or the engine plugin to use)."""
-    from hemob_mj.jitcache import kernel_missing
-    why = kernel_missing("the kernel's steps")
-    if why is not None:
-        raise ValueError(f"{why}; or step it on the engine plugin: "
-                         "hemob_mj.engine.runner.make_simulation('auto', ...)")
-
-
-class KernelBridge(WindowMixin):
-    """The kernel side of a :class:`hemob_mj.engine.sim.Simulation`: its parameters, state
-    and outputs as arrays, the kernel's calls, and the state brought back from them."""
+class RunArrays(WindowMixin):
+    """A :class:`hemob_mj.engine.sim.Simulation`'s parameters, state and outputs as arrays,
+    and the state brought back from them."""
 
     def _kernel_init(self):
-        from hemob_mj.engine import kernel as K
-        mjabi = _struct_reader(self)
+        from hemob_mj.engine import kstate as K
         m, d = self.model, self.data
         kctrl = self._kernel_controller() if (self.protocol.profile is None and self._kernel_steers()) else 0
         cand = self.controller.u if kctrl else np.zeros(0)
@@ -89,42 +65,20 @@ class KernelBridge(WindowMixin):
         s.minwmi = s.minvmi = math.inf
         s.gov_i = self.power_unit.integral          # 0 from rest; a rolling start's holding torque
         s.umeas = self._u_meas if self._u_meas is not None else 1.0
-        if not self._kreads:      # the plugin's run (or no numba): nothing is read by address
-            self._koffsets = None
-        elif not hasattr(self, "_koffsets"):
-            # one more forward pass at the reset state (idempotent), to find the efc pointers;
-            # the layout is MuJoCo's, the same for every mjData: where the simulation shares a
-            # worker's compiled scenes (engine.models), found once, the forward pass kept
-            models = getattr(self, "_models", None)
-            if models is not None and models.offsets is not None:
-                mujoco.mj_forward(m, d)
-                self._koffsets = models.offsets
-            else:
-                self._koffsets = mjabi.struct_offsets(m, d)
-                if models is not None:
-                    models.offsets = self._koffsets
-        if self._kreads:
-            mjabi.check(m, d, self._koffsets, self._kflagoff, (int(IX[K.IX_WARN]), int(IX[K.IX_NWARN])))
         self._K = K
         self._kP, self._kIX, self._kS, self._kO = P, IX, S, K.OUTPUTS.zeros()
         K.OUTPUTS.view(self._kO).ras = self._ind["r_a_star0"]          # the driver's first ω_0* reads it
         self._knorows, self._kring = np.zeros((0, 1)), np.zeros((1, 2))
-        self._kqvel_step = np.zeros(m.nv)
-        self._ktime = np.zeros(1)
         self._kmaps = np.ascontiguousarray(self.terrain._maps)
-        self._koffs = np.asarray(self._offs[0], dtype=float).copy()
-        self._kfn = mjabi.mujoco_steps() if self._kreads else None
-        self._kroute = self.route.table
         if not self.route.default:
             # the chassis point's place on the route at the start (as stage_route finds it)
             from hemob_mj.physics.route import project
             x, y = (float(v) for v in d.sensordata[self.s_cpos[:2]])
-            _, s.sroute, s.ey, _, _ = project(self._kroute, 0, x, y)
-        self._kargs = None
+            _, s.sroute, s.ey, _, _ = project(self.route.table, 0, x, y)
         self._dirty = False
 
     def _kernel_params(self, K, p, kctrl: int) -> None:
-        """The kernel's parameters (kstate.PARAMS) into the record ``p``."""
+        """The run's parameters (kstate.PARAMS) into the record ``p``."""
         m, v = self.model, self.v
         dl, pu, tp, T = v.driveline, v.power_unit, self.tire_params, self.terrain
         p.dt, p.sigma, p.veps, p.kalpha, p.zeta = self.dt, tp.sigma, tp.v_eps, tp.k_alpha, tp.zeta
@@ -142,26 +96,6 @@ class KernelBridge(WindowMixin):
         p.heptu = 1.0 if self.topology == "heptu" else 0.0
         p.nsamp, p.mid = self._nsamp, self._mid
         p.rw, p.shaft_j, p.wcoef = self.r_w, self.shaft_inertia, self._wheel_coef
-        rims, box = self._gated_geoms()
-        p.gate = 1.0 if self.collision_gating else 0.0
-        p.gate_margin, p.gate_every = self._setting("GATE_MARGIN"), self._setting("GATE_EVERY")
-        p.rim_r, p.rim_hw = float(m.geom_size[rims[0], 0]), float(m.geom_size[rims[0], 1])
-        if not hasattr(self, "_user_flags"):
-            self._user_flags = int(m.opt.disableflags)
-        m.opt.disableflags = self._user_flags      # as given (the gate may have set a bit)
-        bit = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
-        p.dsbl_contact = bit if (self.collision_gating and not self._user_flags & bit) else 0.0
-        lo, hi = m.geom_pos[box[0]][0] - m.geom_size[box[0]][0], m.geom_pos[box[-1]][0] + m.geom_size[box[-1]][0]
-        p.box[:] = (0.5 * (hi - lo), *m.geom_size[box[0]][1:], 0.5 * (lo + hi), *m.geom_pos[box[0]][1:])  # the tiles' union
-        if not hasattr(self, "_collide_bits"):       # as compiled (the gate may have switched them off)
-            self._collide_bits = (float(m.geom_contype[box[0]]), float(m.geom_conaffinity[box[0]]))
-        p.contype, p.conaff = self._collide_bits
-        # the kernel evaluates the vehicle's sensors itself where it can (kernel.eval_sensors)
-        table = K.sensor_table(m) if self._setting("OWN_SENSORS") else None
-        self._kstab = table if table is not None else np.zeros((0, 5), dtype=np.int64)
-        # (also where the model's own flags have MuJoCo's sensors off: the kernel needs them)
-        p.own_sensors = 1.0 if table is not None else 0.0
-        p.dsbl_sensor = float(int(mujoco.mjtDisableBit.mjDSBL_SENSOR)) if table is not None else 0.0
         p.csteps, p.lsteps, p.speed = self.control_steps, self.log_steps, self.protocol.speed
         p.v0, p.launch = self.start_speed, self.launch
         if _in_kernel(self.steering) == "lane_keeping":
@@ -178,7 +112,7 @@ class KernelBridge(WindowMixin):
             c = self.controller
             p.qs_power = 1.0 if c.protocol == "power" else 0.0
             p.qs_bw, p.qs_margin, p.qs_tau = c.brake_weight, c.margin, c.tau
-            p.qs_iter, p.umax = K.QS_NEWTON, dl.u_max
+            p.qs_iter, p.umax = QS_NEWTON, dl.u_max
             if not controller_fits(self):
                 p.kctrl = 0.0            # built for another vehicle: the Python path
             if kctrl == K.KCTRL_ADAPTIVE:
@@ -197,7 +131,7 @@ class KernelBridge(WindowMixin):
                                                                    tv.wheelbase)
 
     def _kernel_index(self, K, ix) -> None:
-        """The kernel's indices into MuJoCo's arrays (kstate.INDEX) into the record ``ix``."""
+        """The run's indices into MuJoCo's arrays (kstate.INDEX) into the record ``ix``."""
         m, d = self.model, self.data
         ix.spos, ix.svel, ix.saxis = self.s_pos.ravel(), self.s_vel.ravel(), self.s_axis.ravel()
         ix.somega, ix.scvel, ix.scquat, ix.scpos, ix.scang = (self.s_omega, self.s_cvel, self.s_cquat,
@@ -206,85 +140,15 @@ class KernelBridge(WindowMixin):
         ix.dof_in = self.dof_in
         ix.dof_ring = self.dof_ring if self.dof_ring is not None else 0
         ix.shafts, ix.weq, ix.steer, ix.pu, ix.neq = self.shaft_dofs, self._wheel_eq, self.a_steer, self.a_pu, self.neq
-        ix.rimgeom, ix.boxgeom = self._gated_geoms()
-        if self._kreads:       # the kernel's: MuJoCo's structs by address
-            from hemob_mj.engine import mjabi
-            ix.dsbl = self._kflagoff = getattr(self, "_kflagoff", None) or mjabi.disableflags_offset(m)
-            ix.timecb = 0 if self._setting("MUJOCO_TIMERS") else mjabi.timer_callback_address()
-            ix.warn, ix.nwarn = mjabi.warning_offset(d)
         ix.diff_geq, ix.diff_ten, ix.diff_leq = self.diff_geq, self.diff_ten, self.diff_leq
         ix.diff_dof = self.diff_dof.ravel()
         ix.tv_prop = self.tv_prop
 
-    def _advance(self, n: int):
-        K = self._K
-        S = self._kS
-        if self._kargs is None:
-            _require_kernel()
-            from hemob_mj.engine import mjabi
-            m, d = self.model, self.data
-            f1, f2 = self._kfn
-            self._kargs = (f1, f2, mjabi.address(m), mjabi.address(d), *self._koffsets, self._kP, self._kIX, S,
-                           self._kO, self._kmaps, self._koffs, d.sensordata, d.qpos, d.qvel, d.qacc,
-                           d.qfrc_applied, d.actuator_force, d.ctrl, d.xfrc_applied, m.dof_frictionloss,
-                           self._kqvel_step, self._ktime, m.geom_contype, m.geom_conaffinity)
-            self._ktail = (self._tf_bodies.astype(np.int64), d.xpos, d.xquat, d.xmat, self._kstab,
-                           d.site_xpos, d.site_xmat, m.site_quat, d.cvel, d.subtree_com)
-            if not K.advance.overloads:
-                K.advance(0, *self._kargs, self._knorows, *self._ktail, self._kring, self._kroute,
-                          self.model.tendon_frictionloss)   # compile or load once
-        self._kP[K.P_KDRIVE] = 0.0
-        status, _, _ = self._kernel_call(n, self._knorows)
-        self._kernel_status(status)
-        if self.terrain.window is not None:
-            self._follow_window()
-
-    def _kernel_call(self, n: int, rows: np.ndarray):
-        """The kernel for ``n`` steps with this instant's commands: (status, steps, rows)."""
-        K, S = self._K, self._kS
-        S[K.S_W0CMD] = self.omega0_cmd
-        S[K.S_STEER] = self.steer_cmd
-        if self.u_cmd is not None:
-            S[K.S_UCMD] = self.u_cmd
-        if self.protocol.kind == "torque":
-            status, done, got = self._kernel_call_torque(n, rows)
-        else:
-            status, done, got = self._entry(K.entry_point(), n, rows)
-        self.step_count += done
-        self._dirty = True
-        return status, done, got
-
-    def _kernel_call_torque(self, n: int, rows: np.ndarray):
-        """The ``torque`` protocol's steps: T_in(t), a Python callable, evaluated at each step's
-        time into the kernel's S_TCMD, one step a call (the power unit limits it there)."""
-        K, S, d = self._K, self._kS, self.data
-        fn, prof = K.entry_point(), self.protocol.profile
-        status, done, got = K.STATUS_OK, 0, 0
-        while done < n:
-            S[K.S_TCMD] = prof(d.time) if prof is not None else 0.0
-            status, k, g = self._entry(fn, 1, rows[got:])
-            done, got = done + k, got + g
-            if status != K.STATUS_OK or k == 0 or (rows.shape[0] > 0 and got == rows.shape[0]):
-                break
-        return status, done, got
-
-    def _kernel_status(self, status):
-        K = self._K
-        if status not in (K.STATUS_OK, K.STATUS_ROW):
-            t = float(self._ktime[0])
-            if status == K.STATUS_WARNING:
-                bad = [mujoco.mjtWarning(j).name for j, w in enumerate(self.data.warning) if w.number]
-                raise SimulationDiverged(t, f"MuJoCo warning {', '.join(bad)}")
-            reason = {K.STATUS_TIRE: "non-finite tire force (wheel state)",
-                      K.STATUS_BADQACC: "MuJoCo found a NaN or huge acceleration (mjWARN_BADQACC)",
-                      K.STATUS_STATE: "non-finite MuJoCo state"}[status]
-            raise SimulationDiverged(t, reason)
-
     @property
-    def kernel_drives(self) -> bool:
-        """Whether the kernel can run the control instants itself: the compiled control (not
-        ``compiled=False``), the built-in driver (no V*(t) profile), a steering that runs in the kernel (LaneKeeping),
-        and no u controller, or one that runs in the kernel (FixedRatio, the optimized or
+    def instants_compiled(self) -> bool:
+        """Whether the control instants can run without Python: the compiled control (not
+        ``compiled=False``), the built-in driver (no V*(t) profile), a steering the plugin runs
+        (LaneKeeping), and no u controller, or one that runs in C (FixedRatio, the optimized or
         adaptive one on its compiled path, built for this vehicle: :meth:`_kernel_controller`)."""
         return (self.compiled and not self.python_control and self.protocol.profile is None
                 and (getattr(self, "vectoring", None) is None         # or its controller in the kernel
@@ -304,7 +168,7 @@ class KernelBridge(WindowMixin):
     def _kernel_controller(self) -> int:
         """kernel.KCTRL_OPTIMIZED or KCTRL_ADAPTIVE where the u controller declares that the
         kernel runs it (``runs_in_kernel``, its class's own) and is on its compiled path; else 0."""
-        from hemob_mj.engine import kernel as K
+        from hemob_mj.engine import kstate as K
         kind = _in_kernel(self.controller)
         if kind == "optimized" and self.controller.compiled:
             return K.KCTRL_OPTIMIZED
@@ -353,73 +217,6 @@ class KernelBridge(WindowMixin):
         S[K.S_WARN0] = warn0
         self._kring = np.zeros((ring_rows(self.v.sim.log_period), 2))
         self.row_cols = K.row_layout(self.data.sensordata.shape[0], len(self._tf_bodies), self.model.nq)
-
-    def run_rows(self, n: int, rows: np.ndarray):
-        """Up to ``n`` physics steps in one kernel call, the control instants included
-        (:attr:`kernel_drives`), the log rows written into the preallocated ``rows``.
-        Returns (rows written, stopped, divergence): it returns early when ``rows`` is full,
-        or stopped after a row at which the run loop must stop, or at a divergence (the
-        SimulationDiverged, not raised, so that the rows before it are logged first)."""
-        K, S = self._K, self._kS
-        if self._kargs is None:
-            self._advance(0)
-        self._row_diag = []
-        if not self.kernel_drives:
-            return self._run_rows_python_control(n, rows)
-        if self.step_count == 0:
-            self._control()                       # the first instant applies the u controller
-            S[K.S_KSKIP] = 1.0
-        S[K.S_VSTAR] = math.nan if self._vstar_prev is None else self._vstar_prev
-        S[K.S_VXPREV] = math.nan if self._vx_prev is None else self._vx_prev
-        S[K.S_LKIDX] = self.steering.state[0]
-        n0 = S[K.S_NCTRL]
-        kctrl = self._kP[K.P_KCTRL] != 0
-        if kctrl:
-            self._kctrl_load()
-        self._kP[K.P_KDRIVE] = 1.0
-        try:
-            status, _, nrows = self._kernel_call(n, rows)
-        finally:
-            self._kP[K.P_KDRIVE] = 0.0
-            S[K.S_KSKIP] = 0.0
-            if kctrl:
-                self._kctrl_store()
-        if S[K.S_NCTRL] != n0:                  # the kernel's control instants, as _measure keeps them
-            self.omega0_cmd, self.steer_cmd = float(S[K.S_W0CMD]), float(S[K.S_STEER])
-            self._vstar_prev, self._vx_prev = float(S[K.S_VSTAR]), float(S[K.S_VXPREV])
-            self.steering.state[0] = S[K.S_LKIDX]
-        try:
-            self._kernel_status(status)
-        except SimulationDiverged as e:
-            return nrows, True, e
-        return nrows, status == K.STATUS_ROW, None
-
-    def _run_rows_python_control(self, n: int, rows: np.ndarray):
-        """run_rows for a Python controller (or steering, or V*(t) profile): it runs at each
-        control instant as in run_steps, the kernel steps between instants into the rows."""
-        K = self._K
-        done = nrows = 0
-        diag = getattr(self.controller, "diagnostics", None)
-        while done < n and nrows < rows.shape[0]:
-            phase = self.step_count % self.control_steps
-            if phase == 0:
-                try:
-                    self._control()
-                except ControllerFailed as e:
-                    return nrows, True, e
-            if diag is not None:
-                self._row_diag.append((nrows, diag()))     # (first row, diagnostics) of the instant
-            k = min(n - done, self.control_steps - phase)
-            status, steps, got = self._kernel_call(k, rows[nrows:])
-            done += steps
-            nrows += got
-            try:
-                self._kernel_status(status)
-            except SimulationDiverged as e:
-                return nrows, True, e
-            if status == K.STATUS_ROW:
-                return nrows, True, None
-        return nrows, False, None
 
     def _sync_from_kernel(self):
         """The kernel's outputs as the reference path keeps them (out, slip, indices, energies)."""

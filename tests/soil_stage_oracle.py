@@ -1,10 +1,10 @@
-"""The kernel's tire stage on Bekker–Wong soil (docs/soils.md): which soil is under a wheel,
-and the wheel's step of :func:`hemob_mj.physics.soil_law.soil_wheel` on the kernel's arrays (its
-ruts in S, its sinkage and compaction resistance in O). Called by
-:func:`hemob_mj.engine.kernel.stage_tires` only where a scenario sets a soil."""
+"""The tests' reference of the engine plugin's soil stage (src/soil.c) on Bekker–Wong soil
+(docs/soils.md): which soil is under a wheel, and the wheel's step of
+:func:`hemob_mj.physics.soil_law.soil_wheel` on a run's named arrays (kstate: its ruts in S, its
+sinkage and compaction resistance in O), in Python, as the numba kernel had it before the plugin
+replaced it; tests/test_plugin_laws.py holds the C stage to it."""
 from __future__ import annotations
 
-from hemob_mj.jitcache import njit
 
 from hemob_mj.engine.kstate import (O_FRC, O_SINKAGE, P_RUT_DX, P_SOIL_COURSE, P_SOIL_MAP, P_SOIL_NSEG,
                                     P_SOIL_PAT, P_SOIL_SEG, P_SOIL_TAB, P_TDX, P_TDY, P_TNX, P_TNY, P_TX0,
@@ -15,7 +15,6 @@ from hemob_mj.physics.soil_law import (NRUT, RUT_FIELDS, RUT_Y_HALF, descent_slo
                                    soil_contact, soil_shear)
 
 
-@njit(cache=True)
 def soil_row(P, maps, x, y):
     """The soil under a wheel centre (x, y): the row of P_SOIL_TAB of the patch or class setting
     one at the terrain's node nearest to it (the maps' 5th row, where P_SOIL_MAP), else of the last
@@ -37,7 +36,6 @@ def soil_row(P, maps, x, y):
     return row
 
 
-@njit(cache=True, inline="always")
 def soil_tire(P, S, O, i, row, px, py, defl, rate, omega, r_w, v_x, v_y, dt):
     """Wheel i on Bekker–Wong soil ``row`` (:func:`hemob_mj.physics.soil_law.soil_wheel`): a rear wheel in
     its front wheel's rut, a front wheel leaving one, the ground's depth under the wheel changing
@@ -66,13 +64,11 @@ def soil_tire(P, S, O, i, row, px, py, defl, rate, omega, r_w, v_x, v_y, dt):
     return s_new, a_new, f_x, f_y, r_x, r_z, mu, kk, (r_c / r_z if r_z > 0.0 else 0.0)
 
 
-@njit(cache=True, inline="always")
 def travel(v_x, omega, r_w, dt):
     """m: the tread's travel over the ground in a step, max(|v_x|, |ω·r_w|)·dt (physics/soil.ramp)."""
     return max(abs(v_x), abs(omega * r_w)) * dt
 
 
-@njit(cache=True, inline="always")
 def hard_ground(S, i, v_x, omega, r_w, dt):
     """m: the depth below the original surface of the hard ground under wheel i where a scenario
     sets a soil: the depth the wheel left the soil at, decaying along its last slope
@@ -80,53 +76,3 @@ def hard_ground(S, i, v_x, omega, r_w, dt):
     g = max(S[S_ZGROUND + i] - travel(v_x, omega, r_w, dt) * S[S_ZSLOPE + i], 0.0)
     S[S_ZGROUND + i] = g
     return g
-
-
-def soil_params(p, scenario, vehicle, plugin: bool = False) -> None:
-    """The tire–terrain law of the scenario's [soil] table and its segments', patches' and
-    classes' soils (docs/soils.md) into the kernel's parameters ``p`` (a view of P by name);
-    the patches' and classes' soils are found in the terrain's maps (:attr:`Terrain.soil_patch`).
-    ``plugin``: ``p`` is the engine plugin's (src/hemob.h), whose rows may be cone-index soils
-    (soil_law, soil_ci; docs/cone-index.md); the kernel's rows of those stay zero (the kernel
-    refuses such a run: :func:`hemob_mj.engine.runner.make_simulation`)."""
-    from hemob_mj.physics.cone_index import ConeSoil
-    from hemob_mj.physics.soil_law import NRUT
-    from hemob_mj.physics.terrain import patch_soils_of, soils_of
-    w = vehicle.wheel
-    course, segs = soils_of(scenario, w.tire_width)
-    pats = patch_soils_of(scenario, w.tire_width)
-    rows: list = []
-
-    def row(soil):
-        if soil not in rows:
-            rows.append(soil)
-        return rows.index(soil)
-    p.soil_course = -1.0 if course is None else row(course)
-    for j, (x0, x1, side, soil) in enumerate(segs):
-        p.soil_seg[4 * j:4 * j + 4] = x0, x1, {"both": 0.0, "left": 1.0, "right": 2.0}[side], row(soil)
-    p.soil_nseg = len(segs)
-    for j, soil in enumerate(pats):
-        p.soil_pat[j] = row(soil)
-    p.soil_map = 1.0 if pats else 0.0
-    for j, soil in enumerate(rows):
-        if not isinstance(soil, ConeSoil):
-            p.soil_tab[6 * j:6 * j + 6] = soil.array()
-        elif plugin:
-            p.soil_law[j], p.soil_ci[j] = soil.law_code, soil.ci * 1e3      # Pa
-    if plugin:
-        p.tire_h = w.section_h
-    p.soil = 1.0 if rows else 0.0
-    p.tire_b, p.tire_p = w.tire_width, w.inflation_pressure + w.carcass_pressure
-    p.rut_dx = max(0.05, 2.0 * vehicle.geometry.wheelbase / NRUT)   # the ring spans 2 wheelbases
-
-
-def has_cone_index(scenario) -> bool:
-    """Whether the scenario sets a cone-index soil anywhere (docs/cone-index.md), a law of the
-    engine plugin's only."""
-    from hemob_mj.physics.cone_index import ConeSoil
-    from hemob_mj.physics.terrain import patch_soils_of, soils_of
-    if scenario is None:
-        return False
-    course, segs = soils_of(scenario, None)
-    found = [course, *(q[3] for q in segs), *patch_soils_of(scenario, None)]
-    return any(isinstance(s, ConeSoil) for s in found)
