@@ -20,18 +20,6 @@ from hemob_mj.physics.terrain import Terrain, scenario_from_dict
 from hemob_mj.inputs.vehicle import load_vehicle, replace
 
 
-def pytest_collection_modifyitems(config, items):
-    """The tests marked ``kernel`` (they step hemob's numba kernel) are skipped where numba,
-    the optional extra ``kernel``, is not installed: the rest of the suite runs without it."""
-    from hemob_mj.jitcache import numba_module
-    if numba_module() is not None:
-        return
-    skip = pytest.mark.skip(reason="steps the numba kernel: numba (the 'kernel' extra) is not installed")
-    for item in items:
-        if item.get_closest_marker("kernel") is not None:
-            item.add_marker(skip)
-
-
 def stderr_tail(text: str, n: int = 3000) -> str:
     """The end of a subprocess's stderr for an assertion's message, without faulthandler's
     list of extension modules (so that a crash's traceback is what shows)."""
