@@ -86,7 +86,7 @@ def _engine(value: str) -> str:
 
 def add_engine(p) -> None:
     """--engine (simulate, compare): what steps the physics of the runs."""
-    p.add_argument("--engine", choices=("auto", "plugin", "kernel"), default="auto", type=_engine,
+    p.add_argument("--engine", choices=("auto", "plugin"), default="auto", type=_engine,
                    help="what steps the physics: plugin or auto (the default, the same: MuJoCo's mj_step "
                         "alone, with hemob's engine plugin); kernel, the numba kernel that stepped runs "
                         "before, was removed and is refused")

@@ -54,7 +54,7 @@ def refuse_drivelines(driveline, what: str, rear_axle=None) -> None:
     environment ignores it)."""
     if rear_axle == "vectoring" and driveline is None:
         raise ValueError(f"rear_axle: {what} does not run a torque-vectoring rear axle beside the agent on the "
-                         "engine plugin yet: use engine='kernel' (gymnasium.make)")
+                         "engine plugin's own world yet: use engine='auto' (gymnasium.make)")
 
 
 class SceneLayout:
@@ -127,7 +127,7 @@ class PluginScene:
             from hemob_mj.controllers.fixed import FixedRatio
             if not isinstance(sim.controller, FixedRatio):
                 raise ValueError(f"driveline: {env.driveline!r} on the engine plugin needs its controller in the "
-                                 "plugin (the vehicle's controller does not fit it): use engine='kernel'")
+                                 "plugin (the vehicle's controller does not fit it): use engine='auto'")
             self.fixed_u = float(sim.controller.u)
         self.x0 = np.empty(lay.nstate)
         mujoco.mj_getState(m, d, self.x0, INTEGRATION)

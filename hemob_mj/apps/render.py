@@ -401,7 +401,7 @@ class ClipRenderer:
     def frames_of_rows(self, buf: np.ndarray, count: int) -> list[np.ndarray]:
         """The frames due within a block of the run loop's rows (``run(on_rows=…)``): each at
         the first row whose step ends at or after its instant (within a log period of it),
-        drawn from what the row carries (sensordata, the kernel's outputs, qpos)."""
+        drawn from what the row carries (sensordata, the run's outputs, qpos)."""
         out = []
         for j in range(count):
             if self.row_time(buf[j]) + 1e-12 >= self.next_t:

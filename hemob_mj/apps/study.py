@@ -95,7 +95,7 @@ def run_study(terrains, drivelines=STUDY_DRIVELINES, protocol="speed", seed=0, d
     """``controllers``: label → plugins.ControllerSpec for drivelines that are users' classes;
     ``scenarios``: terrain name → scenario file, ``seeds``: terrain name → seed, where
     a terrain is not a preset (:func:`resolve_terrains`); ``engine``: what steps every run
-    (``auto``, ``plugin`` or ``kernel``: runner.make_simulation's)."""
+    (``auto`` or ``plugin``: runner.make_simulation's)."""
     controllers = controllers or {}
     scenarios, seeds = scenarios or {}, seeds or {}
     out = Path(out)
@@ -410,7 +410,7 @@ def compare(terrains, protocol="speed", seed=0, duration=30.0, out="runs/compare
     ``drivelines``: the built-in ones to run (default the study's three, STUDY_DRIVELINES).
     ``terrains``: presets or scenario files (:func:`resolve_terrains`; ``seed`` None: 0 for
     a preset, a file's own seed for a file). ``engine``: what steps every run (``auto``,
-    ``plugin`` or ``kernel``: runner.make_simulation's)."""
+    or ``plugin``: runner.make_simulation's)."""
     if engine not in ENGINES:
         raise ValueError(f"engine: one of {', '.join(ENGINES)}, not {engine!r}")
     extra = {c.label: c for c in controllers}

@@ -363,7 +363,7 @@ def run_task(task: dict) -> dict:
         ctrl = task["controller"].make(v) if task["controller"] is not None else None
         # the map's runs share the worker's compiled scenes, only the terrain replaced: the
         # same run, bit for bit (hemob_mj.engine.models); the engine plugin steps it where it
-        # runs what the run asks, else the kernel (runner.make_simulation; the summary says which)
+        # the engine plugin (runner.make_simulation; the summary says which)
         _MODELS = _MODELS or ModelCache()
         sim = make_simulation(task.get("engine", "auto"), v, T, task["driveline"], prot, controller=ctrl,
                               models=_MODELS)

@@ -59,7 +59,7 @@ class HeptuVectorEnv(gym.vector.VectorEnv):
         refuse_drivelines(driveline, "the vector environment", kwargs.get("rear_axle"))
         if render_mode is not None:
             raise ValueError("render_mode: the vector environment does not render (render one world with "
-                             "HeptuEnv(engine='kernel'))")
+                             "HeptuEnv(engine='auto'))")
         if max_episode_steps is not None:
             raise ValueError("max_episode_steps: the episode ends at duration= (the single environment's rule)")
         if not (isinstance(num_envs, (int, np.integer)) and num_envs >= 1):

@@ -29,14 +29,14 @@ class _Synced:
         if obj is None:
             return self
         if obj.__dict__.get("_dirty"):
-            obj._sync_from_kernel()
+            obj._sync_from_arrays()
         return obj.__dict__[self.key]
 
     def __set__(self, obj, value):
         obj.__dict__[self.key] = value
 
 
-def _in_kernel(obj) -> str | None:
+def _runs_in_c(obj) -> str | None:
     """What the engine plugin runs in the stead of a controller or steering: the
     ``runs_in_kernel`` its class declares itself ("lane_keeping", "fixed", "optimized",
     "adaptive"; not inherited, since a subclass may change what it does), or None."""
@@ -47,17 +47,17 @@ class RunArrays(WindowMixin):
     """A :class:`hemob_mj.engine.sim.Simulation`'s parameters, state and outputs as arrays,
     and the state brought back from them."""
 
-    def _kernel_init(self):
+    def _arrays_init(self):
         from hemob_mj.engine import kstate as K
         m, d = self.model, self.data
-        kctrl = self._kernel_controller() if (self.protocol.profile is None and self._kernel_steers()) else 0
+        kctrl = self._builtin_controller() if (self.protocol.profile is None and self._builtin_steers()) else 0
         cand = self.controller.u if kctrl else np.zeros(0)
         self._kctrl_of = self.controller if kctrl else None
         P = K.PARAMS.zeros(len(cand))
         IX = K.INDEX.zeros()
-        self._kernel_params(K, K.PARAMS.view(P), kctrl)
+        self._arrays_params(K, K.PARAMS.view(P), kctrl)
         P[K.P_CAND:] = cand
-        self._kernel_index(K, K.INDEX.view(IX))
+        self._arrays_index(K, K.INDEX.view(IX))
         S = K.STATE.zeros()
         s = K.STATE.view(S)
         s.uref = self.u_ref if self.u_ref is not None else 1.0
@@ -77,7 +77,7 @@ class RunArrays(WindowMixin):
             _, s.sroute, s.ey, _, _ = project(self.route.table, 0, x, y)
         self._dirty = False
 
-    def _kernel_params(self, K, p, kctrl: int) -> None:
+    def _arrays_params(self, K, p, kctrl: int) -> None:
         """The run's parameters (kstate.PARAMS) into the record ``p``."""
         m, v = self.model, self.v
         dl, pu, tp, T = v.driveline, v.power_unit, self.tire_params, self.terrain
@@ -98,7 +98,7 @@ class RunArrays(WindowMixin):
         p.rw, p.shaft_j, p.wcoef = self.r_w, self.shaft_inertia, self._wheel_coef
         p.csteps, p.lsteps, p.speed = self.control_steps, self.log_steps, self.protocol.speed
         p.v0, p.launch = self.start_speed, self.launch
-        if _in_kernel(self.steering) == "lane_keeping":
+        if _runs_in_c(self.steering) == "lane_keeping":
             lk = self.steering
             p.lk_a, p.lk_max, p.lk_ke, p.lk_kr, p.lk_vs = lk.a, lk.max_angle, lk.k_e, lk.k_r, lk.v_soft
             p.power_drives = 1.0 if (self.protocol.kind == "power" and self.protocol.power > 0) else 0.0
@@ -130,7 +130,7 @@ class RunArrays(WindowMixin):
             p.tv_kslip, p.tv_band, p.tv_kyaw, p.tv_cap, p.tv_wb = (tv.k_slip, tv.band, tv.k_yaw, tv.capacity,
                                                                    tv.wheelbase)
 
-    def _kernel_index(self, K, ix) -> None:
+    def _arrays_index(self, K, ix) -> None:
         """The run's indices into MuJoCo's arrays (kstate.INDEX) into the record ``ix``."""
         m, d = self.model, self.data
         ix.spos, ix.svel, ix.saxis = self.s_pos.ravel(), self.s_vel.ravel(), self.s_axis.ravel()
@@ -149,27 +149,27 @@ class RunArrays(WindowMixin):
         """Whether the control instants can run without Python: the compiled control (not
         ``compiled=False``), the built-in driver (no V*(t) profile), a steering the plugin runs
         (LaneKeeping), and no u controller, or one that runs in C (FixedRatio, the optimized or
-        adaptive one on its compiled path, built for this vehicle: :meth:`_kernel_controller`)."""
+        adaptive one on its compiled path, built for this vehicle: :meth:`_builtin_controller`)."""
         return (self.compiled and not self.python_control and self.protocol.profile is None
-                and (getattr(self, "vectoring", None) is None         # or its controller in the kernel
+                and (getattr(self, "vectoring", None) is None         # or its controller in the plugin
                      or self._kP[self._K.P_TV_KERNEL] != 0)
-                and self._kernel_steers()
-                and (self.controller is None or _in_kernel(self.controller) == "fixed"
-                     or (self._kernel_controller() != 0 and self.controller is self._kctrl_of
+                and self._builtin_steers()
+                and (self.controller is None or _runs_in_c(self.controller) == "fixed"
+                     or (self._builtin_controller() != 0 and self.controller is self._kctrl_of
                          and self._kP[self._K.P_KCTRL] != 0)))
 
-    def _kernel_steers(self) -> bool:
-        """Whether the kernel runs the steering: a LaneKeeping (its class's own declaration)
-        on the simulation's route, whose table the kernel follows."""
-        return (_in_kernel(self.steering) == "lane_keeping"
+    def _builtin_steers(self) -> bool:
+        """Whether the plugin runs the steering: a LaneKeeping (its class's own declaration)
+        on the simulation's route, whose table the plugin follows."""
+        return (_runs_in_c(self.steering) == "lane_keeping"
                 and getattr(self.steering, "route", None) is not None
                 and (self.steering.route is self.route or (self.steering.route.default and self.route.default)))
 
-    def _kernel_controller(self) -> int:
-        """kernel.KCTRL_OPTIMIZED or KCTRL_ADAPTIVE where the u controller declares that the
-        kernel runs it (``runs_in_kernel``, its class's own) and is on its compiled path; else 0."""
+    def _builtin_controller(self) -> int:
+        """kstate.KCTRL_OPTIMIZED or KCTRL_ADAPTIVE where the u controller declares that the
+        plugin runs it (``runs_in_kernel``, its class's own) and is on its compiled path; else 0."""
         from hemob_mj.engine import kstate as K
-        kind = _in_kernel(self.controller)
+        kind = _runs_in_c(self.controller)
         if kind == "optimized" and self.controller.compiled:
             return K.KCTRL_OPTIMIZED
         if kind == "adaptive" and self.controller.compiled:
@@ -180,10 +180,10 @@ class RunArrays(WindowMixin):
         """Whether the torque-vectoring rear axle's controller is the law the compiled control
         instant runs (SlipYawVectoring's own declaration, at the driveline's clutch capacity)."""
         tv = getattr(self, "vectoring", None)
-        return _in_kernel(tv) == "slip_yaw" and tv.capacity == self.layout.vectoring_capacity
+        return _runs_in_c(tv) == "slip_yaw" and tv.capacity == self.layout.vectoring_capacity
 
     def _kctrl_load(self):
-        """The u controller's state into the kernel's S (before a kernel call)."""
+        """The u controller's state into the run's S (before the plugin's instants)."""
         K, S, c = self._K, self._kS, self.controller
         S[K.S_DSET] = 0.0 if c.demand is None else 1.0
         S[K.S_DEMAND] = 0.0 if c.demand is None else c.demand
@@ -193,7 +193,7 @@ class RunArrays(WindowMixin):
             S[K.S_PCOV:K.S_PCOV + 16] = c.P.ravel()
 
     def _kctrl_store(self):
-        """The kernel's controller state back into the u controller (after a kernel call)."""
+        """The run's controller state back into the u controller (after the plugin's instants)."""
         K, S, c = self._K, self._kS, self.controller
         c.demand = float(S[K.S_DEMAND]) if S[K.S_DSET] != 0.0 else None
         c.last = float(S[K.S_ULAST])
@@ -218,8 +218,8 @@ class RunArrays(WindowMixin):
         self._kring = np.zeros((ring_rows(self.v.sim.log_period), 2))
         self.row_cols = K.row_layout(self.data.sensordata.shape[0], len(self._tf_bodies), self.model.nq)
 
-    def _sync_from_kernel(self):
-        """The kernel's outputs as the reference path keeps them (out, slip, indices, energies)."""
+    def _sync_from_arrays(self):
+        """The run's outputs as the tests' reference path keeps them (out, slip, indices, energies)."""
         self._dirty = False
         K, S = self._K, self._kS
         u = self.unpack(self._kO, S)
@@ -240,7 +240,7 @@ class RunArrays(WindowMixin):
             self._u_meas = u["u_meas"]
 
     def unpack(self, O: np.ndarray, S: np.ndarray) -> dict:
-        """``out``, ``slip``, ``tan_a``, indices and measured u of the kernel arrays O, S
+        """``out``, ``slip``, ``tan_a``, indices and measured u of the run's arrays O, S
         (fresh objects; no attribute of the Simulation is read or written)."""
         K = self._K
         o = {key: O[at:at + 4].copy() for key, at in (
@@ -268,7 +268,7 @@ class RunArrays(WindowMixin):
 def controller_fits(sim) -> bool:
     """Whether ``sim``'s optimized or adaptive u controller was built for its vehicle (its
     control period, gearing and rolling radii): what the compiled control instant (the
-    kernel's, the plugin's) takes of the vehicle in its stead."""
+    plugin's) takes of the vehicle in its stead."""
     c, v, dl = sim.controller, sim.v, sim.v.driveline
     return not (c.dt != v.sim.control_period or c.gear.u_fd != dl.u_fd or c.gear.K != dl.K
                 or c.gear.u_lock != dl.u_lock or np.any(c.r_w != sim.r_w))

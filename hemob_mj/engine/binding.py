@@ -107,7 +107,7 @@ def place_window(m: mujoco.MjModel, W, texture: bool = False) -> None:
 
 class BindingMixin:
     """The model binding of a :class:`hemob_mj.engine.sim.Simulation`: its MuJoCo model and data,
-    and the ids and addresses the reference formulas and the kernel read them by."""
+    and the ids and addresses the reference formulas and the run's arrays read them by."""
 
     def _build(self):
         v, T = self.v, self.terrain
@@ -236,15 +236,15 @@ class BindingMixin:
 
     def ground_contact(self) -> bool:
         """Whether a rim or the chassis box touches the terrain now (MuJoCo's contacts of the
-        state just taken: the collision gate has them on wherever one can exist)."""
-        rims, box = self._gated_geoms()
+        state just taken)."""
+        rims, box = self._ground_geoms()
         body = set(rims) | set(box)
         d = self.data
         return any(c.geom1 in body or c.geom2 in body for c in d.contact[:d.ncon])
 
-    def _gated_geoms(self):
-        """The rims' geoms and the chassis box's tiles (mjcf.model.belly): the bodies the
-        collision gate switches."""
+    def _ground_geoms(self):
+        """The rims' geoms and the chassis box's tiles (mjcf.model.belly): what may touch the
+        terrain (the tire's radial model carries the load: these are bump stops)."""
         from hemob_mj.mjcf.model import BELLY_TILES
         geom = lambda n: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n)
         return ([geom(f"{c}_rim") for c in CORNERS],
@@ -270,7 +270,7 @@ class BindingMixin:
 def chassis_state(sd, s_cpos, s_cquat, s_cvel, s_cang):
     """The chassis from its sensors (``sd`` a sensordata vector, the others the sensors'
     indices into it): position, (roll, pitch, yaw), V_x and V_y in the heading's frame and
-    the yaw rate; the kernel's Simulation and the plugin's environment read it so."""
+    the yaw rate; the Simulation and the plugin's environment read it so."""
     q = sd[s_cquat]
     roll, pitch, yaw = quat_to_euler(q)
     vel = sd[s_cvel]

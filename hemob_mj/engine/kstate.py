@@ -13,7 +13,7 @@ out by one field list below, (name, length, meaning), from which come
   ``P_SIZE``, ``S_SIZE``, ``O_SIZE``, ``IX_SIZE``;
 - a numpy structured dtype (:attr:`Layout.dtype`) with the same offsets, so that an array
   reads by name from Python: ``PARAMS.view(P).dt``, ``STATE.view(S).slip`` (a view: field
-  assignments write into the kernel's array).
+  assignments write into the run's array).
 
 The order of the fields is the layout of the arrays and of the O and S columns of a log
 row (:func:`row_layout`); a field is added at the end of its list.

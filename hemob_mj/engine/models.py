@@ -1,6 +1,5 @@
 """What a map's runs share on a worker (issue 21): the vehicle's compiled MuJoCo scene per
-vehicle, driveline and terrain grid, only the terrain replaced in it, and what the kernel
-found of MuJoCo's layout.
+vehicle, driveline and terrain grid, only the terrain replaced in it.
 
 A scene's MJCF (hemob_mj.mjcf.model.scene_xml) depends on the terrain only through its
 grid (rows, columns, extent, the visual decimation and texture sizes) and two numbers, the
@@ -38,7 +37,6 @@ class ModelCache:
     def __init__(self, size: int = 8):
         self.size = size
         self._scenes: OrderedDict = OrderedDict()
-        self.offsets = None      # mjData's efc and time offsets (hemob_mj.engine.mjabi.struct_offsets)
         self.hits = self.misses = 0
 
     def model(self, v, T, topology: str, layout=None) -> mujoco.MjModel:

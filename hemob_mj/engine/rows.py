@@ -1,4 +1,4 @@
-"""The log rows of a Simulation: a block of kernel rows as columns
+"""The log rows of a Simulation: a block of log rows as columns
 (:meth:`RowsMixin.rows_columns`), and the History the run loop fills with them. (A row at a
 time, from a snapshot of the state, is the tests' reference: tests/reference_stepper.py.)"""
 from __future__ import annotations
@@ -37,7 +37,7 @@ def front_steer(sd, fl, fr, cq):
 
 
 class DiagBlock:
-    """The kernel adaptive controller's diagnostics of a block of log rows, as arrays: each
+    """The built-in adaptive controller's diagnostics of a block of log rows, as arrays: each
     row's dict (AdaptiveHEPTU.diagnostics of the instant before it, and the true μ_px and k
     under the wheels, as the tests' row_of adds them) made only when it is read (``tolist``, iterating,
     indexing), so that a block costs no Python per row where only the log needs them."""

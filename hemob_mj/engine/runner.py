@@ -32,7 +32,7 @@ BLOCK_ROWS = 50          # rows per buffer (0.5 s at 100 Hz: the log's flush per
 BUFFERS = 8              # buffers in flight: the writer may lag (the scene) by 4 s of rows
 LIVE_BUFFERS = 2         # … with a live view, whose writer is paced: the stepping runs at most
                          # a block (0.5 s) ahead of the stream, the loss bound of a killed run
-SWITCH_INTERVAL = 2e-5   # s, GIL switch interval while a writer thread runs beside the kernel
+SWITCH_INTERVAL = 2e-5   # s, GIL switch interval while a writer thread runs beside the stepping thread
 ENGINES = ("auto", "plugin", "kernel")   # run(engine=...): see make_simulation (kernel: refused)
 KERNEL_GONE = ("the numba kernel was removed: the engine plugin, which reproduced it, "
                "steps every run")
@@ -94,7 +94,7 @@ def write_block(sim, buf, cols, log, driveline) -> None:
 def _templates(driveline: str):
     """orjson's layout of the JSON messages of a row (no spaces, keys in order: the bytes
     orjson makes of :func:`row_messages`' dicts), with %b where a number goes: /vehicle,
-    /wheels, /driveline, and the kernel's adaptive controller's /adaptive."""
+    /wheels, /driveline, and the built-in adaptive controller's /adaptive."""
     vec = lambda n: b"[" + b",".join([b"%b"] * n) + b"]"
     key = lambda k: b'"%s":' % k.encode()
     veh = b"{" + b",".join(key(k) + b"%b" for k in VEHICLE_FIELDS) + b"}"
@@ -113,7 +113,7 @@ _SEP = b"\n"      # between a block's messages in its one text: JSON text holds 
 @functools.lru_cache(maxsize=64)
 def _block_template(driveline: str, adaptive: bool, n: int) -> tuple[bytes, tuple]:
     """The text of a block of ``n`` rows' JSON messages, row by row (/vehicle, /wheels,
-    /driveline, for the kernel's adaptive controller /adaptive, and /tf), with %b for each
+    /driveline, for the built-in adaptive controller /adaptive, and /tf), with %b for each
     number (and each /tf time stamp), and their topics."""
     from hemob_mj.io import foxglove as fg
     veh, whl, drv, adp = _templates(driveline)
@@ -129,7 +129,7 @@ def _block_json(cols, driveline, tf) -> tuple[list, tuple, bool]:
     orjson pass (its float layout is the one of Python floats: shortest round trip, NaN as
     null), each /tf time stamp's text takes the place of a placeholder column, and they fill
     :func:`_block_template` at once. Returns the messages, the topics of a row and whether
-    /adaptive is among them (the kernel's adaptive controller, a DiagBlock)."""
+    /adaptive is among them (the built-in adaptive controller's, a DiagBlock)."""
     from hemob_mj.io import foxglove as fg
     num = lambda v: np.asarray([math.nan if x is None else x for x in v], float) if isinstance(v, list) else v
     adaptive = isinstance(cols["diag"], DiagBlock)
@@ -150,7 +150,7 @@ def _block_json(cols, driveline, tf) -> tuple[list, tuple, bool]:
 
 
 def _tf_columns(sim, buf, n):
-    """The /tf frames' numbers the kernel wrote into the first ``n`` rows of ``buf``."""
+    """The /tf frames' numbers the run wrote into the first ``n`` rows of ``buf``."""
     c = sim.row_cols["tf"]
     return buf[:n, c:c + 7 * len(sim.tf_bodies)]
 
@@ -158,7 +158,7 @@ def _tf_columns(sim, buf, n):
 def block_messages(sim, buf, cols, driveline) -> list:
     """(topic, t, message) of every message of a block, row by row: bytes of JSON
     (:func:`_block_json`; /adaptive of a Python controller stays a dict), /tf from the
-    frames the kernel wrote into each row (kernel._tf_frames)."""
+    frames the run wrote into each row (kstate.tf_frames)."""
     if len(cols["t"]) == 0:
         return []
     texts, topics, adaptive = _block_json(cols, driveline, _tf_columns(sim, buf, len(cols["t"])))
@@ -186,7 +186,7 @@ def _cpus() -> int:
 
 class _RowSink(threading.Thread):
     """Builds log rows, Foxglove transforms and MCAP messages from row blocks in a thread of
-    its own, off the simulation's critical path: the compiled kernel releases the GIL while
+    its own, off the simulation's critical path: MuJoCo's mj_step releases the GIL while
     it steps, so on a second core the writing overlaps the stepping. Rows are handled in
     order; the first error is kept and raised by :meth:`close`."""
 
@@ -350,8 +350,8 @@ def _finite(x: float) -> float | None:
 
 def _rows_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args, warn0, on_step=None,
                on_rows=None):
-    """The block loop, the run loop: the kernel steps many log periods per call and writes the
-    rows into preallocated buffers, checking the stops at each (``kernel._row_stops``, the twin
+    """The block loop, the run loop: the plugin steps many log periods per call and writes the
+    rows into preallocated buffers, checking the stops at each (``kstate.row_stops``, the twin
     of :class:`hemob_mj.engine.task.Stops`). With ``on_step`` the blocks are of one row, and
     ``on_step(sim)`` is called after each (the state just after a log row's step) and at the
     end. ``on_rows(sim, buf, count)`` is handed each block's buffer (read only, in the loop's
@@ -456,8 +456,8 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     A diverging simulation stops at the first non-finite state: the log so far is
     closed properly (readable) and the result carries the exception. ``on_step(sim)`` is
     called after each log row's step and at the end (e.g. a clip renderer; it must only read
-    the state): the block loop then steps one log period per kernel call.
-    ``on_rows(sim, buf, count)``: handed each block of log rows as the kernel wrote them
+    the state): the block loop then steps one log period per call.
+    ``on_rows(sim, buf, count)``: handed each block of log rows as the run wrote them
     (``sim.row_cols`` lays them out; the qpos after each row's step included), to read only
     (the clip renderer draws its frames from them).
     ``live`` (a :class:`hemob_mj.io.live.LiveView`, with ``out_dir``): the log's channels and

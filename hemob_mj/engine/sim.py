@@ -33,7 +33,7 @@ from hemob_mj.physics.driver import driver_command, force_demand, target_speed
 from hemob_mj.physics.route import OFF_ROUTE, Route, planned_speed  # noqa: F401 — OFF_ROUTE a module setting
 from hemob_mj.physics.driveline import DRIVELINES, PowerUnit, RingBrake, resolve_layout, topology_of, u_hept_from_speeds  # noqa: F401
 from hemob_mj.engine.binding import TEX_RESOLUTION, VIS_RESOLUTION, BindingMixin, scene_model  # noqa: F401 — re-exported
-from hemob_mj.engine.arrays import RunArrays, _in_kernel, _Synced  # noqa: F401 — re-exported
+from hemob_mj.engine.arrays import RunArrays, _runs_in_c, _Synced  # noqa: F401 — re-exported
 from hemob_mj.engine.errors import ControllerFailed, SimulationDiverged  # noqa: F401 — re-exported
 from hemob_mj.engine.rows import DiagBlock, History, RowsMixin, has_diag, quat_to_euler  # noqa: F401 — re-exported
 from hemob_mj.engine.task import DRIVE_OMEGA0, IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM, Protocol  # noqa: F401 — Protocol re-exported
@@ -276,7 +276,7 @@ class SimulationBase(BindingMixin, RunArrays, RowsMixin):
                                    0.0, 0.0, 1.0, v.driveline.u_fd)
         self.eta_sum = 0.0          # Σ η_vmp over physics steps (finite values), e.g. for rewards
         if self.compiled:
-            self._kernel_init()
+            self._arrays_init()
 
     # ------------------------------------------------------------------ measurement
     def u_hept(self):

@@ -4,7 +4,7 @@ summary's metrics (``summary.json``, docs/reference/summary.md).
 
 The run loop (:mod:`hemob_mj.engine.runner`), the sweep (:mod:`hemob_mj.apps.sweep`), the study
 (:mod:`hemob_mj.apps.study`) and the Gymnasium environment (:mod:`hemob_mj.apps.env`) take their
-rules from here. The compiled run loop (``kernel._row_stops``) evaluates the same stop
+rules from here. The compiled run loop (``kstate.row_stops``) evaluates the same stop
 rules on its rows, its immobility by :func:`immobile_row`; it takes the constants below
 through ``Simulation.begin_rows``.
 
@@ -77,7 +77,7 @@ def end_x(course_length_m: float, wheelbase: float) -> float:
 
 STOP_GOAL, STOP_IMMOBILE, STOP_END = "goal", "immobilized", "course end"
 STOP_ROUTE_END, STOP_OFF_ROUTE = "route end", "off route"
-# the stops' codes (stop_row's, the kernel's S_STOP); 4: a non-finite state (the kernel's own)
+# the stops' codes (stop_row's, the run's S_STOP); 4: a non-finite state (the kernel's own)
 CODE_GOAL, CODE_END, CODE_IMMOBILE, CODE_NONFINITE, CODE_ROUTE_END, CODE_OFF_ROUTE = 1, 2, 3, 4, 5, 6
 STOP_OF_CODE = {CODE_GOAL: STOP_GOAL, CODE_IMMOBILE: STOP_IMMOBILE, CODE_END: STOP_END,
                 CODE_ROUTE_END: STOP_ROUTE_END, CODE_OFF_ROUTE: STOP_OFF_ROUTE}
@@ -90,7 +90,7 @@ class Stops:
     m) the advance is the arc length along it, and after immobility come off the route
     (|e_y| > ``off_route`` m) and the route's end (its arc length reached), then the course
     end. The environment and the tests' reference run loop check them so; the kernel
-    (``kernel._row_stops``) calls the same :func:`stop_row`."""
+    (``kstate.row_stops``) calls the same :func:`stop_row`."""
 
     def __init__(self, goal: float | None, end: float, immobile: bool, route_length: float | None = None,
                  off_route: float = math.inf, launch: float = 0.0):
@@ -130,7 +130,7 @@ def end_note(t: float, why: str = STOP_END) -> str:
 
 def immobile_row(ring, rs, t, x, driving, window, distance):
     """The immobility rule at one row (t, x, ``driving``: the power unit commands drive and
-    the launch is over), written once: the run loop's kernel (``kernel._row_stops``), the
+    the launch is over), written once: the run loop's kernel (``kstate.row_stops``), the
     environment (:class:`ImmobilityWatch`) and the summary (:func:`immobilized`) call it.
     A row is immobilized when every row of the last ``window`` s drove and the vehicle
     advanced less than ``distance`` over it. ``ring`` (capacity, 2) holds the window's rows

@@ -59,7 +59,7 @@ def tf_values(P, Q, M) -> list:
     """The 35 numbers of /tf, frame by frame (FRAMES): translation x, y, z and rotation x, y, z,
     w; P the 5 positions, Q the 5 quaternions (w, x, y, z), M the chassis's 9 matrix entries.
     Wheels relative to the chassis: R_cᵀ·(p_i − p_c) and q_c* ⊗ q_i, in plain floats, in the
-    kernel's operations (kernel._tf_frames writes the same numbers into each log row)."""
+    kernel's operations (kstate.tf_frames writes the same numbers into each log row)."""
     (cx, cy, cz), (w0, a0, b0, c0) = P[0], Q[0]
     out = [cx, cy, cz, a0, b0, c0, w0]
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = M

@@ -1,40 +1,35 @@
-"""hemob's own runs stepped by the engine plugin (``hemob simulate --engine plugin``): MuJoCo's
-``mj_step`` alone carries the physics, in the plugin scene of a :class:`Simulation`
-(:func:`hemob_mj.plugin.scene.compile_plugin_scene`, the speed, power or torque drive: hemob's
-own driver, governor and lane keeping at the control instants, from the kernel scene's start,
-a rolling start's included; a V*(t) profile onto the ``v_star`` actuator at each instant,
-the torque protocol's T_in(t) onto ``torque`` at each step; the built-in optimized and adaptive
-HE-PTU controllers and the torque-vectoring rear axle's slip-yaw law too, at the same instants:
-their Python objects are not called, their commands, estimates and state are the plugin's,
-mapped into the kernel's S for the rows, the /adaptive channel and the controller object;
-not with a profile, where the kernel too calls them in Python),
-and Python orchestrates: the HE-PTU's u command once a control period from any other
-controller of the Simulation (as the kernel's Python path calls it; a FixedRatio at the run's
-first instant only, as the kernel's compiled path: its u is the same at each), the lane keeping's steer
-onto the vehicle's two steer servos, or a steering's of the user's (called at each instant as
-the kernel's Python path calls it; the built-in controllers and the vectoring law then called
-in Python too, as the kernel does), a vectoring controller's of the user's two clutch torques
-onto the plugin's ``tv_left`` and ``tv_right`` actuators, and the log rows.
+"""hemob's runs, stepped by the engine plugin: MuJoCo's ``mj_step`` alone carries the physics,
+in the plugin scene of a :class:`PluginSimulation` (:func:`hemob_mj.plugin.scene.compile_plugin_scene`),
+and Python orchestrates.
 
-:class:`PluginSimulation` is a :class:`Simulation` whose :meth:`run_rows` steps the plugin
-scene instead of the kernel, and fills the SAME log rows the kernel does (the columns of
-``kernel.row_layout``, which the kernel's ``stage_row`` writes a row at a time; here
-:class:`_RowStage` copies a row's state at its step and derives its chassis angles and /tf
-frames for a call's rows at once, by the same functions: ``rows.quat_to_euler`` and the kernel's
-``_tf_frames``; its stops ``kernel.stage_stops``) from the plugin's outputs, its
-``plugin_state`` and MuJoCo's own arrays (sensordata, xpos, xquat, xmat, qpos), written into
-the kernel's O and S arrays of the Simulation; so the run loop, its writer thread, the
-History, the log and the summary of :mod:`hemob_mj.engine.runner` are used unchanged.
+In the plugin (C, at every step or control instant): hemob's driver, governor and lane keeping
+(the speed, power or torque drive), from the start the scene's reset places (a rolling start's
+included); the built-in optimized and adaptive HE-PTU controllers and the torque-vectoring rear
+axle's slip-yaw law, at the control instants (their Python objects are not called: their
+commands, estimates and state are the plugin's, mapped into the run's S for the rows, the
+/adaptive channel and the controller object). In Python, between ``mj_step`` calls: a V*(t)
+profile onto the ``v_star`` actuator at each instant, the torque protocol's T_in(t) onto
+``torque`` at each step, the HE-PTU's u command once a control period from any other controller
+(a FixedRatio at the run's first instant only: its u is the same at each), a steering of the
+user's onto the vehicle's two steer servos, a vectoring controller of the user's onto the
+``tv_left`` and ``tv_right`` actuators (each called at each instant), and the log rows.
 
-What the plugin does not output is computed here from the same quantities, in the kernel's
-operations: the input power ``t_in*omega0``, the brake's power ``|t_brake*omega_ring|``, the
-shafts' ``sum J*omega*alpha`` (the step's qvel before it, its qacc), the wheel centres (their
-position sensors). The running minima of the WMI and VMI over every physics step from
-``MEAN_FROM`` and the sum of eta_vmp are the plugin's (its state, as the kernel's S), so the
-steps between the events that need Python are taken by one ``mj_step(nstep)`` call. Not
-computed (no row, summary or controller reads them): the ring servo's torque command and
-speed target (S_BRK_T, S_BRK_TGT: NaN), the governor's torque S_GOV_T is the power unit's
-torque t_in.
+The log rows have the columns of :func:`hemob_mj.engine.kstate.row_layout`: :class:`_RowStage`
+copies a row's state at its step and derives its chassis angles and /tf frames for a call's
+rows at once (``rows.quat_to_euler``, ``kstate.tf_frames``); its stops are
+``kstate.stage_stops``. They are filled from the plugin's outputs, its ``plugin_state`` and
+MuJoCo's own arrays (sensordata, xpos, xquat, xmat, qpos), through the run's O and S arrays;
+the run loop, its writer thread, the History, the log and the summary of
+:mod:`hemob_mj.engine.runner` read those.
+
+What the plugin does not output is computed here from the same quantities: the input power
+``t_in*omega0``, the brake's power ``|t_brake*omega_ring|``, the shafts' ``sum J*omega*alpha``
+(the step's qvel before it, its qacc), the wheel centres (their position sensors). The running
+minima of the WMI and VMI over every physics step from ``MEAN_FROM`` and the sum of eta_vmp are
+the plugin's (its state), so the steps between the events that need Python are taken by one
+``mj_step(nstep)`` call. Not computed (no row, summary or controller reads them): the ring
+servo's torque command and speed target (S_BRK_T, S_BRK_TGT: NaN); the governor's torque
+S_GOV_T is the power unit's torque t_in.
 """
 from __future__ import annotations
 
@@ -44,7 +39,7 @@ import mujoco
 import numpy as np
 
 from hemob_mj.controllers.base import Measurement
-from hemob_mj.engine.arrays import _in_kernel
+from hemob_mj.engine.arrays import _runs_in_c
 from hemob_mj.engine.errors import ControllerFailed, SimulationDiverged
 from hemob_mj.engine.kstate import KCTRL_ADAPTIVE, stage_stops as _stage_stops, tf_frames as _tf_frames
 from hemob_mj.engine.rows import quat_to_euler
@@ -175,10 +170,10 @@ class _RowStage:
 
 
 class PluginSimulation(SimulationBase):
-    """A :class:`Simulation` stepped by the engine plugin: MuJoCo's ``mj_step`` on the plugin
-    scene, the kernel's log rows filled from its outputs (module docstring). ``model`` and
-    ``data`` are the plugin scene's (the kernel's scene, which set the start, is
-    ``kernel_model``/``kernel_data``); the kernel never steps."""
+    """The Simulation (``hemob_mj.Simulation``): MuJoCo's ``mj_step`` on the plugin scene, the
+    log rows filled from its outputs (module docstring). ``model`` and ``data`` are the plugin
+    scene's; the scene without the plugin, whose reset sets the start, is
+    ``start_model``/``start_data``."""
 
     engine = "plugin"
     reaches_mujoco_structs = False      # no ctypes, no offsets: MuJoCo's own mj_step and bindings
@@ -198,9 +193,9 @@ class PluginSimulation(SimulationBase):
         return [float(ps[o + i] / ps[q + i]) if ps[q + i] > 0 else None for i in range(4)]
 
     def reset(self):
-        if getattr(self, "kernel_model", None) is not None:
+        if getattr(self, "start_model", None) is not None:
             # the kernel's scene sets the start (its reset places the vehicle on the terrain)
-            self.model, self.data = self.kernel_model, self.kernel_data
+            self.model, self.data = self.start_model, self.start_data
             super().reset()
             self._plugin_start()
         else:
@@ -225,7 +220,7 @@ class PluginSimulation(SimulationBase):
                 and pm.nv == km.nv and all(pm.sensor(i).name == km.sensor(i).name for i in range(km.nsensor))
                 and int(pm.sensor("hemob").adr[0]) == nsd)
         assert same, "the plugin scene has the kernel scene's bodies, joints, geoms and sensors"
-        self.kernel_model, self.kernel_data = km, kd
+        self.start_model, self.start_data = km, kd
         self.plugin_model = pm
         self._nsd = nsd
         self._hem = nsd
@@ -279,7 +274,7 @@ class PluginSimulation(SimulationBase):
         Simulation.reset; 0 from rest) and the HE-PTU's ratio at hemob's start (u_ref 1,
         where the plugin's reset holds the ring at u_lock)."""
         K, S = self._K, self._kS
-        kd, pm = self.kernel_data, self.plugin_model
+        kd, pm = self.start_data, self.plugin_model
         pd = mujoco.MjData(pm)
         pd.qpos[:], pd.qvel[:], pd.qacc_warmstart[:], pd.time = kd.qpos, kd.qvel, kd.qacc_warmstart, kd.time
         pd.plugin_state[self._st["gov_i"][0]] = S[K.S_GOV_I]
@@ -299,7 +294,7 @@ class PluginSimulation(SimulationBase):
         self._ctrl_set = False
 
     # ------------------------------------------------------------------ the kernel's arrays
-    def _fill_kernel(self, qvel_step=None, store=True):
+    def _fill_arrays(self, qvel_step=None, store=True):
         """The plugin's outputs and state of the step just taken into the kernel's O and S
         (the fields the log rows, the stops, the summary and the Measurement read); ``store``:
         the built-in controller's into its object too (run_rows' rows leave it to its end)."""
@@ -356,7 +351,7 @@ class PluginSimulation(SimulationBase):
         meas = None
         if py_ctrl or own_steer or a_tv is not None:
             if self.step_count > 0:        # at the start the kernel's outputs as reset (zero)
-                self._fill_kernel()
+                self._fill_arrays()
             meas = self._measurement_now()
         mujoco.mj_forward(m, d)
         sd = d.sensordata
@@ -387,7 +382,7 @@ class PluginSimulation(SimulationBase):
     def _python_steers(self) -> bool:
         """Whether the Simulation's steering is the user's (called at each instant in Python,
         as the kernel's Python path does), not the built-in lane keeping the plugin runs."""
-        return not self._kernel_steers()
+        return not self._builtin_steers()
 
     def _tv_actuators(self):
         """The plugin scene's ``tv_left`` and ``tv_right`` actuators (the vectoring clutches'
@@ -436,7 +431,7 @@ class PluginSimulation(SimulationBase):
 
     @property
     def estimates_in_state(self) -> bool:
-        return self._kctrl == KCTRL_ADAPTIVE       # the plugin's, in S as _fill_kernel maps them
+        return self._kctrl == KCTRL_ADAPTIVE       # the plugin's, in S as _fill_arrays maps them
 
     def run_rows(self, n: int, rows: np.ndarray):
         """Up to ``n`` physics steps of the plugin scene, the control instants included, the
@@ -535,7 +530,7 @@ class PluginSimulation(SimulationBase):
                     if err is not None:
                         break
                 if row_step:
-                    self._fill_kernel(stage.qvel_step, store=False)
+                    self._fill_arrays(stage.qvel_step, store=False)
                     j0 = j
                     t_row = d.time - dt
                     stage.put(self._nrows, t_row)
@@ -547,7 +542,7 @@ class PluginSimulation(SimulationBase):
                         break
         finally:
             if j > j0 and err is None:
-                self._fill_kernel(qv_last if j == n else None)
+                self._fill_arrays(qv_last if j == n else None)
             elif isinstance(err, ControllerFailed):
                 self._fill_summary()         # every step taken (the state is sound)
             if self._kctrl and self._nrows:
@@ -584,7 +579,7 @@ def _u_due(sim: PluginSimulation) -> bool:
     another one)."""
     c = sim.controller
     return (c is not None and not sim._kctrl
-            and (sim.step_count == 0 or sim._u_called is not c or _in_kernel(c) != "fixed"))
+            and (sim.step_count == 0 or sim._u_called is not c or _runs_in_c(c) != "fixed"))
 
 
 def _diverged(sim: PluginSimulation, warn0, dt: float):

@@ -99,19 +99,19 @@ def plugin_params(sim, drive: str = "throttle", lane_keeping: bool = True) -> np
         o, n = lay[name]
         val = np.atleast_1d(np.asarray(values[name], float))
         out[o:o + len(val)] = val
-    # the Bekker-Wong law's soils, segments and patches, as the kernel's parameters lay them out
+    # the Bekker-Wong law's soils, segments and patches, as a run's parameters lay them out
     from hemob_mj.engine.soil_params import soil_params
     soil_params(_Fields(out, lay, SOIL_FIELDS), sim.terrain.scenario, v, plugin=True)
     return out
 
 
-# the parameters of the Bekker-Wong and cone-index laws, filled by the kernel's own soil_params
+# the parameters of the Bekker-Wong and cone-index laws, filled by engine.soil_params
 SOIL_FIELDS = {"soil", "soil_tab", "soil_course", "soil_nseg", "soil_seg", "soil_map", "soil_pat", "tire_b",
                "tire_p", "rut_dx", "soil_law", "soil_ci", "tire_h"}
 
 
 class _Fields:
-    """Some fields of a flat parameter array by name, as the kernel's parameter record has them
+    """Some fields of a flat parameter array by name, as a run's parameter record has them
     (a field of length 1 a number, a longer one a view into the array)."""
 
     def __init__(self, arr, lay, names):
@@ -136,21 +136,21 @@ def plugin_controller(sim) -> int:
     adaptive), as the kernel would: its ``controller`` declares that the compiled control
     instant runs it (``runs_in_kernel``), it is on its compiled path and was built for this
     vehicle, and the protocol has no profile (V*(t) or T_in(t): the kernel's instants are then
-    its Python side's, bridge._kernel_init), and the steering is the built-in lane keeping (the
+    its Python side's, bridge._arrays_init), and the steering is the built-in lane keeping (the
     same); else 0 (no controller, or another one: the
     ``u_hept`` actuator is the caller's)."""
     if sim.topology != "heptu" or sim.controller is None or sim.protocol.profile is not None:
         return 0
-    if not sim._kernel_steers():      # a steering of the user's: the kernel's instants are Python's
+    if not sim._builtin_steers():      # a steering of the user's: the kernel's instants are Python's
         return 0
-    kctrl = sim._kernel_controller()
+    kctrl = sim._builtin_controller()
     from hemob_mj.engine.arrays import controller_fits
     return kctrl if (kctrl and controller_fits(sim)) else 0
 
 
 def _controller(sim, lay) -> dict:
-    """The built-in HE-PTU controller's parameters (as the kernel's P_KCTRL ... P_CAND take
-    them, bridge._kernel_params), zeros without one."""
+    """The built-in HE-PTU controller's parameters (as a run's P_KCTRL ... P_CAND take
+    them, arrays._arrays_params), zeros without one."""
     kctrl = plugin_controller(sim)
     out = {k: 0.0 for k in CONTROLLER_FIELDS}
     if not kctrl:
@@ -180,7 +180,7 @@ def vectoring_commanded(sim) -> bool:
     controller in Python, ``update(Measurement, steer)``, on a steering's angle that is not the
     plugin's lane keeping's: a controller other than SlipYawVectoring at the driveline's
     capacity (:meth:`Simulation._vectoring_compiled`), or a steering of the user's."""
-    return "vectoring" in sim.layout.types and not (sim._vectoring_compiled() and sim._kernel_steers())
+    return "vectoring" in sim.layout.types and not (sim._vectoring_compiled() and sim._builtin_steers())
 
 
 def _vectoring(sim) -> dict:
