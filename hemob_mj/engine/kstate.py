@@ -99,16 +99,8 @@ PARAMS = Layout("P_", (
     ("mid", 1, "the middle sample (μ_px, k, f_r from it)"), ("unused", 1, "(free)"),
     ("rw", 4, "m, rolling radii r_w^0"), ("shaft_j", 3, "kg·m², shaft inertias (input, ring/prop, carrier/prop)"),
     ("wcoef", 4, "tendon coefficient of each wheel in its gear equality"),
-    # collision gate
-    ("gate", 1, "1: test rims and chassis against the terrain only near it; 0: always"),
-    ("gate_margin", 1, "m, clearance below which a body's collisions are switched on"),
-    ("rim_r", 1, "m, rim (bump stop) radius"),
-    ("box", 6, "chassis collision box: 3 half sizes, then its centre in the chassis frame"),
-    ("contype", 1, "the collision bodies' contype when switched on"), ("conaff", 1, "their conaffinity"),
-    ("gate_every", 1, "steps between gate evaluations"), ("rim_hw", 1, "m, rim half width"),
-    ("dsbl_contact", 1, "the mjDSBL_CONTACT bit, set while no gated body is near the ground; 0: never"),
-    # the driver and lane keeping in the kernel
-    ("kdrive", 1, "1: the kernel runs the control instants"), ("csteps", 1, "steps a control period"),
+    # the driver and lane keeping (the plugin's)
+    ("csteps", 1, "steps a control period"),
     ("lsteps", 1, "steps a log period"), ("speed", 1, "m/s, V*"),
     ("lk_a", 1, "lane keeping lead"), ("lk_max", 1, "rad, steering limit"), ("lk_ke", 1, "Stanley gain"),
     ("lk_kr", 1, "yaw-rate gain"), ("lk_vs", 1, "m/s, softening speed"),
@@ -116,16 +108,13 @@ PARAMS = Layout("P_", (
     ("immobile", 1, "1: the immobility rule stops"), ("row_base", 1, "the step count the rows count from"),
     ("power_drives", 1, "1: the power protocol drives"), ("window", 1, "s, immobility window"),
     ("window_dx", 1, "m, immobility distance"),
-    # the optimized and adaptive u controllers in the kernel
-    ("kctrl", 1, "KCTRL_*: which u controller the kernel runs"), ("ctrl_dt", 1, "s, control period"),
+    # the optimized and adaptive u controllers (the plugin's)
+    ("kctrl", 1, "KCTRL_*: which built-in u controller runs"), ("ctrl_dt", 1, "s, control period"),
     ("mass", 1, "kg, vehicle mass"), ("qs_power", 1, "1: the power objective"),
     ("qs_bw", 1, "brake weight"), ("qs_margin", 1, "WMI margin"), ("qs_tau", 1, "s, demand filter"),
     ("qs_iter", 1, "torque split iterations (QS_NEWTON)"), ("umax", 1, "u_max"),
     ("ka_lam", 1, "EKF forgetting"), ("ka_smin", 1, "EKF slip threshold"), ("ka_noise2", 1, "EKF noise²"),
     ("ncand", 1, "candidate ratios after the layout (P_CAND)"),
-    # the vehicle's sensors evaluated by the kernel
-    ("own_sensors", 1, "1: the kernel writes sensordata after each mj_step1; 0: MuJoCo does"),
-    ("dsbl_sensor", 1, "the mjDSBL_SENSOR bit, set for the duration of a kernel call; 0: never"),
     # the tire–terrain law (docs/soils.md)
     ("soil", 1, "0: Eq. 15 everywhere; 1: the Bekker–Wong law somewhere (physics/soil_law.py)"),
     ("soil_tab", 6 * MAX_SOILS, "the soils: n, k_c, k_φ, c, φ (rad), K each"),
@@ -149,7 +138,7 @@ PARAMS = Layout("P_", (
     ("diff_ramp", 1, "clutch share of the input torque"),
     ("diff_coef", 3, "the outputs' coefficient in their gear equality"),
     ("tv_od", 1, "torque vectoring: the clutch shaft's speed per prop speed, (1 + overdrive)/u_fd"),
-    ("tv_kernel", 1, "1: the kernel runs the vectoring law (SlipYawVectoring) at the control instants"),
+    ("tv_kernel", 1, "1: the plugin runs the vectoring law (SlipYawVectoring) at the control instants"),
     ("tv_kslip", 1, "its N·m per rad/s of wheel speed difference"), ("tv_band", 1, "rad/s, its dead band"),
     ("tv_kyaw", 1, "its N·m per rad/s of yaw-rate error"), ("tv_cap", 1, "N·m, each clutch's capacity"),
     ("tv_wb", 1, "m, the wheelbase of its yaw-rate reference"),
@@ -164,9 +153,8 @@ STATE = Layout("S_", (
     ("steer", 1, "rad, steering command"), ("ein", 1, "J, input work"), ("ebrk", 1, "J, brake work"),
     ("ewhl", 1, "J, wheel work"), ("minwmi", 1, "smallest WMI"), ("minvmi", 1, "smallest VMI"),
     ("umeas", 1, "measured u_HE-PTU"), ("steps", 1, "steps taken"), ("etasum", 1, "Σ η_vmp"),
-    ("gated", 1, "bodies colliding now"), ("gate_on", 1, "Σ body-steps colliding"),
     ("vxprev", 1, "V_x at the last instant (NaN: none)"), ("vstar", 1, "V* at the last instant (NaN: none)"),
-    ("kskip", 1, "1: this instant's control was done by the caller"), ("xstart", 1, "m, first row's x"),
+    ("xstart", 1, "m, first row's x"),
     ("rhead", 1, "immobility ring head"), ("rlen", 1, "its length"), ("warn0", 1, "MuJoCo's warnings before"),
     ("nctrl", 1, "control instants run"), ("stop", 1, "STOP_*: why the rows stopped"),
     ("fdem", 1, "N, force demand"), ("demand", 1, "N, filtered demand"), ("dset", 1, "1: demand set"),
@@ -201,7 +189,6 @@ OUTPUTS = Layout("O_", (
     ("diff_dw", 3, "rad/s, its speed difference ω_a − ω_b"),
     ("diff_p", 3, "W, the power its friction dissipates"),
     ("diff_tin", 3, "N·m, its input torque (Σ of its outputs' gear torques)"),
-    ("tv_f", 2, "the torque-vectoring clutches' friction forces (left, right)"),
 ))
 
 INDEX = Layout("IX_", (
@@ -211,10 +198,8 @@ INDEX = Layout("IX_", (
     ("spin", 4, "spin dofs"), ("dof_in", 1, "input dof"), ("dof_ring", 1, "ring dof"),
     ("shafts", 3, "shaft dofs"), ("weq", 4, "gear equality of each wheel"), ("steer", 2, "steering actuators"),
     ("pu", 1, "power unit actuator"), ("neq", 1, "equality rows"), ("scpos", 3, "chassis position sensor"),
-    ("rimgeom", 4, "rim geoms"), ("boxgeom", BELLY_TILES, "the chassis collision box's geoms (its tiles, mjcf.model.belly)"),
-    ("dsbl", 1, "byte offset of opt.disableflags in mjModel"), ("scang", 3, "chassis angular velocity sensor"),
-    ("warn", 1, "byte offset of warning[0].number in mjData"), ("nwarn", 1, "warnings"),
-    ("timecb", 1, "address of libmujoco's mjcb_time, cleared for a kernel call; 0: left alone"),
+    ("scang", 3, "chassis angular velocity sensor"),
+    
     ("diff_geq", 3, "each differential's gear equality (−1: none)"),
     ("diff_ten", 3, "its relative tendon ½(q_a − q_b) (−1: none)"),
     ("diff_leq", 3, "its lock equality (−1: none)"), ("diff_dof", 6, "its outputs' dofs a, b (−1: none)"),
