@@ -27,7 +27,7 @@ def add_parser(sub, common, func) -> None:
 
 def export(args, vehicle, terrain, sc, name) -> int:
     from hemob_mj.controllers.fixed import FixedRatio
-    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.engine.sim import Protocol, SimulationBase
     from hemob_mj.plugin.scene import plugin_scene, write_scene
     out = check_out_dir(args.out)
     driveline = args.driveline or "conventional"
@@ -38,7 +38,7 @@ def export(args, vehicle, terrain, sc, name) -> int:
     protocol = Protocol("speed") if drive == "speed" else Protocol("power", power=0.0)   # launch: 8 m/s
     if drive == "torque":
         protocol = Protocol("torque")
-    sim = Simulation(vehicle, terrain, driveline, protocol, controller=ctrl)
+    sim = SimulationBase(vehicle, terrain, driveline, protocol, controller=ctrl)      # its scene and start
     try:
         if args.check:
             plugin_scene(sim, maps=False, drive=drive)

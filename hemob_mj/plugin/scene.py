@@ -84,7 +84,7 @@ def plugin_params(sim, drive: str = "throttle", lane_keeping: bool = True) -> np
         track=v.geometry.track, r_z_static=sim.r_z_static, u_fd=dl.u_fd,
         diff_code=sim.layout.codes(), diff_bias=sim.layout.torsen_bias, diff_pre=sim.layout.clutch_preload,
         diff_ramp=sim.layout.clutch_ramp, drive=DRIVES.index(drive), ctrl_steps=sim.control_steps,
-        ctrl_dt=v.sim.control_period, gov_kp=pu.governor_kp, gov_ki=pu.governor_ki, gov_i0=0.0,
+        ctrl_dt=v.sim.control_period, gov_kp=pu.governor_kp, gov_ki=pu.governor_ki, gov_i0=float(sim.power_unit.integral),
         ramp=pu.ramp_time, v0=sim.start_speed, mass=v.total_mass,
         lk_steer=1.0 if (drive != "throttle" and lane_keeping) else 0.0,
         route=0.0 if sim.route.default else 1.0, launch_speed=sim.protocol.speed, mean_from=MEAN_FROM,
@@ -215,9 +215,9 @@ def _hfield_file(elev: np.ndarray) -> bytes:
 
 def check_scene(sim, drive: str, keyframe_start: bool = True, moving_window: bool = False) -> None:
     """What the plugin cannot drive yet, or not under ``drive``: ValueError naming the field.
-    ``keyframe_start``: the scene starts from its keyframe (at rest), so a rolling start is
-    refused; False: the caller sets the start (PluginSimulation: the kernel scene's state and
-    the kernel's start state into plugin_state). ``moving_window``: the caller moves a
+    ``keyframe_start``: the scene starts from its keyframe (:func:`_start_keyframe`, a rolling
+    start's included); False: the caller sets the start (PluginSimulation: the start scene's
+    state and its start into plugin_state). ``moving_window``: the caller moves a
     windowed terrain's window between steps (PluginSimulation); without it such a terrain is
     refused: a scene by itself holds its window's maps where they are (no Python moves them)."""
     T = sim.terrain
@@ -234,9 +234,6 @@ def check_scene(sim, drive: str, keyframe_start: bool = True, moving_window: boo
     if drive == "throttle" and plugin_controller(sim):
         raise ValueError(f"drive: the {sim.driveline} HE-PTU controller runs at the built-in driver's control "
                          f"instants (its force demand): drive speed, power or torque, not throttle")
-    if keyframe_start and drive != "throttle" and sim.start_speed > 0.0:
-        raise ValueError(f"terrain: a rolling start (start_speed {sim.start_speed} m/s) has no plugin scene "
-                         f"yet (its keyframe is at rest)")
 
 
 def _driveline_files(sim, drive: str, steer: str, v_star: bool) -> dict[str, bytes]:
@@ -380,7 +377,25 @@ def plugin_scene(sim, maps: bool = True, steer: str = "ackermann", drive: str = 
   </sensor>
 """
     xml = xml.replace("\n  <keyframe>", plug + "\n  <keyframe>", 1)
+    if keyframe_start:
+        xml = _start_keyframe(xml, sim)
     return xml, files
+
+
+def _start_keyframe(xml: str, sim) -> str:
+    """``xml`` with its keyframe at the Simulation's start: the start scene's state at reset
+    (SimulationBase.reset: the vehicle placed on the terrain with its static loads, a rolling
+    start's speeds too), its qpos and, rolling, its qvel (every number as the shortest text that
+    reads back as the same float64). The plugin's reset sets plugin_state (keyframes hold none):
+    the governor's integral at a rolling start's holding torque (``gov_i0``), V* from the start
+    speed (``v0``)."""
+    d = getattr(sim, "start_data", None) or sim.data
+    key = f'<key name="home" qpos="{" ".join(map(_num, d.qpos))}"'
+    if np.any(d.qvel != 0.0):
+        key += f' qvel="{" ".join(map(_num, d.qvel))}"'
+    xml, n = re.subn(r'<key name="home" qpos="[^"]*"', key, xml)
+    assert n == 1
+    return xml
 
 
 def fill_maps(model, sim) -> None:
