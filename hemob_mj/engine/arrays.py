@@ -182,16 +182,6 @@ class RunArrays(WindowMixin):
         tv = getattr(self, "vectoring", None)
         return _runs_in_c(tv) == "slip_yaw" and tv.capacity == self.layout.vectoring_capacity
 
-    def _kctrl_load(self):
-        """The u controller's state into the run's S (before the plugin's instants)."""
-        K, S, c = self._K, self._kS, self.controller
-        S[K.S_DSET] = 0.0 if c.demand is None else 1.0
-        S[K.S_DEMAND] = 0.0 if c.demand is None else c.demand
-        S[K.S_ULAST] = c.last
-        if self._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE:
-            S[K.S_THETA:K.S_THETA + 8] = c.theta.ravel()
-            S[K.S_PCOV:K.S_PCOV + 16] = c.P.ravel()
-
     def _kctrl_store(self):
         """The run's controller state back into the u controller (after the plugin's instants)."""
         K, S, c = self._K, self._kS, self.controller
