@@ -1,25 +1,29 @@
 """Step cost of hemob against bare MuJoCo, as ratios measured in one run.
 
-Prints µs per physics step for
+Every run steps the engine plugin (hemob_mj.plugin.runs.PluginSimulation: MuJoCo's
+``mj_step`` on the plugin scene, Python between its stretches). Prints µs per physics step for
   floor       bare ``mj_step`` of ``models/scene_<topology>.xml`` with contacts disabled
               (vehicle dynamics and gear constraints only), stepped in C (``nstep``) from its
-              keyframe; and the same from the driving state
-  same        the floor at the MuJoCo settings the simulation steps with: islands off
-              (mjDSBL_ISLAND) and the mujoco bindings' stage timers off (mjcb_time), from
-              the keyframe (×same) and from the driving state (×driving): the loop against
-              MuJoCo's own cheapest step of the same scene, so what hemob adds
-  bare model  the simulation's own compiled model (its 300 m heightfield), driving state,
-              tire forces frozen in xfrc_applied, contacts on (and off), stepped in C
-  kernel      the compiled step (terrain, tires, governor, ring servo, read-back, indices,
-              energies) and the controllers at 50 Hz, no logging: Simulation.run_rows in
-              0.5 s blocks where the kernel runs the control instants too (conventional,
-              non-optimized), Simulation.run_steps where a Python controller runs at them
+              keyframe; and the same from the driving state (the plugin's tire, drag and steer
+              forces of that state frozen in qfrc_applied, 100 steps at a time)
+  same        the floor at the MuJoCo settings the simulation steps with (islands off,
+              mjDSBL_ISLAND; the mujoco bindings' stage timers left on, as the runs have them),
+              from the keyframe (×same) and from the driving state (×driving)
+  bare model  the scene a simulation starts from without the plugin (binding.scene_model: its
+              300 m heightfield), driving state, the plugin's forces frozen, contacts on (and
+              off), stepped in C
+  mj_step     the plugin scene's own ``mj_step(nstep)`` (the plugin's tire, terrain, power unit,
+              driver and built-in controller in C), from the driving state: what the run loop
+              cannot cost less than
+  plugin      PluginSimulation.run_rows in 0.5 s blocks, no log: the stretches of mj_step and
+              the Python between them (the control instants, the rows' fill)
   no log      hemob_mj.engine.runner.run of a prepared Simulation without a log (as a sweep runs)
   run loop    hemob_mj.engine.runner.run of a prepared Simulation with MCAP logging at 100 Hz (all
               topics), as ``hemob simulate`` steps: its cost per step, from runs of ``--seconds``
               and twice that (the difference of the two over the difference of their steps), and
               its cost once per run (opening the log, the terrain's Foxglove scene, closing:
-              the rest of the shorter run), as a per-step figure depends on how long a run is
+              the rest of the shorter run), as a per-step figure depends on how long a run is;
+              ×mj_step: the loop against its own scene's mj_step
   reference   the tests' numpy reference path's run loop (tests/reference_stepper.py, in a source
               tree; one driveline, for the speed-up)
 for each driveline, with ratios to the floor and the real-time factor. Each figure is the
@@ -30,6 +34,8 @@ minimum of ``--repeat`` interleaved measurements (the machines are shared and no
     python scripts/benchmark.py --terrain-suite [--seconds 3] [--repeat 2]
     python scripts/benchmark.py --soil [--seconds 3] [--repeat 2]
     python scripts/benchmark.py --cone [--seconds 3] [--repeat 3] [--drivelines conventional,non-optimized]
+    python scripts/benchmark.py --plugin [--seconds 2] [--repeat 3]
+    python scripts/benchmark.py --engine [--seconds 5] [--repeat 3]
 
 ``--terrain-suite``: the run loop's cost per step on grades 0.10, 0.25, 0.50, a 0.30 side
 slope, 2D rough terrain and a DEM, for each driveline, as ratios to the flat course.
@@ -38,24 +44,24 @@ slope, 2D rough terrain and a DEM, for each driveline, as ratios to the flat cou
 step): the `soil` course (Eq. 15), the same course with ``[soil]`` LETE sand, and with LETE
 sand set by a patch over the whole course (the soil map read at each wheel), as ratios to Eq. 15.
 
-``--cone``: the engine plugin's run loop without a log on Eq. 15, on the cone-index law (issue 33:
-it should cost ≤ 1.1x Eq. 15 per step) and on LETE sand (Bekker–Wong), as ratios to Eq. 15.
+``--cone``: the run loop without a log on Eq. 15, on the cone-index law (issue 33: it should
+cost ≤ 1.1x Eq. 15 per step) and on LETE sand (Bekker–Wong), as ratios to Eq. 15, and the
+plugin scene's own mj_step from each run's end.
 
-``--plugin``: the engine plugin's scene (hemob_mj.plugin.scene) stepped by plain ``mj_step`` in C
-(``nstep``), from the kernel's driving state, beside the kernel's own blocks and the floor:
-µs per step and the ratio plugin/kernel, with contacts on (as written) and off (the kernel's
-collision gate keeps them off where nothing can touch). The kernel does more per step today
-(indices, driver, controller, rows); the plugin carries the tire, terrain, power unit, ring
-servo and brake, steer and drag.
+``--plugin``: the plugin scene's own ``mj_step(nstep)`` from a driving state (power protocol,
+soil, past the ramp), with contacts on (as the runs step it) and off, and PluginSimulation's
+run_rows blocks from the same state, each against the floor from that state: µs per step
+and the ratios ×floor. (Before the kernel was removed this suite held the plugin's mj_step to
+the kernel's step; the floor is now what it is held to.)
 
-``--engine``: ``hemob simulate``'s run loop with MCAP under ``--engine kernel`` and ``--engine
-plugin`` (hemob_mj.plugin.runs.PluginSimulation: MuJoCo's mj_step alone on the plugin scene,
-Python between the steps), one run of ``--seconds`` each from a prepared simulation (its
-once-a-run costs included), the speed protocol on ``--terrain``, each of ``--drivelines`` the
-plugin runs (ENGINE_DRIVELINES: the built-in optimized and adaptive controllers and the
-vectoring law included, run inside the plugin): µs per step and the ratio plugin/kernel, min
-of ``--repeat``, and the plugin scene's own ``mj_step(nstep)`` from the run's end (what the run
-loop cannot cost less than: the rest is its Python, at the control instants and the log rows).
+``--engine``: ``hemob simulate``'s run loop with MCAP (one run of ``--seconds`` each from a
+prepared simulation, its once-a-run costs included, the speed protocol on ``--terrain``) against
+its own scene's ``mj_step(nstep)`` from the run's end (what the loop cannot cost less than:
+the rest is its Python, at the control instants and the log rows) and the floor from the
+same state, for each of ``--drivelines`` (ENGINE_DRIVELINES: the built-in optimized and
+adaptive controllers and the vectoring law run inside the plugin): µs per step and ratios,
+min of ``--repeat``. (Before the kernel was removed, this compared ``--engine kernel`` with
+``--engine plugin``; the flag keeps its name.)
 
 ``--one-cpu`` pins the process to one CPU first (as ``taskset -c N``; every suite): the log is
 then written inline, not by a writer thread beside the stepping, as a run gets it where every
@@ -64,7 +70,9 @@ core steps a run of its own (``hemob compare``, a sweep with a worker a core).
 from __future__ import annotations
 
 import argparse
+import copy
 import math
+import os
 import tempfile
 import time
 from pathlib import Path
@@ -79,23 +87,12 @@ from hemob_mj.physics.terrain import Terrain, preset_scenario
 from hemob_mj.inputs.vehicle import load_vehicle
 
 DRIVELINES = ("conventional", "non-optimized", "optimized", "adaptive")
+# the drivelines the plugin runs (the built-in controllers and the vectoring law in the plugin)
+ENGINE_DRIVELINES = ("conventional", "non-optimized", "part-time", "locked", "torsen", "lsd",
+                     "optimized", "adaptive", "vectoring")
 
-
-class timers_off:
-    """MuJoCo's stage timers off, as the kernel has them while it steps (kernel.advance)."""
-
-    def __enter__(self):
-        import ctypes
-
-        from hemob_mj.engine.kernel import timer_callback_address
-        self.cb = ctypes.c_void_p.from_address(timer_callback_address())
-        self.saved, self.cb.value = self.cb.value, None
-
-    def __exit__(self, *exc):
-        self.cb.value = self.saved
-
-
-SAME = int(mujoco.mjtDisableBit.mjDSBL_CONTACT | mujoco.mjtDisableBit.mjDSBL_ISLAND)
+CONTACT = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+SAME = int(mujoco.mjtDisableBit.mjDSBL_ISLAND)      # as the plugin scene steps (runs._plugin_init)
 
 
 def _reference_simulation():
@@ -110,15 +107,20 @@ def _reference_simulation():
     return ReferenceSimulation
 
 
+def cpus() -> int:
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+
+
 def per_step(fn, n):
     t0 = time.perf_counter()
     fn()
     return (time.perf_counter() - t0) / n
 
 
-def kernel_blocks(sim, n: int):
-    """``n`` steps of ``sim`` as the run loop steps it: whole 0.5 s blocks, the control
-    instants and the rows written in the kernel (a callable for :func:`per_step`)."""
+def plugin_blocks(sim, n: int):
+    """``n`` steps of ``sim`` as the run loop steps it, no log: PluginSimulation.run_rows in
+    whole 0.5 s blocks, the control instants and the rows' fill included (a callable for
+    :func:`per_step`)."""
     sim.begin_rows(None, float("inf"), False, 0)
     buf = np.empty((50, sim.row_cols["width"]))
 
@@ -131,18 +133,51 @@ def kernel_blocks(sim, n: int):
     return blocks
 
 
+def plugin_mj_step(sim, n: int, flags: int = 0):
+    """``n`` steps of the plugin scene's own ``mj_step(nstep)`` from ``sim``'s state, on copies
+    of its model (``flags`` disabled besides) and data, so that ``sim`` is left as it was (a
+    callable for :func:`per_step`)."""
+    m = copy.copy(sim.plugin_model)
+    m.opt.disableflags |= flags
+    d = copy.copy(sim.data)
+    return lambda: mujoco.mj_step(m, d, nstep=n)
+
+
 def frozen_steps(m, sim):
-    """20 × 100 plain mj_steps of model ``m`` from ``sim``'s state, its tire forces frozen in
-    xfrc_applied (over a longer stretch the frozen forces lift the vehicle and real contacts
-    appear): 2000 steps."""
+    """20 × 100 plain mj_steps of model ``m`` (a scene without the plugin) from ``sim``'s
+    state, the forces of that state frozen: its controls copied by actuator name, and what
+    the plugin adds (the tires', the drag, the power unit's and the steer servos' forces, in
+    its passive stage) in qfrc_applied, so that ``m``'s passive, actuator and applied forces
+    at that state sum to the plugin scene's passive and actuator forces. (Over a longer
+    stretch the frozen forces lift the vehicle and real contacts appear.) 2000 steps."""
+    pm, pd = sim.plugin_model, copy.copy(sim.data)
+    assert m.nq == pm.nq and m.nv == pm.nv, "the scene has the plugin scene's joints"
+    mujoco.mj_forward(pm, pd)
+    names = {pm.actuator(i).name: i for i in range(pm.nu)}
+    ctrl = np.zeros(m.nu)
+    for i in range(m.nu):
+        j = names.get(m.actuator(i).name)
+        if j is not None:
+            ctrl[i] = pd.ctrl[j]
     d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:], d.ctrl[:] = pd.qpos, pd.qvel, ctrl
+    mujoco.mj_forward(m, d)
+    qfrc = (pd.qfrc_passive + pd.qfrc_actuator) - (d.qfrc_passive + d.qfrc_actuator)
 
     def steps():
         for _ in range(20):
-            d.qpos[:], d.qvel[:], d.ctrl[:] = sim.data.qpos, sim.data.qvel, sim.data.ctrl
-            d.xfrc_applied[:], d.time = sim.data.xfrc_applied, sim.data.time
+            d.qpos[:], d.qvel[:], d.ctrl[:], d.qfrc_applied[:] = pd.qpos, pd.qvel, ctrl, qfrc
+            d.time = pd.time
             mujoco.mj_step(m, d, nstep=100)
     return steps
+
+
+def floor_driving(v, sim) -> float:
+    """The floor from ``sim``'s driving state (seconds a step): :func:`frozen_steps` of the
+    topology's scene file, contacts disabled."""
+    m = compile_scene(v, sim.topology, layout=sim.layout)
+    m.opt.disableflags |= CONTACT
+    return per_step(frozen_steps(m, sim), 2000)
 
 
 def terrain_cases(tmp: Path) -> dict:
@@ -169,12 +204,10 @@ def soil_cases() -> dict:
             "lete patch": {**base, "patch": [whole]}}
 
 
-def terrain_suite(seconds: float, repeat: int, soil: bool = False) -> None:
+def terrain_suite(seconds: float, repeat: int, drivelines, soil: bool = False) -> None:
     """µs per step of the run loop without a log (as a sweep steps it) on each terrain of
-    :func:`terrain_cases` (``soil``: of :func:`soil_cases`), every driveline, as ratios to the
-    first case's, measured interleaved in one run (the minimum of ``repeat``)."""
-    import tempfile
-
+    :func:`terrain_cases` (``soil``: of :func:`soil_cases`), each of ``drivelines``, as ratios
+    to the first case's, measured interleaved in one run (the minimum of ``repeat``)."""
     from hemob_mj.physics.terrain import scenario_from_dict
     v = load_vehicle()
     with tempfile.TemporaryDirectory() as tmp:
@@ -183,7 +216,7 @@ def terrain_suite(seconds: float, repeat: int, soil: bool = False) -> None:
     first = next(iter(cases))
     best: dict = {}
     for _ in range(repeat):
-        for dl in DRIVELINES:
+        for dl in drivelines:
             for name, T in cases.items():
                 sim = Simulation(v, T, dl, Protocol("speed", 5.0))
                 t0 = time.perf_counter()
@@ -191,19 +224,19 @@ def terrain_suite(seconds: float, repeat: int, soil: bool = False) -> None:
                 us = (time.perf_counter() - t0) / sim.step_count * 1e6
                 best[dl, name] = min(best.get((dl, name), math.inf), us)
     print(f"{'soil' if soil else 'terrain'} suite: run loop without a log, µs/step (×{first}), {seconds:g} s "
-          f"at V* = 5 m/s, min of {repeat}")
+          f"at V* = 5 m/s, min of {repeat}, {cpus()} CPU(s)")
     print("  " + f"{'driveline':14s}" + "".join(f"{n:>18s}" for n in cases))
-    for dl in DRIVELINES:
+    for dl in drivelines:
         flat = best[dl, first]
         print("  " + f"{dl:14s}" + "".join(f"{best[dl, n]:9.2f} ({best[dl, n] / flat:4.2f}x)" for n in cases))
 
 
 def cone_suite(seconds: float, repeat: int, drivelines) -> None:
-    """µs per step of the engine plugin's run loop without a log (``--cone``, issue 33: the
-    cone-index law should cost ≤ 1.1x an Eq. 15 step): the flat 300 m `soil` course on Eq. 15, on
-    ``[soil]`` cone-index CI 500 kPa, and on LETE sand (Bekker–Wong), as ratios to Eq. 15,
-    measured interleaved in one run (the minimum of ``repeat``)."""
-    from hemob_mj.engine.runner import make_simulation
+    """µs per step of the run loop without a log (``--cone``, issue 33: the cone-index law
+    should cost ≤ 1.1x an Eq. 15 step): the flat 300 m `soil` course on Eq. 15, on ``[soil]``
+    cone-index CI 500 kPa, and on LETE sand (Bekker–Wong), as ratios to Eq. 15, and the plugin
+    scene's own mj_step from each run's end, measured interleaved in one run (the minimum of
+    ``repeat``)."""
     from hemob_mj.physics.terrain import scenario_from_dict
     v = load_vehicle()
     base = {"name": "cone-suite", "base": "soil", "length": 300.0}
@@ -211,22 +244,21 @@ def cone_suite(seconds: float, repeat: int, drivelines) -> None:
              "lete-sand": {**base, "soil": {"law": "bekker-wong", "preset": "lete-sand"}}}
     cases = {k: Terrain(scenario_from_dict(c), track=v.geometry.track) for k, c in cases.items()}
     p = Protocol("speed", 5.0)
+    n = int(round(seconds / v.sim.timestep))
     best: dict = {}
     for _ in range(repeat):
         for dl in drivelines:
             for name, T in cases.items():
-                sim = make_simulation("plugin", v, T, dl, p)
+                sim = Simulation(v, T, dl, p)
                 t0 = time.perf_counter()
                 run(v, T, dl, p, seconds, sim=sim)
                 us = (time.perf_counter() - t0) / sim.step_count * 1e6
                 best[dl, name] = min(best.get((dl, name), math.inf), us)
                 # then mj_step alone on the plugin scene, under way (its built-in driver drives)
-                n = int(round(seconds / v.sim.timestep))
-                with timers_off():
-                    us = per_step(lambda: mujoco.mj_step(sim.plugin_model, sim.data, nstep=n), n) * 1e6
+                us = per_step(plugin_mj_step(sim, n), n) * 1e6
                 best[dl, name, "mj"] = min(best.get((dl, name, "mj"), math.inf), us)
-    print(f"cone-index suite: the engine plugin, µs/step (×eq15), {seconds:g} s at V* = 5 m/s, min of {repeat}; "
-          f"its run loop without a log, and mj_step(nstep) alone from the run's end")
+    print(f"cone-index suite: µs/step (×eq15), {seconds:g} s at V* = 5 m/s, min of {repeat}, {cpus()} CPU(s); "
+          f"the run loop without a log, and the plugin scene's mj_step(nstep) alone from the run's end")
     print("  " + f"{'driveline':14s} {'':8s}" + "".join(f"{n:>18s}" for n in cases))
     for dl in drivelines:
         for key, what in ((), "run loop"), (("mj",), "mj_step"):
@@ -235,87 +267,63 @@ def cone_suite(seconds: float, repeat: int, drivelines) -> None:
                                                        for n in cases))
 
 
-PLUGIN_DRIVELINES = ("conventional", "non-optimized", "part-time", "locked", "torsen", "lsd")
-# simulate --engine plugin runs these too: the built-in controllers and the vectoring law in the plugin
-ENGINE_DRIVELINES = PLUGIN_DRIVELINES + ("optimized", "adaptive", "vectoring")
-
-
 def plugin_suite(seconds: float, repeat: int, drivelines) -> None:
-    """µs per step: the plugin scene under mj_step, the kernel, the floor (``--plugin``)."""
-    from hemob_mj.plugin.scene import compile_plugin_scene
+    """µs per step from one driving state (``--plugin``): the plugin scene's own mj_step with
+    contacts on and off, PluginSimulation's run_rows blocks, and the floor."""
     v = load_vehicle()
     T = Terrain(preset_scenario("soil", seed=0))
     dt = v.sim.timestep
     n = int(round(seconds / dt))
     res: dict[str, list[float]] = {}
+    add = lambda k, x: res.setdefault(k, []).append(x)
     for _ in range(repeat):
         for dl in drivelines:
             sim = Simulation(v, T, dl, Protocol("power", power=0.5 * v.power_unit.power_max))
             sim.run_steps(int(round(4.0 / dt)))                         # under way, past the ramp
-            qpos, qvel, slip, tan_a = sim.data.qpos.copy(), sim.data.qvel.copy(), sim.slip, sim.tan_a
-            add = lambda k, x: res.setdefault(k, []).append(x)
-            add(f"kernel/{dl}", per_step(kernel_blocks(sim, n), n))
-            for flag, key in ((0, "plugin"), (int(mujoco.mjtDisableBit.mjDSBL_CONTACT), "plugin-nocontact")):
-                m = compile_plugin_scene(sim, steer="wheels")
-                m.opt.disableflags |= flag | int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
-                d = mujoco.MjData(m)
-                d.qpos[:], d.qvel[:] = qpos, qvel
-                d.plugin_state[0:4], d.plugin_state[4:8] = slip, tan_a
-                d.ctrl[m.actuator("throttle").id] = 0.5
-                if sim.topology == "heptu":
-                    d.ctrl[m.actuator("u_hept").id] = 1.0
-                with timers_off():
-                    add(f"{key}/{dl}", per_step(lambda: mujoco.mj_step(m, d, nstep=n), n))
-            m = compile_scene(v, sim.topology, layout=sim.layout)
-            m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | SAME
-            add(f"floor/{dl}", per_step(frozen_steps(m, sim), 2000))
+            add(f"floor/{dl}", floor_driving(v, sim))
+            add(f"plugin/{dl}", per_step(plugin_mj_step(sim, n), n))
+            add(f"plugin-nocontact/{dl}", per_step(plugin_mj_step(sim, n, CONTACT), n))
+            add(f"blocks/{dl}", per_step(plugin_blocks(sim, n), n))     # last: it moves sim on
     best = {k: min(x) * 1e6 for k, x in res.items()}
-    print(f"hemob plugin benchmark: soil, {n} steps of {dt * 1e3:g} ms per case, min of {repeat}")
-    print(f"  {'driveline':14s} {'floor µs':>8s} {'kernel µs':>9s} {'plugin µs':>9s} {'×kernel':>8s} "
-          f"{'no-contact µs':>13s} {'×kernel':>8s} {'×floor':>7s}")
+    print(f"hemob plugin benchmark: soil, power protocol, from 4 s under way, {n} steps of {dt * 1e3:g} ms "
+          f"per case, min of {repeat}, {cpus()} CPU(s); the floor: bare mj_step of the scene, no contacts, "
+          f"the plugin's forces frozen")
+    print(f"  {'driveline':14s} {'floor µs':>8s} {'mj_step µs':>10s} {'×floor':>7s} "
+          f"{'no-contact µs':>13s} {'×floor':>7s} {'run_rows µs':>11s} {'×floor':>7s} {'×mj_step':>8s}")
     for dl in drivelines:
-        f, k, p, q = (best[f"{x}/{dl}"] for x in ("floor", "kernel", "plugin", "plugin-nocontact"))
-        print(f"  {dl:14s} {f:8.2f} {k:9.2f} {p:9.2f} {p / k:8.2f} {q:13.2f} {q / k:8.2f} {q / f:7.2f}")
+        f, p, q, b = (best[f"{x}/{dl}"] for x in ("floor", "plugin", "plugin-nocontact", "blocks"))
+        print(f"  {dl:14s} {f:8.2f} {p:10.2f} {p / f:7.2f} {q:13.2f} {q / f:7.2f} {b:11.2f} {b / f:7.2f} {b / p:8.2f}")
 
 
 def engine_suite(seconds: float, terrain: str, repeat: int, drivelines) -> None:
-    """µs per step of the run loop with MCAP, --engine kernel against --engine plugin (``--engine``)."""
-    from hemob_mj.plugin.runs import PluginSimulation
+    """µs per step of the run loop with MCAP against its own scene's mj_step and the floor
+    (``--engine``)."""
     v = load_vehicle()
     T = Terrain(preset_scenario(terrain, seed=0))
     p = Protocol("speed", 8.0)
     n = int(round(seconds / v.sim.timestep))
-    with tempfile.TemporaryDirectory() as tmp:      # first-call costs (the JIT cache, the log)
-        for cls in (Simulation, PluginSimulation):
-            run(v, T, "non-optimized", p, 0.3, out_dir=Path(tmp), sim=cls(v, T, "non-optimized", p))
+    with tempfile.TemporaryDirectory() as tmp:      # first-call costs (the plugin library, the log)
+        run(v, T, "non-optimized", p, 0.3, out_dir=Path(tmp), sim=Simulation(v, T, "non-optimized", p))
     res: dict[str, list[float]] = {}
+    add = lambda k, x: res.setdefault(k, []).append(x)
     for _ in range(repeat):
         for dl in drivelines:
-            for key, cls in (("kernel", Simulation), ("plugin", PluginSimulation)):
-                ready = cls(v, T, dl, p)
-                with tempfile.TemporaryDirectory() as tmp:
-                    res.setdefault(f"{key}/{dl}", []).append(
-                        per_step(lambda: run(v, T, dl, p, seconds, out_dir=Path(tmp), sim=ready), n))
-                if key == "kernel":       # the floor, from the kernel's driving state at the run's end
-                    m = compile_scene(v, ready.topology, layout=ready.layout)
-                    m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT) | SAME
-                    res.setdefault(f"floor/{dl}", []).append(per_step(frozen_steps(m, ready), 2000))
-                else:      # the plugin scene's own mj_step(nstep) from the run's end: the loop's least
-                    with timers_off():
-                        res.setdefault(f"mj/{dl}", []).append(
-                            per_step(lambda: mujoco.mj_step(ready.plugin_model, ready.data, nstep=n), n))
+            ready = Simulation(v, T, dl, p)
+            with tempfile.TemporaryDirectory() as tmp:
+                add(f"loop/{dl}", per_step(lambda: run(v, T, dl, p, seconds, out_dir=Path(tmp), sim=ready), n))
+            # from the run's end: the floor, and the plugin scene's own mj_step (the loop's least)
+            add(f"floor/{dl}", floor_driving(v, ready))
+            add(f"mj/{dl}", per_step(plugin_mj_step(ready, n), n))
     best = {k: min(x) * 1e6 for k, x in res.items()}
-    import os
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     print(f"hemob engine benchmark: simulate's run loop with MCAP, {terrain}, speed protocol, one run of "
-          f"{n} steps each, min of {repeat}, {cpus} CPU(s); the floor: bare mj_step of the scene, no contacts; "
-          f"'mj_step': the plugin scene's own, nstep from the run's end")
-    print(f"  {'driveline':14s} {'floor µs':>8s} {'kernel µs':>9s} {'×floor':>7s} {'plugin µs':>9s} {'×floor':>7s} "
-          f"{'×kernel':>8s} {'mj_step µs':>10s} {'×floor':>7s} {'plugin real time':>16s}")
+          f"{n} steps each, min of {repeat}, {cpus()} CPU(s); the floor: bare mj_step of the scene, no contacts, "
+          f"from the run's end; 'mj_step': the plugin scene's own, nstep from the run's end")
+    print(f"  {'driveline':14s} {'floor µs':>8s} {'mj_step µs':>10s} {'×floor':>7s} {'loop µs':>8s} {'×floor':>7s} "
+          f"{'×mj_step':>8s} {'real time':>10s}")
     for dl in drivelines:
-        f, k, q, mj = best[f"floor/{dl}"], best[f"kernel/{dl}"], best[f"plugin/{dl}"], best[f"mj/{dl}"]
-        print(f"  {dl:14s} {f:8.2f} {k:9.2f} {k / f:7.2f} {q:9.2f} {q / f:7.2f} {q / k:8.2f} {mj:10.2f} {mj / f:7.2f} "
-              f"{v.sim.timestep * 1e6 / q:15.0f}x")
+        f, mj, lp = best[f"floor/{dl}"], best[f"mj/{dl}"], best[f"loop/{dl}"]
+        print(f"  {dl:14s} {f:8.2f} {mj:10.2f} {mj / f:7.2f} {lp:8.2f} {lp / f:7.2f} {lp / mj:8.2f} "
+              f"{v.sim.timestep * 1e6 / lp:9.0f}x")
 
 
 def main():
@@ -332,15 +340,14 @@ def main():
     ap.add_argument("--soil", action="store_true",
                     help="only the soil suite: the Bekker–Wong law (course, patch) as ×Eq. 15")
     ap.add_argument("--cone", action="store_true",
-                    help="only the cone-index suite: the engine plugin on the cone-index law as ×Eq. 15")
+                    help="only the cone-index suite: the cone-index law as ×Eq. 15")
     ap.add_argument("--plugin", action="store_true",
-                    help="only the engine plugin's mj_step against the kernel (conventional, non-optimized)")
+                    help="only the plugin scene's mj_step (contacts on, off) and run_rows against the floor")
     ap.add_argument("--engine", action="store_true",
-                    help="only the run loop with MCAP: --engine kernel against --engine plugin")
+                    help="only the run loop with MCAP against its own mj_step and the floor")
     a = ap.parse_args()
     drivelines = tuple(d.strip() for d in a.drivelines.split(",") if d.strip())
     if a.one_cpu:
-        import os
         os.sched_setaffinity(0, {max(os.sched_getaffinity(0))})
     if a.cone:
         cone_suite(a.seconds, a.repeat, [d for d in drivelines if d in ENGINE_DRIVELINES])
@@ -349,18 +356,17 @@ def main():
         engine_suite(a.seconds, a.terrain, a.repeat, [d for d in drivelines if d in ENGINE_DRIVELINES])
         return
     if a.plugin:
-        # the drivelines the plugin drives (an HE-PTU at a fixed ratio: its controllers are the kernel's)
-        plugin_suite(a.seconds, a.repeat, [d for d in a.drivelines.split(",") if d in PLUGIN_DRIVELINES])
+        plugin_suite(a.seconds, a.repeat, [d for d in drivelines if d in ENGINE_DRIVELINES])
         return
     if a.terrain_suite or a.soil:
-        terrain_suite(a.seconds, a.repeat, soil=a.soil)
+        terrain_suite(a.seconds, a.repeat, drivelines, soil=a.soil)
         return
     v = load_vehicle()
     T = Terrain(preset_scenario(a.terrain, seed=0))
     dt = v.sim.timestep
     n = int(round(a.seconds / dt))
     t_start = time.perf_counter()
-    Simulation(v, T, "optimized", Protocol("speed", 8.0)).run_steps(10)    # JIT or cache load
+    Simulation(v, T, "optimized", Protocol("speed", 8.0)).run_steps(10)    # the plugin library, a scene
     warm = time.perf_counter() - t_start
     with tempfile.TemporaryDirectory() as tmp:     # the run loop's and the log's first-call costs
         run(v, T, "adaptive", Protocol("speed", 8.0), 0.6, out_dir=Path(tmp))
@@ -368,6 +374,7 @@ def main():
     res: dict[str, list[float]] = {}
     topo_of: dict[str, str] = {}          # each driveline's model topology (its floor's scene)
     measured: set[str] = set()            # the topologies whose bare models were measured
+    ref_note = None                       # why the reference line is missing, where it is
 
     def add(key, x):
         res.setdefault(key, []).append(x)
@@ -375,38 +382,33 @@ def main():
     for _ in range(a.repeat):
         for topo in ("conventional", "heptu"):
             m = compile_scene(v, topo)
-            m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+            m.opt.disableflags |= CONTACT
             d = mujoco.MjData(m)
             mujoco.mj_resetDataKeyframe(m, d, 0)
             add(f"floor/{topo}", per_step(lambda: mujoco.mj_step(m, d, nstep=n), n))
             m.opt.disableflags |= SAME
             mujoco.mj_resetDataKeyframe(m, d, 0)
-            with timers_off():
-                add(f"same/{topo}", per_step(lambda: mujoco.mj_step(m, d, nstep=n), n))
+            add(f"same/{topo}", per_step(lambda: mujoco.mj_step(m, d, nstep=n), n))
         for dl in drivelines:
             sim = Simulation(v, T, dl, Protocol("speed", 8.0))
             topo_of[dl] = sim.topology
-            if sim.kernel_drives:
-                # as the run loop steps it: whole 0.5 s blocks, the control instants and the
-                # rows written in the kernel
-                add(f"kernel/{dl}", per_step(kernel_blocks(sim, n), n))
-            else:
-                add(f"kernel/{dl}", per_step(lambda: sim.run_steps(n), n))
+            # as the run loop steps it, no log: whole 0.5 s blocks of run_rows
+            add(f"plugin/{dl}", per_step(plugin_blocks(sim, n), n))
+            # then the plugin scene's own mj_step from the state the blocks left (driving)
+            add(f"mj/{dl}", per_step(plugin_mj_step(sim, n), n))
             if sim.topology not in measured:      # once a topology: conventional, heptu
                 measured.add(sim.topology)
-                # the floor's own scene file in the driving state the kernel left (its tire
-                # forces frozen, contacts disabled), 100 steps at a time: MuJoCo's cost of the
-                # same model driving (the constraint solver iterates; from the keyframe, at rest
+                # the floor's own scene file in the driving state the plugin left (its forces
+                # frozen, contacts disabled), 100 steps at a time: MuJoCo's cost of the same
+                # model driving (the constraint solver iterates; from the keyframe, at rest
                 # in free fall, it converges in 0 iterations)
                 m = compile_scene(v, sim.topology)
-                m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
+                m.opt.disableflags |= CONTACT
                 add(f"floor-driving/{sim.topology}", per_step(frozen_steps(m, sim), 2000))
                 m.opt.disableflags |= SAME
-                with timers_off():
-                    add(f"same-driving/{sim.topology}", per_step(frozen_steps(m, sim), 2000))
+                add(f"same-driving/{sim.topology}", per_step(frozen_steps(m, sim), 2000))
                 # a freshly compiled twin (every collision as compiled) in the driving state
-                for flag, key in ((0, f"bare/{sim.topology}"), (int(mujoco.mjtDisableBit.mjDSBL_CONTACT),
-                                                                f"bare-nocontact/{sim.topology}")):
+                for flag, key in ((0, f"bare/{sim.topology}"), (CONTACT, f"bare-nocontact/{sim.topology}")):
                     m = scene_model(v, T, sim.topology)
                     m.opt.disableflags |= flag
                     add(key, per_step(frozen_steps(m, sim), 2000))
@@ -421,12 +423,18 @@ def main():
             ready = Simulation(v, T, dl, Protocol("speed", 8.0))      # as a sweep runs it: no log
             add(f"nolog/{dl}", per_step(lambda: run(v, T, dl, Protocol("speed", 8.0), a.seconds, sim=ready), n))
         nr = n // 10
-        ref_cls = _reference_simulation()
-        if ref_cls is not None:
-            ref = ref_cls(v, T, "non-optimized", Protocol("speed", 8.0))
-            with tempfile.TemporaryDirectory() as tmp:
-                add("reference/non-optimized", per_step(
-                    lambda: run(v, T, "non-optimized", Protocol("speed", 8.0), nr * dt, out_dir=Path(tmp), sim=ref), nr))
+        try:
+            ref_cls = _reference_simulation()
+            if ref_cls is not None:
+                ref = ref_cls(v, T, "non-optimized", Protocol("speed", 8.0))
+                with tempfile.TemporaryDirectory() as tmp:
+                    add("reference/non-optimized", per_step(
+                        lambda: run(v, T, "non-optimized", Protocol("speed", 8.0), nr * dt, out_dir=Path(tmp),
+                                    sim=ref), nr))
+            else:
+                ref_note = "no tests/reference_stepper.py beside this script"
+        except Exception as e:          # the tests' helper, not the product: say so and go on
+            ref_note = f"{type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}"
 
     best = {k: min(x) * 1e6 for k, x in res.items()}
     floor = {"conventional": best["floor/conventional"], "heptu": best["floor/heptu"]}
@@ -434,10 +442,8 @@ def main():
     n2 = 2 * n
     per_step_loop = {dl: (best[f"loop2/{dl}"] - best[f"loop/{dl}"]) / (n2 - n) for dl in drivelines}
     once = {dl: (best[f"loop/{dl}"] - per_step_loop[dl] * n) / 1e3 for dl in drivelines}    # ms
-    import os
-    cpus = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
     print(f"hemob benchmark: {a.terrain}, {n} steps of {dt * 1e3:g} ms per case, min of {a.repeat}; "
-          f"first kernel call {warm:.2f} s (compile or cache load); {cpus} CPU(s)")
+          f"first Simulation and 10 steps {warm:.2f} s (the plugin library, a scene); {cpus()} CPU(s)")
     print(f"  floor: bare mj_step, scene_conventional.xml, no contacts  {floor['conventional']:7.2f} µs/step")
     print(f"  floor: bare mj_step, scene_heptu.xml, no contacts         {floor['heptu']:7.2f} µs/step")
     # (from the driving state of a driveline of each topology; nan where none was run)
@@ -446,24 +452,30 @@ def main():
           f"{drv['heptu']:6.2f} µs/step")
     same = {t: best[f"same/{t}"] for t in ("conventional", "heptu")}
     sdrv = {t: best.get(f"same-driving/{t}", math.nan) for t in ("conventional", "heptu")}
-    print(f"  the floor at the simulation's MuJoCo settings (islands, stage timers off): "
+    print(f"  the floor at the simulation's MuJoCo settings (islands off): "
           f"{same['conventional']:.2f} and {same['heptu']:.2f} µs/step; from the driving state "
           f"{sdrv['conventional']:.2f} and {sdrv['heptu']:.2f}")
     for t in sorted(measured):
         print(f"  bare model ({t}): contacts on {best[f'bare/{t}']:6.2f}, off "
               f"{best[f'bare-nocontact/{t}']:6.2f} µs/step")
-    print(f"  run loop with MCAP: µs per step from runs of {a.seconds:g} s and {2 * a.seconds:g} s; "
+    print(f"  'mj_step': the plugin scene's own, from the driving state; 'plugin': its run_rows blocks, no log; "
+          f"run loop with MCAP: µs per step from runs of {a.seconds:g} s and {2 * a.seconds:g} s; "
           f"'once ms': its cost once a run (log, scene, close)")
-    print(f"  {'driveline':14s} {'kernel µs':>9s} {'×floor':>7s} {'no log µs':>9s} {'×floor':>7s} "
-          f"{'loop µs':>8s} {'×floor':>7s} {'×same':>6s} {'×driving':>8s} {'once ms':>8s} {'real time':>10s}")
+    print(f"  {'driveline':14s} {'mj_step µs':>10s} {'×floor':>7s} {'plugin µs':>9s} {'×floor':>7s} "
+          f"{'no log µs':>9s} {'×floor':>7s} {'loop µs':>8s} {'×floor':>7s} {'×same':>6s} {'×driving':>8s} "
+          f"{'×mj_step':>8s} {'once ms':>8s} {'real time':>10s}")
     for dl in drivelines:
-        k, nl, lp, tp = best[f"kernel/{dl}"], best[f"nolog/{dl}"], per_step_loop[dl], topo_of[dl]
-        print(f"  {dl:14s} {k:9.2f} {k / fl(dl):7.2f} {nl:9.2f} {nl / fl(dl):7.2f} {lp:8.2f} {lp / fl(dl):7.2f} "
-              f"{lp / same[tp]:6.2f} {lp / sdrv[tp]:8.2f} {once[dl]:8.1f} {dt * 1e6 / lp:9.0f}x")
+        mj, k, nl, lp, tp = (best[f"mj/{dl}"], best[f"plugin/{dl}"], best[f"nolog/{dl}"], per_step_loop[dl],
+                             topo_of[dl])
+        print(f"  {dl:14s} {mj:10.2f} {mj / fl(dl):7.2f} {k:9.2f} {k / fl(dl):7.2f} {nl:9.2f} {nl / fl(dl):7.2f} "
+              f"{lp:8.2f} {lp / fl(dl):7.2f} {lp / same[tp]:6.2f} {lp / sdrv[tp]:8.2f} {lp / mj:8.2f} "
+              f"{once[dl]:8.1f} {dt * 1e6 / lp:9.0f}x")
     r = best.get("reference/non-optimized")
     if r is not None and "non-optimized" in per_step_loop:
-        print(f"  reference run loop (numpy), non-optimized: {r:.1f} µs/step; compiled loop is "
+        print(f"  reference run loop (numpy), non-optimized: {r:.1f} µs/step; the plugin's loop is "
               f"{r / per_step_loop['non-optimized']:.1f}x faster")
+    elif ref_note:
+        print(f"  reference run loop (numpy): not measured ({ref_note})")
 
 
 if __name__ == "__main__":
