@@ -1,6 +1,7 @@
-"""Env steps/s of hemob/HEPTU-v0: one kernel env, one plugin env, one default env, and the vector env
-(mujoco.Batch) at N worlds and T threads; its memory at the largest N; one run, printing
-the ratios docs/performance.md gives.
+"""Env steps/s of hemob/HEPTU-v0: one plugin env (engine="plugin": the world's MjData loop), one
+default env (engine="auto": a PluginSimulation), and the vector env (mujoco.Batch) at N worlds
+and T threads; its memory at the largest N; one run, printing the ratios docs/performance.md
+gives.
 
     python scripts/vec_benchmark.py                   # N = 1, 16, 64; T = 1, 2
     python scripts/vec_benchmark.py --n 1 4 --steps 5 --duration 5
@@ -88,7 +89,7 @@ def main(argv=None) -> int:
     kw = dict(terrain=a.terrain, duration=a.duration)
     act1 = np.array([1.05], np.float32)
     single = {}
-    for engine in ("kernel", "plugin", "auto"):        # auto: the default, a PluginSimulation
+    for engine in ("plugin", "auto"):        # plugin: the world's MjData loop; auto: the default, a PluginSimulation
         env = HeptuEnv(engine=engine, **kw)
         env.reset(seed=0)
         dt = timed(lambda: env.step(act1), a.steps, a.warm, a.repeat)
@@ -135,9 +136,8 @@ def main(argv=None) -> int:
         if len(a.threads) > 1:
             t1, t2 = a.threads[0], a.threads[-1]
             print(f"  N = {n}: T = {t2} / T = {t1}: {rates[n, t2] / rates[n, t1]:.2f}x; "
-                  f"T = {t2} / one kernel env: {rates[n, t2] / single['kernel']:.2f}x; "
-                  f"/ one plugin env: {rates[n, t2] / single['plugin']:.2f}x; "
-                  f"/ one default (auto) env: {rates[n, t2] / single['auto']:.2f}x")
+                  f"T = {t2} / one plugin env: {rates[n, t2] / single['plugin']:.2f}x; "
+                  f"T = {t2} / one default (auto) env: {rates[n, t2] / single['auto']:.2f}x")
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     return 0
 
