@@ -27,8 +27,8 @@ def main():
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--out", default="runs/reproduce")
     ap.add_argument("--docs", default="docs")
-    ap.add_argument("--engine", default="auto", choices=("auto", "plugin", "kernel"),
-                    help="what steps every run (hemob compare's --engine)")
+    ap.add_argument("--engine", default="auto", choices=("auto", "plugin"),
+                    help="what steps every run (hemob compare's --engine; both the engine plugin)")
     a = ap.parse_args()
     docs = Path(a.docs)
     (docs / "data").mkdir(parents=True, exist_ok=True)

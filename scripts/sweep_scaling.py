@@ -1,5 +1,5 @@
 """Sweep throughput on Dask: runs per minute and simulated seconds per wall second for 1 and
-2 local workers, and the overhead per run (start-up and JIT included) against the cost of
+2 local workers, and the overhead per run (start-up included) against the cost of
 the same 20 s run in-process, from one run of this script.
 
     python scripts/sweep_scaling.py [--runs 16] [--duration 20]
@@ -39,7 +39,7 @@ def main():
     a = ap.parse_args()
     v = load_vehicle()
     sc = {"name": "scaling", "base": "meadow", "length": 300.0, "seed": 0}
-    run(v, Terrain(scenario_from_dict(sc)), "non-optimized", Protocol("speed", 8.0), 0.1)   # warm
+    run(v, Terrain(scenario_from_dict(sc)), "non-optimized", Protocol("speed", 8.0), 0.1)   # warm: the plugin library, the first scene
     t0 = time.perf_counter()
     T = Terrain(scenario_from_dict(sc), track=v.geometry.track)
     run(v, T, "non-optimized", Protocol("speed", 8.0), a.duration, goal=250.0, stop_when_immobilized=True)
@@ -63,7 +63,7 @@ def main():
             warm = sorted(task)[len(task) // 2]
             print(f"{n} worker(s): {res['runs']} runs in {wall:.1f} s: {60 * res['runs'] / wall:.1f} runs/min "
                   f"overall, {60 * steady:.1f} runs/min steady ({steady * a.duration:.1f} simulated s per wall "
-                  f"s); first result after {fin[0] - t0:.1f} s (cluster start, imports, JIT cache load); "
+                  f"s); first result after {fin[0] - t0:.1f} s (cluster start, imports, the plugin library); "
                   f"median run on a worker {warm:.2f} s ({100 * (warm - single) / single:+.1f} % vs in-process); "
                   f"overhead per run, start-up included: {100 * (wall * n / res['runs'] - single) / single:+.1f} %")
 
