@@ -15,8 +15,6 @@ Every run steps the engine plugin (hemob_mj.plugin.runs.PluginSimulation: MuJoCo
   mj_step     the plugin scene's own ``mj_step(nstep)`` (the plugin's tire, terrain, power unit,
               driver and built-in controller in C), from the driving state: what the run loop
               cannot cost less than
-  plugin      PluginSimulation.run_rows in 0.5 s blocks, no log: the stretches of mj_step and
-              the Python between them (the control instants, the rows' fill)
   no log      hemob_mj.engine.runner.run of a prepared Simulation without a log (as a sweep runs)
   run loop    hemob_mj.engine.runner.run of a prepared Simulation with MCAP logging at 100 Hz (all
               topics), as ``hemob simulate`` steps: its cost per step, from runs of ``--seconds``
@@ -392,9 +390,8 @@ def main():
         for dl in drivelines:
             sim = Simulation(v, T, dl, Protocol("speed", 8.0))
             topo_of[dl] = sim.topology
-            # as the run loop steps it, no log: whole 0.5 s blocks of run_rows
-            add(f"plugin/{dl}", per_step(plugin_blocks(sim, n), n))
-            # then the plugin scene's own mj_step from the state the blocks left (driving)
+            sim.run_steps(n)                       # under way (the plugin's stepping, untimed)
+            # the plugin scene's own mj_step from that driving state
             add(f"mj/{dl}", per_step(plugin_mj_step(sim, n), n))
             if sim.topology not in measured:      # once a topology: conventional, heptu
                 measured.add(sim.topology)
@@ -458,16 +455,15 @@ def main():
     for t in sorted(measured):
         print(f"  bare model ({t}): contacts on {best[f'bare/{t}']:6.2f}, off "
               f"{best[f'bare-nocontact/{t}']:6.2f} µs/step")
-    print(f"  'mj_step': the plugin scene's own, from the driving state; 'plugin': its run_rows blocks, no log; "
+    print(f"  'mj_step': the plugin scene's own, nstep from {a.seconds:g} s under way; "
           f"run loop with MCAP: µs per step from runs of {a.seconds:g} s and {2 * a.seconds:g} s; "
           f"'once ms': its cost once a run (log, scene, close)")
-    print(f"  {'driveline':14s} {'mj_step µs':>10s} {'×floor':>7s} {'plugin µs':>9s} {'×floor':>7s} "
+    print(f"  {'driveline':14s} {'mj_step µs':>10s} {'×floor':>7s} "
           f"{'no log µs':>9s} {'×floor':>7s} {'loop µs':>8s} {'×floor':>7s} {'×same':>6s} {'×driving':>8s} "
           f"{'×mj_step':>8s} {'once ms':>8s} {'real time':>10s}")
     for dl in drivelines:
-        mj, k, nl, lp, tp = (best[f"mj/{dl}"], best[f"plugin/{dl}"], best[f"nolog/{dl}"], per_step_loop[dl],
-                             topo_of[dl])
-        print(f"  {dl:14s} {mj:10.2f} {mj / fl(dl):7.2f} {k:9.2f} {k / fl(dl):7.2f} {nl:9.2f} {nl / fl(dl):7.2f} "
+        mj, nl, lp, tp = best[f"mj/{dl}"], best[f"nolog/{dl}"], per_step_loop[dl], topo_of[dl]
+        print(f"  {dl:14s} {mj:10.2f} {mj / fl(dl):7.2f} {nl:9.2f} {nl / fl(dl):7.2f} "
               f"{lp:8.2f} {lp / fl(dl):7.2f} {lp / same[tp]:6.2f} {lp / sdrv[tp]:8.2f} {lp / mj:8.2f} "
               f"{once[dl]:8.1f} {dt * 1e6 / lp:9.0f}x")
     r = best.get("reference/non-optimized")
