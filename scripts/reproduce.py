@@ -58,7 +58,8 @@ def main():
     def val(protocol, terrain, driveline, key, seed):
         for r in all_rows:
             if (r["protocol"], r["terrain"], r["driveline"], r["seed"]) == (protocol, terrain, driveline, seed):
-                return r[key]
+                v = r[key]      # None where a run is too short for it (energy per km under 1 m, ...)
+                return np.nan if v is None else v
         return np.nan
 
     print("\n| protocol | terrain | driveline | V_x gain vs conv (%) | η_vmp gain (%) | energy/km vs conv (%) | 1st-pct WMI | mean u |")
@@ -74,8 +75,7 @@ def main():
                     g_e.append(gain("mean_eta_vmp"))
                     g_k.append(gain("energy_per_km"))
                     p01.append(val(protocol, t, d, "wmi_p01", s))
-                    u = val(protocol, t, d, "mean_u_hept", s)
-                    uu.append(u if u is not None else np.nan)
+                    uu.append(val(protocol, t, d, "mean_u_hept", s))
                 f = lambda v: f"{np.mean(v):+.2f} ± {np.std(v):.2f}"
                 u = f"{np.nanmean(uu):.3f}" if np.isfinite(uu).any() else "—"
                 print(f"| {protocol} | {t} | {d} | {f(g_v)} | {f(g_e)} | {f(g_k)} | "
