@@ -1,7 +1,6 @@
 """hemob 0.2's module paths (users' scripts import them) resolve to the layered modules."""
 from __future__ import annotations
 
-import ast
 import importlib
 import pickle
 import subprocess
@@ -16,19 +15,7 @@ OLD = sorted(hemob_mj._MOVED)
 PKG = Path(hemob_mj.__file__).parent
 
 
-def _imports_numba(new: str) -> bool:
-    """Whether the module (a path under the package) imports numba at its top level: the
-    kernel's numba code (engine.mjabi), which imports only where numba, the optional extra
-    ``kernel``, is installed."""
-    tree = ast.parse((PKG / (new.replace(".", "/") + ".py")).read_text())
-    def numba(name):
-        return (name or "").split(".")[0] == "numba"
-    return any((isinstance(n, ast.Import) and any(numba(a.name) for a in n.names))
-               or (isinstance(n, ast.ImportFrom) and n.level == 0 and numba(n.module)) for n in tree.body)
-
-
-@pytest.mark.parametrize("old", [pytest.param(o, marks=pytest.mark.kernel)
-                                 if _imports_numba(hemob_mj._MOVED[o]) else o for o in OLD])
+@pytest.mark.parametrize("old", OLD)
 def test_old_path_is_the_same_module(old):
     a = importlib.import_module(f"hemob_mj.{old}")
     b = importlib.import_module(f"hemob_mj.{hemob_mj._MOVED[old]}")
@@ -36,8 +23,9 @@ def test_old_path_is_the_same_module(old):
     assert getattr(hemob_mj, old) is b
 
 
-# the modules of hemob 0.2 (records, its compiled log splicing, is gone with the SDK's writer)
-V02 = {"cli", "driveline", "env", "foxglove", "indices", "kernel", "log", "model", "plot", "plugins",
+# the modules of hemob 0.2 (records, its compiled log splicing, is gone with the SDK's writer;
+# kernel, the numba kernel, with the kernel itself: the engine plugin steps every run)
+V02 = {"cli", "driveline", "env", "foxglove", "indices", "log", "model", "plot", "plugins",
        "quasistatic", "render", "runner", "sim", "study", "sweep", "terrain", "tire", "vehicle"}
 
 
@@ -45,6 +33,14 @@ def test_every_module_of_0_2_has_its_old_path():
     assert V02 <= set(hemob_mj._MOVED)
     for old, new in hemob_mj._MOVED.items():
         assert (PKG / (new.replace(".", "/") + ".py")).is_file(), (old, new)
+
+
+@pytest.mark.parametrize("gone", ["kernel", "engine.kernel", "engine.mjabi", "jitcache"])
+def test_the_removed_kernels_modules_are_an_import_error(gone):
+    """The numba kernel's modules were removed, old path and new: a script that imports them
+    fails at the import, not later on a module that is half there."""
+    with pytest.raises(ModuleNotFoundError):
+        importlib.import_module(f"hemob_mj.{gone}")
 
 
 def test_old_names_import_the_classes_and_pickle_by_their_new_path():

@@ -424,45 +424,8 @@ def test_no_shipped_text_points_outside_the_repository():
 
 def test_every_module_path_the_docs_name_imports():
     """A dotted ``hemob_mj.…`` name in README or docs/ is an importable module or an attribute
-    of one: a module moved or a function renamed fails here, not in a reader's script.
-
-    A module of numba code (the kernel's engine.mjabi) imports only where numba, the optional
-    extra ``kernel``, is installed: where it is not, such a module is checked on its source
-    instead (it is there, and the name after it is one its top level defines)."""
+    of one: a module moved or a function renamed fails here, not in a reader's script."""
     import importlib
-    import importlib.util
-
-    from hemob_mj.jitcache import numba_module
-
-    def numba_only(module: str):
-        """The top-level names of ``module`` where it exists but cannot be imported for want of
-        numba (numba not installed), else None."""
-        if numba_module() is not None:
-            return None
-        try:
-            spec = importlib.util.find_spec(module)
-        except ImportError:
-            return None
-        if spec is None or not spec.origin or not spec.origin.endswith(".py"):
-            return None
-        try:
-            importlib.import_module(module)
-        except ImportError as e:
-            if (e.name or "").split(".")[0] != "numba":
-                return None
-        else:
-            return None
-        tree = ast.parse(Path(spec.origin).read_text())
-        names = set()
-        for n in tree.body:
-            if isinstance(n, (ast.FunctionDef, ast.AsyncFunctionDef, ast.ClassDef)):
-                names.add(n.name)
-            elif isinstance(n, (ast.Assign, ast.AnnAssign)):
-                for t in (n.targets if isinstance(n, ast.Assign) else [n.target]):
-                    names |= {x.id for x in ast.walk(t) if isinstance(x, ast.Name)}
-            elif isinstance(n, (ast.Import, ast.ImportFrom)):
-                names |= {(a.asname or a.name).split(".")[0] for a in n.names}
-        return names
 
     bad = []
     for p in [ROOT / "README.md", *sorted((ROOT / "docs").rglob("*.md"))]:
@@ -475,12 +438,7 @@ def test_every_module_path_the_docs_name_imports():
                 except ImportError:
                     continue
             try:
-                for j, attr in enumerate(parts[i:], start=i):
-                    if not hasattr(obj, attr) and (top := numba_only(".".join(parts[:j + 1]))) is not None:
-                        # the module is there; its own names are read from its source
-                        if j + 1 < len(parts) and parts[j + 1] not in top:
-                            raise AttributeError(parts[j + 1])
-                        break
+                for attr in parts[i:]:
                     obj = getattr(obj, attr)
             except AttributeError:
                 bad.append(f"{p.relative_to(ROOT)}: {name}")
