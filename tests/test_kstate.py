@@ -1,20 +1,19 @@
-"""The kernel's named state (hemob_mj.engine.kstate): one field list per array, offsets and
-structured views from it, and controllers that declare that the kernel runs them."""
+"""A run's named arrays (hemob_mj.engine.kstate): one field list per array, offsets and
+structured views from it, and controllers that declare that the compiled control instant
+(the engine plugin's) runs them."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
-from hemob_mj import kernel as K
 from hemob_mj import kstate
+from hemob_mj.engine import kstate as K
 from hemob_mj.controllers.adaptive import AdaptiveHEPTU
 from hemob_mj.controllers.optimizing import OptimizingHEPTU
-from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.engine.runner import make_simulation
+from hemob_mj.engine.sim import Protocol
 from hemob_mj.physics.terrain import Terrain, preset_scenario
 from hemob_mj.inputs.vehicle import load_vehicle
-
-# the kernel's own state layout and the arrays it steps
-pytestmark = pytest.mark.kernel
 
 V = load_vehicle()
 T = Terrain(preset_scenario("soil", seed=0))
@@ -26,7 +25,7 @@ def test_fields_tile_the_array_and_the_dtype_has_their_offsets(layout):
     for name, n, _doc in layout.fields:
         o = layout.offsets[name]
         covered[o:o + n] += 1
-        assert getattr(K, f"{layout.prefix}{name.upper()}") == o      # the kernel's constant
+        assert getattr(K, f"{layout.prefix}{name.upper()}") == o      # the module's constant
         assert layout.dtype.fields[name][1] == o * layout.base.itemsize
     assert np.all(covered == 1)
     assert getattr(K, f"{layout.prefix}SIZE") == layout.size == layout.dtype.itemsize // layout.base.itemsize
@@ -44,8 +43,9 @@ def test_a_view_reads_and_writes_the_flat_array_by_name():
         kstate.PARAMS.view(np.zeros(3))
 
 
-def test_a_simulations_kernel_arrays_read_by_name():
-    sim = Simulation(V, T, "adaptive", Protocol("speed", 8.0))
+def test_a_plugin_runs_arrays_read_by_name():
+    sim = make_simulation("auto", V, T, "adaptive", Protocol("speed", 8.0))
+    assert sim.engine == "plugin"
     sim.run_steps(200)
     p, s, o = (L.view(a) for L, a in ((kstate.PARAMS, sim._kP), (kstate.STATE, sim._kS), (kstate.OUTPUTS, sim._kO)))
     assert p.dt == sim.dt and list(p.rw) == list(sim.r_w) and p.kctrl == K.KCTRL_ADAPTIVE
@@ -53,9 +53,9 @@ def test_a_simulations_kernel_arrays_read_by_name():
     assert np.array_equal(s.slip, sim.slip) and o.eta == sim.indices()["eta_vmp"]
 
 
-def test_only_a_class_that_declares_it_runs_in_the_kernel():
-    """A subclass inherits the class's code, not its declaration: the kernel, which runs the
-    declared class's operations, leaves it to Python."""
+def test_only_a_class_that_declares_it_runs_in_the_compiled_control_instant():
+    """A subclass inherits the class's code, not its declaration: the compiled control
+    instant, which runs the declared class's operations, leaves it to Python."""
     class Tuned(OptimizingHEPTU):
         def choose(self, w, f_demand):
             return 1.0, {}
@@ -63,7 +63,8 @@ def test_only_a_class_that_declares_it_runs_in_the_kernel():
     class Declared(AdaptiveHEPTU):
         runs_in_kernel = "adaptive"
 
-    for cls, kernel in ((OptimizingHEPTU, True), (Tuned, False), (Declared, True)):
-        sim = Simulation(V, T, "optimized", Protocol("speed", 8.0), controller=cls(V))
+    for cls, compiled in ((OptimizingHEPTU, True), (Tuned, False), (Declared, True)):
+        sim = make_simulation("auto", V, T, "optimized", Protocol("speed", 8.0), controller=cls(V))
+        assert sim.engine == "plugin"
         sim.run_steps(1)
-        assert bool(sim.kernel_drives) is kernel, cls
+        assert bool(sim.instants_compiled) is compiled, cls
