@@ -1,12 +1,12 @@
-"""What steps a run (hemob_mj.engine.runner.make_simulation): ``auto``, the default, gives it
-to the engine plugin, on any ground, and to the kernel only what only the kernel runs (the
-tests' reference path), with a note that says why; ``plugin`` and ``kernel`` take it as
-asked."""
+"""What steps a run (hemob_mj.engine.runner.make_simulation): ``auto``, the default, and
+``plugin`` give it to the engine plugin, on any ground; ``kernel``, the numba kernel that the
+plugin replaced, is refused in one line wherever it can be asked for (the CLI's --engine,
+make_simulation, the Gymnasium environment's ``engine``), before anything is written."""
 from __future__ import annotations
 
 import pytest
 
-from hemob_mj.engine.runner import make_simulation
+from hemob_mj.engine.runner import KERNEL_GONE, make_simulation
 from hemob_mj.engine.sim import Protocol, Simulation
 from hemob_mj.inputs.vehicle import load_vehicle
 from hemob_mj.physics.terrain import Terrain, preset_scenario, scenario_from_dict
@@ -33,66 +33,51 @@ def test_auto_gives_the_plugin_every_ground(terrain):
     assert isinstance(sim, PluginSimulation) and sim.engine == "plugin" and sim.engine_note is None
 
 
-@pytest.mark.kernel
-def test_auto_gives_the_kernel_the_reference_path_with_a_note(monkeypatch):
-    """The tests' reference path (HEMOB_REFERENCE=1) runs on the kernel only: auto gives it the
-    run and says why; --engine plugin refuses it naming --engine."""
-    monkeypatch.setenv("HEMOB_REFERENCE", "1")
-    sim = make_simulation("auto", V, _soil(), "conventional", P)
-    assert type(sim) is Simulation and sim.engine == "kernel"
-    assert sim.engine_note.startswith("the kernel steps this run: ") and "HEMOB_REFERENCE=1" in sim.engine_note
-    with pytest.raises(EngineUnsupported, match="--engine"):
-        make_simulation("plugin", V, _soil(), "conventional", P)
+def test_the_public_simulation_is_the_plugins():
+    assert Simulation is PluginSimulation
 
 
 def test_plugin_is_taken_as_asked_and_another_name_is_refused():
     """``plugin`` steps the run; another name is a ValueError naming engine."""
-    assert make_simulation("plugin", V, _plane(0.3), "conventional", P).engine == "plugin"
+    sim = make_simulation("plugin", V, _plane(0.3), "conventional", P)
+    assert isinstance(sim, PluginSimulation) and sim.engine == "plugin"
     with pytest.raises(ValueError, match="engine"):
         make_simulation("gpu", V, _soil(), "conventional", P)
 
 
-@pytest.mark.kernel
-def test_kernel_is_taken_as_asked():
-    """``kernel`` steps the preset without a note."""
-    k = make_simulation("kernel", V, _soil(), "conventional", P)
-    assert type(k) is Simulation and k.engine == "kernel" and k.engine_note is None
+@pytest.mark.parametrize("engine", ["auto", "plugin"])
+def test_the_tests_reference_path_is_no_run(engine, monkeypatch):
+    """The Python control path (HEMOB_REFERENCE=1) is the tests' numpy reference's: no engine
+    of a run steps it, and the refusal names --engine and the variable to unset."""
+    monkeypatch.setenv("HEMOB_REFERENCE", "1")
+    with pytest.raises(EngineUnsupported, match="--engine") as e:
+        make_simulation(engine, V, _soil(), "conventional", P)
+    assert "HEMOB_REFERENCE" in str(e.value) and len(str(e.value).splitlines()) == 1
 
 
-def _refuse_mjabi(monkeypatch):
-    """Every function of engine.mjabi raising where called."""
-    import inspect
-
-    from hemob_mj.engine import mjabi
-
-    def refuse(*a, **k):
-        raise AssertionError("engine.mjabi called")
-    for name, fn in inspect.getmembers(mjabi, inspect.isfunction):
-        if fn.__module__ == mjabi.__name__:
-            monkeypatch.setattr(mjabi, name, refuse)
+def test_make_simulation_refuses_the_kernel_in_one_line():
+    with pytest.raises(EngineUnsupported) as e:
+        make_simulation("kernel", V, _soil(), "conventional", P)
+    msg = str(e.value)
+    assert msg.startswith("--engine kernel: ") and KERNEL_GONE in msg and len(msg.splitlines()) == 1
+    assert "--engine plugin or auto" in msg
 
 
-def test_a_plugin_run_reads_no_mujoco_struct_by_address(monkeypatch, tmp_path):
-    """A plugin run, start to summary, calls nothing of engine.mjabi (no ctypes into
-    libmujoco, no offsets found by scanning mjModel/mjData): every one of its functions
-    raising, the run completes. Where numba is not installed, mjabi (numba code) cannot even
-    be imported: the run completes without it."""
-    import sys
-
-    from hemob_mj.engine.runner import run
-    from hemob_mj.jitcache import numba_module
-    if numba_module() is not None:
-        _refuse_mjabi(monkeypatch)
-    res = run(V, _soil(), "optimized", P, 0.5, out_dir=tmp_path / "p", engine="plugin")
-    assert res.summary["engine"] == "plugin" and (tmp_path / "p" / "summary.json").is_file()
-    if numba_module() is None:
-        assert sys.modules.get("hemob_mj.engine.mjabi") is None
+def test_the_environment_refuses_the_kernel_in_one_line():
+    from hemob_mj.apps.env import HeptuEnv
+    with pytest.raises(ValueError) as e:
+        HeptuEnv(engine="kernel")
+    msg = str(e.value)
+    assert msg.startswith("engine: 'kernel'") and KERNEL_GONE in msg and len(msg.splitlines()) == 1
 
 
-@pytest.mark.kernel
-def test_the_kernel_cannot_start_without_mjabi(monkeypatch):
-    """The kernel, under the same patch as the plugin run above, cannot start: the patch
-    does reach what reads MuJoCo's structs by address."""
-    _refuse_mjabi(monkeypatch)
-    with pytest.raises(AssertionError, match="mjabi"):
-        make_simulation("kernel", V, _soil(), "optimized", P)
+@pytest.mark.parametrize("command", [["simulate", "--terrain", "soil", "--driveline", "optimized", "--duration", "1"],
+                                     ["compare", "--duration", "1"]], ids=["simulate", "compare"])
+def test_the_cli_refuses_the_kernel_with_exit_2_and_writes_nothing(command, tmp_path, capsys):
+    from hemob_mj.apps.cli import main
+    out = tmp_path / "run"
+    rc = main([*command, "--engine", "kernel", "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "Traceback" not in err, err
+    assert err.startswith(f"hemob {command[0]}: argument --engine: kernel: ") and KERNEL_GONE in err, err
+    assert not out.exists() and list(tmp_path.iterdir()) == []
