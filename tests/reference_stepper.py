@@ -1,12 +1,12 @@
-"""The numpy stepping path the compiled kernel replaced, kept as the tests' reference: each
-physics step in Python and numpy (the driver and controllers at their instants, the power
-unit and ring servo, mj_step1, the terrain under the wheels and the tire forces, mj_step2,
-the read-back, the indices and integrals), on a Simulation's own model and data.
+"""The numpy stepping path, kept as the tests' independent reference for the engine plugin:
+each physics step in Python and numpy (the driver and controllers at their instants, the
+power unit and ring servo, mj_step1, the terrain under the wheels and the tire forces,
+mj_step2, the read-back, the indices and integrals), on the simulation's own model and data.
 
-:class:`ReferenceSimulation` is a :class:`hemob_mj.engine.sim.Simulation` whose physics
-steps are these (``compiled`` False: the kernel is never built), with the controllers on
-their numpy path; the run loop steps it row by row. tests/test_kernel.py and others compare
-the kernel with it, with the tolerances of the physics.
+:class:`ReferenceSimulation` is a :class:`hemob_mj.engine.sim.SimulationBase` whose physics
+steps are these (``compiled`` False: no run arrays are built, no plugin is in its scene), with
+the controllers on their numpy path; the run loop steps it row by row. tests/test_reference_parity.py
+and others compare the plugin's runs with it, with the tolerances of the physics.
 """
 from __future__ import annotations
 
@@ -18,7 +18,7 @@ import numpy as np
 
 from hemob_mj.engine.rows import front_steer, quat_to_euler
 from hemob_mj.engine.runner import Interrupted, _register_adaptive, row_messages
-from hemob_mj.engine.sim import Simulation, SimulationDiverged
+from hemob_mj.engine.sim import SimulationBase, SimulationDiverged
 from hemob_mj.engine.task import Stops
 from hemob_mj.physics import indices as ix
 from hemob_mj.physics.tire import normal_force, tire_step
@@ -27,7 +27,7 @@ from hemob_mj.engine.task import MEAN_FROM
 
 # ------------------------------------------------------------------ a row at a time
 # The log row of the step just taken, from a snapshot of the state: what the row loop emits
-# and the kernel's row buffers are compared with (tests/test_rows.py), value for value.
+# and the block loop's row buffers are compared with (tests/test_rows.py), value for value.
 
 def snapshot(sim) -> dict:
     """Everything a log row and the Foxglove transforms read, copied, so that a writer
@@ -60,13 +60,13 @@ def snapshot_checks(sim, snap) -> tuple[float, float, bool]:
 
 def route_point(sim, snap: dict) -> tuple[float, float]:
     """(s_route, e_y) of a snapshot: the chassis point's arc length along the route and its
-    cross-track error (left +), as the kernel found them at that step; on the line y = 0,
+    cross-track error (left +), as the plugin found them at that step; on the line y = 0,
     (x, y)."""
     sd = snap["sd"]
     if sim.route.default:
         return float(sd[sim.s_cpos[0]]), float(sd[sim.s_cpos[1]])
     if "kS" not in snap:
-        raise RuntimeError("a route's progress is the compiled kernel's (a stepped Simulation)")
+        raise RuntimeError("a route's progress is the engine plugin's (a PluginSimulation's run arrays)")
     K, S = sim._K, snap["kS"]
     return float(S[K.S_SROUTE]), float(S[K.S_EY])
 
@@ -172,17 +172,18 @@ def row_by_row_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args
     return None, None
 
 
-class ReferenceSimulation(Simulation):
-    """A Simulation stepped by the numpy reference path (every physics step in Python)."""
+class ReferenceSimulation(SimulationBase):
+    """A simulation stepped by the numpy reference path (every physics step in Python)."""
 
     kernel_steps = False
+    engine = "reference"         # the summary's ``engine``: not the plugin's run
     run_loop = staticmethod(row_by_row_loop)
 
     def __init__(self, *args, compiled=None, **kw):
         super().__init__(*args, compiled=False, **kw)
         if not self.layout.all_open:
             raise NotImplementedError("the numpy reference steps open differentials (and the HE-PTU) only; "
-                                      "the locked, Torsen, clutch and vectoring ones are the kernel's")
+                                      "the locked, Torsen, clutch and vectoring ones are the engine plugin's only")
 
     def reset(self):
         self._xfrc = np.zeros((4, 6))

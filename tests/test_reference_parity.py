@@ -1,32 +1,88 @@
-"""The compiled kernel against the numpy reference it replaces (hemob_mj.engine.kernel vs tire,
-terrain, driveline, indices and Simulation's reference path)."""
+"""The engine plugin against the independent references: its per-step laws (the C under
+hemob_mj/plugin/src, and the Python laws of hemob_mj.physics that the product keeps beside
+them) against the tests' numpy oracle (tests/oracle.py) on random and edge states, the
+controllers' quasistatic choice and estimator against their numpy forms, and whole runs of
+the plugin against the numpy reference stepper (tests/reference_stepper.py), with the
+tolerances of the physics."""
 from __future__ import annotations
+
+import ctypes
 
 import numpy as np
 import pytest
 from hypothesis import example, given, settings
 from hypothesis import strategies as st
 
-from hemob_mj import kernel as K
-from hemob_mj import driveline, indices
+from hemob_mj import driveline, indices, plugin
 from hemob_mj import quasistatic as Q
-from hemob_mj.engine.runner import run
-from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.engine.runner import make_simulation, run
+from hemob_mj.engine.sim import Protocol
+from hemob_mj.physics import terrain as tr
 from hemob_mj.physics.terrain import PRESET_NAMES, Terrain, preset_scenario
 from hemob_mj.physics.tire import TireParams
-from hemob_mj.physics.tire import tire_step as tire_step_compiled
+from hemob_mj.physics.tire import tire_step as tire_step_product
 from oracle import terrain_sample as numpy_terrain_sample
 from oracle import PowerUnit, RingBrake, indices_now, tire_step
 from oracle import choose as numpy_choose
 from reference_stepper import ReferenceSimulation
 from hemob_mj.inputs.vehicle import load_vehicle, replace
 
-# the kernel's own tests: its compiled laws and runs against the numpy reference
-pytestmark = pytest.mark.kernel
-
 V = load_vehicle()
 TP = TireParams.from_vehicle(V)
 REL = 1e-12
+D = ctypes.c_double
+PD = ctypes.POINTER(D)
+
+
+class _Wheel(ctypes.Structure):
+    _fields_ = [(n, D) for n in ("s", "tan_a", "f_x", "f_y", "r_x")]
+
+
+class _Brake(ctypes.Structure):
+    _fields_ = [(n, D) for n in ("integral", "field", "target", "t_cmd", "frictionloss", "torque")]
+
+
+class _Indices(ctypes.Structure):
+    _fields_ = [("wmi", D * 4), ("vmi", D), ("k_a", D * 2), ("r_a0", D), ("r_a_star0", D), ("m_h", D * 2),
+                ("v_a", D), ("v_a_star", D), ("s_delta_a", D), ("eta_vmp", D)]
+
+
+def _lib():
+    """The engine plugin's library, its laws' signatures declared (hemob_mj/plugin/src/hemob.h)."""
+    L = plugin.library()
+    L.hm_wheel_step.argtypes = [D] * 17 + [ctypes.POINTER(_Wheel)]
+    L.hm_sample_point.argtypes = [PD, D, D, D, D, ctypes.c_int, D, D, ctypes.c_int, PD]
+    L.hm_sample_height_point.argtypes = L.hm_sample_point.argtypes
+    L.hm_governor_step.argtypes = [D] * 8 + [PD]
+    L.hm_brake_step.argtypes = [D] * 11 + [ctypes.c_int, D, D, ctypes.POINTER(_Brake)]
+    L.hm_state_indices.argtypes = [PD] * 5 + [D] * 5 + [ctypes.POINTER(_Indices)]
+    L.hm_qs_choose.restype = D
+    L.hm_qs_choose.argtypes = [PD] * 4 + [D, ctypes.c_int, PD, D, D, D, ctypes.c_int, ctypes.c_int, D, D]
+    L.hm_ka_estimate.argtypes = [PD] * 5 + [D] * 3
+    return L
+
+
+LIB = _lib()
+
+
+def _p(a: np.ndarray):
+    """A contiguous float64 array's pointer (the array must outlive the call)."""
+    assert a.dtype == np.float64 and a.flags.c_contiguous
+    return a.ctypes.data_as(PD)
+
+
+def _arr(x) -> np.ndarray:
+    return np.ascontiguousarray(x, dtype=float)
+
+
+def plugin_tire_step(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r, p: TireParams, dt):
+    """The plugin's wheel law (hm_wheel_step) on the four wheels: (s', tan_a', F_x, F_y, R_x)."""
+    out, w = np.empty((5, 4)), _Wheel()
+    for i in range(4):
+        LIB.hm_wheel_step(s[i], tan_a[i], omega[i], r_w[i], v_x[i], v_y[i], r_z[i], mu[i], k[i], f_r[i], p.sigma,
+                          p.v_eps, p.k_alpha, p.zeta, p.spin_inertia, p.corner_mass, dt, ctypes.byref(w))
+        out[:, i] = w.s, w.tan_a, w.f_x, w.f_y, w.r_x
+    return tuple(out)
 
 
 def close(a, b, rel=REL, scale=0.0):
@@ -51,19 +107,16 @@ wheel_states = st.fixed_dictionaries({
 @settings(max_examples=300, deadline=None, derandomize=True)
 @given(ws=st.lists(wheel_states, min_size=4, max_size=4), dt=st.sampled_from([1e-3, 5e-4, 2e-3]))
 def test_force_law_matches_the_numpy_reference(ws, dt):
+    """The plugin's wheel law (C) and the product's Python law against the numpy oracle."""
     a = {k: np.array([w[k] for w in ws]) for k in ws[0]}
-    ref = tire_step(a["s"], a["tan_a"], a["omega"], a["r_w"], a["v_x"], a["v_y"], a["r_z"], a["mu"],
-                    a["k"], a["f_r"], TP, dt)
-    got = K.tire_step_arrays(a["s"], a["tan_a"], a["omega"], a["r_w"], a["v_x"], a["v_y"], a["r_z"],
-                             a["mu"], a["k"], a["f_r"], TP.sigma, TP.v_eps, TP.k_alpha, TP.zeta,
-                             TP.spin_inertia, TP.corner_mass, dt)
-    assert all(np.array_equal(x, y) for x, y in zip(got, tire_step_compiled(
-        a["s"], a["tan_a"], a["omega"], a["r_w"], a["v_x"], a["v_y"], a["r_z"], a["mu"], a["k"], a["f_r"], TP, dt)))
+    args = tuple(a[k] for k in ("s", "tan_a", "omega", "r_w", "v_x", "v_y", "r_z", "mu", "k", "f_r"))
+    ref = tire_step(*args, TP, dt)
     f_peak = a["mu"] * a["r_z"]
-    # slips on their unit scale; forces on μ·R_z (F_x, F_y) and f_r·R_z (R_x)
-    for name, r, g, sc in zip(("s", "tan_a", "f_x", "f_y", "r_x"), ref, got,
-                              (1.0, 1.0, f_peak, f_peak, a["f_r"] * a["r_z"])):
-        assert close(r, g, scale=sc), (name, r, g)
+    for who, got in (("plugin", plugin_tire_step(*args, TP, dt)), ("python", tire_step_product(*args, TP, dt))):
+        # slips on their unit scale; forces on μ·R_z (F_x, F_y) and f_r·R_z (R_x)
+        for name, r, g, sc in zip(("s", "tan_a", "f_x", "f_y", "r_x"), ref, got,
+                                  (1.0, 1.0, f_peak, f_peak, a["f_r"] * a["r_z"])):
+            assert close(r, g, scale=sc), (who, name, r, g)
 
 
 def test_force_law_edge_states_exactly():
@@ -75,34 +128,43 @@ def test_force_law_edge_states_exactly():
     for c in cases:
         mu, k, fr, r_w = np.full(4, 0.55), np.full(4, 7.5), np.full(4, 0.12), np.full(4, 0.46)
         ref = tire_step(c["s"], z, c["omega"], r_w, c["v_x"], z, c["r_z"], mu, k, fr, TP, 1e-3)
-        got = K.tire_step_arrays(c["s"], z, c["omega"], r_w, c["v_x"], z, c["r_z"], mu, k, fr, TP.sigma,
-                                 TP.v_eps, TP.k_alpha, TP.zeta, TP.spin_inertia, TP.corner_mass, 1e-3)
+        got = np.array(plugin_tire_step(c["s"], z, c["omega"], r_w, c["v_x"], z, c["r_z"], mu, k, fr, TP, 1e-3))
         assert np.all(np.isfinite(got))
         for r, g in zip(ref, got):
             assert close(r, g, scale=0.55 * c["r_z"])
+        if c["s"][0] == 0.9:
+            assert np.array_equal(np.abs(got[2]), 0.55 * c["r_z"])      # saturated: |F_x| = μ·R_z
     assert np.all(np.abs(got[2:]) == 0.0)        # lifted wheel: F_x = F_y = R_x = 0
 
 
 @settings(max_examples=200, deadline=None, derandomize=True)
 @given(px=st.floats(-20, 320), py=st.floats(-10, 10), seed=st.integers(0, 3))
 def test_terrain_queries_match(px, py, seed):
+    """The plugin's terrain query (C) and the product's Python one against the numpy oracle,
+    on the course and beyond its edges (clamped alike)."""
     T = _terrain(seed)
     ref = numpy_terrain_sample(T, np.array([px]), np.array([py]))[:, 0]
+    maps = _arr(T._maps)
+    grid = (float(T.x[0]), float(T.dx), int(T.nx), float(T.y[0]), float(T.dy), int(T.ny))
     out = np.empty(6)
-    K.terrain_sample(T._maps, px, py, T.x[0], T.dx, T.nx, T.y[0], T.dy, T.ny, out)
+    LIB.hm_sample_point(_p(maps), px, py, *grid, _p(out))
     assert close(ref, out)
-    # the public query is the kernel's function: the same bits
-    assert np.array_equal(T.sample_stacked(np.array([px]), np.array([py]))[:, 0], out)
+    mine = np.empty(6)
+    tr.sample_point(maps, px, py, *grid, mine)
+    assert close(ref, mine)
+    # the public query is the Python function's: the same bits
+    assert np.array_equal(T.sample_stacked(np.array([px]), np.array([py]))[:, 0], mine)
     side = np.full(6, np.nan)                  # the tire's side samples: the height only, the same
-    K.terrain_height_sample(T._maps, px, py, T.x[0], T.dx, T.nx, T.y[0], T.dy, T.ny, side)
+    LIB.hm_sample_height_point(_p(maps), px, py, *grid, _p(side))
     assert np.array_equal(side[:3], out[:3]) and np.isnan(side[3:]).all()
 
 
 def test_the_controllers_terrain_oracle_is_the_numpy_sample():
-    """Simulation.terrain_query (compiled on the compiled path) against Terrain.sample,
-    at points on the course and off its edges (clamped alike)."""
+    """A plugin run's terrain_query (what the Python controllers are handed) against the
+    numpy sample, at points on the course and off its edges (clamped alike)."""
     T = Terrain(preset_scenario("meadow", seed=2))
-    sim = Simulation(V, T, "optimized", Protocol("speed", 8.0))
+    sim = make_simulation("auto", V, T, "optimized", Protocol("speed", 8.0))
+    assert sim.engine == "plugin"
     rng = np.random.default_rng(0)
     px = rng.uniform(T.x[0] - 5, T.x[-1] + 5, 400)
     py = rng.uniform(T.y[0] - 2, T.y[-1] + 2, 400)
@@ -127,49 +189,70 @@ def _terrain(seed):
        mu=st.lists(st.floats(0.05, 1.2), min_size=4, max_size=4), k=st.floats(1, 40),
        omega0=st.floats(-400, 400), v_x=st.floats(-30, 30), u=st.floats(0.95, 1.25))
 def test_indices_match(f_x, r_z, mu, k, omega0, v_x, u):
-    P = np.zeros(K.P_SIZE)
-    P[K.P_RZ_STATIC], P[K.P_UFD] = V.static_wheel_load, V.driveline.u_fd
-    P[K.P_RW:K.P_RW + 4] = V.rolling_radius
-    O = np.zeros(K.O_SIZE)
-    O[K.O_FX:K.O_FX + 4], O[K.O_RZ:K.O_RZ + 4], O[K.O_MU:K.O_MU + 4] = f_x, r_z, mu
-    O[K.O_K:K.O_K + 4] = k
-    K.indices_into(P, O, omega0, v_x, u)
+    """The plugin's indices of a state (C) and the product's Python ones against the numpy
+    oracle (Eqs. 18, 19, 9, 11, 21, 8, 4, 22, 2, 23)."""
     ref = indices_now(np.array(f_x), np.array(mu), np.array(r_z), np.full(4, k), V.rolling_radius,
                       V.static_wheel_load, omega0, v_x, u, V.driveline.u_fd)
-    assert close(ref["wmi"], O[K.O_WMI:K.O_WMI + 4]) and close(ref["vmi"], O[K.O_VMI])
-    for key, at in (("r_a0", K.O_RA0), ("r_a_star0", K.O_RAS), ("v_a", K.O_VA), ("v_a_star", K.O_VAS),
-                    ("s_delta_a", K.O_SDA), ("eta_vmp", K.O_ETA)):
-        assert close(ref[key], O[at]), key
-    assert close(ref["m_h"], O[K.O_MH1:K.O_MH2 + 1])
+    out = _Indices()
+    f_, mu_, rz_, k_, rw_ = (_arr(x) for x in (f_x, mu, r_z, np.full(4, k), V.rolling_radius))
+    LIB.hm_state_indices(_p(f_), _p(mu_), _p(rz_), _p(k_), _p(rw_), V.static_wheel_load, omega0, v_x, u,
+                         V.driveline.u_fd, ctypes.byref(out))
     pub = indices.indices_now(np.array(f_x), np.array(mu), np.array(r_z), np.full(4, k), V.rolling_radius,
                               V.static_wheel_load, omega0, v_x, u, V.driveline.u_fd)
-    assert np.array_equal(pub["wmi"], O[K.O_WMI:K.O_WMI + 4]) and pub["eta_vmp"] == O[K.O_ETA]
+    c = {"wmi": list(out.wmi), "vmi": out.vmi, "K_a": list(out.k_a), "r_a0": out.r_a0, "r_a_star0": out.r_a_star0,
+         "m_h": list(out.m_h), "v_a": out.v_a, "v_a_star": out.v_a_star, "s_delta_a": out.s_delta_a,
+         "eta_vmp": out.eta_vmp}
+    for who, got in (("plugin", c), ("python", pub)):
+        for key in ("wmi", "vmi", "K_a", "r_a0", "r_a_star0", "m_h", "v_a", "v_a_star", "s_delta_a", "eta_vmp"):
+            assert close(ref[key], got[key]), (who, key, ref[key], got[key])
 
 
 @pytest.mark.parametrize("brake_model", ["ideal", "eddy"])
 def test_governor_and_ring_servo_match_over_a_random_sequence(brake_model):
+    """The power unit's governor and the ring-speed servo and brake, stepped over a random
+    sequence of commands and speeds: the plugin's (C, its state carried from step to step as
+    the plugin carries it) and the product's Python classes against the plain-Python oracle."""
     v = replace(V, driveline={"brake_model": brake_model})
     rng = np.random.default_rng(1)
     pu, br = PowerUnit(v), RingBrake(v)
-    pub_pu, pub_br = driveline.PowerUnit(v), driveline.RingBrake(v)   # the public classes: the kernel's bits
-    P, S = np.zeros(K.P_SIZE), np.zeros(K.S_SIZE)
+    pub_pu, pub_br = driveline.PowerUnit(v), driveline.RingBrake(v)
     d, p = v.driveline, v.power_unit
-    for idx, val in ((K.P_GOV_KP, p.governor_kp), (K.P_GOV_KI, p.governor_ki), (K.P_TMAX, p.torque_max),
-                     (K.P_PMAX, p.power_max), (K.P_K, d.K), (K.P_ULOCK, d.u_lock), (K.P_BCAP, d.brake_capacity),
-                     (K.P_BMODEL, 0.0 if brake_model == "ideal" else 1.0), (K.P_EDDY_WC, d.eddy_omega_c),
-                     (K.P_EDDY_TAU, d.eddy_tau), (K.P_SERVO_KP, d.ring_servo_kp), (K.P_SERVO_KI, d.ring_servo_ki)):
-        P[idx] = val
+    eddy = brake_model == "eddy"
+    gov, brk = (D * 2)(), _Brake()
+    gov_i = 0.0
     for _ in range(3000):
         w_cmd, w0, wr, u = rng.uniform(0, 200), rng.uniform(-20, 250), rng.uniform(-60, 20), rng.uniform(0.95, 1.25)
-        assert close(pu.speed(w_cmd, w0, 1e-3), K._governor(P, S, w_cmd, w0, 1e-3))
-        got = K._brake(P, S, u, w0, wr, 1e-3)
-        assert close(br.update(u, w0, wr, 1e-3), got)
-        assert pub_pu.speed(w_cmd, w0, 1e-3) == S[K.S_GOV_T] and pub_br.update(u, w0, wr, 1e-3) == got
-    assert close(pu.integral, S[K.S_GOV_I]) and close(br.integral, S[K.S_BRK_I])
+        ref_t = pu.speed(w_cmd, w0, 1e-3)
+        LIB.hm_governor_step(gov_i, w_cmd, w0, 1e-3, p.governor_kp, p.governor_ki, p.torque_max, p.power_max, gov)
+        gov_i = gov[0]
+        assert close(ref_t, gov[1]) and close(ref_t, pub_pu.speed(w_cmd, w0, 1e-3))
+        ref_b = br.update(u, w0, wr, 1e-3)
+        LIB.hm_brake_step(brk.integral, brk.field, u, w0, wr, 1e-3, d.K, d.u_lock, d.ring_servo_kp, d.ring_servo_ki,
+                          d.brake_capacity, int(eddy), d.eddy_omega_c, d.eddy_tau, ctypes.byref(brk))
+        assert close(ref_b, (brk.frictionloss, brk.torque)) and close(ref_b, pub_br.update(u, w0, wr, 1e-3))
+        assert 0.0 <= brk.t_cmd <= d.brake_capacity          # the brake only brakes
+    assert close(pu.integral, gov_i) and close(br.integral, brk.integral) and close(br.field, brk.field)
+    assert close(pu.integral, pub_pu.integral) and close(br.integral, pub_br.integral)
 
 
 # ------------------------------------------------------------------ whole runs
 SUMMARY = ("distance", "mean_v_x", "mean_eta_vmp", "mean_vmi", "energy_in")
+
+
+def _plugin_and_reference(T, driveline, protocol):
+    """The same run made twice: on the engine plugin (the default engine) and on the numpy
+    reference stepper."""
+    a = make_simulation("auto", V, T, driveline, protocol)
+    assert a.engine == "plugin" and a.compiled
+    b = ReferenceSimulation(V, T, driveline, protocol)
+    assert b.engine == "reference" and not b.compiled
+    return a, b
+
+
+def _summaries(T, driveline, protocol, duration):
+    """(plugin's, reference's) summaries of a run."""
+    a, b = _plugin_and_reference(T, driveline, protocol)
+    return tuple(run(V, T, driveline, protocol, duration, sim=sim).summary for sim in (a, b))
 
 
 @pytest.mark.slow
@@ -177,11 +260,8 @@ SUMMARY = ("distance", "mean_v_x", "mean_eta_vmp", "mean_vmi", "energy_in")
 @pytest.mark.parametrize("terrain", PRESET_NAMES)
 def test_whole_runs_agree_with_the_reference_path(terrain, driveline):
     T = Terrain(preset_scenario(terrain, seed=2))
-    res = {}
-    for compiled in (True, False):
-        sim = (Simulation if compiled else ReferenceSimulation)(V, T, driveline, Protocol("speed", 8.0))
-        res[compiled] = run(V, T, driveline, Protocol("speed", 8.0), 10.0, sim=sim).summary
-    a, b = res[True], res[False]
+    a, b = _summaries(T, driveline, Protocol("speed", 8.0), 10.0)
+    assert a["engine"] == "plugin" and b["engine"] == "reference"
     for key in SUMMARY:
         assert a[key] == pytest.approx(b[key], rel=1e-3), key
     # minima are near 0 on soil: the same instant's value, to 0.1 % of the scale (1)
@@ -200,28 +280,27 @@ def test_a_rolling_start_on_2d_terrain_agrees_with_the_reference_path(driveline)
                                     "side_slope": 0.1, "start_speed": 5.0, "seed": 3,
                                     "patch": [{"shape": "circle", "x": 14.0, "y": 0.9, "r": 1.5,
                                                "mu_px": 0.2, "dz": -0.05}]}), track=V.geometry.track)
-    res = {}
-    for compiled in (True, False):
-        sim = (Simulation if compiled else ReferenceSimulation)(V, T, driveline, Protocol("speed", 6.0))
-        res[compiled] = run(V, T, driveline, Protocol("speed", 6.0), 4.0, sim=sim).summary
-    a, b = res[True], res[False]
+    a, b = _summaries(T, driveline, Protocol("speed", 6.0), 4.0)
     assert a["distance"] > 18.0                       # rolling from the start at 5 m/s
     for key in SUMMARY:
         assert a[key] == pytest.approx(b[key], rel=1e-3), key
 
 
-def test_compiled_runs_rerun_bit_for_bit():
+def test_plugin_runs_rerun_bit_for_bit():
     T = Terrain(preset_scenario("soil", seed=4))
-    h = [run(V, T, "optimized", Protocol("speed", 8.0), 3.0).history for _ in range(2)]
+    res = [run(V, T, "optimized", Protocol("speed", 8.0), 3.0) for _ in range(2)]
+    assert all(r.summary["engine"] == "plugin" for r in res)
+    h = [r.history for r in res]
     for key in ("x", "v_x", "eta_vmp", "w_slip", "w_f_x", "w_torque", "u_hept", "t_brake"):
         assert np.array_equal(h[0][key], h[1][key]), key
 
 
 def test_two_simulations_interleaved_in_one_process_do_not_interfere():
     T = Terrain(preset_scenario("meadow", seed=1))
-    a = Simulation(V, T, "non-optimized", Protocol("speed", 8.0))
-    b = Simulation(V, T, "conventional", Protocol("speed", 8.0))
-    alone = Simulation(V, T, "non-optimized", Protocol("speed", 8.0))
+    a = make_simulation("auto", V, T, "non-optimized", Protocol("speed", 8.0))
+    b = make_simulation("auto", V, T, "conventional", Protocol("speed", 8.0))
+    alone = make_simulation("auto", V, T, "non-optimized", Protocol("speed", 8.0))
+    assert {s.engine for s in (a, b, alone)} == {"plugin"}
     for _ in range(100):
         a.run_steps(10)
         b.run_steps(7)
@@ -251,22 +330,24 @@ def _course(height=0.25, x0=12.0, spike=False, grade=0.0):
 def test_rims_meet_a_025_m_step_and_nothing_passes_through(spike, monkeypatch):
     """A 0.25 m step: the rim (r = 0.30 m, its bottom 0.16 m above the ground at ride) hits
     the step's face before the tire's height samples see the step. The frictionless bump
-    stop must hold (no penetration beyond MuJoCo's soft-contact depth), the vehicle climbs,
-    and switching collisions on only near the ground changes nothing, bit for bit. The
-    one-node spike (0.1 m wide) is what a sampled test could miss between its samples.
-    Nor does MuJoCo's island discovery, which the simulation switches off (sim.ISLANDS):
-    with the rims' contacts active the vehicle is still one island."""
+    stop must hold (no penetration beyond MuJoCo's soft-contact depth) and the vehicle
+    climbs. The one-node spike (0.1 m wide) is what a sampled test could miss between its
+    samples. Nor does MuJoCo's island discovery, which the simulation switches off
+    (sim.ISLANDS), change anything, bit for bit: with the rims' contacts active the vehicle
+    is still one island."""
     import mujoco
 
     import hemob_mj.engine.sim as hsim
     T = _course(spike=spike)
     traj = {}
-    for gate, islands in ((True, False), (False, False), (True, True)):
+    for islands in (False, True):
         monkeypatch.setattr(hsim, "ISLANDS", islands)
-        sim = Simulation(V, T, "non-optimized", Protocol("speed", 3.0), collision_gating=gate)
+        sim = make_simulation("auto", V, T, "non-optimized", Protocol("speed", 3.0))
+        assert sim.engine == "plugin"
         assert bool(sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND)) != islands
         m, d = sim.model, sim.data
         rims = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{c}_rim") for c in ("FL", "FR", "RL", "RR")}
+        assert -1 not in rims
         hits, deepest, qpos = 0, 0.0, []
         for _ in range(8000 if not spike else 5000):
             sim.run_steps(1)
@@ -275,7 +356,7 @@ def test_rims_meet_a_025_m_step_and_nothing_passes_through(spike, monkeypatch):
                     hits += 1
                     deepest = min(deepest, c.dist)
             qpos.append(d.qpos.copy())
-        traj[gate, islands] = np.array(qpos)
+        traj[islands] = np.array(qpos)
         assert hits > (100 if not spike else 5)    # the rims did meet the obstacle
         assert deepest > -0.03                     # a soft contact, not a pass-through
         if not spike:
@@ -283,224 +364,7 @@ def test_rims_meet_a_025_m_step_and_nothing_passes_through(spike, monkeypatch):
             assert d.qpos[0] > 14.0 and np.all(z > 0.25 + 0.3)   # all four wheels on top, rims clear
         else:
             assert d.qpos[0] > 14.0                # over it
-    assert np.array_equal(traj[True, False], traj[False, False])
-    assert np.array_equal(traj[True, False], traj[True, True])
-
-
-@pytest.mark.slow
-def test_the_kernels_sensors_are_mujocos_bit_for_bit(monkeypatch):
-    """The kernel evaluates the vehicle's 24 sensors itself while MuJoCo's sensor stages are
-    off (kernel.eval_sensors). On states of a rough-soil run and of the 0.25 m step (rims in
-    contact) its sensordata equals mj_forward's, bit for bit; whole runs with and without it
-    give the same rows, to the bit; and a kernel call leaves the model's flags as it found
-    them, so Python's own mj_forward still has sensors."""
-    import mujoco
-
-    import hemob_mj.engine.sim as hsim
-    sbit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
-    for T, speed in ((Terrain(preset_scenario("soil", seed=4)), 8.0), (_course(), 3.0)):
-        sim = Simulation(V, T, "optimized", Protocol("speed", speed))
-        m, d = sim.model, sim.data
-        assert sim._kP[K.P_OWN_SENSORS] == 1.0 and sim._kstab.shape == (m.nsensor, 5)
-        twin = mujoco.MjData(m)
-        for _ in range(60):
-            sim.run_steps(97)
-            assert not m.opt.disableflags & sbit
-            twin.qpos[:], twin.qvel[:], twin.time = d.qpos, d.qvel, d.time
-            mujoco.mj_forward(m, twin)
-            mine = np.full(m.nsensordata, np.nan)
-            K.eval_sensors(sim._kstab, mine, twin.site_xpos, twin.site_xmat, m.site_quat, twin.xquat,
-                           twin.cvel, twin.subtree_com, twin.qvel)
-            assert np.array_equal(mine, twin.sensordata)
-    T = Terrain(preset_scenario("meadow", seed=2))
-    rows = {}
-    for own in (True, False):
-        monkeypatch.setattr(hsim, "OWN_SENSORS", own)
-        sim = Simulation(V, T, "adaptive", Protocol("speed", 8.0))
-        assert sim._kP[K.P_OWN_SENSORS] == float(own)
-        rows[own] = run(V, T, "adaptive", Protocol("speed", 8.0), 3.0, sim=sim).history.rows
-    assert len(rows[True]["t"]) == 300 and rows[True] == rows[False]
-
-
-def test_the_sensor_flag_is_given_back_as_the_call_found_it():
-    """A user who switched MuJoCo's sensors off (mjDSBL_SENSOR) still gets the same steps
-    (the kernel writes the sensors it needs), and the flag stays as they set it."""
-    import mujoco
-    T = Terrain(preset_scenario("soil", seed=2))
-    sbit = int(mujoco.mjtDisableBit.mjDSBL_SENSOR)
-    a = Simulation(V, T, "non-optimized", Protocol("speed", 8.0))
-    b = Simulation(V, T, "non-optimized", Protocol("speed", 8.0))
-    for k in range(6):
-        off = k % 2 == 1
-        if off:
-            b.model.opt.disableflags |= sbit
-        else:
-            b.model.opt.disableflags &= ~sbit
-        a.run_steps(333)
-        b.run_steps(333)
-        assert bool(b.model.opt.disableflags & sbit) == off and not a.model.opt.disableflags & sbit
-    assert np.array_equal(a.data.qpos, b.data.qpos) and np.array_equal(a.data.sensordata, b.data.sensordata)
-
-
-def test_an_unsupported_sensor_keeps_mujocos_sensor_stages():
-    """A sensor the kernel does not evaluate (here an accelerometer, or a frame sensor in a
-    reference frame) leaves MuJoCo's sensor stages on."""
-    import mujoco
-    xml = """<mujoco><worldbody><body><freejoint/><geom size="0.1"/><site name="s"/></body>
-             <site name="w"/></worldbody><sensor>{}</sensor></mujoco>"""
-    ok = mujoco.MjModel.from_xml_string(xml.format('<framepos objtype="site" objname="s"/>'
-                                                   '<framelinvel objtype="site" objname="s"/>'))
-    assert K.sensor_table(ok) is not None
-    for extra in ('<accelerometer site="s"/>',
-                  '<framepos objtype="site" objname="s" reftype="site" refname="w"/>',
-                  '<framepos objtype="site" objname="s" cutoff="1"/>'):
-        m = mujoco.MjModel.from_xml_string(xml.format('<framepos objtype="site" objname="s"/>' + extra))
-        assert K.sensor_table(m) is None, extra
-
-
-def test_mujocos_stage_timers_are_off_for_the_kernels_steps_and_given_back(monkeypatch):
-    """The mujoco bindings' process-wide stage clock (mjcb_time) is cleared while the kernel
-    steps and is the same pointer again after every call, also when two threads step two
-    simulations at once; the steps are not timed (mjData.timer), unless MUJOCO_TIMERS."""
-    import ctypes
-    import threading
-
-    import mujoco
-
-    import hemob_mj.engine.sim as hsim
-    addr = K.timer_callback_address()
-    assert addr != 0
-    cb = ctypes.c_void_p.from_address(addr)
-    before = cb.value
-    assert before                                   # the bindings installed one
-    T = Terrain(preset_scenario("asphalt", seed=0))
-    pos = int(mujoco.mjtTimer.mjTIMER_POS_KINEMATICS)
-    for timers in (False, True):
-        monkeypatch.setattr(hsim, "MUJOCO_TIMERS", timers)
-        sim = Simulation(V, T, "conventional", Protocol("speed", 8.0))
-        sim.run_steps(10)
-        t0 = sim.data.timer[pos].duration
-        sim.run_steps(500)
-        assert cb.value == before
-        assert (sim.data.timer[pos].duration > t0) == timers
-    monkeypatch.setattr(hsim, "MUJOCO_TIMERS", False)
-    sims = [Simulation(V, T, dl, Protocol("speed", 8.0)) for dl in ("conventional", "optimized")]
-    ts = [threading.Thread(target=lambda s=s: [s.run_steps(50) for _ in range(40)]) for s in sims]
-    for t in ts:
-        t.start()
-    for t in ts:
-        t.join()
-    assert cb.value == before and all(s.data.time > 1.9 for s in sims)
-
-
-def test_the_gate_switches_the_collision_pipeline_off_in_cruise_and_gives_the_flags_back():
-    """On asphalt at 8 m/s no rim or chassis comes near the ground: the gate keeps every
-    body's collisions off (and MuJoCo's collision pipeline with them, mjDSBL_CONTACT), and
-    the state is the always-colliding run's. A reset hands the model its own flags back."""
-    import mujoco
-    T = Terrain(preset_scenario("asphalt", seed=0))
-    a = Simulation(V, T, "conventional", Protocol("speed", 8.0))
-    b = Simulation(V, T, "conventional", Protocol("speed", 8.0), collision_gating=False)
-    bit = int(mujoco.mjtDisableBit.mjDSBL_CONTACT)
-    a.run_steps(1000)
-    b.run_steps(1000)
-    on0, s0 = a._kS[K.S_GATE_ON], a._kS[K.S_STEPS]
-    a.run_steps(4000)
-    b.run_steps(4000)
-    assert a.data.time > 4.9 and a.data.qvel[0] > 5.0
-    assert (a._kS[K.S_GATE_ON] - on0) / (a._kS[K.S_STEPS] - s0) == 0.0     # body-steps colliding
-    assert a.model.opt.disableflags & bit and not b.model.opt.disableflags & bit
-    assert np.array_equal(a.data.qpos, b.data.qpos) and np.array_equal(a.data.qvel, b.data.qvel)
-    a.reset()
-    assert not a.model.opt.disableflags & bit
-
-
-@pytest.mark.slow
-def test_on_a_grade_the_gate_stays_off_and_still_meets_a_step():
-    """A 0.25 m step on a 0.2 grade (issue 20): on the smooth grade before it no rim or chassis
-    collides (the clearance is measured from the slope, not from the highest node under the
-    chassis), the rims meet the step's face, and the run is the always-colliding run's, bit
-    for bit: the gate was on at every step where that run found a contact."""
-    import mujoco
-    T = _course(grade=0.2)
-    runs, off_before = {}, None
-    for gate in (True, False):
-        sim = Simulation(V, T, "non-optimized", Protocol("speed", 3.0), collision_gating=gate)
-        m, d = sim.model, sim.data
-        rims = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{c}_rim") for c in ("FL", "FR", "RL", "RR")}
-        hits, qpos = 0, []
-        for _ in range(8000):
-            sim.run_steps(1)
-            hits += sum(c.geom1 in rims or c.geom2 in rims for c in d.contact[:d.ncon])
-            qpos.append(d.qpos.copy())
-            if gate and off_before is None and sim.out["wheel_pos"][0, 0] >= 12.0 - 2.0:
-                off_before = sim._kS[K.S_GATE_ON]     # body-steps colliding until the front wheel is 2 m from it
-        runs[gate] = (np.array(qpos), hits)
-        assert hits > 100 and d.qpos[0] > 14.0        # the rims met the step, and the vehicle climbed it
-    assert off_before == 0.0
-    assert np.array_equal(runs[True][0], runs[False][0])
-
-
-@pytest.mark.slow
-def test_a_ditch_crossed_diagonally_is_the_always_colliding_run():
-    """A 0.3 m deep, 1.2 m wide ditch ([[patch]] polygon) across the course at 45°: the wheels
-    drop in one at a time, the rims and the chassis meet its edges, and the gated run is the
-    always-colliding run bit for bit (the gate was on wherever that run found a contact)."""
-    import mujoco
-    from hemob_mj.physics.terrain import scenario_from_dict
-    ditch = [[10.0, -6.0], [11.2, -6.0], [23.2, 6.0], [22.0, 6.0]]
-    T = Terrain(scenario_from_dict({"name": "ditch", "base": "asphalt", "length": 60.0, "roughness": False,
-                                    "variation": False, "patch": [{"shape": "polygon", "points": ditch,
-                                                                   "dz": -0.3}]}), track=V.geometry.track)
-    runs = {}
-    for gate in (True, False):
-        sim = Simulation(V, T, "non-optimized", Protocol("speed", 3.0), collision_gating=gate)
-        m, d = sim.model, sim.data
-        body = {mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, f"{c}_rim") for c in ("FL", "FR", "RL", "RR")}
-        body.add(mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_GEOM, "chassis_box"))
-        hits, qpos = 0, []
-        for _ in range(7000):
-            sim.run_steps(1)
-            hits += sum(c.geom1 in body or c.geom2 in body for c in d.contact[:d.ncon])
-            qpos.append(d.qpos.copy())
-        runs[gate] = np.array(qpos)
-        wx, wy = sim.out["wheel_pos"][:2, 0], sim.out["wheel_pos"][:2, 1]
-        assert hits > 20 and np.all(wx > 17.2 + wy + 0.5)    # the ditch was met, the front wheels crossed it
-    assert np.array_equal(runs[True], runs[False])
-
-
-@settings(max_examples=200, deadline=None, derandomize=True)
-@given(x=st.floats(-2, 12), y=st.floats(-3, 3), w=st.floats(0, 3), h=st.floats(0, 2), seed=st.integers(0, 99),
-       gx=st.sampled_from([0.0, 0.3, -0.6]), gy=st.sampled_from([0.0, -0.2, 0.5]))
-def test_gate_clearance_is_the_planes_least_height_over_the_nodes_under_the_rectangle(x, y, w, h, seed, gx, gy):
-    """The clearance of a tilted plane bounds its height over the bilinear surface everywhere
-    in the rectangle within the grid (dense check; beyond it there is no heightfield to touch,
-    and the queries' edge values are not a surface) and is that over a node of the cells it covers: exact, so
-    no spike hides between samples; level (g = 0) it is the lowest point against the highest
-    node, in those bits."""
-    rng = np.random.default_rng(seed)
-    nx, ny, dx, dy, x0, y0 = 41, 21, 0.25, 0.2, 0.0, -2.0
-    hmap = rng.normal(0, 0.1, (ny, nx))
-    hmap[rng.integers(ny), rng.integers(nx)] += 0.5                          # a spike
-    maps = np.stack([hmap, hmap, hmap, hmap]).reshape(4, -1)
-    P = np.zeros(K.P_SIZE)
-    P[K.P_TX0], P[K.P_TDX], P[K.P_TNX], P[K.P_TY0], P[K.P_TDY], P[K.P_TNY] = x0, dx, nx, y0, dy, ny
-    zc, xc, yc = 0.7, x + 0.3, y - 0.1
-    got = K.clearance(P, maps, x, x + w, y, y + h, zc, xc, yc, gx, gy)
-    px, py = np.meshgrid(np.linspace(x, x + w, 60), np.linspace(y, y + h, 60))
-    smp = np.empty(6)
-    inside = (px <= x0 + (nx - 1) * dx) & (px >= x0) & (py >= y0) & (py <= y0 + (ny - 1) * dy)
-    dense = min((zc + gx * (a - xc) + gy * (b - yc) - K._terrain_h(P, maps, a, b, smp)
-                 for a, b in zip(px[inside], py[inside])), default=np.inf)
-    assert got <= dense + 1e-12
-    cell = lambda v, lo, d, n: int(np.floor(min(max((v - lo) / d, 0.0), n - 1.000001)))
-    i0, i1 = cell(x, x0, dx, nx), cell(x + w, x0, dx, nx) + 1
-    j0, j1 = cell(y, y0, dy, ny), cell(y + h, y0, dy, ny) + 1
-    nodes_x, nodes_y = np.meshgrid(x0 + np.arange(i0, i1 + 1) * dx, y0 + np.arange(j0, j1 + 1) * dy)
-    plane = zc + gx * (nodes_x - xc) + gy * (nodes_y - yc)
-    assert got == pytest.approx((plane - hmap[j0:j1 + 1, i0:i1 + 1]).min(), abs=1e-12)   # the covered cells' nodes
-    if gx == 0.0 and gy == 0.0:
-        assert got == zc - hmap[j0:j1 + 1, i0:i1 + 1].max()
+    assert np.array_equal(traj[False], traj[True])
 
 
 @settings(max_examples=500, deadline=None, derandomize=True)
@@ -530,7 +394,7 @@ def test_the_newton_steps_one_slip_per_wheel_is_the_two_functions_bit_for_bit(T,
 @example(r_z=[4794.0, 5544.0, 1023.0, 1151.0], mu=[1.0, 1.0, 1.125, 1.0], k=[2.0] * 4, r_w=(0.46,) * 4, f=11577.0)
 @example(r_z=[1019.0, 1151.0, 3042.0, 2694.0], mu=[1.0] * 4, k=[2.0] * 4, r_w=(0.44, 0.45, 0.47, 0.46), f=7334.0)
 @example(r_z=[1018.0, 1151.0, 3042.0, 3108.0], mu=[1.0] * 4, k=[2.0] * 4, r_w=(0.44, 0.45, 0.47, 0.46), f=8162.0)
-def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f):
+def test_the_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f):
     from hemob_mj.controllers.optimizing import OptimizingHEPTU
 
     from hemob_mj.physics.quasistatic import WheelTerrain, solve
@@ -538,6 +402,7 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
     c = OptimizingHEPTU(V)
     g = c.gear
     args = (w.r_z, w.mu, w.k, w.r_w, float(f), c.u, g.u_fd, g.K, g.u_lock)
+    rz_, mu_, k_, rw_ = (_arr(x) for x in (w.r_z, w.mu, w.k, w.r_w))
     # 1. the bisection twin: the same operations in the same order, so every feasibility
     #    decision agrees, and values to the ulps of log1p/exp carried through 32 halvings
     #    (7e-12 seen over 62 000); a wheel at or past its slip clip (|s| → 1, where a
@@ -563,7 +428,7 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
     eps = 1e-12 * tf_max
     edge = tf_max * Q.QS_EDGE
     ref64 = solve(w, "heptu", f, c.u, c.gear, iterations=64)
-    x1 = x2 = f / (a_f + a_r)              # the kernel's first guesses (_qs_guess)
+    x1 = x2 = f / (a_f + a_r)              # the controllers' first guesses (_qs_guess)
     for b, ub in enumerate(c.u):
         def h(t, ub=ub):
             tr = min(max((f - t * a_f) / a_r, -tr_max * Q.QS_EDGE), tr_max * Q.QS_EDGE)
@@ -589,8 +454,9 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
         tf_ref = ref64["T_axle"][b][0]
         # (where every wheel is at its slip clip h vanishes on an interval: all of it solves)
         assert abs(tf - tf_ref) <= eps or not is_root(tf_ref) or h(tf) == 0.0, (ub, tf, tf_ref)
-    # 3. the choice: the compiled controller (Newton), the numpy one (converged bisection) and
-    #    the kernel's array-free twin pick the same u, or, where a wheel works so close to
+    # 3. the choice: the compiled controller (Newton), the numpy one (converged bisection),
+    #    the array-free twin (qs_choose) and the plugin's (C, hm_qs_choose: what a plugin run's
+    #    control instant runs) pick the same u, or, where a wheel works so close to
     #    its friction limit that the candidates' values are noise, u that tie to 1e-6 in the
     #    reference's own values; where a wheel of both picks is at or past its slip clip,
     #    every candidate's split, feasibility and values are the clip's noise (all candidates
@@ -605,6 +471,9 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
             got, out_a = a.choose(w, f)
             assert numpy_choose(a, out_a) == got
             assert Q.qs_choose(*args, Q.QS_NEWTON, protocol == "power", a.brake_weight, margin) == got
+            cu = _arr(a.u)
+            assert LIB.hm_qs_choose(_p(rz_), _p(mu_), _p(k_), _p(rw_), float(f), len(cu), _p(cu), g.u_fd, g.K,
+                                    g.u_lock, Q.QS_NEWTON, int(protocol == "power"), a.brake_weight, margin) == got
             if got != u:
                 i, j = int(np.flatnonzero(a.u == got)[0]), int(np.flatnonzero(a.u == u)[0])
                 ok = out["feasible"] & (out["min_wmi"] >= margin)
@@ -626,10 +495,11 @@ def test_compiled_quasistatic_choice_matches_the_numpy_solve(r_z, mu, k, r_w, f)
        mu=st.lists(st.floats(0.05, 1.5), min_size=4, max_size=4),
        k=st.lists(st.floats(1, 60), min_size=4, max_size=4),
        p=st.lists(st.floats(-5, 30), min_size=12, max_size=12), steps=st.integers(1, 4))
-def test_compiled_adaptive_estimate_matches_the_numpy_update(s, f, r_z, mu, k, p, steps):
-    """The EKF/RLS step on Eq. 15 (AdaptiveHEPTU.estimate, compiled, the kernel's) against
-    the numpy update, repeated, at the clips (μ̂ ∈ [0.05, 1.5], k̂ ∈ [1, 60]), below s_min and
-    at light loads (R_z ≤ 500 N: no update)."""
+def test_the_adaptive_estimate_matches_the_numpy_update(s, f, r_z, mu, k, p, steps):
+    """The EKF/RLS step on Eq. 15 (AdaptiveHEPTU.estimate, and the plugin's hm_ka_estimate,
+    what a plugin run's control instant runs) against the numpy update, repeated, at the
+    clips (μ̂ ∈ [0.05, 1.5], k̂ ∈ [1, 60]), below s_min and at light loads (R_z ≤ 500 N: no
+    update)."""
     from oracle import adaptive_estimate
 
     from hemob_mj.controllers.adaptive import AdaptiveHEPTU
@@ -638,27 +508,31 @@ def test_compiled_adaptive_estimate_matches_the_numpy_update(s, f, r_z, mu, k, p
     a.theta = np.stack([mu, k], axis=1).astype(float)
     a.P = np.stack([np.diag([abs(x) + 1e-3, abs(z) + 1e-3]) + y * 0.01 * (1 - np.eye(2)) for x, y, z in cov])
     theta, P = a.theta.copy(), a.P.copy()
+    th_c, cov_c = _arr(a.theta.ravel()), _arr(a.P.ravel())
     s, f, r_z = np.array(s), np.array(f), np.array(r_z)
+    f_, rz_ = _arr(f), _arr(r_z)
     for i in range(steps):
         # P − G·PHᵀ cancels: its entries agree to 1e-12 of the covariance they came from
         scale = np.abs(P).max() / a.lam
-        a.estimate(s * (1 + 0.1 * i), f, r_z)
-        theta, P = adaptive_estimate(theta, P, s * (1 + 0.1 * i), f, r_z, a.lam, a.s_min, a.noise2)
+        si = _arr(s * (1 + 0.1 * i))
+        a.estimate(si, f, r_z)
+        LIB.hm_ka_estimate(_p(th_c), _p(cov_c), _p(si), _p(f_), _p(rz_), a.lam, a.s_min, a.noise2)
+        theta, P = adaptive_estimate(theta, P, si, f, r_z, a.lam, a.s_min, a.noise2)
         assert close(a.theta, theta) and close(a.P, P, scale=scale)
+        assert close(th_c.reshape(4, 2), theta) and close(cov_c.reshape(4, 2, 2), P, scale=scale)
     used = (np.abs(s * (1 + 0.1 * (steps - 1))) >= a.s_min) & (r_z > 500.0)     # at some step
     assert np.array_equal(a.theta[~used], np.stack([mu, k], axis=1)[~used])
 
 
 @pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
 @pytest.mark.slow
-def test_the_torque_protocol_steps_in_the_kernel_as_the_reference(driveline):
-    """Protocol("torque", profile=T_in(t)): the kernel limits the profile's torque at each
+def test_the_torque_protocol_steps_on_the_plugin_as_the_reference(driveline):
+    """Protocol("torque", profile=T_in(t)): the plugin limits the profile's torque at each
     step's time as the reference's PowerUnit.set_torque, and the runs agree (0.1 %)."""
     T = Terrain(preset_scenario("soil", seed=2))
     knots = np.array([0.0, 900.0, 1500.0, 400.0, 1200.0])
     prof = lambda t: float(np.interp(t, np.arange(5) * 0.5, knots))      # noqa: E731
-    a = Simulation(V, T, driveline, Protocol("torque", profile=prof))
-    b = ReferenceSimulation(V, T, driveline, Protocol("torque", profile=prof))
+    a, b = _plugin_and_reference(T, driveline, Protocol("torque", profile=prof))
     for sim in (a, b):
         sim.run_steps(2000)
     assert a.compiled and not b.compiled and a.step_count == b.step_count == 2000
