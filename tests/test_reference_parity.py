@@ -541,3 +541,20 @@ def test_the_torque_protocol_steps_on_the_plugin_as_the_reference(driveline):
     assert a.power_unit.torque == pytest.approx(b.power_unit.torque, rel=1e-3)
     assert a.chassis_state()[2] == pytest.approx(b.chassis_state()[2], rel=1e-3)
     assert a.energy_in == pytest.approx(b.energy_in, rel=1e-3)
+
+
+@pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
+@pytest.mark.slow
+def test_the_torque_protocol_without_a_profile_coasts_as_the_reference(driveline):
+    """Protocol("torque") without a T_in(t) profile is T_in = 0: a rolling start (5 m/s)
+    coasts down on the plugin as on the reference, no energy put in (0.1 %)."""
+    from hemob_mj.physics.terrain import scenario_from_dict
+    T = Terrain(scenario_from_dict({"name": "coast", "base": "meadow", "length": 60.0, "start_speed": 5.0,
+                                    "seed": 3}), track=V.geometry.track)
+    a, b = _plugin_and_reference(T, driveline, Protocol("torque"))
+    for sim in (a, b):
+        sim.run_steps(3000)
+        assert sim.out["t_in"] == 0.0 and sim.power_unit.torque == 0.0 and sim.energy_in == 0.0
+        assert 0.0 < sim.chassis_state()[2] < 0.8 * 5.0          # slowed by rolling resistance and drag
+    assert a.chassis_state()[2] == pytest.approx(b.chassis_state()[2], rel=1e-3)
+    assert a.data.qpos[0] == pytest.approx(b.data.qpos[0], rel=1e-3)
