@@ -30,7 +30,7 @@ def _grade(mu, grade=0.3, length=80.0):
 
 # ------------------------------------------------------------------ the immobility rule
 def test_the_rule_online_and_over_the_rows_is_the_oracles():
-    """The immobility rule (task.immobile_row, the kernel's too) against the plain Python
+    """The immobility rule (task.immobile_row, a plugin run's too) against the plain Python
     oracle, row by row: ImmobilityWatch online and immobilized() over a run's columns, on
     random creeping runs with drive switching off and on (the window holds drive only), a
     launch, and rows 10 ms apart (the log's), 1 ms (more than the ring's first room) and 20 ms
@@ -57,9 +57,9 @@ def test_the_rule_online_and_over_the_rows_is_the_oracles():
 
 
 def test_the_stops_in_their_order_are_the_oracles():
-    """task.Stops (task.stop_row, the kernel's too) against the plain Python oracle up to the
-    first stop, on random runs with a goal or none, immobility or none, on a route (leaving
-    it, reaching its end) or along x (the course end)."""
+    """task.Stops (task.stop_row, which a plugin run's rows call through kstate.row_stops)
+    against the plain Python oracle up to the first stop, on random runs with a goal or none,
+    immobility or none, on a route (leaving it, reaching its end) or along x (the course end)."""
     import oracle
     rng = np.random.default_rng(11)
     seen = set()
