@@ -308,12 +308,12 @@ def test_two_simulations_interleaved_in_one_process_do_not_interfere():
     assert np.array_equal(a.data.qpos, alone.data.qpos) and a.energy_in == alone.energy_in
 
 
-def _course(height=0.25, x0=12.0, spike=False, grade=0.0):
-    """Flat asphalt (or a ``grade``) with a 0.25 m step at x0, or (``spike``) one terrain node
-    raised that much under the front-left wheel's track: narrower than the tire's height samples."""
+def _course(height=0.25, x0=12.0, spike=False):
+    """Flat asphalt with a 0.25 m step at x0, or (``spike``) one terrain node raised that much
+    under the front-left wheel's track: narrower than the tire's height samples."""
     from hemob_mj.physics.terrain import scenario_from_dict
     T = Terrain(scenario_from_dict({"name": "step", "base": "asphalt", "length": 60.0, "roughness": False,
-                                    "variation": False, "grade": grade}), track=V.geometry.track)
+                                    "variation": False}), track=V.geometry.track)
     if spike:
         j = int(np.argmin(np.abs(T.y - V.geometry.track / 2)))
         i = int(np.argmin(np.abs(T.x - x0)))
