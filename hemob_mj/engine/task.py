@@ -389,5 +389,5 @@ def minima_text(s: dict) -> str:
 
 
 # the rules as Python for Python's callers (the environment, the summary, the plugin's run
-# loop): the same functions the kernel compiles, run without compiling (jitcache.plain)
-_py_stop_row, _py_immobile_row, _py_immobilized_rows = (f for f in (stop_row, immobile_row, _immobilized_rows))
+# loop), under the names they had when a compiled kernel called the same functions
+_py_stop_row, _py_immobile_row, _py_immobilized_rows = stop_row, immobile_row, _immobilized_rows

@@ -15,7 +15,7 @@ from dataclasses import dataclass
 
 
 from hemob_mj.inputs.vehicle import Vehicle, VehicleError
-# the names, one place (a line each: jitcache's stamp follows single-line imports)
+# the names, one place
 from hemob_mj.physics.driveline_names import BUILTIN_LAYOUTS, DIFF_TYPES, DRIVELINES  # noqa: F401
 from hemob_mj.physics.driveline_names import DIFF_CLUTCH, DIFF_LOCKED, DIFF_OPEN, DIFF_TORSEN  # noqa: F401
 from hemob_mj.physics.driveline_names import DIFF_VECTORING, HEPTU_DRIVELINES, PARTS, STUDY_DRIVELINES  # noqa: F401

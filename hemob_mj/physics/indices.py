@@ -142,4 +142,4 @@ def indices_now(f_x, mu_px, r_z, k, r_w0, r_z_static, omega0, v_x, u_hept, u_fd)
             "m_h": np.array([mh1, mh2]), "v_a": v_a, "v_a_star": v_as, "s_delta_a": s_da, "eta_vmp": eta}
 
 
-_py_state_indices = state_indices     # for Python's callers: run without compiling (jitcache.plain)
+_py_state_indices = state_indices     # the name Python's callers use

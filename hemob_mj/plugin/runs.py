@@ -143,7 +143,7 @@ class _RowStage:
         self.stop_args = (sim._kP.tolist(), sim._kIX.tolist(), sim._kS, sim._kO, d.sensordata, sim._kring)
 
     def stops(self, t_row: float) -> bool:
-        """The kernel's stops at the row just put (``kernel.stage_stops``): whether the rows stop."""
+        """The stops at the row just put (``kstate.stage_stops``): whether the rows stop."""
         return _stage_stops(*self.stop_args, t_row)
 
     def put(self, i: int, t_row: float) -> None:

@@ -136,7 +136,7 @@ def plugin_controller(sim) -> int:
     adaptive), as the kernel would: its ``controller`` declares that the compiled control
     instant runs it (``runs_in_kernel``), it is on its compiled path and was built for this
     vehicle, and the protocol has no profile (V*(t) or T_in(t): the kernel's instants are then
-    its Python side's, bridge._arrays_init), and the steering is the built-in lane keeping (the
+    its Python side's, arrays._arrays_init), and the steering is the built-in lane keeping (the
     same); else 0 (no controller, or another one: the
     ``u_hept`` actuator is the caller's)."""
     if sim.topology != "heptu" or sim.controller is None or sim.protocol.profile is not None:
