@@ -27,8 +27,9 @@ from .optimizing import QuasiStaticHEPTU
 def estimate_step(th, cov, slip, f_x, r_z, lam, s_min, noise2):
     """One EKF/RLS step per wheel on Eq. 15 (:meth:`AdaptiveHEPTU.estimate`), in place on
     the estimates ``th`` (8: μ̂, k̂ of each wheel, its θ raveled) and covariances ``cov``
-    (16: its P raveled), e.g. views of the kernel's state; the kernel runs it at its
-    control instants."""
+    (16: its P raveled), e.g. views of a run's state (``S_THETA``, ``S_PCOV``); the engine
+    plugin runs the same law in C at its control instants (``hm_ka_estimate``,
+    hemob_mj/plugin/src/controllers.c)."""
     for n in range(4):
         s = slip[n]
         rz = r_z[n]
@@ -58,8 +59,9 @@ def estimate_step(th, cov, slip, f_x, r_z, lam, s_min, noise2):
 
 class AdaptiveHEPTU(QuasiStaticHEPTU):
     uses_terrain = False
-    # the compiled kernel runs this class's control instants in its operations
-    # (kernel.ctrl_instant); a subclass that changes what it does must not declare it
+    # the engine plugin runs this class's control instants in C, in its operations
+    # (hm_ctrl_instant, hemob_mj/plugin/src/controllers.c; the name is kept from the numba
+    # kernel that ran it before); a subclass that changes what it does must not declare it
     runs_in_kernel = "adaptive"
 
     def __init__(self, vehicle, protocol: str = "speed", margin: float = 0.3, n_candidates: int = 31, mu0: float = 0.6,
@@ -79,8 +81,8 @@ class AdaptiveHEPTU(QuasiStaticHEPTU):
         self.P = np.tile(np.diag([0.1, 25.0]), (4, 1, 1))
 
     def estimate(self, s, f, r_z):
-        """One EKF/RLS step per wheel on Eq. 15 (:func:`estimate_step`, which the compiled
-        run loop also runs)."""
+        """One EKF/RLS step per wheel on Eq. 15 (:func:`estimate_step`, the law the engine
+        plugin runs in C)."""
         self.theta = np.array(self.theta, float)          # fresh arrays each step
         self.P = np.array(self.P, float)
         estimate_step(self.theta.reshape(8), self.P.reshape(16), np.asarray(s, float),

@@ -7,8 +7,9 @@ from .base import Command, Measurement
 
 class FixedRatio:
     uses_terrain = False
-    # the compiled kernel runs this class in its operations (hemob_mj.engine.kernel); a subclass
-    # that changes what it does must not declare it
+    # the engine plugin's run calls it at its first control instant only and holds its u (the
+    # same at every instant; the name is kept from the numba kernel that ran it before); a
+    # subclass that changes what it does must not declare it
     runs_in_kernel = "fixed"
 
     def __init__(self, u: float = 1.0):

@@ -9,8 +9,9 @@ axle, ψ is about −asin(L/R) for a vehicle of wheelbase L: the law steers the 
 with no feed-forward. Reversing, the rear axle leads and the steering acts with the
 opposite sign.
 
-The law is written once, compiled (:func:`path_steer`): :meth:`LaneKeeping.update` calls
-it, and so does the compiled kernel at its control instants (hemob_mj.engine.kernel).
+The law is written once in Python (:func:`path_steer`), which :meth:`LaneKeeping.update`
+calls; the engine plugin runs the same law in C at its control instants (``hm_path_steer``,
+hemob_mj/plugin/src/driver.c), operation for operation.
 """
 from __future__ import annotations
 
@@ -46,7 +47,8 @@ def path_steer(path, state, x, y, yaw, v_x, yaw_rate, lead_a, max_angle, k_e, k_
 
 class LaneKeeping:
     uses_terrain = False
-    # the compiled kernel runs this class in its operations (hemob_mj.engine.kernel); a subclass
+    # the engine plugin runs this class at its control instants in C, in its operations
+    # (hm_path_steer; the name is kept from the numba kernel that ran it before); a subclass
     # that changes what it does must not declare it
     runs_in_kernel = "lane_keeping"
 

@@ -21,7 +21,7 @@ class SlipYawVectoring:
     outer wheel (right in a left turn) with ``k_yaw`` N·m per rad/s, too much the inner."""
 
     name = "slip-yaw"
-    runs_in_kernel = "slip_yaw"     # the compiled kernel runs this law (engine.diffstages.tv_instant)
+    runs_in_kernel = "slip_yaw"     # the engine plugin runs this law in C (hm_tv_law, controllers.c)
 
     def __init__(self, vehicle, k_slip: float = 300.0, k_yaw: float = 3000.0, band: float = 0.5):
         self.wheelbase = vehicle.geometry.wheelbase
