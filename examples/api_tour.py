@@ -53,9 +53,8 @@ def main(out: Path, duration: float) -> dict:
     h, dhdx, dhdy, mu, k, f_r = ice.sample(np.array([10.0, 20.0]), np.array([0.9, 0.9]))
     print(f"terrain queries at x = 10, 20 m on the left track: μ_px = {mu}, height = {h.round(3)}")
 
-    # 3. a simulation stepped by hand: physics every 1 ms, controllers every 20 ms (on the
-    # default engine, MuJoCo's mj_step with hemob's engine plugin; Simulation(...) is the older
-    # numba kernel's, the optional extra "kernel")
+    # 3. a simulation stepped by hand: physics every 1 ms, controllers every 20 ms (MuJoCo's
+    # mj_step with hemob's engine plugin; Simulation(...) of hemob_mj.engine.sim is the same class)
     sim = make_simulation("auto", v, soil, "optimized", Protocol("speed", 6.0))
     sim.run_steps(2000)
     ind = sim.indices()
