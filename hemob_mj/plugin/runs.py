@@ -258,10 +258,9 @@ class PluginSimulation(SimulationBase):
         self._o_ucmd = self._hem + self._out["u_cmd"][0]
         self._sum_from = np.array([self._st[k][0] for k in _SUMS])
         self._sum_to = np.array([getattr(K, _STATE_TO_S[k]) for k in _SUMS])
-        # a windowed terrain: where the kernel would look whether its window must move
-        # (WindowMixin._entry, at each of its calls' starts): a call every control period (its
-        # Python side's instants, and run_steps'), or every step (the torque protocol), or
-        # one a run_rows (the compiled instants); see run_rows
+        # a windowed terrain: whether its window must move is looked at every control instant
+        # where the instants are Python's (and in run_steps), every step under the torque
+        # protocol, or once a run_rows call where they are compiled; see run_rows
         self._win_instants = not self.instants_compiled
         self._plugin_start()
 
@@ -452,19 +451,16 @@ class PluginSimulation(SimulationBase):
         S_ETASUM). ``stretch_max`` (None: no limit) cuts them shorter, which changes nothing
         (a test).
 
-        A windowed terrain's window is looked at where the kernel's calls look at it
-        (WindowMixin._entry): at this call's start, then after as many steps as the chassis
-        cannot leave the window's margin in (WindowMixin._window_steps), and at each call the
-        kernel would make: every control instant where its instants are Python's (a profile, a
-        Python u controller; run_steps, which ends with a look too, as the kernel's _advance),
-        every step under the torque protocol. Where the chassis left the box it may roam in,
-        it is moved there, before the step (WindowMixin._follow_window: Terrain.recentre, the
-        heightfields, the kernel's grid origin, ``window_moves``), and the plugin's maps and grid
-        origin with it (scene.place_window_maps): model data written between steps only. (At
-        an instant it is looked at before the instant, from the sensors of the step before, as
-        the kernel's; a Python controller's terrain oracle there then reads the moved window,
-        where the kernel's Python side reads the one before: at the wheels, inside both, the
-        whole grid's values but for the rounding of a point's fraction across its cell.)"""
+        A windowed terrain's window is looked at: at this call's start, then after as many
+        steps as the chassis cannot leave the window's margin in (WindowMixin._window_steps),
+        and every control instant where the instants are Python's (a profile, a Python u
+        controller; run_steps, which ends with a look too), every step under the torque
+        protocol. Where the chassis left the box it may roam in, it is moved there, before the
+        step (WindowMixin._follow_window: Terrain.recentre, the heightfields, the run's grid
+        origin, ``window_moves``), and the plugin's maps and grid origin with it
+        (scene.place_window_maps): model data written between steps only. (At an instant it is
+        looked at before the instant, from the sensors of the step before; a Python
+        controller's terrain oracle there reads the moved window.)"""
         K, P, S = self._K, self._kP, self._kS
         m, d = self.model, self.data
         self._row_diag = []
