@@ -1,4 +1,4 @@
-"""The engine plugin's laws (C, hemob_mj/plugin/src) against today's compiled Python laws
+"""The engine plugin's laws (C, hemob_mj/plugin/src) against the physics' Python laws
 (hemob_mj.physics.tire, .terrain, .driveline, .soil_law), on random inputs: the port is op for op
 (-ffp-contract=off), so they agree to rounding, 1e-12 relative (most are bit for bit)."""
 from __future__ import annotations
@@ -10,7 +10,6 @@ import numpy as np
 import pytest
 
 from hemob_mj import plugin
-from hemob_mj.engine import ksoil
 from hemob_mj.controllers.lane_keeping import path_steer
 from hemob_mj.physics import driveline as dl
 from hemob_mj.physics import driver as drv
@@ -19,6 +18,8 @@ from hemob_mj.physics import terrain as tr
 from hemob_mj.physics import soil_law as sl
 from hemob_mj.physics import tire
 from hemob_mj.physics.soil_catalog import SOILS
+
+import soil_stage_oracle as soil_ref     # the soil stage's Python reference (tests/soil_stage_oracle.py)
 
 D = ctypes.c_double
 RTOL = 1e-12
@@ -248,7 +249,7 @@ def test_the_soil_closed_forms_match(soil_lib):
         close(L.hm_contact_length(z, 0.45, w, 0.3, p_t), sl.contact_length(z, 0.45, w, 0.3, p_t))
         close(L.hm_descent_slope(w, z, 0.45, 0.3, p_t), sl.descent_slope(w, z, 0.45, 0.3, p_t))
         v_x, omega = rng.uniform(-15, 15), rng.uniform(-40, 40)
-        close(L.hm_travel(v_x, omega, 0.45, 0.002), ksoil.travel(v_x, omega, 0.45, 0.002))
+        close(L.hm_travel(v_x, omega, 0.45, 0.002), soil_ref.travel(v_x, omega, 0.45, 0.002))
 
 
 def test_the_soil_contact_and_ramp_match(soil_lib):
@@ -336,8 +337,8 @@ def test_the_soil_shear_matches(soil_lib):
         assert abs(out[2]) <= out[8] * w * (1 + 1e-15) + 1e-9     # |F_x| <= F_max
 
 
-# the kernel's soil stage (engine/ksoil.py) on the kernel's arrays, the plugin's on its structs
-# (the same numbers under the plugin's and the kernel's field names)
+# the soil stage's Python reference (tests/soil_stage_oracle.py) on a run's named arrays (engine/kstate),
+# the plugin's on its structs (the same numbers under the plugin's and kstate's field names)
 SHARED = {"map_x0": "tx0", "map_dx": "tdx", "map_nx": "tnx", "map_y0": "ty0", "map_dy": "tdy", "map_ny": "tny",
           "sigma": "sigma", "v_eps": "veps", "zeta": "zeta", "j_spin": "jspin", "m_corner": "mcorner",
           "tire_r": "tire_r", "tire_k": "tire_k", "tire_c": "tire_c", "soil": "soil", "soil_tab": "soil_tab",
@@ -346,7 +347,7 @@ SHARED = {"map_x0": "tx0", "map_dx": "tdx", "map_nx": "tnx", "map_y0": "ty0", "m
 
 
 def _both_params(rng, nx=23, ny=9):
-    """A random soil setup as the kernel's P and the plugin's hemob_params, and 5 maps whose 5th
+    """A random soil setup as kstate's P and the plugin's hemob_params, and 5 maps whose 5th
     plane holds patch indices (-1 none)."""
     from hemob_mj.engine import kstate
     P = kstate.PARAMS.zeros()
@@ -374,11 +375,10 @@ def _both_params(rng, nx=23, ny=9):
     return P, C, maps
 
 
-@pytest.mark.kernel       # the C soil stage held to the kernel's (engine/ksoil)
 def test_the_soil_under_a_wheel_matches(soil_lib):
     """The patch or class at the nearest node (the maps' 5th plane), else the last segment
-    covering the wheel on its side, else the course's soil: the kernel's row."""
-    from hemob_mj.engine import ksoil
+    covering the wheel on its side, else the course's soil: the reference's row
+    (tests/soil_stage_oracle.py)."""
     L = soil_lib
     L.hm_soil_row.restype = ctypes.c_int
     L.hm_soil_row.argtypes = [pp, pp, D, D]
@@ -388,7 +388,7 @@ def test_the_soil_under_a_wheel_matches(soil_lib):
         P, C, maps = _both_params(rng)
         for _ in range(100):
             x, y = rng.uniform(-4, 12), rng.uniform(-4, 4)
-            ref = ksoil.soil_row(P, maps, x, y)
+            ref = soil_ref.soil_row(P, maps, x, y)
             assert L.hm_soil_row(_ptr(C), _ptr(maps), x, y) == ref
             rows.add(ref)
     assert -1 in rows and len(rows) == sl.MAX_SOILS + 1
@@ -398,13 +398,13 @@ class SoilWheel(ctypes.Structure):
     _fields_ = [(n, D) for n in ("s", "tan_a", "f_x", "f_y", "r_x", "r_z", "mu", "k", "f_r", "sinkage", "r_c")]
 
 
-@pytest.mark.kernel       # the C soil stage held to the kernel's (engine/ksoil)
-def test_a_wheels_step_on_soil_matches_the_kernels(soil_lib):
-    """soil_tire and hard_ground, a step of the four wheels in the kernel's order (the front
+def test_a_wheels_step_on_soil_matches_the_reference(soil_lib):
+    """soil_tire and hard_ground, a step of the four wheels in the plugin's order (the front
     wheels writing the ruts the rear wheels read): the tire law's values, R_z, the
     equivalent mu_px, k, f_r, sinkage and compaction resistance, and the state the step ends in
-    (the ruts, the ground's depths and slopes) as the kernel's."""
-    from hemob_mj.engine import ksoil, kstate
+    (the ruts, the ground's depths and slopes) as the Python reference's
+    (tests/soil_stage_oracle.py)."""
+    from hemob_mj.engine import kstate
     L = soil_lib
     L.hm_soil_tire.argtypes = [pp, pp, pp, ctypes.c_int, ctypes.c_int] + [D] * 9 + [ctypes.POINTER(SoilWheel)]
     L.hm_hard_ground.restype = D
@@ -433,11 +433,11 @@ def test_a_wheels_step_on_soil_matches_the_kernels(soil_lib):
             omega, v_x, v_y = rng.uniform(-20, 20), rng.uniform(-8, 8), rng.uniform(-2, 2)
             dt = 0.001
             if rng.random() < 0.2:
-                ref = ksoil.hard_ground(S, i, v_x, omega, 0.44, dt)
+                ref = soil_ref.hard_ground(S, i, v_x, omega, 0.44, dt)
                 close(L.hm_hard_ground(_ptr(cur), _ptr(nxt), i, v_x, omega, 0.44, dt), ref)
                 continue
             row = int(rng.integers(sl.MAX_SOILS))
-            ref = ksoil.soil_tire(P, S, O, i, row, px, py, defl, rate, omega, 0.44, v_x, v_y, dt)
+            ref = soil_ref.soil_tire(P, S, O, i, row, px, py, defl, rate, omega, 0.44, v_x, v_y, dt)
             L.hm_soil_tire(_ptr(C), _ptr(cur), _ptr(nxt), i, row, px, py, defl, rate, omega, 0.44, v_x, v_y, dt,
                            ctypes.byref(out))
             close([getattr(out, f) for f, _ in SoilWheel._fields_[:9]], ref)
@@ -526,35 +526,35 @@ def test_the_route_queries_and_the_stanley_steer_match(lib):
             assert st[0] == ref_state[0]
 
 
-@pytest.mark.kernel       # the C law held to the kernel's tv_instant
-def test_the_torque_vectoring_law_matches_the_kernels(lib):
-    """hm_tv_law against the kernel's tv_instant (SlipYawVectoring's law at a control instant,
-    the clip of Simulation._apply_vectoring) on random rear wheel spins, speeds, steers and yaw
-    rates: either clutch driving on slip beyond the band, on too little or too much yaw, both,
-    neither (|V_x| <= 1 m/s: no yaw term), the capacity binding. Bit for bit."""
-    from hemob_mj.engine import kstate
-    from hemob_mj.engine.diffstages import tv_instant
-    K = kstate
+def test_the_torque_vectoring_law_matches(lib):
+    """hm_tv_law against the Python law it runs at a control instant: SlipYawVectoring.update
+    (hemob_mj.controllers.vectoring) clipped to [0, capacity] as Simulation._apply_vectoring
+    clips it, on random rear wheel spins, speeds, steers and yaw rates: either clutch driving
+    on slip beyond the band, on too little or too much yaw, both, neither (|V_x| <= 1 m/s: no
+    yaw term), the capacity binding. Bit for bit (the same operations in the same order)."""
+    from types import SimpleNamespace
+
+    from hemob_mj.controllers.vectoring import SlipYawVectoring
     lib.hm_tv_law.restype = None
     lib.hm_tv_law.argtypes = [D] * 10 + [ctypes.POINTER(D)]
     rng = np.random.default_rng(7)
-    P, IX, S, O = K.PARAMS.zeros(), K.INDEX.zeros(), K.STATE.zeros(), K.OUTPUTS.zeros()
-    IX[K.IX_SCANG + 2] = 0                     # the yaw rate's place in sensordata
-    sd = np.zeros(1)
     seen = set()
     out = (D * 2)()
     for _ in range(3000):
-        P[K.P_TV_KSLIP], P[K.P_TV_BAND], P[K.P_TV_KYAW] = rng.uniform(50, 500), rng.uniform(0, 1), rng.uniform(500, 5000)
-        P[K.P_TV_CAP], P[K.P_TV_WB] = rng.choice([200.0, 800.0, 5000.0]), rng.uniform(2.0, 3.5)
-        O[K.O_OMEGA + 2], O[K.O_OMEGA + 3] = rng.uniform(-5, 40, 2) if rng.random() < 0.9 else (10.0, 10.0)
-        S[K.S_VXPREV] = rng.uniform(-3, 15) if rng.random() < 0.8 else rng.uniform(-1, 1)
-        S[K.S_STEER] = rng.uniform(-0.5, 0.5)
-        sd[0] = rng.uniform(-1, 1)
-        tv_instant(P, IX, S, O, sd)
-        lib.hm_tv_law(O[K.O_OMEGA + 2], O[K.O_OMEGA + 3], S[K.S_VXPREV], S[K.S_STEER], sd[0], P[K.P_TV_KSLIP],
-                      P[K.P_TV_BAND], P[K.P_TV_KYAW], P[K.P_TV_CAP], P[K.P_TV_WB], out)
-        assert list(out) == list(S[K.S_TV_CMD:K.S_TV_CMD + 2]), (list(out), S[K.S_TV_CMD:K.S_TV_CMD + 2])
-        t = S[K.S_TV_CMD:K.S_TV_CMD + 2]
+        k_slip, band, k_yaw = rng.uniform(50, 500), rng.uniform(0, 1), rng.uniform(500, 5000)
+        cap, wb = float(rng.choice([200.0, 800.0, 5000.0])), rng.uniform(2.0, 3.5)
+        vehicle = SimpleNamespace(geometry=SimpleNamespace(wheelbase=wb),
+                                  driveline=SimpleNamespace(vectoring_capacity=cap))
+        law = SlipYawVectoring(vehicle, k_slip=k_slip, k_yaw=k_yaw, band=band)
+        omega = np.zeros(4)
+        omega[2:] = rng.uniform(-5, 40, 2) if rng.random() < 0.9 else (10.0, 10.0)
+        v_x = rng.uniform(-3, 15) if rng.random() < 0.8 else rng.uniform(-1, 1)
+        steer, r = rng.uniform(-0.5, 0.5), rng.uniform(-1, 1)
+        t_l, t_r = law.update(SimpleNamespace(omega=omega, v_x=v_x, yaw_rate=r), steer)
+        ref = [min(max(t_l, 0.0), cap), min(max(t_r, 0.0), cap)]        # Simulation._apply_vectoring
+        lib.hm_tv_law(omega[2], omega[3], v_x, steer, r, k_slip, band, k_yaw, cap, wb, out)
+        assert list(out) == ref, (list(out), ref)
+        t = np.array(ref)
         seen.add(("both" if np.all(t > 0) else "one" if np.any(t > 0) else "neither")
-                 + (", capped" if np.any(t == P[K.P_TV_CAP]) else "") + (", no yaw" if abs(S[K.S_VXPREV]) <= 1 else ""))
+                 + (", capped" if np.any(t == cap) else "") + (", no yaw" if abs(v_x) <= 1 else ""))
     assert {"both", "one", "one, capped", "neither, no yaw", "one, no yaw"} <= seen, seen
