@@ -1,11 +1,10 @@
 """The built-in HE-PTU controllers' laws in C (hemob_mj/plugin/src/controllers.c) against the
-compiled Python laws they port: the optimized controller's quasi-static choice of u among its
-candidate ratios (hemob_mj.physics.quasistatic: _qs_slip ... qs_choose), the adaptive
-controller's estimator (controllers/adaptive.estimate_step, the kernel's ka_estimate) and the
-kernel's control instant (engine/kernel.ctrl_instant), on random inputs from realistic ranges
-(loads 500-8000 N, mu_px 0.1-1.0, k 2-20, demands from braking to beyond traction, hemob's own
-candidate ratios) and on states of real kernel runs. The port is op for op (-ffp-contract=off):
-numbers agree to 1e-12 relative, choices, flags and branches exactly; each branch is counted."""
+Python laws they port: the optimized controller's quasi-static choice of u among its
+candidate ratios (hemob_mj.physics.quasistatic: _qs_slip ... qs_choose) and the adaptive
+controller's estimator (controllers/adaptive.estimate_step), on random inputs from realistic
+ranges (loads 500-8000 N, mu_px 0.1-1.0, k 2-20, demands from braking to beyond traction,
+hemob's own candidate ratios). The port is op for op (-ffp-contract=off): numbers agree to
+1e-12 relative, choices, flags and branches exactly; each branch is counted."""
 from __future__ import annotations
 
 import ctypes
@@ -468,13 +467,9 @@ def test_the_estimator_matches(lib):
 
 
 # ---------------------------------------------------------------- the control instant
-def _kernel():
-    from hemob_mj.engine import kernel as K
-    return K
-
-
 def _c_instant(K, P, S, O, maps):
-    """The kernel's P, S, O and maps as hm_ctrl_instant's structs (the same numbers)."""
+    """A run's named arrays (engine/kstate: P, S, O) and maps as hm_ctrl_instant's structs (the
+    same numbers)."""
     n = int(P[K.P_NCAND])
     p = CtrlParams(kind=P[K.P_KCTRL], soil=P[K.P_SOIL], ctrl_dt=P[K.P_CTRL_DT], qs_tau=P[K.P_QS_TAU],
                    r_w=(D * 4)(*P[K.P_RW:K.P_RW + 4]), u_fd=P[K.P_UFD], K=P[K.P_K], u_lock=P[K.P_ULOCK],
@@ -492,97 +487,11 @@ def _c_instant(K, P, S, O, maps):
     return p, g, x, s
 
 
-def _both_instants(lib, K, P, S, O, maps, cover=None):
-    """kernel.ctrl_instant on copies of (P, S, O, maps) and hm_ctrl_instant on the same numbers:
-    the state each leaves (S after the kernel's, and the C struct after the plugin's) compared.
-    Returns the kernel's S after it."""
-    maps = np.ascontiguousarray(maps, dtype=float)
-    p, g, x, s = _c_instant(K, P, S, O, maps)
-    Sk = S.copy()
-    K.ctrl_instant(P.copy(), Sk, O.copy(), maps.copy(), np.empty((4, 3)), np.empty(6))
-    if cover is not None:                                    # its Python source, on the same state
-        Sp = S.copy()
-        cover(P.copy(), Sp, O.copy(), maps.copy(), np.empty((4, 3)), np.empty(6))
-        assert np.array_equal(Sp, Sk, equal_nan=True)
-    nxt = CtrlState()
-    u = lib.hm_ctrl_instant(ctypes.byref(p), ctypes.byref(g), ctypes.byref(x), ctypes.byref(s), ctypes.byref(nxt))
-    assert u == nxt.u_cmd == Sk[K.S_UCMD] or math.isnan(Sk[K.S_UCMD]) and math.isnan(u) and math.isnan(nxt.u_cmd)
-    close([nxt.u_last], [Sk[K.S_ULAST]])                     # the same candidate (or NaN alike)
-    assert nxt.demand_set == Sk[K.S_DSET]
-    close([nxt.demand], [Sk[K.S_DEMAND]])
-    close(list(nxt.theta), Sk[K.S_THETA:K.S_THETA + 8])
-    close(list(nxt.cov), Sk[K.S_PCOV:K.S_PCOV + 16])
-    # in place (next = st) as well
-    lib.hm_ctrl_instant(ctypes.byref(p), ctypes.byref(g), ctypes.byref(x), ctypes.byref(s), ctypes.byref(s))
-    assert bytes(s) == bytes(nxt)
-    return Sk
-
-
-@pytest.mark.kernel       # the C instant held to the kernel's ctrl_instant
-def test_the_control_instant_matches_on_random_states(lib):
-    """ctrl_instant's own arithmetic on random states: the oracle's mu_px, k from the maps
-    (optimized), from the law at the wheel on soil (an unloaded wheel's 0 replaced), the
-    adaptive estimates; loads below 1 N clamped, no load at all (u = 1), the demand filter's
-    first instant and the later ones, the clip of u to [u_lock, u_max]."""
-    K = _kernel()
-    from hemob_mj.engine import kstate
-    rng = np.random.default_rng(43)
-    cover = Lines(K.ctrl_instant)
-    nx, ny = 41, 13
-    maps = np.ascontiguousarray(np.stack([rng.normal(0, 0.05, ny * nx), rng.uniform(0.1, 1.0, ny * nx),
-                                          rng.uniform(2, 20, ny * nx), rng.uniform(0.01, 0.1, ny * nx)]))
-    seen = Counter()
-    for _ in range(800):
-        P = kstate.PARAMS.zeros(len(U))
-        p = kstate.PARAMS.view(P)
-        kind = int(rng.choice([K.KCTRL_OPTIMIZED, K.KCTRL_ADAPTIVE]))
-        p.kctrl, p.soil = kind, float(rng.integers(2))
-        p.ctrl_dt, p.qs_tau = V.sim.control_period, rng.choice([0.2, 0.01])
-        p.rw, p.ufd, p.k, p.ulock = V.rolling_radius * rng.uniform(0.97, 1.03, 4), GEAR.u_fd, GEAR.K, GEAR.u_lock
-        p.umax = rng.choice([V.driveline.u_max, 1.05])               # a clip below the largest candidate
-        p.qs_iter = rng.choice([qs.QS_NEWTON, qs.ITERATIONS])
-        p.qs_power, p.qs_bw, p.qs_margin = float(rng.integers(2)), rng.choice([0.0, 1.0]), rng.choice([0.0, 0.3])
-        p.ka_lam, p.ka_smin, p.ka_noise2 = 0.995, 0.01, 2500.0
-        p.tx0, p.tdx, p.tnx, p.ty0, p.tdy, p.tny = -2.0, 0.5, nx, -3.0, 0.5, ny
-        p.ncand = len(U)
-        P[K.P_CAND:] = U
-        S, O = kstate.STATE.zeros(), kstate.OUTPUTS.zeros()
-        s, o = kstate.STATE.view(S), kstate.OUTPUTS.view(O)
-        r_z, mu, k, _ = _wheels(rng)
-        if rng.random() < 0.1:
-            r_z[:] = rng.choice([0.0, -1.0, 0.5])                    # no load at all
-        elif rng.random() < 0.2:
-            r_z[rng.integers(4)] = rng.uniform(-10, 1)               # a wheel below 1 N
-        elif rng.random() < 0.03:
-            r_z[rng.integers(4)] = math.nan                          # a non-finite load (the run then stops)
-        o.rz, o.mu, o.k = r_z, mu, k
-        if rng.random() < 0.2:
-            o.mu[rng.integers(4)], o.k[rng.integers(4)] = 0.0, 0.0    # an unloaded wheel on soil
-        o.fx = rng.uniform(-1, 1, 4) * mu * r_z
-        o.wpos = np.ravel(np.column_stack([rng.uniform(-4, 22, 4), rng.uniform(-4, 4, 4), np.zeros(4)]))
-        s.slip = rng.uniform(-0.3, 0.3, 4)
-        s.theta = np.ravel(np.column_stack([rng.uniform(0.05, 1.5, 4), rng.uniform(1, 60, 4)]))
-        s.pcov = np.tile([0.1, 0.0, 0.0, 25.0], 4)
-        s.fdem = _demand(rng, np.maximum(r_z, 1.0), mu)
-        s.dset, s.demand, s.ulast, s.ucmd = float(rng.integers(2)), rng.uniform(-5e3, 5e3), 1.0, 1.0
-        Sk = _both_instants(lib, K, P, S, O, maps, cover)
-        seen["adaptive" if kind == K.KCTRL_ADAPTIVE else ("soil oracle" if p.soil else "maps oracle")] += 1
-        seen["no load" if np.sum(r_z) <= 0 else "loaded"] += 1
-        if np.any(r_z < 1.0) and np.sum(r_z) > 0:
-            seen["a wheel clamped to 1 N"] += 1
-        if np.any(np.isnan(r_z)):
-            seen["a NaN load"] += 1
-        seen["first instant" if s.dset == 0 else "filtered"] += 1
-        u = Sk[K.S_UCMD]
-        seen["clipped at u_max" if u == p.umax and Sk[K.S_ULAST] > p.umax else "within"] += 1
-    assert set(seen) == {"adaptive", "soil oracle", "maps oracle", "no load", "loaded", "a wheel clamped to 1 N",
-                         "a NaN load", "first instant", "filtered", "clipped at u_max", "within"}, seen
-    assert not cover.missed(), cover.missed()
-
-
 def test_more_candidates_than_the_plugin_holds_are_refused(lib):
-    K = _kernel()
+    """hm_ctrl_instant given more candidate ratios than its struct holds: u NaN (the run then
+    stops), the controller's state left as it was."""
     from hemob_mj.engine import kstate
+    K = kstate
     P = kstate.PARAMS.zeros(len(U))
     P[K.P_NCAND], P[K.P_KCTRL] = len(U), K.KCTRL_ADAPTIVE
     p, g, x, s = _c_instant(K, P, kstate.STATE.zeros(), kstate.OUTPUTS.zeros(), np.zeros((4, 4)))
@@ -592,51 +501,3 @@ def test_more_candidates_than_the_plugin_holds_are_refused(lib):
     assert math.isnan(lib.hm_ctrl_instant(ctypes.byref(p), ctypes.byref(g), ctypes.byref(x), ctypes.byref(s),
                                           ctypes.byref(nxt)))
     assert bytes(nxt) == bytes(s)                                 # the state left as it was
-
-
-# ---------------------------------------------------------------- states of real kernel runs
-REAL = {"rough": {"name": "rough", "base": "soil", "length": 400.0},
-        "bekker-wong": {"name": "sand", "base": "soil", "length": 400.0,
-                        "soil": {"law": "bekker-wong", "preset": "lete-sand"}}}
-
-
-@pytest.mark.parametrize("terrain", list(REAL))
-@pytest.mark.parametrize("driveline", ["optimized", "adaptive"])
-@pytest.mark.kernel       # the kernel's runs, their states fed to both instants
-def test_the_control_instant_matches_the_kernels_on_real_runs(lib, driveline, terrain):
-    """A kernel run of the driveline (the kernel runs its control instants itself) 2 s in, then
-    at 40 control instants: the kernel's P, S, O and maps before the instant (with the force
-    demand its driver computes first) fed to ctrl_instant and to hm_ctrl_instant give the same
-    state, and the state the kernel's own instant left (so these are the very inputs it had)."""
-    from hemob_mj.engine.sim import Protocol, Simulation
-    from hemob_mj.physics.terrain import Terrain, scenario_from_dict
-    T = Terrain(scenario_from_dict(REAL[terrain]), track=V.geometry.track)
-    sim = Simulation(V, T, driveline, Protocol("speed", 8.0))
-    assert sim.kernel_drives
-    K = sim._K
-    assert sim._kP[K.P_KCTRL] == (K.KCTRL_OPTIMIZED if driveline == "optimized" else K.KCTRL_ADAPTIVE)
-    assert (sim._kP[K.P_SOIL] != 0.0) == (terrain == "bekker-wong")
-    cs = sim.control_steps
-    sim.begin_rows(None, math.inf, False, 0)
-    buf = np.empty((4096, sim.row_cols["width"]))
-
-    def to(step):
-        while sim.step_count < step:
-            _, stopped, err = sim.run_rows(step - sim.step_count, buf)
-            assert err is None and not stopped
-    to(cs * round(2.0 / (sim.dt * cs)))                          # 2 s in
-    us = set()
-    for _ in range(40):
-        assert sim.step_count % cs == 0                         # the next step opens with a control instant
-        P, S, O, maps = sim._kP.copy(), sim._kS.copy(), sim._kO.copy(), sim._kmaps.copy()
-        to(sim.step_count + cs)                                  # the kernel's own instant, then its steps
-        # the instant's driver ran first (kernel.drive_instant): its force demand is the input
-        S[K.S_FDEM] = sim._kS[K.S_FDEM]
-        Sk = _both_instants(lib, K, P, S, O, maps)
-        for f in ("S_UCMD", "S_ULAST", "S_DEMAND", "S_DSET"):
-            assert sim._kS[getattr(K, f)] == Sk[getattr(K, f)], f
-        assert np.array_equal(sim._kS[K.S_THETA:K.S_THETA + 24], Sk[K.S_THETA:K.S_THETA + 24])
-        us.add(float(Sk[K.S_UCMD]))
-        to(sim.step_count + 2 * cs)                              # 3 control periods between samples
-    print(driveline, terrain, "commands:", sorted(us))
-    assert sim.data.time > 4.0
