@@ -1,6 +1,7 @@
 """The vehicle as a MuJoCo model: the engine plugin's scene, stepped by mj_step alone, against
-today's compiled kernel step by step, through mujoco.rollout and mujoco.Batch, from a written
-scene.xml in an interpreter that imports only mujoco, and with mj_forward free of side effects."""
+the physics' Python laws and hemob's own runs, through mujoco.rollout and mujoco.Batch, from a
+written scene.xml in an interpreter that imports only mujoco, and with mj_forward free of side
+effects."""
 from __future__ import annotations
 
 import json
@@ -36,154 +37,8 @@ def _sim(driveline, brake="ideal", length=60.0, power_share=0.5, **scenario):
                       controller=ctrl), power_share
 
 
-# the plugin's outputs and the kernel's O fields of the same quantity
-KERNEL_OUT = {"f_x": "O_FX", "f_y": "O_FY", "r_x": "O_RX", "r_z": "O_RZ", "v_x": "O_VX", "omega": "O_OMEGA",
-              "mu": "O_MU", "k": "O_K", "f_r": "O_FR", "torque": "O_TORQUE", "t_in": "O_TIN", "wmi": "O_WMI",
-              "vmi": "O_VMI", "eta_vmp": "O_ETA", "s_delta_a": "O_SDA", "r_a0": "O_RA0", "r_a_star0": "O_RAS",
-              "v_a": "O_VA", "v_a_star": "O_VAS", "m_h": "O_MH1", "k_a": "O_KA1", "v_x_chassis": "O_CVX",
-              "omega0": "O_W0", "sinkage": "O_SINKAGE", "r_c": "O_FRC"}
-WORK = {"e_in": "S_EIN", "e_brake": "S_EBRK", "e_wheels": "S_EWHL", "e_diff": "S_EDIFF"}
-KERNEL_OUT_DIFFS = {"diff_dt": "O_DIFF_DT", "diff_dw": "O_DIFF_DW", "diff_p": "O_DIFF_P", "diff_tin": "O_DIFF_TIN"}
-KERNEL_OUT_HEPTU = {"t_brake": "O_TBRK", "omega_ring": "O_WRING"}
-
-
 def _actuators(m):
     return {m.actuator(i).name: i for i in range(m.nu)}
-
-
-@pytest.mark.parametrize("driveline,brake", [("conventional", "ideal"), ("non-optimized", "ideal"),
-                                             ("non-optimized", "eddy"), ("part-time", "ideal"),
-                                             ("locked", "ideal"), ("torsen", "ideal"), ("lsd", "ideal"),
-                                             ("non-optimized+torsen-rear", "ideal")])
-@pytest.mark.slow
-@pytest.mark.kernel       # the plugin held to the kernel
-def test_single_steps_match_the_kernel_on_rough_soil(driveline, brake):
-    """From the kernel's state at each of 300 steps (rough, varying soil, a spinning wheel
-    among them), one plugin step lands where the kernel's step lands: the same tire law, maps,
-    power unit, servo and brake, the differentials' locks and friction (the friction rows'
-    bounds set by the plugin where the kernel writes the model's frictionloss), the same
-    constraint rows. Rounding only: 1e-12."""
-    sim, share = _sim(driveline, brake)
-    sim.run_steps(400)
-    _steps_match(sim, share)
-
-
-# the Bekker-Wong law's state, the kernel's S fields of the plugin's plugin_state fields
-SOIL_STATE = {"rut": "S_RUT", "zground": "S_ZGROUND", "zslope": "S_ZSLOPE"}
-
-
-# what a plugin step starts from, copied from the kernel's state: MuJoCo's, the tires', the
-# ring servo's and brake's, the differentials' input torques, the soil's, the controllers' and
-# the vectoring clutches', the work integrals; with ``driver`` the built-in driver's state and
-# what the step before measured (the kernel's sensordata and outputs of it), which the
-# plugin's instants read
-CTRL_STATE = {"theta": "S_THETA", "pcov": "S_PCOV", "demand": "S_DEMAND", "dset": "S_DSET", "ulast": "S_ULAST",
-              "ucmd": "S_UCMD"}
-DRIVER_STATE = {"gov_i": "S_GOV_I", "w0_cmd": "S_W0CMD", "steer_cmd": "S_STEER", "v_star": "S_VSTAR",
-                "vx_prev": "S_VXPREV", "f_demand": "S_FDEM", "lk_idx": "S_LKIDX", "route_idx": "S_RIDX",
-                "s_route": "S_SROUTE", "e_y": "S_EY", "instants": "S_NCTRL", "steps": "S_STEPS"}
-
-
-def _kernel_state_into(d, sim, driver=False):
-    """The kernel's state into the plugin's ``d`` (above); returns the work integrals copied."""
-    K, S, O, sd, st = sim._K, sim._kS, sim._kO, sim.data, layout("state")
-    d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
-    ps = d.plugin_state
-
-    def put(name, value):
-        o, n = st[name]
-        ps[o:o + n] = value
-    put("slip", sim.slip)
-    put("tan_a", sim.tan_a)
-    put("u_ref", S[K.S_UREF])
-    put("brake_i", S[K.S_BRK_I])
-    put("brake_field", S[K.S_BRK_F])
-    put("diff_tin", O[K.O_DIFF_TIN:K.O_DIFF_TIN + 3])
-    put("tv_cmd", S[K.S_TV_CMD:K.S_TV_CMD + 2])
-    for name, k in {**SOIL_STATE, **CTRL_STATE, **WORK}.items():
-        put(name, S[getattr(K, k):getattr(K, k) + st[name][1]])
-    if driver:
-        for name, k in DRIVER_STATE.items():
-            put(name, S[getattr(K, k)])
-        _measured_into(d, sim)
-    return [S[getattr(K, k)] for k in WORK.values()]
-
-
-def _measured_into(d, sim):
-    """What the kernel's step before measured, as the plugin's sensor stage keeps it (m_*)."""
-    K, O, sd, st, ps = sim._K, sim._kO, sim.data, layout("state"), d.plugin_state
-
-    def put(name, value):
-        o, n = st[name]
-        ps[o:o + n] = value
-    q = sd.sensordata[sim.s_cquat]
-    put("m_set", 1.0)
-    put("m_xy", sd.sensordata[sim.s_cpos[:2]])
-    put("m_yaw", _yaw(q))
-    put("m_vx", O[K.O_CVX])
-    put("m_yaw_rate", sd.sensordata[sim.s_cang[2]])
-    put("m_ras", O[K.O_RAS])
-    for name, k in (("m_fx", "O_FX"), ("m_rz", "O_RZ"), ("m_mu", "O_MU"), ("m_k", "O_K"), ("m_omega", "O_OMEGA")):
-        put(name, O[getattr(K, k):getattr(K, k) + 4])
-    put("m_wpos", O[K.O_WPOS:K.O_WPOS + 12].reshape(4, 3)[:, :2].ravel())
-
-
-def _steps_match(sim, share, steps=300, speed=1.0):
-    """From the kernel's state at each of ``steps`` steps, one plugin mj_step against one
-    kernel step: qpos, qvel, the plugin's state after it and every output the kernel also
-    computes, to rounding (1e-12). Returns the kernel's outputs and soil state of each step."""
-    m = compile_plugin_scene(sim, steer="wheels")          # the kernel's two steer servos
-    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
-        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
-    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
-    K, S = sim._K, sim._kS
-    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
-    worst, worst_out, worst_soil = 0.0, {}, 0.0
-    heptu = sim.topology == "heptu"
-    kernel_out = KERNEL_OUT | KERNEL_OUT_DIFFS | (KERNEL_OUT_HEPTU if heptu else {})
-    seen = []
-    for _ in range(steps):
-        work0 = _kernel_state_into(d, sim)
-        sim.step()
-        # the commands the kernel's step used (its driver and controller run inside it)
-        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
-        d.ctrl[a["throttle"]] = share
-        if "u_hept" in a:
-            d.ctrl[a["u_hept"]] = S[K.S_UCMD]
-        mujoco.mj_step(m, d)
-        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
-            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
-        # the step's outputs: forces, driveline torques, the indices
-        # a differential's torque difference is a small difference of the solve's large torques:
-        # its rounding scales with the differential's input torque, its power with T_in*dw/2
-        t_in = np.abs(sim._kO[K.O_DIFF_TIN:K.O_DIFF_TIN + 3])
-        scale = {"diff_dt": t_in, "diff_p": 0.5 * t_in * np.abs(sim._kO[K.O_DIFF_DW:K.O_DIFF_DW + 3])}
-        for name, (o, n) in out.items():
-            if name in kernel_out:
-                ko = getattr(K, kernel_out[name])
-                x, y = d.sensordata[hem + o:hem + o + n], sim._kO[ko:ko + n]
-                ref = np.maximum(np.maximum(np.abs(y), scale.get(name, 0.0)), 1.0)
-                worst_out[name] = max(worst_out.get(name, 0.0), float(np.max(np.abs(x - y) / ref)))
-        assert np.allclose(d.plugin_state[st["slip"][0]:st["slip"][0] + 4], sim.slip, rtol=1e-12, atol=1e-12)
-        # the soil's state the step ends in: the ruts (depths, cells, lines), the ground's depths and slopes
-        for name, k in SOIL_STATE.items():
-            o, n = st[name]
-            x, y = d.plugin_state[o:o + n], S[getattr(K, k):getattr(K, k) + n]
-            worst_soil = max(worst_soil, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
-        # the step's work, with midpoint speeds: power unit, ring brake, driveline on the wheels
-        for name, k, w in zip(WORK, WORK.values(), work0):
-            assert np.isclose(d.plugin_state[st[name][0]] - w, S[getattr(K, k)] - w, rtol=1e-12, atol=1e-9), name
-        o = out["u_meas"][0]
-        assert np.isclose(d.sensordata[hem + o], S[K.S_UMEAS] if "u_hept" in a else 1.0, rtol=1e-12, atol=0)
-        seen.append((sim._kO.copy(), S.copy()))
-    assert worst < 1e-12, worst
-    assert worst_soil < 1e-12, worst_soil
-    assert set(worst_out) == set(kernel_out) and max(worst_out.values()) < 1e-12, {k: v for k, v in worst_out.items() if v > 1e-13}
-    assert sd.qvel[0] > speed, "the run is under way"
-    if not sim.layout.all_open:
-        assert d.plugin_state[st["e_diff"][0]] > 0.0 or "locked" in sim.layout.types, "the differentials slip"
-    print(f"worst: qpos/qvel {worst:.2e}, soil state {worst_soil:.2e}, outputs {max(worst_out.values()):.2e}")
-    return seen
 
 
 LETE = {"law": "bekker-wong", "preset": "lete-sand"}
@@ -196,22 +51,26 @@ STRIPES = {"segment": [{"x0": float(x), "x1": x + 0.5, "track": "left", "soil": 
 
 @pytest.mark.parametrize("driveline,case", [("conventional", "course"), ("non-optimized", "course"),
                                             ("conventional", "stripes"), ("lsd", "stripes")])
-@pytest.mark.slow
-@pytest.mark.kernel       # the plugin held to the kernel
-def test_single_steps_match_the_kernel_on_bekker_wong_soil(driveline, case):
-    """The Bekker-Wong law (docs/soils.md) as the plugin's tire law: from the kernel's state at
-    each of 300 steps, one plugin step lands where the kernel's lands, to rounding. ``course``:
-    the whole rough course LETE sand, far enough in that the rear wheels run in the front
-    wheels' ruts; ``stripes``: Eq. 15 ground with soil segments on the left track and soil
-    patches (the maps' 5th plane) on the right, the wheels driving onto the soils, off them
-    onto hard ground (the depth they leave decaying along its slope) and from one to the next."""
+def test_the_wheels_sink_and_leave_ruts_on_bekker_wong_soil(driveline, case):
+    """The Bekker-Wong law (docs/soils.md) as the plugin's tire law in hemob's own run, 300 steps
+    read one by one (the outputs' sinkage, plugin_state's ground depths): ``course``: the whole
+    rough course LETE sand, far enough in that the rear wheels run in the front wheels' ruts
+    (the ground under them deeper than their sinkage below it); ``stripes``: Eq. 15 ground with
+    soil segments on the left track and soil patches (the maps' 5th plane) on the right, every
+    wheel driving onto the soils and off them onto hard ground (the depth they leave decaying
+    along its slope: a wheel climbing out of its sinkage)."""
     scenario = {"soil": LETE} if case == "course" else STRIPES
-    sim, share = _sim(driveline, power_share=0.8, **scenario)
+    sim, _ = _sim(driveline, power_share=0.8, **scenario)
+    assert sim.engine == "plugin"
     sim.run_steps(6000 if case == "course" else 2000)      # course: more than a wheelbase on the soil
-    K = sim._K
-    seen = _steps_match(sim, share, speed=0.3)
-    sink = np.array([o[K.O_SINKAGE:K.O_SINKAGE + 4] for o, _ in seen])
-    zg = np.array([s_[K.S_ZGROUND:K.S_ZGROUND + 4] for _, s_ in seen])
+    d, st, out = sim.data, layout("state"), layout("outputs")
+    hem = sim.model.sensor("hemob").adr[0]
+    sink, zg = [], []
+    for _ in range(300):
+        sim.run_steps(1)
+        sink.append(d.sensordata[hem + out["sinkage"][0]:][:4].copy())
+        zg.append(d.plugin_state[st["zground"][0]:][:4].copy())
+    sink, zg = np.array(sink), np.array(zg)
     assert sink.max() > 0.01, "the wheels sink"
     if case == "course":
         # the rear wheels' ruts: the ground under them deeper than their sinkage below it
@@ -220,6 +79,7 @@ def test_single_steps_match_the_kernel_on_bekker_wong_soil(driveline, case):
         # every wheel on soil and off it within the window (hard ground below the surface: climbing out)
         assert np.all((sink > 0).any(axis=0)) and np.all((sink == 0).any(axis=0)), sink
         assert np.any((sink == 0) & (zg > 0)), "a wheel climbs out of its sinkage on hard ground"
+    assert d.qvel[0] > 0.3, "the run is under way"
 
 
 def _rolled(m, steps=1500, throttle=0.6, u=1.0, speed=6.0):
@@ -442,41 +302,6 @@ def test_the_keyframe_resets_plugin_state_to_the_static_start():
     assert np.array_equal(d.qpos, first.qpos) and np.array_equal(d.plugin_state, first.plugin_state)
 
 
-@pytest.mark.parametrize("driveline,scenario", [("conventional", {}), ("non-optimized", {}), ("lsd", {}),
-                                                ("conventional", {"soil": LETE})],
-                         ids=["conventional", "non-optimized", "lsd", "conventional-lete-sand"])
-@pytest.mark.slow
-@pytest.mark.kernel       # the plugin held to the kernel
-def test_whole_runs_of_the_plugin_and_the_kernel_agree(driveline, scenario):
-    """The plugin scene and the kernel each stepping their own state, 5 s on rough soil from the
-    same state after the power protocol's ramp; only the commands are shared (the kernel's lane
-    keeping steers both, the HE-PTU's u command goes to both). Their rounding differences do not
-    grow into different runs: every coordinate and every work integral within 1e-9 relative at
-    every step (measured: 1e-14 to 1.1e-13 over the 5 s)."""
-    sim, share = _sim(driveline, length=120.0, power_share=0.8 if scenario else 0.5, **scenario)
-    sim.run_steps(400)
-    m = compile_plugin_scene(sim, steer="wheels")
-    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
-        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
-    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
-    K, S = sim._K, sim._kS
-    _kernel_state_into(d, sim)
-    ps = d.plugin_state
-    x0, worst = sd.qpos[0], 0.0
-    for _ in range(5000):
-        sim.step()
-        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
-        d.ctrl[a["throttle"]] = share
-        if "u_hept" in a:
-            d.ctrl[a["u_hept"]] = S[K.S_UCMD]
-        mujoco.mj_step(m, d)
-        worst = max(worst, float(np.max(np.abs(d.qpos - sd.qpos) / np.maximum(np.abs(sd.qpos), 1.0))))
-    assert worst < 1e-9, worst
-    for name, k in WORK.items():
-        assert np.isclose(ps[st[name][0]], S[getattr(K, k)], rtol=1e-9, atol=1e-6), name
-    assert sd.qpos[0] - x0 > 10.0, "it drove"
-
-
 def _bend():
     """A route: 10 m straight along +x, then a left bend of radius 20 m through 90 degrees
     (its planned speed sqrt(a_lat*R) = 6.3 m/s at a_lat 2, lowered ahead of it)."""
@@ -496,103 +321,6 @@ def _speed_sim(driveline, speed=6.0, length=60.0, base="soil", route=None, power
     ctrl = FixedRatio(1.1) if driveline.split("+")[0] in HEPTU_DRIVELINES else None
     protocol = Protocol("speed", speed=speed) if power is None else Protocol("power", speed=speed, power=power)
     return Simulation(v, T, driveline, protocol, controller=ctrl)
-
-
-NO_ROWS = np.zeros((0, 1))
-# the driver's state in the plugin and the kernel's S fields of the same quantity
-# the plugin's driver outputs and the kernel's S fields after its step
-DRIVER_OUT = {"omega0_cmd": "S_W0CMD", "v_star": "S_VSTAR", "steer_cmd": "S_STEER", "f_demand": "S_FDEM"}
-
-
-def _yaw(q):
-    return float(np.arctan2(2 * (q[0] * q[3] + q[1] * q[2]), 1 - 2 * (q[2] * q[2] + q[3] * q[3])))
-
-
-@pytest.mark.parametrize("driveline,route,proto,warm", [
-    ("conventional", False, "speed", 400), ("non-optimized", False, "speed", 400), ("conventional", True, "speed", 4500),
-    ("conventional", False, "power", 400), ("non-optimized", False, "power", 2900)])
-@pytest.mark.slow
-@pytest.mark.kernel       # the plugin held to the kernel
-def test_single_steps_match_the_kernel_driving_the_speed_protocol(driveline, route, proto, warm):
-    """Protocol("speed"), the kernel running its driver and lane keeping at its control
-    instants (kernel.drive_instant): from the kernel's state at each of 300 steps (15 control
-    instants and the steps between them, V* still ramping), the plugin's driver state copied
-    from the kernel's (governor integral, omega_0*, the steer, V* and V_x of the instant
-    before, the step count, and what the step before measured), one plugin step at the
-    speed actuator's V lands where the kernel's step lands: the instants' omega_0*, force
-    demand and Stanley steer, the governor's torque, qpos and qvel. Rounding only: 1e-12.
-    On a route (a bend), lane keeping follows its curve, V* is capped by its planned speed,
-    and each step tracks the chassis point's arc length and cross-track error along it.
-    The power protocol (the power actuator at P*): the same driver launching toward
-    V = 6 m/s, the governor's torque capped at P* (0.05*P_max: the cap binds), and across
-    the ramp's end (3 s, at step 3000) the power mode's torque at P* (0.5*P_max)."""
-    V = 8.0 if route else 6.0
-    sim = _speed_sim(driveline, V, route=_bend() if route else None)
-    p_cmd = (0.05 if warm < 2000 else 0.5) * sim.v.power_unit.power_max     # the launch's cap binding
-    if proto == "power":
-        sim = _speed_sim(driveline, V, power=p_cmd)
-    assert sim.kernel_drives and sim.route.default != route
-    sim.run_rows(warm, NO_ROWS)
-    m = compile_plugin_scene(sim, steer="wheels", drive=proto)    # the kernel's two steer servos
-    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
-        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
-    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
-    assert proto in a and "throttle" not in a
-    K, S, O = sim._K, sim._kS, sim._kO
-    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
-    heptu = sim.topology == "heptu"
-    kernel_out = KERNEL_OUT | KERNEL_OUT_DIFFS | (KERNEL_OUT_HEPTU if heptu else {})
-    worst, worst_out, instants, capped, ramp_steps = 0.0, {}, 0, 0, 0
-    for _ in range(300):
-        work0 = _kernel_state_into(d, sim, driver=True)
-        n0 = S[K.S_NCTRL]
-        sim.run_rows(1, NO_ROWS)                     # the kernel's step, its driver inside it
-        instants += S[K.S_NCTRL] != n0
-        capped += S[K.S_NCTRL] != n0 and S[K.S_VSTAR] < V
-        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
-        d.ctrl[a[proto]] = V if proto == "speed" else p_cmd
-        if heptu:
-            d.ctrl[a["u_hept"]] = S[K.S_UCMD]
-        launching = sd.time < sim.v.power_unit.ramp_time
-        mujoco.mj_step(m, d)
-        ramp_steps += launching
-        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
-            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
-        t_in = np.abs(O[K.O_DIFF_TIN:K.O_DIFF_TIN + 3])
-        scale = {"diff_dt": t_in, "diff_p": 0.5 * t_in * np.abs(O[K.O_DIFF_DW:K.O_DIFF_DW + 3])}
-        for name, (o, n) in out.items():
-            if name in kernel_out:
-                ko = getattr(K, kernel_out[name])
-                x, y = d.sensordata[hem + o:hem + o + n], O[ko:ko + n]
-            elif name in DRIVER_OUT:
-                x, y = d.sensordata[hem + o:hem + o + n], S[getattr(K, DRIVER_OUT[name])]
-            else:
-                continue
-            ref = np.maximum(np.maximum(np.abs(y), scale.get(name, 0.0)), 1.0)
-            worst_out[name] = max(worst_out.get(name, 0.0), float(np.max(np.abs(x - y) / ref)))
-        for name in ("gov_i", "w0_cmd", "steer_cmd", "v_star", "vx_prev", "f_demand", "lk_idx", "instants",
-                     "route_idx", "s_route", "e_y"):
-            x, y = d.plugin_state[st[name][0]], S[getattr(K, DRIVER_STATE[name])]
-            worst_out["state " + name] = max(worst_out.get("state " + name, 0.0), abs(x - y) / max(abs(y), 1.0))
-        for name, k, w in zip(WORK, WORK.values(), work0):
-            assert np.isclose(d.plugin_state[st[name][0]] - w, S[getattr(K, k)] - w, rtol=1e-12, atol=1e-9), name
-    assert instants == 15
-    assert worst < 1e-12, worst
-    assert set(DRIVER_OUT) <= set(worst_out) and set(kernel_out) <= set(worst_out)
-    assert max(worst_out.values()) < 1e-12, {k: v for k, v in worst_out.items() if v > 1e-13}
-    # the driver at work: V* ramping (on the route: capped ahead of the bend), the governor
-    # driving, lane keeping steering (on the route: into the bend, the arc length growing);
-    # the power protocol's launch within P*, then P* (its steps on both sides of the ramp's end)
-    if proto == "power" and warm > 2000:
-        assert S[K.S_VSTAR] == V and 0 < ramp_steps < 300 and np.isclose(O[K.O_TIN] * O[K.O_W0], p_cmd, rtol=1e-9)
-    else:
-        assert 0.0 < S[K.S_VSTAR] < V and capped == instants
-        if proto == "power":           # the governor's torque held at P*
-            assert ramp_steps == 300 and np.isclose(O[K.O_TIN] * O[K.O_W0], p_cmd, rtol=1e-9)
-    assert S[K.S_GOV_T] > 0.0 and S[K.S_STEER] != 0.0
-    assert sd.qvel[0] > 0.5, "the run is under way"
-    if route:
-        assert S[K.S_SROUTE] > 10.0 and S[K.S_RIDX] > 0 and S[K.S_STEER] > 0.05, (S[K.S_SROUTE], S[K.S_STEER])
 
 
 @pytest.mark.parametrize("base", ["asphalt", "soil"])
@@ -667,46 +395,6 @@ def test_the_speed_actuator_follows_a_route_at_its_planned_speed():
     held = bend & (s > 20.0)
     assert held.sum() > 10
     assert np.all(np.abs(v_x[held] - v_star[held]) < 0.01 * v_star[held]), np.abs(v_x[held] - v_star[held]).max()
-
-
-@pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
-@pytest.mark.kernel       # the plugin held to the kernel
-def test_a_free_run_from_rest_is_the_kernels_speed_protocol_run(driveline):
-    """From the kernel's reset state (at rest), the plugin's state fresh (no measurement yet:
-    its first instant measures the state, its forces zero, as hemob's first instant does),
-    MuJoCo alone steps 200 steps (10 control instants) on its own measurements, nothing
-    copied but the kernel's steer servo commands (steer="wheels") and u_HE-PTU: it follows
-    the kernel's run, qpos/qvel and the driver's commands within the rounding that 200
-    steps grow (1e-12; measured 6e-15)."""
-    V = 6.0
-    sim = _speed_sim(driveline, V)
-    m = compile_plugin_scene(sim, steer="wheels", drive="speed")
-    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
-        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
-    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
-    K, S = sim._K, sim._kS
-    d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
-    assert d.plugin_state[st["m_set"][0]] == 0.0 and d.plugin_state[st["instants"][0]] == 0.0
-    if "u_hept" in a:
-        d.plugin_state[st["u_ref"][0]] = S[K.S_UREF]      # hemob starts its ratio at 1, the plugin at u_lock
-    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
-    worst, worst_cmd = 0.0, 0.0
-    for _ in range(200):
-        sim.run_rows(1, NO_ROWS)
-        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
-        d.ctrl[a["speed"]] = V
-        if "u_hept" in a:
-            d.ctrl[a["u_hept"]] = S[K.S_UCMD]
-        mujoco.mj_step(m, d)
-        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
-            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
-        for name, k in DRIVER_OUT.items():
-            x, y = d.sensordata[hem + out[name][0]], S[getattr(K, k)]
-            worst_cmd = max(worst_cmd, abs(x - y) / max(abs(y), 1.0))
-    # (hemob's first instant is its Python side's, S_KSKIP; the kernel runs the other 9)
-    assert d.plugin_state[st["instants"][0]] == S[K.S_NCTRL] + 1 == 10
-    assert worst < 1e-12 and worst_cmd < 1e-12, (worst, worst_cmd)
-    assert sd.qvel[0] > 0.1 and S[K.S_FDEM] > 0.0, "driven off"
 
 
 @pytest.mark.slow
@@ -831,203 +519,88 @@ def test_the_power_actuator_launches_then_holds_its_power():
 
 
 @pytest.mark.parametrize("driveline", ["conventional", "non-optimized"])
-@pytest.mark.kernel       # the plugin held to the kernel
-def test_single_steps_match_the_kernel_under_the_torque_protocol(driveline):
-    """Protocol("torque") with T_in(t) given: the kernel limits it every step, lane keeping
-    steers at the instants (hemob's Python side's, in the same compiled law); from the
-    kernel's state at each of 300 steps (15 instants), the torque actuator at T_in(t): the
-    plugin's limited torque, its lane keeping's steer, qpos and qvel to 1e-12."""
+def test_the_torque_actuator_is_limited_by_the_power_unit_every_step(driveline):
+    """plugin_scene(drive="torque") (Protocol("torque") with T_in(t) given): MuJoCo alone, the
+    torque actuator at T_in(t) within and beyond T_max from rest; every step the plugin's T_in
+    is the power unit's limit of it at the step's omega_0 (physics.driveline.torque_limit: |T|
+    <= T_max and |T*omega_0| <= P_max), bit for bit; lane keeping steers at the instants (one a
+    control period), holding the line y = 0."""
+    from hemob_mj.physics.driveline import torque_limit
     v = load_vehicle()
     sc = scenario_from_dict({"name": "soil", "base": "soil", "length": 60.0})
     T = Terrain(sc, track=v.geometry.track)
     ctrl = FixedRatio(1.1) if driveline in HEPTU_DRIVELINES else None
-
-    tmax = v.power_unit.torque_max
+    tmax, pmax = v.power_unit.torque_max, v.power_unit.power_max
 
     def t_in(t):            # within and beyond T_max
         return tmax * min(1.0, t / 0.3) * (0.85 + 0.3 * math.sin(25.0 * t))
 
     sim = Simulation(v, T, driveline, Protocol("torque", profile=t_in), controller=ctrl)
-    assert not sim.kernel_drives
-    sim.run_steps(400)
-    m = compile_plugin_scene(sim, steer="wheels", drive="torque")
-    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
-        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
-    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
-    assert "torque" in a and "throttle" not in a
-    K, S, O = sim._K, sim._kS, sim._kO
-    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
-    worst, worst_out, limited, instants = 0.0, {}, 0, 0
-    for _ in range(300):
-        _kernel_state_into(d, sim)
-        ps = d.plugin_state
-        # the torque protocol's instants are hemob's Python side's: its lane keeping
-        ps[st["steer_cmd"][0]], ps[st["lk_idx"][0]] = sim.steer_cmd, sim.steering.state[0]
-        ps[st["vx_prev"][0]], ps[st["instants"][0]], ps[st["steps"][0]] = sim._vx_prev, 1.0, sim.step_count
-        _measured_into(d, sim)
-        cmd = t_in(sd.time)
-        sim.step()
-        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
+    assert sim.engine == "plugin" and not sim.instants_compiled      # its T_in(t) is Python's
+    m = compile_plugin_scene(sim, drive="torque")
+    a, st, out = _actuators(m), layout("state"), layout("outputs")
+    assert "torque" in a and "throttle" not in a and "steer" not in a
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    if "u_hept" in a:
+        d.ctrl[a["u_hept"]] = 1.1
+    hem = m.sensor("hemob").adr[0]
+    n, limited, steer = 3000, 0, []
+    for _ in range(n):
+        cmd = t_in(d.time)
         d.ctrl[a["torque"]] = cmd
-        if "u_hept" in a:
-            d.ctrl[a["u_hept"]] = S[K.S_UCMD]
+        w0 = float(d.qvel[sim.dof_in])                 # omega_0 at the step's start
         mujoco.mj_step(m, d)
-        limited += O[K.O_TIN] != cmd
-        instants += d.plugin_state[st["instants"][0]] == 2.0
-        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
-            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
-        for name, y in (("t_in", O[K.O_TIN]), ("steer_cmd", sim.steer_cmd), ("omega0", O[K.O_W0])):
-            x = d.sensordata[hem + out[name][0]]
-            worst_out[name] = max(worst_out.get(name, 0.0), abs(x - y) / max(abs(y), 1.0))
-    assert worst < 1e-12 and max(worst_out.values()) < 1e-12, (worst, worst_out)
-    assert 0 < limited < 300, "T_in(t) within and beyond the power unit's limits"
-    assert instants == 15
-    assert d.plugin_state[st["w0_cmd"][0]] == 0.0 and sim.steer_cmd != 0.0
+        got = d.sensordata[hem + out["t_in"][0]]
+        assert got == torque_limit(cmd, w0, tmax, pmax), (d.time, got, cmd, w0)
+        limited += got != cmd
+        steer.append(d.sensordata[hem + out["steer_cmd"][0]])
+    assert 0 < limited < n, "T_in(t) within and beyond the power unit's limits"
+    assert d.plugin_state[st["instants"][0]] == n // sim.control_steps
+    assert np.any(np.array(steer) != 0.0) and abs(d.qpos[1]) < 0.05 and d.qvel[0] > 5.0, (d.qpos[1], d.qvel[0])
 
 
 # ---------------------------------------------------------------- the built-in HE-PTU controllers
-# the u controller's state in the plugin and the kernel's S fields of the same quantity
-# the plugin's controller outputs and the kernel's S fields after its step (mu_hat, k_hat: theta's
-# even and odd entries)
-CTRL_OUT = {"u_cmd": "S_UCMD", "u_choice": "S_ULAST"}
 CTRL_TERRAIN = {"rough": {}, "lete-sand": {"soil": LETE}}
 
 
 def _ctrl_sim(driveline, terrain, speed=8.0, length=120.0):
     """hemob's speed protocol with the built-in HE-PTU controller of the driveline (optimized:
     the terrain oracle, from the maps or on soil the law at the wheel; adaptive: the
-    estimator), run by the kernel at its control instants."""
+    estimator), run by the plugin at its control instants."""
+    from hemob_mj.engine import kstate as K
     v = load_vehicle()
     sc = scenario_from_dict({"name": "soil", "base": "soil", "length": length, **CTRL_TERRAIN[terrain]})
     sim = Simulation(v, Terrain(sc, track=v.geometry.track), driveline, Protocol("speed", speed=speed))
-    K = sim._K
-    assert sim.kernel_drives and sim._kP[K.P_KCTRL] == (K.KCTRL_OPTIMIZED if driveline == "optimized"
-                                                        else K.KCTRL_ADAPTIVE)
+    assert sim.engine == "plugin" and sim.instants_compiled
+    assert sim._kP[K.P_KCTRL] == (K.KCTRL_OPTIMIZED if driveline == "optimized" else K.KCTRL_ADAPTIVE)
     assert (sim._kP[K.P_SOIL] != 0.0) == (terrain == "lete-sand")
     return sim
 
 
-def _ctrl_worst(d, m, sim, worst_out):
-    """The plugin's controller outputs and state against the kernel's after the same step."""
-    K, S = sim._K, sim._kS
-    out, st, hem = layout("outputs"), layout("state"), m.sensor("hemob").adr[0]
-    th = S[K.S_THETA:K.S_THETA + 8]
-    adaptive = sim._kP[K.P_KCTRL] == K.KCTRL_ADAPTIVE
-    pairs = [(name, d.sensordata[hem + out[name][0]], S[getattr(K, k)]) for name, k in CTRL_OUT.items()]
-    pairs += [("mu_hat", d.sensordata[hem + out["mu_hat"][0]:][:4], th[0::2] if adaptive else np.zeros(4)),
-              ("k_hat", d.sensordata[hem + out["k_hat"][0]:][:4], th[1::2] if adaptive else np.zeros(4))]
-    for name, k in CTRL_STATE.items():
-        o, n = st[name]
-        pairs.append(("state " + name, d.plugin_state[o:o + n], S[getattr(K, k):getattr(K, k) + n]))
-    for name, x, y in pairs:
-        x, y = np.atleast_1d(x), np.atleast_1d(y)
-        worst_out[name] = max(worst_out.get(name, 0.0), float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
-
-
 @pytest.mark.parametrize("terrain", list(CTRL_TERRAIN))
 @pytest.mark.parametrize("driveline", ["optimized", "adaptive"])
-@pytest.mark.slow
-@pytest.mark.kernel       # the plugin held to the kernel
-def test_single_steps_match_the_kernel_with_the_built_in_heptu_controller(driveline, terrain):
+def test_the_built_in_heptu_controller_chooses_u_in_the_plugin(driveline, terrain):
     """The optimized (terrain oracle: the maps' mu_px and k at the wheels, on Bekker-Wong soil
-    the law at the wheel) and adaptive (the EKF/RLS estimates) HE-PTU controllers in the plugin
-    (hm_ctrl_instant after the driver at each control instant, its u command on the ring
-    servo, the u_hept actuator's control ignored): from the kernel's state at each of 300
-    steps (15 instants), the driver's and the controller's state copied from the kernel's
-    (estimates, covariances, filtered demand, last choice, command) and what the step before
-    measured (slips, F_x, R_z, mu_px, k, the wheel centres), one plugin step lands where the
-    kernel's lands: qpos, qvel, every shared output, the command, the estimates and the
-    choice. Rounding only: 1e-12."""
+    the law at the wheel) and adaptive (the EKF/RLS estimates) HE-PTU controllers in the
+    plugin (hm_ctrl_instant after the driver at each control instant): 2 s in, over 300 more
+    steps, one instant a control period, its commands within [u_lock, u_max] and a choice
+    other than u = 1; the adaptive estimates moved from their reset values (mu_px 0.6, k 10)."""
     sim = _ctrl_sim(driveline, terrain)
-    sim.run_rows(2000, NO_ROWS)                     # 2 s in: V* ramping, the controller choosing
-    m = compile_plugin_scene(sim, steer="wheels", drive="speed")
-    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
-        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
-    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
-    assert set(a) == {"speed", "u_hept", "FL_steer", "FR_steer"}
-    K, S, O = sim._K, sim._kS, sim._kO
-    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
-    kernel_out = KERNEL_OUT | KERNEL_OUT_DIFFS | KERNEL_OUT_HEPTU
-    worst, worst_out, instants, cmds = 0.0, {}, 0, set()
+    sim.run_steps(2000)                     # 2 s in: V* ramping, the controller choosing
+    d, st, out = sim.data, layout("state"), layout("outputs")
+    hem = sim.model.sensor("hemob").adr[0]
+    cmds = set()
     for _ in range(300):
-        work0 = _kernel_state_into(d, sim, driver=True)
-        n0 = S[K.S_NCTRL]
-        sim.run_rows(1, NO_ROWS)                     # the kernel's step, its driver and controller inside it
-        instants += S[K.S_NCTRL] != n0
-        cmds.add(float(S[K.S_UCMD]))
-        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
-        d.ctrl[a["speed"]] = sim.protocol.speed
-        d.ctrl[a["u_hept"]] = 0.5 * (sim.v.driveline.u_lock + sim.v.driveline.u_max) + 0.3   # ignored
-        mujoco.mj_step(m, d)
-        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
-            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
-        t_in = np.abs(O[K.O_DIFF_TIN:K.O_DIFF_TIN + 3])
-        scale = {"diff_dt": t_in, "diff_p": 0.5 * t_in * np.abs(O[K.O_DIFF_DW:K.O_DIFF_DW + 3])}
-        for name, (o, n) in out.items():
-            if name in kernel_out:
-                x, y = d.sensordata[hem + o:hem + o + n], O[getattr(K, kernel_out[name]):][:n]
-            elif name in DRIVER_OUT:
-                x, y = d.sensordata[hem + o:hem + o + n], S[getattr(K, DRIVER_OUT[name])]
-            else:
-                continue
-            ref = np.maximum(np.maximum(np.abs(y), scale.get(name, 0.0)), 1.0)
-            worst_out[name] = max(worst_out.get(name, 0.0), float(np.max(np.abs(x - y) / ref)))
-        _ctrl_worst(d, m, sim, worst_out)
-        for name, k, w in zip(WORK, WORK.values(), work0):
-            assert np.isclose(d.plugin_state[st[name][0]] - w, S[getattr(K, k)] - w, rtol=1e-12, atol=1e-9), name
-    assert instants == 15
-    assert worst < 1e-12, worst
-    assert set(kernel_out) | set(DRIVER_OUT) | set(CTRL_OUT) <= set(worst_out)
-    assert max(worst_out.values()) < 1e-12, {k: v for k, v in worst_out.items() if v > 1e-13}
-    print(f"{driveline} {terrain}: worst qpos/qvel {worst:.2e}, outputs {max(worst_out.values()):.2e}; "
-          f"commands {sorted(cmds)}")
-    # the controller at work: its commands within [u_lock, u_max], a choice other than u = 1
+        sim.run_steps(1)
+        cmds.add(float(d.sensordata[hem + out["u_cmd"][0]]))
+    assert d.plugin_state[st["instants"][0]] == 2300 // sim.control_steps
     dl = sim.v.driveline
     assert all(dl.u_lock <= u <= dl.u_max for u in cmds) and any(u != 1.0 for u in cmds), cmds
+    theta = d.plugin_state[st["theta"][0]:][:8]
     if driveline == "adaptive":            # the estimator moved from its reset values
-        assert np.any(S[K.S_THETA:K.S_THETA + 8] != np.tile([0.6, 10.0], 4))
-    assert sd.qvel[0] > 1.0, "the run is under way"
-
-
-@pytest.mark.parametrize("driveline,terrain", [("optimized", "rough"), ("adaptive", "rough"),
-                                               ("optimized", "lete-sand")])
-@pytest.mark.slow
-@pytest.mark.kernel       # the plugin held to the kernel
-def test_a_free_run_with_the_built_in_heptu_controller_is_the_kernels_run(driveline, terrain):
-    """From the kernel's reset state (at rest), the plugin's state fresh (its controller at its
-    reset: the estimates' start values, no demand yet), MuJoCo alone steps 400 steps (20
-    control instants) on its own measurements, its controller choosing u on them, nothing
-    copied but the kernel's steer servo commands: it follows the kernel's run, qpos/qvel,
-    the commands and the estimates within the rounding 400 steps grow (1e-12)."""
-    sim = _ctrl_sim(driveline, terrain)
-    m = compile_plugin_scene(sim, steer="wheels", drive="speed")
-    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
-        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
-    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
-    K, S = sim._K, sim._kS
-    d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
-    assert d.plugin_state[st["m_set"][0]] == 0.0 and d.plugin_state[st["dset"][0]] == 0.0
-    d.plugin_state[st["u_ref"][0]] = S[K.S_UREF]      # hemob starts its ratio at 1, the plugin at u_lock
-    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
-    worst, worst_out, cmds = 0.0, {}, set()
-    for _ in range(400):
-        sim.run_rows(1, NO_ROWS)
-        cmds.add(float(S[K.S_UCMD]))
-        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
-        d.ctrl[a["speed"]] = sim.protocol.speed
-        mujoco.mj_step(m, d)
-        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
-            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
-        for name, k in DRIVER_OUT.items():
-            x, y = d.sensordata[hem + out[name][0]], S[getattr(K, k)]
-            worst_out[name] = max(worst_out.get(name, 0.0), abs(x - y) / max(abs(y), 1.0))
-        _ctrl_worst(d, m, sim, worst_out)
-    # (hemob's first instant is its Python side's, S_KSKIP; the kernel runs the other 19)
-    assert d.plugin_state[st["instants"][0]] == S[K.S_NCTRL] + 1 == 20
-    print(f"{driveline} {terrain}: worst qpos/qvel {worst:.2e}, outputs {max(worst_out.values()):.2e}; "
-          f"commands {sorted(cmds)}")
-    assert worst < 1e-12 and max(worst_out.values()) < 1e-12, (worst, {k: v for k, v in worst_out.items() if v > 1e-13})
-    assert len(cmds) > 1 and sd.qvel[0] > 0.1 and S[K.S_FDEM] > 0.0, "driven off, the controller choosing"
+        assert np.any(theta != np.tile([0.6, 10.0], 4)), theta
+    assert d.qvel[0] > 1.0, "the run is under way"
 
 
 @pytest.mark.slow
@@ -1066,124 +639,35 @@ def test_hemob_model_writes_a_scene_that_runs_the_adaptive_controller(tmp_path, 
 # ---------------------------------------------------------------- the torque-vectoring rear axle
 def _tv_sim(route=False, speed=8.0):
     """hemob's speed protocol on the vectoring driveline (an open rear differential and two
-    clutches from an over-driven shaft, SlipYawVectoring commanding their torques at the
-    control instants: the kernel's tv_instant), on rough soil, or on a route's bend."""
+    clutches from an over-driven shaft, SlipYawVectoring's law commanding their torques at the
+    control instants in the plugin: hm_tv_law), on rough soil, or on a route's bend."""
     v = load_vehicle()
     sc = scenario_from_dict({"name": "soil", "base": "soil", "length": 120.0}
                             | ({"route": _bend(), "width": 60.0} if route else {}))
     sim = Simulation(v, Terrain(sc, track=v.geometry.track), "vectoring", Protocol("speed", speed=speed))
-    assert sim.kernel_drives and sim._kP[sim._K.P_TV_KERNEL] == 1.0
+    assert sim.engine == "plugin" and sim.instants_compiled and sim._kP[sim._K.P_TV_KERNEL] == 1.0
     return sim
 
 
-def _tv_worst(d, m, sim, worst_out, forces=True):
-    """The plugin's clutch commands (and with ``forces`` their friction forces) against the
-    kernel's after the same step. A command is the law's small difference of gained terms,
-    k_yaw*(V_x*tan(delta)/L - r) and k_slip*(omega_RL - omega_RR): its rounding scales with
-    those terms' magnitudes (3000 N*m per rad/s of yaw rate), not with the command."""
-    K, S, O, P = sim._K, sim._kS, sim._kO, sim._kP
-    out, st, hem = layout("outputs"), layout("state"), m.sensor("hemob").adr[0]
-    r = sim.data.sensordata[sim.s_cang[2]]
-    terms = (P[K.P_TV_KYAW] * (abs(S[K.S_VXPREV] * math.tan(S[K.S_STEER]) / P[K.P_TV_WB]) + abs(r))
-             + P[K.P_TV_KSLIP] * (abs(O[K.O_OMEGA + 2]) + abs(O[K.O_OMEGA + 3])))
-    pairs = [("tv_cmd", d.sensordata[hem + out["tv_cmd"][0]:][:2], S[K.S_TV_CMD:K.S_TV_CMD + 2], terms),
-             ("state tv_cmd", d.plugin_state[st["tv_cmd"][0]:][:2], S[K.S_TV_CMD:K.S_TV_CMD + 2], terms)]
-    if forces:
-        pairs.append(("tv_f", d.sensordata[hem + out["tv_f"][0]:][:2], O[K.O_TV_F:K.O_TV_F + 2], 0.0))
-    for name, x, y, scale in pairs:
-        ref = np.maximum(np.maximum(np.abs(y), scale), 1.0)
-        worst_out[name] = max(worst_out.get(name, 0.0), float(np.max(np.abs(x - y) / ref)))
-
-
 @pytest.mark.parametrize("route", [False, True], ids=["rough", "bend"])
-@pytest.mark.slow
-@pytest.mark.kernel       # the plugin held to the kernel
-def test_single_steps_match_the_kernel_with_torque_vectoring(route):
-    """The torque-vectoring rear axle in the plugin: its two clutch tendons as friction rows
-    bounded every step by the torques SlipYawVectoring's law (hm_tv_law, at the driver's
-    instants after it, as the kernel's tv_instant after drive_instant) commands from the
-    step before's rear wheel spins, the yaw rate, V_x and lane keeping's steer. From the
-    kernel's state at each of 300 steps (15 instants), the driver's state and the clutch
-    commands copied from the kernel's, one plugin step lands where the kernel's lands:
-    qpos, qvel, the clutches' commands and forces, the wheels' torques, the rear axle's torque
-    and speed differences and clutch power, the clutches' work. Rounding only: 1e-12."""
+def test_the_slip_yaw_law_drives_the_clutches_in_the_plugin(route):
+    """The torque-vectoring rear axle in hemob's own run: its two clutch tendons as friction
+    rows bounded every step by the torques the slip-yaw law commands at the driver's instants
+    (held between them): over 300 steps (2 s into the rough course, or on the bend) each
+    clutch's friction force within its command, the clutches engaged on most steps, their
+    work positive."""
     sim = _tv_sim(route)
-    sim.run_rows(4500 if route else 2000, NO_ROWS)          # on the bend, or 2 s into the rough course
-    m = compile_plugin_scene(sim, steer="wheels", drive="speed")
-    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
-        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
-    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
-    K, S, O = sim._K, sim._kS, sim._kO
-    out, hem = layout("outputs"), m.sensor("hemob").adr[0]
-    kernel_out = KERNEL_OUT | KERNEL_OUT_DIFFS
-    worst, worst_out, instants, engaged = 0.0, {}, 0, 0
+    sim.run_steps(4500 if route else 2000)          # on the bend, or 2 s into the rough course
+    d, st, out = sim.data, layout("state"), layout("outputs")
+    hem = sim.model.sensor("hemob").adr[0]
+    engaged = 0
     for _ in range(300):
-        work0 = _kernel_state_into(d, sim, driver=True)
-        n0 = S[K.S_NCTRL]
-        sim.run_rows(1, NO_ROWS)                     # the kernel's step, its driver and vectoring law inside it
-        instants += S[K.S_NCTRL] != n0
-        engaged += bool(np.any(O[K.O_TV_F:K.O_TV_F + 2] != 0.0))
-        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
-        d.ctrl[a["speed"]] = sim.protocol.speed
-        mujoco.mj_step(m, d)
-        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
-            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
-        t_in = np.abs(O[K.O_DIFF_TIN:K.O_DIFF_TIN + 3])
-        scale = {"diff_dt": t_in, "diff_p": 0.5 * t_in * np.abs(O[K.O_DIFF_DW:K.O_DIFF_DW + 3])}
-        for name, (o, n) in out.items():
-            if name in kernel_out:
-                x, y = d.sensordata[hem + o:hem + o + n], O[getattr(K, kernel_out[name]):][:n]
-            elif name in DRIVER_OUT:
-                x, y = d.sensordata[hem + o:hem + o + n], S[getattr(K, DRIVER_OUT[name])]
-            else:
-                continue
-            ref = np.maximum(np.maximum(np.abs(y), scale.get(name, 0.0)), 1.0)
-            worst_out[name] = max(worst_out.get(name, 0.0), float(np.max(np.abs(x - y) / ref)))
-        _tv_worst(d, m, sim, worst_out)
-        for name, k, w in zip(WORK, WORK.values(), work0):
-            assert np.isclose(d.plugin_state[st[name][0]] - w, S[getattr(K, k)] - w, rtol=1e-12, atol=1e-9), name
-    assert instants == 15
-    assert worst < 1e-12, worst
-    assert set(kernel_out) | set(DRIVER_OUT) | {"tv_f", "tv_cmd"} <= set(worst_out)
-    assert max(worst_out.values()) < 1e-12, {k: v for k, v in worst_out.items() if v > 1e-13}
-    print(f"vectoring {'bend' if route else 'rough'}: worst qpos/qvel {worst:.2e}, outputs "
-          f"{max(worst_out.values()):.2e} ({max(worst_out, key=worst_out.get)}); clutches engaged {engaged} of 300 steps")
+        sim.run_steps(1)
+        f, cmd = d.sensordata[hem + out["tv_f"][0]:][:2], d.sensordata[hem + out["tv_cmd"][0]:][:2]
+        assert np.all(np.abs(f) <= cmd * (1 + 1e-9) + 1e-9), (f, cmd)
+        engaged += bool(np.any(f != 0.0))
     assert engaged > 100, "the clutches drive the rear wheels"
-    assert d.plugin_state[st["e_diff"][0]] > 0.0 and sd.qvel[0] > 1.0
-
-
-@pytest.mark.slow
-@pytest.mark.kernel       # the plugin held to the kernel
-def test_a_free_run_with_torque_vectoring_is_the_kernels_run():
-    """From the kernel's reset state, the plugin alone for 2400 steps (120 instants: the slip-yaw
-    law on its own measurements from rest, the clutches engaging once V_x passes 1 m/s, their
-    rows bounded by its commands) follows the kernel's run: qpos, qvel and the clutch commands
-    within the rounding 2400 steps grow (1e-12). (Not the clutches' forces: one within its
-    bound sticks, and its force is the row's reaction to the slip speed, stiff as its
-    solreffriction, 2/timeconst times the inertia it holds, ~1e3 N*m per rad/s: the run's 1e-13
-    in qvel moves it by 1e-8 N*m. The single-step test holds the forces to 1e-12.)"""
-    sim = _tv_sim()
-    m = compile_plugin_scene(sim, steer="wheels", drive="speed")
-    if sim.model.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND):
-        m.opt.disableflags |= int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
-    d, sd, a, st = mujoco.MjData(m), sim.data, _actuators(m), layout("state")
-    K, S = sim._K, sim._kS
-    d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
-    worst, worst_out, cmds = 0.0, {}, 0
-    for _ in range(2400):
-        sim.run_rows(1, NO_ROWS)
-        cmds += bool(np.any(S[K.S_TV_CMD:K.S_TV_CMD + 2] != 0.0))
-        d.ctrl[a["FL_steer"]], d.ctrl[a["FR_steer"]] = sd.ctrl[sim.a_steer[0]], sd.ctrl[sim.a_steer[1]]
-        d.ctrl[a["speed"]] = sim.protocol.speed
-        mujoco.mj_step(m, d)
-        for x, y in ((d.qpos, sd.qpos), (d.qvel, sd.qvel)):
-            worst = max(worst, float(np.max(np.abs(x - y) / np.maximum(np.abs(y), 1.0))))
-        _tv_worst(d, m, sim, worst_out, forces=False)
-    assert d.plugin_state[st["instants"][0]] == S[K.S_NCTRL] + 1 == 120
-    print(f"vectoring free run: worst qpos/qvel {worst:.2e}, outputs {max(worst_out.values()):.2e}; "
-          f"clutches commanded {cmds} of 2400 steps")
-    assert worst < 1e-12 and max(worst_out.values()) < 1e-12, (worst, worst_out)
-    assert cmds > 500 and sd.qvel[0] > 1.0
+    assert d.plugin_state[st["e_diff"][0]] > 0.0 and d.qvel[0] > 1.0
 
 
 def test_the_tv_actuators_carry_a_users_vectoring_controllers_clutch_torques():
@@ -1324,10 +808,11 @@ def test_the_instants_laws_change_no_state_in_mj_forward_and_roll_out_bit_for_bi
 
 
 def test_only_the_built_in_controllers_for_this_vehicle_run_in_the_plugin():
-    """plugin_params carries the optimized or adaptive controller (kctrl) as the kernel takes it:
+    """plugin_params carries the optimized or adaptive controller (kctrl) as the plugin takes it:
     one built for another vehicle (another final drive) or on its numpy path is not the
     compiled law, so the scene leaves u to its u_hept actuator (kctrl 0, a throttle scene
-    allowed); more candidates than the plugin holds are refused naming the controller."""
+    allowed); more candidates than the plugin holds are refused naming the controller (a
+    Simulation, the plugin's, at its construction)."""
     from hemob_mj.controllers.optimizing import OptimizingHEPTU
     from hemob_mj.plugin.scene import plugin_params, plugin_scene
     v = load_vehicle()
@@ -1342,6 +827,5 @@ def test_only_the_built_in_controllers_for_this_vehicle_run_in_the_plugin():
     for sim in (other, Simulation(v, T, "optimized", p, controller=numpy_path)):
         assert kctrl(sim) == 0
         plugin_scene(sim, maps=False)                                        # the throttle drive: u_hept's
-    many = Simulation(v, T, "optimized", p, controller=OptimizingHEPTU(v, n_candidates=par["cand"][1] + 1))
-    with pytest.raises(ValueError, match="controller"):
-        plugin_params(many, "speed")
+    with pytest.raises(ValueError, match="controller"):      # the run's own plugin scene refuses it
+        Simulation(v, T, "optimized", p, controller=OptimizingHEPTU(v, n_candidates=par["cand"][1] + 1))
