@@ -1,10 +1,13 @@
 """The built-in HE-PTU controllers' laws in C (hemob_mj/plugin/src/controllers.c) against the
 Python laws they port: the optimized controller's quasi-static choice of u among its
-candidate ratios (hemob_mj.physics.quasistatic: _qs_slip ... qs_choose) and the adaptive
-controller's estimator (controllers/adaptive.estimate_step), on random inputs from realistic
-ranges (loads 500-8000 N, mu_px 0.1-1.0, k 2-20, demands from braking to beyond traction,
-hemob's own candidate ratios). The port is op for op (-ffp-contract=off): numbers agree to
-1e-12 relative, choices, flags and branches exactly; each branch is counted."""
+candidate ratios (hemob_mj.physics.quasistatic: _qs_slip ... qs_choose), the adaptive
+controller's estimator (controllers/adaptive.estimate_step) and the control instant they
+make up (hm_ctrl_instant against the Python laws composed as the controllers' update
+composes them, _ctrl_instant), on random inputs from realistic ranges (loads 500-8000 N,
+mu_px 0.1-1.0, k 2-20, demands from braking to beyond traction, hemob's own candidate
+ratios) and on the instants of hemob's own plugin runs. The port is op for op
+(-ffp-contract=off): numbers agree to 1e-12 relative, choices, flags and branches exactly;
+each branch is counted."""
 from __future__ import annotations
 
 import ctypes
@@ -487,6 +490,134 @@ def _c_instant(K, P, S, O, maps):
     return p, g, x, s
 
 
+def _ctrl_instant(P, S, O, maps):
+    """A control instant of the optimized (terrain oracle) or adaptive (estimates) HE-PTU
+    controller, composed of the Python laws as the controllers' ``update`` composes them
+    (controllers/optimizing.py, controllers/adaptive.py), on a run's named arrays (kstate), in
+    place on S: the adaptive estimator's step (estimate_step), the wheels' mu_px and k (the
+    maps at the wheel centres, physics.terrain.sample_point; on Bekker-Wong soil the law's at
+    the wheel, an unloaded wheel's 0 read as mu_px 0.5, k 1: its weight is 1 N), the loads
+    below 1 N at 1 N, the demand's low-pass filter, the quasi-static choice among the
+    candidates (physics.quasistatic.qs_choose; u = 1 without load), u_cmd clipped to
+    [u_lock, u_max]."""
+    from hemob_mj.engine import kstate as K
+    from hemob_mj.physics.terrain import sample_point
+    kc = P[K.P_KCTRL]
+    if kc == K.KCTRL_ADAPTIVE:
+        estimate_step(S[K.S_THETA:K.S_THETA + 8], S[K.S_PCOV:K.S_PCOV + 16], S[K.S_SLIP:K.S_SLIP + 4],
+                      O[K.O_FX:K.O_FX + 4], O[K.O_RZ:K.O_RZ + 4], P[K.P_KA_LAM], P[K.P_KA_SMIN], P[K.P_KA_NOISE2])
+    wt, smp = np.empty((4, 3)), np.empty(6)
+    for i in range(4):
+        if kc == K.KCTRL_OPTIMIZED and P[K.P_SOIL] != 0.0:
+            wt[i, 1] = O[K.O_MU + i] if O[K.O_MU + i] > 0.0 else 0.5
+            wt[i, 2] = O[K.O_K + i] if O[K.O_K + i] > 0.0 else 1.0
+        elif kc == K.KCTRL_OPTIMIZED:
+            sample_point(maps, O[K.O_WPOS + 3 * i], O[K.O_WPOS + 3 * i + 1], P[K.P_TX0], P[K.P_TDX],
+                         int(P[K.P_TNX]), P[K.P_TY0], P[K.P_TDY], int(P[K.P_TNY]), smp)
+            wt[i, 1], wt[i, 2] = smp[3], smp[4]
+        else:
+            wt[i, 1], wt[i, 2] = S[K.S_THETA + 2 * i], S[K.S_THETA + 2 * i + 1]
+        rz = O[K.O_RZ + i]
+        wt[i, 0] = rz if (rz >= 1.0 or math.isnan(rz)) else 1.0
+    f = S[K.S_FDEM]
+    a = min(1.0, P[K.P_CTRL_DT] / P[K.P_QS_TAU])
+    S[K.S_DEMAND] = f if S[K.S_DSET] == 0.0 else S[K.S_DEMAND] + a * (f - S[K.S_DEMAND])
+    S[K.S_DSET] = 1.0
+    if sum(O[K.O_RZ + i] for i in range(4)) <= 0:
+        u = 1.0
+    else:
+        n = int(P[K.P_NCAND])
+        u = qs.qs_choose(wt[:, 0].copy(), wt[:, 1].copy(), wt[:, 2].copy(), P[K.P_RW:K.P_RW + 4].copy(), S[K.S_DEMAND],
+                         P[K.P_CAND:K.P_CAND + n].copy(), P[K.P_UFD], P[K.P_K], P[K.P_ULOCK], int(P[K.P_QS_ITER]),
+                         P[K.P_QS_POWER] != 0.0, P[K.P_QS_BW], P[K.P_QS_MARGIN])
+        S[K.S_ULAST] = u
+    S[K.S_UCMD] = min(max(u, P[K.P_ULOCK]), P[K.P_UMAX])
+
+
+def _both_instants(lib, K, P, S, O, maps, cover):
+    """The Python composition (_ctrl_instant, traced by ``cover``) on copies of (P, S, O,
+    maps) and hm_ctrl_instant on the same numbers: the state each leaves (S after the
+    Python's, and the C struct after the plugin's) compared. Returns the Python's S after it."""
+    maps = np.ascontiguousarray(maps, dtype=float)
+    p, g, x, s = _c_instant(K, P, S, O, maps)
+    Sk = S.copy()
+    cover(P.copy(), Sk, O.copy(), maps.copy())
+    nxt = CtrlState()
+    u = lib.hm_ctrl_instant(ctypes.byref(p), ctypes.byref(g), ctypes.byref(x), ctypes.byref(s), ctypes.byref(nxt))
+    assert u == nxt.u_cmd == Sk[K.S_UCMD] or math.isnan(Sk[K.S_UCMD]) and math.isnan(u) and math.isnan(nxt.u_cmd)
+    close([nxt.u_last], [Sk[K.S_ULAST]])                     # the same candidate (or NaN alike)
+    assert nxt.demand_set == Sk[K.S_DSET]
+    close([nxt.demand], [Sk[K.S_DEMAND]])
+    close(list(nxt.theta), Sk[K.S_THETA:K.S_THETA + 8])
+    close(list(nxt.cov), Sk[K.S_PCOV:K.S_PCOV + 16])
+    # in place (next = st) as well
+    lib.hm_ctrl_instant(ctypes.byref(p), ctypes.byref(g), ctypes.byref(x), ctypes.byref(s), ctypes.byref(s))
+    assert bytes(s) == bytes(nxt)
+    return Sk
+
+
+def test_the_control_instant_matches_on_random_states(lib):
+    """hm_ctrl_instant against the instant the Python laws compose (_ctrl_instant) on random
+    states: the oracle's mu_px, k from the maps (optimized), from the law at the wheel on
+    soil (an unloaded wheel's 0 replaced), the adaptive estimates; loads below 1 N clamped, no
+    load at all (u = 1), the demand filter's first instant and the later ones, the clip of u
+    to [u_lock, u_max]; every line of the composition run."""
+    from hemob_mj.engine import kstate
+    K = kstate
+    rng = np.random.default_rng(43)
+    cover = Lines(_ctrl_instant)
+    nx, ny = 41, 13
+    maps = np.ascontiguousarray(np.stack([rng.normal(0, 0.05, ny * nx), rng.uniform(0.1, 1.0, ny * nx),
+                                          rng.uniform(2, 20, ny * nx), rng.uniform(0.01, 0.1, ny * nx)]))
+    seen = Counter()
+    for _ in range(800):
+        P = kstate.PARAMS.zeros(len(U))
+        p = kstate.PARAMS.view(P)
+        kind = int(rng.choice([K.KCTRL_OPTIMIZED, K.KCTRL_ADAPTIVE]))
+        p.kctrl, p.soil = kind, float(rng.integers(2))
+        p.ctrl_dt, p.qs_tau = V.sim.control_period, rng.choice([0.2, 0.01])
+        p.rw, p.ufd, p.k, p.ulock = V.rolling_radius * rng.uniform(0.97, 1.03, 4), GEAR.u_fd, GEAR.K, GEAR.u_lock
+        p.umax = rng.choice([V.driveline.u_max, 1.05])               # a clip below the largest candidate
+        p.qs_iter = rng.choice([qs.QS_NEWTON, qs.ITERATIONS])
+        p.qs_power, p.qs_bw, p.qs_margin = float(rng.integers(2)), rng.choice([0.0, 1.0]), rng.choice([0.0, 0.3])
+        p.ka_lam, p.ka_smin, p.ka_noise2 = 0.995, 0.01, 2500.0
+        p.tx0, p.tdx, p.tnx, p.ty0, p.tdy, p.tny = -2.0, 0.5, nx, -3.0, 0.5, ny
+        p.ncand = len(U)
+        P[K.P_CAND:] = U
+        S, O = kstate.STATE.zeros(), kstate.OUTPUTS.zeros()
+        s, o = kstate.STATE.view(S), kstate.OUTPUTS.view(O)
+        r_z, mu, k, _ = _wheels(rng)
+        if rng.random() < 0.1:
+            r_z[:] = rng.choice([0.0, -1.0, 0.5])                    # no load at all
+        elif rng.random() < 0.2:
+            r_z[rng.integers(4)] = rng.uniform(-10, 1)               # a wheel below 1 N
+        elif rng.random() < 0.03:
+            r_z[rng.integers(4)] = math.nan                          # a non-finite load (the run then stops)
+        o.rz, o.mu, o.k = r_z, mu, k
+        if rng.random() < 0.2:
+            o.mu[rng.integers(4)], o.k[rng.integers(4)] = 0.0, 0.0    # an unloaded wheel on soil
+        o.fx = rng.uniform(-1, 1, 4) * mu * r_z
+        o.wpos = np.ravel(np.column_stack([rng.uniform(-4, 22, 4), rng.uniform(-4, 4, 4), np.zeros(4)]))
+        s.slip = rng.uniform(-0.3, 0.3, 4)
+        s.theta = np.ravel(np.column_stack([rng.uniform(0.05, 1.5, 4), rng.uniform(1, 60, 4)]))
+        s.pcov = np.tile([0.1, 0.0, 0.0, 25.0], 4)
+        s.fdem = _demand(rng, np.maximum(r_z, 1.0), mu)
+        s.dset, s.demand, s.ulast, s.ucmd = float(rng.integers(2)), rng.uniform(-5e3, 5e3), 1.0, 1.0
+        Sk = _both_instants(lib, K, P, S, O, maps, cover)
+        seen["adaptive" if kind == K.KCTRL_ADAPTIVE else ("soil oracle" if p.soil else "maps oracle")] += 1
+        seen["no load" if np.sum(r_z) <= 0 else "loaded"] += 1
+        if np.any(r_z < 1.0) and np.sum(r_z) > 0:
+            seen["a wheel clamped to 1 N"] += 1
+        if np.any(np.isnan(r_z)):
+            seen["a NaN load"] += 1
+        seen["first instant" if s.dset == 0 else "filtered"] += 1
+        u = Sk[K.S_UCMD]
+        seen["clipped at u_max" if u == p.umax and Sk[K.S_ULAST] > p.umax else "within"] += 1
+    assert set(seen) == {"adaptive", "soil oracle", "maps oracle", "no load", "loaded", "a wheel clamped to 1 N",
+                         "a NaN load", "first instant", "filtered", "clipped at u_max", "within"}, seen
+    assert not cover.missed(), cover.missed()
+
+
 def test_more_candidates_than_the_plugin_holds_are_refused(lib):
     """hm_ctrl_instant given more candidate ratios than its struct holds: u NaN (the run then
     stops), the controller's state left as it was."""
@@ -501,3 +632,66 @@ def test_more_candidates_than_the_plugin_holds_are_refused(lib):
     assert math.isnan(lib.hm_ctrl_instant(ctypes.byref(p), ctypes.byref(g), ctypes.byref(x), ctypes.byref(s),
                                           ctypes.byref(nxt)))
     assert bytes(nxt) == bytes(s)                                 # the state left as it was
+
+
+# ---------------------------------------------------------------- the instant inside a plugin run
+REAL = {"rough": {"name": "rough", "base": "soil", "length": 400.0},
+        "bekker-wong": {"name": "sand", "base": "soil", "length": 400.0,
+                        "soil": {"law": "bekker-wong", "preset": "lete-sand"}}}
+# the controller's state in plugin_state and kstate's S fields of the same quantity
+CTRL_STATE = {"theta": "S_THETA", "pcov": "S_PCOV", "demand": "S_DEMAND", "dset": "S_DSET", "ulast": "S_ULAST",
+              "ucmd": "S_UCMD"}
+
+
+@pytest.mark.parametrize("terrain", list(REAL))
+@pytest.mark.parametrize("driveline", ["optimized", "adaptive"])
+def test_the_control_instant_of_a_plugin_run_is_the_python_laws(driveline, terrain):
+    """hemob's own run of the driveline (the plugin runs its control instants itself) 2 s in,
+    then at 40 control instants: what the plugin's instant reads (plugin_state before the
+    instant's step: the slips, what the step before measured, F_x, R_z, mu_px, k and the wheel
+    centres, the controller's state; the force demand its driver computes first) handed to
+    the Python laws' composition (_ctrl_instant, the maps the plugin's: hemob_maps) gives the
+    state the plugin's instant left, bit for bit: estimates, covariances, filtered demand,
+    choice and command."""
+    import mujoco
+
+    from hemob_mj.engine import kstate as K
+    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.physics.terrain import Terrain, scenario_from_dict
+    layout = plugin.layout("state")
+
+    def get(ps, name):
+        o, n = layout[name]
+        return ps[o:o + n].copy()
+    T = Terrain(scenario_from_dict(REAL[terrain]), track=V.geometry.track)
+    sim = Simulation(V, T, driveline, Protocol("speed", 8.0))
+    assert sim.engine == "plugin" and sim.instants_compiled
+    assert sim._kP[K.P_KCTRL] == (K.KCTRL_OPTIMIZED if driveline == "optimized" else K.KCTRL_ADAPTIVE)
+    assert (sim._kP[K.P_SOIL] != 0.0) == (terrain == "bekker-wong")
+    m, d = sim.model, sim.data
+    i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, "hemob_maps")
+    maps = m.numeric_data[m.numeric_adr[i]:m.numeric_adr[i] + m.numeric_size[i]].reshape(-1, T.nx * T.ny)
+    cs = sim.control_steps
+    sim.run_steps(cs * round(2.0 / (sim.dt * cs)))          # 2 s in
+    us = set()
+    for _ in range(40):
+        assert sim.step_count % cs == 0                       # the next step opens with a control instant
+        ps0, P = d.plugin_state.copy(), sim._kP.copy()
+        sim.run_steps(1)                                      # the plugin's own instant, and its step
+        S, O = K.STATE.zeros(), K.OUTPUTS.zeros()
+        S[K.S_SLIP:K.S_SLIP + 4] = get(ps0, "slip")
+        for name, k in CTRL_STATE.items():
+            x = get(ps0, name)
+            S[getattr(K, k):getattr(K, k) + x.size] = x
+        S[K.S_FDEM] = get(d.plugin_state, "f_demand")[0]     # the instant's driver ran first
+        for name, k in (("m_fx", "O_FX"), ("m_rz", "O_RZ"), ("m_mu", "O_MU"), ("m_k", "O_K")):
+            O[getattr(K, k):getattr(K, k) + 4] = get(ps0, name)
+        O[K.O_WPOS:K.O_WPOS + 12] = np.c_[get(ps0, "m_wpos").reshape(4, 2), np.zeros(4)].ravel()
+        _ctrl_instant(P, S, O, maps)
+        for name, k in CTRL_STATE.items():
+            x = get(d.plugin_state, name)
+            assert np.array_equal(x, S[getattr(K, k):getattr(K, k) + x.size]), (name, d.time)
+        us.add(float(get(d.plugin_state, "ucmd")[0]))
+        sim.run_steps(3 * cs - 1)                             # 3 control periods between samples
+    print(driveline, terrain, "commands:", sorted(us))
+    assert len(us) > 1 and d.time > 4.0
