@@ -323,6 +323,89 @@ def _speed_sim(driveline, speed=6.0, length=60.0, base="soil", route=None, power
     return Simulation(v, T, driveline, protocol, controller=ctrl)
 
 
+def _state(ps, name):
+    o, n = layout("state")[name]
+    return ps[o:o + n].copy()
+
+
+def _drive_instant(P, ps, t, route) -> dict:
+    """A control instant of the built-in driver and lane keeping composed of the Python laws as
+    Simulation._measure composes them, from what the plugin's instant reads (``ps``: its
+    plugin_state before the step, the measurements of the step before; ``P`` the run's
+    parameters, engine/kstate): V*(t) (physics.driver.target_speed; on a route no more than its
+    planned speed at the steering's lead, physics.route.planned_speed), omega_0* = V*/r_a*^0
+    and its acceleration (driver_command), Eq. 1's force demand (force_demand), the Stanley
+    steer (controllers.lane_keeping.path_steer on ``route``'s table). Returns the driver's
+    state after it, by plugin_state's names."""
+    from hemob_mj.controllers.lane_keeping import path_steer
+    from hemob_mj.engine import kstate as K
+    from hemob_mj.physics.driver import driver_command, force_demand, target_speed
+    from hemob_mj.physics.route import planned_speed
+    v_star = target_speed(t, P[K.P_SPEED], P[K.P_RAMP], P[K.P_V0])
+    if P[K.P_ROUTE] != 0.0:
+        v_star = min(v_star, planned_speed(route, int(_state(ps, "route_idx")[0]),
+                                           _state(ps, "s_route")[0] + P[K.P_LK_A]))
+    asks = P[K.P_PROTO] == 0.0 or t < P[K.P_RAMP]          # the driver asks for an acceleration
+    w0, a_des = driver_command(v_star, _state(ps, "v_star")[0], asks, _state(ps, "m_ras")[0], P[K.P_CTRL_DT])
+    v_x = _state(ps, "m_vx")[0]
+    f_demand = force_demand(_state(ps, "m_fx"), P[K.P_MASS], a_des, v_x, _state(ps, "vx_prev")[0], P[K.P_CTRL_DT])
+    lk, (x, y) = _state(ps, "lk_idx"), _state(ps, "m_xy")
+    steer = path_steer(route, lk, x, y, _state(ps, "m_yaw")[0], v_x, _state(ps, "m_yaw_rate")[0], P[K.P_LK_A],
+                       P[K.P_LK_MAX], P[K.P_LK_KE], P[K.P_LK_KR], P[K.P_LK_VS])
+    return {"w0_cmd": w0, "v_star": v_star, "f_demand": f_demand, "vx_prev": v_x, "steer_cmd": steer,
+            "lk_idx": lk[0], "instants": _state(ps, "instants")[0] + 1.0}
+
+
+@pytest.mark.parametrize("driveline,route,proto,warm", [
+    ("conventional", False, "speed", 400), ("non-optimized", False, "speed", 400), ("conventional", True, "speed", 4500),
+    ("conventional", False, "power", 400), ("non-optimized", False, "power", 2900)])
+def test_the_drivers_instants_in_a_plugin_run_are_the_python_laws(driveline, route, proto, warm):
+    """Protocol("speed") and Protocol("power"), the plugin running its driver and lane
+    keeping at its control instants: over 300 steps of hemob's own run (15 instants, V*
+    still ramping), at each instant the driver's state it leaves (omega_0*, V*, the force
+    demand, V_x kept, the Stanley steer and its segment, the instants' count) is the Python
+    laws' (_drive_instant) on what it read, bit for bit, and held between instants. The
+    driver at work: V* ramping (on a route, a bend: capped ahead of it by its planned speed,
+    the arc length growing, steering into it), the governor driving, lane keeping steering;
+    the power protocol's launch within P* (0.05*P_max: the cap binds), and across the ramp's
+    end (3 s, at step 3000) the power mode's torque at P* (0.5*P_max)."""
+    V = 8.0 if route else 6.0
+    sim = _speed_sim(driveline, V, route=_bend() if route else None)
+    p_cmd = (0.05 if warm < 2000 else 0.5) * sim.v.power_unit.power_max     # the launch's cap binding
+    if proto == "power":
+        sim = _speed_sim(driveline, V, power=p_cmd)
+    assert sim.engine == "plugin" and sim.instants_compiled and sim.route.default != route
+    sim.run_steps(warm)
+    d, P, table = sim.data, sim._kP.copy(), np.ascontiguousarray(sim.route.table)
+    out, hem = layout("outputs"), sim.model.sensor("hemob").adr[0]
+    g = lambda k: d.sensordata[hem + out[k][0]]              # noqa: E731
+    instants, capped, ramp_steps = 0, 0, 0
+    for _ in range(300):
+        instant = sim.step_count % sim.control_steps == 0
+        ps0, t = d.plugin_state.copy(), d.time
+        ramp_steps += t < sim.v.power_unit.ramp_time
+        sim.run_steps(1)
+        want = _drive_instant(P, ps0, t, table) if instant else {k: _state(ps0, k)[0] for k in
+                                                                 ("w0_cmd", "v_star", "f_demand", "steer_cmd")}
+        for k, x in want.items():
+            assert _state(d.plugin_state, k)[0] == x, (k, t, _state(d.plugin_state, k)[0], x)
+        instants += instant
+        capped += instant and want["v_star"] < V
+    assert instants == 15
+    v_star = _state(d.plugin_state, "v_star")[0]
+    if proto == "power" and warm > 2000:
+        assert v_star == V and 0 < ramp_steps < 300 and np.isclose(g("t_in") * g("omega0"), p_cmd, rtol=1e-9)
+    else:
+        assert 0.0 < v_star < V and capped == instants
+        if proto == "power":           # the governor's torque held at P*
+            assert ramp_steps == 300 and np.isclose(g("t_in") * g("omega0"), p_cmd, rtol=1e-9)
+    assert g("t_in") > 0.0 and _state(d.plugin_state, "steer_cmd")[0] != 0.0
+    assert d.qvel[0] > 0.5, "the run is under way"
+    if route:
+        s_route, idx, steer = (_state(d.plugin_state, k)[0] for k in ("s_route", "route_idx", "steer_cmd"))
+        assert s_route > 10.0 and idx > 0 and steer > 0.05, (s_route, steer)
+
+
 @pytest.mark.parametrize("base", ["asphalt", "soil"])
 def test_the_speed_actuator_holds_its_speed_as_hemobs_own_run(base):
     """MuJoCo alone, from rest at the speed actuator's V = 8 m/s: the driver ramps V* over the
@@ -651,21 +734,45 @@ def _tv_sim(route=False, speed=8.0):
 
 @pytest.mark.parametrize("route", [False, True], ids=["rough", "bend"])
 def test_the_slip_yaw_law_drives_the_clutches_in_the_plugin(route):
-    """The torque-vectoring rear axle in hemob's own run: its two clutch tendons as friction
-    rows bounded every step by the torques the slip-yaw law commands at the driver's instants
-    (held between them): over 300 steps (2 s into the rough course, or on the bend) each
-    clutch's friction force within its command, the clutches engaged on most steps, their
-    work positive."""
+    """The torque-vectoring rear axle in hemob's own run: at each of the driver's instants the
+    clutch commands (plugin_state's tv_cmd) are SlipYawVectoring.update's (the Python law) on
+    what the instant read (the rear wheels' spins and the yaw rate the step before measured,
+    the V_x and steer of the driver's instant before it) clipped to [0, capacity] as
+    Simulation._apply_vectoring clips them, bit for bit, and held between instants; the two
+    clutch tendons' friction rows bounded every step by them. Over 300 steps (15 instants, 2 s
+    into the rough course, or on the bend): each clutch's friction force within its command,
+    the clutches engaged on most steps, their work positive."""
+    from types import SimpleNamespace
+
+    from hemob_mj.controllers.vectoring import SlipYawVectoring
     sim = _tv_sim(route)
     sim.run_steps(4500 if route else 2000)          # on the bend, or 2 s into the rough course
     d, st, out = sim.data, layout("state"), layout("outputs")
     hem = sim.model.sensor("hemob").adr[0]
-    engaged = 0
+    law, cap = SlipYawVectoring(sim.v), sim.layout.vectoring_capacity
+
+    def get(ps, name):
+        o, n = st[name]
+        return ps[o:o + n].copy()
+    engaged, instants = 0, 0
     for _ in range(300):
+        instant = sim.step_count % sim.control_steps == 0
+        ps0 = d.plugin_state.copy()
         sim.run_steps(1)
+        cmd_state = get(d.plugin_state, "tv_cmd")
+        if instant:
+            instants += 1
+            m = SimpleNamespace(omega=get(ps0, "m_omega"), v_x=get(d.plugin_state, "vx_prev")[0],
+                                yaw_rate=get(ps0, "m_yaw_rate")[0])
+            t_l, t_r = law.update(m, get(d.plugin_state, "steer_cmd")[0])
+            assert list(cmd_state) == [min(max(t_l, 0.0), cap), min(max(t_r, 0.0), cap)], (d.time, cmd_state)
+        else:
+            assert np.array_equal(cmd_state, get(ps0, "tv_cmd"))
         f, cmd = d.sensordata[hem + out["tv_f"][0]:][:2], d.sensordata[hem + out["tv_cmd"][0]:][:2]
+        assert np.array_equal(cmd, cmd_state)
         assert np.all(np.abs(f) <= cmd * (1 + 1e-9) + 1e-9), (f, cmd)
         engaged += bool(np.any(f != 0.0))
+    assert instants == 15
     assert engaged > 100, "the clutches drive the rear wheels"
     assert d.plugin_state[st["e_diff"][0]] > 0.0 and d.qvel[0] > 1.0
 
