@@ -1,11 +1,13 @@
 """The built-in HE-PTU controllers' laws in C (hemob_mj/plugin/src/controllers.c) against the
-compiled Python laws they port: the optimized controller's quasi-static choice of u among its
+Python laws they port: the optimized controller's quasi-static choice of u among its
 candidate ratios (hemob_mj.physics.quasistatic: _qs_slip ... qs_choose), the adaptive
-controller's estimator (controllers/adaptive.estimate_step, the kernel's ka_estimate) and the
-kernel's control instant (engine/kernel.ctrl_instant), on random inputs from realistic ranges
-(loads 500-8000 N, mu_px 0.1-1.0, k 2-20, demands from braking to beyond traction, hemob's own
-candidate ratios) and on states of real kernel runs. The port is op for op (-ffp-contract=off):
-numbers agree to 1e-12 relative, choices, flags and branches exactly; each branch is counted."""
+controller's estimator (controllers/adaptive.estimate_step) and the control instant they
+make up (hm_ctrl_instant against the Python laws composed as the controllers' update
+composes them, _ctrl_instant), on random inputs from realistic ranges (loads 500-8000 N,
+mu_px 0.1-1.0, k 2-20, demands from braking to beyond traction, hemob's own candidate
+ratios) and on the instants of hemob's own plugin runs. The port is op for op
+(-ffp-contract=off): numbers agree to 1e-12 relative, choices, flags and branches exactly;
+each branch is counted."""
 from __future__ import annotations
 
 import ctypes
@@ -468,13 +470,9 @@ def test_the_estimator_matches(lib):
 
 
 # ---------------------------------------------------------------- the control instant
-def _kernel():
-    from hemob_mj.engine import kernel as K
-    return K
-
-
 def _c_instant(K, P, S, O, maps):
-    """The kernel's P, S, O and maps as hm_ctrl_instant's structs (the same numbers)."""
+    """A run's named arrays (engine/kstate: P, S, O) and maps as hm_ctrl_instant's structs (the
+    same numbers)."""
     n = int(P[K.P_NCAND])
     p = CtrlParams(kind=P[K.P_KCTRL], soil=P[K.P_SOIL], ctrl_dt=P[K.P_CTRL_DT], qs_tau=P[K.P_QS_TAU],
                    r_w=(D * 4)(*P[K.P_RW:K.P_RW + 4]), u_fd=P[K.P_UFD], K=P[K.P_K], u_lock=P[K.P_ULOCK],
@@ -492,18 +490,58 @@ def _c_instant(K, P, S, O, maps):
     return p, g, x, s
 
 
-def _both_instants(lib, K, P, S, O, maps, cover=None):
-    """kernel.ctrl_instant on copies of (P, S, O, maps) and hm_ctrl_instant on the same numbers:
-    the state each leaves (S after the kernel's, and the C struct after the plugin's) compared.
-    Returns the kernel's S after it."""
+def _ctrl_instant(P, S, O, maps):
+    """A control instant of the optimized (terrain oracle) or adaptive (estimates) HE-PTU
+    controller, composed of the Python laws as the controllers' ``update`` composes them
+    (controllers/optimizing.py, controllers/adaptive.py), on a run's named arrays (kstate), in
+    place on S: the adaptive estimator's step (estimate_step), the wheels' mu_px and k (the
+    maps at the wheel centres, physics.terrain.sample_point; on Bekker-Wong soil the law's at
+    the wheel, an unloaded wheel's 0 read as mu_px 0.5, k 1: its weight is 1 N), the loads
+    below 1 N at 1 N, the demand's low-pass filter, the quasi-static choice among the
+    candidates (physics.quasistatic.qs_choose; u = 1 without load), u_cmd clipped to
+    [u_lock, u_max]."""
+    from hemob_mj.engine import kstate as K
+    from hemob_mj.physics.terrain import sample_point
+    kc = P[K.P_KCTRL]
+    if kc == K.KCTRL_ADAPTIVE:
+        estimate_step(S[K.S_THETA:K.S_THETA + 8], S[K.S_PCOV:K.S_PCOV + 16], S[K.S_SLIP:K.S_SLIP + 4],
+                      O[K.O_FX:K.O_FX + 4], O[K.O_RZ:K.O_RZ + 4], P[K.P_KA_LAM], P[K.P_KA_SMIN], P[K.P_KA_NOISE2])
+    wt, smp = np.empty((4, 3)), np.empty(6)
+    for i in range(4):
+        if kc == K.KCTRL_OPTIMIZED and P[K.P_SOIL] != 0.0:
+            wt[i, 1] = O[K.O_MU + i] if O[K.O_MU + i] > 0.0 else 0.5
+            wt[i, 2] = O[K.O_K + i] if O[K.O_K + i] > 0.0 else 1.0
+        elif kc == K.KCTRL_OPTIMIZED:
+            sample_point(maps, O[K.O_WPOS + 3 * i], O[K.O_WPOS + 3 * i + 1], P[K.P_TX0], P[K.P_TDX],
+                         int(P[K.P_TNX]), P[K.P_TY0], P[K.P_TDY], int(P[K.P_TNY]), smp)
+            wt[i, 1], wt[i, 2] = smp[3], smp[4]
+        else:
+            wt[i, 1], wt[i, 2] = S[K.S_THETA + 2 * i], S[K.S_THETA + 2 * i + 1]
+        rz = O[K.O_RZ + i]
+        wt[i, 0] = rz if (rz >= 1.0 or math.isnan(rz)) else 1.0
+    f = S[K.S_FDEM]
+    a = min(1.0, P[K.P_CTRL_DT] / P[K.P_QS_TAU])
+    S[K.S_DEMAND] = f if S[K.S_DSET] == 0.0 else S[K.S_DEMAND] + a * (f - S[K.S_DEMAND])
+    S[K.S_DSET] = 1.0
+    if sum(O[K.O_RZ + i] for i in range(4)) <= 0:
+        u = 1.0
+    else:
+        n = int(P[K.P_NCAND])
+        u = qs.qs_choose(wt[:, 0].copy(), wt[:, 1].copy(), wt[:, 2].copy(), P[K.P_RW:K.P_RW + 4].copy(), S[K.S_DEMAND],
+                         P[K.P_CAND:K.P_CAND + n].copy(), P[K.P_UFD], P[K.P_K], P[K.P_ULOCK], int(P[K.P_QS_ITER]),
+                         P[K.P_QS_POWER] != 0.0, P[K.P_QS_BW], P[K.P_QS_MARGIN])
+        S[K.S_ULAST] = u
+    S[K.S_UCMD] = min(max(u, P[K.P_ULOCK]), P[K.P_UMAX])
+
+
+def _both_instants(lib, K, P, S, O, maps, cover):
+    """The Python composition (_ctrl_instant, traced by ``cover``) on copies of (P, S, O,
+    maps) and hm_ctrl_instant on the same numbers: the state each leaves (S after the
+    Python's, and the C struct after the plugin's) compared. Returns the Python's S after it."""
     maps = np.ascontiguousarray(maps, dtype=float)
     p, g, x, s = _c_instant(K, P, S, O, maps)
     Sk = S.copy()
-    K.ctrl_instant(P.copy(), Sk, O.copy(), maps.copy(), np.empty((4, 3)), np.empty(6))
-    if cover is not None:                                    # its Python source, on the same state
-        Sp = S.copy()
-        cover(P.copy(), Sp, O.copy(), maps.copy(), np.empty((4, 3)), np.empty(6))
-        assert np.array_equal(Sp, Sk, equal_nan=True)
+    cover(P.copy(), Sk, O.copy(), maps.copy())
     nxt = CtrlState()
     u = lib.hm_ctrl_instant(ctypes.byref(p), ctypes.byref(g), ctypes.byref(x), ctypes.byref(s), ctypes.byref(nxt))
     assert u == nxt.u_cmd == Sk[K.S_UCMD] or math.isnan(Sk[K.S_UCMD]) and math.isnan(u) and math.isnan(nxt.u_cmd)
@@ -518,16 +556,16 @@ def _both_instants(lib, K, P, S, O, maps, cover=None):
     return Sk
 
 
-@pytest.mark.kernel       # the C instant held to the kernel's ctrl_instant
 def test_the_control_instant_matches_on_random_states(lib):
-    """ctrl_instant's own arithmetic on random states: the oracle's mu_px, k from the maps
-    (optimized), from the law at the wheel on soil (an unloaded wheel's 0 replaced), the
-    adaptive estimates; loads below 1 N clamped, no load at all (u = 1), the demand filter's
-    first instant and the later ones, the clip of u to [u_lock, u_max]."""
-    K = _kernel()
+    """hm_ctrl_instant against the instant the Python laws compose (_ctrl_instant) on random
+    states: the oracle's mu_px, k from the maps (optimized), from the law at the wheel on
+    soil (an unloaded wheel's 0 replaced), the adaptive estimates; loads below 1 N clamped, no
+    load at all (u = 1), the demand filter's first instant and the later ones, the clip of u
+    to [u_lock, u_max]; every line of the composition run."""
     from hemob_mj.engine import kstate
+    K = kstate
     rng = np.random.default_rng(43)
-    cover = Lines(K.ctrl_instant)
+    cover = Lines(_ctrl_instant)
     nx, ny = 41, 13
     maps = np.ascontiguousarray(np.stack([rng.normal(0, 0.05, ny * nx), rng.uniform(0.1, 1.0, ny * nx),
                                           rng.uniform(2, 20, ny * nx), rng.uniform(0.01, 0.1, ny * nx)]))
@@ -581,8 +619,10 @@ def test_the_control_instant_matches_on_random_states(lib):
 
 
 def test_more_candidates_than_the_plugin_holds_are_refused(lib):
-    K = _kernel()
+    """hm_ctrl_instant given more candidate ratios than its struct holds: u NaN (the run then
+    stops), the controller's state left as it was."""
     from hemob_mj.engine import kstate
+    K = kstate
     P = kstate.PARAMS.zeros(len(U))
     P[K.P_NCAND], P[K.P_KCTRL] = len(U), K.KCTRL_ADAPTIVE
     p, g, x, s = _c_instant(K, P, kstate.STATE.zeros(), kstate.OUTPUTS.zeros(), np.zeros((4, 4)))
@@ -594,49 +634,64 @@ def test_more_candidates_than_the_plugin_holds_are_refused(lib):
     assert bytes(nxt) == bytes(s)                                 # the state left as it was
 
 
-# ---------------------------------------------------------------- states of real kernel runs
+# ---------------------------------------------------------------- the instant inside a plugin run
 REAL = {"rough": {"name": "rough", "base": "soil", "length": 400.0},
         "bekker-wong": {"name": "sand", "base": "soil", "length": 400.0,
                         "soil": {"law": "bekker-wong", "preset": "lete-sand"}}}
+# the controller's state in plugin_state and kstate's S fields of the same quantity
+CTRL_STATE = {"theta": "S_THETA", "pcov": "S_PCOV", "demand": "S_DEMAND", "dset": "S_DSET", "ulast": "S_ULAST",
+              "ucmd": "S_UCMD"}
 
 
 @pytest.mark.parametrize("terrain", list(REAL))
 @pytest.mark.parametrize("driveline", ["optimized", "adaptive"])
-@pytest.mark.kernel       # the kernel's runs, their states fed to both instants
-def test_the_control_instant_matches_the_kernels_on_real_runs(lib, driveline, terrain):
-    """A kernel run of the driveline (the kernel runs its control instants itself) 2 s in, then
-    at 40 control instants: the kernel's P, S, O and maps before the instant (with the force
-    demand its driver computes first) fed to ctrl_instant and to hm_ctrl_instant give the same
-    state, and the state the kernel's own instant left (so these are the very inputs it had)."""
+def test_the_control_instant_of_a_plugin_run_is_the_python_laws(driveline, terrain):
+    """hemob's own run of the driveline (the plugin runs its control instants itself) 2 s in,
+    then at 40 control instants: what the plugin's instant reads (plugin_state before the
+    instant's step: the slips, what the step before measured, F_x, R_z, mu_px, k and the wheel
+    centres, the controller's state; the force demand its driver computes first) handed to
+    the Python laws' composition (_ctrl_instant, the maps the plugin's: hemob_maps) gives the
+    state the plugin's instant left, bit for bit: estimates, covariances, filtered demand,
+    choice and command."""
+    import mujoco
+
+    from hemob_mj.engine import kstate as K
     from hemob_mj.engine.sim import Protocol, Simulation
     from hemob_mj.physics.terrain import Terrain, scenario_from_dict
+    layout = plugin.layout("state")
+
+    def get(ps, name):
+        o, n = layout[name]
+        return ps[o:o + n].copy()
     T = Terrain(scenario_from_dict(REAL[terrain]), track=V.geometry.track)
     sim = Simulation(V, T, driveline, Protocol("speed", 8.0))
-    assert sim.kernel_drives
-    K = sim._K
+    assert sim.engine == "plugin" and sim.instants_compiled
     assert sim._kP[K.P_KCTRL] == (K.KCTRL_OPTIMIZED if driveline == "optimized" else K.KCTRL_ADAPTIVE)
     assert (sim._kP[K.P_SOIL] != 0.0) == (terrain == "bekker-wong")
+    m, d = sim.model, sim.data
+    i = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_NUMERIC, "hemob_maps")
+    maps = m.numeric_data[m.numeric_adr[i]:m.numeric_adr[i] + m.numeric_size[i]].reshape(-1, T.nx * T.ny)
     cs = sim.control_steps
-    sim.begin_rows(None, math.inf, False, 0)
-    buf = np.empty((4096, sim.row_cols["width"]))
-
-    def to(step):
-        while sim.step_count < step:
-            _, stopped, err = sim.run_rows(step - sim.step_count, buf)
-            assert err is None and not stopped
-    to(cs * round(2.0 / (sim.dt * cs)))                          # 2 s in
+    sim.run_steps(cs * round(2.0 / (sim.dt * cs)))          # 2 s in
     us = set()
     for _ in range(40):
-        assert sim.step_count % cs == 0                         # the next step opens with a control instant
-        P, S, O, maps = sim._kP.copy(), sim._kS.copy(), sim._kO.copy(), sim._kmaps.copy()
-        to(sim.step_count + cs)                                  # the kernel's own instant, then its steps
-        # the instant's driver ran first (kernel.drive_instant): its force demand is the input
-        S[K.S_FDEM] = sim._kS[K.S_FDEM]
-        Sk = _both_instants(lib, K, P, S, O, maps)
-        for f in ("S_UCMD", "S_ULAST", "S_DEMAND", "S_DSET"):
-            assert sim._kS[getattr(K, f)] == Sk[getattr(K, f)], f
-        assert np.array_equal(sim._kS[K.S_THETA:K.S_THETA + 24], Sk[K.S_THETA:K.S_THETA + 24])
-        us.add(float(Sk[K.S_UCMD]))
-        to(sim.step_count + 2 * cs)                              # 3 control periods between samples
+        assert sim.step_count % cs == 0                       # the next step opens with a control instant
+        ps0, P = d.plugin_state.copy(), sim._kP.copy()
+        sim.run_steps(1)                                      # the plugin's own instant, and its step
+        S, O = K.STATE.zeros(), K.OUTPUTS.zeros()
+        S[K.S_SLIP:K.S_SLIP + 4] = get(ps0, "slip")
+        for name, k in CTRL_STATE.items():
+            x = get(ps0, name)
+            S[getattr(K, k):getattr(K, k) + x.size] = x
+        S[K.S_FDEM] = get(d.plugin_state, "f_demand")[0]     # the instant's driver ran first
+        for name, k in (("m_fx", "O_FX"), ("m_rz", "O_RZ"), ("m_mu", "O_MU"), ("m_k", "O_K")):
+            O[getattr(K, k):getattr(K, k) + 4] = get(ps0, name)
+        O[K.O_WPOS:K.O_WPOS + 12] = np.c_[get(ps0, "m_wpos").reshape(4, 2), np.zeros(4)].ravel()
+        _ctrl_instant(P, S, O, maps)
+        for name, k in CTRL_STATE.items():
+            x = get(d.plugin_state, name)
+            assert np.array_equal(x, S[getattr(K, k):getattr(K, k) + x.size]), (name, d.time)
+        us.add(float(get(d.plugin_state, "ucmd")[0]))
+        sim.run_steps(3 * cs - 1)                             # 3 control periods between samples
     print(driveline, terrain, "commands:", sorted(us))
-    assert sim.data.time > 4.0
+    assert len(us) > 1 and d.time > 4.0
