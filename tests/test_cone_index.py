@@ -2,7 +2,7 @@
 plugin: the C law against the numpy oracle (tests/cone_oracle.py) through ctypes, its limit
 Eq. 15 as Bn grows, steady runs on level and graded uniform soil against Brixius's closed forms
 (net traction at the logged slip and load, motion resistance at zero drive), the power balance,
-the keys' bad input and the kernel's refusal."""
+and the keys' bad input."""
 from __future__ import annotations
 
 import ctypes
@@ -230,7 +230,7 @@ def test_the_same_run_is_the_same_bit_for_bit():
     assert np.array_equal(ra.history["w_f_x"], rb.history["w_f_x"]) and ra.summary["bn"] == rb.summary["bn"]
 
 
-# ---------------------------------------------------------------- bad input, the kernel
+# ---------------------------------------------------------------- bad input
 @pytest.mark.parametrize("body,key", [
     ('[soil]\nlaw = "cone-index"\nci = -5.0\n', "soil.ci"),
     ('[soil]\nlaw = "cone-index"\nci = 0.0\n', "soil.ci"),
@@ -273,34 +273,6 @@ def test_a_class_sets_a_cone_index_soil_and_refuses_bekker_keys_beside_it():
                    "terrain.classes.map.3.", None, "")
 
 
-def test_the_kernel_refuses_a_cone_index_soil_in_one_line(tmp_path, capsys, monkeypatch):
-    f = tmp_path / "c.toml"
-    f.write_text('name = "c"\nroughness = false\nvariation = false\n[soil]\nlaw = "cone-index"\nci = 500.0\n')
-    args = ["simulate", "--quiet", "--driveline", "conventional", "--terrain", str(f), "--duration", "1"]
-    rc = main([*args, "--engine", "kernel", "--out", str(tmp_path / "k")])
-    err = capsys.readouterr().err.strip()
-    assert rc == 2 and err.startswith("--engine kernel:") and "cone-index" in err and len(err.splitlines()) == 1
-    assert not (tmp_path / "k" / "summary.json").exists()
-    monkeypatch.setenv("HEMOB_REFERENCE", "1")          # auto, where only the kernel could run it
-    rc = main([*args, "--out", str(tmp_path / "r")])
-    err = capsys.readouterr().err.strip()
-    assert rc == 2 and "cone-index" in err and len(err.splitlines()) == 1, err
-
-
-@pytest.mark.kernel       # the kernel's own refusal at its first step
-def test_the_kernels_own_simulation_and_environment_refuse_a_cone_index_soil():
-    """From Python, the kernel's Simulation and HeptuEnv(engine="kernel") refuse the law they do
-    not carry with a ValueError naming soil.law (a new user's run died of a ZeroDivisionError in
-    the kernel's first step); the plugin's subclass runs it."""
-    from hemob_mj.engine.sim import Simulation
-    sc = scenario_from_dict(flat("soil", soil={"law": "cone-index", "ci": 500.0}))
-    T = Terrain(sc, track=V.geometry.track)
-    sim = Simulation(V, T, "conventional", Protocol("speed", 6.0))     # (hemob model builds a scene from it)
-    with pytest.raises(ValueError, match="^soil.law: the cone-index law runs on the engine plugin only"):
-        sim.run_steps(20)
-    assert make_simulation("auto", V, T, "conventional", Protocol("speed", 6.0)).engine == "plugin"
-
-
 @pytest.mark.parametrize("h,ok", [(None, True), (0.12, True), (0.0, False), (-0.1, False), (0.47, False)])
 def test_the_section_height_defaults_to_tire_less_rim_radius_and_is_checked(tmp_path, h, ok):
     from hemob_mj.inputs.vehicle import VehicleError, load_vehicle as lv
@@ -341,9 +313,9 @@ def test_the_summarys_bn_is_each_wheels_load_weighted_mean_over_its_steps_on_the
 
 
 def test_hemob_model_writes_a_cone_index_scene_that_mujoco_alone_drives_on_the_law(tmp_path):
-    """hemob model on a cone-index course (it builds the scene from a kernel Simulation that never
-    steps): the scene, loaded and stepped by MuJoCo alone, drives, and its wheels run the law
-    (the plugin's Bn output near the static wheel's: CI 500 kPa, Bn 18.0 from the docs' table)."""
+    """hemob model on a cone-index course (it builds the scene from a Simulation that never steps):
+    the scene, loaded and stepped by MuJoCo alone, drives, and its wheels run the law (the plugin's
+    Bn output near the static wheel's: CI 500 kPa, Bn 18.0 from the docs' table)."""
     import mujoco
     f = tmp_path / "c.toml"
     f.write_text('name = "c"\nroughness = false\nvariation = false\nlength = 100.0\n'

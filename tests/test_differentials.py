@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 
 from hemob_mj.engine.runner import make_simulation, run
-from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.engine.sim import Protocol
 from hemob_mj.inputs.vehicle import load_vehicle, replace
 from hemob_mj.physics.terrain import Terrain, scenario_from_dict
 
@@ -306,20 +306,32 @@ def test_full_body_climbs_where_the_quasi_static_limit_says(driveline, where, cl
     assert (dx > 1.5) == climbs, (driveline, grade, dx)
 
 
-@pytest.mark.kernel     # the kernel's compiled slip-yaw law held to its Python path
-def test_the_kernels_vectoring_law_is_the_python_one():
-    # SlipYawVectoring runs in the kernel (its runs_in_kernel); compiled=False runs its update
-    # in Python at each control instant: the same clutch torques, the same run
+def test_the_plugins_vectoring_law_is_the_python_one():
+    # SlipYawVectoring runs in the plugin (its runs_in_kernel: the C law at the control
+    # instants); the same law undeclared is a user's controller, whose Python update the plugin
+    # calls at each control instant: the same clutch torques, the same run
+    from hemob_mj.controllers.vectoring import SlipYawVectoring
+
+    class PythonSlipYaw(SlipYawVectoring):
+        runs_in_kernel = None
+        calls = 0
+
+        def update(self, m, steer):
+            self.calls += 1
+            return super().update(m, steer)
+
     v = load_vehicle()
     T = Terrain(scenario_from_dict(SPLIT), track=v.geometry.track)
     p = Protocol("speed", 6.0)
     out = []
-    for compiled in (True, False):
-        sim = Simulation(v, T, "vectoring", p, compiled=compiled)
-        assert sim.kernel_drives == compiled
+    py = PythonSlipYaw(v)
+    for tv in (None, py):
+        sim = make_simulation("auto", v, T, "vectoring", p, vectoring=tv)
+        assert sim.engine == "plugin" and sim.instants_compiled == (tv is None)
         res = run(v, T, "vectoring", p, 4.0, sim=sim)
         out.append(res.history)
     a, b = out
+    assert py.calls == pytest.approx(4.0 / v.sim.control_period, abs=2)   # the Python law ran
     assert np.abs(a["diff_torque_delta"][:, 2]).max() > 10.0           # the law is at work
     for key in ("w_torque", "w_omega", "x", "diff_power_loss"):
         assert np.array_equal(a[key], b[key]), key                      # bit for bit
