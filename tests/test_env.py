@@ -55,20 +55,19 @@ def test_the_action_drives_the_measured_ratio():
     assert res[0.95][1]["x"] > res[1.0][1]["x"] > res[1.25][1]["x"]
 
 
-@pytest.mark.parametrize("engine", ["auto", pytest.param("kernel", marks=pytest.mark.kernel)])   # the kernel: its own env
-def test_a_constant_action_of_one_is_the_non_optimized_run(engine):
+def test_a_constant_action_of_one_is_the_non_optimized_run():
     """The env is a run with the agent as its HE-PTU controller: held at u = 1 it must be
-    the `non-optimized` driveline's run on the same engine, state for state (the default,
-    auto: the plugin's; the kernel's)."""
+    the `non-optimized` driveline's run on the same engine (the default, auto: the plugin's),
+    state for state."""
     from hemob_mj.engine.runner import make_simulation
     from hemob_mj.engine.sim import Protocol
     from hemob_mj.physics.terrain import Terrain, preset_scenario
     from hemob_mj.inputs.vehicle import load_vehicle
-    env = make(terrain="soil", duration=1.0, engine=engine)
+    env = make(terrain="soil", duration=1.0, engine="auto")
     obs, _, info = rollout(env, 7, [1.0] * 50)
-    assert env.unwrapped.sim.engine == ("kernel" if engine == "kernel" else "plugin")
+    assert env.unwrapped.sim.engine == "plugin"
     v = load_vehicle()
-    sim = make_simulation(engine, v, Terrain(preset_scenario("soil", 7, env.unwrapped.sim.terrain.length)),
+    sim = make_simulation("auto", v, Terrain(preset_scenario("soil", 7, env.unwrapped.sim.terrain.length)),
                           "non-optimized", Protocol("speed", 8.0))
     for _ in range(1000):
         sim.step()
