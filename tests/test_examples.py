@@ -46,7 +46,6 @@ def test_the_slip_equalizer_loads_as_a_plugin():
     assert ctrl.uses_terrain is False
 
 
-@pytest.mark.kernel         # scripts/benchmark.py times the kernel's blocks beside the run loops
 def test_the_benchmark_script_runs_and_prints_every_ratio(tmp_path):
     """scripts/benchmark.py, shortened (no timing is asserted): it runs every case, pinned to
     one CPU too, and prints the floors and each driveline's ratios and real-time factor."""
@@ -64,7 +63,6 @@ def test_the_benchmark_script_runs_and_prints_every_ratio(tmp_path):
     assert list(tmp_path.iterdir()) == []               # writes nothing where it runs
 
 
-@pytest.mark.kernel         # the benchmark's kernel rows
 def test_the_benchmark_takes_the_composed_drivelines(tmp_path):
     """scripts/benchmark.py --drivelines with the new differentials (shortened, no timing
     asserted): a row for each, and the run loop's per-step and once-a-run costs apart."""
@@ -85,7 +83,6 @@ def test_the_benchmark_takes_the_composed_drivelines(tmp_path):
     assert list(tmp_path.iterdir()) == []
 
 
-@pytest.mark.kernel         # the terrain suite times the kernel's Simulation
 def test_the_benchmarks_terrain_suite_prints_every_case_as_a_ratio(tmp_path):
     """scripts/benchmark.py --terrain-suite, shortened (no timing is asserted): every driveline
     on every terrain of the suite, as µs/step and ×flat, writing nothing where it runs."""
