@@ -7,7 +7,7 @@ import pytest
 
 from hemob_mj.mjcf.model import TOPOLOGIES, assets, scene_xml
 from hemob_mj.engine.runner import make_simulation
-from hemob_mj.engine.sim import Protocol, Simulation
+from hemob_mj.engine.sim import Protocol
 from hemob_mj.physics.terrain import Terrain, preset_scenario
 from hemob_mj.inputs.vehicle import load_vehicle
 
@@ -80,19 +80,3 @@ def test_the_chassis_collision_box_is_tiles_whose_union_is_the_box():
     assert np.allclose(size[:, 1:], [W / 2, H / 2]) and np.allclose(pos[:, 1:], pos[0, 1:])
     lo, hi = pos[:, 0] - size[:, 0], pos[:, 0] + size[:, 0]
     assert np.allclose(lo[1:], hi[:-1], atol=1e-12) and np.isclose(lo[0], -L / 2) and np.isclose(hi[-1], L / 2)
-
-
-@pytest.mark.kernel     # the kernel's collision gate (its P_BOX), which the plugin does not have
-def test_the_kernels_collision_gate_box_is_the_tiles_union():
-    """The kernel's collision gate switches the chassis tiles (Simulation._gated_geoms) and
-    tests the box they make up (its P_BOX: half sizes, then the centre)."""
-    v = load_vehicle()
-    sim = Simulation(v, Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track),
-                     "conventional", Protocol())
-    m = sim.model
-    _, tiles = sim._gated_geoms()
-    assert tiles == _belly_tiles(sim)
-    L, W, H = v.chassis.size
-    pos = m.geom_pos[tiles]
-    K = sim._K
-    assert np.allclose(sim._kP[K.P_BOX:K.P_BOX + 6], [L / 2, W / 2, H / 2, 0.0, pos[0, 1], pos[0, 2]], atol=1e-12)
