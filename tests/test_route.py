@@ -30,7 +30,7 @@ def _scenario(route, **kw):
 
 
 def _run(route, speed, duration, tmp_path=None, driveline="conventional", engine="auto", **kw):
-    """The run on ``engine``: the product's default (the engine plugin), or the kernel."""
+    """The run on ``engine``: the product's default (the engine plugin)."""
     T = Terrain(_scenario(route), track=V.geometry.track)
     sim = make_simulation(engine, V, T, driveline, Protocol("speed", speed), **kw)
     res = R.run(V, T, driveline, Protocol("speed", speed), duration, sim=sim,
@@ -228,14 +228,26 @@ def test_a_turn_the_vehicle_cannot_make_stops_it_off_route():
     assert abs(h["e_y"][-1]) > RT.OFF_ROUTE and np.all(np.abs(h["e_y"][:-1]) <= RT.OFF_ROUTE)
 
 
-@pytest.mark.kernel
-def test_the_kernels_route_driving_is_the_python_one():
-    """The kernel's control instants on a route (driver with the planned speed, path_steer)
-    against the Python path (compiled=False: Simulation._measure and LaneKeeping.update
-    between kernel calls): the same rows, bit for bit."""
+def test_the_plugins_route_steering_is_the_python_lane_keeping():
+    """The plugin's control instants on a route (the driver with the planned speed, path_steer
+    in C) against the same LaneKeeping undeclared (a user's steering: its Python update, on
+    the run's route, at each control instant): the same rows, bit for bit."""
+    from hemob_mj.controllers.lane_keeping import LaneKeeping
+
+    class PythonLaneKeeping(LaneKeeping):
+        runs_in_kernel = None
+        calls = 0
+
+        def update(self, m, terrain=None):
+            self.calls += 1
+            return super().update(m, terrain)
+
     route = {"waypoints": [[0.0, 0.0], [20.0, 0.0], [30.0, 12.0]], "a_lat": 1.5}
-    (a, ra), (b, rb) = (_run(route, 6.0, 12.0, engine="kernel", compiled=c) for c in (True, False))
-    assert a.kernel_drives and not b.kernel_drives
+    on = RT.Route.of(_scenario(route).route, V.geometry.wheelbase, V.steering.max_angle)
+    lk = PythonLaneKeeping(V.geometry.wheelbase, V.steering.max_angle, route=on)
+    (a, ra), (b, rb) = _run(route, 6.0, 12.0), _run(route, 6.0, 12.0, steering=lk)
+    assert a.engine == b.engine == "plugin" and a.instants_compiled and not b.instants_compiled
+    assert lk.calls > 100 and ra.history["x"][-1] > 25.0 and ra.history["y"][-1] > 8.0   # it made the turn
     for key in ("x", "y", "steer", "omega0_cmd", "s_route", "e_y"):
         assert ra.history.rows[key] == rb.history.rows[key], key
 
