@@ -1,10 +1,9 @@
-"""The run loop, the block loop (runner._rows_loop): the engine (the default one, the engine
-plugin; or the kernel) runs the control instants of the built-in driver, lane keeping and u
-controllers and writes the log rows into preallocated buffers, many log periods per call. It
-must be the row-by-row loop it replaced (tests/reference_stepper.py's row_by_row_loop, here
-stepping the same Simulation), value for value: rows, summary, every MCAP message, and where
-a run stops. The cases that compare the kernel's compiled instants with its Python side are
-the kernel's own (marked ``kernel``)."""
+"""The run loop, the block loop (runner._rows_loop): the engine (the engine plugin) runs the
+control instants of the built-in driver, lane keeping and u controllers and writes the log
+rows into preallocated buffers, many log periods per call. It must be the row-by-row loop it
+replaced (tests/reference_stepper.py's row_by_row_loop, here stepping the same Simulation),
+value for value: rows, summary, every MCAP message, and where a run stops; and the plugin's
+built-in controllers and lane keeping must be their Python classes run at each instant."""
 from __future__ import annotations
 
 import math
@@ -23,13 +22,6 @@ from reference_stepper import row_by_row_loop
 
 V = load_vehicle()
 SOIL = Terrain(preset_scenario("soil", seed=3))
-# the default engine (the plugin), and the kernel where numba is installed
-ENGINES = ["auto", pytest.param("kernel", marks=pytest.mark.kernel)]
-# the comparisons of the row loop with the block loop, on both (the plugin's run_steps fills
-# out["p_shafts"] from its last step's qvel, as its block loop's rows do)
-ROW_LOOP_ENGINES = ENGINES
-
-
 def _plugin_param(sim, name: str) -> float:
     """A parameter of the engine plugin's scene (its ``hemob_params`` numeric: what the plugin
     reads, e.g. ``kctrl``, the built-in u controller it runs, 0 for none)."""
@@ -39,33 +31,26 @@ def _plugin_param(sim, name: str) -> float:
 
 
 def _engine_runs_controller(sim) -> bool:
-    """Whether the engine runs the control instants' u controller itself: the kernel's
-    compiled instants (kernel_drives), the plugin's built-in controller (its kctrl)."""
-    if sim.engine == "kernel":
-        return sim.kernel_drives
+    """Whether the engine runs the control instants' u controller itself: the plugin's
+    built-in controller (its kctrl)."""
     return _plugin_param(sim, "kctrl") != 0
 
 
 def _run(monkeypatch, rows_mode, driveline="conventional", terrain=SOIL, protocol=None, duration=4.0,
-         out=None, writer=True, python_controller=False, engine="auto", **kw):
+         out=None, writer=True, python_controller=False, **kw):
     monkeypatch.setattr(R, "WRITER_THREAD", writer)
     p = protocol or Protocol("speed", 8.0)
     ctrl = None
-    if python_controller and engine != "kernel":
+    if python_controller:
         # the numpy solve: the controller runs in Python (the plugin takes its built-in
         # controller when it is made, so it is handed one on its Python path)
         ctrl = default_controller(driveline, V, p.kind)
         ctrl.compiled = False
-    sim = R.make_simulation(engine, V, terrain, driveline, p, controller=ctrl)
+    sim = R.make_simulation("auto", V, terrain, driveline, p, controller=ctrl)
     if not rows_mode:
         sim.run_loop = row_by_row_loop
-    if python_controller and engine == "kernel":
-        sim.controller.compiled = False       # the numpy solve: the controller runs in Python
-    if engine == "kernel":
-        assert sim.kernel_drives != python_controller
-    else:
-        assert sim.engine == "plugin"
-        assert _engine_runs_controller(sim) == (driveline in ("optimized", "adaptive") and not python_controller)
+    assert sim.engine == "plugin"
+    assert _engine_runs_controller(sim) == (driveline in ("optimized", "adaptive") and not python_controller)
     res = R.run(V, terrain, driveline, p, duration, out_dir=out, sim=sim, **kw)
     return sim, res
 
@@ -81,21 +66,19 @@ def _strip(summary):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("engine", ROW_LOOP_ENGINES)
 @pytest.mark.parametrize("driveline,python_controller", [
     ("conventional", False), ("non-optimized", False), ("optimized", False), ("adaptive", False),
     ("optimized", True), ("adaptive", True)])
-def test_rows_mode_is_the_row_by_row_loop_value_for_value(monkeypatch, tmp_path, driveline, python_controller,
-                                                          engine):
+def test_rows_mode_is_the_row_by_row_loop_value_for_value(monkeypatch, tmp_path, driveline, python_controller):
     """The engine runs every control instant (driver, lane keeping, and the optimized and
-    adaptive controllers in their operations: the plugin's, kernel.ctrl_instant), or a Python
-    controller (here the numpy solve) runs at each instant between engine calls into the
-    rows; the adaptive one's estimates on /adaptive, row for row, either way."""
+    adaptive controllers in their operations: the plugin's), or a Python controller (here the
+    numpy solve) runs at each instant between engine calls into the rows; the adaptive one's
+    estimates on /adaptive, row for row, either way."""
     got = {}
     for mode, writer in ((False, True), (True, True), (True, False)):
         out = tmp_path / f"{mode}-{writer}"
         sim, res = _run(monkeypatch, mode, driveline, out=out, writer=writer,
-                        python_controller=python_controller, engine=engine)
+                        python_controller=python_controller)
         got[mode, writer] = (sim, res, read_log(out / "run.mcap"))
     ref_sim, ref, ref_log = got[False, True]
     assert len(ref.history.rows["t"]) == 400
@@ -111,17 +94,19 @@ def test_rows_mode_is_the_row_by_row_loop_value_for_value(monkeypatch, tmp_path,
             assert log[topic] == ref_log[topic], topic   # every message of every topic
 
 
-@pytest.mark.kernel
+@pytest.mark.slow         # the numpy solve at every instant: 5-7 s a run
 @pytest.mark.parametrize("driveline", ["optimized", "adaptive"])
-def test_the_kernels_controllers_under_the_power_protocol_are_the_python_ones(monkeypatch, driveline):
+def test_the_plugins_controllers_under_the_power_protocol_are_the_python_ones(monkeypatch, driveline):
     """Constant input power after the ramp: the force demand then takes the acceleration that
     happened (no a_desired), and the controllers pick by least slip + brake loss (protocol
-    ``power``); on soil, whose μ_px varies, u moves. Kernel and Python controllers, row for row."""
+    ``power``); on soil, whose μ_px varies, u moves. The same controller on its numpy path in
+    Python at each instant of the row loop, and built in, in the plugin's block loop: row for
+    row, bit for bit."""
     p = Protocol("power", 8.0, power=60e3)
     T = Terrain(preset_scenario("soil", seed=5))
-    (sa, a), (sb, b) = (_run(monkeypatch, m, driveline, terrain=T, protocol=p, duration=8.0, engine="kernel")
+    (sa, a), (sb, b) = (_run(monkeypatch, m, driveline, terrain=T, protocol=p, duration=8.0, python_controller=not m)
                         for m in (False, True))
-    assert sb.controller.protocol == "power"
+    assert sa.controller.protocol == sb.controller.protocol == "power" and not sa.controller.compiled
     _same_rows(a.history, b.history)
     assert _strip(a.summary) == _strip(b.summary)
     u = np.asarray(b.history.rows["u_hept_cmd"])
@@ -129,12 +114,11 @@ def test_the_kernels_controllers_under_the_power_protocol_are_the_python_ones(mo
     assert sb.controller.demand == sa.controller.demand and sb.controller.last == sa.controller.last
 
 
-@pytest.mark.parametrize("engine", ROW_LOOP_ENGINES)
-def test_rows_mode_stops_at_the_goal_and_at_the_course_end_as_the_row_loop(monkeypatch, engine):
+def test_rows_mode_stops_at_the_goal_and_at_the_course_end_as_the_row_loop(monkeypatch):
     for kw in ({"goal": 12.5}, {}):
         T = SOIL if kw else Terrain(scenario_from_dict({"name": "short", "base": "asphalt", "length": 40.0}),
                                     track=V.geometry.track)
-        (_, a), (_, b) = (_run(monkeypatch, m, "non-optimized", terrain=T, duration=20.0, engine=engine, **kw)
+        (_, a), (_, b) = (_run(monkeypatch, m, "non-optimized", terrain=T, duration=20.0, **kw)
                           for m in (False, True))
         _same_rows(a.history, b.history)
         assert a.time_to_goal == b.time_to_goal and a.note == b.note
@@ -145,25 +129,23 @@ def test_rows_mode_stops_at_the_goal_and_at_the_course_end_as_the_row_loop(monke
             assert "end of the course" in b.note and b.history.rows["t"][-1] < 19.0
 
 
-@pytest.mark.parametrize("engine", ROW_LOOP_ENGINES)
-def test_rows_mode_stops_when_immobilized_as_the_row_loop(monkeypatch, engine):
+def test_rows_mode_stops_when_immobilized_as_the_row_loop(monkeypatch):
     """Driving with 1 W: the vehicle creeps (less than 0.5 m in 3 s), the rule fires 3 s
     after the launch (the 3 s ramp of a run from rest: docs/terrain.md), at 6 s."""
     p = Protocol("power", 8.0, power=1.0)
     (_, a), (_, b) = (_run(monkeypatch, m, "conventional", protocol=p, duration=10.0,
-                           stop_when_immobilized=True, engine=engine) for m in (False, True))
+                           stop_when_immobilized=True) for m in (False, True))
     assert a.stopped_immobilized and b.stopped_immobilized
     _same_rows(a.history, b.history)
     assert 6.0 <= b.history.rows["t"][-1] < 6.1
     assert _strip(a.summary) == _strip(b.summary) and b.summary["immobilized"]
 
 
-@pytest.mark.parametrize("engine", ENGINES)
-def test_a_mujoco_warning_in_rows_mode_stops_the_run_with_its_time(monkeypatch, engine):
-    """The engine reads MuJoCo's warning counters through mjData (the plugin's run_rows, the
-    kernel): one raised before the first step (as MuJoCo would raise it inside mj_step) stops
-    the run at once, named."""
-    sim = R.make_simulation(engine, V, SOIL, "conventional", Protocol("speed", 8.0))     # fresh: never stepped
+def test_a_mujoco_warning_in_rows_mode_stops_the_run_with_its_time(monkeypatch):
+    """The engine reads MuJoCo's warning counters through mjData (the plugin's run_rows): one
+    raised before the first step (as MuJoCo would raise it inside mj_step) stops the run at
+    once, named."""
+    sim = R.make_simulation("auto", V, SOIL, "conventional", Protocol("speed", 8.0))     # fresh: never stepped
     sim.begin_rows(None, math.inf, False, 0)
     sim.data.warning[3].number += 1
     buf = np.empty((50, sim.row_cols["width"]))
@@ -172,13 +154,20 @@ def test_a_mujoco_warning_in_rows_mode_stops_the_run_with_its_time(monkeypatch, 
     assert err.t == 0.0 and "MuJoCo warning" in str(err) and sim.step_count == 1
 
 
-@pytest.mark.kernel
-def test_the_kernel_driver_is_the_python_driver(monkeypatch):
-    """Control instants in the kernel (driver V*(t)/r_a*^0, Stanley lane keeping) against
-    Simulation._measure: the same commands at every instant of a run across the course."""
+def test_the_plugins_lane_keeping_is_the_python_one_at_every_instant(monkeypatch):
+    """Control instants in the plugin (driver V*(t)/r_a*^0, Stanley lane keeping, its run_rows)
+    against the same LaneKeeping undeclared (a user's steering: its Python update at each
+    instant of run_steps): the same commands at every instant of a run across the course."""
+    from hemob_mj.controllers.lane_keeping import LaneKeeping
+
+    class PythonLaneKeeping(LaneKeeping):
+        runs_in_kernel = None
+
     T = Terrain(preset_scenario("meadow", seed=1), track=V.geometry.track)
-    a = R.make_simulation("kernel", V, T, "non-optimized", Protocol("speed", 8.0))
-    b = R.make_simulation("kernel", V, T, "non-optimized", Protocol("speed", 8.0))
+    lk = PythonLaneKeeping(V.geometry.wheelbase, V.steering.max_angle)
+    a = R.make_simulation("auto", V, T, "non-optimized", Protocol("speed", 8.0), steering=lk)
+    b = R.make_simulation("auto", V, T, "non-optimized", Protocol("speed", 8.0))
+    assert not a.instants_compiled and b.instants_compiled
     b.begin_rows(None, math.inf, False, 0)
     buf = np.empty((1, b.row_cols["width"]))
     for _ in range(150):                      # 3 s: the ramp and the steering at speed
@@ -188,14 +177,12 @@ def test_the_kernel_driver_is_the_python_driver(monkeypatch):
             s0 = b.step_count
             b.run_rows(20 - done, buf)
             done += b.step_count - s0
-        assert (a.omega0_cmd, a.steer_cmd, a._vstar_prev, a._vx_prev) == \
-            (b.omega0_cmd, b.steer_cmd, b._vstar_prev, b._vx_prev)
+        assert (a.omega0_cmd, a.steer_cmd) == (b.omega0_cmd, b.steer_cmd)
     assert a.steer_cmd != 0.0 and np.array_equal(a.data.qpos, b.data.qpos)
 
 
-@pytest.mark.parametrize("engine", ROW_LOOP_ENGINES)
-def test_a_builtin_controller_built_for_another_vehicle_runs_in_python(monkeypatch, engine):
-    """The engine (the plugin, the kernel) runs OptimizingHEPTU only with the gearing, control
+def test_a_builtin_controller_built_for_another_vehicle_runs_in_python(monkeypatch):
+    """The engine (the plugin) runs OptimizingHEPTU only with the gearing, control
     period and radii of the simulated vehicle (its parameters are copied into the engine); one
     built for another vehicle keeps its own and runs in Python, as the row loop runs it."""
     from hemob_mj.controllers.optimizing import OptimizingHEPTU
@@ -204,15 +191,13 @@ def test_a_builtin_controller_built_for_another_vehicle_runs_in_python(monkeypat
     p = Protocol("speed", 8.0)
     runs = []
     for mode in (False, True):
-        sim = R.make_simulation(engine, V, SOIL, "optimized", p, controller=OptimizingHEPTU(other))
+        sim = R.make_simulation("auto", V, SOIL, "optimized", p, controller=OptimizingHEPTU(other))
         if not mode:
             sim.run_loop = row_by_row_loop
         assert not _engine_runs_controller(sim)
-        if engine == "kernel":
-            assert sim._kP[sim._K.P_KCTRL] == 0
         runs.append(R.run(V, SOIL, "optimized", p, 2.0, sim=sim))
     _same_rows(runs[0].history, runs[1].history)
-    native = R.make_simulation(engine, V, SOIL, "optimized", p, controller=OptimizingHEPTU(V))
+    native = R.make_simulation("auto", V, SOIL, "optimized", p, controller=OptimizingHEPTU(V))
     assert _engine_runs_controller(native)
 
 
@@ -221,7 +206,7 @@ def test_the_plugin_runs_a_builtin_controller_only_for_its_vehicle():
     gearing, control period and radii of the simulated vehicle: one built for another vehicle
     is left to Python (the plugin's kctrl 0), one built for it the plugin runs (its kctrl)."""
     from hemob_mj.controllers.optimizing import OptimizingHEPTU
-    from hemob_mj.engine import kernel as K
+    from hemob_mj.engine import kstate as K
     from hemob_mj.inputs.vehicle import replace
     p = Protocol("speed", 8.0)
     other = R.make_simulation("auto", V, SOIL, "optimized", p,
