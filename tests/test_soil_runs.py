@@ -149,17 +149,22 @@ def test_a_soil_table_with_the_default_law_is_the_eq15_scenario():
 
 
 @pytest.mark.slow
-# the default engine (the plugin), and the kernel's Python path (compiled=False: the kernel's own)
-@pytest.mark.parametrize("path", ["auto", pytest.param("python", marks=pytest.mark.kernel)])
+# the default engine (the plugin) running the controller built in, or the controller on its
+# numpy path in Python at the control instants (its terrain oracle queried from Python)
+@pytest.mark.parametrize("path", ["auto", "python"])
 @pytest.mark.parametrize("driveline", ["optimized", "adaptive"])
 def test_the_optimizing_controllers_drive_on_soil_with_the_wheels_peak_thrust(driveline, path):
     from hemob_mj.engine.runner import make_simulation, run
-    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.engine.sim import Protocol, default_controller
     from hemob_mj.physics.terrain import Terrain
     sc = scenario_from_dict(soil("lete-sand"))
     T = Terrain(sc, track=V.geometry.track)
-    sim = (make_simulation("auto", V, T, driveline, Protocol("speed", 6.0)) if path == "auto"
-           else Simulation(V, T, driveline, Protocol("speed", 6.0), compiled=False))
+    ctrl = None
+    if path == "python":
+        ctrl = default_controller(driveline, V)
+        ctrl.compiled = False           # the numpy solve: the plugin calls it at each instant
+    sim = make_simulation("auto", V, T, driveline, Protocol("speed", 6.0), controller=ctrl)
+    assert sim.engine == "plugin" and sim.instants_compiled == (path == "auto")
     res = run(V, T, driveline, Protocol("speed", 6.0), 6.0, sim=sim)
     assert res.diverged is None
     h = res.history
@@ -190,7 +195,6 @@ def test_a_segment_sets_a_soil_on_its_track_of_an_eq15_course():
 
 
 @pytest.mark.slow
-@pytest.mark.kernel         # the benchmark's soil suite times the kernel's Simulation
 def test_the_benchmarks_soil_suite_prints_the_bekker_law_as_a_ratio_to_eq15(tmp_path):
     """scripts/benchmark.py --soil, shortened (no timing is asserted): every driveline on Eq. 15,
     on a [soil] course and a soil patch, as µs/step and ×eq15, writing nothing where it runs."""
