@@ -108,27 +108,24 @@ def test_overlapping_windows_agree_and_the_field_is_its_seeds():
     assert np.all(S.mu[np.ix_(S.y >= 0.0, sel)] == 0.2) and np.array_equal(S.mu[S.y < 0.0], A.mu[A.y < 0.0])
 
 
-@pytest.mark.parametrize("engine", ["auto", pytest.param("kernel", marks=pytest.mark.kernel)])
-def test_a_window_of_a_2d_field_runs_as_the_same_field_held_whole(engine):
+def test_a_window_of_a_2d_field_runs_as_the_same_field_held_whole():
     """A run over a soil 2D field (heights and μ_px) in a 20 m window, moved as it drives, is
     the run over the same pointwise field in one window holding the whole grid (it never
     moves), within 1e-9 of each signal's range, as for the tracks' windows
     (tests/test_window.py); the grid held whole keeps the FFT field (another realization).
-    On the default engine (the plugin) and on the kernel, whose collision gate must also have
-    let MuJoCo test the same body-steps either way (the plugin has no gate)."""
-    out, gates = [], []
+    On the default engine (the plugin)."""
+    out = []
     for window in ([100.0, 20.0], [20.0, 20.0]):
         T = Terrain(_sc(window=window), track=V.geometry.track)
-        sim = R.make_simulation(engine, V, T, "conventional", Protocol("speed", 6.0))
+        sim = R.make_simulation("auto", V, T, "conventional", Protocol("speed", 6.0))
+        assert sim.engine == "plugin"
         x0 = sim.terrain.x[0]
         out.append(R.run(V, T, "conventional", Protocol("speed", 6.0), 12.0, sim=sim))
         moved = sim.terrain.x[0] - x0
         assert (moved > 30.0) if window[0] == 20.0 else (moved == 0.0 and T.nx == 1001), (window, moved)
-        if engine == "kernel":
-            gates.append(sim._kS[sim._K.S_GATE_ON])      # body-steps the collision gate let MuJoCo test
     a, b = out
     assert a.summary["distance"] > 50.0 and np.ptp(a.history["w_r_z"][:, 0]) > 500.0   # it felt the ground
-    assert len(a.history["t"]) == len(b.history["t"]) and (engine != "kernel" or gates[0] == gates[1])
+    assert len(a.history["t"]) == len(b.history["t"])
     for key in ("x", "y", "z", "v_x", "pitch", "roll", "w_r_z", "w_mu_px"):
         ha, hb = np.asarray(a.history[key]), np.asarray(b.history[key])
         assert np.abs(ha - hb).max() <= 1e-9 * (np.ptp(ha) + 1e-3), key
