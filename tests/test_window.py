@@ -71,43 +71,34 @@ def test_a_window_is_a_block_of_the_whole_grid_bit_for_bit():
     assert np.abs(a - b).max() < 1e-12 * (1.0 + np.abs(b).max())
 
 
-@pytest.mark.parametrize("engine", ["auto", pytest.param("kernel", marks=pytest.mark.kernel)])
-def test_a_windowed_run_is_the_whole_grids_run_bit_for_bit(engine):
+def test_a_windowed_run_is_the_whole_grids_run_bit_for_bit():
     """The terrain reads and stops follow the window as it moves (four times here): the
-    default engine's (the plugin's maps and grid origin in its model) and the kernel's;
-    with no rim or chassis contact the run is the whole grid's, but for the rounding of a
-    point's fraction across its cell (measured from the window's first node): within 1e-9
-    of each signal's range. No contact: the kernel's collision gate never let MuJoCo test,
-    and on the plugin (no gate: MuJoCo tests every step) no contact at any log row."""
+    default engine's (the plugin's maps and grid origin in its model); with no rim or chassis
+    contact the run is the whole grid's, but for the rounding of a point's fraction across its
+    cell (measured from the window's first node): within 1e-9 of each signal's range. No
+    contact: MuJoCo tests every step, and finds none at any log row."""
     out, contacts = [], []
     for window in (None, [20.0, 20.0]):
         sc = _sc(window=window, base="asphalt",   # a mud patch, no ditch: nothing for a rim to touch
                  patch=[{"shape": "circle", "x": 62.0, "y": 12.0, "r": 3.0, "mu_px": 0.4}])
         T = Terrain(sc, track=V.geometry.track)
-        sim = R.make_simulation(engine, V, T, "conventional", Protocol("speed", 6.0))
+        sim = R.make_simulation("auto", V, T, "conventional", Protocol("speed", 6.0))
+        assert sim.engine == "plugin"
         x0 = sim.terrain.x[0]
         res = R.run(V, T, "conventional", Protocol("speed", 6.0), 14.0, sim=sim,
-                    on_step=None if engine == "kernel" else (lambda s: contacts.append(s.data.ncon)))
+                    on_step=lambda s: contacts.append(s.data.ncon))
         out.append((res, sim))
         if window is not None:
             assert sim.terrain is not T and T.x[0] == x0           # the simulation's own window moved
             assert sim.terrain.x[0] != x0
-            if engine == "kernel":
-                K = sim._K
-                assert sim._kmaps is sim.terrain._maps
-                assert sim._kP[K.P_TX0] == sim.terrain.x[0] and sim._kP[K.P_TY0] == sim.terrain.y[0]
-            else:
-                maps, (tx0, _, _, ty0, _, _) = _plugin_grid(sim)
-                assert np.array_equal(maps, sim.terrain._maps)
-                assert tx0 == sim.terrain.x[0] and ty0 == sim.terrain.y[0]
+            maps, (tx0, _, _, ty0, _, _) = _plugin_grid(sim)
+            assert np.array_equal(maps, sim.terrain._maps)
+            assert tx0 == sim.terrain.x[0] and ty0 == sim.terrain.y[0]
     (a, sa), (b, sb) = out
     assert a.summary["s_route"] > 60.0 and sb.terrain.x[0] > 30.0 and sb.terrain.y[0] > -10.0
-    # no contact: the heightfields' scaling does not matter
-    if engine == "kernel":
-        assert sa._kS[sa._K.S_GATE_ON] == 0.0
-    else:
-        # on_step: after each log row's step and once at the end of each run
-        assert len(contacts) == len(a.history["t"]) + len(b.history["t"]) + 2 and max(contacts) == 0
+    # no contact: the heightfields' scaling does not matter (on_step: after each log row's
+    # step and once at the end of each run)
+    assert len(contacts) == len(a.history["t"]) + len(b.history["t"]) + 2 and max(contacts) == 0
     assert len(a.history["t"]) == len(b.history["t"])
     for key in ("x", "y", "v_x", "s_route", "e_y", "w_r_z"):
         ha, hb = np.asarray(a.history[key]), np.asarray(b.history[key])
@@ -169,29 +160,23 @@ def _dem_scenario(path, km, **kw):
                                "route": {"waypoints": [[0, 0], [km * 1000 - 400, km * 1000 - 400]]}, **kw})
 
 
-@pytest.mark.parametrize("engine", ["auto", pytest.param("kernel", marks=pytest.mark.kernel)])
-def test_the_tires_see_the_dems_heights_after_the_window_moved(tmp_path, engine):
+def test_the_tires_see_the_dems_heights_after_the_window_moved(tmp_path):
     """A 2 km route (its whole grid 2.2e8 cells: a window): after the window moved, the
-    maps the tires read (the plugin's, in its model, on the default engine; the kernel's)
-    are the DEM's splines at the window's nodes (within the splines' window error), the
-    heights the tires read there (the bilinear sample of those maps about that grid's first
-    node, hemob_mj.physics.terrain.sample_point) are the DEM's within the bilinear
-    interpolation's error, and the MuJoCo heightfield holds the same heights where the
-    window is."""
+    maps the tires read (the plugin's, in its model, on the default engine) are the DEM's
+    splines at the window's nodes (within the splines' window error), the heights the tires
+    read there (the bilinear sample of those maps about that grid's first node,
+    hemob_mj.physics.terrain.sample_point) are the DEM's within the bilinear interpolation's
+    error, and the MuJoCo heightfield holds the same heights where the window is."""
     path = _dem(tmp_path, 2.0)
     sc = _dem_scenario(path, 2.0)
     assert sc.windowed and sc.window is None
     T = Terrain(sc, track=V.geometry.track)
-    sim = R.make_simulation(engine, V, T, "conventional", Protocol("speed", 12.0))
+    sim = R.make_simulation("auto", V, T, "conventional", Protocol("speed", 12.0))
+    assert sim.engine == "plugin"
     R.run(V, T, "conventional", Protocol("speed", 12.0), 8.0, sim=sim)
     W = sim.terrain
-    if engine == "kernel":
-        K, P = sim._K, sim._kP
-        maps = sim._kmaps
-        grid = (P[K.P_TX0], P[K.P_TDX], int(P[K.P_TNX]), P[K.P_TY0], P[K.P_TDY], int(P[K.P_TNY]))
-    else:
-        maps, (x0, dx, nx, y0, dy, ny) = _plugin_grid(sim)
-        grid = (x0, dx, int(nx), y0, dy, int(ny))
+    maps, (x0, dx, nx, y0, dy, ny) = _plugin_grid(sim)
+    grid = (x0, dx, int(nx), y0, dy, int(ny))
     assert W.x[0] > 20.0 and W.y[0] > 20.0                # it moved along the diagonal (from -14 m)
     assert grid[0] == W.x[0] and grid[3] == W.y[0] and grid[2] == W.nx and grid[5] == W.ny
     dem = read_dem(path, cell=30.0)
@@ -274,24 +259,31 @@ def test_a_geojson_route_is_in_the_dems_crs(tmp_path):
 
 
 MEASURE = textwrap.dedent("""
-    import json, resource, sys, tracemalloc
+    import json, sys, tracemalloc
     from hemob_mj.engine.runner import make_simulation, run
     from hemob_mj.engine.sim import Protocol
     from hemob_mj.inputs.vehicle import load_vehicle
     from hemob_mj.physics.terrain import Terrain, scenario_from_dict
     km = float(sys.argv[2])
+
+    def peak_mb():
+        # this process's own resident peak since it started (VmHWM: ru_maxrss keeps, across
+        # the fork and exec that started it, the peak of the process that forked it)
+        with open("/proc/self/status") as f:
+            return next(int(ln.split()[1]) for ln in f if ln.startswith("VmHWM:")) / 1024
+
     V = load_vehicle()
     # a warm-up (the engine's library and scene code loaded outside what is measured)
     warm = Terrain(scenario_from_dict({"name": "warm", "length": 30.0}), track=V.geometry.track)
     run(V, warm, "conventional", Protocol("speed", 5.0), 0.05)
-    rss_warm = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    rss_warm = peak_mb()
     tracemalloc.start()
     sc = scenario_from_dict({"name": "m", "base": "meadow", "terrain": {"dem": sys.argv[1], "cell": 30.0,
                              "origin": [150.0, 150.0]}, "route": {"waypoints": [[0, 0], [km * 1000 - 400, km * 1000 - 400]]}})
     T = Terrain(sc, track=V.geometry.track)
     sim = make_simulation("auto", V, T, "conventional", Protocol("speed", 15.0))     # the default engine's
     res = run(V, T, "conventional", Protocol("speed", 15.0), 6.0, sim=sim)
-    print(json.dumps({"engine": sim.engine, "rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "rss_warm_mb": rss_warm,
+    print(json.dumps({"engine": sim.engine, "rss_mb": peak_mb(), "rss_warm_mb": rss_warm,
                       "traced_mb": tracemalloc.get_traced_memory()[1] / 2**20,
                       "s_route": res.summary["s_route"], "moved": float(sim.terrain.x[0])}))
 """)
@@ -313,10 +305,9 @@ def test_memory_does_not_grow_with_the_dems_size(tmp_path):
         got[km] = json.loads(r.stdout.strip().splitlines()[-1])
         assert got[km]["s_route"] > 40.0 and got[km]["moved"] > 0.0       # it drove, and the window moved
         assert got[km]["engine"] == "plugin"
-    # under 1 GB resident, unless the process's peak is its warm-up's (a kernel compiled there
-    # when the cache was not current: LLVM's GBs, not the run's; the run's own is tracemalloc's)
+    # under 1 GB resident: the process's whole peak (nothing compiles at its warm-up)
     for km in (2.0, 10.0):
-        assert got[km]["rss_mb"] < 1024.0 or got[km]["rss_mb"] == got[km]["rss_warm_mb"], got
+        assert got[km]["rss_mb"] < 1024.0, got
     small, big = got[2.0]["traced_mb"], got[10.0]["traced_mb"]
     # what grows is 1-D, with the route's length (8 km more): the tracks' profiles along x
     # (~20 arrays of 8e4 more nodes: 13 MB), the route's table (3 MB), the DEM (2 MB); a grid
