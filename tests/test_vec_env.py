@@ -1,6 +1,7 @@
 """Many worlds at once: hemob/HEPTU-v0 on the engine plugin, one world (HeptuEnv(engine=
 "plugin"), an MjData loop) and many (make_vec's vector_entry_point, mujoco.Batch), against
-each other bit for bit and against the kernel's single environment (docs/environment.md)."""
+each other and against the default engine's single environment (HeptuEnv(), a
+PluginSimulation stepped from Python) bit for bit (docs/environment.md)."""
 from __future__ import annotations
 
 import os
@@ -61,57 +62,26 @@ def test_the_vector_env_is_n_single_plugin_envs_bit_for_bit():
     ref.close()
 
 
-IT_IN, IT_BRAKE = OBS_FIELDS.index("t_in"), OBS_FIELDS.index("t_brake")
-
-
-def _obs_excess(a, b):
-    """How far two float32 observations differ beyond one float32 step of each value (the
-    float64 values a rounding apart can round to neighbouring float32s), relative to
-    max(|value|, 1); the ring brake's torque relative to the power unit's torque too: it is
-    a friction row's force out of the constraint solve, whose rounding scales with the
-    driveline's torques, not with its own small value (the plugin's tests scale the
-    differentials' torques so)."""
-    a64, b64 = a.astype(np.float64), b.astype(np.float64)
-    step = np.spacing(np.maximum(np.abs(a), np.abs(b))).astype(np.float64)
-    scale = np.maximum(np.abs(a64), 1.0)
-    scale[IT_BRAKE] = max(scale[IT_BRAKE], abs(a64[IT_IN]))
-    return float(np.max(np.maximum(np.abs(a64 - b64) - step, 0.0) / scale))
-
-
 @pytest.mark.parametrize("terrain,protocol,axle", [("soil", "speed", None), ("meadow", "power", "torsen")])
-# the reference env: the kernel's, and the default engine's (a PluginSimulation stepped from Python)
-@pytest.mark.parametrize("ref", [pytest.param("kernel", marks=pytest.mark.kernel), "auto"])
-def test_the_plugin_env_is_the_kernel_env_to_rounding(terrain, protocol, axle, ref):
-    """300 action periods (6000 physics steps) of HeptuEnv(engine="plugin") against the
-    kernel's env (and the default engine's, a PluginSimulation stepped from Python, held the
-    same) under the same seed and actions. The plugin's step is the kernel's to
-    1e-12 (tests/test_plugin_scene.py: from the same state, one step each); over 6000 steps
-    that rounding grows chaotically only where the dynamics amplifies it, and here measures
-    1e-13 in the rewards and x: so the float64 rewards and infos within 1e-9 (relative,
-    of values above 1), and the float32 observation the same beyond one float32 step of
-    each value (values a rounding apart round to neighbouring float32s; the float32 step
-    of a value near 0 is far below 1e-9). Reset, terminations and truncations equal."""
+def test_the_plugin_env_is_the_default_engines_env_bit_for_bit(terrain, protocol, axle):
+    """300 action periods (6000 physics steps) of HeptuEnv(engine="plugin") (its own MjData
+    loop) against the default engine's env (a PluginSimulation stepped from Python) under the
+    same seed and actions: the same plugin scene under MuJoCo's step, so the same run,
+    observations, rewards, terminations, truncations and infos bit for bit."""
     kw = dict(terrain=terrain, duration=10.0, protocol=protocol, rear_axle=axle)
-    ek, ep = HeptuEnv(engine=ref, **kw), HeptuEnv(engine="plugin", **kw)
-    (ok, ik), (op, ip) = ek.reset(seed=3), ep.reset(seed=3)       # the first instant: the same code
-    assert np.array_equal(ok, op) and ik == ip
+    ea, ep = HeptuEnv(engine="auto", **kw), HeptuEnv(engine="plugin", **kw)
+    (oa, ia), (op, ip) = ea.reset(seed=3), ep.reset(seed=3)       # the first instant: the same code
+    assert np.array_equal(oa, op) and ia == ip and ea.sim.engine == "plugin"
     assert ip["driveline"] == ("agent" if axle is None else "agent+torsen-rear")
     rng = np.random.default_rng(0)
-    worst_obs, worst = 0.0, {}
-    for _ in range(300):
+    for t in range(300):
         a = np.array([rng.uniform(0.95, 1.25)], np.float32)
-        rk, rp = ek.step(a), ep.step(a)
-        worst_obs = max(worst_obs, _obs_excess(rk[0], rp[0]))
-        assert rk[2:4] == rp[2:4]
-        pairs = [("reward", rk[1], rp[1])] + [(k, rk[4][k], rp[4][k]) for k in ("t", "x", "v_x", "u_hept", "eta_vmp",
-                                                                               "vmi", "min_wmi", "energy_in")]
-        for k, x, y in pairs:
-            worst[k] = max(worst.get(k, 0.0), abs(x - y) / max(abs(x), 1.0))
-        assert {k: rk[4][k] for k in ("terrain_seed", "driveline", "immobilized", "course_end", "diverged")} == \
-            {k: rp[4][k] for k in ("terrain_seed", "driveline", "immobilized", "course_end", "diverged")}
-    assert worst_obs < 1e-9 and max(worst.values()) < 1e-9, (worst_obs, worst)
+        ra, rp = ea.step(a), ep.step(a)
+        assert np.array_equal(ra[0], rp[0]) and ra[1:4] == rp[1:4], t
+        keys = ("t", "x", "v_x", "u_hept", "eta_vmp", "vmi", "min_wmi", "energy_in", "terrain_seed", "driveline",
+                "immobilized", "course_end", "diverged")
+        assert {k: ra[4][k] for k in keys} == {k: rp[4][k] for k in keys}, t
     assert rp[4]["x"] > 30.0, "the run is under way"
-    print(f"worst: observation {worst_obs:.1e} beyond a float32 step, reward/infos {max(worst.values()):.1e}", worst)
 
 
 def test_the_default_threads_are_the_cpus_the_process_may_use():
@@ -142,32 +112,26 @@ def test_what_the_plugin_engine_refuses():
 
 @pytest.mark.parametrize("driveline", ["conventional", "non-optimized", "optimized", "adaptive", "lsd",
                                        "vectoring", "part-time"])
-@pytest.mark.kernel         # the plugin env held to the kernel's
-def test_a_built_in_driveline_on_the_plugin_env_is_the_kernel_envs_run(driveline):
+def test_a_built_in_driveline_on_the_plugin_env_is_the_default_engines_run(driveline):
     """driveline= a built-in name: the plugin scene runs that driveline (its differentials,
     vectoring law, built-in controller; the non-optimized HE-PTU at its fixed ratio) and the
-    action is ignored. 150 action periods of HeptuEnv(engine="plugin") against the kernel's
-    environment: the same reset, the same terminations, and the rewards and infos within
-    1e-9 (relative, of values above 1; measured 1e-13: the plugin's step is the kernel's to
-    rounding); a driveline without an HE-PTU has no u_hept in either."""
+    action is ignored. 150 action periods of HeptuEnv(engine="plugin") against the default
+    engine's environment: the same reset, terminations, rewards and infos, bit for bit; a
+    driveline without an HE-PTU has no u_hept in either."""
     kw = dict(terrain="soil", duration=10.0, driveline=driveline)
-    ek, ep = HeptuEnv(engine="kernel", **kw), HeptuEnv(engine="plugin", **kw)
-    (ok, ik), (op, ip) = ek.reset(seed=3), ep.reset(seed=3)
-    assert np.array_equal(ok, op) and ik == ip
+    ea, ep = HeptuEnv(engine="auto", **kw), HeptuEnv(engine="plugin", **kw)
+    (oa, ia), (op, ip) = ea.reset(seed=3), ep.reset(seed=3)
+    assert np.array_equal(oa, op) and ia == ip
     assert ip["driveline"] == driveline
-    worst = 0.0
     for i in range(150):
         a = np.array([0.95 + 0.002 * i], np.float32)      # ignored by both
-        rk, rp = ek.step(a), ep.step(a)
-        assert rk[2:4] == rp[2:4]
-        worst = max(worst, abs(rk[1] - rp[1]) / max(abs(rk[1]), 1.0))
+        ra, rp = ea.step(a), ep.step(a)
+        assert np.array_equal(ra[0], rp[0]) and ra[1:4] == rp[1:4], i
         for k in ("t", "x", "v_x", "u_hept", "eta_vmp", "vmi", "min_wmi", "energy_in"):
-            x, y = rk[4][k], rp[4][k]
-            if x is None or y is None:
-                assert x is None and y is None and driveline not in ("non-optimized", "optimized", "adaptive"), k
-                continue
-            worst = max(worst, abs(x - y) / max(abs(x), 1.0))
-    assert worst < 1e-9, worst
+            x, y = ra[4][k], rp[4][k]
+            assert x == y, (i, k)
+            if k == "u_hept":
+                assert (x is None) == (driveline not in ("non-optimized", "optimized", "adaptive")), x
     assert rp[4]["x"] > 10.0, "the run is under way"
 
 
