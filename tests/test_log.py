@@ -251,9 +251,9 @@ def test_tf_is_the_vehicle_pose_and_read_log_gives_foxglove_field_names(runs):
 
 
 def test_the_block_paths_tf_is_the_simulation_state(tmp_path):
-    """The frames of a row (the rows' kernel._tf_frames, which the default engine, the plugin,
-    fills too) in /tf are foxglove.tf_values of the simulator's poses at that row, bit for bit:
-    the last row of a block against the state."""
+    """The frames of a row (the rows' kstate.tf_frames, which the default engine, the plugin,
+    fills) in /tf are foxglove.tf_values of the simulator's poses at that row, bit for bit: the
+    last row of a block against the state."""
     from hemob_mj.engine.runner import block_messages
     sim = make_simulation("auto", V, Terrain(preset_scenario("soil", seed=1)), "optimized", Protocol("speed", 8.0))
     assert sim.engine == "plugin", sim.engine_note

@@ -59,7 +59,7 @@ def test_a_built_wheel_installs_into_a_fresh_venv_and_runs(tmp_path):
     (meta,) = [n for n in names if n.endswith(".dist-info/METADATA")]
     needs = [ln for ln in zipfile.ZipFile(whl).read(meta).decode().splitlines() if ln.startswith("Requires-Dist:")]
     numba = [ln for ln in needs if ln.split(":", 1)[1].strip().startswith("numba")]
-    assert numba and all("extra ==" in ln for ln in numba), numba     # only the optional extras name numba
+    assert not numba, numba         # nothing requires numba, not even an extra: the kernel was removed
     assert "hemob_mj/plugin/libhemob_plugin.so" in names and "hemob_mj/plugin/_built_against.py" in names
     assert {"hemob_mj/plugin/src/hemob.h", "hemob_mj/plugin/src/vehicle.c"} <= set(names)      # its sources
     assert not [n for n in names if "libmujoco" in n], "no second MuJoCo library in the wheel"
@@ -76,8 +76,8 @@ def test_a_built_wheel_installs_into_a_fresh_venv_and_runs(tmp_path):
     site_new = subprocess.run([str(py), "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
                               capture_output=True, text=True, check=True).stdout.strip()
     Path(site_new, "deps.pth").write_text(str(Path(mujoco.__file__).parents[1]) + "\n")
-    # and without numba, which the wheel does not require (the optional extra 'kernel'): the
-    # venv is an install without it, though this environment's site-packages has it
+    # and without numba, which the wheel does not require: the venv is an install without it,
+    # even where this environment's site-packages would have it
     Path(site_new, "no_numba.pth").write_text("import sys; sys.modules['numba'] = None\n")
     env = {k: v for k, v in os.environ.items() if k not in ("PYTHONPATH", "VIRTUAL_ENV")}
     where = subprocess.run([str(py), "-c", "import mujoco, hemob_mj, hemob_mj.plugin as p; "
@@ -99,4 +99,7 @@ def test_a_built_wheel_installs_into_a_fresh_venv_and_runs(tmp_path):
     run = subprocess.run([str(hemob), "simulate", "--terrain", "soil", "--driveline", "optimized", "--duration", "0.5",
                           "--engine", "kernel", "--out", str(tmp_path / "run-kernel")],
                          capture_output=True, text=True, env=env, timeout=600, cwd=tmp_path)
-    assert run.returncode == 2 and 'pip install "hemob[kernel]"' in run.stderr, run.stderr[-2000:]
+    from hemob_mj.engine.runner import KERNEL_GONE
+    err = run.stderr.strip()
+    assert run.returncode == 2 and KERNEL_GONE in err and len(err.splitlines()) == 1, run.stderr[-2000:]
+    assert not (tmp_path / "run-kernel" / "summary.json").exists()

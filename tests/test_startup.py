@@ -54,34 +54,16 @@ def test_simulate_check_builds_the_terrain_without_scipy_signal(tmp_path):
 
 @pytest.mark.slow
 def test_a_simulate_run_loads_no_heavy_package(tmp_path):
-    """A whole run (MJCF scene and its texture, kernel, MCAP log with its Foxglove scene)."""
+    """A whole run (MJCF scene and its texture, the engine plugin, MCAP log with its Foxglove
+    scene): the default engine gives a built-in driveline's run to the plugin, and nothing
+    imports numba (where it is installed: hemob no longer has a use for it)."""
     mods = _modules_after("from hemob_mj.apps.cli import main\n"
                           "assert main(['simulate', '--driveline', 'optimized', '--terrain', 'soil', "
                           "'--duration', '0.05', '--out', 'out', '--quiet']) == 0\n", tmp_path)
     assert (tmp_path / "out" / "run.mcap").is_file() and (tmp_path / "out" / "summary.json").is_file()
-    assert {"mujoco", "hemob_mj.engine.runner", "hemob_mj.io.log"} <= mods
-    assert _loaded(mods, HEAVY) == []
-
-
-@pytest.mark.slow
-def test_a_default_simulate_runs_on_the_plugin_and_compiles_nothing(tmp_path):
-    """The default engine (auto) gives a built-in driveline's run to the engine plugin, and
-    that run calls no compiled numba function: every numba dispatcher of hemob's loaded
-    modules is still without a signature at the end (none compiled, none loaded from a cache),
-    so the first run after installing pays no compile."""
-    code = ("from hemob_mj.apps.cli import main\n"
-            "assert main(['simulate', '--driveline', 'optimized', '--terrain', 'soil', "
-            "'--duration', '0.3', '--out', 'out', '--quiet']) == 0\n"
-            "import sys\n"
-            "used = sorted(f'{m}.{k}' for m, mod in list(sys.modules.items()) if m.startswith('hemob_mj')\n"
-            "              for k, v in vars(mod).items() if getattr(v, 'signatures', None))\n"
-            "print('COMPILED=' + ','.join(used))\n")
-    p = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=tmp_path, timeout=600,
-                       env={**__import__("os").environ, "NUMBA_CACHE_DIR": str(tmp_path / "nb")})
-    assert p.returncode == 0, p.stderr[-3000:]
     assert json.loads((tmp_path / "out" / "summary.json").read_text())["engine"] == "plugin"
-    line = [x for x in p.stdout.splitlines() if x.startswith("COMPILED=")][-1]
-    assert line == "COMPILED=", line
+    assert {"mujoco", "hemob_mj.engine.runner", "hemob_mj.io.log", "hemob_mj.plugin.runs"} <= mods
+    assert _loaded(mods, HEAVY + ("numba",)) == []
 
 
 def test_bad_input_is_still_exit_2_with_the_errors_imported_late(tmp_path):
