@@ -43,8 +43,8 @@ def _cached(driveline, scenario_json, duration, speed, vehicle_json, u):
     T = Terrain(sc, track=v.geometry.track)
     from hemob_mj.controllers.fixed import FixedRatio
     ctrl = FixedRatio(u) if driveline != "conventional" else None
-    # the default engine (the plugin: nothing compiles; tests/test_engine_choice.py and
-    # test_reference.py hold it to the kernel and the reference path)
+    # the default engine (the plugin: nothing compiles; the tests' numpy reference path,
+    # tests/reference_stepper.py, is what whole runs are held to)
     sim = make_simulation("auto", v, T, driveline, Protocol("speed", speed), controller=ctrl)
     res = run(v, T, driveline, Protocol("speed", speed), duration, sim=sim)
     assert res.diverged is None, res.diverged

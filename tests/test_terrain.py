@@ -133,9 +133,10 @@ def test_scenario_file_errors(tmp_path):
     assert sc.length == 100.0 and sc.segment[0].mu_px == 0.3
 
 
-def test_the_compiled_queries_match_the_numpy_oracle():
-    """Terrain.sample (compiled, the kernel's own function) against the numpy formulas it
-    replaced, on the course, off its edges and on nodes; shapes as the points'."""
+def test_the_terrain_queries_match_the_numpy_oracle():
+    """Terrain.sample (hemob_mj.physics.terrain's own query, plain Python) against the numpy
+    formulas of tests/oracle.py, on the course, off its edges and on nodes; shapes as the
+    points'."""
     import oracle
     T = Terrain(preset_scenario("meadow", seed=4))
     rng = np.random.default_rng(0)
