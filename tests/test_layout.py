@@ -28,18 +28,11 @@ MODULES = _modules()
 assert len(MODULES) > 20, f"the package's modules not found under {PKG}"
 
 
-def _imports(name: str, path: Path, lazy: bool = True) -> set[str]:
-    """Every hemob_mj module ``name`` imports, at module level or inside functions; without
-    ``lazy``, not those of its module-level ``__getattr__`` (PEP 562: a name resolved when first
-    asked for, after both modules are loaded)."""
+def _imports(name: str, path: Path) -> set[str]:
+    """Every hemob_mj module ``name`` imports, at module level or inside functions."""
     pkg = name if path.name == "__init__.py" else name.rpartition(".")[0]
     out = set()
-    tree = ast.parse(path.read_text())
-    skip = set() if lazy else {id(n) for top in tree.body if isinstance(top, ast.FunctionDef)
-                               and top.name == "__getattr__" for n in ast.walk(top)}
-    for node in ast.walk(tree):
-        if id(node) in skip:
-            continue
+    for node in ast.walk(ast.parse(path.read_text())):
         if isinstance(node, ast.ImportFrom):
             if node.level:
                 base = pkg.split(".")[: len(pkg.split(".")) - node.level + 1]
@@ -58,7 +51,6 @@ def _imports(name: str, path: Path, lazy: bool = True) -> set[str]:
 
 
 GRAPH = {m: _imports(m, f) for m, f in MODULES.items()}
-EAGER = {m: _imports(m, f, lazy=False) for m, f in MODULES.items()}
 
 
 def _layer(mod: str) -> int | None:
@@ -80,11 +72,9 @@ def test_layers_import_downwards():
 
 
 def test_no_import_circles():
-    """Package __init__ modules aside (importing a submodule runs its package's __init__), and
-    a module's lazy attributes (its ``__getattr__``: engine.sim's ``Simulation``, the plugin's
-    class, which imports engine.sim)."""
+    """Package __init__ modules aside (importing a submodule runs its package's __init__)."""
     graph = {m: {d for d in deps if not MODULES[d].name == "__init__.py"}
-             for m, deps in EAGER.items() if MODULES[m].name != "__init__.py"}
+             for m, deps in GRAPH.items() if MODULES[m].name != "__init__.py"}
     state, cycles = {}, []
 
     def visit(m, stack):
