@@ -35,9 +35,9 @@ def test_a_view_reads_and_writes_the_flat_array_by_name():
     P = kstate.PARAMS.zeros(3)
     p = kstate.PARAMS.view(P)
     p.dt, p.rw = 1e-3, [0.1, 0.2, 0.3, 0.4]
-    p.box[3:] = 7.0
+    p.soil_seg[4:8] = 7.0
     assert P[K.P_DT] == 1e-3 and list(P[K.P_RW:K.P_RW + 4]) == [0.1, 0.2, 0.3, 0.4]
-    assert np.all(P[K.P_BOX + 3:K.P_BOX + 6] == 7.0) and P[K.P_BOX + 2] == 0.0
+    assert np.all(P[K.P_SOIL_SEG + 4:K.P_SOIL_SEG + 8] == 7.0) and P[K.P_SOIL_SEG + 3] == 0.0
     assert kstate.PARAMS.names(K.P_RW + 2) == "rw[2]"
     with pytest.raises(ValueError, match="P_"):
         kstate.PARAMS.view(np.zeros(3))

@@ -25,12 +25,7 @@ D = ctypes.c_double
 RTOL = 1e-12
 
 
-class Wheel(ctypes.Structure):
-    _fields_ = [(n, D) for n in ("s", "tan_a", "f_x", "f_y", "r_x")]
-
-
-class Brake(ctypes.Structure):
-    _fields_ = [(n, D) for n in ("integral", "field", "target", "t_cmd", "frictionloss", "torque")]
+from plugin_abi import Brake, Wheel  # noqa: E402 — one declaration for every test file
 
 
 @pytest.fixture(scope="module")

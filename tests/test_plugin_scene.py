@@ -459,11 +459,12 @@ def test_the_speed_actuator_follows_a_route_at_its_planned_speed():
     m = compile_plugin_scene(sim, drive="speed")
     d = mujoco.MjData(m)
     mujoco.mj_resetDataKeyframe(m, d, 0)
-    assert abs(d.qpos[1]) < 1e-12 and 0.0 < d.qpos[0] < 10.0          # on the route's straight
+    assert abs(d.qpos[1]) < 1e-12 and 0.0 <= d.qpos[0] < 10.0         # on the route's straight:
+    assert np.array_equal(d.qpos, sim.start_data.qpos)                # the run's start (its first waypoint)
     d.ctrl[_actuators(m)["speed"]] = V
     out, hem = layout("outputs"), m.sensor("hemob").adr[0]
     rec = []
-    for _ in range(140):
+    for _ in range(170):          # 8.5 s: from the route's start through the bend
         mujoco.mj_step(m, d, nstep=50)
         rec.append([d.sensordata[hem + out[k][0]] for k in ("s_route", "e_y", "v_star", "v_x_chassis")])
     s, e_y, v_star, v_x = np.array(rec).T

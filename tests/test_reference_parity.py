@@ -34,12 +34,7 @@ D = ctypes.c_double
 PD = ctypes.POINTER(D)
 
 
-class _Wheel(ctypes.Structure):
-    _fields_ = [(n, D) for n in ("s", "tan_a", "f_x", "f_y", "r_x")]
-
-
-class _Brake(ctypes.Structure):
-    _fields_ = [(n, D) for n in ("integral", "field", "target", "t_cmd", "frictionloss", "torque")]
+from plugin_abi import Brake as _Brake, Wheel as _Wheel  # noqa: E402 — one declaration for every test file
 
 
 class _Indices(ctypes.Structure):

@@ -27,7 +27,7 @@ def add_parser(sub, common, func) -> None:
 
 def export(args, vehicle, terrain, sc, name) -> int:
     from hemob_mj.controllers.fixed import FixedRatio
-    from hemob_mj.engine.sim import Protocol, SimulationBase
+    from hemob_mj.engine.simbase import Protocol, SimulationBase
     from hemob_mj.plugin.scene import plugin_scene, write_scene
     out = check_out_dir(args.out)
     driveline = args.driveline or "conventional"

@@ -43,7 +43,7 @@ from hemob_mj.engine.arrays import _runs_in_c
 from hemob_mj.engine.errors import ControllerFailed, SimulationDiverged
 from hemob_mj.engine.kstate import KCTRL_ADAPTIVE, stage_stops as _stage_stops, tf_frames as _tf_frames
 from hemob_mj.engine.rows import quat_to_euler
-from hemob_mj.engine.sim import SimulationBase
+from hemob_mj.engine.simbase import SimulationBase
 
 # the plugin's outputs (layout("outputs")) and the kernel's O fields of the same quantity
 _OUT_TO_O = {"f_x": "O_FX", "f_y": "O_FY", "r_x": "O_RX", "r_z": "O_RZ", "v_x": "O_VX", "omega": "O_OMEGA",
