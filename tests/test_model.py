@@ -64,10 +64,11 @@ def _belly_tiles(sim):
 
 
 def test_the_chassis_collision_box_is_tiles_whose_union_is_the_box():
-    """mjcf.model.belly: BELLY_TILES boxes along x, edge to edge, of the chassis' width and
-    height, spanning its length about the same centre, in the scene the default engine (the
-    plugin) steps."""
-    from hemob_mj.mjcf.model import BELLY_TILES
+    """mjcf.model.belly: BELLY_TILES boxes, BELLY_ROWS rows across of BELLY_TILES / BELLY_ROWS
+    along x, edge to edge, of the chassis' height, tiling its length and width about the same
+    centre, in the scene the default engine (the plugin) steps: their volumes add up to the
+    box's and no two overlap."""
+    from hemob_mj.mjcf.model import BELLY_ROWS, BELLY_TILES
     v = load_vehicle()
     sim = make_simulation("auto", v, Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track),
                           "conventional", Protocol())
@@ -77,6 +78,15 @@ def test_the_chassis_collision_box_is_tiles_whose_union_is_the_box():
     assert len(tiles) == BELLY_TILES and len(set(tiles)) == BELLY_TILES and min(tiles) >= 0
     L, W, H = v.chassis.size
     size, pos = m.geom_size[tiles], m.geom_pos[tiles]
-    assert np.allclose(size[:, 1:], [W / 2, H / 2]) and np.allclose(pos[:, 1:], pos[0, 1:])
-    lo, hi = pos[:, 0] - size[:, 0], pos[:, 0] + size[:, 0]
-    assert np.allclose(lo[1:], hi[:-1], atol=1e-12) and np.isclose(lo[0], -L / 2) and np.isclose(hi[-1], L / 2)
+    assert np.allclose(size[:, 2], H / 2) and np.allclose(pos[:, 2], pos[0, 2])
+    assert np.isclose(np.sum(np.prod(2 * size, axis=1)), L * W * H, rtol=1e-12)       # volumes add up
+    lo, hi = pos - size, pos + size
+    centre = 0.5 * (lo[:, :2].min(axis=0) + hi[:, :2].max(axis=0))
+    assert np.allclose(hi[:, :2].max(axis=0) - lo[:, :2].min(axis=0), [L, W], atol=1e-12)
+    assert np.allclose(centre, 0.0, atol=1e-12)              # about the chassis' centre line
+    nx = BELLY_TILES // BELLY_ROWS
+    assert len(np.unique(np.round(pos[:, 0], 12))) == nx and len(np.unique(np.round(pos[:, 1], 12))) == BELLY_ROWS
+    for a in range(len(tiles)):              # edge to edge: no two overlap in x and y at once
+        for b in range(a + 1, len(tiles)):
+            overlap = np.minimum(hi[a, :2], hi[b, :2]) - np.maximum(lo[a, :2], lo[b, :2])
+            assert np.any(overlap <= 1e-12), (a, b, overlap)

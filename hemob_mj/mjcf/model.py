@@ -68,21 +68,30 @@ def plain_spoke(v: Vehicle, c: str) -> str:
             'rgba="0.85 0.55 0.1 1"/>')
 
 
-BELLY_TILES = 8      # the chassis collision box, as this many boxes along its length
+BELLY_TILES = 16     # the chassis collision box, as this many boxes: BELLY_ROWS rows across, each along its length
+BELLY_ROWS = 2
 
 
 def belly(size, box_z: float) -> str:
-    """The chassis' collision box (``size``: its full lengths) as BELLY_TILES boxes side by
-    side along x, whose union is the box: MuJoCo's heightfield collision skips only the
-    cells whose ground is below a geom's lowest corner, and on a grade the long box's lowest
-    corner is its downhill end, so every cell under the rest of it was tested each step
-    (measured: 215-820 µs a step on 10-60 % grades, against 20-84 µs as eight tiles). The
-    first is ``chassis_box``, the others ``chassis_box_1`` …"""
-    n, hx = BELLY_TILES, size[0] / 2 / BELLY_TILES
-    return "\n      ".join(
-        f'<geom name="chassis_box{"" if i == 0 else f"_{i}"}" class="collision" type="box" '
-        f'size="{_v(hx, size[1] / 2, size[2] / 2)}" pos="{_v(-size[0] / 2 + (2 * i + 1) * hx, 0, box_z)}"/>'
-        for i in range(n))
+    """The chassis' collision box (``size``: its full lengths) as BELLY_TILES boxes edge to
+    edge, BELLY_ROWS rows of them across y and BELLY_TILES / BELLY_ROWS along x, whose union
+    is the box. MuJoCo's heightfield collision skips only the cells whose ground is below a
+    geom's lowest point, and a long or wide box tilted with the ground has that point at its
+    downhill end or side, so every cell under the rest of it is tested each step: one box took
+    215-820 µs a step on 10-60 % grades (eight tiles along x: 20-84 µs), and eight tiles still
+    141-208 µs on a 30 % side slope against 13 µs flat, where two rows of eight take 20 µs
+    (flat: the same 13 µs). Row by row from -y, each from -x: the first is ``chassis_box``, the
+    others ``chassis_box_1`` …"""
+    nx, ny = BELLY_TILES // BELLY_ROWS, BELLY_ROWS
+    hx, hy = size[0] / 2 / nx, size[1] / 2 / ny
+    geoms = []
+    for j in range(ny):
+        for i in range(nx):
+            k = j * nx + i
+            geoms.append(f'<geom name="chassis_box{"" if k == 0 else f"_{k}"}" class="collision" type="box" '
+                         f'size="{_v(hx, hy, size[2] / 2)}" '
+                         f'pos="{_v(-size[0] / 2 + (2 * i + 1) * hx, -size[1] / 2 + (2 * j + 1) * hy, box_z)}"/>')
+    return "\n      ".join(geoms)
 
 
 def plain_body(v: Vehicle, box_z: float) -> str:
