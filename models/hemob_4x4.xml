@@ -42,14 +42,22 @@
       <freejoint name="root"/>
       <inertial pos="0 0 0" mass="2100" diaginertia="1078.5 2955.7 3570.2"/>
       <site name="imu" size="0.05" group="4"/>
-      <geom name="chassis_box" class="collision" type="box" size="0.2875 1 0.45" pos="-2.0125 0 1.11022e-16"/>
-      <geom name="chassis_box_1" class="collision" type="box" size="0.2875 1 0.45" pos="-1.4375 0 1.11022e-16"/>
-      <geom name="chassis_box_2" class="collision" type="box" size="0.2875 1 0.45" pos="-0.8625 0 1.11022e-16"/>
-      <geom name="chassis_box_3" class="collision" type="box" size="0.2875 1 0.45" pos="-0.2875 0 1.11022e-16"/>
-      <geom name="chassis_box_4" class="collision" type="box" size="0.2875 1 0.45" pos="0.2875 0 1.11022e-16"/>
-      <geom name="chassis_box_5" class="collision" type="box" size="0.2875 1 0.45" pos="0.8625 0 1.11022e-16"/>
-      <geom name="chassis_box_6" class="collision" type="box" size="0.2875 1 0.45" pos="1.4375 0 1.11022e-16"/>
-      <geom name="chassis_box_7" class="collision" type="box" size="0.2875 1 0.45" pos="2.0125 0 1.11022e-16"/>
+      <geom name="chassis_box" class="collision" type="box" size="0.2875 0.5 0.45" pos="-2.0125 -0.5 1.11022e-16"/>
+      <geom name="chassis_box_1" class="collision" type="box" size="0.2875 0.5 0.45" pos="-1.4375 -0.5 1.11022e-16"/>
+      <geom name="chassis_box_2" class="collision" type="box" size="0.2875 0.5 0.45" pos="-0.8625 -0.5 1.11022e-16"/>
+      <geom name="chassis_box_3" class="collision" type="box" size="0.2875 0.5 0.45" pos="-0.2875 -0.5 1.11022e-16"/>
+      <geom name="chassis_box_4" class="collision" type="box" size="0.2875 0.5 0.45" pos="0.2875 -0.5 1.11022e-16"/>
+      <geom name="chassis_box_5" class="collision" type="box" size="0.2875 0.5 0.45" pos="0.8625 -0.5 1.11022e-16"/>
+      <geom name="chassis_box_6" class="collision" type="box" size="0.2875 0.5 0.45" pos="1.4375 -0.5 1.11022e-16"/>
+      <geom name="chassis_box_7" class="collision" type="box" size="0.2875 0.5 0.45" pos="2.0125 -0.5 1.11022e-16"/>
+      <geom name="chassis_box_8" class="collision" type="box" size="0.2875 0.5 0.45" pos="-2.0125 0.5 1.11022e-16"/>
+      <geom name="chassis_box_9" class="collision" type="box" size="0.2875 0.5 0.45" pos="-1.4375 0.5 1.11022e-16"/>
+      <geom name="chassis_box_10" class="collision" type="box" size="0.2875 0.5 0.45" pos="-0.8625 0.5 1.11022e-16"/>
+      <geom name="chassis_box_11" class="collision" type="box" size="0.2875 0.5 0.45" pos="-0.2875 0.5 1.11022e-16"/>
+      <geom name="chassis_box_12" class="collision" type="box" size="0.2875 0.5 0.45" pos="0.2875 0.5 1.11022e-16"/>
+      <geom name="chassis_box_13" class="collision" type="box" size="0.2875 0.5 0.45" pos="0.8625 0.5 1.11022e-16"/>
+      <geom name="chassis_box_14" class="collision" type="box" size="0.2875 0.5 0.45" pos="1.4375 0.5 1.11022e-16"/>
+      <geom name="chassis_box_15" class="collision" type="box" size="0.2875 0.5 0.45" pos="2.0125 0.5 1.11022e-16"/>
       <geom name="body" class="visual" type="box" size="2.3 0.95 0.315" pos="0 0 -0.1" rgba="0.42 0.45 0.32 1"/>
       <geom name="cabin" class="visual" type="box" size="1.012 0.88 0.27" pos="-0.25 0 0.405" rgba="0.35 0.38 0.27 1"/>
       <geom name="windshield" class="visual" type="box" size="0.02 0.85 0.198" pos="0.782 0 0.423" rgba="0.3 0.4 0.5 1"/>

@@ -59,7 +59,7 @@ def test_the_benchmark_script_runs_and_prints_every_ratio(tmp_path):
     assert "1 CPU(s)" in text and "the floor at the simulation's MuJoCo settings" in text
     for dl in ("conventional", "non-optimized", "optimized", "adaptive"):
         line = next(ln for ln in text.splitlines() if ln.strip().startswith(dl + " "))
-        assert line.rstrip().endswith("x") and len(line.split()) == 11, line      # name and 10 figures
+        assert line.rstrip().endswith("x") and len(line.split()) == 12, line      # name and 11 figures
     assert list(tmp_path.iterdir()) == []               # writes nothing where it runs
 
 
@@ -78,7 +78,7 @@ def test_the_benchmark_takes_the_composed_drivelines(tmp_path):
     assert any("once a run" in ln for ln in lines)
     for dl in names:
         line = next(ln for ln in lines if ln.strip().startswith(dl + " "))
-        assert line.rstrip().endswith("x") and len(line.split()) == 11, line
+        assert line.rstrip().endswith("x") and len(line.split()) == 12, line      # name and 11 figures
     assert not any(ln.strip().startswith("conventional ") for ln in lines)
     assert list(tmp_path.iterdir()) == []
 

@@ -485,8 +485,9 @@ def test_the_speed_actuator_follows_a_route_at_its_planned_speed():
 def test_hemob_model_writes_a_speed_driven_scene(tmp_path, capsys):
     """`hemob model --drive speed`: the scene's actuators are speed (and u_hept), no throttle
     nor steer (lane keeping steers); loaded from its folder, MuJoCo alone holds the speed
-    set on it; a rolling start has no such scene, nor a terrain held as a moving window (the
-    scene cannot move it; a PluginSimulation does): exit 2 naming terrain."""
+    set on it; a rolling start's keyframe rolls at its start speed; a terrain held as a moving
+    window has no such scene (the scene cannot move it; a PluginSimulation does): exit 2
+    naming terrain."""
     from hemob_mj.apps.cli import main
     assert main(["model", "--drive", "speed", "--driveline", "non-optimized", "--terrain", "asphalt",
                  "--duration", "8", "--out", str(tmp_path)]) == 0
@@ -501,8 +502,15 @@ def test_hemob_model_writes_a_speed_driven_scene(tmp_path, capsys):
     assert abs(d.sensordata[hem + out["v_a_star"][0]] - 5.0) < 0.01 and abs(d.qpos[1]) < 0.05
     toml = tmp_path / "rolling.toml"
     toml.write_text('name = "rolling"\nbase = "asphalt"\nlength = 60.0\nstart_speed = 4.0\n')
-    assert main(["model", "--drive", "speed", "--terrain", str(toml), "--out", str(tmp_path / "r")]) == 2
-    assert "terrain" in capsys.readouterr().err
+    assert main(["model", "--drive", "speed", "--terrain", str(toml), "--out", str(tmp_path / "r")]) == 0
+    capsys.readouterr()
+    m = mujoco.MjModel.from_xml_path(str(tmp_path / "r" / "scene.xml"))
+    d = mujoco.MjData(m)
+    mujoco.mj_resetDataKeyframe(m, d, 0)
+    assert abs(np.hypot(d.qvel[0], d.qvel[2]) - 4.0) < 1e-9          # the chassis along its heading, at 4 m/s
+    d.ctrl[m.actuator("speed").id] = 4.0
+    mujoco.mj_step(m, d, nstep=1000)
+    assert abs(d.qvel[0] - 4.0) < 0.2, d.qvel[0]                      # held from the first step, no launch
     toml.write_text('name = "windowed"\nbase = "asphalt"\nlength = 100.0\nwindow = [20.0, 20.0]\n')
     assert main(["model", "--drive", "speed", "--terrain", str(toml), "--out", str(tmp_path / "w")]) == 2
     err = capsys.readouterr().err

@@ -242,7 +242,7 @@ def test_the_run_loops_rows_carry_the_state_a_frame_poses():
     assert len(rows) == 120
     b = make_simulation("auto", v, T, "non-optimized", Protocol("speed", 8.0))
     # the rows hold the scene's own sensors: the plugin's sensordata has its outputs after them
-    nsd = b.kernel_model.nsensordata
+    nsd = b.start_model.nsensordata
     assert c["xpos"] - c["sd"] == nsd
     for j in range(0, 120, 7):
         b.run_steps(1 + j * a.log_steps - b.step_count)
