@@ -410,7 +410,9 @@ def test_the_choice_among_candidates_is_the_same_candidate(lib):
         assert not c.missed(), c.missed()
 
 
-@pytest.mark.parametrize("iterations", [qs.QS_NEWTON, qs.ITERATIONS])
+# the Python law runs uncompiled since the kernel's removal: its 32-iteration case (the numpy
+# solve's count; the plugin's instants run QS_NEWTON) takes ~28 s, so it is in the full suite only
+@pytest.mark.parametrize("iterations", [qs.QS_NEWTON, pytest.param(qs.ITERATIONS, marks=pytest.mark.slow)])
 def test_the_quasi_static_choice_is_the_same_ratio(lib, iterations):
     """qs_choose on random wheels and demands (both objectives, with and without a WMI
     margin): the same candidate, in every outcome of the rule."""
