@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 # Only what every command needs is imported here (docs/performance.md, start-up): each command
-# imports its own modules, so that `hemob --help` needs neither numba nor MuJoCo.
+# imports its own modules, so that `hemob --help` needs no MuJoCo.
 from hemob_mj.apps.cliargs import (BadInput, _Parser, _probe_writable, _ranged, add_engine, check_compare_out,  # noqa: F401
                                     check_out_dir, check_out_file)
 from hemob_mj.physics.driveline_names import DRIVELINES
@@ -19,7 +19,7 @@ EXIT_OK, EXIT_ERROR, EXIT_BAD_INPUT, EXIT_DIVERGED = 0, 1, 2, 3
 
 def safe_name(text: str) -> str:
     """:func:`hemob_mj.engine.task.safe_name` (re-exported as ``hemob_mj.apps.cli.safe_name``;
-    the task module, and numba with it, imported only when a command names a folder)."""
+    the task module imported only when a command names a folder)."""
     from hemob_mj.engine.task import safe_name as name
     return name(text)
 

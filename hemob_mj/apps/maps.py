@@ -14,7 +14,7 @@ import json
 GRADE_RANGE = (0.0, 0.30)
 MU_RANGE = (0.1, 0.6)
 STANDARD_CELLS = (7, 6)
-DEFAULT_SEEDS = 2            # hemob bench's terrain realizations a cell (here: `hemob --help` needs no numba)
+DEFAULT_SEEDS = 2            # hemob bench's terrain realizations a cell (here: `hemob --help` imports no more)
 GRADES = "{ start = 0.0, stop = 0.30, num = 7 }"
 MUS = "{ start = 0.1, stop = 0.6, num = 6 }"
 STUDY_DRIVELINES = ["conventional", "non-optimized", "optimized", "adaptive"]

@@ -241,7 +241,7 @@ class _RowSink(threading.Thread):
 
 @contextlib.contextmanager
 def _frozen_gc():
-    """The cyclic collector's full passes would walk every object alive (numba, MuJoCo, the
+    """The cyclic collector's full passes would walk every object alive (MuJoCo's, the
     caller's): those go to the permanent generation for the block, so that the passes the
     log's short-lived messages trigger only walk what the run made (refcounting frees them)."""
     gc.freeze()

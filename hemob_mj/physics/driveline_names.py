@@ -1,6 +1,6 @@
 """The drivelines' and differentials' names (docs/drivelines.md), apart from their laws in
 :mod:`hemob_mj.physics.driveline` (which re-exports them): the command line's choices need
-them, and importing the laws compiles-or-loads numba (about 0.4 s)."""
+them, without importing the laws (and numpy's and the vehicle's modules with them)."""
 from __future__ import annotations
 
 HEPTU_DRIVELINES = ("non-optimized", "optimized", "adaptive")

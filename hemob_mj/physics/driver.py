@@ -2,10 +2,9 @@
 commanded input speed ω_0* = V*/r_a*^0 (Eq. 21) with the acceleration the driver asks for,
 and the controllers' force demand (Eq. 1's right side).
 
-The compiled kernel (hemob_mj.engine.kernel.drive_instant) calls these at its control
-instants, and so does the Python path (hemob_mj.engine.sim.Simulation._measure), in the same
-operations, so the two give the same bits. NaN stands for "none" (no instant before, no
-acceleration asked for), as numba has no optional floats.
+The engine plugin's C driver (src/driver.c) is held to these (tests), and the Python path
+(hemob_mj.engine.simbase.SimulationBase._measure) calls them at its control instants. NaN
+stands for "none" (no instant before, no acceleration asked for), as in the C.
 """
 from __future__ import annotations
 
