@@ -484,7 +484,7 @@ def run_durable(store: Store, todo: list[dict], fn, workers, scheduler, progress
     import sys
     wall0 = time.perf_counter()
     prev = float(store.meta("wall_time") or 0.0)
-    noted = wall0
+    noted = wall0 - WALL_NOTE_S       # the first finished run notes it: a sweep killed soon after still counts
     failed = 0
     if todo:
         from dask.distributed import Client, LocalCluster, as_completed
