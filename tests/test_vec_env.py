@@ -105,9 +105,12 @@ def test_what_the_plugin_engine_refuses():
         HeptuEnv(engine="numpy")
     with pytest.raises(ValueError, match="num_envs"):
         _vec(0, terrain="asphalt")
-    for bad in ("kernel", "bogus"):                 # the vector env is the plugin's (a new user's kernel was dropped silently)
-        with pytest.raises(ValueError, match="^engine: the vector environment steps its worlds on the engine plugin"):
-            _vec(2, terrain="asphalt", engine=bad)
+    # the vector env is the plugin's (a new user's kernel was once dropped silently); the removed
+    # kernel is named so, as by the single environment
+    with pytest.raises(ValueError, match="^engine: 'kernel' is refused: the numba kernel was removed"):
+        _vec(2, terrain="asphalt", engine="kernel")
+    with pytest.raises(ValueError, match="^engine: the vector environment steps its worlds on the engine plugin"):
+        _vec(2, terrain="asphalt", engine="bogus")
 
 
 @pytest.mark.parametrize("driveline", ["conventional", "non-optimized", "optimized", "adaptive", "lsd",

@@ -68,6 +68,9 @@ class HeptuVectorEnv(gym.vector.VectorEnv):
         if not (isinstance(nthread, (int, np.integer)) and nthread >= 1):
             raise ValueError(f"nthread: a positive integer (or None: the CPUs this process may use), got {nthread!r}")
         engine = kwargs.pop("engine", "plugin")
+        if engine == "kernel":
+            from hemob_mj.engine.runner import KERNEL_GONE
+            raise ValueError(f"engine: 'kernel' is refused: {KERNEL_GONE}; use engine='plugin' or 'auto'")
         if engine not in ("plugin", "auto"):
             raise ValueError(f"engine: the vector environment steps its worlds on the engine plugin (mujoco.Batch); "
                              f"engine={engine!r} is not one of 'plugin', 'auto'")

@@ -82,7 +82,8 @@ def check_supported(sim: SimulationBase) -> None:
     if not sim.compiled or sim.python_control:
         why = ("the Python control path (compiled=False, HEMOB_REFERENCE=1) is the tests' numpy "
                "reference's (tests/reference_stepper.py), not a run's")
-        raise EngineUnsupported(f"--engine plugin: {why} ({sim.driveline}); unset HEMOB_REFERENCE", why)
+        raise EngineUnsupported(f"HEMOB_REFERENCE: {why} ({sim.driveline}); unset it: every --engine runs "
+                                "on the engine plugin", why)
 
 
 def _stretch(s: int, most: int, csteps: int, lsteps: int, base: int | None, last: int = 0) -> tuple[int, bool]:
