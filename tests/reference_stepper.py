@@ -175,7 +175,7 @@ def row_by_row_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args
 class ReferenceSimulation(SimulationBase):
     """A simulation stepped by the numpy reference path (every physics step in Python)."""
 
-    kernel_steps = False
+    builds_arrays = False
     engine = "reference"         # the summary's ``engine``: not the plugin's run
     run_loop = staticmethod(row_by_row_loop)
 

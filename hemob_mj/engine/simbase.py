@@ -83,7 +83,7 @@ class SimulationBase(BindingMixin, RunArrays, RowsMixin):
     (:class:`hemob_mj.plugin.runs.PluginSimulation`, the tests' numpy reference)."""
 
     # class: a run's arrays are built (the plugin's run); the tests' numpy reference sets False
-    kernel_steps = True
+    builds_arrays = True
     # the loop hemob_mj.engine.runner.run steps it with; None: the block loop (the tests' reference brings its own)
     run_loop = None
     engine = "plugin"        # what steps it (the summary's ``engine``)
@@ -149,7 +149,7 @@ class SimulationBase(BindingMixin, RunArrays, RowsMixin):
         if compiled is None:
             compiled = os.environ.get("HEMOB_REFERENCE", "") in ("", "0")
         self.python_control = not compiled
-        self.compiled = self.kernel_steps
+        self.compiled = self.builds_arrays
         if self.python_control and controller is None and hasattr(self.controller, "compiled"):
             self.controller.compiled = False      # the controllers' numpy path: numpy solve, EKF
         self._build()

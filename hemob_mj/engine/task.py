@@ -106,7 +106,7 @@ class Stops:
         on_route = self.route_length is not None
         w = self.watch
         w.make_room()
-        code = _py_stop_row(w.ring, w.rs, self.x_start, float(t), float(s_route if on_route else x), float(x),
+        code = stop_row(w.ring, w.rs, self.x_start, float(t), float(s_route if on_route else x), float(x),
                         float(e_y) if on_route else 0.0, bool(driving) and t >= w.launch,
                         math.inf if self.goal is None else float(self.goal), float(self.end), self.immobile,
                         IMMOBILE_WINDOW, IMMOBILE_DISTANCE, float(self.route_length) if on_route else -1.0,
@@ -199,7 +199,7 @@ class ImmobilityWatch:
 
     def update(self, t: float, x: float, driving: bool) -> bool:
         self.make_room()
-        return bool(_py_immobile_row(self.ring, self.rs, float(t), float(x), bool(driving) and t >= self.launch,
+        return bool(immobile_row(self.ring, self.rs, float(t), float(x), bool(driving) and t >= self.launch,
                                  IMMOBILE_WINDOW, IMMOBILE_DISTANCE))
 
 
@@ -216,7 +216,7 @@ def immobilized(t: np.ndarray, x: np.ndarray, driving: np.ndarray, launch: float
     ``immobilized``): :func:`immobile_row` over the run's columns."""
     t = np.ascontiguousarray(t, dtype=float)
     drive = np.asarray(driving, bool) & (t >= launch)
-    return bool(_py_immobilized_rows(t, np.ascontiguousarray(x, dtype=float), drive, IMMOBILE_WINDOW,
+    return bool(_immobilized_rows(t, np.ascontiguousarray(x, dtype=float), drive, IMMOBILE_WINDOW,
                                   IMMOBILE_DISTANCE))
 
 
@@ -387,7 +387,3 @@ def minima_text(s: dict) -> str:
     whole = "" if run is None or w <= 0 else f", {run:.3f} over the run"
     return f"min WMI {s['min_wmi']:.3f} ({window_label(w)}){whole}"
 
-
-# the rules as Python for Python's callers (the environment, the summary, the plugin's run
-# loop), under the names they had when a compiled kernel called the same functions
-_py_stop_row, _py_immobile_row, _py_immobilized_rows = stop_row, immobile_row, _immobilized_rows

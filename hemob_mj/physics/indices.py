@@ -135,11 +135,10 @@ def indices_now(f_x, mu_px, r_z, k, r_w0, r_z_static, omega0, v_x, u_hept, u_fd)
     :func:`state_indices`, cheap enough to run every physics step."""
     a4 = lambda x: np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), (4,)))
     w = np.empty(4)
-    vmi_, K1, K2, ra0, ras, mh1, mh2, v_a, v_as, s_da, eta = _py_state_indices(
+    vmi_, K1, K2, ra0, ras, mh1, mh2, v_a, v_as, s_da, eta = state_indices(
         a4(f_x), a4(mu_px), a4(r_z), a4(k), a4(r_w0), float(r_z_static), float(omega0), float(v_x),
         float(u_hept), float(u_fd), w)
     return {"wmi": w, "vmi": vmi_, "K_a": np.array([K1, K2]), "r_a0": ra0, "r_a_star0": ras,
             "m_h": np.array([mh1, mh2]), "v_a": v_a, "v_a_star": v_as, "s_delta_a": s_da, "eta_vmp": eta}
 
 
-_py_state_indices = state_indices     # the name Python's callers use

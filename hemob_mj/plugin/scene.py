@@ -389,7 +389,7 @@ def _start_keyframe(xml: str, sim) -> str:
     reads back as the same float64). The plugin's reset sets plugin_state (keyframes hold none):
     the governor's integral at a rolling start's holding torque (``gov_i0``), V* from the start
     speed (``v0``)."""
-    d = getattr(sim, "start_data", None) or sim.data
+    d = sim.start_data if getattr(sim, "start_data", None) is not None else sim.data
     key = f'<key name="home" qpos="{" ".join(map(_num, d.qpos))}"'
     if np.any(d.qvel != 0.0):
         key += f' qvel="{" ".join(map(_num, d.qvel))}"'
