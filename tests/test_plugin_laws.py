@@ -50,7 +50,7 @@ def close(a, b):
 
 def test_the_libraries_layout_is_the_one_python_reads():
     params = plugin.layout("params")
-    assert params["version"] == (0, 1) and plugin.layout_version() == 8
+    assert params["version"] == (0, 1) and plugin.layout_version() == 9
     for name in ("tire_r", "r_w", "sigma", "map_nx", "offsets", "brake_capacity", "diff_code", "diff_bias", "kctrl",
                  "cand"):
         assert name in params

@@ -874,3 +874,32 @@ def test_a_bad_step_inside_a_stretch_is_reported_at_its_time(tmp_path):
         assert r.diverged.t == one.diverged.t
         assert len(r.history) == 3 and r.history["t"][-1] < r.diverged.t
     assert _history_equal(one.history, cut.history) == []
+
+
+def test_the_plugins_shaft_power_is_sum_j_omega_alpha_of_each_step():
+    """The plugin's output p_shaft at each of 400 steps of one mj_step each (HE-PTU and
+    conventional shafts, soil): sum J*omega*alpha over the input shaft, then the ring and the
+    carrier or the two props, with omega the qvel before the step and alpha its qacc, J each
+    dof's armature: exactly these operations, in this order (the rows' p_shafts)."""
+    import mujoco
+    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.inputs.vehicle import load_vehicle
+    from hemob_mj.physics.terrain import Terrain, preset_scenario
+    v = load_vehicle()
+    T = Terrain(preset_scenario("soil", seed=0, length=60.0), track=v.geometry.track)
+    for driveline, names in (("non-optimized", ("input", "ring", "carrier")),
+                             ("conventional", ("input", "prop_front", "prop_rear"))):
+        sim = Simulation(v, T, driveline, Protocol("speed", speed=8.0))
+        m, d = sim.model, sim.data
+        dofs = [int(m.jnt_dofadr[m.joint(n).id]) for n in names]
+        at = int(m.sensor("hemob").adr[0]) + sim._out["p_shaft"][0]
+        moving = 0
+        for _ in range(400):
+            qv = d.qvel.copy()
+            mujoco.mj_step(m, d)
+            expect = 0.0
+            for dof in dofs:
+                expect += float(m.dof_armature[dof]) * float(qv[dof]) * float(d.qacc[dof])
+            assert d.sensordata[at] == expect
+            moving += expect != 0.0
+        assert moving > 300          # the shafts accelerate: the sum is not trivially 0

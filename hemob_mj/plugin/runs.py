@@ -51,7 +51,7 @@ _OUT_TO_O = {"f_x": "O_FX", "f_y": "O_FY", "r_x": "O_RX", "r_z": "O_RZ", "v_x": 
              "omega0": "O_W0", "vmi": "O_VMI", "k_a": "O_KA1", "r_a0": "O_RA0", "r_a_star0": "O_RAS",
              "m_h": "O_MH1", "v_a": "O_VA", "v_a_star": "O_VAS", "s_delta_a": "O_SDA", "eta_vmp": "O_ETA",
              "v_x_chassis": "O_CVX", "sinkage": "O_SINKAGE", "r_c": "O_FRC", "diff_dt": "O_DIFF_DT",
-             "diff_dw": "O_DIFF_DW", "diff_p": "O_DIFF_P", "diff_tin": "O_DIFF_TIN"}
+             "diff_dw": "O_DIFF_DW", "diff_p": "O_DIFF_P", "diff_tin": "O_DIFF_TIN", "p_shaft": "O_PSHAFT"}
 _OUT_TO_O_HEPTU = {"t_brake": "O_TBRK", "omega_ring": "O_WRING"}
 # the plugin's plugin_state (layout("state")) and the kernel's S fields of the same quantity
 _STATE_TO_S = {"slip": "S_SLIP", "tan_a": "S_TANA", "gov_i": "S_GOV_I", "brake_i": "S_BRK_I",
@@ -86,18 +86,16 @@ def check_supported(sim: SimulationBase) -> None:
                                 "on the engine plugin", why)
 
 
-def _stretch(s: int, most: int, csteps: int, lsteps: int, base: int | None, last: int = 0) -> tuple[int, bool]:
-    """(steps, whether its step is a log row's) of the stretch from step ``s``, at most
-    ``most``: up to the next control instant, and the next log row's step (a stretch of its
-    own: its qvel before the step is the row's; ``base`` the rows' first step), or without
-    rows (``base`` None) the next check, every ``lsteps``, and the call's last step (``last``
-    steps left) a stretch of its own: its qvel before it gives the shafts' power of ``out``."""
+def _stretch(s: int, most: int, csteps: int, lsteps: int, base: int | None) -> tuple[int, bool]:
+    """(steps, whether its last step is a log row's) of the stretch from step ``s``, at most
+    ``most``: up to the next control instant, and up to and including the next log row's step
+    (``base``: the rows' first step), or without rows (``base`` None) up to the next check,
+    every ``lsteps``."""
     k = min(most, csteps - s % csteps)
     if base is None:
-        k = min(k, lsteps - s % lsteps)
-        return (k - 1 if k == last > 1 else k), False
-    r = (base - s) % lsteps            # steps before the next row's
-    return (1, True) if r == 0 else (min(k, r), False)
+        return min(k, lsteps - s % lsteps), False
+    r = (base - s) % lsteps + 1        # steps up to and including the next row's
+    return (r, True) if r <= k else (k, False)
 
 
 def _columns(rows: np.ndarray, a: int, b: int, *shape) -> np.ndarray:
@@ -138,7 +136,6 @@ class _RowStage:
         self.kO, self.kS = sim._kO, sim._kS
         self.d_sd, self.d_qpos = d.sensordata[:nsd], d.qpos
         self.d_xpos, self.d_xquat, self.d_xmat = d.xpos, d.xquat, d.xmat
-        self.qvel_step = np.empty(sim.model.nv)      # qvel before a row's step (the shafts' power)
         # the stops' inputs: the kernel's parameters and indices, which they only read, as
         # Python lists (an item of a list costs a third of an array's; the same numbers)
         self.stop_args = (sim._kP.tolist(), sim._kIX.tolist(), sim._kS, sim._kO, d.sensordata, sim._kring)
@@ -233,8 +230,6 @@ class PluginSimulation(SimulationBase):
         self._a_vstar = act.get("v_star")
         # T_in(t), at each step (none given: 0)
         self._t_in = (p.profile or _no_torque) if drive == "torque" else None
-        # the shafts' (armature, dof), in their order (the shafts' power sum J*omega*alpha)
-        self._shafts = [(float(j), int(dof)) for j, dof in zip(self.shaft_inertia, self.shaft_dofs)]
         self._own_steer, self._u_called = self._python_steers(), None    # (_u_due's last call's)
         K = self._K
         self._o_pairs = [(self._hem + self._out[k][0], getattr(K, f), self._out[k][1])
@@ -294,7 +289,7 @@ class PluginSimulation(SimulationBase):
         self._ctrl_set = False
 
     # ------------------------------------------------------------------ the kernel's arrays
-    def _fill_arrays(self, qvel_step=None, store=True):
+    def _fill_arrays(self, store=True):
         """The plugin's outputs and state of the step just taken into the kernel's O and S
         (the fields the log rows, the stops, the summary and the Measurement read); ``store``:
         the built-in controller's into its object too (run_rows' rows leave it to its end)."""
@@ -306,11 +301,6 @@ class PluginSimulation(SimulationBase):
         if self.topology == "heptu":
             O[K.O_PBRK] = abs(O[K.O_TBRK] * O[K.O_WRING])
             S[K.S_UMEAS] = sd[self._o_umeas]
-        if qvel_step is not None:      # sum J*omega*alpha over the shafts, in their order
-            ps_, qacc = 0.0, d.qacc
-            for inertia, dof in self._shafts:
-                ps_ += inertia * qvel_step[dof] * qacc[dof]
-            O[K.O_PSHAFT] = ps_
         S[K.S_GOV_T] = O[K.O_TIN]
         if self._own_steer:       # the user's steering's angle (the kernel's S_STEER)
             S[K.S_STEER] = self.steer_cmd
@@ -474,7 +464,7 @@ class PluginSimulation(SimulationBase):
         warn0 = int(S[K.S_WARN0]) if want_rows else None
         dt = m.opt.timestep
         j = j0 = 0           # steps taken, and taken when the kernel arrays were last filled
-        err, stopped, qv_last = None, False, None
+        err, stopped = None, False
         t_in = self._t_in
         windowed = self.terrain.window is not None
         look_every_step = t_in is not None
@@ -500,15 +490,11 @@ class PluginSimulation(SimulationBase):
                     except ControllerFailed as e:
                         err = e
                         break
-                k, row_step = _stretch(s, min(n - j, cut, max(win_left, 1) if windowed else n), csteps,
-                                       lsteps, base if want_rows else None, n - j)
-                if t_in is not None:     # the torque protocol: T_in(t) at each step's time (S_TCMD)
-                    k = 1
+                # the torque protocol: a step at a time, T_in(t) at each step's time
+                most = 1 if t_in is not None else min(n - j, cut, max(win_left, 1) if windowed else n)
+                k, row_step = _stretch(s, most, csteps, lsteps, base if want_rows else None)
+                if t_in is not None:
                     d.ctrl[self._a_drive] = t_in(d.time)
-                if row_step:
-                    stage.qvel_step[:] = d.qvel
-                elif k == n - j and not want_rows:      # the call's last step (its own stretch)
-                    qv_last = d.qvel.copy()
                 t0 = d.time
                 if want_rows:
                     mujoco.mj_getState(m, d, saved, spec)
@@ -527,7 +513,7 @@ class PluginSimulation(SimulationBase):
                     if err is not None:
                         break
                 if row_step:
-                    self._fill_arrays(stage.qvel_step, store=False)
+                    self._fill_arrays(store=False)
                     j0 = j
                     t_row = d.time - dt
                     stage.put(self._nrows, t_row)
@@ -539,7 +525,7 @@ class PluginSimulation(SimulationBase):
                         break
         finally:
             if j > j0 and err is None:
-                self._fill_arrays(qv_last if j == n else None)
+                self._fill_arrays()
             elif isinstance(err, ControllerFailed):
                 self._fill_summary()         # every step taken (the state is sound)
             if self._kctrl and self._nrows:

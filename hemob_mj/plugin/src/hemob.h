@@ -224,6 +224,7 @@
   X(diff_dw, 3, "rad/s, its outputs' speed difference omega_a - omega_b")                  \
   X(diff_p, 3, "W, the power its friction dissipates")                                     \
   X(diff_tin, 3, "N*m, its input torque (its gear equality's force on the outputs)")       \
+  X(p_shaft, 1, "W, the shafts' power sum J*omega*alpha: input shaft, then ring and carrier (HE-PTU) or the two props") \
   X(sinkage, 4, "m, sinkage below the surface the wheel meets (Bekker-Wong; 0 on Eq. 15)")  \
   X(r_c, 4, "N, compaction resistance (Bekker-Wong; 0 on Eq. 15)")                          \
   X(bn, 4, "Brixius mobility number Bn of each wheel (cone-index soil, loaded; 0 elsewhere)") \
@@ -244,7 +245,7 @@
   X(tv_cmd, 2, "N*m, its clutches' commanded torques left, right (their friction rows' bounds)") \
   X(tv_f, 2, "N*m, its clutches' friction forces left, right (each wheel driven by -F)")
 
-#define HM_LAYOUT_VERSION 8
+#define HM_LAYOUT_VERSION 9
 
 #define HM_FIELD(name, n, doc) double name[n];
 typedef struct { HM_PARAMS(HM_FIELD) } hm_params;

@@ -62,6 +62,7 @@ typedef struct {
   double wheel_coef[4];
   int body_chassis, site_imu;
   int act_throttle, act_uhept, act_steer, act_speed, act_power, act_torque, act_vstar, dof_in, dof_ring;
+  int dof_shaft[3];                // the shafts of p_shaft: input, then ring and carrier or the two props
   int act_tv[2];                   // the vectoring clutches' torque commands tv_left, tv_right (-1: the law's)
   int drive;                       // hemob_params drive: 0 throttle, 1 speed, 2 power, 3 torque
   int kctrl;                       // hemob_params kctrl: the u controller (HM_KCTRL_*)
@@ -606,6 +607,14 @@ static void stage_outputs(const mjModel* m, mjData* d, hm_instance* p, int insta
   diff_readback(m, d, p);
   brake_torque(d, p);
   stage_indices(m, d, p);
+  // the shafts' power, from the step's qvel (before its integration) and qacc, in their order
+  double ps = 0.0;
+  for (int k = 0; k < 3; k++)
+    if (p->dof_shaft[k] >= 0) {
+      const int v = p->dof_shaft[k];
+      ps += m->dof_armature[v] * d->qvel[v] * d->qacc[v];
+    }
+  p->out.p_shaft[0] = ps;
   for (int s = 0; s < m->nsensor; s++) {
     if (m->sensor_type[s] != mjSENS_PLUGIN || m->sensor_plugin[s] != instance) continue;
     memcpy(d->sensordata + m->sensor_adr[s], &p->out, sizeof(hm_out));
@@ -732,6 +741,12 @@ static int init(const mjModel* m, mjData* d, int instance) {
   if (p->body_chassis < 0 || p->site_imu < 0 || jin < 0) return fail(p, "no chassis, imu site or input shaft", 0);
   p->dof_in = m->jnt_dofadr[jin];
   p->dof_ring = jring >= 0 ? m->jnt_dofadr[jring] : -1;
+  const char* kShafts[2][2] = {{"prop_front", "prop_rear"}, {"ring", "carrier"}};
+  p->dof_shaft[0] = p->dof_in;
+  for (int k = 0; k < 2; k++) {
+    const int j = mj_name2id(m, mjOBJ_JOINT, kShafts[jring >= 0][k]);
+    p->dof_shaft[k + 1] = j >= 0 ? m->jnt_dofadr[j] : -1;
+  }
   p->act_throttle = p->act_uhept = p->act_steer = p->act_speed = p->act_power = p->act_torque = p->act_vstar = -1;
   p->act_tv[0] = p->act_tv[1] = -1;
   for (int a = 0; a < m->nu; a++) {
