@@ -1,35 +1,24 @@
-"""hemob's runs, stepped by the engine plugin: MuJoCo's ``mj_step`` alone carries the physics,
-in the plugin scene of a :class:`PluginSimulation` (:func:`hemob_mj.plugin.scene.compile_plugin_scene`),
-and Python orchestrates.
+"""hemob's runs on the engine plugin: MuJoCo's ``mj_step`` on the plugin scene
+(:func:`hemob_mj.plugin.scene.compile_plugin_scene`) carries the physics; Python orchestrates.
 
-In the plugin (C, at every step or control instant): hemob's driver, governor and lane keeping
-(the speed, power or torque drive), from the start the scene's reset places (a rolling start's
-included); the built-in optimized and adaptive HE-PTU controllers and the torque-vectoring rear
-axle's slip-yaw law, at the control instants (their Python objects are not called: their
-commands, estimates and state are the plugin's, mapped into the run's S for the rows, the
-/adaptive channel and the controller object). In Python, between ``mj_step`` calls: a V*(t)
-profile onto the ``v_star`` actuator at each instant, the torque protocol's T_in(t) onto
-``torque`` at each step, the HE-PTU's u command once a control period from any other controller
-(a FixedRatio at the run's first instant only: its u is the same at each), a steering of the
-user's onto the vehicle's two steer servos, a vectoring controller of the user's onto the
-``tv_left`` and ``tv_right`` actuators (each called at each instant), and the log rows.
+The plugin (C) runs, at each step or control instant: the driver, governor and lane keeping
+(speed, power or torque drive), the built-in optimized and adaptive HE-PTU controllers and the
+vectoring axle's slip-yaw law. Their Python objects are then not called; their commands and
+state are mapped into the run's S for the rows, the /adaptive channel and the controller
+object. Python sets, between ``mj_step`` calls: a V*(t) profile on the ``v_star`` actuator and
+the lane keeping's (or the user's) steer on the two steer servos at each instant, the torque
+protocol's T_in(t) on ``torque`` at each step, the u command of any other controller once a
+control period (a FixedRatio at the first instant only), and a user's vectoring commands on
+``tv_left``/``tv_right``.
 
-The log rows have the columns of :func:`hemob_mj.engine.kstate.row_layout`: :class:`_RowStage`
-copies a row's state at its step and derives its chassis angles and /tf frames for a call's
-rows at once (``rows.quat_to_euler``, ``kstate.tf_frames``); its stops are
-``kstate.stage_stops``. They are filled from the plugin's outputs, its ``plugin_state`` and
-MuJoCo's own arrays (sensordata, xpos, xquat, xmat, qpos), through the run's O and S arrays;
-the run loop, its writer thread, the History, the log and the summary of
-:mod:`hemob_mj.engine.runner` read those.
-
-What the plugin does not output is computed here from the same quantities: the input power
-``t_in*omega0``, the brake's power ``|t_brake*omega_ring|``, the shafts' ``sum J*omega*alpha``
-(the step's qvel before it, its qacc), the wheel centres (their position sensors). The running
-minima of the WMI and VMI over every physics step from ``MEAN_FROM`` and the sum of eta_vmp are
-the plugin's (its state), so the steps between the events that need Python are taken by one
-``mj_step(nstep)`` call. Not computed (no row, summary or controller reads them): the ring
-servo's torque command and speed target (S_BRK_T, S_BRK_TGT: NaN); the governor's torque
-S_GOV_T is the power unit's torque t_in.
+The log rows have the columns of :func:`hemob_mj.engine.kstate.row_layout`. They are filled from
+the plugin's outputs and ``plugin_state`` and MuJoCo's sensordata, xpos, xquat, xmat and qpos,
+through the run's arrays O (outputs) and S (state), which the run loop, the History, the log and
+the summary (:mod:`hemob_mj.engine.runner`) read. Computed here rather than in C: the input
+power ``t_in*omega0`` and the brake's ``|t_brake*omega_ring|``. The running minima of the WMI and
+VMI from ``MEAN_FROM`` and the sum of eta_vmp are the plugin's state, so the steps between
+events that need Python are one ``mj_step(nstep)`` call. The ring servo's torque command and
+speed target (S_BRK_T, S_BRK_TGT) are NaN: nothing reads them.
 """
 from __future__ import annotations
 
@@ -45,7 +34,7 @@ from hemob_mj.engine.kstate import KCTRL_ADAPTIVE, stage_stops as _stage_stops, 
 from hemob_mj.engine.rows import quat_to_euler
 from hemob_mj.engine.simbase import SimulationBase
 
-# the plugin's outputs (layout("outputs")) and the kernel's O fields of the same quantity
+# the plugin's outputs (layout("outputs")) and the O fields of the same quantity
 _OUT_TO_O = {"f_x": "O_FX", "f_y": "O_FY", "r_x": "O_RX", "r_z": "O_RZ", "v_x": "O_VX", "omega": "O_OMEGA",
              "mu": "O_MU", "k": "O_K", "f_r": "O_FR", "torque": "O_TORQUE", "wmi": "O_WMI", "t_in": "O_TIN",
              "omega0": "O_W0", "vmi": "O_VMI", "k_a": "O_KA1", "r_a0": "O_RA0", "r_a_star0": "O_RAS",
@@ -53,7 +42,7 @@ _OUT_TO_O = {"f_x": "O_FX", "f_y": "O_FY", "r_x": "O_RX", "r_z": "O_RZ", "v_x": 
              "v_x_chassis": "O_CVX", "sinkage": "O_SINKAGE", "r_c": "O_FRC", "diff_dt": "O_DIFF_DT",
              "diff_dw": "O_DIFF_DW", "diff_p": "O_DIFF_P", "diff_tin": "O_DIFF_TIN", "p_shaft": "O_PSHAFT"}
 _OUT_TO_O_HEPTU = {"t_brake": "O_TBRK", "omega_ring": "O_WRING"}
-# the plugin's plugin_state (layout("state")) and the kernel's S fields of the same quantity
+# the plugin's plugin_state (layout("state")) and the S fields of the same quantity
 _STATE_TO_S = {"slip": "S_SLIP", "tan_a": "S_TANA", "gov_i": "S_GOV_I", "brake_i": "S_BRK_I",
                "brake_field": "S_BRK_F", "u_ref": "S_UREF", "w0_cmd": "S_W0CMD", "steer_cmd": "S_STEER",
                "e_in": "S_EIN", "e_brake": "S_EBRK", "e_wheels": "S_EWHL", "steps": "S_STEPS",
@@ -63,14 +52,13 @@ _STATE_TO_S = {"slip": "S_SLIP", "tan_a": "S_TANA", "gov_i": "S_GOV_I", "brake_i
                "min_wmi": "S_MINWMI", "min_vmi": "S_MINVMI", "eta_sum": "S_ETASUM"}
 # the summary's running minima and sum among them (the plugin's, over every physics step)
 _SUMS = ("min_wmi", "min_vmi", "eta_sum")
-# the built-in HE-PTU controller's state (where the plugin runs it) and the kernel's S fields
+# the built-in HE-PTU controller's state (where the plugin runs it) and its S fields
 _CTRL_TO_S = {"theta": "S_THETA", "pcov": "S_PCOV", "demand": "S_DEMAND", "dset": "S_DSET", "ulast": "S_ULAST",
               "ucmd": "S_UCMD"}
 
 
 class EngineUnsupported(ValueError):
-    """What ``--engine plugin`` cannot run yet (a bad-input error: one line naming --engine);
-    ``why``: what it is, in words."""
+    """What the engine cannot run (a bad-input error: one line); ``why``: what it is, in words."""
 
     def __init__(self, message: str, why: str = ""):
         super().__init__(message)
@@ -78,7 +66,7 @@ class EngineUnsupported(ValueError):
 
 
 def check_supported(sim: SimulationBase) -> None:
-    """Refuse (EngineUnsupported, naming --engine) what the plugin engine cannot run."""
+    """Refuse (EngineUnsupported) what the engine plugin cannot run: the tests' Python path."""
     if not sim.compiled or sim.python_control:
         why = ("the Python control path (compiled=False, HEMOB_REFERENCE=1) is the tests' numpy "
                "reference's (tests/reference_stepper.py), not a run's")
@@ -106,14 +94,11 @@ def _columns(rows: np.ndarray, a: int, b: int, *shape) -> np.ndarray:
 
 
 class _RowStage:
-    """The log rows of a :meth:`PluginSimulation.run_rows` call, the kernel's ``stage_row``'s
-    columns (``kernel.row_layout``) in two passes. At a row (:meth:`put`), what changes with
-    the state is copied: time, commands, V_x, sensordata, the /tf bodies' xpos, xquat and
-    xmat, O, S and (where the rows have room) qpos. At the call's end (:meth:`finish`), what
-    the copies give, for all of its rows at once: the chassis angles (rows.quat_to_euler of
-    each row's chassis quaternion: the kernel's formulas) and the /tf frames (the kernel's
-    ``_tf_frames`` run over the rows' own xpos, xquat and xmat columns, one numpy operation
-    for each of its scalar ones, which are each row's, so the same numbers)."""
+    """The log rows of a :meth:`PluginSimulation.run_rows` call (``kstate.row_layout``), in two
+    passes. At a row (:meth:`put`) what changes with the state is copied: time, commands, V_x,
+    sensordata, the /tf bodies' xpos, xquat and xmat, O, S and (where the rows have room) qpos.
+    At the call's end (:meth:`finish`), for all its rows at once, what the copies give: the
+    chassis angles (``rows.quat_to_euler``) and the /tf frames (``kstate.tf_frames``)."""
 
     def __init__(self, sim, rows: np.ndarray):
         K, lay = sim._K, sim.row_cols
@@ -131,12 +116,12 @@ class _RowStage:
         nq = sim.model.nq
         room = rows.shape[1] >= lay["qpos"] + nq
         self.qpos = _columns(rows, lay["qpos"], lay["qpos"] + nq, nq) if room else None
-        # what a row copies: the kernel's O and S, and views of the plugin's data
+        # what a row copies: the run's O and S, and views of the plugin's data
         d = sim.data
         self.kO, self.kS = sim._kO, sim._kS
         self.d_sd, self.d_qpos = d.sensordata[:nsd], d.qpos
         self.d_xpos, self.d_xquat, self.d_xmat = d.xpos, d.xquat, d.xmat
-        # the stops' inputs: the kernel's parameters and indices, which they only read, as
+        # the stops' inputs: the run's parameters and indices, which they only read, as
         # Python lists (an item of a list costs a third of an array's; the same numbers)
         self.stop_args = (sim._kP.tolist(), sim._kIX.tolist(), sim._kS, sim._kO, d.sensordata, sim._kring)
 
@@ -168,10 +153,8 @@ class _RowStage:
 
 
 class PluginSimulation(SimulationBase):
-    """The Simulation (``hemob_mj.Simulation``): MuJoCo's ``mj_step`` on the plugin scene, the
-    log rows filled from its outputs (module docstring). ``model`` and ``data`` are the plugin
-    scene's; the scene without the plugin, whose reset sets the start, is
-    ``start_model``/``start_data``."""
+    """The Simulation (``hemob_mj.Simulation``): ``model`` and ``data`` are the plugin scene's;
+    ``start_model``/``start_data`` the scene without the plugin, whose reset sets the start."""
 
     engine = "plugin"
     reaches_mujoco_structs = False      # no ctypes, no offsets: MuJoCo's own mj_step and bindings
@@ -192,7 +175,7 @@ class PluginSimulation(SimulationBase):
 
     def reset(self):
         if getattr(self, "start_model", None) is not None:
-            # the kernel's scene sets the start (its reset places the vehicle on the terrain)
+            # the start scene sets the start (its reset places the vehicle on the terrain)
             self.model, self.data = self.start_model, self.start_data
             super().reset()
             self._plugin_start()
@@ -206,10 +189,9 @@ class PluginSimulation(SimulationBase):
         km, kd = self.model, self.data
         p = self.protocol
         drive = p.kind            # speed, power or torque
-        # the vehicle's two steer servos; the start is the kernel scene's (_plugin_start); a
-        # V*(t) profile onto the v_star actuator at each instant
+        # the two steer servos, the start scene's start (_plugin_start), a V*(t) profile on the
+        # v_star actuator, a windowed terrain's window (moved between steps: run_rows)
         profiled = p.profile is not None and drive in ("speed", "power")
-        # a windowed terrain: the window's scene, moved between steps as the kernel's (run_rows)
         pm = compile_plugin_scene(self, steer="wheels", drive=drive, keyframe_start=False, v_star=profiled,
                                   moving_window=True)
         pm.opt.disableflags |= km.opt.disableflags & int(mujoco.mjtDisableBit.mjDSBL_ISLAND)
@@ -217,7 +199,7 @@ class PluginSimulation(SimulationBase):
         same = (pm.nbody == km.nbody and pm.njnt == km.njnt and pm.ngeom == km.ngeom and pm.nq == km.nq
                 and pm.nv == km.nv and all(pm.sensor(i).name == km.sensor(i).name for i in range(km.nsensor))
                 and int(pm.sensor("hemob").adr[0]) == nsd)
-        assert same, "the plugin scene has the kernel scene's bodies, joints, geoms and sensors"
+        assert same, "the plugin scene has the start scene's bodies, joints, geoms and sensors"
         self.start_model, self.start_data = km, kd
         self.plugin_model = pm
         self._nsd = nsd
@@ -234,8 +216,7 @@ class PluginSimulation(SimulationBase):
         K = self._K
         self._o_pairs = [(self._hem + self._out[k][0], getattr(K, f), self._out[k][1])
                          for k, f in (_OUT_TO_O | (_OUT_TO_O_HEPTU if self.topology == "heptu" else {})).items()]
-        # the built-in controller and the vectoring law where the plugin runs them (the Python
-        # ones then not called: their commands and state are the plugin's)
+        # the built-in controller and the vectoring law where the plugin runs them
         self._kctrl = plugin_controller(self)
         self._tv_in = self.vectoring is not None          # its slip-yaw law (check_supported)
         st_map = (_STATE_TO_S | (_CTRL_TO_S if self._kctrl else {})
@@ -254,30 +235,26 @@ class PluginSimulation(SimulationBase):
         self._o_ucmd = self._hem + self._out["u_cmd"][0]
         self._sum_from = np.array([self._st[k][0] for k in _SUMS])
         self._sum_to = np.array([getattr(K, _STATE_TO_S[k]) for k in _SUMS])
-        # a windowed terrain: whether its window must move is looked at every control instant
-        # where the instants are Python's (and in run_steps), every step under the torque
-        # protocol, or once a run_rows call where they are compiled; see run_rows
+        # a windowed terrain's window is looked at each instant where the instants need Python
         self._win_instants = not self.instants_compiled
         self._plugin_start()
 
     def _plugin_start(self):
-        """The plugin's data at the kernel's start: its reset (plugin_state fresh: no
-        measurement yet, the first instant measures the state, as hemob's does), the kernel
-        scene's state at reset (qpos, qvel, warmstart, time: a rolling start's speeds
-        included), and what the kernel's reset sets in its S otherwise than the plugin's
-        reset: the governor's integral (a rolling start's holding torque over governor_ki,
-        Simulation.reset; 0 from rest) and the HE-PTU's ratio at hemob's start (u_ref 1,
-        where the plugin's reset holds the ring at u_lock)."""
+        """The plugin's data at the start: its reset (no measurement yet: the first instant
+        measures the state), the start scene's state (qpos, qvel, warmstart, time: a rolling
+        start's speeds included), and what Simulation.reset sets otherwise than the plugin's
+        reset: the governor's integral (a rolling start's holding torque; 0 from rest) and the
+        HE-PTU's u_ref 1 (the plugin's reset holds the ring at u_lock)."""
         K, S = self._K, self._kS
         kd, pm = self.start_data, self.plugin_model
         pd = mujoco.MjData(pm)
         pd.qpos[:], pd.qvel[:], pd.qacc_warmstart[:], pd.time = kd.qpos, kd.qvel, kd.qacc_warmstart, kd.time
         pd.plugin_state[self._st["gov_i"][0]] = S[K.S_GOV_I]
-        pd.plugin_state[self._sum_from] = S[self._sum_to]     # the kernel's reset's (inf, inf, 0)
+        pd.plugin_state[self._sum_from] = S[self._sum_to]     # the reset's (inf, inf, 0)
         if self._a_u is not None:
             pd.plugin_state[self._st["u_ref"][0]] = S[K.S_UREF]
         if self.terrain.window is not None:
-            # the window at its start (the kernel scene's reset placed it: _window_home)
+            # the window at its start (the start scene's reset placed it: _window_home)
             from hemob_mj.engine.binding import place_window
             from hemob_mj.plugin.scene import place_window_maps
             place_window(pm, self.terrain, texture=True)
@@ -288,11 +265,11 @@ class PluginSimulation(SimulationBase):
         self._qpos, self._qvel = pd.qpos, pd.qvel     # views (the finite state's check)
         self._ctrl_set = False
 
-    # ------------------------------------------------------------------ the kernel's arrays
+    # ------------------------------------------------------------------ the run's arrays
     def _fill_arrays(self, store=True):
-        """The plugin's outputs and state of the step just taken into the kernel's O and S
-        (the fields the log rows, the stops, the summary and the Measurement read); ``store``:
-        the built-in controller's into its object too (run_rows' rows leave it to its end)."""
+        """The plugin's outputs and state of the step just taken into O and S (what the rows,
+        stops, summary and Measurement read); ``store``: the built-in controller's state into
+        its object too (run_rows leaves that to its end)."""
         K, O, S, d = self._K, self._kO, self._kS, self.data
         sd = d.sensordata
         O[self._o_to] = sd[self._o_from]          # the outputs and the wheel centres
@@ -302,7 +279,7 @@ class PluginSimulation(SimulationBase):
             O[K.O_PBRK] = abs(O[K.O_TBRK] * O[K.O_WRING])
             S[K.S_UMEAS] = sd[self._o_umeas]
         S[K.S_GOV_T] = O[K.O_TIN]
-        if self._own_steer:       # the user's steering's angle (the kernel's S_STEER)
+        if self._own_steer:       # the user's steering's angle
             S[K.S_STEER] = self.steer_cmd
         S[K.S_BRK_T] = S[K.S_BRK_TGT] = math.nan
         if not self._kctrl:
@@ -315,18 +292,14 @@ class PluginSimulation(SimulationBase):
 
     # ------------------------------------------------------------------ control instants
     def _instant(self):
-        """A control instant: the plugin's driver and lane keeping of this instant (mj_forward
-        runs them without committing: side-effect free), and then, in the kernel's Python
-        path's order (Simulation._measure, _apply_controller), on the Measurement of the state
-        now (the sensors and outputs of the step before, as the kernel's Python path has it,
-        and the plugin's force demand of this instant): a steering of the user's (its angle in
-        the stead of lane keeping's), a vectoring controller the kernel calls in Python
-        (:func:`hemob_mj.plugin.scene.vectoring_commanded`: its clutch torques, clipped, onto
-        the ``tv_left`` and ``tv_right`` actuators), the Simulation's u controller (its u
-        command onto the u_hept actuator); the steer onto the two servos (as the kernel's
-        stage_drive). Where the plugin runs the built-in controller (``_kctrl``) and the
-        vectoring law, it ran them in the same mj_forward: its u_cmd output is the
-        Simulation's u command."""
+        """A control instant. mj_forward runs the plugin's driver, lane keeping and (where built
+        in) u controller and vectoring law of this instant without committing them (it is
+        side-effect free). Then, in Simulation's order (_measure, _apply_controller), on the
+        Measurement now (the sensors and outputs of the step before, and this instant's force
+        demand): a user's steering (its angle replaces lane keeping's), a user's vectoring
+        controller (its clipped clutch torques onto ``tv_left``/``tv_right``), a Python u
+        controller (its u onto ``u_hept``); last the steer onto the two servos. Where the plugin
+        runs the u controller, its u_cmd output is the Simulation's u command."""
         self._pending = None      # begin_control's Measurement (the observer's) is spent here
         m, d = self.model, self.data
         p = self.protocol
@@ -340,7 +313,7 @@ class PluginSimulation(SimulationBase):
         py_ctrl = _u_due(self)
         meas = None
         if py_ctrl or own_steer or a_tv is not None:
-            if self.step_count > 0:        # at the start the kernel's outputs as reset (zero)
+            if self.step_count > 0:        # at the start O and S as reset (zero)
                 self._fill_arrays()
             meas = self._measurement_now()
         mujoco.mj_forward(m, d)
@@ -355,7 +328,7 @@ class PluginSimulation(SimulationBase):
         d.ctrl[self._a_steer[0]] = d.ctrl[self._a_steer[1]] = steer
         if a_tv is not None:
             self.steer_cmd = steer                # the angle the controller is handed
-            self._apply_vectoring(meas)           # clipped to the capacity (the kernel's S_TV_CMD)
+            self._apply_vectoring(meas)           # clipped to the capacity
             d.ctrl[a_tv[0]], d.ctrl[a_tv[1]] = self.tv_cmd
         if py_ctrl:
             self._apply_u_controller(meas)        # (the vectoring law, where built in, the plugin's)
@@ -370,14 +343,14 @@ class PluginSimulation(SimulationBase):
         self.omega0_cmd, self.steer_cmd = float(sd[self._o_w0cmd]), steer
 
     def _python_steers(self) -> bool:
-        """Whether the Simulation's steering is the user's (called at each instant in Python,
-        as the kernel's Python path does), not the built-in lane keeping the plugin runs."""
+        """Whether the steering is the user's (called in Python at each instant), not the
+        plugin's lane keeping."""
         return not self._builtin_steers()
 
     def _tv_actuators(self):
-        """The plugin scene's ``tv_left`` and ``tv_right`` actuators (the vectoring clutches'
-        commands of a controller the kernel calls in Python), or None where the plugin runs the
-        slip-yaw law (or the driveline has no vectoring axle)."""
+        """The plugin scene's ``tv_left`` and ``tv_right`` actuators (a user's vectoring
+        controller's commands), or None where the plugin runs the slip-yaw law or the driveline
+        has no vectoring axle."""
         m = self.plugin_model
         if getattr(self, "_tv_acts_of", None) is not m:
             act = mujoco.mjtObj.mjOBJ_ACTUATOR
@@ -388,8 +361,8 @@ class PluginSimulation(SimulationBase):
 
     def _measurement_now(self) -> Measurement:
         """What the controllers see at this instant (Simulation.measurement's fields), from the
-        plugin's sensors and the kernel's O and S as filled from the step before; its force
-        demand is this instant's, set by the caller."""
+        plugin's sensors and O and S as filled from the step before; the caller sets its force
+        demand (this instant's)."""
         K, O, S, sd = self._K, self._kO, self._kS, self.data.sensordata
         pos = sd[self.s_cpos]
         _, _, yaw = quat_to_euler(sd[self.s_cquat])
@@ -416,7 +389,7 @@ class PluginSimulation(SimulationBase):
 
     def begin_rows(self, goal, end_x, immobile, warn0) -> None:
         super().begin_rows(goal, end_x, immobile, warn0)
-        # the rows hold the kernel scene's sensors (the plugin scene's first nsensordata)
+        # the rows hold the start scene's sensors (the plugin scene's first nsensordata)
         self.row_cols = self._K.row_layout(self._nsd, len(self._tf_bodies), self.model.nq)
 
     @property
@@ -424,34 +397,25 @@ class PluginSimulation(SimulationBase):
         return self._kctrl == KCTRL_ADAPTIVE       # the plugin's, in S as _fill_arrays maps them
 
     def run_rows(self, n: int, rows: np.ndarray):
-        """Up to ``n`` physics steps of the plugin scene, the control instants included, the
-        kernel's log rows written into ``rows`` (as :meth:`KernelBridge.run_rows`: returns
-        (rows written, stopped, divergence); it returns when ``rows`` is full, after a row at
-        which the run loop must stop, or at a divergence, not raised). MuJoCo's warnings and
-        a non-finite state are checked every log period and at the end (the kernel's
-        STATUS_WARNING and STATUS_STATE), in rows mode the warnings as the kernel counts them
-        (from S_WARN0), and a reset of MuJoCo's data after a bad step (the kernel's
-        STATUS_BADQACC) after every stretch (:func:`_reset_in_stretch`).
+        """Up to ``n`` physics steps, the control instants included, the log rows written into
+        ``rows``. Returns (rows written, stopped, divergence or None): it returns when ``rows``
+        is full, after a row at which the run loop must stop, or at a divergence (not raised).
+        MuJoCo's warnings (in rows mode counted from S_WARN0) and a non-finite state are checked
+        every log period and at the end; a reset of MuJoCo's data after a bad step, after every
+        stretch (:func:`_reset_in_stretch`).
 
-        The steps are taken in stretches, ``mujoco.mj_step(m, d, nstep=k)``, between the
-        events that need Python: a control instant (:meth:`_instant`, before its step), a log
-        row's step (a stretch of its own: its qvel before the step is the shafts' power's), a
-        look at a moving window, a check, the end; under the torque protocol every step (T_in(t)
-        at each step's time). What is per step is the plugin's (its state: the running minima
-        of the WMI and VMI and the sum of eta_vmp, the kernel's S_MINWMI, S_MINVMI,
-        S_ETASUM). ``stretch_max`` (None: no limit) cuts them shorter, which changes nothing
-        (a test).
+        The steps are taken in stretches, ``mujoco.mj_step(m, d, nstep=k)``, between the events
+        that need Python: a control instant (:meth:`_instant`, before its step), a log row's
+        step (a stretch's last), a look at a moving window, a check, the end; under the torque
+        protocol each step (T_in(t) at its time). ``stretch_max`` (None: no limit) cuts them
+        shorter, which changes nothing (a test).
 
-        A windowed terrain's window is looked at: at this call's start, then after as many
-        steps as the chassis cannot leave the window's margin in (WindowMixin._window_steps),
-        and every control instant where the instants are Python's (a profile, a Python u
-        controller; run_steps, which ends with a look too), every step under the torque
-        protocol. Where the chassis left the box it may roam in, it is moved there, before the
-        step (WindowMixin._follow_window: Terrain.recentre, the heightfields, the run's grid
-        origin, ``window_moves``), and the plugin's maps and grid origin with it
-        (scene.place_window_maps): model data written between steps only. (At an instant it is
-        looked at before the instant, from the sensors of the step before; a Python
-        controller's terrain oracle there reads the moved window.)"""
+        A windowed terrain's window is looked at this call's start, then after as many steps as
+        the chassis cannot leave the window's margin in (WindowMixin._window_steps), at each
+        instant where the instants need Python (and in run_steps, which ends with a look), and
+        each step under the torque protocol. Where the chassis left the box it may roam in, the
+        window moves before the step (WindowMixin._follow_window) and the plugin's maps and grid
+        origin with it (scene.place_window_maps): model data written between steps only."""
         K, P, S = self._K, self._kP, self._kS
         m, d = self.model, self.data
         self._row_diag = []
@@ -463,13 +427,13 @@ class PluginSimulation(SimulationBase):
         stage = _RowStage(self, rows) if want_rows else None
         warn0 = int(S[K.S_WARN0]) if want_rows else None
         dt = m.opt.timestep
-        j = j0 = 0           # steps taken, and taken when the kernel arrays were last filled
+        j = j0 = 0           # steps taken, and taken when O and S were last filled
         err, stopped = None, False
         t_in = self._t_in
         windowed = self.terrain.window is not None
         look_every_step = t_in is not None
         look_at_instants = self._win_instants or not want_rows
-        win_left = 0         # steps until the kernel's next look at the window
+        win_left = 0         # steps until the next look at the window
         cut = self.stretch_max or n
         # rows mode: the state at each stretch's start, to find the step MuJoCo reset after
         spec = mujoco.mjtState.mjSTATE_INTEGRATION
@@ -507,8 +471,7 @@ class PluginSimulation(SimulationBase):
                     if err is not None:
                         break
                 if row_step or j == n or (not want_rows and self.step_count % lsteps == 0):
-                    # MuJoCo's warnings (as the kernel counts them, rows mode) and a
-                    # non-finite state, checked every log period and at the end
+                    # MuJoCo's warnings and a non-finite state, every log period and at the end
                     err = _diverged(self, warn0, dt)
                     if err is not None:
                         break
@@ -533,17 +496,17 @@ class PluginSimulation(SimulationBase):
         if want_rows:
             stage.finish(0, self._nrows)
         if windowed and not want_rows and err is None and not stopped:
-            self._plugin_follow_window()             # as the kernel's _advance ends
+            self._plugin_follow_window()             # a call without rows ends with a look
         return self._nrows, stopped or err is not None, err
 
     def _fill_summary(self) -> None:
-        """The plugin's running minima and sum of eta_vmp (its state now) into the kernel's S."""
+        """The plugin's running minima and sum of eta_vmp (its state now) into S."""
         S, ps = self._kS, self.data.plugin_state
         S[self._sum_to] = ps[self._sum_from]
 
     def _plugin_follow_window(self) -> None:
-        """The kernel's look at the window (WindowMixin._follow_window, on the plugin's model
-        and data: its heightfields), the plugin's maps and grid origin with it where it moved."""
+        """A look at the window (WindowMixin._follow_window, on the plugin's heightfields), the
+        plugin's maps and grid origin with it where it moved."""
         if self._follow_window():
             from hemob_mj.plugin.scene import place_window_maps
             place_window_maps(self.model, self)
@@ -555,11 +518,9 @@ def _no_torque(t: float) -> float:
 
 
 def _u_due(sim: PluginSimulation) -> bool:
-    """Whether Python calls the Simulation's u controller at this instant: one not run by the
-    plugin; a FixedRatio (whose class declares that the kernel runs it: the same u at every
-    instant) at the run's first instant only, as the kernel's compiled path calls it
-    (KernelBridge.run_rows), its u held after (and again where the Simulation was handed
-    another one)."""
+    """Whether Python calls the Simulation's u controller at this instant: one the plugin does
+    not run; a FixedRatio (the same u at every instant) at the run's first instant only, and
+    again where the Simulation was handed another controller."""
     c = sim.controller
     return (c is not None and not sim._kctrl
             and (sim.step_count == 0 or sim._u_called is not c or _runs_in_c(c) != "fixed"))
@@ -567,9 +528,8 @@ def _u_due(sim: PluginSimulation) -> bool:
 
 def _diverged(sim: PluginSimulation, warn0, dt: float):
     """SimulationDiverged where the steps went wrong, else None: MuJoCo's warnings beyond
-    ``warn0`` (rows mode, as the kernel counts them; a reset of its data after a bad step is
-    found after its stretch, :func:`_reset_in_stretch`), reported at the step's time as
-    the kernel's STATUS_WARNING, a non-finite state (STATUS_STATE)."""
+    ``warn0`` (rows mode), at the step's time, or a non-finite state. (A reset of MuJoCo's data
+    after a bad step is found after its stretch: :func:`_reset_in_stretch`.)"""
     d = sim.data
     if warn0 is not None and sum(sim._warnings.tolist()) > warn0:
         names = [mujoco.mjtWarning(w).name for w in range(len(d.warning)) if d.warning[w].number]
@@ -584,11 +544,10 @@ def _diverged(sim: PluginSimulation, warn0, dt: float):
 def _reset_in_stretch(sim: PluginSimulation, saved: np.ndarray, spec, k: int, warn0: int):
     """Where a stretch of ``k`` steps from the state ``saved`` ended short of its time (MuJoCo
     reset its data after a bad step: its time fell back, its warnings rose), the
-    SimulationDiverged at the time before that step, as the kernel's STATUS_BADQACC: the
-    stretch is stepped again one step at a time from ``saved`` (MuJoCo's step is
-    deterministic) to the step whose time fell back; the running minima and sum of eta_vmp
-    of the steps before it into S (the kernel's at its return). None where no step's time
-    fell back (a reset at the run's first steps: the warnings' check reports it)."""
+    SimulationDiverged at the time before that step: the stretch is stepped again one step at a
+    time from ``saved`` (MuJoCo's step is deterministic) to the step whose time fell back, and
+    the running minima and sum of eta_vmp of the steps before it go into S. None where no
+    step's time fell back (a reset at the run's first steps: the warnings' check reports it)."""
     m, d = sim.model, sim.data
     if int(sim._warnings.sum()) <= warn0:
         return None

@@ -133,15 +133,13 @@ CONTROLLER_FIELDS = ("kctrl", "qs_tau", "qs_iter", "qs_power", "qs_bw", "qs_marg
 
 def plugin_controller(sim) -> int:
     """The built-in HE-PTU controller the plugin runs for ``sim`` (HM_KCTRL_*: 1 optimized, 2
-    adaptive), as the kernel would: its ``controller`` declares that the compiled control
-    instant runs it (``runs_in_kernel``), it is on its compiled path and was built for this
-    vehicle, and the protocol has no profile (V*(t) or T_in(t): the kernel's instants are then
-    its Python side's, arrays._arrays_init), and the steering is the built-in lane keeping (the
-    same); else 0 (no controller, or another one: the
-    ``u_hept`` actuator is the caller's)."""
+    adaptive): where its ``controller``'s class declares it (``runs_in_kernel``, a name kept for
+    users' classes), it was built for this vehicle, the protocol has no profile (V*(t) or
+    T_in(t)) and the steering is the built-in lane keeping; else 0 (none, or another
+    controller: the ``u_hept`` actuator is then the caller's)."""
     if sim.topology != "heptu" or sim.controller is None or sim.protocol.profile is not None:
         return 0
-    if not sim._builtin_steers():      # a steering of the user's: the kernel's instants are Python's
+    if not sim._builtin_steers():      # a steering of the user's: the instants are Python's
         return 0
     kctrl = sim._builtin_controller()
     from hemob_mj.engine.arrays import controller_fits
@@ -176,17 +174,16 @@ def _controller(sim, lay) -> dict:
 def vectoring_commanded(sim) -> bool:
     """Whether the plugin takes the torque-vectoring rear axle's clutch torques from its
     ``tv_left`` and ``tv_right`` actuators (the caller's, at each control instant) rather than
-    running the slip-yaw law itself: where the kernel too calls the Simulation's vectoring
-    controller in Python, ``update(Measurement, steer)``, on a steering's angle that is not the
-    plugin's lane keeping's: a controller other than SlipYawVectoring at the driveline's
-    capacity (:meth:`Simulation._vectoring_compiled`), or a steering of the user's."""
+    running the slip-yaw law itself: where Python calls the Simulation's vectoring controller,
+    a controller other than SlipYawVectoring at the driveline's capacity
+    (:meth:`Simulation._vectoring_compiled`), or any with a steering of the user's."""
     return "vectoring" in sim.layout.types and not (sim._vectoring_compiled() and sim._builtin_steers())
 
 
 def _vectoring(sim) -> dict:
-    """The torque-vectoring rear axle's controller gains (SlipYawVectoring's, as the kernel's
-    P_TV_* take them), zeros without the law in the plugin; its clutch capacity (the law's
-    clip, and the commands' of :func:`vectoring_commanded`)."""
+    """The torque-vectoring rear axle's controller gains (SlipYawVectoring's), zeros without
+    the law in the plugin; its clutch capacity (the law's clip, and the commands' of
+    :func:`vectoring_commanded`)."""
     tv = sim.vectoring if "vectoring" in sim.layout.types else None
     if tv is None:
         return dict(tv_kslip=0.0, tv_band=0.0, tv_kyaw=0.0, tv_cap=0.0, tv_wb=0.0)
@@ -196,8 +193,7 @@ def _vectoring(sim) -> dict:
 
 
 def _lane_keeping(sim) -> dict:
-    """The lane keeping's gains (hemob_mj.controllers.lane_keeping.LaneKeeping, as the kernel
-    takes them), or the vehicle's defaults where the Simulation steers otherwise; ``lk_a``,
+    """The lane keeping's gains (hemob_mj.controllers.lane_keeping.LaneKeeping), or the vehicle's defaults where the Simulation steers otherwise; ``lk_a``,
     where the driver looks up a route's planned speed ahead of the chassis point, is then the
     steering's ``a`` where it has one (as Simulation._measure), else half the wheelbase."""
     from hemob_mj.controllers.lane_keeping import LaneKeeping

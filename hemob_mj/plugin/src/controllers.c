@@ -3,14 +3,14 @@
 // to what the choice needs: the torque split by safeguarded Newton or bisection, each
 // candidate's feasibility, smallest WMI, eta_vmp, slip and brake loss, and the rule among
 // them), the `adaptive` controller's EKF/RLS estimator of mu_px and k on Eq. 15, and the
-// kernel's control instant that uses them (the demand filter, the oracle's or the estimates'
-// mu_px and k per wheel, the choice, the clip to [u_lock, u_max]); and the torque-vectoring
-// rear axle's SlipYawVectoring law (engine/diffstages.py tv_instant).
+// control instant that uses them (the demand filter, the oracle's or the estimates' mu_px and
+// k per wheel, the choice, the clip to [u_lock, u_max]); and the torque-vectoring rear axle's
+// SlipYawVectoring law (controllers/vectoring.py).
 //
-// Op for op as hemob_mj/physics/quasistatic.py (_qs_slip ... qs_choose), controllers/adaptive.py
-// (estimate_step) and hemob_mj/engine/kernel.py (ctrl_instant), built with -ffp-contract=off:
-// they agree to rounding (the choice to the same candidate). Plain functions of numbers,
-// called by vehicle.c's stage_instant at the driver's control instants.
+// Op for op as hemob_mj/physics/quasistatic.py (_qs_slip ... qs_choose) and
+// controllers/adaptive.py (estimate_step), built with -ffp-contract=off: they agree to rounding
+// (the choice to the same candidate; tests/test_plugin_controllers.py). Plain functions of
+// numbers, called by vehicle.c's stage_instant at the driver's control instants.
 #include <math.h>
 #include <string.h>
 
@@ -326,7 +326,7 @@ void hm_ka_estimate(double th[8], double cov[16], const double slip[4], const do
 }
 
 // ---------------------------------------------------------------- the torque-vectoring rear axle
-// SlipYawVectoring's law as diffstages.tv_instant computes it, the clip of Simulation._apply_vectoring
+// SlipYawVectoring's law, clipped to [0, cap] as Simulation._apply_vectoring clips it
 void hm_tv_law(double omega_rl, double omega_rr, double v_x, double steer, double yaw_rate, double k_slip,
                double band, double k_yaw, double cap, double wheelbase, double out[2]) {
   const double dw = omega_rl - omega_rr;
@@ -344,7 +344,7 @@ void hm_tv_law(double omega_rl, double omega_rr, double v_x, double steer, doubl
 }
 
 // ---------------------------------------------------------------- the control instant
-// kernel.ctrl_instant on plain structs: from the state st into next (they may be the same).
+// A control instant on plain structs: from the state st into next (they may be the same).
 // Returns the commanded u (next->u_cmd), or NAN with next left as st where the candidates
 // are more than HM_MAX_CAND.
 double hm_ctrl_instant(const hm_ctrl_params* p, const hm_grid* grid, const hm_ctrl_input* in,

@@ -181,7 +181,7 @@
   /* the torque-vectoring rear axle's controller */                                        \
   X(tv_cmd, 2, "N*m, its clutch torques left, right (held between instants)")               \
   X(m_omega, 4, "rad/s, the step before's wheel spins (its measurements)")                  \
-  /* the run's running minima and sum (the kernel's S_MINWMI, S_MINVMI, S_ETASUM) */        \
+  /* the run's running minima and sum (the summary's; S_MINWMI, S_MINVMI, S_ETASUM) */      \
   X(min_wmi, 1, "the smallest WMI of the 4 wheels over the steps ending at t >= mean_from (inf: none)") \
   X(min_vmi, 1, "the smallest VMI over the same steps (NaN ignored; inf: none)")           \
   X(eta_sum, 1, "the sum of eta_vmp over the steps where it is finite")                      \
@@ -334,7 +334,7 @@ HM_API void hm_soil_shear(double s, double tan_a, double omega, double r_w, doub
                           double z, double z_rut, const double soil[6], double b, double r, double p_t,
                           double sigma, double v_eps, double zeta, double j_spin, double m_corner, double dt,
                           double out[10]);
-// the vehicle's soil stage (the kernel's ksoil.py): the soil row under a wheel centre (-1: Eq. 15),
+// the vehicle's soil stage: the soil row under a wheel centre (-1: Eq. 15),
 // the tread's travel in a step, the hard ground's depth under a wheel off the soil (into next),
 // and a wheel's step on soil (its ruts and ground depth into next)
 typedef struct { double s, tan_a, f_x, f_y, r_x, r_z, mu, k, f_r, sinkage, r_c; } hm_soil_wheel;
@@ -366,9 +366,9 @@ HM_API double hm_path_steer(const double* path, int n, double* state, double x, 
 
 // controllers (controllers.c): the optimized HE-PTU controller's quasi-static choice of u among
 // its candidate ratios (hemob_mj/physics/quasistatic.py), the adaptive one's estimator
-// (controllers/adaptive.py) and the kernel's control instant (engine/kernel.py ctrl_instant).
+// (controllers/adaptive.py) and the control instant that composes them.
 // vehicle.c's stage_instant calls hm_ctrl_instant after the driver (kctrl 1 or 2).
-#define HM_MAX_CAND 64          // candidate ratios at most (the kernel's P_CAND has P_NCAND)
+#define HM_MAX_CAND 64          // candidate ratios at most (the run's P_CAND holds P_NCAND)
 #define HM_KCTRL_NONE 0
 #define HM_KCTRL_OPTIMIZED 1
 #define HM_KCTRL_ADAPTIVE 2
@@ -412,7 +412,7 @@ HM_API double hm_qs_choose(const double r_z[4], const double mu[4], const double
                            int iterations, int power, double brake_weight, double margin);
 HM_API void hm_ka_estimate(double th[8], double cov[16], const double slip[4], const double f_x[4],
                            const double r_z[4], double lam, double s_min, double noise2);
-// the control instant's numbers, named as the kernel's P, S and O fields they come from
+// the control instant's numbers, named as the run's P, S and O fields (engine/kstate.py) they come from
 typedef struct {
   double kind;                          // HM_KCTRL_OPTIMIZED or HM_KCTRL_ADAPTIVE (P_KCTRL)
   double soil;                          // 1: the oracle is the law at the wheel (P_SOIL)
@@ -430,7 +430,7 @@ typedef struct {
   double slip[4], f_x[4], r_z[4], mu[4], k[4], wpos[12];   // S_SLIP, O_FX, O_RZ, O_MU, O_K, O_WPOS
   double f_demand;                      // N, the force demand of the instant (S_FDEM)
 } hm_ctrl_input;
-// the torque-vectoring rear axle's SlipYawVectoring law (engine/diffstages.py tv_instant): the
+// the torque-vectoring rear axle's SlipYawVectoring law (controllers/vectoring.py): the
 // clutch torques (left, right) from the rear wheels' spins, V_x, the steer and the yaw rate
 HM_API void hm_tv_law(double omega_rl, double omega_rr, double v_x, double steer, double yaw_rate, double k_slip,
                       double band, double k_yaw, double cap, double wheelbase, double out[2]);

@@ -1,5 +1,5 @@
 // The mobility indices of one state (docs/reference/model.md, mobility indices), op for op as
-// hemob_mj/physics/indices.py (state_indices) and the kernel's measured u_HE-PTU (_u_hept):
+// hemob_mj/physics/indices.py (state_indices), and the measured u_HE-PTU:
 // WMI (Eq. 18), VMI (19), K_a (9, 15), r_a^0 (11), r_a*^0 (21), m_H (8), V_a (4), V_a* (22),
 // s_delta_a (2), eta_vmp (23).
 #include <math.h>

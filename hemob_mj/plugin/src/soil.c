@@ -4,7 +4,7 @@
 // (Janosi–Hanamoto over the contact length). Op for op as hemob_mj/physics/soil_law.py
 // (rigid_load, compaction, elastic_sinkage, slip_sinkage_factor, jh_shape, contact_length,
 // contact, descent_slope, ramp, rut_write, rut_cell, rut_read, soil_contact, soil_shear) and the
-// kernel's soil stage hemob_mj/engine/ksoil.py (soil_row, soil_tire, travel, hard_ground).
+// soil stage's oracle tests/soil_stage_oracle.py (soil_row, soil_tire, travel, hard_ground).
 #include <math.h>
 
 #include "hemob.h"

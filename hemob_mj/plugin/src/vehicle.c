@@ -128,7 +128,7 @@ static void stage_drive(const mjModel* m, mjData* d, hm_instance* p, const hm_st
   double torque;
   if (p->drive == 1 || (p->drive == 2 && d->time < P->ramp[0])) {
     // the speed governor on the driver's omega_0* (this step's: an instant's is fresh); the
-    // power protocol's launch: the governor's torque within the power command (kernel.stage_drive)
+    // power protocol's launch: the governor's torque within the power command
     double g[2];
     hm_governor_step(st->gov_i[0], p->next.w0_cmd[0], w0, dt, P->gov_kp[0], P->gov_ki[0], P->torque_max[0],
                      P->power_max[0], g);
@@ -207,7 +207,7 @@ static void stage_tires(const mjModel* m, mjData* d, hm_instance* p, const hm_st
   const mjtNum zero3[3] = {0, 0, 0};
   const int soil = P->soil[0] != 0.0;
   // the ruts and ground depths this step ends in, in next: the front wheels write the ruts
-  // the rear wheels read in the same step (the kernel's order)
+  // the rear wheels read in the same step
   for (int i = 0; i < 4; i++) {
     const mjtNum* xm = d->site_xmat + 9 * p->site[i];
     const double a0 = xm[1], a1 = xm[4], a2 = xm[7];   // the axle: the site's y axis
@@ -335,7 +335,7 @@ static void wheel_torques(const mjData* d, hm_instance* p) {
   }
 }
 
-// the torque-vectoring axle k's clutches (diffstages._vectoring_readback): their friction forces
+// the torque-vectoring axle k's clutches: their friction forces
 // F (rows with the bound of the commanded torque), each wheel's torque less its clutch's F, the
 // torque and speed differences, and the power the clutches dissipate, sum |F*(c*w_prop - w_wheel)|
 static void vectoring_readback(const mjData* d, hm_instance* p, int k) {
@@ -452,7 +452,7 @@ static void stage_indices(const mjModel* m, const mjData* d, hm_instance* p) {
     o->k_hat[i] = est ? n->theta[2 * i + 1] : 0.0;
   }
   o->u_choice[0] = p->kctrl != HM_KCTRL_NONE ? n->ulast[0] : 0.0;
-  if (P->route[0] != 0.0) {        // kernel.stage_route
+  if (P->route[0] != 0.0) {        // the route's progress
     double pr[5];
     hm_project(path_of(m, p), p->path_n, (int)n->route_idx[0], c[0], c[1], pr);
     n->route_idx[0] = pr[0];
@@ -467,8 +467,7 @@ static void stage_indices(const mjModel* m, const mjData* d, hm_instance* p) {
   o->e_y[0] = n->e_y[0];
 }
 
-// the built-in HE-PTU controller at a control instant, after the driver (kernel.ctrl_instant,
-// hm_ctrl_instant): the step before's slips, forces, loads, mu_px, k and wheel centres (none
+// the built-in HE-PTU controller at a control instant, after the driver (hm_ctrl_instant): the step before's slips, forces, loads, mu_px, k and wheel centres (none
 // measured yet: zeros, as hemob's first instant sees the reset state), the driver's fresh force
 // demand; its estimates, filtered demand, choice and command into next
 static void ctrl_instant(const mjModel* m, const hm_instance* p, const hm_state* st, hm_state* n) {
@@ -523,7 +522,7 @@ static void ctrl_instant(const mjModel* m, const hm_instance* p, const hm_state*
   n->ucmd[0] = cn.u_cmd;
 }
 
-// a control instant of the built-in driver (kernel.drive_instant; under the torque drive lane
+// a control instant of the built-in driver (under the torque drive lane
 // keeping's alone, as hemob's) when the step count is a multiple of the control period, from the measurements of the step before (the state's m_
 // fields; none yet: the state now, as hemob's first instant measures the reset state, its
 // forces zero): V*(t), no faster than the route's planned speed at the front axle,
@@ -551,12 +550,12 @@ static void stage_instant(const mjModel* m, const mjData* d, hm_instance* p, con
     if (P->route[0] != 0.0) {
       double pr[5];
       hm_project(path_of(m, p), p->path_n, 0, c[0], c[1], pr);
-      ridx = 0;             // as the kernel's start: the projection from segment 0, its index not kept
+      ridx = 0;             // the start: the projection from segment 0, its index not kept
       s_route = pr[1];
     }
   }
   const double t = d->time;
-  // none before the first instant: NaN, as the kernel's S_VSTAR and S_VXPREV (the state keeps no NaN)
+  // none before the first instant: NaN, as S_VSTAR and S_VXPREV (the state keeps no NaN)
   const int first = st->instants[0] == 0.0;
   const double vs_prev = first ? NAN : st->v_star[0], vx_prev = first ? NAN : st->vx_prev[0];
   const double v_x = c[3];
@@ -581,10 +580,10 @@ static void stage_instant(const mjModel* m, const mjData* d, hm_instance* p, con
   n->steer_cmd[0] = hm_path_steer(path_of(m, p), p->path_n, &lk, c[0], c[1], c[2], v_x, c[4], P->lk_a[0],
                                   P->lk_max[0], P->lk_ke[0], P->lk_kr[0], P->lk_vs[0]);
   n->lk_idx[0] = lk;
-  // the torque-vectoring clutches' law (kernel: tv_instant after drive_instant), on the rear
+  // the torque-vectoring clutches' law (after the driver's instant), on the rear
   // wheels' spins and the yaw rate of the step before, the instant's V_x and lane keeping's steer;
   // or the caller's commands of this instant (a controller of its own: Simulation._apply_vectoring's
-  // clip to [0, capacity], the kernel's S_TV_CMD), held until the next instant as the law's
+  // clip to [0, capacity], S_TV_CMD), held until the next instant as the law's
   if (p->act_tv[0] >= 0)
     for (int j = 0; j < 2; j++) n->tv_cmd[j] = hm_min(hm_max(d->ctrl[p->act_tv[j]], 0.0), P->tv_cap[0]);
   else if ((int)P->diff_code[2] == HM_DIFF_VECTORING)
@@ -842,7 +841,7 @@ static void reset(const mjModel* m, mjtNum* plugin_state, void* plugin_data, int
   memset(plugin_state, 0, sizeof(hm_state));
   const int np = mj_name2id(m, mjOBJ_NUMERIC, "hemob_params");
   hm_state* st = (hm_state*)plugin_state;
-  st->min_wmi[0] = st->min_vmi[0] = INFINITY;     // no step yet (the kernel's reset)
+  st->min_wmi[0] = st->min_vmi[0] = INFINITY;     // no step yet
   if (np >= 0 && m->numeric_size[np] == HM_NPARAMS) {
     const hm_params* P = (const hm_params*)(m->numeric_data + m->numeric_adr[np]);
     st->u_ref[0] = P->u_lock[0];
@@ -902,7 +901,7 @@ static void advance(const mjModel* m, mjData* d, int instance) {
     n.diff_tin[k] = p->out.diff_tin[k];     // the next step's friction limits
     if (p->diff_dof[k][0] < 0) continue;
     const int a = p->diff_dof[k][0], b = p->diff_dof[k][1];
-    if ((int)P->diff_code[k] == HM_DIFF_VECTORING) {   // the clutches' slip work (diffstages.stage_diff_work)
+    if ((int)P->diff_code[k] == HM_DIFF_VECTORING) {   // the clutches' slip work
       const double w_od = p->tv_od * 0.5 * (d->qvel[p->tv_prop] + p->qvel_tvprop);
       const double wa = 0.5 * (d->qvel[a] + p->qvel_diff[k][0]), wb = 0.5 * (d->qvel[b] + p->qvel_diff[k][1]);
       ed += (fabs(p->out.tv_f[0] * (w_od - wa)) + fabs(p->out.tv_f[1] * (w_od - wb))) * dt;
@@ -913,8 +912,8 @@ static void advance(const mjModel* m, mjData* d, int instance) {
   }
   n.e_diff[0] = st->e_diff[0] + ed;
   // the run's sum of eta_vmp and, over the steps ending at t >= mean_from (the time after
-  // the step, as kernel.stage_indices_and_integrals), its minima of the WMI (the 4 wheels'
-  // min(min(a, b), min(c, d)), each min as Python's and numba's: b if b < a else a) and of
+  // the step), its minima of the WMI (the 4 wheels' min(min(a, b), min(c, d)), each min as
+  // Python's: b if b < a else a) and of
   // the VMI: a NaN never replaces them (min(S, NaN) is S)
   if (isfinite(p->out.eta_vmp[0])) n.eta_sum[0] = st->eta_sum[0] + p->out.eta_vmp[0];
   if (d->time >= P->mean_from[0]) {
