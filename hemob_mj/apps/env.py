@@ -37,32 +37,31 @@ along +x in the period; ``"efficiency"``, metres advanced per kJ of input energy
 Episode: ``reset(seed=N)`` builds the terrain realization N (``hemob simulate --seed N``
 drives the same course); the same seed and actions give the same episode bit for bit.
 ``terminated`` when the vehicle is immobilized (advanced < 0.5 m over the last 3 s, all of
-them with the power unit commanding drive: the summary's rule, ``hemob_mj.engine.task``), reaches the course end, or the simulation diverges
-(``info["diverged"]``); ``truncated`` at ``duration``.
+them with the power unit commanding drive: the summary's rule, ``hemob_mj.engine.task``),
+reaches the course end, or the simulation diverges (``info["diverged"]``); ``truncated`` at
+``duration``.
 
 Drivelines (docs/drivelines.md), to set an agent beside the differentials real 4x4s carry:
 
-* ``front_axle=``, ``rear_axle=`` give the agent's HE-PTU axle differentials, the values and
-  meaning of the vehicle file's ``[driveline]`` keys (``open``, ``locked``, ``torsen``,
-  ``clutch``; the rear also ``vectoring``), as if ``vehicle`` named them; ``None`` (default):
-  as the vehicle file says (open where it names none). A file that names the part otherwise:
-  ``DrivelineConflict`` (a ValueError) naming ``driveline.<part>``.
+* ``front_axle=``, ``rear_axle=``: the agent's axle differentials, with the values and meaning
+  of the vehicle file's ``[driveline]`` keys (``open``, ``locked``, ``torsen``, ``clutch``; the
+  rear also ``vectoring``); ``None`` (default): as the vehicle file says (open where it names
+  none). A file that names the part otherwise: ``DrivelineConflict`` (a ValueError) naming
+  ``driveline.<part>``.
 * ``driveline=`` a built-in ``--driveline`` name (``conventional``, ``part-time``, ``locked``,
   ``torsen``, ``lsd``, ``vectoring``, ``non-optimized``, ``optimized``, ``adaptive``): the
-  episode is that driveline's run, as ``hemob simulate --driveline NAME --vehicle FILE``
-  would drive it (its controller, the vehicle file's axles under an HE-PTU one, the same
-  ``driveline.<part>`` error where the file contradicts it), and the action is ignored: a
-  baseline scored by the same reward, stops and seeds as the agent (without an HE-PTU the
-  observation's ``u_hept`` reads 1, ``omega_ring`` and ``t_brake`` 0). ``None`` (default): the
-  agent. The axle keywords compose with the agent or an HE-PTU name only.
+  episode is that driveline's run, as ``hemob simulate --driveline NAME --vehicle FILE`` drives
+  it (the same ``driveline.<part>`` error where the file contradicts it), and the action is
+  ignored: a baseline scored by the same reward, stops and seeds as the agent (without an
+  HE-PTU ``u_hept`` reads 1, ``omega_ring`` and ``t_brake`` 0). ``None`` (default): the agent.
+  The axle keywords compose with the agent or an HE-PTU name only.
 
-Physics (``engine=``): ``"auto"`` (default), the environment's Simulation on the MuJoCo
-engine plugin (a PluginSimulation, hemob_mj.engine.runner.make_simulation: every keyword,
-rendering included, nothing compiled); ``"kernel"``, the numba kernel, is removed (ValueError);
-``"plugin"``, the plugin's own world (the vector environment's), which ``mj_step`` alone drives
-(hemob_mj.apps.plugin_env): the same episode to rounding (rewards and infos within 1e-9 over
-hundreds of periods, a test), the agent or a built-in ``driveline=`` (the agent over a
-torque-vectoring rear axle raises ValueError), no rendering. Many worlds at once on ``mujoco.Batch``:
+Physics (``engine=``): ``"auto"`` (default), the environment's Simulation on the MuJoCo engine
+plugin (hemob_mj.engine.runner.make_simulation; every keyword, rendering included);
+``"plugin"``, the plugin's own world, which ``mj_step`` alone drives (hemob_mj.apps.plugin_env):
+the same episode to rounding (rewards and infos within 1e-9 over hundreds of periods, a test),
+the agent (not over a torque-vectoring rear axle: ValueError) or a built-in ``driveline=``, no
+rendering; ``"kernel"`` is refused (ValueError). Many worlds at once on ``mujoco.Batch``:
 ``gymnasium.make_vec("hemob/HEPTU-v0", num_envs=N, vectorization_mode="vector_entry_point",
 nthread=T)`` (hemob_mj.apps.vec_env), world i bit for bit ``engine="plugin"`` with its seed.
 
@@ -90,10 +89,8 @@ from hemob_mj.physics.driveline import BUILTIN_LAYOUTS, DRIVELINES, DrivelineCon
 INFO_KEYS = ("t", "x", "v_x", "u_hept", "eta_vmp", "vmi", "min_wmi", "energy_in", "terrain_seed",
              "driveline", "immobilized", "course_end", "diverged")
 REWARDS = ("eta_vmp", "progress", "efficiency")
-ENGINES = ("auto", "kernel", "plugin")  # the physics: auto, the Simulation on the engine plugin (its
-# PluginSimulation, runner.make_simulation); kernel: refused (removed); plugin, the plugin's own world
+ENGINES = ("auto", "kernel", "plugin")  # auto: a Simulation; plugin: the plugin's own world; kernel: refused
 AGENT = "agent"                 # the agent's label, as a --controller's
-AXLES = ("front_axle", "rear_axle")
 
 
 def with_axles(vehicle, driveline: str | None, **axles):

@@ -1,6 +1,5 @@
-"""The observation of ``hemob/HEPTU-v0`` (hemob_mj.apps.env's docstring gives its fields and
-units): the float vector of a controller's Measurement, shared by the kernel and the
-plugin engines' environments (hemob_mj.apps.env, hemob_mj.apps.plugin_env)."""
+"""The observation of ``hemob/HEPTU-v0``: a controller's Measurement as a float vector, the
+same for both engines (fields and units: hemob_mj.apps.env's docstring)."""
 from __future__ import annotations
 
 import numpy as np

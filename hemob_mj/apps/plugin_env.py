@@ -1,31 +1,24 @@
-"""``hemob/HEPTU-v0`` on the engine plugin: one world's episode as MuJoCo alone steps it.
+"""``hemob/HEPTU-v0`` on the engine plugin's own world: an episode that ``mj_step`` alone steps.
 
-The physics of a world is the plugin scene of its terrain realization
+A world's physics is the plugin scene of its terrain realization
 (:func:`hemob_mj.plugin.scene.compile_plugin_scene`, ``drive="speed"`` or ``"power"``,
-``steer="wheels"``): ``mj_step`` alone runs the tires, soil, driveline, power unit, the
-driver's governor and its omega_0* at the control instants, the ring servo and brake; the
-agent's action is the scene's ``u_hept`` actuator. What Python does at each control instant
-is what :class:`~hemob_mj.engine.sim.Simulation` does in Python for a Python controller (the
-agent): it measures the state the step left (:class:`~hemob_mj.controllers.base.Measurement`,
-the plugin's outputs and MuJoCo's sensors), runs the driver's laws for the force demand and
-the immobility rule's "driving", and lane keeping (its Python law) for the steer servos'
-command of the period, which the kernel sets on both front wheels alike (the plugin's
-Ackermann steer would differ from the kernel's run by the Ackermann correction).
+``steer="wheels"``): ``mj_step`` runs the tires, soil, driveline, power unit, the driver's
+governor and its omega_0* at the control instants, the ring servo and brake; the agent's
+action is the scene's ``u_hept`` actuator. At each control instant Python does what
+:class:`~hemob_mj.engine.sim.Simulation` does for a Python controller (the agent): it measures
+the state (:class:`~hemob_mj.controllers.base.Measurement`, from the plugin's outputs and
+MuJoCo's sensors), runs the driver's laws for the force demand (Eq. 1,
+``physics.driver.force_demand`` with ``driver_command``) and the immobility rule's "driving",
+and lane keeping (``controllers.lane_keeping``) for the period's steer, set on both front
+wheels alike as the Simulation sets it (no Ackermann correction). The reward's eta_vmp is the
+plugin's ``eta_vmp`` output of each step; the wheel positions are the ``<corner>_pos`` sensors.
 
-:class:`PluginScene` is one terrain realization's compiled scene and start state;
-:class:`PluginWorld` one world's episode on it (reset, the period's controls, the period's
-results). ``HeptuEnv(engine="plugin")`` steps one world with an ``MjData`` loop,
-:class:`hemob_mj.apps.vec_env.HeptuVectorEnv` many on ``mujoco.batch.Batch``: the same code
-here gives both their observations, rewards and infos, so that they agree bit for bit.
-A built-in ``driveline=`` is the plugin scene of that driveline: its differentials, its
-vectoring law and its built-in optimized or adaptive controller run inside the plugin (the
-non-optimized HE-PTU's u is its fixed ratio), and the action is ignored.
-
-Quantities the plugin does not output and this module computes from MuJoCo's state and the
-plugin's outputs with hemob's own laws: the force demand of the coming instant (Eq. 1,
-``physics.driver.force_demand`` with the driver's ``driver_command``), the lane keeping
-steer (``controllers.lane_keeping``), the reward's sum of eta_vmp over the period's steps
-(the ``eta_vmp`` output of each step), the wheel positions (the ``<corner>_pos`` sensors).
+``HeptuEnv(engine="plugin")`` steps one world with an ``MjData`` loop,
+:class:`hemob_mj.apps.vec_env.HeptuVectorEnv` many on ``mujoco.batch.Batch``; both take their
+observations, rewards and infos from :class:`PluginWorld`, so that they agree bit for bit. A
+built-in ``driveline=`` is the plugin scene of that driveline (its differentials, vectoring law
+and optimized or adaptive controller run in the plugin; the non-optimized HE-PTU's u is its
+fixed ratio), and the action is ignored.
 """
 from __future__ import annotations
 
@@ -47,20 +40,18 @@ CORNERS = ("FL", "FR", "RL", "RR")
 
 
 def refuse_drivelines(driveline, what: str, rear_axle=None) -> None:
-    """What the plugin engine's environments do not run yet: the agent over a torque-vectoring
-    rear axle (the plugin has the axle's law, but the environment's Python instants do not
-    run it beside the agent: untested, refused). A built-in ``driveline=`` runs (the plugin's
-    own controllers, differentials and vectoring law; the action ignored, as the single
-    environment ignores it)."""
+    """Refuse what the plugin's own world does not run yet: the agent over a torque-vectoring
+    rear axle (the plugin has the axle's law, but the Python instants do not run it beside the
+    agent: untested). A built-in ``driveline=``, vectoring included, runs."""
     if rear_axle == "vectoring" and driveline is None:
         raise ValueError(f"rear_axle: {what} does not run a torque-vectoring rear axle beside the agent on the "
                          "engine plugin's own world yet: use engine='auto' (gymnasium.make)")
 
 
 class SceneLayout:
-    """Where a plugin scene keeps what the environment reads and writes: sensor indices,
-    the plugin's outputs and state fields, the actuators (the same for every terrain
-    realization of one environment: their scenes differ in numbers only)."""
+    """Where a plugin scene keeps what the environment reads and writes: sensor indices, the
+    plugin's outputs and state fields, the actuators (the same for every terrain realization
+    of one environment)."""
 
     def __init__(self, m: mujoco.MjModel):
         from hemob_mj.plugin import layout
@@ -75,15 +66,13 @@ class SceneLayout:
         self.out = {k: (hem + o, n) for k, (o, n) in layout("outputs").items()}
         self.eta = self.out["eta_vmp"][0]
         self.st = layout("state")
-        # the state fields finite in a sound state: all but the running minima (inf until a
-        # step ends at t >= MEAN_FROM)
+        # the state fields finite in a sound state: all but the running minima (inf before MEAN_FROM)
         self.finite = np.ones(sum(n for _, n in self.st.values()), bool)
         for k in ("min_wmi", "min_vmi"):
             self.finite[self.st[k][0]:self.st[k][0] + self.st[k][1]] = False
         act = {m.actuator(i).name: i for i in range(m.nu)}
         self.a_drive = act["speed"] if "speed" in act else act["power"]
-        # the HE-PTU's u command (none without an HE-PTU; the built-in optimized and adaptive
-        # controllers' is the plugin's own, its ctrl ignored)
+        # the HE-PTU's u command (None without an HE-PTU; ignored under the plugin's own controllers)
         self.a_u, self.a_steer = act.get("u_hept"), (act["FL_steer"], act["FR_steer"])
         self.nu = m.nu
         self.nstate = mujoco.mj_stateSize(m, INTEGRATION)
@@ -98,12 +87,11 @@ class SceneLayout:
 
 
 class PluginScene:
-    """One terrain realization of an environment as the plugin drives it: the compiled
-    scene, its start state (``mjSTATE_INTEGRATION``: the kernel Simulation's reset state,
-    the plugin's state fresh but for the ratio, which hemob starts at 1), and the first
-    control instant as the kernel Simulation's Python side takes it (its Measurement and the
-    driver's and lane keeping's state after it). The kernel Simulation that builds it is
-    not kept (its scene and maps would double a world's memory)."""
+    """One terrain realization's plugin scene and start state (``mjSTATE_INTEGRATION``: the
+    Simulation's reset state, the plugin's state fresh but for the ratio ``u_ref``), and the
+    first control instant as the Simulation takes it (its Measurement, indices, and the driver's
+    and lane keeping's state after it). The Simulation that builds it is not kept (its scene
+    and maps would double a world's memory)."""
 
     def __init__(self, env, terrain_seed: int):
         from hemob_mj.plugin.scene import compile_plugin_scene
@@ -116,11 +104,11 @@ class PluginScene:
         self.layout = lay = SceneLayout(m)
         d, sd = mujoco.MjData(m), sim.data
         d.qpos[:], d.qvel[:], d.qacc_warmstart[:], d.time = sd.qpos, sd.qvel, sd.qacc_warmstart, sd.time
-        if lay.a_u is not None:          # (as PluginSimulation's start: the HE-PTU's ratio)
+        if lay.a_u is not None:          # the HE-PTU's ratio, as the Simulation starts it
             d.plugin_state[lay.st["u_ref"][0]] = sim.u_ref
         self.heptu = sim.topology == "heptu"
-        # a built-in driveline's u command where Python gives it (non-optimized: its
-        # FixedRatio's; optimized and adaptive: the plugin's controller, None here)
+        # a built-in driveline's u where Python gives it: non-optimized's FixedRatio (None where the
+        # plugin's controller gives it)
         from hemob_mj.plugin.scene import plugin_controller
         self.fixed_u = None
         if env.driveline is not None and lay.a_u is not None and not plugin_controller(sim):
@@ -131,7 +119,7 @@ class PluginScene:
             self.fixed_u = float(sim.controller.u)
         self.x0 = np.empty(lay.nstate)
         mujoco.mj_getState(m, d, self.x0, INTEGRATION)
-        # the first instant, Python's side of it (the kernel env's reset observes the same)
+        # the first instant, as HeptuEnv(engine="auto").reset observes it
         self.meas0 = sim.begin_control()
         self.ind0 = {k: float(v) if np.ndim(v) == 0 else np.array(v) for k, v in sim.indices().items()}
         self.energy0 = float(sim.energy_in)
@@ -144,11 +132,9 @@ class PluginScene:
 
 
 class PluginWorld:
-    """One world's episode on a :class:`PluginScene`: ``reset`` gives the first observation
-    and info and the state to start from, ``controls`` the period's MuJoCo controls for an
-    action, ``finish`` the period's observation, reward, termination and info from the
-    state the period's steps left (``sd``, ``ps``: its sensordata and plugin_state, ``t``
-    its time) and the eta_vmp output of each of its steps."""
+    """One world's episode on a :class:`PluginScene`: ``reset`` (the first observation and
+    info), ``controls`` (the period's MuJoCo controls for an action), ``finish`` (the period's
+    step results from the state its steps left)."""
 
     def __init__(self, env):
         self.env = env
@@ -177,9 +163,9 @@ class PluginWorld:
         return self.omega0_cmd > DRIVE_OMEGA0 or (kind == "power" and power > 0)
 
     def controls(self, action, ctrl: np.ndarray) -> None:
-        """The period's controls into ``ctrl`` (the model's nu): the protocol's drive
-        command, the agent's ratio (clipped to [u_lock, u_max]; 1 where not finite, as the
-        kernel environment) and lane keeping's steer on both front wheels."""
+        """The period's controls into ``ctrl`` (the model's nu): the protocol's drive command,
+        the agent's ratio (clipped to [u_lock, u_max]; 1 where not finite, as HeptuEnv.step)
+        and lane keeping's steer on both front wheels."""
         env = self.env
         kind, speed, power = env.protocol_args
         lay = self.lay
@@ -194,10 +180,12 @@ class PluginWorld:
         ctrl[lay.a_steer[0]] = ctrl[lay.a_steer[1]] = self.steer_cmd
 
     def finish(self, t: float, sd: np.ndarray, ps: np.ndarray, etas: np.ndarray, diverged: str | None):
-        """(observation, reward, terminated, truncated, info) of the period just stepped."""
+        """(observation, reward, terminated, truncated, info) of the period just stepped: ``t``,
+        ``sd``, ``ps`` the time, sensordata and plugin_state its steps left, ``etas`` the
+        eta_vmp output of each step, ``diverged`` the divergence's message or None."""
         env, lay = self.env, self.lay
         x0, e0, eta0 = self.x_last, self.energy_in, self.eta_sum
-        for e in np.asarray(etas, float).tolist():    # as the kernel sums them: the finite values, in order
+        for e in np.asarray(etas, float).tolist():    # as the plugin sums them: the finite values, in order
             if math.isfinite(e):
                 self.eta_sum += e
         self.energy_in = lay.s(ps, "e_in")
@@ -225,9 +213,8 @@ class PluginWorld:
 
     # ------------------------------------------------------------------ the control instant
     def _instant(self, t, sd, ps) -> Measurement:
-        """Python's side of the control instant about to come, as Simulation._measure takes
-        it: the driver's omega_0* and acceleration (the immobility rule's "driving", the
-        force demand), the Measurement, lane keeping's steer of the period."""
+        """Python's side of the coming control instant, as the Simulation takes it: the
+        driver's omega_0* and acceleration, the Measurement, lane keeping's steer."""
         env, lay, scene = self.env, self.lay, self.scene
         kind, speed, _ = env.protocol_args
         a_des = None

@@ -152,7 +152,7 @@ def min_wmi_notes(s: dict, h) -> list[str]:
         at = min_wmi_at(h, w0)
         if at is not None:
             head = (f"min WMI {win:.3f} from t = {w0:g} s" if w0 > 0 else f"min WMI {win:.3f}")
-            if at["wmi"] > WMI_ZERO:      # the kernel's minimum fell between two logged rows
+            if at["wmi"] > WMI_ZERO:      # the summary's minimum (of every step) fell between logged rows
                 head += (f" is a physics step between the logged rows; their lowest, {at['wmi']:.3f}, is")
             else:
                 head += " is"

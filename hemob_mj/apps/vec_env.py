@@ -20,12 +20,10 @@ generator, as the single environment does.
 batch runs world i on its scene's model (``Batch.set_models``); worlds of one seed share
 one model, and a scene no world runs any more is dropped. Memory: docs/performance.md.
 
-The plugin runs the agent (the HE-PTU's u commanded) with the axle differentials open,
-locked, Torsen or clutch-pack (``front_axle``, ``rear_axle``), or a built-in ``driveline=``
-(the baselines, the vectoring axle, the optimized and adaptive controllers: the plugin's
-own, the action ignored, as in the single environment); the agent over a torque-vectoring
-rear axle raises ValueError, as a rolling start or a moving-window terrain does (the
-plugin's scene refuses them).
+Drivelines as ``engine="plugin"`` runs them: the agent over open, locked, Torsen or
+clutch-pack axles (``front_axle``, ``rear_axle``), or a built-in ``driveline=`` (the action
+ignored). The agent over a torque-vectoring rear axle, a rolling start and a moving-window
+terrain raise ValueError.
 """
 from __future__ import annotations
 
@@ -100,12 +98,6 @@ class HeptuVectorEnv(gym.vector.VectorEnv):
         self._started = False
 
     # ---------------------------------------------------------------- worlds
-    def _scene(self, terrain_seed: int) -> PluginScene:
-        s = self._scenes.get(terrain_seed)
-        if s is None:
-            s = self._scenes[terrain_seed] = PluginScene(self.env, terrain_seed)
-        return s
-
     def _terrain_seed(self, i: int, seed: int | None) -> int:
         """World i's terrain seed as HeptuEnv.reset(seed=seed) takes it: its generator
         seeded by ``seed``, or (None) the next draw of its generator."""
@@ -116,10 +108,9 @@ class HeptuVectorEnv(gym.vector.VectorEnv):
         return int(seed) if seed is not None else int(self._rngs[i].integers(0, 2**31 - 1))
 
     def _reset_worlds(self, ids, seeds) -> list:
-        """Worlds ``ids`` reset (their seeds ``seeds``, None: drawn); their (world, info)
-        pairs, their observations into self._obs. The scenes no world will run are dropped
-        before the new ones are built (a reset of every world to new seeds holds one set of
-        maps, not two), and the batch runs each world's model."""
+        """Reset worlds ``ids`` to ``seeds`` (None: drawn), their observations into self._obs;
+        their (world, info) pairs. The scenes no world will run are dropped before new ones are
+        built (a reset of every world to new seeds holds one set of maps, not two)."""
         ids = [int(i) for i in ids]
         terrain = [self._terrain_seed(i, s) for i, s in zip(ids, seeds)]
         going = set(ids)
