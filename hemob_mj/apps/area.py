@@ -13,7 +13,8 @@ m without being immobilized). P(go), the speed made good and the no-go causes at
 design point are interpolated (bilinear) to every unit and heading; a unit's P(go) is the
 mean over its headings. The grid's steps (``grade_step``, ``side_step``) are finer than the
 width of the go/no-go transition where traction binds (the quasi-static limits move by
-about 0.03 in grade per 0.05 of μ_px across a preset's spread), and the surface's error is measured against ``direct`` runs on ``validate`` held-out units.
+about 0.03 in grade per 0.05 of μ_px across a preset's spread). The surface's error is
+measured against ``direct`` runs on ``validate`` held-out units.
 
 Runs are durable and resumable as sweeps are (hemob_mj.apps.sweep's store and Dask loop).
 """
@@ -120,12 +121,11 @@ def _table(raw, key, allowed, w) -> dict:
 
 def _class_of(where, v, base) -> dict:
     """A [classes] map entry, checked as a scenario's class is
-    (:func:`hemob_mj.inputs.classes.class_entry`): a preset name, a named soil (Bekker–Wong, on
-    the base preset's other values), or a table of a soil (``soil`` and/or the six Bekker
-    values, docs/reference/files.md, [soil]; or the cone-index law's ci/rci and soil_type; or
-    both, a class whose units run under each law: each checked as a class of that soil alone) or
-    of any of mu_px, k, f_r (the base preset's others), and ``base``: ``{"base": preset, and the
-    values given}``."""
+    (:func:`hemob_mj.inputs.classes.class_entry`): a preset name, a named Bekker–Wong soil, or a
+    table of a soil (``soil`` and/or the six Bekker values, docs/reference/files.md [soil]; the
+    cone-index law's ci/rci and soil_type; or both: :func:`_law_halves`) or of any of mu_px, k,
+    f_r, the base preset giving the rest (an error of a half says DUAL_NOTE). Returns
+    ``{"base": preset, and the values given}``."""
     from hemob_mj.inputs.classes import EQ15_KEYS, class_entry
     from hemob_mj.inputs.soil_keys import CONE_KEYS, SOIL_KEYS
     from hemob_mj.physics.soil_scenario import place_soil
@@ -159,9 +159,8 @@ DUAL_NOTE = "a class with ci/rci beside a Bekker–Wong soil runs under each law
 
 def _law_halves(row) -> list:
     """The soils a class's values set, each to be checked as a class of that soil alone: none
-    (Eq. 15), its one soil, or, where it gives both a Bekker–Wong soil and a cone index (an area
-    class only: its units run under each law, docs/area-maps.md), the two, each as its own class
-    (ValueError of a half naming its key, with DUAL_NOTE)."""
+    (Eq. 15), its one soil, or both halves where it gives a Bekker–Wong soil and a cone index
+    (an area class only: its units run under each law, docs/area-maps.md)."""
     from hemob_mj.inputs.classes import ClassValues
     from hemob_mj.inputs.soil_keys import SOIL_KEYS
     if not row.sets_soil():
@@ -442,10 +441,9 @@ def design_levels(spec: AreaSpec, units: Units) -> tuple[np.ndarray, np.ndarray]
 
 def design_scenario(spec: AreaSpec, cls: dict, grade: float, side: float) -> dict:
     """The scenario of one design point: a plane of the class's terrain with this grade and
-    side slope (the preset's isotropic 2D field on it, as the direct runs have), long enough
-    for the goal, driven along a straight route up its grade (as a direct run crosses its
-    unit): a vehicle that slides down the side slope leaves its line (``off_route``), a
-    no-go, instead of advancing along x while it slides."""
+    side slope (the preset's isotropic 2D field, as the direct runs have), long enough for the
+    goal, driven along a straight route up its grade: a vehicle that slides down the side slope
+    leaves its line (``off_route``, a no-go) instead of advancing along x while it slides."""
     length = math.ceil(RUN_START_X + spec.goal + 25.0)
     sc = {"name": f"area-{cls['base']}-g{grade:+.3f}-s{side:.3f}", "base": cls["base"], "grade": float(grade),
           "length": float(length), "start_x": RUN_START_X, "side_slope": float(side), "field": "2d",
@@ -545,8 +543,8 @@ def build_surface(spec: AreaSpec, tasks: list[dict], results: dict, law: str = M
         n = np.maximum(a["n"], 1)
         p = a["go"] / n
         S.p[k], S.v[k] = p, a["v"] / n
-        # the binomial standard error of each point's P(go), with the seeds' count (Agresti–Coull
-        # adds two goes and two no-goes so that 0 of n and n of n do not read as certain)
+        # binomial standard error of each point's P(go), Agresti–Coull: two goes and two no-goes
+        # added, so that 0 of n and n of n do not read as certain
         pa = (a["go"] + 2) / (n + 4)
         S.se[k] = np.sqrt(pa * (1 - pa) / (n + 4))
         S.causes[k] = {c: v / n for c, v in a["c"].items()}
@@ -555,10 +553,9 @@ def build_surface(spec: AreaSpec, tasks: list[dict], results: dict, law: str = M
 
 @dataclass
 class UnitMaps:
-    """Per driveline, the units' P(go), its standard error and the speed made good, and the
-    share of each no-go cause: (ny, nx) arrays (NaN where a unit is not valid). ``laws``: per
-    soil law, these maps under it with P(go) only on the units whose class's ground has that
-    law (NaN elsewhere; :func:`law_maps`), units.csv's per-law columns."""
+    """Per driveline, the units' P(go), its standard error, the speed made good and the share of
+    each no-go cause: (ny, nx) arrays (NaN where a unit is not valid). ``laws``: per soil law,
+    :func:`law_maps` (units.csv's per-law columns)."""
     p: dict
     se: dict
     v: dict
@@ -572,9 +569,8 @@ def dual_classes(spec: AreaSpec, units: Units) -> list[int]:
 
 
 def law_maps(spec: AreaSpec, units: Units, by_law: dict) -> dict:
-    """Per law of LAWS, ``by_law[law]`` (the units' maps with a class of both laws by its runs
-    under ``law``) with P(go) kept only on the units whose class's ground has that law: a class
-    of one law there is its own P(go), a class of both its runs' under that law."""
+    """Per law of LAWS, ``by_law[law]`` (the units' maps, a class of both laws by its runs under
+    ``law``) with P(go) kept only on the units whose class's ground has that law."""
     out = {}
     for law in LAWS:
         has = np.zeros(units.shape, bool)
@@ -656,11 +652,9 @@ def area_dem_notes(spec: AreaSpec) -> list[str]:
 
 def write_example(folder: str | Path) -> Path:
     """A real DEM and an area spec to try ``hemob area`` on: matplotlib's sample
-    ``jacksboro_fault_dem.npz`` (3 arc-second elevations around the Jacksboro fault,
-    Cumberland Mountains, Tennessee: the DEM of matplotlib's hillshading example), written as
-    a GeoTIFF in its geographic CRS (WGS 84), and ``area.toml`` over 5 km x 5 km of it, with
-    a route across it.
-    Returns the spec's path."""
+    ``jacksboro_fault_dem.npz`` (3 arc-second elevations around the Jacksboro fault, Cumberland
+    Mountains, Tennessee) as a GeoTIFF in WGS 84, and ``area.toml`` over 5 km x 5 km of it with
+    a route across it. Returns the spec's path."""
     import rasterio
     from matplotlib.cbook import get_sample_data
     from rasterio.transform import from_origin

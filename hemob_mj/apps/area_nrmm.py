@@ -182,7 +182,6 @@ def _verdict_lines(spec, units, nu: NrmmUnits, rows) -> list[str]:
         src += (f"; the runs drive it binned to `ci_step` = {spec.ci_step:g} kPa (each unit's class in units.csv), "
                 f"so a unit within {spec.ci_step / 2:g} kPa of VCI_1 may be judged by NRMM on one side of it and "
                 "run on the other (a smaller `ci_step` narrows that, with more design runs)")
-    # (map_nrmm.png draws the agreement per unit)
     out = ["", "## NRMM beside the simulation", "",
            f"NRMM's vehicle cone index of the vehicle: VCI_1 = {nu.vci_1:.1f} kPa, VCI_50 = {nu.vci_50:.1f} kPa "
            f"(mobility index {nu.mi:.1f}; `hemob vci`). A unit's RCI: {src}. NRMM's verdict is its level rule, "

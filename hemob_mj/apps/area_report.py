@@ -63,9 +63,8 @@ def write_route(spec, dem, rows, sc, out: Path) -> list[str]:
             w.writerow({k: ("" if r[k] is None else r[k]) for k in keys})
     tmp.replace(out / "route.csv")
     sc = dict(sc)
-    # the DEM relative to route.toml (a scenario file's relative path starts from its folder),
-    # so the folder can be moved or shared with the DEM beside it; absolute only where no
-    # relative path exists (another drive)
+    # the DEM relative to route.toml's folder (so the two can move together); absolute only
+    # where no relative path exists (another drive)
     dem_path = Path(sc["terrain"]["dem"]).resolve()
     try:
         rel = os.path.relpath(dem_path, out.resolve())
@@ -213,9 +212,8 @@ def _cell(a, j: int, i: int) -> str:
 
 
 def _num(x) -> str:
-    """A unit's value in units.csv: 6 significant digits; 0 below 1e-9 (a float rounding's
-    artefact, such as a P(go) of 2e-15 from an interpolation weight of 1 − 1e-15: a P(go) is
-    a share of at most 1000 seeds × 72 headings, a slope of 1e-9 is level)."""
+    """A unit's value in units.csv: 6 significant digits; 0 below 1e-9, a rounding artefact (a
+    P(go) is a share of at most 1000 seeds × 72 headings; a slope of 1e-9 is level)."""
     return f"{x if abs(x) >= 1e-9 else 0.0:.6g}"
 
 
@@ -359,9 +357,8 @@ def draw_maps(spec, dem, units, maps, path: Path) -> str:
            f"{plural(spec.headings, 'heading')}"
     key = (f"black: the 90 % line along the units' edges; grey lines: elevation every {step:g} m; {outline}; "
            "hillshade outside the valid units")
-    # the title and key above the panels, outside the constrained layout's box (which made
-    # too little room for a second line: it ran into the panels' titles); the saved image is
-    # the whole drawing, these and the legends below the panels included
+    # the title and key above the panels, outside the constrained layout's box (inside, a second
+    # line runs into the panels' titles); bbox_inches="tight" saves them and the legends
     fig.text(0.5, 1.015, "\n".join(textwrap.wrap(head, width) + textwrap.wrap(key, width)), ha="center",
              va="bottom", fontsize=9)
     tmp = path.with_suffix(".part.png")

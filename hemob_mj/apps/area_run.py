@@ -33,7 +33,6 @@ def area_maps(spec: AreaSpec, units, design: list[dict], direct: list[dict], res
     design grid for report.md (None for direct runs)) from the runs' ``results``. A class of both
     soil laws runs under each: ``maps`` is MAIN_LAW's there, and ``maps.laws`` each law's
     (hemob_mj.apps.area.law_maps)."""
-    # a class of both soil laws runs under each: the maps under each law (p_go: MAIN_LAW's)
     laws = LAWS if dual_classes(spec, units) else (MAIN_LAW,)
     if spec.method == "surface":
         surfaces = {law: build_surface(spec, design, results, law) for law in laws}

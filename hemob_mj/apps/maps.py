@@ -1,10 +1,12 @@
-"""The two standard mobility maps of docs/mobility-maps.md, as sweep specs.
+"""The standard mobility maps of docs/mobility-maps.md, as sweep specs.
 
 (a) ``band``: grade × μ_px of a full-width low-friction band (x = 10…30 m) that the vehicle
 must cross on a rough meadow course; (b) ``split``: grade × μ_px of a low-friction left
-track (split friction), the right track on meadow (μ_px 0.65). The speed protocol at
-V* = 4 m/s, goal 30 m within 30 s. ``scripts/mobility_maps.py`` draws them for the
-study's drivelines; ``hemob bench`` scores every driveline on them.
+track (split friction), the right track on meadow (μ_px 0.65); (c) ``cone``: grade × cone
+index of a fine-grained soil under the cone-index law (docs/cone-index.md) over the whole
+course, which NRMM's one-pass line RCI = VCI_1 crosses (hemob bench sets that verdict
+beside). The speed protocol at V* = 4 m/s, goal 30 m within 30 s. ``scripts/mobility_maps.py``
+draws them for the study's drivelines; ``hemob bench`` scores every driveline on them.
 """
 from __future__ import annotations
 
@@ -47,8 +49,6 @@ MAPS = {
 }
 
 
-# (c) ``cone``: grade × cone index of a fine-grained soil under the cone-index law (docs/cone-index.md),
-# the whole course on it; NRMM's one-pass line RCI = VCI_1 crosses it (hemob bench sets its verdict beside)
 CI_RANGE = (100.0, 600.0)          # kPa: across the default vehicle's VCI_1 (127 kPa) and well above it
 CONE_SPEC = '''
 name = "{title}"
@@ -81,11 +81,10 @@ def axis_text(lo: float, hi: float, num: int) -> str:
 
 def map_spec_text(kind: str, drivelines, seeds, cells: tuple[int, int] = STANDARD_CELLS,
                   vehicle: str | None = None) -> str:
-    """The sweep spec (TOML text) of standard map ``kind`` (``band``, ``split``, or ``cone``: its
-    frictions the cone indices over CI_RANGE) for
-    ``drivelines`` and ``seeds`` (a count or a list), on ``cells`` = (grades, frictions)
-    points over the standard ranges (7 × 6: the maps of docs/mobility-maps.md), with
-    ``vehicle`` (a vehicle file's absolute path) or the default vehicle."""
+    """The sweep spec (TOML text) of standard map ``kind`` for ``drivelines`` and ``seeds`` (a
+    count or a list), on ``cells`` = (grades, frictions) points over the standard ranges (7 × 6;
+    ``cone``: its frictions the cone indices over CI_RANGE), with ``vehicle`` (a vehicle file's
+    absolute path) or the default vehicle."""
     g, m = cells
     grades = GRADES if g == STANDARD_CELLS[0] else axis_text(*GRADE_RANGE, g)
     if kind in EXTRA_MAPS:               # the cone map: its second axis the soil's cone index
