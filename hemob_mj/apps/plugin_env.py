@@ -214,7 +214,8 @@ class PluginWorld:
     # ------------------------------------------------------------------ the control instant
     def _instant(self, t, sd, ps) -> Measurement:
         """Python's side of the coming control instant, as the Simulation takes it: the
-        driver's omega_0* and acceleration, the Measurement, lane keeping's steer."""
+        driver's omega_0* (the stops' "driving") and acceleration (the force demand), the
+        Measurement, lane keeping's steer."""
         env, lay, scene = self.env, self.lay, self.scene
         kind, speed, _ = env.protocol_args
         a_des = None
