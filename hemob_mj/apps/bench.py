@@ -1,12 +1,10 @@
 """``hemob bench``: every driveline and controller scored on the standard maps (docs/bench.md).
 
 Each entry (a built-in driveline, a ``--controller`` plug-in, or either with a vehicle
-file's axles, ``NAME@VEHICLE.toml``) runs on the two standard maps of
-docs/mobility-maps.md (hemob_mj.apps.maps), and on a ``hemob area`` spec if one is given,
-through hemob_mj.apps.sweep: on Dask, each finished run committed as it arrives, so a
-bench started again with the same ``--out`` runs only what is missing. The scores of an
-entry on a map, each with its spread over the seeds (the per-seed values' mean, standard
-deviation, minimum and maximum):
+file's axles, ``NAME@VEHICLE.toml``) runs on the standard maps (hemob_mj.apps.maps) and on
+a ``hemob area`` spec if one is given, through hemob_mj.apps.sweep (resumable: a rerun with
+the same ``--out`` runs only what is missing). An entry's scores on a map, each with the
+per-seed values' mean, standard deviation, minimum and maximum:
 
 * ``go_share_90``: the share of the map's cells whose P(go) over the seeds is ≥ 0.9;
   its spread: ``go_share`` (the share of cells that go with seed s);
@@ -99,9 +97,9 @@ def parse_cells(text: str) -> tuple[int, int]:
 
 def make_plan(drivelines: str | None, controllers=(), seeds: int = DEFAULT_SEEDS, cells: str | None = None,
               area: str | None = None) -> BenchPlan:
-    """The bench of ``--drivelines`` (comma-separated NAME or NAME@VEHICLE.toml; default every
-    built-in driveline), the ``--controller`` handles (plugins.ControllerSpec; each also benched
-    on the default vehicle), ``--seeds``, ``--cells`` and ``--area``; BenchError names the option."""
+    """The bench of ``--drivelines`` (NAME or NAME@VEHICLE.toml, comma-separated; default every
+    built-in driveline), the ``--controller`` handles (each also benched on the default vehicle),
+    ``--seeds``, ``--cells`` and ``--area``; BenchError names the option."""
     from hemob_mj.inputs.vehicle import VehicleError, load_vehicle
     from hemob_mj.physics.driveline import DRIVELINES, resolve_layout
     if isinstance(seeds, bool) or not isinstance(seeds, int) or not 1 <= seeds <= 1000:
@@ -138,9 +136,8 @@ def make_plan(drivelines: str | None, controllers=(), seeds: int = DEFAULT_SEEDS
 
 
 def check_area(area: str, entries: list[Entry]) -> None:
-    """``--area``'s spec checked as ``hemob area --check`` does (its DEM, region, units and
-    route), before any map runs, and that the bench has a driveline to run on it (a built-in
-    one on the default vehicle); BenchError naming ``--area`` and the spec's field."""
+    """``--area``'s spec checked as ``hemob area --check`` does, and that the bench has a built-in
+    driveline on the default vehicle to run on it; BenchError naming ``--area`` and the field."""
     from hemob_mj.apps.area import AreaSpecError, load_area_spec
     from hemob_mj.apps.area_run import plan as area_plan
     from hemob_mj.inputs.dem import DemError
@@ -177,9 +174,8 @@ def check_text(plan: BenchPlan, workers: int, out) -> str:
 
 
 def check_out(plan: BenchPlan, out: Path) -> None:
-    """``--out``'s map folders that hold another sweep (a bench of other entries, seeds or
-    cells there): BenchError naming ``--out``, as the run itself would refuse them
-    (hemob_mj.apps.sweep.check_store), so that ``--check`` says so before anything runs."""
+    """BenchError naming ``--out`` where a map folder holds another sweep (other entries, seeds
+    or cells), as the run would refuse it (sweep.check_store): ``--check`` says so first."""
     import tempfile
 
     from hemob_mj.apps.sweep import check_store, load_spec
@@ -320,10 +316,8 @@ def _mean(xs) -> float:
 def score(runs: list[dict], seeds, common=None) -> dict:
     """One entry's scores on one map from its runs (dicts with ``cell``, ``seed``, ``go``,
     ``status``, ``speed_made_good``, ``energy_per_km``, ``wmi_low_time``): ``go_share_90`` and,
-    for each of METRICS, the per-seed values' ``_mean``, ``_std`` (sample; 0 for one seed),
-    ``_min`` and ``_max`` (NaN where no seed has a value). ``common``: the (cell, seed) pairs in
-    which every entry of the bench goes; ``speed_common`` and ``energy_common`` are the speed
-    and energy per km over those alone, the same crossings for every entry."""
+    for each of METRICS, ``_mean``, ``_std`` (sample; 0 for one seed), ``_min`` and ``_max`` over
+    the seeds (NaN where none has a value). ``common``: the (cell, seed) pairs of common_go."""
     cells = sorted({r["cell"] for r in runs}, key=str)
     p_go = {c: np.mean([r["go"] for r in runs if r["cell"] == c]) for c in cells}
     out = {"cells": len(cells), "runs": len(runs), "failed": sum(r["status"] != "ok" for r in runs),

@@ -8,8 +8,7 @@ import os
 import sys
 from pathlib import Path
 
-# Only what every command needs is imported here (docs/performance.md, start-up): each command
-# imports its own modules, so that `hemob --help` needs no MuJoCo.
+# Each command imports its own modules, so that `hemob --help` needs no MuJoCo (docs/performance.md).
 from hemob_mj.apps.cliargs import (BadInput, _Parser, _probe_writable, _ranged, add_engine, check_compare_out,  # noqa: F401
                                     check_out_dir, check_out_file)
 from hemob_mj.physics.driveline_names import DRIVELINES
@@ -18,15 +17,13 @@ EXIT_OK, EXIT_ERROR, EXIT_BAD_INPUT, EXIT_DIVERGED = 0, 1, 2, 3
 
 
 def safe_name(text: str) -> str:
-    """:func:`hemob_mj.engine.task.safe_name` (re-exported as ``hemob_mj.apps.cli.safe_name``;
-    the task module imported only when a command names a folder)."""
+    """:func:`hemob_mj.engine.task.safe_name`, imported only when a command names a folder."""
     from hemob_mj.engine.task import safe_name as name
     return name(text)
 
 
 def check_fit(vehicle, sc, where: str = "") -> None:
-    """The vehicle must stand on the course it is asked to drive (exit 2 naming the field;
-    ``where`` names the scenario file, ``"FILE: "``)."""
+    """BadInput unless the vehicle fits the course; ``where``: ``"FILE: "`` of the scenario."""
     from hemob_mj.engine.task import END_MARGIN
     g = vehicle.geometry
     rear = sc.start_x - g.wheelbase / 2 - vehicle.wheel.tire_radius
@@ -64,8 +61,8 @@ def _terrain(args, duration, speed_est):
                        f"({', '.join(PRESET_NAMES)}) nor a scenario .toml file")
     where = "" if args.terrain in PRESET_NAMES else f"{Path(args.terrain).name}: "
     check_fit(vehicle, sc, where)
-    try:        # built for --check too: what the scenario's rasters hold is checked there
-        return vehicle, Terrain(sc, track=vehicle.geometry.track), sc, sc.name    # a preset's: its name
+    try:        # built for --check too: that checks what the scenario's rasters hold
+        return vehicle, Terrain(sc, track=vehicle.geometry.track), sc, sc.name
     except ScenarioError as e:
         raise BadInput(f"{where}{e}") from None
 
@@ -108,9 +105,8 @@ def _make(cspec, vehicle):
 
 def _driveline_label(driveline, vehicle, controller_label=None) -> str:
     """The run's driveline label from --driveline (or a --controller's label) and the vehicle
-    file's [driveline] parts (docs/drivelines.md): a file that names center, front_axle or
-    rear_axle defines the driveline, and --driveline may then be left out; where the two
-    disagree, exit 2 naming ``driveline.<part>`` (DrivelineConflict, a VehicleError)."""
+    file's [driveline] parts (docs/drivelines.md); a file that names them may stand without
+    --driveline, and a disagreement is a VehicleError naming ``driveline.<part>``."""
     from hemob_mj.physics.driveline import PARTS, resolve_layout
     named = any(getattr(vehicle.driveline, p) is not None for p in PARTS)
     if driveline is None and controller_label is None and not named:
@@ -136,9 +132,8 @@ def _report_stop(cmd: str, res, out: Path | None) -> int | None:
 
 
 def _live_view(args):
-    """simulate's live view (--live, --host, --port, --rate), its address checked: None without
-    --live. The run starts its server once the log's channels exist (hemob_mj.io.live), and
-    the address is printed then."""
+    """simulate's live view (--live, --host, --port, --rate), its address checked; None without
+    --live. Its address is printed when the run starts its server (hemob_mj.io.live)."""
     if not args.live:
         return None
     from hemob_mj.io.live import DEFAULT_HOST, DEFAULT_PORT, LiveError, LiveView
@@ -157,9 +152,8 @@ def _live_view(args):
 
 
 def _engine_simulation(args, vehicle, terrain, driveline, protocol, ctrl):
-    """simulate's Simulation for ``--engine`` (runner.make_simulation): what ``--engine plugin``
-    cannot run yet is bad input, one line naming --engine; where ``auto`` gives the run to the
-    kernel, a note on stderr says why."""
+    """simulate's Simulation for ``--engine`` (runner.make_simulation); what the engine plugin
+    cannot run is bad input naming --engine."""
     from hemob_mj.engine.runner import make_simulation
     from hemob_mj.plugin import PluginError
     from hemob_mj.plugin.runs import EngineUnsupported
@@ -169,8 +163,6 @@ def _engine_simulation(args, vehicle, terrain, driveline, protocol, ctrl):
         raise BadInput(str(e)) from None
     except PluginError as e:
         raise BadInput(f"--engine {args.engine}: {e}") from None
-    if sim.engine_note and not args.quiet:
-        print(f"hemob simulate: note: {sim.engine_note}", file=sys.stderr)
     return sim
 
 
@@ -239,17 +231,17 @@ def compare_params(args, specs) -> dict:
     out = {"terrains": args.terrains, "protocol": args.protocol, "seed": args.seed,
            "duration": args.duration, "adaptive": bool(args.adaptive), "power": args.power,
            "vehicle": args.vehicle, "controllers": [c.spec for c in specs]}
-    if getattr(args, "drivelines", None) is not None:      # only where given: the study's own stays as it was
+    # drivelines and engine only where given, so that the default study's compare.json is unchanged
+    if getattr(args, "drivelines", None) is not None:
         out["drivelines"] = args.drivelines
-    if getattr(args, "engine", "auto") != "auto":       # as drivelines: only where given
+    if getattr(args, "engine", "auto") != "auto":
         out["engine"] = args.engine
     return out
 
 
 def compare_out(params: dict, labels) -> str:
-    """compare's default folder: ``runs/compare-<protocol>-<seed>`` for the study itself, with
-    what differs from it appended (a duration, terrains, the adaptive driveline, a power, a
-    vehicle, users' controllers), so that another compare never takes the study's folder."""
+    """compare's default folder: ``runs/compare-<protocol>-<seed>``, with what differs from the
+    default study appended, so that another compare never takes the study's folder."""
     parts = [f"compare-{params['protocol']}-{params['seed'] if params['seed'] is not None else 0}"]
     if params["duration"] != COMPARE_DEFAULTS["duration"]:
         parts.append(f"{params['duration']:g}s")
@@ -321,7 +313,7 @@ def cmd_compare(args) -> int:
             _driveline_label(d, vehicle)
     from hemob_mj.physics.driveline import STUDY_DRIVELINES
     for d in [*(drivelines or STUDY_DRIVELINES), *(["adaptive"] if args.adaptive else [])]:
-        _driveline_label(d, vehicle)        # a vehicle file's differentials must agree with each
+        _driveline_label(d, vehicle)        # the vehicle file's differentials must agree with each
     params = compare_params(args, specs)
     out = check_out_dir(args.out or compare_out(params, [c.label for c in specs]))
     check_compare_out(out, params, args.force)
@@ -339,7 +331,7 @@ def cmd_compare(args) -> int:
                                      vehicle=args.vehicle, jobs=args.jobs,
                                      progress=sys.stderr.isatty() and not args.quiet,
                                      controllers=specs, drivelines=drivelines, engine=args.engine)
-    except EngineUnsupported as e:       # a run the plugin cannot drive (a job's own check)
+    except EngineUnsupported as e:       # a run the engine plugin cannot drive
         raise BadInput(str(e)) from None
     if args.video and not bad:
         from hemob_mj.apps import render
@@ -764,15 +756,14 @@ def _num_text(x, fmt: str) -> str:
     return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
 
 
-# The errors that are bad input (exit 2), by module: a module is imported by the command that
-# raises its error, never here for the sake of an ``except``.
+# The errors that are bad input (exit 2), by module; caught only where their module is loaded
+# (a command imports what it needs, never this file for the sake of an ``except``).
 _BAD_INPUT_ERRORS = (("hemob_mj.physics.terrain", "ScenarioError"), ("hemob_mj.apps.sweep", "SweepSpecError"),
                      ("hemob_mj.apps.area", "AreaSpecError"), ("hemob_mj.inputs.dem", "DemError"))
 
 
 def _loaded_errors(names) -> tuple[type, ...]:
-    """The exception classes of ``names`` whose modules are imported (an error of a module
-    not imported cannot have been raised)."""
+    """The exception classes of ``names`` whose modules are imported (no other can have been raised)."""
     return tuple(getattr(sys.modules[m], c) for m, c in names if m in sys.modules)
 
 

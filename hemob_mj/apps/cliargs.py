@@ -77,7 +77,7 @@ def check_out_file(path, field: str = "--out", suffixes: tuple[str, ...] = ()) -
 
 
 def _engine(value: str) -> str:
-    """--engine's value; ``kernel`` (the numba kernel, removed) refused before anything is written."""
+    """--engine's value; ``kernel`` (a removed engine) is refused before anything is written."""
     if value == "kernel":
         from hemob_mj.engine.runner import KERNEL_GONE
         raise argparse.ArgumentTypeError(f"kernel: {KERNEL_GONE}; use --engine plugin or auto")

@@ -1,12 +1,10 @@
 """Off-screen clips (MUJOCO_GL=egl; on a CPU through Mesa llvmpipe).
 
-A chase camera follows the vehicle (first-order smoothing of position and heading); the
-terrain carries its μ_px map as colour (scale drawn in the frame); each tire is coloured
-by its WMI (green margin → red immobilization); on Bekker–Wong soil the wheels sit at their
-sinkage below the drawn surface and leave ruts on it (:class:`RutTrail`); optional arrows show
-the tire forces; a caption gives time, V_x, η_vmp, u_HE-PTU and the driveline. Rendering only reads the
-simulation: the model and data are never written, so the physics is the same with or
-without a clip (a test checks the logs are identical).
+The terrain carries its μ_px map as colour; each tire is coloured by its WMI (green margin →
+red immobilization); on soil the wheels sit at their sinkage below the drawn surface and leave
+ruts (:class:`RutTrail`); optional arrows show the tire forces; a caption gives time, V_x,
+η_vmp, u_HE-PTU and the driveline. Rendering only reads the simulation (its own model takes
+the run's qpos), so the physics is the same with or without a clip (a test checks the logs).
 """
 from __future__ import annotations
 
@@ -36,8 +34,8 @@ NEAR, FAR = 0.05, 250.0     # m, clip planes
 
 
 class ChaseCamera:
-    """Behind and above the vehicle, following its position and heading (first-order
-    smoothing with time constant ``tau``). The other cameras differ in where they sit."""
+    """Behind and above the vehicle, following its heading and position (first-order smoothing,
+    time constants ``tau`` and ``tau_pos``). The other cameras differ in where they sit."""
     azimuth_offset = 0.0
     lift = 0.3
 
@@ -46,8 +44,8 @@ class ChaseCamera:
         self.cam.type = mujoco.mjtCamera.mjCAMERA_FREE
         self.cam.distance = distance
         self.cam.elevation = elevation
-        self.tau = tau                                   # heading smoothing
-        self.tau_pos = tau if tau_pos is None else tau_pos   # position smoothing
+        self.tau = tau
+        self.tau_pos = tau if tau_pos is None else tau_pos
         self.state = None
 
     def target(self, pos, yaw, sim, sd=None):
@@ -142,8 +140,8 @@ class StripChart:
         pad = max(4, self.h // 14)
         fs = self.font.size if hasattr(self.font, "size") else 11
         x0, x1 = pad + 3 * fs, self.w - pad
-        bottom = self.h - pad // 2 - fs - 2          # the time axis' label goes below the panels,
-        labelled = bottom - (self.h // 2 + pad // 2) >= fs    # where they keep room for traces
+        bottom = self.h - pad // 2 - fs - 2          # the time axis' label below the panels,
+        labelled = bottom - (self.h // 2 + pad // 2) >= fs    # where that leaves room for traces
         bottom = bottom if labelled else self.h - pad
         panels = [((pad, self.h // 2 - pad // 2), ("η_vmp", "VMI", "min WMI"), (0.0, 1.1), "0", "1"),
                   ((self.h // 2 + pad // 2, bottom), ("u_HE-PTU",), (self.u_lo, self.u_hi),
@@ -201,8 +199,7 @@ class Overlay:
         box_w = max(dr.textlength(t, font=self.font) for t in [title, *lines]) + 2 * pad
         top = 0
         if wmi is not None:
-            # top right beside the caption; in a frame too narrow for both (side-by-side
-            # panes), bottom right, under the vehicle the camera keeps near the middle
+            # top right beside the caption, or bottom right in a frame too narrow for both
             gauge_w = int(self.size * (2 * 4.2 + 4.4))
             gauge_h = int(self.size * 6.6)
             top = 0 if box_w + gauge_w <= self.w else self.h - gauge_h
@@ -274,12 +271,10 @@ RUT_COLOUR = np.array([0.40, 0.30, 0.20])   # a shallow rut: dark soil; deeper: 
 
 class RutTrail:
     """The ruts the wheels leave on soil: a point under each wheel at each frame where its
-    sinkage is > 0 (at least RUT_SPACING apart), drawn as thin quads lying on the terrain
-    between consecutive points, the tire's width across, shaded by the rut's depth (RUT_DEEP
-    and deeper: darkest). A rear wheel's sinkage is below the front wheel's rut it runs in
-    (physics/soil_law.py): its depth is its own plus the front's rut nearest it, and its trail is
-    drawn over the front's where it deepens it. Reads only the frames' wheel positions and
-    sinkage, as the rest of the clip."""
+    sinkage is > 0 (at least RUT_SPACING apart), drawn as thin quads on the terrain between
+    consecutive points, the tire's width across, shaded by depth (darkest from RUT_DEEP). A
+    rear wheel's sinkage is below the front rut it runs in (physics/soil_law.py): its depth is
+    its own plus the nearest front rut's, and its trail is drawn over the front's."""
 
     def __init__(self, terrain, tire_width: float):
         self.terrain, self.half_w = terrain, 0.5 * tire_width
@@ -343,17 +338,15 @@ class RutTrail:
 
 
 class ClipRenderer:
-    """Renders frames of one simulation at a fixed frame rate."""
+    """Renders frames of one simulation at a fixed frame rate; ``ruts``: draw :class:`RutTrail`."""
 
     def __init__(self, sim, width=640, height=480, fps=30, arrows=False, shadows=False, label=None,
                  camera="chase", wheel="FL", plots=False, ruts=True):
-        """``ruts``: draw the ruts the wheels leave on soil (:class:`RutTrail`)."""
         self.sim = sim
         self.ruts = RutTrail(sim.terrain, sim.v.wheel.tire_width) if ruts else None
         self.w, self.h, self.fps = width, height, fps
-        # the renderer's own model: the simulation's, dressed with the vehicle's full visual
-        # geometry (which the physics model leaves out); it takes the simulation's qpos each
-        # frame, so the simulation's model and data are only read
+        # the renderer's own model, with the visual geometry the physics model leaves out; it
+        # takes the simulation's qpos each frame
         from hemob_mj.engine.sim import scene_model
         self.model = m = scene_model(sim.v, sim.terrain, sim.topology, decor=True, layout=getattr(sim, "layout", None))
         self.data = mujoco.MjData(m)
@@ -362,9 +355,8 @@ class ClipRenderer:
                              f"{m.vis.global_.offheight}")
         self.strip_h = (int(height * 0.3) // 2 * 2) if plots else 0
         self.view_h = height - self.strip_h
-        # MuJoCo scales the clip planes by the model's extent, which a 300 m heightfield makes
-        # ~150 m: the near plane would sit metres away and cut off a close camera. Set them in
-        # metres (visual-only fields of the model: no effect on the physics).
+        # MuJoCo scales the clip planes by the model's extent (~150 m with a 300 m heightfield),
+        # which would put the near plane metres away: set them in metres (visual-only fields)
         ext = max(float(m.stat.extent), 1e-6)
         m.vis.map.znear = NEAR / ext
         m.vis.map.zfar = FAR / ext
@@ -399,9 +391,8 @@ class ClipRenderer:
                           o.get("sinkage"))
 
     def frames_of_rows(self, buf: np.ndarray, count: int) -> list[np.ndarray]:
-        """The frames due within a block of the run loop's rows (``run(on_rows=…)``): each at
-        the first row whose step ends at or after its instant (within a log period of it),
-        drawn from what the row carries (sensordata, the run's outputs, qpos)."""
+        """The frames due within a block of the run loop's rows (``run(on_rows=…)``), each drawn
+        from the first row whose step ends at or after its instant (within a log period)."""
         out = []
         for j in range(count):
             if self.row_time(buf[j]) + 1e-12 >= self.next_t:
@@ -423,6 +414,7 @@ class ClipRenderer:
         """The next frame, of the state a run loop's row carries (see :meth:`frame`)."""
         from hemob_mj.engine import kstate as K
         sim, c = self.sim, self.sim.row_cols
+        # the row's copies of the run's named arrays O (outputs) and S (state)
         O, S = row[c["O"]:c["S"]], row[c["S"]:c["tf"]]
         u = float(S[K.S_UMEAS]) if sim.topology == "heptu" else None
         return self._draw(
@@ -475,9 +467,8 @@ class ClipRenderer:
         return np.concatenate([view, self.strip.draw()], axis=0)
 
     def _follow_window(self, pos) -> None:
-        """On a terrain held as a moving window, the renderer's own window moved to the
-        frame's vehicle where it left it (binding.place_window; the heightfield and its
-        texture uploaded again with a new renderer's context)."""
+        """On a moving-window terrain, the renderer's window moved to the vehicle once it leaves
+        it (binding.place_window; a new renderer uploads the heightfield and texture again)."""
         b = self._window
         if b is None or (b[0] <= pos[0] <= b[1] and b[2] <= pos[1] <= b[3]):
             return
@@ -614,9 +605,9 @@ def _bar(progress, duration, fps, desc):
 def render_side_by_side(vehicle, terrain, drivelines, protocol, duration, path, width=1280,
                         height=480, fps=30, arrows=False, progress=False, camera="chase", wheel="FL",
                         plots=False):
-    """The drivelines on the same terrain realization, one pane each, all seen by one camera
-    that follows their mean position: the faster one pulls ahead. Each runs through the run
-    loop (no log); its frames come from its rows at the same instants."""
+    """The drivelines on the same terrain realization, one pane each, seen by one camera on
+    their mean position (the faster one pulls ahead). Each runs in turn (no log), keeping
+    the rows due at the frame instants; then the frames of all are drawn instant by instant."""
     from hemob_mj.engine.runner import make_simulation
     n = len(drivelines)
     pw = (width // n) // 2 * 2
@@ -626,9 +617,6 @@ def render_side_by_side(vehicle, terrain, drivelines, protocol, duration, path, 
     bar = _bar(progress, duration, fps, "+".join(drivelines))
     ok = False
     try:
-        # each driveline's run through the run loop, keeping the rows due at the frame
-        # instants (the first at or after each, as frames_of_rows picks them), then the
-        # frames of all of them at each instant, the camera on their mean position
         from hemob_mj.engine.runner import run
         picked = []
         for s, c in zip(sims, clips):
@@ -640,7 +628,7 @@ def render_side_by_side(vehicle, terrain, drivelines, protocol, duration, path, 
                         keep.append(buf[j].copy())
                         nxt[0] += 1.0 / fps
             res = run(vehicle, terrain, s.driveline, protocol, duration, sim=s, on_rows=on_rows)
-            if res.interrupted is not None:      # as a signal stopped the lockstep stepping
+            if res.interrupted is not None:      # a signal stopped the run: stop the clip as it says
                 if res.interrupted.name == "SIGINT":
                     raise KeyboardInterrupt
                 raise SystemExit(res.interrupted.exit_code)

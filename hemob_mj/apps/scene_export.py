@@ -7,8 +7,7 @@ from pathlib import Path
 from hemob_mj.apps.cliargs import BadInput, check_out_dir
 from hemob_mj.physics.driveline_names import HEPTU_DRIVELINES
 
-# the drivelines the plugin carries so far (open, locked, Torsen and clutch-pack differentials,
-# the torque-vectoring rear axle, the HE-PTU)
+# the drivelines a scene.xml can carry (open, locked, Torsen, clutch-pack, torque-vectoring, HE-PTU)
 MODEL_DRIVELINES = ("conventional", "part-time", "locked", "torsen", "lsd", "vectoring") + HEPTU_DRIVELINES
 
 
@@ -32,8 +31,8 @@ def export(args, vehicle, terrain, sc, name) -> int:
     out = check_out_dir(args.out)
     driveline = args.driveline or "conventional"
     drive = getattr(args, "drive", "throttle")
-    # the non-optimized HE-PTU: u_hept is the caller's; optimized and adaptive: the plugin runs
-    # the driveline's own controller at the driver's instants (its u drives the ring servo)
+    # non-optimized: u_hept is the caller's actuator; optimized and adaptive: the plugin runs the
+    # driveline's own controller at the driver's instants (its u drives the ring servo)
     ctrl = FixedRatio(1.0) if driveline == "non-optimized" else None
     protocol = Protocol("speed") if drive == "speed" else Protocol("power", power=0.0)   # launch: 8 m/s
     if drive == "torque":

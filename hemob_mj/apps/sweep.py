@@ -1,19 +1,17 @@
 """Mobility maps: ``hemob sweep SPEC.toml`` and ``hemob map DIR`` (docs/mobility-maps.md).
 
-A sweep runs every combination of the axes' values × drivelines × seeds, each run as
-``hemob simulate`` would, on Dask (a LocalCluster of worker processes, or an existing
-cluster). Each finished run is committed to ``DIR/results.sqlite`` the moment the client
-receives it (SQLite: a transactional single file in the standard library; the client is
-its only writer, in WAL mode with full synchronous commits, so a SIGKILL loses no
-committed run). A rerun with the same spec runs only the keys that are missing; a
-different spec against the same ``--out`` is refused.
+A sweep runs every combination of the axes' values × drivelines × seeds, each as ``hemob
+simulate`` would, on Dask (a LocalCluster of worker processes, or an existing cluster). Each
+finished run is committed to ``DIR/results.sqlite`` as the client receives it (the client is
+its only writer, WAL mode, synchronous=FULL: a SIGKILL loses no committed run). A rerun with
+the same spec runs only the missing keys; a different spec against the same ``--out`` is refused.
 
 A run is **go** when the vehicle's midpoint advanced ``goal`` metres along +x within
-``duration`` and it was never immobilized (hemob_mj.engine.task: advanced < 0.5 m over the last 3 s,
-all of them with drive commanded, after the launch); it stops at the goal, or as soon as it is
-immobilized, and its summary's ``immobilized`` is that stop. Speed made good: goal / time to goal.
-A launch is not an immobilization (docs/mobility-maps.md): unless the scenario sets ``start_speed``,
-each run starts rolling at its commanded speed (speed protocol) or 1 m/s (power).
+``duration`` and it was never immobilized (hemob_mj.engine.task: advanced < 0.5 m over the last
+3 s, all with drive commanded, after the launch); it stops at the goal or at immobilization.
+Speed made good: goal / time to goal. Unless the scenario sets ``start_speed``, each run starts
+rolling at its commanded speed (speed protocol) or POWER_START_SPEED (power), so that a launch is
+not an immobilization (docs/mobility-maps.md).
 """
 from __future__ import annotations
 
@@ -37,8 +35,7 @@ RUN_FIELDS = {"speed": (0.0, 30.0, True), "power": (0.0, 150e3, True), "duration
               "goal": (0.0, 20000.0, True)}
 SCENARIO_AXES = ("length", "width", "resolution", "grade", "roughness", "variation", "start_x", "start_speed")
 POWER_START_SPEED = 1.0   # m/s, a power-protocol run's rolling start where the scenario gives none
-# the launch (docs/mobility-maps.md): runs start rolling at the commanded speed (speed protocol) or
-# POWER_START_SPEED unless the scenario sets start_speed, and immobility is judged after it
+# the launch rule (module docstring), part of the fingerprint
 LAUNCH_RULE = "rolling start at the commanded speed; immobility after the launch"
 SEGMENT_FIELDS = ("x0", "x1", "mu_px", "k", "f_r", "track", "grade")
 SOIL_FIELDS = ("ci", "rci")        # axes soil.FIELD: the course's [soil] table (a cone-index soil's strength)
@@ -211,9 +208,9 @@ def _axes_table(raw: dict, w: str) -> dict:
 
 
 def _spec_scenario(raw: dict, p: Path, w: str, name: str) -> dict:
-    """The spec's scenario, validated, as a table of every scenario field but the seed (and
-    ``start_speed`` where it gives none: SweepSpec.scenario_of fills it in): a table of
-    scenario fields (a relative ``terrain.dem`` beside the spec), or a preset / file name."""
+    """The spec's ``scenario`` (a table, a relative ``terrain.dem`` beside the spec, or a preset /
+    file name), validated, as a table of every scenario field but the seed (and ``start_speed``
+    where it gives none: SweepSpec.scenario_of fills it in)."""
     from hemob_mj.physics.terrain import PRESET_NAMES, ScenarioError, load_scenario, scenario_from_dict
     sc = raw.get("scenario", {"name": name})
     if isinstance(sc, str):
@@ -230,7 +227,7 @@ def _spec_scenario(raw: dict, p: Path, w: str, name: str) -> dict:
         sc.setdefault("name", name)
         t = sc.get("terrain")
         if isinstance(t, dict) and isinstance(t.get("dem"), str) and t["dem"] and not Path(t["dem"]).is_absolute():
-            sc["terrain"] = {**t, "dem": str(p.parent / t["dem"])}     # [scenario.terrain] dem: beside the spec
+            sc["terrain"] = {**t, "dem": str(p.parent / t["dem"])}
     else:
         _err(f"{w}: scenario", "must be a table or a preset / scenario file name")
     try:
@@ -240,7 +237,7 @@ def _spec_scenario(raw: dict, p: Path, w: str, name: str) -> dict:
     sc = json.loads(base.model_dump_json())
     sc.pop("seed", None)
     if "start_speed" not in base.model_fields_set:
-        sc.pop("start_speed")                 # SweepSpec.scenario_of gives the rolling start
+        sc.pop("start_speed")
     return sc
 
 
@@ -279,7 +276,6 @@ def load_spec(path: str | Path, controllers=()) -> SweepSpec:
             _err(f"{w}: vehicle", "must be a path to a vehicle TOML")
         vehicle = str((p.parent / vehicle) if not Path(vehicle).is_absolute() else Path(vehicle))
     sc = _spec_scenario(raw, p, w, name)
-    # the axes
     axes_raw = _axes_table(raw, w)
     axes = []
     for aname, v in axes_raw.items():
@@ -340,7 +336,7 @@ def _check_goal_fits(w: str, s, goal: float, veh) -> None:
 
 # ------------------------------------------------------------------ one run, on a worker
 _VEHICLES: dict = {}
-_MODELS = None        # the worker's compiled scenes (hemob_mj.engine.models.ModelCache), made at its first run
+_MODELS = None        # the worker's MuJoCo scenes (hemob_mj.engine.models.ModelCache), made at its first run
 
 
 def run_task(task: dict) -> dict:
@@ -354,16 +350,15 @@ def run_task(task: dict) -> dict:
         from hemob_mj.physics.terrain import Terrain, scenario_from_dict
         from hemob_mj.inputs.vehicle import load_vehicle
         vp = task["vehicle"]
-        if vp not in _VEHICLES:                     # a worker reuses what it loaded and compiled
+        if vp not in _VEHICLES:                     # a worker loads each vehicle file once
             _VEHICLES[vp] = load_vehicle(vp)
         v = _VEHICLES[vp]
         sc = scenario_from_dict({**task["scenario"], "seed": task["seed"]})
         T = Terrain(sc, track=v.geometry.track)
         prot = Protocol(task["protocol"], speed=task["speed"], power=task["power"])
         ctrl = task["controller"].make(v) if task["controller"] is not None else None
-        # the map's runs share the worker's compiled scenes, only the terrain replaced: the
-        # same run, bit for bit (hemob_mj.engine.models); the engine plugin steps it where it
-        # the engine plugin (runner.make_simulation; the summary says which)
+        # a worker's runs share its scenes, only the terrain replaced: the same run, bit for bit
+        # (hemob_mj.engine.models)
         _MODELS = _MODELS or ModelCache()
         sim = make_simulation(task.get("engine", "auto"), v, T, task["driveline"], prot, controller=ctrl,
                               models=_MODELS)
@@ -477,14 +472,14 @@ def open_store(out: Path, fingerprint: str, meta: dict, error: type[Exception], 
 def run_durable(store: Store, todo: list[dict], fn, workers, scheduler, progress, say, label: str,
                 intro: str) -> float:
     """``fn`` of each task on Dask (a LocalCluster of ``workers`` processes, or the cluster at
-    ``scheduler``), each result committed to ``store`` as it arrives (a worker that dies
-    under a run records an error for it). Adds the wall time to the store's as it goes (every
-    few seconds, so that a killed session's time still counts); returns this session's."""
+    ``scheduler``), each result committed to ``store`` as it arrives (a worker that dies under
+    a run records an error for it). The store's wall time grows every WALL_NOTE_S, so that a
+    killed session's time still counts; returns this session's."""
     import os
     import sys
     wall0 = time.perf_counter()
     prev = float(store.meta("wall_time") or 0.0)
-    noted = wall0 - WALL_NOTE_S       # the first finished run notes it: a sweep killed soon after still counts
+    noted = wall0 - WALL_NOTE_S       # the first finished run notes the wall time
     failed = 0
     if todo:
         from dask.distributed import Client, LocalCluster, as_completed
@@ -556,8 +551,8 @@ SUMMARY_FIELDS = ("terrain", "duration", "distance", "mean_v_x", "mean_eta_vmp",
                   "mean_vmi", "energy_in", "energy_brake", "immobilized", "wall_time", "steps_per_second",
                   "hemob_version", "min_wmi_run", "min_vmi_run", "energy_per_km", "energy_per_km_note",
                   "window_from", "no_go_cause", "time_wmi_below_0_3", "engine")
-# the scalar summary fields "present only" in some runs (docs/reference/summary.md): columns of
-# results.csv where any run has one, empty in the others (each whole summary: results.sqlite)
+# summary fields present only in some runs (docs/reference/summary.md): columns of results.csv
+# where any run has one (results.sqlite keeps each whole summary)
 PRESENT_ONLY = ("note", "route_length", "s_route", "vci_1", "vci_50", "nrmm_go")
 
 
@@ -622,8 +617,7 @@ def cell_table(rows, axes: list[str], drivelines: list[str]) -> list[dict]:
     for (cell, d), rs in groups.items():
         go = [r["go"] in ("True", True) for r in rs]
         ok = [r for r in rs if r["status"] == "ok"]
-        # energy per km over the ok runs that advanced at least 1 m (task.energy_per_km);
-        # NaN (an empty cell in cells.csv) where none did
+        # energy per km over the ok runs that advanced ≥ 1 m (task.energy_per_km); None where none did
         e_km = [e for e in (energy_per_km(_f(r["energy_in"]), _f(r["distance"])) for r in ok) if e is not None]
         out.append({**dict(zip(axes, cell)), "driveline": d, "p_go": float(np.mean(go)), "n": len(rs),
                     "n_failed": len(rs) - len(ok),
@@ -636,7 +630,7 @@ def cell_table(rows, axes: list[str], drivelines: list[str]) -> list[dict]:
 
 
 def draw(out: Path, qs_boundary=None) -> None:
-    """cells.csv, map_p_go.png (the 90 % line along the cells' edges), map_speed.png, map_gain.png, report.md from results.csv."""
+    """cells.csv, map_p_go.png, map_speed.png, map_gain.png and report.md from results.csv."""
     rows, doc, wall = read_results(out)
     if not rows:
         raise SweepSpecError(f"DIR: {out}/results.csv has no runs")
@@ -728,8 +722,7 @@ def _maps(out, cells, axes, drivelines, doc, qs_boundary):
 
 
 def _scale_top(values) -> float:
-    """The top of a colour scale: the largest finite value, or 1 where there is none above
-    zero (an all-zero map gets a readable scale, not one of 1e-9)."""
+    """The top of a colour scale: the largest finite value, or 1 where none is above zero."""
     v = np.asarray(values, float)
     top = np.nanmax(v) if np.isfinite(v).any() else 0.0
     return float(top) if top > 0 else 1.0

@@ -20,9 +20,7 @@ EQ15_KEYS = ("mu_px", "k", "f_r")
 
 
 class ClassValues(SoilKeys):
-    """A class given by its values: Eq. 15's μ_px, k and f_r, or a soil (docs/reference/files.md,
-    ``[soil]``: ``soil``, a named soil, and/or its Bekker parameters ``n``, ``k_c``, ``k_phi``,
-    ``c``, ``phi``, ``K``), the Bekker–Wong law at the class's nodes."""
+    """A class given by its values: Eq. 15's μ_px, k and f_r, or a soil's keys (:class:`SoilKeys`)."""
     mu_px: float | None = Field(default=None, gt=0.0, le=2.0)
     k: float | None = Field(default=None, gt=0.0)
     f_r: float | None = Field(default=None, ge=0.0, le=0.5)
@@ -36,9 +34,8 @@ class ClassesTable(BaseModel):
     map: dict[str, str | dict] = Field(min_length=1, max_length=1000)
 
     def rows(self, presets: dict, soils=None) -> dict[int, tuple[float, float, float] | ClassValues]:
-        """Class value → (μ_px, k, f_r) of an Eq. 15 class (a name: the preset's mean μ_px, its
-        k and f_r, of ``presets``) or the :class:`ClassValues` of a class that sets a soil
-        (each entry checked by :func:`class_entry`, naming ``terrain.classes.map.KEY[.field]``)."""
+        """Class value → (μ_px, k, f_r) of an Eq. 15 class (a preset's name: its mean μ_px, k and
+        f_r) or the :class:`ClassValues` of a class that sets a soil (checked by :func:`class_entry`)."""
         out = {}
         for key, val in self.map.items():
             c = class_value(key, "terrain.classes.map")
@@ -141,10 +138,9 @@ def _raster(path: str, mtime: float, where: str, integers: bool = True):
 
 
 def _cells(raster, dem, px, py, where: str, integers: bool = True):
-    """The raster of the file ``raster`` (checked: it exists, a ``.npy`` has the DEM's shape,
-    a GeoTIFF has a DEM with a CRS to place it) and the (row, column) of its cell at each
-    DEM-frame point (px, py), nearest cell (off the raster where out of range): (array,
-    rows, columns, file name). ValueError naming ``where``."""
+    """(array, rows, columns, file name): the raster of the file ``raster`` and the (row, column)
+    of its nearest cell at each DEM-frame point (px, py), out of range off the raster. ValueError
+    naming ``where`` unless it exists, a ``.npy`` has the DEM's shape, a GeoTIFF's DEM a CRS."""
     p = Path(raster)
     if not p.is_file():
         raise ValueError(f"{where}: {p}: no such file")
@@ -180,10 +176,7 @@ def classes_at(raster, dem, px: np.ndarray, py: np.ndarray, where: str = "terrai
 
 
 def values_at(raster, dem, px: np.ndarray, py: np.ndarray, where: str, whole: bool = False) -> np.ndarray:
-    """The values of the file ``raster`` (a GeoTIFF placed through its CRS, or a ``.npy`` on the
-    DEM's grid, as a class raster) at the DEM-frame points (px, py), nearest cell: NaN where the
-    raster has no data or off the raster (``whole``: a point off it is refused). ValueError naming
-    ``where``."""
+    """As :func:`classes_at`, for a raster of values: NaN where it has no data or off it."""
     arr, j, i, name = _cells(raster, dem, np.asarray(px, float), np.asarray(py, float), where, integers=False)
     ok = (i >= 0) & (j >= 0) & (i < arr.shape[1]) & (j < arr.shape[0])
     if whole and not ok.all():

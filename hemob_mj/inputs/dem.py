@@ -6,26 +6,23 @@ corner (the outer corner of its south-west cell), node (j, i) at the centre of i
   array, else ``elevation``), with the cell size ``cell``; row 0 is the north edge, as in an
   image or a GeoTIFF (``rows = "north-first"``, the default) or the south edge
   (``rows = "south-first"``).
-- An ``.npz`` with coordinate vectors beside its heights (``longitude``/``latitude`` or
-  ``lon``/``lat`` in degrees, longitudes in 0–360 or −180–180; ``x``/``y`` in metres, or in
-  the units of its ``crs`` string where it holds one): the vectors are the cell centres, and
-  they give the raster's orientation (ascending latitudes: row 0 is the south edge), its cell
-  size and its geographic frame, as a GeoTIFF's transform does (the same raster as a
-  north-up GeoTIFF is the same :class:`Dem`). Uneven vectors (a Mercator grid's latitudes) are taken to
-  as many even cells by a cubic spline along them (:func:`_even`).
-- A GeoTIFF through rasterio, with its transform and CRS (a north-up raster): a projected
-  CRS's cells are taken in metres; a geographic CRS (degrees) is taken to metres about the
-  raster's centre with pyproj's geodesic (the east and north lengths of one cell there: a
-  local equirectangular grid, whose scale error over ±15 km of latitude is below 0.3 %).
-  The CRS and the raster's corner are kept (:attr:`Dem.crs`, :attr:`Dem.geo`), so that
-  outputs on the DEM's grid can be written back in its CRS, and a place given in longitude
-  and latitude (:meth:`Dem.lonlat_to_frame`) is found in the frame.
+- An ``.npz`` with coordinate vectors of the cell centres beside its heights
+  (``longitude``/``latitude`` or ``lon``/``lat`` in degrees, longitudes in 0–360 or −180–180;
+  ``x``/``y`` in metres, or in the units of its ``crs`` string): they give the orientation
+  (ascending latitudes: row 0 is the south edge), the cell size and the geographic frame, as a
+  GeoTIFF's transform does (the same raster as a north-up GeoTIFF is the same :class:`Dem`).
+  Uneven vectors (a Mercator grid's latitudes) are resampled to as many even cells by a cubic
+  spline along them (:func:`_even`).
+- A north-up GeoTIFF through rasterio: a projected CRS's cells are taken in metres; a
+  geographic CRS's about the raster's centre with pyproj's geodesic (one cell's east and north
+  lengths there: a local equirectangular grid, scale error below 0.3 % over ±15 km of
+  latitude). The CRS and corner are kept (:attr:`Dem.crs`, :attr:`Dem.geo`), so that outputs
+  can be written back in the CRS and a longitude and latitude placed in the frame.
 
-Heights between the nodes come from bicubic splines (scipy's RectBivariateSpline: C2):
-over the window a course needs (:func:`dem_heights`, so that a large DEM costs the window),
-or over the whole raster (:meth:`Dem.heights`, a region's units). nodata and non-finite
-heights are refused where a course or a query reads them (the 4 × 4 cells of each point's
-bicubic patch, :meth:`Dem.valid_at`), naming the file and field and what was checked;
+Heights between the nodes come from bicubic splines (scipy's RectBivariateSpline: C2), over
+the window a course needs (:func:`dem_heights`) or the whole raster (:meth:`Dem.heights`).
+nodata and non-finite heights are refused, naming the file and field, where a course or a
+query reads them (the 4 × 4 cells of each point's bicubic patch, :meth:`Dem.valid_at`);
 elsewhere in a spline's window they take their nearest valid cell's height.
 """
 from __future__ import annotations
@@ -73,9 +70,8 @@ class Dem:
         return ((np.arange(self.z.shape[1]) + 0.5) * self.cell_x, (np.arange(self.z.shape[0]) + 0.5) * self.cell_y)
 
     def spline(self):
-        """The bicubic spline through every cell centre (nodata cells take their nearest
-        valid cell's height, so that it stays finite near them: :meth:`check_valid` refuses
-        queries there)."""
+        """The bicubic spline through every cell centre (nodata cells at their nearest valid
+        cell's height; :meth:`check_valid` refuses queries there)."""
         if self._spline is None:
             from scipy.interpolate import RectBivariateSpline
             z = self.z
@@ -142,10 +138,9 @@ class Dem:
         return 0.5 * w, 0.5 * h
 
     def lonlat_to_frame(self, lon: float, lat: float, what: str = "terrain.origin_lonlat") -> tuple[float, float]:
-        """The frame's point (m) of a longitude and latitude (degrees, WGS 84): through the
-        frame's degrees per metre for a geographic DEM (a longitude taken into the raster's
-        own range, 0–360 or −180–180), through pyproj for a projected CRS. DemError naming
-        ``what`` for a DEM without a CRS."""
+        """The frame's point (m) of a longitude and latitude (degrees, WGS 84): by ``geo`` for a
+        geographic DEM (the longitude taken into the raster's own range), by pyproj for a
+        projected CRS; DemError naming ``what`` for a DEM without a CRS."""
         if not (-90.0 <= lat <= 90.0 and -180.0 <= lon <= 360.0):
             raise DemError(f"{what}: [{lon:g}, {lat:g}] is not a longitude in [-180, 360] and a latitude in "
                            f"[-90, 90] (degrees)")
@@ -183,10 +178,9 @@ class Dem:
 
     def footprint_check(self, x_lo: float, x_hi: float, y_lo: float, y_hi: float, what: str,
                         origin=(0.0, 0.0)) -> None:
-        """DemError naming ``what`` and the file where a cell that the bicubic splines read for
-        the box [x_lo, x_hi] × [y_lo, y_hi] (the frame) holds nodata: the 4 × 4 cells of the
-        patch of each point of it (:meth:`valid_at`). The cell is named in the course's frame
-        (less ``origin``)."""
+        """DemError naming ``what`` and the file where a cell the splines read for the box
+        [x_lo, x_hi] × [y_lo, y_hi] (each point's 4 × 4 cells) holds nodata; the cell is named in
+        the course's frame (less ``origin``)."""
         ny, nx = self.z.shape
         i0 = max(int(np.floor(x_lo / self.cell_x - 0.5)) - 1, 0)
         i1 = min(int(np.floor(x_hi / self.cell_x - 0.5)) + 3, nx)
@@ -245,8 +239,8 @@ def _vector(npz, name: str, n: int, path: Path, f: str) -> tuple[float, float]:
     eps = np.finfo(v.dtype).eps if np.issubdtype(v.dtype, np.floating) else 0.0
     v = v.astype(float)
     step = (v[-1] - v[0]) / (n - 1)
-    # each centre within SPACING_TOL of a cell of the even grid, beyond the rounding of the
-    # file's floats (a float32 longitude of 234° is rounded to 1.5e-5°)
+    # even: each centre within SPACING_TOL of a cell of the even grid, plus the file's float
+    # rounding (a float32 longitude of 234° is rounded to 1.5e-5°)
     dev = np.abs(v - (v[0] + step * np.arange(n)))
     d = np.diff(v)
     if step == 0.0 or not (np.all(d > 0) or np.all(d < 0)):
@@ -486,10 +480,9 @@ WINDOW_MARGIN = 4     # cells of data beyond the course that its splines are fit
 def course_window(dem: Dem, x_lo: float, x_hi: float, y_lo: float, y_hi: float, origin=(0.0, 0.0),
                   what: str = "terrain.origin"):
     """(cell centres' x, y, heights) of the DEM's window over [x_lo, x_hi] × [y_lo, y_hi]
-    (the DEM's frame) with WINDOW_MARGIN cells beyond; raises DemError where the course
-    reaches beyond the cell centres or where a cell the splines read for it (the 4 × 4 cells
-    about each of its points, :meth:`Dem.footprint_check`) holds no data. Other nodata cells
-    of the window take their nearest valid cell's height."""
+    (the DEM's frame) and WINDOW_MARGIN cells beyond; DemError where the course reaches beyond
+    the cell centres or reads nodata (:meth:`Dem.footprint_check`); other nodata cells take
+    their nearest valid cell's height."""
     gx, gy = dem.nodes()
     if x_lo < gx[0] or x_hi > gx[-1] or y_lo < gy[0] or y_hi > gy[-1]:
         span = dem.lonlat_span()
@@ -518,13 +511,10 @@ def _filled(dem: Dem, sub: np.ndarray) -> np.ndarray:
 
 
 def dem_heights(dem: Dem, xs: np.ndarray, ys: np.ndarray, origin=(0.0, 0.0), z_scale: float = 1.0) -> np.ndarray:
-    """Heights (len(ys), len(xs)) of the DEM at the grid xs × ys of the terrain's frame (the
-    frame's origin at the DEM point ``origin``, metres from its south-west corner), by
-    bicubic splines through the cell centres of the window the grid needs and WINDOW_MARGIN
-    cells beyond (:func:`window_heights`). Nothing is refused here: what a course reads is
-    checked once, where the scenario is read (the straight course's box by
-    :meth:`Dem.footprint_check`, a route and 12 m about it by its own check); points beyond
-    the cell centres take the edge's heights, nodata cells their nearest valid cell's."""
+    """Heights (len(ys), len(xs)) of the DEM at the grid xs × ys of the terrain's frame (its
+    origin at the DEM point ``origin``, m from the south-west corner): :func:`window_heights`
+    with WINDOW_MARGIN. What a course reads is checked where the scenario is read
+    (:meth:`Dem.footprint_check`, or the route's own check), not here."""
     return window_heights(dem, xs, ys, origin, z_scale, margin=WINDOW_MARGIN)
 
 
@@ -533,13 +523,12 @@ SPLINE_MARGIN = 16    # cells of data beyond a moving window that its splines ar
 
 def window_heights(dem: Dem, xs: np.ndarray, ys: np.ndarray, origin=(0.0, 0.0), z_scale: float = 1.0,
                    margin: int = SPLINE_MARGIN) -> np.ndarray:
-    """Heights (len(ys), len(xs)) for a terrain window that moves with the vehicle: as
-    :func:`dem_heights`, by a bicubic spline through the cell centres under the window and
-    ``margin`` cells beyond it (an interpolating spline's dependence on data k cells away
-    falls as 0.27^k: at 16 cells, two windows' heights at a point agree to ~1e-9 of the
-    DEM's local relief). Nothing is refused here: points beyond the cell centres take the
-    edge's heights, and nodata cells their nearest valid cell's (the route and the area
-    around it are checked once, :meth:`Dem.check_valid`)."""
+    """Heights (len(ys), len(xs)) on the grid xs × ys (as :func:`dem_heights`; default margin:
+    a window that moves with the vehicle), by a bicubic spline through the cell centres under it
+    and ``margin`` cells beyond (an interpolating spline's dependence on data k cells away falls
+    as 0.27^k: at 16 cells two windows agree at a point to ~1e-9 of the local relief). Nothing
+    is refused: points beyond the cell centres take the edge's heights, nodata cells their
+    nearest valid cell's."""
     from scipy.interpolate import RectBivariateSpline
     gx, gy = dem.nodes()
     px = np.clip(np.asarray(xs, float) + origin[0], gx[0], gx[-1])

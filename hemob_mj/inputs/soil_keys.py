@@ -1,8 +1,7 @@
-"""The keys that set a Bekker–Wong or a cone-index soil (docs/reference/files.md, [soil]) wherever one may be set: the
-scenario's ``[soil]`` table, a ``[[segment]]``, a ``[[patch]]`` and a class of
-``[terrain.classes]``. Their types and ranges only: a name is resolved, and the parameters
-that depend on the tire (k_c/b + k_φ > 0) are checked, by :func:`hemob_mj.physics.terrain.soil_from`
-(physics knows the named soils)."""
+"""The keys that set a Bekker–Wong or a cone-index soil (docs/reference/files.md, [soil]): in the
+scenario's ``[soil]``, a ``[[segment]]``, a ``[[patch]]`` and a class of ``[terrain.classes]``.
+Types and ranges only: names, and what depends on the tire (k_c/b + k_φ > 0), are resolved and
+checked by :func:`hemob_mj.physics.terrain.soil_from`."""
 from __future__ import annotations
 
 from typing import ClassVar, Literal
@@ -15,8 +14,7 @@ CONE_KEYS = ("ci", "rci", "soil_type")                  # the cone-index law's (
 
 class BekkerValues(BaseModel):
     """Explicit Bekker and Mohr–Coulomb parameters, each optional (with a named soil, they
-    replace its own): the issue's bad parameters (n ≤ 0, φ outside (0°, 60°), K ≤ 0,
-    negative c) are out of these ranges."""
+    replace its own), and the cone-index law's keys."""
     model_config = ConfigDict(extra="forbid", strict=True, allow_inf_nan=False)
     n: float | None = Field(default=None, gt=0.0, lt=3.0)   # Bekker's rigid-wheel forms need n < 3
     k_c: float | None = Field(default=None, ge=-1e9, le=1e9)

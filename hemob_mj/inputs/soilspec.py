@@ -1,6 +1,5 @@
-"""``hemob_mj.inputs.soilspec``: the old name of :mod:`hemob_mj.inputs.soil_keys` (the keys that set a
-soil in the files), kept so that users' imports work; it is that module itself, not a copy
-(docs/api.md, module names)."""
+"""An alias of :mod:`hemob_mj.inputs.soil_keys` (the keys that set a soil) for users' imports:
+that module itself, not a copy (docs/api.md, module names)."""
 import sys
 
 from hemob_mj.inputs import soil_keys as _module

@@ -47,12 +47,12 @@ class Wheel:
     tire_stiffness: float
     tire_damping: float
     rolling_radius: tuple[float, float, float, float]
-    # the tire on deformable soil (docs/soils.md): inflation and carcass pressure decide
-    # whether it acts as a rigid wheel or an elastic one; optional in a file (these defaults)
+    # on deformable soil (docs/soils.md) inflation and carcass pressure decide whether the tire
+    # acts as a rigid or an elastic wheel; optional in a file
     inflation_pressure: float = 140e3      # Pa, 20 psi: an HMMWV's cross-country setting
     carcass_pressure: float = 30e3         # Pa, the carcass's stiffness as a pressure
-    # the tire's section height h (the cone-index law's Bn, docs/cone-index.md); optional in a
-    # file, where load_vehicle makes it tire_radius − rim_radius (None here: the same, section_h)
+    # the section height h (the cone-index law's Bn, docs/cone-index.md); optional in a file,
+    # where load_vehicle makes it tire_radius − rim_radius
     section_height: float | None = None
 
     @property
@@ -105,8 +105,7 @@ class Driveline:
     gear_solref: tuple[float, float]
     gear_solimp: tuple[float, float, float, float, float]
     brake_solimp: tuple[float, float, float, float, float]
-    # the differentials (docs/drivelines.md): optional,
-    # None where the file does not name them (then --driveline says what they are)
+    # the differentials (docs/drivelines.md): None where the file does not name them (--driveline does)
     center: str | None = None
     front_axle: str | None = None
     rear_axle: str | None = None
@@ -196,7 +195,6 @@ class Vehicle:
         return self.wheel.tire_radius - self.static_tire_deflection
 
 
-_SECTIONS = {f.name: f.type for f in fields(Vehicle) if f.name not in ("name", "source")}
 _CLASSES = {"chassis": Chassis, "geometry": Geometry, "wheel": Wheel, "suspension": Suspension,
             "steering": Steering, "tire": Tire, "driveline": Driveline, "power_unit": PowerUnit,
             "aero": Aero, "sim": SimSettings}
@@ -248,8 +246,6 @@ _STRINGS = {"driveline.brake_model": ("ideal", "eddy"),
             "driveline.center": ("open", "locked", "torsen", "clutch", "heptu"),
             "driveline.front_axle": ("open", "locked", "torsen", "clutch"),
             "driveline.rear_axle": ("open", "locked", "torsen", "clutch", "vectoring")}
-# accepted by the spec, not built in this version: refused with their own message
-_NOT_BUILT: dict[str, dict[str, str]] = {}
 
 
 def choices(name: str) -> tuple[str, ...]:
@@ -265,8 +261,6 @@ def _value(name: str, x):
     """One TOML value checked against its field: type, length, finiteness and range."""
     import math
     if name in _STRINGS:
-        if isinstance(x, str) and x in _NOT_BUILT.get(name, {}):
-            raise VehicleError(f"{name}: {x!r}: {_NOT_BUILT[name][x]}")
         if not isinstance(x, str) or x not in _STRINGS[name]:
             raise VehicleError(f"{name}: must be one of {', '.join(map(repr, _STRINGS[name]))}, "
                                f"got {x!r}")
@@ -425,7 +419,7 @@ def load_vehicle(path: str | Path | None = None) -> Vehicle:
     A file with ``base = "hemob-4x4"`` (or a path to another description) gives only the
     values that change; a file without ``base`` gives every value. Every error names
     ``table.key`` and raises :class:`VehicleError`."""
-    # the shipped vehicle by its name, as the options' help calls it ("default hemob-4x4")
+    # "hemob-4x4" names the shipped vehicle, as the options' help does
     p = Path(path) if path is not None and not (str(path) == "hemob-4x4" and not Path(path).exists()) \
         else default_path()
     raw = _raw_with_base(p)

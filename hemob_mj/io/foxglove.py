@@ -59,7 +59,7 @@ def tf_values(P, Q, M) -> list:
     """The 35 numbers of /tf, frame by frame (FRAMES): translation x, y, z and rotation x, y, z,
     w; P the 5 positions, Q the 5 quaternions (w, x, y, z), M the chassis's 9 matrix entries.
     Wheels relative to the chassis: R_cᵀ·(p_i − p_c) and q_c* ⊗ q_i, in plain floats, in the
-    kernel's operations (kstate.tf_frames writes the same numbers into each log row)."""
+    same operations as kstate.tf_frames (which writes them into each log row), bit for bit."""
     (cx, cy, cz), (w0, a0, b0, c0) = P[0], Q[0]
     out = [cx, cy, cz, a0, b0, c0, w0]
     r00, r01, r02, r10, r11, r12, r20, r21, r22 = M
@@ -134,8 +134,7 @@ def _cells(ny, nx):
 
 
 def _terrain_mesh(sim, x_max, dx, dy):
-    """The terrain mesh's numbers: point coordinates, their RGB and the triangles' indices
-    (:func:`_cells`)."""
+    """The terrain mesh's point coordinates, their RGB and the triangles' indices."""
     xyz, rgb = _terrain_grid(sim, x_max, dx, dy)
     ny, nx = xyz.shape[:2]
     return xyz.reshape(-1, 3), rgb.reshape(-1, 3), _cells(ny, nx)
@@ -213,10 +212,8 @@ _TERRAIN = {"pose": _pose(), "points": _MARK, "color": _color(0.5, 0.5, 0.5), "c
 
 
 def scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> bytes:
-    """/scene's message, JSON: the terrain mesh (μ-coloured, decimated to dx × dy, up to
-    ``x_max``) and the vehicle's shapes, in one message (run.mcap's; a live view streams
-    :func:`live_scene`). The mesh's numbers go from its arrays into the text through one
-    orjson pass, no Python object a point."""
+    """/scene's message for run.mcap, JSON: the terrain mesh (μ-coloured, decimated to dx × dy,
+    up to ``x_max``), the route and the vehicle's shapes (a live view streams :func:`live_scene`)."""
     xyz, rgb, idx = _terrain_mesh(sim, x_max, dx, dy)
     chassis, tires = _vehicle_entities(sim)
     ents = [_entity("world", "terrain", triangles=[_TERRAIN]), *chassis]
@@ -236,12 +233,11 @@ _NODE_BYTES = 256
 
 def live_scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5,
                max_bytes: int = LIVE_MESSAGE_BYTES) -> list[bytes]:
-    """/scene for the live view: :func:`scene`'s entities, the same terrain mesh and route,
-    in SceneUpdate messages of at most ``max_bytes`` each. The mesh is cut into tiles
-    (``terrain/0``, ``terrain/1`` …: blocks of its cells, neighbours sharing their edge nodes)
-    and a long route's line into pieces (``route/0`` …, sharing their end points), each
-    small enough; the entities are then packed, in :func:`scene`'s order, into as few
-    messages as hold them. A terrain or route that fits whole keeps its id."""
+    """/scene for the live view: :func:`scene`'s entities in SceneUpdate messages of at most
+    ``max_bytes`` each. The mesh is cut into tiles (``terrain/0`` …: blocks of cells sharing
+    their edge nodes) and a long route into pieces (``route/0`` …, sharing end points), then
+    the entities are packed in :func:`scene`'s order into as few messages as hold them. A
+    terrain or route that fits whole keeps its id."""
     xyz, rgb = _terrain_grid(sim, x_max, dx, dy)
     tiles = []
     ny, nx = xyz.shape[:2]
@@ -275,10 +271,8 @@ def live_scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5
 
 
 def _tiles(xyz, rgb, r0, r1, c0, c1, max_bytes, out) -> None:
-    """The text of the terrain entity of the cells rows r0..r1 × columns c0..c1 (nodes
-    r0..r1 × c0..c1, inclusive) into ``out``, %b where its id goes (its only %: the rest is
-    numbers and fixed names), halved along its longer side until it fits in a message of
-    ``max_bytes``."""
+    """The text of the terrain entity over nodes r0..r1 × c0..c1 (inclusive) into ``out``, %b
+    where its id goes (its only %), halved along its longer side until it fits ``max_bytes``."""
     p, c = xyz[r0:r1 + 1, c0:c1 + 1], rgb[r0:r1 + 1, c0:c1 + 1]
     ny, nx = p.shape[:2]
     ent = template(_entity("world", _MARK, triangles=[_TERRAIN]))
@@ -312,7 +306,6 @@ def _mesh_texts(xyz, rgb, idx) -> tuple[bytes, bytes, bytes]:
     """The JSON texts of a triangle list's points, colours and indices (``xyz`` and ``rgb``
     (n, 3), opaque), the numbers of all three in one orjson pass, no Python object a point."""
     rgba = np.column_stack([rgb, np.ones(len(rgb))])
-    # the mesh's numbers in one pass: [[points' x, y, z …], [colours' r, g, b, a …], [indices]]
     nums = orjson.dumps([xyz.ravel(), rgba.ravel(), idx], option=orjson.OPT_SERIALIZE_NUMPY)
     pts, cols, ind = nums[2:-2].split(b"],[")
     return (_objects("xyz", len(xyz)) % tuple(pts.split(b",")),

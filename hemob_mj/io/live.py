@@ -1,16 +1,14 @@
 """The live view of ``hemob simulate --live`` (docs/reference/commands.md, live view): Foxglove's SDK
 WebSocket server (``foxglove.start_server``) on a context in which the run log
-(hemob_mj.io.log.McapLog) opens a twin of each of its channels, so that every channel of run.mcap
-is advertised to the Foxglove app and every message is streamed as it is logged, paced to
-``rate`` times real time. A message logged once (the scene) is latched: a viewer that
-subscribes later gets it too, LATCH_WAIT after it subscribes.
+(hemob_mj.io.log.McapLog) opens a copy of each of its channels, so that every message of run.mcap
+is streamed as it is logged, paced to ``rate`` times real time. A message logged once (the
+scene) is latched: a viewer that subscribes later gets it too, LATCH_WAIT after it subscribes.
 
 The server starts once every channel of the run is in its context (McapLog makes them all,
-then calls :meth:`LiveView.start`), so that a viewer is advertised every channel as it
-connects. A channel made while a viewer is connected is advertised to it at once, and the
-SDK's server can then take that viewer's subscription to it before it has recorded the channel
-as advertised to it (seen with foxglove-sdk 0.30, in about one early viewer in five): the
-server answers "Unknown channel ID" and the channel never streams to that viewer."""
+then calls :meth:`LiveView.start`): for a channel made while a viewer is connected, the SDK's
+server can take the viewer's subscription before it has recorded the channel as advertised to
+it (foxglove-sdk 0.30, about one early viewer in five), answer "Unknown channel ID", and never
+stream that channel to it."""
 from __future__ import annotations
 
 import errno
@@ -66,11 +64,9 @@ class LiveView:
         return ch
 
     def check(self) -> None:
-        """Whether the address can be served, before anything else runs (the server starts
-        later, once the run's channels exist): raises :class:`LiveError` naming ``--port``
-        where it is in use, ``--host`` where it cannot be bound. (The server binds as this
-        probe does, with SO_REUSEADDR; :meth:`start` raises the same should the port have
-        been taken meanwhile.)"""
+        """:class:`LiveError` naming ``--port`` where the address is in use, ``--host`` where it
+        cannot be bound, checked before anything runs by a probe that binds as the server does
+        (SO_REUSEADDR); :meth:`start` raises the same should the port be taken meanwhile."""
         if self.server is not None:
             return
         try:
@@ -85,8 +81,7 @@ class LiveView:
                             f"{e.strerror or e}") from None
 
     def start(self) -> LiveView:
-        """Bind and serve (once) the channels made so far. Raises :class:`LiveError` naming
-        ``--port`` where the address is in use, ``--host`` where it cannot be bound at all."""
+        """Bind and serve (once) the channels made so far; :class:`LiveError` as :meth:`check`."""
         if self.server is not None:
             return self
         import foxglove
@@ -112,18 +107,17 @@ class LiveView:
         return self
 
     def latch(self, channel, message, log_time: int) -> None:
-        """``message`` (its bytes, or a list of messages' bytes, on ``channel``, one of
-        :attr:`context`'s) is sent again to each client that subscribes to it from now on,
-        :data:`LATCH_WAIT` later, once for all that subscribe meanwhile. It goes to every
-        client subscribed to it then: the SDK logs to one client only by a sink id, which the
+        """``message`` (its bytes, or a list of messages' bytes, on ``channel`` of :attr:`context`)
+        is sent again whenever a client subscribes from now on (:meth:`_subscribed`). It goes
+        to every subscriber then: the SDK sends to one client only by a sink id, which the
         clients its Python listener is given do not carry."""
         msgs = [message] if isinstance(message, (bytes, bytearray, str)) else list(message)
         self._latched[channel.topic()] = (channel, msgs, log_time)
 
     def _subscribed(self, topic: str) -> None:
-        """A client subscribed to ``topic`` (the server's thread): its latched messages go
-        again to every subscriber, LATCH_WAIT later, once for all that subscribe meanwhile (a
-        burst of viewers, each subscribing to everything, would each trigger a copy to all)."""
+        """A client subscribed to ``topic`` (the server's thread): its latched messages go again
+        to every subscriber LATCH_WAIT later, once for all that subscribe meanwhile (else a
+        burst of viewers would each trigger a copy to all)."""
         with self._lock:
             if topic not in self._latched or topic in self._due:
                 return

@@ -67,9 +67,8 @@ SCHEMAS = {
 
 
 FLUSH_PERIOD = 0.5   # s of simulated time: the chunk in progress is finished and written this often
-# bytes (uncompressed): a chunk is also finished when it grows past this. A second of the log
-# is ~0.25 MB (100 rows of ~2.5 kB), so at this size FLUSH_PERIOD decides where chunks end
-# and at most FLUSH_PERIOD of messages sits in an unfinished chunk.
+# bytes (uncompressed): a chunk is also finished past this; at ~0.25 MB a second of log, FLUSH_PERIOD
+# decides where chunks end
 CHUNK_SIZE = 1024 * 1024
 ZSTD_LEVEL = 1       # the chunks' zstd level: the fastest of the standard ones (the SDK's default is 3)
 
@@ -90,19 +89,17 @@ class McapLog:
     its MCAP writer (``foxglove.open_mcap``) and a channel per topic. Always call close()
     (also on errors) so the file is finished.
 
-    With ``live`` (a :class:`hemob_mj.io.live.LiveView`) every topic gets a twin channel (same
-    topic, schema and encoding) in the live view's context, whose WebSocket server streams
-    every message the file gets, paced to ``live.rate`` times real time. (Two contexts, so
-    that a message logged once, the scene, can be sent again to a viewer that connects
-    later without writing it into the file twice.) The view's server starts here, before the
-    file is opened, once the twins of the hemob topics and of ``channels`` (more topics, as
-    (topic, schema name, JSON Schema text)) exist: give every topic of the run there, so that
-    each viewer is advertised all of them as it connects (hemob_mj.io.live says why).
+    With ``live`` (a :class:`hemob_mj.io.live.LiveView`) every topic gets a second channel
+    (same topic, schema and encoding) in the view's context, which streams every message the
+    file gets, paced to ``live.rate``. (Two contexts, so that the scene, logged once, can be
+    sent again to a viewer that connects later without writing it into the file twice.) The
+    view's server starts here, before the file is opened, once the channels of the hemob
+    topics and of ``channels`` ((topic, schema name, JSON Schema text) of more topics) exist:
+    give every topic of the run there (hemob_mj.io.live says why).
 
-    A chunk is finished and handed to the operating system every ``flush_period`` of
-    simulated time (the first message at or after each multiple of it starts a new chunk),
-    so a run killed without warning (SIGKILL, power loss) loses at most that much:
-    :func:`read_log` reads every complete chunk of an unfinished file."""
+    The chunk in progress is finished and handed to the operating system at each multiple of
+    ``flush_period`` of simulated time, so a run killed without warning (SIGKILL, power loss)
+    loses at most that much: :func:`read_log` reads every complete chunk of an unfinished file."""
 
     def __init__(self, path: str | Path, metadata: dict[str, str] | None = None,
                  flush_period: float = FLUSH_PERIOD, live=None, channels=()):
@@ -139,9 +136,8 @@ class McapLog:
         self.register_text(topic, schema_name, json.dumps(schema).encode())
 
     def register_text(self, topic: str, schema_name: str, schema: bytes) -> None:
-        """A JSON channel with the JSON Schema ``schema`` (its text, registered verbatim).
-        With a live view, one given at construction is already advertised; another is
-        advertised to the viewers connected now (see the class's note)."""
+        """A JSON channel with the JSON Schema ``schema`` (its text, registered verbatim); with a
+        live view, one made after construction is advertised to the viewers connected now."""
         from foxglove import Channel, Schema
         self._ch[topic] = Channel(topic, schema=Schema(name=schema_name, encoding="jsonschema", data=schema),
                                   message_encoding="json", context=self.context)
@@ -153,11 +149,9 @@ class McapLog:
 
     def write(self, topic: str, t: float, msg, latch: bool = False, live_parts=None) -> None:
         """One message at simulation time ``t`` (s): a dict (JSON by orjson: NaN and ±inf are
-        written as null, as JSON has neither) or its JSON bytes. ``latch``: a live view sends it again
-        to each viewer that subscribes to the topic later (a message logged once).
-        ``live_parts``: what a live view streams instead (the messages' bytes, in order, at the
-        same time: a large message cut into several that viewers take, see
-        hemob_mj.io.foxglove.live_scene); the file gets ``msg``."""
+        written as null) or its JSON bytes. ``latch``: a live view sends it again to each viewer
+        that subscribes later. ``live_parts``: the messages' bytes a live view streams instead
+        (a large message cut up, hemob_mj.io.foxglove.live_scene); the file gets ``msg``."""
         live = self._live
         if live is None or (not latch and live_parts is None):
             return self.write_many(((topic, t, msg),))
@@ -189,8 +183,7 @@ class McapLog:
 
     def write_rows(self, t, topics, texts) -> None:
         """Rows at the times ``t`` (s, an array), each with a message of each of ``topics``:
-        ``texts``, their JSON bytes row by row (as :meth:`write_many` of each, in that order,
-        with the log time and the flush check made once a row)."""
+        ``texts``, their JSON bytes row by row (as :meth:`write_many`, the flush check once a row)."""
         chs, m = [self._ch[tp] for tp in topics], len(topics)
         live = self._live
         live_chs = [self._live_ch[tp] for tp in topics] if live is not None else None
