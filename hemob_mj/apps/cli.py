@@ -9,7 +9,7 @@ import sys
 from pathlib import Path
 
 # Each command imports its own modules, so that `hemob --help` needs no MuJoCo (docs/performance.md).
-from hemob_mj.apps.cliargs import (BadInput, _Parser, _probe_writable, _ranged, add_engine, check_compare_out,  # noqa: F401
+from hemob_mj.apps.cliargs import (BadInput, _Parser, _ranged, add_engine, check_compare_out,  # noqa: F401
                                     check_out_dir, check_out_file)
 from hemob_mj.physics.driveline_names import DRIVELINES
 
