@@ -756,8 +756,7 @@ def _num_text(x, fmt: str) -> str:
     return "—" if x is None or (isinstance(x, float) and math.isnan(x)) else format(x, fmt)
 
 
-# The errors that are bad input (exit 2), by module; caught only where their module is loaded
-# (a command imports what it needs, never this file for the sake of an ``except``).
+# The errors that are bad input (exit 2), by module: caught only where a command loaded it.
 _BAD_INPUT_ERRORS = (("hemob_mj.physics.terrain", "ScenarioError"), ("hemob_mj.apps.sweep", "SweepSpecError"),
                      ("hemob_mj.apps.area", "AreaSpecError"), ("hemob_mj.inputs.dem", "DemError"))
 

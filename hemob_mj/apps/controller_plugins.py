@@ -1,10 +1,9 @@
 """Users' own HE-PTU controllers: ``--controller FILE.py:Class`` or ``module:Class``.
 
-The class implements the interface of :mod:`hemob_mj.controllers.base` (``uses_terrain``,
-``reset()``, ``update(Measurement, TerrainQuery | None) -> Command``). It is constructed as
-``Class(vehicle)`` when its constructor takes an argument, else ``Class()``. Its label in
-logs, summaries, tables and figures is the class attribute ``name`` if it has one, else
-the class name (docs/controllers.md).
+The class implements :mod:`hemob_mj.controllers.base` (``uses_terrain``, ``reset()``,
+``update(Measurement, TerrainQuery | None) -> Command``) and is constructed as ``Class(vehicle)``
+when its constructor takes an argument, else ``Class()``; its label is :func:`label_of`'s
+(docs/controllers.md).
 """
 from __future__ import annotations
 

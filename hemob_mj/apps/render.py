@@ -345,8 +345,7 @@ class ClipRenderer:
         self.sim = sim
         self.ruts = RutTrail(sim.terrain, sim.v.wheel.tire_width) if ruts else None
         self.w, self.h, self.fps = width, height, fps
-        # the renderer's own model, with the visual geometry the physics model leaves out; it
-        # takes the simulation's qpos each frame
+        # its own model, with the visual geometry the physics leaves out, posed by the run's qpos
         from hemob_mj.engine.sim import scene_model
         self.model = m = scene_model(sim.v, sim.terrain, sim.topology, decor=True, layout=getattr(sim, "layout", None))
         self.data = mujoco.MjData(m)

@@ -134,11 +134,10 @@ def _err(where: str, msg: str):
 
 def spec_header(p: Path, error: type[ValueError], top_keys, default_drivelines: list[str] | None = None,
                 labels=None) -> tuple[dict, str, str, list[str]]:
-    """(raw table, file name, ``name``, ``drivelines``) of a spec (a sweep's, an area's), the
-    header they share checked: the TOML read, no unknown key (``top_keys``), a ``name``, a
-    list of distinct ``drivelines`` (``default_drivelines`` where it may be left out, else
-    required; ``labels``: the --controller labels it may name, None where it takes none).
-    Every error ``error("FILE: field: …")``."""
+    """(raw table, file name, ``name``, ``drivelines``) of a sweep's or an area's spec, their
+    shared header checked: only ``top_keys``, a ``name``, distinct ``drivelines``
+    (``default_drivelines`` where they may be left out; ``labels``: the --controller labels
+    they may name, None where none). Every error is ``error("FILE: field: …")``."""
     from hemob_mj.physics.driveline import DRIVELINES
     from hemob_mj.inputs.vehicle import read_toml
 

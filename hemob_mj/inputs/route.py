@@ -1,9 +1,6 @@
-"""A scenario's ``[route]`` table (docs/routes.md): the
-waypoints the vehicle drives through, given inline or in a file (CSV of x,y per line, or a
-GeoJSON LineString), and the lateral acceleration its speed is planned down to in curves.
-
-The points are read and checked here (the standard library's csv and json); the path the
-vehicle follows is made of them in :mod:`hemob_mj.physics.route`.
+"""A scenario's ``[route]`` table (docs/routes.md): the waypoints the vehicle drives through,
+inline or in a file (CSV of x,y per line, or a GeoJSON LineString), and the lateral acceleration
+its speed is planned down to in curves. The path itself is made in :mod:`hemob_mj.physics.route`.
 """
 from __future__ import annotations
 
@@ -18,8 +15,8 @@ from pydantic import (BaseModel, ConfigDict, Field, PrivateAttr, ValidationInfo,
 
 # m: two waypoints closer than this are one (a repeated point, as GPS tracks hold)
 SAME_POINT = 1e-6
-# m: the terrain covers the route's bounding box and this much around it (the vehicle's
-# length, what it may stray before it is stopped off its route, and room to stop)
+# m around the route's bounding box that the terrain covers: the vehicle's length, what it may
+# stray before it is stopped off its route, and room to stop
 TERRAIN_MARGIN = 12.0
 
 

@@ -41,8 +41,7 @@ class SoilKeys(BekkerValues):
     """A place that may set a soil: ``soil`` (a named soil) and/or the six parameters, or the
     cone-index law's ``ci``/``rci`` (and ``soil_type``)."""
     soil: str | None = Field(default=None, min_length=1, max_length=100)   # a named soil (Bekker–Wong)
-    # a segment or patch (its word here) that sets a soil refuses Eq. 15's mu_px, k, f_r beside it:
-    # the soil's law acts there, so they would be silently inert (a class refuses them alike)
+    # "segment" or "patch": that place refuses Eq. 15's mu_px, k, f_r beside a soil (inert there)
     soil_place: ClassVar[str | None] = None
 
     def sets_soil(self) -> bool:

@@ -165,7 +165,6 @@ class Vehicle:
     sim: SimSettings
     source: str = field(default="", compare=False)
 
-    # --- derived quantities (never stored twice) ---
     @property
     def total_mass(self) -> float:
         return self.chassis.mass + 4 * self.wheel.unsprung_mass
@@ -200,9 +199,8 @@ _CLASSES = {"chassis": Chassis, "geometry": Geometry, "wheel": Wheel, "suspensio
             "aero": Aero, "sim": SimSettings}
 BASES = ("hemob-4x4",)   # shipped descriptions a file may name as its ``base``
 
-# Accepted range of every number, (low, high, low_open): wide enough for any road vehicle
-# from a quad bike to a heavy truck, narrow enough that MuJoCo and the force laws stay
-# meaningful. Arrays apply the range to each element.
+# (low, high, low_open) of every number (of each element of an array): wide enough for a quad
+# bike or a heavy truck, narrow enough that MuJoCo and the force laws stay meaningful
 _RANGES: dict[str, tuple[float, float, bool]] = {
     "chassis.mass": (1.0, 1e5, False), "chassis.inertia": (0.0, 1e7, True),
     "chassis.cg_height": (0.0, 5.0, True), "chassis.size": (0.0, 30.0, True),
@@ -414,11 +412,9 @@ def _raw_with_base(p: Path, depth: int = 0) -> dict:
 
 
 def load_vehicle(path: str | Path | None = None) -> Vehicle:
-    """Load a vehicle description TOML (default: the shipped hemob-4x4).
-
-    A file with ``base = "hemob-4x4"`` (or a path to another description) gives only the
-    values that change; a file without ``base`` gives every value. Every error names
-    ``table.key`` and raises :class:`VehicleError`."""
+    """Load a vehicle description TOML (default: the shipped hemob-4x4). A file with ``base``
+    (a shipped name or another file's path) gives only the values that change, one without it
+    every value. Every error is a :class:`VehicleError` naming ``table.key``."""
     # "hemob-4x4" names the shipped vehicle, as the options' help does
     p = Path(path) if path is not None and not (str(path) == "hemob-4x4" and not Path(path).exists()) \
         else default_path()

@@ -223,11 +223,10 @@ def scene(sim, x_max: float | None = None, dx: float = 0.5, dy: float = 0.5) -> 
     return template({"deletions": [], "entities": ents}) % _mesh_texts(xyz, rgb, idx)
 
 
-# a live view's message is at most this many bytes (a /scene's, the only large one, is cut into
-# several): half the 1 MiB that WebSocket clients take by default (Python's websockets)
+# the most bytes of a live view's message (a /scene is cut up): half the 1 MiB that WebSocket
+# clients take by default (Python's websockets)
 LIVE_MESSAGE_BYTES = 512 * 1024
-# a first guess at a terrain node's share of a tile's text, on the high side (its point, its
-# colour and two cells' indices: about 140 bytes); a tile found too large is halved
+# a first, high guess at a terrain node's bytes in a tile (about 140); a tile too large is halved
 _NODE_BYTES = 256
 
 

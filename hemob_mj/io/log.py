@@ -237,14 +237,10 @@ class _Decoders(dict):
 
 
 def read_log(path: str | Path, topics=None, with_status: bool = False):
-    """Messages of each topic (every channel, or those of ``topics``), decoded to dicts, in
-    log order, as their JSON (/tf and /scene with Foxglove's field names, times as
-    ``{"sec", "nsec"}``).
-
-    A finished log is read through its index. An unfinished one (a run killed without
-    warning) is read as a stream up to its last complete chunk. With ``with_status`` the
-    result is ``(messages, complete)``, ``complete`` False for an unfinished file.
-    Raises :class:`LogError` for a file that is not MCAP at all."""
+    """Messages of each topic (every channel, or those of ``topics``), decoded from their JSON
+    to dicts, in log order. A finished log is read through its index, an unfinished one (a run
+    killed without warning) as a stream up to its last complete chunk. With ``with_status``:
+    ``(messages, complete)``. :class:`LogError` for a file that is not MCAP at all."""
     from mcap.exceptions import McapError
     from mcap.reader import make_reader
     want = set(topics) if topics is not None else None
