@@ -177,10 +177,9 @@ class RouteSpec(BaseModel):
         return self
 
     def in_dem_frame(self, dem, origin=(0.0, 0.0)) -> None:
-        """A GeoJSON file's coordinates are in the DEM's CRS (docs/routes.md): where the
-        scenario's DEM has one (a GeoTIFF's; hemob_mj.inputs.dem.Dem.geo maps the frame to
-        it), they are taken to the terrain's frame, less ``origin``. CSV files and inline
-        waypoints are in the frame already, as is a GeoJSON over a DEM without a CRS."""
+        """A GeoJSON file's coordinates, in the CRS of a DEM that has one (docs/routes.md), taken
+        to the terrain's frame (by Dem.geo), less ``origin``. CSV files, inline waypoints and a
+        GeoJSON over a DEM without a CRS are in the frame already."""
         if self._path is None or self._path.suffix.lower() not in (".geojson", ".json") or dem.crs is None:
             return
         w, s, sx, sy = dem.geo
