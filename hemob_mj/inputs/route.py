@@ -1,9 +1,6 @@
-"""A scenario's ``[route]`` table (docs/routes.md): the
-waypoints the vehicle drives through, given inline or in a file (CSV of x,y per line, or a
-GeoJSON LineString), and the lateral acceleration its speed is planned down to in curves.
-
-The points are read and checked here (the standard library's csv and json); the path the
-vehicle follows is made of them in :mod:`hemob_mj.physics.route`.
+"""A scenario's ``[route]`` table (docs/routes.md): the waypoints the vehicle drives through,
+inline or in a file (CSV of x,y per line, or a GeoJSON LineString), and the lateral acceleration
+its speed is planned down to in curves. The path itself is made in :mod:`hemob_mj.physics.route`.
 """
 from __future__ import annotations
 
@@ -18,8 +15,8 @@ from pydantic import (BaseModel, ConfigDict, Field, PrivateAttr, ValidationInfo,
 
 # m: two waypoints closer than this are one (a repeated point, as GPS tracks hold)
 SAME_POINT = 1e-6
-# m: the terrain covers the route's bounding box and this much around it (the vehicle's
-# length, what it may stray before it is stopped off its route, and room to stop)
+# m around the route's bounding box that the terrain covers: the vehicle's length, what it may
+# stray before it is stopped off its route, and room to stop
 TERRAIN_MARGIN = 12.0
 
 
@@ -180,10 +177,9 @@ class RouteSpec(BaseModel):
         return self
 
     def in_dem_frame(self, dem, origin=(0.0, 0.0)) -> None:
-        """A GeoJSON file's coordinates are in the DEM's CRS (docs/routes.md): where the
-        scenario's DEM has one (a GeoTIFF's; hemob_mj.inputs.dem.Dem.geo maps the frame to
-        it), they are taken to the terrain's frame, less ``origin``. CSV files and inline
-        waypoints are in the frame already, as is a GeoJSON over a DEM without a CRS."""
+        """A GeoJSON file's coordinates, in the CRS of a DEM that has one (docs/routes.md), taken
+        to the terrain's frame (by Dem.geo), less ``origin``. CSV files, inline waypoints and a
+        GeoJSON over a DEM without a CRS are in the frame already."""
         if self._path is None or self._path.suffix.lower() not in (".geojson", ".json") or dem.crs is None:
             return
         w, s, sx, sy = dem.geo

@@ -47,12 +47,12 @@ class Wheel:
     tire_stiffness: float
     tire_damping: float
     rolling_radius: tuple[float, float, float, float]
-    # the tire on deformable soil (docs/soils.md): inflation and carcass pressure decide
-    # whether it acts as a rigid wheel or an elastic one; optional in a file (these defaults)
+    # on deformable soil (docs/soils.md) inflation and carcass pressure decide whether the tire
+    # acts as a rigid or an elastic wheel; optional in a file
     inflation_pressure: float = 140e3      # Pa, 20 psi: an HMMWV's cross-country setting
     carcass_pressure: float = 30e3         # Pa, the carcass's stiffness as a pressure
-    # the tire's section height h (the cone-index law's Bn, docs/cone-index.md); optional in a
-    # file, where load_vehicle makes it tire_radius − rim_radius (None here: the same, section_h)
+    # the section height h (the cone-index law's Bn, docs/cone-index.md); optional in a file,
+    # where load_vehicle makes it tire_radius − rim_radius
     section_height: float | None = None
 
     @property
@@ -105,8 +105,7 @@ class Driveline:
     gear_solref: tuple[float, float]
     gear_solimp: tuple[float, float, float, float, float]
     brake_solimp: tuple[float, float, float, float, float]
-    # the differentials (docs/drivelines.md): optional,
-    # None where the file does not name them (then --driveline says what they are)
+    # the differentials (docs/drivelines.md): None where the file does not name them (--driveline does)
     center: str | None = None
     front_axle: str | None = None
     rear_axle: str | None = None
@@ -166,7 +165,6 @@ class Vehicle:
     sim: SimSettings
     source: str = field(default="", compare=False)
 
-    # --- derived quantities (never stored twice) ---
     @property
     def total_mass(self) -> float:
         return self.chassis.mass + 4 * self.wheel.unsprung_mass
@@ -196,15 +194,13 @@ class Vehicle:
         return self.wheel.tire_radius - self.static_tire_deflection
 
 
-_SECTIONS = {f.name: f.type for f in fields(Vehicle) if f.name not in ("name", "source")}
 _CLASSES = {"chassis": Chassis, "geometry": Geometry, "wheel": Wheel, "suspension": Suspension,
             "steering": Steering, "tire": Tire, "driveline": Driveline, "power_unit": PowerUnit,
             "aero": Aero, "sim": SimSettings}
 BASES = ("hemob-4x4",)   # shipped descriptions a file may name as its ``base``
 
-# Accepted range of every number, (low, high, low_open): wide enough for any road vehicle
-# from a quad bike to a heavy truck, narrow enough that MuJoCo and the force laws stay
-# meaningful. Arrays apply the range to each element.
+# (low, high, low_open) of every number (of each element of an array): wide enough for a quad
+# bike or a heavy truck, narrow enough that MuJoCo and the force laws stay meaningful
 _RANGES: dict[str, tuple[float, float, bool]] = {
     "chassis.mass": (1.0, 1e5, False), "chassis.inertia": (0.0, 1e7, True),
     "chassis.cg_height": (0.0, 5.0, True), "chassis.size": (0.0, 30.0, True),
@@ -248,8 +244,6 @@ _STRINGS = {"driveline.brake_model": ("ideal", "eddy"),
             "driveline.center": ("open", "locked", "torsen", "clutch", "heptu"),
             "driveline.front_axle": ("open", "locked", "torsen", "clutch"),
             "driveline.rear_axle": ("open", "locked", "torsen", "clutch", "vectoring")}
-# accepted by the spec, not built in this version: refused with their own message
-_NOT_BUILT: dict[str, dict[str, str]] = {}
 
 
 def choices(name: str) -> tuple[str, ...]:
@@ -265,8 +259,6 @@ def _value(name: str, x):
     """One TOML value checked against its field: type, length, finiteness and range."""
     import math
     if name in _STRINGS:
-        if isinstance(x, str) and x in _NOT_BUILT.get(name, {}):
-            raise VehicleError(f"{name}: {x!r}: {_NOT_BUILT[name][x]}")
         if not isinstance(x, str) or x not in _STRINGS[name]:
             raise VehicleError(f"{name}: must be one of {', '.join(map(repr, _STRINGS[name]))}, "
                                f"got {x!r}")
@@ -420,12 +412,10 @@ def _raw_with_base(p: Path, depth: int = 0) -> dict:
 
 
 def load_vehicle(path: str | Path | None = None) -> Vehicle:
-    """Load a vehicle description TOML (default: the shipped hemob-4x4).
-
-    A file with ``base = "hemob-4x4"`` (or a path to another description) gives only the
-    values that change; a file without ``base`` gives every value. Every error names
-    ``table.key`` and raises :class:`VehicleError`."""
-    # the shipped vehicle by its name, as the options' help calls it ("default hemob-4x4")
+    """Load a vehicle description TOML (default: the shipped hemob-4x4). A file with ``base``
+    (a shipped name or another file's path) gives only the values that change, one without it
+    every value. Every error is a :class:`VehicleError` naming ``table.key``."""
+    # "hemob-4x4" names the shipped vehicle, as the options' help does
     p = Path(path) if path is not None and not (str(path) == "hemob-4x4" and not Path(path).exists()) \
         else default_path()
     raw = _raw_with_base(p)
