@@ -1,24 +1,19 @@
-"""Driveline control hardware (docs/reference/model.md, driveline): power unit, governor, ring brake.
+"""Driveline control hardware (docs/reference/model.md, driveline): power unit, governor, ring
+brake, and the differentials' layout (docs/drivelines.md).
 
-The mechanics (shafts, gear constraints) are in the MJCF; here are the parts that
-act on it each physics step: the power unit with its speed governor and the HE-PTU
-ring brake with its ring-speed servo. State lives in small objects; every method is
-called once per physics step with the step's measured speeds.
-
-Each law is written once, compiled, on plain numbers (:func:`torque_limit`,
-:func:`governor_step`, :func:`brake_step`): the kernel calls them every step, and the
-classes below keep their state and call them too.
+The shafts and gear constraints are in the MJCF. The per-step laws here, on plain numbers
+(:func:`torque_limit`, :func:`governor_step`, :func:`brake_step`, :func:`diff_friction`), are
+the Python form of the engine plugin's (hemob_mj/plugin/src/driveline.c; tests hold them
+equal); :class:`PowerUnit` and :class:`RingBrake` keep their state, one call per physics step.
 """
 from __future__ import annotations
 
 from dataclasses import dataclass
 
-
 from hemob_mj.inputs.vehicle import Vehicle, VehicleError
-# the names, one place
 from hemob_mj.physics.driveline_names import BUILTIN_LAYOUTS, DIFF_TYPES, DRIVELINES  # noqa: F401
-from hemob_mj.physics.driveline_names import DIFF_CLUTCH, DIFF_LOCKED, DIFF_OPEN, DIFF_TORSEN  # noqa: F401
-from hemob_mj.physics.driveline_names import DIFF_VECTORING, HEPTU_DRIVELINES, PARTS, STUDY_DRIVELINES  # noqa: F401
+from hemob_mj.physics.driveline_names import DIFF_CLUTCH, DIFF_OPEN, DIFF_TORSEN  # noqa: F401
+from hemob_mj.physics.driveline_names import HEPTU_DRIVELINES, PARTS, STUDY_DRIVELINES  # noqa: F401
 
 
 class DrivelineConflict(VehicleError):
@@ -56,7 +51,7 @@ class DiffLayout:
         return all(t in ("open", "heptu") for t in self.types)
 
     def codes(self) -> tuple[int, int, int]:
-        """The kernel's DIFF_* code of center, front, rear (the HE-PTU's center: open)."""
+        """The DIFF_* code of center, front, rear, the plugin's diff_code (the HE-PTU's center: open)."""
         return tuple(DIFF_TYPES.index(t) if t in DIFF_TYPES else DIFF_OPEN for t in self.types)
 
     def label(self, heptu_name: str = "heptu") -> str:
@@ -144,7 +139,7 @@ def u_hept_from_speeds(omega0: float, omega_front_axle: float, u_fd: float) -> f
     return omega0 / (omega_front_axle * u_fd)
 
 
-OMEGA_MIN = 2.0  # rad/s, power mode below this speed applies T = P*/OMEGA_MIN
+OMEGA_MIN = 2.0  # rad/s: power mode applies T = P*/OMEGA_MIN below it (src: HM_OMEGA_MIN)
 
 
 def ring_speed_for(u, omega0, K, u_lock):
@@ -191,8 +186,8 @@ def governor_step(integral, omega0_cmd, omega0, dt, kp, ki, torque_max, power_ma
 
 def brake_step(integral, field, u_cmd, omega0, omega_ring, dt, K, u_lock, kp, ki, capacity,
                eddy, omega_c, tau):
-    """One step of the ring-speed servo and brake (:meth:`RingBrake.update`): (integral',
-    field', ω_r target, servo torque command, frictionloss, applied ring torque)."""
+    """One step of the ring-speed servo and brake (:class:`RingBrake`): (integral', field',
+    ω_r target, servo torque command, frictionloss, applied ring torque)."""
     target = ring_speed_for(u_cmd, omega0, K, u_lock)
     direction = 1.0 if omega0 >= 0 else -1.0
     # Positive error: the ring turns backwards faster than wanted → more brake.
@@ -204,9 +199,9 @@ def brake_step(integral, field, u_cmd, omega0, omega_ring, dt, K, u_lock, kp, ki
     t_cmd = min(max(kp * e + ki * integral, 0.0), capacity)
     if not eddy:
         return integral, field, target, t_cmd, t_cmd, 0.0
-    # eddy: the field that gives t_cmd at the *target* ring speed (a smooth operating
-    # point: using the measured speed would close a second, unstable loop through the
-    # Kloss curve), then the field lag; kloss is odd: the torque opposes ω_r.
+    # eddy: the field that gives t_cmd at the *target* ring speed (the measured speed would
+    # close a second, unstable loop through the Kloss curve), then the field lag; kloss is
+    # odd, so the torque opposes ω_r.
     x_t = max(abs(target), 0.05 * omega_c) / omega_c
     f_cmd = min(1.0, t_cmd / (capacity * kloss(x_t)))
     field += (f_cmd - field) * min(1.0, dt / tau)
@@ -214,13 +209,8 @@ def brake_step(integral, field, u_cmd, omega0, omega_ring, dt, K, u_lock, kp, ki
 
 
 class PowerUnit:
-    """Torque source at the transfer-case input, limited by |T| ≤ T_max and |T·ω_0| ≤ P_max.
-
-    Speed mode: a PI governor (conditional-integration anti-windup) tracks ω_0*.
-    Power mode: T = P*/max(|ω_0|, ω_min) within the limits. Torque mode: T given.
-    """
-
-    OMEGA_MIN = OMEGA_MIN
+    """Torque source at the transfer-case input, within |T| ≤ T_max and |T·ω_0| ≤ P_max. Speed
+    mode: the PI governor tracks ω_0*; power mode: T = P*/max(|ω_0|, ω_min); torque mode: T given."""
 
     def __init__(self, v: Vehicle):
         self.p = v.power_unit
@@ -251,30 +241,26 @@ class PowerUnit:
 
 
 class RingBrake:
-    """HE-PTU ring brake and its ring-speed servo.
+    """HE-PTU ring brake and its ring-speed servo. The servo turns a commanded u_HE-PTU into a
+    target ring speed (:func:`ring_speed_for`) and a PI brake torque T_B ∈ [0, capacity]; the
+    brake only opposes the ring's rotation (P_brake = |T_B·ω_r| ≥ 0).
 
-    The servo turns a commanded u_HE-PTU into a target ring speed (``ring_speed_for``)
-    and commands brake torque T_B ∈ [0, capacity] with a PI law; the brake can only
-    oppose the ring's rotation (it dissipates, P_brake = |T_B·ω_r| ≥ 0).
-
-    ``ideal``: the torque is exactly the command, with Coulomb-like holding at zero slip
-    (realized in MuJoCo as the ring joint's frictionloss, a constraint).
-    ``eddy``: T = capacity·f·kloss(|ω_r|/ω_c), field f ∈ [0, 1] with a first-order lag τ;
-    no holding torque at zero speed (an applied joint torque, explicit: implicit joint
-    damping would bypass the gear constraints, which MuJoCo solves with M alone).
-    """
+    ``ideal``: the torque is the command, holding at zero slip (the ring joint's frictionloss,
+    a constraint). ``eddy``: T = capacity·f·kloss(|ω_r|/ω_c), field f ∈ [0, 1] with a
+    first-order lag τ, no holding torque at rest (an explicit applied torque: implicit joint
+    damping would bypass the gear constraints, which MuJoCo solves with M alone)."""
 
     def __init__(self, v: Vehicle):
         self.d = v.driveline
         self.model = self.d.brake_model
         self.integral = 0.0
-        self.t_cmd = 0.0        # N·m, servo output (torque demand)
-        self.field = 0.0        # eddy field state
+        self.t_cmd = 0.0        # N·m, the servo's torque command
+        self.field = 0.0        # eddy field f
         self.omega_target = 0.0
 
     def update(self, u_cmd: float, omega0: float, omega_ring: float, dt: float) -> tuple[float, float]:
-        """One physics step of the servo. Returns (frictionloss, applied torque) for the ring
-        joint: ideal → (T_B, 0), eddy → (0, −T(ω_r)·sign(ω_r))."""
+        """One physics step: (frictionloss, applied torque) of the ring joint; ideal (T_B, 0),
+        eddy (0, −T(ω_r)·sign(ω_r))."""
         d = self.d
         (self.integral, self.field, self.omega_target, self.t_cmd, frictionloss, torque) = brake_step(
             self.integral, self.field, u_cmd, omega0, omega_ring, dt, d.K, d.u_lock, d.ring_servo_kp,

@@ -1,6 +1,6 @@
 """The drivelines' and differentials' names (docs/drivelines.md), apart from their laws in
-:mod:`hemob_mj.physics.driveline` (which re-exports them): the command line's choices need
-them, without importing the laws (and numpy's and the vehicle's modules with them)."""
+:mod:`hemob_mj.physics.driveline` (which re-exports them), so that the command line's choices
+import neither the laws nor numpy."""
 from __future__ import annotations
 
 HEPTU_DRIVELINES = ("non-optimized", "optimized", "adaptive")
@@ -17,5 +17,5 @@ DRIVELINES = ("conventional", "non-optimized", "optimized", "adaptive", "part-ti
               "vectoring")
 STUDY_DRIVELINES = ("optimized", "conventional", "non-optimized")
 PARTS = ("center", "front_axle", "rear_axle")
-DIFF_TYPES = ("open", "locked", "torsen", "clutch", "vectoring")      # the kernel's code of each: its index
-DIFF_OPEN, DIFF_LOCKED, DIFF_TORSEN, DIFF_CLUTCH, DIFF_VECTORING = 0, 1, 2, 3, 4
+DIFF_TYPES = ("open", "locked", "torsen", "clutch", "vectoring")      # code: the index (src: HM_DIFF_*)
+DIFF_OPEN, DIFF_TORSEN, DIFF_CLUTCH = 0, 2, 3

@@ -1,15 +1,12 @@
-"""The built-in driver, written once and compiled: the target theoretical speed V*(t), the
-commanded input speed ω_0* = V*/r_a*^0 (Eq. 21) with the acceleration the driver asks for,
-and the controllers' force demand (Eq. 1's right side).
-
-The engine plugin's C driver (src/driver.c) is held to these (tests), and the Python path
-(hemob_mj.engine.simbase.SimulationBase._measure) calls them at its control instants. NaN
-stands for "none" (no instant before, no acceleration asked for), as in the C.
+"""The built-in driver: the target theoretical speed V*(t), the commanded input speed
+ω_0* = V*/r_a*^0 (Eq. 21) with the acceleration the driver asks for, and the controllers' force
+demand (Eq. 1's right side). The plugin's driver (src/driver.c) is held to these by tests;
+Python's control instants (SimulationBase._measure, apps/plugin_env) call them. NaN stands for
+"none" (no instant before, no acceleration asked for), as in the C.
 """
 from __future__ import annotations
 
 import math
-
 
 
 def target_speed(t, speed, ramp, v0=0.0):
@@ -30,11 +27,9 @@ def driver_command(v_star, v_star_prev, asks, r_a_star0, ctrl_dt):
 
 
 def force_demand(f_x, mass, a_desired, v_x, v_x_prev, ctrl_dt):
-    """Eq. 1's circumferential force demand: the measured Σ F_x less the inertial force
-    actually spent, m·a_actual (from the chassis speed over the last control period; 0 at
-    the first instant, ``v_x_prev`` NaN), plus the one the driver asks for, m·a_desired
-    (NaN: the acceleration that happened). A wheel spinning on a low-μ patch thus does not
-    lower the demand the driveline must meet."""
+    """Eq. 1's circumferential force demand: Σ F_x − m·a_actual + m·a_desired, a_actual from
+    the chassis speed over the last control period (0 at the first instant, ``v_x_prev`` NaN),
+    a_desired NaN: a_actual. A wheel spinning on a low-μ patch thus does not lower the demand."""
     a_act = 0.0 if math.isnan(v_x_prev) else (v_x - v_x_prev) / ctrl_dt
     a_des = a_act if math.isnan(a_desired) else a_desired
     f_sum = 0.0

@@ -1,18 +1,15 @@
-"""Mobility indices of the paper (docs/reference/model.md, mobility indices), each in one place with its equation.
+"""Mobility indices of the paper (docs/reference/model.md, mobility indices), each with its equation.
 
-Arrays of four are in wheel order FL, FR, RL, RR; axle i = 0 is the front
-(the paper's i = 1), i = 1 the rear. All functions are vectorized: leading
-batch dimensions are allowed (e.g. a batch of u_HE-PTU candidates).
-
-The indices of one state, every physics step, are one compiled function
-(:func:`state_indices`): the kernel calls it, and :func:`indices_now` is its wrapper.
+Arrays of four are in wheel order FL, FR, RL, RR; axle i = 0 is the front (the paper's i = 1),
+i = 1 the rear. The array functions take leading batch dimensions (e.g. u_HE-PTU candidates);
+:func:`state_indices` is one state in plain floats, the Python form of the plugin's
+hm_state_indices (tests hold them equal).
 """
 from __future__ import annotations
 
 import numpy as np
 
 
-AXLE_OF_WHEEL = np.array([0, 0, 1, 1])
 RZ_MIN_FRACTION = 0.01  # a wheel below 1 % of its static load has no traction margin
 
 
@@ -131,8 +128,7 @@ def state_indices(f_x, mu_px, r_z, k, r_w0, r_z_static, omega0, v_x, u_hept, u_f
 
 
 def indices_now(f_x, mu_px, r_z, k, r_w0, r_z_static, omega0, v_x, u_hept, u_fd) -> dict:
-    """The same as :func:`all_indices` for one state (arrays of 4, scalars otherwise):
-    :func:`state_indices`, cheap enough to run every physics step."""
+    """:func:`all_indices` of one state (arrays of 4, scalars otherwise), by :func:`state_indices`."""
     a4 = lambda x: np.ascontiguousarray(np.broadcast_to(np.asarray(x, float), (4,)))
     w = np.empty(4)
     vmi_, K1, K2, ra0, ras, mh1, mh2, v_a, v_as, s_da, eta = state_indices(

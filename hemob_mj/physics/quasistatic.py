@@ -18,9 +18,9 @@ Outputs then give V_x per ω_0, r_a^0, m_Hi, s_δa and η_vmp (Eqs. 2–23), and
 lost to slip and brake (the `power` protocol's objective). A wheel whose demand exceeds
 μ_px·R_z cannot be held: that candidate is marked infeasible.
 
-The controllers' per-instant solve and choice are compiled (:func:`qs_heptu_batch`,
-:func:`qs_choose`, :func:`choose_among`, below): the kernel runs them at its control
-instants and the controllers call them; :func:`solve` is the batch model with every output.
+:func:`solve` is the batch model with every output. The controllers' per-instant solve and
+choice (:func:`qs_heptu_batch`, :func:`qs_choose`, :func:`choose_among`) are scalar loops, the
+Python form of the plugin's (src/controllers.c, hm_qs_*; tests hold them equal bit for bit).
 """
 from __future__ import annotations
 
@@ -34,7 +34,7 @@ from hemob_mj.physics.tire import sign as _sign
 from hemob_mj.physics.tire import slip_from_force
 
 _EDGE = 1.0 - 1e-9
-ITERATIONS = 32        # bisection halvings of the HE-PTU torque split (the compiled twin's too)
+ITERATIONS = 32        # bisection halvings of the HE-PTU torque split
 
 
 @dataclass(frozen=True)
@@ -111,7 +111,7 @@ def _limits(w):
     return axle_torque_limit(w, slice(0, 2)), axle_torque_limit(w, slice(2, 4))
 
 
-# ------------------------------------------------------------------ the differentials' twins (docs/drivelines.md)
+# ------------------------------------------------------------------ the differentials (docs/drivelines.md)
 def diff_capacity(kind: str, a: float, b: float, bias: float = 3.0, preload: float = 0.0,
                   ramp: float = 0.0, capacity: float = 0.0) -> tuple[float, float]:
     """The two output torques at the largest input torque a differential passes with each
@@ -284,7 +284,7 @@ def solve_speed(w: WheelTerrain, driveline: str, omega0: float, u=1.0, gear: Gea
     return out
 
 
-# ------------------------------------------------------------------ the HE-PTU solve and the choice, compiled
+# ------------------------------------------------------------------ the HE-PTU solve and the choice, scalar
 QS_EDGE = 1.0 - 1e-9
 
 
@@ -340,8 +340,8 @@ def _qs_wheel_dg(T, r_z, mu, k, r):
 
 
 def _qs_wheel_gdg(T, r_z, mu, k, r):
-    """(_qs_g(_qs_slip(F), r), _qs_wheel_dg) of one wheel at axle torque T from one slip, in
-    their operations (the same bits: below the clip the clipped force is F itself)."""
+    """(_qs_g(_qs_slip(F), r), _qs_wheel_dg) of one wheel at axle torque T from one slip, the
+    same bits as the two apart (below the clip the clipped force is F itself)."""
     F = T / (2.0 * r)
     murz = mu * r_z
     fmax = murz * QS_EDGE
@@ -372,21 +372,18 @@ def _qs_h(tf, r_z, mu, k, r_w, f_total, ub, a_f, a_r, Tr_max):
 
 def _qs_split(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0):
     """The front axle torque T_f at which g_front(T_f) = g_rear(T_r(T_f))/u (Eqs. 16, 17, 20;
-    h = g_front − g_rear/u increases with T_f). ``iterations`` > 0: quasistatic.solve's
-    bisection, in its operations (2^-iterations of the bracket); QS_NEWTON: Newton's method
-    from ``x0`` on the same bracket, falling back to halving it whenever a step leaves it,
-    until the step is below 1e-14 of the bracket (quadratic convergence: T_f to the last
-    digits, where 32 halvings leave 2e-10 of it) where dh held since the last iterate, and
-    where it did not (or at the first) until h changes sign just past the step."""
+    h = g_front − g_rear/u increases with T_f). ``iterations`` > 0: :func:`solve`'s bisection,
+    in its operations (2^-iterations of the bracket); QS_NEWTON: Newton's method from ``x0`` on
+    the same bracket, halving it whenever a step leaves it, until the step is below 1e-14 of the
+    bracket (32 halvings leave 2e-10 of it) where dh held since the last iterate, and where it
+    did not (or at the first) until h changes sign just past the step."""
     return _qs_solve(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0)[0]
 
 
 def _qs_solve(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0):
-    """:func:`_qs_split` as (T_f, the four wheels' ω/V_x at T_f, whether they are known):
-    Newton's last step below half an ulp leaves T_f at the iterate whose ω/V_x it has just
-    computed, in _qs_candidate's operations (the rear torque unclipped), so the candidate need
-    not compute them again (37 % of the candidates on states of `optimized` runs on soil,
-    meadow and asphalt, 29 % on `adaptive`'s)."""
+    """:func:`_qs_split` as (T_f, the four wheels' ω/V_x at T_f, whether they are known): where
+    Newton's last step is below half an ulp, T_f is the iterate whose ω/V_x it has just computed
+    in _qs_candidate's operations (the rear torque unclipped), so the candidate reuses them."""
     lo = -Tf_max * QS_EDGE
     hi = Tf_max * QS_EDGE
     if iterations > 0:
@@ -448,12 +445,11 @@ def _qs_solve(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max
 
 def _qs_candidate(r_z, mu, k, r_w, f_total, ub, u_fd, K, u_lock, iterations,
                   a_f, a_r, Tf_max, Tr_max, ras, g_f, x0):
-    """One candidate u of quasistatic.solve(w, "heptu", f_total, u), in its operations once
-    the split is found (:func:`_qs_split`): (feasible, min WMI, η_vmp, slip loss / V_x,
-    brake loss / V_x, T_f)."""
+    """One candidate u of solve(w, "heptu", f_total, u), in its operations once the split is
+    found (:func:`_qs_split`): (feasible, min WMI, η_vmp, slip loss / V_x, brake loss / V_x, T_f)."""
     Tf, q0, q1, q2, q3, known = _qs_solve(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max, x0)
     Tr = (f_total - Tf * a_f) / a_r
-    # each wheel's slip and ω/V_x once, for the axles' (as _qs_axle_g) and the slip loss
+    # each wheel's ω/V_x once, for the axles' (as _qs_axle_g) and the slip loss
     F0, F1, F2, F3 = Tf / (2.0 * r_w[0]), Tf / (2.0 * r_w[1]), Tr / (2.0 * r_w[2]), Tr / (2.0 * r_w[3])
     if not known:
         q0 = _qs_g(_qs_slip(F0, mu[0], r_z[0], k[0]), r_w[0])
@@ -480,19 +476,17 @@ def _qs_candidate(r_z, mu, k, r_w, f_total, ub, u_fd, K, u_lock, iterations,
 
 
 def _qs_guess(u, b, x1, x2):
-    """Newton's first guess of candidate b's front axle torque from the roots of the two
-    candidates before it (x1 of b-1, x2 of b-2): the equal split for the first (x1 = x2 =
-    it), the last root for the second, then the line through the last two in u (the root
-    moves smoothly with u: about one Newton iteration less a candidate than the last root
-    alone; the root is the same to the solve's tolerance, 1e-14 of the bracket)."""
+    """Newton's first guess of candidate b's front axle torque from the roots of the two before
+    it (x1 of b-1, x2 of b-2): the equal split for the first (x1 = x2 = it), the last root for
+    the second, then the line through the last two in u (the root moves smoothly with u)."""
     if b < 2 or u[b - 1] == u[b - 2]:
         return x1
     return x1 + (x1 - x2) * (u[b] - u[b - 1]) / (u[b - 1] - u[b - 2])
 
 
 def qs_heptu_batch(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations):
-    """hemob_mj.physics.quasistatic.solve(w, "heptu", f_total, u) for a batch of u, reduced to what
-    the controllers choose on: (feasible, min WMI, η_vmp, slip loss / V_x, brake loss / V_x)."""
+    """solve(w, "heptu", f_total, u) for a batch of u, reduced to what the controllers choose
+    on: (feasible, min WMI, η_vmp, slip loss / V_x, brake loss / V_x)."""
     B = u.shape[0]
     feas = np.zeros(B, dtype=np.bool_)
     min_wmi = np.empty(B)
@@ -549,8 +543,8 @@ def choose_among(u, feasible, min_wmi, eta, p_slip, p_brake, power, brake_weight
 
 
 def qs_choose(r_z, mu, k, r_w, f_total, u, u_fd, K, u_lock, iterations, power, brake_weight, margin):
-    """:func:`choose_among` on :func:`qs_heptu_batch`'s candidates as they are solved,
-    without its arrays (the kernel's control instant)."""
+    """:func:`choose_among` on :func:`qs_heptu_batch`'s candidates as they are solved, without
+    their arrays (the plugin's control instant, hm_qs_choose)."""
     a_f, a_r, Tf_max, Tr_max, ras, g_f = _qs_setup(r_z, mu, k, r_w, u_fd, K, u_lock)
     any_feas, i_wmi, best_wmi, i_ok, best = False, -1, 0.0, -1, 0.0
     x1 = x2 = f_total / (a_f + a_r)

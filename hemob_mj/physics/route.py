@@ -1,7 +1,7 @@
 """The path a vehicle follows on a route (docs/terrain.md): the waypoints' polyline with each
 corner rounded by a circular arc the vehicle can drive, sampled densely with its arc length,
-heading, curvature and planned speed, and the compiled queries of it that the lane keeping,
-the driver and the run's stops share (:func:`project`, :func:`planned_speed`).
+heading, curvature and planned speed, and its queries (:func:`project`, :func:`planned_speed`),
+the Python form of the plugin's (src/driver.c) that the lane keeping, driver and stops use.
 
 The corners: an arc of radius r at a waypoint where the polyline turns by θ departs from the
 waypoint by r·(1/cos(θ/2) − 1). Its radius is the largest of (a) the one departing by
@@ -15,8 +15,7 @@ the driver need not brake harder than ROUTE_DECEL, and raised after one no faste
 ROUTE_ACCEL. Where nothing limits it the table holds V_FREE (the driver's own V* rules).
 
 The default route (no ``[route]`` in a scenario) is the line y = 0 along +x: on it
-:func:`project` gives e = y and heading 0 in the operations of the original lane keeping,
-so a run without a route is bit for bit what it was.
+:func:`project` gives e = y and heading 0 exactly.
 """
 from __future__ import annotations
 
@@ -75,12 +74,6 @@ class Route:
         """(x, y, heading) where the vehicle starts: the first waypoint, facing the second."""
         t = self.table
         return float(t[0, C_X]), float(t[0, C_Y]), float(t[0, C_H])
-
-    def at(self, s: float) -> tuple[float, float, float]:
-        """(x, y, heading) of the path at arc length ``s`` (m)."""
-        t = self.table
-        return (float(np.interp(s, t[:, C_S], t[:, C_X])), float(np.interp(s, t[:, C_S], t[:, C_Y])),
-                float(np.interp(s, t[:, C_S], t[:, C_H])))
 
 
 def _corner_radius(theta: float, avail: float, r_turn: float) -> float:
@@ -173,7 +166,7 @@ def plan_speed(s: np.ndarray, kappa: np.ndarray, a_lat: float) -> np.ndarray:
     return v
 
 
-# ------------------------------------------------------------------ the queries, compiled
+# ------------------------------------------------------------------ the queries (src/driver.c: hm_project)
 def project(path, i0, px, py):
     """The projection of the point (px, py) on the path, found by walking from segment ``i0``
     (a path crossing itself is followed where the vehicle is, not where it is nearest): returns

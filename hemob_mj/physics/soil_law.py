@@ -1,4 +1,5 @@
-"""Soil as soil: the Bekker–Wong tire–terrain law (docs/soils.md), a wheel at a time, compiled.
+"""The Bekker–Wong tire–terrain law (docs/soils.md), a wheel at a time: the Python form of the
+plugin's (src/soil.c; tests hold them equal).
 
 The law replaces Eq. 15's given μ_px, k and f_r by what follows from the soil's Bekker and
 Mohr–Coulomb parameters (n, k_c, k_φ, c, φ, K) and the tire (width b, diameter D, inflation
@@ -12,8 +13,8 @@ p = k·z^n gives for a rigid wheel under load W the sinkage and compaction resis
 
     z_0 = [3W / ((3 − n)·b·k·√D)]^(2/(2n+1)),   R_c = b·k·z_0^(n+1)/(n+1)
 
-(Wong ch. 4, rigid wheel, whose denominator is (k_c + b·k_φ)·√D = b·k·√D). Its inverse W(z) = (3 − n)/3·b·k·√D·z^((2n+1)/2) is the soil's force at
-sinkage z. A pneumatic tire acts as a rigid wheel while the rigid wheel's ground pressure
+(Wong ch. 4, rigid wheel, whose denominator is (k_c + b·k_φ)·√D = b·k·√D). Its inverse
+W(z) = (3 − n)/3·b·k·√D·z^((2n+1)/2) is the soil's force at sinkage z. A pneumatic tire acts as a rigid wheel while the rigid wheel's ground pressure
 p_gcr = k·z_0^n stays below p_t; above, it flattens (Wong's elastic tire): a flat contact at
 pressure p_t, sinkage z_e = (p_t/k)^(1/n), R_c = b·k·z_e^(n+1)/(n+1), contact length
 l = W/(b·p_t). p_gcr ≤ p_t is z_0 ≤ z_e, so the soil's sinkage is min(z_0(W), z_e).
@@ -43,9 +44,9 @@ Where the ground under a wheel changes (onto a soil from hard ground, into a rut
 soil, off the soil), the equilibrium steps, but a rolling wheel meets the new ground with the
 front of its contact and is on it wholly only after travelling its contact length l: it descends
 (or climbs) from the old depth to the new one over about l, as it does rolling onto a ramp of
-slope σ = z/l. So the total depth z of the ground under the wheel deepens per step by at most its travel
-times σ, Δz ≤ max(|v_x|, |ω·r_w|)·dt·σ (the tread's travel over the ground: a spinning wheel
-digs in), σ the larger of the new ground's z_eq/l_eq and the last soil step's; where that holds
+slope σ = z/l. So the total depth z of the ground under the wheel deepens per step by at most
+its travel times σ, Δz ≤ max(|v_x|, |ω·r_w|)·dt·σ (the tread's travel over the ground: a
+spinning wheel digs in), σ the larger of the new ground's z_eq/l_eq and the last soil step's; where that holds
 z, the tire's force at the depth held is the load (the part of the contact still on the
 shallower ground carries the rest: the load is never below the equilibrium's). The front
 wheel's rut is written at that depth, so the rear wheel meets a rut with an entry slope (and
@@ -81,7 +82,6 @@ import numpy as np
 
 from hemob_mj.physics.tire import V_ROLL_REG, sign
 
-SOIL_PARAMS = ("n", "k_c", "k_phi", "c", "phi", "K")   # phi in rad inside the law
 NRUT = 64              # rut cells per track (a ring along x)
 RUT_FIELDS = 3         # each cell: depth (m), cell index along x (tag), y of the write (m)
 RUT_Y_HALF = 0.5       # a rear wheel is in the rut when within this share of b of its centre line
@@ -102,7 +102,7 @@ class Soil:
     source: str = ""
 
     def array(self) -> np.ndarray:
-        """(n, k_c, k_φ, c, φ in rad, K), as the compiled law takes them."""
+        """(n, k_c, k_φ, c, φ in rad, K), as the law takes them."""
         return np.array([self.n, self.k_c, self.k_phi, self.c, math.radians(self.phi), self.K])
 
 

@@ -1,7 +1,6 @@
-"""Tire–terrain force law (docs/reference/model.md, tire forces): pure, vectorized over the four wheels.
-
-State in, forces out; no MuJoCo here, so the law can be checked against closed
-forms and replaced by a compiled twin. Arrays are in wheel order FL, FR, RL, RR.
+"""Tire–terrain force law (docs/reference/model.md, tire forces), Eq. 15: state in, forces out, no
+MuJoCo; the Python form of the plugin's (src/tire.c; tests hold them equal). Arrays are in
+wheel order FL, FR, RL, RR.
 
 Longitudinal: the slip s (the paper's s_δ, driving-positive) is a relaxed state,
 
@@ -22,15 +21,15 @@ Dynamics, §7.2) adds such low-speed damping for the same reason. D is chosen so
 the wheel–slip mode has damping ratio ζ at standstill: D = 2ζ·sqrt(C·σ·J)/r.
 |F_x| never exceeds μ_px·R_z.
 
-Lateral: the same relaxed form for tan α (steady state V_y/|V_x|), F_y = −μ_py·R_z·sign(α)(1 − exp(−k_α|α|)),
-μ_py = μ_px, with damping on the corner mass; if |F| > μ_px·R_z, F_y alone is scaled.
+Lateral: the same relaxed form for tan α (steady state V_y/|V_x|),
+F_y = −μ_py·R_z·sign(α)(1 − exp(−k_α|α|)), μ_py = μ_px, with damping on the corner mass; if
+|F| > μ_px·R_z, F_y alone is scaled.
 
 Rolling resistance R_x = f_r·R_z opposes the wheel's travel (regularized below
 V_ROLL_REG so that it is continuous through standstill).
 
-The law is written once, compiled, a wheel at a time (:func:`wheel_step`,
-:func:`normal_force_one`): the kernel calls it every step, and the vectorized functions
-below (:func:`tire_step`, :func:`normal_force`, :func:`traction`) are thin loops over it.
+The law is written a wheel at a time (:func:`wheel_step`, :func:`normal_force_one`); the
+broadcasting functions (:func:`tire_step`, :func:`normal_force`, :func:`traction`) loop over it.
 """
 from __future__ import annotations
 
