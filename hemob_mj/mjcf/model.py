@@ -267,9 +267,10 @@ def diff_elements(v: Vehicle, topology: str, layout) -> tuple[list[str], list[st
     tendon ``<name>_rel`` = ½(q_a − q_b), its outputs' turn relative to its case (its
     spider's DOF, massless), on which a locked differential's equality ``<name>_lock`` holds
     the outputs' speeds equal (a weld of the gear set), and a Torsen or clutch-pack
-    differential's friction acts: the tendon's frictionloss, set each step by the kernel
-    from the differential's input torque, bounds the torque difference between the
-    outputs, |T_a − T_b| ≤ frictionloss. Returns (tendons, equalities)."""
+    differential's friction acts: the tendon's friction row, whose bound the engine plugin sets
+    each step from the differential's input torque (src/vehicle.c, hm_diff_friction), bounds
+    the torque difference between the outputs, |T_a − T_b| ≤ bound (the frictionloss here only
+    makes the row exist). Returns (tendons, equalities)."""
     d = v.driveline
     tendons, eqs = [], []
     if layout is None:

@@ -451,7 +451,6 @@ class Terrain(WindowMixin):
         self.y = np.linspace(-half_w, half_w, self.ny)
         self.dx = self.x[1] - self.x[0]
         self.dy = self.y[1] - self.y[0]
-        self._tx = self.x
         if sc.field == "2d":
             self.tracks = None
             self.mu, self.k, self.fr, h = self._field_2d()
@@ -665,10 +664,6 @@ class Terrain(WindowMixin):
         return self.sample(np.atleast_1d(np.asarray(px, float)),
                            np.atleast_1d(np.asarray(py, float)))[0]
 
-    def track_profile(self, side: str, key: str = "mu") -> tuple[np.ndarray, np.ndarray]:
-        """(x, values) of one track's profile along x (key: mu, k, fr, h)."""
-        return self._tx, self.tracks[side][key]
-
     def hfield(self) -> tuple[np.ndarray, float, float]:
         """(normalized elevation rows in [0, 1], z offset, z range) for a MuJoCo hfield."""
         h = self.height
@@ -677,7 +672,7 @@ class Terrain(WindowMixin):
         return ((h - lo) / rng).astype(np.float32), lo, rng
 
 
-# ------------------------------------------------------------------ the queries, compiled
+# ------------------------------------------------------------------ the queries (src/terrain.c: hm_sample_point)
 def _cell(px, py, x0, dx, nx, y0, dy, ny):
     """The grid cell of a point (its first node's index, clamped to the grid: the edge
     values beyond it) and the point's fractions (tx, ty) across it."""
@@ -714,13 +709,6 @@ def sample_point(maps, px, py, x0, dx, nx, y0, dy, ny, out):
         out[2 + q] = a + (b - a) * ty
 
 
-def sample_height_point(maps, px, py, x0, dx, nx, y0, dy, ny, out):
-    """The (h, dh/dx, dh/dy) of :func:`sample_point`, in its operations (the tire's side
-    samples, which need no μ_px, k or f_r)."""
-    base, tx, ty = _cell(px, py, x0, dx, nx, y0, dy, ny)
-    _height(maps, base, tx, ty, nx, dx, dy, out)
-
-
 def _cells(px, py, x0, dx, nx, y0, dy, ny):
     """:func:`_cell` at points (arrays): the cells' first nodes and the fractions, in its operations."""
     fx = np.minimum(np.maximum((px - x0) / dx, 0.0), nx - 1.000001)
@@ -735,7 +723,7 @@ def _corners(maps, q, base, nx):
 
 
 def sample_points(maps, px, py, x0, dx, nx, y0, dy, ny):
-    """:func:`sample_point` at points, in its operations (numpy, elementwise: the same bits): (6, N)."""
+    """:func:`sample_point` at points, in its operations elementwise (the same bits): (6, N)."""
     base, tx, ty = _cells(px, py, x0, dx, nx, y0, dy, ny)
     out = np.empty((6, px.shape[0]))
     for q in range(4):
@@ -768,27 +756,3 @@ def sample_grid_points(maps, xs, ys, which, x0, dx, nx, y0, dy, ny):
             out[k, at] = a + (b - a) * ty
     return out.reshape(len(which), ys.shape[0], xs.shape[0])
 
-
-def min_clearance_grid(maps, x0, dx, nx, y0, dy, ny, xlo, xhi, ylo, yhi, zc, xc, yc, gx, gy):
-    """The least height of the plane z = zc + gx·(x − xc) + gy·(y − yc) above the terrain's
-    nodes over the rectangle [xlo, xhi] × [ylo, yhi] (the nodes of the cells it touches).
-
-    The collision heightfield has the terrain's nodes; on each of its triangles (and on each
-    bilinear cell) the plane's height above the surface is linear (bilinear), so it is least
-    at a node: this bounds the plane's clearance over the ground under the rectangle
-    exactly, with no sampling to miss a spike between samples. With gx = gy = 0 it is
-    zc − (the highest node), in those bits."""
-    # the cells sample_point interpolates in at the corners (clamped as it clamps)
-    i0 = int(min(max((xlo - x0) / dx, 0.0), nx - 1.000001))
-    i1 = int(min(max((xhi - x0) / dx, 0.0), nx - 1.000001)) + 1
-    j0 = int(min(max((ylo - y0) / dy, 0.0), ny - 1.000001))
-    j1 = int(min(max((yhi - y0) / dy, 0.0), ny - 1.000001)) + 1
-    c = np.inf
-    for j in range(j0, j1 + 1):
-        row = j * nx
-        zj = zc + gy * (y0 + j * dy - yc)
-        for i in range(i0, i1 + 1):
-            v = zj + gx * (x0 + i * dx - xc) - maps[0, row + i]
-            if v < c:
-                c = v
-    return c

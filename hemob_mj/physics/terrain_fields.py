@@ -117,8 +117,6 @@ def smoothstep(t):
     return t * t * (3.0 - 2.0 * t)
 
 
-
-
 def grade_heights(spans, grade: float, x: np.ndarray) -> np.ndarray:
     """The heights segments' own grades add along x to the plane ``grade``·x: ∫₀ˣ (g(s) − grade) ds,
     g(s) the grade of the last span (x0, x1, g) covering s (x0 ≤ s < x1), else ``grade``. The

@@ -17,11 +17,10 @@ class WindowMixin:
     """The moving window of a :class:`hemob_mj.physics.terrain.Terrain`."""
 
     def _init_window(self, track: float, size, class_soils: dict[int, int]) -> None:
-        """A terrain too large to hold whole (or a scenario's ``window``): maps over a window
-        of ``size`` (m) around the vehicle, a block of the whole grid's nodes, computed from
-        fields defined at every node (the tracks' profiles along x or the pointwise 2D fields,
-        the DEM's splines, the planes, classes and patches): the whole grid's values, whatever
-        window holds them (the DEM's within its splines' window error,
+        """Maps over a window of ``size`` (m) around the vehicle, a block of the whole grid's
+        nodes, computed from fields defined at every node (the tracks' profiles or the pointwise
+        2D fields, the DEM's splines, the planes, classes and patches): the whole grid's values,
+        whatever window holds them (the DEM's within its splines' window error,
         :func:`hemob_mj.inputs.dem.window_heights`); ``class_soils``: the soil map's index of
         each class that sets a soil (Terrain._class_soils)."""
         sc = self.scenario
@@ -112,8 +111,8 @@ class WindowMixin:
         the chassis starts near the window's trailing edge and drives across it: an object with
         its nodes ``x``, ``y``, ``dx``, ``dy``, maps ``height``, ``mu``, ``k``, ``fr`` (ny, nx),
         ``soil_patch`` (the patches' and classes' soils, as a whole grid's :attr:`soil_patch`;
-        None where neither sets one), ``bounds`` (the box the chassis may roam before the window moves) and
-        ``scenario``. The terrain itself is left as it is."""
+        None where neither sets one), ``bounds`` (the box the chassis may roam before the window
+        moves) and ``scenario``. The terrain itself is left as it is."""
         from types import SimpleNamespace
         sc = self.scenario
         nwx, nwy = self.window
@@ -145,8 +144,8 @@ class WindowMixin:
                                soil_patch=soil, scenario=sc, bounds=bounds)
 
     def recentre(self, cx: float, cy: float, lead=(0.0, 0.0)):
-        """Move the window to (cx, cy) (:meth:`window_maps`): its maps replaced in place,
-        so that arrays holding them (the kernel's) see the new ones. Returns the window."""
+        """Move the window to (cx, cy) (:meth:`window_maps`): its maps replaced in place, so that
+        arrays holding them (the run's, hemob_mj.engine.arrays) see the new ones. Returns the window."""
         w = self.window_maps(cx, cy, lead)
         for q, a in enumerate((w.height, w.mu, w.k, w.fr, w.soil_patch)[:self._maps.shape[0]]):
             self._maps[q] = a.ravel()
