@@ -1,8 +1,6 @@
-"""MJCF generation from the vehicle description (menagerie style).
-
-``models/`` holds the files generated from the default description
-(``python -m hemob_mj.mjcf.model --write models``); a test checks they are current.
-At run time the same functions build the scene in memory with the run's terrain.
+"""MJCF generation from the vehicle description (menagerie style). ``models/`` holds the files
+generated from the default description (``python -m hemob_mj.mjcf.model --write models``; a test
+checks they are current); at run time the same functions build the scene with the run's terrain.
 
 Files:
   hemob_4x4.xml               vehicle: chassis, suspension, steering, wheels, sensors
@@ -73,15 +71,12 @@ BELLY_ROWS = 2
 
 
 def belly(size, box_z: float) -> str:
-    """The chassis' collision box (``size``: its full lengths) as BELLY_TILES boxes edge to
-    edge, BELLY_ROWS rows of them across y and BELLY_TILES / BELLY_ROWS along x, whose union
-    is the box. MuJoCo's heightfield collision skips only the cells whose ground is below a
-    geom's lowest point, and a long or wide box tilted with the ground has that point at its
-    downhill end or side, so every cell under the rest of it is tested each step: one box took
-    215-820 µs a step on 10-60 % grades (eight tiles along x: 20-84 µs), and eight tiles still
-    141-208 µs on a 30 % side slope against 13 µs flat, where two rows of eight take 20 µs
-    (flat: the same 13 µs). Row by row from -y, each from -x: the first is ``chassis_box``, the
-    others ``chassis_box_1`` …"""
+    """The chassis' collision box (``size``: its full lengths) as BELLY_TILES boxes edge to edge,
+    BELLY_ROWS rows across y, whose union is the box. MuJoCo's heightfield collision skips only
+    the cells below a geom's lowest point, which a tilted long box has at its downhill end, so
+    one box tested every cell under it (215-820 µs a step on 10-60 % grades; on a 30 % side
+    slope one row of eight 141-208 µs, two rows 20 µs; flat 13 µs). Row by row from -y, each from -x: ``chassis_box``,
+    then ``chassis_box_1`` …"""
     nx, ny = BELLY_TILES // BELLY_ROWS, BELLY_ROWS
     hx, hy = size[0] / 2 / nx, size[1] / 2 / ny
     geoms = []

@@ -360,12 +360,12 @@ def _qs_wheel_gdg(T, r_z, mu, k, r):
 
 QS_NEWTON = 0         # iterations = 0: the torque split by safeguarded Newton, to full precision
 QS_NEWTON_MAX = 80    # its iterations at most (each halves the bracket at least when Newton fails)
-QS_SLOPE_CHANGE = 0.01  # a step below tolerance converges where dh moved less than this since the last iterate
+QS_SLOPE_CHANGE = 0.01  # a step below tolerance converges where dh moved less than this since the last
 
 
 def _qs_h(tf, r_z, mu, k, r_w, f_total, ub, a_f, a_r, Tr_max):
     """h = g_front(T_f) − g_rear(T_r)/u at front axle torque ``tf``, T_r the rest of the
-    demand clipped to its limit (quasistatic.solve's residual, in its operations)."""
+    demand clipped to its limit (:func:`solve`'s residual, in its operations)."""
     tr = min(max((f_total - tf * a_f) / a_r, -Tr_max * QS_EDGE), Tr_max * QS_EDGE)
     return _qs_axle_g(tf, r_z, mu, k, r_w, 0) - _qs_axle_g(tr, r_z, mu, k, r_w, 2) / ub
 
@@ -419,11 +419,9 @@ def _qs_solve(r_z, mu, k, r_w, f_total, ub, iterations, a_f, a_r, Tf_max, Tr_max
             xc = x - step
             if h == 0.0 or abs(dh - dh_last) <= QS_SLOPE_CHANGE * dh:
                 return xc, g0, g1, g2, g3, xc == x and tr == tr_raw
-            # … where the slope held since the last iterate. A first iterate, or one where
-            # the slope jumped (a wheel a hair from its friction or slip limit: there h
-            # climbs by orders of magnitude within a step), must show the root: h of the
-            # other sign just past xc. Where it does not, that point bounds the root and the
-            # bracket is halved.
+            # … where the slope held since the last iterate. Else (a first iterate, or a wheel a
+            # hair from its friction or slip limit, where h jumps within a step) h must change
+            # sign just past xc; where it does not, that point bounds the root.
             xv = xc - tol if step > 0 else xc + tol
             hv = _qs_h(xv, r_z, mu, k, r_w, f_total, ub, a_f, a_r, Tr_max)
             if hv == 0.0 or (hv > 0) != (h > 0):

@@ -14,51 +14,42 @@ p = k·z^n gives for a rigid wheel under load W the sinkage and compaction resis
     z_0 = [3W / ((3 − n)·b·k·√D)]^(2/(2n+1)),   R_c = b·k·z_0^(n+1)/(n+1)
 
 (Wong ch. 4, rigid wheel, whose denominator is (k_c + b·k_φ)·√D = b·k·√D). Its inverse
-W(z) = (3 − n)/3·b·k·√D·z^((2n+1)/2) is the soil's force at sinkage z. A pneumatic tire acts as a rigid wheel while the rigid wheel's ground pressure
-p_gcr = k·z_0^n stays below p_t; above, it flattens (Wong's elastic tire): a flat contact at
-pressure p_t, sinkage z_e = (p_t/k)^(1/n), R_c = b·k·z_e^(n+1)/(n+1), contact length
-l = W/(b·p_t). p_gcr ≤ p_t is z_0 ≤ z_e, so the soil's sinkage is min(z_0(W), z_e).
+W(z) = (3 − n)/3·b·k·√D·z^((2n+1)/2) is the soil's force at sinkage z. A pneumatic tire acts
+as a rigid wheel while the rigid wheel's ground pressure p_gcr = k·z_0^n stays below p_t;
+above, it flattens (Wong's elastic tire): a flat contact at pressure p_t, sinkage
+z_e = (p_t/k)^(1/n), R_c = b·k·z_e^(n+1)/(n+1), contact length l = W/(b·p_t). p_gcr ≤ p_t is
+z_0 ≤ z_e, so the soil's sinkage is min(z_0(W), z_e).
 
-The simulator's tire is a radial spring-damper (stiffness K_t, damping C_t) whose penetration
-into the original surface is d_0 (and its rate); it acts against the surface lowered by the
-sinkage, so the load W and the sinkage z solve
+The tire is a radial spring-damper (stiffness K_t, damping C_t) with penetration d_0 (and its
+rate) into the original surface, acting against the surface lowered by the sinkage, so the
+load W and the sinkage z solve
 
     W = K_t·(d_0 − z) + C_t·ḋ_0 = W_soil(z / f_s),   z ∈ [z_rut, f_s·z_e] (:func:`contact`)
 
-a root of a decreasing function (unique); its end points are the rut's floor (compacted soil
-holds what compacted it) and the elastic tire's cap. The vehicle's ride height thus follows the
-sinkage through the tire's vertical force.
+the unique root of a decreasing function between the rut's floor (compacted soil holds what
+compacted it) and the elastic tire's cap; the ride height follows the sinkage.
 
 Slip sinkage (Lyasko 2010): the sinkage grows with the slip i = min(|s|, 1) by the factor
 f_s = (1 + i)/(1 − 0.5·i) over the static sinkage (1 at rest, 4 at i = 1).
 
-Multi-pass: a rear wheel runs in its front wheel's rut of depth z_rut (below the original
-surface), on soil compacted to that depth (Bekker's approximation, no rebound): it sinks only
-where its load needs more than z_rut, and its compaction resistance is the work of compacting
-from z_rut to its own depth, R_c = b·k·(z^(n+1) − z_rut^(n+1))/(n+1). The ruts are carried
-along x on each track (:func:`rut_write`, :func:`rut_read`). The sinkage reported is z − z_rut,
-the depth below the surface the wheel meets.
+Multi-pass: a rear wheel runs in its front wheel's rut of depth z_rut, on soil compacted to that
+depth (Bekker's approximation, no rebound): it sinks only where its load needs more, with
+R_c = b·k·(z^(n+1) − z_rut^(n+1))/(n+1). The ruts are carried along x on each track
+(:func:`rut_write`, :func:`rut_read`); the sinkage reported is z − z_rut.
 
-The ground's changes along x (:func:`ramp`). The equilibrium above is a wheel's on uniform soil.
-Where the ground under a wheel changes (onto a soil from hard ground, into a rut, onto another
-soil, off the soil), the equilibrium steps, but a rolling wheel meets the new ground with the
-front of its contact and is on it wholly only after travelling its contact length l: it descends
-(or climbs) from the old depth to the new one over about l, as it does rolling onto a ramp of
-slope σ = z/l. So the total depth z of the ground under the wheel deepens per step by at most
-its travel times σ, Δz ≤ max(|v_x|, |ω·r_w|)·dt·σ (the tread's travel over the ground: a
-spinning wheel digs in), σ the larger of the new ground's z_eq/l_eq and the last soil step's; where that holds
-z, the tire's force at the depth held is the load (the part of the contact still on the
-shallower ground carries the rest: the load is never below the equilibrium's). The front
-wheel's rut is written at that depth, so the rear wheel meets a rut with an entry slope (and
-its own ramp bounds its descent into a rut that begins abruptly). Off the soil, the depth the
-wheel left it at decays along the same slope on hard ground (Eq. 15 on a surface lowered by
-it: the exit slope). A steady state is unchanged (its equilibrium moves by far less than a
-step's bound), as is a wheel's rising out of the soil on uniform soil (fresh soil ahead of it
-holds it at its equilibrium). Left out: a step to a harder soil or a shallower rut floor stays
-a step (the wheel rises to its new equilibrium at once); the load the old ground carries during
-a transition is not resolved (the tire's force at the depth held stands for it); a wheel at
-rest (v_x = ω = 0) on the soil does not sink further under a growing load (the soil under it
-carries what it carried).
+The ground's changes along x (:func:`ramp`). Where the ground under a wheel changes (onto soil
+from hard ground, into a rut, onto another soil, off the soil) the equilibrium steps, but a
+rolling wheel is wholly on the new ground only after travelling its contact length l, as on a
+ramp of slope σ = z/l. So the total depth z deepens per step by at most
+Δz ≤ max(|v_x|, |ω·r_w|)·dt·σ (the tread's travel: a spinning wheel digs in), σ the larger of
+the new ground's z_eq/l_eq and the last soil step's; where that holds z, the tire's force at the
+depth held is the load (never below the equilibrium's: the part of the contact still on the
+shallower ground carries the rest). The front wheel's rut is written at that depth, so the rear
+wheel meets a rut with an entry slope. Off the soil, the depth decays along the same slope on
+hard ground (Eq. 15 on a surface lowered by it). A steady state is unchanged. Left out: a step
+to a harder soil or a shallower rut floor stays a step; the load the old ground carries during a
+transition is not resolved; a wheel at rest (v_x = ω = 0) does not sink further under a growing
+load.
 
 Shear (Janosi–Hanamoto) over the contact length l (the arc of a rigid wheel, r·acos(1 − z/r),
 or the elastic tire's flat contact W/(b·p_t), whichever is longer): with the shear
@@ -165,9 +156,8 @@ def contact_length(z, r, w, b, p_t):
 
 # ------------------------------------------------------------------ the normal direction
 def contact(d0, rate, k_t, c_t, z_rut, f_s, n, k, b, d, p_t):
-    """(W, z): the tire's load and the total depth below the original surface of the tire
-    (penetration d0 into the original surface, rate ḋ0, stiffness k_t, damping c_t) on soil
-    with a rut of depth z_rut, slip-sinkage factor f_s: the root in z of
+    """(W, z): the tire's load and total depth below the original surface (penetration d0, rate
+    ḋ0, stiffness k_t, damping c_t; rut z_rut, slip-sinkage factor f_s): the root in z of
     K_t·(d0 − z) + C_t·ḋ0 = W_soil(z/f_s) on [z_rut, max(z_rut, f_s·z_e)]."""
     lo = z_rut
     if d0 <= lo:
@@ -212,12 +202,9 @@ def descent_slope(w, z, r, b, p_t):
 
 
 def ramp(w, z, d0, rate, k_t, c_t, zeta, dz):
-    """(W, z): the equilibrium (W, z) of :func:`contact` with the depth of the ground under the
-    wheel deepened by at most ``dz`` from the last step's ``zeta`` (the wheel's travel times the
-    slope σ = z/l of :func:`descent_slope`). Where that holds it, the tire's force at the depth
-    held, K_t·(d0 − z) + C_t·ḋ0, is the load: more than the equilibrium's (the part of the
-    contact still on the shallower ground carries the rest), and 0 only where the tire is above
-    that ground and off the soil."""
+    """(W, z): :func:`contact`'s equilibrium with the depth deepened by at most ``dz`` (travel
+    times :func:`descent_slope`) from the last step's ``zeta``; where that holds it, the load is
+    K_t·(d0 − z) + C_t·ḋ0 at the depth held (0 only above that ground and off the soil)."""
     if z <= zeta + dz:
         return w, z
     z = zeta + dz
@@ -245,9 +232,8 @@ def rut_cell(rut, track, cell, y, half_width):
 
 
 def rut_read(rut, track, x, y, dx, half_width):
-    """The rut depth the front wheel of ``track`` left at (x, y): linear between the depths of
-    the cells' centres (a rut's floor has no steps of a cell; its entry and exit are slopes
-    of at least a cell), 0 where it left none."""
+    """The rut depth the front wheel of ``track`` left at (x, y), linear between the cells'
+    centres (no steps of a cell), 0 where it left none."""
     u = x / dx - 0.5
     cell = math.floor(u)
     f = u - cell
@@ -259,25 +245,23 @@ def rut_read(rut, track, x, y, dx, half_width):
 # ------------------------------------------------------------------ one wheel's step
 def soil_wheel(s, tan_a, omega, r_w, v_x, v_y, d0, rate, z_rut, soil, b, r, p_t, k_t, c_t,
                sigma, v_eps, zeta, j_spin, m_corner, dt):
-    """One wheel's step of the Bekker–Wong law: (s', tan_a', F_x, F_y, R_x
-    (signed, along +e_x), R_z, z (total depth), R_c, μ_px (F_max/R_z) and k (l/(2K)).
-    ``soil``: (n, k_c, k_φ, c, φ (rad), K); b, r the tire's width and radius; p_t its
-    inflation plus carcass pressure; k_t, c_t its radial stiffness and damping."""
+    """One wheel's step: (s', tan_a', F_x, F_y, R_x (signed, along +e_x), R_z, z (total depth),
+    R_c, μ_px (F_max/R_z), k (l/(2K))). ``soil``: (n, k_c, k_φ, c, φ (rad), K); b, r the tire's
+    width and radius, p_t its inflation plus carcass pressure, k_t, c_t its radial spring-damper."""
     w, z = soil_contact(s, d0, rate, z_rut, soil, b, r, p_t, k_t, c_t)
     return soil_shear(s, tan_a, omega, r_w, v_x, v_y, w, z, z_rut, soil, b, r, p_t,
                       sigma, v_eps, zeta, j_spin, m_corner, dt)
 
 
 def soil_contact(s, d0, rate, z_rut, soil, b, r, p_t, k_t, c_t):
-    """(W, z) of :func:`contact` for slip s on ``soil`` (n, k_c, k_φ, c, φ (rad), K)."""
+    """(W, z) of :func:`contact` for slip s on ``soil``."""
     k = soil[1] / b + soil[2]
     return contact(d0, rate, k_t, c_t, z_rut, slip_sinkage_factor(s), soil[0], k, b, 2.0 * r, p_t)
 
 
 def soil_shear(s, tan_a, omega, r_w, v_x, v_y, w, z, z_rut, soil, b, r, p_t,
                sigma, v_eps, zeta, j_spin, m_corner, dt):
-    """The rest of :func:`soil_wheel`'s step at the load W and total depth z its normal direction
-    gave (:func:`soil_contact`, perhaps :func:`ramp`): the same ten values."""
+    """The rest of :func:`soil_wheel`'s step at the W, z of :func:`soil_contact` (or :func:`ramp`)."""
     n, k_c, k_phi, c, phi, kj = soil[0], soil[1], soil[2], soil[3], soil[4], soil[5]
     k = k_c / b + k_phi
     r_c = compaction(z_rut, z, n, k, b) if w > 0.0 else 0.0

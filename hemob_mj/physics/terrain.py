@@ -1,9 +1,7 @@
-"""Terrain: a heightfield plus co-registered μ_px, k and f_r maps (docs/reference/model.md, terrain).
-
-The terrain answers queries (height, slope, μ_px, k, f_r at points) and knows
-nothing of tires. Two tracks (left y = +track/2, right y = −track/2) carry
-independently drawn profiles along x; between and beyond them the maps blend
-smoothly to the track values. Everything is drawn from one seed.
+"""Terrain: a heightfield plus co-registered μ_px, k and f_r maps (docs/reference/model.md, terrain),
+and the scenario file that describes it. It answers queries (height, slope, μ_px, k, f_r at
+points) and knows nothing of tires. Two tracks (left y = +track/2, right y = −track/2) carry
+independently drawn profiles along x, blended smoothly across y. Everything is drawn from one seed.
 """
 from __future__ import annotations
 
@@ -168,8 +166,8 @@ class DemTable(BaseModel):
     _read: tuple | None = PrivateAttr(default=None)
 
     def read(self):
-        """The DEM, read once per table (the course is built, placed and summarized from the
-        same reading: a run does not go back to the file, which may be gone by its end)."""
+        """The DEM, read once per table (a run does not go back to the file, which may be gone by
+        its end)."""
         from hemob_mj.inputs.dem import read_dem
         key = (str(self.dem), self.dem_key, self.cell, self.rows)
         if self._read is None or self._read[0] != key:
@@ -183,9 +181,8 @@ class DemTable(BaseModel):
         return self._origin_from
 
     def place(self, route, length: float):
-        """``origin`` resolved on the DEM (``origin_lonlat`` taken to the frame, or the
-        default where neither is given); ``origin_lonlat`` then None, so that the table
-        dumped reads back to the same place. ValueError naming the key."""
+        """``origin`` resolved on the DEM (from ``origin_lonlat``, or the default); ``origin_lonlat``
+        then None, so that the table dumped reads back to the same place. ValueError naming the key."""
         from hemob_mj.inputs.dem import default_origin
         if self.origin is not None and self.origin_lonlat is not None:
             raise ValueError("terrain.origin_lonlat: give either origin (m) or origin_lonlat (degrees), not both")
@@ -233,7 +230,6 @@ class Scenario(BaseModel):
     soil: SoilTable = Field(default_factory=SoilTable)
     route: RouteSpec | None = None       # [route]: drive a path instead of the line y = 0
     # m, [length, width]: the heightfield is a window of this size moved with the vehicle
-    # (the default where the whole grid would exceed MAX_CELLS)
     window: list[float] | None = Field(default=None, min_length=2, max_length=2)
 
     @model_validator(mode="after")
@@ -285,10 +281,8 @@ class Scenario(BaseModel):
 
     @property
     def windowed(self) -> bool:
-        """Whether the terrain is held as a moving window: ``window`` given, a route whose
-        grid would exceed MAX_CELLS, or a straight course whose grid would exceed
-        COURSE_CELLS (a course of any length then holds a window's maps, as a long route
-        does, not maps that grow with its length)."""
+        """Whether the terrain is held as a moving window: ``window`` given, a route whose grid
+        would exceed MAX_CELLS, or a straight course whose grid would exceed COURSE_CELLS."""
         if self.window is not None:
             return True
         if self.route is not None:
@@ -296,8 +290,8 @@ class Scenario(BaseModel):
         return (self.length / self.resolution + 1) * (self.width / self.resolution + 1) > COURSE_CELLS
 
     def _patches_fit(self):
-        """Each patch's own checks; the default width grows to hold every patch (at most 200 m);
-        a patch with no part on the course is refused."""
+        """Each patch's checks; the default width grows to hold every patch (at most 200 m); a
+        patch with no part on the course is refused."""
         for i, pt in enumerate(self.patch):
             pt.check(i)
         if self.patch and "width" not in self.model_fields_set:
@@ -419,10 +413,8 @@ def dem_summary(terrain) -> dict:
 
 # ---------------------------------------------------------------- terrain
 class Terrain(WindowMixin):
-    """Grid maps over x ∈ [0, length], y ∈ [−width/2, width/2].
-
-    Arrays are (ny, nx): row j is y_j, column i is x_i (the MuJoCo hfield layout).
-    """
+    """Grid maps over x ∈ [0, length], y ∈ [−width/2, width/2] (a route's box where it has one);
+    arrays are (ny, nx): row j is y_j, column i is x_i (the MuJoCo hfield layout)."""
     _presets, _bad_input = PRESETS, ScenarioError      # for the window's and classes' code (terrain_window)
 
     def __init__(self, scenario: Scenario, track: float = 1.8):
@@ -471,7 +463,7 @@ class Terrain(WindowMixin):
                                                                   self.height)
         # (ny, nx): the soil map's index at each node (patch_soils_of), −1 none; None without one
         self.soil_patch = self._soil_map(self.x, self.y, self._class_soils())
-        # One stacked array for a single gather per query: h, μ, k, f_r (and the patches' soils).
+        # h, μ, k, f_r (and the soil map) stacked: one gather per query
         maps = [self.height, self.mu, self.k, self.fr] + ([] if self.soil_patch is None else [self.soil_patch])
         self._maps = np.stack(maps).reshape(len(maps), -1)
 
@@ -479,7 +471,7 @@ class Terrain(WindowMixin):
         """The preset course (docs/reference/model.md, terrain): two tracks' profiles along the nodes ``x``."""
         sc, pr = self.scenario, self.preset
         nx, dx = len(x), x[1] - x[0]
-        # Independent streams per track and quantity, so changing one never shifts another.
+        # a stream per track and quantity: changing one never shifts another
         ss = np.random.SeedSequence(sc.seed).spawn(6)
         streams = [np.random.default_rng(s) for s in ss]
 
@@ -529,11 +521,9 @@ class Terrain(WindowMixin):
         return h + grade_heights(spans, sc.grade, x)[None, :] if spans else h
 
     def _field_2d(self):
-        """``field = "2d"`` over a grid held whole: isotropic random fields over x–y
-        (docs/terrain.md) with the preset's statistics, drawn by circulant embedding over the grid
-        (:func:`random_field_2d`): μ_px a field of exponential correlation (the tracks' OU
-        profile, in 2D), the heights one of the smooth profile's correlation, drops a Poisson
-        process of discs (:meth:`_maps_2d`). Returns (μ_px, k, f_r, h), each (ny, nx)."""
+        """``field = "2d"`` over a grid held whole (docs/terrain.md): the preset's statistics as
+        isotropic fields (:func:`random_field_2d`), μ_px of the OU profile's correlation, h of the
+        smooth profile's, drops a Poisson process of discs. (μ_px, k, f_r, h), each (ny, nx)."""
         sc, pr = self.scenario, self.preset
         r_mu, r_drop, r_h = (np.random.default_rng(s) for s in np.random.SeedSequence(sc.seed).spawn(9)[6:])
         shape = (self.ny, self.nx)
@@ -550,10 +540,9 @@ class Terrain(WindowMixin):
         return self._maps_2d(mu_s, drops, h, self.x, self.y)
 
     def _maps_2d(self, mu_s, drops, h, x, y):
-        """(μ_px, k, f_r, h) over the nodes x × y of a 2D field's smooth μ_px ``mu_s``, its
-        drops (1 inside one) and heights ``h``: μ_px clipped, f_r varying with the same field
-        as on the tracks; segments set their values over their x range (left: y ≥ 0, right:
-        y < 0)."""
+        """(μ_px, k, f_r, h) over the nodes x × y from a 2D field's smooth μ_px ``mu_s``, drops (1
+        inside) and heights ``h``, as on the tracks; segments set their values over their x range
+        (left: y ≥ 0, right: y < 0)."""
         sc, pr = self.scenario, self.preset
         mu = np.clip(mu_s + pr.drop_depth * drops, *MU_CLIP)
         fr = pr.f_r * (1.0 - F_R_MU_SENSITIVITY * (np.clip(mu_s, *MU_CLIP) - pr.mu_mean)
@@ -568,9 +557,8 @@ class Terrain(WindowMixin):
         return mu, k, fr, h
 
     def _patched(self, x, y, mu, k, fr, height):
-        """The ``[[patch]]`` tables in order over the nodes x × y: each sets μ_px, k, f_r at
-        the nodes inside its shape and adds dz to their heights (a ditch, a step, a mud
-        hole). Returns new (μ_px, k, f_r, h)."""
+        """The ``[[patch]]`` tables in order over the nodes x × y: each sets μ_px, k, f_r inside
+        its shape and adds dz to the heights. Returns new (μ_px, k, f_r, h)."""
         X, Y = np.meshgrid(x, y)
         mu, k, fr, height = (a.copy() for a in (mu, k, fr, height))
         for pt in self.scenario.patch:
@@ -602,10 +590,9 @@ class Terrain(WindowMixin):
         return {} if t is None or t.classes is None else _soil_call("class_soils_index", self.scenario, PRESETS)
 
     def _soil_map(self, x, y, class_soils: dict[int, int]):
-        """The soil map over the nodes x × y, (ny, nx): each node's index on it (the j-th soil of
-        :func:`patch_soils_of`), the classes' (``class_soils``, :meth:`_class_soils`) and over
-        them the patches' (:meth:`_patch_soils`), −1 where none; None where neither a class nor
-        a patch sets a soil. A grid held whole and a moving window compute it the same way."""
+        """The soil map over the nodes x × y, (ny, nx): each node's index (the j-th soil of
+        :func:`patch_soils_of`), the classes' (``class_soils``) and over them the patches'
+        (:meth:`_patch_soils`), −1 where none; None where neither a class nor a patch sets a soil."""
         out = None
         if class_soils:
             from hemob_mj.inputs.classes import soil_classes_map
@@ -615,8 +602,7 @@ class Terrain(WindowMixin):
 
     def _patch_soils(self, x, y, out=None):
         """The soil patches over the nodes x × y on the soil map ``out`` (the classes', or None):
-        the j-th patch setting a soil writes j where it covers (the last one wins), −1 elsewhere;
-        None when neither a patch nor a class sets a soil."""
+        the j-th patch setting a soil writes j where it covers (the last wins), −1 elsewhere."""
         X, Y = np.meshgrid(x, y)
         j = 0
         for pt in self.scenario.patch:
@@ -633,10 +619,8 @@ class Terrain(WindowMixin):
         return self.scenario.length
 
     def sample(self, px: np.ndarray, py: np.ndarray):
-        """Bilinear values at points: returns (h, dh/dx, dh/dy, μ_px, k, f_r), each like px.
-
-        Points outside the grid take the edge values.
-        """
+        """Bilinear (h, dh/dx, dh/dy, μ_px, k, f_r) at points, each like px; beyond the grid, the
+        edge values."""
         px, py = np.broadcast_arrays(np.asarray(px, float), np.asarray(py, float))
         return tuple(self.sample_stacked(px.ravel(), py.ravel()).reshape((6,) + px.shape))
 
@@ -652,9 +636,8 @@ class Terrain(WindowMixin):
         return self.sample_stacked(px, py)[3:6]
 
     def sample_grid(self, xs: np.ndarray, ys: np.ndarray, maps=(0, 1)) -> np.ndarray:
-        """Bilinear values at the nodes of the grid ``xs`` × ``ys`` (1-D): for each of
-        ``maps`` (0 h, 1 μ_px, 2 k, 3 f_r), a (len(ys), len(xs)) array, the bits
-        :meth:`sample` gives at ``np.meshgrid(xs, ys)`` (the Foxglove scene's mesh)."""
+        """For each of ``maps`` (0 h, 1 μ_px, 2 k, 3 f_r) a (len(ys), len(xs)) array over the grid
+        xs × ys, the bits :meth:`sample` gives at ``np.meshgrid(xs, ys)`` (the Foxglove mesh)."""
         xs = np.ascontiguousarray(xs, dtype=float).ravel()
         ys = np.ascontiguousarray(ys, dtype=float).ravel()
         return sample_grid_points(self._maps, xs, ys, np.asarray(maps, dtype=np.int64), float(self.x[0]),
@@ -672,10 +655,10 @@ class Terrain(WindowMixin):
         return ((h - lo) / rng).astype(np.float32), lo, rng
 
 
-# ------------------------------------------------------------------ the queries (src/terrain.c: hm_sample_point)
+# ------------------------------------------------------------ the queries (src/terrain.c: hm_sample_point)
 def _cell(px, py, x0, dx, nx, y0, dy, ny):
-    """The grid cell of a point (its first node's index, clamped to the grid: the edge
-    values beyond it) and the point's fractions (tx, ty) across it."""
+    """The grid cell of a point (its first node's index, clamped to the grid) and the point's
+    fractions (tx, ty) across it."""
     fx = min(max((px - x0) / dx, 0.0), nx - 1.000001)
     fy = min(max((py - y0) / dy, 0.0), ny - 1.000001)
     i = int(fx)

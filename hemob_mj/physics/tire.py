@@ -6,27 +6,25 @@ Longitudinal: the slip s (the paper's s_δ, driving-positive) is a relaxed state
 
     σ·ds/dt + V_ε·s = V_t − V_x,    V_t = ω·r_w^0,   V_ε = sqrt(max(|V_t|, |V_x|)² + v_ε²),
 
-whose steady state is s = (V_t − V_x)/max(|V_t|, |V_x|) to a relative error
-(v_ε/V)²/2 (5e-5 at 1 m/s; the simpler max(...) + v_ε has an error v_ε/V that
-would exceed its own 1e-3 bound at large slip near 1 m/s). It is advanced
-with an implicit Euler step, so it stays stable where the unrelaxed slip would be
-stiff (near standstill). The force is Eq. 15 made odd,
+whose steady state is s = (V_t − V_x)/max(|V_t|, |V_x|) to a relative error (v_ε/V)²/2
+(5e-5 at 1 m/s; max(...) + v_ε would err by v_ε/V, past 1e-3 at large slip near 1 m/s).
+An implicit Euler step keeps it stable near standstill, where the unrelaxed slip is stiff.
+The force is Eq. 15 made odd,
 
     F_x = μ_px·R_z·sign(s)·(1 − exp(−k·|s|)),
 
-plus a carcass damping term D·ds/dt that vanishes in steady state. Without it the
-wheel and the relaxed slip form a lightly damped oscillator (ω_n² = r²C/(σJ),
-C = ∂F_x/∂s, damping ratio V/(2σω_n) → 0 at low speed): Pacejka (Tire and Vehicle
-Dynamics, §7.2) adds such low-speed damping for the same reason. D is chosen so
-the wheel–slip mode has damping ratio ζ at standstill: D = 2ζ·sqrt(C·σ·J)/r.
+plus a carcass damping D·ds/dt, zero in steady state: without it the wheel and the relaxed
+slip are a lightly damped oscillator (ω_n² = r²C/(σJ), C = ∂F_x/∂s, damping ratio
+V/(2σω_n) → 0 at low speed; Pacejka, Tire and Vehicle Dynamics, §7.2, adds such damping for
+this reason). D = 2ζ·sqrt(C·σ·J)/r gives the wheel–slip mode damping ratio ζ at standstill.
 |F_x| never exceeds μ_px·R_z.
 
 Lateral: the same relaxed form for tan α (steady state V_y/|V_x|),
 F_y = −μ_py·R_z·sign(α)(1 − exp(−k_α|α|)), μ_py = μ_px, with damping on the corner mass; if
 |F| > μ_px·R_z, F_y alone is scaled.
 
-Rolling resistance R_x = f_r·R_z opposes the wheel's travel (regularized below
-V_ROLL_REG so that it is continuous through standstill).
+Rolling resistance R_x = f_r·R_z opposes the wheel's travel (regularized below V_ROLL_REG,
+continuous through standstill).
 
 The law is written a wheel at a time (:func:`wheel_step`, :func:`normal_force_one`); the
 broadcasting functions (:func:`tire_step`, :func:`normal_force`, :func:`traction`) loop over it.
@@ -162,12 +160,9 @@ def normal_force(deflection, deflection_rate, stiffness, damping):
 
 
 def tire_step(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r, p: TireParams, dt):
-    """Advance the slip states by dt and return the forces on the wheel.
-
-    Inputs (arrays of 4, or any shapes that broadcast): s, tan_a (relaxed slip states),
-    ω (rad/s), r_w^0 (m), V_x, V_y (m/s, wheel centre in the contact frame), R_z (N),
-    μ_px, k, f_r. Returns (s', tan_a', F_x, F_y, R_x): R_x is signed, acting along +e_x.
-    """
+    """Advance the slip states by dt: inputs (arrays of 4, or shapes that broadcast) s, tan_a
+    (relaxed slip states), ω (rad/s), r_w^0 (m), V_x, V_y (m/s, wheel centre in the contact
+    frame), R_z (N), μ_px, k, f_r; returns (s', tan_a', F_x, F_y, R_x), R_x signed along +e_x."""
     xs, shape = _flat(s, tan_a, omega, r_w, v_x, v_y, r_z, mu, k, f_r)
     out = wheel_steps(*xs, float(p.sigma), float(p.v_eps), float(p.k_alpha), float(p.zeta),
                       float(p.spin_inertia), float(p.corner_mass), float(dt))
