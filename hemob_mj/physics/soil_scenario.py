@@ -10,7 +10,7 @@ is Eq. 15. The patches' and the classes' soils are one map on the terrain grid (
 each node: the patches' in order, then the classes' by class value)."""
 from __future__ import annotations
 
-from hemob_mj.inputs.soil_keys import CONE_KEYS, SOIL_KEYS
+from hemob_mj.inputs.soil_keys import SOIL_KEYS
 from hemob_mj.physics.cone_index import SOIL_TYPES, ConeSoil
 from hemob_mj.physics.soil_law import MAX_SOIL_SEGMENTS, MAX_SOILS, Soil
 from hemob_mj.physics.soil_catalog import SOILS
@@ -43,8 +43,8 @@ def soil_from(name: str | None, given: dict, key: str, name_key: str, tire_width
 
 
 def cone_from(given: dict, bekker: list[str], key: str, source: str) -> ConeSoil:
-    """The cone-index soil of the keys ``given`` (:data:`CONE_KEYS`; ``bekker``: the Bekker–Wong
-    keys given beside them, refused): ValueError naming ``key`` + the field."""
+    """The cone-index soil of the keys ``given`` (:data:`hemob_mj.inputs.soil_keys.CONE_KEYS`;
+    ``bekker``: the Bekker–Wong keys given beside them, refused): ValueError naming ``key`` + the field."""
     if bekker:
         raise ValueError(f"{key}{bekker[0]}: a Bekker–Wong key beside the cone-index law's ci/rci "
                          f"(a soil is one law's: Bekker–Wong's soil, n, k_c, k_phi, c, phi, K or ci/rci, soil_type)")
