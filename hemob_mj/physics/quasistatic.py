@@ -20,7 +20,7 @@ lost to slip and brake (the `power` protocol's objective). A wheel whose demand 
 
 :func:`solve` is the batch model with every output. The controllers' per-instant solve and
 choice (:func:`qs_heptu_batch`, :func:`qs_choose`, :func:`choose_among`) are scalar loops, the
-Python form of the plugin's (src/controllers.c, hm_qs_*; tests hold them equal bit for bit).
+Python form of the plugin's (src/controllers.c, hm_qs_*; tests hold them equal).
 """
 from __future__ import annotations
 

@@ -144,8 +144,9 @@ class WindowMixin:
                                soil_patch=soil, scenario=sc, bounds=bounds)
 
     def recentre(self, cx: float, cy: float, lead=(0.0, 0.0)):
-        """Move the window to (cx, cy) (:meth:`window_maps`): its maps replaced in place, so that
-        arrays holding them (the run's, hemob_mj.engine.arrays) see the new ones. Returns the window."""
+        """Move the window to (cx, cy) (:meth:`window_maps`): its maps replaced in place (``height``,
+        ``mu``, ``k``, ``fr`` are views of them; the plugin's copy is hemob_mj.plugin.scene's
+        place_window_maps). Returns the window."""
         w = self.window_maps(cx, cy, lead)
         for q, a in enumerate((w.height, w.mu, w.k, w.fr, w.soil_patch)[:self._maps.shape[0]]):
             self._maps[q] = a.ravel()
