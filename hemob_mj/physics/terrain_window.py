@@ -51,7 +51,7 @@ class WindowMixin:
         """``field = "2d"`` on a window: the 2D fields defined node by node over the plane's
         lattice (hemob_mj.physics.terrain_fields.PointwiseField, drop_discs_pointwise), with
         the preset's statistics, so that any window draws its own block and windows agree
-        where they overlap (not the FFT field a grid held whole draws: another realization)."""
+        where they overlap."""
         from hemob_mj.physics.terrain_fields import PointwiseField
         sc, pr = self.scenario, self.preset
         ss_mu, ss_drop, ss_h = np.random.SeedSequence(sc.seed).spawn(12)[9:]
