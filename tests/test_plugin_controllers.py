@@ -111,17 +111,16 @@ def close(a, b):
 
 
 class Lines:
-    """The lines of a compiled law's Python source (its ``py_func``) that calls run under
-    ``with``: each branch of the law is reached where every line of it has run."""
+    """The lines of a Python law's source that calls run under ``with``: each branch of the
+    law is reached where every line of it has run."""
 
     def __init__(self, fn):
-        # numba's dispatcher keeps it as py_func; where numba is not installed, the law is its source
-        self.fn, self.py = fn, getattr(fn, "py_func", fn)
-        self.code, self.hit = self.py.__code__, set()
+        self.fn = fn
+        self.code, self.hit = fn.__code__, set()
 
     def __call__(self, *args):
         with self:
-            return self.py(*args)
+            return self.fn(*args)
 
     def __enter__(self):
         def trace(frame, event, arg):

@@ -1,6 +1,6 @@
 // Bilinear queries of the terrain maps (float64, 4 planes of ny*nx nodes: h, mu_px, k, f_r;
 // node (i, j) at x0 + i*dx, y0 + j*dy), op for op as hemob_mj/physics/terrain.py
-// (_cell, _height, sample_point, sample_height_point). Beyond the grid, the edge values.
+// (_cell, _height, sample_point). Beyond the grid, the edge values.
 #include <math.h>
 
 #include "hemob.h"
