@@ -25,11 +25,9 @@ from .optimizing import QuasiStaticHEPTU
 
 
 def estimate_step(th, cov, slip, f_x, r_z, lam, s_min, noise2):
-    """One EKF/RLS step per wheel on Eq. 15 (:meth:`AdaptiveHEPTU.estimate`), in place on
-    the estimates ``th`` (8: μ̂, k̂ of each wheel, its θ raveled) and covariances ``cov``
-    (16: its P raveled), e.g. views of a run's state (``S_THETA``, ``S_PCOV``); the engine
-    plugin runs the same law in C at its control instants (``hm_ka_estimate``,
-    hemob_mj/plugin/src/controllers.c)."""
+    """One EKF/RLS step per wheel on Eq. 15, in place on the estimates ``th`` (8: μ̂, k̂ per
+    wheel) and covariances ``cov`` (16: each wheel's 2×2), e.g. views of S (S_THETA, S_PCOV).
+    The plugin's C law is hm_ka_estimate (hemob_mj/plugin/src/controllers.c)."""
     for n in range(4):
         s = slip[n]
         rz = r_z[n]
@@ -59,9 +57,8 @@ def estimate_step(th, cov, slip, f_x, r_z, lam, s_min, noise2):
 
 class AdaptiveHEPTU(QuasiStaticHEPTU):
     uses_terrain = False
-    # the engine plugin runs this class's control instants in C, in its operations
-    # (hm_ctrl_instant, hemob_mj/plugin/src/controllers.c; the name is kept from the numba
-    # kernel that ran it before); a subclass that changes what it does must not declare it
+    # the engine plugin runs this class's control instants in C (hm_ctrl_instant,
+    # plugin/src/controllers.c); a subclass that changes what it does must not declare it
     runs_in_kernel = "adaptive"
 
     def __init__(self, vehicle, protocol: str = "speed", margin: float = 0.3, n_candidates: int = 31, mu0: float = 0.6,
@@ -81,8 +78,7 @@ class AdaptiveHEPTU(QuasiStaticHEPTU):
         self.P = np.tile(np.diag([0.1, 25.0]), (4, 1, 1))
 
     def estimate(self, s, f, r_z):
-        """One EKF/RLS step per wheel on Eq. 15 (:func:`estimate_step`, the law the engine
-        plugin runs in C)."""
+        """One EKF/RLS step per wheel on Eq. 15 (:func:`estimate_step`)."""
         self.theta = np.array(self.theta, float)          # fresh arrays each step
         self.P = np.array(self.P, float)
         estimate_step(self.theta.reshape(8), self.P.reshape(16), np.asarray(s, float),

@@ -7,9 +7,8 @@ from .base import Command, Measurement
 
 class FixedRatio:
     uses_terrain = False
-    # the engine plugin's run calls it at its first control instant only and holds its u (the
-    # same at every instant; the name is kept from the numba kernel that ran it before); a
-    # subclass that changes what it does must not declare it
+    # the plugin's run calls it at the first control instant only and holds its u; a subclass
+    # that changes what it does must not declare it
     runs_in_kernel = "fixed"
 
     def __init__(self, u: float = 1.0):

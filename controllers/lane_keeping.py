@@ -9,9 +9,8 @@ axle, ψ is about −asin(L/R) for a vehicle of wheelbase L: the law steers the 
 with no feed-forward. Reversing, the rear axle leads and the steering acts with the
 opposite sign.
 
-The law is written once in Python (:func:`path_steer`), which :meth:`LaneKeeping.update`
-calls; the engine plugin runs the same law in C at its control instants (``hm_path_steer``,
-hemob_mj/plugin/src/driver.c), operation for operation.
+:func:`path_steer` is the Python law; the engine plugin's, operation for operation, is
+``hm_path_steer`` (hemob_mj/plugin/src/driver.c).
 """
 from __future__ import annotations
 
@@ -47,9 +46,8 @@ def path_steer(path, state, x, y, yaw, v_x, yaw_rate, lead_a, max_angle, k_e, k_
 
 class LaneKeeping:
     uses_terrain = False
-    # the engine plugin runs this class at its control instants in C, in its operations
-    # (hm_path_steer; the name is kept from the numba kernel that ran it before); a subclass
-    # that changes what it does must not declare it
+    # the engine plugin runs this class in C (hm_path_steer); a subclass that changes what it
+    # does must not declare it
     runs_in_kernel = "lane_keeping"
 
     def __init__(self, wheelbase: float, max_angle: float, k_e: float = 1.0,

@@ -59,12 +59,11 @@ class QuasiStaticHEPTU:
         self.demand = m.f_demand if self.demand is None else self.demand + a * (m.f_demand - self.demand)
         return self.demand
 
-    # True: the scalar solve of the candidates (hemob_mj.physics.quasistatic.qs_heptu_batch, the
-    # law the engine plugin runs in C, hm_qs_heptu_batch), and the plugin runs the built-in
-    # controllers' instants; False: the numpy model (quasistatic.solve), called in Python
+    # True: the scalar solve (quasistatic.qs_heptu_batch; in C hm_qs_heptu_batch), and the
+    # plugin runs the instants; False: the numpy model (quasistatic.solve), in Python
     compiled = True
-    # The torque split: the scalar path solves it by safeguarded Newton to the last digits
-    # (quasistatic.QS_NEWTON); the numpy model bisects until the bracket is a few ulps wide.
+    # the torque split: safeguarded Newton to the last digits (QS_NEWTON) in the scalar
+    # solve; the numpy model bisects until the bracket is a few ulps wide
     reference_iterations = 2 * ITERATIONS
 
     def predict(self, w: WheelTerrain, f_demand: float) -> dict:
@@ -82,8 +81,8 @@ class QuasiStaticHEPTU:
         return out
 
     def choose(self, w: WheelTerrain, f_demand: float) -> tuple[float, dict]:
-        """(the chosen u, :meth:`predict`'s candidates), by quasistatic.choose_among: the
-        rule the engine plugin's control instants apply (quasistatic.qs_choose, hm_qs_choose)."""
+        """(the chosen u, :meth:`predict`'s candidates) by quasistatic.choose_among (in C
+        hm_qs_choose)."""
         out = self.predict(w, f_demand)
         f = lambda k: np.ascontiguousarray(out[k], dtype=float)
         u = choose_among(self.u, np.ascontiguousarray(out["feasible"], dtype=np.bool_), f("min_wmi"),
@@ -94,9 +93,8 @@ class QuasiStaticHEPTU:
 
 class OptimizingHEPTU(QuasiStaticHEPTU):
     uses_terrain = True
-    # the engine plugin runs this class's control instants in C, in its operations
-    # (hm_ctrl_instant, hemob_mj/plugin/src/controllers.c; the name is kept from the numba
-    # kernel that ran it before); a subclass that changes what it does must not declare it
+    # the engine plugin runs this class's control instants in C (hm_ctrl_instant,
+    # plugin/src/controllers.c); a subclass that changes what it does must not declare it
     runs_in_kernel = "optimized"
 
     def __init__(self, vehicle, protocol: str = "speed", n_candidates: int = 31,

@@ -4,7 +4,8 @@ simple slip-and-yaw law of its own.
 A vectoring controller is any object with ``update(Measurement, steer) -> (T_left, T_right)``
 (the two clutch torques, N·m, each clipped to [0, driveline.vectoring_capacity]) and,
 optionally, ``reset()``; hand it to :class:`hemob_mj.engine.sim.Simulation` as
-``vectoring=``. It runs at every control instant (in Python).
+``vectoring=``. It runs at every control instant, in Python (the plugin runs
+:class:`SlipYawVectoring` itself in C, hm_tv_law).
 """
 from __future__ import annotations
 

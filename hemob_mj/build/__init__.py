@@ -1,8 +1,6 @@
-"""``hemob_mj.build``: the old name of :mod:`hemob_mj.mjcf`, the package that builds the MuJoCo
-scene (MJCF) of a vehicle description, kept so that users' imports work:
-``from hemob_mj.build.model import scene_xml`` and ``import hemob_mj.build.texture`` give the
-modules of ``hemob_mj.mjcf`` themselves (docs/api.md, module names). New code imports
-``hemob_mj.mjcf``."""
+"""``hemob_mj.build``: the old name of :mod:`hemob_mj.mjcf` (the MJCF scene of a vehicle),
+kept for users' imports: ``hemob_mj.build.model`` and ``hemob_mj.build.texture`` are the
+modules of ``hemob_mj.mjcf`` themselves (docs/api.md, module names)."""
 
 
 def __getattr__(name):
