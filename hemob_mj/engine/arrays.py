@@ -1,7 +1,6 @@
-"""A run's named arrays (hemob_mj.engine.kstate: P parameters, IX indices, S state, O outputs)
-built from a Simulation's model and inputs, which the engine plugin's run
-(:class:`hemob_mj.plugin.runs.PluginSimulation`) fills from its outputs and ``plugin_state`` at
-each row, and the attributes brought back from them to Python only when read (:class:`_Synced`)."""
+"""A run's named arrays (hemob_mj.engine.kstate: P parameters, IX indices, S state, O outputs),
+built from a Simulation's model and inputs and filled by the plugin's run
+(hemob_mj.plugin.runs) at each row, and the attributes read back from them on demand."""
 from __future__ import annotations
 
 import math
@@ -15,12 +14,9 @@ from hemob_mj.physics.quasistatic import QS_NEWTON
 from hemob_mj.engine.window import WindowMixin
 
 
-
-
 class _Synced:
-    """An attribute that a run keeps in its arrays: read, it is brought up to date first (only
-    then, so that stepping between control and log instants costs no Python); the tests'
-    numpy reference sets and reads it as a plain attribute."""
+    """An attribute kept in the run's arrays, brought up to date only when read (stepping
+    costs no Python); the tests' numpy reference uses it as a plain attribute."""
 
     def __set_name__(self, owner, name):
         self.key = "_v_" + name
@@ -37,15 +33,14 @@ class _Synced:
 
 
 def _runs_in_c(obj) -> str | None:
-    """What the engine plugin runs in the stead of a controller or steering: the
-    ``runs_in_kernel`` its class declares itself ("lane_keeping", "fixed", "optimized",
-    "adaptive"; not inherited, since a subclass may change what it does), or None."""
+    """The law the plugin runs in place of a controller or steering: ``runs_in_kernel`` as
+    its own class declares it ("lane_keeping", "fixed", "optimized", "adaptive", "slip_yaw";
+    not inherited: a subclass may change what it does), or None."""
     return None if obj is None else type(obj).__dict__.get("runs_in_kernel")
 
 
 class RunArrays(WindowMixin):
-    """A :class:`hemob_mj.engine.sim.Simulation`'s parameters, state and outputs as arrays,
-    and the state brought back from them."""
+    """A Simulation's parameters, state and outputs as arrays, and its state read back."""
 
     def _arrays_init(self):
         from hemob_mj.engine import kstate as K
@@ -69,9 +64,8 @@ class RunArrays(WindowMixin):
         self._kP, self._kIX, self._kS, self._kO = P, IX, S, K.OUTPUTS.zeros()
         K.OUTPUTS.view(self._kO).ras = self._ind["r_a_star0"]          # the driver's first ω_0* reads it
         self._knorows, self._kring = np.zeros((0, 1)), np.zeros((1, 2))
-        self._kmaps = np.ascontiguousarray(self.terrain._maps)
         if not self.route.default:
-            # the chassis point's place on the route at the start (as stage_route finds it)
+            # the chassis point's place on the route at the start
             from hemob_mj.physics.route import project
             x, y = (float(v) for v in d.sensordata[self.s_cpos[:2]])
             _, s.sroute, s.ey, _, _ = project(self.route.table, 0, x, y)
@@ -114,11 +108,10 @@ class RunArrays(WindowMixin):
             p.qs_bw, p.qs_margin, p.qs_tau = c.brake_weight, c.margin, c.tau
             p.qs_iter, p.umax = QS_NEWTON, dl.u_max
             if not controller_fits(self):
-                p.kctrl = 0.0            # built for another vehicle: the Python path
+                p.kctrl = 0.0            # built for another vehicle: Python runs it
             if kctrl == K.KCTRL_ADAPTIVE:
                 p.ka_lam, p.ka_smin, p.ka_noise2 = c.lam, c.s_min, c.noise2
             p.ncand = len(c.u)
-        # the differentials (binding._bind_diffs)
         p.diffs = 1.0 if np.any(self.diff_code != 0) else 0.0
         p.diff_code, p.diff_coef = self.diff_code, self.diff_coef
         lay = self.layout
@@ -146,12 +139,12 @@ class RunArrays(WindowMixin):
 
     @property
     def instants_compiled(self) -> bool:
-        """Whether the control instants can run without Python: the compiled control (not
-        ``compiled=False``), the built-in driver (no V*(t) profile), a steering the plugin runs
-        (LaneKeeping), and no u controller, or one that runs in C (FixedRatio, the optimized or
-        adaptive one on its compiled path, built for this vehicle: :meth:`_builtin_controller`)."""
+        """Whether the plugin runs the control instants without Python: not ``compiled=False``,
+        the built-in driver (no V*(t) profile), the plugin's steering and vectoring law, and no u
+        controller or one the plugin runs (FixedRatio, or the optimized or adaptive one with
+        ``compiled`` set, built for this vehicle)."""
         return (self.compiled and not self.python_control and self.protocol.profile is None
-                and (getattr(self, "vectoring", None) is None         # or its controller in the plugin
+                and (getattr(self, "vectoring", None) is None
                      or self._kP[self._K.P_TV_KERNEL] != 0)
                 and self._builtin_steers()
                 and (self.controller is None or _runs_in_c(self.controller) == "fixed"
@@ -159,15 +152,14 @@ class RunArrays(WindowMixin):
                          and self._kP[self._K.P_KCTRL] != 0)))
 
     def _builtin_steers(self) -> bool:
-        """Whether the plugin runs the steering: a LaneKeeping (its class's own declaration)
-        on the simulation's route, whose table the plugin follows."""
+        """Whether the plugin runs the steering: a declared LaneKeeping on the simulation's route."""
         return (_runs_in_c(self.steering) == "lane_keeping"
                 and getattr(self.steering, "route", None) is not None
                 and (self.steering.route is self.route or (self.steering.route.default and self.route.default)))
 
     def _builtin_controller(self) -> int:
         """kstate.KCTRL_OPTIMIZED or KCTRL_ADAPTIVE where the u controller declares that the
-        plugin runs it (``runs_in_kernel``, its class's own) and is on its compiled path; else 0."""
+        plugin runs it and has ``compiled`` set; else 0."""
         from hemob_mj.engine import kstate as K
         kind = _runs_in_c(self.controller)
         if kind == "optimized" and self.controller.compiled:
@@ -177,13 +169,13 @@ class RunArrays(WindowMixin):
         return 0
 
     def _vectoring_compiled(self) -> bool:
-        """Whether the torque-vectoring rear axle's controller is the law the compiled control
-        instant runs (SlipYawVectoring's own declaration, at the driveline's clutch capacity)."""
+        """Whether the plugin runs the vectoring law: a declared SlipYawVectoring at the
+        driveline's clutch capacity."""
         tv = getattr(self, "vectoring", None)
         return _runs_in_c(tv) == "slip_yaw" and tv.capacity == self.layout.vectoring_capacity
 
     def _kctrl_store(self):
-        """The run's controller state back into the u controller (after the plugin's instants)."""
+        """The controller state of S back into the u controller (after the plugin's instants)."""
         K, S, c = self._K, self._kS, self.controller
         c.demand = float(S[K.S_DEMAND]) if S[K.S_DSET] != 0.0 else None
         c.last = float(S[K.S_ULAST])
@@ -193,9 +185,9 @@ class RunArrays(WindowMixin):
         self.u_cmd = float(S[K.S_UCMD])
 
     def begin_rows(self, goal: float | None, end_x: float, immobile: bool, warn0: int) -> None:
-        """Prepare :meth:`run_rows` for a run loop starting now: rows after this run's
-        steps 1, 1 + log_steps, …; its stops (goal metres from the first row's x, the
-        course end, the immobility rule) and MuJoCo's warning count so far."""
+        """Set up :meth:`run_rows` for a run loop starting now (rows after steps 1, 1 + log_steps,
+        …): its stops (goal metres from the first row's progress, the course end, the
+        immobility rule) and MuJoCo's warning count so far."""
         K, P, S = self._K, self._kP, self._kS
         P[K.P_ROW_BASE] = self.step_count
         P[K.P_GOAL] = math.inf if goal is None else goal
@@ -209,7 +201,7 @@ class RunArrays(WindowMixin):
         self.row_cols = K.row_layout(self.data.sensordata.shape[0], len(self._tf_bodies), self.model.nq)
 
     def _sync_from_arrays(self):
-        """The run's outputs as the tests' reference path keeps them (out, slip, indices, energies)."""
+        """The attributes kept in the arrays (out, slip, indices, energies, ...) from O and S."""
         self._dirty = False
         K, S = self._K, self._kS
         u = self.unpack(self._kO, S)
@@ -230,8 +222,8 @@ class RunArrays(WindowMixin):
             self._u_meas = u["u_meas"]
 
     def unpack(self, O: np.ndarray, S: np.ndarray) -> dict:
-        """``out``, ``slip``, ``tan_a``, indices and measured u of the run's arrays O, S
-        (fresh objects; no attribute of the Simulation is read or written)."""
+        """``out``, ``slip``, ``tan_a``, indices and measured u of arrays O, S (fresh objects;
+        the Simulation's attributes are neither read nor written)."""
         K = self._K
         o = {key: O[at:at + 4].copy() for key, at in (
             ("f_x", K.O_FX), ("f_y", K.O_FY), ("r_x", K.O_RX), ("r_z", K.O_RZ), ("v_x", K.O_VX),
@@ -256,9 +248,8 @@ class RunArrays(WindowMixin):
 
 
 def controller_fits(sim) -> bool:
-    """Whether ``sim``'s optimized or adaptive u controller was built for its vehicle (its
-    control period, gearing and rolling radii): what the compiled control instant (the
-    plugin's) takes of the vehicle in its stead."""
+    """Whether ``sim``'s optimized or adaptive u controller was built for its vehicle (control
+    period, gearing, rolling radii): the plugin runs it with the vehicle's values."""
     c, v, dl = sim.controller, sim.v, sim.v.driveline
     return not (c.dt != v.sim.control_period or c.gear.u_fd != dl.u_fd or c.gear.K != dl.K
                 or c.gear.u_lock != dl.u_lock or np.any(c.r_w != sim.r_w))

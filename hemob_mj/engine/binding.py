@@ -18,9 +18,8 @@ TEX_RESOLUTION = 0.2   # m, texel size of its texture
 
 
 def _vis_steps(T) -> tuple[int, int]:
-    """The visual heightfield's and the texture's decimation: steps that divide both grids,
-    so the spans stay exact; the texture (μ_px, relief shading, grid) is finer than the
-    drawn geometry."""
+    """The decimation of the visual heightfield and of the (finer) texture: steps dividing
+    both grid sizes, so the spans stay exact."""
     def step(res):
         return next(k for k in range(max(1, round(res / T.scenario.resolution)), 0, -1)
                     if (T.nx - 1) % k == 0 and (T.ny - 1) % k == 0)
@@ -28,9 +27,9 @@ def _vis_steps(T) -> tuple[int, int]:
 
 
 def scene_args(T) -> dict:
-    """The MJCF's terrain of ``T`` (hemob_mj.mjcf.model.scene_xml's keywords): the collision
-    heightfield's grid at the terrain's resolution, the visual one's and its texture's
-    decimated, the size and place (the heights' range and lowest point)."""
+    """hemob_mj.mjcf.model.scene_xml's terrain keywords for ``T``: the grids of the collision
+    heightfield, the decimated visual one and its texture, the size and place (the heights'
+    range and lowest point)."""
     elev, z0, zr = T.hfield()
     f, ft = _vis_steps(T)
     vis_nrow, vis_ncol = elev[::f, ::f].shape
@@ -40,23 +39,21 @@ def scene_args(T) -> dict:
 
 
 def scene_model(v: Vehicle, T: Terrain, topology: str, decor: bool = False, layout=None) -> mujoco.MjModel:
-    """The compiled scene of a vehicle on a terrain: the collision heightfield at the terrain's
-    resolution, the visual one decimated, its texture (μ_px, relief, grid). ``decor``: the
-    renderer's twin with the vehicle's full visual dress (same bodies, joints and state)."""
+    """The compiled scene of a vehicle on a terrain. ``decor``: the renderer's model, with the
+    vehicle's full visual dress (the same bodies, joints and state)."""
     m = compile_scene(v, topology, decor=decor, layout=layout, **scene_args(T))
     if T.window is not None:
-        place_window(m, T, texture=True)           # the window's place and heights
+        place_window(m, T, texture=True)
         return m
     place_terrain(m, T, compiled=True)
     return m
 
 
 def place_terrain(m: mujoco.MjModel, T: Terrain, compiled: bool = False) -> None:
-    """A whole terrain ``T`` into a scene compiled for its grid: the heightfields' data and
-    the μ_px map as the visual terrain's texture (texture row 0 is the +y edge) and, unless
-    the scene was ``compiled`` from T's own MJCF, their vertical size and their geoms' place
-    as that MJCF gives them (6 significant digits: hemob_mj.mjcf.model._f), what follows from
-    those left to mj_setConst (hemob_mj.engine.models)."""
+    """A whole terrain ``T`` into a scene compiled for its grid: the heightfields' data, the
+    μ_px texture (row 0 is the +y edge) and, unless the scene was ``compiled`` from T's own
+    MJCF, the heightfields' vertical size and geoms' place as that MJCF writes them (6
+    significant digits, mjcf.model._f); the caller runs mj_setConst (engine.models)."""
     from hemob_mj.mjcf.model import _f
     from hemob_mj.mjcf.texture import terrain_texture
     elev, z0, zr = T.hfield()
@@ -75,12 +72,11 @@ def place_terrain(m: mujoco.MjModel, T: Terrain, compiled: bool = False) -> None
 
 
 def place_window(m: mujoco.MjModel, W, texture: bool = False) -> None:
-    """A terrain window ``W`` (a windowed Terrain, or :meth:`Terrain.window_maps`'s) into a
-    compiled scene in place, with no recompilation: the heightfields' data (normalized
-    over the window's height range), their geoms' position (the window's centre, z at its
-    lowest point) and height scale with the bounding volumes MuJoCo's broad phase keeps of
-    them; with ``texture``, the visual terrain's texture too (a renderer uploads the changed
-    assets: mujoco.mjr_uploadHField, mjr_uploadTexture)."""
+    """A terrain window ``W`` (a windowed Terrain, or Terrain.window_maps's) into a compiled
+    scene, in place: the heightfields' data normalized over the window's height range, their
+    geoms' position (the window's centre, z its lowest point), height scale and the bounding
+    volumes of MuJoCo's broad phase; with ``texture``, the texture too (a renderer then
+    uploads them: mjr_uploadHField, mjr_uploadTexture)."""
     h = W.height
     lo, hi = float(h.min()), float(h.max())
     zr = max(hi - lo, 1e-3)
@@ -106,8 +102,7 @@ def place_window(m: mujoco.MjModel, W, texture: bool = False) -> None:
 
 
 class BindingMixin:
-    """The model binding of a :class:`hemob_mj.engine.sim.Simulation`: its MuJoCo model and data,
-    and the ids and addresses the reference formulas and the run's arrays read them by."""
+    """A Simulation's MuJoCo model and data, and the ids and addresses it reads them by."""
 
     def _build(self):
         v, T = self.v, self.terrain
@@ -171,8 +166,8 @@ class BindingMixin:
         self._bind_diffs()
 
     def _bind_diffs(self):
-        """Each differential's (center, front, rear) gear equality, outputs, relative tendon and
-        lock equality (hemob_mj.mjcf.model.diff_elements), and its friction at rest."""
+        """Each differential's (center, front, rear) gear equality, output dofs, relative
+        tendon and lock equality (mjcf.model.diff_elements), and its friction at rest."""
         from hemob_mj.mjcf.model import DIFF_NAMES, DIFF_OUTPUTS
         from hemob_mj.physics.driveline import DIFF_TYPES, diff_friction
         m = self.model
@@ -209,11 +204,10 @@ class BindingMixin:
                     code, 0.0, lay.torsen_bias, lay.clutch_preload, lay.clutch_ramp))))
 
     def _rolling_start(self, speed: float) -> None:
-        """The state as it stands (mj_forward'ed), set rolling at ``speed`` (m/s): the chassis
-        moving along its own heading (its x axis, so up or down the ground's slope), every
-        wheel rolling without slip (ω = V/r_w^0) and the driveline's shafts at the speeds
-        their gear equalities then give (least squares over the shafts: exact where the
-        equalities fix them), so the constraints start satisfied; mj_forward'ed again."""
+        """The current (forwarded) state set rolling at ``speed`` (m/s): the chassis along its
+        own x axis (with the ground's slope), every wheel without slip (ω = V/r_w^0) and the
+        shafts at the speeds the gear equalities give (least squares, exact where they fix
+        them), so the constraints start satisfied; then mj_forward."""
         m, d = self.model, self.data
         fwd = d.xmat[self.chassis_body].reshape(3, 3)[:, 0]
         d.qvel[:] = 0.0
@@ -235,16 +229,15 @@ class BindingMixin:
         mujoco.mj_forward(m, d)
 
     def ground_contact(self) -> bool:
-        """Whether a rim or the chassis box touches the terrain now (MuJoCo's contacts of the
-        state just taken)."""
+        """Whether a rim or the chassis box touches the terrain in the current contacts."""
         rims, box = self._ground_geoms()
         body = set(rims) | set(box)
         d = self.data
         return any(c.geom1 in body or c.geom2 in body for c in d.contact[:d.ncon])
 
     def _ground_geoms(self):
-        """The rims' geoms and the chassis box's tiles (mjcf.model.belly): what may touch the
-        terrain (the tire's radial model carries the load: these are bump stops)."""
+        """The rims' geoms and the chassis box's tiles (mjcf.model.belly): the bump stops that
+        may touch the terrain (the tire's radial model carries the load)."""
         from hemob_mj.mjcf.model import BELLY_TILES
         geom = lambda n: mujoco.mj_name2id(self.model, mujoco.mjtObj.mjOBJ_GEOM, n)
         return ([geom(f"{c}_rim") for c in CORNERS],
@@ -252,8 +245,7 @@ class BindingMixin:
 
     @property
     def tf_bodies(self) -> np.ndarray:
-        """Body ids of the /tf frames, in their order: the chassis, then the wheels FL, FR,
-        RL, RR (a read-only view)."""
+        """Body ids of the /tf frames: the chassis, then the wheels FL, FR, RL, RR (read-only)."""
         b = self._tf_bodies.view()
         b.flags.writeable = False
         return b
@@ -268,9 +260,8 @@ class BindingMixin:
 
 
 def chassis_state(sd, s_cpos, s_cquat, s_cvel, s_cang):
-    """The chassis from its sensors (``sd`` a sensordata vector, the others the sensors'
-    indices into it): position, (roll, pitch, yaw), V_x and V_y in the heading's frame and
-    the yaw rate; the Simulation and the plugin's environment read it so."""
+    """The chassis from its sensors (``sd`` a sensordata vector, the others indices into it):
+    position, (roll, pitch, yaw), V_x and V_y in the heading's frame, and the yaw rate."""
     q = sd[s_cquat]
     roll, pitch, yaw = quat_to_euler(q)
     vel = sd[s_cvel]

@@ -1,22 +1,14 @@
-"""A run's parameters, state and outputs, named: one field list each; the columns of its log
-rows; its stops at a row.
+"""A run's named arrays, the columns of its log rows, and its stops at a row.
 
-A run (:class:`hemob_mj.plugin.runs.PluginSimulation`) keeps what its rows, stops, summary and
-controllers read in four flat arrays the Simulation owns, filled from the engine plugin's
-outputs and ``plugin_state`` at each row:
-``P`` parameters (float64), ``S`` state carried from step to step (float64), ``O`` outputs
-of the last step (float64) and ``IX`` indices into MuJoCo's arrays (int64). Each is laid
-out by one field list below, (name, length, meaning), from which come
-
-- the offsets the compiled code indexes with, as module constants: ``P_<NAME>``,
-  ``S_<NAME>``, ``O_<NAME>``, ``IX_<NAME>`` (the first element of a field) and
-  ``P_SIZE``, ``S_SIZE``, ``O_SIZE``, ``IX_SIZE``;
-- a numpy structured dtype (:attr:`Layout.dtype`) with the same offsets, so that an array
-  reads by name from Python: ``PARAMS.view(P).dt``, ``STATE.view(S).slip`` (a view: field
-  assignments write into the run's array).
-
-The order of the fields is the layout of the arrays and of the O and S columns of a log
-row (:func:`row_layout`); a field is added at the end of its list.
+A run (hemob_mj.plugin.runs) keeps what its rows, stops, summary and controllers read in four
+flat arrays, filled from the engine plugin's outputs and ``plugin_state`` at each row: ``P``
+parameters, ``S`` state carried from step to step, ``O`` outputs of the last step (float64)
+and ``IX`` indices into MuJoCo's arrays (int64). Each is laid out by one field list below,
+(name, length, meaning), which gives the module constants ``P_<NAME>``, ``S_<NAME>``,
+``O_<NAME>``, ``IX_<NAME>`` (a field's first element) and ``<prefix>SIZE``, and a structured
+dtype with the same offsets: ``PARAMS.view(P).dt``, ``STATE.view(S).slip`` read and write
+the array by name. Field order is the arrays' layout and that of a log row's O and S
+columns (:func:`row_layout`); a field is added at the end of its list.
 """
 from __future__ import annotations
 
@@ -199,7 +191,6 @@ INDEX = Layout("IX_", (
     ("shafts", 3, "shaft dofs"), ("weq", 4, "gear equality of each wheel"), ("steer", 2, "steering actuators"),
     ("pu", 1, "power unit actuator"), ("neq", 1, "equality rows"), ("scpos", 3, "chassis position sensor"),
     ("scang", 3, "chassis angular velocity sensor"),
-    
     ("diff_geq", 3, "each differential's gear equality (−1: none)"),
     ("diff_ten", 3, "its relative tendon ½(q_a − q_b) (−1: none)"),
     ("diff_leq", 3, "its lock equality (−1: none)"), ("diff_dof", 6, "its outputs' dofs a, b (−1: none)"),
@@ -217,7 +208,7 @@ for _layout in LAYOUTS:
 del _layout, _name, _off
 
 
-P_CAND = P_SIZE    # noqa: F821  the candidate ratios u of the built-in optimizing controller from here
+P_CAND = P_SIZE    # noqa: F821  the built-in u controller's candidate ratios follow P
 KCTRL_NONE, KCTRL_OPTIMIZED, KCTRL_ADAPTIVE = 0, 1, 2      # P_KCTRL: which built-in u controller runs
 # S_STOP: why the rows stopped (task's codes)
 STOP_GOAL, STOP_END, STOP_IMMOBILE, STOP_NONFINITE = CODE_GOAL, CODE_END, CODE_IMMOBILE, CODE_NONFINITE
@@ -225,17 +216,17 @@ STOP_ROUTE_END, STOP_OFF_ROUTE = CODE_ROUTE_END, CODE_OFF_ROUTE
 __all__ += ["P_CAND", "KCTRL_NONE", "KCTRL_OPTIMIZED", "KCTRL_ADAPTIVE"]
 
 
-# ------------------------------------------------------------------ layout of a log row (rows buffer)
+# ------------------------------------------------------------------ layout of a log row
 R_T, R_UCMD, R_W0CMD, R_STEER = 0, 1, 2, 3
-R_ROLL, R_PITCH, R_YAW, R_VX = 4, 5, 6, 7      # the chassis angles and V_x, as the tests' row_of
+R_ROLL, R_PITCH, R_YAW, R_VX = 4, 5, 6, 7      # the chassis angles and V_x
 R_SD = 8
 
 
 def row_layout(nsd: int, nb: int, nq: int = 0) -> dict:
-    """Column offsets of a row: time, commands, sensordata, the /tf bodies' xpos, xquat,
-    xmat, the run's O and S, the /tf frames (7 each: translation, rotation x y z w;
-    the first body in the world, the others in the first's frame), then the ``nq`` of qpos
-    after the row's step (what a renderer poses the model with), as :class:`hemob_mj.plugin.runs._RowStage` writes them."""
+    """Column offsets of a row (plugin.runs._RowStage writes them): time, commands, sensordata,
+    the /tf bodies' xpos, xquat, xmat, O and S, the /tf frames (7 each: translation, rotation
+    x y z w; the first body in the world, the others in its frame), then the ``nq`` of qpos
+    after the row's step (what a renderer poses the model with)."""
     xpos = R_SD + nsd
     xquat = xpos + 3 * nb
     xmat = xquat + 4 * nb
@@ -248,10 +239,9 @@ def row_layout(nsd: int, nb: int, nq: int = 0) -> dict:
 
 
 def row_stops(P, S, ring, t, x, w0cmd, x_chassis):
-    """The run loop's stops at a row (runner.run): task.stop_row with the run's parameters
-    (P) and state (S: the first row's progress, the immobility ring's head and length);
-    ``x`` the progress (the chassis x, or on a route its arc length along it), ``x_chassis``
-    the chassis x (the course end)."""
+    """task.stop_row at a row with P and S (the first row's progress, the immobility ring's
+    head and length): ``x`` the progress (chassis x, or arc length on a route),
+    ``x_chassis`` the chassis x (the course end). Sets S_STOP; returns whether to stop."""
     # 0.05: task.DRIVE_OMEGA0; rows of the launch are outside the window (task.launch_end)
     driving = (w0cmd > 0.05 or P[P_POWER_DRIVES] != 0.0) and t >= P[P_LAUNCH]
     S[S_STOP] = stop_row(ring, S[S_RHEAD:S_RHEAD + 2], S[S_XSTART:S_XSTART + 1], t, x, x_chassis, S[S_EY],
@@ -261,9 +251,8 @@ def row_stops(P, S, ring, t, x, w0cmd, x_chassis):
 
 
 def tf_frames(tfb, xpos, xquat, xmat, row, c):
-    """The /tf frames of a row into ``row[c:]`` in foxglove.transforms_lists' operations
-    (runner.block_messages_of_dicts' reference): the first body's pose in the world, each
-    other's translation and rotation in the first's frame (R₀ᵀ·Δp, q₀*·q)."""
+    """The /tf frames of a row into ``row[c:]``, in foxglove.transforms_lists' operations: the
+    first body's pose in the world, each other's in the first's frame (R₀ᵀ·Δp, q₀*·q)."""
     b0 = tfb[0]
     cx, cy, cz = xpos[b0, 0], xpos[b0, 1], xpos[b0, 2]
     w0, a0, b0q, c0 = xquat[b0, 0], xquat[b0, 1], xquat[b0, 2], xquat[b0, 3]
@@ -287,8 +276,8 @@ def tf_frames(tfb, xpos, xquat, xmat, row, c):
 
 
 def stage_stops(P, IX, S, O, sensordata, window, t_row):
-    """The run loop's stops after a row: a non-finite vehicle state, the goal, immobility,
-    the course end (S_STOP says which). Returns whether the rows stop."""
+    """The stops after a row: a non-finite vehicle state, then :func:`row_stops` (S_STOP says
+    which). Returns whether the rows stop."""
     finite = math.isfinite(O[O_ETA]) and math.isfinite(O[O_VMI])
     for q in range(3):
         finite = finite and math.isfinite(sensordata[IX[IX_SCPOS + q]]) and \

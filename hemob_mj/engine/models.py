@@ -1,21 +1,16 @@
-"""What a map's runs share on a worker (issue 21): the vehicle's compiled MuJoCo scene per
-vehicle, driveline and terrain grid, only the terrain replaced in it.
+"""Compiled scenes shared by a map's runs on a worker (issue 21): one per vehicle, driveline
+and terrain grid, only the terrain replaced.
 
-A scene's MJCF (hemob_mj.mjcf.model.scene_xml) depends on the terrain only through its
-grid (rows, columns, extent, the visual decimation and texture sizes) and two numbers, the
-heights' range and lowest point, which set the heightfields' vertical size and their geoms'
-height. :class:`ModelCache` compiles the scene once per (MJCF with those two numbers left
-out, assets) and gives each run a copy (mj_copyModel) with the run's terrain written in as
-the compiler would have it from the full MJCF: the two numbers as the MJCF writes them
-(6 significant digits), the normalized heights and the μ_px texture, then MuJoCo's own
-mj_setConst for what follows from them (the heightfield geoms' size, bounding box and
-sphere, the world body's bounding volumes). The copy equals the model compiled afresh in
-every field but ``stat.center`` and ``stat.extent``, the compiler's bounding box of the
-scene, which MuJoCo's physics never reads (its engine writes them in mj_setConst and reads
-them only to draw; hemob's renderer compiles a scene of its own): tests/test_area_reuse.py.
-A run on the copy is the run on a fresh model, bit for bit.
-
-A terrain held as a moving window compiles afresh (its window is placed after compiling).
+A scene's MJCF (mjcf.model.scene_xml) depends on the terrain only through its grid (rows,
+columns, extent, visual and texture decimation) and two numbers, the heights' range and
+lowest point (the heightfields' vertical size and their geoms' height). :class:`ModelCache`
+compiles the scene once per (MJCF without those two numbers, assets) and gives each run a
+copy (mj_copyModel) with its terrain written in as the compiler would: the two numbers to 6
+significant digits, the normalized heights, the μ_px texture, then mj_setConst for what
+follows (the heightfield geoms' size and bounding volumes, the world body's). The copy
+equals a fresh compile in every field but ``stat.center`` and ``stat.extent``, which
+MuJoCo reads only to draw (hemob's renderer compiles its own scene), so a run on it is the
+same bit for bit (tests/test_area_reuse.py). A moving-window terrain compiles afresh.
 """
 from __future__ import annotations
 
@@ -25,14 +20,12 @@ from collections import OrderedDict
 
 import mujoco
 
-#: the MJCF's vertical size and height of the terrain while compiling a cached scene (any
-#: values: the copies get the run's)
+#: the terrain's vertical size and height in a cached scene's MJCF (any values: copies get the run's)
 _Z_RANGE, _Z_OFFSET = 1.0, 0.0
 
 
 class ModelCache:
-    """Compiled scenes shared between runs (a worker's); ``size``: the scenes kept (least
-    recently used dropped)."""
+    """A worker's compiled scenes; ``size``: how many are kept (least recently used dropped)."""
 
     def __init__(self, size: int = 8):
         self.size = size
@@ -64,7 +57,7 @@ class ModelCache:
         else:
             self.hits += 1
             self._scenes.move_to_end(key)
-        m = copy.copy(base)               # mj_copyModel: the compiled scene, untouched by any run
+        m = copy.copy(base)               # mj_copyModel: the cached scene stays untouched
         place_terrain(m, T)
         mujoco.mj_setConst(m, mujoco.MjData(m))
         return m

@@ -1,6 +1,5 @@
-"""The log rows of a Simulation: a block of log rows as columns
-(:meth:`RowsMixin.rows_columns`), and the History the run loop fills with them. (A row at a
-time, from a snapshot of the state, is the tests' reference: tests/reference_stepper.py.)"""
+"""A Simulation's log rows: a block of rows as columns (:meth:`RowsMixin.rows_columns`), and
+the History the run loop fills with them (tests/reference_stepper.py builds them row by row)."""
 from __future__ import annotations
 
 import math
@@ -20,10 +19,9 @@ def quat_to_euler(q):
 
 
 def front_steer(sd, fl, fr, cq):
-    """rad, the mean front-wheel steer angle (left +) of each row of sensordata ``sd``
-    ((n, nsd)): each front wheel's spin axis (world; columns ``fl``, ``fr``) in the chassis
-    frame of its quaternion (columns ``cq``: w, x, y, z), atan(−a_x/a_y), averaged over the
-    two (numpy, elementwise)."""
+    """rad, the mean front-wheel steer angle (left +) of each row of sensordata ``sd`` (n, nsd):
+    atan(−a_x/a_y) of each front wheel's spin axis (world; columns ``fl``, ``fr``) in the
+    chassis frame (quaternion columns ``cq``: w, x, y, z), averaged over the two."""
     w, x, y, z = (sd[:, c] for c in cq)
     ex0, ex1, ex2 = 1 - 2 * (y * y + z * z), 2 * (x * y + w * z), 2 * (x * z - w * y)   # chassis x axis
     ey0, ey1, ey2 = 2 * (x * y - w * z), 1 - 2 * (x * x + z * z), 2 * (y * z + w * x)   # chassis y axis
@@ -37,10 +35,9 @@ def front_steer(sd, fl, fr, cq):
 
 
 class DiagBlock:
-    """The built-in adaptive controller's diagnostics of a block of log rows, as arrays: each
-    row's dict (AdaptiveHEPTU.diagnostics of the instant before it, and the true μ_px and k
-    under the wheels, as the tests' row_of adds them) made only when it is read (``tolist``, iterating,
-    indexing), so that a block costs no Python per row where only the log needs them."""
+    """The built-in adaptive controller's diagnostics of a block of rows, as arrays; each row's
+    dict (AdaptiveHEPTU.diagnostics of the instant before it, with the true μ_px and k under
+    the wheels) is made only when read, so a block costs no Python per row."""
 
     KEYS = ("mu_hat", "k_hat", "u_choice", "mu_true", "k_true")
 
@@ -67,10 +64,9 @@ def has_diag(diag) -> bool:
 
 
 class History:
-    """Logged rows (every log period) as columns; filled by the run loop. ``rows``: each key's
-    list of values, row by row (as the row dicts have them); ``h[key]``: a float array.
-    Rows come one at a time (:meth:`add`) or as blocks of columns (:meth:`extend`), which are
-    kept as given (arrays) and turned into lists only when ``rows`` is read."""
+    """Logged rows as columns. ``rows``: each key's list of values; ``h[key]``: a float array.
+    Rows come one at a time (:meth:`add`) or as blocks of columns (:meth:`extend`), kept as
+    given and turned into lists only when ``rows`` is read."""
 
     def __init__(self):
         self._cols: dict[str, list] = {}      # key → chunks: lists of values, or arrays
@@ -86,7 +82,7 @@ class History:
                 ch.append([v])
 
     def extend(self, cols: dict):
-        """Rows given as columns (arrays or lists of equal length), as ``add`` of each row."""
+        """Rows given as columns (arrays or lists of equal length)."""
         for k, v in cols.items():
             self._cols.setdefault(k, []).append(v)
 
@@ -115,22 +111,20 @@ class History:
 
 
 class RowsMixin:
-    """The log rows of a :class:`hemob_mj.engine.sim.Simulation` (its row buffer's layout is
-    ``row_cols``, set by ``begin_rows``)."""
+    """A Simulation's log rows (the buffer's layout is ``row_cols``, set by ``begin_rows``)."""
 
     @property
     def estimates_in_state(self) -> bool:
-        """Whether each log row's S holds the adaptive controller's estimates and choice (the
-        compiled one stepping them: the kernel's here), not its diagnostics of each instant."""
+        """Whether each row's S holds the adaptive controller's estimates and choice (the
+        plugin runs it) rather than Python diagnostics of each instant."""
         return self._kP[self._K.P_KCTRL] == self._K.KCTRL_ADAPTIVE and self.instants_compiled
 
     def rows_columns(self, buf: np.ndarray, count: int, marks=None) -> dict:
-        """The log rows of the first ``count`` rows of a :meth:`run_rows` buffer, as columns:
-        for each key an array (or a list, for None and the diagnostics) whose values are those
-        the tests' reference ``row_of`` of each row's snapshot would give, value for value (the arrays sliced,
-        the angles from the kernel in the same scalar operations). ``marks``: the
-        (first row, diagnostics) of a Python controller's instants (default: the last
-        run_rows call's). The arrays are copies: ``buf`` may be refilled."""
+        """The first ``count`` rows of a :meth:`run_rows` buffer as columns: per key an array
+        (a list for None and the diagnostics), value for value what the tests' reference
+        ``row_of`` gives. ``marks``: (first row, diagnostics) of a Python controller's
+        instants (default: the last run_rows call's). The arrays are copies: ``buf`` may be
+        refilled."""
         K, c = self._K, self.row_cols
         b = buf[:count]
         O, S = b[:, c["O"]:c["S"]], b[:, c["S"]:c["S"] + K.S_SIZE]
@@ -172,15 +166,12 @@ class RowsMixin:
         diag = [None] * n
         marks = self._row_diag if marks is None else marks
         if self.estimates_in_state:
-            # the compiled adaptive controller: its estimates and choice as each row copied them
-            # (AdaptiveHEPTU.diagnostics of the instant before the row)
-            # and the true μ_px and k under the wheels, as row_of adds them (dicts when read)
+            # the plugin's adaptive controller: its estimates and choice as each row holds them
             th = S[:, K.S_THETA:K.S_THETA + 8]
             diag = DiagBlock(th[:, 0::2].copy(), th[:, 1::2].copy(), col(S, K.S_ULAST), cols["w_mu_px"],
                              cols["w_k"])
         elif marks:
-            # each row carries the controller's diagnostics of the instant before it, and the
-            # true μ_px and k under the wheels, as row_of adds them
+            # each row: the diagnostics of the instant before it, with the true μ_px and k
             mu, k = cols["w_mu_px"].tolist(), cols["w_k"].tolist()
             bounds = [a for a, _ in marks[1:]] + [n]
             for (a, dg), b_ in zip(marks, bounds):

@@ -27,22 +27,20 @@ from hemob_mj.engine.task import (END_MARGIN, IMMOBILE_DISTANCE, IMMOBILE_WINDOW
 from hemob_mj.physics.terrain import Terrain
 from hemob_mj.inputs.vehicle import Vehicle
 
-WRITER_THREAD = True     # build log rows in a writer thread (compiled path, with a log, 2+ CPUs)
+WRITER_THREAD = True     # build log rows in a writer thread (with a log, on 2+ CPUs)
 BLOCK_ROWS = 50          # rows per buffer (0.5 s at 100 Hz: the log's flush period)
 BUFFERS = 8              # buffers in flight: the writer may lag (the scene) by 4 s of rows
 LIVE_BUFFERS = 2         # … with a live view, whose writer is paced: the stepping runs at most
                          # a block (0.5 s) ahead of the stream, the loss bound of a killed run
 SWITCH_INTERVAL = 2e-5   # s, GIL switch interval while a writer thread runs beside the stepping thread
-ENGINES = ("auto", "plugin", "kernel")   # run(engine=...): see make_simulation (kernel: refused)
+ENGINES = ("auto", "plugin", "kernel")   # run(engine=...); "kernel" is refused (make_simulation)
 KERNEL_GONE = ("the numba kernel was removed: the engine plugin, which reproduced it, "
                "steps every run")
 
 
 def make_simulation(engine: str, vehicle, terrain, driveline, protocol, controller=None, **kw) -> Simulation:
-    """The Simulation that steps a run: MuJoCo's ``mj_step`` alone, on the engine plugin's scene
-    (:class:`hemob_mj.plugin.runs.PluginSimulation`). ``engine``: ``auto`` (the default) or
-    ``plugin``, the same; ``kernel``, the numba kernel that stepped runs before the plugin, is
-    refused (``EngineUnsupported``: it was removed once the plugin matched it)."""
+    """The Simulation of a run (hemob_mj.plugin.runs.PluginSimulation). ``engine``: ``auto`` or
+    ``plugin`` (the same); ``kernel`` raises EngineUnsupported (KERNEL_GONE)."""
     if engine not in ENGINES:
         raise ValueError(f"engine: one of {', '.join(ENGINES)}, not {engine!r}")
     from hemob_mj.plugin.runs import EngineUnsupported, PluginSimulation
@@ -78,7 +76,7 @@ class Interrupted(Exception):
 
 
 def write_block(sim, buf, cols, log, driveline) -> None:
-    """The MCAP messages of a block of rows (:meth:`Simulation.rows_columns` of ``buf``)."""
+    """The MCAP messages of a block of rows (``cols``: rows_columns of ``buf``)."""
     if len(cols["t"]) == 0:
         return
     if has_diag(cols["diag"]):
@@ -92,9 +90,8 @@ def write_block(sim, buf, cols, log, driveline) -> None:
 
 @functools.lru_cache(maxsize=16)
 def _templates(driveline: str):
-    """orjson's layout of the JSON messages of a row (no spaces, keys in order: the bytes
-    orjson makes of :func:`row_messages`' dicts), with %b where a number goes: /vehicle,
-    /wheels, /driveline, and the built-in adaptive controller's /adaptive."""
+    """The bytes orjson makes of :func:`row_messages`' dicts, with %b where a number goes:
+    /vehicle, /wheels, /driveline, and the built-in adaptive controller's /adaptive."""
     vec = lambda n: b"[" + b",".join([b"%b"] * n) + b"]"
     key = lambda k: b'"%s":' % k.encode()
     veh = b"{" + b",".join(key(k) + b"%b" for k in VEHICLE_FIELDS) + b"}"
@@ -112,9 +109,8 @@ _SEP = b"\n"      # between a block's messages in its one text: JSON text holds 
 
 @functools.lru_cache(maxsize=64)
 def _block_template(driveline: str, adaptive: bool, n: int) -> tuple[bytes, tuple]:
-    """The text of a block of ``n`` rows' JSON messages, row by row (/vehicle, /wheels,
-    /driveline, for the built-in adaptive controller /adaptive, and /tf), with %b for each
-    number (and each /tf time stamp), and their topics."""
+    """The text of ``n`` rows' JSON messages (/vehicle, /wheels, /driveline, /adaptive of the
+    built-in adaptive controller, /tf), %b for each number and /tf time stamp; and a row's topics."""
     from hemob_mj.io import foxglove as fg
     veh, whl, drv, adp = _templates(driveline)
     row = _SEP.join(([veh, whl, drv, adp] if adaptive else [veh, whl, drv]) + [fg.tf_template()])
@@ -123,13 +119,11 @@ def _block_template(driveline: str, adaptive: bool, n: int) -> tuple[bytes, tupl
 
 
 def _block_json(cols, driveline, tf) -> tuple[list, tuple, bool]:
-    """A block's JSON messages as orjson's bytes of :func:`row_messages`' dicts and of /tf's
-    (foxglove.frame_transforms' of ``tf``, the rows' 35 frame numbers): the block's numbers,
-    in the order the messages take them (each message's ``t`` repeated), go through one
-    orjson pass (its float layout is the one of Python floats: shortest round trip, NaN as
-    null), each /tf time stamp's text takes the place of a placeholder column, and they fill
-    :func:`_block_template` at once. Returns the messages, the topics of a row and whether
-    /adaptive is among them (the built-in adaptive controller's, a DiagBlock)."""
+    """A block's JSON messages, the bytes orjson makes of :func:`row_messages`' dicts and of
+    /tf's (foxglove.frame_transforms of ``tf``, each row's 35 frame numbers). All numbers go
+    through one orjson pass (Python's float text: shortest round trip, NaN as null), the /tf
+    time stamps' texts replace placeholder columns, and :func:`_block_template` is filled at
+    once. Returns the messages, a row's topics and whether /adaptive (a DiagBlock) is among them."""
     from hemob_mj.io import foxglove as fg
     num = lambda v: np.asarray([math.nan if x is None else x for x in v], float) if isinstance(v, list) else v
     adaptive = isinstance(cols["diag"], DiagBlock)
@@ -156,9 +150,8 @@ def _tf_columns(sim, buf, n):
 
 
 def block_messages(sim, buf, cols, driveline) -> list:
-    """(topic, t, message) of every message of a block, row by row: bytes of JSON
-    (:func:`_block_json`; /adaptive of a Python controller stays a dict), /tf from the
-    frames the run wrote into each row (kstate.tf_frames)."""
+    """(topic, t, message) of every message of a block, row by row: JSON bytes
+    (:func:`_block_json`), except a Python controller's /adaptive, a dict."""
     if len(cols["t"]) == 0:
         return []
     texts, topics, adaptive = _block_json(cols, driveline, _tf_columns(sim, buf, len(cols["t"])))
@@ -177,7 +170,7 @@ def block_messages(sim, buf, cols, driveline) -> list:
 
 
 def _cpus() -> int:
-    """CPUs this process may run on (its affinity, e.g. under taskset or a container's cpuset)."""
+    """CPUs this process may run on (its affinity: taskset, a container's cpuset)."""
     try:
         return len(os.sched_getaffinity(0))
     except (AttributeError, OSError):
@@ -185,10 +178,9 @@ def _cpus() -> int:
 
 
 class _RowSink(threading.Thread):
-    """Builds log rows, Foxglove transforms and MCAP messages from row blocks in a thread of
-    its own, off the simulation's critical path: MuJoCo's mj_step releases the GIL while
-    it steps, so on a second core the writing overlaps the stepping. Rows are handled in
-    order; the first error is kept and raised by :meth:`close`."""
+    """Builds History columns and MCAP messages from row blocks in its own thread: mj_step
+    releases the GIL, so on a second core writing overlaps stepping. Blocks are handled in
+    order; the first error is raised by :meth:`close`."""
 
     def __init__(self, sim, log, driveline, history):
         super().__init__(name="hemob-log", daemon=True)
@@ -199,13 +191,12 @@ class _RowSink(threading.Thread):
         self.start()
 
     def put(self, job):
-        """A callable, run in order with the blocks (the scene message, a reference row)."""
+        """A callable, run in order with the blocks (e.g. the scene message)."""
         self.q.put(job)
 
     def put_block(self, buf, count, marks, free):
-        """A rows buffer of ``count`` rows (and the Python controller's diagnostics marks):
-        its columns go into the history and its messages into the log, then the buffer goes
-        back to ``free`` for the kernel to fill again."""
+        """A buffer of ``count`` rows (and a Python controller's diagnostics marks) into the
+        history and the log; the buffer then goes back to ``free``."""
         self.q.put((buf, count, marks, free))
 
     def _block(self, buf, count, marks):
@@ -241,9 +232,8 @@ class _RowSink(threading.Thread):
 
 @contextlib.contextmanager
 def _frozen_gc():
-    """The cyclic collector's full passes would walk every object alive (MuJoCo's, the
-    caller's): those go to the permanent generation for the block, so that the passes the
-    log's short-lived messages trigger only walk what the run made (refcounting frees them)."""
+    """Every live object moved to the GC's permanent generation for the block, so that the
+    passes the log's short-lived messages trigger walk only what the run makes."""
     gc.freeze()
     try:
         yield
@@ -253,9 +243,8 @@ def _frozen_gc():
 
 @contextlib.contextmanager
 def _switch_interval(seconds: float | None):
-    """Python's GIL switch interval for the block (None: as it is). A writer thread must hand
-    the GIL back as soon as the stepping thread returns from the (GIL-free) kernel: the
-    default 5 ms would stall the stepping."""
+    """Python's GIL switch interval for the block (None: unchanged). The writer thread must
+    hand the GIL back as soon as mj_step returns: the default 5 ms would stall stepping."""
     old = sys.getswitchinterval()
     if seconds is not None:
         sys.setswitchinterval(seconds)
@@ -291,12 +280,9 @@ class _StopOnSignal:
 
 
 class _WarningLog:
-    """MuJoCo's warnings while a run steps, written to the run's own ``MUJOCO_LOG.TXT``
-    (never the working directory's; without an output folder they are only counted, in
-    data.warning, which the run loop checks). As a context manager it is MuJoCo's warning
-    handler for the block, the previous one given back after it: MuJoCo's warnings are
-    detected from data.warning and reported with the time, their text goes to the run's
-    folder instead of stderr and the working directory."""
+    """MuJoCo's warning handler for the block (the previous one restored after): the text goes
+    to the run's own ``MUJOCO_LOG.TXT``, never the working directory's or stderr; without an
+    output folder it is dropped (the run loop detects warnings from data.warning)."""
 
     def __init__(self, out_dir: Path | None):
         self.path = Path(out_dir) / "MUJOCO_LOG.TXT" if out_dir is not None else None
@@ -350,12 +336,11 @@ def _finite(x: float) -> float | None:
 
 def _rows_loop(sim, n_steps, stop, sink, h, log, driveline, bar, stops_args, warn0, on_step=None,
                on_rows=None):
-    """The block loop, the run loop: the plugin steps many log periods per call and writes the
-    rows into preallocated buffers, checking the stops at each (``kstate.row_stops``, the twin
-    of :class:`hemob_mj.engine.task.Stops`). With ``on_step`` the blocks are of one row, and
-    ``on_step(sim)`` is called after each (the state just after a log row's step) and at the
-    end. ``on_rows(sim, buf, count)`` is handed each block's buffer (read only, in the loop's
-    thread, before the buffer is filled again). Returns (the stop's reason or None, its time)."""
+    """The run loop: each ``run_rows`` call steps many log periods into a preallocated buffer,
+    checking the stops at each row (kstate.row_stops, task.stop_row). With ``on_step`` blocks
+    are of one row and ``on_step(sim)`` is called after each and at the end.
+    ``on_rows(sim, buf, count)`` gets each block's buffer (read only, in this thread, before
+    it is refilled). Returns (the stop's reason or None, its time)."""
     import queue
     sim.begin_rows(*stops_args[:3], warn0)
     free = queue.SimpleQueue()
@@ -462,8 +447,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     (the clip renderer draws its frames from them).
     ``live`` (a :class:`hemob_mj.io.live.LiveView`, with ``out_dir``): the log's channels and
     messages are served to the Foxglove app too, paced to its rate.
-    ``engine``: what steps the physics (without ``sim``): :func:`make_simulation`'s ``auto``
-    (the default), ``plugin`` or ``kernel``.
+    ``engine`` (without ``sim``): :func:`make_simulation`'s.
     """
     if engine not in ENGINES:
         raise ValueError(f"engine: one of {', '.join(ENGINES)}, not {engine!r}")
@@ -487,10 +471,8 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     if not sim.route.default:
         x_end = terrain.extent[1]          # the grid's end (or a moving window's range)
     warn0 = int(sim.data.warning.number.sum())
-    # a writer thread only pays where there is an MCAP to write; without one (sweeps, the
-    # study's series) the rows are built inline, with no GIL traffic
-    # and only beside a second CPU: on one, the thread's GIL hand-offs cost more than writing
-    # inline (measured: 19 against 14 µs a step)
+    # a writer thread pays only with an MCAP to write and a second CPU: on one, its GIL
+    # hand-offs cost more than writing inline (measured: 19 against 14 µs a step)
     sink = _RowSink(sim, log, driveline, h) if (sim.compiled and log is not None and WRITER_THREAD
                                                 and _cpus() > 1) else None
     try:
@@ -499,8 +481,8 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         with _frozen_gc(), _WarningLog(out_dir), _StopOnSignal() as stop, \
                 _switch_interval(SWITCH_INTERVAL if sink is not None else None):
             if scene is not None:
-                # ~25 ms of mesh building here, before the kernel steps (it reads the simulation,
-                # which the kernel writes without the GIL); its writing in the writer thread
+                # ~25 ms of mesh building here, before stepping (it reads the simulation, which
+                # mj_step writes without the GIL); its writing in the writer thread
                 write = scene()
                 sink.put(write) if sink is not None else write()
             # the block loop; a simulation may bring its own (the tests' numpy reference does)

@@ -1,12 +1,10 @@
-"""The simulation users build: ``Simulation``, a vehicle on a terrain with its driveline,
-protocol, controllers and steering, which MuJoCo's ``mj_step`` drives through hemob's engine
-plugin (:class:`hemob_mj.plugin.runs.PluginSimulation`), and the names a run's callers import
-with it (``Protocol``, ``SimulationDiverged``, ``History``, ...; their homes are
-:mod:`hemob_mj.engine.simbase` and the modules it names).
+"""``Simulation`` (hemob_mj.plugin.runs.PluginSimulation: a vehicle on a terrain, stepped by
+MuJoCo's ``mj_step`` through hemob's engine plugin) and the names its callers import with it
+(``Protocol``, ``SimulationDiverged``, ``History``, ...; from hemob_mj.engine.simbase).
 
-The module settings a run reads when it is built (set them here): ``ISLANDS`` (False: MuJoCo's
-constraint islands off, the same solve bit for bit on one kinematic tree) and ``OFF_ROUTE``
-(m, the cross-track error beyond which a run on a route stops off it)."""
+Module settings, read when a run is built (set them here): ``ISLANDS`` (False: MuJoCo's
+constraint islands off; the vehicle is one tree, so the solve is the same bit for bit) and
+``OFF_ROUTE`` (m, the cross-track error beyond which a run on a route stops)."""
 from __future__ import annotations
 
 from hemob_mj.engine.simbase import *  # noqa: F401,F403 — the public names, re-exported

@@ -1,7 +1,7 @@
 """The full-body simulation: MuJoCo model + tire forces + driveline control + indices.
 
-One physics step, in a fixed order (Chrono's synchronize-then-advance; the stages of the
-engine plugin, hemob_mj/plugin/src, which MuJoCo's mj_step runs at every physics step):
+One physics step, in the engine plugin's order (hemob_mj/plugin/src, run by mj_step; Chrono's
+synchronize-then-advance):
   1. driver and controllers (every control period): ω_0* or P*, steering, u_HE-PTU cmd
   2. power unit (governor) and ring-brake servo, from the step's shaft speeds
   3. mj_step1 (kinematics, velocities, sensors of this state)
@@ -9,13 +9,10 @@ engine plugin, hemob_mj/plugin/src, which MuJoCo's mj_step runs at every physics
   5. mj_step2 (actuation, constraint solve incl. gear constraints, integration)
   6. read back the driveline torques of this state; mobility indices; log row
 
-:class:`SimulationBase` is what a run shares with the tests' numpy reference
-(tests/reference_stepper.py): the vehicle, its scene, start, controllers and measurement; its
-jobs live in their modules, the model binding (hemob_mj.engine.binding), the run's named
-arrays (hemob_mj.engine.arrays) and the log rows (hemob_mj.engine.rows). The public
-``hemob_mj.engine.sim.Simulation`` is :class:`hemob_mj.plugin.runs.PluginSimulation`, the one
-MuJoCo's step drives through the engine plugin; :mod:`hemob_mj.engine.sim` also holds the
-module settings (ISLANDS, OFF_ROUTE) a run reads.
+:class:`SimulationBase` is what the public Simulation (hemob_mj.plugin.runs.PluginSimulation)
+shares with the tests' numpy reference (tests/reference_stepper.py): the vehicle, its scene,
+start, controllers and measurement, with the model binding (engine.binding), the run's
+named arrays (engine.arrays) and the log rows (engine.rows) as mixins.
 """
 from __future__ import annotations
 
@@ -79,13 +76,10 @@ if mujoco.get_mju_user_warning() is None:
 
 class SimulationBase(BindingMixin, RunArrays, RowsMixin):
     """A vehicle on a terrain with its driveline, protocol, controllers and steering: its scene,
-    start, measurement and control instants; what steps it is the subclass's
-    (:class:`hemob_mj.plugin.runs.PluginSimulation`, the tests' numpy reference)."""
+    start, measurement and control instants; a subclass steps it (:meth:`_advance`)."""
 
-    # class: a run's arrays are built (the plugin's run); the tests' numpy reference sets False
-    builds_arrays = True
-    # the loop hemob_mj.engine.runner.run steps it with; None: the block loop (the tests' reference brings its own)
-    run_loop = None
+    builds_arrays = True     # the run's named arrays are built (the tests' numpy reference: False)
+    run_loop = None          # runner.run's loop for it; None: runner._rows_loop
     engine = "plugin"        # what steps it (the summary's ``engine``)
     engine_note = None       # a note on the engine (runner.make_simulation)
     out = _Synced()
@@ -107,24 +101,22 @@ class SimulationBase(BindingMixin, RunArrays, RowsMixin):
     def __init__(self, vehicle: Vehicle, terrain: Terrain, driveline: str | None = None,
                  protocol: Protocol | None = None, controller=None, steering=None,
                  compiled: bool | None = None, vectoring=None, models=None):
-        """``compiled`` (default True): the driver, lane keeping and the u controller run in
-        the engine plugin where they declare it; False (the tests' numpy reference; also
-        HEMOB_REFERENCE=1 in the environment) runs them in Python at the control instants,
-        the optimized and adaptive controllers on their numpy path (``controller.compiled =
-        False``), which the plugin's run refuses. The ``torque`` protocol's T_in(t), a Python
-        callable, is evaluated at each step's time. ``vectoring``: the
-        torque-vectoring rear axle's controller (hemob_mj.controllers.vectoring; default
-        SlipYawVectoring), where the driveline has one. ``models``: a
-        hemob_mj.engine.models.ModelCache whose compiled scenes it shares (a map's runs on a
-        worker), the same simulation bit for bit."""
+        """``compiled`` (default True, unless HEMOB_REFERENCE=1 in the environment): the
+        plugin runs the driver, lane keeping and u controller where they declare it; False
+        runs them in Python at the control instants, the optimized and adaptive controllers
+        on their numpy model (``controller.compiled = False``): the tests' numpy reference,
+        which the plugin's run refuses. The ``torque`` protocol's T_in(t), a Python callable,
+        is evaluated at each step's time. ``vectoring``: the vectoring
+        rear axle's controller (default SlipYawVectoring), where the driveline has one.
+        ``models``: an engine.models.ModelCache whose scenes it shares (same result bit for bit)."""
         if driveline is not None and driveline not in DRIVELINES and controller is None:
             raise ValueError(f"driveline: unknown {driveline!r}")
         self.v = vehicle
         self._models = models
         # a terrain held as a moving window: this simulation's own window
         self.terrain = terrain.own_window() if getattr(terrain, "window", None) is not None else terrain
-        # the differentials (docs/drivelines.md): --driveline's, or the vehicle file's [driveline]
-        # parts; the label names the combination (DrivelineConflict where the two disagree)
+        # the differentials (docs/drivelines.md): --driveline's or the vehicle file's; the
+        # label names the combination (DrivelineConflict where the two disagree)
         self.layout, self.driveline = resolve_layout(driveline, vehicle.driveline, controller is not None)
         self.topology = self.layout.topology
         self.vectoring = None
@@ -151,7 +143,7 @@ class SimulationBase(BindingMixin, RunArrays, RowsMixin):
         self.python_control = not compiled
         self.compiled = self.builds_arrays
         if self.python_control and controller is None and hasattr(self.controller, "compiled"):
-            self.controller.compiled = False      # the controllers' numpy path: numpy solve, EKF
+            self.controller.compiled = False      # the numpy model
         self._build()
         self.reset()
 
@@ -162,15 +154,13 @@ class SimulationBase(BindingMixin, RunArrays, RowsMixin):
 
     @property
     def launch(self) -> float:
-        """s, when the launch ends: immobility is judged on the rows after it
-        (hemob_mj.engine.task.launch_end)."""
+        """s, when the launch ends (task.launch_end): immobility is judged on the rows after it."""
         return launch_end(self.v.power_unit.ramp_time, self.start_speed, self.protocol.speed)
 
     def _holding_torque(self, grade: float) -> float:
-        """N·m, the input torque that keeps a vehicle rolling at its start speed on its start
-        grade (T_in·ω_0 = F·V, F the grade's, the rolling resistance's and the drag's): where
-        the governor's integral starts a rolling start, so that the vehicle is driven from
-        the first step instead of coasting until the governor winds up."""
+        """N·m, the input torque that holds the start speed on the start grade (T_in·ω_0 = F·V,
+        F from grade, rolling resistance and drag): a rolling start's governor integral, so
+        the vehicle is driven from the first step rather than coasting while it winds up."""
         v, d, V = self.v, self.data, self.start_speed
         wxy = v.wheel_xy
         f_r = float(np.mean(self.terrain.sample(self.terrain.scenario.start_x + wxy[:, 0], wxy[:, 1])[5]))
@@ -180,8 +170,8 @@ class SimulationBase(BindingMixin, RunArrays, RowsMixin):
         return force * V / w0 if w0 > 0.0 else 0.0
 
     def _setting(self, name: str):
-        """A module setting (ISLANDS, OFF_ROUTE) as it is now: hemob_mj.engine.sim's, where
-        users and tests set them (this module's defaults before that module is loaded)."""
+        """A module setting (ISLANDS, OFF_ROUTE) as set in hemob_mj.engine.sim (this module's
+        default before that one is loaded)."""
         public = sys.modules.get("hemob_mj.engine.sim")
         return getattr(public, name) if public is not None and hasattr(public, name) else globals()[name]
 
@@ -264,7 +254,7 @@ class SimulationBase(BindingMixin, RunArrays, RowsMixin):
         self.energy_diff = 0.0      # J, the differentials' friction work (clutch, Torsen)
         self.min_wmi = math.inf     # over every physics step after MEAN_FROM
         self.min_vmi = math.inf
-        # Per-step results (state of the step just taken), arrays of 4 in wheel order.
+        # the step just taken, arrays of 4 in wheel order
         z4 = np.zeros(4)
         self.out = {"f_x": z4.copy(), "f_y": z4.copy(), "r_x": z4.copy(), "r_z": z4.copy(),
                         "v_x": z4.copy(), "omega": z4.copy(), "mu": z4.copy(), "k": z4.copy(), "f_r": z4.copy(),
@@ -296,11 +286,10 @@ class SimulationBase(BindingMixin, RunArrays, RowsMixin):
         return d.u_lock * w0 / den if abs(w0) > 0.5 and abs(den) > 1e-9 else self.u_ref
 
     def measurement(self, a_desired: float | None = None) -> Measurement:
-        """What the controllers see. The force demand is Eq. 1's right side: the measured
-        Σ F_x less the inertial force actually spent, m·a (from the chassis speed over the
-        last control period), plus the one the driver asks for, m·a_desired (none given:
-        the acceleration that happened). A wheel spinning on a low-μ patch thus does not
-        lower the demand the driveline must meet."""
+        """What the controllers see. The force demand is Eq. 1's right side: the measured Σ F_x
+        less the inertial force spent, m·a (chassis speed over the last control period), plus
+        the driver's m·a_desired (none: the acceleration that happened), so a wheel spinning
+        on a low-μ patch does not lower the demand."""
         pos, (_roll, _pitch, yaw), v_x, v_y, r = self.chassis_state()
         o = self.out
         nan = math.nan
@@ -337,10 +326,9 @@ class SimulationBase(BindingMixin, RunArrays, RowsMixin):
         self._apply_controller(meas)
 
     def begin_control(self) -> Measurement:
-        """The Measurement of the control instant about to come (the state now), as the
-        controllers will see it on the next step; computed once, so a caller (the Gymnasium
-        environment) observes exactly what the controller is handed, and a run with it
-        stays bit for bit the run without it. Only at a control instant."""
+        """The Measurement the controllers get at the coming control instant (computed once:
+        the Gymnasium environment sees exactly what they get, and the run is unchanged bit for
+        bit). Only at a control instant."""
         if self.step_count % self.control_steps != 0:
             raise RuntimeError("begin_control: not at a control instant")
         if self._pending is None:
@@ -371,14 +359,13 @@ class SimulationBase(BindingMixin, RunArrays, RowsMixin):
         return meas
 
     def _apply_steering(self, meas: Measurement):
-        """The steering's angle of this instant (the Simulation's steer_cmd; held where its
-        command has none)."""
+        """The steering's angle of this instant into steer_cmd (held where it gives none)."""
         cmd = self.steering.update(meas, None)
         if cmd.steer is not None:
             self.steer_cmd = cmd.steer
 
     def _apply_vectoring(self, meas: Measurement):
-        """The torque-vectoring clutches' torques of this instant, into the run's state."""
+        """The vectoring clutches' torques of this instant into tv_cmd and S."""
         try:
             t_l, t_r = (float(x) for x in self.vectoring.update(meas, self.steer_cmd))
         except Exception as e:
@@ -396,7 +383,7 @@ class SimulationBase(BindingMixin, RunArrays, RowsMixin):
         self._apply_u_controller(meas)
 
     def _apply_u_controller(self, meas: Measurement):
-        """The HE-PTU's u command of this instant from the u controller (the Simulation's u_cmd)."""
+        """The u controller's command of this instant into u_cmd (clipped to [u_lock, u_max])."""
         t = meas.t
         if self.controller is not None:
             tq = self.terrain_query if getattr(self.controller, "uses_terrain", False) else None
@@ -417,8 +404,8 @@ class SimulationBase(BindingMixin, RunArrays, RowsMixin):
         self.run_steps(1)
 
     def run_steps(self, n: int):
-        """``n`` physics steps, the controllers called at their instants in between
-        (:meth:`_advance`, the subclass's, steps between those instants)."""
+        """``n`` physics steps, the controllers called at their instants (the subclass's
+        :meth:`_advance` steps between them)."""
         while n > 0:
             phase = self.step_count % self.control_steps
             if phase == 0:
@@ -429,6 +416,6 @@ class SimulationBase(BindingMixin, RunArrays, RowsMixin):
 
     # ------------------------------------------------------------------ indices
     def indices(self) -> dict:
-        """Mobility indices (docs/reference/model.md) of the step just taken, from simulator state."""
+        """Mobility indices (docs/reference/model.md) of the step just taken."""
         return self._ind
 

@@ -1,15 +1,13 @@
-"""A scenario's soils as parameters (docs/soils.md, docs/cone-index.md): the tire–terrain law of
-its [soil] table and its segments', patches' and classes' soils, laid out as the engine plugin's
-``hemob_params`` (src/hemob.h) and a run's P (kstate.PARAMS) have them."""
+"""A scenario's soils as parameters (docs/soils.md, docs/cone-index.md), in the layout of the
+engine plugin's ``hemob_params`` (src/hemob.h) and of a run's P (kstate.PARAMS)."""
 from __future__ import annotations
 
 
 def soil_params(p, scenario, vehicle, plugin: bool = False) -> None:
-    """The tire–terrain law of the scenario's [soil] table and its segments', patches' and
-    classes' soils (docs/soils.md) into the parameters ``p`` (a view of P by name);
-    the patches' and classes' soils are found in the terrain's maps (:attr:`Terrain.soil_patch`).
-    ``plugin``: ``p`` is the engine plugin's (src/hemob.h), whose rows may be cone-index soils
-    (soil_law, soil_ci; docs/cone-index.md); the run's P (kstate.PARAMS) has no rows of those."""
+    """The tire–terrain law of the scenario's [soil] table and of its segments', patches' and
+    classes' soils into ``p`` (parameters by name); the patches' and classes' soils are
+    looked up through the terrain's maps (Terrain.soil_patch). ``plugin``: ``p`` is the
+    plugin's, which also takes cone-index soils (soil_law, soil_ci); P has no rows for those."""
     from hemob_mj.physics.cone_index import ConeSoil
     from hemob_mj.physics.soil_law import NRUT
     from hemob_mj.physics.terrain import patch_soils_of, soils_of
@@ -42,8 +40,7 @@ def soil_params(p, scenario, vehicle, plugin: bool = False) -> None:
 
 
 def has_cone_index(scenario) -> bool:
-    """Whether the scenario sets a cone-index soil anywhere (docs/cone-index.md), a law of the
-    engine plugin's only."""
+    """Whether the scenario sets a cone-index soil anywhere (docs/cone-index.md)."""
     from hemob_mj.physics.cone_index import ConeSoil
     from hemob_mj.physics.terrain import patch_soils_of, soils_of
     if scenario is None:

@@ -2,14 +2,10 @@
 stops (goal, course end, immobility, divergence), how long a preset course is, and the
 summary's metrics (``summary.json``, docs/reference/summary.md).
 
-The run loop (:mod:`hemob_mj.engine.runner`), the sweep (:mod:`hemob_mj.apps.sweep`), the study
-(:mod:`hemob_mj.apps.study`) and the Gymnasium environment (:mod:`hemob_mj.apps.env`) take their
-rules from here. The compiled run loop (``kstate.row_stops``) evaluates the same stop
-rules on its rows, its immobility by :func:`immobile_row`; it takes the constants below
-through ``Simulation.begin_rows``.
-
-This module imports nothing of hemob's but the version string, so that every other
-module may import it (no import circles).
+The run loop (engine.runner, whose rows call :func:`stop_row` through kstate.row_stops with
+the constants below, set by ``Simulation.begin_rows``), the sweep, the study and the
+Gymnasium environment take their rules from here. It imports nothing of hemob's but the
+version string, so every module may import it.
 """
 from __future__ import annotations
 
@@ -77,7 +73,7 @@ def end_x(course_length_m: float, wheelbase: float) -> float:
 
 STOP_GOAL, STOP_IMMOBILE, STOP_END = "goal", "immobilized", "course end"
 STOP_ROUTE_END, STOP_OFF_ROUTE = "route end", "off route"
-# the stops' codes (stop_row's, the run's S_STOP); 4: a non-finite state (the kernel's own)
+# the stops' codes (stop_row's, the run's S_STOP); 4: a non-finite state (kstate.stage_stops)
 CODE_GOAL, CODE_END, CODE_IMMOBILE, CODE_NONFINITE, CODE_ROUTE_END, CODE_OFF_ROUTE = 1, 2, 3, 4, 5, 6
 STOP_OF_CODE = {CODE_GOAL: STOP_GOAL, CODE_IMMOBILE: STOP_IMMOBILE, CODE_END: STOP_END,
                 CODE_ROUTE_END: STOP_ROUTE_END, CODE_OFF_ROUTE: STOP_OFF_ROUTE}
@@ -89,8 +85,7 @@ class Stops:
     :class:`ImmobilityWatch`), the course end (x past ``end``). On a route (``route_length``,
     m) the advance is the arc length along it, and after immobility come off the route
     (|e_y| > ``off_route`` m) and the route's end (its arc length reached), then the course
-    end. The environment and the tests' reference run loop check them so; the kernel
-    (``kstate.row_stops``) calls the same :func:`stop_row`."""
+    end. The environment and the tests' reference run loop use it."""
 
     def __init__(self, goal: float | None, end: float, immobile: bool, route_length: float | None = None,
                  off_route: float = math.inf, launch: float = 0.0):
@@ -129,13 +124,11 @@ def end_note(t: float, why: str = STOP_END) -> str:
 
 
 def immobile_row(ring, rs, t, x, driving, window, distance):
-    """The immobility rule at one row (t, x, ``driving``: the power unit commands drive and
-    the launch is over), written once: the run loop's kernel (``kstate.row_stops``), the
-    environment (:class:`ImmobilityWatch`) and the summary (:func:`immobilized`) call it.
+    """The immobility rule at one row (t, x, ``driving``: drive commanded and the launch over),
+    the one implementation (:func:`stop_row`, :class:`ImmobilityWatch`, :func:`immobilized`).
     A row is immobilized when every row of the last ``window`` s drove and the vehicle
-    advanced less than ``distance`` over it. ``ring`` (capacity, 2) holds the window's rows
-    (t, x) from ``rs[0]`` (its head), ``rs[1]`` of them; a row without drive empties it. The
-    ring keeps the last row at or before t − window as its head, the window's start."""
+    advanced less than ``distance`` over it. ``ring`` (capacity, 2) holds ``rs[1]`` rows (t, x)
+    from its head ``rs[0]``, the last row at or before t − window; a row without drive empties it."""
     if not driving:
         rs[1] = 0.0
         return False
@@ -154,9 +147,9 @@ def immobile_row(ring, rs, t, x, driving, window, distance):
 
 def stop_row(ring, rs, x_start, t, p, x, e_y, driving, goal, end, immobile, window, distance,
              route_length, off_route):
-    """The stops at a logged row, in their order, written once (:class:`Stops` and the
-    kernel's ``_row_stops`` call it): the goal (``p``, the progress, ``goal`` m past the first
-    row's, ``x_start[0]``, NaN until that row), immobility (with ``immobile``:
+    """The stops at a logged row, in order (:class:`Stops` and kstate.row_stops call it): the
+    goal (the progress ``p`` ``goal`` m past the first row's, ``x_start[0]``, NaN until that
+    row), immobility (with ``immobile``:
     :func:`immobile_row` on ``ring``, ``rs``), then on a route (``route_length`` ≥ 0) off it
     (|``e_y``| > ``off_route``) and its end (``p`` ≥ ``route_length``), then the course end
     (the chassis ``x`` past ``end``). Returns the stop's code (CODE_*), 0 for none."""
@@ -180,12 +173,10 @@ def ring_rows(period: float) -> int:
 
 
 class ImmobilityWatch:
-    """The immobility rule, online (:func:`immobile_row`): a row is immobilized when the
-    power unit has been commanding drive over the whole of the last IMMOBILE_WINDOW (the
-    rows before drive began, any row without drive, and the rows of the launch,
-    t < ``launch`` (:func:`launch_end`), are outside the window) and the vehicle advanced
-    less than IMMOBILE_DISTANCE along +x over it. Fed one (t, x, driving) per row by the
-    tests' reference run loop and per action by the environment."""
+    """The immobility rule online (:func:`immobile_row`): drive commanded over the whole last
+    IMMOBILE_WINDOW (rows without drive, and the launch's, t < ``launch``, break it) with
+    less than IMMOBILE_DISTANCE of advance. Fed (t, x, driving) per row by the tests'
+    reference run loop and per action by the environment."""
 
     def __init__(self, launch: float = 0.0):
         self.ring, self.rs = np.zeros((ring_rows(0.01), 2)), np.zeros(2)
@@ -344,8 +335,8 @@ def summarize(sim, h, terrain_name: str, seed: int, wall: float, stop: str | Non
         "driveline": sim.driveline, "terrain": terrain_name, "seed": int(seed),
         "duration": float(sim.data.time), "distance": distance,
         "mean_v_x": tmean("v_x"), "mean_eta_vmp": tmean("eta_vmp", eta_sel),
-        # minima over every physics step of the window (the kernel's), or over the logged rows
-        # of a run whose rows end before MEAN_FROM: the same window as the means
+        # minima over every physics step of the window, or over the logged rows of a run
+        # whose rows end before MEAN_FROM: the same window as the means
         "min_wmi": float(sim.min_wmi if after and math.isfinite(sim.min_wmi) else np.min(wmi[sel])),
         "min_vmi": float(sim.min_vmi if after and math.isfinite(sim.min_vmi) else np.min(vmi[sel])),
         "window_from": MEAN_FROM if after else 0.0,

@@ -1,8 +1,6 @@
-"""A terrain held as a moving window (hemob_mj.physics.terrain.Terrain.window) under a
-simulation: the stretches of steps cut so that the chassis never leaves its window's margin
-within one, and the window moved between them (its maps in place, the MuJoCo heightfield's
-data and place, the run's grid origin; no recompilation). A mixin of
-:class:`hemob_mj.engine.arrays.RunArrays`."""
+"""A moving-window terrain (physics.terrain.Terrain.window) under a simulation: runs are cut
+into stretches in which the chassis cannot leave the window's margin, and the window moves
+between them, with no recompilation."""
 from __future__ import annotations
 
 import math
@@ -13,13 +11,12 @@ from hemob_mj.physics.terrain import WINDOW_MARGIN
 
 
 class WindowMixin:
-    """The moving window's part of a run's arrays."""
+    """The moving window's part of RunArrays."""
 
     def _follow_window(self) -> bool:
-        """On a windowed terrain, the window moved to the chassis where it has left the box
-        it may roam in (Terrain.recentre): the maps in place, the MuJoCo
-        heightfield's data and place (binding.place_window, no recompilation) and the
-        run's grid origin (P). Returns whether it moved."""
+        """Where the chassis has left the box it may roam in (Terrain.recentre), the window
+        moved to it: the maps, the MuJoCo heightfield (binding.place_window) and P's grid
+        origin. Returns whether it moved."""
         T = self.terrain
         x, y = (float(v) for v in self.data.sensordata[self.s_cpos[:2]])
         if T.inside_window(x, y):
@@ -36,16 +33,16 @@ class WindowMixin:
         return True
 
     def _window_home(self) -> None:
-        """A windowed terrain's window back at the start (a reset); ``window_moves``, the
-        simulation times (s) it has moved at since, emptied."""
+        """The window back at the start (a reset); ``window_moves`` (the simulation times,
+        s, it has moved at) emptied."""
         from hemob_mj.engine.binding import place_window
         self.window_moves = []
         self.terrain.recentre(*self.terrain.home, self.terrain.home_lead)
         place_window(self.model, self.terrain)
 
     def _window_steps(self) -> int:
-        """Steps the chassis cannot leave its window's margin in: its distance to the roaming
-        box's edge, plus half the margin, at its speed and 10 m/s more (at least a step)."""
+        """Steps in which the chassis cannot leave the window's margin: its distance to the
+        roaming box's edge plus half the margin, at its speed + 10 m/s (at least one)."""
         T, sd = self.terrain, self.data.sensordata
         x, y = (float(v) for v in sd[self.s_cpos[:2]])
         b = T.bounds
