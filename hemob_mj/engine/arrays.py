@@ -5,11 +5,10 @@ from __future__ import annotations
 
 import math
 
-import mujoco
 import numpy as np
 
 from hemob_mj.engine.soil_params import soil_params
-from hemob_mj.engine.task import IMMOBILE_DISTANCE, IMMOBILE_WINDOW, MEAN_FROM, ring_rows
+from hemob_mj.engine.task import IMMOBILE_DISTANCE, IMMOBILE_WINDOW, ring_rows
 from hemob_mj.physics.quasistatic import QS_NEWTON
 from hemob_mj.engine.window import WindowMixin
 
@@ -44,7 +43,7 @@ class RunArrays(WindowMixin):
 
     def _arrays_init(self):
         from hemob_mj.engine import kstate as K
-        m, d = self.model, self.data
+        d = self.data
         kctrl = self._builtin_controller() if (self.protocol.profile is None and self._builtin_steers()) else 0
         cand = self.controller.u if kctrl else np.zeros(0)
         self._kctrl_of = self.controller if kctrl else None
@@ -73,24 +72,17 @@ class RunArrays(WindowMixin):
 
     def _arrays_params(self, K, p, kctrl: int) -> None:
         """The run's parameters (kstate.PARAMS) into the record ``p``."""
-        m, v = self.model, self.v
+        v = self.v
         dl, pu, tp, T = v.driveline, v.power_unit, self.tire_params, self.terrain
-        p.dt, p.sigma, p.veps, p.kalpha, p.zeta = self.dt, tp.sigma, tp.v_eps, tp.k_alpha, tp.zeta
+        p.dt, p.sigma, p.veps, p.zeta = self.dt, tp.sigma, tp.v_eps, tp.zeta
         p.jspin, p.mcorner = tp.spin_inertia, tp.corner_mass
         p.tire_r, p.tire_k, p.tire_c = v.wheel.tire_radius, v.wheel.tire_stiffness, v.wheel.tire_damping
-        p.drag, p.rz_static = self._drag, self.r_z_static
-        p.ufd, p.k, p.ulock, p.urate, p.bcap = dl.u_fd, dl.K, dl.u_lock, dl.u_rate_max, dl.brake_capacity
-        p.bmodel = 0.0 if dl.brake_model == "ideal" else 1.0
-        p.eddy_wc, p.eddy_tau, p.servo_kp, p.servo_ki = dl.eddy_omega_c, dl.eddy_tau, dl.ring_servo_kp, dl.ring_servo_ki
-        p.gov_kp, p.gov_ki, p.tmax, p.pmax, p.ramp = (pu.governor_kp, pu.governor_ki, pu.torque_max, pu.power_max,
-                                                      pu.ramp_time)
-        p.proto, p.power = {"speed": 0.0, "power": 1.0, "torque": 2.0}[self.protocol.kind], self.protocol.power
-        p.mean_from = MEAN_FROM
+        p.ufd, p.k, p.ulock = dl.u_fd, dl.K, dl.u_lock
+        p.ramp = pu.ramp_time
+        p.proto = {"speed": 0.0, "power": 1.0, "torque": 2.0}[self.protocol.kind]
         p.tx0, p.tdx, p.tnx, p.ty0, p.tdy, p.tny = T.x[0], T.dx, T.nx, T.y[0], T.dy, T.ny
-        p.heptu = 1.0 if self.topology == "heptu" else 0.0
-        p.nsamp, p.mid = self._nsamp, self._mid
-        p.rw, p.shaft_j, p.wcoef = self.r_w, self.shaft_inertia, self._wheel_coef
-        p.csteps, p.lsteps, p.speed = self.control_steps, self.log_steps, self.protocol.speed
+        p.rw = self.r_w
+        p.speed = self.protocol.speed
         p.v0, p.launch = self.start_speed, self.launch
         if _runs_in_c(self.steering) == "lane_keeping":
             lk = self.steering
@@ -112,30 +104,12 @@ class RunArrays(WindowMixin):
             if kctrl == K.KCTRL_ADAPTIVE:
                 p.ka_lam, p.ka_smin, p.ka_noise2 = c.lam, c.s_min, c.noise2
             p.ncand = len(c.u)
-        p.diffs = 1.0 if np.any(self.diff_code != 0) else 0.0
-        p.diff_code, p.diff_coef = self.diff_code, self.diff_coef
-        lay = self.layout
-        p.diff_bias, p.diff_pre, p.diff_ramp = lay.torsen_bias, lay.clutch_preload, lay.clutch_ramp
-        p.tv_od = self.tv_od
-        tv = getattr(self, "vectoring", None)
         if self._vectoring_compiled():
             p.tv_kernel = 1.0
-            p.tv_kslip, p.tv_band, p.tv_kyaw, p.tv_cap, p.tv_wb = (tv.k_slip, tv.band, tv.k_yaw, tv.capacity,
-                                                                   tv.wheelbase)
 
     def _arrays_index(self, K, ix) -> None:
         """The run's indices into MuJoCo's arrays (kstate.INDEX) into the record ``ix``."""
-        m, d = self.model, self.data
-        ix.spos, ix.svel, ix.saxis = self.s_pos.ravel(), self.s_vel.ravel(), self.s_axis.ravel()
-        ix.somega, ix.scvel, ix.scquat, ix.scpos, ix.scang = (self.s_omega, self.s_cvel, self.s_cquat,
-                                                              self.s_cpos, self.s_cang)
-        ix.wbody, ix.cbody, ix.spin = self.wheel_body, self.chassis_body, self.spin_dof
-        ix.dof_in = self.dof_in
-        ix.dof_ring = self.dof_ring if self.dof_ring is not None else 0
-        ix.shafts, ix.weq, ix.steer, ix.pu, ix.neq = self.shaft_dofs, self._wheel_eq, self.a_steer, self.a_pu, self.neq
-        ix.diff_geq, ix.diff_ten, ix.diff_leq = self.diff_geq, self.diff_ten, self.diff_leq
-        ix.diff_dof = self.diff_dof.ravel()
-        ix.tv_prop = self.tv_prop
+        ix.scvel, ix.scpos = self.s_cvel, self.s_cpos
 
     @property
     def instants_compiled(self) -> bool:

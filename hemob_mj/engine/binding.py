@@ -166,41 +166,21 @@ class BindingMixin:
         self._bind_diffs()
 
     def _bind_diffs(self):
-        """Each differential's (center, front, rear) gear equality, output dofs, relative
-        tendon and lock equality (mjcf.model.diff_elements), and its friction at rest."""
+        """Each differential's (center, front, rear) relative tendon (mjcf.model.diff_elements)
+        and the friction at rest of the Torsen and clutch ones."""
         from hemob_mj.mjcf.model import DIFF_NAMES, DIFF_OUTPUTS
         from hemob_mj.physics.driveline import DIFF_TYPES, diff_friction
         m = self.model
-        name = lambda t, n: mujoco.mj_name2id(m, t, n)
-        E, J, T = mujoco.mjtObj.mjOBJ_EQUALITY, mujoco.mjtObj.mjOBJ_JOINT, mujoco.mjtObj.mjOBJ_TENDON
-        gears = (("interaxle_diff" if self.topology == "conventional" else None), "front_diff", "rear_diff")
         self.diff_code = np.array(self.layout.codes(), dtype=float)
-        self.diff_geq, self.diff_ten, self.diff_leq = (np.full(3, -1, dtype=np.int64) for _ in range(3))
-        self.diff_dof = np.full((3, 2), -1, dtype=np.int64)
-        self.diff_coef = np.zeros(3)
         self.diff_friction0 = []
-        self.tv_prop, self.tv_od = -1, 0.0
         lay = self.layout
-        for k, (nm, outs, g) in enumerate(zip(DIFF_NAMES, DIFF_OUTPUTS[self.topology], gears)):
+        for k, (nm, outs) in enumerate(zip(DIFF_NAMES, DIFF_OUTPUTS[self.topology])):
             if outs is None:
                 continue
-            jnt = [name(J, o) for o in outs]
-            self.diff_dof[k] = [m.jnt_dofadr[j] for j in jnt]
-            e = self.diff_geq[k] = name(E, g)
-            ten = m.eq_obj1id[e]
-            for w in range(m.tendon_adr[ten], m.tendon_adr[ten] + m.tendon_num[ten]):
-                if m.wrap_objid[w] == jnt[0]:
-                    self.diff_coef[k] = m.wrap_prm[w]
-            self.diff_ten[k], self.diff_leq[k] = name(T, f"{nm}_rel"), name(E, f"{nm}_lock")
+            ten = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_TENDON, f"{nm}_rel")
             code = int(self.diff_code[k])
-            if DIFF_TYPES[code] == "vectoring":
-                tl, tr = name(T, f"{nm}_tvl"), name(T, f"{nm}_tvr")
-                assert tr == tl + 1, "the vectoring clutches' tendons follow each other"
-                self.diff_ten[k] = tl
-                w = m.tendon_adr[tl]                       # its first joint: the rear prop
-                self.tv_prop, self.tv_od = int(m.jnt_dofadr[m.wrap_objid[w]]), float(m.wrap_prm[w])
-            if self.diff_ten[k] >= 0 and DIFF_TYPES[code] in ("torsen", "clutch"):
-                self.diff_friction0.append((int(self.diff_ten[k]), float(diff_friction(
+            if ten >= 0 and DIFF_TYPES[code] in ("torsen", "clutch"):
+                self.diff_friction0.append((int(ten), float(diff_friction(
                     code, 0.0, lay.torsen_bias, lay.clutch_preload, lay.clutch_ramp))))
 
     def _rolling_start(self, speed: float) -> None:

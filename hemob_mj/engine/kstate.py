@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import numpy as np
 
-from hemob_mj.mjcf.model import BELLY_TILES
 from hemob_mj.physics.soil_law import MAX_SOIL_SEGMENTS, MAX_SOILS, NRUT, RUT_FIELDS
 from hemob_mj.engine.task import (CODE_END, CODE_GOAL, CODE_IMMOBILE, CODE_NONFINITE, CODE_OFF_ROUTE,
                                   CODE_ROUTE_END, stop_row)
@@ -71,29 +70,19 @@ PARAMS = Layout("P_", (
     # the step
     ("dt", 1, "s, physics step"),
     ("sigma", 1, "m, tire relaxation length"), ("veps", 1, "m/s, slip regularization"),
-    ("kalpha", 1, "1/rad, lateral Eq. 15 shape"), ("zeta", 1, "carcass damping ratio"),
+    ("zeta", 1, "carcass damping ratio"),
     ("jspin", 1, "kg·m², wheel spin inertia"), ("mcorner", 1, "kg, vehicle mass per wheel"),
     ("tire_r", 1, "m, tire radius"), ("tire_k", 1, "N/m, radial stiffness"), ("tire_c", 1, "N·s/m, radial damping"),
-    ("drag", 1, "½ρC_dA, N·s²/m²"), ("rz_static", 1, "N, static wheel load"),
-    # driveline and power unit
+    # driveline and protocol
     ("ufd", 1, "final drive ratio"), ("k", 1, "planetary K"), ("ulock", 1, "u_lock"),
-    ("urate", 1, "1/s, u_ref rate limit"), ("bcap", 1, "N·m, brake capacity"),
-    ("bmodel", 1, "0 ideal brake, 1 eddy"), ("eddy_wc", 1, "rad/s, eddy ω_c"), ("eddy_tau", 1, "s, eddy field lag"),
-    ("servo_kp", 1, "ring servo P"), ("servo_ki", 1, "ring servo I"),
-    ("gov_kp", 1, "governor P"), ("gov_ki", 1, "governor I"),
-    ("tmax", 1, "N·m, torque limit"), ("pmax", 1, "W, power limit"), ("ramp", 1, "s, the protocol's ramp"),
-    ("proto", 1, "0 speed protocol, 1 power, 2 torque (S_TCMD)"), ("power", 1, "W, the power protocol's P*"),
-    ("mean_from", 1, "s, the minima count from here"),
+    ("ramp", 1, "s, the protocol's ramp"),
+    ("proto", 1, "0 speed protocol, 1 power, 2 torque (S_TCMD)"),
     # terrain grid
     ("tx0", 1, "m, first x node"), ("tdx", 1, "m, x spacing"), ("tnx", 1, "x nodes"),
     ("ty0", 1, "m, first y node"), ("tdy", 1, "m, y spacing"), ("tny", 1, "y nodes"),
-    ("heptu", 1, "1: HE-PTU topology"), ("nsamp", 1, "height samples across a tire"),
-    ("mid", 1, "the middle sample (μ_px, k, f_r from it)"), ("unused", 1, "(free)"),
-    ("rw", 4, "m, rolling radii r_w^0"), ("shaft_j", 3, "kg·m², shaft inertias (input, ring/prop, carrier/prop)"),
-    ("wcoef", 4, "tendon coefficient of each wheel in its gear equality"),
+    ("rw", 4, "m, rolling radii r_w^0"),
     # the driver and lane keeping (the plugin's)
-    ("csteps", 1, "steps a control period"),
-    ("lsteps", 1, "steps a log period"), ("speed", 1, "m/s, V*"),
+    ("speed", 1, "m/s, V*"),
     ("lk_a", 1, "lane keeping lead"), ("lk_max", 1, "rad, steering limit"), ("lk_ke", 1, "Stanley gain"),
     ("lk_kr", 1, "yaw-rate gain"), ("lk_vs", 1, "m/s, softening speed"),
     ("goal", 1, "m, the run's goal distance"), ("end_x", 1, "m, course end"),
@@ -123,17 +112,8 @@ PARAMS = Layout("P_", (
     # a route (hemob_mj.physics.route): its progress, end and off-route stops
     ("route", 1, "1: a route is followed (progress along it, its end and off-route stops); 0: the line y = 0"),
     ("route_len", 1, "m, the route's length"), ("off_route", 1, "m, |e_y| beyond which the rows stop"),
-    # the differentials center, front, rear (docs/drivelines.md)
-    ("diffs", 1, "1: a locked, Torsen or clutch differential (their readback and friction)"),
-    ("diff_code", 3, "driveline.DIFF_*: open, locked, torsen, clutch"),
-    ("diff_bias", 1, "Torsen bias ratio TBR"), ("diff_pre", 1, "N·m, clutch preload"),
-    ("diff_ramp", 1, "clutch share of the input torque"),
-    ("diff_coef", 3, "the outputs' coefficient in their gear equality"),
-    ("tv_od", 1, "torque vectoring: the clutch shaft's speed per prop speed, (1 + overdrive)/u_fd"),
+    # the torque-vectoring rear axle (docs/drivelines.md)
     ("tv_kernel", 1, "1: the plugin runs the vectoring law (SlipYawVectoring) at the control instants"),
-    ("tv_kslip", 1, "its N·m per rad/s of wheel speed difference"), ("tv_band", 1, "rad/s, its dead band"),
-    ("tv_kyaw", 1, "its N·m per rad/s of yaw-rate error"), ("tv_cap", 1, "N·m, each clutch's capacity"),
-    ("tv_wb", 1, "m, the wheelbase of its yaw-rate reference"),
 ))
 
 STATE = Layout("S_", (
@@ -184,17 +164,7 @@ OUTPUTS = Layout("O_", (
 ))
 
 INDEX = Layout("IX_", (
-    ("spos", 12, "sensordata addresses: wheel position (4 × 3)"), ("svel", 12, "wheel linear velocity"),
-    ("saxis", 12, "spin axis"), ("somega", 4, "spin rate"), ("scvel", 3, "chassis linear velocity"),
-    ("scquat", 4, "chassis orientation"), ("wbody", 4, "wheel bodies"), ("cbody", 1, "chassis body"),
-    ("spin", 4, "spin dofs"), ("dof_in", 1, "input dof"), ("dof_ring", 1, "ring dof"),
-    ("shafts", 3, "shaft dofs"), ("weq", 4, "gear equality of each wheel"), ("steer", 2, "steering actuators"),
-    ("pu", 1, "power unit actuator"), ("neq", 1, "equality rows"), ("scpos", 3, "chassis position sensor"),
-    ("scang", 3, "chassis angular velocity sensor"),
-    ("diff_geq", 3, "each differential's gear equality (−1: none)"),
-    ("diff_ten", 3, "its relative tendon ½(q_a − q_b) (−1: none)"),
-    ("diff_leq", 3, "its lock equality (−1: none)"), ("diff_dof", 6, "its outputs' dofs a, b (−1: none)"),
-    ("tv_prop", 1, "torque vectoring: the rear prop's dof (−1: none); its clutches' tendons diff_ten[2], +1"),
+    ("scvel", 3, "sensordata addresses: chassis linear velocity"), ("scpos", 3, "chassis position"),
 ), dtype=np.int64)
 
 LAYOUTS = (PARAMS, STATE, OUTPUTS, INDEX)

@@ -405,8 +405,7 @@ def _open_log(out_dir, sim, vehicle, terrain, driveline, protocol, duration, nam
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     (out / "summary.json").unlink(missing_ok=True)    # never leave a stale summary
-    # every topic of the run from the start (a live view advertises them as a viewer connects):
-    # Foxglove's official schemas, and /adaptive where the controller reports its estimates
+    # every topic from the start (a live view advertises them as a viewer connects)
     channels = [(topic, schema_name, fg.schema_text(topic)) for topic, (schema_name, _) in fg.SCHEMAS.items()]
     if callable(getattr(sim.controller, "diagnostics", None)):
         channels.append(("/adaptive", "hemob.AdaptiveEstimate", json.dumps(ADAPTIVE_SCHEMA).encode()))
@@ -418,8 +417,8 @@ def _open_log(out_dir, sim, vehicle, terrain, driveline, protocol, duration, nam
     if not sim.route.default:
         reach = None               # a route may go anywhere on its terrain: the scene shows all of it
 
-    def scene():                 # the log's first message (terrain and vehicle only), and its write
-        # a live view gets the same scene in messages its viewers take (each under 1 MiB)
+    def scene():                 # the log's first message (terrain and vehicle), and its write
+        # a live view gets the same scene in parts (each under 1 MiB)
         parts = fg.live_scene(sim, x_max=reach) if live is not None else None
         return functools.partial(log.write, "/scene", 0.0, fg.scene(sim, x_max=reach), latch=True,
                                  live_parts=parts)
@@ -433,20 +432,15 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
         live=None, on_rows=None, engine: str = "auto") -> RunResult:
     """Simulate ``duration`` seconds; with ``out_dir`` write run.mcap and summary.json there.
 
-    ``goal`` (m): the run stops when the vehicle's midpoint has advanced that far along +x
-    (``RunResult.time_to_goal``). ``stop_when_immobilized``: it stops as soon as the summary's
-    rule holds (hemob_mj.engine.task: advanced < 0.5 m over the last 3 s, all of them with drive
-    commanded), as mobility maps need; its summary then says ``immobilized``.
-
-    A diverging simulation stops at the first non-finite state: the log so far is
-    closed properly (readable) and the result carries the exception. ``on_step(sim)`` is
-    called after each log row's step and at the end (e.g. a clip renderer; it must only read
-    the state): the block loop then steps one log period per call.
-    ``on_rows(sim, buf, count)``: handed each block of log rows as the run wrote them
-    (``sim.row_cols`` lays them out; the qpos after each row's step included), to read only
-    (the clip renderer draws its frames from them).
-    ``live`` (a :class:`hemob_mj.io.live.LiveView`, with ``out_dir``): the log's channels and
-    messages are served to the Foxglove app too, paced to its rate.
+    ``goal`` (m): stop when the midpoint has advanced that far (``RunResult.time_to_goal``).
+    ``stop_when_immobilized``: stop as soon as the summary's immobility rule holds (task:
+    < 0.5 m over the last 3 s of commanded drive), as mobility maps need.
+    A diverging run stops at the first non-finite state; its log is closed readable and the
+    result carries the exception. ``on_step(sim)``, ``on_rows(sim, buf, count)``: read-only
+    hooks after each row's step and for each block of rows (laid out by ``sim.row_cols``,
+    each row's qpos included), as :func:`_rows_loop` calls them (a clip renderer).
+    ``live`` (an io.live.LiveView, with ``out_dir``): the log is also served to Foxglove,
+    paced to its rate.
     ``engine`` (without ``sim``): :func:`make_simulation`'s.
     """
     if engine not in ENGINES:
@@ -476,8 +470,6 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
     sink = _RowSink(sim, log, driveline, h) if (sim.compiled and log is not None and WRITER_THREAD
                                                 and _cpus() > 1) else None
     try:
-        # for the run: the GC's permanent generation, MuJoCo's warnings into the run's folder,
-        # SIGINT/SIGTERM as a flag, and a short GIL switch interval beside a writer thread
         with _frozen_gc(), _WarningLog(out_dir), _StopOnSignal() as stop, \
                 _switch_interval(SWITCH_INTERVAL if sink is not None else None):
             if scene is not None:
@@ -485,7 +477,7 @@ def run(vehicle: Vehicle, terrain: Terrain, driveline: str, protocol: Protocol, 
                 # mj_step writes without the GIL); its writing in the writer thread
                 write = scene()
                 sink.put(write) if sink is not None else write()
-            # the block loop; a simulation may bring its own (the tests' numpy reference does)
+            # a simulation may bring its own loop (the tests' numpy reference does)
             loop = getattr(sim, "run_loop", None) or _rows_loop
             why, t_stop = loop(sim, n_steps, stop, sink, h, log, driveline, bar,
                                (goal, x_end, stop_when_immobilized, *route_stops), warn0, on_step, on_rows)

@@ -55,10 +55,9 @@ def default_controller(driveline: str, vehicle: Vehicle, protocol: str = "speed"
     raise ValueError(f"driveline: no HE-PTU controller for {driveline!r}")
 
 
-# MuJoCo's constraint islands are off (mjDSBL_ISLAND): the vehicle is one kinematic tree and
-# the gear equalities tie every shaft to its wheels, so whatever touches the ground the whole
-# system is one island and the solve is the same, bit for bit, while finding the islands again
-# each step cost 0.6-0.8 µs of an 8.7 µs step.
+# MuJoCo's constraint islands off (mjDSBL_ISLAND): the gear equalities tie every shaft to its
+# wheels, so the vehicle is always one island and the solve is the same bit for bit, while
+# finding the islands cost 0.6-0.8 µs of an 8.7 µs step.
 ISLANDS = False
 
 
@@ -106,8 +105,8 @@ class SimulationBase(BindingMixin, RunArrays, RowsMixin):
         runs them in Python at the control instants, the optimized and adaptive controllers
         on their numpy model (``controller.compiled = False``): the tests' numpy reference,
         which the plugin's run refuses. The ``torque`` protocol's T_in(t), a Python callable,
-        is evaluated at each step's time. ``vectoring``: the vectoring
-        rear axle's controller (default SlipYawVectoring), where the driveline has one.
+        is evaluated at each step's time. ``vectoring``: the vectoring rear axle's controller
+        (default SlipYawVectoring), where the driveline has one.
         ``models``: an engine.models.ModelCache whose scenes it shares (same result bit for bit)."""
         if driveline is not None and driveline not in DRIVELINES and controller is None:
             raise ValueError(f"driveline: unknown {driveline!r}")
@@ -205,12 +204,10 @@ class SimulationBase(BindingMixin, RunArrays, RowsMixin):
             roll = math.atan(side)
             # the CG at cg_height along the ground's normal: higher than that along z
             d.qpos[2] = float(np.mean(hw)) + v.chassis.cg_height * math.sqrt(1.0 + grade * grade + side * side)
-            # the ground's twist, which no plane through the four contacts takes up (each
-            # corner's height off the plane above: ±(FL − FR − RL + RR)/4), is shared by each
-            # corner's suspension and tire as their stiffnesses split it: the static loads on
-            # twisted ground (±k_eff·twist, k_eff their series stiffness), not all of it in one
-            # tire, which would leave a wheel light. A plane's sampled heights carry only
-            # rounding (< 1 nm): its start is left as placed.
+            # the ground's twist, ±(FL − FR − RL + RR)/4 off the plane through the contacts, is
+            # split between each corner's suspension and tire by their stiffnesses (static
+            # loads ±k_eff·twist, k_eff in series), so no wheel starts light; a plane's heights
+            # carry only rounding (< 1 nm) and its start is left as placed.
             twist = float(hw[0] - hw[1] - hw[2] + hw[3]) / 4.0
             if abs(twist) > 1e-9:
                 k_t, k_s = v.wheel.tire_stiffness, v.suspension.stiffness

@@ -80,12 +80,8 @@ STOP_OF_CODE = {CODE_GOAL: STOP_GOAL, CODE_IMMOBILE: STOP_IMMOBILE, CODE_END: ST
 
 
 class Stops:
-    """The stops of a run, checked at each logged row in this order (:func:`stop_row`): the
-    goal (``goal`` m of advance from the first row), immobility (with ``immobile``:
-    :class:`ImmobilityWatch`), the course end (x past ``end``). On a route (``route_length``,
-    m) the advance is the arc length along it, and after immobility come off the route
-    (|e_y| > ``off_route`` m) and the route's end (its arc length reached), then the course
-    end. The environment and the tests' reference run loop use it."""
+    """A run's stops (:func:`stop_row`) checked row by row: by the environment and the tests'
+    reference run loop. On a route (``route_length``, m) the advance is the arc length."""
 
     def __init__(self, goal: float | None, end: float, immobile: bool, route_length: float | None = None,
                  off_route: float = math.inf, launch: float = 0.0):
@@ -149,10 +145,10 @@ def stop_row(ring, rs, x_start, t, p, x, e_y, driving, goal, end, immobile, wind
              route_length, off_route):
     """The stops at a logged row, in order (:class:`Stops` and kstate.row_stops call it): the
     goal (the progress ``p`` ``goal`` m past the first row's, ``x_start[0]``, NaN until that
-    row), immobility (with ``immobile``:
-    :func:`immobile_row` on ``ring``, ``rs``), then on a route (``route_length`` ≥ 0) off it
-    (|``e_y``| > ``off_route``) and its end (``p`` ≥ ``route_length``), then the course end
-    (the chassis ``x`` past ``end``). Returns the stop's code (CODE_*), 0 for none."""
+    row), immobility (with ``immobile``: :func:`immobile_row` on ``ring``, ``rs``), then on a
+    route (``route_length`` ≥ 0) off it (|``e_y``| > ``off_route``) and its end (``p`` ≥
+    ``route_length``), then the course end (the chassis ``x`` past ``end``). Returns the
+    stop's code (CODE_*), 0 for none."""
     if math.isnan(x_start[0]):
         x_start[0] = p
     if p - x_start[0] >= goal:
@@ -231,8 +227,7 @@ def after_ramp(t: np.ndarray) -> np.ndarray:
 
 def energy_per_km(energy_in: float, distance: float) -> float | None:
     """Input energy per km advanced (J/km); None where the run advanced less than
-    PER_KM_MIN_DISTANCE along +x (standing, or sliding back): a per-distance figure has
-    no meaning there."""
+    PER_KM_MIN_DISTANCE (standing, or sliding back)."""
     if distance is None or not math.isfinite(distance) or distance < PER_KM_MIN_DISTANCE:
         return None
     return energy_in / distance * 1000.0
@@ -248,9 +243,8 @@ def per_km_text(e_per_km: float | None, unit: float = 1e6, suffix: str = "") -> 
 
 def u_measured_mask(v_x: np.ndarray) -> np.ndarray:
     """The rows at which the measured u_HE-PTU = (ω_0/ω_front)/u_fd is reported: V_x ≥
-    U_MEASURED_MIN_SPEED. Below, it is a ratio of small speeds (at a launch the front
-    wheels spin up before the vehicle moves) and says nothing of the gearing; the
-    controllers still see every value (``Measurement.u_hept``)."""
+    U_MEASURED_MIN_SPEED; below, it is a ratio of small speeds that says nothing of the
+    gearing (the controllers still see every value)."""
     return np.asarray(v_x) >= U_MEASURED_MIN_SPEED
 
 
@@ -286,10 +280,9 @@ WMI_LOW = 0.3                # a wheel below this WMI is near its traction limit
 
 
 def time_wmi_below(t: np.ndarray, wmi: np.ndarray, level: float = WMI_LOW) -> float:
-    """Seconds of the run's rows in which some wheel's WMI is below ``level``: each row
-    stands for the interval to the next (t_{i+1} − t_i, a left Riemann sum over the rows;
-    the last row closes the run and adds nothing). A NaN WMI (a wheel off the ground)
-    is not below."""
+    """Seconds of the run's rows in which some wheel's WMI is below ``level``: a left Riemann
+    sum, each row standing for t_{i+1} − t_i (the last adds nothing). NaN (a wheel off the
+    ground) is not below."""
     t = np.asarray(t, float)
     if len(t) < 2:
         return 0.0
@@ -323,8 +316,8 @@ def summarize(sim, h, terrain_name: str, seed: int, wall: float, stop: str | Non
     energy_in = float(sim.energy_in)
     steps = sim.step_count
     e_km = energy_per_km(energy_in, distance)
-    # η_vmp = V_x/V_a* is a ratio of small speeds while V_a* is small (the launch): its mean
-    # leaves those rows out, as a whole-run window of a short run would otherwise include them
+    # η_vmp = V_x/V_a* is a ratio of small speeds while V_a* is small (the launch): those rows
+    # are left out of its mean (a short run's whole-run window would include them)
     eta_sel = sel & (np.abs(h["v_a_star"]) >= ETA_MIN_SPEED)
     immobile = immobilized(t, x, h["driving"] > 0.5, getattr(sim, "launch", 0.0))
     held = bool(getattr(sim, "ground_contact", lambda: False)())
