@@ -2,10 +2,9 @@
 
 Per wheel it estimates μ_px and k of Eq. 15 online from the measured slip s, circumferential
 force F_x and load R_z, with a recursive least-squares (extended Kalman) update on the
-nonlinear model F = μ·R_z·sign(s)·(1 − exp(−k|s|)) and exponential forgetting. It then picks
-u_HE-PTU maximizing the predicted η_vmp (protocol ``power``: minimizing the predicted
-slip + brake loss) subject to every predicted WMI ≥ ``margin``
-(default 0.3); if no candidate meets the margin, the one with the largest smallest WMI.
+nonlinear model F = μ·R_z·sign(s)·(1 − exp(−k|s|)) and exponential forgetting. It then
+chooses u_HE-PTU on those estimates as the optimized driveline does (QuasiStaticHEPTU.choose),
+every predicted WMI ≥ ``margin`` (default 0.3).
 
 Only the product μ·k (the slope at s = 0) is observable at small slip; μ alone becomes
 identifiable once a wheel works in the curved part of Eq. 15 (|s| ≳ 1/k). Updates use only

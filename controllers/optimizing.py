@@ -29,14 +29,10 @@ def candidates(u_lock: float, u_max: float, n: int) -> np.ndarray:
 
 
 class QuasiStaticHEPTU:
-    """What the quasi-static HE-PTU controllers share: the candidate ratios, the gearing,
-    the low-pass filtered force demand (Eq. 1, ``Measurement.f_demand``) and the choice.
-
-    ``choose``: among the feasible candidates whose predicted WMI are all ≥ ``wmi_margin``,
-    the largest predicted η_vmp (``speed``) or the least slip + ``brake_weight``·brake loss
-    (``power``); if none keeps the margin, the one with the largest smallest WMI; if none is
-    feasible, u = 1.
-    """
+    """What the quasi-static HE-PTU controllers share: the candidate ratios, the gearing, the
+    low-pass filtered force demand (Eq. 1, ``Measurement.f_demand``) and the choice (module
+    docstring); if no candidate keeps the margin, the one with the largest smallest WMI; if
+    none is feasible, u = 1."""
 
     def __init__(self, vehicle, protocol: str, n_candidates: int, demand_tau: float,
                  wmi_margin: float = 0.0, brake_weight: float = 1.0):

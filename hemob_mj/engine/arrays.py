@@ -114,8 +114,8 @@ class RunArrays(WindowMixin):
     @property
     def instants_compiled(self) -> bool:
         """Whether the plugin runs the control instants without Python: not ``compiled=False``,
-        the built-in driver (no V*(t) profile), the plugin's steering and vectoring law, and no u
-        controller or one the plugin runs (FixedRatio, or the optimized or adaptive one with
+        the built-in driver (no V*(t) profile), the plugin's steering and (if any) vectoring law,
+        and no u controller or one the plugin runs (FixedRatio, or the optimized or adaptive one with
         ``compiled`` set, built for this vehicle)."""
         return (self.compiled and not self.python_control and self.protocol.profile is None
                 and (getattr(self, "vectoring", None) is None
