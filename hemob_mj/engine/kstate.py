@@ -1,28 +1,19 @@
-"""A run's parameters, state and outputs, named: one field list each; the columns of its log
-rows; its stops at a row.
+"""A run's named arrays, the columns of its log rows, and its stops at a row.
 
-A run (:class:`hemob_mj.plugin.runs.PluginSimulation`) keeps what its rows, stops, summary and
-controllers read in four flat arrays the Simulation owns, filled from the engine plugin's
-outputs and ``plugin_state`` at each row:
-``P`` parameters (float64), ``S`` state carried from step to step (float64), ``O`` outputs
-of the last step (float64) and ``IX`` indices into MuJoCo's arrays (int64). Each is laid
-out by one field list below, (name, length, meaning), from which come
-
-- the offsets the compiled code indexes with, as module constants: ``P_<NAME>``,
-  ``S_<NAME>``, ``O_<NAME>``, ``IX_<NAME>`` (the first element of a field) and
-  ``P_SIZE``, ``S_SIZE``, ``O_SIZE``, ``IX_SIZE``;
-- a numpy structured dtype (:attr:`Layout.dtype`) with the same offsets, so that an array
-  reads by name from Python: ``PARAMS.view(P).dt``, ``STATE.view(S).slip`` (a view: field
-  assignments write into the run's array).
-
-The order of the fields is the layout of the arrays and of the O and S columns of a log
-row (:func:`row_layout`); a field is added at the end of its list.
+A run (hemob_mj.plugin.runs) keeps what its rows, stops, summary and controllers read in four
+flat arrays, filled from the engine plugin's outputs and ``plugin_state`` at each row: ``P``
+parameters, ``S`` state carried from step to step, ``O`` outputs of the last step (float64)
+and ``IX`` indices into MuJoCo's arrays (int64). Each is laid out by one field list below,
+(name, length, meaning), which gives the module constants ``P_<NAME>``, ``S_<NAME>``,
+``O_<NAME>``, ``IX_<NAME>`` (a field's first element) and ``<prefix>SIZE``, and a structured
+dtype with the same offsets: ``PARAMS.view(P).dt``, ``STATE.view(S).slip`` read and write
+the array by name. Field order is the arrays' layout and that of a log row's O and S
+columns (:func:`row_layout`); a field is added at the end of its list.
 """
 from __future__ import annotations
 
 import numpy as np
 
-from hemob_mj.mjcf.model import BELLY_TILES
 from hemob_mj.physics.soil_law import MAX_SOIL_SEGMENTS, MAX_SOILS, NRUT, RUT_FIELDS
 from hemob_mj.engine.task import (CODE_END, CODE_GOAL, CODE_IMMOBILE, CODE_NONFINITE, CODE_OFF_ROUTE,
                                   CODE_ROUTE_END, stop_row)
@@ -79,29 +70,19 @@ PARAMS = Layout("P_", (
     # the step
     ("dt", 1, "s, physics step"),
     ("sigma", 1, "m, tire relaxation length"), ("veps", 1, "m/s, slip regularization"),
-    ("kalpha", 1, "1/rad, lateral Eq. 15 shape"), ("zeta", 1, "carcass damping ratio"),
+    ("zeta", 1, "carcass damping ratio"),
     ("jspin", 1, "kg·m², wheel spin inertia"), ("mcorner", 1, "kg, vehicle mass per wheel"),
     ("tire_r", 1, "m, tire radius"), ("tire_k", 1, "N/m, radial stiffness"), ("tire_c", 1, "N·s/m, radial damping"),
-    ("drag", 1, "½ρC_dA, N·s²/m²"), ("rz_static", 1, "N, static wheel load"),
-    # driveline and power unit
+    # driveline and protocol
     ("ufd", 1, "final drive ratio"), ("k", 1, "planetary K"), ("ulock", 1, "u_lock"),
-    ("urate", 1, "1/s, u_ref rate limit"), ("bcap", 1, "N·m, brake capacity"),
-    ("bmodel", 1, "0 ideal brake, 1 eddy"), ("eddy_wc", 1, "rad/s, eddy ω_c"), ("eddy_tau", 1, "s, eddy field lag"),
-    ("servo_kp", 1, "ring servo P"), ("servo_ki", 1, "ring servo I"),
-    ("gov_kp", 1, "governor P"), ("gov_ki", 1, "governor I"),
-    ("tmax", 1, "N·m, torque limit"), ("pmax", 1, "W, power limit"), ("ramp", 1, "s, the protocol's ramp"),
-    ("proto", 1, "0 speed protocol, 1 power, 2 torque (S_TCMD)"), ("power", 1, "W, the power protocol's P*"),
-    ("mean_from", 1, "s, the minima count from here"),
+    ("ramp", 1, "s, the protocol's ramp"),
+    ("proto", 1, "0 speed protocol, 1 power, 2 torque (S_TCMD)"),
     # terrain grid
     ("tx0", 1, "m, first x node"), ("tdx", 1, "m, x spacing"), ("tnx", 1, "x nodes"),
     ("ty0", 1, "m, first y node"), ("tdy", 1, "m, y spacing"), ("tny", 1, "y nodes"),
-    ("heptu", 1, "1: HE-PTU topology"), ("nsamp", 1, "height samples across a tire"),
-    ("mid", 1, "the middle sample (μ_px, k, f_r from it)"), ("unused", 1, "(free)"),
-    ("rw", 4, "m, rolling radii r_w^0"), ("shaft_j", 3, "kg·m², shaft inertias (input, ring/prop, carrier/prop)"),
-    ("wcoef", 4, "tendon coefficient of each wheel in its gear equality"),
+    ("rw", 4, "m, rolling radii r_w^0"),
     # the driver and lane keeping (the plugin's)
-    ("csteps", 1, "steps a control period"),
-    ("lsteps", 1, "steps a log period"), ("speed", 1, "m/s, V*"),
+    ("speed", 1, "m/s, V*"),
     ("lk_a", 1, "lane keeping lead"), ("lk_max", 1, "rad, steering limit"), ("lk_ke", 1, "Stanley gain"),
     ("lk_kr", 1, "yaw-rate gain"), ("lk_vs", 1, "m/s, softening speed"),
     ("goal", 1, "m, the run's goal distance"), ("end_x", 1, "m, course end"),
@@ -131,17 +112,8 @@ PARAMS = Layout("P_", (
     # a route (hemob_mj.physics.route): its progress, end and off-route stops
     ("route", 1, "1: a route is followed (progress along it, its end and off-route stops); 0: the line y = 0"),
     ("route_len", 1, "m, the route's length"), ("off_route", 1, "m, |e_y| beyond which the rows stop"),
-    # the differentials center, front, rear (docs/drivelines.md)
-    ("diffs", 1, "1: a locked, Torsen or clutch differential (their readback and friction)"),
-    ("diff_code", 3, "driveline.DIFF_*: open, locked, torsen, clutch"),
-    ("diff_bias", 1, "Torsen bias ratio TBR"), ("diff_pre", 1, "N·m, clutch preload"),
-    ("diff_ramp", 1, "clutch share of the input torque"),
-    ("diff_coef", 3, "the outputs' coefficient in their gear equality"),
-    ("tv_od", 1, "torque vectoring: the clutch shaft's speed per prop speed, (1 + overdrive)/u_fd"),
+    # the torque-vectoring rear axle (docs/drivelines.md)
     ("tv_kernel", 1, "1: the plugin runs the vectoring law (SlipYawVectoring) at the control instants"),
-    ("tv_kslip", 1, "its N·m per rad/s of wheel speed difference"), ("tv_band", 1, "rad/s, its dead band"),
-    ("tv_kyaw", 1, "its N·m per rad/s of yaw-rate error"), ("tv_cap", 1, "N·m, each clutch's capacity"),
-    ("tv_wb", 1, "m, the wheelbase of its yaw-rate reference"),
 ))
 
 STATE = Layout("S_", (
@@ -192,18 +164,7 @@ OUTPUTS = Layout("O_", (
 ))
 
 INDEX = Layout("IX_", (
-    ("spos", 12, "sensordata addresses: wheel position (4 × 3)"), ("svel", 12, "wheel linear velocity"),
-    ("saxis", 12, "spin axis"), ("somega", 4, "spin rate"), ("scvel", 3, "chassis linear velocity"),
-    ("scquat", 4, "chassis orientation"), ("wbody", 4, "wheel bodies"), ("cbody", 1, "chassis body"),
-    ("spin", 4, "spin dofs"), ("dof_in", 1, "input dof"), ("dof_ring", 1, "ring dof"),
-    ("shafts", 3, "shaft dofs"), ("weq", 4, "gear equality of each wheel"), ("steer", 2, "steering actuators"),
-    ("pu", 1, "power unit actuator"), ("neq", 1, "equality rows"), ("scpos", 3, "chassis position sensor"),
-    ("scang", 3, "chassis angular velocity sensor"),
-    
-    ("diff_geq", 3, "each differential's gear equality (−1: none)"),
-    ("diff_ten", 3, "its relative tendon ½(q_a − q_b) (−1: none)"),
-    ("diff_leq", 3, "its lock equality (−1: none)"), ("diff_dof", 6, "its outputs' dofs a, b (−1: none)"),
-    ("tv_prop", 1, "torque vectoring: the rear prop's dof (−1: none); its clutches' tendons diff_ten[2], +1"),
+    ("scvel", 3, "sensordata addresses: chassis linear velocity"), ("scpos", 3, "chassis position"),
 ), dtype=np.int64)
 
 LAYOUTS = (PARAMS, STATE, OUTPUTS, INDEX)
@@ -217,7 +178,7 @@ for _layout in LAYOUTS:
 del _layout, _name, _off
 
 
-P_CAND = P_SIZE    # noqa: F821  the candidate ratios u of the built-in optimizing controller from here
+P_CAND = P_SIZE    # noqa: F821  the built-in u controller's candidate ratios follow P
 KCTRL_NONE, KCTRL_OPTIMIZED, KCTRL_ADAPTIVE = 0, 1, 2      # P_KCTRL: which built-in u controller runs
 # S_STOP: why the rows stopped (task's codes)
 STOP_GOAL, STOP_END, STOP_IMMOBILE, STOP_NONFINITE = CODE_GOAL, CODE_END, CODE_IMMOBILE, CODE_NONFINITE
@@ -225,17 +186,17 @@ STOP_ROUTE_END, STOP_OFF_ROUTE = CODE_ROUTE_END, CODE_OFF_ROUTE
 __all__ += ["P_CAND", "KCTRL_NONE", "KCTRL_OPTIMIZED", "KCTRL_ADAPTIVE"]
 
 
-# ------------------------------------------------------------------ layout of a log row (rows buffer)
+# ------------------------------------------------------------------ layout of a log row
 R_T, R_UCMD, R_W0CMD, R_STEER = 0, 1, 2, 3
-R_ROLL, R_PITCH, R_YAW, R_VX = 4, 5, 6, 7      # the chassis angles and V_x, as the tests' row_of
+R_ROLL, R_PITCH, R_YAW, R_VX = 4, 5, 6, 7      # the chassis angles and V_x
 R_SD = 8
 
 
 def row_layout(nsd: int, nb: int, nq: int = 0) -> dict:
-    """Column offsets of a row: time, commands, sensordata, the /tf bodies' xpos, xquat,
-    xmat, the run's O and S, the /tf frames (7 each: translation, rotation x y z w;
-    the first body in the world, the others in the first's frame), then the ``nq`` of qpos
-    after the row's step (what a renderer poses the model with), as :class:`hemob_mj.plugin.runs._RowStage` writes them."""
+    """Column offsets of a row (plugin.runs._RowStage writes them): time, commands, sensordata,
+    the /tf bodies' xpos, xquat, xmat, O and S, the /tf frames (7 each: translation, rotation
+    x y z w; the first body in the world, the others in its frame), then the ``nq`` of qpos
+    after the row's step (what a renderer poses the model with)."""
     xpos = R_SD + nsd
     xquat = xpos + 3 * nb
     xmat = xquat + 4 * nb
@@ -248,10 +209,9 @@ def row_layout(nsd: int, nb: int, nq: int = 0) -> dict:
 
 
 def row_stops(P, S, ring, t, x, w0cmd, x_chassis):
-    """The run loop's stops at a row (runner.run): task.stop_row with the run's parameters
-    (P) and state (S: the first row's progress, the immobility ring's head and length);
-    ``x`` the progress (the chassis x, or on a route its arc length along it), ``x_chassis``
-    the chassis x (the course end)."""
+    """task.stop_row at a row with P and S (the first row's progress, the immobility ring's
+    head and length): ``x`` the progress (chassis x, or arc length on a route),
+    ``x_chassis`` the chassis x (the course end). Sets S_STOP; returns whether to stop."""
     # 0.05: task.DRIVE_OMEGA0; rows of the launch are outside the window (task.launch_end)
     driving = (w0cmd > 0.05 or P[P_POWER_DRIVES] != 0.0) and t >= P[P_LAUNCH]
     S[S_STOP] = stop_row(ring, S[S_RHEAD:S_RHEAD + 2], S[S_XSTART:S_XSTART + 1], t, x, x_chassis, S[S_EY],
@@ -261,9 +221,8 @@ def row_stops(P, S, ring, t, x, w0cmd, x_chassis):
 
 
 def tf_frames(tfb, xpos, xquat, xmat, row, c):
-    """The /tf frames of a row into ``row[c:]`` in foxglove.transforms_lists' operations
-    (runner.block_messages_of_dicts' reference): the first body's pose in the world, each
-    other's translation and rotation in the first's frame (R₀ᵀ·Δp, q₀*·q)."""
+    """The /tf frames of a row into ``row[c:]``, in foxglove.transforms_lists' operations: the
+    first body's pose in the world, each other's in the first's frame (R₀ᵀ·Δp, q₀*·q)."""
     b0 = tfb[0]
     cx, cy, cz = xpos[b0, 0], xpos[b0, 1], xpos[b0, 2]
     w0, a0, b0q, c0 = xquat[b0, 0], xquat[b0, 1], xquat[b0, 2], xquat[b0, 3]
@@ -287,8 +246,8 @@ def tf_frames(tfb, xpos, xquat, xmat, row, c):
 
 
 def stage_stops(P, IX, S, O, sensordata, window, t_row):
-    """The run loop's stops after a row: a non-finite vehicle state, the goal, immobility,
-    the course end (S_STOP says which). Returns whether the rows stop."""
+    """The stops after a row: a non-finite vehicle state, then :func:`row_stops` (S_STOP says
+    which). Returns whether the rows stop."""
     finite = math.isfinite(O[O_ETA]) and math.isfinite(O[O_VMI])
     for q in range(3):
         finite = finite and math.isfinite(sensordata[IX[IX_SCPOS + q]]) and \

@@ -2,14 +2,10 @@
 stops (goal, course end, immobility, divergence), how long a preset course is, and the
 summary's metrics (``summary.json``, docs/reference/summary.md).
 
-The run loop (:mod:`hemob_mj.engine.runner`), the sweep (:mod:`hemob_mj.apps.sweep`), the study
-(:mod:`hemob_mj.apps.study`) and the Gymnasium environment (:mod:`hemob_mj.apps.env`) take their
-rules from here. The compiled run loop (``kstate.row_stops``) evaluates the same stop
-rules on its rows, its immobility by :func:`immobile_row`; it takes the constants below
-through ``Simulation.begin_rows``.
-
-This module imports nothing of hemob's but the version string, so that every other
-module may import it (no import circles).
+The run loop (engine.runner, whose rows call :func:`stop_row` through kstate.row_stops with
+the constants below, set by ``Simulation.begin_rows``), the sweep, the study and the
+Gymnasium environment take their rules from here. It imports nothing of hemob's but the
+version string, so every module may import it.
 """
 from __future__ import annotations
 
@@ -77,20 +73,15 @@ def end_x(course_length_m: float, wheelbase: float) -> float:
 
 STOP_GOAL, STOP_IMMOBILE, STOP_END = "goal", "immobilized", "course end"
 STOP_ROUTE_END, STOP_OFF_ROUTE = "route end", "off route"
-# the stops' codes (stop_row's, the run's S_STOP); 4: a non-finite state (the kernel's own)
+# the stops' codes (stop_row's, the run's S_STOP); 4: a non-finite state (kstate.stage_stops)
 CODE_GOAL, CODE_END, CODE_IMMOBILE, CODE_NONFINITE, CODE_ROUTE_END, CODE_OFF_ROUTE = 1, 2, 3, 4, 5, 6
 STOP_OF_CODE = {CODE_GOAL: STOP_GOAL, CODE_IMMOBILE: STOP_IMMOBILE, CODE_END: STOP_END,
                 CODE_ROUTE_END: STOP_ROUTE_END, CODE_OFF_ROUTE: STOP_OFF_ROUTE}
 
 
 class Stops:
-    """The stops of a run, checked at each logged row in this order (:func:`stop_row`): the
-    goal (``goal`` m of advance from the first row), immobility (with ``immobile``:
-    :class:`ImmobilityWatch`), the course end (x past ``end``). On a route (``route_length``,
-    m) the advance is the arc length along it, and after immobility come off the route
-    (|e_y| > ``off_route`` m) and the route's end (its arc length reached), then the course
-    end. The environment and the tests' reference run loop check them so; the kernel
-    (``kstate.row_stops``) calls the same :func:`stop_row`."""
+    """A run's stops (:func:`stop_row`) checked row by row: by the environment and the tests'
+    reference run loop. On a route (``route_length``, m) the advance is the arc length."""
 
     def __init__(self, goal: float | None, end: float, immobile: bool, route_length: float | None = None,
                  off_route: float = math.inf, launch: float = 0.0):
@@ -129,13 +120,11 @@ def end_note(t: float, why: str = STOP_END) -> str:
 
 
 def immobile_row(ring, rs, t, x, driving, window, distance):
-    """The immobility rule at one row (t, x, ``driving``: the power unit commands drive and
-    the launch is over), written once: the run loop's kernel (``kstate.row_stops``), the
-    environment (:class:`ImmobilityWatch`) and the summary (:func:`immobilized`) call it.
+    """The immobility rule at one row (t, x, ``driving``: drive commanded and the launch over),
+    the one implementation (:func:`stop_row`, :class:`ImmobilityWatch`, :func:`immobilized`).
     A row is immobilized when every row of the last ``window`` s drove and the vehicle
-    advanced less than ``distance`` over it. ``ring`` (capacity, 2) holds the window's rows
-    (t, x) from ``rs[0]`` (its head), ``rs[1]`` of them; a row without drive empties it. The
-    ring keeps the last row at or before t − window as its head, the window's start."""
+    advanced less than ``distance`` over it. ``ring`` (capacity, 2) holds ``rs[1]`` rows (t, x)
+    from its head ``rs[0]``, the last row at or before t − window; a row without drive empties it."""
     if not driving:
         rs[1] = 0.0
         return False
@@ -154,12 +143,12 @@ def immobile_row(ring, rs, t, x, driving, window, distance):
 
 def stop_row(ring, rs, x_start, t, p, x, e_y, driving, goal, end, immobile, window, distance,
              route_length, off_route):
-    """The stops at a logged row, in their order, written once (:class:`Stops` and the
-    kernel's ``_row_stops`` call it): the goal (``p``, the progress, ``goal`` m past the first
-    row's, ``x_start[0]``, NaN until that row), immobility (with ``immobile``:
-    :func:`immobile_row` on ``ring``, ``rs``), then on a route (``route_length`` ≥ 0) off it
-    (|``e_y``| > ``off_route``) and its end (``p`` ≥ ``route_length``), then the course end
-    (the chassis ``x`` past ``end``). Returns the stop's code (CODE_*), 0 for none."""
+    """The stops at a logged row, in order (:class:`Stops` and kstate.row_stops call it): the
+    goal (the progress ``p`` ``goal`` m past the first row's, ``x_start[0]``, NaN until that
+    row), immobility (with ``immobile``: :func:`immobile_row` on ``ring``, ``rs``), then on a
+    route (``route_length`` ≥ 0) off it (|``e_y``| > ``off_route``) and its end (``p`` ≥
+    ``route_length``), then the course end (the chassis ``x`` past ``end``). Returns the
+    stop's code (CODE_*), 0 for none."""
     if math.isnan(x_start[0]):
         x_start[0] = p
     if p - x_start[0] >= goal:
@@ -180,12 +169,10 @@ def ring_rows(period: float) -> int:
 
 
 class ImmobilityWatch:
-    """The immobility rule, online (:func:`immobile_row`): a row is immobilized when the
-    power unit has been commanding drive over the whole of the last IMMOBILE_WINDOW (the
-    rows before drive began, any row without drive, and the rows of the launch,
-    t < ``launch`` (:func:`launch_end`), are outside the window) and the vehicle advanced
-    less than IMMOBILE_DISTANCE along +x over it. Fed one (t, x, driving) per row by the
-    tests' reference run loop and per action by the environment."""
+    """The immobility rule online (:func:`immobile_row`): drive commanded over the whole last
+    IMMOBILE_WINDOW (rows without drive, and the launch's, t < ``launch``, break it) with
+    less than IMMOBILE_DISTANCE of advance. Fed (t, x, driving) per row by the tests'
+    reference run loop and per action by the environment."""
 
     def __init__(self, launch: float = 0.0):
         self.ring, self.rs = np.zeros((ring_rows(0.01), 2)), np.zeros(2)
@@ -240,8 +227,7 @@ def after_ramp(t: np.ndarray) -> np.ndarray:
 
 def energy_per_km(energy_in: float, distance: float) -> float | None:
     """Input energy per km advanced (J/km); None where the run advanced less than
-    PER_KM_MIN_DISTANCE along +x (standing, or sliding back): a per-distance figure has
-    no meaning there."""
+    PER_KM_MIN_DISTANCE (standing, or sliding back)."""
     if distance is None or not math.isfinite(distance) or distance < PER_KM_MIN_DISTANCE:
         return None
     return energy_in / distance * 1000.0
@@ -257,9 +243,8 @@ def per_km_text(e_per_km: float | None, unit: float = 1e6, suffix: str = "") -> 
 
 def u_measured_mask(v_x: np.ndarray) -> np.ndarray:
     """The rows at which the measured u_HE-PTU = (ω_0/ω_front)/u_fd is reported: V_x ≥
-    U_MEASURED_MIN_SPEED. Below, it is a ratio of small speeds (at a launch the front
-    wheels spin up before the vehicle moves) and says nothing of the gearing; the
-    controllers still see every value (``Measurement.u_hept``)."""
+    U_MEASURED_MIN_SPEED; below, it is a ratio of small speeds that says nothing of the
+    gearing (the controllers still see every value)."""
     return np.asarray(v_x) >= U_MEASURED_MIN_SPEED
 
 
@@ -295,10 +280,9 @@ WMI_LOW = 0.3                # a wheel below this WMI is near its traction limit
 
 
 def time_wmi_below(t: np.ndarray, wmi: np.ndarray, level: float = WMI_LOW) -> float:
-    """Seconds of the run's rows in which some wheel's WMI is below ``level``: each row
-    stands for the interval to the next (t_{i+1} − t_i, a left Riemann sum over the rows;
-    the last row closes the run and adds nothing). A NaN WMI (a wheel off the ground)
-    is not below."""
+    """Seconds of the run's rows in which some wheel's WMI is below ``level``: a left Riemann
+    sum, each row standing for t_{i+1} − t_i (the last adds nothing). NaN (a wheel off the
+    ground) is not below."""
     t = np.asarray(t, float)
     if len(t) < 2:
         return 0.0
@@ -332,8 +316,8 @@ def summarize(sim, h, terrain_name: str, seed: int, wall: float, stop: str | Non
     energy_in = float(sim.energy_in)
     steps = sim.step_count
     e_km = energy_per_km(energy_in, distance)
-    # η_vmp = V_x/V_a* is a ratio of small speeds while V_a* is small (the launch): its mean
-    # leaves those rows out, as a whole-run window of a short run would otherwise include them
+    # η_vmp = V_x/V_a* is a ratio of small speeds while V_a* is small (the launch): those rows
+    # are left out of its mean (a short run's whole-run window would include them)
     eta_sel = sel & (np.abs(h["v_a_star"]) >= ETA_MIN_SPEED)
     immobile = immobilized(t, x, h["driving"] > 0.5, getattr(sim, "launch", 0.0))
     held = bool(getattr(sim, "ground_contact", lambda: False)())
@@ -344,8 +328,8 @@ def summarize(sim, h, terrain_name: str, seed: int, wall: float, stop: str | Non
         "driveline": sim.driveline, "terrain": terrain_name, "seed": int(seed),
         "duration": float(sim.data.time), "distance": distance,
         "mean_v_x": tmean("v_x"), "mean_eta_vmp": tmean("eta_vmp", eta_sel),
-        # minima over every physics step of the window (the kernel's), or over the logged rows
-        # of a run whose rows end before MEAN_FROM: the same window as the means
+        # minima over every physics step of the window, or over the logged rows of a run
+        # whose rows end before MEAN_FROM: the same window as the means
         "min_wmi": float(sim.min_wmi if after and math.isfinite(sim.min_wmi) else np.min(wmi[sel])),
         "min_vmi": float(sim.min_vmi if after and math.isfinite(sim.min_vmi) else np.min(vmi[sel])),
         "window_from": MEAN_FROM if after else 0.0,
