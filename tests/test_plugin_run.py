@@ -903,3 +903,47 @@ def test_the_plugins_shaft_power_is_sum_j_omega_alpha_of_each_step():
             assert d.sensordata[at] == expect
             moving += expect != 0.0
         assert moving > 300          # the shafts accelerate: the sum is not trivially 0
+
+
+@pytest.mark.parametrize("driveline,kind,own_steering", [("optimized", "speed", False), ("adaptive", "power", False),
+                                                         ("adaptive", "speed", True)])
+def test_the_plugin_runs_the_built_in_controllers_with_a_profile_or_a_steering_of_the_users(
+        tmp_path, driveline, kind, own_steering):
+    """With a V*(t) profile, or a steering of the user's, the plugin runs the built-in optimized
+    and adaptive controllers in its instants (plugin_controller), and the run is bit for bit
+    the run of the same controller's Python law called at each instant (a subclass of it, which
+    the plugin does not run: OptimizingHEPTU.predict's scalar solve, AdaptiveHEPTU's estimator):
+    every message of the log and every value of the summary but the timing ones (4 s on soil)."""
+    from mcap.reader import make_reader
+    from hemob_mj.controllers.adaptive import AdaptiveHEPTU
+    from hemob_mj.controllers.lane_keeping import LaneKeeping
+    from hemob_mj.controllers.optimizing import OptimizingHEPTU
+    from hemob_mj.engine.runner import run
+    from hemob_mj.engine.sim import Protocol, Simulation
+    from hemob_mj.plugin.scene import plugin_controller
+
+    class PythonLaw(OptimizingHEPTU if driveline == "optimized" else AdaptiveHEPTU):
+        pass                       # runs_in_kernel is not inherited: called in Python
+
+    class OwnSteering(LaneKeeping):
+        pass
+
+    p = Protocol(kind, speed=8.0, power=P_STAR, profile=None if own_steering else _v_star)
+    runs = {}
+    for name in ("plugin", "python"):
+        sim = _soil_sim(Simulation, driveline, p)
+        v = sim.v
+        kw = {"steering": OwnSteering(v.geometry.wheelbase, v.steering.max_angle)} if own_steering else {}
+        if name == "python":
+            kw["controller"] = PythonLaw(v, protocol=kind)
+        sim = Simulation(v, sim.terrain, driveline, p, **kw)
+        assert bool(plugin_controller(sim)) == (name == "plugin") and not sim.instants_compiled
+        out = tmp_path / name
+        summary = run(v, sim.terrain, driveline, p, 4.0, out_dir=out, sim=sim).summary
+        with open(out / "run.mcap", "rb") as f:
+            msgs = [(ch.topic, m.log_time, m.data) for _, ch, m in make_reader(f).iter_messages()]
+        runs[name] = ({k: x for k, x in summary.items() if k not in TIMING}, msgs)
+    (s_c, m_c), (s_py, m_py) = runs["plugin"], runs["python"]
+    assert s_c == s_py and s_c["distance"] > 10.0
+    assert len(m_c) == len(m_py) and m_c == m_py
+    assert driveline != "adaptive" or any(t == "/adaptive" for t, _, _ in m_c)

@@ -44,7 +44,7 @@ class RunArrays(WindowMixin):
     def _arrays_init(self):
         from hemob_mj.engine import kstate as K
         d = self.data
-        kctrl = self._builtin_controller() if (self.protocol.profile is None and self._builtin_steers()) else 0
+        kctrl = self._builtin_controller() if self._controller_instants() else 0
         cand = self.controller.u if kctrl else np.zeros(0)
         self._kctrl_of = self.controller if kctrl else None
         P = K.PARAMS.zeros(len(cand))
@@ -124,6 +124,15 @@ class RunArrays(WindowMixin):
                 and (self.controller is None or _runs_in_c(self.controller) == "fixed"
                      or (self._builtin_controller() != 0 and self.controller is self._kctrl_of
                          and self._kP[self._K.P_KCTRL] != 0)))
+
+    def _controller_instants(self) -> bool:
+        """Whether the plugin's control instants can run a built-in u controller: any but the
+        torque protocol's with a T_in(t) profile. (A V*(t) profile is set on the ``v_star``
+        actuator before the instant's step, whose driver's force demand the controller takes; a
+        steering of the user's is applied after the plugin's instant, and the controller does not
+        read the steer.)"""
+        p = self.protocol
+        return p.profile is None or p.kind != "torque"
 
     def _builtin_steers(self) -> bool:
         """Whether the plugin runs the steering: a declared LaneKeeping on the simulation's route."""

@@ -134,12 +134,10 @@ CONTROLLER_FIELDS = ("kctrl", "qs_tau", "qs_iter", "qs_power", "qs_bw", "qs_marg
 def plugin_controller(sim) -> int:
     """The built-in HE-PTU controller the plugin runs for ``sim`` (HM_KCTRL_*: 1 optimized, 2
     adaptive): where its ``controller``'s class declares it (``runs_in_kernel``, a name kept for
-    users' classes), it was built for this vehicle, the protocol has no profile (V*(t) or
-    T_in(t)) and the steering is the built-in lane keeping; else 0 (none, or another
+    users' classes), it was built for this vehicle, and the instants allow it
+    (``RunArrays._controller_instants``: the built-in lane keeping, no T_in(t)); else 0 (none, or another
     controller: the ``u_hept`` actuator is then the caller's)."""
-    if sim.topology != "heptu" or sim.controller is None or sim.protocol.profile is not None:
-        return 0
-    if not sim._builtin_steers():      # a steering of the user's: the instants are Python's
+    if sim.topology != "heptu" or sim.controller is None or not sim._controller_instants():
         return 0
     kctrl = sim._builtin_controller()
     from hemob_mj.engine.arrays import controller_fits
