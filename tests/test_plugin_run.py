@@ -306,7 +306,7 @@ def test_a_v_star_profile_on_the_plugin(tmp_path, driveline, kind):
     """Protocol(kind, profile=V*(t)): V*(t) at each control instant onto the plugin's v_star
     actuator, which the driver takes in the stead of its ramp (omega_0* = V*/r_a*^0, its
     acceleration in the force demand; the power protocol's launch under the governor until
-    the ramp time, then P*); the built-in controllers with a profile (Python's, /adaptive
+    the ramp time, then P*); the built-in controllers with a profile (the plugin's, /adaptive
     its diagnostics): 3 s, V_a* following the profile's ripple; the power protocol 6 s, past
     its launch (P* held) and the summary's window start."""
     from hemob_mj.engine.sim import Protocol, Simulation
