@@ -182,7 +182,7 @@ def test_on_twisted_ground_the_start_carries_the_static_warp_loads(tmp_path, c):
     sc = _scenario({"dem": str(tmp_path / "saddle.npy"), "cell": cell, "origin": [x0, y0]}, length=60.0)
     assert sc.start_x == start
     sim = make_simulation("auto", v, Terrain(sc, track=v.geometry.track), "conventional", Protocol("speed", speed=0.0))
-    assert sim.engine == "plugin", sim.engine_note
+    assert sim.engine == "plugin"
     wxy = v.wheel_xy                                     # FL, FR, RL, RR about the CG
     twist = c * (wxy[0, 0] * wxy[0, 1] - wxy[1, 0] * wxy[1, 1] - wxy[2, 0] * wxy[2, 1] + wxy[3, 0] * wxy[3, 1]) / 4
     k_t, k_s = v.wheel.tire_stiffness, v.suspension.stiffness

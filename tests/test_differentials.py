@@ -35,7 +35,7 @@ def split_run(rear: str, duration: float = 3.0, extra: str = "{}"):
     T = Terrain(scenario_from_dict(SPLIT), track=v.geometry.track)
     prot = Protocol("torque", profile=lambda t: T_IN)
     sim = make_simulation("auto", v, T, "non-optimized", prot)
-    assert sim.engine == "plugin", sim.engine_note
+    assert sim.engine == "plugin"
     res = run(v, T, "non-optimized", prot, duration, sim=sim)
     assert res.diverged is None, res.diverged
     return sim, res
@@ -152,7 +152,7 @@ def test_vectoring_plug_in_sets_the_clutch_torque():
     p = Protocol("speed", 6.0)
     ctl = FixedClutches(400.0)
     sim = make_simulation("auto", v, T, "vectoring", p, vectoring=ctl)
-    assert sim.engine == "plugin", sim.engine_note
+    assert sim.engine == "plugin"
     res = run(v, T, "vectoring", p, 6.0, sim=sim)
     assert res.diverged is None and sim.driveline == "vectoring"
     assert ctl.calls == pytest.approx(6.0 / v.sim.control_period, abs=2)
@@ -280,7 +280,7 @@ def grade_run(driveline: str, grade: float):
     T = Terrain(scenario_from_dict(sc), track=v.geometry.track)
     p = Protocol("speed", 3.0)
     sim = make_simulation("auto", v, T, driveline, p)
-    assert sim.engine == "plugin", sim.engine_note
+    assert sim.engine == "plugin"
     res = run(v, T, driveline, p, 8.0, sim=sim)
     assert res.diverged is None
     h = res.history
@@ -347,7 +347,7 @@ def test_center_differential_readback_is_the_props_torques(driveline):
     T = Terrain(scenario_from_dict(sc), track=v.geometry.track)
     p = Protocol("speed", 6.0)
     sim = make_simulation("auto", v, T, driveline, p)
-    assert sim.engine == "plugin", sim.engine_note
+    assert sim.engine == "plugin"
     res = run(v, T, driveline, p, 8.0, sim=sim)
     h = res.history
     w = steady(h, 6.0)

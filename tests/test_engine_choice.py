@@ -30,7 +30,7 @@ def _soil() -> Terrain:
 @pytest.mark.parametrize("terrain", [_soil, lambda: _plane(0.6)], ids=["soil", "grade 60 %"])
 def test_auto_gives_the_plugin_every_ground(terrain):
     sim = make_simulation("auto", V, terrain(), "optimized", P)
-    assert isinstance(sim, PluginSimulation) and sim.engine == "plugin" and sim.engine_note is None
+    assert isinstance(sim, PluginSimulation) and sim.engine == "plugin"
 
 
 def test_the_public_simulation_is_the_plugins():

@@ -256,7 +256,7 @@ def test_the_block_paths_tf_is_the_simulation_state(tmp_path):
     last row of a block against the state."""
     from hemob_mj.engine.runner import block_messages
     sim = make_simulation("auto", V, Terrain(preset_scenario("soil", seed=1)), "optimized", Protocol("speed", 8.0))
-    assert sim.engine == "plugin", sim.engine_note
+    assert sim.engine == "plugin"
     sim.begin_rows(None, math.inf, False, 0)
     buf = np.empty((50, sim.row_cols["width"]))
     count, _, _ = sim.run_rows(10_000, buf)

@@ -47,7 +47,7 @@ def test_full_model_random_torque_and_steering(driveline):
     knots = rng.uniform(-1500, 2000, 11)
     sim = make_simulation("auto", v, Terrain(preset_scenario("soil", seed=2)), driveline,
                           Protocol("torque", profile=lambda t: float(np.interp(t, np.arange(11) * 0.5, knots))))
-    assert sim.engine == "plugin", sim.engine_note
+    assert sim.engine == "plugin"
     for i in range(5000):
         if driveline != "conventional" and i % 200 == 0:
             sim.u_cmd = float(rng.uniform(v.driveline.u_lock, v.driveline.u_max))
@@ -72,7 +72,7 @@ def test_the_chassis_collision_box_is_tiles_whose_union_is_the_box():
     v = load_vehicle()
     sim = make_simulation("auto", v, Terrain(preset_scenario("soil", seed=0, length=80.0), track=v.geometry.track),
                           "conventional", Protocol())
-    assert sim.engine == "plugin", sim.engine_note
+    assert sim.engine == "plugin"
     m = sim.model
     tiles = _belly_tiles(sim)
     assert len(tiles) == BELLY_TILES and len(set(tiles)) == BELLY_TILES and min(tiles) >= 0

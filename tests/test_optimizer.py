@@ -53,7 +53,7 @@ def run_with(controller_name, scenario, protocol, duration, controller=None, pow
     T = Terrain(scenario_from_dict(scenario))
     prot = Protocol(protocol, speed=speed, power=power)
     sim = make_simulation("auto", V, T, controller_name, prot, controller=controller)
-    assert sim.engine == "plugin", sim.engine_note
+    assert sim.engine == "plugin"
     res = run(V, T, controller_name, prot, duration, sim=sim)
     assert res.diverged is None
     return sim, res.history
@@ -109,7 +109,7 @@ def test_power_protocol_slip_optimum_compensates_unequal_radii_in_the_simulator(
     T = Terrain(scenario_from_dict(flat("soil", grade=0.05, length=400.0)))
     prot = Protocol("power", power=30e3)
     sim = make_simulation("auto", v, T, "optimized", prot, controller=ctrl)
-    assert sim.engine == "plugin", sim.engine_note
+    assert sim.engine == "plugin"
     res = run(v, T, "optimized", prot, 14.0, sim=sim)
     h = res.history
     sel = h["t"] > 8.0

@@ -928,18 +928,20 @@ def test_the_plugin_runs_the_built_in_controllers_with_a_profile_or_a_steering_o
     class OwnSteering(LaneKeeping):
         pass
 
+    from hemob_mj.inputs.vehicle import load_vehicle
+    from hemob_mj.physics.terrain import Terrain, preset_scenario
+    v = load_vehicle()
+    T = Terrain(preset_scenario("soil", seed=0, length=120.0), track=v.geometry.track)
     p = Protocol(kind, speed=8.0, power=P_STAR, profile=None if own_steering else _v_star)
     runs = {}
     for name in ("plugin", "python"):
-        sim = _soil_sim(Simulation, driveline, p)
-        v = sim.v
         kw = {"steering": OwnSteering(v.geometry.wheelbase, v.steering.max_angle)} if own_steering else {}
         if name == "python":
             kw["controller"] = PythonLaw(v, protocol=kind)
-        sim = Simulation(v, sim.terrain, driveline, p, **kw)
+        sim = Simulation(v, T, driveline, p, **kw)
         assert bool(plugin_controller(sim)) == (name == "plugin") and not sim.instants_compiled
         out = tmp_path / name
-        summary = run(v, sim.terrain, driveline, p, 4.0, out_dir=out, sim=sim).summary
+        summary = run(v, T, driveline, p, 4.0, out_dir=out, sim=sim).summary
         with open(out / "run.mcap", "rb") as f:
             msgs = [(ch.topic, m.log_time, m.data) for _, ch, m in make_reader(f).iter_messages()]
         runs[name] = ({k: x for k, x in summary.items() if k not in TIMING}, msgs)

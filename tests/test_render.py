@@ -131,7 +131,7 @@ def test_every_camera_decodes_and_has_the_vehicle_in_view(tmp_path, camera):
     v = load_vehicle()
     sim = make_simulation("auto", v, Terrain(preset_scenario("soil", 0), track=v.geometry.track), "optimized",
                           Protocol("speed", 8.0))
-    assert sim.engine == "plugin", sim.engine_note
+    assert sim.engine == "plugin"
     c = ClipRenderer(sim, 160, 120, 5, camera=camera, wheel="RR")
     for _ in range(8):
         sim.run_steps(200)
@@ -205,7 +205,7 @@ def test_wheel_frames_match_mujocos_quaternion_algebra():
     v = load_vehicle()
     sim = make_simulation("auto", v, Terrain(preset_scenario("soil", 2), track=v.geometry.track), "optimized",
                           Protocol("speed", 8.0))
-    assert sim.engine == "plugin", sim.engine_note
+    assert sim.engine == "plugin"
     for _ in range(5):
         sim.run_steps(700)
         d, cb = sim.data, sim.chassis_body
@@ -234,7 +234,7 @@ def test_the_run_loops_rows_carry_the_state_a_frame_poses():
     v = load_vehicle()
     T = Terrain(preset_scenario("meadow", 1), track=v.geometry.track)
     a = make_simulation("auto", v, T, "non-optimized", Protocol("speed", 8.0))
-    assert a.engine == "plugin", a.engine_note
+    assert a.engine == "plugin"
     blocks = []
     run(v, T, "non-optimized", Protocol("speed", 8.0), 1.2, sim=a,
         on_rows=lambda s, buf, n: blocks.append(buf[:n].copy()))

@@ -70,7 +70,7 @@ def ground_pixels(clip):
 def test_ruts_are_drawn_along_the_wheels_path_on_soil_and_nowhere_else():
     T = Terrain(scenario_from_dict(flat("meadow", patch=[SAND])), track=V.geometry.track)
     sim = make_simulation("auto", V, T, "conventional", Protocol("speed", 4.0))
-    assert sim.engine == "plugin", sim.engine_note
+    assert sim.engine == "plugin"
     ruts = ClipRenderer(sim, 320, 240, 5, camera="chase")
     plain = ClipRenderer(sim, 320, 240, 5, camera="chase", ruts=False)
     frames = []
@@ -112,7 +112,7 @@ def test_the_wheels_are_drawn_at_their_sinkage_below_the_surface():
     T = Terrain(scenario_from_dict(flat("meadow", soil={"law": "bekker-wong", "preset": "lete-sand"})),
                 track=V.geometry.track)
     sim = make_simulation("auto", V, T, "conventional", Protocol("speed", 3.0))
-    assert sim.engine == "plugin", sim.engine_note
+    assert sim.engine == "plugin"
     clip = ClipRenderer(sim, 96, 64, 5, camera="side")
     sim.run_steps(3000)
     clip.frame()

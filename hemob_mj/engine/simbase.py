@@ -80,7 +80,6 @@ class SimulationBase(BindingMixin, RunArrays, RowsMixin):
     builds_arrays = True     # the run's named arrays are built (the tests' numpy reference: False)
     run_loop = None          # runner.run's loop for it; None: runner._rows_loop
     engine = "plugin"        # what steps it (the summary's ``engine``)
-    engine_note = None       # a note on the engine (runner.make_simulation)
     out = _Synced()
     slip = _Synced()
     tan_a = _Synced()
